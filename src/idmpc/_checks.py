@@ -1,0 +1,98 @@
+"""Argument validation shared by every module.
+
+Each helper returns a clean numpy array or float, or raises an idmpc error that
+names the argument. No silent broadcasting: shapes are checked, not coerced.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from idmpc.errors import DimensionError, NotFiniteError
+
+
+def vector(x, name: str, *, length: int | None = None, min_length: int = 0) -> np.ndarray:
+    """Return ``x`` as a finite 1-D float array, or raise naming ``name``."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a sequence of numbers, got {type(x).__name__}") from exc
+    if arr.ndim == 2 and 1 in arr.shape and arr.size > 1:
+        raise DimensionError(
+            f"{name} must be 1-D with shape (n,), got shape {arr.shape}; "
+            f"pass x.ravel() if a single signal was meant"
+        )
+    if arr.ndim != 1:
+        raise DimensionError(f"{name} must be 1-D with shape (n,), got shape {arr.shape}")
+    if length is not None and arr.shape[0] != length:
+        raise DimensionError(f"{name} must have length {length}, got length {arr.shape[0]}")
+    if arr.shape[0] < min_length:
+        raise DimensionError(
+            f"{name} must have at least {min_length} entries, got {arr.shape[0]}"
+        )
+    finite(arr, name)
+    return arr
+
+
+def matrix(x, name: str, *, shape: tuple[int | None, int | None] = (None, None)) -> np.ndarray:
+    """Return ``x`` as a finite 2-D float array with the given (partial) shape."""
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim != 2:
+        raise DimensionError(f"{name} must be 2-D, got shape {arr.shape}")
+    for axis, want in enumerate(shape):
+        if want is not None and arr.shape[axis] != want:
+            raise DimensionError(
+                f"{name} must have shape {tuple(s if s is not None else 'n' for s in shape)}, "
+                f"got {arr.shape}"
+            )
+    finite(arr, name)
+    return arr
+
+
+def finite(arr: np.ndarray, name: str) -> None:
+    """Raise :class:`NotFiniteError` if ``arr`` has NaN or inf entries."""
+    bad = ~np.isfinite(arr)
+    if np.any(bad):
+        idx = np.argwhere(bad)[0]
+        where = f" (first at index {tuple(int(i) for i in idx)})" if arr.ndim else ""
+        raise NotFiniteError(f"{name} contains {int(bad.sum())} non-finite values{where}")
+
+
+def positive(x, name: str, *, allow_zero: bool = False) -> float:
+    """Return ``x`` as a float > 0 (or ≥ 0), or raise naming ``name``."""
+    if isinstance(x, bool) or not isinstance(x, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(x).__name__}")
+    val = float(x)
+    if not np.isfinite(val):
+        raise NotFiniteError(f"{name} must be finite, got {val}")
+    if val < 0 or (val == 0 and not allow_zero):
+        bound = "≥ 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be {bound}, got {val}")
+    return val
+
+
+def integer(x, name: str, *, minimum: int | None = None) -> int:
+    """Return ``x`` as an int (≥ ``minimum``), or raise naming ``name``."""
+    if isinstance(x, bool) or not isinstance(x, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(x).__name__} {x!r}")
+    val = int(x)
+    if minimum is not None and val < minimum:
+        raise ValueError(f"{name} must be ≥ {minimum}, got {val}")
+    return val
+
+
+def probability(x, name: str) -> float:
+    """Return ``x`` as a float in the open interval (0, 1)."""
+    val = float(x)
+    if not 0.0 < val < 1.0:
+        raise ValueError(f"{name} must lie in (0, 1), got {val}")
+    return val
+
+
+def rng(seed) -> np.random.Generator:
+    """A numpy Generator from a seed, a SeedSequence or a Generator (never global state)."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    return np.random.default_rng(seed)

@@ -1,0 +1,52 @@
+"""The ``idmpc`` command. It only parses, calls the library and writes files.
+
+Exit codes: 0 success, 2 invalid arguments, 3 numerical failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from idmpc._version import __version__
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_USAGE, EXIT_NUMERICAL = 0, 2, 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    from idmpc.cli import identify_cmd, signal_cmd
+
+    p = argparse.ArgumentParser(
+        prog="idmpc",
+        description="Application-oriented optimal input design and fast MPC of nonlinear systems.",
+    )
+    p.add_argument("--version", action="version", version=f"idmpc {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    signal_cmd.register(sub)
+    identify_cmd.register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``idmpc`` console script; returns the exit code."""
+    from idmpc.errors import IdentifiabilityError, SolverError, StabilityError
+
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.run(args) or EXIT_OK)
+    except (StabilityError, SolverError, IdentifiabilityError) as exc:
+        print(f"idmpc {args.command}: numerical failure: {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    except (ValueError, TypeError) as exc:
+        print(f"idmpc {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

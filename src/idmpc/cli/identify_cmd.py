@@ -1,0 +1,115 @@
+"""``idmpc identify SYSTEM``: one identification experiment on a built-in system,
+with a Monte Carlo check that the reported uncertainty is honest."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def register(sub) -> None:
+    from idmpc.systems import SYSTEMS
+
+    p = sub.add_parser(
+        "identify", help="identify a built-in system and check its confidence ellipsoid",
+        description="Run an identification experiment on a built-in true system: generate the "
+        "input, simulate with noise, identify (least squares or PEM), and with --mc M repeat it "
+        "M times to compare the sample covariance with λ0 (N I)⁻¹ and the ellipsoid coverage "
+        "with α. Writes result.json, input.csv and ellipse.png to --out.",
+    )
+    p.add_argument("system", help=f"built-in system: {', '.join(SYSTEMS)}")
+    p.add_argument("--input", choices=("prbs", "white", "rbs", "multisine"), default="prbs")
+    p.add_argument("--length", "-n", type=int, default=1000, help="experiment length N [1000]")
+    p.add_argument("--power", type=float, default=1.0, help="input power [1]")
+    p.add_argument("--mc", type=int, default=200, help="Monte Carlo runs (0: none) [200]")
+    p.add_argument("--alpha", type=float, default=0.95, help="confidence level [0.95]")
+    p.add_argument("--seed", type=int, default=0, help="root seed [0]")
+    p.add_argument("--out", "-o", default=None, help="output folder [results/identify-SYSTEM]")
+    p.set_defaults(run=run)
+
+
+def _input(args):
+    from argparse import Namespace
+
+    from idmpc.cli.signal_cmd import _make
+
+    return _make(Namespace(kind=args.input, length=args.length, power=args.power, band=None,
+                           seed=args.seed, period=None))
+
+
+def run(args) -> int:
+    from idmpc.identification import identify
+    from idmpc.io import write_json, write_signal
+    from idmpc.systems import get_system
+    from idmpc.validation import identification_study
+
+    t0 = time.perf_counter()
+    system = get_system(args.system)
+    if args.mc < 0 or args.mc == 1:
+        raise ValueError(f"--mc must be 0 or ≥ 2, got {args.mc}")
+    if not 0 < args.alpha < 1:
+        raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha}")
+    out = Path(args.out or f"results/identify-{system.name}")
+    u = _input(args).values
+    model, lam = system.model, system.lambda0
+    rng = np.random.default_rng(np.random.SeedSequence(args.seed).spawn(1)[0])
+    y = model.simulate(u, np.sqrt(lam) * rng.standard_normal(u.size))
+    est = identify(model, y, u)
+    result = {
+        "system": {"name": system.name, "description": system.description,
+                   "structure": getattr(model, "structure", type(model).__name__),
+                   "names": list(model.names), "theta0": model.theta, "lambda0": lam},
+        "experiment": {"input": args.input, "N": int(u.size), "power": args.power,
+                       "seed": args.seed},
+        "estimate": est.summary(),
+    }
+    study = None
+    if args.mc:
+        study = identification_study(model, lam, u, args.mc, alpha=args.alpha, seed=args.seed)
+        result["monte_carlo"] = study.summary()
+    result["timing"] = {"total_seconds": time.perf_counter() - t0}
+    write_signal(out / "input.csv", u, Ts=getattr(model, "Ts", None))
+    if study is not None:
+        _figure(out / "ellipse.png", model, est, study)
+    write_json(out / "result.json", result)
+    line = (f"{system.name}: θ̂ = {np.array2string(est.theta, precision=5)}, "
+            f"std = {np.array2string(est.std, precision=2)}")
+    if study is not None:
+        line += (f"; MC {len(study.estimates)} runs: coverage {study.coverage:.3f} "
+                 f"± {study.stderr:.3f} (α = {args.alpha})")
+    print(line)
+    print(f"wrote {out}/result.json, input.csv" + (", ellipse.png" if study is not None else ""))
+    return 0
+
+
+def _figure(path, model, est, study) -> None:
+    import io as _io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from idmpc.identification import ConfidenceEllipsoid
+    from idmpc.io import atomic_write_bytes
+
+    # The two parameters with the largest relative spread.
+    rel = np.sqrt(np.diag(study.predicted_covariance)) / np.maximum(np.abs(study.theta0), 1e-12)
+    i, j = (np.argsort(rel)[::-1][:2] if rel.size > 1 else (0, 0))
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(study.estimates[:, i], study.estimates[:, j], ".", ms=3, alpha=0.5, label="θ̂ (MC)")
+    e_si = ConfidenceEllipsoid(study.theta0, study.predicted_covariance, study.alpha)
+    e_si.plot(ax, dims=(i, j), color="C1", label=f"E_SI, α = {study.alpha}")
+    ax.plot(*study.theta0[[i, j]], "k+", ms=10, label="θ₀")
+    ax.set_xlabel(model.names[i])
+    ax.set_ylabel(model.names[j])
+    ax.ticklabel_format(style="sci", scilimits=(-3, 3))
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"coverage {study.coverage_true:.3f} (α = {study.alpha})")
+    fig.tight_layout()
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,73 @@
+"""``idmpc signal KIND --length N [--power P] [--band LO HI] [--seed S] --out FILE``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+KINDS = ("white", "prbs", "rbs", "multisine")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "signal", help="write an input signal (white, prbs, rbs, multisine) to CSV/.npy/.mat",
+        description="Generate an identification input and write it to FILE (.csv with a "
+        "header, .npy, or .mat). Prints a JSON line with its exact power and facts.",
+    )
+    p.add_argument("kind", choices=KINDS, help="signal type")
+    p.add_argument("--length", "-n", type=int, required=True, help="number of samples N")
+    p.add_argument("--power", type=float, default=1.0, help="power (variance) of the signal [default 1]")
+    p.add_argument("--band", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                   help="pass band as fractions of Nyquist, 0 ≤ LO < HI ≤ 1 [default 0 1]")
+    p.add_argument("--seed", type=int, default=None, help="random seed (reproducible output)")
+    p.add_argument("--period", type=int, default=None, help="period of a multisine [default N]")
+    p.add_argument("--Ts", type=float, default=None, help="sampling period [s] for the time column")
+    p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy or .mat")
+    p.set_defaults(run=run)
+
+
+def _make(args):
+    from idmpc import signals
+
+    if args.length < 1:
+        raise ValueError(f"--length must be ≥ 1, got {args.length}")
+    if not args.power > 0:
+        raise ValueError(f"--power must be > 0, got {args.power}")
+    band = tuple(args.band) if args.band is not None else (0.0, 1.0)
+    amp = float(np.sqrt(args.power))
+    if args.kind == "white":
+        if args.band is not None:
+            raise ValueError("--band does not apply to white noise; use 'rbs' or 'multisine'")
+        return signals.white_noise(args.length, args.power, seed=args.seed)
+    if args.kind == "prbs":
+        if args.band is not None:
+            if band[0] != 0.0:
+                raise ValueError("--band for prbs must start at 0 (use 'rbs' for a band-pass)")
+            hold = max(1, int(round(1.0 / band[1])))
+            return signals.prbs(args.length, amplitude=amp, hold=hold, seed=args.seed)
+        return signals.prbs(args.length, amplitude=amp, seed=args.seed)
+    if args.kind == "rbs":
+        return signals.random_binary(args.length, band=band, amplitude=amp, seed=args.seed)
+    # multisine: flat spectrum over the band's DFT lines of one period
+    P = args.period or args.length
+    k = np.arange(1, P // 2 + 1)
+    frac = k / (P / 2.0)
+    k = k[(frac >= band[0]) & (frac <= band[1])]
+    if k.size == 0:
+        raise ValueError(f"--band {band} holds no frequency 2πk/{P}; widen it or raise --period")
+    return signals.multisine(args.length, 2 * np.pi * k / P, np.full(k.size, args.power / k.size),
+                             period=P)
+
+
+def run(args) -> int:
+    import json
+
+    from idmpc.io import to_jsonable, write_signal
+
+    sig = _make(args)
+    write_signal(args.out, sig.values, Ts=args.Ts)
+    print(json.dumps(to_jsonable({
+        "file": str(args.out), "kind": sig.kind, "length": len(sig), "power": sig.power,
+        "sample_power": sig.sample_power, "crest_factor": sig.crest_factor,
+        "period": sig.period, "seed": args.seed, **sig.info,
+    })))
+    return 0

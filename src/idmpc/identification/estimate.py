@@ -1,0 +1,198 @@
+"""Estimates with honest uncertainty: θ̂, λ̂, cov(θ̂) and confidence ellipsoids."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from idmpc import _checks
+from idmpc.errors import DimensionError
+
+__all__ = ["ConfidenceEllipsoid", "Estimate"]
+
+
+@dataclass(frozen=True, eq=False)
+class ConfidenceEllipsoid:
+    """E = {θ : (θ − c)ᵀ S⁻¹ (θ − c) ≤ χ²_α(dof)} for a covariance ``S``.
+
+    With S = λ₀ (N I)⁻¹ this is THEORY §2's E_SI: since V''_SI = 2I,
+    (θ − θ₀)ᵀ V''_SI (θ − θ₀) ≤ 2 λ₀ χ²_α(d) / N is the same set.
+
+    Attributes
+    ----------
+    center : ndarray, shape (d,)
+    covariance : ndarray, shape (d, d)
+        Positive definite.
+    alpha : float
+        Confidence level in (0, 1).
+    dof : int
+        Degrees of freedom of the χ² quantile (d by default).
+    """
+
+    center: np.ndarray
+    covariance: np.ndarray
+    alpha: float = 0.95
+    dof: int | None = None
+
+    def __post_init__(self):
+        c = _checks.vector(self.center, "center", min_length=1)
+        S = _checks.matrix(self.covariance, "covariance", shape=(c.size, c.size))
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "covariance", 0.5 * (S + S.T))
+        object.__setattr__(self, "alpha", _checks.probability(self.alpha, "alpha"))
+        dof = c.size if self.dof is None else _checks.integer(self.dof, "dof", minimum=1)
+        object.__setattr__(self, "dof", dof)
+        if np.linalg.eigvalsh(self.covariance)[0] <= 0:
+            raise ValueError("covariance must be positive definite for a bounded ellipsoid")
+
+    @property
+    def radius2(self) -> float:
+        """χ²_α(dof), the squared Mahalanobis radius."""
+        return float(chi2.ppf(self.alpha, self.dof))
+
+    def mahalanobis2(self, theta) -> np.ndarray:
+        """(θ − c)ᵀ S⁻¹ (θ − c) for θ of shape (d,) or (n, d)."""
+        th = np.asarray(theta, dtype=float)
+        if th.shape[-1] != self.center.size:
+            raise DimensionError(f"theta must have {self.center.size} columns, got shape {th.shape}")
+        delta = th - self.center
+        sol = np.linalg.solve(self.covariance, delta.T if delta.ndim > 1 else delta)
+        return np.einsum("ni,in->n", delta, sol) if delta.ndim > 1 else float(delta @ sol)
+
+    def contains(self, theta) -> np.ndarray | bool:
+        """Whether θ (shape (d,) or (n, d)) lies in the ellipsoid."""
+        m = self.mahalanobis2(theta)
+        return m <= self.radius2
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Semi-axis lengths (ascending) and directions (columns)."""
+        vals, vecs = np.linalg.eigh(self.covariance)
+        return np.sqrt(vals * self.radius2), vecs
+
+    def projection(self, i: int, j: int) -> ConfidenceEllipsoid:
+        """The shadow of the ellipsoid on coordinates (i, j) (same χ²(dof) radius)."""
+        idx = [i, j]
+        return ConfidenceEllipsoid(self.center[idx], self.covariance[np.ix_(idx, idx)],
+                                   self.alpha, self.dof)
+
+    def boundary(self, n_points: int = 200) -> np.ndarray:
+        """Points on the boundary of a 2-D ellipsoid, shape (n_points, 2)."""
+        if self.center.size != 2:
+            raise DimensionError("boundary() needs a 2-D ellipsoid; use projection(i, j) first")
+        t = np.linspace(0.0, 2.0 * np.pi, n_points)
+        L = np.linalg.cholesky(self.covariance * self.radius2)
+        return self.center + np.column_stack((np.cos(t), np.sin(t))) @ L.T
+
+    def plot(self, ax=None, dims: tuple[int, int] = (0, 1), **kwargs):
+        """Draw the (projected) ellipse on a matplotlib axis and return the axis."""
+        import matplotlib.pyplot as plt
+
+        ax = plt.gca() if ax is None else ax
+        ell = self if self.center.size == 2 else self.projection(*dims)
+        pts = ell.boundary()
+        ax.plot(pts[:, 0], pts[:, 1], **kwargs)
+        return ax
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The result of identifying a model from data.
+
+    Attributes
+    ----------
+    model : model object
+        The model structure at θ̂.
+    theta : ndarray, shape (d,)
+        θ̂.
+    lambda_hat : float
+        Noise variance estimate V_N(θ̂) · N / (N − d).
+    information : ndarray, shape (d, d)
+        Sample per-sample information Î = (1/N) Σ ψψᵀ at θ̂.
+    covariance : ndarray, shape (d, d)
+        cov(θ̂) ≈ λ̂ (N Î)⁻¹ (pseudo-inverse when ``rank`` < d).
+    n_samples : int
+        N used in the criterion.
+    loss : float
+        V_N(θ̂) = (1/N) Σ ε².
+    method : str
+        "least-squares" or "pem".
+    rank : int
+        Numerical rank of Î (d unless a minimum-norm estimate was allowed).
+    converged : bool
+        Whether the optimizer reported convergence (always True for least squares).
+    iterations : int
+        Optimizer iterations (0 for least squares).
+    residuals : ndarray, shape (N,)
+        ε(t, θ̂).
+    """
+
+    model: object
+    theta: np.ndarray
+    lambda_hat: float
+    information: np.ndarray
+    covariance: np.ndarray
+    n_samples: int
+    loss: float
+    method: str
+    rank: int
+    converged: bool = True
+    iterations: int = 0
+    residuals: np.ndarray | None = None
+    y_variance: float | None = None
+
+    @property
+    def n_params(self) -> int:
+        """d."""
+        return int(self.theta.size)
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviations of θ̂, shape (d,)."""
+        return np.sqrt(np.diag(self.covariance))
+
+    def ellipsoid(self, alpha: float = 0.95, *, dof: int | None = None) -> ConfidenceEllipsoid:
+        """The α confidence ellipsoid centred at θ̂."""
+        if self.rank < self.n_params:
+            raise ValueError(
+                f"the information matrix has rank {self.rank} < d = {self.n_params}: the "
+                "confidence region is unbounded along the unexcited directions"
+            )
+        return ConfidenceEllipsoid(self.theta, self.covariance, alpha, dof)
+
+    @property
+    def fit_percent(self) -> float:
+        """100 (1 − ‖ε‖/‖y − ȳ‖) of the one-step prediction."""
+        if self.y_variance is None or self.y_variance == 0:
+            return float("nan")
+        return float(100.0 * (1.0 - np.sqrt(self.loss / self.y_variance)))
+
+    @property
+    def fpe(self) -> float:
+        """Akaike's final prediction error V_N (1 + d/N)/(1 − d/N)."""
+        N, d = self.n_samples, self.n_params
+        return float(self.loss * (1 + d / N) / (1 - d / N))
+
+    @property
+    def aic(self) -> float:
+        """N log V_N + 2d."""
+        return float(self.n_samples * np.log(self.loss) + 2 * self.n_params)
+
+    def summary(self) -> dict:
+        """A JSON-ready summary."""
+        names = getattr(self.model, "names", tuple(f"theta{i}" for i in range(self.n_params)))
+        return {
+            "method": self.method,
+            "parameters": {n: float(v) for n, v in zip(names, self.theta, strict=True)},
+            "std": {n: float(v) for n, v in zip(names, self.std, strict=True)},
+            "lambda_hat": self.lambda_hat,
+            "loss": self.loss,
+            "fit_percent": self.fit_percent,
+            "fpe": self.fpe,
+            "aic": self.aic,
+            "n_samples": self.n_samples,
+            "rank": self.rank,
+            "converged": self.converged,
+            "iterations": self.iterations,
+        }

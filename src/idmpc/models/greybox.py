@@ -1,0 +1,189 @@
+"""Grey-box models: physical parameters θ of a continuous model, sampled by ZOH.
+
+The user supplies θ ↦ (A_c, B_c, C_c, D_c) once. Everything else follows:
+the ZOH model, its frequency response, and exact parameter sensitivities:
+
+* ∂A_c/∂θ_i … by complex step (exact to rounding for any function written in
+  plain numpy arithmetic, which accepts complex θ);
+* ∂(A_d, B_d)/∂θ_i by Van Loan's block matrix exponential: with
+  M = [[A_c, B_c], [0, 0]] Ts, the upper-right block of exp([[M, ∂M], [0, M]]) is
+  ∂ exp(M) — exact, no finite differences;
+* ∂G/∂θ_i(z) = ∂C R B + C R ∂A R B + C R ∂B + ∂D with R = (zI − A_d)⁻¹.
+
+The noise model is output error (H = 1), as THEORY §3 states for the grey box.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.signal import lfilter, ss2tf
+
+from idmpc import _checks
+from idmpc.errors import DimensionError
+from idmpc.models.statespace import StateSpaceModel, _resolvent, _ss_arrays
+
+__all__ = ["GreyBoxModel"]
+
+_COMPLEX_STEP = 1e-30
+
+
+@dataclass(frozen=True, eq=False)
+class GreyBoxModel:
+    """Output-error grey-box model y = G(q, θ) u + e from a continuous model.
+
+    Parameters
+    ----------
+    continuous : callable
+        ``continuous(theta) -> (A, B, C, D)`` with shapes (n, n), (n, 1), (1, n),
+        (1, 1). Must use numpy arithmetic that accepts complex ``theta`` (no
+        ``abs``, ``float()`` or ``np.real``), so that sensitivities are exact.
+        Must be picklable (a module-level function or a functools.partial of one)
+        for parallel evaluation.
+    theta : array_like, shape (d,)
+        Parameter values.
+    names : tuple of str
+        Parameter names, length d.
+    Ts : float
+        Sampling period [s].
+    """
+
+    continuous: Callable
+    theta: np.ndarray
+    names: tuple[str, ...]
+    Ts: float
+    structure: str = "greybox"
+
+    def __post_init__(self):
+        theta = _checks.vector(self.theta, "theta", min_length=1).copy()
+        theta.setflags(write=False)
+        object.__setattr__(self, "theta", theta)
+        names = tuple(self.names)
+        if len(names) != theta.shape[0]:
+            raise DimensionError(f"names has {len(names)} entries but theta has {theta.shape[0]}")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "Ts", _checks.positive(self.Ts, "Ts"))
+
+    @property
+    def n_params(self) -> int:
+        """d, the number of parameters."""
+        return int(self.theta.shape[0])
+
+    def with_theta(self, theta) -> GreyBoxModel:
+        """The same structure with parameters ``theta``."""
+        return dataclasses.replace(self, theta=theta)
+
+    def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A_c, B_c, C_c, D_c) at θ, validated."""
+        try:
+            mats = self.continuous(self.theta)
+        except Exception as exc:
+            raise ValueError(f"continuous(theta) failed at theta={self.theta}: {exc}") from exc
+        if not (isinstance(mats, tuple | list) and len(mats) == 4):
+            raise TypeError("continuous(theta) must return the tuple (A, B, C, D)")
+        return _ss_arrays(*mats)
+
+    def discretize(self) -> StateSpaceModel:
+        """The ZOH-sampled model at θ."""
+        return StateSpaceModel.from_continuous(*self.continuous_matrices(), Ts=self.Ts)
+
+    def _continuous_derivatives(self) -> list[tuple[np.ndarray, ...]]:
+        """∂(A_c, B_c, C_c, D_c)/∂θ_i by complex step, one tuple per parameter."""
+        out = []
+        for i in range(self.n_params):
+            theta = self.theta.astype(complex)
+            h = _COMPLEX_STEP * max(1.0, abs(self.theta[i]))
+            theta[i] += 1j * h
+            try:
+                mats = self.continuous(theta)
+            except TypeError as exc:
+                raise TypeError(
+                    "continuous(theta) must accept a complex theta (write it with plain numpy "
+                    f"arithmetic) so that idmpc can differentiate it exactly: {exc}"
+                ) from exc
+            n = np.shape(mats[0])[0]
+            shapes = ((n, n), (n, 1), (1, n), (1, 1))
+            out.append(tuple(
+                np.reshape(np.imag(np.asarray(m, dtype=complex)), s) / h
+                for m, s in zip(mats, shapes, strict=True)
+            ))
+        return out
+
+    def discrete_sensitivities(self) -> tuple[StateSpaceModel, list[tuple[np.ndarray, ...]]]:
+        """The ZOH model and, per parameter, (∂A_d, ∂B_d, ∂C, ∂D), exactly (Van Loan)."""
+        A, B, C, D = self.continuous_matrices()
+        n = A.shape[0]
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n:] = A, B
+        M *= self.Ts
+        E = expm(M)
+        model = StateSpaceModel(E[:n, :n], E[:n, n:], C, D, Ts=self.Ts)
+        derivs = []
+        for dA, dB, dC, dD in self._continuous_derivatives():
+            dM = np.zeros((n + 1, n + 1))
+            dM[:n, :n], dM[:n, n:] = dA, dB
+            dM *= self.Ts
+            big = np.block([[M, dM], [np.zeros_like(M), M]])
+            dE = expm(big)[: n + 1, n + 1 :]
+            derivs.append((dE[:n, :n], dE[:n, n:], dC, dD))
+        return model, derivs
+
+    def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
+        """G(e^{iω}) and H(e^{iω}) = 1, each shape (n_omega,)."""
+        return self.discretize().freqresp(omega)
+
+    def sensitivity(self, omega) -> tuple[np.ndarray, np.ndarray]:
+        """∂G/∂θ and ∂H/∂θ (zero) at e^{iω}, each shape (n_omega, d)."""
+        model, derivs = self.discrete_sensitivities()
+        z = np.exp(1j * np.asarray(omega, dtype=float))
+        R = _resolvent(model.A, z)
+        RB = R @ model.B  # (n_omega, n, 1)
+        CR = model.C @ R  # (n_omega, 1, n)
+        cols = []
+        for dA, dB, dC, dD in derivs:
+            dg = (dC @ RB + CR @ dA @ RB + CR @ dB)[:, 0, 0] + dD[0, 0]
+            cols.append(dg)
+        dG = np.column_stack(cols)
+        return dG, np.zeros_like(dG)
+
+    def simulate(self, u, e=None) -> np.ndarray:
+        """y = G(q)u + e from rest, shape (N,)."""
+        return self.discretize().simulate(u, e)
+
+    def residuals(self, y, u) -> np.ndarray:
+        """ε = y − G(q, θ) u, shape (N,)."""
+        y = _checks.vector(y, "y")
+        u = _checks.vector(u, "u", length=y.shape[0])
+        return y - self.discretize().simulate(u)
+
+    def residual_jacobian(self, y, u) -> tuple[np.ndarray, np.ndarray]:
+        """ε and ∂ε/∂θ = −∂ŷ/∂θ, shapes (N,), (N, d).
+
+        ∂ŷ/∂θ_i is the output of the sensitivity system
+        [x; ∂x](t+1) = [[A, 0], [∂A, A]] [x; ∂x] + [B; ∂B] u, ∂ŷ = [∂C, C][x; ∂x] + ∂D u,
+        filtered as one transfer function.
+        """
+        y = _checks.vector(y, "y")
+        u = _checks.vector(u, "u", length=y.shape[0])
+        model, derivs = self.discrete_sensitivities()
+        eps = y - model.simulate(u)
+        n = model.order
+        cols = []
+        for dA, dB, dC, dD in derivs:
+            Aa = np.block([[model.A, np.zeros((n, n))], [dA, model.A]])
+            Ba = np.vstack([model.B, dB])
+            Ca = np.hstack([dC, model.C])
+            num, den = ss2tf(Aa, Ba, Ca, dD)
+            cols.append(-lfilter(num[0], den, u))
+        return eps, np.column_stack(cols)
+
+    def check_predictor(self) -> None:
+        """Output error: the predictor is G itself; nothing to check beyond finiteness."""
+
+    def __repr__(self) -> str:
+        pars = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.names, self.theta, strict=True))
+        return f"GreyBoxModel({pars}, Ts={self.Ts})"

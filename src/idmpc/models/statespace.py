@@ -1,0 +1,124 @@
+"""Discrete-time SISO state-space models and exact ZOH discretization.
+
+    x(t+1) = A x(t) + B u(t) + K e(t),    y(t) = C x(t) + D u(t) + e(t)
+
+so G(q) = C (qI − A)⁻¹ B + D and H(q) = C (qI − A)⁻¹ K + 1 (H = 1 when K is
+None: output error). Simulation converts to the equivalent transfer function
+once and filters (scipy.signal.lfilter), which is exact and free of Python loops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import cont2discrete, lfilter, ss2tf
+
+from idmpc import _checks
+from idmpc.errors import DimensionError
+
+__all__ = ["StateSpaceModel", "zoh"]
+
+
+def _ss_arrays(A, B, C, D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    A = _checks.matrix(A, "A")
+    n = A.shape[0]
+    if A.shape != (n, n):
+        raise DimensionError(f"A must be square, got shape {A.shape}")
+    B = _checks.matrix(np.reshape(B, (n, -1)) if np.size(B) == n else B, "B", shape=(n, 1))
+    C = _checks.matrix(np.reshape(C, (1, -1)) if np.size(C) == n else C, "C", shape=(1, n))
+    D = _checks.matrix(np.reshape(D, (1, 1)), "D", shape=(1, 1))
+    return A, B, C, D
+
+
+def zoh(A, B, C, D, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretization of a continuous SISO system.
+
+    Ad = e^{A Ts}, Bd = ∫₀^Ts e^{As} ds B (scipy's matrix-exponential method).
+    """
+    Ts = _checks.positive(Ts, "Ts")
+    A, B, C, D = _ss_arrays(A, B, C, D)
+    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), Ts, method="zoh")
+    return Ad, Bd, Cd, Dd
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpaceModel:
+    """A discrete SISO state-space model (innovations form).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, 1)
+    C : array_like, shape (1, n)
+    D : array_like, shape (1, 1)
+    Ts : float
+        Sampling period [s].
+    K : array_like, shape (n, 1), optional
+        Innovations (Kalman) gain; None means H = 1 (output error).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Ts: float = 1.0
+    K: np.ndarray | None = None
+
+    def __post_init__(self):
+        A, B, C, D = _ss_arrays(self.A, self.B, self.C, self.D)
+        for name, val in (("A", A), ("B", B), ("C", C), ("D", D)):
+            val.setflags(write=False)
+            object.__setattr__(self, name, val)
+        object.__setattr__(self, "Ts", _checks.positive(self.Ts, "Ts"))
+        if self.K is not None:
+            K = _checks.matrix(np.reshape(self.K, (-1, 1)), "K", shape=(A.shape[0], 1))
+            K.setflags(write=False)
+            object.__setattr__(self, "K", K)
+
+    @classmethod
+    def from_continuous(cls, A, B, C, D, Ts: float) -> StateSpaceModel:
+        """ZOH discretization of ẋ = A x + B u, y = C x + D u with period ``Ts`` [s]."""
+        return cls(*zoh(A, B, C, D, Ts), Ts=Ts)
+
+    @property
+    def order(self) -> int:
+        """n, the number of states."""
+        return int(self.A.shape[0])
+
+    def transfer_functions(self):
+        """((num_G, den_G), (num_H, den_H)) in powers of q⁻¹."""
+        num, den = ss2tf(self.A, self.B, self.C, self.D)
+        if self.K is None:
+            return (num[0], den), (np.array([1.0]), np.array([1.0]))
+        numh, denh = ss2tf(self.A, self.K, self.C, np.ones((1, 1)))
+        return (num[0], den), (numh[0], denh)
+
+    def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
+        """G(e^{iω}) and H(e^{iω}), each shape (n_omega,)."""
+        z = np.exp(1j * np.asarray(omega, dtype=float))
+        resolvent = _resolvent(self.A, z)  # (n_omega, n, n)
+        g = (self.C @ resolvent @ self.B)[:, 0, 0] + self.D[0, 0]
+        if self.K is None:
+            return g, np.ones_like(g)
+        h = (self.C @ resolvent @ self.K)[:, 0, 0] + 1.0
+        return g, h
+
+    def simulate(self, u, e=None) -> np.ndarray:
+        """y = G(q)u + H(q)e from x(0) = 0, shape (N,)."""
+        u = _checks.vector(u, "u", min_length=1)
+        (bg, ag), (bh, ah) = self.transfer_functions()
+        y = lfilter(bg, ag, u)
+        if e is not None:
+            y = y + lfilter(bh, ah, _checks.vector(e, "e", length=u.shape[0]))
+        return y
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of A."""
+        return np.linalg.eigvals(self.A)
+
+
+def _resolvent(A: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(zI − A)⁻¹ for each z, shape (n_z, n, n)."""
+    n = A.shape[0]
+    return np.linalg.inv(z[:, None, None] * np.eye(n) - A)
