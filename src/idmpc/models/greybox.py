@@ -21,11 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.signal import lfilter, ss2tf
 
 from idmpc import _checks
 from idmpc.errors import DimensionError
-from idmpc.models.statespace import StateSpaceModel, _resolvent, _ss_arrays
+from idmpc.models.statespace import StateSpaceModel, _resolvent, _ss_arrays, simulate_statespace
 
 __all__ = ["GreyBoxModel"]
 
@@ -165,7 +164,7 @@ class GreyBoxModel:
 
         ∂ŷ/∂θ_i is the output of the sensitivity system
         [x; ∂x](t+1) = [[A, 0], [∂A, A]] [x; ∂x] + [B; ∂B] u, ∂ŷ = [∂C, C][x; ∂x] + ∂D u,
-        filtered as one transfer function.
+        simulated exactly (Schur back substitution, see :func:`simulate_statespace`).
         """
         y = _checks.vector(y, "y")
         u = _checks.vector(u, "u", length=y.shape[0])
@@ -177,8 +176,7 @@ class GreyBoxModel:
             Aa = np.block([[model.A, np.zeros((n, n))], [dA, model.A]])
             Ba = np.vstack([model.B, dB])
             Ca = np.hstack([dC, model.C])
-            num, den = ss2tf(Aa, Ba, Ca, dD)
-            cols.append(-lfilter(num[0], den, u))
+            cols.append(-simulate_statespace(Aa, Ba, Ca, dD, u))
         return eps, np.column_stack(cols)
 
     def check_predictor(self) -> None:

@@ -3,8 +3,13 @@
     x(t+1) = A x(t) + B u(t) + K e(t),    y(t) = C x(t) + D u(t) + e(t)
 
 so G(q) = C (qI − A)⁻¹ B + D and H(q) = C (qI − A)⁻¹ K + 1 (H = 1 when K is
-None: output error). Simulation converts to the equivalent transfer function
-once and filters (scipy.signal.lfilter), which is exact and free of Python loops.
+None: output error).
+
+Simulation is exact and free of loops over time: in the complex Schur basis
+A = Z T Zᴴ (T upper triangular) the state equations decouple into first-order
+recursions solved by back substitution, each one call to scipy.signal.lfilter.
+Unlike a transfer-function conversion this stays accurate for repeated or
+clustered poles (integrators, sensitivity systems).
 """
 
 from __future__ import annotations
@@ -12,12 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import schur
 from scipy.signal import cont2discrete, lfilter, ss2tf
 
 from idmpc import _checks
 from idmpc.errors import DimensionError
 
-__all__ = ["StateSpaceModel", "zoh"]
+__all__ = ["StateSpaceModel", "simulate_statespace", "zoh"]
 
 
 def _ss_arrays(A, B, C, D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -107,11 +113,15 @@ class StateSpaceModel:
     def simulate(self, u, e=None) -> np.ndarray:
         """y = G(q)u + H(q)e from x(0) = 0, shape (N,)."""
         u = _checks.vector(u, "u", min_length=1)
-        (bg, ag), (bh, ah) = self.transfer_functions()
-        y = lfilter(bg, ag, u)
-        if e is not None:
-            y = y + lfilter(bh, ah, _checks.vector(e, "e", length=u.shape[0]))
-        return y
+        if e is None or self.K is None:
+            y = simulate_statespace(self.A, self.B, self.C, self.D, u)
+            if e is not None:
+                y = y + _checks.vector(e, "e", length=u.shape[0])
+            return y
+        e = _checks.vector(e, "e", length=u.shape[0])
+        Bw = np.hstack([self.B, self.K])
+        Dw = np.hstack([self.D, np.ones((1, 1))])
+        return simulate_statespace(self.A, Bw, self.C, Dw, np.column_stack([u, e]))
 
     def poles(self) -> np.ndarray:
         """Eigenvalues of A."""
@@ -122,3 +132,36 @@ def _resolvent(A: np.ndarray, z: np.ndarray) -> np.ndarray:
     """(zI − A)⁻¹ for each z, shape (n_z, n, n)."""
     n = A.shape[0]
     return np.linalg.inv(z[:, None, None] * np.eye(n) - A)
+
+
+def simulate_statespace(A, B, C, D, u) -> np.ndarray:
+    """Output of x(t+1) = A x + B u, y = C x + D u from x(0) = 0, exactly.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    C : ndarray, shape (1, n)
+    D : ndarray, shape (1, m)
+    u : ndarray, shape (N,) for m = 1 or (N, m)
+
+    Returns
+    -------
+    y : ndarray, shape (N,)
+
+    Notes
+    -----
+    With A = Z T Zᴴ and z = Zᴴ x, row k of z(t+1) = T z(t) + Zᴴ B u(t) reads
+    z_k(t+1) = T_kk z_k(t) + [Σ_{j>k} T_kj z_j(t) + (ZᴴB u)_k(t)], a first-order
+    filter of already computed signals (back substitution from k = n−1).
+    """
+    u2 = u.reshape(u.shape[0], -1)
+    T, Z = schur(np.asarray(A, dtype=float), output="complex")
+    drive = u2 @ (Z.conj().T @ B).T  # (N, n): Zᴴ B u(t)
+    n, N = T.shape[0], u2.shape[0]
+    z = np.zeros((n, N), dtype=complex)
+    for k in range(n - 1, -1, -1):
+        inp = drive[:, k] + T[k, k + 1 :] @ z[k + 1 :]
+        z[k] = lfilter([0.0, 1.0], [1.0, -T[k, k]], inp)
+    y = np.real((C @ Z) @ z)[0] + u2 @ np.asarray(D, dtype=float)[0]
+    return y
