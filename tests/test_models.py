@@ -85,7 +85,7 @@ def test_freqresp_is_the_dtft_of_the_impulse_response():
 def test_dc_motor_zoh_matches_cont2discrete():
     model = idmpc.dc_motor()
     A, B, C, D = model.continuous_matrices()
-    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), 0.05, method="zoh")
+    Ad, Bd, _Cd, _Dd, _ = cont2discrete((A, B, C, D), 0.05, method="zoh")
     ss, _ = model.discrete_sensitivities()  # our Van Loan exponential
     np.testing.assert_allclose(ss.A, Ad, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(ss.B, Bd, rtol=1e-12, atol=1e-16)
@@ -142,7 +142,7 @@ def test_greybox_residual_jacobian_matches_loop_simulation():
     rng = np.random.default_rng(4)
     u = rng.standard_normal(600)
     y = model.simulate(u) + 1e-3 * rng.standard_normal(600)
-    eps, J = model.residual_jacobian(y, u)
+    _eps, J = model.residual_jacobian(y, u)
     n = ss.order
     for i, (dA, dB, dC, dD) in enumerate(derivs):
         Aa = np.block([[ss.A, np.zeros((n, n))], [dA, ss.A]])
@@ -163,7 +163,7 @@ def test_statespace_simulation_and_freqresp():
         x = A @ x + B[:, 0] * u[t] + K[:, 0] * e[t]
     np.testing.assert_allclose(m.simulate(u, e), y, atol=1e-12)
     w = np.array([0.3, 1.7])
-    g, h = m.freqresp(w)
+    g, _h = m.freqresp(w)
     z = np.exp(1j * w)
     g_ref = [(C @ np.linalg.solve(zi * np.eye(2) - A, B))[0, 0] + 0.2 for zi in z]
     np.testing.assert_allclose(g, g_ref)
@@ -172,7 +172,7 @@ def test_statespace_simulation_and_freqresp():
 
 
 def test_zoh_of_integrator_is_exact():
-    Ad, Bd, Cd, Dd = zoh([[0.0]], [[2.0]], [[1.0]], [[0.0]], 0.25)
+    Ad, Bd, _Cd, _Dd = zoh([[0.0]], [[2.0]], [[1.0]], [[0.0]], 0.25)
     assert Ad[0, 0] == 1.0 and Bd[0, 0] == pytest.approx(0.5)
 
 

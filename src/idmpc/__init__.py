@@ -70,7 +70,12 @@ from idmpc.signals import (
     welch_spectrum,
     white_noise,
 )
-from idmpc.spectra import AutoregressiveSpectrum, LineSpectrum, MovingAverageSpectrum, white_spectrum
+from idmpc.spectra import (
+    AutoregressiveSpectrum,
+    LineSpectrum,
+    MovingAverageSpectrum,
+    white_spectrum,
+)
 from idmpc.systems import get_system
 from idmpc.validation import identification_study
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 __all__ = [
     "DimensionError",
-    "IdmpcError",
     "IdentifiabilityError",
+    "IdmpcError",
     "NotFiniteError",
     "SolverError",
     "StabilityError",

@@ -42,7 +42,7 @@ def _make(args):
         if args.band is not None:
             if band[0] != 0.0:
                 raise ValueError("--band for prbs must start at 0 (use 'rbs' for a band-pass)")
-            hold = max(1, int(round(1.0 / band[1])))
+            hold = max(1, round(1.0 / band[1]))
             return signals.prbs(args.length, amplitude=amp, hold=hold, seed=args.seed)
         return signals.prbs(args.length, amplitude=amp, seed=args.seed)
     if args.kind == "rbs":

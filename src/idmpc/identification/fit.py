@@ -160,34 +160,31 @@ def pem(model, y, u, *, theta_init=None, skip: int = 0, allow_singular: bool = F
     except StabilityError as exc:
         raise StabilityError(f"theta_init gives an unstable predictor: {exc}") from exc
     big = 1e6 * (np.linalg.norm(y) + 1.0)
-    cache: dict = {}
+    n_crit = y.shape[0] - skip
 
-    def evaluate(theta):
-        key = theta.tobytes()
-        if key not in cache:
-            cache.clear()
-            try:
-                eps, J = model.with_theta(theta).residual_jacobian(y, u)
-                cache[key] = (eps[skip:], J[skip:])
-            except StabilityError:
-                # Outside the stability region: a huge residual makes LM reject the step.
-                cache[key] = (np.full(y.shape[0] - skip, big / np.sqrt(y.shape[0])), None)
-        return cache[key]
+    def fun(theta):
+        try:
+            return model.with_theta(theta).residuals(y, u)[skip:]
+        except StabilityError:
+            # Outside the stability region: a huge residual makes LM reject the step.
+            return np.full(n_crit, big / np.sqrt(y.shape[0]))
 
     def jac(theta):
-        J = evaluate(theta)[1]
-        if J is None:
-            raise SolverError("PEM: Jacobian requested at an unstable point")
-        return J
+        try:
+            return model.with_theta(theta).residual_jacobian(y, u)[1][skip:]
+        except StabilityError as exc:
+            raise SolverError(f"PEM: Jacobian requested at an unstable point: {exc}") from exc
 
-    res = _scipy_least_squares(lambda th: evaluate(th)[0], theta0, jac=jac, method="lm",
+    res = _scipy_least_squares(fun, theta0, jac=jac, method="lm", x_scale="jac",
                                xtol=tol, ftol=tol, gtol=tol,
                                max_nfev=_checks.integer(max_iterations, "max_iterations", minimum=1))
     if not np.all(np.isfinite(res.x)):
         raise SolverError(f"PEM diverged (status {res.status}: {res.message})")
-    eps, J = evaluate(res.x)
-    if J is None:
-        raise SolverError("PEM ended at an unstable predictor; try another theta_init")
+    try:
+        eps, J = model.with_theta(res.x).residual_jacobian(y, u)
+    except StabilityError as exc:
+        raise SolverError(f"PEM ended at an unstable predictor; try another theta_init: {exc}") from exc
+    eps, J = eps[skip:], J[skip:]
     return _finish(model, res.x, eps, J, method="pem", allow_singular=allow_singular,
                    converged=bool(res.status > 0), iterations=int(res.njev or res.nfev),
                    y=y[skip:])

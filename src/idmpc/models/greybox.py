@@ -16,6 +16,7 @@ The noise model is output error (H = 1), as THEORY §3 states for the grey box.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -97,13 +98,18 @@ class GreyBoxModel:
             theta = self.theta.astype(complex)
             h = _COMPLEX_STEP * max(1.0, abs(self.theta[i]))
             theta[i] += 1j * h
+            hint = ("continuous(theta) must accept a complex theta (write it with plain numpy "
+                    "arithmetic: no float(), abs() or np.real) so that idmpc can differentiate "
+                    "it exactly")
             try:
-                mats = self.continuous(theta)
-            except TypeError as exc:
-                raise TypeError(
-                    "continuous(theta) must accept a complex theta (write it with plain numpy "
-                    f"arithmetic) so that idmpc can differentiate it exactly: {exc}"
-                ) from exc
+                with warnings.catch_warnings():
+                    # float(complex) only warns and drops the imaginary part: make it an error.
+                    warnings.simplefilter("error", np.exceptions.ComplexWarning)
+                    mats = self.continuous(theta)
+            except (TypeError, np.exceptions.ComplexWarning) as exc:
+                raise TypeError(f"{hint}: {exc}") from exc
+            if not any(np.iscomplexobj(m) for m in mats):
+                raise TypeError(f"{hint}: it returned real matrices for a complex theta")
             n = np.shape(mats[0])[0]
             shapes = ((n, n), (n, 1), (1, n), (1, 1))
             out.append(tuple(

@@ -47,9 +47,15 @@ def spectral_factor(correlations, *, rtol: float = 1e-8) -> np.ndarray:
         raise ValueError(
             f"correlations do not form a spectrum: Φ(ω) reaches {spec.min_density():.3g} < 0"
         )
+    scale = np.linalg.norm(c)
+    # Negligible trailing correlations would put roots at ~1/ε: factor the shorter
+    # sequence and pad the factor with zeros.
+    significant = np.nonzero(np.abs(c) > 1e-13 * scale)[0]
+    M_eff = int(significant[-1]) + 1 if significant.size else 1
+    if M_eff < M:
+        return np.concatenate((spectral_factor(c[:M_eff], rtol=rtol), np.zeros(M - M_eff)))
     if M == 1:
         return np.array([np.sqrt(c[0])])
-    scale = np.linalg.norm(c)
     laurent = np.concatenate((c[:0:-1], c))  # coefficients of z^{M−1}Φ(z), degree 2M−2
     roots = np.roots(laurent[::-1])
     inside = roots[np.argsort(np.abs(roots))][: M - 1]
@@ -97,7 +103,7 @@ def caratheodory_fejer(correlations, *, tol: float = 1e-9) -> LineSpectrum:
     """
     c = _checks.vector(correlations, "correlations", min_length=2)
     T = toeplitz(c)
-    vals, vecs = eigh(T)
+    vals, _vecs = eigh(T)
     if vals[0] > tol * max(vals[-1], 1e-300):
         raise ValueError("Toeplitz(correlations) is positive definite: use max_entropy_spectrum")
     rank = int(np.sum(vals > tol * vals[-1]))

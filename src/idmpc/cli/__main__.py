@@ -1,0 +1,3 @@
+from idmpc.cli import main
+
+raise SystemExit(main())

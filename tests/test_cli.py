@@ -1,0 +1,84 @@
+"""The command line: exit codes, files and messages."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.io import loadmat
+
+from idmpc.cli import main
+
+
+def test_version_and_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert "idmpc 0." in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "signal" in out and "identify" in out
+
+
+def test_console_script_runs():
+    r = subprocess.run([sys.executable, "-m", "idmpc.cli", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("idmpc ")
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npy", ".mat"])
+def test_signal_files(tmp_path, capsys, suffix):
+    out = tmp_path / f"u{suffix}"
+    assert main(["signal", "prbs", "--length", "127", "--power", "0.25", "--seed", "3",
+                 "--out", str(out)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["power"] == pytest.approx(0.25) and info["order"] == 7
+    if suffix == ".csv":
+        lines = out.read_text().splitlines()
+        assert lines[0] == "sample,u" and len(lines) == 128
+        values = np.array([float(line.split(",")[1]) for line in lines[1:]])
+    elif suffix == ".npy":
+        values = np.load(out)
+    else:
+        values = loadmat(out)["u"][:, 0]
+    np.testing.assert_allclose(np.abs(values), 0.5)
+    # same seed, same signal
+    out2 = tmp_path / f"v{suffix}"
+    main(["signal", "prbs", "--length", "127", "--power", "0.25", "--seed", "3", "--out", str(out2)])
+    assert out.read_bytes() == out2.read_bytes() or suffix == ".mat"
+
+
+def test_signal_multisine_band(tmp_path, capsys):
+    out = tmp_path / "m.npy"
+    assert main(["signal", "multisine", "--length", "512", "--band", "0", "0.25", "--out", str(out)]) == 0
+    u = np.load(out)
+    assert np.mean(u**2) == pytest.approx(1.0)
+    spec = np.abs(np.fft.rfft(u)) ** 2
+    assert spec[70:].sum() < 1e-20 * spec.sum()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["signal", "white", "--length", "0", "--out", "x.csv"], "--length must be ≥ 1"),
+    (["signal", "white", "--length", "10", "--power", "-1", "--out", "x.csv"], "--power must be > 0"),
+    (["signal", "rbs", "--length", "10", "--band", "0.6", "0.2", "--out", "x.csv"], "band must be"),
+    (["signal", "white", "--length", "10", "--out", "x.txt"], "must end in .csv, .npy or .mat"),
+    (["identify", "dcmotr", "--mc", "0"], "did you mean 'dcmotor'"),
+])
+def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_identify_writes_results(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert main(["identify", "arx", "--input", "white", "--length", "400", "--mc", "50",
+                 "--seed", "1", "--out", str(out)]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["system"]["names"] == ["a1", "b1", "b2"]
+    assert result["monte_carlo"]["runs"] == 50
+    assert (out / "ellipse.png").stat().st_size > 1000
+    assert (out / "input.csv").read_text().startswith("sample,u")
