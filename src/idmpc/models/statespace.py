@@ -141,13 +141,13 @@ def simulate_statespace(A, B, C, D, u) -> np.ndarray:
     ----------
     A : ndarray, shape (n, n)
     B : ndarray, shape (n, m)
-    C : ndarray, shape (1, n)
-    D : ndarray, shape (1, m)
+    C : ndarray, shape (p, n)
+    D : ndarray, shape (p, m)
     u : ndarray, shape (N,) for m = 1 or (N, m)
 
     Returns
     -------
-    y : ndarray, shape (N,)
+    y : ndarray, shape (N,) for p = 1, else (N, p)
 
     Notes
     -----
@@ -163,5 +163,5 @@ def simulate_statespace(A, B, C, D, u) -> np.ndarray:
     for k in range(n - 1, -1, -1):
         inp = drive[:, k] + T[k, k + 1 :] @ z[k + 1 :]
         z[k] = lfilter([0.0, 1.0], [1.0, -T[k, k]], inp)
-    y = np.real((C @ Z) @ z)[0] + u2 @ np.asarray(D, dtype=float)[0]
-    return y
+    y = np.real((C @ Z) @ z).T + u2 @ np.asarray(D, dtype=float).T
+    return y[:, 0] if y.shape[1] == 1 else y

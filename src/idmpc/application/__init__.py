@@ -1,0 +1,23 @@
+"""The application: its cost V_app(θ) and estimators of its Hessian."""
+
+from idmpc.application.accuracy import classification_agreement, contour_figure, contour_grid
+from idmpc.application.cost import ApplicationCost
+from idmpc.application.hessian import (
+    HessianEstimate,
+    central_difference_hessian,
+    choose_steps,
+    ellipsoid_hessian,
+    quadratic_fit_hessian,
+)
+
+__all__ = [
+    "ApplicationCost",
+    "HessianEstimate",
+    "central_difference_hessian",
+    "choose_steps",
+    "classification_agreement",
+    "contour_figure",
+    "contour_grid",
+    "ellipsoid_hessian",
+    "quadratic_fit_hessian",
+]

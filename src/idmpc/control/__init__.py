@@ -1,0 +1,8 @@
+"""Controllers used as applications: P control and linear MPC."""
+
+from idmpc.control.mpc import LinearMPC, MPCSettings, QPLayout
+from idmpc.control.prediction import PredictionModel, as_statespace, prediction_model
+from idmpc.control.proportional import PController
+
+__all__ = ["LinearMPC", "MPCSettings", "PController", "PredictionModel", "QPLayout",
+           "as_statespace", "prediction_model"]

@@ -1,0 +1,392 @@
+"""Linear MPC for FIR, ARX and state-space models (THEORY §8, thesis (4.16), (4.31)).
+
+At sample k, with s₀ and d̂ from the observer (:mod:`idmpc.control.prediction`):
+
+    minimize  Σ_{j=1}^{T} (C s_j + d̂ − r_{k+j})² + λ_u Σ_{j=0}^{T−1} u_j² + λ_Δ Σ_{j=0}^{T−1} (u_j − u_{j−1})²
+              + ρ Σ_j (ε_j² + ε_j)                                   (soft output bounds)
+    subject to s_{j+1} = A s_j + B u_j,  u_lo ≤ u_j ≤ u_hi,  Δ_lo ≤ u_j − u_{j−1} ≤ Δ_hi,
+               y_lo − ε_j ≤ C s_j + d̂ ≤ y_hi + ε_j,  ε_j ≥ 0,
+
+with u_{−1} the last applied input. Two solution paths, chosen automatically
+and reported in :attr:`LinearMPC.path`:
+
+* ``"feedback"`` (no finite bound): the minimizer is linear in
+  (s₀, d̂, r, u_{−1}); the gains are computed once per model from the condensed
+  form and each step is a few dot products.
+* ``"qp"``: the sparse QP in z = (s₁…s_T, u₀…u_{T−1}, ε₁…ε_T) is set up once in
+  OSQP; each step changes only q, l and u (no refactorization) and warm-starts.
+  A primal-infeasible QP (hard input and rate bounds that contradict) is solved
+  again with the rate bounds softened, and counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from idmpc import _checks
+from idmpc.control.prediction import PredictionModel, prediction_model
+from idmpc.errors import SolverError
+from idmpc.qp import OSQPSolver, QPStatus
+
+__all__ = ["LinearMPC", "MPCSettings", "QPLayout"]
+
+
+def _bounds(value, name: str) -> tuple[float, float]:
+    if value is None:
+        return (-np.inf, np.inf)
+    lo, hi = (float(v) for v in value)
+    if np.isnan(lo) or np.isnan(hi) or lo > hi:
+        raise ValueError(f"{name} must be (lower, upper) with lower ≤ upper, got {value}")
+    return (lo, hi)
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Settings of the linear MPC (a controller *specification*: ``design(model)``).
+
+    Parameters
+    ----------
+    horizon : int
+        Prediction horizon T ≥ 1.
+    input_weight : float
+        λ_u ≥ 0 on u² (PLANTS.md: 0.01).
+    rate_weight : float
+        λ_Δ ≥ 0 on (Δu)².
+    u_bounds, du_bounds, y_bounds : (float, float) or None
+        Hard bounds on u and Δu; soft bounds on y (use ±inf for one-sided).
+    soft_penalty : float
+        ρ, weight of the output-bound slacks (quadratic and exact linear part).
+    eps : float
+        OSQP absolute and relative tolerance (solutions are polished: active-set exact).
+    """
+
+    horizon: int = 10
+    input_weight: float = 0.01
+    rate_weight: float = 0.0
+    u_bounds: tuple[float, float] | None = None
+    du_bounds: tuple[float, float] | None = None
+    y_bounds: tuple[float, float] | None = None
+    soft_penalty: float = 1e4
+    eps: float = 1e-6
+
+    def __post_init__(self):
+        _checks.integer(self.horizon, "horizon", minimum=1)
+        _checks.positive(self.input_weight, "input_weight", allow_zero=True)
+        _checks.positive(self.rate_weight, "rate_weight", allow_zero=True)
+        _checks.positive(self.soft_penalty, "soft_penalty")
+        _checks.positive(self.eps, "eps")
+        for name in ("u_bounds", "du_bounds", "y_bounds"):
+            _bounds(getattr(self, name), name)
+        lo, hi = _bounds(self.du_bounds, "du_bounds")
+        if lo > 0 or hi < 0:
+            raise ValueError(f"du_bounds must contain 0 (holding the input is always allowed), got {self.du_bounds}")
+
+    @property
+    def constrained(self) -> bool:
+        """True when any bound is finite (then the QP path runs)."""
+        return any(np.any(np.isfinite(_bounds(getattr(self, n), n)))
+                   for n in ("u_bounds", "du_bounds", "y_bounds"))
+
+    def design(self, model) -> LinearMPC:
+        """The MPC for ``model`` (at its θ)."""
+        return LinearMPC(model, self)
+
+
+@dataclass(frozen=True)
+class QPLayout:
+    """Which slice of the QP vector z is what: z = (s₁…s_T, u₀…u_{T−1}, ε₁…ε_T)."""
+
+    n: int
+    T: int
+
+    @property
+    def n_z(self) -> int:
+        return self.T * (self.n + 2)
+
+    def s(self, j: int) -> slice:
+        """s_j, j = 1 … T."""
+        return slice((j - 1) * self.n, j * self.n)
+
+    @property
+    def u(self) -> slice:
+        return slice(self.T * self.n, self.T * (self.n + 1))
+
+    @property
+    def eps(self) -> slice:
+        return slice(self.T * (self.n + 1), self.T * (self.n + 2))
+
+
+def _condensed(pm: PredictionModel, T: int):
+    """Y = Φ s₀ + Γ U (+ d̂ 1): Φ (T, n), Γ (T, T) lower triangular Toeplitz."""
+    n = pm.n_states
+    Phi = np.zeros((T, n))
+    Gam = np.zeros((T, T))
+    Ak = np.eye(n)
+    markov = np.zeros(T)
+    for j in range(T):
+        markov[j] = pm.C @ Ak @ pm.B  # C A^j B
+        Ak = pm.A @ Ak
+        Phi[j] = pm.C @ Ak            # C A^{j+1}
+    for j in range(T):
+        Gam[j, : j + 1] = markov[j::-1]
+    return Phi, Gam
+
+
+@dataclass
+class _QPState:
+    solver: OSQPSolver
+    q0: np.ndarray
+    l0: np.ndarray
+    u0: np.ndarray
+    rows_dyn0: slice
+    rows_du0: int
+    rows_ylo: slice
+    rows_yhi: slice
+    z: np.ndarray | None = None
+    dual: np.ndarray | None = None
+
+
+class LinearMPC:
+    """A linear MPC designed for one model. Use ``MPCSettings.design(model)``.
+
+    The controller has no hidden clock: the simulation owns the memory vector
+    (``initial_memory()``) and passes it to :meth:`step`, which writes the updated
+    memory into it and returns u_k.
+
+    Attributes
+    ----------
+    path : str
+        "feedback" or "qp" (see the module docstring).
+    stats : dict
+        QP path counters: solves, iterations, fallbacks (softened rate bounds),
+        failures (solver status not ok; the previous plan's next input was used).
+    """
+
+    def __init__(self, model, settings: MPCSettings):
+        self.model = model
+        self.settings = settings
+        self.pm = prediction_model(model)
+        T = settings.horizon
+        self.layout = QPLayout(self.pm.n_states, T)
+        self.Phi, self.Gam = _condensed(self.pm, T)
+        lu, ld = settings.input_weight, settings.rate_weight
+        Dm = np.eye(T) - np.eye(T, k=-1)  # ΔU = Dm U − e₁ u₋₁
+        self._H = self.Gam.T @ self.Gam + lu * np.eye(T) + ld * Dm.T @ Dm
+        cond = np.linalg.cond(self._H)
+        if not np.isfinite(cond) or cond > 1e12:
+            raise ValueError(
+                f"the MPC problem is ill-posed (condensed Hessian condition {cond:.2g}): inputs at "
+                "the end of the horizon do not affect the predicted outputs. Set input_weight > 0 "
+                "or rate_weight > 0"
+            )
+        self._Dm = Dm
+        self.path = "qp" if settings.constrained else "feedback"
+        self.stats = {"solves": 0, "iterations": 0, "fallbacks": 0, "failures": 0}
+        self._gains()
+        self._qp = self._build_qp(soft_rate=False) if self.path == "qp" else None
+        self._qp_soft = None
+
+    # ------------------------------------------------------------- feedback
+    def _gains(self) -> None:
+        """u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁ (first row of the unconstrained minimizer)."""
+        T = self.settings.horizon
+        Hinv_row = np.linalg.solve(self._H, np.eye(T)[:, 0])  # H symmetric: e₁ᵀ H⁻¹
+        G = self.Gam
+        # H U = −Γᵀ(Φ s₀ + 1 d̂ − R) + λ_Δ Dmᵀ e₁ u₋₁
+        self.k_s = -(Hinv_row @ G.T) @ self.Phi
+        self.k_d = float(-(Hinv_row @ G.T) @ np.ones(T))
+        self.k_r = Hinv_row @ G.T
+        self.k_u = float(self.settings.rate_weight * Hinv_row @ self._Dm.T[:, 0])
+        self.plan_gain = np.linalg.solve(self._H, np.eye(T))  # full plan, for tests/plots
+
+    def linear_form(self):
+        """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.
+
+        Returns (Ac, Bc, Cc, Dc) with m_{k+1} = Ac m_k + Bc [y_k, ρ_k], u_k = Cc m_k + Dc [y_k, ρ_k].
+        """
+        pm = self.pm
+        e_u = np.zeros(pm.n_memory)
+        e_u[pm.uprev] = self.k_u
+        Cc = self.k_s @ pm.Sm + self.k_d * pm.Dm + e_u
+        Dy = self.k_s @ pm.Sy + self.k_d * pm.Dy
+        Dc = np.array([Dy, 1.0])
+        Ac = pm.Am + np.outer(pm.Bmu, Cc)
+        Bc = np.column_stack([pm.Bmy + pm.Bmu * Dy, pm.Bmu])
+        return Ac, Bc, Cc[None, :], Dc[None, :]
+
+    # ------------------------------------------------------------------- QP
+    def _build_qp(self, *, soft_rate: bool) -> _QPState:
+        s, pm, L = self.settings, self.pm, self.layout
+        T, n = s.horizon, pm.n_states
+        nz = L.n_z + (T if soft_rate else 0)
+        # cost ½ zᵀ P z + qᵀ z
+        P = sp.lil_matrix((nz, nz))
+        CtC = np.outer(pm.C, pm.C)
+        for j in range(1, T + 1):
+            P[L.s(j), L.s(j)] = 2.0 * CtC
+        Hu = 2.0 * (s.input_weight * np.eye(T) + s.rate_weight * self._Dm.T @ self._Dm)
+        P[L.u, L.u] = Hu
+        P[L.eps, L.eps] = 2.0 * s.soft_penalty * np.eye(T)
+        q0 = np.zeros(nz)
+        q0[L.eps] = s.soft_penalty
+        rows = []
+        lo, hi = [], []
+        # dynamics: s₁ − B u₀ = A s₀;  s_{j+1} − A s_j − B u_j = 0
+        Adyn = sp.lil_matrix((T * n, nz))
+        for j in range(1, T + 1):
+            Adyn[(j - 1) * n : j * n, L.s(j)] = np.eye(n)
+            Adyn[(j - 1) * n : j * n, L.u.start + j - 1] = -pm.B[:, None]
+            if j > 1:
+                Adyn[(j - 1) * n : j * n, L.s(j - 1)] = -pm.A
+        rows.append(Adyn)
+        lo.append(np.zeros(T * n))
+        hi.append(np.zeros(T * n))
+        r_dyn0 = slice(0, n)
+        # input bounds
+        ulo, uhi = _bounds(s.u_bounds, "u_bounds")
+        Au = sp.lil_matrix((T, nz))
+        Au[:, L.u] = np.eye(T)
+        rows.append(Au)
+        lo.append(np.full(T, ulo))
+        hi.append(np.full(T, uhi))
+        # rate bounds (optionally softened by extra slacks δ_j: Δ_lo − δ ≤ Δu ≤ Δ_hi + δ)
+        dlo, dhi = _bounds(s.du_bounds, "du_bounds")
+        Ad = sp.lil_matrix((T, nz))
+        Ad[:, L.u] = self._Dm
+        start_du = T * n + T
+        if soft_rate:
+            Adl = sp.lil_matrix((T, nz))
+            Adl[:, L.u] = self._Dm
+            Adl[:, L.n_z : L.n_z + T] = np.eye(T)
+            Ad[:, L.n_z : L.n_z + T] = -np.eye(T)
+            rows += [Ad, Adl]
+            lo += [np.full(T, -np.inf), np.full(T, dlo)]
+            hi += [np.full(T, dhi), np.full(T, np.inf)]
+            P[L.n_z :, L.n_z :] = 2.0 * s.soft_penalty * np.eye(T)
+            q0[L.n_z :] = s.soft_penalty
+            Apos = sp.lil_matrix((T, nz))
+            Apos[:, L.n_z :] = np.eye(T)
+            rows.append(Apos)
+            lo.append(np.zeros(T))
+            hi.append(np.full(T, np.inf))
+            n_du_rows = 3 * T
+        else:
+            rows.append(Ad)
+            lo.append(np.full(T, dlo))
+            hi.append(np.full(T, dhi))
+            n_du_rows = T
+        # soft output bounds: C s_j + ε_j ≥ y_lo − d̂ ;  C s_j − ε_j ≤ y_hi − d̂ ; ε ≥ 0
+        ylo, yhi = _bounds(s.y_bounds, "y_bounds")
+        Aylo, Ayhi = sp.lil_matrix((T, nz)), sp.lil_matrix((T, nz))
+        for j in range(1, T + 1):
+            Aylo[j - 1, L.s(j)] = pm.C
+            Ayhi[j - 1, L.s(j)] = pm.C
+        Aylo[:, L.eps] = np.eye(T)
+        Ayhi[:, L.eps] = -np.eye(T)
+        Aeps = sp.lil_matrix((T, nz))
+        Aeps[:, L.eps] = np.eye(T)
+        rows += [Aylo, Ayhi, Aeps]
+        lo += [np.full(T, ylo), np.full(T, -np.inf), np.zeros(T)]
+        hi += [np.full(T, np.inf), np.full(T, yhi), np.full(T, np.inf)]
+        A = sp.vstack([sp.csc_matrix(r) for r in rows]).tocsc()
+        l0, u0 = np.concatenate(lo), np.concatenate(hi)
+        r_ylo0 = start_du + n_du_rows
+        solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps)
+        return _QPState(solver, q0, l0, u0, r_dyn0, start_du, slice(r_ylo0, r_ylo0 + T),
+                        slice(r_ylo0 + T, r_ylo0 + 2 * T))
+
+    def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
+        """(q, l, u) of the step's QP (for tests and external solvers)."""
+        qp = self._qp_for(soft_rate)
+        return self._vectors(qp, s0, d, R, u_prev)
+
+    def _qp_for(self, soft_rate: bool) -> _QPState:
+        if not soft_rate:
+            if self._qp is None:
+                self._qp = self._build_qp(soft_rate=False)
+            return self._qp
+        if self._qp_soft is None:
+            self._qp_soft = self._build_qp(soft_rate=True)
+        return self._qp_soft
+
+    def _vectors(self, qp: _QPState, s0, d, R, u_prev):
+        L, pm, s = self.layout, self.pm, self.settings
+        q = qp.q0.copy()
+        # Σ (C s_j + d − r_j)²  →  q_{s_j} = 2 Cᵀ (d − r_j)
+        q[: L.T * L.n] = np.outer(2.0 * (d - R), pm.C).ravel()
+        q[L.u.start] -= 2.0 * s.rate_weight * u_prev
+        l, u = qp.l0.copy(), qp.u0.copy()
+        As0 = pm.A @ s0
+        l[qp.rows_dyn0] = As0
+        u[qp.rows_dyn0] = As0
+        l[qp.rows_du0] += u_prev
+        u[qp.rows_du0] += u_prev
+        if qp.rows_du0 + L.T < qp.rows_ylo.start and qp is self._qp_soft:
+            l[qp.rows_du0 + L.T] += u_prev  # the lower rate row of the softened form
+        l[qp.rows_ylo] -= d
+        u[qp.rows_yhi] -= d
+        return q, l, u
+
+    # ------------------------------------------------------------- stepping
+    def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
+        """A fresh controller memory (plant and controller at rest)."""
+        m = np.zeros(self.pm.n_memory)
+        m[self.pm.uprev] = u_prev
+        return m
+
+    def preview(self, r, k: int) -> np.ndarray:
+        """R_k = (r_{k+1} … r_{k+T}), holding the last value past the end."""
+        T = self.settings.horizon
+        idx = np.minimum(np.arange(k + 1, k + T + 1), len(r) - 1)
+        return np.asarray(r)[idx]
+
+    def reference_signal(self, r) -> np.ndarray:
+        """ρ_k = k_r · R_k for every k: the reference's input to :meth:`linear_form`."""
+        r = np.asarray(r, dtype=float)
+        T = self.settings.horizon
+        idx = np.minimum(np.arange(1, T + 1)[None, :] + np.arange(r.size)[:, None], r.size - 1)
+        return r[idx] @ self.k_r
+
+    def step(self, memory: np.ndarray, y: float, R: np.ndarray) -> float:
+        """u_k from the measurement y_k and the preview R (length T); updates ``memory``."""
+        pm = self.pm
+        s0 = pm.Sm @ memory + pm.Sy * y
+        d = float(pm.Dm @ memory + pm.Dy * y)
+        u_prev = float(memory[pm.uprev])
+        if self.path == "feedback":
+            u = float(self.k_s @ s0 + self.k_d * d + self.k_r @ R + self.k_u * u_prev)
+        else:
+            u = self._solve(s0, d, R, u_prev)
+        memory[:] = pm.Am @ memory + pm.Bmy * y + pm.Bmu * u
+        return u
+
+    def _solve(self, s0, d, R, u_prev) -> float:
+        qp = self._qp
+        q, l, u = self._vectors(qp, s0, d, R, u_prev)
+        qp.solver.update(q=q, l=l, u=u)
+        if qp.z is not None:
+            qp.solver.warm_start(z=qp.z, dual=qp.dual)
+        res = qp.solver.solve()
+        self.stats["solves"] += 1
+        self.stats["iterations"] += res.iterations
+        if res.status is QPStatus.PRIMAL_INFEASIBLE:
+            self.stats["fallbacks"] += 1
+            soft = self._qp_for(True)
+            q, l, u = self._vectors(soft, s0, d, R, u_prev)
+            soft.solver.update(q=q, l=l, u=u)
+            res = soft.solver.solve()
+        if not res.status.ok:
+            self.stats["failures"] += 1
+            if qp.z is None:
+                raise SolverError(f"MPC QP failed at the first step: {res.status.value}")
+            # the previous plan's next input
+            return float(qp.z[self.layout.u][min(1, self.settings.horizon - 1)])
+        qp.z, qp.dual = (res.z, res.dual) if res.z.shape[0] == qp.solver.n else (qp.z, qp.dual)
+        return float(res.z[self.layout.u.start])
+
+    def reset_stats(self) -> None:
+        for k in self.stats:
+            self.stats[k] = 0

@@ -1,0 +1,52 @@
+"""The P controller u = −K (y − r) (thesis §4.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from idmpc import _checks
+
+__all__ = ["PController"]
+
+
+@dataclass(frozen=True)
+class PController:
+    """Proportional feedback u_k = −K (y_k − r_k); a fixed gain, so ``design`` ignores the model.
+
+    Parameters
+    ----------
+    gain : float
+        K.
+    """
+
+    gain: float = 1.0
+    path: str = "feedback"
+
+    def __post_init__(self):
+        val = float(self.gain)
+        if not np.isfinite(val):
+            raise ValueError(f"gain must be finite, got {self.gain}")
+        object.__setattr__(self, "gain", val)
+
+    def design(self, model) -> PController:
+        """A P controller does not depend on the model."""
+        return self
+
+    def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
+        return np.zeros(0)
+
+    def preview(self, r, k: int) -> float:
+        return float(r[k])
+
+    def reference_signal(self, r) -> np.ndarray:
+        """ρ_k = K r_k."""
+        return self.gain * _checks.vector(r, "reference")
+
+    def step(self, memory, y: float, r: float) -> float:
+        return -self.gain * (y - r)
+
+    def linear_form(self):
+        """(Ac, Bc, Cc, Dc) with no state: u = −K y + ρ."""
+        return np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)), np.array([[-self.gain, 1.0]])

@@ -1,0 +1,142 @@
+"""The OSQP backend: set up once, update numbers in place, warm-start, solve again.
+
+    minimize ½ zᵀ P z + qᵀ z   subject to   l ≤ A z ≤ u
+
+The sparsity patterns of P and A are fixed at construction; later solves may
+change q, l, u (no refactorization) and the nonzero values of P and A in their
+original CSC order (refactorization, same pattern).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from idmpc.errors import DimensionError
+from idmpc.qp.status import QPStatus
+
+__all__ = ["OSQPSolver", "QPResult"]
+
+
+def _status_map():
+    import osqp
+
+    S = osqp.SolverStatus
+    return {
+        S.OSQP_SOLVED: QPStatus.SOLVED,
+        S.OSQP_SOLVED_INACCURATE: QPStatus.INACCURATE,
+        S.OSQP_PRIMAL_INFEASIBLE: QPStatus.PRIMAL_INFEASIBLE,
+        S.OSQP_PRIMAL_INFEASIBLE_INACCURATE: QPStatus.PRIMAL_INFEASIBLE,
+        S.OSQP_DUAL_INFEASIBLE: QPStatus.DUAL_INFEASIBLE,
+        S.OSQP_DUAL_INFEASIBLE_INACCURATE: QPStatus.DUAL_INFEASIBLE,
+        S.OSQP_MAX_ITER_REACHED: QPStatus.MAX_ITERATIONS,
+        S.OSQP_TIME_LIMIT_REACHED: QPStatus.TIME_LIMIT,
+        S.OSQP_NON_CVX: QPStatus.NON_CONVEX,
+        S.OSQP_SIGINT: QPStatus.INTERRUPTED,
+    }
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """A QP solution in idmpc's terms.
+
+    Attributes
+    ----------
+    status : QPStatus
+    z : ndarray, shape (n,)
+        Primal solution (NaN when not ``status.ok``).
+    dual : ndarray, shape (m,)
+        Multipliers of l ≤ A z ≤ u (positive on active upper bounds).
+    objective : float
+    iterations : int
+    solve_seconds : float
+        Wall time of the solve call, measured here.
+    """
+
+    status: QPStatus
+    z: np.ndarray
+    dual: np.ndarray
+    objective: float
+    iterations: int
+    solve_seconds: float
+
+
+class OSQPSolver:
+    """A reusable OSQP problem with fixed sparsity.
+
+    Parameters
+    ----------
+    P : sparse or array, shape (n, n)
+        Upper triangle is used (OSQP convention); must be PSD.
+    q : array, shape (n,)
+    A : sparse or array, shape (m, n)
+    l, u : arrays, shape (m,)
+        Use ±inf for absent bounds.
+    eps_abs, eps_rel : float
+        Tolerances.
+    max_iter : int
+    polish : bool
+        Polish the solution (active-set refinement): accurate KKT at small cost.
+    """
+
+    def __init__(self, P, q, A, l, u, *, eps_abs: float = 1e-8, eps_rel: float = 1e-8,
+                 max_iter: int = 20000, polish: bool = True, warm_start: bool = True):
+        import osqp
+
+        P = sp.csc_matrix(sp.triu(sp.csc_matrix(P)), dtype=float)
+        A = sp.csc_matrix(A, dtype=float)
+        n, m = P.shape[0], A.shape[0]
+        q, l, u = (np.asarray(v, dtype=float) for v in (q, l, u))
+        if A.shape[1] != n or q.shape != (n,) or l.shape != (m,) or u.shape != (m,):
+            raise DimensionError(
+                f"QP dimensions disagree: P {P.shape}, q {q.shape}, A {A.shape}, l {l.shape}, "
+                f"u {u.shape}"
+            )
+        P.sort_indices()
+        A.sort_indices()
+        self.P, self.A = P, A
+        self.n, self.m = n, m
+        self._solver = osqp.OSQP()
+        self._solver.setup(P, q, A, np.maximum(l, -osqp.constant("OSQP_INFTY")),
+                           np.minimum(u, osqp.constant("OSQP_INFTY")), verbose=False,
+                           eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter,
+                           polishing=polish, warm_starting=warm_start)
+        self._map = _status_map()
+        self._inf = osqp.constant("OSQP_INFTY")
+
+    def update(self, *, q=None, l=None, u=None, Px=None, Ax=None) -> None:
+        """Change vectors (no refactorization) or nonzero values (same pattern)."""
+        kwargs = {}
+        if q is not None:
+            kwargs["q"] = np.asarray(q, dtype=float)
+        if l is not None:
+            kwargs["l"] = np.maximum(np.asarray(l, dtype=float), -self._inf)
+        if u is not None:
+            kwargs["u"] = np.minimum(np.asarray(u, dtype=float), self._inf)
+        if Px is not None:
+            kwargs["Px"] = np.asarray(Px, dtype=float)
+        if Ax is not None:
+            kwargs["Ax"] = np.asarray(Ax, dtype=float)
+        if kwargs:
+            self._solver.update(**kwargs)
+
+    def warm_start(self, z=None, dual=None) -> None:
+        """Start the next solve from (z, dual)."""
+        kw = {}
+        if z is not None:
+            kw["x"] = np.asarray(z, dtype=float)
+        if dual is not None:
+            kw["y"] = np.asarray(dual, dtype=float)
+        if kw:
+            self._solver.warm_start(**kw)
+
+    def solve(self) -> QPResult:
+        """Solve and translate the status."""
+        t0 = time.perf_counter()
+        res = self._solver.solve()
+        dt = time.perf_counter() - t0
+        status = self._map.get(res.info.status_val, QPStatus.ERROR)
+        return QPResult(status, res.x, res.y, float(res.info.obj_val), int(res.info.iter), dt)
