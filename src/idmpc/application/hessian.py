@@ -291,8 +291,9 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
                       scale=None, seed=None, jobs: int = 1, solver: str | None = None) -> HessianEstimate:
     """Minimum-volume ellipsoid of boundary points of {V ≤ 1/γ}; V'' ≈ 2AᵀA/γ.
 
-    Directions are random (± pairs) in coordinates scaled by the axis radii of
-    the set; along each, the boundary is found by bracketing and Brent's method.
+    Directions are random (± pairs), uniform in the coordinates whitened by a
+    central-difference pilot (or scaled by ``scale``); along each, the boundary is
+    found by bracketing and Brent's method.
     """
     import cvxpy as cp
 
@@ -303,15 +304,24 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
     evals = 0
     level = 1.0 / gamma
     if scale is None:
-        scale, _, evals = choose_steps(cost, th0, target=0.25 * level, jobs=jobs)
-        scale = 2.0 * scale  # ≈ the boundary radius of a quadratic
-    scale = _checks.vector(scale, "scale", length=d)
-    m = n_directions or 2 * (d * (d + 3) // 2) + 4
+        # Pilot: the central-difference Hessian. Directions uniform in its whitened
+        # coordinates put the boundary points evenly around the set, which the
+        # Löwner–John ellipsoid needs to be pinned down (John's condition).
+        pilot = central_difference_hessian(cost, th0, gamma=gamma, jobs=jobs)
+        evals += pilot.evaluations
+        w, U = np.linalg.eigh(pilot.matrix)
+        w = np.maximum(w, 1e-6 * max(w.max(), 1e-300))
+        whiten = U @ np.diag(np.sqrt(2.0 / (gamma * w))) @ U.T  # maps the unit ball onto the pilot E_app
+        scale = np.sqrt(np.diag(whiten @ whiten.T))
+    else:
+        scale = _checks.vector(scale, "scale", length=d)
+        whiten = np.diag(scale)
+    m = n_directions or 4 * (d * (d + 3) // 2) + 8
     rng = _checks.rng(seed)
     dirs = rng.standard_normal((m, d))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    dirs = np.vstack([dirs, -dirs]) * scale
-    out = parallel_map(_Ray(cost, th0, level, 0.5), list(dirs), jobs=jobs)
+    dirs = np.vstack([dirs, -dirs]) @ whiten.T
+    out = parallel_map(_Ray(cost, th0, level, 0.8), list(dirs), jobs=jobs)
     s = np.array([o[0] for o in out])
     evals += int(sum(o[1] for o in out))
     ok = np.isfinite(s)

@@ -21,7 +21,7 @@ and reported in :attr:`LinearMPC.path`:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -60,7 +60,10 @@ class MPCSettings:
     soft_penalty : float
         ρ, weight of the output-bound slacks (quadratic and exact linear part).
     eps : float
-        OSQP absolute and relative tolerance (solutions are polished: active-set exact).
+        OSQP absolute and relative tolerance.
+    polish : bool
+        OSQP solution polishing. Off by default: on these problems it was seen to
+        return a "successful" polish less accurate than the unpolished iterate.
     """
 
     horizon: int = 10
@@ -70,7 +73,8 @@ class MPCSettings:
     du_bounds: tuple[float, float] | None = None
     y_bounds: tuple[float, float] | None = None
     soft_penalty: float = 1e4
-    eps: float = 1e-6
+    eps: float = 1e-8
+    polish: bool = False
 
     def __post_init__(self):
         _checks.integer(self.horizon, "horizon", minimum=1)
@@ -82,7 +86,8 @@ class MPCSettings:
             _bounds(getattr(self, name), name)
         lo, hi = _bounds(self.du_bounds, "du_bounds")
         if lo > 0 or hi < 0:
-            raise ValueError(f"du_bounds must contain 0 (holding the input is always allowed), got {self.du_bounds}")
+            raise ValueError("du_bounds must contain 0 (holding the input is always allowed), "
+                             f"got {self.du_bounds}")
 
     @property
     def constrained(self) -> bool:
@@ -294,7 +299,7 @@ class LinearMPC:
         A = sp.vstack([sp.csc_matrix(r) for r in rows]).tocsc()
         l0, u0 = np.concatenate(lo), np.concatenate(hi)
         r_ylo0 = start_du + n_du_rows
-        solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps)
+        solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish)
         return _QPState(solver, q0, l0, u0, r_dyn0, start_du, slice(r_ylo0, r_ylo0 + T),
                         slice(r_ylo0 + T, r_ylo0 + 2 * T))
 

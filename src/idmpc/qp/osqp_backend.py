@@ -136,7 +136,7 @@ class OSQPSolver:
     def solve(self) -> QPResult:
         """Solve and translate the status."""
         t0 = time.perf_counter()
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)  # statuses are translated, not raised
         dt = time.perf_counter() - t0
         status = self._map.get(res.info.status_val, QPStatus.ERROR)
         return QPResult(status, res.x, res.y, float(res.info.obj_val), int(res.info.iter), dt)

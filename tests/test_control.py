@@ -1,0 +1,169 @@
+"""Linear MPC and P control: closed forms, KKT, an independent cvxpy formulation."""
+
+import cvxpy as cp
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import idmpc
+from idmpc.control import MPCSettings, PController
+from idmpc.qp import kkt_residuals
+from idmpc.sim import simulate_closed_loop
+
+SQUARE = np.where((np.arange(100) // 10) % 2 == 0, 1.0, -1.0)
+
+MODELS = {
+    "fir": idmpc.fir([1.0, 0.5]),
+    "fir-delay": idmpc.fir([0.4, 0.3, 0.2], nk=2),
+    "arx": idmpc.arx([-0.7], [1.0, 0.5]),
+    "arx2": idmpc.arx([-1.2, 0.5], [0.3, 0.2], nk=2),
+    "oe": idmpc.output_error([1.0, 0.5], [-0.7]),
+    "dcmotor": idmpc.dc_motor(),
+}
+
+
+def _full(P):
+    P = sp.csc_matrix(P)
+    return (P + P.T - sp.diags(P.diagonal())).tocsc()
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_unconstrained_mpc_equals_kkt_solution_of_sparse_qp(name):
+    """Closed-form feedback (condensed) vs the sparse QP's KKT system: 1e-9."""
+    model = MODELS[name]
+    ctrl = MPCSettings(horizon=8, input_weight=0.05, rate_weight=0.1).design(model)
+    assert ctrl.path == "feedback"
+    rng = np.random.default_rng(1)
+    n, T = ctrl.pm.n_states, 8
+    qp = ctrl._qp_for(False)
+    P = _full(qp.solver.P).toarray()
+    A = qp.solver.A.toarray()
+    nz = ctrl.layout.n_z - T  # without the output slacks (inactive: no output bounds)
+    for _ in range(5):
+        s0, d, u_prev = rng.standard_normal(n), rng.standard_normal(), rng.standard_normal()
+        R = rng.standard_normal(T)
+        q, l, u = ctrl.qp_data(s0, d, R, u_prev)
+        eq = np.nonzero(l == u)[0]
+        eq = eq[np.all(A[eq][:, nz:] == 0, axis=1)]
+        Aeq = A[eq][:, :nz]
+        K = np.block([[P[:nz, :nz], Aeq.T], [Aeq, np.zeros((eq.size, eq.size))]])
+        sol = np.linalg.solve(K, np.concatenate([-q[:nz], l[eq]]))
+        plan_kkt = sol[ctrl.layout.u]
+        u0 = ctrl.k_s @ s0 + ctrl.k_d * d + ctrl.k_r @ R + ctrl.k_u * u_prev
+        scale = max(1.0, np.max(np.abs(plan_kkt)))
+        assert abs(u0 - plan_kkt[0]) <= 1e-9 * scale
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_linear_closed_loop_equals_step_loop_with_inactive_bounds(name):
+    model = MODELS[name]
+    r = SQUARE if name != "dcmotor" else np.repeat([1.0, -1.0, 1.0], 80)
+    v = 0.05 * np.random.default_rng(2).standard_normal(r.size)
+    free = simulate_closed_loop(model, MPCSettings(horizon=10).design(model), r, v)
+    boxed = simulate_closed_loop(model, MPCSettings(horizon=10, u_bounds=(-1e3, 1e3)).design(model), r, v)
+    assert free.path == "linear" and boxed.path == "steps"
+    assert free.stable and boxed.stable
+    np.testing.assert_allclose(boxed.y, free.y, atol=1e-6 * np.max(np.abs(free.y)))
+
+
+@pytest.mark.parametrize("name", ["fir", "arx", "arx2", "oe"])
+def test_mpc_is_offset_free_under_constant_disturbance_and_mismatch(name):
+    true = MODELS[name]
+    wrong = true.with_theta(true.theta * 1.1)
+    r = np.full(300, 0.7)
+    # offset-free needs the rate weight, not a weight on u itself (which trades offset for effort)
+    sets = MPCSettings(horizon=10, input_weight=0.0, rate_weight=0.05)
+    res = simulate_closed_loop(true, sets.design(wrong), r, np.full(300, 0.3))
+    assert abs(res.y[-1] - 0.7) < 1e-8
+
+
+def test_p_control_stationary_value():
+    b = np.array([0.5, 0.3, 0.2])
+    res = simulate_closed_loop(idmpc.fir(b), PController(2.0), np.ones(200))
+    S = b.sum()
+    assert res.y[-1] == pytest.approx(2 * S / (1 + 2 * S), rel=1e-12)
+
+
+def _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev):
+    """The MPC of THEORY §8 written independently of idmpc's QP assembly."""
+    n = pm.n_states
+    s = cp.Variable((T + 1, n))
+    u = cp.Variable(T)
+    eps = cp.Variable(T, nonneg=True)
+    y = s[1:] @ pm.C + d
+    du = cp.hstack([u[0] - u_prev, u[1:] - u[:-1]])
+    obj = (cp.sum_squares(y - R) + sets.input_weight * cp.sum_squares(u)
+           + sets.rate_weight * cp.sum_squares(du) + sets.soft_penalty * (cp.sum_squares(eps) + cp.sum(eps)))
+    cons = [s[0] == s0]
+    cons += [s[j + 1] == pm.A @ s[j] + pm.B * u[j] for j in range(T)]
+    if sets.u_bounds:
+        cons += [u >= sets.u_bounds[0], u <= sets.u_bounds[1]]
+    if sets.du_bounds:
+        cons += [du >= sets.du_bounds[0], du <= sets.du_bounds[1]]
+    if sets.y_bounds:
+        cons += [y + eps >= sets.y_bounds[0], y - eps <= sets.y_bounds[1]]
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    assert prob.status == cp.OPTIMAL
+    return u.value
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    b=st.lists(st.floats(0.1, 1.5), min_size=1, max_size=4),
+    umax=st.floats(0.3, 2.0), dumax=st.floats(0.1, 1.0), ymax=st.floats(0.5, 2.0),
+    seed=st.integers(0, 10_000), rate=st.floats(0.0, 0.5), arx=st.booleans(),
+)
+def test_constrained_mpc_qp_matches_cvxpy_and_satisfies_kkt(b, umax, dumax, ymax, seed, rate, arx):
+    model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
+    sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
+                       du_bounds=(-dumax, dumax), y_bounds=(-ymax, ymax), soft_penalty=100.0)
+    ctrl = sets.design(model)
+    rng = np.random.default_rng(seed)
+    s0 = rng.standard_normal(ctrl.pm.n_states)
+    d, R = 0.3 * rng.standard_normal(), 2.0 * rng.standard_normal(8)
+    u_prev = float(rng.uniform(-umax, umax))
+    q, l, u = ctrl.qp_data(s0, d, R, u_prev)
+    qp = ctrl._qp_for(False)
+    qp.solver.update(q=q, l=l, u=u)
+    res = qp.solver.solve()
+    assert res.status.ok
+    P = _full(qp.solver.P)
+    kkt = kkt_residuals(P, q, qp.solver.A, l, u, res.z, res.dual)
+    scale = 1.0 + np.max(np.abs(q))
+    assert kkt["stationarity"] <= 1e-5 * scale and kkt["primal"] <= 1e-5
+    assert kkt["complementarity"] <= 1e-5 * scale
+    ref = _cvxpy_mpc(ctrl.pm, 8, sets, s0, d, R, u_prev)
+    np.testing.assert_allclose(res.z[ctrl.layout.u], ref, atol=1e-5 * max(1.0, np.max(np.abs(ref))))
+
+
+def test_infeasible_hard_bounds_fall_back_to_soft_and_are_counted():
+    ctrl = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5)).design(MODELS["fir"])
+    m = ctrl.initial_memory(u_prev=3.0)  # u_{−1} = 3 cannot reach [−1, 1] with |Δu| ≤ 0.5
+    u = ctrl.step(m, 0.0, np.ones(5))
+    assert ctrl.stats["fallbacks"] == 1 and ctrl.stats["failures"] == 0
+    assert -1.0 - 1e-6 <= u <= 1.0 + 1e-6
+
+
+def test_ill_posed_mpc_is_refused():
+    with pytest.raises(ValueError, match="ill-posed .* input_weight > 0"):
+        MPCSettings(horizon=5, input_weight=0.0).design(idmpc.fir([1.0, 0.5], nk=3))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"horizon": 0}, "horizon must be ≥ 1"),
+    ({"input_weight": -1.0}, "input_weight must be ≥ 0"),
+    ({"u_bounds": (1.0, -1.0)}, "u_bounds must be"),
+    ({"du_bounds": (0.1, 0.5)}, "du_bounds must contain 0"),
+])
+def test_bad_mpc_settings(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        MPCSettings(**kwargs)
+
+
+def test_unstable_closed_loop_is_reported():
+    # P control with a gain that destabilizes the FIR loop: 1 + K G(z) has a root outside.
+    res = simulate_closed_loop(idmpc.fir([1.0, 1.0]), PController(1.5), np.ones(50))
+    assert not res.stable and res.spectral_radius > 1
