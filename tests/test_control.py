@@ -40,7 +40,7 @@ def test_unconstrained_mpc_equals_kkt_solution_of_sparse_qp(name):
     qp = ctrl._qp_for(False)
     P = _full(qp.solver.P).toarray()
     A = qp.solver.A.toarray()
-    nz = ctrl.layout.n_z - T  # without the output slacks (inactive: no output bounds)
+    nz = ctrl.layout.u.stop  # states and inputs (no output bounds: no slacks)
     for _ in range(5):
         s0, d, u_prev = rng.standard_normal(n), rng.standard_normal(), rng.standard_normal()
         R = rng.standard_normal(T)
@@ -119,7 +119,7 @@ def _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev):
 def test_constrained_mpc_qp_matches_cvxpy_and_satisfies_kkt(b, umax, dumax, ymax, seed, rate, arx):
     model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
     sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
-                       du_bounds=(-dumax, dumax), y_bounds=(-ymax, ymax), soft_penalty=100.0)
+                       du_bounds=(-dumax, dumax), y_bounds=(-ymax, ymax), soft_penalty=100.0, eps=1e-10)
     ctrl = sets.design(model)
     rng = np.random.default_rng(seed)
     s0 = rng.standard_normal(ctrl.pm.n_states)

@@ -102,14 +102,18 @@ class MPCSettings:
 
 @dataclass(frozen=True)
 class QPLayout:
-    """Which slice of the QP vector z is what: z = (s₁…s_T, u₀…u_{T−1}, ε₁…ε_T)."""
+    """Which slice of the QP vector z is what: z = (s₁…s_T, u₀…u_{T−1}[, ε₁…ε_T]).
+
+    The output slacks ε exist only when the settings have output bounds.
+    """
 
     n: int
     T: int
+    soft_outputs: bool = False
 
     @property
     def n_z(self) -> int:
-        return self.T * (self.n + 2)
+        return self.T * (self.n + 1) + (self.T if self.soft_outputs else 0)
 
     def s(self, j: int) -> slice:
         """s_j, j = 1 … T."""
@@ -121,7 +125,8 @@ class QPLayout:
 
     @property
     def eps(self) -> slice:
-        return slice(self.T * (self.n + 1), self.T * (self.n + 2))
+        start = self.T * (self.n + 1)
+        return slice(start, start + (self.T if self.soft_outputs else 0))
 
 
 def _condensed(pm: PredictionModel, T: int):
@@ -146,10 +151,8 @@ class _QPState:
     q0: np.ndarray
     l0: np.ndarray
     u0: np.ndarray
-    rows_dyn0: slice
-    rows_du0: int
-    rows_ylo: slice
-    rows_yhi: slice
+    n_z: int
+    blocks: dict  # name -> (row slice, rows per stage) for the shifted warm start
     z: np.ndarray | None = None
     dual: np.ndarray | None = None
 
@@ -175,7 +178,8 @@ class LinearMPC:
         self.settings = settings
         self.pm = prediction_model(model)
         T = settings.horizon
-        self.layout = QPLayout(self.pm.n_states, T)
+        self.layout = QPLayout(self.pm.n_states, T,
+                               soft_outputs=bool(np.any(np.isfinite(_bounds(settings.y_bounds, "y_bounds")))))
         self.Phi, self.Gam = _condensed(self.pm, T)
         lu, ld = settings.input_weight, settings.rate_weight
         Dm = np.eye(T) - np.eye(T, k=-1)  # ΔU = Dm U − e₁ u₋₁
@@ -224,21 +228,32 @@ class LinearMPC:
 
     # ------------------------------------------------------------------- QP
     def _build_qp(self, *, soft_rate: bool) -> _QPState:
+        """Assemble P, A, l, u once; rows are grouped in blocks, each stage-major."""
         s, pm, L = self.settings, self.pm, self.layout
         T, n = s.horizon, pm.n_states
-        nz = L.n_z + (T if soft_rate else 0)
-        # cost ½ zᵀ P z + qᵀ z
+        nz = L.n_z + (T if soft_rate else 0)  # + rate slacks δ in the softened form
+        rate_slack = slice(L.n_z, nz)
         P = sp.lil_matrix((nz, nz))
         CtC = np.outer(pm.C, pm.C)
         for j in range(1, T + 1):
-            P[L.s(j), L.s(j)] = 2.0 * CtC
-        Hu = 2.0 * (s.input_weight * np.eye(T) + s.rate_weight * self._Dm.T @ self._Dm)
-        P[L.u, L.u] = Hu
-        P[L.eps, L.eps] = 2.0 * s.soft_penalty * np.eye(T)
+            P[L.s(j), L.s(j)] = 2.0 * CtC  # Σ (C s_j + d − r_j)²
+        P[L.u, L.u] = 2.0 * (s.input_weight * np.eye(T) + s.rate_weight * self._Dm.T @ self._Dm)
         q0 = np.zeros(nz)
-        q0[L.eps] = s.soft_penalty
-        rows = []
-        lo, hi = [], []
+        if L.soft_outputs:
+            P[L.eps, L.eps] = 2.0 * s.soft_penalty * np.eye(T)
+            q0[L.eps] = s.soft_penalty
+        if soft_rate:
+            P[rate_slack, rate_slack] = 2.0 * s.soft_penalty * np.eye(T)
+            q0[rate_slack] = s.soft_penalty
+        blocks, rows, lo, hi = {}, [], [], []
+
+        def add(name, M, lower, upper, per_stage):
+            start = sum(r.shape[0] for r in rows)
+            rows.append(sp.csc_matrix(M))
+            lo.append(lower)
+            hi.append(upper)
+            blocks[name] = (slice(start, start + M.shape[0]), per_stage)
+
         # dynamics: s₁ − B u₀ = A s₀;  s_{j+1} − A s_j − B u_j = 0
         Adyn = sp.lil_matrix((T * n, nz))
         for j in range(1, T + 1):
@@ -246,62 +261,44 @@ class LinearMPC:
             Adyn[(j - 1) * n : j * n, L.u.start + j - 1] = -pm.B[:, None]
             if j > 1:
                 Adyn[(j - 1) * n : j * n, L.s(j - 1)] = -pm.A
-        rows.append(Adyn)
-        lo.append(np.zeros(T * n))
-        hi.append(np.zeros(T * n))
-        r_dyn0 = slice(0, n)
-        # input bounds
+        add("dyn", Adyn, np.zeros(T * n), np.zeros(T * n), n)
         ulo, uhi = _bounds(s.u_bounds, "u_bounds")
-        Au = sp.lil_matrix((T, nz))
-        Au[:, L.u] = np.eye(T)
-        rows.append(Au)
-        lo.append(np.full(T, ulo))
-        hi.append(np.full(T, uhi))
-        # rate bounds (optionally softened by extra slacks δ_j: Δ_lo − δ ≤ Δu ≤ Δ_hi + δ)
+        if np.isfinite(ulo) or np.isfinite(uhi):
+            Au = sp.lil_matrix((T, nz))
+            Au[:, L.u] = np.eye(T)
+            add("u", Au, np.full(T, ulo), np.full(T, uhi), 1)
         dlo, dhi = _bounds(s.du_bounds, "du_bounds")
-        Ad = sp.lil_matrix((T, nz))
-        Ad[:, L.u] = self._Dm
-        start_du = T * n + T
-        if soft_rate:
-            Adl = sp.lil_matrix((T, nz))
-            Adl[:, L.u] = self._Dm
-            Adl[:, L.n_z : L.n_z + T] = np.eye(T)
-            Ad[:, L.n_z : L.n_z + T] = -np.eye(T)
-            rows += [Ad, Adl]
-            lo += [np.full(T, -np.inf), np.full(T, dlo)]
-            hi += [np.full(T, dhi), np.full(T, np.inf)]
-            P[L.n_z :, L.n_z :] = 2.0 * s.soft_penalty * np.eye(T)
-            q0[L.n_z :] = s.soft_penalty
-            Apos = sp.lil_matrix((T, nz))
-            Apos[:, L.n_z :] = np.eye(T)
-            rows.append(Apos)
-            lo.append(np.zeros(T))
-            hi.append(np.full(T, np.inf))
-            n_du_rows = 3 * T
-        else:
-            rows.append(Ad)
-            lo.append(np.full(T, dlo))
-            hi.append(np.full(T, dhi))
-            n_du_rows = T
-        # soft output bounds: C s_j + ε_j ≥ y_lo − d̂ ;  C s_j − ε_j ≤ y_hi − d̂ ; ε ≥ 0
-        ylo, yhi = _bounds(s.y_bounds, "y_bounds")
-        Aylo, Ayhi = sp.lil_matrix((T, nz)), sp.lil_matrix((T, nz))
-        for j in range(1, T + 1):
-            Aylo[j - 1, L.s(j)] = pm.C
-            Ayhi[j - 1, L.s(j)] = pm.C
-        Aylo[:, L.eps] = np.eye(T)
-        Ayhi[:, L.eps] = -np.eye(T)
-        Aeps = sp.lil_matrix((T, nz))
-        Aeps[:, L.eps] = np.eye(T)
-        rows += [Aylo, Ayhi, Aeps]
-        lo += [np.full(T, ylo), np.full(T, -np.inf), np.zeros(T)]
-        hi += [np.full(T, np.inf), np.full(T, yhi), np.full(T, np.inf)]
-        A = sp.vstack([sp.csc_matrix(r) for r in rows]).tocsc()
+        if np.isfinite(dlo) or np.isfinite(dhi):
+            Ad = sp.lil_matrix((T, nz))
+            Ad[:, L.u] = self._Dm  # ΔU = Dm U − e₁ u₋₁
+            if soft_rate:  # Δ_lo − δ ≤ Δu ≤ Δ_hi + δ, δ ≥ 0
+                Ad_hi, Ad_lo = Ad.copy(), Ad.copy()
+                Ad_hi[:, rate_slack] = -np.eye(T)
+                Ad_lo[:, rate_slack] = np.eye(T)
+                add("du", Ad_hi, np.full(T, -np.inf), np.full(T, dhi), 1)
+                add("du_lo", Ad_lo, np.full(T, dlo), np.full(T, np.inf), 1)
+                Apos = sp.lil_matrix((T, nz))
+                Apos[:, rate_slack] = np.eye(T)
+                add("delta", Apos, np.zeros(T), np.full(T, np.inf), 1)
+            else:
+                add("du", Ad, np.full(T, dlo), np.full(T, dhi), 1)
+        if L.soft_outputs:  # C s_j + ε_j ≥ y_lo − d̂ ;  C s_j − ε_j ≤ y_hi − d̂ ;  ε ≥ 0
+            ylo, yhi = _bounds(s.y_bounds, "y_bounds")
+            Aylo, Ayhi = sp.lil_matrix((T, nz)), sp.lil_matrix((T, nz))
+            for j in range(1, T + 1):
+                Aylo[j - 1, L.s(j)] = pm.C
+                Ayhi[j - 1, L.s(j)] = pm.C
+            Aylo[:, L.eps] = np.eye(T)
+            Ayhi[:, L.eps] = -np.eye(T)
+            Aeps = sp.lil_matrix((T, nz))
+            Aeps[:, L.eps] = np.eye(T)
+            add("ylo", Aylo, np.full(T, ylo), np.full(T, np.inf), 1)
+            add("yhi", Ayhi, np.full(T, -np.inf), np.full(T, yhi), 1)
+            add("eps", Aeps, np.zeros(T), np.full(T, np.inf), 1)
+        A = sp.vstack(rows).tocsc()
         l0, u0 = np.concatenate(lo), np.concatenate(hi)
-        r_ylo0 = start_du + n_du_rows
         solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish)
-        return _QPState(solver, q0, l0, u0, r_dyn0, start_du, slice(r_ylo0, r_ylo0 + T),
-                        slice(r_ylo0 + T, r_ylo0 + 2 * T))
+        return _QPState(solver, q0, l0, u0, nz, blocks)
 
     def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
         """(q, l, u) of the step's QP (for tests and external solvers)."""
@@ -318,22 +315,43 @@ class LinearMPC:
         return self._qp_soft
 
     def _vectors(self, qp: _QPState, s0, d, R, u_prev):
+        """The step's data: only q, l and u change (no refactorization)."""
         L, pm, s = self.layout, self.pm, self.settings
         q = qp.q0.copy()
-        # Σ (C s_j + d − r_j)²  →  q_{s_j} = 2 Cᵀ (d − r_j)
-        q[: L.T * L.n] = np.outer(2.0 * (d - R), pm.C).ravel()
+        q[: L.T * L.n] = np.outer(2.0 * (d - R), pm.C).ravel()  # 2 Cᵀ (d̂ − r_j)
         q[L.u.start] -= 2.0 * s.rate_weight * u_prev
         l, u = qp.l0.copy(), qp.u0.copy()
+        dyn = qp.blocks["dyn"][0]
         As0 = pm.A @ s0
-        l[qp.rows_dyn0] = As0
-        u[qp.rows_dyn0] = As0
-        l[qp.rows_du0] += u_prev
-        u[qp.rows_du0] += u_prev
-        if qp.rows_du0 + L.T < qp.rows_ylo.start and qp is self._qp_soft:
-            l[qp.rows_du0 + L.T] += u_prev  # the lower rate row of the softened form
-        l[qp.rows_ylo] -= d
-        u[qp.rows_yhi] -= d
+        l[dyn.start : dyn.start + L.n] = As0
+        u[dyn.start : dyn.start + L.n] = As0
+        for name in ("du", "du_lo"):
+            if name in qp.blocks:  # first rate row: u₀ − u₋₁
+                row = qp.blocks[name][0].start
+                l[row] += u_prev
+                u[row] += u_prev
+        if "ylo" in qp.blocks:
+            l[qp.blocks["ylo"][0]] -= d
+            u[qp.blocks["yhi"][0]] -= d
         return q, l, u
+
+    def _shifted(self, qp: _QPState):
+        """Previous primal/dual solution advanced one stage (last stage repeated)."""
+        L = self.layout
+        z = qp.z.copy()
+        n, T = L.n, L.T
+        if T > 1:
+            z[: (T - 1) * n] = qp.z[n : T * n]
+            u = qp.z[L.u]
+            z[L.u.start : L.u.stop - 1] = u[1:]
+            if L.soft_outputs:
+                e = qp.z[L.eps]
+                z[L.eps.start : L.eps.stop - 1] = e[1:]
+        y = qp.dual.copy()
+        for rows, per in qp.blocks.values():
+            blk = qp.dual[rows]
+            y[rows.start : rows.stop - per] = blk[per:]
+        return z, y
 
     # ------------------------------------------------------------- stepping
     def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
@@ -373,7 +391,7 @@ class LinearMPC:
         q, l, u = self._vectors(qp, s0, d, R, u_prev)
         qp.solver.update(q=q, l=l, u=u)
         if qp.z is not None:
-            qp.solver.warm_start(z=qp.z, dual=qp.dual)
+            qp.solver.warm_start(*self._shifted(qp))
         res = qp.solver.solve()
         self.stats["solves"] += 1
         self.stats["iterations"] += res.iterations
@@ -389,7 +407,8 @@ class LinearMPC:
                 raise SolverError(f"MPC QP failed at the first step: {res.status.value}")
             # the previous plan's next input
             return float(qp.z[self.layout.u][min(1, self.settings.horizon - 1)])
-        qp.z, qp.dual = (res.z, res.dual) if res.z.shape[0] == qp.solver.n else (qp.z, qp.dual)
+        if res.z.shape[0] == qp.solver.n:  # not the softened fallback
+            qp.z, qp.dual = res.z.copy(), res.dual.copy()
         return float(res.z[self.layout.u.start])
 
     def reset_stats(self) -> None:

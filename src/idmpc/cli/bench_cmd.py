@@ -1,0 +1,31 @@
+"""``idmpc bench NAME [--json FILE]``: benchmarks that print JSON."""
+
+from __future__ import annotations
+
+import json
+
+BENCHES = ("applications",)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="run a benchmark and print JSON",
+                       description="Benchmarks measured in process on this machine; medians and "
+                       "95th percentiles, with the targets they are held to.")
+    p.add_argument("name", choices=BENCHES)
+    p.add_argument("--json", dest="json_file", default=None, help="also write the JSON to FILE")
+    p.add_argument("--repeats", type=int, default=20, help="repetitions of whole-run timings [20]")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from idmpc.io import to_jsonable, write_json
+
+    if args.repeats < 1:
+        raise ValueError(f"--repeats must be ≥ 1, got {args.repeats}")
+    from idmpc.bench import applications
+
+    result = applications.run(repeats=args.repeats)
+    if args.json_file:
+        write_json(args.json_file, result)
+    print(json.dumps(to_jsonable(result), indent=2))
+    return 0
