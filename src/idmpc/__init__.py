@@ -17,6 +17,13 @@ Signals (:mod:`idmpc.signals`)
     :func:`white_noise`, :func:`prbs`, :func:`random_binary`, :func:`multisine`,
     :func:`realize`, :func:`realize_correlations`, :func:`sample_correlation`,
     :func:`welch_spectrum`, :class:`Signal`.
+Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
+    :class:`PController`, :class:`MPCSettings` (→ :class:`LinearMPC`),
+    :func:`simulate_closed_loop`, :class:`ApplicationCost` (V_app),
+    :func:`central_difference_hessian`, :func:`quadratic_fit_hessian`,
+    :func:`ellipsoid_hessian`, :func:`classification_agreement`.
+Parallel evaluation
+    :func:`parallel_map`.
 Validation (:mod:`idmpc.validation`)
     :func:`identification_study`.
 Built-in systems (:mod:`idmpc.systems`)
@@ -28,6 +35,15 @@ parameters in the order of ``model.names``; λ₀ is the innovation variance.
 """
 
 from idmpc._version import __version__
+from idmpc.application import (
+    ApplicationCost,
+    HessianEstimate,
+    central_difference_hessian,
+    classification_agreement,
+    ellipsoid_hessian,
+    quadratic_fit_hessian,
+)
+from idmpc.control import LinearMPC, MPCSettings, PController
 from idmpc.errors import (
     DimensionError,
     IdentifiabilityError,
@@ -59,6 +75,7 @@ from idmpc.models import (
     fir,
     output_error,
 )
+from idmpc.parallel import parallel_map
 from idmpc.signals import (
     Signal,
     multisine,
@@ -80,18 +97,24 @@ from idmpc.systems import get_system
 from idmpc.validation import identification_study
 
 __all__ = [
+    "ApplicationCost",
     "AutoregressiveSpectrum",
+    "ClosedLoopResult",
     "ConfidenceEllipsoid",
     "DCMotorParameters",
     "DimensionError",
     "Estimate",
     "GreyBoxModel",
+    "HessianEstimate",
     "IdentifiabilityError",
     "IdmpcError",
     "InformationBasis",
     "LineSpectrum",
+    "LinearMPC",
+    "MPCSettings",
     "MovingAverageSpectrum",
     "NotFiniteError",
+    "PController",
     "PolynomialModel",
     "Signal",
     "SolverError",
@@ -101,7 +124,10 @@ __all__ = [
     "armax",
     "arx",
     "box_jenkins",
+    "central_difference_hessian",
+    "classification_agreement",
     "dc_motor",
+    "ellipsoid_hessian",
     "fir",
     "get_system",
     "identification_study",
@@ -112,12 +138,15 @@ __all__ = [
     "line_information_basis",
     "multisine",
     "output_error",
+    "parallel_map",
     "pem",
     "prbs",
+    "quadratic_fit_hessian",
     "random_binary",
     "realize",
     "realize_correlations",
     "sample_correlation",
+    "simulate_closed_loop",
     "welch_spectrum",
     "white_noise",
     "white_spectrum",

@@ -44,11 +44,21 @@ _N_START = 256
 _N_MAX = 2**20
 
 
-def _filters(model, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """F_u(ω), F_e(ω), shapes (n_omega, d)."""
-    _, h0 = model.freqresp(omega)
+def _filters(model, omega: np.ndarray, controller=None) -> tuple[np.ndarray, np.ndarray]:
+    """The filters from the excitation and from e to ψ, shapes (n_omega, d).
+
+    Open loop: F_u = H₀⁻¹ ∂G/∂θ (from u) and F_e = H₀⁻¹ ∂H/∂θ (from e).
+    Closed loop u = r − C(q) y with S₀ = 1/(1 + G₀C): u = S₀ r − C S₀ H₀ e, so
+    ψ = F_u S₀ r + (F_e − F_u C S₀ H₀) e.
+    """
+    g0, h0 = model.freqresp(omega)
     dG, dH = model.sensitivity(omega)
-    return dG / h0[:, None], dH / h0[:, None]
+    Fu, Fe = dG / h0[:, None], dH / h0[:, None]
+    if controller is None:
+        return Fu, Fe
+    c = controller.freqresp(omega)
+    S = 1.0 / (1.0 + g0 * c)
+    return Fu * S[:, None], Fe - Fu * (c * S * h0)[:, None]
 
 
 def _outer_re(F: np.ndarray) -> np.ndarray:
@@ -120,18 +130,19 @@ class InformationBasis:
         return self.noise + np.tensordot(c, self.terms, axes=(0, 0))
 
 
-def _noise_part(model, lambda0: float, rtol: float) -> np.ndarray:
+def _noise_part(model, lambda0: float, rtol: float, controller=None) -> np.ndarray:
     d = model.n_params
-    probe = _filters(model, np.array([0.3]))[1]
+    probe = _filters(model, np.array([0.3, 1.1]), controller)[1]
     if not np.any(probe):
-        # H does not depend on θ (FIR, OE, grey box): no noise-driven information.
+        # H does not depend on θ (FIR, OE, grey box) in open loop: no noise information.
         return np.zeros((d, d))
     return lambda0 * _converged_integral(
-        lambda om: _outer_re(_filters(model, om)[1]), rtol=rtol, what="noise information"
+        lambda om: _outer_re(_filters(model, om, controller)[1]), rtol=rtol, what="noise information"
     )
 
 
-def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12) -> InformationBasis:
+def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12,
+                      controller=None) -> InformationBasis:
     """Basis for the finite-correlation (MA / partial-correlation) parametrization.
 
     Φ_u(ω) = c₀ + 2 Σ_{k=1}^{M−1} c_k cos kω, so
@@ -144,38 +155,43 @@ def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12)
         Noise variance λ₀.
     order : int
         M, the number of correlation coefficients.
+    controller : object with ``freqresp(omega)``, optional
+        A fixed LTI feedback u = r − C(q) y (closed-loop experiment); the spectrum
+        is then that of the reference r.
     """
     lambda0 = _checks.positive(lambda0, "lambda0")
     order = _checks.integer(order, "order", minimum=1)
     k = np.arange(order)
 
     def integrand(om):
-        S = _outer_re(_filters(model, om)[0])  # (n, d, d)
+        S = _outer_re(_filters(model, om, controller)[0])  # (n, d, d)
         basis = np.where(k == 0, 1.0, 2.0) * np.cos(np.multiply.outer(om, k))  # (n, M)
         return basis[:, :, None, None] * S[:, None, :, :]
 
     terms = _converged_integral(integrand, rtol=rtol, what="input information")
-    return InformationBasis(_noise_part(model, lambda0, rtol), terms, "moving_average")
+    return InformationBasis(_noise_part(model, lambda0, rtol, controller), terms, "moving_average")
 
 
-def line_information_basis(model, lambda0: float, frequencies, *, rtol: float = 1e-12) -> InformationBasis:
+def line_information_basis(model, lambda0: float, frequencies, *, rtol: float = 1e-12,
+                           controller=None) -> InformationBasis:
     """Basis for a line spectrum on the grid ``frequencies`` [rad/sample].
 
     A line of power a_j at ω_j contributes a_j Re{F_u(ω_j) F_u(ω_j)*}.
     """
     lambda0 = _checks.positive(lambda0, "lambda0")
     w = LineSpectrum(frequencies, np.zeros(np.size(frequencies))).frequencies
-    terms = _outer_re(_filters(model, w)[0])
+    terms = _outer_re(_filters(model, w, controller)[0])
     if not np.all(np.isfinite(terms)):
         bad = w[~np.all(np.isfinite(terms), axis=(1, 2))]
         raise StabilityError(
             f"the sensitivity has a pole at line frequencies {bad} rad/sample (an integrator "
             "at ω = 0?): remove those lines"
         )
-    return InformationBasis(_noise_part(model, lambda0, rtol), terms, "lines", w)
+    return InformationBasis(_noise_part(model, lambda0, rtol, controller), terms, "lines", w)
 
 
-def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12) -> np.ndarray:
+def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12,
+                       controller=None) -> np.ndarray:
     """Per-sample information I(Φ_u) of ``model`` at its θ for an input ``spectrum``.
 
     Parameters
@@ -185,25 +201,29 @@ def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12) 
     lambda0 : float
         Noise variance λ₀.
 
+    controller : object with ``freqresp(omega)``, optional
+        Closed-loop experiment u = r − C(q) y; ``spectrum`` is then Φ_r.
+
     Returns
     -------
     ndarray, shape (d, d)
         I such that cov(θ̂) ≈ λ₀ (N I)⁻¹.
     """
     if isinstance(spectrum, MovingAverageSpectrum):
-        return information_basis(model, lambda0, spectrum.order, rtol=rtol).evaluate(
-            spectrum.correlations
-        )
+        return information_basis(model, lambda0, spectrum.order, rtol=rtol,
+                                 controller=controller).evaluate(spectrum.correlations)
     if isinstance(spectrum, LineSpectrum):
-        basis = line_information_basis(model, lambda0, spectrum.frequencies, rtol=rtol)
+        basis = line_information_basis(model, lambda0, spectrum.frequencies, rtol=rtol,
+                                       controller=controller)
         return basis.evaluate(spectrum.powers)
     if isinstance(spectrum, AutoregressiveSpectrum):
         lambda0 = _checks.positive(lambda0, "lambda0")
         part = _converged_integral(
-            lambda om: _outer_re(_filters(model, om)[0]) * spectrum.density(om)[:, None, None],
+            lambda om: _outer_re(_filters(model, om, controller)[0])
+            * spectrum.density(om)[:, None, None],
             rtol=rtol, what="input information",
         )
-        return part + _noise_part(model, lambda0, rtol)
+        return part + _noise_part(model, lambda0, rtol, controller)
     raise TypeError(
         "spectrum must be a MovingAverageSpectrum, AutoregressiveSpectrum or LineSpectrum, "
         f"got {type(spectrum).__name__}"

@@ -1,0 +1,190 @@
+"""Input design: the least-costly experiment, its duals, and the white-noise reference."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from idmpc.design.constraints import AmplitudeBound, ApplicationEllipsoid, SpectrumBound
+from idmpc.design.families import MovingAverage, Multisine, PartialCorrelation, affine_maps
+from idmpc.design.problem import (
+    Experiment,
+    InfeasibleDesignError,
+    build,
+    diagnose,
+    solve_problem,
+)
+from idmpc.design.result import DesignResult
+from idmpc.errors import SolverError
+from idmpc.spectra import LineSpectrum, MovingAverageSpectrum
+
+__all__ = ["best_accuracy", "design_input", "shortest_experiment", "white_noise_power"]
+
+_ACTIVE_TOL = 1e-5
+
+
+def _spectrum(family, c):
+    from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
+
+    if isinstance(family, Multisine):
+        return LineSpectrum(family.frequencies, np.maximum(c, 0.0))
+    if isinstance(family, MovingAverage):
+        c = c.copy()
+        c[0] = max(c[0], 0.0)
+        return MovingAverageSpectrum(c)
+    c = c.copy()
+    vals = np.linalg.eigvalsh(np.array([[c[abs(i - j)] for j in range(c.size)] for i in range(c.size)]))
+    if c.size == 1 or vals[0] > 1e-8 * vals[-1]:
+        return max_entropy_spectrum(c)
+    return caratheodory_fejer(c, tol=1e-7)
+
+
+def _slack(kind_tuple) -> float | None:
+    kind = kind_tuple[0]
+    if kind == "lmi":
+        _, lhs, rhs = kind_tuple
+        rhs_v = rhs.value if hasattr(rhs, "value") else rhs
+        M = lhs.value - rhs_v
+        scale = max(np.max(np.abs(lhs.value)), 1e-300)
+        return float(np.linalg.eigvalsh(0.5 * (M + M.T))[0] / scale)
+    if kind == "vec":
+        _, lhs, rhs = kind_tuple
+        lv = lhs.value if hasattr(lhs, "value") else lhs
+        rv = rhs.value if hasattr(rhs, "value") else rhs
+        return float(np.min((np.asarray(lv) - np.asarray(rv)) / np.maximum(np.abs(rv), 1e-12)))
+    if kind == "power":
+        _, P, lo, hi = kind_tuple
+        v = float(P.value)
+        s = []
+        if lo is not None:
+            s.append((v - lo) / max(abs(lo), 1e-12))
+        if hi is not None:
+            s.append((hi - v) / max(abs(hi), 1e-12))
+        return float(min(s))
+    return None
+
+
+def _family_name(family) -> str:
+    return family.name
+
+
+def design_input(model, experiment: Experiment, family, constraints=(), *,
+                 objective: str = "input_power", weights=None, power_budget: float | None = None,
+                 white_reference: bool = True, solver: str | None = None,
+                 accept_inaccurate: bool = False) -> DesignResult:
+    """The optimal input (or reference) spectrum for ``model`` at its θ₀.
+
+    Parameters
+    ----------
+    model : idmpc model at θ₀.
+    experiment : Experiment
+        N, λ₀ and (closed loop) the fixed controller.
+    family : PartialCorrelation, MovingAverage or Multisine
+    constraints : sequence
+        Any of :mod:`idmpc.design.constraints`.
+    objective : str
+        "input_power" (default), "output_power", "reference_power", "weighted"
+        (with ``weights``), or the classical "A", "E", "D" criteria (with a power budget).
+    power_budget : float, optional
+        Upper bound on the designed power (for A/E/D).
+    white_reference : bool
+        Also solve with a white input to report the power it needs and the ratio.
+
+    Raises
+    ------
+    InfeasibleDesignError
+        The constraints contradict; the message names the groups at fault.
+    SolverError
+        The solvers failed or returned an inaccurate answer.
+    """
+    t0 = time.perf_counter()
+    maps = affine_maps(model, experiment.lambda0, family, controller=experiment.controller)
+    built = build(model, experiment, family, constraints, objective=objective, weights=weights,
+                  maps=maps, power_budget=power_budget)
+    status, solver_used, _ = solve_problem(built, solver)
+    if status == "infeasible":
+        culprits = diagnose(model, experiment, family, constraints, maps)
+        which = ", ".join(f"{n} (needs slack {v:.3g})" for n, v in culprits) or "the constraint set"
+        raise InfeasibleDesignError(
+            f"the design is infeasible: {which} cannot hold together with the others. Relax it "
+            "(a lower γ or α, a larger N, a looser bound) or drop it")
+    if status == "unbounded":
+        raise SolverError("the design problem is unbounded: the objective needs a bound "
+                          "(add a power budget)")
+    if status == "optimal_inaccurate" and not accept_inaccurate:
+        raise SolverError("the design SDP was solved only inaccurately; rescale the problem or "
+                          "pass accept_inaccurate=True to see the inaccurate answer")
+    c = np.asarray(built.c.value, dtype=float)
+    slacks = {name: _slack(fn()) for name, _, fn in built.groups}
+    active = [n for n, s in slacks.items() if s is not None and s <= _ACTIVE_TOL]
+    info = np.asarray(built.exprs["I"].value, dtype=float)
+    notes = []
+    white = None
+    if white_reference and not (isinstance(family, MovingAverage) and family.order == 1):
+        kept = [x for x in constraints if not isinstance(x, AmplitudeBound | SpectrumBound)]
+        if len(kept) < len(constraints):
+            notes.append("the white-noise reference ignores amplitude and per-line spectrum bounds")
+        try:
+            wres = design_input(model, experiment, MovingAverage(1), kept,
+                                objective="input_power" if objective in ("A", "E", "D") else objective,
+                                weights=weights, white_reference=False, solver=solver)
+            white = wres.designed_power
+        except InfeasibleDesignError:
+            white = float("inf")
+            notes.append("no white input meets the constraints")
+    elif white_reference:
+        white = float(built.exprs["Pr" if experiment.closed_loop else "Pu"].value)
+    Pr = float(built.exprs["Pr"].value) if experiment.closed_loop else None
+    return DesignResult(
+        family=_family_name(family), order=family.order, parameters=c,
+        frequencies=family.frequencies if isinstance(family, Multisine) else None,
+        spectrum=_spectrum(family, c), objective=objective,
+        objective_value=float(built.problem.value) * (built.sigma if objective.endswith("power")
+                                                       or objective == "weighted" else 1.0),
+        input_power=float(built.exprs["Pu"].value), output_power=float(built.exprs["Py"].value),
+        reference_power=Pr, information=0.5 * (info + info.T), white_noise_power=white,
+        active=active, slacks=slacks, solver=solver_used, status=status,
+        seconds=time.perf_counter() - t0, N=experiment.N, lambda0=experiment.lambda0,
+        closed_loop=experiment.closed_loop, notes=notes,
+    )
+
+
+def white_noise_power(model, experiment: Experiment, constraints=(), **kw) -> float:
+    """Least white-input (reference) power meeting ``constraints``."""
+    return design_input(model, experiment, MovingAverage(1), constraints, white_reference=False,
+                        **kw).designed_power
+
+
+def _dual(model, experiment, family, constraints, power, variable, solver):
+    if not any(isinstance(c, ApplicationEllipsoid) for c in constraints):
+        raise ValueError("this dual needs an ApplicationEllipsoid constraint")
+    maps = affine_maps(model, experiment.lambda0, family, controller=experiment.controller)
+    built = build(model, experiment, family, constraints, maps=maps, scale_variable=variable,
+                  power_budget=power)
+    status, _, _ = solve_problem(built, solver)
+    if status != "optimal":
+        raise SolverError(f"the dual design problem ended with status {status}")
+    return float(built.scale_var.value), built
+
+
+def shortest_experiment(model, experiment: Experiment, family, constraints, *, power: float,
+                        solver: str | None = None) -> tuple[int, DesignResult | None]:
+    """The least N for which a spectrum of power ≤ ``power`` meets the application constraint.
+
+    Maximizes t = 1/N with I ⪰ t (γ λ₀ χ²/2) V''; returns (⌈1/t⌉, None).
+    """
+    t, _ = _dual(model, experiment, family, constraints, power, "inverse_N", solver)
+    if t <= 0:
+        raise SolverError("no experiment length meets the constraint with this power")
+    return int(np.ceil(1.0 / t - 1e-9)), None
+
+
+def best_accuracy(model, experiment: Experiment, family, constraints, *, power: float,
+                  solver: str | None = None) -> float:
+    """The largest γ that a spectrum of power ≤ ``power`` can guarantee with N samples."""
+    g, _ = _dual(model, experiment, family, constraints, power, "gamma", solver)
+    return g
+
+
+_ = PartialCorrelation  # re-exported through the package

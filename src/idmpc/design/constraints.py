@@ -1,0 +1,213 @@
+"""Design constraints (THEORY §2, §5). Each is a small frozen value; the problem
+builder (:mod:`idmpc.design.problem`) turns it into cvxpy constraints."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from idmpc import _checks
+
+__all__ = [
+    "AmplitudeBound",
+    "ApplicationEllipsoid",
+    "ApplicationScenarios",
+    "ExcitationFloor",
+    "FrequencyVariance",
+    "PowerBound",
+    "SpectrumBound",
+    "chi2_quantile",
+]
+
+_DOF = ("full", "rank")
+
+
+def _psd_matrix(H, name: str) -> np.ndarray:
+    H = _checks.matrix(H, name)
+    if H.shape[0] != H.shape[1]:
+        raise ValueError(f"{name} must be square, got shape {H.shape}")
+    if np.max(np.abs(H - H.T)) > 1e-9 * max(np.max(np.abs(H)), 1e-300):
+        raise ValueError(f"{name} must be symmetric")
+    H = 0.5 * (H + H.T)
+    w = np.linalg.eigvalsh(H)
+    if w[0] < -1e-9 * max(w[-1], 1e-300):
+        raise ValueError(
+            f"{name} must be positive semidefinite (V''_app at a minimum of V_app), got min "
+            f"eigenvalue {w[0]:.3g}; project it (e.g. quadratic_fit_hessian does) or re-estimate"
+        )
+    return H
+
+
+def _rank(H: np.ndarray, tol: float = 1e-9) -> int:
+    w = np.linalg.eigvalsh(H)
+    return int(np.sum(w > tol * max(w[-1], 1e-300)))
+
+
+def chi2_quantile(alpha: float, dof: str, H: np.ndarray) -> tuple[float, int]:
+    """χ²_α(d) for dof="full" (the thesis) or χ²_α(rank V'') for dof="rank" (THEORY §2)."""
+    if dof not in _DOF:
+        raise ValueError(f"dof must be 'full' or 'rank', got {dof!r}")
+    k = H.shape[0] if dof == "full" else max(_rank(H), 1)
+    return float(chi2.ppf(alpha, k)), k
+
+
+@dataclass(frozen=True, eq=False)
+class ApplicationEllipsoid:
+    """E_SI ⊆ E_app:  I(Φ) ⪰ (γ λ₀ χ²_α(·) / (2N)) V''_app (THEORY §2).
+
+    Parameters
+    ----------
+    hessian : array_like, shape (d, d)
+        V''_app(θ₀), PSD.
+    gamma : float
+        Accuracy γ > 0: the model must satisfy V_app(θ̂) ≤ 1/γ.
+    alpha : float
+        Confidence α ∈ (0, 1).
+    dof : {"full", "rank"}
+        χ² degrees of freedom: d (thesis) or rank V''_app (less conservative).
+    """
+
+    hessian: np.ndarray
+    gamma: float
+    alpha: float = 0.95
+    dof: str = "full"
+    name: str = "application_ellipsoid"
+
+    def __post_init__(self):
+        object.__setattr__(self, "hessian", _psd_matrix(self.hessian, "hessian"))
+        _checks.positive(self.gamma, "gamma")
+        _checks.probability(self.alpha, "alpha")
+        chi2_quantile(self.alpha, self.dof, self.hessian)
+
+    def required(self, N: int, lambda0: float) -> np.ndarray:
+        """The right-hand side (γ λ₀ χ² / (2N)) V''_app."""
+        q, _ = chi2_quantile(self.alpha, self.dof, self.hessian)
+        return self.gamma * lambda0 * q / (2.0 * N) * self.hessian
+
+
+@dataclass(frozen=True, eq=False)
+class ApplicationScenarios:
+    """Scenario form: (N/λ₀)(θᵢ − θ₀)ᵀ I (θᵢ − θ₀) ≥ χ²_α γ V_app(θᵢ) for each sample θᵢ.
+
+    Parameters
+    ----------
+    deltas : array_like, shape (K, d)
+        θᵢ − θ₀.
+    values : array_like, shape (K,)
+        V_app(θᵢ) (finite, ≥ 0).
+    gamma, alpha, dof : as for :class:`ApplicationEllipsoid` (dof "rank" needs ``rank``).
+    rank : int, optional
+        Rank of V''_app for dof="rank".
+    """
+
+    deltas: np.ndarray
+    values: np.ndarray
+    gamma: float
+    alpha: float = 0.95
+    dof: str = "full"
+    rank: int | None = None
+    name: str = "application_scenarios"
+
+    def __post_init__(self):
+        D = _checks.matrix(self.deltas, "deltas")
+        v = _checks.vector(self.values, "values", length=D.shape[0])
+        if np.any(v < 0):
+            raise ValueError("values must be ≥ 0 (V_app is a degradation)")
+        object.__setattr__(self, "deltas", D)
+        object.__setattr__(self, "values", v)
+        _checks.positive(self.gamma, "gamma")
+        _checks.probability(self.alpha, "alpha")
+        if self.dof not in _DOF:
+            raise ValueError(f"dof must be 'full' or 'rank', got {self.dof!r}")
+
+    def quantile(self) -> float:
+        k = self.deltas.shape[1] if self.dof == "full" else (self.rank or self.deltas.shape[1])
+        return float(chi2.ppf(self.alpha, k))
+
+
+@dataclass(frozen=True, eq=False)
+class FrequencyVariance:
+    """|W(e^{iω})|² Var G(e^{iω}) ≤ bound on a grid, Var G ≈ (λ₀/N) Γ* I⁻¹ Γ, Γ = ∂G/∂θ.
+
+    As an LMI per frequency (Schur complement, real form of the complex Γ):
+    [[I, 0, Γ_r], [0, I, Γ_i], [Γ_rᵀ, Γ_iᵀ, N·bound/(λ₀|W|²)]] ⪰ 0.
+    """
+
+    frequencies: np.ndarray
+    bound: float | np.ndarray
+    weight: np.ndarray | None = None  # |W|² on the grid (default 1)
+    name: str = "frequency_variance"
+
+    def __post_init__(self):
+        w = _checks.vector(self.frequencies, "frequencies", min_length=1)
+        object.__setattr__(self, "frequencies", w)
+        b = np.broadcast_to(np.asarray(self.bound, dtype=float), w.shape).copy()
+        if np.any(b <= 0) or not np.all(np.isfinite(b)):
+            raise ValueError("bound must be positive and finite")
+        object.__setattr__(self, "bound", b)
+        W = np.ones_like(w) if self.weight is None else _checks.vector(self.weight, "weight", length=w.size)
+        if np.any(W < 0):
+            raise ValueError("weight is |W|² and must be ≥ 0")
+        object.__setattr__(self, "weight", W)
+
+
+@dataclass(frozen=True)
+class PowerBound:
+    """lower ≤ power of ``signal`` ≤ upper, signal ∈ {"input", "output", "reference"}."""
+
+    signal: str = "input"
+    lower: float | None = None
+    upper: float | None = None
+
+    def __post_init__(self):
+        if self.signal not in ("input", "output", "reference"):
+            raise ValueError(f"signal must be 'input', 'output' or 'reference', got {self.signal!r}")
+        if self.lower is None and self.upper is None:
+            raise ValueError("PowerBound needs lower, upper or both")
+        if self.lower is not None and self.upper is not None and self.lower > self.upper:
+            raise ValueError(f"PowerBound: lower {self.lower} > upper {self.upper}")
+
+    @property
+    def name(self) -> str:
+        return f"{self.signal}_power"
+
+
+@dataclass(frozen=True, eq=False)
+class SpectrumBound:
+    """Φ(ω) ≤ upper(ω) on a grid (MA family) or line power ≤ upper at each line (multisine)."""
+
+    frequencies: np.ndarray | None
+    upper: np.ndarray | float
+    name: str = "spectrum_bound"
+
+
+@dataclass(frozen=True)
+class AmplitudeBound:
+    """|u(t)| ≤ amplitude for the realized multisine.
+
+    Enforced in the design as P ≤ (amplitude / crest_factor)², then checked on the
+    realized signal; :func:`~idmpc.design.design_input` re-solves with the realized
+    crest factor when the check fails.
+    """
+
+    amplitude: float
+    crest_factor: float = 1.5
+    name: str = "amplitude"
+
+    def __post_init__(self):
+        _checks.positive(self.amplitude, "amplitude")
+        if self.crest_factor < 1.0:
+            raise ValueError(f"crest_factor must be ≥ 1, got {self.crest_factor}")
+
+
+@dataclass(frozen=True)
+class ExcitationFloor:
+    """I(Φ) ⪰ ε I_d: every parameter stays identifiable (ε relative to the scale of I₀ + …)."""
+
+    epsilon: float
+    name: str = "excitation_floor"
+
+    def __post_init__(self):
+        _checks.positive(self.epsilon, "epsilon")

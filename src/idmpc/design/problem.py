@@ -1,0 +1,321 @@
+"""The least-costly experiment as an SDP (THEORY §5), with every constraint of
+:mod:`idmpc.design.constraints`, solved by CVXPY (Clarabel, SCS as fallback).
+
+Numerics: the spectrum parameters are scaled by σ, the input power a white input
+would need (so the solver sees c̃ = c/σ of order one), and every information LMI
+is multiplied on both sides by T = diag(1/√diag(reference matrix)), a congruence
+that keeps the feasible set and puts the LMI entries near one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import toeplitz
+
+from idmpc import _checks
+from idmpc.design.constraints import (
+    AmplitudeBound,
+    ApplicationEllipsoid,
+    ApplicationScenarios,
+    ExcitationFloor,
+    FrequencyVariance,
+    PowerBound,
+    SpectrumBound,
+)
+from idmpc.design.families import (
+    AffineMaps,
+    MovingAverage,
+    Multisine,
+    PartialCorrelation,
+    _ma_basis,
+    affine_maps,
+)
+from idmpc.errors import IdmpcError, SolverError
+
+__all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
+
+OBJECTIVES = ("input_power", "output_power", "reference_power", "weighted", "A", "E", "D")
+
+
+class InfeasibleDesignError(IdmpcError, ValueError):
+    """The constraints of a design cannot all hold; the message names the culprits."""
+
+
+@dataclass(frozen=True, eq=False)
+class Experiment:
+    """The identification experiment.
+
+    Parameters
+    ----------
+    N : int
+        Number of samples.
+    lambda0 : float
+        Noise variance λ₀.
+    controller : LinearFeedback, optional
+        Closed-loop experiment u = r − C(q) y (the design is then the reference's
+        spectrum); None for open loop.
+    """
+
+    N: int
+    lambda0: float
+    controller: object | None = None
+
+    def __post_init__(self):
+        _checks.integer(self.N, "N", minimum=1)
+        _checks.positive(self.lambda0, "lambda0")
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.controller is not None
+
+
+def _gen_eig_max(A: np.ndarray, B: np.ndarray) -> float:
+    """max λ with A v = λ B v (B PSD, possibly singular): the least s with s B ⪰ A."""
+    w, V = np.linalg.eigh(0.5 * (B + B.T))
+    keep = w > 1e-12 * max(w.max(), 1e-300)
+    if not np.any(keep):
+        return np.inf
+    # restricted to range(B); A must vanish outside it for a finite answer
+    Vr = V[:, keep] / np.sqrt(w[keep])
+    Ar = Vr.T @ A @ Vr
+    lam = float(np.linalg.eigvalsh(0.5 * (Ar + Ar.T))[-1])
+    Vn = V[:, ~keep]
+    if Vn.size and np.linalg.eigvalsh(Vn.T @ A @ Vn)[-1] > 1e-9 * max(np.abs(A).max(), 1e-300):
+        return np.inf
+    return max(lam, 0.0)
+
+
+@dataclass
+class _Built:
+    problem: object
+    c: object
+    sigma: float
+    T: np.ndarray
+    groups: list  # (name, [constraints], slack function) for diagnosis/activity
+    scale_var: object | None
+    maps: AffineMaps
+    exprs: dict
+
+
+def _unit_direction(maps: AffineMaps) -> np.ndarray:
+    """Information per unit power of a flat spectrum of the family (white / equal lines)."""
+    if maps.kind == "lines":
+        return maps.info.sum(axis=0) / maps.info.shape[0]
+    return maps.info[0]
+
+
+def build(model, experiment: Experiment, family, constraints=(), *, objective="input_power",
+          weights=None, maps: AffineMaps | None = None, scale_variable: str | None = None,
+          power_budget: float | None = None, elastic: bool = False) -> _Built:
+    """Assemble the cvxpy problem (see :func:`idmpc.design.design_input` for the meaning)."""
+    import cvxpy as cp
+
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    lam, N = experiment.lambda0, experiment.N
+    maps = maps or affine_maps(model, lam, family, controller=experiment.controller)
+    K, d = maps.info.shape[0], maps.info.shape[1]
+    app = [c for c in constraints if isinstance(c, ApplicationEllipsoid)]
+    # σ: white (flat) power for the application requirement, else from the power bounds
+    unit = _unit_direction(maps)
+    sigma = 0.0
+    for a in app:
+        sigma = max(sigma, _gen_eig_max(a.required(N, lam) - maps.info0, unit))
+    if not np.isfinite(sigma) or sigma <= 0:
+        bounds = [b.upper or b.lower for b in constraints if isinstance(b, PowerBound)]
+        bounds = [abs(b) for b in bounds if b]
+        sigma = max(bounds) if bounds else (power_budget or 1.0)
+    ref = maps.info0 + sigma * unit + sum((a.required(N, lam) for a in app), np.zeros((d, d)))
+    dg = np.diag(ref).copy()
+    dg[dg <= 1e-300] = 1.0
+    T = np.diag(1.0 / np.sqrt(dg))
+
+    ct = cp.Variable(K, name="c_scaled")
+    c = sigma * ct
+    F = maps.info.reshape(K, d * d).T
+    I_flat = maps.info0.ravel() + F @ c
+    I_expr = cp.reshape(I_flat, (d, d), order="C")
+    I_expr = 0.5 * (I_expr + I_expr.T)
+    TIT = T @ I_expr @ T
+    Pu = maps.input0 + maps.input_k @ c
+    Py = maps.output0 + maps.output_k @ c
+    Pr = maps.reference_k @ c
+    power = {"input": Pu, "output": Py, "reference": Pr if experiment.closed_loop else Pu}
+    cons, groups = [], []
+    slacks = {}
+
+    def group(name, items, slack_fn):
+        if elastic:
+            s = cp.Variable(nonneg=True, name=f"elastic_{name}")
+            slacks[name] = s
+            items = [f(s) for f in items]
+        else:
+            items = [f(0.0) for f in items]
+        cons.extend(items)
+        groups.append((name, items, slack_fn))
+
+    # positivity of the spectrum
+    if isinstance(family, PartialCorrelation):
+        Ts = [toeplitz(np.eye(K)[k]) for k in range(K)]
+        Tflat = np.array([t.ravel() for t in Ts]).T
+        Top = cp.reshape(Tflat @ ct, (K, K), order="C")
+        cons.append(0.5 * (Top + Top.T) >> 0)
+    elif isinstance(family, MovingAverage):
+        Q = cp.Variable((K, K), PSD=True, name="Q")
+        L = np.zeros((K, K * K))
+        for k in range(K):
+            for i in range(K - k):
+                L[k, i + (i + k) * K] = 1.0  # column-major index of Q[i, i+k]
+        cons.append(ct == L @ cp.vec(Q, order="F"))
+    elif isinstance(family, Multisine):
+        cons.append(ct >= 0)
+    else:
+        raise TypeError(f"unknown spectrum family {type(family).__name__}")
+
+    t_var = cp.Variable(nonneg=True, name=scale_variable) if scale_variable else None
+    for con in constraints:
+        if isinstance(con, ApplicationEllipsoid):
+            if scale_variable == "inverse_N":       # RHS = t · (γ λ₀ χ²/2) V''
+                R = con.required(1, lam)
+            elif scale_variable == "gamma":         # RHS = g · (λ₀ χ²/(2N)) V''
+                R = con.required(N, lam) / con.gamma
+            else:
+                R = con.required(N, lam)
+            TRT = T @ R @ T
+            rhs = TRT * t_var if t_var is not None else TRT
+            group(con.name, [lambda s, rhs=rhs: TIT - rhs + s * np.eye(d) >> 0],
+                  lambda rhs=rhs: ("lmi", TIT, rhs))
+        elif isinstance(con, ApplicationScenarios):
+            q = con.quantile()
+            quad = np.einsum("ki,nij,kj->kn", con.deltas, maps.info, con.deltas)  # (S, K)
+            base = np.einsum("ki,ij,kj->k", con.deltas, maps.info0, con.deltas)
+            req = q * con.gamma * con.values * lam / N
+            if scale_variable == "inverse_N":
+                req = q * con.gamma * con.values * lam
+            elif scale_variable == "gamma":
+                req = q * con.values * lam / N
+            norm = np.maximum(req, 1e-300)
+            lhs = (base + quad @ c) / norm
+            rhs = req / norm
+            rhs_e = cp.multiply(rhs, t_var) if t_var is not None else rhs
+            group(con.name, [lambda s, lhs=lhs, rhs_e=rhs_e: lhs + s >= rhs_e],
+                  lambda lhs=lhs, rhs_e=rhs_e: ("vec", lhs, rhs_e))
+        elif isinstance(con, FrequencyVariance):
+            dG, _ = model.sensitivity(con.frequencies)
+            items = []
+            for j in range(con.frequencies.size):
+                if con.weight[j] == 0:
+                    continue
+                beta = N * con.bound[j] / (lam * con.weight[j])
+                gr, gi = T @ dG[j].real, T @ dG[j].imag
+                blk = cp.bmat([[TIT, np.zeros((d, d)), gr[:, None]],
+                               [np.zeros((d, d)), TIT, gi[:, None]],
+                               [gr[None, :], gi[None, :], np.array([[beta]])]])
+                items.append(lambda s, blk=blk: 0.5 * (blk + blk.T) + s * np.eye(2 * d + 1) >> 0)
+            group(con.name, items, lambda: ("none",))
+        elif isinstance(con, PowerBound):
+            P = power[con.signal]
+            items = []
+            if con.lower is not None:
+                items.append(lambda s, P=P, b=con.lower: P / sigma + s >= b / sigma)
+            if con.upper is not None:
+                items.append(lambda s, P=P, b=con.upper: P / sigma - s <= b / sigma)
+            group(con.name, items, lambda P=P, con=con: ("power", P, con.lower, con.upper))
+        elif isinstance(con, SpectrumBound):
+            up = con.upper
+            if isinstance(family, Multisine):
+                upv = np.broadcast_to(np.asarray(up, dtype=float), (K,))
+                group(con.name, [lambda s, upv=upv: ct - s <= upv / sigma],
+                      lambda upv=upv: ("vec", -c, -upv))
+            elif isinstance(family, MovingAverage):
+                if con.frequencies is None:
+                    raise ValueError("SpectrumBound for a MovingAverage family needs frequencies")
+                w = _checks.vector(con.frequencies, "frequencies")
+                upv = np.broadcast_to(np.asarray(up, dtype=float), w.shape)
+                B = _ma_basis(w, K)
+                group(con.name, [lambda s, B=B, upv=upv: B @ ct - s <= upv / sigma],
+                      lambda B=B, upv=upv: ("vec", -(B @ c), -upv))
+            else:
+                raise ValueError("SpectrumBound needs the MovingAverage or Multisine family (a "
+                                 "partial correlation sequence does not fix Φ(ω))")
+        elif isinstance(con, AmplitudeBound):
+            if not isinstance(family, Multisine):
+                raise ValueError("AmplitudeBound needs the Multisine family: only a multisine has "
+                                 "a guaranteed peak (a Gaussian signal has none)")
+            bound = (con.amplitude / con.crest_factor) ** 2
+            P = power["reference"] if experiment.closed_loop else power["input"]
+            group(con.name, [lambda s, P=P, b=bound: P / sigma - s <= b / sigma],
+                  lambda P=P, b=bound: ("power", P, None, b))
+        elif isinstance(con, ExcitationFloor):
+            TT = con.epsilon * T @ T
+            group(con.name, [lambda s, TT=TT: TIT - TT + s * np.eye(d) >> 0],
+                  lambda TT=TT: ("lmi", TIT, TT))
+        else:
+            raise TypeError(f"unknown constraint {type(con).__name__}")
+    if power_budget is not None:
+        cons.append(power["reference" if experiment.closed_loop else "input"] / sigma <= power_budget / sigma)
+
+    if elastic:
+        obj = cp.Minimize(sum(slacks.values())) if slacks else cp.Minimize(0)
+    elif scale_variable:
+        obj = cp.Maximize(t_var)
+    elif objective in ("input_power", "output_power", "reference_power"):
+        obj = cp.Minimize(power[objective.split("_")[0]] / sigma)
+    elif objective == "weighted":
+        w = weights or {}
+        unknown = set(w) - {"input", "output", "reference"}
+        if unknown or not w:
+            raise ValueError("weights must map some of 'input', 'output', 'reference' to weights ≥ 0")
+        obj = cp.Minimize(sum(float(v) * power[k] for k, v in w.items()) / sigma)
+    else:
+        has_budget = power_budget is not None or any(
+            isinstance(x, AmplitudeBound) or (isinstance(x, PowerBound) and x.upper is not None)
+            for x in constraints)
+        if not has_budget:
+            raise ValueError(f"objective {objective!r} maximizes information: it needs a power "
+                             "budget (PowerBound(upper=...) or power_budget=...)")
+        if objective == "A":
+            obj = cp.Minimize(cp.matrix_frac(T, TIT))  # tr(T (TIT)⁻¹ T) = tr(I⁻¹)
+        elif objective == "E":
+            obj = cp.Maximize(cp.lambda_min(I_expr / float(np.max(dg))))
+        else:
+            obj = cp.Maximize(cp.log_det(TIT))
+    prob = cp.Problem(obj, cons)
+    return _Built(prob, c, sigma, T, groups, t_var, maps,
+                  {"I": I_expr, "Pu": Pu, "Py": Py, "Pr": Pr, "slacks": slacks})
+
+
+def solve_problem(built: _Built, solver: str | None = None) -> tuple[str, str, float]:
+    """Solve with Clarabel (or ``solver``), falling back to SCS; returns (status, solver, seconds)."""
+    import cvxpy as cp
+
+    order = [solver] if solver else ["CLARABEL", "SCS"]
+    last = None
+    t0 = time.perf_counter()
+    for name in order:
+        try:
+            kw = {"eps": 1e-9, "max_iters": 200_000} if name == "SCS" else {}
+            built.problem.solve(solver=name, **kw)
+        except cp.error.SolverError as exc:
+            last = f"{name}: {exc}"
+            continue
+        status = built.problem.status
+        if status in (cp.OPTIMAL, cp.INFEASIBLE, cp.UNBOUNDED):
+            return status, name, time.perf_counter() - t0
+        last = f"{name}: status {status}"
+    if built.problem.status == cp.OPTIMAL_INACCURATE:
+        return "optimal_inaccurate", order[-1], time.perf_counter() - t0
+    raise SolverError(f"design SDP failed with every solver ({last})")
+
+
+def diagnose(model, experiment, family, constraints, maps) -> list[tuple[str, float]]:
+    """Elastic re-solve: each constraint group gets a slack; those that need one are at fault."""
+    built = build(model, experiment, family, constraints, maps=maps, elastic=True)
+    status, _, _ = solve_problem(built)
+    if status != "optimal":
+        return []
+    out = [(name, float(s.value)) for name, s in built.exprs["slacks"].items()]
+    return [(n, v) for n, v in out if v > 1e-7]

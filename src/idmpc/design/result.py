@@ -1,0 +1,132 @@
+"""The result of an input design: the spectrum, the numbers, and what it promises."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["DesignResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class DesignResult:
+    """An optimal input design.
+
+    Attributes
+    ----------
+    family : str
+        "partial_correlation", "moving_average" or "multisine".
+    order : int
+        M (correlations) or the number of grid lines.
+    parameters : ndarray, shape (K,)
+        c: correlations R(0…M−1) or line powers a_j.
+    frequencies : ndarray or None
+        The line frequencies (multisine).
+    spectrum : MovingAverageSpectrum, AutoregressiveSpectrum or LineSpectrum
+        The designed spectrum (of the input, or of the reference in closed loop).
+    objective : str
+        What was optimized, and ``objective_value`` its optimal value.
+    input_power, output_power, reference_power : float
+        Powers at the optimum (reference power is None in open loop).
+    information : ndarray, shape (d, d)
+        Per-sample information I(Φ) at the optimum.
+    white_noise_power : float or None
+        Least power of a white input (reference) meeting the same constraints.
+    active : list of str
+        Constraint groups that hold with equality at the optimum.
+    slacks : dict
+        Normalized slack of each constraint group (0 = active).
+    solver, status : str
+    seconds : float
+    N, lambda0 : experiment
+    notes : list of str
+        Anything the user should know (dropped constraints in the white reference, …).
+    """
+
+    family: str
+    order: int
+    parameters: np.ndarray
+    frequencies: np.ndarray | None
+    spectrum: object
+    objective: str
+    objective_value: float
+    input_power: float
+    output_power: float
+    reference_power: float | None
+    information: np.ndarray
+    white_noise_power: float | None
+    active: list
+    slacks: dict
+    solver: str
+    status: str
+    seconds: float
+    N: int
+    lambda0: float
+    closed_loop: bool = False
+    notes: list = field(default_factory=list)
+
+    @property
+    def designed_power(self) -> float:
+        """The power of the designed signal (reference in closed loop, else input)."""
+        return self.reference_power if self.closed_loop else self.input_power
+
+    @property
+    def power_ratio(self) -> float | None:
+        """White-noise power / designed power (> 1: the design saves power)."""
+        if self.white_noise_power is None or self.designed_power <= 0:
+            return None
+        return float(self.white_noise_power / self.designed_power)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """λ₀ (N I)⁻¹ (pseudo-inverse for a singular design)."""
+        return self.lambda0 * np.linalg.pinv(self.N * self.information, rcond=1e-12)
+
+    @property
+    def correlations(self) -> np.ndarray:
+        """R(0 … max(M, 8)−1) of the designed spectrum."""
+        n = max(self.order, 8) if self.family != "multisine" else 8
+        return np.asarray(self.spectrum.correlation(np.arange(n)))
+
+    def realize(self, n: int, *, seed=None, period: int | None = None):
+        """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_design`)."""
+        from idmpc.design.realization import realize_design
+
+        return realize_design(self, n, seed=seed, period=period)
+
+    def summary(self) -> dict:
+        return {
+            "family": self.family, "order": self.order, "objective": self.objective,
+            "objective_value": self.objective_value, "input_power": self.input_power,
+            "output_power": self.output_power, "reference_power": self.reference_power,
+            "white_noise_power": self.white_noise_power, "power_ratio": self.power_ratio,
+            "parameters": self.parameters, "frequencies": self.frequencies,
+            "correlations": self.correlations, "active_constraints": self.active,
+            "slacks": self.slacks, "solver": self.solver, "status": self.status,
+            "seconds": self.seconds, "N": self.N, "lambda0": self.lambda0,
+            "closed_loop": self.closed_loop, "information": self.information, "notes": self.notes,
+        }
+
+    def plot(self, ax=None, *, n_grid: int = 512):
+        """Plot the designed spectrum with the white-noise level; returns the axis."""
+        import matplotlib.pyplot as plt
+
+        ax = plt.gca() if ax is None else ax
+        if self.family == "multisine":
+            ax.stem(self.frequencies, self.parameters, basefmt=" ", label="line power a_j")
+        else:
+            w = np.linspace(0, np.pi, n_grid)
+            dens = getattr(self.spectrum, "density", None)
+            try:
+                ax.plot(w, dens(w), label="designed Φ(ω)")
+            except TypeError:
+                ax.stem(self.spectrum.frequencies, self.spectrum.powers, basefmt=" ",
+                        label="designed lines")
+        if self.white_noise_power is not None:
+            ax.axhline(self.white_noise_power, color="C1", ls="--",
+                       label=f"white noise, same guarantee ({self.white_noise_power:.3g})")
+        ax.set_xlabel("ω [rad/sample]")
+        ax.set_ylabel("spectrum")
+        ax.legend(fontsize=8)
+        return ax
