@@ -69,10 +69,19 @@ def _family_name(family) -> str:
     return family.name
 
 
+def _design_core(model, experiment, family, constraints=(), *, objective="input_power",
+                 weights=None, power_budget=None, white_reference=True, solver=None,
+                 accept_inaccurate=False):
+    return design_input(model, experiment, family, constraints, objective=objective,
+                        weights=weights, power_budget=power_budget,
+                        white_reference=white_reference, solver=solver,
+                        accept_inaccurate=accept_inaccurate, _amplitude_loop=False)
+
+
 def design_input(model, experiment: Experiment, family, constraints=(), *,
                  objective: str = "input_power", weights=None, power_budget: float | None = None,
                  white_reference: bool = True, solver: str | None = None,
-                 accept_inaccurate: bool = False) -> DesignResult:
+                 accept_inaccurate: bool = False, _amplitude_loop: bool = True) -> DesignResult:
     """The optimal input (or reference) spectrum for ``model`` at its θ₀.
 
     Parameters
@@ -99,16 +108,24 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         The solvers failed or returned an inaccurate answer.
     """
     t0 = time.perf_counter()
+    amp = [x for x in constraints if isinstance(x, AmplitudeBound)]
+    if amp and isinstance(family, Multisine) and _amplitude_loop:
+        return _design_with_amplitude(model, experiment, family, constraints, amp[0], t0,
+                                      objective=objective, weights=weights,
+                                      power_budget=power_budget, white_reference=white_reference,
+                                      solver=solver, accept_inaccurate=accept_inaccurate)
     maps = affine_maps(model, experiment.lambda0, family, controller=experiment.controller)
     built = build(model, experiment, family, constraints, objective=objective, weights=weights,
                   maps=maps, power_budget=power_budget)
     status, solver_used, _ = solve_problem(built, solver)
     if status == "infeasible":
         culprits = diagnose(model, experiment, family, constraints, maps)
-        which = ", ".join(f"{n} (needs slack {v:.3g})" for n, v in culprits) or "the constraint set"
+        which = (" and ".join(culprits) + " conflict") if len(culprits) > 1 else (
+            f"{culprits[0]} cannot hold with the others" if culprits else
+            "no single constraint is at fault (several conflict, or the family is too restrictive)")
         raise InfeasibleDesignError(
-            f"the design is infeasible: {which} cannot hold together with the others. Relax it "
-            "(a lower γ or α, a larger N, a looser bound) or drop it")
+            f"the design is infeasible: {which}. Relax one (a lower γ or α, a larger N, a looser "
+            "power or spectrum bound, a richer spectrum family) or drop it")
     if status == "unbounded":
         raise SolverError("the design problem is unbounded: the objective needs a bound "
                           "(add a power budget)")
@@ -120,7 +137,7 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
     active = [n for n, s in slacks.items() if s is not None and s <= _ACTIVE_TOL]
     info = np.asarray(built.exprs["I"].value, dtype=float)
     notes = []
-    white = None
+    white = white_obj = None
     if white_reference and not (isinstance(family, MovingAverage) and family.order == 1):
         kept = [x for x in constraints if not isinstance(x, AmplitudeBound | SpectrumBound)]
         if len(kept) < len(constraints):
@@ -129,12 +146,13 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
             wres = design_input(model, experiment, MovingAverage(1), kept,
                                 objective="input_power" if objective in ("A", "E", "D") else objective,
                                 weights=weights, white_reference=False, solver=solver)
-            white = wres.designed_power
+            white, white_obj = wres.designed_power, wres.objective_value
         except InfeasibleDesignError:
-            white = float("inf")
+            white = white_obj = float("inf")
             notes.append("no white input meets the constraints")
     elif white_reference:
         white = float(built.exprs["Pr" if experiment.closed_loop else "Pu"].value)
+        white_obj = float(built.problem.value) * built.sigma
     Pr = float(built.exprs["Pr"].value) if experiment.closed_loop else None
     return DesignResult(
         family=_family_name(family), order=family.order, parameters=c,
@@ -144,10 +162,43 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
                                                        or objective == "weighted" else 1.0),
         input_power=float(built.exprs["Pu"].value), output_power=float(built.exprs["Py"].value),
         reference_power=Pr, information=0.5 * (info + info.T), white_noise_power=white,
+        white_objective_value=white_obj if objective.endswith("power") or objective == "weighted"
+        else None,
         active=active, slacks=slacks, solver=solver_used, status=status,
         seconds=time.perf_counter() - t0, N=experiment.N, lambda0=experiment.lambda0,
         closed_loop=experiment.closed_loop, notes=notes,
     )
+
+
+def _design_with_amplitude(model, experiment, family, constraints, amp, t0, **kw):
+    """Meet |u| ≤ A on the realized multisine.
+
+    Solve with P ≤ (A/κ)², starting from κ = 1 (any signal with peak A has power
+    ≤ A²) or ``amp.crest_factor``; realize one period, and while the realized peak
+    exceeds A, re-solve with κ the crest factor realized so far. An infeasible SDP
+    means the amplitude and the other constraints conflict.
+    """
+    import dataclasses
+
+    from idmpc.design.realization import realize_design
+
+    P = family.period or 2 * int(np.ceil(np.pi / np.min(np.diff(np.sort(family.frequencies)))))
+    others = [x for x in constraints if not isinstance(x, AmplitudeBound)]
+    kappa = amp.crest_factor if amp.crest_factor_given else 1.0
+    cons = [*others, dataclasses.replace(amp, crest_factor=kappa)]
+    for attempt in range(8):
+        res = _design_core(model, experiment, family, cons, **kw)
+        sig = realize_design(res, P, period=P)
+        peak = float(np.max(np.abs(sig.values)))
+        if peak <= amp.amplitude * (1 + 1e-9):
+            res.notes.append(f"amplitude: realized peak {peak:.6g} ≤ {amp.amplitude:g} (crest "
+                             f"factor {sig.crest_factor:.4g}) after {attempt + 1} solve(s)")
+            return dataclasses.replace(res, seconds=time.perf_counter() - t0)
+        kappa = max(kappa * 1.002, sig.crest_factor * 1.002)
+        cons = [*others, dataclasses.replace(amp, crest_factor=kappa)]
+    raise InfeasibleDesignError(
+        f"amplitude: the realized multisine still peaks at {peak:.4g} > {amp.amplitude:g}; allow a "
+        "larger amplitude, a longer experiment or a lower γ")
 
 
 def white_noise_power(model, experiment: Experiment, constraints=(), **kw) -> float:

@@ -187,19 +187,24 @@ class SpectrumBound:
 class AmplitudeBound:
     """|u(t)| ≤ amplitude for the realized multisine.
 
-    Enforced in the design as P ≤ (amplitude / crest_factor)², then checked on the
-    realized signal; :func:`~idmpc.design.design_input` re-solves with the realized
-    crest factor when the check fails.
+    Enforced in the SDP as P ≤ (amplitude / κ)² and checked on the realized signal;
+    :func:`~idmpc.design.design_input` starts from the design without the bound and
+    re-solves with the realized crest factor κ until the realized peak is within the
+    bound. ``crest_factor`` (optional) is a lower bound on κ to start from.
     """
 
     amplitude: float
-    crest_factor: float = 1.5
+    crest_factor: float | None = None
     name: str = "amplitude"
 
     def __post_init__(self):
         _checks.positive(self.amplitude, "amplitude")
-        if self.crest_factor < 1.0:
+        if self.crest_factor is not None and self.crest_factor < 1.0:
             raise ValueError(f"crest_factor must be ≥ 1, got {self.crest_factor}")
+
+    @property
+    def crest_factor_given(self) -> bool:
+        return self.crest_factor is not None
 
 
 @dataclass(frozen=True)

@@ -245,7 +245,7 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
             if not isinstance(family, Multisine):
                 raise ValueError("AmplitudeBound needs the Multisine family: only a multisine has "
                                  "a guaranteed peak (a Gaussian signal has none)")
-            bound = (con.amplitude / con.crest_factor) ** 2
+            bound = (con.amplitude / (con.crest_factor or 1.0)) ** 2
             P = power["reference"] if experiment.closed_loop else power["input"]
             group(con.name, [lambda s, P=P, b=bound: P / sigma - s <= b / sigma],
                   lambda P=P, b=bound: ("power", P, None, b))
@@ -311,11 +311,21 @@ def solve_problem(built: _Built, solver: str | None = None) -> tuple[str, str, f
     raise SolverError(f"design SDP failed with every solver ({last})")
 
 
-def diagnose(model, experiment, family, constraints, maps) -> list[tuple[str, float]]:
-    """Elastic re-solve: each constraint group gets a slack; those that need one are at fault."""
-    built = build(model, experiment, family, constraints, maps=maps, elastic=True)
-    status, _, _ = solve_problem(built)
-    if status != "optimal":
-        return []
-    out = [(name, float(s.value)) for name, s in built.exprs["slacks"].items()]
-    return [(n, v) for n, v in out if v > 1e-7]
+def diagnose(model, experiment, family, constraints, maps) -> list[str]:
+    """The constraint groups at fault: those whose removal makes the design feasible.
+
+    (An elastic re-solve would blame whichever constraint is cheapest to violate in
+    its own units; removal tests name every member of a conflict instead.)
+    """
+    names = [getattr(c, "name", type(c).__name__) for c in constraints]
+    culprits = []
+    for i, name in enumerate(names):
+        rest = [c for j, c in enumerate(constraints) if j != i]
+        try:
+            built = build(model, experiment, family, rest, maps=maps)
+            status, _, _ = solve_problem(built)
+        except (SolverError, ValueError):
+            continue
+        if status == "optimal":
+            culprits.append(name)
+    return culprits

@@ -32,7 +32,10 @@ class DesignResult:
     information : ndarray, shape (d, d)
         Per-sample information I(Φ) at the optimum.
     white_noise_power : float or None
-        Least power of a white input (reference) meeting the same constraints.
+        Power of the white input (reference, in closed loop) that optimizes the same
+        objective under the same constraints.
+    white_objective_value : float or None
+        That white design's objective value (power objectives only).
     active : list of str
         Constraint groups that hold with equality at the optimum.
     slacks : dict
@@ -65,6 +68,7 @@ class DesignResult:
     lambda0: float
     closed_loop: bool = False
     notes: list = field(default_factory=list)
+    white_objective_value: float | None = None
 
     @property
     def designed_power(self) -> float:
@@ -73,10 +77,14 @@ class DesignResult:
 
     @property
     def power_ratio(self) -> float | None:
-        """White-noise power / designed power (> 1: the design saves power)."""
-        if self.white_noise_power is None or self.designed_power <= 0:
+        """White design's objective / this design's objective (> 1: the design saves).
+
+        For the default objective (input power, open loop) this is the white-noise
+        power over the designed power.
+        """
+        if self.white_objective_value is None or self.objective_value <= 0:
             return None
-        return float(self.white_noise_power / self.designed_power)
+        return float(self.white_objective_value / self.objective_value)
 
     @property
     def covariance(self) -> np.ndarray:
@@ -100,7 +108,8 @@ class DesignResult:
             "family": self.family, "order": self.order, "objective": self.objective,
             "objective_value": self.objective_value, "input_power": self.input_power,
             "output_power": self.output_power, "reference_power": self.reference_power,
-            "white_noise_power": self.white_noise_power, "power_ratio": self.power_ratio,
+            "white_noise_power": self.white_noise_power,
+            "white_objective_value": self.white_objective_value, "power_ratio": self.power_ratio,
             "parameters": self.parameters, "frequencies": self.frequencies,
             "correlations": self.correlations, "active_constraints": self.active,
             "slacks": self.slacks, "solver": self.solver, "status": self.status,
