@@ -82,3 +82,20 @@ def test_identify_writes_results(tmp_path, capsys):
     assert result["monte_carlo"]["runs"] == 50
     assert (out / "ellipse.png").stat().st_size > 1000
     assert (out / "input.csv").read_text().startswith("sample,u")
+
+
+def test_signal_from_a_design_file(tmp_path, capsys):
+    import idmpc
+    from idmpc.design import ApplicationEllipsoid, Experiment, MovingAverage, design_input
+    from idmpc.io import write_json
+
+    res = design_input(idmpc.fir([0.5, 0.3]), Experiment(300, 0.1), MovingAverage(4),
+                       [ApplicationEllipsoid(np.array([[1.0, 0.3], [0.3, 0.5]]), 50.0)])
+    write_json(tmp_path / "result.json", {"design": res.summary()})
+    out = tmp_path / "u.npy"
+    assert main(["signal", "design", "--from", str(tmp_path / "result.json"), "--length", "50000",
+                 "--seed", "1", "--out", str(out)]) == 0
+    u = np.load(out)
+    assert abs(np.mean(u**2) / res.input_power - 1) < 0.02
+    assert main(["signal", "design", "--length", "10", "--out", str(out)]) == 2
+    assert "needs --from" in capsys.readouterr().err

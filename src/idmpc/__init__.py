@@ -87,6 +87,7 @@ from idmpc.signals import (
     welch_spectrum,
     white_noise,
 )
+from idmpc.sim import ClosedLoopResult, simulate_closed_loop
 from idmpc.spectra import (
     AutoregressiveSpectrum,
     LineSpectrum,

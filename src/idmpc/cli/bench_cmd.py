@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-BENCHES = ("applications",)
+BENCHES = ("applications", "design")
 
 
 def register(sub) -> None:
@@ -22,9 +22,11 @@ def run(args) -> int:
 
     if args.repeats < 1:
         raise ValueError(f"--repeats must be ≥ 1, got {args.repeats}")
-    from idmpc.bench import applications
+    import importlib
 
-    result = applications.run(repeats=args.repeats)
+    module = importlib.import_module(f"idmpc.bench.{args.name}")
+    result = module.run(repeats=args.repeats) if args.name == "applications" else module.run(
+        repeats=min(args.repeats, 5))
     if args.json_file:
         write_json(args.json_file, result)
     print(json.dumps(to_jsonable(result), indent=2))

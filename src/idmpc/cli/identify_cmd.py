@@ -36,7 +36,7 @@ def _input(args):
     from idmpc.cli.signal_cmd import _make
 
     return _make(Namespace(kind=args.input, length=args.length, power=args.power, band=None,
-                           seed=args.seed, period=None))
+                           seed=args.seed, period=None, design_file=None))
 
 
 def run(args) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-KINDS = ("white", "prbs", "rbs", "multisine")
+KINDS = ("white", "prbs", "rbs", "multisine", "design")
 
 
 def register(sub) -> None:
@@ -21,6 +21,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed (reproducible output)")
     p.add_argument("--period", type=int, default=None, help="period of a multisine [default N]")
     p.add_argument("--Ts", type=float, default=None, help="sampling period [s] for the time column")
+    p.add_argument("--from", dest="design_file", default=None,
+                   help="for KIND 'design': a design JSON (idmpc design's result.json)")
     p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy or .mat")
     p.set_defaults(run=run)
 
@@ -32,6 +34,17 @@ def _make(args):
         raise ValueError(f"--length must be ≥ 1, got {args.length}")
     if not args.power > 0:
         raise ValueError(f"--power must be > 0, got {args.power}")
+    if args.kind == "design":
+        from idmpc.design import load_design_spectrum, realize_parameters
+
+        if not getattr(args, "design_file", None):
+            raise ValueError("KIND 'design' needs --from FILE (a design result JSON)")
+        d = load_design_spectrum(args.design_file)
+        return realize_parameters(d["family"], d["parameters"], args.length,
+                                  frequencies=d["frequencies"], seed=args.seed,
+                                  period=args.period or d["period"])
+    if getattr(args, "design_file", None):
+        raise ValueError("--from applies to KIND 'design' only")
     band = tuple(args.band) if args.band is not None else (0.0, 1.0)
     amp = float(np.sqrt(args.power))
     if args.kind == "white":

@@ -13,7 +13,7 @@ from idmpc.design.constraints import (
 )
 from idmpc.design.families import MovingAverage, Multisine, PartialCorrelation, affine_maps
 from idmpc.design.problem import Experiment, InfeasibleDesignError
-from idmpc.design.realization import realize_design
+from idmpc.design.realization import load_design_spectrum, realize_design, realize_parameters
 from idmpc.design.result import DesignResult
 
 __all__ = [
@@ -34,7 +34,9 @@ __all__ = [
     "best_accuracy",
     "chi2_quantile",
     "design_input",
+    "load_design_spectrum",
     "realize_design",
+    "realize_parameters",
     "shortest_experiment",
     "white_noise_power",
 ]

@@ -9,6 +9,7 @@ import numpy as np
 from idmpc.design.constraints import AmplitudeBound, ApplicationEllipsoid, SpectrumBound
 from idmpc.design.families import MovingAverage, Multisine, PartialCorrelation, affine_maps
 from idmpc.design.problem import (
+    LARGE_PSD_ORDER,
     Experiment,
     InfeasibleDesignError,
     build,
@@ -117,7 +118,14 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
     maps = affine_maps(model, experiment.lambda0, family, controller=experiment.controller)
     built = build(model, experiment, family, constraints, objective=objective, weights=weights,
                   maps=maps, power_budget=power_budget)
-    status, solver_used, _ = solve_problem(built, solver)
+    large = isinstance(family, MovingAverage) and family.order > LARGE_PSD_ORDER
+    status, solver_used, _ = solve_problem(built, solver, large_cone=large)
+    if status == "optimal" and solver_used == "SCS" and solver is None:
+        # a first-order solution: accept it only if every constraint holds to 1e-7
+        worst = min((v for v in (_slack(fn()) for _, _, fn in built.groups) if v is not None),
+                    default=0.0)
+        if worst < -1e-7:
+            status, solver_used, _ = solve_problem(built, "CLARABEL")
     if status == "infeasible":
         culprits = diagnose(model, experiment, family, constraints, maps)
         which = (" and ".join(culprits) + " conflict") if len(culprits) > 1 else (
@@ -167,6 +175,7 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         active=active, slacks=slacks, solver=solver_used, status=status,
         seconds=time.perf_counter() - t0, N=experiment.N, lambda0=experiment.lambda0,
         closed_loop=experiment.closed_loop, notes=notes,
+        period=family.period if isinstance(family, Multisine) else None,
     )
 
 

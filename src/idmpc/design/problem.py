@@ -10,6 +10,7 @@ that keeps the feasible set and puts the LMI entries near one.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -288,17 +289,31 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
                   {"I": I_expr, "Pu": Pu, "Py": Py, "Pr": Pr, "slacks": slacks})
 
 
-def solve_problem(built: _Built, solver: str | None = None) -> tuple[str, str, float]:
+# Above this MA order an interior-point method on the M × M PSD cone of the trace
+# parametrization is slow (its dense cone Hessian costs O(M⁶) per iteration: measured
+# 7.7 s against SCS's 0.14 s at M = 80 on this machine, same optimum to 1e-10), so SCS
+# goes first there and Clarabel is the fallback.
+LARGE_PSD_ORDER = 30
+
+
+def solve_problem(built: _Built, solver: str | None = None, *, large_cone: bool = False
+                  ) -> tuple[str, str, float]:
     """Solve with Clarabel (or ``solver``), falling back to SCS; returns (status, solver, seconds)."""
     import cvxpy as cp
 
-    order = [solver] if solver else ["CLARABEL", "SCS"]
+    if solver:
+        order = [solver]
+    else:
+        order = ["SCS", "CLARABEL"] if large_cone else ["CLARABEL", "SCS"]
     last = None
     t0 = time.perf_counter()
     for name in order:
         try:
             kw = {"eps": 1e-9, "max_iters": 200_000} if name == "SCS" else {}
-            built.problem.solve(solver=name, **kw)
+            with warnings.catch_warnings():
+                # cvxpy warns on inaccurate solutions; the status is translated below instead
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                built.problem.solve(solver=name, **kw)
         except cp.error.SolverError as exc:
             last = f"{name}: {exc}"
             continue

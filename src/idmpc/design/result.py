@@ -69,6 +69,7 @@ class DesignResult:
     closed_loop: bool = False
     notes: list = field(default_factory=list)
     white_objective_value: float | None = None
+    period: int | None = None
 
     @property
     def designed_power(self) -> float:
@@ -101,7 +102,7 @@ class DesignResult:
         """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_design`)."""
         from idmpc.design.realization import realize_design
 
-        return realize_design(self, n, seed=seed, period=period)
+        return realize_design(self, n, seed=seed, period=period or self.period)
 
     def summary(self) -> dict:
         return {
@@ -110,7 +111,7 @@ class DesignResult:
             "output_power": self.output_power, "reference_power": self.reference_power,
             "white_noise_power": self.white_noise_power,
             "white_objective_value": self.white_objective_value, "power_ratio": self.power_ratio,
-            "parameters": self.parameters, "frequencies": self.frequencies,
+            "parameters": self.parameters, "frequencies": self.frequencies, "period": self.period,
             "correlations": self.correlations, "active_constraints": self.active,
             "slacks": self.slacks, "solver": self.solver, "status": self.status,
             "seconds": self.seconds, "N": self.N, "lambda0": self.lambda0,
