@@ -14,6 +14,7 @@ __all__ = [
     "NotFiniteError",
     "SolverError",
     "StabilityError",
+    "UnstableClosedLoopError",
 ]
 
 
@@ -39,3 +40,7 @@ class IdentifiabilityError(IdmpcError, ValueError):
 
 class SolverError(IdmpcError, RuntimeError):
     """A numerical solver failed; the message carries its status."""
+
+
+class UnstableClosedLoopError(IdmpcError, ValueError):
+    """A closed loop that must be stable (the application at θ₀) is not."""

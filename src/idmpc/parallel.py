@@ -12,15 +12,28 @@ from collections.abc import Callable, Iterable
 __all__ = ["parallel_map"]
 
 
-def parallel_map(fn: Callable, items: Iterable, *, jobs: int = 1, batch_size="auto") -> list:
+def parallel_map(fn: Callable, items: Iterable, *, jobs: int = 1, batch_size="auto",
+                 progress: Callable[[int], None] | None = None) -> list:
     """[fn(x) for x in items], in parallel with ``jobs`` processes (-1: all cores).
 
     ``fn`` and the items must be picklable (module-level functions, frozen
-    dataclasses) when ``jobs != 1``.
+    dataclasses) when ``jobs != 1``. ``progress(k)`` is called as results arrive
+    (k = how many more are done), e.g. a tqdm bar's ``update``.
     """
     items = list(items)
     if jobs == 1 or len(items) <= 1:
-        return [fn(x) for x in items]
+        out = []
+        for x in items:
+            out.append(fn(x))
+            if progress is not None:
+                progress(1)
+        return out
     from joblib import Parallel, delayed
 
-    return Parallel(n_jobs=jobs, batch_size=batch_size)(delayed(fn)(x) for x in items)
+    par = Parallel(n_jobs=jobs, batch_size=batch_size, return_as="generator")
+    out = []
+    for res in par(delayed(fn)(x) for x in items):
+        out.append(res)
+        if progress is not None:
+            progress(1)
+    return out

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
+from idmpc.errors import UnstableClosedLoopError
 from idmpc.parallel import parallel_map
 from idmpc.sim.closed_loop import closed_loop_matrices, simulate_closed_loop
 
@@ -77,8 +78,9 @@ class ApplicationCost:
                             "PController(K) or MPCSettings(...)")
         base = self._run(self.model.theta)
         if not base[0]:
-            raise ValueError("the application's closed loop is unstable at θ₀: choose another "
-                             "controller or reference (V_app is undefined)")
+            raise UnstableClosedLoopError(
+                "the application's closed loop is unstable at θ₀: choose another controller or "
+                "reference (V_app is undefined)")
         object.__setattr__(self, "_baseline", base)
 
     @property

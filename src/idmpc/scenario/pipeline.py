@@ -1,0 +1,205 @@
+"""Optimal input design end to end (THEORY §6–§7):
+
+application → V''_app → design → signal → identification → Monte Carlo proof.
+
+:func:`design_experiment` runs every stage of a :class:`~idmpc.scenario.Scenario`
+and returns an :class:`ExperimentDesign` with each stage's output;
+:func:`write_outputs` writes result.json, input.csv and the figures.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.errors import IdmpcError
+
+__all__ = ["ExperimentDesign", "design_experiment", "write_outputs"]
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentDesign:
+    """Every stage's output of :func:`design_experiment`."""
+
+    scenario: object
+    model: object
+    cost: object | None
+    hessian: object           # HessianEstimate, or a matrix given by the scenario
+    hessian_matrix: np.ndarray
+    design: object            # DesignResult
+    signal: object            # Signal of length N
+    validation: object | None
+    quantile: float
+    dof_used: int
+    timing: dict
+    notes: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        s = self.scenario
+        h = self.hessian
+        d = self.design
+        out = {
+            "scenario": s.to_dict(),
+            "model": {"structure": getattr(self.model, "structure", type(self.model).__name__),
+                      "names": list(self.model.names), "theta0": np.asarray(self.model.theta)},
+            "spec": {"N": s.experiment.N, "lambda0": s.model.lambda0, "alpha": s.experiment.alpha,
+                     "gamma": s.experiment.gamma, "dof": s.experiment.dof,
+                     "chi2_quantile": self.quantile, "chi2_dof": self.dof_used,
+                     "loop": s.experiment.loop},
+            "hessian": {"method": getattr(h, "method", "given"), "matrix": self.hessian_matrix,
+                        "eigenvalues": np.linalg.eigvalsh(self.hessian_matrix),
+                        "evaluations": getattr(h, "evaluations", 0),
+                        "seconds": getattr(h, "seconds", 0.0)},
+            "design": {**d.summary(), "signal_power": self.signal.sample_power,
+                       "signal_crest_factor": self.signal.crest_factor, "signal_kind": self.signal.kind},
+            "timing": self.timing,
+            "notes": self.notes,
+        }
+        if self.validation is not None:
+            out["validation"] = self.validation.summary()
+        return out
+
+
+def _hessian(scenario, cost, jobs):
+    from idmpc.application import (
+        central_difference_hessian,
+        ellipsoid_hessian,
+        quadratic_fit_hessian,
+    )
+
+    hs, gamma = scenario.hessian, scenario.experiment.gamma
+    if hs.method == "central":
+        return central_difference_hessian(cost, gamma=gamma, level=hs.level, jobs=jobs)
+    if hs.method == "richardson":
+        return central_difference_hessian(cost, gamma=gamma, level=hs.level, richardson=True, jobs=jobs)
+    if hs.method == "fit":
+        return quadratic_fit_hessian(cost, gamma=gamma, n_points=hs.points, seed=hs.seed, jobs=jobs)
+    return ellipsoid_hessian(cost, gamma=gamma, n_directions=hs.points, seed=hs.seed, jobs=jobs)
+
+
+def _psd(H):
+    w, V = np.linalg.eigh(0.5 * (H + H.T))
+    return (V * np.maximum(w, 0.0)) @ V.T, float(w[0])
+
+
+def design_experiment(scenario, *, runs: int | None = None, seed: int | None = None,
+                      jobs: int = 1, progress: bool = False) -> ExperimentDesign:
+    """Run the whole pipeline for ``scenario`` (a Scenario, a TOML path or a built-in name).
+
+    Parameters
+    ----------
+    runs : int, optional
+        Monte Carlo runs (overrides the scenario's validation.runs; 0 skips validation).
+    seed : int, optional
+        Root seed (overrides the scenario's seed). Every random draw derives from it.
+    jobs : int
+        Processes for V_app evaluations and validation (results do not depend on it).
+    progress : bool
+        Show a progress bar for the validation.
+    """
+    from idmpc.application import ApplicationCost
+    from idmpc.control import LinearFeedback
+    from idmpc.design import ApplicationEllipsoid, Experiment, chi2_quantile, design_input
+    from idmpc.scenario.schema import Scenario, load_scenario
+    from idmpc.validation import validate_design
+
+    t0 = time.perf_counter()
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    seed = scenario.seed if seed is None else seed
+    runs = scenario.validation.runs if runs is None else runs
+    s = scenario
+    timing = {}
+    notes = []
+    model = s.model.build()
+    lam = s.model.lambda0
+    app = s.application
+    cost = None
+    t = time.perf_counter()
+    if app.controller == "hessian":
+        H = np.array(app.hessian, dtype=float)
+        if H.shape != (model.n_params, model.n_params):
+            raise ValueError(f"application.hessian must be {model.n_params}×{model.n_params} for "
+                             f"this model, got {H.shape}")
+        hess = None
+    else:
+        cost = ApplicationCost(model, app.controller_spec(), app.reference.signal(),
+                               semantics=app.resolved_semantics, metric=app.metric)
+        hess = _hessian(s, cost, jobs)
+        H = hess.matrix
+    H, min_eig = _psd(H)
+    if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
+        notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected "
+                     "onto the PSD cone")
+    timing["hessian_seconds"] = time.perf_counter() - t
+    ex = s.experiment
+    controller = LinearFeedback(ex.controller_num, ex.controller_den) if ex.loop == "closed" else None
+    experiment = Experiment(ex.N, lam, controller)
+    family = s.design.build_family(ex.N)
+    constraint = ApplicationEllipsoid(H, ex.gamma, ex.alpha, ex.dof)
+    extra = [c.build() for c in s.design.constraints]
+    t = time.perf_counter()
+    design = design_input(model, experiment, family, [constraint, *extra], objective=s.design.objective,
+                          power_budget=s.design.power_budget)
+    timing["design_seconds"] = time.perf_counter() - t
+    q, k = chi2_quantile(ex.alpha, ex.dof, H)
+    gen = np.random.SeedSequence(seed)
+    sig_seed, val_seed = gen.spawn(2)
+    signal = design.realize(ex.N, seed=np.random.default_rng(sig_seed),
+                            period=design.period or (ex.N if design.family == "multisine" else None))
+    if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
+        notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
+                     f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
+    validation = None
+    if runs and ex.loop == "open":
+        t = time.perf_counter()
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk")
+        try:
+            validation = validate_design(
+                model, lam, signal.values, hessian=H, information=design.information,
+                gamma=ex.gamma, r2=q, runs=runs, cost=cost, seed=val_seed, jobs=jobs,
+                progress=None if bar is None else bar.update)
+        finally:
+            if bar is not None:
+                bar.close()
+        timing["validation_seconds"] = time.perf_counter() - t
+        if validation.min_rank < model.n_params:
+            notes.append(f"singular design: the input excites rank {validation.min_rank} of "
+                         f"{model.n_params} parameter directions; identification returned the "
+                         "minimum-norm deviation from θ₀ in the unexcited ones")
+    elif runs:
+        notes.append("validation of closed-loop experiments is not implemented yet")
+    timing["total_seconds"] = time.perf_counter() - t0
+    return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
+                            signal, validation, q, k, timing, notes)
+
+
+def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contour_points: int = 25,
+                  jobs: int = 1) -> list[Path]:
+    """Write result.json, input.csv and figures (ellipses.png, spectrum.png, hessian.png) to ``out``."""
+    from idmpc.io import write_json, write_signal
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [write_signal(out / "input.csv", result.signal.values,
+                          Ts=getattr(result.model, "Ts", None))]
+    if figures:
+        from idmpc import plotting
+
+        try:
+            paths.append(plotting.ellipses_figure(out / "ellipses.png", result))
+            paths.append(plotting.spectrum_figure(out / "spectrum.png", result))
+            if result.cost is not None:
+                paths.append(plotting.hessian_figure(out / "hessian.png", result,
+                                                     n=contour_points, jobs=jobs))
+        except IdmpcError as exc:  # a figure must not lose the numbers
+            result.notes.append(f"figure skipped: {exc}")
+    paths.append(write_json(out / "result.json", result.to_dict()))
+    return paths

@@ -1,0 +1,174 @@
+"""Monte Carlo proof of a design (THEORY §7).
+
+M experiments with the realized input (and, side by side, white noise of the
+same power): y = G₀u + H₀e_m, identify θ̂_m, and record whether θ̂_m lies in
+E_app = {½ΔᵀV''Δ ≤ 1/γ}, in E_SI = {(N/λ₀)ΔᵀIΔ ≤ χ²_α(k)} (I the designed
+information), and whether the true V_app(θ̂_m) ≤ 1/γ. Each fraction is reported
+with its Monte Carlo standard error √(p(1−p)/M).
+
+Runs are grouped in chunks whose seeds are children of one SeedSequence, so
+the numbers are identical whatever ``jobs`` is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from idmpc.identification.fit import identify
+from idmpc.parallel import parallel_map
+
+__all__ = ["DesignValidation", "validate_design"]
+
+_CHUNK = 25
+
+
+@dataclass(frozen=True, eq=False)
+class _Chunk:
+    model: object
+    inputs: tuple           # (u_design, u_white or None)
+    lambda0: float
+    cost: object | None     # ApplicationCost or None
+    hessian: np.ndarray
+    information: np.ndarray
+    gamma: float
+    r2: float               # χ²_α(k)
+    skip: int
+
+    def __call__(self, seeds):
+        th0 = np.asarray(self.model.theta, dtype=float)
+        N = self.inputs[0].size
+        out = []
+        for seed in seeds:
+            e = np.sqrt(self.lambda0) * np.random.default_rng(seed).standard_normal(N)
+            row = []
+            for u in self.inputs:
+                if u is None:
+                    row.append(None)
+                    continue
+                y = self.model.simulate(u, e)  # common random numbers: the same e for both inputs
+                try:
+                    fit = identify(self.model, y, u, skip=self.skip, allow_singular=True,
+                                   theta_ref=th0) if getattr(self.model, "is_linear_regression", False) \
+                        else identify(self.model, y, u, allow_singular=True)
+                    theta = fit.theta
+                    rank = fit.rank
+                except (ValueError, RuntimeError):
+                    row.append((np.full(th0.size, np.nan), False, False, False, np.nan, 0))
+                    continue
+                delta = theta - th0
+                in_app = 0.5 * delta @ self.hessian @ delta <= 1.0 / self.gamma
+                in_si = (N / self.lambda0) * delta @ self.information @ delta <= self.r2
+                v = float(self.cost(theta)) if self.cost is not None else np.nan
+                row.append((theta, bool(in_app), bool(in_si), bool(v <= 1.0 / self.gamma), v, rank))
+            out.append(row)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class DesignValidation:
+    """Monte Carlo results (designed input; white input of the same power alongside).
+
+    Attributes
+    ----------
+    runs : int
+    estimates, white_estimates : ndarray, shape (M, d)
+    fraction_in_app_ellipsoid, fraction_in_si_ellipsoid, fraction_app_ok : float
+    white_fraction_in_app_ellipsoid, white_fraction_app_ok : float
+    stderr : dict
+        Monte Carlo standard errors √(p(1−p)/M) of each fraction.
+    v_app, white_v_app : ndarray, shape (M,)
+        True V_app(θ̂) (NaN when V''_app was given as a matrix).
+    min_rank : int
+        Smallest identification rank seen (< d: singular design, minimum-norm estimates).
+    """
+
+    runs: int
+    estimates: np.ndarray
+    white_estimates: np.ndarray | None
+    fraction_in_app_ellipsoid: float
+    fraction_in_si_ellipsoid: float
+    fraction_app_ok: float | None
+    white_fraction_in_app_ellipsoid: float | None
+    white_fraction_app_ok: float | None
+    stderr: dict
+    v_app: np.ndarray
+    white_v_app: np.ndarray | None
+    min_rank: int
+    failures: int
+
+    def summary(self) -> dict:
+        return {
+            "runs": self.runs,
+            "fraction_in_app_ellipsoid": self.fraction_in_app_ellipsoid,
+            "fraction_in_si_ellipsoid": self.fraction_in_si_ellipsoid,
+            "fraction_app_ok": self.fraction_app_ok,
+            "white_fraction_in_app_ellipsoid": self.white_fraction_in_app_ellipsoid,
+            "white_fraction_app_ok": self.white_fraction_app_ok,
+            "stderr": self.stderr,
+            "min_identification_rank": self.min_rank,
+            "failures": self.failures,
+            "median_v_app": float(np.nanmedian(self.v_app)) if np.any(np.isfinite(self.v_app)) else None,
+        }
+
+
+def _se(p: float, m: int) -> float:
+    return float(np.sqrt(max(p * (1 - p), 0.0) / max(m, 1)))
+
+
+def validate_design(model, lambda0: float, u, *, hessian, information, gamma: float, r2: float,
+                    runs: int, cost=None, white: bool = True, seed=None, jobs: int = 1,
+                    progress=None) -> DesignValidation:
+    """Run the Monte Carlo validation of a design (see the module docstring)."""
+    u = np.asarray(u, dtype=float)
+    power = float(np.mean(u**2))
+    u_white = None
+    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    if white:
+        ss_white, ss_runs = root.spawn(2)
+        u_white = np.sqrt(power) * np.random.default_rng(ss_white).standard_normal(u.size)
+    else:
+        ss_runs = root
+    skip = 0
+    if getattr(model, "is_linear_regression", False):
+        skip = max(model.na, model.nb + model.nk - 1)  # complete regressors only
+    task = _Chunk(model, (u, u_white), lambda0, cost, np.asarray(hessian, float),
+                  np.asarray(information, float), gamma, r2, skip)
+    children = ss_runs.spawn(runs)
+    chunks = [children[i : i + _CHUNK] for i in range(0, runs, _CHUNK)]
+    results = [row for chunk in parallel_map(task, chunks, jobs=jobs, progress=progress) for row in chunk]
+
+    def collect(k):
+        rows = [r[k] for r in results if r[k] is not None]
+        if not rows:
+            return None
+        th = np.array([r[0] for r in rows])
+        ok = np.all(np.isfinite(th), axis=1)
+        return th, np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), \
+            np.array([r[3] for r in rows]), np.array([r[4] for r in rows]), \
+            min(r[5] for r in rows), int((~ok).sum())
+
+    th, app, si, ok, v, rank, fail = collect(0)
+    white_res = collect(1)
+    M = len(results)
+    has_cost = cost is not None
+    stderr = {"fraction_in_app_ellipsoid": _se(app.mean(), M),
+              "fraction_in_si_ellipsoid": _se(si.mean(), M)}
+    if has_cost:
+        stderr["fraction_app_ok"] = _se(ok.mean(), M)
+    w_app = w_ok = None
+    if white_res is not None:
+        w_app = float(white_res[1].mean())
+        stderr["white_fraction_in_app_ellipsoid"] = _se(w_app, M)
+        if has_cost:
+            w_ok = float(white_res[3].mean())
+            stderr["white_fraction_app_ok"] = _se(w_ok, M)
+    return DesignValidation(
+        runs=M, estimates=th, white_estimates=None if white_res is None else white_res[0],
+        fraction_in_app_ellipsoid=float(app.mean()), fraction_in_si_ellipsoid=float(si.mean()),
+        fraction_app_ok=float(ok.mean()) if has_cost else None,
+        white_fraction_in_app_ellipsoid=w_app, white_fraction_app_ok=w_ok, stderr=stderr,
+        v_app=v, white_v_app=None if white_res is None else white_res[4], min_rank=int(rank),
+        failures=fail + (white_res[6] if white_res is not None else 0),
+    )
