@@ -16,7 +16,7 @@ EXIT_OK, EXIT_USAGE, EXIT_NUMERICAL = 0, 2, 3
 
 
 def _parser() -> argparse.ArgumentParser:
-    from idmpc.cli import bench_cmd, identify_cmd, signal_cmd
+    from idmpc.cli import bench_cmd, design_cmd, identify_cmd, signal_cmd
 
     p = argparse.ArgumentParser(
         prog="idmpc",
@@ -24,6 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"idmpc {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    design_cmd.register(sub)
     signal_cmd.register(sub)
     identify_cmd.register(sub)
     bench_cmd.register(sub)
@@ -32,7 +33,13 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``idmpc`` console script; returns the exit code."""
-    from idmpc.errors import IdentifiabilityError, SolverError, StabilityError
+    from idmpc.design import InfeasibleDesignError
+    from idmpc.errors import (
+        IdentifiabilityError,
+        SolverError,
+        StabilityError,
+        UnstableClosedLoopError,
+    )
 
     parser = _parser()
     args = parser.parse_args(argv)
@@ -41,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.run(args) or EXIT_OK)
-    except (StabilityError, SolverError, IdentifiabilityError) as exc:
+    except (StabilityError, SolverError, IdentifiabilityError, InfeasibleDesignError,
+            UnstableClosedLoopError) as exc:
         print(f"idmpc {args.command}: numerical failure: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
     except (ValueError, TypeError) as exc:

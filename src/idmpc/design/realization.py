@@ -14,33 +14,74 @@ from idmpc.spectra import MovingAverageSpectrum
 __all__ = ["load_design_spectrum", "realize_design", "realize_parameters"]
 
 
+def _periodic_lines(spectrum, n: int):
+    """Lines 2πk/n with powers from Φ sampled on the n-point DFT grid.
+
+    Their periodic correlation is Σ_j R(τ + jn), i.e. exactly R(τ) for an MA
+    spectrum of order < n/2 (and R(τ) up to aliasing for an AR one).
+    """
+    k = np.arange(n // 2 + 1)
+    w = 2.0 * np.pi * k / n
+    phi = np.maximum(spectrum.density(w), 0.0)
+    a = 2.0 * phi / n
+    a[0] = phi[0] / n
+    if n % 2 == 0:
+        a[-1] = phi[-1] / n
+    return w, a
+
+
 def realize_parameters(family: str, parameters, n: int, *, frequencies=None, seed=None,
-                       period: int | None = None):
+                       period: int | None = None, method: str = "filter"):
     """A signal of length ``n`` from a design's family and parameters.
 
-    Partial correlation: the maximum-entropy AR process (Carathéodory–Fejér lines
-    when the Toeplitz matrix is singular); moving average: the spectral factor on
-    white noise; multisine: the lines with crest-factor-minimized phases, periodic
-    with ``period`` (default n) so its power and lines are exact over whole periods.
+    ``method="filter"`` (THEORY §4): partial correlation → the maximum-entropy AR
+    process (Carathéodory–Fejér lines when the Toeplitz matrix is singular);
+    moving average → the spectral factor on white noise. ``method="periodic"``:
+    a multisine on the n-point DFT grid whose periodic correlations equal the
+    design's (exactly for MA, up to negligible aliasing for the AR extension), so
+    the record's power and correlations are the design's, not a random draw of
+    them. Multisine designs are always periodic (``period``, default n).
     """
     c = np.asarray(parameters, dtype=float)
+    if method not in ("filter", "periodic"):
+        raise ValueError(f"method must be 'filter' or 'periodic', got {method!r}")
     if family == "multisine":
         w = np.asarray(frequencies, dtype=float)
         keep = c > 1e-12 * max(c.max(), 1e-300)
         return multisine(n, w[keep], np.maximum(c[keep], 0.0), period=period or n)
-    if family == "partial_correlation":
-        return realize_correlations(c, n, seed=seed, tol=1e-7)
-    if family == "moving_average":
+    if family not in ("partial_correlation", "moving_average"):
+        raise ValueError(f"unknown design family {family!r}")
+    if method == "filter":
+        if family == "partial_correlation":
+            return realize_correlations(c, n, seed=seed, tol=1e-7)
         c = c.copy()
         c[0] = max(c[0], 0.0)
         return realize(MovingAverageSpectrum(c), n, seed=seed)
-    raise ValueError(f"unknown design family {family!r}")
+    from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
+
+    if family == "moving_average":
+        c = c.copy()
+        c[0] = max(c[0], 0.0)
+        spectrum = MovingAverageSpectrum(c)
+    else:
+        T = np.array([[c[abs(i - j)] for j in range(c.size)] for i in range(c.size)])
+        vals = np.linalg.eigvalsh(T)
+        if c.size > 1 and vals[0] <= 1e-8 * vals[-1]:
+            lines = caratheodory_fejer(c, tol=1e-7)
+            kf = lines.frequencies * n / (2 * np.pi)
+            if np.max(np.abs(kf - np.rint(kf))) < 1e-6:  # on the grid (a DC level, say)
+                return multisine(n, lines.frequencies, lines.powers, period=n)
+            return realize_correlations(c, n, seed=seed, tol=1e-7)
+        spectrum = max_entropy_spectrum(c)
+    w, a = _periodic_lines(spectrum, n)
+    keep = a > 1e-14 * a.max()
+    return multisine(n, w[keep], a[keep], period=n)
 
 
-def realize_design(result, n: int, *, seed=None, period: int | None = None):
+def realize_design(result, n: int, *, seed=None, period: int | None = None, method: str = "filter"):
     """A signal of length ``n`` with the spectrum of a :class:`DesignResult`."""
     return realize_parameters(result.family, result.parameters, n, frequencies=result.frequencies,
-                              seed=seed, period=period)
+                              seed=seed, period=period, method=method)
 
 
 def load_design_spectrum(path) -> dict:

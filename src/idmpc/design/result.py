@@ -98,11 +98,11 @@ class DesignResult:
         n = max(self.order, 8) if self.family != "multisine" else 8
         return np.asarray(self.spectrum.correlation(np.arange(n)))
 
-    def realize(self, n: int, *, seed=None, period: int | None = None):
-        """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_design`)."""
+    def realize(self, n: int, *, seed=None, period: int | None = None, method: str = "filter"):
+        """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_parameters`)."""
         from idmpc.design.realization import realize_design
 
-        return realize_design(self, n, seed=seed, period=period or self.period)
+        return realize_design(self, n, seed=seed, period=period or self.period, method=method)
 
     def summary(self) -> dict:
         return {

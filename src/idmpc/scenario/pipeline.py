@@ -139,17 +139,39 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     controller = LinearFeedback(ex.controller_num, ex.controller_den) if ex.loop == "closed" else None
     experiment = Experiment(ex.N, lam, controller)
     family = s.design.build_family(ex.N)
-    constraint = ApplicationEllipsoid(H, ex.gamma, ex.alpha, ex.dof)
+    q, k = chi2_quantile(ex.alpha, ex.dof, H)
+    app_cons = []
+    if s.design.application_set in ("ellipsoid", "both"):
+        app_cons.append(ApplicationEllipsoid(H, ex.gamma, ex.alpha, ex.dof))
+    boundary = None
+    if s.design.application_set in ("boundary", "both"):
+        if cost is None:
+            raise ValueError("design.application_set 'boundary' needs a controller to simulate "
+                             "(application.controller 'p' or 'mpc'), not a given hessian")
+        from idmpc.application.boundary import application_boundary
+        from idmpc.design import ApplicationScenarios
+
+        t = time.perf_counter()
+        boundary = application_boundary(cost, H, ex.gamma, n_directions=s.design.boundary_directions,
+                                        seed=np.random.SeedSequence([seed, 1]), jobs=jobs)
+        timing["boundary_seconds"] = time.perf_counter() - t
+        if boundary.deltas.shape[0]:
+            app_cons.append(ApplicationScenarios(boundary.deltas,
+                                                 np.full(boundary.deltas.shape[0], 1.0 / ex.gamma),
+                                                 ex.gamma, ex.alpha, ex.dof, rank=k))
+        notes.append(f"application set from {boundary.deltas.shape[0]} boundary points of the true "
+                     f"V_app = 1/γ ({boundary.evaluations} evaluations; {boundary.missed} rays never "
+                     "left the set)")
     extra = [c.build() for c in s.design.constraints]
     t = time.perf_counter()
-    design = design_input(model, experiment, family, [constraint, *extra], objective=s.design.objective,
+    design = design_input(model, experiment, family, [*app_cons, *extra], objective=s.design.objective,
                           power_budget=s.design.power_budget)
     timing["design_seconds"] = time.perf_counter() - t
-    q, k = chi2_quantile(ex.alpha, ex.dof, H)
     gen = np.random.SeedSequence(seed)
     sig_seed, val_seed = gen.spawn(2)
     signal = design.realize(ex.N, seed=np.random.default_rng(sig_seed),
-                            period=design.period or (ex.N if design.family == "multisine" else None))
+                            period=design.period or (ex.N if design.family == "multisine" else None),
+                            method=s.design.realization)
     if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
         notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
                      f"design's {design.designed_power:.4g} by more than 5 % (a short N)")

@@ -267,8 +267,16 @@ class DesignSpec:
     objective: str = "input_power"
     power_budget: float | None = None
     constraints: tuple[ConstraintSpec, ...] = ()
+    realization: str = "periodic"     # "periodic" (exact correlations) or "filter" (random)
+    application_set: str = "ellipsoid"  # "ellipsoid" (E_app), "boundary" or "both"
+    boundary_directions: int = 48
 
     def __post_init__(self):
+        if self.realization not in ("periodic", "filter"):
+            _fail("design.realization", f"must be 'periodic' or 'filter', got {self.realization!r}")
+        if self.application_set not in ("ellipsoid", "boundary", "both"):
+            _fail("design.application_set", "must be 'ellipsoid', 'boundary' or 'both', got "
+                  f"{self.application_set!r}")
         if self.family not in ("partial_correlation", "moving_average", "multisine"):
             _fail("design.family", "must be 'partial_correlation', 'moving_average' or 'multisine', "
                   f"got {self.family!r}")

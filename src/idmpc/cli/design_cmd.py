@@ -1,0 +1,85 @@
+"""``idmpc design SCENARIO`` and ``idmpc scenarios``."""
+
+from __future__ import annotations
+
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+
+def _value(text: str):
+    """A --set value: TOML syntax (numbers, strings, arrays, booleans), bare words as strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_overrides(items) -> dict:
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE (e.g. experiment.gamma=30), got {item!r}")
+        key, val = item.split("=", 1)
+        out[key.strip()] = _value(val.strip())
+    return out
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "design", help="design the cheapest experiment for an application and prove it",
+        description="Run a scenario end to end: V_app Hessian → input design SDP → signal → "
+        "Monte Carlo identification. Writes result.json, input.csv and figures to --out. "
+        "Exit codes: 0 success, 2 invalid scenario or arguments, 3 numerical failure.")
+    p.add_argument("scenario", help="a TOML file or a built-in name (see: idmpc scenarios)")
+    p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario name>]")
+    p.add_argument("--mc", type=int, default=None, help="Monte Carlo runs (0: no validation)")
+    p.add_argument("--seed", type=int, default=None, help="root seed (default: the scenario's)")
+    p.add_argument("--jobs", type=int, default=1, help="processes (-1: all cores) [1]")
+    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
+                   help="override a scenario field, e.g. --set experiment.gamma=30 (repeatable)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.set_defaults(run=run)
+    q = sub.add_parser("scenarios", help="list the built-in scenarios")
+    q.set_defaults(run=run_list)
+
+
+def run(args) -> int:
+    from idmpc.scenario import design_experiment, load_scenario, write_outputs
+
+    if args.mc is not None and args.mc < 0:
+        raise ValueError(f"--mc must be ≥ 0, got {args.mc}")
+    if args.jobs == 0:
+        raise ValueError("--jobs must be ≥ 1 or -1")
+    t0 = time.perf_counter()
+    scenario = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
+    result = design_experiment(scenario, runs=args.mc, seed=args.seed, jobs=args.jobs,
+                               progress=sys.stderr.isatty())
+    out = Path(args.out or f"results/{scenario.name}")
+    write_outputs(result, out, figures=not args.no_figures, jobs=args.jobs)
+    d, v = result.design, result.validation
+    print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g} vs white "
+          f"{d.white_noise_power:.4g} (ratio {d.power_ratio:.3g}); active: {', '.join(d.active)}")
+    if v is not None:
+        se = v.stderr
+        line = (f"  validation, {v.runs} runs: V_app(θ̂) ≤ 1/γ in {v.fraction_app_ok:.3f} ± "
+                f"{se['fraction_app_ok']:.3f}" if v.fraction_app_ok is not None else
+                f"  validation, {v.runs} runs:")
+        line += (f"; θ̂ ∈ E_app {v.fraction_in_app_ellipsoid:.3f}, ∈ E_SI "
+                 f"{v.fraction_in_si_ellipsoid:.3f} (α = {scenario.experiment.alpha})")
+        if v.white_fraction_app_ok is not None:
+            line += f"; white input of the same power: {v.white_fraction_app_ok:.3f}"
+        print(line)
+    for note in result.notes:
+        print(f"  note: {note}")
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def run_list(args) -> int:
+    from idmpc.scenario import builtin_scenarios, load_scenario
+
+    for name in builtin_scenarios():
+        print(f"{name:24s} {load_scenario(name).description}")
+    return 0
