@@ -37,7 +37,7 @@ def _plane(result):
     names = list(result.model.names)
     if d == 2:
         return np.eye(2), [f"{names[0]} − θ₀", f"{names[1]} − θ₀"]
-    w, V = np.linalg.eigh(result.hessian_matrix)
+    _w, V = np.linalg.eigh(result.hessian_matrix)
     return V[:, ::-1][:, :2], ["v₁ᵀ(θ − θ₀)", "v₂ᵀ(θ − θ₀)"]
 
 

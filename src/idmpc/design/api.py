@@ -7,7 +7,13 @@ import time
 import numpy as np
 
 from idmpc.design.constraints import AmplitudeBound, ApplicationEllipsoid, SpectrumBound
-from idmpc.design.families import MovingAverage, Multisine, PartialCorrelation, affine_maps
+from idmpc.design.families import (
+    FlatMultisine,
+    MovingAverage,
+    Multisine,
+    PartialCorrelation,
+    affine_maps,
+)
 from idmpc.design.problem import (
     LARGE_PSD_ORDER,
     Experiment,
@@ -28,6 +34,8 @@ _ACTIVE_TOL = 1e-5
 def _spectrum(family, c):
     from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
 
+    if isinstance(family, FlatMultisine):
+        return LineSpectrum(family.frequencies, max(c[0], 0.0) * family.shares())
     if isinstance(family, Multisine):
         return LineSpectrum(family.frequencies, np.maximum(c, 0.0))
     if isinstance(family, MovingAverage):
@@ -146,12 +154,18 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
     info = np.asarray(built.exprs["I"].value, dtype=float)
     notes = []
     white = white_obj = None
-    if white_reference and not (isinstance(family, MovingAverage) and family.order == 1):
+    if white_reference and not (isinstance(family, MovingAverage) and family.order == 1) \
+            and not isinstance(family, FlatMultisine):
         kept = [x for x in constraints if not isinstance(x, AmplitudeBound | SpectrumBound)]
         if len(kept) < len(constraints):
             notes.append("the white-noise reference ignores amplitude and per-line spectrum bounds")
+        # white noise, or, for a line family, equal power on its lines (white noise may be
+        # impossible there: an integrating plant has infinite information from power at DC)
+        flat = FlatMultisine(family.frequencies) if isinstance(family, Multisine) else MovingAverage(1)
+        if isinstance(family, Multisine):
+            notes.append("the white reference is a flat multisine on the design's grid")
         try:
-            wres = design_input(model, experiment, MovingAverage(1), kept,
+            wres = design_input(model, experiment, flat, kept,
                                 objective="input_power" if objective in ("A", "E", "D") else objective,
                                 weights=weights, white_reference=False, solver=solver)
             white, white_obj = wres.designed_power, wres.objective_value

@@ -40,7 +40,9 @@ def _psd_matrix(H, name: str) -> np.ndarray:
     return H
 
 
-def _rank(H: np.ndarray, tol: float = 1e-9) -> int:
+def _rank(H: np.ndarray, tol: float = 1e-6) -> int:
+    # 1e-6 relative: an estimated V''_app carries numerical noise of about that size in
+    # the directions the application ignores (a rank-one static-gain requirement, say)
     w = np.linalg.eigvalsh(H)
     return int(np.sum(w > tol * max(w[-1], 1e-300)))
 

@@ -26,7 +26,7 @@ from idmpc.identification.information import (
     line_information_basis,
 )
 
-__all__ = ["AffineMaps", "MovingAverage", "Multisine", "PartialCorrelation", "affine_maps"]
+__all__ = ["AffineMaps", "FlatMultisine", "MovingAverage", "Multisine", "PartialCorrelation", "affine_maps"]
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,27 @@ class Multisine:
 
 
 @dataclass(frozen=True, eq=False)
+class FlatMultisine(Multisine):
+    """Equal power on every line of a grid: the "white" reference of a line family
+    (one parameter, the total power). Used where white noise itself is not an
+    option, e.g. a plant with an integrator, whose stationary information from a
+    spectrum with power at ω = 0 is infinite."""
+
+    name: str = "flat_multisine"
+
+    @property
+    def size(self) -> int:
+        return 1
+
+    def shares(self) -> np.ndarray:
+        """Fraction of the power on each line: a flat two-sided spectrum puts half as much
+        on the lines at 0 and π (one bin each) as on the others (a ± pair of bins)."""
+        w = self.frequencies
+        s = np.where((w == 0) | np.isclose(w, np.pi), 1.0, 2.0)
+        return s / s.sum()
+
+
+@dataclass(frozen=True, eq=False)
 class AffineMaps:
     """The affine maps of a family for one model and experiment.
 
@@ -151,6 +172,11 @@ def affine_maps(model, lambda0: float, family, *, controller=None, rtol: float =
         basis = line_information_basis(model, lambda0, family.frequencies, rtol=rtol,
                                        controller=controller)
         wu, wy, _, _ = _weights(model, family.frequencies, controller)
+        if isinstance(family, FlatMultisine):  # c = total power, spread as white noise would
+            share = family.shares()
+            return AffineMaps(basis.noise, np.tensordot(share, basis.terms, axes=(0, 0))[None],
+                              float(noise_u), np.array([share @ wu]), float(noise_y),
+                              np.array([share @ wy]), np.ones(1), "lines")
         return AffineMaps(basis.noise, basis.terms, float(noise_u), wu, float(noise_y), wy,
                           np.ones(family.size), "lines")
     if isinstance(family, PartialCorrelation) and getattr(model, "structure", None) != "fir":

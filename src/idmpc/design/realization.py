@@ -66,14 +66,21 @@ def realize_parameters(family: str, parameters, n: int, *, frequencies=None, see
     else:
         T = np.array([[c[abs(i - j)] for j in range(c.size)] for i in range(c.size)])
         vals = np.linalg.eigvalsh(T)
-        if c.size > 1 and vals[0] <= 1e-8 * vals[-1]:
-            lines = caratheodory_fejer(c, tol=1e-7)
+        # an SDP optimum on the boundary of the Toeplitz cone is singular only to the
+        # solver's accuracy: treat eigenvalues below 1e-6 relative as zero
+        if c.size > 1 and vals[0] <= 1e-6 * vals[-1]:
+            lines = caratheodory_fejer(c, tol=1e-6)
             kf = lines.frequencies * n / (2 * np.pi)
             if np.max(np.abs(kf - np.rint(kf))) < 1e-6:  # on the grid (a DC level, say)
                 return multisine(n, lines.frequencies, lines.powers, period=n)
             return realize_correlations(c, n, seed=seed, tol=1e-7)
         spectrum = max_entropy_spectrum(c)
     w, a = _periodic_lines(spectrum, n)
+    if abs(a.sum() / c[0] - 1.0) > 1e-3:
+        # a spectrum too peaked for an n-point grid (a pole next to the unit circle):
+        # its samples do not integrate to the power; use the random realization
+        return realize(spectrum, n, seed=seed) if family == "moving_average" else \
+            realize_correlations(c, n, seed=seed, tol=1e-6)
     keep = a > 1e-14 * a.max()
     return multisine(n, w[keep], a[keep], period=n)
 

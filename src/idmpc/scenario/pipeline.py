@@ -124,6 +124,10 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         if H.shape != (model.n_params, model.n_params):
             raise ValueError(f"application.hessian must be {model.n_params}×{model.n_params} for "
                              f"this model, got {H.shape}")
+        try:  # a given matrix must be PSD (only estimates are projected)
+            ApplicationEllipsoid(H, s.experiment.gamma, s.experiment.alpha, s.experiment.dof)
+        except ValueError as exc:
+            raise ValueError(f"application.hessian: {exc}") from exc
         hess = None
     else:
         cost = ApplicationCost(model, app.controller_spec(), app.reference.signal(),

@@ -113,6 +113,9 @@ def caratheodory_fejer(correlations, *, tol: float = 1e-9) -> LineSpectrum:
     v = eigh(Tr)[1][:, 0]
     roots = np.roots(v)
     w = np.sort(np.abs(np.angle(roots)))
+    # roots of a double zero split by rounding: snap near-DC / near-Nyquist lines
+    w[w < 1e-5] = 0.0
+    w[w > np.pi - 1e-5] = np.pi
     w = np.unique(np.round(w, 10))
     k = np.arange(M)
     V = np.cos(np.multiply.outer(k, w))

@@ -1,0 +1,143 @@
+"""The design pipeline and `idmpc design`: scenarios, errors, reproducibility, outputs."""
+
+import json
+
+import numpy as np
+import pytest
+
+from idmpc.cli import main
+from idmpc.scenario import ScenarioError, builtin_scenarios, design_experiment, load_scenario, parse_scenario
+
+FAST = {"name": "fast", "seed": 3,
+        "model": {"structure": "fir", "b": [1.0, 0.5], "lambda0": 0.5},
+        "application": {"controller": "mpc", "horizon": 8,
+                        "reference": {"kind": "square", "period": 20, "length": 60}},
+        "experiment": {"N": 300, "gamma": 50.0},
+        "hessian": {"method": "richardson"},
+        "design": {"family": "partial_correlation", "order": 2},
+        "validation": {"runs": 100}}
+
+
+def test_every_builtin_scenario_parses_and_builds():
+    names = builtin_scenarios()
+    for required in ("fir-p-stationary", "fir-p-closedloop", "fir-mpc-unconstrained",
+                     "fir-mpc-constrained", "arx-mpc", "dcmotor-mpc", "dcmotor-mpc-oe"):
+        assert required in names
+    for name in names:
+        s = load_scenario(name)
+        assert s.model.build().n_params >= 2
+        assert s.description
+
+
+def test_pipeline_static_gain_oracle_end_to_end():
+    """fir-p-stationary: the DC design of THEORY §9, white needs nb = 3 times more power,
+    and the validation holds (rank-1 design: minimum-norm estimates)."""
+    r = design_experiment("fir-p-stationary", runs=300)
+    assert r.design.power_ratio == pytest.approx(3.0, rel=1e-5)
+    v = r.validation
+    assert v.min_rank == 1 and any("singular design" in n for n in r.notes)
+    assert v.fraction_app_ok >= 0.95 - 3 * v.stderr["fraction_app_ok"]
+    rank = design_experiment(load_scenario("fir-p-stationary", overrides={"experiment.dof": "rank"}), runs=300)
+    assert rank.design.input_power < r.design.input_power
+    assert rank.validation.fraction_app_ok >= 0.95 - 3 * rank.validation.stderr["fraction_app_ok"]
+
+
+def test_results_do_not_depend_on_jobs():
+    s = parse_scenario(FAST)
+    one = design_experiment(s, jobs=1)
+    two = design_experiment(s, jobs=2)
+    np.testing.assert_array_equal(one.validation.estimates, two.validation.estimates)
+    np.testing.assert_array_equal(one.validation.v_app, two.validation.v_app)
+    np.testing.assert_array_equal(one.signal.values, two.signal.values)
+
+
+def test_design_command_writes_results(tmp_path, capsys):
+    import tomllib  # noqa: F401  (the scenario is written as TOML below)
+
+    path = tmp_path / "fast.toml"
+    path.write_text("""
+name = "fast"
+seed = 3
+[model]
+structure = "fir"
+b = [1.0, 0.5]
+lambda0 = 0.5
+[application]
+controller = "mpc"
+horizon = 8
+reference = { kind = "square", period = 20, length = 60 }
+[experiment]
+N = 300
+gamma = 50.0
+[design]
+family = "partial_correlation"
+order = 2
+""")
+    out = tmp_path / "res"
+    assert main(["design", str(path), "--mc", "60", "--out", str(out), "--set", "experiment.gamma=40"]) == 0
+    res = json.loads((out / "result.json").read_text())
+    for key in ("scenario", "model", "spec", "hessian", "design", "validation", "timing"):
+        assert key in res
+    assert res["spec"]["gamma"] == 40.0
+    for k in ("structure", "theta0"):
+        assert k in res["model"]
+    for k in ("method", "matrix", "evaluations", "seconds"):
+        assert k in res["hessian"]
+    for k in ("family", "order", "input_power", "white_noise_power", "power_ratio", "correlations", "solver", "status"):
+        assert k in res["design"]
+    for k in ("runs", "fraction_in_app_ellipsoid", "fraction_in_si_ellipsoid", "fraction_app_ok",
+              "white_fraction_app_ok", "stderr"):
+        assert k in res["validation"]
+    assert "total_seconds" in res["timing"]
+    for fig in ("ellipses.png", "spectrum.png", "hessian.png"):
+        assert (out / fig).stat().st_size > 5000
+    u = np.loadtxt(out / "input.csv", delimiter=",", skiprows=1)[:, 1]
+    assert u.size == 300 and np.mean(u**2) == pytest.approx(res["design"]["input_power"], rel=1e-6)
+    assert "validation, 60 runs" in capsys.readouterr().out
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return str(p)
+
+
+BASE = """
+[model]
+structure = "fir"
+b = [1.0, 0.5]
+lambda0 = 0.5
+[application]
+controller = "p"
+gain = 0.5
+[experiment]
+N = 200
+"""
+
+
+@pytest.mark.parametrize("text, code, message", [
+    (BASE + "gama = 3\n", 2, "experiment.gama: unknown key; did you mean 'gamma'?"),
+    (BASE.replace("N = 200", 'N = "many"'), 2, "experiment.N: must be an integer, got str"),
+    (BASE + "alpha = 1.5\n", 2, "experiment.alpha: must lie in (0, 1), got 1.5"),
+    (BASE + "gamma = 0.0\n", 2, "experiment.gamma: must be > 0"),
+    (BASE.replace('controller = "p"', 'controller = "hessian"\nhessian = [[1.0, 0.0], [0.0, -1.0]]'),
+     2, "positive semidefinite"),
+    (BASE + "[design]\nfamily = 'moving_average'\norder = 3\n[[design.constraints]]\nkind = 'power'\nupper = 1e-6\n",
+     3, "infeasible"),
+    (BASE.replace("gain = 0.5", "gain = 1.5").replace("b = [1.0, 0.5]", "b = [1.0, 1.0]"), 3, "unstable at θ₀"),
+    ("[model\n", 2, "invalid TOML"),
+])
+def test_bad_scenarios_exit_with_one_line(tmp_path, capsys, text, code, message):
+    assert main(["design", _write(tmp_path, text), "--mc", "0", "--out", str(tmp_path / "o"), "--no-figures"]) == code
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+
+
+def test_unknown_builtin_suggests_the_nearest():
+    with pytest.raises(ScenarioError, match="did you mean 'fir-mpc-constrained'"):
+        load_scenario("fir-mpc-constraind")
+
+
+def test_set_override_errors_name_the_key():
+    with pytest.raises(ScenarioError, match="design.family: must be"):
+        load_scenario("arx-mpc", overrides={"design.family": "pink"})
