@@ -148,7 +148,8 @@ def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
         t = np.linspace(0, 2 * np.pi, 300)
         circ = np.column_stack([np.cos(t), np.sin(t)]) * np.sqrt(2.0 / (gamma * np.maximum(w, 1e-300)))
         e = th0 + circ @ V.T
-        ax2.plot(e[:, 0], e[:, 1], "C1--", label=f"½ΔᵀV''Δ = 1/γ ({getattr(result.hessian, 'method', 'given')})")
+        method = getattr(result.hessian, "method", "given")
+        ax2.plot(e[:, 0], e[:, 1], "C1--", label=f"½ΔᵀV''Δ = 1/γ ({method})")
         ax2.plot([], [], "k", lw=2, label="true V_app = 1/γ")
         ax2.plot(*th0, "k+")
         ax2.set_xlabel(result.model.names[0])

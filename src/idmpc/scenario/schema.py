@@ -423,7 +423,7 @@ def load_scenario(source, *, overrides: dict | None = None) -> Scenario:
     from idmpc.scenario.builtin import builtin_path, builtin_scenarios
 
     path = Path(source)
-    if not path.suffix and not path.exists():
+    if not path.is_file() and not path.suffix:  # a built-in name (even if a folder has that name)
         names = builtin_scenarios()
         if source not in names:
             near = difflib.get_close_matches(str(source), names, n=1)
