@@ -60,7 +60,15 @@ class _Chunk:
                 delta = theta - th0
                 in_app = 0.5 * delta @ self.hessian @ delta <= 1.0 / self.gamma
                 in_si = (N / self.lambda0) * delta @ self.information @ delta <= self.r2
-                v = float(self.cost(theta)) if self.cost is not None else np.nan
+                v = np.nan
+                if self.cost is not None:
+                    try:
+                        with np.errstate(all="ignore"):
+                            v = float(self.cost(theta))
+                    except (ValueError, RuntimeError, np.linalg.LinAlgError):
+                        # a controller cannot even be designed from θ̂ (e.g. an ill-posed MPC
+                        # for a wildly wrong model): the model is unusable for the application
+                        v = float("inf")
                 row.append((theta, bool(in_app), bool(in_si), bool(v <= 1.0 / self.gamma), v, rank))
             out.append(row)
         return out
