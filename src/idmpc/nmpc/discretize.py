@@ -1,0 +1,80 @@
+"""Discretization and linearization of a plant along a trajectory (THEORY §8, steps 1–2).
+
+Two discretizations of ẋ = f(x, u) over one sample Ts, each with exact
+derivatives by CasADi's automatic differentiation:
+
+* ``"rk4"``: the RK4 map (with substeps) and its exact sensitivities ∂F/∂x, ∂F/∂u;
+* ``"zoh"``: the exact zero-order hold of the affine linearization at (x̄, ū), the
+  matrix exponential of [[A, B, f̄ − A x̄ − B ū], [0, 0, 0]] Ts.
+
+:class:`Linearizer` evaluates either along a whole trajectory in one vectorized
+CasADi call (``Function.map``), giving x_{k+1} ≈ A_k x_k + B_k u_k + c_k.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ["Linearizer", "rk4_function"]
+
+
+def rk4_function(plant, Ts: float, substeps: int = 1):
+    """CasADi Function F(x, u) = x after Ts with RK4 (``substeps`` steps), u held."""
+    import casadi as ca
+
+    x, u, f = plant.symbolic()
+    fun = ca.Function("f", [x, u], [f])
+    h = Ts / substeps
+    xk = x
+    for _ in range(substeps):
+        k1 = fun(xk, u)
+        k2 = fun(xk + h / 2 * k1, u)
+        k3 = fun(xk + h / 2 * k2, u)
+        k4 = fun(xk + h * k3, u)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function(f"F_{plant.name}", [x, u], [xk])
+
+
+class Linearizer:
+    """x_{k+1} ≈ A_k x_k + B_k u_k + c_k along a trajectory, exactly differentiated."""
+
+    def __init__(self, plant, Ts: float, *, method: str = "rk4", substeps: int = 2, horizon: int = 1):
+        import casadi as ca
+
+        if method not in ("rk4", "zoh"):
+            raise ValueError(f"discretization must be 'rk4' or 'zoh', got {method!r}")
+        self.plant, self.Ts, self.method = plant, float(Ts), method
+        n, m = plant.n, plant.m
+        x, u, f = plant.symbolic()
+        if method == "rk4":
+            F = rk4_function(plant, Ts, substeps)
+            xn = F(x, u)
+            lin = ca.Function("lin", [x, u], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        else:
+            lin = ca.Function("lin", [x, u], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
+        self._lin = lin
+        self._map = lin.map(horizon, "serial") if horizon > 1 else lin
+        self.horizon = horizon
+        self.n, self.m = n, m
+
+    def __call__(self, xbar: np.ndarray, ubar: np.ndarray):
+        """(A, B, c) of shapes (T, n, n), (T, n, m), (T, n) for xbar (T, n), ubar (T, m)."""
+        T = xbar.shape[0]
+        fn = self._map if T == self.horizon else self._lin.map(T, "serial")
+        F, Jx, Ju = (np.asarray(v) for v in fn(xbar.T, ubar.T))
+        n, m = self.n, self.m
+        A = Jx.reshape(n, T, n).transpose(1, 0, 2)  # Jx is (n, T·n): blocks side by side
+        B = Ju.reshape(n, T, m).transpose(1, 0, 2)
+        F = F.T  # (T, n)
+        if self.method == "rk4":
+            c = F - np.einsum("tij,tj->ti", A, xbar) - np.einsum("tij,tj->ti", B, ubar)
+            return A, B, c
+        # exact ZOH of ẋ = A x + B u + (f̄ − A x̄ − B ū)
+        off = F - np.einsum("tij,tj->ti", A, xbar) - np.einsum("tij,tj->ti", B, ubar)
+        M = np.zeros((T, n + m + 1, n + m + 1))
+        M[:, :n, :n] = A
+        M[:, :n, n : n + m] = B
+        M[:, :n, -1] = off
+        E = expm(M * self.Ts)
+        return E[:, :n, :n], E[:, :n, n : n + m], E[:, :n, -1]

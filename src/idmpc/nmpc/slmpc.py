@@ -1,0 +1,409 @@
+"""Successive-linearization MPC: one sparse convex QP per sample (THEORY §8).
+
+At each sample: take the previous predicted trajectory shifted by one step
+(first step: hold x_t and u_{t−1}), linearize and discretize the dynamics along it
+(:class:`~idmpc.nmpc.discretize.Linearizer`, or once at (x_t, u_{t−1}) for the
+thesis's LTI variant), linearize non-convex cost terms (Gauss–Newton on residuals),
+and solve the QP in z = (x₀…x_T, u₀…u_{T−1}), scaled to order one, with OSQP. The
+QP's sparsity never changes: P and A values are updated in place (a numeric
+refactorization), q, l, u too, and the solver is warm-started from the shifted
+solution. Optionally iterate (SQP) with a trust region on the step.
+
+Cost (states with angle wrapping where asked):
+  Σ_{k<T} ‖W_x(x_k − x_ref)‖² + ‖W_u u_k‖² + ‖W_Δ(u_k − u_{k−1})‖² + ‖W_y(y(x_k) − y_ref,k)‖²
+  + (x_T − x_ref)ᵀ P_T (x_T − x_ref) + ‖W_y(y(x_T) − y_ref,T)‖²,
+with P_T from the DARE at the target (when it is an equilibrium) and y(x) the plant's
+output map (e.g. the arm's end-effector position, non-convex in θ).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from idmpc.errors import DimensionError, NotFiniteError
+from idmpc.nmpc.discretize import Linearizer
+from idmpc.qp import OSQPSolver
+
+__all__ = ["SLMPC", "NMPCSettings", "SLMPCState", "StepRecord"]
+
+
+@dataclass(frozen=True, eq=False)
+class NMPCSettings:
+    """Settings of the nonlinear MPC (shared by SLMPC and the IPOPT reference).
+
+    Parameters
+    ----------
+    Ts : float
+        Sample time [s].
+    horizon : int
+        T ≥ 1.
+    state_weight, input_weight, rate_weight : array_like
+        Diagonals of W_x (n), W_u (m), W_Δ (m) (weights on the residuals, not squared).
+    target : array_like, shape (n,)
+        x_ref (an equilibrium for the DARE terminal cost).
+    wrap : tuple of int
+        State indices that are angles: their error is wrapped to (−π, π].
+    output_weight : array_like, optional
+        Diagonal of W_y on the plant's output map y(x) (e.g. the arm's tip).
+    output_reference : callable, optional
+        t [s] ↦ y_ref(t) (time-varying reference along the horizon).
+    terminal : {"dare", "stage", "none"}
+        Terminal cost: DARE at the target, the stage weight, or none.
+    du_bounds : array_like, optional
+        |Δu| ≤ du_bounds per input.
+    discretization : {"rk4", "zoh"}
+    substeps : int
+        RK4 substeps per sample in the controller's model.
+    linearization : {"trajectory", "lti"}
+        Along the shifted trajectory (LTV) or once at (x_t, u_{t−1}) (the thesis).
+    iterations : int
+        QPs per sample (1: real-time iteration; > 1: SQP with a trust region).
+    trust_region : float
+        Bound on the scaled step of SQP iterations after the first.
+    eps : float
+        OSQP tolerance.
+    """
+
+    Ts: float
+    horizon: int
+    state_weight: np.ndarray
+    input_weight: np.ndarray
+    target: np.ndarray
+    rate_weight: np.ndarray | None = None
+    wrap: tuple = ()
+    output_weight: np.ndarray | None = None
+    output_reference: object | None = None
+    terminal: str = "dare"
+    du_bounds: np.ndarray | None = None
+    discretization: str = "rk4"
+    substeps: int = 2
+    linearization: str = "trajectory"
+    iterations: int = 1
+    trust_region: float = 1.0
+    eps: float = 1e-5
+    max_iter: int = 4000
+
+    def __post_init__(self):
+        if not self.Ts > 0:
+            raise ValueError(f"Ts must be > 0, got {self.Ts}")
+        if int(self.horizon) < 1:
+            raise ValueError(f"horizon must be ≥ 1, got {self.horizon}")
+        for name in ("state_weight", "input_weight", "target"):
+            v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if not np.all(np.isfinite(v)):
+                raise NotFiniteError(f"{name} must be finite")
+            object.__setattr__(self, name, v)
+        if self.terminal not in ("dare", "stage", "none"):
+            raise ValueError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}")
+        if self.linearization not in ("trajectory", "lti"):
+            raise ValueError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}")
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be ≥ 1, got {self.iterations}")
+
+
+@dataclass(frozen=True, eq=False)
+class SLMPCState:
+    """What the controller carries from one sample to the next (explicit, not hidden)."""
+
+    x_plan: np.ndarray   # (T+1, n) predicted states
+    u_plan: np.ndarray   # (T, m) planned inputs
+    u_prev: np.ndarray   # (m,) last applied input
+    z: np.ndarray | None = None
+    dual: np.ndarray | None = None
+    k: int = 0
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One sample of the MPC: status, effort and the prediction."""
+
+    status: str
+    iterations: int
+    qp_iterations: int
+    linearize_seconds: float
+    solve_seconds: float
+    total_seconds: float
+    fallback: bool
+    x_plan: np.ndarray = field(repr=False)
+    u_plan: np.ndarray = field(repr=False)
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class SLMPC:
+    """Successive-linearization MPC for a :class:`~idmpc.plants.Plant`.
+
+    Use ``state = mpc.initial_state(x0)`` and then, each sample,
+    ``u, state, record = mpc.step(state, x)``.
+    """
+
+    def __init__(self, plant, settings: NMPCSettings):
+        s = settings
+        n, m, T = plant.n, plant.m, int(s.horizon)
+        for name, size in (("state_weight", n), ("input_weight", m), ("target", n)):
+            if getattr(s, name).size != size:
+                raise DimensionError(f"{name} must have {size} entries for plant {plant.name!r}, "
+                                     f"got {getattr(s, name).size}")
+        self.plant, self.settings = plant, s
+        self.n, self.m, self.T = n, m, T
+        self.lin = Linearizer(plant, s.Ts, method=s.discretization, substeps=s.substeps, horizon=T)
+        self.wx2 = s.state_weight**2
+        self.wu2 = s.input_weight**2
+        self.wd2 = (np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float)) ** 2
+        self.ulo, self.uhi = plant.u_bounds
+        self.du = None if s.du_bounds is None else np.asarray(s.du_bounds, float).reshape(-1)
+        self._output = None
+        if s.output_weight is not None:
+            self._output = self._output_function()
+            self.wy2 = np.asarray(s.output_weight, float) ** 2
+        self.P_T = self._terminal()
+        # scaling: z = S z̃
+        su = np.maximum(np.abs(np.where(np.isfinite(self.uhi), self.uhi, 1.0)), 1e-9)
+        self.sx, self.su = plant.x_scale, su
+        self._build_pattern()
+        self._solver = None
+        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
+
+    # ---------------------------------------------------------------- setup
+    def _output_function(self):
+        import casadi as ca
+
+        x, _, _ = self.plant.symbolic()
+        y = ca.vertcat(*self.plant.output(x, self.plant.parameters))
+        return ca.Function("y", [x], [y, ca.jacobian(y, x)]).map(self.T + 1, "serial")
+
+    def _terminal(self):
+        s = self.settings
+        if s.terminal == "none":
+            return np.zeros((self.n, self.n))
+        if s.terminal == "stage":
+            return np.diag(self.wx2)
+        from scipy.linalg import solve_discrete_are
+
+        ueq = self.plant.equilibrium_input(s.target)
+        A, B, _ = self.lin(s.target[None, :], ueq[None, :])
+        try:
+            return solve_discrete_are(A[0], B[0], np.diag(self.wx2) + 1e-9 * np.eye(self.n),
+                                      np.diag(self.wu2 + self.wd2) + 1e-9 * np.eye(self.m))
+        except (np.linalg.LinAlgError, ValueError):
+            return np.diag(self.wx2)
+
+    def _build_pattern(self):
+        """Fixed sparsity of P (upper) and A, with index maps from block values to CSC data."""
+        n, m, T = self.n, self.m, self.T
+        nx = (T + 1) * n
+        self.nz = nx + T * m
+        ix = lambda k: np.arange(k * n, (k + 1) * n)  # noqa: E731
+        iu = lambda k: nx + np.arange(k * m, (k + 1) * m)  # noqa: E731
+        # P entries (upper triangle): dense n×n per stage x-block; u blocks with Δu coupling
+        rows, cols = [], []
+        for k in range(T + 1):
+            r, c = np.triu_indices(n)
+            rows.append(ix(k)[r])
+            cols.append(ix(k)[c])
+        for k in range(T):
+            r, c = np.triu_indices(m)
+            rows.append(iu(k)[r])
+            cols.append(iu(k)[c])
+            if k + 1 < T:
+                rr, cc = np.meshgrid(iu(k), iu(k + 1), indexing="ij")
+                rows.append(rr.ravel())
+                cols.append(cc.ravel())
+        self._Prows, self._Pcols = np.concatenate(rows), np.concatenate(cols)
+        self._Pperm, self._Pshape_csc = self._csc_perm(self._Prows, self._Pcols, (self.nz, self.nz))
+        # A rows: x0 = x_meas (n); dynamics (T n); u bounds (T m); Δu bounds (T m)
+        rows, cols = [np.arange(n)], [ix(0)]
+        for k in range(T):
+            base = n + k * n
+            rr, cc = np.meshgrid(base + np.arange(n), ix(k), indexing="ij")   # −A_k
+            rows += [base + np.arange(n), rr.ravel()]
+            cols += [ix(k + 1), cc.ravel()]
+            rr, cc = np.meshgrid(base + np.arange(n), iu(k), indexing="ij")   # −B_k
+            rows.append(rr.ravel())
+            cols.append(cc.ravel())
+        self._row_u = n + T * n
+        rows.append(self._row_u + np.arange(T * m))
+        cols.append(nx + np.arange(T * m))
+        self._row_du = self._row_u + T * m
+        if self.du is not None:
+            rows.append(self._row_du + np.arange(T * m))
+            cols.append(nx + np.arange(T * m))
+            rows.append(self._row_du + m + np.arange((T - 1) * m))
+            cols.append(nx + np.arange((T - 1) * m))
+        self.n_con = self._row_du + (T * m if self.du is not None else 0)
+        self._Arows, self._Acols = np.concatenate(rows), np.concatenate(cols)
+        self._Aperm, _ = self._csc_perm(self._Arows, self._Acols, (self.n_con, self.nz))
+        # scale factors per entry: P̃ = S P S, Ã = D A S (rows scaled like their variable)
+        scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T)])
+        self._scale = scale
+        row_scale = np.concatenate([1.0 / self.sx, np.tile(1.0 / self.sx, T), 1.0 / np.tile(self.su, T),
+                                    1.0 / np.tile(self.su, T) if self.du is not None else np.zeros(0)])
+        self._row_scale = row_scale
+        self._Pfac = scale[self._Prows] * scale[self._Pcols]
+        self._Afac = row_scale[self._Arows] * scale[self._Acols]
+
+    @staticmethod
+    def _csc_perm(rows, cols, shape):
+        M = sp.coo_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape).tocsc()
+        M.sort_indices()
+        return (M.data.astype(int) - 1), M
+
+    # ------------------------------------------------------------ per step
+    def initial_state(self, x0, u_prev=None) -> SLMPCState:
+        """Start: hold x₀ and u_{−1} over the horizon."""
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != self.n or not np.all(np.isfinite(x0)):
+            raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
+        up = np.zeros(self.m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
+        return SLMPCState(np.tile(x0, (self.T + 1, 1)), np.tile(up, (self.T, 1)), up)
+
+    def _refs(self, k: int, xbar: np.ndarray):
+        """x_ref per stage with angles wrapped to the nearest copy of the target."""
+        ref = np.tile(self.settings.target, (self.T + 1, 1))
+        for i in self.settings.wrap:
+            ref[:, i] = xbar[:, i] - _wrap(xbar[:, i] - self.settings.target[i])
+        return ref
+
+    def _qp_data(self, xbar, ubar, x_meas, u_prev, k):
+        n, m, T = self.n, self.m, self.T
+        t0 = time.perf_counter()
+        if self.settings.linearization == "lti":
+            A1, B1, c1 = self.lin(x_meas[None, :], u_prev[None, :])
+            # affine offset at the point: x+ ≈ A x + B u + c with c evaluated at (x_t, u_{t−1})
+            A, B, c = np.repeat(A1, T, 0), np.repeat(B1, T, 0), np.repeat(c1, T, 0)
+        else:
+            A, B, c = self.lin(xbar[:T], ubar)
+        t_lin = time.perf_counter() - t0
+        ref = self._refs(k, xbar)
+        # ---- cost: blocks (Gauss–Newton) and gradient
+        Hx = np.zeros((T + 1, n, n))
+        gx = np.zeros((T + 1, n))
+        Wx = np.diag(self.wx2)
+        Hx[:T] = 2 * Wx
+        gx[:T] = -2 * (self.wx2 * ref[:T])
+        Hx[T] = 2 * self.P_T
+        gx[T] = -2 * self.P_T @ ref[T]
+        if self._output is not None:
+            Y, J = (np.asarray(v) for v in self._output(xbar.T))
+            ny = Y.shape[0]
+            J = J.reshape(ny, T + 1, n).transpose(1, 0, 2)
+            Y = Y.T
+            yref = np.array([self.settings.output_reference((k + j) * self.settings.Ts)
+                             for j in range(T + 1)])
+            r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄)
+            Hx += 2 * np.einsum("tji,j,tjk->tik", J, self.wy2, J)
+            gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
+        Hu = np.zeros((T, m, m))
+        Hu[:] = 2 * np.diag(self.wu2 + 2 * self.wd2)
+        Hu[-1] = 2 * np.diag(self.wu2 + self.wd2)
+        gu = np.zeros((T, m))
+        gu[0] = -2 * self.wd2 * u_prev
+        # values in pattern order
+        iu_ = np.triu_indices(n)
+        ju_ = np.triu_indices(m)
+        vals = [Hx[:, iu_[0], iu_[1]].ravel()]
+        off = -2 * np.diag(self.wd2).ravel()
+        u_vals = []
+        for kk in range(T):
+            u_vals.append(Hu[kk][ju_])
+            if kk + 1 < T:
+                u_vals.append(off)
+        vals.append(np.concatenate(u_vals))
+        # reorder: pattern rows were x-blocks for all k then u entries interleaved as built
+        Pv = np.concatenate(vals) * self._Pfac
+        q = np.concatenate([gx.ravel(), gu.ravel()]) * self._scale
+        # constraints
+        Av = [np.ones(n)]
+        for kk in range(T):
+            Av += [np.ones(n), -A[kk].ravel(), -B[kk].ravel()]
+        Av.append(np.ones(T * m))
+        if self.du is not None:
+            Av += [np.ones(T * m), -np.ones((T - 1) * m)]
+        Avals = np.concatenate(Av) * self._Afac
+        lo = np.concatenate([x_meas, c.ravel(), np.tile(self.ulo, T)])
+        hi = np.concatenate([x_meas, c.ravel(), np.tile(self.uhi, T)])
+        if self.du is not None:
+            dl = np.tile(-self.du, T)
+            dh = np.tile(self.du, T)
+            dl[:m] += u_prev
+            dh[:m] += u_prev
+            lo, hi = np.concatenate([lo, dl]), np.concatenate([hi, dh])
+        lo, hi = lo * self._row_scale, hi * self._row_scale
+        return Pv[self._Pperm], q, Avals[self._Aperm], lo, hi, t_lin
+
+    def _solve(self, Pv, q, Av, lo, hi, warm):
+        if self._solver is None:
+            P = self._Pshape_csc.copy()
+            P.data = Pv
+            A = sp.csc_matrix((np.ones(self._Arows.size), (self._Arows, self._Acols)),
+                              shape=(self.n_con, self.nz))
+            A.sort_indices()
+            A.data = Av
+            self._solver = OSQPSolver(P, q, A, lo, hi, eps_abs=self.settings.eps,
+                                      eps_rel=self.settings.eps, max_iter=self.settings.max_iter,
+                                      polish=False)
+        else:
+            self._solver.update(Px=Pv, Ax=Av, q=q, l=lo, u=hi)
+        if warm is not None:
+            self._solver.warm_start(*warm)
+        return self._solver.solve()
+
+    def _shift(self, state: SLMPCState, x_meas):
+        xp = np.vstack([state.x_plan[1:], state.x_plan[-1:]])
+        up = np.vstack([state.u_plan[1:], state.u_plan[-1:]])
+        xp[0] = x_meas
+        warm = None
+        if state.z is not None:
+            zs = state.z
+            nx = (self.T + 1) * self.n
+            z = np.concatenate([zs[self.n : nx], zs[nx - self.n : nx], zs[nx + self.m :], zs[-self.m :]])
+            warm = (z, None)
+        return xp, up, warm
+
+    def step(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
+        """u_t for the measured state x; returns (u, next state, record)."""
+        t0 = time.perf_counter()
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.size != self.n or not np.all(np.isfinite(x)):
+            raise NotFiniteError(f"the measured state must be {self.n} finite numbers, got {x}")
+        xbar, ubar, warm = self._shift(state, x) if state.k > 0 else (state.x_plan.copy(), state.u_plan.copy(), None)
+        xbar[0] = x
+        t_lin = t_qp = 0.0
+        qp_iters = 0
+        status = "solved"
+        z = None
+        for it in range(self.settings.iterations):
+            Pv, q, Av, lo, hi, tl = self._qp_data(xbar, ubar, x, state.u_prev, state.k)
+            t_lin += tl
+            res = self._solve(Pv, q, Av, lo, hi, warm)
+            t_qp += res.solve_seconds
+            qp_iters += res.iterations
+            if not res.status.ok:
+                status = res.status.value
+                break
+            z = res.z * self._scale
+            nx = (self.T + 1) * self.n
+            xbar = z[:nx].reshape(self.T + 1, self.n)
+            ubar = z[nx:].reshape(self.T, self.m)
+            warm = (res.z, res.dual)
+        self.stats["steps"] += 1
+        fallback = z is None
+        if fallback:
+            # the shifted previous plan: its next input, clipped to the bounds
+            self.stats["qp_failures"] += 1
+            self.stats["fallbacks"] += 1
+            xbar, ubar, _ = self._shift(state, x)
+            u = np.clip(ubar[0], self.ulo, self.uhi)
+            new = SLMPCState(xbar, ubar, u, None, None, state.k + 1)
+        else:
+            u = np.clip(ubar[0], self.ulo, self.uhi)
+            new = SLMPCState(xbar, ubar, u, res.z, res.dual, state.k + 1)
+        rec = StepRecord(status, it + 1, qp_iters, t_lin, t_qp, time.perf_counter() - t0, fallback,
+                         xbar, ubar)
+        return u, new, rec

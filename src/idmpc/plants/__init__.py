@@ -1,0 +1,6 @@
+"""Nonlinear plants ẋ = f(x, u; p)."""
+
+from idmpc.plants.builtin import PLANTS, cart_pole, get_plant, reaction_wheel_pendulum, two_link_arm
+from idmpc.plants.plant import Plant
+
+__all__ = ["PLANTS", "Plant", "cart_pole", "get_plant", "reaction_wheel_pendulum", "two_link_arm"]

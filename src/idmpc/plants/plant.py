@@ -1,0 +1,138 @@
+"""Nonlinear plants ẋ = f(x, u; p), written once in CasADi-compatible code.
+
+A plant's ``dynamics(x, u, p)`` receives CasADi symbols (x, u: column vectors;
+p: a dict of floats) and returns the list of the n state derivatives. Use the
+math functions of ``casadi`` (``ca.sin``…) or of numpy (they dispatch to CasADi);
+no ``if`` on the state, no in-place assignment. From that one definition idmpc
+builds exact Jacobians (automatic differentiation), the discretized model of the
+controller and the accurate integrator of the simulation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc.errors import DimensionError
+
+__all__ = ["Plant"]
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A continuous-time plant.
+
+    Parameters
+    ----------
+    name : str
+    states, inputs : tuple of str
+        Names (and so the dimensions n, m).
+    dynamics : callable
+        ``dynamics(x, u, p) -> list`` of n expressions.
+    parameters : dict
+        Parameter values passed as ``p``.
+    u_bounds : (array_like, array_like)
+        Lower and upper input bounds, each of length m.
+    x_scale : array_like, optional
+        Typical magnitude of each state (for scaling the QP); default 1.
+    output : callable, optional
+        ``output(x, p) -> list`` of quantities of interest (e.g. an end-effector
+        position) usable in costs; default none.
+    """
+
+    name: str
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    dynamics: Callable
+    parameters: dict = field(default_factory=dict)
+    u_bounds: tuple = ((-np.inf,), (np.inf,))
+    x_scale: tuple | None = None
+    output: Callable | None = None
+
+    def __post_init__(self):
+        lo = np.asarray(self.u_bounds[0], dtype=float).reshape(-1)
+        hi = np.asarray(self.u_bounds[1], dtype=float).reshape(-1)
+        if lo.size != self.m or hi.size != self.m:
+            raise DimensionError(f"u_bounds must have {self.m} lower and upper values, got "
+                                 f"{lo.size} and {hi.size}")
+        if np.any(lo > hi):
+            raise ValueError(f"u_bounds: lower {lo} > upper {hi}")
+        object.__setattr__(self, "u_bounds", (lo, hi))
+        xs = np.ones(self.n) if self.x_scale is None else np.asarray(self.x_scale, float).reshape(-1)
+        if xs.size != self.n or np.any(xs <= 0):
+            raise ValueError(f"x_scale must have {self.n} positive entries")
+        object.__setattr__(self, "x_scale", xs)
+        self._check()
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.inputs)
+
+    def with_parameters(self, **changes) -> Plant:
+        """The same plant with some parameters changed (model mismatch studies)."""
+        import dataclasses
+
+        unknown = set(changes) - set(self.parameters)
+        if unknown:
+            raise ValueError(f"unknown parameters {sorted(unknown)} of plant {self.name!r}; "
+                             f"known: {sorted(self.parameters)}")
+        return dataclasses.replace(self, parameters={**self.parameters, **changes})
+
+    def symbolic(self):
+        """(x, u, ẋ) as CasADi SX."""
+        import casadi as ca
+
+        x = ca.SX.sym("x", self.n)
+        u = ca.SX.sym("u", self.m)
+        f = self.dynamics(x, u, self.parameters)
+        if isinstance(f, list | tuple):
+            if len(f) != self.n:
+                raise DimensionError(f"plant {self.name!r}: dynamics returned {len(f)} derivatives for "
+                                     f"{self.n} states {self.states}")
+            f = ca.vertcat(*f)
+        if f.shape != (self.n, 1):
+            raise DimensionError(f"plant {self.name!r}: dynamics must return {self.n} derivatives, "
+                                 f"got shape {f.shape}")
+        return x, u, f
+
+    def function(self):
+        """CasADi Function f(x, u) -> ẋ."""
+        import casadi as ca
+
+        x, u, f = self.symbolic()
+        return ca.Function(f"f_{self.name}", [x, u], [f])
+
+    def _check(self):
+        try:
+            self.symbolic()
+        except DimensionError:
+            raise
+        except Exception as exc:
+            raise TypeError(f"plant {self.name!r}: dynamics(x, u, p) must be written with CasADi-"
+                            f"compatible operations: {exc}") from exc
+
+    def __call__(self, x, u) -> np.ndarray:
+        """ẋ at numeric (x, u)."""
+        return np.asarray(self.function()(x, u)).ravel()
+
+    def equilibrium_input(self, x, u_guess=None) -> np.ndarray:
+        """An input that makes ẋ = 0 at x in the least-squares sense (Gauss–Newton)."""
+        import casadi as ca
+
+        x = np.asarray(x, float)
+        xs, us, f = self.symbolic()
+        J = ca.Function("J", [xs, us], [f, ca.jacobian(f, us)])
+        u = np.zeros(self.m) if u_guess is None else np.asarray(u_guess, float)
+        for _ in range(50):
+            fv, Ju = (np.asarray(v) for v in J(x, u))
+            step = np.linalg.lstsq(Ju, -fv.ravel(), rcond=None)[0]
+            u = u + step
+            if np.linalg.norm(step) < 1e-12 * (1 + np.linalg.norm(u)):
+                break
+        return u
