@@ -66,6 +66,8 @@ class NMPCSettings:
         Bound on the scaled step of SQP iterations after the first.
     eps : float
         OSQP tolerance.
+    osqp : dict
+        Further OSQP settings.
     """
 
     Ts: float
@@ -86,6 +88,9 @@ class NMPCSettings:
     trust_region: float = 1.0
     eps: float = 1e-5
     max_iter: int = 4000
+    # idmpc scales the QP itself, so OSQP's own scaling is off; checking termination every
+    # 5 iterations halves the iterations here (measured on pendulum-balance/swing-up, T = 40)
+    osqp: dict = field(default_factory=lambda: {"scaling": 0, "check_termination": 5})
 
     def __post_init__(self):
         if not self.Ts > 0:
@@ -247,6 +252,39 @@ class SLMPC:
         self._row_scale = row_scale
         self._Pfac = scale[self._Prows] * scale[self._Pcols]
         self._Afac = row_scale[self._Arows] * scale[self._Acols]
+        # value templates in entry order: constant parts filled once, A_k, B_k and the
+        # state-cost blocks written through index arrays every step
+        Av, ia, ib = [np.ones(n)], [], []
+        pos = n
+        for _ in range(T):
+            Av.append(np.ones(n))
+            pos += n
+            ia.append(np.arange(pos, pos + n * n))
+            Av.append(np.zeros(n * n))
+            pos += n * n
+            ib.append(np.arange(pos, pos + n * m))
+            Av.append(np.zeros(n * m))
+            pos += n * m
+        Av.append(np.ones(T * m))
+        if self.du is not None:
+            Av += [np.ones(T * m), -np.ones((T - 1) * m)]
+        self._Av0 = np.concatenate(Av)
+        self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
+        r, c = np.triu_indices(n)
+        self._triu_n = (r, c)
+        ju = np.triu_indices(m)
+        Hu = 2 * np.diag(self.wu2 + 2 * self.wd2)
+        Hu_last = 2 * np.diag(self.wu2 + self.wd2)
+        off = -2 * np.diag(self.wd2).ravel()
+        u_vals = []
+        for kk in range(T):
+            u_vals.append((Hu_last if kk == T - 1 else Hu)[ju])
+            if kk + 1 < T:
+                u_vals.append(off)
+        self._Pu = np.concatenate(u_vals)
+        self._ulo_T, self._uhi_T = np.tile(self.ulo, T), np.tile(self.uhi, T)
+        if self.du is not None:
+            self._dlo_T, self._dhi_T = np.tile(-self.du, T), np.tile(self.du, T)
 
     @staticmethod
     def _csc_perm(rows, cols, shape):
@@ -299,38 +337,19 @@ class SLMPC:
             r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄)
             Hx += 2 * np.einsum("tji,j,tjk->tik", J, self.wy2, J)
             gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
-        Hu = np.zeros((T, m, m))
-        Hu[:] = 2 * np.diag(self.wu2 + 2 * self.wd2)
-        Hu[-1] = 2 * np.diag(self.wu2 + self.wd2)
         gu = np.zeros((T, m))
         gu[0] = -2 * self.wd2 * u_prev
-        # values in pattern order
-        iu_ = np.triu_indices(n)
-        ju_ = np.triu_indices(m)
-        vals = [Hx[:, iu_[0], iu_[1]].ravel()]
-        off = -2 * np.diag(self.wd2).ravel()
-        u_vals = []
-        for kk in range(T):
-            u_vals.append(Hu[kk][ju_])
-            if kk + 1 < T:
-                u_vals.append(off)
-        vals.append(np.concatenate(u_vals))
-        # reorder: pattern rows were x-blocks for all k then u entries interleaved as built
-        Pv = np.concatenate(vals) * self._Pfac
+        Pv = np.concatenate([Hx[:, self._triu_n[0], self._triu_n[1]].ravel(), self._Pu]) * self._Pfac
         q = np.concatenate([gx.ravel(), gu.ravel()]) * self._scale
-        # constraints
-        Av = [np.ones(n)]
-        for kk in range(T):
-            Av += [np.ones(n), -A[kk].ravel(), -B[kk].ravel()]
-        Av.append(np.ones(T * m))
+        Avals = self._Av0.copy()
+        Avals[self._ia] = -A.ravel()
+        Avals[self._ib] = -B.ravel()
+        Avals *= self._Afac
+        cr = c.ravel()
+        lo = np.concatenate([x_meas, cr, self._ulo_T])
+        hi = np.concatenate([x_meas, cr, self._uhi_T])
         if self.du is not None:
-            Av += [np.ones(T * m), -np.ones((T - 1) * m)]
-        Avals = np.concatenate(Av) * self._Afac
-        lo = np.concatenate([x_meas, c.ravel(), np.tile(self.ulo, T)])
-        hi = np.concatenate([x_meas, c.ravel(), np.tile(self.uhi, T)])
-        if self.du is not None:
-            dl = np.tile(-self.du, T)
-            dh = np.tile(self.du, T)
+            dl, dh = self._dlo_T.copy(), self._dhi_T.copy()
             dl[:m] += u_prev
             dh[:m] += u_prev
             lo, hi = np.concatenate([lo, dl]), np.concatenate([hi, dh])
@@ -347,7 +366,7 @@ class SLMPC:
             A.data = Av
             self._solver = OSQPSolver(P, q, A, lo, hi, eps_abs=self.settings.eps,
                                       eps_rel=self.settings.eps, max_iter=self.settings.max_iter,
-                                      polish=False)
+                                      polish=False, **self.settings.osqp)
         else:
             self._solver.update(Px=Pv, Ax=Av, q=q, l=lo, u=hi)
         if warm is not None:
@@ -372,13 +391,17 @@ class SLMPC:
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.size != self.n or not np.all(np.isfinite(x)):
             raise NotFiniteError(f"the measured state must be {self.n} finite numbers, got {x}")
-        xbar, ubar, warm = self._shift(state, x) if state.k > 0 else (state.x_plan.copy(), state.u_plan.copy(), None)
+        if state.k > 0:
+            xbar, ubar, warm = self._shift(state, x)
+        else:
+            xbar, ubar, warm = state.x_plan.copy(), state.u_plan.copy(), None
         xbar[0] = x
         t_lin = t_qp = 0.0
         qp_iters = 0
         status = "solved"
         z = None
-        for it in range(self.settings.iterations):
+        it = 0
+        for it in range(self.settings.iterations):  # noqa: B007 - reported in the record
             Pv, q, Av, lo, hi, tl = self._qp_data(xbar, ubar, x, state.u_prev, state.k)
             t_lin += tl
             res = self._solve(Pv, q, Av, lo, hi, warm)

@@ -79,11 +79,14 @@ class OSQPSolver:
         Tolerances.
     max_iter : int
     polish : bool
-        Polish the solution (active-set refinement): accurate KKT at small cost.
+        Polish the solution (active-set refinement).
+    **settings
+        Further OSQP settings (e.g. ``adaptive_rho``, ``rho``, ``scaling``).
     """
 
     def __init__(self, P, q, A, l, u, *, eps_abs: float = 1e-8, eps_rel: float = 1e-8,
-                 max_iter: int = 20000, polish: bool = True, warm_start: bool = True):
+                 max_iter: int = 20000, polish: bool = True, warm_start: bool = True,
+                 **settings):
         import osqp
 
         P = sp.csc_matrix(sp.triu(sp.csc_matrix(P)), dtype=float)
@@ -103,7 +106,7 @@ class OSQPSolver:
         self._solver.setup(P, q, A, np.maximum(l, -osqp.constant("OSQP_INFTY")),
                            np.minimum(u, osqp.constant("OSQP_INFTY")), verbose=False,
                            eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter,
-                           polishing=polish, warm_starting=warm_start)
+                           polishing=polish, warm_starting=warm_start, **settings)
         self._map = _status_map()
         self._inf = osqp.constant("OSQP_INFTY")
 

@@ -1,0 +1,125 @@
+"""The reference: full nonlinear MPC by CasADi + IPOPT, multiple shooting (THEORY §8).
+
+Same discrete model (RK4 with the controller's substeps), same cost (without
+Gauss–Newton: the exact nonlinear output cost), same bounds as the SLMPC, solved
+to convergence every sample and warm-started from the shifted solution. Imported
+lazily: only this module needs IPOPT.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from idmpc.nmpc.discretize import rk4_function
+from idmpc.nmpc.slmpc import SLMPCState, StepRecord
+
+__all__ = ["IpoptMPC"]
+
+
+class IpoptMPC:
+    """Nonlinear MPC with IPOPT; the same ``initial_state`` / ``step`` interface as SLMPC."""
+
+    def __init__(self, plant, settings, *, tol: float = 1e-8, max_iter: int = 500):
+        import casadi as ca
+
+        from idmpc.nmpc.slmpc import SLMPC
+
+        self.plant, self.settings = plant, settings
+        s = settings
+        n, m, T = plant.n, plant.m, int(s.horizon)
+        self.n, self.m, self.T = n, m, T
+        # reuse the SLMPC's terminal cost and scaling (one definition of the problem)
+        aux = SLMPC(plant, settings)
+        self.P_T, sx, su = aux.P_T, aux.sx, aux.su
+        F = rk4_function(plant, s.Ts, s.substeps)
+        X = ca.MX.sym("X", n, T + 1)
+        U = ca.MX.sym("U", m, T)
+        x0 = ca.MX.sym("x0", n)
+        up = ca.MX.sym("up", m)
+        ref = ca.MX.sym("ref", n, T + 1)
+        yref = ca.MX.sym("yref", len(s.output_weight) if s.output_weight is not None else 0, T + 1)
+        wx2, wu2 = s.state_weight**2, s.input_weight**2
+        wd2 = (np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float)) ** 2
+        J = 0
+        g = [X[:, 0] - x0]
+        for k in range(T):
+            e = X[:, k] - ref[:, k]
+            J += ca.sumsqr(ca.sqrt(wx2) * e) + ca.sumsqr(ca.sqrt(wu2) * U[:, k])
+            du = U[:, k] - (up if k == 0 else U[:, k - 1])
+            J += ca.sumsqr(ca.sqrt(wd2) * du)
+            g.append(X[:, k + 1] - F(X[:, k], U[:, k]))
+        eT = X[:, T] - ref[:, T]
+        J += ca.mtimes([eT.T, self.P_T, eT])
+        if s.output_weight is not None:
+            wy = np.asarray(s.output_weight, float)
+            for k in range(T + 1):
+                yk = ca.vertcat(*plant.output(X[:, k], plant.parameters))
+                J += ca.sumsqr(wy * (yk - yref[:, k]))
+        if s.du_bounds is not None:
+            du_all = ca.horzcat(U[:, 0] - up, U[:, 1:] - U[:, :-1])
+            g.append(ca.vec(du_all))
+        # decision variables scaled to order one
+        w = ca.vertcat(ca.vec(X / np.tile(sx[:, None], (1, T + 1))), ca.vec(U / np.tile(su[:, None], (1, T))))
+        Xs = ca.MX.sym("Xs", n, T + 1)
+        Us = ca.MX.sym("Us", m, T)
+        subst = ca.Function("sub", [X, U, x0, up, ref, yref], [J, ca.vertcat(*g)])
+        Xr = Xs * np.tile(sx[:, None], (1, T + 1))
+        Ur = Us * np.tile(su[:, None], (1, T))
+        Jw, gw = subst(Xr, Ur, x0, up, ref, yref)
+        wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us))
+        del w
+        nlp = {"x": wvar, "p": ca.vertcat(x0, up, ca.vec(ref), ca.vec(yref)), "f": Jw, "g": gw}
+        opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": tol, "ipopt.max_iter": max_iter,
+                "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
+        self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
+        self._ng_dyn = n * (T + 1)
+        lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(plant.u_bounds[0] / su, T)])
+        ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(plant.u_bounds[1] / su, T)])
+        self._lbx, self._ubx = lbx, ubx
+        ng = self._ng_dyn + (T * m if s.du_bounds is not None else 0)
+        lbg, ubg = np.zeros(ng), np.zeros(ng)
+        if s.du_bounds is not None:
+            d = np.tile(np.asarray(s.du_bounds, float), T)
+            lbg[self._ng_dyn :], ubg[self._ng_dyn :] = -d, d
+        self._lbg, self._ubg = lbg, ubg
+        self._sx, self._su = sx, su
+        self._aux = aux
+        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
+
+    def initial_state(self, x0, u_prev=None) -> SLMPCState:
+        return self._aux.initial_state(x0, u_prev)
+
+    def step(self, state: SLMPCState, x):
+        t0 = time.perf_counter()
+        x = np.asarray(x, dtype=float).reshape(-1)
+        n, m, T = self.n, self.m, self.T
+        xp = np.vstack([state.x_plan[1:], state.x_plan[-1:]]) if state.k else state.x_plan.copy()
+        up = np.vstack([state.u_plan[1:], state.u_plan[-1:]]) if state.k else state.u_plan.copy()
+        xp[0] = x
+        ref = self._aux._refs(state.k, xp)
+        s = self.settings
+        if s.output_weight is not None:
+            yref = np.array([s.output_reference((state.k + j) * s.Ts) for j in range(T + 1)]).T
+        else:
+            yref = np.zeros((0, T + 1))
+        w0 = np.concatenate([(xp / self._sx).T.ravel(order="F") if False else (xp / self._sx).ravel(),
+                             (up / self._su).ravel()])
+        par = np.concatenate([x, state.u_prev, ref.T.ravel(order="F") if False else ref.ravel(),
+                              yref.T.ravel()])
+        # CasADi vec is column-major: X (n, T+1) → stage-major order = xp.ravel() (row-major of (T+1, n))
+        res = self._solver(x0=w0, p=par, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+        st = self._solver.stats()
+        ok = st.get("success", False)
+        wv = np.asarray(res["x"]).ravel()
+        X = (wv[: n * (T + 1)].reshape(T + 1, n)) * self._sx
+        U = (wv[n * (T + 1) :].reshape(T, m)) * self._su
+        self.stats["steps"] += 1
+        if not ok:
+            self.stats["qp_failures"] += 1
+        u = np.clip(U[0], *self.plant.u_bounds)
+        dt = time.perf_counter() - t0
+        rec = StepRecord(st.get("return_status", "?"), int(st.get("iter_count", 0)), 0, 0.0, dt, dt,
+                         not ok, X, U)
+        return u, SLMPCState(X, U, u, None, None, state.k + 1), rec
