@@ -314,6 +314,7 @@ class Scenario:
 
     name: str = "scenario"
     description: str = ""
+    kind: str = "design"
     seed: int = 0
     model: ModelSpec = field(default_factory=ModelSpec)
     application: ApplicationSpec = field(default_factory=ApplicationSpec)
@@ -400,6 +401,9 @@ def _build(cls, data: dict, where: str):
 def parse_scenario(data: dict, *, overrides: dict | None = None) -> Scenario:
     """A :class:`Scenario` from a dictionary (e.g. parsed TOML), with dotted overrides."""
     data = _merge(data, overrides or {})
+    if data.get("kind", "design") != "design":
+        raise ScenarioError(f"kind: this is a {data['kind']!r} scenario; run it with idmpc "
+                            f"{data['kind']}")
     return _build(Scenario, data, "")
 
 

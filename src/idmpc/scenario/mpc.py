@@ -1,0 +1,207 @@
+"""MPC scenarios (TOML, the same machinery as the design scenarios) and ``run_mpc``."""
+
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.scenario.schema import ScenarioError, _build, _fail, _merge
+
+__all__ = ["MPCScenario", "load_mpc_scenario", "run_mpc"]
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """[plant]: a built-in plant and parameter overrides."""
+
+    name: str = "reaction_wheel_pendulum"
+    parameters: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """[task]: start, target, duration, and what counts as reaching the goal."""
+
+    x0: tuple[float, ...] = ()
+    target: tuple[float, ...] = ()
+    duration: float = 3.0                  # [s]
+    hold: float = 1.0                      # the goal must hold over the last `hold` seconds
+    tolerance: tuple[float, ...] = ()      # per-state |error| (wrapped) for the goal; inf to ignore
+    reference: str = "none"                # "none" or "circle" (end-effector tracking)
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+    period: float = 1.0                    # [s]
+    phase: float = 0.0                     # [rad]
+    track_tolerance: float = 0.05          # RMS end-effector error over the last period [m]
+
+    def __post_init__(self):
+        if not self.x0:
+            _fail("task.x0", "is required (the initial state)")
+        if self.duration <= 0:
+            _fail("task.duration", f"must be > 0, got {self.duration}")
+        if self.reference not in ("none", "circle"):
+            _fail("task.reference", f"must be 'none' or 'circle', got {self.reference!r}")
+
+
+@dataclass(frozen=True)
+class MPCSpec:
+    """[mpc]: the controller (see :class:`idmpc.nmpc.NMPCSettings`)."""
+
+    Ts: float = 0.02
+    horizon: int = 40
+    state_weight: tuple[float, ...] = ()
+    input_weight: tuple[float, ...] = ()
+    rate_weight: tuple[float, ...] | None = None
+    wrap: tuple[int, ...] = ()
+    output_weight: tuple[float, ...] | None = None
+    terminal: str = "dare"
+    du_bounds: tuple[float, ...] | None = None
+    discretization: str = "rk4"
+    substeps: int = 2
+    linearization: str = "trajectory"
+    iterations: int = 1
+    eps: float = 1e-5
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """[simulation]: the accurate plant integration and robustness settings."""
+
+    substeps: int = 20
+    mismatch: dict = field(default_factory=dict)   # true-plant parameter changes
+    noise: float = 0.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class MPCScenario:
+    name: str = "mpc"
+    description: str = ""
+    kind: str = "mpc"
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    task: TaskSpec = field(default_factory=TaskSpec)
+    mpc: MPCSpec = field(default_factory=MPCSpec)
+    simulation: SimulationSpec = field(default_factory=SimulationSpec)
+
+    def to_dict(self):
+        import dataclasses
+
+        return dataclasses.asdict(self)
+
+
+def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
+    from idmpc.scenario.builtin import builtin_path, builtin_scenarios
+
+    path = Path(source)
+    if not path.is_file() and not path.suffix:
+        if source not in builtin_scenarios():
+            import difflib
+
+            near = difflib.get_close_matches(str(source), builtin_scenarios(), n=1)
+            raise ScenarioError(f"scenario {source!r} is neither a file nor a built-in"
+                                + (f"; did you mean {near[0]!r}?" if near else ""))
+        path = builtin_path(source)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ScenarioError(f"{path}: {exc}") from exc
+    if data.get("kind", "design") != "mpc":
+        raise ScenarioError(f"kind: {path.name} is a {data.get('kind', 'design')!r} scenario; run it "
+                            f"with idmpc {data.get('kind', 'design')}")
+    return _build(MPCScenario, _merge(data, overrides or {}), "")
+
+
+def _controller(sc: MPCScenario, method: str):
+    from idmpc.nmpc import IpoptMPC, NMPCSettings, SLMPC
+    from idmpc.plants import get_plant
+
+    try:
+        plant = get_plant(sc.plant.name, **sc.plant.parameters)
+    except (TypeError, ValueError) as exc:
+        _fail("plant", str(exc))
+    m, t = sc.mpc, sc.task
+    ref = None
+    if t.reference == "circle":
+        c, r, w, ph = np.asarray(t.center), t.radius, 2 * math.pi / t.period, t.phase
+
+        def ref(time_s, c=c, r=r, w=w, ph=ph):
+            return c + r * np.array([math.cos(w * time_s + ph), math.sin(w * time_s + ph)])
+
+    target = np.asarray(t.target if t.target else t.x0, float)
+    try:
+        settings = NMPCSettings(
+            Ts=m.Ts, horizon=m.horizon, state_weight=np.asarray(m.state_weight, float),
+            input_weight=np.asarray(m.input_weight, float), target=target,
+            rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
+            wrap=tuple(m.wrap), output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
+            output_reference=_Ref(ref) if ref else None, terminal=m.terminal,
+            du_bounds=None if m.du_bounds is None else np.asarray(m.du_bounds, float),
+            discretization=m.discretization, substeps=m.substeps,
+            linearization="lti" if method == "slmpc-lti" else m.linearization,
+            iterations=m.iterations, eps=m.eps)
+    except (TypeError, ValueError) as exc:
+        _fail("mpc", str(exc))
+    if method == "nmpc":
+        return plant, IpoptMPC(plant, settings)
+    if method not in ("slmpc", "slmpc-lti"):
+        _fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
+    return plant, SLMPC(plant, settings)
+
+
+@dataclass(frozen=True)
+class _Ref:
+    """Picklable wrapper of a reference function."""
+
+    fn: object
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None) -> dict:
+    """Run an MPC scenario; returns a JSON-ready result with the run attached under ``_run``."""
+    from idmpc.plants import get_plant
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    sc = scenario if isinstance(scenario, MPCScenario) else load_mpc_scenario(scenario)
+    t0 = time.perf_counter()
+    plant, ctrl = _controller(sc, method)
+    x0 = np.asarray(sc.task.x0, float)
+    if x0.size != plant.n:
+        _fail("task.x0", f"must have {plant.n} entries for plant {plant.name}, got {x0.size}")
+    true_plant = get_plant(sc.plant.name, **{**sc.plant.parameters, **sc.simulation.mismatch}) \
+        if sc.simulation.mismatch else plant
+    K = steps or int(round(sc.task.duration / sc.mpc.Ts))
+    run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
+                       noise=sc.simulation.noise, seed=sc.simulation.seed)
+    goal = _goal(sc, plant, ctrl.settings, run)
+    return {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "dt": sc.mpc.Ts,
+            "horizon": sc.mpc.horizon, "steps": K, "step_ms": run.step_ms(),
+            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
+            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
+            "qp_failures": run.qp_failures, "final_state": run.x[-1],
+            "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
+            "_plant": plant}
+
+
+def _goal(sc, plant, settings, run) -> dict:
+    t = sc.task
+    n_hold = max(1, int(round(t.hold / sc.mpc.Ts)))
+    if t.reference == "circle":
+        n_per = max(1, int(round(t.period / sc.mpc.Ts)))
+        tail = slice(max(0, run.x.shape[0] - n_per), run.x.shape[0])
+        y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in run.x[tail]])
+        yr = np.array([settings.output_reference(tt) for tt in run.t[tail]])
+        rms = float(np.sqrt(np.mean(np.sum((y - yr) ** 2, axis=1))))
+        return {"reached": rms <= t.track_tolerance, "tracking_rms_m": rms}
+    err = run.x[-n_hold:] - settings.target
+    for i in settings.wrap:
+        err[:, i] = (err[:, i] + np.pi) % (2 * np.pi) - np.pi
+    tol = np.asarray(t.tolerance, float) if t.tolerance else np.full(plant.n, np.inf)
+    worst = np.max(np.abs(err), axis=0)
+    return {"reached": bool(np.all(worst <= tol)), "max_error_over_hold": worst}
