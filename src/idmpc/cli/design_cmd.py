@@ -78,8 +78,14 @@ def run(args) -> int:
 
 
 def run_list(args) -> int:
-    from idmpc.scenario import builtin_scenarios, load_scenario
+    import tomllib
+
+    from idmpc.scenario import builtin_scenarios
+    from idmpc.scenario.builtin import builtin_path
 
     for name in builtin_scenarios():
-        print(f"{name:24s} {load_scenario(name).description}")
+        data = tomllib.loads(builtin_path(name).read_text())
+        kind = data.get("kind", "design")
+        print(f"{name:24s} [{kind:6s}] {data.get('description', '')}")
+    print("run design scenarios with `idmpc design NAME`, mpc scenarios with `idmpc mpc NAME`")
     return 0

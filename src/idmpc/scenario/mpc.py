@@ -117,7 +117,7 @@ def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
 
 
 def _controller(sc: MPCScenario, method: str):
-    from idmpc.nmpc import IpoptMPC, NMPCSettings, SLMPC
+    from idmpc.nmpc import SLMPC, IpoptMPC, NMPCSettings
     from idmpc.plants import get_plant
 
     try:

@@ -1,0 +1,63 @@
+"""``idmpc mpc SCENARIO``: run a nonlinear MPC scenario and write its results."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("mpc", help="run a nonlinear MPC scenario (pendulum, arm, …)",
+                       description="Simulate a built-in or TOML MPC scenario in closed loop with "
+                       "the successive-linearization MPC (slmpc), its LTI variant (slmpc-lti) or "
+                       "the CasADi + IPOPT reference (nmpc). Writes result.json, trajectory.csv, "
+                       "trajectory.png and animation.gif to --out.")
+    p.add_argument("scenario", help="a TOML file or a built-in name (idmpc scenarios)")
+    p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-<method>]")
+    p.add_argument("--method", choices=("slmpc", "slmpc-lti", "nmpc"), default="slmpc")
+    p.add_argument("--steps", type=int, default=None, help="samples to simulate [task duration]")
+    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
+                   help="override a scenario field, e.g. --set mpc.horizon=80 (repeatable)")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from idmpc.cli.design_cmd import parse_overrides
+    from idmpc.io import write_json
+    from idmpc.scenario.mpc import load_mpc_scenario, run_mpc
+
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps must be ≥ 1, got {args.steps}")
+    t0 = time.perf_counter()
+    sc = load_mpc_scenario(args.scenario, overrides=parse_overrides(args.overrides))
+    res = run_mpc(sc, method=args.method, steps=args.steps)
+    run_, settings, plant = res.pop("_run"), res.pop("_settings"), res.pop("_plant")
+    out = Path(args.out or f"results/{sc.name}-{args.method}")
+    out.mkdir(parents=True, exist_ok=True)
+    _trajectory_csv(out / "trajectory.csv", plant, run_)
+    from idmpc import mpc_plots
+
+    mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings, title=f"{sc.name} ({args.method})")
+    if not args.no_animation:
+        mpc_plots.animation(out / "animation.gif", plant, run_)
+    write_json(out / "result.json", res)
+    sm = res["step_ms"]
+    print(f"{sc.name} [{args.method}]: goal {'reached' if res['goal_reached'] else 'NOT reached'}, "
+          f"closed-loop cost {res['closed_loop_cost']:.6g}, step {sm['median']:.3f} ms median "
+          f"({sm['p95']:.3f} p95), QP failures {res['qp_failures']}, max constraint violation "
+          f"{res['max_constraint_violation']:.2g}")
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0 if res["goal_reached"] else 3
+
+
+def _trajectory_csv(path, plant, run):
+    import numpy as np
+
+    from idmpc.io import atomic_write_text
+
+    header = ["t", *plant.states, *plant.inputs]
+    u = np.vstack([run.u, np.full((1, plant.m), np.nan)])
+    rows = np.column_stack([run.t, run.x, u])
+    lines = [",".join(header)] + [",".join(f"{v:.10g}" for v in r) for r in rows]
+    atomic_write_text(path, "\n".join(lines) + "\n")

@@ -1,0 +1,94 @@
+"""Figures and animations of nonlinear MPC runs (drawing only)."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from idmpc.plotting import _plt, _save
+
+__all__ = ["animation", "trajectory_figure"]
+
+
+def trajectory_figure(path, plant, run, settings, *, title: str = ""):
+    """States and inputs against time, with the input bounds."""
+    plt = _plt()
+    n, m = plant.n, plant.m
+    fig, axes = plt.subplots(n + m, 1, figsize=(6.5, 1.6 * (n + m)), sharex=True)
+    for i in range(n):
+        axes[i].plot(run.t, run.x[:, i], "C0")
+        if settings.target is not None:
+            axes[i].axhline(settings.target[i], color="k", lw=0.6, ls=":")
+        axes[i].set_ylabel(plant.states[i], fontsize=8)
+    lo, hi = plant.u_bounds
+    for j in range(m):
+        ax = axes[n + j]
+        ax.step(run.t[:-1], run.u[:, j], "C1", where="post")
+        for b in (lo[j], hi[j]):
+            if np.isfinite(b):
+                ax.axhline(b, color="r", lw=0.8, ls="--")
+        ax.set_ylabel(plant.inputs[j], fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(title, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _geometry(plant, x):
+    """Link polylines for the pendulum and the arm."""
+    if plant.name == "reaction_wheel_pendulum":
+        l = plant.parameters["l"]
+        # θp = 0 hangs down
+        tip = np.array([l * np.sin(x[0]), -l * np.cos(x[0])])
+        return [np.array([[0.0, 0.0], tip])], tip, x[2]
+    if plant.name == "two_link_arm":
+        l1, l2 = plant.parameters["l1"], plant.parameters["l2"]
+        p1 = np.array([l1 * np.cos(x[0]), l1 * np.sin(x[0])])
+        p2 = p1 + np.array([l2 * np.cos(x[0] + x[2]), l2 * np.sin(x[0] + x[2])])
+        return [np.array([[0.0, 0.0], p1, p2])], p2, None
+    return None, None, None
+
+
+def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150):
+    """A GIF of the pendulum or the arm (other plants: skipped, returns None)."""
+    if _geometry(plant, run.x[0])[0] is None:
+        return None
+    plt = _plt()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from idmpc.io import atomic_write_bytes
+
+    dt = run.t[1] - run.t[0]
+    stride = max(1, int(round(1.0 / (fps * dt))), int(np.ceil(run.x.shape[0] / max_frames)))
+    frames = range(0, run.x.shape[0], stride)
+    reach = 2.2 if plant.name == "two_link_arm" else 1.6 * plant.parameters.get("l", 1.0)
+    fig, ax = plt.subplots(figsize=(3.5, 3.5))
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_aspect("equal")
+    (line,) = ax.plot([], [], "o-", lw=3, color="C0")
+    (trace,) = ax.plot([], [], "-", lw=0.8, color="C1")
+    txt = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
+    tips = []
+
+    def draw(k):
+        links, tip, _ = _geometry(plant, run.x[k])
+        line.set_data(links[0][:, 0], links[0][:, 1])
+        tips.append(tip)
+        tr = np.array(tips)
+        trace.set_data(tr[:, 0], tr[:, 1])
+        txt.set_text(f"t = {run.t[k]:.2f} s")
+        return line, trace, txt
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=True)
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "a.gif"
+        anim.save(f, writer=PillowWriter(fps=fps))
+        data = f.read_bytes()
+    plt.close(fig)
+    _ = io
+    return atomic_write_bytes(path, data)
