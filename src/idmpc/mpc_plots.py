@@ -60,7 +60,7 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150):
     from idmpc.io import atomic_write_bytes
 
     dt = run.t[1] - run.t[0]
-    stride = max(1, int(round(1.0 / (fps * dt))), int(np.ceil(run.x.shape[0] / max_frames)))
+    stride = max(1, round(1.0 / (fps * dt)), int(np.ceil(run.x.shape[0] / max_frames)))
     frames = range(0, run.x.shape[0], stride)
     reach = 2.2 if plant.name == "two_link_arm" else 1.6 * plant.parameters.get("l", 1.0)
     fig, ax = plt.subplots(figsize=(3.5, 3.5))

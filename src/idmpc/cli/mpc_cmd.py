@@ -38,7 +38,8 @@ def run(args) -> int:
     _trajectory_csv(out / "trajectory.csv", plant, run_)
     from idmpc import mpc_plots
 
-    mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings, title=f"{sc.name} ({args.method})")
+    mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings,
+                                title=f"{sc.name} ({args.method})")
     if not args.no_animation:
         mpc_plots.animation(out / "animation.gif", plant, run_)
     write_json(out / "result.json", res)

@@ -356,6 +356,17 @@ class SLMPC:
         lo, hi = lo * self._row_scale, hi * self._row_scale
         return Pv[self._Pperm], q, Avals[self._Aperm], lo, hi, t_lin
 
+    def qp_matrices(self, Pv, Av):
+        """The full symmetric P and the A of a step's QP (scaled), from their values."""
+        P = self._Pshape_csc.copy()
+        P.data = np.asarray(Pv, dtype=float).copy()
+        P = (P + P.T - sp.diags(P.diagonal())).tocsc()
+        A = sp.csc_matrix((np.ones(self._Arows.size), (self._Arows, self._Acols)),
+                          shape=(self.n_con, self.nz))
+        A.sort_indices()
+        A.data = np.asarray(Av, dtype=float).copy()
+        return P, A
+
     def _solve(self, Pv, q, Av, lo, hi, warm):
         if self._solver is None:
             P = self._Pshape_csc.copy()
@@ -405,6 +416,7 @@ class SLMPC:
             Pv, q, Av, lo, hi, tl = self._qp_data(xbar, ubar, x, state.u_prev, state.k)
             t_lin += tl
             res = self._solve(Pv, q, Av, lo, hi, warm)
+            self.last_qp = (Pv, q, Av, lo, hi, res)  # for inspection (KKT checks, debugging)
             t_qp += res.solve_seconds
             qp_iters += res.iterations
             if not res.status.ok:

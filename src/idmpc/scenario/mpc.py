@@ -138,7 +138,8 @@ def _controller(sc: MPCScenario, method: str):
             Ts=m.Ts, horizon=m.horizon, state_weight=np.asarray(m.state_weight, float),
             input_weight=np.asarray(m.input_weight, float), target=target,
             rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
-            wrap=tuple(m.wrap), output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
+            wrap=tuple(m.wrap),
+            output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
             output_reference=_Ref(ref) if ref else None, terminal=m.terminal,
             du_bounds=None if m.du_bounds is None else np.asarray(m.du_bounds, float),
             discretization=m.discretization, substeps=m.substeps,
@@ -176,7 +177,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None) -> dic
         _fail("task.x0", f"must have {plant.n} entries for plant {plant.name}, got {x0.size}")
     true_plant = get_plant(sc.plant.name, **{**sc.plant.parameters, **sc.simulation.mismatch}) \
         if sc.simulation.mismatch else plant
-    K = steps or int(round(sc.task.duration / sc.mpc.Ts))
+    K = steps or round(sc.task.duration / sc.mpc.Ts)
     run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
                        noise=sc.simulation.noise, seed=sc.simulation.seed)
     goal = _goal(sc, plant, ctrl.settings, run)
@@ -191,9 +192,9 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None) -> dic
 
 def _goal(sc, plant, settings, run) -> dict:
     t = sc.task
-    n_hold = max(1, int(round(t.hold / sc.mpc.Ts)))
+    n_hold = max(1, round(t.hold / sc.mpc.Ts))
     if t.reference == "circle":
-        n_per = max(1, int(round(t.period / sc.mpc.Ts)))
+        n_per = max(1, round(t.period / sc.mpc.Ts))
         tail = slice(max(0, run.x.shape[0] - n_per), run.x.shape[0])
         y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in run.x[tail]])
         yr = np.array([settings.output_reference(tt) for tt in run.t[tail]])
