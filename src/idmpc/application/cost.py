@@ -100,7 +100,14 @@ class ApplicationCost:
         return m, self.controller.design(self.model)
 
     def _run(self, theta):
-        plant, ctrl = self._loop(np.asarray(theta, dtype=float))
+        try:
+            plant, ctrl = self._loop(np.asarray(theta, dtype=float))
+        except (ValueError, np.linalg.LinAlgError):
+            # no controller can be designed from this model (an ill-posed MPC for a
+            # wildly wrong θ): the model is useless for the application, V_app = inf
+            if self._baseline is None:
+                raise
+            return False, None
         if self.metric == "stationary":
             return self._dc_gain(plant, ctrl)
         res = simulate_closed_loop(plant, ctrl, self.reference, self.disturbance)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-BENCHES = ("applications", "design")
+BENCHES = ("applications", "design", "mpc")
 
 
 def register(sub) -> None:
@@ -25,8 +25,12 @@ def run(args) -> int:
     import importlib
 
     module = importlib.import_module(f"idmpc.bench.{args.name}")
-    result = module.run(repeats=args.repeats) if args.name == "applications" else module.run(
-        repeats=min(args.repeats, 5))
+    if args.name == "applications":
+        result = module.run(repeats=args.repeats)
+    elif args.name == "design":
+        result = module.run(repeats=min(args.repeats, 5))
+    else:
+        result = module.run(repeats=min(args.repeats, 3))
     if args.json_file:
         write_json(args.json_file, result)
     print(json.dumps(to_jsonable(result), indent=2))

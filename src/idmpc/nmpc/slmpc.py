@@ -319,6 +319,7 @@ class SLMPC:
             A, B, c = self.lin(xbar[:T], ubar)
         t_lin = time.perf_counter() - t0
         ref = self._refs(k, xbar)
+        self.last_linearization = (A, B, c, ref)  # for inspection and the cvxpy comparison
         # ---- cost: blocks (Gauss–Newton) and gradient
         Hx = np.zeros((T + 1, n, n))
         gx = np.zeros((T + 1, n))
