@@ -70,7 +70,7 @@ def test_slmpc_near_equilibrium_equals_linear_mpc_on_the_linearized_plant():
     mpc = SLMPC(plant, s)
     delta = 1e-4
     x0 = UP + delta * np.array([1.0, -2.0, 0.0, 50.0])
-    u, state, rec = mpc.step(mpc.initial_state(x0), x0)
+    u, _state, rec = mpc.step(mpc.initial_state(x0), x0)
     # independent: condensed LQ problem on (A, B) at the equilibrium, no bounds active
     A, B, _ = Linearizer(plant, s.Ts, substeps=s.substeps)(UP[None], np.zeros((1, 1)))
     A, B = A[0], B[0]

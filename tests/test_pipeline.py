@@ -23,7 +23,18 @@ def test_every_builtin_scenario_parses_and_builds():
     for required in ("fir-p-stationary", "fir-p-closedloop", "fir-mpc-unconstrained",
                      "fir-mpc-constrained", "arx-mpc", "dcmotor-mpc", "dcmotor-mpc-oe"):
         assert required in names
+    import tomllib
+
+    from idmpc.scenario import builtin_path
+    from idmpc.scenario.mpc import load_mpc_scenario
+
     for name in names:
+        kind = tomllib.loads(builtin_path(name).read_text()).get("kind", "design")
+        if kind == "mpc":
+            assert load_mpc_scenario(name).description
+            with pytest.raises(ScenarioError, match="run it with idmpc mpc"):
+                load_scenario(name)
+            continue
         s = load_scenario(name)
         assert s.model.build().n_params >= 2
         assert s.description

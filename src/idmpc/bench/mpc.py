@@ -74,7 +74,7 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
         sc = load_mpc_scenario(name)
         x0 = np.asarray(sc.task.x0, float)
         K = round(sc.task.duration / sc.mpc.Ts)
-        plant, slm = _controller(sc, "slmpc")
+        plant, _slm = _controller(sc, "slmpc")
         t_slm = np.concatenate([simulate_mpc(plant, _controller(sc, "slmpc")[1], x0, K).step_seconds
                                 for _ in range(repeats)])
         _, ip = _controller(sc, "nmpc")

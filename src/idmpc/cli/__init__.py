@@ -32,6 +32,22 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _run_limited(args):
+    """Run a command with one BLAS thread (IDMPC_BLAS_THREADS overrides).
+
+    idmpc's matrices are small (a few to a few hundred rows): multi-threaded BLAS only
+    adds contention there — measured 569 ms against 34 ms for one grey-box PEM on a
+    busy 2-core machine. Parallelism comes from ``--jobs`` processes instead.
+    """
+    import os
+
+    from threadpoolctl import threadpool_limits
+
+    limit = int(os.environ.get("IDMPC_BLAS_THREADS", "1"))
+    with threadpool_limits(limits=limit, user_api="blas"):
+        return args.run(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``idmpc`` console script; returns the exit code."""
     from idmpc.design import InfeasibleDesignError
@@ -48,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
-        return int(args.run(args) or EXIT_OK)
+        return int(_run_limited(args) or EXIT_OK)
     except (StabilityError, SolverError, IdentifiabilityError, InfeasibleDesignError,
             UnstableClosedLoopError) as exc:
         print(f"idmpc {args.command}: numerical failure: {exc}", file=sys.stderr)

@@ -71,7 +71,7 @@ def spectral_factor(correlations, *, rtol: float = 1e-8) -> np.ndarray:
         L = cholesky(T, lower=True)
         h = L[-1, n - M :][::-1]
         err = np.max(np.abs(_ma_correlations(h) - c))
-        if err <= rtol * scale or n >= 8192:
+        if err <= rtol * scale or n >= 2048:
             break
         n *= 2
     if err > 1e-5 * scale:
