@@ -1,6 +1,16 @@
 """Test session settings."""
 
+import os
+
 import pytest
+from hypothesis import settings
+
+# CI runs the property tests on a fixed set of examples (reproducible); locally they explore.
+settings.register_profile("ci", derandomize=True, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
+
+
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -61,6 +61,8 @@ class MPCSettings:
         ρ, weight of the output-bound slacks (quadratic and exact linear part).
     eps : float
         OSQP absolute and relative tolerance.
+    max_iter : int
+        OSQP iteration cap (a capped solve is a failure: the previous plan is used).
     polish : bool
         OSQP solution polishing. Off by default: on these problems it was seen to
         return a "successful" polish less accurate than the unpolished iterate.
@@ -75,6 +77,7 @@ class MPCSettings:
     soft_penalty: float = 1e4
     eps: float = 1e-8
     polish: bool = False
+    max_iter: int = 20000
 
     def __post_init__(self):
         _checks.integer(self.horizon, "horizon", minimum=1)
@@ -297,7 +300,8 @@ class LinearMPC:
             add("eps", Aeps, np.zeros(T), np.full(T, np.inf), 1)
         A = sp.vstack(rows).tocsc()
         l0, u0 = np.concatenate(lo), np.concatenate(hi)
-        solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish)
+        solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish,
+                            max_iter=s.max_iter)
         return _QPState(solver, q0, l0, u0, nz, blocks)
 
     def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
