@@ -88,9 +88,10 @@ class NMPCSettings:
     trust_region: float = 1.0
     eps: float = 1e-5
     max_iter: int = 4000
-    # idmpc scales the QP itself, so OSQP's own scaling is off; checking termination every
-    # 5 iterations halves the iterations here (measured on pendulum-balance/swing-up, T = 40)
-    osqp: dict = field(default_factory=lambda: {"scaling": 0, "check_termination": 5})
+    # Checking termination every 5 iterations halves them here (pendulum, T = 40). OSQP's
+    # own scaling stays on although idmpc scales the QP: without it ADMM was seen to stall
+    # (50 000 iterations at eps 1e-7) on some first QPs of the pendulum.
+    osqp: dict = field(default_factory=lambda: {"check_termination": 5})
 
     def __post_init__(self):
         if not self.Ts > 0:
