@@ -168,3 +168,16 @@ def test_unstable_closed_loop_is_reported():
     # P control with a gain that destabilizes the FIR loop: 1 + K G(z) has a root outside.
     res = simulate_closed_loop(idmpc.fir([1.0, 1.0]), PController(1.5), np.ones(50))
     assert not res.stable and res.spectral_radius > 1
+
+
+def test_invalid_qp_updates_are_errors_not_stale_solves():
+    from idmpc.errors import SolverError
+    from idmpc.qp import OSQPSolver
+
+    s = OSQPSolver(np.eye(2), np.zeros(2), np.eye(2), -np.ones(2), np.ones(2))
+    with pytest.raises(SolverError, match="lower > upper"):
+        s.update(l=np.array([2.0, 0.0]))
+    with pytest.raises(SolverError, match="non-finite"):
+        s.update(q=np.array([np.nan, 0.0]))
+    s.update(q=np.array([1.0, -1.0]))
+    np.testing.assert_allclose(s.solve().z, [-1.0, 1.0], atol=1e-6)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import UnstableClosedLoopError
+from idmpc.errors import SolverError, UnstableClosedLoopError
 from idmpc.parallel import parallel_map
 from idmpc.sim.closed_loop import closed_loop_matrices, simulate_closed_loop
 
@@ -110,7 +110,12 @@ class ApplicationCost:
             return False, None
         if self.metric == "stationary":
             return self._dc_gain(plant, ctrl)
-        res = simulate_closed_loop(plant, ctrl, self.reference, self.disturbance)
+        try:
+            res = simulate_closed_loop(plant, ctrl, self.reference, self.disturbance)
+        except SolverError:
+            if self._baseline is None:
+                raise
+            return False, None  # the controller of this model breaks down: unusable
         return (res.stable and bool(np.all(np.isfinite(res.y)))), res
 
     @staticmethod

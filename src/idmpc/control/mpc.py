@@ -393,7 +393,13 @@ class LinearMPC:
     def _solve(self, s0, d, R, u_prev) -> float:
         qp = self._qp
         q, l, u = self._vectors(qp, s0, d, R, u_prev)
-        qp.solver.update(q=q, l=l, u=u)
+        try:
+            qp.solver.update(q=q, l=l, u=u)
+        except SolverError:
+            self.stats["failures"] += 1
+            if qp.z is None:
+                raise
+            return float(qp.z[self.layout.u][min(1, self.settings.horizon - 1)])
         if qp.z is not None:
             qp.solver.warm_start(*self._shifted(qp))
         res = qp.solver.solve()

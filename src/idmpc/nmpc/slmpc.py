@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from idmpc.errors import DimensionError, NotFiniteError
+from idmpc.errors import DimensionError, NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.qp import OSQPSolver
 
@@ -417,7 +417,11 @@ class SLMPC:
         for it in range(self.settings.iterations):  # noqa: B007 - reported in the record
             Pv, q, Av, lo, hi, tl = self._qp_data(xbar, ubar, x, state.u_prev, state.k)
             t_lin += tl
-            res = self._solve(Pv, q, Av, lo, hi, warm)
+            try:
+                res = self._solve(Pv, q, Av, lo, hi, warm)
+            except SolverError as exc:  # non-finite linearization: use the shifted plan
+                status = str(exc)
+                break
             self.last_qp = (Pv, q, Av, lo, hi, res)  # for inspection (KKT checks, debugging)
             t_qp += res.solve_seconds
             qp_iters += res.iterations

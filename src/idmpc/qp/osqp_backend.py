@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from idmpc.errors import DimensionError
+from idmpc.errors import DimensionError, SolverError
 from idmpc.qp.status import QPStatus
 
 __all__ = ["OSQPSolver", "QPResult"]
@@ -109,16 +109,31 @@ class OSQPSolver:
                            polishing=polish, warm_starting=warm_start, **settings)
         self._map = _status_map()
         self._inf = osqp.constant("OSQP_INFTY")
+        self._l = np.maximum(l, -self._inf)
+        self._u = np.minimum(u, self._inf)
 
     def update(self, *, q=None, l=None, u=None, Px=None, Ax=None) -> None:
         """Change vectors (no refactorization) or nonzero values (same pattern)."""
         kwargs = {}
         if q is not None:
             kwargs["q"] = np.asarray(q, dtype=float)
+            if not np.all(np.isfinite(kwargs["q"])):
+                raise SolverError("QP update: q has non-finite entries (the model or state is not finite)")
         if l is not None:
             kwargs["l"] = np.maximum(np.asarray(l, dtype=float), -self._inf)
         if u is not None:
             kwargs["u"] = np.minimum(np.asarray(u, dtype=float), self._inf)
+        # OSQP rejects invalid data with a printed message and keeps the old data: check
+        # here so that a bad update is an error, never a silently stale solve
+        lo = kwargs.get("l", self._l)
+        hi = kwargs.get("u", self._u)
+        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+            raise SolverError("QP update: bounds are NaN or lower > upper")
+        self._l, self._u = lo, hi
+        for key in ("Px", "Ax"):
+            val = Px if key == "Px" else Ax
+            if val is not None and not np.all(np.isfinite(np.asarray(val, dtype=float))):
+                raise SolverError(f"QP update: {key} has non-finite entries")
         if Px is not None:
             kwargs["Px"] = np.asarray(Px, dtype=float)
         if Ax is not None:
