@@ -1,0 +1,28 @@
+"""The example scripts run and say what they promise."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def _run(name: str) -> str:
+    out = subprocess.run([sys.executable, str(EXAMPLES / name)], capture_output=True, text=True,
+                         timeout=300, check=True)
+    return out.stdout
+
+
+def test_fir_p_control_example_reproduces_the_oracle():
+    out = _run("design_fir_p_control.py")
+    ratio = float(re.search(r"ratio ([0-9.]+)", out).group(1))
+    assert ratio == pytest.approx(3.0, abs=1e-3)
+    assert float(re.search(r"std ([0-9.e-]+)", out).group(1)) < 1e-6  # a DC level
+
+
+def test_swingup_example_catches_the_pendulum():
+    out = _run("swingup.py")
+    assert float(re.search(r"\|θp − π\| = ([0-9.e+-]+)", out).group(1)) < 1e-3
