@@ -50,23 +50,47 @@ class Linearizer:
         if method == "rk4":
             F = rk4_function(plant, Ts, substeps)
             xn = F(x, u)
-            lin = ca.Function("lin", [x, u], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+            out = [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)]
         else:
-            lin = ca.Function("lin", [x, u], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
+            out = [f, ca.jacobian(f, x), ca.jacobian(f, u)]
+        # dense outputs: the buffer interface writes the nonzeros only
+        lin = ca.Function("lin", [x, u], [ca.densify(v) for v in out])
         self._lin = lin
         self._map = lin.map(horizon, "serial") if horizon > 1 else lin
         self.horizon = horizon
         self.n, self.m = n, m
+        # CasADi's buffer interface: arguments and results bound once to numpy arrays, no
+        # DM conversion per call (measured 3.7 µs against 95 µs for the mapped call, T = 40).
+        # CasADi is column-major: the C-ordered (T, n) array is the (n, T) input, and the
+        # (n, T·n) Jacobian block row is the C-ordered (T, n_col, n_row) array.
+        self._xin = np.zeros((horizon, n))
+        self._uin = np.zeros((horizon, m))
+        self._F = np.zeros((horizon, n))
+        self._Jx = np.zeros((horizon, n, n))
+        self._Ju = np.zeros((horizon, m, n))
+        self._buf, self._trigger = self._map.buffer()
+        self._buf.set_arg(0, memoryview(self._xin))
+        self._buf.set_arg(1, memoryview(self._uin))
+        self._buf.set_res(0, memoryview(self._F))
+        self._buf.set_res(1, memoryview(self._Jx))
+        self._buf.set_res(2, memoryview(self._Ju))
 
     def __call__(self, xbar: np.ndarray, ubar: np.ndarray):
         """(A, B, c) of shapes (T, n, n), (T, n, m), (T, n) for xbar (T, n), ubar (T, m)."""
         T = xbar.shape[0]
-        fn = self._map if T == self.horizon else self._lin.map(T, "serial")
-        F, Jx, Ju = (np.asarray(v) for v in fn(xbar.T, ubar.T))
         n, m = self.n, self.m
-        A = Jx.reshape(n, T, n).transpose(1, 0, 2)  # Jx is (n, T·n): blocks side by side
-        B = Ju.reshape(n, T, m).transpose(1, 0, 2)
-        F = F.T  # (T, n)
+        if T == self.horizon:
+            self._xin[:] = xbar
+            self._uin[:] = ubar
+            self._trigger()
+            F = self._F.copy()
+            A = self._Jx.transpose(0, 2, 1).copy()
+            B = self._Ju.transpose(0, 2, 1).copy()
+        else:
+            F, Jx, Ju = (np.asarray(v) for v in self._lin.map(T, "serial")(xbar.T, ubar.T))
+            A = Jx.reshape(n, T, n).transpose(1, 0, 2)  # Jx is (n, T·n): blocks side by side
+            B = Ju.reshape(n, T, m).transpose(1, 0, 2)
+            F = F.T  # (T, n)
         if self.method == "rk4":
             c = F - np.einsum("tij,tj->ti", A, xbar) - np.einsum("tij,tj->ti", B, ubar)
             return A, B, c
