@@ -169,3 +169,17 @@ def test_user_plant_in_a_few_lines():
     run = simulate_mpc(plant, SLMPC(plant, s), np.array([np.pi - 0.5, 0.0]), 80)
     assert abs(run.x[-1, 0] - np.pi) < 1e-3
     assert IpoptMPC(plant, s).step(IpoptMPC(plant, s).initial_state([3.0, 0.0]), [3.0, 0.0])[0].shape == (1,)
+
+
+def test_sqp_iterations_converge_to_the_nonlinear_optimum():
+    """More SQP iterations per sample move the first input towards IPOPT's (same problem)."""
+    plant = reaction_wheel_pendulum()
+    x0 = np.array([np.pi - 0.3, 0.5, 0.0, 0.0])
+    ref = IpoptMPC(plant, _pendulum_settings(eps=1e-9))
+    u_ref = ref.step(ref.initial_state(x0), x0)[0]
+    gaps = []
+    for iters in (1, 3, 8):
+        mpc = SLMPC(plant, _pendulum_settings(eps=1e-9, iterations=iters, trust_region=5.0))
+        u, _, rec = mpc.step(mpc.initial_state(x0), x0)
+        gaps.append(abs(u[0] - u_ref[0]))
+    assert gaps[-1] < 1e-4 and gaps[-1] <= gaps[0]

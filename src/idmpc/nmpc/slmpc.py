@@ -63,7 +63,8 @@ class NMPCSettings:
     iterations : int
         QPs per sample (1: real-time iteration; > 1: SQP with a trust region).
     trust_region : float
-        Bound on the scaled step of SQP iterations after the first.
+        Bound on the ∞-norm of the scaled step of SQP iterations after the first (longer
+        steps are shortened along their direction).
     eps : float
         OSQP tolerance.
     osqp : dict
@@ -426,9 +427,19 @@ class SLMPC:
             t_qp += res.solve_seconds
             qp_iters += res.iterations
             if not res.status.ok:
-                status = res.status.value
-                break
-            z = res.z * self._scale
+                if z is None:
+                    status = res.status.value
+                break  # an SQP iteration after the first failed: keep the previous iterate
+            zs = res.z
+            if it > 0:
+                # trust region on the SQP step, in the scaled variables (∞-norm): a long
+                # step leaves the region where the linearization is trustworthy
+                zprev = z / self._scale
+                step = zs - zprev
+                big = float(np.max(np.abs(step)))
+                if big > self.settings.trust_region:
+                    zs = zprev + (self.settings.trust_region / big) * step
+            z = zs * self._scale
             nx = (self.T + 1) * self.n
             xbar = z[:nx].reshape(self.T + 1, self.n)
             ubar = z[nx:].reshape(self.T, self.m)
