@@ -183,3 +183,25 @@ def test_sqp_iterations_converge_to_the_nonlinear_optimum():
         u, _, rec = mpc.step(mpc.initial_state(x0), x0)
         gaps.append(abs(u[0] - u_ref[0]))
     assert gaps[-1] < 1e-4 and gaps[-1] <= gaps[0]
+
+
+def test_soft_state_bounds_match_ipopt_and_price_the_violation():
+    """A binding soft bound on the wheel speed: the QP's slacks are the plan's violations,
+    and the closed loop equals IPOPT's on the same soft-bounded problem."""
+    plant = reaction_wheel_pendulum()
+    x0 = UP + np.array([-0.35, 0.0, 0.0, 0.0])
+    bounds = (np.array([-np.inf, -np.inf, -np.inf, -100.0]), np.array([np.inf, np.inf, np.inf, 100.0]))
+    s = _pendulum_settings(eps=1e-7, x_bounds=bounds, state_bound_weight=1e3)
+    mpc = SLMPC(plant, s)
+    _, _, rec = mpc.step(mpc.initial_state(x0), x0)
+    z = mpc.last_qp[5].z * mpc._scale
+    slacks = z[(mpc.T + 1) * mpc.n + mpc.T * mpc.m :]
+    violation = np.maximum(0, np.maximum(rec.x_plan[1:, 3] - 100.0, -100.0 - rec.x_plan[1:, 3]))
+    assert np.max(violation) > 100  # the bound binds
+    np.testing.assert_allclose(slacks, violation, atol=1e-3 * np.max(violation))
+    soft = simulate_mpc(plant, SLMPC(plant, s), x0, 100)
+    ref = simulate_mpc(plant, IpoptMPC(plant, s), x0, 100)
+    assert abs(soft.closed_loop_cost / ref.closed_loop_cost - 1) < 0.01
+    np.testing.assert_allclose(np.max(np.abs(soft.x[:, 3])), np.max(np.abs(ref.x[:, 3])), rtol=0.01)
+    err = (soft.x[-20:, 0] - np.pi + np.pi) % (2 * np.pi) - np.pi
+    assert np.max(np.abs(err)) < 0.01

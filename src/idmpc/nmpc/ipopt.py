@@ -60,29 +60,51 @@ class IpoptMPC:
         if s.du_bounds is not None:
             du_all = ca.horzcat(U[:, 0] - up, U[:, 1:] - U[:, :-1])
             g.append(ca.vec(du_all))
+        ib, nb = aux.ib, aux.ib.size
+        S = ca.MX.sym("S", nb, T)
+        if nb:  # soft state bounds, the same penalty as the SLMPC's: ρ(s̃² + s̃), s̃ = s/scale
+            sb = aux.sx[ib]
+            rho = s.state_bound_weight
+            for k in range(T):
+                sk = S[:, k] / sb
+                J += rho * (ca.sumsqr(sk) + ca.sum1(sk))
+                g.append(X[ib.tolist(), k + 1] - S[:, k])
+                g.append(X[ib.tolist(), k + 1] + S[:, k])
         # decision variables scaled to order one
         w = ca.vertcat(ca.vec(X / np.tile(sx[:, None], (1, T + 1))), ca.vec(U / np.tile(su[:, None], (1, T))))
         Xs = ca.MX.sym("Xs", n, T + 1)
         Us = ca.MX.sym("Us", m, T)
-        subst = ca.Function("sub", [X, U, x0, up, ref, yref], [J, ca.vertcat(*g)])
+        Ss = ca.MX.sym("Ss", nb, T)
+        subst = ca.Function("sub", [X, U, S, x0, up, ref, yref], [J, ca.vertcat(*g)])
         Xr = Xs * np.tile(sx[:, None], (1, T + 1))
         Ur = Us * np.tile(su[:, None], (1, T))
-        Jw, gw = subst(Xr, Ur, x0, up, ref, yref)
-        wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us))
+        Sr = Ss * np.tile(aux.sx[ib][:, None], (1, T)) if nb else Ss
+        Jw, gw = subst(Xr, Ur, Sr, x0, up, ref, yref)
+        wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us), ca.vec(Ss))
         del w
         nlp = {"x": wvar, "p": ca.vertcat(x0, up, ca.vec(ref), ca.vec(yref)), "f": Jw, "g": gw}
         opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": tol, "ipopt.max_iter": max_iter,
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._ng_dyn = n * (T + 1)
-        lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(plant.u_bounds[0] / su, T)])
-        ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(plant.u_bounds[1] / su, T)])
+        lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(plant.u_bounds[0] / su, T),
+                              np.zeros(nb * T)])
+        ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(plant.u_bounds[1] / su, T),
+                              np.full(nb * T, np.inf)])
         self._lbx, self._ubx = lbx, ubx
-        ng = self._ng_dyn + (T * m if s.du_bounds is not None else 0)
+        n_du = T * m if s.du_bounds is not None else 0
+        ng = self._ng_dyn + n_du + 2 * nb * T
         lbg, ubg = np.zeros(ng), np.zeros(ng)
         if s.du_bounds is not None:
             d = np.tile(np.asarray(s.du_bounds, float), T)
-            lbg[self._ng_dyn :], ubg[self._ng_dyn :] = -d, d
+            lbg[self._ng_dyn : self._ng_dyn + n_du], ubg[self._ng_dyn : self._ng_dyn + n_du] = -d, d
+        if nb:
+            lo_b, hi_b = aux.xlo[ib], aux.xhi[ib]
+            blk_l = np.concatenate([np.full(nb, -np.inf), lo_b])
+            blk_u = np.concatenate([hi_b, np.full(nb, np.inf)])
+            lbg[self._ng_dyn + n_du :] = np.tile(blk_l, T)
+            ubg[self._ng_dyn + n_du :] = np.tile(blk_u, T)
+        self._nb = nb
         self._lbg, self._ubg = lbg, ubg
         self._sx, self._su = sx, su
         self._aux = aux
@@ -104,17 +126,15 @@ class IpoptMPC:
             yref = np.array([s.output_reference((state.k + j) * s.Ts) for j in range(T + 1)]).T
         else:
             yref = np.zeros((0, T + 1))
-        w0 = np.concatenate([(xp / self._sx).T.ravel(order="F") if False else (xp / self._sx).ravel(),
-                             (up / self._su).ravel()])
-        par = np.concatenate([x, state.u_prev, ref.T.ravel(order="F") if False else ref.ravel(),
-                              yref.T.ravel()])
+        w0 = np.concatenate([(xp / self._sx).ravel(), (up / self._su).ravel(), np.zeros(self._nb * T)])
+        par = np.concatenate([x, state.u_prev, ref.ravel(), yref.T.ravel()])
         # CasADi vec is column-major: X (n, T+1) → stage-major order = xp.ravel() (row-major of (T+1, n))
         res = self._solver(x0=w0, p=par, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
         st = self._solver.stats()
         ok = st.get("success", False)
         wv = np.asarray(res["x"]).ravel()
         X = (wv[: n * (T + 1)].reshape(T + 1, n)) * self._sx
-        U = (wv[n * (T + 1) :].reshape(T, m)) * self._su
+        U = (wv[n * (T + 1) : n * (T + 1) + m * T].reshape(T, m)) * self._su
         self.stats["steps"] += 1
         if not ok:
             self.stats["qp_failures"] += 1

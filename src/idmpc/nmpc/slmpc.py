@@ -55,6 +55,11 @@ class NMPCSettings:
         Terminal cost: DARE at the target, the stage weight, or none.
     du_bounds : array_like, optional
         |Δu| ≤ du_bounds per input.
+    x_bounds : (array_like, array_like), optional
+        Soft state bounds (lower, upper), ±inf where absent; violations cost
+        ``state_bound_weight`` · (s² + s) per unit of the scaled slack s.
+    state_bound_weight : float
+        Weight ρ of the state-bound slacks.
     discretization : {"rk4", "zoh"}
     substeps : int
         RK4 substeps per sample in the controller's model.
@@ -82,6 +87,8 @@ class NMPCSettings:
     output_reference: object | None = None
     terminal: str = "dare"
     du_bounds: np.ndarray | None = None
+    x_bounds: tuple | None = None
+    state_bound_weight: float = 1e3
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
@@ -165,6 +172,16 @@ class SLMPC:
         self.wd2 = (np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float)) ** 2
         self.ulo, self.uhi = plant.u_bounds
         self.du = None if s.du_bounds is None else np.asarray(s.du_bounds, float).reshape(-1)
+        if s.x_bounds is None:
+            self.xlo, self.xhi = np.full(n, -np.inf), np.full(n, np.inf)
+        else:
+            self.xlo = np.asarray(s.x_bounds[0], float).reshape(-1)
+            self.xhi = np.asarray(s.x_bounds[1], float).reshape(-1)
+            if self.xlo.size != n or self.xhi.size != n:
+                raise DimensionError(f"x_bounds must have {n} lower and upper values")
+            if np.any(self.xlo > self.xhi):
+                raise ValueError(f"x_bounds: lower {self.xlo} > upper {self.xhi}")
+        self.ib = np.nonzero(np.isfinite(self.xlo) | np.isfinite(self.xhi))[0]
         self._output = None
         if s.output_weight is not None:
             self._output = self._output_function()
@@ -205,8 +222,10 @@ class SLMPC:
         """Fixed sparsity of P (upper) and A, with index maps from block values to CSC data."""
         n, m, T = self.n, self.m, self.T
         nx = (T + 1) * n
-        self.nz = nx + T * m
+        nb = self.ib.size
+        self.nz = nx + T * m + T * nb  # states, inputs, state-bound slacks (stages 1…T)
         ix = lambda k: np.arange(k * n, (k + 1) * n)  # noqa: E731
+        isl = lambda k: nx + T * m + np.arange((k - 1) * nb, k * nb)  # noqa: E731
         iu = lambda k: nx + np.arange(k * m, (k + 1) * m)  # noqa: E731
         # P entries (upper triangle): dense n×n per stage x-block; u blocks with Δu coupling
         rows, cols = [], []
@@ -222,6 +241,9 @@ class SLMPC:
                 rr, cc = np.meshgrid(iu(k), iu(k + 1), indexing="ij")
                 rows.append(rr.ravel())
                 cols.append(cc.ravel())
+        for k in range(1, T + 1):
+            rows.append(isl(k))
+            cols.append(isl(k))
         self._Prows, self._Pcols = np.concatenate(rows), np.concatenate(cols)
         self._Pperm, self._Pshape_csc = self._csc_perm(self._Prows, self._Pcols, (self.nz, self.nz))
         # A rows: x0 = x_meas (n); dynamics (T n); u bounds (T m); Δu bounds (T m)
@@ -243,14 +265,24 @@ class SLMPC:
             cols.append(nx + np.arange(T * m))
             rows.append(self._row_du + m + np.arange((T - 1) * m))
             cols.append(nx + np.arange((T - 1) * m))
-        self.n_con = self._row_du + (T * m if self.du is not None else 0)
+        self._row_xb = self._row_du + (T * m if self.du is not None else 0)
+        # soft state bounds: x_k,i − s ≤ hi, x_k,i + s ≥ lo, s ≥ 0   (k = 1 … T)
+        for k in range(1, T + 1):
+            base = self._row_xb + (k - 1) * 3 * nb
+            rows += [base + np.arange(nb), base + np.arange(nb),
+                     base + nb + np.arange(nb), base + nb + np.arange(nb),
+                     base + 2 * nb + np.arange(nb)]
+            cols += [ix(k)[self.ib], isl(k), ix(k)[self.ib], isl(k), isl(k)]
+        self.n_con = self._row_xb + 3 * T * nb
         self._Arows, self._Acols = np.concatenate(rows), np.concatenate(cols)
         self._Aperm, _ = self._csc_perm(self._Arows, self._Acols, (self.n_con, self.nz))
         # scale factors per entry: P̃ = S P S, Ã = D A S (rows scaled like their variable)
-        scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T)])
+        sb = self.sx[self.ib]
+        scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T), np.tile(sb, T)])
         self._scale = scale
         row_scale = np.concatenate([1.0 / self.sx, np.tile(1.0 / self.sx, T), 1.0 / np.tile(self.su, T),
-                                    1.0 / np.tile(self.su, T) if self.du is not None else np.zeros(0)])
+                                    1.0 / np.tile(self.su, T) if self.du is not None else np.zeros(0),
+                                    np.tile(np.concatenate([1 / sb, 1 / sb, 1 / sb]), T)])
         self._row_scale = row_scale
         self._Pfac = scale[self._Prows] * scale[self._Pcols]
         self._Afac = row_scale[self._Arows] * scale[self._Acols]
@@ -270,7 +302,15 @@ class SLMPC:
         Av.append(np.ones(T * m))
         if self.du is not None:
             Av += [np.ones(T * m), -np.ones((T - 1) * m)]
+        for _ in range(T):
+            Av += [np.ones(nb), -np.ones(nb), np.ones(nb), np.ones(nb), np.ones(nb)]
         self._Av0 = np.concatenate(Av)
+        # slack cost ρ(s̃² + s̃) in the scaled slack s̃ = s / scale
+        rho = self.settings.state_bound_weight
+        self._Ps = np.full(T * nb, 2 * rho) / np.tile(sb, T) ** 2
+        self._qs = np.full(T * nb, rho) / np.tile(sb, T)
+        self._xb_lo = np.tile(np.concatenate([np.full(nb, -np.inf), self.xlo[self.ib], np.zeros(nb)]), T)
+        self._xb_hi = np.tile(np.concatenate([self.xhi[self.ib], np.full(nb, np.inf), np.full(nb, np.inf)]), T)
         self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
         r, c = np.triu_indices(n)
         self._triu_n = (r, c)
@@ -342,8 +382,8 @@ class SLMPC:
             gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
         gu = np.zeros((T, m))
         gu[0] = -2 * self.wd2 * u_prev
-        Pv = np.concatenate([Hx[:, self._triu_n[0], self._triu_n[1]].ravel(), self._Pu]) * self._Pfac
-        q = np.concatenate([gx.ravel(), gu.ravel()]) * self._scale
+        Pv = np.concatenate([Hx[:, self._triu_n[0], self._triu_n[1]].ravel(), self._Pu, self._Ps]) * self._Pfac
+        q = np.concatenate([gx.ravel(), gu.ravel(), self._qs]) * self._scale
         Avals = self._Av0.copy()
         Avals[self._ia] = -A.ravel()
         Avals[self._ib] = -B.ravel()
@@ -356,6 +396,8 @@ class SLMPC:
             dl[:m] += u_prev
             dh[:m] += u_prev
             lo, hi = np.concatenate([lo, dl]), np.concatenate([hi, dh])
+        if self.ib.size:
+            lo, hi = np.concatenate([lo, self._xb_lo]), np.concatenate([hi, self._xb_hi])
         lo, hi = lo * self._row_scale, hi * self._row_scale
         return Pv[self._Pperm], q, Avals[self._Aperm], lo, hi, t_lin
 
@@ -395,7 +437,10 @@ class SLMPC:
         if state.z is not None:
             zs = state.z
             nx = (self.T + 1) * self.n
-            z = np.concatenate([zs[self.n : nx], zs[nx - self.n : nx], zs[nx + self.m :], zs[-self.m :]])
+            nu = nx + self.T * self.m
+            nb = self.ib.size
+            z = np.concatenate([zs[self.n : nx], zs[nx - self.n : nx], zs[nx + self.m : nu],
+                                zs[nu - self.m : nu], zs[nu + nb :], zs[zs.size - nb :]])
             warm = (z, None)
         return xp, up, warm
 
@@ -415,7 +460,7 @@ class SLMPC:
         status = "solved"
         z = None
         it = 0
-        for it in range(self.settings.iterations):  # noqa: B007 - reported in the record
+        for it in range(self.settings.iterations):
             Pv, q, Av, lo, hi, tl = self._qp_data(xbar, ubar, x, state.u_prev, state.k)
             t_lin += tl
             try:
@@ -442,7 +487,7 @@ class SLMPC:
             z = zs * self._scale
             nx = (self.T + 1) * self.n
             xbar = z[:nx].reshape(self.T + 1, self.n)
-            ubar = z[nx:].reshape(self.T, self.m)
+            ubar = z[nx : nx + self.T * self.m].reshape(self.T, self.m)
             warm = (res.z, res.dual)
         self.stats["steps"] += 1
         fallback = z is None

@@ -61,6 +61,9 @@ class MPCSpec:
     output_weight: tuple[float, ...] | None = None
     terminal: str = "dare"
     du_bounds: tuple[float, ...] | None = None
+    x_lower: tuple[float, ...] | None = None     # soft state bounds (inf where absent)
+    x_upper: tuple[float, ...] | None = None
+    state_bound_weight: float = 1e3
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
@@ -142,6 +145,10 @@ def _controller(sc: MPCScenario, method: str):
             output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
             output_reference=_Ref(ref) if ref else None, terminal=m.terminal,
             du_bounds=None if m.du_bounds is None else np.asarray(m.du_bounds, float),
+            x_bounds=None if m.x_lower is None and m.x_upper is None else (
+                np.asarray(m.x_lower if m.x_lower is not None else [-np.inf] * plant.n, float),
+                np.asarray(m.x_upper if m.x_upper is not None else [np.inf] * plant.n, float)),
+            state_bound_weight=m.state_bound_weight,
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization,
             iterations=m.iterations, eps=m.eps)
