@@ -180,7 +180,7 @@ def test_sqp_iterations_converge_to_the_nonlinear_optimum():
     gaps = []
     for iters in (1, 3, 8):
         mpc = SLMPC(plant, _pendulum_settings(eps=1e-9, iterations=iters, trust_region=5.0))
-        u, _, rec = mpc.step(mpc.initial_state(x0), x0)
+        u, _, _rec = mpc.step(mpc.initial_state(x0), x0)
         gaps.append(abs(u[0] - u_ref[0]))
     assert gaps[-1] < 1e-4 and gaps[-1] <= gaps[0]
 

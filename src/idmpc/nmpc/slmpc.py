@@ -309,8 +309,9 @@ class SLMPC:
         rho = self.settings.state_bound_weight
         self._Ps = np.full(T * nb, 2 * rho) / np.tile(sb, T) ** 2
         self._qs = np.full(T * nb, rho) / np.tile(sb, T)
-        self._xb_lo = np.tile(np.concatenate([np.full(nb, -np.inf), self.xlo[self.ib], np.zeros(nb)]), T)
-        self._xb_hi = np.tile(np.concatenate([self.xhi[self.ib], np.full(nb, np.inf), np.full(nb, np.inf)]), T)
+        inf = np.full(nb, np.inf)
+        self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.ib], np.zeros(nb)]), T)
+        self._xb_hi = np.tile(np.concatenate([self.xhi[self.ib], inf, inf]), T)
         self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
         r, c = np.triu_indices(n)
         self._triu_n = (r, c)
@@ -382,7 +383,8 @@ class SLMPC:
             gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
         gu = np.zeros((T, m))
         gu[0] = -2 * self.wd2 * u_prev
-        Pv = np.concatenate([Hx[:, self._triu_n[0], self._triu_n[1]].ravel(), self._Pu, self._Ps]) * self._Pfac
+        Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
+        Pv = np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac
         q = np.concatenate([gx.ravel(), gu.ravel(), self._qs]) * self._scale
         Avals = self._Av0.copy()
         Avals[self._ia] = -A.ravel()
