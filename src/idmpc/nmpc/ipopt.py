@@ -60,7 +60,7 @@ class IpoptMPC:
         if s.du_bounds is not None:
             du_all = ca.horzcat(U[:, 0] - up, U[:, 1:] - U[:, :-1])
             g.append(ca.vec(du_all))
-        ib, nb = aux.ib, aux.ib.size
+        ib, nb = aux.bounded_states, aux.bounded_states.size
         S = ca.MX.sym("S", nb, T)
         if nb:  # soft state bounds, the same penalty as the SLMPC's: ρ(s̃² + s̃), s̃ = s/scale
             sb = aux.sx[ib]

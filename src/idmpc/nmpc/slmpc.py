@@ -181,7 +181,7 @@ class SLMPC:
                 raise DimensionError(f"x_bounds must have {n} lower and upper values")
             if np.any(self.xlo > self.xhi):
                 raise ValueError(f"x_bounds: lower {self.xlo} > upper {self.xhi}")
-        self.ib = np.nonzero(np.isfinite(self.xlo) | np.isfinite(self.xhi))[0]
+        self.bounded_states = np.nonzero(np.isfinite(self.xlo) | np.isfinite(self.xhi))[0]
         self._output = None
         if s.output_weight is not None:
             self._output = self._output_function()
@@ -222,7 +222,7 @@ class SLMPC:
         """Fixed sparsity of P (upper) and A, with index maps from block values to CSC data."""
         n, m, T = self.n, self.m, self.T
         nx = (T + 1) * n
-        nb = self.ib.size
+        nb = self.bounded_states.size
         self.nz = nx + T * m + T * nb  # states, inputs, state-bound slacks (stages 1…T)
         ix = lambda k: np.arange(k * n, (k + 1) * n)  # noqa: E731
         isl = lambda k: nx + T * m + np.arange((k - 1) * nb, k * nb)  # noqa: E731
@@ -272,12 +272,13 @@ class SLMPC:
             rows += [base + np.arange(nb), base + np.arange(nb),
                      base + nb + np.arange(nb), base + nb + np.arange(nb),
                      base + 2 * nb + np.arange(nb)]
-            cols += [ix(k)[self.ib], isl(k), ix(k)[self.ib], isl(k), isl(k)]
+            xb = ix(k)[self.bounded_states]
+            cols += [xb, isl(k), xb, isl(k), isl(k)]
         self.n_con = self._row_xb + 3 * T * nb
         self._Arows, self._Acols = np.concatenate(rows), np.concatenate(cols)
         self._Aperm, _ = self._csc_perm(self._Arows, self._Acols, (self.n_con, self.nz))
         # scale factors per entry: P̃ = S P S, Ã = D A S (rows scaled like their variable)
-        sb = self.sx[self.ib]
+        sb = self.sx[self.bounded_states]
         scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T), np.tile(sb, T)])
         self._scale = scale
         row_scale = np.concatenate([1.0 / self.sx, np.tile(1.0 / self.sx, T), 1.0 / np.tile(self.su, T),
@@ -310,8 +311,8 @@ class SLMPC:
         self._Ps = np.full(T * nb, 2 * rho) / np.tile(sb, T) ** 2
         self._qs = np.full(T * nb, rho) / np.tile(sb, T)
         inf = np.full(nb, np.inf)
-        self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.ib], np.zeros(nb)]), T)
-        self._xb_hi = np.tile(np.concatenate([self.xhi[self.ib], inf, inf]), T)
+        self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.bounded_states], np.zeros(nb)]), T)
+        self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, inf]), T)
         self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
         r, c = np.triu_indices(n)
         self._triu_n = (r, c)
@@ -398,7 +399,7 @@ class SLMPC:
             dl[:m] += u_prev
             dh[:m] += u_prev
             lo, hi = np.concatenate([lo, dl]), np.concatenate([hi, dh])
-        if self.ib.size:
+        if self.bounded_states.size:
             lo, hi = np.concatenate([lo, self._xb_lo]), np.concatenate([hi, self._xb_hi])
         lo, hi = lo * self._row_scale, hi * self._row_scale
         return Pv[self._Pperm], q, Avals[self._Aperm], lo, hi, t_lin
@@ -440,7 +441,7 @@ class SLMPC:
             zs = state.z
             nx = (self.T + 1) * self.n
             nu = nx + self.T * self.m
-            nb = self.ib.size
+            nb = self.bounded_states.size
             z = np.concatenate([zs[self.n : nx], zs[nx - self.n : nx], zs[nx + self.m : nu],
                                 zs[nu - self.m : nu], zs[nu + nb :], zs[zs.size - nb :]])
             warm = (z, None)
