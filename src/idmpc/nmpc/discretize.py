@@ -39,7 +39,8 @@ def rk4_function(plant, Ts: float, substeps: int = 1):
 class Linearizer:
     """x_{k+1} ≈ A_k x_k + B_k u_k + c_k along a trajectory, exactly differentiated."""
 
-    def __init__(self, plant, Ts: float, *, method: str = "rk4", substeps: int = 2, horizon: int = 1):
+    def __init__(self, plant, Ts: float, *, method: str = "rk4", substeps: int = 2, horizon: int = 1,
+                 jit: bool = True):
         import casadi as ca
 
         if method not in ("rk4", "zoh"):
@@ -54,7 +55,25 @@ class Linearizer:
         else:
             out = [f, ca.jacobian(f, x), ca.jacobian(f, u)]
         # dense outputs: the buffer interface writes the nonzeros only
-        lin = ca.Function("lin", [x, u], [ca.densify(v) for v in out])
+        outs = [ca.densify(v) for v in out]
+        lin = None
+        self.jit = False
+        if jit:
+            # C code compiled by the system compiler (0.14 s; the mapped evaluation then
+            # takes 8 µs instead of 30 µs at T = 40). Without a compiler: interpreted.
+            try:
+                lin = ca.Function("lin", [x, u], outs, {"jit": True, "compiler": "shell",
+                                                        "jit_options": {"flags": ["-O2"]}})
+                lin(np.zeros(n), np.zeros(m))  # fail here, not on the first step
+                self.jit = True
+            except Exception as exc:
+                import warnings
+
+                warnings.warn(f"CasADi JIT unavailable ({type(exc).__name__}); the plant's "
+                              "derivatives are interpreted (slower)", stacklevel=2)
+                lin = None
+        if lin is None:
+            lin = ca.Function("lin", [x, u], outs)
         self._lin = lin
         self._map = lin.map(horizon, "serial") if horizon > 1 else lin
         self.horizon = horizon

@@ -74,6 +74,9 @@ class NMPCSettings:
         OSQP tolerance.
     osqp : dict
         Further OSQP settings.
+    jit : bool
+        Compile the plant's linearization to C with the system compiler (CasADi JIT);
+        falls back to interpretation, with a warning, when no compiler works.
     """
 
     Ts: float
@@ -100,6 +103,7 @@ class NMPCSettings:
     # own scaling stays on although idmpc scales the QP: without it ADMM was seen to stall
     # (50 000 iterations at eps 1e-7) on some first QPs of the pendulum.
     osqp: dict = field(default_factory=lambda: {"check_termination": 5})
+    jit: bool = True
 
     def __post_init__(self):
         if not self.Ts > 0:
@@ -166,7 +170,8 @@ class SLMPC:
                                      f"got {getattr(s, name).size}")
         self.plant, self.settings = plant, s
         self.n, self.m, self.T = n, m, T
-        self.lin = Linearizer(plant, s.Ts, method=s.discretization, substeps=s.substeps, horizon=T)
+        self.lin = Linearizer(plant, s.Ts, method=s.discretization, substeps=s.substeps, horizon=T,
+                              jit=s.jit)
         self.wx2 = s.state_weight**2
         self.wu2 = s.input_weight**2
         self.wd2 = (np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float)) ** 2
