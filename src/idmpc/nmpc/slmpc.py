@@ -318,6 +318,17 @@ class SLMPC:
         inf = np.full(nb, np.inf)
         self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.bounded_states], np.zeros(nb)]), T)
         self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, inf]), T)
+        # per-step buffers: constant parts filled once, the changing slices written in place
+        self._q_buf = np.zeros(self.nz)
+        self._q_buf[nx + T * m :] = self._qs  # slack penalty: constant
+        lo0 = [np.zeros(n), np.zeros(T * n), np.tile(self.ulo, T)]
+        hi0 = [np.zeros(n), np.zeros(T * n), np.tile(self.uhi, T)]
+        if self.du is not None:
+            lo0.append(np.tile(-self.du, T))
+            hi0.append(np.tile(self.du, T))
+        lo0.append(self._xb_lo)
+        hi0.append(self._xb_hi)
+        self._lo_buf, self._hi_buf = np.concatenate(lo0), np.concatenate(hi0)
         self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
         r, c = np.triu_indices(n)
         self._triu_n = (r, c)
@@ -334,6 +345,12 @@ class SLMPC:
         self._ulo_T, self._uhi_T = np.tile(self.ulo, T), np.tile(self.uhi, T)
         if self.du is not None:
             self._dlo_T, self._dhi_T = np.tile(-self.du, T), np.tile(self.du, T)
+
+        Hx = np.zeros((T + 1, n, n))
+        Hx[:T] = 2 * np.diag(self.wx2)
+        Hx[T] = 2 * self.P_T
+        Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
+        self._Pv_const = (np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac)[self._Pperm]
 
     @staticmethod
     def _csc_perm(rows, cols, shape):
@@ -370,14 +387,15 @@ class SLMPC:
         ref = self._refs(k, xbar)
         self.last_linearization = (A, B, c, ref)  # for inspection and the cvxpy comparison
         # ---- cost: blocks (Gauss–Newton) and gradient
-        Hx = np.zeros((T + 1, n, n))
-        gx = np.zeros((T + 1, n))
-        Wx = np.diag(self.wx2)
-        Hx[:T] = 2 * Wx
+        gx = np.empty((T + 1, n))
         gx[:T] = -2 * (self.wx2 * ref[:T])
-        Hx[T] = 2 * self.P_T
         gx[T] = -2 * self.P_T @ ref[T]
-        if self._output is not None:
+        if self._output is None:
+            Pv = self._Pv_const  # the tracking Hessian does not change: values (and order) fixed
+        else:
+            Hx = np.zeros((T + 1, n, n))
+            Hx[:T] = 2 * np.diag(self.wx2)
+            Hx[T] = 2 * self.P_T
             Y, J = (np.asarray(v) for v in self._output(xbar.T))
             ny = Y.shape[0]
             J = J.reshape(ny, T + 1, n).transpose(1, 0, 2)
@@ -387,27 +405,29 @@ class SLMPC:
             r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄)
             Hx += 2 * np.einsum("tji,j,tjk->tik", J, self.wy2, J)
             gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
-        gu = np.zeros((T, m))
-        gu[0] = -2 * self.wd2 * u_prev
-        Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
-        Pv = np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac
-        q = np.concatenate([gx.ravel(), gu.ravel(), self._qs]) * self._scale
+            Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
+            Pv = (np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac)[self._Pperm]
+        q = self._q_buf
+        nx = (T + 1) * n
+        q[:nx] = gx.ravel()
+        q[nx : nx + m] = -2 * self.wd2 * u_prev
+        q = q * self._scale
         Avals = self._Av0.copy()
         Avals[self._ia] = -A.ravel()
         Avals[self._ib] = -B.ravel()
         Avals *= self._Afac
+        lo, hi = self._lo_buf, self._hi_buf
+        lo[:n] = x_meas
+        hi[:n] = x_meas
         cr = c.ravel()
-        lo = np.concatenate([x_meas, cr, self._ulo_T])
-        hi = np.concatenate([x_meas, cr, self._uhi_T])
+        lo[n : n + T * n] = cr
+        hi[n : n + T * n] = cr
         if self.du is not None:
-            dl, dh = self._dlo_T.copy(), self._dhi_T.copy()
-            dl[:m] += u_prev
-            dh[:m] += u_prev
-            lo, hi = np.concatenate([lo, dl]), np.concatenate([hi, dh])
-        if self.bounded_states.size:
-            lo, hi = np.concatenate([lo, self._xb_lo]), np.concatenate([hi, self._xb_hi])
-        lo, hi = lo * self._row_scale, hi * self._row_scale
-        return Pv[self._Pperm], q, Avals[self._Aperm], lo, hi, t_lin
+            r0 = self._row_du
+            lo[r0 : r0 + m] = self._dlo_T[:m] + u_prev
+            hi[r0 : r0 + m] = self._dhi_T[:m] + u_prev
+        lo_s, hi_s = lo * self._row_scale, hi * self._row_scale
+        return Pv, q, Avals[self._Aperm], lo_s, hi_s, t_lin
 
     def qp_matrices(self, Pv, Av):
         """The full symmetric P and the A of a step's QP (scaled), from their values."""
@@ -432,7 +452,8 @@ class SLMPC:
                                       eps_rel=self.settings.eps, max_iter=self.settings.max_iter,
                                       polish=False, **self.settings.osqp)
         else:
-            self._solver.update(Px=Pv, Ax=Av, q=q, l=lo, u=hi)
+            # P changes only with a Gauss–Newton output cost; A (the dynamics) every step
+            self._solver.update(Px=Pv if self._output is not None else None, Ax=Av, q=q, l=lo, u=hi)
         if warm is not None:
             self._solver.warm_start(*warm)
         return self._solver.solve()
