@@ -127,7 +127,7 @@ class OSQPSolver:
         # here so that a bad update is an error, never a silently stale solve
         lo = kwargs.get("l", self._l)
         hi = kwargs.get("u", self._u)
-        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+        if not (lo <= hi).all():  # also False where either is NaN
             raise SolverError("QP update: bounds are NaN or lower > upper")
         self._l, self._u = lo, hi
         for key in ("Px", "Ax"):
