@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
 from idmpc.plotting import _plt, _save
@@ -90,5 +88,4 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150):
         anim.save(f, writer=PillowWriter(fps=fps))
         data = f.read_bytes()
     plt.close(fig)
-    _ = io
     return atomic_write_bytes(path, data)

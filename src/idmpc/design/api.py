@@ -11,7 +11,6 @@ from idmpc.design.families import (
     FlatMultisine,
     MovingAverage,
     Multisine,
-    PartialCorrelation,
     affine_maps,
 )
 from idmpc.design.problem import (
@@ -260,5 +259,3 @@ def best_accuracy(model, experiment: Experiment, family, constraints, *, power: 
     g, _ = _dual(model, experiment, family, constraints, power, "gamma", solver)
     return g
 
-
-_ = PartialCorrelation  # re-exported through the package

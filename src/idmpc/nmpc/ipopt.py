@@ -70,8 +70,7 @@ class IpoptMPC:
                 J += rho * (ca.sumsqr(sk) + ca.sum1(sk))
                 g.append(X[ib.tolist(), k + 1] - S[:, k])
                 g.append(X[ib.tolist(), k + 1] + S[:, k])
-        # decision variables scaled to order one
-        w = ca.vertcat(ca.vec(X / np.tile(sx[:, None], (1, T + 1))), ca.vec(U / np.tile(su[:, None], (1, T))))
+        # decision variables scaled to order one: X = Xs · sx, U = Us · su, S = Ss · sb
         Xs = ca.MX.sym("Xs", n, T + 1)
         Us = ca.MX.sym("Us", m, T)
         Ss = ca.MX.sym("Ss", nb, T)
@@ -81,7 +80,6 @@ class IpoptMPC:
         Sr = Ss * np.tile(aux.sx[ib][:, None], (1, T)) if nb else Ss
         Jw, gw = subst(Xr, Ur, Sr, x0, up, ref, yref)
         wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us), ca.vec(Ss))
-        del w
         nlp = {"x": wvar, "p": ca.vertcat(x0, up, ca.vec(ref), ca.vec(yref)), "f": Jw, "g": gw}
         opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": tol, "ipopt.max_iter": max_iter,
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
