@@ -470,7 +470,19 @@ class SLMPC:
             nb = self.bounded_states.size
             z = np.concatenate([zs[self.n : nx], zs[nx - self.n : nx], zs[nx + self.m : nu],
                                 zs[nu - self.m : nu], zs[nu + nb :], zs[zs.size - nb :]])
-            warm = (z, None)
+            y = state.dual
+            dual = None
+            if y is not None:  # multipliers shifted by one stage, block by block
+                n, m, T = self.n, self.m, self.T
+                blocks = [(n, n + T * n, n), (self._row_u, self._row_u + T * m, m)]
+                if self.du is not None:
+                    blocks.append((self._row_du, self._row_du + T * m, m))
+                if nb:
+                    blocks.append((self._row_xb, self._row_xb + 3 * T * nb, 3 * nb))
+                dual = y.copy()
+                for a, b, w in blocks:
+                    dual[a : b - w] = y[a + w : b]
+            warm = (z, dual)
         return xp, up, warm
 
     def step(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
