@@ -99,3 +99,25 @@ def test_signal_from_a_design_file(tmp_path, capsys):
     assert abs(np.mean(u**2) / res.input_power - 1) < 0.02
     assert main(["signal", "design", "--length", "10", "--out", str(out)]) == 2
     assert "needs --from" in capsys.readouterr().err
+
+
+def test_mpc_command_writes_results(tmp_path, capsys):
+    out = tmp_path / "pb"
+    assert main(["mpc", "pendulum-balance", "--out", str(out), "--set", "task.duration=1.0"]) == 0
+    res = json.loads((out / "result.json").read_text())
+    for key in ("plant", "method", "dt", "horizon", "steps", "step_ms", "closed_loop_cost", "goal_reached",
+                "max_constraint_violation", "qp_failures"):
+        assert key in res
+    assert res["steps"] == 50 and set(res["step_ms"]) == {"median", "p95", "max"}
+    lines = (out / "trajectory.csv").read_text().splitlines()
+    assert lines[0] == "t,theta_p,omega_p,theta_r,omega_r,current" and len(lines) == 52
+    assert (out / "trajectory.png").stat().st_size > 5000
+    assert (out / "animation.gif").read_bytes()[:3] == b"GIF"
+    assert "pendulum-balance [slmpc]" in capsys.readouterr().out
+
+
+def test_mpc_command_errors(tmp_path, capsys):
+    assert main(["mpc", "fir-mpc-constrained", "--out", str(tmp_path)]) == 2
+    assert "is a 'design' scenario" in capsys.readouterr().err
+    assert main(["mpc", "pendulum-balance", "--set", "mpc.horizon=0", "--out", str(tmp_path)]) == 2
+    assert "horizon must be ≥ 1" in capsys.readouterr().err

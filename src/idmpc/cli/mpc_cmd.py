@@ -49,7 +49,7 @@ def run(args) -> int:
           f"({sm['p95']:.3f} p95), QP failures {res['qp_failures']}, max constraint violation "
           f"{res['max_constraint_violation']:.2g}")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
-    return 0 if res["goal_reached"] else 3
+    return 0  # a completed run; whether the goal was reached is in the output and result.json
 
 
 def _trajectory_csv(path, plant, run):
