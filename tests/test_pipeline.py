@@ -152,3 +152,35 @@ def test_unknown_builtin_suggests_the_nearest():
 def test_set_override_errors_name_the_key():
     with pytest.raises(ScenarioError, match="design.family: must be"):
         load_scenario("arx-mpc", overrides={"design.family": "pink"})
+
+
+def test_closed_loop_experiment_design_is_validated():
+    """A closed-loop experiment (fixed P feedback): the design is the reference spectrum; the
+    loop is simulated exactly and the identified models meet the promise."""
+    data = json.loads(json.dumps(FAST))
+    data["model"] = {"structure": "arx", "a": [-0.7], "b": [1.0, 0.5], "lambda0": 0.1}
+    data["experiment"] = {"N": 500, "gamma": 50.0, "loop": "closed", "controller_num": [0.3]}
+    data["design"] = {"family": "moving_average", "order": 10}
+    data["validation"] = {"runs": 300}
+    r = design_experiment(parse_scenario(data))
+    v = r.validation
+    assert r.design.closed_loop and r.design.reference_power > 0
+    assert v.fraction_app_ok >= 0.95 - 3 * v.stderr["fraction_app_ok"]
+    assert abs(v.fraction_in_si_ellipsoid - 0.95) <= 4 * np.sqrt(0.95 * 0.05 / v.runs)
+
+
+def test_closed_loop_simulation_is_the_loop_recursion():
+    import idmpc
+    from idmpc.control import LinearFeedback
+    from idmpc.validation.design import closed_loop_experiment
+
+    model = idmpc.arx([-0.7], [1.0, 0.5])
+    rng = np.random.default_rng(0)
+    r, e = rng.standard_normal(200), 0.3 * rng.standard_normal(200)
+    y, u = closed_loop_experiment(model, LinearFeedback([0.4]), r, e)
+    yy, uu = np.zeros(200), np.zeros(200)
+    for t in range(200):
+        yy[t] = 0.7 * (yy[t - 1] if t else 0) + (uu[t - 1] if t else 0) + 0.5 * (uu[t - 2] if t > 1 else 0) + e[t]
+        uu[t] = r[t] - 0.4 * yy[t]
+    np.testing.assert_allclose(y, yy, atol=1e-12)
+    np.testing.assert_allclose(u, uu, atol=1e-12)

@@ -180,7 +180,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
                      f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
     validation = None
-    if runs and ex.loop == "open":
+    if runs:
         t = time.perf_counter()
         bar = None
         if progress:
@@ -191,7 +191,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
             validation = validate_design(
                 model, lam, signal.values, hessian=H, information=design.information,
                 gamma=ex.gamma, r2=q, runs=runs, cost=cost, seed=val_seed, jobs=jobs,
-                progress=None if bar is None else bar.update)
+                progress=None if bar is None else bar.update, controller=controller)
         finally:
             if bar is not None:
                 bar.close()
@@ -200,8 +200,6 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
             notes.append(f"singular design: the input excites rank {validation.min_rank} of "
                          f"{model.n_params} parameter directions; identification returned the "
                          "minimum-norm deviation from θ₀ in the unexcited ones")
-    elif runs:
-        notes.append("validation of closed-loop experiments is not implemented yet")
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
                             signal, validation, q, k, timing, notes)

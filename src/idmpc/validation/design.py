@@ -35,6 +35,13 @@ class _Chunk:
     gamma: float
     r2: float               # χ²_α(k)
     skip: int
+    controller: object | None = None  # closed-loop experiment u = r − C(q) y
+
+    def _experiment(self, excitation, e):
+        """(y, u) of one experiment: open loop, or the closed loop driven by the reference."""
+        if self.controller is None:
+            return self.model.simulate(excitation, e), excitation
+        return closed_loop_experiment(self.model, self.controller, excitation, e)
 
     def __call__(self, seeds):
         th0 = np.asarray(self.model.theta, dtype=float)
@@ -47,7 +54,8 @@ class _Chunk:
                 if u is None:
                     row.append(None)
                     continue
-                y = self.model.simulate(u, e)  # common random numbers: the same e for both inputs
+                # common random numbers: the same e for the designed and the white excitation
+                y, u = self._experiment(u, e)
                 try:
                     fit = identify(self.model, y, u, skip=self.skip, allow_singular=True,
                                    theta_ref=th0) if getattr(self.model, "is_linear_regression", False) \
@@ -121,14 +129,39 @@ class DesignValidation:
         }
 
 
+def closed_loop_experiment(model, controller, r, e):
+    """y, u of the loop u = r − C(q) y, y = G₀u + H₀e, exactly (rational filtering).
+
+    With G₀ = B_g/A_g, H₀ = B_h/A_h and C = N/D: y = G₀S₀ r + H₀S₀ e and u = r − C y,
+    S₀ = A_g D / (A_g D + B_g N).
+    """
+    from numpy.polynomial import polynomial as P
+    from scipy.signal import lfilter
+
+    tf = model.discretize().transfer_functions() if hasattr(model, "discretize") else \
+        model.transfer_functions()
+    (bg, ag), (bh, ah) = tf
+    num, den = np.asarray(controller.num, float), np.asarray(controller.den, float)
+    char = P.polyadd(P.polymul(ag, den), P.polymul(bg, num))  # A_g D + B_g N
+    y = lfilter(P.polymul(bg, den), char, r) + lfilter(P.polymul(bh, P.polymul(ag, den)),
+                                                       P.polymul(ah, char), e)
+    u = r - lfilter(num, den, y)
+    return y, u
+
+
 def _se(p: float, m: int) -> float:
     return float(np.sqrt(max(p * (1 - p), 0.0) / max(m, 1)))
 
 
 def validate_design(model, lambda0: float, u, *, hessian, information, gamma: float, r2: float,
                     runs: int, cost=None, white: bool = True, seed=None, jobs: int = 1,
-                    progress=None) -> DesignValidation:
-    """Run the Monte Carlo validation of a design (see the module docstring)."""
+                    progress=None, controller=None) -> DesignValidation:
+    """Run the Monte Carlo validation of a design (see the module docstring).
+
+    ``u`` is the designed input, or with a ``controller`` (closed-loop experiment
+    u = r − C(q) y) the designed reference r; identification then uses the loop's
+    (y, u), as a direct prediction-error method does.
+    """
     u = np.asarray(u, dtype=float)
     power = float(np.mean(u**2))
     u_white = None
@@ -142,7 +175,7 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
     if getattr(model, "is_linear_regression", False):
         skip = max(model.na, model.nb + model.nk - 1)  # complete regressors only
     task = _Chunk(model, (u, u_white), lambda0, cost, np.asarray(hessian, float),
-                  np.asarray(information, float), gamma, r2, skip)
+                  np.asarray(information, float), gamma, r2, skip, controller)
     children = ss_runs.spawn(runs)
     chunks = [children[i : i + _CHUNK] for i in range(0, runs, _CHUNK)]
     results = [row for chunk in parallel_map(task, chunks, jobs=jobs, progress=progress) for row in chunk]
