@@ -1,0 +1,56 @@
+"""``idmpc sweep SCENARIO --grid KEY=V1,V2,… [--grid …]``."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sweep", help="design (and validate) over a grid of scenario fields",
+                       description="Run the design pipeline at every point of a grid of scenario "
+                       "fields and write sweep.csv, sweep.json, points.jsonl and figures. Keys are "
+                       "dotted fields (experiment.gamma) or the short names gamma, N, alpha, dof, "
+                       "family, order, lambda0. Finished points survive an interruption: rerun "
+                       "with --resume.")
+    p.add_argument("scenario", help="a TOML file or a built-in design scenario")
+    p.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2,…")
+    p.add_argument("--mc", type=int, default=0, help="Monte Carlo runs per point [0: design only]")
+    p.add_argument("--jobs", type=int, default=1, help="processes inside each point [1]")
+    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
+                   help="override a scenario field for every point (repeatable)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    p.add_argument("--out", "-o", default=None, help="output folder [results/sweep-<scenario>]")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from idmpc.cli.design_cmd import parse_overrides
+    from idmpc.scenario import load_scenario
+    from idmpc.scenario.sweep import parse_grid, sweep
+
+    if args.mc < 0:
+        raise ValueError(f"--mc must be ≥ 0, got {args.mc}")
+    t0 = time.perf_counter()
+    sc = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
+    grid = parse_grid(args.grid)
+    out = Path(args.out or f"results/sweep-{sc.name}")
+    total = 1
+    for v in grid.values():
+        total *= len(v)
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc="sweep", unit="point")
+    try:
+        rows = sweep(sc, grid, out, runs=args.mc, jobs=args.jobs, resume=args.resume,
+                     progress=None if bar is None else bar.update)
+    finally:
+        if bar is not None:
+            bar.close()
+    failed = sum(r.get("status") != "ok" for r in rows)
+    print(f"{sc.name}: {len(rows)} points ({failed} failed) in {time.perf_counter() - t0:.1f} s; "
+          f"wrote {out}/sweep.csv")
+    return 0

@@ -1,0 +1,195 @@
+"""Trade-off sweeps: the design (and optionally its validation) over a grid of scenario fields.
+
+Every grid point is a scenario with overrides (``experiment.gamma=30`` …). Each finished
+point is appended to ``points.jsonl`` in the output folder as one line (a single
+``write`` on an O_APPEND file, flushed and fsynced), so an interrupted sweep keeps what
+it finished; ``resume=True`` skips those points. The first line records a hash of the
+scenario and the grid; resuming with anything else is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.scenario.schema import ScenarioError
+
+__all__ = ["ALIASES", "parse_grid", "sweep"]
+
+ALIASES = {"gamma": "experiment.gamma", "N": "experiment.N", "alpha": "experiment.alpha",
+           "dof": "experiment.dof", "family": "design.family", "order": "design.order",
+           "lambda0": "model.lambda0"}
+
+
+def parse_grid(items) -> dict[str, list]:
+    """``["gamma=10,30", "N=200,500"]`` → {"experiment.gamma": [10, 30], "experiment.N": [200, 500]}."""
+    from idmpc.cli.design_cmd import _value
+
+    grid = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ScenarioError(f"--grid expects KEY=V1,V2,… (e.g. gamma=10,30,100), got {item!r}")
+        key, vals = item.split("=", 1)
+        key = ALIASES.get(key.strip(), key.strip())
+        values = [_value(v.strip()) for v in vals.split(",") if v.strip()]
+        if not values:
+            raise ScenarioError(f"--grid {key}: no values")
+        grid[key] = values
+    if not grid:
+        raise ScenarioError("a sweep needs at least one --grid KEY=V1,V2,…")
+    return grid
+
+
+def _hash(scenario, grid, runs) -> str:
+    blob = json.dumps({"scenario": scenario.to_dict(), "grid": grid, "runs": runs}, sort_keys=True,
+                      default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _append(path: Path, record: dict) -> None:
+    line = (json.dumps(record, default=float) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)  # one write: a whole line or nothing
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _read(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            break  # a line cut by a crash: everything after it is re-run
+    return out
+
+
+def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
+    from idmpc.design import InfeasibleDesignError
+    from idmpc.errors import SolverError
+    from idmpc.scenario.pipeline import design_experiment
+    from idmpc.scenario.schema import parse_scenario
+
+    t0 = time.perf_counter()
+    row = {"point": overrides}
+    try:
+        sc = parse_scenario(scenario.to_dict(), overrides=overrides)
+        r = design_experiment(sc, runs=runs, jobs=jobs)
+    except (InfeasibleDesignError, SolverError) as exc:
+        row.update(status="failed", error=str(exc), seconds=time.perf_counter() - t0)
+        return row
+    d, v = r.design, r.validation
+    row.update(status="ok", input_power=d.input_power, designed_power=d.designed_power,
+               white_noise_power=d.white_noise_power, power_ratio=d.power_ratio,
+               active=d.active, seconds=time.perf_counter() - t0)
+    if v is not None:
+        row.update(runs=v.runs, fraction_app_ok=v.fraction_app_ok,
+                   fraction_in_si_ellipsoid=v.fraction_in_si_ellipsoid,
+                   white_fraction_app_ok=v.white_fraction_app_ok,
+                   stderr_app_ok=v.stderr.get("fraction_app_ok"))
+    return row
+
+
+def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
+          resume: bool = False, progress=None) -> list[dict]:
+    """Run the grid (cartesian product) and write points.jsonl, sweep.csv, sweep.json, figures."""
+    from idmpc.scenario.schema import Scenario, load_scenario
+
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "points.jsonl"
+    key = _hash(scenario, grid, runs)
+    done = _read(log)
+    if done and not resume:
+        raise ScenarioError(f"{log} exists: pass --resume to continue it, or choose another --out")
+    if done and done[0].get("hash") != key:
+        raise ScenarioError(f"{log} belongs to another sweep (scenario or grid changed: hash "
+                            f"{done[0].get('hash')} ≠ {key}); refusing to resume into it")
+    if not done:
+        _append(log, {"hash": key, "scenario": scenario.name, "grid": grid, "runs": runs})
+    finished = {json.dumps(r["point"], sort_keys=True) for r in done[1:] if "point" in r}
+    keys = list(grid)
+    points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
+    for p in points:
+        if json.dumps(p, sort_keys=True) in finished:
+            if progress:
+                progress(1)
+            continue
+        _append(log, _point(scenario, p, runs, jobs))
+        if progress:
+            progress(1)
+    rows = [r for r in _read(log)[1:] if "point" in r]
+    _tables(out, rows, keys)
+    _figures(out, rows, keys)
+    return rows
+
+
+def _tables(out: Path, rows: list[dict], keys: list[str]) -> None:
+    from idmpc.io import atomic_write_text, write_json
+
+    cols = ["status", "input_power", "designed_power", "white_noise_power", "power_ratio",
+            "fraction_app_ok", "stderr_app_ok", "white_fraction_app_ok", "fraction_in_si_ellipsoid",
+            "seconds", "error"]
+    lines = [",".join(keys + cols)]
+    for r in rows:
+        vals = [str(r["point"][k]) for k in keys] + [
+            "" if r.get(c) is None else (f"{r[c]:.10g}" if isinstance(r[c], float) else str(r[c]).replace(",", ";"))
+            for c in cols]
+        lines.append(",".join(vals))
+    atomic_write_text(out / "sweep.csv", "\n".join(lines) + "\n")
+    write_json(out / "sweep.json", {"keys": keys, "rows": rows})
+
+
+def _figures(out: Path, rows: list[dict], keys: list[str]) -> None:
+    from idmpc.plotting import _plt, _save
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not ok:
+        return
+    plt = _plt()
+    for axis_key, name in (("experiment.gamma", "power_vs_gamma.png"), ("experiment.N", "power_vs_N.png")):
+        if axis_key not in keys:
+            continue
+        others = [k for k in keys if k != axis_key]
+        fig, ax = plt.subplots(figsize=(5.2, 4.0))
+        groups = {}
+        for r in ok:
+            g = tuple((k, r["point"][k]) for k in others)
+            groups.setdefault(g, []).append(r)
+        for i, (g, rs) in enumerate(sorted(groups.items(), key=lambda kv: str(kv[0]))):
+            rs = sorted(rs, key=lambda r: r["point"][axis_key])
+            x = [r["point"][axis_key] for r in rs]
+            label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in g) or "design"
+            ax.loglog(x, [r["designed_power"] for r in rs], "o-", color=f"C{i}", label=label)
+            ax.loglog(x, [r["white_noise_power"] for r in rs], "s--", color=f"C{i}", alpha=0.6)
+        ax.set_xlabel(axis_key.split(".")[-1])
+        ax.set_ylabel("power (solid: designed, dashed: white)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        _save(fig, out / name)
+    if "experiment.alpha" in keys and any(r.get("fraction_app_ok") is not None for r in ok):
+        fig, ax = plt.subplots(figsize=(5.2, 4.0))
+        rs = sorted((r for r in ok if r.get("fraction_app_ok") is not None),
+                    key=lambda r: r["point"]["experiment.alpha"])
+        a = np.array([r["point"]["experiment.alpha"] for r in rs])
+        f = np.array([r["fraction_app_ok"] for r in rs])
+        se = np.array([r.get("stderr_app_ok") or 0.0 for r in rs])
+        ax.errorbar(a, f, yerr=3 * se, fmt="o", capsize=3, label="V_app(θ̂) ≤ 1/γ (±3 s.e.)")
+        ax.plot([a.min(), a.max()], [a.min(), a.max()], "k:", label="α")
+        ax.set_xlabel("α")
+        ax.set_ylabel("validated fraction")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        _save(fig, out / "fraction_vs_alpha.png")
