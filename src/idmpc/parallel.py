@@ -1,26 +1,60 @@
 """The one parallel map every batch of independent evaluations goes through.
 
-Serial for ``jobs=1``; local processes through joblib (loky) otherwise. Results
-come back in the order of the inputs, and every task gets its inputs explicitly
-(seeds included), so the numbers do not depend on the backend or on ``jobs``.
+``jobs`` chooses the backend:
+
+* ``1`` — serial, in this process;
+* an integer ``n > 1`` (or ``-1``: all cores) — local processes through joblib (loky);
+* a ``dask.distributed.Client``, or a scheduler address such as ``"tcp://host:8786"`` —
+  the tasks run on a Dask cluster (``pip install idmpc[dask]`` on every worker).
+
+Results come back in the order of the inputs, and every task gets its inputs explicitly
+(seeds included), so the numbers do not depend on the backend or on the number of
+workers. Because ``jobs`` is passed through unchanged, every function that takes a
+``jobs`` argument (Hessians, V_app batches, validation, the pipeline) scales out the same way.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-__all__ = ["parallel_map"]
+__all__ = ["dask_client", "parallel_map"]
 
 
-def parallel_map(fn: Callable, items: Iterable, *, jobs: int = 1, batch_size="auto",
+def dask_client(address_or_client):
+    """A dask.distributed Client for an address (or the client itself)."""
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise ImportError("a Dask scheduler needs dask[distributed]: pip install 'idmpc[dask]'") from exc
+    if isinstance(address_or_client, Client):
+        return address_or_client
+    return Client(address_or_client)
+
+
+def _is_dask(jobs) -> bool:
+    if isinstance(jobs, str):
+        return True
+    return type(jobs).__name__ == "Client" and type(jobs).__module__.startswith("distributed")
+
+
+def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
                  progress: Callable[[int], None] | None = None) -> list:
-    """[fn(x) for x in items], in parallel with ``jobs`` processes (-1: all cores).
+    """[fn(x) for x in items] on the backend chosen by ``jobs`` (see the module docstring).
 
     ``fn`` and the items must be picklable (module-level functions, frozen
-    dataclasses) when ``jobs != 1``. ``progress(k)`` is called as results arrive
+    dataclasses) unless ``jobs == 1``. ``progress(k)`` is called as results arrive
     (k = how many more are done), e.g. a tqdm bar's ``update``.
     """
     items = list(items)
+    if _is_dask(jobs):
+        from dask.distributed import as_completed
+
+        client = dask_client(jobs)
+        futures = client.map(fn, items, pure=False)
+        if progress is not None:
+            for _ in as_completed(futures):
+                progress(1)
+        return client.gather(futures)
     if jobs == 1 or len(items) <= 1:
         out = []
         for x in items:

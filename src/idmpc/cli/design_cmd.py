@@ -26,6 +26,18 @@ def parse_overrides(items) -> dict:
     return out
 
 
+def resolve_jobs(args):
+    """--scheduler (or IDMPC_SCHEDULER) → a Dask client; else the --jobs count."""
+    import os
+
+    address = getattr(args, "scheduler", None) or os.environ.get("IDMPC_SCHEDULER")
+    if address:
+        from idmpc.parallel import dask_client
+
+        return dask_client(address)
+    return args.jobs
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "design", help="design the cheapest experiment for an application and prove it",
@@ -37,6 +49,8 @@ def register(sub) -> None:
     p.add_argument("--mc", type=int, default=None, help="Monte Carlo runs (0: no validation)")
     p.add_argument("--seed", type=int, default=None, help="root seed (default: the scenario's)")
     p.add_argument("--jobs", type=int, default=1, help="processes (-1: all cores) [1]")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster (e.g. tcp://host:8786; env IDMPC_SCHEDULER)")
     p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set experiment.gamma=30 (repeatable)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -54,10 +68,11 @@ def run(args) -> int:
         raise ValueError("--jobs must be ≥ 1 or -1")
     t0 = time.perf_counter()
     scenario = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
-    result = design_experiment(scenario, runs=args.mc, seed=args.seed, jobs=args.jobs,
+    jobs = resolve_jobs(args)
+    result = design_experiment(scenario, runs=args.mc, seed=args.seed, jobs=jobs,
                                progress=sys.stderr.isatty())
     out = Path(args.out or f"results/{scenario.name}")
-    write_outputs(result, out, figures=not args.no_figures, jobs=args.jobs)
+    write_outputs(result, out, figures=not args.no_figures, jobs=jobs)
     d, v = result.design, result.validation
     print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g} vs white "
           f"{d.white_noise_power:.4g} (ratio {d.power_ratio:.3g}); active: {', '.join(d.active)}")

@@ -18,6 +18,8 @@ def register(sub) -> None:
     p.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2,…")
     p.add_argument("--mc", type=int, default=0, help="Monte Carlo runs per point [0: design only]")
     p.add_argument("--jobs", type=int, default=1, help="processes inside each point [1]")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster (e.g. tcp://host:8786; env IDMPC_SCHEDULER)")
     p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
                    help="override a scenario field for every point (repeatable)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
@@ -26,7 +28,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from idmpc.cli.design_cmd import parse_overrides
+    from idmpc.cli.design_cmd import parse_overrides, resolve_jobs
     from idmpc.scenario import load_scenario
     from idmpc.scenario.sweep import parse_grid, sweep
 
@@ -45,7 +47,7 @@ def run(args) -> int:
 
         bar = tqdm(total=total, desc="sweep", unit="point")
     try:
-        rows = sweep(sc, grid, out, runs=args.mc, jobs=args.jobs, resume=args.resume,
+        rows = sweep(sc, grid, out, runs=args.mc, jobs=resolve_jobs(args), resume=args.resume,
                      progress=None if bar is None else bar.update)
     finally:
         if bar is not None:

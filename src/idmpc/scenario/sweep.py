@@ -136,6 +136,12 @@ def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
     return rows
 
 
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    return f"{v:.10g}" if isinstance(v, float) else str(v).replace(",", ";")
+
+
 def _tables(out: Path, rows: list[dict], keys: list[str]) -> None:
     from idmpc.io import atomic_write_text, write_json
 
@@ -144,9 +150,7 @@ def _tables(out: Path, rows: list[dict], keys: list[str]) -> None:
             "seconds", "error"]
     lines = [",".join(keys + cols)]
     for r in rows:
-        vals = [str(r["point"][k]) for k in keys] + [
-            "" if r.get(c) is None else (f"{r[c]:.10g}" if isinstance(r[c], float) else str(r[c]).replace(",", ";"))
-            for c in cols]
+        vals = [str(r["point"][k]) for k in keys] + [_cell(r.get(c)) for c in cols]
         lines.append(",".join(vals))
     atomic_write_text(out / "sweep.csv", "\n".join(lines) + "\n")
     write_json(out / "sweep.json", {"keys": keys, "rows": rows})
