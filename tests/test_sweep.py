@@ -65,11 +65,14 @@ N = 300
 family = "partial_correlation"
 order = 2
 """)
-    grid = ["--grid", "gamma=10,20,30,40,50,60", "--mc", "20"]
+    grid = ["--grid", "gamma=10,20,30,40,50,60", "--mc", "100"]
     ref_out = tmp_path / "ref"
     assert main(["sweep", str(scen), *grid, "--out", str(ref_out)]) == 0
     out = tmp_path / "cut"
-    cmd = [sys.executable, "-m", "idmpc", "sweep", str(scen), *grid, "--out", str(out)]
+    # the child restores the default SIGINT handler (a background job may inherit SIG_IGN)
+    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from idmpc.cli import main; sys.exit(main(sys.argv[1:]))")
+    cmd = [sys.executable, "-c", code, "sweep", str(scen), *grid, "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log = out / "points.jsonl"
     deadline = time.time() + 120
@@ -80,7 +83,7 @@ order = 2
     os.kill(proc.pid, sig)
     proc.wait(timeout=60)
     partial = len(log.read_text().splitlines()) - 1
-    assert 0 < partial
+    assert 0 < partial < 6  # killed part-way
     assert main(["sweep", str(scen), *grid, "--out", str(out), "--resume"]) == 0
     ref = {json.dumps(r["point"]): r for r in json.loads((ref_out / "sweep.json").read_text())["rows"]}
     got = json.loads((out / "sweep.json").read_text())["rows"]

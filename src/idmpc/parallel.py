@@ -38,36 +38,44 @@ def _is_dask(jobs) -> bool:
 
 
 def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
-                 progress: Callable[[int], None] | None = None) -> list:
+                 progress: Callable[[int], None] | None = None,
+                 on_result: Callable[[int, object], None] | None = None) -> list:
     """[fn(x) for x in items] on the backend chosen by ``jobs`` (see the module docstring).
 
     ``fn`` and the items must be picklable (module-level functions, frozen
     dataclasses) unless ``jobs == 1``. ``progress(k)`` is called as results arrive
-    (k = how many more are done), e.g. a tqdm bar's ``update``.
+    (k = how many more are done), e.g. a tqdm bar's ``update``; ``on_result(i, r)`` is
+    called with each result as it arrives (checkpointing).
     """
     items = list(items)
+
+    def done(i, res):
+        if on_result is not None:
+            on_result(i, res)
+        if progress is not None:
+            progress(1)
+
     if _is_dask(jobs):
         from dask.distributed import as_completed
 
         client = dask_client(jobs)
         futures = client.map(fn, items, pure=False)
-        if progress is not None:
-            for _ in as_completed(futures):
-                progress(1)
+        index = {f.key: i for i, f in enumerate(futures)}
+        if progress is not None or on_result is not None:
+            for fut in as_completed(futures):
+                done(index[fut.key], fut.result())
         return client.gather(futures)
     if jobs == 1 or len(items) <= 1:
         out = []
-        for x in items:
+        for i, x in enumerate(items):
             out.append(fn(x))
-            if progress is not None:
-                progress(1)
+            done(i, out[-1])
         return out
     from joblib import Parallel, delayed
 
     par = Parallel(n_jobs=jobs, batch_size=batch_size, return_as="generator")
     out = []
-    for res in par(delayed(fn)(x) for x in items):
+    for i, res in enumerate(par(delayed(fn)(x) for x in items)):
         out.append(res)
-        if progress is not None:
-            progress(1)
+        done(i, res)
     return out

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 import tomllib
 from pathlib import Path
@@ -54,6 +53,8 @@ def register(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set experiment.gamma=30 (repeatable)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted validation recorded in --out (validation.jsonl)")
     p.set_defaults(run=run)
     q = sub.add_parser("scenarios", help="list the built-in scenarios")
     q.set_defaults(run=run_list)
@@ -69,9 +70,9 @@ def run(args) -> int:
     t0 = time.perf_counter()
     scenario = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
     jobs = resolve_jobs(args)
-    result = design_experiment(scenario, runs=args.mc, seed=args.seed, jobs=jobs,
-                               progress=sys.stderr.isatty())
     out = Path(args.out or f"results/{scenario.name}")
+    result = design_experiment(scenario, runs=args.mc, seed=args.seed, jobs=jobs, progress=True,
+                               checkpoint_dir=out, resume=args.resume)
     write_outputs(result, out, figures=not args.no_figures, jobs=jobs)
     d, v = result.design, result.validation
     print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g} vs white "

@@ -86,7 +86,8 @@ def _psd(H):
 
 
 def design_experiment(scenario, *, runs: int | None = None, seed: int | None = None,
-                      jobs: int = 1, progress: bool = False) -> ExperimentDesign:
+                      jobs=1, progress: bool = False, checkpoint_dir=None,
+                      resume: bool = False) -> ExperimentDesign:
     """Run the whole pipeline for ``scenario`` (a Scenario, a TOML path or a built-in name).
 
     Parameters
@@ -98,7 +99,12 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     jobs : int
         Processes for V_app evaluations and validation (results do not depend on it).
     progress : bool
-        Show a progress bar for the validation.
+        Show a progress bar for the validation (on a terminal; otherwise periodic lines).
+    checkpoint_dir : path, optional
+        Append each finished chunk of validation runs to ``validation.jsonl`` there.
+    resume : bool
+        Continue the validation recorded in ``checkpoint_dir`` (refused if the scenario,
+        runs or seed differ).
     """
     from idmpc.application import ApplicationCost
     from idmpc.control import LinearFeedback
@@ -184,14 +190,20 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         t = time.perf_counter()
         bar = None
         if progress:
+            import sys
+
             from tqdm import tqdm
 
-            bar = tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk")
+            # a bar with ETA on a terminal; plain lines every ~10 % otherwise
+            bar = tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk",
+                       mininterval=0.5 if sys.stderr.isatty() else 30.0, ascii=not sys.stderr.isatty())
+        checkpoint = _checkpoint(checkpoint_dir, s, runs, seed, resume)
         try:
             validation = validate_design(
                 model, lam, signal.values, hessian=H, information=design.information,
                 gamma=ex.gamma, r2=q, runs=runs, cost=cost, seed=val_seed, jobs=jobs,
-                progress=None if bar is None else bar.update, controller=controller)
+                progress=None if bar is None else bar.update, controller=controller,
+                checkpoint=checkpoint)
         finally:
             if bar is not None:
                 bar.close()
@@ -203,6 +215,35 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
                             signal, validation, q, k, timing, notes)
+
+
+def _checkpoint(folder, scenario, runs, seed, resume):
+    """The validation log in ``folder`` (None without a folder), after checking its header."""
+    import hashlib
+    import json
+
+    from idmpc.scenario.schema import ScenarioError
+    from idmpc.validation.design import _append_line
+
+    if folder is None:
+        return None
+    path = Path(folder) / "validation.jsonl"
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "runs": runs, "seed": seed},
+                                    sort_keys=True, default=str).encode()).hexdigest()[:16]
+    if path.exists():
+        lines = path.read_text().splitlines()
+        header = json.loads(lines[0]) if lines else {}
+        if not resume:
+            path.unlink()
+        elif header.get("hash") != key:
+            raise ScenarioError(f"{path}: the scenario, --mc or --seed changed since that run (hash "
+                                f"{header.get('hash')} ≠ {key}); refusing to resume. Drop --resume to "
+                                "start over")
+        else:
+            return path
+    _append_line(path, {"hash": key, "scenario": scenario.name, "runs": runs, "seed": seed})
+    return path
 
 
 def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contour_points: int = 25,

@@ -149,18 +149,62 @@ def closed_loop_experiment(model, controller, r, e):
     return y, u
 
 
+def _encode(chunk):
+    return [[None if r is None else [list(map(float, r[0])), r[1], r[2], r[3], float(r[4]), int(r[5])]
+             for r in row] for row in chunk]
+
+
+def _decode(chunk):
+    return [[None if r is None else (np.array(r[0]), r[1], r[2], r[3], r[4], r[5]) for r in row]
+            for row in chunk]
+
+
+def _append_line(path, record) -> None:
+    import json
+    import os
+
+    line = (json.dumps(record) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)  # one write: a whole line or nothing
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _read_chunks(path) -> dict:
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    out = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines()[1:]:
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            break  # a line cut by a crash
+        out[int(rec["chunk"])] = _decode(rec["rows"])
+    return out
+
+
 def _se(p: float, m: int) -> float:
     return float(np.sqrt(max(p * (1 - p), 0.0) / max(m, 1)))
 
 
 def validate_design(model, lambda0: float, u, *, hessian, information, gamma: float, r2: float,
                     runs: int, cost=None, white: bool = True, seed=None, jobs: int = 1,
-                    progress=None, controller=None) -> DesignValidation:
+                    progress=None, controller=None, checkpoint=None) -> DesignValidation:
     """Run the Monte Carlo validation of a design (see the module docstring).
 
     ``u`` is the designed input, or with a ``controller`` (closed-loop experiment
     u = r − C(q) y) the designed reference r; identification then uses the loop's
     (y, u), as a direct prediction-error method does.
+
+    ``checkpoint``: a JSONL file (its first line a header written by the caller); each
+    finished chunk of runs is appended as it completes, and chunks found there are not
+    run again — an interrupted validation resumes where it stopped, with the same numbers.
     """
     u = np.asarray(u, dtype=float)
     power = float(np.mean(u**2))
@@ -178,7 +222,19 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
                   np.asarray(information, float), gamma, r2, skip, controller)
     children = ss_runs.spawn(runs)
     chunks = [children[i : i + _CHUNK] for i in range(0, runs, _CHUNK)]
-    results = [row for chunk in parallel_map(task, chunks, jobs=jobs, progress=progress) for row in chunk]
+    stored = _read_chunks(checkpoint) if checkpoint is not None else {}
+    todo = [i for i in range(len(chunks)) if i not in stored]
+    if progress is not None and stored:
+        progress(len(chunks) - len(todo))
+
+    def save(j, res):
+        if checkpoint is not None:
+            _append_line(checkpoint, {"chunk": todo[j], "rows": _encode(res)})
+
+    fresh = parallel_map(task, [chunks[i] for i in todo], jobs=jobs, progress=progress,
+                         on_result=save)
+    by_index = {**stored, **dict(zip(todo, fresh, strict=True))}
+    results = [row for i in range(len(chunks)) for row in by_index[i]]
 
     def collect(k):
         rows = [r[k] for r in results if r[k] is not None]
