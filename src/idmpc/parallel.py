@@ -31,6 +31,20 @@ def dask_client(address_or_client):
     return Client(address_or_client)
 
 
+class _OneBlasThread:
+    """fn under one BLAS thread: Dask workers, unlike joblib's loky workers, do not limit
+    BLAS threads, and on small matrices extra threads only contend (see idmpc.cli)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, x):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self.fn(x)
+
+
 def _is_dask(jobs) -> bool:
     if isinstance(jobs, str):
         return True
@@ -59,7 +73,7 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
         from dask.distributed import as_completed
 
         client = dask_client(jobs)
-        futures = client.map(fn, items, pure=False)
+        futures = client.map(_OneBlasThread(fn), items, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         if progress is not None or on_result is not None:
             for fut in as_completed(futures):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-BENCHES = ("applications", "design", "mpc")
+BENCHES = ("applications", "design", "mpc", "scaling")
 
 
 def register(sub) -> None:
@@ -14,6 +14,7 @@ def register(sub) -> None:
     p.add_argument("name", choices=BENCHES)
     p.add_argument("--json", dest="json_file", default=None, help="also write the JSON to FILE")
     p.add_argument("--repeats", type=int, default=20, help="repetitions of whole-run timings [20]")
+    p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs for 'scaling' [10000]")
     p.set_defaults(run=run)
 
 
@@ -29,6 +30,8 @@ def run(args) -> int:
         result = module.run(repeats=args.repeats)
     elif args.name == "design":
         result = module.run(repeats=min(args.repeats, 5))
+    elif args.name == "scaling":
+        result = module.run(runs=args.runs)
     else:
         result = module.run(repeats=min(args.repeats, 3))
     if args.json_file:
