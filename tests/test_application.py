@@ -142,3 +142,31 @@ def test_constrained_mpc_application_is_finite_and_zero_at_theta0():
                         MPCSettings(horizon=10, u_bounds=(-1.2, 1.2), du_bounds=(-0.8, 0.8)), SQUARE)
     assert V(V.theta0) == 0.0
     assert 0 < V([1.05, 0.5]) < np.inf
+
+
+def test_checkpointed_hessian_resumes_without_reevaluating(tmp_path):
+    from idmpc.application.checkpoint import CheckpointedCost
+
+    cost = ApplicationCost(idmpc.fir([1.0, 0.5]), MPCSettings(horizon=8), SQUARE)
+    ref = central_difference_hessian(cost, gamma=50)
+    log = tmp_path / "h.jsonl"
+    first = central_difference_hessian(CheckpointedCost(cost, log), gamma=50)
+    n_logged = len(log.read_text().splitlines())
+    assert n_logged == len({line for line in log.read_text().splitlines()})  # no duplicates
+
+    class Counting:
+        def __init__(self, c):
+            self.c, self.calls = c, 0
+
+        def __call__(self, theta):
+            self.calls += 1
+            return self.c(theta)
+
+        def __getattr__(self, name):
+            return getattr(self.c, name)
+
+    counting = Counting(cost)
+    again = central_difference_hessian(CheckpointedCost(counting, log), gamma=50)
+    assert counting.calls == 0  # everything came from the log
+    np.testing.assert_array_equal(first.matrix, ref.matrix)
+    np.testing.assert_array_equal(again.matrix, ref.matrix)

@@ -41,11 +41,11 @@ def run(args) -> int:
     total = 1
     for v in grid.values():
         total *= len(v)
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
+    from tqdm import tqdm
 
-        bar = tqdm(total=total, desc="sweep", unit="point")
+    tty = sys.stderr.isatty()  # a bar with ETA on a terminal; plain periodic lines otherwise
+    bar = tqdm(total=total, desc="sweep", unit="point", mininterval=0.5 if tty else 30.0,
+               ascii=not tty)
     try:
         rows = sweep(sc, grid, out, runs=args.mc, jobs=resolve_jobs(args), resume=args.resume,
                      progress=None if bar is None else bar.update)

@@ -138,7 +138,13 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     else:
         cost = ApplicationCost(model, app.controller_spec(), app.reference.signal(),
                                semantics=app.resolved_semantics, metric=app.metric)
-        hess = _hessian(s, cost, jobs)
+        hcost = cost
+        if checkpoint_dir is not None:  # Hessian batches resumable too
+            from idmpc.application.checkpoint import CheckpointedCost
+
+            hpath = _checkpoint(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
+            hcost = CheckpointedCost(cost, hpath)
+        hess = _hessian(s, hcost, jobs)
         H = hess.matrix
     H, min_eig = _psd(H)
     if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
@@ -217,8 +223,8 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                             signal, validation, q, k, timing, notes)
 
 
-def _checkpoint(folder, scenario, runs, seed, resume):
-    """The validation log in ``folder`` (None without a folder), after checking its header."""
+def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.jsonl"):
+    """A checkpoint log in ``folder`` (None without a folder), after checking its header."""
     import hashlib
     import json
 
@@ -227,7 +233,7 @@ def _checkpoint(folder, scenario, runs, seed, resume):
 
     if folder is None:
         return None
-    path = Path(folder) / "validation.jsonl"
+    path = Path(folder) / name
     Path(folder).mkdir(parents=True, exist_ok=True)
     key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "runs": runs, "seed": seed},
                                     sort_keys=True, default=str).encode()).hexdigest()[:16]
