@@ -212,7 +212,6 @@ class LinearMPC:
         self.k_d = float(-(Hinv_row @ G.T) @ np.ones(T))
         self.k_r = Hinv_row @ G.T
         self.k_u = float(self.settings.rate_weight * Hinv_row @ self._Dm.T[:, 0])
-        self.plan_gain = np.linalg.solve(self._H, np.eye(T))  # full plan, for tests/plots
 
     def linear_form(self):
         """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.
@@ -420,7 +419,3 @@ class LinearMPC:
         if res.z.shape[0] == qp.solver.n:  # not the softened fallback
             qp.z, qp.dual = res.z.copy(), res.dual.copy()
         return float(res.z[self.layout.u.start])
-
-    def reset_stats(self) -> None:
-        for k in self.stats:
-            self.stats[k] = 0
