@@ -26,6 +26,9 @@ def register(sub) -> None:
     p.add_argument("--mc", type=int, default=200, help="Monte Carlo runs (0: none) [200]")
     p.add_argument("--alpha", type=float, default=0.95, help="confidence level [0.95]")
     p.add_argument("--seed", type=int, default=0, help="root seed [0]")
+    p.add_argument("--jobs", type=int, default=1, help="processes for the Monte Carlo runs [1]")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster (env IDMPC_SCHEDULER)")
     p.add_argument("--out", "-o", default=None, help="output folder [results/identify-SYSTEM]")
     p.set_defaults(run=run)
 
@@ -67,7 +70,10 @@ def run(args) -> int:
     }
     study = None
     if args.mc:
-        study = identification_study(model, lam, u, args.mc, alpha=args.alpha, seed=args.seed)
+        from idmpc.cli.design_cmd import resolve_jobs
+
+        study = identification_study(model, lam, u, args.mc, alpha=args.alpha, seed=args.seed,
+                                     jobs=resolve_jobs(args))
         result["monte_carlo"] = study.summary()
     result["timing"] = {"total_seconds": time.perf_counter() - t0}
     write_signal(out / "input.csv", u, Ts=getattr(model, "Ts", None))

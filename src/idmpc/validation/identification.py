@@ -71,8 +71,34 @@ class IdentificationStudy:
         }
 
 
+@dataclass(frozen=True, eq=False)
+class _Runs:
+    """A chunk of identification runs (picklable, for the parallel map)."""
+
+    model: object
+    lambda0: float
+    u: np.ndarray
+    r2: float
+    options: dict
+
+    def __call__(self, seeds):
+        N = self.u.size
+        theta0 = np.asarray(self.model.theta, dtype=float)
+        out = []
+        for child in seeds:
+            e = np.sqrt(self.lambda0) * np.random.default_rng(child).standard_normal(N)
+            try:
+                fit = identify(self.model, self.model.simulate(self.u, e), self.u, **self.options)
+            except (ValueError, RuntimeError):
+                out.append(None)
+                continue
+            delta = fit.theta - theta0
+            out.append((fit.theta, bool(delta @ np.linalg.solve(fit.covariance, delta) <= self.r2)))
+        return out
+
+
 def identification_study(model, lambda0: float, u, runs: int, *, alpha: float = 0.95,
-                         seed=None, **identify_options) -> IdentificationStudy:
+                         seed=None, jobs=1, **identify_options) -> IdentificationStudy:
     """M identification experiments with input ``u`` on the true ``model``.
 
     Parameters
@@ -88,31 +114,29 @@ def identification_study(model, lambda0: float, u, runs: int, *, alpha: float = 
         Confidence level of the ellipsoids.
     seed : optional
         Root seed; run m uses the m-th child of ``SeedSequence(seed)``, so results
-        do not depend on the order in which runs are done.
+        do not depend on the order in which runs are done or on ``jobs``.
+    jobs : int or Dask client/address
+        Backend of :func:`idmpc.parallel_map`.
     """
+    from idmpc.parallel import parallel_map
+
     lambda0 = _checks.positive(lambda0, "lambda0")
     u = _checks.vector(u, "u", min_length=1)
     runs = _checks.integer(runs, "runs", minimum=2)
     alpha = _checks.probability(alpha, "alpha")
-    N, d = u.size, model.n_params
+    d = model.n_params
     children = np.random.SeedSequence(seed).spawn(runs)
     y0 = model.simulate(u)
     _, J0 = model.residual_jacobian(y0, u)
     predicted = lambda0 * np.linalg.inv(J0.T @ J0)
     r2 = chi2.ppf(alpha, d)
-    est, inside_own, failures = [], [], 0
     theta0 = np.asarray(model.theta, dtype=float)
-    for child in children:
-        e = np.sqrt(lambda0) * np.random.default_rng(child).standard_normal(N)
-        try:
-            fit = identify(model, model.simulate(u, e), u, **identify_options)
-        except (ValueError, RuntimeError):
-            failures += 1
-            continue
-        est.append(fit.theta)
-        delta = fit.theta - theta0
-        inside_own.append(delta @ np.linalg.solve(fit.covariance, delta) <= r2)
-    est = np.array(est)
+    task = _Runs(model, lambda0, u, r2, dict(identify_options))
+    chunks = [children[i : i + 25] for i in range(0, runs, 25)]
+    rows = [r for chunk in parallel_map(task, chunks, jobs=jobs) for r in chunk]
+    failures = sum(r is None for r in rows)
+    est = np.array([r[0] for r in rows if r is not None])
+    inside_own = [r[1] for r in rows if r is not None]
     delta = est - theta0
     m_true = np.einsum("ni,in->n", delta, np.linalg.solve(predicted, delta.T))
     return IdentificationStudy(
