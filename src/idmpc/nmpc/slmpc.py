@@ -351,6 +351,12 @@ class SLMPC:
         Hx[T] = 2 * self.P_T
         Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
         self._Pv_const = (np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac)[self._Pperm]
+        # A in CSC order: the constant entries scaled once; where each A_k, B_k entry goes
+        inv = np.empty_like(self._Aperm)
+        inv[self._Aperm] = np.arange(self._Aperm.size)  # entry order → CSC position
+        self._Av_csc = (self._Av0 * self._Afac)[self._Aperm]
+        self._ia_csc, self._ib_csc = inv[self._ia], inv[self._ib]
+        self._Afac_a, self._Afac_b = -self._Afac[self._ia], -self._Afac[self._ib]
 
     @staticmethod
     def _csc_perm(rows, cols, shape):
@@ -412,10 +418,10 @@ class SLMPC:
         q[:nx] = gx.ravel()
         q[nx : nx + m] = -2 * self.wd2 * u_prev
         q = q * self._scale
-        Avals = self._Av0.copy()
-        Avals[self._ia] = -A.ravel()
-        Avals[self._ib] = -B.ravel()
-        Avals *= self._Afac
+        # A values straight into CSC order, scaled: only the A_k, B_k entries change
+        Avals = self._Av_csc.copy()
+        Avals[self._ia_csc] = A.ravel() * self._Afac_a
+        Avals[self._ib_csc] = B.ravel() * self._Afac_b
         lo, hi = self._lo_buf, self._hi_buf
         lo[:n] = x_meas
         hi[:n] = x_meas
@@ -427,7 +433,7 @@ class SLMPC:
             lo[r0 : r0 + m] = self._dlo_T[:m] + u_prev
             hi[r0 : r0 + m] = self._dhi_T[:m] + u_prev
         lo_s, hi_s = lo * self._row_scale, hi * self._row_scale
-        return Pv, q, Avals[self._Aperm], lo_s, hi_s, t_lin
+        return Pv, q, Avals, lo_s, hi_s, t_lin
 
     def qp_matrices(self, Pv, Av):
         """The full symmetric P and the A of a step's QP (scaled), from their values."""
