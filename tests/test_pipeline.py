@@ -245,3 +245,11 @@ def test_resume_refuses_a_changed_scenario(tmp_path):
     s["experiment"]["gamma"] = 40.0
     with pytest.raises(ScenarioError, match="refusing to resume"):
         design_experiment(parse_scenario(s), runs=50, checkpoint_dir=tmp_path, resume=True)
+
+
+def test_records_round_trip_non_finite_numbers(tmp_path):
+    from idmpc.io import append_record, read_records
+
+    append_record(tmp_path / "r.jsonl", {"v": float("inf"), "x": np.float64(0.1) + 0.2, "a": np.arange(2)})
+    (rec,) = read_records(tmp_path / "r.jsonl")
+    assert rec["v"] == float("inf") and rec["x"] == 0.1 + 0.2 and rec["a"] == [0, 1]

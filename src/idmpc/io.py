@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "to_jsonable", "write_json", "write_signal"]
+__all__ = ["append_record", "atomic_write_bytes", "atomic_write_text", "read_records", "to_jsonable",
+           "write_json", "write_signal"]
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
@@ -87,3 +88,40 @@ def write_signal(path, values, *, name: str = "u", Ts: float | None = None) -> P
         savemat(buf, {name: values.reshape(-1, 1), "Ts": float(Ts or 1.0)})
         return atomic_write_bytes(path, buf.getvalue())
     raise ValueError(f"--out must end in .csv, .npy or .mat, got {path.name!r}")
+
+
+def _plain(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot write {type(obj).__name__} to a record")
+
+
+def append_record(path, record: dict) -> None:
+    """Append ``record`` as one JSON line: a single write on an O_APPEND file, fsynced.
+
+    A crash loses at most the line being written; :func:`read_records` stops at a cut line.
+    """
+    # plain json (NaN and Infinity kept as such, so numbers round-trip exactly)
+    line = (json.dumps(record, default=_plain) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_records(path) -> list[dict]:
+    """The JSON lines of ``path`` up to the first incomplete one ([] if it does not exist)."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            break  # a line cut by a crash: what follows is re-run
+    return out

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from idmpc.io import append_record, read_records
 from idmpc.parallel import parallel_map
 
 __all__ = ["CheckpointedCost"]
@@ -24,15 +24,9 @@ class CheckpointedCost:
     def __init__(self, cost, path):
         self.cost = cost
         self.path = Path(path)
-        self._cache: dict[bytes, float] = {}
-        if self.path.exists():
-            for line in self.path.read_text().splitlines():
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    break  # a line cut by a crash
-                if "theta" in rec:
-                    self._cache[np.asarray(rec["theta"], float).tobytes()] = float(rec["v"])
+        self._cache: dict[bytes, float] = {
+            np.asarray(r["theta"], float).tobytes(): float(r["v"])
+            for r in read_records(self.path) if "theta" in r}
 
     def __getattr__(self, name):  # theta0, n_params, … of the wrapped cost
         return getattr(self.cost, name)
@@ -41,8 +35,6 @@ class CheckpointedCost:
         return float(self.evaluate_many(np.atleast_2d(theta))[0])
 
     def evaluate_many(self, thetas, *, jobs=1) -> np.ndarray:
-        from idmpc.validation.design import _append_line
-
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         keys = [t.tobytes() for t in thetas]
         missing = [i for i, k in enumerate(keys) if k not in self._cache]
@@ -50,7 +42,7 @@ class CheckpointedCost:
         def save(j, v):
             i = missing[j]
             self._cache[keys[i]] = float(v)
-            _append_line(self.path, {"theta": thetas[i].tolist(), "v": float(v)})
+            append_record(self.path, {"theta": thetas[i].tolist(), "v": float(v)})
 
         parallel_map(self.cost, [thetas[i] for i in missing], jobs=jobs, on_result=save)
         return np.array([self._cache[k] for k in keys])

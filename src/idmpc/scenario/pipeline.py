@@ -228,8 +228,8 @@ def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.js
     import hashlib
     import json
 
+    from idmpc.io import append_record
     from idmpc.scenario.schema import ScenarioError
-    from idmpc.validation.design import _append_line
 
     if folder is None:
         return None
@@ -248,7 +248,7 @@ def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.js
                                 "start over")
         else:
             return path
-    _append_line(path, {"hash": key, "scenario": scenario.name, "runs": runs, "seed": seed})
+    append_record(path, {"hash": key, "scenario": scenario.name, "runs": runs, "seed": seed})
     return path
 
 

@@ -12,12 +12,12 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from idmpc.io import append_record, read_records
 from idmpc.scenario.schema import ScenarioError
 
 __all__ = ["ALIASES", "parse_grid", "sweep"]
@@ -50,28 +50,6 @@ def _hash(scenario, grid, runs) -> str:
     blob = json.dumps({"scenario": scenario.to_dict(), "grid": grid, "runs": runs}, sort_keys=True,
                       default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def _append(path: Path, record: dict) -> None:
-    line = (json.dumps(record, default=float) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, line)  # one write: a whole line or nothing
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _read(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            break  # a line cut by a crash: everything after it is re-run
-    return out
 
 
 def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
@@ -111,14 +89,14 @@ def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
     out.mkdir(parents=True, exist_ok=True)
     log = out / "points.jsonl"
     key = _hash(scenario, grid, runs)
-    done = _read(log)
+    done = read_records(log)
     if done and not resume:
         raise ScenarioError(f"{log} exists: pass --resume to continue it, or choose another --out")
     if done and done[0].get("hash") != key:
         raise ScenarioError(f"{log} belongs to another sweep (scenario or grid changed: hash "
                             f"{done[0].get('hash')} ≠ {key}); refusing to resume into it")
     if not done:
-        _append(log, {"hash": key, "scenario": scenario.name, "grid": grid, "runs": runs})
+        append_record(log, {"hash": key, "scenario": scenario.name, "grid": grid, "runs": runs})
     finished = {json.dumps(r["point"], sort_keys=True) for r in done[1:] if "point" in r}
     keys = list(grid)
     points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
@@ -127,10 +105,10 @@ def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
             if progress:
                 progress(1)
             continue
-        _append(log, _point(scenario, p, runs, jobs))
+        append_record(log, _point(scenario, p, runs, jobs))
         if progress:
             progress(1)
-    rows = [r for r in _read(log)[1:] if "point" in r]
+    rows = [r for r in read_records(log)[1:] if "point" in r]
     _tables(out, rows, keys)
     _figures(out, rows, keys)
     return rows

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc.identification.fit import identify
+from idmpc.io import append_record
 from idmpc.parallel import parallel_map
 
 __all__ = ["DesignValidation", "validate_design"]
@@ -159,34 +160,10 @@ def _decode(chunk):
             for row in chunk]
 
 
-def _append_line(path, record) -> None:
-    import json
-    import os
-
-    line = (json.dumps(record) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, line)  # one write: a whole line or nothing
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _read_chunks(path) -> dict:
-    import json
-    from pathlib import Path
+    from idmpc.io import read_records
 
-    path = Path(path)
-    out = {}
-    if not path.exists():
-        return out
-    for line in path.read_text().splitlines()[1:]:
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            break  # a line cut by a crash
-        out[int(rec["chunk"])] = _decode(rec["rows"])
-    return out
+    return {int(r["chunk"]): _decode(r["rows"]) for r in read_records(path)[1:] if "chunk" in r}
 
 
 def _se(p: float, m: int) -> float:
@@ -229,7 +206,7 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
 
     def save(j, res):
         if checkpoint is not None:
-            _append_line(checkpoint, {"chunk": todo[j], "rows": _encode(res)})
+            append_record(checkpoint, {"chunk": todo[j], "rows": _encode(res)})
 
     fresh = parallel_map(task, [chunks[i] for i in todo], jobs=jobs, progress=progress,
                          on_result=save)
