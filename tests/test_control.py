@@ -120,7 +120,7 @@ def test_constrained_mpc_qp_matches_cvxpy_and_satisfies_kkt(b, umax, dumax, ymax
     model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
     sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
                        du_bounds=(-dumax, dumax), y_bounds=(-ymax, ymax), soft_penalty=100.0, eps=1e-9,
-                       max_iter=200_000)  # ADMM needs ~4e4 iterations on the worst instances
+                       max_iter=50_000)  # 1e-9 needs up to ~4e4 ADMM iterations
     ctrl = sets.design(model)
     rng = np.random.default_rng(seed)
     s0 = rng.standard_normal(ctrl.pm.n_states)

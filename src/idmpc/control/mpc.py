@@ -77,7 +77,7 @@ class MPCSettings:
     soft_penalty: float = 1e4
     eps: float = 1e-8
     polish: bool = False
-    max_iter: int = 20000
+    max_iter: int = 4000
 
     def __post_init__(self):
         _checks.integer(self.horizon, "horizon", minimum=1)

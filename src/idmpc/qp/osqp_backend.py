@@ -109,6 +109,7 @@ class OSQPSolver:
                            polishing=polish, warm_starting=warm_start, **settings)
         self._map = _status_map()
         self._inf = osqp.constant("OSQP_INFTY")
+        self._alpha = float(settings.get("alpha", 1.6))
         self._l = np.maximum(l, -self._inf)
         self._u = np.minimum(u, self._inf)
 
@@ -152,9 +153,23 @@ class OSQPSolver:
             self._solver.warm_start(**kw)
 
     def solve(self) -> QPResult:
-        """Solve and translate the status."""
+        """Solve and translate the status.
+
+        A solve that hits the iteration cap is retried once from where it stopped without
+        over-relaxation (alpha = 1): on degenerate MPC QPs (several bounds active at once)
+        OSQP's default alpha = 1.6 was seen to stall for 200 000 iterations where alpha = 1
+        converges in under 1000.
+        """
         t0 = time.perf_counter()
         res = self._solver.solve(raise_error=False)  # statuses are translated, not raised
-        dt = time.perf_counter() - t0
         status = self._map.get(res.info.status_val, QPStatus.ERROR)
-        return QPResult(status, res.x, res.y, float(res.info.obj_val), int(res.info.iter), dt)
+        iters = int(res.info.iter)
+        if status is QPStatus.MAX_ITERATIONS:
+            self._solver.warm_start(x=res.x, y=res.y)
+            self._solver.update_settings(alpha=1.0)
+            res = self._solver.solve(raise_error=False)
+            self._solver.update_settings(alpha=self._alpha)
+            status = self._map.get(res.info.status_val, QPStatus.ERROR)
+            iters += int(res.info.iter)
+        dt = time.perf_counter() - t0
+        return QPResult(status, res.x, res.y, float(res.info.obj_val), iters, dt)
