@@ -188,52 +188,19 @@ def test_closed_loop_simulation_is_the_loop_recursion():
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
 def test_killed_validation_resumes_to_the_uninterrupted_result(tmp_path, sig):
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
+    from killing import SCENARIO, run_and_kill
 
     scen = tmp_path / "s.toml"
-    scen.write_text("""
-name = "cut"
-seed = 4
-[model]
-structure = "fir"
-b = [1.0, 0.5]
-lambda0 = 0.5
-[application]
-controller = "mpc"
-horizon = 8
-reference = { kind = "square", period = 20, length = 60 }
-[experiment]
-N = 300
-[design]
-family = "partial_correlation"
-order = 2
-""")
+    scen.write_text(SCENARIO.format(name="cut", seed=4))
     args = ["design", str(scen), "--mc", "2400", "--no-figures"]
     assert main([*args, "--out", str(tmp_path / "ref")]) == 0
     ref = json.loads((tmp_path / "ref" / "result.json").read_text())["validation"]
     out = tmp_path / "cut"
-    # the child restores the default SIGINT handler (a background job may inherit SIG_IGN)
-    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-            "from idmpc.cli import main; sys.exit(main(sys.argv[1:]))")
-    proc = subprocess.Popen([sys.executable, "-c", code, *args, "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    log = out / "validation.jsonl"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        if log.exists() and len(log.read_text().splitlines()) >= 4:
-            break
-        time.sleep(0.02)
-    os.kill(proc.pid, getattr(signal, sig))
-    proc.wait(timeout=60)
-    done_before = len(log.read_text().splitlines()) - 1
+    done_before = run_and_kill([*args, "--out", str(out)], out / "validation.jsonl", 4, sig)
     assert 0 < done_before < 96  # killed part-way (96 chunks of 25 runs)
     assert main([*args, "--out", str(out), "--resume"]) == 0
     got = json.loads((out / "result.json").read_text())["validation"]
-    chunks = [json.loads(x)["chunk"] for x in log.read_text().splitlines()[1:]]
+    chunks = [json.loads(x)["chunk"] for x in (out / "validation.jsonl").read_text().splitlines()[1:]]
     assert sorted(chunks) == list(range(96))  # nothing lost, nothing twice
     for k in ("runs", "fraction_app_ok", "fraction_in_si_ellipsoid", "white_fraction_app_ok", "stderr"):
         assert got[k] == ref[k]

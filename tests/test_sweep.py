@@ -1,11 +1,6 @@
 """Sweeps: the theory's scaling, tidy outputs, and resumption after a kill."""
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -45,44 +40,17 @@ def test_resume_refuses_a_changed_sweep_and_an_existing_folder(tmp_path):
     assert len(again) == 2
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
 def test_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path, sig):
+    from killing import SCENARIO, run_and_kill
+
     scen = tmp_path / "s.toml"
-    scen.write_text("""
-name = "killme"
-seed = 2
-[model]
-structure = "fir"
-b = [1.0, 0.5]
-lambda0 = 0.5
-[application]
-controller = "mpc"
-horizon = 8
-reference = { kind = "square", period = 20, length = 60 }
-[experiment]
-N = 300
-[design]
-family = "partial_correlation"
-order = 2
-""")
+    scen.write_text(SCENARIO.format(name="killme", seed=2))
     grid = ["--grid", "gamma=10,20,30,40,50,60", "--mc", "100"]
     ref_out = tmp_path / "ref"
     assert main(["sweep", str(scen), *grid, "--out", str(ref_out)]) == 0
     out = tmp_path / "cut"
-    # the child restores the default SIGINT handler (a background job may inherit SIG_IGN)
-    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-            "from idmpc.cli import main; sys.exit(main(sys.argv[1:]))")
-    cmd = [sys.executable, "-c", code, "sweep", str(scen), *grid, "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    log = out / "points.jsonl"
-    deadline = time.time() + 120
-    while time.time() < deadline:  # wait until some points are done, then kill
-        if log.exists() and len(log.read_text().splitlines()) >= 3:
-            break
-        time.sleep(0.05)
-    os.kill(proc.pid, sig)
-    proc.wait(timeout=60)
-    partial = len(log.read_text().splitlines()) - 1
+    partial = run_and_kill(["sweep", str(scen), *grid, "--out", str(out)], out / "points.jsonl", 3, sig)
     assert 0 < partial < 6  # killed part-way
     assert main(["sweep", str(scen), *grid, "--out", str(out), "--resume"]) == 0
     ref = {json.dumps(r["point"]): r for r in json.loads((ref_out / "sweep.json").read_text())["rows"]}
