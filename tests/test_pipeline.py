@@ -63,27 +63,10 @@ def test_results_do_not_depend_on_jobs():
 
 
 def test_design_command_writes_results(tmp_path, capsys):
-    import tomllib  # noqa: F401  (the scenario is written as TOML below)
+    from killing import SCENARIO
 
     path = tmp_path / "fast.toml"
-    path.write_text("""
-name = "fast"
-seed = 3
-[model]
-structure = "fir"
-b = [1.0, 0.5]
-lambda0 = 0.5
-[application]
-controller = "mpc"
-horizon = 8
-reference = { kind = "square", period = 20, length = 60 }
-[experiment]
-N = 300
-gamma = 50.0
-[design]
-family = "partial_correlation"
-order = 2
-""")
+    path.write_text(SCENARIO.format(name="fast", seed=3))
     out = tmp_path / "res"
     assert main(["design", str(path), "--mc", "60", "--out", str(out), "--set", "experiment.gamma=40"]) == 0
     res = json.loads((out / "result.json").read_text())
