@@ -1,0 +1,44 @@
+"""numba, when it works; plain Python (same results, slow) when it does not.
+
+``IDMPC_DISABLE_NUMBA=1`` forces the fallback (for tests of the no-numba path and for
+platforms where numba imports but miscompiles). :func:`numba_available` says which one
+is in use and, if it is the fallback, why.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["njit", "numba_available", "numba_reason"]
+
+_reason = ""
+try:
+    if os.environ.get("IDMPC_DISABLE_NUMBA", "") not in ("", "0"):
+        raise ImportError("disabled by IDMPC_DISABLE_NUMBA")
+    import numba as _numba
+
+    _HAVE = True
+except Exception as exc:  # ImportError, or a broken binary install (OSError, …)
+    _numba = None
+    _HAVE = False
+    _reason = f"{type(exc).__name__}: {exc}"
+
+
+def numba_available() -> bool:
+    """True when kernels are compiled by numba."""
+    return _HAVE
+
+
+def numba_reason() -> str:
+    """Why numba is not used ('' when it is)."""
+    return _reason
+
+
+def njit(*args, **kwargs):
+    """``numba.njit(cache=True, …)``, or the identity when numba is unavailable."""
+    if _HAVE:
+        kwargs.setdefault("cache", True)
+        return _numba.njit(*args, **kwargs)
+    if args and callable(args[0]):
+        return args[0]
+    return lambda f: f

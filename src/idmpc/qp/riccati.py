@@ -1,0 +1,600 @@
+"""Box- and rate-constrained LTV LQ problems by Riccati recursions in an active-set method.
+
+The problem (stage-wise, the sparse (x, u) form of an MPC QP after linearization):
+
+    min  Σ_{k<T} ½ x_kᵀ Q_k x_k + x_kᵀ M_k u_k + ½ u_kᵀ R_k u_k + q_kᵀ x_k + r_kᵀ u_k
+         + ½ x_Tᵀ Q_T x_T + q_Tᵀ x_T
+    s.t. x_{k+1} = A_k x_k + B_k u_k + c_k,   x_0 given,
+         lo_k ≤ u_k ≤ hi_k                    (input bounds)
+         dlo ≤ u_k − u_{k−1} ≤ dhi            (rate bounds; u_{k−1} is x_k[iu : iu+m])
+
+x may be an augmented state that carries the previous input (iu ≥ 0): then rate bounds,
+like input bounds, fix one input component as an affine function of the state when they
+are active, and the Riccati recursion eliminates it exactly. A working set W[k, j] ∈
+{0 free, ∓1 lower/upper input bound, ∓2 lower/upper rate bound} holds at most one
+active constraint per input component. For a fixed W the equality-constrained problem is
+one backward Riccati sweep and one forward simulation, O(T (n + m)³); after a change of W
+at stages ≤ k only the sweep from k down is redone (the cost-to-go beyond k is unchanged).
+
+The method (THEORY §8; the issue's recipe):
+1. a few primal-dual active-set (PDAS) passes from the warm-start working set — each pass
+   solves the problem for W, then frees fixed components whose multiplier has the wrong
+   sign and fixes free components that violate a bound; superlinear when it converges,
+   but it can cycle, so
+2. a primal active-set method takes over from the best feasible point seen (the clipped
+   PDAS iterates): it is finite, decreases the cost monotonically and so, at the iteration
+   cap, returns a feasible point no worse than where it started (status ``CAPPED``).
+
+Multipliers come free: with V_{k+1}(x) = ½xᵀP_{k+1}x + p_{k+1}ᵀx the cost-to-go, the
+gradient of the stage-plus-cost-to-go in u_k at the solution, g_k = H_ux x_k + H_uu u_k
++ h_u, is the multiplier of the active constraint on u_k (≥ 0 at a lower bound, ≤ 0 at an
+upper one) and zero on free components.
+
+Everything here is compiled by numba (``cache=True``) when numba is available; the same
+code runs as plain Python otherwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from idmpc._jit import njit
+
+__all__ = [
+    "LQ_CAPPED",
+    "LQ_FAILED",
+    "LQ_INFEASIBLE",
+    "LQ_SOLVED",
+    "lq_cost",
+    "lq_workspace",
+    "solve_lq",
+]
+
+LQ_SOLVED = 0
+LQ_CAPPED = 1          # iteration cap: the best feasible point found is returned
+LQ_INFEASIBLE = 2      # the bounds admit no input (rate bound from u_prev outside the box)
+LQ_FAILED = 3          # a reduced Hessian is not positive definite / non-finite data
+
+
+def lq_workspace(T: int, nx: int, m: int):
+    """Preallocated arrays of :func:`solve_lq` for horizon T, state nx, input m."""
+    f = np.zeros
+    return (f((T + 1, nx, nx)), f((T + 1, nx)), f((T, m, nx)), f((T, m)),   # P, p, K, kv
+            f((T, m, m)), f((T, m, nx)), f((T, m)),                        # Huu, Hux, hu
+            f((T, m)), f((T, m)), f((T, m)), f((T + 1, nx)),                # g, ubest, ustar, xs
+            f((nx, nx)), f((nx, m)), f(nx), f((m, m)), f((m, nx)), f(m),    # PA, PB, w, L, rx, rk
+            np.zeros(m, dtype=np.int64),                                   # free index list
+            np.zeros((T, m), dtype=np.int64), f((T, m)), f((T, m)), f((T, m)))  # mode, val, μb, μr
+
+
+FREE, CONST, AFFINE = 0, 1, 2
+
+
+@njit
+def _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
+    """How the working set fixes each input component; False if it over-determines one.
+
+    Wb[k, j] = ∓1: u_kj at its lower/upper bound; Wr[k, j] = ∓1: u_kj − u_{k−1,j} at its
+    lower/upper rate bound. A component is CONST (value val) when its bound is active, or
+    when an active rate bound ties it to a CONST successor (a ramp that ends on a bound is
+    fixed backwards from that bound); AFFINE (u_kj = u_{k−1,j} + val) when only its own
+    rate bound is active; FREE otherwise.
+    """
+    T, m = Wb.shape
+    for j in range(m):
+        for k in range(T - 1, -1, -1):
+            chained = k + 1 < T and Wr[k + 1, j] != 0 and mode[k + 1, j] == CONST
+            if Wb[k, j] != 0:
+                if chained:
+                    return False
+                mode[k, j] = CONST
+                val[k, j] = lo[k, j] if Wb[k, j] < 0 else hi[k, j]
+            elif chained:
+                mode[k, j] = CONST
+                val[k, j] = val[k + 1, j] - (dlo[j] if Wr[k + 1, j] < 0 else dhi[j])
+            elif Wr[k, j] != 0:
+                mode[k, j] = AFFINE
+                val[k, j] = dlo[j] if Wr[k, j] < 0 else dhi[j]
+            else:
+                mode[k, j] = FREE
+            if mode[k, j] == CONST and Wr[k, j] != 0 and k == 0:
+                return False          # u_0 tied both to u_{−1} (data) and to a bound
+    return True
+
+
+@njit
+def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
+    """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure."""
+    P, p, K, kv, Huu, Hux, hu = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
+    PA, PB, w, L, rx, rk, free = ws[11], ws[12], ws[13], ws[14], ws[15], ws[16], ws[17]
+    T, nx, m = B.shape[0], B.shape[1], B.shape[2]
+    if k_from >= T - 1:
+        k_from = T - 1
+        P[T, :, :] = Q[T]
+        p[T, :] = q[T]
+    for k in range(k_from, -1, -1):
+        Pn, pn, Ak, Bk, ck = P[k + 1], p[k + 1], A[k], B[k], c[k]
+        for i in range(nx):
+            s = pn[i]
+            for l in range(nx):
+                s += Pn[i, l] * ck[l]
+            w[i] = s
+            for jj in range(nx):
+                s = 0.0
+                for l in range(nx):
+                    s += Pn[i, l] * Ak[l, jj]
+                PA[i, jj] = s
+            for jj in range(m):
+                s = 0.0
+                for l in range(nx):
+                    s += Pn[i, l] * Bk[l, jj]
+                PB[i, jj] = s
+        Pk, pk = P[k], p[k]
+        for i in range(nx):                       # H_xx (into P_k) and h_x (into p_k)
+            for jj in range(i, nx):
+                s = Q[k, i, jj]
+                for l in range(nx):
+                    s += Ak[l, i] * PA[l, jj]
+                Pk[i, jj] = s
+                Pk[jj, i] = s
+            s = q[k, i]
+            for l in range(nx):
+                s += Ak[l, i] * w[l]
+            pk[i] = s
+        for a in range(m):                        # H_ux, H_uu, h_u
+            for jj in range(nx):
+                s = M[k, jj, a]
+                for l in range(nx):
+                    s += Bk[l, a] * PA[l, jj]
+                Hux[k, a, jj] = s
+            for b in range(m):
+                s = R[k, a, b]
+                for l in range(nx):
+                    s += Bk[l, a] * PB[l, b]
+                Huu[k, a, b] = s
+            s = r[k, a]
+            for l in range(nx):
+                s += Bk[l, a] * w[l]
+            hu[k, a] = s
+        # the policy u = K x + kv: fixed rows first, then the free ones by Cholesky
+        nf = 0
+        for a in range(m):
+            if mode[k, a] == FREE:
+                free[nf] = a
+                nf += 1
+            else:
+                for jj in range(nx):
+                    K[k, a, jj] = 0.0
+                if mode[k, a] == AFFINE:
+                    K[k, a, iu + a] = 1.0
+                kv[k, a] = val[k, a]
+        if nf > 0:
+            for ia in range(nf):
+                a = free[ia]
+                for jj in range(nx):
+                    s = Hux[k, a, jj]
+                    for b in range(m):
+                        if mode[k, b] != FREE:
+                            s += Huu[k, a, b] * K[k, b, jj]
+                    rx[ia, jj] = s
+                s = hu[k, a]
+                for b in range(m):
+                    if mode[k, b] != FREE:
+                        s += Huu[k, a, b] * kv[k, b]
+                rk[ia] = s
+            dmax = 0.0
+            for ia in range(nf):
+                dmax = max(dmax, abs(Huu[k, free[ia], free[ia]]))
+            for ia in range(nf):                  # Cholesky of H_ff (lower, in L)
+                for ib in range(ia + 1):
+                    s = Huu[k, free[ia], free[ib]]
+                    for l in range(ib):
+                        s -= L[ia, l] * L[ib, l]
+                    if ia == ib:
+                        if not s > 1e-13 * (1.0 + dmax):
+                            return False
+                        L[ia, ia] = np.sqrt(s)
+                    else:
+                        L[ia, ib] = s / L[ib, ib]
+            for ia in range(nf):                  # H_ff [K_f k_f] = −[r_x r_k]
+                rk[ia] = -rk[ia]
+                for jj in range(nx):
+                    rx[ia, jj] = -rx[ia, jj]
+            _chol_solve(L, nf, rk)
+            for jj in range(nx):
+                _chol_solve(L, nf, rx[:, jj])
+            for ia in range(nf):
+                a = free[ia]
+                for jj in range(nx):
+                    K[k, a, jj] = rx[ia, jj]
+                kv[k, a] = rk[ia]
+        # P_k = H_xx + H_xuK + Kᵀ(H_ux + H_uu K);  p_k = h_x + H_xu kv + Kᵀ(h_u + H_uu kv)
+        for a in range(m):
+            for jj in range(nx):
+                s = Hux[k, a, jj]
+                for b in range(m):
+                    s += Huu[k, a, b] * K[k, b, jj]
+                rx[a, jj] = s                      # (H_ux + H_uu K)[a]
+            s = hu[k, a]
+            for b in range(m):
+                s += Huu[k, a, b] * kv[k, b]
+            rk[a] = s                              # (h_u + H_uu kv)[a]
+        for i in range(nx):
+            for jj in range(i, nx):
+                s = 0.0
+                for a in range(m):
+                    s += Hux[k, a, i] * K[k, a, jj] + K[k, a, i] * rx[a, jj]
+                v = Pk[i, jj] + 0.5 * s
+                # symmetrize: the exact update is symmetric, rounding is not
+                s2 = 0.0
+                for a in range(m):
+                    s2 += Hux[k, a, jj] * K[k, a, i] + K[k, a, jj] * rx[a, i]
+                v += 0.5 * s2
+                Pk[i, jj] = v
+                Pk[jj, i] = v
+            s = pk[i]
+            for a in range(m):
+                s += Hux[k, a, i] * kv[k, a] + K[k, a, i] * rk[a]
+            pk[i] = s
+    return True
+
+
+@njit
+def _chol_solve(L, nf, y):
+    """y ← (L Lᵀ)⁻¹ y on the first nf entries, in place."""
+    for i in range(nf):
+        s = y[i]
+        for l in range(i):
+            s -= L[i, l] * y[l]
+        y[i] = s / L[i, i]
+    for i in range(nf - 1, -1, -1):
+        s = y[i]
+        for l in range(i + 1, nf):
+            s -= L[l, i] * y[l]
+        y[i] = s / L[i, i]
+
+
+@njit
+def _forward(x0, A, B, c, K, kv, x, u):
+    """x, u of the policy u_k = K_k x_k + kv_k from x_0."""
+    T, nx, m = B.shape[0], B.shape[1], B.shape[2]
+    x[0, :] = x0
+    for k in range(T):
+        for a in range(m):
+            s = kv[k, a]
+            for jj in range(nx):
+                s += K[k, a, jj] * x[k, jj]
+            u[k, a] = s
+        _dyn(A[k], B[k], c[k], x[k], u[k], x[k + 1])
+
+
+@njit
+def _dyn(Ak, Bk, ck, xk, uk, out):
+    nx, m = Bk.shape[0], Bk.shape[1]
+    for i in range(nx):
+        s = ck[i]
+        for jj in range(nx):
+            s += Ak[i, jj] * xk[jj]
+        for a in range(m):
+            s += Bk[i, a] * uk[a]
+        out[i] = s
+
+
+@njit
+def _simulate(x0, A, B, c, u, x):
+    x[0, :] = x0
+    for k in range(B.shape[0]):
+        _dyn(A[k], B[k], c[k], x[k], u[k], x[k + 1])
+
+
+@njit
+def lq_cost(x, u, Q, M, R, q, r):
+    """The objective at a trajectory (x, u) (without a constant)."""
+    T, nx, m = u.shape[0], x.shape[1], u.shape[1]
+    J = 0.0
+    for k in range(T + 1):
+        for i in range(nx):
+            s = 0.5 * Q[k, i, i] * x[k, i] + q[k, i]
+            for jj in range(i + 1, nx):
+                s += Q[k, i, jj] * x[k, jj]
+            J += s * x[k, i]
+        if k == T:
+            break
+        for a in range(m):
+            s = 0.5 * R[k, a, a] * u[k, a] + r[k, a]
+            for b in range(a + 1, m):
+                s += R[k, a, b] * u[k, b]
+            for i in range(nx):
+                s += M[k, i, a] * x[k, i]
+            J += s * u[k, a]
+    return J
+
+
+@njit
+def _gradient(x, u, Huu, Hux, hu, g):
+    T, nx, m = u.shape[0], x.shape[1], u.shape[1]
+    for k in range(T):
+        for a in range(m):
+            s = hu[k, a]
+            for jj in range(nx):
+                s += Hux[k, a, jj] * x[k, jj]
+            for b in range(m):
+                s += Huu[k, a, b] * u[k, b]
+            g[k, a] = s
+
+
+@njit
+def _uprev(k, j, u, x0, iu):
+    return u[k - 1, j] if k > 0 else (x0[iu + j] if iu >= 0 else 0.0)
+
+
+@njit
+def _project(u, x0, lo, hi, dlo, dhi, iu, has_rate):
+    """Clip u stage by stage onto the bounds (a feasible point); False when none exists."""
+    T, m = u.shape[0], u.shape[1]
+    for k in range(T):
+        for j in range(m):
+            a, b = lo[k, j], hi[k, j]
+            if has_rate:
+                up = _uprev(k, j, u, x0, iu)
+                a = max(a, up + dlo[j])
+                b = min(b, up + dhi[j])
+            if a > b:
+                if a - b > 1e-12 * (1.0 + abs(a)):
+                    return False
+                b = a
+            u[k, j] = min(max(u[k, j], a), b)
+    return True
+
+
+
+
+@njit
+def _multipliers(Wb, Wr, g, mode, mub, mur):
+    """Multipliers (≥ 0 when right) of the active bounds from the reduced gradients g.
+
+    g_k is the derivative of stage k plus the cost-to-go in u_k, with AFFINE successors
+    following u_k. An AFFINE component's rate multiplier is its own σ g; along a CONST
+    ramp s…e that ends on a bound, stationarity gives cumulative sums: σ_{i+1} μ_{i+1} =
+    −Σ_{l=s}^{i} g_l for the rate bounds and σ_b μ_b = Σ_{l=s}^{e} g_l for the bound
+    (σ = +1 lower, −1 upper).
+    """
+    T, m = g.shape
+    for j in range(m):
+        k = 0
+        while k < T:
+            mub[k, j] = 0.0
+            mur[k, j] = 0.0
+            if mode[k, j] == AFFINE:
+                mur[k, j] = -Wr[k, j] * g[k, j]
+                k += 1
+            elif mode[k, j] == CONST:
+                acc = 0.0
+                e = k
+                while True:
+                    acc += g[e, j]
+                    if Wb[e, j] != 0:
+                        break
+                    e += 1
+                    mub[e, j] = 0.0
+                    mur[e, j] = Wr[e, j] * acc   # σ μ = −acc with σ = −W
+                mub[e, j] = -Wb[e, j] * acc
+                k = e + 1
+            else:
+                k += 1
+
+
+@njit
+def _violation(k, j, u, x0, lo, hi, dlo, dhi, iu, has_rate):
+    """(side of the violated bound, side of the violated rate bound) of u_kj (0: none)."""
+    tb = 1e-10 * (1.0 + abs(u[k, j]))
+    vb = 0
+    if u[k, j] < lo[k, j] - tb:
+        vb = -1
+    elif u[k, j] > hi[k, j] + tb:
+        vb = 1
+    vr = 0
+    if has_rate:
+        d = u[k, j] - _uprev(k, j, u, x0, iu)
+        if d < dlo[j] - tb:
+            vr = -1
+        elif d > dhi[j] + tb:
+            vr = 1
+    return vb, vr
+
+
+@njit
+def _eqp(kmax, x0, A, B, c, Q, M, R, q, r, Wb, Wr, lo, hi, dlo, dhi, iu, ws, x, u):
+    """Solve for the working set (sweep from stage kmax down); False when it is singular."""
+    mode, val = ws[18], ws[19]
+    if kmax >= 0:
+        if not _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
+            return False
+        if not _backward(kmax, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
+            return False
+    _forward(x0, A, B, c, ws[2], ws[3], x, u)
+    _gradient(x, u, ws[4], ws[5], ws[6], ws[7])
+    _multipliers(Wb, Wr, ws[7], mode, ws[20], ws[21])
+    return True
+
+
+@njit
+def _wrong_sign(mu, hjj, ukj):
+    # in units of the input: the move a Newton step on this component alone would make
+    return mu < -1e-11 * hjj * (1.0 + abs(ukj))
+
+
+@njit
+def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws, max_iter, pdas_passes):
+    """Solve the LQ problem of the module docstring (in place).
+
+    Parameters
+    ----------
+    x0 : (nx,)  A : (T, nx, nx)  B : (T, nx, m)  c : (T, nx)
+    Q : (T+1, nx, nx)  M : (T, nx, m)  R : (T, m, m)  q : (T+1, nx)  r : (T, m)
+        The problem data; Q and R symmetric, the problem strictly convex in u.
+    lo, hi : (T, m)
+        Input bounds (±inf where absent).
+    dlo, dhi : (m,)
+        Rate bounds on u_k − u_{k−1} (±inf where absent); u_{−1} is x0[iu : iu+m].
+    iu : int
+        Where the previous input sits in the state (−1: none, so no rate bounds).
+    u : (T, m)
+        In: a guess (any values); out: the solution.
+    x : (T+1, nx)
+        Out: the state trajectory.
+    Wb, Wr : (T, m) int64
+        In: a guess of the active bounds and rate bounds (−1 lower, +1 upper, 0 inactive),
+        e.g. the previous step's shifted; out: the final working set.
+    ws : tuple
+        :func:`lq_workspace`.
+    max_iter : int
+        Cap on equality-constrained solves (one Riccati sweep each, or part of one).
+    pdas_passes : int
+        PDAS passes before the primal active-set phase.
+
+    Returns
+    -------
+    status : int
+        :data:`LQ_SOLVED`, :data:`LQ_CAPPED` (u is the best feasible point found),
+        :data:`LQ_INFEASIBLE` or :data:`LQ_FAILED`.
+    iterations : int
+        Equality-constrained solves used.
+    """
+    T, m = u.shape[0], u.shape[1]
+    has_rate = False
+    for j in range(m):
+        if np.isfinite(dlo[j]) or np.isfinite(dhi[j]):
+            has_rate = True
+    if has_rate and iu < 0:
+        return LQ_FAILED, 0
+    ubest, ustar, xs = ws[8], ws[9], ws[10]
+    Huu, mub, mur = ws[4], ws[20], ws[21]
+    for k in range(T):          # a warm working set only names bounds that exist
+        for j in range(m):
+            if (Wb[k, j] < 0 and not np.isfinite(lo[k, j])) or (Wb[k, j] > 0 and not np.isfinite(hi[k, j])):
+                Wb[k, j] = 0
+            if (Wr[k, j] < 0 and not np.isfinite(dlo[j])) or (Wr[k, j] > 0 and not np.isfinite(dhi[j])):
+                Wr[k, j] = 0
+    ubest[:, :] = u
+    if not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
+        return LQ_INFEASIBLE, 0
+    _simulate(x0, A, B, c, ubest, xs)
+    Jbest = lq_cost(xs, ubest, Q, M, R, q, r)
+    it = 0
+    kmax = T - 1
+    # ---- phase 1: primal-dual active set
+    for _ in range(pdas_passes):
+        if it >= max_iter:
+            break
+        if not _eqp(kmax, x0, A, B, c, Q, M, R, q, r, Wb, Wr, lo, hi, dlo, dhi, iu, ws, x, u):
+            break             # singular working set: the primal phase starts afresh
+        it += 1
+        kmax = -1
+        for k in range(T):
+            for j in range(m):
+                vb, vr = _violation(k, j, u, x0, lo, hi, dlo, dhi, iu, has_rate)
+                h = Huu[k, j, j]
+                if Wb[k, j] == 0 and vb != 0:
+                    Wb[k, j] = vb
+                    kmax = k
+                elif Wb[k, j] != 0 and _wrong_sign(mub[k, j], h, u[k, j]):
+                    Wb[k, j] = 0
+                    kmax = k
+                if Wr[k, j] == 0 and vr != 0:
+                    Wr[k, j] = vr
+                    kmax = k
+                elif Wr[k, j] != 0 and _wrong_sign(mur[k, j], h, u[k, j]):
+                    Wr[k, j] = 0
+                    kmax = k
+        if kmax < 0:
+            return LQ_SOLVED, it   # primal and dual feasible: optimal
+        ustar[:, :] = u
+        if _project(ustar, x0, lo, hi, dlo, dhi, iu, has_rate):
+            _simulate(x0, A, B, c, ustar, xs)
+            J = lq_cost(xs, ustar, Q, M, R, q, r)
+            if J < Jbest:
+                Jbest = J
+                ubest[:, :] = ustar
+    # ---- phase 2: primal active set from the best feasible point (bounds first; a rate
+    # bound only where the bound is not active, so the set fixes each input once)
+    for k in range(T):
+        for j in range(m):
+            Wb[k, j] = 0
+            Wr[k, j] = 0
+            tb = 1e-12 * (1.0 + abs(ubest[k, j]))
+            if ubest[k, j] <= lo[k, j] + tb:
+                Wb[k, j] = -1
+            elif ubest[k, j] >= hi[k, j] - tb:
+                Wb[k, j] = 1
+            elif has_rate:
+                d = ubest[k, j] - _uprev(k, j, ubest, x0, iu)
+                if d <= dlo[j] + tb:
+                    Wr[k, j] = -1
+                elif d >= dhi[j] - tb:
+                    Wr[k, j] = 1
+    kmax = T - 1
+    while it < max_iter:
+        if not _eqp(kmax, x0, A, B, c, Q, M, R, q, r, Wb, Wr, lo, hi, dlo, dhi, iu, ws, xs, ustar):
+            break
+        it += 1
+        kmax = -1
+        # the longest feasible step along ustar − ubest, and the bound that blocks it
+        alpha, bk, bj, bkind, bside = 1.0, -1, -1, 0, 0
+        for k in range(T):
+            for j in range(m):
+                p = ustar[k, j] - ubest[k, j]
+                if Wb[k, j] == 0:
+                    if p > 0.0 and np.isfinite(hi[k, j]):
+                        a = max((hi[k, j] - ubest[k, j]) / p, 0.0)
+                        if a < alpha:
+                            alpha, bk, bj, bkind, bside = a, k, j, 0, 1
+                    elif p < 0.0 and np.isfinite(lo[k, j]):
+                        a = max((lo[k, j] - ubest[k, j]) / p, 0.0)
+                        if a < alpha:
+                            alpha, bk, bj, bkind, bside = a, k, j, 0, -1
+                if has_rate and Wr[k, j] == 0:
+                    pd = p - (ustar[k - 1, j] - ubest[k - 1, j] if k > 0 else 0.0)
+                    d = ubest[k, j] - _uprev(k, j, ubest, x0, iu)
+                    if pd > 0.0 and np.isfinite(dhi[j]):
+                        a = max((dhi[j] - d) / pd, 0.0)
+                        if a < alpha:
+                            alpha, bk, bj, bkind, bside = a, k, j, 1, 1
+                    elif pd < 0.0 and np.isfinite(dlo[j]):
+                        a = max((dlo[j] - d) / pd, 0.0)
+                        if a < alpha:
+                            alpha, bk, bj, bkind, bside = a, k, j, 1, -1
+        if bk >= 0:
+            for k in range(T):
+                for j in range(m):
+                    ubest[k, j] += alpha * (ustar[k, j] - ubest[k, j])
+            if bkind == 0:
+                Wb[bk, bj] = bside
+            else:
+                Wr[bk, bj] = bside
+            kmax = bk
+            continue
+        ubest[:, :] = ustar
+        # optimal for the working set: release the bound with the most negative multiplier
+        worst, wk, wj, wkind = 0.0, -1, -1, 0
+        for k in range(T):
+            for j in range(m):
+                h = Huu[k, j, j]
+                if Wb[k, j] != 0 and _wrong_sign(mub[k, j], h, ubest[k, j]) and mub[k, j] / h < worst:
+                    worst, wk, wj, wkind = mub[k, j] / h, k, j, 0
+                if Wr[k, j] != 0 and _wrong_sign(mur[k, j], h, ubest[k, j]) and mur[k, j] / h < worst:
+                    worst, wk, wj, wkind = mur[k, j] / h, k, j, 1
+        if wk < 0:
+            u[:, :] = ubest
+            x[:, :] = xs
+            return LQ_SOLVED, it
+        if wkind == 0:
+            Wb[wk, wj] = 0
+        else:
+            Wr[wk, wj] = 0
+        kmax = wk
+    u[:, :] = ubest
+    _simulate(x0, A, B, c, u, x)
+    if it >= max_iter:
+        return LQ_CAPPED, it
+    return LQ_FAILED, it
