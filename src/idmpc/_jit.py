@@ -38,6 +38,10 @@ def njit(*args, **kwargs):
     """``numba.njit(cache=True, …)``, or the identity when numba is unavailable."""
     if _HAVE:
         kwargs.setdefault("cache", True)
+        # no Python-style ZeroDivisionError checks; reassociation and FMA contraction for
+        # the small loops, but NaN and inf keep their meaning (bounds are ±inf)
+        kwargs.setdefault("error_model", "numpy")
+        kwargs.setdefault("fastmath", {"nsz", "arcp", "contract", "reassoc"})
         return _numba.njit(*args, **kwargs)
     if args and callable(args[0]):
         return args[0]

@@ -1,7 +1,9 @@
-"""Nonlinear MPC by successive linearization, and the IPOPT reference."""
+"""Nonlinear MPC by successive linearization (OSQP and compiled engines), and the IPOPT reference."""
 
 from idmpc.nmpc.discretize import Linearizer, rk4_function
 from idmpc.nmpc.ipopt import IpoptMPC
+from idmpc.nmpc.kernel import KernelMPC, KernelUnsupported, kernel_support, make_controller
 from idmpc.nmpc.slmpc import SLMPC, NMPCSettings, SLMPCState, StepRecord
 
-__all__ = ["SLMPC", "IpoptMPC", "Linearizer", "NMPCSettings", "SLMPCState", "StepRecord", "rk4_function"]
+__all__ = ["SLMPC", "IpoptMPC", "KernelMPC", "KernelUnsupported", "Linearizer", "NMPCSettings",
+           "SLMPCState", "StepRecord", "kernel_support", "make_controller", "rk4_function"]

@@ -28,7 +28,7 @@ from idmpc.errors import DimensionError, NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.qp import OSQPSolver
 
-__all__ = ["SLMPC", "NMPCSettings", "SLMPCState", "StepRecord"]
+__all__ = ["SLMPC", "NMPCSettings", "SLMPCState", "StepRecord", "terminal_weight"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,6 +133,7 @@ class SLMPCState:
     z: np.ndarray | None = None
     dual: np.ndarray | None = None
     k: int = 0
+    working_set: tuple | None = None   # the compiled engine's active bounds (Wb, Wr)
 
 
 @dataclass(frozen=True)
@@ -154,12 +155,43 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def terminal_weight(plant, settings, lin=None) -> np.ndarray:
+    """P_T of the terminal cost (x_T − x_ref)ᵀ P_T (x_T − x_ref) for ``settings.terminal``.
+
+    "dare": the DARE solution of the controller's model linearized at the target (with
+    its equilibrium input), falling back to the stage weight where the DARE has none;
+    "stage": diag(W_x²); "none": 0.
+    """
+    s = settings
+    n, m = plant.n, plant.m
+    wx2, wu2 = s.state_weight**2, s.input_weight**2
+    wd2 = np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float).reshape(-1) ** 2
+    if s.terminal == "none":
+        return np.zeros((n, n))
+    if s.terminal == "stage":
+        return np.diag(wx2)
+    from scipy.linalg import solve_discrete_are
+
+    if lin is None:
+        lin = Linearizer(plant, s.Ts, method=s.discretization, substeps=s.substeps, horizon=1, jit=False)
+    ueq = plant.equilibrium_input(s.target)
+    A, B, _ = lin(s.target[None, :], ueq[None, :])
+    try:
+        return solve_discrete_are(A[0], B[0], np.diag(wx2) + 1e-9 * np.eye(n),
+                                  np.diag(wu2 + wd2) + 1e-9 * np.eye(m))
+    except (np.linalg.LinAlgError, ValueError):
+        return np.diag(wx2)
+
+
 class SLMPC:
     """Successive-linearization MPC for a :class:`~idmpc.plants.Plant`.
 
     Use ``state = mpc.initial_state(x0)`` and then, each sample,
-    ``u, state, record = mpc.step(state, x)``.
+    ``u, state, record = mpc.step(state, x)``. This is the OSQP engine; the compiled
+    one is :class:`~idmpc.nmpc.kernel.KernelMPC` (:func:`~idmpc.nmpc.make_controller`).
     """
+
+    engine = "osqp"
 
     def __init__(self, plant, settings: NMPCSettings):
         s = settings
@@ -208,20 +240,7 @@ class SLMPC:
         return ca.Function("y", [x], [y, ca.jacobian(y, x)]).map(self.T + 1, "serial")
 
     def _terminal(self):
-        s = self.settings
-        if s.terminal == "none":
-            return np.zeros((self.n, self.n))
-        if s.terminal == "stage":
-            return np.diag(self.wx2)
-        from scipy.linalg import solve_discrete_are
-
-        ueq = self.plant.equilibrium_input(s.target)
-        A, B, _ = self.lin(s.target[None, :], ueq[None, :])
-        try:
-            return solve_discrete_are(A[0], B[0], np.diag(self.wx2) + 1e-9 * np.eye(self.n),
-                                      np.diag(self.wu2 + self.wd2) + 1e-9 * np.eye(self.m))
-        except (np.linalg.LinAlgError, ValueError):
-            return np.diag(self.wx2)
+        return terminal_weight(self.plant, self.settings, self.lin)
 
     def _build_pattern(self):
         """Fixed sparsity of P (upper) and A, with index maps from block values to CSC data."""

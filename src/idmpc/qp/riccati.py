@@ -71,6 +71,16 @@ FREE, CONST, AFFINE = 0, 1, 2
 
 
 @njit
+def _dims(B):
+    """(T, nx, m) of the problem from B (T, nx, m).
+
+    The compiled MPC engine compiles a copy of this module with ``_dims`` returning
+    the plant's nx and m as constants, so that the small loops are unrolled.
+    """
+    return B.shape[0], B.shape[1], B.shape[2]
+
+
+@njit
 def _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
     """How the working set fixes each input component; False if it over-determines one.
 
@@ -107,54 +117,52 @@ def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
     """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure."""
     P, p, K, kv, Huu, Hux, hu = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
     PA, PB, w, L, rx, rk, free = ws[11], ws[12], ws[13], ws[14], ws[15], ws[16], ws[17]
-    T, nx, m = B.shape[0], B.shape[1], B.shape[2]
+    T, nx, m = _dims(B)
     if k_from >= T - 1:
         k_from = T - 1
         P[T, :, :] = Q[T]
         p[T, :] = q[T]
     for k in range(k_from, -1, -1):
-        Pn, pn, Ak, Bk, ck = P[k + 1], p[k + 1], A[k], B[k], c[k]
         for i in range(nx):
-            s = pn[i]
+            s = p[k + 1, i]
             for l in range(nx):
-                s += Pn[i, l] * ck[l]
+                s += P[k + 1, i, l] * c[k, l]
             w[i] = s
             for jj in range(nx):
                 s = 0.0
                 for l in range(nx):
-                    s += Pn[i, l] * Ak[l, jj]
+                    s += P[k + 1, i, l] * A[k, l, jj]
                 PA[i, jj] = s
             for jj in range(m):
                 s = 0.0
                 for l in range(nx):
-                    s += Pn[i, l] * Bk[l, jj]
+                    s += P[k + 1, i, l] * B[k, l, jj]
                 PB[i, jj] = s
-        Pk, pk = P[k], p[k]
         for i in range(nx):                       # H_xx (into P_k) and h_x (into p_k)
             for jj in range(i, nx):
                 s = Q[k, i, jj]
                 for l in range(nx):
-                    s += Ak[l, i] * PA[l, jj]
-                Pk[i, jj] = s
-                Pk[jj, i] = s
+                    s += A[k, l, i] * PA[l, jj]
+                P[k, i, jj] = s
+                P[k, jj, i] = s
             s = q[k, i]
             for l in range(nx):
-                s += Ak[l, i] * w[l]
-            pk[i] = s
+                s += A[k, l, i] * w[l]
+            p[k, i] = s
         for a in range(m):                        # H_ux, H_uu, h_u
             for jj in range(nx):
                 s = M[k, jj, a]
                 for l in range(nx):
-                    s += Bk[l, a] * PA[l, jj]
+                    s += B[k, l, a] * PA[l, jj]
                 Hux[k, a, jj] = s
             for b in range(m):
                 s = R[k, a, b]
                 for l in range(nx):
-                    s += Bk[l, a] * PB[l, b]
+                    s += B[k, l, a] * PB[l, b]
                 Huu[k, a, b] = s
             s = r[k, a]
             for l in range(nx):
-                s += Bk[l, a] * w[l]
+                s += B[k, l, a] * w[l]
             hu[k, a] = s
         # the policy u = K x + kv: fixed rows first, then the free ones by Cholesky
         nf = 0
@@ -224,18 +232,18 @@ def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
                 s = 0.0
                 for a in range(m):
                     s += Hux[k, a, i] * K[k, a, jj] + K[k, a, i] * rx[a, jj]
-                v = Pk[i, jj] + 0.5 * s
+                v = P[k, i, jj] + 0.5 * s
                 # symmetrize: the exact update is symmetric, rounding is not
                 s2 = 0.0
                 for a in range(m):
                     s2 += Hux[k, a, jj] * K[k, a, i] + K[k, a, jj] * rx[a, i]
                 v += 0.5 * s2
-                Pk[i, jj] = v
-                Pk[jj, i] = v
-            s = pk[i]
+                P[k, i, jj] = v
+                P[k, jj, i] = v
+            s = p[k, i]
             for a in range(m):
                 s += Hux[k, a, i] * kv[k, a] + K[k, a, i] * rk[a]
-            pk[i] = s
+            p[k, i] = s
     return True
 
 
@@ -257,40 +265,44 @@ def _chol_solve(L, nf, y):
 @njit
 def _forward(x0, A, B, c, K, kv, x, u):
     """x, u of the policy u_k = K_k x_k + kv_k from x_0."""
-    T, nx, m = B.shape[0], B.shape[1], B.shape[2]
-    x[0, :] = x0
+    T, nx, m = _dims(B)
+    for i in range(nx):
+        x[0, i] = x0[i]
     for k in range(T):
         for a in range(m):
             s = kv[k, a]
             for jj in range(nx):
                 s += K[k, a, jj] * x[k, jj]
             u[k, a] = s
-        _dyn(A[k], B[k], c[k], x[k], u[k], x[k + 1])
+        _dyn(A, B, c, k, x, u)
 
 
 @njit
-def _dyn(Ak, Bk, ck, xk, uk, out):
-    nx, m = Bk.shape[0], Bk.shape[1]
+def _dyn(A, B, c, k, x, u):
+    """x_{k+1} = A_k x_k + B_k u_k + c_k."""
+    _, nx, m = _dims(B)
     for i in range(nx):
-        s = ck[i]
+        s = c[k, i]
         for jj in range(nx):
-            s += Ak[i, jj] * xk[jj]
+            s += A[k, i, jj] * x[k, jj]
         for a in range(m):
-            s += Bk[i, a] * uk[a]
-        out[i] = s
+            s += B[k, i, a] * u[k, a]
+        x[k + 1, i] = s
 
 
 @njit
 def _simulate(x0, A, B, c, u, x):
-    x[0, :] = x0
-    for k in range(B.shape[0]):
-        _dyn(A[k], B[k], c[k], x[k], u[k], x[k + 1])
+    T, nx, _ = _dims(B)
+    for i in range(nx):
+        x[0, i] = x0[i]
+    for k in range(T):
+        _dyn(A, B, c, k, x, u)
 
 
 @njit
 def lq_cost(x, u, Q, M, R, q, r):
     """The objective at a trajectory (x, u) (without a constant)."""
-    T, nx, m = u.shape[0], x.shape[1], u.shape[1]
+    T, nx, m = _dims(M)
     J = 0.0
     for k in range(T + 1):
         for i in range(nx):
@@ -311,8 +323,8 @@ def lq_cost(x, u, Q, M, R, q, r):
 
 
 @njit
-def _gradient(x, u, Huu, Hux, hu, g):
-    T, nx, m = u.shape[0], x.shape[1], u.shape[1]
+def _gradient(x, u, Huu, Hux, hu, g, B):
+    T, nx, m = _dims(B)
     for k in range(T):
         for a in range(m):
             s = hu[k, a]
@@ -413,7 +425,7 @@ def _eqp(kmax, x0, A, B, c, Q, M, R, q, r, Wb, Wr, lo, hi, dlo, dhi, iu, ws, x, 
         if not _backward(kmax, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
             return False
     _forward(x0, A, B, c, ws[2], ws[3], x, u)
-    _gradient(x, u, ws[4], ws[5], ws[6], ws[7])
+    _gradient(x, u, ws[4], ws[5], ws[6], ws[7], B)
     _multipliers(Wb, Wr, ws[7], mode, ws[20], ws[21])
     return True
 
@@ -461,7 +473,7 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
     iterations : int
         Equality-constrained solves used.
     """
-    T, m = u.shape[0], u.shape[1]
+    T, _, m = _dims(B)
     has_rate = False
     for j in range(m):
         if np.isfinite(dlo[j]) or np.isfinite(dhi[j]):

@@ -1,0 +1,122 @@
+"""A plant's exact derivatives as straight-line Python source, for numba to compile.
+
+The plant is written once (CasADi-compatible, :mod:`idmpc.plants`). CasADi builds the
+expression graph of the RK4 map and its Jacobians (and of the output map); this module
+walks that graph instruction by instruction (``Function.instruction_*``) and writes one
+assignment per instruction. The result is exact (the same arithmetic as CasADi's
+derivative graph, parameters as literals) and needs no C compiler: numba compiles it,
+and caches the machine code beside the generated file.
+
+A plant may use any elementwise operation CasADi's SX graph has (arithmetic, powers,
+trigonometric, hyperbolic, exp/log, sqrt, abs, min/max, atan2, comparisons and
+``if_else``); matrix-valued operations (solve, inverse, determinant) of an MX graph are
+not supported — write them out (as the built-in arm does with its 2×2 mass matrix).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+__all__ = ["UnsupportedOperation", "plant_module_source"]
+
+
+class UnsupportedOperation(ValueError):
+    """The plant's expression graph has an operation the generator cannot write."""
+
+
+def _ops():
+    import casadi as ca
+
+    bin_ = {ca.OP_ADD: "({a} + {b})", ca.OP_SUB: "({a} - {b})", ca.OP_MUL: "({a} * {b})",
+            ca.OP_DIV: "({a} / {b})", ca.OP_POW: "({a} ** {b})", ca.OP_CONSTPOW: "({a} ** {b})",
+            ca.OP_ATAN2: "math.atan2({a}, {b})", ca.OP_FMIN: "min({a}, {b})", ca.OP_FMAX: "max({a}, {b})",
+            ca.OP_HYPOT: "math.hypot({a}, {b})", ca.OP_COPYSIGN: "math.copysign({a}, {b})",
+            ca.OP_FMOD: "math.fmod({a}, {b})", ca.OP_LT: "float({a} < {b})", ca.OP_LE: "float({a} <= {b})",
+            ca.OP_EQ: "float({a} == {b})", ca.OP_NE: "float({a} != {b})",
+            ca.OP_AND: "float(({a} != 0.0) and ({b} != 0.0))",
+            ca.OP_OR: "float(({a} != 0.0) or ({b} != 0.0))",
+            ca.OP_IF_ELSE_ZERO: "({b} if {a} != 0.0 else 0.0)"}
+    un = {ca.OP_ASSIGN: "{a}", ca.OP_NEG: "(-{a})", ca.OP_SQ: "({a} * {a})", ca.OP_TWICE: "(2.0 * {a})",
+          ca.OP_INV: "(1.0 / {a})", ca.OP_SQRT: "math.sqrt({a})", ca.OP_SIN: "math.sin({a})",
+          ca.OP_COS: "math.cos({a})", ca.OP_TAN: "math.tan({a})", ca.OP_ASIN: "math.asin({a})",
+          ca.OP_ACOS: "math.acos({a})", ca.OP_ATAN: "math.atan({a})", ca.OP_SINH: "math.sinh({a})",
+          ca.OP_COSH: "math.cosh({a})", ca.OP_TANH: "math.tanh({a})", ca.OP_ASINH: "math.asinh({a})",
+          ca.OP_ACOSH: "math.acosh({a})", ca.OP_ATANH: "math.atanh({a})", ca.OP_EXP: "math.exp({a})",
+          ca.OP_LOG: "math.log({a})", ca.OP_FABS: "abs({a})", ca.OP_FLOOR: "math.floor({a})",
+          ca.OP_CEIL: "math.ceil({a})", ca.OP_ERF: "math.erf({a})", ca.OP_EXPM1: "math.expm1({a})",
+          ca.OP_LOG1P: "math.log1p({a})", ca.OP_NOT: "float({a} == 0.0)",
+          ca.OP_SIGN: "(1.0 if {a} > 0.0 else (-1.0 if {a} < 0.0 else 0.0))"}
+    names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+    return ca, bin_, un, names
+
+
+def function_source(fun, name: str, in_names, out_specs) -> str:
+    """Python source of an SX Function with dense outputs.
+
+    ``out_specs[i] = (array name, rows)``: output i (column-major dense, ``rows`` rows)
+    goes to ``name[nz]`` (rows = 0: a vector) or ``name[nz % rows, nz // rows]``.
+    """
+    ca, bin_, un, names = _ops()
+    if not fun.is_a("SXFunction"):
+        fun = fun.expand()
+    lines = [f"def {name}({', '.join(list(in_names) + [o[0] for o in out_specs])}):"]
+    for k in range(fun.n_instructions()):
+        op = fun.instruction_id(k)
+        i = fun.instruction_input(k)
+        o = fun.instruction_output(k)
+        if op == ca.OP_INPUT:
+            lines.append(f"    w{o[0]} = {in_names[i[0]]}[{i[1]}]")
+        elif op == ca.OP_OUTPUT:
+            arr, rows = out_specs[o[0]]
+            idx = f"{o[1]}" if rows == 0 else f"{o[1] % rows}, {o[1] // rows}"
+            lines.append(f"    {arr}[{idx}] = w{i[0]}")
+        elif op == ca.OP_CONST:
+            v = float(fun.instruction_constant(k))
+            lit = repr(v) if math.isfinite(v) else (
+                "math.nan" if v != v else ("math.inf" if v > 0 else "-math.inf"))
+            lines.append(f"    w{o[0]} = {lit}")
+        elif op in bin_:
+            lines.append(f"    w{o[0]} = " + bin_[op].format(a=f"w{i[0]}", b=f"w{i[1]}"))
+        elif op in un:
+            lines.append(f"    w{o[0]} = " + un[op].format(a=f"w{i[0]}"))
+        else:
+            raise UnsupportedOperation(
+                f"the compiled MPC kernel cannot write CasADi operation {names.get(op, op)} of "
+                f"{name!r}; write the plant with elementwise operations (see idmpc.nmpc.codegen)")
+    lines.append("    return 0")
+    return "\n".join(lines) + "\n"
+
+
+def plant_module_source(plant, Ts: float, substeps: int, kernel_version: str) -> tuple[str, str]:
+    """(source, key) of the module with ``lin`` (RK4 map and Jacobians) and ``out``.
+
+    ``lin(x, u, F, Jx, Ju)`` writes F(x, u) (n,), ∂F/∂x (n, n) and ∂F/∂u (n, m);
+    ``out(x, Y, J)`` the plant's output y(x) (ny,) and ∂y/∂x (ny, n) (a stub when the
+    plant has none). The key hashes the source and the kernel version (the cache name).
+    """
+    import casadi as ca
+
+    from idmpc.nmpc.discretize import rk4_function
+
+    n, m = plant.n, plant.m
+    x, u, _ = plant.symbolic()
+    xn = rk4_function(plant, Ts, substeps)(x, u)
+    lin = ca.Function("lin", [x, u], [ca.densify(xn), ca.densify(ca.jacobian(xn, x)),
+                                      ca.densify(ca.jacobian(xn, u))])
+    parts = ["import math\n", "from idmpc._jit import njit\n\n",
+             f"N_STATES = {n}\nN_INPUTS = {m}\n"]
+    parts.append("\n@njit\n" + function_source(lin, "lin", ["x", "u"], [("F", 0), ("Jx", n), ("Ju", n)]))
+    if plant.output is not None:
+        y = ca.vertcat(*plant.output(x, plant.parameters))
+        ny = y.shape[0]
+        yf = ca.Function("out", [x], [ca.densify(y), ca.densify(ca.jacobian(y, x))])
+        parts.append(f"\nN_OUTPUTS = {ny}\n")
+        parts.append("\n@njit\n" + function_source(yf, "out", ["x"], [("Y", 0), ("J", ny)]))
+    else:
+        parts.append("\nN_OUTPUTS = 0\n\n\n@njit\ndef out(x, Y, J):\n    return 0\n")
+    src = "".join(parts)
+    key = hashlib.sha256((kernel_version + src).encode()).hexdigest()[:16]
+    header = (f'"""Generated by idmpc for plant {plant.name!r} (Ts = {Ts!r}, RK4 × {substeps}); '
+              'do not edit."""\n')
+    return header + src, key
