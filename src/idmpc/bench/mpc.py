@@ -1,9 +1,11 @@
 """``idmpc bench mpc``: the nonlinear MPC step, side by side in one run.
 
-For each task: the SLMPC (OSQP, fixed sparsity, in-place updates), the same QP
-rebuilt as a cvxpy problem every step (the thesis's approach), and the full
-nonlinear MPC with CasADi + IPOPT; medians, 95th percentiles and ratios; and the
-SLMPC step time against the horizon (T = 20 … 320) with its log–log slope.
+For each task: the SLMPC on the compiled engine (numba kernel) and on the OSQP engine
+(fixed sparsity, in-place updates), the same QP rebuilt as a cvxpy problem every step
+(the thesis's approach), and the full nonlinear MPC with CasADi + IPOPT; medians, 95th
+percentiles and ratios; the compiled engine's cold compile and cached load times (in
+fresh processes); and both engines' step time against the horizon (T = 20 … 320) with
+the log–log slope.
 """
 
 from __future__ import annotations
@@ -17,7 +19,33 @@ import numpy as np
 __all__ = ["run"]
 
 TARGETS = {"pendulum-swingup_median_ms": 0.3, "arm-reach_median_ms": 0.5, "p95_over_median": 3.0,
-           "speedup_vs_ipopt": 20.0, "speedup_vs_cvxpy_rebuild": 200.0}
+           "speedup_vs_ipopt": 20.0, "speedup_vs_cvxpy_rebuild": 200.0,
+           "kernel_pendulum_median_us": 20.0, "kernel_pendulum_p95_us": 80.0,
+           "kernel_arm-reach_median_us": 40.0, "kernel_cold_compile_s": 20.0, "kernel_cached_load_s": 0.5}
+
+
+def _load_times() -> dict:
+    """Cold compile and cached load of the compiled engine, each in a fresh process."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    code = ("import json, time; t0 = time.perf_counter(); "
+            "from idmpc.scenario.mpc import load_mpc_scenario, _controller; "
+            "t1 = time.perf_counter(); p, c = _controller(load_mpc_scenario('pendulum-swingup'), "
+            "'slmpc', 'kernel'); print(json.dumps({'load_s': c.load_seconds, "
+            "'import_s': t1 - t0, 'process_s': time.perf_counter() - t0}))")
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "IDMPC_CACHE_DIR": d}
+        for label in ("cold", "cached"):
+            r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                               check=False)
+            if r.returncode != 0:
+                return {"error": r.stderr.strip().splitlines()[-1] if r.stderr else "failed"}
+            out[label] = json.loads(r.stdout.strip().splitlines()[-1])
+    return out
 
 
 def _cvxpy_step_times(mpc, x0, steps: int) -> np.ndarray:
@@ -69,50 +97,70 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
     from idmpc.sim.nonlinear import simulate_mpc
 
     t_start = time.perf_counter()
+    loads = _load_times()
     tasks = {}
     for name in ("pendulum-swingup", "pendulum-balance", "arm-reach"):
         sc = load_mpc_scenario(name)
         x0 = np.asarray(sc.task.x0, float)
         K = round(sc.task.duration / sc.mpc.Ts)
-        plant, _slm = _controller(sc, "slmpc")
-        t_slm = np.concatenate([simulate_mpc(plant, _controller(sc, "slmpc")[1], x0, K).step_seconds
-                                for _ in range(repeats)])
+        plant, _ = _controller(sc, "slmpc", "osqp")
+        # the engines alternate run by run, so machine noise hits both alike
+        t_ker, t_osq, r_ker, r_osq = [], [], None, None
+        for _ in range(repeats):
+            r_ker = simulate_mpc(plant, _controller(sc, "slmpc", "kernel")[1], x0, K)
+            r_osq = simulate_mpc(plant, _controller(sc, "slmpc", "osqp")[1], x0, K)
+            t_ker.append(r_ker.step_seconds)
+            t_osq.append(r_osq.step_seconds)
+        t_ker, t_osq = np.concatenate(t_ker), np.concatenate(t_osq)
         _, ip = _controller(sc, "nmpc")
         r_ip = simulate_mpc(plant, ip, x0, K)
-        t_cvx = _cvxpy_step_times(_controller(sc, "slmpc")[1], x0, cvxpy_steps)
-        r_slm = simulate_mpc(plant, _controller(sc, "slmpc")[1], x0, K)
+        t_cvx = _cvxpy_step_times(_controller(sc, "slmpc", "osqp")[1], x0, cvxpy_steps)
+        med_k, med_o = np.median(t_ker), np.median(t_osq)
         tasks[name] = {
             "horizon": sc.mpc.horizon, "steps": K,
-            "slmpc": _stats(t_slm), "ipopt": _stats(r_ip.step_seconds),
+            "kernel": {**_stats(t_ker), "median_us": float(med_k * 1e6),
+                       "p95_us": float(np.percentile(t_ker, 95) * 1e6)},
+            "slmpc": _stats(t_osq), "ipopt": _stats(r_ip.step_seconds),
             "cvxpy_rebuild": {**_stats(t_cvx), "note": f"first {cvxpy_steps} steps of the run"},
-            "speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / np.median(t_slm)),
-            "speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / np.median(t_slm)),
-            "closed_loop_cost": {"slmpc": r_slm.closed_loop_cost, "ipopt": r_ip.closed_loop_cost,
-                                 "ratio": r_slm.closed_loop_cost / r_ip.closed_loop_cost},
+            "kernel_speedup_vs_osqp": float(med_o / med_k),
+            "kernel_speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / med_k),
+            "speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / med_o),
+            "speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / med_o),
+            "kernel_speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / med_k),
+            "closed_loop_cost": {"kernel": r_ker.closed_loop_cost, "slmpc": r_osq.closed_loop_cost,
+                                 "ipopt": r_ip.closed_loop_cost,
+                                 "kernel_over_osqp": r_ker.closed_loop_cost / r_osq.closed_loop_cost,
+                                 "ratio": r_osq.closed_loop_cost / r_ip.closed_loop_cost},
         }
-    # step time against the horizon
-    sc = load_mpc_scenario("pendulum-balance")
-    x0 = np.asarray(sc.task.x0, float)
-    scaling = []
+    # step time against the horizon, both engines
+    x0 = np.asarray(load_mpc_scenario("pendulum-balance").task.x0, float)
+    scaling = {"kernel": [], "osqp": []}
     for T in (20, 40, 80, 160, 320):
         sct = load_mpc_scenario("pendulum-balance", overrides={"mpc.horizon": T})
-        plant, c = _controller(sct, "slmpc")
-        r = simulate_mpc(plant, c, x0, 100)
-        scaling.append({"horizon": T, "median_ms": float(np.median(r.step_seconds) * 1e3)})
-    Ts = np.log([s["horizon"] for s in scaling])
-    ms = np.log([s["median_ms"] for s in scaling])
-    slope = float(np.polyfit(Ts, ms, 1)[0])
+        for eng in scaling:
+            plant, c = _controller(sct, "slmpc", eng)
+            r = simulate_mpc(plant, c, x0, 100)
+            scaling[eng].append({"horizon": T, "median_ms": float(np.median(r.step_seconds) * 1e3)})
+    slopes = {eng: float(np.polyfit(np.log([p["horizon"] for p in pts]),
+                                    np.log([p["median_ms"] for p in pts]), 1)[0])
+              for eng, pts in scaling.items()}
     result = {"benchmark": "mpc",
               "machine": {"python": platform.python_version(), "platform": platform.platform(),
                           "cpus": os.cpu_count()},
-              "tasks": tasks, "horizon_scaling": {"points": scaling, "loglog_slope": slope},
+              "kernel_load": loads, "tasks": tasks,
+              "horizon_scaling": {"points": scaling, "loglog_slope": slopes},
               "targets": TARGETS, "total_seconds": time.perf_counter() - t_start}
-    sw, ar = tasks["pendulum-swingup"], tasks["arm-reach"]
+    sw, ba, ar = tasks["pendulum-swingup"], tasks["pendulum-balance"], tasks["arm-reach"]
     result["meets_targets"] = {
         "pendulum-swingup_median_ms": sw["slmpc"]["median_ms"] <= TARGETS["pendulum-swingup_median_ms"],
         "arm-reach_median_ms": ar["slmpc"]["median_ms"] <= TARGETS["arm-reach_median_ms"],
         "p95_over_median": all(t["slmpc"]["p95_ms"] <= 3 * t["slmpc"]["median_ms"] for t in tasks.values()),
         "speedup_vs_ipopt": all(t["speedup_vs_ipopt"] >= 20 for t in tasks.values()),
         "speedup_vs_cvxpy_rebuild": all(t["speedup_vs_cvxpy_rebuild"] >= 200 for t in tasks.values()),
+        "kernel_pendulum_median_us": all(t["kernel"]["median_us"] <= 20 for t in (sw, ba)),
+        "kernel_pendulum_p95_us": all(t["kernel"]["p95_us"] <= 80 for t in (sw, ba)),
+        "kernel_arm-reach_median_us": ar["kernel"]["median_us"] <= 40,
+        "kernel_cold_compile_s": loads.get("cold", {}).get("load_s", np.inf) <= 20,
+        "kernel_cached_load_s": loads.get("cached", {}).get("load_s", np.inf) <= 0.5,
     }
     return result

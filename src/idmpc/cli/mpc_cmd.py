@@ -15,6 +15,8 @@ def register(sub) -> None:
     p.add_argument("scenario", help="a TOML file or a built-in name (idmpc scenarios)")
     p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-<method>]")
     p.add_argument("--method", choices=("slmpc", "slmpc-lti", "nmpc"), default="slmpc")
+    p.add_argument("--engine", choices=("auto", "kernel", "osqp"), default=None,
+                   help="QP engine of slmpc: the compiled kernel, OSQP, or auto [scenario's mpc.engine]")
     p.add_argument("--steps", type=int, default=None, help="samples to simulate [task duration]")
     p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set mpc.horizon=80 (repeatable)")
@@ -31,7 +33,7 @@ def run(args) -> int:
         raise ValueError(f"--steps must be ≥ 1, got {args.steps}")
     t0 = time.perf_counter()
     sc = load_mpc_scenario(args.scenario, overrides=parse_overrides(args.overrides))
-    res = run_mpc(sc, method=args.method, steps=args.steps)
+    res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine)
     run_, settings, plant = res.pop("_run"), res.pop("_settings"), res.pop("_plant")
     out = Path(args.out or f"results/{sc.name}-{args.method}")
     out.mkdir(parents=True, exist_ok=True)
@@ -44,10 +46,13 @@ def run(args) -> int:
         mpc_plots.animation(out / "animation.gif", plant, run_)
     write_json(out / "result.json", res)
     sm = res["step_ms"]
-    print(f"{sc.name} [{args.method}]: goal {'reached' if res['goal_reached'] else 'NOT reached'}, "
+    goal = "reached" if res["goal_reached"] else "NOT reached"
+    print(f"{sc.name} [{args.method}, {res['engine']}]: goal {goal}, "
           f"closed-loop cost {res['closed_loop_cost']:.6g}, step {sm['median']:.3f} ms median "
           f"({sm['p95']:.3f} p95), QP failures {res['qp_failures']}, max constraint violation "
           f"{res['max_constraint_violation']:.2g}")
+    if res.get("engine_note"):
+        print(f"  engine: {res['engine']} ({res['engine_note']})")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0  # a completed run; whether the goal was reached is in the output and result.json
 

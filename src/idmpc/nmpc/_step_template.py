@@ -11,7 +11,7 @@ import math
 from idmpc._jit import njit
 
 
-def lin(x, u, F, Jx, Ju):  # stand-in: the plant's RK4 map and Jacobians
+def lin(x, u, dt, F, Jx, Ju):  # stand-in: the plant's RK4 map and Jacobians
     raise NotImplementedError
 
 
@@ -30,7 +30,7 @@ def _wrap_angle(a):
 
 @njit
 def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, wr,
-             wx2, wu2, wd2, PT, target, wrap, wy2, yref, ulo, uhi, lti,
+             wx2, wu2, wd2, PT, target, wrap, wy2, yref, ulo, uhi, lti, Ts,
              A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, x0a, xs, us, ws, lbuf, max_iter, pdas_passes):
     """One MPC sample: shift, linearize, build and solve the LQ problem, store the plan.
 
@@ -70,7 +70,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
             continue
         xk = x_meas if lti else xp[k]
         uk = u_prev if lti else up[k]
-        lin(xk, uk, F, Jx, Ju)
+        lin(xk, uk, Ts, F, Jx, Ju)
         for i in range(n):
             s = F[i]
             for j in range(n):

@@ -16,7 +16,8 @@ discretization and SQP iterations run on the OSQP engine (``engine="auto"`` choo
 and says why).
 
 Compiled code is cached on disk (``$IDMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/idmpc``,
-else ``~/.cache/idmpc``), one module per plant, sample time and RK4 substeps.
+else ``~/.cache/idmpc``), one module per plant, RK4 substeps and problem size (the sample
+time is an argument).
 """
 
 from __future__ import annotations
@@ -86,12 +87,12 @@ def _kernel_source(nx: int, m: int) -> str:
 _MODULES: dict = {}
 
 
-def load_kernel(plant, Ts: float, substeps: int, nx: int):
+def load_kernel(plant, substeps: int, nx: int):
     """The compiled module of a plant (generated, written and imported once; cached)."""
     from idmpc.nmpc.codegen import plant_module_source
 
     extra = _kernel_source(nx, plant.m)
-    src, key = plant_module_source(plant, Ts, substeps, KERNEL_VERSION + extra)
+    src, key = plant_module_source(plant, substeps, KERNEL_VERSION + extra)
     if key in _MODULES:
         return _MODULES[key]
     src = src + extra
@@ -145,7 +146,7 @@ class KernelMPC:
         du = None if s.du_bounds is None else np.asarray(s.du_bounds, float).reshape(-1)
         aug = bool(np.any(wd != 0)) or du is not None
         nx = n + m if aug else n
-        self._mod = load_kernel(plant, s.Ts, s.substeps, nx)
+        self._mod = load_kernel(plant, s.substeps, nx)
         self.max_iter, self.pdas_passes = int(max_iter), int(pdas_passes)
         self.ulo, self.uhi = (np.ascontiguousarray(b, dtype=float) for b in plant.u_bounds)
         self._wx2, self._wu2, self._wd2 = s.state_weight**2, s.input_weight**2, wd**2
@@ -163,6 +164,7 @@ class KernelMPC:
         else:
             self._wy2 = np.zeros(0)
         self._yref = np.zeros((T + 1, ny))
+        self._ref_vectorized = None
         f = np.zeros
         self._A, self._B, self._c = f((T, nx, nx)), f((T, nx, m)), f((T, nx))
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
@@ -195,10 +197,29 @@ class KernelMPC:
         st, it = self._mod.mpc_step(
             x, u_prev, first, xo, uo, wbo, wro, xp, up, wb, wr, self._wx2, self._wu2, self._wd2,
             self.P_T, self._target, self._wrapmask, self._wy2, self._yref, self.ulo, self.uhi, self._lti,
+            float(self.settings.Ts),
             self._A, self._B, self._c, self._Q, self._M, self._R, self._q, self._r, self._lo, self._hi,
             self._dlo, self._dhi, self._x0a, self._xs, self._us, self._ws, self._lbuf, self.max_iter,
             self.pdas_passes)
         return st, it, xp, up, wb, wr
+
+    def _fill_reference(self, k: int) -> None:
+        """y_ref over the horizon: one vectorized call when the reference accepts times as
+        an array (T+1 Python calls otherwise, ~1 µs each)."""
+        s = self.settings
+        t = (k + np.arange(self.T + 1)) * s.Ts
+        if self._ref_vectorized is not False:
+            try:
+                Y = np.asarray(s.output_reference(t), dtype=float)
+                if Y.shape == self._yref.shape:
+                    self._yref[:] = Y
+                    self._ref_vectorized = True
+                    return
+            except Exception:  # a scalar-only reference function
+                pass
+            self._ref_vectorized = False
+        for j in range(self.T + 1):
+            self._yref[j] = s.output_reference(t[j])
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
         """Start: hold x₀ and u_{−1} over the horizon."""
@@ -218,8 +239,7 @@ class KernelMPC:
             raise NotFiniteError(f"the measured state must be {self.n} finite numbers, got {x}")
         s = self.settings
         if self._wy2.size and s.output_reference is not None:
-            for j in range(self.T + 1):
-                self._yref[j] = s.output_reference((state.k + j) * s.Ts)
+            self._fill_reference(state.k)
         wb, wr = state.working_set if state.working_set is not None else self._blank()[2:]
         t1 = time.perf_counter()
         st, it, xp, up, wb, wr = self._call(x, state.u_prev, state.k == 0, state.x_plan, state.u_plan,

@@ -69,6 +69,11 @@ class MPCSpec:
     linearization: str = "trajectory"
     iterations: int = 1
     eps: float = 1e-5
+    engine: str = "auto"                # "auto" (compiled kernel when it can), "kernel" or "osqp"
+
+    def __post_init__(self):
+        if self.engine not in ("auto", "kernel", "osqp"):
+            _fail("mpc.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
 
 
 @dataclass(frozen=True)
@@ -119,8 +124,8 @@ def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
     return _build(MPCScenario, _merge(data, overrides or {}), "")
 
 
-def _controller(sc: MPCScenario, method: str):
-    from idmpc.nmpc import SLMPC, IpoptMPC, NMPCSettings
+def _controller(sc: MPCScenario, method: str, engine: str | None = None):
+    from idmpc.nmpc import IpoptMPC, KernelUnsupported, NMPCSettings, make_controller
     from idmpc.plants import get_plant
 
     try:
@@ -133,7 +138,9 @@ def _controller(sc: MPCScenario, method: str):
         c, r, w, ph = np.asarray(t.center), t.radius, 2 * math.pi / t.period, t.phase
 
         def ref(time_s, c=c, r=r, w=w, ph=ph):
-            return c + r * np.array([math.cos(w * time_s + ph), math.sin(w * time_s + ph)])
+            # a time or an array of times (rows): the compiled engine asks for a horizon at once
+            a = w * np.asarray(time_s, float) + ph
+            return c + r * np.stack([np.cos(a), np.sin(a)], axis=-1)
 
     target = np.asarray(t.target if t.target else t.x0, float)
     try:
@@ -158,7 +165,10 @@ def _controller(sc: MPCScenario, method: str):
         return plant, IpoptMPC(plant, settings)
     if method not in ("slmpc", "slmpc-lti"):
         _fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
-    return plant, SLMPC(plant, settings)
+    try:
+        return plant, make_controller(plant, settings, engine or m.engine)
+    except KernelUnsupported as exc:
+        _fail("mpc.engine", str(exc))
 
 
 @dataclass(frozen=True)
@@ -171,14 +181,14 @@ class _Ref:
         return self.fn(t)
 
 
-def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None) -> dict:
+def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine: str | None = None) -> dict:
     """Run an MPC scenario; returns a JSON-ready result with the run attached under ``_run``."""
     from idmpc.plants import get_plant
     from idmpc.sim.nonlinear import simulate_mpc
 
     sc = scenario if isinstance(scenario, MPCScenario) else load_mpc_scenario(scenario)
     t0 = time.perf_counter()
-    plant, ctrl = _controller(sc, method)
+    plant, ctrl = _controller(sc, method, engine)
     x0 = np.asarray(sc.task.x0, float)
     if x0.size != plant.n:
         _fail("task.x0", f"must have {plant.n} entries for plant {plant.name}, got {x0.size}")
@@ -188,7 +198,11 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None) -> dic
     run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
                        noise=sc.simulation.noise, seed=sc.simulation.seed)
     goal = _goal(sc, plant, ctrl.settings, run)
-    return {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "dt": sc.mpc.Ts,
+    eng = getattr(ctrl, "engine", "ipopt")
+    return {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "engine": eng,
+            "engine_note": getattr(ctrl, "engine_note", ""),
+            "engine_load_seconds": getattr(ctrl, "load_seconds", None),
+            "capped_steps": ctrl.stats.get("capped", 0), "dt": sc.mpc.Ts,
             "horizon": sc.mpc.horizon, "steps": K, "step_ms": run.step_ms(),
             "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
             "goal": goal, "max_constraint_violation": run.max_constraint_violation,
