@@ -60,7 +60,13 @@ def function_source(fun, name: str, in_names, out_specs, scalars=()) -> str:
     """
     ca, bin_, un, names = _ops()
     if not fun.is_a("SXFunction"):
-        fun = fun.expand()
+        try:
+            fun = fun.expand()
+        except RuntimeError as exc:
+            raise UnsupportedOperation(
+                f"the compiled MPC kernel cannot write CasADi operation of {name!r} that has no "
+                f"scalar (SX) form ({str(exc).splitlines()[-1].strip()}); write the plant with "
+                "elementwise operations (see idmpc.nmpc.codegen)") from exc
     lines = [f"def {name}({', '.join(list(in_names) + [o[0] for o in out_specs])}):"]
     for k in range(fun.n_instructions()):
         op = fun.instruction_id(k)

@@ -1,0 +1,341 @@
+"""The compiled MPC engine: the Riccati active-set LQ solver and the fused step.
+
+Independent truth: Clarabel (interior point, through cvxpy) and OSQP on the same QP
+written out in sparse (x, u) form; KKT conditions assembled here from the problem
+data; CasADi's own derivatives; and the OSQP engine's closed loops.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, lq_cost, lq_workspace, solve_lq
+
+
+def random_lq(rng, T, n, m, rate):
+    """A random strictly convex LTV LQ problem with input and (optionally) rate bounds."""
+    nx = n + m if rate else n
+    A = np.zeros((T, nx, nx))
+    B = np.zeros((T, nx, m))
+    c = 0.1 * rng.normal(size=(T, nx))
+    for k in range(T):
+        A[k, :n, :n] = np.eye(n) + 0.2 * rng.normal(size=(n, n))
+        B[k, :n] = rng.normal(size=(n, m))
+        if rate:
+            B[k, n:] = np.eye(m)
+            c[k, n:] = 0.0
+    Q = np.zeros((T + 1, nx, nx))
+    for k in range(T + 1):
+        G = rng.normal(size=(nx, nx))
+        Q[k] = 0.1 * G @ G.T
+    M = 0.05 * rng.normal(size=(T, nx, m))
+    R = np.zeros((T, m, m))
+    for k in range(T):
+        G = rng.normal(size=(m, m))
+        R[k] = G @ G.T + 0.5 * np.eye(m)
+        # keep the stage Hessian [[Q, M], [Mᵀ, R]] positive semidefinite
+        Q[k] += M[k] @ np.linalg.solve(R[k], M[k].T) + 1e-9 * np.eye(nx)
+    q = rng.normal(size=(T + 1, nx))
+    r = rng.normal(size=(T, m))
+    lo = -rng.uniform(0.2, 1.0, size=(T, m))
+    hi = rng.uniform(0.2, 1.0, size=(T, m))
+    dlo = -rng.uniform(0.1, 0.5, size=m) if rate else np.full(m, -np.inf)
+    dhi = rng.uniform(0.1, 0.5, size=m) if rate else np.full(m, np.inf)
+    x0 = 2.0 * rng.normal(size=nx)
+    if rate:
+        x0[n:] = rng.uniform(-0.2, 0.2, size=m)
+    return dict(x0=x0, A=A, B=B, c=c, Q=Q, M=M, R=R, q=q, r=r, lo=lo, hi=hi, dlo=dlo, dhi=dhi,
+                iu=n if rate else -1)
+
+
+def sparse_qp(p):
+    """The LQ problem as min ½zᵀPz + qᵀz, E z = e, G z ≤ g over z = (x_0…x_T, u_0…u_{T−1})."""
+    A, B = p["A"], p["B"]
+    T, nx, m = B.shape
+    nX = (T + 1) * nx
+    nz = nX + T * m
+    P = np.zeros((nz, nz))
+    qv = np.zeros(nz)
+    ix = lambda k: slice(k * nx, (k + 1) * nx)  # noqa: E731
+    iu = lambda k: slice(nX + k * m, nX + (k + 1) * m)  # noqa: E731
+    for k in range(T + 1):
+        P[ix(k), ix(k)] = p["Q"][k]
+        qv[ix(k)] = p["q"][k]
+    for k in range(T):
+        P[iu(k), iu(k)] = p["R"][k]
+        P[ix(k), iu(k)] = p["M"][k]
+        P[iu(k), ix(k)] = p["M"][k].T
+        qv[iu(k)] = p["r"][k]
+    E = np.zeros(((T + 1) * nx, nz))
+    e = np.zeros((T + 1) * nx)
+    E[:nx, :nx] = np.eye(nx)
+    e[:nx] = p["x0"]
+    for k in range(T):
+        rows = slice((k + 1) * nx, (k + 2) * nx)
+        E[rows, ix(k + 1)] = np.eye(nx)
+        E[rows, ix(k)] = -A[k]
+        E[rows, iu(k)] = -B[k]
+        e[rows] = p["c"][k]
+    G, g, kind = [], [], []
+    for k in range(T):
+        for j in range(m):
+            row = np.zeros(nz)
+            row[nX + k * m + j] = 1.0
+            G += [row, -row]
+            g += [p["hi"][k, j], -p["lo"][k, j]]
+            kind += [("b", k, j, 1), ("b", k, j, -1)]
+            if p["iu"] >= 0:
+                rr = row.copy()
+                rr[k * nx + p["iu"] + j] -= 1.0       # u_kj − x_k[iu + j]
+                G += [rr, -rr]
+                g += [p["dhi"][j], -p["dlo"][j]]
+                kind += [("r", k, j, 1), ("r", k, j, -1)]
+    return P, qv, E, e, np.array(G), np.array(g), kind
+
+
+def solve(p, max_iter=500, pdas=6, u0=None):
+    T, nx, m = p["B"].shape
+    u = np.zeros((T, m)) if u0 is None else u0.copy()
+    x = np.zeros((T + 1, nx))
+    Wb, Wr = np.zeros((T, m), np.int64), np.zeros((T, m), np.int64)
+    ws = lq_workspace(T, nx, m)
+    status, it = solve_lq(p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"],
+                          p["lo"], p["hi"], p["dlo"], p["dhi"], p["iu"], u, x, Wb, Wr, ws, max_iter, pdas)
+    return status, it, u, x, Wb, Wr, ws
+
+
+def clarabel(p):
+    import cvxpy as cp
+
+    P, qv, E, e, G, g, _ = sparse_qp(p)
+    z = cp.Variable(P.shape[0])
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(P)) + qv @ z), [E @ z == e, G @ z <= g])
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    return prob.value, z.value
+
+
+def kkt_residual(p, u, x, Wb, Wr, ws):
+    """max |∇L| with the kernel's inequality multipliers and least-squares equality ones,
+    plus the sign and complementarity violations."""
+    P, qv, E, e, G, g, kind = sparse_qp(p)
+    z = np.concatenate([x.ravel(), u.ravel()])
+    mu = np.zeros(len(kind))
+    mub, mur = ws[20], ws[21]
+    for i, (typ, k, j, side) in enumerate(kind):
+        W = Wb if typ == "b" else Wr
+        if W[k, j] == side:
+            mu[i] = (mub if typ == "b" else mur)[k, j]
+    grad = P @ z + qv + G.T @ mu
+    nu = np.linalg.lstsq(E.T, -grad, rcond=None)[0]
+    scale = 1.0 + np.abs(P @ z + qv).max()
+    return {"stationarity": np.abs(grad + E.T @ nu).max() / scale,
+            "primal": max(np.max(G @ z - g), np.abs(E @ z - e).max(), 0.0),
+            "sign": max(-mu.min(), 0.0) / scale,
+            "complementarity": np.abs(mu * (G @ z - g)).max() / scale}
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), T=st.integers(1, 25), n=st.integers(1, 4), m=st.integers(1, 2),
+       rate=st.booleans())
+def test_lq_matches_clarabel_and_satisfies_kkt(seed, T, n, m, rate):
+    rng = np.random.default_rng(seed)
+    p = random_lq(rng, T, n, m, rate)
+    status, _, u, x, Wb, Wr, ws = solve(p)
+    assert status == LQ_SOLVED
+    J = lq_cost(x, u, p["Q"], p["M"], p["R"], p["q"], p["r"])
+    Jc, _ = clarabel(p)
+    assert abs(J - Jc) <= 1e-8 * max(1.0, abs(Jc))
+    res = kkt_residual(p, u, x, Wb, Wr, ws)
+    assert res["primal"] <= 1e-9
+    assert res["stationarity"] <= 1e-8 and res["sign"] <= 1e-9 and res["complementarity"] <= 1e-8, res
+
+
+def test_iteration_cap_returns_the_best_feasible_point():
+    rng = np.random.default_rng(3)
+    p = random_lq(rng, 25, 3, 2, True)
+    status, it, *_ = solve(p)
+    assert status == LQ_SOLVED and it > 3      # a problem that needs several working-set changes
+    full = solve(p)
+    J_opt = lq_cost(full[3], full[2], p["Q"], p["M"], p["R"], p["q"], p["r"])
+    start = np.zeros_like(full[2])
+    status, it, u, x, *_ = solve(p, max_iter=2, pdas=1, u0=start)
+    assert status == LQ_CAPPED and it == 2
+    _, _, E, e, G, g, _ = sparse_qp(p)
+    z = np.concatenate([x.ravel(), u.ravel()])
+    assert np.max(G @ z - g) <= 1e-12 and np.abs(E @ z - e).max() <= 1e-9   # feasible
+    J = lq_cost(x, u, p["Q"], p["M"], p["R"], p["q"], p["r"])
+    # no worse than the projected start (0 is feasible here), no better than the optimum
+    x0 = np.zeros_like(x)
+    from idmpc.qp.riccati import _simulate
+
+    _simulate(p["x0"], p["A"], p["B"], p["c"], start, x0)
+    assert J_opt - 1e-9 <= J <= lq_cost(x0, start, p["Q"], p["M"], p["R"], p["q"], p["r"]) + 1e-12
+
+
+def test_infeasible_rate_bound_from_the_previous_input_is_reported():
+    rng = np.random.default_rng(1)
+    p = random_lq(rng, 5, 2, 1, True)
+    p["x0"][2] = p["hi"][0, 0] + p["dhi"][0] + 0.5   # u_{−1} too far above the box
+    status = solve(p)[0]
+    assert status == 2
+
+
+# ---------------------------------------------------------------- the compiled step
+@pytest.fixture(scope="module")
+def pendulum():
+    from idmpc.scenario.mpc import _controller, load_mpc_scenario
+
+    return load_mpc_scenario, _controller
+
+
+@pytest.mark.parametrize("plant_name", ["reaction_wheel_pendulum", "two_link_arm", "cart_pole"])
+def test_generated_derivatives_equal_casadi(plant_name):
+    from idmpc.nmpc.discretize import Linearizer
+    from idmpc.nmpc.kernel import load_kernel
+    from idmpc.plants import get_plant
+
+    plant = get_plant(plant_name)
+    mod = load_kernel(plant, 2, plant.n)
+    lin = Linearizer(plant, 0.03, substeps=2, horizon=1, jit=False)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x, u = rng.normal(size=plant.n), rng.normal(size=plant.m)
+        F, Jx, Ju = np.zeros(plant.n), np.zeros((plant.n, plant.n)), np.zeros((plant.n, plant.m))
+        mod.lin(x, u, 0.03, F, Jx, Ju)
+        A, B, c = lin(x[None], u[None])
+        assert np.allclose(Jx, A[0], rtol=1e-12, atol=1e-12)
+        assert np.allclose(Ju, B[0], rtol=1e-12, atol=1e-12)
+        assert np.allclose(F, A[0] @ x + B[0] @ u + c[0], rtol=1e-12, atol=1e-12)
+
+
+def test_unsupported_operation_is_named():
+    import casadi as ca
+
+    from idmpc.nmpc.codegen import UnsupportedOperation, function_source
+
+    x = ca.MX.sym("x", 2, 2)
+    f = ca.Function("f", [x], [ca.inv(x)])
+    with pytest.raises(UnsupportedOperation, match="cannot write CasADi operation"):
+        function_source(f, "f", ["x"], [("Y", 2)])
+
+
+@pytest.mark.parametrize("name, steps", [("pendulum-balance", 60), ("pendulum-swingup", 120),
+                                         ("arm-reach", 60)])
+def test_recorded_step_qps_match_osqp_and_clarabel(pendulum, name, steps):
+    """Every 10th QP of a kernel closed loop, written out and solved by OSQP and Clarabel."""
+    from idmpc.qp import OSQPSolver
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    sc = load(name)
+    plant, ker = ctrl(sc, "slmpc", "kernel")
+    x0 = np.asarray(sc.task.x0, float)
+    checked = 0
+    state = ker.initial_state(x0)
+    run = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, steps)   # the states to visit
+    for k in range(steps):
+        _, state, rec = ker.step(state, run.x[k])
+        if k % 10:
+            continue
+        assert rec.status == "solved"
+        p = dict(x0=ker._x0a.copy(), A=ker._A.copy(), B=ker._B.copy(), c=ker._c.copy(), Q=ker._Q.copy(),
+                 M=ker._M.copy(), R=ker._R.copy(), q=ker._q.copy(), r=ker._r.copy(), lo=ker._lo,
+                 hi=ker._hi, dlo=ker._dlo, dhi=ker._dhi, iu=-1)
+        J = lq_cost(ker._xs, ker._us, p["Q"], p["M"], p["R"], p["q"], p["r"])
+        Jc, _ = clarabel(p)
+        P, qv, E, e, G, g, _ = sparse_qp(p)
+        Aall = sp.csc_matrix(np.vstack([E, G]))
+        s = OSQPSolver(sp.csc_matrix(np.triu(P)), qv, Aall, np.concatenate([e, np.full(g.size, -np.inf)]),
+                       np.concatenate([e, g]), eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polish=True)
+        z = s.solve().z
+        Jo = 0.5 * z @ P @ z + qv @ z
+        tol = 1e-8 * max(1.0, abs(Jc))
+        assert abs(J - Jc) <= tol, (k, J, Jc)
+        assert J <= Jo + tol, (k, J, Jo)          # OSQP (first order) is never better
+        checked += 1
+    assert checked == steps // 10
+
+
+def test_kernel_closed_loop_equals_osqp_engine(pendulum):
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    for name in ("pendulum-balance", "arm-reach"):
+        sc = load(name)
+        x0 = np.asarray(sc.task.x0, float)
+        K = round(sc.task.duration / sc.mpc.Ts)
+        plant, ker = ctrl(sc, "slmpc", "kernel")
+        r_k = simulate_mpc(plant, ker, x0, K)
+        r_o = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, K)
+        # OSQP solves to eps 1e-5; the kernel exactly: the closed loops agree to that order
+        assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
+        # (relative: the pendulum's wheel angle is an unpenalized integral of ~260 rad)
+        assert np.all(np.abs(r_k.x[-1] - r_o.x[-1]) <= 1e-4 * (1 + np.abs(r_o.x[-1])))
+        assert ker.stats["fallbacks"] == 0 and r_k.max_constraint_violation <= 0.0
+
+
+@pytest.mark.parametrize("engine", ["kernel", "osqp"])
+def test_swingup_is_caught_for_perturbed_starts(pendulum, engine):
+    """The swing-up is chaotic in the start; success, not cost, must be robust (k = 3…12)."""
+    from idmpc.scenario.mpc import run_mpc
+
+    load, _ = pendulum
+    caught = 0
+    for k in range(3, 13):
+        sc = load("pendulum-swingup", overrides={"task.x0": [10.0**-k, 0.0, 0.0, 0.0],
+                                                  "mpc.engine": engine})
+        res = run_mpc(sc)
+        assert res["engine"] == engine
+        caught += bool(res["goal_reached"])
+    assert caught >= 9
+
+
+def test_rate_bounds_and_weights_run_on_the_kernel(pendulum):
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    sc = load("pendulum-balance", overrides={"mpc.du_bounds": [1.5], "mpc.rate_weight": [0.05]})
+    plant, ker = ctrl(sc, "slmpc", "auto")
+    assert ker.engine == "kernel"
+    x0 = np.asarray(sc.task.x0, float)
+    r_k = simulate_mpc(plant, ker, x0, 100)
+    r_o = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, 100)
+    assert np.max(np.abs(np.diff(r_k.u[:, 0]))) <= 1.5 + 1e-9
+    assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-3
+
+
+def test_unsupported_settings_select_osqp_and_say_why(pendulum):
+    load, ctrl = pendulum
+    sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9]})
+    _, c = ctrl(sc, "slmpc")
+    assert c.engine == "osqp" and "state bounds" in c.engine_note
+    from idmpc.scenario.schema import ScenarioError
+
+    with pytest.raises(ScenarioError, match="mpc.engine"):
+        ctrl(load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9],
+                                                 "mpc.engine": "kernel"}), "slmpc")
+
+
+def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
+    code = (
+        "import warnings, numpy as np\n"
+        "from idmpc.scenario.mpc import load_mpc_scenario, _controller\n"
+        "from idmpc.qp.riccati import solve_lq\n"
+        "assert not hasattr(solve_lq, 'py_func')   # plain Python\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    p, c = _controller(load_mpc_scenario('pendulum-balance'), 'slmpc')\n"
+        "msgs = [str(x.message) for x in w if 'compiled MPC engine' in str(x.message)]\n"
+        "assert c.engine == 'osqp' and len(msgs) == 1 and '\\n' not in msgs[0], msgs\n"
+        "print('ok')\n")
+    env = {**os.environ, "IDMPC_DISABLE_NUMBA": "1", "IDMPC_CACHE_DIR": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
