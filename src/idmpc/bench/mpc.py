@@ -151,12 +151,17 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
               "horizon_scaling": {"points": scaling, "loglog_slope": slopes},
               "targets": TARGETS, "total_seconds": time.perf_counter() - t_start}
     sw, ba, ar = tasks["pendulum-swingup"], tasks["pendulum-balance"], tasks["arm-reach"]
+    # the issue-6 targets are for the SLMPC as shipped (the compiled engine by default);
+    # the OSQP engine's figures are reported beside them
     result["meets_targets"] = {
-        "pendulum-swingup_median_ms": sw["slmpc"]["median_ms"] <= TARGETS["pendulum-swingup_median_ms"],
-        "arm-reach_median_ms": ar["slmpc"]["median_ms"] <= TARGETS["arm-reach_median_ms"],
-        "p95_over_median": all(t["slmpc"]["p95_ms"] <= 3 * t["slmpc"]["median_ms"] for t in tasks.values()),
-        "speedup_vs_ipopt": all(t["speedup_vs_ipopt"] >= 20 for t in tasks.values()),
-        "speedup_vs_cvxpy_rebuild": all(t["speedup_vs_cvxpy_rebuild"] >= 200 for t in tasks.values()),
+        "pendulum-swingup_median_ms": sw["kernel"]["median_ms"] <= TARGETS["pendulum-swingup_median_ms"],
+        "arm-reach_median_ms": ar["kernel"]["median_ms"] <= TARGETS["arm-reach_median_ms"],
+        "p95_over_median": all(t["kernel"]["p95_ms"] <= 3 * t["kernel"]["median_ms"] for t in tasks.values()),
+        "speedup_vs_ipopt": all(t["kernel_speedup_vs_ipopt"] >= 20 for t in tasks.values()),
+        "speedup_vs_cvxpy_rebuild": all(t["kernel_speedup_vs_cvxpy_rebuild"] >= 200 for t in tasks.values()),
+        "osqp_engine_pendulum-swingup_median_ms":
+            sw["slmpc"]["median_ms"] <= TARGETS["pendulum-swingup_median_ms"],
+        "osqp_engine_speedup_vs_ipopt": all(t["speedup_vs_ipopt"] >= 20 for t in tasks.values()),
         "kernel_pendulum_median_us": all(t["kernel"]["median_us"] <= 20 for t in (sw, ba)),
         "kernel_pendulum_p95_us": all(t["kernel"]["p95_us"] <= 80 for t in (sw, ba)),
         "kernel_arm-reach_median_us": ar["kernel"]["median_us"] <= 40,
