@@ -107,18 +107,11 @@ def plant_module_source(plant, substeps: int, kernel_version: str) -> tuple[str,
     """
     import casadi as ca
 
+    from idmpc.nmpc.discretize import rk4_expression
+
     n, m = plant.n, plant.m
-    x, u, f = plant.symbolic()
     dt = ca.SX.sym("dt")
-    fun = ca.Function("f", [x, u], [f])
-    h = dt / substeps
-    xn = x
-    for _ in range(substeps):
-        k1 = fun(xn, u)
-        k2 = fun(xn + h / 2 * k1, u)
-        k3 = fun(xn + h / 2 * k2, u)
-        k4 = fun(xn + h * k3, u)
-        xn = xn + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x, u, xn = rk4_expression(plant, dt, substeps)
     lin = ca.Function("lin", [x, u, dt], [ca.densify(xn), ca.densify(ca.jacobian(xn, x)),
                                           ca.densify(ca.jacobian(xn, u))])
     parts = ["import math\n", "from idmpc._jit import njit\n\n",

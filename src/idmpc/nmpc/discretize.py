@@ -19,8 +19,9 @@ from scipy.linalg import expm
 __all__ = ["Linearizer", "rk4_function"]
 
 
-def rk4_function(plant, Ts: float, substeps: int = 1):
-    """CasADi Function F(x, u) = x after Ts with RK4 (``substeps`` steps), u held."""
+def rk4_expression(plant, Ts, substeps: int = 1):
+    """(x, u, x after Ts) as CasADi SX with RK4 (``substeps`` steps), u held; Ts may be a
+    number or an SX symbol."""
     import casadi as ca
 
     x, u, f = plant.symbolic()
@@ -33,6 +34,14 @@ def rk4_function(plant, Ts: float, substeps: int = 1):
         k3 = fun(xk + h / 2 * k2, u)
         k4 = fun(xk + h * k3, u)
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x, u, xk
+
+
+def rk4_function(plant, Ts: float, substeps: int = 1):
+    """CasADi Function F(x, u) = x after Ts with RK4 (``substeps`` steps), u held."""
+    import casadi as ca
+
+    x, u, xk = rk4_expression(plant, Ts, substeps)
     return ca.Function(f"F_{plant.name}", [x, u], [xk])
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, NotFiniteError
-from idmpc.nmpc.slmpc import SLMPCState, StepRecord, terminal_weight
+from idmpc.nmpc.slmpc import SLMPCState, StepRecord, check_sizes, terminal_weight
 
 __all__ = ["KERNEL_VERSION", "KernelMPC", "KernelUnsupported", "kernel_support", "make_controller"]
 
@@ -136,10 +136,7 @@ class KernelMPC:
             raise KernelUnsupported(why)
         s = settings
         n, m, T = plant.n, plant.m, int(s.horizon)
-        for name, size in (("state_weight", n), ("input_weight", m), ("target", n)):
-            if getattr(s, name).size != size:
-                raise DimensionError(f"{name} must have {size} entries for plant {plant.name!r}, "
-                                     f"got {getattr(s, name).size}")
+        check_sizes(plant, s)
         self.plant, self.settings, self.n, self.m, self.T = plant, s, n, m, T
         t0 = time.perf_counter()
         wd = np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float).reshape(-1)

@@ -155,6 +155,15 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def check_sizes(plant, settings) -> None:
+    """The weights and the target must fit the plant."""
+    n, m = plant.n, plant.m
+    for name, size in (("state_weight", n), ("input_weight", m), ("target", n)):
+        if getattr(settings, name).size != size:
+            raise DimensionError(f"{name} must have {size} entries for plant {plant.name!r}, "
+                                 f"got {getattr(settings, name).size}")
+
+
 def terminal_weight(plant, settings, lin=None) -> np.ndarray:
     """P_T of the terminal cost (x_T − x_ref)ᵀ P_T (x_T − x_ref) for ``settings.terminal``.
 
@@ -196,10 +205,7 @@ class SLMPC:
     def __init__(self, plant, settings: NMPCSettings):
         s = settings
         n, m, T = plant.n, plant.m, int(s.horizon)
-        for name, size in (("state_weight", n), ("input_weight", m), ("target", n)):
-            if getattr(s, name).size != size:
-                raise DimensionError(f"{name} must have {size} entries for plant {plant.name!r}, "
-                                     f"got {getattr(s, name).size}")
+        check_sizes(plant, s)
         self.plant, self.settings = plant, s
         self.n, self.m, self.T = n, m, T
         self.lin = Linearizer(plant, s.Ts, method=s.discretization, substeps=s.substeps, horizon=T,
