@@ -161,9 +161,8 @@ def test_lq_matches_clarabel_and_satisfies_kkt(seed, T, n, m, rate):
 def test_iteration_cap_returns_the_best_feasible_point():
     rng = np.random.default_rng(3)
     p = random_lq(rng, 25, 3, 2, True)
-    status, it, *_ = solve(p)
-    assert status == LQ_SOLVED and it > 3      # a problem that needs several working-set changes
     full = solve(p)
+    assert full[0] == LQ_SOLVED and full[1] > 3   # a problem that needs several working-set changes
     J_opt = lq_cost(full[3], full[2], p["Q"], p["M"], p["R"], p["q"], p["r"])
     start = np.zeros_like(full[2])
     status, it, u, x, *_ = solve(p, max_iter=2, pdas=1, u0=start)

@@ -24,8 +24,30 @@ from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, _dims, solve_lq  # noqa: 
 
 
 @njit
-def _wrap_angle(a):
+def _wrap_angle(a):  # idmpc.nmpc.slmpc.wrap_angle for one float, compiled in
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit
+def stage_weights(Q, M, R, wx2, wu2, wd2, PT, n):
+    """The constant quadratic weights: tracking, input, rate (on the augmented state)
+    and terminal; the linear terms are zero here (mpc_step writes them each sample)."""
+    T, nx, m = _dims(M)
+    aug = nx > n
+    Q[:, :, :] = 0.0
+    M[:, :, :] = 0.0
+    R[:, :, :] = 0.0
+    for k in range(T):
+        for i in range(n):
+            Q[k, i, i] = 2.0 * wx2[i]
+        for a in range(m):
+            R[k, a, a] = 2.0 * (wu2[a] + wd2[a])
+            if aug:
+                Q[k, n + a, n + a] = 2.0 * wd2[a]
+                M[k, n + a, a] = -2.0 * wd2[a]
+    for i in range(n):
+        for j in range(n):
+            Q[T, i, j] = 2.0 * PT[i, j]
 
 
 @njit
@@ -33,6 +55,9 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
              wx2, wu2, wd2, PT, target, wrap, wy2, yref, ulo, uhi, lti, Ts,
              A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, x0a, xs, us, ws, lbuf, max_iter, pdas_passes):
     """One MPC sample: shift, linearize, build and solve the LQ problem, store the plan.
+
+    Q, M, R hold :func:`stage_weights` (Q is rewritten here only with an output cost);
+    r and the augmented rows of q stay zero.
 
     Reads the previous plan (xp_old, up_old, wb_old, wr_old) and writes the new one
     (xp, up, wb, wr); the caller's arrays are otherwise untouched. ``A``…``us`` and
@@ -80,42 +105,28 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
                 B[k, i, j] = Ju[i, j]
                 s -= Ju[i, j] * uk[j]
             c[k, i] = s
-    # ---- cost: tracking (angles wrapped to the nearest copy of the target), rate
-    # terms on the augmented state, Gauss–Newton on the output map, DARE terminal
+    # ---- cost: the quadratic weights are constant (stage_weights, once) except where a
+    # Gauss–Newton output term changes them; the linear terms follow the references
+    # (angles wrapped to the nearest copy of the target) and the output residuals
     for k in range(T + 1):
         xk = xp[k]
-        for i in range(nx):
-            q[k, i] = 0.0
-            for j in range(nx):
-                Q[k, i, j] = 0.0
         for i in range(n):
             ref = target[i]
             if wrap[i]:
                 ref = xk[i] - _wrap_angle(xk[i] - target[i])
             x0a[i] = ref          # (scratch: the reference of this stage)
-        if k < T:
-            for i in range(n):
-                Q[k, i, i] = 2.0 * wx2[i]
+        for i in range(n):
+            if k < T:
                 q[k, i] = -2.0 * wx2[i] * x0a[i]
-            for i in range(nx):
-                for a in range(m):
-                    M[k, i, a] = 0.0
-            for a in range(m):
-                r[k, a] = 0.0
-                for b in range(m):
-                    R[k, a, b] = 0.0
-                R[k, a, a] = 2.0 * (wu2[a] + wd2[a])
-                if aug:
-                    Q[k, n + a, n + a] = 2.0 * wd2[a]
-                    M[k, n + a, a] = -2.0 * wd2[a]
-        else:
-            for i in range(n):
+            else:
                 s = 0.0
                 for j in range(n):
-                    Q[k, i, j] = 2.0 * PT[i, j]
                     s += PT[i, j] * x0a[j]
                 q[k, i] = -2.0 * s
         if ny > 0:
+            for i in range(n):
+                for j in range(n):
+                    Q[k, i, j] = 2.0 * PT[i, j] if k == T else (2.0 * wx2[i] if i == j else 0.0)
             out(xk, Y, J)
             for a in range(ny):
                 res = Y[a] - yref[k, a]

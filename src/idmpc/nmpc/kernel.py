@@ -36,10 +36,7 @@ from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, NotFiniteError
 from idmpc.nmpc.slmpc import SLMPCState, StepRecord, check_sizes, terminal_weight
 
-__all__ = ["KERNEL_VERSION", "KernelMPC", "KernelUnsupported", "kernel_support", "make_controller"]
-
-#: bump when the template or the solver change: it is part of the cache key
-KERNEL_VERSION = "1"
+__all__ = ["KernelMPC", "KernelUnsupported", "kernel_support", "make_controller"]
 
 _STATUS = {0: "solved", 1: "capped", 2: "infeasible", 3: "failed"}
 
@@ -79,6 +76,9 @@ def _kernel_source(nx: int, m: int) -> str:
     step = "\n".join(line for line in step.splitlines() if not line.startswith("from idmpc.qp.riccati"))
     solver = (here.parent / "qp" / "riccati.py").read_text()
     solver = solver.replace("from __future__ import annotations\n", "")
+    # the compile options live in idmpc._jit: part of the source, so part of the cache key
+    jit = (here.parent / "_jit.py").read_text()
+    solver = "\n".join("# " + line for line in jit.splitlines()) + "\n" + solver
     dims = (f"\n\nNX = {nx}\nNU = {m}\n\n\n@njit\ndef _dims(B):  # noqa: F811\n"
             "    return B.shape[0], NX, NU\n")
     return f"\n\n# ---- idmpc.qp.riccati (specialized)\n{solver}{dims}\n\n# ---- step\n{step}\n"
@@ -92,7 +92,7 @@ def load_kernel(plant, substeps: int, nx: int):
     from idmpc.nmpc.codegen import plant_module_source
 
     extra = _kernel_source(nx, plant.m)
-    src, key = plant_module_source(plant, substeps, KERNEL_VERSION + extra)
+    src, key = plant_module_source(plant, substeps, extra)
     if key in _MODULES:
         return _MODULES[key]
     src = src + extra
@@ -168,6 +168,7 @@ class KernelMPC:
             self._B[:, n:, :] = np.eye(m)
         self._Q, self._M, self._R = f((T + 1, nx, nx)), f((T, nx, m)), f((T, m, m))
         self._q, self._r = f((T + 1, nx)), f((T, m))
+        self._mod.stage_weights(self._Q, self._M, self._R, self._wx2, self._wu2, self._wd2, self.P_T, n)
         self._lo, self._hi = np.tile(self.ulo, (T, 1)), np.tile(self.uhi, (T, 1))
         self._dlo = np.full(m, -np.inf) if du is None else -du
         self._dhi = np.full(m, np.inf) if du is None else du.copy()
@@ -232,7 +233,7 @@ class KernelMPC:
         """u_t for the measured state x; returns (u, next state, record)."""
         t0 = time.perf_counter()
         x = np.ascontiguousarray(x, dtype=float).reshape(-1)
-        if x.size != self.n or not math.isfinite(float(x @ x)):
+        if x.size != self.n or not math.isfinite(float(x.sum())):   # NaN and ±inf propagate
             raise NotFiniteError(f"the measured state must be {self.n} finite numbers, got {x}")
         s = self.settings
         if self._wy2.size and s.output_reference is not None:
@@ -251,7 +252,9 @@ class KernelMPC:
             self.stats["capped"] += 1
         u = up[0].copy()
         new = SLMPCState(xp, up, u, None, None, state.k + 1, working_set=(wb, wr))
-        rec = StepRecord(_STATUS[st], 1, it, 0.0, t2 - t1, time.perf_counter() - t0, fallback, xp, up)
+        # linearization and solve are one fused call: its time is solve_seconds
+        rec = StepRecord(_STATUS[st], 1, it, math.nan, t2 - t1, time.perf_counter() - t0, fallback,
+                         xp, up)
         return u, new, rec
 
 

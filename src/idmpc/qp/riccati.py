@@ -8,27 +8,29 @@ The problem (stage-wise, the sparse (x, u) form of an MPC QP after linearization
          lo_k ≤ u_k ≤ hi_k                    (input bounds)
          dlo ≤ u_k − u_{k−1} ≤ dhi            (rate bounds; u_{k−1} is x_k[iu : iu+m])
 
-x may be an augmented state that carries the previous input (iu ≥ 0): then rate bounds,
-like input bounds, fix one input component as an affine function of the state when they
-are active, and the Riccati recursion eliminates it exactly. A working set W[k, j] ∈
-{0 free, ∓1 lower/upper input bound, ∓2 lower/upper rate bound} holds at most one
-active constraint per input component. For a fixed W the equality-constrained problem is
-one backward Riccati sweep and one forward simulation, O(T (n + m)³); after a change of W
-at stages ≤ k only the sweep from k down is redone (the cost-to-go beyond k is unchanged).
+x may be an augmented state that carries the previous input (iu ≥ 0). The working set
+holds two flags per input component: Wb[k, j] = ∓1 (lower/upper input bound active) and
+Wr[k, j] = ∓1 (lower/upper rate bound active). Each fixes u_kj — to a constant (its bound,
+or, along a ramp of active rate bounds that ends on a bound, that bound minus the ramp),
+or affinely in the state (u_kj = u_{k−1,j} + rate bound) — and the Riccati recursion
+eliminates it exactly (:func:`_fixings`). For a fixed working set the problem is one
+backward Riccati sweep and one forward simulation, O(T (n + m)³); after a change at
+stages ≤ k only the sweep from k down is redone (the cost-to-go beyond k is unchanged).
 
 The method (THEORY §8; the issue's recipe):
 1. a few primal-dual active-set (PDAS) passes from the warm-start working set — each pass
-   solves the problem for W, then frees fixed components whose multiplier has the wrong
-   sign and fixes free components that violate a bound; superlinear when it converges,
-   but it can cycle, so
-2. a primal active-set method takes over from the best feasible point seen (the clipped
-   PDAS iterates): it is finite, decreases the cost monotonically and so, at the iteration
-   cap, returns a feasible point no worse than where it started (status ``CAPPED``).
+   solves for the working set, then releases bounds whose multiplier has the wrong sign
+   and activates bounds that are violated; superlinear when it converges, but it can
+   cycle, so
+2. a primal active-set method takes over from the best feasible point seen (the start
+   and the PDAS iterates, each projected onto the bounds): it is finite, decreases the
+   cost monotonically and so, at the iteration cap, returns a feasible point no worse
+   than where it started (status ``CAPPED``).
 
 Multipliers come free: with V_{k+1}(x) = ½xᵀP_{k+1}x + p_{k+1}ᵀx the cost-to-go, the
-gradient of the stage-plus-cost-to-go in u_k at the solution, g_k = H_ux x_k + H_uu u_k
-+ h_u, is the multiplier of the active constraint on u_k (≥ 0 at a lower bound, ≤ 0 at an
-upper one) and zero on free components.
+reduced gradient g_k = H_ux x_k + H_uu u_k + h_u gives the multipliers of the active
+bounds (:func:`_multipliers`: σ g for an affine fixing, cumulative sums of g along a
+ramp); it is zero on free components.
 
 Everything here is compiled by numba (``cache=True``) when numba is available; the same
 code runs as plain Python otherwise.
@@ -488,11 +490,11 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                 Wb[k, j] = 0
             if (Wr[k, j] < 0 and not np.isfinite(dlo[j])) or (Wr[k, j] > 0 and not np.isfinite(dhi[j])):
                 Wr[k, j] = 0
+    # the start, projected onto the bounds, is the first candidate for the primal phase;
+    # it is evaluated only if PDAS does not converge (most warm-started steps do)
     ubest[:, :] = u
-    if not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
-        return LQ_INFEASIBLE, 0
-    _simulate(x0, A, B, c, ubest, xs)
-    Jbest = lq_cost(xs, ubest, Q, M, R, q, r)
+    Jbest = np.inf
+    started = False
     it = 0
     kmax = T - 1
     # ---- phase 1: primal-dual active set
@@ -521,6 +523,12 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                     kmax = k
         if kmax < 0:
             return LQ_SOLVED, it   # primal and dual feasible: optimal
+        if not started:
+            started = True
+            if not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
+                return LQ_INFEASIBLE, it
+            _simulate(x0, A, B, c, ubest, xs)
+            Jbest = lq_cost(xs, ubest, Q, M, R, q, r)
         ustar[:, :] = u
         if _project(ustar, x0, lo, hi, dlo, dhi, iu, has_rate):
             _simulate(x0, A, B, c, ustar, xs)
@@ -528,6 +536,8 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
             if J < Jbest:
                 Jbest = J
                 ubest[:, :] = ustar
+    if not started and not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
+        return LQ_INFEASIBLE, it
     # ---- phase 2: primal active set from the best feasible point (bounds first; a rate
     # bound only where the bound is not active, so the set fixes each input once)
     for k in range(T):
