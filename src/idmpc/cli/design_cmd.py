@@ -15,6 +15,18 @@ def _value(text: str):
         return text
 
 
+def add_set_option(p, example: str) -> None:
+    """``--set KEY=VALUE`` (repeatable), read back by :func:`parse_overrides`."""
+    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
+                   help=f"override a scenario field, e.g. --set {example} (repeatable)")
+
+
+def add_scheduler_option(p) -> None:
+    """``--scheduler ADDRESS``: the Dask cluster of the parallel map."""
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster (e.g. tcp://host:8786; env IDMPC_SCHEDULER)")
+
+
 def parse_overrides(items) -> dict:
     out = {}
     for item in items or []:
@@ -48,10 +60,8 @@ def register(sub) -> None:
     p.add_argument("--mc", type=int, default=None, help="Monte Carlo runs (0: no validation)")
     p.add_argument("--seed", type=int, default=None, help="root seed (default: the scenario's)")
     p.add_argument("--jobs", type=int, default=1, help="processes (-1: all cores) [1]")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on a Dask cluster (e.g. tcp://host:8786; env IDMPC_SCHEDULER)")
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help="override a scenario field, e.g. --set experiment.gamma=30 (repeatable)")
+    add_scheduler_option(p)
+    add_set_option(p, "experiment.gamma=30")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted validation recorded in --out (validation.jsonl)")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from idmpc.cli.design_cmd import add_scheduler_option
+
 
 def register(sub) -> None:
     from idmpc.systems import SYSTEMS
@@ -27,8 +29,7 @@ def register(sub) -> None:
     p.add_argument("--alpha", type=float, default=0.95, help="confidence level [0.95]")
     p.add_argument("--seed", type=int, default=0, help="root seed [0]")
     p.add_argument("--jobs", type=int, default=1, help="processes for the Monte Carlo runs [1]")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on a Dask cluster (env IDMPC_SCHEDULER)")
+    add_scheduler_option(p)
     p.add_argument("--out", "-o", default=None, help="output folder [results/identify-SYSTEM]")
     p.set_defaults(run=run)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from idmpc.cli.design_cmd import add_set_option
+
 
 def register(sub) -> None:
     p = sub.add_parser("mpc", help="run a nonlinear MPC scenario (pendulum, arm, …)",
@@ -18,8 +20,7 @@ def register(sub) -> None:
     p.add_argument("--engine", choices=("auto", "kernel", "osqp"), default=None,
                    help="QP engine of slmpc: the compiled kernel, OSQP, or auto [scenario's mpc.engine]")
     p.add_argument("--steps", type=int, default=None, help="samples to simulate [task duration]")
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help="override a scenario field, e.g. --set mpc.horizon=80 (repeatable)")
+    add_set_option(p, "mpc.horizon=80")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.set_defaults(run=run)
 

@@ -6,6 +6,8 @@ import sys
 import time
 from pathlib import Path
 
+from idmpc.cli.design_cmd import add_scheduler_option, add_set_option
+
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="design (and validate) over a grid of scenario fields",
@@ -18,10 +20,8 @@ def register(sub) -> None:
     p.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2,…")
     p.add_argument("--mc", type=int, default=0, help="Monte Carlo runs per point [0: design only]")
     p.add_argument("--jobs", type=int, default=1, help="processes inside each point [1]")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on a Dask cluster (e.g. tcp://host:8786; env IDMPC_SCHEDULER)")
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help="override a scenario field for every point (repeatable)")
+    add_scheduler_option(p)
+    add_set_option(p, "experiment.N=500 (every point)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
     p.add_argument("--out", "-o", default=None, help="output folder [results/sweep-<scenario>]")
     p.set_defaults(run=run)

@@ -28,7 +28,8 @@ from idmpc.errors import DimensionError, NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.qp import OSQPSolver
 
-__all__ = ["SLMPC", "NMPCSettings", "SLMPCState", "StepRecord", "terminal_weight"]
+__all__ = ["SLMPC", "NMPCSettings", "SLMPCState", "StepRecord", "check_sizes", "terminal_weight",
+           "wrap_angle"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,7 +144,7 @@ class StepRecord:
     status: str
     iterations: int
     qp_iterations: int
-    linearize_seconds: float
+    linearize_seconds: float   # NaN on the compiled engine (fused into solve_seconds)
     solve_seconds: float
     total_seconds: float
     fallback: bool
@@ -151,7 +152,8 @@ class StepRecord:
     u_plan: np.ndarray = field(repr=False)
 
 
-def _wrap(a):
+def wrap_angle(a):
+    """Angles (array or float) wrapped to [−π, π)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -402,7 +404,7 @@ class SLMPC:
         """x_ref per stage with angles wrapped to the nearest copy of the target."""
         ref = np.tile(self.settings.target, (self.T + 1, 1))
         for i in self.settings.wrap:
-            ref[:, i] = xbar[:, i] - _wrap(xbar[:, i] - self.settings.target[i])
+            ref[:, i] = xbar[:, i] - wrap_angle(xbar[:, i] - self.settings.target[i])
         return ref
 
     def _qp_data(self, xbar, ubar, x_meas, u_prev, k):

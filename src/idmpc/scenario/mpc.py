@@ -212,6 +212,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
 
 
 def _goal(sc, plant, settings, run) -> dict:
+    from idmpc.nmpc.slmpc import wrap_angle
+
     t = sc.task
     n_hold = max(1, round(t.hold / sc.mpc.Ts))
     if t.reference == "circle":
@@ -223,7 +225,7 @@ def _goal(sc, plant, settings, run) -> dict:
         return {"reached": rms <= t.track_tolerance, "tracking_rms_m": rms}
     err = run.x[-n_hold:] - settings.target
     for i in settings.wrap:
-        err[:, i] = (err[:, i] + np.pi) % (2 * np.pi) - np.pi
+        err[:, i] = wrap_angle(err[:, i])
     tol = np.asarray(t.tolerance, float) if t.tolerance else np.full(plant.n, np.inf)
     worst = np.max(np.abs(err), axis=0)
     return {"reached": bool(np.all(worst <= tol)), "max_error_over_hold": worst}

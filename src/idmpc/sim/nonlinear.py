@@ -11,18 +11,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.nmpc.slmpc import wrap_angle
+
 __all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def stage_cost(settings, plant, x, u, u_prev, t) -> float:
     """The MPC's stage cost at (x, u) (wrapped angles; output term at time t)."""
     e = x - settings.target
     for i in settings.wrap:
-        e[i] = _wrap(e[i])
+        e[i] = wrap_angle(e[i])
     c = float(np.sum(settings.state_weight**2 * e**2) + np.sum(settings.input_weight**2 * u**2))
     if settings.rate_weight is not None:
         c += float(np.sum(np.asarray(settings.rate_weight) ** 2 * (u - u_prev) ** 2))
