@@ -56,16 +56,38 @@ def test_unconstrained_mpc_equals_kkt_solution_of_sparse_qp(name):
         assert abs(u0 - plan_kkt[0]) <= 1e-9 * scale
 
 
+@pytest.mark.parametrize("engine, path", [("osqp", "steps"), ("kernel", "kernel")])
 @pytest.mark.parametrize("name", MODELS)
-def test_linear_closed_loop_equals_step_loop_with_inactive_bounds(name):
+def test_linear_closed_loop_equals_step_loop_with_inactive_bounds(name, engine, path):
     model = MODELS[name]
     r = SQUARE if name != "dcmotor" else np.repeat([1.0, -1.0, 1.0], 80)
     v = 0.05 * np.random.default_rng(2).standard_normal(r.size)
     free = simulate_closed_loop(model, MPCSettings(horizon=10).design(model), r, v)
-    boxed = simulate_closed_loop(model, MPCSettings(horizon=10, u_bounds=(-1e3, 1e3)).design(model), r, v)
-    assert free.path == "linear" and boxed.path == "steps"
+    boxed = simulate_closed_loop(model, MPCSettings(horizon=10, u_bounds=(-1e3, 1e3),
+                                                    engine=engine).design(model), r, v)
+    assert free.path == "linear" and boxed.path == path
     assert free.stable and boxed.stable
     np.testing.assert_allclose(boxed.y, free.y, atol=1e-6 * np.max(np.abs(free.y)))
+
+
+@pytest.mark.parametrize("name", ["fir", "arx"])
+def test_compiled_closed_loop_equals_the_step_loop_with_active_bounds(name):
+    """The one-call compiled loop and the Python step loop (same kernel QP each sample)."""
+    model = MODELS[name]
+    sets = MPCSettings(horizon=10, u_bounds=(-1.2, 1.2), du_bounds=(-0.8, 0.8), engine="kernel")
+    v = 0.05 * np.random.default_rng(3).standard_normal(SQUARE.size)
+    ctrl = sets.design(model)
+    r = 3.0 * SQUARE     # large steps: the input saturates and its rate is limited
+    fast = simulate_closed_loop(model, ctrl, r, v)
+    assert fast.path == "kernel"
+    slow_ctrl = sets.design(model)
+    slow_ctrl.run_compiled = lambda *a: None      # force the step loop
+    slow = simulate_closed_loop(model, slow_ctrl, r, v)
+    assert slow.path == "steps"
+    assert np.max(np.abs(fast.u)) == pytest.approx(1.2)     # the bounds are active
+    assert np.max(np.abs(np.diff(fast.u))) == pytest.approx(0.8)
+    np.testing.assert_allclose(fast.u, slow.u, atol=1e-10)
+    np.testing.assert_allclose(fast.y, slow.y, atol=1e-10)
 
 
 @pytest.mark.parametrize("name", ["fir", "arx", "arx2", "oe"])
@@ -140,8 +162,37 @@ def test_constrained_mpc_qp_matches_cvxpy_and_satisfies_kkt(b, umax, dumax, ymax
     np.testing.assert_allclose(res.z[ctrl.layout.u], ref, atol=1e-5 * max(1.0, np.max(np.abs(ref))))
 
 
-def test_infeasible_hard_bounds_fall_back_to_soft_and_are_counted():
-    ctrl = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5)).design(MODELS["fir"])
+@settings(max_examples=30, deadline=None)
+@given(
+    b=st.lists(st.floats(0.1, 1.5), min_size=1, max_size=4),
+    umax=st.floats(0.3, 2.0), dumax=st.floats(0.1, 1.0),
+    seed=st.integers(0, 10_000), rate=st.floats(0.0, 0.5), arx=st.booleans(),
+)
+def test_kernel_path_matches_cvxpy_over_a_closed_loop(b, umax, dumax, seed, rate, arx):
+    """The Riccati kernel path (input and rate bounds) solves the same MPC as Clarabel,
+    step after step with its warm starts (the plan and working set carried on)."""
+    model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
+    sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
+                       du_bounds=(-dumax, dumax), engine="kernel")
+    ctrl = sets.design(model)
+    assert ctrl.path == "kernel"
+    rng = np.random.default_rng(seed)
+    m = ctrl.initial_memory(u_prev=float(rng.uniform(-umax, umax)))
+    for _ in range(6):
+        y, R = rng.standard_normal(), 2.0 * rng.standard_normal(8)
+        pm = ctrl.pm
+        s0, d, u_prev = pm.Sm @ m + pm.Sy * y, float(pm.Dm @ m + pm.Dy * y), float(m[pm.uprev])
+        ref = _cvxpy_mpc(pm, 8, sets, s0, d, R, u_prev)
+        u = ctrl.step(m, y, R)
+        assert u == pytest.approx(ref[0], abs=1e-7 * max(1.0, np.max(np.abs(ref))))
+    assert ctrl.stats["fallbacks"] == 0
+
+
+@pytest.mark.parametrize("engine", ["kernel", "osqp"])
+def test_infeasible_hard_bounds_fall_back_to_soft_and_are_counted(engine):
+    ctrl = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5),
+                       engine=engine).design(MODELS["fir"])
+    assert ctrl.path == ("kernel" if engine == "kernel" else "qp")
     m = ctrl.initial_memory(u_prev=3.0)  # u_{−1} = 3 cannot reach [−1, 1] with |Δu| ≤ 0.5
     u = ctrl.step(m, 0.0, np.ones(5))
     assert ctrl.stats["fallbacks"] == 1 and ctrl.stats["failures"] == 0

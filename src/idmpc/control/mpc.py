@@ -13,10 +13,15 @@ and reported in :attr:`LinearMPC.path`:
 * ``"feedback"`` (no finite bound): the minimizer is linear in
   (s₀, d̂, r, u_{−1}); the gains are computed once per model from the condensed
   form and each step is a few dot products.
+* ``"kernel"`` (input and rate bounds, no output bounds, numba available): the same
+  QP in stage form — state (s_j, u_{j−1}) — solved exactly by the compiled Riccati
+  active-set solver of :mod:`idmpc.qp.riccati` (the nonlinear MPC's engine),
+  warm-started from the shifted working set.
 * ``"qp"``: the sparse QP in z = (s₁…s_T, u₀…u_{T−1}, ε₁…ε_T) is set up once in
   OSQP; each step changes only q, l and u (no refactorization) and warm-starts.
-  A primal-infeasible QP (hard input and rate bounds that contradict) is solved
-  again with the rate bounds softened, and counted.
+
+On either constrained path a QP whose hard input and rate bounds contradict is solved
+again by OSQP with the rate bounds softened, and counted.
 """
 
 from __future__ import annotations
@@ -66,6 +71,9 @@ class MPCSettings:
     polish : bool
         OSQP solution polishing. Off by default: on these problems it was seen to
         return a "successful" polish less accurate than the unpolished iterate.
+    engine : {"auto", "kernel", "osqp"}
+        Solver of the constrained QP: the compiled Riccati kernel (exact; "auto" uses it
+        when numba works and there are no output bounds) or OSQP.
     """
 
     horizon: int = 10
@@ -78,8 +86,11 @@ class MPCSettings:
     eps: float = 1e-8
     polish: bool = False
     max_iter: int = 4000
+    engine: str = "auto"
 
     def __post_init__(self):
+        if self.engine not in ("auto", "kernel", "osqp"):
+            raise ValueError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
         _checks.integer(self.horizon, "horizon", minimum=1)
         _checks.positive(self.input_weight, "input_weight", allow_zero=True)
         _checks.positive(self.rate_weight, "rate_weight", allow_zero=True)
@@ -195,11 +206,28 @@ class LinearMPC:
                 "or rate_weight > 0"
             )
         self._Dm = Dm
-        self.path = "qp" if settings.constrained else "feedback"
+        self.path = self._choose_path()
         self.stats = {"solves": 0, "iterations": 0, "fallbacks": 0, "failures": 0}
         self._gains()
         self._qp = self._build_qp(soft_rate=False) if self.path == "qp" else None
         self._qp_soft = None
+        self._lq = self._build_lq() if self.path == "kernel" else None
+
+    def _choose_path(self) -> str:
+        s = self.settings
+        if not s.constrained:
+            return "feedback"
+        if s.engine == "osqp":
+            return "qp"
+        from idmpc._jit import numba_available, numba_reason
+
+        why = ("output bounds are soft constraints on the state" if self.layout.soft_outputs
+               else "" if numba_available() else f"numba is not available ({numba_reason()})")
+        if not why:
+            return "kernel"
+        if s.engine == "kernel":
+            raise ValueError(f"engine 'kernel': {why}; use engine 'osqp' or 'auto'")
+        return "qp"
 
     # ------------------------------------------------------------- feedback
     def _gains(self) -> None:
@@ -303,6 +331,36 @@ class LinearMPC:
                             max_iter=s.max_iter)
         return _QPState(solver, q0, l0, u0, nz, blocks)
 
+    def _build_lq(self) -> dict:
+        """The stage form for the Riccati kernel: state (s_j, u_{j−1}), input u_j.
+
+        Stage cost (C s_j + d̂ − r_j)² + λ_u u_j² + λ_Δ (u_j − u_{j−1})² for j = 0…T−1 and
+        the output term at s_T; the j = 0 output term is a constant (s₀ is given).
+        """
+        from idmpc.qp.riccati import lq_workspace
+
+        s, pm = self.settings, self.pm
+        T, n = s.horizon, pm.n_states
+        nx = n + 1
+        A = np.zeros((T, nx, nx))
+        A[:, :n, :n] = pm.A
+        B = np.zeros((T, nx, 1))
+        B[:, :n, 0] = pm.B
+        B[:, n, 0] = 1.0
+        Q = np.zeros((T + 1, nx, nx))
+        Q[:, :n, :n] = 2.0 * np.outer(pm.C, pm.C)
+        Q[:T, n, n] = 2.0 * s.rate_weight
+        M = np.zeros((T, nx, 1))
+        M[:, n, 0] = -2.0 * s.rate_weight
+        R = np.full((T, 1, 1), 2.0 * (s.input_weight + s.rate_weight))
+        ulo, uhi = _bounds(s.u_bounds, "u_bounds")
+        dlo, dhi = _bounds(s.du_bounds, "du_bounds")
+        return {"x0": np.zeros(nx), "A": A, "B": B, "c": np.zeros((T, nx)), "Q": Q, "M": M, "R": R,
+                "q": np.zeros((T + 1, nx)), "r": np.zeros((T, 1)), "lo": np.full((T, 1), ulo),
+                "hi": np.full((T, 1), uhi), "dlo": np.array([dlo]), "dhi": np.array([dhi]), "iu": n,
+                "u": np.zeros((T, 1)), "x": np.zeros((T + 1, nx)), "Wb": np.zeros((T, 1), np.int64),
+                "Wr": np.zeros((T, 1), np.int64), "ws": lq_workspace(T, nx, 1), "started": False}
+
     def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
         """(q, l, u) of the step's QP (for tests and external solvers)."""
         qp = self._qp_for(soft_rate)
@@ -384,10 +442,69 @@ class LinearMPC:
         u_prev = float(memory[pm.uprev])
         if self.path == "feedback":
             u = float(self.k_s @ s0 + self.k_d * d + self.k_r @ R + self.k_u * u_prev)
+        elif self.path == "kernel":
+            u = self._solve_lq(s0, d, R, u_prev)
         else:
             u = self._solve(s0, d, R, u_prev)
         memory[:] = pm.Am @ memory + pm.Bmy * y + pm.Bmu * u
         return u
+
+    def _solve_lq(self, s0, d, R, u_prev) -> float:
+        from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, solve_lq
+
+        p, n = self._lq, self.pm.n_states
+        p["x0"][:n] = s0
+        p["x0"][n] = u_prev
+        p["q"][1:, :n] = np.outer(2.0 * (d - np.asarray(R, float)), self.pm.C)   # 2 Cᵀ (d̂ − r_j)
+        u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
+        if p["started"]:   # the previous plan and working set, shifted one stage
+            u[:-1], Wb[:-1], Wr[:-1] = u[1:].copy(), Wb[1:].copy(), Wr[1:].copy()
+        status, it = solve_lq(p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"],
+                              p["lo"], p["hi"], p["dlo"], p["dhi"], p["iu"], u, p["x"], Wb, Wr, p["ws"],
+                              self.settings.max_iter, 6)
+        self.stats["solves"] += 1
+        self.stats["iterations"] += it
+        if status == LQ_SOLVED or status == LQ_CAPPED:
+            p["started"] = True
+            return float(u[0, 0])
+        # contradicting hard bounds (or a singular problem): OSQP with softened rate bounds
+        self.stats["fallbacks"] += 1
+        Wb[:] = 0
+        Wr[:] = 0
+        soft = self._qp_for(True)
+        q, l, uu = self._vectors(soft, s0, d, R, u_prev)
+        soft.solver.update(q=q, l=l, u=uu)
+        res = soft.solver.solve()
+        if not res.status.ok:
+            self.stats["failures"] += 1
+            raise SolverError(f"MPC QP failed: kernel status {status}, softened QP {res.status.value}")
+        return float(res.z[self.layout.u.start])
+
+    def run_compiled(self, A0, B0, C0, r, v, scale):
+        """The whole closed loop in one compiled call (kernel path; a fresh plan).
+
+        Returns (y, u, stable), or None when a QP of the loop was infeasible or failed —
+        then the caller runs it step by step (the softened-QP fallback lives there).
+        """
+        from idmpc.control._loop import lq_mpc_closed_loop
+
+        p, pm = self._lq, self.pm
+        N = v.shape[0]
+        y, u = np.full(N, np.inf), np.full(N, np.inf)
+        p["u"][:] = 0.0
+        p["Wb"][:] = 0
+        p["Wr"][:] = 0
+        code, k, it = lq_mpc_closed_loop(
+            A0, B0, C0, v, r, pm.Sm, pm.Sy, pm.Dm, float(pm.Dy), pm.Am, pm.Bmy, pm.Bmu, int(pm.uprev),
+            pm.C, float(scale), p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"],
+            p["lo"], p["hi"], p["dlo"], p["dhi"], p["iu"], p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
+            self.settings.max_iter, y, u)
+        p["started"] = False
+        if code == 2:
+            return None
+        self.stats["solves"] += k
+        self.stats["iterations"] += it
+        return y, u, code == 0
 
     def _solve(self, s0, d, R, u_prev) -> float:
         qp = self._qp

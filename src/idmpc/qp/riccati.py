@@ -490,6 +490,13 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                 Wb[k, j] = 0
             if (Wr[k, j] < 0 and not np.isfinite(dlo[j])) or (Wr[k, j] > 0 and not np.isfinite(dhi[j])):
                 Wr[k, j] = 0
+    if not _fixings(Wb, Wr, lo, hi, dlo, dhi, ws[18], ws[19]):
+        # a shifted working set can tie one input twice (a bound and a ramp ending on it):
+        # keep the bounds, drop their rate bounds
+        for k in range(T):
+            for j in range(m):
+                if Wb[k, j] != 0:
+                    Wr[k, j] = 0
     # the start, projected onto the bounds, is the first candidate for the primal phase;
     # it is evaluated only if PDAS does not converge (most warm-started steps do)
     ubest[:, :] = u
@@ -563,26 +570,29 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
         kmax = -1
         # the longest feasible step along ustar − ubest, and the bound that blocks it
         alpha, bk, bj, bkind, bside = 1.0, -1, -1, 0, 0
+        # (directions below rounding are zero: a bound that is active and "blocks" with a
+        # step of 1e-17 would enter the working set although it depends on it)
         for k in range(T):
             for j in range(m):
                 p = ustar[k, j] - ubest[k, j]
+                tp = 1e-13 * (1.0 + abs(ubest[k, j]))
                 if Wb[k, j] == 0:
-                    if p > 0.0 and np.isfinite(hi[k, j]):
+                    if p > tp and np.isfinite(hi[k, j]):
                         a = max((hi[k, j] - ubest[k, j]) / p, 0.0)
                         if a < alpha:
                             alpha, bk, bj, bkind, bside = a, k, j, 0, 1
-                    elif p < 0.0 and np.isfinite(lo[k, j]):
+                    elif p < -tp and np.isfinite(lo[k, j]):
                         a = max((lo[k, j] - ubest[k, j]) / p, 0.0)
                         if a < alpha:
                             alpha, bk, bj, bkind, bside = a, k, j, 0, -1
                 if has_rate and Wr[k, j] == 0:
                     pd = p - (ustar[k - 1, j] - ubest[k - 1, j] if k > 0 else 0.0)
                     d = ubest[k, j] - _uprev(k, j, ubest, x0, iu)
-                    if pd > 0.0 and np.isfinite(dhi[j]):
+                    if pd > tp and np.isfinite(dhi[j]):
                         a = max((dhi[j] - d) / pd, 0.0)
                         if a < alpha:
                             alpha, bk, bj, bkind, bside = a, k, j, 1, 1
-                    elif pd < 0.0 and np.isfinite(dlo[j]):
+                    elif pd < -tp and np.isfinite(dlo[j]):
                         a = max((dlo[j] - d) / pd, 0.0)
                         if a < alpha:
                             alpha, bk, bj, bkind, bside = a, k, j, 1, -1
@@ -590,9 +600,12 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
             for k in range(T):
                 for j in range(m):
                     ubest[k, j] += alpha * (ustar[k, j] - ubest[k, j])
+            # exactly onto the blocking bound (no drift), then into the working set
             if bkind == 0:
+                ubest[bk, bj] = lo[bk, bj] if bside < 0 else hi[bk, bj]
                 Wb[bk, bj] = bside
             else:
+                ubest[bk, bj] = _uprev(bk, bj, ubest, x0, iu) + (dlo[bj] if bside < 0 else dhi[bj])
                 Wr[bk, bj] = bside
             kmax = bk
             continue

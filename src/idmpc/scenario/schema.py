@@ -141,6 +141,7 @@ class ApplicationSpec:
     semantics: str | None = None       # default: "model" for P, "controller" for MPC
     metric: str = "mse"                # "mse" | "stationary"
     hessian: tuple[tuple[float, ...], ...] | None = None  # controller = "hessian": V''_app given
+    engine: str = "auto"               # MPC QP: "auto" (compiled kernel when it applies) | "kernel" | "osqp"
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
 
     def __post_init__(self):
@@ -164,7 +165,7 @@ class ApplicationSpec:
         try:
             return MPCSettings(horizon=self.horizon, input_weight=self.input_weight,
                                rate_weight=self.rate_weight, u_bounds=self.u_bounds,
-                               du_bounds=self.du_bounds, y_bounds=self.y_bounds)
+                               du_bounds=self.du_bounds, y_bounds=self.y_bounds, engine=self.engine)
         except ValueError as exc:
             _fail("application", str(exc))
 

@@ -39,7 +39,8 @@ class ClosedLoopResult:
         False when the closed loop is unstable (linear path: spectral radius ≥ 1)
         or the run diverged (step path; the rest of y and u is then inf).
     path : str
-        "linear" (exact LTI simulation) or "steps" (QP loop).
+        "linear" (exact LTI simulation), "kernel" (the compiled MPC loop) or "steps"
+        (a Python loop over QP steps).
     spectral_radius : float or None
         Of the closed-loop matrix (linear path).
     qp_stats : dict
@@ -109,12 +110,18 @@ def simulate_closed_loop(plant, controller, reference, disturbance=None) -> Clos
         # ≤ 1 + 1e-9: a plant–model error mode of an integrator stays at exactly 1 (marginal)
         return ClosedLoopResult(out[:, 0], out[:, 1], r, radius < 1.0 + 1e-9, "linear", radius)
     A0, B0, C0 = _plant(plant)
+    scale = _DIVERGED * (1.0 + np.max(np.abs(r)) + np.max(np.abs(v)))
+    before = dict(controller.stats)
+    if getattr(controller, "path", "") == "kernel":
+        done = controller.run_compiled(A0, B0, C0, r, v, scale)
+        if done is not None:
+            y, u, stable = done
+            stats = {key: controller.stats[key] - before.get(key, 0) for key in controller.stats}
+            return ClosedLoopResult(y, u, r, stable, "kernel", None, stats)
     x = np.zeros(A0.shape[0])
     m = controller.initial_memory()
     y = np.full(N, np.inf)
     u = np.full(N, np.inf)
-    before = dict(controller.stats)
-    scale = _DIVERGED * (1.0 + np.max(np.abs(r)) + np.max(np.abs(v)))
     stable = True
     for k in range(N):
         yk = float(C0 @ x) + v[k]
