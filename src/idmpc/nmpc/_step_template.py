@@ -70,28 +70,32 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
     aug = nx > n
     F, Jx, Ju, Y, J = lbuf
     ny = Y.shape[0]
-    # ---- shift the previous plan by one sample (the first sample holds x and u_{−1})
-    if first:
-        for k in range(T + 1):
-            xp[k, :] = x_meas
-        for k in range(T):
-            up[k, :] = u_prev
-            wb[k, :] = 0
-            wr[k, :] = 0
-    else:
-        for k in range(T):
-            xp[k, :] = xp_old[k + 1]
-            up[k, :] = up_old[min(k + 1, T - 1)]
-            wb[k, :] = wb_old[min(k + 1, T - 1)]
-            wr[k, :] = wr_old[min(k + 1, T - 1)]
-        xp[T, :] = xp_old[T]
-    xp[0, :] = x_meas
+    # ---- shift the previous plan by one sample (the first sample holds x and u_{−1});
+    # element loops: slice assignments cost ~50 ns each in compiled code (views, checks)
+    for k in range(T + 1):
+        src = k if first else min(k + 1, T)
+        for i in range(n):
+            xp[k, i] = x_meas[i] if (first or k == 0) else xp_old[src, i]
+    for k in range(T):
+        src = min(k + 1, T - 1)
+        for a in range(m):
+            if first:
+                up[k, a] = u_prev[a]
+                wb[k, a] = 0
+                wr[k, a] = 0
+            else:
+                up[k, a] = up_old[src, a]
+                wb[k, a] = wb_old[src, a]
+                wr[k, a] = wr_old[src, a]
     # ---- linearize along the shifted plan (or once at (x_t, u_{t−1}): the thesis's LTI)
     for k in range(T):
         if lti and k > 0:
-            A[k, :n, :n] = A[0, :n, :n]
-            B[k, :n, :] = B[0, :n, :]
-            c[k, :n] = c[0, :n]
+            for i in range(n):
+                for j in range(n):
+                    A[k, i, j] = A[0, i, j]
+                for j in range(m):
+                    B[k, i, j] = B[0, i, j]
+                c[k, i] = c[0, i]
             continue
         xk = x_meas if lti else xp[k]
         uk = u_prev if lti else up[k]
@@ -148,8 +152,9 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
                              us, xs, wb, wr, ws, max_iter, pdas_passes)
     if status == LQ_INFEASIBLE or status == LQ_FAILED:
         for k in range(T):
-            wb[k, :] = 0
-            wr[k, :] = 0
+            for a in range(m):
+                wb[k, a] = 0
+                wr[k, a] = 0
         return status, iters
     for k in range(T + 1):
         for i in range(n):

@@ -498,7 +498,7 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                 if Wb[k, j] != 0:
                     Wr[k, j] = 0
     # the start, projected onto the bounds, is the first candidate for the primal phase;
-    # it is evaluated only if PDAS does not converge (most warm-started steps do)
+    # it is evaluated only if PDAS does not converge soon (most warm-started steps do)
     ubest[:, :] = u
     Jbest = np.inf
     started = False
@@ -530,6 +530,9 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                     kmax = k
         if kmax < 0:
             return LQ_SOLVED, it   # primal and dual feasible: optimal
+        if it < 2:
+            continue               # a warm start usually converges in the second pass: the
+            #                        candidates for the primal phase are kept from then on
         if not started:
             started = True
             if not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
