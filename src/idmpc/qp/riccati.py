@@ -361,8 +361,6 @@ def _project(u, x0, lo, hi, dlo, dhi, iu, has_rate):
     return True
 
 
-
-
 @njit
 def _multipliers(Wb, Wr, g, mode, mub, mur):
     """Multipliers (≥ 0 when right) of the active bounds from the reduced gradients g.
