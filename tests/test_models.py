@@ -15,6 +15,8 @@ MODELS = {
     "oe": idmpc.output_error([1.0, 0.5], [-1.2, 0.5]),
     "armax": idmpc.armax([-0.5], [1.0, 0.3], [0.4, 0.2]),
     "bj": idmpc.box_jenkins([0.8], [0.3], [-0.6], [-0.5]),
+    # an integrating plant with its pole at z = 1 known (not a parameter)
+    "oe-integrator": idmpc.output_error([1.0, 0.5], [-0.5], integrators=1),
 }
 
 
@@ -32,10 +34,14 @@ def test_polynomial_simulation_is_the_difference_equation(name):
     rng = np.random.default_rng(1)
     u, e = rng.standard_normal(300), rng.standard_normal(300)
     y = m.simulate(u, e)
-    # Independent: A F D y = B D u + C F e, solved by an explicit recursion.
-    lhs = np.convolve(np.convolve(m.A, m.F), m.D)
+    # Independent: A F̄ D y = B D u + C F̄ e (F̄ = F (1 − q⁻¹)^integrators), solved by an
+    # explicit recursion.
+    F = m.F
+    for _ in range(m.integrators):
+        F = np.convolve(F, [1.0, -1.0])
+    lhs = np.convolve(np.convolve(m.A, F), m.D)
     rhs = np.convolve(m.B, m.D)
-    rhs = np.convolve(rhs, u)[:300] + np.convolve(np.convolve(m.C, m.F), e)[:300]
+    rhs = np.convolve(rhs, u)[:300] + np.convolve(np.convolve(m.C, F), e)[:300]
     yy = np.zeros(300)
     for t in range(300):
         yy[t] = rhs[t] - sum(lhs[k] * yy[t - k] for k in range(1, min(len(lhs), t + 1)))

@@ -203,3 +203,24 @@ def test_records_round_trip_non_finite_numbers(tmp_path):
     append_record(tmp_path / "r.jsonl", {"v": float("inf"), "x": np.float64(0.1) + 0.2, "a": np.arange(2)})
     (rec,) = read_records(tmp_path / "r.jsonl")
     assert rec["v"] == float("inf") and rec["x"] == 0.1 + 0.2 and rec["a"] == [0, 1]
+
+
+@pytest.mark.parametrize("parametrization", ["oe", "oe-integrator"])
+def test_integrating_oe_models_of_the_dc_motor_are_designed(parametrization):
+    """The OE models of the integrating DC motor (pole at z = 1 free, or known): their
+    information spans many decades and their coefficients are strongly correlated; the
+    design SDP must still solve accurately (it did not with a diagonal congruence)."""
+    import warnings
+
+    sc = load_scenario("dcmotor-mpc-oe", overrides={"model.parametrization": parametrization})
+    model = sc.model.build()
+    grey = load_scenario("dcmotor-mpc").model.build()
+    w = np.linspace(0.01, 3.0, 25)
+    np.testing.assert_allclose(model.freqresp(w)[0], grey.freqresp(w)[0], rtol=1e-8)
+    assert model.integrators == (1 if parametrization == "oe-integrator" else 0)
+    assert model.n_params == (7 if parametrization == "oe-integrator" else 8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # V_app at far-off θ on boundary rays
+        r = design_experiment(sc, runs=0)
+    assert r.design.status == "optimal"
+    assert 1.0 < r.design.power_ratio < 100.0

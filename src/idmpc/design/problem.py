@@ -3,8 +3,11 @@
 
 Numerics: the spectrum parameters are scaled by σ, the input power a white input
 would need (so the solver sees c̃ = c/σ of order one), and every information LMI
-is multiplied on both sides by T = diag(1/√diag(reference matrix)), a congruence
-that keeps the feasible set and puts the LMI entries near one.
+is multiplied on both sides by T = R^(−1/2), R the reference matrix (information of
+that white input plus the requirement), a congruence that keeps the feasible set and
+puts the LMIs near the identity even when the parameters are strongly correlated (the
+coefficients of an OE model of an integrating plant: a diagonal scaling left that
+design unsolvable); diag(R)^(−1/2) where R is singular.
 """
 
 from __future__ import annotations
@@ -132,7 +135,13 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
     ref = maps.info0 + sigma * unit + sum((a.required(N, lam) for a in app), np.zeros((d, d)))
     dg = np.diag(ref).copy()
     dg[dg <= 1e-300] = 1.0
-    T = np.diag(1.0 / np.sqrt(dg))
+    # congruence by ref^(-1/2): correlated parameters (the coefficients of a polynomial
+    # model) leave a diagonal scaling with LMIs spanning many decades
+    lam_ref, V = np.linalg.eigh(0.5 * (ref + ref.T))
+    if np.all(np.isfinite(lam_ref)) and lam_ref.min() > 1e-12 * lam_ref.max() > 0:
+        T = (V / np.sqrt(lam_ref)) @ V.T
+    else:
+        T = np.diag(1.0 / np.sqrt(dg))
 
     ct = cp.Variable(K, name="c_scaled")
     c = sigma * ct

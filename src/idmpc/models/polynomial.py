@@ -60,6 +60,10 @@ class PolynomialModel:
         Input delay in samples (B starts at q⁻ⁿᵏ), ≥ 0.
     structure : str
         Name of the structure ("fir", "arx", "oe", "armax", "bj"), for reports.
+    integrators : int
+        Known poles at z = 1 of G (not parameters): G = B / (A F (1 − q⁻¹)^integrators).
+        For integrating plants: a free pole at z = 1 makes ∂G/∂f a double pole there and
+        the stationary information unbounded near ω = 0; a known one does not.
     """
 
     theta: np.ndarray
@@ -70,9 +74,10 @@ class PolynomialModel:
     nf: int = 0
     nk: int = 1
     structure: str = "polynomial"
+    integrators: int = 0
 
     def __post_init__(self):
-        for name in ("na", "nc", "nd", "nf", "nk"):
+        for name in ("na", "nc", "nd", "nf", "nk", "integrators"):
             _checks.integer(getattr(self, name), name, minimum=0)
         _checks.integer(self.nb, "nb", minimum=1)
         theta = _checks.vector(self.theta, "theta")
@@ -136,8 +141,16 @@ class PolynomialModel:
 
     @property
     def F(self) -> np.ndarray:
-        """Coefficients [1, f₁, …] of F(q)."""
+        """Coefficients [1, f₁, …] of F(q) (the free part of G's denominator)."""
         return self._monic("f")
+
+    @property
+    def F_total(self) -> np.ndarray:
+        """F(q) (1 − q⁻¹)^integrators: all of G's denominator but A."""
+        out = self.F
+        for _ in range(self.integrators):
+            out = P.polymul(out, [1.0, -1.0])
+        return out
 
     def with_theta(self, theta) -> PolynomialModel:
         """The same structure with parameters ``theta``."""
@@ -146,32 +159,34 @@ class PolynomialModel:
     # ----------------------------------------------------------- transfer fns
     def transfer_functions(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """((num_G, den_G), (num_H, den_H)) in powers of q⁻¹."""
-        return (self.B, P.polymul(self.A, self.F)), (self.C, P.polymul(self.A, self.D))
+        return (self.B, P.polymul(self.A, self.F_total)), (self.C, P.polymul(self.A, self.D))
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
         """G(e^{iω}) and H(e^{iω}), each shape (n_omega,), ω in rad/sample."""
         z1 = np.exp(-1j * np.asarray(omega, dtype=float))
         ev = lambda c: P.polyval(z1, c)  # noqa: E731 - polynomial in q⁻¹
-        g = ev(self.B) / (ev(self.A) * ev(self.F))
+        g = ev(self.B) / (ev(self.A) * ev(self.F_total))
         h = ev(self.C) / (ev(self.A) * ev(self.D))
         return g, h
 
     def sensitivity(self, omega) -> tuple[np.ndarray, np.ndarray]:
         """∂G/∂θ and ∂H/∂θ at e^{iω}, each shape (n_omega, d), analytic.
 
-        ∂G/∂a_k = −q⁻ᵏ G/A, ∂G/∂b_k = q⁻⁽ⁿᵏ⁺ᵏ⁻¹⁾/(AF), ∂G/∂f_k = −q⁻ᵏ G/F,
+        ∂G/∂a_k = −q⁻ᵏ G/A, ∂G/∂b_k = q⁻⁽ⁿᵏ⁺ᵏ⁻¹⁾/(AF̄), ∂G/∂f_k = −q⁻ᵏ G/F
+        (F̄ = F (1 − q⁻¹)^integrators),
         ∂H/∂a_k = −q⁻ᵏ H/A, ∂H/∂c_k = q⁻ᵏ/(AD), ∂H/∂d_k = −q⁻ᵏ H/D.
         """
         omega = np.asarray(omega, dtype=float)
         z1 = np.exp(-1j * omega)
         ev = lambda c: P.polyval(z1, c)  # noqa: E731
         a, f, c, d = ev(self.A), ev(self.F), ev(self.C), ev(self.D)
-        g, h = ev(self.B) / (a * f), c / (a * d)
+        ft = ev(self.F_total)
+        g, h = ev(self.B) / (a * ft), c / (a * d)
         zk = lambda n, first=1: z1[:, None] ** np.arange(first, first + n)  # noqa: E731
         zeros = lambda n: np.zeros((omega.shape[0], n), dtype=complex)  # noqa: E731
         dG = np.hstack([
             -zk(self.na) * (g / a)[:, None],
-            zk(self.nb, self.nk) / (a * f)[:, None],
+            zk(self.nb, self.nk) / (a * ft)[:, None],
             zeros(self.nc),
             zeros(self.nd),
             -zk(self.nf) * (g / f)[:, None],
@@ -229,22 +244,22 @@ class PolynomialModel:
         """Prediction errors ε = H⁻¹(y − G u) = (D/C)(A y − (B/F) u), shape (N,)."""
         y, u = self._data(y, u)
         self.check_predictor()
-        v = lfilter(self.A, [1.0], y) - lfilter(self.B, self.F, u)
+        v = lfilter(self.A, [1.0], y) - lfilter(self.B, self.F_total, u)
         return lfilter(self.D, self.C, v)
 
     def residual_jacobian(self, y, u) -> tuple[np.ndarray, np.ndarray]:
         """ε and ∂ε/∂θ (shape (N,), (N, d)), analytic. ψ = −∂ε/∂θ is the gradient of ŷ."""
         y, u = self._data(y, u)
         self.check_predictor()
-        A, B, C, D, F = self.A, self.B, self.C, self.D, self.F
-        v = lfilter(A, [1.0], y) - lfilter(B, F, u)
+        A, B, C, D, F, Ft = self.A, self.B, self.C, self.D, self.F, self.F_total
+        v = lfilter(A, [1.0], y) - lfilter(B, Ft, u)
         eps = lfilter(D, C, v)
         cols = []
         if self.na:  # ∂ε/∂a_k = (D/C) q⁻ᵏ y
             base = lfilter(D, C, y)
             cols += [_shift(base, k) for k in range(1, self.na + 1)]
-        # ∂ε/∂b_k = −(D/(CF)) q⁻⁽ⁿᵏ⁺ᵏ⁻¹⁾ u
-        base = -lfilter(D, P.polymul(C, F), u)
+        # ∂ε/∂b_k = −(D/(CF̄)) q⁻⁽ⁿᵏ⁺ᵏ⁻¹⁾ u
+        base = -lfilter(D, P.polymul(C, Ft), u)
         cols += [_shift(base, self.nk + k) for k in range(self.nb)]
         if self.nc:  # ∂ε/∂c_k = −q⁻ᵏ ε / C
             base = -lfilter([1.0], C, eps)
@@ -252,8 +267,8 @@ class PolynomialModel:
         if self.nd:  # ∂ε/∂d_k = q⁻ᵏ v / C
             base = lfilter([1.0], C, v)
             cols += [_shift(base, k) for k in range(1, self.nd + 1)]
-        if self.nf:  # ∂ε/∂f_k = (D B)/(C F²) q⁻ᵏ u
-            base = lfilter(P.polymul(D, B), P.polymul(C, P.polymul(F, F)), u)
+        if self.nf:  # ∂ε/∂f_k = (D B)/(C F F̄) q⁻ᵏ u
+            base = lfilter(P.polymul(D, B), P.polymul(C, P.polymul(F, Ft)), u)
             cols += [_shift(base, k) for k in range(1, self.nf + 1)]
         return eps, np.column_stack(cols)
 
@@ -265,11 +280,12 @@ class PolynomialModel:
     @property
     def is_linear_regression(self) -> bool:
         """True for FIR and ARX (ŷ linear in θ: least squares applies)."""
-        return self.nc == 0 and self.nd == 0 and self.nf == 0
+        return self.nc == 0 and self.nd == 0 and self.nf == 0 and self.integrators == 0
 
     def __repr__(self) -> str:
         pars = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.names, self.theta, strict=True))
-        return f"PolynomialModel[{self.structure}]({pars}, nk={self.nk})"
+        extra = f", integrators={self.integrators}" if self.integrators else ""
+        return f"PolynomialModel[{self.structure}]({pars}, nk={self.nk}{extra})"
 
 
 def _coeffs(x, name: str, *, min_length: int = 0) -> np.ndarray:
@@ -288,10 +304,12 @@ def arx(a, b, *, nk: int = 1) -> PolynomialModel:
     return PolynomialModel(np.concatenate((a, b)), na=a.size, nb=b.size, nk=nk, structure="arx")
 
 
-def output_error(b, f, *, nk: int = 1) -> PolynomialModel:
-    """Output-error model y = (B/F) u + e."""
+def output_error(b, f, *, nk: int = 1, integrators: int = 0) -> PolynomialModel:
+    """Output-error model y = (B/F) u + e, or y = B/(F (1 − q⁻¹)^integrators) u + e with
+    known integrators (not parameters)."""
     b, f = _coeffs(b, "b", min_length=1), _coeffs(f, "f")
-    return PolynomialModel(np.concatenate((b, f)), nb=b.size, nf=f.size, nk=nk, structure="oe")
+    return PolynomialModel(np.concatenate((b, f)), nb=b.size, nf=f.size, nk=nk, structure="oe",
+                           integrators=integrators)
 
 
 def armax(a, b, c, *, nk: int = 1) -> PolynomialModel:

@@ -57,7 +57,7 @@ class ModelSpec:
     lambda0: float = 0.1
     Ts: float = 0.05                      # dcmotor only [s]
     free: tuple[str, ...] = ("kS", "fS", "J2", "ka")  # dcmotor only
-    parametrization: str = "greybox"      # dcmotor: "greybox" or "oe"
+    parametrization: str = "greybox"      # dcmotor: "greybox", "oe" or "oe-integrator"
 
     def __post_init__(self):
         w = "model"
@@ -69,8 +69,9 @@ class ModelSpec:
             _fail(f"{w}.b", "is required (the B polynomial coefficients)")
         if self.structure in ("arx", "armax") and not self.a:
             _fail(f"{w}.a", f"is required for structure {self.structure!r}")
-        if self.parametrization not in ("greybox", "oe"):
-            _fail(f"{w}.parametrization", f"must be 'greybox' or 'oe', got {self.parametrization!r}")
+        if self.parametrization not in ("greybox", "oe", "oe-integrator"):
+            _fail(f"{w}.parametrization",
+                  f"must be 'greybox', 'oe' or 'oe-integrator', got {self.parametrization!r}")
 
     def build(self):
         """The idmpc model at θ₀."""
@@ -95,7 +96,16 @@ class ModelSpec:
             import numpy as np
 
             nk = int(np.argmax(np.abs(num) > 1e-14 * np.max(np.abs(num))))
-            return idmpc.output_error(num[nk:], den[1:], nk=nk)
+            if self.parametrization == "oe":
+                return idmpc.output_error(num[nk:], den[1:], nk=nk)
+            # the motor's integrator known: den = F (1 − q⁻¹), θ = (b, f) of the rest
+            from numpy.polynomial import polynomial as P
+
+            f, rest = P.polydiv(den, [1.0, -1.0])
+            if np.max(np.abs(rest)) > 1e-9 * np.max(np.abs(den)):
+                _fail("model.parametrization", "'oe-integrator' needs a pole at z = 1 (an "
+                      f"integrating plant); this transfer function's denominator is {den}")
+            return idmpc.output_error(num[nk:], f[1:], nk=nk, integrators=1)
         except (ValueError, TypeError) as exc:
             _fail("model", str(exc))
 
