@@ -187,3 +187,22 @@ def test_signals_carry_exact_power():
     assert white_noise(10, 3.0, seed=1).power == 3.0
     assert prbs(10, amplitude=2.0).power == 4.0
     assert idmpc.white_spectrum(2.0).density([0.0, 1.0]).tolist() == [2.0, 2.0]
+
+
+@pytest.mark.parametrize("a", [[-1.2, 0.5, 0.1], [0.3], [-0.5, -0.2], []])
+def test_ar_correlation_is_the_impulse_response_autocorrelation(a):
+    from scipy.signal import lfilter
+
+    spec = AutoregressiveSpectrum(a, 0.7)
+    h = lfilter([1.0], spec.polynomial, np.r_[1.0, np.zeros(4000)])
+    expected = 0.7 * np.array([h[: h.size - k] @ h[k:] for k in range(15)])
+    np.testing.assert_allclose(spec.correlation(np.arange(15)), expected, atol=1e-13)
+
+
+def test_ar_correlation_next_to_the_unit_circle_is_exact_and_immediate():
+    """AR(1) with φ = 1 − 1e-9 (a maximum-entropy extension on the positivity boundary):
+    R(k) = σ² φ^k / (1 − φ²); an impulse response would need ~1e10 samples."""
+    phi = 1.0 - 1e-9
+    spec = AutoregressiveSpectrum([-phi], 1.0)
+    k = np.arange(10)
+    np.testing.assert_allclose(spec.correlation(k), phi**k / (1.0 - phi**2), rtol=1e-6)

@@ -128,18 +128,27 @@ class AutoregressiveSpectrum:
         return self.sigma2 / np.abs(np.polynomial.polynomial.polyval(z, self.polynomial)) ** 2
 
     def correlation(self, lags) -> np.ndarray:
-        """R(k) for integer ``lags``, from the impulse response of 1/A."""
-        from scipy.signal import lfilter
+        """R(k) for integer ``lags``: R(0…n) from the Yule–Walker equations
+        R(k) + Σᵢ aᵢ R(|k − i|) = σ² δ_k, then the recursion R(k) = −Σᵢ aᵢ R(k − i).
 
+        Exact and O(n² + lags) even with poles next to the unit circle (a maximum-entropy
+        extension of a correlation sequence on the positivity boundary), where an impulse
+        response would need millions of samples to decay.
+        """
         lags = np.abs(np.asarray(lags, dtype=int))
-        radius = np.max(np.abs(np.roots(self.polynomial))) if self.a.size else 0.0
-        # Impulse response long enough that the neglected tail is below 1e-17 relative.
-        n_tail = 64 if radius < 1e-3 else int(np.ceil(-40.0 / np.log(radius))) + 64
-        n = int(np.max(lags, initial=0)) + n_tail
-        impulse = np.zeros(n)
-        impulse[0] = 1.0
-        h = lfilter([1.0], self.polynomial, impulse)
-        r = self.sigma2 * np.array([h[: n - k] @ h[k:] for k in range(int(np.max(lags, initial=0)) + 1)])
+        a = self.polynomial
+        n = a.size - 1
+        kmax = int(np.max(lags, initial=0))
+        M = np.zeros((n + 1, n + 1))
+        for k in range(n + 1):
+            for i in range(n + 1):
+                M[k, abs(k - i)] += a[i]
+        rhs = np.zeros(n + 1)
+        rhs[0] = self.sigma2
+        r = np.zeros(max(kmax, n) + 1)
+        r[: n + 1] = np.linalg.solve(M, rhs)
+        for k in range(n + 1, kmax + 1):
+            r[k] = -(a[1:] @ r[k - n : k][::-1])    # a₁ R(k−1) + … + a_n R(k−n)
         return r[lags]
 
     @property
