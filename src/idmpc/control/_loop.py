@@ -12,7 +12,33 @@ import numpy as np
 from idmpc._jit import njit
 from idmpc.qp.riccati import LQ_CAPPED, solve_lq
 
-__all__ = ["lq_mpc_closed_loop"]
+__all__ = ["lq_mpc_closed_loop", "lq_mpc_sample"]
+
+
+@njit
+def lq_mpc_sample(s0, u_prev, d, preview, Cp, shift, x0a, A, B, c, Q, M, R, q, rr, lo, hi, dlo, dhi,
+                  iu, uplan, xs, Wb, Wr, ws, max_iter):
+    """One sample of the linear MPC on the kernel: its QP data, the warm start, the solve.
+
+    x0a ← (s₀, u_{k−1}); q_j ← 2 Cᵀ(d̂ − r_j) for the preview r_1…r_T; with ``shift`` the
+    previous plan and working set move one stage. Returns :func:`solve_lq`'s (status,
+    iterations); the input is uplan[0, 0].
+    """
+    n = s0.shape[0]
+    T = uplan.shape[0]
+    for i in range(n):
+        x0a[i] = s0[i]
+    x0a[n] = u_prev
+    for j in range(1, T + 1):
+        e = 2.0 * (d - preview[j - 1])
+        for i in range(n):
+            q[j, i] = e * Cp[i]
+    if shift:
+        for j in range(T - 1):
+            uplan[j, 0] = uplan[j + 1, 0]
+            Wb[j, 0] = Wb[j + 1, 0]
+            Wr[j, 0] = Wr[j + 1, 0]
+    return solve_lq(x0a, A, B, c, Q, M, R, q, rr, lo, hi, dlo, dhi, iu, uplan, xs, Wb, Wr, ws, max_iter, 6)
 
 
 @njit
@@ -21,11 +47,11 @@ def lq_mpc_closed_loop(A0, B0, C0, v, r, Sm, Sy, Dm, Dy, Am, Bmy, Bmu, iprev, Cp
                        max_iter, y_out, u_out):
     """Simulate plant x⁺ = A0 x + B0 u, y = C0 x + v with the MPC; fills y_out, u_out.
 
-    The MPC's stage data (A…dhi, from ``LinearMPC``) are fixed; per sample only x0a (the
-    observer's s₀ and u_{k−1}) and q (2 Cᵀ(d̂ − r_{k+j}), the preview held at the end)
-    change, and the plan and working set are shifted. Returns (code, k, iterations):
-    code 0 done, 1 diverged at sample k (|y| ≥ scale), 2 the QP at sample k was
-    infeasible or failed (the caller reruns that loop step by step).
+    The MPC's stage data (A…dhi, from ``LinearMPC``) are fixed; each sample runs the
+    observer (s₀, d̂ from the memory and y_k) and :func:`lq_mpc_sample` with the preview
+    r_{k+1…k+T} held at the end. Returns (code, k, iterations): code 0 done, 1 diverged
+    at sample k (|y| ≥ scale), 2 the QP at sample k was infeasible or failed (the caller
+    reruns that loop step by step, where the softened-QP fallback lives).
     """
     N = v.shape[0]
     n0, nm, n = A0.shape[0], Am.shape[0], Sm.shape[0]
@@ -34,6 +60,8 @@ def lq_mpc_closed_loop(A0, B0, C0, v, r, Sm, Sy, Dm, Dy, Am, Bmy, Bmu, iprev, Cp
     xn = np.zeros(n0)
     mem = np.zeros(nm)
     mn = np.zeros(nm)
+    s0 = np.zeros(n)
+    preview = np.zeros(T)
     iters = 0
     for k in range(N):
         yk = v[k]
@@ -48,19 +76,11 @@ def lq_mpc_closed_loop(A0, B0, C0, v, r, Sm, Sy, Dm, Dy, Am, Bmy, Bmu, iprev, Cp
             s = Sy[i] * yk
             for j in range(nm):
                 s += Sm[i, j] * mem[j]
-            x0a[i] = s
-        x0a[n] = mem[iprev]
-        for j in range(1, T + 1):
-            e = 2.0 * (d - r[min(k + j, N - 1)])
-            for i in range(n):
-                q[j, i] = e * Cp[i]
-        if k > 0:
-            for j in range(T - 1):
-                uplan[j, 0] = uplan[j + 1, 0]
-                Wb[j, 0] = Wb[j + 1, 0]
-                Wr[j, 0] = Wr[j + 1, 0]
-        status, it = solve_lq(x0a, A, B, c, Q, M, R, q, rr, lo, hi, dlo, dhi, iu, uplan, xs, Wb, Wr, ws,
-                              max_iter, 6)
+            s0[i] = s
+        for j in range(T):
+            preview[j] = r[min(k + 1 + j, N - 1)]
+        status, it = lq_mpc_sample(s0, mem[iprev], d, preview, Cp, k > 0, x0a, A, B, c, Q, M, R, q, rr,
+                                   lo, hi, dlo, dhi, iu, uplan, xs, Wb, Wr, ws, max_iter)
         iters += it
         if status > LQ_CAPPED:
             return 2, k, iters

@@ -450,18 +450,15 @@ class LinearMPC:
         return u
 
     def _solve_lq(self, s0, d, R, u_prev) -> float:
-        from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, solve_lq
+        from idmpc.control._loop import lq_mpc_sample
+        from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED
 
-        p, n = self._lq, self.pm.n_states
-        p["x0"][:n] = s0
-        p["x0"][n] = u_prev
-        p["q"][1:, :n] = np.outer(2.0 * (d - np.asarray(R, float)), self.pm.C)   # 2 Cᵀ (d̂ − r_j)
+        p = self._lq
         u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
-        if p["started"]:   # the previous plan and working set, shifted one stage
-            u[:-1], Wb[:-1], Wr[:-1] = u[1:].copy(), Wb[1:].copy(), Wr[1:].copy()
-        status, it = solve_lq(p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"],
-                              p["lo"], p["hi"], p["dlo"], p["dhi"], p["iu"], u, p["x"], Wb, Wr, p["ws"],
-                              self.settings.max_iter, 6)
+        status, it = lq_mpc_sample(
+            np.asarray(s0, float), float(u_prev), float(d), np.asarray(R, float), self.pm.C, p["started"],
+            p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"], p["lo"], p["hi"],
+            p["dlo"], p["dhi"], p["iu"], u, p["x"], Wb, Wr, p["ws"], self.settings.max_iter)
         self.stats["solves"] += 1
         self.stats["iterations"] += it
         if status == LQ_SOLVED or status == LQ_CAPPED:
