@@ -465,17 +465,21 @@ class LinearMPC:
             p["started"] = True
             return float(u[0, 0])
         # contradicting hard bounds (or a singular problem): OSQP with softened rate bounds
-        self.stats["fallbacks"] += 1
         Wb[:] = 0
         Wr[:] = 0
-        soft = self._qp_for(True)
-        q, l, uu = self._vectors(soft, s0, d, R, u_prev)
-        soft.solver.update(q=q, l=l, u=uu)
-        res = soft.solver.solve()
+        res = self._solve_softened(s0, d, R, u_prev)
         if not res.status.ok:
             self.stats["failures"] += 1
             raise SolverError(f"MPC QP failed: kernel status {status}, softened QP {res.status.value}")
         return float(res.z[self.layout.u.start])
+
+    def _solve_softened(self, s0, d, R, u_prev):
+        """The step's QP with the rate bounds softened (OSQP), counted as a fallback."""
+        self.stats["fallbacks"] += 1
+        soft = self._qp_for(True)
+        q, l, u = self._vectors(soft, s0, d, R, u_prev)
+        soft.solver.update(q=q, l=l, u=u)
+        return soft.solver.solve()
 
     def run_compiled(self, A0, B0, C0, r, v, scale):
         """The whole closed loop in one compiled call (kernel path; a fresh plan).
@@ -519,11 +523,7 @@ class LinearMPC:
         self.stats["solves"] += 1
         self.stats["iterations"] += res.iterations
         if res.status is QPStatus.PRIMAL_INFEASIBLE:
-            self.stats["fallbacks"] += 1
-            soft = self._qp_for(True)
-            q, l, u = self._vectors(soft, s0, d, R, u_prev)
-            soft.solver.update(q=q, l=l, u=u)
-            res = soft.solver.solve()
+            res = self._solve_softened(s0, d, R, u_prev)
         if not res.status.ok:
             self.stats["failures"] += 1
             if qp.z is None:
