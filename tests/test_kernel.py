@@ -207,12 +207,19 @@ def test_generated_derivatives_equal_casadi(plant_name):
     rng = np.random.default_rng(0)
     for _ in range(5):
         x, u = rng.normal(size=plant.n), rng.normal(size=plant.m)
-        F, Jx, Ju = np.zeros(plant.n), np.zeros((plant.n, plant.n)), np.zeros((plant.n, plant.m))
-        mod.lin(x, u, 0.03, F, Jx, Ju)
+        # stage 1 of a 3-stage buffer, augmented by 2 (those entries must stay untouched)
+        X, U = np.full((3, plant.n), np.nan), np.full((3, plant.m), np.nan)
+        X[1], U[1] = x, u
+        Ak = np.full((3, plant.n + 2, plant.n + 2), 7.0)
+        Bk, ck = np.full((3, plant.n + 2, plant.m), 7.0), np.full((3, plant.n + 2), 7.0)
+        mod.lin(X, U, 1, 0.03, Ak, Bk, ck)
         A, B, c = lin(x[None], u[None])
-        assert np.allclose(Jx, A[0], rtol=1e-12, atol=1e-12)
-        assert np.allclose(Ju, B[0], rtol=1e-12, atol=1e-12)
-        assert np.allclose(F, A[0] @ x + B[0] @ u + c[0], rtol=1e-12, atol=1e-12)
+        n = plant.n
+        assert np.allclose(Ak[1, :n, :n], A[0], rtol=1e-12, atol=1e-12)
+        assert np.allclose(Bk[1, :n], B[0], rtol=1e-12, atol=1e-12)
+        assert np.allclose(ck[1, :n], c[0], rtol=1e-12, atol=1e-10)
+        assert np.all(Ak[[0, 2]] == 7.0) and np.all(Ak[1, n:] == 7.0) and np.all(Ak[1, :, n:] == 7.0)
+        assert np.all(ck[1, n:] == 7.0) and np.all(Bk[1, n:] == 7.0)
 
 
 def test_unsupported_operation_is_named():
@@ -223,7 +230,7 @@ def test_unsupported_operation_is_named():
     x = ca.MX.sym("x", 2, 2)
     f = ca.Function("f", [x], [ca.inv(x)])
     with pytest.raises(UnsupportedOperation, match="cannot write CasADi operation"):
-        function_source(f, "f", ["x"], [("Y", 2)])
+        function_source(f, "f", ["X", "Y"], ["X[{i}]"], ["Y[{r}, {c}]"])
 
 
 @pytest.mark.parametrize("name, steps", [("pendulum-balance", 60), ("pendulum-swingup", 120),
@@ -245,10 +252,9 @@ def test_recorded_step_qps_match_osqp_and_clarabel(pendulum, name, steps):
         if k % 10:
             continue
         assert rec.status == "solved"
-        p = dict(x0=ker._x0a.copy(), A=ker._A.copy(), B=ker._B.copy(), c=ker._c.copy(), Q=ker._Q.copy(),
-                 M=ker._M.copy(), R=ker._R.copy(), q=ker._q.copy(), r=ker._r.copy(), lo=ker._lo,
-                 hi=ker._hi, dlo=ker._dlo, dhi=ker._dhi, iu=-1)
-        J = lq_cost(ker._xs, ker._us, p["Q"], p["M"], p["R"], p["q"], p["r"])
+        p = ker.last_problem()
+        xs, us = p.pop("x"), p.pop("u")
+        J = lq_cost(xs, us, p["Q"], p["M"], p["R"], p["q"], p["r"])
         Jc, _ = clarabel(p)
         P, qv, E, e, G, g, _ = sparse_qp(p)
         Aall = sp.csc_matrix(np.vstack([E, G]))

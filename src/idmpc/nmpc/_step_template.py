@@ -11,21 +11,72 @@ import math
 from idmpc._jit import njit
 
 
-def lin(x, u, dt, F, Jx, Ju):  # stand-in: the plant's RK4 map and Jacobians
+def lin(X, U, k, dt, A, B, c):  # stand-in: the plant's RK4 map linearized at stage k
     raise NotImplementedError
 
 
-def out(x, Y, J):  # stand-in: the plant's output map and Jacobian
+def out(X, k, Y, J):  # stand-in: the plant's output map and Jacobian at stage k
     raise NotImplementedError
+
+
+N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
 
 
 # --- kernel ---
-from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, _dims, solve_lq  # noqa: E402  (replaced)
+from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, _dims, solve_lq  # noqa: E402, I001  (replaced)
+from idmpc.qp.riccati import take1, take2, take3, take_workspace  # noqa: E402  (replaced)
+
+
+STEP_NOT_FINITE = 4    # statuses of mpc_step beyond solve_lq's
+STEP_BAD_STATE = 5
 
 
 @njit
 def _wrap_angle(a):  # idmpc.nmpc.slmpc.wrap_angle for one float, compiled in
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit
+def step_buffers(fb, ib, T):
+    """Every array of the step as views of two flat buffers, fb (float) and ib (int64).
+
+    Returns (views, size of fb, size of ib); with empty buffers the views are new zero
+    arrays and only the sizes matter (how :class:`idmpc.nmpc.kernel.KernelMPC` sizes
+    them). One call per step: a numba call pays ~80 ns per array argument to check and
+    unpack it, so two buffers instead of ~60 arrays take ~4 µs off every step.
+    """
+    n, nx, m, ny = N_STATES, NX, NU, N_OUTPUTS
+    o, oi = 0, 0
+    wx2, o = take1(fb, o, n)          # state weights²
+    wu2, o = take1(fb, o, m)          # input weights²
+    wd2, o = take1(fb, o, m)          # rate weights²
+    PT, o = take2(fb, o, n, n)        # terminal weight
+    target, o = take1(fb, o, n)
+    wy2, o = take1(fb, o, ny)         # output weights²
+    yref, o = take2(fb, o, T + 1, ny)  # output references over the horizon
+    ulo, o = take1(fb, o, m)
+    uhi, o = take1(fb, o, m)
+    A, o = take3(fb, o, T, nx, nx)
+    B, o = take3(fb, o, T, nx, m)
+    c, o = take2(fb, o, T, nx)
+    Q, o = take3(fb, o, T + 1, nx, nx)
+    M, o = take3(fb, o, T, nx, m)
+    R, o = take3(fb, o, T, m, m)
+    q, o = take2(fb, o, T + 1, nx)
+    r, o = take2(fb, o, T, m)
+    lo, o = take2(fb, o, T, m)
+    hi, o = take2(fb, o, T, m)
+    dlo, o = take1(fb, o, m)
+    dhi, o = take1(fb, o, m)
+    x0a, o = take1(fb, o, nx)
+    xs, o = take2(fb, o, T + 1, nx)
+    us, o = take2(fb, o, T, m)
+    Y, o = take1(fb, o, ny)
+    J, o = take2(fb, o, ny, n)
+    wrap, oi = take1(ib, oi, n)       # 1: the state is an angle compared modulo 2π
+    ws, o, oi = take_workspace(fb, ib, o, oi, T, nx, m)
+    return ((wx2, wu2, wd2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi,
+             dlo, dhi, x0a, xs, us, Y, J, wrap, ws), o, oi)
 
 
 @njit
@@ -51,25 +102,38 @@ def stage_weights(Q, M, R, wx2, wu2, wd2, PT, n):
 
 
 @njit
-def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, wr,
-             wx2, wu2, wd2, PT, target, wrap, wy2, yref, ulo, uhi, lti, Ts,
-             A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, x0a, xs, us, ws, lbuf, max_iter, pdas_passes):
+def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts, lti, max_iter,
+             pdas_passes):
     """One MPC sample: shift, linearize, build and solve the LQ problem, store the plan.
 
-    Q, M, R hold :func:`stage_weights` (Q is rewritten here only with an output cost);
-    r and the augmented rows of q stay zero.
+    fb, ib: :func:`step_buffers` (weights, bounds, references, the LQ data and the
+    solver's workspace), with Q, M, R from :func:`stage_weights` (Q is rewritten here
+    only with an output cost); r and the augmented rows of q stay zero.
 
-    Reads the previous plan (xp_old, up_old, wb_old, wr_old) and writes the new one
-    (xp, up, wb, wr); the caller's arrays are otherwise untouched. ``A``…``us`` and
-    ``ws`` are preallocated (:class:`idmpc.nmpc.kernel.KernelMPC`): nothing is allocated
-    here. Returns (status, iterations) of :func:`idmpc.qp.riccati.solve_lq`; on
-    INFEASIBLE or FAILED the plan is the shifted previous one.
+    Reads the previous plan (xp_old, up_old and the working set W_old = (Wb, Wr), shape
+    (2, T, m)) and writes the new one (xp, up, W); the caller's other arrays are untouched
+    but for the scratch in fb. Nothing is allocated here. Returns (status, iterations)
+    of :func:`idmpc.qp.riccati.solve_lq`; on INFEASIBLE or FAILED the plan is the
+    shifted previous one.
     """
+    (wx2, _wu2, _wd2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
+     x0a, xs, us, Y, J, wrap, ws), _, _ = step_buffers(fb, ib, xp.shape[0] - 1)
+    wb_old, wr_old, wb, wr = W_old[0], W_old[1], W[0], W[1]
     T, nx, m = _dims(B)
-    n = xp.shape[1]
+    n, ny = N_STATES, N_OUTPUTS
     aug = nx > n
-    F, Jx, Ju, Y, J = lbuf
-    ny = Y.shape[0]
+    # the caller's arrays are checked here, where it is cheap (STEP_BAD_STATE: the plan
+    # arrays do not fit this controller; STEP_NOT_FINITE: the measurement is not n
+    # finite numbers)
+    if (xp_old.shape[0] != T + 1 or xp_old.shape[1] != n or up_old.shape[0] != T or up_old.shape[1] != m
+            or W_old.shape[1] != T or W_old.shape[2] != m or u_prev.shape[0] != m
+            or xp.shape[1] != n or up.shape[0] != T or W.shape[1] != T):
+        return STEP_BAD_STATE, 0
+    if x_meas.shape[0] != n:
+        return STEP_NOT_FINITE, 0
+    for i in range(n):
+        if not math.isfinite(x_meas[i]):
+            return STEP_NOT_FINITE, 0
     # ---- shift the previous plan by one sample (the first sample holds x and u_{−1});
     # element loops: slice assignments cost ~50 ns each in compiled code (views, checks)
     for k in range(T + 1):
@@ -87,37 +151,30 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
                 up[k, a] = up_old[src, a]
                 wb[k, a] = wb_old[src, a]
                 wr[k, a] = wr_old[src, a]
-    # ---- linearize along the shifted plan (or once at (x_t, u_{t−1}): the thesis's LTI)
-    for k in range(T):
-        if lti and k > 0:
+    # ---- linearize along the shifted plan (or once at (x_t, u_{t−1}): the thesis's LTI,
+    # with u_{t−1} put in us[0], scratch until the solve)
+    if lti:
+        for a in range(m):
+            us[0, a] = u_prev[a]
+        lin(xp, us, 0, Ts, A, B, c)
+        for k in range(1, T):
             for i in range(n):
                 for j in range(n):
                     A[k, i, j] = A[0, i, j]
                 for j in range(m):
                     B[k, i, j] = B[0, i, j]
                 c[k, i] = c[0, i]
-            continue
-        xk = x_meas if lti else xp[k]
-        uk = u_prev if lti else up[k]
-        lin(xk, uk, Ts, F, Jx, Ju)
-        for i in range(n):
-            s = F[i]
-            for j in range(n):
-                A[k, i, j] = Jx[i, j]
-                s -= Jx[i, j] * xk[j]
-            for j in range(m):
-                B[k, i, j] = Ju[i, j]
-                s -= Ju[i, j] * uk[j]
-            c[k, i] = s
+    else:
+        for k in range(T):
+            lin(xp, up, k, Ts, A, B, c)
     # ---- cost: the quadratic weights are constant (stage_weights, once) except where a
     # Gauss–Newton output term changes them; the linear terms follow the references
     # (angles wrapped to the nearest copy of the target) and the output residuals
     for k in range(T + 1):
-        xk = xp[k]
         for i in range(n):
             ref = target[i]
             if wrap[i]:
-                ref = xk[i] - _wrap_angle(xk[i] - target[i])
+                ref = xp[k, i] - _wrap_angle(xp[k, i] - target[i])
             x0a[i] = ref          # (scratch: the reference of this stage)
         for i in range(n):
             if k < T:
@@ -131,11 +188,11 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, wb_old, wr_old, xp, up, wb, 
             for i in range(n):
                 for j in range(n):
                     Q[k, i, j] = 2.0 * PT[i, j] if k == T else (2.0 * wx2[i] if i == j else 0.0)
-            out(xk, Y, J)
+            out(xp, k, Y, J)
             for a in range(ny):
                 res = Y[a] - yref[k, a]
                 for j in range(n):
-                    res -= J[a, j] * xk[j]
+                    res -= J[a, j] * xp[k, j]
                 for i in range(n):
                     q[k, i] += 2.0 * J[a, i] * wy2[a] * res
                     for j in range(n):

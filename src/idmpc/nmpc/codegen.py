@@ -51,12 +51,14 @@ def _ops():
     return ca, bin_, un, names
 
 
-def function_source(fun, name: str, in_names, out_specs, scalars=()) -> str:
+def function_source(fun, name: str, args, in_specs, out_specs, tail=()) -> str:
     """Python source of an SX Function with dense outputs.
 
-    ``out_specs[i] = (array name, rows)``: output i (column-major dense, ``rows`` rows)
-    goes to ``name[nz]`` (rows = 0: a vector) or ``name[nz % rows, nz // rows]``.
-    Inputs named in ``scalars`` are floats, the others 1-D arrays.
+    ``args``: the generated function's parameters. ``in_specs[i]``: how input i is read,
+    a format string of the element index ``{i}`` (``"X[k, {i}]"``; no ``{i}``: a scalar).
+    ``out_specs[i]``: where output i (column-major dense) goes, a format string of the
+    row ``{r}`` and column ``{c}`` (``"A[k, {r}, {c}]"``, or ``"f{r}"`` for a local).
+    ``tail``: lines appended before the return (they may use those locals).
     """
     ca, bin_, un, names = _ops()
     if not fun.is_a("SXFunction"):
@@ -67,18 +69,17 @@ def function_source(fun, name: str, in_names, out_specs, scalars=()) -> str:
                 f"the compiled MPC kernel cannot write CasADi operation of {name!r} that has no "
                 f"scalar (SX) form ({str(exc).splitlines()[-1].strip()}); write the plant with "
                 "elementwise operations (see idmpc.nmpc.codegen)") from exc
-    lines = [f"def {name}({', '.join(list(in_names) + [o[0] for o in out_specs])}):"]
+    lines = [f"def {name}({', '.join(args)}):"]
     for k in range(fun.n_instructions()):
         op = fun.instruction_id(k)
         i = fun.instruction_input(k)
         o = fun.instruction_output(k)
         if op == ca.OP_INPUT:
-            arg = in_names[i[0]]
-            lines.append(f"    w{o[0]} = {arg}" + ("" if arg in scalars else f"[{i[1]}]"))
+            lines.append(f"    w{o[0]} = " + in_specs[i[0]].format(i=i[1]))
         elif op == ca.OP_OUTPUT:
-            arr, rows = out_specs[o[0]]
-            idx = f"{o[1]}" if rows == 0 else f"{o[1] % rows}, {o[1] // rows}"
-            lines.append(f"    {arr}[{idx}] = w{i[0]}")
+            rows = fun.size1_out(o[0])
+            dest = out_specs[o[0]].format(r=o[1] % rows, c=o[1] // rows)
+            lines.append(f"    {dest} = w{i[0]}")
         elif op == ca.OP_CONST:
             v = float(fun.instruction_constant(k))
             lit = repr(v) if math.isfinite(v) else (
@@ -92,6 +93,7 @@ def function_source(fun, name: str, in_names, out_specs, scalars=()) -> str:
             raise UnsupportedOperation(
                 f"the compiled MPC kernel cannot write CasADi operation {names.get(op, op)} of "
                 f"{name!r}; write the plant with elementwise operations (see idmpc.nmpc.codegen)")
+    lines += [f"    {t}" for t in tail]
     lines.append("    return 0")
     return "\n".join(lines) + "\n"
 
@@ -99,10 +101,13 @@ def function_source(fun, name: str, in_names, out_specs, scalars=()) -> str:
 def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     """(source, key) of the module with ``lin`` (RK4 map and Jacobians) and ``out``.
 
-    ``lin(x, u, dt, F, Jx, Ju)`` writes F(x, u) (n,) — RK4 over dt with ``substeps``
-    steps — and ∂F/∂x (n, n), ∂F/∂u (n, m); ``out(x, Y, J)`` the plant's output y(x)
-    (ny,) and ∂y/∂x (ny, n) (a stub when the plant has none). The sample time is an
-    argument, so one compiled module serves every Ts. The key hashes the source and
+    ``lin(X, U, k, dt, A, B, c)`` linearizes the RK4 map F (over dt, ``substeps`` steps)
+    at (X[k], U[k]): A[k, :n, :n] = ∂F/∂x, B[k, :n, :] = ∂F/∂u and c[k, :n] = F − A x − B u
+    (the other entries of an augmented A, B, c are left alone). ``out(X, k, Y, J)``
+    writes the plant's output y(X[k]) (ny,) and ∂y/∂x (ny, n) (a stub when the plant has
+    none). Reading and writing the stage's rows directly, not views of them, keeps the
+    per-stage call free of view objects and their reference counts. The sample time is
+    an argument, so one compiled module serves every Ts. The key hashes the source and
     ``salt`` (the rest of the generated module): the cache name.
     """
     import casadi as ca
@@ -116,16 +121,23 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
                                           ca.densify(ca.jacobian(xn, u))])
     parts = ["import math\n", "from idmpc._jit import njit\n\n",
              f"N_STATES = {n}\nN_INPUTS = {m}\n"]
-    parts.append("\n@njit\n" + function_source(lin, "lin", ["x", "u", "dt"], [("F", 0), ("Jx", n), ("Ju", n)],
-                                             scalars=("dt",)))
+    tail = []
+    for i in range(n):
+        terms = [f"A[k, {i}, {j}] * X[k, {j}]" for j in range(n)]
+        terms += [f"B[k, {i}, {j}] * U[k, {j}]" for j in range(m)]
+        tail.append(f"c[k, {i}] = f{i} - (" + " + ".join(terms) + ")")
+    parts.append("\n@njit\n" + function_source(
+        lin, "lin", ["X", "U", "k", "dt", "A", "B", "c"], ["X[k, {i}]", "U[k, {i}]", "dt"],
+        ["f{r}", "A[k, {r}, {c}]", "B[k, {r}, {c}]"], tail))
     if plant.output is not None:
         y = ca.vertcat(*plant.output(x, plant.parameters))
         ny = y.shape[0]
         yf = ca.Function("out", [x], [ca.densify(y), ca.densify(ca.jacobian(y, x))])
         parts.append(f"\nN_OUTPUTS = {ny}\n")
-        parts.append("\n@njit\n" + function_source(yf, "out", ["x"], [("Y", 0), ("J", ny)]))
+        parts.append("\n@njit\n" + function_source(yf, "out", ["X", "k", "Y", "J"], ["X[k, {i}]"],
+                                                     ["Y[{r}]", "J[{r}, {c}]"]))
     else:
-        parts.append("\nN_OUTPUTS = 0\n\n\n@njit\ndef out(x, Y, J):\n    return 0\n")
+        parts.append("\nN_OUTPUTS = 0\n\n\n@njit\ndef out(X, k, Y, J):\n    return 0\n")
     src = "".join(parts)
     key = hashlib.sha256((salt + src).encode()).hexdigest()[:16]
     header = f'"""Generated by idmpc for plant {plant.name!r} (RK4 × {substeps}); do not edit."""\n'

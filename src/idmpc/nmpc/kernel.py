@@ -145,61 +145,64 @@ class KernelMPC:
         nx = n + m if aug else n
         self._mod = load_kernel(plant, s.substeps, nx)
         self.max_iter, self.pdas_passes = int(max_iter), int(pdas_passes)
-        self.ulo, self.uhi = (np.ascontiguousarray(b, dtype=float) for b in plant.u_bounds)
-        self._wx2, self._wu2, self._wd2 = s.state_weight**2, s.input_weight**2, wd**2
-        self.P_T = terminal_weight(plant, s)
-        self._target = np.ascontiguousarray(s.target, dtype=float)
-        wrap = np.zeros(n, dtype=np.bool_)
-        wrap[list(s.wrap)] = True
-        self._wrapmask = wrap
-        ny = 0
-        if s.output_weight is not None:
-            ny = int(self._mod.N_OUTPUTS)
-            self._wy2 = np.asarray(s.output_weight, float).reshape(-1) ** 2
-            if self._wy2.size != ny:
+        ny = int(self._mod.N_OUTPUTS) if s.output_weight is not None else 0
+        mod = self._mod
+        # every array of the step lives in two flat buffers (mod.step_buffers); the named
+        # views below are how Python fills them
+        _, nf, ni = mod.step_buffers(np.zeros(0), np.zeros(0, np.int64), T)
+        self._fb, self._ib = np.zeros(nf), np.zeros(ni, np.int64)
+        views, _, _ = mod.step_buffers(self._fb, self._ib, T)
+        (wx2, wu2, wd2, PT, target, wy2, self._yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi,
+         dlo, dhi, x0a, xs, us, _Y, _J, wrap, _ws) = views
+        self._lq = dict(x0=x0a, A=A, B=B, c=c, Q=Q, M=M, R=R, q=q, r=r, lo=lo, hi=hi, dlo=dlo, dhi=dhi,
+                        iu=n if aug else -1, x=xs, u=us)
+        if ny:
+            wy = np.asarray(s.output_weight, float).reshape(-1)
+            if wy.size != ny:
                 raise DimensionError(f"output_weight must have {ny} entries for plant {plant.name!r}")
-        else:
-            self._wy2 = np.zeros(0)
-        self._yref = np.zeros((T + 1, ny))
-        self._ref_vectorized = None
-        f = np.zeros
-        self._A, self._B, self._c = f((T, nx, nx)), f((T, nx, m)), f((T, nx))
+            wy2[:] = wy**2
+        self._ny = ny
+        wx2[:], wu2[:], wd2[:] = s.state_weight**2, s.input_weight**2, wd**2
+        self.P_T = terminal_weight(plant, s)
+        PT[:] = self.P_T
+        target[:] = s.target
+        wrap[list(s.wrap)] = 1
+        self.ulo, self.uhi = (np.array(b, dtype=float) for b in plant.u_bounds)
+        ulo[:], uhi[:] = self.ulo, self.uhi
+        lo[:], hi[:] = self.ulo, self.uhi
+        dlo[:], dhi[:] = (-np.inf, np.inf) if du is None else (-du, du)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
-            self._B[:, n:, :] = np.eye(m)
-        self._Q, self._M, self._R = f((T + 1, nx, nx)), f((T, nx, m)), f((T, m, m))
-        self._q, self._r = f((T + 1, nx)), f((T, m))
-        self._mod.stage_weights(self._Q, self._M, self._R, self._wx2, self._wu2, self._wd2, self.P_T, n)
-        self._lo, self._hi = np.tile(self.ulo, (T, 1)), np.tile(self.uhi, (T, 1))
-        self._dlo = np.full(m, -np.inf) if du is None else -du
-        self._dhi = np.full(m, np.inf) if du is None else du.copy()
-        self._x0a, self._xs, self._us = f(nx), f((T + 1, nx)), f((T, m))
-        from idmpc.qp.riccati import lq_workspace
-
-        self._ws = lq_workspace(T, nx, m)
-        self._lbuf = (f(n), f((n, n)), f((n, m)), f(ny), f((ny, n)))
+            B[:, n:, :] = np.eye(m)
+        mod.stage_weights(Q, M, R, wx2, wu2, wd2, PT, n)
+        self._ref_vectorized = None
         self._lti = s.linearization == "lti"
+        self._Ts = float(s.Ts)
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0}
-        # compile (or load from the cache) now, not on the first sample
+        # compile (or load from the cache) now, not on the first sample; then no more
+        # specializations: other argument types raise TypeError (step converts them)
+        self._step = mod.mpc_step
         self._call(np.zeros(n), np.zeros(m), True, *self._blank())
+        if hasattr(self._step, "disable_compile"):
+            self._step.disable_compile()
         self.load_seconds = time.perf_counter() - t0
 
     def _blank(self):
         T, n, m = self.T, self.n, self.m
-        return (np.zeros((T + 1, n)), np.zeros((T, m)), np.zeros((T, m), np.int64),
-                np.zeros((T, m), np.int64))
+        return np.zeros((T + 1, n)), np.zeros((T, m)), np.zeros((2, T, m), np.int64)
 
-    def _call(self, x, u_prev, first, xo, uo, wbo, wro):
+    def _call(self, x, u_prev, first, xo, uo, Wo):
         T, n, m = self.T, self.n, self.m
-        xp, up = np.empty((T + 1, n)), np.empty((T, m))
-        wb, wr = np.empty((T, m), np.int64), np.empty((T, m), np.int64)
-        st, it = self._mod.mpc_step(
-            x, u_prev, first, xo, uo, wbo, wro, xp, up, wb, wr, self._wx2, self._wu2, self._wd2,
-            self.P_T, self._target, self._wrapmask, self._wy2, self._yref, self.ulo, self.uhi, self._lti,
-            float(self.settings.Ts),
-            self._A, self._B, self._c, self._Q, self._M, self._R, self._q, self._r, self._lo, self._hi,
-            self._dlo, self._dhi, self._x0a, self._xs, self._us, self._ws, self._lbuf, self.max_iter,
-            self.pdas_passes)
-        return st, it, xp, up, wb, wr
+        xp, up, W = np.empty((T + 1, n)), np.empty((T, m)), np.empty((2, T, m), np.int64)
+        st, it = self._step(x, u_prev, first, xo, uo, Wo, xp, up, W, self._fb, self._ib,
+                            self._Ts, self._lti, self.max_iter, self.pdas_passes)
+        return st, it, xp, up, W
+
+    def last_problem(self) -> dict:
+        """The LQ problem of the last step and its solution (copies), in the notation of
+        :func:`idmpc.qp.riccati.solve_lq`: x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
+        iu, and the solution x (T+1, nx), u (T, m) — for checking the solver or
+        re-solving the QP elsewhere."""
+        return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._lq.items()}
 
     def _fill_reference(self, k: int) -> None:
         """y_ref over the horizon: one vectorized call when the reference accepts times as
@@ -225,37 +228,70 @@ class KernelMPC:
         if x0.size != self.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
         up = np.zeros(self.m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
+        if up.size != self.m or not np.all(np.isfinite(up)):
+            raise NotFiniteError(f"u_prev must be {self.m} finite numbers, got {up}")
         T, m = self.T, self.m
         return SLMPCState(np.tile(x0, (T + 1, 1)), np.tile(up, (T, 1)), up,
-                          working_set=(np.zeros((T, m), np.int64), np.zeros((T, m), np.int64)))
+                          working_set=np.zeros((2, T, m), np.int64))
 
     def step(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
-        """u_t for the measured state x; returns (u, next state, record)."""
+        """u_t for the measured state x; returns (u, next state, record).
+
+        x : (n,) array_like, the measured state (finite). The compiled call checks its
+        size and finiteness itself; other array types are converted on a slower path.
+        """
         t0 = time.perf_counter()
-        x = np.ascontiguousarray(x, dtype=float).reshape(-1)
-        if x.size != self.n or not math.isfinite(float(x.sum())):   # NaN and ±inf propagate
-            raise NotFiniteError(f"the measured state must be {self.n} finite numbers, got {x}")
-        s = self.settings
-        if self._wy2.size and s.output_reference is not None:
+        if self._ny and self.settings.output_reference is not None:
             self._fill_reference(state.k)
-        wb, wr = state.working_set if state.working_set is not None else self._blank()[2:]
+        T, n, m = self.T, self.n, self.m
+        xp, up, W = np.empty((T + 1, n)), np.empty((T, m)), np.empty((2, T, m), np.int64)
+        Wo = state.working_set
         t1 = time.perf_counter()
-        st, it, xp, up, wb, wr = self._call(x, state.u_prev, state.k == 0, state.x_plan, state.u_plan,
-                                            wb, wr)
+        try:   # the compiled step accepts only its own types (compiling more is disabled)
+            st, it = self._step(x, state.u_prev, state.k == 0, state.x_plan, state.u_plan, Wo, xp, up, W,
+                                self._fb, self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
+        except TypeError:
+            x = np.ascontiguousarray(x, dtype=float).reshape(-1)
+            if Wo is None or getattr(Wo, "shape", None) != W.shape:
+                Wo = np.zeros((2, T, m), np.int64)   # e.g. a state of the OSQP engine
+            st, it = self._step(x, np.ascontiguousarray(state.u_prev, dtype=float).reshape(-1),
+                                state.k == 0, np.ascontiguousarray(state.x_plan, dtype=float),
+                                np.ascontiguousarray(state.u_plan, dtype=float), Wo, xp, up, W, self._fb,
+                                self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         t2 = time.perf_counter()
-        self.stats["steps"] += 1
+        if st >= 4:
+            if st == 5:
+                raise DimensionError(f"the state does not fit this controller (horizon {T}, {n} states, "
+                                     f"{m} inputs): start from initial_state")
+            raise NotFiniteError(f"the measured state must be {n} finite numbers, got {x}")
+        stats = self.stats
+        stats["steps"] += 1
         fallback = st >= 2
         if fallback:
-            self.stats["qp_failures"] += 1
-            self.stats["fallbacks"] += 1
+            stats["qp_failures"] += 1
+            stats["fallbacks"] += 1
         elif st == 1:
-            self.stats["capped"] += 1
+            stats["capped"] += 1
         u = up[0].copy()
-        new = SLMPCState(xp, up, u, None, None, state.k + 1, working_set=(wb, wr))
+        new = _new_state(xp, up, u, state.k + 1, W)
         # linearization and solve are one fused call: its time is solve_seconds
-        rec = StepRecord(_STATUS[st], 1, it, math.nan, t2 - t1, time.perf_counter() - t0, fallback,
-                         xp, up)
+        rec = _new_record(_STATUS[st], it, t2 - t1, time.perf_counter() - t0, fallback, xp, up)
         return u, new, rec
+
+
+def _new_state(xp, up, u, k, W) -> SLMPCState:
+    # the frozen dataclass's __init__ sets each field through object.__setattr__ (~1 µs
+    # here, a twentieth of a step): the same object, built directly
+    s = object.__new__(SLMPCState)
+    s.__dict__.update(x_plan=xp, u_plan=up, u_prev=u, z=None, dual=None, k=k, working_set=W)
+    return s
+
+
+def _new_record(status, it, solve_s, total_s, fallback, xp, up) -> StepRecord:
+    r = object.__new__(StepRecord)   # (as _new_state)
+    r.__dict__.update(status=status, iterations=1, qp_iterations=it, linearize_seconds=math.nan,
+                      solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up)
+    return r
 
 
 def make_controller(plant, settings, engine: str = "auto"):

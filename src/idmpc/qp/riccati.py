@@ -50,6 +50,7 @@ __all__ = [
     "lq_cost",
     "lq_workspace",
     "solve_lq",
+    "take_workspace",
 ]
 
 LQ_SOLVED = 0
@@ -59,14 +60,69 @@ LQ_FAILED = 3          # a reduced Hessian is not positive definite / non-finite
 
 
 def lq_workspace(T: int, nx: int, m: int):
-    """Preallocated arrays of :func:`solve_lq` for horizon T, state nx, input m."""
-    f = np.zeros
-    return (f((T + 1, nx, nx)), f((T + 1, nx)), f((T, m, nx)), f((T, m)),   # P, p, K, kv
-            f((T, m, m)), f((T, m, nx)), f((T, m)),                        # Huu, Hux, hu
-            f((T, m)), f((T, m)), f((T, m)), f((T + 1, nx)),                # g, ubest, ustar, xs
-            f((nx, nx)), f((nx, m)), f(nx), f((m, m)), f((m, nx)), f(m),    # PA, PB, w, L, rx, rk
-            np.zeros(m, dtype=np.int64),                                   # free index list
-            np.zeros((T, m), dtype=np.int64), f((T, m)), f((T, m)), f((T, m)))  # mode, val, μb, μr
+    """Preallocated arrays of :func:`solve_lq` for horizon T, state nx, input m.
+
+    Views of two flat buffers (:func:`take_workspace`), so a compiled caller can keep the
+    whole workspace in one float and one integer array.
+    """
+    _, nf, ni = take_workspace(np.zeros(0), np.zeros(0, np.int64), 0, 0, T, nx, m)
+    ws, _, _ = take_workspace(np.zeros(nf), np.zeros(ni, np.int64), 0, 0, T, nx, m)
+    return ws
+
+
+@njit
+def take1(buf, o, a):
+    """buf[o : o+a] and the offset after it; a new zero array when buf is empty (the
+    sizing pass, which only needs the final offset)."""
+    if buf.size == 0:
+        return np.zeros(a, buf.dtype), o + a
+    return buf[o:o + a], o + a
+
+
+@njit
+def take2(buf, o, a, b):
+    """The next a·b entries of buf as an (a, b) array (see :func:`take1`)."""
+    if buf.size == 0:
+        return np.zeros((a, b), buf.dtype), o + a * b
+    return buf[o:o + a * b].reshape((a, b)), o + a * b
+
+
+@njit
+def take3(buf, o, a, b, c):
+    """The next a·b·c entries of buf as an (a, b, c) array (see :func:`take1`)."""
+    if buf.size == 0:
+        return np.zeros((a, b, c), buf.dtype), o + a * b * c
+    return buf[o:o + a * b * c].reshape((a, b, c)), o + a * b * c
+
+
+@njit
+def take_workspace(fb, ib, o, oi, T, nx, m):
+    """The workspace tuple of :func:`solve_lq` as views of fb (float) and ib (int64) from
+    offsets o, oi; returns (workspace, o, oi) with the offsets after it."""
+    P, o = take3(fb, o, T + 1, nx, nx)
+    p, o = take2(fb, o, T + 1, nx)
+    K, o = take3(fb, o, T, m, nx)
+    kv, o = take2(fb, o, T, m)
+    Huu, o = take3(fb, o, T, m, m)
+    Hux, o = take3(fb, o, T, m, nx)
+    hu, o = take2(fb, o, T, m)
+    g, o = take2(fb, o, T, m)
+    ubest, o = take2(fb, o, T, m)
+    ustar, o = take2(fb, o, T, m)
+    xs, o = take2(fb, o, T + 1, nx)
+    PA, o = take2(fb, o, nx, nx)
+    PB, o = take2(fb, o, nx, m)
+    w, o = take1(fb, o, nx)
+    L, o = take2(fb, o, m, m)
+    rx, o = take2(fb, o, m, nx)
+    rk, o = take1(fb, o, m)
+    free, oi = take1(ib, oi, m)
+    mode, oi = take2(ib, oi, T, m)
+    val, o = take2(fb, o, T, m)
+    mub, o = take2(fb, o, T, m)
+    mur, o = take2(fb, o, T, m)
+    return ((P, p, K, kv, Huu, Hux, hu, g, ubest, ustar, xs, PA, PB, w, L, rx, rk, free, mode, val,
+             mub, mur), o, oi)
 
 
 FREE, CONST, AFFINE = 0, 1, 2
@@ -116,14 +172,23 @@ def _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
 
 @njit
 def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
-    """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure."""
+    """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure.
+
+    Per stage, with H the stage-plus-cost-to-go Hessian in (x, u): the fixed inputs
+    u_F = K_F x + k_F are substituted (K_F is zero but for AFFINE rows, e_{iu+a}), then the
+    free ones minimized by the Cholesky factor L of H_ff: with Z = L⁻¹ r_x and z = L⁻¹ r_k,
+    K_f = −L⁻ᵀZ, k_f = −L⁻ᵀz and P = H'_xx − ZᵀZ, p = h'_x − Zᵀz — symmetric by
+    construction and one triangular solve fewer than through K.
+    """
     P, p, K, kv, Huu, Hux, hu = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
     PA, PB, w, L, rx, rk, free = ws[11], ws[12], ws[13], ws[14], ws[15], ws[16], ws[17]
     T, nx, m = _dims(B)
     if k_from >= T - 1:
         k_from = T - 1
-        P[T, :, :] = Q[T]
-        p[T, :] = q[T]
+        for i in range(nx):
+            p[T, i] = q[T, i]
+            for jj in range(nx):
+                P[T, i, jj] = Q[T, i, jj]
     for k in range(k_from, -1, -1):
         for i in range(nx):
             s = p[k + 1, i]
@@ -146,7 +211,6 @@ def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
                 for l in range(nx):
                     s += A[k, l, i] * PA[l, jj]
                 P[k, i, jj] = s
-                P[k, jj, i] = s
             s = q[k, i]
             for l in range(nx):
                 s += A[k, l, i] * w[l]
@@ -166,31 +230,45 @@ def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
             for l in range(nx):
                 s += B[k, l, a] * w[l]
             hu[k, a] = s
-        # the policy u = K x + kv: fixed rows first, then the free ones by Cholesky
+        # the fixed rows of the policy u = K x + kv, and their substitution into H'_xx, h'_x
         nf = 0
         for a in range(m):
             if mode[k, a] == FREE:
                 free[nf] = a
                 nf += 1
-            else:
-                for jj in range(nx):
-                    K[k, a, jj] = 0.0
-                if mode[k, a] == AFFINE:
-                    K[k, a, iu + a] = 1.0
-                kv[k, a] = val[k, a]
-        if nf > 0:
-            for ia in range(nf):
-                a = free[ia]
-                for jj in range(nx):
-                    s = Hux[k, a, jj]
-                    for b in range(m):
-                        if mode[k, b] != FREE:
-                            s += Huu[k, a, b] * K[k, b, jj]
-                    rx[ia, jj] = s
+                continue
+            for jj in range(nx):
+                K[k, a, jj] = 0.0
+            kv[k, a] = val[k, a]
+            for i in range(nx):                   # h'_x += H_xa k_a
+                p[k, i] += Hux[k, a, i] * val[k, a]
+            if mode[k, a] == AFFINE:
+                ja = iu + a
+                K[k, a, ja] = 1.0
                 s = hu[k, a]
                 for b in range(m):
                     if mode[k, b] != FREE:
-                        s += Huu[k, a, b] * kv[k, b]
+                        s += Huu[k, a, b] * val[k, b]
+                p[k, ja] += s                     # h'_x += e_ja (h_a + H_aF k_F)
+                for i in range(nx):               # H'_xx += H_xa e_jaᵀ + e_ja H_ax (upper part)
+                    if i <= ja:
+                        P[k, i, ja] += Hux[k, a, i]
+                    if i >= ja:
+                        P[k, ja, i] += Hux[k, a, i]
+                for b in range(m):                # H'_xx += e_ja H_ab e_jbᵀ
+                    if mode[k, b] == AFFINE and iu + b >= ja:
+                        P[k, ja, iu + b] += Huu[k, a, b]
+        if nf > 0:
+            for ia in range(nf):                  # r = H_fx + H_fF K_F,  r_k = h_f + H_fF k_F
+                a = free[ia]
+                for jj in range(nx):
+                    rx[ia, jj] = Hux[k, a, jj]
+                s = hu[k, a]
+                for b in range(m):
+                    if mode[k, b] != FREE:
+                        s += Huu[k, a, b] * val[k, b]
+                        if mode[k, b] == AFFINE:
+                            rx[ia, iu + b] += Huu[k, a, b]
                 rk[ia] = s
             dmax = 0.0
             for ia in range(nf):
@@ -203,65 +281,55 @@ def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
                     if ia == ib:
                         if not s > 1e-13 * (1.0 + dmax):
                             return False
-                        L[ia, ia] = np.sqrt(s)
+                        L[ia, ia] = 1.0 / np.sqrt(s)   # the diagonal is kept inverted:
+                        #                                only its reciprocals are used
                     else:
-                        L[ia, ib] = s / L[ib, ib]
-            for ia in range(nf):                  # H_ff [K_f k_f] = −[r_x r_k]
-                rk[ia] = -rk[ia]
+                        L[ia, ib] = s * L[ib, ib]
+            for ia in range(nf):                  # Z = L⁻¹ r, z = L⁻¹ r_k (in place)
                 for jj in range(nx):
-                    rx[ia, jj] = -rx[ia, jj]
-            _chol_solve(L, nf, rk)
-            for jj in range(nx):
-                _chol_solve(L, nf, rx[:, jj])
-            for ia in range(nf):
+                    s = rx[ia, jj]
+                    for l in range(ia):
+                        s -= L[ia, l] * rx[l, jj]
+                    rx[ia, jj] = s * L[ia, ia]
+                s = rk[ia]
+                for l in range(ia):
+                    s -= L[ia, l] * rk[l]
+                rk[ia] = s * L[ia, ia]
+            for i in range(nx):                   # P = H'_xx − ZᵀZ, p = h'_x − Zᵀz
+                for jj in range(i, nx):
+                    s = P[k, i, jj]
+                    for ia in range(nf):
+                        s -= rx[ia, i] * rx[ia, jj]
+                    P[k, i, jj] = s
+                s = p[k, i]
+                for ia in range(nf):
+                    s -= rx[ia, i] * rk[ia]
+                p[k, i] = s
+            for ia in range(nf - 1, -1, -1):      # [K_f k_f] = −L⁻ᵀ [Z z]
                 a = free[ia]
                 for jj in range(nx):
-                    K[k, a, jj] = rx[ia, jj]
-                kv[k, a] = rk[ia]
-        # P_k = H_xx + H_xuK + Kᵀ(H_ux + H_uu K);  p_k = h_x + H_xu kv + Kᵀ(h_u + H_uu kv)
-        for a in range(m):
-            for jj in range(nx):
-                s = Hux[k, a, jj]
-                for b in range(m):
-                    s += Huu[k, a, b] * K[k, b, jj]
-                rx[a, jj] = s                      # (H_ux + H_uu K)[a]
-            s = hu[k, a]
-            for b in range(m):
-                s += Huu[k, a, b] * kv[k, b]
-            rk[a] = s                              # (h_u + H_uu kv)[a]
-        for i in range(nx):
-            for jj in range(i, nx):
-                s = 0.0
-                for a in range(m):
-                    s += Hux[k, a, i] * K[k, a, jj] + K[k, a, i] * rx[a, jj]
-                v = P[k, i, jj] + 0.5 * s
-                # symmetrize: the exact update is symmetric, rounding is not
-                s2 = 0.0
-                for a in range(m):
-                    s2 += Hux[k, a, jj] * K[k, a, i] + K[k, a, jj] * rx[a, i]
-                v += 0.5 * s2
-                P[k, i, jj] = v
-                P[k, jj, i] = v
-            s = p[k, i]
-            for a in range(m):
-                s += Hux[k, a, i] * kv[k, a] + K[k, a, i] * rk[a]
-            p[k, i] = s
+                    s = rx[ia, jj]
+                    for l in range(ia + 1, nf):
+                        s -= L[l, ia] * rx[l, jj]
+                    rx[ia, jj] = s * L[ia, ia]
+                    K[k, a, jj] = -rx[ia, jj]
+                s = rk[ia]
+                for l in range(ia + 1, nf):
+                    s -= L[l, ia] * rk[l]
+                rk[ia] = s * L[ia, ia]
+                kv[k, a] = -rk[ia]
+        for i in range(nx):                       # the lower triangle
+            for jj in range(i + 1, nx):
+                P[k, jj, i] = P[k, i, jj]
     return True
 
 
 @njit
-def _chol_solve(L, nf, y):
-    """y ← (L Lᵀ)⁻¹ y on the first nf entries, in place."""
-    for i in range(nf):
-        s = y[i]
-        for l in range(i):
-            s -= L[i, l] * y[l]
-        y[i] = s / L[i, i]
-    for i in range(nf - 1, -1, -1):
-        s = y[i]
-        for l in range(i + 1, nf):
-            s -= L[l, i] * y[l]
-        y[i] = s / L[i, i]
+def _copy(dst, src):
+    """dst[:, :] = src without the temporary numba makes for possibly overlapping slices."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 @njit
@@ -397,25 +465,6 @@ def _multipliers(Wb, Wr, g, mode, mub, mur):
 
 
 @njit
-def _violation(k, j, u, x0, lo, hi, dlo, dhi, iu, has_rate):
-    """(side of the violated bound, side of the violated rate bound) of u_kj (0: none)."""
-    tb = 1e-10 * (1.0 + abs(u[k, j]))
-    vb = 0
-    if u[k, j] < lo[k, j] - tb:
-        vb = -1
-    elif u[k, j] > hi[k, j] + tb:
-        vb = 1
-    vr = 0
-    if has_rate:
-        d = u[k, j] - _uprev(k, j, u, x0, iu)
-        if d < dlo[j] - tb:
-            vr = -1
-        elif d > dhi[j] + tb:
-            vr = 1
-    return vb, vr
-
-
-@njit
 def _eqp(kmax, x0, A, B, c, Q, M, R, q, r, Wb, Wr, lo, hi, dlo, dhi, iu, ws, x, u):
     """Solve for the working set (sweep from stage kmax down); False when it is singular."""
     mode, val = ws[18], ws[19]
@@ -497,7 +546,7 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                     Wr[k, j] = 0
     # the start, projected onto the bounds, is the first candidate for the primal phase;
     # it is evaluated only if PDAS does not converge soon (most warm-started steps do)
-    ubest[:, :] = u
+    _copy(ubest, u)
     Jbest = np.inf
     started = False
     it = 0
@@ -510,22 +559,37 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
             break             # singular working set: the primal phase starts afresh
         it += 1
         kmax = -1
-        for k in range(T):
-            for j in range(m):
-                vb, vr = _violation(k, j, u, x0, lo, hi, dlo, dhi, iu, has_rate)
+        # (written out, not a helper call per element: a call numba does not inline
+        # costs ~50 ns in reference counts of its array arguments)
+        for j in range(m):
+            uprev = x0[iu + j] if iu >= 0 else 0.0
+            for k in range(T):
+                ukj = u[k, j]
+                tb = 1e-10 * (1.0 + abs(ukj))
                 h = Huu[k, j, j]
-                if Wb[k, j] == 0 and vb != 0:
-                    Wb[k, j] = vb
-                    kmax = k
-                elif Wb[k, j] != 0 and _wrong_sign(mub[k, j], h, u[k, j]):
+                if Wb[k, j] == 0:
+                    if ukj < lo[k, j] - tb:
+                        Wb[k, j] = -1
+                        kmax = max(kmax, k)
+                    elif ukj > hi[k, j] + tb:
+                        Wb[k, j] = 1
+                        kmax = max(kmax, k)
+                elif _wrong_sign(mub[k, j], h, ukj):
                     Wb[k, j] = 0
-                    kmax = k
-                if Wr[k, j] == 0 and vr != 0:
-                    Wr[k, j] = vr
-                    kmax = k
-                elif Wr[k, j] != 0 and _wrong_sign(mur[k, j], h, u[k, j]):
-                    Wr[k, j] = 0
-                    kmax = k
+                    kmax = max(kmax, k)
+                if has_rate:
+                    if Wr[k, j] == 0:
+                        d = ukj - uprev
+                        if d < dlo[j] - tb:
+                            Wr[k, j] = -1
+                            kmax = max(kmax, k)
+                        elif d > dhi[j] + tb:
+                            Wr[k, j] = 1
+                            kmax = max(kmax, k)
+                    elif _wrong_sign(mur[k, j], h, ukj):
+                        Wr[k, j] = 0
+                        kmax = max(kmax, k)
+                uprev = ukj
         if kmax < 0:
             return LQ_SOLVED, it   # primal and dual feasible: optimal
         if it < 2:
@@ -537,13 +601,13 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                 return LQ_INFEASIBLE, it
             _simulate(x0, A, B, c, ubest, xs)
             Jbest = lq_cost(xs, ubest, Q, M, R, q, r)
-        ustar[:, :] = u
+        _copy(ustar, u)
         if _project(ustar, x0, lo, hi, dlo, dhi, iu, has_rate):
             _simulate(x0, A, B, c, ustar, xs)
             J = lq_cost(xs, ustar, Q, M, R, q, r)
             if J < Jbest:
                 Jbest = J
-                ubest[:, :] = ustar
+                _copy(ubest, ustar)
     if not started and not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
         return LQ_INFEASIBLE, it
     # ---- phase 2: primal active set from the best feasible point (bounds first; a rate
@@ -610,7 +674,7 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                 Wr[bk, bj] = bside
             kmax = bk
             continue
-        ubest[:, :] = ustar
+        _copy(ubest, ustar)
         # optimal for the working set: release the bound with the most negative multiplier
         worst, wk, wj, wkind = 0.0, -1, -1, 0
         for k in range(T):
@@ -621,15 +685,15 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                 if Wr[k, j] != 0 and _wrong_sign(mur[k, j], h, ubest[k, j]) and mur[k, j] / h < worst:
                     worst, wk, wj, wkind = mur[k, j] / h, k, j, 1
         if wk < 0:
-            u[:, :] = ubest
-            x[:, :] = xs
+            _copy(u, ubest)
+            _copy(x, xs)
             return LQ_SOLVED, it
         if wkind == 0:
             Wb[wk, wj] = 0
         else:
             Wr[wk, wj] = 0
         kmax = wk
-    u[:, :] = ubest
+    _copy(u, ubest)
     _simulate(x0, A, B, c, u, x)
     if it >= max_iter:
         return LQ_CAPPED, it
