@@ -317,6 +317,37 @@ def test_rate_bounds_and_weights_run_on_the_kernel(pendulum):
     assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-3
 
 
+def test_step_converts_other_array_types_and_rejects_bad_input(pendulum):
+    """The compiled step takes only float64 C arrays; lists, float32 and strided views
+    take the converting path with the same result; NaN, a wrong size and a state of
+    another controller are named errors, not garbage read from memory."""
+    from idmpc.errors import DimensionError, NotFiniteError
+
+    load, ctrl = pendulum
+    sc = load("pendulum-balance")
+    _, ker = ctrl(sc, "slmpc", "kernel")
+    x0 = np.asarray(sc.task.x0, float)
+    s0 = ker.initial_state(x0)
+    u_ref, s1, _ = ker.step(s0, x0)
+    u_ref2, _, _ = ker.step(s1, x0 + 0.01)
+    strided = np.repeat(x0, 2)[::2]
+    assert not strided.flags.c_contiguous
+    for x in (list(x0), x0.astype(np.float32), strided):
+        u, s, _ = ker.step(ker.initial_state(x0), x)
+        assert np.allclose(u, u_ref, rtol=1e-6, atol=1e-6)
+    u2, _, _ = ker.step(s1, list(x0 + 0.01))
+    assert np.array_equal(u2, u_ref2)
+    bad = x0.copy()
+    bad[1] = np.nan
+    with pytest.raises(NotFiniteError):
+        ker.step(s0, bad)
+    with pytest.raises(NotFiniteError):
+        ker.step(s0, x0[:3])
+    _, other = ctrl(load("pendulum-balance", overrides={"mpc.horizon": 20}), "slmpc", "kernel")
+    with pytest.raises(DimensionError, match="initial_state"):
+        ker.step(other.initial_state(x0), x0)
+
+
 def test_unsupported_settings_select_osqp_and_say_why(pendulum):
     load, ctrl = pendulum
     sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9]})
