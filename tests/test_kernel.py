@@ -158,6 +158,63 @@ def test_lq_matches_clarabel_and_satisfies_kkt(seed, T, n, m, rate):
     assert res["stationarity"] <= 1e-8 and res["sign"] <= 1e-9 and res["complementarity"] <= 1e-8, res
 
 
+def clarabel_penalized(p, xlo, xhi, w):
+    """The LQ problem plus Σ_{k≥1} Σ_i w_i dist(x_ki, [xlo_i, xhi_i])², by Clarabel (slacks)."""
+    import cvxpy as cp
+
+    P, qv, E, e, G, g, _ = sparse_qp(p)
+    T, nx, _ = p["B"].shape
+    n = xlo.size
+    z = cp.Variable(P.shape[0])
+    s = cp.Variable((T, n), nonneg=True)
+    X = cp.reshape(z[:(T + 1) * nx], (T + 1, nx), order="C")[1:, :n]
+    cons = [E @ z == e, G @ z <= g]
+    for i in range(n):
+        if np.isfinite(xhi[i]):
+            cons.append(X[:, i] - s[:, i] <= xhi[i])
+        if np.isfinite(xlo[i]):
+            cons.append(X[:, i] + s[:, i] >= xlo[i])
+    obj = 0.5 * cp.quad_form(z, cp.psd_wrap(P)) + qv @ z + cp.sum(cp.square(s) @ w)
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    return prob.value
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31), T=st.integers(1, 20), n=st.integers(1, 3), m=st.integers(1, 2),
+       rate=st.booleans(), weight=st.sampled_from([0.1, 10.0, 1e3]))
+def test_soft_state_bounds_match_clarabel(seed, T, n, m, rate, weight):
+    """The damped Newton method on the pieces of the quadratic state penalty (convex, C¹)
+    reaches the penalized problem's optimum: cost = Clarabel's on the slack form."""
+    from idmpc.qp.riccati import solve_lq_penalized
+
+    rng = np.random.default_rng(seed)
+    p = random_lq(rng, T, n, m, rate)
+    Tn, nx, mm = p["B"].shape
+    # bounds the unconstrained trajectory violates (half the state's range), some absent
+    _, _, _, x_free, _, _, _ = solve(p)
+    span = np.abs(x_free[1:, :n]).max(axis=0) + 1e-3
+    xhi = np.where(rng.random(n) < 0.8, 0.5 * span, np.inf)
+    xlo = np.where(rng.random(n) < 0.8, -0.5 * span, -np.inf)
+    w = np.where(np.isfinite(xhi) | np.isfinite(xlo), weight, 0.0)
+    u, x = np.zeros((Tn, mm)), np.zeros((Tn + 1, nx))
+    Wb, Wr = np.zeros((Tn, mm), np.int64), np.zeros((Tn, mm), np.int64)
+    ws = lq_workspace(Tn, nx, mm)
+    Q0, q0 = p["Q"].copy(), p["q"].copy()
+    scratch = [np.zeros((Tn + 1, n), np.int64), np.zeros((Tn + 1, n)), np.zeros((Tn + 1, n)),
+               np.zeros((Tn, mm)), np.zeros((Tn + 1, nx))]
+    status, _ = solve_lq_penalized(p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"],
+                                   p["lo"], p["hi"], p["dlo"], p["dhi"], p["iu"], u, x, Wb, Wr, ws, 2000, 6,
+                                   xlo, xhi, w, *scratch, 50)
+    assert status == LQ_SOLVED
+    assert np.array_equal(p["Q"], Q0) and np.array_equal(p["q"], q0)   # handed back unchanged
+    d = np.maximum(np.maximum(x[1:, :n] - xhi, xlo - x[1:, :n]), 0.0)
+    J = lq_cost(x, u, p["Q"], p["M"], p["R"], p["q"], p["r"]) + np.sum(d**2 @ w)
+    Jc = clarabel_penalized(p, xlo, xhi, w)
+    assert abs(J - Jc) <= 1e-8 * max(1.0, abs(Jc)), (J, Jc)
+    assert np.all(u >= p["lo"] - 1e-12) and np.all(u <= p["hi"] + 1e-12)
+
+
 def test_iteration_cap_returns_the_best_feasible_point():
     rng = np.random.default_rng(3)
     p = random_lq(rng, 25, 3, 2, True)
@@ -333,7 +390,7 @@ def test_step_converts_other_array_types_and_rejects_bad_input(pendulum):
     strided = np.repeat(x0, 2)[::2]
     assert not strided.flags.c_contiguous
     for x in (list(x0), x0.astype(np.float32), strided):
-        u, s, _ = ker.step(ker.initial_state(x0), x)
+        u, _, _ = ker.step(ker.initial_state(x0), x)
         assert np.allclose(u, u_ref, rtol=1e-6, atol=1e-6)
     u2, _, _ = ker.step(s1, list(x0 + 0.01))
     assert np.array_equal(u2, u_ref2)
@@ -346,6 +403,28 @@ def test_step_converts_other_array_types_and_rejects_bad_input(pendulum):
     _, other = ctrl(load("pendulum-balance", overrides={"mpc.horizon": 20}), "slmpc", "kernel")
     with pytest.raises(DimensionError, match="initial_state"):
         ker.step(other.initial_state(x0), x0)
+
+
+def test_quadratic_soft_state_bounds_run_on_the_kernel_as_on_osqp(pendulum):
+    """|θ̇p| ≤ 1 rad/s (active: the free balance swings at 3.8 rad/s), quadratic penalty:
+    the kernel's closed loop is the OSQP engine's (same penalized QPs)."""
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    sc = load("pendulum-balance", overrides={"mpc.x_upper": [np.inf, 1.0, np.inf, np.inf],
+                                             "mpc.x_lower": [-np.inf, -1.0, -np.inf, -np.inf],
+                                             "mpc.state_bound_penalty": "quadratic",
+                                             "mpc.state_bound_weight": 1e3})
+    plant, ker = ctrl(sc, "slmpc", "auto")
+    assert ker.engine == "kernel"
+    x0 = np.asarray(sc.task.x0, float)
+    r_k = simulate_mpc(plant, ker, x0, 200)
+    r_o = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, 200)
+    free = simulate_mpc(plant, ctrl(load("pendulum-balance"), "slmpc", "kernel")[1], x0, 200)
+    assert free.x[:, 1].max() > 3.5 and r_k.x[:, 1].max() < free.x[:, 1].max() - 0.5   # it acts
+    assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
+    assert np.all(np.abs(r_k.x[:, :2] - r_o.x[:, :2]) <= 1e-3)
+    assert ker.stats["fallbacks"] == 0 and ker.stats["capped"] == 0
 
 
 def test_unsupported_settings_select_osqp_and_say_why(pendulum):

@@ -24,7 +24,7 @@ N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants i
 
 # --- kernel ---
 from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, _dims, solve_lq  # noqa: E402, I001  (replaced)
-from idmpc.qp.riccati import take1, take2, take3, take_workspace  # noqa: E402  (replaced)
+from idmpc.qp.riccati import solve_lq_penalized, take1, take2, take3, take_workspace  # noqa: E402  (replaced)
 
 
 STEP_NOT_FINITE = 4    # statuses of mpc_step beyond solve_lq's
@@ -75,8 +75,18 @@ def step_buffers(fb, ib, T):
     J, o = take2(fb, o, ny, n)
     wrap, oi = take1(ib, oi, n)       # 1: the state is an angle compared modulo 2π
     ws, o, oi = take_workspace(fb, ib, o, oi, T, nx, m)
+    # soft state bounds (solve_lq_penalized): bounds, weights (0: none) and scratch
+    xlo, o = take1(fb, o, n)
+    xhi, o = take1(fb, o, n)
+    wpen, o = take1(fb, o, n)
+    region, oi = take2(ib, oi, T + 1, n)
+    Qd0, o = take2(fb, o, T + 1, n)
+    q0, o = take2(fb, o, T + 1, n)
+    ut, o = take2(fb, o, T, m)
+    xt, o = take2(fb, o, T + 1, nx)
+    soft = (xlo, xhi, wpen, region, Qd0, q0, ut, xt)
     return ((wx2, wu2, wd2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi,
-             dlo, dhi, x0a, xs, us, Y, J, wrap, ws), o, oi)
+             dlo, dhi, x0a, xs, us, Y, J, wrap, ws, soft), o, oi)
 
 
 @njit
@@ -117,7 +127,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
     shifted previous one.
     """
     (wx2, _wu2, _wd2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
-     x0a, xs, us, Y, J, wrap, ws), _, _ = step_buffers(fb, ib, xp.shape[0] - 1)
+     x0a, xs, us, Y, J, wrap, ws, soft), _, _ = step_buffers(fb, ib, xp.shape[0] - 1)
     wb_old, wr_old, wb, wr = W_old[0], W_old[1], W[0], W[1]
     T, nx, m = _dims(B)
     n, ny = N_STATES, N_OUTPUTS
@@ -205,8 +215,21 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
     for k in range(T):
         for a in range(m):
             us[k, a] = up[k, a]
-    status, iters = solve_lq(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, n if aug else -1,
-                             us, xs, wb, wr, ws, max_iter, pdas_passes)
+    iu = n if aug else -1
+    penalized = False
+    for i in range(n):
+        penalized = penalized or soft[2][i] > 0.0
+    if penalized:
+        for k in range(T + 1):        # the shifted plan: where the penalty's pieces start
+            for i in range(n):
+                xs[k, i] = xp[k, i]
+        xlo, xhi, wpen, region, Qd0, q0, ut, xt = soft
+        status, iters = solve_lq_penalized(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, us, xs, wb,
+                                           wr, ws, max_iter, pdas_passes, xlo, xhi, wpen, region, Qd0,
+                                           q0, ut, xt, 30)
+    else:
+        status, iters = solve_lq(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, us, xs, wb, wr, ws,
+                                 max_iter, pdas_passes)
     if status == LQ_INFEASIBLE or status == LQ_FAILED:
         for k in range(T):
             for a in range(m):

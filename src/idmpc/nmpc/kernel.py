@@ -9,11 +9,14 @@ problem and solves it with the Riccati active-set solver of :mod:`idmpc.qp.ricca
 engines are interchangeable; :func:`make_controller` picks one.
 
 What the fast path covers: input bounds, input-rate bounds (the state is augmented by
-the previous input), rate weights, Gauss–Newton output costs with time-varying
-references, wrapped angles, the DARE/stage/no terminal cost, trajectory and LTI
-linearization, RK4 discretization, one QP per sample. Soft state bounds, the ZOH
-discretization and SQP iterations run on the OSQP engine (``engine="auto"`` chooses it
-and says why).
+the previous input), rate weights, soft state bounds with the quadratic penalty
+(``state_bound_penalty = "quadratic"``: a damped Newton method on the penalty's pieces
+around the box-QP solver, :func:`idmpc.qp.riccati.solve_lq_penalized`), Gauss–Newton
+output costs with time-varying references, wrapped angles, the DARE/stage/no terminal
+cost, trajectory and LTI linearization, RK4 discretization, one QP per sample. Soft
+state bounds with the exact penalty ρ(s² + s) (its kink needs state constraints the
+Riccati active set does not hold), the ZOH discretization and SQP iterations run on the
+OSQP engine (``engine="auto"`` chooses it and says why).
 
 Compiled code is cached on disk (``$IDMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/idmpc``,
 else ``~/.cache/idmpc``), one module per plant, RK4 substeps and problem size (the sample
@@ -48,8 +51,9 @@ class KernelUnsupported(ValueError):
 def kernel_support(settings) -> str:
     """'' when the compiled engine can run these settings, else the reason it cannot."""
     s = settings
-    if s.x_bounds is not None:
-        return "soft state bounds (x_bounds) run on the OSQP engine"
+    if s.x_bounds is not None and s.state_bound_penalty != "quadratic":
+        return ("soft state bounds with the exact penalty ρ(s² + s) run on the OSQP engine "
+                "(state_bound_penalty = 'quadratic' runs on the compiled one)")
     if s.discretization != "rk4":
         return f"discretization {s.discretization!r} runs on the OSQP engine (the kernel uses RK4)"
     if s.iterations != 1:
@@ -153,7 +157,14 @@ class KernelMPC:
         self._fb, self._ib = np.zeros(nf), np.zeros(ni, np.int64)
         views, _, _ = mod.step_buffers(self._fb, self._ib, T)
         (wx2, wu2, wd2, PT, target, wy2, self._yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi,
-         dlo, dhi, x0a, xs, us, _Y, _J, wrap, _ws) = views
+         dlo, dhi, x0a, xs, us, _Y, _J, wrap, _ws, soft) = views
+        if s.x_bounds is not None:   # soft state bounds: weight ρ / scale² per bounded state
+            xlo, xhi, wpen = soft[:3]
+            xlo[:], xhi[:] = (np.asarray(b, float).reshape(-1) for b in s.x_bounds)
+            if xlo.size != n or np.any(xlo > xhi):
+                raise DimensionError(f"x_bounds must be {n} lower ≤ upper values")
+            bounded = np.isfinite(xlo) | np.isfinite(xhi)
+            wpen[:] = np.where(bounded, s.state_bound_weight / np.asarray(plant.x_scale, float) ** 2, 0.0)
         self._lq = dict(x0=x0a, A=A, B=B, c=c, Q=Q, M=M, R=R, q=q, r=r, lo=lo, hi=hi, dlo=dlo, dhi=dhi,
                         iu=n if aug else -1, x=xs, u=us)
         if ny:

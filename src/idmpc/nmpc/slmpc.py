@@ -57,10 +57,16 @@ class NMPCSettings:
     du_bounds : array_like, optional
         |Δu| ≤ du_bounds per input.
     x_bounds : (array_like, array_like), optional
-        Soft state bounds (lower, upper), ±inf where absent; violations cost
-        ``state_bound_weight`` · (s² + s) per unit of the scaled slack s.
+        Soft state bounds (lower, upper), ±inf where absent, on stages 1…T; a violation
+        s (in units of the state's scale, ``plant.x_scale``) costs ρ(s² + s) with
+        ``state_bound_penalty = "exact"``, ρ s² with ``"quadratic"``.
     state_bound_weight : float
         Weight ρ of the state-bound slacks.
+    state_bound_penalty : {"exact", "quadratic"}
+        "exact": ρ(s² + s) — the linear term makes the penalty exact (no violation
+        where the bounds can be met and ρ exceeds their multipliers); OSQP engine only.
+        "quadratic": ρ s² — smooth, violations of order 1/ρ where a bound is active;
+        both engines (the compiled one by a Newton method on the penalty's pieces).
     discretization : {"rk4", "zoh"}
     substeps : int
         RK4 substeps per sample in the controller's model.
@@ -93,6 +99,7 @@ class NMPCSettings:
     du_bounds: np.ndarray | None = None
     x_bounds: tuple | None = None
     state_bound_weight: float = 1e3
+    state_bound_penalty: str = "exact"
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
@@ -116,6 +123,11 @@ class NMPCSettings:
             if not np.all(np.isfinite(v)):
                 raise NotFiniteError(f"{name} must be finite")
             object.__setattr__(self, name, v)
+        if self.state_bound_penalty not in ("exact", "quadratic"):
+            raise ValueError("state_bound_penalty must be 'exact' or 'quadratic', "
+                             f"got {self.state_bound_penalty!r}")
+        if not self.state_bound_weight > 0:
+            raise ValueError(f"state_bound_weight must be > 0, got {self.state_bound_weight}")
         if self.terminal not in ("dare", "stage", "none"):
             raise ValueError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}")
         if self.linearization not in ("trajectory", "lti"):
@@ -338,10 +350,12 @@ class SLMPC:
         for _ in range(T):
             Av += [np.ones(nb), -np.ones(nb), np.ones(nb), np.ones(nb), np.ones(nb)]
         self._Av0 = np.concatenate(Av)
-        # slack cost ρ(s̃² + s̃) in the scaled slack s̃ = s / scale
+        # slack cost ρ(s̃² + s̃) ("exact") or ρ s̃² ("quadratic") in the scaled slack s̃ = s / scale
         rho = self.settings.state_bound_weight
         self._Ps = np.full(T * nb, 2 * rho) / np.tile(sb, T) ** 2
         self._qs = np.full(T * nb, rho) / np.tile(sb, T)
+        if self.settings.state_bound_penalty == "quadratic":
+            self._qs[:] = 0.0
         inf = np.full(nb, np.inf)
         self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.bounded_states], np.zeros(nb)]), T)
         self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, inf]), T)

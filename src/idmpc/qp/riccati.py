@@ -698,3 +698,146 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
     if it >= max_iter:
         return LQ_CAPPED, it
     return LQ_FAILED, it
+
+
+@njit
+def _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0):
+    """Pieces of the state penalty at x (−1 below xlo, +1 above xhi, 0 inside) at stages
+    1…T, and their quadratics on top of the base weights (Qd0, q0): w (x − bound)² adds
+    2w to Q_ii and −2w·bound to q_i. Returns True when a piece changed by more than
+    rounding (a point on a bound belongs to both pieces: the penalty is C¹ there)."""
+    T1, n = region.shape
+    changed = False
+    for k in range(1, T1):
+        for i in range(n):
+            if wpen[i] <= 0.0:
+                continue
+            v = x[k, i]
+            g = 1 if v > xhi[i] else (-1 if v < xlo[i] else 0)
+            old = region[k, i]
+            if g != old:
+                b = xhi[i] if (old > 0 or g > 0) else xlo[i]
+                if abs(v - b) > 1e-10 * (1.0 + abs(b)):
+                    changed = True
+                region[k, i] = g
+            if g == 0:
+                Q[k, i, i] = Qd0[k, i]
+                q[k, i] = q0[k, i]
+            else:
+                b = xhi[i] if g > 0 else xlo[i]
+                Q[k, i, i] = Qd0[k, i] + 2.0 * wpen[i]
+                q[k, i] = q0[k, i] - 2.0 * wpen[i] * b
+    return changed
+
+
+@njit
+def _penalized_cost(x, u, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0):
+    """The objective with the soft state bounds at (x, u) (Q, q temporarily at their base)."""
+    T1, n = Qd0.shape
+    for k in range(1, T1):
+        for i in range(n):
+            if wpen[i] > 0.0:
+                Q[k, i, i], Qd0[k, i] = Qd0[k, i], Q[k, i, i]
+                q[k, i], q0[k, i] = q0[k, i], q[k, i]
+    J = lq_cost(x, u, Q, M, R, q, r)
+    for k in range(1, T1):
+        for i in range(n):
+            if wpen[i] > 0.0:
+                Q[k, i, i], Qd0[k, i] = Qd0[k, i], Q[k, i, i]
+                q[k, i], q0[k, i] = q0[k, i], q[k, i]
+                d = max(x[k, i] - xhi[i], xlo[i] - x[k, i], 0.0)
+                J += wpen[i] * d * d
+    return J
+
+
+@njit
+def solve_lq_penalized(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws, max_iter,
+                       pdas_passes, xlo, xhi, wpen, region, Qd0, q0, ut, xt, max_outer):
+    """:func:`solve_lq` with soft state bounds: + Σ_{k=1…T} Σ_i w_i dist(x_ki, [xlo_i, xhi_i])².
+
+    The penalty is convex, piecewise quadratic and C¹, so a damped Newton method on its
+    pieces solves the problem exactly: fix the piece of every (k, i) (region: below,
+    inside, above), solve that LQ problem with :func:`solve_lq` (warm-started), and stop
+    when its solution lies in the pieces it assumed — then it satisfies the KKT conditions
+    of the penalized problem. Otherwise the step is a descent direction of the true
+    objective (the piece's model has its value and gradient at the current point), and
+    a backtracking line search along it keeps the iterates feasible and the objective
+    decreasing, so the method converges from any start.
+
+    Parameters (beyond :func:`solve_lq`)
+    -------------------------------------
+    xlo, xhi : (n,)
+        Bounds on the first n state components (±inf where absent), n ≤ nx.
+    wpen : (n,)
+        Penalty weights w_i (0: no bound on state i).
+    x : (T+1, nx)
+        In: a guess of the state trajectory (e.g. the shifted previous plan), where the
+        pieces start; out: the solution's.
+    region : (T+1, n) int64
+        Out: the pieces of the solution (scratch on entry).
+    Qd0, q0 : (T+1, n)
+        Scratch (the base diagonal of Q and base q of the penalized states).
+    ut, xt : (T, m), (T+1, nx)
+        Scratch (line-search points).
+    max_outer : int
+        Cap on the Newton iterations; at the cap the last (feasible, best) point is
+        returned with status LQ_CAPPED.
+
+    Returns
+    -------
+    status, iterations
+        As :func:`solve_lq` (iterations summed over the Newton iterations). Q and q are
+        returned unchanged.
+    """
+    T1, n = region.shape
+    T, _, m = _dims(B)
+    for k in range(T1):
+        for i in range(n):
+            Qd0[k, i] = Q[k, i, i]
+            q0[k, i] = q[k, i]
+    _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0)   # x: the caller's guess
+    du = ws[9]             # (the solver's scratch, free between its calls)
+    total = 0
+    status = LQ_SOLVED
+    Jcur = np.inf
+    for outer in range(max_outer):
+        status, it = solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
+                              max(max_iter - total, 1), pdas_passes)
+        total += it
+        if status == LQ_INFEASIBLE or status == LQ_FAILED:
+            break
+        Jnew = _penalized_cost(x, u, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0)
+        if outer > 0 and not Jnew <= Jcur:
+            # backtrack from the last accepted point (ut, xt) along the Newton step
+            for k in range(T):
+                for j in range(m):
+                    du[k, j] = u[k, j] - ut[k, j]
+            tstep = 1.0
+            accepted = False
+            for _ in range(40):
+                tstep *= 0.5
+                for k in range(T):
+                    for j in range(m):
+                        u[k, j] = ut[k, j] + tstep * du[k, j]
+                _simulate(x0, A, B, c, u, x)
+                Jnew = _penalized_cost(x, u, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0)
+                if Jnew <= Jcur:
+                    accepted = True
+                    break
+            if not accepted:       # no decrease along a descent direction: rounding level
+                _copy(u, ut)
+                _copy(x, xt)
+                break
+        Jcur = Jnew
+        _copy(ut, u)
+        _copy(xt, x)
+        if not _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0):
+            break          # the solution lies in the pieces it was computed for: optimal
+        if total >= max_iter or outer == max_outer - 1:
+            status = LQ_CAPPED
+            break
+    for k in range(T1):    # the caller's Q and q back
+        for i in range(n):
+            Q[k, i, i] = Qd0[k, i]
+            q[k, i] = q0[k, i]
+    return status, total

@@ -64,6 +64,7 @@ class MPCSpec:
     x_lower: tuple[float, ...] | None = None     # soft state bounds (inf where absent)
     x_upper: tuple[float, ...] | None = None
     state_bound_weight: float = 1e3
+    state_bound_penalty: str = "exact"           # or "quadratic" (the compiled engine's)
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
@@ -74,6 +75,11 @@ class MPCSpec:
     def __post_init__(self):
         if self.engine not in ("auto", "kernel", "osqp"):
             _fail("mpc.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
+        if self.state_bound_penalty not in ("exact", "quadratic"):
+            _fail("mpc.state_bound_penalty",
+                  f"must be 'exact' or 'quadratic', got {self.state_bound_penalty!r}")
+        if not self.state_bound_weight > 0:
+            _fail("mpc.state_bound_weight", f"must be > 0, got {self.state_bound_weight}")
 
 
 @dataclass(frozen=True)
@@ -156,6 +162,7 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
                 np.asarray(m.x_lower if m.x_lower is not None else [-np.inf] * plant.n, float),
                 np.asarray(m.x_upper if m.x_upper is not None else [np.inf] * plant.n, float)),
             state_bound_weight=m.state_bound_weight,
+            state_bound_penalty=m.state_bound_penalty,
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization,
             iterations=m.iterations, eps=m.eps)
