@@ -22,9 +22,13 @@ def out(X, k, Y, J):  # stand-in: the plant's output map and Jacobian at stage k
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
 
 
+def _views(fb, ib, T):  # stand-in: replaced by the generated unpacking (kernel.STEP_LAYOUT)
+    raise NotImplementedError
+
+
 # --- kernel ---
-from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, _dims, solve_lq  # noqa: E402, I001  (replaced)
-from idmpc.qp.riccati import solve_lq_penalized, take1, take2, take3, take_workspace  # noqa: E402  (replaced)
+from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, _dims  # noqa: E402, I001  (replaced)
+from idmpc.qp.riccati import solve_lq_penalized  # noqa: E402  (replaced)
 
 
 STEP_NOT_FINITE = 4    # statuses of mpc_step beyond solve_lq's
@@ -37,56 +41,21 @@ def _wrap_angle(a):  # idmpc.nmpc.slmpc.wrap_angle for one float, compiled in
 
 
 @njit
-def step_buffers(fb, ib, T):
-    """Every array of the step as views of two flat buffers, fb (float) and ib (int64).
+def take1(buf, o, a):
+    """buf[o : o+a] and the offset after it (a view)."""
+    return buf[o:o + a], o + a
 
-    Returns (views, size of fb, size of ib); with empty buffers the views are new zero
-    arrays and only the sizes matter (how :class:`idmpc.nmpc.kernel.KernelMPC` sizes
-    them). One call per step: a numba call pays ~80 ns per array argument to check and
-    unpack it, so two buffers instead of ~60 arrays take ~4 µs off every step.
-    """
-    n, nx, m, ny = N_STATES, NX, NU, N_OUTPUTS
-    o, oi = 0, 0
-    wx2, o = take1(fb, o, n)          # state weights²
-    wu2, o = take1(fb, o, m)          # input weights²
-    wd2, o = take1(fb, o, m)          # rate weights²
-    PT, o = take2(fb, o, n, n)        # terminal weight
-    target, o = take1(fb, o, n)
-    wy2, o = take1(fb, o, ny)         # output weights²
-    yref, o = take2(fb, o, T + 1, ny)  # output references over the horizon
-    ulo, o = take1(fb, o, m)
-    uhi, o = take1(fb, o, m)
-    A, o = take3(fb, o, T, nx, nx)
-    B, o = take3(fb, o, T, nx, m)
-    c, o = take2(fb, o, T, nx)
-    Q, o = take3(fb, o, T + 1, nx, nx)
-    M, o = take3(fb, o, T, nx, m)
-    R, o = take3(fb, o, T, m, m)
-    q, o = take2(fb, o, T + 1, nx)
-    r, o = take2(fb, o, T, m)
-    lo, o = take2(fb, o, T, m)
-    hi, o = take2(fb, o, T, m)
-    dlo, o = take1(fb, o, m)
-    dhi, o = take1(fb, o, m)
-    x0a, o = take1(fb, o, nx)
-    xs, o = take2(fb, o, T + 1, nx)
-    us, o = take2(fb, o, T, m)
-    Y, o = take1(fb, o, ny)
-    J, o = take2(fb, o, ny, n)
-    wrap, oi = take1(ib, oi, n)       # 1: the state is an angle compared modulo 2π
-    ws, o, oi = take_workspace(fb, ib, o, oi, T, nx, m)
-    # soft state bounds (solve_lq_penalized): bounds, weights (0: none) and scratch
-    xlo, o = take1(fb, o, n)
-    xhi, o = take1(fb, o, n)
-    wpen, o = take1(fb, o, n)
-    region, oi = take2(ib, oi, T + 1, n)
-    Qd0, o = take2(fb, o, T + 1, n)
-    q0, o = take2(fb, o, T + 1, n)
-    ut, o = take2(fb, o, T, m)
-    xt, o = take2(fb, o, T + 1, nx)
-    soft = (xlo, xhi, wpen, region, Qd0, q0, ut, xt)
-    return ((wx2, wu2, wd2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi,
-             dlo, dhi, x0a, xs, us, Y, J, wrap, ws, soft), o, oi)
+
+@njit
+def take2(buf, o, a, b):
+    """The next a·b entries of buf as an (a, b) view, and the offset after them."""
+    return buf[o:o + a * b].reshape((a, b)), o + a * b
+
+
+@njit
+def take3(buf, o, a, b, c):
+    """The next a·b·c entries of buf as an (a, b, c) view, and the offset after them."""
+    return buf[o:o + a * b * c].reshape((a, b, c)), o + a * b * c
 
 
 @njit
@@ -126,12 +95,19 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
     of :func:`idmpc.qp.riccati.solve_lq`; on INFEASIBLE or FAILED the plan is the
     shifted previous one.
     """
-    (wx2, _wu2, _wd2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
-     x0a, xs, us, Y, J, wrap, ws, soft), _, _ = step_buffers(fb, ib, xp.shape[0] - 1)
+    T = xp.shape[0] - 1
+    # every array lives in the flat buffers fb, ib: a numba call pays ~80 ns per array
+    # argument to check and unpack it, so two buffers instead of ~60 arrays take ~4 µs off
+    # every step; the views are cut here, in code generated from kernel.STEP_LAYOUT
+    (wx2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi, x0a, xs, us, Y, J, dlo, dhi,
+     wrap, ws, xlo, xhi, wpen, region, Qd0, q0, ut, xt) = _views(fb, ib, T)   # @views
     wb_old, wr_old, wb, wr = W_old[0], W_old[1], W[0], W[1]
-    T, nx, m = _dims(B)
+    _, nx, m = _dims(B)
     n, ny = N_STATES, N_OUTPUTS
     aug = nx > n
+    out_cost = False       # (a plant's outputs cost only with output weights)
+    for a in range(ny):
+        out_cost = out_cost or wy2[a] > 0.0
     # the caller's arrays are checked here, where it is cheap (STEP_BAD_STATE: the plan
     # arrays do not fit this controller; STEP_NOT_FINITE: the measurement is not n
     # finite numbers)
@@ -194,7 +170,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
                 for j in range(n):
                     s += PT[i, j] * x0a[j]
                 q[k, i] = -2.0 * s
-        if ny > 0:
+        if out_cost:
             for i in range(n):
                 for j in range(n):
                     Q[k, i, j] = 2.0 * PT[i, j] if k == T else (2.0 * wx2[i] if i == j else 0.0)
@@ -216,20 +192,14 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
         for a in range(m):
             us[k, a] = up[k, a]
     iu = n if aug else -1
-    penalized = False
-    for i in range(n):
-        penalized = penalized or soft[2][i] > 0.0
-    if penalized:
-        for k in range(T + 1):        # the shifted plan: where the penalty's pieces start
-            for i in range(n):
-                xs[k, i] = xp[k, i]
-        xlo, xhi, wpen, region, Qd0, q0, ut, xt = soft
-        status, iters = solve_lq_penalized(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, us, xs, wb,
-                                           wr, ws, max_iter, pdas_passes, xlo, xhi, wpen, region, Qd0,
-                                           q0, ut, xt, 30)
-    else:
-        status, iters = solve_lq(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, us, xs, wb, wr, ws,
-                                 max_iter, pdas_passes)
+    for k in range(T + 1):            # the shifted plan: where a state penalty's pieces start
+        for i in range(n):
+            xs[k, i] = xp[k, i]
+    # one call site of the solver (solve_lq inside; without a state penalty it is called
+    # once and returned): each site is another inlined copy for LLVM to compile
+    status, iters = solve_lq_penalized(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, us, xs, wb, wr,
+                                       ws, max_iter, pdas_passes, xlo, xhi, wpen, region, Qd0, q0, ut, xt,
+                                       30)
     if status == LQ_INFEASIBLE or status == LQ_FAILED:
         for k in range(T):
             for a in range(m):

@@ -71,6 +71,65 @@ def cache_dir() -> Path:
     return Path(base) / "idmpc"
 
 
+# Every array of the compiled step, as views of two flat buffers (float "f", int64 "i"):
+# (name, dtype, shape in T, n (plant states), nx (augmented), m, ny (plant outputs)).
+# The kernel's unpacking is generated from it and Python fills the same views; the
+# solver's workspace (riccati.WORKSPACE) follows as ws_*.
+STEP_LAYOUT = (
+    ("wx2", "f", ("n",)), ("wu2", "f", ("m",)), ("wd2", "f", ("m",)),     # weights²
+    ("PT", "f", ("n", "n")), ("target", "f", ("n",)),                   # terminal weight, target
+    ("wy2", "f", ("ny",)), ("yref", "f", ("T + 1", "ny")),               # output cost
+    ("ulo", "f", ("m",)), ("uhi", "f", ("m",)),
+    ("A", "f", ("T", "nx", "nx")), ("B", "f", ("T", "nx", "m")), ("c", "f", ("T", "nx")),
+    ("Q", "f", ("T + 1", "nx", "nx")), ("M", "f", ("T", "nx", "m")), ("R", "f", ("T", "m", "m")),
+    ("q", "f", ("T + 1", "nx")), ("r", "f", ("T", "m")),
+    ("lo", "f", ("T", "m")), ("hi", "f", ("T", "m")), ("dlo", "f", ("m",)), ("dhi", "f", ("m",)),
+    ("x0a", "f", ("nx",)), ("xs", "f", ("T + 1", "nx")), ("us", "f", ("T", "m")),
+    ("Y", "f", ("ny",)), ("J", "f", ("ny", "n")),                        # output map scratch
+    ("wrap", "i", ("n",)),                                             # 1: an angle (mod 2π)
+    ("xlo", "f", ("n",)), ("xhi", "f", ("n",)), ("wpen", "f", ("n",)),   # soft state bounds
+    ("region", "i", ("T + 1", "n")), ("Qd0", "f", ("T + 1", "n")), ("q0", "f", ("T + 1", "n")),
+    ("ut", "f", ("T", "m")), ("xt", "f", ("T + 1", "nx")),
+)
+
+
+def _full_layout():
+    from idmpc.qp.riccati import WORKSPACE
+
+    return STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
+
+
+def _unpack_source() -> str:
+    """The lines of mpc_step that cut every array of the layout from fb and ib."""
+    from idmpc.qp.riccati import WORKSPACE
+
+    consts = {"n": "N_STATES", "nx": "NX", "m": "NU", "ny": "N_OUTPUTS"}
+    lines = ["o = 0", "oi = 0"]
+    for name, kind, shape in _full_layout():
+        dims = ", ".join(" ".join(consts.get(t, t) for t in e.split()) for e in shape)
+        buf, off = ("fb", "o") if kind == "f" else ("ib", "oi")
+        lines.append(f"{name}, {off} = take{len(shape)}({buf}, {off}, {dims})")
+    lines.append("ws = (" + ", ".join(f"ws_{name}" for name, _, _ in WORKSPACE) + ")")
+    return "".join(f"    {line}\n" for line in lines)
+
+
+def buffer_views(T: int, n: int, nx: int, m: int, ny: int):
+    """(fb, ib, views by name) of the layout, as numpy arrays (for Python to fill)."""
+    from idmpc.qp.riccati import shape_of
+
+    sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny)
+    shapes = [(name, kind, shape_of(shape, **sizes)) for name, kind, shape in _full_layout()]
+    nf = sum(math.prod(sh) for _, kind, sh in shapes if kind == "f")
+    ni = sum(math.prod(sh) for _, kind, sh in shapes if kind == "i")
+    fb, ib = np.zeros(nf), np.zeros(ni, np.int64)
+    views, off = {}, {"f": 0, "i": 0}
+    for name, kind, sh in shapes:
+        buf, o = (fb if kind == "f" else ib), off[kind]
+        views[name] = buf[o:o + math.prod(sh)].reshape(sh)
+        off[kind] = o + math.prod(sh)
+    return fb, ib, views
+
+
 def _kernel_source(nx: int, m: int) -> str:
     """The solver and the step, specialized to (nx, m): the sizes become constants."""
     here = Path(__file__).parent
@@ -78,6 +137,9 @@ def _kernel_source(nx: int, m: int) -> str:
     marker = "# --- kernel ---\n"
     step = text[text.index(marker) + len(marker):]
     step = "\n".join(line for line in step.splitlines() if not line.startswith("from idmpc.qp.riccati"))
+    head, tail = step.split(" = _views(fb, ib, T)   # @views\n")
+    head = head[:head.rindex("    (wx2,")]          # the stand-in unpacking, replaced
+    step = head + _unpack_source() + tail
     solver = (here.parent / "qp" / "riccati.py").read_text()
     solver = solver.replace("from __future__ import annotations\n", "")
     # the compile options live in idmpc._jit: part of the source, so part of the cache key
@@ -151,37 +213,36 @@ class KernelMPC:
         self.max_iter, self.pdas_passes = int(max_iter), int(pdas_passes)
         ny = int(self._mod.N_OUTPUTS) if s.output_weight is not None else 0
         mod = self._mod
-        # every array of the step lives in two flat buffers (mod.step_buffers); the named
+        # every array of the step lives in two flat buffers (STEP_LAYOUT); the named
         # views below are how Python fills them
-        _, nf, ni = mod.step_buffers(np.zeros(0), np.zeros(0, np.int64), T)
-        self._fb, self._ib = np.zeros(nf), np.zeros(ni, np.int64)
-        views, _, _ = mod.step_buffers(self._fb, self._ib, T)
-        (wx2, wu2, wd2, PT, target, wy2, self._yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi,
-         dlo, dhi, x0a, xs, us, _Y, _J, wrap, _ws, soft) = views
+        self._fb, self._ib, v = buffer_views(T, n, nx, m, int(mod.N_OUTPUTS))
+        wx2, wu2, wd2, PT, B, Q, M, R = (v[k] for k in ("wx2", "wu2", "wd2", "PT", "B", "Q", "M", "R"))
+        self._yref = v["yref"]
+        self._lq = dict(x0=v["x0a"], A=v["A"], B=B, c=v["c"], Q=Q, M=M, R=R, q=v["q"], r=v["r"],
+                        lo=v["lo"], hi=v["hi"], dlo=v["dlo"], dhi=v["dhi"], iu=n if aug else -1,
+                        x=v["xs"], u=v["us"])
         if s.x_bounds is not None:   # soft state bounds: weight ρ / scale² per bounded state
-            xlo, xhi, wpen = soft[:3]
+            xlo, xhi, wpen = v["xlo"], v["xhi"], v["wpen"]
             xlo[:], xhi[:] = (np.asarray(b, float).reshape(-1) for b in s.x_bounds)
             if xlo.size != n or np.any(xlo > xhi):
                 raise DimensionError(f"x_bounds must be {n} lower ≤ upper values")
             bounded = np.isfinite(xlo) | np.isfinite(xhi)
             wpen[:] = np.where(bounded, s.state_bound_weight / np.asarray(plant.x_scale, float) ** 2, 0.0)
-        self._lq = dict(x0=x0a, A=A, B=B, c=c, Q=Q, M=M, R=R, q=q, r=r, lo=lo, hi=hi, dlo=dlo, dhi=dhi,
-                        iu=n if aug else -1, x=xs, u=us)
         if ny:
             wy = np.asarray(s.output_weight, float).reshape(-1)
             if wy.size != ny:
                 raise DimensionError(f"output_weight must have {ny} entries for plant {plant.name!r}")
-            wy2[:] = wy**2
+            v["wy2"][:] = wy**2
         self._ny = ny
         wx2[:], wu2[:], wd2[:] = s.state_weight**2, s.input_weight**2, wd**2
         self.P_T = terminal_weight(plant, s)
         PT[:] = self.P_T
-        target[:] = s.target
-        wrap[list(s.wrap)] = 1
+        v["target"][:] = s.target
+        v["wrap"][list(s.wrap)] = 1
         self.ulo, self.uhi = (np.array(b, dtype=float) for b in plant.u_bounds)
-        ulo[:], uhi[:] = self.ulo, self.uhi
-        lo[:], hi[:] = self.ulo, self.uhi
-        dlo[:], dhi[:] = (-np.inf, np.inf) if du is None else (-du, du)
+        v["ulo"][:], v["uhi"][:] = self.ulo, self.uhi
+        v["lo"][:], v["hi"][:] = self.ulo, self.uhi
+        v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if du is None else (-du, du)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
             B[:, n:, :] = np.eye(m)
         mod.stage_weights(Q, M, R, wx2, wu2, wd2, PT, n)

@@ -47,10 +47,11 @@ __all__ = [
     "LQ_FAILED",
     "LQ_INFEASIBLE",
     "LQ_SOLVED",
+    "WORKSPACE",
     "lq_cost",
     "lq_workspace",
     "solve_lq",
-    "take_workspace",
+    "solve_lq_penalized",
 ]
 
 LQ_SOLVED = 0
@@ -59,70 +60,31 @@ LQ_INFEASIBLE = 2      # the bounds admit no input (rate bound from u_prev outsi
 LQ_FAILED = 3          # a reduced Hessian is not positive definite / non-finite data
 
 
+# The workspace of solve_lq: (name, dtype, shape in T, nx, m), in the order of the tuple.
+# One definition for lq_workspace and for the compiled MPC engine, which generates its
+# unpacking from views of two flat buffers (idmpc.nmpc.kernel).
+WORKSPACE = (
+    ("P", "f", ("T + 1", "nx", "nx")), ("p", "f", ("T + 1", "nx")),        # cost-to-go
+    ("K", "f", ("T", "m", "nx")), ("kv", "f", ("T", "m")),                # policy u = K x + kv
+    ("Huu", "f", ("T", "m", "m")), ("Hux", "f", ("T", "m", "nx")), ("hu", "f", ("T", "m")),
+    ("g", "f", ("T", "m")),                                               # reduced gradient
+    ("ubest", "f", ("T", "m")), ("ustar", "f", ("T", "m")), ("xs", "f", ("T + 1", "nx")),
+    ("PA", "f", ("nx", "nx")), ("PB", "f", ("nx", "m")), ("w", "f", ("nx",)),
+    ("L", "f", ("m", "m")), ("rx", "f", ("m", "nx")), ("rk", "f", ("m",)),
+    ("free", "i", ("m",)), ("mode", "i", ("T", "m")), ("val", "f", ("T", "m")),
+    ("mub", "f", ("T", "m")), ("mur", "f", ("T", "m")),                   # multipliers
+)
+
+
+def shape_of(spec, **sizes) -> tuple:
+    """The shape of a layout entry's size expressions ("T + 1", "nx", …) at ``sizes``."""
+    return tuple(int(eval(e, {"__builtins__": {}}, sizes)) for e in spec)
+
+
 def lq_workspace(T: int, nx: int, m: int):
-    """Preallocated arrays of :func:`solve_lq` for horizon T, state nx, input m.
-
-    Views of two flat buffers (:func:`take_workspace`), so a compiled caller can keep the
-    whole workspace in one float and one integer array.
-    """
-    _, nf, ni = take_workspace(np.zeros(0), np.zeros(0, np.int64), 0, 0, T, nx, m)
-    ws, _, _ = take_workspace(np.zeros(nf), np.zeros(ni, np.int64), 0, 0, T, nx, m)
-    return ws
-
-
-@njit
-def take1(buf, o, a):
-    """buf[o : o+a] and the offset after it; a new zero array when buf is empty (the
-    sizing pass, which only needs the final offset)."""
-    if buf.size == 0:
-        return np.zeros(a, buf.dtype), o + a
-    return buf[o:o + a], o + a
-
-
-@njit
-def take2(buf, o, a, b):
-    """The next a·b entries of buf as an (a, b) array (see :func:`take1`)."""
-    if buf.size == 0:
-        return np.zeros((a, b), buf.dtype), o + a * b
-    return buf[o:o + a * b].reshape((a, b)), o + a * b
-
-
-@njit
-def take3(buf, o, a, b, c):
-    """The next a·b·c entries of buf as an (a, b, c) array (see :func:`take1`)."""
-    if buf.size == 0:
-        return np.zeros((a, b, c), buf.dtype), o + a * b * c
-    return buf[o:o + a * b * c].reshape((a, b, c)), o + a * b * c
-
-
-@njit
-def take_workspace(fb, ib, o, oi, T, nx, m):
-    """The workspace tuple of :func:`solve_lq` as views of fb (float) and ib (int64) from
-    offsets o, oi; returns (workspace, o, oi) with the offsets after it."""
-    P, o = take3(fb, o, T + 1, nx, nx)
-    p, o = take2(fb, o, T + 1, nx)
-    K, o = take3(fb, o, T, m, nx)
-    kv, o = take2(fb, o, T, m)
-    Huu, o = take3(fb, o, T, m, m)
-    Hux, o = take3(fb, o, T, m, nx)
-    hu, o = take2(fb, o, T, m)
-    g, o = take2(fb, o, T, m)
-    ubest, o = take2(fb, o, T, m)
-    ustar, o = take2(fb, o, T, m)
-    xs, o = take2(fb, o, T + 1, nx)
-    PA, o = take2(fb, o, nx, nx)
-    PB, o = take2(fb, o, nx, m)
-    w, o = take1(fb, o, nx)
-    L, o = take2(fb, o, m, m)
-    rx, o = take2(fb, o, m, nx)
-    rk, o = take1(fb, o, m)
-    free, oi = take1(ib, oi, m)
-    mode, oi = take2(ib, oi, T, m)
-    val, o = take2(fb, o, T, m)
-    mub, o = take2(fb, o, T, m)
-    mur, o = take2(fb, o, T, m)
-    return ((P, p, K, kv, Huu, Hux, hu, g, ubest, ustar, xs, PA, PB, w, L, rx, rk, free, mode, val,
-             mub, mur), o, oi)
+    """Preallocated arrays of :func:`solve_lq` for horizon T, state nx, input m."""
+    return tuple(np.zeros(shape_of(shape, T=T, nx=nx, m=m), np.int64 if kind == "i" else float)
+                 for _, kind, shape in WORKSPACE)
 
 
 FREE, CONST, AFFINE = 0, 1, 2
@@ -731,23 +693,72 @@ def _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0):
 
 
 @njit
-def _penalized_cost(x, u, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0):
-    """The objective with the soft state bounds at (x, u) (Q, q temporarily at their base)."""
+def _swap_base(Q, q, wpen, Qd0, q0):
+    """Exchange the penalized entries of Q, q with the saved base ones (an involution)."""
     T1, n = Qd0.shape
     for k in range(1, T1):
         for i in range(n):
             if wpen[i] > 0.0:
                 Q[k, i, i], Qd0[k, i] = Qd0[k, i], Q[k, i, i]
                 q[k, i], q0[k, i] = q0[k, i], q[k, i]
+
+
+@njit
+def _base_cost(x, u, Q, M, R, q, r, wpen, Qd0, q0):
+    """The LQ objective at (x, u) with the base weights (Q, q hold a piece's quadratics)."""
+    _swap_base(Q, q, wpen, Qd0, q0)
     J = lq_cost(x, u, Q, M, R, q, r)
+    _swap_base(Q, q, wpen, Qd0, q0)
+    return J
+
+
+@njit
+def _penalty_slope(t, x, xt, xlo, xhi, wpen):
+    """d/dt of the state penalty at xt + t (x − xt)."""
+    T1, n = x.shape[0], wpen.shape[0]
+    s = 0.0
     for k in range(1, T1):
         for i in range(n):
-            if wpen[i] > 0.0:
-                Q[k, i, i], Qd0[k, i] = Qd0[k, i], Q[k, i, i]
-                q[k, i], q0[k, i] = q0[k, i], q[k, i]
-                d = max(x[k, i] - xhi[i], xlo[i] - x[k, i], 0.0)
-                J += wpen[i] * d * d
-    return J
+            if wpen[i] <= 0.0:
+                continue
+            d = x[k, i] - xt[k, i]
+            v = xt[k, i] + t * d
+            if v > xhi[i]:
+                s += 2.0 * wpen[i] * (v - xhi[i]) * d
+            elif v < xlo[i]:
+                s += 2.0 * wpen[i] * (v - xlo[i]) * d
+    return s
+
+
+@njit
+def _line_search(x, u, xt, ut, uh, xh, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0):
+    """argmin over t ∈ [0, 1] of the penalized objective at (xt, ut) + t ((x, u) − (xt, ut)).
+
+    The LQ part is quadratic in t (its coefficients from the values at t = 0, ½, 1; the
+    dynamics are affine, so the midpoint trajectory is the midpoint of the two); the
+    penalty's slope is piecewise linear; the total slope is monotone: bisection on it.
+    """
+    for k in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            xh[k, i] = 0.5 * (x[k, i] + xt[k, i])
+    for k in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            uh[k, j] = 0.5 * (u[k, j] + ut[k, j])
+    J0 = _base_cost(xt, ut, Q, M, R, q, r, wpen, Qd0, q0)
+    Jh = _base_cost(xh, uh, Q, M, R, q, r, wpen, Qd0, q0)
+    J1 = _base_cost(x, u, Q, M, R, q, r, wpen, Qd0, q0)
+    gam = 4.0 * (J1 - 2.0 * Jh + J0)      # J_LQ(t) = J0 + β t + ½ γ t²
+    bet = J1 - J0 - 0.5 * gam
+    if bet + gam + _penalty_slope(1.0, x, xt, xlo, xhi, wpen) <= 0.0:
+        return 1.0
+    a, b = 0.0, 1.0
+    for _ in range(60):
+        t = 0.5 * (a + b)
+        if bet + gam * t + _penalty_slope(t, x, xt, xlo, xhi, wpen) > 0.0:
+            b = t
+        else:
+            a = t
+    return 0.5 * (a + b)
 
 
 @njit
@@ -761,8 +772,9 @@ def solve_lq_penalized(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, W
     when its solution lies in the pieces it assumed — then it satisfies the KKT conditions
     of the penalized problem. Otherwise the step is a descent direction of the true
     objective (the piece's model has its value and gradient at the current point), and
-    a backtracking line search along it keeps the iterates feasible and the objective
-    decreasing, so the method converges from any start.
+    an exact line search along it (the objective is convex and C¹ on the segment: bisection
+    on its monotone slope) keeps the iterates feasible and the objective decreasing; the
+    method stops when a full step lands in the pieces it was computed for.
 
     Parameters (beyond :func:`solve_lq`)
     -------------------------------------
@@ -791,53 +803,52 @@ def solve_lq_penalized(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, W
     """
     T1, n = region.shape
     T, _, m = _dims(B)
-    for k in range(T1):
-        for i in range(n):
-            Qd0[k, i] = Q[k, i, i]
-            q0[k, i] = q[k, i]
-    _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0)   # x: the caller's guess
-    du = ws[9]             # (the solver's scratch, free between its calls)
+    penalized = False
+    for i in range(n):
+        penalized = penalized or wpen[i] > 0.0
+    if penalized:
+        for k in range(T1):
+            for i in range(n):
+                Qd0[k, i] = Q[k, i, i]
+                q0[k, i] = q[k, i]
+        _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0)   # x: the caller's guess
+    du, xh = ws[9], ws[10]   # (the solver's scratch, free between its calls)
     total = 0
     status = LQ_SOLVED
-    Jcur = np.inf
     for outer in range(max_outer):
         status, it = solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
                               max(max_iter - total, 1), pdas_passes)
         total += it
-        if status == LQ_INFEASIBLE or status == LQ_FAILED:
-            break
-        Jnew = _penalized_cost(x, u, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0)
-        if outer > 0 and not Jnew <= Jcur:
-            # backtrack from the last accepted point (ut, xt) along the Newton step
-            for k in range(T):
-                for j in range(m):
-                    du[k, j] = u[k, j] - ut[k, j]
-            tstep = 1.0
-            accepted = False
-            for _ in range(40):
-                tstep *= 0.5
-                for k in range(T):
-                    for j in range(m):
-                        u[k, j] = ut[k, j] + tstep * du[k, j]
-                _simulate(x0, A, B, c, u, x)
-                Jnew = _penalized_cost(x, u, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0)
-                if Jnew <= Jcur:
-                    accepted = True
-                    break
-            if not accepted:       # no decrease along a descent direction: rounding level
+        if status == LQ_INFEASIBLE or status == LQ_FAILED or not penalized:
+            break          # (one call site of solve_lq: each is another copy to compile)
+        full = True
+        if outer > 0:
+            # exact line search from the last point (ut, xt) towards the piece's minimizer:
+            # along the segment the objective is convex and C¹, its slope monotone
+            t = _line_search(x, u, xt, ut, du, xh, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0)
+            if t <= 1e-12:
+                # the last point is optimal along a descent direction: optimal up to rounding
                 _copy(u, ut)
                 _copy(x, xt)
                 break
-        Jcur = Jnew
+            if t < 1.0 - 1e-9:    # (a full step up to the bisection's rounding)
+                full = False
+                for k in range(T1):
+                    for i in range(x.shape[1]):
+                        x[k, i] = xt[k, i] + t * (x[k, i] - xt[k, i])
+                for k in range(T):
+                    for j in range(m):
+                        u[k, j] = ut[k, j] + t * (u[k, j] - ut[k, j])
         _copy(ut, u)
         _copy(xt, x)
-        if not _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0):
-            break          # the solution lies in the pieces it was computed for: optimal
+        if not _penalty_pieces(x, xlo, xhi, wpen, region, Q, q, Qd0, q0) and full:
+            break          # the full step lies in the pieces it was computed for: optimal
         if total >= max_iter or outer == max_outer - 1:
             status = LQ_CAPPED
             break
-    for k in range(T1):    # the caller's Q and q back
-        for i in range(n):
-            Q[k, i, i] = Qd0[k, i]
-            q[k, i] = q0[k, i]
+    if penalized:
+        for k in range(T1):    # the caller's Q and q back
+            for i in range(n):
+                Q[k, i, i] = Qd0[k, i]
+                q[k, i] = q0[k, i]
     return status, total
