@@ -267,7 +267,12 @@ class _Ray:
     s0: float
 
     def __call__(self, direction):
-        f = lambda s: min(self.cost(self.theta0 + s * direction), 1e300) - self.level  # noqa: E731
+        # far out on a ray the model can be unstable: its simulation overflows and V_app is
+        # inf, the right answer there (the bracket stops) — not worth a warning per θ
+        def f(s):
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                return min(self.cost(self.theta0 + s * direction), 1e300) - self.level
+
         lo, hi, n = 0.0, self.s0, 0
         fhi = f(hi)
         n += 1

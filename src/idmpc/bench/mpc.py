@@ -21,7 +21,8 @@ __all__ = ["run"]
 TARGETS = {"pendulum-swingup_median_ms": 0.3, "arm-reach_median_ms": 0.5, "p95_over_median": 3.0,
            "speedup_vs_ipopt": 20.0, "speedup_vs_cvxpy_rebuild": 200.0,
            "kernel_pendulum_median_us": 20.0, "kernel_pendulum_p95_us": 80.0,
-           "kernel_arm-reach_median_us": 40.0, "kernel_cold_compile_s": 20.0, "kernel_cached_load_s": 0.5}
+           "kernel_arm-reach_median_us": 40.0, "kernel_cold_compile_s": 20.0, "kernel_cached_load_s": 0.5,
+           "kernel_step_linear_in_horizon": 0.25}   # max relative residual of a + b·T
 
 
 def _load_times() -> dict:
@@ -137,18 +138,29 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
     scaling = {"kernel": [], "osqp": []}
     for T in (20, 40, 80, 160, 320):
         sct = load_mpc_scenario("pendulum-balance", overrides={"mpc.horizon": T})
+        times = {eng: [] for eng in scaling}
+        for _ in range(3):          # the engines alternate, so machine noise hits both alike
+            for eng in scaling:
+                plant, c = _controller(sct, "slmpc", eng)
+                times[eng].append(simulate_mpc(plant, c, x0, 100).step_seconds)
         for eng in scaling:
-            plant, c = _controller(sct, "slmpc", eng)
-            r = simulate_mpc(plant, c, x0, 100)
-            scaling[eng].append({"horizon": T, "median_ms": float(np.median(r.step_seconds) * 1e3)})
+            med = float(np.median(np.concatenate(times[eng])) * 1e3)
+            scaling[eng].append({"horizon": T, "median_ms": med})
     slopes = {eng: float(np.polyfit(np.log([p["horizon"] for p in pts]),
                                     np.log([p["median_ms"] for p in pts]), 1)[0])
               for eng, pts in scaling.items()}
+    # linear in T: a fixed cost plus a cost per stage, and how far the points are off it
+    linear = {}
+    for eng, pts in scaling.items():
+        Tv, tv = np.array([p["horizon"] for p in pts], float), np.array([p["median_ms"] for p in pts])
+        b, a = np.polyfit(Tv, tv, 1)
+        linear[eng] = {"fixed_ms": float(a), "per_stage_ms": float(b),
+                       "max_relative_residual": float(np.max(np.abs(a + b * Tv - tv) / tv))}
     result = {"benchmark": "mpc",
               "machine": {"python": platform.python_version(), "platform": platform.platform(),
                           "cpus": os.cpu_count()},
               "kernel_load": loads, "tasks": tasks,
-              "horizon_scaling": {"points": scaling, "loglog_slope": slopes},
+              "horizon_scaling": {"points": scaling, "loglog_slope": slopes, "linear_fit": linear},
               "targets": TARGETS, "total_seconds": time.perf_counter() - t_start}
     sw, ba, ar = tasks["pendulum-swingup"], tasks["pendulum-balance"], tasks["arm-reach"]
     # the issue-6 targets are for the SLMPC as shipped (the compiled engine by default);
@@ -166,6 +178,7 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
         "kernel_pendulum_p95_us": all(t["kernel"]["p95_us"] <= 80 for t in (sw, ba)),
         "kernel_arm-reach_median_us": ar["kernel"]["median_us"] <= 40,
         "kernel_cold_compile_s": loads.get("cold", {}).get("load_s", np.inf) <= 20,
+        "kernel_step_linear_in_horizon": linear["kernel"]["max_relative_residual"] <= 0.25,
         "kernel_cached_load_s": loads.get("cached", {}).get("load_s", np.inf) <= 0.5,
     }
     return result
