@@ -38,6 +38,8 @@ code runs as plain Python otherwise.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from idmpc._jit import njit
@@ -76,15 +78,26 @@ WORKSPACE = (
 )
 
 
+@functools.cache
+def _size_expression(e: str):
+    return compile(e, "<layout>", "eval")
+
+
 def shape_of(spec, **sizes) -> tuple:
     """The shape of a layout entry's size expressions ("T + 1", "nx", …) at ``sizes``."""
-    return tuple(int(eval(e, {"__builtins__": {}}, sizes)) for e in spec)
+    return tuple(int(eval(_size_expression(e), {"__builtins__": {}}, sizes)) for e in spec)
+
+
+@functools.lru_cache(maxsize=64)
+def _workspace_shapes(T: int, nx: int, m: int) -> tuple:
+    # (a linear MPC is built per θ in Hessian estimation and validation: thousands of times)
+    return tuple((shape_of(shape, T=T, nx=nx, m=m), np.int64 if kind == "i" else float)
+                 for _, kind, shape in WORKSPACE)
 
 
 def lq_workspace(T: int, nx: int, m: int):
     """Preallocated arrays of :func:`solve_lq` for horizon T, state nx, input m."""
-    return tuple(np.zeros(shape_of(shape, T=T, nx=nx, m=m), np.int64 if kind == "i" else float)
-                 for _, kind, shape in WORKSPACE)
+    return tuple(np.zeros(shape, dtype) for shape, dtype in _workspace_shapes(int(T), int(nx), int(m)))
 
 
 FREE, CONST, AFFINE = 0, 1, 2
