@@ -164,10 +164,16 @@ def pem(model, y, u, *, theta_init=None, skip: int = 0, allow_singular: bool = F
 
     def fun(theta):
         try:
-            return model.with_theta(theta).residuals(y, u)[skip:]
+            # a trial step can land next to the stability boundary, where the simulation
+            # overflows without the predictor check failing: treated as outside it
+            with np.errstate(over="ignore", invalid="ignore"):
+                e = model.with_theta(theta).residuals(y, u)[skip:]
+            if np.all(np.isfinite(e)):
+                return e
         except StabilityError:
-            # Outside the stability region: a huge residual makes LM reject the step.
-            return np.full(n_crit, big / np.sqrt(y.shape[0]))
+            pass
+        # Outside the stability region: a huge residual makes LM reject the step.
+        return np.full(n_crit, big / np.sqrt(y.shape[0]))
 
     def jac(theta):
         try:
