@@ -121,3 +121,29 @@ def test_mpc_command_errors(tmp_path, capsys):
     assert "is a 'design' scenario" in capsys.readouterr().err
     assert main(["mpc", "pendulum-balance", "--set", "mpc.horizon=0", "--out", str(tmp_path)]) == 2
     assert "horizon must be ≥ 1" in capsys.readouterr().err
+
+
+def test_cache_lists_and_clears_kernels_by_last_use(tmp_path, capsys, monkeypatch):
+    import os
+    import time
+
+    monkeypatch.setenv("IDMPC_CACHE_DIR", str(tmp_path))
+    k = tmp_path / "kernels"
+    (k / "__pycache__").mkdir(parents=True)
+    old, new = k / "arm_0123.py", k / "pendulum_4567.py"
+    for f in (old, new, k / "__pycache__" / "arm_0123.lin-8.py311.nbi",
+              k / "__pycache__" / "pendulum_4567.lin-8.py311.nbi"):
+        f.write_text("x" * 100)
+    week = time.time() - 7 * 86400
+    os.utime(old, (week, week))
+    assert main(["cache"]) == 0
+    listing = json.loads(capsys.readouterr().out)
+    assert {e["plant"] for e in listing["kernels"]} == {"arm", "pendulum"}
+    assert listing["total_bytes"] == 400
+    assert main(["cache", "--clear", "--older-than", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["removed"] == [str(old)]
+    assert not old.exists() and not (k / "__pycache__" / "arm_0123.lin-8.py311.nbi").exists()
+    assert new.exists()
+    assert main(["cache", "--older-than", "3"]) == 2          # needs --clear
+    assert "--clear" in capsys.readouterr().err
+    assert main(["cache", "--clear"]) == 0 and not new.exists()

@@ -16,7 +16,7 @@ EXIT_OK, EXIT_USAGE, EXIT_NUMERICAL = 0, 2, 3
 
 
 def _parser() -> argparse.ArgumentParser:
-    from idmpc.cli import bench_cmd, design_cmd, identify_cmd, mpc_cmd, signal_cmd, sweep_cmd
+    from idmpc.cli import bench_cmd, cache_cmd, design_cmd, identify_cmd, mpc_cmd, signal_cmd, sweep_cmd
 
     p = argparse.ArgumentParser(
         prog="idmpc",
@@ -30,6 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     signal_cmd.register(sub)
     identify_cmd.register(sub)
     bench_cmd.register(sub)
+    cache_cmd.register(sub)
     return p
 
 

@@ -39,7 +39,8 @@ from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, NotFiniteError
 from idmpc.nmpc.slmpc import SLMPCState, StepRecord, check_sizes, terminal_weight
 
-__all__ = ["KernelMPC", "KernelUnsupported", "kernel_support", "make_controller"]
+__all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support",
+           "make_controller"]
 
 _STATUS = {0: "solved", 1: "capped", 2: "infeasible", 3: "failed"}
 
@@ -153,6 +154,43 @@ def _kernel_source(nx: int, m: int) -> str:
 _MODULES: dict = {}
 
 
+def _cache_files(module: Path) -> list[Path]:
+    """A generated module and numba's machine code for it (kernels/__pycache__/<stem>.*)."""
+    pyc = module.parent / "__pycache__"
+    return [module] + (sorted(pyc.glob(module.stem + ".*")) if pyc.is_dir() else [])
+
+
+def kernel_cache_entries() -> list[dict]:
+    """The compiled kernels in :func:`cache_dir`: one entry per plant, RK4 substeps and
+    size (file, plant, bytes with numba's machine code, last use as a POSIX time)."""
+    d = cache_dir() / "kernels"
+    out = []
+    for module in sorted(d.glob("*.py")) if d.is_dir() else []:
+        files = _cache_files(module)
+        out.append({"file": str(module), "plant": module.stem.rsplit("_", 1)[0],
+                    "bytes": int(sum(f.stat().st_size for f in files if f.exists())),
+                    "last_used": module.stat().st_mtime})
+    return out
+
+
+def clear_kernel_cache(older_than_days: float | None = None) -> list[str]:
+    """Remove compiled kernels (all, or those unused for ``older_than_days``); returns
+    the removed modules. A kernel removed while a process uses it stays loaded there;
+    the next process compiles it again (~17 s)."""
+    now = time.time()
+    removed = []
+    for e in kernel_cache_entries():
+        if older_than_days is not None and now - e["last_used"] < older_than_days * 86400.0:
+            continue
+        for f in _cache_files(Path(e["file"])):
+            try:
+                f.unlink()
+            except FileNotFoundError:
+                pass
+        removed.append(e["file"])
+    return removed
+
+
 def load_kernel(plant, substeps: int, nx: int):
     """The compiled module of a plant (generated, written and imported once; cached)."""
     from idmpc.nmpc.codegen import plant_module_source
@@ -169,6 +207,11 @@ def load_kernel(plant, substeps: int, nx: int):
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_text(src)
         os.replace(tmp, path)   # atomic: concurrent workers never import half a file
+    else:
+        try:                    # last use, for `idmpc cache --older-than`
+            os.utime(path)
+        except OSError:
+            pass
     name = f"idmpc_kernel_{plant.name}_{key}"
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
