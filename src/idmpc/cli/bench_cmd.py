@@ -32,8 +32,8 @@ def run(args) -> int:
         result = module.run(repeats=min(args.repeats, 5))
     elif args.name == "scaling":
         result = module.run(runs=args.runs)
-    else:
-        result = module.run(repeats=min(args.repeats, 3))
+    else:   # mpc: closed loops of a few ms each, alternating engines; 5 spread noise bursts
+        result = module.run(repeats=min(args.repeats, 5))
     if args.json_file:
         write_json(args.json_file, result)
     print(json.dumps(to_jsonable(result), indent=2))
