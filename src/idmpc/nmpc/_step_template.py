@@ -85,7 +85,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
              pdas_passes):
     """One MPC sample: shift, linearize, build and solve the LQ problem, store the plan.
 
-    fb, ib: :func:`step_buffers` (weights, bounds, references, the LQ data and the
+    fb, ib: the flat buffers of kernel.STEP_LAYOUT (weights, bounds, references, the LQ data and the
     solver's workspace), with Q, M, R from :func:`stage_weights` (Q is rewritten here
     only with an output cost); r and the augmented rows of q stay zero.
 
