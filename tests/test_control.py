@@ -127,7 +127,10 @@ def _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev):
     if sets.y_bounds:
         cons += [y + eps >= sets.y_bounds[0], y - eps <= sets.y_bounds[1]]
     prob = cp.Problem(cp.Minimize(obj), cons)
-    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    # tolerances at 1e-13: the inputs of an interior-point solution are accurate to about
+    # √(gap / curvature), and the kernel's exact active-set solutions are compared at 1e-7
+    # (a gap of 1e-11 left Clarabel's u₀ 2.8e-7 off, with a cost 5.7e-11 above the kernel's)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-13, tol_gap_rel=1e-13, tol_feas=1e-13, max_iter=500)
     assert prob.status == cp.OPTIMAL
     return u.value
 

@@ -427,6 +427,29 @@ def test_quadratic_soft_state_bounds_run_on_the_kernel_as_on_osqp(pendulum):
     assert ker.stats["fallbacks"] == 0 and ker.stats["capped"] == 0
 
 
+@pytest.mark.parametrize("name, steps", [("pendulum-swingup", 150), ("arm-track", 120)])
+def test_sqp_iterations_run_on_the_kernel_as_on_osqp(pendulum, name, steps):
+    """iterations = 3 (re-linearized along each iterate, trust region in the scaled
+    variables): the kernel's closed loop is the OSQP engine's, and SQP changes it."""
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    sc = load(name, overrides={"mpc.iterations": 3})
+    plant, ker = ctrl(sc, "slmpc", "auto")
+    assert ker.engine == "kernel"
+    x0 = np.asarray(sc.task.x0, float)
+    r_k = simulate_mpc(plant, ker, x0, steps, keep_records=True)
+    r_o = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, steps)
+    assert all(r.iterations == 3 for r in r_k.records)
+    assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
+    assert ker.stats["fallbacks"] == 0
+    # SQP did something: the first plan moves off the single linearization's
+    one = ctrl(load(name), "slmpc", "kernel")[1]
+    _, _, rec1 = one.step(one.initial_state(x0), x0)
+    _, _, rec3 = ker.step(ker.initial_state(x0), x0)
+    assert np.max(np.abs(rec3.u_plan - rec1.u_plan)) > 1e-3
+
+
 def test_unsupported_settings_select_osqp_and_say_why(pendulum):
     load, ctrl = pendulum
     sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9]})

@@ -13,10 +13,10 @@ the previous input), rate weights, soft state bounds with the quadratic penalty
 (``state_bound_penalty = "quadratic"``: a damped Newton method on the penalty's pieces
 around the box-QP solver, :func:`idmpc.qp.riccati.solve_lq_penalized`), Gauss–Newton
 output costs with time-varying references, wrapped angles, the DARE/stage/no terminal
-cost, trajectory and LTI linearization, RK4 discretization, one QP per sample. Soft
-state bounds with the exact penalty ρ(s² + s) (its kink needs state constraints the
-Riccati active set does not hold), the ZOH discretization and SQP iterations run on the
-OSQP engine (``engine="auto"`` chooses it and says why).
+cost, trajectory and LTI linearization, RK4 discretization, SQP iterations with the
+trust region of the OSQP engine. Soft state bounds with the exact penalty ρ(s² + s) (its
+kink needs state constraints the Riccati active set does not hold) and the ZOH
+discretization run on the OSQP engine (``engine="auto"`` chooses it and says why).
 
 Compiled code is cached on disk (``$IDMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/idmpc``,
 else ``~/.cache/idmpc``), one module per plant, RK4 substeps and problem size (the sample
@@ -57,8 +57,6 @@ def kernel_support(settings) -> str:
                 "(state_bound_penalty = 'quadratic' runs on the compiled one)")
     if s.discretization != "rk4":
         return f"discretization {s.discretization!r} runs on the OSQP engine (the kernel uses RK4)"
-    if s.iterations != 1:
-        return "SQP iterations > 1 run on the OSQP engine"
     if not numba_available():
         return f"numba is not available ({numba_reason()})"
     return ""
@@ -91,6 +89,8 @@ STEP_LAYOUT = (
     ("xlo", "f", ("n",)), ("xhi", "f", ("n",)), ("wpen", "f", ("n",)),   # soft state bounds
     ("region", "i", ("T + 1", "n")), ("Qd0", "f", ("T + 1", "n")), ("q0", "f", ("T + 1", "n")),
     ("ut", "f", ("T", "m")), ("xt", "f", ("T + 1", "nx")),
+    ("sx", "f", ("n",)), ("su", "f", ("m",)), ("trust", "f", ("1",)),   # SQP trust region
+    ("sqp", "i", ("1",)),                                              # SQP iterations
 )
 
 
@@ -286,6 +286,11 @@ class KernelMPC:
         v["ulo"][:], v["uhi"][:] = self.ulo, self.uhi
         v["lo"][:], v["hi"][:] = self.ulo, self.uhi
         v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if du is None else (-du, du)
+        # SQP: the OSQP engine's variable scaling for the trust region
+        v["sx"][:] = np.asarray(plant.x_scale, float)
+        v["su"][:] = np.maximum(np.abs(np.where(np.isfinite(self.uhi), self.uhi, 1.0)), 1e-9)
+        v["trust"][0] = float(s.trust_region)
+        v["sqp"][0] = int(s.iterations)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
             B[:, n:, :] = np.eye(m)
         mod.stage_weights(Q, M, R, wx2, wu2, wd2, PT, n)
@@ -308,8 +313,8 @@ class KernelMPC:
     def _call(self, x, u_prev, first, xo, uo, Wo):
         T, n, m = self.T, self.n, self.m
         xp, up, W = np.empty((T + 1, n)), np.empty((T, m)), np.empty((2, T, m), np.int64)
-        st, it = self._step(x, u_prev, first, xo, uo, Wo, xp, up, W, self._fb, self._ib,
-                            self._Ts, self._lti, self.max_iter, self.pdas_passes)
+        st, it, _ = self._step(x, u_prev, first, xo, uo, Wo, xp, up, W, self._fb, self._ib,
+                               self._Ts, self._lti, self.max_iter, self.pdas_passes)
         return st, it, xp, up, W
 
     def last_problem(self) -> dict:
@@ -363,13 +368,14 @@ class KernelMPC:
         Wo = state.working_set
         t1 = time.perf_counter()
         try:   # the compiled step accepts only its own types (compiling more is disabled)
-            st, it = self._step(x, state.u_prev, state.k == 0, state.x_plan, state.u_plan, Wo, xp, up, W,
-                                self._fb, self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
+            st, it, sqp = self._step(x, state.u_prev, state.k == 0, state.x_plan, state.u_plan, Wo, xp, up,
+                                     W, self._fb, self._ib, self._Ts, self._lti, self.max_iter,
+                                     self.pdas_passes)
         except TypeError:
             x = np.ascontiguousarray(x, dtype=float).reshape(-1)
             if Wo is None or getattr(Wo, "shape", None) != W.shape:
                 Wo = np.zeros((2, T, m), np.int64)   # e.g. a state of the OSQP engine
-            st, it = self._step(x, np.ascontiguousarray(state.u_prev, dtype=float).reshape(-1),
+            st, it, sqp = self._step(x, np.ascontiguousarray(state.u_prev, dtype=float).reshape(-1),
                                 state.k == 0, np.ascontiguousarray(state.x_plan, dtype=float),
                                 np.ascontiguousarray(state.u_plan, dtype=float), Wo, xp, up, W, self._fb,
                                 self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
@@ -390,7 +396,7 @@ class KernelMPC:
         u = up[0].copy()
         new = _new_state(xp, up, u, state.k + 1, W)
         # linearization and solve are one fused call: its time is solve_seconds
-        rec = _new_record(_STATUS[st], it, t2 - t1, time.perf_counter() - t0, fallback, xp, up)
+        rec = _new_record(_STATUS[st], max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp, up)
         return u, new, rec
 
 
@@ -402,9 +408,9 @@ def _new_state(xp, up, u, k, W) -> SLMPCState:
     return s
 
 
-def _new_record(status, it, solve_s, total_s, fallback, xp, up) -> StepRecord:
+def _new_record(status, sqp, it, solve_s, total_s, fallback, xp, up) -> StepRecord:
     r = object.__new__(StepRecord)   # (as _new_state)
-    r.__dict__.update(status=status, iterations=1, qp_iterations=it, linearize_seconds=math.nan,
+    r.__dict__.update(status=status, iterations=sqp, qp_iterations=it, linearize_seconds=math.nan,
                       solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up)
     return r
 
