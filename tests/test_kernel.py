@@ -425,6 +425,12 @@ def test_quadratic_soft_state_bounds_run_on_the_kernel_as_on_osqp(pendulum):
     assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
     assert np.all(np.abs(r_k.x[:, :2] - r_o.x[:, :2]) <= 1e-3)
     assert ker.stats["fallbacks"] == 0 and ker.stats["capped"] == 0
+    from idmpc.scenario.mpc import run_mpc
+
+    res = run_mpc(sc)                     # the result reports the excess over the soft bounds
+    xr = res["_run"].x
+    assert res["max_state_bound_violation"][1] == pytest.approx(max(xr[:, 1].max() - 1.0, -1.0 - xr[:, 1].min()))
+    assert res["max_state_bound_violation"][1] > 0.5 and res["max_state_bound_violation"][0] == 0.0
 
 
 @pytest.mark.parametrize("name, steps", [("pendulum-swingup", 150), ("arm-track", 120)])

@@ -54,6 +54,9 @@ def run(args) -> int:
           f"{res['max_constraint_violation']:.2g}")
     if res.get("engine_note"):
         print(f"  engine: {res['engine']} ({res['engine_note']})")
+    if res.get("max_state_bound_violation") is not None:
+        v = ", ".join(f"{x:.3g}" for x in res["max_state_bound_violation"])
+        print(f"  soft state bounds: largest excess per state [{v}]")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0  # a completed run; whether the goal was reached is in the output and result.json
 

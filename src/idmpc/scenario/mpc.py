@@ -206,6 +206,12 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
                        noise=sc.simulation.noise, seed=sc.simulation.seed)
     goal = _goal(sc, plant, ctrl.settings, run)
     eng = getattr(ctrl, "engine", "ipopt")
+    xb = getattr(ctrl.settings, "x_bounds", None)
+    if xb is not None:   # soft bounds: how far the closed loop went outside, per state
+        lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in xb)
+        xviol = np.max(np.maximum(np.maximum(run.x - hi_x, lo_x - run.x), 0.0), axis=0)
+    else:
+        xviol = None
     return {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "engine": eng,
             "engine_note": getattr(ctrl, "engine_note", ""),
             "engine_load_seconds": getattr(ctrl, "load_seconds", None),
@@ -213,6 +219,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
             "horizon": sc.mpc.horizon, "steps": K, "step_ms": run.step_ms(),
             "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
             "goal": goal, "max_constraint_violation": run.max_constraint_violation,
+            "max_state_bound_violation": xviol,
             "qp_failures": run.qp_failures, "final_state": run.x[-1],
             "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
             "_plant": plant}
