@@ -456,6 +456,51 @@ def test_sqp_iterations_run_on_the_kernel_as_on_osqp(pendulum, name, steps):
     assert np.max(np.abs(rec3.u_plan - rec1.u_plan)) > 1e-3
 
 
+def test_compiled_expm_equals_scipy():
+    """Padé [13/13] with scaling and squaring, as scipy's, on ‖Z‖₁ up to ~30 (the ZOH sees
+    J·Ts, ‖·‖ of order 1; far beyond, both results carry the exponential's conditioning)."""
+    import scipy.linalg as sl
+
+    from idmpc.nmpc._zoh_template import expm_pade13
+
+    rng = np.random.default_rng(0)
+    for N in (1, 2, 3, 6, 8):
+        for scale in (1e-6, 1e-2, 1.0, 5.0, 10.0):    # 10: up to three squarings
+            Z = rng.standard_normal((N, N)) * scale / np.sqrt(N)
+            E, W = np.zeros((N, N)), np.zeros((6, N, N))
+            expm_pade13(Z, E, W)
+            R = sl.expm(Z)
+            assert np.linalg.norm(E - R, 1) <= 1e-13 * np.linalg.norm(R, 1), (N, scale)
+
+
+def test_zoh_runs_on_the_kernel_as_on_osqp(pendulum):
+    """discretization = "zoh": the kernel's linearization is the exact ZOH of the OSQP
+    engine (Linearizer, scipy's expm) and the closed loops agree."""
+    from idmpc.nmpc.discretize import Linearizer
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    sc = load("pendulum-balance", overrides={"mpc.discretization": "zoh"})
+    plant, ker = ctrl(sc, "slmpc", "auto")
+    assert ker.engine == "kernel"
+    x0 = np.asarray(sc.task.x0, float)
+    _, state, _ = ker.step(ker.initial_state(x0), x0)
+    # the second step linearizes along the first step's shifted plan
+    x1 = state.x_plan[1]
+    ker.step(state, x1)
+    p = ker.last_problem()
+    T, n = ker.T, plant.n
+    xbar = np.vstack([x1, state.x_plan[2:], state.x_plan[-1:]])[:T]
+    ubar = np.vstack([state.u_plan[1:], state.u_plan[-1:]])
+    A, B, c = Linearizer(plant, sc.mpc.Ts, method="zoh", horizon=T, jit=False)(xbar, ubar)
+    assert np.allclose(p["A"][:, :n, :n], A, rtol=1e-11, atol=1e-12)
+    assert np.allclose(p["B"][:, :n], B, rtol=1e-11, atol=1e-12)
+    assert np.allclose(p["c"][:, :n], c, rtol=1e-11, atol=1e-11)
+    r_k = simulate_mpc(plant, ctrl(sc, "slmpc", "kernel")[1], x0, 200)
+    r_o = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, 200)
+    assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
+
+
 def test_unsupported_settings_select_osqp_and_say_why(pendulum):
     load, ctrl = pendulum
     sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9]})

@@ -103,7 +103,8 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
 
     ``lin(X, U, k, dt, A, B, c)`` linearizes the RK4 map F (over dt, ``substeps`` steps)
     at (X[k], U[k]): A[k, :n, :n] = ∂F/∂x, B[k, :n, :] = ∂F/∂u and c[k, :n] = F − A x − B u
-    (the other entries of an augmented A, B, c are left alone). ``out(X, k, Y, J)``
+    (the other entries of an augmented A, B, c are left alone); ``linc(X, U, k, F, Jx, Ju)``
+    writes f(X[k], U[k]) and its continuous Jacobians (for the exact ZOH). ``out(X, k, Y, J)``
     writes the plant's output y(X[k]) (ny,) and ∂y/∂x (ny, n) (a stub when the plant has
     none). Reading and writing the stage's rows directly, not views of them, keeps the
     per-stage call free of view objects and their reference counts. The sample time is
@@ -129,6 +130,13 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     parts.append("\n@njit\n" + function_source(
         lin, "lin", ["X", "U", "k", "dt", "A", "B", "c"], ["X[k, {i}]", "U[k, {i}]", "dt"],
         ["f{r}", "A[k, {r}, {c}]", "B[k, {r}, {c}]"], tail))
+    # the continuous f and its Jacobians, for the exact ZOH (idmpc.nmpc._zoh_template)
+    xc, uc, fc = plant.symbolic()
+    linc = ca.Function("linc", [xc, uc], [ca.densify(fc), ca.densify(ca.jacobian(fc, xc)),
+                                          ca.densify(ca.jacobian(fc, uc))])
+    parts.append("\n@njit\n" + function_source(
+        linc, "linc", ["X", "U", "k", "F", "Jx", "Ju"], ["X[k, {i}]", "U[k, {i}]"],
+        ["F[{r}]", "Jx[{r}, {c}]", "Ju[{r}, {c}]"]))
     if plant.output is not None:
         y = ca.vertcat(*plant.output(x, plant.parameters))
         ny = y.shape[0]

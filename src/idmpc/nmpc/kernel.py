@@ -13,10 +13,11 @@ the previous input), rate weights, soft state bounds with the quadratic penalty
 (``state_bound_penalty = "quadratic"``: a damped Newton method on the penalty's pieces
 around the box-QP solver, :func:`idmpc.qp.riccati.solve_lq_penalized`), Gauss–Newton
 output costs with time-varying references, wrapped angles, the DARE/stage/no terminal
-cost, trajectory and LTI linearization, RK4 discretization, SQP iterations with the
-trust region of the OSQP engine. Soft state bounds with the exact penalty ρ(s² + s) (its
-kink needs state constraints the Riccati active set does not hold) and the ZOH
-discretization run on the OSQP engine (``engine="auto"`` chooses it and says why).
+cost, trajectory and LTI linearization, RK4 or exact ZOH discretization (the latter
+through :mod:`idmpc.nmpc._zoh_template`'s matrix exponential, a separate entry point),
+SQP iterations with the trust region of the OSQP engine. Soft state bounds with the
+exact penalty ρ(s² + s) (its kink needs state constraints the Riccati active set does
+not hold) run on the OSQP engine (``engine="auto"`` chooses it and says why).
 
 Compiled code is cached on disk (``$IDMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/idmpc``,
 else ``~/.cache/idmpc``), one module per plant, RK4 substeps and problem size (the sample
@@ -55,8 +56,6 @@ def kernel_support(settings) -> str:
     if s.x_bounds is not None and s.state_bound_penalty != "quadratic":
         return ("soft state bounds with the exact penalty ρ(s² + s) run on the OSQP engine "
                 "(state_bound_penalty = 'quadratic' runs on the compiled one)")
-    if s.discretization != "rk4":
-        return f"discretization {s.discretization!r} runs on the OSQP engine (the kernel uses RK4)"
     if not numba_available():
         return f"numba is not available ({numba_reason()})"
     return ""
@@ -141,6 +140,21 @@ def _kernel_source(nx: int, m: int) -> str:
     head, tail = step.split(" = _views(fb, ib, T)   # @views\n")
     head = head[:head.rindex("    (wx2,")]          # the stand-in unpacking, replaced
     step = head + _unpack_source() + tail
+    # the exact ZOH: the matrix exponential, and a copy of the step that linearizes with it
+    # (a separate entry point, so RK4 users never compile it)
+    ztext = (here / "_zoh_template.py").read_text()
+    zoh = ztext[ztext.index("# --- zoh ---\n") + len("# --- zoh ---\n"):]
+    a = step.index("@njit\ndef mpc_step(")
+    b = step.index("\n@njit", a + 1) if "\n@njit" in step[a + 1:] else len(step)
+    zstep = step[a:b].replace("def mpc_step(", "def mpc_step_zoh(")
+    for old, new in (("lin(xp, us, 0, Ts, A, B, c)", "lin_zoh(xp, us, 0, Ts, A, B, c, zw)"),
+                     ("lin(xp, up, k, Ts, A, B, c)", "lin_zoh(xp, up, k, Ts, A, B, c, zw)")):
+        if old not in zstep:
+            raise RuntimeError(f"kernel template: {old!r} not found")   # (caught by the tests)
+        zstep = zstep.replace(old, new)
+    anchor = "    wb_old, wr_old, wb, wr = W_old[0]"
+    zstep = zstep.replace(anchor, "    zw = zoh_work()   # (the expm's scratch, once per step)\n" + anchor, 1)
+    step = step + "\n\n# ---- exact ZOH\n" + zoh + "\n\n" + zstep
     solver = (here.parent / "qp" / "riccati.py").read_text()
     solver = solver.replace("from __future__ import annotations\n", "")
     # the compile options live in idmpc._jit: part of the source, so part of the cache key
@@ -300,7 +314,7 @@ class KernelMPC:
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0}
         # compile (or load from the cache) now, not on the first sample; then no more
         # specializations: other argument types raise TypeError (step converts them)
-        self._step = mod.mpc_step
+        self._step = mod.mpc_step_zoh if s.discretization == "zoh" else mod.mpc_step
         self._call(np.zeros(n), np.zeros(m), True, *self._blank())
         if hasattr(self._step, "disable_compile"):
             self._step.disable_compile()
