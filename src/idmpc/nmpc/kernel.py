@@ -315,7 +315,9 @@ class KernelMPC:
         # compile (or load from the cache) now, not on the first sample; then no more
         # specializations: other argument types raise TypeError (step converts them)
         self._step = mod.mpc_step_zoh if s.discretization == "zoh" else mod.mpc_step
-        self._call(np.zeros(n), np.zeros(m), True, *self._blank())
+        self._args = (self._fb, self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
+        xo, uo, Wo = self._blank()
+        self._step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
         if hasattr(self._step, "disable_compile"):
             self._step.disable_compile()
         self.load_seconds = time.perf_counter() - t0
@@ -324,12 +326,6 @@ class KernelMPC:
         T, n, m = self.T, self.n, self.m
         return np.zeros((T + 1, n)), np.zeros((T, m)), np.zeros((2, T, m), np.int64)
 
-    def _call(self, x, u_prev, first, xo, uo, Wo):
-        T, n, m = self.T, self.n, self.m
-        xp, up, W = np.empty((T + 1, n)), np.empty((T, m)), np.empty((2, T, m), np.int64)
-        st, it, _ = self._step(x, u_prev, first, xo, uo, Wo, xp, up, W, self._fb, self._ib,
-                               self._Ts, self._lti, self.max_iter, self.pdas_passes)
-        return st, it, xp, up, W
 
     def last_problem(self) -> dict:
         """The LQ problem of the last step and its solution (copies), in the notation of
@@ -381,18 +377,15 @@ class KernelMPC:
         xp, up, W = np.empty((T + 1, n)), np.empty((T, m)), np.empty((2, T, m), np.int64)
         Wo = state.working_set
         t1 = time.perf_counter()
+        first, xo, uo, up_prev = state.k == 0, state.x_plan, state.u_plan, state.u_prev
         try:   # the compiled step accepts only its own types (compiling more is disabled)
-            st, it, sqp = self._step(x, state.u_prev, state.k == 0, state.x_plan, state.u_plan, Wo, xp, up,
-                                     W, self._fb, self._ib, self._Ts, self._lti, self.max_iter,
-                                     self.pdas_passes)
+            st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *self._args)
         except TypeError:
-            x = np.ascontiguousarray(x, dtype=float).reshape(-1)
+            x, up_prev, xo, uo = (np.ascontiguousarray(a, dtype=float) for a in (x, up_prev, xo, uo))
+            x, up_prev = x.reshape(-1), up_prev.reshape(-1)
             if Wo is None or getattr(Wo, "shape", None) != W.shape:
                 Wo = np.zeros((2, T, m), np.int64)   # e.g. a state of the OSQP engine
-            st, it, sqp = self._step(x, np.ascontiguousarray(state.u_prev, dtype=float).reshape(-1),
-                                state.k == 0, np.ascontiguousarray(state.x_plan, dtype=float),
-                                np.ascontiguousarray(state.u_plan, dtype=float), Wo, xp, up, W, self._fb,
-                                self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
+            st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *self._args)
         t2 = time.perf_counter()
         if st >= 4:
             if st == 5:

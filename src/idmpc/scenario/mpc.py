@@ -75,11 +75,6 @@ class MPCSpec:
     def __post_init__(self):
         if self.engine not in ("auto", "kernel", "osqp"):
             _fail("mpc.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
-        if self.state_bound_penalty not in ("exact", "quadratic"):
-            _fail("mpc.state_bound_penalty",
-                  f"must be 'exact' or 'quadratic', got {self.state_bound_penalty!r}")
-        if not self.state_bound_weight > 0:
-            _fail("mpc.state_bound_weight", f"must be > 0, got {self.state_bound_weight}")
 
 
 @dataclass(frozen=True)
