@@ -34,121 +34,90 @@ rad/sample; Φ(ω) = Σ R(k) e^{−ikω} (white noise σ² has Φ = σ²); θ st
 parameters in the order of ``model.names``; λ₀ is the innovation variance.
 """
 
-from idmpc._version import __version__
-from idmpc.application import (
-    ApplicationCost,
-    HessianEstimate,
-    central_difference_hessian,
-    classification_agreement,
-    ellipsoid_hessian,
-    quadratic_fit_hessian,
-)
-from idmpc.control import LinearMPC, MPCSettings, PController
-from idmpc.errors import (
-    DimensionError,
-    IdentifiabilityError,
-    IdmpcError,
-    NotFiniteError,
-    SolverError,
-    StabilityError,
-)
-from idmpc.identification import (
-    ConfidenceEllipsoid,
-    Estimate,
-    InformationBasis,
-    identify,
-    information_basis,
-    information_matrix,
-    least_squares,
-    line_information_basis,
-    pem,
-)
-from idmpc.models import (
-    DCMotorParameters,
-    GreyBoxModel,
-    PolynomialModel,
-    StateSpaceModel,
-    armax,
-    arx,
-    box_jenkins,
-    dc_motor,
-    fir,
-    output_error,
-)
-from idmpc.parallel import parallel_map
-from idmpc.signals import (
-    Signal,
-    multisine,
-    prbs,
-    random_binary,
-    realize,
-    realize_correlations,
-    sample_correlation,
-    welch_spectrum,
-    white_noise,
-)
-from idmpc.sim import ClosedLoopResult, simulate_closed_loop
-from idmpc.spectra import (
-    AutoregressiveSpectrum,
-    LineSpectrum,
-    MovingAverageSpectrum,
-    white_spectrum,
-)
-from idmpc.systems import get_system
-from idmpc.validation import identification_study
+# The package imports lazily (PEP 562): `import idmpc` and the `idmpc` command start in a
+# fraction of a second, so a bad argument is reported at once, and numpy/scipy/cvxpy/casadi
+# load only when a name that needs them is first used.
+from idmpc._version import __version__  # noqa: F401  (in __all__ below)
 
-__all__ = [
-    "ApplicationCost",
-    "AutoregressiveSpectrum",
-    "ClosedLoopResult",
-    "ConfidenceEllipsoid",
-    "DCMotorParameters",
-    "DimensionError",
-    "Estimate",
-    "GreyBoxModel",
-    "HessianEstimate",
-    "IdentifiabilityError",
-    "IdmpcError",
-    "InformationBasis",
-    "LineSpectrum",
-    "LinearMPC",
-    "MPCSettings",
-    "MovingAverageSpectrum",
-    "NotFiniteError",
-    "PController",
-    "PolynomialModel",
-    "Signal",
-    "SolverError",
-    "StabilityError",
-    "StateSpaceModel",
-    "__version__",
-    "armax",
-    "arx",
-    "box_jenkins",
-    "central_difference_hessian",
-    "classification_agreement",
-    "dc_motor",
-    "ellipsoid_hessian",
-    "fir",
-    "get_system",
-    "identification_study",
-    "identify",
-    "information_basis",
-    "information_matrix",
-    "least_squares",
-    "line_information_basis",
-    "multisine",
-    "output_error",
-    "parallel_map",
-    "pem",
-    "prbs",
-    "quadratic_fit_hessian",
-    "random_binary",
-    "realize",
-    "realize_correlations",
-    "sample_correlation",
-    "simulate_closed_loop",
-    "welch_spectrum",
-    "white_noise",
-    "white_spectrum",
-]
+_EXPORTS = {
+    'ApplicationCost': 'idmpc.application',
+    'HessianEstimate': 'idmpc.application',
+    'central_difference_hessian': 'idmpc.application',
+    'classification_agreement': 'idmpc.application',
+    'ellipsoid_hessian': 'idmpc.application',
+    'quadratic_fit_hessian': 'idmpc.application',
+    'LinearMPC': 'idmpc.control',
+    'MPCSettings': 'idmpc.control',
+    'PController': 'idmpc.control',
+    'DimensionError': 'idmpc.errors',
+    'DivergenceError': 'idmpc.errors',
+    'EXIT_CODES': 'idmpc.errors',
+    'IdentifiabilityError': 'idmpc.errors',
+    'IdmpcError': 'idmpc.errors',
+    'InputError': 'idmpc.errors',
+    'InputTypeError': 'idmpc.errors',
+    'Interrupted': 'idmpc.errors',
+    'NotFiniteError': 'idmpc.errors',
+    'NumericalError': 'idmpc.errors',
+    'OutputPathError': 'idmpc.errors',
+    'ResourceError': 'idmpc.errors',
+    'RunLockedError': 'idmpc.errors',
+    'SolverError': 'idmpc.errors',
+    'StabilityError': 'idmpc.errors',
+    'UnstableClosedLoopError': 'idmpc.errors',
+    'UnsupportedError': 'idmpc.errors',
+    'ConfidenceEllipsoid': 'idmpc.identification',
+    'Estimate': 'idmpc.identification',
+    'InformationBasis': 'idmpc.identification',
+    'identify': 'idmpc.identification',
+    'information_basis': 'idmpc.identification',
+    'information_matrix': 'idmpc.identification',
+    'least_squares': 'idmpc.identification',
+    'line_information_basis': 'idmpc.identification',
+    'pem': 'idmpc.identification',
+    'DCMotorParameters': 'idmpc.models',
+    'GreyBoxModel': 'idmpc.models',
+    'PolynomialModel': 'idmpc.models',
+    'StateSpaceModel': 'idmpc.models',
+    'armax': 'idmpc.models',
+    'arx': 'idmpc.models',
+    'box_jenkins': 'idmpc.models',
+    'dc_motor': 'idmpc.models',
+    'fir': 'idmpc.models',
+    'output_error': 'idmpc.models',
+    'parallel_map': 'idmpc.parallel',
+    'Signal': 'idmpc.signals',
+    'multisine': 'idmpc.signals',
+    'prbs': 'idmpc.signals',
+    'random_binary': 'idmpc.signals',
+    'realize': 'idmpc.signals',
+    'realize_correlations': 'idmpc.signals',
+    'sample_correlation': 'idmpc.signals',
+    'welch_spectrum': 'idmpc.signals',
+    'white_noise': 'idmpc.signals',
+    'ClosedLoopResult': 'idmpc.sim',
+    'simulate_closed_loop': 'idmpc.sim',
+    'AutoregressiveSpectrum': 'idmpc.spectra',
+    'LineSpectrum': 'idmpc.spectra',
+    'MovingAverageSpectrum': 'idmpc.spectra',
+    'white_spectrum': 'idmpc.spectra',
+    'get_system': 'idmpc.systems',
+    'identification_study': 'idmpc.validation',
+}
+
+__all__ = sorted([*_EXPORTS, "__version__"])
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'idmpc' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # resolved once
+    return value
+
+
+def __dir__():
+    return __all__

@@ -10,7 +10,7 @@ import numbers
 
 import numpy as np
 
-from idmpc.errors import DimensionError, NotFiniteError
+from idmpc.errors import DimensionError, InputError, InputTypeError, NotFiniteError
 
 
 def vector(x, name: str, *, length: int | None = None, min_length: int = 0) -> np.ndarray:
@@ -18,7 +18,7 @@ def vector(x, name: str, *, length: int | None = None, min_length: int = 0) -> n
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a sequence of numbers, got {type(x).__name__}") from exc
+        raise InputTypeError(f"{name} must be a sequence of numbers, got {type(x).__name__}") from exc
     if arr.ndim == 2 and 1 in arr.shape and arr.size > 1:
         raise DimensionError(
             f"{name} must be 1-D with shape (n,), got shape {arr.shape}; "
@@ -63,23 +63,23 @@ def finite(arr: np.ndarray, name: str) -> None:
 def positive(x, name: str, *, allow_zero: bool = False) -> float:
     """Return ``x`` as a float > 0 (or ≥ 0), or raise naming ``name``."""
     if isinstance(x, bool) or not isinstance(x, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(x).__name__}")
+        raise InputTypeError(f"{name} must be a real number, got {type(x).__name__}")
     val = float(x)
     if not np.isfinite(val):
         raise NotFiniteError(f"{name} must be finite, got {val}")
     if val < 0 or (val == 0 and not allow_zero):
         bound = "≥ 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be {bound}, got {val}")
+        raise InputError(f"{name} must be {bound}, got {val}")
     return val
 
 
 def integer(x, name: str, *, minimum: int | None = None) -> int:
     """Return ``x`` as an int (≥ ``minimum``), or raise naming ``name``."""
     if isinstance(x, bool) or not isinstance(x, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {type(x).__name__} {x!r}")
+        raise InputTypeError(f"{name} must be an integer, got {type(x).__name__} {x!r}")
     val = int(x)
     if minimum is not None and val < minimum:
-        raise ValueError(f"{name} must be ≥ {minimum}, got {val}")
+        raise InputError(f"{name} must be ≥ {minimum}, got {val}")
     return val
 
 
@@ -87,7 +87,7 @@ def probability(x, name: str) -> float:
     """Return ``x`` as a float in the open interval (0, 1)."""
     val = float(x)
     if not 0.0 < val < 1.0:
-        raise ValueError(f"{name} must lie in (0, 1), got {val}")
+        raise InputError(f"{name} must lie in (0, 1), got {val}")
     return val
 
 

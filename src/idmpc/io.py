@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from idmpc.errors import InputError, InputTypeError
+
 __all__ = ["append_record", "atomic_write_bytes", "atomic_write_text", "read_records", "to_jsonable",
            "write_json", "write_signal"]
 
@@ -87,7 +89,7 @@ def write_signal(path, values, *, name: str = "u", Ts: float | None = None) -> P
         buf = _io.BytesIO()
         savemat(buf, {name: values.reshape(-1, 1), "Ts": float(Ts or 1.0)})
         return atomic_write_bytes(path, buf.getvalue())
-    raise ValueError(f"--out must end in .csv, .npy or .mat, got {path.name!r}")
+    raise InputError(f"--out must end in .csv, .npy or .mat, got {path.name!r}")
 
 
 def _plain(obj):
@@ -95,7 +97,7 @@ def _plain(obj):
         return obj.tolist()
     if isinstance(obj, np.generic):
         return obj.item()
-    raise TypeError(f"cannot write {type(obj).__name__} to a record")
+    raise InputTypeError(f"cannot write {type(obj).__name__} to a record")
 
 
 def append_record(path, record: dict) -> None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import StabilityError
+from idmpc.errors import InputError, InputTypeError, StabilityError
 
 __all__ = [
     "AutoregressiveSpectrum",
@@ -53,7 +53,7 @@ class MovingAverageSpectrum:
     def __post_init__(self):
         c = _checks.vector(self.correlations, "correlations", min_length=1)
         if c[0] < 0:
-            raise ValueError(f"correlations[0] is the power and must be ≥ 0, got {c[0]}")
+            raise InputError(f"correlations[0] is the power and must be ≥ 0, got {c[0]}")
         object.__setattr__(self, "correlations", _readonly(c))
 
     @property
@@ -180,14 +180,14 @@ class LineSpectrum:
         w = _checks.vector(self.frequencies, "frequencies", min_length=1)
         a = _checks.vector(self.powers, "powers", length=w.shape[0])
         if np.any(w < 0) or np.any(w > np.pi + 1e-12):
-            raise ValueError(
+            raise InputError(
                 "frequencies must lie in [0, π] rad/sample; got values in "
                 f"[{w.min():.6g}, {w.max():.6g}] (divide Hz by the sampling rate and multiply by 2π)"
             )
         if np.any(a < 0):
-            raise ValueError(f"powers must be ≥ 0, got min {a.min():.6g}")
+            raise InputError(f"powers must be ≥ 0, got min {a.min():.6g}")
         if np.unique(w).shape[0] != w.shape[0]:
-            raise ValueError("frequencies must be distinct")
+            raise InputError("frequencies must be distinct")
         object.__setattr__(self, "frequencies", _readonly(np.minimum(w, np.pi)))
         object.__setattr__(self, "powers", _readonly(a))
 
@@ -203,4 +203,4 @@ class LineSpectrum:
 
     def density(self, omega):
         """A line spectrum has no density; raises :class:`TypeError`."""
-        raise TypeError("a LineSpectrum has no density (it is a sum of Dirac lines); use .powers")
+        raise InputTypeError("a LineSpectrum has no density (it is a sum of Dirac lines); use .powers")

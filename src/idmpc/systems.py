@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idmpc.models import arx, dc_motor, fir, output_error
+from idmpc.errors import InputError
 
 __all__ = ["SYSTEMS", "TrueSystem", "get_system"]
 
@@ -27,6 +27,8 @@ class TrueSystem:
 
 def _dcmotor_oe():
     """OE model of the DC motor's ZOH transfer function (θ = its coefficients)."""
+    from idmpc.models import dc_motor, output_error
+
     (num, den), _ = dc_motor().discretize().transfer_functions()
     nk = int(np.argmax(np.abs(num) > 1e-14 * np.max(np.abs(num))))
     b = num[nk:]
@@ -34,6 +36,8 @@ def _dcmotor_oe():
 
 
 def _registry() -> dict[str, TrueSystem]:
+    from idmpc.models import arx, dc_motor, fir, output_error
+
     return {
         "fir3": TrueSystem("fir3", fir([0.5, 0.3, 0.2]), 0.1,
                            "FIR nb = 3, b = [0.5, 0.3, 0.2] (fir-p-* scenarios)"),
@@ -50,16 +54,17 @@ def _registry() -> dict[str, TrueSystem]:
     }
 
 
-SYSTEMS = tuple(_registry())
+#: The built-in systems' names (listed without building them: the CLI's help needs them fast).
+SYSTEMS = ("fir3", "fir2", "arx", "oe", "dcmotor", "dcmotor-oe")
 
 
 def get_system(name: str) -> TrueSystem:
     """The built-in system ``name`` (see :data:`SYSTEMS`)."""
-    reg = _registry()
+    reg = {n: None for n in SYSTEMS}
     if name not in reg:
         import difflib
 
         near = difflib.get_close_matches(name, reg, n=1)
         hint = f"; did you mean {near[0]!r}?" if near else ""
-        raise ValueError(f"unknown system {name!r}{hint} Choose from: {', '.join(reg)}")
-    return reg[name]
+        raise InputError(f"unknown system {name!r}{hint}; choose from: {', '.join(reg)}", field="system")
+    return _registry()[name]

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import SolverError, UnstableClosedLoopError
+from idmpc.errors import InputError, InputTypeError, SolverError, UnstableClosedLoopError
 from idmpc.parallel import parallel_map
 from idmpc.sim.closed_loop import closed_loop_matrices, simulate_closed_loop
 
@@ -70,11 +70,11 @@ class ApplicationCost:
             object.__setattr__(self, "disturbance",
                                _checks.vector(self.disturbance, "disturbance", length=r.size))
         if self.semantics not in _SEMANTICS:
-            raise ValueError(f"semantics must be one of {_SEMANTICS}, got {self.semantics!r}")
+            raise InputError(f"semantics must be one of {_SEMANTICS}, got {self.semantics!r}")
         if not callable(self.metric) and self.metric not in _METRICS:
-            raise ValueError(f"metric must be one of {_METRICS} or a callable, got {self.metric!r}")
+            raise InputError(f"metric must be one of {_METRICS} or a callable, got {self.metric!r}")
         if not hasattr(self.controller, "design"):
-            raise TypeError("controller must be a specification with design(model), e.g. "
+            raise InputTypeError("controller must be a specification with design(model), e.g. "
                             "PController(K) or MPCSettings(...)")
         base = self._run(self.model.theta)
         if not base[0]:
@@ -121,7 +121,7 @@ class ApplicationCost:
     @staticmethod
     def _dc_gain(plant, ctrl):
         if getattr(ctrl, "path", "feedback") != "feedback":
-            raise ValueError("metric 'stationary' needs a linear controller (P or unconstrained "
+            raise InputError("metric 'stationary' needs a linear controller (P or unconstrained "
                              "MPC); use metric 'mse' with constraints")
         A, B, C, D = closed_loop_matrices(plant, ctrl)
         radius = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
@@ -146,7 +146,7 @@ class ApplicationCost:
         _, base = self._baseline
         if self.metric == "stationary":
             if base == 0:
-                raise ValueError("metric 'stationary' is undefined: the DC gain at θ₀ is zero")
+                raise InputError("metric 'stationary' is undefined: the DC gain at θ₀ is zero")
             return float(((run - base) / base) ** 2)
         if callable(self.metric):
             val = float(self.metric(run, base))
@@ -158,7 +158,7 @@ class ApplicationCost:
         """V_app at each row of ``thetas`` (shape (K, d)), through :func:`parallel_map`."""
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         if thetas.shape[1] != self.n_params:
-            raise ValueError(f"thetas must have {self.n_params} columns, got shape {thetas.shape}")
+            raise InputError(f"thetas must have {self.n_params} columns, got shape {thetas.shape}")
         return np.array(parallel_map(self, list(thetas), jobs=jobs), dtype=float)
 
     def check(self, steps=None, *, rtol: float = 1e-6) -> dict:

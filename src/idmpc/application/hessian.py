@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from idmpc import _checks
-from idmpc.errors import SolverError
+from idmpc.errors import InputError, SolverError
 from idmpc.parallel import parallel_map
 
 __all__ = [
@@ -82,7 +82,7 @@ def _batch(cost, points: np.ndarray, jobs: int) -> np.ndarray:
 def _theta0(cost, theta0):
     if theta0 is None:
         if not hasattr(cost, "theta0"):
-            raise ValueError("theta0 is required when cost is a plain callable")
+            raise InputError("theta0 is required when cost is a plain callable")
         theta0 = cost.theta0
     return _checks.vector(theta0, "theta0", min_length=1)
 
@@ -227,7 +227,7 @@ def quadratic_fit_hessian(cost, theta0=None, *, scale=None, gamma: float | None 
     n_unknown = d * (d + 1) // 2 + d
     K = n_points or 3 * n_unknown + 10
     if K < n_unknown:
-        raise ValueError(f"n_points must be ≥ {n_unknown} for d = {d}, got {K}")
+        raise InputError(f"n_points must be ≥ {n_unknown} for d = {d}, got {K}")
     rng = _checks.rng(seed)
     xi = rng.standard_normal((K, d))
     xi *= (rng.uniform(size=(K, 1)) ** (1.0 / d)) / np.linalg.norm(xi, axis=1, keepdims=True)

@@ -1,6 +1,7 @@
 """The ``idmpc`` command. It only parses, calls the library and writes files.
 
-Exit codes: 0 success, 2 invalid arguments, 3 numerical failure.
+Exit codes: 0 success, 2 invalid input, 3 numerical failure, 130 interrupted
+(1: an unexpected error, i.e. a bug).
 """
 
 from __future__ import annotations
@@ -12,18 +13,27 @@ from idmpc._version import __version__
 
 __all__ = ["main"]
 
-EXIT_OK, EXIT_USAGE, EXIT_NUMERICAL = 0, 2, 3
+EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the usage is one ``--help`` away) and exit code 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _parser() -> argparse.ArgumentParser:
     from idmpc.cli import bench_cmd, cache_cmd, design_cmd, identify_cmd, mpc_cmd, signal_cmd, sweep_cmd
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="idmpc",
         description="Application-oriented optimal input design and fast MPC of nonlinear systems.",
     )
     p.add_argument("--version", action="version", version=f"idmpc {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    p.add_argument("--debug", action="store_true",
+                   help="show the Python traceback of an error (also: IDMPC_DEBUG=1)")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     design_cmd.register(sub)
     mpc_cmd.register(sub)
     sweep_cmd.register(sub)
@@ -50,30 +60,68 @@ def _run_limited(args):
         return args.run(args)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``idmpc`` console script; returns the exit code."""
-    from idmpc.design import InfeasibleDesignError
-    from idmpc.errors import (
-        IdentifiabilityError,
-        SolverError,
-        StabilityError,
-        UnstableClosedLoopError,
-    )
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on at most three lines."""
+    lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()] or [type(exc).__name__]
+    return "\n".join(lines[:3])
 
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``idmpc`` console script; returns the exit code.
+
+    Exit codes: 0 success, 2 invalid input (:class:`~idmpc.errors.InputError`: scenario,
+    options, files, paths, resources), 3 numerical failure
+    (:class:`~idmpc.errors.NumericalError`), 130 interrupted, 1 an unexpected error (a
+    bug: please report it with the ``--debug`` traceback). No traceback is printed
+    unless ``--debug`` is given or IDMPC_DEBUG=1.
+    """
+    import os
+
+    from idmpc import _interrupt
+    from idmpc.errors import IdmpcError, Interrupted
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("IDMPC_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]   # accepted anywhere on the line
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
-    try:
-        return int(_run_limited(args) or EXIT_OK)
-    except (StabilityError, SolverError, IdentifiabilityError, InfeasibleDesignError,
-            UnstableClosedLoopError) as exc:
-        print(f"idmpc {args.command}: numerical failure: {exc}", file=sys.stderr)
-        return EXIT_NUMERICAL
-    except (ValueError, TypeError) as exc:
-        print(f"idmpc {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    name = f"idmpc {args.command}"
+    with _interrupt.handlers():
+        try:
+            return int(_run_limited(args) or EXIT_OK)
+        except (KeyboardInterrupt, Interrupted) as exc:
+            if debug:
+                raise
+            hint = getattr(exc, "hint", "")
+            msg = str(exc) if isinstance(exc, Interrupted) else "interrupted"
+            print(f"{name}: {msg}" + (f"; {hint}" if hint else ""), file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except IdmpcError as exc:
+            if debug:
+                raise
+            if _interrupt.requested():   # a failure caused by the interrupt (a worker killed)
+                print(f"{name}: interrupted by {_interrupt.requested()}", file=sys.stderr)
+                return EXIT_INTERRUPTED
+            print(f"{name}: {exc.category}: {_one_line(exc)}", file=sys.stderr)
+            return exc.exit_code
+        except MemoryError:
+            if debug:
+                raise
+            print(f"{name}: error: out of memory; reduce the problem size (experiment.N, "
+                  "design.order, --mc, horizon)", file=sys.stderr)
+            return EXIT_USAGE
+        except Exception as exc:
+            if debug:
+                raise
+            if _interrupt.requested():
+                print(f"{name}: interrupted by {_interrupt.requested()}", file=sys.stderr)
+                return EXIT_INTERRUPTED
+            print(f"{name}: unexpected error (a bug in idmpc; rerun with --debug and report the "
+                  f"traceback): {type(exc).__name__}: {_one_line(exc).splitlines()[0]}", file=sys.stderr)
+            return EXIT_BUG
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from idmpc.errors import InputError
+
 BENCHES = ("applications", "design", "mpc", "scaling")
 
 
@@ -22,7 +24,7 @@ def run(args) -> int:
     from idmpc.io import to_jsonable, write_json
 
     if args.repeats < 1:
-        raise ValueError(f"--repeats must be ≥ 1, got {args.repeats}")
+        raise InputError(f"--repeats must be ≥ 1, got {args.repeats}")
     import importlib
 
     module = importlib.import_module(f"idmpc.bench.{args.name}")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from idmpc.errors import InputError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -22,9 +24,9 @@ def run(args) -> int:
     from idmpc.nmpc.kernel import cache_dir, clear_kernel_cache, kernel_cache_entries
 
     if args.older_than is not None and not args.clear:
-        raise ValueError("--older-than needs --clear")
+        raise InputError("--older-than needs --clear")
     if args.older_than is not None and not args.older_than >= 0:
-        raise ValueError(f"--older-than must be ≥ 0 days, got {args.older_than}")
+        raise InputError(f"--older-than must be ≥ 0 days, got {args.older_than}")
     if args.clear:
         removed = clear_kernel_cache(args.older_than)
         print(json.dumps({"cache_dir": str(cache_dir()), "removed": removed}, indent=2))

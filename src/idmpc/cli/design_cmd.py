@@ -6,6 +6,8 @@ import time
 import tomllib
 from pathlib import Path
 
+from idmpc.errors import InputError, Interrupted
+
 
 def _value(text: str):
     """A --set value: TOML syntax (numbers, strings, arrays, booleans), bare words as strings."""
@@ -21,6 +23,12 @@ def add_set_option(p, example: str) -> None:
                    help=f"override a scenario field, e.g. --set {example} (repeatable)")
 
 
+def add_memory_option(p) -> None:
+    """``--max-memory GB``: refuse runs estimated to need more (default: the available memory)."""
+    p.add_argument("--max-memory", type=float, default=None, metavar="GB",
+                   help="refuse a run estimated to need more memory [the machine's available memory]")
+
+
 def add_scheduler_option(p) -> None:
     """``--scheduler ADDRESS``: the Dask cluster of the parallel map."""
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -28,13 +36,29 @@ def add_scheduler_option(p) -> None:
 
 
 def parse_overrides(items) -> dict:
+    """``--set`` items → {dotted key: value}; a key given twice is an error (which one wins?)."""
     out = {}
     for item in items or []:
         if "=" not in item:
-            raise ValueError(f"--set expects KEY=VALUE (e.g. experiment.gamma=30), got {item!r}")
+            raise InputError(f"--set expects KEY=VALUE (e.g. experiment.gamma=30), got {item!r}",
+                             field="--set")
         key, val = item.split("=", 1)
-        out[key.strip()] = _value(val.strip())
+        key = key.strip()
+        if not key or any(not part for part in key.split(".")):
+            raise InputError(f"--set {item!r}: the key must be a dotted field path such as "
+                             "experiment.gamma", field="--set")
+        if key in out:
+            raise InputError(f"--set {key} is given twice ({out[key]!r} and {val.strip()!r}); give it once",
+                             field="--set")
+        out[key] = _value(val.strip())
     return out
+
+
+def check_jobs(jobs) -> int:
+    """--jobs: ≥ 1, or −1 for all cores."""
+    if jobs == 0 or jobs < -1:
+        raise InputError(f"--jobs must be ≥ 1, or -1 for all cores, got {jobs}", field="--jobs")
+    return jobs
 
 
 def resolve_jobs(args):
@@ -45,8 +69,12 @@ def resolve_jobs(args):
     if address:
         from idmpc.parallel import dask_client
 
-        return dask_client(address)
-    return args.jobs
+        try:
+            return dask_client(address)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"--scheduler {address}: cannot connect to a Dask scheduler there "
+                             f"({exc}); check the address", field="--scheduler") from None
+    return check_jobs(args.jobs)
 
 
 def register(sub) -> None:
@@ -65,25 +93,42 @@ def register(sub) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted validation recorded in --out (validation.jsonl)")
+    add_memory_option(p)
     p.set_defaults(run=run)
     q = sub.add_parser("scenarios", help="list the built-in scenarios")
     q.set_defaults(run=run_list)
 
 
 def run(args) -> int:
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
     from idmpc.scenario import design_experiment, load_scenario, write_outputs
 
     if args.mc is not None and args.mc < 0:
-        raise ValueError(f"--mc must be ≥ 0, got {args.mc}")
-    if args.jobs == 0:
-        raise ValueError("--jobs must be ≥ 1 or -1")
+        raise InputError(f"--mc must be ≥ 0, got {args.mc}", field="--mc")
+    check_jobs(args.jobs)
     t0 = time.perf_counter()
-    scenario = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
-    jobs = resolve_jobs(args)
+    overrides = parse_overrides(args.overrides)
+    scenario = load_scenario(args.scenario, overrides=overrides)
+    runs = scenario.validation.runs if args.mc is None else args.mc
+    seed = scenario.seed if args.seed is None else args.seed
+    from idmpc.scenario.resources import check_design_resources
+
+    check_design_resources(scenario, runs=runs, max_memory=getattr(args, "max_memory", None))
     out = Path(args.out or f"results/{scenario.name}")
-    result = design_experiment(scenario, runs=args.mc, seed=args.seed, jobs=jobs, progress=True,
-                               checkpoint_dir=out, resume=args.resume)
-    write_outputs(result, out, figures=not args.no_figures, jobs=jobs)
+    with RunFolder(out) as folder:
+        jobs = resolve_jobs(args)
+        try:
+            result = design_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
+                                       checkpoint_dir=out, resume=args.resume)
+        except Interrupted as exc:
+            exc.hint = (f"finished Monte Carlo chunks are kept in {out}; rerun with --resume to continue"
+                        if (out / "validation.jsonl").exists() or (out / "hessian.jsonl").exists()
+                        else "nothing to resume")
+            raise
+        written = write_outputs(result, out, figures=not args.no_figures, jobs=jobs,
+                                provenance=provenance(overrides=overrides, seed=seed, runs=runs))
+        folder.finish(written)
     d, v = result.design, result.validation
     print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g} vs white "
           f"{d.white_noise_power:.4g} (ratio {d.power_ratio:.3g}); active: {', '.join(d.active)}")

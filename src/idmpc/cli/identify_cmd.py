@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from idmpc.cli.design_cmd import add_scheduler_option
+from idmpc.errors import InputError
 
 
 def register(sub) -> None:
@@ -52,9 +53,9 @@ def run(args) -> int:
     t0 = time.perf_counter()
     system = get_system(args.system)
     if args.mc < 0 or args.mc == 1:
-        raise ValueError(f"--mc must be 0 or ≥ 2, got {args.mc}")
+        raise InputError(f"--mc must be 0 or ≥ 2, got {args.mc}")
     if not 0 < args.alpha < 1:
-        raise ValueError(f"--alpha must lie in (0, 1), got {args.alpha}")
+        raise InputError(f"--alpha must lie in (0, 1), got {args.alpha}")
     out = Path(args.out or f"results/identify-{system.name}")
     u = _input(args).values
     model, lam = system.model, system.lambda0

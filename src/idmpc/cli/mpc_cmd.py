@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from idmpc.cli.design_cmd import add_set_option
+from idmpc.errors import InputError
 
 
 def register(sub) -> None:
@@ -31,7 +32,7 @@ def run(args) -> int:
     from idmpc.scenario.mpc import load_mpc_scenario, run_mpc
 
     if args.steps is not None and args.steps < 1:
-        raise ValueError(f"--steps must be ≥ 1, got {args.steps}")
+        raise InputError(f"--steps must be ≥ 1, got {args.steps}")
     t0 = time.perf_counter()
     sc = load_mpc_scenario(args.scenario, overrides=parse_overrides(args.overrides))
     res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from idmpc.errors import InputError
+
 KINDS = ("white", "prbs", "rbs", "multisine", "design")
 
 
@@ -31,30 +33,30 @@ def _make(args):
     from idmpc import signals
 
     if args.length < 1:
-        raise ValueError(f"--length must be ≥ 1, got {args.length}")
+        raise InputError(f"--length must be ≥ 1, got {args.length}")
     if not args.power > 0:
-        raise ValueError(f"--power must be > 0, got {args.power}")
+        raise InputError(f"--power must be > 0, got {args.power}")
     if args.kind == "design":
         from idmpc.design import load_design_spectrum, realize_parameters
 
         if not getattr(args, "design_file", None):
-            raise ValueError("KIND 'design' needs --from FILE (a design result JSON)")
+            raise InputError("KIND 'design' needs --from FILE (a design result JSON)")
         d = load_design_spectrum(args.design_file)
         return realize_parameters(d["family"], d["parameters"], args.length,
                                   frequencies=d["frequencies"], seed=args.seed,
                                   period=args.period or d["period"])
     if getattr(args, "design_file", None):
-        raise ValueError("--from applies to KIND 'design' only")
+        raise InputError("--from applies to KIND 'design' only")
     band = tuple(args.band) if args.band is not None else (0.0, 1.0)
     amp = float(np.sqrt(args.power))
     if args.kind == "white":
         if args.band is not None:
-            raise ValueError("--band does not apply to white noise; use 'rbs' or 'multisine'")
+            raise InputError("--band does not apply to white noise; use 'rbs' or 'multisine'")
         return signals.white_noise(args.length, args.power, seed=args.seed)
     if args.kind == "prbs":
         if args.band is not None:
             if band[0] != 0.0:
-                raise ValueError("--band for prbs must start at 0 (use 'rbs' for a band-pass)")
+                raise InputError("--band for prbs must start at 0 (use 'rbs' for a band-pass)")
             hold = max(1, round(1.0 / band[1]))
             return signals.prbs(args.length, amplitude=amp, hold=hold, seed=args.seed)
         return signals.prbs(args.length, amplitude=amp, seed=args.seed)
@@ -66,7 +68,7 @@ def _make(args):
     frac = k / (P / 2.0)
     k = k[(frac >= band[0]) & (frac <= band[1])]
     if k.size == 0:
-        raise ValueError(f"--band {band} holds no frequency 2πk/{P}; widen it or raise --period")
+        raise InputError(f"--band {band} holds no frequency 2πk/{P}; widen it or raise --period")
     return signals.multisine(args.length, 2 * np.pi * k / P, np.full(k.size, args.power / k.size),
                              period=P)
 

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from idmpc.cli.design_cmd import add_scheduler_option, add_set_option
+from idmpc.errors import InputError
 
 
 def register(sub) -> None:
@@ -33,7 +34,7 @@ def run(args) -> int:
     from idmpc.scenario.sweep import parse_grid, sweep
 
     if args.mc < 0:
-        raise ValueError(f"--mc must be ≥ 0, got {args.mc}")
+        raise InputError(f"--mc must be ≥ 0, got {args.mc}")
     t0 = time.perf_counter()
     sc = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
     grid = parse_grid(args.grid)

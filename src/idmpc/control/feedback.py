@@ -8,6 +8,7 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from idmpc import _checks
+from idmpc.errors import InputError
 
 __all__ = ["LinearFeedback"]
 
@@ -30,7 +31,7 @@ class LinearFeedback:
         num = _checks.vector(np.atleast_1d(self.num), "num", min_length=1)
         den = _checks.vector(np.atleast_1d(self.den), "den", min_length=1)
         if den[0] == 0:
-            raise ValueError("den[0] must be nonzero (a causal controller)")
+            raise InputError("den[0] must be nonzero (a causal controller)")
         object.__setattr__(self, "num", num)
         object.__setattr__(self, "den", den)
 

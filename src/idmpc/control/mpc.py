@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from idmpc import _checks
 from idmpc.control.prediction import PredictionModel, prediction_model
-from idmpc.errors import SolverError
+from idmpc.errors import InputError, SolverError
 from idmpc.qp import OSQPSolver, QPStatus
 
 __all__ = ["LinearMPC", "MPCSettings", "QPLayout"]
@@ -44,7 +44,7 @@ def _bounds(value, name: str) -> tuple[float, float]:
         return (-np.inf, np.inf)
     lo, hi = (float(v) for v in value)
     if np.isnan(lo) or np.isnan(hi) or lo > hi:
-        raise ValueError(f"{name} must be (lower, upper) with lower ≤ upper, got {value}")
+        raise InputError(f"{name} must be (lower, upper) with lower ≤ upper, got {value}")
     return (lo, hi)
 
 
@@ -90,7 +90,7 @@ class MPCSettings:
 
     def __post_init__(self):
         if self.engine not in ("auto", "kernel", "osqp"):
-            raise ValueError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
+            raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
         _checks.integer(self.horizon, "horizon", minimum=1)
         _checks.positive(self.input_weight, "input_weight", allow_zero=True)
         _checks.positive(self.rate_weight, "rate_weight", allow_zero=True)
@@ -100,7 +100,7 @@ class MPCSettings:
             _bounds(getattr(self, name), name)
         lo, hi = _bounds(self.du_bounds, "du_bounds")
         if lo > 0 or hi < 0:
-            raise ValueError("du_bounds must contain 0 (holding the input is always allowed), "
+            raise InputError("du_bounds must contain 0 (holding the input is always allowed), "
                              f"got {self.du_bounds}")
 
     @property
@@ -200,7 +200,7 @@ class LinearMPC:
         self._H = self.Gam.T @ self.Gam + lu * np.eye(T) + ld * Dm.T @ Dm
         cond = np.linalg.cond(self._H)
         if not np.isfinite(cond) or cond > 1e12:
-            raise ValueError(
+            raise InputError(
                 f"the MPC problem is ill-posed (condensed Hessian condition {cond:.2g}): inputs at "
                 "the end of the horizon do not affect the predicted outputs. Set input_weight > 0 "
                 "or rate_weight > 0"
@@ -226,7 +226,7 @@ class LinearMPC:
         if not why:
             return "kernel"
         if s.engine == "kernel":
-            raise ValueError(f"engine 'kernel': {why}; use engine 'osqp' or 'auto'")
+            raise InputError(f"engine 'kernel': {why}; use engine 'osqp' or 'auto'")
         return "qp"
 
     # ------------------------------------------------------------- feedback

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import BadCoefficients, tf2ss
 
-from idmpc.errors import DimensionError
+from idmpc.errors import DimensionError, InputError
 
 __all__ = ["PredictionModel", "as_statespace", "prediction_model"]
 
@@ -88,7 +88,7 @@ def _shift(n: int) -> np.ndarray:
 def _fir(model) -> PredictionModel:
     b, nk = model.theta[model._slice("b")], model.nk
     if nk < 1:
-        raise ValueError("MPC needs a strictly proper model (nk ≥ 1): u_k cannot affect y_k")
+        raise InputError("MPC needs a strictly proper model (nk ≥ 1): u_k cannot affect y_k")
     n = b.size + nk - 1
     C = np.zeros(n)
     C[nk - 1 :] = b  # slot m−1 holds u_{k−m}
@@ -100,7 +100,7 @@ def _fir(model) -> PredictionModel:
 def _arx(model) -> PredictionModel:
     a, b, nk = model.theta[model._slice("a")], model.theta[model._slice("b")], model.nk
     if nk < 1:
-        raise ValueError("MPC needs a strictly proper model (nk ≥ 1): u_k cannot affect y_k")
+        raise InputError("MPC needs a strictly proper model (nk ≥ 1): u_k cannot affect y_k")
     na, nb = a.size, b.size
     L = max(nb + nk - 2, 0)          # input lags u_{k−1} … u_{k−L} in s
     n = na + L
@@ -160,7 +160,7 @@ def _arx(model) -> PredictionModel:
 def _statespace(model) -> PredictionModel:
     A, B, C, D = as_statespace(model)
     if np.any(np.abs(D) > 1e-14 * max(1.0, np.max(np.abs(C)))):
-        raise ValueError("MPC needs a strictly proper model (D = 0): u_k cannot affect y_k")
+        raise InputError("MPC needs a strictly proper model (D = 0): u_k cannot affect y_k")
     n = A.shape[0]
     B, C = np.asarray(B, dtype=float)[:, 0], np.asarray(C, dtype=float)[0]
     nm = n + 1  # m = [x̂_k, u_{k−1}]

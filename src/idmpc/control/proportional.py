@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
+from idmpc.errors import InputError
 
 __all__ = ["PController"]
 
@@ -27,7 +28,7 @@ class PController:
     def __post_init__(self):
         val = float(self.gain)
         if not np.isfinite(val):
-            raise ValueError(f"gain must be finite, got {self.gain}")
+            raise InputError(f"gain must be finite, got {self.gain}")
         object.__setattr__(self, "gain", val)
 
     def design(self, model) -> PController:

@@ -22,7 +22,7 @@ from idmpc.design.problem import (
     solve_problem,
 )
 from idmpc.design.result import DesignResult
-from idmpc.errors import SolverError
+from idmpc.errors import InputError, SolverError
 from idmpc.spectra import LineSpectrum, MovingAverageSpectrum
 
 __all__ = ["best_accuracy", "design_input", "shortest_experiment", "white_noise_power"]
@@ -231,7 +231,7 @@ def white_noise_power(model, experiment: Experiment, constraints=(), **kw) -> fl
 
 def _dual(model, experiment, family, constraints, power, variable, solver):
     if not any(isinstance(c, ApplicationEllipsoid) for c in constraints):
-        raise ValueError("this dual needs an ApplicationEllipsoid constraint")
+        raise InputError("this dual needs an ApplicationEllipsoid constraint")
     maps = affine_maps(model, experiment.lambda0, family, controller=experiment.controller)
     built = build(model, experiment, family, constraints, maps=maps, scale_variable=variable,
                   power_budget=power)

@@ -9,6 +9,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from idmpc import _checks
+from idmpc.errors import InputError
 
 __all__ = [
     "AmplitudeBound",
@@ -27,13 +28,13 @@ _DOF = ("full", "rank")
 def _psd_matrix(H, name: str) -> np.ndarray:
     H = _checks.matrix(H, name)
     if H.shape[0] != H.shape[1]:
-        raise ValueError(f"{name} must be square, got shape {H.shape}")
+        raise InputError(f"{name} must be square, got shape {H.shape}")
     if np.max(np.abs(H - H.T)) > 1e-9 * max(np.max(np.abs(H)), 1e-300):
-        raise ValueError(f"{name} must be symmetric")
+        raise InputError(f"{name} must be symmetric")
     H = 0.5 * (H + H.T)
     w = np.linalg.eigvalsh(H)
     if w[0] < -1e-9 * max(w[-1], 1e-300):
-        raise ValueError(
+        raise InputError(
             f"{name} must be positive semidefinite (V''_app at a minimum of V_app), got min "
             f"eigenvalue {w[0]:.3g}; project it (e.g. quadratic_fit_hessian does) or re-estimate"
         )
@@ -50,7 +51,7 @@ def _rank(H: np.ndarray, tol: float = 1e-6) -> int:
 def chi2_quantile(alpha: float, dof: str, H: np.ndarray) -> tuple[float, int]:
     """χ²_α(d) for dof="full" (the thesis) or χ²_α(rank V'') for dof="rank" (THEORY §2)."""
     if dof not in _DOF:
-        raise ValueError(f"dof must be 'full' or 'rank', got {dof!r}")
+        raise InputError(f"dof must be 'full' or 'rank', got {dof!r}")
     k = H.shape[0] if dof == "full" else max(_rank(H), 1)
     return float(chi2.ppf(alpha, k)), k
 
@@ -116,13 +117,13 @@ class ApplicationScenarios:
         D = _checks.matrix(self.deltas, "deltas")
         v = _checks.vector(self.values, "values", length=D.shape[0])
         if np.any(v < 0):
-            raise ValueError("values must be ≥ 0 (V_app is a degradation)")
+            raise InputError("values must be ≥ 0 (V_app is a degradation)")
         object.__setattr__(self, "deltas", D)
         object.__setattr__(self, "values", v)
         _checks.positive(self.gamma, "gamma")
         _checks.probability(self.alpha, "alpha")
         if self.dof not in _DOF:
-            raise ValueError(f"dof must be 'full' or 'rank', got {self.dof!r}")
+            raise InputError(f"dof must be 'full' or 'rank', got {self.dof!r}")
 
     def quantile(self) -> float:
         k = self.deltas.shape[1] if self.dof == "full" else (self.rank or self.deltas.shape[1])
@@ -147,11 +148,11 @@ class FrequencyVariance:
         object.__setattr__(self, "frequencies", w)
         b = np.broadcast_to(np.asarray(self.bound, dtype=float), w.shape).copy()
         if np.any(b <= 0) or not np.all(np.isfinite(b)):
-            raise ValueError("bound must be positive and finite")
+            raise InputError("bound must be positive and finite")
         object.__setattr__(self, "bound", b)
         W = np.ones_like(w) if self.weight is None else _checks.vector(self.weight, "weight", length=w.size)
         if np.any(W < 0):
-            raise ValueError("weight is |W|² and must be ≥ 0")
+            raise InputError("weight is |W|² and must be ≥ 0")
         object.__setattr__(self, "weight", W)
 
 
@@ -165,11 +166,11 @@ class PowerBound:
 
     def __post_init__(self):
         if self.signal not in ("input", "output", "reference"):
-            raise ValueError(f"signal must be 'input', 'output' or 'reference', got {self.signal!r}")
+            raise InputError(f"signal must be 'input', 'output' or 'reference', got {self.signal!r}")
         if self.lower is None and self.upper is None:
-            raise ValueError("PowerBound needs lower, upper or both")
+            raise InputError("PowerBound needs lower, upper or both")
         if self.lower is not None and self.upper is not None and self.lower > self.upper:
-            raise ValueError(f"PowerBound: lower {self.lower} > upper {self.upper}")
+            raise InputError(f"PowerBound: lower {self.lower} > upper {self.upper}")
 
     @property
     def name(self) -> str:
@@ -202,7 +203,7 @@ class AmplitudeBound:
     def __post_init__(self):
         _checks.positive(self.amplitude, "amplitude")
         if self.crest_factor is not None and self.crest_factor < 1.0:
-            raise ValueError(f"crest_factor must be ≥ 1, got {self.crest_factor}")
+            raise InputError(f"crest_factor must be ≥ 1, got {self.crest_factor}")
 
     @property
     def crest_factor_given(self) -> bool:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
+from idmpc.errors import InputError
 from idmpc.identification.information import (
     _converged_integral,
     information_basis,
@@ -74,7 +75,7 @@ class Multisine:
     def __post_init__(self):
         w = _checks.vector(self.frequencies, "frequencies", min_length=1)
         if np.any(w < 0) or np.any(w > np.pi + 1e-12) or np.unique(w).size != w.size:
-            raise ValueError("frequencies must be distinct values in [0, π] rad/sample")
+            raise InputError("frequencies must be distinct values in [0, π] rad/sample")
         object.__setattr__(self, "frequencies", np.minimum(w, np.pi))
 
     @classmethod
@@ -85,7 +86,7 @@ class Multisine:
         frac = k / (P / 2.0)
         k = k[(frac >= band[0] - 1e-12) & (frac <= band[1] + 1e-12)]
         if k.size == 0:
-            raise ValueError(f"band {band} holds no frequency 2πk/{P}")
+            raise InputError(f"band {band} holds no frequency 2πk/{P}")
         return cls(2 * np.pi * k / P, period=P)
 
     @property
@@ -180,7 +181,7 @@ def affine_maps(model, lambda0: float, family, *, controller=None, rtol: float =
         return AffineMaps(basis.noise, basis.terms, float(noise_u), wu, float(noise_y), wy,
                           np.ones(family.size), "lines")
     if isinstance(family, PartialCorrelation) and getattr(model, "structure", None) != "fir":
-        raise ValueError(
+        raise InputError(
             "the partial correlation family is exact only for FIR models (their information "
             "depends on R(0…nb−1) alone); use MovingAverage(order) or Multisine for "
             f"a {getattr(model, 'structure', type(model).__name__)} model"

@@ -37,14 +37,14 @@ from idmpc.design.families import (
     _ma_basis,
     affine_maps,
 )
-from idmpc.errors import IdmpcError, SolverError
+from idmpc.errors import InputError, InputTypeError, NumericalError, SolverError
 
 __all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
 
 OBJECTIVES = ("input_power", "output_power", "reference_power", "weighted", "A", "E", "D")
 
 
-class InfeasibleDesignError(IdmpcError, ValueError):
+class InfeasibleDesignError(NumericalError, ValueError):
     """The constraints of a design cannot all hold; the message names the culprits."""
 
 
@@ -118,7 +118,7 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
     import cvxpy as cp
 
     if objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        raise InputError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     lam, N = experiment.lambda0, experiment.N
     maps = maps or affine_maps(model, lam, family, controller=experiment.controller)
     K, d = maps.info.shape[0], maps.info.shape[1]
@@ -183,7 +183,7 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
     elif isinstance(family, Multisine):
         cons.append(ct >= 0)
     else:
-        raise TypeError(f"unknown spectrum family {type(family).__name__}")
+        raise InputTypeError(f"unknown spectrum family {type(family).__name__}")
 
     t_var = cp.Variable(nonneg=True, name=scale_variable) if scale_variable else None
     for con in constraints:
@@ -242,18 +242,18 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
                       lambda upv=upv: ("vec", -c, -upv))
             elif isinstance(family, MovingAverage):
                 if con.frequencies is None:
-                    raise ValueError("SpectrumBound for a MovingAverage family needs frequencies")
+                    raise InputError("SpectrumBound for a MovingAverage family needs frequencies")
                 w = _checks.vector(con.frequencies, "frequencies")
                 upv = np.broadcast_to(np.asarray(up, dtype=float), w.shape)
                 B = _ma_basis(w, K)
                 group(con.name, [lambda s, B=B, upv=upv: B @ ct - s <= upv / sigma],
                       lambda B=B, upv=upv: ("vec", -(B @ c), -upv))
             else:
-                raise ValueError("SpectrumBound needs the MovingAverage or Multisine family (a "
+                raise InputError("SpectrumBound needs the MovingAverage or Multisine family (a "
                                  "partial correlation sequence does not fix Φ(ω))")
         elif isinstance(con, AmplitudeBound):
             if not isinstance(family, Multisine):
-                raise ValueError("AmplitudeBound needs the Multisine family: only a multisine has "
+                raise InputError("AmplitudeBound needs the Multisine family: only a multisine has "
                                  "a guaranteed peak (a Gaussian signal has none)")
             bound = (con.amplitude / (con.crest_factor or 1.0)) ** 2
             P = power["reference"] if experiment.closed_loop else power["input"]
@@ -264,7 +264,7 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
             group(con.name, [lambda s, TT=TT: TIT - TT + s * np.eye(d) >> 0],
                   lambda TT=TT: ("lmi", TIT, TT))
         else:
-            raise TypeError(f"unknown constraint {type(con).__name__}")
+            raise InputTypeError(f"unknown constraint {type(con).__name__}")
     if power_budget is not None:
         cons.append(power["reference" if experiment.closed_loop else "input"] / sigma <= power_budget / sigma)
 
@@ -278,14 +278,14 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
         w = weights or {}
         unknown = set(w) - {"input", "output", "reference"}
         if unknown or not w:
-            raise ValueError("weights must map some of 'input', 'output', 'reference' to weights ≥ 0")
+            raise InputError("weights must map some of 'input', 'output', 'reference' to weights ≥ 0")
         obj = cp.Minimize(sum(float(v) * power[k] for k, v in w.items()) / sigma)
     else:
         has_budget = power_budget is not None or any(
             isinstance(x, AmplitudeBound) or (isinstance(x, PowerBound) and x.upper is not None)
             for x in constraints)
         if not has_budget:
-            raise ValueError(f"objective {objective!r} maximizes information: it needs a power "
+            raise InputError(f"objective {objective!r} maximizes information: it needs a power "
                              "budget (PowerBound(upper=...) or power_budget=...)")
         if objective == "A":
             obj = cp.Minimize(cp.matrix_frac(T, TIT))  # tr(T (TIT)⁻¹ T) = tr(I⁻¹)

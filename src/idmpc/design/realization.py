@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from idmpc.errors import InputError
 from idmpc.signals.generators import multisine
 from idmpc.signals.realize import realize, realize_correlations
 from idmpc.spectra import MovingAverageSpectrum
@@ -44,13 +45,13 @@ def realize_parameters(family: str, parameters, n: int, *, frequencies=None, see
     """
     c = np.asarray(parameters, dtype=float)
     if method not in ("filter", "periodic"):
-        raise ValueError(f"method must be 'filter' or 'periodic', got {method!r}")
+        raise InputError(f"method must be 'filter' or 'periodic', got {method!r}")
     if family == "multisine":
         w = np.asarray(frequencies, dtype=float)
         keep = c > 1e-12 * max(c.max(), 1e-300)
         return multisine(n, w[keep], np.maximum(c[keep], 0.0), period=period or n)
     if family not in ("partial_correlation", "moving_average"):
-        raise ValueError(f"unknown design family {family!r}")
+        raise InputError(f"unknown design family {family!r}")
     if method == "filter":
         if family == "partial_correlation":
             return realize_correlations(c, n, seed=seed, tol=1e-7)
@@ -101,7 +102,7 @@ def load_design_spectrum(path) -> dict:
     d = data.get("design", data)
     missing = [k for k in ("family", "parameters") if k not in d]
     if missing:
-        raise ValueError(f"{path}: no design found (missing {missing}); expected a result.json "
+        raise InputError(f"{path}: no design found (missing {missing}); expected a result.json "
                          "written by idmpc design")
     return {"family": d["family"], "parameters": d["parameters"],
             "frequencies": d.get("frequencies"), "period": d.get("period")}

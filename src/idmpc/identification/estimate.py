@@ -8,7 +8,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from idmpc import _checks
-from idmpc.errors import DimensionError
+from idmpc.errors import DimensionError, InputError
 
 __all__ = ["ConfidenceEllipsoid", "Estimate"]
 
@@ -45,7 +45,7 @@ class ConfidenceEllipsoid:
         dof = c.size if self.dof is None else _checks.integer(self.dof, "dof", minimum=1)
         object.__setattr__(self, "dof", dof)
         if np.linalg.eigvalsh(self.covariance)[0] <= 0:
-            raise ValueError("covariance must be positive definite for a bounded ellipsoid")
+            raise InputError("covariance must be positive definite for a bounded ellipsoid")
 
     @property
     def radius2(self) -> float:
@@ -155,7 +155,7 @@ class Estimate:
     def ellipsoid(self, alpha: float = 0.95, *, dof: int | None = None) -> ConfidenceEllipsoid:
         """The α confidence ellipsoid centred at θ̂."""
         if self.rank < self.n_params:
-            raise ValueError(
+            raise InputError(
                 f"the information matrix has rank {self.rank} < d = {self.n_params}: the "
                 "confidence region is unbounded along the unexcited directions"
             )

@@ -13,7 +13,13 @@ import numpy as np
 from scipy.optimize import least_squares as _scipy_least_squares
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, IdentifiabilityError, SolverError, StabilityError
+from idmpc.errors import (
+    DimensionError,
+    IdentifiabilityError,
+    InputTypeError,
+    SolverError,
+    StabilityError,
+)
 from idmpc.identification.estimate import Estimate
 
 __all__ = ["identify", "initial_guess", "least_squares", "pem"]
@@ -79,7 +85,7 @@ def least_squares(model, y, u, *, skip: int = 0, allow_singular: bool = False,
         Reference for the minimum-norm estimate (default: zero).
     """
     if not getattr(model, "is_linear_regression", False):
-        raise TypeError(
+        raise InputTypeError(
             f"least_squares needs a FIR or ARX structure, got {getattr(model, 'structure', model)}; "
             "use pem()"
         )

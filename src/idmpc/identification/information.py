@@ -28,7 +28,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_lyapunov, toeplitz
 
 from idmpc import _checks
-from idmpc.errors import StabilityError
+from idmpc.errors import InputTypeError, StabilityError
 from idmpc.spectra import AutoregressiveSpectrum, LineSpectrum, MovingAverageSpectrum
 
 __all__ = [
@@ -224,7 +224,7 @@ def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12,
             rtol=rtol, what="input information",
         )
         return part + _noise_part(model, lambda0, rtol, controller)
-    raise TypeError(
+    raise InputTypeError(
         "spectrum must be a MovingAverageSpectrum, AutoregressiveSpectrum or LineSpectrum, "
         f"got {type(spectrum).__name__}"
     )

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
+from idmpc.errors import InputError
 from idmpc.models.greybox import GreyBoxModel
 
 __all__ = ["DCMotorParameters", "dc_motor", "dc_motor_matrices", "dc_motor_speed_gain"]
@@ -121,9 +122,9 @@ def dc_motor(
     free = tuple(free)
     unknown = [n for n in free if n not in known]
     if unknown:
-        raise ValueError(f"free: unknown DC motor parameter(s) {unknown}; choose from {sorted(known)}")
+        raise InputError(f"free: unknown DC motor parameter(s) {unknown}; choose from {sorted(known)}")
     if len(set(free)) != len(free) or not free:
-        raise ValueError(f"free must name distinct parameters, got {free}")
+        raise InputError(f"free must name distinct parameters, got {free}")
     theta = np.array([getattr(params, n) for n in free])
     return GreyBoxModel(
         functools.partial(_continuous, fixed=params, free=free), theta, free, Ts,

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from idmpc import _checks
-from idmpc.errors import DimensionError
+from idmpc.errors import DimensionError, InputError, InputTypeError
 from idmpc.models.statespace import StateSpaceModel, _resolvent, _ss_arrays, simulate_statespace
 
 __all__ = ["GreyBoxModel"]
@@ -82,9 +82,9 @@ class GreyBoxModel:
         try:
             mats = self.continuous(self.theta)
         except Exception as exc:
-            raise ValueError(f"continuous(theta) failed at theta={self.theta}: {exc}") from exc
+            raise InputError(f"continuous(theta) failed at theta={self.theta}: {exc}") from exc
         if not (isinstance(mats, tuple | list) and len(mats) == 4):
-            raise TypeError("continuous(theta) must return the tuple (A, B, C, D)")
+            raise InputTypeError("continuous(theta) must return the tuple (A, B, C, D)")
         return _ss_arrays(*mats)
 
     def discretize(self) -> StateSpaceModel:
@@ -107,9 +107,9 @@ class GreyBoxModel:
                     warnings.simplefilter("error", np.exceptions.ComplexWarning)
                     mats = self.continuous(theta)
             except (TypeError, np.exceptions.ComplexWarning) as exc:
-                raise TypeError(f"{hint}: {exc}") from exc
+                raise InputTypeError(f"{hint}: {exc}") from exc
             if not any(np.iscomplexobj(m) for m in mats):
-                raise TypeError(f"{hint}: it returned real matrices for a complex theta")
+                raise InputTypeError(f"{hint}: it returned real matrices for a complex theta")
             n = np.shape(mats[0])[0]
             shapes = ((n, n), (n, 1), (1, n), (1, 1))
             out.append(tuple(

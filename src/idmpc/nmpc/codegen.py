@@ -18,10 +18,12 @@ from __future__ import annotations
 import hashlib
 import math
 
+from idmpc.errors import UnsupportedError
+
 __all__ = ["UnsupportedOperation", "plant_module_source"]
 
 
-class UnsupportedOperation(ValueError):
+class UnsupportedOperation(UnsupportedError):
     """The plant's expression graph has an operation the generator cannot write."""
 
 

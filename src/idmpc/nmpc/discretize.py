@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from idmpc.errors import InputError
+
 __all__ = ["Linearizer", "rk4_function"]
 
 
@@ -53,7 +55,7 @@ class Linearizer:
         import casadi as ca
 
         if method not in ("rk4", "zoh"):
-            raise ValueError(f"discretization must be 'rk4' or 'zoh', got {method!r}")
+            raise InputError(f"discretization must be 'rk4' or 'zoh', got {method!r}")
         self.plant, self.Ts, self.method = plant, float(Ts), method
         n, m = plant.n, plant.m
         x, u, f = plant.symbolic()

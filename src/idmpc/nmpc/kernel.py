@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from idmpc._jit import numba_available, numba_reason
-from idmpc.errors import DimensionError, NotFiniteError
+from idmpc.errors import DimensionError, InputError, NotFiniteError, UnsupportedError
 from idmpc.nmpc.slmpc import SLMPCState, StepRecord, check_sizes, terminal_weight
 
 __all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support",
@@ -46,7 +46,7 @@ __all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache
 _STATUS = {0: "solved", 1: "capped", 2: "infeasible", 3: "failed"}
 
 
-class KernelUnsupported(ValueError):
+class KernelUnsupported(UnsupportedError):
     """The settings need a feature the compiled engine does not have."""
 
 
@@ -432,7 +432,7 @@ def make_controller(plant, settings, engine: str = "auto"):
     from idmpc.nmpc.slmpc import SLMPC
 
     if engine not in ("auto", "kernel", "osqp"):
-        raise ValueError(f"engine must be 'auto', 'kernel' or 'osqp', got {engine!r}")
+        raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {engine!r}")
     if engine == "osqp":
         return SLMPC(plant, settings)
     why = kernel_support(settings)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from idmpc.errors import DimensionError, NotFiniteError, SolverError
+from idmpc.errors import DimensionError, InputError, NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.qp import OSQPSolver
 
@@ -115,25 +115,25 @@ class NMPCSettings:
 
     def __post_init__(self):
         if not self.Ts > 0:
-            raise ValueError(f"Ts must be > 0, got {self.Ts}")
+            raise InputError(f"Ts must be > 0, got {self.Ts}")
         if int(self.horizon) < 1:
-            raise ValueError(f"horizon must be ≥ 1, got {self.horizon}")
+            raise InputError(f"horizon must be ≥ 1, got {self.horizon}")
         for name in ("state_weight", "input_weight", "target"):
             v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
             if not np.all(np.isfinite(v)):
                 raise NotFiniteError(f"{name} must be finite")
             object.__setattr__(self, name, v)
         if self.state_bound_penalty not in ("exact", "quadratic"):
-            raise ValueError("state_bound_penalty must be 'exact' or 'quadratic', "
+            raise InputError("state_bound_penalty must be 'exact' or 'quadratic', "
                              f"got {self.state_bound_penalty!r}")
         if not self.state_bound_weight > 0:
-            raise ValueError(f"state_bound_weight must be > 0, got {self.state_bound_weight}")
+            raise InputError(f"state_bound_weight must be > 0, got {self.state_bound_weight}")
         if self.terminal not in ("dare", "stage", "none"):
-            raise ValueError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}")
+            raise InputError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}")
         if self.linearization not in ("trajectory", "lti"):
-            raise ValueError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}")
+            raise InputError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}")
         if self.iterations < 1:
-            raise ValueError(f"iterations must be ≥ 1, got {self.iterations}")
+            raise InputError(f"iterations must be ≥ 1, got {self.iterations}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,7 +237,7 @@ class SLMPC:
             if self.xlo.size != n or self.xhi.size != n:
                 raise DimensionError(f"x_bounds must have {n} lower and upper values")
             if np.any(self.xlo > self.xhi):
-                raise ValueError(f"x_bounds: lower {self.xlo} > upper {self.xhi}")
+                raise InputError(f"x_bounds: lower {self.xlo} > upper {self.xhi}")
         self.bounded_states = np.nonzero(np.isfinite(self.xlo) | np.isfinite(self.xhi))[0]
         self._output = None
         if s.output_weight is not None:

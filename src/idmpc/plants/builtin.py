@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from idmpc.errors import InputError
 from idmpc.plants.plant import Plant
 
 __all__ = ["PLANTS", "cart_pole", "get_plant", "reaction_wheel_pendulum", "two_link_arm"]
@@ -89,6 +90,6 @@ def get_plant(name: str, **overrides) -> Plant:
         import difflib
 
         near = difflib.get_close_matches(name, PLANTS, n=1)
-        raise ValueError(f"unknown plant {name!r}" + (f"; did you mean {near[0]!r}?" if near else "")
+        raise InputError(f"unknown plant {name!r}" + (f"; did you mean {near[0]!r}?" if near else "")
                          + f" (built-in: {', '.join(PLANTS)})")
     return PLANTS[name](**overrides)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.errors import DimensionError
+from idmpc.errors import DimensionError, InputError, InputTypeError
 
 __all__ = ["Plant"]
 
@@ -58,11 +58,11 @@ class Plant:
             raise DimensionError(f"u_bounds must have {self.m} lower and upper values, got "
                                  f"{lo.size} and {hi.size}")
         if np.any(lo > hi):
-            raise ValueError(f"u_bounds: lower {lo} > upper {hi}")
+            raise InputError(f"u_bounds: lower {lo} > upper {hi}")
         object.__setattr__(self, "u_bounds", (lo, hi))
         xs = np.ones(self.n) if self.x_scale is None else np.asarray(self.x_scale, float).reshape(-1)
         if xs.size != self.n or np.any(xs <= 0):
-            raise ValueError(f"x_scale must have {self.n} positive entries")
+            raise InputError(f"x_scale must have {self.n} positive entries")
         object.__setattr__(self, "x_scale", xs)
         self._check()
 
@@ -80,7 +80,7 @@ class Plant:
 
         unknown = set(changes) - set(self.parameters)
         if unknown:
-            raise ValueError(f"unknown parameters {sorted(unknown)} of plant {self.name!r}; "
+            raise InputError(f"unknown parameters {sorted(unknown)} of plant {self.name!r}; "
                              f"known: {sorted(self.parameters)}")
         return dataclasses.replace(self, parameters={**self.parameters, **changes})
 
@@ -114,7 +114,7 @@ class Plant:
         except DimensionError:
             raise
         except Exception as exc:
-            raise TypeError(f"plant {self.name!r}: dynamics(x, u, p) must be written with CasADi-"
+            raise InputTypeError(f"plant {self.name!r}: dynamics(x, u, p) must be written with CasADi-"
                             f"compatible operations: {exc}") from exc
 
     def __call__(self, x, u) -> np.ndarray:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc.errors import IdmpcError
+from idmpc.errors import IdmpcError, InputError
 
 __all__ = ["ExperimentDesign", "design_experiment", "write_outputs"]
 
@@ -42,7 +42,7 @@ class ExperimentDesign:
         h = self.hessian
         d = self.design
         out = {
-            "scenario": s.to_dict(),
+            "scenario": s.to_dict(used_only=True),
             "model": {"structure": getattr(self.model, "structure", type(self.model).__name__),
                       "names": list(self.model.names), "theta0": np.asarray(self.model.theta)},
             "spec": {"N": s.experiment.N, "lambda0": s.model.lambda0, "alpha": s.experiment.alpha,
@@ -128,12 +128,12 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     if app.controller == "hessian":
         H = np.array(app.hessian, dtype=float)
         if H.shape != (model.n_params, model.n_params):
-            raise ValueError(f"application.hessian must be {model.n_params}×{model.n_params} for "
+            raise InputError(f"application.hessian must be {model.n_params}×{model.n_params} for "
                              f"this model, got {H.shape}")
         try:  # a given matrix must be PSD (only estimates are projected)
             ApplicationEllipsoid(H, s.experiment.gamma, s.experiment.alpha, s.experiment.dof)
         except ValueError as exc:
-            raise ValueError(f"application.hessian: {exc}") from exc
+            raise InputError(f"application.hessian: {exc}") from exc
         hess = None
     else:
         cost = ApplicationCost(model, app.controller_spec(), app.reference.signal(),
@@ -162,7 +162,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     boundary = None
     if s.design.application_set in ("boundary", "both"):
         if cost is None:
-            raise ValueError("design.application_set 'boundary' needs a controller to simulate "
+            raise InputError("design.application_set 'boundary' needs a controller to simulate "
                              "(application.controller 'p' or 'mpc'), not a given hessian")
         from idmpc.application.boundary import application_boundary
         from idmpc.design import ApplicationScenarios
@@ -253,8 +253,12 @@ def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.js
 
 
 def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contour_points: int = 25,
-                  jobs: int = 1) -> list[Path]:
-    """Write result.json, input.csv and figures (ellipses.png, spectrum.png, hessian.png) to ``out``."""
+                  jobs: int = 1, provenance: dict | None = None) -> list[Path]:
+    """Write result.json, input.csv and figures (ellipses.png, spectrum.png, hessian.png) to ``out``.
+
+    ``provenance`` (versions, command line, seed and runs that ran) is stored under that
+    key of result.json. Returns the paths written.
+    """
     from idmpc.io import write_json, write_signal
 
     out = Path(out)
@@ -272,5 +276,8 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
                                                      n=contour_points, jobs=jobs))
         except IdmpcError as exc:  # a figure must not lose the numbers
             result.notes.append(f"figure skipped: {exc}")
-    paths.append(write_json(out / "result.json", result.to_dict()))
+    data = result.to_dict()
+    if provenance is not None:
+        data["provenance"] = provenance
+    paths.append(write_json(out / "result.json", data))
     return paths

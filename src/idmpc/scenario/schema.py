@@ -16,7 +16,7 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from idmpc.errors import IdmpcError
+from idmpc.errors import InputError
 
 __all__ = [
     "ApplicationSpec",
@@ -32,12 +32,53 @@ __all__ = [
 ]
 
 
-class ScenarioError(IdmpcError, ValueError):
+class ScenarioError(InputError):
     """An invalid scenario (file or dictionary)."""
 
 
 def _fail(where: str, msg: str):
-    raise ScenarioError(f"{where}: {msg}")
+    raise ScenarioError(f"{where}: {msg}", field=where)
+
+
+def _check_fields(obj, where: str, *, inf_ok=()) -> None:
+    """Check every field of a spec dataclass against its annotation (types, array lengths,
+    finiteness; lists become tuples), so the API and the TOML files get the same checks.
+
+    NaN is never a valid setting; ±inf only in the fields named in ``inf_ok``.
+    """
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        tp = hints[f.name]
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(tp) or tp is dict or typing.get_origin(tp) is dict:
+            continue
+        path = f"{where}.{f.name}" if where else f.name
+        object.__setattr__(obj, f.name, _coerce(value, tp, path, allow_inf=f.name in inf_ok))
+
+
+def _differs(obj, name: str) -> bool:
+    """Whether field ``name`` was set to something other than its default."""
+    f = {g.name: g for g in dataclasses.fields(obj)}[name]
+    default = f.default if f.default is not dataclasses.MISSING else (
+        f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+    return getattr(obj, name) != default
+
+
+def _reject_unused(obj, where: str, why: str) -> None:
+    """Fields set (away from their defaults) that the chosen variant does not read are errors."""
+    for name in sorted(obj.unused_fields()):
+        if _differs(obj, name):
+            _fail(f"{where}.{name}", f"does not apply {why}; remove it")
+
+
+def _sorted_unique(values, where: str, lo: float, hi: float, unit: str) -> None:
+    """Frequencies (or similar): inside [lo, hi], without duplicates."""
+    for i, v in enumerate(values):
+        if not lo <= v <= hi:
+            _fail(f"{where}[{i}]", f"must lie in [{lo:g}, {hi:.6g}] {unit}, got {v}")
+    if len(set(values)) != len(values):
+        dup = sorted({v for v in values if list(values).count(v) > 1})
+        _fail(where, f"has duplicated values {dup}; give each once")
 
 
 _STRUCTURES = ("fir", "arx", "oe", "armax", "bj", "dcmotor")
@@ -59,10 +100,47 @@ class ModelSpec:
     free: tuple[str, ...] = ("kS", "fS", "J2", "ka")  # dcmotor only
     parametrization: str = "greybox"      # dcmotor: "greybox", "oe" or "oe-integrator"
 
+    _USES: typing.ClassVar[dict] = {"fir": {"b", "nk"}, "arx": {"a", "b", "nk"}, "oe": {"b", "f", "nk"},
+             "armax": {"a", "b", "c", "nk"}, "bj": {"b", "c", "d", "f", "nk"},
+             "dcmotor": {"Ts", "free", "parametrization"}}
+
+    def unused_fields(self) -> set[str]:
+        """Fields the chosen structure does not read."""
+        return ({"a", "b", "c", "d", "f", "nk", "Ts", "free", "parametrization"}
+                - self._USES.get(self.structure, set()))
+
+    @property
+    def n_params(self) -> int:
+        """The number of parameters θ of the chosen structure."""
+        if self.structure == "dcmotor":
+            return len(self.free)
+        return sum(len(getattr(self, k)) for k in self._USES[self.structure] if k != "nk")
+
     def __post_init__(self):
         w = "model"
         if self.structure not in _STRUCTURES:
             _fail(f"{w}.structure", f"must be one of {_STRUCTURES}, got {self.structure!r}")
+        _check_fields(self, w)
+        _reject_unused(self, w, f"to structure {self.structure!r}")
+        if self.nk < 0:
+            _fail(f"{w}.nk", f"must be ≥ 0 (the input delay in samples), got {self.nk}")
+        if self.structure == "dcmotor":
+            from idmpc.models.dcmotor import DCMotorParameters
+
+            known = [f.name for f in dataclasses.fields(DCMotorParameters)]
+            for i, name in enumerate(self.free):
+                if name not in known:
+                    near = difflib.get_close_matches(name, known, n=1)
+                    _fail(f"{w}.free[{i}]", f"unknown DC-motor parameter {name!r}"
+                          + (f"; did you mean {near[0]!r}?" if near else f"; known: {', '.join(known)}"))
+            if len(set(self.free)) != len(self.free) or not self.free:
+                _fail(f"{w}.free", "must name each free parameter once (at least one), got "
+                      f"{list(self.free)}")
+            if not self.Ts > 0:
+                _fail(f"{w}.Ts", f"must be > 0 (the sample time in s), got {self.Ts}")
+        if self.structure in ("oe", "bj") and not self.f:
+            _fail(f"{w}.f", f"is required for structure {self.structure!r} (without F the model is "
+                  f"{'FIR' if self.structure == 'oe' else 'an ARMAX-like noise model'}: use that structure)")
         if self.lambda0 <= 0:
             _fail(f"{w}.lambda0", f"must be > 0 (a noise variance), got {self.lambda0}")
         if self.structure != "dcmotor" and not self.b:
@@ -122,10 +200,19 @@ class ReferenceSpec:
     def __post_init__(self):
         if self.kind not in ("square", "step"):
             _fail("application.reference.kind", f"must be 'square' or 'step', got {self.kind!r}")
+        _check_fields(self, "application.reference")
+        if self.kind == "step" and _differs(self, "period"):
+            _fail("application.reference.period", "does not apply to kind 'step'; remove it")
+        if self.amplitude == 0:
+            _fail("application.reference.amplitude", "must be ≠ 0 (a zero reference makes V_app "
+                  "independent of tracking)")
         if self.length < 2:
             _fail("application.reference.length", f"must be ≥ 2, got {self.length}")
         if self.period < 2:
             _fail("application.reference.period", f"must be ≥ 2, got {self.period}")
+        if self.kind == "square" and self.period > self.length:
+            _fail("application.reference.period", f"must be ≤ length = {self.length} (one square "
+                  f"period must fit in the reference), got {self.period}")
 
     def signal(self):
         import numpy as np
@@ -154,10 +241,38 @@ class ApplicationSpec:
     engine: str = "auto"               # MPC QP: "auto" (compiled kernel when it applies) | "kernel" | "osqp"
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
 
+    _USES: typing.ClassVar[dict] = {"p": {"gain", "semantics", "metric", "reference"},
+             "mpc": {"horizon", "input_weight", "rate_weight", "u_bounds", "du_bounds", "y_bounds",
+                     "semantics", "metric", "engine", "reference"},
+             "hessian": {"hessian"}}
+
+    def unused_fields(self) -> set[str]:
+        """Fields the chosen controller does not read."""
+        return ({f.name for f in dataclasses.fields(self)} - {"controller"}
+                - self._USES.get(self.controller, set()))
+
     def __post_init__(self):
         w = "application"
         if self.controller not in ("p", "mpc", "hessian"):
             _fail(f"{w}.controller", f"must be 'p', 'mpc' or 'hessian', got {self.controller!r}")
+        if self.hessian is not None:   # a ragged or non-numeric matrix is named as such
+            _check_hessian(self.hessian, f"{w}.hessian")
+        _check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
+        _reject_unused(self, w, f"to controller {self.controller!r}")
+        if self.engine not in ("auto", "kernel", "osqp"):
+            _fail(f"{w}.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
+        if self.gain == 0:
+            _fail(f"{w}.gain", "must be ≠ 0 (a zero gain does not use the model)")
+        for name in ("input_weight", "rate_weight"):
+            if getattr(self, name) < 0:
+                _fail(f"{w}.{name}", f"must be ≥ 0, got {getattr(self, name)}")
+        for name in ("u_bounds", "du_bounds", "y_bounds"):
+            b = getattr(self, name)
+            if b is not None and not b[0] < b[1]:
+                _fail(f"{w}.{name}", f"must be [lower, upper] with lower < upper, got {list(b)}")
+        if self.du_bounds is not None and not self.du_bounds[0] <= 0 <= self.du_bounds[1]:
+            _fail(f"{w}.du_bounds", "must contain 0 (a constant input must be allowed), got "
+                  f"{list(self.du_bounds)}")
         if self.semantics not in (None, "controller", "model"):
             _fail(f"{w}.semantics", f"must be 'controller' or 'model', got {self.semantics!r}")
         if self.metric not in ("mse", "stationary"):
@@ -196,8 +311,12 @@ class ExperimentSpec:
     controller_num: tuple[float, ...] = (0.0,)
     controller_den: tuple[float, ...] = (1.0,)
 
+    def unused_fields(self) -> set[str]:
+        return {"controller_num", "controller_den"} if self.loop == "open" else set()
+
     def __post_init__(self):
         w = "experiment"
+        _check_fields(self, w)
         if self.N < 2:
             _fail(f"{w}.N", f"must be an integer ≥ 2, got {self.N}")
         if not 0 < self.alpha < 1:
@@ -208,6 +327,12 @@ class ExperimentSpec:
             _fail(f"{w}.dof", f"must be 'full' or 'rank', got {self.dof!r}")
         if self.loop not in ("open", "closed"):
             _fail(f"{w}.loop", f"must be 'open' or 'closed', got {self.loop!r}")
+        _reject_unused(self, w, "to an open-loop experiment (loop = 'open')")
+        if not self.controller_den or self.controller_den[0] == 0:
+            _fail(f"{w}.controller_den", "must start with a nonzero coefficient, got "
+                  f"{list(self.controller_den)}")
+        if not self.controller_num:
+            _fail(f"{w}.controller_num", "must have at least one coefficient")
 
 
 @dataclass(frozen=True)
@@ -223,8 +348,17 @@ class HessianSpec:
         if self.method not in ("central", "richardson", "fit", "ellipsoid"):
             _fail("hessian.method", "must be 'central', 'richardson', 'fit' or 'ellipsoid', got "
                   f"{self.method!r}")
+        _check_fields(self, "hessian")
+        _reject_unused(self, "hessian", f"to method {self.method!r}")
         if not 0 < self.level < 1:
             _fail("hessian.level", f"must lie in (0, 1), got {self.level}")
+        if self.points is not None and self.points < 1:
+            _fail("hessian.points", f"must be ≥ 1, got {self.points}")
+        if self.seed < 0:
+            _fail("hessian.seed", f"must be ≥ 0, got {self.seed}")
+
+    def unused_fields(self) -> set[str]:
+        return set() if self.method in ("fit", "ellipsoid") else {"points", "seed"}
 
 
 @dataclass(frozen=True)
@@ -240,10 +374,39 @@ class ConstraintSpec:
     bound: float | None = None
     frequencies: tuple[float, ...] | None = None
 
+    _USES: typing.ClassVar[dict] = {"power": {"signal", "lower", "upper"}, "amplitude": {"amplitude"}, "floor": {"epsilon"},
+             "variance": {"frequencies", "bound"}, "spectrum": {"frequencies", "upper"}}
+
+    def unused_fields(self) -> set[str]:
+        return {f.name for f in dataclasses.fields(self)} - {"kind"} - self._USES.get(self.kind, set())
+
     def __post_init__(self):
+        w = "design.constraints"
         if self.kind not in ("power", "amplitude", "floor", "variance", "spectrum"):
-            _fail("design.constraints.kind", "must be 'power', 'amplitude', 'floor', 'variance' or "
+            _fail(f"{w}.kind", "must be 'power', 'amplitude', 'floor', 'variance' or "
                   f"'spectrum', got {self.kind!r}")
+        _check_fields(self, w, inf_ok=("upper",))
+        _reject_unused(self, w, f"to a {self.kind!r} constraint")
+        if self.signal not in ("input", "output", "reference"):
+            _fail(f"{w}.signal", f"must be 'input', 'output' or 'reference', got {self.signal!r}")
+        for name in ("lower", "upper", "amplitude", "epsilon", "bound"):
+            v = getattr(self, name)
+            if v is not None and not v > 0 and not (name == "lower" and v == 0):
+                _fail(f"{w}.{name}", f"must be > 0, got {v}")
+        if self.kind == "power" and self.lower is None and self.upper is None:
+            _fail(w, "a 'power' constraint needs lower, upper or both")
+        if self.lower is not None and self.upper is not None and self.lower > self.upper:
+            _fail(f"{w}.lower", f"{self.lower} exceeds upper = {self.upper}")
+        for name, needed in (("amplitude", "amplitude"), ("floor", "epsilon"), ("variance", "bound"),
+                             ("spectrum", "upper")):
+            if self.kind == name and getattr(self, needed) is None:
+                _fail(f"{w}.{needed}", f"is required for a {name!r} constraint")
+        if self.frequencies is not None:
+            import math
+
+            if not self.frequencies:
+                _fail(f"{w}.frequencies", "must not be empty (omit it for the default grid)")
+            _sorted_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
 
     def build(self):
         import numpy as np
@@ -282,7 +445,15 @@ class DesignSpec:
     application_set: str = "ellipsoid"  # "ellipsoid" (E_app), "boundary" or "both"
     boundary_directions: int = 48
 
+    def unused_fields(self) -> set[str]:
+        out = {"period", "band", "include_dc"} if self.family != "multisine" else {"order"}
+        if self.application_set == "ellipsoid":
+            out.add("boundary_directions")
+        return out
+
     def __post_init__(self):
+        w = "design"
+        _check_fields(self, w)
         if self.realization not in ("periodic", "filter"):
             _fail("design.realization", f"must be 'periodic' or 'filter', got {self.realization!r}")
         if self.application_set not in ("ellipsoid", "boundary", "both"):
@@ -293,6 +464,23 @@ class DesignSpec:
                   f"got {self.family!r}")
         if self.order < 1:
             _fail("design.order", f"must be ≥ 1, got {self.order}")
+        _reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" or
+                       "order" not in self.unused_fields() else "to family 'multisine' (its order is "
+                       "the number of lines of the grid: set period and band)")
+        from idmpc.design.problem import OBJECTIVES
+
+        if self.objective not in OBJECTIVES:
+            _fail(f"{w}.objective", f"must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        if self.period is not None and self.period < 2:
+            _fail(f"{w}.period", f"must be ≥ 2 samples, got {self.period}")
+        lo, hi = self.band
+        if not 0 <= lo < hi <= 1:
+            _fail(f"{w}.band", "must be [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of Nyquist), got "
+                  f"{[lo, hi]}")
+        if self.power_budget is not None and not self.power_budget > 0:
+            _fail(f"{w}.power_budget", f"must be > 0, got {self.power_budget}")
+        if self.boundary_directions < 1:
+            _fail(f"{w}.boundary_directions", f"must be ≥ 1, got {self.boundary_directions}")
 
     def build_family(self, N: int):
         from idmpc import design as D
@@ -315,8 +503,13 @@ class ValidationSpec:
     white: bool = True
 
     def __post_init__(self):
-        if self.runs < 0:
-            _fail("validation.runs", f"must be ≥ 0, got {self.runs}")
+        _check_fields(self, "validation")
+        if self.runs < 0 or self.runs == 1:
+            _fail("validation.runs", f"must be 0 (no validation) or ≥ 2 (a fraction needs a spread), "
+                  f"got {self.runs}")
+
+    def unused_fields(self) -> set[str]:
+        return set()
 
 
 @dataclass(frozen=True)
@@ -334,8 +527,75 @@ class Scenario:
     design: DesignSpec = field(default_factory=DesignSpec)
     validation: ValidationSpec = field(default_factory=ValidationSpec)
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    def __post_init__(self):
+        import re
+
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", self.name):
+            _fail("name", f"must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
+                  f"results folder), got {self.name!r}")
+        if self.kind != "design":
+            _fail("kind", f"must be 'design' for a design scenario, got {self.kind!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            _fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
+        m, ex, d, app = self.model, self.experiment, self.design, self.application
+        k = m.n_params
+        if ex.N <= k:
+            _fail("experiment.N", f"must exceed the number of parameters ({k} for this model) to "
+                  f"identify them, got {ex.N}")
+        if d.family != "multisine" and d.order >= ex.N:
+            _fail("design.order", f"must be < experiment.N = {ex.N} (correlations up to lag order "
+                  f"need more samples than lags), got {d.order}")
+        if d.period is not None and d.period > ex.N:
+            _fail("design.period", f"must be ≤ experiment.N = {ex.N} (one period of the multisine "
+                  f"must fit in the experiment), got {d.period}")
+        if app.controller == "hessian":
+            shape = (len(app.hessian), len(app.hessian[0]) if app.hessian else 0)
+            if shape != (k, k):
+                _fail("application.hessian", f"must be {k}×{k} for this model "
+                      f"({m.structure}, {k} parameters), got {shape[0]}×{shape[1]}")
+            if all(v == 0 for row in app.hessian for v in row) and not d.constraints:
+                _fail("application.hessian", "is zero: no accuracy is required, so the least power "
+                      "is zero; give a nonzero V''_app or an extra constraint (design.constraints)")
+            if d.application_set != "ellipsoid":
+                _fail("design.application_set", "'boundary' and 'both' need a controller to simulate "
+                      "(application.controller 'p' or 'mpc'), not a given hessian")
+
+    def to_dict(self, used_only: bool = False) -> dict:
+        """The scenario as a dictionary; ``used_only`` drops the fields the chosen structure,
+        controller and family do not read (a result reports what it used)."""
+        out = dataclasses.asdict(self)
+        if used_only:
+            for section in ("model", "application", "design"):
+                unused = getattr(self, section).unused_fields()
+                out[section] = {k: v for k, v in out[section].items() if k not in unused}
+        return out
+
+
+def _check_hessian(H, where: str) -> None:
+    """A given V''_app: a square, symmetric, finite, positive semidefinite matrix."""
+    import numbers
+
+    import numpy as np
+
+    if not isinstance(H, list | tuple) or not H or not all(isinstance(r, list | tuple) for r in H):
+        _fail(where, "must be a matrix: an array of rows, e.g. [[2.0, 0.1], [0.1, 1.0]]")
+    widths = {len(r) for r in H}
+    if len(widths) != 1:
+        _fail(where, f"is ragged: its rows have {sorted(widths)} entries; every row needs {len(H)}")
+    for i, r in enumerate(H):
+        for j, v in enumerate(r):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v):
+                _fail(f"{where}[{i}][{j}]", f"must be a finite number, got {v!r}")
+    A = np.array(H, dtype=float)
+    if A.shape[0] != A.shape[1]:
+        _fail(where, f"must be square, got {A.shape[0]}×{A.shape[1]}")
+    scale = max(float(np.max(np.abs(A))), 1e-300)
+    if np.max(np.abs(A - A.T)) > 1e-9 * scale:
+        _fail(where, "must be symmetric (a Hessian); give (H + Hᵀ)/2")
+    w = np.linalg.eigvalsh(A)
+    if w[0] < -1e-9 * scale:
+        _fail(where, f"must be positive semidefinite (V_app has a minimum at θ₀), its smallest "
+              f"eigenvalue is {w[0]:.3g}")
 
 
 # ------------------------------------------------------------------ parsing
@@ -343,8 +603,11 @@ def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp)).replace("typing.", "")
 
 
-def _coerce(value, tp, where: str):
-    """Check and convert a TOML value to the annotated type (no silent broadcasting)."""
+def _coerce(value, tp, where: str, *, allow_inf: bool = False):
+    """Check and convert a TOML value to the annotated type (no silent broadcasting).
+
+    Floats must not be NaN, and must be finite unless ``allow_inf``.
+    """
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
@@ -355,7 +618,7 @@ def _coerce(value, tp, where: str):
             if a is type(None):
                 continue
             try:
-                return _coerce(value, a, where)
+                return _coerce(value, a, where, allow_inf=allow_inf)
             except ScenarioError as exc:
                 errors.append(str(exc))
         raise ScenarioError(errors[0] if errors else f"{where}: invalid value {value!r}")
@@ -367,18 +630,31 @@ def _coerce(value, tp, where: str):
         if not isinstance(value, list | tuple):
             _fail(where, f"must be an array, got {type(value).__name__} {value!r}")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+            return tuple(_coerce(v, args[0], f"{where}[{i}]", allow_inf=allow_inf)
+                         for i, v in enumerate(value))
         if len(value) != len(args):
             _fail(where, f"must be an array of {len(args)} values, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        return tuple(_coerce(v, a, f"{where}[{i}]", allow_inf=allow_inf)
+                     for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        import numbers
+
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
             _fail(where, f"must be a number, got {type(value).__name__} {value!r}")
-        return float(value)
+        v = float(value)
+        if v != v:
+            _fail(where, "must be a number, got nan")
+        if not allow_inf and v in (float("inf"), float("-inf")):
+            _fail(where, f"must be finite, got {v}")
+        return v
     if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
+        import numbers
+
+        if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
+            value = int(value)          # 500.0 from a computation is the integer 500
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             _fail(where, f"must be an integer, got {type(value).__name__} {value!r}")
-        return value
+        return int(value)
     if tp is bool:
         if not isinstance(value, bool):
             _fail(where, f"must be true or false, got {value!r}")

@@ -6,6 +6,7 @@ import numpy as np
 from scipy import signal as sps
 
 from idmpc import _checks
+from idmpc.errors import InputError
 
 __all__ = ["cross_correlation", "sample_correlation", "welch_spectrum"]
 
@@ -21,7 +22,7 @@ def sample_correlation(x, maxlag: int, *, periodic: bool = False) -> np.ndarray:
     maxlag = _checks.integer(maxlag, "maxlag", minimum=0)
     N = x.shape[0]
     if maxlag >= N:
-        raise ValueError(f"maxlag must be < len(x) = {N}, got {maxlag}")
+        raise InputError(f"maxlag must be < len(x) = {N}, got {maxlag}")
     if periodic:
         return np.array([x @ np.roll(x, k) for k in range(maxlag + 1)]) / N
     return np.array([x[k:] @ x[: N - k] for k in range(maxlag + 1)]) / N

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from idmpc import _checks
+from idmpc.errors import InputError
 from idmpc.signals.signal import Signal
 from idmpc.spectra import LineSpectrum, white_spectrum
 
@@ -126,7 +127,7 @@ def prbs(
         order = min(order, max(PRBS_TAPS))
     order = _checks.integer(order, "order")
     if order not in PRBS_TAPS:
-        raise ValueError(f"order must be in {min(PRBS_TAPS)}…{max(PRBS_TAPS)}, got {order}")
+        raise InputError(f"order must be in {min(PRBS_TAPS)}…{max(PRBS_TAPS)}, got {order}")
     if seed is None:
         state = 2**order - 1
     else:
@@ -144,13 +145,13 @@ def prbs(
 def _band_mask(n: int, band) -> np.ndarray:
     lo, hi = (float(b) for b in band)
     if not 0.0 <= lo < hi <= 1.0:
-        raise ValueError(
+        raise InputError(
             f"band must be (lo, hi) with 0 ≤ lo < hi ≤ 1 (fractions of Nyquist), got {band}"
         )
     frac = np.arange(n // 2 + 1) / (n / 2.0)  # rfft bin frequency / Nyquist
     mask = (frac >= lo - 1e-12) & (frac <= hi + 1e-12)
     if not np.any(mask[1:] if lo > 0 else mask):
-        raise ValueError(f"band {band} contains no DFT frequency for n = {n}; widen it")
+        raise InputError(f"band {band} contains no DFT frequency for n = {n}; widen it")
     return mask
 
 
@@ -245,7 +246,7 @@ def multisine(
     kf = w * P / (2.0 * np.pi)
     bins = np.rint(kf).astype(int)
     if np.max(np.abs(kf - bins)) > 1e-7:
-        raise ValueError(
+        raise InputError(
             f"frequencies must be multiples of 2π/period = {2 * np.pi / P:.6g} rad/sample so "
             "the multisine is periodic and its power exact; round them to that grid or change "
             "period"
@@ -253,7 +254,7 @@ def multisine(
     keep = a > 0
     bins, a, w = bins[keep], a[keep], w[keep]
     if bins.size == 0:
-        raise ValueError("powers are all zero: nothing to synthesize")
+        raise InputError("powers are all zero: nothing to synthesize")
     edge = (bins == 0) | (2 * bins == P)
     amps = np.where(edge, np.sqrt(a), np.sqrt(2.0 * a))
     if phases == "random":
@@ -261,7 +262,7 @@ def multisine(
     elif phases in ("schroeder", "crest"):
         phi = schroeder_phases(a)
     else:
-        raise ValueError(f"phases must be 'crest', 'schroeder' or 'random', got {phases!r}")
+        raise InputError(f"phases must be 'crest', 'schroeder' or 'random', got {phases!r}")
     phi = np.where(edge, 0.0, phi)  # DC and Nyquist lines carry full power at phase 0
     x = _synthesize(P, bins, amps, phi)
     if phases == "crest" and np.count_nonzero(~edge) > 1:

@@ -14,6 +14,7 @@ from scipy.linalg import cholesky, eigh, solve_toeplitz, toeplitz
 from scipy.signal import lfilter
 
 from idmpc import _checks
+from idmpc.errors import InputError, InputTypeError
 from idmpc.signals.generators import _seed_int, multisine
 from idmpc.signals.signal import Signal
 from idmpc.spectra import AutoregressiveSpectrum, LineSpectrum, MovingAverageSpectrum
@@ -44,7 +45,7 @@ def spectral_factor(correlations, *, rtol: float = 1e-8) -> np.ndarray:
     M = c.size
     spec = MovingAverageSpectrum(c)
     if spec.min_density() < -1e-9 * max(c[0], 1e-300):
-        raise ValueError(
+        raise InputError(
             f"correlations do not form a spectrum: Φ(ω) reaches {spec.min_density():.3g} < 0"
         )
     scale = np.linalg.norm(c)
@@ -75,7 +76,7 @@ def spectral_factor(correlations, *, rtol: float = 1e-8) -> np.ndarray:
             break
         n *= 2
     if err > 1e-5 * scale:
-        raise ValueError(f"spectral factorization failed (correlation error {err:.3g})")
+        raise InputError(f"spectral factorization failed (correlation error {err:.3g})")
     return h
 
 
@@ -105,7 +106,7 @@ def caratheodory_fejer(correlations, *, tol: float = 1e-9) -> LineSpectrum:
     T = toeplitz(c)
     vals, _vecs = eigh(T)
     if vals[0] > tol * max(vals[-1], 1e-300):
-        raise ValueError("Toeplitz(correlations) is positive definite: use max_entropy_spectrum")
+        raise InputError("Toeplitz(correlations) is positive definite: use max_entropy_spectrum")
     rank = int(np.sum(vals > tol * vals[-1]))
     M = c.size
     # Use a leading (rank+1) block: it is singular with a 1-D null space.
@@ -150,7 +151,7 @@ def realize(spectrum, n: int, *, seed=None, period: int | None = None) -> Signal
                       info={"a": spectrum.a.tolist(), "sigma2": spectrum.sigma2, "burn_in": burn})
     if isinstance(spectrum, LineSpectrum):
         return multisine(n, spectrum.frequencies, spectrum.powers, period=period, seed=gen)
-    raise TypeError(f"cannot realize a {type(spectrum).__name__}")
+    raise InputTypeError(f"cannot realize a {type(spectrum).__name__}")
 
 
 def realize_correlations(correlations, n: int, *, seed=None, tol: float = 1e-9) -> Signal:
@@ -163,7 +164,7 @@ def realize_correlations(correlations, n: int, *, seed=None, tol: float = 1e-9) 
     c = _checks.vector(correlations, "correlations", min_length=1)
     vals = np.linalg.eigvalsh(toeplitz(c))
     if vals[0] < -tol * max(vals[-1], 1e-300):
-        raise ValueError(
+        raise InputError(
             f"Toeplitz(correlations) is not PSD (min eigenvalue {vals[0]:.3g}): no signal has "
             "these correlations"
         )

@@ -20,6 +20,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.control.prediction import as_statespace
+from idmpc.errors import InputError
 from idmpc.models.statespace import simulate_statespace
 
 __all__ = ["ClosedLoopResult", "closed_loop_matrices", "simulate_closed_loop"]
@@ -59,7 +60,7 @@ class ClosedLoopResult:
 def _plant(plant):
     A0, B0, C0, D0 = (np.asarray(m, dtype=float) for m in as_statespace(plant))
     if np.any(np.abs(D0) > 1e-14 * max(1.0, np.max(np.abs(C0)))):
-        raise ValueError("the true system must be strictly proper (nk ≥ 1): an algebraic loop otherwise")
+        raise InputError("the true system must be strictly proper (nk ≥ 1): an algebraic loop otherwise")
     return A0, B0[:, 0], C0[0]
 
 

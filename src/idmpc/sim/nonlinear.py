@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.errors import DivergenceError
 from idmpc.nmpc.slmpc import wrap_angle
 
 __all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
@@ -90,7 +91,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         cost += stage_cost(s, plant, x, u, u_prev, k * s.Ts)
         x = np.asarray(F(x, u)).ravel()
         if not np.all(np.isfinite(x)):
-            raise FloatingPointError(f"the plant state became non-finite at step {k}")
+            raise DivergenceError(f"the plant state became non-finite at step {k}")
         xs.append(x.copy())
         us.append(u.copy())
         u_prev = u

@@ -1,0 +1,2 @@
+def check_design_resources(*a, **k):
+    pass
