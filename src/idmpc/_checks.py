@@ -91,8 +91,32 @@ def probability(x, name: str) -> float:
     return val
 
 
-def rng(seed) -> np.random.Generator:
+def seed(value, name: str = "seed"):
+    """A seed for numpy: None, an integer ≥ 0 (or a sequence of them), a SeedSequence or a
+    Generator, returned unchanged; anything else raises naming ``name``."""
+    if value is None or isinstance(value, np.random.SeedSequence | np.random.Generator
+                                   | np.random.BitGenerator):
+        return value
+    vals = value if isinstance(value, list | tuple) else [value]
+    for v in vals:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
+            raise InputError(f"{name} must be an integer ≥ 0, got {value!r}", field=name)
+    return value
+
+
+def seed_sequence(value, name: str = "seed") -> np.random.SeedSequence:
+    """A SeedSequence from a checked seed (see :func:`seed`)."""
+    value = seed(value, name)
+    if isinstance(value, np.random.SeedSequence):
+        return value
+    if isinstance(value, np.random.Generator | np.random.BitGenerator):
+        raise InputError(f"{name} must be an integer ≥ 0 or a SeedSequence here, got a generator",
+                         field=name)
+    return np.random.SeedSequence(value)
+
+
+def rng(seed_value) -> np.random.Generator:
     """A numpy Generator from a seed, a SeedSequence or a Generator (never global state)."""
-    if isinstance(seed, np.random.Generator):
-        return seed
-    return np.random.default_rng(seed)
+    if isinstance(seed_value, np.random.Generator):
+        return seed_value
+    return np.random.default_rng(seed(seed_value))

@@ -105,7 +105,10 @@ def main(argv: list[str] | None = None) -> int:
             if _interrupt.requested():   # a failure caused by the interrupt (a worker killed)
                 print(f"{name}: interrupted by {_interrupt.requested()}", file=sys.stderr)
                 return EXIT_INTERRUPTED
-            print(f"{name}: {exc.category}: {_one_line(exc)}", file=sys.stderr)
+            hint = getattr(exc, "hint", "")
+            msg = _one_line(exc).splitlines()[:2 if hint else 3]
+            print(f"{name}: {exc.category}: " + "\n".join(msg) + (f"\n  {hint}" if hint else ""),
+                  file=sys.stderr)
             return exc.exit_code
         except MemoryError:
             if debug:

@@ -27,32 +27,52 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
     from idmpc.cli.design_cmd import parse_overrides
+    from idmpc.errors import IdmpcError
     from idmpc.io import write_json
     from idmpc.scenario.mpc import load_mpc_scenario, run_mpc
 
     if args.steps is not None and args.steps < 1:
-        raise InputError(f"--steps must be ≥ 1, got {args.steps}")
+        raise InputError(f"--steps must be ≥ 1, got {args.steps}", field="--steps")
+    if args.engine is not None and args.method == "nmpc":
+        raise InputError("--engine applies to --method slmpc or slmpc-lti (the QP engine); nmpc is "
+                         "solved by IPOPT: drop --engine", field="--engine")
     t0 = time.perf_counter()
-    sc = load_mpc_scenario(args.scenario, overrides=parse_overrides(args.overrides))
-    res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine)
-    run_, settings, plant = res.pop("_run"), res.pop("_settings"), res.pop("_plant")
+    overrides = parse_overrides(args.overrides)
+    sc = load_mpc_scenario(args.scenario, overrides=overrides)
     out = Path(args.out or f"results/{sc.name}-{args.method}")
-    out.mkdir(parents=True, exist_ok=True)
-    _trajectory_csv(out / "trajectory.csv", plant, run_)
-    from idmpc import mpc_plots
+    with RunFolder(out) as folder:
+        error = None
+        try:
+            res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine)
+        except IdmpcError as exc:
+            if getattr(exc, "result", None) is None:
+                raise
+            error, res = exc, exc.result
+        run_, settings, plant = res.pop("_run"), res.pop("_settings"), res.pop("_plant")
+        res["provenance"] = provenance(overrides=overrides, seed=sc.simulation.seed, steps=res["steps"])
+        written = [_trajectory_csv(out / "trajectory.csv", plant, run_)]
+        if run_.u.shape[0]:
+            from idmpc import mpc_plots
 
-    mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings,
-                                title=f"{sc.name} ({args.method})")
-    if not args.no_animation:
-        mpc_plots.animation(out / "animation.gif", plant, run_)
-    write_json(out / "result.json", res)
+            written.append(mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings,
+                                                       title=f"{sc.name} ({args.method})"))
+            if not args.no_animation and error is None:
+                written.append(mpc_plots.animation(out / "animation.gif", plant, run_))
+        written.append(write_json(out / "result.json", res))
+        folder.finish([w for w in written if w is not None])
+    if error is not None:
+        error.hint = (f"the {res['steps_done']} samples done are in {out}/trajectory.csv "
+                      f"(status {res['status']!r})")
+        raise error
     sm = res["step_ms"]
     goal = "reached" if res["goal_reached"] else "NOT reached"
     print(f"{sc.name} [{args.method}, {res['engine']}]: goal {goal}, "
           f"closed-loop cost {res['closed_loop_cost']:.6g}, step {sm['median']:.3f} ms median "
-          f"({sm['p95']:.3f} p95), QP failures {res['qp_failures']}, max constraint violation "
-          f"{res['max_constraint_violation']:.2g}")
+          f"({sm['p95']:.3f} p95), QP failures {res['qp_failures']} (recovered), max constraint "
+          f"violation {res['max_constraint_violation']:.2g}")
     if res.get("engine_note"):
         print(f"  engine: {res['engine']} ({res['engine_note']})")
     if res.get("max_state_bound_violation") is not None:
@@ -71,4 +91,4 @@ def _trajectory_csv(path, plant, run):
     u = np.vstack([run.u, np.full((1, plant.m), np.nan)])
     rows = np.column_stack([run.t, run.x, u])
     lines = [",".join(header)] + [",".join(f"{v:.10g}" for v in r) for r in rows]
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    return atomic_write_text(path, "\n".join(lines) + "\n")

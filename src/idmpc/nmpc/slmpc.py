@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from idmpc.errors import DimensionError, InputError, NotFiniteError, SolverError
+from idmpc.errors import DimensionError, InputError, InputTypeError, NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.qp import OSQPSolver
 
@@ -114,26 +114,91 @@ class NMPCSettings:
     jit: bool = True
 
     def __post_init__(self):
-        if not self.Ts > 0:
-            raise InputError(f"Ts must be > 0, got {self.Ts}")
-        if int(self.horizon) < 1:
-            raise InputError(f"horizon must be ≥ 1, got {self.horizon}")
-        for name in ("state_weight", "input_weight", "target"):
-            v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+        import math
+        import numbers
+
+        def real(name, value, *, minimum=None, strict=True):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value!r}", field=name)
+            if minimum is not None and (value <= minimum if strict else value < minimum):
+                raise InputError(f"{name} must be {'>' if strict else '≥'} {minimum:g}, got {value}",
+                                 field=name)
+            return float(value)
+
+        def whole(name, value, minimum):
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+                raise InputError(f"{name} must be an integer ≥ {minimum}, got {value!r}", field=name)
+            return int(value)
+
+        real("Ts", self.Ts, minimum=0.0)
+        object.__setattr__(self, "horizon", whole("horizon", self.horizon, 1))
+        object.__setattr__(self, "substeps", whole("substeps", self.substeps, 1))
+        object.__setattr__(self, "iterations", whole("iterations", self.iterations, 1))
+        object.__setattr__(self, "max_iter", whole("max_iter", self.max_iter, 1))
+        real("eps", self.eps, minimum=0.0)
+        real("trust_region", self.trust_region, minimum=0.0)
+        for name in ("state_weight", "input_weight", "target", "rate_weight", "output_weight",
+                     "du_bounds"):
+            raw = getattr(self, name)
+            if raw is None:
+                continue
+            try:
+                v = np.asarray(raw, dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(f"{name} must be an array of numbers, got {raw!r}", field=name) from None
+            if v.ndim > 1:
+                raise DimensionError(f"{name} must be 1-D (one value per entry), got shape {v.shape}",
+                                     field=name)
+            v = v.reshape(-1)
             if not np.all(np.isfinite(v)):
-                raise NotFiniteError(f"{name} must be finite")
+                raise NotFiniteError(f"{name} must be finite, got {v}", field=name)
+            if name.endswith("_weight") and np.any(v < 0):
+                # weights multiply residuals and are squared: a negative one would act as positive
+                raise InputError(f"{name} must be ≥ 0 (weights on residuals, cost w²e²), got {v}",
+                                 field=name)
+            if name == "du_bounds" and np.any(v <= 0):
+                raise InputError(f"du_bounds must be > 0 (|Δu| ≤ du_bounds), got {v}", field=name)
             object.__setattr__(self, name, v)
+        if self.x_bounds is not None:
+            try:
+                lo, hi = (np.asarray(b, dtype=float).reshape(-1) for b in self.x_bounds)
+            except (TypeError, ValueError):
+                raise InputError("x_bounds must be (lower, upper), two arrays of numbers (±inf where "
+                                 "absent)", field="x_bounds") from None
+            if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+                raise NotFiniteError("x_bounds must not contain NaN (use ±inf where absent)",
+                                     field="x_bounds")
+            if lo.size != hi.size:
+                raise DimensionError(f"x_bounds: {lo.size} lower and {hi.size} upper values; give one "
+                                     "of each per state", field="x_bounds")
+            if np.any(lo >= hi):
+                raise InputError(f"x_bounds: lower {lo} must be < upper {hi}", field="x_bounds")
+            object.__setattr__(self, "x_bounds", (lo, hi))
+        wrap = self.wrap
+        if (not isinstance(wrap, list | tuple)
+                or any(isinstance(i, bool) or not isinstance(i, numbers.Integral) or i < 0 for i in wrap)
+                or len(set(wrap)) != len(wrap)):
+            raise InputError(f"wrap must be distinct state indices ≥ 0, got {wrap!r}", field="wrap")
+        object.__setattr__(self, "wrap", tuple(int(i) for i in wrap))
+        if self.output_reference is not None and not callable(self.output_reference):
+            raise InputTypeError("output_reference must be a function t [s] ↦ y_ref(t)",
+                                 field="output_reference")
         if self.state_bound_penalty not in ("exact", "quadratic"):
             raise InputError("state_bound_penalty must be 'exact' or 'quadratic', "
-                             f"got {self.state_bound_penalty!r}")
-        if not self.state_bound_weight > 0:
-            raise InputError(f"state_bound_weight must be > 0, got {self.state_bound_weight}")
+                             f"got {self.state_bound_penalty!r}", field="state_bound_penalty")
+        real("state_bound_weight", self.state_bound_weight, minimum=0.0)
+        if isinstance(self.terminal, np.ndarray) or not isinstance(self.terminal, str):
+            raise InputError("terminal must be 'dare', 'stage' or 'none' (a terminal weight matrix "
+                             "is not supported yet)", field="terminal")
         if self.terminal not in ("dare", "stage", "none"):
-            raise InputError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}")
+            raise InputError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}",
+                             field="terminal")
         if self.linearization not in ("trajectory", "lti"):
-            raise InputError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}")
-        if self.iterations < 1:
-            raise InputError(f"iterations must be ≥ 1, got {self.iterations}")
+            raise InputError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}",
+                             field="linearization")
+        if self.discretization not in ("rk4", "zoh"):
+            raise InputError(f"discretization must be 'rk4' or 'zoh', got {self.discretization!r}",
+                             field="discretization")
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,12 +235,38 @@ def wrap_angle(a):
 
 
 def check_sizes(plant, settings) -> None:
-    """The weights and the target must fit the plant."""
+    """Every per-state, per-input and per-output setting must fit the plant (one check for
+    every engine)."""
     n, m = plant.n, plant.m
-    for name, size in (("state_weight", n), ("input_weight", m), ("target", n)):
-        if getattr(settings, name).size != size:
-            raise DimensionError(f"{name} must have {size} entries for plant {plant.name!r}, "
-                                 f"got {getattr(settings, name).size}")
+    s = settings
+    ny = None
+    if s.output_weight is not None and plant.output is not None:
+        import casadi as ca
+
+        out = plant.output(ca.SX.sym("x", n), plant.parameters)
+        ny = len(out) if isinstance(out, list | tuple) else int(ca.SX(out).numel())
+    sizes = [("state_weight", n, "state"), ("input_weight", m, "input"), ("target", n, "state"),
+             ("rate_weight", m, "input"), ("du_bounds", m, "input")]
+    if ny is not None:
+        sizes.append(("output_weight", ny, "output"))
+    for name, size, what in sizes:
+        v = getattr(s, name)
+        if v is not None and v.size != size:
+            raise DimensionError(f"{name} must have {size} entries (one per {what} of plant "
+                                 f"{plant.name!r}), got {v.size}", field=name)
+    if s.x_bounds is not None and s.x_bounds[0].size != n:
+        raise DimensionError(f"x_bounds must have {n} lower and upper values (one per state of plant "
+                             f"{plant.name!r}: {', '.join(plant.states)}), got {s.x_bounds[0].size}",
+                             field="x_bounds")
+    bad = [i for i in s.wrap if i >= n]
+    if bad:
+        raise InputError(f"wrap: state indices {bad} do not exist (plant {plant.name!r} has states "
+                         f"0…{n - 1}: {', '.join(plant.states)})", field="wrap")
+    if s.output_weight is not None and s.output_reference is None:
+        raise InputError("output_weight needs an output_reference (the outputs' target)",
+                         field="output_reference")
+    if s.output_weight is not None and plant.output is None:
+        raise InputError(f"output_weight: plant {plant.name!r} has no outputs", field="output_weight")
 
 
 def terminal_weight(plant, settings, lin=None) -> np.ndarray:

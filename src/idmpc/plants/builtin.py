@@ -92,4 +92,13 @@ def get_plant(name: str, **overrides) -> Plant:
         near = difflib.get_close_matches(name, PLANTS, n=1)
         raise InputError(f"unknown plant {name!r}" + (f"; did you mean {near[0]!r}?" if near else "")
                          + f" (built-in: {', '.join(PLANTS)})")
+    defaults = PLANTS[name]().parameters
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        import difflib
+
+        near = difflib.get_close_matches(unknown[0], defaults, n=1)
+        raise InputError(f"plant {name!r} has no parameter {unknown[0]!r}"
+                         + (f"; did you mean {near[0]!r}?" if near else "")
+                         + f" (its parameters: {', '.join(defaults)})", field=f"parameters.{unknown[0]}")
     return PLANTS[name](**overrides)

@@ -64,6 +64,16 @@ class Plant:
         if xs.size != self.n or np.any(xs <= 0):
             raise InputError(f"x_scale must have {self.n} positive entries")
         object.__setattr__(self, "x_scale", xs)
+        import math
+        import numbers
+
+        if not isinstance(self.parameters, dict):
+            raise InputTypeError(f"plant {self.name!r}: parameters must be a dict name → number",
+                                 field="parameters")
+        for k, v in self.parameters.items():
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise InputError(f"plant {self.name!r}: parameter {k} must be a finite number, got {v!r}",
+                                 field=f"parameters.{k}")
         self._check()
 
     @property
@@ -91,6 +101,8 @@ class Plant:
         x = ca.SX.sym("x", self.n)
         u = ca.SX.sym("u", self.m)
         f = self.dynamics(x, u, self.parameters)
+        if isinstance(f, np.ndarray):   # an np.array of CasADi expressions
+            f = list(f.ravel())
         if isinstance(f, list | tuple):
             if len(f) != self.n:
                 raise DimensionError(f"plant {self.name!r}: dynamics returned {len(f)} derivatives for "
@@ -110,12 +122,28 @@ class Plant:
 
     def _check(self):
         try:
-            self.symbolic()
+            x, u, f = self.symbolic()
         except DimensionError:
             raise
         except Exception as exc:
             raise InputTypeError(f"plant {self.name!r}: dynamics(x, u, p) must be written with CasADi-"
-                            f"compatible operations: {exc}") from exc
+                                 f"compatible operations: {exc}") from exc
+        # evaluated at a test point: math.sin on a symbol, for example, silently gives a
+        # constant NaN instead of an expression — caught here, not in the first MPC step
+        import casadi as ca
+
+        lo, hi = self.u_bounds
+        both = np.isfinite(lo) & np.isfinite(hi)
+        u0 = np.where(both, 0.5 * (np.where(both, lo, 0) + np.where(both, hi, 0)), 0.0)
+        u0 = np.clip(u0 + 0.1 * np.where(both, hi - np.where(both, lo, 0), 1.0), lo, hi)
+        x0 = 0.1 * self.x_scale * (1 + np.arange(self.n) / max(self.n, 1))
+        val = np.asarray(ca.Function("f", [x, u], [f])(x0, u0)).ravel()
+        if not np.all(np.isfinite(val)):
+            bad = [self.states[i] for i in np.flatnonzero(~np.isfinite(val))]
+            raise InputError(f"plant {self.name!r}: the derivatives of {', '.join(bad)} are not finite at "
+                             f"the test point x = {np.round(x0, 4).tolist()}, u = {np.round(u0, 4).tolist()}"
+                             "; use casadi (ca.sin…) or numpy functions on the symbols, not math.*",
+                             field="dynamics")
 
     def __call__(self, x, u) -> np.ndarray:
         """ẋ at numeric (x, u)."""

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc.scenario.schema import ScenarioError, _build, _fail, _merge
+from idmpc.errors import IdmpcError
+from idmpc.scenario.schema import ScenarioError, _check_fields, _fail, build_with_overrides
 
 __all__ = ["MPCScenario", "load_mpc_scenario", "run_mpc"]
 
@@ -21,6 +22,20 @@ class PlantSpec:
 
     name: str = "reaction_wheel_pendulum"
     parameters: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        _check_fields(self, "plant")
+        _check_parameters(self.parameters, "plant.parameters")
+
+
+def _check_parameters(params: dict, where: str) -> None:
+    import numbers
+
+    if not isinstance(params, dict):
+        _fail(where, f"must be a table name = value, got {params!r}")
+    for k, v in params.items():
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            _fail(f"{where}.{k}", f"must be a finite number, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -39,13 +54,30 @@ class TaskSpec:
     phase: float = 0.0                     # [rad]
     track_tolerance: float = 0.05          # RMS end-effector error over the last period [m]
 
+    def unused_fields(self) -> set[str]:
+        circle = {"center", "radius", "period", "phase", "track_tolerance"}
+        return circle if self.reference == "none" else {"tolerance", "hold"}
+
     def __post_init__(self):
-        if not self.x0:
-            _fail("task.x0", "is required (the initial state)")
-        if self.duration <= 0:
-            _fail("task.duration", f"must be > 0, got {self.duration}")
+        w = "task"
         if self.reference not in ("none", "circle"):
             _fail("task.reference", f"must be 'none' or 'circle', got {self.reference!r}")
+        _check_fields(self, w, inf_ok=("tolerance",))
+        from idmpc.scenario.schema import _reject_unused
+
+        _reject_unused(self, w, f"to reference {self.reference!r}")
+        if not self.x0:
+            _fail("task.x0", "is required (the initial state)")
+        for name in ("duration", "hold", "period", "track_tolerance"):
+            if not getattr(self, name) > 0:
+                _fail(f"{w}.{name}", f"must be > 0, got {getattr(self, name)}")
+        if self.hold > self.duration:
+            _fail(f"{w}.hold", f"must be ≤ duration = {self.duration} s, got {self.hold}")
+        if self.radius < 0:
+            _fail(f"{w}.radius", f"must be ≥ 0, got {self.radius}")
+        for i, v in enumerate(self.tolerance):
+            if not v >= 0:
+                _fail(f"{w}.tolerance[{i}]", f"must be ≥ 0 (inf to ignore the state), got {v}")
 
 
 @dataclass(frozen=True)
@@ -73,6 +105,7 @@ class MPCSpec:
     engine: str = "auto"                # "auto" (compiled kernel when it can), "kernel" or "osqp"
 
     def __post_init__(self):
+        _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper"))
         if self.engine not in ("auto", "kernel", "osqp"):
             _fail("mpc.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
 
@@ -85,6 +118,20 @@ class SimulationSpec:
     mismatch: dict = field(default_factory=dict)   # true-plant parameter changes
     noise: float = 0.0
     seed: int = 0
+    divergence_bound: float = 1e6   # |x_i| > bound · x_scale_i ends the run (exit 3)
+
+    def __post_init__(self):
+        w = "simulation"
+        _check_fields(self, w)
+        _check_parameters(self.mismatch, f"{w}.mismatch")
+        if self.substeps < 1:
+            _fail(f"{w}.substeps", f"must be ≥ 1 (RK4 steps per sample), got {self.substeps}")
+        if self.noise < 0:
+            _fail(f"{w}.noise", f"must be ≥ 0 (a standard deviation), got {self.noise}")
+        if self.seed < 0:
+            _fail(f"{w}.seed", f"must be ≥ 0, got {self.seed}")
+        if not self.divergence_bound > 0:
+            _fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
 
 
 @dataclass(frozen=True)
@@ -96,6 +143,44 @@ class MPCScenario:
     task: TaskSpec = field(default_factory=TaskSpec)
     mpc: MPCSpec = field(default_factory=MPCSpec)
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
+
+    def __post_init__(self):
+        import re
+
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", self.name):
+            _fail("name", f"must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
+                  f"results folder), got {self.name!r}")
+        from idmpc.plants import PLANTS, get_plant
+
+        if self.plant.name not in PLANTS:
+            try:
+                get_plant(self.plant.name)
+            except ValueError as exc:
+                _fail("plant.name", str(exc))
+        try:
+            plant = get_plant(self.plant.name, **self.plant.parameters)
+        except ValueError as exc:
+            _fail("plant.parameters", str(exc))
+        try:
+            plant.with_parameters(**self.simulation.mismatch)
+        except ValueError as exc:
+            _fail("simulation.mismatch", str(exc))
+        n, m = plant.n, plant.m
+        t, c = self.task, self.mpc
+        # the task's sizes here; the controller's are checked by the library (NMPCSettings,
+        # check_sizes) and reported under mpc.<field>
+        for name, value in (("task.x0", t.x0), ("task.target", t.target), ("task.tolerance", t.tolerance),
+                            ("mpc.x_lower", c.x_lower), ("mpc.x_upper", c.x_upper)):
+            if value is not None and value != () and len(value) != n:
+                _fail(name, f"must have {n} entries (one per state of plant {plant.name}: "
+                      f"{', '.join(plant.states)}), got {len(value)}")
+        del m
+        if t.duration < c.Ts:
+            _fail("task.duration", f"must be ≥ mpc.Ts = {c.Ts} s (at least one sample), got {t.duration}")
+        if t.hold < c.Ts and t.reference == "none" and t.tolerance:
+            _fail("task.hold", f"must be ≥ mpc.Ts = {c.Ts} s, got {t.hold}")
+        if t.reference == "circle" and c.output_weight is None:
+            _fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
 
     def to_dict(self):
         import dataclasses
@@ -122,7 +207,7 @@ def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
     if data.get("kind", "design") != "mpc":
         raise ScenarioError(f"kind: {path.name} is a {data.get('kind', 'design')!r} scenario; run it "
                             f"with idmpc {data.get('kind', 'design')}")
-    return _build(MPCScenario, _merge(data, overrides or {}), "")
+    return build_with_overrides(MPCScenario, data, overrides or {})
 
 
 def _controller(sc: MPCScenario, method: str, engine: str | None = None):
@@ -162,15 +247,28 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
             linearization="lti" if method == "slmpc-lti" else m.linearization,
             iterations=m.iterations, eps=m.eps)
     except (TypeError, ValueError) as exc:
-        _fail("mpc", str(exc))
+        _library_fail(exc)
     if method == "nmpc":
-        return plant, IpoptMPC(plant, settings)
+        try:
+            return plant, IpoptMPC(plant, settings)
+        except (TypeError, ValueError) as exc:
+            _library_fail(exc)
     if method not in ("slmpc", "slmpc-lti"):
         _fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
     try:
         return plant, make_controller(plant, settings, engine or m.engine)
     except KernelUnsupported as exc:
         _fail("mpc.engine", str(exc))
+    except (TypeError, ValueError) as exc:   # sizes against the plant (check_sizes)
+        _library_fail(exc)
+
+
+def _library_fail(exc):
+    """A library error about an MPC setting, reported under its scenario field mpc.<field>."""
+    f, msg = getattr(exc, "field", None), str(exc)
+    if not f:
+        _fail("mpc", msg)
+    _fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
 
 
 @dataclass(frozen=True)
@@ -197,27 +295,43 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     true_plant = get_plant(sc.plant.name, **{**sc.plant.parameters, **sc.simulation.mismatch}) \
         if sc.simulation.mismatch else plant
     K = steps or round(sc.task.duration / sc.mpc.Ts)
-    run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
-                       noise=sc.simulation.noise, seed=sc.simulation.seed)
-    goal = _goal(sc, plant, ctrl.settings, run)
+    error = None
+    try:
+        run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
+                           noise=sc.simulation.noise, seed=sc.simulation.seed,
+                           divergence_bound=sc.simulation.divergence_bound)
+    except IdmpcError as exc:
+        if getattr(exc, "partial", None) is None:
+            raise
+        error, run = exc, exc.partial
+    goal = _goal(sc, plant, ctrl.settings, run) if run.status == "completed" else {"reached": False}
     eng = getattr(ctrl, "engine", "ipopt")
     xb = getattr(ctrl.settings, "x_bounds", None)
-    if xb is not None:   # soft bounds: how far the closed loop went outside, per state
+    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
+    if xb is not None and finite.size:   # soft bounds: how far the closed loop went outside, per state
         lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in xb)
-        xviol = np.max(np.maximum(np.maximum(run.x - hi_x, lo_x - run.x), 0.0), axis=0)
+        xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
     else:
         xviol = None
-    return {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "engine": eng,
-            "engine_note": getattr(ctrl, "engine_note", ""),
-            "engine_load_seconds": getattr(ctrl, "load_seconds", None),
-            "capped_steps": ctrl.stats.get("capped", 0), "dt": sc.mpc.Ts,
-            "horizon": sc.mpc.horizon, "steps": K, "step_ms": run.step_ms(),
-            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
-            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
-            "max_state_bound_violation": xviol,
-            "qp_failures": run.qp_failures, "final_state": run.x[-1],
-            "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
-            "_plant": plant}
+    res = {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "engine": eng,
+           "status": run.status, "reason": run.reason,
+           "engine_note": getattr(ctrl, "engine_note", ""),
+           "engine_load_seconds": getattr(ctrl, "load_seconds", None),
+           "capped_steps": ctrl.stats.get("capped", 0), "dt": sc.mpc.Ts,
+           "horizon": sc.mpc.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
+           "step_ms": run.step_ms(),
+           "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
+           "goal": goal, "max_constraint_violation": run.max_constraint_violation,
+           "max_state_bound_violation": xviol,
+           "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks
+           if run.status != "solver_failure" else run.fallbacks - 1,
+           "final_state": run.x[-1],
+           "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
+           "_plant": plant}
+    if error is not None:
+        error.result = res
+        raise error
+    return res
 
 
 def _goal(sc, plant, settings, run) -> dict:

@@ -115,8 +115,12 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     t0 = time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    seed = scenario.seed if seed is None else seed
+    from idmpc import _checks
+
+    seed = scenario.seed if seed is None else _checks.seed(seed, "seed")
     runs = scenario.validation.runs if runs is None else runs
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0 or runs == 1:
+        raise InputError(f"runs must be 0 (no validation) or an integer ≥ 2, got {runs!r}", field="runs")
     s = scenario
     timing = {}
     notes = []

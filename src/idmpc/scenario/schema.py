@@ -374,8 +374,9 @@ class ConstraintSpec:
     bound: float | None = None
     frequencies: tuple[float, ...] | None = None
 
-    _USES: typing.ClassVar[dict] = {"power": {"signal", "lower", "upper"}, "amplitude": {"amplitude"}, "floor": {"epsilon"},
-             "variance": {"frequencies", "bound"}, "spectrum": {"frequencies", "upper"}}
+    _USES: typing.ClassVar[dict] = {
+        "power": {"signal", "lower", "upper"}, "amplitude": {"amplitude"}, "floor": {"epsilon"},
+        "variance": {"frequencies", "bound"}, "spectrum": {"frequencies", "upper"}}
 
     def unused_fields(self) -> set[str]:
         return {f.name for f in dataclasses.fields(self)} - {"kind"} - self._USES.get(self.kind, set())
@@ -539,6 +540,10 @@ class Scenario:
             _fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
         m, ex, d, app = self.model, self.experiment, self.design, self.application
         k = m.n_params
+        if d.family == "partial_correlation" and m.structure != "fir":
+            _fail("design.family", f"'partial_correlation' is exact only for FIR models (their "
+                  f"information depends on R(0…nb−1) alone); use 'moving_average' or 'multisine' "
+                  f"for structure {m.structure!r}")
         if ex.N <= k:
             _fail("experiment.N", f"must exceed the number of parameters ({k} for this model) to "
                   f"identify them, got {ex.N}")
@@ -623,6 +628,8 @@ def _coerce(value, tp, where: str, *, allow_inf: bool = False):
                 errors.append(str(exc))
         raise ScenarioError(errors[0] if errors else f"{where}: invalid value {value!r}")
     if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
         if not isinstance(value, dict):
             _fail(where, f"must be a table, got {type(value).__name__}")
         return _build(tp, value, where)
@@ -676,7 +683,7 @@ def _build(cls, data: dict, where: str):
             near = difflib.get_close_matches(key, names, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(names)}"
             _fail(path, f"unknown key{hint}")
-        kwargs[key] = _coerce(value, hints[key], path)
+        kwargs[key] = _coerce(value, hints[key], path, allow_inf=True)  # inf: the class decides
     try:
         return cls(**kwargs)
     except ScenarioError:
@@ -685,13 +692,47 @@ def _build(cls, data: dict, where: str):
         _fail(where or "scenario", str(exc))
 
 
+#: Fields that choose a variant of their section (the fields the others read depend on them).
+SELECTORS = ("model.structure", "application.controller", "design.family", "design.application_set",
+             "experiment.loop", "hessian.method", "task.reference", "mpc.terminal")
+
+
+def build_with_overrides(cls, data: dict, overrides: dict, where: str = ""):
+    """``cls`` from ``data`` with dotted ``overrides`` merged in.
+
+    An override of a selector (``model.structure = "arx"``…) makes some fields of the file
+    inapplicable; those, and only those (never a field the user gave in the overrides,
+    never without a selector override), are dropped instead of reported.
+    """
+    merged = _merge(data, overrides)
+    sections = {k.rsplit(".", 1)[0] for k in overrides if k in SELECTORS}
+    for _ in range(64):
+        try:
+            return _build(cls, merged, where)
+        except ScenarioError as exc:
+            f = exc.field
+            if (not f or "does not apply" not in str(exc) or f in overrides
+                    or f.rsplit(".", 1)[0] not in sections or not _drop(merged, f)):
+                raise
+    raise ScenarioError("scenario: too many fields made inapplicable by the overrides")
+
+
+def _drop(data: dict, dotted: str) -> bool:
+    node = data
+    *parents, last = dotted.split(".")
+    for p in parents:
+        node = node.get(p) if isinstance(node, dict) else None
+        if not isinstance(node, dict):
+            return False
+    return node.pop(last, None) is not None
+
+
 def parse_scenario(data: dict, *, overrides: dict | None = None) -> Scenario:
     """A :class:`Scenario` from a dictionary (e.g. parsed TOML), with dotted overrides."""
-    data = _merge(data, overrides or {})
-    if data.get("kind", "design") != "design":
-        raise ScenarioError(f"kind: this is a {data['kind']!r} scenario; run it with idmpc "
-                            f"{data['kind']}")
-    return _build(Scenario, data, "")
+    kind = _merge(data, overrides or {}).get("kind", "design")
+    if kind != "design":
+        raise ScenarioError(f"kind: this is a {kind!r} scenario; run it with idmpc {kind}", field="kind")
+    return build_with_overrides(Scenario, data, overrides or {})
 
 
 def _merge(data: dict, overrides: dict) -> dict:
@@ -704,7 +745,8 @@ def _merge(data: dict, overrides: dict) -> dict:
         for p in parts[:-1]:
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
-                raise ScenarioError(f"{dotted}: {p} is not a table")
+                raise ScenarioError(f"{dotted}: {p} is not a table (it holds {node!r}); set {p} "
+                                    "itself", field=dotted)
         node[parts[-1]] = value
     return out
 

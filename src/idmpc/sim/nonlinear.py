@@ -58,42 +58,120 @@ class MPCRun:
     qp_failures: int
     max_constraint_violation: float
     records: list = field(repr=False, default_factory=list)
+    status: str = "completed"     # or "interrupted", "diverged", "solver_failure"
+    reason: str = ""
+    fallbacks: int = 0            # recovered QP failures (the shifted plan was applied)
 
     def step_ms(self) -> dict:
         s = self.step_seconds * 1e3
+        if s.size == 0:
+            return {"median": None, "p95": None, "max": None}
         return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}
 
 
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
-                 noise: float = 0.0, seed=None, keep_records: bool = False) -> MPCRun:
-    """Run ``controller`` on the plant for ``steps`` samples from ``x0``."""
+                 noise: float = 0.0, seed=None, keep_records: bool = False,
+                 divergence_bound: float = 1e6) -> MPCRun:
+    """Run ``controller`` on the plant for ``steps`` samples from ``x0``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The controller's model; ``true_plant`` (default: the same) is integrated.
+    controller : SLMPC, KernelMPC or IpoptMPC
+    x0 : array_like, shape (n,)
+    steps : int
+        Samples K ≥ 1.
+    substeps : int
+        RK4 steps per sample of the accurate integration (≥ 1).
+    noise : float
+        Standard deviation of the state measurement noise (≥ 0).
+    seed : int, optional
+        Seed of the noise.
+    divergence_bound : float
+        The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
+
+    Raises
+    ------
+    DivergenceError
+        The state became non-finite or left the divergence bound, or the cost overflowed.
+    SolverError
+        A QP failed where its fallback is not a valid input: at the first sample (no plan
+        yet), after the whole shifted plan was used up, or when the fallback breaks the
+        rate bounds. Recovered failures are counted in ``fallbacks``.
+    Interrupted
+        SIGINT/SIGTERM under the ``idmpc`` command's handlers.
+
+    Each error carries the partial run as ``exc.partial`` (an :class:`MPCRun` with the
+    status and reason), so that what was simulated can be written.
+    """
+    from idmpc import _checks, _interrupt
+    from idmpc.errors import Interrupted, SolverError
     from idmpc.nmpc.discretize import rk4_function
 
+    steps = _checks.integer(steps, "steps", minimum=1)
+    substeps = _checks.integer(substeps, "substeps", minimum=1)
+    noise = _checks.positive(noise, "noise", allow_zero=True)
+    bound = _checks.positive(divergence_bound, "divergence_bound")
     s = controller.settings
     true_plant = true_plant or plant
+    x = _checks.vector(x0, "x0", length=plant.n).copy()
     F = rk4_function(true_plant, s.Ts, substeps)
-    rng = np.random.default_rng(seed)
-    x = np.asarray(x0, dtype=float).copy()
+    rng = _checks.rng(seed)
     xs, us, ts, recs = [x.copy()], [], [], []
     state = controller.initial_state(x)
     cost, u_prev, viol = 0.0, np.zeros(plant.m), 0.0
     lo, hi = plant.u_bounds
     du = None if s.du_bounds is None else np.asarray(s.du_bounds, float)
+    limit = bound * np.asarray(plant.x_scale, float)
+    T = int(s.horizon)
+    run_of_fallbacks = fallbacks = 0
+
+    def partial(status, reason):
+        return MPCRun(np.arange(len(xs)) * s.Ts, np.array(xs), np.array(us).reshape(-1, plant.m),
+                      np.array(ts), cost, controller.stats.get("qp_failures", 0), max(viol, 0.0), recs,
+                      status, reason, fallbacks)
+
+    def fail(exc, status):
+        exc.partial = partial(status, str(exc))
+        raise exc
+
     for k in range(steps):
+        if _interrupt.requested():
+            fail(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} samples"),
+                 "interrupted")
         meas = x + noise * rng.standard_normal(x.size) if noise else x
         u, state, rec = controller.step(state, meas)
         ts.append(rec.total_seconds)
         if keep_records:
             recs.append(rec)
+        if rec.fallback:
+            fallbacks += 1
+            run_of_fallbacks += 1
+            why = None
+            if k == 0:
+                why = "at the first sample (there is no previous plan to fall back on)"
+            elif run_of_fallbacks >= T:
+                why = f"{run_of_fallbacks} samples in a row (the shifted plan of horizon {T} is used up)"
+            elif du is not None and np.any(np.abs(u - u_prev) > du * (1 + 1e-9) + 1e-12):
+                why = "and its fallback input breaks the rate bounds du_bounds"
+            if why:
+                fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
+                                 f"(t = {k * s.Ts:.4g} s)"), "solver_failure")
+        else:
+            run_of_fallbacks = 0
         viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
         if du is not None and k:
             viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
         cost += stage_cost(s, plant, x, u, u_prev, k * s.Ts)
         x = np.asarray(F(x, u)).ravel()
-        if not np.all(np.isfinite(x)):
-            raise DivergenceError(f"the plant state became non-finite at step {k}")
         xs.append(x.copy())
         us.append(u.copy())
         u_prev = u
-    return MPCRun(np.arange(steps + 1) * s.Ts, np.array(xs), np.array(us), np.array(ts), cost,
-                  controller.stats.get("qp_failures", 0), max(viol, 0.0), recs)
+        if not np.all(np.isfinite(x)) or np.any(np.abs(x) > limit) or not np.isfinite(cost):
+            what = ("became non-finite" if not np.all(np.isfinite(x)) else
+                    f"left the divergence bound {bound:g} × x_scale" if np.any(np.abs(x) > limit)
+                    else "was finite but the cost overflowed")
+            fail(DivergenceError(f"the closed loop diverged: the plant state {what} at sample {k + 1} "
+                                 f"(t = {(k + 1) * s.Ts:.4g} s)"), "diverged")
+    return partial("completed", "")

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from idmpc import _checks
 from idmpc.identification.fit import identify
 from idmpc.io import append_record
 from idmpc.parallel import parallel_map
@@ -186,7 +187,7 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
     u = np.asarray(u, dtype=float)
     power = float(np.mean(u**2))
     u_white = None
-    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    root = _checks.seed_sequence(seed)
     if white:
         ss_white, ss_runs = root.spawn(2)
         u_white = np.sqrt(power) * np.random.default_rng(ss_white).standard_normal(u.size)

@@ -125,7 +125,7 @@ def identification_study(model, lambda0: float, u, runs: int, *, alpha: float = 
     runs = _checks.integer(runs, "runs", minimum=2)
     alpha = _checks.probability(alpha, "alpha")
     d = model.n_params
-    children = np.random.SeedSequence(seed).spawn(runs)
+    children = _checks.seed_sequence(seed).spawn(runs)
     y0 = model.simulate(u)
     _, J0 = model.residual_jacobian(y0, u)
     predicted = lambda0 * np.linalg.inv(J0.T @ J0)
