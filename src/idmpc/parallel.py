@@ -61,13 +61,18 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
     (k = how many more are done), e.g. a tqdm bar's ``update``; ``on_result(i, r)`` is
     called with each result as it arrives (checkpointing).
     """
+    from idmpc import _interrupt
+
     items = list(items)
+    count = [0]
 
     def done(i, res):
         if on_result is not None:
-            on_result(i, res)
+            on_result(i, res)   # checkpointed first: an interrupt below keeps this result
         if progress is not None:
             progress(1)
+        count[0] += 1
+        _interrupt.check(f"{count[0]} of {len(items)} evaluations")
 
     if _is_dask(jobs):
         from dask.distributed import as_completed

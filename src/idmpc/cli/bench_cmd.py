@@ -24,7 +24,13 @@ def run(args) -> int:
     from idmpc.io import to_jsonable, write_json
 
     if args.repeats < 1:
-        raise InputError(f"--repeats must be ≥ 1, got {args.repeats}")
+        raise InputError(f"--repeats must be ≥ 1, got {args.repeats}", field="--repeats")
+    if args.runs < 2:
+        raise InputError(f"--runs must be ≥ 2, got {args.runs}", field="--runs")
+    if args.json_file:
+        from idmpc._output import check_output_file
+
+        check_output_file(args.json_file, "--json")
     import importlib
 
     module = importlib.import_module(f"idmpc.bench.{args.name}")

@@ -45,18 +45,32 @@ def _input(args):
 
 
 def run(args) -> int:
-    from idmpc.identification import identify
-    from idmpc.io import write_json, write_signal
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
+    from idmpc.cli.design_cmd import check_jobs
     from idmpc.systems import get_system
-    from idmpc.validation import identification_study
 
     t0 = time.perf_counter()
     system = get_system(args.system)
     if args.mc < 0 or args.mc == 1:
-        raise InputError(f"--mc must be 0 or ≥ 2, got {args.mc}")
+        raise InputError(f"--mc must be 0 or ≥ 2, got {args.mc}", field="--mc")
     if not 0 < args.alpha < 1:
-        raise InputError(f"--alpha must lie in (0, 1), got {args.alpha}")
+        raise InputError(f"--alpha must lie in (0, 1), got {args.alpha}", field="--alpha")
+    check_jobs(args.jobs)
+    k = len(system.model.names)
+    if args.length <= 2 * k:
+        raise InputError(f"--length must exceed twice the number of parameters ({k} for {system.name}) "
+                         f"to identify them, got {args.length}", field="--length")
     out = Path(args.out or f"results/identify-{system.name}")
+    with RunFolder(out) as folder:
+        return _run(args, system, out, folder, t0, provenance)
+
+
+def _run(args, system, out, folder, t0, provenance) -> int:
+    from idmpc.identification import identify
+    from idmpc.io import write_json, write_signal
+    from idmpc.validation import identification_study
+
     u = _input(args).values
     model, lam = system.model, system.lambda0
     rng = np.random.default_rng(np.random.SeedSequence(args.seed).spawn(1)[0])
@@ -78,10 +92,12 @@ def run(args) -> int:
                                      jobs=resolve_jobs(args))
         result["monte_carlo"] = study.summary()
     result["timing"] = {"total_seconds": time.perf_counter() - t0}
-    write_signal(out / "input.csv", u, Ts=getattr(model, "Ts", None))
+    result["provenance"] = provenance(seed=args.seed, runs=args.mc)
+    written = [write_signal(out / "input.csv", u, Ts=getattr(model, "Ts", None))]
     if study is not None:
-        _figure(out / "ellipse.png", model, est, study)
-    write_json(out / "result.json", result)
+        written.append(_figure(out / "ellipse.png", model, est, study))
+    written.append(write_json(out / "result.json", result))
+    folder.finish(written)
     line = (f"{system.name}: θ̂ = {np.array2string(est.theta, precision=5)}, "
             f"std = {np.array2string(est.std, precision=2)}")
     if study is not None:
@@ -120,4 +136,4 @@ def _figure(path, model, est, study) -> None:
     buf = _io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, buf.getvalue())

@@ -26,22 +26,59 @@ def register(sub) -> None:
     p.add_argument("--from", dest="design_file", default=None,
                    help="for KIND 'design': a design JSON (idmpc design's result.json)")
     p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy or .mat")
+    from idmpc.cli.design_cmd import add_memory_option
+
+    add_memory_option(p)
     p.set_defaults(run=run)
 
 
 def _make(args):
+    import math
+
     from idmpc import signals
 
-    if args.length < 1:
-        raise InputError(f"--length must be ≥ 1, got {args.length}")
-    if not args.power > 0:
-        raise InputError(f"--power must be > 0, got {args.power}")
+    if args.length < 2:
+        raise InputError(f"--length must be ≥ 2, got {args.length}", field="--length")
+    from idmpc.scenario.resources import check_memory
+
+    check_memory(args.length * 8 * 6, f"a signal of --length {args.length}", "--length",
+                 getattr(args, "max_memory", None))
+    if not (math.isfinite(args.power) and args.power > 0):
+        raise InputError(f"--power must be a finite number > 0, got {args.power}", field="--power")
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed must be ≥ 0, got {args.seed}", field="--seed")
+    if getattr(args, "Ts", None) is not None and not (math.isfinite(args.Ts) and args.Ts > 0):
+        raise InputError(f"--Ts must be a finite number > 0 (seconds), got {args.Ts}", field="--Ts")
+    if args.period is not None:
+        if args.kind not in ("multisine", "design"):
+            raise InputError(f"--period applies to multisine (and design) signals, not {args.kind}; "
+                             "drop it", field="--period")
+        if not 2 <= args.period <= args.length:
+            raise InputError(f"--period must lie in [2, --length = {args.length}], got {args.period}",
+                             field="--period")
+    if args.band is not None:
+        lo, hi = args.band
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= 1):
+            raise InputError(f"--band must be LO HI with 0 ≤ LO < HI ≤ 1 (fractions of Nyquist), got "
+                             f"{lo} {hi}", field="--band")
+    if args.kind == "design" and args.band is not None:
+        raise InputError("--band does not apply to KIND 'design' (the design fixes the spectrum)",
+                         field="--band")
     if args.kind == "design":
         from idmpc.design import load_design_spectrum, realize_parameters
 
         if not getattr(args, "design_file", None):
-            raise InputError("KIND 'design' needs --from FILE (a design result JSON)")
-        d = load_design_spectrum(args.design_file)
+            raise InputError("KIND 'design' needs --from FILE (a design result JSON)", field="--from")
+        try:
+            d = load_design_spectrum(args.design_file)
+        except OSError as exc:
+            raise InputError(f"--from {args.design_file}: cannot read it ({exc.strerror or exc})",
+                             field="--from") from None
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"--from {args.design_file}: not a design result JSON of idmpc design "
+                             f"({type(exc).__name__}: {exc})", field="--from") from None
         return realize_parameters(d["family"], d["parameters"], args.length,
                                   frequencies=d["frequencies"], seed=args.seed,
                                   period=args.period or d["period"])
@@ -76,8 +113,12 @@ def _make(args):
 def run(args) -> int:
     import json
 
+    from idmpc._output import check_output_file
     from idmpc.io import to_jsonable, write_signal
 
+    if not str(args.out).lower().endswith((".csv", ".npy", ".mat")):
+        raise InputError(f"--out must end in .csv, .npy or .mat, got {args.out!r}", field="--out")
+    check_output_file(args.out)
     sig = _make(args)
     write_signal(args.out, sig.values, Ts=args.Ts)
     print(json.dumps(to_jsonable({

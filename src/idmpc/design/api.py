@@ -122,11 +122,36 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
                                       objective=objective, weights=weights,
                                       power_budget=power_budget, white_reference=white_reference,
                                       solver=solver, accept_inaccurate=accept_inaccurate)
+    if experiment.controller is not None and _amplitude_loop:
+        check_experiment_loop(model, experiment.controller)
     maps = affine_maps(model, experiment.lambda0, family, controller=experiment.controller)
     built = build(model, experiment, family, constraints, objective=objective, weights=weights,
                   maps=maps, power_budget=power_budget)
     large = isinstance(family, MovingAverage) and family.order > LARGE_PSD_ORDER
     status, solver_used, _ = solve_problem(built, solver, large_cone=large)
+    confirmed_by, pre_notes = solver_used, []
+    if status == "infeasible" and solver is None:
+        # an interior-point solver's infeasibility certificate can be an artefact of scaling
+        # (seen: a zero application Hessian with an output-power floor on a 500-line grid);
+        # a second, independent solver must agree before the user is told "infeasible"
+        other = "SCS" if solver_used == "CLARABEL" else "CLARABEL"
+        try:
+            status2, _, _ = solve_problem(built, other)
+        except SolverError:
+            status2 = "failed"
+        if status2 == "optimal":
+            worst = min((v for v in (_slack(fn()) for _, _, fn in built.groups) if v is not None),
+                        default=0.0)
+            if worst >= -1e-7:
+                status, solver_used = "optimal", other
+                pre_notes.append(f"{confirmed_by} reported the design infeasible; {other} solved it "
+                                 "with every constraint met to 1e-7 (its solution is used)")
+            else:
+                raise SolverError(f"the design SDP is ambiguous: {confirmed_by} reports it infeasible, "
+                                  f"{other} finds a point violating a constraint by {-worst:.2g}; "
+                                  "rescale the problem (the constraints' units) and retry")
+        elif status2 == "infeasible":
+            confirmed_by = f"{confirmed_by} and {other}"
     if status == "optimal" and solver_used == "SCS" and solver is None:
         # a first-order solution: accept it only if every constraint holds to 1e-7
         worst = min((v for v in (_slack(fn()) for _, _, fn in built.groups) if v is not None),
@@ -139,8 +164,8 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
             f"{culprits[0]} cannot hold with the others" if culprits else
             "no single constraint is at fault (several conflict, or the family is too restrictive)")
         raise InfeasibleDesignError(
-            f"the design is infeasible: {which}. Relax one (a lower γ or α, a larger N, a looser "
-            "power or spectrum bound, a richer spectrum family) or drop it")
+            f"the design is infeasible (certified by {confirmed_by}): {which}. Relax one (a lower γ "
+            "or α, a larger N, a looser power or spectrum bound, a richer spectrum family) or drop it")
     if status == "unbounded":
         raise SolverError("the design problem is unbounded: the objective needs a bound "
                           "(add a power budget)")
@@ -151,7 +176,7 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
     slacks = {name: _slack(fn()) for name, _, fn in built.groups}
     active = [n for n, s in slacks.items() if s is not None and s <= _ACTIVE_TOL]
     info = np.asarray(built.exprs["I"].value, dtype=float)
-    notes = []
+    notes = list(pre_notes)
     white = white_obj = None
     if white_reference and not (isinstance(family, MovingAverage) and family.order == 1) \
             and not isinstance(family, FlatMultisine):
@@ -221,6 +246,36 @@ def _design_with_amplitude(model, experiment, family, constraints, amp, t0, **kw
     raise InfeasibleDesignError(
         f"amplitude: the realized multisine still peaks at {peak:.4g} > {amp.amplitude:g}; allow a "
         "larger amplitude, a longer experiment or a lower γ")
+
+
+def check_experiment_loop(model, controller) -> None:
+    """Refuse a closed-loop experiment whose loop u = r − C y around G(θ₀) is unstable.
+
+    The closed-loop poles are the roots of den_G den_C + num_G num_C (in q⁻¹); with an
+    unstable loop the "designed" spectra describe signals that do not exist.
+    """
+    from idmpc.errors import UnstableClosedLoopError
+
+    tf = getattr(model, "transfer_functions", None)
+    if tf is None and hasattr(model, "discretize"):
+        tf = model.discretize().transfer_functions
+    if tf is None:
+        return
+    (num, den), _ = tf()
+    from numpy.polynomial import polynomial as Pn
+
+    char = Pn.polyadd(Pn.polymul(den, controller.den), Pn.polymul(num, controller.num))
+    char = np.trim_zeros(np.asarray(char, float), "b")
+    if char.size < 2:
+        return
+    # in q⁻¹: c0 + c1 q⁻¹ + … = 0  ⇔  c0 zⁿ + c1 zⁿ⁻¹ + … = 0
+    poles = np.roots(char)
+    r = float(np.max(np.abs(poles))) if poles.size else 0.0
+    if not r < 1.0:
+        raise UnstableClosedLoopError(
+            f"experiment: the loop u = r − C(q) y with controller_num {controller.num.tolist()}, "
+            f"controller_den {controller.den.tolist()} is unstable around the true system (largest "
+            f"closed-loop pole |z| = {r:.4g} ≥ 1); choose a stabilizing controller", field="experiment")
 
 
 def white_noise_power(model, experiment: Experiment, constraints=(), **kw) -> float:

@@ -39,7 +39,13 @@ def parse_grid(items) -> dict[str, list]:
         key = ALIASES.get(key.strip(), key.strip())
         values = [_value(v.strip()) for v in vals.split(",") if v.strip()]
         if not values:
-            raise ScenarioError(f"--grid {key}: no values")
+            raise ScenarioError(f"--grid {key}: no values", field="--grid")
+        if key in grid:
+            raise ScenarioError(f"--grid {key} is given twice; give all its values in one --grid "
+                                f"{key}=V1,V2,…", field="--grid")
+        dup = sorted({str(v) for v in values if values.count(v) > 1})
+        if dup:
+            raise ScenarioError(f"--grid {key}: values {', '.join(dup)} are repeated", field="--grid")
         grid[key] = values
     if not grid:
         raise ScenarioError("a sweep needs at least one --grid KEY=V1,V2,…")
@@ -54,7 +60,7 @@ def _hash(scenario, grid, runs) -> str:
 
 def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
     from idmpc.design import InfeasibleDesignError
-    from idmpc.errors import SolverError
+    from idmpc.errors import SolverError, UnstableClosedLoopError
     from idmpc.scenario.pipeline import design_experiment
     from idmpc.scenario.schema import parse_scenario
 
@@ -63,7 +69,7 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
     try:
         sc = parse_scenario(scenario.to_dict(), overrides=overrides)
         r = design_experiment(sc, runs=runs, jobs=jobs)
-    except (InfeasibleDesignError, SolverError) as exc:
+    except (InfeasibleDesignError, SolverError, UnstableClosedLoopError) as exc:
         row.update(status="failed", error=str(exc), seconds=time.perf_counter() - t0)
         return row
     d, v = r.design, r.validation
@@ -85,6 +91,15 @@ def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
 
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    from idmpc.scenario.schema import parse_scenario
+
+    keys = list(grid)
+    points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
+    for p in points:   # every point is a valid scenario before any runs (a typo fails at once)
+        try:
+            parse_scenario(scenario.to_dict(), overrides=p)
+        except ScenarioError as exc:
+            raise ScenarioError(f"--grid point {p}: {exc}", field=exc.field) from None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "points.jsonl"
@@ -98,9 +113,10 @@ def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
     if not done:
         append_record(log, {"hash": key, "scenario": scenario.name, "grid": grid, "runs": runs})
     finished = {json.dumps(r["point"], sort_keys=True) for r in done[1:] if "point" in r}
-    keys = list(grid)
-    points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
-    for p in points:
+    from idmpc import _interrupt
+
+    for i, p in enumerate(points):
+        _interrupt.check(f"{i} of {len(points)} points (kept in {log})")
         if json.dumps(p, sort_keys=True) in finished:
             if progress:
                 progress(1)
