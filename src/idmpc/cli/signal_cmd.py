@@ -37,14 +37,14 @@ def _make(args):
 
     from idmpc import signals
 
-    if args.length < 2:
-        raise InputError(f"--length must be ≥ 2, got {args.length}", field="--length")
+    if args.length < 1:
+        raise InputError(f"--length must be ≥ 1, got {args.length}", field="--length")
     from idmpc.scenario.resources import check_memory
 
     check_memory(args.length * 8 * 6, f"a signal of --length {args.length}", "--length",
                  getattr(args, "max_memory", None))
     if not (math.isfinite(args.power) and args.power > 0):
-        raise InputError(f"--power must be a finite number > 0, got {args.power}", field="--power")
+        raise InputError(f"--power must be > 0 and finite, got {args.power}", field="--power")
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed must be ≥ 0, got {args.seed}", field="--seed")
     if getattr(args, "Ts", None) is not None and not (math.isfinite(args.Ts) and args.Ts > 0):

@@ -41,7 +41,7 @@ from idmpc.errors import InputError, InputTypeError, NumericalError, SolverError
 
 __all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
 
-OBJECTIVES = ("input_power", "output_power", "reference_power", "weighted", "A", "E", "D")
+from idmpc._vocabulary import OBJECTIVES
 
 
 class InfeasibleDesignError(NumericalError, ValueError):

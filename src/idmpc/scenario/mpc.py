@@ -71,8 +71,6 @@ class TaskSpec:
         for name in ("duration", "hold", "period", "track_tolerance"):
             if not getattr(self, name) > 0:
                 _fail(f"{w}.{name}", f"must be > 0, got {getattr(self, name)}")
-        if self.hold > self.duration:
-            _fail(f"{w}.hold", f"must be ≤ duration = {self.duration} s, got {self.hold}")
         if self.radius < 0:
             _fail(f"{w}.radius", f"must be ≥ 0, got {self.radius}")
         for i, v in enumerate(self.tolerance):

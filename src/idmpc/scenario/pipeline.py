@@ -124,6 +124,8 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     s = scenario
     timing = {}
     notes = []
+    # the validation log is checked before any work: a refused --resume must not cost a design
+    checkpoint = _checkpoint(checkpoint_dir, s, runs, seed, resume) if runs else None
     model = s.model.build()
     lam = s.model.lambda0
     app = s.application
@@ -207,7 +209,6 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
             # a bar with ETA on a terminal; plain lines every ~10 % otherwise
             bar = tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk",
                        mininterval=0.5 if sys.stderr.isatty() else 30.0, ascii=not sys.stderr.isatty())
-        checkpoint = _checkpoint(checkpoint_dir, s, runs, seed, resume)
         try:
             validation = validate_design(
                 model, lam, signal.values, hessian=H, information=design.information,

@@ -56,14 +56,17 @@ def design_memory(scenario, runs: int, jobs: int = 1) -> float:
     m, ex, d = scenario.model, scenario.experiment, scenario.design
     k = max(m.n_params, 1)
     N = ex.N
-    per_run = 8.0 * N * (3 * k + 12)                  # input, output, noise, regressors/Jacobian, copies
+    # input, output, noise, predictions, regressors/Jacobian (k columns) and their copies
+    per_run = 8.0 * N * (4 * k + 24)
     procs = max(int(jobs), 1) if isinstance(jobs, int) and jobs > 0 else 2
     signal = 8.0 * N * 8                              # realization, its spectrum estimate
     if d.family == "multisine":
         lines = (d.period or N) // 2 + 1
         design = 8.0 * lines * k * k * 6              # one information matrix per line, SDP copies
     else:
-        design = 8.0 * (d.order + 1) * k * k * 6 + 8.0 * (d.order + 1) ** 2 * 8
+        # measured: cvxpy's canonicalization of the (order+1)² Toeplitz/trace constraints holds
+        # ~16 (order+1)⁴ bytes (order 100: 1.6 GB; order 200: over 20 GB)
+        design = 8.0 * (d.order + 1) * k * k * 6 + 16.0 * (d.order + 1) ** 4
     return signal + design + (per_run * procs if runs else per_run)
 
 

@@ -468,7 +468,7 @@ class DesignSpec:
         _reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" or
                        "order" not in self.unused_fields() else "to family 'multisine' (its order is "
                        "the number of lines of the grid: set period and band)")
-        from idmpc.design.problem import OBJECTIVES
+        from idmpc._vocabulary import OBJECTIVES
 
         if self.objective not in OBJECTIVES:
             _fail(f"{w}.objective", f"must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
