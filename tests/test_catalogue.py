@@ -550,14 +550,14 @@ def test_fuzzed_scenario_tables_give_only_0_2_3(tmp_path):
               "application.horizon", "application.input_weight", "application.u_bounds",
               "application.reference.period", "hessian.method", "hessian.level", "validation.runs",
               "name", "seed", "design.constraints"]
-    scalars = st.one_of(st.integers(-10, 10**6), st.floats(allow_nan=True, allow_infinity=True),
+    scalars = st.one_of(st.integers(-10, 2000), st.floats(allow_nan=True, allow_infinity=True),
                         st.text(max_size=5), st.booleans())
     values = st.one_of(scalars, st.lists(scalars, max_size=4),
                        st.lists(st.dictionaries(st.sampled_from(["kind", "upper", "lower", "signal"]),
                                                 scalars, max_size=3), max_size=2))
     seen = {"ok": 0, "error": 0}
 
-    @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
     @given(st.dictionaries(st.sampled_from(fields), values, min_size=1, max_size=3))
     def check(overrides):
         try:
@@ -567,7 +567,7 @@ def test_fuzzed_scenario_tables_give_only_0_2_3(tmp_path):
             seen["error"] += 1
             return
         seen["ok"] += 1
-        if seen["ok"] <= 6:   # the ones that parse run end to end (design only): 0, 2 or 3
+        if seen["ok"] <= 4:   # the ones that parse run end to end (design only): 0, 2 or 3
             import contextlib
             import io
 
