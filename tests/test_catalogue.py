@@ -348,8 +348,11 @@ def test_cli_bad_input(case, cli_results):
     err = r.stderr.strip()
     assert "Traceback" not in r.stderr + r.stdout, err
     assert r.returncode == code, f"exit {r.returncode} (expected {code}): {err}"
-    lines = [ln for ln in err.splitlines() if ln.strip() and "%|" not in ln and "chunk" not in ln]
-    assert 1 <= len(lines) <= 3, err
+    # the message: from its first line ("idmpc COMMAND: …") on; progress lines come before it
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    start = next((i for i, ln in enumerate(lines) if ln.startswith("idmpc")), None)
+    assert start is not None, err
+    assert 1 <= len(lines) - start <= 3, err
     assert text in err, err
 
 
@@ -567,7 +570,11 @@ def test_fuzzed_scenario_tables_give_only_0_2_3(tmp_path):
             seen["error"] += 1
             return
         seen["ok"] += 1
-        if seen["ok"] <= 4:   # the ones that parse run end to end (design only): 0, 2 or 3
+        # the first few that parse run end to end (design only): exit 0, 2 or 3 — among the
+        # fields whose cost stays bounded (a valid horizon of 2000 is legitimate but slow)
+        cheap = all(k.split(".")[0] in ("experiment", "validation", "name", "seed")
+                    or k in ("model.lambda0", "model.b", "design.constraints") for k in overrides)
+        if cheap and seen["ok"] <= 4:
             import contextlib
             import io
 

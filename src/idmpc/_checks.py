@@ -18,16 +18,17 @@ def vector(x, name: str, *, length: int | None = None, min_length: int = 0) -> n
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise InputTypeError(f"{name} must be a sequence of numbers, got {type(x).__name__}") from exc
+        raise InputTypeError(f"{name} must be a sequence of numbers, got {type(x).__name__}",
+                             field=name) from exc
     if arr.ndim == 2 and 1 in arr.shape and arr.size > 1:
         raise DimensionError(
             f"{name} must be 1-D with shape (n,), got shape {arr.shape}; "
             f"pass x.ravel() if a single signal was meant"
         )
     if arr.ndim != 1:
-        raise DimensionError(f"{name} must be 1-D with shape (n,), got shape {arr.shape}")
+        raise DimensionError(f"{name} must be 1-D with shape (n,), got shape {arr.shape}", field=name)
     if length is not None and arr.shape[0] != length:
-        raise DimensionError(f"{name} must have length {length}, got length {arr.shape[0]}")
+        raise DimensionError(f"{name} must have length {length}, got length {arr.shape[0]}", field=name)
     if arr.shape[0] < min_length:
         raise DimensionError(
             f"{name} must have at least {min_length} entries, got {arr.shape[0]}"
@@ -40,7 +41,7 @@ def matrix(x, name: str, *, shape: tuple[int | None, int | None] = (None, None))
     """Return ``x`` as a finite 2-D float array with the given (partial) shape."""
     arr = np.asarray(x, dtype=float)
     if arr.ndim != 2:
-        raise DimensionError(f"{name} must be 2-D, got shape {arr.shape}")
+        raise DimensionError(f"{name} must be 2-D, got shape {arr.shape}", field=name)
     for axis, want in enumerate(shape):
         if want is not None and arr.shape[axis] != want:
             raise DimensionError(
@@ -57,29 +58,29 @@ def finite(arr: np.ndarray, name: str) -> None:
     if np.any(bad):
         idx = np.argwhere(bad)[0]
         where = f" (first at index {tuple(int(i) for i in idx)})" if arr.ndim else ""
-        raise NotFiniteError(f"{name} contains {int(bad.sum())} non-finite values{where}")
+        raise NotFiniteError(f"{name} contains {int(bad.sum())} non-finite values{where}", field=name)
 
 
 def positive(x, name: str, *, allow_zero: bool = False) -> float:
     """Return ``x`` as a float > 0 (or ≥ 0), or raise naming ``name``."""
     if isinstance(x, bool) or not isinstance(x, numbers.Real):
-        raise InputTypeError(f"{name} must be a real number, got {type(x).__name__}")
+        raise InputTypeError(f"{name} must be a real number, got {type(x).__name__}", field=name)
     val = float(x)
     if not np.isfinite(val):
-        raise NotFiniteError(f"{name} must be finite, got {val}")
+        raise NotFiniteError(f"{name} must be finite, got {val}", field=name)
     if val < 0 or (val == 0 and not allow_zero):
         bound = "≥ 0" if allow_zero else "> 0"
-        raise InputError(f"{name} must be {bound}, got {val}")
+        raise InputError(f"{name} must be {bound}, got {val}", field=name)
     return val
 
 
 def integer(x, name: str, *, minimum: int | None = None) -> int:
     """Return ``x`` as an int (≥ ``minimum``), or raise naming ``name``."""
     if isinstance(x, bool) or not isinstance(x, numbers.Integral):
-        raise InputTypeError(f"{name} must be an integer, got {type(x).__name__} {x!r}")
+        raise InputTypeError(f"{name} must be an integer, got {type(x).__name__} {x!r}", field=name)
     val = int(x)
     if minimum is not None and val < minimum:
-        raise InputError(f"{name} must be ≥ {minimum}, got {val}")
+        raise InputError(f"{name} must be ≥ {minimum}, got {val}", field=name)
     return val
 
 
@@ -87,7 +88,7 @@ def probability(x, name: str) -> float:
     """Return ``x`` as a float in the open interval (0, 1)."""
     val = float(x)
     if not 0.0 < val < 1.0:
-        raise InputError(f"{name} must lie in (0, 1), got {val}")
+        raise InputError(f"{name} must lie in (0, 1), got {val}", field=name)
     return val
 
 

@@ -84,6 +84,14 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
             for fut in as_completed(futures):
                 done(index[fut.key], fut.result())
         return client.gather(futures)
+    import numbers
+
+    if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs == 0 or jobs < -1:
+        from idmpc.errors import InputError
+
+        raise InputError(f"jobs must be ≥ 1, -1 (all cores), a Dask Client or a scheduler address, "
+                         f"got {jobs!r}", field="jobs")
+    jobs = int(jobs)
     if jobs == 1 or len(items) <= 1:
         out = []
         for i, x in enumerate(items):

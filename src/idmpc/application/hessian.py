@@ -179,6 +179,9 @@ def central_difference_hessian(cost, theta0=None, *, steps=None, gamma: float | 
     th0 = _theta0(cost, theta0)
     evals = 0
     if steps is None:
+        if gamma is not None:
+            gamma = _checks.positive(gamma, "gamma")
+        level = _checks.positive(level, "level")
         target = level / gamma if gamma else level * 1e-4
         h, _, evals = choose_steps(cost, th0, target=target, jobs=jobs)
     else:
@@ -221,6 +224,8 @@ def quadratic_fit_hessian(cost, theta0=None, *, scale=None, gamma: float | None 
     d = th0.size
     evals = 0
     if scale is None:
+        if gamma is not None:
+            gamma = _checks.positive(gamma, "gamma")
         target = 0.25 / gamma if gamma else 1e-4
         scale, _, evals = choose_steps(cost, th0, target=target, jobs=jobs)
     scale = _checks.vector(scale, "scale", length=d)

@@ -40,11 +40,19 @@ __all__ = ["LinearMPC", "MPCSettings", "QPLayout"]
 
 
 def _bounds(value, name: str) -> tuple[float, float]:
+    """(lower, upper) of one bound setting (±inf where absent), checked."""
     if value is None:
         return (-np.inf, np.inf)
-    lo, hi = (float(v) for v in value)
+    try:
+        vals = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be (lower, upper), two numbers, got {value!r}", field=name) from None
+    if len(vals) != 2:
+        raise InputError(f"{name} must be (lower, upper), two numbers, got {len(vals)}: {value!r}",
+                         field=name)
+    lo, hi = vals
     if np.isnan(lo) or np.isnan(hi) or lo > hi:
-        raise InputError(f"{name} must be (lower, upper) with lower ≤ upper, got {value}")
+        raise InputError(f"{name} must be (lower, upper) with lower ≤ upper, got {value}", field=name)
     return (lo, hi)
 
 
@@ -90,7 +98,8 @@ class MPCSettings:
 
     def __post_init__(self):
         if self.engine not in ("auto", "kernel", "osqp"):
-            raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
+            raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}",
+                             field="engine")
         _checks.integer(self.horizon, "horizon", minimum=1)
         _checks.positive(self.input_weight, "input_weight", allow_zero=True)
         _checks.positive(self.rate_weight, "rate_weight", allow_zero=True)
@@ -101,7 +110,7 @@ class MPCSettings:
         lo, hi = _bounds(self.du_bounds, "du_bounds")
         if lo > 0 or hi < 0:
             raise InputError("du_bounds must contain 0 (holding the input is always allowed), "
-                             f"got {self.du_bounds}")
+                             f"got {self.du_bounds}", field="du_bounds")
 
     @property
     def constrained(self) -> bool:

@@ -28,7 +28,7 @@ class PController:
     def __post_init__(self):
         val = float(self.gain)
         if not np.isfinite(val):
-            raise InputError(f"gain must be finite, got {self.gain}")
+            raise InputError(f"gain must be finite, got {self.gain}", field="gain")
         object.__setattr__(self, "gain", val)
 
     def design(self, model) -> PController:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from idmpc.errors import IdmpcError
-from idmpc.scenario.schema import ScenarioError, _check_fields, _fail, build_with_overrides
+from idmpc.scenario.schema import ScenarioError, _check_fields, _fail, build_with_overrides, check_name
 
 __all__ = ["MPCScenario", "load_mpc_scenario", "run_mpc"]
 
@@ -143,11 +143,7 @@ class MPCScenario:
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
 
     def __post_init__(self):
-        import re
-
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", self.name):
-            _fail("name", f"must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
-                  f"results folder), got {self.name!r}")
+        check_name(self.name)
         from idmpc.plants import PLANTS, get_plant
 
         if self.plant.name not in PLANTS:

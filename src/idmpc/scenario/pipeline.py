@@ -80,6 +80,14 @@ def _hessian(scenario, cost, jobs):
     return ellipsoid_hessian(cost, gamma=gamma, n_directions=hs.points, seed=hs.seed, jobs=jobs)
 
 
+def _phase(progress: bool, text: str) -> None:
+    """One line on stderr as a long phase starts (``progress`` on): a run is never silent."""
+    if progress:
+        import sys
+
+        print(f"  {text}", file=sys.stderr, flush=True)
+
+
 def _psd(H):
     w, V = np.linalg.eigh(0.5 * (H + H.T))
     return (V * np.maximum(w, 0.0)) @ V.T, float(w[0])
@@ -150,9 +158,18 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
 
             hpath = _checkpoint(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
             hcost = CheckpointedCost(cost, hpath)
+        _phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
+               "closed-loop simulation …")
         hess = _hessian(s, hcost, jobs)
         H = hess.matrix
     H, min_eig = _psd(H)
+    if cost is not None and not np.any(H) and not s.design.constraints:
+        from idmpc.errors import NumericalError
+
+        raise NumericalError("V''_app: the estimated Hessian is zero — the application's cost does not "
+                             "change with θ at the probed steps, so no experiment is needed; check the "
+                             "application (reference, horizon, weights) or raise hessian.level",
+                             field="hessian")
     if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
         notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected "
                      "onto the PSD cone")
@@ -174,6 +191,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         from idmpc.design import ApplicationScenarios
 
         t = time.perf_counter()
+        _phase(progress, f"application set: {s.design.boundary_directions} boundary rays of V_app = 1/γ …")
         boundary = application_boundary(cost, H, ex.gamma, n_directions=s.design.boundary_directions,
                                         seed=np.random.SeedSequence([seed, 1]), jobs=jobs)
         timing["boundary_seconds"] = time.perf_counter() - t
@@ -186,6 +204,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                      "left the set)")
     extra = [c.build() for c in s.design.constraints]
     t = time.perf_counter()
+    _phase(progress, f"design SDP: {s.design.family} family …")
     design = design_input(model, experiment, family, [*app_cons, *extra], objective=s.design.objective,
                           power_budget=s.design.power_budget)
     timing["design_seconds"] = time.perf_counter() - t

@@ -259,40 +259,23 @@ class ApplicationSpec:
             _check_hessian(self.hessian, f"{w}.hessian")
         _check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
         _reject_unused(self, w, f"to controller {self.controller!r}")
-        if self.engine not in ("auto", "kernel", "osqp"):
-            _fail(f"{w}.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
-        if self.gain == 0:
-            _fail(f"{w}.gain", "must be ≠ 0 (a zero gain does not use the model)")
-        for name in ("input_weight", "rate_weight"):
-            if getattr(self, name) < 0:
-                _fail(f"{w}.{name}", f"must be ≥ 0, got {getattr(self, name)}")
-        for name in ("u_bounds", "du_bounds", "y_bounds"):
-            b = getattr(self, name)
-            if b is not None and not b[0] < b[1]:
-                _fail(f"{w}.{name}", f"must be [lower, upper] with lower < upper, got {list(b)}")
-        if self.du_bounds is not None and not self.du_bounds[0] <= 0 <= self.du_bounds[1]:
-            _fail(f"{w}.du_bounds", "must contain 0 (a constant input must be allowed), got "
-                  f"{list(self.du_bounds)}")
-        if self.semantics not in (None, "controller", "model"):
-            _fail(f"{w}.semantics", f"must be 'controller' or 'model', got {self.semantics!r}")
-        if self.metric not in ("mse", "stationary"):
-            _fail(f"{w}.metric", f"must be 'mse' or 'stationary', got {self.metric!r}")
-        if self.controller == "hessian" and self.hessian is None:
-            _fail(f"{w}.hessian", "is required when controller = 'hessian' (the V''_app matrix)")
-        if self.horizon < 1:
-            _fail(f"{w}.horizon", f"must be ≥ 1, got {self.horizon}")
+        if self.controller != "hessian":   # the controller's own checks, once, in the library
+            self.controller_spec()
 
     def controller_spec(self):
         from idmpc.control import MPCSettings, PController
 
-        if self.controller == "p":
-            return PController(self.gain)
         try:
+            if self.controller == "p":
+                return PController(self.gain)
             return MPCSettings(horizon=self.horizon, input_weight=self.input_weight,
                                rate_weight=self.rate_weight, u_bounds=self.u_bounds,
                                du_bounds=self.du_bounds, y_bounds=self.y_bounds, engine=self.engine)
         except ValueError as exc:
-            _fail("application", str(exc))
+            f, msg = getattr(exc, "field", None), str(exc)
+            if not f:
+                _fail("application", msg)
+            _fail(f"application.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
 
     @property
     def resolved_semantics(self) -> str:
@@ -529,11 +512,7 @@ class Scenario:
     validation: ValidationSpec = field(default_factory=ValidationSpec)
 
     def __post_init__(self):
-        import re
-
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", self.name):
-            _fail("name", f"must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
-                  f"results folder), got {self.name!r}")
+        check_name(self.name)
         if self.kind != "design":
             _fail("kind", f"must be 'design' for a design scenario, got {self.kind!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -574,6 +553,15 @@ class Scenario:
                 unused = getattr(self, section).unused_fields()
                 out[section] = {k: v for k, v in out[section].items() if k not in unused}
         return out
+
+
+def check_name(name: str) -> None:
+    """A scenario's name names its results folder: a plain file name, so it cannot escape it."""
+    import re
+
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", name):
+        _fail("name", "must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
+              f"results folder), got {name!r}")
 
 
 def _check_hessian(H, where: str) -> None:
