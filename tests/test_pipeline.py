@@ -124,7 +124,9 @@ N = 200
 def test_bad_scenarios_exit_with_one_line(tmp_path, capsys, text, code, message):
     assert main(["design", _write(tmp_path, text), "--mc", "0", "--out", str(tmp_path / "o"), "--no-figures"]) == code
     err = capsys.readouterr().err
-    assert message in err and err.count("\n") == 1, err
+    # the error is one line (after the phase lines a run prints as it goes)
+    message_lines = err[err.index("idmpc design:"):].strip().splitlines()
+    assert message in err and len(message_lines) == 1, err
 
 
 def test_unknown_builtin_suggests_the_nearest():

@@ -176,10 +176,15 @@ class MPCScenario:
         if t.reference == "circle" and c.output_weight is None:
             _fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
 
-    def to_dict(self):
+    def to_dict(self, used_only: bool = False):
+        """The scenario as a dictionary; ``used_only`` drops the task fields its reference
+        does not read."""
         import dataclasses
 
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        if used_only:
+            out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
+        return out
 
 
 def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
@@ -307,7 +312,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
     else:
         xviol = None
-    res = {"scenario": sc.to_dict(), "plant": plant.name, "method": method, "engine": eng,
+    res = {"scenario": sc.to_dict(used_only=True), "plant": plant.name, "method": method, "engine": eng,
            "status": run.status, "reason": run.reason,
            "engine_note": getattr(ctrl, "engine_note", ""),
            "engine_load_seconds": getattr(ctrl, "load_seconds", None),

@@ -36,13 +36,15 @@ class ExperimentDesign:
     dof_used: int
     timing: dict
     notes: list = field(default_factory=list)
+    seed: int | None = None    # the root seed that ran (the scenario's unless overridden)
+    runs: int | None = None    # the Monte Carlo size that ran
 
     def to_dict(self) -> dict:
         s = self.scenario
         h = self.hessian
         d = self.design
         out = {
-            "scenario": s.to_dict(used_only=True),
+            "scenario": _ran(s.to_dict(used_only=True), self.seed, self.runs),
             "model": {"structure": getattr(self.model, "structure", type(self.model).__name__),
                       "names": list(self.model.names), "theta0": np.asarray(self.model.theta)},
             "spec": {"N": s.experiment.N, "lambda0": s.model.lambda0, "alpha": s.experiment.alpha,
@@ -61,6 +63,15 @@ class ExperimentDesign:
         if self.validation is not None:
             out["validation"] = self.validation.summary()
         return out
+
+
+def _ran(scenario: dict, seed, runs) -> dict:
+    """The scenario as it ran: the seed and Monte Carlo size that were used, not the file's."""
+    if seed is not None:
+        scenario["seed"] = seed
+    if runs is not None:
+        scenario["validation"]["runs"] = runs
+    return scenario
 
 
 def _hessian(scenario, cost, jobs):
@@ -244,7 +255,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                          "minimum-norm deviation from θ₀ in the unexcited ones")
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
-                            signal, validation, q, k, timing, notes)
+                            signal, validation, q, k, timing, notes, seed=seed, runs=runs)
 
 
 def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.jsonl"):

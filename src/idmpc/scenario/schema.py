@@ -259,6 +259,12 @@ class ApplicationSpec:
             _check_hessian(self.hessian, f"{w}.hessian")
         _check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
         _reject_unused(self, w, f"to controller {self.controller!r}")
+        if self.semantics not in (None, "controller", "model"):
+            _fail(f"{w}.semantics", f"must be 'controller' or 'model', got {self.semantics!r}")
+        if self.metric not in ("mse", "stationary"):
+            _fail(f"{w}.metric", f"must be 'mse' or 'stationary', got {self.metric!r}")
+        if self.controller == "hessian" and self.hessian is None:
+            _fail(f"{w}.hessian", "is required when controller = 'hessian' (the V''_app matrix)")
         if self.controller != "hessian":   # the controller's own checks, once, in the library
             self.controller_spec()
 
