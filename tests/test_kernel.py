@@ -269,7 +269,8 @@ def test_generated_derivatives_equal_casadi(plant_name):
         X[1], U[1] = x, u
         Ak = np.full((3, plant.n + 2, plant.n + 2), 7.0)
         Bk, ck = np.full((3, plant.n + 2, plant.m), 7.0), np.full((3, plant.n + 2), 7.0)
-        mod.lin(X, U, 1, 0.03, Ak, Bk, ck)
+        P = np.array([float(plant.parameters[k]) for k in mod.PARAMETERS])
+        mod.lin(X, U, 1, 0.03, Ak, Bk, ck, P)
         A, B, c = lin(x[None], u[None])
         n = plant.n
         assert np.allclose(Ak[1, :n, :n], A[0], rtol=1e-12, atol=1e-12)
@@ -528,3 +529,31 @@ def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
     env = {**os.environ, "IDMPC_DISABLE_NUMBA": "1", "IDMPC_CACHE_DIR": str(tmp_path)}
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+
+
+def test_parameter_sets_of_one_plant_share_one_compiled_kernel():
+    """Plant parameters are run-time values: a second parameter set loads no new module,
+    and its closed loop is the OSQP engine's with those parameters (the same problem)."""
+    from idmpc.nmpc import SLMPC, KernelMPC, NMPCSettings
+    from idmpc.nmpc import kernel as K
+    from idmpc.plants import get_plant
+
+    plant = get_plant("reaction_wheel_pendulum")
+    s = NMPCSettings(Ts=0.02, horizon=30, state_weight=[10, 1, 0, 0.01], input_weight=[0.1],
+                     target=[np.pi, 0, 0, 0], wrap=(0,))
+    a = KernelMPC(plant, s)
+    before = dict(K._MODULES)
+    heavier = plant.with_parameters(m=0.35, J=5.0e-3)
+    b = a.with_parameters(m=0.35, J=5.0e-3)
+    assert K._MODULES == before and b._mod is a._mod          # no new module, no compile
+    assert b.plant.parameters["m"] == 0.35 and a.plant.parameters["m"] == plant.parameters["m"]
+    x0 = np.array([np.pi - 0.3, 0.0, 0.0, 0.0])
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    rk = simulate_mpc(heavier, b, x0, 60)
+    ro = simulate_mpc(heavier, SLMPC(heavier, s), x0, 60)
+    ra = simulate_mpc(heavier, a, x0, 60)                      # the controller with the old model
+    assert abs(rk.closed_loop_cost / ro.closed_loop_cost - 1) < 1e-4
+    assert abs(ra.closed_loop_cost / ro.closed_loop_cost - 1) > 1e-3   # the parameters matter
+    with pytest.raises(ValueError, match="unknown parameters"):
+        a.with_parameters(mass=1.0)

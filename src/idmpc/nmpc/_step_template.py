@@ -11,11 +11,11 @@ import math
 from idmpc._jit import njit
 
 
-def lin(X, U, k, dt, A, B, c):  # stand-in: the plant's RK4 map linearized at stage k
+def lin(X, U, k, dt, A, B, c, P):  # stand-in: the plant's RK4 map linearized at stage k
     raise NotImplementedError
 
 
-def out(X, k, Y, J):  # stand-in: the plant's output map and Jacobian at stage k
+def out(X, k, Y, J, P):  # stand-in: the plant's output map and Jacobian at stage k
     raise NotImplementedError
 
 
@@ -101,7 +101,8 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
     # argument to check and unpack it, so two buffers instead of ~60 arrays take ~4 µs off
     # every step; the views are cut here, in code generated from kernel.STEP_LAYOUT
     (wx2, PT, target, wy2, yref, ulo, uhi, A, B, c, Q, M, R, q, r, lo, hi, x0a, xs, us, Y, J, dlo, dhi,
-     wrap, ws, xlo, xhi, wpen, region, Qd0, q0, ut, xt, sx, su, trust, sqp) = _views(fb, ib, T)   # @views
+     wrap, ws, xlo, xhi, wpen, region, Qd0, q0, ut, xt, sx, su, trust, sqp,
+     par) = _views(fb, ib, T)   # @views
     wb_old, wr_old, wb, wr = W_old[0], W_old[1], W[0], W[1]
     _, nx, m = _dims(B)
     n, ny = N_STATES, N_OUTPUTS
@@ -147,7 +148,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
         if lti:
             for a in range(m):
                 us[0, a] = u_prev[a]
-            lin(xp, us, 0, Ts, A, B, c)
+            lin(xp, us, 0, Ts, A, B, c, par)
             for k in range(1, T):
                 for i in range(n):
                     for j in range(n):
@@ -157,7 +158,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
                     c[k, i] = c[0, i]
         else:
             for k in range(T):
-                lin(xp, up, k, Ts, A, B, c)
+                lin(xp, up, k, Ts, A, B, c, par)
         # ---- cost: the quadratic weights are constant (stage_weights, once) except where a
         # Gauss–Newton output term changes them; the linear terms follow the references
         # (angles wrapped to the nearest copy of the target) and the output residuals
@@ -179,7 +180,7 @@ def mpc_step(x_meas, u_prev, first, xp_old, up_old, W_old, xp, up, W, fb, ib, Ts
                 for i in range(n):
                     for j in range(n):
                         Q[k, i, j] = 2.0 * PT[i, j] if k == T else (2.0 * wx2[i] if i == j else 0.0)
-                out(xp, k, Y, J)
+                out(xp, k, Y, J, par)
                 for a in range(ny):
                     res = Y[a] - yref[k, a]
                     for j in range(n):

@@ -14,7 +14,7 @@ import numpy as np
 from idmpc._jit import njit
 
 
-def linc(X, U, k, F, Jx, Ju):  # stand-in: the plant's f and continuous Jacobians at stage k
+def linc(X, U, k, F, Jx, Ju, P):  # stand-in: the plant's f and continuous Jacobians at stage k
     raise NotImplementedError
 
 
@@ -108,12 +108,12 @@ def zoh_work():
 
 
 @njit
-def lin_zoh(X, U, k, Ts, A, B, c, zw):
+def lin_zoh(X, U, k, Ts, A, B, c, zw, P):
     """The exact ZOH of the affine linearization at (X[k], U[k]) into A[k], B[k], c[k]:
     exp([[∂f/∂x, ∂f/∂u, f − ∂f/∂x x̄ − ∂f/∂u ū], [0, 0, 0]] Ts) (as the OSQP engine's)."""
     n, m = N_STATES, NU
     F, Jx, Ju, Z, E, W = zw
-    linc(X, U, k, F, Jx, Ju)
+    linc(X, U, k, F, Jx, Ju, P)
     N = n + m + 1
     for i in range(N):
         for j in range(N):

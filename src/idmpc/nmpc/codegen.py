@@ -4,7 +4,7 @@ The plant is written once (CasADi-compatible, :mod:`idmpc.plants`). CasADi build
 expression graph of the RK4 map and its Jacobians (and of the output map); this module
 walks that graph instruction by instruction (``Function.instruction_*``) and writes one
 assignment per instruction. The result is exact (the same arithmetic as CasADi's
-derivative graph, parameters as literals) and needs no C compiler: numba compiles it,
+derivative graph; the plant's parameters are run-time arguments) and needs no C compiler: numba compiles it,
 and caches the machine code beside the generated file.
 
 A plant may use any elementwise operation CasADi's SX graph has (arithmetic, powers,
@@ -103,51 +103,56 @@ def function_source(fun, name: str, args, in_specs, out_specs, tail=()) -> str:
 def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     """(source, key) of the module with ``lin`` (RK4 map and Jacobians) and ``out``.
 
-    ``lin(X, U, k, dt, A, B, c)`` linearizes the RK4 map F (over dt, ``substeps`` steps)
+    ``lin(X, U, k, dt, A, B, c, P)`` linearizes the RK4 map F (over dt, ``substeps`` steps)
     at (X[k], U[k]): A[k, :n, :n] = ∂F/∂x, B[k, :n, :] = ∂F/∂u and c[k, :n] = F − A x − B u
-    (the other entries of an augmented A, B, c are left alone); ``linc(X, U, k, F, Jx, Ju)``
-    writes f(X[k], U[k]) and its continuous Jacobians (for the exact ZOH). ``out(X, k, Y, J)``
+    (the other entries of an augmented A, B, c are left alone); ``linc(X, U, k, F, Jx, Ju, P)``
+    writes f(X[k], U[k]) and its continuous Jacobians (for the exact ZOH). ``out(X, k, Y, J, P)``
     writes the plant's output y(X[k]) (ny,) and ∂y/∂x (ny, n) (a stub when the plant has
-    none). Reading and writing the stage's rows directly, not views of them, keeps the
-    per-stage call free of view objects and their reference counts. The sample time is
-    an argument, so one compiled module serves every Ts. The key hashes the source and
-    ``salt`` (the rest of the generated module): the cache name.
+    none). ``P`` holds the plant's parameter values in the order of the module's
+    ``PARAMETERS``: they are run-time arguments, not literals, so one compiled module
+    serves every parameter set of a plant (and, as the sample time is an argument too,
+    every Ts). Reading and writing the stage's rows directly, not views of them, keeps
+    the per-stage call free of view objects and their reference counts. The key hashes
+    the source and ``salt`` (the rest of the generated module): the cache name.
     """
     import casadi as ca
 
     from idmpc.nmpc.discretize import rk4_expression
 
     n, m = plant.n, plant.m
+    names = tuple(plant.parameters)
+    psym = ca.SX.sym("p", len(names))
+    params = {name: psym[i] for i, name in enumerate(names)}
     dt = ca.SX.sym("dt")
-    x, u, xn = rk4_expression(plant, dt, substeps)
-    lin = ca.Function("lin", [x, u, dt], [ca.densify(xn), ca.densify(ca.jacobian(xn, x)),
-                                          ca.densify(ca.jacobian(xn, u))])
+    x, u, xn = rk4_expression(plant, dt, substeps, params)
+    lin = ca.Function("lin", [x, u, dt, psym], [ca.densify(xn), ca.densify(ca.jacobian(xn, x)),
+                                                ca.densify(ca.jacobian(xn, u))])
     parts = ["import math\n", "from idmpc._jit import njit\n\n",
-             f"N_STATES = {n}\nN_INPUTS = {m}\n"]
+             f"N_STATES = {n}\nN_INPUTS = {m}\nN_PARAMS = {len(names)}\nPARAMETERS = {names!r}\n"]
     tail = []
     for i in range(n):
         terms = [f"A[k, {i}, {j}] * X[k, {j}]" for j in range(n)]
         terms += [f"B[k, {i}, {j}] * U[k, {j}]" for j in range(m)]
         tail.append(f"c[k, {i}] = f{i} - (" + " + ".join(terms) + ")")
     parts.append("\n@njit\n" + function_source(
-        lin, "lin", ["X", "U", "k", "dt", "A", "B", "c"], ["X[k, {i}]", "U[k, {i}]", "dt"],
+        lin, "lin", ["X", "U", "k", "dt", "A", "B", "c", "P"], ["X[k, {i}]", "U[k, {i}]", "dt", "P[{i}]"],
         ["f{r}", "A[k, {r}, {c}]", "B[k, {r}, {c}]"], tail))
     # the continuous f and its Jacobians, for the exact ZOH (idmpc.nmpc._zoh_template)
-    xc, uc, fc = plant.symbolic()
-    linc = ca.Function("linc", [xc, uc], [ca.densify(fc), ca.densify(ca.jacobian(fc, xc)),
-                                          ca.densify(ca.jacobian(fc, uc))])
+    xc, uc, fc = plant.symbolic(params)
+    linc = ca.Function("linc", [xc, uc, psym], [ca.densify(fc), ca.densify(ca.jacobian(fc, xc)),
+                                                ca.densify(ca.jacobian(fc, uc))])
     parts.append("\n@njit\n" + function_source(
-        linc, "linc", ["X", "U", "k", "F", "Jx", "Ju"], ["X[k, {i}]", "U[k, {i}]"],
+        linc, "linc", ["X", "U", "k", "F", "Jx", "Ju", "P"], ["X[k, {i}]", "U[k, {i}]", "P[{i}]"],
         ["F[{r}]", "Jx[{r}, {c}]", "Ju[{r}, {c}]"]))
     if plant.output is not None:
-        y = ca.vertcat(*plant.output(x, plant.parameters))
+        y = ca.vertcat(*plant.output(x, params))
         ny = y.shape[0]
-        yf = ca.Function("out", [x], [ca.densify(y), ca.densify(ca.jacobian(y, x))])
+        yf = ca.Function("out", [x, psym], [ca.densify(y), ca.densify(ca.jacobian(y, x))])
         parts.append(f"\nN_OUTPUTS = {ny}\n")
-        parts.append("\n@njit\n" + function_source(yf, "out", ["X", "k", "Y", "J"], ["X[k, {i}]"],
-                                                     ["Y[{r}]", "J[{r}, {c}]"]))
+        parts.append("\n@njit\n" + function_source(yf, "out", ["X", "k", "Y", "J", "P"],
+                                                     ["X[k, {i}]", "P[{i}]"], ["Y[{r}]", "J[{r}, {c}]"]))
     else:
-        parts.append("\nN_OUTPUTS = 0\n\n\n@njit\ndef out(X, k, Y, J):\n    return 0\n")
+        parts.append("\nN_OUTPUTS = 0\n\n\n@njit\ndef out(X, k, Y, J, P):\n    return 0\n")
     src = "".join(parts)
     key = hashlib.sha256((salt + src).encode()).hexdigest()[:16]
     header = f'"""Generated by idmpc for plant {plant.name!r} (RK4 × {substeps}); do not edit."""\n'

@@ -21,20 +21,25 @@ from idmpc.errors import InputError
 __all__ = ["Linearizer", "rk4_function"]
 
 
-def rk4_expression(plant, Ts, substeps: int = 1):
+def rk4_expression(plant, Ts, substeps: int = 1, parameters: dict | None = None):
     """(x, u, x after Ts) as CasADi SX with RK4 (``substeps`` steps), u held; Ts may be a
-    number or an SX symbol."""
+    number or an SX symbol, and ``parameters`` a dict of SX symbols (default: the plant's
+    values)."""
     import casadi as ca
 
-    x, u, f = plant.symbolic()
-    fun = ca.Function("f", [x, u], [f])
+    x, u, f = plant.symbolic(parameters)
+    if parameters is None:
+        fun = ca.Function("f", [x, u], [f])
+        call = lambda xv: fun(xv, u)  # noqa: E731
+    else:   # f holds parameter symbols: inline it (a Function would call them free)
+        call = lambda xv: ca.substitute(f, x, xv)  # noqa: E731
     h = Ts / substeps
     xk = x
     for _ in range(substeps):
-        k1 = fun(xk, u)
-        k2 = fun(xk + h / 2 * k1, u)
-        k3 = fun(xk + h / 2 * k2, u)
-        k4 = fun(xk + h * k3, u)
+        k1 = call(xk)
+        k2 = call(xk + h / 2 * k1)
+        k3 = call(xk + h / 2 * k2)
+        k4 = call(xk + h * k3)
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x, u, xk
 

@@ -90,6 +90,7 @@ STEP_LAYOUT = (
     ("ut", "f", ("T", "m")), ("xt", "f", ("T + 1", "nx")),
     ("sx", "f", ("n",)), ("su", "f", ("m",)), ("trust", "f", ("1",)),   # SQP trust region
     ("sqp", "i", ("1",)),                                              # SQP iterations
+    ("par", "f", ("npar",)),                                           # plant parameters
 )
 
 
@@ -103,7 +104,7 @@ def _unpack_source() -> str:
     """The lines of mpc_step that cut every array of the layout from fb and ib."""
     from idmpc.qp.riccati import WORKSPACE
 
-    consts = {"n": "N_STATES", "nx": "NX", "m": "NU", "ny": "N_OUTPUTS"}
+    consts = {"n": "N_STATES", "nx": "NX", "m": "NU", "ny": "N_OUTPUTS", "npar": "N_PARAMS"}
     lines = ["o = 0", "oi = 0"]
     for name, kind, shape in _full_layout():
         dims = ", ".join(" ".join(consts.get(t, t) for t in e.split()) for e in shape)
@@ -113,11 +114,11 @@ def _unpack_source() -> str:
     return "".join(f"    {line}\n" for line in lines)
 
 
-def buffer_views(T: int, n: int, nx: int, m: int, ny: int):
+def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0):
     """(fb, ib, views by name) of the layout, as numpy arrays (for Python to fill)."""
     from idmpc.qp.riccati import shape_of
 
-    sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny)
+    sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny, npar=npar)
     shapes = [(name, kind, shape_of(shape, **sizes)) for name, kind, shape in _full_layout()]
     nf = sum(math.prod(sh) for _, kind, sh in shapes if kind == "f")
     ni = sum(math.prod(sh) for _, kind, sh in shapes if kind == "i")
@@ -147,8 +148,8 @@ def _kernel_source(nx: int, m: int) -> str:
     a = step.index("@njit\ndef mpc_step(")
     b = step.index("\n@njit", a + 1) if "\n@njit" in step[a + 1:] else len(step)
     zstep = step[a:b].replace("def mpc_step(", "def mpc_step_zoh(")
-    for old, new in (("lin(xp, us, 0, Ts, A, B, c)", "lin_zoh(xp, us, 0, Ts, A, B, c, zw)"),
-                     ("lin(xp, up, k, Ts, A, B, c)", "lin_zoh(xp, up, k, Ts, A, B, c, zw)")):
+    for old, new in (("lin(xp, us, 0, Ts, A, B, c, par)", "lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)"),
+                     ("lin(xp, up, k, Ts, A, B, c, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)")):
         if old not in zstep:
             raise RuntimeError(f"kernel template: {old!r} not found")   # (caught by the tests)
         zstep = zstep.replace(old, new)
@@ -272,7 +273,10 @@ class KernelMPC:
         mod = self._mod
         # every array of the step lives in two flat buffers (STEP_LAYOUT); the named
         # views below are how Python fills them
-        self._fb, self._ib, v = buffer_views(T, n, nx, m, int(mod.N_OUTPUTS))
+        self._fb, self._ib, v = buffer_views(T, n, nx, m, int(mod.N_OUTPUTS), int(mod.N_PARAMS))
+        # the plant's parameters are run-time values of the compiled step (one compile per
+        # plant structure and size): with_parameters() only refills them
+        v["par"][:] = [float(plant.parameters[name]) for name in mod.PARAMETERS]
         wx2, wu2, wd2, PT, B, Q, M, R = (v[k] for k in ("wx2", "wu2", "wd2", "PT", "B", "Q", "M", "R"))
         self._yref = v["yref"]
         self._lq = dict(x0=v["x0a"], A=v["A"], B=B, c=v["c"], Q=Q, M=M, R=R, q=v["q"], r=v["r"],
@@ -321,6 +325,16 @@ class KernelMPC:
         if hasattr(self._step, "disable_compile"):
             self._step.disable_compile()
         self.load_seconds = time.perf_counter() - t0
+
+    def with_parameters(self, **changes) -> KernelMPC:
+        """The same controller for the plant with some parameters changed.
+
+        The parameters are run-time values of the compiled step, so this compiles
+        nothing: it builds new buffers (and the terminal weight of the new model) around
+        the same compiled module — milliseconds, not the ~20 s of a compile.
+        """
+        return KernelMPC(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
+                         pdas_passes=self.pdas_passes)
 
     def _blank(self):
         T, n, m = self.T, self.n, self.m

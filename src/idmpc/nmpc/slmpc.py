@@ -497,6 +497,11 @@ class SLMPC:
         return (M.data.astype(int) - 1), M
 
     # ------------------------------------------------------------ per step
+    def with_parameters(self, **changes) -> SLMPC:
+        """The same controller for the plant with some parameters changed (as
+        :meth:`KernelMPC.with_parameters <idmpc.nmpc.kernel.KernelMPC.with_parameters>`)."""
+        return SLMPC(self.plant.with_parameters(**changes), self.settings)
+
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
         """Start: hold x₀ and u_{−1} over the horizon."""
         x0 = np.asarray(x0, dtype=float).reshape(-1)

@@ -94,13 +94,14 @@ class Plant:
                              f"known: {sorted(self.parameters)}")
         return dataclasses.replace(self, parameters={**self.parameters, **changes})
 
-    def symbolic(self):
-        """(x, u, ẋ) as CasADi SX."""
+    def symbolic(self, parameters: dict | None = None):
+        """(x, u, ẋ) as CasADi SX; ``parameters`` (default: the plant's values) may hold
+        SX symbols, for code that takes the parameters at run time."""
         import casadi as ca
 
         x = ca.SX.sym("x", self.n)
         u = ca.SX.sym("u", self.m)
-        f = self.dynamics(x, u, self.parameters)
+        f = self.dynamics(x, u, self.parameters if parameters is None else parameters)
         if isinstance(f, np.ndarray):   # an np.array of CasADi expressions
             f = list(f.ravel())
         if isinstance(f, list | tuple):
