@@ -14,7 +14,6 @@ import signal
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -322,29 +321,60 @@ def _idmpc(args, cwd, timeout=300, **kw):
                           env=ENV, cwd=cwd, timeout=timeout, **kw)
 
 
+class _Result:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def _in_process(argv, cwd) -> _Result:
+    """``idmpc ARGS`` through the CLI's own entry point in this process (its exit code and
+    streams), with argparse's SystemExit taken as the exit code it carries."""
+    import contextlib
+    import io
+
+    from idmpc.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(argv))
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        os.chdir(old)
+    return _Result(code, out.getvalue(), err.getvalue())
+
+
+def _argv(case, workdir):
+    return [a.replace("{tmp}", str(workdir)) for a in case[1]]
+
+
 @pytest.fixture(scope="module")
 def cli_results(workdir):
-    """Every CLI case run once, two at a time (they are independent processes)."""
-    def one(case):
-        name, argv, _, _ = case
-        argv = [a.replace("{tmp}", str(workdir)) for a in argv]
-        cwd = workdir / "cwd" / name
+    """Every CLI case once, through the CLI's entry point in this process (the imports are
+    paid once); a sample of them also runs as real processes (test_cli_subprocess_sample)."""
+    results = {}
+    for case in CLI_CASES:
+        cwd = workdir / "cwd" / case[0]
         cwd.mkdir(parents=True, exist_ok=True)
-        return name, _idmpc(argv, cwd)
-
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        return dict(pool.map(one, CLI_CASES))
+        results[case[0]] = _in_process(_argv(case, workdir), cwd)
+    return results
 
 
-def test_catalogue_is_large():
-    assert len(CLI_CASES) + len(API_CASES) >= 120
-    assert len({c[0] for c in CLI_CASES}) == len(CLI_CASES)
+#: One case of each class, run as a real `python -m idmpc.cli` process each.
+SUBPROCESS_SAMPLE = ["unknown-key", "fir-with-a", "gamma-nan", "N-float", "order-600", "band-reversed",
+                     "constraint-freq-above-pi", "hessian-ragged", "name-escape", "set-twice", "jobs-minus-two",
+                     "unknown-option", "missing-scenario", "N-1e9", "du-bounds-negative", "wrap-out-of-range",
+                     "mismatch-unknown", "engine-with-nmpc", "signal-period-prbs", "signal-out-under-file",
+                     "identify-unknown", "sweep-grid-twice", "scenario-bad-toml", "out-is-file", "out-proc",
+                     "unstable-experiment-loop", "mpc-diverges", "infeasible-design"]
 
 
-@pytest.mark.parametrize("case", CLI_CASES, ids=[c[0] for c in CLI_CASES])
-def test_cli_bad_input(case, cli_results):
-    name, _, code, text = case
-    r = cli_results[name]
+def _check(case, r):
+    _, _, code, text = case
     err = r.stderr.strip()
     assert "Traceback" not in r.stderr + r.stdout, err
     assert r.returncode == code, f"exit {r.returncode} (expected {code}): {err}"
@@ -354,6 +384,23 @@ def test_cli_bad_input(case, cli_results):
     assert start is not None, err
     assert 1 <= len(lines) - start <= 3, err
     assert text in err, err
+
+
+@pytest.mark.parametrize("name", SUBPROCESS_SAMPLE)
+def test_cli_subprocess_sample(name, workdir, tmp_path):
+    case = next(c for c in CLI_CASES if c[0] == name)
+    argv = [a.replace(str(workdir / "diverge"), str(tmp_path / "diverge")) for a in _argv(case, workdir)]
+    _check(case, _idmpc(argv, tmp_path))
+
+
+def test_catalogue_is_large():
+    assert len(CLI_CASES) + len(API_CASES) >= 120
+    assert len({c[0] for c in CLI_CASES}) == len(CLI_CASES)
+
+
+@pytest.mark.parametrize("case", CLI_CASES, ids=[c[0] for c in CLI_CASES])
+def test_cli_bad_input(case, cli_results):
+    _check(case, cli_results[case[0]])
 
 
 # (id, callable, error class, text)
