@@ -236,6 +236,13 @@ def load_kernel(plant, substeps: int, nx: int):
     return mod
 
 
+def _compiled(mod, entry: str) -> bool:
+    """Whether numba's on-disk cache already holds ``entry`` of a generated module."""
+    path = Path(getattr(mod, "__file__", "") or "")
+    pyc = path.parent / "__pycache__"
+    return pyc.is_dir() and any(pyc.glob(f"{path.stem}.{entry}-*.nbi"))
+
+
 class KernelMPC:
     """Successive-linearization MPC on the compiled engine (same interface as SLMPC).
 
@@ -321,6 +328,11 @@ class KernelMPC:
         self._step = mod.mpc_step_zoh if s.discretization == "zoh" else mod.mpc_step
         self._args = (self._fb, self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         xo, uo, Wo = self._blank()
+        entry = "mpc_step_zoh" if s.discretization == "zoh" else "mpc_step"
+        if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
+            print(f"idmpc: compiling the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, "
+                  f"{entry}) once, about 20 s; later runs load it from {cache_dir()}", file=sys.stderr,
+                  flush=True)
         self._step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
         if hasattr(self._step, "disable_compile"):
             self._step.disable_compile()
