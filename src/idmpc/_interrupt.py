@@ -45,6 +45,11 @@ def _handler(signum, frame):
     if _PENDING["signal"] is not None and signum == signal.SIGINT:
         raise KeyboardInterrupt   # a second Ctrl-C: stop now
     _PENDING["signal"] = name
+    if signum == signal.SIGINT:   # (Python runs handlers in the main thread: printing is safe)
+        import sys
+
+        print(f"\nidmpc: {name}: stopping at the next safe point, keeping what is done "
+              "(Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
 
 
 @contextlib.contextmanager
