@@ -26,3 +26,20 @@ def test_fir_p_control_example_reproduces_the_oracle():
 def test_swingup_example_catches_the_pendulum():
     out = _run("swingup.py")
     assert float(re.search(r"\|θp − π\| = ([0-9.e+-]+)", out).group(1)) < 1e-3
+
+
+def test_readme_python_blocks_run():
+    """The README's library examples run as written (the documented entry points exist)."""
+    import re
+
+    text = (EXAMPLES.parent / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) >= 2
+    namespace = {}
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), namespace)
+    run = namespace["run"]
+    import numpy as np
+
+    upright_error = (run.x[-1, 0] - np.pi + np.pi) % (2 * np.pi) - np.pi   # wrapped
+    assert run.status == "completed" and abs(upright_error) < 1e-3      # the swing-up caught it

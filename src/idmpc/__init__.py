@@ -22,6 +22,13 @@ Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
     :func:`simulate_closed_loop`, :class:`ApplicationCost` (V_app),
     :func:`central_difference_hessian`, :func:`quadratic_fit_hessian`,
     :func:`ellipsoid_hessian`, :func:`classification_agreement`.
+Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
+    :class:`Plant`, :func:`get_plant`, :class:`NMPCSettings`, :func:`make_controller`
+    (the fastest engine for the settings: the compiled kernel where it applies, else
+    OSQP), :func:`simulate_mpc`.
+Errors (:mod:`idmpc.errors`)
+    :class:`IdmpcError`: :class:`InputError` (exit 2 of the CLI), :class:`NumericalError`
+    (exit 3), :class:`Interrupted` (130).
 Parallel evaluation
     :func:`parallel_map`.
 Validation (:mod:`idmpc.validation`)
@@ -40,6 +47,11 @@ parameters in the order of ``model.names``; λ₀ is the innovation variance.
 from idmpc._version import __version__  # noqa: F401  (in __all__ below)
 
 _EXPORTS = {
+    'NMPCSettings': 'idmpc.nmpc',
+    'make_controller': 'idmpc.nmpc',
+    'Plant': 'idmpc.plants',
+    'get_plant': 'idmpc.plants',
+    'simulate_mpc': 'idmpc.sim.nonlinear',
     'ApplicationCost': 'idmpc.application',
     'HessianEstimate': 'idmpc.application',
     'central_difference_hessian': 'idmpc.application',
