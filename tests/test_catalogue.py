@@ -282,6 +282,8 @@ CLI_CASES = [
     ("bench-unknown", ["bench", "gpu"], 2, "invalid choice"),
     ("cache-older-no-clear", ["cache", "--older-than", "3"], 2, "--clear"),
     ("cache-older-negative", ["cache", "--clear", "--older-than", "-1"], 2, "--older-than"),
+    ("cache-show-unknown", ["cache", "--show", "rocket"], 2, "--show rocket"),
+    ("cache-show-and-clear", ["cache", "--show", "cart_pole", "--clear"], 2, "--show"),
     # -- files and output paths
     ("scenario-missing-file", ["design", "{tmp}/none.toml"], 2, "none.toml"),
     ("scenario-bad-toml", ["design", "{tmp}/bad.toml"], 2, "invalid TOML"),

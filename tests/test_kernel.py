@@ -546,6 +546,9 @@ def test_parameter_sets_of_one_plant_share_one_compiled_kernel():
     heavier = plant.with_parameters(m=0.35, J=5.0e-3)
     b = a.with_parameters(m=0.35, J=5.0e-3)
     assert K._MODULES == before and b._mod is a._mod          # no new module, no compile
+    src = a.source_path.read_text()                            # inspectable, parameters not literals
+    assert "PARAMETERS = ('J', 'Jr', 'm', 'l', 'g', 'k')" in src and "def lin(X, U, k, dt, A, B, c, P):" in src
+    assert repr(plant.parameters["Jr"]) not in src
     assert b.plant.parameters["m"] == 0.35 and a.plant.parameters["m"] == plant.parameters["m"]
     x0 = np.array([np.pi - 0.3, 0.0, 0.0, 0.0])
     from idmpc.sim.nonlinear import simulate_mpc

@@ -110,6 +110,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: {exc.category}: " + "\n".join(msg) + (f"\n  {hint}" if hint else ""),
                   file=sys.stderr)
             return exc.exit_code
+        except BrokenPipeError:   # the reader of our output went away (`| head`): not a failure
+            import os as _os
+
+            _os.dup2(_os.open(_os.devnull, _os.O_WRONLY), sys.stdout.fileno())
+            return EXIT_OK
         except MemoryError:
             if debug:
                 raise

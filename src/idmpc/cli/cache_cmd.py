@@ -17,12 +17,26 @@ def register(sub) -> None:
     p.add_argument("--clear", action="store_true", help="remove the kernels (all, or see --older-than)")
     p.add_argument("--older-than", type=float, default=None, metavar="DAYS",
                    help="with --clear: only kernels not used for DAYS days")
+    p.add_argument("--show", default=None, metavar="PLANT",
+                   help="print the generated source of PLANT's most recently used kernel")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     from idmpc.nmpc.kernel import cache_dir, clear_kernel_cache, kernel_cache_entries
 
+    if args.show is not None:
+        if args.clear:
+            raise InputError("--show and --clear do not go together", field="--show")
+        entries = [e for e in kernel_cache_entries() if e["plant"] == args.show]
+        if not entries:
+            known = sorted({e["plant"] for e in kernel_cache_entries()})
+            raise InputError(f"--show {args.show}: no compiled kernel of that plant in {cache_dir()} "
+                             f"(compiled: {', '.join(known) or 'none'})", field="--show")
+        latest = max(entries, key=lambda e: e["last_used"])
+        print(f"# {latest['file']}")
+        print(open(latest["file"]).read())
+        return 0
     if args.older_than is not None and not args.clear:
         raise InputError("--older-than needs --clear")
     if args.older_than is not None and not args.older_than >= 0:

@@ -338,6 +338,12 @@ class KernelMPC:
             self._step.disable_compile()
         self.load_seconds = time.perf_counter() - t0
 
+    @property
+    def source_path(self) -> Path:
+        """The generated module this controller runs (readable Python: the plant's
+        linearization, the specialized solver and the step)."""
+        return Path(self._mod.__file__)
+
     def with_parameters(self, **changes) -> KernelMPC:
         """The same controller for the plant with some parameters changed.
 
