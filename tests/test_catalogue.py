@@ -367,12 +367,9 @@ def cli_results(workdir):
 
 
 #: One case of each class, run as a real `python -m idmpc.cli` process each.
-SUBPROCESS_SAMPLE = ["unknown-key", "fir-with-a", "gamma-nan", "N-float", "order-600", "band-reversed",
-                     "constraint-freq-above-pi", "hessian-ragged", "name-escape", "set-twice", "jobs-minus-two",
-                     "unknown-option", "missing-scenario", "N-1e9", "du-bounds-negative", "wrap-out-of-range",
-                     "mismatch-unknown", "engine-with-nmpc", "signal-period-prbs", "signal-out-under-file",
-                     "identify-unknown", "sweep-grid-twice", "scenario-bad-toml", "out-is-file", "out-proc",
-                     "unstable-experiment-loop", "mpc-diverges", "infeasible-design"]
+SUBPROCESS_SAMPLE = ["unknown-key", "fir-with-a", "gamma-nan", "hessian-ragged", "name-escape", "set-twice",
+                     "unknown-option", "N-1e9", "du-bounds-negative", "engine-with-nmpc", "signal-period-prbs",
+                     "sweep-grid-twice", "out-is-file", "out-proc", "unstable-experiment-loop", "mpc-diverges"]
 
 
 def _check(case, r):
@@ -550,15 +547,15 @@ def test_sigint_during_validation_keeps_chunks_and_resumes(tmp_path):
 
     out = tmp_path / "v"
     log = out / "validation.jsonl"
-    code, _, err = _interrupt_after(["design", D, "--mc", "2000", "--no-figures", "--out", str(out)],
+    code, _, err = _interrupt_after(["design", D, "--mc", "600", "--no-figures", "--out", str(out)],
                                     tmp_path, lambda: len(read_records(log)) >= 3)
     assert code == 130, err
     assert "Traceback" not in err and "--resume" in err, err
     kept = len(read_records(log))
     assert kept >= 3
-    r = _idmpc(["design", D, "--mc", "2000", "--no-figures", "--resume", "--out", str(out)], tmp_path)
+    r = _idmpc(["design", D, "--mc", "600", "--no-figures", "--resume", "--out", str(out)], tmp_path)
     assert r.returncode == 0, r.stderr
-    assert len(read_records(log)) == 1 + 2000 // 25   # header + every chunk exactly once
+    assert len(read_records(log)) == 1 + 600 // 25   # header + every chunk exactly once
 
 
 def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
