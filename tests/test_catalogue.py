@@ -562,7 +562,6 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
     import json
 
     out = tmp_path / "m"
-    started = tmp_path / "m-started"
     # the OSQP engine: no kernel compile inside the test; a long run so the signal lands mid-way
     args = ["mpc", M, "--engine", "osqp", "--steps", "100000", "--no-animation", "--out", str(out)]
     p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
@@ -570,7 +569,6 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
     time.sleep(8.0)   # imports, the CasADi functions, a few hundred samples
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
-    del started
     assert p.returncode == 130, err
     assert "Traceback" not in err and "samples" in err, err
     res = json.loads((out / "result.json").read_text())

@@ -120,7 +120,7 @@ def test_mpc_command_errors(tmp_path, capsys):
     assert main(["mpc", "fir-mpc-constrained", "--out", str(tmp_path)]) == 2
     assert "is a 'design' scenario" in capsys.readouterr().err
     assert main(["mpc", "pendulum-balance", "--set", "mpc.horizon=0", "--out", str(tmp_path)]) == 2
-    assert "mpc.horizon: must be an integer ≥ 1" in capsys.readouterr().err
+    assert "mpc.horizon: must be ≥ 1" in capsys.readouterr().err
 
 
 def test_cache_lists_and_clears_kernels_by_last_use(tmp_path, capsys, monkeypatch):

@@ -147,7 +147,7 @@ def test_bad_plant_and_settings_are_clear_errors():
         Plant("bad", ("a", "b"), ("u",), lambda x, u, p: [x[1]], {}, ((-1.0,), (1.0,)))
     with pytest.raises(ValueError, match="lower .* > upper"):
         Plant("bad", ("a",), ("u",), lambda x, u, p: [u[0]], {}, ((1.0,), (-1.0,)))
-    with pytest.raises(ValueError, match="horizon must be an integer ≥ 1"):
+    with pytest.raises(ValueError, match="horizon must be ≥ 1"):
         _pendulum_settings(horizon=0)
     mpc = SLMPC(reaction_wheel_pendulum(), _pendulum_settings())
     with pytest.raises(NotFiniteError, match="x0 must be 4 finite numbers"):

@@ -1,4 +1,4 @@
-"""Built-in true systems (../shared/PLANTS.md, input-design examples).
+"""Built-in true systems (the input-design examples).
 
 Each is a model at its θ₀ with its noise variance λ₀, used by examples, the
 CLI (``idmpc identify NAME``) and the tests.

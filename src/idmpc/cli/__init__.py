@@ -111,9 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return exc.exit_code
         except BrokenPipeError:   # the reader of our output went away (`| head`): not a failure
-            import os as _os
-
-            _os.dup2(_os.open(_os.devnull, _os.O_WRONLY), sys.stdout.fileno())
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return EXIT_OK
         except MemoryError:
             if debug:

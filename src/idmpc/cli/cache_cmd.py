@@ -35,7 +35,9 @@ def run(args) -> int:
                              f"(compiled: {', '.join(known) or 'none'})", field="--show")
         latest = max(entries, key=lambda e: e["last_used"])
         print(f"# {latest['file']}")
-        print(open(latest["file"]).read())
+        from pathlib import Path
+
+        print(Path(latest["file"]).read_text())
         return 0
     if args.older_than is not None and not args.clear:
         raise InputError("--older-than needs --clear")

@@ -114,7 +114,7 @@ def run(args) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     from idmpc.scenario.resources import check_design_resources
 
-    check_design_resources(scenario, runs=runs, max_memory=getattr(args, "max_memory", None))
+    check_design_resources(scenario, runs=runs, jobs=args.jobs, max_memory=args.max_memory)
     out = Path(args.out or f"results/{scenario.name}")
     with RunFolder(out) as folder:
         jobs = resolve_jobs(args)

@@ -65,7 +65,7 @@ class MPCSettings:
     horizon : int
         Prediction horizon T ≥ 1.
     input_weight : float
-        λ_u ≥ 0 on u² (PLANTS.md: 0.01).
+        λ_u ≥ 0 on u² (the built-in scenarios: 0.01).
     rate_weight : float
         λ_Δ ≥ 0 on (Δu)².
     u_bounds, du_bounds, y_bounds : (float, float) or None

@@ -1,4 +1,4 @@
-"""The DC motor with a flexible shaft (thesis §3.4.1, eq. (3.38); PLANTS.md).
+"""The DC motor with a flexible shaft (thesis §3.4.1, eq. (3.38)).
 
 States x = [φ₁, φ̇₁, φ₂, φ̇₂] [rad, rad/s], input armature voltage u [V],
 output y = φ₂ [rad]. With P₁ = J₁ + J_R f_T², P₂ = f_R f_T² + f₁ + f_S and
@@ -25,7 +25,7 @@ __all__ = ["DCMotorParameters", "dc_motor", "dc_motor_matrices", "dc_motor_speed
 
 @dataclass(frozen=True)
 class DCMotorParameters:
-    """Physical parameters of the DC motor (SI units; PLANTS.md values as defaults).
+    """Physical parameters of the DC motor (SI units; the thesis's values as defaults).
 
     Attributes
     ----------
@@ -106,11 +106,11 @@ def dc_motor(
     Parameters
     ----------
     Ts : float
-        Sampling period [s] (PLANTS.md: 0.05 s).
+        Sampling period [s] (default 0.05 s).
     free : tuple of str
         Names of the parameters that form θ (the rest stay at ``parameters``).
     parameters : DCMotorParameters, optional
-        Physical values (defaults: PLANTS.md).
+        Physical values (defaults: the thesis's).
 
     Returns
     -------

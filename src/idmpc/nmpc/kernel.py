@@ -291,16 +291,11 @@ class KernelMPC:
                         x=v["xs"], u=v["us"])
         if s.x_bounds is not None:   # soft state bounds: weight ρ / scale² per bounded state
             xlo, xhi, wpen = v["xlo"], v["xhi"], v["wpen"]
-            xlo[:], xhi[:] = (np.asarray(b, float).reshape(-1) for b in s.x_bounds)
-            if xlo.size != n or np.any(xlo > xhi):
-                raise DimensionError(f"x_bounds must be {n} lower ≤ upper values")
+            xlo[:], xhi[:] = s.x_bounds   # checked: NMPCSettings (lower < upper), check_sizes (n)
             bounded = np.isfinite(xlo) | np.isfinite(xhi)
             wpen[:] = np.where(bounded, s.state_bound_weight / np.asarray(plant.x_scale, float) ** 2, 0.0)
         if ny:
-            wy = np.asarray(s.output_weight, float).reshape(-1)
-            if wy.size != ny:
-                raise DimensionError(f"output_weight must have {ny} entries for plant {plant.name!r}")
-            v["wy2"][:] = wy**2
+            v["wy2"][:] = s.output_weight**2   # its size: check_sizes
         self._ny = ny
         wx2[:], wu2[:], wd2[:] = s.state_weight**2, s.input_weight**2, wd**2
         self.P_T = terminal_weight(plant, s)

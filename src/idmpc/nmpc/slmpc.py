@@ -114,29 +114,14 @@ class NMPCSettings:
     jit: bool = True
 
     def __post_init__(self):
-        import math
         import numbers
 
-        def real(name, value, *, minimum=None, strict=True):
-            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-                raise InputError(f"{name} must be a finite number, got {value!r}", field=name)
-            if minimum is not None and (value <= minimum if strict else value < minimum):
-                raise InputError(f"{name} must be {'>' if strict else '≥'} {minimum:g}, got {value}",
-                                 field=name)
-            return float(value)
+        from idmpc import _checks
 
-        def whole(name, value, minimum):
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-                raise InputError(f"{name} must be an integer ≥ {minimum}, got {value!r}", field=name)
-            return int(value)
-
-        real("Ts", self.Ts, minimum=0.0)
-        object.__setattr__(self, "horizon", whole("horizon", self.horizon, 1))
-        object.__setattr__(self, "substeps", whole("substeps", self.substeps, 1))
-        object.__setattr__(self, "iterations", whole("iterations", self.iterations, 1))
-        object.__setattr__(self, "max_iter", whole("max_iter", self.max_iter, 1))
-        real("eps", self.eps, minimum=0.0)
-        real("trust_region", self.trust_region, minimum=0.0)
+        for name in ("Ts", "eps", "trust_region", "state_bound_weight"):
+            object.__setattr__(self, name, _checks.positive(getattr(self, name), name))
+        for name in ("horizon", "substeps", "iterations", "max_iter"):
+            object.__setattr__(self, name, _checks.integer(getattr(self, name), name, minimum=1))
         for name in ("state_weight", "input_weight", "target", "rate_weight", "output_weight",
                      "du_bounds"):
             raw = getattr(self, name)
@@ -186,7 +171,6 @@ class NMPCSettings:
         if self.state_bound_penalty not in ("exact", "quadratic"):
             raise InputError("state_bound_penalty must be 'exact' or 'quadratic', "
                              f"got {self.state_bound_penalty!r}", field="state_bound_penalty")
-        real("state_bound_weight", self.state_bound_weight, minimum=0.0)
         if isinstance(self.terminal, np.ndarray) or not isinstance(self.terminal, str):
             raise InputError("terminal must be 'dare', 'stage' or 'none' (a terminal weight matrix "
                              "is not supported yet)", field="terminal")
@@ -325,10 +309,6 @@ class SLMPC:
         else:
             self.xlo = np.asarray(s.x_bounds[0], float).reshape(-1)
             self.xhi = np.asarray(s.x_bounds[1], float).reshape(-1)
-            if self.xlo.size != n or self.xhi.size != n:
-                raise DimensionError(f"x_bounds must have {n} lower and upper values")
-            if np.any(self.xlo > self.xhi):
-                raise InputError(f"x_bounds: lower {self.xlo} > upper {self.xhi}")
         self.bounded_states = np.nonzero(np.isfinite(self.xlo) | np.isfinite(self.xhi))[0]
         self._output = None
         if s.output_weight is not None:

@@ -1,4 +1,4 @@
-"""Built-in plants (thesis §3.4.2–3.4.3; parameter sets of PLANTS.md)."""
+"""Built-in plants (thesis §3.4.2–3.4.3, with the thesis's parameter sets)."""
 
 from __future__ import annotations
 

@@ -146,20 +146,15 @@ class MPCScenario:
         check_name(self.name)
         from idmpc.plants import PLANTS, get_plant
 
-        if self.plant.name not in PLANTS:
-            try:
-                get_plant(self.plant.name)
-            except ValueError as exc:
-                _fail("plant.name", str(exc))
         try:
             plant = get_plant(self.plant.name, **self.plant.parameters)
         except ValueError as exc:
-            _fail("plant.parameters", str(exc))
+            _fail("plant.name" if self.plant.name not in PLANTS else "plant.parameters", str(exc))
         try:
             plant.with_parameters(**self.simulation.mismatch)
         except ValueError as exc:
             _fail("simulation.mismatch", str(exc))
-        n, m = plant.n, plant.m
+        n = plant.n
         t, c = self.task, self.mpc
         # the task's sizes here; the controller's are checked by the library (NMPCSettings,
         # check_sizes) and reported under mpc.<field>
@@ -168,7 +163,6 @@ class MPCScenario:
             if value is not None and value != () and len(value) != n:
                 _fail(name, f"must have {n} entries (one per state of plant {plant.name}: "
                       f"{', '.join(plant.states)}), got {len(value)}")
-        del m
         if t.duration < c.Ts:
             _fail("task.duration", f"must be ≥ mpc.Ts = {c.Ts} s (at least one sample), got {t.duration}")
         if t.hold < c.Ts and t.reference == "none" and t.tolerance:
@@ -322,8 +316,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
            "max_state_bound_violation": xviol,
-           "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks
-           if run.status != "solver_failure" else run.fallbacks - 1,
+           "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
            "final_state": run.x[-1],
            "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
            "_plant": plant}

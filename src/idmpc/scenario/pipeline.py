@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc.errors import IdmpcError, InputError
+from idmpc.errors import IdmpcError, InputError, NumericalError
 
 __all__ = ["ExperimentDesign", "design_experiment", "write_outputs"]
 
@@ -175,8 +175,6 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         H = hess.matrix
     H, min_eig = _psd(H)
     if cost is not None and not np.any(H) and not s.design.constraints:
-        from idmpc.errors import NumericalError
-
         raise NumericalError("V''_app: the estimated Hessian is zero — the application's cost does not "
                              "change with θ at the probed steps, so no experiment is needed; check the "
                              "application (reference, horizon, weights) or raise hessian.level",

@@ -71,7 +71,7 @@ def _reject_unused(obj, where: str, why: str) -> None:
             _fail(f"{where}.{name}", f"does not apply {why}; remove it")
 
 
-def _sorted_unique(values, where: str, lo: float, hi: float, unit: str) -> None:
+def _in_range_unique(values, where: str, lo: float, hi: float, unit: str) -> None:
     """Frequencies (or similar): inside [lo, hi], without duplicates."""
     for i, v in enumerate(values):
         if not lo <= v <= hi:
@@ -396,7 +396,7 @@ class ConstraintSpec:
 
             if not self.frequencies:
                 _fail(f"{w}.frequencies", "must not be empty (omit it for the default grid)")
-            _sorted_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
+            _in_range_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
 
     def build(self):
         import numpy as np
@@ -454,9 +454,9 @@ class DesignSpec:
                   f"got {self.family!r}")
         if self.order < 1:
             _fail("design.order", f"must be ≥ 1, got {self.order}")
-        _reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" or
-                       "order" not in self.unused_fields() else "to family 'multisine' (its order is "
-                       "the number of lines of the grid: set period and band)")
+        _reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" else
+                       "to family 'multisine' (its order is the number of lines of the grid: set "
+                       "period and band)")
         from idmpc._vocabulary import OBJECTIVES
 
         if self.objective not in OBJECTIVES:

@@ -60,7 +60,7 @@ class MPCRun:
     records: list = field(repr=False, default_factory=list)
     status: str = "completed"     # or "interrupted", "diverged", "solver_failure"
     reason: str = ""
-    fallbacks: int = 0            # recovered QP failures (the shifted plan was applied)
+    fallbacks: int = 0            # recovered QP failures (a valid shifted plan was applied)
 
     def step_ms(self) -> dict:
         s = self.step_seconds * 1e3
@@ -146,7 +146,6 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         if keep_records:
             recs.append(rec)
         if rec.fallback:
-            fallbacks += 1
             run_of_fallbacks += 1
             why = None
             if k == 0:
@@ -158,6 +157,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
             if why:
                 fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
                                  f"(t = {k * s.Ts:.4g} s)"), "solver_failure")
+            fallbacks += 1
         else:
             run_of_fallbacks = 0
         viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
