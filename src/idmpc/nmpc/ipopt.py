@@ -60,14 +60,18 @@ class IpoptMPC:
         if s.du_bounds is not None:
             du_all = ca.horzcat(U[:, 0] - up, U[:, 1:] - U[:, :-1])
             g.append(ca.vec(du_all))
-        ib, nb = aux.bounded_states, aux.bounded_states.size
+        ib = aux.bounded_states
+        hard = s.state_bound_penalty == "hard"
+        nb = 0 if hard else ib.size      # hard bounds are bounds on X (stages 1…T), no slacks
         S = ca.MX.sym("S", nb, T)
-        if nb:  # soft state bounds, the same penalty as the SLMPC's: ρ(s̃² + s̃), s̃ = s/scale
+        if nb:  # soft state bounds, the same penalty as the SLMPC's: ρ(s̃² + s̃) ("exact") or
+            #     ρ s̃² ("quadratic"), s̃ = s/scale
             sb = aux.sx[ib]
             rho = s.state_bound_weight
+            linear = 0.0 if s.state_bound_penalty == "quadratic" else 1.0
             for k in range(T):
                 sk = S[:, k] / sb
-                J += rho * (ca.sumsqr(sk) + ca.sum1(sk))
+                J += rho * (ca.sumsqr(sk) + linear * ca.sum1(sk))
                 g.append(X[ib.tolist(), k + 1] - S[:, k])
                 g.append(X[ib.tolist(), k + 1] + S[:, k])
         # decision variables scaled to order one: X = Xs · sx, U = Us · su, S = Ss · sb
@@ -89,6 +93,12 @@ class IpoptMPC:
                               np.zeros(nb * T)])
         ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(plant.u_bounds[1] / su, T),
                               np.full(nb * T, np.inf)])
+        if hard and ib.size:
+            lo_x = np.full((T + 1, n), -np.inf)
+            hi_x = np.full((T + 1, n), np.inf)
+            lo_x[1:, ib], hi_x[1:, ib] = aux.xlo[ib], aux.xhi[ib]
+            lbx[: n * (T + 1)] = (lo_x / sx).ravel()
+            ubx[: n * (T + 1)] = (hi_x / sx).ravel()
         self._lbx, self._ubx = lbx, ubx
         n_du = T * m if s.du_bounds is not None else 0
         ng = self._ng_dyn + n_du + 2 * nb * T

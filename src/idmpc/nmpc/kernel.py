@@ -52,13 +52,54 @@ class KernelUnsupported(UnsupportedError):
 
 def kernel_support(settings) -> str:
     """'' when the compiled engine can run these settings, else the reason it cannot."""
-    s = settings
-    if s.x_bounds is not None and s.state_bound_penalty != "quadratic":
-        return ("soft state bounds with the exact penalty ρ(s² + s) run on the OSQP engine "
-                "(state_bound_penalty = 'quadratic' runs on the compiled one)")
     if not numba_available():
         return f"numba is not available ({numba_reason()})"
     return ""
+
+
+def constraint_rows(plant, settings, nx: int) -> dict | None:
+    """The interior point's rows lg ≤ Gx x + Gu u ≤ ug per stage, or None when the
+    active set holds every constraint (input boxes, rates, a quadratic state penalty).
+
+    Rows: the input bounds and rate bounds (u_k − u_{k−1}, with u_{k−1} the augmented
+    state) at stages 0…T−1, and the bounded states at stages 1…T (x_0 is measured).
+    A soft state row's violation s, in units of the state's scale σ (``plant.x_scale``),
+    costs ρ(s/σ + (s/σ)²) (``"exact"``, as the OSQP engine) and a hard row's fallback is
+    that same penalty (``soft_fb``).
+    """
+    s = settings
+    if s.x_bounds is None or s.state_bound_penalty == "quadratic":
+        return None
+    n, m, T = plant.n, plant.m, int(s.horizon)
+    xlo, xhi = s.x_bounds
+    bounded = [i for i in range(n) if np.isfinite(xlo[i]) or np.isfinite(xhi[i])]
+    rate = s.du_bounds is not None
+    nc = m * (2 if rate else 1) + len(bounded)
+    Gx, Gu = np.zeros((T + 1, nc, nx)), np.zeros((T + 1, nc, m))
+    lg, ug = np.full((T + 1, nc), -np.inf), np.full((T + 1, nc), np.inf)
+    rho1, rho2 = np.zeros((T + 1, nc)), np.zeros((T + 1, nc))
+    soft, soft_fb = np.zeros((T + 1, nc), np.int64), np.zeros((T + 1, nc), np.int64)
+    lo_u, hi_u = (np.asarray(b, float) for b in plant.u_bounds)
+    r = 0
+    for j in range(m):
+        Gu[:T, r, j] = 1.0
+        lg[:T, r], ug[:T, r] = lo_u[j], hi_u[j]
+        r += 1
+    if rate:
+        for j in range(m):
+            Gu[:T, r, j], Gx[:T, r, n + j] = 1.0, -1.0
+            lg[:T, r], ug[:T, r] = -s.du_bounds[j], s.du_bounds[j]
+            r += 1
+    scale = np.asarray(plant.x_scale, float)
+    for i in bounded:
+        Gx[1:, r, i] = 1.0
+        lg[1:, r], ug[1:, r] = xlo[i], xhi[i]
+        rho1[1:, r] = s.state_bound_weight / scale[i]
+        rho2[1:, r] = s.state_bound_weight / scale[i] ** 2
+        soft_fb[1:, r] = 1
+        soft[1:, r] = 0 if s.state_bound_penalty == "hard" else 1
+        r += 1
+    return dict(Gx=Gx, Gu=Gu, lg=lg, ug=ug, rho1=rho1, rho2=rho2, soft=soft, soft_fb=soft_fb)
 
 
 def cache_dir() -> Path:
@@ -91,34 +132,38 @@ STEP_LAYOUT = (
     ("sx", "f", ("n",)), ("su", "f", ("m",)), ("trust", "f", ("1",)),   # SQP trust region
     ("sqp", "i", ("1",)),                                              # SQP iterations
     ("par", "f", ("npar",)),                                           # plant parameters
+    # the interior point's constraint rows lg ≤ Gx x + Gu u ≤ ug per stage (idmpc.qp.ipm),
+    # soft (1) or hard (0), and soft_fb: the rows softened when the hard ones admit no point
+    ("Gx", "f", ("T + 1", "nc", "nx")), ("Gu", "f", ("T + 1", "nc", "m")),
+    ("lg", "f", ("T + 1", "nc")), ("ug", "f", ("T + 1", "nc")),
+    ("rho1", "f", ("T + 1", "nc")), ("rho2", "f", ("T + 1", "nc")),
+    ("soft", "i", ("T + 1", "nc")), ("soft_fb", "i", ("T + 1", "nc")),
+    ("has_hard", "i", ("1",)), ("flags", "i", ("1",)),                   # flags[0]: softened
+    ("ipm_iter", "i", ("1",)), ("ipm_tol", "f", ("1",)),
 )
 
 
 def _full_layout():
+    from idmpc.qp.ipm import IPM_WORKSPACE
     from idmpc.qp.riccati import WORKSPACE
 
-    return STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
+    return (STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
+            + tuple((f"iw_{name}", kind, shape) for name, kind, shape in IPM_WORKSPACE))
 
 
-def _unpack_source() -> str:
-    """The lines of mpc_step that cut every array of the layout from fb and ib."""
+def _workspaces():
+    from idmpc.qp.ipm import IPM_WORKSPACE
     from idmpc.qp.riccati import WORKSPACE
 
-    consts = {"n": "N_STATES", "nx": "NX", "m": "NU", "ny": "N_OUTPUTS", "npar": "N_PARAMS"}
-    lines = ["o = 0", "oi = 0"]
-    for name, kind, shape in _full_layout():
-        dims = ", ".join(" ".join(consts.get(t, t) for t in e.split()) for e in shape)
-        buf, off = ("fb", "o") if kind == "f" else ("ib", "oi")
-        lines.append(f"{name}, {off} = take{len(shape)}({buf}, {off}, {dims})")
-    lines.append("ws = (" + ", ".join(f"ws_{name}" for name, _, _ in WORKSPACE) + ")")
-    return "".join(f"    {line}\n" for line in lines)
+    return (("ws", tuple(f"ws_{name}" for name, _, _ in WORKSPACE)),
+            ("iw", tuple(f"iw_{name}" for name, _, _ in IPM_WORKSPACE)))
 
 
-def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0):
+def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0, nc: int = 0):
     """(fb, ib, views by name) of the layout, as numpy arrays (for Python to fill)."""
     from idmpc.qp.riccati import shape_of
 
-    sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny, npar=npar)
+    sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny, npar=npar, nc=nc)
     shapes = [(name, kind, shape_of(shape, **sizes)) for name, kind, shape in _full_layout()]
     nf = sum(math.prod(sh) for _, kind, sh in shapes if kind == "f")
     ni = sum(math.prod(sh) for _, kind, sh in shapes if kind == "i")
@@ -132,38 +177,10 @@ def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0):
 
 
 def _kernel_source(nx: int, m: int) -> str:
-    """The solver and the step, specialized to (nx, m): the sizes become constants."""
-    here = Path(__file__).parent
-    text = (here / "_step_template.py").read_text()
-    marker = "# --- kernel ---\n"
-    step = text[text.index(marker) + len(marker):]
-    step = "\n".join(line for line in step.splitlines() if not line.startswith("from idmpc.qp.riccati"))
-    head, tail = step.split(" = _views(fb, ib, T)   # @views\n")
-    head = head[:head.rindex("    (wx2,")]          # the stand-in unpacking, replaced
-    step = head + _unpack_source() + tail
-    # the exact ZOH: the matrix exponential, and a copy of the step that linearizes with it
-    # (a separate entry point, so RK4 users never compile it)
-    ztext = (here / "_zoh_template.py").read_text()
-    zoh = ztext[ztext.index("# --- zoh ---\n") + len("# --- zoh ---\n"):]
-    a = step.index("@njit\ndef mpc_step(")
-    b = step.index("\n@njit", a + 1) if "\n@njit" in step[a + 1:] else len(step)
-    zstep = step[a:b].replace("def mpc_step(", "def mpc_step_zoh(")
-    for old, new in (("lin(xp, us, 0, Ts, A, B, c, par)", "lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)"),
-                     ("lin(xp, up, k, Ts, A, B, c, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)")):
-        if old not in zstep:
-            raise RuntimeError(f"kernel template: {old!r} not found")   # (caught by the tests)
-        zstep = zstep.replace(old, new)
-    anchor = "    wb_old, wr_old, wb, wr = W_old[0]"
-    zstep = zstep.replace(anchor, "    zw = zoh_work()   # (the expm's scratch, once per step)\n" + anchor, 1)
-    step = step + "\n\n# ---- exact ZOH\n" + zoh + "\n\n" + zstep
-    solver = (here.parent / "qp" / "riccati.py").read_text()
-    solver = solver.replace("from __future__ import annotations\n", "")
-    # the compile options live in idmpc._jit: part of the source, so part of the cache key
-    jit = (here.parent / "_jit.py").read_text()
-    solver = "\n".join("# " + line for line in jit.splitlines()) + "\n" + solver
-    dims = (f"\n\nNX = {nx}\nNU = {m}\n\n\n@njit\ndef _dims(B):  # noqa: F811\n"
-            "    return B.shape[0], NX, NU\n")
-    return f"\n\n# ---- idmpc.qp.riccati (specialized)\n{solver}{dims}\n\n# ---- step\n{step}\n"
+    """The solvers, helpers and step variants of a module specialized to (nx, m)."""
+    from idmpc.nmpc.render import kernel_source
+
+    return kernel_source(nx, m, _full_layout(), _workspaces())
 
 
 _MODULES: dict = {}
@@ -261,7 +278,8 @@ class KernelMPC:
 
     engine = "kernel"
 
-    def __init__(self, plant, settings, *, max_iter: int = 200, pdas_passes: int = 6):
+    def __init__(self, plant, settings, *, max_iter: int = 200, pdas_passes: int = 6, ipm_iter: int = 60,
+                 ipm_tol: float = 1e-9):
         why = kernel_support(settings)
         if why:
             raise KernelUnsupported(why)
@@ -274,22 +292,36 @@ class KernelMPC:
         du = None if s.du_bounds is None else np.asarray(s.du_bounds, float).reshape(-1)
         aug = bool(np.any(wd != 0)) or du is not None
         nx = n + m if aug else n
-        self._mod = load_kernel(plant, s.substeps, nx)
+        self._mod = mod = load_kernel(plant, s.substeps, nx)
         self.max_iter, self.pdas_passes = int(max_iter), int(pdas_passes)
-        ny = int(self._mod.N_OUTPUTS) if s.output_weight is not None else 0
-        mod = self._mod
+        self.ipm_iter, self.ipm_tol = int(ipm_iter), float(ipm_tol)
+        ny = int(mod.N_OUTPUTS) if s.output_weight is not None else 0
+        self.ulo, self.uhi = (np.array(b, dtype=float) for b in plant.u_bounds)
+        rows = constraint_rows(plant, s, nx)
+        # the solver: the active set for input boxes, rates and a quadratic state penalty;
+        # the interior point when there are state rows it cannot hold (hard, exact penalty)
+        self.solver = "active_set" if rows is None else "ipm"
+        nc = 0 if rows is None else rows["lg"].shape[1]
         # every array of the step lives in two flat buffers (STEP_LAYOUT); the named
         # views below are how Python fills them
-        self._fb, self._ib, v = buffer_views(T, n, nx, m, int(mod.N_OUTPUTS), int(mod.N_PARAMS))
+        self._fb, self._ib, v = buffer_views(T, n, nx, m, int(mod.N_OUTPUTS), int(mod.N_PARAMS), nc)
         # the plant's parameters are run-time values of the compiled step (one compile per
         # plant structure and size): with_parameters() only refills them
         v["par"][:] = [float(plant.parameters[name]) for name in mod.PARAMETERS]
         wx2, wu2, wd2, PT, B, Q, M, R = (v[k] for k in ("wx2", "wu2", "wd2", "PT", "B", "Q", "M", "R"))
         self._yref = v["yref"]
+        self._flags = v["flags"]
         self._lq = dict(x0=v["x0a"], A=v["A"], B=B, c=v["c"], Q=Q, M=M, R=R, q=v["q"], r=v["r"],
                         lo=v["lo"], hi=v["hi"], dlo=v["dlo"], dhi=v["dhi"], iu=n if aug else -1,
                         x=v["xs"], u=v["us"])
-        if s.x_bounds is not None:   # soft state bounds: weight ρ / scale² per bounded state
+        if rows is not None:
+            for name, value in rows.items():
+                v[name][...] = value
+            v["has_hard"][0] = int(np.any(rows["soft"] != rows["soft_fb"]))
+            v["ipm_iter"][0] = self.ipm_iter
+            v["ipm_tol"][0] = self.ipm_tol
+            self._lq.update((k, v[k]) for k in ("Gx", "Gu", "lg", "ug", "soft", "rho1", "rho2"))
+        elif s.x_bounds is not None:   # quadratic state penalty: weight ρ / scale² per bounded state
             xlo, xhi, wpen = v["xlo"], v["xhi"], v["wpen"]
             xlo[:], xhi[:] = s.x_bounds   # checked: NMPCSettings (lower < upper), check_sizes (n)
             bounded = np.isfinite(xlo) | np.isfinite(xhi)
@@ -302,7 +334,6 @@ class KernelMPC:
         PT[:] = self.P_T
         v["target"][:] = s.target
         v["wrap"][list(s.wrap)] = 1
-        self.ulo, self.uhi = (np.array(b, dtype=float) for b in plant.u_bounds)
         v["ulo"][:], v["uhi"][:] = self.ulo, self.uhi
         v["lo"][:], v["hi"][:] = self.ulo, self.uhi
         v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if du is None else (-du, du)
@@ -317,13 +348,14 @@ class KernelMPC:
         self._ref_vectorized = None
         self._lti = s.linearization == "lti"
         self._Ts = float(s.Ts)
-        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0}
+        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0, "softened": 0}
         # compile (or load from the cache) now, not on the first sample; then no more
         # specializations: other argument types raise TypeError (step converts them)
-        self._step = mod.mpc_step_zoh if s.discretization == "zoh" else mod.mpc_step
-        self._args = (self._fb, self._ib, self._Ts, self._lti, self.max_iter, self.pdas_passes)
+        entry = ("mpc_step" + ("_ipm" if rows is not None else "")
+                 + ("_zoh" if s.discretization == "zoh" else ""))
+        self._step = getattr(mod, entry)
+        self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         xo, uo, Wo = self._blank()
-        entry = "mpc_step_zoh" if s.discretization == "zoh" else "mpc_step"
         if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
             print(f"idmpc: compiling the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, "
                   f"{entry}) once, about 20 s; later runs load it from {cache_dir()}", file=sys.stderr,
@@ -347,7 +379,7 @@ class KernelMPC:
         the same compiled module — milliseconds, not the ~20 s of a compile.
         """
         return KernelMPC(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
-                         pdas_passes=self.pdas_passes)
+                         pdas_passes=self.pdas_passes, ipm_iter=self.ipm_iter, ipm_tol=self.ipm_tol)
 
     def _blank(self):
         T, n, m = self.T, self.n, self.m
@@ -427,10 +459,14 @@ class KernelMPC:
             stats["fallbacks"] += 1
         elif st == 1:
             stats["capped"] += 1
+        softened = bool(self._flags[0])
+        if softened:
+            stats["softened"] += 1
         u = up[0].copy()
         new = _new_state(xp, up, u, state.k + 1, W)
         # linearization and solve are one fused call: its time is solve_seconds
-        rec = _new_record(_STATUS[st], max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp, up)
+        rec = _new_record(_STATUS[st], max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp, up,
+                          softened)
         return u, new, rec
 
 
@@ -442,10 +478,11 @@ def _new_state(xp, up, u, k, W) -> SLMPCState:
     return s
 
 
-def _new_record(status, sqp, it, solve_s, total_s, fallback, xp, up) -> StepRecord:
+def _new_record(status, sqp, it, solve_s, total_s, fallback, xp, up, softened) -> StepRecord:
     r = object.__new__(StepRecord)   # (as _new_state)
     r.__dict__.update(status=status, iterations=sqp, qp_iterations=it, linearize_seconds=math.nan,
-                      solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up)
+                      solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up,
+                      softened=softened)
     return r
 
 

@@ -57,16 +57,20 @@ class NMPCSettings:
     du_bounds : array_like, optional
         |Δu| ≤ du_bounds per input.
     x_bounds : (array_like, array_like), optional
-        Soft state bounds (lower, upper), ±inf where absent, on stages 1…T; a violation
-        s (in units of the state's scale, ``plant.x_scale``) costs ρ(s² + s) with
-        ``state_bound_penalty = "exact"``, ρ s² with ``"quadratic"``.
+        State bounds (lower, upper), ±inf where absent, on stages 1…T (x_0 is measured):
+        hard, or soft where a violation s (in units of the state's scale,
+        ``plant.x_scale``) costs ρ(s² + s) (``state_bound_penalty = "exact"``) or ρ s²
+        (``"quadratic"``).
     state_bound_weight : float
-        Weight ρ of the state-bound slacks.
-    state_bound_penalty : {"exact", "quadratic"}
-        "exact": ρ(s² + s) — the linear term makes the penalty exact (no violation
-        where the bounds can be met and ρ exceeds their multipliers); OSQP engine only.
-        "quadratic": ρ s² — smooth, violations of order 1/ρ where a bound is active;
-        both engines (the compiled one by a Newton method on the penalty's pieces).
+        Weight ρ of the state-bound slacks (and of the fallback of hard bounds).
+    state_bound_penalty : {"exact", "hard", "quadratic"}
+        "hard": the predicted states stay inside the bounds; where no input can keep
+        them there from the measured state, that step solves the "exact" version
+        instead and its record says ``softened``. "exact": ρ(s² + s) — the linear term
+        makes the penalty exact (no violation where the bounds can be met and ρ exceeds
+        their multipliers). "quadratic": ρ s² — smooth, violations of order 1/ρ where a
+        bound is active. Every engine runs all three (the compiled one: "quadratic" on
+        its active set, "hard" and "exact" on its interior point).
     discretization : {"rk4", "zoh"}
     substeps : int
         RK4 substeps per sample in the controller's model.
@@ -168,8 +172,8 @@ class NMPCSettings:
         if self.output_reference is not None and not callable(self.output_reference):
             raise InputTypeError("output_reference must be a function t [s] ↦ y_ref(t)",
                                  field="output_reference")
-        if self.state_bound_penalty not in ("exact", "quadratic"):
-            raise InputError("state_bound_penalty must be 'exact' or 'quadratic', "
+        if self.state_bound_penalty not in ("hard", "exact", "quadratic"):
+            raise InputError("state_bound_penalty must be 'hard', 'exact' or 'quadratic', "
                              f"got {self.state_bound_penalty!r}", field="state_bound_penalty")
         if isinstance(self.terminal, np.ndarray) or not isinstance(self.terminal, str):
             raise InputError("terminal must be 'dare', 'stage' or 'none' (a terminal weight matrix "
@@ -211,6 +215,9 @@ class StepRecord:
     fallback: bool
     x_plan: np.ndarray = field(repr=False)
     u_plan: np.ndarray = field(repr=False)
+    # hard state bounds admitted no solution from this state: the step solved their soft
+    # version (the exact penalty) instead
+    softened: bool = False
 
 
 def wrap_angle(a):
@@ -320,7 +327,7 @@ class SLMPC:
         self.sx, self.su = plant.x_scale, su
         self._build_pattern()
         self._solver = None
-        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
+        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "softened": 0}
 
     # ---------------------------------------------------------------- setup
     def _output_function(self):
@@ -428,8 +435,14 @@ class SLMPC:
         if self.settings.state_bound_penalty == "quadratic":
             self._qs[:] = 0.0
         inf = np.full(nb, np.inf)
+        # hard bounds: the slacks fixed at 0 (s ≤ 0 beside s ≥ 0); a step whose QP is then
+        # infeasible opens them again (the exact penalty) and says so
+        self._hard = self.settings.state_bound_penalty == "hard" and nb > 0
+        s_hi = np.zeros(nb) if self._hard else inf
         self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.bounded_states], np.zeros(nb)]), T)
-        self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, inf]), T)
+        self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, s_hi]), T)
+        self._slack_rows = (self._row_xb + np.arange(T)[:, None] * 3 * nb + 2 * nb
+                            + np.arange(nb)[None, :]).ravel()
         # per-step buffers: constant parts filled once, the changing slices written in place
         self._q_buf = np.zeros(self.nz)
         self._q_buf[nx + T * m :] = self._qs  # slack penalty: constant
@@ -624,6 +637,7 @@ class SLMPC:
         status = "solved"
         z = None
         it = 0
+        softened = False
         for it in range(self.settings.iterations):
             Pv, q, Av, lo, hi, tl = self._qp_data(xbar, ubar, x, state.u_prev, state.k)
             t_lin += tl
@@ -632,6 +646,11 @@ class SLMPC:
             except SolverError as exc:  # non-finite linearization: use the shifted plan
                 status = str(exc)
                 break
+            if self._hard and not res.status.ok:
+                hi = hi.copy()
+                hi[self._slack_rows] = np.inf     # the hard bounds admit no point: soften them
+                res = self._solve(Pv, q, Av, lo, hi, warm)
+                softened = True
             self.last_qp = (Pv, q, Av, lo, hi, res)  # for inspection (KKT checks, debugging)
             t_qp += res.solve_seconds
             qp_iters += res.iterations
@@ -665,6 +684,8 @@ class SLMPC:
         else:
             u = np.clip(ubar[0], self.ulo, self.uhi)
             new = SLMPCState(xbar, ubar, u, res.z, res.dual, state.k + 1)
+        if softened:
+            self.stats["softened"] += 1
         rec = StepRecord(status, it + 1, qp_iters, t_lin, t_qp, time.perf_counter() - t0, fallback,
-                         xbar, ubar)
+                         xbar, ubar, softened)
         return u, new, rec

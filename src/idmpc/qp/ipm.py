@@ -1,0 +1,523 @@
+"""LTV LQ problems with general stage constraints, hard or soft, by a Riccati interior point.
+
+The problem (the sparse (x, u) form of an MPC QP after linearization, as in
+:mod:`idmpc.qp.riccati`, with general constraints in place of the input boxes):
+
+    min  Σ_{k<T} ½ x_kᵀ Q_k x_k + x_kᵀ M_k u_k + ½ u_kᵀ R_k u_k + q_kᵀ x_k + r_kᵀ u_k
+         + ½ x_Tᵀ Q_T x_T + q_Tᵀ x_T  +  Σ_{soft sides} ρ1 s + ρ2 s²
+    s.t. x_{k+1} = A_k x_k + B_k u_k + c_k,   x_0 given,
+         lg_k ≤ Gx_k x_k + Gu_k u_k ≤ ug_k    (nc rows per stage, k = 0…T; at T, Gu_T is
+                                               ignored; ±inf where a side is absent)
+
+A soft side may be violated by s ≥ 0 at the cost ρ1 s + ρ2 s²: with ρ1 larger than the
+side's multiplier in the hard problem the penalty is exact — the soft solution is the
+hard one whenever that exists — and otherwise it is the least-penalty compromise.
+
+Why an interior point here (and the active set of :mod:`idmpc.qp.riccati` for boxes):
+state and mixed constraints couple the stages through the dynamics, so an active set of
+them cannot be eliminated stage by stage the way an input bound is; a primal-dual
+interior point keeps the stage structure for any linear constraint — each Newton step
+is one LQ problem whose stage weights gain Gᵀ diag(λ/t) G — and so costs one Riccati
+factorization (Mehrotra's predictor and corrector share it), O(T (n + m)³) per
+iteration and typically 8–15 iterations from any start (HPIPM's and FORCES's recipe).
+
+Newton step per constraint side (σ = −1 lower, +1 upper; g = σ(G z) − b ≤ 0, slack t,
+multiplier λ; the residuals r_p = g + t and r_c = λ t − σ_c μ):
+    Δλ = e + w a,   w = λ/t,   e = (λ r_p − r_c)/t,   a = σ G Δz,
+and for a soft side (g − s ≤ 0 with λ, t; s ≥ 0 with λ₂; r_s = ρ1 + 2ρ2 s − λ − λ₂) the
+slack's Newton equation eliminates Δs, leaving the same form with
+    w_eff = w (2ρ2 + w₂) / D,   e_eff = e − w (e + e₂ − r_s) / D,   D = 2ρ2 + w + w₂,
+where w₂ = λ₂/s and e₂ = −r_c2/s. The Newton step is then the LQ problem with
+Hessian H + Σ w_eff GᵀG and gradient ∇J + Σ σ (λ + e_eff) Gᵀ, dynamics in Δ form.
+
+Everything here is compiled by numba when it is available (as :mod:`idmpc.qp.riccati`,
+whose Riccati sweep it reuses); the compiled MPC engine copies this module too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from idmpc._jit import njit
+from idmpc.qp.riccati import LQ_CAPPED, LQ_FAILED, LQ_INFEASIBLE, LQ_SOLVED, _backward, _dims, _forward
+
+__all__ = ["IPM_WORKSPACE", "ipm_workspace", "solve_lq_ipm"]
+
+# The interior point's own workspace (beyond riccati.WORKSPACE): (name, dtype, shape in
+# T, nx, m, nc). Side-wise arrays carry (lower, upper) in their first axis.
+IPM_WORKSPACE = (
+    ("Qt", "f", ("T + 1", "nx", "nx")), ("Mt", "f", ("T", "nx", "m")), ("Rt", "f", ("T", "m", "m")),
+    ("qt", "f", ("T + 1", "nx")), ("rt", "f", ("T", "m")),            # the Newton step's LQ data
+    ("c0", "f", ("T", "nx")), ("dx", "f", ("T + 1", "nx")), ("du", "f", ("T", "m")),
+    ("mode0", "i", ("T", "m")), ("gz", "f", ("T + 1", "nc")), ("gd", "f", ("T + 1", "nc")),
+    ("t", "f", ("2", "T + 1", "nc")), ("lam", "f", ("2", "T + 1", "nc")),
+    ("s", "f", ("2", "T + 1", "nc")), ("lam2", "f", ("2", "T + 1", "nc")),
+    ("dt", "f", ("2", "T + 1", "nc")), ("dlam", "f", ("2", "T + 1", "nc")),
+    ("ds", "f", ("2", "T + 1", "nc")), ("dlam2", "f", ("2", "T + 1", "nc")),
+    ("W", "f", ("T + 1", "nc")), ("E", "f", ("T + 1", "nc")),
+    ("pi", "f", ("T + 1", "nx")), ("gu", "f", ("T", "m")),
+)
+
+
+def ipm_workspace(T: int, nx: int, m: int, nc: int):
+    """Preallocated arrays of :func:`solve_lq_ipm` (the order of ``IPM_WORKSPACE``)."""
+    from idmpc.qp.riccati import shape_of
+
+    return tuple(np.zeros(shape_of(shape, T=T, nx=nx, m=m, nc=nc), np.int64 if kind == "i" else float)
+                 for _, kind, shape in IPM_WORKSPACE)
+
+
+@njit
+def _rows(Gx, Gu, x, u, out, B):
+    """out[k, :] = Gx_k x_k + Gu_k u_k at every stage (Gu not at k = T; B gives the sizes).
+
+    (A loop over the stages inside, not a call per stage: a call numba does not inline
+    costs ~50 ns in reference counts of its array arguments; so are the sides' bounds
+    written out below rather than read through a helper.)
+    """
+    T, nx, m = _dims(B)
+    nc = Gx.shape[1]
+    for k in range(T + 1):
+        for i in range(nc):
+            s = 0.0
+            for j in range(nx):
+                s += Gx[k, i, j] * x[k, j]
+            if k < T:
+                for j in range(m):
+                    s += Gu[k, i, j] * u[k, j]
+            out[k, i] = s
+
+
+@njit
+def _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig_mu, dt, dlam, ds, dlam2,
+                    corrector, W, E):
+    """Per row: the Hessian weight W and gradient coefficient E of the Newton step's LQ
+    problem (both sides summed), for the centring target sig_mu; with ``corrector`` the
+    complementarity residual gains Mehrotra's second-order term from the affine step
+    (dt, dlam, ds, dlam2)."""
+    T1, nc = gz.shape
+    for k in range(T1):
+        for i in range(nc):
+            Wk, Ek = 0.0, 0.0
+            for side in range(2):
+                b = (-lg[k, i] if side == 0 else ug[k, i])
+                if not np.isfinite(b):
+                    continue
+                sg = -1.0 if side == 0 else 1.0
+                g = sg * gz[k, i] - b
+                tt, ll = t[side, k, i], lam[side, k, i]
+                rc = ll * tt - sig_mu
+                if corrector:
+                    rc += dt[side, k, i] * dlam[side, k, i]
+                if soft[k, i] != 0:
+                    ss, l2 = s[side, k, i], lam2[side, k, i]
+                    rp = g - ss + tt
+                    rs = rho1[k, i] + 2.0 * rho2[k, i] * ss - ll - l2
+                    rc2 = l2 * ss - sig_mu
+                    if corrector:
+                        rc2 += ds[side, k, i] * dlam2[side, k, i]
+                    w, e = ll / tt, (ll * rp - rc) / tt
+                    w2, e2 = l2 / ss, -rc2 / ss
+                    D = 2.0 * rho2[k, i] + w + w2
+                    Wk += w * (2.0 * rho2[k, i] + w2) / D
+                    Ek += sg * (ll + e - w * (e + e2 - rs) / D)
+                else:
+                    rp = g + tt
+                    Wk += ll / tt
+                    Ek += sg * (ll + (ll * rp - rc) / tt)
+            W[k, i], E[k, i] = Wk, Ek
+
+
+@njit
+def _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt):
+    """The Newton step's LQ data: H + Gᵀ diag(W) G and ∇J(z) + Gᵀ E, stage by stage."""
+    T, nx, m = _dims(M)
+    nc = W.shape[1]
+    for k in range(T + 1):
+        for i in range(nx):
+            s = q[k, i]
+            for j in range(nx):
+                s += Q[k, i, j] * x[k, j]
+                v = Q[k, i, j]
+                for l in range(nc):
+                    v += Gx[k, l, i] * W[k, l] * Gx[k, l, j]
+                Qt[k, i, j] = v
+            if k < T:
+                for a in range(m):
+                    s += M[k, i, a] * u[k, a]
+            for l in range(nc):
+                s += Gx[k, l, i] * E[k, l]
+            qt[k, i] = s
+        if k == T:
+            break
+        for i in range(nx):
+            for a in range(m):
+                v = M[k, i, a]
+                for l in range(nc):
+                    v += Gx[k, l, i] * W[k, l] * Gu[k, l, a]
+                Mt[k, i, a] = v
+        for a in range(m):
+            s = r[k, a]
+            for b in range(m):
+                s += R[k, a, b] * u[k, b]
+                v = R[k, a, b]
+                for l in range(nc):
+                    v += Gu[k, l, a] * W[k, l] * Gu[k, l, b]
+                Rt[k, a, b] = v
+            for i in range(nx):
+                s += M[k, i, a] * x[k, i]
+            for l in range(nc):
+                s += Gu[k, l, a] * E[k, l]
+            rt[k, a] = s
+
+
+@njit
+def _gradient_sweep(A, B, qt, rt, ws):
+    """The Riccati sweep for a new gradient on the factorization of the last
+    :func:`_backward` (every input free, c = 0): p_k = h_x + K_kᵀ h_u, kv_k = −H_uu⁻¹ h_u.
+    O(T (n + m) n) instead of O(T (n + m)³): Mehrotra's corrector costs a fraction of the
+    predictor. False when H_uu is not positive definite (it was in _backward)."""
+    p, K, kv, Huu = ws[1], ws[2], ws[3], ws[4]
+    L, rk = ws[14], ws[16]
+    T, nx, m = _dims(B)
+    for i in range(nx):
+        p[T, i] = qt[T, i]
+    for k in range(T - 1, -1, -1):
+        for a in range(m):
+            s = rt[k, a]
+            for l in range(nx):
+                s += B[k, l, a] * p[k + 1, l]
+            rk[a] = s
+        for i in range(nx):
+            s = qt[k, i]
+            for l in range(nx):
+                s += A[k, l, i] * p[k + 1, l]
+            for a in range(m):
+                s += K[k, a, i] * rk[a]
+            p[k, i] = s
+        for ia in range(m):               # H_uu = L Lᵀ, then kv = −L⁻ᵀ L⁻¹ h_u
+            for ib in range(ia + 1):
+                s = Huu[k, ia, ib]
+                for l in range(ib):
+                    s -= L[ia, l] * L[ib, l]
+                if ia == ib:
+                    if not s > 0.0:
+                        return False
+                    L[ia, ia] = np.sqrt(s)
+                else:
+                    L[ia, ib] = s / L[ib, ib]
+        for ia in range(m):
+            s = rk[ia]
+            for l in range(ia):
+                s -= L[ia, l] * kv[k, l]
+            kv[k, ia] = s / L[ia, ia]
+        for ia in range(m - 1, -1, -1):
+            s = kv[k, ia]
+            for l in range(ia + 1, m):
+                s -= L[l, ia] * kv[k, l]
+            kv[k, ia] = s / L[ia, ia]
+        for a in range(m):
+            kv[k, a] = -kv[k, a]
+    return True
+
+
+@njit
+def _directions(lg, ug, soft, rho1, rho2, gz, gd, t, lam, s, lam2, sig_mu, corrector,
+                dt, dlam, ds, dlam2):
+    """Δt, Δλ (and Δs, Δλ₂ of soft sides) from a = σ G Δz (gd holds G Δz); the
+    corrector's residuals use the affine directions held in dt, … on entry."""
+    T1, nc = gz.shape
+    for k in range(T1):
+        for i in range(nc):
+            for side in range(2):
+                b = (-lg[k, i] if side == 0 else ug[k, i])
+                if not np.isfinite(b):
+                    dt[side, k, i], dlam[side, k, i], ds[side, k, i], dlam2[side, k, i] = 0.0, 0.0, 0.0, 0.0
+                    continue
+                sg = -1.0 if side == 0 else 1.0
+                g = sg * gz[k, i] - b
+                a = sg * gd[k, i]
+                tt, ll = t[side, k, i], lam[side, k, i]
+                rc = ll * tt - sig_mu
+                if corrector:
+                    rc += dt[side, k, i] * dlam[side, k, i]
+                if soft[k, i] != 0:
+                    ss, l2 = s[side, k, i], lam2[side, k, i]
+                    rp = g - ss + tt
+                    rs = rho1[k, i] + 2.0 * rho2[k, i] * ss - ll - l2
+                    rc2 = l2 * ss - sig_mu
+                    if corrector:
+                        rc2 += ds[side, k, i] * dlam2[side, k, i]
+                    w, e = ll / tt, (ll * rp - rc) / tt
+                    w2, e2 = l2 / ss, -rc2 / ss
+                    D = 2.0 * rho2[k, i] + w + w2
+                    dss = (e + e2 + w * a - rs) / D
+                    ds[side, k, i] = dss
+                    dt[side, k, i] = -rp - a + dss
+                    dlam[side, k, i] = e + w * (a - dss)
+                    dlam2[side, k, i] = e2 - w2 * dss
+                else:
+                    rp = g + tt
+                    dt[side, k, i] = -rp - a
+                    dlam[side, k, i] = (ll * rp - rc) / tt + (ll / tt) * a
+                    ds[side, k, i], dlam2[side, k, i] = 0.0, 0.0
+
+
+@njit
+def _max_step(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2):
+    """The largest α ≤ 1 that keeps every slack and multiplier ≥ 0."""
+    T1, nc = t.shape[1], t.shape[2]
+    alpha = 1.0
+    for k in range(T1):
+        for i in range(nc):
+            for side in range(2):
+                if not np.isfinite(-lg[k, i] if side == 0 else ug[k, i]):
+                    continue
+                if dt[side, k, i] < 0.0:
+                    alpha = min(alpha, -t[side, k, i] / dt[side, k, i])
+                if dlam[side, k, i] < 0.0:
+                    alpha = min(alpha, -lam[side, k, i] / dlam[side, k, i])
+                if soft[k, i] != 0:
+                    if ds[side, k, i] < 0.0:
+                        alpha = min(alpha, -s[side, k, i] / ds[side, k, i])
+                    if dlam2[side, k, i] < 0.0:
+                        alpha = min(alpha, -lam2[side, k, i] / dlam2[side, k, i])
+    return alpha
+
+
+@njit
+def _count(lg, ug, soft):
+    """The number of complementarity pairs (finite sides, twice for soft ones)."""
+    T1, nc = lg.shape
+    cnt = 0
+    for k in range(T1):
+        for i in range(nc):
+            for side in range(2):
+                if np.isfinite(-lg[k, i] if side == 0 else ug[k, i]):
+                    cnt += 2 if soft[k, i] != 0 else 1
+    return cnt
+
+
+@njit
+def _near(stat, primal, gap, scale):
+    """The status when the Newton system breaks down: the weights λ/t grow without bound
+    as the iterates converge, so a point within √ of the tolerance is the solution
+    (CAPPED), anything else a failure."""
+    if stat <= 1e-6 * scale and primal <= 1e-6 * scale and gap <= 1e-6 * scale:
+        return LQ_CAPPED
+    return LQ_FAILED
+
+
+@njit
+def _complementarity(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2, alpha):
+    """(Σ λ t + λ₂ s) / count at the point + α × direction (α = 0: the point itself)."""
+    T1, nc = t.shape[1], t.shape[2]
+    tot, cnt = 0.0, 0
+    for k in range(T1):
+        for i in range(nc):
+            for side in range(2):
+                if not np.isfinite(-lg[k, i] if side == 0 else ug[k, i]):
+                    continue
+                tot += (t[side, k, i] + alpha * dt[side, k, i]) * (lam[side, k, i] + alpha * dlam[side, k, i])
+                cnt += 1
+                if soft[k, i] != 0:
+                    tot += (s[side, k, i] + alpha * ds[side, k, i]) * (lam2[side, k, i]
+                                                                      + alpha * dlam2[side, k, i])
+                    cnt += 1
+    return tot / cnt if cnt > 0 else 0.0
+
+
+@njit
+def _residuals(A, B, Q, M, R, q, r, x, u, Gx, Gu, lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2,
+               pi, gu):
+    """(stationarity, primal, scale, largest multiplier) of the KKT conditions at the
+    current point.
+
+    Stationarity is the reduced gradient of the Lagrangian in u (the dynamics' multipliers
+    π by the adjoint recursion π_k = ∇_x L_k + A_kᵀ π_{k+1}), and of each soft slack; the
+    primal residual is ‖g + t‖ (and ‖g − s + t‖) over the sides; scale is the size of
+    the gradient and bounds the tolerances are relative to.
+    """
+    T, nx, m = _dims(M)
+    nc = gz.shape[1]
+    primal, stat, scale, lmax = 0.0, 0.0, 1.0, 0.0
+    for k in range(T, -1, -1):
+        for i in range(nx):                       # ∇_x (J + λᵀg) at stage k, + Aᵀ π_{k+1}
+            v = q[k, i]
+            for j in range(nx):
+                v += Q[k, i, j] * x[k, j]
+            if k < T:
+                for a in range(m):
+                    v += M[k, i, a] * u[k, a]
+            scale = max(scale, abs(v))
+            for l in range(nc):
+                v += Gx[k, l, i] * (lam[1, k, l] - lam[0, k, l])
+            if k < T:
+                for j in range(nx):
+                    v += A[k, j, i] * pi[k + 1, j]
+            pi[k, i] = v
+        if k < T:
+            for a in range(m):
+                v = r[k, a]
+                for b in range(m):
+                    v += R[k, a, b] * u[k, b]
+                for i in range(nx):
+                    v += M[k, i, a] * x[k, i]
+                scale = max(scale, abs(v))
+                for l in range(nc):
+                    v += Gu[k, l, a] * (lam[1, k, l] - lam[0, k, l])
+                for j in range(nx):
+                    v += B[k, j, a] * pi[k + 1, j]
+                gu[k, a] = v
+                stat = max(stat, abs(v))
+        for l in range(nc):
+            for side in range(2):
+                b = (-lg[k, l] if side == 0 else ug[k, l])
+                if not np.isfinite(b):
+                    continue
+                scale = max(scale, abs(b))
+                lmax = max(lmax, lam[side, k, l])
+                g = (-gz[k, l] if side == 0 else gz[k, l]) - b
+                if soft[k, l] != 0:
+                    primal = max(primal, abs(g - s[side, k, l] + t[side, k, l]))
+                    stat = max(stat, abs(rho1[k, l] + 2.0 * rho2[k, l] * s[side, k, l]
+                                         - lam[side, k, l] - lam2[side, k, l]))
+                else:
+                    primal = max(primal, abs(g + t[side, k, l]))
+    return stat, primal, scale, lmax
+
+
+@njit
+def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x, u, ws, iw,
+                 max_iter, tol):
+    """Solve the constrained LQ problem (module docstring) from the inputs ``u`` given.
+
+    Parameters
+    ----------
+    x0 : (nx,)
+    A, B, c, Q, M, R, q, r : as :func:`idmpc.qp.riccati.solve_lq`
+    Gx : (T+1, nc, nx), Gu : (T+1, nc, m)
+        Constraint rows per stage (Gu_T is not read).
+    lg, ug : (T+1, nc)
+        Lower and upper sides, ±inf where absent (a row with both infinite is unused).
+    soft : (T+1, nc) int64
+        1: the row's sides are soft, with penalty ρ1 s + ρ2 s² (rho1, rho2 (T+1, nc);
+        ρ1 > 0 or ρ2 > 0); 0: hard.
+    x, u : (T+1, nx), (T, m)
+        In: u a start (e.g. the shifted previous plan; x is recomputed from it); out: the
+        solution.
+    ws : riccati.lq_workspace(T, nx, m)
+    iw : ipm_workspace(T, nx, m, nc)
+    max_iter : int
+    tol : float
+        Relative tolerance on stationarity, primal residual and complementarity.
+
+    Returns
+    -------
+    status, iterations
+        LQ_SOLVED; LQ_INFEASIBLE when the iterations end with a primal residual far above
+        the tolerance (the hard rows admit no point: soften them); LQ_CAPPED when they
+        end near a solution; LQ_FAILED when a Newton system is singular or not finite.
+        On every status but LQ_FAILED, (x, u) is the last iterate (dynamics exact).
+    """
+    (Qt, Mt, Rt, qt, rt, c0, dx, du, mode0, gz, gd, t, lam, s, lam2, dt, dlam, ds, dlam2, W, E,
+     pi, gu) = iw
+    K, kv, val = ws[2], ws[3], ws[19]
+    T, nx, m = _dims(B)
+    nc = gz.shape[1]
+    for k in range(T):
+        for i in range(nx):
+            c0[k, i] = 0.0
+        for a in range(m):
+            mode0[k, a] = 0
+    # ---- the start: u as given, x by the dynamics (kept exact by every step); slacks
+    # at least 1 away from zero and multipliers 1 (a warm start close to the boundary
+    # stalls an interior point, so only the primal point is warm)
+    for i in range(nx):
+        x[0, i] = x0[i]
+    for k in range(T):
+        for i in range(nx):
+            v = c[k, i]
+            for j in range(nx):
+                v += A[k, i, j] * x[k, j]
+            for a in range(m):
+                v += B[k, i, a] * u[k, a]
+            x[k + 1, i] = v
+    _rows(Gx, Gu, x, u, gz, B)
+    for k in range(T + 1):
+        for i in range(nc):
+            for side in range(2):
+                b = (-lg[k, i] if side == 0 else ug[k, i])
+                lam[side, k, i], lam2[side, k, i] = 1.0, 1.0
+                t[side, k, i], s[side, k, i] = 1.0, 1.0
+                if not np.isfinite(b):
+                    lam[side, k, i], lam2[side, k, i] = 0.0, 0.0
+                    continue
+                g = (-gz[k, i] if side == 0 else gz[k, i]) - b
+                if soft[k, i] != 0:
+                    s[side, k, i] = max(g, 0.0) + 1.0
+                    t[side, k, i] = s[side, k, i] - g
+                else:
+                    t[side, k, i] = max(-g, 1.0)
+    ncomp = _count(lg, ug, soft)
+    status, it, primal, stat, scale, mu = LQ_CAPPED, 0, np.inf, np.inf, 1.0, np.inf
+    for it in range(max_iter + 1):
+        mu = _complementarity(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2, 0.0)
+        stat, primal, scale, lmax = _residuals(A, B, Q, M, R, q, r, x, u, Gx, Gu, lg, ug, soft, rho1, rho2,
+                                               gz, t, lam, s, lam2, pi, gu)
+        if not (np.isfinite(stat) and np.isfinite(primal) and np.isfinite(mu)):
+            return LQ_FAILED, it
+        # multipliers of a feasible problem are bounded by its data; growing without bound
+        # while the primal residual stalls is the certificate of hard rows that admit no
+        # point (seen at 1e5 after 10 iterations and 1e100 after 20 on a cart past its
+        # stopping distance from the track's end)
+        if lmax > 1e8 * scale:
+            return LQ_INFEASIBLE, it
+        # (the duality gap Σ λ t bounds the cost's error: it is held to tol, not its mean)
+        if stat <= tol * scale and primal <= tol * scale and mu * ncomp <= tol * scale:
+            return LQ_SOLVED, it
+        if it == max_iter:
+            break
+        # ---- predictor (affine scaling: no centring)
+        _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, 0.0, dt, dlam, ds, dlam2,
+                        False, W, E)
+        _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt)
+        if not _backward(T - 1, A, B, c0, Qt, Mt, Rt, qt, rt, mode0, val, -1, ws):
+            return _near(stat, primal, mu * ncomp, scale), it
+        for i in range(nx):
+            pi[0, i] = 0.0        # (Δx_0 = 0; pi is scratch until the next residuals)
+        _forward(pi[0], A, B, c0, K, kv, dx, du)
+        _rows(Gx, Gu, dx, du, gd, B)
+        _directions(lg, ug, soft, rho1, rho2, gz, gd, t, lam, s, lam2, 0.0, False, dt, dlam, ds, dlam2)
+        alpha = _max_step(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2)
+        mu_aff = _complementarity(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2, alpha)
+        sig = (mu_aff / mu) ** 3 if mu > 0.0 else 0.0
+        sig = min(sig, 1.0)
+        # ---- corrector (centring σμ and the second-order term), on the same factorization
+        _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig * mu, dt, dlam, ds, dlam2,
+                        True, W, E)
+        _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt)
+        if not _gradient_sweep(A, B, qt, rt, ws):
+            return _near(stat, primal, mu * ncomp, scale), it
+        _forward(pi[0], A, B, c0, K, kv, dx, du)
+        _rows(Gx, Gu, dx, du, gd, B)
+        _directions(lg, ug, soft, rho1, rho2, gz, gd, t, lam, s, lam2, sig * mu, True, dt, dlam, ds, dlam2)
+        alpha = min(1.0, 0.995 * _max_step(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2))
+        for k in range(T + 1):
+            for i in range(nx):
+                x[k, i] += alpha * dx[k, i]
+            if k < T:
+                for a in range(m):
+                    u[k, a] += alpha * du[k, a]
+            for i in range(nc):
+                gz[k, i] += alpha * gd[k, i]
+                for side in range(2):
+                    t[side, k, i] += alpha * dt[side, k, i]
+                    lam[side, k, i] += alpha * dlam[side, k, i]
+                    if soft[k, i] != 0:
+                        s[side, k, i] += alpha * ds[side, k, i]
+                        lam2[side, k, i] += alpha * dlam2[side, k, i]
+    # the cap: near a solution (CAPPED) or with hard rows that admit no point (INFEASIBLE)
+    if primal > 1e-6 * (1.0 + scale):
+        return LQ_INFEASIBLE, it
+    return status, it
