@@ -502,16 +502,16 @@ def test_zoh_runs_on_the_kernel_as_on_osqp(pendulum):
     assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
 
 
-def test_unsupported_settings_select_osqp_and_say_why(pendulum):
+def test_auto_runs_every_state_bound_on_the_kernel_and_says_how(pendulum):
+    """Hard and exact-penalty state bounds select the compiled engine (its interior
+    point); the quadratic penalty its active set; the controller says which."""
     load, ctrl = pendulum
-    sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9]})
-    _, c = ctrl(sc, "slmpc")
-    assert c.engine == "osqp" and "state bounds" in c.engine_note
-    from idmpc.scenario.schema import ScenarioError
-
-    with pytest.raises(ScenarioError, match="mpc.engine"):
-        ctrl(load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9],
-                                                 "mpc.engine": "kernel"}), "slmpc")
+    for pen, solver in (("exact", "ipm"), ("hard", "ipm"), ("quadratic", "active_set")):
+        sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9],
+                                                 "mpc.state_bound_penalty": pen})
+        _, c = ctrl(sc, "slmpc")
+        assert c.engine == "kernel" and c.solver == solver
+        assert pen in c.engine_note or solver == "active_set"
 
 
 def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):

@@ -139,7 +139,7 @@ STEP_LAYOUT = (
     ("rho1", "f", ("T + 1", "nc")), ("rho2", "f", ("T + 1", "nc")),
     ("soft", "i", ("T + 1", "nc")), ("soft_fb", "i", ("T + 1", "nc")),
     ("has_hard", "i", ("1",)), ("flags", "i", ("1",)),                   # flags[0]: softened
-    ("ipm_iter", "i", ("1",)), ("ipm_tol", "f", ("1",)),
+    ("ipm_iter", "i", ("1",)), ("ipm_tol", "f", ("1",)), ("ipm_warm", "f", ("1",)),
 )
 
 
@@ -279,7 +279,7 @@ class KernelMPC:
     engine = "kernel"
 
     def __init__(self, plant, settings, *, max_iter: int = 200, pdas_passes: int = 6, ipm_iter: int = 60,
-                 ipm_tol: float = 1e-9):
+                 ipm_tol: float = 1e-9, ipm_warm: float = 1e-2):
         why = kernel_support(settings)
         if why:
             raise KernelUnsupported(why)
@@ -294,13 +294,17 @@ class KernelMPC:
         nx = n + m if aug else n
         self._mod = mod = load_kernel(plant, s.substeps, nx)
         self.max_iter, self.pdas_passes = int(max_iter), int(pdas_passes)
-        self.ipm_iter, self.ipm_tol = int(ipm_iter), float(ipm_tol)
+        self.ipm_iter, self.ipm_tol, self.ipm_warm = int(ipm_iter), float(ipm_tol), float(ipm_warm)
         ny = int(mod.N_OUTPUTS) if s.output_weight is not None else 0
         self.ulo, self.uhi = (np.array(b, dtype=float) for b in plant.u_bounds)
         rows = constraint_rows(plant, s, nx)
         # the solver: the active set for input boxes, rates and a quadratic state penalty;
         # the interior point when there are state rows it cannot hold (hard, exact penalty)
         self.solver = "active_set" if rows is None else "ipm"
+        self.engine_note = ("compiled, interior point: "
+                            f"{s.state_bound_penalty} state bounds with the input and rate bounds"
+                            if rows is not None else "compiled, active set: input and rate bounds"
+                            + (", quadratic state penalty" if s.x_bounds is not None else ""))
         nc = 0 if rows is None else rows["lg"].shape[1]
         # every array of the step lives in two flat buffers (STEP_LAYOUT); the named
         # views below are how Python fills them
@@ -320,6 +324,7 @@ class KernelMPC:
             v["has_hard"][0] = int(np.any(rows["soft"] != rows["soft_fb"]))
             v["ipm_iter"][0] = self.ipm_iter
             v["ipm_tol"][0] = self.ipm_tol
+            v["ipm_warm"][0] = self.ipm_warm
             self._lq.update((k, v[k]) for k in ("Gx", "Gu", "lg", "ug", "soft", "rho1", "rho2"))
         elif s.x_bounds is not None:   # quadratic state penalty: weight ρ / scale² per bounded state
             xlo, xhi, wpen = v["xlo"], v["xhi"], v["wpen"]
@@ -379,7 +384,8 @@ class KernelMPC:
         the same compiled module — milliseconds, not the ~20 s of a compile.
         """
         return KernelMPC(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
-                         pdas_passes=self.pdas_passes, ipm_iter=self.ipm_iter, ipm_tol=self.ipm_tol)
+                         pdas_passes=self.pdas_passes, ipm_iter=self.ipm_iter, ipm_tol=self.ipm_tol,
+                         ipm_warm=self.ipm_warm)
 
     def _blank(self):
         T, n, m = self.T, self.n, self.m

@@ -54,9 +54,12 @@ _SOLVE = {
         flags[0] = 0
         itq = 0
         for attempt in range(2):
+            # warm: the multipliers of the previous sample (shifted a stage) or of the
+            # previous SQP iteration; cold on the first sample and after a failed attempt
+            tau = ipm_warm[0] if (attempt == 0 and (not first or it_sqp > 0)) else 0.0
             st, itr = solve_lq_ipm(x0a, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug,
                                    soft if attempt == 0 else soft_fb, rho1, rho2, xs, us, ws, iw,
-                                   ipm_iter[0], ipm_tol[0])
+                                   ipm_iter[0], ipm_tol[0], tau, 1 if it_sqp == 0 else 0)
             itq += itr
             if st != LQ_INFEASIBLE or has_hard[0] == 0 or attempt == 1:
                 break

@@ -129,8 +129,9 @@ def _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig_mu, dt, d
 
 
 @njit
-def _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt):
-    """The Newton step's LQ data: H + Gᵀ diag(W) G and ∇J(z) + Gᵀ E, stage by stage."""
+def _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, hessian):
+    """The Newton step's LQ data: H + Gᵀ diag(W) G (only with ``hessian``: the corrector
+    shares the predictor's, W does not depend on the centring) and ∇J(z) + Gᵀ E."""
     T, nx, m = _dims(M)
     nc = W.shape[1]
     for k in range(T + 1):
@@ -138,37 +139,54 @@ def _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt):
             s = q[k, i]
             for j in range(nx):
                 s += Q[k, i, j] * x[k, j]
-                v = Q[k, i, j]
-                for l in range(nc):
-                    v += Gx[k, l, i] * W[k, l] * Gx[k, l, j]
-                Qt[k, i, j] = v
             if k < T:
                 for a in range(m):
                     s += M[k, i, a] * u[k, a]
             for l in range(nc):
                 s += Gx[k, l, i] * E[k, l]
             qt[k, i] = s
-        if k == T:
-            break
-        for i in range(nx):
+        if k < T:
             for a in range(m):
-                v = M[k, i, a]
+                s = r[k, a]
+                for b in range(m):
+                    s += R[k, a, b] * u[k, b]
+                for i in range(nx):
+                    s += M[k, i, a] * x[k, i]
                 for l in range(nc):
-                    v += Gx[k, l, i] * W[k, l] * Gu[k, l, a]
-                Mt[k, i, a] = v
-        for a in range(m):
-            s = r[k, a]
-            for b in range(m):
-                s += R[k, a, b] * u[k, b]
-                v = R[k, a, b]
-                for l in range(nc):
-                    v += Gu[k, l, a] * W[k, l] * Gu[k, l, b]
-                Rt[k, a, b] = v
+                    s += Gu[k, l, a] * E[k, l]
+                rt[k, a] = s
+        if not hessian:
+            continue
+        for i in range(nx):
+            for j in range(nx):
+                Qt[k, i, j] = Q[k, i, j]
+        if k < T:
             for i in range(nx):
-                s += M[k, i, a] * x[k, i]
-            for l in range(nc):
-                s += Gu[k, l, a] * E[k, l]
-            rt[k, a] = s
+                for a in range(m):
+                    Mt[k, i, a] = M[k, i, a]
+            for a in range(m):
+                for b in range(m):
+                    Rt[k, a, b] = R[k, a, b]
+        for l in range(nc):              # rank-one updates W_l g_l g_lᵀ, skipping zeros
+            wl = W[k, l]
+            if wl == 0.0:
+                continue
+            for i in range(nx):
+                gi = Gx[k, l, i] * wl
+                if gi == 0.0:
+                    continue
+                for j in range(nx):
+                    Qt[k, i, j] += gi * Gx[k, l, j]
+                if k < T:
+                    for a in range(m):
+                        Mt[k, i, a] += gi * Gu[k, l, a]
+            if k < T:
+                for a in range(m):
+                    ga = Gu[k, l, a] * wl
+                    if ga == 0.0:
+                        continue
+                    for b in range(m):
+                        Rt[k, a, b] += ga * Gu[k, l, b]
 
 
 @njit
@@ -389,7 +407,7 @@ def _residuals(A, B, Q, M, R, q, r, x, u, Gx, Gu, lg, ug, soft, rho1, rho2, gz, 
 
 @njit
 def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x, u, ws, iw,
-                 max_iter, tol):
+                 max_iter, tol, warm=0.0, shift=0):
     """Solve the constrained LQ problem (module docstring) from the inputs ``u`` given.
 
     Parameters
@@ -411,6 +429,12 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
     max_iter : int
     tol : float
         Relative tolerance on stationarity, primal residual and complementarity.
+    warm : float
+        0: a cold start of the slacks and multipliers; τ > 0: the multipliers left in
+        ``iw`` by the last solve (of a problem with the same rows), floored at τ.
+    shift : int
+        Stages the warm multipliers move forward (1: the last solve was the previous
+        sample's problem).
 
     Returns
     -------
@@ -430,9 +454,11 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
             c0[k, i] = 0.0
         for a in range(m):
             mode0[k, a] = 0
-    # ---- the start: u as given, x by the dynamics (kept exact by every step); slacks
-    # at least 1 away from zero and multipliers 1 (a warm start close to the boundary
-    # stalls an interior point, so only the primal point is warm)
+    # ---- the start: u as given, x by the dynamics (kept exact by every step). Cold:
+    # slacks at least 1 away from zero and multipliers 1. Warm (warm = τ > 0): the
+    # multipliers of the last solve (shifted by ``shift`` stages: 1 for the next sample's
+    # problem, 0 for another SQP iteration of the same one), and the slacks of the
+    # primal start, each at least τ (a start on the boundary stalls an interior point)
     for i in range(nx):
         x[0, i] = x0[i]
     for k in range(T):
@@ -444,21 +470,27 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
                 v += B[k, i, a] * u[k, a]
             x[k + 1, i] = v
     _rows(Gx, Gu, x, u, gz, B)
+    floor = warm if warm > 0.0 else 1.0
     for k in range(T + 1):
+        src = min(k + shift, T)
         for i in range(nc):
             for side in range(2):
                 b = (-lg[k, i] if side == 0 else ug[k, i])
-                lam[side, k, i], lam2[side, k, i] = 1.0, 1.0
+                if warm > 0.0:
+                    lam[side, k, i] = max(lam[side, src, i], floor)
+                    lam2[side, k, i] = max(lam2[side, src, i], floor)
+                else:
+                    lam[side, k, i], lam2[side, k, i] = 1.0, 1.0
                 t[side, k, i], s[side, k, i] = 1.0, 1.0
                 if not np.isfinite(b):
                     lam[side, k, i], lam2[side, k, i] = 0.0, 0.0
                     continue
                 g = (-gz[k, i] if side == 0 else gz[k, i]) - b
                 if soft[k, i] != 0:
-                    s[side, k, i] = max(g, 0.0) + 1.0
+                    s[side, k, i] = max(g, 0.0) + floor
                     t[side, k, i] = s[side, k, i] - g
                 else:
-                    t[side, k, i] = max(-g, 1.0)
+                    t[side, k, i] = max(-g, floor)
     ncomp = _count(lg, ug, soft)
     status, it, primal, stat, scale, mu = LQ_CAPPED, 0, np.inf, np.inf, 1.0, np.inf
     for it in range(max_iter + 1):
@@ -481,7 +513,7 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
         # ---- predictor (affine scaling: no centring)
         _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, 0.0, dt, dlam, ds, dlam2,
                         False, W, E)
-        _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt)
+        _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, True)
         if not _backward(T - 1, A, B, c0, Qt, Mt, Rt, qt, rt, mode0, val, -1, ws):
             return _near(stat, primal, mu * ncomp, scale), it
         for i in range(nx):
@@ -496,7 +528,7 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
         # ---- corrector (centring σμ and the second-order term), on the same factorization
         _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig * mu, dt, dlam, ds, dlam2,
                         True, W, E)
-        _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt)
+        _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, False)
         if not _gradient_sweep(A, B, qt, rt, ws):
             return _near(stat, primal, mu * ncomp, scale), it
         _forward(pi[0], A, B, c0, K, kv, dx, du)

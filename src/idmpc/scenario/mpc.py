@@ -91,10 +91,10 @@ class MPCSpec:
     output_weight: tuple[float, ...] | None = None
     terminal: str = "dare"
     du_bounds: tuple[float, ...] | None = None
-    x_lower: tuple[float, ...] | None = None     # soft state bounds (inf where absent)
+    x_lower: tuple[float, ...] | None = None     # state bounds (inf where absent), stages 1…T
     x_upper: tuple[float, ...] | None = None
     state_bound_weight: float = 1e3
-    state_bound_penalty: str = "exact"           # or "quadratic" (the compiled engine's)
+    state_bound_penalty: str = "exact"           # "hard", "exact" ρ(s²+s) or "quadratic" ρs²
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
@@ -310,7 +310,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "status": run.status, "reason": run.reason,
            "engine_note": getattr(ctrl, "engine_note", ""),
            "engine_load_seconds": getattr(ctrl, "load_seconds", None),
-           "capped_steps": ctrl.stats.get("capped", 0), "dt": sc.mpc.Ts,
+           "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": ctrl.stats.get("softened", 0),
+           "dt": sc.mpc.Ts,
            "horizon": sc.mpc.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
            "step_ms": run.step_ms(),
            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
