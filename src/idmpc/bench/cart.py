@@ -41,11 +41,18 @@ def cart_on_track(**parameters):
 
 
 def cart_settings(penalty: str = "hard", **changes):
-    """The swing-up MPC: upright target, the track bound on the position (stages 1…T)."""
+    """The swing-up MPC: upright target, the track bound on the position (stages 1…T).
+
+    Two SQP iterations per sample: with one (the real-time iteration) the plan's first
+    state comes from a linearization along the shifted plan, and where the swing-up
+    turns the cart hard at the track's end that prediction is off by up to 8e-6 m (the
+    closed loop crosses the bound by as much); the second linearization, along the new
+    plan, brings it to 4e-7 m (20 starts).
+    """
     from idmpc import NMPCSettings
 
     inf = np.inf
-    kw = dict(Ts=0.05, horizon=40, state_weight=[1.0, 0.3, 3.0, 0.3], input_weight=[0.05],
+    kw = dict(Ts=0.05, horizon=40, iterations=2, state_weight=[1.0, 0.3, 3.0, 0.3], input_weight=[0.05],
               target=[0.0, 0.0, np.pi, 0.0], wrap=(2,),
               x_bounds=([-TRACK, -inf, -inf, -inf], [TRACK, inf, inf, inf]), state_bound_penalty=penalty)
     kw.update(changes)
@@ -104,7 +111,8 @@ def run_cart(engines=("kernel", "ipopt"), *, starts: int = 20, seed: int = 0, du
         t = np.concatenate(times) if times else np.array([np.nan])
         out[eng] = {"swung_up": int(ok), "bound_violation_m": max(viol, 0.0),
                     "median_us": float(np.median(t) * 1e6), "p95_us": float(np.percentile(t, 95) * 1e6),
-                    "max_us": float(np.max(t) * 1e6), "p95_over_median": float(np.percentile(t, 95) / np.median(t)),
+                    "max_us": float(np.max(t) * 1e6),
+                    "p95_over_median": float(np.percentile(t, 95) / np.median(t)),
                     "median_closed_loop_cost": float(np.median(costs)) if costs else None,
                     "softened_steps": int(softened), "failed_runs": int(failures), "load_seconds": load,
                     "solver": getattr(ctrl, "solver", "ipopt")}

@@ -4,8 +4,10 @@ For each task: the SLMPC on the compiled engine (numba kernel) and on the OSQP e
 (fixed sparsity, in-place updates), the same QP rebuilt as a cvxpy problem every step
 (the thesis's approach), and the full nonlinear MPC with CasADi + IPOPT; medians, 95th
 percentiles and ratios; the compiled engine's cold compile and cached load times (in
-fresh processes); and both engines' step time against the horizon (T = 20 … 320) with
-the log–log slope.
+fresh processes); both engines' step time against the horizon (T = 20 … 320) with
+the log–log slope; and the cart on a finite track (:mod:`idmpc.bench.cart`: a user's
+plant whose swing-up rides a hard state bound), compiled engine against IPOPT from the
+same perturbed starts: successes, the bound's largest violation, step times.
 """
 
 from __future__ import annotations
@@ -22,7 +24,10 @@ TARGETS = {"pendulum-swingup_median_ms": 0.3, "arm-reach_median_ms": 0.5, "p95_o
            "speedup_vs_ipopt": 20.0, "speedup_vs_cvxpy_rebuild": 200.0,
            "kernel_pendulum_median_us": 20.0, "kernel_pendulum_p95_us": 80.0,
            "kernel_arm-reach_median_us": 40.0, "kernel_cold_compile_s": 20.0, "kernel_cached_load_s": 0.5,
-           "kernel_step_linear_in_horizon": 0.25}   # max relative residual of a + b·T
+           "kernel_step_linear_in_horizon": 0.25,   # max relative residual of a + b·T
+           # the cart on a ±0.5 m track (a user's plant, hard bound; idmpc.bench.cart)
+           "cart_bound_violation_m": 1e-6, "cart_kernel_speedup_vs_ipopt": 100.0,
+           "cart_kernel_p95_over_median": 5.0}
 
 
 def _load_times() -> dict:
@@ -93,7 +98,7 @@ def _stats(s):
             "max_ms": float(np.max(s) * 1e3), "n": int(s.size)}
 
 
-def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
+def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
     from idmpc.scenario.mpc import _controller, load_mpc_scenario
     from idmpc.sim.nonlinear import simulate_mpc
 
@@ -133,6 +138,11 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
                                  "kernel_over_osqp": r_ker.closed_loop_cost / r_osq.closed_loop_cost,
                                  "ratio": r_osq.closed_loop_cost / r_ip.closed_loop_cost},
         }
+    # a user's plant with a hard state bound the best swing-up rides: kernel and IPOPT
+    # from the same perturbed starts
+    from idmpc.bench.cart import run_cart
+
+    cart = run_cart(("kernel", "ipopt"), starts=starts)
     # step time against the horizon, both engines
     x0 = np.asarray(load_mpc_scenario("pendulum-balance").task.x0, float)
     scaling = {"kernel": [], "osqp": []}
@@ -159,7 +169,7 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
     result = {"benchmark": "mpc",
               "machine": {"python": platform.python_version(), "platform": platform.platform(),
                           "cpus": os.cpu_count()},
-              "kernel_load": loads, "tasks": tasks,
+              "kernel_load": loads, "tasks": tasks, "cart-track": cart,
               "horizon_scaling": {"points": scaling, "loglog_slope": slopes, "linear_fit": linear},
               "targets": TARGETS, "total_seconds": time.perf_counter() - t_start}
     sw, ba, ar = tasks["pendulum-swingup"], tasks["pendulum-balance"], tasks["arm-reach"]
@@ -180,5 +190,9 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15) -> dict:
         "kernel_cold_compile_s": loads.get("cold", {}).get("load_s", np.inf) <= 20,
         "kernel_step_linear_in_horizon": linear["kernel"]["max_relative_residual"] <= 0.25,
         "kernel_cached_load_s": loads.get("cached", {}).get("load_s", np.inf) <= 0.5,
+        "cart_bound_violation_m": cart["kernel"]["bound_violation_m"] <= 1e-6,
+        "cart_swung_up_as_often_as_ipopt": cart["kernel"]["swung_up"] >= cart["ipopt"]["swung_up"],
+        "cart_kernel_speedup_vs_ipopt": cart["kernel_speedup_vs_ipopt"] >= 100,
+        "cart_kernel_p95_over_median": cart["kernel"]["p95_over_median"] <= 5,
     }
     return result

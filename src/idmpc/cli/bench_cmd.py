@@ -17,6 +17,8 @@ def register(sub) -> None:
     p.add_argument("--json", dest="json_file", default=None, help="also write the JSON to FILE")
     p.add_argument("--repeats", type=int, default=20, help="repetitions of whole-run timings [20]")
     p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs for 'scaling' [10000]")
+    p.add_argument("--starts", type=int, default=20,
+                   help="perturbed starts of the cart-on-track task of 'mpc' [20]")
     p.set_defaults(run=run)
 
 
@@ -27,6 +29,8 @@ def run(args) -> int:
         raise InputError(f"--repeats must be ≥ 1, got {args.repeats}", field="--repeats")
     if args.runs < 2:
         raise InputError(f"--runs must be ≥ 2, got {args.runs}", field="--runs")
+    if args.starts < 1:
+        raise InputError(f"--starts must be ≥ 1, got {args.starts}", field="--starts")
     if args.json_file:
         from idmpc._output import check_output_file
 
@@ -41,7 +45,7 @@ def run(args) -> int:
     elif args.name == "scaling":
         result = module.run(runs=args.runs)
     else:   # mpc: closed loops of a few ms each, alternating engines; 5 spread noise bursts
-        result = module.run(repeats=min(args.repeats, 5))
+        result = module.run(repeats=min(args.repeats, 5), starts=args.starts)
     if args.json_file:
         write_json(args.json_file, result)
     print(json.dumps(to_jsonable(result), indent=2))
