@@ -560,3 +560,88 @@ def test_parameter_sets_of_one_plant_share_one_compiled_kernel():
     assert abs(ra.closed_loop_cost / ro.closed_loop_cost - 1) > 1e-3   # the parameters matter
     with pytest.raises(ValueError, match="unknown parameters"):
         a.with_parameters(mass=1.0)
+
+
+# ------------------------------------------- hard state bounds (the interior point)
+@pytest.fixture(scope="module")
+def cart():
+    """The cart on a ±0.5 m track written as a user writes a plant, and its kernel."""
+    from idmpc.bench.cart import cart_on_track, cart_settings
+    from idmpc.nmpc.kernel import make_controller
+
+    plant, s = cart_on_track(), cart_settings()
+    ctrl = make_controller(plant, s)
+    assert ctrl.engine == "kernel" and ctrl.solver == "ipm" and "hard" in ctrl.engine_note
+    return plant, s, ctrl
+
+
+def test_cart_swing_up_rides_the_hard_track_bound(cart):
+    """From perturbed hanging starts the compiled engine swings the pole up with the cart
+    inside the track to 1e-6 m at every sample, and the bound is active (the cart
+    reaches the track's end); unconstrained the same swing-up leaves the track."""
+    from idmpc.bench.cart import TRACK, _starts, swung_up
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, s, ctrl = cart
+    for x0 in _starts(3, 0):
+        run = simulate_mpc(plant, ctrl, x0, 160)
+        assert swung_up(plant, s, run)
+        assert np.max(np.abs(run.x[:, 0])) <= TRACK + 1e-6
+        assert np.max(np.abs(run.x[:, 0])) >= TRACK - 1e-4        # it rides the bound
+    assert ctrl.stats["qp_failures"] == 0 and ctrl.stats["capped"] == 0
+    wide = dict(s.__dict__, x_bounds=([-100.0, -np.inf, -np.inf, -np.inf], [100.0, np.inf, np.inf, np.inf]))
+    free = simulate_mpc(plant, ctrl.__class__(plant, s.__class__(**wide)), _starts(3, 0)[0], 160)
+    assert np.max(np.abs(free.x[:, 0])) > TRACK + 0.2
+
+
+def test_recorded_qps_with_active_state_bounds_match_clarabel(cart):
+    """The kernel's QPs where the track bound binds, written out and solved by Clarabel:
+    the same cost to 1e-8 relative, and the kernel's solution meets the rows."""
+    from tests.test_ipm import clarabel, objective, rows_at
+
+    from idmpc.bench.cart import TRACK, _starts
+
+    plant, s, ctrl = cart
+    state = ctrl.initial_state(_starts(1, 1)[0])
+    from idmpc.nmpc.discretize import rk4_function
+
+    F = rk4_function(plant, s.Ts, 20)
+    x = _starts(1, 1)[0]
+    checked = 0
+    for _ in range(120):
+        u, state, rec = ctrl.step(state, x)
+        p = ctrl.last_problem()
+        G = rows_at(p, p["x"], p["u"])
+        active = np.any(np.abs(np.abs(G[1:, -1]) - TRACK) < 1e-7)   # the position row
+        if active and not rec.softened and rec.iterations == s.iterations:
+            Jc, _, _, _, status = clarabel(p)
+            assert status == "optimal"
+            assert abs(objective(p, p["x"], p["u"]) - Jc) <= 1e-8 * (1 + abs(Jc))
+            assert np.all(G[1:, -1] <= TRACK + 1e-8) and np.all(G[1:, -1] >= -TRACK - 1e-8)
+            checked += 1
+        x = np.asarray(F(x, u)).ravel()
+    assert checked >= 5
+
+
+def test_hard_bounds_no_input_can_meet_are_softened_and_said(cart):
+    """At 0.45 m, 3 m/s towards the track's end the cart cannot stop in time (|F| ≤ 10):
+    the first steps solve the soft version (records say softened), the run goes on and
+    the excess is that of braking at full force."""
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, s, ctrl = cart
+    run = simulate_mpc(plant, ctrl, [0.45, 3.0, 0.0, 0.0], 40, keep_records=True)
+    assert run.records[0].softened and run.status == "completed"
+    assert ctrl.stats["softened"] >= 1
+    # independent truth: braking at full force (−10 N) from the same state, integrated
+    # finely, goes furthest past the end by the least any input can; the soft step
+    # brakes (nearly) that hard
+    from idmpc.nmpc.discretize import rk4_function
+
+    F = rk4_function(plant, s.Ts, 50)
+    x, brake = np.array([0.45, 3.0, 0.0, 0.0]), 0.45
+    while x[1] > 0:
+        x = np.asarray(F(x, [-10.0])).ravel()
+        brake = max(brake, x[0])
+    assert brake > 0.8                       # (the bound is far out of reach)
+    assert brake - 1e-3 <= np.max(run.x[:, 0]) <= brake + 0.02
