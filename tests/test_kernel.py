@@ -645,3 +645,67 @@ def test_hard_bounds_no_input_can_meet_are_softened_and_said(cart):
         brake = max(brake, x[0])
     assert brake > 0.8                       # (the bound is far out of reach)
     assert brake - 1e-3 <= np.max(run.x[:, 0]) <= brake + 0.02
+
+
+# ------------------------------------------------ one problem: Q, R and P as matrices
+def test_cost_matrices_are_the_residual_weights_squared_and_reach_every_engine(pendulum):
+    """Q = diag(w_x²), R = diag(w_u²) and P = the DARE's matrix given explicitly run the
+    same closed loop as the residual weights; a full Q (coupling two states) runs the
+    same closed loop on the kernel and the OSQP engine, differs from the diagonal one,
+    and the simulator's cost is the quadratic form in that Q."""
+    from idmpc.nmpc import SLMPC, KernelMPC, NMPCSettings
+    from idmpc.nmpc.problem import mpc_problem
+    from idmpc.plants import get_plant
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant = get_plant("reaction_wheel_pendulum")
+    w, wu = np.array([10.0, 1.0, 0.0, 0.01]), np.array([0.1])
+    base = dict(Ts=0.02, horizon=30, target=[np.pi, 0, 0, 0], wrap=(0,))
+    s_res = NMPCSettings(state_weight=w, input_weight=wu, **base)
+    P = mpc_problem(plant, s_res).P
+    s_mat = NMPCSettings(Q=np.diag(w**2), R=np.diag(wu**2), terminal=P, **base)
+    x0 = np.array([np.pi - 0.3, 0.0, 0.0, 0.0])
+    r_res = simulate_mpc(plant, KernelMPC(plant, s_res), x0, 60)
+    r_mat = simulate_mpc(plant, KernelMPC(plant, s_mat), x0, 60)
+    assert np.array_equal(r_res.u, r_mat.u) and r_res.closed_loop_cost == r_mat.closed_loop_cost
+    v = np.array([3.0, 0.0, 0.0, 0.3])     # couples the angle and the wheel speed (a θ–θ̇
+    Q = np.diag(w**2) + np.outer(v, v)     # coupling would nearly telescope: Σ θθ̇ ≈ Δθ²/2Ts)
+    s_full = NMPCSettings(Q=Q, R=[0.01], **base)
+    r_k = simulate_mpc(plant, KernelMPC(plant, s_full), x0, 60)
+    r_o = simulate_mpc(plant, SLMPC(plant, s_full), x0, 60)
+    assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
+    assert np.max(np.abs(r_k.u - r_o.u)) < 1e-3 * np.max(np.abs(r_o.u))   # (OSQP: eps 1e-5)
+    assert np.max(np.abs(r_k.u - r_res.u)) > 0.5             # the coupling changes the loop
+    e = r_k.x[:-1].copy()
+    e[:, 0] = (e[:, 0] - np.pi + np.pi) % (2 * np.pi) - np.pi
+    J = float(np.sum(np.einsum("ki,ij,kj->k", e, Q, e)) + 0.01 * np.sum(r_k.u**2))
+    assert r_k.closed_loop_cost == pytest.approx(J, rel=1e-12)
+
+
+@pytest.mark.parametrize("change, field, match", [
+    (dict(Q=[[1.0, 2.0], [0.0, 1.0]]), "Q", "symmetric"),
+    (dict(Q=[[1.0, 2.0], [2.0, 1.0]]), "Q", "positive semidefinite"),
+    (dict(Q=np.eye(3)), "Q", r"\(4, 4\)"),
+    (dict(Q=np.eye(4), state_weight=[1, 1, 1, 1]), "Q", "not both"),
+    (dict(state_weight=None), "Q", "neither"),
+    (dict(terminal=np.eye(2)), "terminal", r"\(4, 4\)"),
+    (dict(terminal=[1.0, 1.0, 1.0, 1.0]), "terminal", "matrix"),
+    (dict(R=[-1.0]), "R", "≥ 0"),
+])
+def test_bad_cost_matrices_name_the_field(change, field, match):
+    from idmpc.errors import InputError
+    from idmpc.nmpc import NMPCSettings
+    from idmpc.nmpc.problem import mpc_problem
+    from idmpc.plants import get_plant
+
+    kw = dict(Ts=0.02, horizon=10, state_weight=[1.0, 1.0, 1.0, 1.0], input_weight=[0.1], target=[0, 0, 0, 0])
+    if "R" in change:
+        kw.pop("input_weight")
+    if "Q" in change and "state_weight" not in change:
+        kw.pop("state_weight")
+    kw.update(change)
+    if kw.get("state_weight") is None:
+        kw.pop("state_weight", None)
+    with pytest.raises(InputError, match=match) as info:
+        mpc_problem(get_plant("reaction_wheel_pendulum"), NMPCSettings(**kw))
+    assert info.value.field == field

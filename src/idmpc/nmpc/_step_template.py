@@ -61,9 +61,9 @@ def take3(buf, o, a, b, c):
 
 
 @njit
-def stage_weights(Q, M, R, wx2, wu2, wd2, PT, n):
-    """The constant quadratic weights: tracking, input, rate (on the augmented state)
-    and terminal; the linear terms are zero here (mpc_step writes them each sample)."""
+def stage_weights(Q, M, R, Qx, Ru, wd2, PT, n):
+    """The constant quadratic weights (the problem's Q, R, rate weight on the augmented
+    state, and P); the linear terms are zero here (mpc_step writes them each sample)."""
     T, nx, m = _dims(M)
     aug = nx > n
     Q[:, :, :] = 0.0
@@ -71,9 +71,12 @@ def stage_weights(Q, M, R, wx2, wu2, wd2, PT, n):
     R[:, :, :] = 0.0
     for k in range(T):
         for i in range(n):
-            Q[k, i, i] = 2.0 * wx2[i]
+            for j in range(n):
+                Q[k, i, j] = 2.0 * Qx[i, j]
         for a in range(m):
-            R[k, a, a] = 2.0 * (wu2[a] + wd2[a])
+            for b in range(m):
+                R[k, a, b] = 2.0 * Ru[a, b]
+            R[k, a, a] += 2.0 * wd2[a]
             if aug:
                 Q[k, n + a, n + a] = 2.0 * wd2[a]
                 M[k, n + a, a] = -2.0 * wd2[a]

@@ -24,15 +24,15 @@ class IpoptMPC:
     def __init__(self, plant, settings, *, tol: float = 1e-8, max_iter: int = 500):
         import casadi as ca
 
-        from idmpc.nmpc.slmpc import SLMPC
+        from idmpc.nmpc.problem import mpc_problem
 
         self.plant, self.settings = plant, settings
         s = settings
         n, m, T = plant.n, plant.m, int(s.horizon)
         self.n, self.m, self.T = n, m, T
-        # reuse the SLMPC's terminal cost and scaling (one definition of the problem)
-        aux = SLMPC(plant, settings)
-        self.P_T, sx, su = aux.P_T, aux.sx, aux.su
+        # the problem every engine reads: weights, terminal cost, bounds and scaling
+        self.problem = pb = mpc_problem(plant, settings)
+        self.P_T, sx, su = pb.P, pb.x_scale, pb.u_scale
         F = rk4_function(plant, s.Ts, s.substeps)
         X = ca.MX.sym("X", n, T + 1)
         U = ca.MX.sym("U", m, T)
@@ -40,15 +40,13 @@ class IpoptMPC:
         up = ca.MX.sym("up", m)
         ref = ca.MX.sym("ref", n, T + 1)
         yref = ca.MX.sym("yref", len(s.output_weight) if s.output_weight is not None else 0, T + 1)
-        wx2, wu2 = s.state_weight**2, s.input_weight**2
-        wd2 = (np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float)) ** 2
         J = 0
         g = [X[:, 0] - x0]
         for k in range(T):
             e = X[:, k] - ref[:, k]
-            J += ca.sumsqr(ca.sqrt(wx2) * e) + ca.sumsqr(ca.sqrt(wu2) * U[:, k])
+            J += ca.mtimes([e.T, pb.Q, e]) + ca.mtimes([U[:, k].T, pb.R, U[:, k]])
             du = U[:, k] - (up if k == 0 else U[:, k - 1])
-            J += ca.sumsqr(ca.sqrt(wd2) * du)
+            J += ca.mtimes([du.T, pb.R_rate, du])
             g.append(X[:, k + 1] - F(X[:, k], U[:, k]))
         eT = X[:, T] - ref[:, T]
         J += ca.mtimes([eT.T, self.P_T, eT])
@@ -60,13 +58,13 @@ class IpoptMPC:
         if s.du_bounds is not None:
             du_all = ca.horzcat(U[:, 0] - up, U[:, 1:] - U[:, :-1])
             g.append(ca.vec(du_all))
-        ib = aux.bounded_states
+        ib = pb.bounded_states
         hard = s.state_bound_penalty == "hard"
         nb = 0 if hard else ib.size      # hard bounds are bounds on X (stages 1…T), no slacks
         S = ca.MX.sym("S", nb, T)
         if nb:  # soft state bounds, the same penalty as the SLMPC's: ρ(s̃² + s̃) ("exact") or
             #     ρ s̃² ("quadratic"), s̃ = s/scale
-            sb = aux.sx[ib]
+            sb = sx[ib]
             rho = s.state_bound_weight
             linear = 0.0 if s.state_bound_penalty == "quadratic" else 1.0
             for k in range(T):
@@ -81,7 +79,7 @@ class IpoptMPC:
         subst = ca.Function("sub", [X, U, S, x0, up, ref, yref], [J, ca.vertcat(*g)])
         Xr = Xs * np.tile(sx[:, None], (1, T + 1))
         Ur = Us * np.tile(su[:, None], (1, T))
-        Sr = Ss * np.tile(aux.sx[ib][:, None], (1, T)) if nb else Ss
+        Sr = Ss * np.tile(sx[ib][:, None], (1, T)) if nb else Ss
         Jw, gw = subst(Xr, Ur, Sr, x0, up, ref, yref)
         wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us), ca.vec(Ss))
         nlp = {"x": wvar, "p": ca.vertcat(x0, up, ca.vec(ref), ca.vec(yref)), "f": Jw, "g": gw}
@@ -89,14 +87,14 @@ class IpoptMPC:
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._ng_dyn = n * (T + 1)
-        lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(plant.u_bounds[0] / su, T),
+        lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(pb.u_lower / su, T),
                               np.zeros(nb * T)])
-        ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(plant.u_bounds[1] / su, T),
+        ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(pb.u_upper / su, T),
                               np.full(nb * T, np.inf)])
         if hard and ib.size:
             lo_x = np.full((T + 1, n), -np.inf)
             hi_x = np.full((T + 1, n), np.inf)
-            lo_x[1:, ib], hi_x[1:, ib] = aux.xlo[ib], aux.xhi[ib]
+            lo_x[1:, ib], hi_x[1:, ib] = pb.x_lower[ib], pb.x_upper[ib]
             lbx[: n * (T + 1)] = (lo_x / sx).ravel()
             ubx[: n * (T + 1)] = (hi_x / sx).ravel()
         self._lbx, self._ubx = lbx, ubx
@@ -107,7 +105,7 @@ class IpoptMPC:
             d = np.tile(np.asarray(s.du_bounds, float), T)
             lbg[self._ng_dyn : self._ng_dyn + n_du], ubg[self._ng_dyn : self._ng_dyn + n_du] = -d, d
         if nb:
-            lo_b, hi_b = aux.xlo[ib], aux.xhi[ib]
+            lo_b, hi_b = pb.x_lower[ib], pb.x_upper[ib]
             blk_l = np.concatenate([np.full(nb, -np.inf), lo_b])
             blk_u = np.concatenate([hi_b, np.full(nb, np.inf)])
             lbg[self._ng_dyn + n_du :] = np.tile(blk_l, T)
@@ -115,11 +113,17 @@ class IpoptMPC:
         self._nb = nb
         self._lbg, self._ubg = lbg, ubg
         self._sx, self._su = sx, su
-        self._aux = aux
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
-        return self._aux.initial_state(x0, u_prev)
+        """Start: hold x₀ and u_{−1} over the horizon."""
+        from idmpc.errors import NotFiniteError
+
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != self.n or not np.all(np.isfinite(x0)):
+            raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
+        up = np.zeros(self.m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
+        return SLMPCState(np.tile(x0, (self.T + 1, 1)), np.tile(up, (self.T, 1)), up)
 
     def step(self, state: SLMPCState, x):
         t0 = time.perf_counter()
@@ -128,7 +132,7 @@ class IpoptMPC:
         xp = np.vstack([state.x_plan[1:], state.x_plan[-1:]]) if state.k else state.x_plan.copy()
         up = np.vstack([state.u_plan[1:], state.u_plan[-1:]]) if state.k else state.u_plan.copy()
         xp[0] = x
-        ref = self._aux._refs(state.k, xp)
+        ref = self.problem.references(xp)
         s = self.settings
         if s.output_weight is not None:
             yref = np.array([s.output_reference((state.k + j) * s.Ts) for j in range(T + 1)]).T

@@ -38,7 +38,8 @@ import numpy as np
 
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, InputError, NotFiniteError, UnsupportedError
-from idmpc.nmpc.slmpc import SLMPCState, StepRecord, check_sizes, terminal_weight
+from idmpc.nmpc.problem import mpc_problem
+from idmpc.nmpc.slmpc import SLMPCState, StepRecord
 
 __all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support",
            "make_controller"]
@@ -57,47 +58,45 @@ def kernel_support(settings) -> str:
     return ""
 
 
-def constraint_rows(plant, settings, nx: int) -> dict | None:
-    """The interior point's rows lg ≤ Gx x + Gu u ≤ ug per stage, or None when the
-    active set holds every constraint (input boxes, rates, a quadratic state penalty).
+def constraint_rows(problem, nx: int) -> dict | None:
+    """The interior point's rows lg ≤ Gx x + Gu u ≤ ug per stage of an
+    :class:`~idmpc.nmpc.problem.MPCProblem`, or None when the active set holds every
+    constraint (input boxes, rates, a quadratic state penalty).
 
     Rows: the input bounds and rate bounds (u_k − u_{k−1}, with u_{k−1} the augmented
     state) at stages 0…T−1, and the bounded states at stages 1…T (x_0 is measured).
-    A soft state row's violation s, in units of the state's scale σ (``plant.x_scale``),
-    costs ρ(s/σ + (s/σ)²) (``"exact"``, as the OSQP engine) and a hard row's fallback is
-    that same penalty (``soft_fb``).
+    A soft state row's violation s, in units of the state's scale σ, costs
+    ρ(s/σ + (s/σ)²) (``"exact"``, as the OSQP engine) and a hard row's fallback is that
+    same penalty (``soft_fb``).
     """
-    s = settings
-    if s.x_bounds is None or s.state_bound_penalty == "quadratic":
+    pb = problem
+    if pb.x_lower is None or pb.state_bounds == "quadratic":
         return None
-    n, m, T = plant.n, plant.m, int(s.horizon)
-    xlo, xhi = s.x_bounds
-    bounded = [i for i in range(n) if np.isfinite(xlo[i]) or np.isfinite(xhi[i])]
-    rate = s.du_bounds is not None
+    n, m, T = pb.n, pb.m, pb.horizon
+    bounded = pb.bounded_states
+    rate = pb.du is not None
     nc = m * (2 if rate else 1) + len(bounded)
     Gx, Gu = np.zeros((T + 1, nc, nx)), np.zeros((T + 1, nc, m))
     lg, ug = np.full((T + 1, nc), -np.inf), np.full((T + 1, nc), np.inf)
     rho1, rho2 = np.zeros((T + 1, nc)), np.zeros((T + 1, nc))
     soft, soft_fb = np.zeros((T + 1, nc), np.int64), np.zeros((T + 1, nc), np.int64)
-    lo_u, hi_u = (np.asarray(b, float) for b in plant.u_bounds)
     r = 0
     for j in range(m):
         Gu[:T, r, j] = 1.0
-        lg[:T, r], ug[:T, r] = lo_u[j], hi_u[j]
+        lg[:T, r], ug[:T, r] = pb.u_lower[j], pb.u_upper[j]
         r += 1
     if rate:
         for j in range(m):
             Gu[:T, r, j], Gx[:T, r, n + j] = 1.0, -1.0
-            lg[:T, r], ug[:T, r] = -s.du_bounds[j], s.du_bounds[j]
+            lg[:T, r], ug[:T, r] = -pb.du[j], pb.du[j]
             r += 1
-    scale = np.asarray(plant.x_scale, float)
     for i in bounded:
         Gx[1:, r, i] = 1.0
-        lg[1:, r], ug[1:, r] = xlo[i], xhi[i]
-        rho1[1:, r] = s.state_bound_weight / scale[i]
-        rho2[1:, r] = s.state_bound_weight / scale[i] ** 2
+        lg[1:, r], ug[1:, r] = pb.x_lower[i], pb.x_upper[i]
+        rho1[1:, r] = pb.state_bound_weight / pb.x_scale[i]
+        rho2[1:, r] = pb.state_bound_weight / pb.x_scale[i] ** 2
         soft_fb[1:, r] = 1
-        soft[1:, r] = 0 if s.state_bound_penalty == "hard" else 1
+        soft[1:, r] = 0 if pb.state_bounds == "hard" else 1
         r += 1
     return dict(Gx=Gx, Gu=Gu, lg=lg, ug=ug, rho1=rho1, rho2=rho2, soft=soft, soft_fb=soft_fb)
 
@@ -115,7 +114,7 @@ def cache_dir() -> Path:
 # The kernel's unpacking is generated from it and Python fills the same views; the
 # solver's workspace (riccati.WORKSPACE) follows as ws_*.
 STEP_LAYOUT = (
-    ("wx2", "f", ("n",)), ("wu2", "f", ("m",)), ("wd2", "f", ("m",)),     # weights²
+    ("Qx", "f", ("n", "n")), ("Ru", "f", ("m", "m")), ("wd2", "f", ("m",)),  # Q, R, rate weight
     ("PT", "f", ("n", "n")), ("target", "f", ("n",)),                   # terminal weight, target
     ("wy2", "f", ("ny",)), ("yref", "f", ("T + 1", "ny")),               # output cost
     ("ulo", "f", ("m",)), ("uhi", "f", ("m",)),
@@ -285,19 +284,18 @@ class KernelMPC:
             raise KernelUnsupported(why)
         s = settings
         n, m, T = plant.n, plant.m, int(s.horizon)
-        check_sizes(plant, s)
-        self.plant, self.settings, self.n, self.m, self.T = plant, s, n, m, T
         t0 = time.perf_counter()
-        wd = np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float).reshape(-1)
-        du = None if s.du_bounds is None else np.asarray(s.du_bounds, float).reshape(-1)
-        aug = bool(np.any(wd != 0)) or du is not None
+        self.problem = pb = mpc_problem(plant, s)     # (checks the sizes)
+        self.plant, self.settings, self.n, self.m, self.T = plant, s, n, m, T
+        du = pb.du
+        aug = pb.has_rate
         nx = n + m if aug else n
         self._mod = mod = load_kernel(plant, s.substeps, nx)
         self.max_iter, self.pdas_passes = int(max_iter), int(pdas_passes)
         self.ipm_iter, self.ipm_tol, self.ipm_warm = int(ipm_iter), float(ipm_tol), float(ipm_warm)
         ny = int(mod.N_OUTPUTS) if s.output_weight is not None else 0
-        self.ulo, self.uhi = (np.array(b, dtype=float) for b in plant.u_bounds)
-        rows = constraint_rows(plant, s, nx)
+        self.ulo, self.uhi = pb.u_lower.copy(), pb.u_upper.copy()
+        rows = constraint_rows(pb, nx)
         # the solver: the active set for input boxes, rates and a quadratic state penalty;
         # the interior point when there are state rows it cannot hold (hard, exact penalty)
         self.solver = "active_set" if rows is None else "ipm"
@@ -312,7 +310,7 @@ class KernelMPC:
         # the plant's parameters are run-time values of the compiled step (one compile per
         # plant structure and size): with_parameters() only refills them
         v["par"][:] = [float(plant.parameters[name]) for name in mod.PARAMETERS]
-        wx2, wu2, wd2, PT, B, Q, M, R = (v[k] for k in ("wx2", "wu2", "wd2", "PT", "B", "Q", "M", "R"))
+        Qx, Ru, wd2, PT, B, Q, M, R = (v[k] for k in ("Qx", "Ru", "wd2", "PT", "B", "Q", "M", "R"))
         self._yref = v["yref"]
         self._flags = v["flags"]
         self._lq = dict(x0=v["x0a"], A=v["A"], B=B, c=v["c"], Q=Q, M=M, R=R, q=v["q"], r=v["r"],
@@ -326,30 +324,29 @@ class KernelMPC:
             v["ipm_tol"][0] = self.ipm_tol
             v["ipm_warm"][0] = self.ipm_warm
             self._lq.update((k, v[k]) for k in ("Gx", "Gu", "lg", "ug", "soft", "rho1", "rho2"))
-        elif s.x_bounds is not None:   # quadratic state penalty: weight ρ / scale² per bounded state
+        elif pb.x_lower is not None:   # quadratic state penalty: weight ρ / scale² per bounded state
             xlo, xhi, wpen = v["xlo"], v["xhi"], v["wpen"]
-            xlo[:], xhi[:] = s.x_bounds   # checked: NMPCSettings (lower < upper), check_sizes (n)
+            xlo[:], xhi[:] = pb.x_lower, pb.x_upper
             bounded = np.isfinite(xlo) | np.isfinite(xhi)
-            wpen[:] = np.where(bounded, s.state_bound_weight / np.asarray(plant.x_scale, float) ** 2, 0.0)
+            wpen[:] = np.where(bounded, pb.state_bound_weight / pb.x_scale**2, 0.0)
         if ny:
-            v["wy2"][:] = s.output_weight**2   # its size: check_sizes
+            v["wy2"][:] = pb.output_weight2
         self._ny = ny
-        wx2[:], wu2[:], wd2[:] = s.state_weight**2, s.input_weight**2, wd**2
-        self.P_T = terminal_weight(plant, s)
+        Qx[:], Ru[:], wd2[:] = pb.Q, pb.R, np.diag(pb.R_rate)
+        self.P_T = pb.P
         PT[:] = self.P_T
-        v["target"][:] = s.target
-        v["wrap"][list(s.wrap)] = 1
+        v["wrap"][list(pb.wrap)] = 1
         v["ulo"][:], v["uhi"][:] = self.ulo, self.uhi
         v["lo"][:], v["hi"][:] = self.ulo, self.uhi
         v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if du is None else (-du, du)
+        v["target"][:] = pb.target
         # SQP: the OSQP engine's variable scaling for the trust region
-        v["sx"][:] = np.asarray(plant.x_scale, float)
-        v["su"][:] = np.maximum(np.abs(np.where(np.isfinite(self.uhi), self.uhi, 1.0)), 1e-9)
+        v["sx"][:], v["su"][:] = pb.x_scale, pb.u_scale
         v["trust"][0] = float(s.trust_region)
         v["sqp"][0] = int(s.iterations)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
             B[:, n:, :] = np.eye(m)
-        mod.stage_weights(Q, M, R, wx2, wu2, wd2, PT, n)
+        mod.stage_weights(Q, M, R, Qx, Ru, wd2, PT, n)
         self._ref_vectorized = None
         self._lti = s.linearization == "lti"
         self._Ts = float(s.Ts)

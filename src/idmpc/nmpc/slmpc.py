@@ -43,17 +43,24 @@ class NMPCSettings:
     horizon : int
         T ≥ 1.
     state_weight, input_weight, rate_weight : array_like
-        Diagonals of W_x (n), W_u (m), W_Δ (m) (weights on the residuals, not squared).
+        Diagonals of W_x (n), W_u (m), W_Δ (m): weights on the residuals, not squared
+        (the stage cost ‖W_x e‖² + ‖W_u u‖² + ‖W_Δ Δu‖²).
     target : array_like, shape (n,)
-        x_ref (an equilibrium for the DARE terminal cost).
+        x_ref (an equilibrium for the DARE terminal cost). Required.
+    Q, R : array_like, optional
+        The stage cost's matrices as other MPC tools take them, eᵀQe + uᵀRu: (n, n) and
+        (m, m) symmetric positive semidefinite, or their diagonals. Each replaces the
+        corresponding residual weight (give one of state_weight and Q, one of
+        input_weight and R); R plus the rate weight must be positive definite.
     wrap : tuple of int
         State indices that are angles: their error is wrapped to (−π, π].
     output_weight : array_like, optional
         Diagonal of W_y on the plant's output map y(x) (e.g. the arm's tip).
     output_reference : callable, optional
         t [s] ↦ y_ref(t) (time-varying reference along the horizon).
-    terminal : {"dare", "stage", "none"}
-        Terminal cost: DARE at the target, the stage weight, or none.
+    terminal : {"dare", "stage", "none"} or array_like (n, n)
+        Terminal cost (x_T − x_ref)ᵀ P (x_T − x_ref): P from the DARE at the target, the
+        stage weight Q, none, or the matrix P given (symmetric positive semidefinite).
     du_bounds : array_like, optional
         |Δu| ≤ du_bounds per input.
     x_bounds : (array_like, array_like), optional
@@ -92,10 +99,12 @@ class NMPCSettings:
 
     Ts: float
     horizon: int
-    state_weight: np.ndarray
-    input_weight: np.ndarray
-    target: np.ndarray
+    state_weight: np.ndarray | None = None
+    input_weight: np.ndarray | None = None
+    target: np.ndarray | None = None
     rate_weight: np.ndarray | None = None
+    Q: np.ndarray | None = None
+    R: np.ndarray | None = None
     wrap: tuple = ()
     output_weight: np.ndarray | None = None
     output_reference: object | None = None
@@ -175,18 +184,57 @@ class NMPCSettings:
         if self.state_bound_penalty not in ("hard", "exact", "quadratic"):
             raise InputError("state_bound_penalty must be 'hard', 'exact' or 'quadratic', "
                              f"got {self.state_bound_penalty!r}", field="state_bound_penalty")
-        if isinstance(self.terminal, np.ndarray) or not isinstance(self.terminal, str):
-            raise InputError("terminal must be 'dare', 'stage' or 'none' (a terminal weight matrix "
-                             "is not supported yet)", field="terminal")
-        if self.terminal not in ("dare", "stage", "none"):
-            raise InputError(f"terminal must be 'dare', 'stage' or 'none', got {self.terminal!r}",
-                             field="terminal")
+        if self.target is None:
+            raise InputError("target is required (x_ref, one value per state)", field="target")
+        for mat, res in (("Q", "state_weight"), ("R", "input_weight")):
+            if (getattr(self, mat) is None) == (getattr(self, res) is None):
+                which = "both" if getattr(self, mat) is not None else "neither"
+                raise InputError(f"give one of {res} (residual weights, cost w²e²) and {mat} (the "
+                                 f"cost's matrix), not {which}", field=mat)
+        for name in ("Q", "R"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _weight_matrix(getattr(self, name), name))
+        if isinstance(self.terminal, str):
+            if self.terminal not in ("dare", "stage", "none"):
+                raise InputError(f"terminal must be 'dare', 'stage', 'none' or a matrix (n, n), got "
+                                 f"{self.terminal!r}", field="terminal")
+        else:
+            P = _weight_matrix(self.terminal, "terminal")
+            if P.ndim != 2:
+                raise DimensionError("terminal: a terminal weight must be a matrix (n, n), got a "
+                                     "vector (write np.diag(...))", field="terminal")
+            object.__setattr__(self, "terminal", P)
         if self.linearization not in ("trajectory", "lti"):
             raise InputError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}",
                              field="linearization")
         if self.discretization not in ("rk4", "zoh"):
             raise InputError(f"discretization must be 'rk4' or 'zoh', got {self.discretization!r}",
                              field="discretization")
+
+
+def _weight_matrix(raw, name: str) -> np.ndarray:
+    """A weight given as a matrix or its diagonal: finite, symmetric, positive semidefinite."""
+    try:
+        M = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a matrix or a diagonal of numbers, got {raw!r}",
+                         field=name) from None
+    if not np.all(np.isfinite(M)):
+        raise NotFiniteError(f"{name} must be finite", field=name)
+    if M.ndim == 1:
+        if np.any(M < 0):
+            raise InputError(f"{name}: a diagonal weight must be ≥ 0, got {M}", field=name)
+        return M
+    if M.ndim != 2 or M.shape[0] != M.shape[1]:
+        raise DimensionError(f"{name} must be a square matrix or a diagonal, got shape {M.shape}", field=name)
+    scale = max(1.0, float(np.max(np.abs(M))))
+    if np.max(np.abs(M - M.T)) > 1e-9 * scale:
+        raise InputError(f"{name} must be symmetric", field=name)
+    M = 0.5 * (M + M.T)
+    if np.linalg.eigvalsh(M).min() < -1e-10 * scale:
+        raise InputError(f"{name} must be positive semidefinite (smallest eigenvalue "
+                         f"{np.linalg.eigvalsh(M).min():.3g})", field=name)
+    return M
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,6 +288,12 @@ def check_sizes(plant, settings) -> None:
              ("rate_weight", m, "input"), ("du_bounds", m, "input")]
     if ny is not None:
         sizes.append(("output_weight", ny, "output"))
+    for name, size, what in (("Q", n, "state"), ("R", m, "input"), ("terminal", n, "state")):
+        v = getattr(s, name)
+        if isinstance(v, np.ndarray) and v.shape[0] != size:
+            shape = f"({size}, {size})" + ("" if name == "terminal" else f" or its diagonal ({size},)")
+            raise DimensionError(f"{name} must be {shape} (one row per {what} of plant {plant.name!r}), "
+                                 f"got shape {v.shape}", field=name)
     for name, size, what in sizes:
         v = getattr(s, name)
         if v is not None and v.size != size:
@@ -260,21 +314,27 @@ def check_sizes(plant, settings) -> None:
         raise InputError(f"output_weight: plant {plant.name!r} has no outputs", field="output_weight")
 
 
-def terminal_weight(plant, settings, lin=None) -> np.ndarray:
-    """P_T of the terminal cost (x_T − x_ref)ᵀ P_T (x_T − x_ref) for ``settings.terminal``.
+def terminal_weight(plant, settings, lin=None, *, Q=None, R=None) -> np.ndarray:
+    """P of the terminal cost (x_T − x_ref)ᵀ P (x_T − x_ref) for ``settings.terminal``.
 
-    "dare": the DARE solution of the controller's model linearized at the target (with
-    its equilibrium input), falling back to the stage weight where the DARE has none;
-    "stage": diag(W_x²); "none": 0.
+    A matrix: itself. "dare": the DARE solution of the controller's model linearized at
+    the target (with its equilibrium input) for the stage weights Q and R (R with the rate
+    weight), falling back to Q where the DARE has none; "stage": Q; "none": 0. Q and R
+    default to the settings' (as :func:`idmpc.nmpc.problem.mpc_problem` builds them).
     """
     s = settings
     n, m = plant.n, plant.m
-    wx2, wu2 = s.state_weight**2, s.input_weight**2
-    wd2 = np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float).reshape(-1) ** 2
+    if isinstance(s.terminal, np.ndarray):
+        return s.terminal.copy()
+    if Q is None or R is None:
+        from idmpc.nmpc.problem import _weight
+
+        Q = _weight(s.Q, s.state_weight, n)
+        R = _weight(s.R, s.input_weight, m) + _weight(None, s.rate_weight, m)
     if s.terminal == "none":
         return np.zeros((n, n))
     if s.terminal == "stage":
-        return np.diag(wx2)
+        return Q.copy()
     from scipy.linalg import solve_discrete_are
 
     if lin is None:
@@ -282,10 +342,9 @@ def terminal_weight(plant, settings, lin=None) -> np.ndarray:
     ueq = plant.equilibrium_input(s.target)
     A, B, _ = lin(s.target[None, :], ueq[None, :])
     try:
-        return solve_discrete_are(A[0], B[0], np.diag(wx2) + 1e-9 * np.eye(n),
-                                  np.diag(wu2 + wd2) + 1e-9 * np.eye(m))
+        return solve_discrete_are(A[0], B[0], Q + 1e-9 * np.eye(n), R + 1e-9 * np.eye(m))
     except (np.linalg.LinAlgError, ValueError):
-        return np.diag(wx2)
+        return Q.copy()
 
 
 class SLMPC:
@@ -301,30 +360,28 @@ class SLMPC:
     def __init__(self, plant, settings: NMPCSettings):
         s = settings
         n, m, T = plant.n, plant.m, int(s.horizon)
-        check_sizes(plant, s)
         self.plant, self.settings = plant, s
         self.n, self.m, self.T = n, m, T
         self.lin = Linearizer(plant, s.Ts, method=s.discretization, substeps=s.substeps, horizon=T,
                               jit=s.jit)
-        self.wx2 = s.state_weight**2
-        self.wu2 = s.input_weight**2
-        self.wd2 = (np.zeros(m) if s.rate_weight is None else np.asarray(s.rate_weight, float)) ** 2
-        self.ulo, self.uhi = plant.u_bounds
-        self.du = None if s.du_bounds is None else np.asarray(s.du_bounds, float).reshape(-1)
-        if s.x_bounds is None:
+        from idmpc.nmpc.problem import mpc_problem
+
+        self.problem = pb = mpc_problem(plant, s, self.lin)   # (checks the sizes)
+        self.wd2 = np.diag(pb.R_rate).copy()
+        self.ulo, self.uhi = pb.u_lower, pb.u_upper
+        self.du = pb.du
+        if pb.x_lower is None:
             self.xlo, self.xhi = np.full(n, -np.inf), np.full(n, np.inf)
         else:
-            self.xlo = np.asarray(s.x_bounds[0], float).reshape(-1)
-            self.xhi = np.asarray(s.x_bounds[1], float).reshape(-1)
-        self.bounded_states = np.nonzero(np.isfinite(self.xlo) | np.isfinite(self.xhi))[0]
+            self.xlo, self.xhi = pb.x_lower, pb.x_upper
+        self.bounded_states = pb.bounded_states
         self._output = None
         if s.output_weight is not None:
             self._output = self._output_function()
-            self.wy2 = np.asarray(s.output_weight, float) ** 2
-        self.P_T = self._terminal()
+            self.wy2 = pb.output_weight2
+        self.P_T = pb.P
         # scaling: z = S z̃
-        su = np.maximum(np.abs(np.where(np.isfinite(self.uhi), self.uhi, 1.0)), 1e-9)
-        self.sx, self.su = plant.x_scale, su
+        self.sx, self.su = pb.x_scale, pb.u_scale
         self._build_pattern()
         self._solver = None
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "softened": 0}
@@ -336,9 +393,6 @@ class SLMPC:
         x, _, _ = self.plant.symbolic()
         y = ca.vertcat(*self.plant.output(x, self.plant.parameters))
         return ca.Function("y", [x], [y, ca.jacobian(y, x)]).map(self.T + 1, "serial")
-
-    def _terminal(self):
-        return terminal_weight(self.plant, self.settings, self.lin)
 
     def _build_pattern(self):
         """Fixed sparsity of P (upper) and A, with index maps from block values to CSC data."""
@@ -458,8 +512,9 @@ class SLMPC:
         r, c = np.triu_indices(n)
         self._triu_n = (r, c)
         ju = np.triu_indices(m)
-        Hu = 2 * np.diag(self.wu2 + 2 * self.wd2)
-        Hu_last = 2 * np.diag(self.wu2 + self.wd2)
+        R = self.problem.R
+        Hu = 2 * (R + np.diag(2 * self.wd2))
+        Hu_last = 2 * (R + np.diag(self.wd2))
         off = -2 * np.diag(self.wd2).ravel()
         u_vals = []
         for kk in range(T):
@@ -472,7 +527,7 @@ class SLMPC:
             self._dlo_T, self._dhi_T = np.tile(-self.du, T), np.tile(self.du, T)
 
         Hx = np.zeros((T + 1, n, n))
-        Hx[:T] = 2 * np.diag(self.wx2)
+        Hx[:T] = 2 * self.problem.Q
         Hx[T] = 2 * self.P_T
         Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
         self._Pv_const = (np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac)[self._Pperm]
@@ -505,10 +560,7 @@ class SLMPC:
 
     def _refs(self, k: int, xbar: np.ndarray):
         """x_ref per stage with angles wrapped to the nearest copy of the target."""
-        ref = np.tile(self.settings.target, (self.T + 1, 1))
-        for i in self.settings.wrap:
-            ref[:, i] = xbar[:, i] - wrap_angle(xbar[:, i] - self.settings.target[i])
-        return ref
+        return self.problem.references(xbar)
 
     def _qp_data(self, xbar, ubar, x_meas, u_prev, k):
         n, m, T = self.n, self.m, self.T
@@ -524,13 +576,13 @@ class SLMPC:
         self.last_linearization = (A, B, c, ref)  # for inspection and the cvxpy comparison
         # ---- cost: blocks (Gauss–Newton) and gradient
         gx = np.empty((T + 1, n))
-        gx[:T] = -2 * (self.wx2 * ref[:T])
+        gx[:T] = -2 * ref[:T] @ self.problem.Q
         gx[T] = -2 * self.P_T @ ref[T]
         if self._output is None:
             Pv = self._Pv_const  # the tracking Hessian does not change: values (and order) fixed
         else:
             Hx = np.zeros((T + 1, n, n))
-            Hx[:T] = 2 * np.diag(self.wx2)
+            Hx[:T] = 2 * self.problem.Q
             Hx[T] = 2 * self.P_T
             Y, J = (np.asarray(v) for v in self._output(xbar.T))
             ny = Y.shape[0]

@@ -12,23 +12,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc.errors import DivergenceError
-from idmpc.nmpc.slmpc import wrap_angle
 
 __all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
 
 
 def stage_cost(settings, plant, x, u, u_prev, t) -> float:
-    """The MPC's stage cost at (x, u) (wrapped angles; output term at time t)."""
-    e = x - settings.target
-    for i in settings.wrap:
-        e[i] = wrap_angle(e[i])
-    c = float(np.sum(settings.state_weight**2 * e**2) + np.sum(settings.input_weight**2 * u**2))
-    if settings.rate_weight is not None:
-        c += float(np.sum(np.asarray(settings.rate_weight) ** 2 * (u - u_prev) ** 2))
-    if settings.output_weight is not None:
-        y = np.array([float(v) for v in plant.output(x, plant.parameters)])
-        c += float(np.sum(np.asarray(settings.output_weight) ** 2 * (y - settings.output_reference(t)) ** 2))
-    return c
+    """The MPC's stage cost at (x, u) (wrapped angles; output term at time t): the
+    problem's (:meth:`idmpc.nmpc.problem.MPCProblem.stage_cost`)."""
+    from idmpc.nmpc.problem import mpc_problem
+
+    return mpc_problem(plant, settings).stage_cost(plant, x, u, u_prev, t)
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,6 +107,12 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     noise = _checks.positive(noise, "noise", allow_zero=True)
     bound = _checks.positive(divergence_bound, "divergence_bound")
     s = controller.settings
+    # the cost every engine minimizes, read from the controller (one definition)
+    problem = getattr(controller, "problem", None)
+    if problem is None:
+        from idmpc.nmpc.problem import mpc_problem
+
+        problem = mpc_problem(plant, s)
     true_plant = true_plant or plant
     x = _checks.vector(x0, "x0", length=plant.n).copy()
     F = rk4_function(true_plant, s.Ts, substeps)
@@ -163,7 +162,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
         if du is not None and k:
             viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
-        cost += stage_cost(s, plant, x, u, u_prev, k * s.Ts)
+        cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
         x = np.asarray(F(x, u)).ravel()
         xs.append(x.copy())
         us.append(u.copy())
