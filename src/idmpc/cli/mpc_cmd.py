@@ -77,7 +77,7 @@ def run(args) -> int:
         print(f"  engine: {res['engine']} ({res['engine_note']})")
     if res.get("max_state_bound_violation") is not None:
         v = ", ".join(f"{x:.3g}" for x in res["max_state_bound_violation"])
-        kind = "hard" if res["_settings"].state_bound_penalty == "hard" else "soft"
+        kind = "hard" if res.get("state_bounds") == "hard" else "soft"
         print(f"  {kind} state bounds: largest excess per state [{v}]"
               + (f"; {res['softened_steps']} steps softened them (no input met them)"
                  if res.get("softened_steps") else ""))

@@ -86,6 +86,11 @@ class MPCSpec:
     horizon: int = 40
     state_weight: tuple[float, ...] = ()
     input_weight: tuple[float, ...] = ()
+    # the cost's matrices as other MPC tools take them (eᵀQe + uᵀRu; rows of a matrix, or
+    # its diagonal), in place of the residual weights; P: a terminal weight of one's own
+    Q: tuple[tuple[float, ...], ...] | None = None
+    R: tuple[tuple[float, ...], ...] | None = None
+    P: tuple[tuple[float, ...], ...] | None = None
     rate_weight: tuple[float, ...] | None = None
     wrap: tuple[int, ...] = ()
     output_weight: tuple[float, ...] | None = None
@@ -102,8 +107,15 @@ class MPCSpec:
     eps: float = 1e-5
     engine: str = "auto"                # "auto" (compiled kernel when it can), "kernel" or "osqp"
 
+    def unused_fields(self) -> set[str]:
+        pairs = (("Q", "state_weight"), ("R", "input_weight"), ("P", "terminal"))
+        return {old for new, old in pairs if getattr(self, new) is not None}
+
     def __post_init__(self):
         _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper"))
+        from idmpc.scenario.schema import _reject_unused
+
+        _reject_unused(self, "mpc", "with the matrices Q, R or P given")
         if self.engine not in ("auto", "kernel", "osqp"):
             _fail("mpc.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
 
@@ -224,12 +236,15 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
     target = np.asarray(t.target if t.target else t.x0, float)
     try:
         settings = NMPCSettings(
-            Ts=m.Ts, horizon=m.horizon, state_weight=np.asarray(m.state_weight, float),
-            input_weight=np.asarray(m.input_weight, float), target=target,
+            Ts=m.Ts, horizon=m.horizon,
+            state_weight=None if m.Q is not None else np.asarray(m.state_weight, float),
+            input_weight=None if m.R is not None else np.asarray(m.input_weight, float), target=target,
+            Q=None if m.Q is None else _matrix(m.Q, "Q"), R=None if m.R is None else _matrix(m.R, "R"),
             rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
             wrap=tuple(m.wrap),
             output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
-            output_reference=_Ref(ref) if ref else None, terminal=m.terminal,
+            output_reference=_Ref(ref) if ref else None,
+            terminal=m.terminal if m.P is None else _matrix(m.P, "P"),
             du_bounds=None if m.du_bounds is None else np.asarray(m.du_bounds, float),
             x_bounds=None if m.x_lower is None and m.x_upper is None else (
                 np.asarray(m.x_lower if m.x_lower is not None else [-np.inf] * plant.n, float),
@@ -239,13 +254,15 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization,
             iterations=m.iterations, eps=m.eps)
+    except ScenarioError:
+        raise
     except (TypeError, ValueError) as exc:
-        _library_fail(exc)
+        _library_fail(exc, m)
     if method == "nmpc":
         try:
             return plant, IpoptMPC(plant, settings)
         except (TypeError, ValueError) as exc:
-            _library_fail(exc)
+            _library_fail(exc, m)
     if method not in ("slmpc", "slmpc-lti"):
         _fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
     try:
@@ -253,12 +270,15 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
     except KernelUnsupported as exc:
         _fail("mpc.engine", str(exc))
     except (TypeError, ValueError) as exc:   # sizes against the plant (check_sizes)
-        _library_fail(exc)
+        _library_fail(exc, m)
 
 
-def _library_fail(exc):
-    """A library error about an MPC setting, reported under its scenario field mpc.<field>."""
+def _library_fail(exc, m=None):
+    """A library error about an MPC setting, reported under its scenario field mpc.<field>
+    (the terminal weight under mpc.P where the file gave that matrix)."""
     f, msg = getattr(exc, "field", None), str(exc)
+    if f == "terminal" and m is not None and m.P is not None:
+        f, msg = "P", msg.replace("terminal", "P", 1)
     if not f:
         _fail("mpc", msg)
     _fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
@@ -317,6 +337,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
            "max_state_bound_violation": xviol,
+           "state_bounds": None if xb is None else ctrl.settings.state_bound_penalty,
            "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
            "final_state": run.x[-1],
            "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
@@ -325,6 +346,17 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         error.result = res
         raise error
     return res
+
+
+def _matrix(rows, name: str) -> np.ndarray:
+    """A matrix written as rows in a scenario (a single row: a diagonal)."""
+    if len(rows) == 1:
+        return np.asarray(rows[0], float)
+    lengths = {len(r) for r in rows}
+    if len(lengths) > 1:
+        _fail(f"mpc.{name}", f"rows of one length make a matrix, got lengths {sorted(lengths)} (or one "
+                             "row: the diagonal)")
+    return np.asarray(rows, float)
 
 
 def _goal(sc, plant, settings, run) -> dict:

@@ -688,7 +688,8 @@ def _build(cls, data: dict, where: str):
 
 #: Fields that choose a variant of their section (the fields the others read depend on them).
 SELECTORS = ("model.structure", "application.controller", "design.family", "design.application_set",
-             "experiment.loop", "hessian.method", "task.reference", "mpc.terminal")
+             "experiment.loop", "hessian.method", "task.reference", "mpc.terminal", "mpc.Q", "mpc.R",
+             "mpc.P")
 
 
 def build_with_overrides(cls, data: dict, overrides: dict, where: str = ""):
