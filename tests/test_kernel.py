@@ -601,7 +601,10 @@ def test_recorded_qps_with_active_state_bounds_match_clarabel(cart):
 
     from idmpc.bench.cart import TRACK, _starts
 
-    plant, s, ctrl = cart
+    plant, s2, _ = cart
+    # one QP per sample: the stored plan is the QP's solution (SQP steps may be shortened)
+    s = s2.__class__(**dict(s2.__dict__, iterations=1))
+    ctrl = KernelMPC_(plant, s)
     state = ctrl.initial_state(_starts(1, 1)[0])
     from idmpc.nmpc.discretize import rk4_function
 
@@ -613,7 +616,7 @@ def test_recorded_qps_with_active_state_bounds_match_clarabel(cart):
         p = ctrl.last_problem()
         G = rows_at(p, p["x"], p["u"])
         active = np.any(np.abs(np.abs(G[1:, -1]) - TRACK) < 1e-7)   # the position row
-        if active and not rec.softened and rec.iterations == s.iterations:
+        if active and not rec.softened and s.iterations == 1:
             Jc, _, _, _, status = clarabel(p)
             assert status == "optimal"
             assert abs(objective(p, p["x"], p["u"]) - Jc) <= 1e-8 * (1 + abs(Jc))
@@ -709,3 +712,54 @@ def test_bad_cost_matrices_name_the_field(change, field, match):
     with pytest.raises(InputError, match=match) as info:
         mpc_problem(get_plant("reaction_wheel_pendulum"), NMPCSettings(**kw))
     assert info.value.field == field
+
+
+def test_mixed_constraints_and_terminal_bounds_on_every_engine(cart):
+    """lower ≤ C x + D u ≤ upper on the cart (|F + 5 ṗ| ≤ 8 N, hard) and terminal bounds:
+    the kernel keeps the row to 1e-6 at every sample with the row active; its QPs with
+    the row active equal Clarabel's cost to 1e-8; IPOPT on the same problem keeps it too
+    and reaches the same closed-loop cost within 1 %."""
+    from tests.test_ipm import clarabel, objective, rows_at
+
+    from idmpc.bench.cart import TRACK, _starts, cart_settings, swung_up
+    from idmpc.nmpc.ipopt import IpoptMPC
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, _, _ = cart
+    s = cart_settings(constraints=(np.array([[0.0, 5.0, 0.0, 0.0]]), np.array([[1.0]]), [-8.0], [8.0]),
+                      terminal_bounds=([-TRACK, -1.0, -np.inf, -np.inf], [TRACK, 1.0, np.inf, np.inf]))
+    ker = KernelMPC_(plant, s)
+    assert ker.solver == "ipm" and "linear constraints" in ker.engine_note
+    x0 = _starts(1, 0)[0]
+    r = simulate_mpc(plant, ker, x0, 160)
+    mixed = r.u[:, 0] + 5.0 * r.x[:-1, 1]
+    assert swung_up(plant, s, r) and np.max(np.abs(mixed)) <= 8.0 + 1e-6
+    assert np.max(np.abs(mixed)) >= 8.0 - 1e-6                       # active
+    assert np.max(np.abs(r.x[:, 0])) <= TRACK + 1e-6
+    # the recorded QPs of one-QP samples (with SQP iterations the stored plan may be the
+    # trust region's shortened step, not the QP's solution)
+    one = KernelMPC_(plant, s.__class__(**dict(s.__dict__, iterations=1)))
+    state, x, checked = one.initial_state(x0), x0.copy(), 0
+    from idmpc.nmpc.discretize import rk4_function
+
+    F = rk4_function(plant, s.Ts, 20)
+    for _ in range(60):
+        u, state, rec = one.step(state, x)
+        p = one.last_problem()
+        G = rows_at(p, p["x"], p["u"])
+        if np.any(np.abs(np.abs(G[:-1, 2]) - 8.0) < 1e-7) and not rec.softened:   # the mixed row
+            Jc, _, _, _, status = clarabel(p)
+            assert status == "optimal"
+            assert abs(objective(p, p["x"], p["u"]) - Jc) <= 1e-8 * (1 + abs(Jc))
+            checked += 1
+        x = np.asarray(F(x, u)).ravel()
+    assert checked >= 3
+    ri = simulate_mpc(plant, IpoptMPC(plant, s), x0, 160)
+    assert np.max(np.abs(ri.u[:, 0] + 5.0 * ri.x[:-1, 1])) <= 8.0 + 1e-6
+    assert abs(ri.closed_loop_cost / r.closed_loop_cost - 1) < 0.01
+
+
+def KernelMPC_(plant, s):
+    from idmpc.nmpc.kernel import KernelMPC
+
+    return KernelMPC(plant, s)

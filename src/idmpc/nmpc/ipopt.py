@@ -62,35 +62,55 @@ class IpoptMPC:
         hard = s.state_bound_penalty == "hard"
         nb = 0 if hard else ib.size      # hard bounds are bounds on X (stages 1…T), no slacks
         S = ca.MX.sym("S", nb, T)
+        rho = s.state_bound_weight
+        linear = 0.0 if s.state_bound_penalty == "quadratic" else 1.0
         if nb:  # soft state bounds, the same penalty as the SLMPC's: ρ(s̃² + s̃) ("exact") or
             #     ρ s̃² ("quadratic"), s̃ = s/scale
             sb = sx[ib]
-            rho = s.state_bound_weight
-            linear = 0.0 if s.state_bound_penalty == "quadratic" else 1.0
             for k in range(T):
                 sk = S[:, k] / sb
                 J += rho * (ca.sumsqr(sk) + linear * ca.sum1(sk))
                 g.append(X[ib.tolist(), k + 1] - S[:, k])
                 g.append(X[ib.tolist(), k + 1] + S[:, k])
+        # the general rows (linear constraints, terminal bounds), hard or with one slack each
+        gen = pb.general_rows()
+        ngr = 0 if hard else len(gen)
+        SG = ca.MX.sym("SG", ngr)
+        sg = np.array([row[5] for row in gen], float)
+        gen_lo, gen_hi = [], []
+        for j, (k, cx, du_, lo, hi, _) in enumerate(gen):
+            expr = ca.mtimes(ca.DM(cx).T, X[:, k]) + (ca.mtimes(ca.DM(du_).T, U[:, k]) if k < T else 0)
+            if hard:
+                g.append(expr)
+                gen_lo.append(lo)
+                gen_hi.append(hi)
+            else:
+                sj = SG[j] / sg[j]
+                J += rho * (sj**2 + linear * sj)
+                g += [expr - SG[j], expr + SG[j]]
+                gen_lo += [-np.inf, lo]
+                gen_hi += [hi, np.inf]
         # decision variables scaled to order one: X = Xs · sx, U = Us · su, S = Ss · sb
         Xs = ca.MX.sym("Xs", n, T + 1)
         Us = ca.MX.sym("Us", m, T)
         Ss = ca.MX.sym("Ss", nb, T)
-        subst = ca.Function("sub", [X, U, S, x0, up, ref, yref], [J, ca.vertcat(*g)])
+        SGs = ca.MX.sym("SGs", ngr)
+        subst = ca.Function("sub", [X, U, S, SG, x0, up, ref, yref], [J, ca.vertcat(*g)])
         Xr = Xs * np.tile(sx[:, None], (1, T + 1))
         Ur = Us * np.tile(su[:, None], (1, T))
         Sr = Ss * np.tile(sx[ib][:, None], (1, T)) if nb else Ss
-        Jw, gw = subst(Xr, Ur, Sr, x0, up, ref, yref)
-        wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us), ca.vec(Ss))
+        SGr = SGs * sg if ngr else SGs
+        Jw, gw = subst(Xr, Ur, Sr, SGr, x0, up, ref, yref)
+        wvar = ca.vertcat(ca.vec(Xs), ca.vec(Us), ca.vec(Ss), SGs)
         nlp = {"x": wvar, "p": ca.vertcat(x0, up, ca.vec(ref), ca.vec(yref)), "f": Jw, "g": gw}
         opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": tol, "ipopt.max_iter": max_iter,
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._ng_dyn = n * (T + 1)
         lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(pb.u_lower / su, T),
-                              np.zeros(nb * T)])
+                              np.zeros(nb * T + ngr)])
         ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(pb.u_upper / su, T),
-                              np.full(nb * T, np.inf)])
+                              np.full(nb * T + ngr, np.inf)])
         if hard and ib.size:
             lo_x = np.full((T + 1, n), -np.inf)
             hi_x = np.full((T + 1, n), np.inf)
@@ -99,8 +119,10 @@ class IpoptMPC:
             ubx[: n * (T + 1)] = (hi_x / sx).ravel()
         self._lbx, self._ubx = lbx, ubx
         n_du = T * m if s.du_bounds is not None else 0
-        ng = self._ng_dyn + n_du + 2 * nb * T
+        ng = self._ng_dyn + n_du + 2 * nb * T + len(gen_lo)
         lbg, ubg = np.zeros(ng), np.zeros(ng)
+        if gen_lo:
+            lbg[ng - len(gen_lo):], ubg[ng - len(gen_lo):] = gen_lo, gen_hi
         if s.du_bounds is not None:
             d = np.tile(np.asarray(s.du_bounds, float), T)
             lbg[self._ng_dyn : self._ng_dyn + n_du], ubg[self._ng_dyn : self._ng_dyn + n_du] = -d, d
@@ -108,9 +130,10 @@ class IpoptMPC:
             lo_b, hi_b = pb.x_lower[ib], pb.x_upper[ib]
             blk_l = np.concatenate([np.full(nb, -np.inf), lo_b])
             blk_u = np.concatenate([hi_b, np.full(nb, np.inf)])
-            lbg[self._ng_dyn + n_du :] = np.tile(blk_l, T)
-            ubg[self._ng_dyn + n_du :] = np.tile(blk_u, T)
-        self._nb = nb
+            a, b = self._ng_dyn + n_du, self._ng_dyn + n_du + 2 * nb * T
+            lbg[a:b] = np.tile(blk_l, T)
+            ubg[a:b] = np.tile(blk_u, T)
+        self._nb, self._ngr = nb, ngr
         self._lbg, self._ubg = lbg, ubg
         self._sx, self._su = sx, su
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
@@ -138,7 +161,8 @@ class IpoptMPC:
             yref = np.array([s.output_reference((state.k + j) * s.Ts) for j in range(T + 1)]).T
         else:
             yref = np.zeros((0, T + 1))
-        w0 = np.concatenate([(xp / self._sx).ravel(), (up / self._su).ravel(), np.zeros(self._nb * T)])
+        w0 = np.concatenate([(xp / self._sx).ravel(), (up / self._su).ravel(),
+                             np.zeros(self._nb * T + self._ngr)])
         par = np.concatenate([x, state.u_prev, ref.ravel(), yref.T.ravel()])
         # CasADi vec is column-major: X (n, T+1) → stage-major order = xp.ravel() (row-major of (T+1, n))
         res = self._solver(x0=w0, p=par, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)

@@ -70,16 +70,30 @@ def constraint_rows(problem, nx: int) -> dict | None:
     same penalty (``soft_fb``).
     """
     pb = problem
-    if pb.x_lower is None or pb.state_bounds == "quadratic":
+    if not pb.needs_rows:
         return None
     n, m, T = pb.n, pb.m, pb.horizon
     bounded = pb.bounded_states
     rate = pb.du is not None
-    nc = m * (2 if rate else 1) + len(bounded)
+    C, D, c_lo, c_hi = pb.constraints if pb.constraints is not None else (
+        np.zeros((0, n)), np.zeros((0, m)), np.zeros(0), np.zeros(0))
+    tb = [] if pb.terminal_lower is None else [
+        i for i in range(n) if np.isfinite(pb.terminal_lower[i]) or np.isfinite(pb.terminal_upper[i])]
+    nc = m * (2 if rate else 1) + len(bounded) + C.shape[0] + len(tb)
     Gx, Gu = np.zeros((T + 1, nc, nx)), np.zeros((T + 1, nc, m))
     lg, ug = np.full((T + 1, nc), -np.inf), np.full((T + 1, nc), np.inf)
     rho1, rho2 = np.zeros((T + 1, nc)), np.zeros((T + 1, nc))
     soft, soft_fb = np.zeros((T + 1, nc), np.int64), np.zeros((T + 1, nc), np.int64)
+    rho = pb.state_bound_weight
+    # a row of the state bounds' kind: hard (soft_fb its exact fallback), exact or quadratic
+    linear = 0.0 if pb.state_bounds == "quadratic" else 1.0
+
+    def kind(r, stages, scale):
+        rho1[stages, r] = linear * rho / scale
+        rho2[stages, r] = rho / scale**2
+        soft_fb[stages, r] = 1
+        soft[stages, r] = 0 if pb.state_bounds == "hard" else 1
+
     r = 0
     for j in range(m):
         Gu[:T, r, j] = 1.0
@@ -93,10 +107,18 @@ def constraint_rows(problem, nx: int) -> dict | None:
     for i in bounded:
         Gx[1:, r, i] = 1.0
         lg[1:, r], ug[1:, r] = pb.x_lower[i], pb.x_upper[i]
-        rho1[1:, r] = pb.state_bound_weight / pb.x_scale[i]
-        rho2[1:, r] = pb.state_bound_weight / pb.x_scale[i] ** 2
-        soft_fb[1:, r] = 1
-        soft[1:, r] = 0 if pb.state_bounds == "hard" else 1
+        kind(r, slice(1, T + 1), pb.x_scale[i])
+        r += 1
+    for l in range(C.shape[0]):
+        first = 0 if np.any(D[l] != 0) else 1      # a row on x alone: not on the measured x_0
+        Gx[first:T, r, :n], Gu[first:T, r] = C[l], D[l]
+        lg[first:T, r], ug[first:T, r] = c_lo[l], c_hi[l]
+        kind(r, slice(first, T), 1.0)
+        r += 1
+    for i in tb:
+        Gx[T, r, i] = 1.0
+        lg[T, r], ug[T, r] = pb.terminal_lower[i], pb.terminal_upper[i]
+        kind(r, slice(T, T + 1), pb.x_scale[i])
         r += 1
     return dict(Gx=Gx, Gu=Gu, lg=lg, ug=ug, rho1=rho1, rho2=rho2, soft=soft, soft_fb=soft_fb)
 
@@ -299,9 +321,12 @@ class KernelMPC:
         # the solver: the active set for input boxes, rates and a quadratic state penalty;
         # the interior point when there are state rows it cannot hold (hard, exact penalty)
         self.solver = "active_set" if rows is None else "ipm"
-        self.engine_note = ("compiled, interior point: "
-                            f"{s.state_bound_penalty} state bounds with the input and rate bounds"
-                            if rows is not None else "compiled, active set: input and rate bounds"
+        what = [w for w, on in (("state bounds", s.x_bounds is not None),
+                                ("linear constraints", s.constraints is not None),
+                                ("terminal bounds", s.terminal_bounds is not None)) if on]
+        self.engine_note = (f"compiled, interior point: {s.state_bound_penalty} {', '.join(what)} with the "
+                            "input and rate bounds" if rows is not None
+                            else "compiled, active set: input and rate bounds"
                             + (", quadratic state penalty" if s.x_bounds is not None else ""))
         nc = 0 if rows is None else rows["lg"].shape[1]
         # every array of the step lives in two flat buffers (STEP_LAYOUT); the named

@@ -42,6 +42,11 @@ class MPCProblem:
     x_lower, x_upper : (n,) or None
         State bounds on stages 1…T (±inf where absent); ``state_bounds``: "hard",
         "exact" or "quadratic" (their kind, see NMPCSettings), ``state_bound_weight`` ρ.
+    constraints : (C, D, lower, upper) or None
+        lower ≤ C x_k + D u_k ≤ upper on stages 0…T−1 (rows without D on 1…T−1), of the
+        state bounds' kind (soft: ρ per unit of the row).
+    terminal_lower, terminal_upper : (n,) or None
+        Bounds on x_T, of the state bounds' kind.
     x_scale, u_scale : (n,), (m,)
         Typical magnitudes (the QP's scaling, the soft bounds' units, the trust region).
     output_weight2 : (ny,) or None
@@ -65,6 +70,9 @@ class MPCProblem:
     x_upper: np.ndarray | None
     state_bounds: str
     state_bound_weight: float
+    constraints: tuple | None
+    terminal_lower: np.ndarray | None
+    terminal_upper: np.ndarray | None
     x_scale: np.ndarray
     u_scale: np.ndarray
     output_weight2: np.ndarray | None
@@ -76,6 +84,36 @@ class MPCProblem:
         if self.x_lower is None:
             return np.zeros(0, dtype=int)
         return np.nonzero(np.isfinite(self.x_lower) | np.isfinite(self.x_upper))[0]
+
+    def general_rows(self) -> list:
+        """The general constraints and terminal bounds as rows (stage k, coefficients on
+        x_k (n,), on u_k (m,), lower, upper, unit of a violation), stage by stage: each
+        row of ``constraints`` on stages 0…T−1 (1…T−1 without an input term) and each
+        bounded state of x_T. The engines without a stage-wise row format (OSQP, IPOPT)
+        read them from here."""
+        out = []
+        if self.constraints is not None:
+            C, D, lo, hi = self.constraints
+            for k in range(self.horizon):
+                for l in range(C.shape[0]):
+                    if k == 0 and not np.any(D[l] != 0):
+                        continue
+                    out.append((k, C[l], D[l], lo[l], hi[l], 1.0))
+        if self.terminal_lower is not None:
+            for i in range(self.n):
+                if np.isfinite(self.terminal_lower[i]) or np.isfinite(self.terminal_upper[i]):
+                    e = np.zeros(self.n)
+                    e[i] = 1.0
+                    out.append((self.horizon, e, np.zeros(self.m), self.terminal_lower[i],
+                                self.terminal_upper[i], float(self.x_scale[i])))
+        return out
+
+    @property
+    def needs_rows(self) -> bool:
+        """Whether constraints beyond input boxes, rates and a quadratic state penalty are
+        present (state rows that couple the stages: the compiled engine's interior point)."""
+        return (self.constraints is not None or self.terminal_lower is not None
+                or (self.x_lower is not None and self.state_bounds != "quadratic"))
 
     @property
     def has_rate(self) -> bool:
@@ -143,6 +181,8 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
                       target=np.asarray(s.target, float), wrap=tuple(s.wrap), u_lower=lo_u, u_upper=hi_u,
                       du=None if s.du_bounds is None else np.asarray(s.du_bounds, float),
                       x_lower=x_lo, x_upper=x_hi, state_bounds=s.state_bound_penalty,
-                      state_bound_weight=float(s.state_bound_weight),
+                      state_bound_weight=float(s.state_bound_weight), constraints=s.constraints,
+                      terminal_lower=None if s.terminal_bounds is None else s.terminal_bounds[0],
+                      terminal_upper=None if s.terminal_bounds is None else s.terminal_bounds[1],
                       x_scale=np.asarray(plant.x_scale, float), u_scale=u_scale,
                       output_weight2=ow2, output_reference=s.output_reference)

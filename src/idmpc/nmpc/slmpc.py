@@ -68,6 +68,14 @@ class NMPCSettings:
         hard, or soft where a violation s (in units of the state's scale,
         ``plant.x_scale``) costs ρ(s² + s) (``state_bound_penalty = "exact"``) or ρ s²
         (``"quadratic"``).
+    constraints : (C, D, lower, upper), optional
+        General linear constraints lower ≤ C x_k + D u_k ≤ upper (C (r, n), D (r, m),
+        ±inf where a side is absent) on stages 0…T−1 (rows without an input term on
+        1…T−1: x_0 is measured); of the same kind as the state bounds (a soft row's
+        violation costs ρ(s² + s) in the row's own units).
+    terminal_bounds : (array_like, array_like), optional
+        Bounds on x_T (a terminal set), ±inf where absent; of the same kind as the state
+        bounds.
     state_bound_weight : float
         Weight ρ of the state-bound slacks (and of the fallback of hard bounds).
     state_bound_penalty : {"exact", "hard", "quadratic"}
@@ -111,6 +119,8 @@ class NMPCSettings:
     terminal: str = "dare"
     du_bounds: np.ndarray | None = None
     x_bounds: tuple | None = None
+    constraints: tuple | None = None
+    terminal_bounds: tuple | None = None
     state_bound_weight: float = 1e3
     state_bound_penalty: str = "exact"
     discretization: str = "rk4"
@@ -157,21 +167,23 @@ class NMPCSettings:
             if name == "du_bounds" and np.any(v <= 0):
                 raise InputError(f"du_bounds must be > 0 (|Δu| ≤ du_bounds), got {v}", field=name)
             object.__setattr__(self, name, v)
-        if self.x_bounds is not None:
+        for name in ("x_bounds", "terminal_bounds"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _interval(getattr(self, name), name, "state"))
+        if self.constraints is not None:
             try:
-                lo, hi = (np.asarray(b, dtype=float).reshape(-1) for b in self.x_bounds)
+                C, D, lo, hi = self.constraints
+                C, D = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (C, D))
             except (TypeError, ValueError):
-                raise InputError("x_bounds must be (lower, upper), two arrays of numbers (±inf where "
-                                 "absent)", field="x_bounds") from None
-            if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
-                raise NotFiniteError("x_bounds must not contain NaN (use ±inf where absent)",
-                                     field="x_bounds")
-            if lo.size != hi.size:
-                raise DimensionError(f"x_bounds: {lo.size} lower and {hi.size} upper values; give one "
-                                     "of each per state", field="x_bounds")
-            if np.any(lo >= hi):
-                raise InputError(f"x_bounds: lower {lo} must be < upper {hi}", field="x_bounds")
-            object.__setattr__(self, "x_bounds", (lo, hi))
+                raise InputError("constraints must be (C, D, lower, upper): lower ≤ C x + D u ≤ upper, "
+                                 "C (r, n), D (r, m), lower and upper (r,)", field="constraints") from None
+            if not (np.all(np.isfinite(C)) and np.all(np.isfinite(D))):
+                raise NotFiniteError("constraints: C and D must be finite", field="constraints")
+            lo, hi = _interval((lo, hi), "constraints", "row")
+            if not (C.shape[0] == D.shape[0] == lo.size):
+                raise DimensionError(f"constraints: C has {C.shape[0]} rows, D {D.shape[0]}, the bounds "
+                                     f"{lo.size}; give one of each per constraint", field="constraints")
+            object.__setattr__(self, "constraints", (C, D, lo, hi))
         wrap = self.wrap
         if (not isinstance(wrap, list | tuple)
                 or any(isinstance(i, bool) or not isinstance(i, numbers.Integral) or i < 0 for i in wrap)
@@ -210,6 +222,23 @@ class NMPCSettings:
         if self.discretization not in ("rk4", "zoh"):
             raise InputError(f"discretization must be 'rk4' or 'zoh', got {self.discretization!r}",
                              field="discretization")
+
+
+def _interval(pair, name: str, what: str) -> tuple:
+    """(lower, upper) as two float arrays of one length, lower < upper, no NaN."""
+    try:
+        lo, hi = (np.asarray(b, dtype=float).reshape(-1) for b in pair)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be (lower, upper), two arrays of numbers (±inf where absent)",
+                         field=name) from None
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+        raise NotFiniteError(f"{name} must not contain NaN (use ±inf where absent)", field=name)
+    if lo.size != hi.size:
+        raise DimensionError(f"{name}: {lo.size} lower and {hi.size} upper values; give one of each per "
+                             f"{what}", field=name)
+    if np.any(lo >= hi):
+        raise InputError(f"{name}: lower {lo} must be < upper {hi}", field=name)
+    return lo, hi
 
 
 def _weight_matrix(raw, name: str) -> np.ndarray:
@@ -303,6 +332,14 @@ def check_sizes(plant, settings) -> None:
         raise DimensionError(f"x_bounds must have {n} lower and upper values (one per state of plant "
                              f"{plant.name!r}: {', '.join(plant.states)}), got {s.x_bounds[0].size}",
                              field="x_bounds")
+    if s.terminal_bounds is not None and s.terminal_bounds[0].size != n:
+        raise DimensionError(f"terminal_bounds must have {n} lower and upper values (one per state of "
+                             f"plant {plant.name!r}), got {s.terminal_bounds[0].size}",
+                             field="terminal_bounds")
+    if s.constraints is not None and (s.constraints[0].shape[1] != n or s.constraints[1].shape[1] != m):
+        raise DimensionError(f"constraints: C must have {n} columns (states) and D {m} (inputs) for plant "
+                             f"{plant.name!r}, got {s.constraints[0].shape[1]} and "
+                             f"{s.constraints[1].shape[1]}", field="constraints")
     bad = [i for i in s.wrap if i >= n]
     if bad:
         raise InputError(f"wrap: state indices {bad} do not exist (plant {plant.name!r} has states "
@@ -399,7 +436,11 @@ class SLMPC:
         n, m, T = self.n, self.m, self.T
         nx = (T + 1) * n
         nb = self.bounded_states.size
-        self.nz = nx + T * m + T * nb  # states, inputs, state-bound slacks (stages 1…T)
+        self._gen = self.problem.general_rows()     # linear constraints, terminal bounds
+        ng = len(self._gen)
+        # states, inputs, state-bound slacks (stages 1…T), slacks of the general rows
+        self.nz = nx + T * m + T * nb + ng
+        self._gen_s0 = nx + T * m + T * nb
         ix = lambda k: np.arange(k * n, (k + 1) * n)  # noqa: E731
         isl = lambda k: nx + T * m + np.arange((k - 1) * nb, k * nb)  # noqa: E731
         iu = lambda k: nx + np.arange(k * m, (k + 1) * m)  # noqa: E731
@@ -420,6 +461,8 @@ class SLMPC:
         for k in range(1, T + 1):
             rows.append(isl(k))
             cols.append(isl(k))
+        rows.append(self._gen_s0 + np.arange(ng))
+        cols.append(self._gen_s0 + np.arange(ng))
         self._Prows, self._Pcols = np.concatenate(rows), np.concatenate(cols)
         self._Pperm, self._Pshape_csc = self._csc_perm(self._Prows, self._Pcols, (self.nz, self.nz))
         # A rows: x0 = x_meas (n); dynamics (T n); u bounds (T m); Δu bounds (T m)
@@ -450,16 +493,30 @@ class SLMPC:
                      base + 2 * nb + np.arange(nb)]
             xb = ix(k)[self.bounded_states]
             cols += [xb, isl(k), xb, isl(k), isl(k)]
-        self.n_con = self._row_xb + 3 * T * nb
+        # general rows g = c x_k + d u_k: g − s ≤ hi, g + s ≥ lo, s ≥ 0 (s fixed at 0 when hard)
+        self._row_gen = self._row_xb + 3 * T * nb
+        gen_vals = []
+        for j, (k, cx, du, _, _, _) in enumerate(self._gen):
+            base = self._row_gen + 3 * j
+            sj = np.array([self._gen_s0 + j])
+            xu_cols = np.concatenate([ix(k), iu(k) if k < T else np.zeros(0, int)])
+            xu_vals = np.concatenate([cx, du if k < T else np.zeros(0)])
+            rows += [np.full(xu_cols.size, base), [base], np.full(xu_cols.size, base + 1), [base + 1],
+                     [base + 2]]
+            cols += [xu_cols, sj, xu_cols, sj, sj]
+            gen_vals += [xu_vals, [-1.0], xu_vals, [1.0], [1.0]]
+        self.n_con = self._row_gen + 3 * ng
         self._Arows, self._Acols = np.concatenate(rows), np.concatenate(cols)
         self._Aperm, _ = self._csc_perm(self._Arows, self._Acols, (self.n_con, self.nz))
         # scale factors per entry: P̃ = S P S, Ã = D A S (rows scaled like their variable)
         sb = self.sx[self.bounded_states]
-        scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T), np.tile(sb, T)])
+        sg = np.array([g[5] for g in self._gen], float)      # a general row's unit
+        scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T), np.tile(sb, T), sg])
         self._scale = scale
         row_scale = np.concatenate([1.0 / self.sx, np.tile(1.0 / self.sx, T), 1.0 / np.tile(self.su, T),
                                     1.0 / np.tile(self.su, T) if self.du is not None else np.zeros(0),
-                                    np.tile(np.concatenate([1 / sb, 1 / sb, 1 / sb]), T)])
+                                    np.tile(np.concatenate([1 / sb, 1 / sb, 1 / sb]), T),
+                                    np.repeat(1.0 / sg, 3)])
         self._row_scale = row_scale
         self._Pfac = scale[self._Prows] * scale[self._Pcols]
         self._Afac = row_scale[self._Arows] * scale[self._Acols]
@@ -481,22 +538,27 @@ class SLMPC:
             Av += [np.ones(T * m), -np.ones((T - 1) * m)]
         for _ in range(T):
             Av += [np.ones(nb), -np.ones(nb), np.ones(nb), np.ones(nb), np.ones(nb)]
+        Av += [np.asarray(v, float) for v in gen_vals]
         self._Av0 = np.concatenate(Av)
         # slack cost ρ(s̃² + s̃) ("exact") or ρ s̃² ("quadratic") in the scaled slack s̃ = s / scale
         rho = self.settings.state_bound_weight
-        self._Ps = np.full(T * nb, 2 * rho) / np.tile(sb, T) ** 2
-        self._qs = np.full(T * nb, rho) / np.tile(sb, T)
+        ssl = np.concatenate([np.tile(sb, T), sg])            # every slack's unit
+        self._Ps = np.full(ssl.size, 2 * rho) / ssl**2
+        self._qs = np.full(ssl.size, rho) / ssl
         if self.settings.state_bound_penalty == "quadratic":
             self._qs[:] = 0.0
         inf = np.full(nb, np.inf)
         # hard bounds: the slacks fixed at 0 (s ≤ 0 beside s ≥ 0); a step whose QP is then
         # infeasible opens them again (the exact penalty) and says so
-        self._hard = self.settings.state_bound_penalty == "hard" and nb > 0
+        self._hard = self.settings.state_bound_penalty == "hard" and nb + ng > 0
         s_hi = np.zeros(nb) if self._hard else inf
         self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.bounded_states], np.zeros(nb)]), T)
         self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, s_hi]), T)
-        self._slack_rows = (self._row_xb + np.arange(T)[:, None] * 3 * nb + 2 * nb
-                            + np.arange(nb)[None, :]).ravel()
+        g_lo = np.array([[-np.inf, g[3], 0.0] for g in self._gen]).ravel()
+        g_hi = np.array([[g[4], np.inf, 0.0 if self._hard else np.inf] for g in self._gen]).ravel()
+        self._slack_rows = np.concatenate([
+            (self._row_xb + np.arange(T)[:, None] * 3 * nb + 2 * nb + np.arange(nb)[None, :]).ravel(),
+            self._row_gen + 3 * np.arange(ng) + 2])
         # per-step buffers: constant parts filled once, the changing slices written in place
         self._q_buf = np.zeros(self.nz)
         self._q_buf[nx + T * m :] = self._qs  # slack penalty: constant
@@ -505,8 +567,8 @@ class SLMPC:
         if self.du is not None:
             lo0.append(np.tile(-self.du, T))
             hi0.append(np.tile(self.du, T))
-        lo0.append(self._xb_lo)
-        hi0.append(self._xb_hi)
+        lo0 += [self._xb_lo, g_lo]
+        hi0 += [self._xb_hi, g_hi]
         self._lo_buf, self._hi_buf = np.concatenate(lo0), np.concatenate(hi0)
         self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
         r, c = np.triu_indices(n)
@@ -656,8 +718,9 @@ class SLMPC:
             nx = (self.T + 1) * self.n
             nu = nx + self.T * self.m
             nb = self.bounded_states.size
+            ns = nu + self.T * nb     # (the general rows' slacks after it: not shifted)
             z = np.concatenate([zs[self.n : nx], zs[nx - self.n : nx], zs[nx + self.m : nu],
-                                zs[nu - self.m : nu], zs[nu + nb :], zs[zs.size - nb :]])
+                                zs[nu - self.m : nu], zs[nu + nb : ns], zs[ns - nb : ns], zs[ns:]])
             y = state.dual
             dual = None
             if y is not None:  # multipliers shifted by one stage, block by block
