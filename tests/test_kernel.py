@@ -763,3 +763,33 @@ def KernelMPC_(plant, s):
     from idmpc.nmpc.kernel import KernelMPC
 
     return KernelMPC(plant, s)
+
+
+# ------------------------------------------------------------- the compiled closed loop
+def test_compiled_closed_loop_is_simulate_mpc(pendulum, cart):
+    """KernelMPC.closed_loop (step, plant integration and cost in one compiled call) runs
+    the trajectory of simulate_mpc — on the active set (pendulum, with a true plant of
+    other parameters) and on the interior point (the cart on its track) — to rounding."""
+    from idmpc.bench.cart import _starts
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    load, ctrl = pendulum
+    sc = load("pendulum-balance")
+    plant, ker = ctrl(sc, "slmpc", "kernel")
+    x0 = np.asarray(sc.task.x0, float)
+    truth = plant.with_parameters(m=plant.parameters["m"] * 1.1)
+    a = ker.closed_loop(x0, 150, true_plant=truth)
+    b = simulate_mpc(plant, ker, x0, 150, true_plant=truth)
+    assert a.status == "completed" and a.x.shape == b.x.shape
+    assert np.max(np.abs(a.x - b.x)) <= 1e-9 and np.max(np.abs(a.u - b.u)) <= 1e-9
+    assert a.closed_loop_cost == pytest.approx(b.closed_loop_cost, rel=1e-10)
+    cplant, _, cker = cart
+    x0 = _starts(1, 2)[0]
+    a = cker.closed_loop(x0, 120)
+    b = simulate_mpc(cplant, cker, x0, 120)
+    assert np.max(np.abs(a.x - b.x)) <= 1e-7 and a.closed_loop_cost == pytest.approx(b.closed_loop_cost, rel=1e-8)
+    with pytest.raises(InputError_, match="true plant"):
+        cker.closed_loop(x0, 5, true_plant=plant)
+
+
+from idmpc.errors import InputError as InputError_  # noqa: E402

@@ -106,7 +106,8 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     ``lin(X, U, k, dt, A, B, c, P)`` linearizes the RK4 map F (over dt, ``substeps`` steps)
     at (X[k], U[k]): A[k, :n, :n] = ∂F/∂x, B[k, :n, :] = ∂F/∂u and c[k, :n] = F − A x − B u
     (the other entries of an augmented A, B, c are left alone); ``linc(X, U, k, F, Jx, Ju, P)``
-    writes f(X[k], U[k]) and its continuous Jacobians (for the exact ZOH). ``out(X, k, Y, J, P)``
+    writes f(X[k], U[k]) and its continuous Jacobians (for the exact ZOH); ``rhs(X, U, F, P)``
+    writes f(X, U) for 1-D X, U (the compiled closed loop's plant). ``out(X, k, Y, J, P)``
     writes the plant's output y(X[k]) (ny,) and ∂y/∂x (ny, n) (a stub when the plant has
     none). ``P`` holds the plant's parameter values in the order of the module's
     ``PARAMETERS``: they are run-time arguments, not literals, so one compiled module
@@ -144,6 +145,10 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     parts.append("\n@njit\n" + function_source(
         linc, "linc", ["X", "U", "k", "F", "Jx", "Ju", "P"], ["X[k, {i}]", "U[k, {i}]", "P[{i}]"],
         ["F[{r}]", "Jx[{r}, {c}]", "Ju[{r}, {c}]"]))
+    # f alone, for the compiled closed loop's plant integration (idmpc.nmpc.render)
+    rhs = ca.Function("rhs", [xc, uc, psym], [ca.densify(fc)])
+    parts.append("\n@njit\n" + function_source(rhs, "rhs", ["X", "U", "F", "P"],
+                                                 ["X[{i}]", "U[{i}]", "P[{i}]"], ["F[{r}]"]))
     if plant.output is not None:
         y = ca.vertcat(*plant.output(x, params))
         ny = y.shape[0]

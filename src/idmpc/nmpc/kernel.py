@@ -137,6 +137,7 @@ def cache_dir() -> Path:
 # solver's workspace (riccati.WORKSPACE) follows as ws_*.
 STEP_LAYOUT = (
     ("Qx", "f", ("n", "n")), ("Ru", "f", ("m", "m")), ("wd2", "f", ("m",)),  # Q, R, rate weight
+    ("qdiag", "i", ("1",)),                                            # 1: Q is diagonal
     ("PT", "f", ("n", "n")), ("target", "f", ("n",)),                   # terminal weight, target
     ("wy2", "f", ("ny",)), ("yref", "f", ("T + 1", "ny")),               # output cost
     ("ulo", "f", ("m",)), ("uhi", "f", ("m",)),
@@ -153,8 +154,13 @@ STEP_LAYOUT = (
     ("sx", "f", ("n",)), ("su", "f", ("m",)), ("trust", "f", ("1",)),   # SQP trust region
     ("sqp", "i", ("1",)),                                              # SQP iterations
     ("par", "f", ("npar",)),                                           # plant parameters
-    # the interior point's constraint rows lg ≤ Gx x + Gu u ≤ ug per stage (idmpc.qp.ipm),
-    # soft (1) or hard (0), and soft_fb: the rows softened when the hard ones admit no point
+)
+
+# The interior point's own arrays, after the active set's workspace in the buffers so that
+# the active-set steps do not cut views of them (each view costs tens of ns per step):
+# the constraint rows lg ≤ Gx x + Gu u ≤ ug per stage (idmpc.qp.ipm), soft (1) or hard
+# (0), soft_fb: the rows softened when the hard ones admit no point; then its workspace.
+IPM_LAYOUT = (
     ("Gx", "f", ("T + 1", "nc", "nx")), ("Gu", "f", ("T + 1", "nc", "m")),
     ("lg", "f", ("T + 1", "nc")), ("ug", "f", ("T + 1", "nc")),
     ("rho1", "f", ("T + 1", "nc")), ("rho2", "f", ("T + 1", "nc")),
@@ -164,12 +170,19 @@ STEP_LAYOUT = (
 )
 
 
-def _full_layout():
+def _layouts():
+    """(the active set's layout, the interior point's): the second extends the first, so
+    the arrays both use sit at the same offsets."""
     from idmpc.qp.ipm import IPM_WORKSPACE
     from idmpc.qp.riccati import WORKSPACE
 
-    return (STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
-            + tuple((f"iw_{name}", kind, shape) for name, kind, shape in IPM_WORKSPACE))
+    active = STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
+    ipm = IPM_LAYOUT + tuple((f"iw_{name}", kind, shape) for name, kind, shape in IPM_WORKSPACE)
+    return active, active + ipm
+
+
+def _full_layout():
+    return _layouts()[1]
 
 
 def _workspaces():
@@ -201,7 +214,9 @@ def _kernel_source(nx: int, m: int) -> str:
     """The solvers, helpers and step variants of a module specialized to (nx, m)."""
     from idmpc.nmpc.render import kernel_source
 
-    return kernel_source(nx, m, _full_layout(), _workspaces())
+    active, full = _layouts()
+    ws, iw = _workspaces()
+    return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (full, (ws, iw))})
 
 
 _MODULES: dict = {}
@@ -321,6 +336,7 @@ class KernelMPC:
         # the solver: the active set for input boxes, rates and a quadratic state penalty;
         # the interior point when there are state rows it cannot hold (hard, exact penalty)
         self.solver = "active_set" if rows is None else "ipm"
+        self._ipm = rows is not None
         what = [w for w, on in (("state bounds", s.x_bounds is not None),
                                 ("linear constraints", s.constraints is not None),
                                 ("terminal bounds", s.terminal_bounds is not None)) if on]
@@ -358,6 +374,7 @@ class KernelMPC:
             v["wy2"][:] = pb.output_weight2
         self._ny = ny
         Qx[:], Ru[:], wd2[:] = pb.Q, pb.R, np.diag(pb.R_rate)
+        v["qdiag"][0] = int(np.count_nonzero(pb.Q - np.diag(np.diag(pb.Q))) == 0)
         self.P_T = pb.P
         PT[:] = self.P_T
         v["wrap"][list(pb.wrap)] = 1
@@ -381,6 +398,10 @@ class KernelMPC:
         entry = ("mpc_step" + ("_ipm" if rows is not None else "")
                  + ("_zoh" if s.discretization == "zoh" else ""))
         self._step = getattr(mod, entry)
+        from idmpc.nmpc.render import closed_loop_name
+
+        self._loop_entry = closed_loop_name(entry)
+        self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         xo, uo, Wo = self._blank()
         if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
@@ -408,6 +429,71 @@ class KernelMPC:
         return KernelMPC(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
                          pdas_passes=self.pdas_passes, ipm_iter=self.ipm_iter, ipm_tol=self.ipm_tol,
                          ipm_warm=self.ipm_warm)
+
+    def closed_loop(self, x0, steps: int, *, true_plant=None, substeps: int = 20, u_prev=None,
+                    divergence_bound: float = 1e6):
+        """The closed loop of :func:`idmpc.sim.nonlinear.simulate_mpc` in one compiled call.
+
+        Each sample runs this controller's compiled step, then integrates the true plant
+        (``true_plant``: the same structure with other parameters, default this
+        controller's plant) by RK4 with ``substeps`` steps per sample — no Python between
+        the samples, for studies that evaluate many closed loops (input design for a
+        nonlinear plant). The same trajectory as ``simulate_mpc`` up to rounding.
+
+        Returns
+        -------
+        MPCRun
+            With ``step_seconds`` the loop's time per sample (each sample is not timed)
+            and the statuses of :func:`simulate_mpc`: "completed", "solver_failure" (the
+            first QP failed, or the shifted plan was used up) or "diverged" (a state
+            non-finite or beyond ``divergence_bound`` × its scale); ``records`` empty.
+        """
+        from idmpc import _checks
+        from idmpc.errors import UnsupportedError
+        from idmpc.sim.nonlinear import MPCRun
+
+        if self._ny:
+            raise UnsupportedError("closed_loop: an output cost with a reference over time needs the "
+                                   "Python loop (simulate_mpc)", field="output_weight")
+        K = _checks.integer(steps, "steps", minimum=1)
+        sub = _checks.integer(substeps, "substeps", minimum=1)
+        truth = true_plant or self.plant
+        if tuple(truth.parameters) != tuple(self.plant.parameters) or truth.states != self.plant.states:
+            raise InputError("closed_loop: the true plant must be this controller's plant with other "
+                             "parameter values (plant.with_parameters)", field="true_plant")
+        x0 = _checks.vector(x0, "x0", length=self.n)
+        up0 = np.zeros(self.m) if u_prev is None else _checks.vector(u_prev, "u_prev", length=self.m)
+        parT = np.array([float(truth.parameters[name]) for name in self._mod.PARAMETERS])
+        bound = float(divergence_bound) * np.asarray(truth.x_scale, float)
+        T, n, m = self.T, self.n, self.m
+        XP, UP, WW = np.zeros((2, T + 1, n)), np.zeros((2, T, m)), np.zeros((2, 2, T, m), np.int64)
+        X, U = np.full((K + 1, n), np.nan), np.full((K, m), np.nan)
+        status, iters, soft = np.zeros(K, np.int64), np.zeros(K, np.int64), np.zeros(K, np.int64)
+        cost = np.zeros(1)
+        v = self._views
+        loop = getattr(self._mod, self._loop_entry)
+        t0 = time.perf_counter()
+        fb, ib, nc = self._args[:3]
+        done, why = loop(x0, up0, K, sub, parT, self._Ts, bound, fb, ib, nc, self._lti, self.max_iter,
+                         self.pdas_passes, v["Qx"], v["Ru"], v["wd2"], v["target"], v["wrap"],
+                         v["flags"], XP, UP, WW, X, U, status, iters, soft, cost)
+        elapsed = time.perf_counter() - t0
+        st = status[:done]
+        failures = int(np.sum(st >= 2)) + (1 if why in (1, 2) else 0)
+        self.stats["steps"] += int(done)
+        self.stats["softened"] += int(np.sum(soft[:done]))
+        ok = why == 0
+        stat = {0: "completed", 1: "solver_failure", 2: "solver_failure", 3: "diverged"}[int(why)]
+        reason = {0: "", 1: "the MPC's QP failed at the first sample",
+                  2: f"the QP failed {T} samples in a row (the shifted plan is used up)",
+                  3: "the state became non-finite or left the divergence bound"}[int(why)]
+        u = U[:done]
+        lo, hi = self.ulo, self.uhi
+        viol = float(np.max(np.maximum(u - hi, lo - u), initial=0.0))
+        return MPCRun(t=np.arange(done + 1) * self._Ts, x=X[:done + 1], u=u,
+                      step_seconds=np.full(max(int(done), 1), elapsed / max(int(done), 1)),
+                      closed_loop_cost=float(cost[0]), qp_failures=failures, max_constraint_violation=viol,
+                      status=stat, reason=reason, fallbacks=int(np.sum(st >= 2)) if ok else 0)
 
     def _blank(self):
         T, n, m = self.T, self.n, self.m
@@ -487,7 +573,7 @@ class KernelMPC:
             stats["fallbacks"] += 1
         elif st == 1:
             stats["capped"] += 1
-        softened = bool(self._flags[0])
+        softened = self._ipm and bool(self._flags[0])
         if softened:
             stats["softened"] += 1
         u = up[0].copy()

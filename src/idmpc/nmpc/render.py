@@ -25,7 +25,8 @@ import functools
 from pathlib import Path
 from string import Template
 
-__all__ = ["ENTRIES", "kernel_source", "render_step", "unpack_source"]
+__all__ = ["ENTRIES", "closed_loop_name", "kernel_source", "render_closed_loop", "render_step",
+           "unpack_source"]
 
 _HERE = Path(__file__).parent
 
@@ -111,9 +112,10 @@ def _body(path: Path, marker: str) -> str:
     return text[text.index(marker) + len(marker):]
 
 
-def kernel_source(nx: int, m: int, layout, workspaces) -> str:
+def kernel_source(nx: int, m: int, layouts: dict) -> str:
     """The solvers, helpers and every step variant, specialized to (nx, m): the sizes
-    become constants, so numba unrolls the small loops."""
+    become constants, so numba unrolls the small loops. ``layouts``: per solver, the
+    (layout, workspaces) its steps cut from the buffers (:func:`unpack_source`)."""
     qp = _HERE.parent / "qp"
     jit = (_HERE.parent / "_jit.py").read_text()
     # the compile options live in idmpc._jit: part of the source, so part of the cache key
@@ -129,8 +131,22 @@ def kernel_source(nx: int, m: int, layout, workspaces) -> str:
     helpers = "\n".join(line for line in helpers.splitlines() if not line.startswith("from idmpc.qp."))
     parts.append(f"\n\n# ---- the step's helpers\n{helpers}\n")
     parts.append("\n\n# ---- exact ZOH\n" + _body(_HERE / "_zoh_template.py", "# --- zoh ---\n"))
-    views = unpack_source(layout, workspaces)
+    views = {solver: unpack_source(*lw) for solver, lw in layouts.items()}
     for entry, disc, solver in ENTRIES:
         parts.append(f"\n\n# ---- step: {disc}, {solver.replace('_', ' ')}\n")
-        parts.append(render_step(entry, disc, solver, views))
+        parts.append(render_step(entry, disc, solver, views[solver]))
+    # the closed loop of each step (compiled only when called)
+    for entry, _, _ in ENTRIES:
+        parts.append("\n\n" + render_closed_loop(closed_loop_name(entry), entry))
     return "".join(parts)
+
+
+def closed_loop_name(step_entry: str) -> str:
+    """The closed loop that runs a step entry: mpc_step_ipm → closed_loop_ipm."""
+    return step_entry.replace("mpc_step", "closed_loop", 1)
+
+
+def render_closed_loop(entry: str, step: str) -> str:
+    """The source of a closed loop around step entry ``step`` (a pure function)."""
+    text = (_HERE / "templates" / "closed_loop.py.tmpl").read_text()
+    return Template(text).substitute(entry=entry, step=step)

@@ -98,6 +98,13 @@ class MPCSpec:
     du_bounds: tuple[float, ...] | None = None
     x_lower: tuple[float, ...] | None = None     # state bounds (inf where absent), stages 1…T
     x_upper: tuple[float, ...] | None = None
+    # general linear constraints c_lower ≤ C x + D u ≤ c_upper (rows), stages 0…T−1
+    C: tuple[tuple[float, ...], ...] | None = None
+    D: tuple[tuple[float, ...], ...] | None = None
+    c_lower: tuple[float, ...] | None = None
+    c_upper: tuple[float, ...] | None = None
+    terminal_lower: tuple[float, ...] | None = None   # bounds on x_T (inf where absent)
+    terminal_upper: tuple[float, ...] | None = None
     state_bound_weight: float = 1e3
     state_bound_penalty: str = "exact"           # "hard", "exact" ρ(s²+s) or "quadratic" ρs²
     discretization: str = "rk4"
@@ -112,7 +119,13 @@ class MPCSpec:
         return {old for new, old in pairs if getattr(self, new) is not None}
 
     def __post_init__(self):
-        _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper"))
+        _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper", "c_lower", "c_upper", "terminal_lower",
+                                           "terminal_upper"))
+        matrix = [f for f in ("C", "D") if getattr(self, f) is not None]
+        sides = [f for f in ("c_lower", "c_upper") if getattr(self, f) is not None]
+        if bool(matrix) != bool(sides):
+            _fail(f"mpc.{(matrix or sides)[0]}", "general constraints c_lower ≤ C x + D u ≤ c_upper need C "
+                  "or D (the rows) and c_lower or c_upper (the sides)")
         from idmpc.scenario.schema import _reject_unused
 
         _reject_unused(self, "mpc", "with the matrices Q, R or P given")
@@ -251,6 +264,10 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
                 np.asarray(m.x_upper if m.x_upper is not None else [np.inf] * plant.n, float)),
             state_bound_weight=m.state_bound_weight,
             state_bound_penalty=m.state_bound_penalty,
+            constraints=_constraints(m, plant),
+            terminal_bounds=None if m.terminal_lower is None and m.terminal_upper is None else (
+                np.asarray(m.terminal_lower if m.terminal_lower is not None else [-np.inf] * plant.n, float),
+                np.asarray(m.terminal_upper if m.terminal_upper is not None else [np.inf] * plant.n, float)),
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization,
             iterations=m.iterations, eps=m.eps)
@@ -279,6 +296,9 @@ def _library_fail(exc, m=None):
     f, msg = getattr(exc, "field", None), str(exc)
     if f == "terminal" and m is not None and m.P is not None:
         f, msg = "P", msg.replace("terminal", "P", 1)
+    if m is not None and f in ("constraints", "terminal_bounds"):   # (the file's own fields)
+        f = ("C" if m.C is not None else "D") if f == "constraints" else (
+            "terminal_lower" if m.terminal_lower is not None else "terminal_upper")
     if not f:
         _fail("mpc", msg)
     _fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
@@ -346,6 +366,22 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         error.result = res
         raise error
     return res
+
+
+def _constraints(m, plant):
+    """(C, D, lower, upper) of the [mpc] table's general constraints, or None."""
+    if m.C is None and m.D is None:
+        return None
+    rows = len(m.C if m.C is not None else m.D)
+    for name in ("C", "D"):
+        mat = getattr(m, name)
+        if mat is not None and len({len(r) for r in mat}) > 1:
+            _fail(f"mpc.{name}", "rows of one length make a matrix")
+    C = np.asarray(m.C, float) if m.C is not None else np.zeros((rows, plant.n))
+    D = np.asarray(m.D, float) if m.D is not None else np.zeros((rows, plant.m))
+    lo = np.asarray(m.c_lower, float) if m.c_lower is not None else np.full(rows, -np.inf)
+    hi = np.asarray(m.c_upper, float) if m.c_upper is not None else np.full(rows, np.inf)
+    return C, D, lo, hi
 
 
 def _matrix(rows, name: str) -> np.ndarray:
