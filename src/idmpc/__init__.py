@@ -24,8 +24,9 @@ Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
     :func:`ellipsoid_hessian`, :func:`classification_agreement`.
 Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
     :class:`Plant`, :func:`get_plant`, :class:`NMPCSettings`, :func:`make_controller`
-    (the fastest engine for the settings: the compiled kernel where it applies, else
-    OSQP), :func:`simulate_mpc`.
+    (the compiled kernel whenever numba is available, else OSQP), :func:`mpc_problem`
+    (→ :class:`MPCProblem`: the one problem every engine reads), :func:`simulate_mpc`
+    (and ``KernelMPC.closed_loop``, the same loop compiled).
 Errors (:mod:`idmpc.errors`)
     :class:`IdmpcError`: :class:`InputError` (exit 2 of the CLI), :class:`NumericalError`
     (exit 3), :class:`Interrupted` (130).
@@ -49,6 +50,8 @@ from idmpc._version import __version__  # noqa: F401  (in __all__ below)
 _EXPORTS = {
     'NMPCSettings': 'idmpc.nmpc',
     'make_controller': 'idmpc.nmpc',
+    'MPCProblem': 'idmpc.nmpc',
+    'mpc_problem': 'idmpc.nmpc',
     'Plant': 'idmpc.plants',
     'get_plant': 'idmpc.plants',
     'simulate_mpc': 'idmpc.sim.nonlinear',

@@ -3,7 +3,8 @@
 from idmpc.nmpc.discretize import Linearizer, rk4_function
 from idmpc.nmpc.ipopt import IpoptMPC
 from idmpc.nmpc.kernel import KernelMPC, KernelUnsupported, kernel_support, make_controller
+from idmpc.nmpc.problem import MPCProblem, mpc_problem
 from idmpc.nmpc.slmpc import SLMPC, NMPCSettings, SLMPCState, StepRecord
 
-__all__ = ["SLMPC", "IpoptMPC", "KernelMPC", "KernelUnsupported", "Linearizer", "NMPCSettings",
-           "SLMPCState", "StepRecord", "kernel_support", "make_controller", "rk4_function"]
+__all__ = ["SLMPC", "IpoptMPC", "KernelMPC", "KernelUnsupported", "Linearizer", "MPCProblem", "NMPCSettings",
+           "SLMPCState", "StepRecord", "kernel_support", "make_controller", "mpc_problem", "rk4_function"]
