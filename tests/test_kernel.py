@@ -502,16 +502,21 @@ def test_zoh_runs_on_the_kernel_as_on_osqp(pendulum):
     assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
 
 
-def test_auto_runs_every_state_bound_on_the_kernel_and_says_how(pendulum):
+def test_auto_runs_every_state_bound_on_the_kernel_and_says_how(pendulum, cart):
     """Hard and exact-penalty state bounds select the compiled engine (its interior
-    point); the quadratic penalty its active set; the controller says which."""
+    point); the quadratic penalty its active set; the controller says which. (The cart's
+    and the pendulum's compiled modules of the other tests: no compile here.)"""
+    from idmpc.bench.cart import cart_on_track, cart_settings
+    from idmpc.nmpc.kernel import make_controller
+
+    for pen in ("exact", "hard"):
+        c = make_controller(cart_on_track(), cart_settings(pen))
+        assert c.engine == "kernel" and c.solver == "ipm" and pen in c.engine_note
     load, ctrl = pendulum
-    for pen, solver in (("exact", "ipm"), ("hard", "ipm"), ("quadratic", "active_set")):
-        sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9],
-                                                 "mpc.state_bound_penalty": pen})
-        _, c = ctrl(sc, "slmpc")
-        assert c.engine == "kernel" and c.solver == solver
-        assert pen in c.engine_note or solver == "active_set"
+    sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9],
+                                             "mpc.state_bound_penalty": "quadratic"})
+    _, c = ctrl(sc, "slmpc")
+    assert c.engine == "kernel" and c.solver == "active_set" and "quadratic" in c.engine_note
 
 
 def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
@@ -754,9 +759,12 @@ def test_mixed_constraints_and_terminal_bounds_on_every_engine(cart):
             checked += 1
         x = np.asarray(F(x, u)).ravel()
     assert checked >= 3
-    ri = simulate_mpc(plant, IpoptMPC(plant, s), x0, 160)
+    # IPOPT over the first 2 s (the swing-up's pumping, where the row binds): ~70 ms a step
+    ri = simulate_mpc(plant, IpoptMPC(plant, s), x0, 40)
+    rk = simulate_mpc(plant, ker, x0, 40)
     assert np.max(np.abs(ri.u[:, 0] + 5.0 * ri.x[:-1, 1])) <= 8.0 + 1e-6
-    assert abs(ri.closed_loop_cost / r.closed_loop_cost - 1) < 0.01
+    assert np.max(np.abs(rk.u[:, 0] + 5.0 * rk.x[:-1, 1])) >= 8.0 - 1e-6
+    assert abs(ri.closed_loop_cost / rk.closed_loop_cost - 1) < 0.01
 
 
 def KernelMPC_(plant, s):

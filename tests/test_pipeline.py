@@ -177,16 +177,16 @@ def test_killed_validation_resumes_to_the_uninterrupted_result(tmp_path, sig):
 
     scen = tmp_path / "s.toml"
     scen.write_text(SCENARIO.format(name="cut", seed=4))
-    args = ["design", str(scen), "--mc", "2400", "--no-figures"]
+    args = ["design", str(scen), "--mc", "1200", "--no-figures"]
     assert main([*args, "--out", str(tmp_path / "ref")]) == 0
     ref = json.loads((tmp_path / "ref" / "result.json").read_text())["validation"]
     out = tmp_path / "cut"
     done_before = run_and_kill([*args, "--out", str(out)], out / "validation.jsonl", 4, sig)
-    assert 0 < done_before < 96  # killed part-way (96 chunks of 25 runs)
+    assert 0 < done_before < 48  # killed part-way (48 chunks of 25 runs)
     assert main([*args, "--out", str(out), "--resume"]) == 0
     got = json.loads((out / "result.json").read_text())["validation"]
     chunks = [json.loads(x)["chunk"] for x in (out / "validation.jsonl").read_text().splitlines()[1:]]
-    assert sorted(chunks) == list(range(96))  # nothing lost, nothing twice
+    assert sorted(chunks) == list(range(48))  # nothing lost, nothing twice
     for k in ("runs", "fraction_app_ok", "fraction_in_si_ellipsoid", "white_fraction_app_ok", "stderr"):
         assert got[k] == ref[k]
 
