@@ -406,7 +406,7 @@ class KernelMPC:
         xo, uo, Wo = self._blank()
         if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
             print(f"idmpc: compiling the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, "
-                  f"{entry}) once, about 20 s; later runs load it from {cache_dir()}", file=sys.stderr,
+                  f"{entry}) once, 20–60 s; later runs load it from {cache_dir()}", file=sys.stderr,
                   flush=True)
         self._step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
         if hasattr(self._step, "disable_compile"):
