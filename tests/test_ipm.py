@@ -31,6 +31,10 @@ def constrained_lq(rng, T, n, m, rate, *, n_state=1, n_mixed=1, soft=False, term
     uf = np.zeros((T, m))
     prev = p["x0"][n:] if rate else np.zeros(m)
     for k in range(T):
+        # (a box that the rate bound from the previous input cannot reach is widened to
+        # meet it: the problem must be feasible by construction)
+        p["lo"][k] = np.minimum(p["lo"][k], prev + p["dhi"] - 0.05)
+        p["hi"][k] = np.maximum(p["hi"][k], prev + p["dlo"] + 0.05)
         a = np.maximum(p["lo"][k], prev + p["dlo"])
         b = np.minimum(p["hi"][k], prev + p["dhi"])
         uf[k] = a + rng.uniform(0.3, 0.7, size=m) * (b - a)

@@ -107,6 +107,21 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
                                   linearize_stage=stage, solve=_SOLVE[solver])
 
 
+def _drop_imports(src: str, prefix: str = "from idmpc.qp.") -> str:
+    """``src`` without its ``from idmpc.qp… import …`` statements (one line, or several in
+    parentheses): in the generated module those names are defined above."""
+    out, skipping = [], False
+    for line in src.splitlines():
+        if skipping:
+            skipping = ")" not in line
+            continue
+        if line.startswith(prefix):
+            skipping = "(" in line and ")" not in line
+            continue
+        out.append(line)
+    return "\n".join(out)
+
+
 def _body(path: Path, marker: str) -> str:
     text = path.read_text()
     return text[text.index(marker) + len(marker):]
@@ -123,12 +138,12 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
              "\n".join("# " + line for line in jit.splitlines()) + "\n"]
     for name in ("riccati", "ipm"):
         src = (qp / f"{name}.py").read_text().replace("from __future__ import annotations\n", "")
-        src = "\n".join(line for line in src.splitlines() if not line.startswith("from idmpc.qp."))
+        src = _drop_imports(src)
         parts.append(f"\n\n# ---- idmpc.qp.{name} (specialized)\n{src}\n")
     parts.append(f"\n\nNX = {nx}\nNU = {m}\n\n\n@njit\ndef _dims(B):  # noqa: F811\n"
                  "    return B.shape[0], NX, NU\n")
     helpers = _body(_HERE / "_step_template.py", "# --- kernel ---\n")
-    helpers = "\n".join(line for line in helpers.splitlines() if not line.startswith("from idmpc.qp."))
+    helpers = _drop_imports(helpers)
     parts.append(f"\n\n# ---- the step's helpers\n{helpers}\n")
     parts.append("\n\n# ---- exact ZOH\n" + _body(_HERE / "_zoh_template.py", "# --- zoh ---\n"))
     views = {solver: unpack_source(*lw) for solver, lw in layouts.items()}

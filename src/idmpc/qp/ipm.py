@@ -39,7 +39,16 @@ from __future__ import annotations
 import numpy as np
 
 from idmpc._jit import njit
-from idmpc.qp.riccati import LQ_CAPPED, LQ_FAILED, LQ_INFEASIBLE, LQ_SOLVED, _backward, _dims, _forward
+from idmpc.qp.riccati import (
+    LQ_CAPPED,
+    LQ_FAILED,
+    LQ_INFEASIBLE,
+    LQ_SOLVED,
+    _backward,
+    _dims,
+    _forward,
+    _simulate,
+)
 
 __all__ = ["IPM_WORKSPACE", "ipm_workspace", "solve_lq_ipm"]
 
@@ -88,6 +97,25 @@ def _rows(Gx, Gu, x, u, out, B):
             out[k, i] = s
 
 
+@njit(inline="always")
+def _side_terms(g, tt, ll, ss, l2, r1, r2, soft, sig_mu, cc, cc2):
+    """One side's Newton terms (module docstring), scalars only (inlined: no call cost).
+
+    g: the side's g = σ G z − b; tt, ll: its slack and multiplier; ss, l2: a soft side's
+    s and λ₂; r1, r2: its ρ1, ρ2; cc, cc2: Mehrotra's correction Δt Δλ, Δs Δλ₂ (0 in the
+    predictor). Returns (r_p, r_s, w, e, w₂, e₂, D) (r_s, w₂, e₂, D zero for a hard side).
+    """
+    rc = ll * tt - sig_mu + cc
+    if soft:
+        rp = g - ss + tt
+        rs = r1 + 2.0 * r2 * ss - ll - l2
+        w2, e2 = l2 / ss, -(l2 * ss - sig_mu + cc2) / ss
+        w = ll / tt
+        return rp, rs, w, (ll * rp - rc) / tt, w2, e2, 2.0 * r2 + w + w2
+    rp = g + tt
+    return rp, 0.0, ll / tt, (ll * rp - rc) / tt, 0.0, 0.0, 0.0
+
+
 @njit
 def _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig_mu, dt, dlam, ds, dlam2,
                     corrector, W, E):
@@ -105,26 +133,18 @@ def _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig_mu, dt, d
                     continue
                 sg = -1.0 if side == 0 else 1.0
                 g = sg * gz[k, i] - b
-                tt, ll = t[side, k, i], lam[side, k, i]
-                rc = ll * tt - sig_mu
-                if corrector:
-                    rc += dt[side, k, i] * dlam[side, k, i]
+                cc = dt[side, k, i] * dlam[side, k, i] if corrector else 0.0
+                cc2 = ds[side, k, i] * dlam2[side, k, i] if corrector else 0.0
+                ll = lam[side, k, i]
+                _, rs, w, e, w2, e2, D = _side_terms(g, t[side, k, i], ll, s[side, k, i], lam2[side, k, i],
+                                                      rho1[k, i], rho2[k, i], soft[k, i] != 0, sig_mu, cc,
+                                                      cc2)
                 if soft[k, i] != 0:
-                    ss, l2 = s[side, k, i], lam2[side, k, i]
-                    rp = g - ss + tt
-                    rs = rho1[k, i] + 2.0 * rho2[k, i] * ss - ll - l2
-                    rc2 = l2 * ss - sig_mu
-                    if corrector:
-                        rc2 += ds[side, k, i] * dlam2[side, k, i]
-                    w, e = ll / tt, (ll * rp - rc) / tt
-                    w2, e2 = l2 / ss, -rc2 / ss
-                    D = 2.0 * rho2[k, i] + w + w2
                     Wk += w * (2.0 * rho2[k, i] + w2) / D
                     Ek += sg * (ll + e - w * (e + e2 - rs) / D)
                 else:
-                    rp = g + tt
-                    Wk += ll / tt
-                    Ek += sg * (ll + (ll * rp - rc) / tt)
+                    Wk += w
+                    Ek += sg * (ll + e)
             W[k, i], E[k, i] = Wk, Ek
 
 
@@ -255,29 +275,20 @@ def _directions(lg, ug, soft, rho1, rho2, gz, gd, t, lam, s, lam2, sig_mu, corre
                 sg = -1.0 if side == 0 else 1.0
                 g = sg * gz[k, i] - b
                 a = sg * gd[k, i]
-                tt, ll = t[side, k, i], lam[side, k, i]
-                rc = ll * tt - sig_mu
-                if corrector:
-                    rc += dt[side, k, i] * dlam[side, k, i]
+                cc = dt[side, k, i] * dlam[side, k, i] if corrector else 0.0
+                cc2 = ds[side, k, i] * dlam2[side, k, i] if corrector else 0.0
+                rp, rs, w, e, w2, e2, D = _side_terms(g, t[side, k, i], lam[side, k, i], s[side, k, i],
+                                                      lam2[side, k, i], rho1[k, i], rho2[k, i],
+                                                      soft[k, i] != 0, sig_mu, cc, cc2)
                 if soft[k, i] != 0:
-                    ss, l2 = s[side, k, i], lam2[side, k, i]
-                    rp = g - ss + tt
-                    rs = rho1[k, i] + 2.0 * rho2[k, i] * ss - ll - l2
-                    rc2 = l2 * ss - sig_mu
-                    if corrector:
-                        rc2 += ds[side, k, i] * dlam2[side, k, i]
-                    w, e = ll / tt, (ll * rp - rc) / tt
-                    w2, e2 = l2 / ss, -rc2 / ss
-                    D = 2.0 * rho2[k, i] + w + w2
                     dss = (e + e2 + w * a - rs) / D
                     ds[side, k, i] = dss
                     dt[side, k, i] = -rp - a + dss
                     dlam[side, k, i] = e + w * (a - dss)
                     dlam2[side, k, i] = e2 - w2 * dss
                 else:
-                    rp = g + tt
                     dt[side, k, i] = -rp - a
-                    dlam[side, k, i] = (ll * rp - rc) / tt + (ll / tt) * a
+                    dlam[side, k, i] = e + w * a
                     ds[side, k, i], dlam2[side, k, i] = 0.0, 0.0
 
 
@@ -459,16 +470,7 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
     # multipliers of the last solve (shifted by ``shift`` stages: 1 for the next sample's
     # problem, 0 for another SQP iteration of the same one), and the slacks of the
     # primal start, each at least τ (a start on the boundary stalls an interior point)
-    for i in range(nx):
-        x[0, i] = x0[i]
-    for k in range(T):
-        for i in range(nx):
-            v = c[k, i]
-            for j in range(nx):
-                v += A[k, i, j] * x[k, j]
-            for a in range(m):
-                v += B[k, i, a] * u[k, a]
-            x[k + 1, i] = v
+    _simulate(x0, A, B, c, u, x)
     _rows(Gx, Gu, x, u, gz, B)
     floor = warm if warm > 0.0 else 1.0
     for k in range(T + 1):
