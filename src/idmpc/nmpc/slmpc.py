@@ -173,10 +173,13 @@ class NMPCSettings:
         if self.constraints is not None:
             try:
                 C, D, lo, hi = self.constraints
+                if C is None or D is None:
+                    raise TypeError
                 C, D = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (C, D))
             except (TypeError, ValueError):
                 raise InputError("constraints must be (C, D, lower, upper): lower ≤ C x + D u ≤ upper, "
-                                 "C (r, n), D (r, m), lower and upper (r,)", field="constraints") from None
+                                 "C (r, n), D (r, m) (zeros where a term is absent), lower and upper (r,)",
+                                 field="constraints") from None
             if not (np.all(np.isfinite(C)) and np.all(np.isfinite(D))):
                 raise NotFiniteError("constraints: C and D must be finite", field="constraints")
             lo, hi = _interval((lo, hi), "constraints", "row")
