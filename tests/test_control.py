@@ -40,7 +40,7 @@ def test_unconstrained_mpc_equals_kkt_solution_of_sparse_qp(name):
     qp = ctrl._qp_for(False)
     P = _full(qp.solver.P).toarray()
     A = qp.solver.A.toarray()
-    nz = ctrl.layout.u.stop  # states and inputs (no output bounds: no slacks)
+    nz = ctrl.sparse_qp().u.stop  # states and inputs (no output bounds: no slacks)
     for _ in range(5):
         s0, d, u_prev = rng.standard_normal(n), rng.standard_normal(), rng.standard_normal()
         R = rng.standard_normal(T)
@@ -50,10 +50,14 @@ def test_unconstrained_mpc_equals_kkt_solution_of_sparse_qp(name):
         Aeq = A[eq][:, :nz]
         K = np.block([[P[:nz, :nz], Aeq.T], [Aeq, np.zeros((eq.size, eq.size))]])
         sol = np.linalg.solve(K, np.concatenate([-q[:nz], l[eq]]))
-        plan_kkt = sol[ctrl.layout.u]
+        plan_kkt = sol[ctrl.sparse_qp().u]
         u0 = ctrl.k_s @ s0 + ctrl.k_d * d + ctrl.k_r @ R + ctrl.k_u * u_prev
         scale = max(1.0, np.max(np.abs(plan_kkt)))
         assert abs(u0 - plan_kkt[0]) <= 1e-9 * scale
+    # and the MPC written independently of idmpc's problem object and stage form
+    sets = ctrl.settings
+    ref = _cvxpy_mpc(ctrl.pm, T, sets, s0, d, R, u_prev)
+    assert abs(u0 - ref[0]) <= 1e-7 * max(1.0, np.max(np.abs(ref)))
 
 
 @pytest.mark.parametrize("engine, path", [("osqp", "steps"), ("kernel", "kernel")])
@@ -162,7 +166,7 @@ def test_constrained_mpc_qp_matches_cvxpy_and_satisfies_kkt(b, umax, dumax, ymax
     assert kkt["stationarity"] <= 1e-5 * scale and kkt["primal"] <= 1e-5
     assert kkt["complementarity"] <= 1e-5 * scale
     ref = _cvxpy_mpc(ctrl.pm, 8, sets, s0, d, R, u_prev)
-    np.testing.assert_allclose(res.z[ctrl.layout.u], ref, atol=1e-5 * max(1.0, np.max(np.abs(ref))))
+    np.testing.assert_allclose(ctrl.sparse_qp().inputs(res.z)[:, 0], ref, atol=1e-5 * max(1.0, np.max(np.abs(ref))))
 
 
 @settings(max_examples=30, deadline=None)
@@ -191,6 +195,33 @@ def test_kernel_path_matches_cvxpy_over_a_closed_loop(b, umax, dumax, seed, rate
     assert ctrl.stats["fallbacks"] == 0
 
 
+@settings(max_examples=15, deadline=None)
+@given(
+    b=st.lists(st.floats(0.1, 1.5), min_size=1, max_size=4),
+    umax=st.floats(0.3, 2.0), dumax=st.floats(0.1, 1.0), ymax=st.floats(0.3, 1.5),
+    seed=st.integers(0, 10_000), rate=st.floats(0.0, 0.5), arx=st.booleans(),
+)
+def test_interior_point_path_with_output_bounds_matches_cvxpy_over_a_closed_loop(b, umax, dumax, ymax,
+                                                                                  seed, rate, arx):
+    """Soft output bounds on the compiled interior point: the same MPC as Clarabel, step
+    after step with its warm starts (the plan and multipliers shifted a stage)."""
+    model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
+    sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
+                       du_bounds=(-dumax, dumax), y_bounds=(-ymax, ymax), soft_penalty=100.0)
+    ctrl = sets.design(model)
+    assert (ctrl.path, ctrl.solver) == ("kernel", "ipm")
+    rng = np.random.default_rng(seed)
+    m = ctrl.initial_memory(u_prev=float(rng.uniform(-umax, umax)))
+    for _ in range(6):
+        y, R = rng.standard_normal(), 2.0 * rng.standard_normal(8)
+        pm = ctrl.pm
+        s0, d, u_prev = pm.Sm @ m + pm.Sy * y, float(pm.Dm @ m + pm.Dy * y), float(m[pm.uprev])
+        ref = _cvxpy_mpc(pm, 8, sets, s0, d, R, u_prev)
+        u = ctrl.step(m, y, R)
+        assert u == pytest.approx(ref[0], abs=1e-6 * max(1.0, np.max(np.abs(ref))))
+    assert ctrl.stats["fallbacks"] == 0
+
+
 @pytest.mark.parametrize("engine", ["kernel", "osqp"])
 def test_infeasible_hard_bounds_fall_back_to_soft_and_are_counted(engine):
     ctrl = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5),
@@ -200,6 +231,33 @@ def test_infeasible_hard_bounds_fall_back_to_soft_and_are_counted(engine):
     u = ctrl.step(m, 0.0, np.ones(5))
     assert ctrl.stats["fallbacks"] == 1 and ctrl.stats["failures"] == 0
     assert -1.0 - 1e-6 <= u <= 1.0 + 1e-6
+
+
+@pytest.mark.parametrize("engine", ["kernel", "osqp"])
+def test_infeasible_hard_bounds_with_output_bounds_fall_back_to_the_softened_rate(engine):
+    """With output bounds too (the interior point on the kernel path): the softened
+    problem's input is Clarabel's for the same softened problem."""
+    sets = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5), y_bounds=(-2.0, 2.0),
+                       soft_penalty=100.0, engine=engine)
+    ctrl = sets.design(MODELS["fir"])
+    assert (ctrl.path, ctrl.solver) == (("kernel", "ipm") if engine == "kernel" else ("qp", ""))
+    m = ctrl.initial_memory(u_prev=3.0)
+    pm, T = ctrl.pm, 5
+    s0, d = pm.Sm @ m, float(pm.Dm @ m)
+    u = ctrl.step(m, 0.0, np.ones(5))
+    assert ctrl.stats["fallbacks"] == 1 and ctrl.stats["failures"] == 0
+    # the softened problem, written independently: rate slack δ_j ≥ 0 at ρ(δ + δ²)
+    s = cp.Variable((T + 1, pm.n_states))
+    uu, dl, e = cp.Variable(T), cp.Variable(T, nonneg=True), cp.Variable(T, nonneg=True)
+    yv = s[1:] @ pm.C + d
+    du = cp.hstack([uu[0] - 3.0, uu[1:] - uu[:-1]])
+    rho = sets.soft_penalty
+    obj = (cp.sum_squares(yv - 1.0) + sets.input_weight * cp.sum_squares(uu)
+           + rho * (cp.sum_squares(dl) + cp.sum(dl) + cp.sum_squares(e) + cp.sum(e)))
+    cons = [s[0] == s0, uu >= -1, uu <= 1, du >= -0.5 - dl, du <= 0.5 + dl, yv >= -2 - e, yv <= 2 + e]
+    cons += [s[j + 1] == pm.A @ s[j] + pm.B * uu[j] for j in range(T)]
+    cp.Problem(cp.Minimize(obj), cons).solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12)
+    assert u == pytest.approx(float(uu.value[0]), abs=1e-5)
 
 
 def test_ill_posed_mpc_is_refused():

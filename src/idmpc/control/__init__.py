@@ -1,9 +1,17 @@
 """Controllers used as applications: P control and linear MPC."""
 
 from idmpc.control.feedback import LinearFeedback
-from idmpc.control.mpc import LinearMPC, MPCSettings, QPLayout
+from idmpc.control.mpc import LinearMPC, MPCSettings, linear_problem
 from idmpc.control.prediction import PredictionModel, as_statespace, prediction_model
 from idmpc.control.proportional import PController
 
-__all__ = ["LinearFeedback", "LinearMPC", "MPCSettings", "PController", "PredictionModel", "QPLayout",
-           "as_statespace", "prediction_model"]
+__all__ = [
+           "LinearFeedback",
+           "LinearMPC",
+           "MPCSettings",
+           "PController",
+           "PredictionModel",
+           "as_statespace",
+           "linear_problem",
+           "prediction_model",
+]

@@ -20,7 +20,8 @@ def lq_mpc_sample(s0, u_prev, d, preview, Cp, shift, x0a, A, B, c, Q, M, R, q, r
                   iu, uplan, xs, Wb, Wr, ws, max_iter):
     """One sample of the linear MPC on the kernel: its QP data, the warm start, the solve.
 
-    x0a ← (s₀, u_{k−1}); q_j ← 2 Cᵀ(d̂ − r_j) for the preview r_1…r_T; with ``shift`` the
+    x0a ← (s₀, u_{k−1}) (s₀ alone when iu < 0);
+    q_j ← 2 Cᵀ(d̂ − r_j) for the preview r_1…r_T; with ``shift`` the
     previous plan and working set move one stage. Returns :func:`solve_lq`'s (status,
     iterations); the input is uplan[0, 0].
     """
@@ -28,7 +29,8 @@ def lq_mpc_sample(s0, u_prev, d, preview, Cp, shift, x0a, A, B, c, Q, M, R, q, r
     T = uplan.shape[0]
     for i in range(n):
         x0a[i] = s0[i]
-    x0a[n] = u_prev
+    if iu >= 0:   # the state carries u_{k−1} when the rate enters the problem
+        x0a[iu] = u_prev
     for j in range(1, T + 1):
         e = 2.0 * (d - preview[j - 1])
         for i in range(n):

@@ -7,36 +7,41 @@ At sample k, with s₀ and d̂ from the observer (:mod:`idmpc.control.prediction
     subject to s_{j+1} = A s_j + B u_j,  u_lo ≤ u_j ≤ u_hi,  Δ_lo ≤ u_j − u_{j−1} ≤ Δ_hi,
                y_lo − ε_j ≤ C s_j + d̂ ≤ y_hi + ε_j,  ε_j ≥ 0,
 
-with u_{−1} the last applied input. Two solution paths, chosen automatically
-and reported in :attr:`LinearMPC.path`:
+with u_{−1} the last applied input. The problem is built once as the MPC problem object
+every engine reads (:func:`linear_problem`, an :class:`~idmpc.nmpc.problem.MPCProblem`)
+and its stage form (:func:`~idmpc.nmpc.problem.linear_stage`: state (s_j, u_{j−1}) when
+the rate enters). Three solution paths read that stage form, chosen automatically and
+reported in :attr:`LinearMPC.path`:
 
-* ``"feedback"`` (no finite bound): the minimizer is linear in
-  (s₀, d̂, r, u_{−1}); the gains are computed once per model from the condensed
-  form and each step is a few dot products.
-* ``"kernel"`` (input and rate bounds, no output bounds, numba available): the same
-  QP in stage form — state (s_j, u_{j−1}) — solved exactly by the compiled Riccati
-  active-set solver of :mod:`idmpc.qp.riccati` (the nonlinear MPC's engine),
-  warm-started from the shifted working set.
-* ``"qp"``: the sparse QP in z = (s₁…s_T, u₀…u_{T−1}, ε₁…ε_T) is set up once in
-  OSQP; each step changes only q, l and u (no refactorization) and warm-starts.
+* ``"feedback"`` (no finite bound): the minimizer is linear in (s₀, d̂, r, u_{−1}); the
+  gains come once per model from the condensed stage form and each step is a few dot
+  products.
+* ``"kernel"`` (numba available): the compiled Riccati solvers of the nonlinear MPC —
+  the active set of :mod:`idmpc.qp.riccati` for input and rate bounds (exact,
+  warm-started from the shifted working set; the whole closed loop runs in one
+  compiled call), the interior point of :mod:`idmpc.qp.ipm` when there are output
+  bounds (warm-started from the shifted plan and multipliers). :attr:`LinearMPC.solver`
+  says which.
+* ``"qp"``: the sparse QP of :class:`~idmpc.qp.stage.SparseQP` set up once in OSQP; each
+  step changes only q, l and u (no refactorization) and warm-starts.
 
 On either constrained path a QP whose hard input and rate bounds contradict is solved
-again by OSQP with the rate bounds softened, and counted.
+again with the rate bounds softened (the same penalty ρ(δ + δ²)), and counted.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse as sp
 
 from idmpc import _checks
 from idmpc.control.prediction import PredictionModel, prediction_model
 from idmpc.errors import InputError, SolverError
 from idmpc.qp import OSQPSolver, QPStatus
+from idmpc.qp.stage import SparseQP, condense
 
-__all__ = ["LinearMPC", "MPCSettings", "QPLayout"]
+__all__ = ["LinearMPC", "MPCSettings", "linear_problem"]
 
 
 def _bounds(value, name: str) -> tuple[float, float]:
@@ -80,8 +85,9 @@ class MPCSettings:
         OSQP solution polishing. Off by default: on these problems it was seen to
         return a "successful" polish less accurate than the unpolished iterate.
     engine : {"auto", "kernel", "osqp"}
-        Solver of the constrained QP: the compiled Riccati kernel (exact; "auto" uses it
-        when numba works and there are no output bounds) or OSQP.
+        Solver of the constrained QP: the compiled Riccati kernel (the active set for
+        input and rate bounds, the interior point with output bounds; "auto" uses it
+        whenever numba works) or OSQP.
     """
 
     horizon: int = 10
@@ -123,59 +129,38 @@ class MPCSettings:
         return LinearMPC(model, self)
 
 
-@dataclass(frozen=True)
-class QPLayout:
-    """Which slice of the QP vector z is what: z = (s₁…s_T, u₀…u_{T−1}[, ε₁…ε_T]).
+def linear_problem(pm: PredictionModel, settings: MPCSettings, Ts: float = 1.0):
+    """The linear MPC as an :class:`~idmpc.nmpc.problem.MPCProblem` (the problem object
+    the nonlinear engines read): states s of the prediction model, one input, the output
+    y = C s (+ d̂ per sample) tracked with weight 1, R = λ_u, R_Δ = λ_Δ, P = 0; the soft
+    output bounds as a row on C s with the exact penalty ρ(ε + ε²) (their sides move by
+    −d̂ each sample)."""
+    from idmpc.nmpc.problem import MPCProblem
 
-    The output slacks ε exist only when the settings have output bounds.
-    """
-
-    n: int
-    T: int
-    soft_outputs: bool = False
-
-    @property
-    def n_z(self) -> int:
-        return self.T * (self.n + 1) + (self.T if self.soft_outputs else 0)
-
-    def s(self, j: int) -> slice:
-        """s_j, j = 1 … T."""
-        return slice((j - 1) * self.n, j * self.n)
-
-    @property
-    def u(self) -> slice:
-        return slice(self.T * self.n, self.T * (self.n + 1))
-
-    @property
-    def eps(self) -> slice:
-        start = self.T * (self.n + 1)
-        return slice(start, start + (self.T if self.soft_outputs else 0))
-
-
-def _condensed(pm: PredictionModel, T: int):
-    """Y = Φ s₀ + Γ U (+ d̂ 1): Φ (T, n), Γ (T, T) lower triangular Toeplitz."""
-    n = pm.n_states
-    Phi = np.zeros((T, n))
-    Gam = np.zeros((T, T))
-    Ak = np.eye(n)
-    markov = np.zeros(T)
-    for j in range(T):
-        markov[j] = pm.C @ Ak @ pm.B  # C A^j B
-        Ak = pm.A @ Ak
-        Phi[j] = pm.C @ Ak            # C A^{j+1}
-    for j in range(T):
-        Gam[j, : j + 1] = markov[j::-1]
-    return Phi, Gam
+    s, n = settings, pm.n_states
+    ulo, uhi = _bounds(s.u_bounds, "u_bounds")
+    dlo, dhi = _bounds(s.du_bounds, "du_bounds")
+    ylo, yhi = _bounds(s.y_bounds, "y_bounds")
+    rate = bool(np.isfinite(dlo) or np.isfinite(dhi))
+    C = np.asarray(pm.C, float).reshape(1, n)
+    rows = ((C, np.zeros((1, 1)), np.array([ylo]), np.array([yhi]))
+            if np.isfinite(ylo) or np.isfinite(yhi) else None)
+    return MPCProblem(
+        n=n, m=1, horizon=int(s.horizon), Ts=float(Ts), Q=np.zeros((n, n)),
+        R=np.array([[s.input_weight]]), R_rate=np.array([[s.rate_weight]]), P=np.zeros((n, n)),
+        target=np.zeros(n), wrap=(), u_lower=np.array([ulo]), u_upper=np.array([uhi]),
+        du_lower=np.array([dlo]) if rate else None, du_upper=np.array([dhi]) if rate else None,
+        x_lower=None, x_upper=None, state_bounds="exact", state_bound_weight=float(s.soft_penalty),
+        constraints=rows, terminal_lower=None, terminal_upper=None, x_scale=np.ones(n),
+        u_scale=np.ones(1), output_weight2=np.ones(1), output_reference=None, output_matrix=C)
 
 
 @dataclass
 class _QPState:
+    """An OSQP setup of the step's sparse QP and the last solution (the warm start)."""
+
+    qp: SparseQP
     solver: OSQPSolver
-    q0: np.ndarray
-    l0: np.ndarray
-    u0: np.ndarray
-    n_z: int
-    blocks: dict  # name -> (row slice, rows per stage) for the shifted warm start
     z: np.ndarray | None = None
     dual: np.ndarray | None = None
 
@@ -189,66 +174,82 @@ class LinearMPC:
 
     Attributes
     ----------
+    problem : MPCProblem
+        The MPC problem (:func:`linear_problem`), the object every MPC engine reads.
+    stage : StageLQ
+        Its stage form, built once; each solution path below reads it.
     path : str
-        "feedback" or "qp" (see the module docstring).
+        "feedback", "kernel" or "qp" (see the module docstring).
+    solver : str
+        On the kernel path: "active_set" (input and rate bounds) or "ipm" (output bounds).
     stats : dict
         QP path counters: solves, iterations, fallbacks (softened rate bounds),
         failures (solver status not ok; the previous plan's next input was used).
     """
 
     def __init__(self, model, settings: MPCSettings):
+        from idmpc.nmpc.problem import linear_stage
+
         self.model = model
         self.settings = settings
-        self.pm = prediction_model(model)
-        T = settings.horizon
-        self.layout = QPLayout(self.pm.n_states, T,
-                               soft_outputs=bool(np.any(np.isfinite(_bounds(settings.y_bounds, "y_bounds")))))
-        self.Phi, self.Gam = _condensed(self.pm, T)
-        lu, ld = settings.input_weight, settings.rate_weight
-        Dm = np.eye(T) - np.eye(T, k=-1)  # ΔU = Dm U − e₁ u₋₁
-        self._H = self.Gam.T @ self.Gam + lu * np.eye(T) + ld * Dm.T @ Dm
-        cond = np.linalg.cond(self._H)
+        self.pm = pm = prediction_model(model)
+        self.problem = linear_problem(pm, settings, float(getattr(model, "Ts", 1.0) or 1.0))
+        self.stage = linear_stage(self.problem, pm.A, pm.B)
+        self._aug = self.stage.iu >= 0
+        # the output rows (their sides move by −d̂ each sample): after the input and rate rows
+        self._y_rows = None
+        if self.problem.constraints is not None:
+            first = 1 + (1 if self.problem.du_lower is not None else 0)
+            self._y_rows = slice(first, first + 1)
+        self._condensed = condense(self.stage)
+        H = self._condensed[0]
+        cond = np.linalg.cond(H)
         if not np.isfinite(cond) or cond > 1e12:
             raise InputError(
                 f"the MPC problem is ill-posed (condensed Hessian condition {cond:.2g}): inputs at "
                 "the end of the horizon do not affect the predicted outputs. Set input_weight > 0 "
                 "or rate_weight > 0"
             )
-        self._Dm = Dm
-        self.path = self._choose_path()
+        self.path, self.solver = self._choose_path()
         self.stats = {"solves": 0, "iterations": 0, "fallbacks": 0, "failures": 0}
         self._gains()
-        self._qp = self._build_qp(soft_rate=False) if self.path == "qp" else None
+        T, nx = settings.horizon, self.stage.nx
+        self._q = np.zeros((T + 1, nx))     # the sample's linear terms and rows' sides
+        self._r = np.zeros((T, 1))
+        self._x0 = np.zeros(nx)
+        self._qp = self._setup(fallback=False) if self.path == "qp" else None
         self._qp_soft = None
-        self._lq = self._build_lq() if self.path == "kernel" else None
+        self._lq = self._kernel_buffers() if self.path == "kernel" else None
 
-    def _choose_path(self) -> str:
+    def _choose_path(self) -> tuple[str, str]:
         s = self.settings
         if not s.constrained:
-            return "feedback"
+            return "feedback", ""
         if s.engine == "osqp":
-            return "qp"
+            return "qp", ""
         from idmpc._jit import numba_available, numba_reason
 
-        why = ("output bounds are soft constraints on the state" if self.layout.soft_outputs
-               else "" if numba_available() else f"numba is not available ({numba_reason()})")
-        if not why:
-            return "kernel"
+        if numba_available():
+            return "kernel", ("ipm" if self.stage.rows is not None else "active_set")
         if s.engine == "kernel":
-            raise InputError(f"engine 'kernel': {why}; use engine 'osqp' or 'auto'")
-        return "qp"
+            raise InputError(f"engine 'kernel': numba is not available ({numba_reason()}); "
+                             "use engine 'osqp' or 'auto'", field="engine")
+        return "qp", ""
 
     # ------------------------------------------------------------- feedback
     def _gains(self) -> None:
-        """u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁ (first row of the unconstrained minimizer)."""
-        T = self.settings.horizon
-        Hinv_row = np.linalg.solve(self._H, np.eye(T)[:, 0])  # H symmetric: e₁ᵀ H⁻¹
-        G = self.Gam
-        # H U = −Γᵀ(Φ s₀ + 1 d̂ − R) + λ_Δ Dmᵀ e₁ u₋₁
-        self.k_s = -(Hinv_row @ G.T) @ self.Phi
-        self.k_d = float(-(Hinv_row @ G.T) @ np.ones(T))
-        self.k_r = Hinv_row @ G.T
-        self.k_u = float(self.settings.rate_weight * Hinv_row @ self._Dm.T[:, 0])
+        """u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁: the first row of the unconstrained
+        minimizer of the condensed stage form, U* = −H⁻¹(G_x0 x₀ + G_q q), with
+        x₀ = (s₀, u₋₁) and q_j = 2Cᵀ(d̂ − r_j) on s_j, j = 1…T."""
+        H, Gx0, Gq, _ = self._condensed
+        T, n, nx = self.settings.horizon, self.pm.n_states, self.stage.nx
+        h = np.linalg.solve(H, np.eye(H.shape[0])[:, 0])  # H symmetric: e₁ᵀ H⁻¹
+        kx = -(h @ Gx0)
+        self.k_s = kx[:n]
+        self.k_u = float(kx[n]) if self._aug else 0.0
+        a = (-(h @ Gq)).reshape(T + 1, nx)[1:, :n] @ (2.0 * self.pm.C)   # ∂u₀/∂(d̂ − r_j)
+        self.k_d = float(np.sum(a))
+        self.k_r = -a
 
     def linear_form(self):
         """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.
@@ -265,163 +266,80 @@ class LinearMPC:
         Bc = np.column_stack([pm.Bmy + pm.Bmu * Dy, pm.Bmu])
         return Ac, Bc, Cc[None, :], Dc[None, :]
 
+    # ------------------------------------------------------------ the sample
+    def _sample(self, s0, d, R, u_prev):
+        """x₀, q and the rows' sides of this sample (the stage form's per-sample data)."""
+        n = self.pm.n_states
+        self._x0[:n] = s0
+        if self._aug:
+            self._x0[n] = u_prev
+        self._q[1:, :n] = np.outer(2.0 * (d - np.asarray(R, float)), self.pm.C)
+        rows = self.stage.rows
+        if rows is None:
+            return self._x0, self._q, self._r, None, None
+        lg, ug = rows.lg.copy(), rows.ug.copy()
+        if self._y_rows is not None:
+            lg[:, self._y_rows] -= d
+            ug[:, self._y_rows] -= d
+        return self._x0, self._q, self._r, lg, ug
+
     # ------------------------------------------------------------------- QP
-    def _build_qp(self, *, soft_rate: bool) -> _QPState:
-        """Assemble P, A, l, u once; rows are grouped in blocks, each stage-major."""
-        s, pm, L = self.settings, self.pm, self.layout
-        T, n = s.horizon, pm.n_states
-        nz = L.n_z + (T if soft_rate else 0)  # + rate slacks δ in the softened form
-        rate_slack = slice(L.n_z, nz)
-        P = sp.lil_matrix((nz, nz))
-        CtC = np.outer(pm.C, pm.C)
-        for j in range(1, T + 1):
-            P[L.s(j), L.s(j)] = 2.0 * CtC  # Σ (C s_j + d − r_j)²
-        P[L.u, L.u] = 2.0 * (s.input_weight * np.eye(T) + s.rate_weight * self._Dm.T @ self._Dm)
-        q0 = np.zeros(nz)
-        if L.soft_outputs:
-            P[L.eps, L.eps] = 2.0 * s.soft_penalty * np.eye(T)
-            q0[L.eps] = s.soft_penalty
-        if soft_rate:
-            P[rate_slack, rate_slack] = 2.0 * s.soft_penalty * np.eye(T)
-            q0[rate_slack] = s.soft_penalty
-        blocks, rows, lo, hi = {}, [], [], []
+    def _fallback_stage(self):
+        """The stage form with the rate rows marked to be softened (ρ(δ + δ²)) when the
+        hard input and rate bounds contradict."""
+        st = self.stage
+        rows = st.rows if st.rows is not None else st.box_rows()
+        soft_fb = rows.soft_fb.copy()
+        rho1, rho2 = rows.rho1.copy(), rows.rho2.copy()
+        if st.iu >= 0 and self.problem.du_lower is not None:
+            rate = 1                       # the rate row follows the input row (stage_rows)
+            soft_fb[:, rate] = 1
+            rho1[:, rate] = rho2[:, rate] = self.settings.soft_penalty
+        return replace(st, rows=replace(rows, soft_fb=soft_fb, rho1=rho1, rho2=rho2))
 
-        def add(name, M, lower, upper, per_stage):
-            start = sum(r.shape[0] for r in rows)
-            rows.append(sp.csc_matrix(M))
-            lo.append(lower)
-            hi.append(upper)
-            blocks[name] = (slice(start, start + M.shape[0]), per_stage)
-
-        # dynamics: s₁ − B u₀ = A s₀;  s_{j+1} − A s_j − B u_j = 0
-        Adyn = sp.lil_matrix((T * n, nz))
-        for j in range(1, T + 1):
-            Adyn[(j - 1) * n : j * n, L.s(j)] = np.eye(n)
-            Adyn[(j - 1) * n : j * n, L.u.start + j - 1] = -pm.B[:, None]
-            if j > 1:
-                Adyn[(j - 1) * n : j * n, L.s(j - 1)] = -pm.A
-        add("dyn", Adyn, np.zeros(T * n), np.zeros(T * n), n)
-        ulo, uhi = _bounds(s.u_bounds, "u_bounds")
-        if np.isfinite(ulo) or np.isfinite(uhi):
-            Au = sp.lil_matrix((T, nz))
-            Au[:, L.u] = np.eye(T)
-            add("u", Au, np.full(T, ulo), np.full(T, uhi), 1)
-        dlo, dhi = _bounds(s.du_bounds, "du_bounds")
-        if np.isfinite(dlo) or np.isfinite(dhi):
-            Ad = sp.lil_matrix((T, nz))
-            Ad[:, L.u] = self._Dm  # ΔU = Dm U − e₁ u₋₁
-            if soft_rate:  # Δ_lo − δ ≤ Δu ≤ Δ_hi + δ, δ ≥ 0
-                Ad_hi, Ad_lo = Ad.copy(), Ad.copy()
-                Ad_hi[:, rate_slack] = -np.eye(T)
-                Ad_lo[:, rate_slack] = np.eye(T)
-                add("du", Ad_hi, np.full(T, -np.inf), np.full(T, dhi), 1)
-                add("du_lo", Ad_lo, np.full(T, dlo), np.full(T, np.inf), 1)
-                Apos = sp.lil_matrix((T, nz))
-                Apos[:, rate_slack] = np.eye(T)
-                add("delta", Apos, np.zeros(T), np.full(T, np.inf), 1)
-            else:
-                add("du", Ad, np.full(T, dlo), np.full(T, dhi), 1)
-        if L.soft_outputs:  # C s_j + ε_j ≥ y_lo − d̂ ;  C s_j − ε_j ≤ y_hi − d̂ ;  ε ≥ 0
-            ylo, yhi = _bounds(s.y_bounds, "y_bounds")
-            Aylo, Ayhi = sp.lil_matrix((T, nz)), sp.lil_matrix((T, nz))
-            for j in range(1, T + 1):
-                Aylo[j - 1, L.s(j)] = pm.C
-                Ayhi[j - 1, L.s(j)] = pm.C
-            Aylo[:, L.eps] = np.eye(T)
-            Ayhi[:, L.eps] = -np.eye(T)
-            Aeps = sp.lil_matrix((T, nz))
-            Aeps[:, L.eps] = np.eye(T)
-            add("ylo", Aylo, np.full(T, ylo), np.full(T, np.inf), 1)
-            add("yhi", Ayhi, np.full(T, -np.inf), np.full(T, yhi), 1)
-            add("eps", Aeps, np.zeros(T), np.full(T, np.inf), 1)
-        A = sp.vstack(rows).tocsc()
-        l0, u0 = np.concatenate(lo), np.concatenate(hi)
-        solver = OSQPSolver(P.tocsc(), q0, A, l0, u0, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish,
+    def _setup(self, *, fallback: bool) -> _QPState:
+        s = self.settings
+        qp = SparseQP(self._fallback_stage() if fallback else self.stage, fallback=fallback)
+        x0, q, r, lg, ug = self._sample(np.zeros(self.pm.n_states), 0.0, np.zeros(s.horizon), 0.0)
+        qv, lv, uv = qp.vectors(x0, q, r, lg, ug)
+        solver = OSQPSolver(qp.P, qv, qp.A, lv, uv, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish,
                             max_iter=s.max_iter)
-        return _QPState(solver, q0, l0, u0, nz, blocks)
+        return _QPState(qp, solver)
 
-    def _build_lq(self) -> dict:
-        """The stage form for the Riccati kernel: state (s_j, u_{j−1}), input u_j.
-
-        Stage cost (C s_j + d̂ − r_j)² + λ_u u_j² + λ_Δ (u_j − u_{j−1})² for j = 0…T−1 and
-        the output term at s_T; the j = 0 output term is a constant (s₀ is given).
-        """
-        from idmpc.qp.riccati import lq_workspace
-
-        s, pm = self.settings, self.pm
-        T, n = s.horizon, pm.n_states
-        nx = n + 1
-        A = np.zeros((T, nx, nx))
-        A[:, :n, :n] = pm.A
-        B = np.zeros((T, nx, 1))
-        B[:, :n, 0] = pm.B
-        B[:, n, 0] = 1.0
-        Q = np.zeros((T + 1, nx, nx))
-        Q[:, :n, :n] = 2.0 * np.outer(pm.C, pm.C)
-        Q[:T, n, n] = 2.0 * s.rate_weight
-        M = np.zeros((T, nx, 1))
-        M[:, n, 0] = -2.0 * s.rate_weight
-        R = np.full((T, 1, 1), 2.0 * (s.input_weight + s.rate_weight))
-        ulo, uhi = _bounds(s.u_bounds, "u_bounds")
-        dlo, dhi = _bounds(s.du_bounds, "du_bounds")
-        return {"x0": np.zeros(nx), "A": A, "B": B, "c": np.zeros((T, nx)), "Q": Q, "M": M, "R": R,
-                "q": np.zeros((T + 1, nx)), "r": np.zeros((T, 1)), "lo": np.full((T, 1), ulo),
-                "hi": np.full((T, 1), uhi), "dlo": np.array([dlo]), "dhi": np.array([dhi]), "iu": n,
-                "u": np.zeros((T, 1)), "x": np.zeros((T + 1, nx)), "Wb": np.zeros((T, 1), np.int64),
-                "Wr": np.zeros((T, 1), np.int64), "ws": lq_workspace(T, nx, 1), "started": False}
-
-    def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
-        """(q, l, u) of the step's QP (for tests and external solvers)."""
-        qp = self._qp_for(soft_rate)
-        return self._vectors(qp, s0, d, R, u_prev)
-
-    def _qp_for(self, soft_rate: bool) -> _QPState:
-        if not soft_rate:
+    def _qp_for(self, fallback: bool) -> _QPState:
+        if not fallback:
             if self._qp is None:
-                self._qp = self._build_qp(soft_rate=False)
+                self._qp = self._setup(fallback=False)
             return self._qp
         if self._qp_soft is None:
-            self._qp_soft = self._build_qp(soft_rate=True)
+            self._qp_soft = self._setup(fallback=True)
         return self._qp_soft
 
-    def _vectors(self, qp: _QPState, s0, d, R, u_prev):
-        """The step's data: only q, l and u change (no refactorization)."""
-        L, pm, s = self.layout, self.pm, self.settings
-        q = qp.q0.copy()
-        q[: L.T * L.n] = np.outer(2.0 * (d - R), pm.C).ravel()  # 2 Cᵀ (d̂ − r_j)
-        q[L.u.start] -= 2.0 * s.rate_weight * u_prev
-        l, u = qp.l0.copy(), qp.u0.copy()
-        dyn = qp.blocks["dyn"][0]
-        As0 = pm.A @ s0
-        l[dyn.start : dyn.start + L.n] = As0
-        u[dyn.start : dyn.start + L.n] = As0
-        for name in ("du", "du_lo"):
-            if name in qp.blocks:  # first rate row: u₀ − u₋₁
-                row = qp.blocks[name][0].start
-                l[row] += u_prev
-                u[row] += u_prev
-        if "ylo" in qp.blocks:
-            l[qp.blocks["ylo"][0]] -= d
-            u[qp.blocks["yhi"][0]] -= d
-        return q, l, u
+    def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
+        """(q, l, u) of the step's sparse QP (for tests and external solvers); its matrices
+        are ``sparse_qp(soft_rate).P`` and ``.A``."""
+        return self._qp_for(soft_rate).qp.vectors(*self._sample(s0, d, R, u_prev))
 
-    def _shifted(self, qp: _QPState):
-        """Previous primal/dual solution advanced one stage (last stage repeated)."""
-        L = self.layout
-        z = qp.z.copy()
-        n, T = L.n, L.T
-        if T > 1:
-            z[: (T - 1) * n] = qp.z[n : T * n]
-            u = qp.z[L.u]
-            z[L.u.start : L.u.stop - 1] = u[1:]
-            if L.soft_outputs:
-                e = qp.z[L.eps]
-                z[L.eps.start : L.eps.stop - 1] = e[1:]
-        y = qp.dual.copy()
-        for rows, per in qp.blocks.values():
-            blk = qp.dual[rows]
-            y[rows.start : rows.stop - per] = blk[per:]
-        return z, y
+    def sparse_qp(self, soft_rate: bool = False) -> SparseQP:
+        """The step's sparse QP (z = (x₁…x_T, u₀…u_{T−1}, slacks)); ``soft_rate``: the
+        fallback with the rate bounds softened."""
+        return self._qp_for(soft_rate).qp
+
+    # ------------------------------------------------------------- kernel
+    def _kernel_buffers(self) -> dict:
+        """Working arrays of the compiled solvers (the plan, the working set or the
+        interior point's multipliers, the workspaces)."""
+        from idmpc.qp.ipm import ipm_workspace
+        from idmpc.qp.riccati import lq_workspace
+
+        st = self.stage
+        T, nx, m = st.T, st.nx, st.m
+        p = {"x": np.zeros((T + 1, nx)), "u": np.zeros((T, m)), "Wb": np.zeros((T, m), np.int64),
+             "Wr": np.zeros((T, m), np.int64), "ws": lq_workspace(T, nx, m), "started": False,
+             "c": np.ascontiguousarray(st.c)}
+        if st.rows is not None:
+            p["iw"] = ipm_workspace(T, nx, m, st.rows.lg.shape[1])
+        return p
 
     # ------------------------------------------------------------- stepping
     def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
@@ -451,6 +369,8 @@ class LinearMPC:
         u_prev = float(memory[pm.uprev])
         if self.path == "feedback":
             u = float(self.k_s @ s0 + self.k_d * d + self.k_r @ R + self.k_u * u_prev)
+        elif self.solver == "ipm":
+            u = self._solve_ipm(s0, d, R, u_prev)
         elif self.path == "kernel":
             u = self._solve_lq(s0, d, R, u_prev)
         else:
@@ -462,12 +382,12 @@ class LinearMPC:
         from idmpc.control._loop import lq_mpc_sample
         from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED
 
-        p = self._lq
+        p, st = self._lq, self.stage
         u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
         status, it = lq_mpc_sample(
             np.asarray(s0, float), float(u_prev), float(d), np.asarray(R, float), self.pm.C, p["started"],
-            p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"], p["lo"], p["hi"],
-            p["dlo"], p["dhi"], p["iu"], u, p["x"], Wb, Wr, p["ws"], self.settings.max_iter)
+            self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q, self._r, st.lo, st.hi,
+            st.dlo, st.dhi, st.iu, u, p["x"], Wb, Wr, p["ws"], self.settings.max_iter)
         self.stats["solves"] += 1
         self.stats["iterations"] += it
         if status == LQ_SOLVED or status == LQ_CAPPED:
@@ -476,29 +396,70 @@ class LinearMPC:
         # contradicting hard bounds (or a singular problem): OSQP with softened rate bounds
         Wb[:] = 0
         Wr[:] = 0
-        res = self._solve_softened(s0, d, R, u_prev)
+        return self._softened_or_fail(s0, d, R, u_prev, f"kernel status {status}")
+
+    def _solve_ipm(self, s0, d, R, u_prev) -> float:
+        """The sample on the compiled interior point (output bounds), warm-started from the
+        previous sample's plan and multipliers shifted a stage."""
+        from idmpc.qp.ipm import solve_lq_ipm
+        from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED
+
+        p, st = self._lq, self.stage
+        rows = st.rows
+        x0, q, r, lg, ug = self._sample(s0, d, R, u_prev)
+        u = p["u"]
+        started = p["started"]
+        if started:   # the previous plan, one stage on
+            u[:-1] = u[1:].copy()
+        args = (x0, st.A, st.B, p["c"], st.Q, st.M, st.R, q, r, rows.Gx, rows.Gu, lg, ug)
+        status, it = solve_lq_ipm(*args, rows.soft, rows.rho1, rows.rho2, p["x"], u, p["ws"], p["iw"],
+                                  self.settings.max_iter, 1e-9, 1e-2 if started else 0.0, 1 if started else 0)
+        self.stats["solves"] += 1
+        self.stats["iterations"] += it
+        if status == LQ_INFEASIBLE:   # contradicting hard input and rate rows: soften the rate
+            fb = self._fallback_stage().rows
+            self.stats["fallbacks"] += 1
+            status, it2 = solve_lq_ipm(*args, fb.soft_fb | fb.soft, fb.rho1, fb.rho2, p["x"], u, p["ws"],
+                                       p["iw"], self.settings.max_iter, 1e-9, 0.0, 0)
+            self.stats["iterations"] += it2
+            p["started"] = False      # the multipliers belong to the softened rows
+            if status in (LQ_SOLVED, LQ_CAPPED):
+                return float(u[0, 0])
+        elif status in (LQ_SOLVED, LQ_CAPPED):
+            p["started"] = True
+            return float(u[0, 0])
+        p["started"] = False
+        u[:] = 0.0
+        return self._softened_or_fail(s0, d, R, u_prev, f"interior point status {status}", counted=False)
+
+    def _softened_or_fail(self, s0, d, R, u_prev, why: str, *, counted: bool = True) -> float:
+        res = self._solve_softened(s0, d, R, u_prev, counted=counted)
         if not res.status.ok:
             self.stats["failures"] += 1
-            raise SolverError(f"MPC QP failed: kernel status {status}, softened QP {res.status.value}")
-        return float(res.z[self.layout.u.start])
+            raise SolverError(f"MPC QP failed: {why}, softened QP {res.status.value}")
+        return float(self._qp_soft.qp.inputs(res.z)[0, 0])
 
-    def _solve_softened(self, s0, d, R, u_prev):
+    def _solve_softened(self, s0, d, R, u_prev, *, counted: bool = True):
         """The step's QP with the rate bounds softened (OSQP), counted as a fallback."""
-        self.stats["fallbacks"] += 1
+        if counted:
+            self.stats["fallbacks"] += 1
         soft = self._qp_for(True)
-        q, l, u = self._vectors(soft, s0, d, R, u_prev)
-        soft.solver.update(q=q, l=l, u=u)
+        soft.solver.update(**dict(zip(("q", "l", "u"), soft.qp.vectors(*self._sample(s0, d, R, u_prev)),
+                                      strict=True)))
         return soft.solver.solve()
 
     def run_compiled(self, A0, B0, C0, r, v, scale):
-        """The whole closed loop in one compiled call (kernel path; a fresh plan).
+        """The whole closed loop in one compiled call (kernel path, active set; a fresh plan).
 
-        Returns (y, u, stable), or None when a QP of the loop was infeasible or failed —
-        then the caller runs it step by step (the softened-QP fallback lives there).
+        Returns (y, u, stable), or None when a QP of the loop was infeasible or failed, or
+        the problem has output bounds (the interior point runs sample by sample) — then
+        the caller runs it step by step (the softened-QP fallback lives there).
         """
         from idmpc.control._loop import lq_mpc_closed_loop
 
-        p, pm = self._lq, self.pm
+        if self.solver != "active_set":
+            return None
+        p, pm, st = self._lq, self.pm, self.stage
         N = v.shape[0]
         y, u = np.full(N, np.inf), np.full(N, np.inf)
         p["u"][:] = 0.0
@@ -506,8 +467,8 @@ class LinearMPC:
         p["Wr"][:] = 0
         code, k, it = lq_mpc_closed_loop(
             A0, B0, C0, v, r, pm.Sm, pm.Sy, pm.Dm, float(pm.Dy), pm.Am, pm.Bmy, pm.Bmu, int(pm.uprev),
-            pm.C, float(scale), p["x0"], p["A"], p["B"], p["c"], p["Q"], p["M"], p["R"], p["q"], p["r"],
-            p["lo"], p["hi"], p["dlo"], p["dhi"], p["iu"], p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
+            pm.C, float(scale), self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q, self._r,
+            st.lo, st.hi, st.dlo, st.dhi, st.iu, p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
             self.settings.max_iter, y, u)
         p["started"] = False
         if code == 2:
@@ -517,28 +478,30 @@ class LinearMPC:
         return y, u, code == 0
 
     def _solve(self, s0, d, R, u_prev) -> float:
-        qp = self._qp
-        q, l, u = self._vectors(qp, s0, d, R, u_prev)
+        st = self._qp
+        q, l, u = st.qp.vectors(*self._sample(s0, d, R, u_prev))
+        T = self.settings.horizon
         try:
-            qp.solver.update(q=q, l=l, u=u)
+            st.solver.update(q=q, l=l, u=u)
         except SolverError:
             self.stats["failures"] += 1
-            if qp.z is None:
+            if st.z is None:
                 raise
-            return float(qp.z[self.layout.u][min(1, self.settings.horizon - 1)])
-        if qp.z is not None:
-            qp.solver.warm_start(*self._shifted(qp))
-        res = qp.solver.solve()
+            return float(st.qp.inputs(st.z)[min(1, T - 1), 0])
+        if st.z is not None:
+            st.solver.warm_start(*st.qp.shifted(st.z, st.dual))
+        res = st.solver.solve()
         self.stats["solves"] += 1
         self.stats["iterations"] += res.iterations
         if res.status is QPStatus.PRIMAL_INFEASIBLE:
             res = self._solve_softened(s0, d, R, u_prev)
+            if res.status.ok:
+                return float(self._qp_soft.qp.inputs(res.z)[0, 0])
         if not res.status.ok:
             self.stats["failures"] += 1
-            if qp.z is None:
+            if st.z is None:
                 raise SolverError(f"MPC QP failed at the first step: {res.status.value}")
             # the previous plan's next input
-            return float(qp.z[self.layout.u][min(1, self.settings.horizon - 1)])
-        if res.z.shape[0] == qp.solver.n:  # not the softened fallback
-            qp.z, qp.dual = res.z.copy(), res.dual.copy()
-        return float(res.z[self.layout.u.start])
+            return float(st.qp.inputs(st.z)[min(1, T - 1), 0])
+        st.z, st.dual = res.z.copy(), res.dual.copy()
+        return float(st.qp.inputs(res.z)[0, 0])

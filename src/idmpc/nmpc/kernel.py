@@ -38,7 +38,7 @@ import numpy as np
 
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, InputError, NotFiniteError, UnsupportedError
-from idmpc.nmpc.problem import mpc_problem
+from idmpc.nmpc.problem import mpc_problem, stage_rows
 from idmpc.nmpc.slmpc import SLMPCState, StepRecord
 
 __all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support",
@@ -56,71 +56,6 @@ def kernel_support(settings) -> str:
     if not numba_available():
         return f"numba is not available ({numba_reason()})"
     return ""
-
-
-def constraint_rows(problem, nx: int) -> dict | None:
-    """The interior point's rows lg ≤ Gx x + Gu u ≤ ug per stage of an
-    :class:`~idmpc.nmpc.problem.MPCProblem`, or None when the active set holds every
-    constraint (input boxes, rates, a quadratic state penalty).
-
-    Rows: the input bounds and rate bounds (u_k − u_{k−1}, with u_{k−1} the augmented
-    state) at stages 0…T−1, and the bounded states at stages 1…T (x_0 is measured).
-    A soft state row's violation s, in units of the state's scale σ, costs
-    ρ(s/σ + (s/σ)²) (``"exact"``, as the OSQP engine) and a hard row's fallback is that
-    same penalty (``soft_fb``).
-    """
-    pb = problem
-    if not pb.needs_rows:
-        return None
-    n, m, T = pb.n, pb.m, pb.horizon
-    bounded = pb.bounded_states
-    rate = pb.du is not None
-    C, D, c_lo, c_hi = pb.constraints if pb.constraints is not None else (
-        np.zeros((0, n)), np.zeros((0, m)), np.zeros(0), np.zeros(0))
-    tb = [] if pb.terminal_lower is None else [
-        i for i in range(n) if np.isfinite(pb.terminal_lower[i]) or np.isfinite(pb.terminal_upper[i])]
-    nc = m * (2 if rate else 1) + len(bounded) + C.shape[0] + len(tb)
-    Gx, Gu = np.zeros((T + 1, nc, nx)), np.zeros((T + 1, nc, m))
-    lg, ug = np.full((T + 1, nc), -np.inf), np.full((T + 1, nc), np.inf)
-    rho1, rho2 = np.zeros((T + 1, nc)), np.zeros((T + 1, nc))
-    soft, soft_fb = np.zeros((T + 1, nc), np.int64), np.zeros((T + 1, nc), np.int64)
-    rho = pb.state_bound_weight
-    # a row of the state bounds' kind: hard (soft_fb its exact fallback), exact or quadratic
-    linear = 0.0 if pb.state_bounds == "quadratic" else 1.0
-
-    def kind(r, stages, scale):
-        rho1[stages, r] = linear * rho / scale
-        rho2[stages, r] = rho / scale**2
-        soft_fb[stages, r] = 1
-        soft[stages, r] = 0 if pb.state_bounds == "hard" else 1
-
-    r = 0
-    for j in range(m):
-        Gu[:T, r, j] = 1.0
-        lg[:T, r], ug[:T, r] = pb.u_lower[j], pb.u_upper[j]
-        r += 1
-    if rate:
-        for j in range(m):
-            Gu[:T, r, j], Gx[:T, r, n + j] = 1.0, -1.0
-            lg[:T, r], ug[:T, r] = -pb.du[j], pb.du[j]
-            r += 1
-    for i in bounded:
-        Gx[1:, r, i] = 1.0
-        lg[1:, r], ug[1:, r] = pb.x_lower[i], pb.x_upper[i]
-        kind(r, slice(1, T + 1), pb.x_scale[i])
-        r += 1
-    for l in range(C.shape[0]):
-        first = 0 if np.any(D[l] != 0) else 1      # a row on x alone: not on the measured x_0
-        Gx[first:T, r, :n], Gu[first:T, r] = C[l], D[l]
-        lg[first:T, r], ug[first:T, r] = c_lo[l], c_hi[l]
-        kind(r, slice(first, T), 1.0)
-        r += 1
-    for i in tb:
-        Gx[T, r, i] = 1.0
-        lg[T, r], ug[T, r] = pb.terminal_lower[i], pb.terminal_upper[i]
-        kind(r, slice(T, T + 1), pb.x_scale[i])
-        r += 1
-    return dict(Gx=Gx, Gu=Gu, lg=lg, ug=ug, rho1=rho1, rho2=rho2, soft=soft, soft_fb=soft_fb)
 
 
 def cache_dir() -> Path:
@@ -324,7 +259,6 @@ class KernelMPC:
         t0 = time.perf_counter()
         self.problem = pb = mpc_problem(plant, s)     # (checks the sizes)
         self.plant, self.settings, self.n, self.m, self.T = plant, s, n, m, T
-        du = pb.du
         aug = pb.has_rate
         nx = n + m if aug else n
         self._mod = mod = load_kernel(plant, s.substeps, nx)
@@ -332,7 +266,7 @@ class KernelMPC:
         self.ipm_iter, self.ipm_tol, self.ipm_warm = int(ipm_iter), float(ipm_tol), float(ipm_warm)
         ny = int(mod.N_OUTPUTS) if s.output_weight is not None else 0
         self.ulo, self.uhi = pb.u_lower.copy(), pb.u_upper.copy()
-        rows = constraint_rows(pb, nx)
+        rows = stage_rows(pb, nx)
         # the solver: the active set for input boxes, rates and a quadratic state penalty;
         # the interior point when there are state rows it cannot hold (hard, exact penalty)
         self.solver = "active_set" if rows is None else "ipm"
@@ -344,7 +278,7 @@ class KernelMPC:
                             "input and rate bounds" if rows is not None
                             else "compiled, active set: input and rate bounds"
                             + (", quadratic state penalty" if s.x_bounds is not None else ""))
-        nc = 0 if rows is None else rows["lg"].shape[1]
+        nc = 0 if rows is None else rows.lg.shape[1]
         # every array of the step lives in two flat buffers (STEP_LAYOUT); the named
         # views below are how Python fills them
         self._fb, self._ib, v = buffer_views(T, n, nx, m, int(mod.N_OUTPUTS), int(mod.N_PARAMS), nc)
@@ -358,9 +292,9 @@ class KernelMPC:
                         lo=v["lo"], hi=v["hi"], dlo=v["dlo"], dhi=v["dhi"], iu=n if aug else -1,
                         x=v["xs"], u=v["us"])
         if rows is not None:
-            for name, value in rows.items():
-                v[name][...] = value
-            v["has_hard"][0] = int(np.any(rows["soft"] != rows["soft_fb"]))
+            for name in ("Gx", "Gu", "lg", "ug", "soft", "soft_fb", "rho1", "rho2"):
+                v[name][...] = getattr(rows, name)
+            v["has_hard"][0] = int(np.any(rows.soft != rows.soft_fb))
             v["ipm_iter"][0] = self.ipm_iter
             v["ipm_tol"][0] = self.ipm_tol
             v["ipm_warm"][0] = self.ipm_warm
@@ -380,7 +314,7 @@ class KernelMPC:
         v["wrap"][list(pb.wrap)] = 1
         v["ulo"][:], v["uhi"][:] = self.ulo, self.uhi
         v["lo"][:], v["hi"][:] = self.ulo, self.uhi
-        v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if du is None else (-du, du)
+        v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if pb.du_lower is None else (pb.du_lower, pb.du_upper)
         v["target"][:] = pb.target
         # SQP: the OSQP engine's variable scaling for the trust region
         v["sx"][:], v["su"][:] = pb.x_scale, pb.u_scale

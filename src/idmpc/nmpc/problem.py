@@ -1,14 +1,18 @@
-"""The nonlinear MPC problem in one place: what every engine and the simulator read.
+"""The MPC problem in one place: what every engine and the simulator read.
 
 :func:`mpc_problem` turns a plant and :class:`~idmpc.nmpc.NMPCSettings` into an
 :class:`MPCProblem`: the stage cost as matrices (Q, R, the rate weight R_Δ), the terminal
 weight P, the target with its wrapped angles, the input, rate and state bounds with the
-state bounds' kind, and the variable scales. The compiled engine, the OSQP engine, the
-IPOPT reference and the closed-loop simulator's cost all take their numbers from it, so
-a change to the cost or the bounds is made here once.
+state bounds' kind, general constraints, terminal bounds and the variable scales. The
+compiled engine, the OSQP engine, the IPOPT reference and the closed-loop simulator's
+cost all take their numbers from it, so a change to the cost or the bounds is made here
+once. The linear MPC of the design applications builds the same object
+(:func:`idmpc.control.linear_problem`) and solves its stage form (:func:`linear_stage`)
+on the same compiled solvers; :func:`stage_rows` gives every engine with a row format
+the constraints in one order.
 
-The cost, per stage k < T and at T (e = x − x_ref with angles wrapped, y the plant's
-output map):
+The cost, per stage k < T and at T (e = x − x_ref with angles wrapped, y the output
+map — the plant's, or ``output_matrix`` for a linear model):
 
     eᵀ Q e + uᵀ R u + Δuᵀ R_Δ Δu + Σ_j w_y,j² (y_j − y_ref,j)²,      e_Tᵀ P e_T + (output term)
 """
@@ -19,12 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MPCProblem", "mpc_problem"]
+__all__ = ["MPCProblem", "linear_stage", "mpc_problem", "stage_rows"]
 
 
 @dataclass(frozen=True, eq=False)
 class MPCProblem:
-    """The nonlinear MPC problem (built by :func:`mpc_problem`; read by every engine).
+    """The MPC problem (built by :func:`mpc_problem` for a plant, by
+    :func:`idmpc.control.linear_problem` for a linear model; read by every engine).
 
     Attributes
     ----------
@@ -38,19 +43,25 @@ class MPCProblem:
     target : (n,)
         x_ref. ``wrap``: the state indices that are angles.
     u_lower, u_upper : (m,)
-        Input bounds (±inf where absent). ``du``: |Δu| ≤ du per input, or None.
+        Input bounds (±inf where absent).
+    du_lower, du_upper : (m,) or None
+        Rate bounds du_lower ≤ u_k − u_{k−1} ≤ du_upper (None: no rate bound).
     x_lower, x_upper : (n,) or None
         State bounds on stages 1…T (±inf where absent); ``state_bounds``: "hard",
         "exact" or "quadratic" (their kind, see NMPCSettings), ``state_bound_weight`` ρ.
     constraints : (C, D, lower, upper) or None
-        lower ≤ C x_k + D u_k ≤ upper on stages 0…T−1 (rows without D on 1…T−1), of the
-        state bounds' kind (soft: ρ per unit of the row).
+        lower ≤ C x_k + D u_k ≤ upper on stages 0…T−1, rows without D on the predicted
+        states 1…T; of the state bounds' kind (soft: ρ per unit of the row).
     terminal_lower, terminal_upper : (n,) or None
         Bounds on x_T, of the state bounds' kind.
     x_scale, u_scale : (n,), (m,)
         Typical magnitudes (the QP's scaling, the soft bounds' units, the trust region).
     output_weight2 : (ny,) or None
-        Squared output weights, with ``output_reference`` t ↦ y_ref(t).
+        Squared output weights, with ``output_reference`` t ↦ y_ref(t) (None: the
+        references are given per sample, as the linear MPC's preview).
+    output_matrix : (ny, n) or None
+        A linear output map y = C x (linear models); None: the plant's output function,
+        linearized along the trajectory.
     """
 
     n: int
@@ -65,7 +76,8 @@ class MPCProblem:
     wrap: tuple
     u_lower: np.ndarray
     u_upper: np.ndarray
-    du: np.ndarray | None
+    du_lower: np.ndarray | None
+    du_upper: np.ndarray | None
     x_lower: np.ndarray | None
     x_upper: np.ndarray | None
     state_bounds: str
@@ -77,6 +89,7 @@ class MPCProblem:
     u_scale: np.ndarray
     output_weight2: np.ndarray | None
     output_reference: object | None
+    output_matrix: np.ndarray | None = None
 
     @property
     def bounded_states(self) -> np.ndarray:
@@ -88,17 +101,17 @@ class MPCProblem:
     def general_rows(self) -> list:
         """The general constraints and terminal bounds as rows (stage k, coefficients on
         x_k (n,), on u_k (m,), lower, upper, unit of a violation), stage by stage: each
-        row of ``constraints`` on stages 0…T−1 (1…T−1 without an input term) and each
+        row of ``constraints`` on stages 0…T−1 (1…T without an input term) and each
         bounded state of x_T. The engines without a stage-wise row format (OSQP, IPOPT)
         read them from here."""
         out = []
         if self.constraints is not None:
             C, D, lo, hi = self.constraints
-            for k in range(self.horizon):
+            on_u = np.any(D != 0, axis=1)
+            for k in range(self.horizon + 1):
                 for l in range(C.shape[0]):
-                    if k == 0 and not np.any(D[l] != 0):
-                        continue
-                    out.append((k, C[l], D[l], lo[l], hi[l], 1.0))
+                    if (k < self.horizon) if on_u[l] else (k > 0):   # no u_T; x_0 is measured
+                        out.append((k, C[l], D[l], lo[l], hi[l], 1.0))
         if self.terminal_lower is not None:
             for i in range(self.n):
                 if np.isfinite(self.terminal_lower[i]) or np.isfinite(self.terminal_upper[i]):
@@ -118,7 +131,7 @@ class MPCProblem:
     @property
     def has_rate(self) -> bool:
         """Whether the previous input enters the problem (a rate weight or rate bound)."""
-        return bool(np.any(self.R_rate != 0)) or self.du is not None
+        return bool(np.any(self.R_rate != 0)) or self.du_lower is not None
 
     def references(self, xbar: np.ndarray) -> np.ndarray:
         """x_ref per stage of a trajectory xbar (T+1, n), angles wrapped to the copy of
@@ -179,10 +192,121 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     ow2 = None if s.output_weight is None else np.asarray(s.output_weight, float) ** 2
     return MPCProblem(n=n, m=m, horizon=int(s.horizon), Ts=float(s.Ts), Q=Q, R=R, R_rate=R_rate, P=P,
                       target=np.asarray(s.target, float), wrap=tuple(s.wrap), u_lower=lo_u, u_upper=hi_u,
-                      du=None if s.du_bounds is None else np.asarray(s.du_bounds, float),
+                      du_lower=None if s.du_bounds is None else -np.asarray(s.du_bounds, float),
+                      du_upper=None if s.du_bounds is None else np.asarray(s.du_bounds, float),
                       x_lower=x_lo, x_upper=x_hi, state_bounds=s.state_bound_penalty,
                       state_bound_weight=float(s.state_bound_weight), constraints=s.constraints,
                       terminal_lower=None if s.terminal_bounds is None else s.terminal_bounds[0],
                       terminal_upper=None if s.terminal_bounds is None else s.terminal_bounds[1],
                       x_scale=np.asarray(plant.x_scale, float), u_scale=u_scale,
                       output_weight2=ow2, output_reference=s.output_reference)
+
+
+def stage_rows(problem: MPCProblem, nx: int):
+    """The interior point's rows lg ≤ Gx x + Gu u ≤ ug per stage of ``problem``
+    (:class:`~idmpc.qp.stage.StageRows`), or None when the active set holds every
+    constraint (input boxes, rates, a quadratic state penalty).
+
+    Rows, in this order: the input bounds and the rate bounds (u_k − u_{k−1}, with u_{k−1}
+    the augmented state from index n) at stages 0…T−1; the bounded states at 1…T (x_0 is
+    measured); the rows of ``constraints`` (0…T−1, rows without D on 1…T); the terminal
+    bounds at T. A soft row's violation s, in units of its scale σ, costs
+    ρ(s/σ + (s/σ)²) (``"exact"``; ρ s²/σ² for ``"quadratic"``), and a hard row's
+    fallback (``soft_fb``) is the exact penalty.
+    """
+    from idmpc.qp.stage import StageRows
+
+    pb = problem
+    if not pb.needs_rows:
+        return None
+    n, m, T = pb.n, pb.m, pb.horizon
+    bounded = pb.bounded_states
+    rate = pb.du_lower is not None
+    C, D, c_lo, c_hi = pb.constraints if pb.constraints is not None else (
+        np.zeros((0, n)), np.zeros((0, m)), np.zeros(0), np.zeros(0))
+    tb = [] if pb.terminal_lower is None else [
+        i for i in range(n) if np.isfinite(pb.terminal_lower[i]) or np.isfinite(pb.terminal_upper[i])]
+    nc = m * (2 if rate else 1) + len(bounded) + C.shape[0] + len(tb)
+    Gx, Gu = np.zeros((T + 1, nc, nx)), np.zeros((T + 1, nc, m))
+    lg, ug = np.full((T + 1, nc), -np.inf), np.full((T + 1, nc), np.inf)
+    rho1, rho2 = np.zeros((T + 1, nc)), np.zeros((T + 1, nc))
+    soft, soft_fb = np.zeros((T + 1, nc), np.int64), np.zeros((T + 1, nc), np.int64)
+    rho = pb.state_bound_weight
+    linear = 0.0 if pb.state_bounds == "quadratic" else 1.0
+
+    def kind(r, stages, scale):
+        rho1[stages, r] = linear * rho / scale
+        rho2[stages, r] = rho / scale**2
+        soft_fb[stages, r] = 1
+        soft[stages, r] = 0 if pb.state_bounds == "hard" else 1
+
+    r = 0
+    for j in range(m):
+        Gu[:T, r, j] = 1.0
+        lg[:T, r], ug[:T, r] = pb.u_lower[j], pb.u_upper[j]
+        r += 1
+    if rate:
+        for j in range(m):
+            Gu[:T, r, j], Gx[:T, r, n + j] = 1.0, -1.0
+            lg[:T, r], ug[:T, r] = pb.du_lower[j], pb.du_upper[j]
+            r += 1
+    for i in bounded:
+        Gx[1:, r, i] = 1.0
+        lg[1:, r], ug[1:, r] = pb.x_lower[i], pb.x_upper[i]
+        kind(r, slice(1, T + 1), pb.x_scale[i])
+        r += 1
+    for l in range(C.shape[0]):
+        # a row with an input term on stages 0…T−1; on x alone, on the predicted 1…T
+        stages = slice(0, T) if np.any(D[l] != 0) else slice(1, T + 1)
+        Gx[stages, r, :n], Gu[stages, r] = C[l], D[l]
+        lg[stages, r], ug[stages, r] = c_lo[l], c_hi[l]
+        kind(r, stages, 1.0)
+        r += 1
+    for i in tb:
+        Gx[T, r, i] = 1.0
+        lg[T, r], ug[T, r] = pb.terminal_lower[i], pb.terminal_upper[i]
+        kind(r, slice(T, T + 1), pb.x_scale[i])
+        r += 1
+    return StageRows(Gx=Gx, Gu=Gu, lg=lg, ug=ug, soft=soft, soft_fb=soft_fb, rho1=rho1, rho2=rho2)
+
+
+def linear_stage(problem: MPCProblem, A, B):
+    """The stage form (:class:`~idmpc.qp.stage.StageLQ`) of ``problem`` for the linear
+    model x⁺ = A x + B u with the output map ``problem.output_matrix``.
+
+    With a rate weight or rate bound the state is augmented by the previous input,
+    (x, u_{k−1}), as on the compiled nonlinear engine. The quadratic part, per stage
+    (the stage form's ½ convention, hence the 2s): 2(Q + Cᵀ W C) on x, 2(R + R_Δ) on u,
+    2R_Δ on u_{k−1} and −2R_Δ coupling the two; 2(P + Cᵀ W C) at T. The references
+    enter the linear terms per sample: q_k = −2 (Q x_ref + Cᵀ W y_ref,k) on x.
+    """
+    from idmpc.qp.stage import StageLQ
+
+    pb = problem
+    n, m, T = pb.n, pb.m, pb.horizon
+    A, B = np.asarray(A, float).reshape(n, n), np.asarray(B, float).reshape(n, m)
+    aug = pb.has_rate
+    nx = n + m if aug else n
+    Ca = np.zeros((T, nx, nx))
+    Ca[:, :n, :n] = A
+    Ba = np.zeros((T, nx, m))
+    Ba[:, :n] = B
+    if aug:
+        Ba[:, n:] = np.eye(m)
+    out = np.zeros((n, n))
+    if pb.output_matrix is not None:
+        W = np.diag(pb.output_weight2 if pb.output_weight2 is not None else np.ones(len(pb.output_matrix)))
+        out = pb.output_matrix.T @ W @ pb.output_matrix
+    Q = np.zeros((T + 1, nx, nx))
+    Q[:T, :n, :n] = 2.0 * (pb.Q + out)
+    Q[T, :n, :n] = 2.0 * (pb.P + out)
+    M = np.zeros((T, nx, m))
+    R = np.tile(2.0 * (pb.R + pb.R_rate), (T, 1, 1))
+    if aug:
+        Q[:T, n:, n:] = 2.0 * pb.R_rate
+        M[:, n:, :] = -2.0 * pb.R_rate
+    lo, hi = np.tile(pb.u_lower, (T, 1)), np.tile(pb.u_upper, (T, 1))
+    dlo = np.full(m, -np.inf) if pb.du_lower is None else np.asarray(pb.du_lower, float)
+    dhi = np.full(m, np.inf) if pb.du_upper is None else np.asarray(pb.du_upper, float)
+    return StageLQ(A=Ca, B=Ba, c=np.zeros((T, nx)), Q=Q, M=M, R=R, lo=lo, hi=hi, dlo=dlo, dhi=dhi,
+                   iu=n if aug else -1, rows=stage_rows(pb, nx))

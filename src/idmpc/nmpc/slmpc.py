@@ -71,7 +71,7 @@ class NMPCSettings:
     constraints : (C, D, lower, upper), optional
         General linear constraints lower ≤ C x_k + D u_k ≤ upper (C (r, n), D (r, m),
         ±inf where a side is absent) on stages 0…T−1 (rows without an input term on
-        1…T−1: x_0 is measured); of the same kind as the state bounds (a soft row's
+        1…T: x_0 is measured); of the same kind as the state bounds (a soft row's
         violation costs ρ(s² + s) in the row's own units).
     terminal_bounds : (array_like, array_like), optional
         Bounds on x_T (a terminal set), ±inf where absent; of the same kind as the state
@@ -409,7 +409,7 @@ class SLMPC:
         self.problem = pb = mpc_problem(plant, s, self.lin)   # (checks the sizes)
         self.wd2 = np.diag(pb.R_rate).copy()
         self.ulo, self.uhi = pb.u_lower, pb.u_upper
-        self.du = pb.du
+        self.du = None if pb.du_lower is None else (pb.du_lower, pb.du_upper)
         if pb.x_lower is None:
             self.xlo, self.xhi = np.full(n, -np.inf), np.full(n, np.inf)
         else:
@@ -568,8 +568,8 @@ class SLMPC:
         lo0 = [np.zeros(n), np.zeros(T * n), np.tile(self.ulo, T)]
         hi0 = [np.zeros(n), np.zeros(T * n), np.tile(self.uhi, T)]
         if self.du is not None:
-            lo0.append(np.tile(-self.du, T))
-            hi0.append(np.tile(self.du, T))
+            lo0.append(np.tile(self.du[0], T))
+            hi0.append(np.tile(self.du[1], T))
         lo0 += [self._xb_lo, g_lo]
         hi0 += [self._xb_hi, g_hi]
         self._lo_buf, self._hi_buf = np.concatenate(lo0), np.concatenate(hi0)
@@ -589,7 +589,7 @@ class SLMPC:
         self._Pu = np.concatenate(u_vals)
         self._ulo_T, self._uhi_T = np.tile(self.ulo, T), np.tile(self.uhi, T)
         if self.du is not None:
-            self._dlo_T, self._dhi_T = np.tile(-self.du, T), np.tile(self.du, T)
+            self._dlo_T, self._dhi_T = np.tile(self.du[0], T), np.tile(self.du[1], T)
 
         Hx = np.zeros((T + 1, n, n))
         Hx[:T] = 2 * self.problem.Q
