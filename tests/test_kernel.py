@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 
+import cvxpy as cp
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -688,6 +689,80 @@ def test_cost_matrices_are_the_residual_weights_squared_and_reach_every_engine(p
     e[:, 0] = (e[:, 0] - np.pi + np.pi) % (2 * np.pi) - np.pi
     J = float(np.sum(np.einsum("ki,ij,kj->k", e, Q, e)) + 0.01 * np.sum(r_k.u**2))
     assert r_k.closed_loop_cost == pytest.approx(J, rel=1e-12)
+
+
+def test_cross_weight_gives_the_lqr_input_on_every_engine_and_enters_the_cost():
+    """With the cross weight S, an unconstrained MPC whose terminal weight is the DARE's
+    (with S) is the infinite-horizon LQR for any horizon: near the upright equilibrium
+    u₀ = −K (x₀ − x_ref), K = (R + BᵀPB)⁻¹(BᵀPA + Sᵀ) from scipy's DARE (independent of
+    idmpc's QP), up to the plant's curvature over the 1e-5 offset. The kernel and IPOPT
+    meet it to 1e-5, and so does the OSQP engine's QP solved exactly (Clarabel; OSQP's
+    own cold first solve is accurate to about 1e-3 here). The closed-loop cost is the quadratic form with 2 eᵀ S u, on both simulators."""
+    from scipy.linalg import solve_discrete_are
+
+    from idmpc.nmpc import SLMPC, IpoptMPC, KernelMPC, NMPCSettings
+    from idmpc.nmpc.discretize import Linearizer
+    from idmpc.nmpc.problem import mpc_problem
+    from idmpc.plants import get_plant
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant = get_plant("reaction_wheel_pendulum")
+    Q, R = np.diag([100.0, 1.0, 1e-2, 1e-2]), np.array([[1.0]])   # (detectable: a DARE)
+    S = np.array([[0.0], [0.0], [0.0], [0.09]])       # [[Q, S], [Sᵀ, R]] ⪰ 0 (wheel speed × u)
+    tgt = np.array([np.pi, 0.0, 0.0, 0.0])
+    base = dict(Ts=0.02, horizon=30, target=tgt, wrap=(0,), Q=Q, R=R, eps=1e-9)
+    lin = Linearizer(plant, 0.02, method="rk4", substeps=2, horizon=1, jit=False)
+    A, B, _ = lin(tgt[None, :], np.zeros((1, 1)))
+    A, B = A[0], B[0]
+    P = solve_discrete_are(A, B, Q, R, s=S)
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + S.T)
+    s = NMPCSettings(S=S, **base)
+    np.testing.assert_allclose(mpc_problem(plant, s).P, P, rtol=1e-6)
+    direction = np.array([1.0, -2.0, 0.5, 3.0])
+    dx = 1e-5 * direction
+    want = float(-(K @ dx)[0])
+    kernel = KernelMPC(plant, s)
+    for ctrl in (kernel, IpoptMPC(plant, s)):
+        u, _, _ = ctrl.step(ctrl.initial_state(tgt + dx), tgt + dx)
+        assert float(u[0]) == pytest.approx(want, rel=1e-5)
+    osqp = SLMPC(plant, s)
+    osqp.step(osqp.initial_state(tgt + dx), tgt + dx)
+    Pv, q, Av, lo, hi, _ = osqp.last_qp
+    Pm, Am = osqp.qp_matrices(Pv, Av)
+    z = cp.Variable(Pm.shape[0])
+    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
+    cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(Pm)) + q @ z),
+               [Am[fin_lo] @ z >= lo[fin_lo], Am[fin_hi] @ z <= hi[fin_hi]]).solve(
+        solver=cp.CLARABEL, tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14)
+    nx = (s.horizon + 1) * plant.n
+    assert float(z.value[nx] * osqp._scale[nx]) == pytest.approx(want, rel=1e-5)
+    no_cross = NMPCSettings(**base)
+    u_n, _, _ = KernelMPC(plant, no_cross).step(kernel.initial_state(tgt + dx), tgt + dx)
+    assert abs(float(u_n[0]) - want) > 0.3 * abs(want)           # S changes the law
+    # the cost of a closed loop: eᵀQe + 2eᵀSu + uᵀRu per sample, on both simulators
+    x0 = tgt + np.array([-0.2, 0.0, 0.0, 0.0])
+    run = simulate_mpc(plant, kernel, x0, 40)
+    e = run.x[:-1] - tgt
+    J = float(np.einsum("ki,ij,kj->", e, Q, e) + 2 * np.einsum("ki,ia,ka->", e, S, run.u)
+               + np.einsum("ka,ab,kb->", run.u, R, run.u))
+    assert run.closed_loop_cost == pytest.approx(J, rel=1e-12)
+    fast = kernel.closed_loop(x0, 40)
+    assert fast.closed_loop_cost == pytest.approx(run.closed_loop_cost, rel=1e-9)
+
+
+def test_a_cross_weight_that_makes_the_cost_nonconvex_is_refused():
+    from idmpc.errors import InputError
+    from idmpc.nmpc import NMPCSettings
+    from idmpc.nmpc.problem import mpc_problem
+    from idmpc.plants import get_plant
+
+    kw = dict(Ts=0.02, horizon=10, Q=np.eye(4), R=[0.1], target=[0, 0, 0, 0])
+    with pytest.raises(InputError, match="positive semidefinite") as info:
+        mpc_problem(get_plant("reaction_wheel_pendulum"), NMPCSettings(S=[[1.0], [0], [0], [0]], **kw))
+    assert info.value.field == "S"
+    with pytest.raises(InputError, match=r"\(4, 1\)") as info:
+        mpc_problem(get_plant("reaction_wheel_pendulum"), NMPCSettings(S=np.zeros((1, 4)), **kw))
+    assert info.value.field == "S"
 
 
 @pytest.mark.parametrize("change, field, match", [

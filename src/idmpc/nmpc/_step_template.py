@@ -61,9 +61,10 @@ def take3(buf, o, a, b, c):
 
 
 @njit
-def stage_weights(Q, M, R, Qx, Ru, wd2, PT, n):
-    """The constant quadratic weights (the problem's Q, R, rate weight on the augmented
-    state, and P); the linear terms are zero here (mpc_step writes them each sample)."""
+def stage_weights(Q, M, R, Qx, Ru, wd2, Sx, PT, n):
+    """The constant quadratic weights (the problem's Q, R, cross weight S, rate weight on
+    the augmented state, and P); the linear terms are zero here (mpc_step writes them each
+    sample)."""
     T, nx, m = _dims(M)
     aug = nx > n
     Q[:, :, :] = 0.0
@@ -80,6 +81,8 @@ def stage_weights(Q, M, R, Qx, Ru, wd2, PT, n):
             if aug:
                 Q[k, n + a, n + a] = 2.0 * wd2[a]
                 M[k, n + a, a] = -2.0 * wd2[a]
+            for i in range(n):
+                M[k, i, a] = 2.0 * Sx[i, a]
     for i in range(n):
         for j in range(n):
             Q[T, i, j] = 2.0 * PT[i, j]

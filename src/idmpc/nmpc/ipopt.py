@@ -45,6 +45,8 @@ class IpoptMPC:
         for k in range(T):
             e = X[:, k] - ref[:, k]
             J += ca.mtimes([e.T, pb.Q, e]) + ca.mtimes([U[:, k].T, pb.R, U[:, k]])
+            if pb.has_cross:
+                J += 2 * ca.mtimes([e.T, pb.S, U[:, k]])
             du = U[:, k] - (up if k == 0 else U[:, k - 1])
             J += ca.mtimes([du.T, pb.R_rate, du])
             g.append(X[:, k + 1] - F(X[:, k], U[:, k]))

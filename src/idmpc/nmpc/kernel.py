@@ -72,7 +72,8 @@ def cache_dir() -> Path:
 # solver's workspace (riccati.WORKSPACE) follows as ws_*.
 STEP_LAYOUT = (
     ("Qx", "f", ("n", "n")), ("Ru", "f", ("m", "m")), ("wd2", "f", ("m",)),  # Q, R, rate weight
-    ("qdiag", "i", ("1",)),                                            # 1: Q is diagonal
+    ("Sx", "f", ("n", "m")),                                           # cross weight S
+    ("qdiag", "i", ("2",)),                              # [0] 1: Q is diagonal, [1] 1: S ≠ 0
     ("PT", "f", ("n", "n")), ("target", "f", ("n",)),                   # terminal weight, target
     ("wy2", "f", ("ny",)), ("yref", "f", ("T + 1", "ny")),               # output cost
     ("ulo", "f", ("m",)), ("uhi", "f", ("m",)),
@@ -308,6 +309,8 @@ class KernelMPC:
             v["wy2"][:] = pb.output_weight2
         self._ny = ny
         Qx[:], Ru[:], wd2[:] = pb.Q, pb.R, np.diag(pb.R_rate)
+        v["Sx"][:] = pb.S
+        v["qdiag"][1] = int(pb.has_cross)
         v["qdiag"][0] = int(np.count_nonzero(pb.Q - np.diag(np.diag(pb.Q))) == 0)
         self.P_T = pb.P
         PT[:] = self.P_T
@@ -322,7 +325,7 @@ class KernelMPC:
         v["sqp"][0] = int(s.iterations)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
             B[:, n:, :] = np.eye(m)
-        mod.stage_weights(Q, M, R, Qx, Ru, wd2, PT, n)
+        mod.stage_weights(Q, M, R, Qx, Ru, wd2, v["Sx"], PT, n)
         self._ref_vectorized = None
         self._lti = s.linearization == "lti"
         self._Ts = float(s.Ts)
@@ -409,7 +412,7 @@ class KernelMPC:
         t0 = time.perf_counter()
         fb, ib, nc = self._args[:3]
         done, why = loop(x0, up0, K, sub, parT, self._Ts, bound, fb, ib, nc, self._lti, self.max_iter,
-                         self.pdas_passes, v["Qx"], v["Ru"], v["wd2"], v["target"], v["wrap"],
+                         self.pdas_passes, v["Qx"], v["Ru"], v["wd2"], v["Sx"], v["target"], v["wrap"],
                          v["flags"], XP, UP, WW, X, U, status, iters, soft, cost)
         elapsed = time.perf_counter() - t0
         st = status[:done]

@@ -14,7 +14,8 @@ the constraints in one order.
 The cost, per stage k < T and at T (e = x − x_ref with angles wrapped, y the output
 map — the plant's, or ``output_matrix`` for a linear model):
 
-    eᵀ Q e + uᵀ R u + Δuᵀ R_Δ Δu + Σ_j w_y,j² (y_j − y_ref,j)²,      e_Tᵀ P e_T + (output term)
+    eᵀ Q e + 2 eᵀ S u + uᵀ R u + Δuᵀ R_Δ Δu + Σ_j w_y,j² (y_j − y_ref,j)²,
+    e_Tᵀ P e_T + (output term)
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ class MPCProblem:
     Q : (n, n), R : (m, m), R_rate : (m, m), P : (n, n)
         Stage state, input and input-rate weights and the terminal weight (symmetric,
         positive semidefinite; R + R_rate positive definite).
+    S : (n, m)
+        Cross weight: the stage cost has 2 eᵀ S u ([[Q, S], [Sᵀ, R]] positive
+        semidefinite); zeros when absent.
     target : (n,)
         x_ref. ``wrap``: the state indices that are angles.
     u_lower, u_upper : (m,)
@@ -90,6 +94,16 @@ class MPCProblem:
     output_weight2: np.ndarray | None
     output_reference: object | None
     output_matrix: np.ndarray | None = None
+    S: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.S is None:
+            object.__setattr__(self, "S", np.zeros((self.n, self.m)))
+
+    @property
+    def has_cross(self) -> bool:
+        """Whether the stage cost has a cross term 2 eᵀ S u."""
+        return bool(np.any(self.S != 0))
 
     @property
     def bounded_states(self) -> np.ndarray:
@@ -152,7 +166,7 @@ class MPCProblem:
             e[i] = wrap_angle(e[i])
         u = np.asarray(u, float)
         du = u - np.asarray(u_prev, float)
-        c = float(e @ self.Q @ e + u @ self.R @ u + du @ self.R_rate @ du)
+        c = float(e @ self.Q @ e + 2.0 * e @ self.S @ u + u @ self.R @ u + du @ self.R_rate @ du)
         if self.output_weight2 is not None:
             y = np.array([float(v) for v in plant.output(x, plant.parameters)])
             c += float(np.sum(self.output_weight2 * (y - self.output_reference(t)) ** 2))
@@ -183,7 +197,17 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     Q = _weight(s.Q, s.state_weight, n)
     R = _weight(s.R, s.input_weight, m)
     R_rate = _weight(None, s.rate_weight, m)
-    P = terminal_weight(plant, s, lin, Q=Q, R=R + R_rate)
+    S = np.zeros((n, m)) if s.S is None else np.asarray(s.S, float)
+    if np.any(S != 0):
+        # the stage cost must be convex in (e, u): the joint matrix PSD
+        J = np.block([[Q, S], [S.T, R]])
+        lo = float(np.linalg.eigvalsh(J).min())
+        if lo < -1e-10 * max(1.0, float(np.max(np.abs(J)))):
+            from idmpc.errors import InputError
+
+            raise InputError(f"S: [[Q, S], [Sᵀ, R]] must be positive semidefinite (smallest eigenvalue "
+                             f"{lo:.3g}); the stage cost is not convex otherwise", field="S")
+    P = terminal_weight(plant, s, lin, Q=Q, R=R + R_rate, S=S)
     lo_u, hi_u = (np.asarray(b, float).reshape(-1) for b in plant.u_bounds)
     u_scale = np.maximum(np.abs(np.where(np.isfinite(hi_u), hi_u, 1.0)), 1e-9)
     x_lo = x_hi = None
@@ -199,7 +223,7 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
                       terminal_lower=None if s.terminal_bounds is None else s.terminal_bounds[0],
                       terminal_upper=None if s.terminal_bounds is None else s.terminal_bounds[1],
                       x_scale=np.asarray(plant.x_scale, float), u_scale=u_scale,
-                      output_weight2=ow2, output_reference=s.output_reference)
+                      output_weight2=ow2, output_reference=s.output_reference, S=S)
 
 
 def stage_rows(problem: MPCProblem, nx: int):
@@ -278,7 +302,8 @@ def linear_stage(problem: MPCProblem, A, B):
     (x, u_{k−1}), as on the compiled nonlinear engine. The quadratic part, per stage
     (the stage form's ½ convention, hence the 2s): 2(Q + Cᵀ W C) on x, 2(R + R_Δ) on u,
     2R_Δ on u_{k−1} and −2R_Δ coupling the two; 2(P + Cᵀ W C) at T. The references
-    enter the linear terms per sample: q_k = −2 (Q x_ref + Cᵀ W y_ref,k) on x.
+    enter the linear terms per sample: q_k = −2 (Q x_ref + Cᵀ W y_ref,k) on x and
+    r_k = −2 Sᵀ x_ref; the cross weight couples x and u: 2S.
     """
     from idmpc.qp.stage import StageLQ
 
@@ -301,6 +326,7 @@ def linear_stage(problem: MPCProblem, A, B):
     Q[:T, :n, :n] = 2.0 * (pb.Q + out)
     Q[T, :n, :n] = 2.0 * (pb.P + out)
     M = np.zeros((T, nx, m))
+    M[:, :n, :] = 2.0 * pb.S
     R = np.tile(2.0 * (pb.R + pb.R_rate), (T, 1, 1))
     if aug:
         Q[:T, n:, n:] = 2.0 * pb.R_rate

@@ -52,6 +52,10 @@ class NMPCSettings:
         (m, m) symmetric positive semidefinite, or their diagonals. Each replaces the
         corresponding residual weight (give one of state_weight and Q, one of
         input_weight and R); R plus the rate weight must be positive definite.
+    S : array_like (n, m), optional
+        Cross weight of the stage cost, eᵀQe + 2 eᵀS u + uᵀRu (as MATLAB's and
+        python-control's N); [[Q, S], [Sᵀ, R]] must be positive semidefinite. The DARE
+        terminal weight includes it.
     wrap : tuple of int
         State indices that are angles: their error is wrapped to (−π, π].
     output_weight : array_like, optional
@@ -113,6 +117,7 @@ class NMPCSettings:
     rate_weight: np.ndarray | None = None
     Q: np.ndarray | None = None
     R: np.ndarray | None = None
+    S: np.ndarray | None = None
     wrap: tuple = ()
     output_weight: np.ndarray | None = None
     output_reference: object | None = None
@@ -209,6 +214,17 @@ class NMPCSettings:
         for name in ("Q", "R"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _weight_matrix(getattr(self, name), name))
+        if self.S is not None:
+            try:
+                S = np.asarray(self.S, dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(f"S must be a matrix (n, m) of numbers, got {self.S!r}", field="S") from None
+            if S.ndim != 2:
+                raise DimensionError(f"S must be a matrix (n, m) (states × inputs), got shape {S.shape}",
+                                     field="S")
+            if not np.all(np.isfinite(S)):
+                raise NotFiniteError("S must be finite", field="S")
+            object.__setattr__(self, "S", S)
         if isinstance(self.terminal, str):
             if self.terminal not in ("dare", "stage", "none"):
                 raise InputError(f"terminal must be 'dare', 'stage', 'none' or a matrix (n, n), got "
@@ -320,6 +336,9 @@ def check_sizes(plant, settings) -> None:
              ("rate_weight", m, "input"), ("du_bounds", m, "input")]
     if ny is not None:
         sizes.append(("output_weight", ny, "output"))
+    if s.S is not None and s.S.shape != (n, m):
+        raise DimensionError(f"S must be ({n}, {m}) (states × inputs of plant {plant.name!r}), got shape "
+                             f"{s.S.shape}", field="S")
     for name, size, what in (("Q", n, "state"), ("R", m, "input"), ("terminal", n, "state")):
         v = getattr(s, name)
         if isinstance(v, np.ndarray) and v.shape[0] != size:
@@ -354,13 +373,14 @@ def check_sizes(plant, settings) -> None:
         raise InputError(f"output_weight: plant {plant.name!r} has no outputs", field="output_weight")
 
 
-def terminal_weight(plant, settings, lin=None, *, Q=None, R=None) -> np.ndarray:
+def terminal_weight(plant, settings, lin=None, *, Q=None, R=None, S=None) -> np.ndarray:
     """P of the terminal cost (x_T − x_ref)ᵀ P (x_T − x_ref) for ``settings.terminal``.
 
     A matrix: itself. "dare": the DARE solution of the controller's model linearized at
-    the target (with its equilibrium input) for the stage weights Q and R (R with the rate
-    weight), falling back to Q where the DARE has none; "stage": Q; "none": 0. Q and R
-    default to the settings' (as :func:`idmpc.nmpc.problem.mpc_problem` builds them).
+    the target (with its equilibrium input) for the stage weights Q, R (R with the rate
+    weight) and the cross weight S, falling back to Q where the DARE has none; "stage": Q;
+    "none": 0. Q, R and S default to the settings' (as
+    :func:`idmpc.nmpc.problem.mpc_problem` builds them).
     """
     s = settings
     n, m = plant.n, plant.m
@@ -371,6 +391,8 @@ def terminal_weight(plant, settings, lin=None, *, Q=None, R=None) -> np.ndarray:
 
         Q = _weight(s.Q, s.state_weight, n)
         R = _weight(s.R, s.input_weight, m) + _weight(None, s.rate_weight, m)
+    if S is None:
+        S = np.zeros((n, m)) if s.S is None else s.S
     if s.terminal == "none":
         return np.zeros((n, n))
     if s.terminal == "stage":
@@ -382,7 +404,7 @@ def terminal_weight(plant, settings, lin=None, *, Q=None, R=None) -> np.ndarray:
     ueq = plant.equilibrium_input(s.target)
     A, B, _ = lin(s.target[None, :], ueq[None, :])
     try:
-        return solve_discrete_are(A[0], B[0], Q + 1e-9 * np.eye(n), R + 1e-9 * np.eye(m))
+        return solve_discrete_are(A[0], B[0], Q + 1e-9 * np.eye(n), R + 1e-9 * np.eye(m), s=S)
     except (np.linalg.LinAlgError, ValueError):
         return Q.copy()
 
@@ -459,6 +481,12 @@ class SLMPC:
             cols.append(iu(k)[c])
             if k + 1 < T:
                 rr, cc = np.meshgrid(iu(k), iu(k + 1), indexing="ij")
+                rows.append(rr.ravel())
+                cols.append(cc.ravel())
+        self._cross = self.problem.has_cross
+        if self._cross:      # the cross weight: x_k × u_k blocks (x before u: upper triangle)
+            for k in range(T):
+                rr, cc = np.meshgrid(ix(k), iu(k), indexing="ij")
                 rows.append(rr.ravel())
                 cols.append(cc.ravel())
         for k in range(1, T + 1):
@@ -586,6 +614,8 @@ class SLMPC:
             u_vals.append((Hu_last if kk == T - 1 else Hu)[ju])
             if kk + 1 < T:
                 u_vals.append(off)
+        if self._cross:
+            u_vals.append(np.tile(2 * self.problem.S.ravel(), T))
         self._Pu = np.concatenate(u_vals)
         self._ulo_T, self._uhi_T = np.tile(self.ulo, T), np.tile(self.uhi, T)
         if self.du is not None:
@@ -663,7 +693,11 @@ class SLMPC:
         q = self._q_buf
         nx = (T + 1) * n
         q[:nx] = gx.ravel()
-        q[nx : nx + m] = -2 * self.wd2 * u_prev
+        if self._cross:        # 2 (x − x_ref)ᵀ S u: −2 Sᵀ x_ref on u_k
+            q[nx : nx + T * m] = (-2 * ref[:T] @ self.problem.S).ravel()
+            q[nx : nx + m] -= 2 * self.wd2 * u_prev
+        else:
+            q[nx : nx + m] = -2 * self.wd2 * u_prev
         q = q * self._scale
         # A values straight into CSC order, scaled: only the A_k, B_k entries change
         Avals = self._Av_csc.copy()

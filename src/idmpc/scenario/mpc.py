@@ -91,6 +91,7 @@ class MPCSpec:
     Q: tuple[tuple[float, ...], ...] | None = None
     R: tuple[tuple[float, ...], ...] | None = None
     P: tuple[tuple[float, ...], ...] | None = None
+    S: tuple[tuple[float, ...], ...] | None = None   # cross weight 2 eᵀ S u: n rows of m
     rate_weight: tuple[float, ...] | None = None
     wrap: tuple[int, ...] = ()
     output_weight: tuple[float, ...] | None = None
@@ -253,6 +254,7 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
             state_weight=None if m.Q is not None else np.asarray(m.state_weight, float),
             input_weight=None if m.R is not None else np.asarray(m.input_weight, float), target=target,
             Q=None if m.Q is None else _matrix(m.Q, "Q"), R=None if m.R is None else _matrix(m.R, "R"),
+            S=None if m.S is None else _matrix(m.S, "S", diagonal=False),
             rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
             wrap=tuple(m.wrap),
             output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
@@ -384,14 +386,14 @@ def _constraints(m, plant):
     return C, D, lo, hi
 
 
-def _matrix(rows, name: str) -> np.ndarray:
-    """A matrix written as rows in a scenario (a single row: a diagonal)."""
-    if len(rows) == 1:
+def _matrix(rows, name: str, *, diagonal: bool = True) -> np.ndarray:
+    """A matrix written as rows in a scenario (``diagonal``: a single row is the diagonal)."""
+    if diagonal and len(rows) == 1:
         return np.asarray(rows[0], float)
     lengths = {len(r) for r in rows}
     if len(lengths) > 1:
-        _fail(f"mpc.{name}", f"rows of one length make a matrix, got lengths {sorted(lengths)} (or one "
-                             "row: the diagonal)")
+        _fail(f"mpc.{name}", f"rows of one length make a matrix, got lengths {sorted(lengths)}"
+                             + (" (or one row: the diagonal)" if diagonal else ""))
     return np.asarray(rows, float)
 
 
