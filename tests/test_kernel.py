@@ -750,6 +750,44 @@ def test_cross_weight_gives_the_lqr_input_on_every_engine_and_enters_the_cost():
     assert fast.closed_loop_cost == pytest.approx(run.closed_loop_cost, rel=1e-9)
 
 
+def test_output_bounds_hold_on_every_engine():
+    """A floor under the arm's tip (y ≥ −0.3 m; the free reach dips to −0.49): the QP
+    engines hold it through the tip's linearization along the plan, IPOPT through the
+    tip itself. Over the whole reach the kernel keeps the true tip above the floor to
+    1e-6 and rides it; from the state where the floor becomes active, the kernel's and
+    IPOPT's closed loops agree to 1e-6 in cost (the OSQP engine to 1e-3, its bound to
+    its tolerance)."""
+    from idmpc.nmpc import SLMPC, IpoptMPC, KernelMPC, NMPCSettings
+    from idmpc.plants import get_plant
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant = get_plant("two_link_arm")
+    base = dict(Ts=0.1, horizon=30, state_weight=[1.0, 0.3, 1.0, 0.3], input_weight=[0.3, 0.3],
+                target=[3.0, 0.0, 2.9, 0.0])
+    x0 = np.array([0.0, 0.0, -2.9, 0.0])
+
+    def tip_height(X):
+        return np.array([float(plant.output(x, plant.parameters)[1]) for x in X])
+
+    free = simulate_mpc(plant, KernelMPC(plant, NMPCSettings(**base)), x0, 90)
+    assert tip_height(free.x).min() < -0.45
+    s = NMPCSettings(output_bounds=([-np.inf, -0.3], [np.inf, np.inf]), state_bound_penalty="hard",
+                     iterations=2, **base)
+    kernel = KernelMPC(plant, s)
+    assert kernel.solver == "ipm" and "output bounds" in kernel.engine_note
+    run = simulate_mpc(plant, kernel, x0, 90)
+    h = tip_height(run.x)
+    assert h.min() >= -0.3 - 1e-6 and h.min() <= -0.3 + 1e-5      # held, and active
+    assert not any(rec.softened for rec in run.records)
+    start = run.x[62]                                               # the floor becomes active
+    runs = {C.__name__: simulate_mpc(plant, C(plant, s), start, 18) for C in (KernelMPC, IpoptMPC, SLMPC)}
+    k, i, o = runs["KernelMPC"], runs["IpoptMPC"], runs["SLMPC"]
+    assert tip_height(k.x).min() <= -0.3 + 1e-5
+    assert tip_height(i.x).min() >= -0.3 - 1e-6 and tip_height(o.x).min() >= -0.3 - 1e-4
+    assert k.closed_loop_cost == pytest.approx(i.closed_loop_cost, rel=1e-6)
+    assert o.closed_loop_cost == pytest.approx(k.closed_loop_cost, rel=1e-3)
+
+
 def test_a_cross_weight_that_makes_the_cost_nonconvex_is_refused():
     from idmpc.errors import InputError
     from idmpc.nmpc import NMPCSettings

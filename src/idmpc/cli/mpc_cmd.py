@@ -75,12 +75,14 @@ def run(args) -> int:
           f"violation {res['max_constraint_violation']:.2g}")
     if res.get("engine_note"):
         print(f"  engine: {res['engine']} ({res['engine_note']})")
-    if res.get("max_state_bound_violation") is not None:
-        v = ", ".join(f"{x:.3g}" for x in res["max_state_bound_violation"])
-        kind = "hard" if res.get("state_bounds") == "hard" else "soft"
-        print(f"  {kind} state bounds: largest excess per state [{v}]"
-              + (f"; {res['softened_steps']} steps softened them (no input met them)"
-                 if res.get("softened_steps") else ""))
+    kind = "hard" if res.get("state_bounds") == "hard" else "soft"
+    for key, what, per in (("max_state_bound_violation", "state", "state"),
+                           ("max_output_bound_violation", "output", "output")):
+        if res.get(key) is not None:
+            v = ", ".join(f"{x:.3g}" for x in res[key])
+            print(f"  {kind} {what} bounds: largest excess per {per} [{v}]"
+                  + (f"; {res['softened_steps']} steps softened them (no input met them)"
+                     if res.get("softened_steps") else ""))
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0  # a completed run; whether the goal was reached is in the output and result.json
 

@@ -75,13 +75,19 @@ class IpoptMPC:
                 g.append(X[ib.tolist(), k + 1] - S[:, k])
                 g.append(X[ib.tolist(), k + 1] + S[:, k])
         # the general rows (linear constraints, terminal bounds), hard or with one slack each
-        gen = pb.general_rows()
+        # and the output bounds on h(x_k) itself (the QP engines linearize it)
+        gen = [(ca.mtimes(ca.DM(cx).T, X[:, k]) + (ca.mtimes(ca.DM(du_).T, U[:, k]) if k < T else 0),
+                lo, hi, unit) for k, cx, du_, lo, hi, unit in pb.general_rows()]
+        ys = {}
+        for k, a, lo, hi in pb.output_rows():
+            if k not in ys:
+                ys[k] = ca.vertcat(*plant.output(X[:, k], plant.parameters))
+            gen.append((ys[k][a], lo, hi, 1.0))
         ngr = 0 if hard else len(gen)
         SG = ca.MX.sym("SG", ngr)
-        sg = np.array([row[5] for row in gen], float)
+        sg = np.array([row[3] for row in gen], float)
         gen_lo, gen_hi = [], []
-        for j, (k, cx, du_, lo, hi, _) in enumerate(gen):
-            expr = ca.mtimes(ca.DM(cx).T, X[:, k]) + (ca.mtimes(ca.DM(du_).T, U[:, k]) if k < T else 0)
+        for j, (expr, lo, hi, _) in enumerate(gen):
             if hard:
                 g.append(expr)
                 gen_lo.append(lo)

@@ -101,6 +101,7 @@ IPM_LAYOUT = (
     ("lg", "f", ("T + 1", "nc")), ("ug", "f", ("T + 1", "nc")),
     ("rho1", "f", ("T + 1", "nc")), ("rho2", "f", ("T + 1", "nc")),
     ("soft", "i", ("T + 1", "nc")), ("soft_fb", "i", ("T + 1", "nc")),
+    ("ylo", "f", ("ny",)), ("yhi", "f", ("ny",)), ("yrows", "i", ("ny",)),   # output bounds' rows
     ("has_hard", "i", ("1",)), ("flags", "i", ("1",)),                   # flags[0]: softened
     ("ipm_iter", "i", ("1",)), ("ipm_tol", "f", ("1",)), ("ipm_warm", "f", ("1",)),
 )
@@ -274,6 +275,7 @@ class KernelMPC:
         self._ipm = rows is not None
         what = [w for w, on in (("state bounds", s.x_bounds is not None),
                                 ("linear constraints", s.constraints is not None),
+                                ("output bounds", s.output_bounds is not None),
                                 ("terminal bounds", s.terminal_bounds is not None)) if on]
         self.engine_note = (f"compiled, interior point: {s.state_bound_penalty} {', '.join(what)} with the "
                             "input and rate bounds" if rows is not None
@@ -296,6 +298,14 @@ class KernelMPC:
             for name in ("Gx", "Gu", "lg", "ug", "soft", "soft_fb", "rho1", "rho2"):
                 v[name][...] = getattr(rows, name)
             v["has_hard"][0] = int(np.any(rows.soft != rows.soft_fb))
+            # bounded outputs: the row of each (stage_rows' order), refilled every sample
+            # from the outputs linearized along the plan
+            v["yrows"][:] = -1
+            if pb.bounded_outputs.size:
+                first = (m * (2 if pb.du_lower is not None else 1) + pb.bounded_states.size
+                         + (0 if pb.constraints is None else pb.constraints[0].shape[0]))
+                v["ylo"][:], v["yhi"][:] = pb.output_lower, pb.output_upper
+                v["yrows"][pb.bounded_outputs] = first + np.arange(pb.bounded_outputs.size)
             v["ipm_iter"][0] = self.ipm_iter
             v["ipm_tol"][0] = self.ipm_tol
             v["ipm_warm"][0] = self.ipm_warm

@@ -66,6 +66,10 @@ class MPCProblem:
     output_matrix : (ny, n) or None
         A linear output map y = C x (linear models); None: the plant's output function,
         linearized along the trajectory.
+    output_lower, output_upper : (ny,) or None
+        Bounds on the plant's outputs on stages 1…T (±inf where absent), of the state
+        bounds' kind; the QP engines hold them through the outputs linearized along the
+        plan (:meth:`output_rows`).
     """
 
     n: int
@@ -95,6 +99,8 @@ class MPCProblem:
     output_reference: object | None
     output_matrix: np.ndarray | None = None
     S: np.ndarray | None = None
+    output_lower: np.ndarray | None = None
+    output_upper: np.ndarray | None = None
 
     def __post_init__(self):
         if self.S is None:
@@ -136,10 +142,24 @@ class MPCProblem:
         return out
 
     @property
+    def bounded_outputs(self) -> np.ndarray:
+        """Indices of the outputs with a finite bound."""
+        if self.output_lower is None:
+            return np.zeros(0, dtype=int)
+        return np.nonzero(np.isfinite(self.output_lower) | np.isfinite(self.output_upper))[0]
+
+    def output_rows(self) -> list:
+        """The output bounds as rows (stage k, output index, lower, upper), stages 1…T
+        (x_0 is measured); each engine evaluates or linearizes y_k = h(x_k) for them."""
+        return [(k, int(a), float(self.output_lower[a]), float(self.output_upper[a]))
+                for k in range(1, self.horizon + 1) for a in self.bounded_outputs]
+
+    @property
     def needs_rows(self) -> bool:
         """Whether constraints beyond input boxes, rates and a quadratic state penalty are
         present (state rows that couple the stages: the compiled engine's interior point)."""
         return (self.constraints is not None or self.terminal_lower is not None
+                or self.bounded_outputs.size > 0
                 or (self.x_lower is not None and self.state_bounds != "quadratic"))
 
     @property
@@ -223,7 +243,9 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
                       terminal_lower=None if s.terminal_bounds is None else s.terminal_bounds[0],
                       terminal_upper=None if s.terminal_bounds is None else s.terminal_bounds[1],
                       x_scale=np.asarray(plant.x_scale, float), u_scale=u_scale,
-                      output_weight2=ow2, output_reference=s.output_reference, S=S)
+                      output_weight2=ow2, output_reference=s.output_reference, S=S,
+                      output_lower=None if s.output_bounds is None else s.output_bounds[0],
+                      output_upper=None if s.output_bounds is None else s.output_bounds[1])
 
 
 def stage_rows(problem: MPCProblem, nx: int):
@@ -233,8 +255,10 @@ def stage_rows(problem: MPCProblem, nx: int):
 
     Rows, in this order: the input bounds and the rate bounds (u_k − u_{k−1}, with u_{k−1}
     the augmented state from index n) at stages 0…T−1; the bounded states at 1…T (x_0 is
-    measured); the rows of ``constraints`` (0…T−1, rows without D on 1…T); the terminal
-    bounds at T. A soft row's violation s, in units of its scale σ, costs
+    measured); the rows of ``constraints`` (0…T−1, rows without D on 1…T); one row per
+    bounded output at 1…T (its coefficients and sides are the output linearized along
+    each sample's plan: written by the engine; here the sides hold the bounds); the
+    terminal bounds at T. A soft row's violation s, in units of its scale σ, costs
     ρ(s/σ + (s/σ)²) (``"exact"``; ρ s²/σ² for ``"quadratic"``), and a hard row's
     fallback (``soft_fb``) is the exact penalty.
     """
@@ -250,7 +274,8 @@ def stage_rows(problem: MPCProblem, nx: int):
         np.zeros((0, n)), np.zeros((0, m)), np.zeros(0), np.zeros(0))
     tb = [] if pb.terminal_lower is None else [
         i for i in range(n) if np.isfinite(pb.terminal_lower[i]) or np.isfinite(pb.terminal_upper[i])]
-    nc = m * (2 if rate else 1) + len(bounded) + C.shape[0] + len(tb)
+    ybound = pb.bounded_outputs
+    nc = m * (2 if rate else 1) + len(bounded) + C.shape[0] + len(ybound) + len(tb)
     Gx, Gu = np.zeros((T + 1, nc, nx)), np.zeros((T + 1, nc, m))
     lg, ug = np.full((T + 1, nc), -np.inf), np.full((T + 1, nc), np.inf)
     rho1, rho2 = np.zeros((T + 1, nc)), np.zeros((T + 1, nc))
@@ -285,6 +310,10 @@ def stage_rows(problem: MPCProblem, nx: int):
         Gx[stages, r, :n], Gu[stages, r] = C[l], D[l]
         lg[stages, r], ug[stages, r] = c_lo[l], c_hi[l]
         kind(r, stages, 1.0)
+        r += 1
+    for a in ybound:
+        lg[1:, r], ug[1:, r] = pb.output_lower[a], pb.output_upper[a]
+        kind(r, slice(1, T + 1), 1.0)
         r += 1
     for i in tb:
         Gx[T, r, i] = 1.0

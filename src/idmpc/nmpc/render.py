@@ -49,9 +49,27 @@ _SOLVE = {
                                      ws, max_iter, pdas_passes, xlo, xhi, wpen, region, Qd0, q0, ut, xt, 30)
 """,
     "ipm": """\
-        # the interior point on every constraint row (inputs, rates, states, mixed); hard
-        # rows that admit no point from this state are solved again softened (their exact
-        # penalty), and flags[0] says so
+        # bounded outputs: their rows are the outputs linearized along this iteration's
+        # plan, y ≈ Y + J (x − x̄), on stages 1…T
+        n_yrows = 0
+        for a in range(ny):
+            if yrows[a] >= 0:
+                n_yrows += 1
+        if n_yrows > 0:
+            for k in range(1, T + 1):
+                out(xp, k, Y, J, par)
+                for a in range(ny):
+                    ra = yrows[a]
+                    if ra >= 0:
+                        y0 = Y[a]         # (not "lin": the linearization's name)
+                        for i in range(n):
+                            Gx[k, ra, i] = J[a, i]
+                            y0 -= J[a, i] * xp[k, i]
+                        lg[k, ra] = ylo[a] - y0
+                        ug[k, ra] = yhi[a] - y0
+        # the interior point on every constraint row (inputs, rates, states, mixed,
+        # outputs); hard rows that admit no point from this state are solved again
+        # softened (their exact penalty), and flags[0] says so
         flags[0] = 0
         itq = 0
         for attempt in range(2):

@@ -80,6 +80,12 @@ class NMPCSettings:
     terminal_bounds : (array_like, array_like), optional
         Bounds on x_T (a terminal set), ±inf where absent; of the same kind as the state
         bounds.
+    output_bounds : (array_like, array_like), optional
+        Bounds on the plant's outputs y = h(x) (``Plant.output``, e.g. the arm's tip) on the
+        predicted states 1…T, ±inf where absent; of the same kind as the state bounds (a
+        soft row's violation costs ρ(s² + s) in the output's units). The QP engines hold
+        them through the outputs linearized along the plan (y ≈ h(x̄) + ∂h/∂x (x − x̄),
+        exact where the plan has converged); IPOPT holds h itself.
     state_bound_weight : float
         Weight ρ of the state-bound slacks (and of the fallback of hard bounds).
     state_bound_penalty : {"exact", "hard", "quadratic"}
@@ -126,6 +132,7 @@ class NMPCSettings:
     x_bounds: tuple | None = None
     constraints: tuple | None = None
     terminal_bounds: tuple | None = None
+    output_bounds: tuple | None = None
     state_bound_weight: float = 1e3
     state_bound_penalty: str = "exact"
     discretization: str = "rk4"
@@ -175,6 +182,9 @@ class NMPCSettings:
         for name in ("x_bounds", "terminal_bounds"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _interval(getattr(self, name), name, "state"))
+        if self.output_bounds is not None:
+            bounds = _interval(self.output_bounds, "output_bounds", "output")
+            object.__setattr__(self, "output_bounds", bounds)
         if self.constraints is not None:
             try:
                 C, D, lo, hi = self.constraints
@@ -327,7 +337,10 @@ def check_sizes(plant, settings) -> None:
     n, m = plant.n, plant.m
     s = settings
     ny = None
-    if s.output_weight is not None and plant.output is not None:
+    if s.output_bounds is not None and plant.output is None:
+        raise InputError(f"output_bounds: plant {plant.name!r} has no outputs (Plant.output)",
+                         field="output_bounds")
+    if (s.output_weight is not None or s.output_bounds is not None) and plant.output is not None:
         import casadi as ca
 
         out = plant.output(ca.SX.sym("x", n), plant.parameters)
@@ -336,6 +349,10 @@ def check_sizes(plant, settings) -> None:
              ("rate_weight", m, "input"), ("du_bounds", m, "input")]
     if ny is not None:
         sizes.append(("output_weight", ny, "output"))
+        if s.output_bounds is not None and s.output_bounds[0].size != ny:
+            raise DimensionError(f"output_bounds must have {ny} lower and upper values (one per output of "
+                                 f"plant {plant.name!r}), got {s.output_bounds[0].size}",
+                                 field="output_bounds")
     if s.S is not None and s.S.shape != (n, m):
         raise DimensionError(f"S must be ({n}, {m}) (states × inputs of plant {plant.name!r}), got shape "
                              f"{s.S.shape}", field="S")
@@ -438,8 +455,9 @@ class SLMPC:
             self.xlo, self.xhi = pb.x_lower, pb.x_upper
         self.bounded_states = pb.bounded_states
         self._output = None
-        if s.output_weight is not None:
+        if s.output_weight is not None or pb.bounded_outputs.size:
             self._output = self._output_function()
+        if s.output_weight is not None:
             self.wy2 = pb.output_weight2
         self.P_T = pb.P
         # scaling: z = S z̃
@@ -462,6 +480,12 @@ class SLMPC:
         nx = (T + 1) * n
         nb = self.bounded_states.size
         self._gen = self.problem.general_rows()     # linear constraints, terminal bounds
+        # output bounds: general rows whose coefficients and sides are the outputs
+        # linearized along each sample's plan (written in _qp_data)
+        self._yrows = []
+        for k, a, lo, hi in self.problem.output_rows():
+            self._yrows.append((len(self._gen), k, a))
+            self._gen.append((k, np.zeros(n), np.zeros(m), lo, hi, 1.0))
         ng = len(self._gen)
         # states, inputs, state-bound slacks (stages 1…T), slacks of the general rows
         self.nz = nx + T * m + T * nb + ng
@@ -571,6 +595,16 @@ class SLMPC:
             Av += [np.ones(nb), -np.ones(nb), np.ones(nb), np.ones(nb), np.ones(nb)]
         Av += [np.asarray(v, float) for v in gen_vals]
         self._Av0 = np.concatenate(Av)
+        # where each output row's x-coefficients sit in the entry order (two copies: the
+        # rows g − s ≤ hi and g + s ≥ lo)
+        pos = self._Av0.size - sum(np.asarray(v).size for v in gen_vals)
+        y_pos = {}
+        for j, (k, _, _, _, _, _) in enumerate(self._gen):
+            L = n + (m if k < T else 0)
+            y_pos[j] = np.concatenate([pos + np.arange(n), pos + L + 1 + np.arange(n)])
+            pos += 2 * L + 3
+        self._y_entries = (np.array([y_pos[j] for j, _, _ in self._yrows], int).reshape(-1, 2 * n)
+                           if self._yrows else np.zeros((0, 2 * n), int))
         # slack cost ρ(s̃² + s̃) ("exact") or ρ s̃² ("quadratic") in the scaled slack s̃ = s / scale
         rho = self.settings.state_bound_weight
         ssl = np.concatenate([np.tile(sb, T), sg])            # every slack's unit
@@ -631,6 +665,13 @@ class SLMPC:
         inv[self._Aperm] = np.arange(self._Aperm.size)  # entry order → CSC position
         self._Av_csc = (self._Av0 * self._Afac)[self._Aperm]
         self._ia_csc, self._ib_csc = inv[self._ia], inv[self._ib]
+        self._y_csc, self._y_fac = inv[self._y_entries], self._Afac[self._y_entries]
+        self._y_k = np.array([k for _, k, _ in self._yrows], int)
+        self._y_a = np.array([a for _, _, a in self._yrows], int)
+        self._y_hi_rows = self._row_gen + 3 * np.array([j for j, _, _ in self._yrows], int)
+        if self._yrows:
+            pb = self.problem
+            self._y_lo, self._y_hi = pb.output_lower[self._y_a], pb.output_upper[self._y_a]
         self._Afac_a, self._Afac_b = -self._Afac[self._ia], -self._Afac[self._ib]
 
     @staticmethod
@@ -673,16 +714,17 @@ class SLMPC:
         gx = np.empty((T + 1, n))
         gx[:T] = -2 * ref[:T] @ self.problem.Q
         gx[T] = -2 * self.P_T @ ref[T]
-        if self._output is None:
+        if self._output is not None:     # the outputs and their Jacobians along the plan
+            Y, J = (np.asarray(v) for v in self._output(xbar.T))
+            ny = Y.shape[0]
+            J = J.reshape(ny, T + 1, n).transpose(1, 0, 2)
+            Y = Y.T
+        if self.settings.output_weight is None:
             Pv = self._Pv_const  # the tracking Hessian does not change: values (and order) fixed
         else:
             Hx = np.zeros((T + 1, n, n))
             Hx[:T] = 2 * self.problem.Q
             Hx[T] = 2 * self.P_T
-            Y, J = (np.asarray(v) for v in self._output(xbar.T))
-            ny = Y.shape[0]
-            J = J.reshape(ny, T + 1, n).transpose(1, 0, 2)
-            Y = Y.T
             yref = np.array([self.settings.output_reference((k + j) * self.settings.Ts)
                              for j in range(T + 1)])
             r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄)
@@ -703,6 +745,10 @@ class SLMPC:
         Avals = self._Av_csc.copy()
         Avals[self._ia_csc] = A.ravel() * self._Afac_a
         Avals[self._ib_csc] = B.ravel() * self._Afac_b
+        if self._yrows:      # output bounds: y ≈ Y + J (x − x̄) along the plan
+            Jr = J[self._y_k, self._y_a]                       # (rows, n)
+            Avals[self._y_csc] = np.concatenate([Jr, Jr], axis=1) * self._y_fac
+            lin = Y[self._y_k, self._y_a] - np.einsum("ri,ri->r", Jr, xbar[self._y_k])
         lo, hi = self._lo_buf, self._hi_buf
         lo[:n] = x_meas
         hi[:n] = x_meas
@@ -713,6 +759,9 @@ class SLMPC:
             r0 = self._row_du
             lo[r0 : r0 + m] = self._dlo_T[:m] + u_prev
             hi[r0 : r0 + m] = self._dhi_T[:m] + u_prev
+        if self._yrows:
+            hi[self._y_hi_rows] = self._y_hi - lin
+            lo[self._y_hi_rows + 1] = self._y_lo - lin
         lo_s, hi_s = lo * self._row_scale, hi * self._row_scale
         return Pv, q, Avals, lo_s, hi_s, t_lin
 

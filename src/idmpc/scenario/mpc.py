@@ -106,6 +106,8 @@ class MPCSpec:
     c_upper: tuple[float, ...] | None = None
     terminal_lower: tuple[float, ...] | None = None   # bounds on x_T (inf where absent)
     terminal_upper: tuple[float, ...] | None = None
+    output_lower: tuple[float, ...] | None = None     # bounds on the plant's outputs, stages 1…T
+    output_upper: tuple[float, ...] | None = None
     state_bound_weight: float = 1e3
     state_bound_penalty: str = "exact"           # "hard", "exact" ρ(s²+s) or "quadratic" ρs²
     discretization: str = "rk4"
@@ -121,7 +123,7 @@ class MPCSpec:
 
     def __post_init__(self):
         _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper", "c_lower", "c_upper", "terminal_lower",
-                                           "terminal_upper"))
+                                           "terminal_upper", "output_lower", "output_upper"))
         matrix = [f for f in ("C", "D") if getattr(self, f) is not None]
         sides = [f for f in ("c_lower", "c_upper") if getattr(self, f) is not None]
         if bool(matrix) != bool(sides):
@@ -270,6 +272,7 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
             terminal_bounds=None if m.terminal_lower is None and m.terminal_upper is None else (
                 np.asarray(m.terminal_lower if m.terminal_lower is not None else [-np.inf] * plant.n, float),
                 np.asarray(m.terminal_upper if m.terminal_upper is not None else [np.inf] * plant.n, float)),
+            output_bounds=_output_bounds(m, plant),
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization,
             iterations=m.iterations, eps=m.eps)
@@ -298,9 +301,12 @@ def _library_fail(exc, m=None):
     f, msg = getattr(exc, "field", None), str(exc)
     if f == "terminal" and m is not None and m.P is not None:
         f, msg = "P", msg.replace("terminal", "P", 1)
-    if m is not None and f in ("constraints", "terminal_bounds"):   # (the file's own fields)
-        f = ("C" if m.C is not None else "D") if f == "constraints" else (
-            "terminal_lower" if m.terminal_lower is not None else "terminal_upper")
+    if m is not None and f in ("constraints", "terminal_bounds", "output_bounds"):   # (the file's own)
+        if msg.startswith(f):
+            msg = msg[len(f):].lstrip(" :")
+        f = {"constraints": "C" if m.C is not None else "D",
+             "terminal_bounds": "terminal_lower" if m.terminal_lower is not None else "terminal_upper",
+             "output_bounds": "output_lower" if m.output_lower is not None else "output_upper"}[f]
     if not f:
         _fail("mpc", msg)
     _fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
@@ -348,6 +354,11 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
     else:
         xviol = None
+    yb = getattr(ctrl.settings, "output_bounds", None)
+    yviol = None
+    if yb is not None and finite.size:   # the plant's outputs outside their bounds, per output
+        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
+        yviol = np.max(np.maximum(np.maximum(Y - yb[1], yb[0] - Y), 0.0), axis=0)
     res = {"scenario": sc.to_dict(used_only=True), "plant": plant.name, "method": method, "engine": eng,
            "status": run.status, "reason": run.reason,
            "engine_note": getattr(ctrl, "engine_note", ""),
@@ -358,8 +369,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "step_ms": run.step_ms(),
            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
-           "max_state_bound_violation": xviol,
-           "state_bounds": None if xb is None else ctrl.settings.state_bound_penalty,
+           "max_state_bound_violation": xviol, "max_output_bound_violation": yviol,
+           "state_bounds": None if xb is None and yb is None else ctrl.settings.state_bound_penalty,
            "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
            "final_state": run.x[-1],
            "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
@@ -384,6 +395,16 @@ def _constraints(m, plant):
     lo = np.asarray(m.c_lower, float) if m.c_lower is not None else np.full(rows, -np.inf)
     hi = np.asarray(m.c_upper, float) if m.c_upper is not None else np.full(rows, np.inf)
     return C, D, lo, hi
+
+
+def _output_bounds(m, plant):
+    """(lower, upper) of the plant's outputs from mpc.output_lower/upper (±inf where one
+    side is not given), or None."""
+    if m.output_lower is None and m.output_upper is None:
+        return None
+    ny = len(m.output_lower if m.output_lower is not None else m.output_upper)
+    return (np.asarray(m.output_lower if m.output_lower is not None else [-np.inf] * ny, float),
+            np.asarray(m.output_upper if m.output_upper is not None else [np.inf] * ny, float))
 
 
 def _matrix(rows, name: str, *, diagonal: bool = True) -> np.ndarray:
