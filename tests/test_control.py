@@ -135,6 +135,8 @@ def _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev):
     # √(gap / curvature), and the kernel's exact active-set solutions are compared at 1e-7
     # (a gap of 1e-11 left Clarabel's u₀ 2.8e-7 off, with a cost 5.7e-11 above the kernel's)
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-13, tol_gap_rel=1e-13, tol_feas=1e-13, max_iter=500)
+    if prob.status == cp.OPTIMAL_INACCURATE:   # 1e-13 is past what some instances reach
+        prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11, max_iter=500)
     assert prob.status == cp.OPTIMAL
     return u.value
 
@@ -260,9 +262,12 @@ def test_infeasible_hard_bounds_with_output_bounds_fall_back_to_the_softened_rat
     assert u == pytest.approx(float(uu.value[0]), abs=1e-5)
 
 
-def test_ill_posed_mpc_is_refused():
-    with pytest.raises(ValueError, match="ill-posed .* input_weight > 0"):
-        MPCSettings(horizon=5, input_weight=0.0).design(idmpc.fir([1.0, 0.5], nk=3))
+@pytest.mark.parametrize("bounds", [{}, {"u_bounds": (-1.0, 1.0)}, {"u_bounds": (-1.0, 1.0), "engine": "osqp"}])
+def test_ill_posed_mpc_is_refused(bounds):
+    """Inputs at the horizon's end that reach no predicted output (a delay of 3 with
+    T = 5 and no input weight): refused on every path (condensed Hessian or Riccati)."""
+    with pytest.raises(ValueError, match="ill-posed (?s:.)* input_weight > 0"):
+        MPCSettings(horizon=5, input_weight=0.0, **bounds).design(idmpc.fir([1.0, 0.5], nk=3))
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -39,7 +39,7 @@ from idmpc import _checks
 from idmpc.control.prediction import PredictionModel, prediction_model
 from idmpc.errors import InputError, SolverError
 from idmpc.qp import OSQPSolver, QPStatus
-from idmpc.qp.stage import SparseQP, condense
+from idmpc.qp.stage import SparseQP, condense, riccati_conditioning
 
 __all__ = ["LinearMPC", "MPCSettings", "linear_problem"]
 
@@ -201,18 +201,28 @@ class LinearMPC:
         if self.problem.constraints is not None:
             first = 1 + (1 if self.problem.du_lower is not None else 0)
             self._y_rows = slice(first, first + 1)
-        self._condensed = condense(self.stage)
-        H = self._condensed[0]
-        cond = np.linalg.cond(H)
+        self.path, self.solver = self._choose_path()
+        # well posed: every input of the horizon must matter. The feedback path condenses
+        # (it needs the gains) and reads the condensed Hessian's condition; the QP paths
+        # read the Riccati recursion's reduced Hessians (the same test, cheaper: a design
+        # builds thousands of these controllers)
+        self._gain_values = None
+        if self.path == "feedback":
+            self._condensed = condense(self.stage)
+            eig = np.linalg.eigvalsh(self._condensed[0])
+            cond = eig[-1] / eig[0] if eig[0] > 0 else np.inf
+        else:
+            ratio = riccati_conditioning(self.stage)
+            cond = 1.0 / ratio if ratio > 0 else np.inf
         if not np.isfinite(cond) or cond > 1e12:
             raise InputError(
-                f"the MPC problem is ill-posed (condensed Hessian condition {cond:.2g}): inputs at "
-                "the end of the horizon do not affect the predicted outputs. Set input_weight > 0 "
-                "or rate_weight > 0"
+                f"the MPC problem is ill-posed (Hessian condition {cond:.2g}): inputs at the end of "
+                "the horizon do not affect the predicted outputs. Set input_weight > 0 or "
+                "rate_weight > 0"
             )
-        self.path, self.solver = self._choose_path()
+        if self.path == "feedback":
+            self._gains()
         self.stats = {"solves": 0, "iterations": 0, "fallbacks": 0, "failures": 0}
-        self._gains()
         T, nx = settings.horizon, self.stage.nx
         self._q = np.zeros((T + 1, nx))     # the sample's linear terms and rows' sides
         self._r = np.zeros((T, 1))
@@ -237,19 +247,26 @@ class LinearMPC:
         return "qp", ""
 
     # ------------------------------------------------------------- feedback
-    def _gains(self) -> None:
-        """u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁: the first row of the unconstrained
-        minimizer of the condensed stage form, U* = −H⁻¹(G_x0 x₀ + G_q q), with
-        x₀ = (s₀, u₋₁) and q_j = 2Cᵀ(d̂ − r_j) on s_j, j = 1…T."""
-        H, Gx0, Gq, _ = self._condensed
-        T, n, nx = self.settings.horizon, self.pm.n_states, self.stage.nx
-        h = np.linalg.solve(H, np.eye(H.shape[0])[:, 0])  # H symmetric: e₁ᵀ H⁻¹
-        kx = -(h @ Gx0)
-        self.k_s = kx[:n]
-        self.k_u = float(kx[n]) if self._aug else 0.0
-        a = (-(h @ Gq)).reshape(T + 1, nx)[1:, :n] @ (2.0 * self.pm.C)   # ∂u₀/∂(d̂ − r_j)
-        self.k_d = float(np.sum(a))
-        self.k_r = -a
+    def _gains(self) -> tuple:
+        """(k_s, k_d, k_r, k_u) of u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁: the first row of
+        the unconstrained minimizer of the condensed stage form, U* = −H⁻¹(G_x0 x₀ + G_q q),
+        with x₀ = (s₀, u₋₁) and q_j = 2Cᵀ(d̂ − r_j) on s_j, j = 1…T. Computed once, on
+        first use (the QP paths need them only for :meth:`linear_form`)."""
+        if self._gain_values is None:
+            if getattr(self, "_condensed", None) is None:
+                self._condensed = condense(self.stage)
+            H, Gx0, Gq, _ = self._condensed
+            T, n, nx = self.settings.horizon, self.pm.n_states, self.stage.nx
+            h = np.linalg.solve(H, np.eye(H.shape[0])[:, 0])  # H symmetric: e₁ᵀ H⁻¹
+            kx = -(h @ Gx0)
+            a = (-(h @ Gq)).reshape(T + 1, nx)[1:, :n] @ (2.0 * self.pm.C)   # ∂u₀/∂(d̂ − r_j)
+            self._gain_values = (kx[:n], float(np.sum(a)), -a, float(kx[n]) if self._aug else 0.0)
+        return self._gain_values
+
+    k_s = property(lambda self: self._gains()[0], doc="Gain on the prediction state s₀ (n,).")
+    k_d = property(lambda self: self._gains()[1], doc="Gain on the output-disturbance estimate d̂.")
+    k_r = property(lambda self: self._gains()[2], doc="Gains on the preview r_{k+1…k+T} (T,).")
+    k_u = property(lambda self: self._gains()[3], doc="Gain on the last input u_{k−1}.")
 
     def linear_form(self):
         """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SparseQP", "StageLQ", "StageRows", "condense"]
+__all__ = ["SparseQP", "StageLQ", "StageRows", "condense", "riccati_conditioning"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,18 +119,32 @@ class StageLQ:
 
 
 def _prediction(lq: StageLQ):
-    """X = Φ x_0 + Γ U + ψ over stages 0…T: Φ ((T+1)nx, nx), Γ ((T+1)nx, Tm), ψ."""
+    """X = Φ x_0 + Γ U + ψ over stages 0…T, stage-major: Φ (T+1, nx, nx), Γ (T+1, nx, Tm),
+    ψ (T+1, nx)."""
     T, nx, m = lq.T, lq.nx, lq.m
-    Phi = np.zeros(((T + 1) * nx, nx))
-    Gam = np.zeros(((T + 1) * nx, T * m))
-    psi = np.zeros((T + 1) * nx)
-    Phi[:nx] = np.eye(nx)
-    for k in range(T):
-        cur, nxt = slice(k * nx, (k + 1) * nx), slice((k + 1) * nx, (k + 2) * nx)
-        Phi[nxt] = lq.A[k] @ Phi[cur]
-        Gam[nxt] = lq.A[k] @ Gam[cur]
-        Gam[nxt, k * m : (k + 1) * m] = lq.B[k]
-        psi[nxt] = lq.A[k] @ psi[cur] + lq.c[k]
+    A, B = lq.A, lq.B
+    Phi = np.empty((T + 1, nx, nx))
+    Phi[0] = np.eye(nx)
+    Gam = np.zeros((T + 1, nx, T * m))
+    psi = np.zeros((T + 1, nx))
+    if (A == A[0]).all() and (B == B[0]).all():
+        # time-invariant (the linear MPC): Γ is block Toeplitz in A^l B, one power each
+        AB = np.empty((T, nx, m))
+        AB[0] = B[0]
+        for k in range(T):
+            Phi[k + 1] = A[0] @ Phi[k]
+            if k + 1 < T:
+                AB[k + 1] = A[0] @ AB[k]
+        for i in range(T):                   # input i reaches stages i+1…T
+            Gam[i + 1 :, :, i * m : (i + 1) * m] = AB[: T - i]
+    else:
+        for k in range(T):
+            Phi[k + 1] = A[k] @ Phi[k]
+            Gam[k + 1] = A[k] @ Gam[k]
+            Gam[k + 1, :, k * m : (k + 1) * m] = B[k]
+    if lq.c.any():
+        for k in range(T):
+            psi[k + 1] = A[k] @ psi[k] + lq.c[k]
     return Phi, Gam, psi
 
 
@@ -155,19 +169,48 @@ def condense(lq: StageLQ):
     """
     T, nx, m = lq.T, lq.nx, lq.m
     Phi, Gam, psi = _prediction(lq)
-    N = (T + 1) * nx
-    Qb = np.zeros((N, N))
-    Mb = np.zeros((N, T * m))
-    Rb = np.zeros((T * m, T * m))
-    for k in range(T + 1):
-        Qb[k * nx : (k + 1) * nx, k * nx : (k + 1) * nx] = lq.Q[k]
-        if k < T:
-            Mb[k * nx : (k + 1) * nx, k * m : (k + 1) * m] = lq.M[k]
-            Rb[k * m : (k + 1) * m, k * m : (k + 1) * m] = lq.R[k]
-    W = Gam.T @ Qb + Mb.T                       # ∂²J/∂U∂X
-    H = W @ Gam + Gam.T @ Mb + Rb
+    # W = Γᵀ Q_blockdiag + M_blockdiagᵀ (∂²J/∂U∂X), stage by stage without the big blocks
+    W = np.einsum("kaj,kab->jkb", Gam, lq.Q)              # (Tm, T+1, nx)
+    for k in range(T):
+        W[k * m : (k + 1) * m, k, :] += lq.M[k].T
+    W = W.reshape(T * m, (T + 1) * nx)
+    G2 = Gam.reshape((T + 1) * nx, T * m)
+    H = W @ G2
+    GM = np.einsum("kaj,kab->jkb", Gam[:T], lq.M).reshape(T * m, T * m)   # Γᵀ M_blockdiag
+    H += GM
+    for k in range(T):
+        H[k * m : (k + 1) * m, k * m : (k + 1) * m] += lq.R[k]
     H = 0.5 * (H + H.T)
-    return H, W @ Phi, Gam.T, W @ psi
+    return H, W @ Phi.reshape(-1, nx), G2.T, W @ psi.ravel()
+
+
+def riccati_conditioning(lq: StageLQ) -> float:
+    """How well posed the unconstrained problem is: min_k λ_min(R̃_k) / max_k λ_max(R̃_k)
+    over the reduced input Hessians R̃_k = R_k + B_kᵀ P_{k+1} B_k of the backward Riccati
+    recursion (0: singular). For a convex problem the condensed Hessian is positive
+    definite exactly when every R̃_k is, and its condition is of the order of the inverse
+    of this ratio; it costs T small factorizations instead of condensing.
+    """
+    P = lq.Q[lq.T]
+    lo, hi = np.inf, 0.0
+    for k in range(lq.T - 1, -1, -1):
+        A, B = lq.A[k], lq.B[k]
+        PB = P @ B
+        Rt = lq.R[k] + B.T @ PB
+        St = lq.M[k].T + PB.T @ A
+        if Rt.shape[0] == 1:        # one input (the linear MPC): scalars, no LAPACK calls
+            r = float(Rt[0, 0])
+            if not (r > 0.0 and np.isfinite(r)):
+                return 0.0
+            lo, hi = min(lo, r), max(hi, r)
+            P = lq.Q[k] + A.T @ P @ A - St.T @ (St / r)
+            continue
+        ev = np.linalg.eigvalsh(Rt)
+        if not (ev[0] > 0.0 and np.isfinite(ev[-1])):
+            return 0.0
+        lo, hi = min(lo, ev[0]), max(hi, ev[-1])
+        P = lq.Q[k] + A.T @ P @ A - St.T @ np.linalg.solve(Rt, St)
+    return float(lo / hi)
 
 
 @dataclass(frozen=True, eq=False)
