@@ -105,6 +105,58 @@ def test_mpc_is_offset_free_under_constant_disturbance_and_mismatch(name):
     assert abs(res.y[-1] - 0.7) < 1e-8
 
 
+@pytest.mark.parametrize("kind", ["output", "input"])
+@pytest.mark.parametrize("weight", [0.01, 0.3, 3.0])
+@pytest.mark.parametrize("name", ["fir", "arx", "arx2", "oe"])
+def test_steady_state_input_target_is_offset_free_for_any_input_weight(name, weight, kind):
+    """A constant output disturbance, or a constant input disturbance (its output effect,
+    the true plant's step response, as v), and 5 % model error: with the steady-state
+    input target the tracking error at the end is below 1e-6 for any input weight; the
+    thesis's λ_u u² leaves the offset the target removes."""
+    from scipy.signal import lfilter
+
+    true = MODELS[name]
+    wrong = true.with_theta(true.theta * 1.05)
+    N = 400
+    r = np.full(N, 0.7)
+    if kind == "output":
+        v = np.full(N, 0.3)
+    else:                                   # y = G (u + w): v = G w for a constant w = 0.2
+        b, a = true.transfer_functions()[0]
+        v = lfilter(b, a, np.full(N, 0.2))
+    fixed = simulate_closed_loop(true, MPCSettings(horizon=10, input_weight=weight,
+                                                   input_target="steady_state").design(wrong), r, v)
+    assert fixed.stable and abs(fixed.y[-1] - 0.7) < 1e-6
+    thesis = simulate_closed_loop(true, MPCSettings(horizon=10, input_weight=weight).design(wrong), r, v)
+    assert abs(thesis.y[-1] - 0.7) > 1e-5
+
+
+@pytest.mark.parametrize("kw", [{"u_bounds": (-5.0, 5.0)}, {"u_bounds": (-5.0, 5.0), "engine": "osqp"},
+                                {"y_bounds": (-5.0, 5.0)}, {"du_bounds": (-1.0, 1.0), "rate_weight": 0.1}])
+def test_steady_state_input_target_on_every_qp_path(kw):
+    """The kernel (active set and interior point) and OSQP paths: the same offset-free loop
+    as the feedback law where no bound is active."""
+    true = MODELS["arx"]
+    wrong = true.with_theta(true.theta * 1.05)
+    r, v = np.full(300, 0.7), np.full(300, 0.3)
+    free = simulate_closed_loop(true, MPCSettings(horizon=10, input_target="steady_state",
+                                                  rate_weight=kw.get("rate_weight", 0.0)).design(wrong), r, v)
+    bounded = simulate_closed_loop(true, MPCSettings(horizon=10, input_target="steady_state", **kw).design(wrong),
+                                   r, v)
+    assert abs(bounded.y[-1] - 0.7) < 1e-6
+    np.testing.assert_allclose(bounded.y, free.y, atol=1e-6)
+
+
+def test_steady_state_input_target_needs_a_dc_gain():
+    from idmpc.errors import InputError
+
+    with pytest.raises(InputError, match="G\\(1\\) is not zero") as info:
+        MPCSettings(horizon=5, input_target="steady_state").design(idmpc.fir([1.0, -1.0]))
+    assert info.value.field == "input_target"
+    with pytest.raises(InputError, match="input_target must be"):
+        MPCSettings(input_target="ss")
+
+
 def test_p_control_stationary_value():
     b = np.array([0.5, 0.3, 0.2])
     res = simulate_closed_loop(idmpc.fir(b), PController(2.0), np.ones(200))

@@ -16,12 +16,13 @@ __all__ = ["lq_mpc_closed_loop", "lq_mpc_sample"]
 
 
 @njit
-def lq_mpc_sample(s0, u_prev, d, preview, Cp, shift, x0a, A, B, c, Q, M, R, q, rr, lo, hi, dlo, dhi,
+def lq_mpc_sample(s0, u_prev, d, preview, Cp, ur_gain, shift, x0a, A, B, c, Q, M, R, q, rr, lo, hi, dlo, dhi,
                   iu, uplan, xs, Wb, Wr, ws, max_iter):
     """One sample of the linear MPC on the kernel: its QP data, the warm start, the solve.
 
     x0a ← (s₀, u_{k−1}) (s₀ alone when iu < 0);
-    q_j ← 2 Cᵀ(d̂ − r_j) for the preview r_1…r_T; with ``shift`` the
+    q_j ← 2 Cᵀ(d̂ − r_j) for the preview r_1…r_T and r_j ← ur_gain (r_j − d̂) (the
+    steady-state input target; 0 without one); with ``shift`` the
     previous plan and working set move one stage. Returns :func:`solve_lq`'s (status,
     iterations); the input is uplan[0, 0].
     """
@@ -35,6 +36,7 @@ def lq_mpc_sample(s0, u_prev, d, preview, Cp, shift, x0a, A, B, c, Q, M, R, q, r
         e = 2.0 * (d - preview[j - 1])
         for i in range(n):
             q[j, i] = e * Cp[i]
+        rr[j - 1, 0] = ur_gain * (preview[j - 1] - d)   # the input target (0: none)
     if shift:
         for j in range(T - 1):
             uplan[j, 0] = uplan[j + 1, 0]
@@ -44,7 +46,7 @@ def lq_mpc_sample(s0, u_prev, d, preview, Cp, shift, x0a, A, B, c, Q, M, R, q, r
 
 
 @njit
-def lq_mpc_closed_loop(A0, B0, C0, v, r, Sm, Sy, Dm, Dy, Am, Bmy, Bmu, iprev, Cp, scale,
+def lq_mpc_closed_loop(A0, B0, C0, v, r, Sm, Sy, Dm, Dy, Am, Bmy, Bmu, iprev, Cp, ur_gain, scale,
                        x0a, A, B, c, Q, M, R, q, rr, lo, hi, dlo, dhi, iu, uplan, xs, Wb, Wr, ws,
                        max_iter, y_out, u_out):
     """Simulate plant x⁺ = A0 x + B0 u, y = C0 x + v with the MPC; fills y_out, u_out.
@@ -81,8 +83,8 @@ def lq_mpc_closed_loop(A0, B0, C0, v, r, Sm, Sy, Dm, Dy, Am, Bmy, Bmu, iprev, Cp
             s0[i] = s
         for j in range(T):
             preview[j] = r[min(k + 1 + j, N - 1)]
-        status, it = lq_mpc_sample(s0, mem[iprev], d, preview, Cp, k > 0, x0a, A, B, c, Q, M, R, q, rr,
-                                   lo, hi, dlo, dhi, iu, uplan, xs, Wb, Wr, ws, max_iter)
+        status, it = lq_mpc_sample(s0, mem[iprev], d, preview, Cp, ur_gain, k > 0, x0a, A, B, c, Q, M, R, q,
+                                   rr, lo, hi, dlo, dhi, iu, uplan, xs, Wb, Wr, ws, max_iter)
         iters += it
         if status > LQ_CAPPED:
             return 2, k, iters

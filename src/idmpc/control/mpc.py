@@ -84,6 +84,13 @@ class MPCSettings:
     polish : bool
         OSQP solution polishing. Off by default: on these problems it was seen to
         return a "successful" polish less accurate than the unpolished iterate.
+    input_target : {"zero", "steady_state"}
+        What the input weight pulls u toward. "zero" (the thesis's MPC): λ_u u², which
+        trades a steady-state offset for effort (with λ_u = 0.01 a step disturbance leaves
+        an offset of order 1e-3). "steady_state": λ_u (u_j − u_ss,j)² with the target
+        calculation u_ss,j = (r_{k+j+1} − d̂) / G(1) of the prediction model — offset-free
+        under a constant disturbance and model error for any input weight (needs
+        G(1) ≠ 0; an integrating model's u_ss is 0, as with "zero").
     engine : {"auto", "kernel", "osqp"}
         Solver of the constrained QP: the compiled Riccati kernel (the active set for
         input and rate bounds, the interior point with output bounds; "auto" uses it
@@ -101,11 +108,15 @@ class MPCSettings:
     polish: bool = False
     max_iter: int = 4000
     engine: str = "auto"
+    input_target: str = "zero"
 
     def __post_init__(self):
         if self.engine not in ("auto", "kernel", "osqp"):
             raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}",
                              field="engine")
+        if self.input_target not in ("zero", "steady_state"):
+            raise InputError(f"input_target must be 'zero' or 'steady_state', got {self.input_target!r}",
+                             field="input_target")
         _checks.integer(self.horizon, "horizon", minimum=1)
         _checks.positive(self.input_weight, "input_weight", allow_zero=True)
         _checks.positive(self.rate_weight, "rate_weight", allow_zero=True)
@@ -196,6 +207,15 @@ class LinearMPC:
         self.problem = linear_problem(pm, settings, float(getattr(model, "Ts", 1.0) or 1.0))
         self.stage = linear_stage(self.problem, pm.A, pm.B)
         self._aug = self.stage.iu >= 0
+        # the steady-state input target: r_j = c (r_{j+1} − d̂) on u_j with c = −2 λ_u / G(1)
+        self._ur_gain = 0.0
+        if settings.input_target == "steady_state" and settings.input_weight > 0:
+            g1 = self.dc_gain()
+            if not abs(g1) > 1e-12:
+                raise InputError(f"input_target 'steady_state' needs a model whose steady-state gain "
+                                 f"G(1) is not zero, got {g1:.3g}", field="input_target")
+            # an integrating model (G(1) infinite) holds any output with u_ss = 0: no target
+            self._ur_gain = -2.0 * settings.input_weight / g1 if np.isfinite(g1) else 0.0
         # the output rows (their sides move by −d̂ each sample): after the input and rate rows
         self._y_rows = None
         if self.problem.constraints is not None:
@@ -260,6 +280,7 @@ class LinearMPC:
             h = np.linalg.solve(H, np.eye(H.shape[0])[:, 0])  # H symmetric: e₁ᵀ H⁻¹
             kx = -(h @ Gx0)
             a = (-(h @ Gq)).reshape(T + 1, nx)[1:, :n] @ (2.0 * self.pm.C)   # ∂u₀/∂(d̂ − r_j)
+            a = a + self._ur_gain * h[:T]     # the input target: r_j = c (r_{j+1} − d̂) on u_j
             self._gain_values = (kx[:n], float(np.sum(a)), -a, float(kx[n]) if self._aug else 0.0)
         return self._gain_values
 
@@ -267,6 +288,14 @@ class LinearMPC:
     k_d = property(lambda self: self._gains()[1], doc="Gain on the output-disturbance estimate d̂.")
     k_r = property(lambda self: self._gains()[2], doc="Gains on the preview r_{k+1…k+T} (T,).")
     k_u = property(lambda self: self._gains()[3], doc="Gain on the last input u_{k−1}.")
+
+    def dc_gain(self) -> float:
+        """G(1) of the prediction model, C (I − A)⁻¹ B (inf for an integrator)."""
+        pm = self.pm
+        try:
+            return float(pm.C @ np.linalg.solve(np.eye(pm.n_states) - pm.A, pm.B))
+        except np.linalg.LinAlgError:
+            return float("inf")
 
     def linear_form(self):
         """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.
@@ -291,6 +320,8 @@ class LinearMPC:
         if self._aug:
             self._x0[n] = u_prev
         self._q[1:, :n] = np.outer(2.0 * (d - np.asarray(R, float)), self.pm.C)
+        if self._ur_gain:
+            self._r[:, 0] = self._ur_gain * (np.asarray(R, float) - d)
         rows = self.stage.rows
         if rows is None:
             return self._x0, self._q, self._r, None, None
@@ -402,8 +433,8 @@ class LinearMPC:
         p, st = self._lq, self.stage
         u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
         status, it = lq_mpc_sample(
-            np.asarray(s0, float), float(u_prev), float(d), np.asarray(R, float), self.pm.C, p["started"],
-            self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q, self._r, st.lo, st.hi,
+            np.asarray(s0, float), float(u_prev), float(d), np.asarray(R, float), self.pm.C, self._ur_gain,
+            p["started"], self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q, self._r, st.lo, st.hi,
             st.dlo, st.dhi, st.iu, u, p["x"], Wb, Wr, p["ws"], self.settings.max_iter)
         self.stats["solves"] += 1
         self.stats["iterations"] += it
@@ -484,8 +515,8 @@ class LinearMPC:
         p["Wr"][:] = 0
         code, k, it = lq_mpc_closed_loop(
             A0, B0, C0, v, r, pm.Sm, pm.Sy, pm.Dm, float(pm.Dy), pm.Am, pm.Bmy, pm.Bmu, int(pm.uprev),
-            pm.C, float(scale), self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q, self._r,
-            st.lo, st.hi, st.dlo, st.dhi, st.iu, p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
+            pm.C, self._ur_gain, float(scale), self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q,
+            self._r, st.lo, st.hi, st.dlo, st.dhi, st.iu, p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
             self.settings.max_iter, y, u)
         p["started"] = False
         if code == 2:

@@ -239,11 +239,12 @@ class ApplicationSpec:
     metric: str = "mse"                # "mse" | "stationary"
     hessian: tuple[tuple[float, ...], ...] | None = None  # controller = "hessian": V''_app given
     engine: str = "auto"               # MPC QP: "auto" (compiled kernel when it applies) | "kernel" | "osqp"
+    input_target: str = "zero"         # MPC: "zero" (λ_u u², the thesis) | "steady_state" (offset-free)
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
 
     _USES: typing.ClassVar[dict] = {"p": {"gain", "semantics", "metric", "reference"},
              "mpc": {"horizon", "input_weight", "rate_weight", "u_bounds", "du_bounds", "y_bounds",
-                     "semantics", "metric", "engine", "reference"},
+                     "semantics", "metric", "engine", "input_target", "reference"},
              "hessian": {"hessian"}}
 
     def unused_fields(self) -> set[str]:
@@ -276,7 +277,8 @@ class ApplicationSpec:
                 return PController(self.gain)
             return MPCSettings(horizon=self.horizon, input_weight=self.input_weight,
                                rate_weight=self.rate_weight, u_bounds=self.u_bounds,
-                               du_bounds=self.du_bounds, y_bounds=self.y_bounds, engine=self.engine)
+                               du_bounds=self.du_bounds, y_bounds=self.y_bounds, engine=self.engine,
+                               input_target=self.input_target)
         except ValueError as exc:
             f, msg = getattr(exc, "field", None), str(exc)
             if not f:
