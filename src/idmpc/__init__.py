@@ -26,7 +26,8 @@ Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
     :class:`Plant`, :func:`get_plant`, :class:`NMPCSettings`, :func:`make_controller`
     (the compiled kernel whenever numba is available, else OSQP), :func:`mpc_problem`
     (→ :class:`MPCProblem`: the one problem every engine reads), :func:`simulate_mpc`
-    (and ``KernelMPC.closed_loop``, the same loop compiled).
+    (and ``KernelMPC.closed_loop``, the same loop compiled), :class:`ExtendedKalmanFilter`
+    (output feedback from measured states: ``simulate_mpc(..., estimator=ekf)``).
 Errors (:mod:`idmpc.errors`)
     :class:`IdmpcError`: :class:`InputError` (exit 2 of the CLI), :class:`NumericalError`
     (exit 3), :class:`Interrupted` (130).
@@ -52,6 +53,7 @@ _EXPORTS = {
     'make_controller': 'idmpc.nmpc',
     'MPCProblem': 'idmpc.nmpc',
     'mpc_problem': 'idmpc.nmpc',
+    'ExtendedKalmanFilter': 'idmpc.nmpc',
     'Plant': 'idmpc.plants',
     'get_plant': 'idmpc.plants',
     'simulate_mpc': 'idmpc.sim.nonlinear',

@@ -83,6 +83,11 @@ def run(args) -> int:
             print(f"  {kind} {what} bounds: largest excess per {per} [{v}]"
                   + (f"; {res['softened_steps']} steps softened them (no input met them)"
                      if res.get("softened_steps") else ""))
+    if res.get("estimation_rmse") is not None:
+        v = ", ".join(f"{x:.3g}" for x in res["estimation_rmse"])
+        em = res.get("estimator_ms") or {}
+        print(f"  estimator: {res['estimator']} (output feedback, {em.get('median', float('nan')):.3f} ms "
+              f"median per update); RMSE of the estimate per state [{v}]")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0  # a completed run; whether the goal was reached is in the output and result.json
 

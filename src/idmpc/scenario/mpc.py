@@ -142,7 +142,8 @@ class SimulationSpec:
 
     substeps: int = 20
     mismatch: dict = field(default_factory=dict)   # true-plant parameter changes
-    noise: float = 0.0
+    noise: float = 0.0              # state measurement noise σ (the whole state measured)
+    measurement_noise: tuple[float, ...] | None = None   # σ per measured state, with [estimator]
     seed: int = 0
     divergence_bound: float = 1e6   # |x_i| > bound · x_scale_i ends the run (exit 3)
 
@@ -161,6 +162,28 @@ class SimulationSpec:
 
 
 @dataclass(frozen=True)
+class EstimatorSpec:
+    """[estimator]: what the controller measures. "none": the whole state (with
+    simulation.noise); "ekf": the states named in ``measured``, with
+    simulation.measurement_noise, through an extended Kalman filter."""
+
+    kind: str = "none"
+    measured: tuple[str, ...] = ()
+    process_noise: tuple[float, ...] | None = None   # σ per state per sample (default 1e-3 · x_scale)
+
+    def __post_init__(self):
+        w = "estimator"
+        _check_fields(self, w)
+        if self.kind not in ("none", "ekf"):
+            _fail(f"{w}.kind", f"must be 'none' (the state is measured) or 'ekf', got {self.kind!r}")
+        if self.kind == "ekf" and not self.measured:
+            _fail(f"{w}.measured", "is required with kind = 'ekf' (the names of the measured states)")
+        if self.kind == "none" and (self.measured or self.process_noise is not None):
+            _fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
+                  "does not apply with kind = 'none' (the whole state is measured)")
+
+
+@dataclass(frozen=True)
 class MPCScenario:
     name: str = "mpc"
     description: str = ""
@@ -169,6 +192,7 @@ class MPCScenario:
     task: TaskSpec = field(default_factory=TaskSpec)
     mpc: MPCSpec = field(default_factory=MPCSpec)
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
+    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
 
     def __post_init__(self):
         check_name(self.name)
@@ -197,6 +221,35 @@ class MPCScenario:
             _fail("task.hold", f"must be ≥ mpc.Ts = {c.Ts} s, got {t.hold}")
         if t.reference == "circle" and c.output_weight is None:
             _fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
+        e, sim = self.estimator, self.simulation
+        if e.kind == "ekf":
+            if sim.measurement_noise is None:
+                _fail("simulation.measurement_noise", "is required with estimator.kind = 'ekf' (σ per "
+                      "measured state)")
+            if sim.noise:
+                _fail("simulation.noise", "is the whole-state measurement noise; with estimator.kind = "
+                      "'ekf' give simulation.measurement_noise instead")
+            try:
+                self.estimator_for(plant)
+            except ValueError as exc:
+                f = getattr(exc, "field", None)
+                where = {"measurement_noise": "simulation.measurement_noise"}.get(f, f"estimator.{f}")
+                _fail(where, str(exc)[len(f):].lstrip(" :") if f and str(exc).startswith(f) else str(exc))
+        elif sim.measurement_noise is not None:
+            _fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' (with the whole state "
+                  "measured, use simulation.noise)")
+
+    def estimator_for(self, plant):
+        """The scenario's estimator for ``plant`` (None when the state is measured)."""
+        from idmpc.nmpc.estimate import ExtendedKalmanFilter
+
+        e = self.estimator
+        if e.kind == "none":
+            return None
+        return ExtendedKalmanFilter(plant, self.mpc.Ts, list(e.measured),
+                                    list(self.simulation.measurement_noise),
+                                    process_noise=None if e.process_noise is None else list(e.process_noise),
+                                    substeps=self.mpc.substeps)
 
     def to_dict(self, used_only: bool = False):
         """The scenario as a dictionary; ``used_only`` drops the task fields its reference
@@ -340,7 +393,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     try:
         run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
                            noise=sc.simulation.noise, seed=sc.simulation.seed,
-                           divergence_bound=sc.simulation.divergence_bound)
+                           divergence_bound=sc.simulation.divergence_bound,
+                           estimator=sc.estimator_for(plant))
     except IdmpcError as exc:
         if getattr(exc, "partial", None) is None:
             raise
@@ -370,6 +424,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
            "max_state_bound_violation": xviol, "max_output_bound_violation": yviol,
+           "estimator": sc.estimator.kind, "estimation_rmse": run.estimation_rmse(),
+           "estimator_ms": run.estimate_ms(),
            "state_bounds": None if xb is None and yb is None else ctrl.settings.state_bound_penalty,
            "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
            "final_state": run.x[-1],

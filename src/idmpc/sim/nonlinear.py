@@ -7,6 +7,7 @@ different ``true_plant``) and measurement noise.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +42,9 @@ class MPCRun:
         Largest excess of u over its bounds (and of Δu over its bounds).
     records : list
         The controller's step records.
+    x_hat : ndarray, shape (K, n), or None
+        The estimates the controller acted on (output feedback; None with the state
+        measured): x_hat[k] is x̂_{k|k}, for the true x[k].
     """
 
     t: np.ndarray
@@ -54,6 +58,22 @@ class MPCRun:
     status: str = "completed"     # or "interrupted", "diverged", "solver_failure"
     reason: str = ""
     fallbacks: int = 0            # recovered QP failures (a valid shifted plan was applied)
+    x_hat: np.ndarray | None = None
+    estimate_seconds: np.ndarray | None = None   # the estimator's update per sample
+
+    def estimate_ms(self) -> dict | None:
+        """Median, 95th percentile and max of the estimator's update [ms] (None without one)."""
+        if self.estimate_seconds is None or self.estimate_seconds.size == 0:
+            return None
+        s = self.estimate_seconds * 1e3
+        return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}
+
+    def estimation_rmse(self) -> np.ndarray | None:
+        """Root mean square of x̂_{k|k} − x_k per state (None with the state measured)."""
+        if self.x_hat is None or self.x_hat.shape[0] == 0:
+            return None
+        e = self.x_hat - self.x[: self.x_hat.shape[0]]
+        return np.sqrt(np.mean(e**2, axis=0))
 
     def step_ms(self) -> dict:
         s = self.step_seconds * 1e3
@@ -64,7 +84,7 @@ class MPCRun:
 
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
                  noise: float = 0.0, seed=None, keep_records: bool = False,
-                 divergence_bound: float = 1e6) -> MPCRun:
+                 divergence_bound: float = 1e6, estimator=None, x0_estimate=None) -> MPCRun:
     """Run ``controller`` on the plant for ``steps`` samples from ``x0``.
 
     Parameters
@@ -78,9 +98,16 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     substeps : int
         RK4 steps per sample of the accurate integration (≥ 1).
     noise : float
-        Standard deviation of the state measurement noise (≥ 0).
+        Standard deviation of the state measurement noise (≥ 0), the controller measuring
+        the whole state.
     seed : int, optional
         Seed of the noise.
+    estimator : ExtendedKalmanFilter, optional
+        Output feedback: each sample the estimator's measurement of the true state (its
+        measured states plus its measurement noise, drawn from ``seed``) updates the
+        estimate, and the controller acts on the estimate.
+    x0_estimate : array_like (n,), optional
+        The estimator's prior (default: x0).
     divergence_bound : float
         The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
 
@@ -117,6 +144,13 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     x = _checks.vector(x0, "x0", length=plant.n).copy()
     F = rk4_function(true_plant, s.Ts, substeps)
     rng = _checks.rng(seed)
+    if estimator is not None and noise:
+        from idmpc.errors import InputError
+
+        raise InputError("noise: with an estimator the measurement noise is the estimator's "
+                         "(measurement_noise); leave noise at 0", field="noise")
+    est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
+    x_hat, t_est = [], []
     xs, us, ts, recs = [x.copy()], [], [], []
     state = controller.initial_state(x)
     cost, u_prev, viol = 0.0, np.zeros(plant.m), 0.0
@@ -129,7 +163,9 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     def partial(status, reason):
         return MPCRun(np.arange(len(xs)) * s.Ts, np.array(xs), np.array(us).reshape(-1, plant.m),
                       np.array(ts), cost, controller.stats.get("qp_failures", 0), max(viol, 0.0), recs,
-                      status, reason, fallbacks)
+                      status, reason, fallbacks,
+                      None if est is None else np.array(x_hat).reshape(-1, plant.n),
+                      None if est is None else np.array(t_est))
 
     def fail(exc, status):
         exc.partial = partial(status, str(exc))
@@ -139,7 +175,15 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         if _interrupt.requested():
             fail(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} samples"),
                  "interrupted")
-        meas = x + noise * rng.standard_normal(x.size) if noise else x
+        if est is not None:       # output feedback: the controller acts on the estimate
+            y = estimator.measure(x, rng)
+            t_e = time.perf_counter()
+            est = estimator.update(est, u_prev, y)
+            t_est.append(time.perf_counter() - t_e)
+            meas = est.x
+            x_hat.append(meas.copy())
+        else:
+            meas = x + noise * rng.standard_normal(x.size) if noise else x
         u, state, rec = controller.step(state, meas)
         ts.append(rec.total_seconds)
         if keep_records:

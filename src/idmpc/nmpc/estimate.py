@@ -1,0 +1,177 @@
+"""State estimation for output-feedback MPC: an extended Kalman filter on the plant's model.
+
+A rig measures some states (the reaction-wheel pendulum its two encoder angles, the arm
+its two joint angles), with noise; the MPC needs the whole state. The estimator keeps an
+explicit estimate (no hidden state, as the controllers' :class:`SLMPCState`) and is
+called once a sample:
+
+    est = ekf.initial_state(x0_guess)
+    for each sample k:
+        est = ekf.update(est, u_prev, y_k)      # u_prev: the input applied since k − 1
+        u, mpc_state, rec = mpc.step(mpc_state, est.x)
+
+The prediction uses the same discrete model and exact Jacobians as the MPC
+(:class:`~idmpc.nmpc.discretize.Linearizer`, RK4 with the controller's substeps): one
+call gives the predicted mean f(x̂, u) and A = ∂f/∂x. The measurement is the selected
+states, y = H x + v, so its update is linear:
+
+    x̂⁻ = f(x̂, u),  P⁻ = A P Aᵀ + W,
+    K = P⁻ Hᵀ (H P⁻ Hᵀ + V)⁻¹,  x̂ = x̂⁻ + K (y − H x̂⁻),  P = (I − K H) P⁻ (I − K H)ᵀ + K V Kᵀ
+
+(the Joseph form keeps P symmetric positive definite in floating point). On a linear
+plant the gain converges to the steady-state Kalman gain of the DARE (tested to 1e-10).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from idmpc.errors import DimensionError, InputError, NotFiniteError
+
+__all__ = ["EstimateState", "ExtendedKalmanFilter", "measured_indices"]
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateState:
+    """The estimator's state between samples.
+
+    Attributes
+    ----------
+    x : (n,)
+        The estimate x̂_{k|k} (after the last update).
+    P : (n, n)
+        Its error covariance.
+    k : int
+        Updates done.
+    gain : (n, ny) or None
+        The last Kalman gain (for inspection).
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    k: int = 0
+    gain: np.ndarray | None = None
+
+
+def measured_indices(plant, measured) -> np.ndarray:
+    """Indices of the measured states from their names (``plant.states``) or indices."""
+    names = list(plant.states)
+    out = []
+    for m in measured:
+        if isinstance(m, str):
+            if m not in names:
+                raise InputError(f"measured: {m!r} is not a state of plant {plant.name!r} (its states: "
+                                 f"{', '.join(names)})", field="measured")
+            out.append(names.index(m))
+        else:
+            i = int(m)
+            if not 0 <= i < plant.n:
+                raise InputError(f"measured: state index {i} does not exist (plant {plant.name!r} has "
+                                 f"states 0…{plant.n - 1})", field="measured")
+            out.append(i)
+    if not out:
+        raise InputError("measured: give at least one measured state", field="measured")
+    if len(set(out)) != len(out):
+        raise InputError(f"measured: a state is listed twice: {list(measured)}", field="measured")
+    return np.array(out, dtype=int)
+
+
+def _std(value, size: int, name: str) -> np.ndarray:
+    v = np.asarray(value, dtype=float).reshape(-1)
+    if v.size == 1:
+        v = np.full(size, float(v[0]))
+    if v.size != size:
+        raise DimensionError(f"{name} must have {size} entries (or one for all), got {v.size}", field=name)
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise InputError(f"{name} must be finite standard deviations ≥ 0, got {v}", field=name)
+    return v
+
+
+class ExtendedKalmanFilter:
+    """An EKF for a :class:`~idmpc.plants.Plant` measuring some of its states.
+
+    Parameters
+    ----------
+    plant : Plant
+        The model (its parameters are the estimator's).
+    Ts : float
+        Sample time [s].
+    measured : sequence of str or int
+        The measured states (names from ``plant.states`` or indices).
+    measurement_noise : float or array_like (ny,)
+        Standard deviations of the measurement noise v (the filter's V = diag(σ²)).
+    process_noise : float or array_like (n,), optional
+        Standard deviations of the process noise per sample (W = diag(σ²)); default
+        1e-3 · ``plant.x_scale`` (a model that is good but not perfect).
+    substeps : int
+        RK4 substeps of the prediction model (as the MPC's).
+    """
+
+    def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
+                 substeps: int = 2):
+        from idmpc import _checks
+        from idmpc.nmpc.discretize import Linearizer
+
+        self.plant = plant
+        self.Ts = _checks.positive(Ts, "Ts")
+        self.measured = measured_indices(plant, measured)
+        ny, n = self.measured.size, plant.n
+        self.sigma_v = _std(measurement_noise, ny, "measurement_noise")
+        if np.any(self.sigma_v == 0):
+            raise InputError("measurement_noise must be > 0 (a noise-free measurement is a state the "
+                             "controller measures: leave the estimator out for it)",
+                             field="measurement_noise")
+        scale = np.asarray(plant.x_scale, float)
+        self.sigma_w = _std(1e-3 * scale if process_noise is None else process_noise, n, "process_noise")
+        self.V = np.diag(self.sigma_v**2)
+        self.W = np.diag(self.sigma_w**2)
+        self.H = np.zeros((ny, n))
+        self.H[np.arange(ny), self.measured] = 1.0
+        self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
+
+    def initial_state(self, x0, P0=None) -> EstimateState:
+        """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an
+        uninformed start)."""
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != self.plant.n or not np.all(np.isfinite(x0)):
+            raise NotFiniteError(f"x0 must be {self.plant.n} finite numbers, got {x0}", field="x0")
+        P = np.diag(np.asarray(self.plant.x_scale, float) ** 2) if P0 is None else np.asarray(P0, float)
+        if P.shape != (self.plant.n, self.plant.n):
+            raise DimensionError(f"P0 must be ({self.plant.n}, {self.plant.n}), got {P.shape}", field="P0")
+        return EstimateState(x0.copy(), 0.5 * (P + P.T), 0)
+
+    def predict(self, est: EstimateState, u) -> EstimateState:
+        """x̂_{k|k−1}, P⁻ from x̂_{k−1|k−1} and the input u_{k−1} applied in between."""
+        u = np.asarray(u, dtype=float).reshape(1, -1)
+        A, B, c = self._lin(est.x[None, :], u)
+        A = A[0]
+        x = A @ est.x + B[0] @ u[0] + c[0]          # = f(x̂, u): exact at the point
+        P = A @ est.P @ A.T + self.W
+        return EstimateState(x, 0.5 * (P + P.T), est.k, est.gain)
+
+    def correct(self, est: EstimateState, y) -> EstimateState:
+        """x̂_{k|k}, P from the prediction and the measurement y_k (ny,)."""
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if y.size != self.H.shape[0] or not np.all(np.isfinite(y)):
+            raise NotFiniteError(f"the measurement must be {self.H.shape[0]} finite numbers, got {y}",
+                                 field="y")
+        H, P = self.H, est.P
+        S = H @ P @ H.T + self.V
+        K = np.linalg.solve(S, H @ P).T              # P Hᵀ S⁻¹ (S and P symmetric)
+        x = est.x + K @ (y - H @ est.x)
+        IK = np.eye(P.shape[0]) - K @ H
+        P = IK @ P @ IK.T + K @ self.V @ K.T         # Joseph form
+        return EstimateState(x, 0.5 * (P + P.T), est.k + 1, K)
+
+    def update(self, est: EstimateState, u_prev, y) -> EstimateState:
+        """One sample: predict with the input applied since the last update (skipped on
+        the first update, whose prior is the initial state), then correct with y."""
+        if est.k > 0:
+            est = self.predict(est, u_prev)
+        return self.correct(est, y)
+
+    def measure(self, x, rng) -> np.ndarray:
+        """A noisy measurement of the true state x (for simulation): H x + v."""
+        return self.H @ np.asarray(x, float) + self.sigma_v * rng.standard_normal(self.sigma_v.size)

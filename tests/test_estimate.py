@@ -1,0 +1,69 @@
+"""Output feedback: the extended Kalman filter against the DARE, and MPC from measured angles."""
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+from idmpc.errors import InputError
+from idmpc.nmpc.estimate import ExtendedKalmanFilter
+from idmpc.plants import Plant
+
+
+def _mass_spring(x, u, p):
+    return [x[1], -p["k"] * x[0] - p["c"] * x[1] + u[0]]
+
+
+def test_the_ekf_gain_of_a_linear_plant_is_the_dare_kalman_gain():
+    """On a linear plant the EKF is the Kalman filter: after its covariance settles, its gain
+    equals P Hᵀ (H P Hᵀ + V)⁻¹ with P from scipy's DARE (A, the filter's discrete model's,
+    read from its one-step map), to 1e-10."""
+    plant = Plant("mass_spring", ("q", "v"), ("f",), _mass_spring, {"k": 2.0, "c": 0.3},
+                  ((-5.0,), (5.0,)), x_scale=(1.0, 1.0))
+    ekf = ExtendedKalmanFilter(plant, 0.05, ["q"], 0.02, process_noise=[1e-3, 5e-3])
+    # A from the filter's map itself: f(e_i) − f(0) (the plant is linear)
+    z = ekf.initial_state(np.zeros(2))
+    f0 = ekf.predict(z, [0.0]).x
+    A = np.column_stack([ekf.predict(ekf.initial_state(e), [0.0]).x - f0 for e in np.eye(2)])
+    H, V, W = np.array([[1.0, 0.0]]), np.array([[0.02**2]]), np.diag([1e-3**2, 5e-3**2])
+    P = solve_discrete_are(A.T, H.T, W, V)           # the prior covariance P⁻ at steady state
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + V)
+    est = ekf.initial_state(np.zeros(2))
+    rng = np.random.default_rng(0)
+    for _ in range(600):
+        est = ekf.update(est, [rng.standard_normal()], [rng.standard_normal()])
+    np.testing.assert_allclose(est.gain, K, rtol=1e-10, atol=1e-14)
+
+
+def test_pendulum_balances_from_its_two_angles():
+    """pendulum-balance with only θp and θr measured (σ = 1e-3 rad): upright at the end and
+    a closed-loop cost within 5 % of full-state feedback with the same noise on every
+    state; the estimates follow the true state (RMSE of the angles below 2σ)."""
+    from idmpc.scenario.mpc import _controller, load_mpc_scenario
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    sc = load_mpc_scenario("pendulum-balance")
+    plant, ctrl = _controller(sc, "slmpc", "auto")
+    x0 = np.asarray(sc.task.x0, float)
+    K = round(sc.task.duration / sc.mpc.Ts)
+    ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, ["theta_p", "theta_r"], 1e-3, substeps=sc.mpc.substeps)
+    out = simulate_mpc(plant, ctrl, x0, K, estimator=ekf, seed=1)
+    full = simulate_mpc(plant, ctrl, x0, K, noise=1e-3, seed=1)
+    assert abs(out.x[-1, 0] - np.pi) < 0.01 and abs(out.x[-1, 1]) < 0.05
+    assert out.closed_loop_cost == pytest.approx(full.closed_loop_cost, rel=0.05)
+    rmse = out.estimation_rmse()
+    assert rmse[0] < 2e-3 and rmse[2] < 2e-3
+
+
+def test_estimator_input_errors_name_the_field():
+    from idmpc.plants import get_plant
+
+    plant = get_plant("reaction_wheel_pendulum")
+    with pytest.raises(InputError, match="not a state") as info:
+        ExtendedKalmanFilter(plant, 0.02, ["theta"], 1e-3)
+    assert info.value.field == "measured"
+    with pytest.raises(InputError, match="must be > 0") as info:
+        ExtendedKalmanFilter(plant, 0.02, ["theta_p"], 0.0)
+    assert info.value.field == "measurement_noise"
+    with pytest.raises(InputError, match="2 entries") as info:
+        ExtendedKalmanFilter(plant, 0.02, ["theta_p", "theta_r"], [1e-3, 1e-3, 1e-3])
+    assert info.value.field == "measurement_noise"
