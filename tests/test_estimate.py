@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
-from idmpc.errors import InputError
+from idmpc.errors import InputError, NotFiniteError
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
 from idmpc.plants import Plant
 
@@ -19,7 +19,7 @@ def test_the_ekf_gain_of_a_linear_plant_is_the_dare_kalman_gain():
     read from its one-step map), to 1e-10."""
     plant = Plant("mass_spring", ("q", "v"), ("f",), _mass_spring, {"k": 2.0, "c": 0.3},
                   ((-5.0,), (5.0,)), x_scale=(1.0, 1.0))
-    ekf = ExtendedKalmanFilter(plant, 0.05, ["q"], 0.02, process_noise=[1e-3, 5e-3])
+    ekf = ExtendedKalmanFilter(plant, 0.05, ["q"], 0.02, process_noise=[1e-3, 5e-3], compiled=False)
     # A from the filter's map itself: f(e_i) − f(0) (the plant is linear)
     z = ekf.initial_state(np.zeros(2))
     f0 = ekf.predict(z, [0.0]).x
@@ -52,6 +52,31 @@ def test_pendulum_balances_from_its_two_angles():
     assert out.closed_loop_cost == pytest.approx(full.closed_loop_cost, rel=0.05)
     rmse = out.estimation_rmse()
     assert rmse[0] < 2e-3 and rmse[2] < 2e-3
+
+
+def test_the_compiled_ekf_is_the_python_ekf():
+    """The update compiled beside the plant's kernel (its generated linearization) and the
+    Python one (CasADi's): the same estimates, covariances and gains to 1e-12 over 200
+    noisy samples of the pendulum."""
+    from idmpc._jit import numba_available
+    from idmpc.plants import get_plant
+
+    if not numba_available():
+        pytest.skip("numba is not available")
+    plant = get_plant("reaction_wheel_pendulum")
+    py = ExtendedKalmanFilter(plant, 0.02, ["theta_p", "theta_r"], 1e-3, compiled=False)
+    nb = ExtendedKalmanFilter(plant, 0.02, ["theta_p", "theta_r"], 1e-3, compiled=True)
+    rng = np.random.default_rng(3)
+    a = py.initial_state([3.0, 0.0, 0.0, 0.0])
+    b = nb.initial_state([3.0, 0.0, 0.0, 0.0])
+    for _ in range(200):
+        u, y = [rng.standard_normal()], 3.0 + 0.01 * rng.standard_normal(2)
+        a, b = py.update(a, u, y), nb.update(b, u, y)
+        np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b.P, a.P, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(b.gain, a.gain, rtol=1e-10, atol=1e-14)
+    with pytest.raises(NotFiniteError):
+        nb.update(b, [0.0], [np.nan, 0.0])
 
 
 def test_estimator_input_errors_name_the_field():

@@ -7,7 +7,9 @@ percentiles and ratios; the compiled engine's cold compile and cached load times
 fresh processes); both engines' step time against the horizon (T = 20 … 320) with
 the log–log slope; and the cart on a finite track (:mod:`idmpc.bench.cart`: a user's
 plant whose swing-up rides a hard state bound), compiled engine against IPOPT from the
-same perturbed starts: successes, the bound's largest violation, step times.
+same perturbed starts: successes, the bound's largest violation, step times; and each
+task with only its angles measured through the compiled EKF (the update's time beside the
+step's, the cost against the whole state measured with the same noise).
 """
 
 from __future__ import annotations
@@ -27,7 +29,13 @@ TARGETS = {"pendulum-swingup_median_ms": 0.3, "arm-reach_median_ms": 0.5, "p95_o
            "kernel_step_linear_in_horizon": 0.25,   # max relative residual of a + b·T
            # the cart on a ±0.5 m track (a user's plant, hard bound; idmpc.bench.cart)
            "cart_bound_violation_m": 1e-6, "cart_kernel_speedup_vs_ipopt": 100.0,
-           "cart_kernel_p95_over_median": 5.0}
+           "cart_kernel_p95_over_median": 5.0,
+           # output feedback: the angles measured (σ = 1 mrad), the compiled EKF
+           "ekf_update_us": 10.0, "output_feedback_cost_ratio": 1.05}
+
+# the measured states of each task's output-feedback run (the rigs' encoder angles)
+MEASURED = {"pendulum-swingup": ("theta_p", "theta_r"), "pendulum-balance": ("theta_p", "theta_r"),
+            "arm-reach": ("theta1", "theta2")}
 
 
 def _load_times() -> dict:
@@ -122,8 +130,24 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
         r_ip = simulate_mpc(plant, ip, x0, K)
         t_cvx = _cvxpy_step_times(_controller(sc, "slmpc", "osqp")[1], x0, cvxpy_steps)
         med_k, med_o = np.median(t_ker), np.median(t_osq)
+        # output feedback: only the angles measured, through the compiled EKF, against the
+        # whole state measured with the same noise
+        from idmpc.nmpc.estimate import ExtendedKalmanFilter
+
+        ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, MEASURED[name], 1e-3, substeps=sc.mpc.substeps)
+        ctrl_k = _controller(sc, "slmpc", "kernel")[1]
+        r_of = simulate_mpc(plant, ctrl_k, x0, K, estimator=ekf, seed=1)
+        r_fs = simulate_mpc(plant, ctrl_k, x0, K, noise=1e-3, seed=1)
         tasks[name] = {
             "horizon": sc.mpc.horizon, "steps": K,
+            "output_feedback": {"measured": list(MEASURED[name]), "sigma": 1e-3,
+                                "ekf_compiled": ekf.compiled,
+                                "ekf_update_us": float(np.median(r_of.estimate_seconds) * 1e6),
+                                "kernel_step_us": float(np.median(r_of.step_seconds) * 1e6),
+                                "closed_loop_cost": r_of.closed_loop_cost,
+                                "full_state_cost": r_fs.closed_loop_cost,
+                                "cost_ratio": r_of.closed_loop_cost / r_fs.closed_loop_cost,
+                                "estimation_rmse": r_of.estimation_rmse().tolist()},
             "kernel": {**_stats(t_ker), "median_us": float(med_k * 1e6),
                        "p95_us": float(np.percentile(t_ker, 95) * 1e6)},
             "slmpc": _stats(t_osq), "ipopt": _stats(r_ip.step_seconds),
@@ -194,5 +218,9 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
         "cart_swung_up_as_often_as_ipopt": cart["kernel"]["swung_up"] >= cart["ipopt"]["swung_up"],
         "cart_kernel_speedup_vs_ipopt": cart["kernel_speedup_vs_ipopt"] >= 100,
         "cart_kernel_p95_over_median": cart["kernel"]["p95_over_median"] <= 5,
+        "ekf_update_us": all(t["output_feedback"]["ekf_update_us"] <= TARGETS["ekf_update_us"]
+                             for t in tasks.values()),
+        "output_feedback_cost_ratio": all(t["output_feedback"]["cost_ratio"]
+                                          <= TARGETS["output_feedback_cost_ratio"] for t in tasks.values()),
     }
     return result

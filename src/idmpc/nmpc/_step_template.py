@@ -9,6 +9,8 @@ marker only make the file importable and lintable on its own.
 
 import math
 
+import numpy as np
+
 from idmpc._jit import njit
 
 
@@ -86,3 +88,124 @@ def stage_weights(Q, M, R, Qx, Ru, wd2, Sx, PT, n):
     for i in range(n):
         for j in range(n):
             Q[T, i, j] = 2.0 * PT[i, j]
+
+
+@njit
+def ekf_update(fb, idx, u, y, predict, Ts, npar):
+    """One extended-Kalman-filter sample, compiled (:mod:`idmpc.nmpc.estimate`).
+
+    fb: one float buffer (a numba call pays per array argument) holding, in order, x (n),
+    P (n, n), sv2 (ny), W (n, n), par (npar), the linearization's scratch X (1, n),
+    U (1, m), A (1, n, n), B (1, n, m), c (1, n), and the results xo (n), Po (n, n),
+    K (n, ny). From x̂_{k−1|k−1} = x, P and the input u applied since (``predict`` = 0 on
+    the first sample: x, P are the prior), the measurement y of the states ``idx`` (noise
+    variances sv2, process-noise covariance W) gives x̂_{k|k} in xo, its covariance in Po
+    and the gain in K. Returns 0, or 1 when y is not finite (nothing written).
+    """
+    ny, m = idx.shape[0], u.shape[0]
+    n = N_STATES
+    o = 0
+    x = fb[o:o + n]
+    o += n
+    P = fb[o:o + n * n].reshape((n, n))
+    o += n * n
+    sv2 = fb[o:o + ny]
+    o += ny
+    W = fb[o:o + n * n].reshape((n, n))
+    o += n * n
+    par = fb[o:o + npar]
+    o += npar
+    X = fb[o:o + n].reshape((1, n))
+    o += n
+    U = fb[o:o + m].reshape((1, m))
+    o += m
+    A = fb[o:o + n * n].reshape((1, n, n))
+    o += n * n
+    B = fb[o:o + n * m].reshape((1, n, m))
+    o += n * m
+    c = fb[o:o + n].reshape((1, n))
+    o += n
+    xo = fb[o:o + n]
+    o += n
+    Po = fb[o:o + n * n].reshape((n, n))
+    o += n * n
+    K = fb[o:o + n * ny].reshape((n, ny))
+    for a in range(ny):
+        if not math.isfinite(y[a]):
+            return 1
+    if predict:
+        for i in range(n):
+            X[0, i] = x[i]
+        for a in range(m):
+            U[0, a] = u[a]
+        lin(X, U, 0, Ts, A, B, c, par)             # f(x̂, u) = A x̂ + B u + c, and A = ∂f/∂x
+        for i in range(n):
+            s = c[0, i]
+            for j in range(n):
+                s += A[0, i, j] * x[j]
+            for a in range(m):
+                s += B[0, i, a] * u[a]
+            xo[i] = s
+        for i in range(n):                          # P⁻ = A P Aᵀ + W (Po holds A P first)
+            for q in range(n):
+                s = 0.0
+                for p in range(n):
+                    s += A[0, i, p] * P[p, q]
+                X[0, q] = s                         # (row i of A P, scratch)
+            for j in range(n):
+                s = W[i, j]
+                for q in range(n):
+                    s += X[0, q] * A[0, j, q]
+                Po[i, j] = s
+    else:
+        for i in range(n):
+            xo[i] = x[i]
+            for j in range(n):
+                Po[i, j] = P[i, j]
+    # S = H P⁻ Hᵀ + V (H selects the measured states), its Cholesky factor L (ny is small)
+    L = np.empty((ny, ny))
+    for a in range(ny):
+        for b in range(a + 1):
+            s = Po[idx[a], idx[b]] + (sv2[a] if a == b else 0.0)
+            for q in range(b):
+                s -= L[a, q] * L[b, q]
+            if a == b:
+                L[a, a] = math.sqrt(s) if s > 0.0 else 1e-300
+            else:
+                L[a, b] = s / L[b, b]
+    # K = P⁻ Hᵀ S⁻¹: each row solves S kᵀ = (P⁻ Hᵀ)ᵀ by the two triangular sweeps
+    for i in range(n):
+        for a in range(ny):
+            s = Po[i, idx[a]]
+            for q in range(a):
+                s -= L[a, q] * K[i, q]
+            K[i, a] = s / L[a, a]
+        for a in range(ny - 1, -1, -1):
+            s = K[i, a]
+            for q in range(a + 1, ny):
+                s -= L[q, a] * K[i, q]
+            K[i, a] = s / L[a, a]
+    e = np.empty(ny)
+    for a in range(ny):
+        e[a] = y[a] - xo[idx[a]]
+    for i in range(n):
+        for a in range(ny):
+            xo[i] += K[i, a] * e[a]
+    # Joseph form: P = (I − K H) P⁻ (I − K H)ᵀ + K V Kᵀ, with (I − K H) P⁻ = P⁻ − K (H P⁻)
+    T1 = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            s = Po[i, j]
+            for a in range(ny):
+                s -= K[i, a] * Po[idx[a], j]
+            T1[i, j] = s
+    for i in range(n):
+        for j in range(i + 1):
+            s = T1[i, j]
+            for a in range(ny):
+                s -= T1[i, idx[a]] * K[j, a] - K[i, a] * sv2[a] * K[j, a]
+            Po[i, j] = s
+    for i in range(n):
+        for j in range(i + 1, n):
+            Po[i, j] = Po[j, i]
+    return 0

@@ -20,6 +20,8 @@ states, y = H x + v, so its update is linear:
 
 (the Joseph form keeps P symmetric positive definite in floating point). On a linear
 plant the gain converges to the steady-state Kalman gain of the DARE (tested to 1e-10).
+The update runs compiled beside the plant's MPC kernel (its generated RK4 linearization,
+``ekf_update`` in the generated module) when numba is available, else in Python.
 """
 
 from __future__ import annotations
@@ -107,10 +109,14 @@ class ExtendedKalmanFilter:
         1e-3 · ``plant.x_scale`` (a model that is good but not perfect).
     substeps : int
         RK4 substeps of the prediction model (as the MPC's).
+    compiled : {"auto", True, False}
+        Run the update in compiled code, beside the plant's MPC kernel (its generated
+        linearization; microseconds), or in Python with CasADi's linearization. "auto":
+        compiled whenever numba is available.
     """
 
     def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
-                 substeps: int = 2):
+                 substeps: int = 2, compiled="auto"):
         from idmpc import _checks
         from idmpc.nmpc.discretize import Linearizer
 
@@ -130,6 +136,43 @@ class ExtendedKalmanFilter:
         self.H = np.zeros((ny, n))
         self.H[np.arange(ny), self.measured] = 1.0
         self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
+        from idmpc._jit import numba_available
+
+        if compiled not in ("auto", True, False):
+            raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
+        self.compiled = numba_available() if compiled == "auto" else bool(compiled)
+        if self.compiled and not numba_available():
+            from idmpc._jit import numba_reason
+
+            raise InputError(f"compiled: numba is not available ({numba_reason()})", field="compiled")
+        self._mod = None
+        if self.compiled:
+            self._setup_compiled(substeps)
+
+    def _setup_compiled(self, substeps: int) -> None:
+        """The plant's generated module (its RK4 linearization is the MPC kernel's) and the
+        update's preallocated arrays; the first update compiles ``ekf_update`` once."""
+        import sys
+
+        from idmpc.nmpc.kernel import _compiled, load_kernel
+
+        p, n, m, ny = self.plant, self.plant.n, self.plant.m, self.measured.size
+        self._mod = mod = load_kernel(p, substeps, n)
+        if not _compiled(mod, "ekf_update"):
+            print(f"idmpc: compiling the EKF for plant {p.name!r} once, about 10–30 s; later runs load it",
+                  file=sys.stderr)
+        par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
+        # one float buffer (ekf_update's layout): x, P, sv2, W, par, scratch, xo, Po, K
+        sizes = [n, n * n, ny, n * n, par.size, n, m, n * n, n * m, n, n, n * n, n * ny]
+        self._fb = np.zeros(sum(sizes))
+        off = np.concatenate([[0], np.cumsum(sizes)])
+        self._in = (slice(off[0], off[1]), slice(off[1], off[2]))         # x, P
+        self._fb[off[2]:off[3]] = self.sigma_v**2
+        self._fb[off[3]:off[4]] = self.W.ravel()
+        self._fb[off[4]:off[5]] = par
+        self._out = (slice(off[10], off[11]), slice(off[11], off[12]), slice(off[12], off[13]))
+        self._npar = par.size
+        self._idx = self.measured.astype(np.int64)
 
     def initial_state(self, x0, P0=None) -> EstimateState:
         """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an
@@ -168,9 +211,23 @@ class ExtendedKalmanFilter:
     def update(self, est: EstimateState, u_prev, y) -> EstimateState:
         """One sample: predict with the input applied since the last update (skipped on
         the first update, whose prior is the initial state), then correct with y."""
-        if est.k > 0:
-            est = self.predict(est, u_prev)
-        return self.correct(est, y)
+        if self._mod is None:
+            if est.k > 0:
+                est = self.predict(est, u_prev)
+            return self.correct(est, y)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        u = np.asarray(u_prev, dtype=float).reshape(-1)
+        n, ny = self.plant.n, self._idx.size
+        if y.size != ny or u.size != self.plant.m:
+            raise DimensionError(f"update: y must have {ny} entries and u_prev {self.plant.m}, got "
+                                 f"{y.size} and {u.size}", field="y" if y.size != ny else "u_prev")
+        fb = self._fb
+        fb[self._in[0]] = est.x
+        fb[self._in[1]] = est.P.ravel()
+        if self._mod.ekf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar):
+            raise NotFiniteError(f"the measurement must be {ny} finite numbers, got {y}", field="y")
+        xs, ps, ks = self._out
+        return EstimateState(fb[xs].copy(), fb[ps].reshape(n, n), est.k + 1, fb[ks].reshape(n, ny))
 
     def measure(self, x, rng) -> np.ndarray:
         """A noisy measurement of the true state x (for simulation): H x + v."""
