@@ -205,3 +205,14 @@ def test_soft_state_bounds_match_ipopt_and_price_the_violation():
     np.testing.assert_allclose(np.max(np.abs(soft.x[:, 3])), np.max(np.abs(ref.x[:, 3])), rtol=0.01)
     err = (soft.x[-20:, 0] - np.pi + np.pi) % (2 * np.pi) - np.pi
     assert np.max(np.abs(err)) < 0.01
+
+
+def test_the_wheel_limited_swingup_holds_its_hard_wheel_speed_bound():
+    """pendulum-swingup-wheel-limit: the swing-up (free: 1612 rad/s on the wheel) with
+    |ω_r| ≤ 1000 rad/s, hard, on the compiled interior point: the goal is reached and the
+    true wheel speed stays inside the bound to 1e-6 at every sample."""
+    res = run_mpc("pendulum-swingup-wheel-limit")
+    assert res["engine"] == "kernel" and "interior point" in res["engine_note"]
+    assert res["goal_reached"] and res["softened_steps"] == 0
+    w = res["_run"].x[:, 3]
+    assert np.max(np.abs(w)) <= 1000.0 + 1e-6 and np.max(np.abs(w)) >= 1000.0 - 1.0   # held, and active
