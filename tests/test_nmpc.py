@@ -216,3 +216,46 @@ def test_the_wheel_limited_swingup_holds_its_hard_wheel_speed_bound():
     assert res["goal_reached"] and res["softened_steps"] == 0
     w = res["_run"].x[:, 3]
     assert np.max(np.abs(w)) <= 1000.0 + 1e-6 and np.max(np.abs(w)) >= 1000.0 - 1.0   # held, and active
+
+
+@pytest.mark.parametrize("engine", ["kernel", "osqp"])
+def test_the_lti_variant_relinearizes_where_it_strays_and_swings_up(engine):
+    """The thesis's LTI variant (one linearization per sample, held over the horizon)
+    fails the swing-up (its held model predicts nothing like the plant over a large
+    motion); with the validity check, each sample whose LTI plan strays more than
+    lti_tolerance (in x_scale units) from the nonlinear rollout of its inputs is solved
+    again along the trajectory: the swing-up succeeds at the trajectory variant's cost
+    (1 %), and the balance near upright keeps the LTI model on most samples."""
+    full = run_mpc("pendulum-swingup", engine=engine)
+    lti = run_mpc("pendulum-swingup", method="slmpc-lti", engine=engine)
+    assert lti["goal_reached"] and 0 < lti["relinearized_steps"] < lti["steps_done"]
+    assert lti["closed_loop_cost"] == pytest.approx(full["closed_loop_cost"], rel=0.01)
+    if engine == "kernel":    # the variant as it was (inf: never re-linearize) fails, silently
+        from idmpc.scenario.mpc import load_mpc_scenario
+
+        bare = run_mpc(load_mpc_scenario("pendulum-swingup", overrides={"mpc.lti_tolerance": float("inf")}),
+                       method="slmpc-lti", engine=engine)
+        assert not bare["goal_reached"] and bare["relinearized_steps"] == 0
+        near = run_mpc("pendulum-balance", method="slmpc-lti", engine=engine)
+        assert near["goal_reached"] and near["relinearized_steps"] < 0.1 * near["steps_done"]
+
+
+def test_the_compiled_lti_check_is_the_casadi_rollout():
+    """The kernel's compiled rollout (the plant's generated RK4 map) and CasADi's give the
+    same deviation of a plan from the nonlinear model (1e-10)."""
+    from idmpc._jit import numba_available
+    from idmpc.nmpc.kernel import load_kernel
+    from idmpc.nmpc.lti import LTIMonitor
+
+    if not numba_available():
+        pytest.skip("numba is not available")
+    plant = reaction_wheel_pendulum()
+    s = NMPCSettings(Ts=0.02, horizon=30, state_weight=[10, 1, 0, 0.01], input_weight=[0.1],
+                     target=[np.pi, 0, 0, 0], linearization="lti")
+    py, nb = LTIMonitor(plant, s), LTIMonitor(plant, s, load_kernel(plant, s.substeps, plant.n))
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x0 = rng.standard_normal(4)
+        up = rng.uniform(-8, 8, (30, 1))
+        xp = rng.standard_normal((31, 4))
+        assert nb.deviation(x0, up, xp) == pytest.approx(py.deviation(x0, up, xp), rel=1e-10)

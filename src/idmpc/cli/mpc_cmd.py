@@ -83,6 +83,9 @@ def run(args) -> int:
             print(f"  {kind} {what} bounds: largest excess per {per} [{v}]"
                   + (f"; {res['softened_steps']} steps softened them (no input met them)"
                      if res.get("softened_steps") else ""))
+    if res.get("relinearized_steps"):
+        print(f"  LTI variant: {res['relinearized_steps']} of {res['steps_done']} samples strayed more than "
+              f"lti_tolerance from the nonlinear model and were solved linearized along the trajectory")
     if res.get("estimation_rmse") is not None:
         v = ", ".join(f"{x:.3g}" for x in res["estimation_rmse"])
         em = res.get("estimator_ms") or {}

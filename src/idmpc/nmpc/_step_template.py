@@ -209,3 +209,31 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
         for j in range(i + 1, n):
             Po[i, j] = Po[j, i]
     return 0
+
+
+@njit
+def lti_deviation(x0, up, xp, Ts, par, scale, X, U, A, B, c):
+    """max over stages and states of |xp − rollout| / scale: the plan xp (T+1, n) against
+    the inputs up (T, m) rolled through the plant's RK4 map from x0 (:mod:`idmpc.nmpc.lti`).
+    X (1, n), U (1, m), A (1, n, n), B (1, n, m), c (1, n): the map's scratch."""
+    n, m, T = x0.shape[0], up.shape[1], up.shape[0]
+    for i in range(n):
+        X[0, i] = x0[i]
+    worst = 0.0
+    for k in range(T):
+        for a in range(m):
+            U[0, a] = up[k, a]
+        lin(X, U, 0, Ts, A, B, c, par)      # f(x, u) = A x + B u + c at the point itself
+        for i in range(n):
+            s = c[0, i]
+            for j in range(n):
+                s += A[0, i, j] * X[0, j]
+            for a in range(m):
+                s += B[0, i, a] * U[0, a]
+            c[0, i] = s                     # (scratch: the next state)
+        for i in range(n):
+            X[0, i] = c[0, i]
+            d = abs(X[0, i] - xp[k + 1, i]) / scale[i]
+            if not d <= worst:              # (NaN counts as the worst)
+                worst = d if d == d else math.inf
+    return worst

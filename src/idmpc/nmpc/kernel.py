@@ -339,7 +339,8 @@ class KernelMPC:
         self._ref_vectorized = None
         self._lti = s.linearization == "lti"
         self._Ts = float(s.Ts)
-        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0, "softened": 0}
+        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0, "softened": 0,
+                      "relinearized": 0}
         # compile (or load from the cache) now, not on the first sample; then no more
         # specializations: other argument types raise TypeError (step converts them)
         entry = ("mpc_step" + ("_ipm" if rows is not None else "")
@@ -350,6 +351,9 @@ class KernelMPC:
         self._loop_entry = closed_loop_name(entry)
         self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
+        from idmpc.nmpc.lti import LTIMonitor
+
+        self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
         xo, uo, Wo = self._blank()
         if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
             print(f"idmpc: compiling the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, "
@@ -399,6 +403,9 @@ class KernelMPC:
         from idmpc.errors import UnsupportedError
         from idmpc.sim.nonlinear import MPCRun
 
+        if self._monitor is not None:
+            raise UnsupportedError("closed_loop: the LTI variant's validity check (lti_tolerance) runs "
+                                   "sample by sample: use simulate_mpc, or lti_tolerance = inf")
         if self._ny:
             raise UnsupportedError("closed_loop: an output cost with a reference over time needs the "
                                    "Python loop (simulate_mpc)", field="output_weight")
@@ -490,6 +497,22 @@ class KernelMPC:
         x : (n,) array_like, the measured state (finite). The compiled call checks its
         size and finiteness itself; other array types are converted on a slower path.
         """
+        if self._monitor is None:
+            return self._step_once(state, x, self._args)
+        t0 = time.perf_counter()
+        u, new, rec = self._step_once(state, x, self._args)
+        if not rec.fallback and not self._monitor.valid(np.asarray(x, float).reshape(-1), rec.u_plan,
+                                                        rec.x_plan):
+            # the LTI plan left the tolerance of the nonlinear model: along the trajectory
+            fb, ib, nc, Ts, _, it, pd = self._args
+            u, new, rec = self._step_once(state, x, (fb, ib, nc, Ts, False, it, pd))
+            self.stats["steps"] -= 1
+            self.stats["relinearized"] += 1
+            rec.__dict__["relinearized"] = True     # (a record built for this sample)
+        rec.__dict__["total_seconds"] = time.perf_counter() - t0    # the check and a re-solve too
+        return u, new, rec
+
+    def _step_once(self, state, x, args):
         t0 = time.perf_counter()
         if self._ny and self.settings.output_reference is not None:
             self._fill_reference(state.k)
@@ -499,13 +522,13 @@ class KernelMPC:
         t1 = time.perf_counter()
         first, xo, uo, up_prev = state.k == 0, state.x_plan, state.u_plan, state.u_prev
         try:   # the compiled step accepts only its own types (compiling more is disabled)
-            st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *self._args)
+            st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *args)
         except TypeError:
             x, up_prev, xo, uo = (np.ascontiguousarray(a, dtype=float) for a in (x, up_prev, xo, uo))
             x, up_prev = x.reshape(-1), up_prev.reshape(-1)
             if Wo is None or getattr(Wo, "shape", None) != W.shape:
                 Wo = np.zeros((2, T, m), np.int64)   # e.g. a state of the OSQP engine
-            st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *self._args)
+            st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *args)
         t2 = time.perf_counter()
         if st >= 4:
             if st == 5:
@@ -543,7 +566,7 @@ def _new_record(status, sqp, it, solve_s, total_s, fallback, xp, up, softened) -
     r = object.__new__(StepRecord)   # (as _new_state)
     r.__dict__.update(status=status, iterations=sqp, qp_iterations=it, linearize_seconds=math.nan,
                       solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up,
-                      softened=softened)
+                      softened=softened, relinearized=False)
     return r
 
 

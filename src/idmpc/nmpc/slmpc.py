@@ -18,6 +18,7 @@ output map (e.g. the arm's end-effector position, non-convex in θ).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -101,6 +102,11 @@ class NMPCSettings:
         RK4 substeps per sample in the controller's model.
     linearization : {"trajectory", "lti"}
         Along the shifted trajectory (LTV) or once at (x_t, u_{t−1}) (the thesis).
+    lti_tolerance : float
+        With "lti": the largest deviation, in units of ``plant.x_scale``, of the LTI plan's
+        states from the nonlinear rollout of its inputs (:mod:`idmpc.nmpc.lti`); a sample
+        beyond it is solved again linearized along the trajectory, and the record says
+        ``relinearized``. inf: never (the thesis's variant as it was).
     iterations : int
         QPs per sample (1: real-time iteration; > 1: SQP with a trust region).
     trust_region : float
@@ -138,6 +144,7 @@ class NMPCSettings:
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
+    lti_tolerance: float = 0.05
     iterations: int = 1
     trust_region: float = 1.0
     eps: float = 1e-5
@@ -245,6 +252,9 @@ class NMPCSettings:
                 raise DimensionError("terminal: a terminal weight must be a matrix (n, n), got a "
                                      "vector (write np.diag(...))", field="terminal")
             object.__setattr__(self, "terminal", P)
+        if not (isinstance(self.lti_tolerance, int | float) and self.lti_tolerance > 0):
+            raise InputError("lti_tolerance must be > 0 (inf: never re-linearize), got "
+                             f"{self.lti_tolerance!r}", field="lti_tolerance")
         if self.linearization not in ("trajectory", "lti"):
             raise InputError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}",
                              field="linearization")
@@ -324,6 +334,8 @@ class StepRecord:
     # hard state bounds admitted no solution from this state: the step solved their soft
     # version (the exact penalty) instead
     softened: bool = False
+    # the LTI plan left lti_tolerance of the nonlinear model: solved again along the trajectory
+    relinearized: bool = False
 
 
 def wrap_angle(a):
@@ -464,7 +476,11 @@ class SLMPC:
         self.sx, self.su = pb.x_scale, pb.u_scale
         self._build_pattern()
         self._solver = None
-        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "softened": 0}
+        self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "softened": 0, "relinearized": 0}
+        self._lti_now = s.linearization == "lti"
+        from idmpc.nmpc.lti import LTIMonitor
+
+        self._monitor = LTIMonitor(plant, s) if self._lti_now and s.lti_tolerance < np.inf else None
 
     # ---------------------------------------------------------------- setup
     def _output_function(self):
@@ -701,7 +717,7 @@ class SLMPC:
     def _qp_data(self, xbar, ubar, x_meas, u_prev, k):
         n, m, T = self.n, self.m, self.T
         t0 = time.perf_counter()
-        if self.settings.linearization == "lti":
+        if self._lti_now:
             A1, B1, c1 = self.lin(x_meas[None, :], u_prev[None, :])
             # affine offset at the point: x+ ≈ A x + B u + c with c evaluated at (x_t, u_{t−1})
             A, B, c = np.repeat(A1, T, 0), np.repeat(B1, T, 0), np.repeat(c1, T, 0)
@@ -824,6 +840,25 @@ class SLMPC:
 
     def step(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
         """u_t for the measured state x; returns (u, next state, record)."""
+        if self._monitor is None:
+            return self._step_once(state, x)
+        t0 = time.perf_counter()
+        u, new, rec = self._step_once(state, x)
+        relin = False
+        if not rec.fallback and not self._monitor.valid(np.asarray(x, float).reshape(-1), rec.u_plan,
+                                                        rec.x_plan):
+            self._lti_now = False          # this sample along the trajectory instead
+            try:
+                u, new, rec = self._step_once(state, x)
+            finally:
+                self._lti_now = True
+            self.stats["steps"] -= 1
+            self.stats["relinearized"] += 1
+            relin = True
+        # the check and a re-solve belong to the sample's time
+        return u, new, dataclasses.replace(rec, relinearized=relin, total_seconds=time.perf_counter() - t0)
+
+    def _step_once(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.size != self.n or not np.all(np.isfinite(x)):

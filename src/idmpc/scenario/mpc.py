@@ -113,6 +113,7 @@ class MPCSpec:
     discretization: str = "rk4"
     substeps: int = 2
     linearization: str = "trajectory"
+    lti_tolerance: float = 0.05          # LTI variant: re-linearize a sample whose plan strays this far
     iterations: int = 1
     eps: float = 1e-5
     engine: str = "auto"                # "auto" (compiled kernel when it can), "kernel" or "osqp"
@@ -123,7 +124,7 @@ class MPCSpec:
 
     def __post_init__(self):
         _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper", "c_lower", "c_upper", "terminal_lower",
-                                           "terminal_upper", "output_lower", "output_upper"))
+                                           "terminal_upper", "output_lower", "output_upper", "lti_tolerance"))
         matrix = [f for f in ("C", "D") if getattr(self, f) is not None]
         sides = [f for f in ("c_lower", "c_upper") if getattr(self, f) is not None]
         if bool(matrix) != bool(sides):
@@ -327,7 +328,7 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
                 np.asarray(m.terminal_upper if m.terminal_upper is not None else [np.inf] * plant.n, float)),
             output_bounds=_output_bounds(m, plant),
             discretization=m.discretization, substeps=m.substeps,
-            linearization="lti" if method == "slmpc-lti" else m.linearization,
+            linearization="lti" if method == "slmpc-lti" else m.linearization, lti_tolerance=m.lti_tolerance,
             iterations=m.iterations, eps=m.eps)
     except ScenarioError:
         raise
@@ -418,6 +419,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "engine_note": getattr(ctrl, "engine_note", ""),
            "engine_load_seconds": getattr(ctrl, "load_seconds", None),
            "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": ctrl.stats.get("softened", 0),
+           "relinearized_steps": ctrl.stats.get("relinearized", 0),
            "dt": sc.mpc.Ts,
            "horizon": sc.mpc.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
            "step_ms": run.step_ms(),
