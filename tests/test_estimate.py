@@ -75,6 +75,9 @@ def test_the_compiled_ekf_is_the_python_ekf():
         np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(b.P, a.P, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(b.gain, a.gain, rtol=1e-10, atol=1e-14)
+    kept = (b.x.copy(), b.P.copy(), b.gain.copy())
+    nb.update(b, [0.5], [3.1, 0.2])                  # an estimate does not change afterwards
+    assert all(np.array_equal(v, w) for v, w in zip(kept, (b.x, b.P, b.gain), strict=True))
     with pytest.raises(NotFiniteError):
         nb.update(b, [0.0], [np.nan, 0.0])
 

@@ -227,7 +227,9 @@ class ExtendedKalmanFilter:
         if self._mod.ekf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar):
             raise NotFiniteError(f"the measurement must be {ny} finite numbers, got {y}", field="y")
         xs, ps, ks = self._out
-        return EstimateState(fb[xs].copy(), fb[ps].reshape(n, n), est.k + 1, fb[ks].reshape(n, ny))
+        # copies: the buffer is the next update's scratch (an estimate must not change later)
+        return EstimateState(fb[xs].copy(), fb[ps].reshape(n, n).copy(), est.k + 1,
+                             fb[ks].reshape(n, ny).copy())
 
     def measure(self, x, rng) -> np.ndarray:
         """A noisy measurement of the true state x (for simulation): H x + v."""
