@@ -18,6 +18,16 @@ FAST = {"name": "fast", "seed": 3,
         "validation": {"runs": 100}}
 
 
+def test_a_reference_given_by_its_samples_is_the_one_every_evaluation_uses():
+    """application.reference = [r_0, r_1, …] or {kind = "values", values = …}: the signal
+    every V_app closed loop tracks (the pipeline's one reading of it) is those samples."""
+    r = [1.0, 1.0, 1.0, -1.0, -1.0, 0.5, 0.5, 0.5, 0.5, 0.5]
+    for form in (r, {"kind": "values", "values": r}):
+        sc = parse_scenario({**FAST, "application": {**FAST["application"], "reference": form}})
+        assert sc.application.reference.kind == "values" and sc.application.reference.length == len(r)
+        np.testing.assert_array_equal(sc.application.reference.signal(), r)   # what V_app reads
+
+
 def test_every_builtin_scenario_parses_and_builds():
     names = builtin_scenarios()
     for required in ("fir-p-stationary", "fir-p-closedloop", "fir-mpc-unconstrained",

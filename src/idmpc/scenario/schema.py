@@ -190,17 +190,43 @@ class ModelSpec:
 
 @dataclass(frozen=True)
 class ReferenceSpec:
-    """[application.reference]: the reference signal shared by every evaluation."""
+    """[application.reference]: the reference signal shared by every evaluation — a square
+    wave, a step, or the samples themselves (``reference = [1, 1, -1, …]``, or
+    ``kind = "values"`` with ``values``)."""
 
-    kind: str = "square"     # square | step | steps
+    kind: str = "square"     # square | step | values
     amplitude: float = 1.0
-    period: int = 20         # samples (square and steps: the full period)
+    period: int = 20         # samples (square: the full period)
     length: int = 100
+    values: tuple[float, ...] | None = None   # kind = "values": r_0, r_1, …
+
+    @classmethod
+    def from_value(cls, value):
+        """A reference written as its samples (an array) is kind "values"."""
+        if isinstance(value, list | tuple):
+            return {"kind": "values", "values": list(value)}
+        return value
 
     def __post_init__(self):
-        if self.kind not in ("square", "step"):
-            _fail("application.reference.kind", f"must be 'square' or 'step', got {self.kind!r}")
-        _check_fields(self, "application.reference")
+        w = "application.reference"
+        if self.kind not in ("square", "step", "values"):
+            _fail(f"{w}.kind", f"must be 'square', 'step' or 'values', got {self.kind!r}")
+        _check_fields(self, w)
+        if self.kind == "values":
+            if self.values is None:
+                _fail(f"{w}.values", "is required with kind = 'values' (the reference's samples)")
+            for name in ("amplitude", "period", "length"):
+                if _differs(self, name):
+                    _fail(f"{w}.{name}", "does not apply to a reference given by its values; remove it")
+            if len(self.values) < 2:
+                _fail(f"{w}.values", f"must have ≥ 2 samples, got {len(self.values)}")
+            if not any(v != 0 for v in self.values):
+                _fail(f"{w}.values", "must not be all zero (a zero reference makes V_app independent of "
+                      "tracking)")
+            object.__setattr__(self, "length", len(self.values))
+            return
+        if self.values is not None:
+            _fail(f"{w}.values", f"applies only to kind = 'values', not {self.kind!r}")
         if self.kind == "step" and _differs(self, "period"):
             _fail("application.reference.period", "does not apply to kind 'step'; remove it")
         if self.amplitude == 0:
@@ -217,6 +243,8 @@ class ReferenceSpec:
     def signal(self):
         import numpy as np
 
+        if self.kind == "values":
+            return np.asarray(self.values, dtype=float)
         n = np.arange(self.length)
         if self.kind == "step":
             return np.full(self.length, self.amplitude)
@@ -626,6 +654,8 @@ def _coerce(value, tp, where: str, *, allow_inf: bool = False):
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
+        if not isinstance(value, dict) and hasattr(tp, "from_value"):
+            value = tp.from_value(value)     # a section written in a short form (e.g. a list)
         if not isinstance(value, dict):
             _fail(where, f"must be a table, got {type(value).__name__}")
         return _build(tp, value, where)
