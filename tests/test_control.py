@@ -235,18 +235,7 @@ def test_kernel_path_matches_cvxpy_over_a_closed_loop(b, umax, dumax, seed, rate
     model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
     sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
                        du_bounds=(-dumax, dumax), engine="kernel")
-    ctrl = sets.design(model)
-    assert ctrl.path == "kernel"
-    rng = np.random.default_rng(seed)
-    m = ctrl.initial_memory(u_prev=float(rng.uniform(-umax, umax)))
-    for _ in range(6):
-        y, R = rng.standard_normal(), 2.0 * rng.standard_normal(8)
-        pm = ctrl.pm
-        s0, d, u_prev = pm.Sm @ m + pm.Sy * y, float(pm.Dm @ m + pm.Dy * y), float(m[pm.uprev])
-        ref = _cvxpy_mpc(pm, 8, sets, s0, d, R, u_prev)
-        u = ctrl.step(m, y, R)
-        assert u == pytest.approx(ref[0], abs=1e-7 * max(1.0, np.max(np.abs(ref))))
-    assert ctrl.stats["fallbacks"] == 0
+    _closed_loop_against_cvxpy(sets, model, ("kernel", "active_set"), seed, umax, 1e-7)
 
 
 @settings(max_examples=15, deadline=None)
@@ -262,17 +251,24 @@ def test_interior_point_path_with_output_bounds_matches_cvxpy_over_a_closed_loop
     model = idmpc.arx([-0.6], b) if arx else idmpc.fir(b)
     sets = MPCSettings(horizon=8, input_weight=0.01, rate_weight=rate, u_bounds=(-umax, umax),
                        du_bounds=(-dumax, dumax), y_bounds=(-ymax, ymax), soft_penalty=100.0)
+    _closed_loop_against_cvxpy(sets, model, ("kernel", "ipm"), seed, umax, 1e-6)
+
+
+def _closed_loop_against_cvxpy(sets, model, path, seed, umax, tol):
+    """Six steps of the designed MPC from random measurements and previews, each input
+    against the independent cvxpy MPC at that step's state (relative tolerance tol)."""
     ctrl = sets.design(model)
-    assert (ctrl.path, ctrl.solver) == ("kernel", "ipm")
+    assert (ctrl.path, ctrl.solver) == path
     rng = np.random.default_rng(seed)
     m = ctrl.initial_memory(u_prev=float(rng.uniform(-umax, umax)))
+    T = sets.horizon
     for _ in range(6):
-        y, R = rng.standard_normal(), 2.0 * rng.standard_normal(8)
+        y, R = rng.standard_normal(), 2.0 * rng.standard_normal(T)
         pm = ctrl.pm
         s0, d, u_prev = pm.Sm @ m + pm.Sy * y, float(pm.Dm @ m + pm.Dy * y), float(m[pm.uprev])
-        ref = _cvxpy_mpc(pm, 8, sets, s0, d, R, u_prev)
+        ref = _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev)
         u = ctrl.step(m, y, R)
-        assert u == pytest.approx(ref[0], abs=1e-6 * max(1.0, np.max(np.abs(ref))))
+        assert u == pytest.approx(ref[0], abs=tol * max(1.0, np.max(np.abs(ref))))
     assert ctrl.stats["fallbacks"] == 0
 
 

@@ -95,3 +95,14 @@ def test_estimator_input_errors_name_the_field():
     with pytest.raises(InputError, match="2 entries") as info:
         ExtendedKalmanFilter(plant, 0.02, ["theta_p", "theta_r"], [1e-3, 1e-3, 1e-3])
     assert info.value.field == "measurement_noise"
+    with pytest.raises(InputError, match="numbers") as info:
+        ExtendedKalmanFilter(plant, 0.02, ["theta_p"], "small")
+    assert info.value.field == "measurement_noise"
+    for compiled in (False, "auto"):
+        ekf = ExtendedKalmanFilter(plant, 0.02, ["theta_p"], 1e-3, compiled=compiled)
+        est = ekf.update(ekf.initial_state(np.zeros(4)), [0.0], [0.0])
+        for u, y, field in (([0.0, 1.0], [0.0], "u_prev"), ([0.0], [0.0, 1.0], "y"),
+                            ([np.nan], [0.0], "u_prev"), ([0.0], [np.inf], "y")):
+            with pytest.raises(InputError) as info:
+                ekf.update(est, u, y)
+            assert info.value.field == field

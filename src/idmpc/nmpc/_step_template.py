@@ -100,7 +100,8 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
     K (n, ny). From x̂_{k−1|k−1} = x, P and the input u applied since (``predict`` = 0 on
     the first sample: x, P are the prior), the measurement y of the states ``idx`` (noise
     variances sv2, process-noise covariance W) gives x̂_{k|k} in xo, its covariance in Po
-    and the gain in K. Returns 0, or 1 when y is not finite (nothing written).
+    and the gain in K. Returns 0; 1 when y is not finite (nothing written); 2 when the
+    innovation covariance is not positive definite.
     """
     ny, m = idx.shape[0], u.shape[0]
     n = N_STATES
@@ -170,7 +171,9 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
             for q in range(b):
                 s -= L[a, q] * L[b, q]
             if a == b:
-                L[a, a] = math.sqrt(s) if s > 0.0 else 1e-300
+                if not s > 0.0:
+                    return 2                        # S not positive definite: the filter is lost
+                L[a, a] = math.sqrt(s)
             else:
                 L[a, b] = s / L[b, b]
     # K = P⁻ Hᵀ S⁻¹: each row solves S kᵀ = (P⁻ Hᵀ)ᵀ by the two triangular sweeps

@@ -81,7 +81,10 @@ def measured_indices(plant, measured) -> np.ndarray:
 
 
 def _std(value, size: int, name: str) -> np.ndarray:
-    v = np.asarray(value, dtype=float).reshape(-1)
+    try:
+        v = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be standard deviations (numbers), got {value!r}", field=name) from None
     if v.size == 1:
         v = np.full(size, float(v[0]))
     if v.size != size:
@@ -210,26 +213,42 @@ class ExtendedKalmanFilter:
 
     def update(self, est: EstimateState, u_prev, y) -> EstimateState:
         """One sample: predict with the input applied since the last update (skipped on
-        the first update, whose prior is the initial state), then correct with y."""
-        if self._mod is None:
-            if est.k > 0:
-                est = self.predict(est, u_prev)
-            return self.correct(est, y)
+        the first update, whose prior is the initial state), then correct with y.
+
+        Raises DimensionError / NotFiniteError for a wrong-size or non-finite y or u_prev,
+        and DivergenceError when the estimate or its covariance stops being finite (or the
+        innovation covariance positive definite): a filter that has lost the plant."""
         y = np.asarray(y, dtype=float).reshape(-1)
         u = np.asarray(u_prev, dtype=float).reshape(-1)
-        n, ny = self.plant.n, self._idx.size
+        n, ny = self.plant.n, self.measured.size
         if y.size != ny or u.size != self.plant.m:
             raise DimensionError(f"update: y must have {ny} entries and u_prev {self.plant.m}, got "
                                  f"{y.size} and {u.size}", field="y" if y.size != ny else "u_prev")
-        fb = self._fb
-        fb[self._in[0]] = est.x
-        fb[self._in[1]] = est.P.ravel()
-        if self._mod.ekf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar):
-            raise NotFiniteError(f"the measurement must be {ny} finite numbers, got {y}", field="y")
-        xs, ps, ks = self._out
-        # copies: the buffer is the next update's scratch (an estimate must not change later)
-        return EstimateState(fb[xs].copy(), fb[ps].reshape(n, n).copy(), est.k + 1,
-                             fb[ks].reshape(n, ny).copy())
+        if not np.all(np.isfinite(u)):
+            raise NotFiniteError(f"u_prev must be {self.plant.m} finite numbers, got {u}", field="u_prev")
+        if self._mod is None:
+            try:
+                new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
+            except np.linalg.LinAlgError:
+                new = None
+        else:
+            fb = self._fb
+            fb[self._in[0]] = est.x
+            fb[self._in[1]] = est.P.ravel()
+            code = self._mod.ekf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar)
+            if code == 1:
+                raise NotFiniteError(f"the measurement must be {ny} finite numbers, got {y}", field="y")
+            xs, ps, ks = self._out
+            # copies: the buffer is the next update's scratch (an estimate must not change later)
+            new = None if code else EstimateState(fb[xs].copy(), fb[ps].reshape(n, n).copy(), est.k + 1,
+                                                  fb[ks].reshape(n, ny).copy())
+        if new is None or not (np.all(np.isfinite(new.x)) and np.all(np.isfinite(new.P))):
+            from idmpc.errors import DivergenceError
+
+            raise DivergenceError(f"the EKF diverged at update {est.k + 1}: its estimate or covariance is "
+                                  "not finite (or the innovation covariance not positive definite); "
+                                  "check the model, the noise levels and the measured states")
+        return new
 
     def measure(self, x, rng) -> np.ndarray:
         """A noisy measurement of the true state x (for simulation): H x + v."""

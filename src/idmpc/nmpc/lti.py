@@ -58,4 +58,4 @@ class LTIMonitor:
 
     def valid(self, x0, u_plan, x_plan) -> bool:
         """Whether the LTI plan is within the tolerance of the nonlinear model."""
-        return not self.tolerance < np.inf or self.deviation(x0, u_plan, x_plan) <= self.tolerance
+        return self.deviation(x0, u_plan, x_plan) <= self.tolerance

@@ -114,9 +114,7 @@ class MPCProblem:
     @property
     def bounded_states(self) -> np.ndarray:
         """Indices of the states with a finite bound."""
-        if self.x_lower is None:
-            return np.zeros(0, dtype=int)
-        return np.nonzero(np.isfinite(self.x_lower) | np.isfinite(self.x_upper))[0]
+        return _finite_sides(self.x_lower, self.x_upper)
 
     def general_rows(self) -> list:
         """The general constraints and terminal bounds as rows (stage k, coefficients on
@@ -144,9 +142,7 @@ class MPCProblem:
     @property
     def bounded_outputs(self) -> np.ndarray:
         """Indices of the outputs with a finite bound."""
-        if self.output_lower is None:
-            return np.zeros(0, dtype=int)
-        return np.nonzero(np.isfinite(self.output_lower) | np.isfinite(self.output_upper))[0]
+        return _finite_sides(self.output_lower, self.output_upper)
 
     def output_rows(self) -> list:
         """The output bounds as rows (stage k, output index, lower, upper), stages 1…T
@@ -191,6 +187,13 @@ class MPCProblem:
             y = np.array([float(v) for v in plant.output(x, plant.parameters)])
             c += float(np.sum(self.output_weight2 * (y - self.output_reference(t)) ** 2))
         return c
+
+
+def _finite_sides(lower, upper) -> np.ndarray:
+    """Indices where a (lower, upper) pair of bound vectors has a finite side."""
+    if lower is None:
+        return np.zeros(0, dtype=int)
+    return np.nonzero(np.isfinite(lower) | np.isfinite(upper))[0]
 
 
 def _weight(matrix, weights, size: int) -> np.ndarray:
