@@ -247,6 +247,8 @@ class LinearMPC:
         self._q = np.zeros((T + 1, nx))     # the sample's linear terms and rows' sides
         self._r = np.zeros((T, 1))
         self._x0 = np.zeros(nx)
+        if self.stage.rows is not None:
+            self._lg, self._ug = self.stage.rows.lg.copy(), self.stage.rows.ug.copy()
         self._qp = self._setup(fallback=False) if self.path == "qp" else None
         self._qp_soft = None
         self._lq = self._kernel_buffers() if self.path == "kernel" else None
@@ -325,10 +327,11 @@ class LinearMPC:
         rows = self.stage.rows
         if rows is None:
             return self._x0, self._q, self._r, None, None
-        lg, ug = rows.lg.copy(), rows.ug.copy()
-        if self._y_rows is not None:
-            lg[:, self._y_rows] -= d
-            ug[:, self._y_rows] -= d
+        if self._y_rows is None:
+            return self._x0, self._q, self._r, rows.lg, rows.ug
+        lg, ug = self._lg, self._ug          # (buffers: only the output rows move, by −d̂)
+        lg[:, self._y_rows] = rows.lg[:, self._y_rows] - d
+        ug[:, self._y_rows] = rows.ug[:, self._y_rows] - d
         return self._x0, self._q, self._r, lg, ug
 
     # ------------------------------------------------------------------- QP
@@ -383,8 +386,7 @@ class LinearMPC:
         st = self.stage
         T, nx, m = st.T, st.nx, st.m
         p = {"x": np.zeros((T + 1, nx)), "u": np.zeros((T, m)), "Wb": np.zeros((T, m), np.int64),
-             "Wr": np.zeros((T, m), np.int64), "ws": lq_workspace(T, nx, m), "started": False,
-             "c": np.ascontiguousarray(st.c)}
+             "Wr": np.zeros((T, m), np.int64), "ws": lq_workspace(T, nx, m), "started": False}
         if st.rows is not None:
             p["iw"] = ipm_workspace(T, nx, m, st.rows.lg.shape[1])
         return p
@@ -434,7 +436,7 @@ class LinearMPC:
         u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
         status, it = lq_mpc_sample(
             np.asarray(s0, float), float(u_prev), float(d), np.asarray(R, float), self.pm.C, self._ur_gain,
-            p["started"], self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q, self._r, st.lo, st.hi,
+            p["started"], self._x0, st.A, st.B, st.c, st.Q, st.M, st.R, self._q, self._r, st.lo, st.hi,
             st.dlo, st.dhi, st.iu, u, p["x"], Wb, Wr, p["ws"], self.settings.max_iter)
         self.stats["solves"] += 1
         self.stats["iterations"] += it
@@ -459,7 +461,7 @@ class LinearMPC:
         started = p["started"]
         if started:   # the previous plan, one stage on
             u[:-1] = u[1:].copy()
-        args = (x0, st.A, st.B, p["c"], st.Q, st.M, st.R, q, r, rows.Gx, rows.Gu, lg, ug)
+        args = (x0, st.A, st.B, st.c, st.Q, st.M, st.R, q, r, rows.Gx, rows.Gu, lg, ug)
         status, it = solve_lq_ipm(*args, rows.soft, rows.rho1, rows.rho2, p["x"], u, p["ws"], p["iw"],
                                   self.settings.max_iter, 1e-9, 1e-2 if started else 0.0, 1 if started else 0)
         self.stats["solves"] += 1
@@ -515,7 +517,7 @@ class LinearMPC:
         p["Wr"][:] = 0
         code, k, it = lq_mpc_closed_loop(
             A0, B0, C0, v, r, pm.Sm, pm.Sy, pm.Dm, float(pm.Dy), pm.Am, pm.Bmy, pm.Bmu, int(pm.uprev),
-            pm.C, self._ur_gain, float(scale), self._x0, st.A, st.B, p["c"], st.Q, st.M, st.R, self._q,
+            pm.C, self._ur_gain, float(scale), self._x0, st.A, st.B, st.c, st.Q, st.M, st.R, self._q,
             self._r, st.lo, st.hi, st.dlo, st.dhi, st.iu, p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
             self.settings.max_iter, y, u)
         p["started"] = False

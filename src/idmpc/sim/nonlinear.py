@@ -178,7 +178,10 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         if est is not None:       # output feedback: the controller acts on the estimate
             y = estimator.measure(x, rng)
             t_e = time.perf_counter()
-            est = estimator.update(est, u_prev, y)
+            try:
+                est = estimator.update(est, u_prev, y)
+            except DivergenceError as exc:     # the filter lost the plant: keep what ran
+                fail(exc, "diverged")
             t_est.append(time.perf_counter() - t_e)
             meas = est.x
             x_hat.append(meas.copy())
