@@ -63,7 +63,8 @@ def test_signal_multisine_band(tmp_path, capsys):
     (["signal", "white", "--length", "0", "--out", "x.csv"], "--length must be ≥ 1"),
     (["signal", "white", "--length", "10", "--power", "-1", "--out", "x.csv"], "--power must be > 0"),
     (["signal", "rbs", "--length", "10", "--band", "0.6", "0.2", "--out", "x.csv"], "band must be"),
-    (["signal", "white", "--length", "10", "--out", "x.txt"], "must end in .csv, .npy or .mat"),
+    (["signal", "white", "--length", "10", "--out", "x.txt"], "must end in .csv, .npy, .npz, .mat"),
+    (["signal", "white", "--out", "x.csv"], "needs --length N"),
     (["identify", "dcmotr", "--mc", "0"], "did you mean 'dcmotor'"),
 ])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, monkeypatch, args, message):
@@ -99,6 +100,45 @@ def test_signal_from_a_design_file(tmp_path, capsys):
     assert abs(np.mean(u**2) / res.input_power - 1) < 0.02
     assert main(["signal", "design", "--length", "10", "--out", str(out)]) == 2
     assert "needs --from" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("realization", ["periodic", "filter"])
+def test_signal_from_a_design_is_the_validated_input(tmp_path, capsys, realization):
+    run = tmp_path / "run"
+    assert main(["design", "fir-mpc-unconstrained", "--mc", "2", "--no-figures", "--seed", "5",
+                 "--set", f"design.realization={realization}", "--set", "design.family=moving_average",
+                 "--out", str(run)]) == 0
+    validated = np.loadtxt(run / "input.csv", delimiter=",", skiprows=1)[:, 1]
+    capsys.readouterr()
+    for suffix in (".csv", ".mat", ".npz"):
+        a, b = tmp_path / f"a{suffix}", tmp_path / f"b{suffix}"
+        for out in (a, b):
+            assert main(["signal", "design", "--from", str(run / "result.json"), "--out", str(out)]) == 0
+            info = json.loads(capsys.readouterr().out)
+            assert info["reproduces_validated"] is True and info["length"] == validated.size
+        assert a.read_bytes() == b.read_bytes()
+        if suffix == ".csv":
+            values = np.loadtxt(a, delimiter=",", skiprows=1)[:, 1]
+        elif suffix == ".mat":
+            mat = loadmat(a)
+            values = mat["u"][:, 0]
+            assert float(mat["amplitude"][0, 0]) == np.max(np.abs(validated))
+        else:
+            values = np.load(a)["u"]
+        assert np.array_equal(values, validated)
+    # a new realization only on request, its seed recorded and reproducible
+    for out in (tmp_path / "n1.npy", tmp_path / "n2.npy"):
+        assert main(["signal", "design", "--from", str(run / "result.json"), "--length", "400",
+                     "--seed", "9", "--out", str(out)]) == 0
+        info = json.loads(capsys.readouterr().out)
+        assert info["reproduces_validated"] is False and info["seed"] == 9
+    assert np.array_equal(np.load(tmp_path / "n1.npy"), np.load(tmp_path / "n2.npy"))
+    # a record that does not match what the design gives is refused, never replaced
+    res = json.loads((run / "result.json").read_text())
+    res["signal"]["sha256"] = "0" * 64
+    (run / "result.json").write_text(json.dumps(res))
+    assert main(["signal", "design", "--from", str(run / "result.json"), "--out", str(tmp_path / "x.csv")]) == 2
+    assert "differs from the validated signal" in capsys.readouterr().err
 
 
 def test_mpc_command_writes_results(tmp_path, capsys):

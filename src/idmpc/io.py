@@ -11,7 +11,7 @@ import numpy as np
 
 from idmpc.errors import InputError, InputTypeError
 
-__all__ = ["append_record", "atomic_write_bytes", "atomic_write_text", "read_records", "to_jsonable",
+__all__ = ["SIGNAL_SUFFIXES", "append_record", "atomic_write_bytes", "atomic_write_text", "read_records", "to_jsonable",
            "write_json", "write_signal"]
 
 
@@ -60,16 +60,57 @@ def write_json(path, data) -> Path:
     return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2) + "\n")
 
 
-def write_signal(path, values, *, name: str = "u", Ts: float | None = None) -> Path:
-    """Write a signal to ``path``; the format follows the suffix.
+def _mat_bytes(variables: dict) -> bytes:
+    """A MATLAB v5 file of ``variables`` whose bytes depend only on them.
+
+    scipy writes the creation time into the 116-byte text header; a fixed header makes
+    the same signal the same file (the header is descriptive only).
+    """
+    import io as _io
+
+    from scipy.io import savemat
+
+    buf = _io.BytesIO()
+    savemat(buf, variables)
+    data = bytearray(buf.getvalue())
+    header = b"MATLAB 5.0 MAT-file, written by idmpc"
+    data[:116] = header.ljust(116, b" ")
+    return bytes(data)
+
+
+def _npz_bytes(arrays: dict) -> bytes:
+    """An .npz archive of ``arrays`` with fixed member dates (same arrays, same bytes)."""
+    import io as _io
+    import zipfile
+
+    buf = _io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for key, val in arrays.items():
+            member = _io.BytesIO()
+            np.lib.format.write_array(member, np.asarray(val), allow_pickle=False)
+            zf.writestr(zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0)),
+                        member.getvalue())
+    return buf.getvalue()
+
+
+SIGNAL_SUFFIXES = (".csv", ".npy", ".npz", ".mat")
+
+
+def write_signal(path, values, *, name: str = "u", Ts: float | None = None,
+                 metadata: dict | None = None) -> Path:
+    """Write a signal to ``path``; the format follows the suffix. Same input, same bytes.
 
     ``.csv``: a header line ``t,<name>`` (t in seconds if ``Ts`` is given, else
-    samples) and one row per sample. ``.npy``: the raw array. ``.mat``: a MATLAB
-    file with variables ``<name>`` (column vector) and ``Ts``.
+    samples) and one row per sample (17 significant digits: reading it back is exact).
+    ``.npy``: the raw array. ``.mat`` (MATLAB v5) and ``.npz``: variable ``<name>``
+    (a column vector in .mat), ``Ts`` [s] (1 when not given) and each number of
+    ``metadata`` (period, peak amplitude, power, … for lab equipment) as a variable.
     """
     path = Path(path)
     values = np.asarray(values, dtype=float)
     suffix = path.suffix.lower()
+    extra = {k: (np.nan if v is None else v) for k, v in (metadata or {}).items()
+             if v is None or isinstance(v, int | float | np.number)}
     if suffix == ".csv":
         t = np.arange(values.size) * (Ts if Ts else 1.0)
         lines = [f"{'t' if Ts else 'sample'},{name}"]
@@ -81,15 +122,12 @@ def write_signal(path, values, *, name: str = "u", Ts: float | None = None) -> P
         buf = _io.BytesIO()
         np.save(buf, values)
         return atomic_write_bytes(path, buf.getvalue())
+    if suffix == ".npz":
+        return atomic_write_bytes(path, _npz_bytes({name: values, "Ts": float(Ts or 1.0), **extra}))
     if suffix == ".mat":
-        import io as _io
-
-        from scipy.io import savemat
-
-        buf = _io.BytesIO()
-        savemat(buf, {name: values.reshape(-1, 1), "Ts": float(Ts or 1.0)})
-        return atomic_write_bytes(path, buf.getvalue())
-    raise InputError(f"--out must end in .csv, .npy or .mat, got {path.name!r}")
+        return atomic_write_bytes(path, _mat_bytes({name: values.reshape(-1, 1), "Ts": float(Ts or 1.0),
+                                                    **extra}))
+    raise InputError(f"--out must end in {', '.join(SIGNAL_SUFFIXES)}, got {path.name!r}", field="--out")
 
 
 def _plain(obj):

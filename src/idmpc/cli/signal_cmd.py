@@ -1,4 +1,5 @@
-"""``idmpc signal KIND --length N [--power P] [--band LO HI] [--seed S] --out FILE``."""
+"""``idmpc signal KIND --length N [--power P] [--band LO HI] [--seed S] --out FILE``, and
+``idmpc signal design --from result.json --out FILE``: exactly the signal the design validated."""
 
 from __future__ import annotations
 
@@ -11,12 +12,17 @@ KINDS = ("white", "prbs", "rbs", "multisine", "design")
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "signal", help="write an input signal (white, prbs, rbs, multisine) to CSV/.npy/.mat",
+        "signal", help="write an input signal (white, prbs, rbs, multisine, a design's) to a file",
         description="Generate an identification input and write it to FILE (.csv with a "
-        "header, .npy, or .mat). Prints a JSON line with its exact power and facts.",
+        "header, .npy, .npz or .mat; the last two also hold Ts, the period and the peak "
+        "amplitude). Prints a JSON line with its exact power and facts. KIND 'design' with "
+        "--from result.json writes exactly the signal that `idmpc design` validated (same "
+        "realization, length and period, checked against its recorded SHA-256); --length, "
+        "--seed or --period ask for another realization of the design's spectrum instead.",
     )
     p.add_argument("kind", choices=KINDS, help="signal type")
-    p.add_argument("--length", "-n", type=int, required=True, help="number of samples N")
+    p.add_argument("--length", "-n", type=int, default=None,
+                   help="number of samples N (required, except for KIND 'design')")
     p.add_argument("--power", type=float, default=1.0, help="power (variance) of the signal [default 1]")
     p.add_argument("--band", type=float, nargs=2, metavar=("LO", "HI"), default=None,
                    help="pass band as fractions of Nyquist, 0 ≤ LO < HI ≤ 1 [default 0 1]")
@@ -25,7 +31,7 @@ def register(sub) -> None:
     p.add_argument("--Ts", type=float, default=None, help="sampling period [s] for the time column")
     p.add_argument("--from", dest="design_file", default=None,
                    help="for KIND 'design': a design JSON (idmpc design's result.json)")
-    p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy or .mat")
+    p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy, .npz or .mat")
     from idmpc.cli.design_cmd import add_memory_option
 
     add_memory_option(p)
@@ -33,10 +39,14 @@ def register(sub) -> None:
 
 
 def _make(args):
+    """The signal ``args`` ask for (a :class:`~idmpc.signals.Signal`)."""
     import math
 
-    from idmpc import signals
-
+    if args.kind == "design":
+        return _design_signal(args)
+    if args.length is None:
+        raise InputError(f"KIND {args.kind!r} needs --length N (the number of samples)", field="--length")
+    _check_common(args)
     if args.length < 1:
         raise InputError(f"--length must be ≥ 1, got {args.length}", field="--length")
     from idmpc.scenario.resources import check_memory
@@ -45,12 +55,8 @@ def _make(args):
                  getattr(args, "max_memory", None))
     if not (math.isfinite(args.power) and args.power > 0):
         raise InputError(f"--power must be > 0 and finite, got {args.power}", field="--power")
-    if args.seed is not None and args.seed < 0:
-        raise InputError(f"--seed must be ≥ 0, got {args.seed}", field="--seed")
-    if getattr(args, "Ts", None) is not None and not (math.isfinite(args.Ts) and args.Ts > 0):
-        raise InputError(f"--Ts must be a finite number > 0 (seconds), got {args.Ts}", field="--Ts")
     if args.period is not None:
-        if args.kind not in ("multisine", "design"):
+        if args.kind != "multisine":
             raise InputError(f"--period applies to multisine (and design) signals, not {args.kind}; "
                              "drop it", field="--period")
         if not 2 <= args.period <= args.length:
@@ -61,29 +67,79 @@ def _make(args):
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= 1):
             raise InputError(f"--band must be LO HI with 0 ≤ LO < HI ≤ 1 (fractions of Nyquist), got "
                              f"{lo} {hi}", field="--band")
-    if args.kind == "design" and args.band is not None:
+    return _generated(args)
+
+
+def _check_common(args) -> None:
+    import math
+
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed must be ≥ 0, got {args.seed}", field="--seed")
+    if getattr(args, "Ts", None) is not None and not (math.isfinite(args.Ts) and args.Ts > 0):
+        raise InputError(f"--Ts must be a finite number > 0 (seconds), got {args.Ts}", field="--Ts")
+
+
+def _design_signal(args):
+    """KIND 'design': the validated signal by default, a new realization on request."""
+    from idmpc.design.realization import reproduce_signal, validated_signal
+    from idmpc.signals import Signal
+
+    _check_common(args)
+    if not getattr(args, "design_file", None):
+        raise InputError("KIND 'design' needs --from FILE (a design result JSON)", field="--from")
+    if args.band is not None:
         raise InputError("--band does not apply to KIND 'design' (the design fixes the spectrum)",
                          field="--band")
-    if args.kind == "design":
-        from idmpc.design import load_design_spectrum, realize_parameters
+    if args.power != 1.0:
+        raise InputError("--power does not apply to KIND 'design' (the design fixes the power)",
+                         field="--power")
+    path = args.design_file
+    try:
+        if args.length is None and args.seed is None and args.period is None:
+            values, rec = reproduce_signal(path)
+            args.Ts = args.Ts if args.Ts is not None else rec.get("Ts")
+            return Signal(values, kind=f"validated-{rec['kind']}", power=rec["power"], spectrum=None,
+                          period=rec.get("period"), seed=rec.get("seed"),
+                          info={"reproduces_validated": True, "role": rec.get("role", "input"),
+                                "sha256": rec["sha256"], "method": rec["method"], "from": str(path)})
+        from idmpc.design import load_design_spectrum
 
-        if not getattr(args, "design_file", None):
-            raise InputError("KIND 'design' needs --from FILE (a design result JSON)", field="--from")
-        try:
-            d = load_design_spectrum(args.design_file)
-        except OSError as exc:
-            raise InputError(f"--from {args.design_file}: cannot read it ({exc.strerror or exc})",
-                             field="--from") from None
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            if isinstance(exc, InputError):
-                raise
-            raise InputError(f"--from {args.design_file}: not a design result JSON of idmpc design "
-                             f"({type(exc).__name__}: {exc})", field="--from") from None
-        return realize_parameters(d["family"], d["parameters"], args.length,
-                                  frequencies=d["frequencies"], seed=args.seed,
-                                  period=args.period or d["period"])
+        d = load_design_spectrum(path)
+    except OSError as exc:
+        raise InputError(f"--from {path}: cannot read it ({exc.strerror or exc})", field="--from") from None
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"--from {path}: not a design result JSON of idmpc design "
+                         f"({type(exc).__name__}: {exc})", field="--from") from None
+    import json
+    from pathlib import Path
+
+    rec = json.loads(Path(path).read_text()).get("signal") or {}
+    n = args.length if args.length is not None else rec.get("N") or d.get("N")
+    if n is None:
+        raise InputError(f"--from {path} records no experiment length: give --length N", field="--length")
+    if n < 1:
+        raise InputError(f"--length must be ≥ 1, got {n}", field="--length")
+    if args.period is not None and not 2 <= args.period <= n:
+        raise InputError(f"--period must lie in [2, --length = {n}], got {args.period}", field="--period")
+    # another realization: its seed is drawn if not given and recorded, so it can be made again
+    seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**63)
+    sig = validated_signal(d["family"], d["parameters"], int(n), frequencies=d["frequencies"],
+                           period=args.period or (d["period"] if args.length is None else None),
+                           method=rec.get("method", "filter"), root_seed=seed)
+    from idmpc.design.realization import signal_digest
+
+    return Signal(sig.values, kind=sig.kind, power=sig.power, spectrum=sig.spectrum, period=sig.period,
+                  seed=seed, info={**sig.info, "reproduces_validated": False, "seed": seed,
+                                   "sha256": signal_digest(sig.values), "from": str(path)})
+
+
+def _generated(args):
+    from idmpc import signals
+
     if getattr(args, "design_file", None):
-        raise InputError("--from applies to KIND 'design' only")
+        raise InputError("--from applies to KIND 'design' only", field="--from")
     band = tuple(args.band) if args.band is not None else (0.0, 1.0)
     amp = float(np.sqrt(args.power))
     if args.kind == "white":
@@ -114,16 +170,20 @@ def run(args) -> int:
     import json
 
     from idmpc._output import check_output_file
-    from idmpc.io import to_jsonable, write_signal
+    from idmpc.io import SIGNAL_SUFFIXES, to_jsonable, write_signal
 
-    if not str(args.out).lower().endswith((".csv", ".npy", ".mat")):
-        raise InputError(f"--out must end in .csv, .npy or .mat, got {args.out!r}", field="--out")
+    if not str(args.out).lower().endswith(SIGNAL_SUFFIXES):
+        raise InputError(f"--out must end in {', '.join(SIGNAL_SUFFIXES)}, got {args.out!r}", field="--out")
     check_output_file(args.out)
     sig = _make(args)
-    write_signal(args.out, sig.values, Ts=args.Ts)
+    peak = float(np.max(np.abs(sig.values)))
+    meta = {"period": sig.period, "amplitude": peak, "power": sig.sample_power}
+    write_signal(args.out, sig.values, Ts=args.Ts, metadata=meta)
+    info = {k: v for k, v in sig.info.items() if k != "seed"}
     print(json.dumps(to_jsonable({
         "file": str(args.out), "kind": sig.kind, "length": len(sig), "power": sig.power,
-        "sample_power": sig.sample_power, "crest_factor": sig.crest_factor,
-        "period": sig.period, "seed": args.seed, **sig.info,
+        "sample_power": sig.sample_power, "amplitude": peak, "crest_factor": sig.crest_factor,
+        "period": sig.period, "Ts": args.Ts,
+        "seed": sig.seed if args.kind == "design" else args.seed, **info,
     })))
     return 0

@@ -12,7 +12,8 @@ from idmpc.signals.generators import multisine
 from idmpc.signals.realize import realize, realize_correlations
 from idmpc.spectra import MovingAverageSpectrum
 
-__all__ = ["load_design_spectrum", "realize_design", "realize_parameters"]
+__all__ = ["load_design_spectrum", "realize_design", "realize_parameters", "reproduce_signal",
+           "signal_digest", "signal_record", "validated_signal"]
 
 
 def _periodic_lines(spectrum, n: int):
@@ -90,6 +91,96 @@ def realize_design(result, n: int, *, seed=None, period: int | None = None, meth
     """A signal of length ``n`` with the spectrum of a :class:`DesignResult`."""
     return realize_parameters(result.family, result.parameters, n, frequencies=result.frequencies,
                               seed=seed, period=period, method=method)
+
+
+def validated_signal(family: str, parameters, n: int, *, frequencies=None, period: int | None = None,
+                     method: str = "periodic", root_seed=None):
+    """The signal ``idmpc design`` validates, from the design and the run's root seed.
+
+    The one place that says how a design's experiment signal is drawn: its random parts
+    (``method="filter"``) come from the first of two children of
+    ``SeedSequence(root_seed)`` (the second drives the Monte Carlo validation), a
+    multisine's period defaults to ``n``. :func:`reproduce_signal` calls it with the values
+    a result.json records, so the file a user puts on the rig is the signal that was proved.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(root_seed).spawn(2)[0])
+    period = period or (n if family == "multisine" else None)
+    return realize_parameters(family, parameters, n, frequencies=frequencies, seed=rng, period=period,
+                              method=method)
+
+
+def signal_digest(values) -> str:
+    """SHA-256 of the samples as little-endian float64: equal digests, equal signals."""
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(values, dtype="<f8").tobytes()).hexdigest()
+
+
+def _seed_json(root_seed):
+    """A root seed as JSON that :func:`validated_signal` accepts back (None if it has none)."""
+    if isinstance(root_seed, np.random.SeedSequence):
+        return None if root_seed.spawn_key else _seed_json(root_seed.entropy)
+    if isinstance(root_seed, list | tuple):
+        return [int(v) for v in root_seed]
+    return None if root_seed is None or isinstance(root_seed, np.random.Generator) else int(root_seed)
+
+
+def signal_record(signal, *, method: str, root_seed, closed_loop: bool = False, Ts=None) -> dict:
+    """What result.json records of the validated signal, enough to reproduce it exactly."""
+    v = np.asarray(signal.values, dtype=float)
+    return {
+        "role": "reference" if closed_loop else "input",
+        "kind": signal.kind, "N": int(v.size), "method": method, "period": signal.period,
+        "seed": _seed_json(root_seed), "sha256": signal_digest(v),
+        "power": float(np.mean(v**2)), "peak": float(np.max(np.abs(v))),
+        "crest_factor": float(np.max(np.abs(v)) / np.sqrt(np.mean(v**2))) if np.any(v) else None,
+        "Ts": Ts,
+    }
+
+
+def _read_csv_column(path: Path) -> np.ndarray:
+    lines = path.read_text().splitlines()
+    return np.array([float(line.split(",")[1]) for line in lines[1:] if line.strip()])
+
+
+def reproduce_signal(path):
+    """The exact signal a design result validated, and its record.
+
+    Re-realizes the design from result.json's ``design`` and ``signal`` entries and checks
+    the samples against the recorded SHA-256; where this machine's numerics give other
+    last bits, the run's own ``input.csv`` beside the result (17 significant digits, exact)
+    is used if its digest matches. Anything else is an error, never a different signal.
+
+    Returns
+    -------
+    values : ndarray, shape (N,)
+    record : dict
+        The ``signal`` entry of result.json (role, N, method, period, seed, sha256, …).
+    """
+    path = Path(path)
+    data = json.loads(path.read_text())
+    d, rec = data.get("design", data), data.get("signal")
+    if not isinstance(rec, dict) or "sha256" not in rec:
+        raise InputError(f"{path}: no record of the validated signal (a result.json from an older "
+                         "idmpc, or not one of idmpc design); re-run the design, or ask for a new "
+                         "realization with --length N --seed S", field="--from")
+    for key in ("family", "parameters"):
+        if key not in d:
+            raise InputError(f"{path}: no design found (missing {key!r}); expected a result.json "
+                             "written by idmpc design", field="--from")
+    sig = validated_signal(d["family"], d["parameters"], int(rec["N"]), frequencies=d.get("frequencies"),
+                           period=rec.get("period"), method=rec["method"], root_seed=rec.get("seed"))
+    if signal_digest(sig.values) == rec["sha256"]:
+        return sig.values, rec
+    beside = path.parent / "input.csv"
+    if beside.exists():
+        values = _read_csv_column(beside)
+        if signal_digest(values) == rec["sha256"]:
+            return values, rec
+    raise InputError(f"{path}: the design re-realized here differs from the validated signal (SHA-256 "
+                     f"{signal_digest(sig.values)[:12]}… ≠ {rec['sha256'][:12]}…) and no matching "
+                     f"input.csv lies beside it; copy the run's input.csv next to result.json",
+                     field="--from")
 
 
 def load_design_spectrum(path) -> dict:

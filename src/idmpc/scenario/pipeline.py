@@ -40,6 +40,8 @@ class ExperimentDesign:
     runs: int | None = None    # the Monte Carlo size that ran
 
     def to_dict(self) -> dict:
+        from idmpc.design.realization import signal_record
+
         s = self.scenario
         h = self.hessian
         d = self.design
@@ -57,6 +59,9 @@ class ExperimentDesign:
                         "seconds": getattr(h, "seconds", 0.0)},
             "design": {**d.summary(), "signal_power": self.signal.sample_power,
                        "signal_crest_factor": self.signal.crest_factor, "signal_kind": self.signal.kind},
+            "signal": signal_record(self.signal, method=s.design.realization, root_seed=self.seed,
+                                    closed_loop=s.experiment.loop == "closed",
+                                    Ts=getattr(self.model, "Ts", None)),
             "timing": self.timing,
             "notes": self.notes,
         }
@@ -217,11 +222,11 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     design = design_input(model, experiment, family, [*app_cons, *extra], objective=s.design.objective,
                           power_budget=s.design.power_budget)
     timing["design_seconds"] = time.perf_counter() - t
-    gen = np.random.SeedSequence(seed)
-    sig_seed, val_seed = gen.spawn(2)
-    signal = design.realize(ex.N, seed=np.random.default_rng(sig_seed),
-                            period=design.period or (ex.N if design.family == "multisine" else None),
-                            method=s.design.realization)
+    from idmpc.design.realization import validated_signal
+
+    val_seed = np.random.SeedSequence(seed).spawn(2)[1]  # the first child draws the signal
+    signal = validated_signal(design.family, design.parameters, ex.N, frequencies=design.frequencies,
+                              period=design.period, method=s.design.realization, root_seed=seed)
     if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
         notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
                      f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
