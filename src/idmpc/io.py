@@ -11,8 +11,8 @@ import numpy as np
 
 from idmpc.errors import InputError, InputTypeError
 
-__all__ = ["SIGNAL_SUFFIXES", "append_record", "atomic_write_bytes", "atomic_write_text", "read_records", "to_jsonable",
-           "write_json", "write_signal"]
+__all__ = ["SIGNAL_SUFFIXES", "append_record", "atomic_write_bytes", "atomic_write_text", "read_records",
+           "to_jsonable", "write_json", "write_signal"]
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
