@@ -64,6 +64,9 @@ class ApplicationCost:
     _baseline: object = field(default=None, repr=False)
 
     def __post_init__(self):
+        from idmpc.models.interop import as_model
+
+        object.__setattr__(self, "model", as_model(self.model))
         r = _checks.vector(self.reference, "reference", min_length=1)
         object.__setattr__(self, "reference", r)
         if self.disturbance is not None:

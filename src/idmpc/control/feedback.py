@@ -8,9 +8,9 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from idmpc import _checks
-from idmpc.errors import InputError
+from idmpc.errors import InputError, InputTypeError
 
-__all__ = ["LinearFeedback"]
+__all__ = ["LinearFeedback", "as_feedback"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,3 +39,73 @@ class LinearFeedback:
         """C(e^{iω}), shape (n_omega,)."""
         z1 = np.exp(-1j * np.asarray(omega, dtype=float))
         return P.polyval(z1, self.num) / P.polyval(z1, self.den)
+
+
+def _from_linear_form(Ac, Bc, Cc, Dc) -> LinearFeedback:
+    """C(q) of u = −C(q) y + (reference terms) from a controller's state-space form.
+
+    (Ac, Bc, Cc, Dc) has inputs (y, ρ); only the y → u channel is the feedback of the
+    experiment u = r − C(q) y (its excitation r enters at the plant input).
+    """
+    from scipy.signal import ss2tf
+
+    Ac = np.atleast_2d(np.asarray(Ac, dtype=float))
+    n = Ac.shape[0] if Ac.size else 0
+    if n == 0:
+        return LinearFeedback([-float(np.asarray(Dc)[0, 0])], [1.0])
+    num, den = ss2tf(Ac, np.asarray(Bc, float)[:, :1], np.asarray(Cc, float), np.asarray(Dc, float)[:, :1])
+    # ss2tf's z-coefficients have equal lengths: the same arrays are coefficients of q⁻¹
+    return LinearFeedback(-num[0], den)
+
+
+def as_feedback(controller, *, what: str = "controller"):
+    """``controller`` as the fixed LTI feedback C(q) of a closed-loop experiment u = r − C(q) y.
+
+    Accepts a :class:`LinearFeedback` (unchanged), a :class:`~idmpc.control.PController`
+    (C = K), an unconstrained :class:`~idmpc.control.LinearMPC` (its exact LTI form; an
+    MPC with active bounds is not linear and is refused), and python-control or
+    scipy.signal discrete systems K(z) of the loop u = −K y + r (C = K). None stays None
+    (open loop).
+    """
+    if controller is None or isinstance(controller, LinearFeedback):
+        return controller
+    from idmpc.control.mpc import LinearMPC, MPCSettings
+    from idmpc.control.proportional import PController
+
+    if isinstance(controller, PController):
+        return LinearFeedback([controller.gain], [1.0])
+    if isinstance(controller, MPCSettings):
+        raise InputError(f"{what}: MPCSettings is a specification; build the controller for the model "
+                         "first (settings.design(model)) to fix it for the experiment", field=what)
+    if isinstance(controller, LinearMPC):
+        if controller.settings.constrained:
+            raise InputError(f"{what}: an MPC with input, rate or output bounds is not a linear "
+                             "controller, so the experiment's information is not affine in the "
+                             "reference spectrum; use its unconstrained version or a fixed LTI "
+                             "controller", field=what)
+        return _from_linear_form(*controller.linear_form())
+    from idmpc.models.interop import _is_control, _is_scipy, z_to_q
+
+    if _is_control(controller):
+        import control
+
+        if control.isctime(controller, strict=True):
+            raise InputError(f"{what} is continuous-time; sample it first (control.sample_system)",
+                             field=what)
+        if controller.ninputs != 1 or controller.noutputs != 1:
+            raise InputError(f"{what} must be SISO, got {controller.ninputs} inputs and "
+                             f"{controller.noutputs} outputs", field=what)
+        tf = control.tf(controller)
+        return LinearFeedback(*z_to_q(tf.num[0][0], tf.den[0][0], what=what))
+    if _is_scipy(controller):
+        if getattr(controller, "dt", None) is None:
+            raise InputError(f"{what} is continuous-time; sample it first (to_discrete)", field=what)
+        tf = controller.to_tf()
+        if np.ndim(tf.num) > 1 and np.shape(tf.num)[0] != 1:
+            raise InputError(f"{what} must be SISO", field=what)
+        return LinearFeedback(*z_to_q(np.ravel(tf.num), tf.den, what=what))
+    if hasattr(controller, "freqresp"):  # a user's own LTI feedback with C(e^{iω})
+        return controller
+    raise InputTypeError(f"{what} must be a LinearFeedback, PController, unconstrained LinearMPC or a "
+                         f"python-control / scipy.signal discrete system, got {type(controller).__name__}",
+                         field=what)

@@ -58,9 +58,9 @@ class Experiment:
         Number of samples.
     lambda0 : float
         Noise variance λ₀.
-    controller : LinearFeedback, optional
+    controller : LinearFeedback, PController, unconstrained LinearMPC or LTI system, optional
         Closed-loop experiment u = r − C(q) y (the design is then the reference's
-        spectrum); None for open loop.
+        spectrum); None for open loop. Converted by :func:`idmpc.control.feedback.as_feedback`.
     """
 
     N: int
@@ -70,6 +70,9 @@ class Experiment:
     def __post_init__(self):
         _checks.integer(self.N, "N", minimum=1)
         _checks.positive(self.lambda0, "lambda0")
+        from idmpc.control.feedback import as_feedback
+
+        object.__setattr__(self, "controller", as_feedback(self.controller, what="controller"))
 
     @property
     def closed_loop(self) -> bool:

@@ -16,6 +16,7 @@ from idmpc import _checks
 from idmpc.errors import (
     DimensionError,
     IdentifiabilityError,
+    InputError,
     InputTypeError,
     SolverError,
     StabilityError,
@@ -27,17 +28,66 @@ __all__ = ["identify", "initial_guess", "least_squares", "pem"]
 _RCOND = 1e-10
 
 
-def _data(model, y, u, skip: int) -> tuple[np.ndarray, np.ndarray, int]:
-    y = _checks.vector(y, "y")
-    u = _checks.vector(u, "u", length=y.shape[0])
+def _data(model, y, u, skip: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], int]:
+    """The experiments (y, u) to sum the criterion over, and the checked ``skip``.
+
+    ``y`` is an :class:`~idmpc.identification.data.IOData` (``u`` None) or an output
+    vector with its input ``u``. Each experiment starts the predictor from rest and
+    drops its own first ``skip`` samples.
+    """
+    from idmpc.identification.data import IOData
+
     skip = _checks.integer(skip, "skip", minimum=0)
+    if isinstance(y, IOData):
+        if u is not None:
+            raise InputTypeError("pass either an IOData record or y and u, not both")
+        _check_sampling(model, y)
+        segments = y.segments()
+    else:
+        if u is None:
+            raise InputTypeError("identification needs data: an IOData record (load_data(...)) or "
+                                 "the output y and the input u")
+        y = _checks.vector(y, "y")
+        segments = [(y, _checks.vector(u, "u", length=y.shape[0]))]
     d = model.n_params
-    if y.shape[0] - skip <= d:
+    n = sum(max(seg[0].shape[0] - skip, 0) for seg in segments)
+    if n <= d:
         raise DimensionError(
-            f"N = {y.shape[0]} samples (skip = {skip}) cannot determine d = {d} parameters: "
-            f"need more than {d + skip} samples"
+            f"N = {sum(seg[0].shape[0] for seg in segments)} samples (skip = {skip} per experiment) "
+            f"cannot determine d = {d} parameters: need more than {d} samples in the criterion"
         )
-    return y, u, skip
+    return segments, skip
+
+
+def _check_sampling(model, data) -> None:
+    Ts = getattr(model, "Ts", None)
+    if Ts is not None and abs(Ts - data.Ts) > 1e-9 * Ts:
+        src = f" ({data.source})" if data.source else ""
+        raise InputError(f"the model is sampled at Ts = {Ts:g} s but the data{src} at Ts = {data.Ts:g} s; "
+                         f"build the model with Ts = {data.Ts:g} or resample the data", field="Ts")
+
+
+def _stack(model, segments, skip: int, *, jacobian: bool):
+    """ε (and ∂ε/∂θ) of every experiment after its first ``skip`` samples, stacked."""
+    if not jacobian:
+        return np.concatenate([model.residuals(y, u)[skip:] for y, u in segments])
+    parts = [model.residual_jacobian(y, u) for y, u in segments]
+    return (np.concatenate([e[skip:] for e, _ in parts]), np.vstack([J[skip:] for _, J in parts]))
+
+
+def _outputs(segments, skip: int) -> np.ndarray:
+    return np.concatenate([y[skip:] for y, _ in segments])
+
+
+def _sampled(model, data):
+    """A polynomial model without a sampling period takes the data's."""
+    from idmpc.identification.data import IOData
+
+    if isinstance(data, IOData) and hasattr(model, "integrators") and getattr(model, "Ts", 0) is None:
+        import dataclasses
+
+        return dataclasses.replace(model, Ts=data.Ts)
+    return model
 
 
 def _finish(model, theta, eps, J, *, method, allow_singular, converged=True, iterations=0,
@@ -64,7 +114,7 @@ def _finish(model, theta, eps, J, *, method, allow_singular, converged=True, ite
     )
 
 
-def least_squares(model, y, u, *, skip: int = 0, allow_singular: bool = False,
+def least_squares(model, y, u=None, *, skip: int = 0, allow_singular: bool = False,
                   theta_ref=None) -> Estimate:
     """Linear least squares for FIR and ARX structures.
 
@@ -75,9 +125,12 @@ def least_squares(model, y, u, *, skip: int = 0, allow_singular: bool = False,
     ----------
     model : PolynomialModel
         FIR or ARX structure (its θ is ignored unless ``allow_singular``).
-    y, u : array_like, shape (N,)
+    y : IOData or array_like, shape (N,)
+        The data (an :class:`~idmpc.identification.data.IOData`, experiments summed), or
+        the output with ``u`` the input.
+    u : array_like, shape (N,), optional
     skip : int
-        Leading samples left out of the criterion.
+        Leading samples (of each experiment) left out of the criterion.
     allow_singular : bool
         If the regressors are rank deficient, return the estimate closest to
         ``theta_ref`` (minimum-norm deviation) instead of raising.
@@ -89,16 +142,16 @@ def least_squares(model, y, u, *, skip: int = 0, allow_singular: bool = False,
             f"least_squares needs a FIR or ARX structure, got {getattr(model, 'structure', model)}; "
             "use pem()"
         )
-    y, u, skip = _data(model, y, u, skip)
+    segments, skip = _data(model, y, u, skip)
+    model = _sampled(model, y)
     zero = model.with_theta(np.zeros(model.n_params))
-    eps0, J = zero.residual_jacobian(y, u)  # ε(θ) = ε(0) + J θ, exactly
-    eps0, J = eps0[skip:], J[skip:]
+    eps0, J = _stack(zero, segments, skip, jacobian=True)  # ε(θ) = ε(0) + J θ, exactly
     ref = np.zeros(model.n_params) if theta_ref is None else _checks.vector(
         theta_ref, "theta_ref", length=model.n_params)
     sol, *_ = np.linalg.lstsq(-J, eps0 + J @ ref, rcond=_RCOND)
     theta = ref + sol
     return _finish(model, theta, eps0 + J @ theta, J, method="least-squares",
-                   allow_singular=allow_singular, y=y[skip:])
+                   allow_singular=allow_singular, y=_outputs(segments, skip))
 
 
 def _reflect(poly: np.ndarray) -> np.ndarray:
@@ -111,7 +164,7 @@ def _reflect(poly: np.ndarray) -> np.ndarray:
     return np.real(np.poly(r))
 
 
-def initial_guess(model, y, u) -> np.ndarray:
+def initial_guess(model, y, u=None) -> np.ndarray:
     """A starting θ for PEM on polynomial structures from an ARX least-squares fit.
 
     ARX(na + nf, nb) gives B and a denominator, used as F (OE, BJ) or A
@@ -134,7 +187,7 @@ def initial_guess(model, y, u) -> np.ndarray:
     return theta
 
 
-def pem(model, y, u, *, theta_init=None, skip: int = 0, allow_singular: bool = False,
+def pem(model, y, u=None, *, theta_init=None, skip: int = 0, allow_singular: bool = False,
         max_iterations: int = 200, tol: float = 1e-10) -> Estimate:
     """Prediction-error minimization (Levenberg–Marquardt with exact Jacobians).
 
@@ -142,7 +195,9 @@ def pem(model, y, u, *, theta_init=None, skip: int = 0, allow_singular: bool = F
     ----------
     model : any idmpc model
         Structure; ``model.theta`` is the default starting point.
-    y, u : array_like, shape (N,)
+    y : IOData or array_like, shape (N,)
+        The data (experiments summed in the criterion), or the output with ``u``.
+    u : array_like, shape (N,), optional
     theta_init : array_like or "arx", optional
         Starting θ; "arx" uses :func:`initial_guess` (polynomial models).
     skip : int
@@ -154,36 +209,39 @@ def pem(model, y, u, *, theta_init=None, skip: int = 0, allow_singular: bool = F
     tol : float
         Relative tolerance on the cost and on θ.
     """
-    y, u, skip = _data(model, y, u, skip)
+    data, data_u = y, u
+    segments, skip = _data(model, y, u, skip)
+    model = _sampled(model, y)
     if theta_init is None:
         theta0 = np.array(model.theta, dtype=float)
     elif isinstance(theta_init, str) and theta_init == "arx":
-        theta0 = initial_guess(model, y, u)
+        theta0 = initial_guess(model, data, data_u)
     else:
         theta0 = _checks.vector(theta_init, "theta_init", length=model.n_params)
     try:
         model.with_theta(theta0).check_predictor()
     except StabilityError as exc:
         raise StabilityError(f"theta_init gives an unstable predictor: {exc}") from exc
-    big = 1e6 * (np.linalg.norm(y) + 1.0)
-    n_crit = y.shape[0] - skip
+    y_all = _outputs(segments, 0)
+    big = 1e6 * (np.linalg.norm(y_all) + 1.0)
+    n_crit = _outputs(segments, skip).shape[0]
 
     def fun(theta):
         try:
             # a trial step can land next to the stability boundary, where the simulation
             # overflows without the predictor check failing: treated as outside it
             with np.errstate(over="ignore", invalid="ignore"):
-                e = model.with_theta(theta).residuals(y, u)[skip:]
+                e = _stack(model.with_theta(theta), segments, skip, jacobian=False)
             if np.all(np.isfinite(e)):
                 return e
         except StabilityError:
             pass
         # Outside the stability region: a huge residual makes LM reject the step.
-        return np.full(n_crit, big / np.sqrt(y.shape[0]))
+        return np.full(n_crit, big / np.sqrt(y_all.shape[0]))
 
     def jac(theta):
         try:
-            return model.with_theta(theta).residual_jacobian(y, u)[1][skip:]
+            return _stack(model.with_theta(theta), segments, skip, jacobian=True)[1]
         except StabilityError as exc:
             raise SolverError(f"PEM: Jacobian requested at an unstable point: {exc}") from exc
 
@@ -193,17 +251,39 @@ def pem(model, y, u, *, theta_init=None, skip: int = 0, allow_singular: bool = F
     if not np.all(np.isfinite(res.x)):
         raise SolverError(f"PEM diverged (status {res.status}: {res.message})")
     try:
-        eps, J = model.with_theta(res.x).residual_jacobian(y, u)
+        eps, J = _stack(model.with_theta(res.x), segments, skip, jacobian=True)
     except StabilityError as exc:
         raise SolverError(f"PEM ended at an unstable predictor; try another theta_init: {exc}") from exc
-    eps, J = eps[skip:], J[skip:]
     return _finish(model, res.x, eps, J, method="pem", allow_singular=allow_singular,
                    converged=bool(res.status > 0), iterations=int(res.njev or res.nfev),
-                   y=y[skip:])
+                   y=_outputs(segments, skip))
 
 
-def identify(model, y, u, **options) -> Estimate:
-    """Least squares for FIR/ARX structures, prediction-error minimization otherwise."""
+def identify(model, y, u=None, **options) -> Estimate:
+    """Least squares for FIR/ARX structures, prediction-error minimization otherwise.
+
+    Parameters
+    ----------
+    model : model structure
+        An idmpc model (polynomial, state-space, grey box) or a python-control /
+        scipy.signal system (an output-error structure with its coefficients as θ).
+    y : IOData or array_like, shape (N,)
+        The data (``load_data(...)``; merged experiments are summed in the criterion),
+        or the output with ``u`` the input.
+    u : array_like, shape (N,), optional
+    **options
+        ``skip``, ``allow_singular`` and, for PEM, ``theta_init``, ``max_iterations``,
+        ``tol`` (see :func:`least_squares` and :func:`pem`).
+
+    Returns
+    -------
+    Estimate
+        θ̂, λ̂, cov(θ̂), the residuals, fit and criteria; a polynomial model takes the
+        data's sampling period.
+    """
+    from idmpc.models.interop import as_model
+
+    model = as_model(model)
     if getattr(model, "is_linear_regression", False):
         options.pop("theta_init", None)
         options.pop("max_iterations", None)

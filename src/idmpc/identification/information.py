@@ -141,6 +141,14 @@ def _noise_part(model, lambda0: float, rtol: float, controller=None) -> np.ndarr
     )
 
 
+def _coerce(model, controller):
+    """python-control / scipy systems as idmpc models and feedbacks (one rule for all)."""
+    from idmpc.control.feedback import as_feedback
+    from idmpc.models.interop import as_model
+
+    return as_model(model), as_feedback(controller)
+
+
 def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12,
                       controller=None) -> InformationBasis:
     """Basis for the finite-correlation (MA / partial-correlation) parametrization.
@@ -159,6 +167,7 @@ def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12,
         A fixed LTI feedback u = r − C(q) y (closed-loop experiment); the spectrum
         is then that of the reference r.
     """
+    model, controller = _coerce(model, controller)
     lambda0 = _checks.positive(lambda0, "lambda0")
     order = _checks.integer(order, "order", minimum=1)
     k = np.arange(order)
@@ -178,6 +187,7 @@ def line_information_basis(model, lambda0: float, frequencies, *, rtol: float = 
 
     A line of power a_j at ω_j contributes a_j Re{F_u(ω_j) F_u(ω_j)*}.
     """
+    model, controller = _coerce(model, controller)
     lambda0 = _checks.positive(lambda0, "lambda0")
     w = LineSpectrum(frequencies, np.zeros(np.size(frequencies))).frequencies
     terms = _outer_re(_filters(model, w, controller)[0])
@@ -209,6 +219,7 @@ def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12,
     ndarray, shape (d, d)
         I such that cov(θ̂) ≈ λ₀ (N I)⁻¹.
     """
+    model, controller = _coerce(model, controller)
     if isinstance(spectrum, MovingAverageSpectrum):
         return information_basis(model, lambda0, spectrum.order, rtol=rtol,
                                  controller=controller).evaluate(spectrum.correlations)

@@ -137,6 +137,22 @@ class GreyBoxModel:
             derivs.append((dE[:n, :n], dE[:n, n:], dC, dD))
         return model, derivs
 
+    def transfer_functions(self):
+        """((num_G, den_G), (1, 1)) in powers of q⁻¹ of the ZOH model (output error)."""
+        return self.discretize().transfer_functions()
+
+    def to_scipy(self, which: str = "G"):
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
+        from idmpc.models.interop import to_scipy
+
+        return to_scipy(self, which)
+
+    def to_control(self, which: str = "G", *, form: str = "tf"):
+        """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
+        from idmpc.models.interop import to_control
+
+        return to_control(self, which, form=form)
+
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
         """G(e^{iω}) and H(e^{iω}) = 1, each shape (n_omega,)."""
         return self.discretize().freqresp(omega)

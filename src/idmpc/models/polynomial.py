@@ -64,6 +64,9 @@ class PolynomialModel:
         Known poles at z = 1 of G (not parameters): G = B / (A F (1 − q⁻¹)^integrators).
         For integrating plants: a free pole at z = 1 makes ∂G/∂f a double pole there and
         the stationary information unbounded near ω = 0; a known one does not.
+    Ts : float, optional
+        Sampling period [s], when known (set by identification from the data's); None
+        means time in samples.
     """
 
     theta: np.ndarray
@@ -75,8 +78,11 @@ class PolynomialModel:
     nk: int = 1
     structure: str = "polynomial"
     integrators: int = 0
+    Ts: float | None = None
 
     def __post_init__(self):
+        if self.Ts is not None:
+            object.__setattr__(self, "Ts", _checks.positive(self.Ts, "Ts"))
         for name in ("na", "nc", "nd", "nf", "nk", "integrators"):
             _checks.integer(getattr(self, name), name, minimum=0)
         _checks.integer(self.nb, "nb", minimum=1)
@@ -155,6 +161,18 @@ class PolynomialModel:
     def with_theta(self, theta) -> PolynomialModel:
         """The same structure with parameters ``theta``."""
         return dataclasses.replace(self, theta=theta)
+
+    def to_scipy(self, which: str = "G"):
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
+        from idmpc.models.interop import to_scipy
+
+        return to_scipy(self, which)
+
+    def to_control(self, which: str = "G", *, form: str = "tf"):
+        """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
+        from idmpc.models.interop import to_control
+
+        return to_control(self, which, form=form)
 
     # ----------------------------------------------------------- transfer fns
     def transfer_functions(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:

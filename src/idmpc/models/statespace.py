@@ -100,6 +100,18 @@ class StateSpaceModel:
         numh, denh = ss2tf(self.A, self.K, self.C, np.ones((1, 1)))
         return (num[0], den), (numh[0], denh)
 
+    def to_scipy(self, which: str = "G"):
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
+        from idmpc.models.interop import to_scipy
+
+        return to_scipy(self, which)
+
+    def to_control(self, which: str = "G", *, form: str = "tf"):
+        """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
+        from idmpc.models.interop import to_control
+
+        return to_control(self, which, form=form)
+
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
         """G(e^{iω}) and H(e^{iω}), each shape (n_omega,)."""
         z = np.exp(1j * np.asarray(omega, dtype=float))

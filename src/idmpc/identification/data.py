@@ -1,0 +1,389 @@
+"""Measured input/output data: :class:`IOData` and :func:`load_data`.
+
+A record of one input u and one output y sampled every ``Ts`` seconds, from one or more
+experiments. Experiments merged into one record keep their boundaries (``starts``): the
+identification criterion restarts its predictor at each one, so no transient is invented
+where one experiment ends and the next begins (MATLAB's ``merge`` of iddata objects).
+
+Files: CSV with a header line, NumPy ``.npz``, MATLAB ``.mat`` (v5/v7; the common case is
+an iddata exported as ``u``, ``y`` and ``Ts``), or a pandas DataFrame. Column headers may
+carry units as ``name [unit]`` or ``name (unit)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.errors import DimensionError, InputError
+
+__all__ = ["IOData", "load_data"]
+
+# A time column is uniform when every step is within this fraction of the median step
+# (CSV writers round times to ~10 significant digits; a dropped sample is a 100 % jump).
+_UNIFORM_TOL = 1e-6
+_TIME_NAMES = ("t", "time", "sample", "samples", "t [s]", "time [s]")
+
+
+@dataclass(frozen=True, eq=False)
+class IOData:
+    """Input/output samples of one or more experiments.
+
+    Parameters
+    ----------
+    u, y : array_like, shape (N,)
+        Input and output samples (finite, equal lengths).
+    Ts : float
+        Sampling period [s] (1 for data given in samples).
+    input_name, output_name : str
+        Names for reports and figures.
+    input_unit, output_unit : str
+        Units for figure axes ("" when unknown).
+    t0 : float
+        Time of the first sample [s].
+    starts : tuple of int
+        Index of the first sample of each experiment, ``(0,)`` for one experiment.
+    offsets : tuple of float
+        (u, y) levels removed by :meth:`detrend` (zeros if none), to add back.
+    source : str
+        Where the data came from (a file name), for messages.
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    Ts: float = 1.0
+    input_name: str = "u"
+    output_name: str = "y"
+    input_unit: str = ""
+    output_unit: str = ""
+    t0: float = 0.0
+    starts: tuple = (0,)
+    offsets: tuple = (0.0, 0.0)
+    source: str = ""
+
+    def __post_init__(self):
+        where = f"{self.source}: " if self.source else ""
+        u = _column(self.u, self.input_name, where)
+        y = _column(self.y, self.output_name, where)
+        if u.size != y.size:
+            raise DimensionError(f"{where}input {self.input_name!r} has {u.size} samples but output "
+                                 f"{self.output_name!r} has {y.size}; they must be equal")
+        if u.size < 2:
+            raise InputError(f"{where}need at least 2 samples, got {u.size}")
+        Ts = float(self.Ts)
+        if not (np.isfinite(Ts) and Ts > 0):
+            raise InputError(f"{where}Ts must be a finite sampling period > 0 [s], got {self.Ts!r}",
+                             field="Ts")
+        starts = tuple(int(s) for s in self.starts)
+        if not starts or starts[0] != 0 or any(b <= a for a, b in pairwise(starts)) \
+                or starts[-1] >= u.size:
+            raise InputError(f"{where}starts must begin at 0 and increase within the {u.size} samples, "
+                             f"got {starts}", field="starts")
+        for name, arr in (("u", u), ("y", y)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "Ts", Ts)
+        object.__setattr__(self, "starts", starts)
+        object.__setattr__(self, "offsets", tuple(float(v) for v in self.offsets))
+
+    # ------------------------------------------------------------------ facts
+    def __len__(self) -> int:
+        return int(self.u.size)
+
+    @property
+    def n_experiments(self) -> int:
+        """How many experiments the record holds."""
+        return len(self.starts)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times [s], shape (N,) (each experiment restarts at t0)."""
+        t = np.empty(len(self))
+        for a, b in self._bounds():
+            t[a:b] = self.t0 + self.Ts * np.arange(b - a)
+        return t
+
+    def _bounds(self) -> list[tuple[int, int]]:
+        ends = [*self.starts[1:], len(self)]
+        return list(zip(self.starts, ends, strict=True))
+
+    def experiments(self) -> list[IOData]:
+        """The experiments as separate records."""
+        return [dataclasses.replace(self, u=self.u[a:b], y=self.y[a:b], starts=(0,))
+                for a, b in self._bounds()]
+
+    def segments(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(y, u) of each experiment, in order: what the identification criterion sums over."""
+        return [(self.y[a:b], self.u[a:b]) for a, b in self._bounds()]
+
+    # ---------------------------------------------------------------- editing
+    def __getitem__(self, index) -> IOData:
+        """Samples ``index`` (a slice with step 1) of the record, boundaries kept."""
+        if not isinstance(index, slice) or index.step not in (None, 1):
+            raise InputError("IOData takes a slice with step 1, e.g. data[100:500]; resample the "
+                             "signals yourself for another sampling period")
+        a, b, _ = index.indices(len(self))
+        if b - a < 2:
+            raise InputError(f"the slice [{index.start}:{index.stop}] leaves {max(b - a, 0)} samples; "
+                             "need at least 2")
+        starts = sorted({0, *(s - a for s in self.starts if a < s < b)})
+        first = max(s for s in self.starts if s <= a)
+        return dataclasses.replace(self, u=self.u[a:b], y=self.y[a:b], starts=tuple(starts),
+                                   t0=self.t0 + self.Ts * (a - first))
+
+    def detrend(self, kind: str = "constant") -> IOData:
+        """Remove each experiment's mean ("constant") or straight line ("linear").
+
+        The removed means of the first experiment are kept in ``offsets`` (a linear
+        trend has no single level to add back). Identification assumes signals that
+        vary around zero: the models have no constant term.
+        """
+        if kind not in ("constant", "linear"):
+            raise InputError(f"detrend kind must be 'constant' or 'linear', got {kind!r}", field="kind")
+        from scipy.signal import detrend as _detrend
+
+        u, y = self.u.copy(), self.y.copy()
+        for a, b in self._bounds():
+            u[a:b] = _detrend(self.u[a:b], type=kind)
+            y[a:b] = _detrend(self.y[a:b], type=kind)
+        a, b = self._bounds()[0]
+        offsets = (float(np.mean(self.u[a:b])), float(np.mean(self.y[a:b])))
+        return dataclasses.replace(self, u=u, y=y, offsets=offsets)
+
+    def merge(self, *others: IOData) -> IOData:
+        """This record followed by ``others`` as separate experiments (same Ts and names)."""
+        parts = [self, *others]
+        for other in others:
+            if not isinstance(other, IOData):
+                raise InputError(f"merge takes IOData records, got {type(other).__name__}")
+            if abs(other.Ts - self.Ts) > _UNIFORM_TOL * self.Ts:
+                raise InputError(f"cannot merge data sampled at Ts = {other.Ts:g} s"
+                                 f"{' (' + other.source + ')' if other.source else ''} with Ts = "
+                                 f"{self.Ts:g} s; resample one of them first")
+        starts, n = [], 0
+        for p in parts:
+            starts += [n + s for s in p.starts]
+            n += len(p)
+        return dataclasses.replace(self, u=np.concatenate([p.u for p in parts]),
+                                   y=np.concatenate([p.y for p in parts]), starts=tuple(starts),
+                                   source=" + ".join(p.source for p in parts if p.source))
+
+    def __repr__(self) -> str:
+        exp = f", {self.n_experiments} experiments" if self.n_experiments > 1 else ""
+        src = f" from {self.source}" if self.source else ""
+        return (f"IOData({self.output_name} ← {self.input_name}, N = {len(self)}, Ts = {self.Ts:g} s"
+                f"{exp}{src})")
+
+
+def _column(values, name: str, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}variable {name!r} is not numeric ({exc})", field=name) from None
+    arr = np.squeeze(arr) if arr.ndim > 1 else arr
+    if arr.ndim != 1:
+        raise DimensionError(f"{where}variable {name!r} must be one signal (a vector), got shape "
+                             f"{np.shape(values)}; idmpc's models are single-input single-output",
+                             field=name)
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise InputError(f"{where}variable {name!r} has {bad.size} missing or non-finite values "
+                         f"(first at sample {bad[0]}); fill or cut them (data[a:b]) before identifying",
+                         field=name)
+    return arr.copy()
+
+
+_UNIT = re.compile(r"^\s*(?P<name>.*?)\s*(?:\[(?P<u1>[^\]]*)\]|\((?P<u2>[^)]*)\))\s*$")
+
+
+def _split_unit(header: str) -> tuple[str, str]:
+    """'u [V]' → ('u', 'V'); 'u' → ('u', '')."""
+    m = _UNIT.match(header)
+    if m and m.group("name"):
+        return m.group("name"), (m.group("u1") or m.group("u2") or "").strip()
+    return header.strip(), ""
+
+
+def _pick(columns: dict, wanted, what: str, where: str, default_names) -> tuple[str, np.ndarray, str]:
+    """Column ``wanted`` (a name, a name without its unit, or None for a default name)."""
+    plain = {_split_unit(k)[0]: k for k in columns}
+    names = [wanted] if wanted is not None else list(default_names)
+    for n in names:
+        key = n if n in columns else plain.get(n)
+        if key is not None:
+            name, unit = _split_unit(key)
+            return name, columns[key], unit
+    avail = ", ".join(repr(k) for k in columns) or "none"
+    hint = f"{what}={wanted!r}" if wanted is not None else f"{what}=NAME"
+    raise InputError(f"{where}no {'variable' if wanted else 'default'} "
+                     f"{wanted if wanted is not None else '/'.join(default_names)!r} for the {what}put; "
+                     f"the file has {avail}. Pass {hint} with one of them", field=what)
+
+
+def _time_step(t: np.ndarray, name: str, where: str) -> tuple[float, float]:
+    """(t0, Ts) of a uniform time column; an error naming the first irregular sample."""
+    t = _column(t, name, where)
+    if t.size < 2:
+        raise InputError(f"{where}time column {name!r} needs at least 2 samples")
+    dt = np.diff(t)
+    Ts = float(np.median(dt))
+    if not Ts > 0:
+        raise InputError(f"{where}time column {name!r} does not increase (median step {Ts:g})", field=name)
+    off = np.flatnonzero(np.abs(dt - Ts) > _UNIFORM_TOL * Ts)
+    if off.size:
+        k = int(off[0])
+        raise InputError(f"{where}time column {name!r} is not uniform: step {dt[k]:g} between samples "
+                         f"{k} and {k + 1} (t = {t[k]:g}, {t[k + 1]:g}) against Ts = {Ts:g}; idmpc needs "
+                         "uniformly sampled data (split the record at gaps and merge the parts)",
+                         field=name)
+    return float(t[0]), Ts
+
+
+def _read_csv(path: Path) -> dict:
+    import csv
+
+    with path.open(newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    if not rows:
+        raise InputError(f"{path}: empty file")
+    header = [h.strip() for h in rows[0]]
+    try:
+        [float(h) for h in header]
+        raise InputError(f"{path}: the first line must be a header naming the columns (e.g. t,u,y), "
+                         f"got numbers {rows[0][:4]}")
+    except ValueError:
+        pass
+    body = rows[1:]
+    cols = {h: [] for h in header}
+    for i, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise InputError(f"{path}: line {i} has {len(row)} fields, the header {len(header)}")
+        for h, v in zip(header, row, strict=True):
+            v = v.strip()
+            try:
+                cols[h].append(float(v) if v not in ("", "NA", "nan", "NaN") else np.nan)
+            except ValueError:
+                raise InputError(f"{path}: line {i}, column {h!r}: {v!r} is not a number") from None
+    return {h: np.asarray(v) for h, v in cols.items()}
+
+
+def _read_mat(path: Path) -> dict:
+    from scipy.io import loadmat
+
+    try:
+        raw = loadmat(path, squeeze_me=True, struct_as_record=False)
+    except NotImplementedError:
+        raise InputError(f"{path}: a MATLAB v7.3 (HDF5) file, which scipy cannot read; save it with "
+                         "save(FILE, 'u', 'y', 'Ts', '-v7')") from None
+    except (ValueError, TypeError, OSError) as exc:
+        raise InputError(f"{path}: not a readable MATLAB file ({exc})") from None
+    out = {}
+    for key, val in raw.items():
+        if key.startswith("__"):
+            continue
+        fields = getattr(val, "_fieldnames", None)
+        if fields:  # a struct: its fields as 'struct.field'
+            for f in fields:
+                out[f"{key}.{f}"] = getattr(val, f)
+        else:
+            out[key] = val
+    return out
+
+
+def _from_frame(frame, where: str) -> tuple[dict, np.ndarray | None]:
+    cols = {str(c): frame[c].to_numpy() for c in frame.columns}
+    index = frame.index
+    t = None
+    if getattr(index, "dtype", None) is not None and np.issubdtype(index.dtype, np.datetime64):
+        t = (index.to_numpy() - index.to_numpy()[0]) / np.timedelta64(1, "s")
+    elif type(index).__name__ not in ("RangeIndex",) and np.issubdtype(index.dtype, np.number):
+        t = index.to_numpy(dtype=float)
+    return cols, t
+
+
+def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float | None = None,
+              time: str | None = None) -> IOData:
+    """Read input/output data from a file or a pandas DataFrame.
+
+    Parameters
+    ----------
+    source : str, Path or pandas.DataFrame
+        A ``.csv`` file with a header line, a ``.npz``, a ``.mat`` file, or a DataFrame
+        (a numeric or datetime index is its time).
+    u, y : str, optional
+        Names of the input and output columns/variables (a unit in brackets may be left
+        out: ``u="voltage"`` finds ``"voltage [V]"``). Default: ``u``/``y`` (also
+        ``input``/``output``).
+    Ts : float, optional
+        Sampling period [s]. Default: the file's ``Ts`` variable, else the step of its
+        time column, else 1 (samples). Given together with a time column, both must agree.
+    time : str, optional
+        Name of the time column [s]. Default: ``t``/``time`` when present; a ``sample``
+        column counts samples (Ts then comes from ``Ts=`` or defaults to 1).
+
+    Returns
+    -------
+    IOData
+
+    Raises
+    ------
+    InputError
+        Naming the file and the variable: a missing column (with the ones available),
+        unequal lengths, NaNs, a non-uniform time column, a Ts that contradicts it.
+    """
+    if hasattr(source, "columns") and hasattr(source, "index"):
+        where = "DataFrame"
+        cols, t_index = _from_frame(source, where)
+    else:
+        path = Path(source)
+        where = str(path)
+        if not path.exists():
+            raise InputError(f"{path}: no such file", field="data")
+        suffix = path.suffix.lower()
+        if suffix == ".csv":
+            cols = _read_csv(path)
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                cols = {k: z[k] for k in z.files}
+        elif suffix == ".mat":
+            cols = _read_mat(path)
+        else:
+            raise InputError(f"{path}: unknown data format {suffix!r}; use .csv (with a header), .npz or "
+                             ".mat, or pass a pandas DataFrame", field="data")
+        t_index = None
+    prefix = f"{where}: "
+    u_name, u_val, u_unit = _pick(cols, u, "u", prefix, ("u", "input"))
+    y_name, y_val, y_unit = _pick(cols, y, "y", prefix, ("y", "output"))
+    ts_file = None
+    for key in ("Ts", "ts", "dt"):
+        if key in cols and np.size(cols[key]) == 1:
+            ts_file = float(np.asarray(cols[key], dtype=float).ravel()[0])
+    t0, ts_time, counts = 0.0, None, False
+    time_key = None
+    if time is not None:
+        time_key = _pick(cols, time, "time", prefix, ())[0]
+        time_key = next(k for k in cols if _split_unit(k)[0] == time_key or k == time)
+    else:
+        time_key = next((k for k in cols if k.strip().lower() in _TIME_NAMES), None)
+    if time_key is not None:
+        counts = _split_unit(time_key)[0].lower() in ("sample", "samples")
+        t0, ts_time = _time_step(cols[time_key], time_key, prefix)
+    elif t_index is not None:
+        t0, ts_time = _time_step(t_index, "index", prefix)
+    if counts:  # a sample counter: its step is 1 sample, not a period
+        t0, ts_time = 0.0, None
+    candidates = [(v, what) for v, what in ((Ts, "Ts="), (ts_file, "the file's Ts"),
+                                            (ts_time, f"the time column {time_key or 'index'!r}"))
+                  if v is not None]
+    period = candidates[0][0] if candidates else 1.0
+    for v, what in candidates[1:]:
+        if abs(v - period) > 1e-6 * period:
+            raise InputError(f"{prefix}{candidates[0][1]} says Ts = {period:g} s but {what} says {v:g} s; "
+                             "they must agree", field="Ts")
+    return IOData(u_val, y_val, Ts=period, input_name=u_name, output_name=y_name, input_unit=u_unit,
+                  output_unit=y_unit, t0=t0 if not counts else 0.0, source=where)
