@@ -219,10 +219,10 @@ def _pick(columns: dict, wanted, what: str, where: str, default_names) -> tuple[
             name, unit = _split_unit(key)
             return name, columns[key], unit
     avail = ", ".join(repr(k) for k in columns) or "none"
-    hint = f"{what}={wanted!r}" if wanted is not None else f"{what}=NAME"
-    raise InputError(f"{where}no {'variable' if wanted else 'default'} "
-                     f"{wanted if wanted is not None else '/'.join(default_names)!r} for the {what}put; "
-                     f"the file has {avail}. Pass {hint} with one of them", field=what)
+    role = {"u": "input", "y": "output"}.get(what, what)
+    asked = repr(wanted) if wanted is not None else " or ".join(repr(n) for n in default_names)
+    raise InputError(f"{where}no variable {asked} for the {role}; the file has {avail}. Pass "
+                     f"{what}=NAME with one of them", field=what)
 
 
 def _time_step(t: np.ndarray, name: str, where: str) -> tuple[float, float]:
@@ -252,12 +252,16 @@ def _read_csv(path: Path) -> dict:
     if not rows:
         raise InputError(f"{path}: empty file")
     header = [h.strip() for h in rows[0]]
-    try:
-        [float(h) for h in header]
+    def _number(text: str) -> bool:
+        try:
+            float(text)
+        except ValueError:
+            return False
+        return True
+
+    if all(_number(h) for h in header):
         raise InputError(f"{path}: the first line must be a header naming the columns (e.g. t,u,y), "
                          f"got numbers {rows[0][:4]}")
-    except ValueError:
-        pass
     body = rows[1:]
     cols = {h: [] for h in header}
     for i, row in enumerate(body, start=2):
