@@ -1,6 +1,7 @@
 """Identification with honest uncertainty, and information matrices."""
 
-from idmpc.identification.estimate import ConfidenceEllipsoid, Estimate
+from idmpc.identification.data import IOData, load_data
+from idmpc.identification.estimate import ConfidenceEllipsoid, Estimate, load_estimate
 from idmpc.identification.fit import identify, initial_guess, least_squares, pem
 from idmpc.identification.information import (
     InformationBasis,
@@ -14,6 +15,7 @@ from idmpc.identification.information import (
 __all__ = [
     "ConfidenceEllipsoid",
     "Estimate",
+    "IOData",
     "InformationBasis",
     "arx_information",
     "fir_information",
@@ -23,5 +25,7 @@ __all__ = [
     "initial_guess",
     "least_squares",
     "line_information_basis",
+    "load_data",
+    "load_estimate",
     "pem",
 ]

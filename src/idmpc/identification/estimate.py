@@ -10,7 +10,7 @@ from scipy.stats import chi2
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError
 
-__all__ = ["ConfidenceEllipsoid", "Estimate"]
+__all__ = ["ConfidenceEllipsoid", "Estimate", "load_estimate"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,6 +179,29 @@ class Estimate:
         """N log V_N + 2d."""
         return float(self.n_samples * np.log(self.loss) + 2 * self.n_params)
 
+    @property
+    def bic(self) -> float:
+        """Schwarz's criterion N log V_N + d log N."""
+        return float(self.n_samples * np.log(self.loss) + self.n_params * np.log(self.n_samples))
+
+    def to_dict(self) -> dict:
+        """Everything needed to use the estimate again: :meth:`summary`, the model with θ̂,
+        the covariance and the information (JSON-ready; :func:`load_estimate` reads it)."""
+        from idmpc.models.spec import model_to_dict
+
+        return {**self.summary(), "model": model_to_dict(self.model), "theta": self.theta.tolist(),
+                "names": list(self._names()), "covariance": self.covariance.tolist(),
+                "information": self.information.tolist()}
+
+    def save(self, path):
+        """Write :meth:`to_dict` as JSON to ``path``, atomically; returns the path."""
+        from idmpc.io import write_json
+
+        return write_json(path, {"estimate": self.to_dict()})
+
+    def _names(self) -> tuple[str, ...]:
+        return tuple(getattr(self.model, "names", tuple(f"theta{i}" for i in range(self.n_params))))
+
     def summary(self) -> dict:
         """A JSON-ready summary."""
         names = getattr(self.model, "names", tuple(f"theta{i}" for i in range(self.n_params)))
@@ -191,8 +214,44 @@ class Estimate:
             "fit_percent": self.fit_percent,
             "fpe": self.fpe,
             "aic": self.aic,
+            "bic": self.bic,
             "n_samples": self.n_samples,
             "rank": self.rank,
             "converged": self.converged,
             "iterations": self.iterations,
         }
+
+
+def load_estimate(path) -> Estimate:
+    """An :class:`Estimate` from a file :meth:`Estimate.save` or ``idmpc identify --data`` wrote.
+
+    The model comes back with θ̂ and its sampling period, with the covariance, λ̂, N and
+    the information; residuals are not stored.
+    """
+    import json
+    from pathlib import Path
+
+    from idmpc.models.spec import model_from_dict
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it ({exc.strerror or exc})", field="estimate") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not JSON ({exc})", field="estimate") from None
+    e = data.get("estimate", data) if isinstance(data, dict) else None
+    if not isinstance(e, dict) or "covariance" not in e or "model" not in e:
+        raise InputError(f"{path}: no estimate with a model and a covariance (write it with "
+                         "Estimate.save or idmpc identify --data)", field="estimate")
+    model = model_from_dict(e["model"], where=f"{path}: estimate.model")
+    theta = np.asarray(e["theta"], dtype=float)
+    d = theta.size
+    cov = np.asarray(e["covariance"], dtype=float)
+    if cov.shape != (d, d):
+        raise InputError(f"{path}: the covariance has shape {cov.shape}, θ has {d} entries", field="estimate")
+    info = np.asarray(e.get("information", np.linalg.pinv(cov) * e["lambda_hat"] / e["n_samples"]))
+    return Estimate(model=model, theta=theta, lambda_hat=float(e["lambda_hat"]), information=info,
+                    covariance=cov, n_samples=int(e["n_samples"]), loss=float(e["loss"]),
+                    method=e.get("method", "pem"), rank=int(e.get("rank", d)),
+                    converged=bool(e.get("converged", True)), iterations=int(e.get("iterations", 0)))
