@@ -187,3 +187,60 @@ def test_cache_lists_and_clears_kernels_by_last_use(tmp_path, capsys, monkeypatc
     assert main(["cache", "--older-than", "3"]) == 2          # needs --clear
     assert "--clear" in capsys.readouterr().err
     assert main(["cache", "--clear"]) == 0 and not new.exists()
+
+
+def _write_csv(path, t, u, y):
+    path.write_text("time [s],voltage [V],angle [rad]\n" + "\n".join(
+        f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), u.tolist(), y.tolist(), strict=True)) + "\n")
+
+
+def test_identify_from_measured_data(tmp_path, capsys):
+    import idmpc
+    from idmpc.identification import load_estimate
+
+    rng = np.random.default_rng(0)
+    true = idmpc.output_error([0.5, 0.3], [-1.2, 0.5])
+    for name in ("est", "val"):
+        u = rng.standard_normal(800)
+        _write_csv(tmp_path / f"{name}.csv", 0.01 * np.arange(800), u,
+                   true.simulate(u, 0.3 * rng.standard_normal(800)) + 2.0)
+    out = tmp_path / "id"
+    assert main(["identify", "--data", str(tmp_path / "est.csv"), "--u", "voltage", "--y", "angle",
+                 "--model", "oe(nb=1:2, nf=1:2)", "--validation", str(tmp_path / "val.csv"),
+                 "--out", str(out)]) == 0
+    res = json.loads((out / "result.json").read_text())
+    assert res["order_selection"]["best"] == "oe(nb=2, nf=2, nk=1)"
+    assert len(res["order_selection"]["table"]) == 4
+    est = res["estimate"]
+    assert est["names"] == ["b1", "b2", "f1", "f2"] and np.shape(est["covariance"]) == (4, 4)
+    assert all(abs(v - t) < 4 * s for v, t, s in zip(est["theta"], true.theta, est["std"].values(), strict=True))
+    assert res["data"]["Ts"] == pytest.approx(0.01) and res["data"]["offsets"]["y"] == pytest.approx(2.0, abs=0.1)
+    assert res["residuals"]["estimation"]["passed"] and res["fit"]["on"] == "validation"
+    loaded = load_estimate(out / "model.json")
+    np.testing.assert_array_equal(loaded.theta, est["theta"])
+    assert loaded.model.Ts == pytest.approx(0.01)
+    for fig in ("compare.png", "residuals.png"):
+        assert (out / fig).stat().st_size > 5000
+    # a too-small structure is reported by its residual tests (exit 0: an analysis, not a failure)
+    capsys.readouterr()
+    assert main(["identify", "--data", str(tmp_path / "est.csv"), "--u", "voltage", "--y", "angle",
+                 "--model", "oe(nb=1, nf=1)", "--out", str(tmp_path / "small")]) == 0
+    assert "REJECTED" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--data", "d.csv"], "needs --model"),
+    (["--data", "d.csv", "--model", "oe(nb=2)"], "give nf=…"),
+    (["--data", "none.csv", "--model", "oe(nb=2,nf=2)"], "no such file"),
+    (["--data", "d.csv", "--model", "oe(nb=1,nf=1)", "--u", "volt"], "no variable 'volt' for the input"),
+    (["arx", "--data", "d.csv", "--model", "oe(nb=1,nf=1)"], "not both"),
+    (["arx", "--model", "oe(nb=1,nf=1)"], "--model applies to --data only"),
+])
+def test_identify_data_mistakes(tmp_path, capsys, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    rng = np.random.default_rng(1)
+    _write_csv(tmp_path / "d.csv", 0.1 * np.arange(50), rng.standard_normal(50), rng.standard_normal(50))
+    (tmp_path / "d.csv").write_text((tmp_path / "d.csv").read_text().replace("voltage [V]", "u").replace(
+        "angle [rad]", "y"))
+    assert main(["identify", *args]) == 2
+    assert message in capsys.readouterr().err

@@ -1,5 +1,6 @@
-"""``idmpc identify SYSTEM``: one identification experiment on a built-in system,
-with a Monte Carlo check that the reported uncertainty is honest."""
+"""``idmpc identify SYSTEM``: one identification experiment on a built-in system, with a
+Monte Carlo check that the reported uncertainty is honest; ``idmpc identify --data FILE
+--model SPEC``: a model from measured data (:mod:`idmpc.cli.identify_data`)."""
 
 from __future__ import annotations
 
@@ -16,13 +17,17 @@ def register(sub) -> None:
     from idmpc.systems import SYSTEMS
 
     p = sub.add_parser(
-        "identify", help="identify a built-in system and check its confidence ellipsoid",
-        description="Run an identification experiment on a built-in true system: generate the "
-        "input, simulate with noise, identify (least squares or PEM), and with --mc M repeat it "
-        "M times to compare the sample covariance with λ0 (N I)⁻¹ and the ellipsoid coverage "
-        "with α. Writes result.json, input.csv and ellipse.png to --out.",
+        "identify", help="identify a model from measured data, or a built-in system with a coverage check",
+        description="With --data FILE --model SPEC: identify the structure from measured data "
+        "(least squares or PEM; an order grid is ranked), validate it (simulation and k-step "
+        "fit, residual whiteness and input-independence tests) and write result.json, "
+        "model.json, compare.png and residuals.png to --out. With SYSTEM: run an identification "
+        "experiment on a built-in true system (generate the input, simulate with noise, "
+        "identify) and with --mc M repeat it M times to compare the sample covariance with "
+        "λ0 (N I)⁻¹ and the ellipsoid coverage with α; writes result.json, input.csv and "
+        "ellipse.png.",
     )
-    p.add_argument("system", help=f"built-in system: {', '.join(SYSTEMS)}")
+    p.add_argument("system", nargs="?", default=None, help=f"built-in system: {', '.join(SYSTEMS)}")
     p.add_argument("--input", choices=("prbs", "white", "rbs", "multisine"), default="prbs")
     p.add_argument("--length", "-n", type=int, default=1000, help="experiment length N [1000]")
     p.add_argument("--power", type=float, default=1.0, help="input power [1]")
@@ -31,7 +36,11 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="root seed [0]")
     p.add_argument("--jobs", type=int, default=1, help="processes for the Monte Carlo runs [1]")
     add_scheduler_option(p)
-    p.add_argument("--out", "-o", default=None, help="output folder [results/identify-SYSTEM]")
+    p.add_argument("--out", "-o", default=None,
+                   help="output folder [results/identify-SYSTEM or results/identify-DATA]")
+    from idmpc.cli.identify_data import add_arguments
+
+    add_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -51,6 +60,17 @@ def run(args) -> int:
     from idmpc.systems import get_system
 
     t0 = time.perf_counter()
+    if args.data is not None:
+        if args.system is not None:
+            raise InputError(f"give either SYSTEM ({args.system}) or --data, not both", field="--data")
+        from idmpc.cli.identify_data import run_data
+
+        return run_data(args)
+    if args.system is None:
+        raise InputError("give a built-in SYSTEM or --data FILE --model SPEC", field="system")
+    for option in ("model", "validation", "u", "y"):
+        if getattr(args, option) is not None:
+            raise InputError(f"--{option} applies to --data only", field=f"--{option}")
     system = get_system(args.system)
     if args.mc < 0 or args.mc == 1:
         raise InputError(f"--mc must be 0 or ≥ 2, got {args.mc}", field="--mc")

@@ -1,0 +1,213 @@
+"""``idmpc identify --data FILE --model SPEC``: a model from measured data, validated.
+
+Reads the data (CSV, .npz, .mat), identifies the structure (or each structure of an order
+grid, ranked), and writes result.json (θ̂ with names, std, covariance, λ̂, fits, residual
+tests, the order table), model.json (the estimate, for ``idmpc check`` and the library's
+``load_estimate``) and the figures compare.png and residuals.png.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from idmpc.errors import InputError
+
+
+def add_arguments(p) -> None:
+    g = p.add_argument_group("measured data (instead of SYSTEM)")
+    g.add_argument("--data", default=None, help="estimation data: .csv with a header, .npz or .mat")
+    g.add_argument("--model", default=None,
+                   help="structure SPEC: oe(nb=2,nf=2,nk=1), arx(na=1:4,nb=1:4,nk=1) (ranges select "
+                   "orders), armax(na,nb,nc,nk), bj(nb,nc,nd,nf,nk), fir(nb,nk), dcmotor, or a "
+                   "scenario file whose [model] table gives the structure and starting θ")
+    g.add_argument("--u", default=None, help="input column/variable [u]")
+    g.add_argument("--y", default=None, help="output column/variable [y]")
+    g.add_argument("--Ts", type=float, default=None, help="sampling period [s] (default: from the file)")
+    g.add_argument("--validation", default=None, help="validation data file (same columns)")
+    g.add_argument("--detrend", choices=("none", "constant", "linear"), default="constant",
+                   help="remove each record's mean or line first [constant]")
+    g.add_argument("--criterion", choices=("fit", "aic", "bic", "fpe"), default=None,
+                   help="how an order grid picks its model [fit with --validation, else bic]")
+    g.add_argument("--horizon", type=int, default=5, help="k of the k-step-ahead fit [5]")
+    g.add_argument("--lags", type=int, default=25, help="largest lag of the residual tests [25]")
+    g.add_argument("--level", type=float, default=0.99, help="confidence of bands and tests [0.99]")
+
+
+def _structures(spec: str, Ts: float):
+    from idmpc.models.spec import parse_structures
+
+    if spec.lower().endswith(".toml"):
+        import dataclasses
+
+        from idmpc.scenario.schema import load_scenario
+
+        model = load_scenario(spec).model.build()
+        if hasattr(model, "integrators"):
+            model = dataclasses.replace(model, Ts=Ts)
+        elif abs(getattr(model, "Ts", Ts) - Ts) > 1e-9 * Ts:
+            raise InputError(f"--model {spec}: the scenario's model is sampled at Ts = {model.Ts:g} s, the "
+                             f"data at {Ts:g} s", field="--model")
+        return [model], True
+    return parse_structures(spec, Ts=Ts), False
+
+
+def _load(path, args, option):
+    from idmpc.identification.data import load_data
+
+    data = load_data(path, u=args.u, y=args.y, Ts=args.Ts)
+    return data if args.detrend == "none" else data.detrend(args.detrend)
+
+
+def run_data(args) -> int:
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
+
+    t0 = time.perf_counter()
+    if args.model is None:
+        raise InputError("--data needs --model SPEC (e.g. oe(nb=2,nf=2,nk=1))", field="--model")
+    if not 0 < args.level < 1:
+        raise InputError(f"--level must lie in (0, 1), got {args.level}", field="--level")
+    if args.horizon < 1:
+        raise InputError(f"--horizon must be ≥ 1, got {args.horizon}", field="--horizon")
+    data = _load(args.data, args, "--data")
+    validation = _load(args.validation, args, "--validation") if args.validation else None
+    structures, from_scenario = _structures(args.model, data.Ts)
+    out = Path(args.out or f"results/identify-{Path(args.data).stem}")
+    with RunFolder(out) as folder:
+        return _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance)
+
+
+def _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance) -> int:
+    from idmpc.identification.validate import compare, order_selection, residual_analysis
+    from idmpc.io import write_json
+
+    options = {}
+    if not from_scenario and not getattr(structures[0], "is_linear_regression", True) \
+            and hasattr(structures[0], "orders"):
+        options["theta_init"] = "arx"   # polynomial PEM starts from an ARX fit, not from θ = 0
+    rows, best = order_selection(structures, data, validation, criterion=args.criterion, **options) \
+        if len(structures) > 1 or validation is not None else _single(structures[0], data, options)
+    est = rows[best]["estimate"]
+    check = validation if validation is not None else data
+    sim, kstep = compare(est, check), compare(est, check, args.horizon)
+    resid = residual_analysis(est, data, lags=args.lags, level=args.level)
+    resid_val = residual_analysis(est, validation, lags=args.lags, level=args.level) \
+        if validation is not None else None
+    notes = []
+    if not est.converged:
+        notes.append(f"the prediction-error optimizer stopped after {est.iterations} iterations without "
+                     "converging; the estimate and its covariance may be off")
+    if not resid.white:
+        notes.append(f"the residuals are not white (p = {resid.whiteness_p:.3g} < {1 - args.level:.3g}): "
+                     "the noise model or the orders are too small; the covariance is then not reliable")
+    if not resid.independent:
+        notes.append(f"the residuals depend on the input (p = {resid.independence_p:.3g}): the input "
+                     "dynamics G are not captured; try higher orders or another delay nk")
+    result = {
+        "data": {"source": data.source, "N": len(data), "Ts": data.Ts, "experiments": data.n_experiments,
+                 "input": {"name": data.input_name, "unit": data.input_unit},
+                 "output": {"name": data.output_name, "unit": data.output_unit},
+                 "detrend": args.detrend, "offsets": {"u": data.offsets[0], "y": data.offsets[1]},
+                 "validation": None if validation is None else {"source": validation.source,
+                                                                "N": len(validation)}},
+        "estimate": {**est.to_dict(), "structure": rows[best]["structure"]},
+        "fit": {"on": "validation" if validation is not None else "estimation",
+                "simulation_percent": sim.fit_percent, "k_step_percent": kstep.fit_percent,
+                "horizon": args.horizon},
+        "residuals": {"estimation": resid.summary(),
+                      **({"validation": resid_val.summary()} if resid_val is not None else {})},
+        "notes": notes,
+    }
+    if len(rows) > 1:
+        result["order_selection"] = {
+            "criterion": args.criterion or ("fit" if validation is not None else "bic"),
+            "best": rows[best]["structure"],
+            "table": [{k: v for k, v in r.items() if k != "estimate"} for r in rows]}
+    result["timing"] = {"total_seconds": time.perf_counter() - t0}
+    result["provenance"] = provenance(seed=None, runs=None)
+    written = [est.save(out / "model.json"),
+               _compare_figure(out / "compare.png", data if validation is None else validation, sim, kstep,
+                               args.detrend),
+               _residual_figure(out / "residuals.png", resid, data)]
+    written.append(write_json(out / "result.json", result))
+    folder.finish(written)
+    names = est.model.names if hasattr(est.model, "names") else range(est.n_params)
+    print(f"{rows[best]['structure']}: " + ", ".join(
+        f"{n} = {v:.5g} ± {s:.2g}" for n, v, s in zip(names, est.theta, est.std, strict=True)))
+    print(f"  fit on {result['fit']['on']} data: simulation {sim.fit_percent:.1f} %, "
+          f"{args.horizon}-step {kstep.fit_percent:.1f} %; residuals: whiteness p = {resid.whiteness_p:.3g}"
+          f", input-independence p = {resid.independence_p:.3g} "
+          f"({'passed' if resid.passed else 'REJECTED'} at {args.level:g})")
+    for n in notes:
+        print(f"  note: {n}")
+    print(f"wrote {out}/result.json, model.json, compare.png, residuals.png")
+    return 0
+
+
+def _single(model, data, options):
+    from idmpc.identification.fit import identify
+
+    est = identify(model, data, **options)
+    from idmpc.identification.validate import _label
+
+    return [{"structure": _label(model), "estimate": est}], 0
+
+
+def _save(fig, path):
+    import io as _io
+
+    import matplotlib.pyplot as plt
+
+    from idmpc.io import atomic_write_bytes
+
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _axis_label(name, unit):
+    return f"{name} [{unit}]" if unit else name
+
+
+def _compare_figure(path, data, sim, kstep, detrend: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = data.time
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, data.y, color="0.3", lw=1.0, label="measured")
+    ax.plot(t, sim.y_hat, color="C0", lw=1.0, label=f"simulated (fit {sim.fit_percent:.1f} %)")
+    ax.plot(t, kstep.y_hat, color="C1", lw=0.8, ls="--",
+            label=f"{kstep.horizon}-step ahead (fit {kstep.fit_percent:.1f} %)")
+    ax.set_xlabel("time [s]" if data.Ts != 1.0 else "sample")
+    ax.set_ylabel(_axis_label(data.output_name, data.output_unit))
+    removed = {"constant": " (mean removed)", "linear": " (trend removed)"}.get(detrend, "")
+    ax.set_title(f"model output against {data.source or 'the data'}{removed}")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _residual_figure(path, ra, data):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5))
+    a1.stem(ra.lags[1:], ra.autocorrelation[1:], basefmt=" ", label="r_ε(τ)/r_ε(0)")
+    a2.stem(ra.cross_lags, ra.cross_correlation, basefmt=" ", label="r_εu(τ)")
+    for ax, what, p in ((a1, "whiteness", ra.whiteness_p), (a2, "input independence", ra.independence_p)):
+        ax.axhspan(-ra.band, ra.band, color="C1", alpha=0.2, label=f"{100 * ra.level:g} % band")
+        ax.set_title(f"{what}: p = {p:.3g} ({'passed' if p >= 1 - ra.level else 'rejected'})", fontsize=9)
+        ax.legend(fontsize=8, loc="upper right")
+    a1.set_xlabel("lag τ [samples]")
+    a1.set_ylabel("autocorrelation")
+    a2.set_xlabel(f"lag τ [samples] (ε(t) against {data.input_name}(t − τ))")
+    a2.set_ylabel("cross-correlation")
+    fig.tight_layout()
+    return _save(fig, path)
