@@ -24,7 +24,16 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from idmpc.cli import bench_cmd, cache_cmd, design_cmd, identify_cmd, mpc_cmd, signal_cmd, sweep_cmd
+    from idmpc.cli import (
+        bench_cmd,
+        cache_cmd,
+        check_cmd,
+        design_cmd,
+        identify_cmd,
+        mpc_cmd,
+        signal_cmd,
+        sweep_cmd,
+    )
 
     p = _Parser(
         prog="idmpc",
@@ -39,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     sweep_cmd.register(sub)
     signal_cmd.register(sub)
     identify_cmd.register(sub)
+    check_cmd.register(sub)
     bench_cmd.register(sub)
     cache_cmd.register(sub)
     return p

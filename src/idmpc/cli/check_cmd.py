@@ -1,0 +1,86 @@
+"""``idmpc check --estimate RESULT --scenario SCENARIO``: is the identified model good enough
+for the design's application? (:mod:`idmpc.application.check`)"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from idmpc.errors import InputError
+
+
+def register(sub) -> None:
+    from idmpc.cli.design_cmd import add_scheduler_option, add_set_option
+
+    p = sub.add_parser(
+        "check", help="check an identified model against a design scenario's application",
+        description="Given an estimate (θ̂ and its covariance: idmpc identify --data's result.json or "
+        "model.json) and a design scenario (its application V_app, γ, α and application-set test), "
+        "rebuild the application on θ̂, estimate V''_app there, test whether the estimate's "
+        "confidence ellipsoid lies in the application set as the design's SDP did, sample the "
+        "probability that V_app(θ) ≤ 1/γ under θ ~ N(θ̂, cov) by closed-loop simulation, and give a "
+        "yes/no verdict (yes when that probability reaches α). Writes result.json to --out.",
+    )
+    p.add_argument("--estimate", required=True, help="identify's result.json or model.json")
+    p.add_argument("--scenario", required=True, help="the design scenario (file or built-in name)")
+    add_set_option(p, "experiment.gamma=30")
+    p.add_argument("--hessian-from", default=None, metavar="RESULT",
+                   help="use the design's V''_app (its result.json) instead of estimating it at θ̂")
+    p.add_argument("--samples", type=int, default=1000, help="draws θ ~ N(θ̂, cov) [1000]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws [0]")
+    p.add_argument("--jobs", type=int, default=1, help="processes for the simulations [1]")
+    add_scheduler_option(p)
+    p.add_argument("--out", "-o", default=None, help="output folder [results/check-SCENARIO]")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    import json
+
+    import numpy as np
+
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
+    from idmpc.application.check import check_against_scenario
+    from idmpc.cli.design_cmd import check_jobs, parse_overrides, resolve_jobs
+    from idmpc.identification import load_estimate
+    from idmpc.io import write_json
+    from idmpc.scenario.schema import load_scenario
+
+    t0 = time.perf_counter()
+    if args.samples < 0:
+        raise InputError(f"--samples must be ≥ 0, got {args.samples}", field="--samples")
+    if args.seed < 0:
+        raise InputError(f"--seed must be ≥ 0, got {args.seed}", field="--seed")
+    check_jobs(args.jobs)
+    est = load_estimate(args.estimate)
+    scenario = load_scenario(args.scenario, overrides=parse_overrides(args.overrides))
+    hessian = None
+    if args.hessian_from:
+        try:
+            hessian = np.asarray(json.loads(Path(args.hessian_from).read_text())["hessian"]["matrix"], float)
+        except (OSError, KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"--hessian-from {args.hessian_from}: no hessian.matrix of a design result "
+                             f"({type(exc).__name__}: {exc})", field="--hessian-from") from None
+    out = Path(args.out or f"results/check-{scenario.name}")
+    with RunFolder(out) as folder:
+        res = check_against_scenario(est, scenario, samples=args.samples, seed=args.seed,
+                                     jobs=resolve_jobs(args), hessian=hessian)
+        data = {"estimate": {"source": str(args.estimate), "names": list(est.model.names),
+                             "theta": est.theta, "std": est.std},
+                "scenario": scenario.name, "check": res.summary(),
+                "timing": {"total_seconds": time.perf_counter() - t0},
+                "provenance": provenance(seed=args.seed, runs=args.samples)}
+        folder.finish([write_json(out / "result.json", data)])
+    p = res.probability
+    print(f"{scenario.name}: V_app(θ) ≤ 1/γ = {1 / res.gamma:.4g} with probability {p:.3f} ± "
+          f"{res.probability_stderr:.3f} (α = {res.alpha}; quadratic {res.quadratic_probability:.3f}); "
+          f"confidence ellipsoid in the application set: {'yes' if res.contained else 'no'} "
+          f"(ratio {res.ellipsoid_ratio:.3g}"
+          + (f", boundary {res.boundary_ratio:.3g}" if res.boundary_ratio is not None else "") + ")")
+    print(f"  verdict: {'yes' if res.ok else 'no'} — the model is "
+          f"{'good enough' if res.ok else 'NOT good enough'} for the application")
+    for n in res.notes:
+        print(f"  note: {n}")
+    print(f"wrote {out}/result.json")
+    return 0
