@@ -12,7 +12,14 @@ Spectra (:mod:`idmpc.spectra`)
 Information and identification (:mod:`idmpc.identification`)
     :func:`information_matrix`, :func:`information_basis`,
     :func:`line_information_basis`, :func:`identify`, :func:`least_squares`,
-    :func:`pem`, :class:`Estimate`, :class:`ConfidenceEllipsoid`.
+    :func:`pem`, :class:`Estimate`, :class:`ConfidenceEllipsoid`, :func:`load_estimate`.
+Measured data and model validation
+    :class:`IOData`, :func:`load_data` (CSV, .npz, .mat, DataFrame), :func:`compare`
+    (simulation and k-step fit), :func:`residual_analysis` (whiteness and independence
+    tests), :func:`order_selection`, :func:`parse_structures` (``"oe(nb=2, nf=1:3)"``).
+Interop (:mod:`idmpc.models.interop`)
+    ``model.to_control()``, ``model.to_scipy()``, :func:`from_control`,
+    :func:`from_scipy`; :func:`as_feedback` (a fixed controller for a closed-loop experiment).
 Signals (:mod:`idmpc.signals`)
     :func:`white_noise`, :func:`prbs`, :func:`random_binary`, :func:`multisine`,
     :func:`realize`, :func:`realize_correlations`, :func:`sample_correlation`,
@@ -21,7 +28,8 @@ Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
     :class:`PController`, :class:`MPCSettings` (→ :class:`LinearMPC`),
     :func:`simulate_closed_loop`, :class:`ApplicationCost` (V_app),
     :func:`central_difference_hessian`, :func:`quadratic_fit_hessian`,
-    :func:`ellipsoid_hessian`, :func:`classification_agreement`.
+    :func:`ellipsoid_hessian`, :func:`classification_agreement`, :func:`application_check`
+    and :func:`check_against_scenario` (is an identified model good enough?).
 Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
     :class:`Plant`, :func:`get_plant`, :class:`NMPCSettings`, :func:`make_controller`
     (the compiled kernel whenever numba is available, else OSQP), :func:`mpc_problem`
@@ -58,6 +66,19 @@ _EXPORTS = {
     'get_plant': 'idmpc.plants',
     'simulate_mpc': 'idmpc.sim.nonlinear',
     'ApplicationCost': 'idmpc.application',
+    'ApplicationCheck': 'idmpc.application.check',
+    'application_check': 'idmpc.application.check',
+    'check_against_scenario': 'idmpc.application.check',
+    'IOData': 'idmpc.identification.data',
+    'load_data': 'idmpc.identification.data',
+    'load_estimate': 'idmpc.identification.estimate',
+    'compare': 'idmpc.identification.validate',
+    'residual_analysis': 'idmpc.identification.validate',
+    'order_selection': 'idmpc.identification.validate',
+    'parse_structures': 'idmpc.models.spec',
+    'from_control': 'idmpc.models.interop',
+    'from_scipy': 'idmpc.models.interop',
+    'as_feedback': 'idmpc.control.feedback',
     'HessianEstimate': 'idmpc.application',
     'central_difference_hessian': 'idmpc.application',
     'classification_agreement': 'idmpc.application',
