@@ -28,6 +28,15 @@ def test_swingup_example_catches_the_pendulum():
     assert float(re.search(r"\|θp − π\| = ([0-9.e+-]+)", out).group(1)) < 1e-3
 
 
+def test_design_to_experiment_example_walks_the_loop(tmp_path):
+    out = subprocess.run([sys.executable, str(EXAMPLES / "design_to_experiment.py"), str(tmp_path)],
+                         capture_output=True, text=True, timeout=300, check=True).stdout
+    assert re.search(r"verdict (yes|no): P\(V_app ≤ 1/γ\) = [0-9.]+", out)
+    for f in ("design/result.json", "input.csv", "rig.csv", "identify/model.json", "identify/residuals.png",
+              "check/check.png"):
+        assert (tmp_path / f).exists(), f
+
+
 def test_readme_python_blocks_run():
     """The README's library examples run as written (the documented entry points exist)."""
     import re

@@ -81,6 +81,43 @@ class ApplicationCheck:
     samples: int
     ok: bool
     notes: list = field(default_factory=list)
+    sampled_theta: np.ndarray | None = field(default=None, repr=False)
+    sampled_value: np.ndarray | None = field(default=None, repr=False)
+    boundary_points: np.ndarray | None = field(default=None, repr=False)
+
+    def plot(self, ax=None, dims: tuple[int, int] = (0, 1), names=None):
+        """The estimate's confidence ellipse, the application set and the sampled models
+        (good: V_app ≤ 1/γ, bad: above), projected on parameters ``dims``; returns the axis."""
+        import matplotlib.pyplot as plt
+
+        from idmpc.identification.estimate import ConfidenceEllipsoid
+
+        ax = plt.gca() if ax is None else ax
+        i, j = dims
+        names = names or [f"θ{k + 1}" for k in range(self.theta.size)]
+        if self.sampled_theta is not None:
+            good = np.isfinite(self.sampled_value) & (self.sampled_value <= 1.0 / self.gamma)
+            pts = self.sampled_theta
+            ax.plot(pts[good, i], pts[good, j], ".", ms=3, color="C2", alpha=0.6,
+                    label="sampled θ: V_app ≤ 1/γ")
+            ax.plot(pts[~good, i], pts[~good, j], "x", ms=4, color="C3", label="sampled θ: V_app > 1/γ")
+        E = ConfidenceEllipsoid(self.theta, self.covariance, self.alpha)
+        E.plot(ax, dims=dims, color="C0", label=f"confidence ellipsoid (α = {self.alpha})")
+        if np.linalg.eigvalsh(self.hessian).min() > 0:
+            Q = np.linalg.inv(self.gamma / 2.0 * self.hessian)   # {δ : δᵀ Q⁻¹ δ ≤ 1}
+            t = np.linspace(0.0, 2.0 * np.pi, 200)
+            Lq = np.linalg.cholesky(Q[np.ix_([i, j], [i, j])])   # its shadow on (i, j)
+            ring = self.theta[[i, j]] + np.column_stack((np.cos(t), np.sin(t))) @ Lq.T
+            ax.plot(ring[:, 0], ring[:, 1], color="C1", ls="--", label="application set (quadratic)")
+        if self.boundary_points is not None and self.boundary_points.size:
+            b = self.theta + self.boundary_points
+            ax.plot(b[:, i], b[:, j], "s", ms=3, color="C1", label="V_app = 1/γ (boundary points)")
+        ax.plot(self.theta[i], self.theta[j], "k+", ms=10, label="θ̂")
+        ax.set_xlabel(names[i])
+        ax.set_ylabel(names[j])
+        ax.set_title(f"P(V_app ≤ 1/γ) = {self.probability:.3f} → {'yes' if self.ok else 'no'}", fontsize=10)
+        ax.legend(fontsize=7, loc="best")
+        return ax
 
     def summary(self) -> dict:
         return {
@@ -154,10 +191,11 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
     q, _ = chi2_quantile(alpha, dof, H)
     L = np.linalg.cholesky(0.5 * (P + P.T))
     ratio_e = float(np.linalg.eigvalsh(q * gamma / 2.0 * (L.T @ H @ L)).max())
-    ratio_b = None
+    ratio_b, bpoints, thetas, v = None, None, None, None
     rng = np.random.default_rng(_checks.seed_sequence(seed, "seed"))
     if application_set in ("boundary", "both"):
         b = application_boundary(cost, H, gamma, n_directions=boundary_directions, seed=rng, jobs=jobs)
+        bpoints = b.deltas
         if b.deltas.shape[0]:
             m2 = np.einsum("ij,ij->i", b.deltas, np.linalg.solve(P, b.deltas.T).T)
             ratio_b = float(np.max(q / m2))
@@ -186,7 +224,7 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
         prob, se, ok = float("nan"), float("nan"), contained
         notes.append("no sampled probability (samples = 0): the verdict is the design's containment test")
     return ApplicationCheck(theta, P, gamma, alpha, q, H, ratio_e, ratio_b, application_set, bool(contained),
-                            prob, se, quad, samples, bool(ok), notes)
+                            prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints)
 
 
 def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, jobs: int = 1,

@@ -71,7 +71,9 @@ def run(args) -> int:
                 "scenario": scenario.name, "check": res.summary(),
                 "timing": {"total_seconds": time.perf_counter() - t0},
                 "provenance": provenance(seed=args.seed, runs=args.samples)}
-        folder.finish([write_json(out / "result.json", data)])
+        written = [_figure(out / "check.png", res, list(est.model.names)),
+                   write_json(out / "result.json", data)]
+        folder.finish(written)
     p = res.probability
     print(f"{scenario.name}: V_app(θ) ≤ 1/γ = {1 / res.gamma:.4g} with probability {p:.3f} ± "
           f"{res.probability_stderr:.3f} (α = {res.alpha}; quadratic {res.quadratic_probability:.3f}); "
@@ -82,5 +84,31 @@ def run(args) -> int:
           f"{'good enough' if res.ok else 'NOT good enough'} for the application")
     for n in res.notes:
         print(f"  note: {n}")
-    print(f"wrote {out}/result.json")
+    print(f"wrote {out}/result.json, check.png")
     return 0
+
+
+def _figure(path, res, names):
+    import io as _io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from idmpc.io import atomic_write_bytes
+
+    d = res.theta.size
+    pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]
+    cols = min(len(pairs), 3)
+    rows = -(-len(pairs) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 4.0 * rows), squeeze=False)
+    for ax, dims in zip(axes.flat, pairs, strict=False):
+        res.plot(ax, dims=dims, names=names)
+    for ax in list(axes.flat)[len(pairs):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
