@@ -176,7 +176,12 @@ class PolynomialModel:
 
     # ----------------------------------------------------------- transfer fns
     def transfer_functions(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        """((num_G, den_G), (num_H, den_H)) in powers of q⁻¹."""
+        """((num_G, den_G), (num_H, den_H)) in powers of q⁻¹.
+
+        Numerator and denominator may differ in length: these are q⁻¹ coefficients, not
+        the descending z powers of scipy.signal and python-control; use :meth:`to_scipy`
+        or :meth:`to_control` to hand the model to those.
+        """
         return (self.B, P.polymul(self.A, self.F_total)), (self.C, P.polymul(self.A, self.D))
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
