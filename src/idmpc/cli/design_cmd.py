@@ -130,18 +130,24 @@ def run(args) -> int:
                                 provenance=provenance(overrides=overrides, seed=seed, runs=runs))
         folder.finish(written)
     d, v = result.design, result.validation
-    print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g} vs white "
-          f"{d.white_noise_power:.4g} (ratio {d.power_ratio:.3g}); active: {', '.join(d.active)}")
+    white = (f" vs white {d.white_noise_power:.4g} (ratio {d.power_ratio:.3g})"
+             if d.white_noise_power is not None and d.power_ratio is not None else "")
+    print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g}{white}; "
+          f"active: {', '.join(d.active) or 'none'}")
     if v is not None:
         se = v.stderr
         line = (f"  validation, {v.runs} runs: V_app(θ̂) ≤ 1/γ in {v.fraction_app_ok:.3f} ± "
-                f"{se['fraction_app_ok']:.3f}" if v.fraction_app_ok is not None else
+                f"{se['fraction_app_ok']:.3f};" if v.fraction_app_ok is not None else
                 f"  validation, {v.runs} runs:")
-        line += (f"; θ̂ ∈ E_app {v.fraction_in_app_ellipsoid:.3f}, ∈ E_SI "
-                 f"{v.fraction_in_si_ellipsoid:.3f} (α = {scenario.experiment.alpha})")
+        if scenario.application.controller != "none":
+            line += f" θ̂ ∈ E_app {v.fraction_in_app_ellipsoid:.3f},"
+        line += f" θ̂ ∈ E_SI {v.fraction_in_si_ellipsoid:.3f} (α = {scenario.experiment.alpha})"
         if v.white_fraction_app_ok is not None:
             line += f"; white input of the same power: {v.white_fraction_app_ok:.3f}"
         print(line)
+        for name, c in result.constraint_checks.items():
+            print(f"  {name}: Monte Carlo variance of Ĝ at most {c['max_ratio']:.3f} ± {c['stderr']:.3f} "
+                  f"× the bound (worst at ω = {c['at_frequency']:.3g} rad/sample)")
     for note in result.notes:
         print(f"  note: {note}")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")

@@ -91,6 +91,11 @@ class MPCSettings:
         calculation u_ss,j = (r_{k+j+1} − d̂) / G(1) of the prediction model — offset-free
         under a constant disturbance and model error for any input weight (needs
         G(1) ≠ 0; an integrating model's u_ss is 0, as with "zero").
+    estimator : {"observer", "state"}
+        How the MPC knows where the plant is: "observer" (the thesis's MPC) estimates an
+        output disturbance d̂ from the measured output; "state" measures the plant's state
+        (FIR and ARX models, whose state is past inputs and outputs) with no disturbance
+        estimate — the MPC of a rig whose state is measured.
     engine : {"auto", "kernel", "osqp"}
         Solver of the constrained QP: the compiled Riccati kernel (the active set for
         input and rate bounds, the interior point with output bounds; "auto" uses it
@@ -109,8 +114,12 @@ class MPCSettings:
     max_iter: int = 4000
     engine: str = "auto"
     input_target: str = "zero"
+    estimator: str = "observer"
 
     def __post_init__(self):
+        if self.estimator not in ("observer", "state"):
+            raise InputError(f"estimator must be 'observer' or 'state', got {self.estimator!r}",
+                             field="estimator")
         if self.engine not in ("auto", "kernel", "osqp"):
             raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}",
                              field="engine")
@@ -203,7 +212,7 @@ class LinearMPC:
 
         self.model = model
         self.settings = settings
-        self.pm = pm = prediction_model(model)
+        self.pm = pm = prediction_model(model, settings.estimator)
         self.problem = linear_problem(pm, settings, float(getattr(model, "Ts", 1.0) or 1.0))
         self.stage = linear_stage(self.problem, pm.A, pm.B)
         self._aug = self.stage.iu >= 0

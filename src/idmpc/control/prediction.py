@@ -18,6 +18,12 @@ measurement y_k, and then updates the memory with the applied input u_k:
   the same for na = 1 and keeps the estimate's recursion stable.)
 * Any other model (OE, state space, grey box): the model's own state driven by
   the applied inputs, d̂ = y_k − C x̂_k (an output disturbance, as for FIR).
+
+``estimator="state"`` is the MPC that measures the plant's state instead: no disturbance
+estimate (d̂ ≡ 0), s₀ from the measured signals. It exists for FIR and ARX models, whose
+state *is* measured signals (past inputs; past outputs and inputs) in coordinates that do
+not depend on θ; for other models the state's coordinates change with θ and there is no
+"true state" for a controller of another θ to measure.
 """
 
 from __future__ import annotations
@@ -85,7 +91,7 @@ def _shift(n: int) -> np.ndarray:
     return S
 
 
-def _fir(model) -> PredictionModel:
+def _fir(model, observer: bool = True) -> PredictionModel:
     b, nk = model.theta[model._slice("b")], model.nk
     if nk < 1:
         raise InputError("MPC needs a strictly proper model (nk ≥ 1): u_k cannot affect y_k")
@@ -93,11 +99,12 @@ def _fir(model) -> PredictionModel:
     C = np.zeros(n)
     C[nk - 1 :] = b  # slot m−1 holds u_{k−m}
     A, B = _shift(n), np.eye(n)[0]
-    return PredictionModel(A=A, B=B, C=C, Sm=np.eye(n), Sy=np.zeros(n), Dm=-C, Dy=1.0,
-                           Am=A, Bmy=np.zeros(n), Bmu=B, uprev=0, kind="fir")
+    return PredictionModel(A=A, B=B, C=C, Sm=np.eye(n), Sy=np.zeros(n),
+                           Dm=-C if observer else np.zeros(n), Dy=1.0 if observer else 0.0,
+                           Am=A, Bmy=np.zeros(n), Bmu=B, uprev=0, kind="fir" if observer else "fir-state")
 
 
-def _arx(model) -> PredictionModel:
+def _arx(model, observer: bool = True) -> PredictionModel:
     a, b, nk = model.theta[model._slice("a")], model.theta[model._slice("b")], model.nk
     if nk < 1:
         raise InputError("MPC needs a strictly proper model (nk ≥ 1): u_k cannot affect y_k")
@@ -133,6 +140,8 @@ def _arx(model) -> PredictionModel:
     Dm = -pred
     Dm[idd] += 1.0
     Dy = 1.0
+    if not observer:   # the state measured: w = y, no disturbance estimate
+        Dm, Dy = np.zeros(nm), 0.0
     # s₀: w_{k−i} = y_{k−i} − d̂_k (i = 0 … na−1), u lags copied
     Sm = np.zeros((n, nm))
     Sy = np.zeros(n)
@@ -154,7 +163,7 @@ def _arx(model) -> PredictionModel:
     Am[idd] = Dm
     Bmy[idd] = Dy
     return PredictionModel(A=A, B=B, C=C, Sm=Sm, Sy=Sy, Dm=Dm, Dy=Dy, Am=Am, Bmy=Bmy, Bmu=Bmu,
-                           uprev=iu, kind="arx")
+                           uprev=iu, kind="arx" if observer else "arx-state")
 
 
 def _statespace(model) -> PredictionModel:
@@ -172,13 +181,24 @@ def _statespace(model) -> PredictionModel:
                            Dy=1.0, Am=Am, Bmy=np.zeros(nm), Bmu=Bmu, uprev=n, kind="statespace")
 
 
-def prediction_model(model) -> PredictionModel:
-    """The MPC prediction form of ``model`` (FIR, ARX, or any other linear model)."""
+def prediction_model(model, estimator: str = "observer") -> PredictionModel:
+    """The MPC prediction form of ``model`` (FIR, ARX, or any other linear model).
+
+    ``estimator``: "observer" (an output-disturbance estimate, as above) or "state" (the
+    plant's state measured, d̂ ≡ 0: FIR and ARX models only).
+    """
+    if estimator not in ("observer", "state"):
+        raise InputError(f"estimator must be 'observer' or 'state', got {estimator!r}", field="estimator")
+    observer = estimator == "observer"
     structure = getattr(model, "structure", None)
     if structure == "fir" or (getattr(model, "is_linear_regression", False) and model.na == 0):
-        return _fir(model)
+        return _fir(model, observer)
     if structure == "arx" or getattr(model, "is_linear_regression", False):
-        return _arx(model)
+        return _arx(model, observer)
+    if not observer:
+        raise InputError(f"estimator 'state' needs a FIR or ARX model, whose state is measured signals; "
+                         f"a {structure or type(model).__name__} model's state has coordinates that "
+                         "depend on θ, so use estimator 'observer'", field="estimator")
     if not hasattr(model, "freqresp"):
         raise DimensionError(f"cannot build an MPC prediction model from {type(model).__name__}")
     return _statespace(model)

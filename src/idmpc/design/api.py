@@ -70,6 +70,15 @@ def _slack(kind_tuple) -> float | None:
         if hi is not None:
             s.append((hi - v) / max(abs(hi), 1e-12))
         return float(min(s))
+    if kind == "variance":   # 1 − max_ω Var G(ω)/bound(ω), from the information at the optimum
+        _, I_expr, dG, scale = kind_tuple
+        Iv = np.asarray(I_expr.value, dtype=float)
+        try:
+            sol = np.linalg.solve(0.5 * (Iv + Iv.T), dG.T)
+        except np.linalg.LinAlgError:
+            return None
+        ratio = np.real(np.einsum("ji,ij->j", dG.conj(), sol)) * scale
+        return float(1.0 - np.max(ratio))
     return None
 
 

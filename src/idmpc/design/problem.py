@@ -228,7 +228,10 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
                                [np.zeros((d, d)), TIT, gi[:, None]],
                                [gr[None, :], gi[None, :], np.array([[beta]])]])
                 items.append(lambda s, blk=blk: 0.5 * (blk + blk.T) + s * np.eye(2 * d + 1) >> 0)
-            group(con.name, items, lambda: ("none",))
+            keep = con.weight > 0
+            # Var G(ω_j) · |W|² / bound_j = Γ* (N I/λ₀)⁻¹ Γ |W|²/bound_j ≤ 1 after the solve
+            group(con.name, items, lambda dG=dG[keep], scale=lam * con.weight[keep] / (N * con.bound[keep]):
+                  ("variance", I_expr, dG, scale))
         elif isinstance(con, PowerBound):
             P = power[con.signal]
             items = []

@@ -38,6 +38,7 @@ class ExperimentDesign:
     notes: list = field(default_factory=list)
     seed: int | None = None    # the root seed that ran (the scenario's unless overridden)
     runs: int | None = None    # the Monte Carlo size that ran
+    constraint_checks: dict = field(default_factory=dict)   # design promises checked by Monte Carlo
 
     def to_dict(self) -> dict:
         from idmpc.design.realization import signal_record
@@ -67,6 +68,13 @@ class ExperimentDesign:
         }
         if self.validation is not None:
             out["validation"] = self.validation.summary()
+            if self.constraint_checks:
+                out["validation"]["constraints"] = self.constraint_checks
+            if s.application.controller == "none":   # no application set to be inside
+                for key in ("fraction_in_app_ellipsoid", "white_fraction_in_app_ellipsoid"):
+                    out["validation"][key] = None
+        if s.application.controller == "none":
+            out["hessian"] = None
         return out
 
 
@@ -155,7 +163,10 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     app = s.application
     cost = None
     t = time.perf_counter()
-    if app.controller == "hessian":
+    if app.controller == "none":   # no application: only the design's own constraints
+        H = np.zeros((model.n_params, model.n_params))
+        hess = None
+    elif app.controller == "hessian":
         H = np.array(app.hessian, dtype=float)
         if H.shape != (model.n_params, model.n_params):
             raise InputError(f"application.hessian must be {model.n_params}×{model.n_params} for "
@@ -192,9 +203,10 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     controller = LinearFeedback(ex.controller_num, ex.controller_den) if ex.loop == "closed" else None
     experiment = Experiment(ex.N, lam, controller)
     family = s.design.build_family(ex.N)
-    q, k = chi2_quantile(ex.alpha, ex.dof, H)
+    # without an application the quantile is that of E_SI itself (all d directions)
+    q, k = chi2_quantile(ex.alpha, ex.dof if app.controller != "none" else "full", H)
     app_cons = []
-    if s.design.application_set in ("ellipsoid", "both"):
+    if app.controller != "none" and s.design.application_set in ("ellipsoid", "both"):
         app_cons.append(ApplicationEllipsoid(H, ex.gamma, ex.alpha, ex.dof))
     boundary = None
     if s.design.application_set in ("boundary", "both"):
@@ -256,9 +268,40 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
             notes.append(f"singular design: the input excites rank {validation.min_rank} of "
                          f"{model.n_params} parameter directions; identification returned the "
                          "minimum-norm deviation from θ₀ in the unexcited ones")
+    checks = _check_variance_bounds(model, extra, validation, notes) if validation is not None else {}
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
-                            signal, validation, q, k, timing, notes, seed=seed, runs=runs)
+                            signal, validation, q, k, timing, notes, seed=seed, runs=runs,
+                            constraint_checks=checks)
+
+
+def _check_variance_bounds(model, constraints, validation, notes) -> dict:
+    """Monte Carlo check of frequency-wise variance bounds: the sample variance of Ĝ(e^{iω})
+    over the validation's estimates against the bound (the design's promise is asymptotic)."""
+    from idmpc.design import FrequencyVariance
+
+    out = {}
+    est = getattr(validation, "estimates", None)
+    for con in constraints:
+        if not isinstance(con, FrequencyVariance) or est is None:
+            continue
+        good = est[np.all(np.isfinite(est), axis=1)]
+        if good.shape[0] < 2:
+            continue
+        G = np.array([model.with_theta(th).freqresp(con.frequencies)[0] for th in good])  # (M, n_ω)
+        var = np.mean(np.abs(G - G.mean(axis=0)) ** 2, axis=0) * good.shape[0] / (good.shape[0] - 1)
+        ratio = var * con.weight / con.bound
+        j = int(np.argmax(ratio))
+        # the sample variance of M draws has relative standard error ≈ √(2/(M − 1)) (Gaussian)
+        se = float(ratio[j] * np.sqrt(2.0 / (good.shape[0] - 1)))
+        # (the maximum over the grid of noisy ratios leans high: a conservative check)
+        out[con.name] = {"max_ratio": float(ratio[j]), "stderr": se,
+                         "at_frequency": float(con.frequencies[j]), "runs": int(good.shape[0])}
+        if ratio[j] > 1.0 + 3.0 * se:
+            notes.append(f"{con.name}: the Monte Carlo variance of Ĝ at ω = {con.frequencies[j]:.3g} is "
+                         f"{ratio[j]:.3g} × the bound (± {se:.2g}): the asymptotic variance formula is "
+                         "optimistic at this N and power")
+    return out
 
 
 def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.jsonl"):
@@ -307,7 +350,8 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
         from idmpc import plotting
 
         try:
-            paths.append(plotting.ellipses_figure(out / "ellipses.png", result))
+            if result.scenario.application.controller != "none":   # no application set to draw
+                paths.append(plotting.ellipses_figure(out / "ellipses.png", result))
             paths.append(plotting.spectrum_figure(out / "spectrum.png", result))
             if result.cost is not None:
                 paths.append(plotting.hessian_figure(out / "hessian.png", result,

@@ -255,7 +255,7 @@ class ReferenceSpec:
 class ApplicationSpec:
     """[application]: the controller that will use the model, and how V_app measures it."""
 
-    controller: str = "mpc"            # "p" | "mpc" | "hessian"
+    controller: str = "mpc"            # "p" | "mpc" | "hessian" | "none" (no application)
     gain: float = 1.0                  # P
     horizon: int = 10                  # MPC
     input_weight: float = 0.01
@@ -268,12 +268,13 @@ class ApplicationSpec:
     hessian: tuple[tuple[float, ...], ...] | None = None  # controller = "hessian": V''_app given
     engine: str = "auto"               # MPC QP: "auto" (compiled kernel when it applies) | "kernel" | "osqp"
     input_target: str = "zero"         # MPC: "zero" (λ_u u², the thesis) | "steady_state" (offset-free)
+    estimator: str = "observer"        # MPC: "observer" (output-disturbance estimate) | "state" (measured)
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
 
     _USES: typing.ClassVar[dict] = {"p": {"gain", "semantics", "metric", "reference"},
              "mpc": {"horizon", "input_weight", "rate_weight", "u_bounds", "du_bounds", "y_bounds",
-                     "semantics", "metric", "engine", "input_target", "reference"},
-             "hessian": {"hessian"}}
+                     "semantics", "metric", "engine", "input_target", "estimator", "reference"},
+             "hessian": {"hessian"}, "none": set()}
 
     def unused_fields(self) -> set[str]:
         """Fields the chosen controller does not read."""
@@ -282,8 +283,8 @@ class ApplicationSpec:
 
     def __post_init__(self):
         w = "application"
-        if self.controller not in ("p", "mpc", "hessian"):
-            _fail(f"{w}.controller", f"must be 'p', 'mpc' or 'hessian', got {self.controller!r}")
+        if self.controller not in ("p", "mpc", "hessian", "none"):
+            _fail(f"{w}.controller", f"must be 'p', 'mpc', 'hessian' or 'none', got {self.controller!r}")
         if self.hessian is not None:   # a ragged or non-numeric matrix is named as such
             _check_hessian(self.hessian, f"{w}.hessian")
         _check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
@@ -294,7 +295,7 @@ class ApplicationSpec:
             _fail(f"{w}.metric", f"must be 'mse' or 'stationary', got {self.metric!r}")
         if self.controller == "hessian" and self.hessian is None:
             _fail(f"{w}.hessian", "is required when controller = 'hessian' (the V''_app matrix)")
-        if self.controller != "hessian":   # the controller's own checks, once, in the library
+        if self.controller in ("p", "mpc"):   # the controller's own checks, once, in the library
             self.controller_spec()
 
     def controller_spec(self):
@@ -306,7 +307,7 @@ class ApplicationSpec:
             return MPCSettings(horizon=self.horizon, input_weight=self.input_weight,
                                rate_weight=self.rate_weight, u_bounds=self.u_bounds,
                                du_bounds=self.du_bounds, y_bounds=self.y_bounds, engine=self.engine,
-                               input_target=self.input_target)
+                               input_target=self.input_target, estimator=self.estimator)
         except ValueError as exc:
             f, msg = getattr(exc, "field", None), str(exc)
             if not f:
@@ -568,6 +569,20 @@ class Scenario:
         if d.period is not None and d.period > ex.N:
             _fail("design.period", f"must be ≤ experiment.N = {ex.N} (one period of the multisine "
                   f"must fit in the experiment), got {d.period}")
+        if app.controller == "mpc" and app.estimator == "state" and m.structure not in ("fir", "arx"):
+            _fail("application.estimator", f"'state' needs a FIR or ARX model, whose state is measured "
+                  f"signals; a {m.structure} model's state has coordinates that depend on θ: use "
+                  "'observer'")
+        if app.controller == "none":
+            if d.application_set != "ellipsoid":
+                _fail("design.application_set", "'boundary' and 'both' need a controller to simulate; "
+                      "with application.controller = 'none' there is no application set")
+            if d.objective in ("input_power", "output_power", "reference_power", "weighted") \
+                    and not d.constraints:
+                _fail("design.constraints", "with no application (application.controller = 'none') "
+                      "and a power objective nothing asks for information, so the least power is zero: "
+                      "add constraints (a variance bound, a minimum power, an excitation floor) or use "
+                      "an A-, D- or E-optimal objective with design.power_budget")
         if app.controller == "hessian":
             shape = (len(app.hessian), len(app.hessian[0]) if app.hessian else 0)
             if shape != (k, k):
