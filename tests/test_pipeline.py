@@ -187,7 +187,8 @@ def test_killed_validation_resumes_to_the_uninterrupted_result(tmp_path, sig):
 
     scen = tmp_path / "s.toml"
     scen.write_text(SCENARIO.format(name="cut", seed=4))
-    args = ["design", str(scen), "--mc", "1200", "--no-figures"]
+    # (the validation's resume is under test: the least-white-power search is left out)
+    args = ["design", str(scen), "--mc", "1200", "--no-figures", "--set", "validation.power_runs=0"]
     assert main([*args, "--out", str(tmp_path / "ref")]) == 0
     ref = json.loads((tmp_path / "ref" / "result.json").read_text())["validation"]
     out = tmp_path / "cut"

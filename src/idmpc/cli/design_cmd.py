@@ -145,6 +145,13 @@ def run(args) -> int:
         if v.white_fraction_app_ok is not None:
             line += f"; white input of the same power: {v.white_fraction_app_ok:.3f}"
         print(line)
+        for kind, e in result.empirical_power.items():
+            if e.value is None:
+                print(f"  least {kind} power meeting α: none up to the largest power tried")
+                continue
+            print(f"  least {kind} power meeting α in the Monte Carlo: {e.value:.4g} [{e.lower:.4g}, "
+                  f"{e.upper:.4g}] ({e.runs} runs per power; designed {d.designed_power:.4g}, empirical "
+                  f"ratio {e.value / d.designed_power:.3g})" if d.designed_power > 0 else "")
         for name, c in result.constraint_checks.items():
             print(f"  {name}: Monte Carlo variance of Ĝ at most {c['max_ratio']:.3f} ± {c['stderr']:.3f} "
                   f"× the bound (worst at ω = {c['at_frequency']:.3g} rad/sample)")

@@ -39,6 +39,7 @@ class ExperimentDesign:
     seed: int | None = None    # the root seed that ran (the scenario's unless overridden)
     runs: int | None = None    # the Monte Carlo size that ran
     constraint_checks: dict = field(default_factory=dict)   # design promises checked by Monte Carlo
+    empirical_power: dict = field(default_factory=dict)     # "white"/"prbs" → EmpiricalPower
 
     def to_dict(self) -> dict:
         from idmpc.design.realization import signal_record
@@ -70,6 +71,11 @@ class ExperimentDesign:
             out["validation"] = self.validation.summary()
             if self.constraint_checks:
                 out["validation"]["constraints"] = self.constraint_checks
+            for kind, res in self.empirical_power.items():
+                out["validation"][f"{kind}_power_for_alpha"] = res.summary()
+            white = self.empirical_power.get("white")
+            if white is not None and white.value is not None and d.designed_power > 0:
+                out["design"]["empirical_power_ratio"] = white.value / d.designed_power
             if s.application.controller == "none":   # no application set to be inside
                 for key in ("fraction_in_app_ellipsoid", "white_fraction_in_app_ellipsoid"):
                     out["validation"][key] = None
@@ -268,11 +274,61 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
             notes.append(f"singular design: the input excites rank {validation.min_rank} of "
                          f"{model.n_params} parameter directions; identification returned the "
                          "minimum-norm deviation from θ₀ in the unexcited ones")
+    if validation is not None:
+        si, se_si = validation.fraction_in_si_ellipsoid, validation.stderr["fraction_in_si_ellipsoid"]
+        if si < ex.alpha - 3 * se_si:
+            notes.append(f"θ̂ lies in the identification ellipsoid E_SI in {si:.3f} ± {se_si:.3f} of the "
+                         f"runs, more than 3 standard errors below α = {ex.alpha}: the asymptotic covariance "
+                         f"λ₀ (N I)⁻¹ is optimistic at N = {ex.N} and this power")
     checks = _check_variance_bounds(model, extra, validation, notes) if validation is not None else {}
+    empirical = {}
+    if validation is not None and app.controller != "none" and s.validation.power_runs:
+        t = time.perf_counter()
+        empirical = _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, progress,
+                                      notes, validation)
+        timing["empirical_power_seconds"] = time.perf_counter() - t
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
                             signal, validation, q, k, timing, notes, seed=seed, runs=runs,
-                            constraint_checks=checks)
+                            constraint_checks=checks, empirical_power=empirical)
+
+
+def _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, progress, notes,
+                      validation) -> dict:
+    """The least white and PRBS powers meeting α by Monte Carlo, and what they say of the design."""
+    from idmpc.validation.power import least_power_for_alpha
+
+    ex = s.experiment
+    runs = max(min(s.validation.power_runs, validation.runs), 2)   # never more than the validation's
+    start = design.designed_power if design.designed_power > 0 else 1.0
+    out = {}
+    for i, kind in enumerate(("white", "prbs")):
+        _phase(progress, f"least {kind} power meeting α: bisection, {runs} runs per power …")
+        res = least_power_for_alpha(model, lam, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost,
+                                    hessian=H if cost is None else None, kind=kind, runs=runs, start=start,
+                                    controller=controller, seed=np.random.SeedSequence([seed, 2 + i]),
+                                    jobs=jobs)
+        out[kind] = res
+    white = out["white"]
+    P = design.designed_power
+    if white.value is not None and P > 0:
+        ratio = white.value / P
+        if white.upper is not None and white.upper < P:
+            notes.append(f"empirically the design is not cheaper than white noise: white noise of power "
+                         f"{white.value:.4g} [{white.lower:.4g}, {white.upper:.4g}] already meets α in the "
+                         f"Monte Carlo, below the designed {P:.4g} (ratio {ratio:.3g}); the guaranteed "
+                         f"ratio {design.power_ratio:.3g} compares sufficient conditions, not what white "
+                         "noise needs")
+        elif white.lower is not None and white.lower <= P:
+            notes.append(f"empirically the design and white noise need about the same power: white "
+                         f"{white.value:.4g} [{white.lower:.4g}, {white.upper:.4g}] against the designed "
+                         f"{P:.4g}")
+    fr = validation.fraction_app_ok
+    if fr is not None and fr < ex.alpha - 3 * validation.stderr["fraction_app_ok"]:
+        notes.append(f"the Monte Carlo fraction with V_app(θ̂) ≤ 1/γ is {fr:.3f} ± "
+                     f"{validation.stderr['fraction_app_ok']:.3f}, more than 3 standard errors below "
+                     f"α = {ex.alpha}: the asymptotic theory is optimistic at N = {ex.N} and this power")
+    return out
 
 
 def _check_variance_bounds(model, constraints, validation, notes) -> dict:

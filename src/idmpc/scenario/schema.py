@@ -522,12 +522,16 @@ class ValidationSpec:
 
     runs: int = 1000
     white: bool = True
+    power_runs: int = 200    # runs per power of the least white/PRBS power search (0: skip it)
 
     def __post_init__(self):
         _check_fields(self, "validation")
         if self.runs < 0 or self.runs == 1:
             _fail("validation.runs", f"must be 0 (no validation) or ≥ 2 (a fraction needs a spread), "
                   f"got {self.runs}")
+        if self.power_runs < 0 or self.power_runs == 1:
+            _fail("validation.power_runs", "must be 0 (no search for the least white/PRBS power) or ≥ 2, "
+                  f"got {self.power_runs}")
 
     def unused_fields(self) -> set[str]:
         return set()

@@ -67,7 +67,10 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
     t0 = time.perf_counter()
     row = {"point": overrides}
     try:
-        sc = parse_scenario(scenario.to_dict(), overrides=overrides)
+        # the least-white-power search multiplies a point's cost several times: a sweep runs
+        # it only where the grid asks (validation.power_runs among its keys)
+        extra = {} if "validation.power_runs" in overrides else {"validation.power_runs": 0}
+        sc = parse_scenario(scenario.to_dict(), overrides={**extra, **overrides})
         r = design_experiment(sc, runs=runs, jobs=jobs)
     except (InfeasibleDesignError, SolverError, UnstableClosedLoopError) as exc:
         row.update(status="failed", error=str(exc), seconds=time.perf_counter() - t0)
@@ -81,6 +84,8 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
                    fraction_in_si_ellipsoid=v.fraction_in_si_ellipsoid,
                    white_fraction_app_ok=v.white_fraction_app_ok,
                    stderr_app_ok=v.stderr.get("fraction_app_ok"))
+        for kind, e in r.empirical_power.items():
+            row[f"{kind}_power_for_alpha"] = e.value
     return row
 
 

@@ -1,0 +1,213 @@
+"""The saving a Monte Carlo shows: the least white-noise (or PRBS) power that meets α.
+
+A design's headline ratio compares its power with the white noise that meets the *same
+sufficient condition* (the application ellipsoid), not with the white noise that actually
+meets the requirement. This module measures the latter: the least power P at which
+identification experiments with a white (or PRBS) input of power P give V_app(θ̂) ≤ 1/γ in
+a fraction ≥ α of runs.
+
+Each of M runs draws its own unit-power input realization w_m (a white sequence, or a
+maximum-length PRBS with a random phase) and its noise e_m once; the experiment at power P
+uses √P·w_m with the same e_m (common random numbers), so the fraction f(P) is a smooth,
+nearly monotone function of P and a bisection on log P is meaningful. The answer comes
+with an interval: ``lower`` is where f(P) + z·se(P) first reaches α, ``upper`` where
+f(P) − z·se(P) does (se the binomial standard error; z = 1.96 by default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import InputError
+from idmpc.identification.fit import identify
+from idmpc.parallel import parallel_map
+
+__all__ = ["EmpiricalPower", "least_power_for_alpha"]
+
+
+@dataclass(frozen=True, eq=False)
+class EmpiricalPower:
+    """The least power meeting α in a Monte Carlo (:func:`least_power_for_alpha`).
+
+    Attributes
+    ----------
+    kind : str
+        "white" or "prbs".
+    value : float or None
+        Least power with f(P) ≥ α, to the bisection's resolution (None when even the
+        largest power tried falls short).
+    lower, upper : float or None
+        The interval from f ± z·se (see the module docstring).
+    runs : int
+        M.
+    alpha : float
+    evaluations : list of (float, float)
+        (P, f(P)) at every power tried, in order.
+    """
+
+    kind: str
+    value: float | None
+    lower: float | None
+    upper: float | None
+    runs: int
+    alpha: float
+    evaluations: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        return {"value": self.value, "lower": self.lower, "upper": self.upper, "runs": self.runs,
+                "alpha": self.alpha, "kind": self.kind,
+                "evaluations": [[p, f] for p, f in self.evaluations]}
+
+
+@dataclass(frozen=True, eq=False)
+class _Runs:
+    """f(P) contributions of a block of runs (picklable for the parallel map)."""
+
+    model: object
+    lambda0: float
+    cost: object | None
+    hessian: np.ndarray
+    gamma: float
+    N: int
+    kind: str
+    controller: object | None
+
+    def _unit_input(self, rng) -> np.ndarray:
+        if self.kind == "white":
+            return rng.standard_normal(self.N)
+        from idmpc.signals import prbs
+
+        order = max(2, int(np.ceil(np.log2(self.N + 1))))
+        seq = prbs(2**order - 1, order=order, seed=int(rng.integers(1, 2**31))).values
+        shift = int(rng.integers(seq.size))
+        return np.resize(np.roll(seq, shift), self.N)   # ±1, a random phase of the m-sequence
+
+    def __call__(self, job):
+        seeds, powers = job
+        from idmpc.validation.design import closed_loop_experiment
+
+        th0 = np.asarray(self.model.theta, dtype=float)
+        out = np.zeros((len(seeds), len(powers)), dtype=bool)
+        for i, s in enumerate(seeds):
+            rng = np.random.default_rng(s)
+            w = self._unit_input(rng)
+            e = np.sqrt(self.lambda0) * rng.standard_normal(self.N)
+            for j, P in enumerate(powers):
+                x = np.sqrt(P) * w
+                if self.controller is None:
+                    y, u = self.model.simulate(x, e), x
+                else:
+                    y, u = closed_loop_experiment(self.model, self.controller, x, e)
+                try:
+                    theta = identify(self.model, y, u, allow_singular=True).theta
+                except (ValueError, RuntimeError):
+                    continue
+                if self.cost is None:   # a given V''_app: the quadratic application set
+                    d = theta - th0
+                    out[i, j] = 0.5 * d @ self.hessian @ d <= 1.0 / self.gamma
+                    continue
+                try:
+                    with np.errstate(all="ignore"):
+                        out[i, j] = float(self.cost(theta)) <= 1.0 / self.gamma
+                except (ValueError, RuntimeError, np.linalg.LinAlgError):
+                    out[i, j] = False
+        return out
+
+
+def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma: float, cost=None,
+                          hessian=None, kind: str = "white", runs: int = 200, start: float = 1.0,
+                          controller=None, seed=None, jobs: int = 1, z: float = 1.96,
+                          steps: int = 7) -> EmpiricalPower:
+    """The least power of a white or PRBS excitation that meets the requirement in ≥ α of runs.
+
+    Parameters
+    ----------
+    model : idmpc model
+        The true system θ₀ (also the identified structure).
+    lambda0 : float
+        Noise variance.
+    N : int
+        Experiment length.
+    alpha, gamma : float
+        The requirement: V_app(θ̂) ≤ 1/γ in a fraction ≥ α.
+    cost : ApplicationCost, optional
+        V_app; without it ``hessian`` (V''_app) defines the quadratic application set.
+    kind : {"white", "prbs"}
+    runs : int
+        M experiments per power (the same M realizations at every power).
+    start : float
+        A power to start the search from (e.g. the design's); the bracket grows by ×4
+        steps from there.
+    controller : LinearFeedback, optional
+        Closed-loop experiment u = r − C(q) y: the excitation is the reference.
+    seed : seed
+    jobs : int
+    z : float
+        Normal quantile of the interval (1.96: 95 %).
+    steps : int
+        Bisection steps on log P for each of value, lower and upper (each halves the
+        bracket's ratio: the answer to a factor 4^(1/2^steps) of the bracket).
+    """
+    alpha = _checks.probability(alpha, "alpha")
+    gamma = _checks.positive(gamma, "gamma")
+    runs = _checks.integer(runs, "runs", minimum=2)
+    if kind not in ("white", "prbs"):
+        raise InputError(f"kind must be 'white' or 'prbs', got {kind!r}", field="kind")
+    if cost is None and hessian is None:
+        raise InputError("give the application cost or its Hessian", field="cost")
+    start = _checks.positive(start, "start")
+    H = np.zeros((model.n_params,) * 2) if hessian is None else np.asarray(hessian, dtype=float)
+    task = _Runs(model, float(lambda0), cost, H, gamma, int(N), kind, controller)
+    children = _checks.seed_sequence(seed, "seed").spawn(runs)
+    blocks = [children[i:i + 25] for i in range(0, runs, 25)]
+    cache: dict[float, float] = {}
+
+    def fractions(powers):
+        new = [p for p in powers if p not in cache]
+        if new:
+            parts = parallel_map(task, [(b, new) for b in blocks], jobs=jobs)
+            f = np.vstack(parts).mean(axis=0)
+            cache.update(zip(new, f.tolist(), strict=True))
+        return [cache[p] for p in powers]
+
+    def score(p, shift):
+        f = fractions([p])[0]
+        return f + shift * np.sqrt(max(f * (1 - f), 1.0 / runs) / runs)
+
+    # a bracket [lo, hi] with f(lo) < α ≤ f(hi) for the most demanding threshold (upper)
+    lo, hi = start / 4.0, start
+    for _ in range(12):
+        if score(hi, -z) >= alpha:
+            break
+        lo, hi = hi, hi * 4.0
+    else:
+        return EmpiricalPower(kind, None, None, None, runs, alpha, sorted(cache.items()))
+    for _ in range(12):
+        if score(lo, +z) < alpha:
+            break
+        if score(lo, -z) >= alpha:   # lo meets even the demanding threshold: a tighter bracket
+            hi = lo
+        lo /= 4.0
+    else:   # even a tiny power meets α: the requirement is met by the noise alone
+        return EmpiricalPower(kind, lo, 0.0, lo, runs, alpha, sorted(cache.items()))
+
+    def crossing(shift):
+        """(a, b): the last power below and the first above the threshold's crossing."""
+        a, b = lo, hi
+        for _ in range(steps):
+            mid = float(np.sqrt(a * b))
+            if score(mid, shift) >= alpha:
+                b = mid
+            else:
+                a = mid
+        return a, b
+
+    # the interval's ends are taken on their outer sides (it covers the bisection's own
+    # resolution), the value at the middle of its final bracket
+    value = float(np.sqrt(np.prod(crossing(0.0))))
+    lower, upper = crossing(+z)[0], crossing(-z)[1]
+    return EmpiricalPower(kind, value, min(lower, value), max(upper, value), runs, alpha,
+                          sorted(cache.items()))
