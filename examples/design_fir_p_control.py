@@ -1,4 +1,4 @@
-"""Least-costly experiment for a P controller on an FIR model (THEORY §9's oracle).
+"""Least-costly experiment for a P controller on an FIR model (theory §9's oracle).
 
 V_app is the stationary relative error of the closed loop; its Hessian is c·11ᵀ, so
 the cheapest input is a DC level and white noise needs nb = 3 times more power.

@@ -1,4 +1,4 @@
-"""V_app and its Hessian estimators against closed forms (THEORY §9)."""
+"""V_app and its Hessian estimators against closed forms (theory §9)."""
 
 import warnings
 from dataclasses import dataclass

@@ -165,7 +165,7 @@ def test_p_control_stationary_value():
 
 
 def _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev):
-    """The MPC of THEORY §8 written independently of idmpc's QP assembly."""
+    """The MPC of theory §8 written independently of idmpc's QP assembly."""
     n = pm.n_states
     s = cp.Variable((T + 1, n))
     u = cp.Variable(T)

@@ -1,4 +1,4 @@
-"""Input design against closed-form optima (THEORY §9) and independent formulations."""
+"""Input design against closed-form optima (theory §9) and independent formulations."""
 
 import cvxpy as cp
 import numpy as np

@@ -52,3 +52,21 @@ def test_readme_python_blocks_run():
 
     upright_error = (run.x[-1, 0] - np.pi + np.pi) % (2 * np.pi) - np.pi   # wrapped
     assert run.status == "completed" and abs(upright_error) < 1e-3      # the swing-up caught it
+
+
+def test_documentation_links_stay_in_the_repository():
+    """Every relative link of README.md and docs/ names a file that exists in the repository,
+    and no docstring cites a document outside it."""
+    root = EXAMPLES.parent
+    pages = [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
+    missing = []
+    for page in pages:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target or target.startswith("mailto:"):
+                continue
+            if not (page.parent / target).resolve().exists():
+                missing.append(f"{page.relative_to(root)} → {target}")
+    assert not missing, missing
+    outside = [str(p.relative_to(root)) for p in (root / "src").rglob("*.py")
+               if re.search(r"THEORY\.md|PLANTS\.md|\.\./shared", p.read_text())]
+    assert not outside, outside

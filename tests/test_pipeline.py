@@ -51,7 +51,7 @@ def test_every_builtin_scenario_parses_and_builds():
 
 
 def test_pipeline_static_gain_oracle_end_to_end():
-    """fir-p-stationary: the DC design of THEORY §9, white needs nb = 3 times more power,
+    """fir-p-stationary: the DC design of theory §9, white needs nb = 3 times more power,
     and the validation holds (rank-1 design: minimum-norm estimates)."""
     r = design_experiment("fir-p-stationary", runs=300)
     assert r.design.power_ratio == pytest.approx(3.0, rel=1e-5)

@@ -1,6 +1,6 @@
 """Input spectra: the objects a design produces and a signal realizes.
 
-Convention (THEORY §4, Ljung): Φ(ω) = Σ_k R(k) e^{−ikω} and
+Convention (theory §4, Ljung): Φ(ω) = Σ_k R(k) e^{−ikω} and
 R(k) = (1/2π) ∫_{−π}^{π} Φ(ω) e^{ikω} dω, so the power of the signal is R(0) and
 white noise of variance σ² has Φ(ω) = σ² for all ω. Frequencies are in
 rad/sample, ω ∈ [0, π] (spectra of real signals are even).

@@ -2,7 +2,7 @@
 
 Where V_app is far from quadratic (a constrained MPC whose constraints switch on
 inside the set), E_app from a Hessian can stick out of the true set. Boundary
-points give the scenario form of the application constraint (THEORY §2, issue
+points give the scenario form of the application constraint (theory §2, issue
 "scenario form"): each boundary point Δᵢ must lie outside E_SI,
 (N/λ₀) Δᵢᵀ I Δᵢ ≥ χ²_α — E_SI inside the true set along every sampled ray.
 """

@@ -1,6 +1,6 @@
 """The application cost V_app(θ): how much worse the application does with model θ.
 
-THEORY §6. Two semantics, both with common random numbers (one reference and
+theory §6. Two semantics, both with common random numbers (one reference and
 one disturbance realization shared by every evaluation), so V_app is a smooth
 deterministic function of θ with V_app(θ₀) = 0:
 
@@ -188,7 +188,7 @@ class ApplicationCost:
             warnings.warn(
                 f"the gradient of V_app at θ₀ is not ≈ 0: |g_{i} h_{i}| = {abs(grad[i] * h[i]):.3g} "
                 f"vs second-order change {second[i]:.3g} (ratio {ratio[i]:.2g}); θ₀ is not a "
-                "minimizer, so the quadratic approximation of THEORY §2 does not hold",
+                "minimizer, so the quadratic approximation of theory §2 does not hold",
                 stacklevel=2,
             )
         return {"value": v0, "gradient": grad, "steps": h, "first_to_second_order": ratio}

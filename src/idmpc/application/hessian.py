@@ -1,4 +1,4 @@
-"""Estimators of V''_app(θ₀) for any number of parameters d (THEORY §6).
+"""Estimators of V''_app(θ₀) for any number of parameters d (theory §6).
 
 1. :func:`central_difference_hessian` — 2d² + 1 evaluations, a step per
    coordinate found from the curvature so that V(θ₀ ± h e_i) sits at a chosen

@@ -1,4 +1,4 @@
-"""Linear MPC for FIR, ARX and state-space models (THEORY §8, thesis (4.16), (4.31)).
+"""Linear MPC for FIR, ARX and state-space models (theory §8, thesis (4.16), (4.31)).
 
 At sample k, with s₀ and d̂ from the observer (:mod:`idmpc.control.prediction`):
 

@@ -1,4 +1,4 @@
-"""Prediction models and disturbance observers of the linear MPC (THEORY §8).
+"""Prediction models and disturbance observers of the linear MPC (theory §8).
 
 Every model becomes the same MPC prediction form
 

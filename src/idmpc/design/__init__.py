@@ -1,4 +1,4 @@
-"""Application-oriented optimal input design (THEORY §2–§5)."""
+"""Application-oriented optimal input design (theory §2–§5)."""
 
 from idmpc.design.api import best_accuracy, design_input, shortest_experiment, white_noise_power
 from idmpc.design.constraints import (

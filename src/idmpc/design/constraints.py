@@ -1,4 +1,4 @@
-"""Design constraints (THEORY §2, §5). Each is a small frozen value; the problem
+"""Design constraints (theory §2, §5). Each is a small frozen value; the problem
 builder (:mod:`idmpc.design.problem`) turns it into cvxpy constraints."""
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def _rank(H: np.ndarray, tol: float = 1e-6) -> int:
 
 
 def chi2_quantile(alpha: float, dof: str, H: np.ndarray) -> tuple[float, int]:
-    """χ²_α(d) for dof="full" (the thesis) or χ²_α(rank V'') for dof="rank" (THEORY §2)."""
+    """χ²_α(d) for dof="full" (the thesis) or χ²_α(rank V'') for dof="rank" (theory §2)."""
     if dof not in _DOF:
         raise InputError(f"dof must be 'full' or 'rank', got {dof!r}")
     k = H.shape[0] if dof == "full" else max(_rank(H), 1)
@@ -58,7 +58,7 @@ def chi2_quantile(alpha: float, dof: str, H: np.ndarray) -> tuple[float, int]:
 
 @dataclass(frozen=True, eq=False)
 class ApplicationEllipsoid:
-    """E_SI ⊆ E_app:  I(Φ) ⪰ (γ λ₀ χ²_α(·) / (2N)) V''_app (THEORY §2).
+    """E_SI ⊆ E_app:  I(Φ) ⪰ (γ λ₀ χ²_α(·) / (2N)) V''_app (theory §2).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Spectrum families for input design (THEORY §4) and their affine maps.
+"""Spectrum families for input design (theory §4) and their affine maps.
 
 Each family parametrizes the input (or, in closed loop, reference) spectrum by
 a vector c with which the information matrix and the powers are affine:

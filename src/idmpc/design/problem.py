@@ -1,4 +1,4 @@
-"""The least-costly experiment as an SDP (THEORY §5), with every constraint of
+"""The least-costly experiment as an SDP (theory §5), with every constraint of
 :mod:`idmpc.design.constraints`, solved by CVXPY (Clarabel, SCS as fallback).
 
 Numerics: the spectrum parameters are scaled by σ, the input power a white input

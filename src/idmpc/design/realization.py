@@ -1,4 +1,4 @@
-"""Realizing a design as a signal (THEORY §4, last column of the table)."""
+"""Realizing a design as a signal (theory §4, last column of the table)."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def realize_parameters(family: str, parameters, n: int, *, frequencies=None, see
                        period: int | None = None, method: str = "filter"):
     """A signal of length ``n`` from a design's family and parameters.
 
-    ``method="filter"`` (THEORY §4): partial correlation → the maximum-entropy AR
+    ``method="filter"`` (theory §4): partial correlation → the maximum-entropy AR
     process (Carathéodory–Fejér lines when the Toeplitz matrix is singular);
     moving average → the spectral factor on white noise. ``method="periodic"``:
     a multisine on the n-point DFT grid whose periodic correlations equal the

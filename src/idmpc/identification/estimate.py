@@ -17,7 +17,7 @@ __all__ = ["ConfidenceEllipsoid", "Estimate", "load_estimate"]
 class ConfidenceEllipsoid:
     """E = {θ : (θ − c)ᵀ S⁻¹ (θ − c) ≤ χ²_α(dof)} for a covariance ``S``.
 
-    With S = λ₀ (N I)⁻¹ this is THEORY §2's E_SI: since V''_SI = 2I,
+    With S = λ₀ (N I)⁻¹ this is theory §2's E_SI: since V''_SI = 2I,
     (θ − θ₀)ᵀ V''_SI (θ − θ₀) ≤ 2 λ₀ χ²_α(d) / N is the same set.
 
     Attributes

@@ -4,7 +4,7 @@ Both minimize V_N(θ) = (1/N) Σ ε(t, θ)² with the model's own predictor, fro
 zero initial conditions (the data are assumed to start at rest; use ``skip`` to
 leave the first samples out of the criterion otherwise). Both return an
 :class:`~idmpc.identification.estimate.Estimate` with
-cov(θ̂) = λ̂ (N Î)⁻¹, Î = (1/N) Σ ψψᵀ at θ̂ and λ̂ = N V_N / (N − d) (THEORY §2).
+cov(θ̂) = λ̂ (N Î)⁻¹, Î = (1/N) Σ ψψᵀ at θ̂ and λ̂ = N V_N / (N − d) (theory §2).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Per-sample Fisher information of a linear model, affine in the input spectrum.
 
-THEORY §3: with F_u = H₀⁻¹ ∂G/∂θ and F_e = H₀⁻¹ ∂H/∂θ (columns of transfer
+theory §3: with F_u = H₀⁻¹ ∂G/∂θ and F_e = H₀⁻¹ ∂H/∂θ (columns of transfer
 functions evaluated at θ₀),
 
     I(Φ_u) = (1/2π) ∫ Re{F_u F_u*} Φ_u(ω) dω + λ₀ (1/2π) ∫ Re{F_e F_e*} dω,

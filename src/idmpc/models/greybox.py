@@ -10,7 +10,7 @@ the ZOH model, its frequency response, and exact parameter sensitivities:
   ∂ exp(M) — exact, no finite differences;
 * ∂G/∂θ_i(z) = ∂C R B + C R ∂A R B + C R ∂B + ∂D with R = (zI − A_d)⁻¹.
 
-The noise model is output error (H = 1), as THEORY §3 states for the grey box.
+The noise model is output error (H = 1), as theory §3 states for the grey box.
 """
 
 from __future__ import annotations

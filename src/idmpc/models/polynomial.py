@@ -6,7 +6,7 @@ One family covers FIR, ARX, OE, ARMAX and Box–Jenkins (Ljung's general form):
 
 so G(q, θ) = B / (A F) and H(q, θ) = C / (A D), with polynomials in q⁻¹
 
-    A = 1 + a₁q⁻¹ + … + a_na q⁻ⁿᵃ  (THEORY §3 sign convention),
+    A = 1 + a₁q⁻¹ + … + a_na q⁻ⁿᵃ  (theory §3 sign convention),
     B = b₁q⁻ⁿᵏ + … + b_nb q⁻⁽ⁿᵏ⁺ⁿᵇ⁻¹⁾,  C, D, F monic like A.
 
 θ stacks (a, b, c, d, f) in that order, with names ``a1 … b1 … c1 … d1 … f1 …``.
@@ -322,7 +322,7 @@ def fir(b, *, nk: int = 1) -> PolynomialModel:
 
 
 def arx(a, b, *, nk: int = 1) -> PolynomialModel:
-    """ARX model A y = B u + e with A = 1 + a₁q⁻¹ + … (THEORY §3)."""
+    """ARX model A y = B u + e with A = 1 + a₁q⁻¹ + … (theory §3)."""
     a, b = _coeffs(a, "a"), _coeffs(b, "b", min_length=1)
     return PolynomialModel(np.concatenate((a, b)), na=a.size, nb=b.size, nk=nk, structure="arx")
 

@@ -1,4 +1,4 @@
-"""Discretization and linearization of a plant along a trajectory (THEORY §8, steps 1–2).
+"""Discretization and linearization of a plant along a trajectory (theory §8, steps 1–2).
 
 Two discretizations of ẋ = f(x, u) over one sample Ts, each with exact
 derivatives by CasADi's automatic differentiation:

@@ -1,4 +1,4 @@
-"""The reference: full nonlinear MPC by CasADi + IPOPT, multiple shooting (THEORY §8).
+"""The reference: full nonlinear MPC by CasADi + IPOPT, multiple shooting (theory §8).
 
 Same discrete model (RK4 with the controller's substeps), same cost (without
 Gauss–Newton: the exact nonlinear output cost), same bounds as the SLMPC, solved

@@ -1,4 +1,4 @@
-"""The compiled MPC engine: one numba call per sample (THEORY §8; the fast path).
+"""The compiled MPC engine: one numba call per sample (theory §8; the fast path).
 
 Per sample, :func:`mpc_step` (in :mod:`idmpc.nmpc._step_template`, compiled per plant)
 shifts the previous plan, linearizes the RK4 map along it with exact derivatives

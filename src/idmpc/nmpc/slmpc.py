@@ -1,4 +1,4 @@
-"""Successive-linearization MPC: one sparse convex QP per sample (THEORY §8).
+"""Successive-linearization MPC: one sparse convex QP per sample (theory §8).
 
 At each sample: take the previous predicted trajectory shifted by one step
 (first step: hold x_t and u_{t−1}), linearize and discretize the dynamics along it

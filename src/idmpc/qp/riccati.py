@@ -17,7 +17,7 @@ eliminates it exactly (:func:`_fixings`). For a fixed working set the problem is
 backward Riccati sweep and one forward simulation, O(T (n + m)³); after a change at
 stages ≤ k only the sweep from k down is redone (the cost-to-go beyond k is unchanged).
 
-The method (THEORY §8; the issue's recipe):
+The method (theory §8; the issue's recipe):
 1. a few primal-dual active-set (PDAS) passes from the warm-start working set — each pass
    solves for the working set, then releases bounds whose multiplier has the wrong sign
    and activates bounds that are violated; superlinear when it converges, but it can

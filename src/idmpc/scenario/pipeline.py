@@ -1,4 +1,4 @@
-"""Optimal input design end to end (THEORY §6–§7):
+"""Optimal input design end to end (theory §6–§7):
 
 application → V''_app → design → signal → identification → Monte Carlo proof.
 

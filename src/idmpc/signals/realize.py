@@ -1,4 +1,4 @@
-"""Signals with a prescribed spectrum (THEORY §4, last column).
+"""Signals with a prescribed spectrum (theory §4, last column).
 
 * finite MA spectrum → minimum-phase spectral factor h, u = h(q) w;
 * partial correlation sequence (Toeplitz PSD) → its maximum-entropy AR extension

@@ -1,4 +1,4 @@
-"""Closed-loop simulation of a nonlinear plant with an MPC (THEORY §8, step 5).
+"""Closed-loop simulation of a nonlinear plant with an MPC (theory §8, step 5).
 
 The plant is integrated accurately — RK4 with many substeps, never the
 controller's own discrete model — optionally with parameter mismatch (a

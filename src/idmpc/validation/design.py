@@ -1,4 +1,4 @@
-"""Monte Carlo proof of a design (THEORY §7).
+"""Monte Carlo proof of a design (theory §7).
 
 M experiments with the realized input (and, side by side, white noise of the
 same power): y = G₀u + H₀e_m, identify θ̂_m, and record whether θ̂_m lies in

@@ -1,4 +1,4 @@
-"""Monte Carlo check of identification uncertainty (THEORY §2, §7).
+"""Monte Carlo check of identification uncertainty (theory §2, §7).
 
 Repeat M experiments y = G₀u + H₀e_m with a fixed input, identify each, and
 compare what the estimates do with what the theory and the estimates say:
@@ -37,7 +37,7 @@ class IdentificationStudy:
         Fraction of runs with θ₀ inside the run's own α-ellipsoid.
     coverage_true : float
         Fraction of runs with θ̂ inside the ellipsoid around θ₀ with the predicted
-        covariance (E_SI of THEORY §2).
+        covariance (E_SI of theory §2).
     stderr : float
         √(α(1−α)/M).
     alpha : float
