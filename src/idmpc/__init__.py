@@ -24,6 +24,14 @@ Signals (:mod:`idmpc.signals`)
     :func:`white_noise`, :func:`prbs`, :func:`random_binary`, :func:`multisine`,
     :func:`realize`, :func:`realize_correlations`, :func:`sample_correlation`,
     :func:`welch_spectrum`, :class:`Signal`.
+Design (:mod:`idmpc.design`, :mod:`idmpc.scenario`)
+    :func:`design_input` (the SDP) for an :class:`Experiment`, a family
+    (:class:`PartialCorrelation`, :class:`MovingAverage`, :class:`Multisine`) and
+    constraints (:class:`ApplicationEllipsoid`, :class:`ApplicationScenarios`,
+    :class:`PowerBound`, :class:`SpectrumBound`, :class:`FrequencyVariance`,
+    :class:`AmplitudeBound`, :class:`ExcitationFloor`) → :class:`DesignResult`;
+    :func:`design_experiment` (a whole scenario: V''_app, SDP, signal, Monte Carlo),
+    :func:`load_scenario`, :func:`validate_design`, :func:`least_power_for_alpha`.
 Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
     :class:`PController`, :class:`MPCSettings` (→ :class:`LinearMPC`),
     :func:`simulate_closed_loop`, :class:`ApplicationCost` (V_app),
@@ -57,6 +65,24 @@ parameters in the order of ``model.names``; λ₀ is the innovation variance.
 from idmpc._version import __version__  # noqa: F401  (in __all__ below)
 
 _EXPORTS = {
+    'AmplitudeBound': 'idmpc.design',
+    'ApplicationEllipsoid': 'idmpc.design',
+    'ApplicationScenarios': 'idmpc.design',
+    'DesignResult': 'idmpc.design',
+    'ExcitationFloor': 'idmpc.design',
+    'Experiment': 'idmpc.design',
+    'FrequencyVariance': 'idmpc.design',
+    'InfeasibleDesignError': 'idmpc.design',
+    'MovingAverage': 'idmpc.design',
+    'Multisine': 'idmpc.design',
+    'PartialCorrelation': 'idmpc.design',
+    'PowerBound': 'idmpc.design',
+    'SpectrumBound': 'idmpc.design',
+    'design_input': 'idmpc.design',
+    'design_experiment': 'idmpc.scenario',
+    'load_scenario': 'idmpc.scenario',
+    'validate_design': 'idmpc.validation',
+    'least_power_for_alpha': 'idmpc.validation.power',
     'NMPCSettings': 'idmpc.nmpc',
     'make_controller': 'idmpc.nmpc',
     'MPCProblem': 'idmpc.nmpc',
