@@ -17,6 +17,10 @@ Measured data and model validation
     :class:`IOData`, :func:`load_data` (CSV, .npz, .mat, DataFrame), :func:`compare`
     (simulation and k-step fit), :func:`residual_analysis` (whiteness and independence
     tests), :func:`order_selection`, :func:`parse_structures` (``"oe(nb=2, nf=1:3)"``).
+Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
+    :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
+    outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
+    (output-error least squares with exact Jacobians, several starts, bounds).
 Interop (:mod:`idmpc.models.interop`)
     ``model.to_control()``, ``model.to_scipy()``, :func:`from_control`,
     :func:`from_scipy`; :func:`as_feedback` (a fixed controller for a closed-loop experiment).
@@ -96,6 +100,9 @@ _EXPORTS = {
     'application_check': 'idmpc.application.check',
     'check_against_scenario': 'idmpc.application.check',
     'IOData': 'idmpc.identification.data',
+    'PlantModel': 'idmpc.identification.plant',
+    'identify_plant': 'idmpc.identification.plant',
+    'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',
     'load_estimate': 'idmpc.identification.estimate',
     'compare': 'idmpc.identification.validate',

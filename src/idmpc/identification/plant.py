@@ -1,0 +1,370 @@
+"""Physical parameters of a nonlinear plant from input/output data.
+
+A :class:`PlantModel` turns a :class:`~idmpc.plants.Plant` into a model structure: the
+named free parameters θ (the rest stay at their values), the measured quantities (states by
+name, or the plant's output map h(x)), the sampling period with zero-order-hold inputs, an
+initial state, and optionally a fixed static state feedback u = r − K (x − x_op) for plants
+that are unstable at the operating point (the reaction-wheel pendulum upright).
+
+The predictor is the simulation (output error): x(t+1) = F(x(t), u(t); θ) by RK4 with
+substeps, ŷ(t) = h(x(t)). Its sensitivities ψ(t) = ∂ŷ(t)/∂θ come from CasADi's forward
+automatic differentiation through the whole rollout, so
+
+* :func:`plant_information` gives the experiment's information (1/N) Σ ψ Wψᵀ (W the inverse
+  relative noise variances of the outputs), cov θ̂ ≈ λ₀ (N I)⁻¹ as for the linear models;
+* :func:`identify_plant` minimizes Σ ‖W^{½}(y − ŷ(θ))‖² (scipy's trust-region least squares
+  with those exact Jacobians, within bounds, from several starts) and returns an
+  :class:`~idmpc.identification.Estimate` with cov θ̂ = λ̂ (Σ ψWψᵀ)⁻¹.
+
+Identifiability: the physics often fixes only ratios (the pendulum's dynamics see m g l/J,
+k/J and k/J_r, not the six parameters; the arm's see three combinations of masses and
+lengths). A rank-deficient information at θ₀ is refused with the unidentifiable direction
+named; free a set of parameters that the combinations determine (the pendulum: J, J_r, k
+with m, g, l known).
+
+In closed loop the feedback acts on the model's own (noise-free) state: the predictor is
+exact when the controller measures the state without noise, and an approximation otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError
+
+__all__ = ["PlantModel", "identify_plant", "plant_information"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlantModel:
+    """A nonlinear plant as a model structure with parameters θ (see the module docstring).
+
+    Parameters
+    ----------
+    plant : Plant
+    free : tuple of str
+        Names of the plant parameters that form θ, in order.
+    Ts : float
+        Sampling period [s]; the input is held over each period.
+    measured : tuple of str or "output"
+        Measured states by name, or "output" for the plant's output map h(x).
+    noise_std : array_like, optional
+        Relative standard deviations of the measured quantities (their ratio weighs the
+        outputs; the common scale is λ, estimated). Default 1.
+    x0 : array_like, optional
+        Initial state (default: zeros).
+    substeps : int
+        RK4 substeps per sample.
+    feedback : (K, x_op), optional
+        Static state feedback u = r − K (x − x_op) (K of shape (m, n)); the experiment's
+        excitation is then r.
+    """
+
+    plant: object
+    free: tuple
+    Ts: float
+    measured: tuple | str = "output"
+    noise_std: tuple | None = None
+    x0: tuple | None = None
+    substeps: int = 4
+    feedback: tuple | None = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        p = self.plant
+        free = tuple(self.free)
+        unknown = [n for n in free if n not in p.parameters]
+        if unknown or not free or len(set(free)) != len(free):
+            raise InputError(f"free must name distinct parameters of plant {p.name!r} "
+                             f"({', '.join(p.parameters)}), got {list(free)}", field="free")
+        object.__setattr__(self, "free", free)
+        object.__setattr__(self, "Ts", _checks.positive(self.Ts, "Ts"))
+        _checks.integer(self.substeps, "substeps", minimum=1)
+        if self.measured == "output":
+            if p.output is None:
+                raise InputError(f"plant {p.name!r} has no output map: give measured = state names "
+                                 f"({', '.join(p.states)})", field="measured")
+        else:
+            meas = (self.measured,) if isinstance(self.measured, str) else tuple(self.measured)
+            bad = [s for s in meas if s not in p.states]
+            if bad or not meas:
+                raise InputError(f"measured: unknown states {bad} of plant {p.name!r} "
+                                 f"(states: {', '.join(p.states)})", field="measured")
+            object.__setattr__(self, "measured", meas)
+        x0 = np.zeros(p.n) if self.x0 is None else _checks.vector(self.x0, "x0", length=p.n)
+        object.__setattr__(self, "x0", tuple(float(v) for v in x0))
+        if self.feedback is not None:
+            K, xop = self.feedback
+            K = _checks.matrix(np.reshape(K, (p.m, p.n)), "feedback K", shape=(p.m, p.n))
+            xop = _checks.vector(xop, "feedback x_op", length=p.n)
+            object.__setattr__(self, "feedback", (K, xop))
+
+    # ------------------------------------------------------------------ θ
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.free
+
+    @property
+    def theta(self) -> np.ndarray:
+        return np.array([float(self.plant.parameters[n]) for n in self.free])
+
+    @property
+    def n_params(self) -> int:
+        return len(self.free)
+
+    @property
+    def structure(self) -> str:
+        return f"plant:{self.plant.name}"
+
+    def with_theta(self, theta) -> PlantModel:
+        th = _checks.vector(theta, "theta", length=self.n_params)
+        plant = self.plant.with_parameters(**dict(zip(self.free, th.tolist(), strict=True)))
+        return dataclasses.replace(self, plant=plant, _cache=self._cache)   # same structure, same code
+
+    @property
+    def n_outputs(self) -> int:
+        if self.measured != "output":
+            return len(self.measured)
+        x, _, th = self._symbols()
+        return int(self._output_expr(x, self._pdict(th)).shape[0])
+
+    @property
+    def weights(self) -> np.ndarray:
+        ny = self.n_outputs
+        s = np.ones(ny) if self.noise_std is None else _checks.vector(self.noise_std, "noise_std", length=ny)
+        if np.any(s <= 0):
+            raise InputError("noise_std must be positive", field="noise_std")
+        return 1.0 / s**2
+
+    # ------------------------------------------------------------- CasADi
+    def _symbols(self):
+        import casadi as ca
+
+        p = self.plant
+        return ca.SX.sym("x", p.n), ca.SX.sym("u", p.m), ca.SX.sym("th", self.n_params)
+
+    def _pdict(self, th):
+        d = dict(self.plant.parameters)
+        for i, name in enumerate(self.free):
+            d[name] = th[i]
+        return d
+
+    def _output_expr(self, x, pdict):
+        import casadi as ca
+
+        if self.measured == "output":
+            out = self.plant.output(x, pdict)
+            return ca.vertcat(*out) if isinstance(out, list | tuple) else out
+        return ca.vertcat(*[x[self.plant.states.index(s)] for s in self.measured])
+
+    def _rollout(self, N: int):
+        """CasADi Function (U (m×N), θ) → (Y (ny×N), ∂vec(Y)/∂θ), cached per N."""
+        key = ("rollout", N)
+        if key in self._cache:
+            return self._cache[key]
+        import casadi as ca
+
+        p = self.plant
+        x, u, th = self._symbols()
+        pdict = self._pdict(th)
+        f = p.dynamics(x, u, pdict)
+        f = ca.vertcat(*f) if isinstance(f, list | tuple) else f
+        fun = ca.Function("f", [x, u, th], [f])
+        h = self.Ts / self.substeps
+        if self.feedback is not None:
+            K, xop = self.feedback
+            u_applied = u - ca.DM(K) @ (x - ca.DM(xop))
+        else:
+            u_applied = u
+        xs = x
+        for _ in range(self.substeps):
+            k1 = fun(xs, u_applied, th)
+            k2 = fun(xs + h / 2 * k1, u_applied, th)
+            k3 = fun(xs + h / 2 * k2, u_applied, th)
+            k4 = fun(xs + h * k3, u_applied, th)
+            xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        y = self._output_expr(x, pdict)
+        step = ca.Function("step", [x, u, th], [xs, y, u_applied])
+        U = ca.MX.sym("U", p.m, N)
+        TH = ca.MX.sym("TH", self.n_params)
+        xk = ca.MX(ca.DM(self.x0))
+        roll = step.mapaccum("roll", N, [0], [0])   # x accumulated; y(t) = h(x(t)) and u(t) per sample
+        _, Y, Ua = roll(xk, U, ca.repmat(TH, 1, N))
+        F = ca.Function("rollout", [U, TH], [Y, ca.jacobian(ca.vec(Y), TH), Ua])
+        self._cache[key] = F
+        return F
+
+    def simulate(self, u, theta=None, *, jacobian: bool = False):
+        """ŷ (N, ny) for the input (N, m) [or the excitation r in closed loop]; with
+        ``jacobian`` also ψ (N, ny, d) and the applied input (N, m)."""
+        U = self._inputs(u)
+        th = self.theta if theta is None else _checks.vector(theta, "theta", length=self.n_params)
+        Y, J, Ua = self._rollout(U.shape[0])(U.T, th)
+        Y = np.asarray(Y).T
+        if not jacobian:
+            return Y
+        N, ny = Y.shape
+        # vec(Y) stacks Y column by column (ny per sample): row t·ny + j is output j at t
+        psi = np.asarray(J).reshape(N, ny, self.n_params)
+        return Y, psi, np.asarray(Ua).T
+
+    def _inputs(self, u) -> np.ndarray:
+        U = np.asarray(u, dtype=float)
+        if U.ndim == 1:
+            U = U[:, None]
+        if U.ndim != 2 or U.shape[1] != self.plant.m:
+            raise DimensionError(f"u must have shape (N, {self.plant.m}) for plant {self.plant.name!r}, "
+                                 f"got {np.shape(u)}", field="u")
+        if not np.all(np.isfinite(U)):
+            raise InputError("u has non-finite values", field="u")
+        return U
+
+    def __repr__(self) -> str:
+        pars = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.free, self.theta, strict=True))
+        return f"PlantModel[{self.plant.name}]({pars}, Ts={self.Ts})"
+
+
+def plant_information(model: PlantModel, u) -> np.ndarray:
+    """Per-sample information (1/N) Σ ψ(t)ᵀ W ψ(t) of the experiment ``u`` at the model's θ.
+
+    cov θ̂ ≈ λ₀ (N I)⁻¹ for output noise of variance λ₀ · noise_std², as for linear models.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+    """
+    _, psi, _ = model.simulate(u, jacobian=True)
+    W = model.weights
+    N = psi.shape[0]
+    return np.einsum("tjd,j,tje->de", psi, W, psi) / N
+
+
+def _check_identifiable(model, info) -> None:
+    """Refuse a singular information, judged scale-free (parameters of any units)."""
+    dg = np.sqrt(np.maximum(np.diag(info), 0.0))
+    if np.any(dg == 0) or not np.all(np.isfinite(info)):
+        bad = [n for n, v in zip(model.free, dg, strict=True) if v == 0]
+        raise IdentifiabilityError(f"the data carry no information on {bad}: the experiment does not "
+                                   "excite them (or they do not enter the measured outputs)")
+    corr = info / np.outer(dg, dg)
+    vals, vecs = np.linalg.eigh(0.5 * (corr + corr.T))
+    # an exactly unidentifiable combination sits at rounding (1e-16 for the pendulum's m, l);
+    # a weakly excited but identifiable one far above it (1e-9: its J_r, k from wheel angles
+    # hundreds of times larger than the pendulum's)
+    if vals[0] < 1e-12 * vals[-1]:
+        v = vecs[:, 0] / dg                               # the direction in θ's own units
+        # the unidentifiable direction, as relative changes δθ_i/θ_i
+        rel = v / np.where(model.theta != 0, model.theta, 1.0)
+        rel = rel / rel[np.argmax(np.abs(rel))]          # the largest change reads +1
+        combo = ", ".join(f"{c:+.3g} {n}" for c, n in zip(rel, model.free, strict=True) if abs(c) > 1e-3)
+        raise IdentifiabilityError(
+            f"θ = {list(model.free)} is not identifiable from this experiment: the information is "
+            f"singular along the relative change ({combo}) (the data determine only combinations of "
+            "these parameters, or the input does not excite them); fix one of them at its known value "
+            "or excite more")
+
+
+def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, bounds=None, seed=0,
+                   max_iterations: int = 200, tol: float = 1e-10):
+    """Output-error least squares of θ from input/output data, with exact Jacobians.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The structure; its θ is the first start.
+    u : array_like, shape (N, m)
+        The applied input (or, with ``feedback``, the excitation r).
+    y : array_like, shape (N, ny)
+        The measured quantities.
+    starts : array_like, shape (S, d), optional
+        Further starting points.
+    n_starts : int
+        Random starts drawn log-uniformly within ×/÷ 2 of the model's θ (inside ``bounds``),
+        in addition to θ and ``starts``. Output-error criteria of nonlinear plants have local
+        minima: for the reaction-wheel pendulum under a multisine the basin of the truth
+        spans about ±10 % in each parameter, and from a prior 30 % off one random start in
+        five reaches it (measured over 20 starts).
+    bounds : (array_like, array_like), optional
+        Lower and upper bounds of θ (default: positive parameters stay positive).
+    seed : seed
+        Of the random starts.
+
+    Returns
+    -------
+    Estimate
+        The best start's θ̂ with λ̂, cov θ̂ = λ̂ (Σ ψWψᵀ)⁻¹, the residuals.
+    """
+    from scipy.optimize import least_squares
+
+    from idmpc.identification.estimate import Estimate
+
+    U = model._inputs(u)
+    Y = np.asarray(y, dtype=float)
+    if Y.ndim == 1:
+        Y = Y[:, None]
+    N, ny = U.shape[0], model.n_outputs
+    if Y.shape != (N, ny):
+        raise DimensionError(f"y must have shape ({N}, {ny}) (samples × measured quantities), got "
+                             f"{np.shape(y)}", field="y")
+    if not np.all(np.isfinite(Y)):
+        raise InputError("y has non-finite values", field="y")
+    d = model.n_params
+    if N * ny <= d:
+        raise DimensionError(f"{N * ny} measurements cannot determine {d} parameters")
+    th0 = model.theta
+    if bounds is None:
+        lo = np.where(th0 > 0, 0.0, -np.inf)
+        hi = np.where(th0 < 0, 0.0, np.inf)
+    else:
+        lo = _checks.vector(bounds[0], "bounds lower", length=d)
+        hi = _checks.vector(bounds[1], "bounds upper", length=d)
+    sw = np.sqrt(model.weights)
+    rng = _checks.rng(seed)
+    cands = [th0]
+    if starts is not None:
+        cands += list(np.atleast_2d(np.asarray(starts, dtype=float)))
+    for _ in range(_checks.integer(n_starts, "n_starts", minimum=0)):
+        cands.append(np.clip(th0 * np.exp(rng.uniform(-np.log(2), np.log(2), d)), lo, hi))
+    F = model._rollout(N)
+    _, psi0, _ = model.simulate(U, jacobian=True)      # identifiable at all? (before any search)
+    Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
+    _check_identifiable(model, Jw0.T @ Jw0 / N)
+    scale = np.where(th0 != 0, np.abs(th0), 1.0)   # θ in units of θ₀: comparable columns
+
+    def fun(z):
+        Yh, _, _ = F(U.T, z * scale)
+        r = (Y - np.asarray(Yh).T) * sw
+        return r.ravel() if np.all(np.isfinite(r)) else np.full(N * ny, 1e6)
+
+    def jac(z):
+        _, J, _ = F(U.T, z * scale)
+        J = -np.asarray(J).reshape(N, ny, d) * sw[None, :, None] * scale[None, None, :]
+        return J.reshape(N * ny, d)
+
+    best = None
+    for c in cands:
+        c = np.clip(c, lo + 1e-12 * np.abs(lo), hi)
+        try:
+            res = least_squares(fun, c / scale, jac=jac, bounds=(lo / scale, hi / scale), method="trf",
+                                xtol=tol, ftol=tol, gtol=tol, max_nfev=max_iterations, x_scale="jac")
+        except (ValueError, RuntimeError) as exc:
+            raise SolverError(f"identify_plant: the optimizer failed from start {c}: {exc}") from exc
+        if best is None or res.cost < best.cost:
+            best = res
+    theta = best.x * scale
+    Yh, psi, _ = model.with_theta(theta).simulate(U, jacobian=True)
+    eps = ((Y - Yh) * sw).ravel()
+    Jw = (psi * sw[None, :, None]).reshape(N * ny, d)
+    info = Jw.T @ Jw / N
+    _check_identifiable(model, info)
+    loss = float(eps @ eps / (N * ny))
+    lam = loss * N * ny / (N * ny - d)
+    cov = lam * np.linalg.inv(Jw.T @ Jw)
+    return Estimate(model=model.with_theta(theta), theta=theta, lambda_hat=lam, information=info,
+                    covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
+                    converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
+                    y_variance=float(np.var(Y * sw)))

@@ -1,0 +1,111 @@
+"""Physical parameters of nonlinear plants: information by forward sensitivities and
+output-error identification (the first half of designing experiments for a plant's MPC)."""
+
+import numpy as np
+import pytest
+
+import idmpc
+from idmpc.errors import DimensionError, IdentifiabilityError, InputError
+from idmpc.identification.plant import PlantModel, identify_plant, plant_information
+from idmpc.models.greybox import GreyBoxModel
+from idmpc.plants import Plant, reaction_wheel_pendulum
+
+
+def _msd(x, u, p):
+    return [x[1], -(p["k"] / p["m"]) * x[0] - (p["c"] / p["m"]) * x[1] + u[0] / p["m"]]
+
+
+def _msd_continuous(th):
+    k, c = th[0], th[1]
+    z = 0 * th[0]     # complex-step safe
+    return (np.array([[z, 1 + z], [-k, -c]]), np.array([[z], [1 + z]]), np.array([[1.0, 0.0]]),
+            np.zeros((1, 1)))
+
+
+MSD = Plant("mass_spring_damper", ("pos", "vel"), ("force",), _msd, {"k": 4.0, "c": 0.6, "m": 1.0})
+
+
+def test_a_linear_plant_has_the_linear_engines_information():
+    """The same mass–spring–damper as a nonlinear Plant (RK4, AD sensitivities) and as a
+    grey-box linear model (exact ZOH, Van Loan sensitivities): equal information, 1e-6."""
+    pm = PlantModel(MSD, ("k", "c"), Ts=0.1, measured=("pos",), substeps=64)
+    gb = GreyBoxModel(_msd_continuous, np.array([4.0, 0.6]), ("k", "c"), 0.1)
+    u = idmpc.prbs(500, amplitude=1.0, seed=2).values
+    _, J = gb.residual_jacobian(gb.simulate(u), u)
+    np.testing.assert_allclose(plant_information(pm, u), J.T @ J / u.size, rtol=1e-6)
+    np.testing.assert_allclose(pm.simulate(u)[:, 0], gb.simulate(u), atol=1e-9)
+
+
+def test_confidence_ellipsoid_covers_at_alpha():
+    """200 experiments: θ₀ in the 95 % ellipsoid of θ̂ within 3 binomial standard errors."""
+    pm = PlantModel(MSD, ("k", "c"), Ts=0.1, measured=("pos",))
+    u = idmpc.prbs(300, amplitude=1.0, seed=2).values
+    y0 = pm.simulate(u)[:, 0]
+    rng = np.random.default_rng(1)
+    runs, hits, lam = 200, 0, []
+    for _ in range(runs):
+        est = identify_plant(pm, u, y0 + 0.05 * rng.standard_normal(u.size), n_starts=0)
+        hits += bool(est.ellipsoid(0.95).contains(pm.theta))
+        lam.append(est.lambda_hat)
+    assert abs(hits / runs - 0.95) <= 3 * np.sqrt(0.95 * 0.05 / runs)
+    assert np.mean(lam) == pytest.approx(0.05**2, rel=0.05)
+
+
+def test_pendulum_parameters_from_the_angles():
+    """The reaction-wheel pendulum's dynamics see m g l/J, k/J and k/J_r: (J, J_r, k) with m, g,
+    l known are identifiable from the two encoder angles, (m, l) are not (only m·l enters)."""
+    rwp = reaction_wheel_pendulum()
+    pm = PlantModel(rwp, ("J", "Jr", "k"), Ts=0.02, measured=("theta_p", "theta_r"))
+    N = 500
+    w = 2 * np.pi * np.arange(3, 40, 4) / N          # a zero-mean multisine: the wheel stays near
+    u = idmpc.multisine(N, w, np.full(w.size, 0.25 / w.size), period=N).values
+    rng = np.random.default_rng(0)
+    Y = pm.simulate(u) + 1e-3 * rng.standard_normal((N, 2))
+    # a prior 10 % off converges from its own start (the output-error basin of this experiment is
+    # about ±10 %: from 30 % off, one random start in five reaches it — hence several starts)
+    start = pm.with_theta(pm.theta * np.array([1.1, 0.9, 1.1]))
+    est = identify_plant(start, u, Y, n_starts=0)
+    assert np.all(np.abs(est.theta - pm.theta) < 4 * est.std)
+    assert np.all(est.std / pm.theta < 0.01)
+    with pytest.raises(IdentifiabilityError, match=r"\(\+1 m, -1 l\)"):
+        identify_plant(PlantModel(rwp, ("m", "l"), Ts=0.02, measured=("theta_p", "theta_r")), u, Y)
+
+
+def test_upright_pendulum_in_closed_loop():
+    """Unstable upright: the experiment runs under a fixed stabilizing state feedback
+    u = r − K (x − x_op); the predictor simulates the same loop."""
+    import scipy.linalg as sl
+    from scipy.signal import cont2discrete
+
+    rwp = reaction_wheel_pendulum()
+    xop = np.array([np.pi, 0.0, 0.0, 0.0])
+    p = rwp.parameters
+    a, b, c = p["m"] * p["g"] * p["l"] / p["J"], p["k"] / p["J"], p["k"] / p["Jr"]
+    A = np.array([[0, 1, 0, 0], [a, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0.0]])   # linearized upright
+    B = np.array([[0], [-b], [0], [c]])
+    Ad, Bd, *_ = cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), 0.02)
+    Q, R = np.diag([100.0, 1.0, 1e-3, 1e-3]), np.array([[1.0]])
+    P = sl.solve_discrete_are(Ad, Bd, Q, R)
+    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    pm = PlantModel(rwp, ("J", "Jr", "k"), Ts=0.02, measured=("theta_p", "theta_r"), x0=xop,
+                    feedback=(K, xop))
+    r = 0.3 * idmpc.prbs(500, seed=4).values
+    Y, _, U = pm.simulate(r, jacobian=True)
+    assert np.max(np.abs(Y[:, 0] - np.pi)) < 0.5                 # held upright
+    assert np.max(np.abs(U)) < 8.0 and np.max(np.abs(U[:, 0] - r)) > 0   # the loop's input, in range
+    assert np.all(np.isfinite(plant_information(pm, r)))
+    rng = np.random.default_rng(2)
+    est = identify_plant(pm, r, Y + 1e-3 * rng.standard_normal(Y.shape), n_starts=0)
+    assert np.all(np.abs(est.theta - pm.theta) < 4 * est.std)
+
+
+def test_plant_model_errors():
+    with pytest.raises(InputError, match="free must name distinct parameters"):
+        PlantModel(MSD, ("q",), Ts=0.1, measured=("pos",))
+    with pytest.raises(InputError, match="unknown states"):
+        PlantModel(MSD, ("k",), Ts=0.1, measured=("angle",))
+    with pytest.raises(InputError, match="no output map"):
+        PlantModel(MSD, ("k",), Ts=0.1)
+    pm = PlantModel(MSD, ("k",), Ts=0.1, measured=("pos",))
+    with pytest.raises(DimensionError, match="y must have shape"):
+        identify_plant(pm, np.ones(50), np.ones((50, 2)))
