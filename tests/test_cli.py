@@ -146,8 +146,9 @@ def test_mpc_command_writes_results(tmp_path, capsys):
     assert main(["mpc", "pendulum-balance", "--out", str(out), "--set", "task.duration=1.0"]) == 0
     res = json.loads((out / "result.json").read_text())
     for key in ("plant", "method", "dt", "horizon", "steps", "step_ms", "closed_loop_cost", "goal_reached",
-                "max_constraint_violation", "qp_failures"):
+                "max_constraint_violation", "qp_failures", "steady_state_offset"):
         assert key in res
+    assert set(res["steady_state_offset"]) == {"theta_p", "omega_p", "theta_r", "omega_r"}
     assert res["steps"] == 50 and set(res["step_ms"]) == {"median", "p95", "max"}
     lines = (out / "trajectory.csv").read_text().splitlines()
     assert lines[0] == "t,theta_p,omega_p,theta_r,omega_r,current" and len(lines) == 52

@@ -20,6 +20,14 @@ states, y = H x + v, so its update is linear:
 
 (the Joseph form keeps P symmetric positive definite in floating point). On a linear
 plant the gain converges to the steady-state Kalman gain of the DARE (tested to 1e-10).
+
+Offset-free control (``disturbance="input"``): the filter runs on the plant augmented
+with one constant disturbance per input, ẋ = f(x, u + d), ḋ = 0 (a random walk of
+standard deviation ``disturbance_noise`` per sample), so d̂ absorbs a constant load and,
+at steady state, the model error. The controller then plans with the nominal model in
+the shifted input v = u + d̂ and applies u = v − d̂: with d̂ = d the plant sees exactly the
+input its model was planned with, and at a steady state the measured states equal the
+target whatever the model error (the estimate's innovation is zero there).
 The update runs compiled beside the plant's MPC kernel (its generated RK4 linearization,
 ``ekf_update`` in the generated module) when numba is available, else in Python.
 """
@@ -32,7 +40,30 @@ import numpy as np
 
 from idmpc.errors import DimensionError, InputError, NotFiniteError
 
-__all__ = ["EstimateState", "ExtendedKalmanFilter", "measured_indices"]
+__all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices"]
+
+
+def input_disturbance_plant(plant):
+    """``plant`` augmented with constant input disturbances: states (x, d), ẋ = f(x, u + d),
+    ḋ = 0 (d named ``d_<input>``, its scale the input's half range, or 1 when unbounded)."""
+    from idmpc.plants import Plant
+
+    n, m = plant.n, plant.m
+    lo, hi = plant.u_bounds
+    half = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (np.asarray(hi) - np.asarray(lo)), 1.0)
+
+    def dynamics(x, u, p, f=plant.dynamics, n=n, m=m):
+        import casadi as ca
+
+        xs = ca.vertcat(*[x[i] for i in range(n)])
+        us = ca.vertcat(*[u[a] + x[n + a] for a in range(m)])
+        fx = f(xs, us, p)
+        fx = list(fx) if isinstance(fx, list | tuple) else [fx[i] for i in range(n)]
+        return [*fx, *([0.0 * x[0]] * m)]
+
+    return Plant(f"{plant.name}_input_disturbance", (*plant.states, *(f"d_{a}" for a in plant.inputs)),
+                 plant.inputs, dynamics, dict(plant.parameters), plant.u_bounds,
+                 x_scale=(*np.asarray(plant.x_scale, float), *half))
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,16 +147,39 @@ class ExtendedKalmanFilter:
         Run the update in compiled code, beside the plant's MPC kernel (its generated
         linearization; microseconds), or in Python with CasADi's linearization. "auto":
         compiled whenever numba is available.
+    disturbance : {"none", "input"}
+        "input": estimate a constant disturbance on each input as well (offset-free MPC;
+        see the module docstring). The estimate then has n + m entries, x̂ then d̂.
+    disturbance_noise : float or array_like (m,), optional
+        Random-walk standard deviation of d per sample (how fast d̂ follows a changing
+        load); default 1e-3 of each input's half range.
     """
 
     def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
-                 substeps: int = 2, compiled="auto"):
+                 substeps: int = 2, compiled="auto", disturbance: str = "none", disturbance_noise=None):
         from idmpc import _checks
         from idmpc.nmpc.discretize import Linearizer
 
+        if disturbance not in ("none", "input"):
+            raise InputError(f"disturbance must be 'none' or 'input', got {disturbance!r}",
+                             field="disturbance")
+        self.disturbance = disturbance
+        self.model_plant = plant                      # the controller's plant (n states)
+        self.n_states = plant.n
+        measured = measured_indices(plant, measured)  # names and indices of the plant's own states
+        if disturbance == "input":
+            aug = input_disturbance_plant(plant)
+            wd = _std(1e-3 * np.asarray(aug.x_scale[plant.n:], float) if disturbance_noise is None
+                      else disturbance_noise, plant.m, "disturbance_noise")
+            pn = None if process_noise is None else _std(process_noise, plant.n, "process_noise")
+            wx = 1e-3 * np.asarray(plant.x_scale, float) if pn is None else pn
+            process_noise = np.concatenate([wx, wd])
+            plant = aug
+        elif disturbance_noise is not None:
+            raise InputError("disturbance_noise applies to disturbance = 'input'", field="disturbance_noise")
         self.plant = plant
         self.Ts = _checks.positive(Ts, "Ts")
-        self.measured = measured_indices(plant, measured)
+        self.measured = measured
         ny, n = self.measured.size, plant.n
         self.sigma_v = _std(measurement_noise, ny, "measurement_noise")
         if np.any(self.sigma_v == 0):
@@ -181,6 +235,8 @@ class ExtendedKalmanFilter:
         """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an
         uninformed start)."""
         x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if self.disturbance == "input" and x0.size == self.n_states:
+            x0 = np.concatenate([x0, np.zeros(self.plant.n - self.n_states)])   # d̂₀ = 0
         if x0.size != self.plant.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.plant.n} finite numbers, got {x0}", field="x0")
         P = np.diag(np.asarray(self.plant.x_scale, float) ** 2) if P0 is None else np.asarray(P0, float)
@@ -251,5 +307,12 @@ class ExtendedKalmanFilter:
         return new
 
     def measure(self, x, rng) -> np.ndarray:
-        """A noisy measurement of the true state x (for simulation): H x + v."""
-        return self.H @ np.asarray(x, float) + self.sigma_v * rng.standard_normal(self.sigma_v.size)
+        """A noisy measurement of the true plant state x (n,) (for simulation): H x + v."""
+        x = np.asarray(x, float)
+        return self.H[:, : x.size] @ x + self.sigma_v * rng.standard_normal(self.sigma_v.size)
+
+    def split(self, est: EstimateState) -> tuple[np.ndarray, np.ndarray | None]:
+        """(x̂, d̂) of an estimate: the plant's states and the input disturbance (None without)."""
+        if self.disturbance == "input":
+            return est.x[: self.n_states], est.x[self.n_states:]
+        return est.x, None

@@ -171,10 +171,20 @@ class EstimatorSpec:
     kind: str = "none"
     measured: tuple[str, ...] = ()
     process_noise: tuple[float, ...] | None = None   # σ per state per sample (default 1e-3 · x_scale)
+    disturbance: str = "none"        # "input": estimate constant input disturbances (offset-free)
+    disturbance_noise: tuple[float, ...] | None = None   # their random walk σ per sample
 
     def __post_init__(self):
         w = "estimator"
         _check_fields(self, w)
+        if self.disturbance not in ("none", "input"):
+            _fail(f"{w}.disturbance", f"must be 'none' or 'input' (a constant disturbance on each input, "
+                  f"estimated: offset-free tracking), got {self.disturbance!r}")
+        if self.disturbance == "input" and self.kind != "ekf":
+            _fail(f"{w}.disturbance", "'input' needs kind = 'ekf' (the disturbance is estimated by the "
+                  "filter)")
+        if self.disturbance_noise is not None and self.disturbance != "input":
+            _fail(f"{w}.disturbance_noise", "applies to disturbance = 'input'")
         if self.kind not in ("none", "ekf"):
             _fail(f"{w}.kind", f"must be 'none' (the state is measured) or 'ekf', got {self.kind!r}")
         if self.kind == "ekf" and not self.measured:
@@ -182,6 +192,16 @@ class EstimatorSpec:
         if self.kind == "none" and (self.measured or self.process_noise is not None):
             _fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
                   "does not apply with kind = 'none' (the whole state is measured)")
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """[disturbance]: what acts on the true plant beyond its model (the simulation's loads)."""
+
+    input: tuple[float, ...] | None = None   # a constant disturbance added to each input
+
+    def __post_init__(self):
+        _check_fields(self, "disturbance")
 
 
 @dataclass(frozen=True)
@@ -194,6 +214,7 @@ class MPCScenario:
     mpc: MPCSpec = field(default_factory=MPCSpec)
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
 
     def __post_init__(self):
         check_name(self.name)
@@ -208,6 +229,9 @@ class MPCScenario:
         except ValueError as exc:
             _fail("simulation.mismatch", str(exc))
         n = plant.n
+        if self.disturbance.input is not None and len(self.disturbance.input) != plant.m:
+            _fail("disturbance.input", f"must have {plant.m} entries (one per input of plant {plant.name}: "
+                  f"{', '.join(plant.inputs)}), got {len(self.disturbance.input)}")
         t, c = self.task, self.mpc
         # the task's sizes here; the controller's are checked by the library (NMPCSettings,
         # check_sizes) and reported under mpc.<field>
@@ -250,7 +274,9 @@ class MPCScenario:
         return ExtendedKalmanFilter(plant, self.mpc.Ts, list(e.measured),
                                     list(self.simulation.measurement_noise),
                                     process_noise=None if e.process_noise is None else list(e.process_noise),
-                                    substeps=self.mpc.substeps)
+                                    substeps=self.mpc.substeps, disturbance=e.disturbance,
+                                    disturbance_noise=None if e.disturbance_noise is None
+                                    else list(e.disturbance_noise))
 
     def to_dict(self, used_only: bool = False):
         """The scenario as a dictionary; ``used_only`` drops the task fields its reference
@@ -395,7 +421,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
                            noise=sc.simulation.noise, seed=sc.simulation.seed,
                            divergence_bound=sc.simulation.divergence_bound,
-                           estimator=sc.estimator_for(plant))
+                           estimator=sc.estimator_for(plant), input_disturbance=sc.disturbance.input)
     except IdmpcError as exc:
         if getattr(exc, "partial", None) is None:
             raise
@@ -428,6 +454,10 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "max_state_bound_violation": xviol, "max_output_bound_violation": yviol,
            "estimator": sc.estimator.kind, "estimation_rmse": run.estimation_rmse(),
            "estimator_ms": run.estimate_ms(),
+           "steady_state_offset": dict(zip(plant.states, run.steady_state_offset(
+               ctrl.settings.target, getattr(ctrl.settings, "wrap", ())).tolist(), strict=True))
+           if run.x.shape[0] > 1 and ctrl.settings.target is not None else None,
+           "disturbance_estimate": None if run.d_hat is None or not run.d_hat.size else run.d_hat[-1],
            "state_bounds": None if xb is None and yb is None else ctrl.settings.state_bound_penalty,
            "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
            "final_state": run.x[-1],

@@ -60,6 +60,7 @@ class MPCRun:
     fallbacks: int = 0            # recovered QP failures (a valid shifted plan was applied)
     x_hat: np.ndarray | None = None
     estimate_seconds: np.ndarray | None = None   # the estimator's update per sample
+    d_hat: np.ndarray | None = None     # (K, m) input-disturbance estimates (offset-free runs)
 
     def estimate_ms(self) -> dict | None:
         """Median, 95th percentile and max of the estimator's update [ms] (None without one)."""
@@ -75,6 +76,15 @@ class MPCRun:
         e = self.x_hat - self.x[: self.x_hat.shape[0]]
         return np.sqrt(np.mean(e**2, axis=0))
 
+    def steady_state_offset(self, target, wrap=(), fraction: float = 0.1) -> np.ndarray:
+        """max |x_i − target_i| per state over the last ``fraction`` of the run (angles in
+        ``wrap`` wrapped to (−π, π]): the offset a constant disturbance or model error left."""
+        x = self.x[-max(round(fraction * self.x.shape[0]), 1):]
+        e = x - np.asarray(target, dtype=float)
+        for i in wrap:
+            e[:, i] = (e[:, i] + np.pi) % (2.0 * np.pi) - np.pi
+        return np.max(np.abs(e), axis=0)
+
     def step_ms(self) -> dict:
         s = self.step_seconds * 1e3
         if s.size == 0:
@@ -84,7 +94,8 @@ class MPCRun:
 
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
                  noise: float = 0.0, seed=None, keep_records: bool = False,
-                 divergence_bound: float = 1e6, estimator=None, x0_estimate=None) -> MPCRun:
+                 divergence_bound: float = 1e6, estimator=None, x0_estimate=None,
+                 input_disturbance=None) -> MPCRun:
     """Run ``controller`` on the plant for ``steps`` samples from ``x0``.
 
     Parameters
@@ -108,6 +119,10 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         estimate, and the controller acts on the estimate.
     x0_estimate : array_like (n,), optional
         The estimator's prior (default: x0).
+    input_disturbance : array_like (m,), optional
+        A constant disturbance added to the true plant's input (a load, a motor offset).
+        With an estimator of ``disturbance="input"`` the controller plans in v = u + d̂ and
+        applies u = v − d̂ (clipped to the input bounds): offset-free.
     divergence_bound : float
         The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
 
@@ -150,6 +165,10 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         raise InputError("noise: with an estimator the measurement noise is the estimator's "
                          "(measurement_noise); leave noise at 0", field="noise")
     est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
+    d_true = np.zeros(plant.m) if input_disturbance is None else _checks.vector(
+        input_disturbance, "input_disturbance", length=plant.m)
+    offset_free = estimator is not None and getattr(estimator, "disturbance", "none") == "input"
+    d_hat_log = []
     x_hat, t_est = [], []
     xs, us, ts, recs = [x.copy()], [], [], []
     state = controller.initial_state(x)
@@ -165,7 +184,8 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
                       np.array(ts), cost, controller.stats.get("qp_failures", 0), max(viol, 0.0), recs,
                       status, reason, fallbacks,
                       None if est is None else np.array(x_hat).reshape(-1, plant.n),
-                      None if est is None else np.array(t_est))
+                      None if est is None else np.array(t_est),
+                      np.array(d_hat_log).reshape(-1, plant.m) if offset_free else None)
 
     def fail(exc, status):
         exc.partial = partial(status, str(exc))
@@ -183,11 +203,15 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
             except DivergenceError as exc:     # the filter lost the plant: keep what ran
                 fail(exc, "diverged")
             t_est.append(time.perf_counter() - t_e)
-            meas = est.x
+            meas, d_hat = estimator.split(est) if hasattr(estimator, "split") else (est.x, None)
             x_hat.append(meas.copy())
+            if d_hat is not None:
+                d_hat_log.append(d_hat.copy())
         else:
             meas = x + noise * rng.standard_normal(x.size) if noise else x
         u, state, rec = controller.step(state, meas)
+        if offset_free:           # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
+            u = np.clip(u - d_hat, lo, hi)
         ts.append(rec.total_seconds)
         if keep_records:
             recs.append(rec)
@@ -210,7 +234,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         if du is not None and k:
             viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
         cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
-        x = np.asarray(F(x, u)).ravel()
+        x = np.asarray(F(x, u + d_true)).ravel()
         xs.append(x.copy())
         us.append(u.copy())
         u_prev = u
