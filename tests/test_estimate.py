@@ -106,3 +106,44 @@ def test_estimator_input_errors_name_the_field():
             with pytest.raises(InputError) as info:
                 ekf.update(est, u, y)
             assert info.value.field == field
+
+
+def test_arm_reaches_from_its_tip_position_alone():
+    """arm-reach measuring only the tip (x, y) = h(θ) with σ = 1 mm, and unmodelled random
+    forces on the joint rates: the EKF linearizes h at each prediction; the arm reaches its
+    target, within 5 % of the full-state cost, and the joint-angle estimates stay within
+    a few mm-equivalents."""
+    from idmpc.scenario.mpc import _controller, load_mpc_scenario
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    sc = load_mpc_scenario("arm-reach")
+    plant, ctrl = _controller(sc, "slmpc", "auto")
+    x0, K = np.asarray(sc.task.x0, float), round(sc.task.duration / sc.mpc.Ts)
+    ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, "output", 1e-3, substeps=sc.mpc.substeps)
+    assert not ekf.compiled and ekf.ny == 2
+    w = [0.0, 1e-4, 0.0, 1e-4]
+    out = simulate_mpc(plant, ctrl, x0, K, estimator=ekf, seed=2, process_noise=w)
+    full = simulate_mpc(plant, ctrl, x0, K, seed=2, process_noise=w)
+    assert np.all(np.abs(out.x[-1] - sc.task.target) < sc.task.tolerance)
+    assert out.closed_loop_cost == pytest.approx(full.closed_loop_cost, rel=0.05)
+    assert out.estimation_rmse()[[0, 2]].max() < 5e-3
+    with pytest.raises(InputError, match="compiled update measures states"):
+        ExtendedKalmanFilter(plant, sc.mpc.Ts, "output", 1e-3, compiled=True)
+
+
+def test_process_noise_is_seeded_and_checked():
+    from idmpc.nmpc import NMPCSettings, make_controller
+    from idmpc.plants import reaction_wheel_pendulum
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    p = reaction_wheel_pendulum()
+    s = NMPCSettings(Ts=0.02, horizon=20, state_weight=[10.0, 1.0, 0.0, 0.01], input_weight=[0.1],
+                     target=[np.pi, 0, 0, 0], wrap=(0,))
+    ctrl = make_controller(p, s, engine="osqp")
+    x0 = [np.pi - 0.1, 0, 0, 0]
+    a = simulate_mpc(p, ctrl, x0, 50, process_noise=[0, 1e-3, 0, 1e-2], seed=3)
+    b = simulate_mpc(p, ctrl, x0, 50, process_noise=[0, 1e-3, 0, 1e-2], seed=3)
+    c = simulate_mpc(p, ctrl, x0, 50)
+    assert np.array_equal(a.x, b.x) and not np.allclose(a.x, c.x)
+    with pytest.raises(InputError, match="process_noise must be 4 standard deviations"):
+        simulate_mpc(p, ctrl, x0, 5, process_noise=[-1.0, 0, 0, 0])

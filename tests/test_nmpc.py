@@ -104,7 +104,12 @@ def test_each_qp_solution_satisfies_kkt(dth, dw, wr, k):
         u, state, rec = mpc.step(state, x)
         x = np.asarray(F(x, u)).ravel()
     Pv, q, Av, lo, hi, res = mpc.last_qp
-    assert res.status.ok and rec.status == "solved"
+    if not res.status.ok:
+        # OSQP at eps = 1e-7 can run out of iterations (seen: θ̇r small, k = 2, 1e5 iterations):
+        # then the step must say so, never pass the iterate off as a solution
+        assert rec.status != "solved" and rec.fallback
+        return
+    assert rec.status == "solved"
     P, A = mpc.qp_matrices(Pv, Av)
     kkt = kkt_residuals(P, q, A, lo, hi, res.z, res.dual)
     # OSQP's own termination test: residuals ≤ eps_abs + eps_rel · (size of the terms)

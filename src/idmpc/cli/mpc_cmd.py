@@ -46,7 +46,7 @@ def run(args) -> int:
     with RunFolder(out) as folder:
         error = None
         try:
-            res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine)
+            res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine, progress=True)
         except IdmpcError as exc:
             if getattr(exc, "result", None) is None:
                 raise

@@ -63,7 +63,8 @@ def input_disturbance_plant(plant):
 
     return Plant(f"{plant.name}_input_disturbance", (*plant.states, *(f"d_{a}" for a in plant.inputs)),
                  plant.inputs, dynamics, dict(plant.parameters), plant.u_bounds,
-                 x_scale=(*np.asarray(plant.x_scale, float), *half))
+                 x_scale=(*np.asarray(plant.x_scale, float), *half),
+                 output=plant.output)   # h reads the plant's own states, the first n
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,8 +135,10 @@ class ExtendedKalmanFilter:
         The model (its parameters are the estimator's).
     Ts : float
         Sample time [s].
-    measured : sequence of str or int
-        The measured states (names from ``plant.states`` or indices).
+    measured : sequence of str or int, or "output"
+        The measured states (names from ``plant.states`` or indices), or "output": the
+        plant's output map y = h(x) (``Plant.output``, e.g. the arm's tip position), whose
+        Jacobian ∂h/∂x linearizes the correction at each prediction (Python update).
     measurement_noise : float or array_like (ny,)
         Standard deviations of the measurement noise v (the filter's V = diag(σ²)).
     process_noise : float or array_like (n,), optional
@@ -166,7 +169,19 @@ class ExtendedKalmanFilter:
         self.disturbance = disturbance
         self.model_plant = plant                      # the controller's plant (n states)
         self.n_states = plant.n
-        measured = measured_indices(plant, measured)  # names and indices of the plant's own states
+        self.output_map = isinstance(measured, str) and measured == "output"
+        if self.output_map:
+            if plant.output is None:
+                raise InputError(f"measured = 'output' needs a plant with an output map; plant "
+                                 f"{plant.name!r} has none: name the measured states instead",
+                                 field="measured")
+            if compiled is True:
+                raise InputError("compiled: the compiled update measures states; with measured = 'output' "
+                                 "the update runs in Python (compiled = 'auto' or False)", field="compiled")
+            compiled = False
+            measured = np.zeros(0, dtype=int)
+        else:
+            measured = measured_indices(plant, measured)  # names and indices of the plant's own states
         if disturbance == "input":
             aug = input_disturbance_plant(plant)
             wd = _std(1e-3 * np.asarray(aug.x_scale[plant.n:], float) if disturbance_noise is None
@@ -180,7 +195,22 @@ class ExtendedKalmanFilter:
         self.plant = plant
         self.Ts = _checks.positive(Ts, "Ts")
         self.measured = measured
-        ny, n = self.measured.size, plant.n
+        self._h = None
+        if self.output_map:
+            import casadi as ca
+
+            xs, _, _ = plant.symbolic()
+            hx = plant.output(xs, plant.parameters)
+            hx = ca.vertcat(*hx) if isinstance(hx, list | tuple) else hx
+            self._h = ca.Function("h", [xs], [hx, ca.jacobian(hx, xs)])
+            hm = self.model_plant.symbolic()[0]
+            hy = self.model_plant.output(hm, self.model_plant.parameters)
+            hy = ca.vertcat(*hy) if isinstance(hy, list | tuple) else hy
+            self._h_plant = ca.Function("h_plant", [hm], [hy])    # the sensor, applied to the true state
+            ny = int(hx.shape[0])
+        else:
+            ny = self.measured.size
+        n = plant.n
         self.sigma_v = _std(measurement_noise, ny, "measurement_noise")
         if np.any(self.sigma_v == 0):
             raise InputError("measurement_noise must be > 0 (a noise-free measurement is a state the "
@@ -191,7 +221,9 @@ class ExtendedKalmanFilter:
         self.V = np.diag(self.sigma_v**2)
         self.W = np.diag(self.sigma_w**2)
         self.H = np.zeros((ny, n))
-        self.H[np.arange(ny), self.measured] = 1.0
+        if not self.output_map:
+            self.H[np.arange(ny), self.measured] = 1.0
+        self.ny = ny
         self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
         from idmpc._jit import numba_available
 
@@ -259,10 +291,17 @@ class ExtendedKalmanFilter:
         if y.size != self.H.shape[0] or not np.all(np.isfinite(y)):
             raise NotFiniteError(f"the measurement must be {self.H.shape[0]} finite numbers, got {y}",
                                  field="y")
-        H, P = self.H, est.P
+        P = est.P
+        if self._h is None:
+            H = self.H
+            innovation = y - H @ est.x
+        else:                                         # y = h(x): linearized at the prediction
+            hv, Hv = self._h(est.x)
+            H = np.asarray(Hv)
+            innovation = y - np.asarray(hv).ravel()
         S = H @ P @ H.T + self.V
         K = np.linalg.solve(S, H @ P).T              # P Hᵀ S⁻¹ (S and P symmetric)
-        x = est.x + K @ (y - H @ est.x)
+        x = est.x + K @ innovation
         IK = np.eye(P.shape[0]) - K @ H
         P = IK @ P @ IK.T + K @ self.V @ K.T         # Joseph form
         return EstimateState(x, 0.5 * (P + P.T), est.k + 1, K)
@@ -276,7 +315,7 @@ class ExtendedKalmanFilter:
         innovation covariance positive definite): a filter that has lost the plant."""
         y = np.asarray(y, dtype=float).reshape(-1)
         u = np.asarray(u_prev, dtype=float).reshape(-1)
-        n, ny = self.plant.n, self.measured.size
+        n, ny = self.plant.n, self.ny
         if y.size != ny or u.size != self.plant.m:
             raise DimensionError(f"update: y must have {ny} entries and u_prev {self.plant.m}, got "
                                  f"{y.size} and {u.size}", field="y" if y.size != ny else "u_prev")
@@ -309,7 +348,8 @@ class ExtendedKalmanFilter:
     def measure(self, x, rng) -> np.ndarray:
         """A noisy measurement of the true plant state x (n,) (for simulation): H x + v."""
         x = np.asarray(x, float)
-        return self.H[:, : x.size] @ x + self.sigma_v * rng.standard_normal(self.sigma_v.size)
+        clean = np.asarray(self._h_plant(x)).ravel() if self._h is not None else self.H[:, : x.size] @ x
+        return clean + self.sigma_v * rng.standard_normal(self.sigma_v.size)
 
     def split(self, est: EstimateState) -> tuple[np.ndarray, np.ndarray | None]:
         """(x̂, d̂) of an estimate: the plant's states and the input disturbance (None without)."""

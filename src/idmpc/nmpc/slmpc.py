@@ -708,6 +708,9 @@ class SLMPC:
         if x0.size != self.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
         up = np.zeros(self.m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
+        # a new run starts OSQP afresh: its warm start and step-size adaptation are the last
+        # run's otherwise, and the same run twice would differ in the solver's last digits
+        self._solver = None
         return SLMPCState(np.tile(x0, (self.T + 1, 1)), np.tile(up, (self.T, 1)), up)
 
     def _refs(self, k: int, xbar: np.ndarray):

@@ -145,6 +145,7 @@ class SimulationSpec:
     mismatch: dict = field(default_factory=dict)   # true-plant parameter changes
     noise: float = 0.0              # state measurement noise σ (the whole state measured)
     measurement_noise: tuple[float, ...] | None = None   # σ per measured state, with [estimator]
+    process_noise: tuple[float, ...] | None = None   # σ per state per sample added to the true plant
     seed: int = 0
     divergence_bound: float = 1e6   # |x_i| > bound · x_scale_i ends the run (exit 3)
 
@@ -229,6 +230,10 @@ class MPCScenario:
         except ValueError as exc:
             _fail("simulation.mismatch", str(exc))
         n = plant.n
+        pn = self.simulation.process_noise
+        if pn is not None and (len(pn) != n or any(v < 0 for v in pn)):
+            _fail("simulation.process_noise", f"must be {n} standard deviations ≥ 0 (one per state: "
+                  f"{', '.join(plant.states)}), got {list(pn)}")
         if self.disturbance.input is not None and len(self.disturbance.input) != plant.m:
             _fail("disturbance.input", f"must have {plant.m} entries (one per input of plant {plant.name}: "
                   f"{', '.join(plant.inputs)}), got {len(self.disturbance.input)}")
@@ -271,7 +276,9 @@ class MPCScenario:
         e = self.estimator
         if e.kind == "none":
             return None
-        return ExtendedKalmanFilter(plant, self.mpc.Ts, list(e.measured),
+        # measured = ["output"]: the plant's output map y = h(x) (the arm's tip), not states
+        meas = "output" if tuple(e.measured) == ("output",) else list(e.measured)
+        return ExtendedKalmanFilter(plant, self.mpc.Ts, meas,
                                     list(self.simulation.measurement_noise),
                                     process_noise=None if e.process_noise is None else list(e.process_noise),
                                     substeps=self.mpc.substeps, disturbance=e.disturbance,
@@ -402,8 +409,12 @@ class _Ref:
         return self.fn(t)
 
 
-def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine: str | None = None) -> dict:
-    """Run an MPC scenario; returns a JSON-ready result with the run attached under ``_run``."""
+def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine: str | None = None,
+            progress: bool = False) -> dict:
+    """Run an MPC scenario; returns a JSON-ready result with the run attached under ``_run``.
+
+    ``progress``: a bar on stderr while the closed loop runs (a plain line every ~10 %
+    when stderr is not a terminal)."""
     from idmpc.plants import get_plant
     from idmpc.sim.nonlinear import simulate_mpc
 
@@ -417,15 +428,29 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         if sc.simulation.mismatch else plant
     K = steps or round(sc.task.duration / sc.mpc.Ts)
     error = None
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        tty = sys.stderr.isatty()
+        bar = tqdm(total=K, desc=f"{sc.name}: closed loop", unit="sample", mininterval=0.5 if tty else 30.0,
+                   ascii=not tty)
     try:
         run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
                            noise=sc.simulation.noise, seed=sc.simulation.seed,
                            divergence_bound=sc.simulation.divergence_bound,
-                           estimator=sc.estimator_for(plant), input_disturbance=sc.disturbance.input)
+                           estimator=sc.estimator_for(plant), input_disturbance=sc.disturbance.input,
+                           process_noise=sc.simulation.process_noise,
+                           progress=None if bar is None else bar.update)
     except IdmpcError as exc:
         if getattr(exc, "partial", None) is None:
             raise
         error, run = exc, exc.partial
+    finally:
+        if bar is not None:
+            bar.close()
     goal = _goal(sc, plant, ctrl.settings, run) if run.status == "completed" else {"reached": False}
     eng = getattr(ctrl, "engine", "ipopt")
     xb = getattr(ctrl.settings, "x_bounds", None)

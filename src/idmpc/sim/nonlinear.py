@@ -95,7 +95,7 @@ class MPCRun:
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
                  noise: float = 0.0, seed=None, keep_records: bool = False,
                  divergence_bound: float = 1e6, estimator=None, x0_estimate=None,
-                 input_disturbance=None) -> MPCRun:
+                 input_disturbance=None, process_noise=None, progress=None) -> MPCRun:
     """Run ``controller`` on the plant for ``steps`` samples from ``x0``.
 
     Parameters
@@ -123,6 +123,12 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         A constant disturbance added to the true plant's input (a load, a motor offset).
         With an estimator of ``disturbance="input"`` the controller plans in v = u + d̂ and
         applies u = v − d̂ (clipped to the input bounds): offset-free.
+    progress : callable, optional
+        Called as ``progress(samples_done)`` every 50 samples and at the end (a progress
+        bar's update); outside the timed controller step.
+    process_noise : float or array_like (n,), optional
+        Standard deviation of a random disturbance added to the true state after each
+        sample (w_k ~ N(0, diag σ²), drawn from ``seed``): unmodelled forces.
     divergence_bound : float
         The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
 
@@ -168,6 +174,14 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     d_true = np.zeros(plant.m) if input_disturbance is None else _checks.vector(
         input_disturbance, "input_disturbance", length=plant.m)
     offset_free = estimator is not None and getattr(estimator, "disturbance", "none") == "input"
+    sigma_w = None
+    if process_noise is not None:
+        sigma_w = np.broadcast_to(np.asarray(process_noise, dtype=float), (plant.n,)).copy()
+        if not np.all(np.isfinite(sigma_w)) or np.any(sigma_w < 0):
+            from idmpc.errors import InputError
+
+            raise InputError(f"process_noise must be {plant.n} standard deviations ≥ 0, got {process_noise}",
+                             field="process_noise")
     d_hat_log = []
     x_hat, t_est = [], []
     xs, us, ts, recs = [x.copy()], [], [], []
@@ -235,9 +249,13 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
             viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
         cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
         x = np.asarray(F(x, u + d_true)).ravel()
+        if sigma_w is not None:
+            x = x + sigma_w * rng.standard_normal(plant.n)
         xs.append(x.copy())
         us.append(u.copy())
         u_prev = u
+        if progress is not None and ((k + 1) % 50 == 0 or k + 1 == steps):
+            progress(50 if (k + 1) % 50 == 0 else (k + 1) % 50)
         if not np.all(np.isfinite(x)) or np.any(np.abs(x) > limit) or not np.isfinite(cost):
             what = ("became non-finite" if not np.all(np.isfinite(x)) else
                     f"left the divergence bound {bound:g} × x_scale" if np.any(np.abs(x) > limit)
