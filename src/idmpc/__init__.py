@@ -20,7 +20,8 @@ Measured data and model validation
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
-    (output-error least squares with exact Jacobians, several starts, bounds).
+    (output-error least squares with exact Jacobians, several starts, bounds),
+    :class:`PlantApplicationCost` (V_app of the plant's own MPC, by compiled closed loops).
 Interop (:mod:`idmpc.models.interop`)
     ``model.to_control()``, ``model.to_scipy()``, :func:`from_control`,
     :func:`from_scipy`; :func:`as_feedback` (a fixed controller for a closed-loop experiment).
@@ -101,6 +102,7 @@ _EXPORTS = {
     'check_against_scenario': 'idmpc.application.check',
     'IOData': 'idmpc.identification.data',
     'PlantModel': 'idmpc.identification.plant',
+    'PlantApplicationCost': 'idmpc.application.plant_cost',
     'identify_plant': 'idmpc.identification.plant',
     'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',

@@ -1,0 +1,45 @@
+"""V_app of a plant's own MPC: the degradation when the MPC is built on θ instead of θ₀."""
+
+import numpy as np
+import pytest
+
+from idmpc.application import central_difference_hessian
+from idmpc.application.plant_cost import PlantApplicationCost
+from idmpc.identification.plant import PlantModel
+from idmpc.nmpc import NMPCSettings
+from idmpc.plants import reaction_wheel_pendulum
+
+RWP = reaction_wheel_pendulum()
+MODEL = PlantModel(RWP, ("J", "Jr", "k"), Ts=0.02, measured=("theta_p", "theta_r"))
+SETTINGS = NMPCSettings(Ts=0.02, horizon=40, state_weight=[10.0, 1.0, 0.0, 0.01], input_weight=[0.1],
+                        target=[np.pi, 0, 0, 0], wrap=(0,))
+
+
+@pytest.fixture(scope="module")
+def balance():
+    return PlantApplicationCost(MODEL, SETTINGS, [np.pi - 0.35, 0, 0, 0], 200)
+
+
+def test_balance_v_app_is_quadratic_near_theta0(balance):
+    th0 = MODEL.theta
+    assert balance(th0) == 0.0
+    for i in range(3):
+        e = np.eye(3)[i] * th0
+        v1, v2 = balance(th0 + 1e-3 * e), balance(th0 + 2e-3 * e)
+        assert v1 > 0 and v2 / v1 == pytest.approx(4.0, rel=1e-2)   # quadratic, up to an O(s) cubic term
+    # the central-difference V'' predicts V_app at 1 % errors to a few per cent
+    H = central_difference_hessian(balance, gamma=100.0).matrix
+    assert np.linalg.eigvalsh(0.5 * (H + H.T)).min() > -1e-8 * np.abs(H).max()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        d = 1e-2 * th0 * rng.standard_normal(3)
+        assert balance(th0 + d) == pytest.approx(0.5 * d @ H @ d, rel=0.05)
+
+
+def test_model_semantics_and_errors(balance):
+    model_sem = PlantApplicationCost(MODEL, SETTINGS, [np.pi - 0.35, 0, 0, 0], 200, semantics="model")
+    th = MODEL.theta * np.array([1.02, 1.0, 1.0])
+    assert model_sem(th) > 0 and model_sem(th) != balance(th)
+    assert np.array_equal(balance.evaluate_many([MODEL.theta, th]), [0.0, balance(th)])
+    with pytest.raises(ValueError, match="semantics must be"):
+        PlantApplicationCost(MODEL, SETTINGS, [np.pi - 0.35, 0, 0, 0], 200, semantics="both")
