@@ -23,3 +23,30 @@ def test_no_heavy_optional_imports_at_import_time():
     code = "import idmpc, sys; print(sorted(m for m in ('cvxpy', 'joblib', 'osqp') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_public_functions_document_their_parameters():
+    """numpydoc: every public callable of idmpc with two or more arguments has a Parameters
+    (or, for a data class, Attributes) section that names each of them."""
+    import inspect
+
+    missing = []
+    for name in idmpc.__all__:
+        obj = getattr(idmpc, name)
+        if (inspect.isclass(obj) and issubclass(obj, BaseException)) or not callable(obj):
+            continue
+        try:
+            sig = inspect.signature(obj)
+        except (TypeError, ValueError):
+            continue
+        params = [p for p in sig.parameters if not p.startswith("_") and p != "self"]
+        doc = inspect.getdoc(obj) or ""
+        if len(params) < 2:
+            continue
+        if "Parameters\n" not in doc and "Attributes\n" not in doc:
+            missing.append(f"{name}: no Parameters section")
+            continue
+        undocumented = [p for p in params if p not in doc and p not in ("kwargs", "options", "overrides")]
+        if undocumented:
+            missing.append(f"{name}: {undocumented}")
+    assert not missing, missing

@@ -60,6 +60,20 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
     dataclasses) unless ``jobs == 1``. ``progress(k)`` is called as results arrive
     (k = how many more are done), e.g. a tqdm bar's ``update``; ``on_result(i, r)`` is
     called with each result as it arrives (checkpointing).
+
+    Parameters
+    ----------
+    fn : callable
+        Applied to each item.
+    items : iterable
+    jobs : int or str
+        1 (serial), n processes, −1 all cores, or a Dask scheduler address.
+    batch_size : int or "auto"
+        Items per task sent to a worker.
+    progress : callable, optional
+        ``progress(k)`` with the number of results that just arrived.
+    on_result : callable, optional
+        ``on_result(i, result)`` as each result arrives (checkpoints).
     """
     from idmpc import _interrupt
 

@@ -20,6 +20,26 @@ def classification_agreement(cost, hessian, gamma: float, *, theta0=None, n_poin
     "outside" above (1 + band)/γ; points in the band by either measure are left
     out (thesis (4.4)).
 
+    Parameters
+    ----------
+    cost : ApplicationCost
+        The true V_app.
+    hessian : array_like, shape (d, d)
+        The V''_app estimate under test.
+    gamma : float
+        Accuracy γ (the set V_app ≤ 1/γ).
+    theta0 : array_like, optional
+        Centre (default ``cost.theta0``).
+    n_points : int
+        Sampled points.
+    band : float
+        Relative band around 1/γ left out of the comparison (points too close to call).
+    radius : float
+        The sampling ellipsoid's size relative to the estimated E_app.
+    seed : seed
+    jobs : int
+        Processes for the V_app evaluations.
+
     Returns
     -------
     dict

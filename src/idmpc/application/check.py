@@ -63,6 +63,10 @@ class ApplicationCheck:
     ok : bool
         The verdict: ``probability ≥ alpha``.
     notes : list of str
+    sampled_theta, sampled_value : ndarray or None
+        The drawn θ (samples, d) and their V_app (for :meth:`plot`).
+    boundary_points : ndarray or None
+        δᵢ of the boundary points found (boundary test), for :meth:`plot`.
     """
 
     theta: np.ndarray
@@ -158,6 +162,8 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
         Of the draws and the boundary rays.
     jobs : int
         Processes for the simulations.
+    boundary_directions : int
+        ± direction pairs of the boundary search (application_set 'boundary' or 'both').
     """
     from idmpc.application.boundary import application_boundary
     from idmpc.application.hessian import central_difference_hessian
@@ -234,6 +240,21 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
     The scenario's model structure must be the estimate's (same parameter names); its
     controller, reference and semantics are rebuilt on θ̂, and V''_app at θ̂ is estimated
     by the scenario's [hessian] method (as the design did at θ₀) unless given.
+
+    Parameters
+    ----------
+    estimate : Estimate
+        θ̂ and its covariance (``identify``, ``load_estimate``).
+    scenario : Scenario, str or path
+        The design scenario (file or built-in name).
+    samples : int
+        Draws θ ~ N(θ̂, P) for the sampled probability.
+    seed : seed
+        Of the draws and the boundary rays.
+    jobs : int
+        Processes for the simulations.
+    hessian : array_like, shape (d, d), optional
+        V''_app at θ̂ (e.g. the design's); estimated by the scenario's method otherwise.
     """
     from idmpc.application.cost import ApplicationCost
     from idmpc.scenario.pipeline import _hessian

@@ -218,6 +218,20 @@ def quadratic_fit_hessian(cost, theta0=None, *, scale=None, gamma: float | None 
 
     Points Δ = scale ⊙ ξ, ξ uniform in the unit ball. ``scale`` defaults to the
     radii where V reaches ~0.25/γ along each axis (from :func:`choose_steps`).
+
+    Parameters
+    ----------
+    cost : ApplicationCost
+    theta0 : array_like, optional
+        Centre (default ``cost.theta0``).
+    scale : array_like, optional
+        Per-coordinate radii of the sampled ball.
+    gamma : float, optional
+        Accuracy γ (sets the default radii).
+    n_points : int, optional
+        Sampled points (default 3 × the fit's unknowns + 10; at least the unknowns).
+    seed : seed
+    jobs : int
     """
     t0 = time.perf_counter()
     th0 = _theta0(cost, theta0)
@@ -304,6 +318,25 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
     Directions are random (± pairs), uniform in the coordinates whitened by a
     central-difference pilot (or scaled by ``scale``); along each, the boundary is
     found by bracketing and Brent's method.
+
+    Parameters
+    ----------
+    cost : ApplicationCost
+        V_app.
+    theta0 : array_like, optional
+        Centre (default ``cost.theta0``).
+    gamma : float
+        Accuracy γ: the boundary is V_app = 1/γ.
+    n_directions : int, optional
+        Number of ± direction pairs (default 4 · d(d+3)/2 + 8: four per unknown of the
+        ellipsoid, plus eight).
+    scale : array_like, optional
+        Per-coordinate scale of the directions (default: a central-difference pilot).
+    seed : seed
+    jobs : int
+        Processes for the boundary searches.
+    solver : str, optional
+        cvxpy solver of the log-det problem (default Clarabel, SCS as fallback).
     """
     import cvxpy as cp
 

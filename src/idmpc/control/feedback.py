@@ -66,6 +66,13 @@ def as_feedback(controller, *, what: str = "controller"):
     MPC with active bounds is not linear and is refused), and python-control or
     scipy.signal discrete systems K(z) of the loop u = −K y + r (C = K). None stays None
     (open loop).
+
+    Parameters
+    ----------
+    controller : LinearFeedback, PController, LinearMPC, python-control or scipy system, or None
+        The controller of the loop.
+    what : str
+        The argument's name in error messages.
     """
     if controller is None or isinstance(controller, LinearFeedback):
         return controller

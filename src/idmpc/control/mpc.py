@@ -205,6 +205,8 @@ class LinearMPC:
     stats : dict
         QP path counters: solves, iterations, fallbacks (softened rate bounds),
         failures (solver status not ok; the previous plan's next input was used).
+    settings : MPCSettings
+        Horizon, weights, bounds, engine, estimator.
     """
 
     def __init__(self, model, settings: MPCSettings):

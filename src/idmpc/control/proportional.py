@@ -20,6 +20,8 @@ class PController:
     ----------
     gain : float
         K.
+    path : str
+        Always "feedback" (a fixed linear law: no QP).
     """
 
     gain: float = 1.0

@@ -116,6 +116,9 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         Upper bound on the designed power (for A/E/D).
     white_reference : bool
         Also solve with a white input to report the power it needs and the ratio.
+    accept_inaccurate : bool
+        Return a result the solver flags 'optimal_inaccurate' instead of raising
+        :class:`~idmpc.errors.SolverError`.
 
     Raises
     ------

@@ -70,6 +70,8 @@ class ApplicationEllipsoid:
         Confidence α ∈ (0, 1).
     dof : {"full", "rank"}
         χ² degrees of freedom: d (thesis) or rank V''_app (less conservative).
+    name : str
+        The constraint group's name in reports.
     """
 
     hessian: np.ndarray
@@ -103,6 +105,8 @@ class ApplicationScenarios:
     gamma, alpha, dof : as for :class:`ApplicationEllipsoid` (dof "rank" needs ``rank``).
     rank : int, optional
         Rank of V''_app for dof="rank".
+    name : str
+        The constraint group's name in reports.
     """
 
     deltas: np.ndarray
@@ -136,6 +140,17 @@ class FrequencyVariance:
 
     As an LMI per frequency (Schur complement, real form of the complex Γ):
     [[I, 0, Γ_r], [0, I, Γ_i], [Γ_rᵀ, Γ_iᵀ, N·bound/(λ₀|W|²)]] ⪰ 0.
+
+    Parameters
+    ----------
+    frequencies : array_like, shape (n_ω,)
+        The grid ω_j [rad/sample].
+    bound : float or array_like, shape (n_ω,)
+        The largest allowed |W|² Var Ĝ(e^{iω_j}).
+    weight : array_like, shape (n_ω,), optional
+        |W(e^{iω_j})|² (default 1); zero drops a frequency.
+    name : str
+        The constraint group's name in reports.
     """
 
     frequencies: np.ndarray
@@ -158,7 +173,15 @@ class FrequencyVariance:
 
 @dataclass(frozen=True)
 class PowerBound:
-    """lower ≤ power of ``signal`` ≤ upper, signal ∈ {"input", "output", "reference"}."""
+    """lower ≤ power of ``signal`` ≤ upper, signal ∈ {"input", "output", "reference"}.
+
+    Parameters
+    ----------
+    signal : {"input", "output", "reference"}
+        Whose power is bounded (the reference exists in closed-loop experiments).
+    lower, upper : float, optional
+        The bounds (at least one).
+    """
 
     signal: str = "input"
     lower: float | None = None
@@ -179,7 +202,17 @@ class PowerBound:
 
 @dataclass(frozen=True, eq=False)
 class SpectrumBound:
-    """Φ(ω) ≤ upper(ω) on a grid (MA family) or line power ≤ upper at each line (multisine)."""
+    """Φ(ω) ≤ upper(ω) on a grid (MA family) or line power ≤ upper at each line (multisine).
+
+    Parameters
+    ----------
+    frequencies : array_like or None
+        The grid ω_j [rad/sample] (MA family); None for a multisine (its own lines).
+    upper : float or array_like
+        Φ(ω_j) ≤ upper_j (or line power ≤ upper_j).
+    name : str
+        The constraint group's name in reports.
+    """
 
     frequencies: np.ndarray | None
     upper: np.ndarray | float
@@ -194,6 +227,16 @@ class AmplitudeBound:
     :func:`~idmpc.design.design_input` starts from the design without the bound and
     re-solves with the realized crest factor κ until the realized peak is within the
     bound. ``crest_factor`` (optional) is a lower bound on κ to start from.
+
+    Parameters
+    ----------
+    amplitude : float
+        The largest |u(t)| allowed [input units].
+    crest_factor : float, optional
+        A lower bound on the realized crest factor κ = peak / rms to start from (default:
+        found by realizing the design).
+    name : str
+        The constraint group's name in reports.
     """
 
     amplitude: float
@@ -212,7 +255,15 @@ class AmplitudeBound:
 
 @dataclass(frozen=True)
 class ExcitationFloor:
-    """I(Φ) ⪰ ε I_d: every parameter stays identifiable (ε relative to the scale of I₀ + …)."""
+    """I(Φ) ⪰ ε I_d: every parameter stays identifiable (ε relative to the scale of I₀ + …).
+
+    Parameters
+    ----------
+    epsilon : float
+        ε > 0, relative to the scale of the information at the white reference.
+    name : str
+        The constraint group's name in reports.
+    """
 
     epsilon: float
     name: str = "excitation_floor"

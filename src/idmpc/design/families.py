@@ -32,7 +32,15 @@ __all__ = ["AffineMaps", "FlatMultisine", "MovingAverage", "Multisine", "Partial
 
 @dataclass(frozen=True)
 class PartialCorrelation:
-    """Partial correlation sequence R(0…M−1) (FIR models only)."""
+    """Partial correlation sequence R(0…M−1) (FIR models only).
+
+    Parameters
+    ----------
+    order : int
+        M, the number of correlations R(0) … R(M−1) (nb for an FIR model of nb coefficients).
+    name : str
+        The family's name in reports.
+    """
 
     order: int
     name: str = "partial_correlation"
@@ -47,7 +55,15 @@ class PartialCorrelation:
 
 @dataclass(frozen=True)
 class MovingAverage:
-    """Finite (MA) spectrum of order M: Φ(ω) = c₀ + 2 Σ_{k=1}^{M−1} c_k cos kω ≥ 0."""
+    """Finite (MA) spectrum of order M: Φ(ω) = c₀ + 2 Σ_{k=1}^{M−1} c_k cos kω ≥ 0.
+
+    Parameters
+    ----------
+    order : int
+        M, the number of coefficients c₀ … c_{M−1}.
+    name : str
+        The family's name in reports.
+    """
 
     order: int
     name: str = "moving_average"
@@ -66,6 +82,15 @@ class Multisine:
 
     Use :meth:`grid` for the DFT grid of a period P, so the realized multisine
     is exactly periodic and its power exact.
+
+    Parameters
+    ----------
+    frequencies : array_like, shape (K,)
+        The line frequencies ω_j in (0, π] [rad/sample].
+    period : int, optional
+        P when the lines are on the DFT grid 2πk/P (the realized signal is then exactly periodic).
+    name : str
+        The family's name in reports.
     """
 
     frequencies: np.ndarray

@@ -45,6 +45,10 @@ class DesignResult:
     N, lambda0 : experiment
     notes : list of str
         Anything the user should know (dropped constraints in the white reference, …).
+    closed_loop : bool
+        Whether the design is of a closed-loop experiment's reference.
+    period : int or None
+        Period of a multisine design [samples].
     """
 
     family: str

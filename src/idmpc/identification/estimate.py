@@ -126,6 +126,8 @@ class Estimate:
         Optimizer iterations (0 for least squares).
     residuals : ndarray, shape (N,)
         ε(t, θ̂).
+    y_variance : float or None
+        Variance of the output in the criterion (for ``fit_percent``).
     """
 
     model: object

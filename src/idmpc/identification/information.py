@@ -166,6 +166,8 @@ def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12,
     controller : object with ``freqresp(omega)``, optional
         A fixed LTI feedback u = r − C(q) y (closed-loop experiment); the spectrum
         is then that of the reference r.
+    rtol : float
+        Relative tolerance of the adaptive quadrature.
     """
     model, controller = _coerce(model, controller)
     lambda0 = _checks.positive(lambda0, "lambda0")
@@ -186,6 +188,19 @@ def line_information_basis(model, lambda0: float, frequencies, *, rtol: float = 
     """Basis for a line spectrum on the grid ``frequencies`` [rad/sample].
 
     A line of power a_j at ω_j contributes a_j Re{F_u(ω_j) F_u(ω_j)*}.
+
+    Parameters
+    ----------
+    model : idmpc model
+        At its θ.
+    lambda0 : float
+        Noise variance λ₀.
+    frequencies : array_like
+        The line grid ω_j [rad/sample].
+    rtol : float
+        Relative tolerance of the noise part's quadrature.
+    controller : LinearFeedback, optional
+        Closed-loop experiment u = r − C(q) y (the lines are then the reference's).
     """
     model, controller = _coerce(model, controller)
     lambda0 = _checks.positive(lambda0, "lambda0")
@@ -213,6 +228,8 @@ def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12,
 
     controller : object with ``freqresp(omega)``, optional
         Closed-loop experiment u = r − C(q) y; ``spectrum`` is then Φ_r.
+    rtol : float
+        Relative tolerance of the adaptive quadrature.
 
     Returns
     -------

@@ -233,6 +233,13 @@ def plant_information(model: PlantModel, u) -> np.ndarray:
 
     cov θ̂ ≈ λ₀ (N I)⁻¹ for output noise of variance λ₀ · noise_std², as for linear models.
 
+    Parameters
+    ----------
+    model : PlantModel
+        At its θ.
+    u : array_like, shape (N, m)
+        The experiment's input (the excitation r with a feedback).
+
     Returns
     -------
     ndarray, shape (d, d)
@@ -292,6 +299,10 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
         Lower and upper bounds of θ (default: positive parameters stay positive).
     seed : seed
         Of the random starts.
+    max_iterations : int
+        Cap on function evaluations per start.
+    tol : float
+        Relative tolerance on the cost, θ and the gradient.
 
     Returns
     -------

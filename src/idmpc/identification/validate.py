@@ -117,7 +117,17 @@ class Comparison:
 
 
 def compare(model, data, horizon: int | None = None) -> Comparison:
-    """The fit of a model's k-step prediction (default: simulation) to measured data."""
+    """The fit of a model's k-step prediction (default: simulation) to measured data.
+
+    Parameters
+    ----------
+    model : idmpc model or Estimate
+        At its θ (an Estimate's θ̂).
+    data : IOData
+        Measured data (ideally fresh validation data).
+    horizon : int, optional
+        k of ŷ(t|t−k); None for the simulation ŷ = G u.
+    """
     data = _as_data(data)
     yhat = predict(model, data, horizon)
     return Comparison(data.y, yhat, _nrmse_fit(data.y, yhat), horizon, data.time)

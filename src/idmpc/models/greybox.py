@@ -50,6 +50,8 @@ class GreyBoxModel:
         Parameter names, length d.
     Ts : float
         Sampling period [s].
+    structure : str
+        Name of the structure in reports ("greybox", "dcmotor").
     """
 
     continuous: Callable

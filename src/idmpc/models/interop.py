@@ -170,6 +170,15 @@ def from_control(sys, noise=None, *, Ts: float | None = None):
 
     Same rules as :func:`from_scipy`: G SISO, continuous systems sampled by ZOH at ``Ts``,
     an optional monic noise model H gives Box–Jenkins, else output error.
+
+    Parameters
+    ----------
+    sys : control.TransferFunction or control.StateSpace
+        G, SISO.
+    noise : control system, optional
+        H, monic; gives a Box–Jenkins model.
+    Ts : float, optional
+        Sampling period [s] (required for continuous systems).
     """
     num, den, dt = _control_siso_tf(sys, Ts, "sys")
     ng, dg = z_to_q(num, den, what="sys")

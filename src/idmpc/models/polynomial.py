@@ -316,27 +316,69 @@ def _coeffs(x, name: str, *, min_length: int = 0) -> np.ndarray:
 
 
 def fir(b, *, nk: int = 1) -> PolynomialModel:
-    """FIR model y = (b₁q⁻ⁿᵏ + … + b_nb q⁻⁽ⁿᵏ⁺ⁿᵇ⁻¹⁾) u + e."""
+    """FIR model y = (b₁q⁻ⁿᵏ + … + b_nb q⁻⁽ⁿᵏ⁺ⁿᵇ⁻¹⁾) u + e.
+
+    Parameters
+    ----------
+    b : array_like
+        b₁ … b_nb (at least one).
+    nk : int
+        Input delay in samples (B starts at q⁻ⁿᵏ).
+    """
     b = _coeffs(b, "b", min_length=1)
     return PolynomialModel(b, nb=b.size, nk=nk, structure="fir")
 
 
 def arx(a, b, *, nk: int = 1) -> PolynomialModel:
-    """ARX model A y = B u + e with A = 1 + a₁q⁻¹ + … (theory §3)."""
+    """ARX model A y = B u + e with A = 1 + a₁q⁻¹ + … (theory §3).
+
+    Parameters
+    ----------
+    a : array_like
+        a₁ … a_na of A = 1 + a₁q⁻¹ + ….
+    b : array_like
+        b₁ … b_nb of B (at least one).
+    nk : int
+        Input delay in samples (B starts at q⁻ⁿᵏ).
+    """
     a, b = _coeffs(a, "a"), _coeffs(b, "b", min_length=1)
     return PolynomialModel(np.concatenate((a, b)), na=a.size, nb=b.size, nk=nk, structure="arx")
 
 
 def output_error(b, f, *, nk: int = 1, integrators: int = 0) -> PolynomialModel:
     """Output-error model y = (B/F) u + e, or y = B/(F (1 − q⁻¹)^integrators) u + e with
-    known integrators (not parameters)."""
+    known integrators (not parameters).
+
+    Parameters
+    ----------
+    b : array_like
+        b₁ … b_nb of B.
+    f : array_like
+        f₁ … f_nf of F = 1 + f₁q⁻¹ + ….
+    nk : int
+        Input delay in samples.
+    integrators : int
+        Known poles at z = 1 (not parameters).
+    """
     b, f = _coeffs(b, "b", min_length=1), _coeffs(f, "f")
     return PolynomialModel(np.concatenate((b, f)), nb=b.size, nf=f.size, nk=nk, structure="oe",
                            integrators=integrators)
 
 
 def armax(a, b, c, *, nk: int = 1) -> PolynomialModel:
-    """ARMAX model A y = B u + C e."""
+    """ARMAX model A y = B u + C e.
+
+    Parameters
+    ----------
+    a : array_like
+        a₁ … a_na of A = 1 + a₁q⁻¹ + ….
+    b : array_like
+        b₁ … b_nb of B (at least one).
+    c : array_like
+        c₁ … c_nc of C = 1 + c₁q⁻¹ + … (minimum phase for a stable predictor).
+    nk : int
+        Input delay in samples.
+    """
     a, b, c = _coeffs(a, "a"), _coeffs(b, "b", min_length=1), _coeffs(c, "c")
     return PolynomialModel(
         np.concatenate((a, b, c)), na=a.size, nb=b.size, nc=c.size, nk=nk, structure="armax"
@@ -344,7 +386,19 @@ def armax(a, b, c, *, nk: int = 1) -> PolynomialModel:
 
 
 def box_jenkins(b, c, d, f, *, nk: int = 1) -> PolynomialModel:
-    """Box–Jenkins model y = (B/F) u + (C/D) e."""
+    """Box–Jenkins model y = (B/F) u + (C/D) e.
+
+    Parameters
+    ----------
+    b : array_like
+        b₁ … b_nb of B.
+    c, d : array_like
+        The noise model's C and D (monic, without their leading 1).
+    f : array_like
+        f₁ … f_nf of F (monic, without its leading 1).
+    nk : int
+        Input delay in samples.
+    """
     b, c = _coeffs(b, "b", min_length=1), _coeffs(c, "c")
     d, f = _coeffs(d, "d"), _coeffs(f, "f")
     return PolynomialModel(

@@ -576,6 +576,12 @@ def make_controller(plant, settings, engine: str = "auto"):
     'auto' falls back to the OSQP engine when the settings need it or numba is missing,
     with a one-line warning in the latter case; the controller's ``engine`` attribute
     says which one runs.
+
+    Parameters
+    ----------
+    plant : Plant
+    settings : NMPCSettings
+    engine : {"auto", "kernel", "osqp"}
     """
     from idmpc.nmpc.slmpc import SLMPC
 

@@ -211,6 +211,13 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
 
     ``lin``: a :class:`~idmpc.nmpc.discretize.Linearizer` to reuse for the DARE terminal
     weight (one is built otherwise).
+
+    Parameters
+    ----------
+    plant : Plant
+    settings : NMPCSettings
+    lin : Linearizer, optional
+        Reused for the DARE terminal weight.
     """
     from idmpc.nmpc.slmpc import check_sizes, terminal_weight
 

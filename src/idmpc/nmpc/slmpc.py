@@ -119,6 +119,8 @@ class NMPCSettings:
     jit : bool
         Compile the plant's linearization to C with the system compiler (CasADi JIT);
         falls back to interpretation, with a warning, when no compiler works.
+    max_iter : int
+        OSQP iteration cap per QP (a capped solve is a failure: the shifted plan is used).
     """
 
     Ts: float

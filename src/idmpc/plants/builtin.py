@@ -85,7 +85,15 @@ PLANTS = {"reaction_wheel_pendulum": reaction_wheel_pendulum, "two_link_arm": tw
 
 
 def get_plant(name: str, **overrides) -> Plant:
-    """A built-in plant by name, with parameter overrides."""
+    """A built-in plant by name, with parameter overrides.
+
+    Parameters
+    ----------
+    name : str
+        "reaction_wheel_pendulum", "two_link_arm" or "cart_pole".
+    **overrides
+        Parameter values that replace the defaults (e.g. ``m=0.3``).
+    """
     if name not in PLANTS:
         import difflib
 

@@ -798,7 +798,15 @@ def _merge(data: dict, overrides: dict) -> dict:
 
 
 def load_scenario(source, *, overrides: dict | None = None) -> Scenario:
-    """A scenario from a TOML file path or a built-in name (see :func:`builtin_scenarios`)."""
+    """A scenario from a TOML file path or a built-in name (see :func:`builtin_scenarios`).
+
+    Parameters
+    ----------
+    source : str or path
+        A TOML file or a built-in scenario's name.
+    overrides : dict, optional
+        ``{"experiment.gamma": 30, …}``: dotted fields that replace the file's values.
+    """
     from idmpc.scenario.builtin import builtin_path, builtin_scenarios
 
     path = Path(source)

@@ -14,6 +14,14 @@ __all__ = ["cross_correlation", "sample_correlation", "welch_spectrum"]
 def sample_correlation(x, maxlag: int, *, periodic: bool = False) -> np.ndarray:
     """R̂(k) = (1/N) Σ_t x(t) x(t−k), k = 0 … maxlag (biased; circular if ``periodic``).
 
+    Parameters
+    ----------
+    x : array_like, shape (N,)
+    maxlag : int
+        The largest lag k.
+    periodic : bool
+        Circular correlation (for one period of a periodic signal).
+
     Returns
     -------
     ndarray, shape (maxlag + 1,)
@@ -41,6 +49,12 @@ def cross_correlation(x, y, maxlag: int) -> np.ndarray:
 
 def welch_spectrum(x, *, nperseg: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """Welch estimate of Φ(ω) in idmpc's convention (white noise σ² ↦ Φ = σ²).
+
+    Parameters
+    ----------
+    x : array_like, shape (N,)
+    nperseg : int
+        Segment length of Welch's average.
 
     Returns
     -------

@@ -132,6 +132,16 @@ def realize(spectrum, n: int, *, seed=None, period: int | None = None) -> Signal
     MA and AR spectra give a stationary random signal (white Gaussian noise
     filtered, started in steady state); a line spectrum gives a multisine whose
     frequencies must lie on the grid 2πk/period (default period n).
+
+    Parameters
+    ----------
+    spectrum : MovingAverageSpectrum, AutoregressiveSpectrum or LineSpectrum
+    n : int
+        Samples.
+    seed : seed
+        Of the white noise (random spectra).
+    period : int, optional
+        Period of a line spectrum's multisine.
     """
     n = _checks.integer(n, "n", minimum=1)
     gen = _checks.rng(seed)
@@ -160,6 +170,16 @@ def realize_correlations(correlations, n: int, *, seed=None, tol: float = 1e-9) 
     Positive definite Toeplitz → maximum-entropy AR process; singular →
     Carathéodory–Fejér lines as a multisine over the record (its frequencies need
     not lie on the DFT grid, so the record's power is exact only to O(1/n)).
+
+    Parameters
+    ----------
+    correlations : array_like, shape (M,)
+        R(0) … R(M−1) (a positive semidefinite Toeplitz sequence).
+    n : int
+        Samples.
+    seed : seed
+    tol : float
+        Relative eigenvalue below which the Toeplitz matrix counts as singular.
     """
     c = _checks.vector(correlations, "correlations", min_length=1)
     vals = np.linalg.eigvalsh(toeplitz(c))

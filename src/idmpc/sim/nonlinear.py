@@ -131,6 +131,8 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         sample (w_k ~ N(0, diag σ²), drawn from ``seed``): unmodelled forces.
     divergence_bound : float
         The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
+    keep_records : bool
+        Keep every step's record (plans, statuses, timings) in ``records``.
 
     Raises
     ------

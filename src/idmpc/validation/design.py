@@ -183,6 +183,35 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
     ``checkpoint``: a JSONL file (its first line a header written by the caller); each
     finished chunk of runs is appended as it completes, and chunks found there are not
     run again — an interrupted validation resumes where it stopped, with the same numbers.
+
+    Parameters
+    ----------
+    model : idmpc model
+        The true system θ₀ (also the identified structure).
+    lambda0 : float
+        Noise variance.
+    u : array_like, shape (N,)
+        The designed input (the reference with a ``controller``).
+    hessian : array_like, shape (d, d)
+        V''_app (for θ̂ ∈ E_app).
+    information : array_like, shape (d, d)
+        The designed per-sample information (for θ̂ ∈ E_SI).
+    gamma, r2 : float
+        Accuracy γ and the χ² quantile of the ellipsoids.
+    runs : int
+        Monte Carlo experiments M.
+    cost : ApplicationCost, optional
+        The true V_app (for V_app(θ̂) ≤ 1/γ).
+    white : bool
+        Also run white noise of the same power.
+    seed : seed
+    jobs : int
+    progress : callable, optional
+        Called with the number of chunks finished.
+    controller : LinearFeedback, optional
+        Closed-loop experiment.
+    checkpoint : path, optional
+        JSONL log of finished chunks (resumable).
     """
     u = np.asarray(u, dtype=float)
     power = float(np.mean(u**2))

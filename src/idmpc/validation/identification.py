@@ -117,6 +117,8 @@ def identification_study(model, lambda0: float, u, runs: int, *, alpha: float = 
         do not depend on the order in which runs are done or on ``jobs``.
     jobs : int or Dask client/address
         Backend of :func:`idmpc.parallel_map`.
+    identify_options : dict, optional
+        Keyword options passed to :func:`idmpc.identify` in every run.
     """
     from idmpc.parallel import parallel_map
 
