@@ -7,7 +7,9 @@ At sample k, with s₀ and d̂ from the observer (:mod:`idmpc.control.prediction
     subject to s_{j+1} = A s_j + B u_j,  u_lo ≤ u_j ≤ u_hi,  Δ_lo ≤ u_j − u_{j−1} ≤ Δ_hi,
                y_lo − ε_j ≤ C s_j + d̂ ≤ y_hi + ε_j,  ε_j ≥ 0,
 
-with u_{−1} the last applied input. The problem is built once as the MPC problem object
+with u_{−1} the last applied input. With ``input_target = "steady_state"`` the input weight
+pulls toward u_ss = (r − d̂)/G(1) instead of zero (offset-free for any λ_u); with
+``estimator = "state"`` (FIR, ARX) s₀ is the measured state and d̂ = 0. The problem is built once as the MPC problem object
 every engine reads (:func:`linear_problem`, an :class:`~idmpc.nmpc.problem.MPCProblem`)
 and its stage form (:func:`~idmpc.nmpc.problem.linear_stage`: state (s_j, u_{j−1}) when
 the rate enters). Three solution paths read that stage form, chosen automatically and
