@@ -14,19 +14,32 @@ def trajectory_figure(path, plant, run, settings, *, title: str = ""):
     plt = _plt()
     n, m = plant.n, plant.m
     fig, axes = plt.subplots(n + m, 1, figsize=(6.5, 1.6 * (n + m)), sharex=True)
+    xb = getattr(settings, "x_bounds", None)
     for i in range(n):
-        axes[i].plot(run.t, run.x[:, i], "C0")
+        axes[i].plot(run.t, run.x[:, i], "C0", label="state")
+        if getattr(run, "x_hat", None) is not None and run.x_hat.shape[0]:
+            axes[i].plot(run.t[: run.x_hat.shape[0]], run.x_hat[:, i], "C2", lw=0.8, ls="--",
+                         label="estimate")
         if settings.target is not None:
-            axes[i].axhline(settings.target[i], color="k", lw=0.6, ls=":")
-        axes[i].set_ylabel(plant.states[i], fontsize=8)
+            axes[i].axhline(settings.target[i], color="k", lw=0.6, ls=":", label="target")
+        if xb is not None:
+            for b, lab in ((np.asarray(xb[0], float).reshape(-1)[i], "bound"),
+                           (np.asarray(xb[1], float).reshape(-1)[i], None)):
+                if np.isfinite(b):
+                    axes[i].axhline(b, color="r", lw=0.8, ls="--", label=lab)
+        axes[i].set_ylabel(plant.state_label(i), fontsize=8)
     lo, hi = plant.u_bounds
     for j in range(m):
         ax = axes[n + j]
-        ax.step(run.t[:-1], run.u[:, j], "C1", where="post")
-        for b in (lo[j], hi[j]):
+        ax.step(run.t[:-1], run.u[:, j], "C1", where="post", label="input")
+        for b, lab in ((lo[j], "bound"), (hi[j], None)):
             if np.isfinite(b):
-                ax.axhline(b, color="r", lw=0.8, ls="--")
-        ax.set_ylabel(plant.inputs[j], fontsize=8)
+                ax.axhline(b, color="r", lw=0.8, ls="--", label=lab)
+        ax.set_ylabel(plant.input_label(j), fontsize=8)
+    for ax in axes:   # one legend per axis, for what it shows
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            ax.legend(handles, labels, fontsize=6, loc="upper right", ncol=len(handles))
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title, fontsize=9)
     fig.tight_layout()

@@ -9,11 +9,12 @@ At sample k, with s₀ and d̂ from the observer (:mod:`idmpc.control.prediction
 
 with u_{−1} the last applied input. With ``input_target = "steady_state"`` the input weight
 pulls toward u_ss = (r − d̂)/G(1) instead of zero (offset-free for any λ_u); with
-``estimator = "state"`` (FIR, ARX) s₀ is the measured state and d̂ = 0. The problem is built once as the MPC problem object
-every engine reads (:func:`linear_problem`, an :class:`~idmpc.nmpc.problem.MPCProblem`)
-and its stage form (:func:`~idmpc.nmpc.problem.linear_stage`: state (s_j, u_{j−1}) when
-the rate enters). Three solution paths read that stage form, chosen automatically and
-reported in :attr:`LinearMPC.path`:
+``estimator = "state"`` (FIR, ARX) s₀ is the measured state and d̂ = 0. The problem is
+built once as the MPC problem object every engine reads (:func:`linear_problem`, an
+:class:`~idmpc.nmpc.problem.MPCProblem`) and its stage form
+(:func:`~idmpc.nmpc.problem.linear_stage`: state (s_j, u_{j−1}) when the rate enters).
+Three solution paths read that stage form, chosen automatically and reported in
+:attr:`LinearMPC.path`:
 
 * ``"feedback"`` (no finite bound): the minimizer is linear in (s₀, d̂, r, u_{−1}); the
   gains come once per model from the condensed stage form and each step is a few dot

@@ -23,7 +23,8 @@ def reaction_wheel_pendulum(**overrides) -> Plant:
     p = {"J": 4.572e-3, "Jr": 2.495e-5, "m": 0.3014, "l": 0.12, "g": 9.81, "k": 27.4e-3}
     p.update(overrides)
     return Plant("reaction_wheel_pendulum", ("theta_p", "omega_p", "theta_r", "omega_r"),
-                 ("current",), _rwp, p, ((-8.0,), (8.0,)), x_scale=(np.pi, 10.0, 100.0, 1000.0))
+                 ("current",), _rwp, p, ((-8.0,), (8.0,)), x_scale=(np.pi, 10.0, 100.0, 1000.0),
+                 state_units=("rad", "rad/s", "rad", "rad/s"), input_units=("A",))
 
 
 def _arm(x, u, p):
@@ -58,7 +59,8 @@ def two_link_arm(**overrides) -> Plant:
     p = {"m1": 1.0, "m2": 5.0, "l1": 1.0, "l2": 1.0}
     p.update(overrides)
     return Plant("two_link_arm", ("theta1", "omega1", "theta2", "omega2"), ("tau1", "tau2"), _arm, p,
-                 ((-1.1, -1.1), (1.1, 1.1)), x_scale=(np.pi, 1.0, np.pi, 1.0), output=_arm_tip)
+                 ((-1.1, -1.1), (1.1, 1.1)), x_scale=(np.pi, 1.0, np.pi, 1.0), output=_arm_tip,
+                 state_units=("rad", "rad/s", "rad", "rad/s"), input_units=("N m", "N m"))
 
 
 def _cart_pole(x, u, p):
@@ -77,7 +79,8 @@ def cart_pole(**overrides) -> Plant:
     p = {"mc": 1.0, "mp": 0.1, "l": 0.5, "g": 9.81}
     p.update(overrides)
     return Plant("cart_pole", ("position", "velocity", "angle", "rate"), ("force",), _cart_pole, p,
-                 ((-10.0,), (10.0,)), x_scale=(1.0, 1.0, np.pi, 5.0))
+                 ((-10.0,), (10.0,)), x_scale=(1.0, 1.0, np.pi, 5.0),
+                 state_units=("m", "m/s", "rad", "rad/s"), input_units=("N",))
 
 
 PLANTS = {"reaction_wheel_pendulum": reaction_wheel_pendulum, "two_link_arm": two_link_arm,

@@ -40,6 +40,9 @@ class Plant:
     output : callable, optional
         ``output(x, p) -> list`` of quantities of interest (e.g. an end-effector
         position) usable in costs; default none.
+    state_units, input_units : tuple of str, optional
+        Units of the states and inputs for figures and reports ("rad", "rad/s", "A", …);
+        default none.
     """
 
     name: str
@@ -50,8 +53,14 @@ class Plant:
     u_bounds: tuple = ((-np.inf,), (np.inf,))
     x_scale: tuple | None = None
     output: Callable | None = None
+    state_units: tuple | None = None
+    input_units: tuple | None = None
 
     def __post_init__(self):
+        for name, size in (("state_units", self.n), ("input_units", self.m)):
+            units = getattr(self, name)
+            if units is not None and len(units) != size:
+                raise DimensionError(f"{name} must have {size} entries, got {len(units)}", field=name)
         lo = np.asarray(self.u_bounds[0], dtype=float).reshape(-1)
         hi = np.asarray(self.u_bounds[1], dtype=float).reshape(-1)
         if lo.size != self.m or hi.size != self.m:
@@ -75,6 +84,16 @@ class Plant:
                 raise InputError(f"plant {self.name!r}: parameter {k} must be a finite number, got {v!r}",
                                  field=f"parameters.{k}")
         self._check()
+
+    def state_label(self, i: int) -> str:
+        """'name [unit]' of state i (the name alone without units)."""
+        u = self.state_units[i] if self.state_units else ""
+        return f"{self.states[i]} [{u}]" if u else self.states[i]
+
+    def input_label(self, j: int) -> str:
+        """'name [unit]' of input j."""
+        u = self.input_units[j] if self.input_units else ""
+        return f"{self.inputs[j]} [{u}]" if u else self.inputs[j]
 
     @property
     def n(self) -> int:
