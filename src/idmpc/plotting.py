@@ -30,20 +30,52 @@ def _plt():
     return plt
 
 
-def _plane(result):
-    """Orthonormal basis V (d, 2) and axis labels: the coordinates for d = 2, else the two
-    leading eigenvectors of V''_app (the directions the application cares most about)."""
-    d = result.model.n_params
+def _planes(result):
+    """[(V (d, 2), axis labels)] to draw: the one plane for d = 2; for d > 2 the plane of the
+    two leading eigenvectors of V''_app (the directions the application cares most about)
+    followed by every pair of coordinates (a corner plot)."""
     names = list(result.model.names)
+    th0 = np.asarray(result.model.theta, dtype=float)
+    d = th0.size
+
+    def lab(i):
+        v = f"{th0[i]:.4g}" if th0[i] >= 0 else f"({th0[i]:.4g})"
+        return f"Δ{names[i]} = {names[i]} − {v}"
+
     if d == 2:
-        return np.eye(2), [f"{names[0]} − θ₀", f"{names[1]} − θ₀"]
+        return [(np.eye(2), [lab(0), lab(1)])]
     _w, V = np.linalg.eigh(result.hessian_matrix)
-    return V[:, ::-1][:, :2], ["v₁ᵀ(θ − θ₀)", "v₂ᵀ(θ − θ₀)"]
+    out = [(V[:, ::-1][:, :2], ["v₁ᵀ(θ − θ₀) (V''_app's first eigenvector)", "v₂ᵀ(θ − θ₀)"])]
+    # pairs of at most four coordinates: those the design leaves the most uncertain (relative)
+    keep = list(range(d))
+    if d > 4:
+        info = np.asarray(result.design.information, dtype=float)
+        std = np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 0.0))
+        rel = std / np.maximum(np.abs(th0), 1e-12)
+        keep = sorted(np.argsort(rel)[::-1][:4].tolist())
+    for a, i in enumerate(keep):
+        for j in keep[a + 1:]:
+            E = np.zeros((d, 2))
+            E[i, 0] = E[j, 1] = 1.0
+            out.append((E, [lab(i), lab(j)]))
+    return out
+
+
+def _shadow(M, V):
+    """The 2 × 2 matrix of the projection (shadow) of {x : xᵀMx ≤ c} on the plane V (d, 2),
+    orthonormal columns: {y : yᵀ (Vᵀ M⁻¹ V)⁻¹ y ≤ c}. The clouds of θ̂ are projections, so
+    the ellipsoids are drawn the same way. A singular M (an application blind to some
+    directions) has an unbounded shadow: its section through θ₀ is drawn instead."""
+    M = 0.5 * (M + M.T)
+    w = np.linalg.eigvalsh(M)
+    if w[0] <= 1e-12 * max(w[-1], 1e-300):
+        return V.T @ M @ V, False
+    return np.linalg.inv(V.T @ np.linalg.inv(M) @ V), True
 
 
 def _conic(ax, M, level, V, extent, **kw):
-    """Draw {x : xᵀ(VᵀMV)x = level} in the plane (a section; a slab when singular)."""
-    A = V.T @ M @ V
+    """Draw {y : yᵀ A y = level} in the plane, A the shadow (or section) of M on V."""
+    A, _ = _shadow(M, V)
     xs = np.linspace(-extent[0], extent[0], 241)
     ys = np.linspace(-extent[1], extent[1], 241)
     X, Y = np.meshgrid(xs, ys)
@@ -51,13 +83,9 @@ def _conic(ax, M, level, V, extent, **kw):
     ax.contour(X, Y, Z, levels=[level], **kw)
 
 
-def ellipses_figure(path, result):
-    """E_app and E_SI with the θ̂ clouds of the designed and the white input."""
-    plt = _plt()
-    V, labels = _plane(result)
+def _ellipse_panel(ax, result, V, labels, legend: bool):
     th0 = np.asarray(result.model.theta)
     s = result.scenario.experiment
-    fig, ax = plt.subplots(figsize=(5.2, 4.4))
     pts = []
     val = result.validation
     if val is not None:
@@ -72,8 +100,8 @@ def ellipses_figure(path, result):
     H, I = result.hessian_matrix, result.design.information
     lam, N = result.scenario.model.lambda0, s.N
     # E_app: ½ΔᵀHΔ = 1/γ ; E_SI: (N/λ₀)ΔᵀIΔ = χ²
-    wH = np.linalg.eigvalsh(V.T @ H @ V)
-    wI = np.linalg.eigvalsh(V.T @ I @ V)
+    wH = np.linalg.eigvalsh(_shadow(H, V)[0])
+    wI = np.linalg.eigvalsh(_shadow(I, V)[0])
     r_app = np.sqrt(2.0 / (s.gamma * max(wH[0], 1e-300)))
     r_si = np.sqrt(result.quantile * lam / (N * max(wI[0], 1e-300)))
     ext = min(max(r_app, r_si) * 1.4, 1e6)
@@ -84,15 +112,44 @@ def ellipses_figure(path, result):
     extent = (ext, ext)
     _conic(ax, H, 2.0 / s.gamma, V, extent, colors="k", linewidths=2)
     _conic(ax, I, result.quantile * lam / N, V, extent, colors="C2", linewidths=1.5, linestyles="--")
-    ax.plot([], [], "k", lw=2, label="E_app: V_app ≈ 1/γ")
+    ax.plot(0.0, 0.0, "k+", ms=8, label="θ₀")
+    ax.plot([], [], "k", lw=2, label="E_app: ½ΔᵀV''Δ = 1/γ (quadratic)"
+            + ("" if _shadow(H, V)[1] else ", section"))
     ax.plot([], [], "C2--", lw=1.5, label=f"E_SI (designed I), α = {s.alpha}")
     ax.set_xlim(-ext, ext)
     ax.set_ylim(-ext, ext)
-    ax.set_xlabel(labels[0])
-    ax.set_ylabel(labels[1])
-    ax.ticklabel_format(style="sci", scilimits=(-3, 3))
-    ax.legend(fontsize=7, loc="upper right")
-    ax.set_title(f"{result.scenario.name}: sections through θ₀", fontsize=9)
+    ax.set_xlabel(labels[0], fontsize=8)
+    ax.set_ylabel(labels[1], fontsize=8)
+    ax.ticklabel_format(style="sci", scilimits=(-2, 2))
+    ax.tick_params(labelsize=7)
+    ax.xaxis.get_offset_text().set_fontsize(7)
+    ax.yaxis.get_offset_text().set_fontsize(7)
+    ax.locator_params(nbins=5)
+    if legend:
+        ax.legend(fontsize=7, loc="upper right")
+
+
+def ellipses_figure(path, result):
+    """E_app and E_SI with the θ̂ clouds of the designed and the white input: one plane for
+    two parameters; for more, the leading eigen-plane of V''_app and every coordinate pair.
+    Projections (shadows) of the ellipsoids, as the clouds are projections of the estimates."""
+    plt = _plt()
+    planes = _planes(result)
+    k = len(planes)
+    cols = 1 if k == 1 else min(3, k)
+    rows = -(-k // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 if k == 1 else 4.2 * cols,
+                                                  4.4 if k == 1 else 3.8 * rows), squeeze=False)
+    for n_, (ax, (V, labels)) in enumerate(zip(axes.flat, planes, strict=False)):
+        _ellipse_panel(ax, result, V, labels, legend=n_ == 0)
+    for ax in list(axes.flat)[k:]:
+        ax.set_visible(False)
+    note = ""
+    if result.scenario.design.application_set in ("boundary", "both"):
+        note = " — the design also used boundary points of the true set (not drawn)"
+    if result.model.n_params > 4:
+        note += f"; pairs of the 4 (of {result.model.n_params}) parameters the design leaves most uncertain"
+    fig.suptitle(f"{result.scenario.name}: projections on parameter planes{note}", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -151,9 +208,13 @@ def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
         method = getattr(result.hessian, "method", "given")
         ax2.plot(e[:, 0], e[:, 1], "C1--", label=f"½ΔᵀV''Δ = 1/γ ({method})")
         ax2.plot([], [], "k", lw=2, label="true V_app = 1/γ")
-        ax2.plot(*th0, "k+")
+        ax2.plot(*th0, "k+", ms=8, label="θ₀")
         ax2.set_xlabel(result.model.names[0])
         ax2.set_ylabel(result.model.names[1])
+        ax2.set_title("the set V_app ≤ 1/γ: true against the quadratic estimate", fontsize=9)
         ax2.legend(fontsize=7)
+    ax.set_title("V_app along the eigenvectors of V''_app", fontsize=9)
+    method = getattr(result.hessian, "method", "given")
+    fig.suptitle(f"{result.scenario.name}: accuracy of V''_app ({method})", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
