@@ -129,6 +129,8 @@ def _run(args, system, out, folder, t0, provenance) -> int:
 
 
 def _figure(path, model, est, study) -> None:
+    """The Monte Carlo θ̂ cloud and E_SI on every pair of parameters (the four with the
+    largest relative spread when there are more), projections both."""
     import io as _io
 
     import matplotlib
@@ -139,19 +141,31 @@ def _figure(path, model, est, study) -> None:
     from idmpc.identification import ConfidenceEllipsoid
     from idmpc.io import atomic_write_bytes
 
-    # The two parameters with the largest relative spread.
     rel = np.sqrt(np.diag(study.predicted_covariance)) / np.maximum(np.abs(study.theta0), 1e-12)
-    i, j = (np.argsort(rel)[::-1][:2] if rel.size > 1 else (0, 0))
-    fig, ax = plt.subplots(figsize=(5, 4))
-    ax.plot(study.estimates[:, i], study.estimates[:, j], ".", ms=3, alpha=0.5, label="θ̂ (MC)")
+    keep = sorted(np.argsort(rel)[::-1][:4].tolist()) if rel.size > 1 else [0]
+    pairs = [(i, j) for a, i in enumerate(keep) for j in keep[a + 1:]] or [(0, 0)]
+    cols = min(3, len(pairs))
+    rows = -(-len(pairs) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 4.0 * rows), squeeze=False)
     e_si = ConfidenceEllipsoid(study.theta0, study.predicted_covariance, study.alpha)
-    e_si.plot(ax, dims=(i, j), color="C1", label=f"E_SI, α = {study.alpha}")
-    ax.plot(*study.theta0[[i, j]], "k+", ms=10, label="θ₀")
-    ax.set_xlabel(model.names[i])
-    ax.set_ylabel(model.names[j])
-    ax.ticklabel_format(style="sci", scilimits=(-3, 3))
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"coverage {study.coverage_true:.3f} (α = {study.alpha})")
+    names = list(model.names)
+    for k, (ax, (i, j)) in enumerate(zip(axes.flat, pairs, strict=False)):
+        ax.plot(study.estimates[:, i], study.estimates[:, j], ".", ms=3, alpha=0.5, label="θ̂ (Monte Carlo)")
+        if i != j:
+            e_si.plot(ax, dims=(i, j), color="C1", label=f"E_SI (projection), α = {study.alpha}")
+        ax.plot(study.theta0[i], study.theta0[j], "k+", ms=10, label="θ₀")
+        ax.set_xlabel(names[i])
+        ax.set_ylabel(names[j])
+        ax.ticklabel_format(style="sci", scilimits=(-3, 3))
+        ax.tick_params(labelsize=7)
+        ax.locator_params(nbins=5)
+        if k == 0:
+            ax.legend(loc="best", fontsize=7)
+    for ax in list(axes.flat)[len(pairs):]:
+        ax.set_visible(False)
+    more = f" (4 of {rel.size} parameters: the widest)" if rel.size > 4 else ""
+    fig.suptitle(f"{len(study.estimates)} experiments: θ₀ ∈ E_SI in {study.coverage_true:.3f} "
+                 f"(α = {study.alpha}){more}", fontsize=9)
     fig.tight_layout()
     buf = _io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
