@@ -61,8 +61,10 @@ def _geometry(plant, x):
     return None, None, None
 
 
-def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150):
-    """A GIF of the pendulum or the arm (other plants: skipped, returns None)."""
+def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=None):
+    """A GIF of the pendulum (with its reaction wheel turning) or the arm, with the tip's
+    trace and, given the target state, where the tip should end (other plants: skipped,
+    returns None). Axes in metres."""
     if _geometry(plant, run.x[0])[0] is None:
         return None
     plt = _plt()
@@ -74,23 +76,40 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150):
     stride = max(1, round(1.0 / (fps * dt)), int(np.ceil(run.x.shape[0] / max_frames)))
     frames = range(0, run.x.shape[0], stride)
     reach = 2.2 if plant.name == "two_link_arm" else 1.6 * plant.parameters.get("l", 1.0)
-    fig, ax = plt.subplots(figsize=(3.5, 3.5))
+    fig, ax = plt.subplots(figsize=(3.8, 3.8))
     ax.set_xlim(-reach, reach)
     ax.set_ylim(-reach, reach)
     ax.set_aspect("equal")
-    (line,) = ax.plot([], [], "o-", lw=3, color="C0")
-    (trace,) = ax.plot([], [], "-", lw=0.8, color="C1")
+    ax.set_xlabel("x [m]", fontsize=8)
+    ax.set_ylabel("y [m]", fontsize=8)
+    ax.tick_params(labelsize=7)
+    if target is not None:
+        _, goal, _ = _geometry(plant, np.asarray(target, dtype=float))
+        ax.plot(*goal, "x", color="C3", ms=9, mew=2, label="target")
+    (line,) = ax.plot([], [], "o-", lw=3, color="C0", label="links")
+    (trace,) = ax.plot([], [], "-", lw=0.8, color="C1", label="tip's path")
+    wheel_r = 0.25 * reach / 1.6 if plant.name == "reaction_wheel_pendulum" else 0.0
+    circle = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 40)), np.sin(np.linspace(0, 2 * np.pi, 40))])
+    (wheel,) = ax.plot([], [], "-", lw=1.2, color="0.3")
+    (spoke,) = ax.plot([], [], "-", lw=1.5, color="C3")
+    ax.legend(fontsize=6, loc="lower right")
     txt = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
+    fig.tight_layout()
     tips = []
 
     def draw(k):
-        links, tip, _ = _geometry(plant, run.x[k])
+        links, tip, wheel_angle = _geometry(plant, run.x[k])
         line.set_data(links[0][:, 0], links[0][:, 1])
         tips.append(tip)
         tr = np.array(tips)
         trace.set_data(tr[:, 0], tr[:, 1])
+        if wheel_r and wheel_angle is not None:   # the reaction wheel, a spoke turning with θr
+            rim = tip + wheel_r * circle
+            wheel.set_data(rim[:, 0], rim[:, 1])
+            end = tip + wheel_r * np.array([np.cos(wheel_angle), np.sin(wheel_angle)])
+            spoke.set_data([tip[0], end[0]], [tip[1], end[1]])
         txt.set_text(f"t = {run.t[k]:.2f} s")
-        return line, trace, txt
+        return line, trace, wheel, spoke, txt
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=True)
     import tempfile

@@ -60,7 +60,8 @@ def run(args) -> int:
             written.append(mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings,
                                                        title=f"{sc.name} ({args.method})"))
             if not args.no_animation and error is None:
-                written.append(mpc_plots.animation(out / "animation.gif", plant, run_))
+                written.append(mpc_plots.animation(out / "animation.gif", plant, run_,
+                                                   target=settings.target))
         written.append(write_json(out / "result.json", res))
         folder.finish([w for w in written if w is not None])
     if error is not None:
