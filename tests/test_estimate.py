@@ -145,5 +145,6 @@ def test_process_noise_is_seeded_and_checked():
     b = simulate_mpc(p, ctrl, x0, 50, process_noise=[0, 1e-3, 0, 1e-2], seed=3)
     c = simulate_mpc(p, ctrl, x0, 50)
     assert np.array_equal(a.x, b.x) and not np.allclose(a.x, c.x)
-    with pytest.raises(InputError, match="process_noise must be 4 standard deviations"):
-        simulate_mpc(p, ctrl, x0, 5, process_noise=[-1.0, 0, 0, 0])
+    for bad in ([-1.0, 0, 0, 0], [0.1, 0.1], "x"):
+        with pytest.raises(InputError, match="process_noise must be 4 standard deviations"):
+            simulate_mpc(p, ctrl, x0, 5, process_noise=bad)

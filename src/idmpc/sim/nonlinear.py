@@ -178,8 +178,13 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     offset_free = estimator is not None and getattr(estimator, "disturbance", "none") == "input"
     sigma_w = None
     if process_noise is not None:
-        sigma_w = np.broadcast_to(np.asarray(process_noise, dtype=float), (plant.n,)).copy()
-        if not np.all(np.isfinite(sigma_w)) or np.any(sigma_w < 0):
+        try:
+            sigma_w = np.asarray(process_noise, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            sigma_w = np.full(plant.n, np.nan)
+        if sigma_w.size == 1:
+            sigma_w = np.full(plant.n, sigma_w[0])
+        if sigma_w.size != plant.n or not np.all(np.isfinite(sigma_w)) or np.any(sigma_w < 0):
             from idmpc.errors import InputError
 
             raise InputError(f"process_noise must be {plant.n} standard deviations ≥ 0, got {process_noise}",
