@@ -158,5 +158,6 @@ def test_controllers_of_closed_loop_experiments():
     assert isinstance(exp.controller, LinearFeedback)
     with pytest.raises(InputError, match="not a linear controller"):
         as_feedback(idmpc.MPCSettings(horizon=8, u_bounds=(-1, 1)).design(model))
-    with pytest.raises(InputTypeError, match="LinearFeedback, PController"):
-        as_feedback("p")
+    for bad in ("p", model):          # a model is not a controller
+        with pytest.raises(InputTypeError, match="LinearFeedback, PController"):
+            as_feedback(bad)

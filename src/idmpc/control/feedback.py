@@ -111,8 +111,8 @@ def as_feedback(controller, *, what: str = "controller"):
         if np.ndim(tf.num) > 1 and np.shape(tf.num)[0] != 1:
             raise InputError(f"{what} must be SISO", field=what)
         return LinearFeedback(*z_to_q(np.ravel(tf.num), tf.den, what=what))
-    if hasattr(controller, "freqresp"):  # a user's own LTI feedback with C(e^{iω})
-        return controller
+    if hasattr(controller, "freqresp") and not hasattr(controller, "theta"):
+        return controller   # a user's own LTI feedback with C(e^{iω}) (a model is not a controller)
     raise InputTypeError(f"{what} must be a LinearFeedback, PController, unconstrained LinearMPC or a "
                          f"python-control / scipy.signal discrete system, got {type(controller).__name__}",
                          field=what)
