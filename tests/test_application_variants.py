@@ -115,3 +115,13 @@ def test_a_design_with_no_application_keeps_its_variance_bound(tmp_path):
     (tmp_path / "bad.toml").write_text(OE_VARIANCE.replace(
         '[[design.constraints]]\nkind = "variance"\nbound = 0.01\n', ""))
     assert main(["design", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "bad")]) == 2
+    # and an estimate cannot be checked against an application that does not exist
+    from idmpc.application.check import check_against_scenario
+    from idmpc.scenario.schema import parse_scenario
+
+    est = idmpc.identify(idmpc.output_error([0.5, 0.3], [-1.2, 0.5]), idmpc.IOData(
+        np.random.default_rng(0).standard_normal(200), np.random.default_rng(1).standard_normal(200)))
+    import tomllib
+
+    with pytest.raises(idmpc.InputError, match="not a controller to simulate"):
+        check_against_scenario(est, parse_scenario(tomllib.loads(OE_VARIANCE)), samples=10)

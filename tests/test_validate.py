@@ -104,6 +104,7 @@ def test_order_selection_finds_the_true_orders():
     ("oe(nb=0, nf=1)", "nb must be ≥ 1"),
     ("arx(na=2, nb=2, nx=1)", "not 'nx'"),
     ("arx(2, 2)", "must be key=value"),
+    ("dcmotor(Ts=abc)", "Ts='abc' must be a sampling period"),
 ])
 def test_model_specs_are_checked(spec, message):
     with pytest.raises(idmpc.InputError, match=message):

@@ -267,9 +267,10 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
         raise InputError(f"the estimate's parameters {list(names)} are not the scenario's model "
                          f"{list(nominal.names)} ({s.model.structure}); identify the structure the "
                          "design used", field="estimate")
-    if s.application.controller == "hessian":
-        raise InputError("the scenario's application is a given Hessian, not a controller to simulate: "
-                         "the check needs V_app itself", field="application.controller")
+    if s.application.controller not in ("p", "mpc"):
+        raise InputError(f"the scenario's application is {s.application.controller!r}, not a controller to "
+                         "simulate (application.controller 'p' or 'mpc'): the check needs V_app itself",
+                         field="application.controller")
     model = estimate.model.with_theta(estimate.theta)
     cost = ApplicationCost(model, s.application.controller_spec(), s.application.reference.signal(),
                            semantics=s.application.resolved_semantics, metric=s.application.metric)

@@ -91,26 +91,10 @@ def as_feedback(controller, *, what: str = "controller"):
                              "reference spectrum; use its unconstrained version or a fixed LTI "
                              "controller", field=what)
         return _from_linear_form(*controller.linear_form())
-    from idmpc.models.interop import _is_control, _is_scipy, z_to_q
+    from idmpc.models.interop import _is_control, _is_scipy, system_tf
 
-    if _is_control(controller):
-        import control
-
-        if control.isctime(controller, strict=True):
-            raise InputError(f"{what} is continuous-time; sample it first (control.sample_system)",
-                             field=what)
-        if controller.ninputs != 1 or controller.noutputs != 1:
-            raise InputError(f"{what} must be SISO, got {controller.ninputs} inputs and "
-                             f"{controller.noutputs} outputs", field=what)
-        tf = control.tf(controller)
-        return LinearFeedback(*z_to_q(tf.num[0][0], tf.den[0][0], what=what))
-    if _is_scipy(controller):
-        if getattr(controller, "dt", None) is None:
-            raise InputError(f"{what} is continuous-time; sample it first (to_discrete)", field=what)
-        tf = controller.to_tf()
-        if np.ndim(tf.num) > 1 and np.shape(tf.num)[0] != 1:
-            raise InputError(f"{what} must be SISO", field=what)
-        return LinearFeedback(*z_to_q(np.ravel(tf.num), tf.den, what=what))
+    if _is_control(controller) or _is_scipy(controller):   # K(z) of u = −K y + r: C = K
+        return LinearFeedback(*system_tf(controller, what=what))
     if hasattr(controller, "freqresp") and not hasattr(controller, "theta"):
         return controller   # a user's own LTI feedback with C(e^{iω}) (a model is not a controller)
     raise InputTypeError(f"{what} must be a LinearFeedback, PController, unconstrained LinearMPC or a "

@@ -129,8 +129,10 @@ class PlantModel:
     def n_outputs(self) -> int:
         if self.measured != "output":
             return len(self.measured)
-        x, _, th = self._symbols()
-        return int(self._output_expr(x, self._pdict(th)).shape[0])
+        if "ny" not in self._cache:   # one symbolic evaluation of h per structure
+            x, _, th = self._symbols()
+            self._cache["ny"] = int(self._output_expr(x, self._pdict(th)).shape[0])
+        return self._cache["ny"]
 
     @property
     def weights(self) -> np.ndarray:

@@ -132,11 +132,16 @@ def from_scipy(sys, noise=None, *, Ts: float | None = None):
     PolynomialModel
         FIR, OE or BJ with the system's coefficients as θ and its Ts.
     """
-    num, den, dt = _scipy_siso_tf(sys, Ts, "sys")
+    return _from_system(_scipy_siso_tf, sys, noise, Ts)
+
+
+def _from_system(read, sys, noise, Ts):
+    """The polynomial model of G (and H) read by ``read`` (the scipy or python-control reader)."""
+    num, den, dt = read(sys, Ts, "sys")
     ng, dg = z_to_q(num, den, what="sys")
     if noise is None:
         return _polynomial_from_q(ng, dg, dt)
-    numh, denh, _ = _scipy_siso_tf(noise, dt, "noise")
+    numh, denh, _ = read(noise, dt, "noise")
     nh, dh = z_to_q(numh, denh, what="noise")
     return _polynomial_from_q(ng, dg, dt, nh, dh)
 
@@ -180,13 +185,24 @@ def from_control(sys, noise=None, *, Ts: float | None = None):
     Ts : float, optional
         Sampling period [s] (required for continuous systems).
     """
-    num, den, dt = _control_siso_tf(sys, Ts, "sys")
-    ng, dg = z_to_q(num, den, what="sys")
-    if noise is None:
-        return _polynomial_from_q(ng, dg, dt)
-    numh, denh, _ = _control_siso_tf(noise, dt, "noise")
-    nh, dh = z_to_q(numh, denh, what="noise")
-    return _polynomial_from_q(ng, dg, dt, nh, dh)
+    return _from_system(_control_siso_tf, sys, noise, Ts)
+
+
+def system_tf(sys, what: str = "system"):
+    """(num, den) in q⁻¹, den[0] = 1, of a discrete SISO python-control or scipy.signal system
+    (the readers' checks: SISO, proper; a continuous one is refused, naming how to sample it)."""
+    read = _control_siso_tf if _is_control(sys) else _scipy_siso_tf
+    if _is_control(sys):
+        import control
+
+        continuous = control.isctime(sys, strict=True)
+    else:
+        continuous = getattr(sys, "dt", None) is None
+    if continuous:
+        raise InputError(f"{what} is continuous-time; sample it first (control.sample_system or "
+                         "scipy's to_discrete)", field=what)
+    num, den, _ = read(sys, None, what)
+    return z_to_q(num, den, what=what)
 
 
 def _is_control(obj) -> bool:

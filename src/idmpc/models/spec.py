@@ -99,7 +99,11 @@ def parse_structures(spec: str, *, Ts: float | None = None) -> list:
             if key == "free":
                 kwargs["free"] = tuple(v.strip() for v in val.split("+") if v.strip())
             elif key == "Ts":
-                kwargs["Ts"] = float(val)
+                try:
+                    kwargs["Ts"] = float(val)
+                except ValueError:
+                    raise InputError(f"--model {spec!r}: Ts={val!r} must be a sampling period in seconds",
+                                     field="--model") from None
             else:
                 raise InputError(f"--model {spec!r}: dcmotor takes free=NAME+NAME… and Ts=SECONDS, "
                                  f"not {key!r}", field="--model")

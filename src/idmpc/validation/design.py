@@ -26,6 +26,43 @@ __all__ = ["DesignValidation", "validate_design"]
 _CHUNK = 25
 
 
+def run_experiment(model, controller, excitation, e):
+    """(y, u) of one experiment: open loop, or the closed loop u = r − C(q) y driven by r."""
+    if controller is None:
+        return model.simulate(excitation, e), excitation
+    return closed_loop_experiment(model, controller, excitation, e)
+
+
+def regression_skip(model) -> int:
+    """Leading samples a FIR/ARX least-squares fit leaves out (complete regressors only)."""
+    if getattr(model, "is_linear_regression", False):
+        return max(model.na, model.nb + model.nk - 1)
+    return 0
+
+
+def identify_run(model, y, u, skip: int):
+    """θ̂ of one Monte Carlo experiment as every validation identifies it (least squares from
+    complete regressors with the minimum-norm deviation from θ₀ where singular, PEM from θ₀
+    otherwise), or None when the identification fails."""
+    try:
+        if getattr(model, "is_linear_regression", False):
+            return identify(model, y, u, skip=skip, allow_singular=True,
+                            theta_ref=np.asarray(model.theta, dtype=float))
+        return identify(model, y, u, allow_singular=True)
+    except (ValueError, RuntimeError):
+        return None
+
+
+def application_value(cost, theta) -> float:
+    """V_app(θ̂); inf where no controller can even be designed from θ̂ (an ill-posed MPC for a
+    wildly wrong model): such a model is unusable for the application."""
+    try:
+        with np.errstate(all="ignore"):
+            return float(cost(theta))
+    except (ValueError, RuntimeError, np.linalg.LinAlgError):
+        return float("inf")
+
+
 @dataclass(frozen=True, eq=False)
 class _Chunk:
     model: object
@@ -40,10 +77,7 @@ class _Chunk:
     controller: object | None = None  # closed-loop experiment u = r − C(q) y
 
     def _experiment(self, excitation, e):
-        """(y, u) of one experiment: open loop, or the closed loop driven by the reference."""
-        if self.controller is None:
-            return self.model.simulate(excitation, e), excitation
-        return closed_loop_experiment(self.model, self.controller, excitation, e)
+        return run_experiment(self.model, self.controller, excitation, e)
 
     def __call__(self, seeds):
         th0 = np.asarray(self.model.theta, dtype=float)
@@ -58,27 +92,15 @@ class _Chunk:
                     continue
                 # common random numbers: the same e for the designed and the white excitation
                 y, u = self._experiment(u, e)
-                try:
-                    fit = identify(self.model, y, u, skip=self.skip, allow_singular=True,
-                                   theta_ref=th0) if getattr(self.model, "is_linear_regression", False) \
-                        else identify(self.model, y, u, allow_singular=True)
-                    theta = fit.theta
-                    rank = fit.rank
-                except (ValueError, RuntimeError):
+                fit = identify_run(self.model, y, u, self.skip)
+                if fit is None:
                     row.append((np.full(th0.size, np.nan), False, False, False, np.nan, 0))
                     continue
+                theta, rank = fit.theta, fit.rank
                 delta = theta - th0
                 in_app = 0.5 * delta @ self.hessian @ delta <= 1.0 / self.gamma
                 in_si = (N / self.lambda0) * delta @ self.information @ delta <= self.r2
-                v = np.nan
-                if self.cost is not None:
-                    try:
-                        with np.errstate(all="ignore"):
-                            v = float(self.cost(theta))
-                    except (ValueError, RuntimeError, np.linalg.LinAlgError):
-                        # a controller cannot even be designed from θ̂ (e.g. an ill-posed MPC
-                        # for a wildly wrong model): the model is unusable for the application
-                        v = float("inf")
+                v = np.nan if self.cost is None else application_value(self.cost, theta)
                 row.append((theta, bool(in_app), bool(in_si), bool(v <= 1.0 / self.gamma), v, rank))
             out.append(row)
         return out
@@ -222,9 +244,7 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
         u_white = np.sqrt(power) * np.random.default_rng(ss_white).standard_normal(u.size)
     else:
         ss_runs = root
-    skip = 0
-    if getattr(model, "is_linear_regression", False):
-        skip = max(model.na, model.nb + model.nk - 1)  # complete regressors only
+    skip = regression_skip(model)
     task = _Chunk(model, (u, u_white), lambda0, cost, np.asarray(hessian, float),
                   np.asarray(information, float), gamma, r2, skip, controller)
     children = ss_runs.spawn(runs)

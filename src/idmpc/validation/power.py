@@ -22,7 +22,6 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import InputError
-from idmpc.identification.fit import identify
 from idmpc.parallel import parallel_map
 
 __all__ = ["EmpiricalPower", "least_power_for_alpha"]
@@ -86,34 +85,26 @@ class _Runs:
         return np.resize(np.roll(seq, shift), self.N)   # ±1, a random phase of the m-sequence
 
     def __call__(self, job):
-        seeds, powers = job
-        from idmpc.validation.design import closed_loop_experiment
+        from idmpc.validation.design import application_value, identify_run, regression_skip, run_experiment
 
+        seeds, powers = job
         th0 = np.asarray(self.model.theta, dtype=float)
+        skip = regression_skip(self.model)
         out = np.zeros((len(seeds), len(powers)), dtype=bool)
         for i, s in enumerate(seeds):
             rng = np.random.default_rng(s)
             w = self._unit_input(rng)
             e = np.sqrt(self.lambda0) * rng.standard_normal(self.N)
             for j, P in enumerate(powers):
-                x = np.sqrt(P) * w
-                if self.controller is None:
-                    y, u = self.model.simulate(x, e), x
-                else:
-                    y, u = closed_loop_experiment(self.model, self.controller, x, e)
-                try:
-                    theta = identify(self.model, y, u, allow_singular=True).theta
-                except (ValueError, RuntimeError):
+                y, u = run_experiment(self.model, self.controller, np.sqrt(P) * w, e)
+                fit = identify_run(self.model, y, u, skip)
+                if fit is None:
                     continue
                 if self.cost is None:   # a given V''_app: the quadratic application set
-                    d = theta - th0
+                    d = fit.theta - th0
                     out[i, j] = 0.5 * d @ self.hessian @ d <= 1.0 / self.gamma
-                    continue
-                try:
-                    with np.errstate(all="ignore"):
-                        out[i, j] = float(self.cost(theta)) <= 1.0 / self.gamma
-                except (ValueError, RuntimeError, np.linalg.LinAlgError):
-                    out[i, j] = False
+                else:
+                    out[i, j] = application_value(self.cost, fit.theta) <= 1.0 / self.gamma
         return out
 
 
