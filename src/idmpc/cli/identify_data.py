@@ -142,7 +142,8 @@ def _run(args, data, validation, structures, from_scenario, out, folder, t0, pro
     for n in notes:
         print(f"  note: {n}")
     print(f"wrote {out}/result.json, model.json, compare.png, residuals.png")
-    return 0
+    # an optimizer that stopped short is a numerical failure: the files are written, exit 3
+    return 0 if est.converged else 3
 
 
 def _single(model, data, options):
