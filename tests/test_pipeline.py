@@ -46,7 +46,8 @@ def test_every_builtin_scenario_parses_and_builds():
                 load_scenario(name)
             continue
         s = load_scenario(name)
-        assert s.model.build().n_params >= 2
+        model = s.build_model() if kind == "plant-design" else s.model.build()
+        assert model.n_params >= 2
         assert s.description
 
 

@@ -98,7 +98,8 @@ def _ellipse_panel(ax, result, V, labels, legend: bool):
             pts.append(P)
             ax.plot(P[:, 0], P[:, 1], ".", ms=2.5, alpha=0.4, color=color, label=f"θ̂: {name}")
     H, I = result.hessian_matrix, result.design.information
-    lam, N = result.scenario.model.lambda0, s.N
+    # a plant design's noise scale is 1 (its σ are in the measured quantities' own units)
+    lam, N = getattr(result.scenario.model, "lambda0", 1.0), s.N
     # E_app: ½ΔᵀHΔ = 1/γ ; E_SI: (N/λ₀)ΔᵀIΔ = χ²
     wH = np.linalg.eigvalsh(_shadow(H, V)[0])
     wI = np.linalg.eigvalsh(_shadow(I, V)[0])
@@ -145,7 +146,7 @@ def ellipses_figure(path, result):
     for ax in list(axes.flat)[k:]:
         ax.set_visible(False)
     note = ""
-    if result.scenario.design.application_set in ("boundary", "both"):
+    if getattr(result.scenario.design, "application_set", "ellipsoid") in ("boundary", "both"):
         note = " — the design also used boundary points of the true set (not drawn)"
     if result.model.n_params > 4:
         note += f"; pairs of the 4 (of {result.model.n_params}) parameters the design leaves most uncertain"
@@ -216,5 +217,55 @@ def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
     ax.set_title("V_app along the eigenvectors of V''_app", fontsize=9)
     method = getattr(result.hessian, "method", "given")
     fig.suptitle(f"{result.scenario.name}: accuracy of V''_app ({method})", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plant_experiment_figure(path, result):
+    """A plant design's experiment: the excitation (segments shaded and labelled), the applied
+    input with its bounds, and each measured quantity, against time [s]."""
+    plt = _plt()
+    model, d = result.model, result.design
+    plant = model.plant
+    u = d.excitation
+    Ts = model.Ts
+    Y, _, ua = model.simulate(u, jacobian=True)
+    t = np.arange(u.shape[0]) * Ts
+    ny = Y.shape[1]
+    fig, axes = plt.subplots(2 + ny, 1, figsize=(7.5, 2.0 * (2 + ny)), sharex=True)
+    iu = plant.input_units or ("",) * plant.m
+    for j in range(plant.m):
+        axes[0].plot(t, u[:, j], lw=0.8, label=f"excitation {plant.inputs[j]}")
+        axes[1].plot(t, ua[:, j], lw=0.8, label=f"applied {plant.inputs[j]}")
+    lo, hi = (np.asarray(b, float) for b in plant.u_bounds)
+    for j in range(plant.m):
+        for b in (lo[j], hi[j]):
+            if np.isfinite(b):
+                axes[1].axhline(b, color="k", ls=":", lw=0.8)
+    axes[1].plot([], [], "k:", lw=0.8, label="input bounds")
+    start = 0
+    for n_, (seg, n) in enumerate(zip(d.family.segments, d.lengths, strict=True)):
+        if n <= 0:
+            continue
+        axes[0].axvspan(start * Ts, (start + n) * Ts, color=f"C{n_ % 10}", alpha=0.08)
+        axes[0].text((start + 0.5 * n) * Ts, 0.92, seg.label, transform=axes[0].get_xaxis_transform(),
+                     fontsize=6, ha="center", va="top", rotation=0, clip_on=True)
+        start += n
+    names = model.measured if model.measured != "output" else tuple(f"y{j + 1}" for j in range(ny))
+    for j in range(ny):
+        ax = axes[2 + j]
+        ax.plot(t, Y[:, j], lw=0.8, color="C2", label=f"{names[j]} (noise-free)")
+        if model.measured != "output":
+            i = plant.states.index(names[j])
+            ax.set_ylabel(plant.state_label(i), fontsize=8)
+        ax.legend(fontsize=7, loc="upper right")
+    unit = iu[0] if len(set(iu)) == 1 else ""
+    axes[0].set_ylabel(f"r [{unit}]" if unit else "r", fontsize=8)
+    axes[1].set_ylabel(f"u [{unit}]" if unit else "u", fontsize=8)
+    for ax in axes[:2]:
+        ax.legend(fontsize=7, loc="lower right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{result.scenario.name}: designed experiment, N = {u.shape[0]} samples, power "
+                 f"{d.power:.3g} ({d.power_key.replace('_', ' ')})", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

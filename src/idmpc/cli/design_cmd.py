@@ -112,6 +112,10 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario, overrides=overrides)
     runs = scenario.validation.runs if args.mc is None else args.mc
     seed = scenario.seed if args.seed is None else args.seed
+    from idmpc.scenario.plant_design import PlantDesignScenario
+
+    if isinstance(scenario, PlantDesignScenario):
+        return _run_plant(args, scenario, overrides, runs, seed, t0)
     from idmpc.scenario.resources import check_design_resources
 
     check_design_resources(scenario, runs=runs, jobs=args.jobs, max_memory=args.max_memory)
@@ -155,6 +159,57 @@ def run(args) -> int:
         for name, c in result.constraint_checks.items():
             print(f"  {name}: Monte Carlo variance of Ĝ at most {c['max_ratio']:.3f} ± {c['stderr']:.3f} "
                   f"× the bound (worst at ω = {c['at_frequency']:.3g} rad/sample)")
+    for note in result.notes:
+        print(f"  note: {note}")
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
+    """``idmpc design`` of a plant-design scenario (a nonlinear plant under its own MPC)."""
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
+    from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs
+
+    out = Path(args.out or f"results/{scenario.name}")
+    with RunFolder(out) as folder:
+        jobs = resolve_jobs(args)
+        try:
+            result = design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
+                                             checkpoint_dir=out, resume=args.resume)
+        except Interrupted as exc:
+            exc.hint = (f"finished Monte Carlo chunks are kept in {out}; rerun with --resume to continue"
+                        if (out / "validation.jsonl").exists() else "nothing to resume")
+            raise
+        written = write_plant_outputs(result, out, figures=not args.no_figures,
+                                      provenance=provenance(overrides=overrides, seed=seed, runs=runs))
+        folder.finish(written)
+    d, v = result.design, result.validation
+    what = d.power_key.replace("_", " ")
+    ref = d.reference.get("prbs", {})
+    line = f"{scenario.name}: {len(d.chosen())} of {d.family.size} segments, {what} {d.power:.4g}"
+    if ref.get(d.power_key) is not None:
+        line += (f" vs the least PRBS meeting the same requirement {ref[d.power_key]:.4g} "
+                 f"(ratio {d.power_ratio:.3g})")
+    print(line + f"; realized margin {d.margin:.3g}")
+    if v is not None:
+        se = v.stderr
+        line = (f"  validation, {v.runs} runs: V_app(θ̂) ≤ 1/γ in {v.fraction_app_ok:.3f} ± "
+                f"{se['fraction_app_ok']:.3f}; θ̂ ∈ E_app {v.fraction_in_app_ellipsoid:.3f}, θ̂ ∈ E_SI "
+                f"{v.fraction_in_si_ellipsoid:.3f} (α = {scenario.experiment.alpha})")
+        if v.white_fraction_app_ok is not None:
+            line += f"; white input of the same power: {v.white_fraction_app_ok:.3f}"
+        print(line)
+    e = result.empirical_power.get("prbs")
+    if e is not None:
+        u = result.empirical_units
+        if e.value is None:
+            print("  least PRBS power meeting α: none up to the largest power tried")
+        else:
+            print(f"  least PRBS (hold {u['hold']}) meeting α in the Monte Carlo: {what} "
+                  f"{u[d.power_key]:.4g} "
+                  f"(excitation {e.value:.4g} [{e.lower:.4g}, {e.upper:.4g}] per channel, {e.runs} runs per "
+                  f"power; empirical ratio {u[d.power_key] / d.power:.3g})")
     for note in result.notes:
         print(f"  note: {note}")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")

@@ -44,7 +44,15 @@ def _psd_matrix(H, name: str) -> np.ndarray:
 def _rank(H: np.ndarray, tol: float = 1e-6) -> int:
     # 1e-6 relative: an estimated V''_app carries numerical noise of about that size in
     # the directions the application ignores (a rank-one static-gain requirement, say)
-    w = np.linalg.eigvalsh(H)
+    # judged on D H D with D = diag(H)^(-1/2): the rank must not depend on the parameters'
+    # units (a plant's J = 4.6e-3 kg m² beside Jr = 2.5e-5 kg m² spreads the eigenvalues of H
+    # over 11 decades while every direction matters to the application)
+    dg = np.sqrt(np.maximum(np.diag(H), 0.0))
+    keep = dg > 0
+    if not np.any(keep):
+        return 0
+    Hs = H[np.ix_(keep, keep)] / np.outer(dg[keep], dg[keep])
+    w = np.linalg.eigvalsh(0.5 * (Hs + Hs.T))
     return int(np.sum(w > tol * max(w[-1], 1e-300)))
 
 

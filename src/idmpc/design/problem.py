@@ -109,7 +109,7 @@ class _Built:
 
 def _unit_direction(maps: AffineMaps) -> np.ndarray:
     """Information per unit power of a flat spectrum of the family (white / equal lines)."""
-    if maps.kind == "lines":
+    if maps.kind in ("lines", "segments"):
         return maps.info.sum(axis=0) / maps.info.shape[0]
     return maps.info[0]
 
@@ -156,7 +156,9 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
     Pu = maps.input0 + maps.input_k @ c
     Py = maps.output0 + maps.output_k @ c
     Pr = maps.reference_k @ c
-    power = {"input": Pu, "output": Py, "reference": Pr if experiment.closed_loop else Pu}
+    # a segment design's reference power is its excitation's (a plant's own feedback adds to it)
+    power = {"input": Pu, "output": Py,
+             "reference": Pr if experiment.closed_loop or maps.kind == "segments" else Pu}
     cons, groups = [], []
     slacks = {}
 
@@ -185,6 +187,8 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
         cons.append(ct == L @ cp.vec(Q, order="F"))
     elif isinstance(family, Multisine):
         cons.append(ct >= 0)
+    elif maps.kind == "segments":   # time fractions of the candidate segments: w ≥ 0, Σ w ≤ 1
+        cons.extend([ct >= 0, cp.sum(ct) <= 1.0 / sigma])
     else:
         raise InputTypeError(f"unknown spectrum family {type(family).__name__}")
 

@@ -36,7 +36,7 @@ import numpy as np
 from idmpc import _checks
 from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError
 
-__all__ = ["PlantModel", "identify_plant", "plant_information"]
+__all__ = ["PlantModel", "identify_plant", "lqr_feedback", "plant_information"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,9 +163,10 @@ class PlantModel:
             return ca.vertcat(*out) if isinstance(out, list | tuple) else out
         return ca.vertcat(*[x[self.plant.states.index(s)] for s in self.measured])
 
-    def _rollout(self, N: int):
-        """CasADi Function (U (m×N), θ) → (Y (ny×N), ∂vec(Y)/∂θ), cached per N."""
-        key = ("rollout", N)
+    def _rollout(self, N: int, jacobian: bool = True):
+        """CasADi Function (U (m×N), θ) → (Y (ny×N), ∂vec(Y)/∂θ, applied U), cached per N; without
+        ``jacobian`` (Y, applied U) only (a third of the cost)."""
+        key = ("rollout", N, jacobian)
         if key in self._cache:
             return self._cache[key]
         import casadi as ca
@@ -196,7 +197,10 @@ class PlantModel:
         xk = ca.MX(ca.DM(self.x0))
         roll = step.mapaccum("roll", N, [0], [0])   # x accumulated; y(t) = h(x(t)) and u(t) per sample
         _, Y, Ua = roll(xk, U, ca.repmat(TH, 1, N))
-        F = ca.Function("rollout", [U, TH], [Y, ca.jacobian(ca.vec(Y), TH), Ua])
+        if jacobian:
+            F = ca.Function("rollout", [U, TH], [Y, ca.jacobian(ca.vec(Y), TH), Ua])
+        else:
+            F = ca.Function("simulate", [U, TH], [Y, Ua])
         self._cache[key] = F
         return F
 
@@ -205,10 +209,11 @@ class PlantModel:
         ``jacobian`` also ψ (N, ny, d) and the applied input (N, m)."""
         U = self._inputs(u)
         th = self.theta if theta is None else _checks.vector(theta, "theta", length=self.n_params)
+        if not jacobian:
+            Y, _ = self._rollout(U.shape[0], jacobian=False)(U.T, th)
+            return np.asarray(Y).T
         Y, J, Ua = self._rollout(U.shape[0])(U.T, th)
         Y = np.asarray(Y).T
-        if not jacobian:
-            return Y
         N, ny = Y.shape
         # vec(Y) stacks Y column by column (ny per sample): row t·ny + j is output j at t
         psi = np.asarray(J).reshape(N, ny, self.n_params)
@@ -228,6 +233,65 @@ class PlantModel:
     def __repr__(self) -> str:
         pars = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.free, self.theta, strict=True))
         return f"PlantModel[{self.plant.name}]({pars}, Ts={self.Ts})"
+
+
+def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps: int = 4):
+    """A stabilizing static feedback (K, x_op) for a closed-loop experiment: the discrete LQR of
+    the plant linearized at the equilibrium ``x_op`` (RK4 with zero-order hold).
+
+    Parameters
+    ----------
+    plant : Plant
+    Ts : float
+        Sampling period [s].
+    x_op : array_like, shape (n,)
+        The operating point; an equilibrium with zero input (the experiment's u = r − K(x − x_op)
+        has no input offset).
+    state_weight, input_weight : array_like, shapes (n,), (m,)
+        Diagonal LQR weights.
+    substeps : int
+        RK4 substeps of the linearization.
+
+    Returns
+    -------
+    (ndarray (m, n), ndarray (n,))
+        K and x_op, as :class:`PlantModel`'s ``feedback``.
+
+    Raises
+    ------
+    InputError
+        x_op is not an equilibrium at zero input.
+    StabilityError
+        No stabilizing LQR exists (the linearization is not stabilizable).
+    """
+    from scipy.linalg import solve_discrete_are
+
+    from idmpc.errors import StabilityError
+    from idmpc.nmpc.discretize import Linearizer
+
+    xop = _checks.vector(x_op, "x_op", length=plant.n)
+    q = _checks.vector(state_weight, "feedback state_weight", length=plant.n)
+    r = _checks.vector(input_weight, "feedback input_weight", length=plant.m)
+    if np.any(q < 0) or np.any(r <= 0):
+        raise InputError("feedback weights: state weights ≥ 0 and input weights > 0", field="feedback")
+    rate = np.asarray(plant(xop, np.zeros(plant.m)), dtype=float)
+    if np.max(np.abs(rate)) > 1e-9 * max(1.0, np.max(np.abs(xop))):
+        raise InputError(f"x_op = {xop.tolist()} is not an equilibrium of {plant.name!r} at zero input "
+                         f"(ẋ = {rate.tolist()}): choose an equilibrium as the experiment's operating point",
+                         field="x_op")
+    lin = Linearizer(plant, Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
+    A, B, _ = lin(xop[None, :], np.zeros((1, plant.m)))
+    A, B = A[0], B[0]
+    try:
+        P = solve_discrete_are(A, B, np.diag(q) + 1e-12 * np.eye(plant.n), np.diag(r))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise StabilityError(f"no LQR feedback for {plant.name!r} at x_op: {exc}") from None
+    K = np.linalg.solve(np.diag(r) + B.T @ P @ B, B.T @ P @ A)
+    rho = float(np.max(np.abs(np.linalg.eigvals(A - B @ K))))
+    if rho >= 1.0 - 1e-9:
+        raise StabilityError(f"the LQR feedback does not stabilize {plant.name!r} at x_op (spectral "
+                             f"radius {rho:.6f}): give positive weights on the unstable states")
+    return K, xop
 
 
 def plant_information(model: PlantModel, u) -> np.ndarray:
@@ -343,13 +407,14 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     for _ in range(_checks.integer(n_starts, "n_starts", minimum=0)):
         cands.append(np.clip(th0 * np.exp(rng.uniform(-np.log(2), np.log(2), d)), lo, hi))
     F = model._rollout(N)
+    Fsim = model._rollout(N, jacobian=False)
     _, psi0, _ = model.simulate(U, jacobian=True)      # identifiable at all? (before any search)
     Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
     _check_identifiable(model, Jw0.T @ Jw0 / N)
     scale = np.where(th0 != 0, np.abs(th0), 1.0)   # θ in units of θ₀: comparable columns
 
     def fun(z):
-        Yh, _, _ = F(U.T, z * scale)
+        Yh, _ = Fsim(U.T, z * scale)
         r = (Y - np.asarray(Yh).T) * sw
         return r.ravel() if np.all(np.isfinite(r)) else np.full(N * ny, 1e6)
 

@@ -776,6 +776,10 @@ def _drop(data: dict, dotted: str) -> bool:
 def parse_scenario(data: dict, *, overrides: dict | None = None) -> Scenario:
     """A :class:`Scenario` from a dictionary (e.g. parsed TOML), with dotted overrides."""
     kind = _merge(data, overrides or {}).get("kind", "design")
+    if kind == "plant-design":   # a nonlinear plant's parameters, its own MPC as the application
+        from idmpc.scenario.plant_design import load_plant_design_scenario
+
+        return load_plant_design_scenario(data, overrides)
     if kind != "design":
         raise ScenarioError(f"kind: this is a {kind!r} scenario; run it with idmpc {kind}", field="kind")
     return build_with_overrides(Scenario, data, overrides or {})

@@ -26,8 +26,27 @@ __all__ = ["DesignValidation", "validate_design"]
 _CHUNK = 25
 
 
+def is_plant_model(model) -> bool:
+    """A nonlinear plant's parameters (:class:`~idmpc.identification.plant.PlantModel`)."""
+    from idmpc.identification.plant import PlantModel
+
+    return isinstance(model, PlantModel)
+
+
+def draw_noise(model, lambda0: float, N: int, rng) -> np.ndarray:
+    """The measurement noise of one experiment: (N,) of variance λ₀ for a linear model; (N, ny)
+    of variances λ₀ · noise_std² for a plant's measured quantities."""
+    if is_plant_model(model):
+        std = np.sqrt(lambda0 / model.weights)
+        return rng.standard_normal((N, std.size)) * std
+    return np.sqrt(lambda0) * rng.standard_normal(N)
+
+
 def run_experiment(model, controller, excitation, e):
-    """(y, u) of one experiment: open loop, or the closed loop u = r − C(q) y driven by r."""
+    """(y, u) of one experiment: open loop, or the closed loop u = r − C(q) y driven by r; for a
+    plant its simulation from the operating point (under its own feedback) plus the noise."""
+    if is_plant_model(model):
+        return model.simulate(excitation) + e, excitation
     if controller is None:
         return model.simulate(excitation, e), excitation
     return closed_loop_experiment(model, controller, excitation, e)
@@ -43,8 +62,13 @@ def regression_skip(model) -> int:
 def identify_run(model, y, u, skip: int):
     """θ̂ of one Monte Carlo experiment as every validation identifies it (least squares from
     complete regressors with the minimum-norm deviation from θ₀ where singular, PEM from θ₀
-    otherwise), or None when the identification fails."""
+    otherwise; for a plant output-error least squares from θ₀), or None when the
+    identification fails."""
     try:
+        if is_plant_model(model):
+            from idmpc.identification.plant import identify_plant
+
+            return identify_plant(model, u, y, n_starts=0)
         if getattr(model, "is_linear_regression", False):
             return identify(model, y, u, skip=skip, allow_singular=True,
                             theta_ref=np.asarray(model.theta, dtype=float))
@@ -81,10 +105,10 @@ class _Chunk:
 
     def __call__(self, seeds):
         th0 = np.asarray(self.model.theta, dtype=float)
-        N = self.inputs[0].size
+        N = self.inputs[0].shape[0]
         out = []
         for seed in seeds:
-            e = np.sqrt(self.lambda0) * np.random.default_rng(seed).standard_normal(N)
+            e = draw_noise(self.model, self.lambda0, N, np.random.default_rng(seed))
             row = []
             for u in self.inputs:
                 if u is None:
@@ -241,7 +265,7 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
     root = _checks.seed_sequence(seed)
     if white:
         ss_white, ss_runs = root.spawn(2)
-        u_white = np.sqrt(power) * np.random.default_rng(ss_white).standard_normal(u.size)
+        u_white = np.sqrt(power) * np.random.default_rng(ss_white).standard_normal(u.shape)
     else:
         ss_runs = root
     skip = regression_skip(model)

@@ -73,19 +73,35 @@ class _Runs:
     N: int
     kind: str
     controller: object | None
+    hold: int = 1
 
     def _unit_input(self, rng) -> np.ndarray:
+        from idmpc.validation.design import is_plant_model
+
+        if is_plant_model(self.model):   # (N, m): each input channel its own sequence
+            m = self.model.plant.m
+            return np.column_stack([self._unit_sequence(rng) for _ in range(m)])
+        return self._unit_sequence(rng)
+
+    def _unit_sequence(self, rng) -> np.ndarray:
         if self.kind == "white":
             return rng.standard_normal(self.N)
         from idmpc.signals import prbs
 
-        order = max(2, int(np.ceil(np.log2(self.N + 1))))
-        seq = prbs(2**order - 1, order=order, seed=int(rng.integers(1, 2**31))).values
+        h = self.hold
+        order = max(2, int(np.ceil(np.log2(np.ceil(self.N / h) + 1))))
+        seq = prbs((2**order - 1) * h, order=order, hold=h, seed=int(rng.integers(1, 2**31))).values
         shift = int(rng.integers(seq.size))
         return np.resize(np.roll(seq, shift), self.N)   # ±1, a random phase of the m-sequence
 
     def __call__(self, job):
-        from idmpc.validation.design import application_value, identify_run, regression_skip, run_experiment
+        from idmpc.validation.design import (
+            application_value,
+            draw_noise,
+            identify_run,
+            regression_skip,
+            run_experiment,
+        )
 
         seeds, powers = job
         th0 = np.asarray(self.model.theta, dtype=float)
@@ -94,7 +110,7 @@ class _Runs:
         for i, s in enumerate(seeds):
             rng = np.random.default_rng(s)
             w = self._unit_input(rng)
-            e = np.sqrt(self.lambda0) * rng.standard_normal(self.N)
+            e = draw_noise(self.model, self.lambda0, self.N, rng)
             for j, P in enumerate(powers):
                 y, u = run_experiment(self.model, self.controller, np.sqrt(P) * w, e)
                 fit = identify_run(self.model, y, u, skip)
@@ -111,7 +127,7 @@ class _Runs:
 def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma: float, cost=None,
                           hessian=None, kind: str = "white", runs: int = 200, start: float = 1.0,
                           controller=None, seed=None, jobs: int = 1, z: float = 1.96,
-                          steps: int = 7) -> EmpiricalPower:
+                          steps: int = 7, hold: int = 1) -> EmpiricalPower:
     """The least power of a white or PRBS excitation that meets the requirement in ≥ α of runs.
 
     Parameters
@@ -141,6 +157,12 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
     steps : int
         Bisection steps on log P for each of value, lower and upper (each halves the
         bracket's ratio: the answer to a factor 4^(1/2^steps) of the bracket).
+    hold : int
+        Samples per PRBS bit (a clock period > 1 puts the PRBS's power at low frequencies).
+
+    Returns
+    -------
+    EmpiricalPower
     """
     alpha = _checks.probability(alpha, "alpha")
     gamma = _checks.positive(gamma, "gamma")
@@ -151,7 +173,8 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
         raise InputError("give the application cost or its Hessian", field="cost")
     start = _checks.positive(start, "start")
     H = np.zeros((model.n_params,) * 2) if hessian is None else np.asarray(hessian, dtype=float)
-    task = _Runs(model, float(lambda0), cost, H, gamma, int(N), kind, controller)
+    hold = _checks.integer(hold, "hold", minimum=1)
+    task = _Runs(model, float(lambda0), cost, H, gamma, int(N), kind, controller, hold)
     children = _checks.seed_sequence(seed, "seed").spawn(runs)
     blocks = [children[i:i + 25] for i in range(0, runs, 25)]
     cache: dict[float, float] = {}

@@ -1,0 +1,625 @@
+"""Time-domain input design for a nonlinear plant over a dictionary of experiment segments.
+
+The information of an experiment on a nonlinear plant is not affine in a spectrum: it
+depends on the signal's amplitude and shape. It is, however, nearly additive over segments
+that are long against the plant's transients: an experiment that spends the fraction w_k of
+its N samples on candidate segment k (and the rest at the operating point, with no
+excitation) has the per-sample information
+
+    I(w) ≈ Σ_k w_k I_k,      input power P(w) ≈ Σ_k w_k P_k,      Σ_k w_k ≤ 1,  w ≥ 0,
+
+with I_k the per-sample information of candidate k from the operating point (forward
+sensitivities, :func:`~idmpc.identification.plant.plant_information`) and P_k its applied
+input power. Both are affine in w, so the least-power experiment that meets the
+application ellipsoid's LMI is a convex SDP — the design engine's own
+(:func:`idmpc.design.problem.build`, with A/E/D objectives and power bounds as for
+spectra). The candidates (multilevel PRBS with several clock periods, band-limited
+multisines, chirps and random multilevel holds, each at several fractions of the input
+bound, on each input channel alone and on all together) stay within the amplitude bounds by
+construction; a candidate whose applied input leaves the plant's bounds (a closed-loop
+experiment adds the stabilizing feedback to the excitation) is dropped.
+
+Additivity is an approximation, so the realized experiment (the chosen segments laid end
+to end for round(w_k N) samples each, then rest) is checked with its exact information;
+where the LMI fails on it, the design is re-solved with the requirement raised by the
+shortfall, until the realized experiment meets it (:func:`design_segments`). What the
+Monte Carlo validation tests is therefore the realized experiment, not the approximation.
+
+The reference experiment is a full-length PRBS (or Gaussian white noise) at the least
+amplitude whose exact information meets the same LMI (:func:`least_reference_power`):
+the power ratio of the design says what the design saves against the best such signal.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import InputError, NumericalError
+
+__all__ = ["ExperimentSegment", "SegmentDesign", "SegmentFamily", "design_segments",
+           "least_reference_power", "segment_dictionary"]
+
+_KINDS = ("prbs", "multisine", "chirp", "multilevel")
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentSegment:
+    """One candidate segment and what it contributes per sample.
+
+    Attributes
+    ----------
+    kind : str
+        "prbs", "multisine", "chirp" or "multilevel".
+    label : str
+        E.g. "prbs hold 5 ×0.5 current".
+    level : float
+        Fraction of the input bound.
+    values : ndarray, shape (L, m)
+        The excitation (the input, or with a feedback the reference r) [the plant's input units].
+    information : ndarray, shape (d, d)
+        Per-sample information of the segment from the operating point.
+    excitation_power, input_power : float
+        Mean squared excitation and applied input (summed over channels).
+    peak : ndarray, shape (m,)
+        Largest applied |u| per channel.
+    """
+
+    kind: str
+    label: str
+    level: float
+    values: np.ndarray
+    information: np.ndarray
+    excitation_power: float
+    input_power: float
+    peak: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentFamily:
+    """The design family of time fractions w_k over a dictionary of segments.
+
+    Parameters
+    ----------
+    segments : tuple of ExperimentSegment
+    notes : tuple of str
+        How the dictionary was built (dropped candidates).
+    """
+
+    segments: tuple
+    notes: tuple = ()
+    name: str = "segments"
+
+    def __post_init__(self):
+        if not self.segments:
+            raise InputError("the segment dictionary is empty: no candidate stays within the input "
+                             "bounds (lower the levels or the feedback gain)", field="design.levels")
+
+    @property
+    def size(self) -> int:
+        return len(self.segments)
+
+    @property
+    def order(self) -> int:
+        return self.size
+
+    def maps(self):
+        """The affine maps of the design engine: c = w (time fractions)."""
+        from idmpc.design.families import AffineMaps
+
+        seg = self.segments
+        d = seg[0].information.shape[0]
+        info = np.array([s.information for s in seg])
+        pu = np.array([s.input_power for s in seg])
+        pr = np.array([s.excitation_power for s in seg])
+        return AffineMaps(np.zeros((d, d)), info, 0.0, pu, 0.0, np.zeros(len(seg)), pr, "segments")
+
+
+def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
+    """(label, pattern (L,)) of unit peak for one kind."""
+    out = []
+    if kind == "prbs":
+        from idmpc.signals import prbs
+
+        for h in holds:
+            order = max(2, int(np.ceil(np.log2(np.ceil(L / h) + 1))))
+            v = prbs(L, order=min(order, 24), hold=h, seed=int(rng.integers(1, 2**31))).values
+            out.append((f"prbs hold {h}", v))
+    elif kind == "multilevel":
+        for h in holds:
+            v = np.repeat(rng.uniform(-1.0, 1.0, -(-L // h)), h)[:L]
+            out.append((f"multilevel hold {h}", v / np.max(np.abs(v))))
+    elif kind == "multisine":
+        from idmpc.signals import multisine
+
+        for lo, hi in bands:
+            k = np.arange(1, L // 2 + 1)
+            frac = k / (L / 2.0)
+            k = k[(frac > lo) & (frac <= hi + 1e-12)]
+            if k.size == 0:
+                continue
+            v = multisine(L, 2 * np.pi * k / L, np.ones(k.size), period=L).values
+            out.append((f"multisine {lo:g}–{hi:g} Nyquist", v / np.max(np.abs(v))))
+    elif kind == "chirp":
+        t = np.arange(L)
+        for lo, hi in bands:
+            w0, w1 = np.pi * max(lo, 1.0 / L), np.pi * hi   # rad/sample
+            phase = w0 * t + 0.5 * (w1 - w0) * t**2 / max(L - 1, 1)
+            out.append((f"chirp {lo:g}–{hi:g} Nyquist", np.sin(phase)))
+    else:
+        raise InputError(f"unknown segment kind {kind!r}; choose from {', '.join(_KINDS)}",
+                         field="design.kinds")
+    return out
+
+
+def segment_dictionary(model, *, length: int, levels=(0.02, 0.05, 0.1, 0.25, 0.5, 1.0), kinds=_KINDS,
+                       holds=(1, 5, 25), bands=((0.0, 0.05), (0.05, 0.2), (0.2, 1.0)),
+                       amplitude=None, tail: int | None = None, seed=0) -> SegmentFamily:
+    """Candidate segments of ``length`` samples with their information (see the module docstring).
+
+    Parameters
+    ----------
+    model : PlantModel
+        At θ₀, with its operating point (``x0``) and any stabilizing feedback.
+    length : int
+        Samples L per candidate; long against the plant's transients.
+    levels : sequence of float
+        Fractions (0, 1] of ``amplitude``.
+    kinds : sequence of str
+        Any of "prbs", "multisine", "chirp", "multilevel".
+    holds : sequence of int
+        Clock periods [samples] of the PRBS and multilevel candidates.
+    bands : sequence of (float, float)
+        Frequency bands (fractions of Nyquist) of the multisine and chirp candidates.
+    amplitude : array_like, shape (m,), optional
+        Peak excitation per input channel (default: the plant's input bound, the smaller of
+        |lower| and |upper|).
+    tail : int, optional
+        Samples at rest after each candidate whose information is attributed to it (the
+        sensitivities' ringing; default ``length``).
+    seed : seed
+        Of the random patterns.
+
+    Returns
+    -------
+    SegmentFamily
+    """
+    plant = model.plant
+    L = _checks.integer(length, "design.length", minimum=8)
+    lv = _checks.vector(levels, "design.levels", min_length=1)
+    if np.any(lv <= 0) or np.any(lv > 1):
+        raise InputError("design.levels must lie in (0, 1] (fractions of the input bound), got "
+                         f"{lv.tolist()}",
+                         field="design.levels")
+    for h in holds:
+        _checks.integer(h, "design.holds", minimum=1)
+    for b in bands:
+        if len(b) != 2 or not 0 <= b[0] < b[1] <= 1:
+            raise InputError(f"design.bands: each band is [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of "
+                             f"Nyquist), got {list(b)}", field="design.bands")
+    lower, upper = (np.asarray(b, float) for b in plant.u_bounds)
+    bound = np.minimum(np.abs(lower), np.abs(upper))
+    if amplitude is None:
+        if not np.all(np.isfinite(bound)):
+            raise InputError(f"plant {plant.name!r} has unbounded inputs: give design.amplitude",
+                             field="design.amplitude")
+        amp = bound
+    else:
+        amp = _checks.vector(amplitude, "design.amplitude", length=plant.m)
+        if np.any(amp <= 0):
+            raise InputError("design.amplitude must be positive", field="design.amplitude")
+    tail = L if tail is None else _checks.integer(tail, "design.tail", minimum=0)
+    rng = _checks.rng(seed)
+    m = plant.m
+    channel_sets = [(j,) for j in range(m)] + ([tuple(range(m))] if m > 1 else [])
+    segs, dropped = [], []
+    for kind in kinds:
+        for chans in channel_sets:
+            pats = [_unit_patterns(kind, L, rng, holds=holds, bands=bands) for _ in chans]
+            for p in range(len(pats[0])):
+                label = pats[0][p][0]
+                for a in lv:
+                    r = np.zeros((L, m))
+                    for c, pat in zip(chans, pats, strict=True):
+                        r[:, c] = a * amp[c] * pat[p][1]
+                    cname = "+".join(plant.inputs[c] for c in chans)
+                    text = f"{label} ×{a:g} {cname}"
+                    # the information of the segment includes its after-effect: the sensitivities
+                    # ring on after the excitation stops (a tail at rest, attributed to it)
+                    _, psi, ua = model.simulate(np.vstack([r, np.zeros((tail, m))]), jacobian=True)
+                    peak = np.max(np.abs(ua), axis=0)
+                    if np.any(ua < lower - 1e-12) or np.any(ua > upper + 1e-12) or \
+                            not np.all(np.isfinite(psi)):
+                        dropped.append(text)
+                        continue
+                    W = model.weights
+                    info = np.einsum("tjd,j,tje->de", psi, W, psi) / L
+                    segs.append(ExperimentSegment(kind, text, float(a), r, 0.5 * (info + info.T),
+                                                  float(np.mean(np.sum(r**2, axis=1))),
+                                                  float(np.sum(ua**2) / L), peak))
+    notes = ()
+    if dropped:
+        notes = (f"{len(dropped)} of {len(dropped) + len(segs)} candidates dropped: their applied input "
+                 f"leaves the plant's bounds (e.g. {dropped[0]})",)
+    return SegmentFamily(tuple(segs), notes)
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentDesign:
+    """A time-domain experiment designed over a segment dictionary.
+
+    Attributes
+    ----------
+    weights : ndarray, shape (K,)
+        Time fractions w_k of the candidates (the rest of the experiment is at rest).
+    lengths : ndarray of int, shape (K,)
+        Samples given to each candidate in the realized experiment.
+    excitation : ndarray, shape (N, m)
+        The realized experiment (the input, or with a feedback the reference r).
+    information : ndarray, shape (d, d)
+        Exact per-sample information of the realized experiment.
+    approximate_information : ndarray, shape (d, d)
+        Σ w_k I_k, the design's additive model.
+    input_power, excitation_power : float
+        Of the realized experiment (applied input; excitation).
+    designed_power : float
+        The objective's value at the optimum (the additive model's).
+    margin : float
+        1/s − 1 with s the least factor such that s I ⪰ R (I the realized experiment's
+        information, R the application requirement); ≥ 0: the realized experiment meets the LMI.
+    iterations : int
+        Re-solves with a raised requirement until the realized experiment met it.
+    active, slacks, solver, status, seconds, notes
+        As for :class:`~idmpc.design.DesignResult`.
+    reference : dict
+        "prbs" and "white": the least full-length signals meeting the same requirement
+        (:func:`least_reference_power`).
+    """
+
+    family: SegmentFamily
+    weights: np.ndarray
+    lengths: np.ndarray
+    excitation: np.ndarray
+    information: np.ndarray
+    approximate_information: np.ndarray
+    input_power: float
+    excitation_power: float
+    designed_power: float
+    objective: str
+    margin: float
+    iterations: int
+    active: list
+    slacks: dict
+    solver: str
+    status: str
+    seconds: float
+    N: int
+    lambda0: float
+    notes: list = field(default_factory=list)
+    reference: dict = field(default_factory=dict)   # "prbs"/"white" → least_reference_power
+
+    @property
+    def power(self) -> float:
+        """The designed power: the applied input's for objective "input_power", else the
+        excitation's (powers are means over samples of the sum over input channels)."""
+        return self.input_power if self.objective == "input_power" else self.excitation_power
+
+    @property
+    def power_key(self) -> str:
+        return "input_power" if self.objective == "input_power" else "excitation_power"
+
+    @property
+    def power_ratio(self) -> float | None:
+        """Least full-length PRBS power meeting the same requirement / this design's (> 1: the
+        design saves); powers of the same kind (excitation or applied input)."""
+        p = self.reference.get("prbs", {}).get(self.power_key)
+        if p is None or self.power <= 0:
+            return None
+        return float(p / self.power)
+
+    def chosen(self) -> list[dict]:
+        """The segments in use: label, fraction, samples."""
+        return [{"label": s.label, "kind": s.kind, "level": s.level, "fraction": float(w),
+                 "samples": int(n), "input_power": s.input_power}
+                for s, w, n in zip(self.family.segments, self.weights, self.lengths, strict=True) if n > 0]
+
+    def summary(self) -> dict:
+        return {
+            "family": "segments", "order": self.family.size, "objective": self.objective,
+            "designed_power": self.power, "objective_value": self.designed_power,
+            "input_power": self.input_power, "excitation_power": self.excitation_power,
+            "white_noise_power": self.reference.get("white", {}).get(self.power_key),
+            "prbs_power": self.reference.get("prbs", {}).get(self.power_key),
+            "power_ratio": self.power_ratio, "reference": self.reference,
+            "segments": self.chosen(), "rest_fraction": float(1 - self.lengths.sum() / self.N),
+            "realized_margin": self.margin, "realization_iterations": self.iterations,
+            "information": self.information, "approximate_information": self.approximate_information,
+            "active_constraints": self.active, "slacks": self.slacks, "solver": self.solver,
+            "status": self.status, "seconds": self.seconds, "N": self.N, "lambda0": self.lambda0,
+            "closed_loop": False, "notes": self.notes,
+        }
+
+
+def _lengths(w: np.ndarray, N: int) -> np.ndarray:
+    """round(w_k N) by largest remainders, Σ ≤ N; fractions below 1e-6 get nothing."""
+    w = np.where(w > 1e-6, w, 0.0)
+    raw = w * N
+    n = np.floor(raw).astype(int)
+    total = int(min(N, np.ceil(raw.sum() - 1e-9)))
+    for i in np.argsort(-(raw - n)):
+        if n.sum() >= total:
+            break
+        if w[i] > 0:
+            n[i] += 1
+    return n
+
+
+def realize_segments(family: SegmentFamily, lengths, N: int) -> np.ndarray:
+    """The experiment (N, m): each candidate for its samples (its pattern repeated), then rest."""
+    m = family.segments[0].values.shape[1]
+    out = np.zeros((N, m))
+    t = 0
+    for s, n in zip(family.segments, lengths, strict=True):
+        if n > 0:
+            out[t:t + n] = np.resize(s.values, (n, m)) if n > s.values.shape[0] else s.values[:n]
+            t += n
+    return out
+
+
+def _requirement(constraints, N, lam):
+    from idmpc.design.constraints import ApplicationEllipsoid
+
+    apps = [c for c in constraints if isinstance(c, ApplicationEllipsoid)]
+    if not apps:
+        return None
+    return sum(a.required(N, lam) for a in apps)
+
+
+def _margin(info, R) -> float:
+    """Smallest generalized eigenvalue − 1 of the per-sample information I against the
+    requirement R = ``ApplicationEllipsoid.required(N, λ₀)`` (≥ 0: the LMI I ⪰ R holds)."""
+    from idmpc.design.problem import _gen_eig_max
+
+    if R is None or not np.any(R):
+        return float("inf")
+    s = _gen_eig_max(R, info)   # least s with s I ⪰ R
+    return float(1.0 / s - 1.0) if s > 0 else float("inf")
+
+
+def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
+                    objective: str = "input_power", power_budget: float | None = None,
+                    reference: bool = True, max_iterations: int = 8, solver: str | None = None,
+                    progress=None) -> SegmentDesign:
+    """The least-power experiment over ``family`` that meets ``constraints`` when realized.
+
+    Parameters
+    ----------
+    model : PlantModel
+        At θ₀.
+    experiment : Experiment
+        N and λ₀ (open-loop form: a feedback is the PlantModel's own).
+    family : SegmentFamily
+        From :func:`segment_dictionary`.
+    constraints : sequence
+        ApplicationEllipsoid, ApplicationScenarios, PowerBound (signal "input" or "reference"
+        = the excitation) and ExcitationFloor.
+    objective : str
+        "input_power" (default: the applied input's power, a plant feedback's reaction
+        included: what the actuator delivers), "reference_power" (the excitation's; equal in
+        open loop), or "A", "E", "D" with ``power_budget``.
+    power_budget : float, optional
+        Upper bound on the excitation power (A/E/D).
+    reference : bool
+        Also find the least full-length PRBS and white-noise powers meeting the same
+        requirement (:func:`least_reference_power`).
+    max_iterations : int
+        Re-solves with a raised requirement while the realized experiment misses it.
+    progress : callable, optional
+        Called with a line of text as each phase starts.
+
+    Returns
+    -------
+    SegmentDesign
+
+    Raises
+    ------
+    InfeasibleDesignError
+        No mix of the candidates meets the requirement within N samples.
+    """
+    import dataclasses
+
+    from idmpc.design.api import _ACTIVE_TOL, _slack
+    from idmpc.design.constraints import (
+        ApplicationEllipsoid,
+        ApplicationScenarios,
+        ExcitationFloor,
+        PowerBound,
+    )
+    from idmpc.design.problem import InfeasibleDesignError, build, diagnose, solve_problem
+    from idmpc.identification.plant import plant_information
+
+    t0 = time.perf_counter()
+    allowed = (ApplicationEllipsoid, ApplicationScenarios, PowerBound, ExcitationFloor)
+    for c in constraints:
+        if not isinstance(c, allowed):
+            raise InputError(f"a segment design takes application, power and excitation constraints, "
+                             f"not {type(c).__name__} (its amplitude is bounded by the candidates)",
+                             field="design.constraints")
+    if objective == "output_power":
+        raise InputError("objective 'output_power' is not available for a segment design; use "
+                         "'input_power' or 'reference_power'", field="design.objective")
+    N, lam = experiment.N, experiment.lambda0
+    maps = family.maps()
+    R = _requirement(constraints, N, lam)
+    notes = list(family.notes)
+    cons = list(constraints)
+    raise_by = 1.0
+    for it in range(1, max_iterations + 1):
+        built = build(model, experiment, family, cons, objective=objective, maps=maps,
+                      power_budget=power_budget)
+        status, used, _ = solve_problem(built, solver)
+        if status == "infeasible":
+            culprits = diagnose(model, experiment, family, cons, maps)
+            which = " and ".join(culprits) if culprits else "the time budget"
+            raised = "" if it == 1 else f", after raising it ×{raise_by:.3g} for the realization"
+            raise InfeasibleDesignError(
+                f"no mix of the {family.size} candidate segments meets the requirement in N = {N} "
+                f"samples ({which} at fault{raised}): "
+                "lengthen the experiment (experiment.N), allow larger levels, or relax γ or α")
+        if status != "optimal":
+            from idmpc.errors import SolverError
+
+            raise SolverError(f"the segment design SDP ended with status {status}")
+        w = np.clip(np.asarray(built.c.value, float), 0.0, None)
+        lengths = _lengths(w, N)
+        u = realize_segments(family, lengths, N)
+        info = plant_information(model, u)
+        margin = _margin(info, R)
+        if margin >= -1e-9:
+            break
+        if it == max_iterations:
+            raise NumericalError(
+                f"the realized experiment misses the application requirement by {-margin:.3g} (relative) "
+                f"after {it} re-solves: the segments' information is far from additive here (transients "
+                "as long as the segments); lengthen design.length")
+        # the realized experiment falls short by the factor 1/(1 + margin): ask that much more
+        factor = 1.02 / (1.0 + margin)
+        raise_by *= factor
+        cons = [dataclasses.replace(c, gamma=c.gamma * factor) if isinstance(c, ApplicationEllipsoid)
+                else c for c in cons]
+        if progress:
+            progress(f"realized experiment short by {-margin:.3g}: re-solving with the requirement "
+                     f"×{raise_by:.3g}")
+    slacks = {name: _slack(fn()) for name, _, fn in built.groups}
+    active = [n for n, s in slacks.items() if s is not None and s <= _ACTIVE_TOL]
+    if it > 1:
+        notes.append(f"the additive information model fell short on the realized experiment; the "
+                     f"requirement was raised ×{raise_by:.4g} ({it} solves) until the realized "
+                     f"experiment met it (margin {margin:.3g})")
+    _, _, ua = model.simulate(u, jacobian=True)
+    res = SegmentDesign(
+        family=family, weights=w, lengths=lengths, excitation=u, information=info,
+        approximate_information=np.asarray(built.exprs["I"].value, float),
+        input_power=float(np.mean(np.sum(ua**2, axis=1))),
+        excitation_power=float(np.mean(np.sum(u**2, axis=1))),
+        designed_power=float(built.exprs["Pu"].value) if objective != "reference_power"
+        else float(built.exprs["Pr"].value),
+        objective=objective, margin=margin, iterations=it, active=active, slacks=slacks, solver=used,
+        status=status, seconds=time.perf_counter() - t0, N=N, lambda0=lam, notes=notes)
+    if reference and R is not None:
+        if progress:
+            progress("the least full-length PRBS and white-noise powers meeting the same requirement …")
+        ref = {}
+        for kind in ("prbs", "white"):
+            ref[kind] = least_reference_power(model, N, lam, R, kind=kind, holds=_holds(family),
+                                              seed=0, by=res.power_key)
+        res = dataclasses.replace(res, reference=ref, seconds=time.perf_counter() - t0)
+    return res
+
+
+def _holds(family) -> tuple:
+    hs = sorted({int(s.label.split("hold ")[1].split()[0]) for s in family.segments if s.kind == "prbs"})
+    return tuple(hs) or (1,)
+
+
+def reference_signal(kind: str, N: int, m: int, *, hold: int = 1, seed=0) -> np.ndarray:
+    """A unit-peak PRBS (``hold`` samples per bit) or a unit-variance Gaussian white sequence (N, m),
+    independent per channel."""
+    rng = _checks.rng(seed)
+    if kind == "white":
+        return rng.standard_normal((N, m))
+    from idmpc.signals import prbs
+
+    order = max(2, int(np.ceil(np.log2(np.ceil(N / hold) + 1))))
+    return np.column_stack([prbs(N, order=min(order, 24), hold=hold,
+                                 seed=int(rng.integers(1, 2**31))).values for _ in range(m)])
+
+
+def least_reference_power(model, N: int, lambda0: float, required, *, kind: str = "prbs",
+                          holds=(1,), seed=0, steps: int = 40, by: str = "excitation_power") -> dict:
+    """The least applied input power of a full-length PRBS (or white noise) whose exact
+    per-sample information meets I ⪰ ``required`` (= ``ApplicationEllipsoid.required(N, λ₀)``).
+
+    For each clock period in ``holds``, a bisection on the amplitude a (the excitation a·w
+    with w a unit PRBS or a unit-variance white sequence): the information is evaluated
+    exactly on the N-sample experiment (the plant is nonlinear: it is not a² times one
+    matrix). PRBS amplitudes stop at the input bound; white noise is not bounded.
+
+    Parameters
+    ----------
+    model : PlantModel
+        At θ₀.
+    N : int
+        Samples.
+    lambda0 : float
+        Noise variance.
+    required : ndarray, shape (d, d)
+        R of the application LMI (per-sample information units).
+    kind : {"prbs", "white"}
+    holds : sequence of int
+        PRBS clock periods tried (the best is kept).
+    seed : seed
+        Of the sequences.
+    steps : int
+        Bisection steps (on log a).
+    by : {"excitation_power", "input_power"}
+        Which power picks the best clock period.
+
+    Returns
+    -------
+    dict
+        ``input_power`` (None when no amplitude within the bound suffices), ``excitation_power``,
+        ``amplitude``, ``hold``, ``kind``.
+    """
+    from idmpc.identification.plant import plant_information
+
+    plant = model.plant
+    lower, upper = (np.asarray(b, float) for b in plant.u_bounds)
+    bound = float(np.min(np.minimum(np.abs(lower), np.abs(upper))))
+    best = {"kind": kind, "input_power": None, "excitation_power": None, "amplitude": None, "hold": None}
+    for h in (holds if kind == "prbs" else (1,)):
+        w = reference_signal(kind, N, plant.m, hold=h, seed=seed)
+
+        def ok(a, w=w):
+            u = a * w
+            try:
+                _, _, ua = model.simulate(u, jacobian=True)
+                info = plant_information(model, u)
+            except (ValueError, RuntimeError):
+                return False, None
+            if kind == "prbs" and (np.any(ua < lower - 1e-12) or np.any(ua > upper + 1e-12)):
+                return None, None          # leaves the bounds: too large
+            return _margin(info, required) >= 0, float(np.mean(np.sum(ua**2, axis=1)))
+
+        hi = bound if kind == "prbs" and np.isfinite(bound) else 10.0 * bound if np.isfinite(bound) else 10.0
+        good, p = ok(hi)
+        if good is None:   # the feedback's reaction takes the input past its bound: the largest a inside
+            lo_b, hi_b = 0.0, hi
+            for _ in range(30):
+                mid = 0.5 * (lo_b + hi_b)
+                lo_b, hi_b = (mid, hi_b) if ok(mid)[0] is not None else (lo_b, mid)
+            hi = lo_b
+            good, p = ok(hi) if hi > 0 else (False, None)
+        if not good:
+            continue
+        lo = hi * 1e-4
+        if ok(lo)[0]:
+            hi = lo
+        for _ in range(steps):
+            mid = np.sqrt(lo * hi)
+            if ok(mid)[0]:
+                hi = mid
+            else:
+                lo = mid
+            if hi / lo < 1 + 1e-4:
+                break
+        _, p = ok(hi)
+        cand = {"kind": kind, "input_power": p,
+                "excitation_power": float(np.mean(np.sum((hi * w) ** 2, axis=1))),
+                "amplitude": float(hi), "hold": int(h)}
+        if best[by] is None or cand[by] < best[by]:
+            best = cand
+    return best
