@@ -98,7 +98,7 @@ class PlantApplicationCost:
 
     def _run(self, theta) -> np.ndarray | None:
         """The closed loop's states (K + 1, n) for θ, or None when it fails."""
-        from idmpc.errors import IdmpcError
+        from idmpc.errors import IdmpcError, UnsupportedError
 
         changes = dict(zip(self.model.free, np.asarray(theta, float).tolist(), strict=True))
         plant0 = self.model.plant
@@ -113,9 +113,13 @@ class PlantApplicationCost:
                 from idmpc.nmpc import make_controller
 
                 ctrl = make_controller(plant0.with_parameters(**changes), self.settings, engine="osqp")
+            run = None
             if hasattr(ctrl, "closed_loop"):
-                run = ctrl.closed_loop(self.x0, self.steps, true_plant=truth, substeps=self.substeps)
-            else:
+                try:
+                    run = ctrl.closed_loop(self.x0, self.steps, true_plant=truth, substeps=self.substeps)
+                except UnsupportedError:   # an output reference over time: the Python loop below
+                    run = None
+            if run is None:
                 from idmpc.sim.nonlinear import simulate_mpc
 
                 run = simulate_mpc(ctrl.plant, ctrl, self.x0, self.steps, true_plant=truth,

@@ -257,6 +257,9 @@ class SegmentDesign:
         Time fractions w_k of the candidates (the rest of the experiment is at rest).
     lengths : ndarray of int, shape (K,)
         Samples given to each candidate in the realized experiment.
+    scales : ndarray, shape (K,)
+        Amplitude scale of each candidate there (< 1 where a fraction shorter than one
+        candidate was stretched to its whole length at equal energy, see :func:`stretch`).
     excitation : ndarray, shape (N, m)
         The realized experiment (the input, or with a feedback the reference r).
     information : ndarray, shape (d, d)
@@ -271,7 +274,9 @@ class SegmentDesign:
         1/s − 1 with s the least factor such that s I ⪰ R (I the realized experiment's
         information, R the application requirement); ≥ 0: the realized experiment meets the LMI.
     iterations : int
-        Re-solves with a raised requirement until the realized experiment met it.
+        Solves until the realized experiment met the requirement.
+    requirement_factor : float
+        The factor by which the requirement was raised for that (1: the first solve sufficed).
     active, slacks, solver, status, seconds, notes
         As for :class:`~idmpc.design.DesignResult`.
     reference : dict
@@ -282,6 +287,7 @@ class SegmentDesign:
     family: SegmentFamily
     weights: np.ndarray
     lengths: np.ndarray
+    scales: np.ndarray
     excitation: np.ndarray
     information: np.ndarray
     approximate_information: np.ndarray
@@ -291,6 +297,7 @@ class SegmentDesign:
     objective: str
     margin: float
     iterations: int
+    requirement_factor: float
     active: list
     slacks: dict
     solver: str
@@ -323,8 +330,9 @@ class SegmentDesign:
     def chosen(self) -> list[dict]:
         """The segments in use: label, fraction, samples."""
         return [{"label": s.label, "kind": s.kind, "level": s.level, "fraction": float(w),
-                 "samples": int(n), "input_power": s.input_power}
-                for s, w, n in zip(self.family.segments, self.weights, self.lengths, strict=True) if n > 0]
+                 "samples": int(n), "amplitude_scale": float(a), "input_power": s.input_power}
+                for s, w, n, a in zip(self.family.segments, self.weights, self.lengths, self.scales,
+                                      strict=True) if n > 0]
 
     def summary(self) -> dict:
         return {
@@ -336,6 +344,7 @@ class SegmentDesign:
             "power_ratio": self.power_ratio, "reference": self.reference,
             "segments": self.chosen(), "rest_fraction": float(1 - self.lengths.sum() / self.N),
             "realized_margin": self.margin, "realization_iterations": self.iterations,
+            "requirement_factor": self.requirement_factor,
             "information": self.information, "approximate_information": self.approximate_information,
             "active_constraints": self.active, "slacks": self.slacks, "solver": self.solver,
             "status": self.status, "seconds": self.seconds, "N": self.N, "lambda0": self.lambda0,
@@ -357,14 +366,38 @@ def _lengths(w: np.ndarray, N: int) -> np.ndarray:
     return n
 
 
-def realize_segments(family: SegmentFamily, lengths, N: int) -> np.ndarray:
-    """The experiment (N, m): each candidate for its samples (its pattern repeated), then rest."""
+def stretch(family: SegmentFamily, weights, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Samples and amplitude scales of each candidate in the realized experiment.
+
+    A fraction w_k shorter than one candidate (w_k N < L) is realized as the whole candidate at
+    the amplitude √(w_k N / L): the same energy, so the same information where it is quadratic
+    in the amplitude (small excitations), and the candidate's whole pattern rather than its
+    first few samples (whose information is not the candidate's average). Where the stretched
+    segments would not fit in N samples, the shortest are left short.
+    """
+    L = family.segments[0].values.shape[0]
+    n = _lengths(np.asarray(weights, float), N)
+    scale = np.ones(n.size)
+    short = np.flatnonzero((n > 0) & (n < L))
+    for k in short[np.argsort(-n[short])]:          # the longest short pieces first
+        if n.sum() - n[k] + L > N:
+            break
+        scale[k] = np.sqrt(n[k] / L)
+        n[k] = L
+    return n, scale
+
+
+def realize_segments(family: SegmentFamily, lengths, N: int, scale=None) -> np.ndarray:
+    """The experiment (N, m): each candidate for its samples (its pattern repeated) at its
+    amplitude scale (default 1), then rest."""
     m = family.segments[0].values.shape[1]
     out = np.zeros((N, m))
+    scale = np.ones(len(family.segments)) if scale is None else np.asarray(scale, float)
     t = 0
-    for s, n in zip(family.segments, lengths, strict=True):
+    for s, n, a in zip(family.segments, lengths, scale, strict=True):
         if n > 0:
-            out[t:t + n] = np.resize(s.values, (n, m)) if n > s.values.shape[0] else s.values[:n]
+            v = np.resize(s.values, (n, m)) if n > s.values.shape[0] else s.values[:n]
+            out[t:t + n] = a * v
             t += n
     return out
 
@@ -474,8 +507,8 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
 
             raise SolverError(f"the segment design SDP ended with status {status}")
         w = np.clip(np.asarray(built.c.value, float), 0.0, None)
-        lengths = _lengths(w, N)
-        u = realize_segments(family, lengths, N)
+        lengths, scale = stretch(family, w, N)
+        u = realize_segments(family, lengths, N, scale)
         info = plant_information(model, u)
         margin = _margin(info, R)
         if margin >= -1e-9:
@@ -501,7 +534,8 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
                      f"experiment met it (margin {margin:.3g})")
     _, _, ua = model.simulate(u, jacobian=True)
     res = SegmentDesign(
-        family=family, weights=w, lengths=lengths, excitation=u, information=info,
+        family=family, weights=w, lengths=lengths, scales=scale, excitation=u, information=info,
+        requirement_factor=raise_by,
         approximate_information=np.asarray(built.exprs["I"].value, float),
         input_power=float(np.mean(np.sum(ua**2, axis=1))),
         excitation_power=float(np.mean(np.sum(u**2, axis=1))),

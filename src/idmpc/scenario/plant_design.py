@@ -405,7 +405,8 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
                 model, 1.0, design.excitation, hessian=H, information=design.information, gamma=ex.gamma,
                 r2=q, runs=runs, cost=cost, white=s.validation.white,
                 seed=np.random.SeedSequence(seed).spawn(2)[1], jobs=jobs,
-                progress=None if bar is None else bar.update, checkpoint=checkpoint)
+                progress=None if bar is None else bar.update, checkpoint=checkpoint,
+                white_power=_white_power(model, design))
         finally:
             if bar is not None:
                 bar.close()
@@ -419,6 +420,19 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     timing["total_seconds"] = time.perf_counter() - t0
     return PlantDesignResult(s, model, cost, hess, H, design, validation, q, k, timing, notes, seed, runs,
                              empirical, units)
+
+
+def _white_power(model, design) -> float:
+    """The white excitation's power per channel that compares with the design: of the same
+    applied input power when that is the objective (found on a unit white sequence: in the
+    small-signal regime the applied power is quadratic in the amplitude), else the same."""
+    m = model.plant.m
+    if design.power_key != "input_power":
+        return design.excitation_power / m
+    w = np.random.default_rng(0).standard_normal((design.N, m))
+    _, _, ua = model.simulate(w * 1e-3, jacobian=True)
+    unit = float(np.mean(np.sum(ua**2, axis=1))) / 1e-6      # applied power per unit excitation power
+    return design.input_power / unit
 
 
 def _bar(progress, runs):

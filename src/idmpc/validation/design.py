@@ -219,7 +219,8 @@ def _se(p: float, m: int) -> float:
 
 def validate_design(model, lambda0: float, u, *, hessian, information, gamma: float, r2: float,
                     runs: int, cost=None, white: bool = True, seed=None, jobs: int = 1,
-                    progress=None, controller=None, checkpoint=None) -> DesignValidation:
+                    progress=None, controller=None, checkpoint=None,
+                    white_power: float | None = None) -> DesignValidation:
     """Run the Monte Carlo validation of a design (see the module docstring).
 
     ``u`` is the designed input, or with a ``controller`` (closed-loop experiment
@@ -258,9 +259,17 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
         Closed-loop experiment.
     checkpoint : path, optional
         JSONL log of finished chunks (resumable).
+    white_power : float, optional
+        Power of the white excitation per channel (default: the design's, mean u²). A plant
+        design whose objective is the applied input's power compares white noise of the same
+        applied power (its excitation is then smaller: the feedback amplifies it).
+
+    Returns
+    -------
+    DesignValidation
     """
     u = np.asarray(u, dtype=float)
-    power = float(np.mean(u**2))
+    power = float(np.mean(u**2)) if white_power is None else _checks.positive(white_power, "white_power")
     u_white = None
     root = _checks.seed_sequence(seed)
     if white:
