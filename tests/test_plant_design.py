@@ -69,7 +69,7 @@ def test_lqr_feedback_stabilizes_and_refuses_a_non_equilibrium(pendulum):
     K, xop = model.feedback
     assert K.shape == (1, 4)
     # the upright pendulum, released 0.05 rad off under the feedback alone, returns upright
-    off = dataclasses.replace(model, x0=tuple(xop + [0.05, 0, 0, 0]), measured=("theta_p",), _cache={})
+    off = dataclasses.replace(model, x0=tuple(xop + np.array([0.05, 0, 0, 0])), measured=("theta_p",), _cache={})
     y = off.simulate(np.zeros((500, 1)))[:, 0]
     assert abs(y[0] - np.pi - 0.05) < 1e-12 and abs(y[-1] - np.pi) < 1e-3 * 0.05
     with pytest.raises(ValueError, match="not an equilibrium"):
