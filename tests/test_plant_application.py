@@ -43,3 +43,33 @@ def test_model_semantics_and_errors(balance):
     assert np.array_equal(balance.evaluate_many([MODEL.theta, th]), [0.0, balance(th)])
     with pytest.raises(ValueError, match="semantics must be"):
         PlantApplicationCost(MODEL, SETTINGS, [np.pi - 0.35, 0, 0, 0], 200, semantics="both")
+
+
+def test_ad_hessian_equals_richardson_central_differences(balance):
+    """V''_app by differentiating the MPC through its optimality conditions (active set of θ₀
+    held) against Richardson-extrapolated central differences of the compiled closed loop:
+    equal to 1e-5 relative (scale-free: entry over √(H_ii H_jj)); the same for the "model"
+    semantics, where θ enters the true plant only."""
+    from idmpc.application.plant_ad import ad_hessian
+
+    ad = ad_hessian(balance)
+    assert ad.info["replica_deviation"] < 1e-8 and ad.info["samples_with_active_bound"] > 0
+    rich = central_difference_hessian(balance, gamma=1e4, richardson=True).matrix
+    scale = np.sqrt(np.outer(np.diag(rich), np.diag(rich)))
+    assert np.max(np.abs(ad.matrix - rich) / scale) < 1e-5
+    model_sem = PlantApplicationCost(MODEL, SETTINGS, [np.pi - 0.35, 0, 0, 0], 120, semantics="model")
+    ad_m = ad_hessian(model_sem).matrix
+    rich_m = central_difference_hessian(model_sem, gamma=1e4, richardson=True).matrix
+    scale = np.sqrt(np.outer(np.diag(rich_m), np.diag(rich_m)))
+    assert np.max(np.abs(ad_m - rich_m) / scale) < 1e-5
+
+
+def test_ad_hessian_refuses_what_it_does_not_cover():
+    from idmpc.application.plant_ad import ad_hessian
+    from idmpc.errors import UnsupportedError
+
+    s = NMPCSettings(Ts=0.02, horizon=20, state_weight=[10.0, 1.0, 0.0, 0.01], input_weight=[0.1],
+                     rate_weight=[0.5], target=[np.pi, 0, 0, 0], wrap=(0,))
+    cost = PlantApplicationCost(MODEL, s, [np.pi - 0.2, 0, 0, 0], 50)
+    with pytest.raises(UnsupportedError, match="rate weight"):
+        ad_hessian(cost)

@@ -126,3 +126,38 @@ def test_segment_design_reports_an_impossible_requirement(pendulum):
     with pytest.raises(InfeasibleDesignError, match="lengthen the experiment"):
         design_segments(model, Experiment(300, 1.0), family, [ApplicationEllipsoid(H, 1e9, 0.95)],
                         reference=False)
+
+
+SMALL = {"experiment.N": 1000, "validation.white": False, "validation.power_runs": 0,
+         "design.levels": [0.02, 0.1], "design.kinds": ["prbs", "multisine"], "design.holds": [5, 25],
+         "design.bands": [[0.0, 0.05], [0.05, 0.2]]}
+
+
+def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
+    """pendulum-balance-id, smaller: the Monte Carlo fraction with V_app(θ̂) ≤ 1/γ is ≥ α − 3 SE,
+    the numbers are identical for 1 and 2 processes, result.json has the linear designs' keys and
+    input.csv is the designed experiment to 17 digits."""
+    import json
+
+    from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs
+
+    r1 = design_plant_experiment("pendulum-balance-id", runs=40, jobs=1, overrides=SMALL)
+    r2 = design_plant_experiment("pendulum-balance-id", runs=40, jobs=2, overrides=SMALL)
+    assert np.array_equal(r1.hessian_matrix, r2.hessian_matrix)
+    assert np.array_equal(r1.design.excitation, r2.design.excitation)
+    assert np.array_equal(r1.validation.estimates, r2.validation.estimates)
+    v = r1.validation
+    se = max(v.stderr["fraction_app_ok"], np.sqrt(0.95 * 0.05 / v.runs))
+    assert v.fraction_app_ok >= 0.95 - 3 * se
+    assert r1.design.margin >= 0 and r1.design.power_ratio > 1
+    written = write_plant_outputs(r1, tmp_path, figures=True)
+    assert {p.name for p in written} >= {"result.json", "input.csv", "experiment.png", "ellipses.png"}
+    data = json.loads((tmp_path / "result.json").read_text())
+    for key in ("scenario", "model", "spec", "hessian", "design", "signal", "validation", "timing", "notes"):
+        assert key in data
+    for key in ("designed_power", "white_noise_power", "power_ratio", "active_constraints", "information"):
+        assert key in data["design"]
+    for key in ("runs", "fraction_app_ok", "fraction_in_app_ellipsoid", "fraction_in_si_ellipsoid", "stderr"):
+        assert key in data["validation"]
+    back = np.loadtxt(tmp_path / "input.csv", delimiter=",", skiprows=1)[:, 1]
+    assert np.array_equal(back, r1.design.excitation[:, 0])

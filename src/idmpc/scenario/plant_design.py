@@ -92,15 +92,18 @@ class PlantApplicationSpec:
 
 @dataclass(frozen=True)
 class PlantHessianSpec:
-    """[hessian]: V''_app by central differences (or Richardson-extrapolated ones)."""
+    """[hessian]: V''_app by automatic differentiation through the closed loop ("ad"), or by
+    central differences ("central", Richardson-extrapolated: "richardson"). With "ad" the
+    central differences are computed too and compared in result.json."""
 
     method: str = "central"
     level: float = 1.0
 
     def __post_init__(self):
         _check_fields(self, "hessian")
-        if self.method not in ("central", "richardson"):
-            _fail("hessian.method", f"must be 'central' or 'richardson' for a plant, got {self.method!r}")
+        if self.method not in ("ad", "central", "richardson"):
+            _fail("hessian.method", f"must be 'ad', 'central' or 'richardson' for a plant, got "
+                  f"{self.method!r}")
         if self.level <= 0:
             _fail("hessian.level", f"must be positive, got {self.level}")
 
@@ -266,6 +269,7 @@ class PlantDesignResult:
     runs: int
     empirical_power: dict = field(default_factory=dict)
     empirical_units: dict = field(default_factory=dict)   # the empirical PRBS's powers in the design's units
+    hessian_comparison: dict | None = None                # "ad": against central differences
 
     def to_dict(self) -> dict:
         s, d = self.scenario, self.design
@@ -286,7 +290,8 @@ class PlantDesignResult:
                         "matrix": self.hessian_matrix,
                         "eigenvalues": np.linalg.eigvalsh(self.hessian_matrix),
                         "evaluations": getattr(self.hessian, "evaluations", 0),
-                        "seconds": getattr(self.hessian, "seconds", 0.0)},
+                        "seconds": getattr(self.hessian, "seconds", 0.0),
+                        "comparison": self.hessian_comparison},
             "design": {**d.summary(), "signal_power": float(np.mean(np.sum(u**2, axis=1))),
                        "signal_kind": "segments"},
             "signal": {"role": "reference" if self.model.feedback is not None else "input",
@@ -369,9 +374,21 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     _phase(progress, f"V_app: the MPC's closed loop over {steps} samples, compiled …")
     cost = PlantApplicationCost(app_model, ctrl.settings, x0, steps, semantics=s.application.semantics,
                                 substeps=s.application.substeps, engine=s.mpc.engine)
-    _phase(progress, f"V''_app: {s.hessian.method} differences in {model.n_params} parameters …")
+    _phase(progress, f"V''_app: {'central' if s.hessian.method == 'ad' else s.hessian.method} differences "
+           f"in {model.n_params} parameters …")
     hess = central_difference_hessian(cost, gamma=ex.gamma, level=s.hessian.level,
                                       richardson=s.hessian.method == "richardson", jobs=jobs)
+    comparison = None
+    if s.hessian.method == "ad":
+        from idmpc.application.plant_ad import ad_hessian
+
+        _phase(progress, "V''_app: automatic differentiation through the MPC's closed loop …")
+        fd = hess
+        hess = ad_hessian(cost)
+        scale = np.sqrt(np.outer(np.abs(np.diag(hess.matrix)), np.abs(np.diag(hess.matrix))))
+        scale[scale == 0] = 1.0
+        comparison = {"central": fd.matrix, "max_relative_difference":
+                      float(np.max(np.abs(hess.matrix - fd.matrix) / scale)), **hess.info}
     H, min_eig = _psd(hess.matrix)
     if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
         notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected onto the "
@@ -419,7 +436,7 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
         timing["empirical_power_seconds"] = time.perf_counter() - t
     timing["total_seconds"] = time.perf_counter() - t0
     return PlantDesignResult(s, model, cost, hess, H, design, validation, q, k, timing, notes, seed, runs,
-                             empirical, units)
+                             empirical, units, comparison)
 
 
 def _white_power(model, design) -> float:
