@@ -81,7 +81,8 @@ def register(sub) -> None:
     p = sub.add_parser(
         "design", help="design the cheapest experiment for an application and prove it",
         description="Run a scenario end to end: V_app Hessian → input design SDP → signal → "
-        "Monte Carlo identification. Writes result.json, input.csv and figures to --out. "
+        "Monte Carlo identification. Writes result.json, input.csv, figures and a self-contained "
+        "report.html to --out. "
         "Exit codes: 0 success, 2 invalid scenario or arguments, 3 numerical failure.")
     p.add_argument("scenario", help="a TOML file or a built-in name (see: idmpc scenarios)")
     p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario name>]")

@@ -14,7 +14,7 @@ def register(sub) -> None:
                        description="Simulate a built-in or TOML MPC scenario in closed loop with "
                        "the successive-linearization MPC (slmpc), its LTI variant (slmpc-lti) or "
                        "the CasADi + IPOPT reference (nmpc). Writes result.json, trajectory.csv, "
-                       "trajectory.png and animation.gif to --out.")
+                       "trajectory.png, animation.gif and a self-contained report.html to --out.")
     p.add_argument("scenario", help="a TOML file or a built-in name (idmpc scenarios)")
     p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-<method>]")
     p.add_argument("--method", choices=("slmpc", "slmpc-lti", "nmpc"), default="slmpc")
@@ -63,6 +63,12 @@ def run(args) -> int:
                 written.append(mpc_plots.animation(out / "animation.gif", plant, run_,
                                                    target=settings.target))
         written.append(write_json(out / "result.json", res))
+        from idmpc.report import write_report
+
+        # the animation is embedded too unless it is large (a report should stay mailable)
+        figs = [w for w in written if w is not None and (w.suffix == ".png" or
+                (w.suffix == ".gif" and w.stat().st_size < 8e6))]
+        written.append(write_report(out / "report.html", res, figs, title=f"{sc.name} ({args.method})"))
         folder.finish([w for w in written if w is not None])
     if error is not None:
         error.hint = (f"the {res['steps_done']} samples done are in {out}/trajectory.csv "

@@ -111,7 +111,8 @@ class DesignResult:
     def summary(self) -> dict:
         return {
             "family": self.family, "order": self.order, "objective": self.objective,
-            "objective_value": self.objective_value, "input_power": self.input_power,
+            "objective_value": self.objective_value, "designed_power": self.designed_power,
+            "input_power": self.input_power,
             "output_power": self.output_power, "reference_power": self.reference_power,
             "white_noise_power": self.white_noise_power,
             "white_objective_value": self.white_objective_value, "power_ratio": self.power_ratio,

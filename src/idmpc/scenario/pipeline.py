@@ -391,7 +391,8 @@ def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.js
 
 def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contour_points: int = 25,
                   jobs: int = 1, provenance: dict | None = None) -> list[Path]:
-    """Write result.json, input.csv and figures (ellipses.png, spectrum.png, hessian.png) to ``out``.
+    """Write result.json, input.csv, figures (ellipses.png, spectrum.png, hessian.png) and the
+    self-contained report.html to ``out``.
 
     ``provenance`` (versions, command line, seed and runs that ran) is stored under that
     key of result.json. Returns the paths written.
@@ -418,4 +419,7 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
     if provenance is not None:
         data["provenance"] = provenance
     paths.append(write_json(out / "result.json", data))
+    from idmpc.report import write_report
+
+    paths.append(write_report(out / "report.html", data, [p for p in paths if p.suffix == ".png"]))
     return paths

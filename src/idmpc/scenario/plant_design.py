@@ -506,7 +506,7 @@ def _empirical_prbs(s, model, cost, design, seed, jobs, progress, notes) -> dict
 
 def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
                         provenance: dict | None = None) -> list[Path]:
-    """Write result.json, input.csv (the designed excitation) and the figures to ``out``.
+    """Write result.json, input.csv (the designed excitation), the figures and report.html to ``out``.
 
     Parameters
     ----------
@@ -545,4 +545,7 @@ def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
     if provenance is not None:
         data["provenance"] = provenance
     paths.append(write_json(out / "result.json", data))
+    from idmpc.report import write_report
+
+    paths.append(write_report(out / "report.html", data, [p for p in paths if p.suffix == ".png"]))
     return paths

@@ -1,0 +1,49 @@
+"""report.html: self-contained, and displayed by a real headless browser (Chromium)."""
+
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from idmpc.cli import main
+from idmpc.report import render_report
+
+BROWSER = os.environ.get("IDMPC_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def test_report_is_self_contained_and_escapes_its_text():
+    page = render_report({"scenario": {"name": "x<y", "description": "a & b"}, "status": "completed",
+                          "notes": ["<script>alert(1)</script>"], "values": {"v": list(range(100))}})
+    assert "x&lt;y" in page and "a &amp; b" in page and "&lt;script&gt;alert(1)" in page
+    assert "array 100, range [0, 99]" in page
+    assert not re.search(r"""(src|href)=["']https?:""", page)   # nothing fetched from elsewhere
+
+
+def _browser(path, *args):
+    return subprocess.run([BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                           *args, path.as_uri()], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.skipif(BROWSER is None, reason="no Chromium on this machine (.ci/run installs Debian's "
+                    "chromium package; set IDMPC_CHROMIUM to another binary)")
+def test_design_and_mpc_reports_render_in_headless_chromium(tmp_path):
+    design, mpc = tmp_path / "design", tmp_path / "mpc"
+    assert main(["design", "fir-p-stationary", "--mc", "30", "--out", str(design)]) == 0
+    assert main(["mpc", "pendulum-balance", "--steps", "60", "--no-animation", "--out", str(mpc)]) == 0
+    for folder, n_figures in ((design, 3), (mpc, 1)):
+        page = folder / "report.html"
+        assert page.is_file()
+        dom = _browser(page, "--virtual-time-budget=10000", "--dump-dom")
+        assert dom.returncode == 0, dom.stderr[-2000:]
+        body = re.search(r"<body[^>]*>", dom.stdout).group(0)
+        # every embedded figure decoded, no script error
+        assert f'data-images="{n_figures}/{n_figures}"' in body, body
+        assert 'data-errors="0"' in body, body
+        assert "Uncaught" not in dom.stderr
+        for width in (390, 1280):   # a phone and a laptop
+            shot = folder / f"report-{width}.png"
+            run = _browser(page, f"--window-size={width},2400", f"--screenshot={shot}")
+            assert run.returncode == 0 and shot.stat().st_size > 10_000
+            assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
