@@ -21,7 +21,13 @@ Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
     (output-error least squares with exact Jacobians, several starts, bounds),
-    :class:`PlantApplicationCost` (V_app of the plant's own MPC, by compiled closed loops).
+    :class:`PlantApplicationCost` (V_app of the plant's own MPC, by compiled closed loops),
+    :func:`ad_hessian` (its V''_app by automatic differentiation through the MPC),
+    :func:`lqr_feedback` (the stabilizing feedback of a closed-loop experiment).
+Input design for a nonlinear plant (:mod:`idmpc.design.segments`)
+    :func:`segment_dictionary` (candidate segments with their information),
+    :func:`design_segments` (the least-power mix that meets the requirement when realized),
+    :func:`design_plant_experiment` (a ``kind = "plant-design"`` scenario end to end).
 Interop (:mod:`idmpc.models.interop`)
     ``model.to_control()``, ``model.to_scipy()``, :func:`from_control`,
     :func:`from_scipy`; :func:`as_feedback` (a fixed controller for a closed-loop experiment).
@@ -103,6 +109,11 @@ _EXPORTS = {
     'IOData': 'idmpc.identification.data',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',
+    'ad_hessian': 'idmpc.application.plant_ad',
+    'lqr_feedback': 'idmpc.identification.plant',
+    'segment_dictionary': 'idmpc.design.segments',
+    'design_segments': 'idmpc.design.segments',
+    'design_plant_experiment': 'idmpc.scenario.plant_design',
     'identify_plant': 'idmpc.identification.plant',
     'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',

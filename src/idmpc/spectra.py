@@ -168,7 +168,7 @@ class LineSpectrum:
     Parameters
     ----------
     frequencies : array_like, shape (L,)
-        ω_j in [0, π] [rad/sample], distinct.
+        ω_j in [0, π], distinct, in rad/sample.
     powers : array_like, shape (L,)
         a_j ≥ 0.
     """

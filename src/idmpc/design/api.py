@@ -126,6 +126,15 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         The constraints contradict; the message names the groups at fault.
     SolverError
         The solvers failed or returned an inaccurate answer.
+
+    Examples
+    --------
+    >>> model = idmpc.fir([0.5, 0.3, 0.2])
+    >>> need = idmpc.ApplicationEllipsoid(np.ones((3, 3)), gamma=100.0, dof="rank")   # the static gain
+    >>> experiment = idmpc.Experiment(N=500, lambda0=0.1)
+    >>> d = idmpc.design_input(model, experiment, idmpc.PartialCorrelation(3), [need])
+    >>> round(d.power_ratio, 4)   # a constant input needs a third of white noise's power (theory §9)
+    3.0
     """
     t0 = time.perf_counter()
     amp = [x for x in constraints if isinstance(x, AmplitudeBound)]

@@ -80,6 +80,13 @@ class ApplicationEllipsoid:
         χ² degrees of freedom: d (thesis) or rank V''_app (less conservative).
     name : str
         The constraint group's name in reports.
+
+    Examples
+    --------
+    >>> need = idmpc.ApplicationEllipsoid(np.eye(2), gamma=100.0)
+    >>> np.round(need.required(N=1000, lambda0=0.1), 6)   # γ λ₀ χ²₀.₉₅(2) / (2N) · V''
+    array([[0.029957, 0.      ],
+           [0.      , 0.029957]])
     """
 
     hessian: np.ndarray

@@ -61,6 +61,11 @@ class Experiment:
     controller : LinearFeedback, PController, unconstrained LinearMPC or LTI system, optional
         Closed-loop experiment u = r − C(q) y (the design is then the reference's
         spectrum); None for open loop. Converted by :func:`idmpc.control.feedback.as_feedback`.
+
+    Examples
+    --------
+    >>> idmpc.Experiment(N=500, lambda0=0.1).closed_loop
+    False
     """
 
     N: int

@@ -124,24 +124,50 @@ class DesignResult:
         }
 
     def plot(self, ax=None, *, n_grid: int = 512):
-        """Plot the designed spectrum with the white-noise level; returns the axis."""
+        """Plot the designed spectrum with the white-noise level; returns the axis.
+
+        A density (MA, AR) is a curve over ω; a line spectrum (a multisine design, or the
+        lines a singular correlation design realizes as) is drawn as stems of each line's
+        power on a logarithmic frequency axis (a line at ω = 0 sits at the axis' left end,
+        marked), so lines decades apart stay visible.
+        """
         import matplotlib.pyplot as plt
 
         ax = plt.gca() if ax is None else ax
+        lines = None
         if self.family == "multisine":
-            ax.stem(self.frequencies, self.parameters, basefmt=" ", label="line power a_j")
-        else:
+            lines = (np.asarray(self.frequencies, float), np.asarray(self.parameters, float))
+        elif not hasattr(self.spectrum, "powers"):
             w = np.linspace(0, np.pi, n_grid)
-            dens = getattr(self.spectrum, "density", None)
-            try:
-                ax.plot(w, dens(w), label="designed Φ(ω)")
-            except TypeError:
-                ax.stem(self.spectrum.frequencies, self.spectrum.powers, basefmt=" ",
-                        label="designed lines")
-        if self.white_noise_power is not None:
-            ax.axhline(self.white_noise_power, color="C1", ls="--",
-                       label=f"white noise, same guarantee ({self.white_noise_power:.3g})")
-        ax.set_xlabel("ω [rad/sample]")
-        ax.set_ylabel("spectrum")
+            ax.plot(w, self.spectrum.density(w), label="designed Φ(ω)")
+            ax.set_xlabel("ω [rad/sample]")
+            ax.set_ylabel("Φ(ω) [power per rad/sample]")
+        else:
+            lines = (np.asarray(self.spectrum.frequencies, float), np.asarray(self.spectrum.powers, float))
+        if lines is not None:
+            w, a = lines
+            # lines below 1e-6 of the largest are the SDP solver's zeros, not excitation
+            keep = a > 1e-6 * max(float(a.max(initial=0.0)), 1e-300)
+            w, a = w[keep], a[keep]
+            pos = w[w > 0]
+            left = float(pos.min()) / 3 if pos.size else 1e-3
+            at_dc = w <= 0
+            wx = np.where(at_dc, left, w)
+            if wx.size:
+                ax.stem(wx, a, basefmt=" ", label=f"line power a_j ({wx.size} lines)")
+            if np.any(at_dc):
+                ax.plot(wx[at_dc], a[at_dc], "s", color="C3", ms=6, label="line at ω = 0 (DC)")
+            ax.set_xscale("log")
+            ax.set_xlim(left / 1.5, np.pi * 1.2)
+            ax.set_xlabel("ω [rad/sample] (log scale)")
+            ax.set_ylabel("line power [signal units²]")
+        if self.white_noise_power is not None and np.isfinite(self.white_noise_power):
+            label = (f"white noise, same guarantee (total power {self.white_noise_power:.3g})"
+                     if lines is not None else
+                     f"white noise, same guarantee ({self.white_noise_power:.3g})")
+            level = self.white_noise_power if lines is None else self.white_noise_power / max(
+                len(lines[0]), 1)
+            ax.axhline(level, color="C1", ls="--",
+                       label=label + (" spread over the lines" if lines is not None else ""))
         ax.legend(fontsize=8)
         return ax

@@ -450,6 +450,8 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         requirement (:func:`least_reference_power`).
     max_iterations : int
         Re-solves with a raised requirement while the realized experiment misses it.
+    solver : str, optional
+        The SDP solver (default Clarabel, then SCS).
     progress : callable, optional
         Called with a line of text as each phase starts.
 

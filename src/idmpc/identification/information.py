@@ -235,6 +235,13 @@ def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12,
     -------
     ndarray, shape (d, d)
         I such that cov(θ̂) ≈ λ₀ (N I)⁻¹.
+
+    Examples
+    --------
+    >>> I = idmpc.information_matrix(idmpc.fir([1.0, 0.5]), idmpc.white_spectrum(2.0), lambda0=0.5)
+    >>> np.round(I, 12)   # white input of power 2: I = 2·identity, cov θ̂ ≈ λ₀ (N I)⁻¹
+    array([[2., 0.],
+           [0., 2.]])
     """
     model, controller = _coerce(model, controller)
     if isinstance(spectrum, MovingAverageSpectrum):

@@ -263,6 +263,14 @@ def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps
         x_op is not an equilibrium at zero input.
     StabilityError
         No stabilizing LQR exists (the linearization is not stabilizable).
+
+    Examples
+    --------
+    >>> plant = idmpc.get_plant("reaction_wheel_pendulum")
+    >>> K, x_op = idmpc.lqr_feedback(plant, 0.02, [np.pi, 0, 0, 0], state_weight=[10, 1, 1, 1],
+    ...                              input_weight=[1])
+    >>> K.shape
+    (1, 4)
     """
     from scipy.linalg import solve_discrete_are
 

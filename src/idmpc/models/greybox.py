@@ -187,7 +187,7 @@ class GreyBoxModel:
         """ε and ∂ε/∂θ = −∂ŷ/∂θ, shapes (N,), (N, d).
 
         ∂ŷ/∂θ_i is the output of the sensitivity system
-        [x; ∂x](t+1) = [[A, 0], [∂A, A]] [x; ∂x] + [B; ∂B] u, ∂ŷ = [∂C, C][x; ∂x] + ∂D u,
+        ``[x; ∂x](t+1) = [[A, 0], [∂A, A]] [x; ∂x] + [B; ∂B] u``, ``∂ŷ = [∂C, C][x; ∂x] + ∂D u``,
         simulated exactly (Schur back substitution, see :func:`simulate_statespace`).
         """
         y = _checks.vector(y, "y")

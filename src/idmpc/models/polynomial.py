@@ -324,6 +324,12 @@ def fir(b, *, nk: int = 1) -> PolynomialModel:
         b₁ … b_nb (at least one).
     nk : int
         Input delay in samples (B starts at q⁻ⁿᵏ).
+
+    Examples
+    --------
+    >>> m = idmpc.fir([0.5, 0.3, 0.2])
+    >>> m.names
+    ('b1', 'b2', 'b3')
     """
     b = _coeffs(b, "b", min_length=1)
     return PolynomialModel(b, nb=b.size, nk=nk, structure="fir")

@@ -71,6 +71,11 @@ def parse_structures(spec: str, *, Ts: float | None = None) -> list:
     Returns
     -------
     list of models
+
+    Examples
+    --------
+    >>> [m.names for m in idmpc.parse_structures("arx(na=1:2, nb=1)")]
+    [('a1', 'b1'), ('a1', 'a2', 'b1')]
     """
     m = _SPEC.match(spec or "")
     if not m:

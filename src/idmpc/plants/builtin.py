@@ -96,6 +96,11 @@ def get_plant(name: str, **overrides) -> Plant:
         "reaction_wheel_pendulum", "two_link_arm" or "cart_pole".
     **overrides
         Parameter values that replace the defaults (e.g. ``m=0.3``).
+
+    Examples
+    --------
+    >>> idmpc.get_plant("reaction_wheel_pendulum", m=0.35).parameters["m"]
+    0.35
     """
     if name not in PLANTS:
         import difflib

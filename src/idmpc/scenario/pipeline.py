@@ -307,7 +307,8 @@ def _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, pr
         res = least_power_for_alpha(model, lam, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost,
                                     hessian=H if cost is None else None, kind=kind, runs=runs, start=start,
                                     controller=controller, seed=np.random.SeedSequence([seed, 2 + i]),
-                                    jobs=jobs)
+                                    jobs=jobs,
+                                    progress=(lambda t: _phase(True, "  " + t)) if progress else None)
         out[kind] = res
     white = out["white"]
     P = design.designed_power

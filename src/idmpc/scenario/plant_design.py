@@ -485,7 +485,8 @@ def _empirical_prbs(s, model, cost, design, seed, jobs, progress, notes) -> dict
     _phase(progress, f"least PRBS power meeting α: bisection, {s.validation.power_runs} runs per power …")
     res = least_power_for_alpha(model, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, kind="prbs",
                                 runs=s.validation.power_runs, start=start,
-                                seed=np.random.SeedSequence([seed, 4]), jobs=jobs, hold=hold)
+                                seed=np.random.SeedSequence([seed, 4]), jobs=jobs, hold=hold,
+                                progress=(lambda t: _phase(True, "  " + t)) if progress else None)
     info = {}
     if res.value is not None:
         # in the design's units: Σ over channels of the excitation power, and the applied input

@@ -25,6 +25,11 @@ def sample_correlation(x, maxlag: int, *, periodic: bool = False) -> np.ndarray:
     Returns
     -------
     ndarray, shape (maxlag + 1,)
+
+    Examples
+    --------
+    >>> idmpc.sample_correlation([1.0, -1.0, 1.0, -1.0], 1)
+    array([ 1.  , -0.75])
     """
     x = _checks.vector(x, "x", min_length=1)
     maxlag = _checks.integer(maxlag, "maxlag", minimum=0)

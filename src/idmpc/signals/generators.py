@@ -51,6 +51,11 @@ def white_noise(n: int, power: float = 1.0, *, seed=None) -> Signal:
     power : float
         Variance σ² (the power).
     seed : int, SeedSequence or Generator, optional
+
+    Examples
+    --------
+    >>> idmpc.white_noise(1000, 0.5, seed=1).power
+    0.5
     """
     n = _checks.integer(n, "n", minimum=1)
     power = _checks.positive(power, "power")
@@ -118,6 +123,11 @@ def prbs(
         Samples per bit (clock divider), ≥ 1.
     seed : optional
         Chooses the (nonzero) initial register state; None gives the all-ones state.
+
+    Examples
+    --------
+    >>> idmpc.prbs(7, order=3).values
+    array([ 1.,  1., -1.,  1., -1., -1., -1.])
     """
     n = _checks.integer(n, "n", minimum=1)
     hold = _checks.integer(hold, "hold", minimum=1)
@@ -238,6 +248,12 @@ def multisine(
         Clipping iterations for "crest".
     seed : optional
         Used by "random".
+
+    Examples
+    --------
+    >>> s = idmpc.multisine(100, [2 * np.pi * 5 / 100], [0.5])
+    >>> round(float(np.mean(s.values ** 2)), 12)   # exact over whole periods
+    0.5
     """
     n = _checks.integer(n, "n", minimum=1)
     P = n if period is None else _checks.integer(period, "period", minimum=1)

@@ -127,7 +127,7 @@ class _Runs:
 def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma: float, cost=None,
                           hessian=None, kind: str = "white", runs: int = 200, start: float = 1.0,
                           controller=None, seed=None, jobs: int = 1, z: float = 1.96,
-                          steps: int = 7, hold: int = 1) -> EmpiricalPower:
+                          steps: int = 7, hold: int = 1, progress=None) -> EmpiricalPower:
     """The least power of a white or PRBS excitation that meets the requirement in ≥ α of runs.
 
     Parameters
@@ -159,6 +159,8 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
         bracket's ratio: the answer to a factor 4^(1/2^steps) of the bracket).
     hold : int
         Samples per PRBS bit (a clock period > 1 puts the PRBS's power at low frequencies).
+    progress : callable, optional
+        Called with a line of text after each power is evaluated (the search is long).
 
     Returns
     -------
@@ -185,6 +187,9 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
             parts = parallel_map(task, [(b, new) for b in blocks], jobs=jobs)
             f = np.vstack(parts).mean(axis=0)
             cache.update(zip(new, f.tolist(), strict=True))
+            if progress is not None:
+                for p, fp in zip(new, f.tolist(), strict=True):
+                    progress(f"{kind} power {p:.4g}: V_app(θ̂) ≤ 1/γ in {fp:.3f} of {runs} runs")
         return [cache[p] for p in powers]
 
     def score(p, shift):
