@@ -161,3 +161,20 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
         assert key in data["validation"]
     back = np.loadtxt(tmp_path / "input.csv", delimiter=",", skiprows=1)[:, 1]
     assert np.array_equal(back, r1.design.excitation[:, 0])
+
+
+def test_d_optimal_segment_design_within_a_power_budget(pendulum):
+    """The A/E/D objectives of the design engine over segments: the D-optimal mix within an
+    applied-power budget spends the budget and beats every single candidate stretched or
+    shrunk to that budget (its fraction min(1, budget / P_k))."""
+    model, family, _ = pendulum
+    budget = 2e-3
+    d = design_segments(model, Experiment(1000, 1.0), family, [], objective="D", power_budget=budget,
+                        reference=False)
+    assert d.designed_power <= budget * (1 + 1e-6)
+    assert d.designed_power >= budget * (1 - 1e-4)     # information always wants more power
+    logdet = np.linalg.slogdet(d.approximate_information)[1]
+    for seg in family.segments:
+        w = min(1.0, budget / seg.input_power)
+        sign, ld = np.linalg.slogdet(w * seg.information)
+        assert sign <= 0 or ld <= logdet + 1e-6

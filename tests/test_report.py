@@ -47,3 +47,32 @@ def test_design_and_mpc_reports_render_in_headless_chromium(tmp_path):
             run = _browser(page, f"--window-size={width},2400", f"--screenshot={shot}")
             assert run.returncode == 0 and shot.stat().st_size > 10_000
             assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_animation_draws_every_builtin_plant(tmp_path):
+    """The GIF of a run: one per built-in plant (the pendulum with its wheel, the arm, the
+    cart-pole with its cart), frames of the plant moving."""
+    import numpy as np
+    from PIL import Image
+
+    from idmpc import mpc_plots
+    from idmpc.plants import get_plant
+    from idmpc.sim.nonlinear import MPCRun
+
+    for name, x0, dx in (("reaction_wheel_pendulum", [np.pi - 0.3, 0, 0, 0], [0.01, 0, 0.5, 0]),
+                         ("two_link_arm", [0.0, 0, 1.0, 0], [0.02, 0, -0.01, 0]),
+                         ("cart_pole", [0.0, 0, 0.2, 0], [0.05, 0, 0.03, 0])):
+        plant = get_plant(name)
+        k = np.arange(40)[:, None]
+        x = np.asarray(x0, float) + k * np.asarray(dx, float)
+        run = MPCRun(t=0.05 * k[:, 0], x=x, u=np.zeros((39, plant.m)), step_seconds=np.zeros(39),
+                     closed_loop_cost=0.0, qp_failures=0, max_constraint_violation=0.0)
+        path = mpc_plots.animation(tmp_path / f"{name}.gif", plant, run, target=x0)
+        assert path is not None
+        with Image.open(path) as gif:
+            assert gif.n_frames > 5
+            gif.seek(0)
+            first = np.asarray(gif.convert("L"), float)
+            gif.seek(gif.n_frames - 1)
+            last = np.asarray(gif.convert("L"), float)
+        assert np.abs(first - last).mean() > 0.05   # the drawing moves

@@ -58,13 +58,21 @@ def _geometry(plant, x):
         p1 = np.array([l1 * np.cos(x[0]), l1 * np.sin(x[0])])
         p2 = p1 + np.array([l2 * np.cos(x[0] + x[2]), l2 * np.sin(x[0] + x[2])])
         return [np.array([[0.0, 0.0], p1, p2])], p2, None
+    if plant.name == "cart_pole":
+        # the cart at (p, 0), the pole hanging at θ = 0; the cart is drawn as its outline
+        l = plant.parameters["l"]
+        cart = np.array([x[0], 0.0])
+        tip = cart + np.array([l * np.sin(x[2]), -l * np.cos(x[2])])
+        w, h = 0.4 * l, 0.2 * l
+        box = cart + np.array([[-w, -h], [w, -h], [w, h], [-w, h], [-w, -h]])
+        return [np.array([cart, tip]), box], tip, None
     return None, None, None
 
 
 def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=None):
-    """A GIF of the pendulum (with its reaction wheel turning) or the arm, with the tip's
-    trace and, given the target state, where the tip should end (other plants: skipped,
-    returns None). Axes in metres."""
+    """A GIF of the pendulum (with its reaction wheel turning), the arm or the cart-pole (its
+    cart riding the track), with the tip's trace and, given the target state, where the tip
+    should end (other plants: skipped, returns None). Axes in metres."""
     if _geometry(plant, run.x[0])[0] is None:
         return None
     plt = _plt()
@@ -77,8 +85,16 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
     frames = range(0, run.x.shape[0], stride)
     reach = 2.2 if plant.name == "two_link_arm" else 1.6 * plant.parameters.get("l", 1.0)
     fig, ax = plt.subplots(figsize=(3.8, 3.8))
-    ax.set_xlim(-reach, reach)
-    ax.set_ylim(-reach, reach)
+    if plant.name == "cart_pole":   # the track's extent: where the cart went, with the pole's room
+        lo, hi = float(np.min(run.x[:, 0])), float(np.max(run.x[:, 0]))
+        half = max(0.5 * (hi - lo) + reach, reach)
+        mid = 0.5 * (lo + hi)
+        ax.set_xlim(mid - half, mid + half)
+        ax.set_ylim(-half, half)
+        ax.axhline(-0.2 * plant.parameters["l"], color="0.6", lw=1, label="track")
+    else:
+        ax.set_xlim(-reach, reach)
+        ax.set_ylim(-reach, reach)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]", fontsize=8)
     ax.set_ylabel("y [m]", fontsize=8)
@@ -86,7 +102,8 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
     if target is not None:
         _, goal, _ = _geometry(plant, np.asarray(target, dtype=float))
         ax.plot(*goal, "x", color="C3", ms=9, mew=2, label="target")
-    (line,) = ax.plot([], [], "o-", lw=3, color="C0", label="links")
+    (line,) = ax.plot([], [], "o-", lw=3, color="C0", label="pole" if plant.name == "cart_pole" else "links")
+    (body,) = ax.plot([], [], "-", lw=2, color="0.2", label="cart" if plant.name == "cart_pole" else None)
     (trace,) = ax.plot([], [], "-", lw=0.8, color="C1", label="tip's path")
     wheel_r = 0.25 * reach / 1.6 if plant.name == "reaction_wheel_pendulum" else 0.0
     circle = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 40)), np.sin(np.linspace(0, 2 * np.pi, 40))])
@@ -100,6 +117,8 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
     def draw(k):
         links, tip, wheel_angle = _geometry(plant, run.x[k])
         line.set_data(links[0][:, 0], links[0][:, 1])
+        if len(links) > 1:
+            body.set_data(links[1][:, 0], links[1][:, 1])
         tips.append(tip)
         tr = np.array(tips)
         trace.set_data(tr[:, 0], tr[:, 1])
@@ -109,7 +128,7 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
             end = tip + wheel_r * np.array([np.cos(wheel_angle), np.sin(wheel_angle)])
             spoke.set_data([tip[0], end[0]], [tip[1], end[1]])
         txt.set_text(f"t = {run.t[k]:.2f} s")
-        return line, trace, wheel, spoke, txt
+        return line, body, trace, wheel, spoke, txt
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=True)
     import tempfile

@@ -171,6 +171,11 @@ class LineSpectrum:
         ω_j in [0, π], distinct, in rad/sample.
     powers : array_like, shape (L,)
         a_j ≥ 0.
+
+    Examples
+    --------
+    >>> idmpc.LineSpectrum([0.5], [2.0]).correlation([0, 1])   # R(k) = a cos(ω k)
+    array([2.        , 1.75516512])
     """
 
     frequencies: np.ndarray

@@ -444,7 +444,7 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         included: what the actuator delivers), "reference_power" (the excitation's; equal in
         open loop), or "A", "E", "D" with ``power_budget``.
     power_budget : float, optional
-        Upper bound on the excitation power (A/E/D).
+        Upper bound on the applied input power (A/E/D).
     reference : bool
         Also find the least full-length PRBS and white-noise powers meeting the same
         requirement (:func:`least_reference_power`).

@@ -280,6 +280,14 @@ def identify(model, y, u=None, **options) -> Estimate:
     Estimate
         θ̂, λ̂, cov(θ̂), the residuals, fit and criteria; a polynomial model takes the
         data's sampling period.
+
+    Examples
+    --------
+    >>> m = idmpc.fir([0.5, 0.3])
+    >>> u = idmpc.white_noise(200, 1.0, seed=1).values
+    >>> est = idmpc.identify(m, m.simulate(u), u)   # noise-free data: the true θ
+    >>> np.round(est.theta, 6)
+    array([0.5, 0.3])
     """
     from idmpc.models.interop import as_model
 

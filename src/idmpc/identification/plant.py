@@ -62,6 +62,12 @@ class PlantModel:
     feedback : (K, x_op), optional
         Static state feedback u = r − K (x − x_op) (K of shape (m, n)); the experiment's
         excitation is then r.
+
+    Examples
+    --------
+    >>> pendulum = idmpc.get_plant("reaction_wheel_pendulum")
+    >>> idmpc.PlantModel(pendulum, ("J", "Jr", "k"), Ts=0.02, measured=("theta_p", "theta_r")).names
+    ('J', 'Jr', 'k')
     """
 
     plant: object

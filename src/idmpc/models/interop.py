@@ -131,6 +131,12 @@ def from_scipy(sys, noise=None, *, Ts: float | None = None):
     -------
     PolynomialModel
         FIR, OE or BJ with the system's coefficients as θ and its Ts.
+
+    Examples
+    --------
+    >>> import scipy.signal
+    >>> idmpc.from_scipy(scipy.signal.dlti([1.0], [1.0, -0.5], dt=1.0))
+    PolynomialModel[oe](b1=1, f1=-0.5, nk=1)
     """
     return _from_system(_scipy_siso_tf, sys, noise, Ts)
 

@@ -346,6 +346,11 @@ def arx(a, b, *, nk: int = 1) -> PolynomialModel:
         b₁ … b_nb of B (at least one).
     nk : int
         Input delay in samples (B starts at q⁻ⁿᵏ).
+
+    Examples
+    --------
+    >>> idmpc.arx([-0.5], [1.0]).names   # y(t) − 0.5 y(t−1) = u(t−1) + e(t)
+    ('a1', 'b1')
     """
     a, b = _coeffs(a, "a"), _coeffs(b, "b", min_length=1)
     return PolynomialModel(np.concatenate((a, b)), na=a.size, nb=b.size, nk=nk, structure="arx")
@@ -365,6 +370,11 @@ def output_error(b, f, *, nk: int = 1, integrators: int = 0) -> PolynomialModel:
         Input delay in samples.
     integrators : int
         Known poles at z = 1 (not parameters).
+
+    Examples
+    --------
+    >>> idmpc.output_error([1.0], [-0.7]).names   # y = q⁻¹/(1 − 0.7 q⁻¹) u + e
+    ('b1', 'f1')
     """
     b, f = _coeffs(b, "b", min_length=1), _coeffs(f, "f")
     return PolynomialModel(np.concatenate((b, f)), nb=b.size, nf=f.size, nk=nk, structure="oe",

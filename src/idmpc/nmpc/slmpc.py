@@ -121,6 +121,13 @@ class NMPCSettings:
         falls back to interpretation, with a warning, when no compiler works.
     max_iter : int
         OSQP iteration cap per QP (a capped solve is a failure: the shifted plan is used).
+
+    Examples
+    --------
+    >>> s = idmpc.NMPCSettings(Ts=0.02, horizon=40, state_weight=[10.0, 1.0, 0.0, 0.01],
+    ...                        input_weight=[0.1], target=[np.pi, 0, 0, 0], wrap=(0,))
+    >>> s.horizon, s.terminal
+    (40, 'dare')
     """
 
     Ts: float

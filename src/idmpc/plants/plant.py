@@ -43,6 +43,13 @@ class Plant:
     state_units, input_units : tuple of str, optional
         Units of the states and inputs for figures and reports ("rad", "rad/s", "A", …);
         default none.
+
+    Examples
+    --------
+    >>> integrator = idmpc.Plant("integrator", ("x",), ("u",), lambda x, u, p: [u[0]], {},
+    ...                          ((-1.0,), (1.0,)))
+    >>> integrator(np.zeros(1), np.ones(1))   # ẋ = u
+    array([1.])
     """
 
     name: str

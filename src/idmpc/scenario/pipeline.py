@@ -40,6 +40,7 @@ class ExperimentDesign:
     runs: int | None = None    # the Monte Carlo size that ran
     constraint_checks: dict = field(default_factory=dict)   # design promises checked by Monte Carlo
     empirical_power: dict = field(default_factory=dict)     # "white"/"prbs" → EmpiricalPower
+    coverage_sweep: dict | None = None    # the N that restores a short E_SI coverage (when it fell short)
 
     def to_dict(self) -> dict:
         from idmpc.design.realization import signal_record
@@ -73,6 +74,8 @@ class ExperimentDesign:
                 out["validation"]["constraints"] = self.constraint_checks
             for kind, res in self.empirical_power.items():
                 out["validation"][f"{kind}_power_for_alpha"] = res.summary()
+            if self.coverage_sweep is not None:
+                out["validation"]["coverage_sweep"] = self.coverage_sweep
             white = self.empirical_power.get("white")
             if white is not None and white.value is not None and d.designed_power > 0:
                 out["design"]["empirical_power_ratio"] = white.value / d.designed_power
@@ -274,12 +277,25 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
             notes.append(f"singular design: the input excites rank {validation.min_rank} of "
                          f"{model.n_params} parameter directions; identification returned the "
                          "minimum-norm deviation from θ₀ in the unexcited ones")
+    sweep = None
     if validation is not None:
         si, se_si = validation.fraction_in_si_ellipsoid, validation.stderr["fraction_in_si_ellipsoid"]
         if si < ex.alpha - 3 * se_si:
-            notes.append(f"θ̂ lies in the identification ellipsoid E_SI in {si:.3f} ± {se_si:.3f} of the "
-                         f"runs, more than 3 standard errors below α = {ex.alpha}: the asymptotic covariance "
-                         f"λ₀ (N I)⁻¹ is optimistic at N = {ex.N} and this power")
+            text = (f"θ̂ lies in the identification ellipsoid E_SI in {si:.3f} ± {se_si:.3f} of the "
+                    f"runs, more than 3 standard errors below α = {ex.alpha}: the asymptotic covariance "
+                    f"λ₀ (N I)⁻¹ is optimistic at N = {ex.N} and this power")
+            if s.validation.sweep_runs:
+                t = time.perf_counter()
+                _phase(progress, "E_SI coverage short: the same design at 2N, 4N, 8N "
+                       f"({s.validation.sweep_runs} runs each) …")
+                sweep = _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs)
+                timing["coverage_sweep_seconds"] = time.perf_counter() - t
+                found = sweep["restoring_N"]
+                tried = ", ".join(f"N = {p['N']}: {p['fraction_in_si_ellipsoid']:.3f} ± {p['stderr']:.3f}"
+                                  for p in sweep["points"])
+                text += (f"; the same design restores it at N = {found} ({tried})" if found else
+                         f"; a sweep to N = {sweep['points'][-1]['N']} did not restore it ({tried})")
+            notes.append(text)
     checks = _check_variance_bounds(model, extra, validation, notes) if validation is not None else {}
     empirical = {}
     if validation is not None and app.controller != "none" and s.validation.power_runs:
@@ -290,7 +306,31 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
                             signal, validation, q, k, timing, notes, seed=seed, runs=runs,
-                            constraint_checks=checks, empirical_power=empirical)
+                            constraint_checks=checks, empirical_power=empirical, coverage_sweep=sweep)
+
+
+def _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs) -> dict:
+    """E_SI coverage of the same design (the same spectrum, a longer realization) at 2N, 4N and
+    8N: the first length within 3 standard errors of α, or None. V_app is not evaluated (the
+    question is the asymptotic covariance's), so each point costs identifications only."""
+    from idmpc.design.realization import validated_signal
+    from idmpc.validation import validate_design
+
+    ex = s.experiment
+    points, found = [], None
+    for factor in (2, 4, 8):
+        N2 = ex.N * factor
+        sig = validated_signal(design.family, design.parameters, N2, frequencies=design.frequencies,
+                               period=design.period, method=s.design.realization, root_seed=seed)
+        v = validate_design(model, lam, sig.values, hessian=H, information=design.information,
+                            gamma=ex.gamma, r2=q, runs=s.validation.sweep_runs, cost=None, white=False,
+                            seed=np.random.SeedSequence([seed, 5, factor]), jobs=jobs, controller=controller)
+        f, se = v.fraction_in_si_ellipsoid, v.stderr["fraction_in_si_ellipsoid"]
+        points.append({"N": N2, "fraction_in_si_ellipsoid": f, "stderr": se, "runs": v.runs})
+        if f >= ex.alpha - 3 * max(se, 1e-12):
+            found = N2
+            break
+    return {"restoring_N": found, "points": points}
 
 
 def _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, progress, notes,

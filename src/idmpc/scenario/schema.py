@@ -523,9 +523,14 @@ class ValidationSpec:
     runs: int = 1000
     white: bool = True
     power_runs: int = 200    # runs per power of the least white/PRBS power search (0: skip it)
+    # runs per experiment length of the sweep that looks for the N restoring the E_SI coverage
+    # when the validation finds it more than 3 standard errors below α (0: no sweep)
+    sweep_runs: int = 200
 
     def __post_init__(self):
         _check_fields(self, "validation")
+        if self.sweep_runs < 0 or self.sweep_runs == 1:
+            _fail("validation.sweep_runs", f"must be 0 (no sweep) or ≥ 2, got {self.sweep_runs}")
         if self.runs < 0 or self.runs == 1:
             _fail("validation.runs", f"must be 0 (no validation) or ≥ 2 (a fraction needs a spread), "
                   f"got {self.runs}")

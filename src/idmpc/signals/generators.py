@@ -182,6 +182,11 @@ def random_binary(n: int, *, band=(0.0, 1.0), amplitude: float = 1.0, seed=None)
     amplitude : float
         Level a.
     seed : optional
+
+    Examples
+    --------
+    >>> sorted(set(idmpc.random_binary(8, seed=1).values.tolist()))
+    [-1.0, 1.0]
     """
     n = _checks.integer(n, "n", minimum=2)
     amplitude = _checks.positive(amplitude, "amplitude")
