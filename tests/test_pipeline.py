@@ -238,3 +238,25 @@ def test_integrating_oe_models_of_the_dc_motor_are_designed(parametrization):
         r = design_experiment(sc, runs=0)
     assert r.design.status == "optimal"
     assert 1.0 < r.design.power_ratio < 100.0
+
+
+def test_short_coverage_names_the_experiment_length_that_restores_it():
+    """An OE design at N = 100 and low power: E_SI covers well below α (the asymptotic covariance
+    is optimistic there). The validation says so and a sweep of the same design at 2N, 4N, …
+    names the first N whose coverage is back within 3 standard errors of α."""
+    from idmpc.scenario import load_scenario
+
+    s = load_scenario("oe-variance", overrides={
+        "experiment.N": 100, "design.constraints": [{"kind": "variance", "bound": 0.2}],
+        "validation.sweep_runs": 150, "validation.white": False})
+    r = design_experiment(s, runs=300)
+    v = r.validation
+    assert v.fraction_in_si_ellipsoid < 0.95 - 3 * v.stderr["fraction_in_si_ellipsoid"]
+    sweep = r.to_dict()["validation"]["coverage_sweep"]
+    pts = sweep["points"]
+    assert [p["N"] for p in pts] == [200, 400, 800][:len(pts)]
+    ok = [p["fraction_in_si_ellipsoid"] >= 0.95 - 3 * p["stderr"] for p in pts]
+    assert ok[-1] == (sweep["restoring_N"] is not None) and not any(ok[:-1])
+    if sweep["restoring_N"] is not None:
+        assert sweep["restoring_N"] == pts[-1]["N"]
+        assert any(f"restores it at N = {sweep['restoring_N']}" in n for n in r.notes)
