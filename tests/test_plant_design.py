@@ -107,7 +107,7 @@ def test_segment_design_meets_the_requirement_when_realized_and_beats_each_candi
         s = np.max(np.linalg.eigvals(np.linalg.solve(seg.information, R * d.requirement_factor)).real)
         if s <= 1:
             best_single = min(best_single, s * seg.input_power)
-    assert d.designed_power <= best_single * (1 + 1e-6)
+    assert d.additive_power <= best_single * (1 + 1e-6)
     # the reference: the least full-length PRBS meets the requirement exactly at its amplitude
     ref = least_reference_power(model, N, 1.0, R, kind="prbs", holds=(10,), seed=0)
     from idmpc.design.segments import reference_signal
@@ -171,8 +171,8 @@ def test_d_optimal_segment_design_within_a_power_budget(pendulum):
     budget = 2e-3
     d = design_segments(model, Experiment(1000, 1.0), family, [], objective="D", power_budget=budget,
                         reference=False)
-    assert d.designed_power <= budget * (1 + 1e-6)
-    assert d.designed_power >= budget * (1 - 1e-4)     # information always wants more power
+    assert d.additive_power <= budget * (1 + 1e-6)
+    assert d.additive_power >= budget * (1 - 1e-4)     # information always wants more power
     logdet = np.linalg.slogdet(d.approximate_information)[1]
     for seg in family.segments:
         w = min(1.0, budget / seg.input_power)

@@ -268,8 +268,9 @@ class SegmentDesign:
         Σ w_k I_k, the design's additive model.
     input_power, excitation_power : float
         Of the realized experiment (applied input; excitation).
-    designed_power : float
-        The objective's value at the optimum (the additive model's).
+    additive_power : float
+        The mix's power in the additive model at the optimum (the applied input's, or the
+        excitation's for objective "reference_power"); ``designed_power`` is the realized one.
     margin : float
         1/s − 1 with s the least factor such that s I ⪰ R (I the realized experiment's
         information, R the application requirement); ≥ 0: the realized experiment meets the LMI.
@@ -293,7 +294,7 @@ class SegmentDesign:
     approximate_information: np.ndarray
     input_power: float
     excitation_power: float
-    designed_power: float
+    additive_power: float
     objective: str
     margin: float
     iterations: int
@@ -315,8 +316,18 @@ class SegmentDesign:
         return self.input_power if self.objective == "input_power" else self.excitation_power
 
     @property
+    def designed_power(self) -> float:
+        """The realized experiment's power (the same as :attr:`power`)."""
+        return self.power
+
+    @property
     def power_key(self) -> str:
         return "input_power" if self.objective == "input_power" else "excitation_power"
+
+    @property
+    def white_noise_power(self) -> float | None:
+        """The least full-length white noise meeting the same requirement, in this design's power."""
+        return self.reference.get("white", {}).get(self.power_key)
 
     @property
     def power_ratio(self) -> float | None:
@@ -337,9 +348,9 @@ class SegmentDesign:
     def summary(self) -> dict:
         return {
             "family": "segments", "order": self.family.size, "objective": self.objective,
-            "designed_power": self.power, "objective_value": self.designed_power,
+            "designed_power": self.power, "additive_power": self.additive_power,
             "input_power": self.input_power, "excitation_power": self.excitation_power,
-            "white_noise_power": self.reference.get("white", {}).get(self.power_key),
+            "white_noise_power": self.white_noise_power,
             "prbs_power": self.reference.get("prbs", {}).get(self.power_key),
             "power_ratio": self.power_ratio, "reference": self.reference,
             "segments": self.chosen(), "rest_fraction": float(1 - self.lengths.sum() / self.N),
@@ -541,7 +552,7 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         approximate_information=np.asarray(built.exprs["I"].value, float),
         input_power=float(np.mean(np.sum(ua**2, axis=1))),
         excitation_power=float(np.mean(np.sum(u**2, axis=1))),
-        designed_power=float(built.exprs["Pu"].value) if objective != "reference_power"
+        additive_power=float(built.exprs["Pu"].value) if objective != "reference_power"
         else float(built.exprs["Pr"].value),
         objective=objective, margin=margin, iterations=it, active=active, slacks=slacks, solver=used,
         status=status, seconds=time.perf_counter() - t0, N=N, lambda0=lam, notes=notes)

@@ -131,6 +131,9 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                       resume: bool = False) -> ExperimentDesign:
     """Run the whole pipeline for ``scenario`` (a Scenario, a TOML path or a built-in name).
 
+    A ``kind = "plant-design"`` scenario (a nonlinear plant under its own MPC) runs
+    :func:`~idmpc.scenario.plant_design.design_plant_experiment` and returns its result.
+
     Parameters
     ----------
     runs : int, optional
@@ -154,8 +157,13 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     from idmpc.validation import validate_design
 
     t0 = time.perf_counter()
-    if not isinstance(scenario, Scenario):
+    from idmpc.scenario.plant_design import PlantDesignScenario, design_plant_experiment
+
+    if not isinstance(scenario, Scenario | PlantDesignScenario):
         scenario = load_scenario(scenario)
+    if isinstance(scenario, PlantDesignScenario):   # a nonlinear plant under its own MPC
+        return design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=progress,
+                                       checkpoint_dir=checkpoint_dir, resume=resume)
     from idmpc import _checks
 
     seed = scenario.seed if seed is None else _checks.seed(seed, "seed")
@@ -439,7 +447,10 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
     key of result.json. Returns the paths written.
     """
     from idmpc.io import write_json, write_signal
+    from idmpc.scenario.plant_design import PlantDesignResult, write_plant_outputs
 
+    if isinstance(result, PlantDesignResult):
+        return write_plant_outputs(result, out, figures=figures, provenance=provenance)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = [write_signal(out / "input.csv", result.signal.values,

@@ -92,9 +92,10 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
 def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
           resume: bool = False, progress=None) -> list[dict]:
     """Run the grid (cartesian product) and write points.jsonl, sweep.csv, sweep.json, figures."""
+    from idmpc.scenario.plant_design import PlantDesignScenario
     from idmpc.scenario.schema import Scenario, load_scenario
 
-    if not isinstance(scenario, Scenario):
+    if not isinstance(scenario, Scenario | PlantDesignScenario):
         scenario = load_scenario(scenario)
     from idmpc.scenario.schema import parse_scenario
 
