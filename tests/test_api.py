@@ -50,3 +50,12 @@ def test_public_functions_document_their_parameters():
         if undocumented:
             missing.append(f"{name}: {undocumented}")
     assert not missing, missing
+
+
+def test_public_functions_say_what_they_return():
+    """numpydoc: every public function of idmpc has a Returns section."""
+    import inspect
+
+    missing = [name for name in idmpc.__all__ if inspect.isfunction(getattr(idmpc, name))
+               and "Returns\n" not in (inspect.getdoc(getattr(idmpc, name)) or "")]
+    assert not missing, missing

@@ -74,6 +74,11 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
         ``progress(k)`` with the number of results that just arrived.
     on_result : callable, optional
         ``on_result(i, result)`` as each result arrives (checkpoints).
+
+    Returns
+    -------
+    list
+        ``[fn(x) for x in items]`` in the order of ``items``.
     """
     from idmpc import _interrupt
 

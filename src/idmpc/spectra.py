@@ -86,7 +86,13 @@ class MovingAverageSpectrum:
 
 
 def white_spectrum(power: float) -> MovingAverageSpectrum:
-    """The spectrum of white noise with variance ``power``."""
+    """The spectrum of white noise with variance ``power``.
+
+    Returns
+    -------
+    MovingAverageSpectrum
+        Φ(ω) = ``power`` at every ω.
+    """
     return MovingAverageSpectrum(np.array([_checks.positive(power, "power", allow_zero=True)]))
 
 

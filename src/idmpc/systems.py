@@ -59,7 +59,13 @@ SYSTEMS = ("fir3", "fir2", "arx", "oe", "dcmotor", "dcmotor-oe")
 
 
 def get_system(name: str) -> TrueSystem:
-    """The built-in system ``name`` (see :data:`SYSTEMS`)."""
+    """The built-in system ``name`` (see :data:`SYSTEMS`).
+
+    Returns
+    -------
+    TrueSystem
+        The model, λ₀ and the documented input of the built-in system.
+    """
     reg = {n: None for n in SYSTEMS}
     if name not in reg:
         import difflib

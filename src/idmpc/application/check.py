@@ -164,6 +164,11 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
         Processes for the simulations.
     boundary_directions : int
         ± direction pairs of the boundary search (application_set 'boundary' or 'both').
+
+    Returns
+    -------
+    ApplicationCheck
+        The verdict, the sampled probability P(V_app(θ) ≤ 1/γ), the containment test and V''_app at θ̂.
     """
     from idmpc.application.boundary import application_boundary
     from idmpc.application.hessian import central_difference_hessian
@@ -255,6 +260,11 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
         Processes for the simulations.
     hessian : array_like, shape (d, d), optional
         V''_app at θ̂ (e.g. the design's); estimated by the scenario's method otherwise.
+
+    Returns
+    -------
+    ApplicationCheck
+        As :func:`application_check`.
     """
     from idmpc.application.cost import ApplicationCost
     from idmpc.scenario.pipeline import _hessian

@@ -174,6 +174,11 @@ def central_difference_hessian(cost, theta0=None, *, steps=None, gamma: float | 
         Combine steps h and h/2: H = (4 H(h/2) − H(h)) / 3.
     jobs : int
         Processes for the parallel map.
+
+    Returns
+    -------
+    HessianEstimate
+        The symmetric estimate, its evaluations and timing (method "central" or "richardson").
     """
     t0 = time.perf_counter()
     th0 = _theta0(cost, theta0)
@@ -232,6 +237,11 @@ def quadratic_fit_hessian(cost, theta0=None, *, scale=None, gamma: float | None 
         Sampled points (default 3 × the fit's unknowns + 10; at least the unknowns).
     seed : seed
     jobs : int
+
+    Returns
+    -------
+    HessianEstimate
+        The estimate (method "fit") with the fit's residual.
     """
     t0 = time.perf_counter()
     th0 = _theta0(cost, theta0)
@@ -337,6 +347,11 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
         Processes for the boundary searches.
     solver : str, optional
         cvxpy solver of the log-det problem (default Clarabel, SCS as fallback).
+
+    Returns
+    -------
+    HessianEstimate
+        The estimate (method "ellipsoid") and the boundary points used.
     """
     import cvxpy as cp
 

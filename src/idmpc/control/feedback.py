@@ -73,6 +73,11 @@ def as_feedback(controller, *, what: str = "controller"):
         The controller of the loop.
     what : str
         The argument's name in error messages.
+
+    Returns
+    -------
+    LinearFeedback or None
+        The controller as C(q) = N(q)/D(q) (None passes through: an open-loop experiment).
     """
     if controller is None or isinstance(controller, LinearFeedback):
         return controller

@@ -120,6 +120,12 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         Return a result the solver flags 'optimal_inaccurate' instead of raising
         :class:`~idmpc.errors.SolverError`.
 
+    Returns
+    -------
+    DesignResult
+        The optimal spectrum, its powers and information, the active constraints and the
+        white-noise reference.
+
     Raises
     ------
     InfeasibleDesignError

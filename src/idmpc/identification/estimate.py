@@ -229,6 +229,11 @@ def load_estimate(path) -> Estimate:
 
     The model comes back with θ̂ and its sampling period, with the covariance, λ̂, N and
     the information; residuals are not stored.
+
+    Returns
+    -------
+    Estimate
+        With its model (structure, θ̂, Ts) restored.
     """
     import json
     from pathlib import Path

@@ -136,6 +136,11 @@ def least_squares(model, y, u=None, *, skip: int = 0, allow_singular: bool = Fal
         ``theta_ref`` (minimum-norm deviation) instead of raising.
     theta_ref : array_like, optional
         Reference for the minimum-norm estimate (default: zero).
+
+    Returns
+    -------
+    Estimate
+        θ̂, λ̂, the covariance and the residuals.
     """
     if not getattr(model, "is_linear_regression", False):
         raise InputTypeError(
@@ -208,6 +213,11 @@ def pem(model, y, u=None, *, theta_init=None, skip: int = 0, allow_singular: boo
         Cap on Jacobian evaluations.
     tol : float
         Relative tolerance on the cost and on θ.
+
+    Returns
+    -------
+    Estimate
+        θ̂ at the optimum, λ̂, the covariance, the residuals and the optimizer's status.
     """
     data, data_u = y, u
     segments, skip = _data(model, y, u, skip)

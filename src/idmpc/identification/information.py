@@ -168,6 +168,11 @@ def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12,
         is then that of the reference r.
     rtol : float
         Relative tolerance of the adaptive quadrature.
+
+    Returns
+    -------
+    InformationBasis
+        I(c) = noise + Σ c_k terms[k], per sample.
     """
     model, controller = _coerce(model, controller)
     lambda0 = _checks.positive(lambda0, "lambda0")
@@ -201,6 +206,11 @@ def line_information_basis(model, lambda0: float, frequencies, *, rtol: float = 
         Relative tolerance of the noise part's quadrature.
     controller : LinearFeedback, optional
         Closed-loop experiment u = r − C(q) y (the lines are then the reference's).
+
+    Returns
+    -------
+    InformationBasis
+        I(a) = noise + Σ a_j terms[j], per sample, one term per line.
     """
     model, controller = _coerce(model, controller)
     lambda0 = _checks.positive(lambda0, "lambda0")

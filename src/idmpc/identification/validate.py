@@ -127,6 +127,11 @@ def compare(model, data, horizon: int | None = None) -> Comparison:
         Measured data (ideally fresh validation data).
     horizon : int, optional
         k of ŷ(t|t−k); None for the simulation ŷ = G u.
+
+    Returns
+    -------
+    Comparison
+        Fit (NRMSE, %), the predicted output and the horizon used.
     """
     data = _as_data(data)
     yhat = predict(model, data, horizon)

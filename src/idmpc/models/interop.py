@@ -190,6 +190,11 @@ def from_control(sys, noise=None, *, Ts: float | None = None):
         H, monic; gives a Box–Jenkins model.
     Ts : float, optional
         Sampling period [s] (required for continuous systems).
+
+    Returns
+    -------
+    PolynomialModel
+        An OE (or BJ, with a noise model) model with the system's sampling period.
     """
     return _from_system(_control_siso_tf, sys, noise, Ts)
 

@@ -325,6 +325,11 @@ def fir(b, *, nk: int = 1) -> PolynomialModel:
     nk : int
         Input delay in samples (B starts at q⁻ⁿᵏ).
 
+    Returns
+    -------
+    PolynomialModel
+        Structure "fir", θ = (b₁ … b_nb).
+
     Examples
     --------
     >>> m = idmpc.fir([0.5, 0.3, 0.2])
@@ -346,6 +351,11 @@ def arx(a, b, *, nk: int = 1) -> PolynomialModel:
         b₁ … b_nb of B (at least one).
     nk : int
         Input delay in samples (B starts at q⁻ⁿᵏ).
+
+    Returns
+    -------
+    PolynomialModel
+        Structure "arx", θ = (a₁ … a_na, b₁ … b_nb).
 
     Examples
     --------
@@ -371,6 +381,11 @@ def output_error(b, f, *, nk: int = 1, integrators: int = 0) -> PolynomialModel:
     integrators : int
         Known poles at z = 1 (not parameters).
 
+    Returns
+    -------
+    PolynomialModel
+        Structure "oe", θ = (b, f).
+
     Examples
     --------
     >>> idmpc.output_error([1.0], [-0.7]).names   # y = q⁻¹/(1 − 0.7 q⁻¹) u + e
@@ -394,6 +409,11 @@ def armax(a, b, c, *, nk: int = 1) -> PolynomialModel:
         c₁ … c_nc of C = 1 + c₁q⁻¹ + … (minimum phase for a stable predictor).
     nk : int
         Input delay in samples.
+
+    Returns
+    -------
+    PolynomialModel
+        Structure "armax", θ = (a, b, c).
     """
     a, b, c = _coeffs(a, "a"), _coeffs(b, "b", min_length=1), _coeffs(c, "c")
     return PolynomialModel(
@@ -414,6 +434,11 @@ def box_jenkins(b, c, d, f, *, nk: int = 1) -> PolynomialModel:
         f₁ … f_nf of F (monic, without its leading 1).
     nk : int
         Input delay in samples.
+
+    Returns
+    -------
+    PolynomialModel
+        Structure "bj", θ = (b, c, d, f).
     """
     b, c = _coeffs(b, "b", min_length=1), _coeffs(c, "c")
     d, f = _coeffs(d, "d"), _coeffs(f, "f")

@@ -582,6 +582,11 @@ def make_controller(plant, settings, engine: str = "auto"):
     plant : Plant
     settings : NMPCSettings
     engine : {"auto", "kernel", "osqp"}
+
+    Returns
+    -------
+    KernelMPC or SLMPC
+        Its ``engine`` attribute says which one runs.
     """
     from idmpc.nmpc.slmpc import SLMPC
 

@@ -218,6 +218,11 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     settings : NMPCSettings
     lin : Linearizer, optional
         Reused for the DARE terminal weight.
+
+    Returns
+    -------
+    MPCProblem
+        The problem every engine reads.
     """
     from idmpc.nmpc.slmpc import check_sizes, terminal_weight
 

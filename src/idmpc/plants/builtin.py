@@ -97,6 +97,11 @@ def get_plant(name: str, **overrides) -> Plant:
     **overrides
         Parameter values that replace the defaults (e.g. ``m=0.3``).
 
+    Returns
+    -------
+    Plant
+        The plant with its (overridden) parameters.
+
     Examples
     --------
     >>> idmpc.get_plant("reaction_wheel_pendulum", m=0.35).parameters["m"]

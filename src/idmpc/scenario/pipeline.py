@@ -149,6 +149,12 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     resume : bool
         Continue the validation recorded in ``checkpoint_dir`` (refused if the scenario,
         runs or seed differ).
+
+    Returns
+    -------
+    ExperimentDesign or PlantDesignResult
+        Every stage's output (V''_app, the design, the signal, the validation, the empirical
+        powers, notes and timing).
     """
     from idmpc.application import ApplicationCost
     from idmpc.control import LinearFeedback

@@ -815,6 +815,11 @@ def load_scenario(source, *, overrides: dict | None = None) -> Scenario:
         A TOML file or a built-in scenario's name.
     overrides : dict, optional
         ``{"experiment.gamma": 30, …}``: dotted fields that replace the file's values.
+
+    Returns
+    -------
+    Scenario or PlantDesignScenario
+        The validated scenario (by its ``kind``).
     """
     from idmpc.scenario.builtin import builtin_path, builtin_scenarios
 

@@ -52,6 +52,11 @@ def white_noise(n: int, power: float = 1.0, *, seed=None) -> Signal:
         Variance σ² (the power).
     seed : int, SeedSequence or Generator, optional
 
+    Returns
+    -------
+    Signal
+        Kind "white", of exact spectrum ``power``.
+
     Examples
     --------
     >>> idmpc.white_noise(1000, 0.5, seed=1).power
@@ -124,6 +129,11 @@ def prbs(
     seed : optional
         Chooses the (nonzero) initial register state; None gives the all-ones state.
 
+    Returns
+    -------
+    Signal
+        Kind "prbs", with its exact periodic line spectrum.
+
     Examples
     --------
     >>> idmpc.prbs(7, order=3).values
@@ -182,6 +192,11 @@ def random_binary(n: int, *, band=(0.0, 1.0), amplitude: float = 1.0, seed=None)
     amplitude : float
         Level a.
     seed : optional
+
+    Returns
+    -------
+    Signal
+        Kind "rbs".
 
     Examples
     --------
@@ -253,6 +268,11 @@ def multisine(
         Clipping iterations for "crest".
     seed : optional
         Used by "random".
+
+    Returns
+    -------
+    Signal
+        Kind "multisine", with its exact line spectrum and period.
 
     Examples
     --------

@@ -142,6 +142,11 @@ def realize(spectrum, n: int, *, seed=None, period: int | None = None) -> Signal
         Of the white noise (random spectra).
     period : int, optional
         Period of a line spectrum's multisine.
+
+    Returns
+    -------
+    Signal
+        Of length ``n``, spectrum ``spectrum`` (exact over whole periods for line spectra).
     """
     n = _checks.integer(n, "n", minimum=1)
     gen = _checks.rng(seed)
@@ -180,6 +185,11 @@ def realize_correlations(correlations, n: int, *, seed=None, tol: float = 1e-9) 
     seed : seed
     tol : float
         Relative eigenvalue below which the Toeplitz matrix counts as singular.
+
+    Returns
+    -------
+    Signal
+        Of length ``n``.
     """
     c = _checks.vector(correlations, "correlations", min_length=1)
     vals = np.linalg.eigvalsh(toeplitz(c))

@@ -99,6 +99,11 @@ def simulate_closed_loop(plant, controller, reference, disturbance=None) -> Clos
         r_k; the MPC previews r_{k+1…k+T} (held at the end).
     disturbance : array_like, shape (N,), optional
         Output disturbance v_k (zero if omitted).
+
+    Returns
+    -------
+    ClosedLoopResult
+        Input, output, reference and the cost of the loop.
     """
     r = _checks.vector(reference, "reference", min_length=1)
     N = r.size

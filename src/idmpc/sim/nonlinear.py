@@ -134,6 +134,11 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     keep_records : bool
         Keep every step's record (plans, statuses, timings) in ``records``.
 
+    Returns
+    -------
+    MPCRun
+        Trajectories, step times, cost and the run's status.
+
     Raises
     ------
     DivergenceError

@@ -119,6 +119,11 @@ def identification_study(model, lambda0: float, u, runs: int, *, alpha: float = 
         Backend of :func:`idmpc.parallel_map`.
     identify_options : dict, optional
         Keyword options passed to :func:`idmpc.identify` in every run.
+
+    Returns
+    -------
+    IdentificationStudy
+        The estimates, their coverage of the confidence ellipsoid and their covariance.
     """
     from idmpc.parallel import parallel_map
 
