@@ -1,0 +1,365 @@
+"""MPC with excitation for an output-error model: tracking that keeps its own data informative.
+
+The controller tracks a reference with the model G(q, θ̂) = B/F (an output-error model,
+θ = (b, f)) and, over a sliding window of W samples that ends with its horizon, keeps the
+information of the closed loop's own data above a requirement,
+
+    I_W(U) = Σ_{t in window} ψ_t ψ_tᵀ ⪰ R,      ψ_t = ∂ŷ_t/∂θ = [q^{-k}/F u ; −q^{-k} B/F² u],
+
+with R = κ (γ λ₀ χ²_α / 2) V''_app: the information that makes the window's prediction-error
+estimate good enough for the application with probability α (theory §5), κ ≥ 1 a margin.
+ψ is a linear filter of u, so the part of I_W the planned inputs U contribute is quadratic
+in U, and I_W(U) ⪰ R is not convex. It is handled as Larsson, Annergren, Hjalmarsson et al.
+(ECC 2013) suggest, by a convex inner approximation, here by tangent cuts: along a direction
+v, g_v(U) = vᵀI_W(U)v is a convex quadratic, so its tangent at any point U₀ lies below it,
+and the linear constraint g_v(U₀) + ∇g_v(U₀)ᵀ(U − U₀) ≥ vᵀRv implies g_v(U) ≥ vᵀRv. Each
+sample solves the tracking QP with the cuts along the whitened eigen-directions of the
+shifted previous plan, then adds the cuts of its own solution where the LMI still fails
+(a cutting-plane loop, a few rounds): every solution meets the requirement along every
+cut direction, and the record says how close it is to the whole LMI (its smallest
+whitened eigenvalue). Where the input bounds leave no input that meets the cuts, the
+sample tracks without excitation and the record says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import InputError
+
+__all__ = ["ExcitationMPC", "sensitivity_system"]
+
+
+def _tf2ss(num, den):
+    """(A, B, C, D) of num(q⁻¹)/den(q⁻¹) (monic den), SISO, controllable canonical form."""
+    import warnings
+
+    from scipy.signal import BadCoefficients, tf2ss
+
+    n = max(len(num), len(den))
+    num = np.concatenate((np.asarray(num, float), np.zeros(n - len(num))))
+    den = np.concatenate((np.asarray(den, float), np.zeros(n - len(den))))
+    if n == 1:
+        return np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.array([[num[0] / den[0]]])
+    with warnings.catch_warnings():
+        # the leading zeros of a delayed numerator are expected, not "badly conditioned"
+        warnings.simplefilter("ignore", BadCoefficients)
+        return tf2ss(num, den)
+
+
+def sensitivity_system(model):
+    """A state-space system whose input is u and whose output is ψ_t = ∂ŷ_t/∂θ of an
+    output-error model (the predictor ŷ = B/F u).
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        Structure "oe".
+
+    Returns
+    -------
+    (A, B, C) : ndarrays of shapes (s, s), (s, 1), (d, s)
+        ψ_t = C x_t (strictly causal: the B polynomial starts at q⁻ⁿᵏ, nk ≥ 1).
+
+    Raises
+    ------
+    InputError
+        Not an output-error model, or nk = 0.
+    """
+    from numpy.polynomial import polynomial as P
+
+    if getattr(model, "structure", None) != "oe":
+        raise InputError(f"the excitation MPC needs an output-error model (structure 'oe'), got "
+                         f"{getattr(model, 'structure', type(model).__name__)!r}", field="model")
+    if model.nk < 1:
+        raise InputError("the excitation MPC needs a delay nk ≥ 1 (u(t) cannot act on y(t))", field="nk")
+    F = model.F_total
+    Bq = model.B                      # coefficients in q⁻¹ from q⁰ (with the nk leading zeros)
+    filters = []
+    for k in range(model.nb):         # ∂ŷ/∂b_k = q^{-(nk+k)} / F u
+        num = np.zeros(model.nk + k + 1)
+        num[-1] = 1.0
+        filters.append((num, F))
+    F2 = P.polymul(model.F, F)
+    for k in range(1, model.nf + 1):  # ∂ŷ/∂f_k = −q^{-k} B / (F F̄) u
+        num = -np.concatenate((np.zeros(k), Bq))
+        filters.append((num, F2))
+    blocks = [_tf2ss(n_, d_) for n_, d_ in filters]
+    sizes = [b[0].shape[0] for b in blocks]
+    S = sum(sizes)
+    A, B, C = np.zeros((S, S)), np.zeros((S, 1)), np.zeros((len(blocks), S))
+    o = 0
+    for i, (a, b, c, dd) in enumerate(blocks):
+        if np.any(dd != 0):
+            raise InputError("a sensitivity filter has a direct term (nk = 0?)", field="nk")
+        s = a.shape[0]
+        A[o:o + s, o:o + s], B[o:o + s], C[i, o:o + s] = a, b, c
+        o += s
+    return A, B, C
+
+
+@dataclass(eq=False)
+class ExcitationMPC:
+    """Tracking MPC of an OE model with an information requirement over a sliding window.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The OE model θ̂ it predicts with (update it with :meth:`set_model`).
+    horizon : int
+        T, the samples planned.
+    window : int
+        W ≥ T: the samples whose information must meet ``requirement`` (the last W − T
+        applied and the T planned).
+    requirement : ndarray, shape (d, d) or None
+        R (in units of Σψψᵀ: λ₀ already divided out, see :func:`requirement_for`); None:
+        no excitation (a plain tracking MPC, for comparison).
+    input_weight : float
+        ρ on u².
+    u_bounds : (float, float)
+        Input bounds.
+    rounds : int
+        Cutting-plane rounds per sample.
+    tol : float
+        The requirement counts as met when the smallest whitened eigenvalue is ≥ 1 − tol.
+    """
+
+    model: object
+    horizon: int
+    window: int
+    requirement: np.ndarray | None = None
+    input_weight: float = 0.01
+    u_bounds: tuple = (-np.inf, np.inf)
+    rounds: int = 4
+    tol: float = 1e-6
+    records: list = field(default_factory=list, repr=False)
+
+    def __post_init__(self):
+        T = _checks.integer(self.horizon, "horizon", minimum=1)
+        W = _checks.integer(self.window, "window", minimum=T)
+        self.horizon, self.window = T, W
+        if self.requirement is not None:
+            R = _checks.matrix(self.requirement, "requirement")
+            self.requirement = 0.5 * (R + R.T)
+            self._L = np.linalg.cholesky(self.requirement + 1e-300 * np.eye(R.shape[0]))
+        self.set_model(self.model, u_history=np.zeros(0))
+
+    # ------------------------------------------------------------------ model
+    def set_model(self, model, *, u_history=None) -> None:
+        """Predict with ``model`` from now on (no recompilation); its states are recomputed from
+        the inputs applied so far (``u_history``, default the controller's own)."""
+        from idmpc.control.prediction import as_statespace
+
+        self.model = model
+        A, B, C, D = as_statespace(model)
+        if np.any(np.asarray(D) != 0):
+            raise InputError("the model must have a delay (nk ≥ 1)", field="nk")
+        self._G = (np.asarray(A, float), np.asarray(B, float).reshape(-1, 1),
+                   np.asarray(C, float).reshape(1, -1))
+        self._S = sensitivity_system(model)
+        u_hist = getattr(self, "_u_hist", np.zeros(0)) if u_history is None else np.asarray(u_history, float)
+        self._u_hist = u_hist.copy()
+        # re-run the model and its sensitivities over the inputs applied so far
+        xg = np.zeros(self._G[0].shape[0])
+        xs = np.zeros(self._S[0].shape[0])
+        psi = []
+        for u in u_hist:
+            psi.append(self._S[2] @ xs)
+            xg = self._G[0] @ xg + self._G[1][:, 0] * u
+            xs = self._S[0] @ xs + self._S[1][:, 0] * u
+        self._xg, self._xs = xg, xs
+        self._psi_hist = list(psi)
+        self._plan = None
+        self._prediction_matrices()
+
+    def _prediction_matrices(self):
+        T = self.horizon
+        A, B, C = self._G
+        As, Bs, Cs = self._S
+        n, s, d = A.shape[0], As.shape[0], Cs.shape[0]
+        # ŷ_{t+j} = C A^j x_t + Σ_{k<j} C A^{j-1-k} B u_{t+k}, j = 1 … T
+        Phi = np.zeros((T, n))
+        Gam = np.zeros((T, T))
+        Ap = [np.eye(n)]
+        for _ in range(T):
+            Ap.append(A @ Ap[-1])
+        markov = [(C @ Ap[i] @ B)[0, 0] for i in range(T)]
+        for j in range(1, T + 1):
+            Phi[j - 1] = (C @ Ap[j])[0]
+            for k in range(j):
+                Gam[j - 1, k] = markov[j - 1 - k]
+        # ψ_{t+j} = Cs As^j s_t + Σ_{k<j} Cs As^{j-1-k} Bs u_{t+k}, j = 1 … T: (T, d, s), (T, d, T)
+        Psi0 = np.zeros((T, d, s))
+        PsiU = np.zeros((T, d, T))
+        powers = [np.eye(s)]
+        for _ in range(T):
+            powers.append(As @ powers[-1])
+        for j in range(1, T + 1):
+            Psi0[j - 1] = Cs @ powers[j]
+            for k in range(j):
+                PsiU[j - 1, :, k] = (Cs @ powers[j - 1 - k] @ Bs)[:, 0]
+        self._Phi, self._Gam, self._Psi0, self._PsiU = Phi, Gam, Psi0, PsiU
+
+    # ------------------------------------------------------------------ step
+    def information(self, U) -> np.ndarray:
+        """I_W for the planned inputs U (T,): the last W − T applied samples plus the plan."""
+        past = self._psi_hist[-(self.window - self.horizon):] if self.window > self.horizon else []
+        I = sum((np.outer(p, p) for p in past), np.zeros((self._S[2].shape[0],) * 2))
+        psi = self._Psi0 @ self._xs + self._PsiU @ np.asarray(U, float)       # (T, d)
+        return I + psi.T @ psi
+
+    def _whitened(self, U) -> tuple[np.ndarray, np.ndarray]:
+        """Eigenvalues (ascending) and vectors of L⁻¹ I_W(U) L⁻ᵀ, R = LLᵀ (≥ 1: met)."""
+        L = self._L
+        M = np.linalg.solve(L, np.linalg.solve(L, self.information(U)).T)
+        return np.linalg.eigh(0.5 * (M + M.T))
+
+    def _cuts(self, U0, V):
+        """Tangent cuts at U0 along the whitened directions V's columns: rows a, bounds b with
+        a·U ≥ b."""
+        L = self._L
+        past = self._psi_hist[-(self.window - self.horizon):] if self.window > self.horizon else []
+        rows, rhs = [], []
+        for i in range(V.shape[1]):
+            v = np.linalg.solve(L.T, V[:, i])                  # vᵀRv = ‖V_i‖² = 1
+            c0 = sum(float(v @ p) ** 2 for p in past)
+            a_j = np.einsum("d,tdk->tk", v, self._PsiU)        # v'ψ_{t+j} = a_j U + b_j
+            b_j = np.einsum("d,tds,s->t", v, self._Psi0, self._xs)
+            r0 = a_j @ U0 + b_j
+            g0 = c0 + float(r0 @ r0)
+            grad = 2 * a_j.T @ r0
+            rows.append(grad)
+            rhs.append(1.0 - g0 + grad @ U0)
+        return np.array(rows), np.array(rhs)
+
+    def _excited_start(self, U0, w_dir):
+        """U0 plus the input direction z of largest gain onto the whitened direction ``w_dir``,
+        scaled so that the information along it reaches the requirement (where the bounds allow)."""
+        v = np.linalg.solve(self._L.T, w_dir)
+        a = np.einsum("d,tdk->tk", v, self._PsiU)
+        _, sv, Vt = np.linalg.svd(a)
+        z = Vt[0]
+        g_now = float(v @ self.information(U0) @ v)
+        s = np.sqrt(max(1.0 - g_now, 0.0)) / max(sv[0], 1e-300) * 1.1
+        lo, hi = self.u_bounds
+        U = np.clip(U0 + s * z, lo, hi)
+        return U
+
+    def _solve(self, H, g, cuts):
+        """The tracking QP, with the cuts as soft constraints a·U + σ ≥ b (one slack σ ≥ 0 with
+        an exact linear and a quadratic penalty): where the input bounds leave no input that
+        meets them, the solution excites as much as the bounds allow. Returns (U, σ, status)."""
+        import osqp
+        import scipy.sparse as sp
+
+        T = self.horizon
+        lo_u, hi_u = self.u_bounds
+        if cuts is None:
+            P, q = H, g
+            A, lo, hi = np.eye(T), np.full(T, lo_u), np.full(T, hi_u)
+        else:
+            a, b = cuts
+            scale = max(float(np.max(np.abs(H))), 1.0)
+            P = np.zeros((T + 1, T + 1))
+            P[:T, :T] = H
+            P[T, T] = 2 * 1e3 * scale
+            q = np.r_[g, 1e4 * scale]
+            A = np.block([[np.eye(T), np.zeros((T, 1))], [a, np.ones((a.shape[0], 1))],
+                          [np.zeros((1, T)), np.ones((1, 1))]])
+            lo = np.r_[np.full(T, lo_u), b, 0.0]
+            hi = np.r_[np.full(T, hi_u), np.full(b.size, np.inf), np.inf]
+        solver = osqp.OSQP()
+        solver.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lo, hi, verbose=False, eps_abs=1e-9,
+                     eps_rel=1e-9, max_iter=20000, polish=False)
+        res = solver.solve()
+        ok = res.info.status in ("solved", "solved inaccurate") and res.x is not None \
+            and np.all(np.isfinite(res.x))
+        if not ok:
+            return None, None, res.info.status
+        x = np.asarray(res.x, float)
+        return x[:T], (float(max(x[T], 0.0)) if cuts is not None else 0.0), res.info.status
+
+    def step(self, y: float, reference) -> float:
+        """The input u_t for the measured output y_t and the reference r_{t+1…t+T} (T,)."""
+        T = self.horizon
+        r = np.broadcast_to(np.asarray(reference, float), (T,))
+        A, B, C = self._G
+        d_hat = float(y) - float((C @ self._xg)[0])        # output disturbance (offset-free tracking)
+        free = self._Phi @ self._xg + d_hat
+        H = 2 * (self._Gam.T @ self._Gam + self.input_weight * np.eye(T))
+        g = 2 * self._Gam.T @ (free - r)
+        rec = {"excitation": self.requirement is not None, "feasible": True, "lambda_min": None, "rounds": 0}
+        U = None
+        if self.requirement is not None:
+            U_track, _, _ = self._solve(H, g, None)
+            U0 = U_track if self._plan is None else np.r_[self._plan[1:], self._plan[-1]]
+            if U0 is None:
+                U0 = np.zeros(T)
+            w, V = self._whitened(U0)
+            if (w[0] < 1 - self.tol and self._plan is None) or not np.any(U0):
+                # a tangent where the plan barely excites is nearly flat: start from the plan
+                # pushed along the inputs that raise the weakest direction's information most
+                U0 = self._excited_start(U0, V[:, 0])
+                w, V = self._whitened(U0)
+            cuts = self._cuts(U0, V)
+            lam, slack = float(w[0]), None
+            for k in range(self.rounds):
+                U, slack, status = self._solve(H, g, cuts)
+                rec["rounds"] = k + 1
+                if U is None:
+                    break
+                w, V = self._whitened(U)
+                lam = float(w[0])
+                if lam >= 1 - self.tol or slack > 1e-7:   # met, or as much as the bounds allow
+                    break
+                new = self._cuts(U, V[:, w < 1 - self.tol])
+                cuts = (np.vstack([cuts[0], new[0]]), np.concatenate([cuts[1], new[1]]))
+            rec["lambda_min"] = lam if U is not None else None
+            rec["feasible"] = U is not None and lam >= 1 - self.tol
+            rec["slack"] = slack
+        if U is None:
+            U, _, status = self._solve(H, g, None)
+            if U is None:
+                U = np.zeros(T) if self._plan is None else np.r_[self._plan[1:], self._plan[-1]]
+                rec["solver"] = status
+        u = float(np.clip(U[0], *self.u_bounds))
+        self._plan = U
+        self.records.append(rec)
+        # advance the model and its sensitivities with the applied input
+        self._psi_hist.append(self._S[2] @ self._xs)
+        self._xg = A @ self._xg + B[:, 0] * u
+        self._xs = self._S[0] @ self._xs + self._S[1][:, 0] * u
+        self._u_hist = np.append(self._u_hist, u)
+        return u
+
+
+def requirement_for(hessian, *, gamma: float, alpha: float, lambda0: float, kappa: float = 1.0,
+                    dof: str = "full") -> np.ndarray:
+    """R = κ λ₀ γ χ²_α / 2 · V''_app: the window information Σψψᵀ that makes the estimate from
+    that window good enough for the application with probability α.
+
+    Parameters
+    ----------
+    hessian : array_like, shape (d, d)
+        V''_app at the current model.
+    gamma, alpha : float
+        The application's accuracy and probability.
+    lambda0 : float
+        Noise variance (λ̂ of the last identification).
+    kappa : float
+        Margin ≥ 1.
+    dof : {"full", "rank"}
+        Degrees of freedom of the χ² quantile.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+    """
+    from idmpc.design.constraints import chi2_quantile
+
+    H = _checks.matrix(hessian, "hessian")
+    q, _ = chi2_quantile(_checks.probability(alpha, "alpha"), dof, H)
+    return kappa * lambda0 * _checks.positive(gamma, "gamma") * q / 2.0 * 0.5 * (H + H.T)
