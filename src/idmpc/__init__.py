@@ -28,6 +28,10 @@ Input design for a nonlinear plant (:mod:`idmpc.design.segments`)
     :func:`segment_dictionary` (candidate segments with their information),
     :func:`design_segments` (the least-power mix that meets the requirement when realized),
     :func:`design_plant_experiment` (a ``kind = "plant-design"`` scenario end to end).
+MPC with excitation (:mod:`idmpc.control.excitation`, output-error models)
+    :class:`ExcitationMPC` (tracking with an information requirement over a sliding window,
+    by tangent cuts), :func:`requirement_for`, :func:`run_excitation_loop` (operate,
+    re-identify, update).
 Interop (:mod:`idmpc.models.interop`)
     ``model.to_control()``, ``model.to_scipy()``, :func:`from_control`,
     :func:`from_scipy`; :func:`as_feedback` (a fixed controller for a closed-loop experiment).
@@ -114,6 +118,9 @@ _EXPORTS = {
     'segment_dictionary': 'idmpc.design.segments',
     'design_segments': 'idmpc.design.segments',
     'design_plant_experiment': 'idmpc.scenario.plant_design',
+    'ExcitationMPC': 'idmpc.control.excitation',
+    'requirement_for': 'idmpc.control.excitation',
+    'run_excitation_loop': 'idmpc.sim.excitation_loop',
     'identify_plant': 'idmpc.identification.plant',
     'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',

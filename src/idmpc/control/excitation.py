@@ -30,7 +30,7 @@ import numpy as np
 from idmpc import _checks
 from idmpc.errors import InputError
 
-__all__ = ["ExcitationMPC", "sensitivity_system"]
+__all__ = ["ExcitationMPC", "requirement_for", "sensitivity_system"]
 
 
 def _tf2ss(num, den):
@@ -125,6 +125,10 @@ class ExcitationMPC:
         Cutting-plane rounds per sample.
     tol : float
         The requirement counts as met when the smallest whitened eigenvalue is ≥ 1 − tol.
+    records : list
+        One dict per sample (filled by :meth:`step`): ``excitation``, ``feasible`` (the plan met
+        the requirement), ``lambda_min`` (the smallest whitened eigenvalue of the planned
+        window information: ≥ 1 met), ``slack`` and ``rounds`` (cutting-plane rounds).
     """
 
     model: object
@@ -204,9 +208,18 @@ class ExcitationMPC:
         self._Phi, self._Gam, self._Psi0, self._PsiU = Phi, Gam, Psi0, PsiU
 
     # ------------------------------------------------------------------ step
+    def _past(self) -> list:
+        """ψ of the window's known samples: the last W − T up to now (ψ_t depends on inputs
+        before t only, so the current sample's is known)."""
+        n = self.window - self.horizon
+        if n <= 0:
+            return []
+        return ([*self._psi_hist, self._S[2] @ self._xs])[-n:]
+
     def information(self, U) -> np.ndarray:
-        """I_W for the planned inputs U (T,): the last W − T applied samples plus the plan."""
-        past = self._psi_hist[-(self.window - self.horizon):] if self.window > self.horizon else []
+        """I_W for the planned inputs U (T,): ψ of the last W − T samples up to now, and of the
+        T samples after it that the plan determines."""
+        past = self._past()
         I = sum((np.outer(p, p) for p in past), np.zeros((self._S[2].shape[0],) * 2))
         psi = self._Psi0 @ self._xs + self._PsiU @ np.asarray(U, float)       # (T, d)
         return I + psi.T @ psi
@@ -221,7 +234,7 @@ class ExcitationMPC:
         """Tangent cuts at U0 along the whitened directions V's columns: rows a, bounds b with
         a·U ≥ b."""
         L = self._L
-        past = self._psi_hist[-(self.window - self.horizon):] if self.window > self.horizon else []
+        past = self._past()
         rows, rhs = [], []
         for i in range(V.shape[1]):
             v = np.linalg.solve(L.T, V[:, i])                  # vᵀRv = ‖V_i‖² = 1
@@ -252,9 +265,6 @@ class ExcitationMPC:
         """The tracking QP, with the cuts as soft constraints a·U + σ ≥ b (one slack σ ≥ 0 with
         an exact linear and a quadratic penalty): where the input bounds leave no input that
         meets them, the solution excites as much as the bounds allow. Returns (U, σ, status)."""
-        import osqp
-        import scipy.sparse as sp
-
         T = self.horizon
         lo_u, hi_u = self.u_bounds
         if cuts is None:
@@ -271,16 +281,18 @@ class ExcitationMPC:
                           [np.zeros((1, T)), np.ones((1, 1))]])
             lo = np.r_[np.full(T, lo_u), b, 0.0]
             hi = np.r_[np.full(T, hi_u), np.full(b.size, np.inf), np.inf]
-        solver = osqp.OSQP()
-        solver.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lo, hi, verbose=False, eps_abs=1e-9,
-                     eps_rel=1e-9, max_iter=20000, polish=False)
-        res = solver.solve()
-        ok = res.info.status in ("solved", "solved inaccurate") and res.x is not None \
-            and np.all(np.isfinite(res.x))
-        if not ok:
-            return None, None, res.info.status
-        x = np.asarray(res.x, float)
-        return x[:T], (float(max(x[T], 0.0)) if cuts is not None else 0.0), res.info.status
+        from idmpc.errors import SolverError
+        from idmpc.qp.osqp_backend import OSQPSolver
+
+        try:
+            res = OSQPSolver(P, q, A, lo, hi, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
+                             polish=False).solve()
+        except SolverError as exc:
+            return None, None, str(exc)
+        if not res.status.ok or res.z is None or not np.all(np.isfinite(res.z)):
+            return None, None, res.status.value
+        x = np.asarray(res.z, float)
+        return x[:T], (float(max(x[T], 0.0)) if cuts is not None else 0.0), res.status.value
 
     def step(self, y: float, reference) -> float:
         """The input u_t for the measured output y_t and the reference r_{t+1…t+T} (T,)."""

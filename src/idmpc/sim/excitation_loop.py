@@ -1,0 +1,148 @@
+"""The loop of an MPC with excitation: operate, re-identify from the operating data, update.
+
+:func:`run_excitation_loop` runs a true output-error system under an
+:class:`~idmpc.control.excitation.ExcitationMPC` that starts from a wrong model: at every
+sample the MPC tracks the reference while keeping its window's information above the
+application's requirement; every ``reidentify_every`` samples the model is re-identified
+by prediction-error minimization from the last ``window`` samples of operating data and
+handed to the MPC (no rebuild beyond its prediction matrices). The run records the true
+V_app(θ̂) of each re-identified model (the application cost evaluated at the truth: an
+oracle a simulation has and a plant does not), the first sample at which V_app(θ̂) ≤ 1/γ,
+and the tracking cost, so the same run with ``excitation=False`` (the same noise) gives
+the excitation's price.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc import _checks
+
+__all__ = ["ExcitationRun", "run_excitation_loop"]
+
+
+@dataclass(frozen=True, eq=False)
+class ExcitationRun:
+    """One closed-loop run of an MPC with (or without) excitation.
+
+    Attributes
+    ----------
+    y, u, r : ndarray, shape (N,)
+        Output, input and reference.
+    estimates : list of dict
+        At each re-identification: the sample ``k``, ``theta``, the true ``v_app`` and
+        whether the window's requirement was met (``window_met``).
+    samples_to_requirement : int or None
+        The first sample after which the identified model met V_app(θ̂) ≤ 1/γ (None: never).
+    application_ok : bool
+        The last model meets V_app(θ̂) ≤ 1/γ.
+    tracking_cost : float
+        Σ (y − r)² per sample, after the warm-up.
+    excitation_infeasible : int
+        Samples whose input bounds left no input meeting the requirement.
+    """
+
+    y: np.ndarray
+    u: np.ndarray
+    r: np.ndarray
+    estimates: list = field(default_factory=list)
+    samples_to_requirement: int | None = None
+    application_ok: bool = False
+    tracking_cost: float = float("nan")
+    excitation_infeasible: int = 0
+
+
+def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float, cost, gamma: float,
+                        requirement, horizon: int = 10, window: int = 200, reidentify_every: int = 50,
+                        excitation: bool = True, input_weight: float = 0.01,
+                        u_bounds=(-np.inf, np.inf), warmup: int = 0, seed=None) -> ExcitationRun:
+    """Run the loop (see the module docstring).
+
+    Parameters
+    ----------
+    truth : PolynomialModel
+        The true OE system θ₀.
+    initial : PolynomialModel
+        The MPC's first model (the same structure, wrong θ).
+    reference : array_like, shape (steps + horizon,) or float
+        The operating reference.
+    steps : int
+        Samples N.
+    lambda0 : float
+        Output noise variance.
+    cost : callable
+        The true V_app(θ) (e.g. an :class:`~idmpc.application.ApplicationCost` at θ₀).
+    gamma : float
+        The application's accuracy: a model is good enough when V_app(θ̂) ≤ 1/γ.
+    requirement : ndarray, shape (d, d)
+        R of :class:`~idmpc.control.excitation.ExcitationMPC` (see
+        :func:`~idmpc.control.excitation.requirement_for`).
+    horizon, window : int
+        The MPC's horizon and information window [samples].
+    reidentify_every : int
+        Samples between re-identifications (the first once a window of data exists).
+    excitation : bool
+        False: the same MPC without the requirement (the reference run).
+    input_weight : float
+        ρ on u².
+    u_bounds : (float, float)
+        Input bounds.
+    warmup : int
+        Samples of plain tracking first (no excitation, no identification): the plant settles
+        at its operating point, so the start's transient informs no estimate. Counts in
+        ``steps``; ``samples_to_requirement`` counts from its end.
+    seed : seed
+        Of the output noise.
+
+    Returns
+    -------
+    ExcitationRun
+    """
+    from idmpc.control.excitation import ExcitationMPC
+    from idmpc.control.prediction import as_statespace
+    from idmpc.identification.fit import identify
+
+    N = _checks.integer(steps, "steps", minimum=1)
+    T = _checks.integer(horizon, "horizon", minimum=1)
+    W = _checks.integer(window, "window", minimum=T)
+    every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
+    r = np.broadcast_to(np.asarray(reference, float), (N + T,)) if np.ndim(reference) == 0 else \
+        _checks.vector(reference, "reference", length=N + T)
+    rng = _checks.rng(seed)
+    e = np.sqrt(_checks.positive(lambda0, "lambda0")) * rng.standard_normal(N)
+    A0, B0, C0, _ = (np.asarray(m, float) for m in as_statespace(truth))
+    x = np.zeros(A0.shape[0])
+    warm = _checks.integer(warmup, "warmup", minimum=0)
+    ctrl = ExcitationMPC(initial, T, W, requirement=None, input_weight=input_weight, u_bounds=u_bounds)
+    model = initial
+    y, u = np.zeros(N), np.zeros(N)
+    estimates, first = [], None
+    for k in range(N):
+        if k == warm and excitation:      # the operation proper: the requirement from now on
+            ctrl = ExcitationMPC(model, T, W, requirement=requirement, input_weight=input_weight,
+                                 u_bounds=u_bounds)
+            ctrl.set_model(model, u_history=u[:k])
+        y[k] = float((C0 @ x)[0]) + e[k]
+        u[k] = ctrl.step(y[k], r[k + 1:k + 1 + T])
+        x = A0 @ x + B0[:, 0] * u[k]
+        if k + 1 - warm >= W and (k + 1 - warm - W) % every == 0:
+            lo = k + 1 - W
+            try:
+                est = identify(model, y[lo:k + 1], u[lo:k + 1], allow_singular=True)
+                theta = est.theta
+            except (ValueError, RuntimeError):
+                continue
+            model = model.with_theta(theta)
+            v = float(cost(theta))
+            ok = v <= 1.0 / gamma
+            met = None if not excitation else bool(ctrl.records[-1].get("feasible"))
+            estimates.append({"k": k + 1 - warm, "theta": theta, "v_app": v, "window_met": met})
+            if ok and first is None:
+                first = k + 1 - warm
+            ctrl.set_model(model, u_history=u[:k + 1])
+    track = float(np.mean((y[warm:] - r[warm:N]) ** 2))
+    infeasible = sum(1 for rec in ctrl.records if rec.get("excitation") and not rec.get("feasible"))
+    last_ok = bool(estimates and estimates[-1]["v_app"] <= 1.0 / gamma)
+    return ExcitationRun(y, u, np.asarray(r[:N]), estimates, first, last_ok, track, infeasible)

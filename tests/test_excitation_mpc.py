@@ -1,0 +1,108 @@
+"""MPC with excitation (output-error models): the information requirement inside the tracking MPC."""
+
+import numpy as np
+import pytest
+
+from idmpc.application import ApplicationCost, central_difference_hessian
+from idmpc.control import MPCSettings
+from idmpc.control.excitation import ExcitationMPC, requirement_for, sensitivity_system
+from idmpc.models import output_error
+from idmpc.sim.excitation_loop import run_excitation_loop
+
+TRUTH = output_error([0.5], [-0.8])
+INITIAL = output_error([0.35], [-0.6])          # 30 % / 25 % off
+APP = MPCSettings(horizon=10, input_weight=0.01)
+REF = np.repeat([1.0, -1.0, 1.0, -1.0], 50)
+GAMMA, LAMBDA0 = 3000.0, 0.01
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cost = ApplicationCost(TRUTH, APP, REF)                       # the true V_app (the oracle)
+    H0 = central_difference_hessian(ApplicationCost(INITIAL, APP, REF), gamma=GAMMA).matrix
+    R = requirement_for(H0, gamma=GAMMA, alpha=0.95, lambda0=LAMBDA0, kappa=1.2)
+    return cost, R
+
+
+def test_sensitivity_system_is_the_predictor_gradient():
+    """ψ = ∂ŷ/∂θ from the sensitivity filters equals −∂ε/∂θ of the OE predictor (the PEM's)."""
+    model = output_error([0.5, 0.2], [-1.2, 0.5], nk=2)
+    u = np.random.default_rng(0).standard_normal(400)
+    A, B, C = sensitivity_system(model)
+    x, psi = np.zeros(A.shape[0]), []
+    for ut in u:
+        psi.append(C @ x)
+        x = A @ x + B[:, 0] * ut
+    _, J = model.residual_jacobian(np.zeros(u.size), u)
+    assert np.max(np.abs(np.array(psi) + J)) < 1e-10 * np.max(np.abs(J))
+
+
+def test_every_feasible_plan_meets_the_requirement(setup):
+    """Where the input bounds allow, the planned window information meets I ⪰ R (the tangent
+    cuts are an inner approximation), recomputed here from scratch: the sensitivity filters
+    run over the inputs applied so far followed by the plan, the last W samples summed.
+    The information the applied inputs actually delivered over the last window is near it."""
+    from idmpc.control.prediction import as_statespace
+
+    _, R = setup
+    W, T = 150, 10
+    ctrl = ExcitationMPC(INITIAL, horizon=T, window=W, requirement=R, u_bounds=(-3, 3))
+    A, B, C = sensitivity_system(INITIAL)
+
+    def window_information(inputs):
+        s, psi = np.zeros(A.shape[0]), []
+        for ut in inputs:
+            psi.append(C @ s)
+            s = A @ s + B[:, 0] * ut
+        psi.append(C @ s)                      # ψ after the last input
+        P = np.array(psi[-W:])
+        return P.T @ P
+
+    Ap, Bp, Cp, _ = as_statespace(TRUTH)
+    x = np.zeros(Ap.shape[0])
+    rng = np.random.default_rng(2)
+    L = np.linalg.cholesky(R)
+    checked = 0
+    for _ in range(300):
+        y = float((Cp @ x)[0]) + 0.1 * rng.standard_normal()
+        before = ctrl._u_hist.copy()
+        u = ctrl.step(y, np.ones(T))
+        if ctrl.records[-1]["feasible"]:
+            M = np.linalg.solve(L, np.linalg.solve(L, window_information(np.r_[before, ctrl._plan])).T)
+            assert np.linalg.eigvalsh(0.5 * (M + M.T))[0] >= 1 - 1e-6
+            checked += 1
+        x = Ap @ x + Bp[:, 0] * u
+    assert checked >= 250
+    M = np.linalg.solve(L, np.linalg.solve(L, window_information(ctrl._u_hist)).T)
+    assert np.linalg.eigvalsh(0.5 * (M + M.T))[0] >= 0.8     # delivered, not only planned
+
+
+def test_excitation_makes_operating_data_good_enough(setup):
+    """From a wrong model at a constant set point: with excitation the first re-identified model
+    meets V_app(θ̂) ≤ 1/γ; without it (the same noise) no model does — a constant set point
+    tells the static gain only — and the excitation's price is a larger tracking error."""
+    cost, R = setup
+    kw = dict(reference=1.0, steps=400, warmup=150, lambda0=LAMBDA0, cost=cost, gamma=GAMMA,
+              requirement=R, horizon=10, window=200, reidentify_every=50, u_bounds=(-3, 3), seed=1)
+    on = run_excitation_loop(TRUTH, INITIAL, excitation=True, **kw)
+    off = run_excitation_loop(TRUTH, INITIAL, excitation=False, **kw)
+    assert on.samples_to_requirement is not None and on.samples_to_requirement <= 250
+    assert on.application_ok
+    assert off.samples_to_requirement is None and not off.application_ok
+    assert min(e["v_app"] for e in off.estimates) > 1.0 / GAMMA
+    assert on.tracking_cost > off.tracking_cost
+
+
+@pytest.mark.slow
+def test_excitation_loop_meets_alpha_in_a_monte_carlo(setup):
+    """30 noise realizations: the fraction of runs whose first re-identified model meets the
+    requirement is ≥ α − 3 standard errors."""
+    cost, R = setup
+    ok = []
+    for seed in range(30):
+        run = run_excitation_loop(TRUTH, INITIAL, reference=1.0, steps=350, warmup=150, lambda0=LAMBDA0,
+                                  cost=cost, gamma=GAMMA, requirement=R, horizon=10, window=200,
+                                  reidentify_every=50, u_bounds=(-3, 3), seed=seed)
+        ok.append(run.samples_to_requirement == 200)
+    p = np.mean(ok)
+    assert p >= 0.95 - 3 * np.sqrt(0.95 * 0.05 / 30)
