@@ -24,6 +24,7 @@ nav:
           - dcmotor-mpc: scenarios/dcmotor-mpc.md
           - pendulum-balance-id: scenarios/pendulum-balance-id.md
           - arm-track-id: scenarios/arm-track-id.md
+          - mpcx-linear: scenarios/mpcx-linear.md
       - From design to a real experiment: experiment.md
   - Fast MPC:
       - Guide: mpc.md

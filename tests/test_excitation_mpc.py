@@ -106,3 +106,25 @@ def test_excitation_loop_meets_alpha_in_a_monte_carlo(setup):
         ok.append(run.samples_to_requirement == 200)
     p = np.mean(ok)
     assert p >= 0.95 - 3 * np.sqrt(0.95 * 0.05 / 30)
+
+
+def test_mpcx_linear_scenario_end_to_end(tmp_path):
+    """idmpc mpc mpcx-linear: result.json's keys, the excitation cheaper than stopping for a
+    separate PRBS experiment of the same information over the window it informs, the figures and
+    the report; a bad field is an input error (exit 2) naming it."""
+    import json
+
+    from idmpc.cli import main
+
+    out = tmp_path / "x"
+    assert main(["mpc", "mpcx-linear", "--set", "validation.runs=4", "--out", str(out)]) == 0
+    r = json.loads((out / "result.json").read_text())
+    rid, ex = r["reidentification"], r["excitation"]
+    assert rid["application_ok"] is True and rid["samples_to_requirement"] == 200
+    assert rid["without_excitation"]["samples_to_requirement"] is None
+    assert ex["cost"] > 0 and ex["tracking_cost_first_window"] < r["separate_experiment"]["tracking_cost"]
+    assert r["validation"]["runs"] == 4
+    for name in ("excitation.png", "report.html", "trajectory.csv"):
+        assert (out / name).is_file()
+    assert main(["mpc", "mpcx-linear", "--set", "initial.b=[0.3, 0.1]", "--out", str(tmp_path / "y")]) == 2
+    assert main(["mpc", "mpcx-linear", "--method", "nmpc", "--out", str(tmp_path / "z")]) == 2

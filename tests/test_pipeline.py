@@ -45,6 +45,13 @@ def test_every_builtin_scenario_parses_and_builds():
             with pytest.raises(ScenarioError, match="run it with idmpc mpc"):
                 load_scenario(name)
             continue
+        if kind == "mpcx":
+            from idmpc.scenario.mpcx import load
+
+            assert load(name).description
+            with pytest.raises(ScenarioError, match="run it with idmpc mpc"):
+                load_scenario(name)
+            continue
         s = load_scenario(name)
         model = s.build_model() if kind == "plant-design" else s.model.build()
         assert model.n_params >= 2

@@ -140,3 +140,44 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
         data = f.read_bytes()
     plt.close(fig)
     return atomic_write_bytes(path, data)
+
+
+def excitation_figure(path, scenario, result, on, off):
+    """An MPC-with-excitation run: output and set point, input with its bounds (with and
+    without excitation, the same noise), and the true V_app of each re-identified model
+    against 1/γ."""
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.2), sharex=True)
+    warm = scenario.operation.warmup
+    t = np.arange(on.y.size) - warm
+    ax = axes[0]
+    ax.plot(t, off.y, lw=0.7, color="C7", label="output, no excitation")
+    ax.plot(t, on.y, lw=0.8, color="C0", label="output, with excitation")
+    ax.plot(t, on.r, "k--", lw=0.8, label="set point")
+    ax.set_ylabel("y")
+    ax.legend(fontsize=7, loc="upper right")
+    ax = axes[1]
+    ax.plot(t, off.u, lw=0.7, color="C7", label="input, no excitation")
+    ax.plot(t, on.u, lw=0.8, color="C1", label="input, with excitation")
+    for b in scenario.mpc.u_bounds:
+        if np.isfinite(b):
+            ax.axhline(b, color="k", ls=":", lw=0.8)
+    ax.plot([], [], "k:", lw=0.8, label="input bounds")
+    ax.set_ylabel("u")
+    ax.legend(fontsize=7, loc="upper right")
+    ax = axes[2]
+    for run, color, label in ((off, "C7", "no excitation"), (on, "C0", "with excitation")):
+        if run.estimates:
+            ax.semilogy([e["k"] for e in run.estimates], [e["v_app"] for e in run.estimates], "o-",
+                        color=color, label=f"V_app(θ̂), {label}")
+    ax.axhline(1.0 / scenario.application.gamma, color="C3", lw=1, label="1/γ (good enough below)")
+    ax.set_ylabel("true V_app of the re-identified model")
+    ax.set_xlabel("samples since the operation started (the warm-up before 0)")
+    ax.legend(fontsize=7, loc="upper right")
+    for a in axes:
+        a.axvline(0, color="0.6", lw=0.8)
+    ex = result["excitation"]
+    fig.suptitle(f"{scenario.name}: tracking cost {ex['tracking_cost']:.3g} with excitation, "
+                 f"{ex['tracking_cost_without']:.3g} without", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -223,9 +223,12 @@ def run_list(args) -> int:
     from idmpc.scenario import builtin_scenarios
     from idmpc.scenario.builtin import builtin_path
 
-    for name in builtin_scenarios():
+    names = builtin_scenarios()
+    width = max(len(n) for n in names)
+    for name in names:
         data = tomllib.loads(builtin_path(name).read_text())
         kind = data.get("kind", "design")
-        print(f"{name:24s} [{kind:6s}] {data.get('description', '')}")
-    print("run design scenarios with `idmpc design NAME`, mpc scenarios with `idmpc mpc NAME`")
+        print(f"{name:{width}s} [{kind:12s}] {data.get('description', '')}")
+    print("run design and plant-design scenarios with `idmpc design NAME`, mpc and mpcx scenarios with "
+          "`idmpc mpc NAME`")
     return 0

@@ -41,6 +41,8 @@ def run(args) -> int:
                          "solved by IPOPT: drop --engine", field="--engine")
     t0 = time.perf_counter()
     overrides = parse_overrides(args.overrides)
+    if _kind(args.scenario) == "mpcx":           # an MPC with excitation (linear OE plant)
+        return _run_mpcx(args, overrides, t0)
     sc = load_mpc_scenario(args.scenario, overrides=overrides)
     out = Path(args.out or f"results/{sc.name}-{args.method}")
     with RunFolder(out) as folder:
@@ -100,6 +102,69 @@ def run(args) -> int:
               f"median per update); RMSE of the estimate per state [{v}]")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0  # a completed run; whether the goal was reached is in the output and result.json
+
+
+def _kind(source) -> str:
+    """The ``kind`` of a scenario file or built-in name (unreadable: 'mpc', reported later)."""
+    import tomllib
+
+    from idmpc.scenario.builtin import builtin_path, builtin_scenarios
+
+    path = Path(source)
+    if not path.is_file() and not path.suffix and source in builtin_scenarios():
+        path = builtin_path(source)
+    try:
+        return tomllib.loads(path.read_text()).get("kind", "design")
+    except (OSError, tomllib.TOMLDecodeError):
+        return "mpc"
+
+
+def _run_mpcx(args, overrides, t0) -> int:
+    """``idmpc mpc`` of a ``kind = "mpcx"`` scenario: the loop with and without excitation, a
+    separate experiment, the Monte Carlo; result.json, figures, report.html."""
+    import numpy as np
+
+    from idmpc._output import RunFolder
+    from idmpc._provenance import provenance
+    from idmpc.io import atomic_write_text, write_json
+    from idmpc.report import write_report
+    from idmpc.scenario.mpcx import load, run_mpcx
+
+    if args.method != "slmpc" or args.engine is not None or args.steps is not None:
+        raise InputError("an mpcx scenario runs its own excitation MPC: --method, --engine and --steps do "
+                         "not apply (set operation.steps with --set)", field="--method")
+    sc = load(args.scenario, overrides)
+    out = Path(args.out or f"results/{sc.name}")
+    with RunFolder(out) as folder:
+        res = run_mpcx(sc, progress=True)
+        on, off = res.pop("_runs")
+        res["provenance"] = provenance(overrides=overrides, seed=sc.seed, steps=sc.operation.steps)
+        rows = ["t,r,y,u,y_without_excitation,u_without_excitation"] + [
+            ",".join(f"{v:.10g}" for v in row)
+            for row in zip(np.arange(on.y.size), on.r, on.y, on.u, off.y, off.u, strict=True)]
+        written = [atomic_write_text(out / "trajectory.csv", "\n".join(rows) + "\n")]
+        from idmpc import mpc_plots
+
+        written.append(mpc_plots.excitation_figure(out / "excitation.png", sc, res, on, off))
+        written.append(write_json(out / "result.json", res))
+        written.append(write_report(out / "report.html", res, [written[1]], title=sc.name))
+        folder.finish(written)
+    rid, ex = res["reidentification"], res["excitation"]
+    print(f"{sc.name}: with excitation the re-identified model meets V_app ≤ 1/γ after "
+          f"{rid['samples_to_requirement']} samples (final: {'ok' if rid['application_ok'] else 'NOT ok'}); "
+          f"without: {rid['without_excitation']['samples_to_requirement']}")
+    print(f"  tracking cost {ex['tracking_cost']:.4g} with excitation, {ex['tracking_cost_without']:.4g} "
+          f"without (excitation cost {ex['cost']:.4g}); over the first window (the data of the first "
+          f"re-identification) {ex['tracking_cost_first_window']:.4g}, against "
+          f"{res['separate_experiment']['tracking_cost']:.4g} for stopping to run a PRBS experiment of "
+          "the same information")
+    v = res.get("validation")
+    if v:
+        print(f"  Monte Carlo, {v['runs']} runs: first window good enough in "
+              f"{v['fraction_first_window_ok']:.3f} ± {v['stderr']:.3f} with excitation, "
+              f"{v['fraction_first_window_ok_without_excitation']:.3f} without (α = {sc.application.alpha})")
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0
 
 
 def _trajectory_csv(path, plant, run):

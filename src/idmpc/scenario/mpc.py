@@ -312,9 +312,11 @@ def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ScenarioError(f"{path}: {exc}") from exc
-    if data.get("kind", "design") != "mpc":
-        raise ScenarioError(f"kind: {path.name} is a {data.get('kind', 'design')!r} scenario; run it "
-                            f"with idmpc {data.get('kind', 'design')}")
+    kind = data.get("kind", "design")
+    if kind != "mpc":
+        command = "design" if kind in ("design", "plant-design") else "mpc"
+        raise ScenarioError(f"kind: {path.name} is a {kind!r} scenario; run it with idmpc {command}"
+                            + (" (its own loop: the MPC options do not apply)" if kind == "mpcx" else ""))
     return build_with_overrides(MPCScenario, data, overrides or {})
 
 

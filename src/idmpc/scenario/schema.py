@@ -786,7 +786,8 @@ def parse_scenario(data: dict, *, overrides: dict | None = None) -> Scenario:
 
         return load_plant_design_scenario(data, overrides)
     if kind != "design":
-        raise ScenarioError(f"kind: this is a {kind!r} scenario; run it with idmpc {kind}", field="kind")
+        command = "mpc" if kind in ("mpc", "mpcx") else kind
+        raise ScenarioError(f"kind: this is a {kind!r} scenario; run it with idmpc {command}", field="kind")
     return build_with_overrides(Scenario, data, overrides or {})
 
 
