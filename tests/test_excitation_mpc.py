@@ -128,3 +128,22 @@ def test_mpcx_linear_scenario_end_to_end(tmp_path):
         assert (out / name).is_file()
     assert main(["mpc", "mpcx-linear", "--set", "initial.b=[0.3, 0.1]", "--out", str(tmp_path / "y")]) == 2
     assert main(["mpc", "mpcx-linear", "--method", "nmpc", "--out", str(tmp_path / "z")]) == 2
+
+
+def test_requirement_follows_the_reidentified_model(tmp_path):
+    """application.update_requirement: V''_app and λ̂ re-evaluated at each re-identified model;
+    the requirement moves toward the truth's (whose V''_app is larger along f) and the loop
+    still ends with a good-enough model."""
+    import json
+
+    from idmpc.cli import main
+
+    out = tmp_path / "u"
+    assert main(["mpc", "mpcx-linear", "--set", "validation.runs=0", "--set",
+                 "application.update_requirement=true", "--out", str(out)]) == 0
+    r = json.loads((out / "result.json").read_text())
+    est = r["reidentification"]["estimates"]
+    assert all("requirement" in e for e in est) and r["reidentification"]["application_ok"]
+    R0 = np.array(r["requirement"]["matrix"])
+    R_last = np.array(est[-1]["requirement"])
+    assert R_last[1, 1] > 1.5 * R0[1, 1]

@@ -21,6 +21,8 @@ def register(sub) -> None:
     p.add_argument("--engine", choices=("auto", "kernel", "osqp"), default=None,
                    help="QP engine of slmpc: the compiled kernel, OSQP, or auto [scenario's mpc.engine]")
     p.add_argument("--steps", type=int, default=None, help="samples to simulate [task duration]")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="processes of an mpcx scenario's Monte Carlo (-1: all cores) [1]")
     add_set_option(p, "mpc.horizon=80")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.set_defaults(run=run)
@@ -43,6 +45,9 @@ def run(args) -> int:
     overrides = parse_overrides(args.overrides)
     if _kind(args.scenario) == "mpcx":           # an MPC with excitation (linear OE plant)
         return _run_mpcx(args, overrides, t0)
+    if args.jobs != 1:
+        raise InputError("--jobs applies to the Monte Carlo of an mpcx scenario; an MPC run is one "
+                         "closed loop: drop --jobs", field="--jobs")
     sc = load_mpc_scenario(args.scenario, overrides=overrides)
     out = Path(args.out or f"results/{sc.name}-{args.method}")
     with RunFolder(out) as folder:
@@ -133,10 +138,13 @@ def _run_mpcx(args, overrides, t0) -> int:
     if args.method != "slmpc" or args.engine is not None or args.steps is not None:
         raise InputError("an mpcx scenario runs its own excitation MPC: --method, --engine and --steps do "
                          "not apply (set operation.steps with --set)", field="--method")
+    from idmpc.cli.design_cmd import check_jobs
+
+    jobs = check_jobs(args.jobs)
     sc = load(args.scenario, overrides)
     out = Path(args.out or f"results/{sc.name}")
     with RunFolder(out) as folder:
-        res = run_mpcx(sc, progress=True)
+        res = run_mpcx(sc, progress=True, jobs=jobs)
         on, off = res.pop("_runs")
         res["provenance"] = provenance(overrides=overrides, seed=sc.seed, steps=sc.operation.steps)
         rows = ["t,r,y,u,y_without_excitation,u_without_excitation"] + [

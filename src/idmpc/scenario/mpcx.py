@@ -67,6 +67,7 @@ class MPCXApplicationSpec:
     gamma: float = 3000.0
     alpha: float = 0.95
     kappa: float = 1.2
+    update_requirement: bool = False    # re-evaluate V''_app (and λ̂) at each re-identified model
 
     def __post_init__(self):
         _check_fields(self, "application")
@@ -186,7 +187,30 @@ def _application(s: MPCXScenario):
     cost = ApplicationCost(truth, spec, ref)              # the true V_app: the simulation's oracle
     H0 = central_difference_hessian(ApplicationCost(initial, spec, ref), gamma=a.gamma).matrix
     R = requirement_for(H0, gamma=a.gamma, alpha=a.alpha, lambda0=s.model.lambda0, kappa=a.kappa)
-    return truth, initial, cost, H0, R
+    update = _RequirementAt(spec, ref, a.gamma, a.alpha, a.kappa) if a.update_requirement else None
+    return truth, initial, cost, H0, R, update
+
+
+@dataclass(frozen=True, eq=False)
+class _RequirementAt:
+    """R at a re-identified model: V''_app of the application built on it, and λ̂ (picklable)."""
+
+    spec: object
+    reference: np.ndarray
+    gamma: float
+    alpha: float
+    kappa: float
+
+    def __call__(self, model, lambda_hat):
+        from idmpc.application import ApplicationCost, central_difference_hessian
+        from idmpc.control.excitation import requirement_for
+
+        cost = ApplicationCost(model, self.spec, self.reference)
+        H = central_difference_hessian(cost, gamma=self.gamma).matrix
+        w = np.linalg.eigvalsh(0.5 * (H + H.T))
+        if not np.all(np.isfinite(H)) or w[0] <= 0:
+            return None        # an estimate the application cannot even be built on: keep R
+        return requirement_for(H, gamma=self.gamma, alpha=self.alpha, lambda0=lambda_hat, kappa=self.kappa)
 
 
 def _separate_experiment(s, truth, initial, R) -> dict:
@@ -255,11 +279,12 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
     seed = s.seed if seed is None else seed
     runs = s.validation.runs if runs is None else runs
     _phase(progress, "V''_app of the application at the first model, the requirement …")
-    truth, initial, cost, H0, R = _application(s)
+    truth, initial, cost, H0, R, update = _application(s)
     a, m, o = s.application, s.mpc, s.operation
     kw = dict(reference=o.reference, steps=o.steps, warmup=o.warmup, lambda0=s.model.lambda0, cost=cost,
               gamma=a.gamma, requirement=R, horizon=m.horizon, window=m.window,
-              reidentify_every=m.reidentify_every, input_weight=m.input_weight, u_bounds=tuple(m.u_bounds))
+              reidentify_every=m.reidentify_every, input_weight=m.input_weight, u_bounds=tuple(m.u_bounds),
+              requirement_at=update)
     _phase(progress, "the loop with excitation and, with the same noise, without …")
     on = run_excitation_loop(truth, initial, excitation=True, seed=seed, **kw)
     off = run_excitation_loop(truth, initial, excitation=False, seed=seed, **kw)

@@ -57,7 +57,8 @@ class ExcitationRun:
 def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float, cost, gamma: float,
                         requirement, horizon: int = 10, window: int = 200, reidentify_every: int = 50,
                         excitation: bool = True, input_weight: float = 0.01,
-                        u_bounds=(-np.inf, np.inf), warmup: int = 0, seed=None) -> ExcitationRun:
+                        u_bounds=(-np.inf, np.inf), warmup: int = 0, requirement_at=None,
+                        seed=None) -> ExcitationRun:
     """Run the loop (see the module docstring).
 
     Parameters
@@ -89,6 +90,9 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
         ρ on u².
     u_bounds : (float, float)
         Input bounds.
+    requirement_at : callable, optional
+        ``requirement_at(model, lambda_hat) -> R``: the requirement re-evaluated at each
+        re-identified model (V''_app there, the estimated noise variance); default: R fixed.
     warmup : int
         Samples of plain tracking first (no excitation, no identification): the plant settles
         at its operating point, so the start's transient informs no estimate. Counts in
@@ -141,6 +145,20 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
             estimates.append({"k": k + 1 - warm, "theta": theta, "v_app": v, "window_met": met})
             if ok and first is None:
                 first = k + 1 - warm
+            if requirement_at is not None and excitation:
+                try:
+                    new_R = requirement_at(model, float(est.lambda_hat))
+                except (ValueError, RuntimeError):
+                    new_R = None      # keep the requirement the MPC has
+                if new_R is not None:
+                    past = ctrl._u_hist.copy()
+                    records = ctrl.records
+                    ctrl = ExcitationMPC(model, T, W, requirement=new_R, input_weight=input_weight,
+                                         u_bounds=u_bounds)
+                    ctrl.records = records
+                    ctrl.set_model(model, u_history=past)
+                    estimates[-1]["requirement"] = new_R
+                    continue
             ctrl.set_model(model, u_history=u[:k + 1])
     track = float(np.mean((y[warm:] - r[warm:N]) ** 2))
     infeasible = sum(1 for rec in ctrl.records if rec.get("excitation") and not rec.get("feasible"))
