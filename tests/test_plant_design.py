@@ -161,6 +161,10 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
         assert key in data["validation"]
     back = np.loadtxt(tmp_path / "input.csv", delimiter=",", skiprows=1)[:, 1]
     assert np.array_equal(back, r1.design.excitation[:, 0])
+    import hashlib
+
+    digest = hashlib.sha256(np.ascontiguousarray(back[:, None], dtype="<f8").tobytes()).hexdigest()
+    assert data["signal"]["sha256"] == digest
 
 
 def test_d_optimal_segment_design_within_a_power_budget(pendulum):

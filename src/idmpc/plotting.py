@@ -112,6 +112,12 @@ def _ellipse_panel(ax, result, V, labels, legend: bool):
         ext = min(ext, np.percentile(np.abs(allp), 99.5) * 3)
     extent = (ext, ext)
     _conic(ax, H, 2.0 / s.gamma, V, extent, colors="k", linewidths=2)
+    bpts = getattr(result, "boundary_points", None)
+    if bpts is not None and len(bpts):
+        # the application set as the design used it: points of the true V_app = 1/γ, projected
+        B = np.asarray(bpts, dtype=float) @ V
+        ax.plot(B[:, 0], B[:, 1], "x", color="C4", ms=4, mew=1,
+                label=f"true V_app = 1/γ ({len(B)} boundary points the design used)")
     _conic(ax, I, result.quantile * lam / N, V, extent, colors="C2", linewidths=1.5, linestyles="--")
     ax.plot(0.0, 0.0, "k+", ms=8, label="θ₀")
     ax.plot([], [], "k", lw=2, label="E_app: ½ΔᵀV''Δ = 1/γ (quadratic)"
@@ -147,7 +153,7 @@ def ellipses_figure(path, result):
         ax.set_visible(False)
     note = ""
     if getattr(result.scenario.design, "application_set", "ellipsoid") in ("boundary", "both"):
-        note = " — the design also used boundary points of the true set (not drawn)"
+        note = " — the design also used boundary points of the true set (×)"
     if result.model.n_params > 4:
         note += f"; pairs of the 4 (of {result.model.n_params}) parameters the design leaves most uncertain"
     fig.suptitle(f"{result.scenario.name}: projections on parameter planes{note}", fontsize=9)

@@ -41,6 +41,7 @@ class ExperimentDesign:
     constraint_checks: dict = field(default_factory=dict)   # design promises checked by Monte Carlo
     empirical_power: dict = field(default_factory=dict)     # "white"/"prbs" → EmpiricalPower
     coverage_sweep: dict | None = None    # the N that restores a short E_SI coverage (when it fell short)
+    boundary_points: np.ndarray | None = None   # θ − θ₀ on V_app = 1/γ that the design used (if any)
 
     def to_dict(self) -> dict:
         from idmpc.design.realization import signal_record
@@ -320,7 +321,8 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
                             signal, validation, q, k, timing, notes, seed=seed, runs=runs,
-                            constraint_checks=checks, empirical_power=empirical, coverage_sweep=sweep)
+                            constraint_checks=checks, empirical_power=empirical, coverage_sweep=sweep,
+                            boundary_points=None if boundary is None else boundary.deltas)
 
 
 def _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs) -> dict:

@@ -124,6 +124,19 @@ class SegmentDesignSpec:
 
     def __post_init__(self):
         _check_fields(self, "design")
+        if self.length < 8:
+            _fail("design.length", f"must be ≥ 8 samples, got {self.length}")
+        if not self.levels or any(not 0 < v <= 1 for v in self.levels):
+            _fail("design.levels", f"must be fractions of the input bound in (0, 1], got {list(self.levels)}")
+        if not self.kinds or any(k not in ("prbs", "multisine", "chirp", "multilevel") for k in self.kinds):
+            _fail("design.kinds", "must name some of 'prbs', 'multisine', 'chirp', 'multilevel', got "
+                  f"{list(self.kinds)}")
+        if not self.holds or any(h < 1 for h in self.holds):
+            _fail("design.holds", f"must be clock periods ≥ 1 [samples], got {list(self.holds)}")
+        for b in self.bands:
+            if len(b) != 2 or not 0 <= b[0] < b[1] <= 1:
+                _fail("design.bands", f"each band is [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of Nyquist), "
+                      f"got {list(b)}")
         if self.objective not in ("input_power", "reference_power", "A", "E", "D"):
             _fail("design.objective", f"must be 'input_power', 'reference_power', 'A', 'E' or 'D', got "
                   f"{self.objective!r}")
@@ -232,8 +245,11 @@ class PlantDesignScenario:
             raise
         except ValueError as exc:
             f = getattr(exc, "field", None)
+            text = str(exc)
+            if f and text.startswith(f"{f}:"):      # the field is named once, as the scenario's
+                text = text[len(f) + 1:].lstrip()
             _fail(f"model.{f}" if f in ("free", "measured", "noise_std") else
-                  "experiment.x_op" if f == "x_op" else "experiment.feedback", str(exc))
+                  "experiment.x_op" if f == "x_op" else "experiment.feedback", text)
         return model
 
     def to_dict(self, used_only: bool = False) -> dict:
@@ -272,6 +288,8 @@ class PlantDesignResult:
     hessian_comparison: dict | None = None                # "ad": against central differences
 
     def to_dict(self) -> dict:
+        from idmpc.design.realization import signal_digest
+
         s, d = self.scenario, self.design
         scen = s.to_dict(used_only=True)
         scen["seed"], scen["validation"]["runs"] = self.seed, self.runs
@@ -297,7 +315,10 @@ class PlantDesignResult:
             "signal": {"role": "reference" if self.model.feedback is not None else "input",
                        "kind": "segments", "N": int(u.shape[0]), "inputs": list(self.model.plant.inputs),
                        "Ts": s.experiment.Ts, "peak": np.max(np.abs(u), axis=0),
-                       "root_seed": self.seed},
+                       "power": float(np.mean(np.sum(u**2, axis=1))),
+                       # the samples' digest (row-major, little-endian float64): input.csv holds
+                       # them to 17 digits, so a lab copy can be checked against the validated one
+                       "sha256": signal_digest(u), "root_seed": self.seed},
             "timing": self.timing,
             "notes": self.notes,
         }
