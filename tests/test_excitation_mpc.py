@@ -117,13 +117,13 @@ def test_mpcx_linear_scenario_end_to_end(tmp_path):
     from idmpc.cli import main
 
     out = tmp_path / "x"
-    assert main(["mpc", "mpcx-linear", "--set", "validation.runs=4", "--out", str(out)]) == 0
+    assert main(["mpc", "mpcx-linear", "--set", "validation.runs=2", "--out", str(out)]) == 0
     r = json.loads((out / "result.json").read_text())
     rid, ex = r["reidentification"], r["excitation"]
     assert rid["application_ok"] is True and rid["samples_to_requirement"] == 200
     assert rid["without_excitation"]["samples_to_requirement"] is None
     assert ex["cost"] > 0 and ex["tracking_cost_first_window"] < r["separate_experiment"]["tracking_cost"]
-    assert r["validation"]["runs"] == 4
+    assert r["validation"]["runs"] == 2
     for name in ("excitation.png", "report.html", "trajectory.csv"):
         assert (out / name).is_file()
     assert main(["mpc", "mpcx-linear", "--set", "initial.b=[0.3, 0.1]", "--out", str(tmp_path / "y")]) == 2

@@ -129,6 +129,7 @@ def test_segment_design_reports_an_impossible_requirement(pendulum):
 
 
 SMALL = {"experiment.N": 1000, "validation.white": False, "validation.power_runs": 0,
+         "hessian.method": "central",
          "design.levels": [0.02, 0.1], "design.kinds": ["prbs", "multisine"], "design.holds": [5, 25],
          "design.bands": [[0.0, 0.05], [0.05, 0.2]]}
 
@@ -141,11 +142,19 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
 
     from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs
 
-    r1 = design_plant_experiment("pendulum-balance-id", runs=40, jobs=1, overrides=SMALL)
-    r2 = design_plant_experiment("pendulum-balance-id", runs=40, jobs=2, overrides=SMALL)
-    assert np.array_equal(r1.hessian_matrix, r2.hessian_matrix)
-    assert np.array_equal(r1.design.excitation, r2.design.excitation)
-    assert np.array_equal(r1.validation.estimates, r2.validation.estimates)
+    r1 = design_plant_experiment("pendulum-balance-id", runs=40, jobs=2, overrides=SMALL)
+    # the same numbers from one process: the validation's chunks, and the Hessian's batches
+    from idmpc.application import central_difference_hessian
+    from idmpc.validation import validate_design
+
+    v1 = validate_design(r1.model, 1.0, r1.design.excitation, hessian=r1.hessian_matrix,
+                         information=r1.design.information, gamma=r1.scenario.experiment.gamma,
+                         r2=r1.quantile, runs=40, cost=r1.cost, white=False,
+                         seed=np.random.SeedSequence(r1.seed).spawn(2)[1], jobs=1)
+    assert np.array_equal(v1.estimates, r1.validation.estimates)
+    h1 = central_difference_hessian(r1.cost, gamma=r1.scenario.experiment.gamma,
+                                    level=r1.scenario.hessian.level, jobs=1)
+    assert np.array_equal(h1.matrix, r1.hessian.matrix)
     v = r1.validation
     se = max(v.stderr["fraction_app_ok"], np.sqrt(0.95 * 0.05 / v.runs))
     assert v.fraction_app_ok >= 0.95 - 3 * se

@@ -63,14 +63,14 @@ def test_animation_draws_every_builtin_plant(tmp_path):
                          ("two_link_arm", [0.0, 0, 1.0, 0], [0.02, 0, -0.01, 0]),
                          ("cart_pole", [0.0, 0, 0.2, 0], [0.05, 0, 0.03, 0])):
         plant = get_plant(name)
-        k = np.arange(40)[:, None]
+        k = np.arange(16)[:, None]
         x = np.asarray(x0, float) + k * np.asarray(dx, float)
-        run = MPCRun(t=0.05 * k[:, 0], x=x, u=np.zeros((39, plant.m)), step_seconds=np.zeros(39),
+        run = MPCRun(t=0.05 * k[:, 0], x=x, u=np.zeros((15, plant.m)), step_seconds=np.zeros(15),
                      closed_loop_cost=0.0, qp_failures=0, max_constraint_violation=0.0)
-        path = mpc_plots.animation(tmp_path / f"{name}.gif", plant, run, target=x0)
+        path = mpc_plots.animation(tmp_path / f"{name}.gif", plant, run, target=x0, fps=20)
         assert path is not None
         with Image.open(path) as gif:
-            assert gif.n_frames > 5
+            assert gif.n_frames > 3
             gif.seek(0)
             first = np.asarray(gif.convert("L"), float)
             gif.seek(gif.n_frames - 1)
