@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tests.test_kernel import random_lq
 
+from conftest import reference_solve
 from idmpc.qp.ipm import ipm_workspace, solve_lq_ipm
 from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED, lq_cost, lq_workspace
 
@@ -133,7 +134,7 @@ def clarabel(p):
                 cons.append(c)
                 rows.append((k, i, side, c))
     prob = cp.Problem(cp.Minimize(J), cons)
-    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    reference_solve(prob)
     lam = np.zeros((2, T + 1, nc))
     if prob.status == "optimal":
         for k, i, side, c in rows:

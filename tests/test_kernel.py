@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import reference_solve
 from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, lq_cost, lq_workspace, solve_lq
 
 
@@ -119,7 +120,7 @@ def clarabel(p):
     P, qv, E, e, G, g, _ = sparse_qp(p)
     z = cp.Variable(P.shape[0])
     prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(P)) + qv @ z), [E @ z == e, G @ z <= g])
-    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    reference_solve(prob)
     return prob.value, z.value
 
 
@@ -177,7 +178,7 @@ def clarabel_penalized(p, xlo, xhi, w):
             cons.append(X[:, i] + s[:, i] >= xlo[i])
     obj = 0.5 * cp.quad_form(z, cp.psd_wrap(P)) + qv @ z + cp.sum(cp.square(s) @ w)
     prob = cp.Problem(cp.Minimize(obj), cons)
-    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    reference_solve(prob)
     return prob.value
 
 
