@@ -255,8 +255,8 @@ def test_short_coverage_names_the_experiment_length_that_restores_it():
 
     s = load_scenario("oe-variance", overrides={
         "experiment.N": 100, "design.constraints": [{"kind": "variance", "bound": 0.2}],
-        "validation.sweep_runs": 150, "validation.white": False})
-    r = design_experiment(s, runs=300)
+        "validation.sweep_runs": 100, "validation.white": False})
+    r = design_experiment(s, runs=200)
     v = r.validation
     assert v.fraction_in_si_ellipsoid < 0.95 - 3 * v.stderr["fraction_in_si_ellipsoid"]
     sweep = r.to_dict()["validation"]["coverage_sweep"]

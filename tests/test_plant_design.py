@@ -140,28 +140,35 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
     input.csv is the designed experiment to 17 digits."""
     import json
 
-    from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs
+    # jobs 1 and 2, each in a process of its own (as two users' runs are): numba's code for the
+    # compiled MPC rounds differently in the process that first compiles it than loaded from
+    # its cache (the 10th digit of V_app), so the comparison is between two runs that load it
+    import subprocess
+    import sys
 
-    r1 = design_plant_experiment("pendulum-balance-id", runs=40, jobs=2, overrides=SMALL)
-    # the same numbers from one process: the validation's chunks, and the Hessian's batches
-    from idmpc.application import central_difference_hessian
-    from idmpc.validation import validate_design
-
-    v1 = validate_design(r1.model, 1.0, r1.design.excitation, hessian=r1.hessian_matrix,
-                         information=r1.design.information, gamma=r1.scenario.experiment.gamma,
-                         r2=r1.quantile, runs=40, cost=r1.cost, white=False,
-                         seed=np.random.SeedSequence(r1.seed).spawn(2)[1], jobs=1)
-    assert np.array_equal(v1.estimates, r1.validation.estimates)
-    h1 = central_difference_hessian(r1.cost, gamma=r1.scenario.experiment.gamma,
-                                    level=r1.scenario.hessian.level, jobs=1)
-    assert np.array_equal(h1.matrix, r1.hessian.matrix)
-    v = r1.validation
-    se = max(v.stderr["fraction_app_ok"], np.sqrt(0.95 * 0.05 / v.runs))
-    assert v.fraction_app_ok >= 0.95 - 3 * se
-    assert r1.design.margin >= 0 and r1.design.power_ratio > 1
-    written = write_plant_outputs(r1, tmp_path, figures=True)
-    assert {p.name for p in written} >= {"result.json", "input.csv", "experiment.png", "ellipses.png"}
+    code = ("import sys, json, numpy as np\n"
+            "from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs\n"
+            "r = design_plant_experiment('pendulum-balance-id', runs=40, jobs=int(sys.argv[1]), "
+            "overrides=json.loads(sys.argv[2]))\n"
+            "np.savez(sys.argv[3], H=r.hessian_matrix, u=r.design.excitation, est=r.validation.estimates)\n"
+            "if len(sys.argv) > 4: write_plant_outputs(r, sys.argv[4], figures=True)\n")
+    runs = {}
+    for jobs in (1, 2):
+        path = tmp_path / f"jobs{jobs}.npz"
+        extra = [str(tmp_path)] if jobs == 2 else []
+        out = subprocess.run([sys.executable, "-c", code, str(jobs), json.dumps(SMALL), str(path), *extra],
+                             capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs[jobs] = np.load(path)
+    for key in ("H", "u", "est"):
+        assert np.array_equal(runs[1][key], runs[2][key]), key
+    for name in ("result.json", "input.csv", "experiment.png", "ellipses.png", "report.html"):
+        assert (tmp_path / name).is_file(), name
     data = json.loads((tmp_path / "result.json").read_text())
+    v = data["validation"]
+    se = max(v["stderr"]["fraction_app_ok"], np.sqrt(0.95 * 0.05 / v["runs"]))
+    assert v["fraction_app_ok"] >= 0.95 - 3 * se
+    assert data["design"]["realized_margin"] >= 0 and data["design"]["power_ratio"] > 1
     for key in ("scenario", "model", "spec", "hessian", "design", "signal", "validation", "timing", "notes"):
         assert key in data
     for key in ("designed_power", "white_noise_power", "power_ratio", "active_constraints", "information"):
@@ -169,7 +176,7 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
     for key in ("runs", "fraction_app_ok", "fraction_in_app_ellipsoid", "fraction_in_si_ellipsoid", "stderr"):
         assert key in data["validation"]
     back = np.loadtxt(tmp_path / "input.csv", delimiter=",", skiprows=1)[:, 1]
-    assert np.array_equal(back, r1.design.excitation[:, 0])
+    assert np.array_equal(back, runs[2]["u"][:, 0])
     import hashlib
 
     digest = hashlib.sha256(np.ascontiguousarray(back[:, None], dtype="<f8").tobytes()).hexdigest()
