@@ -66,6 +66,8 @@ class ExperimentSegment:
         Mean squared excitation and applied input (summed over channels).
     peak : ndarray, shape (m,)
         Largest applied |u| per channel.
+    hold : int or None
+        Samples per level of a PRBS or multilevel candidate.
     """
 
     kind: str
@@ -76,6 +78,7 @@ class ExperimentSegment:
     excitation_power: float
     input_power: float
     peak: np.ndarray
+    hold: int | None = None      # samples per level (PRBS, multilevel); None for sines and chirps
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +122,7 @@ class SegmentFamily:
 
 
 def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
-    """(label, pattern (L,)) of unit peak for one kind."""
+    """(label, pattern (L,), hold) of unit peak for one kind."""
     out = []
     if kind == "prbs":
         from idmpc.signals import prbs
@@ -127,11 +130,11 @@ def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
         for h in holds:
             order = max(2, int(np.ceil(np.log2(np.ceil(L / h) + 1))))
             v = prbs(L, order=min(order, 24), hold=h, seed=int(rng.integers(1, 2**31))).values
-            out.append((f"prbs hold {h}", v))
+            out.append((f"prbs hold {h}", v, h))
     elif kind == "multilevel":
         for h in holds:
             v = np.repeat(rng.uniform(-1.0, 1.0, -(-L // h)), h)[:L]
-            out.append((f"multilevel hold {h}", v / np.max(np.abs(v))))
+            out.append((f"multilevel hold {h}", v / np.max(np.abs(v)), h))
     elif kind == "multisine":
         from idmpc.signals import multisine
 
@@ -142,13 +145,13 @@ def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
             if k.size == 0:
                 continue
             v = multisine(L, 2 * np.pi * k / L, np.ones(k.size), period=L).values
-            out.append((f"multisine {lo:g}–{hi:g} Nyquist", v / np.max(np.abs(v))))
+            out.append((f"multisine {lo:g}–{hi:g} Nyquist", v / np.max(np.abs(v)), None))
     elif kind == "chirp":
         t = np.arange(L)
         for lo, hi in bands:
             w0, w1 = np.pi * max(lo, 1.0 / L), np.pi * hi   # rad/sample
             phase = w0 * t + 0.5 * (w1 - w0) * t**2 / max(L - 1, 1)
-            out.append((f"chirp {lo:g}–{hi:g} Nyquist", np.sin(phase)))
+            out.append((f"chirp {lo:g}–{hi:g} Nyquist", np.sin(phase), None))
     else:
         raise InputError(f"unknown segment kind {kind!r}; choose from {', '.join(_KINDS)}",
                          field="design.kinds")
@@ -239,7 +242,7 @@ def segment_dictionary(model, *, length: int, levels=(0.02, 0.05, 0.1, 0.25, 0.5
                     info = np.einsum("tjd,j,tje->de", psi, W, psi) / L
                     segs.append(ExperimentSegment(kind, text, float(a), r, 0.5 * (info + info.T),
                                                   float(np.mean(np.sum(r**2, axis=1))),
-                                                  float(np.sum(ua**2) / L), peak))
+                                                  float(np.sum(ua**2) / L), peak, pats[0][p][2]))
     notes = ()
     if dropped:
         notes = (f"{len(dropped)} of {len(dropped) + len(segs)} candidates dropped: their applied input "
@@ -568,7 +571,7 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
 
 
 def _holds(family) -> tuple:
-    hs = sorted({int(s.label.split("hold ")[1].split()[0]) for s in family.segments if s.kind == "prbs"})
+    hs = sorted({s.hold for s in family.segments if s.kind == "prbs"})
     return tuple(hs) or (1,)
 
 

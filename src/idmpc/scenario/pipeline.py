@@ -454,7 +454,7 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
     ``provenance`` (versions, command line, seed and runs that ran) is stored under that
     key of result.json. Returns the paths written.
     """
-    from idmpc.io import write_json, write_signal
+    from idmpc.io import write_signal
     from idmpc.scenario.plant_design import PlantDesignResult, write_plant_outputs
 
     if isinstance(result, PlantDesignResult):
@@ -475,11 +475,18 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
                                                      n=contour_points, jobs=jobs))
         except IdmpcError as exc:  # a figure must not lose the numbers
             result.notes.append(f"figure skipped: {exc}")
+    return write_result(result, out, paths, provenance)
+
+
+def write_result(result, out, paths: list, provenance: dict | None) -> list:
+    """result.json (with ``provenance``) and report.html embedding the figures among ``paths``,
+    appended to ``paths`` — the last step of every design's outputs, linear or plant."""
+    from idmpc.io import write_json
+    from idmpc.report import write_report
+
     data = result.to_dict()
     if provenance is not None:
         data["provenance"] = provenance
-    paths.append(write_json(out / "result.json", data))
-    from idmpc.report import write_report
-
-    paths.append(write_report(out / "report.html", data, [p for p in paths if p.suffix == ".png"]))
+    paths.append(write_json(Path(out) / "result.json", data))
+    paths.append(write_report(Path(out) / "report.html", data, [p for p in paths if p.suffix == ".png"]))
     return paths

@@ -544,7 +544,7 @@ def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
     -------
     list of Path
     """
-    from idmpc.io import atomic_write_text, write_json
+    from idmpc.io import atomic_write_text
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -563,11 +563,6 @@ def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
             paths.append(plotting.ellipses_figure(out / "ellipses.png", result))
         except (IdmpcError, ValueError, RuntimeError) as exc:   # a figure must not lose the numbers
             result.notes.append(f"figure skipped: {exc}")
-    data = result.to_dict()
-    if provenance is not None:
-        data["provenance"] = provenance
-    paths.append(write_json(out / "result.json", data))
-    from idmpc.report import write_report
+    from idmpc.scenario.pipeline import write_result
 
-    paths.append(write_report(out / "report.html", data, [p for p in paths if p.suffix == ".png"]))
-    return paths
+    return write_result(result, out, paths, provenance)
