@@ -132,8 +132,10 @@ def test_mpcx_linear_scenario_end_to_end(tmp_path):
 
 def test_requirement_follows_the_reidentified_model(tmp_path):
     """application.update_requirement: V''_app and λ̂ re-evaluated at each re-identified model;
-    the requirement moves toward the truth's (whose V''_app is larger along f) and the loop
-    still ends with a good-enough model."""
+    the requirement moves toward the truth's (whose V''_app is larger along f), every window
+    meets it, and most re-identified models are good enough. (Each one is with probability
+    ≥ α = 0.95; one run's last estimate is a single Bernoulli draw, so the α-claim itself is
+    checked by Monte Carlo in test_excitation_loop_meets_alpha_in_a_monte_carlo.)"""
     import json
 
     from idmpc.cli import main
@@ -143,7 +145,10 @@ def test_requirement_follows_the_reidentified_model(tmp_path):
                  "application.update_requirement=true", "--out", str(out)]) == 0
     r = json.loads((out / "result.json").read_text())
     est = r["reidentification"]["estimates"]
-    assert all("requirement" in e for e in est) and r["reidentification"]["application_ok"]
+    assert all("requirement" in e for e in est) and all(e["window_met"] for e in est)
+    # 6 estimates, each good with probability ≥ 0.95: were they independent (the windows
+    # overlap), 4 or fewer good would have probability < 0.033
+    assert sum(e["v_app"] <= 1 / 3000.0 for e in est) >= 5
     R0 = np.array(r["requirement"]["matrix"])
     R_last = np.array(est[-1]["requirement"])
     assert R_last[1, 1] > 1.5 * R0[1, 1]

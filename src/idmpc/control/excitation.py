@@ -226,73 +226,15 @@ class ExcitationMPC:
 
     def _whitened(self, U) -> tuple[np.ndarray, np.ndarray]:
         """Eigenvalues (ascending) and vectors of L⁻¹ I_W(U) L⁻ᵀ, R = LLᵀ (≥ 1: met)."""
-        L = self._L
-        M = np.linalg.solve(L, np.linalg.solve(L, self.information(U)).T)
-        return np.linalg.eigh(0.5 * (M + M.T))
+        return whitened(self._L, self.information(U))
 
-    def _cuts(self, U0, V):
-        """Tangent cuts at U0 along the whitened directions V's columns: rows a, bounds b with
-        a·U ≥ b."""
-        L = self._L
+    def _residual(self, U0, v):
+        """The window's information along v as c₀ + ‖r(U)‖², r affine in U: (c₀, r(U0), ∂r/∂U)."""
         past = self._past()
-        rows, rhs = [], []
-        for i in range(V.shape[1]):
-            v = np.linalg.solve(L.T, V[:, i])                  # vᵀRv = ‖V_i‖² = 1
-            c0 = sum(float(v @ p) ** 2 for p in past)
-            a_j = np.einsum("d,tdk->tk", v, self._PsiU)        # v'ψ_{t+j} = a_j U + b_j
-            b_j = np.einsum("d,tds,s->t", v, self._Psi0, self._xs)
-            r0 = a_j @ U0 + b_j
-            g0 = c0 + float(r0 @ r0)
-            grad = 2 * a_j.T @ r0
-            rows.append(grad)
-            rhs.append(1.0 - g0 + grad @ U0)
-        return np.array(rows), np.array(rhs)
-
-    def _excited_start(self, U0, w_dir):
-        """U0 plus the input direction z of largest gain onto the whitened direction ``w_dir``,
-        scaled so that the information along it reaches the requirement (where the bounds allow)."""
-        v = np.linalg.solve(self._L.T, w_dir)
-        a = np.einsum("d,tdk->tk", v, self._PsiU)
-        _, sv, Vt = np.linalg.svd(a)
-        z = Vt[0]
-        g_now = float(v @ self.information(U0) @ v)
-        s = np.sqrt(max(1.0 - g_now, 0.0)) / max(sv[0], 1e-300) * 1.1
-        lo, hi = self.u_bounds
-        U = np.clip(U0 + s * z, lo, hi)
-        return U
-
-    def _solve(self, H, g, cuts):
-        """The tracking QP, with the cuts as soft constraints a·U + σ ≥ b (one slack σ ≥ 0 with
-        an exact linear and a quadratic penalty): where the input bounds leave no input that
-        meets them, the solution excites as much as the bounds allow. Returns (U, σ, status)."""
-        T = self.horizon
-        lo_u, hi_u = self.u_bounds
-        if cuts is None:
-            P, q = H, g
-            A, lo, hi = np.eye(T), np.full(T, lo_u), np.full(T, hi_u)
-        else:
-            a, b = cuts
-            scale = max(float(np.max(np.abs(H))), 1.0)
-            P = np.zeros((T + 1, T + 1))
-            P[:T, :T] = H
-            P[T, T] = 2 * 1e3 * scale
-            q = np.r_[g, 1e4 * scale]
-            A = np.block([[np.eye(T), np.zeros((T, 1))], [a, np.ones((a.shape[0], 1))],
-                          [np.zeros((1, T)), np.ones((1, 1))]])
-            lo = np.r_[np.full(T, lo_u), b, 0.0]
-            hi = np.r_[np.full(T, hi_u), np.full(b.size, np.inf), np.inf]
-        from idmpc.errors import SolverError
-        from idmpc.qp.osqp_backend import OSQPSolver
-
-        try:
-            res = OSQPSolver(P, q, A, lo, hi, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
-                             polish=False).solve()
-        except SolverError as exc:
-            return None, None, str(exc)
-        if not res.status.ok or res.z is None or not np.all(np.isfinite(res.z)):
-            return None, None, res.status.value
-        x = np.asarray(res.z, float)
-        return x[:T], (float(max(x[T], 0.0)) if cuts is not None else 0.0), res.status.value
+        c0 = sum(float(v @ p) ** 2 for p in past)
+        a_j = np.einsum("d,tdk->tk", v, self._PsiU)        # v'ψ_{t+j} = a_j U + b_j
+        b_j = np.einsum("d,tds,s->t", v, self._Psi0, self._xs)
+        return c0, a_j @ U0 + b_j, a_j
 
     def step(self, y: float, reference) -> float:
         """The input u_t for the measured output y_t and the reference r_{t+1…t+T} (T,)."""
@@ -303,39 +245,17 @@ class ExcitationMPC:
         free = self._Phi @ self._xg + d_hat
         H = 2 * (self._Gam.T @ self._Gam + self.input_weight * np.eye(T))
         g = 2 * self._Gam.T @ (free - r)
-        rec = {"excitation": self.requirement is not None, "feasible": True, "lambda_min": None, "rounds": 0}
-        U = None
+        lo, hi = np.full(T, self.u_bounds[0]), np.full(T, self.u_bounds[1])
+        shifted = None if self._plan is None else np.r_[self._plan[1:], self._plan[-1]]
         if self.requirement is not None:
-            U_track, _, _ = self._solve(H, g, None)
-            U0 = U_track if self._plan is None else np.r_[self._plan[1:], self._plan[-1]]
-            if U0 is None:
-                U0 = np.zeros(T)
-            w, V = self._whitened(U0)
-            if (w[0] < 1 - self.tol and self._plan is None) or not np.any(U0):
-                # a tangent where the plan barely excites is nearly flat: start from the plan
-                # pushed along the inputs that raise the weakest direction's information most
-                U0 = self._excited_start(U0, V[:, 0])
-                w, V = self._whitened(U0)
-            cuts = self._cuts(U0, V)
-            lam, slack = float(w[0]), None
-            for k in range(self.rounds):
-                U, slack, status = self._solve(H, g, cuts)
-                rec["rounds"] = k + 1
-                if U is None:
-                    break
-                w, V = self._whitened(U)
-                lam = float(w[0])
-                if lam >= 1 - self.tol or slack > 1e-7:   # met, or as much as the bounds allow
-                    break
-                new = self._cuts(U, V[:, w < 1 - self.tol])
-                cuts = (np.vstack([cuts[0], new[0]]), np.concatenate([cuts[1], new[1]]))
-            rec["lambda_min"] = lam if U is not None else None
-            rec["feasible"] = U is not None and lam >= 1 - self.tol
-            rec["slack"] = slack
+            U, rec = plan_with_requirement(H, g, lo, hi, shifted, self._L, self.information, self._residual,
+                                           rounds=self.rounds, tol=self.tol)
+        else:
+            U, rec = None, {"excitation": False, "feasible": True, "lambda_min": None, "rounds": 0}
         if U is None:
-            U, _, status = self._solve(H, g, None)
+            U, _, status = solve_with_cuts(H, g, lo, hi, None)
             if U is None:
-                U = np.zeros(T) if self._plan is None else np.r_[self._plan[1:], self._plan[-1]]
+                U = np.zeros(T) if shifted is None else shifted
                 rec["solver"] = status
         u = float(np.clip(U[0], *self.u_bounds))
         self._plan = U
@@ -346,6 +266,137 @@ class ExcitationMPC:
         self._xs = self._S[0] @ self._xs + self._S[1][:, 0] * u
         self._u_hist = np.append(self._u_hist, u)
         return u
+
+
+# ---------------------------------------------------------------- shared by both controllers
+def whitened(L, information) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and vectors of L⁻¹ I L⁻ᵀ for R = LLᵀ: the requirement I ⪰ R
+    holds when the smallest is ≥ 1."""
+    M = np.linalg.solve(L, np.linalg.solve(L, information).T)
+    return np.linalg.eigh(0.5 * (M + M.T))
+
+
+def _cuts(L, residual, U0, V, lo, hi):
+    """Tangent cuts along the whitened directions V's columns: rows a, bounds b with a·U ≥ b.
+
+    Along v = L⁻ᵀ V_i (vᵀRv = 1) the information is c₀ + ‖r(U)‖², r ≈ r₀ + J (U − U0): a
+    convex quadratic, so its tangent at any point lies below it. A tangent far inside the
+    level set {g < 1} is nearly flat and asks for far more excitation than needed (at a plan
+    that does not excite at all, r₀ = 0, it is zero); so where U0 falls short, the tangent is
+    taken where the quadratic reaches 1 along the input direction of largest gain, and the
+    cut is tight there."""
+    rows, rhs = [], []
+    for i in range(V.shape[1]):
+        v = np.linalg.solve(L.T, V[:, i])
+        c0, r0, J = residual(U0, v)
+        Ut, rt = U0, r0
+        if c0 + float(r0 @ r0) < 1.0:
+            _, _, Vt = np.linalg.svd(np.atleast_2d(J), full_matrices=False)
+            Jz = J @ Vt[0]
+            a2, b1, c = float(Jz @ Jz), 2.0 * float(r0 @ Jz), float(r0 @ r0) - (1.0 - c0)
+            if a2 > 0:
+                disc = np.sqrt(b1 * b1 - 4 * a2 * c)          # c < 0: two real roots of both signs
+                roots = ((-b1 + disc) / (2 * a2), (-b1 - disc) / (2 * a2))
+                s = min(roots, key=abs)
+                Ut = np.clip(U0 + s * Vt[0], lo, hi)
+                rt = r0 + J @ (Ut - U0)
+        gt = c0 + float(rt @ rt)
+        grad = 2 * J.T @ rt
+        # each row scaled to unit length: a direction the plan already excites far beyond
+        # the requirement has a cut of huge coefficients that would ruin the QP's conditioning
+        norm = max(float(np.linalg.norm(grad)), 1e-12)
+        rows.append(grad / norm)
+        rhs.append((1.0 - gt + grad @ Ut) / norm)
+    return np.array(rows), np.array(rhs)
+
+
+def solve_with_cuts(H, g, lo_u, hi_u, cuts):
+    """min ½UᵀHU + gᵀU within lo_u ≤ U ≤ hi_u, with the cuts as soft constraints a·U + σ ≥ b
+    (one slack σ ≥ 0 with an exact linear and a quadratic penalty): where the input bounds
+    leave no input that meets them, the solution excites as much as the bounds allow.
+    Returns (U, σ, status); U is None when the solver fails."""
+    from idmpc.errors import SolverError
+    from idmpc.qp.osqp_backend import OSQPSolver
+
+    T = H.shape[0]
+    if cuts is None:
+        P, q = H, g
+        A, lo, hi = np.eye(T), lo_u, hi_u
+    else:
+        a, b = cuts
+        scale = max(float(np.max(np.abs(H))), 1.0)
+        P = np.zeros((T + 1, T + 1))
+        P[:T, :T] = H
+        P[T, T] = 2 * 1e3 * scale
+        q = np.r_[g, 1e4 * scale]
+        A = np.block([[np.eye(T), np.zeros((T, 1))], [a, np.ones((a.shape[0], 1))],
+                      [np.zeros((1, T)), np.ones((1, 1))]])
+        lo = np.r_[lo_u, b, 0.0]
+        hi = np.r_[hi_u, np.full(b.size, np.inf), np.inf]
+    try:
+        res = OSQPSolver(P, q, A, lo, hi, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000, polish=False).solve()
+    except SolverError as exc:
+        return None, None, str(exc)
+    if not res.status.ok or res.z is None or not np.all(np.isfinite(res.z)):
+        return None, None, res.status.value
+    x = np.asarray(res.z, float)
+    return x[:T], (float(max(x[T], 0.0)) if cuts is not None else 0.0), res.status.value
+
+
+def plan_with_requirement(H, g, lo, hi, shifted, L, information, residual, *, rounds: int = 4,
+                          tol: float = 1e-6):
+    """The plan U minimizing ½UᵀHU + gᵀU in the bounds whose window information meets the
+    requirement R = LLᵀ: tangent cuts along the whitened eigen-directions of the shifted
+    previous plan (or of the tracking plan), then cutting-plane rounds on the solution.
+
+    Parameters
+    ----------
+    H, g : ndarrays (p, p), (p,)
+        The tracking QP in the planned inputs U (p of them).
+    lo, hi : ndarrays (p,)
+        Input bounds.
+    shifted : ndarray (p,) or None
+        The previous plan shifted by one sample (None at the first sample).
+    L : ndarray (d, d)
+        Cholesky factor of the requirement.
+    information : callable
+        U ↦ I_W(U), the window's information (d, d).
+    residual : callable
+        (U0, v) ↦ (c₀, r₀, J): along v the information is c₀ + ‖r(U)‖², r(U0) = r₀, ∂r/∂U = J.
+    rounds : int
+        Cutting-plane rounds.
+    tol : float
+        Met when the smallest whitened eigenvalue is ≥ 1 − tol.
+
+    Returns
+    -------
+    (ndarray (p,) or None, dict)
+        The plan (None: the solver failed) and the sample's record: ``excitation``,
+        ``feasible``, ``lambda_min``, ``slack``, ``rounds``.
+    """
+    rec = {"excitation": True, "feasible": True, "lambda_min": None, "rounds": 0}
+    U_track, _, _ = solve_with_cuts(H, g, lo, hi, None)
+    U0 = U_track if shifted is None else shifted
+    if U0 is None:
+        U0 = np.clip(np.zeros(H.shape[0]), lo, hi)
+    w, V = whitened(L, information(U0))
+    cuts = _cuts(L, residual, U0, V, lo, hi)
+    lam, slack, U = float(w[0]), None, None
+    for k in range(rounds):
+        U, slack, _ = solve_with_cuts(H, g, lo, hi, cuts)
+        rec["rounds"] = k + 1
+        if U is None:
+            break
+        w, V = whitened(L, information(U))
+        lam = float(w[0])
+        if lam >= 1 - tol or slack > 1e-7:   # met, or as much as the bounds allow
+            break
+        new = _cuts(L, residual, U, V[:, w < 1 - tol], lo, hi)
+        cuts = (np.vstack([cuts[0], new[0]]), np.concatenate([cuts[1], new[1]]))
+    rec["lambda_min"] = lam if U is not None else None
+    rec["feasible"] = U is not None and lam >= 1 - tol
+    rec["slack"] = slack
+    return U, rec
 
 
 def requirement_for(hessian, *, gamma: float, alpha: float, lambda0: float, kappa: float = 1.0,

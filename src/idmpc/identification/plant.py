@@ -169,8 +169,29 @@ class PlantModel:
             return ca.vertcat(*out) if isinstance(out, list | tuple) else out
         return ca.vertcat(*[x[self.plant.states.index(s)] for s in self.measured])
 
+    def _discrete(self, x, u, th):
+        """x(t+1) = F(x(t), u(t); θ): RK4 with ``substeps`` over one sample, input held (CasADi
+        expressions in, expression out)."""
+        import casadi as ca
+
+        if "f" not in self._cache:
+            xs, us, ths = self._symbols()
+            f = self.plant.dynamics(xs, us, self._pdict(ths))
+            f = ca.vertcat(*f) if isinstance(f, list | tuple) else f
+            self._cache["f"] = ca.Function("f", [xs, us, ths], [f])
+        fun = self._cache["f"]
+        h = self.Ts / self.substeps
+        xs = x
+        for _ in range(self.substeps):
+            k1 = fun(xs, u, th)
+            k2 = fun(xs + h / 2 * k1, u, th)
+            k3 = fun(xs + h / 2 * k2, u, th)
+            k4 = fun(xs + h * k3, u, th)
+            xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return xs
+
     def _rollout(self, N: int, jacobian: bool = True):
-        """CasADi Function (U (m×N), θ) → (Y (ny×N), ∂vec(Y)/∂θ, applied U), cached per N; without
+        """CasADi Function (U (m×N), θ, x0) → (Y (ny×N), ∂vec(Y)/∂θ, applied U), cached per N; without
         ``jacobian`` (Y, applied U) only (a third of the cost)."""
         key = ("rollout", N, jacobian)
         if key in self._cache:
@@ -180,33 +201,25 @@ class PlantModel:
         p = self.plant
         x, u, th = self._symbols()
         pdict = self._pdict(th)
-        f = p.dynamics(x, u, pdict)
-        f = ca.vertcat(*f) if isinstance(f, list | tuple) else f
-        fun = ca.Function("f", [x, u, th], [f])
-        h = self.Ts / self.substeps
         if self.feedback is not None:
             K, xop = self.feedback
             u_applied = u - ca.DM(K) @ (x - ca.DM(xop))
         else:
             u_applied = u
-        xs = x
-        for _ in range(self.substeps):
-            k1 = fun(xs, u_applied, th)
-            k2 = fun(xs + h / 2 * k1, u_applied, th)
-            k3 = fun(xs + h / 2 * k2, u_applied, th)
-            k4 = fun(xs + h * k3, u_applied, th)
-            xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs = self._discrete(x, u_applied, th)
         y = self._output_expr(x, pdict)
         step = ca.Function("step", [x, u, th], [xs, y, u_applied])
         U = ca.MX.sym("U", p.m, N)
         TH = ca.MX.sym("TH", self.n_params)
-        xk = ca.MX(ca.DM(self.x0))
+        # the initial state is an argument, not a constant: models that differ only in x0 (the
+        # windows of operating data) share the compiled rollout
+        X0 = ca.MX.sym("X0", p.n)
         roll = step.mapaccum("roll", N, [0], [0])   # x accumulated; y(t) = h(x(t)) and u(t) per sample
-        _, Y, Ua = roll(xk, U, ca.repmat(TH, 1, N))
+        _, Y, Ua = roll(X0, U, ca.repmat(TH, 1, N))
         if jacobian:
-            F = ca.Function("rollout", [U, TH], [Y, ca.jacobian(ca.vec(Y), TH), Ua])
+            F = ca.Function("rollout", [U, TH, X0], [Y, ca.jacobian(ca.vec(Y), TH), Ua])
         else:
-            F = ca.Function("simulate", [U, TH], [Y, Ua])
+            F = ca.Function("simulate", [U, TH, X0], [Y, Ua])
         self._cache[key] = F
         return F
 
@@ -216,9 +229,9 @@ class PlantModel:
         U = self._inputs(u)
         th = self.theta if theta is None else _checks.vector(theta, "theta", length=self.n_params)
         if not jacobian:
-            Y, _ = self._rollout(U.shape[0], jacobian=False)(U.T, th)
+            Y, _ = self._rollout(U.shape[0], jacobian=False)(U.T, th, np.asarray(self.x0))
             return np.asarray(Y).T
-        Y, J, Ua = self._rollout(U.shape[0])(U.T, th)
+        Y, J, Ua = self._rollout(U.shape[0])(U.T, th, np.asarray(self.x0))
         Y = np.asarray(Y).T
         N, ny = Y.shape
         # vec(Y) stacks Y column by column (ny per sample): row t·ny + j is output j at t
@@ -421,6 +434,7 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     for _ in range(_checks.integer(n_starts, "n_starts", minimum=0)):
         cands.append(np.clip(th0 * np.exp(rng.uniform(-np.log(2), np.log(2), d)), lo, hi))
     F = model._rollout(N)
+    x0 = np.asarray(model.x0)
     Fsim = model._rollout(N, jacobian=False)
     _, psi0, _ = model.simulate(U, jacobian=True)      # identifiable at all? (before any search)
     Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
@@ -428,12 +442,12 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     scale = np.where(th0 != 0, np.abs(th0), 1.0)   # θ in units of θ₀: comparable columns
 
     def fun(z):
-        Yh, _ = Fsim(U.T, z * scale)
+        Yh, _ = Fsim(U.T, z * scale, x0)
         r = (Y - np.asarray(Yh).T) * sw
         return r.ravel() if np.all(np.isfinite(r)) else np.full(N * ny, 1e6)
 
     def jac(z):
-        _, J, _ = F(U.T, z * scale)
+        _, J, _ = F(U.T, z * scale, x0)
         J = -np.asarray(J).reshape(N, ny, d) * sw[None, :, None] * scale[None, None, :]
         return J.reshape(N * ny, d)
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SparseQP", "StageLQ", "StageRows", "condense", "riccati_conditioning"]
+__all__ = ["SparseQP", "StageLQ", "StageRows", "condense", "predict", "riccati_conditioning"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,6 +146,12 @@ def _prediction(lq: StageLQ):
         for k in range(T):
             psi[k + 1] = A[k] @ psi[k] + lq.c[k]
     return Phi, Gam, psi
+
+
+def predict(lq: StageLQ, x0, U) -> np.ndarray:
+    """The states x_0 … x_T (T+1, nx) of the dynamics for the inputs U (T m,) from x_0."""
+    Phi, Gam, psi = _prediction(lq)
+    return Phi @ np.asarray(x0, float) + Gam @ np.asarray(U, float) + psi
 
 
 def condense(lq: StageLQ):
