@@ -451,16 +451,26 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
         J = -np.asarray(J).reshape(N, ny, d) * sw[None, :, None] * scale[None, None, :]
         return J.reshape(N * ny, d)
 
-    best = None
+    best, failures = None, []
     for c in cands:
         c = np.clip(c, lo + 1e-12 * np.abs(lo), hi)
         try:
-            res = least_squares(fun, c / scale, jac=jac, bounds=(lo / scale, hi / scale), method="trf",
-                                xtol=tol, ftol=tol, gtol=tol, max_nfev=max_iterations, x_scale="jac")
+            with np.errstate(over="ignore", invalid="ignore"):   # a start far off may overflow
+                res = least_squares(fun, c / scale, jac=jac, bounds=(lo / scale, hi / scale), method="trf",
+                                    xtol=tol, ftol=tol, gtol=tol, max_nfev=max_iterations, x_scale="jac")
         except (ValueError, RuntimeError) as exc:
-            raise SolverError(f"identify_plant: the optimizer failed from start {c}: {exc}") from exc
+            # one start whose simulation blows up (a random start far from the truth) says
+            # nothing about the others: the estimate is the best start that worked
+            failures.append(f"start {np.array2string(c, precision=4)}: {exc}")
+            continue
+        if not np.isfinite(res.cost):
+            failures.append(f"start {np.array2string(c, precision=4)}: non-finite cost")
+            continue
         if best is None or res.cost < best.cost:
             best = res
+    if best is None:
+        raise SolverError("identify_plant: the optimizer failed from every start ("
+                          + "; ".join(failures) + ")")
     theta = best.x * scale
     Yh, psi, _ = model.with_theta(theta).simulate(U, jacobian=True)
     eps = ((Y - Yh) * sw).ravel()

@@ -224,39 +224,47 @@ class PlantDesignScenario:
 
     def build_model(self):
         """The PlantModel at θ₀: measured quantities, their σ, the operating point and feedback."""
-        from idmpc.identification.plant import PlantModel, lqr_feedback
-
-        plant = self.build_plant()
-        ex, mo = self.experiment, self.model
-        xop = np.asarray(ex.x_op, float) if ex.x_op else np.zeros(plant.n)
-        fb = None
-        try:
-            if ex.feedback == "lqr":
-                fb = lqr_feedback(plant, ex.Ts, xop, state_weight=ex.feedback_state_weight,
-                                  input_weight=ex.feedback_input_weight)
-            measured = "output" if tuple(mo.measured) == ("output",) else tuple(mo.measured)
-            model = PlantModel(plant, tuple(mo.free), ex.Ts, measured=measured,
-                               noise_std=tuple(mo.noise_std) or None, x0=tuple(xop), substeps=mo.substeps,
-                               feedback=fb)
-            if mo.noise_std and len(mo.noise_std) != model.n_outputs:
-                _fail("model.noise_std", f"must have {model.n_outputs} entries (one per measured quantity), "
-                      f"got {len(mo.noise_std)}")
-        except ScenarioError:
-            raise
-        except ValueError as exc:
-            f = getattr(exc, "field", None)
-            text = str(exc)
-            if f and text.startswith(f"{f}:"):      # the field is named once, as the scenario's
-                text = text[len(f) + 1:].lstrip()
-            _fail(f"model.{f}" if f in ("free", "measured", "noise_std") else
-                  "experiment.x_op" if f == "x_op" else "experiment.feedback", text)
-        return model
+        ex = self.experiment
+        return build_plant_model(self.build_plant(), self.model, ex.Ts, x_op=ex.x_op, feedback=ex.feedback,
+                                 state_weight=ex.feedback_state_weight, input_weight=ex.feedback_input_weight,
+                                 where="experiment")
 
     def to_dict(self, used_only: bool = False) -> dict:
         out = dataclasses.asdict(self)
         if used_only:
             out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
         return out
+
+
+def build_plant_model(plant, mo: PlantModelSpec, Ts: float, *, x_op, feedback: str, state_weight,
+                      input_weight, where: str):
+    """A PlantModel at the plant's θ₀ from a scenario's [model] and the operating point and
+    stabilizing feedback of its table ``where`` ("experiment" or "excitation"); a ScenarioError
+    names the field."""
+    from idmpc.identification.plant import PlantModel, lqr_feedback
+
+    xop = np.asarray(x_op, float) if x_op else np.zeros(plant.n)
+    fb = None
+    try:
+        if feedback == "lqr":
+            fb = lqr_feedback(plant, Ts, xop, state_weight=state_weight, input_weight=input_weight)
+        measured = "output" if tuple(mo.measured) == ("output",) else tuple(mo.measured)
+        model = PlantModel(plant, tuple(mo.free), Ts, measured=measured,
+                           noise_std=tuple(mo.noise_std) or None, x0=tuple(xop), substeps=mo.substeps,
+                           feedback=fb)
+        if mo.noise_std and len(mo.noise_std) != model.n_outputs:
+            _fail("model.noise_std", f"must have {model.n_outputs} entries (one per measured quantity), "
+                  f"got {len(mo.noise_std)}")
+    except ScenarioError:
+        raise
+    except ValueError as exc:
+        f = getattr(exc, "field", None)
+        text = str(exc)
+        if f and text.startswith(f"{f}:"):      # the field is named once, as the scenario's
+            text = text[len(f) + 1:].lstrip()
+        _fail(f"model.{f}" if f in ("free", "measured", "noise_std") else
+              f"{where}.x_op" if f == "x_op" else f"{where}.feedback", text)
+    return model
 
 
 def load_plant_design_scenario(data: dict, overrides: dict | None = None) -> PlantDesignScenario:

@@ -1,0 +1,225 @@
+"""The loop of a nonlinear plant's MPC with excitation: operate, re-identify, update.
+
+:func:`run_plant_excitation_loop` runs the true plant (RK4 with fine substeps) under a
+:class:`~idmpc.control.plant_excitation.PlantExcitationMPC` whose model θ̂ starts wrong. The
+MPC acts on the plant's state; the identification sees the measured quantities of the
+model (encoders, say) with their noise. After a warm-up of plain MPC (the start's transient
+informs no estimate), the requirement is imposed; once a window of operating data exists,
+and then every ``reidentify_every`` samples, θ̂ is re-identified by output-error least
+squares of the stabilized predictor over the last ``window`` samples
+(:func:`~idmpc.identification.identify_plant`, started at the current θ̂) and handed to the
+MPC: its problem (terminal weight at θ̂) is rebuilt, its compiled functions are not.
+
+Each re-identification records the true V_app(θ̂) (an oracle a simulation has and a plant
+does not), and the realized window's information in the model the MPC used, whitened by
+the requirement (``window_lambda_min`` ≥ 1: met). The same call with ``excitation=False``
+and the same seed (the same measurement noise) is the plain MPC's run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import DivergenceError, InputError
+
+__all__ = ["PlantExcitationRun", "run_plant_excitation_loop"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlantExcitationRun:
+    """One closed-loop run of a plant's MPC with (or without) excitation.
+
+    Attributes
+    ----------
+    x : ndarray, shape (N + 1, n)
+        The plant's state.
+    u : ndarray, shape (N, m)
+        The applied input.
+    y : ndarray, shape (N, ny)
+        The measured quantities (with noise).
+    estimates : list of dict
+        At each re-identification: the sample ``k`` (from the warm-up's end), ``theta``, the
+        true ``v_app``, ``window_lambda_min`` and ``window_met`` (None without excitation), or
+        ``error`` where the data did not identify θ.
+    samples_to_requirement : int or None
+        The first sample (from the warm-up's end) after which θ̂ met V_app(θ̂) ≤ 1/γ.
+    application_ok : bool
+        The last model meets V_app(θ̂) ≤ 1/γ.
+    tracking_cost : float
+        The MPC's stage cost per sample after the warm-up (on the true state).
+    first_window_cost : float
+        The same over the first window after the warm-up (the data of the first estimate).
+    excitation_infeasible : int
+        Samples whose input bounds left no plan meeting the requirement.
+    step_seconds : float
+        Median wall time of one MPC step.
+    records : list of dict
+        The controller's per-sample records.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    estimates: list = field(default_factory=list)
+    samples_to_requirement: int | None = None
+    application_ok: bool = False
+    tracking_cost: float = float("nan")
+    first_window_cost: float = float("nan")
+    excitation_infeasible: int = 0
+    step_seconds: float = float("nan")
+    records: list = field(default_factory=list, repr=False)
+
+
+def measurement_function(model):
+    """CasADi Function x ↦ the model's measured quantities (ny,) at its θ."""
+    import casadi as ca
+
+    x = model._symbols()[0]
+    y = model._output_expr(x, model._pdict(model.theta))
+    return ca.Function("measure", [x], [y])
+
+
+def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, requirement, cost, gamma: float,
+                              window: int, reidentify_every: int, excitation: bool = True, warmup: int = 0,
+                              noise_std=None, n_starts: int = 2, truth_substeps: int = 20,
+                              catch_up: float = 5.0, margin: float = 0.05, requirement_at=None,
+                              seed=None) -> PlantExcitationRun:
+    """Run the loop (see the module docstring).
+
+    Parameters
+    ----------
+    truth : Plant
+        The true plant (its parameters θ₀).
+    model : PlantModel
+        The MPC's first model θ̂ (``free`` parameters of ``truth``'s structure), what is
+        measured and the predictor's stabilizing ``feedback``.
+    settings : NMPCSettings
+        The plant's MPC (see :class:`~idmpc.control.plant_excitation.PlantExcitationMPC`).
+    x0 : array_like, shape (n,)
+        The plant's initial state.
+    steps : int
+        Samples N (including the warm-up).
+    requirement : ndarray, shape (d, d)
+        R in units of Σ ψᵀWψ with W the inverse noise variances (see
+        :func:`~idmpc.control.excitation.requirement_for` with λ₀ = 1).
+    cost : callable
+        The true V_app(θ) (a :class:`~idmpc.application.plant_cost.PlantApplicationCost`
+        at θ₀).
+    gamma : float
+        A model is good enough when V_app(θ̂) ≤ 1/γ.
+    window, reidentify_every : int
+        The information window and the samples between re-identifications.
+    excitation : bool
+        False: the same MPC without the requirement.
+    warmup : int
+        Samples of plain MPC first; counts in ``steps``.
+    noise_std : array_like, shape (ny,), optional
+        Standard deviations of the measurement noise (default: the model's ``noise_std``).
+    n_starts : int
+        Random starts of each re-identification besides the current θ̂.
+    truth_substeps : int
+        RK4 substeps of the true plant per sample.
+    catch_up, margin : float
+        Of :class:`~idmpc.control.plant_excitation.PlantExcitationMPC`.
+    requirement_at : callable, optional
+        ``requirement_at(model) -> R or None``: the requirement re-evaluated at each
+        re-identified model (None keeps R).
+    seed : seed
+        Of the measurement noise and the identification's random starts.
+
+    Returns
+    -------
+    PlantExcitationRun
+
+    Raises
+    ------
+    DivergenceError
+        The plant's state became non-finite (the closed loop diverged).
+    """
+    from idmpc.control.excitation import whitened
+    from idmpc.control.plant_excitation import PlantExcitationMPC, _predictor_input, window_information
+    from idmpc.errors import IdentifiabilityError, SolverError
+    from idmpc.identification.plant import identify_plant
+    from idmpc.nmpc.discretize import rk4_function
+
+    N = _checks.integer(steps, "steps", minimum=1)
+    W = _checks.integer(window, "window", minimum=1)
+    every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
+    warm = _checks.integer(warmup, "warmup", minimum=0)
+    g = _checks.positive(gamma, "gamma")
+    n, m, ny = truth.n, truth.m, model.n_outputs
+    x = _checks.vector(x0, "x0", length=n)
+    sd = model.noise_std if noise_std is None else noise_std
+    sd = np.ones(ny) if sd is None else _checks.vector(sd, "noise_std", length=ny)
+    ss = np.random.SeedSequence(_checks.seed(seed, "seed") if seed is not None else None)
+    noise_seq, start_seq = ss.spawn(2)
+    e = np.random.default_rng(noise_seq).standard_normal((N, ny)) * sd
+    F = rk4_function(truth, settings.Ts, truth_substeps)
+    measure = measurement_function(dataclasses.replace(model, plant=truth, _cache={}))
+    R = None if requirement is None else np.asarray(requirement, float)
+    ctl = PlantExcitationMPC(model, settings, W, None)
+    X, U, Y = np.zeros((N + 1, n)), np.zeros((N, m)), np.zeros((N, ny))
+    X[0] = x
+    estimates, first, seconds, records = [], None, [], []
+    problem = ctl.problem
+    for k in range(N):
+        if k == warm and excitation and R is not None:
+            records.extend(ctl.records)
+            ctl = PlantExcitationMPC(ctl.model, settings, W, R, catch_up=catch_up, margin=margin)
+        Y[k] = np.asarray(measure(X[k])).ravel() + e[k]
+        t = time.perf_counter()
+        U[k] = ctl.step(X[k])
+        seconds.append(time.perf_counter() - t)
+        X[k + 1] = np.asarray(F(X[k], U[k])).ravel()
+        if not np.all(np.isfinite(X[k + 1])):
+            raise DivergenceError(f"the closed loop diverged at sample {k + 1}: the plant's state is "
+                                 "non-finite")
+        done = k + 1 - warm
+        if done >= W and (done - W) % every == 0:
+            lo = k + 1 - W
+            used = ctl.model
+            row = {"k": done}
+            if excitation and R is not None:
+                I = window_information(used, X[lo:k + 1], U[lo:k + 1])
+                lam = float(whitened(np.linalg.cholesky(ctl.requirement), I)[0][0])
+                row["window_lambda_min"] = lam
+                row["window_met"] = bool(lam >= 1 - 1e-3)
+            else:
+                row["window_met"] = None
+            r = _predictor_input(used, X[lo:k + 1], U[lo:k + 1])
+            try:
+                est = identify_plant(dataclasses.replace(used, x0=tuple(X[lo])), r, Y[lo:k + 1],
+                                     n_starts=n_starts, seed=start_seq.spawn(1)[0])
+            except (IdentifiabilityError, SolverError, InputError) as exc:
+                row["error"] = str(exc)
+                estimates.append(row)
+                continue
+            theta = np.asarray(est.theta, float)
+            v = float(cost(theta))
+            row.update(theta=theta, v_app=v)
+            estimates.append(row)
+            if v <= 1.0 / g and first is None:
+                first = done
+            new = used.with_theta(theta)
+            ctl.set_model(new)        # the window's past is re-evaluated in θ̂ from the MPC's own record
+            if requirement_at is not None and excitation and ctl.requirement is not None:
+                R_new = requirement_at(new)
+                if R_new is not None:
+                    ctl.set_requirement(R_new)
+                    row["requirement"] = np.asarray(R_new)
+    records.extend(ctl.records)
+    stage = np.array([problem.stage_cost(truth, X[k], U[k], U[k - 1] if k else U[k], k * settings.Ts)
+                      for k in range(N)])
+    last = next((r for r in reversed(estimates) if "v_app" in r), None)
+    return PlantExcitationRun(
+        x=X, u=U, y=Y, estimates=estimates, samples_to_requirement=first,
+        application_ok=bool(last is not None and last["v_app"] <= 1.0 / g and last is estimates[-1]),
+        tracking_cost=float(np.mean(stage[warm:])) if N > warm else float("nan"),
+        first_window_cost=float(np.mean(stage[warm:warm + W])) if N > warm else float("nan"),
+        excitation_infeasible=sum(1 for r in records if r.get("excitation") and not r.get("feasible")),
+        step_seconds=float(np.median(seconds)), records=records)
