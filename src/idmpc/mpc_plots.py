@@ -181,3 +181,48 @@ def excitation_figure(path, scenario, result, on, off):
                  f"{ex['tracking_cost_without']:.3g} without", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plant_excitation_figure(path, scenario, result, on, off):
+    """A nonlinear plant's MPC with excitation: each state's deviation from the target and the
+    input (with and without excitation, the same noise), and the true V_app of each
+    re-identified model against 1/γ."""
+    from idmpc.nmpc.slmpc import wrap_angle
+
+    plt = _plt()
+    plant = scenario.build_plant()
+    n, m = plant.n, plant.m
+    target = np.asarray(scenario.task.target or scenario.task.x0, float)
+    warm = scenario.operation.warmup
+    fig, axes = plt.subplots(n + m + 1, 1, figsize=(7.5, 1.6 * (n + m + 1) + 0.6), sharex=True)
+    t = np.arange(on.u.shape[0]) - warm
+    for i in range(n):
+        ax = axes[i]
+        for run, color, label in ((off, "C7", "no excitation"), (on, "C0", "with excitation")):
+            e = run.x[:-1, i] - target[i]
+            if i in tuple(scenario.mpc.wrap):
+                e = wrap_angle(e)
+            ax.plot(t, e, lw=0.7, color=color, label=label)
+        ax.set_ylabel(f"{plant.states[i]} − target", fontsize=7)
+    axes[0].legend(fontsize=7, loc="upper right")
+    for j in range(m):
+        ax = axes[n + j]
+        ax.plot(t, off.u[:, j], lw=0.7, color="C7")
+        ax.plot(t, on.u[:, j], lw=0.7, color="C1")
+        ax.set_ylabel(plant.inputs[j], fontsize=7)
+    ax = axes[-1]
+    for run, color, label in ((off, "C7", "no excitation"), (on, "C0", "with excitation")):
+        pts = [(e["k"], e["v_app"]) for e in run.estimates if "v_app" in e]
+        if pts:
+            ax.semilogy(*zip(*pts, strict=True), "o-", color=color, label=f"V_app(θ̂), {label}")
+    ax.axhline(1.0 / scenario.application.gamma, color="C3", lw=1, label="1/γ (good enough below)")
+    ax.set_ylabel("true V_app", fontsize=7)
+    ax.set_xlabel("samples since the operation started (the warm-up before 0)")
+    ax.legend(fontsize=7, loc="upper right")
+    for a in axes:
+        a.axvline(0, color="0.6", lw=0.8)
+    ex = result["excitation"]
+    fig.suptitle(f"{scenario.name}: tracking cost {ex['tracking_cost']:.3g} with excitation, "
+                 f"{ex['tracking_cost_without']:.3g} without", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

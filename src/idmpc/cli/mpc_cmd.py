@@ -142,18 +142,29 @@ def _run_mpcx(args, overrides, t0) -> int:
 
     jobs = check_jobs(args.jobs)
     sc = load(args.scenario, overrides)
+    from idmpc.scenario.mpcx_plant import MPCXPlantScenario
+
+    nonlinear = isinstance(sc, MPCXPlantScenario)
     out = Path(args.out or f"results/{sc.name}")
     with RunFolder(out) as folder:
         res = run_mpcx(sc, progress=True, jobs=jobs)
         on, off = res.pop("_runs")
         res["provenance"] = provenance(overrides=overrides, seed=sc.seed, steps=sc.operation.steps)
-        rows = ["t,r,y,u,y_without_excitation,u_without_excitation"] + [
-            ",".join(f"{v:.10g}" for v in row)
-            for row in zip(np.arange(on.y.size), on.r, on.y, on.u, off.y, off.u, strict=True)]
-        written = [atomic_write_text(out / "trajectory.csv", "\n".join(rows) + "\n")]
         from idmpc import mpc_plots
 
-        written.append(mpc_plots.excitation_figure(out / "excitation.png", sc, res, on, off))
+        if nonlinear:
+            plant = sc.build_plant()
+            names = [*plant.states, *plant.inputs]
+            head = ["t", *names, *(f"{c}_without_excitation" for c in names)]
+            body = np.column_stack([np.arange(on.u.shape[0]) * sc.mpc.Ts, on.x[:-1], on.u, off.x[:-1], off.u])
+            rows = [",".join(head)] + [",".join(f"{v:.10g}" for v in row) for row in body]
+        else:
+            rows = ["t,r,y,u,y_without_excitation,u_without_excitation"] + [
+                ",".join(f"{v:.10g}" for v in row)
+                for row in zip(np.arange(on.y.size), on.r, on.y, on.u, off.y, off.u, strict=True)]
+        written = [atomic_write_text(out / "trajectory.csv", "\n".join(rows) + "\n")]
+        figure = mpc_plots.plant_excitation_figure if nonlinear else mpc_plots.excitation_figure
+        written.append(figure(out / "excitation.png", sc, res, on, off))
         written.append(write_json(out / "result.json", res))
         written.append(write_report(out / "report.html", res, [written[1]], title=sc.name))
         folder.finish(written)
@@ -166,11 +177,18 @@ def _run_mpcx(args, overrides, t0) -> int:
           f"re-identification) {ex['tracking_cost_first_window']:.4g}, against "
           f"{res['separate_experiment']['tracking_cost']:.4g} for stopping to run a PRBS experiment of "
           "the same information")
+    if nonlinear:
+        print(f"  {ex['windows_met']} of {ex['windows_checked']} windows met the requirement; input rms "
+              f"{ex['input_rms']:.3g}; {ex['step_ms_median']:.2f} ms median per MPC step")
     v = res.get("validation")
     if v:
         print(f"  Monte Carlo, {v['runs']} runs: first window good enough in "
               f"{v['fraction_first_window_ok']:.3f} ± {v['stderr']:.3f} with excitation, "
               f"{v['fraction_first_window_ok_without_excitation']:.3f} without (α = {sc.application.alpha})")
+        if nonlinear:
+            print(f"  the final model good enough in {v['fraction_ok_at_end']:.3f} ± "
+                  f"{v['stderr_at_end']:.3f} of runs; windows meeting the requirement: "
+                  f"{v['windows_met_fraction']:.3f}")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -252,7 +252,9 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
 
     Parameters
     ----------
-    scenario : MPCXScenario
+    scenario : MPCXScenario or MPCXPlantScenario
+        A linear OE plant, or a nonlinear plant under its own MPC (run by
+        :func:`~idmpc.scenario.mpcx_plant.run_mpcx_plant`).
     runs : int, optional
         Monte Carlo runs (overrides validation.runs; 0: the single run only).
     seed : int, optional
@@ -271,9 +273,12 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
     import time
 
     from idmpc.parallel import parallel_map
+    from idmpc.scenario.mpcx_plant import MPCXPlantScenario, run_mpcx_plant
     from idmpc.scenario.pipeline import _phase
     from idmpc.sim.excitation_loop import run_excitation_loop
 
+    if isinstance(scenario, MPCXPlantScenario):
+        return run_mpcx_plant(scenario, runs=runs, seed=seed, jobs=jobs, progress=progress)
     t0 = time.perf_counter()
     s = scenario
     seed = s.seed if seed is None else seed
@@ -358,8 +363,10 @@ class _MCRun:
         return on.samples_to_requirement, off.samples_to_requirement, on.tracking_cost, off.tracking_cost
 
 
-def load(source, overrides=None) -> MPCXScenario:
-    """An mpcx scenario from a TOML file or a built-in name (refused for other kinds)."""
+def load(source, overrides=None):
+    """An mpcx scenario from a TOML file or a built-in name: an :class:`MPCXScenario` (a
+    linear OE plant), or with a [plant] table an
+    :class:`~idmpc.scenario.mpcx_plant.MPCXPlantScenario`."""
     import tomllib
     from pathlib import Path
 
@@ -371,4 +378,8 @@ def load(source, overrides=None) -> MPCXScenario:
             raise ScenarioError(f"scenario {source!r} is neither a file nor a built-in")
         path = builtin_path(source)
     data = tomllib.loads(path.read_text())
+    if "plant" in data:        # a nonlinear plant under its own MPC
+        from idmpc.scenario.mpcx_plant import load_mpcx_plant_scenario
+
+        return load_mpcx_plant_scenario(data, overrides)
     return load_mpcx_scenario(data, overrides)

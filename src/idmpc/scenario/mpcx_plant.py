@@ -89,6 +89,7 @@ class PlantExcitationSpec:
     n_starts: int = 2                  # random starts of each re-identification besides θ̂
     catch_up: float = 5.0
     margin: float = 0.05
+    accept_rse: float = 0.1            # take θ̂ when every relative std error is ≤ this (0: always)
     x_op: tuple[float, ...] = ()       # the operating point of the predictor's feedback
     feedback: str = "lqr"              # "lqr" (plants unstable at x_op) or "none"
     feedback_state_weight: tuple[float, ...] = ()
@@ -104,6 +105,8 @@ class PlantExcitationSpec:
             _fail("excitation.catch_up", f"must be positive, got {self.catch_up}")
         if self.margin < 0:
             _fail("excitation.margin", f"must be ≥ 0, got {self.margin}")
+        if self.accept_rse < 0:
+            _fail("excitation.accept_rse", f"must be ≥ 0 (0: take every estimate), got {self.accept_rse}")
         if self.feedback not in ("none", "lqr"):
             _fail("excitation.feedback", f"must be 'none' or 'lqr', got {self.feedback!r}")
 
@@ -402,7 +405,7 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
     R = requirement_for(H0, gamma=a.gamma, alpha=a.alpha, lambda0=1.0, kappa=a.kappa, dof=a.dof)
     kw = dict(x0=s.start(), steps=op.steps, gamma=a.gamma, window=ex.window,
               reidentify_every=ex.reidentify_every, warmup=op.warmup, n_starts=ex.n_starts,
-              truth_substeps=a.substeps, catch_up=ex.catch_up, margin=ex.margin,
+              truth_substeps=a.substeps, catch_up=ex.catch_up, margin=ex.margin, accept=ex.accept_rse or None,
               requirement_at=_RequirementAt(s, settings) if a.update_requirement else None)
     setup = _Setup(truth_model.plant, initial, settings, cost, R, kw)
     _phase(progress, f"the loop with excitation over {op.steps} samples and, with the same noise, without …")
@@ -418,10 +421,10 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
                         "kappa": a.kappa, "window": ex.window, "units": "Σ ψᵀ diag(1/σ²) ψ"},
         "reidentification": {
             "application_ok": on.application_ok, "samples_to_requirement": on.samples_to_requirement,
-            "estimates": on.estimates,
+            "model_v_app": on.model_v_app, "estimates": on.estimates,
             "without_excitation": {"application_ok": off.application_ok,
                                    "samples_to_requirement": off.samples_to_requirement,
-                                   "estimates": off.estimates}},
+                                   "model_v_app": off.model_v_app, "estimates": off.estimates}},
         "excitation": {"cost": on.tracking_cost - off.tracking_cost, "tracking_cost": on.tracking_cost,
                        "tracking_cost_without": off.tracking_cost,
                        "tracking_cost_first_window": on.first_window_cost,

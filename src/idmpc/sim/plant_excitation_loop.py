@@ -44,12 +44,14 @@ class PlantExcitationRun:
         The measured quantities (with noise).
     estimates : list of dict
         At each re-identification: the sample ``k`` (from the warm-up's end), ``theta``, the
-        true ``v_app``, ``window_lambda_min`` and ``window_met`` (None without excitation), or
-        ``error`` where the data did not identify θ.
+        true ``v_app``, ``window_lambda_min`` and ``window_met`` (None without excitation),
+        ``accepted`` (with ``accept``), or ``error`` where the data did not identify θ.
     samples_to_requirement : int or None
         The first sample (from the warm-up's end) after which θ̂ met V_app(θ̂) ≤ 1/γ.
     application_ok : bool
-        The last model meets V_app(θ̂) ≤ 1/γ.
+        The last estimate meets V_app(θ̂) ≤ 1/γ.
+    model_v_app : float
+        The true V_app of the model the MPC used at the end (the first model if it took none).
     tracking_cost : float
         The MPC's stage cost per sample after the warm-up (on the true state).
     first_window_cost : float
@@ -72,6 +74,7 @@ class PlantExcitationRun:
     first_window_cost: float = float("nan")
     excitation_infeasible: int = 0
     step_seconds: float = float("nan")
+    model_v_app: float = float("nan")
     records: list = field(default_factory=list, repr=False)
 
 
@@ -87,8 +90,8 @@ def measurement_function(model):
 def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, requirement, cost, gamma: float,
                               window: int, reidentify_every: int, excitation: bool = True, warmup: int = 0,
                               noise_std=None, n_starts: int = 2, truth_substeps: int = 20,
-                              catch_up: float = 5.0, margin: float = 0.05, requirement_at=None,
-                              seed=None) -> PlantExcitationRun:
+                              catch_up: float = 5.0, margin: float = 0.05, accept: float | None = None,
+                              requirement_at=None, seed=None) -> PlantExcitationRun:
     """Run the loop (see the module docstring).
 
     Parameters
@@ -126,6 +129,10 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
         RK4 substeps of the true plant per sample.
     catch_up, margin : float
         Of :class:`~idmpc.control.plant_excitation.PlantExcitationMPC`.
+    accept : float, optional
+        The MPC takes a re-identified θ̂ only when every parameter's standard error (from the
+        estimate's own covariance) is at most ``accept`` times its value; the row records
+        ``relative_std_error`` and ``accepted``. None: every estimate is taken.
     requirement_at : callable, optional
         ``requirement_at(model) -> R or None``: the requirement re-evaluated at each
         re-identified model (None keeps R).
@@ -205,6 +212,13 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
             estimates.append(row)
             if v <= 1.0 / g and first is None:
                 first = done
+            # the MPC takes a model only when its data vouch for it: a window at rest identifies
+            # next to nothing, and a model from it can destabilize the loop
+            rse = float(np.max(np.sqrt(np.maximum(np.diag(est.covariance), 0.0)) / np.abs(theta)))
+            row["relative_std_error"] = rse
+            row["accepted"] = bool(accept is None or rse <= accept)
+            if not row["accepted"]:
+                continue
             new = used.with_theta(theta)
             ctl.set_model(new)        # the window's past is re-evaluated in θ̂ from the MPC's own record
             if requirement_at is not None and excitation and ctl.requirement is not None:
@@ -222,4 +236,4 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
         tracking_cost=float(np.mean(stage[warm:])) if N > warm else float("nan"),
         first_window_cost=float(np.mean(stage[warm:warm + W])) if N > warm else float("nan"),
         excitation_infeasible=sum(1 for r in records if r.get("excitation") and not r.get("feasible")),
-        step_seconds=float(np.median(seconds)), records=records)
+        step_seconds=float(np.median(seconds)), model_v_app=float(cost(ctl.model.theta)), records=records)
