@@ -163,7 +163,8 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     x = _checks.vector(x0, "x0", length=n)
     sd = model.noise_std if noise_std is None else noise_std
     sd = np.ones(ny) if sd is None else _checks.vector(sd, "noise_std", length=ny)
-    ss = np.random.SeedSequence(_checks.seed(seed, "seed") if seed is not None else None)
+    ss = seed if isinstance(seed, np.random.SeedSequence) else \
+        np.random.SeedSequence(_checks.seed(seed, "seed") if seed is not None else None)
     noise_seq, start_seq = ss.spawn(2)
     e = np.random.default_rng(noise_seq).standard_normal((N, ny)) * sd
     F = rk4_function(truth, settings.Ts, truth_substeps)
