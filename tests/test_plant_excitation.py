@@ -45,11 +45,11 @@ def test_plan_jacobian_matches_finite_differences(pendulum):
     central differences of the planned ψ (the nonlinear predictor run forward)."""
     _, model, settings = pendulum
     ctl = PlantExcitationMPC(model.with_theta(model.theta * TH_OFF), settings, 200, None)
-    X, U = _run(ctl, model.plant, [np.pi - 0.05, 0, 0, 0], 30)
+    X, _ = _run(ctl, model.plant, [np.pi - 0.05, 0, 0, 0], 30)
     x = X[-1]
     ctl._x = x
     Uplan = np.random.default_rng(1).normal(0, 0.1, ctl.T)
-    Psi, J = ctl._plan_psi(x, Uplan)
+    _, J = ctl._plan_psi(x, Uplan)
     h = 1e-6
     for k in (0, 7, ctl.T - 1):
         e = np.zeros(ctl.T)

@@ -32,6 +32,10 @@ MPC with excitation (:mod:`idmpc.control.excitation`, output-error models)
     :class:`ExcitationMPC` (tracking with an information requirement over a sliding window,
     by tangent cuts), :func:`requirement_for`, :func:`run_excitation_loop` (operate,
     re-identify, update).
+MPC with excitation for a nonlinear plant (:mod:`idmpc.control.plant_excitation`)
+    :class:`PlantExcitationMPC` (the plant's MPC with the window information of its
+    re-identification's predictor as a requirement), :func:`window_information`,
+    :func:`run_plant_excitation_loop` → :class:`PlantExcitationRun`.
 Interop (:mod:`idmpc.models.interop`)
     ``model.to_control()``, ``model.to_scipy()``, :func:`from_control`,
     :func:`from_scipy`; :func:`as_feedback` (a fixed controller for a closed-loop experiment).
@@ -121,6 +125,10 @@ _EXPORTS = {
     'ExcitationMPC': 'idmpc.control.excitation',
     'requirement_for': 'idmpc.control.excitation',
     'run_excitation_loop': 'idmpc.sim.excitation_loop',
+    'PlantExcitationMPC': 'idmpc.control.plant_excitation',
+    'window_information': 'idmpc.control.plant_excitation',
+    'run_plant_excitation_loop': 'idmpc.sim.plant_excitation_loop',
+    'PlantExcitationRun': 'idmpc.sim.plant_excitation_loop',
     'identify_plant': 'idmpc.identification.plant',
     'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',
