@@ -166,3 +166,15 @@ def test_loop_is_reproducible_from_its_seed(pendulum):
     c = run_plant_excitation_loop(model.plant, init, settings, seed=6, **kw)
     assert np.array_equal(a.y, b.y) and np.array_equal(a.u, b.u) and not np.array_equal(a.y, c.y)
     assert [e.get("theta") is None for e in a.estimates] == [e.get("theta") is None for e in b.estimates]
+
+
+@pytest.mark.slow
+def test_mpcx_nonlinear_monte_carlo_meets_alpha():
+    """The built-in scenario's Monte Carlo (20 noise realizations): the first re-identified
+    model meets V_app(θ̂) ≤ 1/γ in ≥ α − 3 standard errors of runs, none without excitation."""
+    from idmpc.scenario.mpcx import load, run_mpcx
+
+    r = run_mpcx(load("mpcx-nonlinear"), jobs=2)
+    v = r["validation"]
+    assert v["fraction_first_window_ok"] >= 0.95 - 3 * np.sqrt(0.95 * 0.05 / v["runs"])
+    assert v["fraction_first_window_ok_without_excitation"] == 0.0

@@ -29,6 +29,7 @@ exact when the controller measures the state without noise, and an approximation
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -455,7 +456,9 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     for c in cands:
         c = np.clip(c, lo + 1e-12 * np.abs(lo), hi)
         try:
-            with np.errstate(over="ignore", invalid="ignore"):   # a start far off may overflow
+            # a start far off may overflow inside the optimizer: it is then dropped, silently
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
                 res = least_squares(fun, c / scale, jac=jac, bounds=(lo / scale, hi / scale), method="trf",
                                     xtol=tol, ftol=tol, gtol=tol, max_nfev=max_iterations, x_scale="jac")
         except (ValueError, RuntimeError) as exc:
