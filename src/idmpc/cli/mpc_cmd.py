@@ -186,6 +186,8 @@ def _run_mpcx(args, overrides, t0) -> int:
               f"{v['fraction_first_window_ok']:.3f} ± {v['stderr']:.3f} with excitation, "
               f"{v['fraction_first_window_ok_without_excitation']:.3f} without (α = {sc.application.alpha})")
         if nonlinear:
+            print(f"  a model good enough in ≥ α of runs (within 3 standard errors) after "
+                  f"{v['samples_to_alpha']} samples of operation")
             print(f"  the final model good enough in {v['fraction_ok_at_end']:.3f} ± "
                   f"{v['stderr_at_end']:.3f} of runs; windows meeting the requirement: "
                   f"{v['windows_met_fraction']:.3f}")

@@ -342,11 +342,16 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
             "stderr_without_excitation": se(float(ok_off.mean())),
             "median_tracking_cost": float(np.median(track)),
             "median_tracking_cost_without": float(np.median(track_off))}
-        out["validation"]["meets_alpha"] = bool(ok_on.mean() >= a.alpha - 3 * max(se(float(ok_on.mean())),
-                                                                                  1e-12))
+        out["validation"]["meets_alpha"] = meets_alpha(float(ok_on.mean()), a.alpha, runs)
     out["seconds"] = time.perf_counter() - t0
     out["_runs"] = (on, off)
     return out
+
+
+def meets_alpha(fraction: float, alpha: float, runs: int) -> bool:
+    """A Monte Carlo fraction is consistent with a probability ≥ α: at least α minus three
+    binomial standard errors at α (the observed fraction's own error would excuse a low one)."""
+    return bool(fraction >= alpha - 3 * math.sqrt(alpha * (1 - alpha) / runs))
 
 
 @dataclass(frozen=True, eq=False)

@@ -460,7 +460,19 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
             "median_tracking_cost": float(np.median([r["track_on"] for r in rows])),
             "median_tracking_cost_without": float(np.median([r["track_off"] for r in rows])),
             "median_first_window_cost": float(np.median([r["first_window_on"] for r in rows]))}
-        out["validation"]["meets_alpha"] = bool(ok_on >= a.alpha - 3 * max(se_on, 1e-12))
+        # the fraction of runs whose model has met the requirement by each re-identification:
+        # the first window is planned in the first model's measure of information (V''_app and
+        # ψ at a θ̂ 20 % off), the later ones in a re-identified model's
+        times = list(range(ex.window, op.steps - op.warmup + 1, ex.reidentify_every))
+        by = {str(k): float(np.mean([r["first_on"] is not None and r["first_on"] <= k for r in rows]))
+              for k in times}
+        out["validation"]["fraction_ok_by_sample"] = by
+        from idmpc.scenario.mpcx import meets_alpha
+
+        out["validation"]["samples_to_alpha"] = next((int(k) for k, p in by.items()
+                                                      if meets_alpha(p, a.alpha, runs)), None)
+        out["validation"]["samples_to_requirement"] = [r["first_on"] for r in rows]
+        out["validation"]["meets_alpha"] = meets_alpha(ok_on, a.alpha, runs)
     out["seconds"] = time.perf_counter() - t0
     out["_runs"] = (on, off)
     return out
