@@ -25,6 +25,7 @@ nav:
           - pendulum-balance-id: scenarios/pendulum-balance-id.md
           - arm-track-id: scenarios/arm-track-id.md
           - mpcx-linear: scenarios/mpcx-linear.md
+          - mpcx-nonlinear: scenarios/mpcx-nonlinear.md
       - From design to a real experiment: experiment.md
   - Fast MPC:
       - Guide: mpc.md

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["njit", "numba_available", "numba_reason"]
+__all__ = ["casadi_jit_options", "njit", "numba_available", "numba_reason"]
 
 _reason = ""
 try:
@@ -46,3 +46,26 @@ def njit(*args, **kwargs):
     if args and callable(args[0]):
         return args[0]
     return lambda f: f
+
+
+_casadi_dir = None
+
+
+def casadi_jit_options(flags=("-O2",)) -> dict:
+    """Options of a CasADi Function compiled to C by the system compiler ("shell").
+
+    CasADi writes the generated C file and the shared library into the working directory by
+    default, and leaves the C file behind; here they go into one private temporary directory
+    per process, removed at exit."""
+    global _casadi_dir
+    import os
+
+    if _casadi_dir is None or not os.path.isdir(_casadi_dir):
+        import atexit
+        import shutil
+        import tempfile
+
+        _casadi_dir = tempfile.mkdtemp(prefix="idmpc-casadi-")
+        atexit.register(shutil.rmtree, _casadi_dir, True)
+    return {"jit": True, "compiler": "shell", "jit_name": "jit", "jit_temp_suffix": True,
+            "jit_options": {"flags": list(flags), "directory": _casadi_dir + os.sep}}

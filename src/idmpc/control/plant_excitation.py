@@ -156,8 +156,9 @@ def _compiled(fun):
     import casadi as ca
 
     try:
-        out = ca.Function(fun.name(), fun.sx_in(), fun.call(fun.sx_in()),
-                          {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
+        from idmpc._jit import casadi_jit_options
+
+        out = ca.Function(fun.name(), fun.sx_in(), fun.call(fun.sx_in()), casadi_jit_options(("-O1",)))
         out(*[np.zeros(fun.size_in(i)) for i in range(fun.n_in())])   # fail here, not in a step
         return out
     except Exception:      # no compiler: interpreted (slower, same numbers to rounding)

@@ -78,8 +78,9 @@ class Linearizer:
             # C code compiled by the system compiler (0.14 s; the mapped evaluation then
             # takes 8 µs instead of 30 µs at T = 40). Without a compiler: interpreted.
             try:
-                lin = ca.Function("lin", [x, u], outs, {"jit": True, "compiler": "shell",
-                                                        "jit_options": {"flags": ["-O2"]}})
+                from idmpc._jit import casadi_jit_options
+
+                lin = ca.Function("lin", [x, u], outs, casadi_jit_options(("-O2",)))
                 lin(np.zeros(n), np.zeros(m))  # fail here, not on the first step
                 self.jit = True
             except Exception as exc:
