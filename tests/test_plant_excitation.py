@@ -178,3 +178,22 @@ def test_mpcx_nonlinear_monte_carlo_meets_alpha():
     v = r["validation"]
     assert v["fraction_first_window_ok"] >= 0.95 - 3 * np.sqrt(0.95 * 0.05 / v["runs"])
     assert v["fraction_first_window_ok_without_excitation"] == 0.0
+
+
+def test_compiled_functions_leave_the_working_directory_clean(tmp_path, monkeypatch):
+    """CasADi's JIT writes its C file and library into idmpc's temporary directory: nothing is
+    left in the user's working directory, and the compiled function computes what the
+    interpreted one does."""
+    import casadi as ca
+
+    from idmpc.control.plant_excitation import _compiled
+    from idmpc.nmpc.discretize import Linearizer
+    from idmpc.plants import get_plant
+
+    monkeypatch.chdir(tmp_path)
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f_test", [x], [ca.sin(x) * x[0]])
+    g = _compiled(f)
+    assert np.allclose(np.asarray(g([0.3, 1.2])), np.asarray(f([0.3, 1.2])), rtol=1e-14, atol=0)
+    Linearizer(get_plant("reaction_wheel_pendulum"), 0.02, horizon=5, jit=True)
+    assert list(tmp_path.iterdir()) == []
