@@ -127,17 +127,16 @@ def test_mpcx_nonlinear_scenario_end_to_end(tmp_path):
     from idmpc.cli import main
 
     out = tmp_path / "n"
-    args = ["mpc", "mpcx-nonlinear", "--set", "validation.runs=0", "--set", "operation.steps=800",
-            "--set", "excitation.window=400", "--set", "excitation.reidentify_every=150"]
+    args = ["mpc", "mpcx-nonlinear", "--set", "validation.runs=0", "--set", "operation.steps=600",
+            "--set", "excitation.window=300", "--set", "excitation.reidentify_every=100"]
     assert main([*args, "--out", str(out)]) == 0
     r = json.loads((out / "result.json").read_text())
     rid, ex = r["reidentification"], r["excitation"]
     gamma = r["requirement"]["gamma"]
     assert r["initial_model"]["v_app"] > 100 / gamma                     # the first model is bad
-    assert rid["samples_to_requirement"] == 400 and rid["application_ok"] is True
+    assert rid["samples_to_requirement"] == 300 and rid["application_ok"] is True
     assert rid["model_v_app"] <= 1 / gamma
     off = rid["without_excitation"]
-    assert off["samples_to_requirement"] is None or not any(e.get("accepted") for e in off["estimates"])
     assert not any(e.get("accepted") for e in off["estimates"])
     assert ex["windows_met"] == ex["windows_checked"] >= 2
     assert ex["tracking_cost_first_window"] < r["separate_experiment"]["tracking_cost"]
