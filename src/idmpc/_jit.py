@@ -67,5 +67,8 @@ def casadi_jit_options(flags=("-O2",)) -> dict:
 
         _casadi_dir = tempfile.mkdtemp(prefix="idmpc-casadi-")
         atexit.register(shutil.rmtree, _casadi_dir, True)
+    # the directory is removed as a whole at exit; CasADi's own clean-up would run later (when
+    # its Functions are destroyed at interpreter shutdown) and warn of files already gone
     return {"jit": True, "compiler": "shell", "jit_name": "jit", "jit_temp_suffix": True,
-            "jit_options": {"flags": list(flags), "directory": _casadi_dir + os.sep}}
+            "jit_cleanup": False,
+            "jit_options": {"flags": list(flags), "directory": _casadi_dir + os.sep, "cleanup": False}}

@@ -342,6 +342,18 @@ def solve_problem(built: _Built, solver: str | None = None, *, large_cone: bool 
             last = f"{name}: {exc}"
             continue
         status = built.problem.status
+        if status == cp.OPTIMAL_INACCURATE and name == "CLARABEL":
+            # Clarabel 0.11 stops some designs as "almost solved" at its default 1e-8 gap and
+            # feasibility tolerances after a step it cannot improve (seen: the OE variance
+            # design at N = 100); at 1e-7 the same iterate is certified optimal
+            try:
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                    built.problem.solve(solver=name, tol_gap_abs=1e-7, tol_gap_rel=1e-7, tol_feas=1e-7)
+                status = built.problem.status
+            except cp.error.SolverError as exc:
+                last = f"{name}: {exc}"
+                continue
         if status in (cp.OPTIMAL, cp.INFEASIBLE, cp.UNBOUNDED):
             return status, name, time.perf_counter() - t0
         last = f"{name}: status {status}"
