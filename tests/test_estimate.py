@@ -108,6 +108,8 @@ def test_estimator_input_errors_name_the_field():
             assert info.value.field == field
 
 
+# 49 s: out of the CI suite; the EKF's output feedback is tested on the pendulum in this file
+@pytest.mark.slow
 def test_arm_reaches_from_its_tip_position_alone():
     """arm-reach measuring only the tip (x, y) = h(θ) with σ = 1 mm, and unmodelled random
     forces on the joint rates: the EKF linearizes h at each prediction; the arm reaches its

@@ -28,6 +28,9 @@ def test_swingup_example_catches_the_pendulum():
     assert float(re.search(r"\|θp − π\| = ([0-9.e+-]+)", out).group(1)) < 1e-3
 
 
+# 33 s: out of the CI suite; the steps it walks (signal design --from, identify --data, check)
+# are tested through the CLI in test_roundtrip.py
+@pytest.mark.slow
 def test_design_to_experiment_example_walks_the_loop(tmp_path):
     out = subprocess.run([sys.executable, str(EXAMPLES / "design_to_experiment.py"), str(tmp_path)],
                          capture_output=True, text=True, timeout=300, check=True).stdout

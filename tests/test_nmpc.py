@@ -212,6 +212,8 @@ def test_soft_state_bounds_match_ipopt_and_price_the_violation():
     assert np.max(np.abs(err)) < 0.01
 
 
+# 30 s: out of the CI suite; hard state bounds on every engine are tested in test_kernel.py
+@pytest.mark.slow
 def test_the_wheel_limited_swingup_holds_its_hard_wheel_speed_bound():
     """pendulum-swingup-wheel-limit: the swing-up (free: 1612 rad/s on the wheel) with
     |ω_r| ≤ 1000 rad/s, hard, on the compiled interior point: the goal is reached and the

@@ -134,6 +134,9 @@ SMALL = {"experiment.N": 1000, "validation.white": False, "validation.power_runs
          "design.bands": [[0.0, 0.05], [0.05, 0.2]]}
 
 
+# 50 s: out of the CI suite (kept under 10 min on 2 cores); the linear pipeline's jobs-invariance
+# (test_pipeline.py::test_results_do_not_depend_on_jobs) stays in it
+@pytest.mark.slow
 def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
     """pendulum-balance-id, smaller: the Monte Carlo fraction with V_app(θ̂) ≤ 1/γ is ≥ α − 3 SE,
     the numbers are identical for 1 and 2 processes, result.json has the linear designs' keys and
