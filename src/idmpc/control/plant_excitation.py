@@ -25,11 +25,11 @@ the linear controller are taken on its linearization (CasADi's exact Jacobian of
 through the nonlinear predictor, so ``lambda_min`` in each record is the planned window's
 true smallest whitened eigenvalue in the model θ̂.
 
-The past part of the window comes from a predictor run continuously since the last model
-update (started at the window's first state with zero sensitivity, as the re-identification
-starts); between updates its window therefore begins up to one update period earlier than
-the re-identification's, a transient the stabilized predictor forgets within its settling
-time. :func:`window_information` gives the exact information of a window of data.
+The window's past is that of the re-identification: the predictor started at the window's
+first sample (x̂ = x there, zero sensitivity) and run over the data since, re-run every sample
+(by one compiled rollout once the window is full) and re-evaluated at a new θ̂ after
+:meth:`PlantExcitationMPC.set_model`. :func:`window_information` gives the exact information
+of a window of data.
 """
 
 from __future__ import annotations
@@ -230,7 +230,9 @@ class PlantExcitationMPC:
         counted; the margin keeps every realized window at R (measured on the upright
         pendulum: without it realized windows fell up to 3 % short).
     records : list
-        One dict per sample, as :class:`~idmpc.control.excitation.ExcitationMPC`'s.
+        One dict per sample, as :class:`~idmpc.control.excitation.ExcitationMPC`'s, with the
+        share of R required at that sample (``fraction``; the plan holds fraction · R, and
+        ``lambda_min`` is relative to it).
 
     Raises
     ------
