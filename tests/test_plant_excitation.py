@@ -139,6 +139,7 @@ def test_mpcx_nonlinear_scenario_end_to_end(tmp_path):
     off = rid["without_excitation"]
     assert not any(e.get("accepted") for e in off["estimates"])
     assert ex["windows_met"] == ex["windows_checked"] >= 2
+    assert ex["max_state_error"][0] < 0.02           # the pendulum stays upright [rad]
     assert ex["tracking_cost_first_window"] < r["separate_experiment"]["tracking_cost"]
     assert ex["cost"] > 0
     for name in ("excitation.png", "report.html", "trajectory.csv"):

@@ -432,6 +432,7 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
                        "infeasible_samples": on.excitation_infeasible,
                        "windows_met": int(sum(met)), "windows_checked": len(met),
                        "input_rms": float(np.sqrt(np.mean(on.u[op.warmup:] ** 2))),
+                       "max_state_error": on.max_state_error, "max_state_error_without": off.max_state_error,
                        "step_ms_median": 1e3 * on.step_seconds},
         "separate_experiment": separate,
         "status": "completed",

@@ -52,6 +52,9 @@ class PlantExcitationRun:
         The last estimate meets V_app(θ̂) ≤ 1/γ.
     model_v_app : float
         The true V_app of the model the MPC used at the end (the first model if it took none).
+    max_state_error : ndarray, shape (n,)
+        The largest |x − target| per state after the warm-up (wrapped angles wrapped): how far
+        the excitation (or a model the MPC took) moved the plant from its operating point.
     tracking_cost : float
         The MPC's stage cost per sample after the warm-up (on the true state).
     first_window_cost : float
@@ -75,6 +78,7 @@ class PlantExcitationRun:
     excitation_infeasible: int = 0
     step_seconds: float = float("nan")
     model_v_app: float = float("nan")
+    max_state_error: np.ndarray | None = None
     records: list = field(default_factory=list, repr=False)
 
 
@@ -230,6 +234,11 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     records.extend(ctl.records)
     stage = np.array([problem.stage_cost(truth, X[k], U[k], U[k - 1] if k else U[k], k * settings.Ts)
                       for k in range(N)])
+    from idmpc.nmpc.slmpc import wrap_angle
+
+    err = X[warm:] - problem.target
+    for i in problem.wrap:
+        err[:, i] = wrap_angle(err[:, i])
     last = next((r for r in reversed(estimates) if "v_app" in r), None)
     return PlantExcitationRun(
         x=X, u=U, y=Y, estimates=estimates, samples_to_requirement=first,
@@ -237,4 +246,5 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
         tracking_cost=float(np.mean(stage[warm:])) if N > warm else float("nan"),
         first_window_cost=float(np.mean(stage[warm:warm + W])) if N > warm else float("nan"),
         excitation_infeasible=sum(1 for r in records if r.get("excitation") and not r.get("feasible")),
-        step_seconds=float(np.median(seconds)), model_v_app=float(cost(ctl.model.theta)), records=records)
+        step_seconds=float(np.median(seconds)), model_v_app=float(cost(ctl.model.theta)),
+        max_state_error=np.max(np.abs(err), axis=0), records=records)
