@@ -101,7 +101,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from idmpc._output import RunFolder
     from idmpc._provenance import provenance
     from idmpc.scenario import design_experiment, load_scenario, write_outputs
 
@@ -121,19 +120,16 @@ def run(args) -> int:
 
     check_design_resources(scenario, runs=runs, jobs=args.jobs, max_memory=args.max_memory)
     out = Path(args.out or f"results/{scenario.name}")
-    with RunFolder(out) as folder:
-        jobs = resolve_jobs(args)
-        try:
-            result = design_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
-                                       checkpoint_dir=out, resume=args.resume)
-        except Interrupted as exc:
-            exc.hint = (f"finished Monte Carlo chunks are kept in {out}; rerun with --resume to continue"
-                        if (out / "validation.jsonl").exists() or (out / "hessian.jsonl").exists()
-                        else "nothing to resume")
-            raise
-        written = write_outputs(result, out, figures=not args.no_figures, jobs=jobs,
-                                provenance=provenance(overrides=overrides, seed=seed, runs=runs))
-        folder.finish(written)
+
+    def design(jobs):
+        return design_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
+                                 checkpoint_dir=out, resume=args.resume)
+
+    def write(result, jobs):
+        return write_outputs(result, out, figures=not args.no_figures, jobs=jobs,
+                             provenance=provenance(overrides=overrides, seed=seed, runs=runs))
+
+    result = _run_in_folder(out, args, design, write)
     d, v = result.design, result.validation
     white = (f" vs white {d.white_noise_power:.4g} (ratio {d.power_ratio:.3g})"
              if d.white_noise_power is not None and d.power_ratio is not None else "")
@@ -166,25 +162,40 @@ def run(args) -> int:
     return 0
 
 
+def _run_in_folder(out: Path, args, run, write):
+    """Run a design into the results folder ``out``: ``run(jobs)`` → result, ``write(result,
+    jobs)`` → the files written; the folder is locked meanwhile and finished atomically. An
+    interruption says whether finished Monte Carlo chunks can be resumed."""
+    from idmpc._output import RunFolder
+
+    with RunFolder(out) as folder:
+        jobs = resolve_jobs(args)
+        try:
+            result = run(jobs)
+        except Interrupted as exc:
+            exc.hint = (f"finished Monte Carlo chunks are kept in {out}; rerun with --resume to continue"
+                        if (out / "validation.jsonl").exists() or (out / "hessian.jsonl").exists()
+                        else "nothing to resume")
+            raise
+        folder.finish(write(result, jobs))
+    return result
+
+
 def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
     """``idmpc design`` of a plant-design scenario (a nonlinear plant under its own MPC)."""
-    from idmpc._output import RunFolder
     from idmpc._provenance import provenance
     from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs
 
     out = Path(args.out or f"results/{scenario.name}")
-    with RunFolder(out) as folder:
-        jobs = resolve_jobs(args)
-        try:
-            result = design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
-                                             checkpoint_dir=out, resume=args.resume)
-        except Interrupted as exc:
-            exc.hint = (f"finished Monte Carlo chunks are kept in {out}; rerun with --resume to continue"
-                        if (out / "validation.jsonl").exists() else "nothing to resume")
-            raise
-        written = write_plant_outputs(result, out, figures=not args.no_figures,
-                                      provenance=provenance(overrides=overrides, seed=seed, runs=runs))
-        folder.finish(written)
+    def design(jobs):
+        return design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
+                                       checkpoint_dir=out, resume=args.resume)
+
+    def write(result, jobs):
+        return write_plant_outputs(result, out, figures=not args.no_figures,
+                                   provenance=provenance(overrides=overrides, seed=seed, runs=runs))
+
+    result = _run_in_folder(out, args, design, write)
     d, v = result.design, result.validation
     what = d.power_key.replace("_", " ")
     ref = d.reference.get("prbs", {})
