@@ -14,16 +14,14 @@ TH_OFF = np.array([1.2, 0.8, 1.2])            # the first model: J, Jr, k 20 % o
 
 @pytest.fixture(scope="module")
 def pendulum():
-    """The built-in mpcx-nonlinear scenario's model at the truth, its MPC settings, and a
-    requirement of the scale the scenario computes (R in units of Σ ψᵀ diag(1/σ²) ψ)."""
+    """The built-in mpcx-nonlinear scenario, its model at the truth (with the predictor's
+    feedback) and its MPC settings."""
     from idmpc.scenario.mpc import _controller
     from idmpc.scenario.mpcx import load
 
     sc = load("mpcx-nonlinear")
     model = sc.build_model()
     settings = _controller(sc.mpc_scenario(), "slmpc")[1].settings
-    # a requirement a few hundred samples of small excitation meet: R = diag of a typical
-    # window's information at the truth, which the test then asks the MPC to deliver
     return sc, model, settings
 
 

@@ -165,13 +165,19 @@ def excitation_figure(path, scenario, result, on, off):
     ax.plot([], [], "k:", lw=0.8, label="input bounds")
     ax.set_ylabel("u")
     ax.legend(fontsize=7, loc="upper right")
-    ax = axes[2]
+    return _finish_excitation(fig, axes, path, scenario, result, on, off)
+
+
+def _finish_excitation(fig, axes, path, scenario, result, on, off):
+    """The last panel of an excitation figure (the true V_app of each re-identified model
+    against 1/γ), the warm-up's end marked, the title with the tracking costs; saved."""
+    ax = axes[-1]
     for run, color, label in ((off, "C7", "no excitation"), (on, "C0", "with excitation")):
-        if run.estimates:
-            ax.semilogy([e["k"] for e in run.estimates], [e["v_app"] for e in run.estimates], "o-",
-                        color=color, label=f"V_app(θ̂), {label}")
+        pts = [(e["k"], e["v_app"]) for e in run.estimates if "v_app" in e]
+        if pts:
+            ax.semilogy(*zip(*pts, strict=True), "o-", color=color, label=f"V_app(θ̂), {label}")
     ax.axhline(1.0 / scenario.application.gamma, color="C3", lw=1, label="1/γ (good enough below)")
-    ax.set_ylabel("true V_app of the re-identified model")
+    ax.set_ylabel("true V_app of the re-identified model", fontsize=7)
     ax.set_xlabel("samples since the operation started (the warm-up before 0)")
     ax.legend(fontsize=7, loc="upper right")
     for a in axes:
@@ -210,19 +216,4 @@ def plant_excitation_figure(path, scenario, result, on, off):
         ax.plot(t, off.u[:, j], lw=0.7, color="C7")
         ax.plot(t, on.u[:, j], lw=0.7, color="C1")
         ax.set_ylabel(plant.inputs[j], fontsize=7)
-    ax = axes[-1]
-    for run, color, label in ((off, "C7", "no excitation"), (on, "C0", "with excitation")):
-        pts = [(e["k"], e["v_app"]) for e in run.estimates if "v_app" in e]
-        if pts:
-            ax.semilogy(*zip(*pts, strict=True), "o-", color=color, label=f"V_app(θ̂), {label}")
-    ax.axhline(1.0 / scenario.application.gamma, color="C3", lw=1, label="1/γ (good enough below)")
-    ax.set_ylabel("true V_app", fontsize=7)
-    ax.set_xlabel("samples since the operation started (the warm-up before 0)")
-    ax.legend(fontsize=7, loc="upper right")
-    for a in axes:
-        a.axvline(0, color="0.6", lw=0.8)
-    ex = result["excitation"]
-    fig.suptitle(f"{scenario.name}: tracking cost {ex['tracking_cost']:.3g} with excitation, "
-                 f"{ex['tracking_cost_without']:.3g} without", fontsize=9)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish_excitation(fig, axes, path, scenario, result, on, off)

@@ -40,21 +40,9 @@ __all__ = ["ad_hessian"]
 
 
 def _supported(settings) -> None:
-    s = settings
-    why = []
-    if s.output_weight is not None:
-        why.append("an output cost")
-    if s.rate_weight is not None and np.any(np.asarray(s.rate_weight, float) != 0):
-        why.append("a rate weight")
-    if s.du_bounds is not None:
-        why.append("rate bounds")
-    if s.x_bounds is not None or s.constraints is not None or s.terminal_bounds is not None \
-            or getattr(s, "output_bounds", None) is not None:
-        why.append("state, output or general constraints")
-    if s.iterations != 1:
-        why.append(f"{s.iterations} SQP iterations per sample")
-    if s.linearization != "trajectory" or s.discretization != "rk4":
-        why.append(f"linearization {s.linearization!r} / discretization {s.discretization!r}")
+    from idmpc.nmpc.problem import beyond_condensed
+
+    why = beyond_condensed(settings)
     if why:
         raise UnsupportedError("the automatic-differentiation V''_app does not cover " + ", ".join(why)
                                + "; use hessian.method = 'central' or 'richardson'", field="hessian.method")

@@ -441,13 +441,14 @@ def plan_with_requirement(H, g, lo, hi, shifted, L, information, residual, *, ro
     if U_track is None:
         rec.update(feasible=False)
         return None, rec
-    w, V = whitened(L, information(U_track))
-    if w[0] >= 1 - tol:                       # tracking alone meets the requirement
-        rec["lambda_min"] = float(w[0])
+    wt, Vt = whitened(L, information(U_track))
+    if wt[0] >= 1 - tol:                       # tracking alone meets the requirement
+        rec["lambda_min"] = float(wt[0])
         return U_track, rec
+    short = Vt[:, wt < 1 - tol]                # the tracking plan's deficient directions
     U0 = U_track if shifted is None else np.clip(shifted, lo, hi)
-    cuts = _cuts(L, residual, U0, U_track, V[:, w < 1 - tol], lo, hi)
-    best, last = None, (U_track, float(w[0]), None)
+    cuts = _cuts(L, residual, U0, U_track, short, lo, hi)
+    best, last = None, (U_track, float(wt[0]), None)
 
     def cost(U):
         return 0.5 * float(U @ H @ U) + float(g @ U)
@@ -467,8 +468,7 @@ def plan_with_requirement(H, g, lo, hi, shifted, L, information, residual, *, ro
                 best = (U, lam, slack)
             if lam <= 1 + overshoot:
                 break
-            wt, Vt = whitened(L, information(U_track))
-            cuts = _cuts(L, residual, U, U_track, Vt[:, wt < 1 - tol], lo, hi)
+            cuts = _cuts(L, residual, U, U_track, short, lo, hi)
             continue
         if slack is not None and slack > 1e-7:    # as much as the bounds allow
             break

@@ -45,24 +45,6 @@ from idmpc.errors import InputError, UnsupportedError
 __all__ = ["PlantExcitationMPC", "window_information"]
 
 
-def _unsupported(settings) -> list[str]:
-    """What the condensed excitation MPC leaves out of the plant's MPC problem."""
-    s = settings
-    why = []
-    if s.output_weight is not None:
-        why.append("an output cost")
-    if s.rate_weight is not None and np.any(np.asarray(s.rate_weight, float) != 0):
-        why.append("a rate weight")
-    if s.du_bounds is not None:
-        why.append("rate bounds")
-    if s.x_bounds is not None or s.constraints is not None or s.terminal_bounds is not None \
-            or getattr(s, "output_bounds", None) is not None:
-        why.append("state, output or general constraints")
-    if s.linearization != "trajectory" or s.discretization != "rk4":
-        why.append(f"linearization {s.linearization!r} / discretization {s.discretization!r}")
-    return why
-
-
 class _Functions:
     """CasADi functions of one model structure (θ symbolic: a new θ̂ needs no rebuild)."""
 
@@ -253,7 +235,9 @@ class PlantExcitationMPC:
 
     def __post_init__(self):
         s = self.settings
-        why = _unsupported(s)
+        from idmpc.nmpc.problem import beyond_condensed
+
+        why = beyond_condensed(s)
         if why:
             raise UnsupportedError("the excitation MPC does not cover " + ", ".join(why)
                                    + " of the plant's MPC", field="mpc")
@@ -313,7 +297,7 @@ class PlantExcitationMPC:
         elif not hasattr(self, "_hx"):
             self._hx, self._hu = [], []
         self._plan = None
-        self._memo = self._past_info = self._pred = self._inc = None
+        self._memo = self._pred = self._inc = None
 
     # ------------------------------------------------------------- information
     def _z(self, x) -> np.ndarray:
@@ -475,5 +459,5 @@ class PlantExcitationMPC:
         keep = max(self.window - self.T, 1)          # only the window's past is ever read
         if len(self._hx) > keep:
             del self._hx[:-keep], self._hu[:-keep]
-        self._memo = self._past_info = self._pred = None
+        self._memo = self._pred = None
         return u

@@ -189,6 +189,28 @@ class MPCProblem:
         return c
 
 
+def beyond_condensed(settings) -> list[str]:
+    """What a plant's MPC settings hold beyond the condensed, input-bounded QP of one SQP
+    iteration along the trajectory with RK4 (the problem automatic differentiation through
+    the closed loop and the excitation MPC cover): empty when nothing is."""
+    s = settings
+    why = []
+    if s.output_weight is not None:
+        why.append("an output cost")
+    if s.rate_weight is not None and np.any(np.asarray(s.rate_weight, float) != 0):
+        why.append("a rate weight")
+    if s.du_bounds is not None:
+        why.append("rate bounds")
+    if s.x_bounds is not None or s.constraints is not None or s.terminal_bounds is not None \
+            or getattr(s, "output_bounds", None) is not None:
+        why.append("state, output or general constraints")
+    if s.iterations != 1:
+        why.append(f"{s.iterations} SQP iterations per sample")
+    if s.linearization != "trajectory" or s.discretization != "rk4":
+        why.append(f"linearization {s.linearization!r} / discretization {s.discretization!r}")
+    return why
+
+
 def _finite_sides(lower, upper) -> np.ndarray:
     """Indices where a (lower, upper) pair of bound vectors has a finite side."""
     if lower is None:

@@ -32,7 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
-from idmpc.scenario.plant_design import PlantModelSpec, build_plant_model
+from idmpc.scenario.mpcx import MPCXValidationSpec
+from idmpc.scenario.plant_design import PlantModelSpec, build_plant, build_plant_model, check_plant_model
 from idmpc.scenario.schema import ScenarioError, _check_fields, _fail, check_name
 
 __all__ = ["MPCXPlantScenario", "run_mpcx_plant"]
@@ -126,18 +127,6 @@ class PlantOperationSpec:
 
 
 @dataclass(frozen=True)
-class PlantMPCXValidationSpec:
-    """[validation]: the Monte Carlo."""
-
-    runs: int = 20
-
-    def __post_init__(self):
-        _check_fields(self, "validation")
-        if self.runs < 0 or self.runs == 1:
-            _fail("validation.runs", f"must be 0 or ≥ 2, got {self.runs}")
-
-
-@dataclass(frozen=True)
 class MPCXPlantScenario:
     """An MPC-with-excitation scenario of a nonlinear plant (see the module docstring)."""
 
@@ -153,7 +142,7 @@ class MPCXPlantScenario:
     application: PlantMPCXApplicationSpec = field(default_factory=PlantMPCXApplicationSpec)
     excitation: PlantExcitationSpec = field(default_factory=PlantExcitationSpec)
     operation: PlantOperationSpec = field(default_factory=PlantOperationSpec)
-    validation: PlantMPCXValidationSpec = field(default_factory=PlantMPCXValidationSpec)
+    validation: MPCXValidationSpec = field(default_factory=lambda: MPCXValidationSpec(runs=20))
 
     def __post_init__(self):
         check_name(self.name)
@@ -162,12 +151,8 @@ class MPCXPlantScenario:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             _fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
         plant = self.build_plant()
-        n, m = plant.n, plant.m
         mo, ex, op = self.model, self.excitation, self.operation
-        unknown = [p for p in mo.free if p not in plant.parameters]
-        if unknown:
-            _fail("model.free", f"plant {plant.name!r} has no parameter {unknown[0]!r} (its parameters: "
-                  f"{', '.join(plant.parameters)})")
+        check_plant_model(plant, mo, ex, "excitation")
         if not mo.noise_std:
             _fail("model.noise_std", "is required: the measurements' noise standard deviations [their units] "
                   "set the information's scale and the simulated noise")
@@ -178,16 +163,9 @@ class MPCXPlantScenario:
         for name, v in zip(mo.free, th, strict=True):
             if float(plant.parameters[name]) > 0 and not v > 0:
                 _fail("initial.theta", f"{name} is a positive parameter: θ̂₀ must be > 0, got {v}")
-        for fname, vec, size in (("excitation.x_op", ex.x_op, n), ("operation.x0", op.x0, n)):
-            if vec and len(vec) != size:
-                _fail(fname, f"must have {size} entries (states {', '.join(plant.states)}), got {len(vec)}")
-        if ex.feedback == "lqr":
-            if len(ex.feedback_state_weight) != n:
-                _fail("excitation.feedback_state_weight", f"must have {n} entries, got "
-                      f"{len(ex.feedback_state_weight)}")
-            if len(ex.feedback_input_weight) != m:
-                _fail("excitation.feedback_input_weight", f"must have {m} entries, got "
-                      f"{len(ex.feedback_input_weight)}")
+        if op.x0 and len(op.x0) != plant.n:
+            _fail("operation.x0", f"must have {plant.n} entries (states {', '.join(plant.states)}), got "
+                  f"{len(op.x0)}")
         if ex.window <= self.mpc.horizon:
             _fail("excitation.window", f"must exceed mpc.horizon = {self.mpc.horizon} (the window holds the "
                   f"plan and a past), got {ex.window}")
@@ -196,12 +174,7 @@ class MPCXPlantScenario:
                   f"window of operating data before the first re-identification), got {op.steps}")
 
     def build_plant(self):
-        from idmpc.plants import PLANTS, get_plant
-
-        try:
-            return get_plant(self.plant.name, **self.plant.parameters)
-        except ValueError as exc:
-            _fail("plant.name" if self.plant.name not in PLANTS else "plant.parameters", str(exc))
+        return build_plant(self.plant)
 
     def mpc_scenario(self) -> MPCScenario:
         """The plant's MPC as an MPC scenario (its controller is built the same way)."""
@@ -379,7 +352,7 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
     import time
 
     from idmpc.control.excitation import requirement_for
-    from idmpc.control.plant_excitation import _unsupported
+    from idmpc.nmpc.problem import beyond_condensed
     from idmpc.parallel import parallel_map
     from idmpc.scenario.mpc import _controller
     from idmpc.scenario.pipeline import _phase
@@ -392,9 +365,10 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
     truth_model = s.build_model()
     _, ctrl = _controller(s.mpc_scenario(), "slmpc")
     settings = ctrl.settings
-    why = _unsupported(settings)
+    why = beyond_condensed(settings)
     if why:
-        raise ScenarioError("mpc: the excitation MPC does not cover " + ", ".join(why) + "; remove them",
+        raise ScenarioError("mpc: the excitation MPC does not cover " + ", ".join(why) + " (it runs one "
+                            "iteration along the trajectory, RK4, input bounds only); change those settings",
                             field="mpc")
     initial = truth_model.with_theta(np.asarray(s.initial.theta, float))
     _phase(progress, "V_app: the plant's MPC closed loop, compiled …")

@@ -185,23 +185,8 @@ class PlantDesignScenario:
             _fail("kind", f"must be 'plant-design', got {self.kind!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             _fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
-        plant = self.build_plant()
-        n, m = plant.n, plant.m
-        unknown = [p for p in self.model.free if p not in plant.parameters]
-        if unknown:
-            _fail("model.free", f"plant {plant.name!r} has no parameter {unknown[0]!r} (its parameters: "
-                  f"{', '.join(plant.parameters)})")
         ex = self.experiment
-        if ex.x_op and len(ex.x_op) != n:
-            _fail("experiment.x_op", f"must have {n} entries (states {', '.join(plant.states)}), got "
-                  f"{len(ex.x_op)}")
-        if ex.feedback == "lqr":
-            if len(ex.feedback_state_weight) != n:
-                _fail("experiment.feedback_state_weight", f"must have {n} entries, got "
-                      f"{len(ex.feedback_state_weight)}")
-            if len(ex.feedback_input_weight) != m:
-                _fail("experiment.feedback_input_weight", f"must have {m} entries, got "
-                      f"{len(ex.feedback_input_weight)}")
+        check_plant_model(self.build_plant(), self.model, ex, "experiment")
         if abs(self.mpc.Ts - ex.Ts) > 1e-12:
             _fail("experiment.Ts", f"must equal mpc.Ts = {self.mpc.Ts} (the MPC's sample time is the "
                   "identified model's), got {ex.Ts}")
@@ -211,12 +196,7 @@ class PlantDesignScenario:
             _fail("design.length", f"must be ≤ experiment.N = {ex.N}, got {self.design.length}")
 
     def build_plant(self):
-        from idmpc.plants import PLANTS, get_plant
-
-        try:
-            return get_plant(self.plant.name, **self.plant.parameters)
-        except ValueError as exc:
-            _fail("plant.name" if self.plant.name not in PLANTS else "plant.parameters", str(exc))
+        return build_plant(self.plant)
 
     def mpc_scenario(self) -> MPCScenario:
         """The application's MPC as an MPC scenario (its controller is built the same way)."""
@@ -234,6 +214,36 @@ class PlantDesignScenario:
         if used_only:
             out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
         return out
+
+
+def build_plant(spec: PlantSpec):
+    """The built-in plant of a scenario's [plant] table (a ScenarioError names the field)."""
+    from idmpc.plants import PLANTS, get_plant
+
+    try:
+        return get_plant(spec.name, **spec.parameters)
+    except ValueError as exc:
+        _fail("plant.name" if spec.name not in PLANTS else "plant.parameters", str(exc))
+
+
+def check_plant_model(plant, mo: PlantModelSpec, table, where: str) -> None:
+    """[model]'s free parameters against the plant, and the operating point and LQR weights of
+    ``table`` (the scenario's [experiment] or [excitation], named ``where``) against its sizes."""
+    n, m = plant.n, plant.m
+    unknown = [p for p in mo.free if p not in plant.parameters]
+    if unknown:
+        _fail("model.free", f"plant {plant.name!r} has no parameter {unknown[0]!r} (its parameters: "
+              f"{', '.join(plant.parameters)})")
+    if table.x_op and len(table.x_op) != n:
+        _fail(f"{where}.x_op", f"must have {n} entries (states {', '.join(plant.states)}), got "
+              f"{len(table.x_op)}")
+    if table.feedback == "lqr":
+        if len(table.feedback_state_weight) != n:
+            _fail(f"{where}.feedback_state_weight", f"must have {n} entries, got "
+                  f"{len(table.feedback_state_weight)}")
+        if len(table.feedback_input_weight) != m:
+            _fail(f"{where}.feedback_input_weight", f"must have {m} entries, got "
+                  f"{len(table.feedback_input_weight)}")
 
 
 def build_plant_model(plant, mo: PlantModelSpec, Ts: float, *, x_op, feedback: str, state_weight,
