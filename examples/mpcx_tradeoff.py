@@ -12,15 +12,16 @@ import sys
 
 import numpy as np
 
-from idmpc.scenario.mpcx import _application, _separate_experiment, load
+from idmpc.scenario.kinds import load_any as load
 from idmpc.sim.excitation_loop import run_excitation_loop
+from idmpc.studies.mpcx import _application, _separate_experiment
 
 
 def main(runs: int = 20) -> list[dict]:
     rows = []
     for window in (100, 200, 300):
         for kappa in (1.0, 1.5):
-            s = load("mpcx-linear", {"mpc.window": window, "application.kappa": kappa,
+            s = load("mpcx-linear", overrides={"mpc.window": window, "application.kappa": kappa,
                                      "operation.steps": 150 + window, "validation.runs": 0})
             truth, initial, cost, _, R, _ = _application(s)
             ok, first_cost = [], []

@@ -116,8 +116,8 @@ def test_a_design_with_no_application_keeps_its_variance_bound(tmp_path):
         '[[design.constraints]]\nkind = "variance"\nbound = 0.01\n', ""))
     assert main(["design", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "bad")]) == 2
     # and an estimate cannot be checked against an application that does not exist
-    from idmpc.application.check import check_against_scenario
-    from idmpc.scenario.schema import parse_scenario
+    from idmpc.scenario.kinds import parse_scenario
+    from idmpc.studies.check import check_against_scenario
 
     est = idmpc.identify(idmpc.output_error([0.5, 0.3], [-1.2, 0.5]), idmpc.IOData(
         np.random.default_rng(0).standard_normal(200), np.random.default_rng(1).standard_normal(200)))

@@ -494,7 +494,7 @@ API_CASES = [
      else __import__("idmpc.plants", fromlist=["get_plant"]).get_plant("cart_pole", mass=1.0), InputError,
      "mass"),
     ("api-seed-negative", lambda: idmpc.white_noise(10, 1.0, seed=-1), InputError, "seed"),
-    ("api-design-runs-one", lambda: __import__("idmpc.scenario", fromlist=["x"]).design_experiment(
+    ("api-design-runs-one", lambda: __import__("idmpc.studies", fromlist=["x"]).design_experiment(
         "fir-mpc-unconstrained", runs=1), InputError, "runs"),
     ("api-steps-zero", lambda: __import__("idmpc.sim.nonlinear", fromlist=["x"]).simulate_mpc(
         _controller().plant, _controller(), [np.pi, 0, 0, 0], 0), InputError, "steps"),

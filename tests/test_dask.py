@@ -8,7 +8,8 @@ distributed = pytest.importorskip("dask.distributed")
 from idmpc.application import ApplicationCost, central_difference_hessian  # noqa: E402
 from idmpc.control import MPCSettings  # noqa: E402
 from idmpc.models import fir  # noqa: E402
-from idmpc.scenario import design_experiment, parse_scenario  # noqa: E402
+from idmpc.scenario import parse_scenario  # noqa: E402
+from idmpc.studies import design_experiment  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -38,8 +38,9 @@ def test_pendulum_balances_from_its_two_angles():
     """pendulum-balance with only θp and θr measured (σ = 1e-3 rad): upright at the end and
     a closed-loop cost within 5 % of full-state feedback with the same noise on every
     state; the estimates follow the true state (RMSE of the angles below 2σ)."""
-    from idmpc.scenario.mpc import _controller, load_mpc_scenario
+    from idmpc.scenario.kinds import load_mpc_scenario
     from idmpc.sim.nonlinear import simulate_mpc
+    from idmpc.studies.mpc import build_controller as _controller
 
     sc = load_mpc_scenario("pendulum-balance")
     plant, ctrl = _controller(sc, "slmpc", "auto")
@@ -115,8 +116,9 @@ def test_arm_reaches_from_its_tip_position_alone():
     forces on the joint rates: the EKF linearizes h at each prediction; the arm reaches its
     target, within 5 % of the full-state cost, and the joint-angle estimates stay within
     a few mm-equivalents."""
-    from idmpc.scenario.mpc import _controller, load_mpc_scenario
+    from idmpc.scenario.kinds import load_mpc_scenario
     from idmpc.sim.nonlinear import simulate_mpc
+    from idmpc.studies.mpc import build_controller as _controller
 
     sc = load_mpc_scenario("arm-reach")
     plant, ctrl = _controller(sc, "slmpc", "auto")

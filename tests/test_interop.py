@@ -5,8 +5,8 @@ import pytest
 import scipy.signal as ss
 
 import idmpc
-from idmpc.control.feedback import LinearFeedback, as_feedback
 from idmpc.errors import InputError, InputTypeError, UnsupportedError
+from idmpc.models.feedback import LinearFeedback, as_feedback
 from idmpc.models.interop import as_model, from_control, from_scipy
 
 control = pytest.importorskip("control")

@@ -249,7 +249,8 @@ def test_infeasible_rate_bound_from_the_previous_input_is_reported():
 # ---------------------------------------------------------------- the compiled step
 @pytest.fixture(scope="module")
 def pendulum():
-    from idmpc.scenario.mpc import _controller, load_mpc_scenario
+    from idmpc.scenario.kinds import load_mpc_scenario
+    from idmpc.studies.mpc import build_controller as _controller
 
     return load_mpc_scenario, _controller
 
@@ -350,7 +351,7 @@ def test_kernel_closed_loop_equals_osqp_engine(pendulum):
 @pytest.mark.parametrize("engine", ["kernel", "osqp"])
 def test_swingup_is_caught_for_perturbed_starts(pendulum, engine):
     """The swing-up is chaotic in the start; success, not cost, must be robust (k = 3…12)."""
-    from idmpc.scenario.mpc import run_mpc
+    from idmpc.studies.mpc import run_mpc
 
     load, _ = pendulum
     caught = 0
@@ -358,8 +359,8 @@ def test_swingup_is_caught_for_perturbed_starts(pendulum, engine):
         sc = load("pendulum-swingup", overrides={"task.x0": [10.0**-k, 0.0, 0.0, 0.0],
                                                   "mpc.engine": engine})
         res = run_mpc(sc)
-        assert res["engine"] == engine
-        caught += bool(res["goal_reached"])
+        assert res.summary["engine"] == engine
+        caught += bool(res.summary["goal_reached"])
     assert caught >= 9
 
 
@@ -428,12 +429,12 @@ def test_quadratic_soft_state_bounds_run_on_the_kernel_as_on_osqp(pendulum):
     assert abs(r_k.closed_loop_cost / r_o.closed_loop_cost - 1) < 1e-4
     assert np.all(np.abs(r_k.x[:, :2] - r_o.x[:, :2]) <= 1e-3)
     assert ker.stats["fallbacks"] == 0 and ker.stats["capped"] == 0
-    from idmpc.scenario.mpc import run_mpc
+    from idmpc.studies.mpc import run_mpc
 
     res = run_mpc(sc)                     # the result reports the excess over the soft bounds
-    xr = res["_run"].x
-    assert res["max_state_bound_violation"][1] == pytest.approx(max(xr[:, 1].max() - 1.0, -1.0 - xr[:, 1].min()))
-    assert res["max_state_bound_violation"][1] > 0.5 and res["max_state_bound_violation"][0] == 0.0
+    xr = res.run.x
+    assert res.summary["max_state_bound_violation"][1] == pytest.approx(max(xr[:, 1].max() - 1.0, -1.0 - xr[:, 1].min()))
+    assert res.summary["max_state_bound_violation"][1] > 0.5 and res.summary["max_state_bound_violation"][0] == 0.0
 
 
 @pytest.mark.parametrize("name, steps", [("pendulum-swingup", 150), ("arm-track", 120)])
@@ -509,7 +510,7 @@ def test_auto_runs_every_state_bound_on_the_kernel_and_says_how(pendulum, cart):
     point); the quadratic penalty its active set; the controller says which. (The cart's
     and the pendulum's compiled modules of the other tests: no compile here.)"""
     from idmpc.bench.cart import cart_on_track, cart_settings
-    from idmpc.nmpc.kernel import make_controller
+    from idmpc.nmpc.engines import make_controller
 
     for pen in ("exact", "hard"):
         c = make_controller(cart_on_track(), cart_settings(pen))
@@ -524,7 +525,7 @@ def test_auto_runs_every_state_bound_on_the_kernel_and_says_how(pendulum, cart):
 def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
     code = (
         "import warnings, numpy as np\n"
-        "from idmpc.scenario.mpc import load_mpc_scenario, _controller\n"
+        "from idmpc.scenario.kinds import load_mpc_scenario\nfrom idmpc.studies.mpc import build_controller as _controller\n"
         "from idmpc.qp.riccati import solve_lq\n"
         "assert not hasattr(solve_lq, 'py_func')   # plain Python\n"
         "with warnings.catch_warnings(record=True) as w:\n"
@@ -574,7 +575,7 @@ def test_parameter_sets_of_one_plant_share_one_compiled_kernel():
 def cart():
     """The cart on a ±0.5 m track written as a user writes a plant, and its kernel."""
     from idmpc.bench.cart import cart_on_track, cart_settings
-    from idmpc.nmpc.kernel import make_controller
+    from idmpc.nmpc.engines import make_controller
 
     plant, s = cart_on_track(), cart_settings()
     ctrl = make_controller(plant, s)

@@ -9,8 +9,8 @@ from idmpc.errors import DimensionError, NotFiniteError
 from idmpc.nmpc import SLMPC, IpoptMPC, Linearizer, NMPCSettings, rk4_function
 from idmpc.plants import Plant, cart_pole, reaction_wheel_pendulum, two_link_arm
 from idmpc.qp import kkt_residuals
-from idmpc.scenario.mpc import run_mpc
 from idmpc.sim.nonlinear import simulate_mpc
+from idmpc.studies.mpc import run_mpc
 
 UP = np.array([np.pi, 0.0, 0.0, 0.0])
 
@@ -123,19 +123,19 @@ def test_each_qp_solution_satisfies_kkt(dth, dw, wr, k):
 def test_tasks_pendulum_balance_meets_the_reference_cost():
     slm = run_mpc("pendulum-balance")
     ref = run_mpc("pendulum-balance", method="nmpc")
-    assert slm["goal_reached"] and ref["goal_reached"]
-    assert slm["max_constraint_violation"] <= 1e-9 and slm["qp_failures"] == 0
-    assert abs(slm["closed_loop_cost"] / ref["closed_loop_cost"] - 1) < 0.01
+    assert slm.summary["goal_reached"] and ref.summary["goal_reached"]
+    assert slm.summary["max_constraint_violation"] <= 1e-9 and slm.summary["qp_failures"] == 0
+    assert abs(slm.summary["closed_loop_cost"] / ref.summary["closed_loop_cost"] - 1) < 0.01
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["pendulum-swingup", "arm-reach", "arm-track"])
 def test_tasks_reach_their_goals(name):
     slm = run_mpc(name)
-    assert slm["goal_reached"] and slm["max_constraint_violation"] <= 1e-9
+    assert slm.summary["goal_reached"] and slm.summary["max_constraint_violation"] <= 1e-9
     if name.startswith("arm"):
         ref = run_mpc(name, method="nmpc")
-        assert abs(slm["closed_loop_cost"] / ref["closed_loop_cost"] - 1) < 0.05
+        assert abs(slm.summary["closed_loop_cost"] / ref.summary["closed_loop_cost"] - 1) < 0.05
 
 
 def test_model_mismatch_and_noise_still_balance():
@@ -219,9 +219,9 @@ def test_the_wheel_limited_swingup_holds_its_hard_wheel_speed_bound():
     |ω_r| ≤ 1000 rad/s, hard, on the compiled interior point: the goal is reached and the
     true wheel speed stays inside the bound to 1e-6 at every sample."""
     res = run_mpc("pendulum-swingup-wheel-limit")
-    assert res["engine"] == "kernel" and "interior point" in res["engine_note"]
-    assert res["goal_reached"] and res["softened_steps"] == 0
-    w = res["_run"].x[:, 3]
+    assert res.summary["engine"] == "kernel" and "interior point" in res.summary["engine_note"]
+    assert res.summary["goal_reached"] and res.summary["softened_steps"] == 0
+    w = res.run.x[:, 3]
     assert np.max(np.abs(w)) <= 1000.0 + 1e-6 and np.max(np.abs(w)) >= 1000.0 - 1.0   # held, and active
 
 
@@ -235,16 +235,16 @@ def test_the_lti_variant_relinearizes_where_it_strays_and_swings_up(engine):
     (1 %), and the balance near upright keeps the LTI model on most samples."""
     full = run_mpc("pendulum-swingup", engine=engine)
     lti = run_mpc("pendulum-swingup", method="slmpc-lti", engine=engine)
-    assert lti["goal_reached"] and 0 < lti["relinearized_steps"] < lti["steps_done"]
-    assert lti["closed_loop_cost"] == pytest.approx(full["closed_loop_cost"], rel=0.01)
+    assert lti.summary["goal_reached"] and 0 < lti.summary["relinearized_steps"] < lti.summary["steps_done"]
+    assert lti.summary["closed_loop_cost"] == pytest.approx(full.summary["closed_loop_cost"], rel=0.01)
     if engine == "kernel":    # the variant as it was (inf: never re-linearize) fails, silently
-        from idmpc.scenario.mpc import load_mpc_scenario
+        from idmpc.scenario.kinds import load_mpc_scenario
 
         bare = run_mpc(load_mpc_scenario("pendulum-swingup", overrides={"mpc.lti_tolerance": float("inf")}),
                        method="slmpc-lti", engine=engine)
-        assert not bare["goal_reached"] and bare["relinearized_steps"] == 0
+        assert not bare.summary["goal_reached"] and bare.summary["relinearized_steps"] == 0
         near = run_mpc("pendulum-balance", method="slmpc-lti", engine=engine)
-        assert near["goal_reached"] and near["relinearized_steps"] < 0.1 * near["steps_done"]
+        assert near.summary["goal_reached"] and near.summary["relinearized_steps"] < 0.1 * near.summary["steps_done"]
 
 
 def test_the_compiled_lti_check_is_the_casadi_rollout():

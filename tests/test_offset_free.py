@@ -48,8 +48,8 @@ def test_the_augmented_model():
 
 
 def test_scenario_keys_and_their_errors():
-    from idmpc.scenario.mpc import load_mpc_scenario
-    from idmpc.scenario.schema import ScenarioError
+    from idmpc.scenario.base import ScenarioError
+    from idmpc.scenario.kinds import load_mpc_scenario
 
     base = {"estimator.kind": "ekf", "estimator.measured": ["theta_p", "theta_r"],
             "simulation.measurement_noise": [1e-3, 1e-3]}

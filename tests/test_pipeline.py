@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from idmpc.cli import main
-from idmpc.scenario import ScenarioError, builtin_scenarios, design_experiment, load_scenario, parse_scenario
+from idmpc.scenario import ScenarioError, builtin_scenarios, load_scenario, parse_scenario
+from idmpc.studies import design_experiment
 
 FAST = {"name": "fast", "seed": 3,
         "model": {"structure": "fir", "b": [1.0, 0.5], "lambda0": 0.5},
@@ -36,7 +37,7 @@ def test_every_builtin_scenario_parses_and_builds():
     import tomllib
 
     from idmpc.scenario import builtin_path
-    from idmpc.scenario.mpc import load_mpc_scenario
+    from idmpc.scenario.kinds import load_mpc_scenario
 
     for name in names:
         kind = tomllib.loads(builtin_path(name).read_text()).get("kind", "design")
@@ -46,7 +47,7 @@ def test_every_builtin_scenario_parses_and_builds():
                 load_scenario(name)
             continue
         if kind == "mpcx":
-            from idmpc.scenario.mpcx import load
+            from idmpc.scenario.kinds import load_any as load
 
             assert load(name).description
             with pytest.raises(ScenarioError, match="run it with idmpc mpc"):

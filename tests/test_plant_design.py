@@ -150,7 +150,7 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
     import sys
 
     code = ("import sys, json, numpy as np\n"
-            "from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs\n"
+            "from idmpc.studies.plant_design import design_plant_experiment, write_plant_outputs\n"
             "r = design_plant_experiment('pendulum-balance-id', runs=40, jobs=int(sys.argv[1]), "
             "overrides=json.loads(sys.argv[2]))\n"
             "np.savez(sys.argv[3], H=r.hessian_matrix, u=r.design.excitation, est=r.validation.estimates)\n"

@@ -16,8 +16,8 @@ TH_OFF = np.array([1.2, 0.8, 1.2])            # the first model: J, Jr, k 20 % o
 def pendulum():
     """The built-in mpcx-nonlinear scenario, its model at the truth (with the predictor's
     feedback) and its MPC settings."""
-    from idmpc.scenario.mpc import _controller
-    from idmpc.scenario.mpcx import load
+    from idmpc.scenario.kinds import load_any as load
+    from idmpc.studies.mpc import build_controller as _controller
 
     sc = load("mpcx-nonlinear")
     model = sc.build_model()
@@ -173,7 +173,8 @@ def test_mpcx_nonlinear_monte_carlo_meets_alpha():
     ≥ α − 3 binomial standard errors of runs (the first window is planned in the first,
     wrong model's measure of information and falls short: 0.70 measured), and at the end of
     the run too; without excitation the first window never does."""
-    from idmpc.scenario.mpcx import load, run_mpcx
+    from idmpc.scenario.kinds import load_any as load
+    from idmpc.studies.mpcx import run_mpcx
 
     r = run_mpcx(load("mpcx-nonlinear"), jobs=2)
     v = r["validation"]

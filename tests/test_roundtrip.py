@@ -10,7 +10,7 @@ from scipy.io import savemat
 import idmpc
 from idmpc.cli import main
 from idmpc.identification import load_data
-from idmpc.scenario.schema import load_scenario
+from idmpc.scenario.kinds import load_scenario
 
 SCENARIO = "fir-mpc-unconstrained"
 TRUE_B = (1.03, 0.47)        # the rig differs from the design's model b = (1.0, 0.5)
@@ -58,7 +58,7 @@ def test_coverage_and_verdicts_keep_the_designs_promise(design):
     """Over repeated rig experiments with the validated input: the true θ lies in the 95 %
     ellipsoid of θ̂ in ≈ 95 % of runs, and the check says yes in at least the fraction the
     design promised (α), within 3 binomial standard errors."""
-    from idmpc.application.check import check_against_scenario
+    from idmpc.studies.check import check_against_scenario
 
     u = load_data(design / "u.csv", y="u").u
     s = load_scenario(SCENARIO, overrides={"design.application_set": "ellipsoid"})

@@ -7,7 +7,8 @@ import pytest
 
 from idmpc.cli import main
 from idmpc.scenario import ScenarioError, parse_scenario
-from idmpc.scenario.sweep import parse_grid, sweep
+from idmpc.scenario.overrides import parse_grid
+from idmpc.studies.sweep import sweep
 
 GIVEN = {"name": "given", "seed": 1,
          "model": {"structure": "fir", "b": [1.0, 0.5], "lambda0": 0.5},

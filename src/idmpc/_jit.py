@@ -58,8 +58,6 @@ def casadi_jit_options(flags=("-O2",)) -> dict:
     default, and leaves the C file behind; here they go into one private temporary directory
     per process, removed at exit."""
     global _casadi_dir
-    import os
-
     if _casadi_dir is None or not os.path.isdir(_casadi_dir):
         import atexit
         import shutil

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from idmpc.errors import OutputPathError, RunLockedError
+from idmpc.io import atomic_write_text
 
 __all__ = ["CHECKPOINTS", "RunFolder", "check_output_file", "check_output_folder"]
 
@@ -142,8 +143,6 @@ class RunFolder:
 
         Returns the names removed.
         """
-        from idmpc.io import atomic_write_text
-
         names = sorted({Path(p).resolve().relative_to(self.path.resolve()).as_posix() for p in written})
         manifest = self.path / MANIFEST
         try:

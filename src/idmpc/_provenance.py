@@ -5,6 +5,9 @@ from __future__ import annotations
 import platform
 import sys
 import time
+from importlib import metadata
+
+from idmpc._version import __version__
 
 __all__ = ["provenance"]
 
@@ -12,8 +15,6 @@ _PACKAGES = ("numpy", "scipy", "cvxpy", "clarabel", "scs", "osqp", "casadi", "nu
 
 
 def _versions() -> dict:
-    from importlib import metadata
-
     out = {}
     for name in _PACKAGES:
         try:
@@ -35,8 +36,6 @@ def provenance(*, argv=None, overrides: dict | None = None, **ran) -> dict:
     **ran
         What actually ran: ``seed``, ``runs`` (Monte Carlo size), ``steps``…
     """
-    from idmpc._version import __version__
-
     return {"idmpc": __version__, "python": platform.python_version(), "platform": platform.platform(),
             "packages": _versions(), "command": list(sys.argv if argv is None else argv),
             "overrides": dict(overrides or {}), **ran,

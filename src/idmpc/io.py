@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import io as _io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -66,8 +68,6 @@ def _mat_bytes(variables: dict) -> bytes:
     scipy writes the creation time into the 116-byte text header; a fixed header makes
     the same signal the same file (the header is descriptive only).
     """
-    import io as _io
-
     from scipy.io import savemat
 
     buf = _io.BytesIO()
@@ -80,9 +80,6 @@ def _mat_bytes(variables: dict) -> bytes:
 
 def _npz_bytes(arrays: dict) -> bytes:
     """An .npz archive of ``arrays`` with fixed member dates (same arrays, same bytes)."""
-    import io as _io
-    import zipfile
-
     buf = _io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for key, val in arrays.items():

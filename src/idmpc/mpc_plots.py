@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
+from idmpc.io import atomic_write_bytes
+from idmpc.nmpc.settings import wrap_angle
 from idmpc.plotting import _plt, _save
 
 __all__ = ["animation", "trajectory_figure"]
@@ -78,8 +83,6 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
     plt = _plt()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from idmpc.io import atomic_write_bytes
-
     dt = run.t[1] - run.t[0]
     stride = max(1, round(1.0 / (fps * dt)), int(np.ceil(run.x.shape[0] / max_frames)))
     frames = range(0, run.x.shape[0], stride)
@@ -131,9 +134,6 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
         return line, body, trace, wheel, spoke, txt
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=True)
-    import tempfile
-    from pathlib import Path
-
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "a.gif"
         anim.save(f, writer=PillowWriter(fps=fps))
@@ -193,8 +193,6 @@ def plant_excitation_figure(path, scenario, result, on, off):
     """A nonlinear plant's MPC with excitation: each state's deviation from the target and the
     input (with and without excitation, the same noise), and the true V_app of each
     re-identified model against 1/γ."""
-    from idmpc.nmpc.slmpc import wrap_angle
-
     plt = _plt()
     plant = scenario.build_plant()
     n, m = plant.n, plant.m

@@ -15,7 +15,10 @@ workers. Because ``jobs`` is passed through unchanged, every function that takes
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable, Iterable
+
+from idmpc import _interrupt
 
 __all__ = ["dask_client", "parallel_map"]
 
@@ -80,8 +83,6 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
     list
         ``[fn(x) for x in items]`` in the order of ``items``.
     """
-    from idmpc import _interrupt
-
     items = list(items)
     count = [0]
 
@@ -103,8 +104,6 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
             for fut in as_completed(futures):
                 done(index[fut.key], fut.result())
         return client.gather(futures)
-    import numbers
-
     if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs == 0 or jobs < -1:
         from idmpc.errors import InputError
 

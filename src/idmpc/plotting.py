@@ -6,13 +6,14 @@ import io
 
 import numpy as np
 
+from idmpc.application.hessian import _batch
+from idmpc.io import atomic_write_bytes
+
 __all__ = ["ellipses_figure", "hessian_figure", "spectrum_figure"]
 
 
 def _save(fig, path):
     import matplotlib.pyplot as plt
-
-    from idmpc.io import atomic_write_bytes
 
     buf = io.BytesIO()
     fmt = "svg" if str(path).endswith(".svg") else "png"
@@ -175,8 +176,6 @@ def spectrum_figure(path, result):
 def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
     """Accuracy of V''_app: true V_app against ½ΔᵀV''Δ along each eigenvector, and for
     d = 2 the true contour V_app = 1/γ against the estimated ellipse."""
-    from idmpc.application.hessian import _batch
-
     plt = _plt()
     cost, H = result.cost, result.hessian_matrix
     gamma = result.scenario.experiment.gamma

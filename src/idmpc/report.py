@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from idmpc.io import atomic_write_text, to_jsonable
 
 __all__ = ["render_report", "write_report"]
 
@@ -244,10 +247,6 @@ def write_report(path, data: dict, figures=(), *, title: str | None = None) -> P
     -------
     Path
     """
-    import json
-
-    from idmpc.io import atomic_write_text, to_jsonable
-
     plain = json.loads(json.dumps(to_jsonable(data), allow_nan=True))
     figs = [Path(f) for f in figures if f is not None and Path(f).suffix.lower() in (".png", ".gif", ".svg")
             and Path(f).is_file()]

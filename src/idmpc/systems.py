@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc.errors import InputError
+from idmpc.models import arx, dc_motor, fir, output_error
 
 __all__ = ["SYSTEMS", "TrueSystem", "get_system"]
 
@@ -27,8 +28,6 @@ class TrueSystem:
 
 def _dcmotor_oe():
     """OE model of the DC motor's ZOH transfer function (θ = its coefficients)."""
-    from idmpc.models import dc_motor, output_error
-
     (num, den), _ = dc_motor().discretize().transfer_functions()
     nk = int(np.argmax(np.abs(num) > 1e-14 * np.max(np.abs(num))))
     b = num[nk:]
@@ -36,8 +35,6 @@ def _dcmotor_oe():
 
 
 def _registry() -> dict[str, TrueSystem]:
-    from idmpc.models import arx, dc_motor, fir, output_error
-
     return {
         "fir3": TrueSystem("fir3", fir([0.5, 0.3, 0.2]), 0.1,
                            "FIR nb = 3, b = [0.5, 0.3, 0.2] (fir-p-* scenarios)"),

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import io as _io
+
 import numpy as np
 
 from idmpc import _checks
 from idmpc.application.hessian import _batch
+from idmpc.io import atomic_write_bytes
 
 __all__ = ["classification_agreement", "contour_figure", "contour_grid"]
 
@@ -80,14 +83,10 @@ def contour_grid(cost, theta0, half_widths, *, n: int = 41, jobs: int = 1):
 
 def contour_figure(path, grid, estimates, gamma: float, theta0, *, names=("θ1", "θ2")):
     """Save the true contour V_app = 1/γ against each estimate's ellipse (PNG or SVG)."""
-    import io as _io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from idmpc.io import atomic_write_bytes
 
     X, Y, V = grid
     fig, ax = plt.subplots(figsize=(5, 4.2))

@@ -28,6 +28,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import InputError, InputTypeError, SolverError, UnstableClosedLoopError
+from idmpc.models.interop import as_model
 from idmpc.parallel import parallel_map
 from idmpc.sim.closed_loop import closed_loop_matrices, simulate_closed_loop
 
@@ -64,8 +65,6 @@ class ApplicationCost:
     _baseline: object = field(default=None, repr=False)
 
     def __post_init__(self):
-        from idmpc.models.interop import as_model
-
         object.__setattr__(self, "model", as_model(self.model))
         r = _checks.vector(self.reference, "reference", min_length=1)
         object.__setattr__(self, "reference", r)

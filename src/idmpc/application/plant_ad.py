@@ -34,14 +34,15 @@ import time
 
 import numpy as np
 
+from idmpc.application.hessian import HessianEstimate
 from idmpc.errors import NumericalError, UnsupportedError
+from idmpc.nmpc.discretize import rk4_expression
+from idmpc.nmpc.problem import beyond_condensed, mpc_problem
 
 __all__ = ["ad_hessian"]
 
 
 def _supported(settings) -> None:
-    from idmpc.nmpc.problem import beyond_condensed
-
     why = beyond_condensed(settings)
     if why:
         raise UnsupportedError("the automatic-differentiation V''_app does not cover " + ", ".join(why)
@@ -51,8 +52,6 @@ def _supported(settings) -> None:
 def _terminal(plant, settings, problem, free, theta0):
     """(P at θ₀ as a flat n² vector, dP/dθ (n², d))."""
     import casadi as ca
-
-    from idmpc.nmpc.discretize import rk4_expression
 
     s = settings
     n, m, d = plant.n, plant.m, len(free)
@@ -103,8 +102,6 @@ def _step_function(plant, settings, problem, free):
     ``bound``, its directional derivatives along the columns of V, and the condensed QP's
     Hessian and gradient (½UᵀHU + gᵀU)."""
     import casadi as ca
-
-    from idmpc.nmpc.discretize import rk4_expression
 
     s = settings
     n, m, T, d = plant.n, plant.m, int(s.horizon), len(free)
@@ -189,8 +186,6 @@ def ad_hessian(cost) -> object:
     NumericalError
         The replica of the θ₀ loop does not reproduce the engine's trajectory.
     """
-    from idmpc.application.hessian import HessianEstimate
-
     t0 = time.perf_counter()
     J, worst, n_active = closed_loop_sensitivity(cost)
     K = J.shape[0]
@@ -205,9 +200,6 @@ def closed_loop_sensitivity(cost):
     engine's θ₀ loop, the number of samples with an active input bound)."""
     import casadi as ca
     from scipy.optimize import lsq_linear
-
-    from idmpc.nmpc.discretize import rk4_expression
-    from idmpc.nmpc.problem import mpc_problem
 
     s = cost.settings
     _supported(s)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import InputError
+from idmpc.errors import IdmpcError, InputError, UnsupportedError
 from idmpc.parallel import parallel_map
 
 __all__ = ["PlantApplicationCost"]
@@ -98,8 +98,6 @@ class PlantApplicationCost:
 
     def _run(self, theta) -> np.ndarray | None:
         """The closed loop's states (K + 1, n) for θ, or None when it fails."""
-        from idmpc.errors import IdmpcError, UnsupportedError
-
         changes = dict(zip(self.model.free, np.asarray(theta, float).tolist(), strict=True))
         plant0 = self.model.plant
         base = self._controller()

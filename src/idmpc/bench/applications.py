@@ -15,6 +15,12 @@ import time
 
 import numpy as np
 
+import idmpc
+from idmpc.application import ApplicationCost, central_difference_hessian
+from idmpc.control import MPCSettings
+from idmpc.control.prediction import as_statespace
+from idmpc.sim import simulate_closed_loop
+
 __all__ = ["run"]
 
 TARGETS = {"constrained_step_median_ms": 0.2, "simulation_500_ms": 5.0, "hessian_d4_seconds": 10.0}
@@ -26,8 +32,6 @@ def _square(n: int, period: int = 20) -> np.ndarray:
 
 def _step_times(ctrl, plant, r, v) -> np.ndarray:
     """Wall time of each controller.step in a closed loop, seconds."""
-    from idmpc.control.prediction import as_statespace
-
     A0, B0, C0, _ = (np.asarray(m, float) for m in as_statespace(plant))
     B0, C0 = B0[:, 0], C0[0]
     x = np.zeros(A0.shape[0])
@@ -51,11 +55,6 @@ def _stats(seconds: np.ndarray, unit: float = 1e3) -> dict:
 
 def run(*, repeats: int = 20, seed: int = 0) -> dict:
     """Run the benchmark and return the JSON-ready result."""
-    import idmpc
-    from idmpc.application import ApplicationCost, central_difference_hessian
-    from idmpc.control import MPCSettings
-    from idmpc.sim import simulate_closed_loop
-
     t_start = time.perf_counter()
     plant = idmpc.fir([0.5, 0.3, 0.2, 0.1])
     rng = np.random.default_rng(seed)

@@ -15,6 +15,13 @@ import time
 
 import numpy as np
 
+from idmpc import NMPCSettings, Plant
+from idmpc.errors import IdmpcError
+from idmpc.nmpc.engines import make_controller
+from idmpc.nmpc.ipopt import IpoptMPC
+from idmpc.nmpc.settings import wrap_angle
+from idmpc.sim.nonlinear import simulate_mpc
+
 __all__ = ["TRACK", "cart_on_track", "cart_settings", "run_cart"]
 
 TRACK = 0.5   # [m], |position| ≤ TRACK
@@ -33,8 +40,6 @@ def _dynamics(x, u, p):
 
 def cart_on_track(**parameters):
     """x = [position m, velocity m/s, angle rad (0 hanging), rate rad/s], u = [force N]."""
-    from idmpc import Plant
-
     p = {"mc": 1.0, "mp": 0.3, "l": 0.8, "g": 9.81, **parameters}
     return Plant("cart_on_track", ("position", "velocity", "angle", "rate"), ("force",), _dynamics, p,
                  ((-10.0,), (10.0,)), x_scale=(1.0, 2.0, np.pi, 5.0))
@@ -49,8 +54,6 @@ def cart_settings(penalty: str = "hard", **changes):
     closed loop crosses the bound by as much); the second linearization, along the new
     plan, brings it to 4e-7 m (20 starts).
     """
-    from idmpc import NMPCSettings
-
     inf = np.inf
     kw = dict(Ts=0.05, horizon=40, iterations=2, state_weight=[1.0, 0.3, 3.0, 0.3], input_weight=[0.05],
               target=[0.0, 0.0, np.pi, 0.0], wrap=(2,),
@@ -68,8 +71,6 @@ def _starts(count: int, seed: int) -> np.ndarray:
 
 def swung_up(plant, settings, run, hold: float = 1.0, tolerance: float = 0.1) -> bool:
     """The pole within ``tolerance`` rad of upright for the last ``hold`` seconds."""
-    from idmpc.nmpc.slmpc import wrap_angle
-
     n = max(1, round(hold / settings.Ts))
     err = wrap_angle(run.x[-n:, 2] - settings.target[2])
     return bool(run.status == "completed" and np.max(np.abs(err)) <= tolerance)
@@ -79,11 +80,6 @@ def run_cart(engines=("kernel", "ipopt"), *, starts: int = 20, seed: int = 0, du
     """Closed loops of each engine from the same perturbed starts: successes, the bound's
     largest violation over every sample, step times (pooled medians and 95th
     percentiles) and closed-loop costs."""
-    from idmpc.errors import IdmpcError
-    from idmpc.nmpc.ipopt import IpoptMPC
-    from idmpc.nmpc.kernel import make_controller
-    from idmpc.sim.nonlinear import simulate_mpc
-
     plant, s = cart_on_track(), cart_settings()
     K = round(duration / s.Ts)
     out = {"track_m": TRACK, "starts": starts, "seed": seed, "steps": K, "horizon": s.horizon,

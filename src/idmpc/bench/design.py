@@ -8,20 +8,20 @@ import time
 
 import numpy as np
 
+import idmpc
+from idmpc.design import (
+    ApplicationEllipsoid,
+    Experiment,
+    MovingAverage,
+    Multisine,
+    PartialCorrelation,
+    design_input,
+)
+
 __all__ = ["run"]
 
 
 def run(*, repeats: int = 3, seed: int = 0) -> dict:
-    import idmpc
-    from idmpc.design import (
-        ApplicationEllipsoid,
-        Experiment,
-        MovingAverage,
-        Multisine,
-        PartialCorrelation,
-        design_input,
-    )
-
     rng = np.random.default_rng(seed)
     rows = []
     t_start = time.perf_counter()

@@ -14,11 +14,22 @@ step's, the cost against the whole state measured with the same noise).
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
+import warnings
 
 import numpy as np
+
+from idmpc.bench.cart import run_cart
+from idmpc.nmpc.discretize import rk4_function
+from idmpc.scenario.kinds import load_mpc_scenario
+from idmpc.sim.nonlinear import simulate_mpc
+from idmpc.studies.mpc import build_controller as _controller
 
 __all__ = ["run"]
 
@@ -40,13 +51,8 @@ MEASURED = {"pendulum-swingup": ("theta_p", "theta_r"), "pendulum-balance": ("th
 
 def _load_times() -> dict:
     """Cold compile and cached load of the compiled engine, each in a fresh process."""
-    import json
-    import subprocess
-    import sys
-    import tempfile
-
     code = ("import json, time; t0 = time.perf_counter(); "
-            "from idmpc.scenario.mpc import load_mpc_scenario, _controller; "
+            "from idmpc.scenario.kinds import load_mpc_scenario; from idmpc.studies.mpc import build_controller as _controller; "
             "t1 = time.perf_counter(); p, c = _controller(load_mpc_scenario('pendulum-swingup'), "
             "'slmpc', 'kernel'); print(json.dumps({'load_s': c.load_seconds, "
             "'import_s': t1 - t0, 'process_s': time.perf_counter() - t0}))")
@@ -66,11 +72,7 @@ def _cvxpy_step_times(mpc, x0, steps: int) -> np.ndarray:
     """The thesis's approach: the MPC QP written symbolically in cvxpy and rebuilt every
     step from the step's linearization (same A_k, B_k, c_k, weights and bounds), solved
     with OSQP through cvxpy. Timed: build + canonicalize + solve."""
-    import warnings
-
     import cvxpy as cp
-
-    from idmpc.nmpc.discretize import rk4_function
 
     s = mpc.settings
     F = rk4_function(mpc.plant, s.Ts, 20)
@@ -107,9 +109,6 @@ def _stats(s):
 
 
 def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
-    from idmpc.scenario.mpc import _controller, load_mpc_scenario
-    from idmpc.sim.nonlinear import simulate_mpc
-
     t_start = time.perf_counter()
     loads = _load_times()
     tasks = {}
@@ -164,8 +163,6 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
         }
     # a user's plant with a hard state bound the best swing-up rides: kernel and IPOPT
     # from the same perturbed starts
-    from idmpc.bench.cart import run_cart
-
     cart = run_cart(("kernel", "ipopt"), starts=starts)
     # step time against the horizon, both engines
     x0 = np.asarray(load_mpc_scenario("pendulum-balance").task.x0, float)

@@ -13,12 +13,13 @@ import time
 
 import numpy as np
 
+from idmpc.scenario import load_scenario
+from idmpc.studies.design import design_experiment
+
 __all__ = ["run"]
 
 
 def _validate(jobs, runs):
-    from idmpc.scenario import design_experiment, load_scenario
-
     sc = load_scenario("fir-mpc-unconstrained", overrides={"design.application_set": "ellipsoid"})
     t0 = time.perf_counter()
     r = design_experiment(sc, runs=runs, jobs=jobs)

@@ -6,52 +6,19 @@ Exit codes: 0 success, 2 invalid input, 3 numerical failure, 130 interrupted
 
 from __future__ import annotations
 
-import argparse
+import importlib
+import os
 import sys
 
-from idmpc._version import __version__
+from threadpoolctl import threadpool_limits
+
+from idmpc import _interrupt
+from idmpc.cli.parser import build_parser
+from idmpc.errors import IdmpcError, Interrupted
 
 __all__ = ["main"]
 
 EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (the usage is one ``--help`` away) and exit code 2."""
-
-    def error(self, message: str):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _parser() -> argparse.ArgumentParser:
-    from idmpc.cli import (
-        bench_cmd,
-        cache_cmd,
-        check_cmd,
-        design_cmd,
-        identify_cmd,
-        mpc_cmd,
-        signal_cmd,
-        sweep_cmd,
-    )
-
-    p = _Parser(
-        prog="idmpc",
-        description="Application-oriented optimal input design and fast MPC of nonlinear systems.",
-    )
-    p.add_argument("--version", action="version", version=f"idmpc {__version__}")
-    p.add_argument("--debug", action="store_true",
-                   help="show the Python traceback of an error (also: IDMPC_DEBUG=1)")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    design_cmd.register(sub)
-    mpc_cmd.register(sub)
-    sweep_cmd.register(sub)
-    signal_cmd.register(sub)
-    identify_cmd.register(sub)
-    check_cmd.register(sub)
-    bench_cmd.register(sub)
-    cache_cmd.register(sub)
-    return p
 
 
 def _run_limited(args):
@@ -61,13 +28,11 @@ def _run_limited(args):
     adds contention there — measured 569 ms against 34 ms for one grey-box PEM on a
     busy 2-core machine. Parallelism comes from ``--jobs`` processes instead.
     """
-    import os
-
-    from threadpoolctl import threadpool_limits
-
     limit = int(os.environ.get("IDMPC_BLAS_THREADS", "1"))
     with threadpool_limits(limits=limit, user_api="blas"):
-        return args.run(args)
+        module, function = args.entry.split(":")
+        # the command's module loads here, after parsing (its library imports are heavy)
+        return getattr(importlib.import_module(module), function)(args)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -85,15 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     bug: please report it with the ``--debug`` traceback). No traceback is printed
     unless ``--debug`` is given or IDMPC_DEBUG=1.
     """
-    import os
-
-    from idmpc import _interrupt
-    from idmpc.errors import IdmpcError, Interrupted
-
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("IDMPC_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]   # accepted anywhere on the line
-    parser = _parser()
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()

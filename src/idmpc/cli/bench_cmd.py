@@ -2,29 +2,14 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 
 from idmpc.errors import InputError
-
-BENCHES = ("applications", "design", "mpc", "scaling")
-
-
-def register(sub) -> None:
-    p = sub.add_parser("bench", help="run a benchmark and print JSON",
-                       description="Benchmarks measured in process on this machine; medians and "
-                       "95th percentiles, with the targets they are held to.")
-    p.add_argument("name", choices=BENCHES)
-    p.add_argument("--json", dest="json_file", default=None, help="also write the JSON to FILE")
-    p.add_argument("--repeats", type=int, default=20, help="repetitions of whole-run timings [20]")
-    p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs for 'scaling' [10000]")
-    p.add_argument("--starts", type=int, default=20,
-                   help="perturbed starts of the cart-on-track task of 'mpc' [20]")
-    p.set_defaults(run=run)
+from idmpc.io import to_jsonable, write_json
 
 
 def run(args) -> int:
-    from idmpc.io import to_jsonable, write_json
-
     if args.repeats < 1:
         raise InputError(f"--repeats must be ≥ 1, got {args.repeats}", field="--repeats")
     if args.runs < 2:
@@ -35,8 +20,6 @@ def run(args) -> int:
         from idmpc._output import check_output_file
 
         check_output_file(args.json_file, "--json")
-    import importlib
-
     module = importlib.import_module(f"idmpc.bench.{args.name}")
     if args.name == "applications":
         result = module.run(repeats=args.repeats)

@@ -5,26 +5,10 @@ from __future__ import annotations
 import json
 
 from idmpc.errors import InputError
-
-
-def register(sub) -> None:
-    p = sub.add_parser(
-        "cache", help="list or clear the compiled MPC kernels",
-        description="List the compiled MPC kernels (one per plant, RK4 substeps and problem "
-        "size; in $IDMPC_CACHE_DIR, else ~/.cache/idmpc) as JSON, or remove them. Each new "
-        "idmpc version or plant definition compiles new ones; old ones are never used again.",
-    )
-    p.add_argument("--clear", action="store_true", help="remove the kernels (all, or see --older-than)")
-    p.add_argument("--older-than", type=float, default=None, metavar="DAYS",
-                   help="with --clear: only kernels not used for DAYS days")
-    p.add_argument("--show", default=None, metavar="PLANT",
-                   help="print the generated source of PLANT's most recently used kernel")
-    p.set_defaults(run=run)
+from idmpc.nmpc.kernel import cache_dir, clear_kernel_cache, kernel_cache_entries
 
 
 def run(args) -> int:
-    from idmpc.nmpc.kernel import cache_dir, clear_kernel_cache, kernel_cache_entries
-
     if args.show is not None:
         if args.clear:
             raise InputError("--show and --clear do not go together", field="--show")

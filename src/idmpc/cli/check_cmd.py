@@ -3,49 +3,24 @@ for the design's application? (:mod:`idmpc.application.check`)"""
 
 from __future__ import annotations
 
+import io as _io
+import json
 import time
 from pathlib import Path
 
+from idmpc._output import RunFolder
+from idmpc._provenance import provenance
+from idmpc.cli.jobs import check_jobs, resolve_jobs
 from idmpc.errors import InputError
-
-
-def register(sub) -> None:
-    from idmpc.cli.design_cmd import add_scheduler_option, add_set_option
-
-    p = sub.add_parser(
-        "check", help="check an identified model against a design scenario's application",
-        description="Given an estimate (θ̂ and its covariance: idmpc identify --data's result.json or "
-        "model.json) and a design scenario (its application V_app, γ, α and application-set test), "
-        "rebuild the application on θ̂, estimate V''_app there, test whether the estimate's "
-        "confidence ellipsoid lies in the application set as the design's SDP did, sample the "
-        "probability that V_app(θ) ≤ 1/γ under θ ~ N(θ̂, cov) by closed-loop simulation, and give a "
-        "yes/no verdict (yes when that probability reaches α). Writes result.json to --out.",
-    )
-    p.add_argument("--estimate", required=True, help="identify's result.json or model.json")
-    p.add_argument("--scenario", required=True, help="the design scenario (file or built-in name)")
-    add_set_option(p, "experiment.gamma=30")
-    p.add_argument("--hessian-from", default=None, metavar="RESULT",
-                   help="use the design's V''_app (its result.json) instead of estimating it at θ̂")
-    p.add_argument("--samples", type=int, default=1000, help="draws θ ~ N(θ̂, cov) [1000]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the draws [0]")
-    p.add_argument("--jobs", type=int, default=1, help="processes for the simulations [1]")
-    add_scheduler_option(p)
-    p.add_argument("--out", "-o", default=None, help="output folder [results/check-SCENARIO]")
-    p.set_defaults(run=run)
+from idmpc.identification import load_estimate
+from idmpc.io import atomic_write_bytes, write_json
+from idmpc.scenario.kinds import load_scenario
+from idmpc.scenario.overrides import parse_overrides
+from idmpc.studies.check import check_against_scenario
 
 
 def run(args) -> int:
-    import json
-
     import numpy as np
-
-    from idmpc._output import RunFolder
-    from idmpc._provenance import provenance
-    from idmpc.application.check import check_against_scenario
-    from idmpc.cli.design_cmd import check_jobs, parse_overrides, resolve_jobs
-    from idmpc.identification import load_estimate
-    from idmpc.io import write_json
-    from idmpc.scenario.schema import load_scenario
 
     t0 = time.perf_counter()
     if args.samples < 0:
@@ -89,14 +64,10 @@ def run(args) -> int:
 
 
 def _figure(path, res, names):
-    import io as _io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from idmpc.io import atomic_write_bytes
 
     d = res.theta.size
     pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]

@@ -6,104 +6,20 @@ import time
 import tomllib
 from pathlib import Path
 
+from idmpc._output import RunFolder
+from idmpc._provenance import provenance
+from idmpc.cli.jobs import check_jobs, resolve_jobs
 from idmpc.errors import InputError, Interrupted
-
-
-def _value(text: str):
-    """A --set value: TOML syntax (numbers, strings, arrays, booleans), bare words as strings."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def add_set_option(p, example: str) -> None:
-    """``--set KEY=VALUE`` (repeatable), read back by :func:`parse_overrides`."""
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help=f"override a scenario field, e.g. --set {example} (repeatable)")
-
-
-def add_memory_option(p) -> None:
-    """``--max-memory GB``: refuse runs estimated to need more (default: the available memory)."""
-    p.add_argument("--max-memory", type=float, default=None, metavar="GB",
-                   help="refuse a run estimated to need more memory [the machine's available memory]")
-
-
-def add_scheduler_option(p) -> None:
-    """``--scheduler ADDRESS``: the Dask cluster of the parallel map."""
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on a Dask cluster (e.g. tcp://host:8786; env IDMPC_SCHEDULER)")
-
-
-def parse_overrides(items) -> dict:
-    """``--set`` items → {dotted key: value}; a key given twice is an error (which one wins?)."""
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise InputError(f"--set expects KEY=VALUE (e.g. experiment.gamma=30), got {item!r}",
-                             field="--set")
-        key, val = item.split("=", 1)
-        key = key.strip()
-        if not key or any(not part for part in key.split(".")):
-            raise InputError(f"--set {item!r}: the key must be a dotted field path such as "
-                             "experiment.gamma", field="--set")
-        if key in out:
-            raise InputError(f"--set {key} is given twice ({out[key]!r} and {val.strip()!r}); give it once",
-                             field="--set")
-        out[key] = _value(val.strip())
-    return out
-
-
-def check_jobs(jobs) -> int:
-    """--jobs: ≥ 1, or −1 for all cores."""
-    if jobs == 0 or jobs < -1:
-        raise InputError(f"--jobs must be ≥ 1, or -1 for all cores, got {jobs}", field="--jobs")
-    return jobs
-
-
-def resolve_jobs(args):
-    """--scheduler (or IDMPC_SCHEDULER) → a Dask client; else the --jobs count."""
-    import os
-
-    address = getattr(args, "scheduler", None) or os.environ.get("IDMPC_SCHEDULER")
-    if address:
-        from idmpc.parallel import dask_client
-
-        try:
-            return dask_client(address)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise InputError(f"--scheduler {address}: cannot connect to a Dask scheduler there "
-                             f"({exc}); check the address", field="--scheduler") from None
-    return check_jobs(args.jobs)
-
-
-def register(sub) -> None:
-    p = sub.add_parser(
-        "design", help="design the cheapest experiment for an application and prove it",
-        description="Run a scenario end to end: V_app Hessian → input design SDP → signal → "
-        "Monte Carlo identification. Writes result.json, input.csv, figures and a self-contained "
-        "report.html to --out. "
-        "Exit codes: 0 success, 2 invalid scenario or arguments, 3 numerical failure.")
-    p.add_argument("scenario", help="a TOML file or a built-in name (see: idmpc scenarios)")
-    p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario name>]")
-    p.add_argument("--mc", type=int, default=None, help="Monte Carlo runs (0: no validation)")
-    p.add_argument("--seed", type=int, default=None, help="root seed (default: the scenario's)")
-    p.add_argument("--jobs", type=int, default=1, help="processes (-1: all cores) [1]")
-    add_scheduler_option(p)
-    add_set_option(p, "experiment.gamma=30")
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--resume", action="store_true",
-                   help="continue an interrupted validation recorded in --out (validation.jsonl)")
-    add_memory_option(p)
-    p.set_defaults(run=run)
-    q = sub.add_parser("scenarios", help="list the built-in scenarios")
-    q.set_defaults(run=run_list)
+from idmpc.scenario import builtin_scenarios, load_scenario
+from idmpc.scenario.builtin import builtin_path
+from idmpc.scenario.overrides import parse_overrides
+from idmpc.scenario.plant_design import PlantDesignScenario
+from idmpc.scenario.resources import check_design_resources
+from idmpc.studies.design import design_experiment, write_outputs
+from idmpc.studies.plant_design import design_plant_experiment, write_plant_outputs
 
 
 def run(args) -> int:
-    from idmpc._provenance import provenance
-    from idmpc.scenario import design_experiment, load_scenario, write_outputs
-
     if args.mc is not None and args.mc < 0:
         raise InputError(f"--mc must be ≥ 0, got {args.mc}", field="--mc")
     check_jobs(args.jobs)
@@ -112,12 +28,8 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario, overrides=overrides)
     runs = scenario.validation.runs if args.mc is None else args.mc
     seed = scenario.seed if args.seed is None else args.seed
-    from idmpc.scenario.plant_design import PlantDesignScenario
-
     if isinstance(scenario, PlantDesignScenario):
         return _run_plant(args, scenario, overrides, runs, seed, t0)
-    from idmpc.scenario.resources import check_design_resources
-
     check_design_resources(scenario, runs=runs, jobs=args.jobs, max_memory=args.max_memory)
     out = Path(args.out or f"results/{scenario.name}")
 
@@ -166,8 +78,6 @@ def _run_in_folder(out: Path, args, run, write):
     """Run a design into the results folder ``out``: ``run(jobs)`` → result, ``write(result,
     jobs)`` → the files written; the folder is locked meanwhile and finished atomically. An
     interruption says whether finished Monte Carlo chunks can be resumed."""
-    from idmpc._output import RunFolder
-
     with RunFolder(out) as folder:
         jobs = resolve_jobs(args)
         try:
@@ -183,9 +93,6 @@ def _run_in_folder(out: Path, args, run, write):
 
 def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
     """``idmpc design`` of a plant-design scenario (a nonlinear plant under its own MPC)."""
-    from idmpc._provenance import provenance
-    from idmpc.scenario.plant_design import design_plant_experiment, write_plant_outputs
-
     out = Path(args.out or f"results/{scenario.name}")
     def design(jobs):
         return design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
@@ -229,11 +136,6 @@ def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
 
 
 def run_list(args) -> int:
-    import tomllib
-
-    from idmpc.scenario import builtin_scenarios
-    from idmpc.scenario.builtin import builtin_path
-
     names = builtin_scenarios()
     width = max(len(n) for n in names)
     for name in names:

@@ -4,61 +4,30 @@ Monte Carlo check that the reported uncertainty is honest; ``idmpc identify --da
 
 from __future__ import annotations
 
+import io as _io
 import time
+from argparse import Namespace
 from pathlib import Path
 
 import numpy as np
 
-from idmpc.cli.design_cmd import add_scheduler_option
+from idmpc._output import RunFolder
+from idmpc._provenance import provenance
+from idmpc.cli.jobs import check_jobs
+from idmpc.cli.signal_cmd import _make
 from idmpc.errors import InputError
-
-
-def register(sub) -> None:
-    from idmpc.systems import SYSTEMS
-
-    p = sub.add_parser(
-        "identify", help="identify a model from measured data, or a built-in system with a coverage check",
-        description="With --data FILE --model SPEC: identify the structure from measured data "
-        "(least squares or PEM; an order grid is ranked), validate it (simulation and k-step "
-        "fit, residual whiteness and input-independence tests) and write result.json, "
-        "model.json, compare.png and residuals.png to --out. With SYSTEM: run an identification "
-        "experiment on a built-in true system (generate the input, simulate with noise, "
-        "identify) and with --mc M repeat it M times to compare the sample covariance with "
-        "λ0 (N I)⁻¹ and the ellipsoid coverage with α; writes result.json, input.csv and "
-        "ellipse.png.",
-    )
-    p.add_argument("system", nargs="?", default=None, help=f"built-in system: {', '.join(SYSTEMS)}")
-    p.add_argument("--input", choices=("prbs", "white", "rbs", "multisine"), default="prbs")
-    p.add_argument("--length", "-n", type=int, default=1000, help="experiment length N [1000]")
-    p.add_argument("--power", type=float, default=1.0, help="input power [1]")
-    p.add_argument("--mc", type=int, default=200, help="Monte Carlo runs (0: none) [200]")
-    p.add_argument("--alpha", type=float, default=0.95, help="confidence level [0.95]")
-    p.add_argument("--seed", type=int, default=0, help="root seed [0]")
-    p.add_argument("--jobs", type=int, default=1, help="processes for the Monte Carlo runs [1]")
-    add_scheduler_option(p)
-    p.add_argument("--out", "-o", default=None,
-                   help="output folder [results/identify-SYSTEM or results/identify-DATA]")
-    from idmpc.cli.identify_data import add_arguments
-
-    add_arguments(p)
-    p.set_defaults(run=run)
+from idmpc.identification import ConfidenceEllipsoid, identify
+from idmpc.io import atomic_write_bytes, write_json, write_signal
+from idmpc.systems import get_system
+from idmpc.validation import identification_study
 
 
 def _input(args):
-    from argparse import Namespace
-
-    from idmpc.cli.signal_cmd import _make
-
     return _make(Namespace(kind=args.input, length=args.length, power=args.power, band=None,
                            seed=args.seed, period=None, design_file=None))
 
 
 def run(args) -> int:
-    from idmpc._output import RunFolder
-    from idmpc._provenance import provenance
-    from idmpc.cli.design_cmd import check_jobs
-    from idmpc.systems import get_system
-
     t0 = time.perf_counter()
     if args.data is not None:
         if args.system is not None:
@@ -87,10 +56,6 @@ def run(args) -> int:
 
 
 def _run(args, system, out, folder, t0, provenance) -> int:
-    from idmpc.identification import identify
-    from idmpc.io import write_json, write_signal
-    from idmpc.validation import identification_study
-
     u = _input(args).values
     model, lam = system.model, system.lambda0
     rng = np.random.default_rng(np.random.SeedSequence(args.seed).spawn(1)[0])
@@ -106,7 +71,7 @@ def _run(args, system, out, folder, t0, provenance) -> int:
     }
     study = None
     if args.mc:
-        from idmpc.cli.design_cmd import resolve_jobs
+        from idmpc.cli.jobs import resolve_jobs
 
         study = identification_study(model, lam, u, args.mc, alpha=args.alpha, seed=args.seed,
                                      jobs=resolve_jobs(args))
@@ -131,15 +96,10 @@ def _run(args, system, out, folder, t0, provenance) -> int:
 def _figure(path, model, est, study) -> None:
     """The Monte Carlo θ̂ cloud and E_SI on every pair of parameters (the four with the
     largest relative spread when there are more), projections both."""
-    import io as _io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from idmpc.identification import ConfidenceEllipsoid
-    from idmpc.io import atomic_write_bytes
 
     rel = np.sqrt(np.diag(study.predicted_covariance)) / np.maximum(np.abs(study.theta0), 1e-12)
     keep = sorted(np.argsort(rel)[::-1][:4].tolist()) if rel.size > 1 else [0]

@@ -8,39 +8,25 @@ tests, the order table), model.json (the estimate, for ``idmpc check`` and the l
 
 from __future__ import annotations
 
+import io as _io
 import time
 from pathlib import Path
 
+from idmpc._output import RunFolder
+from idmpc._provenance import provenance
 from idmpc.errors import InputError
-
-
-def add_arguments(p) -> None:
-    g = p.add_argument_group("measured data (instead of SYSTEM)")
-    g.add_argument("--data", default=None, help="estimation data: .csv with a header, .npz or .mat")
-    g.add_argument("--model", default=None,
-                   help="structure SPEC: oe(nb=2,nf=2,nk=1), arx(na=1:4,nb=1:4,nk=1) (ranges select "
-                   "orders), armax(na,nb,nc,nk), bj(nb,nc,nd,nf,nk), fir(nb,nk), dcmotor, or a "
-                   "scenario file whose [model] table gives the structure and starting θ")
-    g.add_argument("--u", default=None, help="input column/variable [u]")
-    g.add_argument("--y", default=None, help="output column/variable [y]")
-    g.add_argument("--Ts", type=float, default=None, help="sampling period [s] (default: from the file)")
-    g.add_argument("--validation", default=None, help="validation data file (same columns)")
-    g.add_argument("--detrend", choices=("none", "constant", "linear"), default="constant",
-                   help="remove each record's mean or line first [constant]")
-    g.add_argument("--criterion", choices=("fit", "aic", "bic", "fpe"), default=None,
-                   help="how an order grid picks its model [fit with --validation, else bic]")
-    g.add_argument("--horizon", type=int, default=5, help="k of the k-step-ahead fit [5]")
-    g.add_argument("--lags", type=int, default=25, help="largest lag of the residual tests [25]")
-    g.add_argument("--level", type=float, default=0.99, help="confidence of bands and tests [0.99]")
+from idmpc.identification.data import load_data
+from idmpc.identification.fit import identify
+from idmpc.identification.validate import _label, compare, order_selection, residual_analysis
+from idmpc.io import atomic_write_bytes, write_json
+from idmpc.models.spec import parse_structures
 
 
 def _structures(spec: str, Ts: float):
-    from idmpc.models.spec import parse_structures
-
     if spec.lower().endswith(".toml"):
         import dataclasses
 
-        from idmpc.scenario.schema import load_scenario
+        from idmpc.scenario.kinds import load_scenario
 
         model = load_scenario(spec).model.build()
         if hasattr(model, "integrators"):
@@ -53,16 +39,11 @@ def _structures(spec: str, Ts: float):
 
 
 def _load(path, args, option):
-    from idmpc.identification.data import load_data
-
     data = load_data(path, u=args.u, y=args.y, Ts=args.Ts)
     return data if args.detrend == "none" else data.detrend(args.detrend)
 
 
 def run_data(args) -> int:
-    from idmpc._output import RunFolder
-    from idmpc._provenance import provenance
-
     t0 = time.perf_counter()
     if args.model is None:
         raise InputError("--data needs --model SPEC (e.g. oe(nb=2,nf=2,nk=1))", field="--model")
@@ -79,9 +60,6 @@ def run_data(args) -> int:
 
 
 def _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance) -> int:
-    from idmpc.identification.validate import compare, order_selection, residual_analysis
-    from idmpc.io import write_json
-
     options = {}
     if not from_scenario and not getattr(structures[0], "is_linear_regression", True) \
             and hasattr(structures[0], "orders"):
@@ -147,20 +125,12 @@ def _run(args, data, validation, structures, from_scenario, out, folder, t0, pro
 
 
 def _single(model, data, options):
-    from idmpc.identification.fit import identify
-
     est = identify(model, data, **options)
-    from idmpc.identification.validate import _label
-
     return [{"structure": _label(model), "estimate": est}], 0
 
 
 def _save(fig, path):
-    import io as _io
-
     import matplotlib.pyplot as plt
-
-    from idmpc.io import atomic_write_bytes
 
     buf = _io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)

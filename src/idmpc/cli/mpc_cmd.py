@@ -5,60 +5,42 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from idmpc.cli.design_cmd import add_set_option
+from idmpc._output import RunFolder
+from idmpc._provenance import provenance
+from idmpc.cli.jobs import check_jobs
 from idmpc.errors import InputError
-
-
-def register(sub) -> None:
-    p = sub.add_parser("mpc", help="run a nonlinear MPC scenario (pendulum, arm, …)",
-                       description="Simulate a built-in or TOML MPC scenario in closed loop with "
-                       "the successive-linearization MPC (slmpc), its LTI variant (slmpc-lti) or "
-                       "the CasADi + IPOPT reference (nmpc). Writes result.json, trajectory.csv, "
-                       "trajectory.png, animation.gif and a self-contained report.html to --out.")
-    p.add_argument("scenario", help="a TOML file or a built-in name (idmpc scenarios)")
-    p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-<method>]")
-    p.add_argument("--method", choices=("slmpc", "slmpc-lti", "nmpc"), default="slmpc")
-    p.add_argument("--engine", choices=("auto", "kernel", "osqp"), default=None,
-                   help="QP engine of slmpc: the compiled kernel, OSQP, or auto [scenario's mpc.engine]")
-    p.add_argument("--steps", type=int, default=None, help="samples to simulate [task duration]")
-    p.add_argument("--jobs", type=int, default=1,
-                   help="processes of an mpcx scenario's Monte Carlo (-1: all cores) [1]")
-    add_set_option(p, "mpc.horizon=80")
-    p.add_argument("--no-animation", action="store_true", help="skip the GIF")
-    p.set_defaults(run=run)
+from idmpc.io import atomic_write_text, write_json
+from idmpc.nmpc.engines import check_engine_name
+from idmpc.report import write_report
+from idmpc.scenario.kinds import load_any
+from idmpc.scenario.mpc import MPCScenario
+from idmpc.scenario.mpcx_plant import MPCXPlantScenario
+from idmpc.scenario.overrides import parse_overrides
+from idmpc.studies.mpc import run_mpc
+from idmpc.studies.mpcx import run_mpcx
 
 
 def run(args) -> int:
-    from idmpc._output import RunFolder
-    from idmpc._provenance import provenance
-    from idmpc.cli.design_cmd import parse_overrides
-    from idmpc.errors import IdmpcError
-    from idmpc.io import write_json
-    from idmpc.scenario.mpc import load_mpc_scenario, run_mpc
-
     if args.steps is not None and args.steps < 1:
         raise InputError(f"--steps must be ≥ 1, got {args.steps}", field="--steps")
+    if args.engine is not None:
+        check_engine_name(args.engine, "--engine")
     if args.engine is not None and args.method == "nmpc":
         raise InputError("--engine applies to --method slmpc or slmpc-lti (the QP engine); nmpc is "
                          "solved by IPOPT: drop --engine", field="--engine")
     t0 = time.perf_counter()
     overrides = parse_overrides(args.overrides)
-    if _kind(args.scenario) == "mpcx":           # an MPC with excitation (linear OE plant)
-        return _run_mpcx(args, overrides, t0)
+    sc = load_any(args.scenario, overrides=overrides, command="mpc")
+    if not isinstance(sc, MPCScenario):          # an MPC with excitation (kind = "mpcx")
+        return _run_mpcx(args, sc, overrides, t0)
     if args.jobs != 1:
         raise InputError("--jobs applies to the Monte Carlo of an mpcx scenario; an MPC run is one "
                          "closed loop: drop --jobs", field="--jobs")
-    sc = load_mpc_scenario(args.scenario, overrides=overrides)
     out = Path(args.out or f"results/{sc.name}-{args.method}")
     with RunFolder(out) as folder:
-        error = None
-        try:
-            res = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine, progress=True)
-        except IdmpcError as exc:
-            if getattr(exc, "result", None) is None:
-                raise
-            error, res = exc, exc.result
-        run_, settings, plant = res.pop("_run"), res.pop("_settings"), res.pop("_plant")
+        result = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine, progress=True)
+        error, res = result.error, result.to_dict()
+        run_, settings, plant = result.run, result.settings, result.plant
         res["provenance"] = provenance(overrides=overrides, seed=sc.simulation.seed, steps=res["steps"])
         written = [_trajectory_csv(out / "trajectory.csv", plant, run_)]
         if run_.u.shape[0]:
@@ -109,41 +91,15 @@ def run(args) -> int:
     return 0  # a completed run; whether the goal was reached is in the output and result.json
 
 
-def _kind(source) -> str:
-    """The ``kind`` of a scenario file or built-in name (unreadable: 'mpc', reported later)."""
-    import tomllib
-
-    from idmpc.scenario.builtin import builtin_path, builtin_scenarios
-
-    path = Path(source)
-    if not path.is_file() and not path.suffix and source in builtin_scenarios():
-        path = builtin_path(source)
-    try:
-        return tomllib.loads(path.read_text()).get("kind", "design")
-    except (OSError, tomllib.TOMLDecodeError):
-        return "mpc"
-
-
-def _run_mpcx(args, overrides, t0) -> int:
+def _run_mpcx(args, sc, overrides, t0) -> int:
     """``idmpc mpc`` of a ``kind = "mpcx"`` scenario: the loop with and without excitation, a
     separate experiment, the Monte Carlo; result.json, figures, report.html."""
     import numpy as np
 
-    from idmpc._output import RunFolder
-    from idmpc._provenance import provenance
-    from idmpc.io import atomic_write_text, write_json
-    from idmpc.report import write_report
-    from idmpc.scenario.mpcx import load, run_mpcx
-
     if args.method != "slmpc" or args.engine is not None or args.steps is not None:
         raise InputError("an mpcx scenario runs its own excitation MPC: --method, --engine and --steps do "
                          "not apply (set operation.steps with --set)", field="--method")
-    from idmpc.cli.design_cmd import check_jobs
-
     jobs = check_jobs(args.jobs)
-    sc = load(args.scenario, overrides)
-    from idmpc.scenario.mpcx_plant import MPCXPlantScenario
-
     nonlinear = isinstance(sc, MPCXPlantScenario)
     out = Path(args.out or f"results/{sc.name}")
     with RunFolder(out) as folder:
@@ -197,8 +153,6 @@ def _run_mpcx(args, overrides, t0) -> int:
 
 def _trajectory_csv(path, plant, run):
     import numpy as np
-
-    from idmpc.io import atomic_write_text
 
     header = ["t", *plant.states, *plant.inputs]
     u = np.vstack([run.u, np.full((1, plant.m), np.nan)])

@@ -3,45 +3,23 @@
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
+
 import numpy as np
 
+from idmpc import signals
+from idmpc._output import check_output_file
+from idmpc.design.realization import reproduce_signal, signal_digest, validated_signal
 from idmpc.errors import InputError
-
-KINDS = ("white", "prbs", "rbs", "multisine", "design")
-
-
-def register(sub) -> None:
-    p = sub.add_parser(
-        "signal", help="write an input signal (white, prbs, rbs, multisine, a design's) to a file",
-        description="Generate an identification input and write it to FILE (.csv with a "
-        "header, .npy, .npz or .mat; the last two also hold Ts, the period and the peak "
-        "amplitude). Prints a JSON line with its exact power and facts. KIND 'design' with "
-        "--from result.json writes exactly the signal that `idmpc design` validated (same "
-        "realization, length and period, checked against its recorded SHA-256); --length, "
-        "--seed or --period ask for another realization of the design's spectrum instead.",
-    )
-    p.add_argument("kind", choices=KINDS, help="signal type")
-    p.add_argument("--length", "-n", type=int, default=None,
-                   help="number of samples N (required, except for KIND 'design')")
-    p.add_argument("--power", type=float, default=1.0, help="power (variance) of the signal [default 1]")
-    p.add_argument("--band", type=float, nargs=2, metavar=("LO", "HI"), default=None,
-                   help="pass band as fractions of Nyquist, 0 ≤ LO < HI ≤ 1 [default 0 1]")
-    p.add_argument("--seed", type=int, default=None, help="random seed (reproducible output)")
-    p.add_argument("--period", type=int, default=None, help="period of a multisine [default N]")
-    p.add_argument("--Ts", type=float, default=None, help="sampling period [s] for the time column")
-    p.add_argument("--from", dest="design_file", default=None,
-                   help="for KIND 'design': a design JSON (idmpc design's result.json)")
-    p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy, .npz or .mat")
-    from idmpc.cli.design_cmd import add_memory_option
-
-    add_memory_option(p)
-    p.set_defaults(run=run)
+from idmpc.io import SIGNAL_SUFFIXES, to_jsonable, write_signal
+from idmpc.scenario.resources import check_memory
+from idmpc.signals import Signal
 
 
 def _make(args):
     """The signal ``args`` ask for (a :class:`~idmpc.signals.Signal`)."""
-    import math
-
     if args.kind == "design":
         return _design_signal(args)
     if args.length is None:
@@ -49,8 +27,6 @@ def _make(args):
     _check_common(args)
     if args.length < 1:
         raise InputError(f"--length must be ≥ 1, got {args.length}", field="--length")
-    from idmpc.scenario.resources import check_memory
-
     check_memory(args.length * 8 * 6, f"a signal of --length {args.length}", "--length",
                  getattr(args, "max_memory", None))
     if not (math.isfinite(args.power) and args.power > 0):
@@ -71,8 +47,6 @@ def _make(args):
 
 
 def _check_common(args) -> None:
-    import math
-
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed must be ≥ 0, got {args.seed}", field="--seed")
     if getattr(args, "Ts", None) is not None and not (math.isfinite(args.Ts) and args.Ts > 0):
@@ -81,9 +55,6 @@ def _check_common(args) -> None:
 
 def _design_signal(args):
     """KIND 'design': the validated signal by default, a new realization on request."""
-    from idmpc.design.realization import reproduce_signal, validated_signal
-    from idmpc.signals import Signal
-
     _check_common(args)
     if not getattr(args, "design_file", None):
         raise InputError("KIND 'design' needs --from FILE (a design result JSON)", field="--from")
@@ -112,9 +83,6 @@ def _design_signal(args):
             raise
         raise InputError(f"--from {path}: not a design result JSON of idmpc design "
                          f"({type(exc).__name__}: {exc})", field="--from") from None
-    import json
-    from pathlib import Path
-
     rec = json.loads(Path(path).read_text()).get("signal") or {}
     n = args.length if args.length is not None else rec.get("N") or d.get("N")
     if n is None:
@@ -128,16 +96,12 @@ def _design_signal(args):
     sig = validated_signal(d["family"], d["parameters"], int(n), frequencies=d["frequencies"],
                            period=args.period or (d["period"] if args.length is None else None),
                            method=rec.get("method", "filter"), root_seed=seed)
-    from idmpc.design.realization import signal_digest
-
     return Signal(sig.values, kind=sig.kind, power=sig.power, spectrum=sig.spectrum, period=sig.period,
                   seed=seed, info={**sig.info, "reproduces_validated": False, "seed": seed,
                                    "sha256": signal_digest(sig.values), "from": str(path)})
 
 
 def _generated(args):
-    from idmpc import signals
-
     if getattr(args, "design_file", None):
         raise InputError("--from applies to KIND 'design' only", field="--from")
     band = tuple(args.band) if args.band is not None else (0.0, 1.0)
@@ -167,11 +131,6 @@ def _generated(args):
 
 
 def run(args) -> int:
-    import json
-
-    from idmpc._output import check_output_file
-    from idmpc.io import SIGNAL_SUFFIXES, to_jsonable, write_signal
-
     if not str(args.out).lower().endswith(SIGNAL_SUFFIXES):
         raise InputError(f"--out must end in {', '.join(SIGNAL_SUFFIXES)}, got {args.out!r}", field="--out")
     check_output_file(args.out)

@@ -6,34 +6,15 @@ import sys
 import time
 from pathlib import Path
 
-from idmpc.cli.design_cmd import add_scheduler_option, add_set_option
+from idmpc._output import RunFolder
+from idmpc.cli.jobs import check_jobs, resolve_jobs
 from idmpc.errors import InputError, Interrupted
-
-
-def register(sub) -> None:
-    p = sub.add_parser("sweep", help="design (and validate) over a grid of scenario fields",
-                       description="Run the design pipeline at every point of a grid of scenario "
-                       "fields and write sweep.csv, sweep.json, points.jsonl and figures. Keys are "
-                       "dotted fields (experiment.gamma) or the short names gamma, N, alpha, dof, "
-                       "family, order, lambda0. Finished points survive an interruption: rerun "
-                       "with --resume.")
-    p.add_argument("scenario", help="a TOML file or a built-in design scenario")
-    p.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2,…")
-    p.add_argument("--mc", type=int, default=0, help="Monte Carlo runs per point [0: design only]")
-    p.add_argument("--jobs", type=int, default=1, help="processes inside each point [1]")
-    add_scheduler_option(p)
-    add_set_option(p, "experiment.N=500 (every point)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
-    p.add_argument("--out", "-o", default=None, help="output folder [results/sweep-<scenario>]")
-    p.set_defaults(run=run)
+from idmpc.scenario import load_scenario
+from idmpc.scenario.overrides import parse_grid, parse_overrides
+from idmpc.studies.sweep import sweep
 
 
 def run(args) -> int:
-    from idmpc._output import RunFolder
-    from idmpc.cli.design_cmd import check_jobs, parse_overrides, resolve_jobs
-    from idmpc.scenario import load_scenario
-    from idmpc.scenario.sweep import parse_grid, sweep
-
     if args.mc < 0 or args.mc == 1:
         raise InputError(f"--mc must be 0 or ≥ 2, got {args.mc}", field="--mc")
     check_jobs(args.jobs)

@@ -1,9 +1,9 @@
 """Controllers used as applications: P control and linear MPC."""
 
-from idmpc.control.feedback import LinearFeedback
 from idmpc.control.mpc import LinearMPC, MPCSettings, linear_problem
 from idmpc.control.prediction import PredictionModel, as_statespace, prediction_model
 from idmpc.control.proportional import PController
+from idmpc.models.feedback import LinearFeedback
 
 __all__ = [
            "LinearFeedback",

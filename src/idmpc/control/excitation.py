@@ -23,20 +23,21 @@ sample tracks without excitation and the record says so.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from idmpc import _checks
+from idmpc.control.prediction import as_statespace
 from idmpc.errors import InputError
+from idmpc.identification.confidence import chi2_quantile
 
 __all__ = ["ExcitationMPC", "requirement_for", "sensitivity_system"]
 
 
 def _tf2ss(num, den):
     """(A, B, C, D) of num(q⁻¹)/den(q⁻¹) (monic den), SISO, controllable canonical form."""
-    import warnings
-
     from scipy.signal import BadCoefficients, tf2ss
 
     n = max(len(num), len(den))
@@ -155,8 +156,6 @@ class ExcitationMPC:
     def set_model(self, model, *, u_history=None) -> None:
         """Predict with ``model`` from now on (no recompilation); its states are recomputed from
         the inputs applied so far (``u_history``, default the controller's own)."""
-        from idmpc.control.prediction import as_statespace
-
         self.model = model
         A, B, C, D = as_statespace(model)
         if np.any(np.asarray(D) != 0):
@@ -504,8 +503,6 @@ def requirement_for(hessian, *, gamma: float, alpha: float, lambda0: float, kapp
     -------
     ndarray, shape (d, d)
     """
-    from idmpc.design.constraints import chi2_quantile
-
     H = _checks.matrix(hessian, "hessian")
     q, _ = chi2_quantile(_checks.probability(alpha, "alpha"), dof, H)
     return kappa * lambda0 * _checks.positive(gamma, "gamma") * q / 2.0 * 0.5 * (H + H.T)

@@ -39,9 +39,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from idmpc import _checks
+from idmpc._jit import numba_available, numba_reason
+from idmpc.control._loop import lq_mpc_closed_loop, lq_mpc_sample
 from idmpc.control.prediction import PredictionModel, prediction_model
 from idmpc.errors import InputError, SolverError
+from idmpc.models.feedback import LinearFeedback, feedback_from_linear_form
+from idmpc.nmpc.problem import MPCProblem, linear_stage
 from idmpc.qp import OSQPSolver, QPStatus
+from idmpc.qp.ipm import ipm_workspace, solve_lq_ipm
+from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED, lq_workspace
 from idmpc.qp.stage import SparseQP, condense, riccati_conditioning
 
 __all__ = ["LinearMPC", "MPCSettings", "linear_problem"]
@@ -141,6 +147,17 @@ class MPCSettings:
             raise InputError("du_bounds must contain 0 (holding the input is always allowed), "
                              f"got {self.du_bounds}", field="du_bounds")
 
+    def linear_feedback(self, *, what: str = "controller"):
+        """Refused: the settings are a specification, not a controller fixed for a model.
+
+        Parameters
+        ----------
+        what : str
+            The argument's name in the error message.
+        """
+        raise InputError(f"{what}: MPCSettings is a specification; build the controller for the model "
+                         "first (settings.design(model)) to fix it for the experiment", field=what)
+
     @property
     def constrained(self) -> bool:
         """True when any bound is finite (then the QP path runs)."""
@@ -158,8 +175,6 @@ def linear_problem(pm: PredictionModel, settings: MPCSettings, Ts: float = 1.0):
     y = C s (+ d̂ per sample) tracked with weight 1, R = λ_u, R_Δ = λ_Δ, P = 0; the soft
     output bounds as a row on C s with the exact penalty ρ(ε + ε²) (their sides move by
     −d̂ each sample)."""
-    from idmpc.nmpc.problem import MPCProblem
-
     s, n = settings, pm.n_states
     ulo, uhi = _bounds(s.u_bounds, "u_bounds")
     dlo, dhi = _bounds(s.du_bounds, "du_bounds")
@@ -213,8 +228,6 @@ class LinearMPC:
     """
 
     def __init__(self, model, settings: MPCSettings):
-        from idmpc.nmpc.problem import linear_stage
-
         self.model = model
         self.settings = settings
         self.pm = pm = prediction_model(model, settings.estimator)
@@ -273,8 +286,6 @@ class LinearMPC:
             return "feedback", ""
         if s.engine == "osqp":
             return "qp", ""
-        from idmpc._jit import numba_available, numba_reason
-
         if numba_available():
             return "kernel", ("ipm" if self.stage.rows is not None else "active_set")
         if s.engine == "kernel":
@@ -312,6 +323,26 @@ class LinearMPC:
             return float(pm.C @ np.linalg.solve(np.eye(pm.n_states) - pm.A, pm.B))
         except np.linalg.LinAlgError:
             return float("inf")
+
+    def linear_feedback(self, *, what: str = "controller") -> LinearFeedback:
+        """C(q) of this MPC in the loop u = r − C(q) y of a closed-loop experiment (its exact
+        LTI form; an MPC with input, rate or output bounds is not linear and is refused).
+
+        Parameters
+        ----------
+        what : str
+            The argument's name in error messages.
+
+        Returns
+        -------
+        LinearFeedback
+        """
+        if self.settings.constrained:
+            raise InputError(f"{what}: an MPC with input, rate or output bounds is not a linear "
+                             "controller, so the experiment's information is not affine in the "
+                             "reference spectrum; use its unconstrained version or a fixed LTI "
+                             "controller", field=what)
+        return feedback_from_linear_form(*self.linear_form())
 
     def linear_form(self):
         """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.
@@ -394,9 +425,6 @@ class LinearMPC:
     def _kernel_buffers(self) -> dict:
         """Working arrays of the compiled solvers (the plan, the working set or the
         interior point's multipliers, the workspaces)."""
-        from idmpc.qp.ipm import ipm_workspace
-        from idmpc.qp.riccati import lq_workspace
-
         st = self.stage
         T, nx, m = st.T, st.nx, st.m
         p = {"x": np.zeros((T + 1, nx)), "u": np.zeros((T, m)), "Wb": np.zeros((T, m), np.int64),
@@ -443,9 +471,6 @@ class LinearMPC:
         return u
 
     def _solve_lq(self, s0, d, R, u_prev) -> float:
-        from idmpc.control._loop import lq_mpc_sample
-        from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED
-
         p, st = self._lq, self.stage
         u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
         status, it = lq_mpc_sample(
@@ -465,9 +490,6 @@ class LinearMPC:
     def _solve_ipm(self, s0, d, R, u_prev) -> float:
         """The sample on the compiled interior point (output bounds), warm-started from the
         previous sample's plan and multipliers shifted a stage."""
-        from idmpc.qp.ipm import solve_lq_ipm
-        from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED
-
         p, st = self._lq, self.stage
         rows = st.rows
         x0, q, r, lg, ug = self._sample(s0, d, R, u_prev)
@@ -519,8 +541,6 @@ class LinearMPC:
         the problem has output bounds (the interior point runs sample by sample) — then
         the caller runs it step by step (the softened-QP fallback lives there).
         """
-        from idmpc.control._loop import lq_mpc_closed_loop
-
         if self.solver != "active_set":
             return None
         p, pm, st = self._lq, self.pm, self.stage

@@ -40,7 +40,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
+from idmpc.control.excitation import plan_with_requirement, solve_with_cuts
 from idmpc.errors import InputError, UnsupportedError
+from idmpc.nmpc.discretize import Linearizer
+from idmpc.nmpc.problem import beyond_condensed, linear_stage, mpc_problem
+from idmpc.qp.stage import condense, predict
 
 __all__ = ["PlantExcitationMPC", "window_information"]
 
@@ -235,8 +239,6 @@ class PlantExcitationMPC:
 
     def __post_init__(self):
         s = self.settings
-        from idmpc.nmpc.problem import beyond_condensed
-
         why = beyond_condensed(s)
         if why:
             raise UnsupportedError("the excitation MPC does not cover " + ", ".join(why)
@@ -275,9 +277,6 @@ class PlantExcitationMPC:
         re-evaluated in θ̂ from the data. ``x_history``, ``u_history`` (states the MPC acted on
         and applied inputs, oldest first) replace the controller's own record of the data
         (default: keep it)."""
-        from idmpc.nmpc.discretize import Linearizer
-        from idmpc.nmpc.problem import linear_stage, mpc_problem
-
         if model.structure != self.model.structure or tuple(model.names) != tuple(self.model.names):
             raise InputError("set_model needs a model of the same structure", field="model")
         self.model = model
@@ -400,8 +399,6 @@ class PlantExcitationMPC:
         """The tracking QP in U, linearized along the shifted previous plan (Xbar (T+1, n) with
         Xbar[0] = x, Ubar (T, m)), as the OSQP engine does: the plan's states are the last QP's
         prediction, not a re-simulation (which an unstable plant amplifies over the horizon)."""
-        from idmpc.qp.stage import condense
-
         f, pb, T = self._f, self.problem, self.T
         Fk, A, B = self._f.linearize(Xbar[:T].T, Ubar.T, self._theta)
         A = np.asarray(A).reshape(f.n, T, f.n).transpose(1, 0, 2)     # (T, n, n)
@@ -416,8 +413,6 @@ class PlantExcitationMPC:
 
     def step(self, x) -> np.ndarray:
         """The input u_t (m,) for the measured state x_t."""
-        from idmpc.control.excitation import plan_with_requirement, solve_with_cuts
-
         x = _checks.vector(x, "x", length=self._f.n)
         self._x = x
         T, m = self.T, self._f.m
@@ -449,8 +444,6 @@ class PlantExcitationMPC:
             if U is None:
                 U = Ubar.ravel()
                 rec["solver"] = status
-        from idmpc.qp.stage import predict
-
         self._plan = (predict(lq, x, U), U.reshape(T, m))
         u = np.clip(self._plan[1][0], self.problem.u_lower, self.problem.u_upper)
         self.records.append(rec)

@@ -8,6 +8,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import InputError
+from idmpc.models.feedback import LinearFeedback
 
 __all__ = ["PController"]
 
@@ -49,6 +50,20 @@ class PController:
 
     def step(self, memory, y: float, r: float) -> float:
         return -self.gain * (y - r)
+
+    def linear_feedback(self, *, what: str = "controller") -> LinearFeedback:
+        """C(q) = K of this controller in the loop u = r − C(q) y of a closed-loop experiment.
+
+        Parameters
+        ----------
+        what : str
+            The argument's name in error messages.
+
+        Returns
+        -------
+        LinearFeedback
+        """
+        return LinearFeedback([self.gain], [1.0])
 
     def linear_form(self):
         """(Ac, Bc, Cc, Dc) with no state: u = −K y + ρ."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -21,8 +22,10 @@ from idmpc.design.problem import (
     diagnose,
     solve_problem,
 )
+from idmpc.design.realization import realize_design
 from idmpc.design.result import DesignResult
-from idmpc.errors import InputError, SolverError
+from idmpc.errors import InputError, SolverError, UnstableClosedLoopError
+from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
 from idmpc.spectra import LineSpectrum, MovingAverageSpectrum
 
 __all__ = ["best_accuracy", "design_input", "shortest_experiment", "white_noise_power"]
@@ -31,8 +34,6 @@ _ACTIVE_TOL = 1e-5
 
 
 def _spectrum(family, c):
-    from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
-
     if isinstance(family, FlatMultisine):
         return LineSpectrum(family.frequencies, max(c[0], 0.0) * family.shares())
     if isinstance(family, Multisine):
@@ -252,10 +253,6 @@ def _design_with_amplitude(model, experiment, family, constraints, amp, t0, **kw
     exceeds A, re-solve with κ the crest factor realized so far. An infeasible SDP
     means the amplitude and the other constraints conflict.
     """
-    import dataclasses
-
-    from idmpc.design.realization import realize_design
-
     P = family.period or 2 * int(np.ceil(np.pi / np.min(np.diff(np.sort(family.frequencies)))))
     others = [x for x in constraints if not isinstance(x, AmplitudeBound)]
     kappa = amp.crest_factor if amp.crest_factor_given else 1.0
@@ -281,8 +278,6 @@ def check_experiment_loop(model, controller) -> None:
     The closed-loop poles are the roots of den_G den_C + num_G num_C (in q⁻¹); with an
     unstable loop the "designed" spectra describe signals that do not exist.
     """
-    from idmpc.errors import UnstableClosedLoopError
-
     tf = getattr(model, "transfer_functions", None)
     if tf is None and hasattr(model, "discretize"):
         tf = model.discretize().transfer_functions

@@ -1,5 +1,8 @@
-"""Design constraints (theory §2, §5). Each is a small frozen value; the problem
-builder (:mod:`idmpc.design.problem`) turns it into cvxpy constraints."""
+"""Design constraints (theory §2, §5). Each is a small frozen value that knows how to add
+itself to the design SDP: ``sdp_constraints(ctx)`` returns its cvxpy constraints and a
+function of the solution that says how much slack each has (what the infeasibility report
+and the active-set summary read). A new constraint is a class with ``name`` and that
+method; :func:`idmpc.design.problem.build` needs no change."""
 
 from __future__ import annotations
 
@@ -9,12 +12,15 @@ import numpy as np
 from scipy.stats import chi2
 
 from idmpc import _checks
+from idmpc.design.families import MovingAverage, Multisine, ma_basis
 from idmpc.errors import InputError
+from idmpc.identification.confidence import DOF_CHOICES, chi2_quantile
 
 __all__ = [
     "AmplitudeBound",
     "ApplicationEllipsoid",
     "ApplicationScenarios",
+    "DesignContext",
     "ExcitationFloor",
     "FrequencyVariance",
     "PowerBound",
@@ -22,7 +28,6 @@ __all__ = [
     "chi2_quantile",
 ]
 
-_DOF = ("full", "rank")
 
 
 def _psd_matrix(H, name: str) -> np.ndarray:
@@ -41,27 +46,70 @@ def _psd_matrix(H, name: str) -> np.ndarray:
     return H
 
 
-def _rank(H: np.ndarray, tol: float = 1e-6) -> int:
-    # 1e-6 relative: an estimated V''_app carries numerical noise of about that size in
-    # the directions the application ignores (a rank-one static-gain requirement, say)
-    # judged on D H D with D = diag(H)^(-1/2): the rank must not depend on the parameters'
-    # units (a plant's J = 4.6e-3 kg m² beside Jr = 2.5e-5 kg m² spreads the eigenvalues of H
-    # over 11 decades while every direction matters to the application)
-    dg = np.sqrt(np.maximum(np.diag(H), 0.0))
-    keep = dg > 0
-    if not np.any(keep):
-        return 0
-    Hs = H[np.ix_(keep, keep)] / np.outer(dg[keep], dg[keep])
-    w = np.linalg.eigvalsh(0.5 * (Hs + Hs.T))
-    return int(np.sum(w > tol * max(w[-1], 1e-300)))
+@dataclass(frozen=True, eq=False)
+class DesignContext:
+    """What a constraint reads to add itself to the design SDP (made by
+    :func:`idmpc.design.problem.build`; the units are the SDP's scaled ones).
 
+    Attributes
+    ----------
+    model : model
+        The model structure (its sensitivities, for frequency-wise bounds).
+    family : object
+        The spectrum family (which bounds apply to it).
+    N : int
+        Samples of the experiment.
+    lambda0 : float
+        Noise variance λ₀.
+    closed_loop : bool
+        Whether the design is a reference spectrum (a closed-loop experiment).
+    T : ndarray, shape (d, d)
+        The congruence of every information LMI (T I T ⪰ T R T).
+    scaled_information : cvxpy expression, shape (d, d)
+        T I(c) T.
+    information : cvxpy expression, shape (d, d)
+        I(c), unscaled.
+    sigma : float
+        The scale of the spectrum parameters (c = σ c̃).
+    scaled_parameters : cvxpy Variable, shape (K,)
+        c̃.
+    parameters : cvxpy expression, shape (K,)
+        c = σ c̃.
+    power : dict
+        "input", "output", "reference" → the power as an affine expression of c.
+    scale_variable : str or None
+        ``"inverse_N"`` or ``"gamma"`` when the design is a dual (shortest N, best γ).
+    maps : AffineMaps
+        The family's information and powers per parameter.
+    scale : cvxpy Variable or None
+        The dual's variable t (the application requirement is scaled by it).
+    """
 
-def chi2_quantile(alpha: float, dof: str, H: np.ndarray) -> tuple[float, int]:
-    """χ²_α(d) for dof="full" (the thesis) or χ²_α(rank V'') for dof="rank" (theory §2)."""
-    if dof not in _DOF:
-        raise InputError(f"dof must be 'full' or 'rank', got {dof!r}")
-    k = H.shape[0] if dof == "full" else max(_rank(H), 1)
-    return float(chi2.ppf(alpha, k)), k
+    model: object
+    family: object
+    N: int
+    lambda0: float
+    closed_loop: bool
+    T: np.ndarray
+    scaled_information: object
+    information: object
+    sigma: float
+    scaled_parameters: object
+    parameters: object
+    power: dict
+    maps: object = None
+    scale_variable: str | None = None
+    scale: object | None = None
+
+    @property
+    def d(self) -> int:
+        """The number of parameters."""
+        return self.T.shape[0]
+
+    def scaled(self, rhs):
+        """``rhs`` multiplied by the dual's variable t, when there is one."""
+        return rhs if self.scale is None else rhs * self.scale
+
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +154,30 @@ class ApplicationEllipsoid:
         q, _ = chi2_quantile(self.alpha, self.dof, self.hessian)
         return self.gamma * lambda0 * q / (2.0 * N) * self.hessian
 
+    def sdp_constraints(self, ctx: DesignContext):
+        """T I T ⪰ T R T with R the requirement (scaled by a dual's variable).
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        if ctx.scale_variable == "inverse_N":       # RHS = t · (γ λ₀ χ²/2) V''
+            R = self.required(1, ctx.lambda0)
+        elif ctx.scale_variable == "gamma":         # RHS = g · (λ₀ χ²/(2N)) V''
+            R = self.required(ctx.N, ctx.lambda0) / self.gamma
+        else:
+            R = self.required(ctx.N, ctx.lambda0)
+        TIT, rhs = ctx.scaled_information, ctx.scaled(ctx.T @ R @ ctx.T)
+        return [TIT - rhs >> 0], lambda: ("lmi", TIT, rhs)
+
 
 @dataclass(frozen=True, eq=False)
 class ApplicationScenarios:
@@ -141,12 +213,44 @@ class ApplicationScenarios:
         object.__setattr__(self, "values", v)
         _checks.positive(self.gamma, "gamma")
         _checks.probability(self.alpha, "alpha")
-        if self.dof not in _DOF:
+        if self.dof not in DOF_CHOICES:
             raise InputError(f"dof must be 'full' or 'rank', got {self.dof!r}")
 
     def quantile(self) -> float:
         k = self.deltas.shape[1] if self.dof == "full" else (self.rank or self.deltas.shape[1])
         return float(chi2.ppf(self.alpha, k))
+
+    def sdp_constraints(self, ctx: DesignContext):
+        """δᵢᵀ I δᵢ ≥ χ² γ V_app,ᵢ λ₀ / N at every scenario point (normalized).
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        import cvxpy as cp  # lazy: cvxpy loads only when a design is built
+
+        q, lam, N = self.quantile(), ctx.lambda0, ctx.N
+        maps = ctx.maps
+        quad = np.einsum("ki,nij,kj->kn", self.deltas, maps.info, self.deltas)  # (S, K)
+        base = np.einsum("ki,ij,kj->k", self.deltas, maps.info0, self.deltas)
+        req = q * self.gamma * self.values * lam / N
+        if ctx.scale_variable == "inverse_N":
+            req = q * self.gamma * self.values * lam
+        elif ctx.scale_variable == "gamma":
+            req = q * self.values * lam / N
+        norm = np.maximum(req, 1e-300)
+        lhs = (base + quad @ ctx.parameters) / norm
+        rhs = req / norm
+        rhs_e = cp.multiply(rhs, ctx.scale) if ctx.scale is not None else rhs
+        return [lhs >= rhs_e], lambda: ("vec", lhs, rhs_e)
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,6 +289,40 @@ class FrequencyVariance:
             raise InputError("weight is |W|² and must be ≥ 0")
         object.__setattr__(self, "weight", W)
 
+    def sdp_constraints(self, ctx: DesignContext):
+        """Var G(ω_j) |W_j|² ≤ bound_j at each frequency, as a Schur-complement LMI.
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        import cvxpy as cp  # lazy: cvxpy loads only when a design is built
+
+        d, T, TIT, lam, N = ctx.d, ctx.T, ctx.scaled_information, ctx.lambda0, ctx.N
+        dG, _ = ctx.model.sensitivity(self.frequencies)
+        items = []
+        for j in range(self.frequencies.size):
+            if self.weight[j] == 0:
+                continue
+            beta = N * self.bound[j] / (lam * self.weight[j])
+            gr, gi = T @ dG[j].real, T @ dG[j].imag
+            blk = cp.bmat([[TIT, np.zeros((d, d)), gr[:, None]],
+                           [np.zeros((d, d)), TIT, gi[:, None]],
+                           [gr[None, :], gi[None, :], np.array([[beta]])]])
+            items.append(0.5 * (blk + blk.T) >> 0)
+        keep = self.weight > 0
+        # Var G(ω_j) · |W|² / bound_j = Γ* (N I/λ₀)⁻¹ Γ |W|²/bound_j ≤ 1 after the solve
+        scale = lam * self.weight[keep] / (N * self.bound[keep])
+        return items, lambda: ("variance", ctx.information, dG[keep], scale)
+
 
 @dataclass(frozen=True)
 class PowerBound:
@@ -214,6 +352,29 @@ class PowerBound:
     def name(self) -> str:
         return f"{self.signal}_power"
 
+    def sdp_constraints(self, ctx: DesignContext):
+        """lower ≤ P ≤ upper on the chosen signal's power (in σ units).
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        P, sigma = ctx.power[self.signal], ctx.sigma
+        items = []
+        if self.lower is not None:
+            items.append(P / sigma >= self.lower / sigma)
+        if self.upper is not None:
+            items.append(P / sigma <= self.upper / sigma)
+        return items, lambda: ("power", P, self.lower, self.upper)
+
 
 @dataclass(frozen=True, eq=False)
 class SpectrumBound:
@@ -232,6 +393,35 @@ class SpectrumBound:
     frequencies: np.ndarray | None
     upper: np.ndarray | float
     name: str = "spectrum_bound"
+
+    def sdp_constraints(self, ctx: DesignContext):
+        """Φ(ω) ≤ upper: on the lines of a multisine, at given frequencies of an MA spectrum.
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        up, sigma, K = self.upper, ctx.sigma, ctx.scaled_parameters.shape[0]
+        if isinstance(ctx.family, Multisine):
+            upv = np.broadcast_to(np.asarray(up, dtype=float), (K,))
+            return [ctx.scaled_parameters <= upv / sigma], lambda: ("vec", -ctx.parameters, -upv)
+        if isinstance(ctx.family, MovingAverage):
+            if self.frequencies is None:
+                raise InputError("SpectrumBound for a MovingAverage family needs frequencies")
+            w = _checks.vector(self.frequencies, "frequencies")
+            upv = np.broadcast_to(np.asarray(up, dtype=float), w.shape)
+            B = ma_basis(w, K)
+            return [B @ ctx.scaled_parameters <= upv / sigma], lambda: ("vec", -(B @ ctx.parameters), -upv)
+        raise InputError("SpectrumBound needs the MovingAverage or Multisine family (a "
+                         "partial correlation sequence does not fix Φ(ω))")
 
 
 @dataclass(frozen=True)
@@ -267,6 +457,28 @@ class AmplitudeBound:
     def crest_factor_given(self) -> bool:
         return self.crest_factor is not None
 
+    def sdp_constraints(self, ctx: DesignContext):
+        """The multisine's power ≤ (amplitude / crest factor)²: its peak stays within the amplitude.
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        if not isinstance(ctx.family, Multisine):
+            raise InputError("AmplitudeBound needs the Multisine family: only a multisine has "
+                             "a guaranteed peak (a Gaussian signal has none)")
+        bound = (self.amplitude / (self.crest_factor or 1.0)) ** 2
+        P = ctx.power["reference"] if ctx.closed_loop else ctx.power["input"]
+        return [P / ctx.sigma <= bound / ctx.sigma], lambda: ("power", P, None, bound)
+
 
 @dataclass(frozen=True)
 class ExcitationFloor:
@@ -285,3 +497,22 @@ class ExcitationFloor:
 
     def __post_init__(self):
         _checks.positive(self.epsilon, "epsilon")
+
+    def sdp_constraints(self, ctx: DesignContext):
+        """I ⪰ ε I: every parameter direction excited (in the SDP's scaling).
+
+        Parameters
+        ----------
+        ctx : DesignContext
+            The SDP being built.
+
+        Returns
+        -------
+        constraints : list
+            cvxpy constraints.
+        slack : callable
+            Of the solution: the constraint's slack (see :func:`idmpc.design.api.constraint_slack`).
+        """
+        TIT, TT = ctx.scaled_information, self.epsilon * ctx.T @ ctx.T
+        return [TIT - TT >> 0], lambda: ("lmi", TIT, TT)
+

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import toeplitz
 
 from idmpc import _checks
 from idmpc.errors import InputError
@@ -52,6 +53,28 @@ class PartialCorrelation:
     def size(self) -> int:
         return self.order
 
+    def sdp_positivity(self, scaled, sigma: float) -> list:
+        """A valid correlation sequence: its Toeplitz matrix is PSD.
+
+        Parameters
+        ----------
+        scaled : cvxpy Variable, shape (K,)
+            The scaled spectrum parameters c̃ = c/σ.
+        sigma : float
+            The scale σ.
+
+        Returns
+        -------
+        list
+            cvxpy constraints.
+        """
+        import cvxpy as cp  # lazy: cvxpy loads only when a design is built
+
+        K = scaled.shape[0]
+        Tflat = np.array([toeplitz(np.eye(K)[k]).ravel() for k in range(K)]).T
+        Top = cp.reshape(Tflat @ scaled, (K, K), order="C")
+        return [0.5 * (Top + Top.T) >> 0]
+
 
 @dataclass(frozen=True)
 class MovingAverage:
@@ -74,6 +97,31 @@ class MovingAverage:
     @property
     def size(self) -> int:
         return self.order
+
+    def sdp_positivity(self, scaled, sigma: float) -> list:
+        """Φ(ω) ≥ 0 exactly by the trace parametrization: c_k = Σ_i Q[i, i+k], Q ⪰ 0.
+
+        Parameters
+        ----------
+        scaled : cvxpy Variable, shape (K,)
+            The scaled spectrum parameters c̃ = c/σ.
+        sigma : float
+            The scale σ.
+
+        Returns
+        -------
+        list
+            cvxpy constraints.
+        """
+        import cvxpy as cp  # lazy: cvxpy loads only when a design is built
+
+        K = scaled.shape[0]
+        Q = cp.Variable((K, K), PSD=True, name="Q")
+        L = np.zeros((K, K * K))
+        for k in range(K):
+            for i in range(K - k):
+                L[k, i + (i + k) * K] = 1.0  # column-major index of Q[i, i+k]
+        return [scaled == L @ cp.vec(Q, order="F")]
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,6 +169,23 @@ class Multisine:
     @property
     def order(self) -> int:
         return self.size
+
+    def sdp_positivity(self, scaled, sigma: float) -> list:
+        """Non-negative line powers.
+
+        Parameters
+        ----------
+        scaled : cvxpy Variable, shape (K,)
+            The scaled spectrum parameters c̃ = c/σ.
+        sigma : float
+            The scale σ.
+
+        Returns
+        -------
+        list
+            cvxpy constraints.
+        """
+        return [scaled >= 0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,7 +237,20 @@ class AffineMaps:
     kind: str
 
 
-def _ma_basis(omega, M):
+def ma_basis(omega, M):
+    """Φ(ω) = Σ_k c_k B_k(ω) of an MA spectrum: B = [1, 2 cos ω, …, 2 cos (M−1)ω].
+
+    Parameters
+    ----------
+    omega : array_like, shape (n,)
+        Frequencies [rad/sample].
+    M : int
+        The MA order (number of correlation lags).
+
+    Returns
+    -------
+    ndarray, shape (n, M)
+    """
     k = np.arange(M)
     return np.where(k == 0, 1.0, 2.0) * np.cos(np.multiply.outer(omega, k))
 
@@ -216,7 +294,7 @@ def affine_maps(model, lambda0: float, family, *, controller=None, rtol: float =
 
     def powers(om):
         wu, wy, _, _ = _weights(model, om, controller)
-        B = _ma_basis(om, M)
+        B = ma_basis(om, M)
         return np.stack([wu[:, None] * B, wy[:, None] * B], axis=1)  # (n, 2, M)
 
     pw = _converged_integral(powers, rtol=rtol, what="input/output power")

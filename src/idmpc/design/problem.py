@@ -17,24 +17,16 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import toeplitz
 
 from idmpc import _checks
 from idmpc.design.constraints import (
     AmplitudeBound,
     ApplicationEllipsoid,
-    ApplicationScenarios,
-    ExcitationFloor,
-    FrequencyVariance,
+    DesignContext,
     PowerBound,
-    SpectrumBound,
 )
 from idmpc.design.families import (
     AffineMaps,
-    MovingAverage,
-    Multisine,
-    PartialCorrelation,
-    _ma_basis,
     affine_maps,
 )
 from idmpc.errors import InputError, InputTypeError, NumericalError, SolverError
@@ -42,6 +34,7 @@ from idmpc.errors import InputError, InputTypeError, NumericalError, SolverError
 __all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
 
 from idmpc._vocabulary import OBJECTIVES
+from idmpc.models.feedback import as_feedback
 
 
 class InfeasibleDesignError(NumericalError, ValueError):
@@ -60,7 +53,7 @@ class Experiment:
         Noise variance λ₀.
     controller : LinearFeedback, PController, unconstrained LinearMPC or LTI system, optional
         Closed-loop experiment u = r − C(q) y (the design is then the reference's
-        spectrum); None for open loop. Converted by :func:`idmpc.control.feedback.as_feedback`.
+        spectrum); None for open loop. Converted by :func:`idmpc.models.feedback.as_feedback`.
 
     Examples
     --------
@@ -75,8 +68,6 @@ class Experiment:
     def __post_init__(self):
         _checks.integer(self.N, "N", minimum=1)
         _checks.positive(self.lambda0, "lambda0")
-        from idmpc.control.feedback import as_feedback
-
         object.__setattr__(self, "controller", as_feedback(self.controller, what="controller"))
 
     @property
@@ -121,7 +112,7 @@ def _unit_direction(maps: AffineMaps) -> np.ndarray:
 
 def build(model, experiment: Experiment, family, constraints=(), *, objective="input_power",
           weights=None, maps: AffineMaps | None = None, scale_variable: str | None = None,
-          power_budget: float | None = None, elastic: bool = False) -> _Built:
+          power_budget: float | None = None) -> _Built:
     """Assemble the cvxpy problem (see :func:`idmpc.design.design_input` for the meaning)."""
     import cvxpy as cp
 
@@ -130,26 +121,7 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
     lam, N = experiment.lambda0, experiment.N
     maps = maps or affine_maps(model, lam, family, controller=experiment.controller)
     K, d = maps.info.shape[0], maps.info.shape[1]
-    app = [c for c in constraints if isinstance(c, ApplicationEllipsoid)]
-    # σ: white (flat) power for the application requirement, else from the power bounds
-    unit = _unit_direction(maps)
-    sigma = 0.0
-    for a in app:
-        sigma = max(sigma, _gen_eig_max(a.required(N, lam) - maps.info0, unit))
-    if not np.isfinite(sigma) or sigma <= 0:
-        bounds = [b.upper or b.lower for b in constraints if isinstance(b, PowerBound)]
-        bounds = [abs(b) for b in bounds if b]
-        sigma = max(bounds) if bounds else (power_budget or 1.0)
-    ref = maps.info0 + sigma * unit + sum((a.required(N, lam) for a in app), np.zeros((d, d)))
-    dg = np.diag(ref).copy()
-    dg[dg <= 1e-300] = 1.0
-    # congruence by ref^(-1/2): correlated parameters (the coefficients of a polynomial
-    # model) leave a diagonal scaling with LMIs spanning many decades
-    lam_ref, V = np.linalg.eigh(0.5 * (ref + ref.T))
-    if np.all(np.isfinite(lam_ref)) and lam_ref.min() > 1e-12 * lam_ref.max() > 0:
-        T = (V / np.sqrt(lam_ref)) @ V.T
-    else:
-        T = np.diag(1.0 / np.sqrt(dg))
+    sigma, T, dg = _scaling(maps, constraints, N, lam, power_budget)
 
     ct = cp.Variable(K, name="c_scaled")
     c = sigma * ct
@@ -164,153 +136,28 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
     # a segment design's reference power is its excitation's (a plant's own feedback adds to it)
     power = {"input": Pu, "output": Py,
              "reference": Pr if experiment.closed_loop or maps.kind == "segments" else Pu}
-    cons, groups = [], []
-    slacks = {}
-
-    def group(name, items, slack_fn):
-        if elastic:
-            s = cp.Variable(nonneg=True, name=f"elastic_{name}")
-            slacks[name] = s
-            items = [f(s) for f in items]
-        else:
-            items = [f(0.0) for f in items]
-        cons.extend(items)
-        groups.append((name, items, slack_fn))
-
-    # positivity of the spectrum
-    if isinstance(family, PartialCorrelation):
-        Ts = [toeplitz(np.eye(K)[k]) for k in range(K)]
-        Tflat = np.array([t.ravel() for t in Ts]).T
-        Top = cp.reshape(Tflat @ ct, (K, K), order="C")
-        cons.append(0.5 * (Top + Top.T) >> 0)
-    elif isinstance(family, MovingAverage):
-        Q = cp.Variable((K, K), PSD=True, name="Q")
-        L = np.zeros((K, K * K))
-        for k in range(K):
-            for i in range(K - k):
-                L[k, i + (i + k) * K] = 1.0  # column-major index of Q[i, i+k]
-        cons.append(ct == L @ cp.vec(Q, order="F"))
-    elif isinstance(family, Multisine):
-        cons.append(ct >= 0)
-    elif maps.kind == "segments":   # time fractions of the candidate segments: w ≥ 0, Σ w ≤ 1
-        cons.extend([ct >= 0, cp.sum(ct) <= 1.0 / sigma])
-    else:
-        raise InputTypeError(f"unknown spectrum family {type(family).__name__}")
-
+    cons = family.sdp_positivity(ct, sigma) if hasattr(family, "sdp_positivity") else None
+    if cons is None:
+        raise InputTypeError(f"unknown spectrum family {type(family).__name__}: a family needs an "
+                             "sdp_positivity(scaled, sigma) method")
     t_var = cp.Variable(nonneg=True, name=scale_variable) if scale_variable else None
+    ctx = DesignContext(model, family, N, lam, experiment.closed_loop, T, TIT, I_expr, sigma, ct, c, power,
+                        maps, scale_variable, t_var)
+    groups = []   # (name, [constraints], slack function) for the diagnosis and the activity
     for con in constraints:
-        if isinstance(con, ApplicationEllipsoid):
-            if scale_variable == "inverse_N":       # RHS = t · (γ λ₀ χ²/2) V''
-                R = con.required(1, lam)
-            elif scale_variable == "gamma":         # RHS = g · (λ₀ χ²/(2N)) V''
-                R = con.required(N, lam) / con.gamma
-            else:
-                R = con.required(N, lam)
-            TRT = T @ R @ T
-            rhs = TRT * t_var if t_var is not None else TRT
-            group(con.name, [lambda s, rhs=rhs: TIT - rhs + s * np.eye(d) >> 0],
-                  lambda rhs=rhs: ("lmi", TIT, rhs))
-        elif isinstance(con, ApplicationScenarios):
-            q = con.quantile()
-            quad = np.einsum("ki,nij,kj->kn", con.deltas, maps.info, con.deltas)  # (S, K)
-            base = np.einsum("ki,ij,kj->k", con.deltas, maps.info0, con.deltas)
-            req = q * con.gamma * con.values * lam / N
-            if scale_variable == "inverse_N":
-                req = q * con.gamma * con.values * lam
-            elif scale_variable == "gamma":
-                req = q * con.values * lam / N
-            norm = np.maximum(req, 1e-300)
-            lhs = (base + quad @ c) / norm
-            rhs = req / norm
-            rhs_e = cp.multiply(rhs, t_var) if t_var is not None else rhs
-            group(con.name, [lambda s, lhs=lhs, rhs_e=rhs_e: lhs + s >= rhs_e],
-                  lambda lhs=lhs, rhs_e=rhs_e: ("vec", lhs, rhs_e))
-        elif isinstance(con, FrequencyVariance):
-            dG, _ = model.sensitivity(con.frequencies)
-            items = []
-            for j in range(con.frequencies.size):
-                if con.weight[j] == 0:
-                    continue
-                beta = N * con.bound[j] / (lam * con.weight[j])
-                gr, gi = T @ dG[j].real, T @ dG[j].imag
-                blk = cp.bmat([[TIT, np.zeros((d, d)), gr[:, None]],
-                               [np.zeros((d, d)), TIT, gi[:, None]],
-                               [gr[None, :], gi[None, :], np.array([[beta]])]])
-                items.append(lambda s, blk=blk: 0.5 * (blk + blk.T) + s * np.eye(2 * d + 1) >> 0)
-            keep = con.weight > 0
-            # Var G(ω_j) · |W|² / bound_j = Γ* (N I/λ₀)⁻¹ Γ |W|²/bound_j ≤ 1 after the solve
-            group(con.name, items, lambda dG=dG[keep], scale=lam * con.weight[keep] / (N * con.bound[keep]):
-                  ("variance", I_expr, dG, scale))
-        elif isinstance(con, PowerBound):
-            P = power[con.signal]
-            items = []
-            if con.lower is not None:
-                items.append(lambda s, P=P, b=con.lower: P / sigma + s >= b / sigma)
-            if con.upper is not None:
-                items.append(lambda s, P=P, b=con.upper: P / sigma - s <= b / sigma)
-            group(con.name, items, lambda P=P, con=con: ("power", P, con.lower, con.upper))
-        elif isinstance(con, SpectrumBound):
-            up = con.upper
-            if isinstance(family, Multisine):
-                upv = np.broadcast_to(np.asarray(up, dtype=float), (K,))
-                group(con.name, [lambda s, upv=upv: ct - s <= upv / sigma],
-                      lambda upv=upv: ("vec", -c, -upv))
-            elif isinstance(family, MovingAverage):
-                if con.frequencies is None:
-                    raise InputError("SpectrumBound for a MovingAverage family needs frequencies")
-                w = _checks.vector(con.frequencies, "frequencies")
-                upv = np.broadcast_to(np.asarray(up, dtype=float), w.shape)
-                B = _ma_basis(w, K)
-                group(con.name, [lambda s, B=B, upv=upv: B @ ct - s <= upv / sigma],
-                      lambda B=B, upv=upv: ("vec", -(B @ c), -upv))
-            else:
-                raise InputError("SpectrumBound needs the MovingAverage or Multisine family (a "
-                                 "partial correlation sequence does not fix Φ(ω))")
-        elif isinstance(con, AmplitudeBound):
-            if not isinstance(family, Multisine):
-                raise InputError("AmplitudeBound needs the Multisine family: only a multisine has "
-                                 "a guaranteed peak (a Gaussian signal has none)")
-            bound = (con.amplitude / (con.crest_factor or 1.0)) ** 2
-            P = power["reference"] if experiment.closed_loop else power["input"]
-            group(con.name, [lambda s, P=P, b=bound: P / sigma - s <= b / sigma],
-                  lambda P=P, b=bound: ("power", P, None, b))
-        elif isinstance(con, ExcitationFloor):
-            TT = con.epsilon * T @ T
-            group(con.name, [lambda s, TT=TT: TIT - TT + s * np.eye(d) >> 0],
-                  lambda TT=TT: ("lmi", TIT, TT))
-        else:
-            raise InputTypeError(f"unknown constraint {type(con).__name__}")
+        if not hasattr(con, "sdp_constraints"):
+            raise InputTypeError(f"unknown constraint {type(con).__name__}: a design constraint needs "
+                                 "a name and an sdp_constraints(ctx) method")
+        items, slack_fn = con.sdp_constraints(ctx)
+        cons.extend(items)
+        groups.append((con.name, items, slack_fn))
     if power_budget is not None:
         cons.append(power["reference" if experiment.closed_loop else "input"] / sigma <= power_budget / sigma)
 
-    if elastic:
-        obj = cp.Minimize(sum(slacks.values())) if slacks else cp.Minimize(0)
-    elif scale_variable:
-        obj = cp.Maximize(t_var)
-    elif objective in ("input_power", "output_power", "reference_power"):
-        obj = cp.Minimize(power[objective.split("_")[0]] / sigma)
-    elif objective == "weighted":
-        w = weights or {}
-        unknown = set(w) - {"input", "output", "reference"}
-        if unknown or not w:
-            raise InputError("weights must map some of 'input', 'output', 'reference' to weights ≥ 0")
-        obj = cp.Minimize(sum(float(v) * power[k] for k, v in w.items()) / sigma)
-    else:
-        has_budget = power_budget is not None or any(
-            isinstance(x, AmplitudeBound) or (isinstance(x, PowerBound) and x.upper is not None)
-            for x in constraints)
-        if not has_budget:
-            raise InputError(f"objective {objective!r} maximizes information: it needs a power "
-                             "budget (PowerBound(upper=...) or power_budget=...)")
-        if objective == "A":
-            obj = cp.Minimize(cp.matrix_frac(T, TIT))  # tr(T (TIT)⁻¹ T) = tr(I⁻¹)
-        elif objective == "E":
-            obj = cp.Maximize(cp.lambda_min(I_expr / float(np.max(dg))))
-        else:
-            obj = cp.Maximize(cp.log_det(TIT))
+    obj = _objective(objective, weights, power, sigma, T, TIT, I_expr, dg, t_var, power_budget, constraints)
     prob = cp.Problem(obj, cons)
     return _Built(prob, c, sigma, T, groups, t_var, maps,
-                  {"I": I_expr, "Pu": Pu, "Py": Py, "Pr": Pr, "slacks": slacks})
+                  {"I": I_expr, "Pu": Pu, "Py": Py, "Pr": Pr})
 
 
 # Above this MA order an interior-point method on the M × M PSD cone of the trace
@@ -380,3 +227,65 @@ def diagnose(model, experiment, family, constraints, maps) -> list[str]:
         if status == "optimal":
             culprits.append(name)
     return culprits
+
+
+def _scaling(maps: AffineMaps, constraints, N: int, lam: float, power_budget):
+    """σ (the scale of the spectrum parameters), the congruence T of the LMIs, and diag R.
+
+    σ is the white (flat) power that meets the application requirement, else the power
+    bounds' scale; T = R^(−1/2) with R the information of that white input plus the
+    requirement (diag(R)^(−1/2) where R is singular).
+    """
+    d = maps.info.shape[1]
+    app = [c for c in constraints if isinstance(c, ApplicationEllipsoid)]
+    # σ: white (flat) power for the application requirement, else from the power bounds
+    unit = _unit_direction(maps)
+    sigma = 0.0
+    for a in app:
+        sigma = max(sigma, _gen_eig_max(a.required(N, lam) - maps.info0, unit))
+    if not np.isfinite(sigma) or sigma <= 0:
+        bounds = [b.upper or b.lower for b in constraints if isinstance(b, PowerBound)]
+        bounds = [abs(b) for b in bounds if b]
+        sigma = max(bounds) if bounds else (power_budget or 1.0)
+    ref = maps.info0 + sigma * unit + sum((a.required(N, lam) for a in app), np.zeros((d, d)))
+    dg = np.diag(ref).copy()
+    dg[dg <= 1e-300] = 1.0
+    # congruence by ref^(-1/2): correlated parameters (the coefficients of a polynomial
+    # model) leave a diagonal scaling with LMIs spanning many decades
+    lam_ref, V = np.linalg.eigh(0.5 * (ref + ref.T))
+    if np.all(np.isfinite(lam_ref)) and lam_ref.min() > 1e-12 * lam_ref.max() > 0:
+        T = (V / np.sqrt(lam_ref)) @ V.T
+    else:
+        T = np.diag(1.0 / np.sqrt(dg))
+
+    return sigma, T, dg
+
+
+def _objective(objective, weights, power, sigma, T, TIT, I_expr, dg, t_var, power_budget, constraints):
+    """The design's cvxpy objective: least (weighted) power, a dual's variable, or A/E/D-optimal."""
+    import cvxpy as cp  # lazy: cvxpy loads only when a design is built
+
+    if t_var is not None:
+        obj = cp.Maximize(t_var)
+    elif objective in ("input_power", "output_power", "reference_power"):
+        obj = cp.Minimize(power[objective.split("_")[0]] / sigma)
+    elif objective == "weighted":
+        w = weights or {}
+        unknown = set(w) - {"input", "output", "reference"}
+        if unknown or not w:
+            raise InputError("weights must map some of 'input', 'output', 'reference' to weights ≥ 0")
+        obj = cp.Minimize(sum(float(v) * power[k] for k, v in w.items()) / sigma)
+    else:
+        has_budget = power_budget is not None or any(
+            isinstance(x, AmplitudeBound) or (isinstance(x, PowerBound) and x.upper is not None)
+            for x in constraints)
+        if not has_budget:
+            raise InputError(f"objective {objective!r} maximizes information: it needs a power "
+                             "budget (PowerBound(upper=...) or power_budget=...)")
+        if objective == "A":
+            obj = cp.Minimize(cp.matrix_frac(T, TIT))  # tr(T (TIT)⁻¹ T) = tr(I⁻¹)
+        elif objective == "E":
+            obj = cp.Maximize(cp.lambda_min(I_expr / float(np.max(dg))))
+        else:
+            obj = cp.Maximize(cp.log_det(TIT))
+    return obj

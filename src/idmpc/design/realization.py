@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from idmpc.errors import InputError
 from idmpc.signals.generators import multisine
-from idmpc.signals.realize import realize, realize_correlations
+from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum, realize, realize_correlations
 from idmpc.spectra import MovingAverageSpectrum
 
 __all__ = ["load_design_spectrum", "realize_design", "realize_parameters", "reproduce_signal",
@@ -59,8 +60,6 @@ def realize_parameters(family: str, parameters, n: int, *, frequencies=None, see
         c = c.copy()
         c[0] = max(c[0], 0.0)
         return realize(MovingAverageSpectrum(c), n, seed=seed)
-    from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
-
     if family == "moving_average":
         c = c.copy()
         c[0] = max(c[0], 0.0)
@@ -111,8 +110,6 @@ def validated_signal(family: str, parameters, n: int, *, frequencies=None, perio
 
 def signal_digest(values) -> str:
     """SHA-256 of the samples as little-endian float64: equal digests, equal signals."""
-    import hashlib
-
     return hashlib.sha256(np.ascontiguousarray(values, dtype="<f8").tobytes()).hexdigest()
 
 

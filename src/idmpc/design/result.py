@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.design.realization import realize_design
+
 __all__ = ["DesignResult"]
 
 
@@ -104,8 +106,6 @@ class DesignResult:
 
     def realize(self, n: int, *, seed=None, period: int | None = None, method: str = "filter"):
         """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_parameters`)."""
-        from idmpc.design.realization import realize_design
-
         return realize_design(self, n, seed=seed, period=period or self.period, method=method)
 
     def summary(self) -> dict:

@@ -32,13 +32,20 @@ the power ratio of the design says what the design saves against the best such s
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from idmpc import _checks
+from idmpc.design.api import _ACTIVE_TOL, _slack
+from idmpc.design.constraints import ApplicationEllipsoid, ApplicationScenarios, ExcitationFloor, PowerBound
+from idmpc.design.families import AffineMaps
+from idmpc.design.problem import InfeasibleDesignError, _gen_eig_max, build, diagnose, solve_problem
 from idmpc.errors import InputError, NumericalError
+from idmpc.identification.plant import plant_information
+from idmpc.signals import prbs
 
 __all__ = ["ExperimentSegment", "SegmentDesign", "SegmentFamily", "design_segments",
            "least_reference_power", "segment_dictionary"]
@@ -111,14 +118,31 @@ class SegmentFamily:
 
     def maps(self):
         """The affine maps of the design engine: c = w (time fractions)."""
-        from idmpc.design.families import AffineMaps
-
         seg = self.segments
         d = seg[0].information.shape[0]
         info = np.array([s.information for s in seg])
         pu = np.array([s.input_power for s in seg])
         pr = np.array([s.excitation_power for s in seg])
         return AffineMaps(np.zeros((d, d)), info, 0.0, pu, 0.0, np.zeros(len(seg)), pr, "segments")
+
+    def sdp_positivity(self, scaled, sigma: float) -> list:
+        """Time fractions of the candidate segments: w ≥ 0, Σ w ≤ 1.
+
+        Parameters
+        ----------
+        scaled : cvxpy Variable, shape (K,)
+            The scaled fractions w/σ.
+        sigma : float
+            The scale σ.
+
+        Returns
+        -------
+        list
+            cvxpy constraints.
+        """
+        import cvxpy as cp  # lazy: cvxpy loads only when a design is built
+
+        return [scaled >= 0, cp.sum(scaled) <= 1.0 / sigma]
 
 
 def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
@@ -417,8 +441,6 @@ def realize_segments(family: SegmentFamily, lengths, N: int, scale=None) -> np.n
 
 
 def _requirement(constraints, N, lam):
-    from idmpc.design.constraints import ApplicationEllipsoid
-
     apps = [c for c in constraints if isinstance(c, ApplicationEllipsoid)]
     if not apps:
         return None
@@ -428,8 +450,6 @@ def _requirement(constraints, N, lam):
 def _margin(info, R) -> float:
     """Smallest generalized eigenvalue − 1 of the per-sample information I against the
     requirement R = ``ApplicationEllipsoid.required(N, λ₀)`` (≥ 0: the LMI I ⪰ R holds)."""
-    from idmpc.design.problem import _gen_eig_max
-
     if R is None or not np.any(R):
         return float("inf")
     s = _gen_eig_max(R, info)   # least s with s I ⪰ R
@@ -478,18 +498,6 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
     InfeasibleDesignError
         No mix of the candidates meets the requirement within N samples.
     """
-    import dataclasses
-
-    from idmpc.design.api import _ACTIVE_TOL, _slack
-    from idmpc.design.constraints import (
-        ApplicationEllipsoid,
-        ApplicationScenarios,
-        ExcitationFloor,
-        PowerBound,
-    )
-    from idmpc.design.problem import InfeasibleDesignError, build, diagnose, solve_problem
-    from idmpc.identification.plant import plant_information
-
     t0 = time.perf_counter()
     allowed = (ApplicationEllipsoid, ApplicationScenarios, PowerBound, ExcitationFloor)
     for c in constraints:
@@ -581,8 +589,6 @@ def reference_signal(kind: str, N: int, m: int, *, hold: int = 1, seed=0) -> np.
     rng = _checks.rng(seed)
     if kind == "white":
         return rng.standard_normal((N, m))
-    from idmpc.signals import prbs
-
     order = max(2, int(np.ceil(np.log2(np.ceil(N / hold) + 1))))
     return np.column_stack([prbs(N, order=min(order, 24), hold=hold,
                                  seed=int(rng.integers(1, 2**31))).values for _ in range(m)])
@@ -624,8 +630,6 @@ def least_reference_power(model, N: int, lambda0: float, required, *, kind: str 
         ``input_power`` (None when no amplitude within the bound suffices), ``excitation_power``,
         ``amplitude``, ``hold``, ``kind``.
     """
-    from idmpc.identification.plant import plant_information
-
     plant = model.plant
     lower, upper = (np.asarray(b, float) for b in plant.u_bounds)
     bound = float(np.min(np.minimum(np.abs(lower), np.abs(upper))))

@@ -12,6 +12,7 @@ carry units as ``name [unit]`` or ``name (unit)``.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import re
 from dataclasses import dataclass
@@ -245,8 +246,6 @@ def _time_step(t: np.ndarray, name: str, where: str) -> tuple[float, float]:
 
 
 def _read_csv(path: Path) -> dict:
-    import csv
-
     with path.open(newline="") as fh:
         rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
     if not rows:

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError
+from idmpc.io import write_json
+from idmpc.models.spec import model_from_dict, model_to_dict
 
 __all__ = ["ConfidenceEllipsoid", "Estimate", "load_estimate"]
 
@@ -189,16 +193,12 @@ class Estimate:
     def to_dict(self) -> dict:
         """Everything needed to use the estimate again: :meth:`summary`, the model with θ̂,
         the covariance and the information (JSON-ready; :func:`load_estimate` reads it)."""
-        from idmpc.models.spec import model_to_dict
-
         return {**self.summary(), "model": model_to_dict(self.model), "theta": self.theta.tolist(),
                 "names": list(self._names()), "covariance": self.covariance.tolist(),
                 "information": self.information.tolist()}
 
     def save(self, path):
         """Write :meth:`to_dict` as JSON to ``path``, atomically; returns the path."""
-        from idmpc.io import write_json
-
         return write_json(path, {"estimate": self.to_dict()})
 
     def _names(self) -> tuple[str, ...]:
@@ -235,11 +235,6 @@ def load_estimate(path) -> Estimate:
     Estimate
         With its model (structure, θ̂, Ts) restored.
     """
-    import json
-    from pathlib import Path
-
-    from idmpc.models.spec import model_from_dict
-
     path = Path(path)
     try:
         data = json.loads(path.read_text())

@@ -21,7 +21,10 @@ from idmpc.errors import (
     SolverError,
     StabilityError,
 )
+from idmpc.identification.data import IOData
 from idmpc.identification.estimate import Estimate
+from idmpc.models.interop import as_model
+from idmpc.models.polynomial import arx
 
 __all__ = ["identify", "initial_guess", "least_squares", "pem"]
 
@@ -35,8 +38,6 @@ def _data(model, y, u, skip: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], 
     vector with its input ``u``. Each experiment starts the predictor from rest and
     drops its own first ``skip`` samples.
     """
-    from idmpc.identification.data import IOData
-
     skip = _checks.integer(skip, "skip", minimum=0)
     if isinstance(y, IOData):
         if u is not None:
@@ -81,8 +82,6 @@ def _outputs(segments, skip: int) -> np.ndarray:
 
 def _sampled(model, data):
     """A polynomial model without a sampling period takes the data's."""
-    from idmpc.identification.data import IOData
-
     if isinstance(data, IOData) and hasattr(model, "integrators") and getattr(model, "Ts", 0) is None:
         import dataclasses
 
@@ -175,8 +174,6 @@ def initial_guess(model, y, u=None) -> np.ndarray:
     ARX(na + nf, nb) gives B and a denominator, used as F (OE, BJ) or A
     (ARMAX); C and D start at 1 (white noise); unstable roots are reflected.
     """
-    from idmpc.models.polynomial import arx
-
     orders = model.orders
     n_den = orders["a"] + orders["f"]
     fit = least_squares(arx(np.zeros(n_den), np.zeros(orders["b"]), nk=model.nk), y, u,
@@ -299,8 +296,6 @@ def identify(model, y, u=None, **options) -> Estimate:
     >>> np.round(est.theta, 6)
     array([0.5, 0.3])
     """
-    from idmpc.models.interop import as_model
-
     model = as_model(model)
     if getattr(model, "is_linear_regression", False):
         options.pop("theta_init", None)

@@ -29,6 +29,8 @@ from scipy.linalg import solve_discrete_lyapunov, toeplitz
 
 from idmpc import _checks
 from idmpc.errors import InputTypeError, StabilityError
+from idmpc.models.feedback import as_feedback
+from idmpc.models.interop import as_model
 from idmpc.spectra import AutoregressiveSpectrum, LineSpectrum, MovingAverageSpectrum
 
 __all__ = [
@@ -143,9 +145,6 @@ def _noise_part(model, lambda0: float, rtol: float, controller=None) -> np.ndarr
 
 def _coerce(model, controller):
     """python-control / scipy systems as idmpc models and feedbacks (one rule for all)."""
-    from idmpc.control.feedback import as_feedback
-    from idmpc.models.interop import as_model
-
     return as_model(model), as_feedback(controller)
 
 

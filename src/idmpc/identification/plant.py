@@ -35,7 +35,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError
+from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError, StabilityError
+from idmpc.identification.estimate import Estimate
+from idmpc.nmpc.discretize import Linearizer
 
 __all__ = ["PlantModel", "identify_plant", "lqr_feedback", "plant_information"]
 
@@ -294,9 +296,6 @@ def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps
     """
     from scipy.linalg import solve_discrete_are
 
-    from idmpc.errors import StabilityError
-    from idmpc.nmpc.discretize import Linearizer
-
     xop = _checks.vector(x_op, "x_op", length=plant.n)
     q = _checks.vector(state_weight, "feedback state_weight", length=plant.n)
     r = _checks.vector(input_weight, "feedback input_weight", length=plant.m)
@@ -404,8 +403,6 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
         The best start's θ̂ with λ̂, cov θ̂ = λ̂ (Σ ψWψᵀ)⁻¹, the residuals.
     """
     from scipy.optimize import least_squares
-
-    from idmpc.identification.estimate import Estimate
 
     U = model._inputs(u)
     Y = np.asarray(y, dtype=float)

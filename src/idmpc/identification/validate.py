@@ -26,15 +26,16 @@ from scipy.signal import lfilter
 from scipy.stats import chi2, norm
 
 from idmpc import _checks
-from idmpc.errors import InputError, InputTypeError
+from idmpc.errors import IdmpcError, InputError, InputTypeError
+from idmpc.identification.data import IOData
+from idmpc.identification.fit import identify
+from idmpc.models.interop import as_model
 
 __all__ = ["Comparison", "ResidualAnalysis", "compare", "order_selection", "predict",
            "residual_analysis"]
 
 
 def _as_data(data, u=None):
-    from idmpc.identification.data import IOData
-
     if isinstance(data, IOData):
         return data
     if u is None:
@@ -43,8 +44,6 @@ def _as_data(data, u=None):
 
 
 def _model_of(model):
-    from idmpc.models.interop import as_model
-
     return as_model(getattr(model, "model", model))  # an Estimate stands for its model
 
 
@@ -319,9 +318,6 @@ def order_selection(structures, data, validation=None, *, criterion: str | None 
     best : int
         Index in ``rows`` of the selected structure.
     """
-    from idmpc.errors import IdmpcError
-    from idmpc.identification.fit import identify
-
     data = _as_data(data)
     criterion = criterion or ("fit" if validation is not None else "bic")
     if criterion not in ("fit", "aic", "bic", "fpe"):

@@ -25,6 +25,7 @@ from scipy.linalg import expm
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError, InputTypeError
+from idmpc.models.convert import to_control, to_scipy
 from idmpc.models.statespace import StateSpaceModel, _resolvent, _ss_arrays, simulate_statespace
 
 __all__ = ["GreyBoxModel"]
@@ -145,14 +146,10 @@ class GreyBoxModel:
 
     def to_scipy(self, which: str = "G"):
         """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
-        from idmpc.models.interop import to_scipy
-
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
         """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
-        from idmpc.models.interop import to_control
-
         return to_control(self, which, form=form)
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:

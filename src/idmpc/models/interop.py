@@ -16,54 +16,24 @@ SISO).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from idmpc.errors import InputError, InputTypeError, UnsupportedError
+from idmpc.models.convert import TINY, is_control, is_scipy, q_to_z, to_control, to_scipy, z_to_q
+from idmpc.models.polynomial import box_jenkins, fir, output_error
 
-__all__ = ["as_model", "from_control", "from_scipy", "q_to_z", "to_control", "to_scipy", "z_to_q"]
-
-_TINY = 1e-14
-
-
-def q_to_z(num, den) -> tuple[np.ndarray, np.ndarray]:
-    """q⁻¹ coefficient arrays → descending powers of z, of equal length."""
-    num = np.atleast_1d(np.asarray(num, dtype=float))
-    den = np.atleast_1d(np.asarray(den, dtype=float))
-    n = max(num.size, den.size)
-    return np.pad(num, (0, n - num.size)), np.pad(den, (0, n - den.size))
-
-
-def _lead_trim(c) -> np.ndarray:
-    """Drop leading z-coefficients that are zero to rounding (a sampled system's delay comes
-    out as 1e-17, not 0; kept, it would read as a direct feedthrough)."""
-    c = np.atleast_1d(np.asarray(c, dtype=float))
-    big = np.max(np.abs(c)) if c.size else 0.0
-    nz = np.flatnonzero(np.abs(c) > _TINY * big) if big > 0 else np.zeros(0, int)
-    return c[nz[0]:] if nz.size else c[:0]
-
-
-def z_to_q(num, den, *, what: str = "the system") -> tuple[np.ndarray, np.ndarray]:
-    """Descending powers of z → q⁻¹ coefficient arrays with den[0] = 1 (proper systems only)."""
-    num, den = _lead_trim(num), _lead_trim(den)
-    if den.size == 0:
-        raise InputError(f"{what} has a zero denominator")
-    if num.size > den.size:
-        raise InputError(f"{what} is improper (numerator degree {num.size - 1} > denominator degree "
-                         f"{den.size - 1}): not causal in discrete time")
-    num = np.pad(num, (den.size - num.size, 0))
-    scale = den[0]
-    return num / scale, den / scale
-
+__all__ = ["as_model", "from_control", "from_scipy", "q_to_z", "system_tf", "to_control", "to_scipy",
+           "z_to_q"]
 
 def _trim(c: np.ndarray) -> np.ndarray:
     """Drop trailing q⁻¹ coefficients that are zero (they are not part of the polynomial)."""
-    keep = np.flatnonzero(np.abs(c) > _TINY * max(np.max(np.abs(c)), 1e-300))
+    keep = np.flatnonzero(np.abs(c) > TINY * max(np.max(np.abs(c)), 1e-300))
     return c[: keep[-1] + 1] if keep.size else c[:1]
 
 
 def _polynomial_from_q(num_g, den_g, Ts, num_h=None, den_h=None):
-    from idmpc.models.polynomial import box_jenkins, fir, output_error
-
     if not np.any(np.abs(num_g) > 0):
         raise InputError("the system's transfer function is zero: nothing to model")
     nk = int(np.flatnonzero(np.abs(num_g) > 0)[0])
@@ -72,13 +42,11 @@ def _polynomial_from_q(num_g, den_g, Ts, num_h=None, den_h=None):
     if num_h is None:
         model = output_error(b, f, nk=nk) if f.size else fir(b, nk=nk)
     else:
-        if abs(num_h[0]) <= _TINY:
+        if abs(num_h[0]) <= TINY:
             raise InputError("the noise model H must be monic (H(∞) = 1, the innovations form): its "
                              "leading z-coefficients give h₀ = 0")
         c, d = _trim(num_h / num_h[0])[1:], _trim(den_h)[1:]
         model = box_jenkins(b, c, d, f, nk=nk)
-    import dataclasses
-
     return dataclasses.replace(model, Ts=Ts)
 
 
@@ -202,8 +170,8 @@ def from_control(sys, noise=None, *, Ts: float | None = None):
 def system_tf(sys, what: str = "system"):
     """(num, den) in q⁻¹, den[0] = 1, of a discrete SISO python-control or scipy.signal system
     (the readers' checks: SISO, proper; a continuous one is refused, naming how to sample it)."""
-    read = _control_siso_tf if _is_control(sys) else _scipy_siso_tf
-    if _is_control(sys):
+    read = _control_siso_tf if is_control(sys) else _scipy_siso_tf
+    if is_control(sys):
         import control
 
         continuous = control.isctime(sys, strict=True)
@@ -216,70 +184,17 @@ def system_tf(sys, what: str = "system"):
     return z_to_q(num, den, what=what)
 
 
-def _is_control(obj) -> bool:
-    return type(obj).__module__.split(".")[0] == "control"
-
-
-def _is_scipy(obj) -> bool:
-    import scipy.signal as ss
-
-    return isinstance(obj, ss.lti | ss.dlti)
-
-
 def as_model(obj, *, what: str = "model"):
     """``obj`` as an idmpc model: idmpc models unchanged, python-control and scipy.signal
     systems converted (:func:`from_control`, :func:`from_scipy`), anything else refused."""
     if hasattr(obj, "freqresp") and hasattr(obj, "theta") and hasattr(obj, "with_theta"):
         return obj
-    if _is_control(obj):
+    if is_control(obj):
         return from_control(obj)
-    if _is_scipy(obj):
+    if is_scipy(obj):
         return from_scipy(obj)
     raise InputTypeError(f"{what} must be an idmpc model (fir, arx, output_error, armax, box_jenkins, "
                          "dc_motor, GreyBoxModel, StateSpaceModel) or a python-control / scipy.signal "
                          f"system, got {type(obj).__name__}")
 
 
-def _transfer(model, which: str):
-    if which not in ("G", "H"):
-        raise InputError(f"which must be 'G' (input to output) or 'H' (noise), got {which!r}",
-                         field="which")
-    (ng, dg), (nh, dh) = model.transfer_functions()
-    return q_to_z(*((ng, dg) if which == "G" else (nh, dh)))
-
-
-def to_scipy(model, which: str = "G"):
-    """G (or H) of an idmpc model as a ``scipy.signal.dlti`` transfer function.
-
-    ``dt`` is the model's Ts when it has one, else True (unspecified, ω in rad/sample).
-    """
-    import scipy.signal as ss
-
-    num, den = _transfer(model, which)
-    Ts = getattr(model, "Ts", None)
-    # leading zeros of the numerator are the delay; scipy would warn about them
-    return ss.dlti(np.trim_zeros(num, "f") if np.any(num) else num, den, dt=Ts if Ts else True)
-
-
-def to_control(model, which: str = "G", *, form: str = "tf"):
-    """G (or H) of an idmpc model as a python-control system with its dt.
-
-    ``form`` "tf" gives a TransferFunction, "ss" a StateSpace (the model's own
-    matrices for a state-space or grey-box model, a realization of the transfer
-    function otherwise).
-    """
-    try:
-        import control
-    except ImportError:  # pragma: no cover
-        raise UnsupportedError("python-control is not installed: pip install 'idmpc[control]'") from None
-    if form not in ("tf", "ss"):
-        raise InputError(f"form must be 'tf' or 'ss', got {form!r}", field="form")
-    Ts = getattr(model, "Ts", None)
-    dt = Ts if Ts else True
-    if form == "ss" and which == "G":
-        ss_model = model.discretize() if hasattr(model, "discretize") else model
-        if hasattr(ss_model, "A") and hasattr(ss_model, "B") and np.ndim(ss_model.A) == 2:
-            return control.ss(ss_model.A, ss_model.B, ss_model.C, ss_model.D, dt)
-    num, den = _transfer(model, which)
-    sys = control.tf(num, den, dt)
-    return control.ss(sys) if form == "ss" else sys

@@ -25,6 +25,7 @@ from scipy.signal import lfilter
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, StabilityError
+from idmpc.models.convert import to_control, to_scipy
 
 __all__ = ["PolynomialModel", "armax", "arx", "box_jenkins", "fir", "output_error"]
 
@@ -164,14 +165,10 @@ class PolynomialModel:
 
     def to_scipy(self, which: str = "G"):
         """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
-        from idmpc.models.interop import to_scipy
-
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
         """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
-        from idmpc.models.interop import to_control
-
         return to_control(self, which, form=form)
 
     # ----------------------------------------------------------- transfer fns

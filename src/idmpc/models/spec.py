@@ -17,6 +17,8 @@ import re
 import numpy as np
 
 from idmpc.errors import InputError
+from idmpc.models.greybox import GreyBoxModel
+from idmpc.models.polynomial import PolynomialModel
 
 __all__ = ["model_from_dict", "model_to_dict", "parse_structures"]
 
@@ -48,8 +50,6 @@ def _values(text: str, key: str, spec: str) -> list[int]:
 
 
 def _polynomial(name: str, orders: dict[str, int]):
-    from idmpc.models.polynomial import PolynomialModel
-
     n = {k: orders.get(k, 0) for k in ("na", "nb", "nc", "nd", "nf")}
     d = sum(n.values())
     return PolynomialModel(np.zeros(d), **n, nk=orders.get("nk", 1), structure=name)
@@ -140,9 +140,6 @@ def parse_structures(spec: str, *, Ts: float | None = None) -> list:
 
 def model_to_dict(model) -> dict:
     """A JSON-ready description of ``model`` with its θ (polynomial, state-space and DC motor)."""
-    from idmpc.models.greybox import GreyBoxModel
-    from idmpc.models.polynomial import PolynomialModel
-
     if isinstance(model, PolynomialModel):
         return {"structure": model.structure, **{f"n{k}": v for k, v in model.orders.items()},
                 "nk": model.nk, "integrators": model.integrators, "Ts": model.Ts,
@@ -159,8 +156,6 @@ def model_to_dict(model) -> dict:
 
 def model_from_dict(d: dict, *, where: str = "model"):
     """The model :func:`model_to_dict` wrote."""
-    from idmpc.models.polynomial import PolynomialModel
-
     try:
         structure = d["structure"]
         theta = np.asarray(d["theta"], dtype=float)

@@ -22,6 +22,7 @@ from scipy.signal import cont2discrete, lfilter, ss2tf
 
 from idmpc import _checks
 from idmpc.errors import DimensionError
+from idmpc.models.convert import to_control, to_scipy
 
 __all__ = ["StateSpaceModel", "simulate_statespace", "zoh"]
 
@@ -102,14 +103,10 @@ class StateSpaceModel:
 
     def to_scipy(self, which: str = "G"):
         """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
-        from idmpc.models.interop import to_scipy
-
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
         """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
-        from idmpc.models.interop import to_control
-
         return to_control(self, which, form=form)
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ import hashlib
 import math
 
 from idmpc.errors import UnsupportedError
+from idmpc.nmpc.discretize import rk4_expression
 
 __all__ = ["UnsupportedOperation", "plant_module_source"]
 
@@ -117,8 +118,6 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     the source and ``salt`` (the rest of the generated module): the cache name.
     """
     import casadi as ca
-
-    from idmpc.nmpc.discretize import rk4_expression
 
     n, m = plant.n, plant.m
     names = tuple(plant.parameters)

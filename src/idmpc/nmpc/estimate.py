@@ -34,11 +34,17 @@ The update runs compiled beside the plant's MPC kernel (its generated RK4 linear
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 
+from idmpc import _checks
+from idmpc._jit import numba_available
 from idmpc.errors import DimensionError, InputError, NotFiniteError
+from idmpc.nmpc.discretize import Linearizer
+from idmpc.nmpc.kernel import _compiled, load_kernel
+from idmpc.plants import Plant
 
 __all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices"]
 
@@ -46,8 +52,6 @@ __all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "
 def input_disturbance_plant(plant):
     """``plant`` augmented with constant input disturbances: states (x, d), ẋ = f(x, u + d),
     ḋ = 0 (d named ``d_<input>``, its scale the input's half range, or 1 when unbounded)."""
-    from idmpc.plants import Plant
-
     n, m = plant.n, plant.m
     lo, hi = plant.u_bounds
     half = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (np.asarray(hi) - np.asarray(lo)), 1.0)
@@ -160,9 +164,6 @@ class ExtendedKalmanFilter:
 
     def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
                  substeps: int = 2, compiled="auto", disturbance: str = "none", disturbance_noise=None):
-        from idmpc import _checks
-        from idmpc.nmpc.discretize import Linearizer
-
         if disturbance not in ("none", "input"):
             raise InputError(f"disturbance must be 'none' or 'input', got {disturbance!r}",
                              field="disturbance")
@@ -225,8 +226,6 @@ class ExtendedKalmanFilter:
             self.H[np.arange(ny), self.measured] = 1.0
         self.ny = ny
         self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
-        from idmpc._jit import numba_available
-
         if compiled not in ("auto", True, False):
             raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
         self.compiled = numba_available() if compiled == "auto" else bool(compiled)
@@ -241,10 +240,6 @@ class ExtendedKalmanFilter:
     def _setup_compiled(self, substeps: int) -> None:
         """The plant's generated module (its RK4 linearization is the MPC kernel's) and the
         update's preallocated arrays; the first update compiles ``ekf_update`` once."""
-        import sys
-
-        from idmpc.nmpc.kernel import _compiled, load_kernel
-
         p, n, m, ny = self.plant, self.plant.n, self.plant.m, self.measured.size
         self._mod = mod = load_kernel(p, substeps, n)
         if not _compiled(mod, "ekf_update"):

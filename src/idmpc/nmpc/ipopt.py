@@ -12,8 +12,10 @@ import time
 
 import numpy as np
 
+from idmpc.errors import NotFiniteError
 from idmpc.nmpc.discretize import rk4_function
-from idmpc.nmpc.slmpc import SLMPCState, StepRecord
+from idmpc.nmpc.problem import mpc_problem
+from idmpc.nmpc.records import SLMPCState, StepRecord
 
 __all__ = ["IpoptMPC"]
 
@@ -23,8 +25,6 @@ class IpoptMPC:
 
     def __init__(self, plant, settings, *, tol: float = 1e-8, max_iter: int = 500):
         import casadi as ca
-
-        from idmpc.nmpc.problem import mpc_problem
 
         self.plant, self.settings = plant, settings
         s = settings
@@ -148,8 +148,6 @@ class IpoptMPC:
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
         """Start: hold x₀ and u_{−1} over the horizon."""
-        from idmpc.errors import NotFiniteError
-
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != self.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")

@@ -31,18 +31,22 @@ import math
 import os
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
+from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, InputError, NotFiniteError, UnsupportedError
+from idmpc.nmpc.codegen import plant_module_source
+from idmpc.nmpc.lti import LTIMonitor
 from idmpc.nmpc.problem import mpc_problem, stage_rows
-from idmpc.nmpc.slmpc import SLMPCState, StepRecord
+from idmpc.nmpc.records import MPCRun, SLMPCState, StepRecord
+from idmpc.nmpc.render import closed_loop_name, kernel_source
+from idmpc.qp.ipm import IPM_WORKSPACE
+from idmpc.qp.riccati import WORKSPACE, shape_of
 
-__all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support",
-           "make_controller"]
+__all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support"]
 
 _STATUS = {0: "solved", 1: "capped", 2: "infeasible", 3: "failed"}
 
@@ -110,9 +114,6 @@ IPM_LAYOUT = (
 def _layouts():
     """(the active set's layout, the interior point's): the second extends the first, so
     the arrays both use sit at the same offsets."""
-    from idmpc.qp.ipm import IPM_WORKSPACE
-    from idmpc.qp.riccati import WORKSPACE
-
     active = STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
     ipm = IPM_LAYOUT + tuple((f"iw_{name}", kind, shape) for name, kind, shape in IPM_WORKSPACE)
     return active, active + ipm
@@ -123,17 +124,12 @@ def _full_layout():
 
 
 def _workspaces():
-    from idmpc.qp.ipm import IPM_WORKSPACE
-    from idmpc.qp.riccati import WORKSPACE
-
     return (("ws", tuple(f"ws_{name}" for name, _, _ in WORKSPACE)),
             ("iw", tuple(f"iw_{name}" for name, _, _ in IPM_WORKSPACE)))
 
 
 def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0, nc: int = 0):
     """(fb, ib, views by name) of the layout, as numpy arrays (for Python to fill)."""
-    from idmpc.qp.riccati import shape_of
-
     sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny, npar=npar, nc=nc)
     shapes = [(name, kind, shape_of(shape, **sizes)) for name, kind, shape in _full_layout()]
     nf = sum(math.prod(sh) for _, kind, sh in shapes if kind == "f")
@@ -149,8 +145,6 @@ def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0, nc: in
 
 def _kernel_source(nx: int, m: int) -> str:
     """The solvers, helpers and step variants of a module specialized to (nx, m)."""
-    from idmpc.nmpc.render import kernel_source
-
     active, full = _layouts()
     ws, iw = _workspaces()
     return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (full, (ws, iw))})
@@ -198,8 +192,6 @@ def clear_kernel_cache(older_than_days: float | None = None) -> list[str]:
 
 def load_kernel(plant, substeps: int, nx: int):
     """The compiled module of a plant (generated, written and imported once; cached)."""
-    from idmpc.nmpc.codegen import plant_module_source
-
     extra = _kernel_source(nx, plant.m)
     src, key = plant_module_source(plant, substeps, extra)
     if key in _MODULES:
@@ -346,13 +338,9 @@ class KernelMPC:
         entry = ("mpc_step" + ("_ipm" if rows is not None else "")
                  + ("_zoh" if s.discretization == "zoh" else ""))
         self._step = getattr(mod, entry)
-        from idmpc.nmpc.render import closed_loop_name
-
         self._loop_entry = closed_loop_name(entry)
         self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
-        from idmpc.nmpc.lti import LTIMonitor
-
         self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
         xo, uo, Wo = self._blank()
         if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
@@ -399,10 +387,6 @@ class KernelMPC:
             first QP failed, or the shifted plan was used up) or "diverged" (a state
             non-finite or beyond ``divergence_bound`` × its scale); ``records`` empty.
         """
-        from idmpc import _checks
-        from idmpc.errors import UnsupportedError
-        from idmpc.sim.nonlinear import MPCRun
-
         if self._monitor is not None:
             raise UnsupportedError("closed_loop: the LTI variant's validity check (lti_tolerance) runs "
                                    "sample by sample: use simulate_mpc, or lti_tolerance = inf")
@@ -568,40 +552,3 @@ def _new_record(status, sqp, it, solve_s, total_s, fallback, xp, up, softened) -
                       solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up,
                       softened=softened, relinearized=False)
     return r
-
-
-def make_controller(plant, settings, engine: str = "auto"):
-    """The MPC for ``engine``: 'kernel' (compiled), 'osqp', or 'auto' (kernel if it can).
-
-    'auto' falls back to the OSQP engine when the settings need it or numba is missing,
-    with a one-line warning in the latter case; the controller's ``engine`` attribute
-    says which one runs.
-
-    Parameters
-    ----------
-    plant : Plant
-    settings : NMPCSettings
-    engine : {"auto", "kernel", "osqp"}
-
-    Returns
-    -------
-    KernelMPC or SLMPC
-        Its ``engine`` attribute says which one runs.
-    """
-    from idmpc.nmpc.slmpc import SLMPC
-
-    if engine not in ("auto", "kernel", "osqp"):
-        raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {engine!r}")
-    if engine == "osqp":
-        return SLMPC(plant, settings)
-    why = kernel_support(settings)
-    if not why:
-        return KernelMPC(plant, settings)
-    if engine == "kernel":
-        raise KernelUnsupported(f"engine 'kernel': {why}; use engine 'osqp' or 'auto'")
-    if not numba_available():
-        warnings.warn(f"idmpc: compiled MPC engine unavailable ({numba_reason()}); using OSQP",
-                      RuntimeWarning, stacklevel=2)
-    ctrl = SLMPC(plant, settings)
-    ctrl.engine_note = why
-    return ctrl

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from idmpc.nmpc.discretize import rk4_function
+
 __all__ = ["LTIMonitor"]
 
 
@@ -33,8 +35,6 @@ class LTIMonitor:
     """
 
     def __init__(self, plant, settings, module=None):
-        from idmpc.nmpc.discretize import rk4_function
-
         self.tolerance = float(settings.lti_tolerance)
         self._scale = np.asarray(plant.x_scale, float)
         self._Ts = float(settings.Ts)

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from idmpc.nmpc.settings import check_sizes, terminal_weight, weight_matrix, wrap_angle
+from idmpc.qp.stage import StageLQ, StageRows
+
 __all__ = ["MPCProblem", "linear_stage", "mpc_problem", "stage_rows"]
 
 
@@ -166,8 +169,6 @@ class MPCProblem:
     def references(self, xbar: np.ndarray) -> np.ndarray:
         """x_ref per stage of a trajectory xbar (T+1, n), angles wrapped to the copy of
         the target nearest to xbar."""
-        from idmpc.nmpc.slmpc import wrap_angle
-
         ref = np.tile(self.target, (xbar.shape[0], 1))
         for i in self.wrap:
             ref[:, i] = xbar[:, i] - wrap_angle(xbar[:, i] - self.target[i])
@@ -175,8 +176,6 @@ class MPCProblem:
 
     def stage_cost(self, plant, x, u, u_prev, t) -> float:
         """The stage cost at (x, u) with the previous input u_prev at time t [s]."""
-        from idmpc.nmpc.slmpc import wrap_angle
-
         e = np.asarray(x, float) - self.target
         for i in self.wrap:
             e[i] = wrap_angle(e[i])
@@ -218,16 +217,6 @@ def _finite_sides(lower, upper) -> np.ndarray:
     return np.nonzero(np.isfinite(lower) | np.isfinite(upper))[0]
 
 
-def _weight(matrix, weights, size: int) -> np.ndarray:
-    """A weight matrix: the matrix given, else diag(weights²) (residual weights)."""
-    if matrix is not None:
-        M = np.asarray(matrix, float)
-        return np.diag(M) if M.ndim == 1 else 0.5 * (M + M.T)
-    if weights is None:
-        return np.zeros((size, size))
-    return np.diag(np.asarray(weights, float).reshape(-1) ** 2)
-
-
 def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     """The MPC problem of ``settings`` for ``plant`` (sizes checked by ``check_sizes``).
 
@@ -246,14 +235,12 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     MPCProblem
         The problem every engine reads.
     """
-    from idmpc.nmpc.slmpc import check_sizes, terminal_weight
-
     s = settings
     check_sizes(plant, s)
     n, m = plant.n, plant.m
-    Q = _weight(s.Q, s.state_weight, n)
-    R = _weight(s.R, s.input_weight, m)
-    R_rate = _weight(None, s.rate_weight, m)
+    Q = weight_matrix(s.Q, s.state_weight, n)
+    R = weight_matrix(s.R, s.input_weight, m)
+    R_rate = weight_matrix(None, s.rate_weight, m)
     S = np.zeros((n, m)) if s.S is None else np.asarray(s.S, float)
     if np.any(S != 0):
         # the stage cost must be convex in (e, u): the joint matrix PSD
@@ -299,8 +286,6 @@ def stage_rows(problem: MPCProblem, nx: int):
     ρ(s/σ + (s/σ)²) (``"exact"``; ρ s²/σ² for ``"quadratic"``), and a hard row's
     fallback (``soft_fb``) is the exact penalty.
     """
-    from idmpc.qp.stage import StageRows
-
     pb = problem
     if not pb.needs_rows:
         return None
@@ -371,8 +356,6 @@ def linear_stage(problem: MPCProblem, A, B):
     enter the linear terms per sample: q_k = −2 (Q x_ref + Cᵀ W y_ref,k) on x and
     r_k = −2 Sᵀ x_ref; the cross weight couples x and u: 2S.
     """
-    from idmpc.qp.stage import StageLQ
-
     pb = problem
     n, m, T = pb.n, pb.m, pb.horizon
     A, B = np.asarray(A, float).reshape(n, n), np.asarray(B, float).reshape(n, m)

@@ -10,6 +10,9 @@ controller and the accurate integrator of the simulation.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -80,9 +83,6 @@ class Plant:
         if xs.size != self.n or np.any(xs <= 0):
             raise InputError(f"x_scale must have {self.n} positive entries")
         object.__setattr__(self, "x_scale", xs)
-        import math
-        import numbers
-
         if not isinstance(self.parameters, dict):
             raise InputTypeError(f"plant {self.name!r}: parameters must be a dict name → number",
                                  field="parameters")
@@ -112,8 +112,6 @@ class Plant:
 
     def with_parameters(self, **changes) -> Plant:
         """The same plant with some parameters changed (model mismatch studies)."""
-        import dataclasses
-
         unknown = set(changes) - set(self.parameters)
         if unknown:
             raise InputError(f"unknown parameters {sorted(unknown)} of plant {self.name!r}; "

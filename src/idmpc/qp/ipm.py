@@ -48,6 +48,7 @@ from idmpc.qp.riccati import (
     _dims,
     _forward,
     _simulate,
+    shape_of,
 )
 
 __all__ = ["IPM_WORKSPACE", "ipm_workspace", "solve_lq_ipm"]
@@ -70,8 +71,6 @@ IPM_WORKSPACE = (
 
 def ipm_workspace(T: int, nx: int, m: int, nc: int):
     """Preallocated arrays of :func:`solve_lq_ipm` (the order of ``IPM_WORKSPACE``)."""
-    from idmpc.qp.riccati import shape_of
-
     return tuple(np.zeros(shape_of(shape, T=T, nx=nx, m=m, nc=nc), np.int64 if kind == "i" else float)
                  for _, kind, shape in IPM_WORKSPACE)
 

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-import time
-import tomllib
+import numbers
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from idmpc.errors import IdmpcError
-from idmpc.scenario.schema import ScenarioError, _check_fields, _fail, build_with_overrides, check_name
+from idmpc.nmpc import NMPCSettings
+from idmpc.nmpc.engines import engine_names
+from idmpc.nmpc.estimate import ExtendedKalmanFilter
+from idmpc.plants import PLANTS, get_plant
+from idmpc.scenario.base import (
+    ScenarioError,
+    check_fields,
+    check_name,
+    fail,
+    reject_unused,
+)
 
-__all__ = ["MPCScenario", "load_mpc_scenario", "run_mpc"]
+__all__ = ["DisturbanceSpec", "EstimatorSpec", "MPCScenario", "MPCSpec", "PlantSpec", "SimulationSpec", "TaskSpec", "nmpc_settings"]
 
 
 @dataclass(frozen=True)
@@ -24,18 +32,16 @@ class PlantSpec:
     parameters: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        _check_fields(self, "plant")
+        check_fields(self, "plant")
         _check_parameters(self.parameters, "plant.parameters")
 
 
 def _check_parameters(params: dict, where: str) -> None:
-    import numbers
-
     if not isinstance(params, dict):
-        _fail(where, f"must be a table name = value, got {params!r}")
+        fail(where, f"must be a table name = value, got {params!r}")
     for k, v in params.items():
         if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            _fail(f"{where}.{k}", f"must be a finite number, got {v!r}")
+            fail(f"{where}.{k}", f"must be a finite number, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -61,21 +67,19 @@ class TaskSpec:
     def __post_init__(self):
         w = "task"
         if self.reference not in ("none", "circle"):
-            _fail("task.reference", f"must be 'none' or 'circle', got {self.reference!r}")
-        _check_fields(self, w, inf_ok=("tolerance",))
-        from idmpc.scenario.schema import _reject_unused
-
-        _reject_unused(self, w, f"to reference {self.reference!r}")
+            fail("task.reference", f"must be 'none' or 'circle', got {self.reference!r}")
+        check_fields(self, w, inf_ok=("tolerance",))
+        reject_unused(self, w, f"to reference {self.reference!r}")
         if not self.x0:
-            _fail("task.x0", "is required (the initial state)")
+            fail("task.x0", "is required (the initial state)")
         for name in ("duration", "hold", "period", "track_tolerance"):
             if not getattr(self, name) > 0:
-                _fail(f"{w}.{name}", f"must be > 0, got {getattr(self, name)}")
+                fail(f"{w}.{name}", f"must be > 0, got {getattr(self, name)}")
         if self.radius < 0:
-            _fail(f"{w}.radius", f"must be ≥ 0, got {self.radius}")
+            fail(f"{w}.radius", f"must be ≥ 0, got {self.radius}")
         for i, v in enumerate(self.tolerance):
             if not v >= 0:
-                _fail(f"{w}.tolerance[{i}]", f"must be ≥ 0 (inf to ignore the state), got {v}")
+                fail(f"{w}.tolerance[{i}]", f"must be ≥ 0 (inf to ignore the state), got {v}")
 
 
 @dataclass(frozen=True)
@@ -123,18 +127,17 @@ class MPCSpec:
         return {old for new, old in pairs if getattr(self, new) is not None}
 
     def __post_init__(self):
-        _check_fields(self, "mpc", inf_ok=("x_lower", "x_upper", "c_lower", "c_upper", "terminal_lower",
+        check_fields(self, "mpc", inf_ok=("x_lower", "x_upper", "c_lower", "c_upper", "terminal_lower",
                                            "terminal_upper", "output_lower", "output_upper", "lti_tolerance"))
         matrix = [f for f in ("C", "D") if getattr(self, f) is not None]
         sides = [f for f in ("c_lower", "c_upper") if getattr(self, f) is not None]
         if bool(matrix) != bool(sides):
-            _fail(f"mpc.{(matrix or sides)[0]}", "general constraints c_lower ≤ C x + D u ≤ c_upper need C "
+            fail(f"mpc.{(matrix or sides)[0]}", "general constraints c_lower ≤ C x + D u ≤ c_upper need C "
                   "or D (the rows) and c_lower or c_upper (the sides)")
-        from idmpc.scenario.schema import _reject_unused
-
-        _reject_unused(self, "mpc", "with the matrices Q, R or P given")
-        if self.engine not in ("auto", "kernel", "osqp"):
-            _fail("mpc.engine", f"must be 'auto', 'kernel' or 'osqp', got {self.engine!r}")
+        reject_unused(self, "mpc", "with the matrices Q, R or P given")
+        if self.engine not in engine_names():
+            fail("mpc.engine", f"must be one of {', '.join(repr(n) for n in engine_names())}, got "
+                 f"{self.engine!r}")
 
 
 @dataclass(frozen=True)
@@ -151,16 +154,16 @@ class SimulationSpec:
 
     def __post_init__(self):
         w = "simulation"
-        _check_fields(self, w)
+        check_fields(self, w)
         _check_parameters(self.mismatch, f"{w}.mismatch")
         if self.substeps < 1:
-            _fail(f"{w}.substeps", f"must be ≥ 1 (RK4 steps per sample), got {self.substeps}")
+            fail(f"{w}.substeps", f"must be ≥ 1 (RK4 steps per sample), got {self.substeps}")
         if self.noise < 0:
-            _fail(f"{w}.noise", f"must be ≥ 0 (a standard deviation), got {self.noise}")
+            fail(f"{w}.noise", f"must be ≥ 0 (a standard deviation), got {self.noise}")
         if self.seed < 0:
-            _fail(f"{w}.seed", f"must be ≥ 0, got {self.seed}")
+            fail(f"{w}.seed", f"must be ≥ 0, got {self.seed}")
         if not self.divergence_bound > 0:
-            _fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
+            fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
 
 
 @dataclass(frozen=True)
@@ -177,21 +180,21 @@ class EstimatorSpec:
 
     def __post_init__(self):
         w = "estimator"
-        _check_fields(self, w)
+        check_fields(self, w)
         if self.disturbance not in ("none", "input"):
-            _fail(f"{w}.disturbance", f"must be 'none' or 'input' (a constant disturbance on each input, "
+            fail(f"{w}.disturbance", f"must be 'none' or 'input' (a constant disturbance on each input, "
                   f"estimated: offset-free tracking), got {self.disturbance!r}")
         if self.disturbance == "input" and self.kind != "ekf":
-            _fail(f"{w}.disturbance", "'input' needs kind = 'ekf' (the disturbance is estimated by the "
+            fail(f"{w}.disturbance", "'input' needs kind = 'ekf' (the disturbance is estimated by the "
                   "filter)")
         if self.disturbance_noise is not None and self.disturbance != "input":
-            _fail(f"{w}.disturbance_noise", "applies to disturbance = 'input'")
+            fail(f"{w}.disturbance_noise", "applies to disturbance = 'input'")
         if self.kind not in ("none", "ekf"):
-            _fail(f"{w}.kind", f"must be 'none' (the state is measured) or 'ekf', got {self.kind!r}")
+            fail(f"{w}.kind", f"must be 'none' (the state is measured) or 'ekf', got {self.kind!r}")
         if self.kind == "ekf" and not self.measured:
-            _fail(f"{w}.measured", "is required with kind = 'ekf' (the names of the measured states)")
+            fail(f"{w}.measured", "is required with kind = 'ekf' (the names of the measured states)")
         if self.kind == "none" and (self.measured or self.process_noise is not None):
-            _fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
+            fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
                   "does not apply with kind = 'none' (the whole state is measured)")
 
 
@@ -202,7 +205,7 @@ class DisturbanceSpec:
     input: tuple[float, ...] | None = None   # a constant disturbance added to each input
 
     def __post_init__(self):
-        _check_fields(self, "disturbance")
+        check_fields(self, "disturbance")
 
 
 @dataclass(frozen=True)
@@ -219,23 +222,21 @@ class MPCScenario:
 
     def __post_init__(self):
         check_name(self.name)
-        from idmpc.plants import PLANTS, get_plant
-
         try:
             plant = get_plant(self.plant.name, **self.plant.parameters)
         except ValueError as exc:
-            _fail("plant.name" if self.plant.name not in PLANTS else "plant.parameters", str(exc))
+            fail("plant.name" if self.plant.name not in PLANTS else "plant.parameters", str(exc))
         try:
             plant.with_parameters(**self.simulation.mismatch)
         except ValueError as exc:
-            _fail("simulation.mismatch", str(exc))
+            fail("simulation.mismatch", str(exc))
         n = plant.n
         pn = self.simulation.process_noise
         if pn is not None and (len(pn) != n or any(v < 0 for v in pn)):
-            _fail("simulation.process_noise", f"must be {n} standard deviations ≥ 0 (one per state: "
+            fail("simulation.process_noise", f"must be {n} standard deviations ≥ 0 (one per state: "
                   f"{', '.join(plant.states)}), got {list(pn)}")
         if self.disturbance.input is not None and len(self.disturbance.input) != plant.m:
-            _fail("disturbance.input", f"must have {plant.m} entries (one per input of plant {plant.name}: "
+            fail("disturbance.input", f"must have {plant.m} entries (one per input of plant {plant.name}: "
                   f"{', '.join(plant.inputs)}), got {len(self.disturbance.input)}")
         t, c = self.task, self.mpc
         # the task's sizes here; the controller's are checked by the library (NMPCSettings,
@@ -243,36 +244,34 @@ class MPCScenario:
         for name, value in (("task.x0", t.x0), ("task.target", t.target), ("task.tolerance", t.tolerance),
                             ("mpc.x_lower", c.x_lower), ("mpc.x_upper", c.x_upper)):
             if value is not None and value != () and len(value) != n:
-                _fail(name, f"must have {n} entries (one per state of plant {plant.name}: "
+                fail(name, f"must have {n} entries (one per state of plant {plant.name}: "
                       f"{', '.join(plant.states)}), got {len(value)}")
         if t.duration < c.Ts:
-            _fail("task.duration", f"must be ≥ mpc.Ts = {c.Ts} s (at least one sample), got {t.duration}")
+            fail("task.duration", f"must be ≥ mpc.Ts = {c.Ts} s (at least one sample), got {t.duration}")
         if t.hold < c.Ts and t.reference == "none" and t.tolerance:
-            _fail("task.hold", f"must be ≥ mpc.Ts = {c.Ts} s, got {t.hold}")
+            fail("task.hold", f"must be ≥ mpc.Ts = {c.Ts} s, got {t.hold}")
         if t.reference == "circle" and c.output_weight is None:
-            _fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
+            fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
         e, sim = self.estimator, self.simulation
         if e.kind == "ekf":
             if sim.measurement_noise is None:
-                _fail("simulation.measurement_noise", "is required with estimator.kind = 'ekf' (σ per "
+                fail("simulation.measurement_noise", "is required with estimator.kind = 'ekf' (σ per "
                       "measured state)")
             if sim.noise:
-                _fail("simulation.noise", "is the whole-state measurement noise; with estimator.kind = "
+                fail("simulation.noise", "is the whole-state measurement noise; with estimator.kind = "
                       "'ekf' give simulation.measurement_noise instead")
             try:
                 self.estimator_for(plant)
             except ValueError as exc:
                 f = getattr(exc, "field", None)
                 where = {"measurement_noise": "simulation.measurement_noise"}.get(f, f"estimator.{f}")
-                _fail(where, str(exc)[len(f):].lstrip(" :") if f and str(exc).startswith(f) else str(exc))
+                fail(where, str(exc)[len(f):].lstrip(" :") if f and str(exc).startswith(f) else str(exc))
         elif sim.measurement_noise is not None:
-            _fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' (with the whole state "
+            fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' (with the whole state "
                   "measured, use simulation.noise)")
 
     def estimator_for(self, plant):
         """The scenario's estimator for ``plant`` (None when the state is measured)."""
-        from idmpc.nmpc.estimate import ExtendedKalmanFilter
-
         e = self.estimator
         if e.kind == "none":
             return None
@@ -288,46 +287,93 @@ class MPCScenario:
     def to_dict(self, used_only: bool = False):
         """The scenario as a dictionary; ``used_only`` drops the task fields its reference
         does not read."""
-        import dataclasses
-
         out = dataclasses.asdict(self)
         if used_only:
             out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
         return out
 
 
-def load_mpc_scenario(source, *, overrides: dict | None = None) -> MPCScenario:
-    from idmpc.scenario.builtin import builtin_path, builtin_scenarios
-
-    path = Path(source)
-    if not path.is_file() and not path.suffix:
-        if source not in builtin_scenarios():
-            import difflib
-
-            near = difflib.get_close_matches(str(source), builtin_scenarios(), n=1)
-            raise ScenarioError(f"scenario {source!r} is neither a file nor a built-in"
-                                + (f"; did you mean {near[0]!r}?" if near else ""))
-        path = builtin_path(source)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(f"{path}: {exc}") from exc
-    kind = data.get("kind", "design")
-    if kind != "mpc":
-        command = "design" if kind in ("design", "plant-design") else "mpc"
-        raise ScenarioError(f"kind: {path.name} is a {kind!r} scenario; run it with idmpc {command}"
-                            + (" (its own loop: the MPC options do not apply)" if kind == "mpcx" else ""))
-    return build_with_overrides(MPCScenario, data, overrides or {})
+def library_fail(exc, m=None):
+    """A library error about an MPC setting, reported under its scenario field mpc.<field>
+    (the terminal weight under mpc.P where the file gave that matrix)."""
+    f, msg = getattr(exc, "field", None), str(exc)
+    if f == "terminal" and m is not None and m.P is not None:
+        f, msg = "P", msg.replace("terminal", "P", 1)
+    if m is not None and f in ("constraints", "terminal_bounds", "output_bounds"):   # (the file's own)
+        if msg.startswith(f):
+            msg = msg[len(f):].lstrip(" :")
+        f = {"constraints": "C" if m.C is not None else "D",
+             "terminal_bounds": "terminal_lower" if m.terminal_lower is not None else "terminal_upper",
+             "output_bounds": "output_lower" if m.output_lower is not None else "output_upper"}[f]
+    if not f:
+        fail("mpc", msg)
+    fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
 
 
-def _controller(sc: MPCScenario, method: str, engine: str | None = None):
-    from idmpc.nmpc import IpoptMPC, KernelUnsupported, NMPCSettings, make_controller
-    from idmpc.plants import get_plant
+@dataclass(frozen=True)
+class Ref:
+    """Picklable wrapper of a reference function."""
 
-    try:
-        plant = get_plant(sc.plant.name, **sc.plant.parameters)
-    except (TypeError, ValueError) as exc:
-        _fail("plant", str(exc))
+    fn: object
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+def general_constraints(m, plant):
+    """(C, D, lower, upper) of the [mpc] table's general constraints, or None."""
+    if m.C is None and m.D is None:
+        return None
+    rows = len(m.C if m.C is not None else m.D)
+    for name in ("C", "D"):
+        mat = getattr(m, name)
+        if mat is not None and len({len(r) for r in mat}) > 1:
+            fail(f"mpc.{name}", "rows of one length make a matrix")
+    C = np.asarray(m.C, float) if m.C is not None else np.zeros((rows, plant.n))
+    D = np.asarray(m.D, float) if m.D is not None else np.zeros((rows, plant.m))
+    lo = np.asarray(m.c_lower, float) if m.c_lower is not None else np.full(rows, -np.inf)
+    hi = np.asarray(m.c_upper, float) if m.c_upper is not None else np.full(rows, np.inf)
+    return C, D, lo, hi
+
+
+def output_bounds(m, plant):
+    """(lower, upper) of the plant's outputs from mpc.output_lower/upper (±inf where one
+    side is not given), or None."""
+    if m.output_lower is None and m.output_upper is None:
+        return None
+    ny = len(m.output_lower if m.output_lower is not None else m.output_upper)
+    return (np.asarray(m.output_lower if m.output_lower is not None else [-np.inf] * ny, float),
+            np.asarray(m.output_upper if m.output_upper is not None else [np.inf] * ny, float))
+
+
+def matrix_rows(rows, name: str, *, diagonal: bool = True) -> np.ndarray:
+    """A matrix written as rows in a scenario (``diagonal``: a single row is the diagonal)."""
+    if diagonal and len(rows) == 1:
+        return np.asarray(rows[0], float)
+    lengths = {len(r) for r in rows}
+    if len(lengths) > 1:
+        fail(f"mpc.{name}", f"rows of one length make a matrix, got lengths {sorted(lengths)}"
+                             + (" (or one row: the diagonal)" if diagonal else ""))
+    return np.asarray(rows, float)
+
+
+def nmpc_settings(sc: MPCScenario, plant, method: str = "slmpc"):
+    """The :class:`~idmpc.nmpc.NMPCSettings` of an MPC scenario's [task] and [mpc] tables.
+
+    Parameters
+    ----------
+    sc : MPCScenario
+        The scenario.
+    plant : Plant
+        Its plant (the sizes of the bounds).
+    method : str
+        ``"slmpc"``, ``"slmpc-lti"`` (the LTI linearization) or ``"nmpc"``.
+
+    Returns
+    -------
+    NMPCSettings
+        A library error about a setting is reported as a ScenarioError under mpc.<field>.
+    """
     m, t = sc.mpc, sc.task
     ref = None
     if t.reference == "circle":
@@ -344,210 +390,29 @@ def _controller(sc: MPCScenario, method: str, engine: str | None = None):
             Ts=m.Ts, horizon=m.horizon,
             state_weight=None if m.Q is not None else np.asarray(m.state_weight, float),
             input_weight=None if m.R is not None else np.asarray(m.input_weight, float), target=target,
-            Q=None if m.Q is None else _matrix(m.Q, "Q"), R=None if m.R is None else _matrix(m.R, "R"),
-            S=None if m.S is None else _matrix(m.S, "S", diagonal=False),
+            Q=None if m.Q is None else matrix_rows(m.Q, "Q"), R=None if m.R is None else matrix_rows(m.R, "R"),
+            S=None if m.S is None else matrix_rows(m.S, "S", diagonal=False),
             rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
             wrap=tuple(m.wrap),
             output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
-            output_reference=_Ref(ref) if ref else None,
-            terminal=m.terminal if m.P is None else _matrix(m.P, "P"),
+            output_reference=Ref(ref) if ref else None,
+            terminal=m.terminal if m.P is None else matrix_rows(m.P, "P"),
             du_bounds=None if m.du_bounds is None else np.asarray(m.du_bounds, float),
             x_bounds=None if m.x_lower is None and m.x_upper is None else (
                 np.asarray(m.x_lower if m.x_lower is not None else [-np.inf] * plant.n, float),
                 np.asarray(m.x_upper if m.x_upper is not None else [np.inf] * plant.n, float)),
             state_bound_weight=m.state_bound_weight,
             state_bound_penalty=m.state_bound_penalty,
-            constraints=_constraints(m, plant),
+            constraints=general_constraints(m, plant),
             terminal_bounds=None if m.terminal_lower is None and m.terminal_upper is None else (
                 np.asarray(m.terminal_lower if m.terminal_lower is not None else [-np.inf] * plant.n, float),
                 np.asarray(m.terminal_upper if m.terminal_upper is not None else [np.inf] * plant.n, float)),
-            output_bounds=_output_bounds(m, plant),
+            output_bounds=output_bounds(m, plant),
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization, lti_tolerance=m.lti_tolerance,
             iterations=m.iterations, eps=m.eps)
     except ScenarioError:
         raise
     except (TypeError, ValueError) as exc:
-        _library_fail(exc, m)
-    if method == "nmpc":
-        try:
-            return plant, IpoptMPC(plant, settings)
-        except (TypeError, ValueError) as exc:
-            _library_fail(exc, m)
-    if method not in ("slmpc", "slmpc-lti"):
-        _fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
-    try:
-        return plant, make_controller(plant, settings, engine or m.engine)
-    except KernelUnsupported as exc:
-        _fail("mpc.engine", str(exc))
-    except (TypeError, ValueError) as exc:   # sizes against the plant (check_sizes)
-        _library_fail(exc, m)
-
-
-def _library_fail(exc, m=None):
-    """A library error about an MPC setting, reported under its scenario field mpc.<field>
-    (the terminal weight under mpc.P where the file gave that matrix)."""
-    f, msg = getattr(exc, "field", None), str(exc)
-    if f == "terminal" and m is not None and m.P is not None:
-        f, msg = "P", msg.replace("terminal", "P", 1)
-    if m is not None and f in ("constraints", "terminal_bounds", "output_bounds"):   # (the file's own)
-        if msg.startswith(f):
-            msg = msg[len(f):].lstrip(" :")
-        f = {"constraints": "C" if m.C is not None else "D",
-             "terminal_bounds": "terminal_lower" if m.terminal_lower is not None else "terminal_upper",
-             "output_bounds": "output_lower" if m.output_lower is not None else "output_upper"}[f]
-    if not f:
-        _fail("mpc", msg)
-    _fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
-
-
-@dataclass(frozen=True)
-class _Ref:
-    """Picklable wrapper of a reference function."""
-
-    fn: object
-
-    def __call__(self, t):
-        return self.fn(t)
-
-
-def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine: str | None = None,
-            progress: bool = False) -> dict:
-    """Run an MPC scenario; returns a JSON-ready result with the run attached under ``_run``.
-
-    ``progress``: a bar on stderr while the closed loop runs (a plain line every ~10 %
-    when stderr is not a terminal)."""
-    from idmpc.plants import get_plant
-    from idmpc.sim.nonlinear import simulate_mpc
-
-    sc = scenario if isinstance(scenario, MPCScenario) else load_mpc_scenario(scenario)
-    t0 = time.perf_counter()
-    plant, ctrl = _controller(sc, method, engine)
-    x0 = np.asarray(sc.task.x0, float)
-    if x0.size != plant.n:
-        _fail("task.x0", f"must have {plant.n} entries for plant {plant.name}, got {x0.size}")
-    true_plant = get_plant(sc.plant.name, **{**sc.plant.parameters, **sc.simulation.mismatch}) \
-        if sc.simulation.mismatch else plant
-    K = steps or round(sc.task.duration / sc.mpc.Ts)
-    error = None
-    bar = None
-    if progress:
-        import sys
-
-        from tqdm import tqdm
-
-        tty = sys.stderr.isatty()
-        bar = tqdm(total=K, desc=f"{sc.name}: closed loop", unit="sample", mininterval=0.5 if tty else 30.0,
-                   ascii=not tty)
-    try:
-        run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
-                           noise=sc.simulation.noise, seed=sc.simulation.seed,
-                           divergence_bound=sc.simulation.divergence_bound,
-                           estimator=sc.estimator_for(plant), input_disturbance=sc.disturbance.input,
-                           process_noise=sc.simulation.process_noise,
-                           progress=None if bar is None else bar.update)
-    except IdmpcError as exc:
-        if getattr(exc, "partial", None) is None:
-            raise
-        error, run = exc, exc.partial
-    finally:
-        if bar is not None:
-            bar.close()
-    goal = _goal(sc, plant, ctrl.settings, run) if run.status == "completed" else {"reached": False}
-    eng = getattr(ctrl, "engine", "ipopt")
-    xb = getattr(ctrl.settings, "x_bounds", None)
-    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
-    if xb is not None and finite.size:   # soft bounds: how far the closed loop went outside, per state
-        lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in xb)
-        xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
-    else:
-        xviol = None
-    yb = getattr(ctrl.settings, "output_bounds", None)
-    yviol = None
-    if yb is not None and finite.size:   # the plant's outputs outside their bounds, per output
-        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
-        yviol = np.max(np.maximum(np.maximum(Y - yb[1], yb[0] - Y), 0.0), axis=0)
-    res = {"scenario": sc.to_dict(used_only=True), "plant": plant.name, "method": method, "engine": eng,
-           "status": run.status, "reason": run.reason,
-           "engine_note": getattr(ctrl, "engine_note", ""),
-           "engine_load_seconds": getattr(ctrl, "load_seconds", None),
-           "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": ctrl.stats.get("softened", 0),
-           "relinearized_steps": ctrl.stats.get("relinearized", 0),
-           "dt": sc.mpc.Ts,
-           "horizon": sc.mpc.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
-           "step_ms": run.step_ms(),
-           "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
-           "goal": goal, "max_constraint_violation": run.max_constraint_violation,
-           "max_state_bound_violation": xviol, "max_output_bound_violation": yviol,
-           "estimator": sc.estimator.kind, "estimation_rmse": run.estimation_rmse(),
-           "estimator_ms": run.estimate_ms(),
-           "steady_state_offset": dict(zip(plant.states, run.steady_state_offset(
-               ctrl.settings.target, getattr(ctrl.settings, "wrap", ())).tolist(), strict=True))
-           if run.x.shape[0] > 1 and ctrl.settings.target is not None else None,
-           "disturbance_estimate": None if run.d_hat is None or not run.d_hat.size else run.d_hat[-1],
-           "state_bounds": None if xb is None and yb is None else ctrl.settings.state_bound_penalty,
-           "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
-           "final_state": run.x[-1],
-           "total_seconds": time.perf_counter() - t0, "_run": run, "_settings": ctrl.settings,
-           "_plant": plant}
-    if error is not None:
-        error.result = res
-        raise error
-    return res
-
-
-def _constraints(m, plant):
-    """(C, D, lower, upper) of the [mpc] table's general constraints, or None."""
-    if m.C is None and m.D is None:
-        return None
-    rows = len(m.C if m.C is not None else m.D)
-    for name in ("C", "D"):
-        mat = getattr(m, name)
-        if mat is not None and len({len(r) for r in mat}) > 1:
-            _fail(f"mpc.{name}", "rows of one length make a matrix")
-    C = np.asarray(m.C, float) if m.C is not None else np.zeros((rows, plant.n))
-    D = np.asarray(m.D, float) if m.D is not None else np.zeros((rows, plant.m))
-    lo = np.asarray(m.c_lower, float) if m.c_lower is not None else np.full(rows, -np.inf)
-    hi = np.asarray(m.c_upper, float) if m.c_upper is not None else np.full(rows, np.inf)
-    return C, D, lo, hi
-
-
-def _output_bounds(m, plant):
-    """(lower, upper) of the plant's outputs from mpc.output_lower/upper (±inf where one
-    side is not given), or None."""
-    if m.output_lower is None and m.output_upper is None:
-        return None
-    ny = len(m.output_lower if m.output_lower is not None else m.output_upper)
-    return (np.asarray(m.output_lower if m.output_lower is not None else [-np.inf] * ny, float),
-            np.asarray(m.output_upper if m.output_upper is not None else [np.inf] * ny, float))
-
-
-def _matrix(rows, name: str, *, diagonal: bool = True) -> np.ndarray:
-    """A matrix written as rows in a scenario (``diagonal``: a single row is the diagonal)."""
-    if diagonal and len(rows) == 1:
-        return np.asarray(rows[0], float)
-    lengths = {len(r) for r in rows}
-    if len(lengths) > 1:
-        _fail(f"mpc.{name}", f"rows of one length make a matrix, got lengths {sorted(lengths)}"
-                             + (" (or one row: the diagonal)" if diagonal else ""))
-    return np.asarray(rows, float)
-
-
-def _goal(sc, plant, settings, run) -> dict:
-    from idmpc.nmpc.slmpc import wrap_angle
-
-    t = sc.task
-    n_hold = max(1, round(t.hold / sc.mpc.Ts))
-    if t.reference == "circle":
-        n_per = max(1, round(t.period / sc.mpc.Ts))
-        tail = slice(max(0, run.x.shape[0] - n_per), run.x.shape[0])
-        y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in run.x[tail]])
-        yr = np.array([settings.output_reference(tt) for tt in run.t[tail]])
-        rms = float(np.sqrt(np.mean(np.sum((y - yr) ** 2, axis=1))))
-        return {"reached": rms <= t.track_tolerance, "tracking_rms_m": rms}
-    err = run.x[-n_hold:] - settings.target
-    for i in settings.wrap:
-        err[:, i] = wrap_angle(err[:, i])
-    tol = np.asarray(t.tolerance, float) if t.tolerance else np.full(plant.n, np.inf)
-    worst = np.max(np.abs(err), axis=0)
-    return {"reached": bool(np.all(worst <= tol)), "max_error_over_hold": worst}
+        library_fail(exc, m)
+    return settings

@@ -52,7 +52,7 @@ def check_memory(estimate: float, what: str, fields: str, max_memory_gb: float |
 
 
 def design_memory(scenario, runs: int, jobs: int = 1) -> float:
-    """Estimated peak bytes of :func:`~idmpc.scenario.design_experiment` for ``scenario``."""
+    """Estimated peak bytes of :func:`~idmpc.studies.design_experiment` for ``scenario``."""
     m, ex, d = scenario.model, scenario.experiment, scenario.design
     k = max(m.n_params, 1)
     N = ex.N

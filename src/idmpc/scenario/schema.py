@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import tomllib
-import types
+import numbers
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from idmpc.errors import InputError
+import idmpc
+from idmpc import design as D
+from idmpc._vocabulary import OBJECTIVES
+from idmpc.control import MPCSettings, PController
+from idmpc.scenario.base import check_fields, check_name, differs, fail, in_range_unique, reject_unused
 
 __all__ = [
     "ApplicationSpec",
@@ -25,60 +27,8 @@ __all__ = [
     "HessianSpec",
     "ModelSpec",
     "Scenario",
-    "ScenarioError",
     "ValidationSpec",
-    "load_scenario",
-    "parse_scenario",
 ]
-
-
-class ScenarioError(InputError):
-    """An invalid scenario (file or dictionary)."""
-
-
-def _fail(where: str, msg: str):
-    raise ScenarioError(f"{where}: {msg}", field=where)
-
-
-def _check_fields(obj, where: str, *, inf_ok=()) -> None:
-    """Check every field of a spec dataclass against its annotation (types, array lengths,
-    finiteness; lists become tuples), so the API and the TOML files get the same checks.
-
-    NaN is never a valid setting; ±inf only in the fields named in ``inf_ok``.
-    """
-    hints = typing.get_type_hints(type(obj))
-    for f in dataclasses.fields(obj):
-        tp = hints[f.name]
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(tp) or tp is dict or typing.get_origin(tp) is dict:
-            continue
-        path = f"{where}.{f.name}" if where else f.name
-        object.__setattr__(obj, f.name, _coerce(value, tp, path, allow_inf=f.name in inf_ok))
-
-
-def _differs(obj, name: str) -> bool:
-    """Whether field ``name`` was set to something other than its default."""
-    f = {g.name: g for g in dataclasses.fields(obj)}[name]
-    default = f.default if f.default is not dataclasses.MISSING else (
-        f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-    return getattr(obj, name) != default
-
-
-def _reject_unused(obj, where: str, why: str) -> None:
-    """Fields set (away from their defaults) that the chosen variant does not read are errors."""
-    for name in sorted(obj.unused_fields()):
-        if _differs(obj, name):
-            _fail(f"{where}.{name}", f"does not apply {why}; remove it")
-
-
-def _in_range_unique(values, where: str, lo: float, hi: float, unit: str) -> None:
-    """Frequencies (or similar): inside [lo, hi], without duplicates."""
-    for i, v in enumerate(values):
-        if not lo <= v <= hi:
-            _fail(f"{where}[{i}]", f"must lie in [{lo:g}, {hi:.6g}] {unit}, got {v}")
-    if len(set(values)) != len(values):
-        dup = sorted({v for v in values if list(values).count(v) > 1})
-        _fail(where, f"has duplicated values {dup}; give each once")
 
 
 _STRUCTURES = ("fir", "arx", "oe", "armax", "bj", "dcmotor")
@@ -119,11 +69,11 @@ class ModelSpec:
     def __post_init__(self):
         w = "model"
         if self.structure not in _STRUCTURES:
-            _fail(f"{w}.structure", f"must be one of {_STRUCTURES}, got {self.structure!r}")
-        _check_fields(self, w)
-        _reject_unused(self, w, f"to structure {self.structure!r}")
+            fail(f"{w}.structure", f"must be one of {_STRUCTURES}, got {self.structure!r}")
+        check_fields(self, w)
+        reject_unused(self, w, f"to structure {self.structure!r}")
         if self.nk < 0:
-            _fail(f"{w}.nk", f"must be ≥ 0 (the input delay in samples), got {self.nk}")
+            fail(f"{w}.nk", f"must be ≥ 0 (the input delay in samples), got {self.nk}")
         if self.structure == "dcmotor":
             from idmpc.models.dcmotor import DCMotorParameters
 
@@ -131,30 +81,28 @@ class ModelSpec:
             for i, name in enumerate(self.free):
                 if name not in known:
                     near = difflib.get_close_matches(name, known, n=1)
-                    _fail(f"{w}.free[{i}]", f"unknown DC-motor parameter {name!r}"
+                    fail(f"{w}.free[{i}]", f"unknown DC-motor parameter {name!r}"
                           + (f"; did you mean {near[0]!r}?" if near else f"; known: {', '.join(known)}"))
             if len(set(self.free)) != len(self.free) or not self.free:
-                _fail(f"{w}.free", "must name each free parameter once (at least one), got "
+                fail(f"{w}.free", "must name each free parameter once (at least one), got "
                       f"{list(self.free)}")
             if not self.Ts > 0:
-                _fail(f"{w}.Ts", f"must be > 0 (the sample time in s), got {self.Ts}")
+                fail(f"{w}.Ts", f"must be > 0 (the sample time in s), got {self.Ts}")
         if self.structure in ("oe", "bj") and not self.f:
-            _fail(f"{w}.f", f"is required for structure {self.structure!r} (without F the model is "
+            fail(f"{w}.f", f"is required for structure {self.structure!r} (without F the model is "
                   f"{'FIR' if self.structure == 'oe' else 'an ARMAX-like noise model'}: use that structure)")
         if self.lambda0 <= 0:
-            _fail(f"{w}.lambda0", f"must be > 0 (a noise variance), got {self.lambda0}")
+            fail(f"{w}.lambda0", f"must be > 0 (a noise variance), got {self.lambda0}")
         if self.structure != "dcmotor" and not self.b:
-            _fail(f"{w}.b", "is required (the B polynomial coefficients)")
+            fail(f"{w}.b", "is required (the B polynomial coefficients)")
         if self.structure in ("arx", "armax") and not self.a:
-            _fail(f"{w}.a", f"is required for structure {self.structure!r}")
+            fail(f"{w}.a", f"is required for structure {self.structure!r}")
         if self.parametrization not in ("greybox", "oe", "oe-integrator"):
-            _fail(f"{w}.parametrization",
+            fail(f"{w}.parametrization",
                   f"must be 'greybox', 'oe' or 'oe-integrator', got {self.parametrization!r}")
 
     def build(self):
         """The idmpc model at θ₀."""
-        import idmpc
-
         s = self.structure
         try:
             if s == "fir":
@@ -181,11 +129,11 @@ class ModelSpec:
 
             f, rest = P.polydiv(den, [1.0, -1.0])
             if np.max(np.abs(rest)) > 1e-9 * np.max(np.abs(den)):
-                _fail("model.parametrization", "'oe-integrator' needs a pole at z = 1 (an "
+                fail("model.parametrization", "'oe-integrator' needs a pole at z = 1 (an "
                       f"integrating plant); this transfer function's denominator is {den}")
             return idmpc.output_error(num[nk:], f[1:], nk=nk, integrators=1)
         except (ValueError, TypeError) as exc:
-            _fail("model", str(exc))
+            fail("model", str(exc))
 
 
 @dataclass(frozen=True)
@@ -210,34 +158,34 @@ class ReferenceSpec:
     def __post_init__(self):
         w = "application.reference"
         if self.kind not in ("square", "step", "values"):
-            _fail(f"{w}.kind", f"must be 'square', 'step' or 'values', got {self.kind!r}")
-        _check_fields(self, w)
+            fail(f"{w}.kind", f"must be 'square', 'step' or 'values', got {self.kind!r}")
+        check_fields(self, w)
         if self.kind == "values":
             if self.values is None:
-                _fail(f"{w}.values", "is required with kind = 'values' (the reference's samples)")
+                fail(f"{w}.values", "is required with kind = 'values' (the reference's samples)")
             for name in ("amplitude", "period", "length"):
-                if _differs(self, name):
-                    _fail(f"{w}.{name}", "does not apply to a reference given by its values; remove it")
+                if differs(self, name):
+                    fail(f"{w}.{name}", "does not apply to a reference given by its values; remove it")
             if len(self.values) < 2:
-                _fail(f"{w}.values", f"must have ≥ 2 samples, got {len(self.values)}")
+                fail(f"{w}.values", f"must have ≥ 2 samples, got {len(self.values)}")
             if not any(v != 0 for v in self.values):
-                _fail(f"{w}.values", "must not be all zero (a zero reference makes V_app independent of "
+                fail(f"{w}.values", "must not be all zero (a zero reference makes V_app independent of "
                       "tracking)")
             object.__setattr__(self, "length", len(self.values))
             return
         if self.values is not None:
-            _fail(f"{w}.values", f"applies only to kind = 'values', not {self.kind!r}")
-        if self.kind == "step" and _differs(self, "period"):
-            _fail("application.reference.period", "does not apply to kind 'step'; remove it")
+            fail(f"{w}.values", f"applies only to kind = 'values', not {self.kind!r}")
+        if self.kind == "step" and differs(self, "period"):
+            fail("application.reference.period", "does not apply to kind 'step'; remove it")
         if self.amplitude == 0:
-            _fail("application.reference.amplitude", "must be ≠ 0 (a zero reference makes V_app "
+            fail("application.reference.amplitude", "must be ≠ 0 (a zero reference makes V_app "
                   "independent of tracking)")
         if self.length < 2:
-            _fail("application.reference.length", f"must be ≥ 2, got {self.length}")
+            fail("application.reference.length", f"must be ≥ 2, got {self.length}")
         if self.period < 2:
-            _fail("application.reference.period", f"must be ≥ 2, got {self.period}")
+            fail("application.reference.period", f"must be ≥ 2, got {self.period}")
         if self.kind == "square" and self.period > self.length:
-            _fail("application.reference.period", f"must be ≤ length = {self.length} (one square "
+            fail("application.reference.period", f"must be ≤ length = {self.length} (one square "
                   f"period must fit in the reference), got {self.period}")
 
     def signal(self):
@@ -284,23 +232,21 @@ class ApplicationSpec:
     def __post_init__(self):
         w = "application"
         if self.controller not in ("p", "mpc", "hessian", "none"):
-            _fail(f"{w}.controller", f"must be 'p', 'mpc', 'hessian' or 'none', got {self.controller!r}")
+            fail(f"{w}.controller", f"must be 'p', 'mpc', 'hessian' or 'none', got {self.controller!r}")
         if self.hessian is not None:   # a ragged or non-numeric matrix is named as such
             _check_hessian(self.hessian, f"{w}.hessian")
-        _check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
-        _reject_unused(self, w, f"to controller {self.controller!r}")
+        check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
+        reject_unused(self, w, f"to controller {self.controller!r}")
         if self.semantics not in (None, "controller", "model"):
-            _fail(f"{w}.semantics", f"must be 'controller' or 'model', got {self.semantics!r}")
+            fail(f"{w}.semantics", f"must be 'controller' or 'model', got {self.semantics!r}")
         if self.metric not in ("mse", "stationary"):
-            _fail(f"{w}.metric", f"must be 'mse' or 'stationary', got {self.metric!r}")
+            fail(f"{w}.metric", f"must be 'mse' or 'stationary', got {self.metric!r}")
         if self.controller == "hessian" and self.hessian is None:
-            _fail(f"{w}.hessian", "is required when controller = 'hessian' (the V''_app matrix)")
+            fail(f"{w}.hessian", "is required when controller = 'hessian' (the V''_app matrix)")
         if self.controller in ("p", "mpc"):   # the controller's own checks, once, in the library
             self.controller_spec()
 
     def controller_spec(self):
-        from idmpc.control import MPCSettings, PController
-
         try:
             if self.controller == "p":
                 return PController(self.gain)
@@ -311,8 +257,8 @@ class ApplicationSpec:
         except ValueError as exc:
             f, msg = getattr(exc, "field", None), str(exc)
             if not f:
-                _fail("application", msg)
-            _fail(f"application.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
+                fail("application", msg)
+            fail(f"application.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
 
     @property
     def resolved_semantics(self) -> str:
@@ -336,23 +282,23 @@ class ExperimentSpec:
 
     def __post_init__(self):
         w = "experiment"
-        _check_fields(self, w)
+        check_fields(self, w)
         if self.N < 2:
-            _fail(f"{w}.N", f"must be an integer ≥ 2, got {self.N}")
+            fail(f"{w}.N", f"must be an integer ≥ 2, got {self.N}")
         if not 0 < self.alpha < 1:
-            _fail(f"{w}.alpha", f"must lie in (0, 1), got {self.alpha}")
+            fail(f"{w}.alpha", f"must lie in (0, 1), got {self.alpha}")
         if self.gamma <= 0:
-            _fail(f"{w}.gamma", f"must be > 0, got {self.gamma}")
+            fail(f"{w}.gamma", f"must be > 0, got {self.gamma}")
         if self.dof not in ("full", "rank"):
-            _fail(f"{w}.dof", f"must be 'full' or 'rank', got {self.dof!r}")
+            fail(f"{w}.dof", f"must be 'full' or 'rank', got {self.dof!r}")
         if self.loop not in ("open", "closed"):
-            _fail(f"{w}.loop", f"must be 'open' or 'closed', got {self.loop!r}")
-        _reject_unused(self, w, "to an open-loop experiment (loop = 'open')")
+            fail(f"{w}.loop", f"must be 'open' or 'closed', got {self.loop!r}")
+        reject_unused(self, w, "to an open-loop experiment (loop = 'open')")
         if not self.controller_den or self.controller_den[0] == 0:
-            _fail(f"{w}.controller_den", "must start with a nonzero coefficient, got "
+            fail(f"{w}.controller_den", "must start with a nonzero coefficient, got "
                   f"{list(self.controller_den)}")
         if not self.controller_num:
-            _fail(f"{w}.controller_num", "must have at least one coefficient")
+            fail(f"{w}.controller_num", "must have at least one coefficient")
 
 
 @dataclass(frozen=True)
@@ -366,16 +312,16 @@ class HessianSpec:
 
     def __post_init__(self):
         if self.method not in ("central", "richardson", "fit", "ellipsoid"):
-            _fail("hessian.method", "must be 'central', 'richardson', 'fit' or 'ellipsoid', got "
+            fail("hessian.method", "must be 'central', 'richardson', 'fit' or 'ellipsoid', got "
                   f"{self.method!r}")
-        _check_fields(self, "hessian")
-        _reject_unused(self, "hessian", f"to method {self.method!r}")
+        check_fields(self, "hessian")
+        reject_unused(self, "hessian", f"to method {self.method!r}")
         if not 0 < self.level < 1:
-            _fail("hessian.level", f"must lie in (0, 1), got {self.level}")
+            fail("hessian.level", f"must lie in (0, 1), got {self.level}")
         if self.points is not None and self.points < 1:
-            _fail("hessian.points", f"must be ≥ 1, got {self.points}")
+            fail("hessian.points", f"must be ≥ 1, got {self.points}")
         if self.seed < 0:
-            _fail("hessian.seed", f"must be ≥ 0, got {self.seed}")
+            fail("hessian.seed", f"must be ≥ 0, got {self.seed}")
 
     def unused_fields(self) -> set[str]:
         return set() if self.method in ("fit", "ellipsoid") else {"points", "seed"}
@@ -404,35 +350,33 @@ class ConstraintSpec:
     def __post_init__(self):
         w = "design.constraints"
         if self.kind not in ("power", "amplitude", "floor", "variance", "spectrum"):
-            _fail(f"{w}.kind", "must be 'power', 'amplitude', 'floor', 'variance' or "
+            fail(f"{w}.kind", "must be 'power', 'amplitude', 'floor', 'variance' or "
                   f"'spectrum', got {self.kind!r}")
-        _check_fields(self, w, inf_ok=("upper",))
-        _reject_unused(self, w, f"to a {self.kind!r} constraint")
+        check_fields(self, w, inf_ok=("upper",))
+        reject_unused(self, w, f"to a {self.kind!r} constraint")
         if self.signal not in ("input", "output", "reference"):
-            _fail(f"{w}.signal", f"must be 'input', 'output' or 'reference', got {self.signal!r}")
+            fail(f"{w}.signal", f"must be 'input', 'output' or 'reference', got {self.signal!r}")
         for name in ("lower", "upper", "amplitude", "epsilon", "bound"):
             v = getattr(self, name)
             if v is not None and not v > 0 and not (name == "lower" and v == 0):
-                _fail(f"{w}.{name}", f"must be > 0, got {v}")
+                fail(f"{w}.{name}", f"must be > 0, got {v}")
         if self.kind == "power" and self.lower is None and self.upper is None:
-            _fail(w, "a 'power' constraint needs lower, upper or both")
+            fail(w, "a 'power' constraint needs lower, upper or both")
         if self.lower is not None and self.upper is not None and self.lower > self.upper:
-            _fail(f"{w}.lower", f"{self.lower} exceeds upper = {self.upper}")
+            fail(f"{w}.lower", f"{self.lower} exceeds upper = {self.upper}")
         for name, needed in (("amplitude", "amplitude"), ("floor", "epsilon"), ("variance", "bound"),
                              ("spectrum", "upper")):
             if self.kind == name and getattr(self, needed) is None:
-                _fail(f"{w}.{needed}", f"is required for a {name!r} constraint")
+                fail(f"{w}.{needed}", f"is required for a {name!r} constraint")
         if self.frequencies is not None:
             import math
 
             if not self.frequencies:
-                _fail(f"{w}.frequencies", "must not be empty (omit it for the default grid)")
-            _in_range_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
+                fail(f"{w}.frequencies", "must not be empty (omit it for the default grid)")
+            in_range_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
 
     def build(self):
         import numpy as np
-
-        from idmpc import design as D
 
         try:
             if self.kind == "power":
@@ -447,7 +391,7 @@ class ConstraintSpec:
             return D.SpectrumBound(None if self.frequencies is None else np.array(self.frequencies),
                                    self.upper)
         except (TypeError, ValueError) as exc:
-            _fail(f"design.constraints ({self.kind})", str(exc))
+            fail(f"design.constraints ({self.kind})", str(exc))
 
 
 @dataclass(frozen=True)
@@ -474,38 +418,34 @@ class DesignSpec:
 
     def __post_init__(self):
         w = "design"
-        _check_fields(self, w)
+        check_fields(self, w)
         if self.realization not in ("periodic", "filter"):
-            _fail("design.realization", f"must be 'periodic' or 'filter', got {self.realization!r}")
+            fail("design.realization", f"must be 'periodic' or 'filter', got {self.realization!r}")
         if self.application_set not in ("ellipsoid", "boundary", "both"):
-            _fail("design.application_set", "must be 'ellipsoid', 'boundary' or 'both', got "
+            fail("design.application_set", "must be 'ellipsoid', 'boundary' or 'both', got "
                   f"{self.application_set!r}")
         if self.family not in ("partial_correlation", "moving_average", "multisine"):
-            _fail("design.family", "must be 'partial_correlation', 'moving_average' or 'multisine', "
+            fail("design.family", "must be 'partial_correlation', 'moving_average' or 'multisine', "
                   f"got {self.family!r}")
         if self.order < 1:
-            _fail("design.order", f"must be ≥ 1, got {self.order}")
-        _reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" else
+            fail("design.order", f"must be ≥ 1, got {self.order}")
+        reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" else
                        "to family 'multisine' (its order is the number of lines of the grid: set "
                        "period and band)")
-        from idmpc._vocabulary import OBJECTIVES
-
         if self.objective not in OBJECTIVES:
-            _fail(f"{w}.objective", f"must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+            fail(f"{w}.objective", f"must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if self.period is not None and self.period < 2:
-            _fail(f"{w}.period", f"must be ≥ 2 samples, got {self.period}")
+            fail(f"{w}.period", f"must be ≥ 2 samples, got {self.period}")
         lo, hi = self.band
         if not 0 <= lo < hi <= 1:
-            _fail(f"{w}.band", "must be [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of Nyquist), got "
+            fail(f"{w}.band", "must be [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of Nyquist), got "
                   f"{[lo, hi]}")
         if self.power_budget is not None and not self.power_budget > 0:
-            _fail(f"{w}.power_budget", f"must be > 0, got {self.power_budget}")
+            fail(f"{w}.power_budget", f"must be > 0, got {self.power_budget}")
         if self.boundary_directions < 1:
-            _fail(f"{w}.boundary_directions", f"must be ≥ 1, got {self.boundary_directions}")
+            fail(f"{w}.boundary_directions", f"must be ≥ 1, got {self.boundary_directions}")
 
     def build_family(self, N: int):
-        from idmpc import design as D
-
         if self.family == "partial_correlation":
             return D.PartialCorrelation(self.order)
         if self.family == "moving_average":
@@ -513,7 +453,7 @@ class DesignSpec:
         try:
             return D.Multisine.grid(self.period or N, band=self.band, include_dc=self.include_dc)
         except ValueError as exc:
-            _fail("design", str(exc))
+            fail("design", str(exc))
 
 
 @dataclass(frozen=True)
@@ -528,14 +468,14 @@ class ValidationSpec:
     sweep_runs: int = 200
 
     def __post_init__(self):
-        _check_fields(self, "validation")
+        check_fields(self, "validation")
         if self.sweep_runs < 0 or self.sweep_runs == 1:
-            _fail("validation.sweep_runs", f"must be 0 (no sweep) or ≥ 2, got {self.sweep_runs}")
+            fail("validation.sweep_runs", f"must be 0 (no sweep) or ≥ 2, got {self.sweep_runs}")
         if self.runs < 0 or self.runs == 1:
-            _fail("validation.runs", f"must be 0 (no validation) or ≥ 2 (a fraction needs a spread), "
+            fail("validation.runs", f"must be 0 (no validation) or ≥ 2 (a fraction needs a spread), "
                   f"got {self.runs}")
         if self.power_runs < 0 or self.power_runs == 1:
-            _fail("validation.power_runs", "must be 0 (no search for the least white/PRBS power) or ≥ 2, "
+            fail("validation.power_runs", "must be 0 (no search for the least white/PRBS power) or ≥ 2, "
                   f"got {self.power_runs}")
 
     def unused_fields(self) -> set[str]:
@@ -560,48 +500,48 @@ class Scenario:
     def __post_init__(self):
         check_name(self.name)
         if self.kind != "design":
-            _fail("kind", f"must be 'design' for a design scenario, got {self.kind!r}")
+            fail("kind", f"must be 'design' for a design scenario, got {self.kind!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            _fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
+            fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
         m, ex, d, app = self.model, self.experiment, self.design, self.application
         k = m.n_params
         if d.family == "partial_correlation" and m.structure != "fir":
-            _fail("design.family", f"'partial_correlation' is exact only for FIR models (their "
+            fail("design.family", f"'partial_correlation' is exact only for FIR models (their "
                   f"information depends on R(0…nb−1) alone); use 'moving_average' or 'multisine' "
                   f"for structure {m.structure!r}")
         if ex.N <= k:
-            _fail("experiment.N", f"must exceed the number of parameters ({k} for this model) to "
+            fail("experiment.N", f"must exceed the number of parameters ({k} for this model) to "
                   f"identify them, got {ex.N}")
         if d.family != "multisine" and d.order >= ex.N:
-            _fail("design.order", f"must be < experiment.N = {ex.N} (correlations up to lag order "
+            fail("design.order", f"must be < experiment.N = {ex.N} (correlations up to lag order "
                   f"need more samples than lags), got {d.order}")
         if d.period is not None and d.period > ex.N:
-            _fail("design.period", f"must be ≤ experiment.N = {ex.N} (one period of the multisine "
+            fail("design.period", f"must be ≤ experiment.N = {ex.N} (one period of the multisine "
                   f"must fit in the experiment), got {d.period}")
         if app.controller == "mpc" and app.estimator == "state" and m.structure not in ("fir", "arx"):
-            _fail("application.estimator", f"'state' needs a FIR or ARX model, whose state is measured "
+            fail("application.estimator", f"'state' needs a FIR or ARX model, whose state is measured "
                   f"signals; a {m.structure} model's state has coordinates that depend on θ: use "
                   "'observer'")
         if app.controller == "none":
             if d.application_set != "ellipsoid":
-                _fail("design.application_set", "'boundary' and 'both' need a controller to simulate; "
+                fail("design.application_set", "'boundary' and 'both' need a controller to simulate; "
                       "with application.controller = 'none' there is no application set")
             if d.objective in ("input_power", "output_power", "reference_power", "weighted") \
                     and not d.constraints:
-                _fail("design.constraints", "with no application (application.controller = 'none') "
+                fail("design.constraints", "with no application (application.controller = 'none') "
                       "and a power objective nothing asks for information, so the least power is zero: "
                       "add constraints (a variance bound, a minimum power, an excitation floor) or use "
                       "an A-, D- or E-optimal objective with design.power_budget")
         if app.controller == "hessian":
             shape = (len(app.hessian), len(app.hessian[0]) if app.hessian else 0)
             if shape != (k, k):
-                _fail("application.hessian", f"must be {k}×{k} for this model "
+                fail("application.hessian", f"must be {k}×{k} for this model "
                       f"({m.structure}, {k} parameters), got {shape[0]}×{shape[1]}")
             if all(v == 0 for row in app.hessian for v in row) and not d.constraints:
-                _fail("application.hessian", "is zero: no accuracy is required, so the least power "
+                fail("application.hessian", "is zero: no accuracy is required, so the least power "
                       "is zero; give a nonzero V''_app or an extra constraint (design.constraints)")
             if d.application_set != "ellipsoid":
-                _fail("design.application_set", "'boundary' and 'both' need a controller to simulate "
+                fail("design.application_set", "'boundary' and 'both' need a controller to simulate "
                       "(application.controller 'p' or 'mpc'), not a given hessian")
 
     def to_dict(self, used_only: bool = False) -> dict:
@@ -615,230 +555,26 @@ class Scenario:
         return out
 
 
-def check_name(name: str) -> None:
-    """A scenario's name names its results folder: a plain file name, so it cannot escape it."""
-    import re
-
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", name):
-        _fail("name", "must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
-              f"results folder), got {name!r}")
-
-
 def _check_hessian(H, where: str) -> None:
     """A given V''_app: a square, symmetric, finite, positive semidefinite matrix."""
-    import numbers
-
     import numpy as np
 
     if not isinstance(H, list | tuple) or not H or not all(isinstance(r, list | tuple) for r in H):
-        _fail(where, "must be a matrix: an array of rows, e.g. [[2.0, 0.1], [0.1, 1.0]]")
+        fail(where, "must be a matrix: an array of rows, e.g. [[2.0, 0.1], [0.1, 1.0]]")
     widths = {len(r) for r in H}
     if len(widths) != 1:
-        _fail(where, f"is ragged: its rows have {sorted(widths)} entries; every row needs {len(H)}")
+        fail(where, f"is ragged: its rows have {sorted(widths)} entries; every row needs {len(H)}")
     for i, r in enumerate(H):
         for j, v in enumerate(r):
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v):
-                _fail(f"{where}[{i}][{j}]", f"must be a finite number, got {v!r}")
+                fail(f"{where}[{i}][{j}]", f"must be a finite number, got {v!r}")
     A = np.array(H, dtype=float)
     if A.shape[0] != A.shape[1]:
-        _fail(where, f"must be square, got {A.shape[0]}×{A.shape[1]}")
+        fail(where, f"must be square, got {A.shape[0]}×{A.shape[1]}")
     scale = max(float(np.max(np.abs(A))), 1e-300)
     if np.max(np.abs(A - A.T)) > 1e-9 * scale:
-        _fail(where, "must be symmetric (a Hessian); give (H + Hᵀ)/2")
+        fail(where, "must be symmetric (a Hessian); give (H + Hᵀ)/2")
     w = np.linalg.eigvalsh(A)
     if w[0] < -1e-9 * scale:
-        _fail(where, f"must be positive semidefinite (V_app has a minimum at θ₀), its smallest "
+        fail(where, f"must be positive semidefinite (V_app has a minimum at θ₀), its smallest "
               f"eigenvalue is {w[0]:.3g}")
-
-
-# ------------------------------------------------------------------ parsing
-def _type_name(tp) -> str:
-    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
-
-
-def _coerce(value, tp, where: str, *, allow_inf: bool = False):
-    """Check and convert a TOML value to the annotated type (no silent broadcasting).
-
-    Floats must not be NaN, and must be finite unless ``allow_inf``.
-    """
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(value, a, where, allow_inf=allow_inf)
-            except ScenarioError as exc:
-                errors.append(str(exc))
-        raise ScenarioError(errors[0] if errors else f"{where}: invalid value {value!r}")
-    if dataclasses.is_dataclass(tp):
-        if isinstance(value, tp):
-            return value
-        if not isinstance(value, dict) and hasattr(tp, "from_value"):
-            value = tp.from_value(value)     # a section written in a short form (e.g. a list)
-        if not isinstance(value, dict):
-            _fail(where, f"must be a table, got {type(value).__name__}")
-        return _build(tp, value, where)
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            _fail(where, f"must be an array, got {type(value).__name__} {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], f"{where}[{i}]", allow_inf=allow_inf)
-                         for i, v in enumerate(value))
-        if len(value) != len(args):
-            _fail(where, f"must be an array of {len(args)} values, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]", allow_inf=allow_inf)
-                     for i, (v, a) in enumerate(zip(value, args, strict=True)))
-    if tp is float:
-        import numbers
-
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            _fail(where, f"must be a number, got {type(value).__name__} {value!r}")
-        v = float(value)
-        if v != v:
-            _fail(where, "must be a number, got nan")
-        if not allow_inf and v in (float("inf"), float("-inf")):
-            _fail(where, f"must be finite, got {v}")
-        return v
-    if tp is int:
-        import numbers
-
-        if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
-            value = int(value)          # 500.0 from a computation is the integer 500
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-            _fail(where, f"must be an integer, got {type(value).__name__} {value!r}")
-        return int(value)
-    if tp is bool:
-        if not isinstance(value, bool):
-            _fail(where, f"must be true or false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            _fail(where, f"must be a string, got {type(value).__name__} {value!r}")
-        return value
-    return value
-
-
-def _build(cls, data: dict, where: str):
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    kwargs = {}
-    for key, value in data.items():
-        path = f"{where}.{key}" if where else key
-        if key not in names:
-            near = difflib.get_close_matches(key, names, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(names)}"
-            _fail(path, f"unknown key{hint}")
-        kwargs[key] = _coerce(value, hints[key], path, allow_inf=True)  # inf: the class decides
-    try:
-        return cls(**kwargs)
-    except ScenarioError:
-        raise
-    except (TypeError, ValueError) as exc:
-        _fail(where or "scenario", str(exc))
-
-
-#: Fields that choose a variant of their section (the fields the others read depend on them).
-SELECTORS = ("model.structure", "application.controller", "design.family", "design.application_set",
-             "experiment.loop", "hessian.method", "task.reference", "mpc.terminal", "mpc.Q", "mpc.R",
-             "mpc.P")
-
-
-def build_with_overrides(cls, data: dict, overrides: dict, where: str = ""):
-    """``cls`` from ``data`` with dotted ``overrides`` merged in.
-
-    An override of a selector (``model.structure = "arx"``…) makes some fields of the file
-    inapplicable; those, and only those (never a field the user gave in the overrides,
-    never without a selector override), are dropped instead of reported.
-    """
-    merged = _merge(data, overrides)
-    sections = {k.rsplit(".", 1)[0] for k in overrides if k in SELECTORS}
-    for _ in range(64):
-        try:
-            return _build(cls, merged, where)
-        except ScenarioError as exc:
-            f = exc.field
-            if (not f or "does not apply" not in str(exc) or f in overrides
-                    or f.rsplit(".", 1)[0] not in sections or not _drop(merged, f)):
-                raise
-    raise ScenarioError("scenario: too many fields made inapplicable by the overrides")
-
-
-def _drop(data: dict, dotted: str) -> bool:
-    node = data
-    *parents, last = dotted.split(".")
-    for p in parents:
-        node = node.get(p) if isinstance(node, dict) else None
-        if not isinstance(node, dict):
-            return False
-    return node.pop(last, None) is not None
-
-
-def parse_scenario(data: dict, *, overrides: dict | None = None) -> Scenario:
-    """A :class:`Scenario` from a dictionary (e.g. parsed TOML), with dotted overrides."""
-    kind = _merge(data, overrides or {}).get("kind", "design")
-    if kind == "plant-design":   # a nonlinear plant's parameters, its own MPC as the application
-        from idmpc.scenario.plant_design import load_plant_design_scenario
-
-        return load_plant_design_scenario(data, overrides)
-    if kind != "design":
-        command = "mpc" if kind in ("mpc", "mpcx") else kind
-        raise ScenarioError(f"kind: this is a {kind!r} scenario; run it with idmpc {command}", field="kind")
-    return build_with_overrides(Scenario, data, overrides or {})
-
-
-def _merge(data: dict, overrides: dict) -> dict:
-    import copy
-
-    out = copy.deepcopy(data)
-    for dotted, value in overrides.items():
-        node = out
-        parts = dotted.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ScenarioError(f"{dotted}: {p} is not a table (it holds {node!r}); set {p} "
-                                    "itself", field=dotted)
-        node[parts[-1]] = value
-    return out
-
-
-def load_scenario(source, *, overrides: dict | None = None) -> Scenario:
-    """A scenario from a TOML file path or a built-in name (see :func:`builtin_scenarios`).
-
-    Parameters
-    ----------
-    source : str or path
-        A TOML file or a built-in scenario's name.
-    overrides : dict, optional
-        ``{"experiment.gamma": 30, …}``: dotted fields that replace the file's values.
-
-    Returns
-    -------
-    Scenario or PlantDesignScenario
-        The validated scenario (by its ``kind``).
-    """
-    from idmpc.scenario.builtin import builtin_path, builtin_scenarios
-
-    path = Path(source)
-    if not path.is_file() and not path.suffix:  # a built-in name (even if a folder has that name)
-        names = builtin_scenarios()
-        if source not in names:
-            near = difflib.get_close_matches(str(source), names, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else ""
-            raise ScenarioError(f"scenario {source!r} is neither a file nor a built-in{hint} "
-                                f"(built-ins: {', '.join(names)})")
-        path = builtin_path(source)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario file {path}: {exc.strerror}") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: invalid TOML: {exc}") from exc
-    return parse_scenario(data, overrides=overrides)

@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
+from idmpc.control.excitation import ExcitationMPC
+from idmpc.control.prediction import as_statespace
+from idmpc.identification.fit import identify
 
 __all__ = ["ExcitationRun", "run_excitation_loop"]
 
@@ -104,10 +107,6 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
     -------
     ExcitationRun
     """
-    from idmpc.control.excitation import ExcitationMPC
-    from idmpc.control.prediction import as_statespace
-    from idmpc.identification.fit import identify
-
     N = _checks.integer(steps, "steps", minimum=1)
     T = _checks.integer(horizon, "horizon", minimum=1)
     W = _checks.integer(window, "window", minimum=T)

@@ -8,11 +8,14 @@ different ``true_plant``) and measurement noise.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.errors import DivergenceError
+from idmpc import _checks, _interrupt
+from idmpc.errors import DivergenceError, Interrupted, SolverError
+from idmpc.nmpc.discretize import rk4_function
+from idmpc.nmpc.problem import mpc_problem
+from idmpc.nmpc.records import MPCRun
 
 __all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
 
@@ -20,76 +23,7 @@ __all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
 def stage_cost(settings, plant, x, u, u_prev, t) -> float:
     """The MPC's stage cost at (x, u) (wrapped angles; output term at time t): the
     problem's (:meth:`idmpc.nmpc.problem.MPCProblem.stage_cost`)."""
-    from idmpc.nmpc.problem import mpc_problem
-
     return mpc_problem(plant, settings).stage_cost(plant, x, u, u_prev, t)
-
-
-@dataclass(frozen=True, eq=False)
-class MPCRun:
-    """A closed-loop run: trajectories, timing and outcome.
-
-    Attributes
-    ----------
-    t : ndarray, shape (K+1,)
-    x : ndarray, shape (K+1, n)
-    u : ndarray, shape (K, m)
-    step_seconds : ndarray, shape (K,)
-        Full controller step (linearize + QP + bookkeeping), measured in process.
-    closed_loop_cost : float
-    qp_failures : int
-    max_constraint_violation : float
-        Largest excess of u over its bounds (and of Δu over its bounds).
-    records : list
-        The controller's step records.
-    x_hat : ndarray, shape (K, n), or None
-        The estimates the controller acted on (output feedback; None with the state
-        measured): x_hat[k] is x̂_{k|k}, for the true x[k].
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    step_seconds: np.ndarray
-    closed_loop_cost: float
-    qp_failures: int
-    max_constraint_violation: float
-    records: list = field(repr=False, default_factory=list)
-    status: str = "completed"     # or "interrupted", "diverged", "solver_failure"
-    reason: str = ""
-    fallbacks: int = 0            # recovered QP failures (a valid shifted plan was applied)
-    x_hat: np.ndarray | None = None
-    estimate_seconds: np.ndarray | None = None   # the estimator's update per sample
-    d_hat: np.ndarray | None = None     # (K, m) input-disturbance estimates (offset-free runs)
-
-    def estimate_ms(self) -> dict | None:
-        """Median, 95th percentile and max of the estimator's update [ms] (None without one)."""
-        if self.estimate_seconds is None or self.estimate_seconds.size == 0:
-            return None
-        s = self.estimate_seconds * 1e3
-        return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}
-
-    def estimation_rmse(self) -> np.ndarray | None:
-        """Root mean square of x̂_{k|k} − x_k per state (None with the state measured)."""
-        if self.x_hat is None or self.x_hat.shape[0] == 0:
-            return None
-        e = self.x_hat - self.x[: self.x_hat.shape[0]]
-        return np.sqrt(np.mean(e**2, axis=0))
-
-    def steady_state_offset(self, target, wrap=(), fraction: float = 0.1) -> np.ndarray:
-        """max |x_i − target_i| per state over the last ``fraction`` of the run (angles in
-        ``wrap`` wrapped to (−π, π]): the offset a constant disturbance or model error left."""
-        x = self.x[-max(round(fraction * self.x.shape[0]), 1):]
-        e = x - np.asarray(target, dtype=float)
-        for i in wrap:
-            e[:, i] = (e[:, i] + np.pi) % (2.0 * np.pi) - np.pi
-        return np.max(np.abs(e), axis=0)
-
-    def step_ms(self) -> dict:
-        s = self.step_seconds * 1e3
-        if s.size == 0:
-            return {"median": None, "p95": None, "max": None}
-        return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}
 
 
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
@@ -153,10 +87,6 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     Each error carries the partial run as ``exc.partial`` (an :class:`MPCRun` with the
     status and reason), so that what was simulated can be written.
     """
-    from idmpc import _checks, _interrupt
-    from idmpc.errors import Interrupted, SolverError
-    from idmpc.nmpc.discretize import rk4_function
-
     steps = _checks.integer(steps, "steps", minimum=1)
     substeps = _checks.integer(substeps, "substeps", minimum=1)
     noise = _checks.positive(noise, "noise", allow_zero=True)
@@ -165,8 +95,6 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     # the cost every engine minimizes, read from the controller (one definition)
     problem = getattr(controller, "problem", None)
     if problem is None:
-        from idmpc.nmpc.problem import mpc_problem
-
         problem = mpc_problem(plant, s)
     true_plant = true_plant or plant
     x = _checks.vector(x0, "x0", length=plant.n).copy()

@@ -25,7 +25,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import DivergenceError, InputError
+from idmpc.control.excitation import whitened
+from idmpc.control.plant_excitation import PlantExcitationMPC, _predictor_input, window_information
+from idmpc.errors import DivergenceError, IdentifiabilityError, InputError, SolverError
+from idmpc.identification.plant import identify_plant
+from idmpc.nmpc.discretize import rk4_function
+from idmpc.nmpc.settings import wrap_angle
 
 __all__ = ["PlantExcitationRun", "run_plant_excitation_loop"]
 
@@ -152,12 +157,6 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     DivergenceError
         The plant's state became non-finite (the closed loop diverged).
     """
-    from idmpc.control.excitation import whitened
-    from idmpc.control.plant_excitation import PlantExcitationMPC, _predictor_input, window_information
-    from idmpc.errors import IdentifiabilityError, SolverError
-    from idmpc.identification.plant import identify_plant
-    from idmpc.nmpc.discretize import rk4_function
-
     N = _checks.integer(steps, "steps", minimum=1)
     W = _checks.integer(window, "window", minimum=1)
     every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
@@ -234,8 +233,6 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     records.extend(ctl.records)
     stage = np.array([problem.stage_cost(truth, X[k], U[k], U[k - 1] if k else U[k], k * settings.Ts)
                       for k in range(N)])
-    from idmpc.nmpc.slmpc import wrap_angle
-
     err = X[warm:] - problem.target
     for i in problem.wrap:
         err[:, i] = wrap_angle(err[:, i])

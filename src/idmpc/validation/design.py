@@ -18,7 +18,8 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.identification.fit import identify
-from idmpc.io import append_record
+from idmpc.identification.plant import PlantModel
+from idmpc.io import append_record, read_records
 from idmpc.parallel import parallel_map
 
 __all__ = ["DesignValidation", "validate_design"]
@@ -28,8 +29,6 @@ _CHUNK = 25
 
 def is_plant_model(model) -> bool:
     """A nonlinear plant's parameters (:class:`~idmpc.identification.plant.PlantModel`)."""
-    from idmpc.identification.plant import PlantModel
-
     return isinstance(model, PlantModel)
 
 
@@ -208,8 +207,6 @@ def _decode(chunk):
 
 
 def _read_chunks(path) -> dict:
-    from idmpc.io import read_records
-
     return {int(r["chunk"]): _decode(r["rows"]) for r in read_records(path)[1:] if "chunk" in r}
 
 

@@ -16,6 +16,7 @@ from scipy.stats import chi2
 
 from idmpc import _checks
 from idmpc.identification.fit import identify
+from idmpc.parallel import parallel_map
 
 __all__ = ["IdentificationStudy", "identification_study"]
 
@@ -125,8 +126,6 @@ def identification_study(model, lambda0: float, u, runs: int, *, alpha: float = 
     IdentificationStudy
         The estimates, their coverage of the confidence ellipsoid and their covariance.
     """
-    from idmpc.parallel import parallel_map
-
     lambda0 = _checks.positive(lambda0, "lambda0")
     u = _checks.vector(u, "u", min_length=1)
     runs = _checks.integer(runs, "runs", minimum=2)

@@ -23,6 +23,15 @@ import numpy as np
 from idmpc import _checks
 from idmpc.errors import InputError
 from idmpc.parallel import parallel_map
+from idmpc.signals import prbs
+from idmpc.validation.design import (
+    application_value,
+    draw_noise,
+    identify_run,
+    is_plant_model,
+    regression_skip,
+    run_experiment,
+)
 
 __all__ = ["EmpiricalPower", "least_power_for_alpha"]
 
@@ -76,8 +85,6 @@ class _Runs:
     hold: int = 1
 
     def _unit_input(self, rng) -> np.ndarray:
-        from idmpc.validation.design import is_plant_model
-
         if is_plant_model(self.model):   # (N, m): each input channel its own sequence
             m = self.model.plant.m
             return np.column_stack([self._unit_sequence(rng) for _ in range(m)])
@@ -86,8 +93,6 @@ class _Runs:
     def _unit_sequence(self, rng) -> np.ndarray:
         if self.kind == "white":
             return rng.standard_normal(self.N)
-        from idmpc.signals import prbs
-
         h = self.hold
         order = max(2, int(np.ceil(np.log2(np.ceil(self.N / h) + 1))))
         seq = prbs((2**order - 1) * h, order=order, hold=h, seed=int(rng.integers(1, 2**31))).values
@@ -95,14 +100,6 @@ class _Runs:
         return np.resize(np.roll(seq, shift), self.N)   # ±1, a random phase of the m-sequence
 
     def __call__(self, job):
-        from idmpc.validation.design import (
-            application_value,
-            draw_noise,
-            identify_run,
-            regression_skip,
-            run_experiment,
-        )
-
         seeds, powers = job
         th0 = np.asarray(self.model.theta, dtype=float)
         skip = regression_skip(self.model)

@@ -6,11 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.polynomial import polynomial as P
+from scipy.signal import ss2tf
 
 from idmpc import _checks
 from idmpc.errors import InputError, InputTypeError
+from idmpc.models.interop import is_control, is_scipy, system_tf
 
-__all__ = ["LinearFeedback", "as_feedback"]
+__all__ = ["LinearFeedback", "as_feedback", "feedback_from_linear_form"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,14 +43,21 @@ class LinearFeedback:
         return P.polyval(z1, self.num) / P.polyval(z1, self.den)
 
 
-def _from_linear_form(Ac, Bc, Cc, Dc) -> LinearFeedback:
+def feedback_from_linear_form(Ac, Bc, Cc, Dc) -> LinearFeedback:
     """C(q) of u = −C(q) y + (reference terms) from a controller's state-space form.
+
+    Parameters
+    ----------
+    Ac, Bc, Cc, Dc : array_like
+        The controller's state-space matrices; its inputs are (y, ρ).
+
+    Returns
+    -------
+    LinearFeedback
 
     (Ac, Bc, Cc, Dc) has inputs (y, ρ); only the y → u channel is the feedback of the
     experiment u = r − C(q) y (its excitation r enters at the plant input).
     """
-    from scipy.signal import ss2tf
-
     Ac = np.atleast_2d(np.asarray(Ac, dtype=float))
     n = Ac.shape[0] if Ac.size else 0
     if n == 0:
@@ -61,9 +70,10 @@ def _from_linear_form(Ac, Bc, Cc, Dc) -> LinearFeedback:
 def as_feedback(controller, *, what: str = "controller"):
     """``controller`` as the fixed LTI feedback C(q) of a closed-loop experiment u = r − C(q) y.
 
-    Accepts a :class:`LinearFeedback` (unchanged), a :class:`~idmpc.control.PController`
-    (C = K), an unconstrained :class:`~idmpc.control.LinearMPC` (its exact LTI form; an
-    MPC with active bounds is not linear and is refused), and python-control or
+    Accepts a :class:`LinearFeedback` (unchanged), any controller with a
+    ``linear_feedback(what=...)`` method (:class:`~idmpc.control.PController`: C = K; an
+    unconstrained :class:`~idmpc.control.LinearMPC`: its exact LTI form; an MPC with active
+    bounds is not linear and refuses), and python-control or
     scipy.signal discrete systems K(z) of the loop u = −K y + r (C = K). None stays None
     (open loop).
 
@@ -81,24 +91,9 @@ def as_feedback(controller, *, what: str = "controller"):
     """
     if controller is None or isinstance(controller, LinearFeedback):
         return controller
-    from idmpc.control.mpc import LinearMPC, MPCSettings
-    from idmpc.control.proportional import PController
-
-    if isinstance(controller, PController):
-        return LinearFeedback([controller.gain], [1.0])
-    if isinstance(controller, MPCSettings):
-        raise InputError(f"{what}: MPCSettings is a specification; build the controller for the model "
-                         "first (settings.design(model)) to fix it for the experiment", field=what)
-    if isinstance(controller, LinearMPC):
-        if controller.settings.constrained:
-            raise InputError(f"{what}: an MPC with input, rate or output bounds is not a linear "
-                             "controller, so the experiment's information is not affine in the "
-                             "reference spectrum; use its unconstrained version or a fixed LTI "
-                             "controller", field=what)
-        return _from_linear_form(*controller.linear_form())
-    from idmpc.models.interop import _is_control, _is_scipy, system_tf
-
-    if _is_control(controller) or _is_scipy(controller):   # K(z) of u = −K y + r: C = K
+    if hasattr(controller, "linear_feedback"):   # idmpc's controllers (and their settings) say it
+        return controller.linear_feedback(what=what)
+    if is_control(controller) or is_scipy(controller):   # K(z) of u = −K y + r: C = K
         return LinearFeedback(*system_tf(controller, what=what))
     if hasattr(controller, "freqresp") and not hasattr(controller, "theta"):
         return controller   # a user's own LTI feedback with C(e^{iω}) (a model is not a controller)

@@ -17,40 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc.io import append_record, read_records
-from idmpc.scenario.schema import ScenarioError
+from idmpc import _interrupt
+from idmpc.design import InfeasibleDesignError
+from idmpc.errors import SolverError, UnstableClosedLoopError
+from idmpc.io import append_record, atomic_write_text, read_records, write_json
+from idmpc.plotting import _plt, _save
+from idmpc.scenario.base import ScenarioError
+from idmpc.scenario.kinds import load_scenario, parse_scenario
+from idmpc.scenario.plant_design import PlantDesignScenario
+from idmpc.scenario.schema import Scenario
+from idmpc.studies.design import design_experiment
 
-__all__ = ["ALIASES", "parse_grid", "sweep"]
-
-ALIASES = {"gamma": "experiment.gamma", "N": "experiment.N", "alpha": "experiment.alpha",
-           "dof": "experiment.dof", "family": "design.family", "order": "design.order",
-           "lambda0": "model.lambda0"}
-
-
-def parse_grid(items) -> dict[str, list]:
-    """``["gamma=10,30", "N=200,500"]`` → {"experiment.gamma": [10, 30], "experiment.N": [200, 500]}."""
-    from idmpc.cli.design_cmd import _value
-
-    grid = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ScenarioError(f"--grid expects KEY=V1,V2,… (e.g. gamma=10,30,100), got {item!r}")
-        key, vals = item.split("=", 1)
-        key = ALIASES.get(key.strip(), key.strip())
-        values = [_value(v.strip()) for v in vals.split(",") if v.strip()]
-        if not values:
-            raise ScenarioError(f"--grid {key}: no values", field="--grid")
-        if key in grid:
-            raise ScenarioError(f"--grid {key} is given twice; give all its values in one --grid "
-                                f"{key}=V1,V2,…", field="--grid")
-        dup = sorted({str(v) for v in values if values.count(v) > 1})
-        if dup:
-            raise ScenarioError(f"--grid {key}: values {', '.join(dup)} are repeated", field="--grid")
-        grid[key] = values
-    if not grid:
-        raise ScenarioError("a sweep needs at least one --grid KEY=V1,V2,…")
-    return grid
-
+__all__ = ["sweep"]
 
 def _hash(scenario, grid, runs) -> str:
     blob = json.dumps({"scenario": scenario.to_dict(), "grid": grid, "runs": runs}, sort_keys=True,
@@ -59,11 +37,6 @@ def _hash(scenario, grid, runs) -> str:
 
 
 def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
-    from idmpc.design import InfeasibleDesignError
-    from idmpc.errors import SolverError, UnstableClosedLoopError
-    from idmpc.scenario.pipeline import design_experiment
-    from idmpc.scenario.schema import parse_scenario
-
     t0 = time.perf_counter()
     row = {"point": overrides}
     try:
@@ -92,13 +65,8 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
 def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
           resume: bool = False, progress=None) -> list[dict]:
     """Run the grid (cartesian product) and write points.jsonl, sweep.csv, sweep.json, figures."""
-    from idmpc.scenario.plant_design import PlantDesignScenario
-    from idmpc.scenario.schema import Scenario, load_scenario
-
     if not isinstance(scenario, Scenario | PlantDesignScenario):
         scenario = load_scenario(scenario)
-    from idmpc.scenario.schema import parse_scenario
-
     keys = list(grid)
     points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
     for p in points:   # every point is a valid scenario before any runs (a typo fails at once)
@@ -119,8 +87,6 @@ def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
     if not done:
         append_record(log, {"hash": key, "scenario": scenario.name, "grid": grid, "runs": runs})
     finished = {json.dumps(r["point"], sort_keys=True) for r in done[1:] if "point" in r}
-    from idmpc import _interrupt
-
     for i, p in enumerate(points):
         _interrupt.check(f"{i} of {len(points)} points (kept in {log})")
         if json.dumps(p, sort_keys=True) in finished:
@@ -143,8 +109,6 @@ def _cell(v) -> str:
 
 
 def _tables(out: Path, rows: list[dict], keys: list[str]) -> None:
-    from idmpc.io import atomic_write_text, write_json
-
     cols = ["status", "input_power", "designed_power", "white_noise_power", "power_ratio",
             "fraction_app_ok", "stderr_app_ok", "white_fraction_app_ok", "fraction_in_si_ellipsoid",
             "seconds", "error"]
@@ -157,8 +121,6 @@ def _tables(out: Path, rows: list[dict], keys: list[str]) -> None:
 
 
 def _figures(out: Path, rows: list[dict], keys: list[str]) -> None:
-    from idmpc.plotting import _plt, _save
-
     ok = [r for r in rows if r.get("status") == "ok"]
     if not ok:
         return

@@ -26,9 +26,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
+from idmpc.application.boundary import application_boundary
+from idmpc.application.hessian import central_difference_hessian
+from idmpc.design.constraints import chi2_quantile
 from idmpc.errors import InputError
+from idmpc.identification.estimate import ConfidenceEllipsoid
 
-__all__ = ["ApplicationCheck", "application_check", "check_against_scenario"]
+__all__ = ["ApplicationCheck", "application_check"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,8 +97,6 @@ class ApplicationCheck:
         """The estimate's confidence ellipse, the application set and the sampled models
         (good: V_app ≤ 1/γ, bad: above), projected on parameters ``dims``; returns the axis."""
         import matplotlib.pyplot as plt
-
-        from idmpc.identification.estimate import ConfidenceEllipsoid
 
         ax = plt.gca() if ax is None else ax
         i, j = dims
@@ -170,10 +172,6 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
     ApplicationCheck
         The verdict, the sampled probability P(V_app(θ) ≤ 1/γ), the containment test and V''_app at θ̂.
     """
-    from idmpc.application.boundary import application_boundary
-    from idmpc.application.hessian import central_difference_hessian
-    from idmpc.design.constraints import chi2_quantile
-
     gamma = _checks.positive(gamma, "gamma")
     alpha = _checks.probability(alpha, "alpha")
     samples = _checks.integer(samples, "samples", minimum=0)
@@ -236,58 +234,3 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
         notes.append("no sampled probability (samples = 0): the verdict is the design's containment test")
     return ApplicationCheck(theta, P, gamma, alpha, q, H, ratio_e, ratio_b, application_set, bool(contained),
                             prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints)
-
-
-def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, jobs: int = 1,
-                           hessian=None) -> ApplicationCheck:
-    """:func:`application_check` with a design scenario's application (V_app, γ, α, its test).
-
-    The scenario's model structure must be the estimate's (same parameter names); its
-    controller, reference and semantics are rebuilt on θ̂, and V''_app at θ̂ is estimated
-    by the scenario's [hessian] method (as the design did at θ₀) unless given.
-
-    Parameters
-    ----------
-    estimate : Estimate
-        θ̂ and its covariance (``identify``, ``load_estimate``).
-    scenario : Scenario, str or path
-        The design scenario (file or built-in name).
-    samples : int
-        Draws θ ~ N(θ̂, P) for the sampled probability.
-    seed : seed
-        Of the draws and the boundary rays.
-    jobs : int
-        Processes for the simulations.
-    hessian : array_like, shape (d, d), optional
-        V''_app at θ̂ (e.g. the design's); estimated by the scenario's method otherwise.
-
-    Returns
-    -------
-    ApplicationCheck
-        As :func:`application_check`.
-    """
-    from idmpc.application.cost import ApplicationCost
-    from idmpc.scenario.pipeline import _hessian
-    from idmpc.scenario.schema import Scenario, load_scenario
-
-    s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    nominal = s.model.build()
-    names = tuple(getattr(estimate.model, "names", ()))
-    if tuple(nominal.names) != names:
-        raise InputError(f"the estimate's parameters {list(names)} are not the scenario's model "
-                         f"{list(nominal.names)} ({s.model.structure}); identify the structure the "
-                         "design used", field="estimate")
-    if s.application.controller not in ("p", "mpc"):
-        raise InputError(f"the scenario's application is {s.application.controller!r}, not a controller to "
-                         "simulate (application.controller 'p' or 'mpc'): the check needs V_app itself",
-                         field="application.controller")
-    model = estimate.model.with_theta(estimate.theta)
-    cost = ApplicationCost(model, s.application.controller_spec(), s.application.reference.signal(),
-                           semantics=s.application.resolved_semantics, metric=s.application.metric)
-    if hessian is None:
-        hessian = _hessian(s, cost, jobs).matrix
-    ex = s.experiment
-    return application_check(estimate, cost, gamma=ex.gamma, alpha=ex.alpha, dof=ex.dof, hessian=hessian,
-                             application_set=s.design.application_set,
-                             boundary_directions=s.design.boundary_directions, samples=samples, seed=seed,
-                             jobs=jobs)

@@ -15,7 +15,20 @@ from pathlib import Path
 
 import numpy as np
 
+from idmpc import _checks
+from idmpc.application import ApplicationCost
+from idmpc.control import LinearFeedback
+from idmpc.design import ApplicationEllipsoid, Experiment, FrequencyVariance, chi2_quantile, design_input
+from idmpc.design.realization import signal_record, validated_signal
 from idmpc.errors import IdmpcError, InputError, NumericalError
+from idmpc.io import write_signal
+from idmpc.scenario.kinds import load_scenario
+from idmpc.scenario.plant_design import PlantDesignScenario
+from idmpc.scenario.schema import Scenario
+from idmpc.studies.common import as_ran, checkpoint_log, phase, psd_part, scenario_hessian, write_result
+from idmpc.studies.plant_design import PlantDesignResult, design_plant_experiment, write_plant_outputs
+from idmpc.validation import validate_design
+from idmpc.validation.power import least_power_for_alpha
 
 __all__ = ["ExperimentDesign", "design_experiment", "write_outputs"]
 
@@ -44,13 +57,11 @@ class ExperimentDesign:
     boundary_points: np.ndarray | None = None   # θ − θ₀ on V_app = 1/γ that the design used (if any)
 
     def to_dict(self) -> dict:
-        from idmpc.design.realization import signal_record
-
         s = self.scenario
         h = self.hessian
         d = self.design
         out = {
-            "scenario": _ran(s.to_dict(used_only=True), self.seed, self.runs),
+            "scenario": as_ran(s.to_dict(used_only=True), self.seed, self.runs),
             "model": {"structure": getattr(self.model, "structure", type(self.model).__name__),
                       "names": list(self.model.names), "theta0": np.asarray(self.model.theta)},
             "spec": {"N": s.experiment.N, "lambda0": s.model.lambda0, "alpha": s.experiment.alpha,
@@ -88,45 +99,6 @@ class ExperimentDesign:
         return out
 
 
-def _ran(scenario: dict, seed, runs) -> dict:
-    """The scenario as it ran: the seed and Monte Carlo size that were used, not the file's."""
-    if seed is not None:
-        scenario["seed"] = seed
-    if runs is not None:
-        scenario["validation"]["runs"] = runs
-    return scenario
-
-
-def _hessian(scenario, cost, jobs):
-    from idmpc.application import (
-        central_difference_hessian,
-        ellipsoid_hessian,
-        quadratic_fit_hessian,
-    )
-
-    hs, gamma = scenario.hessian, scenario.experiment.gamma
-    if hs.method == "central":
-        return central_difference_hessian(cost, gamma=gamma, level=hs.level, jobs=jobs)
-    if hs.method == "richardson":
-        return central_difference_hessian(cost, gamma=gamma, level=hs.level, richardson=True, jobs=jobs)
-    if hs.method == "fit":
-        return quadratic_fit_hessian(cost, gamma=gamma, n_points=hs.points, seed=hs.seed, jobs=jobs)
-    return ellipsoid_hessian(cost, gamma=gamma, n_directions=hs.points, seed=hs.seed, jobs=jobs)
-
-
-def _phase(progress: bool, text: str) -> None:
-    """One line on stderr as a long phase starts (``progress`` on): a run is never silent."""
-    if progress:
-        import sys
-
-        print(f"  {text}", file=sys.stderr, flush=True)
-
-
-def _psd(H):
-    w, V = np.linalg.eigh(0.5 * (H + H.T))
-    return (V * np.maximum(w, 0.0)) @ V.T, float(w[0])
-
-
 def design_experiment(scenario, *, runs: int | None = None, seed: int | None = None,
                       jobs=1, progress: bool = False, checkpoint_dir=None,
                       resume: bool = False) -> ExperimentDesign:
@@ -157,22 +129,12 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         Every stage's output (V''_app, the design, the signal, the validation, the empirical
         powers, notes and timing).
     """
-    from idmpc.application import ApplicationCost
-    from idmpc.control import LinearFeedback
-    from idmpc.design import ApplicationEllipsoid, Experiment, chi2_quantile, design_input
-    from idmpc.scenario.schema import Scenario, load_scenario
-    from idmpc.validation import validate_design
-
     t0 = time.perf_counter()
-    from idmpc.scenario.plant_design import PlantDesignScenario, design_plant_experiment
-
     if not isinstance(scenario, Scenario | PlantDesignScenario):
         scenario = load_scenario(scenario)
     if isinstance(scenario, PlantDesignScenario):   # a nonlinear plant under its own MPC
         return design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=progress,
                                        checkpoint_dir=checkpoint_dir, resume=resume)
-    from idmpc import _checks
-
     seed = scenario.seed if seed is None else _checks.seed(seed, "seed")
     runs = scenario.validation.runs if runs is None else runs
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0 or runs == 1:
@@ -181,7 +143,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     timing = {}
     notes = []
     # the validation log is checked before any work: a refused --resume must not cost a design
-    checkpoint = _checkpoint(checkpoint_dir, s, runs, seed, resume) if runs else None
+    checkpoint = checkpoint_log(checkpoint_dir, s, runs, seed, resume) if runs else None
     model = s.model.build()
     lam = s.model.lambda0
     app = s.application
@@ -207,13 +169,13 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         if checkpoint_dir is not None:  # Hessian batches resumable too
             from idmpc.application.checkpoint import CheckpointedCost
 
-            hpath = _checkpoint(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
+            hpath = checkpoint_log(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
             hcost = CheckpointedCost(cost, hpath)
-        _phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
+        phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
                "closed-loop simulation …")
-        hess = _hessian(s, hcost, jobs)
+        hess = scenario_hessian(s, hcost, jobs)
         H = hess.matrix
-    H, min_eig = _psd(H)
+    H, min_eig = psd_part(H)
     if cost is not None and not np.any(H) and not s.design.constraints:
         raise NumericalError("V''_app: the estimated Hessian is zero — the application's cost does not "
                              "change with θ at the probed steps, so no experiment is needed; check the "
@@ -241,7 +203,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         from idmpc.design import ApplicationScenarios
 
         t = time.perf_counter()
-        _phase(progress, f"application set: {s.design.boundary_directions} boundary rays of V_app = 1/γ …")
+        phase(progress, f"application set: {s.design.boundary_directions} boundary rays of V_app = 1/γ …")
         boundary = application_boundary(cost, H, ex.gamma, n_directions=s.design.boundary_directions,
                                         seed=np.random.SeedSequence([seed, 1]), jobs=jobs)
         timing["boundary_seconds"] = time.perf_counter() - t
@@ -254,12 +216,10 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                      "left the set)")
     extra = [c.build() for c in s.design.constraints]
     t = time.perf_counter()
-    _phase(progress, f"design SDP: {s.design.family} family …")
+    phase(progress, f"design SDP: {s.design.family} family …")
     design = design_input(model, experiment, family, [*app_cons, *extra], objective=s.design.objective,
                           power_budget=s.design.power_budget)
     timing["design_seconds"] = time.perf_counter() - t
-    from idmpc.design.realization import validated_signal
-
     val_seed = np.random.SeedSequence(seed).spawn(2)[1]  # the first child draws the signal
     signal = validated_signal(design.family, design.parameters, ex.N, frequencies=design.frequencies,
                               period=design.period, method=s.design.realization, root_seed=seed)
@@ -301,7 +261,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                     f"λ₀ (N I)⁻¹ is optimistic at N = {ex.N} and this power")
             if s.validation.sweep_runs:
                 t = time.perf_counter()
-                _phase(progress, "E_SI coverage short: the same design at 2N, 4N, 8N "
+                phase(progress, "E_SI coverage short: the same design at 2N, 4N, 8N "
                        f"({s.validation.sweep_runs} runs each) …")
                 sweep = _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs)
                 timing["coverage_sweep_seconds"] = time.perf_counter() - t
@@ -329,9 +289,6 @@ def _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs) -> dict
     """E_SI coverage of the same design (the same spectrum, a longer realization) at 2N, 4N and
     8N: the first length within 3 standard errors of α, or None. V_app is not evaluated (the
     question is the asymptotic covariance's), so each point costs identifications only."""
-    from idmpc.design.realization import validated_signal
-    from idmpc.validation import validate_design
-
     ex = s.experiment
     points, found = [], None
     for factor in (2, 4, 8):
@@ -352,19 +309,17 @@ def _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs) -> dict
 def _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, progress, notes,
                       validation) -> dict:
     """The least white and PRBS powers meeting α by Monte Carlo, and what they say of the design."""
-    from idmpc.validation.power import least_power_for_alpha
-
     ex = s.experiment
     runs = max(min(s.validation.power_runs, validation.runs), 2)   # never more than the validation's
     start = design.designed_power if design.designed_power > 0 else 1.0
     out = {}
     for i, kind in enumerate(("white", "prbs")):
-        _phase(progress, f"least {kind} power meeting α: bisection, {runs} runs per power …")
+        phase(progress, f"least {kind} power meeting α: bisection, {runs} runs per power …")
         res = least_power_for_alpha(model, lam, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost,
                                     hessian=H if cost is None else None, kind=kind, runs=runs, start=start,
                                     controller=controller, seed=np.random.SeedSequence([seed, 2 + i]),
                                     jobs=jobs,
-                                    progress=(lambda t: _phase(True, "  " + t)) if progress else None)
+                                    progress=(lambda t: phase(True, "  " + t)) if progress else None)
         out[kind] = res
     white = out["white"]
     P = design.designed_power
@@ -391,8 +346,6 @@ def _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, pr
 def _check_variance_bounds(model, constraints, validation, notes) -> dict:
     """Monte Carlo check of frequency-wise variance bounds: the sample variance of Ĝ(e^{iω})
     over the validation's estimates against the bound (the design's promise is asymptotic)."""
-    from idmpc.design import FrequencyVariance
-
     out = {}
     est = getattr(validation, "estimates", None)
     for con in constraints:
@@ -417,35 +370,6 @@ def _check_variance_bounds(model, constraints, validation, notes) -> dict:
     return out
 
 
-def _checkpoint(folder, scenario, runs, seed, resume, name: str = "validation.jsonl"):
-    """A checkpoint log in ``folder`` (None without a folder), after checking its header."""
-    import hashlib
-    import json
-
-    from idmpc.io import append_record
-    from idmpc.scenario.schema import ScenarioError
-
-    if folder is None:
-        return None
-    path = Path(folder) / name
-    Path(folder).mkdir(parents=True, exist_ok=True)
-    key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "runs": runs, "seed": seed},
-                                    sort_keys=True, default=str).encode()).hexdigest()[:16]
-    if path.exists():
-        lines = path.read_text().splitlines()
-        header = json.loads(lines[0]) if lines else {}
-        if not resume:
-            path.unlink()
-        elif header.get("hash") != key:
-            raise ScenarioError(f"{path}: the scenario, --mc or --seed changed since that run (hash "
-                                f"{header.get('hash')} ≠ {key}); refusing to resume. Drop --resume to "
-                                "start over")
-        else:
-            return path
-    append_record(path, {"hash": key, "scenario": scenario.name, "runs": runs, "seed": seed})
-    return path
-
-
 def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contour_points: int = 25,
                   jobs: int = 1, provenance: dict | None = None) -> list[Path]:
     """Write result.json, input.csv, figures (ellipses.png, spectrum.png, hessian.png) and the
@@ -454,9 +378,6 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
     ``provenance`` (versions, command line, seed and runs that ran) is stored under that
     key of result.json. Returns the paths written.
     """
-    from idmpc.io import write_signal
-    from idmpc.scenario.plant_design import PlantDesignResult, write_plant_outputs
-
     if isinstance(result, PlantDesignResult):
         return write_plant_outputs(result, out, figures=figures, provenance=provenance)
     out = Path(out)
@@ -476,17 +397,3 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
         except IdmpcError as exc:  # a figure must not lose the numbers
             result.notes.append(f"figure skipped: {exc}")
     return write_result(result, out, paths, provenance)
-
-
-def write_result(result, out, paths: list, provenance: dict | None) -> list:
-    """result.json (with ``provenance``) and report.html embedding the figures among ``paths``,
-    appended to ``paths`` — the last step of every design's outputs, linear or plant."""
-    from idmpc.io import write_json
-    from idmpc.report import write_report
-
-    data = result.to_dict()
-    if provenance is not None:
-        data["provenance"] = provenance
-    paths.append(write_json(Path(out) / "result.json", data))
-    paths.append(write_report(Path(out) / "report.html", data, [p for p in paths if p.suffix == ".png"]))
-    return paths

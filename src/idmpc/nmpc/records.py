@@ -1,0 +1,111 @@
+"""What an MPC controller carries between samples and reports for each: the state of the
+successive-linearization controllers (:class:`SLMPCState`) and one sample's record
+(:class:`StepRecord`) and a closed loop's (:class:`MPCRun`), shared by every engine."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["MPCRun", "SLMPCState", "StepRecord"]
+
+
+@dataclass(frozen=True, eq=False)
+class SLMPCState:
+    """What the controller carries from one sample to the next (explicit, not hidden)."""
+
+    x_plan: np.ndarray   # (T+1, n) predicted states
+    u_plan: np.ndarray   # (T, m) planned inputs
+    u_prev: np.ndarray   # (m,) last applied input
+    z: np.ndarray | None = None
+    dual: np.ndarray | None = None
+    k: int = 0
+    working_set: tuple | None = None   # the compiled engine's active bounds (Wb, Wr)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One sample of the MPC: status, effort and the prediction."""
+
+    status: str
+    iterations: int
+    qp_iterations: int
+    linearize_seconds: float   # NaN on the compiled engine (fused into solve_seconds)
+    solve_seconds: float
+    total_seconds: float
+    fallback: bool
+    x_plan: np.ndarray = field(repr=False)
+    u_plan: np.ndarray = field(repr=False)
+    # hard state bounds admitted no solution from this state: the step solved their soft
+    # version (the exact penalty) instead
+    softened: bool = False
+    # the LTI plan left lti_tolerance of the nonlinear model: solved again along the trajectory
+    relinearized: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class MPCRun:
+    """A closed-loop run: trajectories, timing and outcome.
+
+    Attributes
+    ----------
+    t : ndarray, shape (K+1,)
+    x : ndarray, shape (K+1, n)
+    u : ndarray, shape (K, m)
+    step_seconds : ndarray, shape (K,)
+        Full controller step (linearize + QP + bookkeeping), measured in process.
+    closed_loop_cost : float
+    qp_failures : int
+    max_constraint_violation : float
+        Largest excess of u over its bounds (and of Δu over its bounds).
+    records : list
+        The controller's step records.
+    x_hat : ndarray, shape (K, n), or None
+        The estimates the controller acted on (output feedback; None with the state
+        measured): x_hat[k] is x̂_{k|k}, for the true x[k].
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    step_seconds: np.ndarray
+    closed_loop_cost: float
+    qp_failures: int
+    max_constraint_violation: float
+    records: list = field(repr=False, default_factory=list)
+    status: str = "completed"     # or "interrupted", "diverged", "solver_failure"
+    reason: str = ""
+    fallbacks: int = 0            # recovered QP failures (a valid shifted plan was applied)
+    x_hat: np.ndarray | None = None
+    estimate_seconds: np.ndarray | None = None   # the estimator's update per sample
+    d_hat: np.ndarray | None = None     # (K, m) input-disturbance estimates (offset-free runs)
+
+    def estimate_ms(self) -> dict | None:
+        """Median, 95th percentile and max of the estimator's update [ms] (None without one)."""
+        if self.estimate_seconds is None or self.estimate_seconds.size == 0:
+            return None
+        s = self.estimate_seconds * 1e3
+        return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}
+
+    def estimation_rmse(self) -> np.ndarray | None:
+        """Root mean square of x̂_{k|k} − x_k per state (None with the state measured)."""
+        if self.x_hat is None or self.x_hat.shape[0] == 0:
+            return None
+        e = self.x_hat - self.x[: self.x_hat.shape[0]]
+        return np.sqrt(np.mean(e**2, axis=0))
+
+    def steady_state_offset(self, target, wrap=(), fraction: float = 0.1) -> np.ndarray:
+        """max |x_i − target_i| per state over the last ``fraction`` of the run (angles in
+        ``wrap`` wrapped to (−π, π]): the offset a constant disturbance or model error left."""
+        x = self.x[-max(round(fraction * self.x.shape[0]), 1):]
+        e = x - np.asarray(target, dtype=float)
+        for i in wrap:
+            e[:, i] = (e[:, i] + np.pi) % (2.0 * np.pi) - np.pi
+        return np.max(np.abs(e), axis=0)
+
+    def step_ms(self) -> dict:
+        s = self.step_seconds * 1e3
+        if s.size == 0:
+            return {"median": None, "p95": None, "max": None}
+        return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}

@@ -1,0 +1,265 @@
+"""What every scenario file shares: its error type, the checks of a section's fields
+against their annotations, the build of a section from its TOML table (unknown keys named,
+the nearest valid key suggested), dotted overrides (``--set``), and reading a scenario
+file or a built-in by name.
+
+Each scenario kind (linear design, plant design, MPC, MPC with excitation) writes only its
+own sections; everything here is written once and read by all of them.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import numbers
+import re
+import tomllib
+import types
+import typing
+from pathlib import Path
+
+from idmpc.errors import InputError
+from idmpc.scenario.builtin import builtin_path, builtin_scenarios
+
+__all__ = [
+    "ScenarioError",
+    "build_section",
+    "build_with_overrides",
+    "check_fields",
+    "check_name",
+    "fail",
+    "in_range_unique",
+    "merge_overrides",
+    "read_scenario",
+    "reject_unused",
+]
+
+
+class ScenarioError(InputError):
+    """An invalid scenario (file or dictionary)."""
+
+
+def fail(where: str, msg: str):
+    raise ScenarioError(f"{where}: {msg}", field=where)
+
+
+def check_fields(obj, where: str, *, inf_ok=()) -> None:
+    """Check every field of a spec dataclass against its annotation (types, array lengths,
+    finiteness; lists become tuples), so the API and the TOML files get the same checks.
+
+    NaN is never a valid setting; ±inf only in the fields named in ``inf_ok``.
+    """
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        tp = hints[f.name]
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(tp) or tp is dict or typing.get_origin(tp) is dict:
+            continue
+        path = f"{where}.{f.name}" if where else f.name
+        object.__setattr__(obj, f.name, coerce(value, tp, path, allow_inf=f.name in inf_ok))
+
+
+def differs(obj, name: str) -> bool:
+    """Whether field ``name`` was set to something other than its default."""
+    f = {g.name: g for g in dataclasses.fields(obj)}[name]
+    default = f.default if f.default is not dataclasses.MISSING else (
+        f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+    return getattr(obj, name) != default
+
+
+def reject_unused(obj, where: str, why: str) -> None:
+    """Fields set (away from their defaults) that the chosen variant does not read are errors."""
+    for name in sorted(obj.unused_fields()):
+        if differs(obj, name):
+            fail(f"{where}.{name}", f"does not apply {why}; remove it")
+
+
+def in_range_unique(values, where: str, lo: float, hi: float, unit: str) -> None:
+    """Frequencies (or similar): inside [lo, hi], without duplicates."""
+    for i, v in enumerate(values):
+        if not lo <= v <= hi:
+            fail(f"{where}[{i}]", f"must lie in [{lo:g}, {hi:.6g}] {unit}, got {v}")
+    if len(set(values)) != len(values):
+        dup = sorted({v for v in values if list(values).count(v) > 1})
+        fail(where, f"has duplicated values {dup}; give each once")
+
+
+
+def check_name(name: str) -> None:
+    """A scenario's name names its results folder: a plain file name, so it cannot escape it."""
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}", name):
+        fail("name", "must be a plain file name (letters, digits, '.', '_', '-', '+'; it names the "
+              f"results folder), got {name!r}")
+
+
+
+def type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
+
+
+def coerce(value, tp, where: str, *, allow_inf: bool = False):
+    """Check and convert a TOML value to the annotated type (no silent broadcasting).
+
+    Floats must not be NaN, and must be finite unless ``allow_inf``.
+    """
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return coerce(value, a, where, allow_inf=allow_inf)
+            except ScenarioError as exc:
+                errors.append(str(exc))
+        raise ScenarioError(errors[0] if errors else f"{where}: invalid value {value!r}")
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, dict) and hasattr(tp, "from_value"):
+            value = tp.from_value(value)     # a section written in a short form (e.g. a list)
+        if not isinstance(value, dict):
+            fail(where, f"must be a table, got {type(value).__name__}")
+        return build_section(tp, value, where)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            fail(where, f"must be an array, got {type(value).__name__} {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(coerce(v, args[0], f"{where}[{i}]", allow_inf=allow_inf)
+                         for i, v in enumerate(value))
+        if len(value) != len(args):
+            fail(where, f"must be an array of {len(args)} values, got {len(value)}")
+        return tuple(coerce(v, a, f"{where}[{i}]", allow_inf=allow_inf)
+                     for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            fail(where, f"must be a number, got {type(value).__name__} {value!r}")
+        v = float(value)
+        if v != v:
+            fail(where, "must be a number, got nan")
+        if not allow_inf and v in (float("inf"), float("-inf")):
+            fail(where, f"must be finite, got {v}")
+        return v
+    if tp is int:
+        if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
+            value = int(value)          # 500.0 from a computation is the integer 500
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            fail(where, f"must be an integer, got {type(value).__name__} {value!r}")
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            fail(where, f"must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            fail(where, f"must be a string, got {type(value).__name__} {value!r}")
+        return value
+    return value
+
+
+def build_section(cls, data: dict, where: str):
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs = {}
+    for key, value in data.items():
+        path = f"{where}.{key}" if where else key
+        if key not in names:
+            near = difflib.get_close_matches(key, names, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(names)}"
+            fail(path, f"unknown key{hint}")
+        kwargs[key] = coerce(value, hints[key], path, allow_inf=True)  # inf: the class decides
+    try:
+        return cls(**kwargs)
+    except ScenarioError:
+        raise
+    except (TypeError, ValueError) as exc:
+        fail(where or "scenario", str(exc))
+
+
+#: Fields that choose a variant of their section (the fields the others read depend on them).
+SELECTORS = ("model.structure", "application.controller", "design.family", "design.application_set",
+             "experiment.loop", "hessian.method", "task.reference", "mpc.terminal", "mpc.Q", "mpc.R",
+             "mpc.P")
+
+
+def build_with_overrides(cls, data: dict, overrides: dict, where: str = ""):
+    """``cls`` from ``data`` with dotted ``overrides`` merged in.
+
+    An override of a selector (``model.structure = "arx"``…) makes some fields of the file
+    inapplicable; those, and only those (never a field the user gave in the overrides,
+    never without a selector override), are dropped instead of reported.
+    """
+    merged = merge_overrides(data, overrides)
+    sections = {k.rsplit(".", 1)[0] for k in overrides if k in SELECTORS}
+    for _ in range(64):
+        try:
+            return build_section(cls, merged, where)
+        except ScenarioError as exc:
+            f = exc.field
+            if (not f or "does not apply" not in str(exc) or f in overrides
+                    or f.rsplit(".", 1)[0] not in sections or not drop_field(merged, f)):
+                raise
+    raise ScenarioError("scenario: too many fields made inapplicable by the overrides")
+
+
+def drop_field(data: dict, dotted: str) -> bool:
+    node = data
+    *parents, last = dotted.split(".")
+    for p in parents:
+        node = node.get(p) if isinstance(node, dict) else None
+        if not isinstance(node, dict):
+            return False
+    return node.pop(last, None) is not None
+
+
+def merge_overrides(data: dict, overrides: dict) -> dict:
+    out = copy.deepcopy(data)
+    for dotted, value in overrides.items():
+        node = out
+        parts = dotted.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"{dotted}: {p} is not a table (it holds {node!r}); set {p} "
+                                    "itself", field=dotted)
+        node[parts[-1]] = value
+    return out
+
+
+def read_scenario(source) -> tuple[dict, Path]:
+    """The TOML table of a scenario file, or of a built-in scenario by name.
+
+    Parameters
+    ----------
+    source : str or path
+        A TOML file, or the name of a built-in scenario (see :func:`builtin_scenarios`).
+
+    Returns
+    -------
+    data : dict
+        The file's tables, unvalidated.
+    path : Path
+        The file that was read.
+    """
+    path = Path(source)
+    if not path.is_file() and not path.suffix:  # a built-in name (even if a folder has that name)
+        names = builtin_scenarios()
+        if source not in names:
+            near = difflib.get_close_matches(str(source), names, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise ScenarioError(f"scenario {source!r} is neither a file nor a built-in{hint} "
+                                f"(built-ins: {', '.join(names)})")
+        path = builtin_path(source)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {path}: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from exc
+    return data, path

@@ -1,0 +1,97 @@
+"""What the studies share: a long phase announced on stderr, the PSD part of an estimated
+Hessian, the scenario's Hessian method, the resumable checkpoint log of a Monte Carlo, and
+result.json + report.html as the last step of every study's outputs."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.application import central_difference_hessian, ellipsoid_hessian, quadratic_fit_hessian
+from idmpc.io import append_record, write_json
+from idmpc.report import write_report
+from idmpc.scenario.base import ScenarioError
+
+__all__ = ["as_ran", "checkpoint_log", "meets_alpha", "phase", "psd_part", "scenario_hessian", "write_result"]
+
+
+def as_ran(scenario: dict, seed, runs) -> dict:
+    """The scenario as it ran: the seed and Monte Carlo size that were used, not the file's."""
+    if seed is not None:
+        scenario["seed"] = seed
+    if runs is not None:
+        scenario["validation"]["runs"] = runs
+    return scenario
+
+
+
+def scenario_hessian(scenario, cost, jobs):
+    hs, gamma = scenario.hessian, scenario.experiment.gamma
+    if hs.method == "central":
+        return central_difference_hessian(cost, gamma=gamma, level=hs.level, jobs=jobs)
+    if hs.method == "richardson":
+        return central_difference_hessian(cost, gamma=gamma, level=hs.level, richardson=True, jobs=jobs)
+    if hs.method == "fit":
+        return quadratic_fit_hessian(cost, gamma=gamma, n_points=hs.points, seed=hs.seed, jobs=jobs)
+    return ellipsoid_hessian(cost, gamma=gamma, n_directions=hs.points, seed=hs.seed, jobs=jobs)
+
+
+
+def phase(progress: bool, text: str) -> None:
+    """One line on stderr as a long phase starts (``progress`` on): a run is never silent."""
+    if progress:
+        import sys
+
+        print(f"  {text}", file=sys.stderr, flush=True)
+
+
+
+def psd_part(H):
+    w, V = np.linalg.eigh(0.5 * (H + H.T))
+    return (V * np.maximum(w, 0.0)) @ V.T, float(w[0])
+
+
+
+def checkpoint_log(folder, scenario, runs, seed, resume, name: str = "validation.jsonl"):
+    """A checkpoint log in ``folder`` (None without a folder), after checking its header."""
+    if folder is None:
+        return None
+    path = Path(folder) / name
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    key = hashlib.sha256(json.dumps({"scenario": scenario.to_dict(), "runs": runs, "seed": seed},
+                                    sort_keys=True, default=str).encode()).hexdigest()[:16]
+    if path.exists():
+        lines = path.read_text().splitlines()
+        header = json.loads(lines[0]) if lines else {}
+        if not resume:
+            path.unlink()
+        elif header.get("hash") != key:
+            raise ScenarioError(f"{path}: the scenario, --mc or --seed changed since that run (hash "
+                                f"{header.get('hash')} ≠ {key}); refusing to resume. Drop --resume to "
+                                "start over")
+        else:
+            return path
+    append_record(path, {"hash": key, "scenario": scenario.name, "runs": runs, "seed": seed})
+    return path
+
+
+
+def write_result(result, out, paths: list, provenance: dict | None) -> list:
+    """result.json (with ``provenance``) and report.html embedding the figures among ``paths``,
+    appended to ``paths`` — the last step of every design's outputs, linear or plant."""
+    data = result.to_dict()
+    if provenance is not None:
+        data["provenance"] = provenance
+    paths.append(write_json(Path(out) / "result.json", data))
+    paths.append(write_report(Path(out) / "report.html", data, [p for p in paths if p.suffix == ".png"]))
+    return paths
+
+
+def meets_alpha(fraction: float, alpha: float, runs: int) -> bool:
+    """A Monte Carlo fraction is consistent with a probability ≥ α: at least α minus three
+    binomial standard errors at α (the observed fraction's own error would excuse a low one)."""
+    return bool(fraction >= alpha - 3 * math.sqrt(alpha * (1 - alpha) / runs))
