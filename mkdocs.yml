@@ -31,6 +31,7 @@ nav:
       - Guide: mpc.md
       - The benchmark plants: plants.md
   - Studies at scale: scaling.md
+  - Architecture: architecture.md
   - API reference: api.md
 plugins:
   - search

@@ -232,9 +232,9 @@ def test_iteration_cap_returns_the_best_feasible_point():
     J = lq_cost(x, u, p["Q"], p["M"], p["R"], p["q"], p["r"])
     # no worse than the projected start (0 is feasible here), no better than the optimum
     x0 = np.zeros_like(x)
-    from idmpc.qp.riccati import _simulate
+    from idmpc.qp.riccati import lq_simulate
 
-    _simulate(p["x0"], p["A"], p["B"], p["c"], start, x0)
+    lq_simulate(p["x0"], p["A"], p["B"], p["c"], start, x0)
     assert J_opt - 1e-9 <= J <= lq_cost(x0, start, p["Q"], p["M"], p["R"], p["q"], p["r"]) + 1e-12
 
 

@@ -9,14 +9,14 @@ import numpy as np
 
 from idmpc.io import atomic_write_bytes
 from idmpc.nmpc.settings import wrap_angle
-from idmpc.plotting import _plt, _save
+from idmpc.plotting import pyplot, save_figure
 
 __all__ = ["animation", "trajectory_figure"]
 
 
 def trajectory_figure(path, plant, run, settings, *, title: str = ""):
     """States and inputs against time, with the input bounds."""
-    plt = _plt()
+    plt = pyplot()
     n, m = plant.n, plant.m
     fig, axes = plt.subplots(n + m, 1, figsize=(6.5, 1.6 * (n + m)), sharex=True)
     xb = getattr(settings, "x_bounds", None)
@@ -48,7 +48,7 @@ def trajectory_figure(path, plant, run, settings, *, title: str = ""):
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _geometry(plant, x):
@@ -80,7 +80,7 @@ def animation(path, plant, run, *, fps: int = 10, max_frames: int = 150, target=
     should end (other plants: skipped, returns None). Axes in metres."""
     if _geometry(plant, run.x[0])[0] is None:
         return None
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     dt = run.t[1] - run.t[0]
@@ -146,7 +146,7 @@ def excitation_figure(path, scenario, result, on, off):
     """An MPC-with-excitation run: output and set point, input with its bounds (with and
     without excitation, the same noise), and the true V_app of each re-identified model
     against 1/γ."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.2), sharex=True)
     warm = scenario.operation.warmup
     t = np.arange(on.y.size) - warm
@@ -186,14 +186,14 @@ def _finish_excitation(fig, axes, path, scenario, result, on, off):
     fig.suptitle(f"{scenario.name}: tracking cost {ex['tracking_cost']:.3g} with excitation, "
                  f"{ex['tracking_cost_without']:.3g} without", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plant_excitation_figure(path, scenario, result, on, off):
     """A nonlinear plant's MPC with excitation: each state's deviation from the target and the
     input (with and without excitation, the same noise), and the true V_app of each
     re-identified model against 1/γ."""
-    plt = _plt()
+    plt = pyplot()
     plant = scenario.build_plant()
     n, m = plant.n, plant.m
     target = np.asarray(scenario.task.target or scenario.task.x0, float)

@@ -19,6 +19,7 @@ import numbers
 from collections.abc import Callable, Iterable
 
 from idmpc import _interrupt
+from idmpc.errors import InputError
 
 __all__ = ["dask_client", "parallel_map"]
 
@@ -105,8 +106,6 @@ def parallel_map(fn: Callable, items: Iterable, *, jobs=1, batch_size="auto",
                 done(index[fut.key], fut.result())
         return client.gather(futures)
     if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs == 0 or jobs < -1:
-        from idmpc.errors import InputError
-
         raise InputError(f"jobs must be ≥ 1, -1 (all cores), a Dask Client or a scheduler address, "
                          f"got {jobs!r}", field="jobs")
     jobs = int(jobs)

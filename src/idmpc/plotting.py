@@ -6,13 +6,14 @@ import io
 
 import numpy as np
 
-from idmpc.application.hessian import _batch
+from idmpc.application.accuracy import contour_grid
+from idmpc.application.hessian import evaluate_batch
 from idmpc.io import atomic_write_bytes
 
 __all__ = ["ellipses_figure", "hessian_figure", "spectrum_figure"]
 
 
-def _save(fig, path):
+def save_figure(fig, path):
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
@@ -22,7 +23,7 @@ def _save(fig, path):
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -141,7 +142,7 @@ def ellipses_figure(path, result):
     """E_app and E_SI with the θ̂ clouds of the designed and the white input: one plane for
     two parameters; for more, the leading eigen-plane of V''_app and every coordinate pair.
     Projections (shadows) of the ellipsoids, as the clouds are projections of the estimates."""
-    plt = _plt()
+    plt = pyplot()
     planes = _planes(result)
     k = len(planes)
     cols = 1 if k == 1 else min(3, k)
@@ -159,24 +160,24 @@ def ellipses_figure(path, result):
         note += f"; pairs of the 4 (of {result.model.n_params}) parameters the design leaves most uncertain"
     fig.suptitle(f"{result.scenario.name}: projections on parameter planes{note}", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def spectrum_figure(path, result):
     """The designed spectrum with the white-noise level."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 3.6))
     result.design.plot(ax)
     ax.set_title(f"{result.scenario.name}: {result.design.family}, power "
                  f"{result.design.designed_power:.4g}", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
     """Accuracy of V''_app: true V_app against ½ΔᵀV''Δ along each eigenvector, and for
     d = 2 the true contour V_app = 1/γ against the estimated ellipse."""
-    plt = _plt()
+    plt = pyplot()
     cost, H = result.cost, result.hessian_matrix
     gamma = result.scenario.experiment.gamma
     th0 = np.asarray(result.model.theta, dtype=float)
@@ -191,7 +192,7 @@ def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
         radius = np.sqrt(2.0 / (gamma * max(w[i], 1e-12 * max(w.max(), 1e-300))))
         radius = min(radius, 10 * np.max(np.abs(th0)) + 1e-9)
         pts = th0 + np.outer(s * radius, V[:, i])
-        true = _batch(cost, pts, jobs)
+        true = evaluate_batch(cost, pts, jobs)
         quad = 0.5 * (s * radius) ** 2 * w[i]
         ax.plot(s, true * gamma, "-", color=f"C{i}", label=f"true, v{i + 1}")
         ax.plot(s, quad * gamma, "--", color=f"C{i}")
@@ -201,8 +202,6 @@ def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
     ax.set_ylim(0, 3)
     ax.legend(fontsize=7)
     if d == 2:
-        from idmpc.application.accuracy import contour_grid
-
         semi = np.sqrt(2.0 / (gamma * np.maximum(w, 1e-300))).max() * 1.6
         X, Y, Z = contour_grid(cost, th0, [semi, semi], n=n, jobs=jobs)
         ax2 = axes[1]
@@ -223,13 +222,13 @@ def hessian_figure(path, result, *, n: int = 25, jobs: int = 1):
     method = getattr(result.hessian, "method", "given")
     fig.suptitle(f"{result.scenario.name}: accuracy of V''_app ({method})", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plant_experiment_figure(path, result):
     """A plant design's experiment: the excitation (segments shaded and labelled), the applied
     input with its bounds, and each measured quantity, against time [s]."""
-    plt = _plt()
+    plt = pyplot()
     model, d = result.model, result.design
     plant = model.plant
     u = d.excitation
@@ -273,4 +272,4 @@ def plant_experiment_figure(path, result):
     fig.suptitle(f"{result.scenario.name}: designed experiment, N = {u.shape[0]} samples, power "
                  f"{d.power:.3g} ({d.power_key.replace('_', ' ')})", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -7,7 +7,7 @@ import io as _io
 import numpy as np
 
 from idmpc import _checks
-from idmpc.application.hessian import _batch
+from idmpc.application.hessian import evaluate_batch
 from idmpc.io import atomic_write_bytes
 
 __all__ = ["classification_agreement", "contour_figure", "contour_grid"]
@@ -59,7 +59,7 @@ def classification_agreement(cost, hessian, gamma: float, *, theta0=None, n_poin
     xi = rng.standard_normal((n_points, d))
     xi *= (rng.uniform(size=(n_points, 1)) ** (1.0 / d)) / np.linalg.norm(xi, axis=1, keepdims=True)
     D = radius * (xi * semi) @ V.T
-    true = _batch(cost, th0 + D, jobs)
+    true = evaluate_batch(cost, th0 + D, jobs)
     quad = 0.5 * np.einsum("ni,ij,nj->n", D, H, D)
     lo, hi = (1 - band) / gamma, (1 + band) / gamma
     clear = ((true < lo) | (true > hi)) & ((quad < lo) | (quad > hi))
@@ -77,7 +77,7 @@ def contour_grid(cost, theta0, half_widths, *, n: int = 41, jobs: int = 1):
     xs = th0[0] + np.linspace(-hw[0], hw[0], n)
     ys = th0[1] + np.linspace(-hw[1], hw[1], n)
     X, Y = np.meshgrid(xs, ys)
-    vals = _batch(cost, np.column_stack([X.ravel(), Y.ravel()]), jobs).reshape(X.shape)
+    vals = evaluate_batch(cost, np.column_stack([X.ravel(), Y.ravel()]), jobs).reshape(X.shape)
     return X, Y, vals
 
 

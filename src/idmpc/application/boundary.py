@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
-from idmpc.application.hessian import _Ray
+from idmpc.application.hessian import Ray
 from idmpc.parallel import parallel_map
 
 __all__ = ["ApplicationBoundary", "application_boundary"]
@@ -48,7 +48,7 @@ def application_boundary(cost, hessian, gamma: float, *, n_directions: int = 48,
     dirs = rng.standard_normal((n_directions, d))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     dirs = np.vstack([dirs, -dirs]) @ whiten.T
-    out = parallel_map(_Ray(cost, th0, 1.0 / gamma, 0.8), list(dirs), jobs=jobs)
+    out = parallel_map(Ray(cost, th0, 1.0 / gamma, 0.8), list(dirs), jobs=jobs)
     s = np.array([o[0] for o in out])
     ok = np.isfinite(s)
     return ApplicationBoundary(s[ok, None] * dirs[ok], int(sum(o[1] for o in out)), int(dirs.shape[0]),

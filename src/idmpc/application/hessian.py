@@ -73,7 +73,7 @@ class HessianEstimate:
                 "evaluations": self.evaluations, "seconds": self.seconds}
 
 
-def _batch(cost, points: np.ndarray, jobs: int) -> np.ndarray:
+def evaluate_batch(cost, points: np.ndarray, jobs: int) -> np.ndarray:
     if hasattr(cost, "evaluate_many"):
         return cost.evaluate_many(points, jobs=jobs)
     return np.array(parallel_map(cost, list(points), jobs=jobs), dtype=float)
@@ -107,7 +107,7 @@ def choose_steps(cost, theta0=None, *, target: float, h0=None, jobs: int = 1,
         if idx.size == 0:
             break
         pts = np.vstack([th0 + np.diag(h)[idx], th0 - np.diag(h)[idx]])
-        v = _batch(cost, pts, jobs)
+        v = evaluate_batch(cost, pts, jobs)
         evals += pts.shape[0]
         vmax = np.maximum(v[: idx.size], v[idx.size :])
         for j, i in enumerate(idx):
@@ -139,7 +139,7 @@ def _central(cost, th0, h, jobs):
     for i, j in pairs:
         ei, ej = h[i] * np.eye(d)[i], h[j] * np.eye(d)[j]
         pts += [th0 + ei + ej, th0 + ei - ej, th0 - ei + ej, th0 - ei - ej]
-    v = _batch(cost, np.array(pts), jobs)
+    v = evaluate_batch(cost, np.array(pts), jobs)
     if not np.all(np.isfinite(v)):
         raise SolverError("central differences: a probe point gave V_app = inf; use smaller steps")
     H = np.zeros((d, d))
@@ -261,7 +261,7 @@ def quadratic_fit_hessian(cost, theta0=None, *, scale=None, gamma: float | None 
     xi = rng.standard_normal((K, d))
     xi *= (rng.uniform(size=(K, 1)) ** (1.0 / d)) / np.linalg.norm(xi, axis=1, keepdims=True)
     D = xi * scale
-    v = _batch(cost, th0 + D, jobs)
+    v = evaluate_batch(cost, th0 + D, jobs)
     evals += K
     ok = np.isfinite(v)
     if ok.sum() < n_unknown:
@@ -287,7 +287,7 @@ def quadratic_fit_hessian(cost, theta0=None, *, scale=None, gamma: float | None 
 
 
 @dataclass(frozen=True)
-class _Ray:
+class Ray:
     """Find s > 0 with V(θ₀ + s·direction) = level (picklable task)."""
 
     cost: object
@@ -379,7 +379,7 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
     dirs = rng.standard_normal((m, d))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     dirs = np.vstack([dirs, -dirs]) @ whiten.T
-    out = parallel_map(_Ray(cost, th0, level, 0.8), list(dirs), jobs=jobs)
+    out = parallel_map(Ray(cost, th0, level, 0.8), list(dirs), jobs=jobs)
     s = np.array([o[0] for o in out])
     evals += int(sum(o[1] for o in out))
     ok = np.isfinite(s)

@@ -28,7 +28,9 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import IdmpcError, InputError, UnsupportedError
+from idmpc.nmpc import make_controller
 from idmpc.parallel import parallel_map
+from idmpc.sim.nonlinear import simulate_mpc
 
 __all__ = ["PlantApplicationCost"]
 
@@ -90,8 +92,6 @@ class PlantApplicationCost:
     def _controller(self):
         ctrl = self._cache.get("ctrl")
         if ctrl is None:
-            from idmpc.nmpc import make_controller
-
             ctrl = make_controller(self.model.plant, self.settings, engine=self.engine)
             self._cache["ctrl"] = ctrl
         return ctrl
@@ -108,8 +108,6 @@ class PlantApplicationCost:
             else:
                 ctrl, truth = base, plant0.with_parameters(**changes)
             if ctrl is None:   # the OSQP engine: a new controller for the model θ
-                from idmpc.nmpc import make_controller
-
                 ctrl = make_controller(plant0.with_parameters(**changes), self.settings, engine="osqp")
             run = None
             if hasattr(ctrl, "closed_loop"):
@@ -118,8 +116,6 @@ class PlantApplicationCost:
                 except UnsupportedError:   # an output reference over time: the Python loop below
                     run = None
             if run is None:
-                from idmpc.sim.nonlinear import simulate_mpc
-
                 run = simulate_mpc(ctrl.plant, ctrl, self.x0, self.steps, true_plant=truth,
                                    substeps=self.substeps)
         except (IdmpcError, ValueError, np.linalg.LinAlgError):

@@ -27,6 +27,7 @@ import numpy as np
 
 from idmpc.bench.cart import run_cart
 from idmpc.nmpc.discretize import rk4_function
+from idmpc.nmpc.estimate import ExtendedKalmanFilter
 from idmpc.scenario.kinds import load_mpc_scenario
 from idmpc.sim.nonlinear import simulate_mpc
 from idmpc.studies.mpc import build_controller as _controller
@@ -52,7 +53,8 @@ MEASURED = {"pendulum-swingup": ("theta_p", "theta_r"), "pendulum-balance": ("th
 def _load_times() -> dict:
     """Cold compile and cached load of the compiled engine, each in a fresh process."""
     code = ("import json, time; t0 = time.perf_counter(); "
-            "from idmpc.scenario.kinds import load_mpc_scenario; from idmpc.studies.mpc import build_controller as _controller; "
+            "from idmpc.scenario.kinds import load_mpc_scenario; "
+            "from idmpc.studies.mpc import build_controller as _controller; "
             "t1 = time.perf_counter(); p, c = _controller(load_mpc_scenario('pendulum-swingup'), "
             "'slmpc', 'kernel'); print(json.dumps({'load_s': c.load_seconds, "
             "'import_s': t1 - t0, 'process_s': time.perf_counter() - t0}))")
@@ -131,8 +133,6 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
         med_k, med_o = np.median(t_ker), np.median(t_osq)
         # output feedback: only the angles measured, through the compiled EKF, against the
         # whole state measured with the same noise
-        from idmpc.nmpc.estimate import ExtendedKalmanFilter
-
         ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, MEASURED[name], 1e-3, substeps=sc.mpc.substeps)
         ctrl_k = _controller(sc, "slmpc", "kernel")[1]
         r_of = simulate_mpc(plant, ctrl_k, x0, K, estimator=ekf, seed=1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import json
 
+from idmpc._output import check_output_file
 from idmpc.errors import InputError
 from idmpc.io import to_jsonable, write_json
 
@@ -17,8 +18,6 @@ def run(args) -> int:
     if args.starts < 1:
         raise InputError(f"--starts must be ≥ 1, got {args.starts}", field="--starts")
     if args.json_file:
-        from idmpc._output import check_output_file
-
         check_output_file(args.json_file, "--json")
     module = importlib.import_module(f"idmpc.bench.{args.name}")
     if args.name == "applications":

@@ -13,8 +13,9 @@ import numpy as np
 
 from idmpc._output import RunFolder
 from idmpc._provenance import provenance
-from idmpc.cli.jobs import check_jobs
-from idmpc.cli.signal_cmd import _make
+from idmpc.cli.identify_data import run_data
+from idmpc.cli.jobs import check_jobs, resolve_jobs
+from idmpc.cli.signal_cmd import make_signal
 from idmpc.errors import InputError
 from idmpc.identification import ConfidenceEllipsoid, identify
 from idmpc.io import atomic_write_bytes, write_json, write_signal
@@ -23,7 +24,7 @@ from idmpc.validation import identification_study
 
 
 def _input(args):
-    return _make(Namespace(kind=args.input, length=args.length, power=args.power, band=None,
+    return make_signal(Namespace(kind=args.input, length=args.length, power=args.power, band=None,
                            seed=args.seed, period=None, design_file=None))
 
 
@@ -32,8 +33,6 @@ def run(args) -> int:
     if args.data is not None:
         if args.system is not None:
             raise InputError(f"give either SYSTEM ({args.system}) or --data, not both", field="--data")
-        from idmpc.cli.identify_data import run_data
-
         return run_data(args)
     if args.system is None:
         raise InputError("give a built-in SYSTEM or --data FILE --model SPEC", field="system")
@@ -71,8 +70,6 @@ def _run(args, system, out, folder, t0, provenance) -> int:
     }
     study = None
     if args.mc:
-        from idmpc.cli.jobs import resolve_jobs
-
         study = identification_study(model, lam, u, args.mc, alpha=args.alpha, seed=args.seed,
                                      jobs=resolve_jobs(args))
         result["monte_carlo"] = study.summary()

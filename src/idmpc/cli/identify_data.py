@@ -17,16 +17,16 @@ from idmpc._provenance import provenance
 from idmpc.errors import InputError
 from idmpc.identification.data import load_data
 from idmpc.identification.fit import identify
-from idmpc.identification.validate import _label, compare, order_selection, residual_analysis
+from idmpc.identification.validate import channel_label, compare, order_selection, residual_analysis
 from idmpc.io import atomic_write_bytes, write_json
 from idmpc.models.spec import parse_structures
+from idmpc.scenario.kinds import load_scenario
 
 
 def _structures(spec: str, Ts: float):
     if spec.lower().endswith(".toml"):
         import dataclasses
 
-        from idmpc.scenario.kinds import load_scenario
 
         model = load_scenario(spec).model.build()
         if hasattr(model, "integrators"):
@@ -126,7 +126,7 @@ def _run(args, data, validation, structures, from_scenario, out, folder, t0, pro
 
 def _single(model, data, options):
     est = identify(model, data, **options)
-    return [{"structure": _label(model), "estimate": est}], 0
+    return [{"structure": channel_label(model), "estimate": est}], 0
 
 
 def _save(fig, path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from idmpc import mpc_plots
 from idmpc._output import RunFolder
 from idmpc._provenance import provenance
 from idmpc.cli.jobs import check_jobs
@@ -44,16 +45,12 @@ def run(args) -> int:
         res["provenance"] = provenance(overrides=overrides, seed=sc.simulation.seed, steps=res["steps"])
         written = [_trajectory_csv(out / "trajectory.csv", plant, run_)]
         if run_.u.shape[0]:
-            from idmpc import mpc_plots
-
             written.append(mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings,
                                                        title=f"{sc.name} ({args.method})"))
             if not args.no_animation and error is None:
                 written.append(mpc_plots.animation(out / "animation.gif", plant, run_,
                                                    target=settings.target))
         written.append(write_json(out / "result.json", res))
-        from idmpc.report import write_report
-
         # the animation is embedded too unless it is large (a report should stay mailable)
         figs = [w for w in written if w is not None and (w.suffix == ".png" or
                 (w.suffix == ".gif" and w.stat().st_size < 8e6))]
@@ -106,8 +103,6 @@ def _run_mpcx(args, sc, overrides, t0) -> int:
         res = run_mpcx(sc, progress=True, jobs=jobs)
         on, off = res.pop("_runs")
         res["provenance"] = provenance(overrides=overrides, seed=sc.seed, steps=sc.operation.steps)
-        from idmpc import mpc_plots
-
         if nonlinear:
             plant = sc.build_plant()
             names = [*plant.states, *plant.inputs]

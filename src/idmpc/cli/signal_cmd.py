@@ -11,6 +11,7 @@ import numpy as np
 
 from idmpc import signals
 from idmpc._output import check_output_file
+from idmpc.design import load_design_spectrum
 from idmpc.design.realization import reproduce_signal, signal_digest, validated_signal
 from idmpc.errors import InputError
 from idmpc.io import SIGNAL_SUFFIXES, to_jsonable, write_signal
@@ -18,7 +19,7 @@ from idmpc.scenario.resources import check_memory
 from idmpc.signals import Signal
 
 
-def _make(args):
+def make_signal(args):
     """The signal ``args`` ask for (a :class:`~idmpc.signals.Signal`)."""
     if args.kind == "design":
         return _design_signal(args)
@@ -73,8 +74,6 @@ def _design_signal(args):
                           period=rec.get("period"), seed=rec.get("seed"),
                           info={"reproduces_validated": True, "role": rec.get("role", "input"),
                                 "sha256": rec["sha256"], "method": rec["method"], "from": str(path)})
-        from idmpc.design import load_design_spectrum
-
         d = load_design_spectrum(path)
     except OSError as exc:
         raise InputError(f"--from {path}: cannot read it ({exc.strerror or exc})", field="--from") from None
@@ -134,7 +133,7 @@ def run(args) -> int:
     if not str(args.out).lower().endswith(SIGNAL_SUFFIXES):
         raise InputError(f"--out must end in {', '.join(SIGNAL_SUFFIXES)}, got {args.out!r}", field="--out")
     check_output_file(args.out)
-    sig = _make(args)
+    sig = make_signal(args)
     peak = float(np.max(np.abs(sig.values)))
     meta = {"period": sig.period, "amplitude": peak, "power": sig.sample_power}
     write_signal(args.out, sig.values, Ts=args.Ts, metadata=meta)

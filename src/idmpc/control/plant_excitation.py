@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.control.excitation import plan_with_requirement, solve_with_cuts
+from idmpc._jit import casadi_jit_options
+from idmpc.control.excitation import plan_with_requirement, solve_with_cuts, whitened
 from idmpc.errors import InputError, UnsupportedError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.nmpc.problem import beyond_condensed, linear_stage, mpc_problem
@@ -142,8 +143,6 @@ def _compiled(fun):
     import casadi as ca
 
     try:
-        from idmpc._jit import casadi_jit_options
-
         out = ca.Function(fun.name(), fun.sx_in(), fun.call(fun.sx_in()), casadi_jit_options(("-O1",)))
         out(*[np.zeros(fun.size_in(i)) for i in range(fun.n_in())])   # fail here, not in a step
         return out
@@ -172,13 +171,13 @@ def window_information(model, x, u) -> np.ndarray:
     Uv = model._inputs(u)
     if X.shape != (Uv.shape[0], model.plant.n):
         raise InputError(f"x must have shape ({Uv.shape[0]}, {model.plant.n}), got {X.shape}", field="x")
-    r = _predictor_input(model, X, Uv)
+    r = predictor_input(model, X, Uv)
     _, psi, _ = dataclasses.replace(model, x0=tuple(X[0])).simulate(r, jacobian=True)
     W = model.weights
     return np.einsum("tjd,j,tje->de", psi, W, psi)
 
 
-def _predictor_input(model, X, U) -> np.ndarray:
+def predictor_input(model, X, U) -> np.ndarray:
     """r_t = u_t + K (x_t − x_op): the stabilized predictor's input from the data."""
     if model.feedback is None:
         return U
@@ -430,8 +429,6 @@ class PlantExcitationMPC:
             # a model update that re-evaluates the past in the new θ̂, informative samples
             # leaving the window) is brought back over several horizons, not within one (an
             # unstable plant driven to inject a window's deficit in one horizon is knocked over)
-            from idmpc.control.excitation import whitened
-
             held = max(0.0, float(whitened(self._L, self._past_information())[0][0]))
             frac = min(1.0 + self.margin, held + self.catch_up * T / self.window)
             U, rec = plan_with_requirement(

@@ -27,10 +27,11 @@ from idmpc.design.result import DesignResult
 from idmpc.errors import InputError, SolverError, UnstableClosedLoopError
 from idmpc.signals.realize import caratheodory_fejer, max_entropy_spectrum
 from idmpc.spectra import LineSpectrum, MovingAverageSpectrum
+from idmpc.status import Status
 
 __all__ = ["best_accuracy", "design_input", "shortest_experiment", "white_noise_power"]
 
-_ACTIVE_TOL = 1e-5
+ACTIVE_TOL = 1e-5
 
 
 def _spectrum(family, c):
@@ -49,7 +50,7 @@ def _spectrum(family, c):
     return caratheodory_fejer(c, tol=1e-7)
 
 
-def _slack(kind_tuple) -> float | None:
+def constraint_slack(kind_tuple) -> float | None:
     kind = kind_tuple[0]
     if kind == "lmi":
         _, lhs, rhs = kind_tuple
@@ -166,12 +167,12 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         try:
             status2, _, _ = solve_problem(built, other)
         except SolverError:
-            status2 = "failed"
+            status2 = Status.FAILED
         if status2 == "optimal":
-            worst = min((v for v in (_slack(fn()) for _, _, fn in built.groups) if v is not None),
+            worst = min((v for v in (constraint_slack(fn()) for _, _, fn in built.groups) if v is not None),
                         default=0.0)
             if worst >= -1e-7:
-                status, solver_used = "optimal", other
+                status, solver_used = Status.OPTIMAL, other
                 pre_notes.append(f"{confirmed_by} reported the design infeasible; {other} solved it "
                                  "with every constraint met to 1e-7 (its solution is used)")
             else:
@@ -182,7 +183,7 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
             confirmed_by = f"{confirmed_by} and {other}"
     if status == "optimal" and solver_used == "SCS" and solver is None:
         # a first-order solution: accept it only if every constraint holds to 1e-7
-        worst = min((v for v in (_slack(fn()) for _, _, fn in built.groups) if v is not None),
+        worst = min((v for v in (constraint_slack(fn()) for _, _, fn in built.groups) if v is not None),
                     default=0.0)
         if worst < -1e-7:
             status, solver_used, _ = solve_problem(built, "CLARABEL")
@@ -201,8 +202,8 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         raise SolverError("the design SDP was solved only inaccurately; rescale the problem or "
                           "pass accept_inaccurate=True to see the inaccurate answer")
     c = np.asarray(built.c.value, dtype=float)
-    slacks = {name: _slack(fn()) for name, _, fn in built.groups}
-    active = [n for n, s in slacks.items() if s is not None and s <= _ACTIVE_TOL]
+    slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
+    active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
     info = np.asarray(built.exprs["I"].value, dtype=float)
     notes = list(pre_notes)
     white = white_obj = None

@@ -12,6 +12,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from idmpc import _checks
+from idmpc.design.context import DesignContext
 from idmpc.design.families import MovingAverage, Multisine, ma_basis
 from idmpc.errors import InputError
 from idmpc.identification.confidence import DOF_CHOICES, chi2_quantile
@@ -20,7 +21,6 @@ __all__ = [
     "AmplitudeBound",
     "ApplicationEllipsoid",
     "ApplicationScenarios",
-    "DesignContext",
     "ExcitationFloor",
     "FrequencyVariance",
     "PowerBound",
@@ -44,72 +44,6 @@ def _psd_matrix(H, name: str) -> np.ndarray:
             f"eigenvalue {w[0]:.3g}; project it (e.g. quadratic_fit_hessian does) or re-estimate"
         )
     return H
-
-
-@dataclass(frozen=True, eq=False)
-class DesignContext:
-    """What a constraint reads to add itself to the design SDP (made by
-    :func:`idmpc.design.problem.build`; the units are the SDP's scaled ones).
-
-    Attributes
-    ----------
-    model : model
-        The model structure (its sensitivities, for frequency-wise bounds).
-    family : object
-        The spectrum family (which bounds apply to it).
-    N : int
-        Samples of the experiment.
-    lambda0 : float
-        Noise variance λ₀.
-    closed_loop : bool
-        Whether the design is a reference spectrum (a closed-loop experiment).
-    T : ndarray, shape (d, d)
-        The congruence of every information LMI (T I T ⪰ T R T).
-    scaled_information : cvxpy expression, shape (d, d)
-        T I(c) T.
-    information : cvxpy expression, shape (d, d)
-        I(c), unscaled.
-    sigma : float
-        The scale of the spectrum parameters (c = σ c̃).
-    scaled_parameters : cvxpy Variable, shape (K,)
-        c̃.
-    parameters : cvxpy expression, shape (K,)
-        c = σ c̃.
-    power : dict
-        "input", "output", "reference" → the power as an affine expression of c.
-    scale_variable : str or None
-        ``"inverse_N"`` or ``"gamma"`` when the design is a dual (shortest N, best γ).
-    maps : AffineMaps
-        The family's information and powers per parameter.
-    scale : cvxpy Variable or None
-        The dual's variable t (the application requirement is scaled by it).
-    """
-
-    model: object
-    family: object
-    N: int
-    lambda0: float
-    closed_loop: bool
-    T: np.ndarray
-    scaled_information: object
-    information: object
-    sigma: float
-    scaled_parameters: object
-    parameters: object
-    power: dict
-    maps: object = None
-    scale_variable: str | None = None
-    scale: object | None = None
-
-    @property
-    def d(self) -> int:
-        """The number of parameters."""
-        return self.T.shape[0]
-
-    def scaled(self, rhs):
-        """``rhs`` multiplied by the dual's variable t, when there is one."""
-        return rhs if self.scale is None else rhs * self.scale
-
 
 
 @dataclass(frozen=True, eq=False)

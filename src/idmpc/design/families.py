@@ -23,7 +23,7 @@ from scipy.linalg import toeplitz
 from idmpc import _checks
 from idmpc.errors import InputError
 from idmpc.identification.information import (
-    _converged_integral,
+    converged_integral,
     information_basis,
     line_information_basis,
 )
@@ -268,9 +268,9 @@ def _weights(model, omega, controller):
 
 def affine_maps(model, lambda0: float, family, *, controller=None, rtol: float = 1e-12) -> AffineMaps:
     """The affine maps (information, input and output power) of ``family``."""
-    noise_u = lambda0 * _converged_integral(
+    noise_u = lambda0 * converged_integral(
         lambda om: _weights(model, om, controller)[2], rtol=rtol, what="input power (noise part)")
-    noise_y = lambda0 * _converged_integral(
+    noise_y = lambda0 * converged_integral(
         lambda om: _weights(model, om, controller)[3], rtol=rtol, what="output power (noise part)")
     if isinstance(family, Multisine):
         basis = line_information_basis(model, lambda0, family.frequencies, rtol=rtol,
@@ -297,7 +297,7 @@ def affine_maps(model, lambda0: float, family, *, controller=None, rtol: float =
         B = ma_basis(om, M)
         return np.stack([wu[:, None] * B, wy[:, None] * B], axis=1)  # (n, 2, M)
 
-    pw = _converged_integral(powers, rtol=rtol, what="input/output power")
+    pw = converged_integral(powers, rtol=rtol, what="input/output power")
     ref = np.zeros(M)
     ref[0] = 1.0
     return AffineMaps(basis.noise, basis.terms, float(noise_u), pw[0], float(noise_y), pw[1], ref,

@@ -30,6 +30,7 @@ from idmpc.design.families import (
     affine_maps,
 )
 from idmpc.errors import InputError, InputTypeError, NumericalError, SolverError
+from idmpc.status import Status, from_cvxpy
 
 __all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
 
@@ -75,7 +76,7 @@ class Experiment:
         return self.controller is not None
 
 
-def _gen_eig_max(A: np.ndarray, B: np.ndarray) -> float:
+def generalized_eig_max(A: np.ndarray, B: np.ndarray) -> float:
     """max λ with A v = λ B v (B PSD, possibly singular): the least s with s B ⪰ A."""
     w, V = np.linalg.eigh(0.5 * (B + B.T))
     keep = w > 1e-12 * max(w.max(), 1e-300)
@@ -202,10 +203,10 @@ def solve_problem(built: _Built, solver: str | None = None, *, large_cone: bool 
                 last = f"{name}: {exc}"
                 continue
         if status in (cp.OPTIMAL, cp.INFEASIBLE, cp.UNBOUNDED):
-            return status, name, time.perf_counter() - t0
+            return from_cvxpy(status), name, time.perf_counter() - t0
         last = f"{name}: status {status}"
     if built.problem.status == cp.OPTIMAL_INACCURATE:
-        return "optimal_inaccurate", order[-1], time.perf_counter() - t0
+        return Status.OPTIMAL_INACCURATE, order[-1], time.perf_counter() - t0
     raise SolverError(f"design SDP failed with every solver ({last})")
 
 
@@ -242,7 +243,7 @@ def _scaling(maps: AffineMaps, constraints, N: int, lam: float, power_budget):
     unit = _unit_direction(maps)
     sigma = 0.0
     for a in app:
-        sigma = max(sigma, _gen_eig_max(a.required(N, lam) - maps.info0, unit))
+        sigma = max(sigma, generalized_eig_max(a.required(N, lam) - maps.info0, unit))
     if not np.isfinite(sigma) or sigma <= 0:
         bounds = [b.upper or b.lower for b in constraints if isinstance(b, PowerBound)]
         bounds = [abs(b) for b in bounds if b]

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc.design.realization import realize_design
+from idmpc.status import Status
 
 __all__ = ["DesignResult"]
 
@@ -68,7 +69,7 @@ class DesignResult:
     active: list
     slacks: dict
     solver: str
-    status: str
+    status: Status
     seconds: float
     N: int
     lambda0: float

@@ -39,13 +39,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.design.api import _ACTIVE_TOL, _slack
+from idmpc.design.api import ACTIVE_TOL, constraint_slack
 from idmpc.design.constraints import ApplicationEllipsoid, ApplicationScenarios, ExcitationFloor, PowerBound
 from idmpc.design.families import AffineMaps
-from idmpc.design.problem import InfeasibleDesignError, _gen_eig_max, build, diagnose, solve_problem
-from idmpc.errors import InputError, NumericalError
+from idmpc.design.problem import InfeasibleDesignError, build, diagnose, generalized_eig_max, solve_problem
+from idmpc.errors import InputError, NumericalError, SolverError
 from idmpc.identification.plant import plant_information
-from idmpc.signals import prbs
+from idmpc.signals import multisine, prbs
+from idmpc.status import Status
 
 __all__ = ["ExperimentSegment", "SegmentDesign", "SegmentFamily", "design_segments",
            "least_reference_power", "segment_dictionary"]
@@ -149,8 +150,6 @@ def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
     """(label, pattern (L,), hold) of unit peak for one kind."""
     out = []
     if kind == "prbs":
-        from idmpc.signals import prbs
-
         for h in holds:
             order = max(2, int(np.ceil(np.log2(np.ceil(L / h) + 1))))
             v = prbs(L, order=min(order, 24), hold=h, seed=int(rng.integers(1, 2**31))).values
@@ -160,8 +159,6 @@ def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
             v = np.repeat(rng.uniform(-1.0, 1.0, -(-L // h)), h)[:L]
             out.append((f"multilevel hold {h}", v / np.max(np.abs(v)), h))
     elif kind == "multisine":
-        from idmpc.signals import multisine
-
         for lo, hi in bands:
             k = np.arange(1, L // 2 + 1)
             frac = k / (L / 2.0)
@@ -329,7 +326,7 @@ class SegmentDesign:
     active: list
     slacks: dict
     solver: str
-    status: str
+    status: Status
     seconds: float
     N: int
     lambda0: float
@@ -452,7 +449,7 @@ def _margin(info, R) -> float:
     requirement R = ``ApplicationEllipsoid.required(N, λ₀)`` (≥ 0: the LMI I ⪰ R holds)."""
     if R is None or not np.any(R):
         return float("inf")
-    s = _gen_eig_max(R, info)   # least s with s I ⪰ R
+    s = generalized_eig_max(R, info)   # least s with s I ⪰ R
     return float(1.0 / s - 1.0) if s > 0 else float("inf")
 
 
@@ -527,8 +524,6 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
                 f"samples ({which} at fault{raised}): "
                 "lengthen the experiment (experiment.N), allow larger levels, or relax γ or α")
         if status != "optimal":
-            from idmpc.errors import SolverError
-
             raise SolverError(f"the segment design SDP ended with status {status}")
         w = np.clip(np.asarray(built.c.value, float), 0.0, None)
         lengths, scale = stretch(family, w, N)
@@ -550,8 +545,8 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         if progress:
             progress(f"realized experiment short by {-margin:.3g}: re-solving with the requirement "
                      f"×{raise_by:.3g}")
-    slacks = {name: _slack(fn()) for name, _, fn in built.groups}
-    active = [n for n, s in slacks.items() if s is not None and s <= _ACTIVE_TOL]
+    slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
+    active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
     if it > 1:
         notes.append(f"the additive information model fell short on the realized experiment; the "
                      f"requirement was raised ×{raise_by:.4g} ({it} solves) until the realized "

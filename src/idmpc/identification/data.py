@@ -23,7 +23,7 @@ import numpy as np
 
 from idmpc.errors import DimensionError, InputError
 
-__all__ = ["IOData", "load_data"]
+__all__ = ["READERS", "IOData", "load_data", "register_reader"]
 
 # A time column is uniform when every step is within this fraction of the median step
 # (CSV writers round times to ~10 significant digits; a dropped sample is a 100 % jump).
@@ -309,6 +309,34 @@ def _from_frame(frame, where: str) -> tuple[dict, np.ndarray | None]:
     return cols, t
 
 
+def _read_npz(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+#: The file formats of :func:`load_data` by suffix: ``read(path) -> {column name: values}``.
+READERS: dict = {".csv": _read_csv, ".npz": _read_npz, ".mat": _read_mat}
+
+
+def register_reader(suffix: str, read) -> None:
+    """Teach :func:`load_data` (and ``idmpc identify --data``) a file format.
+
+    Parameters
+    ----------
+    suffix : str
+        The files' suffix, e.g. ``".dat"`` (case is ignored).
+    read : callable
+        ``read(path) -> {column name: array}``; a scalar ``Ts``/``dt`` entry is the period.
+        The columns then get the same checks as a CSV's (names, units in headers, time
+        column, finiteness, Ts agreement).
+    """
+    suffix = str(suffix).lower()
+    if not suffix.startswith(".") or not callable(read):
+        raise InputError(f"register_reader needs a suffix like '.dat' and a callable, got {suffix!r}",
+                         field="suffix")
+    READERS[suffix] = read
+
+
 def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float | None = None,
               time: str | None = None) -> IOData:
     """Read input/output data from a file or a pandas DataFrame.
@@ -348,16 +376,11 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
         if not path.exists():
             raise InputError(f"{path}: no such file", field="data")
         suffix = path.suffix.lower()
-        if suffix == ".csv":
-            cols = _read_csv(path)
-        elif suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                cols = {k: z[k] for k in z.files}
-        elif suffix == ".mat":
-            cols = _read_mat(path)
-        else:
-            raise InputError(f"{path}: unknown data format {suffix!r}; use .csv (with a header), .npz or "
-                             ".mat, or pass a pandas DataFrame", field="data")
+        if suffix not in READERS:
+            raise InputError(f"{path}: unknown data format {suffix!r}; use "
+                             f"{', '.join(sorted(READERS))} (or register_reader), or pass a pandas "
+                             "DataFrame", field="data")
+        cols = READERS[suffix](path)
         t_index = None
     prefix = f"{where}: "
     u_name, u_val, u_unit = _pick(cols, u, "u", prefix, ("u", "input"))

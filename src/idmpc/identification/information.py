@@ -77,7 +77,7 @@ def _half_grid(n: int) -> tuple[np.ndarray, np.ndarray]:
     return omega, w
 
 
-def _converged_integral(integrand, *, rtol: float, what: str) -> np.ndarray:
+def converged_integral(integrand, *, rtol: float, what: str) -> np.ndarray:
     """(1/2π)∫ integrand(ω) dω for an even, periodic, array-valued integrand."""
     n = _N_START
     prev = None
@@ -138,7 +138,7 @@ def _noise_part(model, lambda0: float, rtol: float, controller=None) -> np.ndarr
     if not np.any(probe):
         # H does not depend on θ (FIR, OE, grey box) in open loop: no noise information.
         return np.zeros((d, d))
-    return lambda0 * _converged_integral(
+    return lambda0 * converged_integral(
         lambda om: _outer_re(_filters(model, om, controller)[1]), rtol=rtol, what="noise information"
     )
 
@@ -183,7 +183,7 @@ def information_basis(model, lambda0: float, order: int, *, rtol: float = 1e-12,
         basis = np.where(k == 0, 1.0, 2.0) * np.cos(np.multiply.outer(om, k))  # (n, M)
         return basis[:, :, None, None] * S[:, None, :, :]
 
-    terms = _converged_integral(integrand, rtol=rtol, what="input information")
+    terms = converged_integral(integrand, rtol=rtol, what="input information")
     return InformationBasis(_noise_part(model, lambda0, rtol, controller), terms, "moving_average")
 
 
@@ -262,7 +262,7 @@ def information_matrix(model, spectrum, lambda0: float, *, rtol: float = 1e-12,
         return basis.evaluate(spectrum.powers)
     if isinstance(spectrum, AutoregressiveSpectrum):
         lambda0 = _checks.positive(lambda0, "lambda0")
-        part = _converged_integral(
+        part = converged_integral(
             lambda om: _outer_re(_filters(model, om, controller)[0])
             * spectrum.density(om)[:, None, None],
             rtol=rtol, what="input information",

@@ -327,7 +327,7 @@ def order_selection(structures, data, validation=None, *, criterion: str | None 
         raise InputError("criterion 'fit' needs validation data", field="criterion")
     rows = []
     for model in structures:
-        label = _label(model)
+        label = channel_label(model)
         try:
             est = identify(model, data, **options)
         except IdmpcError as exc:
@@ -347,7 +347,7 @@ def order_selection(structures, data, validation=None, *, criterion: str | None 
     return rows, min(ok, key=key)
 
 
-def _label(model) -> str:
+def channel_label(model) -> str:
     orders = getattr(model, "orders", None)
     if orders is None:
         return getattr(model, "structure", type(model).__name__)

@@ -26,7 +26,7 @@ from scipy.linalg import expm
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError, InputTypeError
 from idmpc.models.convert import to_control, to_scipy
-from idmpc.models.statespace import StateSpaceModel, _resolvent, _ss_arrays, simulate_statespace
+from idmpc.models.statespace import StateSpaceModel, resolvent, simulate_statespace, ss_arrays
 
 __all__ = ["GreyBoxModel"]
 
@@ -88,7 +88,7 @@ class GreyBoxModel:
             raise InputError(f"continuous(theta) failed at theta={self.theta}: {exc}") from exc
         if not (isinstance(mats, tuple | list) and len(mats) == 4):
             raise InputTypeError("continuous(theta) must return the tuple (A, B, C, D)")
-        return _ss_arrays(*mats)
+        return ss_arrays(*mats)
 
     def discretize(self) -> StateSpaceModel:
         """The ZOH-sampled model at θ."""
@@ -160,7 +160,7 @@ class GreyBoxModel:
         """∂G/∂θ and ∂H/∂θ (zero) at e^{iω}, each shape (n_omega, d)."""
         model, derivs = self.discrete_sensitivities()
         z = np.exp(1j * np.asarray(omega, dtype=float))
-        R = _resolvent(model.A, z)
+        R = resolvent(model.A, z)
         RB = R @ model.B  # (n_omega, n, 1)
         CR = model.C @ R  # (n_omega, 1, n)
         cols = []

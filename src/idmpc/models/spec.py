@@ -17,6 +17,7 @@ import re
 import numpy as np
 
 from idmpc.errors import InputError
+from idmpc.models.dcmotor import DCMotorParameters, dc_motor
 from idmpc.models.greybox import GreyBoxModel
 from idmpc.models.polynomial import PolynomialModel
 
@@ -97,8 +98,6 @@ def parse_structures(spec: str, *, Ts: float | None = None) -> list:
         key, val = (s.strip() for s in part.split("=", 1))
         pairs.append((key, val))
     if name == "dcmotor":
-        from idmpc.models.dcmotor import dc_motor
-
         kwargs = {}
         for key, val in pairs:
             if key == "free":
@@ -165,8 +164,6 @@ def model_from_dict(d: dict, *, where: str = "model"):
                                    structure=structure, integrators=d.get("integrators", 0),
                                    Ts=d.get("Ts"))
         if structure == "dcmotor":
-            from idmpc.models.dcmotor import DCMotorParameters, dc_motor
-
             params = DCMotorParameters(**d.get("parameters", {}))
             return dc_motor(Ts=d["Ts"], free=tuple(d["free"]), parameters=params).with_theta(theta)
     except (KeyError, TypeError, ValueError) as exc:

@@ -27,7 +27,7 @@ from idmpc.models.convert import to_control, to_scipy
 __all__ = ["StateSpaceModel", "simulate_statespace", "zoh"]
 
 
-def _ss_arrays(A, B, C, D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def ss_arrays(A, B, C, D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     A = _checks.matrix(A, "A")
     n = A.shape[0]
     if A.shape != (n, n):
@@ -44,7 +44,7 @@ def zoh(A, B, C, D, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     Ad = e^{A Ts}, Bd = ∫₀^Ts e^{As} ds B (scipy's matrix-exponential method).
     """
     Ts = _checks.positive(Ts, "Ts")
-    A, B, C, D = _ss_arrays(A, B, C, D)
+    A, B, C, D = ss_arrays(A, B, C, D)
     Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), Ts, method="zoh")
     return Ad, Bd, Cd, Dd
 
@@ -73,7 +73,7 @@ class StateSpaceModel:
     K: np.ndarray | None = None
 
     def __post_init__(self):
-        A, B, C, D = _ss_arrays(self.A, self.B, self.C, self.D)
+        A, B, C, D = ss_arrays(self.A, self.B, self.C, self.D)
         for name, val in (("A", A), ("B", B), ("C", C), ("D", D)):
             val.setflags(write=False)
             object.__setattr__(self, name, val)
@@ -112,11 +112,11 @@ class StateSpaceModel:
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
         """G(e^{iω}) and H(e^{iω}), each shape (n_omega,)."""
         z = np.exp(1j * np.asarray(omega, dtype=float))
-        resolvent = _resolvent(self.A, z)  # (n_omega, n, n)
-        g = (self.C @ resolvent @ self.B)[:, 0, 0] + self.D[0, 0]
+        R = resolvent(self.A, z)  # (n_omega, n, n)
+        g = (self.C @ R @ self.B)[:, 0, 0] + self.D[0, 0]
         if self.K is None:
             return g, np.ones_like(g)
-        h = (self.C @ resolvent @ self.K)[:, 0, 0] + 1.0
+        h = (self.C @ R @ self.K)[:, 0, 0] + 1.0
         return g, h
 
     def simulate(self, u, e=None) -> np.ndarray:
@@ -137,7 +137,7 @@ class StateSpaceModel:
         return np.linalg.eigvals(self.A)
 
 
-def _resolvent(A: np.ndarray, z: np.ndarray) -> np.ndarray:
+def resolvent(A: np.ndarray, z: np.ndarray) -> np.ndarray:
     """(zI − A)⁻¹ for each z, shape (n_z, n, n)."""
     n = A.shape[0]
     return np.linalg.inv(z[:, None, None] * np.eye(n) - A)

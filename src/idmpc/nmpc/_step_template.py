@@ -30,7 +30,7 @@ def _views(fb, ib, T):  # stand-in: replaced by the generated unpacking (kernel.
 
 
 # --- kernel ---
-from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, LQ_SOLVED, _dims  # noqa: E402, I001, F401  (replaced)
+from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, LQ_SOLVED, lq_dims  # noqa: E402, I001, F401  (replaced)
 from idmpc.qp.riccati import solve_lq_penalized  # noqa: E402, F401  (replaced)
 from idmpc.qp.ipm import solve_lq_ipm  # noqa: E402, F401  (replaced)
 
@@ -67,7 +67,7 @@ def stage_weights(Q, M, R, Qx, Ru, wd2, Sx, PT, n):
     """The constant quadratic weights (the problem's Q, R, cross weight S, rate weight on
     the augmented state, and P); the linear terms are zero here (mpc_step writes them each
     sample)."""
-    T, nx, m = _dims(M)
+    T, nx, m = lq_dims(M)
     aug = nx > n
     Q[:, :, :] = 0.0
     M[:, :, :] = 0.0

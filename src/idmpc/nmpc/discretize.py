@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from idmpc._jit import casadi_jit_options
 from idmpc.errors import InputError
 
 __all__ = ["Linearizer", "rk4_function"]
@@ -78,8 +79,6 @@ class Linearizer:
             # C code compiled by the system compiler (0.14 s; the mapped evaluation then
             # takes 8 µs instead of 30 µs at T = 40). Without a compiler: interpreted.
             try:
-                from idmpc._jit import casadi_jit_options
-
                 lin = ca.Function("lin", [x, u], outs, casadi_jit_options(("-O2",)))
                 lin(np.zeros(n), np.zeros(m))  # fail here, not on the first step
                 self.jit = True

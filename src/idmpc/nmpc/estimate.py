@@ -40,10 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
-from idmpc._jit import numba_available
-from idmpc.errors import DimensionError, InputError, NotFiniteError
+from idmpc._jit import numba_available, numba_reason
+from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
 from idmpc.nmpc.discretize import Linearizer
-from idmpc.nmpc.kernel import _compiled, load_kernel
+from idmpc.nmpc.kernel import compiled_module, load_kernel
 from idmpc.plants import Plant
 
 __all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices"]
@@ -230,8 +230,6 @@ class ExtendedKalmanFilter:
             raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
         self.compiled = numba_available() if compiled == "auto" else bool(compiled)
         if self.compiled and not numba_available():
-            from idmpc._jit import numba_reason
-
             raise InputError(f"compiled: numba is not available ({numba_reason()})", field="compiled")
         self._mod = None
         if self.compiled:
@@ -242,7 +240,7 @@ class ExtendedKalmanFilter:
         update's preallocated arrays; the first update compiles ``ekf_update`` once."""
         p, n, m, ny = self.plant, self.plant.n, self.plant.m, self.measured.size
         self._mod = mod = load_kernel(p, substeps, n)
-        if not _compiled(mod, "ekf_update"):
+        if not compiled_module(mod, "ekf_update"):
             print(f"idmpc: compiling the EKF for plant {p.name!r} once, about 10–30 s; later runs load it",
                   file=sys.stderr)
         par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
@@ -333,8 +331,6 @@ class ExtendedKalmanFilter:
             new = None if code else EstimateState(fb[xs].copy(), fb[ps].reshape(n, n).copy(), est.k + 1,
                                                   fb[ks].reshape(n, ny).copy())
         if new is None or not (np.all(np.isfinite(new.x)) and np.all(np.isfinite(new.P))):
-            from idmpc.errors import DivergenceError
-
             raise DivergenceError(f"the EKF diverged at update {est.k + 1}: its estimate or covariance is "
                                   "not finite (or the innovation covariance not positive definite); "
                                   "check the model, the noise levels and the measured states")

@@ -16,6 +16,7 @@ from idmpc.errors import NotFiniteError
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.problem import mpc_problem
 from idmpc.nmpc.records import SLMPCState, StepRecord
+from idmpc.status import from_ipopt
 
 __all__ = ["IpoptMPC"]
 
@@ -182,6 +183,7 @@ class IpoptMPC:
             self.stats["qp_failures"] += 1
         u = np.clip(U[0], *self.plant.u_bounds)
         dt = time.perf_counter() - t0
-        rec = StepRecord(st.get("return_status", "?"), int(st.get("iter_count", 0)), 0, 0.0, dt, dt,
-                         not ok, X, U)
+        raw = st.get("return_status", "")
+        rec = StepRecord(from_ipopt(raw, ok), int(st.get("iter_count", 0)), 0, 0.0, dt, dt, not ok, X, U,
+                         detail=str(raw))
         return u, SLMPCState(X, U, u, None, None, state.k + 1), rec

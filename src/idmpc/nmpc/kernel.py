@@ -45,10 +45,10 @@ from idmpc.nmpc.records import MPCRun, SLMPCState, StepRecord
 from idmpc.nmpc.render import closed_loop_name, kernel_source
 from idmpc.qp.ipm import IPM_WORKSPACE
 from idmpc.qp.riccati import WORKSPACE, shape_of
+from idmpc.status import Status, from_lq_code
 
 __all__ = ["KernelMPC", "KernelUnsupported", "clear_kernel_cache", "kernel_cache_entries", "kernel_support"]
 
-_STATUS = {0: "solved", 1: "capped", 2: "infeasible", 3: "failed"}
 
 
 class KernelUnsupported(UnsupportedError):
@@ -218,7 +218,7 @@ def load_kernel(plant, substeps: int, nx: int):
     return mod
 
 
-def _compiled(mod, entry: str) -> bool:
+def compiled_module(mod, entry: str) -> bool:
     """Whether numba's on-disk cache already holds ``entry`` of a generated module."""
     path = Path(getattr(mod, "__file__", "") or "")
     pyc = path.parent / "__pycache__"
@@ -343,7 +343,7 @@ class KernelMPC:
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
         xo, uo, Wo = self._blank()
-        if not _compiled(mod, entry):   # a compile is ~20 s of silence otherwise
+        if not compiled_module(mod, entry):   # a compile is ~20 s of silence otherwise
             print(f"idmpc: compiling the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, "
                   f"{entry}) once, 20–60 s; later runs load it from {cache_dir()}", file=sys.stderr,
                   flush=True)
@@ -421,7 +421,8 @@ class KernelMPC:
         self.stats["steps"] += int(done)
         self.stats["softened"] += int(np.sum(soft[:done]))
         ok = why == 0
-        stat = {0: "completed", 1: "solver_failure", 2: "solver_failure", 3: "diverged"}[int(why)]
+        stat = {0: Status.COMPLETED, 1: Status.SOLVER_FAILURE, 2: Status.SOLVER_FAILURE,
+                3: Status.DIVERGED}[int(why)]
         reason = {0: "", 1: "the MPC's QP failed at the first sample",
                   2: f"the QP failed {T} samples in a row (the shifted plan is used up)",
                   3: "the state became non-finite or left the divergence bound"}[int(why)]
@@ -533,7 +534,8 @@ class KernelMPC:
         u = up[0].copy()
         new = _new_state(xp, up, u, state.k + 1, W)
         # linearization and solve are one fused call: its time is solve_seconds
-        rec = _new_record(_STATUS[st], max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp, up,
+        rec = _new_record(from_lq_code(st), max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp,
+                          up,
                           softened)
         return u, new, rec
 
@@ -550,5 +552,5 @@ def _new_record(status, sqp, it, solve_s, total_s, fallback, xp, up, softened) -
     r = object.__new__(StepRecord)   # (as _new_state)
     r.__dict__.update(status=status, iterations=sqp, qp_iterations=it, linearize_seconds=math.nan,
                       solve_seconds=solve_s, total_seconds=total_s, fallback=fallback, x_plan=xp, u_plan=up,
-                      softened=softened, relinearized=False)
+                      softened=softened, relinearized=False, detail="")
     return r

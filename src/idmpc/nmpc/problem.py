@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from idmpc.errors import InputError
 from idmpc.nmpc.settings import check_sizes, terminal_weight, weight_matrix, wrap_angle
 from idmpc.qp.stage import StageLQ, StageRows
 
@@ -247,8 +248,6 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
         J = np.block([[Q, S], [S.T, R]])
         lo = float(np.linalg.eigvalsh(J).min())
         if lo < -1e-10 * max(1.0, float(np.max(np.abs(J)))):
-            from idmpc.errors import InputError
-
             raise InputError(f"S: [[Q, S], [Sᵀ, R]] must be positive semidefinite (smallest eigenvalue "
                              f"{lo:.3g}); the stage cost is not convex otherwise", field="S")
     P = terminal_weight(plant, s, lin, Q=Q, R=R + R_rate, S=S)

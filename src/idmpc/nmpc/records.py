@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.status import Status
+
 __all__ = ["MPCRun", "SLMPCState", "StepRecord"]
 
 
@@ -26,9 +28,13 @@ class SLMPCState:
 
 @dataclass(frozen=True)
 class StepRecord:
-    """One sample of the MPC: status, effort and the prediction."""
+    """One sample of the MPC: status, effort and the prediction.
 
-    status: str
+    ``status`` is a :class:`~idmpc.status.Status` (the engine's own words, an exception's
+    text or IPOPT's return status, are in ``detail``).
+    """
+
+    status: Status
     iterations: int
     qp_iterations: int
     linearize_seconds: float   # NaN on the compiled engine (fused into solve_seconds)
@@ -42,6 +48,7 @@ class StepRecord:
     softened: bool = False
     # the LTI plan left lti_tolerance of the nonlinear model: solved again along the trajectory
     relinearized: bool = False
+    detail: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +81,7 @@ class MPCRun:
     qp_failures: int
     max_constraint_violation: float
     records: list = field(repr=False, default_factory=list)
-    status: str = "completed"     # or "interrupted", "diverged", "solver_failure"
+    status: Status = Status.COMPLETED   # or INTERRUPTED, DIVERGED, SOLVER_FAILURE
     reason: str = ""
     fallbacks: int = 0            # recovered QP failures (a valid shifted plan was applied)
     x_hat: np.ndarray | None = None

@@ -158,7 +158,7 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
         src = (qp / f"{name}.py").read_text().replace("from __future__ import annotations\n", "")
         src = _drop_imports(src)
         parts.append(f"\n\n# ---- idmpc.qp.{name} (specialized)\n{src}\n")
-    parts.append(f"\n\nNX = {nx}\nNU = {m}\n\n\n@njit\ndef _dims(B):  # noqa: F811\n"
+    parts.append(f"\n\nNX = {nx}\nNU = {m}\n\n\n@njit\ndef lq_dims(B):  # noqa: F811\n"
                  "    return B.shape[0], NX, NU\n")
     helpers = _body(_HERE / "_step_template.py", "# --- kernel ---\n")
     helpers = _drop_imports(helpers)

@@ -31,6 +31,7 @@ from idmpc.nmpc.problem import mpc_problem
 from idmpc.nmpc.records import SLMPCState, StepRecord
 from idmpc.nmpc.settings import NMPCSettings, check_sizes, terminal_weight, wrap_angle
 from idmpc.qp import OSQPSolver
+from idmpc.status import Status
 
 __all__ = ["SLMPC", "NMPCSettings", "SLMPCState", "StepRecord", "check_sizes", "terminal_weight",
            "wrap_angle"]
@@ -467,7 +468,7 @@ class SLMPC:
         xbar[0] = x
         t_lin = t_qp = 0.0
         qp_iters = 0
-        status = "solved"
+        status, detail = Status.SOLVED, ""
         z = None
         it = 0
         softened = False
@@ -477,7 +478,7 @@ class SLMPC:
             try:
                 res = self._solve(Pv, q, Av, lo, hi, warm)
             except SolverError as exc:  # non-finite linearization: use the shifted plan
-                status = str(exc)
+                status, detail = Status.NOT_FINITE, str(exc)
                 break
             if self._hard and not res.status.ok:
                 hi = hi.copy()
@@ -489,7 +490,7 @@ class SLMPC:
             qp_iters += res.iterations
             if not res.status.ok:
                 if z is None:
-                    status = res.status.value
+                    status = res.status
                 break  # an SQP iteration after the first failed: keep the previous iterate
             zs = res.z
             if it > 0:
@@ -520,5 +521,5 @@ class SLMPC:
         if softened:
             self.stats["softened"] += 1
         rec = StepRecord(status, it + 1, qp_iters, t_lin, t_qp, time.perf_counter() - t0, fallback,
-                         xbar, ubar, softened)
+                         xbar, ubar, softened, detail=detail)
         return u, new, rec

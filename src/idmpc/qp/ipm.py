@@ -44,10 +44,10 @@ from idmpc.qp.riccati import (
     LQ_FAILED,
     LQ_INFEASIBLE,
     LQ_SOLVED,
-    _backward,
-    _dims,
-    _forward,
-    _simulate,
+    lq_backward,
+    lq_dims,
+    lq_forward,
+    lq_simulate,
     shape_of,
 )
 
@@ -83,7 +83,7 @@ def _rows(Gx, Gu, x, u, out, B):
     costs ~50 ns in reference counts of its array arguments; so are the sides' bounds
     written out below rather than read through a helper.)
     """
-    T, nx, m = _dims(B)
+    T, nx, m = lq_dims(B)
     nc = Gx.shape[1]
     for k in range(T + 1):
         for i in range(nc):
@@ -151,7 +151,7 @@ def _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, sig_mu, dt, d
 def _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, hessian):
     """The Newton step's LQ data: H + Gᵀ diag(W) G (only with ``hessian``: the corrector
     shares the predictor's, W does not depend on the centring) and ∇J(z) + Gᵀ E."""
-    T, nx, m = _dims(M)
+    T, nx, m = lq_dims(M)
     nc = W.shape[1]
     for k in range(T + 1):
         for i in range(nx):
@@ -211,12 +211,12 @@ def _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, hessian):
 @njit
 def _gradient_sweep(A, B, qt, rt, ws):
     """The Riccati sweep for a new gradient on the factorization of the last
-    :func:`_backward` (every input free, c = 0): p_k = h_x + K_kᵀ h_u, kv_k = −H_uu⁻¹ h_u.
+    :func:`lq_backward` (every input free, c = 0): p_k = h_x + K_kᵀ h_u, kv_k = −H_uu⁻¹ h_u.
     O(T (n + m) n) instead of O(T (n + m)³): Mehrotra's corrector costs a fraction of the
-    predictor. False when H_uu is not positive definite (it was in _backward)."""
+    predictor. False when H_uu is not positive definite (it was in lq_backward)."""
     p, K, kv, Huu = ws[1], ws[2], ws[3], ws[4]
     L, rk = ws[14], ws[16]
-    T, nx, m = _dims(B)
+    T, nx, m = lq_dims(B)
     for i in range(nx):
         p[T, i] = qt[T, i]
     for k in range(T - 1, -1, -1):
@@ -366,7 +366,7 @@ def _residuals(A, B, Q, M, R, q, r, x, u, Gx, Gu, lg, ug, soft, rho1, rho2, gz, 
     primal residual is ‖g + t‖ (and ‖g − s + t‖) over the sides; scale is the size of
     the gradient and bounds the tolerances are relative to.
     """
-    T, nx, m = _dims(M)
+    T, nx, m = lq_dims(M)
     nc = gz.shape[1]
     primal, stat, scale, lmax = 0.0, 0.0, 1.0, 0.0
     for k in range(T, -1, -1):
@@ -457,7 +457,7 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
     (Qt, Mt, Rt, qt, rt, c0, dx, du, mode0, gz, gd, t, lam, s, lam2, dt, dlam, ds, dlam2, W, E,
      pi, gu) = iw
     K, kv, val = ws[2], ws[3], ws[19]
-    T, nx, m = _dims(B)
+    T, nx, m = lq_dims(B)
     nc = gz.shape[1]
     for k in range(T):
         for i in range(nx):
@@ -469,7 +469,7 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
     # multipliers of the last solve (shifted by ``shift`` stages: 1 for the next sample's
     # problem, 0 for another SQP iteration of the same one), and the slacks of the
     # primal start, each at least τ (a start on the boundary stalls an interior point)
-    _simulate(x0, A, B, c, u, x)
+    lq_simulate(x0, A, B, c, u, x)
     _rows(Gx, Gu, x, u, gz, B)
     floor = warm if warm > 0.0 else 1.0
     for k in range(T + 1):
@@ -515,11 +515,11 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
         _newton_weights(lg, ug, soft, rho1, rho2, gz, t, lam, s, lam2, 0.0, dt, dlam, ds, dlam2,
                         False, W, E)
         _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, True)
-        if not _backward(T - 1, A, B, c0, Qt, Mt, Rt, qt, rt, mode0, val, -1, ws):
+        if not lq_backward(T - 1, A, B, c0, Qt, Mt, Rt, qt, rt, mode0, val, -1, ws):
             return _near(stat, primal, mu * ncomp, scale), it
         for i in range(nx):
             pi[0, i] = 0.0        # (Δx_0 = 0; pi is scratch until the next residuals)
-        _forward(pi[0], A, B, c0, K, kv, dx, du)
+        lq_forward(pi[0], A, B, c0, K, kv, dx, du)
         _rows(Gx, Gu, dx, du, gd, B)
         _directions(lg, ug, soft, rho1, rho2, gz, gd, t, lam, s, lam2, 0.0, False, dt, dlam, ds, dlam2)
         alpha = _max_step(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2)
@@ -532,7 +532,7 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
         _assemble(Q, M, R, q, r, x, u, Gx, Gu, W, E, Qt, Mt, Rt, qt, rt, False)
         if not _gradient_sweep(A, B, qt, rt, ws):
             return _near(stat, primal, mu * ncomp, scale), it
-        _forward(pi[0], A, B, c0, K, kv, dx, du)
+        lq_forward(pi[0], A, B, c0, K, kv, dx, du)
         _rows(Gx, Gu, dx, du, gd, B)
         _directions(lg, ug, soft, rho1, rho2, gz, gd, t, lam, s, lam2, sig * mu, True, dt, dlam, ds, dlam2)
         alpha = min(1.0, 0.995 * _max_step(lg, ug, soft, t, lam, s, lam2, dt, dlam, ds, dlam2))

@@ -104,10 +104,10 @@ FREE, CONST, AFFINE = 0, 1, 2
 
 
 @njit
-def _dims(B):
+def lq_dims(B):
     """(T, nx, m) of the problem from B (T, nx, m).
 
-    The compiled MPC engine compiles a copy of this module with ``_dims`` returning
+    The compiled MPC engine compiles a copy of this module with ``lq_dims`` returning
     the plant's nx and m as constants, so that the small loops are unrolled.
     """
     return B.shape[0], B.shape[1], B.shape[2]
@@ -146,7 +146,7 @@ def _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
 
 
 @njit
-def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
+def lq_backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
     """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure.
 
     Per stage, with H the stage-plus-cost-to-go Hessian in (x, u): the fixed inputs
@@ -157,7 +157,7 @@ def _backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
     """
     P, p, K, kv, Huu, Hux, hu = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
     PA, PB, w, L, rx, rk, free = ws[11], ws[12], ws[13], ws[14], ws[15], ws[16], ws[17]
-    T, nx, m = _dims(B)
+    T, nx, m = lq_dims(B)
     if k_from >= T - 1:
         k_from = T - 1
         for i in range(nx):
@@ -308,9 +308,9 @@ def _copy(dst, src):
 
 
 @njit
-def _forward(x0, A, B, c, K, kv, x, u):
+def lq_forward(x0, A, B, c, K, kv, x, u):
     """x, u of the policy u_k = K_k x_k + kv_k from x_0."""
-    T, nx, m = _dims(B)
+    T, nx, m = lq_dims(B)
     for i in range(nx):
         x[0, i] = x0[i]
     for k in range(T):
@@ -325,7 +325,7 @@ def _forward(x0, A, B, c, K, kv, x, u):
 @njit
 def _dyn(A, B, c, k, x, u):
     """x_{k+1} = A_k x_k + B_k u_k + c_k."""
-    _, nx, m = _dims(B)
+    _, nx, m = lq_dims(B)
     for i in range(nx):
         s = c[k, i]
         for jj in range(nx):
@@ -336,8 +336,8 @@ def _dyn(A, B, c, k, x, u):
 
 
 @njit
-def _simulate(x0, A, B, c, u, x):
-    T, nx, _ = _dims(B)
+def lq_simulate(x0, A, B, c, u, x):
+    T, nx, _ = lq_dims(B)
     for i in range(nx):
         x[0, i] = x0[i]
     for k in range(T):
@@ -347,7 +347,7 @@ def _simulate(x0, A, B, c, u, x):
 @njit
 def lq_cost(x, u, Q, M, R, q, r):
     """The objective at a trajectory (x, u) (without a constant)."""
-    T, nx, m = _dims(M)
+    T, nx, m = lq_dims(M)
     J = 0.0
     for k in range(T + 1):
         for i in range(nx):
@@ -369,7 +369,7 @@ def lq_cost(x, u, Q, M, R, q, r):
 
 @njit
 def _gradient(x, u, Huu, Hux, hu, g, B):
-    T, nx, m = _dims(B)
+    T, nx, m = lq_dims(B)
     for k in range(T):
         for a in range(m):
             s = hu[k, a]
@@ -446,9 +446,9 @@ def _eqp(kmax, x0, A, B, c, Q, M, R, q, r, Wb, Wr, lo, hi, dlo, dhi, iu, ws, x, 
     if kmax >= 0:
         if not _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
             return False
-        if not _backward(kmax, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
+        if not lq_backward(kmax, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
             return False
-    _forward(x0, A, B, c, ws[2], ws[3], x, u)
+    lq_forward(x0, A, B, c, ws[2], ws[3], x, u)
     _gradient(x, u, ws[4], ws[5], ws[6], ws[7], B)
     _multipliers(Wb, Wr, ws[7], mode, ws[20], ws[21])
     return True
@@ -497,7 +497,7 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
     iterations : int
         Equality-constrained solves used.
     """
-    T, _, m = _dims(B)
+    T, _, m = lq_dims(B)
     has_rate = False
     for j in range(m):
         if np.isfinite(dlo[j]) or np.isfinite(dhi[j]):
@@ -574,11 +574,11 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
             started = True
             if not _project(ubest, x0, lo, hi, dlo, dhi, iu, has_rate):
                 return LQ_INFEASIBLE, it
-            _simulate(x0, A, B, c, ubest, xs)
+            lq_simulate(x0, A, B, c, ubest, xs)
             Jbest = lq_cost(xs, ubest, Q, M, R, q, r)
         _copy(ustar, u)
         if _project(ustar, x0, lo, hi, dlo, dhi, iu, has_rate):
-            _simulate(x0, A, B, c, ustar, xs)
+            lq_simulate(x0, A, B, c, ustar, xs)
             J = lq_cost(xs, ustar, Q, M, R, q, r)
             if J < Jbest:
                 Jbest = J
@@ -669,7 +669,7 @@ def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws,
             Wr[wk, wj] = 0
         kmax = wk
     _copy(u, ubest)
-    _simulate(x0, A, B, c, u, x)
+    lq_simulate(x0, A, B, c, u, x)
     if it >= max_iter:
         return LQ_CAPPED, it
     return LQ_FAILED, it
@@ -815,7 +815,7 @@ def solve_lq_penalized(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, W
         returned unchanged.
     """
     T1, n = region.shape
-    T, _, m = _dims(B)
+    T, _, m = lq_dims(B)
     penalized = False
     for i in range(n):
         penalized = penalized or wpen[i] > 0.0

@@ -21,7 +21,8 @@ from idmpc.scenario.base import (
     reject_unused,
 )
 
-__all__ = ["DisturbanceSpec", "EstimatorSpec", "MPCScenario", "MPCSpec", "PlantSpec", "SimulationSpec", "TaskSpec", "nmpc_settings"]
+__all__ = ["DisturbanceSpec", "EstimatorSpec", "MPCScenario", "MPCSpec", "PlantSpec", "SimulationSpec",
+           "TaskSpec", "nmpc_settings"]
 
 
 @dataclass(frozen=True)
@@ -390,7 +391,8 @@ def nmpc_settings(sc: MPCScenario, plant, method: str = "slmpc"):
             Ts=m.Ts, horizon=m.horizon,
             state_weight=None if m.Q is not None else np.asarray(m.state_weight, float),
             input_weight=None if m.R is not None else np.asarray(m.input_weight, float), target=target,
-            Q=None if m.Q is None else matrix_rows(m.Q, "Q"), R=None if m.R is None else matrix_rows(m.R, "R"),
+            Q=None if m.Q is None else matrix_rows(m.Q, "Q"),
+            R=None if m.R is None else matrix_rows(m.R, "R"),
             S=None if m.S is None else matrix_rows(m.S, "S", diagonal=False),
             rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
             wrap=tuple(m.wrap),

@@ -18,6 +18,7 @@ import idmpc
 from idmpc import design as D
 from idmpc._vocabulary import OBJECTIVES
 from idmpc.control import MPCSettings, PController
+from idmpc.models.dcmotor import DCMotorParameters
 from idmpc.scenario.base import check_fields, check_name, differs, fail, in_range_unique, reject_unused
 
 __all__ = [
@@ -75,8 +76,6 @@ class ModelSpec:
         if self.nk < 0:
             fail(f"{w}.nk", f"must be ≥ 0 (the input delay in samples), got {self.nk}")
         if self.structure == "dcmotor":
-            from idmpc.models.dcmotor import DCMotorParameters
-
             known = [f.name for f in dataclasses.fields(DCMotorParameters)]
             for i, name in enumerate(self.free):
                 if name not in known:

@@ -37,7 +37,7 @@ PRBS_TAPS: dict[int, tuple[int, ...]] = {
 }
 
 
-def _seed_int(seed) -> int | None:
+def seed_int(seed) -> int | None:
     return int(seed) if isinstance(seed, int | np.integer) else None
 
 
@@ -65,7 +65,7 @@ def white_noise(n: int, power: float = 1.0, *, seed=None) -> Signal:
     n = _checks.integer(n, "n", minimum=1)
     power = _checks.positive(power, "power")
     values = np.sqrt(power) * _checks.rng(seed).standard_normal(n)
-    return Signal(values, "white", power, white_spectrum(power), seed=_seed_int(seed))
+    return Signal(values, "white", power, white_spectrum(power), seed=seed_int(seed))
 
 
 def line_spectrum_of_period(one_period: np.ndarray) -> LineSpectrum:
@@ -157,7 +157,7 @@ def prbs(
     values = np.resize(one_period, n)
     return Signal(
         values, "prbs", amplitude**2, line_spectrum_of_period(one_period),
-        period=one_period.shape[0], seed=_seed_int(seed),
+        period=one_period.shape[0], seed=seed_int(seed),
         info={"order": order, "hold": hold, "bits_period": 2**order - 1},
     )
 
@@ -217,7 +217,7 @@ def random_binary(n: int, *, band=(0.0, 1.0), amplitude: float = 1.0, seed=None)
     lines = np.fft.rfft(r_u).real / n
     lines[1 : (n + 1) // 2] *= 2.0
     spectrum = LineSpectrum(2.0 * np.pi * np.arange(lines.shape[0]) / n, np.maximum(lines, 0.0))
-    return Signal(values, "rbs", amplitude**2, spectrum, period=n, seed=_seed_int(seed),
+    return Signal(values, "rbs", amplitude**2, spectrum, period=n, seed=seed_int(seed),
                   info={"band": [float(b) for b in band]})
 
 
@@ -322,5 +322,5 @@ def multisine(
     exact = LineSpectrum(w, a)
     cf = float(np.max(np.abs(x)) / np.sqrt(np.mean(x**2)))
     return Signal(values, "multisine", exact.power, exact, period=P,
-                  seed=_seed_int(seed) if phases == "random" else None,
+                  seed=seed_int(seed) if phases == "random" else None,
                   info={"phases": phases, "crest_factor": cf, "lines": int(bins.size)})

@@ -15,7 +15,7 @@ from scipy.signal import lfilter
 
 from idmpc import _checks
 from idmpc.errors import InputError, InputTypeError
-from idmpc.signals.generators import _seed_int, multisine
+from idmpc.signals.generators import multisine, seed_int
 from idmpc.signals.signal import Signal
 from idmpc.spectra import AutoregressiveSpectrum, LineSpectrum, MovingAverageSpectrum
 
@@ -154,7 +154,7 @@ def realize(spectrum, n: int, *, seed=None, period: int | None = None) -> Signal
         h = spectral_factor(spectrum.correlations)
         w = gen.standard_normal(n + h.size - 1)
         values = np.convolve(w, h, mode="valid")  # stationary from the first sample
-        return Signal(values, "realized-ma", spectrum.power, spectrum, seed=_seed_int(seed),
+        return Signal(values, "realized-ma", spectrum.power, spectrum, seed=seed_int(seed),
                       info={"filter": h.tolist()})
     if isinstance(spectrum, AutoregressiveSpectrum):
         roots = np.roots(spectrum.polynomial) if spectrum.a.size else np.zeros(1)
@@ -162,7 +162,7 @@ def realize(spectrum, n: int, *, seed=None, period: int | None = None) -> Signal
         burn = 0 if radius < 1e-12 else int(np.ceil(-40.0 / np.log(radius)))
         w = np.sqrt(spectrum.sigma2) * gen.standard_normal(n + burn)
         values = lfilter([1.0], spectrum.polynomial, w)[burn:]
-        return Signal(values, "realized-ar", spectrum.power, spectrum, seed=_seed_int(seed),
+        return Signal(values, "realized-ar", spectrum.power, spectrum, seed=seed_int(seed),
                       info={"a": spectrum.a.tolist(), "sigma2": spectrum.sigma2, "burn_in": burn})
     if isinstance(spectrum, LineSpectrum):
         return multisine(n, spectrum.frequencies, spectrum.powers, period=period, seed=gen)
@@ -207,5 +207,5 @@ def realize_correlations(correlations, n: int, *, seed=None, tol: float = 1e-9) 
     amps = np.where(edge, np.sqrt(lines.powers), np.sqrt(2 * lines.powers))
     phases = np.where(edge, 0.0, phases)
     values = np.cos(np.multiply.outer(t, lines.frequencies) + phases) @ amps
-    return Signal(values, "realized-lines", lines.power, lines, seed=_seed_int(seed),
+    return Signal(values, "realized-lines", lines.power, lines, seed=seed_int(seed),
                   info={"lines": lines.frequencies.tolist()})

@@ -12,10 +12,11 @@ import time
 import numpy as np
 
 from idmpc import _checks, _interrupt
-from idmpc.errors import DivergenceError, Interrupted, SolverError
+from idmpc.errors import DivergenceError, InputError, Interrupted, SolverError
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.problem import mpc_problem
 from idmpc.nmpc.records import MPCRun
+from idmpc.status import Status
 
 __all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
 
@@ -101,8 +102,6 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     F = rk4_function(true_plant, s.Ts, substeps)
     rng = _checks.rng(seed)
     if estimator is not None and noise:
-        from idmpc.errors import InputError
-
         raise InputError("noise: with an estimator the measurement noise is the estimator's "
                          "(measurement_noise); leave noise at 0", field="noise")
     est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
@@ -118,8 +117,6 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         if sigma_w.size == 1:
             sigma_w = np.full(plant.n, sigma_w[0])
         if sigma_w.size != plant.n or not np.all(np.isfinite(sigma_w)) or np.any(sigma_w < 0):
-            from idmpc.errors import InputError
-
             raise InputError(f"process_noise must be {plant.n} standard deviations ≥ 0, got {process_noise}",
                              field="process_noise")
     d_hat_log = []
@@ -148,14 +145,14 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     for k in range(steps):
         if _interrupt.requested():
             fail(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} samples"),
-                 "interrupted")
+                 Status.INTERRUPTED)
         if est is not None:       # output feedback: the controller acts on the estimate
             y = estimator.measure(x, rng)
             t_e = time.perf_counter()
             try:
                 est = estimator.update(est, u_prev, y)
             except DivergenceError as exc:     # the filter lost the plant: keep what ran
-                fail(exc, "diverged")
+                fail(exc, Status.DIVERGED)
             t_est.append(time.perf_counter() - t_e)
             meas, d_hat = estimator.split(est) if hasattr(estimator, "split") else (est.x, None)
             x_hat.append(meas.copy())
@@ -180,7 +177,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
                 why = "and its fallback input breaks the rate bounds du_bounds"
             if why:
                 fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
-                                 f"(t = {k * s.Ts:.4g} s)"), "solver_failure")
+                                 f"(t = {k * s.Ts:.4g} s)"), Status.SOLVER_FAILURE)
             fallbacks += 1
         else:
             run_of_fallbacks = 0
@@ -201,5 +198,5 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
                     f"left the divergence bound {bound:g} × x_scale" if np.any(np.abs(x) > limit)
                     else "was finite but the cost overflowed")
             fail(DivergenceError(f"the closed loop diverged: the plant state {what} at sample {k + 1} "
-                                 f"(t = {(k + 1) * s.Ts:.4g} s)"), "diverged")
-    return partial("completed", "")
+                                 f"(t = {(k + 1) * s.Ts:.4g} s)"), Status.DIVERGED)
+    return partial(Status.COMPLETED, "")

@@ -26,7 +26,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.control.excitation import whitened
-from idmpc.control.plant_excitation import PlantExcitationMPC, _predictor_input, window_information
+from idmpc.control.plant_excitation import PlantExcitationMPC, predictor_input, window_information
 from idmpc.errors import DivergenceError, IdentifiabilityError, InputError, SolverError
 from idmpc.identification.plant import identify_plant
 from idmpc.nmpc.discretize import rk4_function
@@ -202,7 +202,7 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
                 row["window_met"] = bool(lam >= 1 - 1e-3)
             else:
                 row["window_met"] = None
-            r = _predictor_input(used, X[lo:k + 1], U[lo:k + 1])
+            r = predictor_input(used, X[lo:k + 1], U[lo:k + 1])
             try:
                 est = identify_plant(dataclasses.replace(used, x0=tuple(X[lo])), r, Y[lo:k + 1],
                                      n_starts=n_starts, seed=start_seq.spawn(1)[0])

@@ -15,10 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc import _checks
+from idmpc import _checks, plotting
 from idmpc.application import ApplicationCost
+from idmpc.application.boundary import application_boundary
+from idmpc.application.checkpoint import CheckpointedCost
 from idmpc.control import LinearFeedback
-from idmpc.design import ApplicationEllipsoid, Experiment, FrequencyVariance, chi2_quantile, design_input
+from idmpc.design import (
+    ApplicationEllipsoid,
+    ApplicationScenarios,
+    Experiment,
+    FrequencyVariance,
+    chi2_quantile,
+    design_input,
+)
 from idmpc.design.realization import signal_record, validated_signal
 from idmpc.errors import IdmpcError, InputError, NumericalError
 from idmpc.io import write_signal
@@ -167,8 +176,6 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                                semantics=app.resolved_semantics, metric=app.metric)
         hcost = cost
         if checkpoint_dir is not None:  # Hessian batches resumable too
-            from idmpc.application.checkpoint import CheckpointedCost
-
             hpath = checkpoint_log(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
             hcost = CheckpointedCost(cost, hpath)
         phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
@@ -199,9 +206,6 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
         if cost is None:
             raise InputError("design.application_set 'boundary' needs a controller to simulate "
                              "(application.controller 'p' or 'mpc'), not a given hessian")
-        from idmpc.application.boundary import application_boundary
-        from idmpc.design import ApplicationScenarios
-
         t = time.perf_counter()
         phase(progress, f"application set: {s.design.boundary_directions} boundary rays of V_app = 1/γ …")
         boundary = application_boundary(cost, H, ex.gamma, n_directions=s.design.boundary_directions,
@@ -385,8 +389,6 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
     paths = [write_signal(out / "input.csv", result.signal.values,
                           Ts=getattr(result.model, "Ts", None))]
     if figures:
-        from idmpc import plotting
-
         try:
             if result.scenario.application.controller != "none":   # no application set to draw
                 paths.append(plotting.ellipses_figure(out / "ellipses.png", result))

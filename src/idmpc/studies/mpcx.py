@@ -13,12 +13,13 @@ from idmpc.application import ApplicationCost, central_difference_hessian
 from idmpc.control import MPCSettings
 from idmpc.control.excitation import requirement_for, sensitivity_system
 from idmpc.control.prediction import as_statespace
-from idmpc.design.problem import _gen_eig_max
+from idmpc.design.problem import generalized_eig_max
 from idmpc.parallel import parallel_map
 from idmpc.scenario.mpcx import MPCXScenario
 from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.signals import prbs
 from idmpc.sim.excitation_loop import run_excitation_loop
+from idmpc.status import Status
 from idmpc.studies.common import meets_alpha, phase
 from idmpc.studies.mpcx_plant import run_mpcx_plant
 
@@ -66,7 +67,7 @@ def _separate_experiment(s, truth, initial, R) -> dict:
         psi.append(C @ x)
         x = A @ x + B[:, 0] * ut
     P = np.array(psi)
-    amp = math.sqrt(_gen_eig_max(R, P.T @ P))             # information ∝ amplitude²
+    amp = math.sqrt(generalized_eig_max(R, P.T @ P))             # information ∝ amplitude²
     lo, hi = s.mpc.u_bounds
     (num, den), _ = truth.transfer_functions()
     u_op = s.operation.reference * float(np.sum(den) / np.sum(num))   # the set point's input
@@ -148,7 +149,7 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
                        "tracking_cost_first_window_without": first_window(off),
                        "infeasible_samples": on.excitation_infeasible},
         "separate_experiment": separate,
-        "status": "completed",
+        "status": Status.COMPLETED,
         "steps": o.steps,
     }
     if runs:

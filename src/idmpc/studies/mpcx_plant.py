@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from idmpc.application import central_difference_hessian
+from idmpc.application.plant_ad import ad_hessian
 from idmpc.application.plant_cost import PlantApplicationCost
 from idmpc.control.excitation import requirement_for, whitened
 from idmpc.control.plant_excitation import window_information
@@ -20,6 +22,7 @@ from idmpc.scenario.base import ScenarioError
 from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.signals import prbs
 from idmpc.sim.plant_excitation_loop import run_plant_excitation_loop
+from idmpc.status import Status
 from idmpc.studies.common import meets_alpha, phase, psd_part
 from idmpc.studies.mpc import build_controller as _controller
 
@@ -52,12 +55,8 @@ def _app_cost(s, model, settings):
 def _hessian(s, cost):
     a = s.application
     if a.hessian == "ad":
-        from idmpc.application.plant_ad import ad_hessian
-
         H = ad_hessian(cost).matrix
     else:
-        from idmpc.application import central_difference_hessian
-
         H = central_difference_hessian(cost, gamma=a.gamma).matrix
     H, _ = psd_part(H)
     if not np.any(H):
@@ -203,7 +202,7 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
                        "max_state_error": on.max_state_error, "max_state_error_without": off.max_state_error,
                        "step_ms_median": 1e3 * on.step_seconds},
         "separate_experiment": separate,
-        "status": "completed",
+        "status": Status.COMPLETED,
         "steps": op.steps,
     }
     if runs:

@@ -12,14 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc import _checks
+from idmpc import _checks, plotting
 from idmpc.application import central_difference_hessian
+from idmpc.application.plant_ad import ad_hessian
 from idmpc.application.plant_cost import PlantApplicationCost
 from idmpc.design import ApplicationEllipsoid, Experiment, chi2_quantile
 from idmpc.design.realization import signal_digest
-from idmpc.design.segments import design_segments, segment_dictionary
-from idmpc.errors import InputError
+from idmpc.design.segments import design_segments, reference_signal, segment_dictionary
+from idmpc.errors import IdmpcError, InputError
 from idmpc.io import atomic_write_text
+from idmpc.scenario.kinds import load_scenario
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.studies.common import checkpoint_log, phase, psd_part, write_result
 from idmpc.studies.mpc import build_controller as _controller
@@ -121,8 +123,6 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     """
     t0 = time.perf_counter()
     if not isinstance(scenario, PlantDesignScenario):
-        from idmpc.scenario.kinds import load_scenario
-
         scenario = load_scenario(scenario, overrides=overrides)
         if not isinstance(scenario, PlantDesignScenario):
             raise InputError("not a plant-design scenario: run it with design_experiment", field="kind")
@@ -151,8 +151,6 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
                                       richardson=s.hessian.method == "richardson", jobs=jobs)
     comparison = None
     if s.hessian.method == "ad":
-        from idmpc.application.plant_ad import ad_hessian
-
         phase(progress, "V''_app: automatic differentiation through the MPC's closed loop …")
         fd = hess
         hess = ad_hessian(cost)
@@ -257,8 +255,6 @@ def _empirical_prbs(s, model, cost, design, seed, jobs, progress, notes) -> dict
     if res.value is not None:
         # in the design's units: Σ over channels of the excitation power, and the applied input
         # power that excitation causes (the feedback's reaction included), on the first run's PRBS
-        from idmpc.design.segments import reference_signal
-
         w = reference_signal("prbs", ex.N, m, hold=hold, seed=0)
         _, _, ua = model.simulate(np.sqrt(res.value) * w, jacobian=True)
         info = {"excitation_power": res.value * m, "input_power": float(np.mean(np.sum(ua**2, axis=1))),
@@ -298,9 +294,6 @@ def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
                              for i, row in enumerate(u)]
     paths = [atomic_write_text(out / "input.csv", "\n".join(rows) + "\n")]
     if figures:
-        from idmpc import plotting
-        from idmpc.errors import IdmpcError
-
         try:
             paths.append(plotting.plant_experiment_figure(out / "experiment.png", result))
             paths.append(plotting.ellipses_figure(out / "ellipses.png", result))

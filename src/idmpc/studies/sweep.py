@@ -21,11 +21,12 @@ from idmpc import _interrupt
 from idmpc.design import InfeasibleDesignError
 from idmpc.errors import SolverError, UnstableClosedLoopError
 from idmpc.io import append_record, atomic_write_text, read_records, write_json
-from idmpc.plotting import _plt, _save
+from idmpc.plotting import pyplot, save_figure
 from idmpc.scenario.base import ScenarioError
 from idmpc.scenario.kinds import load_scenario, parse_scenario
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.schema import Scenario
+from idmpc.status import Status
 from idmpc.studies.design import design_experiment
 
 __all__ = ["sweep"]
@@ -46,10 +47,10 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
         sc = parse_scenario(scenario.to_dict(), overrides={**extra, **overrides})
         r = design_experiment(sc, runs=runs, jobs=jobs)
     except (InfeasibleDesignError, SolverError, UnstableClosedLoopError) as exc:
-        row.update(status="failed", error=str(exc), seconds=time.perf_counter() - t0)
+        row.update(status=Status.FAILED, error=str(exc), seconds=time.perf_counter() - t0)
         return row
     d, v = r.design, r.validation
-    row.update(status="ok", input_power=d.input_power, designed_power=d.designed_power,
+    row.update(status=Status.OK, input_power=d.input_power, designed_power=d.designed_power,
                white_noise_power=d.white_noise_power, power_ratio=d.power_ratio,
                active=d.active, seconds=time.perf_counter() - t0)
     if v is not None:
@@ -124,7 +125,7 @@ def _figures(out: Path, rows: list[dict], keys: list[str]) -> None:
     ok = [r for r in rows if r.get("status") == "ok"]
     if not ok:
         return
-    plt = _plt()
+    plt = pyplot()
     for axis_key, name in (("experiment.gamma", "power_vs_gamma.png"), ("experiment.N", "power_vs_N.png")):
         if axis_key not in keys:
             continue
@@ -144,7 +145,7 @@ def _figures(out: Path, rows: list[dict], keys: list[str]) -> None:
         ax.set_ylabel("power (solid: designed, dashed: white)")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        _save(fig, out / name)
+        save_figure(fig, out / name)
     if "experiment.alpha" in keys and any(r.get("fraction_app_ok") is not None for r in ok):
         fig, ax = plt.subplots(figsize=(5.2, 4.0))
         rs = sorted((r for r in ok if r.get("fraction_app_ok") is not None),
@@ -158,4 +159,4 @@ def _figures(out: Path, rows: list[dict], keys: list[str]) -> None:
         ax.set_ylabel("validated fraction")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        _save(fig, out / "fraction_vs_alpha.png")
+        save_figure(fig, out / "fraction_vs_alpha.png")

@@ -18,7 +18,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.identification.fit import identify
-from idmpc.identification.plant import PlantModel
+from idmpc.identification.plant import PlantModel, identify_plant
 from idmpc.io import append_record, read_records
 from idmpc.parallel import parallel_map
 
@@ -65,8 +65,6 @@ def identify_run(model, y, u, skip: int):
     identification fails."""
     try:
         if is_plant_model(model):
-            from idmpc.identification.plant import identify_plant
-
             return identify_plant(model, u, y, n_starts=0)
         if getattr(model, "is_linear_regression", False):
             return identify(model, y, u, skip=skip, allow_singular=True,
