@@ -258,7 +258,7 @@ def pendulum():
 @pytest.mark.parametrize("plant_name", ["reaction_wheel_pendulum", "two_link_arm", "cart_pole"])
 def test_generated_derivatives_equal_casadi(plant_name):
     from idmpc.nmpc.discretize import Linearizer
-    from idmpc.nmpc.kernel import load_kernel
+    from idmpc.nmpc.kernel_cache import load_kernel
     from idmpc.plants import get_plant
 
     plant = get_plant(plant_name)
@@ -543,7 +543,7 @@ def test_parameter_sets_of_one_plant_share_one_compiled_kernel():
     """Plant parameters are run-time values: a second parameter set loads no new module,
     and its closed loop is the OSQP engine's with those parameters (the same problem)."""
     from idmpc.nmpc import SLMPC, KernelMPC, NMPCSettings
-    from idmpc.nmpc import kernel as K
+    from idmpc.nmpc import kernel_cache as K
     from idmpc.plants import get_plant
 
     plant = get_plant("reaction_wheel_pendulum")

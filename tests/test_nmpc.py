@@ -251,7 +251,7 @@ def test_the_compiled_lti_check_is_the_casadi_rollout():
     """The kernel's compiled rollout (the plant's generated RK4 map) and CasADi's give the
     same deviation of a plan from the nonlinear model (1e-10)."""
     from idmpc._jit import numba_available
-    from idmpc.nmpc.kernel import load_kernel
+    from idmpc.nmpc.kernel_cache import load_kernel
     from idmpc.nmpc.lti import LTIMonitor
 
     if not numba_available():

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from idmpc.design import ApplicationEllipsoid, Experiment
-from idmpc.design.segments import design_segments, least_reference_power, segment_dictionary
+from idmpc.design.segment_dictionary import segment_dictionary
+from idmpc.design.segments import design_segments, least_reference_power
 from idmpc.identification.plant import PlantModel, lqr_feedback, plant_information
 from idmpc.models import dc_motor
 from idmpc.models.dcmotor import DCMotorParameters

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from idmpc.control.excitation import whitened
+from idmpc.control.excitation_plan import whitened
 from idmpc.control.plant_excitation import PlantExcitationMPC, window_information
 from idmpc.errors import InputError
 
@@ -177,7 +177,7 @@ def test_mpcx_nonlinear_monte_carlo_meets_alpha():
     from idmpc.studies.mpcx import run_mpcx
 
     r = run_mpcx(load("mpcx-nonlinear"), jobs=2)
-    v = r["validation"]
+    v = r.summary["validation"]
     floor = 0.95 - 3 * np.sqrt(0.95 * 0.05 / v["runs"])
     assert v["fraction_ok_by_sample"]["600"] >= floor and v["fraction_ok_at_end"] >= floor
     assert v["samples_to_alpha"] is not None and v["samples_to_alpha"] <= 600

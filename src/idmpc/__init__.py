@@ -121,7 +121,7 @@ _EXPORTS = {
     'PlantApplicationCost': 'idmpc.application.plant_cost',
     'ad_hessian': 'idmpc.application.plant_ad',
     'lqr_feedback': 'idmpc.identification.plant',
-    'segment_dictionary': 'idmpc.design.segments',
+    'segment_dictionary': 'idmpc.design.segment_dictionary',
     'design_segments': 'idmpc.design.segments',
     'design_plant_experiment': 'idmpc.studies.plant_design',
     'ExcitationMPC': 'idmpc.control.excitation',

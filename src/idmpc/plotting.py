@@ -14,6 +14,19 @@ __all__ = ["ellipses_figure", "hessian_figure", "spectrum_figure"]
 
 
 def save_figure(fig, path):
+    """Write ``fig`` to ``path`` atomically (PNG, or SVG by the suffix) and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+    path : path
+        The file.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
@@ -24,6 +37,12 @@ def save_figure(fig, path):
 
 
 def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (loaded on first use).
+
+    Returns
+    -------
+    module
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -74,6 +74,22 @@ class HessianEstimate:
 
 
 def evaluate_batch(cost, points: np.ndarray, jobs: int) -> np.ndarray:
+    """V_app at each row of ``points``: the cost's own batch evaluation where it has one, else
+    the parallel map.
+
+    Parameters
+    ----------
+    cost : callable
+        θ ↦ V_app(θ) (an ApplicationCost, or any picklable function).
+    points : ndarray, shape (n, d)
+        Parameter vectors.
+    jobs : int or dask client
+        Workers of the parallel map.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
     if hasattr(cost, "evaluate_many"):
         return cost.evaluate_many(points, jobs=jobs)
     return np.array(parallel_map(cost, list(points), jobs=jobs), dtype=float)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from idmpc.errors import InputError
-from idmpc.nmpc.kernel import cache_dir, clear_kernel_cache, kernel_cache_entries
+from idmpc.nmpc.kernel_cache import cache_dir, clear_kernel_cache, kernel_cache_entries
 
 
 def run(args) -> int:

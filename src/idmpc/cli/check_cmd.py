@@ -1,5 +1,5 @@
 """``idmpc check --estimate RESULT --scenario SCENARIO``: is the identified model good enough
-for the design's application? (:mod:`idmpc.application.check`)"""
+for the design's application? (:mod:`idmpc.validation.check`, :mod:`idmpc.studies.check`)"""
 
 from __future__ import annotations
 

@@ -100,8 +100,8 @@ def _run_mpcx(args, sc, overrides, t0) -> int:
     nonlinear = isinstance(sc, MPCXPlantScenario)
     out = Path(args.out or f"results/{sc.name}")
     with RunFolder(out) as folder:
-        res = run_mpcx(sc, progress=True, jobs=jobs)
-        on, off = res.pop("_runs")
+        result = run_mpcx(sc, progress=True, jobs=jobs)
+        res, on, off = result.to_dict(), result.with_excitation, result.without_excitation
         res["provenance"] = provenance(overrides=overrides, seed=sc.seed, steps=sc.operation.steps)
         if nonlinear:
             plant = sc.build_plant()

@@ -41,7 +41,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc._jit import casadi_jit_options
-from idmpc.control.excitation import plan_with_requirement, solve_with_cuts, whitened
+from idmpc.control.excitation_plan import plan_with_requirement, solve_with_cuts, whitened
 from idmpc.errors import InputError, UnsupportedError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.nmpc.problem import beyond_condensed, linear_stage, mpc_problem
@@ -178,7 +178,22 @@ def window_information(model, x, u) -> np.ndarray:
 
 
 def predictor_input(model, X, U) -> np.ndarray:
-    """r_t = u_t + K (x_t − x_op): the stabilized predictor's input from the data."""
+    """r_t = u_t + K (x_t − x_op): the stabilized predictor's input from the data.
+
+    Parameters
+    ----------
+    model : PlantModel
+        Its ``feedback`` (K, x_op), or None (then r = u).
+    X : ndarray, shape (N, n)
+        States.
+    U : ndarray, shape (N, m)
+        Applied inputs.
+
+    Returns
+    -------
+    ndarray, shape (N, m)
+    """
+
     if model.feedback is None:
         return U
     K, xop = model.feedback

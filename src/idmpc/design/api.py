@@ -51,6 +51,20 @@ def _spectrum(family, c):
 
 
 def constraint_slack(kind_tuple) -> float | None:
+    """The slack of one constraint group at the solution (≥ 0 when it holds; small: active).
+
+    Parameters
+    ----------
+    kind_tuple : tuple
+        What the constraint's slack function returns: ``("lmi", lhs, rhs)`` (λ_min of
+        lhs − rhs, relative), ``("vec", lhs, rhs)`` (min of lhs − rhs, relative),
+        ``("power", P, lower, upper)`` or ``("variance", I, dG, scale)``.
+
+    Returns
+    -------
+    float or None
+        None where the solution has no value.
+    """
     kind = kind_tuple[0]
     if kind == "lmi":
         _, lhs, rhs = kind_tuple

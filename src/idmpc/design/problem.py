@@ -77,7 +77,21 @@ class Experiment:
 
 
 def generalized_eig_max(A: np.ndarray, B: np.ndarray) -> float:
-    """max λ with A v = λ B v (B PSD, possibly singular): the least s with s B ⪰ A."""
+    """max λ with A v = λ B v (B PSD, possibly singular): the least s with s B ⪰ A.
+
+    Parameters
+    ----------
+    A : ndarray, shape (d, d)
+        Symmetric.
+    B : ndarray, shape (d, d)
+        Symmetric PSD.
+
+    Returns
+    -------
+    float
+        ≥ 0; inf where A is positive outside the range of B.
+    """
+
     w, V = np.linalg.eigh(0.5 * (B + B.T))
     keep = w > 1e-12 * max(w.max(), 1e-300)
     if not np.any(keep):

@@ -78,7 +78,26 @@ def _half_grid(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def converged_integral(integrand, *, rtol: float, what: str) -> np.ndarray:
-    """(1/2π)∫ integrand(ω) dω for an even, periodic, array-valued integrand."""
+    """(1/2π)∫ integrand(ω) dω for an even, periodic, array-valued integrand.
+
+    The trapezoidal rule on a doubling grid (spectrally accurate for periodic integrands),
+    until two successive grids agree to ``rtol``.
+
+    Parameters
+    ----------
+    integrand : callable
+        ω (ndarray, shape (n,)) ↦ values, shape (n, …).
+    rtol : float
+        Relative tolerance between successive grids.
+    what : str
+        The quantity, for the error message when it does not converge.
+
+    Returns
+    -------
+    ndarray
+        The integral, the shape of one integrand value.
+    """
+
     n = _N_START
     prev = None
     while True:

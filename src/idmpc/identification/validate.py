@@ -348,6 +348,17 @@ def order_selection(structures, data, validation=None, *, criterion: str | None 
 
 
 def channel_label(model) -> str:
+    """A model's short label for figures and tables, e.g. ``oe(nb=2, nf=2, nk=1)``.
+
+    Parameters
+    ----------
+    model : model
+        An idmpc model.
+
+    Returns
+    -------
+    str
+    """
     orders = getattr(model, "orders", None)
     if orders is None:
         return getattr(model, "structure", type(model).__name__)

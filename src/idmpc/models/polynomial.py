@@ -164,11 +164,11 @@ class PolynomialModel:
         return dataclasses.replace(self, theta=theta)
 
     def to_scipy(self, which: str = "G"):
-        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`)."""
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
-        """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
+        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`)."""
         return to_control(self, which, form=form)
 
     # ----------------------------------------------------------- transfer fns

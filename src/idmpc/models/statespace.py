@@ -28,6 +28,17 @@ __all__ = ["StateSpaceModel", "simulate_statespace", "zoh"]
 
 
 def ss_arrays(A, B, C, D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) checked and converted: finite float arrays of consistent sizes (SISO).
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        The state-space matrices (n × n, n × 1, 1 × n, 1 × 1).
+
+    Returns
+    -------
+    tuple of ndarray
+    """
     A = _checks.matrix(A, "A")
     n = A.shape[0]
     if A.shape != (n, n):
@@ -102,11 +113,11 @@ class StateSpaceModel:
         return (num[0], den), (numh[0], denh)
 
     def to_scipy(self, which: str = "G"):
-        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.interop.to_scipy`)."""
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`)."""
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
-        """G (or H) as a python-control system (see :func:`idmpc.models.interop.to_control`)."""
+        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`)."""
         return to_control(self, which, form=form)
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
@@ -138,7 +149,19 @@ class StateSpaceModel:
 
 
 def resolvent(A: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """(zI − A)⁻¹ for each z, shape (n_z, n, n)."""
+    """(zI − A)⁻¹ for each z.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    z : ndarray, shape (n_z,)
+        Complex points (e^{iω} for a frequency response).
+
+    Returns
+    -------
+    ndarray, shape (n_z, n, n)
+    """
+
     n = A.shape[0]
     return np.linalg.inv(z[:, None, None] * np.eye(n) - A)
 

@@ -25,7 +25,7 @@ def out(X, k, Y, J, P):  # stand-in: the plant's output map and Jacobian at stag
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
 
 
-def _views(fb, ib, T):  # stand-in: replaced by the generated unpacking (kernel.STEP_LAYOUT)
+def _views(fb, ib, T):  # stand-in: replaced by the generated unpacking (kernel_cache.STEP_LAYOUT)
     raise NotImplementedError
 
 
@@ -40,7 +40,7 @@ STEP_BAD_STATE = 5
 
 
 @njit
-def _wrap_angle(a):  # idmpc.nmpc.slmpc.wrap_angle for one float, compiled in
+def _wrap_angle(a):  # idmpc.nmpc.settings.wrap_angle for one float, compiled in
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -93,6 +93,9 @@ def stage_weights(Q, M, R, Qx, Ru, wd2, Sx, PT, n):
 @njit
 def ekf_update(fb, idx, u, y, predict, Ts, npar):
     """One extended-Kalman-filter sample, compiled (:mod:`idmpc.nmpc.estimate`).
+
+    One straight-line compiled algorithm, kept whole: numba inlines nothing across calls
+    in its loops, and its stages read in the order of the mathematics.
 
     fb: one float buffer (a numba call pays per array argument) holding, in order, x (n),
     P (n, n), sv2 (ny), W (n, n), par (npar), the linearization's scratch X (1, n),

@@ -43,7 +43,7 @@ from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
 from idmpc.nmpc.discretize import Linearizer
-from idmpc.nmpc.kernel import compiled_module, load_kernel
+from idmpc.nmpc.kernel_cache import compiled_module, load_kernel
 from idmpc.plants import Plant
 
 __all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices"]

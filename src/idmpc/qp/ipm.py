@@ -420,6 +420,9 @@ def solve_lq_ipm(x0, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug, soft, rho1, rho2, x
                  max_iter, tol, warm=0.0, shift=0):
     """Solve the constrained LQ problem (module docstring) from the inputs ``u`` given.
 
+    One straight-line compiled algorithm, kept whole: numba inlines nothing across calls
+    in its loops, and its stages read in the order of the mathematics.
+
     Parameters
     ----------
     x0 : (nx,)

@@ -149,6 +149,9 @@ def _fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
 def lq_backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
     """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure.
 
+    One straight-line compiled algorithm, kept whole: numba inlines nothing across calls
+    in its loops, and its stages read in the order of the mathematics.
+
     Per stage, with H the stage-plus-cost-to-go Hessian in (x, u): the fixed inputs
     u_F = K_F x + k_F are substituted (K_F is zero but for AFFINE rows, e_{iu+a}), then the
     free ones minimized by the Cholesky factor L of H_ff: with Z = L⁻¹ r_x and z = L⁻¹ r_k,
@@ -464,6 +467,9 @@ def _wrong_sign(mu, hjj, ukj):
 def solve_lq(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws, max_iter, pdas_passes):
     """Solve the LQ problem of the module docstring (in place).
 
+    One straight-line compiled algorithm, kept whole: numba inlines nothing across calls
+    in its loops, and its stages read in the order of the mathematics.
+
     Parameters
     ----------
     x0 : (nx,)  A : (T, nx, nx)  B : (T, nx, m)  c : (T, nx)
@@ -778,6 +784,9 @@ def _line_search(x, u, xt, ut, uh, xh, Q, M, R, q, r, xlo, xhi, wpen, Qd0, q0):
 def solve_lq_penalized(x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, u, x, Wb, Wr, ws, max_iter,
                        pdas_passes, xlo, xhi, wpen, region, Qd0, q0, ut, xt, max_outer):
     """:func:`solve_lq` with soft state bounds: + Σ_{k=1…T} Σ_i w_i dist(x_ki, [xlo_i, xhi_i])².
+
+    One straight-line compiled algorithm, kept whole: numba inlines nothing across calls
+    in its loops, and its stages read in the order of the mathematics.
 
     The penalty is convex, piecewise quadratic and C¹, so a damped Newton method on its
     pieces solves the problem exactly: fix the piece of every (k, i) (region: below,

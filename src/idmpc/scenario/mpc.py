@@ -296,7 +296,20 @@ class MPCScenario:
 
 def library_fail(exc, m=None):
     """A library error about an MPC setting, reported under its scenario field mpc.<field>
-    (the terminal weight under mpc.P where the file gave that matrix)."""
+    (the terminal weight under mpc.P where the file gave that matrix).
+
+    Parameters
+    ----------
+    exc : Exception
+        The library's error (its ``field`` names the setting).
+    m : MPCSpec, optional
+        The scenario's [mpc] table.
+
+    Raises
+    ------
+    ScenarioError
+        Always.
+    """
     f, msg = getattr(exc, "field", None), str(exc)
     if f == "terminal" and m is not None and m.P is not None:
         f, msg = "P", msg.replace("terminal", "P", 1)
@@ -322,7 +335,19 @@ class Ref:
 
 
 def general_constraints(m, plant):
-    """(C, D, lower, upper) of the [mpc] table's general constraints, or None."""
+    """(C, D, lower, upper) of the [mpc] table's general constraints, or None.
+
+    Parameters
+    ----------
+    m : MPCSpec
+        The [mpc] table.
+    plant : Plant
+        The plant (the sizes of a missing C or D).
+
+    Returns
+    -------
+    tuple or None
+    """
     if m.C is None and m.D is None:
         return None
     rows = len(m.C if m.C is not None else m.D)
@@ -339,7 +364,19 @@ def general_constraints(m, plant):
 
 def output_bounds(m, plant):
     """(lower, upper) of the plant's outputs from mpc.output_lower/upper (±inf where one
-    side is not given), or None."""
+    side is not given), or None.
+
+    Parameters
+    ----------
+    m : MPCSpec
+        The [mpc] table.
+    plant : Plant
+        The plant.
+
+    Returns
+    -------
+    tuple of ndarray or None
+    """
     if m.output_lower is None and m.output_upper is None:
         return None
     ny = len(m.output_lower if m.output_lower is not None else m.output_upper)
@@ -348,7 +385,21 @@ def output_bounds(m, plant):
 
 
 def matrix_rows(rows, name: str, *, diagonal: bool = True) -> np.ndarray:
-    """A matrix written as rows in a scenario (``diagonal``: a single row is the diagonal)."""
+    """A matrix written as rows in a scenario (``diagonal``: a single row is the diagonal).
+
+    Parameters
+    ----------
+    rows : list of list of float
+        The rows.
+    name : str
+        The field (mpc.<name>) in error messages.
+    diagonal : bool
+        Whether a single row is the diagonal.
+
+    Returns
+    -------
+    ndarray
+    """
     if diagonal and len(rows) == 1:
         return np.asarray(rows[0], float)
     lengths = {len(r) for r in rows}

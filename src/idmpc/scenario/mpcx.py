@@ -4,7 +4,7 @@ A scenario names the true output-error system ([model]), the MPC's first, wrong 
 ([initial]), the application whose accuracy the re-identified model must reach
 ([application]: a linear MPC tracking a reference, γ, α, the margin κ), the excitation MPC
 ([mpc]: horizon, window, bounds, re-identification period) and the operation ([operation]:
-the set point, the samples, the warm-up). :func:`run_mpcx` runs
+the set point, the samples, the warm-up). :func:`idmpc.studies.mpcx.run_mpcx` runs
 
 * the loop with excitation and, with the same noise, without it (the excitation's cost);
 * a separate experiment instead: the plant taken off its set point for one window and

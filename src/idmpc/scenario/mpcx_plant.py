@@ -7,7 +7,7 @@ wrong θ̂ ([initial]), the accuracy the application needs ([application]: γ, �
 how V''_app is computed), the excitation ([excitation]: the information window, the
 re-identification period, the stabilizing feedback of the predictor that re-identifies the
 plant in operation), the operation ([operation]: the start, the samples, the warm-up) and the
-Monte Carlo ([validation]). :func:`run_mpcx_plant` runs
+Monte Carlo ([validation]). :func:`idmpc.studies.mpcx_plant.run_mpcx_plant` runs
 
 * V''_app of the plant's MPC at the first model θ̂₀ (by automatic differentiation through its
   closed loop) and the requirement R = κ γ χ²_α/2 · V''_app in units of the measurements'

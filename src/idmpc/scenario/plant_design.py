@@ -4,7 +4,7 @@ The scenario names a built-in plant, its MPC and task exactly as an MPC scenario
 ([plant], [task], [mpc]), the free physical parameters and what is measured ([model]), the
 experiment ([experiment]: N, α, γ, the operating point and the stabilizing feedback of a
 closed-loop experiment), the segment dictionary ([design]) and the Monte Carlo ([validation]).
-:func:`design_plant_experiment` runs
+:func:`idmpc.studies.plant_design.design_plant_experiment` runs
 
 V''_app of the plant's MPC (central differences of the compiled closed loop) → the segment
 design SDP (:mod:`idmpc.design.segments`) → the realized experiment, checked exactly →

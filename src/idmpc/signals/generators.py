@@ -38,6 +38,16 @@ PRBS_TAPS: dict[int, tuple[int, ...]] = {
 
 
 def seed_int(seed) -> int | None:
+    """``seed`` as an int where it is one (recorded in a signal's provenance), else None.
+
+    Parameters
+    ----------
+    seed : int, Generator, SeedSequence or None
+
+    Returns
+    -------
+    int or None
+    """
     return int(seed) if isinstance(seed, int | np.integer) else None
 
 

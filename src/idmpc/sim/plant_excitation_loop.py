@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
-from idmpc.control.excitation import whitened
+from idmpc.control.excitation_plan import whitened
 from idmpc.control.plant_excitation import PlantExcitationMPC, predictor_input, window_information
 from idmpc.errors import DivergenceError, IdentifiabilityError, InputError, SolverError
 from idmpc.identification.plant import identify_plant

@@ -7,16 +7,31 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from idmpc import _checks
 from idmpc.application import central_difference_hessian, ellipsoid_hessian, quadratic_fit_hessian
+from idmpc.errors import InputError
 from idmpc.io import append_record, write_json
 from idmpc.report import write_report
 from idmpc.scenario.base import ScenarioError
 
-__all__ = ["as_ran", "checkpoint_log", "meets_alpha", "phase", "psd_part", "scenario_hessian", "write_result"]
+__all__ = [
+    "MPCXResult",
+    "as_ran",
+    "checkpoint_log",
+    "meets_alpha",
+    "phase",
+    "psd_part",
+    "scenario_hessian",
+    "seed_and_runs",
+    "validation_bar",
+    "write_result",
+]
 
 
 def as_ran(scenario: dict, seed, runs) -> dict:
@@ -42,10 +57,16 @@ def scenario_hessian(scenario, cost, jobs):
 
 
 def phase(progress: bool, text: str) -> None:
-    """One line on stderr as a long phase starts (``progress`` on): a run is never silent."""
-    if progress:
-        import sys
+    """One line on stderr as a long phase starts (``progress`` on): a run is never silent.
 
+    Parameters
+    ----------
+    progress : bool
+        Whether to print.
+    text : str
+        The phase.
+    """
+    if progress:
         print(f"  {text}", file=sys.stderr, flush=True)
 
 
@@ -95,3 +116,72 @@ def meets_alpha(fraction: float, alpha: float, runs: int) -> bool:
     """A Monte Carlo fraction is consistent with a probability ≥ α: at least α minus three
     binomial standard errors at α (the observed fraction's own error would excuse a low one)."""
     return bool(fraction >= alpha - 3 * math.sqrt(alpha * (1 - alpha) / runs))
+
+
+def validation_bar(progress: bool, runs: int):
+    """A progress bar over a Monte Carlo's chunks of 25 runs (None without ``progress``): with
+    an ETA on a terminal, plain lines every ~10 % otherwise.
+
+    Parameters
+    ----------
+    progress : bool
+        Whether to show it.
+    runs : int
+        The Monte Carlo's runs.
+
+    Returns
+    -------
+    tqdm or None
+    """
+    if not progress:
+        return None
+    from tqdm import tqdm  # lazy: only a run with progress shows a bar
+
+    tty = sys.stderr.isatty()
+    return tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk",
+                mininterval=0.5 if tty else 30.0, ascii=not tty)
+
+
+def seed_and_runs(scenario, seed, runs) -> tuple[int, int]:
+    """The root seed and Monte Carlo size that run: the scenario's unless overridden (checked).
+
+    Parameters
+    ----------
+    scenario : object
+        A design scenario (its ``seed`` and ``validation.runs``).
+    seed : int or None
+        An override of the seed.
+    runs : int or None
+        An override of the runs: 0 (no validation) or ≥ 2.
+
+    Returns
+    -------
+    seed, runs : int
+    """
+    seed = scenario.seed if seed is None else _checks.seed(seed, "seed")
+    runs = scenario.validation.runs if runs is None else runs
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0 or runs == 1:
+        raise InputError(f"runs must be 0 (no validation) or an integer ≥ 2, got {runs!r}", field="runs")
+    return seed, runs
+
+
+@dataclass(frozen=True, eq=False)
+class MPCXResult:
+    """An MPC-with-excitation scenario, run (a linear plant or a nonlinear one).
+
+    Attributes
+    ----------
+    summary : dict
+        result.json's numbers (JSON-ready).
+    with_excitation, without_excitation : object
+        The loops' runs with the same noise (ExcitationRun or PlantExcitationRun), for the
+        trajectory file and the figures.
+    """
+
+    summary: dict
+    with_excitation: object
+    without_excitation: object
+
+    def to_dict(self) -> dict:
+        """result.json's content (a copy of :attr:`summary`)."""
+        return dict(self.summary)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc import _checks, plotting
+from idmpc import plotting
 from idmpc.application import ApplicationCost
 from idmpc.application.boundary import application_boundary
 from idmpc.application.checkpoint import CheckpointedCost
@@ -34,7 +34,16 @@ from idmpc.io import write_signal
 from idmpc.scenario.kinds import load_scenario
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.schema import Scenario
-from idmpc.studies.common import as_ran, checkpoint_log, phase, psd_part, scenario_hessian, write_result
+from idmpc.studies.common import (
+    as_ran,
+    checkpoint_log,
+    phase,
+    psd_part,
+    scenario_hessian,
+    seed_and_runs,
+    validation_bar,
+    write_result,
+)
 from idmpc.studies.plant_design import PlantDesignResult, design_plant_experiment, write_plant_outputs
 from idmpc.validation import validate_design
 from idmpc.validation.power import least_power_for_alpha
@@ -49,7 +58,7 @@ class ExperimentDesign:
     scenario: object
     model: object
     cost: object | None
-    hessian: object           # HessianEstimate, or a matrix given by the scenario
+    hessian: object           # HessianEstimate, or None (a matrix given by the scenario, or none)
     hessian_matrix: np.ndarray
     design: object            # DesignResult
     signal: object            # Signal of length N
@@ -114,7 +123,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     """Run the whole pipeline for ``scenario`` (a Scenario, a TOML path or a built-in name).
 
     A ``kind = "plant-design"`` scenario (a nonlinear plant under its own MPC) runs
-    :func:`~idmpc.scenario.plant_design.design_plant_experiment` and returns its result.
+    :func:`~idmpc.studies.plant_design.design_plant_experiment` and returns its result.
 
     Parameters
     ----------
@@ -144,53 +153,16 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     if isinstance(scenario, PlantDesignScenario):   # a nonlinear plant under its own MPC
         return design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=progress,
                                        checkpoint_dir=checkpoint_dir, resume=resume)
-    seed = scenario.seed if seed is None else _checks.seed(seed, "seed")
-    runs = scenario.validation.runs if runs is None else runs
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0 or runs == 1:
-        raise InputError(f"runs must be 0 (no validation) or an integer ≥ 2, got {runs!r}", field="runs")
-    s = scenario
-    timing = {}
-    notes = []
+    seed, runs = seed_and_runs(scenario, seed, runs)
+    s, timing, notes = scenario, {}, []
     # the validation log is checked before any work: a refused --resume must not cost a design
     checkpoint = checkpoint_log(checkpoint_dir, s, runs, seed, resume) if runs else None
     model = s.model.build()
     lam = s.model.lambda0
     app = s.application
-    cost = None
     t = time.perf_counter()
-    if app.controller == "none":   # no application: only the design's own constraints
-        H = np.zeros((model.n_params, model.n_params))
-        hess = None
-    elif app.controller == "hessian":
-        H = np.array(app.hessian, dtype=float)
-        if H.shape != (model.n_params, model.n_params):
-            raise InputError(f"application.hessian must be {model.n_params}×{model.n_params} for "
-                             f"this model, got {H.shape}")
-        try:  # a given matrix must be PSD (only estimates are projected)
-            ApplicationEllipsoid(H, s.experiment.gamma, s.experiment.alpha, s.experiment.dof)
-        except ValueError as exc:
-            raise InputError(f"application.hessian: {exc}") from exc
-        hess = None
-    else:
-        cost = ApplicationCost(model, app.controller_spec(), app.reference.signal(),
-                               semantics=app.resolved_semantics, metric=app.metric)
-        hcost = cost
-        if checkpoint_dir is not None:  # Hessian batches resumable too
-            hpath = checkpoint_log(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
-            hcost = CheckpointedCost(cost, hpath)
-        phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
-               "closed-loop simulation …")
-        hess = scenario_hessian(s, hcost, jobs)
-        H = hess.matrix
-    H, min_eig = psd_part(H)
-    if cost is not None and not np.any(H) and not s.design.constraints:
-        raise NumericalError("V''_app: the estimated Hessian is zero — the application's cost does not "
-                             "change with θ at the probed steps, so no experiment is needed; check the "
-                             "application (reference, horizon, weights) or raise hessian.level",
-                             field="hessian")
-    if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
-        notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected "
-                     "onto the PSD cone")
+    cost, hess, H = _application_hessian(s, model, runs, seed, jobs, progress, checkpoint_dir, resume,
+                                         notes)
     timing["hessian_seconds"] = time.perf_counter() - t
     ex = s.experiment
     controller = LinearFeedback(ex.controller_num, ex.controller_den) if ex.loop == "closed" else None
@@ -198,83 +170,20 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     family = s.design.build_family(ex.N)
     # without an application the quantile is that of E_SI itself (all d directions)
     q, k = chi2_quantile(ex.alpha, ex.dof if app.controller != "none" else "full", H)
-    app_cons = []
-    if app.controller != "none" and s.design.application_set in ("ellipsoid", "both"):
-        app_cons.append(ApplicationEllipsoid(H, ex.gamma, ex.alpha, ex.dof))
-    boundary = None
-    if s.design.application_set in ("boundary", "both"):
-        if cost is None:
-            raise InputError("design.application_set 'boundary' needs a controller to simulate "
-                             "(application.controller 'p' or 'mpc'), not a given hessian")
-        t = time.perf_counter()
-        phase(progress, f"application set: {s.design.boundary_directions} boundary rays of V_app = 1/γ …")
-        boundary = application_boundary(cost, H, ex.gamma, n_directions=s.design.boundary_directions,
-                                        seed=np.random.SeedSequence([seed, 1]), jobs=jobs)
-        timing["boundary_seconds"] = time.perf_counter() - t
-        if boundary.deltas.shape[0]:
-            app_cons.append(ApplicationScenarios(boundary.deltas,
-                                                 np.full(boundary.deltas.shape[0], 1.0 / ex.gamma),
-                                                 ex.gamma, ex.alpha, ex.dof, rank=k))
-        notes.append(f"application set from {boundary.deltas.shape[0]} boundary points of the true "
-                     f"V_app = 1/γ ({boundary.evaluations} evaluations; {boundary.missed} rays never "
-                     "left the set)")
+    app_cons, boundary = _application_set(s, cost, H, k, seed, jobs, progress, timing, notes)
     extra = [c.build() for c in s.design.constraints]
     t = time.perf_counter()
     phase(progress, f"design SDP: {s.design.family} family …")
     design = design_input(model, experiment, family, [*app_cons, *extra], objective=s.design.objective,
                           power_budget=s.design.power_budget)
     timing["design_seconds"] = time.perf_counter() - t
-    val_seed = np.random.SeedSequence(seed).spawn(2)[1]  # the first child draws the signal
     signal = validated_signal(design.family, design.parameters, ex.N, frequencies=design.frequencies,
                               period=design.period, method=s.design.realization, root_seed=seed)
     if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
         notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
                      f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
-    validation = None
-    if runs:
-        t = time.perf_counter()
-        bar = None
-        if progress:
-            import sys
-
-            from tqdm import tqdm
-
-            # a bar with ETA on a terminal; plain lines every ~10 % otherwise
-            bar = tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk",
-                       mininterval=0.5 if sys.stderr.isatty() else 30.0, ascii=not sys.stderr.isatty())
-        try:
-            validation = validate_design(
-                model, lam, signal.values, hessian=H, information=design.information,
-                gamma=ex.gamma, r2=q, runs=runs, cost=cost, seed=val_seed, jobs=jobs,
-                progress=None if bar is None else bar.update, controller=controller,
-                checkpoint=checkpoint)
-        finally:
-            if bar is not None:
-                bar.close()
-        timing["validation_seconds"] = time.perf_counter() - t
-        if validation.min_rank < model.n_params:
-            notes.append(f"singular design: the input excites rank {validation.min_rank} of "
-                         f"{model.n_params} parameter directions; identification returned the "
-                         "minimum-norm deviation from θ₀ in the unexcited ones")
-    sweep = None
-    if validation is not None:
-        si, se_si = validation.fraction_in_si_ellipsoid, validation.stderr["fraction_in_si_ellipsoid"]
-        if si < ex.alpha - 3 * se_si:
-            text = (f"θ̂ lies in the identification ellipsoid E_SI in {si:.3f} ± {se_si:.3f} of the "
-                    f"runs, more than 3 standard errors below α = {ex.alpha}: the asymptotic covariance "
-                    f"λ₀ (N I)⁻¹ is optimistic at N = {ex.N} and this power")
-            if s.validation.sweep_runs:
-                t = time.perf_counter()
-                phase(progress, "E_SI coverage short: the same design at 2N, 4N, 8N "
-                       f"({s.validation.sweep_runs} runs each) …")
-                sweep = _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs)
-                timing["coverage_sweep_seconds"] = time.perf_counter() - t
-                found = sweep["restoring_N"]
-                tried = ", ".join(f"N = {p['N']}: {p['fraction_in_si_ellipsoid']:.3f} ± {p['stderr']:.3f}"
-                                  for p in sweep["points"])
-                text += (f"; the same design restores it at N = {found} ({tried})" if found else
-                         f"; a sweep to N = {sweep['points'][-1]['N']} did not restore it ({tried})")
-            notes.append(text)
+    validation, sweep = _validate(s, model, design, signal, H, q, cost, controller, runs, seed, jobs,
+                                  progress, checkpoint, timing, notes)
     checks = _check_variance_bounds(model, extra, validation, notes) if validation is not None else {}
     empirical = {}
     if validation is not None and app.controller != "none" and s.validation.power_runs:
@@ -283,7 +192,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                                       notes, validation)
         timing["empirical_power_seconds"] = time.perf_counter() - t
     timing["total_seconds"] = time.perf_counter() - t0
-    return ExperimentDesign(s, model, cost, hess if hess is not None else "given", H, design,
+    return ExperimentDesign(s, model, cost, hess, H, design,
                             signal, validation, q, k, timing, notes, seed=seed, runs=runs,
                             constraint_checks=checks, empirical_power=empirical, coverage_sweep=sweep,
                             boundary_points=None if boundary is None else boundary.deltas)
@@ -399,3 +308,117 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
         except IdmpcError as exc:  # a figure must not lose the numbers
             result.notes.append(f"figure skipped: {exc}")
     return write_result(result, out, paths, provenance)
+
+
+def _application_hessian(s, model, runs, seed, jobs, progress, checkpoint_dir, resume, notes):
+    """The application's cost, its Hessian estimate (None when the scenario gives the matrix or
+    has no application) and V''_app's PSD part."""
+    app = s.application
+    cost = None
+    if app.controller == "none":   # no application: only the design's own constraints
+        H = np.zeros((model.n_params, model.n_params))
+        hess = None
+    elif app.controller == "hessian":
+        H = np.array(app.hessian, dtype=float)
+        if H.shape != (model.n_params, model.n_params):
+            raise InputError(f"application.hessian must be {model.n_params}×{model.n_params} for "
+                             f"this model, got {H.shape}")
+        try:  # a given matrix must be PSD (only estimates are projected)
+            ApplicationEllipsoid(H, s.experiment.gamma, s.experiment.alpha, s.experiment.dof)
+        except ValueError as exc:
+            raise InputError(f"application.hessian: {exc}") from exc
+        hess = None
+    else:
+        cost = ApplicationCost(model, app.controller_spec(), app.reference.signal(),
+                               semantics=app.resolved_semantics, metric=app.metric)
+        hcost = cost
+        if checkpoint_dir is not None:  # Hessian batches resumable too
+            hpath = checkpoint_log(checkpoint_dir, s, runs, seed, resume, name="hessian.jsonl")
+            hcost = CheckpointedCost(cost, hpath)
+        phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
+               "closed-loop simulation …")
+        hess = scenario_hessian(s, hcost, jobs)
+        H = hess.matrix
+    H, min_eig = psd_part(H)
+    if cost is not None and not np.any(H) and not s.design.constraints:
+        raise NumericalError("V''_app: the estimated Hessian is zero — the application's cost does not "
+                             "change with θ at the probed steps, so no experiment is needed; check the "
+                             "application (reference, horizon, weights) or raise hessian.level",
+                             field="hessian")
+    if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
+        notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected "
+                     "onto the PSD cone")
+    return cost, hess, H
+
+
+def _application_set(s, cost, H, k, seed, jobs, progress, timing, notes):
+    """The application's constraints of the SDP: its ellipsoid, and/or the scenario form from
+    boundary points of the true V_app = 1/γ; and those points (or None)."""
+    ex, app = s.experiment, s.application
+    app_cons = []
+    if app.controller != "none" and s.design.application_set in ("ellipsoid", "both"):
+        app_cons.append(ApplicationEllipsoid(H, ex.gamma, ex.alpha, ex.dof))
+    boundary = None
+    if s.design.application_set in ("boundary", "both"):
+        if cost is None:
+            raise InputError("design.application_set 'boundary' needs a controller to simulate "
+                             "(application.controller 'p' or 'mpc'), not a given hessian")
+        t = time.perf_counter()
+        phase(progress, f"application set: {s.design.boundary_directions} boundary rays of V_app = 1/γ …")
+        boundary = application_boundary(cost, H, ex.gamma, n_directions=s.design.boundary_directions,
+                                        seed=np.random.SeedSequence([seed, 1]), jobs=jobs)
+        timing["boundary_seconds"] = time.perf_counter() - t
+        if boundary.deltas.shape[0]:
+            app_cons.append(ApplicationScenarios(boundary.deltas,
+                                                 np.full(boundary.deltas.shape[0], 1.0 / ex.gamma),
+                                                 ex.gamma, ex.alpha, ex.dof, rank=k))
+        notes.append(f"application set from {boundary.deltas.shape[0]} boundary points of the true "
+                     f"V_app = 1/γ ({boundary.evaluations} evaluations; {boundary.missed} rays never "
+                     "left the set)")
+    return app_cons, boundary
+
+
+def _validate(s, model, design, signal, H, q, cost, controller, runs, seed, jobs, progress, checkpoint,
+              timing, notes):
+    """The Monte Carlo proof of the realized signal (None without runs) and, when the E_SI
+    coverage falls short, the N that restores it (or None)."""
+    ex, lam = s.experiment, s.model.lambda0
+    val_seed = np.random.SeedSequence(seed).spawn(2)[1]  # the first child draws the signal
+    validation = None
+    if runs:
+        t = time.perf_counter()
+        bar = validation_bar(progress, runs)
+        try:
+            validation = validate_design(
+                model, lam, signal.values, hessian=H, information=design.information,
+                gamma=ex.gamma, r2=q, runs=runs, cost=cost, seed=val_seed, jobs=jobs,
+                progress=None if bar is None else bar.update, controller=controller,
+                checkpoint=checkpoint)
+        finally:
+            if bar is not None:
+                bar.close()
+        timing["validation_seconds"] = time.perf_counter() - t
+        if validation.min_rank < model.n_params:
+            notes.append(f"singular design: the input excites rank {validation.min_rank} of "
+                         f"{model.n_params} parameter directions; identification returned the "
+                         "minimum-norm deviation from θ₀ in the unexcited ones")
+    sweep = None
+    if validation is not None:
+        si, se_si = validation.fraction_in_si_ellipsoid, validation.stderr["fraction_in_si_ellipsoid"]
+        if si < ex.alpha - 3 * se_si:
+            text = (f"θ̂ lies in the identification ellipsoid E_SI in {si:.3f} ± {se_si:.3f} of the "
+                    f"runs, more than 3 standard errors below α = {ex.alpha}: the asymptotic covariance "
+                    f"λ₀ (N I)⁻¹ is optimistic at N = {ex.N} and this power")
+            if s.validation.sweep_runs:
+                t = time.perf_counter()
+                phase(progress, "E_SI coverage short: the same design at 2N, 4N, 8N "
+                       f"({s.validation.sweep_runs} runs each) …")
+                sweep = _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs)
+                timing["coverage_sweep_seconds"] = time.perf_counter() - t
+                found = sweep["restoring_N"]
+                tried = ", ".join(f"N = {p['N']}: {p['fraction_in_si_ellipsoid']:.3f} ± {p['stderr']:.3f}"
+                                  for p in sweep["points"])
+                text += (f"; the same design restores it at N = {found} ({tried})" if found else
+                         f"; a sweep to N = {sweep['points'][-1]['N']} did not restore it ({tried})")
+            notes.append(text)
+    return validation, sweep

@@ -3,6 +3,7 @@ the goal and the numbers of result.json."""
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 
@@ -133,15 +134,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         if sc.simulation.mismatch else plant
     K = steps or round(sc.task.duration / sc.mpc.Ts)
     error = None
-    bar = None
-    if progress:
-        import sys
-
-        from tqdm import tqdm
-
-        tty = sys.stderr.isatty()
-        bar = tqdm(total=K, desc=f"{sc.name}: closed loop", unit="sample", mininterval=0.5 if tty else 30.0,
-                   ascii=not tty)
+    bar = _loop_bar(progress, K, sc.name)
     try:
         run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
                            noise=sc.simulation.noise, seed=sc.simulation.seed,
@@ -159,17 +152,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     goal = _goal(sc, plant, ctrl.settings, run) if run.status == "completed" else {"reached": False}
     eng = getattr(ctrl, "engine", "ipopt")
     xb = getattr(ctrl.settings, "x_bounds", None)
-    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
-    if xb is not None and finite.size:   # soft bounds: how far the closed loop went outside, per state
-        lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in xb)
-        xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
-    else:
-        xviol = None
     yb = getattr(ctrl.settings, "output_bounds", None)
-    yviol = None
-    if yb is not None and finite.size:   # the plant's outputs outside their bounds, per output
-        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
-        yviol = np.max(np.maximum(np.maximum(Y - yb[1], yb[0] - Y), 0.0), axis=0)
+    xviol, yviol = _bound_excess(plant, run, xb, yb)
     res = {"scenario": sc.to_dict(used_only=True), "plant": plant.name, "method": method, "engine": eng,
            "status": run.status, "reason": run.reason,
            "engine_note": getattr(ctrl, "engine_note", ""),
@@ -193,6 +177,32 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "final_state": run.x[-1],
            "total_seconds": time.perf_counter() - t0}
     return MPCRunResult(res, run, ctrl.settings, plant, error)
+
+
+def _loop_bar(progress: bool, steps: int, name: str):
+    """A bar over the closed loop's samples (None without ``progress``; plain lines every
+    ~10 % when stderr is not a terminal)."""
+    if not progress:
+        return None
+    from tqdm import tqdm  # lazy: only a run with progress shows a bar
+
+    tty = sys.stderr.isatty()
+    return tqdm(total=steps, desc=f"{name}: closed loop", unit="sample", mininterval=0.5 if tty else 30.0,
+                ascii=not tty)
+
+
+def _bound_excess(plant, run, x_bounds, output_bounds):
+    """How far the closed loop went outside its (soft) state bounds and the plant's outputs
+    outside theirs: the largest excess per state and per output (None where not bounded)."""
+    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
+    xviol = yviol = None
+    if x_bounds is not None and finite.size:
+        lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in x_bounds)
+        xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
+    if output_bounds is not None and finite.size:
+        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
+        yviol = np.max(np.maximum(np.maximum(Y - output_bounds[1], output_bounds[0] - Y), 0.0), axis=0)
+    return xviol, yviol
 
 
 def _goal(sc, plant, settings, run) -> dict:

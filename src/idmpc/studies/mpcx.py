@@ -20,7 +20,7 @@ from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.signals import prbs
 from idmpc.sim.excitation_loop import run_excitation_loop
 from idmpc.status import Status
-from idmpc.studies.common import meets_alpha, phase
+from idmpc.studies.common import MPCXResult, meets_alpha, phase
 from idmpc.studies.mpcx_plant import run_mpcx_plant
 
 
@@ -85,14 +85,14 @@ def _separate_experiment(s, truth, initial, R) -> dict:
 
 
 def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs=1,
-             progress: bool = False) -> dict:
+             progress: bool = False) -> MPCXResult:
     """Run an MPC-with-excitation scenario (see the module docstring).
 
     Parameters
     ----------
     scenario : MPCXScenario or MPCXPlantScenario
         A linear OE plant, or a nonlinear plant under its own MPC (run by
-        :func:`~idmpc.scenario.mpcx_plant.run_mpcx_plant`).
+        :func:`~idmpc.studies.mpcx_plant.run_mpcx_plant`).
     runs : int, optional
         Monte Carlo runs (overrides validation.runs; 0: the single run only).
     seed : int, optional
@@ -104,9 +104,8 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
 
     Returns
     -------
-    dict
-        result.json's content, with the runs under ``_runs`` (with and without excitation) for
-        the figures.
+    MPCXResult
+        result.json's numbers, and the runs with and without excitation (for the figures).
     """
     if isinstance(scenario, MPCXPlantScenario):
         return run_mpcx_plant(scenario, runs=runs, seed=seed, jobs=jobs, progress=progress)
@@ -175,8 +174,7 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
             "median_tracking_cost_without": float(np.median(track_off))}
         out["validation"]["meets_alpha"] = meets_alpha(float(ok_on.mean()), a.alpha, runs)
     out["seconds"] = time.perf_counter() - t0
-    out["_runs"] = (on, off)
-    return out
+    return MPCXResult(out, on, off)
 
 
 @dataclass(frozen=True, eq=False)

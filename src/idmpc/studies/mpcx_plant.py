@@ -13,7 +13,8 @@ import numpy as np
 from idmpc.application import central_difference_hessian
 from idmpc.application.plant_ad import ad_hessian
 from idmpc.application.plant_cost import PlantApplicationCost
-from idmpc.control.excitation import requirement_for, whitened
+from idmpc.control.excitation import requirement_for
+from idmpc.control.excitation_plan import whitened
 from idmpc.control.plant_excitation import window_information
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.problem import beyond_condensed, mpc_problem
@@ -23,7 +24,7 @@ from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.signals import prbs
 from idmpc.sim.plant_excitation_loop import run_plant_excitation_loop
 from idmpc.status import Status
-from idmpc.studies.common import meets_alpha, phase, psd_part
+from idmpc.studies.common import MPCXResult, meets_alpha, phase, psd_part
 from idmpc.studies.mpc import build_controller as _controller
 
 
@@ -130,7 +131,7 @@ def _separate_experiment(s, truth, initial, settings, R) -> dict:
 
 
 def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed: int | None = None, jobs=1,
-                   progress: bool = False) -> dict:
+                   progress: bool = False) -> MPCXResult:
     """Run an MPC-with-excitation scenario of a nonlinear plant (see the module docstring).
 
     Parameters
@@ -147,8 +148,8 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
 
     Returns
     -------
-    dict
-        result.json's content, with the runs under ``_runs`` (with and without excitation).
+    MPCXResult
+        result.json's numbers, and the runs with and without excitation.
     """
     t0 = time.perf_counter()
     s = scenario
@@ -240,8 +241,7 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
         out["validation"]["samples_to_requirement"] = [r["first_on"] for r in rows]
         out["validation"]["meets_alpha"] = meets_alpha(ok_on, a.alpha, runs)
     out["seconds"] = time.perf_counter() - t0
-    out["_runs"] = (on, off)
-    return out
+    return MPCXResult(out, on, off)
 
 
 @dataclass(frozen=True, eq=False)

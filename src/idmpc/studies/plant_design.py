@@ -5,25 +5,25 @@ the realized experiment → the Monte Carlo proof → the least PRBS power (see
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from idmpc import _checks, plotting
+from idmpc import plotting
 from idmpc.application import central_difference_hessian
 from idmpc.application.plant_ad import ad_hessian
 from idmpc.application.plant_cost import PlantApplicationCost
 from idmpc.design import ApplicationEllipsoid, Experiment, chi2_quantile
 from idmpc.design.realization import signal_digest
-from idmpc.design.segments import design_segments, reference_signal, segment_dictionary
+from idmpc.design.segment_dictionary import segment_dictionary
+from idmpc.design.segments import design_segments, reference_signal
 from idmpc.errors import IdmpcError, InputError
 from idmpc.io import atomic_write_text
 from idmpc.scenario.kinds import load_scenario
 from idmpc.scenario.plant_design import PlantDesignScenario
-from idmpc.studies.common import checkpoint_log, phase, psd_part, write_result
+from idmpc.studies.common import checkpoint_log, phase, psd_part, seed_and_runs, validation_bar, write_result
 from idmpc.studies.mpc import build_controller as _controller
 from idmpc.validation import validate_design
 from idmpc.validation.power import least_power_for_alpha
@@ -127,10 +127,7 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
         if not isinstance(scenario, PlantDesignScenario):
             raise InputError("not a plant-design scenario: run it with design_experiment", field="kind")
     s = scenario
-    seed = s.seed if seed is None else _checks.seed(seed, "seed")
-    runs = s.validation.runs if runs is None else runs
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0 or runs == 1:
-        raise InputError(f"runs must be 0 (no validation) or an integer ≥ 2, got {runs!r}", field="runs")
+    seed, runs = seed_and_runs(s, seed, runs)
     checkpoint = checkpoint_log(checkpoint_dir, s, runs, seed, resume) if runs else None
     timing, notes = {}, []
     ex = s.experiment
@@ -185,7 +182,7 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     if runs:
         t = time.perf_counter()
         phase(progress, f"validation: {runs} identification experiments …")
-        bar = _bar(progress, runs)
+        bar = validation_bar(progress, runs)
         try:
             validation = validate_design(
                 model, 1.0, design.excitation, hessian=H, information=design.information, gamma=ex.gamma,
@@ -219,15 +216,6 @@ def _white_power(model, design) -> float:
     _, _, ua = model.simulate(w * 1e-3, jacobian=True)
     unit = float(np.mean(np.sum(ua**2, axis=1))) / 1e-6      # applied power per unit excitation power
     return design.input_power / unit
-
-
-def _bar(progress, runs):
-    if not progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=-(-runs // 25), desc="validation (chunks of 25 runs)", unit="chunk",
-                mininterval=0.5 if sys.stderr.isatty() else 30.0, ascii=not sys.stderr.isatty())
 
 
 def _coverage_notes(v, ex, notes) -> None:

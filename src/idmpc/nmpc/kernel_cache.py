@@ -1,0 +1,186 @@
+"""The compiled kernels on disk: the buffers' layout shared by Python and the generated step,
+the kernel's source for a plant (its generated dynamics and Jacobians, the solvers and the
+step variants), and the cache that compiles it once per plant, RK4 substeps and problem size
+(``$IDMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/idmpc``, else ``~/.cache/idmpc``)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.nmpc.codegen import plant_module_source
+from idmpc.nmpc.render import kernel_source
+from idmpc.qp.ipm import IPM_WORKSPACE
+from idmpc.qp.riccati import WORKSPACE, shape_of
+
+__all__ = ["IPM_LAYOUT", "STEP_LAYOUT", "buffer_views", "cache_dir", "clear_kernel_cache", "compiled_module",
+           "kernel_cache_entries", "load_kernel"]
+
+
+def cache_dir() -> Path:
+    """Where generated kernels and numba's machine code are kept."""
+    if os.environ.get("IDMPC_CACHE_DIR"):
+        return Path(os.environ["IDMPC_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "idmpc"
+
+
+# Every array of the compiled step, as views of two flat buffers (float "f", int64 "i"):
+# (name, dtype, shape in T, n (plant states), nx (augmented), m, ny (plant outputs)).
+# The kernel's unpacking is generated from it and Python fills the same views; the
+# solver's workspace (riccati.WORKSPACE) follows as ws_*.
+STEP_LAYOUT = (
+    ("Qx", "f", ("n", "n")), ("Ru", "f", ("m", "m")), ("wd2", "f", ("m",)),  # Q, R, rate weight
+    ("Sx", "f", ("n", "m")),                                           # cross weight S
+    ("qdiag", "i", ("2",)),                              # [0] 1: Q is diagonal, [1] 1: S ≠ 0
+    ("PT", "f", ("n", "n")), ("target", "f", ("n",)),                   # terminal weight, target
+    ("wy2", "f", ("ny",)), ("yref", "f", ("T + 1", "ny")),               # output cost
+    ("ulo", "f", ("m",)), ("uhi", "f", ("m",)),
+    ("A", "f", ("T", "nx", "nx")), ("B", "f", ("T", "nx", "m")), ("c", "f", ("T", "nx")),
+    ("Q", "f", ("T + 1", "nx", "nx")), ("M", "f", ("T", "nx", "m")), ("R", "f", ("T", "m", "m")),
+    ("q", "f", ("T + 1", "nx")), ("r", "f", ("T", "m")),
+    ("lo", "f", ("T", "m")), ("hi", "f", ("T", "m")), ("dlo", "f", ("m",)), ("dhi", "f", ("m",)),
+    ("x0a", "f", ("nx",)), ("xs", "f", ("T + 1", "nx")), ("us", "f", ("T", "m")),
+    ("Y", "f", ("ny",)), ("J", "f", ("ny", "n")),                        # output map scratch
+    ("wrap", "i", ("n",)),                                             # 1: an angle (mod 2π)
+    ("xlo", "f", ("n",)), ("xhi", "f", ("n",)), ("wpen", "f", ("n",)),   # soft state bounds
+    ("region", "i", ("T + 1", "n")), ("Qd0", "f", ("T + 1", "n")), ("q0", "f", ("T + 1", "n")),
+    ("ut", "f", ("T", "m")), ("xt", "f", ("T + 1", "nx")),
+    ("sx", "f", ("n",)), ("su", "f", ("m",)), ("trust", "f", ("1",)),   # SQP trust region
+    ("sqp", "i", ("1",)),                                              # SQP iterations
+    ("par", "f", ("npar",)),                                           # plant parameters
+)
+
+# The interior point's own arrays, after the active set's workspace in the buffers so that
+# the active-set steps do not cut views of them (each view costs tens of ns per step):
+# the constraint rows lg ≤ Gx x + Gu u ≤ ug per stage (idmpc.qp.ipm), soft (1) or hard
+# (0), soft_fb: the rows softened when the hard ones admit no point; then its workspace.
+IPM_LAYOUT = (
+    ("Gx", "f", ("T + 1", "nc", "nx")), ("Gu", "f", ("T + 1", "nc", "m")),
+    ("lg", "f", ("T + 1", "nc")), ("ug", "f", ("T + 1", "nc")),
+    ("rho1", "f", ("T + 1", "nc")), ("rho2", "f", ("T + 1", "nc")),
+    ("soft", "i", ("T + 1", "nc")), ("soft_fb", "i", ("T + 1", "nc")),
+    ("ylo", "f", ("ny",)), ("yhi", "f", ("ny",)), ("yrows", "i", ("ny",)),   # output bounds' rows
+    ("has_hard", "i", ("1",)), ("flags", "i", ("1",)),                   # flags[0]: softened
+    ("ipm_iter", "i", ("1",)), ("ipm_tol", "f", ("1",)), ("ipm_warm", "f", ("1",)),
+)
+
+
+def _layouts():
+    """(the active set's layout, the interior point's): the second extends the first, so
+    the arrays both use sit at the same offsets."""
+    active = STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
+    ipm = IPM_LAYOUT + tuple((f"iw_{name}", kind, shape) for name, kind, shape in IPM_WORKSPACE)
+    return active, active + ipm
+
+
+def _full_layout():
+    return _layouts()[1]
+
+
+def _workspaces():
+    return (("ws", tuple(f"ws_{name}" for name, _, _ in WORKSPACE)),
+            ("iw", tuple(f"iw_{name}" for name, _, _ in IPM_WORKSPACE)))
+
+
+def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0, nc: int = 0):
+    """(fb, ib, views by name) of the layout, as numpy arrays (for Python to fill)."""
+    sizes = dict(T=T, n=n, nx=nx, m=m, ny=ny, npar=npar, nc=nc)
+    shapes = [(name, kind, shape_of(shape, **sizes)) for name, kind, shape in _full_layout()]
+    nf = sum(math.prod(sh) for _, kind, sh in shapes if kind == "f")
+    ni = sum(math.prod(sh) for _, kind, sh in shapes if kind == "i")
+    fb, ib = np.zeros(nf), np.zeros(ni, np.int64)
+    views, off = {}, {"f": 0, "i": 0}
+    for name, kind, sh in shapes:
+        buf, o = (fb if kind == "f" else ib), off[kind]
+        views[name] = buf[o:o + math.prod(sh)].reshape(sh)
+        off[kind] = o + math.prod(sh)
+    return fb, ib, views
+
+
+def _kernel_source(nx: int, m: int) -> str:
+    """The solvers, helpers and step variants of a module specialized to (nx, m)."""
+    active, full = _layouts()
+    ws, iw = _workspaces()
+    return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (full, (ws, iw))})
+
+
+_MODULES: dict = {}
+
+
+def _cache_files(module: Path) -> list[Path]:
+    """A generated module and numba's machine code for it (kernels/__pycache__/<stem>.*)."""
+    pyc = module.parent / "__pycache__"
+    return [module] + (sorted(pyc.glob(module.stem + ".*")) if pyc.is_dir() else [])
+
+
+def kernel_cache_entries() -> list[dict]:
+    """The compiled kernels in :func:`cache_dir`: one entry per plant, RK4 substeps and
+    size (file, plant, bytes with numba's machine code, last use as a POSIX time)."""
+    d = cache_dir() / "kernels"
+    out = []
+    for module in sorted(d.glob("*.py")) if d.is_dir() else []:
+        files = _cache_files(module)
+        out.append({"file": str(module), "plant": module.stem.rsplit("_", 1)[0],
+                    "bytes": int(sum(f.stat().st_size for f in files if f.exists())),
+                    "last_used": module.stat().st_mtime})
+    return out
+
+
+def clear_kernel_cache(older_than_days: float | None = None) -> list[str]:
+    """Remove compiled kernels (all, or those unused for ``older_than_days``); returns
+    the removed modules. A kernel removed while a process uses it stays loaded there;
+    the next process compiles it again (~17 s)."""
+    now = time.time()
+    removed = []
+    for e in kernel_cache_entries():
+        if older_than_days is not None and now - e["last_used"] < older_than_days * 86400.0:
+            continue
+        for f in _cache_files(Path(e["file"])):
+            try:
+                f.unlink()
+            except FileNotFoundError:
+                pass
+        removed.append(e["file"])
+    return removed
+
+
+def load_kernel(plant, substeps: int, nx: int):
+    """The compiled module of a plant (generated, written and imported once; cached)."""
+    extra = _kernel_source(nx, plant.m)
+    src, key = plant_module_source(plant, substeps, extra)
+    if key in _MODULES:
+        return _MODULES[key]
+    src = src + extra
+    d = cache_dir() / "kernels"
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"{plant.name}_{key}.py"
+    if not path.exists() or path.read_text() != src:
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(src)
+        os.replace(tmp, path)   # atomic: concurrent workers never import half a file
+    else:
+        try:                    # last use, for `idmpc cache --older-than`
+            os.utime(path)
+        except OSError:
+            pass
+    name = f"idmpc_kernel_{plant.name}_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    _MODULES[key] = mod
+    return mod
+
+
+def compiled_module(mod, entry: str) -> bool:
+    """Whether numba's on-disk cache already holds ``entry`` of a generated module."""
+    path = Path(getattr(mod, "__file__", "") or "")
+    pyc = path.parent / "__pycache__"
+    return pyc.is_dir() and any(pyc.glob(f"{path.stem}.{entry}-*.nbi"))
