@@ -71,6 +71,9 @@ class MPCRun:
     x_hat : ndarray, shape (K, n), or None
         The estimates the controller acted on (output feedback; None with the state
         measured): x_hat[k] is x̂_{k|k}, for the true x[k].
+    error : Exception or None
+        What stopped the loop before its last sample (``simulate_mpc(...,
+        on_failure="return")``), else None.
     """
 
     t: np.ndarray
@@ -87,6 +90,7 @@ class MPCRun:
     x_hat: np.ndarray | None = None
     estimate_seconds: np.ndarray | None = None   # the estimator's update per sample
     d_hat: np.ndarray | None = None     # (K, m) input-disturbance estimates (offset-free runs)
+    error: Exception | None = field(default=None, repr=False)   # what stopped the loop early
 
     def estimate_ms(self) -> dict | None:
         """Median, 95th percentile and max of the estimator's update [ms] (None without one)."""

@@ -27,10 +27,39 @@ def stage_cost(settings, plant, x, u, u_prev, t) -> float:
     return mpc_problem(plant, settings).stage_cost(plant, x, u, u_prev, t)
 
 
+def _check_options(on_failure, estimator, noise) -> None:
+    if on_failure not in ("raise", "return"):
+        raise InputError(f"on_failure must be 'raise' or 'return', got {on_failure!r}", field="on_failure")
+    if estimator is not None and noise:
+        raise InputError("noise: with an estimator the measurement noise is the estimator's "
+                         "(measurement_noise); leave noise at 0", field="noise")
+
+
+def _process_noise(process_noise, n: int) -> np.ndarray | None:
+    """σ per state of the process noise (a scalar for all), checked; None without one."""
+    if process_noise is None:
+        return None
+    try:
+        sigma_w = np.asarray(process_noise, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        sigma_w = np.full(n, np.nan)
+    if sigma_w.size == 1:
+        sigma_w = np.full(n, sigma_w[0])
+    if sigma_w.size != n or not np.all(np.isfinite(sigma_w)) or np.any(sigma_w < 0):
+        raise InputError(f"process_noise must be {n} standard deviations ≥ 0, got {process_noise}",
+                         field="process_noise")
+    return sigma_w
+
+
+class _Stopped(Exception):
+    """The loop cannot go on: (the error, the run's status)."""
+
+
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
                  noise: float = 0.0, seed=None, keep_records: bool = False,
                  divergence_bound: float = 1e6, estimator=None, x0_estimate=None,
-                 input_disturbance=None, process_noise=None, progress=None) -> MPCRun:
+                 input_disturbance=None, process_noise=None, progress=None, on_failure: str = "raise"
+                 ) -> MPCRun:
     """Run ``controller`` on the plant for ``steps`` samples from ``x0``.
 
     Parameters
@@ -68,6 +97,10 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
     keep_records : bool
         Keep every step's record (plans, statuses, timings) in ``records``.
+    on_failure : {"raise", "return"}
+        What a run that cannot go on does: raise its error (below), or return the samples
+        done as an :class:`MPCRun` whose ``status`` and ``reason`` say why it stopped and
+        whose ``error`` is the exception (so that what was simulated can be written).
 
     Returns
     -------
@@ -85,12 +118,12 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     Interrupted
         SIGINT/SIGTERM under the ``idmpc`` command's handlers.
 
-    Each error carries the partial run as ``exc.partial`` (an :class:`MPCRun` with the
-    status and reason), so that what was simulated can be written.
+    With ``on_failure="return"`` none of these is raised: the partial run carries it.
     """
     steps = _checks.integer(steps, "steps", minimum=1)
     substeps = _checks.integer(substeps, "substeps", minimum=1)
     noise = _checks.positive(noise, "noise", allow_zero=True)
+    _check_options(on_failure, estimator, noise)
     bound = _checks.positive(divergence_bound, "divergence_bound")
     s = controller.settings
     # the cost every engine minimizes, read from the controller (one definition)
@@ -101,24 +134,11 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     x = _checks.vector(x0, "x0", length=plant.n).copy()
     F = rk4_function(true_plant, s.Ts, substeps)
     rng = _checks.rng(seed)
-    if estimator is not None and noise:
-        raise InputError("noise: with an estimator the measurement noise is the estimator's "
-                         "(measurement_noise); leave noise at 0", field="noise")
     est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
     d_true = np.zeros(plant.m) if input_disturbance is None else _checks.vector(
         input_disturbance, "input_disturbance", length=plant.m)
     offset_free = estimator is not None and getattr(estimator, "disturbance", "none") == "input"
-    sigma_w = None
-    if process_noise is not None:
-        try:
-            sigma_w = np.asarray(process_noise, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            sigma_w = np.full(plant.n, np.nan)
-        if sigma_w.size == 1:
-            sigma_w = np.full(plant.n, sigma_w[0])
-        if sigma_w.size != plant.n or not np.all(np.isfinite(sigma_w)) or np.any(sigma_w < 0):
-            raise InputError(f"process_noise must be {plant.n} standard deviations ≥ 0, got {process_noise}",
-                             field="process_noise")
+    sigma_w = _process_noise(process_noise, plant.n)
     d_hat_log = []
     x_hat, t_est = [], []
     xs, us, ts, recs = [x.copy()], [], [], []
@@ -130,73 +150,79 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     T = int(s.horizon)
     run_of_fallbacks = fallbacks = 0
 
-    def partial(status, reason):
+    def partial(status, reason, error=None):
         return MPCRun(np.arange(len(xs)) * s.Ts, np.array(xs), np.array(us).reshape(-1, plant.m),
                       np.array(ts), cost, controller.stats.get("qp_failures", 0), max(viol, 0.0), recs,
                       status, reason, fallbacks,
                       None if est is None else np.array(x_hat).reshape(-1, plant.n),
                       None if est is None else np.array(t_est),
-                      np.array(d_hat_log).reshape(-1, plant.m) if offset_free else None)
+                      np.array(d_hat_log).reshape(-1, plant.m) if offset_free else None, error)
 
     def fail(exc, status):
-        exc.partial = partial(status, str(exc))
-        raise exc
+        raise _Stopped(exc, status)
 
-    for k in range(steps):
-        if _interrupt.requested():
-            fail(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} samples"),
-                 Status.INTERRUPTED)
-        if est is not None:       # output feedback: the controller acts on the estimate
-            y = estimator.measure(x, rng)
-            t_e = time.perf_counter()
-            try:
-                est = estimator.update(est, u_prev, y)
-            except DivergenceError as exc:     # the filter lost the plant: keep what ran
-                fail(exc, Status.DIVERGED)
-            t_est.append(time.perf_counter() - t_e)
-            meas, d_hat = estimator.split(est) if hasattr(estimator, "split") else (est.x, None)
-            x_hat.append(meas.copy())
-            if d_hat is not None:
-                d_hat_log.append(d_hat.copy())
-        else:
-            meas = x + noise * rng.standard_normal(x.size) if noise else x
-        u, state, rec = controller.step(state, meas)
-        if offset_free:           # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
-            u = np.clip(u - d_hat, lo, hi)
-        ts.append(rec.total_seconds)
-        if keep_records:
-            recs.append(rec)
-        if rec.fallback:
-            run_of_fallbacks += 1
-            why = None
-            if k == 0:
-                why = "at the first sample (there is no previous plan to fall back on)"
-            elif run_of_fallbacks >= T:
-                why = f"{run_of_fallbacks} samples in a row (the shifted plan of horizon {T} is used up)"
-            elif du is not None and np.any(np.abs(u - u_prev) > du * (1 + 1e-9) + 1e-12):
-                why = "and its fallback input breaks the rate bounds du_bounds"
-            if why:
-                fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
-                                 f"(t = {k * s.Ts:.4g} s)"), Status.SOLVER_FAILURE)
-            fallbacks += 1
-        else:
-            run_of_fallbacks = 0
-        viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
-        if du is not None and k:
-            viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
-        cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
-        x = np.asarray(F(x, u + d_true)).ravel()
-        if sigma_w is not None:
-            x = x + sigma_w * rng.standard_normal(plant.n)
-        xs.append(x.copy())
-        us.append(u.copy())
-        u_prev = u
-        if progress is not None and ((k + 1) % 50 == 0 or k + 1 == steps):
-            progress(50 if (k + 1) % 50 == 0 else (k + 1) % 50)
-        if not np.all(np.isfinite(x)) or np.any(np.abs(x) > limit) or not np.isfinite(cost):
-            what = ("became non-finite" if not np.all(np.isfinite(x)) else
-                    f"left the divergence bound {bound:g} × x_scale" if np.any(np.abs(x) > limit)
-                    else "was finite but the cost overflowed")
-            fail(DivergenceError(f"the closed loop diverged: the plant state {what} at sample {k + 1} "
-                                 f"(t = {(k + 1) * s.Ts:.4g} s)"), Status.DIVERGED)
+    try:
+        for k in range(steps):
+            if _interrupt.requested():
+                fail(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} samples"),
+                     Status.INTERRUPTED)
+            if est is not None:       # output feedback: the controller acts on the estimate
+                y = estimator.measure(x, rng)
+                t_e = time.perf_counter()
+                try:
+                    est = estimator.update(est, u_prev, y)
+                except DivergenceError as exc:     # the filter lost the plant: keep what ran
+                    fail(exc, Status.DIVERGED)
+                t_est.append(time.perf_counter() - t_e)
+                meas, d_hat = estimator.split(est) if hasattr(estimator, "split") else (est.x, None)
+                x_hat.append(meas.copy())
+                if d_hat is not None:
+                    d_hat_log.append(d_hat.copy())
+            else:
+                meas = x + noise * rng.standard_normal(x.size) if noise else x
+            u, state, rec = controller.step(state, meas)
+            if offset_free:           # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
+                u = np.clip(u - d_hat, lo, hi)
+            ts.append(rec.total_seconds)
+            if keep_records:
+                recs.append(rec)
+            if rec.fallback:
+                run_of_fallbacks += 1
+                why = None
+                if k == 0:
+                    why = "at the first sample (there is no previous plan to fall back on)"
+                elif run_of_fallbacks >= T:
+                    why = f"{run_of_fallbacks} samples in a row (the shifted plan of horizon {T} is used up)"
+                elif du is not None and np.any(np.abs(u - u_prev) > du * (1 + 1e-9) + 1e-12):
+                    why = "and its fallback input breaks the rate bounds du_bounds"
+                if why:
+                    fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
+                                     f"(t = {k * s.Ts:.4g} s)"), Status.SOLVER_FAILURE)
+                fallbacks += 1
+            else:
+                run_of_fallbacks = 0
+            viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
+            if du is not None and k:
+                viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
+            cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
+            x = np.asarray(F(x, u + d_true)).ravel()
+            if sigma_w is not None:
+                x = x + sigma_w * rng.standard_normal(plant.n)
+            xs.append(x.copy())
+            us.append(u.copy())
+            u_prev = u
+            if progress is not None and ((k + 1) % 50 == 0 or k + 1 == steps):
+                progress(50 if (k + 1) % 50 == 0 else (k + 1) % 50)
+            if not np.all(np.isfinite(x)) or np.any(np.abs(x) > limit) or not np.isfinite(cost):
+                what = ("became non-finite" if not np.all(np.isfinite(x)) else
+                        f"left the divergence bound {bound:g} × x_scale" if np.any(np.abs(x) > limit)
+                        else "was finite but the cost overflowed")
+                fail(DivergenceError(f"the closed loop diverged: the plant state {what} at sample {k + 1} "
+                                     f"(t = {(k + 1) * s.Ts:.4g} s)"), Status.DIVERGED)
+    except _Stopped as stop:
+        exc, status = stop.args
+        run = partial(status, str(exc), exc)
+        if on_failure == "return":
+            return run
+        raise exc from None
     return partial(Status.COMPLETED, "")

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idmpc.errors import IdmpcError
 from idmpc.nmpc import IpoptMPC, KernelUnsupported, make_controller
 from idmpc.nmpc.settings import wrap_angle
 from idmpc.plants import get_plant
@@ -133,7 +132,6 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     true_plant = get_plant(sc.plant.name, **{**sc.plant.parameters, **sc.simulation.mismatch}) \
         if sc.simulation.mismatch else plant
     K = steps or round(sc.task.duration / sc.mpc.Ts)
-    error = None
     bar = _loop_bar(progress, K, sc.name)
     try:
         run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
@@ -141,11 +139,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
                            divergence_bound=sc.simulation.divergence_bound,
                            estimator=sc.estimator_for(plant), input_disturbance=sc.disturbance.input,
                            process_noise=sc.simulation.process_noise,
-                           progress=None if bar is None else bar.update)
-    except IdmpcError as exc:
-        if getattr(exc, "partial", None) is None:
-            raise
-        error, run = exc, exc.partial
+                           progress=None if bar is None else bar.update, on_failure="return")
     finally:
         if bar is not None:
             bar.close()
@@ -176,7 +170,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "qp_failures": run.qp_failures, "recovered_qp_failures": run.fallbacks,
            "final_state": run.x[-1],
            "total_seconds": time.perf_counter() - t0}
-    return MPCRunResult(res, run, ctrl.settings, plant, error)
+    return MPCRunResult(res, run, ctrl.settings, plant, run.error)
 
 
 def _loop_bar(progress: bool, steps: int, name: str):
