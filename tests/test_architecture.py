@@ -236,6 +236,8 @@ class _HoldEngine:
     """A toy MPC engine: holds the previous input (a controller of the engine interface)."""
 
     engine = "hold"
+    engine_note = ""
+    load_seconds = None
 
     def __init__(self, plant, settings):
         from idmpc.nmpc import mpc_problem

@@ -7,7 +7,9 @@ An engine turns a plant and its :class:`~idmpc.nmpc.settings.NMPCSettings` (the 
   :class:`~idmpc.nmpc.records.SLMPCState`),
 * ``step(state, x)`` → ``(u, state, record)`` (record: a
   :class:`~idmpc.nmpc.records.StepRecord`),
-* ``settings``, ``problem``, ``engine`` (its name) and ``stats`` (counters), and optionally
+* ``settings``, ``problem``, ``engine`` (its name), ``engine_note`` (what it runs, or why
+  "auto" passed a preferred engine over; "" if nothing to say), ``load_seconds`` (None, or
+  what loading compiled code took) and ``stats`` (counters), and optionally
   ``closed_loop(...)`` (the whole loop in one compiled call).
 
 :data:`ENGINES` lists them by name with what each covers; :func:`make_controller`, the

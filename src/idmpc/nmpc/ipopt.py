@@ -24,6 +24,10 @@ __all__ = ["IpoptMPC"]
 class IpoptMPC:
     """Nonlinear MPC with IPOPT; the same ``initial_state`` / ``step`` interface as SLMPC."""
 
+    engine = "ipopt"
+    engine_note = ""
+    load_seconds = None
+
     def __init__(self, plant, settings, *, tol: float = 1e-8, max_iter: int = 500):
         import casadi as ca
 

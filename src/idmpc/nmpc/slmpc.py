@@ -46,6 +46,8 @@ class SLMPC:
     """
 
     engine = "osqp"
+    engine_note = ""        # why "auto" chose it over a preferred engine (make_controller)
+    load_seconds = None     # nothing to load: the QP is set up in the constructor
 
     def __init__(self, plant, settings: NMPCSettings):
         s = settings

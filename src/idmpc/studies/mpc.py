@@ -144,14 +144,13 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
         if bar is not None:
             bar.close()
     goal = _goal(sc, plant, ctrl.settings, run) if run.status == "completed" else {"reached": False}
-    eng = getattr(ctrl, "engine", "ipopt")
-    xb = getattr(ctrl.settings, "x_bounds", None)
-    yb = getattr(ctrl.settings, "output_bounds", None)
+    eng = ctrl.engine
+    xb, yb = ctrl.settings.x_bounds, ctrl.settings.output_bounds
     xviol, yviol = _bound_excess(plant, run, xb, yb)
     res = {"scenario": sc.to_dict(used_only=True), "plant": plant.name, "method": method, "engine": eng,
            "status": run.status, "reason": run.reason,
-           "engine_note": getattr(ctrl, "engine_note", ""),
-           "engine_load_seconds": getattr(ctrl, "load_seconds", None),
+           "engine_note": ctrl.engine_note,
+           "engine_load_seconds": ctrl.load_seconds,
            "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": ctrl.stats.get("softened", 0),
            "relinearized_steps": ctrl.stats.get("relinearized", 0),
            "dt": sc.mpc.Ts,
@@ -163,7 +162,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "estimator": sc.estimator.kind, "estimation_rmse": run.estimation_rmse(),
            "estimator_ms": run.estimate_ms(),
            "steady_state_offset": dict(zip(plant.states, run.steady_state_offset(
-               ctrl.settings.target, getattr(ctrl.settings, "wrap", ())).tolist(), strict=True))
+               ctrl.settings.target, ctrl.settings.wrap).tolist(), strict=True))
            if run.x.shape[0] > 1 and ctrl.settings.target is not None else None,
            "disturbance_estimate": None if run.d_hat is None or not run.d_hat.size else run.d_hat[-1],
            "state_bounds": None if xb is None and yb is None else ctrl.settings.state_bound_penalty,
