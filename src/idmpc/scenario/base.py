@@ -27,6 +27,7 @@ __all__ = [
     "build_section",
     "build_with_overrides",
     "check_fields",
+    "check_header",
     "check_name",
     "fail",
     "in_range_unique",
@@ -84,6 +85,26 @@ def in_range_unique(values, where: str, lo: float, hi: float, unit: str) -> None
         dup = sorted({v for v in values if list(values).count(v) > 1})
         fail(where, f"has duplicated values {dup}; give each once")
 
+
+
+def check_header(scenario, kind: str, what: str = "") -> None:
+    """The fields every scenario file has: a plain ``name``, its ``kind``, an integer ``seed`` ≥ 0.
+
+    Parameters
+    ----------
+    scenario : object
+        A scenario dataclass (its ``name``, ``kind`` and, where it has one, ``seed``).
+    kind : str
+        The kind its class parses.
+    what : str
+        How the error names the kind's scenarios ("a design scenario"), optional.
+    """
+    check_name(scenario.name)
+    if scenario.kind != kind:
+        fail("kind", f"must be {kind!r}" + (f" for {what}" if what else "") + f", got {scenario.kind!r}")
+    seed = getattr(scenario, "seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        fail("seed", f"must be an integer ≥ 0, got {seed!r}")
 
 
 def check_name(name: str) -> None:

@@ -16,7 +16,7 @@ from idmpc.plants import PLANTS, get_plant
 from idmpc.scenario.base import (
     ScenarioError,
     check_fields,
-    check_name,
+    check_header,
     fail,
     reject_unused,
 )
@@ -222,7 +222,7 @@ class MPCScenario:
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
 
     def __post_init__(self):
-        check_name(self.name)
+        check_header(self, "mpc")
         try:
             plant = get_plant(self.plant.name, **self.plant.parameters)
         except ValueError as exc:

@@ -22,7 +22,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from idmpc.models import output_error
-from idmpc.scenario.base import check_fields, check_name, fail
+from idmpc.scenario.base import check_fields, check_header, fail
 
 __all__ = ["MPCXScenario"]
 
@@ -144,11 +144,7 @@ class MPCXScenario:
     validation: MPCXValidationSpec = field(default_factory=MPCXValidationSpec)
 
     def __post_init__(self):
-        check_name(self.name)
-        if self.kind != "mpcx":
-            fail("kind", f"must be 'mpcx', got {self.kind!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
+        check_header(self, "mpcx")
         t, i = self.model, self.initial
         if (len(t.b), len(t.f), t.nk) != (len(i.b), len(i.f), i.nk):
             fail("initial", f"must have the true model's orders (nb = {len(t.b)}, nf = {len(t.f)}, "

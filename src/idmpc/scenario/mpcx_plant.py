@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.scenario.base import check_fields, check_name, fail
+from idmpc.scenario.base import check_fields, check_header, fail
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
 from idmpc.scenario.mpcx import MPCXValidationSpec
 from idmpc.scenario.plant_design import PlantModelSpec, build_plant, build_plant_model, check_plant_model
@@ -144,11 +144,7 @@ class MPCXPlantScenario:
     validation: MPCXValidationSpec = field(default_factory=lambda: MPCXValidationSpec(runs=20))
 
     def __post_init__(self):
-        check_name(self.name)
-        if self.kind != "mpcx":
-            fail("kind", f"must be 'mpcx', got {self.kind!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
+        check_header(self, "mpcx")
         plant = self.build_plant()
         mo, ex, op = self.model, self.excitation, self.operation
         check_plant_model(plant, mo, ex, "excitation")

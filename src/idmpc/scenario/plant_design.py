@@ -23,7 +23,7 @@ import numpy as np
 
 from idmpc.identification.plant import PlantModel, lqr_feedback
 from idmpc.plants import PLANTS, get_plant
-from idmpc.scenario.base import ScenarioError, check_fields, check_name, fail
+from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
 
 __all__ = ["PlantDesignScenario", "build_plant", "build_plant_model", "check_plant_model"]
@@ -179,11 +179,7 @@ class PlantDesignScenario:
     validation: PlantValidationSpec = field(default_factory=PlantValidationSpec)
 
     def __post_init__(self):
-        check_name(self.name)
-        if self.kind != "plant-design":
-            fail("kind", f"must be 'plant-design', got {self.kind!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
+        check_header(self, "plant-design")
         ex = self.experiment
         check_plant_model(self.build_plant(), self.model, ex, "experiment")
         if abs(self.mpc.Ts - ex.Ts) > 1e-12:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import idmpc
 from idmpc.control import MPCSettings, PController
 from idmpc.models.dcmotor import DCMotorParameters
-from idmpc.scenario.base import check_fields, check_name, differs, fail, reject_unused
+from idmpc.scenario.base import check_fields, check_header, differs, fail, reject_unused
 from idmpc.scenario.design_tables import ConstraintSpec, DesignSpec, ValidationSpec
 
 __all__ = [
@@ -342,11 +342,7 @@ class Scenario:
     validation: ValidationSpec = field(default_factory=ValidationSpec)
 
     def __post_init__(self):
-        check_name(self.name)
-        if self.kind != "design":
-            fail("kind", f"must be 'design' for a design scenario, got {self.kind!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            fail("seed", f"must be an integer ≥ 0, got {self.seed!r}")
+        check_header(self, "design", "a design scenario")
         m, ex, d, app = self.model, self.experiment, self.design, self.application
         k = m.n_params
         if d.family == "partial_correlation" and m.structure != "fir":
