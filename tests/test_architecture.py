@@ -15,7 +15,9 @@ import pytest
 
 import idmpc
 
-ROOT = Path(idmpc.__file__).parent
+REPO = Path(__file__).resolve().parents[1]
+# the repository's source (the tests may run against an installed copy: the same files)
+ROOT = REPO / "src" / "idmpc" if (REPO / "src" / "idmpc").is_dir() else Path(idmpc.__file__).parent
 
 # bottom to top; a module may import its own layer and those below (docs/architecture.md)
 LAYERS = [
@@ -345,7 +347,7 @@ def test_a_model_structure_defined_outside_the_package():
 
 
 def test_architecture_page_names_every_layer():
-    text = (ROOT.parents[1] / "docs" / "architecture.md").read_text()
+    text = (REPO / "docs" / "architecture.md").read_text(encoding="utf-8")
     for name, prefixes in LAYERS:
         for p in prefixes:
             short = p.removeprefix("idmpc.")
