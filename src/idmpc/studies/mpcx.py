@@ -153,26 +153,7 @@ def run_mpcx(scenario, *, runs: int | None = None, seed: int | None = None, jobs
     }
     if runs:
         phase(progress, f"Monte Carlo: {runs} noise realizations, with and without excitation …")
-        seeds = np.random.SeedSequence(seed).spawn(runs)
-        task = _MCRun(truth, initial, kw)
-        rows = parallel_map(task, list(seeds), jobs=jobs)
-        first = m.window
-        ok_on = np.array([r[0] == first for r in rows], float)
-        ok_off = np.array([r[1] == first for r in rows], float)
-        track = np.array([r[2] for r in rows])
-        track_off = np.array([r[3] for r in rows])
-
-        def se(p):
-            return float(math.sqrt(max(p * (1 - p), 0.0) / runs))
-
-        out["validation"] = {
-            "runs": runs,
-            "fraction_first_window_ok": float(ok_on.mean()), "stderr": se(float(ok_on.mean())),
-            "fraction_first_window_ok_without_excitation": float(ok_off.mean()),
-            "stderr_without_excitation": se(float(ok_off.mean())),
-            "median_tracking_cost": float(np.median(track)),
-            "median_tracking_cost_without": float(np.median(track_off))}
-        out["validation"]["meets_alpha"] = meets_alpha(float(ok_on.mean()), a.alpha, runs)
+        out["validation"] = _monte_carlo(truth, initial, kw, runs, seed, jobs, m.window, a.alpha)
     out["seconds"] = time.perf_counter() - t0
     return MPCXResult(out, on, off)
 
@@ -187,3 +168,29 @@ class _MCRun:
         on = run_excitation_loop(self.truth, self.initial, excitation=True, seed=ss, **self.kw)
         off = run_excitation_loop(self.truth, self.initial, excitation=False, seed=ss, **self.kw)
         return on.samples_to_requirement, off.samples_to_requirement, on.tracking_cost, off.tracking_cost
+
+
+def _monte_carlo(truth, initial, kw, runs: int, seed, jobs, window: int, alpha: float) -> dict:
+    """The fraction of ``runs`` noise realizations whose first re-identified model (after one
+    window) is good enough, with and without excitation, with binomial standard errors."""
+    seeds = np.random.SeedSequence(seed).spawn(runs)
+    task = _MCRun(truth, initial, kw)
+    rows = parallel_map(task, list(seeds), jobs=jobs)
+    first = window
+    ok_on = np.array([r[0] == first for r in rows], float)
+    ok_off = np.array([r[1] == first for r in rows], float)
+    track = np.array([r[2] for r in rows])
+    track_off = np.array([r[3] for r in rows])
+
+    def se(p):
+        return float(math.sqrt(max(p * (1 - p), 0.0) / runs))
+
+    out = {
+        "runs": runs,
+        "fraction_first_window_ok": float(ok_on.mean()), "stderr": se(float(ok_on.mean())),
+        "fraction_first_window_ok_without_excitation": float(ok_off.mean()),
+        "stderr_without_excitation": se(float(ok_off.mean())),
+        "median_tracking_cost": float(np.median(track)),
+        "median_tracking_cost_without": float(np.median(track_off))}
+    out["meets_alpha"] = meets_alpha(float(ok_on.mean()), alpha, runs)
+    return out

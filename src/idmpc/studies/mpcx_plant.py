@@ -159,11 +159,7 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
     truth_model = s.build_model()
     _, ctrl = _controller(s.mpc_scenario(), "slmpc")
     settings = ctrl.settings
-    why = beyond_condensed(settings)
-    if why:
-        raise ScenarioError("mpc: the excitation MPC does not cover " + ", ".join(why) + " (it runs one "
-                            "iteration along the trajectory, RK4, input bounds only); change those settings",
-                            field="mpc")
+    _check_condensed(settings)
     initial = truth_model.with_theta(np.asarray(s.initial.theta, float))
     phase(progress, "V_app: the plant's MPC closed loop, compiled …")
     cost = _app_cost(s, truth_model, settings)
@@ -208,38 +204,8 @@ def run_mpcx_plant(scenario: MPCXPlantScenario, *, runs: int | None = None, seed
     }
     if runs:
         phase(progress, f"Monte Carlo: {runs} noise realizations, with and without excitation …")
-        rows = parallel_map(_MCRun(setup), list(np.random.SeedSequence(seed).spawn(runs)), jobs=jobs)
-        first = ex.window
-
-        def frac(xs):
-            p = float(np.mean(xs))
-            return p, float(math.sqrt(max(p * (1 - p), 0.0) / runs))
-
-        ok_on, se_on = frac([r["first_on"] == first for r in rows])
-        ok_off, se_off = frac([r["first_off"] == first for r in rows])
-        end_on, se_end = frac([r["end_on"] for r in rows])
-        out["validation"] = {
-            "runs": runs,
-            "fraction_first_window_ok": ok_on, "stderr": se_on,
-            "fraction_first_window_ok_without_excitation": ok_off, "stderr_without_excitation": se_off,
-            "fraction_ok_at_end": end_on, "stderr_at_end": se_end,
-            "fraction_ok_at_end_without_excitation": float(np.mean([r["end_off"] for r in rows])),
-            "windows_met_fraction": float(np.sum([r["met"] for r in rows]) /
-                                          max(np.sum([r["checked"] for r in rows]), 1)),
-            "median_tracking_cost": float(np.median([r["track_on"] for r in rows])),
-            "median_tracking_cost_without": float(np.median([r["track_off"] for r in rows])),
-            "median_first_window_cost": float(np.median([r["first_window_on"] for r in rows]))}
-        # the fraction of runs whose model has met the requirement by each re-identification:
-        # the first window is planned in the first model's measure of information (V''_app and
-        # ψ at a θ̂ 20 % off), the later ones in a re-identified model's
-        times = list(range(ex.window, op.steps - op.warmup + 1, ex.reidentify_every))
-        by = {str(k): float(np.mean([r["first_on"] is not None and r["first_on"] <= k for r in rows]))
-              for k in times}
-        out["validation"]["fraction_ok_by_sample"] = by
-        out["validation"]["samples_to_alpha"] = next((int(k) for k, p in by.items()
-                                                      if meets_alpha(p, a.alpha, runs)), None)
-        out["validation"]["samples_to_requirement"] = [r["first_on"] for r in rows]
-        out["validation"]["meets_alpha"] = meets_alpha(ok_on, a.alpha, runs)
+        out["validation"] = _monte_carlo(setup, runs, seed, jobs, ex.window, ex.reidentify_every,
+                                         op.steps - op.warmup, a.alpha)
     out["seconds"] = time.perf_counter() - t0
     return MPCXResult(out, on, off)
 
@@ -256,3 +222,50 @@ class _MCRun:
                 "end_on": on.application_ok, "end_off": off.application_ok, "met": int(sum(met)),
                 "checked": len(met), "track_on": on.tracking_cost, "track_off": off.tracking_cost,
                 "first_window_on": on.first_window_cost}
+
+
+def _monte_carlo(setup, runs: int, seed, jobs, window: int, every: int, operating: int, alpha: float) -> dict:
+    """Over ``runs`` noise realizations: the fraction whose first re-identified model (after one
+    window) is good enough, at the end, and by each re-identification (``every`` samples over
+    the ``operating`` samples after the warm-up), with and without excitation."""
+    rows = parallel_map(_MCRun(setup), list(np.random.SeedSequence(seed).spawn(runs)), jobs=jobs)
+    first = window
+
+    def frac(xs):
+        p = float(np.mean(xs))
+        return p, float(math.sqrt(max(p * (1 - p), 0.0) / runs))
+
+    ok_on, se_on = frac([r["first_on"] == first for r in rows])
+    ok_off, se_off = frac([r["first_off"] == first for r in rows])
+    end_on, se_end = frac([r["end_on"] for r in rows])
+    out = {
+        "runs": runs,
+        "fraction_first_window_ok": ok_on, "stderr": se_on,
+        "fraction_first_window_ok_without_excitation": ok_off, "stderr_without_excitation": se_off,
+        "fraction_ok_at_end": end_on, "stderr_at_end": se_end,
+        "fraction_ok_at_end_without_excitation": float(np.mean([r["end_off"] for r in rows])),
+        "windows_met_fraction": float(np.sum([r["met"] for r in rows]) /
+                                      max(np.sum([r["checked"] for r in rows]), 1)),
+        "median_tracking_cost": float(np.median([r["track_on"] for r in rows])),
+        "median_tracking_cost_without": float(np.median([r["track_off"] for r in rows])),
+        "median_first_window_cost": float(np.median([r["first_window_on"] for r in rows]))}
+    # the fraction of runs whose model has met the requirement by each re-identification:
+    # the first window is planned in the first model's measure of information (V''_app and
+    # ψ at a θ̂ 20 % off), the later ones in a re-identified model's
+    times = list(range(window, operating + 1, every))
+    by = {str(k): float(np.mean([r["first_on"] is not None and r["first_on"] <= k for r in rows]))
+          for k in times}
+    out["fraction_ok_by_sample"] = by
+    out["samples_to_alpha"] = next((int(k) for k, p in by.items() if meets_alpha(p, alpha, runs)), None)
+    out["samples_to_requirement"] = [r["first_on"] for r in rows]
+    out["meets_alpha"] = meets_alpha(ok_on, alpha, runs)
+    return out
+
+
+def _check_condensed(settings) -> None:
+    """The excitation MPC runs the condensed one-iteration MPC: refuse what it leaves out."""
+    why = beyond_condensed(settings)
+    if why:
+        raise ScenarioError("mpc: the excitation MPC does not cover " + ", ".join(why) + " (it runs one "
+                            "iteration along the trajectory, RK4, input bounds only); change those settings",
+                            field="mpc")

@@ -142,27 +142,7 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     phase(progress, f"V_app: the MPC's closed loop over {steps} samples, compiled …")
     cost = PlantApplicationCost(app_model, ctrl.settings, x0, steps, semantics=s.application.semantics,
                                 substeps=s.application.substeps, engine=s.mpc.engine)
-    phase(progress, f"V''_app: {'central' if s.hessian.method == 'ad' else s.hessian.method} differences "
-           f"in {model.n_params} parameters …")
-    hess = central_difference_hessian(cost, gamma=ex.gamma, level=s.hessian.level,
-                                      richardson=s.hessian.method == "richardson", jobs=jobs)
-    comparison = None
-    if s.hessian.method == "ad":
-        phase(progress, "V''_app: automatic differentiation through the MPC's closed loop …")
-        fd = hess
-        hess = ad_hessian(cost)
-        scale = np.sqrt(np.outer(np.abs(np.diag(hess.matrix)), np.abs(np.diag(hess.matrix))))
-        scale[scale == 0] = 1.0
-        comparison = {"central": fd.matrix, "max_relative_difference":
-                      float(np.max(np.abs(hess.matrix - fd.matrix) / scale)), **hess.info}
-    H, min_eig = psd_part(hess.matrix)
-    if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
-        notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected onto the "
-                     "PSD cone")
-    if not np.any(H):
-        raise InputError("V''_app is zero: the MPC's closed loop does not change with θ at the probed "
-                         "steps; check the task (a start away from the target) or raise hessian.level",
-                         field="hessian")
+    hess, H, comparison = _plant_hessian(s, model, cost, jobs, progress, notes)
     timing["hessian_seconds"] = time.perf_counter() - t
     q, k = chi2_quantile(ex.alpha, ex.dof, H)
     t = time.perf_counter()
@@ -178,23 +158,8 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
                              progress=(lambda text: phase(progress, text)) if progress else None)
     timing["design_seconds"] = time.perf_counter() - t
     notes.extend(design.notes)
-    validation = None
-    if runs:
-        t = time.perf_counter()
-        phase(progress, f"validation: {runs} identification experiments …")
-        bar = validation_bar(progress, runs)
-        try:
-            validation = validate_design(
-                model, 1.0, design.excitation, hessian=H, information=design.information, gamma=ex.gamma,
-                r2=q, runs=runs, cost=cost, white=s.validation.white,
-                seed=np.random.SeedSequence(seed).spawn(2)[1], jobs=jobs,
-                progress=None if bar is None else bar.update, checkpoint=checkpoint,
-                white_power=_white_power(model, design))
-        finally:
-            if bar is not None:
-                bar.close()
-        timing["validation_seconds"] = time.perf_counter() - t
-        _coverage_notes(validation, ex, notes)
+    validation = _validate(s, model, design, cost, H, q, runs, seed, jobs, progress, checkpoint, timing,
+                           notes) if runs else None
     empirical, units = {}, {}
     if validation is not None and s.validation.power_runs:
         t = time.perf_counter()
@@ -288,3 +253,52 @@ def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
         except (IdmpcError, ValueError, RuntimeError) as exc:   # a figure must not lose the numbers
             result.notes.append(f"figure skipped: {exc}")
     return write_result(result, out, paths, provenance)
+
+
+def _plant_hessian(s, model, cost, jobs, progress, notes):
+    """V''_app of the plant's MPC by the scenario's method (central differences, Richardson,
+    or AD checked against central differences), its PSD part, and the comparison (AD only)."""
+    ex = s.experiment
+    phase(progress, f"V''_app: {'central' if s.hessian.method == 'ad' else s.hessian.method} differences "
+           f"in {model.n_params} parameters …")
+    hess = central_difference_hessian(cost, gamma=ex.gamma, level=s.hessian.level,
+                                      richardson=s.hessian.method == "richardson", jobs=jobs)
+    comparison = None
+    if s.hessian.method == "ad":
+        phase(progress, "V''_app: automatic differentiation through the MPC's closed loop …")
+        fd = hess
+        hess = ad_hessian(cost)
+        scale = np.sqrt(np.outer(np.abs(np.diag(hess.matrix)), np.abs(np.diag(hess.matrix))))
+        scale[scale == 0] = 1.0
+        comparison = {"central": fd.matrix, "max_relative_difference":
+                      float(np.max(np.abs(hess.matrix - fd.matrix) / scale)), **hess.info}
+    H, min_eig = psd_part(hess.matrix)
+    if min_eig < -1e-8 * max(np.max(np.abs(H)), 1e-300):
+        notes.append(f"the estimated V''_app had a negative eigenvalue {min_eig:.3g}; projected onto the "
+                     "PSD cone")
+    if not np.any(H):
+        raise InputError("V''_app is zero: the MPC's closed loop does not change with θ at the probed "
+                         "steps; check the task (a start away from the target) or raise hessian.level",
+                         field="hessian")
+    return hess, H, comparison
+
+
+def _validate(s, model, design, cost, H, q, runs, seed, jobs, progress, checkpoint, timing, notes):
+    """The Monte Carlo proof of the realized experiment (white noise of the same power beside)."""
+    ex = s.experiment
+    t = time.perf_counter()
+    phase(progress, f"validation: {runs} identification experiments …")
+    bar = validation_bar(progress, runs)
+    try:
+        validation = validate_design(
+            model, 1.0, design.excitation, hessian=H, information=design.information, gamma=ex.gamma,
+            r2=q, runs=runs, cost=cost, white=s.validation.white,
+            seed=np.random.SeedSequence(seed).spawn(2)[1], jobs=jobs,
+            progress=None if bar is None else bar.update, checkpoint=checkpoint,
+            white_power=_white_power(model, design))
+    finally:
+        if bar is not None:
+            bar.close()
+    timing["validation_seconds"] = time.perf_counter() - t
+    _coverage_notes(validation, ex, notes)
+    return validation
