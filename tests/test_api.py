@@ -59,3 +59,31 @@ def test_public_functions_say_what_they_return():
     missing = [name for name in idmpc.__all__ if inspect.isfunction(getattr(idmpc, name))
                and "Returns\n" not in (inspect.getdoc(getattr(idmpc, name)) or "")]
     assert not missing, missing
+
+
+SUBPACKAGES = ("idmpc.models", "idmpc.identification", "idmpc.signals", "idmpc.control", "idmpc.application",
+               "idmpc.design", "idmpc.validation", "idmpc.sim", "idmpc.nmpc", "idmpc.plants", "idmpc.qp",
+               "idmpc.scenario", "idmpc.studies")
+
+
+def test_subpackage_functions_are_documented():
+    """numpydoc: every function each sub-package exports (its ``__all__``) has a Parameters
+    section naming its arguments (two or more) and a Returns section (unless it returns None)."""
+    import importlib
+    import inspect
+
+    missing = []
+    for package in SUBPACKAGES:
+        mod = importlib.import_module(package)
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if not inspect.isfunction(obj):
+                continue
+            sig = inspect.signature(obj)
+            params = [p for p in sig.parameters if not p.startswith("_") and p not in ("kwargs", "kw")]
+            doc = inspect.getdoc(obj) or ""
+            if len(params) >= 2 and ("Parameters\n" not in doc or any(p not in doc for p in params)):
+                missing.append(f"{package}.{name}: Parameters")
+            if "Returns\n" not in doc and sig.return_annotation not in (None, "None"):
+                missing.append(f"{package}.{name}: Returns")
+    assert not missing, missing

@@ -71,7 +71,25 @@ def classification_agreement(cost, hessian, gamma: float, *, theta0=None, n_poin
 
 
 def contour_grid(cost, theta0, half_widths, *, n: int = 41, jobs: int = 1):
-    """V_app on an n × n grid around θ₀ (d = 2): (X, Y, V)."""
+    """V_app on an n × n grid around θ₀ (d = 2): (X, Y, V).
+
+    Parameters
+    ----------
+    cost : callable
+        θ ↦ V_app(θ).
+    theta0 : array_like, shape (2,)
+        The centre.
+    half_widths : array_like, shape (2,)
+        Half the grid's extent per parameter.
+    n : int
+        Points per axis.
+    jobs : int
+        Workers of the evaluations.
+
+    Returns
+    -------
+    X, Y, V : ndarray, shape (n, n)
+    """
     th0 = _checks.vector(theta0, "theta0", length=2)
     hw = _checks.vector(half_widths, "half_widths", length=2)
     xs = th0[0] + np.linspace(-hw[0], hw[0], n)
@@ -82,7 +100,28 @@ def contour_grid(cost, theta0, half_widths, *, n: int = 41, jobs: int = 1):
 
 
 def contour_figure(path, grid, estimates, gamma: float, theta0, *, names=("θ1", "θ2")):
-    """Save the true contour V_app = 1/γ against each estimate's ellipse (PNG or SVG)."""
+    """Save the true contour V_app = 1/γ against each estimate's ellipse (PNG or SVG).
+
+    Parameters
+    ----------
+    path : path
+        The file (.png or .svg).
+    grid : tuple
+        (X, Y, V) of :func:`contour_grid`.
+    estimates : sequence of HessianEstimate
+        Each draws the ellipse (γ/2) δᵀ V'' δ = 1 of its matrix, labelled by its method.
+    gamma : float
+        The accuracy γ (the contour is V_app = 1/γ).
+    theta0 : array_like, shape (2,)
+        θ₀.
+    names : tuple of str
+        The axes' labels.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -110,6 +110,30 @@ def choose_steps(cost, theta0=None, *, target: float, h0=None, jobs: int = 1,
     Quadratic scaling h ← h √(target / V), with a tenfold shrink whenever V is
     infinite (the probe destabilized the loop) and a tenfold growth when V is
     at round-off level. Returns (h, V at the final probes, evaluations).
+
+    Parameters
+    ----------
+    cost : callable
+        θ ↦ V_app(θ).
+    theta0 : array_like, optional
+        The centre (default: the cost's θ₀).
+    target : float
+        The V_app the probes should reach.
+    h0 : array_like, optional
+        Starting steps.
+    jobs : int
+        Workers of the evaluations.
+    max_rounds : int
+        Rescaling rounds.
+
+    Returns
+    -------
+    h : ndarray, shape (d,)
+        The steps.
+    values : ndarray
+        V at the final probes.
+    evaluations : int
+        V_app evaluations spent.
     """
     th0 = _theta0(cost, theta0)
     d = th0.size

@@ -174,7 +174,21 @@ def linear_problem(pm: PredictionModel, settings: MPCSettings, Ts: float = 1.0):
     the nonlinear engines read): states s of the prediction model, one input, the output
     y = C s (+ d̂ per sample) tracked with weight 1, R = λ_u, R_Δ = λ_Δ, P = 0; the soft
     output bounds as a row on C s with the exact penalty ρ(ε + ε²) (their sides move by
-    −d̂ each sample)."""
+    −d̂ each sample).
+
+    Parameters
+    ----------
+    pm : PredictionModel
+        The prediction form of the model.
+    settings : MPCSettings
+        Horizon, weights, bounds.
+    Ts : float
+        Sampling period [s].
+
+    Returns
+    -------
+    MPCProblem
+    """
     s, n = settings, pm.n_states
     ulo, uhi = _bounds(s.u_bounds, "u_bounds")
     dlo, dhi = _bounds(s.du_bounds, "du_bounds")

@@ -66,7 +66,13 @@ class PredictionModel:
 
 
 def as_statespace(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, C, D) of the model's input–output map G (discrete, SISO)."""
+    """(A, B, C, D) of the model's input–output map G (discrete, SISO).
+
+    Returns
+    -------
+    tuple of ndarray
+        (A, B, C, D), discrete.
+    """
     if hasattr(model, "discretize"):
         ss = model.discretize()
         return ss.A, ss.B, ss.C, ss.D
@@ -186,6 +192,17 @@ def prediction_model(model, estimator: str = "observer") -> PredictionModel:
 
     ``estimator``: "observer" (an output-disturbance estimate, as above) or "state" (the
     plant's state measured, d̂ ≡ 0: FIR and ARX models only).
+
+    Parameters
+    ----------
+    model : model
+        A linear model (FIR, ARX, any G(q)).
+    estimator : {"observer", "state"}
+        How the MPC estimates its state.
+
+    Returns
+    -------
+    PredictionModel
     """
     if estimator not in ("observer", "state"):
         raise InputError(f"estimator must be 'observer' or 'state', got {estimator!r}", field="estimator")

@@ -316,7 +316,24 @@ def check_experiment_loop(model, controller) -> None:
 
 
 def white_noise_power(model, experiment: Experiment, constraints=(), **kw) -> float:
-    """Least white-input (reference) power meeting ``constraints``."""
+    """Least white-input (reference) power meeting ``constraints``.
+
+    Parameters
+    ----------
+    model : model
+        At θ₀.
+    experiment : Experiment
+        N, λ₀, the feedback.
+    constraints : sequence
+        The constraints to meet.
+    **kw
+        Passed to :func:`design_input`.
+
+    Returns
+    -------
+    float
+        The least white power.
+    """
     return design_input(model, experiment, MovingAverage(1), constraints, white_reference=False,
                         **kw).designed_power
 
@@ -338,6 +355,28 @@ def shortest_experiment(model, experiment: Experiment, family, constraints, *, p
     """The least N for which a spectrum of power ≤ ``power`` meets the application constraint.
 
     Maximizes t = 1/N with I ⪰ t (γ λ₀ χ²/2) V''; returns (⌈1/t⌉, None).
+
+    Parameters
+    ----------
+    model : model
+        At θ₀.
+    experiment : Experiment
+        λ₀ and the feedback (its N is ignored).
+    family : object
+        The spectrum family.
+    constraints : sequence
+        The design's constraints.
+    power : float
+        The power budget.
+    solver : str, optional
+        The cvxpy solver.
+
+    Returns
+    -------
+    N : int
+        The least number of samples.
+    result : None
+        (Reserved.)
     """
     t, _ = _dual(model, experiment, family, constraints, power, "inverse_N", solver)
     if t <= 0:
@@ -347,7 +386,28 @@ def shortest_experiment(model, experiment: Experiment, family, constraints, *, p
 
 def best_accuracy(model, experiment: Experiment, family, constraints, *, power: float,
                   solver: str | None = None) -> float:
-    """The largest γ that a spectrum of power ≤ ``power`` can guarantee with N samples."""
+    """The largest γ that a spectrum of power ≤ ``power`` can guarantee with N samples.
+
+    Parameters
+    ----------
+    model : model
+        At θ₀.
+    experiment : Experiment
+        N, λ₀, the feedback.
+    family : object
+        The spectrum family.
+    constraints : sequence
+        The design's constraints (an ApplicationEllipsoid among them).
+    power : float
+        The power budget.
+    solver : str, optional
+        The cvxpy solver.
+
+    Returns
+    -------
+    float
+        The largest γ.
+    """
     g, _ = _dual(model, experiment, family, constraints, power, "gamma", solver)
     return g
 

@@ -267,7 +267,25 @@ def _weights(model, omega, controller):
 
 
 def affine_maps(model, lambda0: float, family, *, controller=None, rtol: float = 1e-12) -> AffineMaps:
-    """The affine maps (information, input and output power) of ``family``."""
+    """The affine maps (information, input and output power) of ``family``.
+
+    Parameters
+    ----------
+    model : model
+        At θ₀.
+    lambda0 : float
+        Noise variance λ₀.
+    family : PartialCorrelation, MovingAverage or Multisine
+        The spectrum family.
+    controller : LinearFeedback, optional
+        A closed-loop experiment's feedback.
+    rtol : float
+        Tolerance of the frequency integrals.
+
+    Returns
+    -------
+    AffineMaps
+    """
     noise_u = lambda0 * converged_integral(
         lambda om: _weights(model, om, controller)[2], rtol=rtol, what="input power (noise part)")
     noise_y = lambda0 * converged_integral(

@@ -44,6 +44,27 @@ def realize_parameters(family: str, parameters, n: int, *, frequencies=None, see
     design's (exactly for MA, up to negligible aliasing for the AR extension), so
     the record's power and correlations are the design's, not a random draw of
     them. Multisine designs are always periodic (``period``, default n).
+
+    Parameters
+    ----------
+    family : str
+        "partial_correlation", "moving_average" or "multisine".
+    parameters : array_like
+        The design's spectrum parameters.
+    n : int
+        Samples.
+    frequencies : array_like, optional
+        A multisine's lines [rad/sample].
+    seed : seed, optional
+        Of the random draw.
+    period : int, optional
+        Of a periodic realization.
+    method : {"filter", "periodic"}
+        See above.
+
+    Returns
+    -------
+    Signal
     """
     c = np.asarray(parameters, dtype=float)
     if method not in ("filter", "periodic"):
@@ -87,7 +108,25 @@ def realize_parameters(family: str, parameters, n: int, *, frequencies=None, see
 
 
 def realize_design(result, n: int, *, seed=None, period: int | None = None, method: str = "filter"):
-    """A signal of length ``n`` with the spectrum of a :class:`DesignResult`."""
+    """A signal of length ``n`` with the spectrum of a :class:`DesignResult`.
+
+    Parameters
+    ----------
+    result : DesignResult
+        The design.
+    n : int
+        Samples.
+    seed : seed, optional
+        Of the random draw.
+    period : int, optional
+        Of a periodic realization.
+    method : {"filter", "periodic"}
+        See :func:`realize_parameters`.
+
+    Returns
+    -------
+    Signal
+    """
     return realize_parameters(result.family, result.parameters, n, frequencies=result.frequencies,
                               seed=seed, period=period, method=method)
 
@@ -185,6 +224,11 @@ def load_design_spectrum(path) -> dict:
 
     Accepts a file whose top level is a design summary or one with a ``design`` entry
     (``idmpc design``'s result.json).
+
+    Returns
+    -------
+    dict
+        ``family``, ``parameters``, ``frequencies`` (and ``period`` where recorded).
     """
     data = json.loads(Path(path).read_text())
     d = data.get("design", data)

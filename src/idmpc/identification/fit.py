@@ -173,6 +173,18 @@ def initial_guess(model, y, u=None) -> np.ndarray:
 
     ARX(na + nf, nb) gives B and a denominator, used as F (OE, BJ) or A
     (ARMAX); C and D start at 1 (white noise); unstable roots are reflected.
+
+    Parameters
+    ----------
+    model : PolynomialModel
+        The structure (its orders).
+    y, u : array_like, shape (N,)
+        Output and input records (u None for a time series).
+
+    Returns
+    -------
+    ndarray
+        θ in the order of ``model.names``.
     """
     orders = model.orders
     n_den = orders["a"] + orders["f"]

@@ -303,6 +303,11 @@ def fir_information(correlations, nb: int) -> np.ndarray:
         R_u(0), R_u(1), … (at least nb values; missing lags are zero).
     nb : int
         Number of FIR coefficients.
+
+    Returns
+    -------
+    ndarray, shape (nb, nb)
+        The per-sample information (cov θ̂ ≈ λ₀ (N I)⁻¹).
     """
     r = _checks.vector(correlations, "correlations", min_length=1)
     col = np.zeros(nb)
@@ -318,6 +323,22 @@ def arx_information(a, b, lambda0: float, input_filter, *, nk: int = 1) -> np.nd
     X(t+1) = F X(t) + G [w(t), e(t)]ᵀ, whose stationary covariance solves the
     discrete Lyapunov equation P = F P Fᵀ + G Σ Gᵀ; φ is a selection of X.
     This is independent of the frequency-domain :func:`information_matrix`.
+
+    Parameters
+    ----------
+    a, b : array_like
+        A(q) = 1 + a₁q⁻¹ + … and B(q) coefficients.
+    lambda0 : float
+        Noise variance λ₀.
+    input_filter : array_like
+        h of u = h(q) w (FIR coefficients in powers of q⁻¹).
+    nk : int
+        Input delay [samples].
+
+    Returns
+    -------
+    ndarray, shape (na + nb, na + nb)
+        I = E φφᵀ.
     """
     a = _checks.vector(np.atleast_1d(a), "a")
     b = _checks.vector(np.atleast_1d(b), "b", min_length=1)

@@ -64,6 +64,11 @@ def dc_motor_matrices(p) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
 
     Written with plain arithmetic so that complex-valued parameters pass through
     (complex-step sensitivities).
+
+    Returns
+    -------
+    tuple of ndarray
+        A (4, 4), B (4, 1), C (1, 4), D (1, 1) of the continuous model.
     """
     P1 = p.J1 + p.JR * p.fT**2
     P2 = p.fR * p.fT**2 + p.f1 + p.fS
@@ -137,6 +142,11 @@ def dc_motor_speed_gain(p: DCMotorParameters | None = None) -> float:
 
     At rest acceleration, k_S(φ₁ − φ₂) = f₂ ω and the wheel-1 balance gives
     ω = (f_T k_a / R_a) u / (f₁ + f₂ + f_R f_T² + f_T² k_a k_v / R_a).
+
+    Returns
+    -------
+    float
+        φ̇₂/u [rad/(V s)].
     """
     p = p if p is not None else DCMotorParameters()
     return (p.fT * p.ka / p.Ra) / (p.f1 + p.f2 + p.fR * p.fT**2 + p.fT**2 * p.ka * p.kv / p.Ra)

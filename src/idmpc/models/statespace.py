@@ -53,6 +53,18 @@ def zoh(A, B, C, D, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     """Exact zero-order-hold discretization of a continuous SISO system.
 
     Ad = e^{A Ts}, Bd = ∫₀^Ts e^{As} ds B (scipy's matrix-exponential method).
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        The continuous system (n × n, n × 1, 1 × n, 1 × 1).
+    Ts : float
+        Sampling period [s].
+
+    Returns
+    -------
+    tuple of ndarray
+        (Ad, Bd, C, D).
     """
     Ts = _checks.positive(Ts, "Ts")
     A, B, C, D = ss_arrays(A, B, C, D)

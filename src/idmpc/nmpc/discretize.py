@@ -46,7 +46,22 @@ def rk4_expression(plant, Ts, substeps: int = 1, parameters: dict | None = None)
 
 
 def rk4_function(plant, Ts: float, substeps: int = 1):
-    """CasADi Function F(x, u) = x after Ts with RK4 (``substeps`` steps), u held."""
+    """CasADi Function F(x, u) = x after Ts with RK4 (``substeps`` steps), u held.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant.
+    Ts : float
+        Sampling period [s].
+    substeps : int
+        RK4 steps per sample.
+
+    Returns
+    -------
+    casadi.Function
+        F(x, u) → x⁺.
+    """
     import casadi as ca
 
     x, u, xk = rk4_expression(plant, Ts, substeps)

@@ -52,7 +52,13 @@ class KernelUnsupported(UnsupportedError):
 
 
 def kernel_support(settings) -> str:
-    """'' when the compiled engine can run these settings, else the reason it cannot."""
+    """'' when the compiled engine can run these settings, else the reason it cannot.
+
+    Returns
+    -------
+    str
+        "" or the reason.
+    """
     if not numba_available():
         return f"numba is not available ({numba_reason()})"
     return ""

@@ -19,7 +19,12 @@ def _rwp(x, u, p):
 
 
 def reaction_wheel_pendulum(**overrides) -> Plant:
-    """Reaction wheel pendulum, x = [θp, θ̇p, θr, θ̇r], u = motor current [A], |u| ≤ 8 A."""
+    """Reaction wheel pendulum, x = [θp, θ̇p, θr, θ̇r], u = motor current [A], |u| ≤ 8 A.
+
+    Returns
+    -------
+    Plant
+    """
     p = {"J": 4.572e-3, "Jr": 2.495e-5, "m": 0.3014, "l": 0.12, "g": 9.81, "k": 27.4e-3}
     p.update(overrides)
     return Plant("reaction_wheel_pendulum", ("theta_p", "omega_p", "theta_r", "omega_r"),
@@ -55,7 +60,12 @@ def _arm_tip(x, p):
 
 
 def two_link_arm(**overrides) -> Plant:
-    """Two-link arm, x = [θ1, θ̇1, θ2, θ̇2] (θ2 relative), u = torques [N m], |τ| ≤ 1.1."""
+    """Two-link arm, x = [θ1, θ̇1, θ2, θ̇2] (θ2 relative), u = torques [N m], |τ| ≤ 1.1.
+
+    Returns
+    -------
+    Plant
+    """
     p = {"m1": 1.0, "m2": 5.0, "l1": 1.0, "l2": 1.0}
     p.update(overrides)
     return Plant("two_link_arm", ("theta1", "omega1", "theta2", "omega2"), ("tau1", "tau2"), _arm, p,
@@ -75,7 +85,12 @@ def _cart_pole(x, u, p):
 
 
 def cart_pole(**overrides) -> Plant:
-    """Cart-pole (the user-plant example of the guide), x = [p, ṗ, θ, θ̇], θ = 0 hanging."""
+    """Cart-pole (the user-plant example of the guide), x = [p, ṗ, θ, θ̇], θ = 0 hanging.
+
+    Returns
+    -------
+    Plant
+    """
     p = {"mc": 1.0, "mp": 0.1, "l": 0.5, "g": 9.81}
     p.update(overrides)
     return Plant("cart_pole", ("position", "velocity", "angle", "rate"), ("force",), _cart_pole, p,

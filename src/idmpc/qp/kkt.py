@@ -13,6 +13,26 @@ def kkt_residuals(P, q, A, l, u, z, dual) -> dict[str, float]:
 
     P is the full symmetric matrix. Returns the infinity norms of stationarity
     P z + q + Aᵀ y, primal infeasibility, dual sign violation and complementarity.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        The full symmetric Hessian.
+    q : ndarray, shape (n,)
+        The linear term.
+    A : ndarray or sparse, shape (p, n)
+        The constraint matrix.
+    l, u : ndarray, shape (p,)
+        The bounds.
+    z : ndarray, shape (n,)
+        The primal point.
+    dual : ndarray, shape (p,)
+        The multipliers.
+
+    Returns
+    -------
+    dict
+        "stationarity", "primal", "sign", "complementarity" (∞-norms).
     """
     P = sp.csr_matrix(P)
     A = sp.csr_matrix(A)

@@ -13,10 +13,20 @@ def _folder() -> Path:
 
 
 def builtin_scenarios() -> list[str]:
-    """Names of the built-in scenarios."""
+    """Names of the built-in scenarios.
+
+    Returns
+    -------
+    list of str
+    """
     return sorted(p.stem for p in _folder().glob("*.toml"))
 
 
 def builtin_path(name: str) -> Path:
-    """The TOML file of a built-in scenario."""
+    """The TOML file of a built-in scenario.
+
+    Returns
+    -------
+    Path
+    """
     return _folder() / f"{name}.toml"

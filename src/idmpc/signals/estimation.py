@@ -42,7 +42,20 @@ def sample_correlation(x, maxlag: int, *, periodic: bool = False) -> np.ndarray:
 
 
 def cross_correlation(x, y, maxlag: int) -> np.ndarray:
-    """R̂_xy(k) = (1/N) Σ_t x(t) y(t−k), k = −maxlag … maxlag, shape (2·maxlag + 1,)."""
+    """R̂_xy(k) = (1/N) Σ_t x(t) y(t−k), k = −maxlag … maxlag, shape (2·maxlag + 1,).
+
+    Parameters
+    ----------
+    x, y : array_like, shape (N,)
+        The two signals.
+    maxlag : int
+        The largest lag.
+
+    Returns
+    -------
+    ndarray, shape (2·maxlag + 1,)
+        R̂_xy(−maxlag), …, R̂_xy(maxlag).
+    """
     x = _checks.vector(x, "x", min_length=1)
     y = _checks.vector(y, "y", length=x.shape[0])
     N = x.shape[0]

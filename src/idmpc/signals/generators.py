@@ -83,6 +83,11 @@ def line_spectrum_of_period(one_period: np.ndarray) -> LineSpectrum:
 
     Lines at ω_k = 2πk/P, k = 0 … ⌊P/2⌋, with power |X_k|²/P² (doubled for
     0 < ω_k < π, where the ±ω_k pair is folded into one line).
+
+    Returns
+    -------
+    LineSpectrum
+        Lines at 2πk/P with their powers.
     """
     P = one_period.shape[0]
     X = np.fft.rfft(one_period)
@@ -232,7 +237,13 @@ def random_binary(n: int, *, band=(0.0, 1.0), amplitude: float = 1.0, seed=None)
 
 
 def schroeder_phases(powers) -> np.ndarray:
-    """Schroeder's low-crest phases φ_k = −2π Σ_{i<k} (k − i) p_i, p = powers/Σ powers."""
+    """Schroeder's low-crest phases φ_k = −2π Σ_{i<k} (k − i) p_i, p = powers/Σ powers.
+
+    Returns
+    -------
+    ndarray
+        φ_k [rad], one per line.
+    """
     p = np.asarray(powers, dtype=float)
     p = p / p.sum()
     k = np.arange(p.shape[0])

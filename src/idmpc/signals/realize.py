@@ -40,6 +40,18 @@ def spectral_factor(correlations, *, rtol: float = 1e-8) -> np.ndarray:
     (common in optimal designs) make that split ill-conditioned; then Bauer's
     method (Cholesky of a large Toeplitz matrix, whose last row converges to the
     factor) is used instead. Either way the result is checked against c.
+
+    Parameters
+    ----------
+    correlations : array_like, shape (M,)
+        c_0, …, c_{M−1} of a nonnegative MA spectrum.
+    rtol : float
+        Relative tolerance of the check against c.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        The minimum-phase factor h.
     """
     c = _checks.vector(correlations, "correlations", min_length=1)
     M = c.size
@@ -85,6 +97,11 @@ def max_entropy_spectrum(correlations) -> AutoregressiveSpectrum:
 
     Requires Toeplitz(c) positive definite; see :func:`caratheodory_fejer` for
     the singular case.
+
+    Returns
+    -------
+    AutoregressiveSpectrum
+        The AR spectrum matching R(0…M−1).
     """
     c = _checks.vector(correlations, "correlations", min_length=1)
     if c.size == 1:
@@ -101,6 +118,18 @@ def caratheodory_fejer(correlations, *, tol: float = 1e-9) -> LineSpectrum:
     If Toeplitz(c) (M × M) has rank r < M, the smallest eigenvector's polynomial
     has its roots on the unit circle at the r line frequencies (Pisarenko); the
     powers follow from least squares on R(k) = Σ a_j cos(ω_j k).
+
+    Parameters
+    ----------
+    correlations : array_like, shape (M,)
+        R(0), …, R(M−1), a singular PSD Toeplitz sequence.
+    tol : float
+        Relative eigenvalue threshold of the rank.
+
+    Returns
+    -------
+    LineSpectrum
+        The lines and their powers.
     """
     c = _checks.vector(correlations, "correlations", min_length=2)
     T = toeplitz(c)

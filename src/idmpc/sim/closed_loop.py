@@ -65,7 +65,20 @@ def _plant(plant):
 
 
 def closed_loop_matrices(plant, controller):
-    """(A, B, C, D) of the LTI closed loop with inputs (v, ρ) and outputs (y, u)."""
+    """(A, B, C, D) of the LTI closed loop with inputs (v, ρ) and outputs (y, u).
+
+    Parameters
+    ----------
+    plant : model
+        The linear plant.
+    controller : LinearMPC or PController
+        An unconstrained controller (its LTI form).
+
+    Returns
+    -------
+    tuple of ndarray
+        (A, B, C, D).
+    """
     A0, B0, C0 = _plant(plant)
     Ac, Bc, Cc, Dc = controller.linear_form()
     n, nm = A0.shape[0], Ac.shape[0]

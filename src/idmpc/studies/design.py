@@ -290,6 +290,26 @@ def write_outputs(result: ExperimentDesign, out, *, figures: bool = True, contou
 
     ``provenance`` (versions, command line, seed and runs that ran) is stored under that
     key of result.json. Returns the paths written.
+
+    Parameters
+    ----------
+    result : ExperimentDesign or PlantDesignResult
+        The design.
+    out : path
+        The folder.
+    figures : bool
+        Write the figures.
+    contour_points : int
+        Points per axis of the Hessian's contour figure.
+    jobs : int
+        Workers of that figure's evaluations.
+    provenance : dict, optional
+        Stored under that key of result.json.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     if isinstance(result, PlantDesignResult):
         return write_plant_outputs(result, out, figures=figures, provenance=provenance)

@@ -65,7 +65,30 @@ def _point(scenario, overrides: dict, runs: int, jobs: int) -> dict:
 
 def sweep(scenario, grid: dict[str, list], out, *, runs: int = 0, jobs: int = 1,
           resume: bool = False, progress=None) -> list[dict]:
-    """Run the grid (cartesian product) and write points.jsonl, sweep.csv, sweep.json, figures."""
+    """Run the grid (cartesian product) and write points.jsonl, sweep.csv, sweep.json, figures.
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+        The design scenario.
+    grid : dict
+        Dotted field → values (:func:`idmpc.scenario.overrides.parse_grid`).
+    out : path
+        The results folder.
+    runs : int
+        Monte Carlo runs per point (0: none).
+    jobs : int
+        Workers.
+    resume : bool
+        Continue the points recorded in ``out``.
+    progress : callable, optional
+        Called after each point.
+
+    Returns
+    -------
+    list of dict
+        One row per point (status, powers, ratios).
+    """
     if not isinstance(scenario, Scenario | PlantDesignScenario):
         scenario = load_scenario(scenario)
     keys = list(grid)
