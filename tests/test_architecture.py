@@ -156,7 +156,7 @@ def test_modules_stay_small():
     interior-point solvers (each read whole into the generated kernel's source), the linear
     MPC's three solution paths and the OSQP engine's fixed sparsity pattern."""
     ceiling = {"idmpc.qp.riccati": 880, "idmpc.qp.ipm": 560,    # glued whole into the generated kernel
-               "idmpc.control.mpc": 595, "idmpc.nmpc.slmpc": 530}
+               "idmpc.control.mpc": 555, "idmpc.nmpc.slmpc": 530}
     big = {m: p.read_text().count("\n") + 1 for m, p in MODULES.items()}
     over = {m: n for m, n in big.items() if n > ceiling.get(m, 500)}
     assert not over, over
@@ -180,11 +180,8 @@ LONG_FUNCTIONS = {
     "idmpc.nmpc.settings:__post_init__": 102,
     "idmpc.validation.check:application_check": 96,
     "idmpc.design.segment_dictionary:segment_dictionary": 90,
-    "idmpc.signals.generators:multisine": 87,
-    "idmpc.application.hessian:ellipsoid_hessian": 84,
     "idmpc.application.plant_ad:closed_loop_sensitivity": 84,
     "idmpc.control.excitation_plan:plan_with_requirement": 84,
-    "idmpc.design.segments:least_reference_power": 83,
 }
 
 

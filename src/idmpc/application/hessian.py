@@ -361,6 +361,25 @@ class Ray:
         return s, n + calls[0]
 
 
+def _min_volume_ellipsoid(points, solver):
+    """The Löwner–John ellipsoid {‖A p + b‖ ≤ 1} of the rows of ``points`` (max log det A):
+    A, b and the solver's status (Clarabel, SCS on its failure)."""
+    import cvxpy as cp  # lazy: cvxpy loads only when an ellipsoid is fitted
+
+    d = points.shape[1]
+    A = cp.Variable((d, d), PSD=True)
+    b = cp.Variable(d)
+    cons = [cp.norm(A @ p + b, 2) <= 1 for p in points]
+    prob = cp.Problem(cp.Maximize(cp.log_det(A)), cons)
+    try:
+        prob.solve(solver=solver or cp.CLARABEL)
+    except cp.error.SolverError:
+        prob.solve(solver=cp.SCS, eps=1e-9)
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise SolverError(f"minimum-volume ellipsoid: solver status {prob.status}")
+    return A.value, b.value, prob.status
+
+
 def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | None = None,
                       scale=None, seed=None, jobs: int = 1, solver: str | None = None) -> HessianEstimate:
     """Minimum-volume ellipsoid of boundary points of {V ≤ 1/γ}; V'' ≈ 2AᵀA/γ.
@@ -393,7 +412,6 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
     HessianEstimate
         The estimate (method "ellipsoid") and the boundary points used.
     """
-    import cvxpy as cp
 
     t0 = time.perf_counter()
     th0 = _theta0(cost, theta0)
@@ -427,21 +445,10 @@ def ellipsoid_hessian(cost, theta0=None, *, gamma: float, n_directions: int | No
         raise SolverError(f"ellipsoid: only {ok.sum()} boundary points found (need ≥ {d * (d + 3) // 2}); "
                           "the set V ≤ 1/γ may be unbounded in some direction")
     pts = s[ok, None] * dirs[ok]  # Δ on the boundary
-    # scale coordinates to order one for the solver
-    Pn = pts / scale
-    A = cp.Variable((d, d), PSD=True)
-    b = cp.Variable(d)
-    cons = [cp.norm(A @ p + b, 2) <= 1 for p in Pn]
-    prob = cp.Problem(cp.Maximize(cp.log_det(A)), cons)
-    try:
-        prob.solve(solver=solver or cp.CLARABEL)
-    except cp.error.SolverError:
-        prob.solve(solver=cp.SCS, eps=1e-9)
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        raise SolverError(f"minimum-volume ellipsoid: solver status {prob.status}")
-    As = A.value / scale[None, :]  # ‖A_s Δ/scale + b‖ = ‖(A_s diag(1/scale)) Δ + b‖
+    A_value, b_value, status = _min_volume_ellipsoid(pts / scale, solver)   # (scaled to order one)
+    As = A_value / scale[None, :]  # ‖A_s Δ/scale + b‖ = ‖(A_s diag(1/scale)) Δ + b‖
     # The set {½ΔᵀV''Δ ≤ 1/γ} = {Δᵀ(γV''/2)Δ ≤ 1} = {‖AΔ‖ ≤ 1} ⇒ V'' = 2AᵀA/γ.
     H = 2.0 * As.T @ As / gamma
     return HessianEstimate(0.5 * (H + H.T), evals, time.perf_counter() - t0, "ellipsoid",
-                           {"boundary_points": int(ok.sum()), "center_offset": b.value * scale,
-                            "solver_status": prob.status})
+                           {"boundary_points": int(ok.sum()), "center_offset": b_value * scale,
+                            "solver_status": status})

@@ -1,6 +1,7 @@
 """Controllers used as applications: P control and linear MPC."""
 
-from idmpc.control.mpc import LinearMPC, MPCSettings, linear_problem
+from idmpc.control.linear_problem import linear_problem
+from idmpc.control.mpc import LinearMPC, MPCSettings
 from idmpc.control.prediction import PredictionModel, as_statespace, prediction_model
 from idmpc.control.proportional import PController
 from idmpc.models.feedback import LinearFeedback

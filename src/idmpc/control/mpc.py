@@ -41,33 +41,17 @@ import numpy as np
 from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.control._loop import lq_mpc_closed_loop, lq_mpc_sample
-from idmpc.control.prediction import PredictionModel, prediction_model
+from idmpc.control.linear_problem import bound_pair, linear_problem
+from idmpc.control.prediction import prediction_model
 from idmpc.errors import InputError, SolverError
 from idmpc.models.feedback import LinearFeedback, feedback_from_linear_form
-from idmpc.nmpc.problem import MPCProblem, linear_stage
+from idmpc.nmpc.problem import linear_stage
 from idmpc.qp import OSQPSolver, QPStatus
 from idmpc.qp.ipm import ipm_workspace, solve_lq_ipm
 from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED, lq_workspace
 from idmpc.qp.stage import SparseQP, condense, riccati_conditioning
 
-__all__ = ["LinearMPC", "MPCSettings", "linear_problem"]
-
-
-def _bounds(value, name: str) -> tuple[float, float]:
-    """(lower, upper) of one bound setting (±inf where absent), checked."""
-    if value is None:
-        return (-np.inf, np.inf)
-    try:
-        vals = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be (lower, upper), two numbers, got {value!r}", field=name) from None
-    if len(vals) != 2:
-        raise InputError(f"{name} must be (lower, upper), two numbers, got {len(vals)}: {value!r}",
-                         field=name)
-    lo, hi = vals
-    if np.isnan(lo) or np.isnan(hi) or lo > hi:
-        raise InputError(f"{name} must be (lower, upper) with lower ≤ upper, got {value}", field=name)
-    return (lo, hi)
+__all__ = ["LinearMPC", "MPCSettings"]
 
 
 @dataclass(frozen=True)
@@ -141,8 +125,8 @@ class MPCSettings:
         _checks.positive(self.soft_penalty, "soft_penalty")
         _checks.positive(self.eps, "eps")
         for name in ("u_bounds", "du_bounds", "y_bounds"):
-            _bounds(getattr(self, name), name)
-        lo, hi = _bounds(self.du_bounds, "du_bounds")
+            bound_pair(getattr(self, name), name)
+        lo, hi = bound_pair(self.du_bounds, "du_bounds")
         if lo > 0 or hi < 0:
             raise InputError("du_bounds must contain 0 (holding the input is always allowed), "
                              f"got {self.du_bounds}", field="du_bounds")
@@ -161,50 +145,12 @@ class MPCSettings:
     @property
     def constrained(self) -> bool:
         """True when any bound is finite (then the QP path runs)."""
-        return any(np.any(np.isfinite(_bounds(getattr(self, n), n)))
+        return any(np.any(np.isfinite(bound_pair(getattr(self, n), n)))
                    for n in ("u_bounds", "du_bounds", "y_bounds"))
 
     def design(self, model) -> LinearMPC:
         """The MPC for ``model`` (at its θ)."""
         return LinearMPC(model, self)
-
-
-def linear_problem(pm: PredictionModel, settings: MPCSettings, Ts: float = 1.0):
-    """The linear MPC as an :class:`~idmpc.nmpc.problem.MPCProblem` (the problem object
-    the nonlinear engines read): states s of the prediction model, one input, the output
-    y = C s (+ d̂ per sample) tracked with weight 1, R = λ_u, R_Δ = λ_Δ, P = 0; the soft
-    output bounds as a row on C s with the exact penalty ρ(ε + ε²) (their sides move by
-    −d̂ each sample).
-
-    Parameters
-    ----------
-    pm : PredictionModel
-        The prediction form of the model.
-    settings : MPCSettings
-        Horizon, weights, bounds.
-    Ts : float
-        Sampling period [s].
-
-    Returns
-    -------
-    MPCProblem
-    """
-    s, n = settings, pm.n_states
-    ulo, uhi = _bounds(s.u_bounds, "u_bounds")
-    dlo, dhi = _bounds(s.du_bounds, "du_bounds")
-    ylo, yhi = _bounds(s.y_bounds, "y_bounds")
-    rate = bool(np.isfinite(dlo) or np.isfinite(dhi))
-    C = np.asarray(pm.C, float).reshape(1, n)
-    rows = ((C, np.zeros((1, 1)), np.array([ylo]), np.array([yhi]))
-            if np.isfinite(ylo) or np.isfinite(yhi) else None)
-    return MPCProblem(
-        n=n, m=1, horizon=int(s.horizon), Ts=float(Ts), Q=np.zeros((n, n)),
-        R=np.array([[s.input_weight]]), R_rate=np.array([[s.rate_weight]]), P=np.zeros((n, n)),
-        target=np.zeros(n), wrap=(), u_lower=np.array([ulo]), u_upper=np.array([uhi]),
-        du_lower=np.array([dlo]) if rate else None, du_upper=np.array([dhi]) if rate else None,
-        x_lower=None, x_upper=None, state_bounds="exact", state_bound_weight=float(s.soft_penalty),
-        constraints=rows, terminal_lower=None, terminal_upper=None, x_scale=np.ones(n),
-        u_scale=np.ones(1), output_weight2=np.ones(1), output_reference=None, output_matrix=C)
 
 
 @dataclass

@@ -424,27 +424,9 @@ def least_reference_power(model, N: int, lambda0: float, required, *, kind: str 
             return _margin(info, required) >= 0, float(np.mean(np.sum(ua**2, axis=1)))
 
         hi = bound if kind == "prbs" and np.isfinite(bound) else 10.0 * bound if np.isfinite(bound) else 10.0
-        good, p = ok(hi)
-        if good is None:   # the feedback's reaction takes the input past its bound: the largest a inside
-            lo_b, hi_b = 0.0, hi
-            for _ in range(30):
-                mid = 0.5 * (lo_b + hi_b)
-                lo_b, hi_b = (mid, hi_b) if ok(mid)[0] is not None else (lo_b, mid)
-            hi = lo_b
-            good, p = ok(hi) if hi > 0 else (False, None)
-        if not good:
+        hi = _least_amplitude(ok, hi, steps)
+        if hi is None:
             continue
-        lo = hi * 1e-4
-        if ok(lo)[0]:
-            hi = lo
-        for _ in range(steps):
-            mid = np.sqrt(lo * hi)
-            if ok(mid)[0]:
-                hi = mid
-            else:
-                lo = mid
-            if hi / lo < 1 + 1e-4:
-                break
         _, p = ok(hi)
         cand = {"kind": kind, "input_power": p,
                 "excitation_power": float(np.mean(np.sum((hi * w) ** 2, axis=1))),
@@ -452,3 +434,31 @@ def least_reference_power(model, N: int, lambda0: float, required, *, kind: str 
         if best[by] is None or cand[by] < best[by]:
             best = cand
     return best
+
+
+def _least_amplitude(ok, hi: float, steps: int) -> float | None:
+    """The least amplitude a ≤ ``hi`` with ``ok(a)[0]`` true, by bisection on log a (None when
+    even the largest admissible amplitude fails). ``ok(a)[0]`` is None where a leaves the
+    input bounds (the largest a inside is found first)."""
+    good, _ = ok(hi)
+    if good is None:   # the feedback's reaction takes the input past its bound: the largest a inside
+        lo_b, hi_b = 0.0, hi
+        for _ in range(30):
+            mid = 0.5 * (lo_b + hi_b)
+            lo_b, hi_b = (mid, hi_b) if ok(mid)[0] is not None else (lo_b, mid)
+        hi = lo_b
+        good = ok(hi)[0] if hi > 0 else False
+    if not good:
+        return None
+    lo = hi * 1e-4
+    if ok(lo)[0]:
+        hi = lo
+    for _ in range(steps):
+        mid = np.sqrt(lo * hi)
+        if ok(mid)[0]:
+            hi = mid
+        else:
+            lo = mid
+        if hi / lo < 1 + 1e-4:
+            break
+    return hi

@@ -258,6 +258,22 @@ def _synthesize(P: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.nda
     return np.fft.irfft(X, P)
 
 
+def _lower_crest(x, P: int, bins, amps, edge, iterations: int) -> np.ndarray:
+    """Clip-and-reproject iterations on the phases (the amplitudes stay exact): the lowest
+    peak found over ``iterations`` rounds."""
+    best, best_cf = x, np.max(np.abs(x))
+    clip = 0.9 * best_cf
+    for _ in range(iterations):
+        X = np.fft.rfft(np.clip(x, -clip, clip))
+        phi = np.where(edge, 0.0, np.angle(X[bins]))
+        x = _synthesize(P, bins, amps, phi)
+        peak = np.max(np.abs(x))
+        if peak < best_cf:
+            best, best_cf = x, peak
+        clip = 0.9 * peak
+    return best
+
+
 def multisine(
     n: int,
     frequencies,
@@ -328,17 +344,7 @@ def multisine(
     phi = np.where(edge, 0.0, phi)  # DC and Nyquist lines carry full power at phase 0
     x = _synthesize(P, bins, amps, phi)
     if phases == "crest" and np.count_nonzero(~edge) > 1:
-        best, best_cf = x, np.max(np.abs(x))
-        clip = 0.9 * best_cf
-        for _ in range(_checks.integer(iterations, "iterations", minimum=0)):
-            X = np.fft.rfft(np.clip(x, -clip, clip))
-            phi = np.where(edge, 0.0, np.angle(X[bins]))
-            x = _synthesize(P, bins, amps, phi)
-            peak = np.max(np.abs(x))
-            if peak < best_cf:
-                best, best_cf = x, peak
-            clip = 0.9 * peak
-        x = best
+        x = _lower_crest(x, P, bins, amps, edge, _checks.integer(iterations, "iterations", minimum=0))
     values = np.resize(x, n)
     exact = LineSpectrum(w, a)
     cf = float(np.max(np.abs(x)) / np.sqrt(np.mean(x**2)))
