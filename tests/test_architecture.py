@@ -178,8 +178,6 @@ LONG_FUNCTIONS = {
     "idmpc.sim.excitation_loop:run_excitation_loop": 106,
     "idmpc.validation.power:least_power_for_alpha": 106,
     "idmpc.nmpc.settings:__post_init__": 102,
-    "idmpc.validation.check:application_check": 96,
-    "idmpc.design.segment_dictionary:segment_dictionary": 90,
     "idmpc.application.plant_ad:closed_loop_sensitivity": 84,
     "idmpc.control.excitation_plan:plan_with_requirement": 84,
 }

@@ -145,6 +145,29 @@ def _unit_patterns(kind: str, L: int, rng, *, holds, bands):
     return out
 
 
+def _check_holds_and_bands(holds, bands) -> None:
+    for h in holds:
+        _checks.integer(h, "design.holds", minimum=1)
+    for b in bands:
+        if len(b) != 2 or not 0 <= b[0] < b[1] <= 1:
+            raise InputError(f"design.bands: each band is [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of "
+                             f"Nyquist), got {list(b)}", field="design.bands")
+
+
+def _amplitude(plant, amplitude, lower, upper) -> np.ndarray:
+    """Full-scale amplitude per input channel: the given one, else the input bound."""
+    if amplitude is None:
+        bound = np.minimum(np.abs(lower), np.abs(upper))
+        if not np.all(np.isfinite(bound)):
+            raise InputError(f"plant {plant.name!r} has unbounded inputs: give design.amplitude",
+                             field="design.amplitude")
+        return bound
+    amp = _checks.vector(amplitude, "design.amplitude", length=plant.m)
+    if np.any(amp <= 0):
+        raise InputError("design.amplitude must be positive", field="design.amplitude")
+    return amp
+
+
 def segment_dictionary(model, *, length: int, levels=(0.02, 0.05, 0.1, 0.25, 0.5, 1.0), kinds=_KINDS,
                        holds=(1, 5, 25), bands=((0.0, 0.05), (0.05, 0.2), (0.2, 1.0)),
                        amplitude=None, tail: int | None = None, seed=0) -> SegmentFamily:
@@ -184,23 +207,9 @@ def segment_dictionary(model, *, length: int, levels=(0.02, 0.05, 0.1, 0.25, 0.5
         raise InputError("design.levels must lie in (0, 1] (fractions of the input bound), got "
                          f"{lv.tolist()}",
                          field="design.levels")
-    for h in holds:
-        _checks.integer(h, "design.holds", minimum=1)
-    for b in bands:
-        if len(b) != 2 or not 0 <= b[0] < b[1] <= 1:
-            raise InputError(f"design.bands: each band is [lo, hi] with 0 ≤ lo < hi ≤ 1 (fractions of "
-                             f"Nyquist), got {list(b)}", field="design.bands")
+    _check_holds_and_bands(holds, bands)
     lower, upper = (np.asarray(b, float) for b in plant.u_bounds)
-    bound = np.minimum(np.abs(lower), np.abs(upper))
-    if amplitude is None:
-        if not np.all(np.isfinite(bound)):
-            raise InputError(f"plant {plant.name!r} has unbounded inputs: give design.amplitude",
-                             field="design.amplitude")
-        amp = bound
-    else:
-        amp = _checks.vector(amplitude, "design.amplitude", length=plant.m)
-        if np.any(amp <= 0):
-            raise InputError("design.amplitude must be positive", field="design.amplitude")
+    amp = _amplitude(plant, amplitude, lower, upper)
     tail = L if tail is None else _checks.integer(tail, "design.tail", minimum=0)
     rng = _checks.rng(seed)
     m = plant.m

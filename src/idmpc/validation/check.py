@@ -214,6 +214,15 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
                  "both": ratio_e <= 1.0 and (ratio_b is None or ratio_b <= 1.0)}[application_set]
     z = rng.standard_normal((max(samples, 2000), theta.size))
     quad = float(np.mean(0.5 * np.einsum("ij,jk,ik->i", z @ L.T, H, z @ L.T) <= 1.0 / gamma))
+    thetas, v, prob, se, ok = _sampled(cost, theta, z, L, samples, gamma, alpha, contained, jobs, notes)
+    return ApplicationCheck(theta, P, gamma, alpha, q, H, ratio_e, ratio_b, application_set, bool(contained),
+                            prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints)
+
+
+def _sampled(cost, theta, z, L, samples, gamma, alpha, contained, jobs, notes):
+    """The probability that V_app(θ) ≤ 1/γ for θ ~ N(θ̂, L Lᵀ), by simulating ``samples`` draws
+    (the containment test's verdict where there are none), with its standard error."""
+    thetas = v = None
     if samples:
         thetas = theta + z[:samples] @ L.T
         v = cost.evaluate_many(thetas, jobs=jobs)
@@ -232,5 +241,4 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
     else:
         prob, se, ok = float("nan"), float("nan"), contained
         notes.append("no sampled probability (samples = 0): the verdict is the design's containment test")
-    return ApplicationCheck(theta, P, gamma, alpha, q, H, ratio_e, ratio_b, application_set, bool(contained),
-                            prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints)
+    return thetas, v, prob, se, ok
