@@ -345,3 +345,35 @@ def test_architecture_page_names_every_layer():
             short = p.removeprefix("idmpc.")
             if (ROOT / short).is_dir():   # each folder is named with its job
                 assert f"`{short}/`" in text, f"docs/architecture.md does not name {short}/ ({name})"
+
+
+def test_registered_pieces_that_are_wrong_are_refused_by_name(tmp_path):
+    """A user's engine or reader that is not what the table needs is an InputError naming it,
+    never a traceback from inside make_controller or load_data."""
+    from idmpc.identification.data import READERS, register_reader
+    from idmpc.nmpc import ENGINES, Engine, NMPCSettings, make_controller, register_engine
+
+    with pytest.raises(idmpc.InputError, match="Engine.build must be callable"):
+        Engine("broken", None, lambda s: "")
+    plant = idmpc.get_plant("cart_pole")
+    settings = NMPCSettings(Ts=0.05, horizon=10, state_weight=np.ones(plant.n), input_weight=np.ones(plant.m),
+                            target=np.zeros(plant.n))
+    register_engine(Engine("mute", _HoldEngine, lambda s: None))
+    try:
+        with pytest.raises(idmpc.InputError, match="covers.*must return a string"):
+            make_controller(plant, settings, "mute")
+    finally:
+        ENGINES.pop("mute")
+    path = tmp_path / "rig.dat"
+    path.write_text("t u y\n")
+    for read, what in ((lambda p: None, "must return"), (lambda p: 1 / 0, "reader .* failed: ZeroDivisionError")):
+        register_reader(".dat", read)
+        try:
+            with pytest.raises(idmpc.InputError, match=what):
+                idmpc.load_data(path)
+        finally:
+            READERS.pop(".dat")
+    from idmpc.scenario import ScenarioError, parse_any
+
+    with pytest.raises(ScenarioError, match="kind: must be one of"):
+        parse_any({"kind": ["mpc"]})

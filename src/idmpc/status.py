@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["Status", "from_cvxpy", "from_ipopt", "from_lq_code"]
+__all__ = ["LQ_STATUS", "Status", "from_cvxpy", "from_ipopt", "from_lq_code"]
 
 
 class Status(enum.StrEnum):
@@ -56,8 +56,9 @@ class Status(enum.StrEnum):
 _USABLE = frozenset({Status.SOLVED, Status.INACCURATE, Status.CAPPED, Status.OPTIMAL,
                      Status.OPTIMAL_INACCURATE, Status.COMPLETED, Status.OK})
 
-# the compiled Riccati active set's and interior point's return codes (idmpc.qp.riccati LQ_*)
-_LQ = (Status.SOLVED, Status.CAPPED, Status.INFEASIBLE, Status.FAILED, Status.NOT_FINITE, Status.ERROR)
+#: The status of each return code of the compiled Riccati active set and interior point
+#: (idmpc.qp.riccati LQ_*, and the step's own 4 and 5), indexed by the code.
+LQ_STATUS = (Status.SOLVED, Status.CAPPED, Status.INFEASIBLE, Status.FAILED, Status.NOT_FINITE, Status.ERROR)
 
 _CVXPY = {"optimal": Status.OPTIMAL, "optimal_inaccurate": Status.OPTIMAL_INACCURATE,
           "infeasible": Status.INFEASIBLE, "infeasible_inaccurate": Status.INFEASIBLE,
@@ -84,7 +85,7 @@ def from_lq_code(code: int) -> Status:
     -------
     Status
     """
-    return _LQ[int(code)] if 0 <= int(code) < len(_LQ) else Status.ERROR
+    return LQ_STATUS[int(code)] if 0 <= int(code) < len(LQ_STATUS) else Status.ERROR
 
 
 def from_cvxpy(status: str | None) -> Status:

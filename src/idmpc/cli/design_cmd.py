@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-import tomllib
 from pathlib import Path
 
 from idmpc._output import RunFolder
@@ -11,7 +10,7 @@ from idmpc._provenance import provenance
 from idmpc.cli.jobs import check_jobs, resolve_jobs
 from idmpc.errors import InputError, Interrupted
 from idmpc.scenario import builtin_scenarios, load_scenario
-from idmpc.scenario.builtin import builtin_path
+from idmpc.scenario.base import read_scenario
 from idmpc.scenario.overrides import parse_overrides
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.resources import check_design_resources
@@ -139,7 +138,7 @@ def run_list(args) -> int:
     names = builtin_scenarios()
     width = max(len(n) for n in names)
     for name in names:
-        data = tomllib.loads(builtin_path(name).read_text())
+        data, _ = read_scenario(name)
         kind = data.get("kind", "design")
         print(f"{name:{width}s} [{kind:12s}] {data.get('description', '')}")
     print("run design and plant-design scenarios with `idmpc design NAME`, mpc and mpcx scenarios with "

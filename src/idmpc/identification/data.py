@@ -314,6 +314,21 @@ def _read_npz(path: Path) -> dict:
         return {k: z[k] for k in z.files}
 
 
+def _read_with(read, path: Path) -> dict:
+    """The columns ``read`` finds in ``path``; a reader's failure is reported as the file's."""
+    try:
+        cols = read(path)
+    except InputError:
+        raise
+    except Exception as exc:   # a registered reader is user code: name it and the file
+        raise InputError(f"{path}: the {path.suffix} reader {getattr(read, '__name__', read)!r} failed: "
+                         f"{type(exc).__name__}: {exc}", field="data") from exc
+    if not isinstance(cols, dict):
+        raise InputError(f"{path}: the {path.suffix} reader must return {{column name: values}}, got "
+                         f"{type(cols).__name__}", field="data")
+    return cols
+
+
 #: The file formats of :func:`load_data` by suffix: ``read(path) -> {column name: values}``.
 READERS: dict = {".csv": _read_csv, ".npz": _read_npz, ".mat": _read_mat}
 
@@ -380,7 +395,7 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
             raise InputError(f"{path}: unknown data format {suffix!r}; use "
                              f"{', '.join(sorted(READERS))} (or register_reader), or pass a pandas "
                              "DataFrame", field="data")
-        cols = READERS[suffix](path)
+        cols = _read_with(READERS[suffix], path)
         t_index = None
     prefix = f"{where}: "
     u_name, u_val, u_unit = _pick(cols, u, "u", prefix, ("u", "input"))

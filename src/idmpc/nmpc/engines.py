@@ -58,6 +58,34 @@ class Engine:
     priority: int = 100
     description: str = ""
 
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError(f"Engine.name must be a non-empty string, got {self.name!r}", field="name")
+        for field in ("build", "covers"):
+            if not callable(getattr(self, field)):
+                raise InputError(f"Engine.{field} must be callable, got {getattr(self, field)!r}",
+                                 field=field)
+        if isinstance(self.priority, bool) or not isinstance(self.priority, int):
+            raise InputError(f"Engine.priority must be an integer, got {self.priority!r}", field="priority")
+
+    def why_not(self, settings) -> str:
+        """``""`` when the engine covers ``settings``, else the reason (``covers`` checked).
+
+        Parameters
+        ----------
+        settings : NMPCSettings
+            The MPC's settings.
+
+        Returns
+        -------
+        str
+        """
+        why = self.covers(settings)
+        if not isinstance(why, str):
+            raise InputError(f"engine {self.name!r}: covers(settings) must return a string ('' when it "
+                             f"covers them), got {type(why).__name__}", field="covers")
+        return why
+
 
 #: The engines by name (``"auto"`` is not one: it picks among them).
 ENGINES: dict[str, Engine] = {}
@@ -146,13 +174,13 @@ def make_controller(plant, settings, engine: str = "auto"):
     check_engine_name(engine)
     if engine != "auto":
         eng = ENGINES[engine]
-        why = eng.covers(settings)
+        why = eng.why_not(settings)
         if why:
             raise KernelUnsupported(f"engine {engine!r}: {why}; use another engine or 'auto'")
         return eng.build(plant, settings)
     passed = []
     for eng in sorted(ENGINES.values(), key=lambda e: e.priority):
-        why = eng.covers(settings)
+        why = eng.why_not(settings)
         if why:
             passed.append(why)
             continue

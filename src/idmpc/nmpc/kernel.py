@@ -41,7 +41,7 @@ from idmpc.nmpc.lti import LTIMonitor
 from idmpc.nmpc.problem import mpc_problem, stage_rows
 from idmpc.nmpc.records import MPCRun, SLMPCState, StepRecord
 from idmpc.nmpc.render import closed_loop_name
-from idmpc.status import Status, from_lq_code
+from idmpc.status import LQ_STATUS, Status
 
 __all__ = ["KernelMPC", "KernelUnsupported", "kernel_support"]
 
@@ -375,7 +375,7 @@ class KernelMPC:
         u = up[0].copy()
         new = _new_state(xp, up, u, state.k + 1, W)
         # linearization and solve are one fused call: its time is solve_seconds
-        rec = _new_record(from_lq_code(st), max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp,
+        rec = _new_record(LQ_STATUS[st], max(sqp, 1), it, t2 - t1, time.perf_counter() - t0, fallback, xp,
                           up,
                           softened)
         return u, new, rec

@@ -74,7 +74,7 @@ def kind_of(data: dict, overrides: dict | None = None) -> ScenarioKind:
     ScenarioKind
     """
     name = merge_overrides(data, overrides or {}).get("kind", "design")
-    if name not in KINDS:
+    if not isinstance(name, str) or name not in KINDS:
         raise ScenarioError(f"kind: must be one of {', '.join(repr(k) for k in KINDS)}, got {name!r}",
                             field="kind")
     return KINDS[name]

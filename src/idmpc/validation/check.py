@@ -200,7 +200,7 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
     q, _ = chi2_quantile(alpha, dof, H)
     L = np.linalg.cholesky(0.5 * (P + P.T))
     ratio_e = float(np.linalg.eigvalsh(q * gamma / 2.0 * (L.T @ H @ L)).max())
-    ratio_b, bpoints, thetas, v = None, None, None, None
+    ratio_b, bpoints = None, None
     rng = np.random.default_rng(_checks.seed_sequence(seed, "seed"))
     if application_set in ("boundary", "both"):
         b = application_boundary(cost, H, gamma, n_directions=boundary_directions, seed=rng, jobs=jobs)
