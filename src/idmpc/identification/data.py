@@ -21,14 +21,25 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc.errors import DimensionError, InputError
+from idmpc.errors import DimensionError, InputError, UnsupportedError
 
 __all__ = ["READERS", "IOData", "load_data", "register_reader"]
 
 # A time column is uniform when every step is within this fraction of the median step
 # (CSV writers round times to ~10 significant digits; a dropped sample is a 100 % jump).
 _UNIFORM_TOL = 1e-6
-_TIME_NAMES = ("t", "time", "sample", "samples", "t [s]", "time [s]")
+# Names (without a unit) that make a column the time; any column whose unit is a time
+# unit is one too ("clock [ms]"). A sample counter counts samples, not seconds.
+_TIME_NAMES = ("t", "time", "times", "timestamp", "seconds", "sec", "sample", "samples")
+_COUNTERS = ("sample", "samples", "k", "n")
+# Time units → seconds.
+_TIME_UNITS = {"": 1.0, "s": 1.0, "sec": 1.0, "secs": 1.0, "second": 1.0, "seconds": 1.0,
+               "ms": 1e-3, "msec": 1e-3, "millisecond": 1e-3, "milliseconds": 1e-3,
+               "us": 1e-6, "µs": 1e-6, "μs": 1e-6, "microseconds": 1e-6, "ns": 1e-9,
+               "min": 60.0, "mins": 60.0, "minute": 60.0, "minutes": 60.0,
+               "h": 3600.0, "hr": 3600.0, "hrs": 3600.0, "hour": 3600.0, "hours": 3600.0}
+# Struct fields of an exported iddata that name its channels.
+_NAME_FIELDS = {"u": ("InputName", "InputUnit"), "y": ("OutputName", "OutputUnit")}
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,14 +221,42 @@ def _split_unit(header: str) -> tuple[str, str]:
     return header.strip(), ""
 
 
+def _channel(wanted, what: str, where: str):
+    """One channel's name from ``wanted``: a name, a one-element list, or a comma string."""
+    if wanted is None:
+        return None
+    if isinstance(wanted, str):
+        parts = [p.strip() for p in wanted.split(",")] if "," in wanted else [wanted]
+    elif isinstance(wanted, list | tuple) and all(isinstance(w, str) for w in wanted):
+        parts = list(wanted)
+    else:
+        raise InputError(f"{where}{what} must name a column (a string, a list of names or 'a,b'), "
+                         f"got {type(wanted).__name__} {wanted!r}", field=what)
+    if len(parts) != 1 or not parts[0]:
+        role = {"u": "input", "y": "output"}.get(what, what)
+        raise UnsupportedError(f"{where}{what} = {wanted!r} names {len(parts)} {role} channels; idmpc's "
+                               f"linear models and identification take one {role}: pass one name",
+                               field=what)
+    return parts[0]
+
+
 def _pick(columns: dict, wanted, what: str, where: str, default_names) -> tuple[str, np.ndarray, str]:
-    """Column ``wanted`` (a name, a name without its unit, or None for a default name)."""
+    """Column ``wanted`` (a name, a name without its unit, a struct's field without the
+    struct's name, or None for a default name)."""
+    wanted = wanted if what == "time" else _channel(wanted, what, where)
     plain = {_split_unit(k)[0]: k for k in columns}
+    fields: dict = {}
+    for k in columns:   # 'data.u' of a .mat struct answers to 'u' when no other struct has a u
+        if "." in k:
+            fields.setdefault(_split_unit(k.rsplit(".", 1)[1])[0], []).append(k)
     names = [wanted] if wanted is not None else list(default_names)
     for n in names:
         key = n if n in columns else plain.get(n)
+        if key is None and len(fields.get(n, ())) == 1:
+            key = fields[n][0]
         if key is not None:
             name, unit = _split_unit(key)
+            name, unit = _struct_name(columns, key, what, name, unit)
             return name, columns[key], unit
     avail = ", ".join(repr(k) for k in columns) or "none"
     role = {"u": "input", "y": "output"}.get(what, what)
@@ -226,8 +265,36 @@ def _pick(columns: dict, wanted, what: str, where: str, default_names) -> tuple[
                      f"{what}=NAME with one of them", field=what)
 
 
+def _struct_name(columns: dict, key: str, what: str, name: str, unit: str) -> tuple[str, str]:
+    """A .mat iddata struct's InputName/InputUnit (OutputName/OutputUnit) for its u (y)."""
+    if "." not in key or what not in _NAME_FIELDS:
+        return name, unit
+    struct = key.rsplit(".", 1)[0]
+    label = []
+    for f in _NAME_FIELDS[what]:
+        v = columns.get(f"{struct}.{f}")
+        v = v.item() if isinstance(v, np.ndarray) and v.size == 1 else v
+        label.append(v if isinstance(v, str) and v.strip() else None)
+    return label[0] or name, label[1] if label[1] is not None else unit
+
+
+def _is_time(key: str) -> bool:
+    name, unit = _split_unit(key)
+    return name.strip().lower() in _TIME_NAMES or (bool(unit) and unit.strip().lower() in _TIME_UNITS)
+
+
+def _seconds(key: str, where: str) -> float:
+    """Seconds per unit of time column ``key`` ('time [ms]' → 1e-3; no unit: seconds)."""
+    unit = _split_unit(key)[1].strip()
+    if unit.lower() not in _TIME_UNITS and unit not in _TIME_UNITS:
+        raise InputError(f"{where}time column {key!r} has the unit {unit!r}, which is not a time unit; "
+                         "write s, ms, us, min or h (or pass time= and Ts=)", field="time")
+    return _TIME_UNITS.get(unit, _TIME_UNITS.get(unit.lower()))
+
+
 def _time_step(t: np.ndarray, name: str, where: str) -> tuple[float, float]:
-    """(t0, Ts) of a uniform time column; an error naming the first irregular sample."""
+    """(t0, Ts) of a uniform time column (in its own unit); an error naming the first
+    irregular sample."""
     t = _column(t, name, where)
     if t.size < 2:
         raise InputError(f"{where}time column {name!r} needs at least 2 samples")
@@ -242,7 +309,8 @@ def _time_step(t: np.ndarray, name: str, where: str) -> tuple[float, float]:
                          f"{k} and {k + 1} (t = {t[k]:g}, {t[k + 1]:g}) against Ts = {Ts:g}; idmpc needs "
                          "uniformly sampled data (split the record at gaps and merge the parts)",
                          field=name)
-    return float(t[0]), Ts
+    # the mean step, not the median: rounding in the file's times averages out
+    return float(t[0]), float((t[-1] - t[0]) / (t.size - 1))
 
 
 def _read_csv(path: Path) -> dict:
@@ -298,15 +366,41 @@ def _read_mat(path: Path) -> dict:
     return out
 
 
-def _from_frame(frame, where: str) -> tuple[dict, np.ndarray | None]:
+def _from_frame(frame, where: str) -> tuple[dict, np.ndarray | None, str]:
+    """The columns of a DataFrame, its index as times [s] when it is a time (datetime,
+    timedelta, or numeric and not a plain row counter), and the index's label."""
     cols = {str(c): frame[c].to_numpy() for c in frame.columns}
     index = frame.index
-    t = None
-    if getattr(index, "dtype", None) is not None and np.issubdtype(index.dtype, np.datetime64):
-        t = (index.to_numpy() - index.to_numpy()[0]) / np.timedelta64(1, "s")
-    elif type(index).__name__ not in ("RangeIndex",) and np.issubdtype(index.dtype, np.number):
-        t = index.to_numpy(dtype=float)
-    return cols, t
+    label = str(index.name) if index.name is not None else "index"
+    kind = getattr(getattr(index, "dtype", None), "kind", "O")    # tz-aware datetimes too
+    if type(index).__name__ == "RangeIndex" or getattr(index, "nlevels", 1) > 1 or kind not in "Mmiuf":
+        return cols, None, label
+    if kind in "Mm":    # datetimes (with or without a time zone) and timedeltas
+        elapsed = index - index[0] if kind == "M" else index
+        return cols, np.asarray(elapsed.total_seconds(), dtype=float), label
+    if _split_unit(label)[0].lower() in _COUNTERS:
+        return cols, None, label
+    return cols, index.to_numpy(dtype=float) * (_seconds(label, where) if label != "index" else 1.0), label
+
+
+def _file_period(cols: dict, where: str) -> tuple[float | None, str]:
+    """The sampling period a file states (a scalar ``Ts``, ``ts`` or ``dt``, also as a
+    struct's field, e.g. an exported iddata's ``data.Ts``), and the variable's name."""
+    found = [(k, cols[k]) for k in cols
+             if k.rsplit(".", 1)[-1] in ("Ts", "ts", "dt") and np.size(cols[k]) == 1]
+    if not found:
+        return None, ""
+    key, value = found[0]
+    try:
+        period = float(np.asarray(value, dtype=float).ravel()[0])
+    except (TypeError, ValueError):
+        raise InputError(f"{where}{key} = {value!r} is not a sampling period [s]", field="Ts") from None
+    if not (np.isfinite(period) and period > 0):
+        raise InputError(f"{where}{key} = {period!r} must be a sampling period > 0 [s]", field="Ts")
+    for other, v in found[1:]:
+        if abs(float(np.asarray(v, dtype=float).ravel()[0]) - period) > 1e-9 * period:
+            raise InputError(f"{where}{key} and {other} state different sampling periods", field="Ts")
+    return period, key
 
 
 def _read_npz(path: Path) -> dict:
@@ -361,16 +455,21 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
     source : str, Path or pandas.DataFrame
         A ``.csv`` file with a header line, a ``.npz``, a ``.mat`` file, or a DataFrame
         (a numeric or datetime index is its time).
-    u, y : str, optional
+    u, y : str or list of str, optional
         Names of the input and output columns/variables (a unit in brackets may be left
-        out: ``u="voltage"`` finds ``"voltage [V]"``). Default: ``u``/``y`` (also
-        ``input``/``output``).
+        out: ``u="voltage"`` finds ``"voltage [V]"``; a .mat struct's field may be named
+        without the struct: ``u`` finds ``data.u``). A one-element list or a comma string
+        is accepted; several channels are refused by name (the linear models are SISO).
+        Default: ``u``/``y`` (also ``input``/``output``).
     Ts : float, optional
         Sampling period [s]. Default: the file's ``Ts`` variable, else the step of its
         time column, else 1 (samples). Given together with a time column, both must agree.
     time : str, optional
-        Name of the time column [s]. Default: ``t``/``time`` when present; a ``sample``
-        column counts samples (Ts then comes from ``Ts=`` or defaults to 1).
+        Name of the time column. Default: a column named ``t``, ``time``, ``timestamp``…
+        or any column whose unit is a time unit (``time (s)``, ``t [ms]``, ``clock [min]``:
+        s, ms, us, ns, min, h; no unit: seconds). Whatever its name, a time column must be
+        uniform (a dropped sample is an error naming it). A ``sample`` column counts
+        samples (Ts then comes from ``Ts=`` or defaults to 1).
 
     Returns
     -------
@@ -384,7 +483,7 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
     """
     if hasattr(source, "columns") and hasattr(source, "index"):
         where = "DataFrame"
-        cols, t_index = _from_frame(source, where)
+        cols, t_index, index_label = _from_frame(source, where + ": ")
     else:
         path = Path(source)
         where = str(path)
@@ -396,30 +495,30 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
                              f"{', '.join(sorted(READERS))} (or register_reader), or pass a pandas "
                              "DataFrame", field="data")
         cols = _read_with(READERS[suffix], path)
-        t_index = None
+        t_index, index_label = None, "index"
     prefix = f"{where}: "
     u_name, u_val, u_unit = _pick(cols, u, "u", prefix, ("u", "input"))
     y_name, y_val, y_unit = _pick(cols, y, "y", prefix, ("y", "output"))
-    ts_file = None
-    for key in ("Ts", "ts", "dt"):
-        if key in cols and np.size(cols[key]) == 1:
-            ts_file = float(np.asarray(cols[key], dtype=float).ravel()[0])
+    ts_file, ts_key = _file_period(cols, prefix)
     t0, ts_time, counts = 0.0, None, False
-    time_key = None
     if time is not None:
         time_key = _pick(cols, time, "time", prefix, ())[0]
         time_key = next(k for k in cols if _split_unit(k)[0] == time_key or k == time)
     else:
-        time_key = next((k for k in cols if k.strip().lower() in _TIME_NAMES), None)
+        picked = {k for k in cols if cols[k] is u_val or cols[k] is y_val}
+        time_key = next((k for k in cols if k not in picked and np.size(cols[k]) > 1 and _is_time(k)), None)
     if time_key is not None:
-        counts = _split_unit(time_key)[0].lower() in ("sample", "samples")
+        counts = _split_unit(time_key)[0].lower() in _COUNTERS
         t0, ts_time = _time_step(cols[time_key], time_key, prefix)
+        if not counts:
+            scale = _seconds(time_key, prefix)
+            t0, ts_time = t0 * scale, ts_time * scale
     elif t_index is not None:
-        t0, ts_time = _time_step(t_index, "index", prefix)
+        t0, ts_time = _time_step(t_index, index_label, prefix)
     if counts:  # a sample counter: its step is 1 sample, not a period
         t0, ts_time = 0.0, None
-    candidates = [(v, what) for v, what in ((Ts, "Ts="), (ts_file, "the file's Ts"),
-                                            (ts_time, f"the time column {time_key or 'index'!r}"))
+    candidates = [(v, what) for v, what in ((Ts, "Ts="), (ts_file, f"the file's {ts_key}"),
+                                            (ts_time, f"the time column {time_key or index_label!r}"))
                   if v is not None]
     period = candidates[0][0] if candidates else 1.0
     for v, what in candidates[1:]:

@@ -50,6 +50,25 @@ def _polynomial_from_q(num_g, den_g, Ts, num_h=None, den_h=None):
     return dataclasses.replace(model, Ts=Ts)
 
 
+def _discrete_dt(dt, Ts, what: str):
+    """The sampling period [s] of a discrete system's timebase ``dt`` checked against ``Ts``.
+
+    python-control and scipy write a discrete system's timebase as a period (a float), as
+    ``True`` (discrete, period unspecified) or, in python-control, as ``None`` (timebase
+    unspecified: it combines with any). The last two take ``Ts`` when given, else the model
+    counts samples (Ts = None).
+    """
+    if dt is None or dt is True:
+        return None if Ts is None else float(Ts)
+    if isinstance(dt, bool) or not isinstance(dt, int | float | np.floating | np.integer) or not dt > 0:
+        raise InputError(f"{what} has the timebase dt = {dt!r}; idmpc reads a period > 0 [s], True "
+                         "or None (unspecified)", field="Ts")
+    dt = float(dt)
+    if Ts is not None and abs(dt - float(Ts)) > 1e-9 * dt:
+        raise InputError(f"{what} is sampled at dt = {dt:g} s, not Ts = {Ts:g} s", field="Ts")
+    return dt
+
+
 def _scipy_siso_tf(sys, Ts, what: str):
     """(num_z, den_z, dt) of a SISO scipy.signal system; continuous ones sampled by ZOH."""
     import scipy.signal as ss
@@ -76,11 +95,7 @@ def _scipy_siso_tf(sys, Ts, what: str):
                                "single-output: pass one channel")
     if isinstance(sys, ss.StateSpace) and np.shape(sys.B)[1] != 1:
         raise UnsupportedError(f"{what} has {np.shape(sys.B)[1]} inputs; pass one channel")
-    dt = None if dt is True else float(dt)
-    if Ts is not None and dt is not None and abs(dt - float(Ts)) > 1e-9 * dt:
-        raise InputError(f"{what} is sampled at dt = {dt:g} s, not Ts = {Ts:g} s", field="Ts")
-    return num[0], np.asarray(tf.den, dtype=float), dt if dt is not None else (
-        None if Ts is None else float(Ts))
+    return num[0], np.asarray(tf.den, dtype=float), _discrete_dt(dt, Ts, what)
 
 
 def from_scipy(sys, noise=None, *, Ts: float | None = None):
@@ -135,13 +150,9 @@ def _control_siso_tf(sys, Ts, what: str):
             raise InputError(f"{what} is continuous-time: pass Ts (the sampling period [s]) for its "
                              "zero-order-hold sampling", field="Ts")
         sys = control.sample_system(sys, float(Ts), method="zoh")
-    dt = sys.dt
-    dt = None if dt is True else float(dt)
-    if Ts is not None and dt is not None and abs(dt - float(Ts)) > 1e-9 * dt:
-        raise InputError(f"{what} is sampled at dt = {dt:g} s, not Ts = {Ts:g} s", field="Ts")
+    dt = _discrete_dt(sys.dt, Ts, what)
     tf = control.tf(sys)
-    return (np.asarray(tf.num[0][0], dtype=float), np.asarray(tf.den[0][0], dtype=float),
-            dt if dt is not None else (None if Ts is None else float(Ts)))
+    return np.asarray(tf.num[0][0], dtype=float), np.asarray(tf.den[0][0], dtype=float), dt
 
 
 def from_control(sys, noise=None, *, Ts: float | None = None):
