@@ -41,7 +41,7 @@ class Status(enum.StrEnum):
     UNBOUNDED = "unbounded"
     # a closed loop
     COMPLETED = "completed"
-    DIVERGED = "diverged"
+    DIVERGED = "diverged"                   # (a step: its plan left the model's region)
     SOLVER_FAILURE = "solver_failure"
     # a study's point (a sweep)
     OK = "ok"
@@ -57,8 +57,10 @@ _USABLE = frozenset({Status.SOLVED, Status.INACCURATE, Status.CAPPED, Status.OPT
                      Status.OPTIMAL_INACCURATE, Status.COMPLETED, Status.OK})
 
 #: The status of each return code of the compiled Riccati active set and interior point
-#: (idmpc.qp.riccati LQ_*, and the step's own 4 and 5), indexed by the code.
-LQ_STATUS = (Status.SOLVED, Status.CAPPED, Status.INFEASIBLE, Status.FAILED, Status.NOT_FINITE, Status.ERROR)
+#: (idmpc.qp.riccati LQ_*, and the step's own 4, 5 and 6: a plan not to act on), indexed by
+#: the code.
+LQ_STATUS = (Status.SOLVED, Status.CAPPED, Status.INFEASIBLE, Status.FAILED, Status.NOT_FINITE, Status.ERROR,
+             Status.DIVERGED)
 
 _CVXPY = {"optimal": Status.OPTIMAL, "optimal_inaccurate": Status.OPTIMAL_INACCURATE,
           "infeasible": Status.INFEASIBLE, "infeasible_inaccurate": Status.INFEASIBLE,

@@ -136,6 +136,9 @@ def _run_mpcx(args, sc, overrides, t0) -> int:
         print(f"  Monte Carlo, {v['runs']} runs: first window good enough in "
               f"{v['fraction_first_window_ok']:.3f} ± {v['stderr']:.3f} with excitation, "
               f"{v['fraction_first_window_ok_without_excitation']:.3f} without (α = {sc.application.alpha})")
+        verdict = {True: "meets α", False: "does NOT meet α",
+                   None: f"no verdict on α (at least {v['runs_for_a_verdict']} runs give one)"}
+        print(f"  with excitation: {verdict[v['meets_alpha']]} (within 3 standard errors)")
         if nonlinear:
             print(f"  a model good enough in ≥ α of runs (within 3 standard errors) after "
                   f"{v['samples_to_alpha']} samples of operation")

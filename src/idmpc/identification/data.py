@@ -12,7 +12,6 @@ carry units as ``name [unit]`` or ``name (unit)``.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import re
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from idmpc.errors import DimensionError, InputError, UnsupportedError
+from idmpc.identification.readers import READERS, read_columns, register_reader
 
 __all__ = ["READERS", "IOData", "load_data", "register_reader"]
 
@@ -313,59 +313,6 @@ def _time_step(t: np.ndarray, name: str, where: str) -> tuple[float, float]:
     return float(t[0]), float((t[-1] - t[0]) / (t.size - 1))
 
 
-def _read_csv(path: Path) -> dict:
-    with path.open(newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
-    if not rows:
-        raise InputError(f"{path}: empty file")
-    header = [h.strip() for h in rows[0]]
-    def _number(text: str) -> bool:
-        try:
-            float(text)
-        except ValueError:
-            return False
-        return True
-
-    if all(_number(h) for h in header):
-        raise InputError(f"{path}: the first line must be a header naming the columns (e.g. t,u,y), "
-                         f"got numbers {rows[0][:4]}")
-    body = rows[1:]
-    cols = {h: [] for h in header}
-    for i, row in enumerate(body, start=2):
-        if len(row) != len(header):
-            raise InputError(f"{path}: line {i} has {len(row)} fields, the header {len(header)}")
-        for h, v in zip(header, row, strict=True):
-            v = v.strip()
-            try:
-                cols[h].append(float(v) if v not in ("", "NA", "nan", "NaN") else np.nan)
-            except ValueError:
-                raise InputError(f"{path}: line {i}, column {h!r}: {v!r} is not a number") from None
-    return {h: np.asarray(v) for h, v in cols.items()}
-
-
-def _read_mat(path: Path) -> dict:
-    from scipy.io import loadmat
-
-    try:
-        raw = loadmat(path, squeeze_me=True, struct_as_record=False)
-    except NotImplementedError:
-        raise InputError(f"{path}: a MATLAB v7.3 (HDF5) file, which scipy cannot read; save it with "
-                         "save(FILE, 'u', 'y', 'Ts', '-v7')") from None
-    except (ValueError, TypeError, OSError) as exc:
-        raise InputError(f"{path}: not a readable MATLAB file ({exc})") from None
-    out = {}
-    for key, val in raw.items():
-        if key.startswith("__"):
-            continue
-        fields = getattr(val, "_fieldnames", None)
-        if fields:  # a struct: its fields as 'struct.field'
-            for f in fields:
-                out[f"{key}.{f}"] = getattr(val, f)
-        else:
-            out[key] = val
-    return out
-
-
 def _from_frame(frame, where: str) -> tuple[dict, np.ndarray | None, str]:
     """The columns of a DataFrame, its index as times [s] when it is a time (datetime,
     timedelta, or numeric and not a plain row counter), and the index's label."""
@@ -381,6 +328,25 @@ def _from_frame(frame, where: str) -> tuple[dict, np.ndarray | None, str]:
     if _split_unit(label)[0].lower() in _COUNTERS:
         return cols, None, label
     return cols, index.to_numpy(dtype=float) * (_seconds(label, where) if label != "index" else 1.0), label
+
+
+def _time_column(cols: dict, time, picked, t_index, index_label: str, where: str):
+    """(its key or None, t0 [s], Ts [s] or None) of the data's time: the column ``time``,
+    else the first column (not u or y) named or united as a time, else the frame's index.
+    A sample counter gives t0 = 0 and no period."""
+    if time is not None:
+        key = _pick(cols, time, "time", where, ())[0]
+        key = next(k for k in cols if _split_unit(k)[0] == key or k == time)
+    else:
+        key = next((k for k in cols if not any(cols[k] is p for p in picked) and np.size(cols[k]) > 1
+                    and _is_time(k)), None)
+    if key is None:
+        return (None, *_time_step(t_index, index_label, where)) if t_index is not None else (None, 0.0, None)
+    t0, step = _time_step(cols[key], key, where)      # (a counter must be uniform too)
+    if _split_unit(key)[0].lower() in _COUNTERS:     # its step is 1 sample, not a period
+        return key, 0.0, None
+    scale = _seconds(key, where)
+    return key, t0 * scale, step * scale
 
 
 def _file_period(cols: dict, where: str) -> tuple[float | None, str]:
@@ -401,49 +367,6 @@ def _file_period(cols: dict, where: str) -> tuple[float | None, str]:
         if abs(float(np.asarray(v, dtype=float).ravel()[0]) - period) > 1e-9 * period:
             raise InputError(f"{where}{key} and {other} state different sampling periods", field="Ts")
     return period, key
-
-
-def _read_npz(path: Path) -> dict:
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
-def _read_with(read, path: Path) -> dict:
-    """The columns ``read`` finds in ``path``; a reader's failure is reported as the file's."""
-    try:
-        cols = read(path)
-    except InputError:
-        raise
-    except Exception as exc:   # a registered reader is user code: name it and the file
-        raise InputError(f"{path}: the {path.suffix} reader {getattr(read, '__name__', read)!r} failed: "
-                         f"{type(exc).__name__}: {exc}", field="data") from exc
-    if not isinstance(cols, dict):
-        raise InputError(f"{path}: the {path.suffix} reader must return {{column name: values}}, got "
-                         f"{type(cols).__name__}", field="data")
-    return cols
-
-
-#: The file formats of :func:`load_data` by suffix: ``read(path) -> {column name: values}``.
-READERS: dict = {".csv": _read_csv, ".npz": _read_npz, ".mat": _read_mat}
-
-
-def register_reader(suffix: str, read) -> None:
-    """Teach :func:`load_data` (and ``idmpc identify --data``) a file format.
-
-    Parameters
-    ----------
-    suffix : str
-        The files' suffix, e.g. ``".dat"`` (case is ignored).
-    read : callable
-        ``read(path) -> {column name: array}``; a scalar ``Ts``/``dt`` entry is the period.
-        The columns then get the same checks as a CSV's (names, units in headers, time
-        column, finiteness, Ts agreement).
-    """
-    suffix = str(suffix).lower()
-    if not suffix.startswith(".") or not callable(read):
-        raise InputError(f"register_reader needs a suffix like '.dat' and a callable, got {suffix!r}",
-                         field="suffix")
-    READERS[suffix] = read
 
 
 def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float | None = None,
@@ -494,29 +417,13 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
             raise InputError(f"{path}: unknown data format {suffix!r}; use "
                              f"{', '.join(sorted(READERS))} (or register_reader), or pass a pandas "
                              "DataFrame", field="data")
-        cols = _read_with(READERS[suffix], path)
+        cols = read_columns(READERS[suffix], path)
         t_index, index_label = None, "index"
     prefix = f"{where}: "
     u_name, u_val, u_unit = _pick(cols, u, "u", prefix, ("u", "input"))
     y_name, y_val, y_unit = _pick(cols, y, "y", prefix, ("y", "output"))
     ts_file, ts_key = _file_period(cols, prefix)
-    t0, ts_time, counts = 0.0, None, False
-    if time is not None:
-        time_key = _pick(cols, time, "time", prefix, ())[0]
-        time_key = next(k for k in cols if _split_unit(k)[0] == time_key or k == time)
-    else:
-        picked = {k for k in cols if cols[k] is u_val or cols[k] is y_val}
-        time_key = next((k for k in cols if k not in picked and np.size(cols[k]) > 1 and _is_time(k)), None)
-    if time_key is not None:
-        counts = _split_unit(time_key)[0].lower() in _COUNTERS
-        t0, ts_time = _time_step(cols[time_key], time_key, prefix)
-        if not counts:
-            scale = _seconds(time_key, prefix)
-            t0, ts_time = t0 * scale, ts_time * scale
-    elif t_index is not None:
-        t0, ts_time = _time_step(t_index, index_label, prefix)
-    if counts:  # a sample counter: its step is 1 sample, not a period
-        t0, ts_time = 0.0, None
+    time_key, t0, ts_time = _time_column(cols, time, (u_val, y_val), t_index, index_label, prefix)
     candidates = [(v, what) for v, what in ((Ts, "Ts="), (ts_file, f"the file's {ts_key}"),
                                             (ts_time, f"the time column {time_key or index_label!r}"))
                   if v is not None]
@@ -526,4 +433,4 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
             raise InputError(f"{prefix}{candidates[0][1]} says Ts = {period:g} s but {what} says {v:g} s; "
                              "they must agree", field="Ts")
     return IOData(u_val, y_val, Ts=period, input_name=u_name, output_name=y_name, input_unit=u_unit,
-                  output_unit=y_unit, t0=t0 if not counts else 0.0, source=where)
+                  output_unit=y_unit, t0=t0, source=where)

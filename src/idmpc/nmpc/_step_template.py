@@ -23,6 +23,7 @@ def out(X, k, Y, J, P):  # stand-in: the plant's output map and Jacobian at stag
 
 
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
+PLAN_BOUND = 1e6   # stand-in: idmpc.nmpc.records.PLAN_BOUND, a constant in the module
 
 
 def _views(fb, ib, T):  # stand-in: replaced by the generated unpacking (kernel_cache.STEP_LAYOUT)
@@ -37,6 +38,22 @@ from idmpc.qp.ipm import solve_lq_ipm  # noqa: E402, F401  (replaced)
 
 STEP_NOT_FINITE = 4    # statuses of mpc_step beyond solve_lq's
 STEP_BAD_STATE = 5
+STEP_PLAN_DIVERGED = 6
+
+
+@njit
+def plan_ok(xs, us, sx, n):
+    """Whether a solved plan can be acted on: finite, every predicted state within
+    ±PLAN_BOUND × its scale (:func:`idmpc.nmpc.records.plan_fault`, compiled in)."""
+    for k in range(xs.shape[0]):
+        for i in range(n):
+            if not abs(xs[k, i]) <= PLAN_BOUND * sx[i]:     # (NaN fails too)
+                return False
+    for k in range(us.shape[0]):
+        for a in range(us.shape[1]):
+            if not math.isfinite(us[k, a]):
+                return False
+    return True
 
 
 @njit

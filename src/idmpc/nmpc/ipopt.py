@@ -15,8 +15,8 @@ import numpy as np
 from idmpc.errors import NotFiniteError
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.problem import mpc_problem
-from idmpc.nmpc.records import SLMPCState, StepRecord
-from idmpc.status import from_ipopt
+from idmpc.nmpc.records import SLMPCState, StepRecord, plan_fault
+from idmpc.status import Status, from_ipopt
 
 __all__ = ["IpoptMPC"]
 
@@ -182,12 +182,14 @@ class IpoptMPC:
         wv = np.asarray(res["x"]).ravel()
         X = (wv[: n * (T + 1)].reshape(T + 1, n)) * self._sx
         U = (wv[n * (T + 1) : n * (T + 1) + m * T].reshape(T, m)) * self._su
+        raw = str(st.get("return_status", ""))
+        status, why = from_ipopt(raw, ok), plan_fault(X, U, self.plant.x_scale)
+        if why:     # IPOPT's word, but not a plan to act on
+            ok, status, raw = False, Status.DIVERGED, f"{raw}: {why}"
         self.stats["steps"] += 1
         if not ok:
             self.stats["qp_failures"] += 1
-        u = np.clip(U[0], *self.plant.u_bounds)
+        u = np.clip(U[0] if np.all(np.isfinite(U[0])) else state.u_prev, *self.plant.u_bounds)
         dt = time.perf_counter() - t0
-        raw = st.get("return_status", "")
-        rec = StepRecord(from_ipopt(raw, ok), int(st.get("iter_count", 0)), 0, 0.0, dt, dt, not ok, X, U,
-                         detail=str(raw))
+        rec = StepRecord(status, int(st.get("iter_count", 0)), 0, 0.0, dt, dt, not ok, X, U, detail=raw)
         return u, SLMPCState(X, U, u, None, None, state.k + 1), rec

@@ -356,7 +356,7 @@ class KernelMPC:
                 Wo = np.zeros((2, T, m), np.int64)   # e.g. a state of the OSQP engine
             st, it, sqp = self._step(x, up_prev, first, xo, uo, Wo, xp, up, W, *args)
         t2 = time.perf_counter()
-        if st >= 4:
+        if st == 4 or st == 5:
             if st == 5:
                 raise DimensionError(f"the state does not fit this controller (horizon {T}, {n} states, "
                                      f"{m} inputs): start from initial_state")

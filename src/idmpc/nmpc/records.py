@@ -10,7 +10,45 @@ import numpy as np
 
 from idmpc.status import Status
 
-__all__ = ["MPCRun", "SLMPCState", "StepRecord"]
+__all__ = ["PLAN_BOUND", "MPCRun", "SLMPCState", "StepRecord", "plan_fault"]
+
+#: A plan is usable only where every predicted state satisfies |x_i| ≤ PLAN_BOUND · x_scale_i
+#: (and is finite): beyond it the prediction has left the region the model describes (a
+#: linearization at a wild measurement can give an exact QP solution predicting 1e60 K,
+#: and NaN from the sample after). The same bound as the simulation's divergence bound.
+PLAN_BOUND = 1e6
+
+
+def plan_fault(x_plan, u_plan, x_scale) -> str:
+    """Why a solved step's plan cannot be used ("" when it can): non-finite, or a
+    predicted state beyond ``PLAN_BOUND`` times its scale. Every engine applies it (the
+    compiled one in its own code), so "solved" means a finite plan in the model's region.
+
+    Parameters
+    ----------
+    x_plan : ndarray, shape (T+1, n)
+        Predicted states.
+    u_plan : ndarray, shape (T, m)
+        Planned inputs.
+    x_scale : array_like, shape (n,)
+        The states' typical magnitudes (``plant.x_scale``).
+
+    Returns
+    -------
+    str
+        "" or the reason, naming the stage and the state.
+    """
+    X, U = np.asarray(x_plan, float), np.asarray(u_plan, float)
+    if not np.all(np.isfinite(U)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(U), axis=1))[0])
+        return f"the planned input at stage {k} is not finite"
+    ratio = np.abs(X) / np.asarray(x_scale, float)
+    bad = ~(ratio <= PLAN_BOUND)
+    if np.any(bad):
+        k, i = (int(v[0]) for v in np.nonzero(bad))
+        return (f"the plan predicts x[{i}] = {X[k, i]:.3g} at stage {k}, beyond {PLAN_BOUND:g} × its "
+                "scale: the prediction has left the model's region")
+    return ""
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,6 +25,8 @@ import functools
 from pathlib import Path
 from string import Template
 
+from idmpc.nmpc.records import PLAN_BOUND
+
 __all__ = ["ENTRIES", "closed_loop_name", "kernel_source", "render_closed_loop", "render_step",
            "unpack_source"]
 
@@ -158,7 +160,8 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
         src = (qp / f"{name}.py").read_text().replace("from __future__ import annotations\n", "")
         src = _drop_imports(src)
         parts.append(f"\n\n# ---- idmpc.qp.{name} (specialized)\n{src}\n")
-    parts.append(f"\n\nNX = {nx}\nNU = {m}\n\n\n@njit\ndef lq_dims(B):  # noqa: F811\n"
+    parts.append(f"\n\nNX = {nx}\nNU = {m}\nPLAN_BOUND = {PLAN_BOUND!r}\n\n\n@njit\n"
+                 "def lq_dims(B):  # noqa: F811\n"
                  "    return B.shape[0], NX, NU\n")
     helpers = _body(_HERE / "_step_template.py", "# --- kernel ---\n")
     helpers = _drop_imports(helpers)

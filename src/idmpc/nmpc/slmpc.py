@@ -28,7 +28,7 @@ from idmpc.errors import NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.nmpc.lti import LTIMonitor
 from idmpc.nmpc.problem import mpc_problem
-from idmpc.nmpc.records import SLMPCState, StepRecord
+from idmpc.nmpc.records import SLMPCState, StepRecord, plan_fault
 from idmpc.nmpc.settings import NMPCSettings, check_sizes, terminal_weight, wrap_angle
 from idmpc.qp import OSQPSolver
 from idmpc.status import Status
@@ -508,6 +508,8 @@ class SLMPC:
             xbar = z[:nx].reshape(self.T + 1, self.n)
             ubar = z[nx : nx + self.T * self.m].reshape(self.T, self.m)
             warm = (res.z, res.dual)
+        if z is not None and (why := plan_fault(xbar, ubar, self.plant.x_scale)):
+            status, detail, z = Status.DIVERGED, why, None    # solved, but not a plan to act on
         self.stats["steps"] += 1
         fallback = z is None
         if fallback:

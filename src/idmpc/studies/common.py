@@ -30,6 +30,7 @@ __all__ = [
     "scenario_hessian",
     "seed_and_runs",
     "validation_bar",
+    "verdict_runs",
     "write_result",
 ]
 
@@ -112,9 +113,50 @@ def write_result(result, out, paths: list, provenance: dict | None) -> list:
     return paths
 
 
-def meets_alpha(fraction: float, alpha: float, runs: int) -> bool:
-    """A Monte Carlo fraction is consistent with a probability ≥ α: at least α minus three
-    binomial standard errors at α (the observed fraction's own error would excuse a low one)."""
+#: The most a Monte Carlo verdict may excuse: a fraction this far below α (three binomial
+#: standard errors at α) still "meets" it. Fewer runs than make the tolerance this small
+#: give no verdict (None): with 2 runs at α = 0.95, 1 good run would "meet" α.
+VERDICT_TOLERANCE = 0.15
+
+
+def verdict_runs(alpha: float) -> int:
+    """The fewest Monte Carlo runs that give a verdict on α (tolerance ≤ VERDICT_TOLERANCE).
+
+    Parameters
+    ----------
+    alpha : float
+        The probability in (0, 1).
+
+    Returns
+    -------
+    int
+    """
+    n = max(1, math.floor(9 * alpha * (1 - alpha) / VERDICT_TOLERANCE**2))
+    while 3 * math.sqrt(alpha * (1 - alpha) / n) > VERDICT_TOLERANCE:   # (as meets_alpha computes it)
+        n += 1
+    return n
+
+
+def meets_alpha(fraction: float, alpha: float, runs: int) -> bool | None:
+    """Whether a Monte Carlo fraction is consistent with a probability ≥ α: at least α minus
+    three binomial standard errors at α (the observed fraction's own error would excuse a
+    low one); None (no verdict) from fewer than :func:`verdict_runs` runs.
+
+    Parameters
+    ----------
+    fraction : float
+        The fraction of runs that met the requirement.
+    alpha : float
+        The probability promised.
+    runs : int
+        The runs the fraction is of.
+
+    Returns
+    -------
+    bool or None
+    """
+    if runs < verdict_runs(alpha):
+        return None
     return bool(fraction >= alpha - 3 * math.sqrt(alpha * (1 - alpha) / runs))
 
 

@@ -20,7 +20,7 @@ from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.signals import prbs
 from idmpc.sim.excitation_loop import run_excitation_loop
 from idmpc.status import Status
-from idmpc.studies.common import MPCXResult, meets_alpha, phase
+from idmpc.studies.common import MPCXResult, meets_alpha, phase, verdict_runs
 from idmpc.studies.mpcx_plant import run_mpcx_plant
 
 
@@ -192,5 +192,6 @@ def _monte_carlo(truth, initial, kw, runs: int, seed, jobs, window: int, alpha: 
         "stderr_without_excitation": se(float(ok_off.mean())),
         "median_tracking_cost": float(np.median(track)),
         "median_tracking_cost_without": float(np.median(track_off))}
+    out["runs_for_a_verdict"] = verdict_runs(alpha)
     out["meets_alpha"] = meets_alpha(float(ok_on.mean()), alpha, runs)
     return out

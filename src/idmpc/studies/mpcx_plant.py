@@ -24,7 +24,7 @@ from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.signals import prbs
 from idmpc.sim.plant_excitation_loop import run_plant_excitation_loop
 from idmpc.status import Status
-from idmpc.studies.common import MPCXResult, meets_alpha, phase, psd_part
+from idmpc.studies.common import MPCXResult, meets_alpha, phase, psd_part, verdict_runs
 from idmpc.studies.mpc import build_controller as _controller
 
 
@@ -258,6 +258,7 @@ def _monte_carlo(setup, runs: int, seed, jobs, window: int, every: int, operatin
     out["fraction_ok_by_sample"] = by
     out["samples_to_alpha"] = next((int(k) for k, p in by.items() if meets_alpha(p, alpha, runs)), None)
     out["samples_to_requirement"] = [r["first_on"] for r in rows]
+    out["runs_for_a_verdict"] = verdict_runs(alpha)
     out["meets_alpha"] = meets_alpha(ok_on, alpha, runs)
     return out
 
