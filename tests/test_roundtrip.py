@@ -44,10 +44,11 @@ def test_round_trip_through_files_and_commands(design, tmp_path, capsys):
         res = json.loads((out / "result.json").read_text())
         ell = idmpc.ConfidenceEllipsoid(res["estimate"]["theta"], res["estimate"]["covariance"], 0.95)
         assert ell.mahalanobis2(np.array(TRUE_B)) < 20      # a sane estimate (χ²₂ 99.995 % ≈ 20)
-        assert main(["check", "--estimate", str(out / "result.json"), "--scenario", SCENARIO,
-                     "--samples", "200", "--out", str(tmp_path / f"check-{name}")]) == 0
+        code = main(["check", "--estimate", str(out / "result.json"), "--scenario", SCENARIO,
+                     "--samples", "200", "--out", str(tmp_path / f"check-{name}")])
         chk = json.loads((tmp_path / f"check-{name}" / "result.json").read_text())["check"]
         assert chk["verdict"] in ("yes", "no") and 0 <= chk["probability"]["value"] <= 1
+        assert code == (0 if chk["verdict"] == "yes" else 1)      # the answer is the exit status
     csv_theta = json.loads((tmp_path / "id-rig.csv" / "result.json").read_text())["estimate"]["theta"]
     mat_theta = json.loads((tmp_path / "id-rig.mat" / "result.json").read_text())["estimate"]["theta"]
     assert csv_theta == mat_theta                     # the two files hold the same numbers
@@ -78,3 +79,35 @@ def test_coverage_and_verdicts_keep_the_designs_promise(design):
     frac = float(np.mean(yes))
     se_yes = np.sqrt(promised * (1 - promised) / len(yes)) + 1 / len(yes)
     assert frac >= min(promised, 0.95) - 3 * se_yes, (frac, promised)
+
+
+def test_a_short_record_is_not_good_enough_and_the_factor_says_how_much_more(design, tmp_path, capsys):
+    """Too few samples: exit 1 and a factor f; a record f times longer (same input power)
+    passes the design's test (the covariance scales as 1/N), one much shorter does not."""
+    from idmpc.studies.check import check_against_scenario
+
+    u_full = load_data(design / "u.csv", y="u").u
+    lam = load_scenario(SCENARIO).model.lambda0
+    rng = np.random.default_rng(5)
+    short = u_full[:60]
+    y = _rig(short, rng, lam)
+    (tmp_path / "short.csv").write_text("sample,u,y\n" + "\n".join(
+        f"{i},{a!r},{b!r}" for i, (a, b) in enumerate(zip(short.tolist(), y.tolist(), strict=True))) + "\n")
+    out = tmp_path / "id"
+    assert main(["identify", "--data", str(tmp_path / "short.csv"), "--model", "fir(nb=2)", "--detrend",
+                 "none", "--out", str(out)]) == 0
+    s = load_scenario(SCENARIO, overrides={"design.application_set": "ellipsoid"})
+    code = main(["check", "--estimate", str(out / "result.json"), "--scenario", SCENARIO, "--set",
+                 "design.application_set=ellipsoid", "--samples", "0", "--out", str(tmp_path / "chk")])
+    chk = json.loads((tmp_path / "chk" / "result.json").read_text())["check"]
+    assert code == 1 and chk["verdict"] == "no"
+    f = chk["data_factor"]
+    assert f > 1 and "× the samples" in capsys.readouterr().out
+    # the same input, repeated to 2 f times the length: the test passes in most records
+    n_long = int(np.ceil(2 * f * short.size))
+    long_u = np.resize(u_full, n_long)
+    passed = 0
+    for _ in range(20):
+        est = idmpc.identify(idmpc.fir([0.0, 0.0]), idmpc.IOData(long_u, _rig(long_u, rng, lam)))
+        passed += check_against_scenario(est, s, samples=0, seed=0).contained
+    assert passed >= 15, passed

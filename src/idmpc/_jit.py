@@ -38,10 +38,13 @@ def njit(*args, **kwargs):
     """``numba.njit(cache=True, …)``, or the identity when numba is unavailable."""
     if _HAVE:
         kwargs.setdefault("cache", True)
-        # no Python-style ZeroDivisionError checks; reassociation and FMA contraction for
-        # the small loops, but NaN and inf keep their meaning (bounds are ±inf)
+        # no Python-style ZeroDivisionError checks; FMA contraction for the small loops, but
+        # NaN and inf keep their meaning (bounds are ±inf). No reassociation: with it, the
+        # process that compiles a kernel and the processes that load it from the cache ran
+        # different code (closed loops apart at 1e-14), and a result must not depend on the
+        # cache's state (tests/test_reproducible.py); without it the step is as fast.
         kwargs.setdefault("error_model", "numpy")
-        kwargs.setdefault("fastmath", {"nsz", "arcp", "contract", "reassoc"})
+        kwargs.setdefault("fastmath", {"nsz", "arcp", "contract"})
         return _numba.njit(*args, **kwargs)
     if args and callable(args[0]):
         return args[0]

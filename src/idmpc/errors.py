@@ -30,6 +30,7 @@ __all__ = [
     "OutputPathError",
     "ResourceError",
     "RunLockedError",
+    "SofteningWarning",
     "SolverError",
     "StabilityError",
     "UnstableClosedLoopError",
@@ -129,3 +130,8 @@ class Interrupted(IdmpcError):
 #: Exit codes of the ``idmpc`` command.
 EXIT_CODES = {"ok": 0, "input": InputError.exit_code, "numerical": NumericalError.exit_code,
               "interrupted": Interrupted.exit_code}
+
+
+class SofteningWarning(UserWarning):
+    """Hard bounds that admitted no input were softened during a run (the count and the
+    worst excess are in the message and in the run's ``softened``)."""

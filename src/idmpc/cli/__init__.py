@@ -18,7 +18,9 @@ from idmpc.errors import IdmpcError, Interrupted
 
 __all__ = ["main"]
 
-EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+# 1 is an answer, not a failure: `idmpc check` says "not good enough" with it. 70 is
+# sysexits' EX_SOFTWARE (an internal error).
+EXIT_OK, EXIT_NO, EXIT_USAGE, EXIT_NUMERICAL, EXIT_INTERRUPTED, EXIT_BUG = 0, 1, 2, 3, 130, 70
 
 
 def _run_limited(args):
@@ -46,8 +48,9 @@ def main(argv: list[str] | None = None) -> int:
 
     Exit codes: 0 success, 2 invalid input (:class:`~idmpc.errors.InputError`: scenario,
     options, files, paths, resources), 3 numerical failure
-    (:class:`~idmpc.errors.NumericalError`), 130 interrupted, 1 an unexpected error (a
-    bug: please report it with the ``--debug`` traceback). No traceback is printed
+    (:class:`~idmpc.errors.NumericalError`), 130 interrupted, 70 an unexpected error (a
+    bug: please report it with the ``--debug`` traceback); 1 is an answer: ``idmpc check``'s
+    "not good enough". No traceback is printed
     unless ``--debug`` is given or IDMPC_DEBUG=1.
     """
     argv = list(sys.argv[1:] if argv is None else argv)

@@ -57,10 +57,19 @@ def run(args) -> int:
           + (f", boundary {res.boundary_ratio:.3g}" if res.boundary_ratio is not None else "") + ")")
     print(f"  verdict: {'yes' if res.ok else 'no'} — the model is "
           f"{'good enough' if res.ok else 'NOT good enough'} for the application")
+    if res.data_factor is not None:
+        print(f"  the design's test passes with about {res.data_factor:.3g}× the information: "
+              f"{res.data_factor:.3g}× the samples at the same input power, or {res.data_factor:.3g}× the "
+              "input power at the same length (the covariance scales as 1/(N · power))")
+    elif not res.ok:
+        print("  the design's test passes but the sampled probability falls short: the quadratic "
+              "approximation of V_app is optimistic at this uncertainty; more data will help, by an "
+              "amount the test cannot say")
     for n in res.notes:
         print(f"  note: {n}")
     print(f"wrote {out}/result.json, check.png")
-    return 0
+    # the answer is the exit status too: 0 good enough, 1 not (2 and 3 are errors)
+    return 0 if res.ok else 1
 
 
 def _figure(path, res, names):

@@ -17,6 +17,36 @@ from idmpc.scenario.resources import check_design_resources
 from idmpc.studies.design import design_experiment, write_outputs
 from idmpc.studies.plant_design import design_plant_experiment, write_plant_outputs
 
+_OBJECTIVES = {"input_power": "input power", "output_power": "output power",
+               "reference_power": "reference power"}
+
+
+def power_summary(d) -> str:
+    """The design's powers, each named (in closed loop the reference's and the input's), and
+    the white design's beside them: the ratio is of the objective, and says which.
+
+    Parameters
+    ----------
+    d : DesignResult
+        The design.
+
+    Returns
+    -------
+    str
+    """
+    powers = (f"reference power {d.reference_power:.4g}, input power {d.input_power:.4g}" if d.closed_loop
+              else f"input power {d.input_power:.4g}")
+    if d.white_noise_power is None or d.power_ratio is None:
+        return powers
+    what = _OBJECTIVES.get(d.objective, f"objective {d.objective!r}")
+    signal = "reference" if d.closed_loop else "input"
+    if what == f"{signal} power":       # the objective is the white signal's own power
+        white = f"{what} {d.white_objective_value:.4g}"
+    else:
+        white = f"{signal} power {d.white_noise_power:.4g}, {what} {d.white_objective_value:.4g}"
+    return (f"{powers}; white {signal} of the same guarantee: {white} (ratio of {what}, white / "
+            f"designed: {d.power_ratio:.3g})")
+
 
 def run(args) -> int:
     if args.mc is not None and args.mc < 0:
@@ -42,9 +72,7 @@ def run(args) -> int:
 
     result = _run_in_folder(out, args, design, write)
     d, v = result.design, result.validation
-    white = (f" vs white {d.white_noise_power:.4g} (ratio {d.power_ratio:.3g})"
-             if d.white_noise_power is not None and d.power_ratio is not None else "")
-    print(f"{scenario.name}: {d.family} (order {d.order}), power {d.designed_power:.4g}{white}; "
+    print(f"{scenario.name}: {d.family} (order {d.order}), {power_summary(d)}; "
           f"active: {', '.join(d.active) or 'none'}")
     if v is not None:
         se = v.stderr
@@ -54,16 +82,18 @@ def run(args) -> int:
         if scenario.application.controller != "none":
             line += f" θ̂ ∈ E_app {v.fraction_in_app_ellipsoid:.3f},"
         line += f" θ̂ ∈ E_SI {v.fraction_in_si_ellipsoid:.3f} (α = {scenario.experiment.alpha})"
+        signal = "reference" if d.closed_loop else "input"
         if v.white_fraction_app_ok is not None:
-            line += f"; white input of the same power: {v.white_fraction_app_ok:.3f}"
+            line += f"; white {signal} of the same {signal} power: {v.white_fraction_app_ok:.3f}"
         print(line)
         for kind, e in result.empirical_power.items():
             if e.value is None:
-                print(f"  least {kind} power meeting α: none up to the largest power tried")
+                print(f"  least {kind} {signal} power meeting α: none up to the largest power tried")
                 continue
-            print(f"  least {kind} power meeting α in the Monte Carlo: {e.value:.4g} [{e.lower:.4g}, "
-                  f"{e.upper:.4g}] ({e.runs} runs per power; designed {d.designed_power:.4g}, empirical "
-                  f"ratio {e.value / d.designed_power:.3g})" if d.designed_power > 0 else "")
+            print(f"  least {kind} {signal} power meeting α in the Monte Carlo: {e.value:.4g} "
+                  f"[{e.lower:.4g}, {e.upper:.4g}] ({e.runs} runs per power; designed {signal} power "
+                  f"{d.designed_power:.4g}, "
+                  f"empirical ratio {e.value / d.designed_power:.3g})" if d.designed_power > 0 else "")
         for name, c in result.constraint_checks.items():
             print(f"  {name}: Monte Carlo variance of Ĝ at most {c['max_ratio']:.3f} ± {c['stderr']:.3f} "
                   f"× the bound (worst at ω = {c['at_frequency']:.3g} rad/sample)")

@@ -73,9 +73,11 @@ def run(args) -> int:
                            ("max_output_bound_violation", "output", "output")):
         if res.get(key) is not None:
             v = ", ".join(f"{x:.3g}" for x in res[key])
-            print(f"  {kind} {what} bounds: largest excess per {per} [{v}]"
-                  + (f"; {res['softened_steps']} steps softened them (no input met them)"
-                     if res.get("softened_steps") else ""))
+            soft = res.get("softened_steps")
+            # a bound asked hard that had to be softened is a warning, with its count and excess
+            print(("  warning: " if soft and kind == "hard" else "  ") + f"{kind} {what} bounds: largest "
+                  f"excess per {per} [{v}]" + (f"; softened at {soft} of {res['steps_done']} samples (no "
+                                               "input met them)" if soft else ""))
     if res.get("relinearized_steps"):
         print(f"  LTI variant: {res['relinearized_steps']} of {res['steps_done']} samples strayed more than "
               f"lti_tolerance from the nonlinear model and were solved linearized along the trajectory")

@@ -189,16 +189,25 @@ def stretch(family: SegmentFamily, weights, N: int) -> tuple[np.ndarray, np.ndar
     in the amplitude (small excitations), and the candidate's whole pattern rather than its
     first few samples (whose information is not the candidate's average). Where the stretched
     segments would not fit in N samples, the shortest are left short.
+
+    The energy is the designed w_k N samples' worth, not that of the whole samples they were
+    rounded to: a piece rounded up (0.197 samples to 1) is played at the amplitude
+    √(w_k N / n_k) < 1, so no segment spends more than designed. One rounded down keeps its
+    amplitude (raising it could break the input bounds); the realized experiment's exact
+    information is checked against the requirement either way.
     """
     L = family.segments[0].values.shape[0]
-    n = _lengths(np.asarray(weights, float), N)
-    scale = np.ones(n.size)
+    w = np.asarray(weights, float)
+    n = _lengths(w, N)
+    designed = np.where(w > 1e-6, w, 0.0) * N           # the designed samples' worth of energy
     short = np.flatnonzero((n > 0) & (n < L))
     for k in short[np.argsort(-n[short])]:          # the longest short pieces first
         if n.sum() - n[k] + L > N:
             break
-        scale[k] = np.sqrt(n[k] / L)
         n[k] = L
+    scale = np.ones(n.size)
+    on = n > 0
+    scale[on] = np.sqrt(np.minimum(designed[on] / n[on], 1.0))
     return n, scale
 
 
@@ -418,7 +427,9 @@ def least_reference_power(model, N: int, lambda0: float, required, *, kind: str 
                 _, _, ua = model.simulate(u, jacobian=True)
                 info = plant_information(model, u)
             except (ValueError, RuntimeError):
-                return False, None
+                return None, None          # the loop broke down: too large, not too small
+            if not (np.all(np.isfinite(ua)) and np.all(np.isfinite(info))):
+                return None, None          # (a stabilized loop driven out of its region)
             if kind == "prbs" and (np.any(ua < lower - 1e-12) or np.any(ua > upper + 1e-12)):
                 return None, None          # leaves the bounds: too large
             return _margin(info, required) >= 0, float(np.mean(np.sum(ua**2, axis=1)))
@@ -438,8 +449,9 @@ def least_reference_power(model, N: int, lambda0: float, required, *, kind: str 
 
 def _least_amplitude(ok, hi: float, steps: int) -> float | None:
     """The least amplitude a ≤ ``hi`` with ``ok(a)[0]`` true, by bisection on log a (None when
-    even the largest admissible amplitude fails). ``ok(a)[0]`` is None where a leaves the
-    input bounds (the largest a inside is found first)."""
+    even the largest admissible amplitude fails). ``ok(a)[0]`` is None where a is too large
+    to judge (the input leaves its bounds, the loop is no longer finite): the largest a
+    that can be judged is found first."""
     good, _ = ok(hi)
     if good is None:   # the feedback's reaction takes the input past its bound: the largest a inside
         lo_b, hi_b = 0.0, hi

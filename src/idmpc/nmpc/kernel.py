@@ -273,7 +273,8 @@ class KernelMPC:
         return MPCRun(t=np.arange(done + 1) * self._Ts, x=X[:done + 1], u=u,
                       step_seconds=np.full(max(int(done), 1), elapsed / max(int(done), 1)),
                       closed_loop_cost=float(cost[0]), qp_failures=failures, max_constraint_violation=viol,
-                      status=stat, reason=reason, fallbacks=int(np.sum(st >= 2)) if ok else 0)
+                      status=stat, reason=reason, fallbacks=int(np.sum(st >= 2)) if ok else 0,
+                      softened=int(np.sum(soft[:done])))
 
     def _blank(self):
         T, n, m = self.T, self.n, self.m

@@ -109,6 +109,9 @@ class MPCRun:
     x_hat : ndarray, shape (K, n), or None
         The estimates the controller acted on (output feedback; None with the state
         measured): x_hat[k] is x̂_{k|k}, for the true x[k].
+    softened : int
+        Samples at which hard state bounds admitted no input from the measured state and the
+        step solved their soft version instead (the state may then leave them).
     error : Exception or None
         What stopped the loop before its last sample (``simulate_mpc(...,
         on_failure="return")``), else None.
@@ -129,6 +132,7 @@ class MPCRun:
     estimate_seconds: np.ndarray | None = None   # the estimator's update per sample
     d_hat: np.ndarray | None = None     # (K, m) input-disturbance estimates (offset-free runs)
     error: Exception | None = field(default=None, repr=False)   # what stopped the loop early
+    softened: int = 0             # samples whose hard state bounds admitted no input: solved soft
 
     def estimate_ms(self) -> dict | None:
         """Median, 95th percentile and max of the estimator's update [ms] (None without one)."""

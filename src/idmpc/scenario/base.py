@@ -34,6 +34,7 @@ __all__ = [
     "merge_overrides",
     "read_scenario",
     "reject_unused",
+    "used_dict",
 ]
 
 
@@ -67,6 +68,36 @@ def differs(obj, name: str) -> bool:
     default = f.default if f.default is not dataclasses.MISSING else (
         f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
     return getattr(obj, name) != default
+
+
+def used_dict(obj) -> dict:
+    """A scenario (or a section) as a dictionary of the settings that run: every section's
+    fields that its chosen variant does not read (``unused_fields``) are left out, at any
+    depth, so a result's provenance lists only what ran.
+
+    Parameters
+    ----------
+    obj : dataclass
+        A scenario or one of its sections.
+
+    Returns
+    -------
+    dict
+    """
+    unused = obj.unused_fields() if hasattr(obj, "unused_fields") else set()
+    out = {}
+    for f in dataclasses.fields(obj):
+        if f.name in unused:
+            continue
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out[f.name] = used_dict(value)
+        elif isinstance(value, list | tuple) and value and all(
+                dataclasses.is_dataclass(v) and not isinstance(v, type) for v in value):
+            out[f.name] = [used_dict(v) for v in value]
+        else:
+            out[f.name] = copy.deepcopy(value)
+    return out
 
 
 def reject_unused(obj, where: str, why: str) -> None:

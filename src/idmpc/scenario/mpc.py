@@ -19,6 +19,7 @@ from idmpc.scenario.base import (
     check_header,
     fail,
     reject_unused,
+    used_dict,
 )
 
 __all__ = ["DisturbanceSpec", "EstimatorSpec", "MPCScenario", "MPCSpec", "PlantSpec", "SimulationSpec",
@@ -288,10 +289,7 @@ class MPCScenario:
     def to_dict(self, used_only: bool = False):
         """The scenario as a dictionary; ``used_only`` drops the task fields its reference
         does not read."""
-        out = dataclasses.asdict(self)
-        if used_only:
-            out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
-        return out
+        return used_dict(self) if used_only else dataclasses.asdict(self)
 
 
 def library_fail(exc, m=None):

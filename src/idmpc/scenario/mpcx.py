@@ -22,7 +22,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from idmpc.models import output_error
-from idmpc.scenario.base import check_fields, check_header, fail
+from idmpc.scenario.base import check_fields, check_header, fail, used_dict
 
 __all__ = ["MPCXScenario"]
 
@@ -155,4 +155,4 @@ class MPCXScenario:
                   f"of operating data before the first re-identification), got {o.steps}")
 
     def to_dict(self, used_only: bool = False) -> dict:
-        return dataclasses.asdict(self)
+        return used_dict(self) if used_only else dataclasses.asdict(self)

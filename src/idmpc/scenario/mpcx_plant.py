@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.scenario.base import check_fields, check_header, fail
+from idmpc.scenario.base import check_fields, check_header, fail, used_dict
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
 from idmpc.scenario.mpcx import MPCXValidationSpec
 from idmpc.scenario.plant_design import PlantModelSpec, build_plant, build_plant_model, check_plant_model
@@ -189,7 +189,4 @@ class MPCXPlantScenario:
         return np.asarray(self.operation.x0 or self.excitation.x_op or self._target(), float)
 
     def to_dict(self, used_only: bool = False) -> dict:
-        out = dataclasses.asdict(self)
-        if used_only:
-            out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
-        return out
+        return used_dict(self) if used_only else dataclasses.asdict(self)

@@ -23,7 +23,7 @@ import numpy as np
 
 from idmpc.identification.plant import PlantModel, lqr_feedback
 from idmpc.plants import PLANTS, get_plant
-from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail
+from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail, used_dict
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
 
 __all__ = ["PlantDesignScenario", "build_plant", "build_plant_model", "check_plant_model"]
@@ -205,10 +205,7 @@ class PlantDesignScenario:
                                  where="experiment")
 
     def to_dict(self, used_only: bool = False) -> dict:
-        out = dataclasses.asdict(self)
-        if used_only:
-            out["task"] = {k: v for k, v in out["task"].items() if k not in self.task.unused_fields()}
-        return out
+        return used_dict(self) if used_only else dataclasses.asdict(self)
 
 
 def build_plant(spec: PlantSpec):

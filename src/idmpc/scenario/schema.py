@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import idmpc
 from idmpc.control import MPCSettings, PController
 from idmpc.models.dcmotor import DCMotorParameters
-from idmpc.scenario.base import check_fields, check_header, differs, fail, reject_unused
+from idmpc.scenario.base import check_fields, check_header, differs, fail, reject_unused, used_dict
 from idmpc.scenario.design_tables import ConstraintSpec, DesignSpec, ValidationSpec
 
 __all__ = [
@@ -387,12 +387,7 @@ class Scenario:
     def to_dict(self, used_only: bool = False) -> dict:
         """The scenario as a dictionary; ``used_only`` drops the fields the chosen structure,
         controller and family do not read (a result reports what it used)."""
-        out = dataclasses.asdict(self)
-        if used_only:
-            for section in ("model", "application", "design"):
-                unused = getattr(self, section).unused_fields()
-                out[section] = {k: v for k, v in out[section].items() if k not in unused}
-        return out
+        return used_dict(self) if used_only else dataclasses.asdict(self)
 
 
 def _check_hessian(H, where: str) -> None:

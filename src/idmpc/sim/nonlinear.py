@@ -8,17 +8,18 @@ different ``true_plant``) and measurement noise.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
 from idmpc import _checks, _interrupt
-from idmpc.errors import DivergenceError, InputError, Interrupted, SolverError
+from idmpc.errors import DivergenceError, InputError, Interrupted, SofteningWarning, SolverError
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.problem import mpc_problem
 from idmpc.nmpc.records import MPCRun
 from idmpc.status import Status
 
-__all__ = ["MPCRun", "simulate_mpc", "stage_cost"]
+__all__ = ["MPCRun", "bound_excess", "simulate_mpc", "stage_cost"]
 
 
 def stage_cost(settings, plant, x, u, u_prev, t) -> float:
@@ -53,6 +54,52 @@ def _process_noise(process_noise, n: int) -> np.ndarray | None:
 
 class _Stopped(Exception):
     """The loop cannot go on: (the error, the run's status)."""
+
+
+def bound_excess(plant, run, x_bounds, output_bounds):
+    """How far a closed loop went outside its state bounds and the plant's outputs outside
+    theirs: the largest excess per state and per output (None where not bounded).
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant (its output map).
+    run : MPCRun
+        The closed loop.
+    x_bounds, output_bounds : (array_like, array_like) or None
+        The settings' bounds.
+
+    Returns
+    -------
+    (ndarray or None, ndarray or None)
+        Excess per state (n,) and per output, in their units.
+    """
+    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
+    xviol = yviol = None
+    if x_bounds is not None and finite.size:
+        lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in x_bounds)
+        xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
+    if output_bounds is not None and finite.size:
+        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
+        yviol = np.max(np.maximum(np.maximum(Y - output_bounds[1], output_bounds[0] - Y), 0.0), axis=0)
+    return xviol, yviol
+
+
+def _warn_softened(plant, settings, run) -> None:
+    """A bound the user asked hard that had to be softened is said, with the count and the
+    worst excess (a SofteningWarning), never left to the records."""
+    if not run.softened or settings.state_bound_penalty != "hard":
+        return
+    xviol, yviol = bound_excess(plant, run, settings.x_bounds, settings.output_bounds)
+    worst = []
+    for names, viol in ((plant.states, xviol), (None, yviol)):
+        if viol is not None and np.any(viol > 0):
+            i = int(np.argmax(viol))
+            worst.append(f"{names[i] if names else f'output {i}'} by {viol[i]:.3g}")
+    warnings.warn(f"hard state bounds admitted no input at {run.softened} of {run.u.shape[0]} samples and "
+                  "were softened there" + (f"; worst excess: {', '.join(worst)}" if worst else
+                                           " (the closed loop stayed inside them)"),
+                  SofteningWarning, stacklevel=3)
 
 
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
@@ -148,7 +195,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     du = None if s.du_bounds is None else np.asarray(s.du_bounds, float)
     limit = bound * np.asarray(plant.x_scale, float)
     T = int(s.horizon)
-    run_of_fallbacks = fallbacks = 0
+    run_of_fallbacks = fallbacks = softened = 0
 
     def partial(status, reason, error=None):
         return MPCRun(np.arange(len(xs)) * s.Ts, np.array(xs), np.array(us).reshape(-1, plant.m),
@@ -156,7 +203,8 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
                       status, reason, fallbacks,
                       None if est is None else np.array(x_hat).reshape(-1, plant.n),
                       None if est is None else np.array(t_est),
-                      np.array(d_hat_log).reshape(-1, plant.m) if offset_free else None, error)
+                      np.array(d_hat_log).reshape(-1, plant.m) if offset_free else None, error,
+                      softened=softened)
 
     def fail(exc, status):
         raise _Stopped(exc, status)
@@ -184,6 +232,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
             if offset_free:           # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
                 u = np.clip(u - d_hat, lo, hi)
             ts.append(rec.total_seconds)
+            softened += bool(rec.softened)
             if keep_records:
                 recs.append(rec)
             if rec.fallback:
@@ -225,4 +274,6 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         if on_failure == "return":
             return run
         raise exc from None
-    return partial(Status.COMPLETED, "")
+    run = partial(Status.COMPLETED, "")
+    _warn_softened(plant, s, run)
+    return run

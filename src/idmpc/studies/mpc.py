@@ -15,7 +15,7 @@ from idmpc.plants import get_plant
 from idmpc.scenario.base import fail
 from idmpc.scenario.kinds import load_mpc_scenario
 from idmpc.scenario.mpc import MPCScenario, library_fail, nmpc_settings
-from idmpc.sim.nonlinear import simulate_mpc
+from idmpc.sim.nonlinear import bound_excess, simulate_mpc
 
 __all__ = ["MPCRunResult", "build_controller", "run_mpc"]
 
@@ -146,12 +146,12 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     goal = _goal(sc, plant, ctrl.settings, run) if run.status == "completed" else {"reached": False}
     eng = ctrl.engine
     xb, yb = ctrl.settings.x_bounds, ctrl.settings.output_bounds
-    xviol, yviol = _bound_excess(plant, run, xb, yb)
+    xviol, yviol = bound_excess(plant, run, xb, yb)
     res = {"scenario": sc.to_dict(used_only=True), "plant": plant.name, "method": method, "engine": eng,
            "status": run.status, "reason": run.reason,
            "engine_note": ctrl.engine_note,
            "engine_load_seconds": ctrl.load_seconds,
-           "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": ctrl.stats.get("softened", 0),
+           "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": run.softened,
            "relinearized_steps": ctrl.stats.get("relinearized", 0),
            "dt": sc.mpc.Ts,
            "horizon": sc.mpc.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
@@ -182,20 +182,6 @@ def _loop_bar(progress: bool, steps: int, name: str):
     tty = sys.stderr.isatty()
     return tqdm(total=steps, desc=f"{name}: closed loop", unit="sample", mininterval=0.5 if tty else 30.0,
                 ascii=not tty)
-
-
-def _bound_excess(plant, run, x_bounds, output_bounds):
-    """How far the closed loop went outside its (soft) state bounds and the plant's outputs
-    outside theirs: the largest excess per state and per output (None where not bounded)."""
-    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
-    xviol = yviol = None
-    if x_bounds is not None and finite.size:
-        lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in x_bounds)
-        xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
-    if output_bounds is not None and finite.size:
-        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
-        yviol = np.max(np.maximum(np.maximum(Y - output_bounds[1], output_bounds[0] - Y), 0.0), axis=0)
-    return xviol, yviol
 
 
 def _goal(sc, plant, settings, run) -> dict:

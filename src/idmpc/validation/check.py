@@ -67,6 +67,11 @@ class ApplicationCheck:
     ok : bool
         The verdict: ``probability ≥ alpha``.
     notes : list of str
+    data_factor : float or None
+        When the design's test fails: how many times the data's information must grow for
+        it to pass (the covariance scales as 1/(N · power) at a fixed spectrum shape: this
+        many times the samples at the same input power, or the power at the same length);
+        None when the test passes.
     sampled_theta, sampled_value : ndarray or None
         The drawn θ (samples, d) and their V_app (for :meth:`plot`).
     boundary_points : ndarray or None
@@ -92,6 +97,7 @@ class ApplicationCheck:
     sampled_theta: np.ndarray | None = field(default=None, repr=False)
     sampled_value: np.ndarray | None = field(default=None, repr=False)
     boundary_points: np.ndarray | None = field(default=None, repr=False)
+    data_factor: float | None = None
 
     def plot(self, ax=None, dims: tuple[int, int] = (0, 1), names=None):
         """The estimate's confidence ellipse, the application set and the sampled models
@@ -130,7 +136,7 @@ class ApplicationCheck:
             "ok": self.ok, "verdict": "yes" if self.ok else "no",
             "gamma": self.gamma, "alpha": self.alpha, "chi2_quantile": self.chi2_quantile,
             "test": self.test, "contained": self.contained, "ellipsoid_ratio": self.ellipsoid_ratio,
-            "boundary_ratio": self.boundary_ratio,
+            "boundary_ratio": self.boundary_ratio, "data_factor": self.data_factor,
             "probability": {"value": self.probability, "stderr": self.probability_stderr,
                             "samples": self.samples},
             "quadratic_probability": self.quadratic_probability,
@@ -215,8 +221,12 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
     z = rng.standard_normal((max(samples, 2000), theta.size))
     quad = float(np.mean(0.5 * np.einsum("ij,jk,ik->i", z @ L.T, H, z @ L.T) <= 1.0 / gamma))
     thetas, v, prob, se, ok = _sampled(cost, theta, z, L, samples, gamma, alpha, contained, jobs, notes)
+    # the test's ratios scale with P: the information must grow by the ratio that fails
+    used = {"ellipsoid": [ratio_e], "boundary": [ratio_b], "both": [ratio_e, ratio_b]}[application_set]
+    factor = max((r for r in used if r is not None), default=None)
     return ApplicationCheck(theta, P, gamma, alpha, q, H, ratio_e, ratio_b, application_set, bool(contained),
-                            prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints)
+                            prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints,
+                            None if contained or factor is None else float(factor))
 
 
 def _sampled(cost, theta, z, L, samples, gamma, alpha, contained, jobs, notes):

@@ -1,0 +1,45 @@
+"""A result never depends on whether the compiled kernel was compiled in this process or
+loaded from the cache: the same closed loops, bitwise, in a process that compiles (a cold
+cache) and in one that loads (warm)."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from idmpc._jit import numba_available
+
+SCRIPT = r"""
+import hashlib
+import numpy as np
+import idmpc
+from idmpc.plants.builtin import reaction_wheel_pendulum
+
+plant = reaction_wheel_pendulum()
+s = idmpc.NMPCSettings(Ts=0.02, horizon=30, state_weight=[10.0, 1.0, 0.0, 0.01], input_weight=[0.1],
+                       target=[np.pi, 0, 0, 0], wrap=(0,))
+c = idmpc.make_controller(plant, s, "kernel")
+x0 = np.array([np.pi - 0.3, 0.0, 0.0, 0.0])
+run = c.closed_loop(x0, 150)                  # the compiled closed loop
+state, x, us = c.initial_state(x0), x0.copy(), []
+for _ in range(60):                           # and the step called from Python
+    u, state, rec = c.step(state, x)
+    us.append(u)
+    x = x + 0.02 * plant(x, u)
+print(hashlib.sha256(run.x.tobytes() + run.u.tobytes() + np.array(us).tobytes()).hexdigest(),
+      repr(run.closed_loop_cost))
+"""
+
+
+@pytest.mark.skipif(not numba_available(), reason="the kernel cache is numba's")
+def test_cold_and_warm_kernel_cache_give_the_same_closed_loops(tmp_path):
+    env = {**os.environ, "IDMPC_CACHE_DIR": str(tmp_path / "cache"), "PYTHONWARNINGS": "ignore"}
+    outs = []
+    for _ in range(2):      # the first process compiles into the empty cache, the second loads
+        done = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
+                              timeout=900)
+        assert done.returncode == 0, done.stderr[-2000:]
+        outs.append(done.stdout.strip().splitlines()[-1])
+    assert any((tmp_path / "cache" / "kernels").glob("*.py"))
+    assert outs[0] == outs[1]
