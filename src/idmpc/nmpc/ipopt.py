@@ -137,8 +137,8 @@ class IpoptMPC:
         if gen_lo:
             lbg[ng - len(gen_lo):], ubg[ng - len(gen_lo):] = gen_lo, gen_hi
         if s.du_bounds is not None:
-            d = np.tile(np.asarray(s.du_bounds, float), T)
-            lbg[self._ng_dyn : self._ng_dyn + n_du], ubg[self._ng_dyn : self._ng_dyn + n_du] = -d, d
+            lbg[self._ng_dyn : self._ng_dyn + n_du] = np.tile(s.du_bounds[0], T)
+            ubg[self._ng_dyn : self._ng_dyn + n_du] = np.tile(s.du_bounds[1], T)
         if nb:
             lo_b, hi_b = pb.x_lower[ib], pb.x_upper[ib]
             blk_l = np.concatenate([np.full(nb, -np.inf), lo_b])

@@ -259,8 +259,8 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     ow2 = None if s.output_weight is None else np.asarray(s.output_weight, float) ** 2
     return MPCProblem(n=n, m=m, horizon=int(s.horizon), Ts=float(s.Ts), Q=Q, R=R, R_rate=R_rate, P=P,
                       target=np.asarray(s.target, float), wrap=tuple(s.wrap), u_lower=lo_u, u_upper=hi_u,
-                      du_lower=None if s.du_bounds is None else -np.asarray(s.du_bounds, float),
-                      du_upper=None if s.du_bounds is None else np.asarray(s.du_bounds, float),
+                      du_lower=None if s.du_bounds is None else s.du_bounds[0],
+                      du_upper=None if s.du_bounds is None else s.du_bounds[1],
                       x_lower=x_lo, x_upper=x_hi, state_bounds=s.state_bound_penalty,
                       state_bound_weight=float(s.state_bound_weight), constraints=s.constraints,
                       terminal_lower=None if s.terminal_bounds is None else s.terminal_bounds[0],

@@ -51,8 +51,11 @@ class NMPCSettings:
     terminal : {"dare", "stage", "none"} or array_like (n, n)
         Terminal cost (x_T − x_ref)ᵀ P (x_T − x_ref): P from the DARE at the target, the
         stage weight Q, none, or the matrix P given (symmetric positive semidefinite).
-    du_bounds : array_like, optional
-        |Δu| ≤ du_bounds per input.
+    du_bounds : array_like or (array_like, array_like), optional
+        Rate bounds on Δu_k = u_k − u_{k−1}: half-widths d > 0 per input (|Δu| ≤ d), or a
+        pair (lower, upper) per input with lower ≤ 0 ≤ upper (an input that may rise
+        faster than it falls). Stored as the pair (lower, upper) of (m,) arrays; a single
+        input's ``[-2.0, 3.0]`` is the pair.
     x_bounds : (array_like, array_like), optional
         State bounds (lower, upper), ±inf where absent, on stages 1…T (x_0 is measured):
         hard, or soft where a violation s (in units of the state's scale,
@@ -154,8 +157,9 @@ class NMPCSettings:
             object.__setattr__(self, name, _checks.positive(getattr(self, name), name))
         for name in ("horizon", "substeps", "iterations", "max_iter"):
             object.__setattr__(self, name, _checks.integer(getattr(self, name), name, minimum=1))
-        for name in ("state_weight", "input_weight", "target", "rate_weight", "output_weight",
-                     "du_bounds"):
+        if self.du_bounds is not None:
+            object.__setattr__(self, "du_bounds", _rate_bounds(self.du_bounds))
+        for name in ("state_weight", "input_weight", "target", "rate_weight", "output_weight"):
             raw = getattr(self, name)
             if raw is None:
                 continue
@@ -173,8 +177,6 @@ class NMPCSettings:
                 # weights multiply residuals and are squared: a negative one would act as positive
                 raise InputError(f"{name} must be ≥ 0 (weights on residuals, cost w²e²), got {v}",
                                  field=name)
-            if name == "du_bounds" and np.any(v <= 0):
-                raise InputError(f"du_bounds must be > 0 (|Δu| ≤ du_bounds), got {v}", field=name)
             object.__setattr__(self, name, v)
         for name in ("x_bounds", "terminal_bounds"):
             if getattr(self, name) is not None:
@@ -253,6 +255,31 @@ class NMPCSettings:
                              field="discretization")
 
 
+def _rate_bounds(raw) -> tuple:
+    """du_bounds as (lower, upper): half-widths d > 0 give (−d, d); a pair keeps its sides
+    (lower ≤ 0 ≤ upper, lower < upper: holding the input is always allowed)."""
+    try:
+        v = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.ndim > 2 or (v.ndim == 2 and v.shape[0] != 2):
+        raise InputError("du_bounds must be half-widths d > 0 per input (|Δu| ≤ d) or a pair (lower, upper) "
+                         f"of arrays, got {raw!r}", field="du_bounds")
+    if np.any(np.isnan(v)):
+        raise NotFiniteError("du_bounds must not contain NaN (inf: no rate bound)", field="du_bounds")
+    v = v.reshape(-1) if v.ndim == 0 else v
+    if v.ndim == 1 and np.all(v > 0):
+        return -v.copy(), v.copy()
+    if v.ndim == 1 and not (v.size == 2 and v[0] <= 0 <= v[1]):
+        raise InputError(f"du_bounds must be half-widths > 0 per input (|Δu| ≤ d), or (lower, upper) "
+                         f"with lower ≤ 0 ≤ upper; got {v}", field="du_bounds")
+    lo, hi = (v[0:1], v[1:2]) if v.ndim == 1 else (v[0].copy(), v[1].copy())
+    if np.any(lo > 0) or np.any(hi < 0) or np.any(lo >= hi):
+        raise InputError(f"du_bounds: (lower {lo}, upper {hi}) must have lower ≤ 0 ≤ upper and lower < upper "
+                         "(holding the input is always allowed)", field="du_bounds")
+    return lo, hi
+
+
 def _interval(pair, name: str, what: str) -> tuple:
     """(lower, upper) as two float arrays of one length, lower < upper, no NaN."""
     try:
@@ -315,7 +342,10 @@ def check_sizes(plant, settings) -> None:
         out = plant.output(ca.SX.sym("x", n), plant.parameters)
         ny = len(out) if isinstance(out, list | tuple) else int(ca.SX(out).numel())
     sizes = [("state_weight", n, "state"), ("input_weight", m, "input"), ("target", n, "state"),
-             ("rate_weight", m, "input"), ("du_bounds", m, "input")]
+             ("rate_weight", m, "input")]
+    if s.du_bounds is not None and s.du_bounds[0].size != m:
+        raise DimensionError(f"du_bounds must have {m} entries (one per input of plant {plant.name!r}), got "
+                             f"{s.du_bounds[0].size}", field="du_bounds")
     if ny is not None:
         sizes.append(("output_weight", ny, "output"))
         if s.output_bounds is not None and s.output_bounds[0].size != ny:

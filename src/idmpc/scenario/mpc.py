@@ -102,7 +102,7 @@ class MPCSpec:
     wrap: tuple[int, ...] = ()
     output_weight: tuple[float, ...] | None = None
     terminal: str = "dare"
-    du_bounds: tuple[float, ...] | None = None
+    du_bounds: tuple[float, ...] | tuple[tuple[float, ...], ...] | None = None   # |Δu| ≤ d, or (lower, upper)
     x_lower: tuple[float, ...] | None = None     # state bounds (inf where absent), stages 1…T
     x_upper: tuple[float, ...] | None = None
     # general linear constraints c_lower ≤ C x + D u ≤ c_upper (rows), stages 0…T−1

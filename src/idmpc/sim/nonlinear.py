@@ -85,6 +85,20 @@ def bound_excess(plant, run, x_bounds, output_bounds):
     return xviol, yviol
 
 
+def _unusable_fallback(k: int, run: int, T: int, du, step) -> str | None:
+    """Why a fallback input (the shifted plan's) cannot be applied, or None when it can:
+    there is no plan at the first sample, the plan of horizon T is used up, or its input
+    step breaks the rate bounds ``du`` (lower, upper)."""
+    if k == 0:
+        return "at the first sample (there is no previous plan to fall back on)"
+    if run >= T:
+        return f"{run} samples in a row (the shifted plan of horizon {T} is used up)"
+    tol = 1e-9 * np.maximum(np.abs(du[0]), np.abs(du[1])) + 1e-12 if du is not None else 0.0
+    if du is not None and (np.any(step > du[1] + tol) or np.any(step < du[0] - tol)):
+        return "and its fallback input breaks the rate bounds du_bounds"
+    return None
+
+
 def _warn_softened(plant, settings, run) -> None:
     """A bound the user asked hard that had to be softened is said, with the count and the
     worst excess (a SofteningWarning), never left to the records."""
@@ -192,7 +206,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     state = controller.initial_state(x)
     cost, u_prev, viol = 0.0, np.zeros(plant.m), 0.0
     lo, hi = plant.u_bounds
-    du = None if s.du_bounds is None else np.asarray(s.du_bounds, float)
+    du = s.du_bounds     # (lower, upper) or None
     limit = bound * np.asarray(plant.x_scale, float)
     T = int(s.horizon)
     run_of_fallbacks = fallbacks = softened = 0
@@ -237,14 +251,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
                 recs.append(rec)
             if rec.fallback:
                 run_of_fallbacks += 1
-                why = None
-                if k == 0:
-                    why = "at the first sample (there is no previous plan to fall back on)"
-                elif run_of_fallbacks >= T:
-                    why = f"{run_of_fallbacks} samples in a row (the shifted plan of horizon {T} is used up)"
-                elif du is not None and np.any(np.abs(u - u_prev) > du * (1 + 1e-9) + 1e-12):
-                    why = "and its fallback input breaks the rate bounds du_bounds"
-                if why:
+                if why := _unusable_fallback(k, run_of_fallbacks, T, du, u - u_prev):
                     fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
                                      f"(t = {k * s.Ts:.4g} s)"), Status.SOLVER_FAILURE)
                 fallbacks += 1
@@ -252,7 +259,7 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
                 run_of_fallbacks = 0
             viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
             if du is not None and k:
-                viol = max(viol, float(np.max(np.abs(u - u_prev) - du)))
+                viol = max(viol, float(np.max(np.maximum(u - u_prev - du[1], du[0] - (u - u_prev)))))
             cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
             x = np.asarray(F(x, u + d_true)).ravel()
             if sigma_w is not None:

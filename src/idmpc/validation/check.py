@@ -221,12 +221,19 @@ def application_check(estimate, cost, *, gamma: float, alpha: float = 0.95, dof:
     z = rng.standard_normal((max(samples, 2000), theta.size))
     quad = float(np.mean(0.5 * np.einsum("ij,jk,ik->i", z @ L.T, H, z @ L.T) <= 1.0 / gamma))
     thetas, v, prob, se, ok = _sampled(cost, theta, z, L, samples, gamma, alpha, contained, jobs, notes)
-    # the test's ratios scale with P: the information must grow by the ratio that fails
-    used = {"ellipsoid": [ratio_e], "boundary": [ratio_b], "both": [ratio_e, ratio_b]}[application_set]
-    factor = max((r for r in used if r is not None), default=None)
     return ApplicationCheck(theta, P, gamma, alpha, q, H, ratio_e, ratio_b, application_set, bool(contained),
                             prob, se, quad, samples, bool(ok), notes, thetas, v, bpoints,
-                            None if contained or factor is None else float(factor))
+                            _data_factor(application_set, ratio_e, ratio_b, contained))
+
+
+def _data_factor(application_set, ratio_e, ratio_b, contained):
+    """How many times the information must grow for the design's test to pass (None when it
+    passes): the test's ratios scale with P, so the largest ratio that fails."""
+    if contained:
+        return None
+    used = {"ellipsoid": [ratio_e], "boundary": [ratio_b], "both": [ratio_e, ratio_b]}[application_set]
+    factor = max((r for r in used if r is not None), default=None)
+    return None if factor is None else float(factor)
 
 
 def _sampled(cost, theta, z, L, samples, gamma, alpha, contained, jobs, notes):
