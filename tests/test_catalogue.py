@@ -73,8 +73,6 @@ CLI_CASES = [
      2, "design.band"),
     ("period-zero", ["design", D, "--set", "design.family=multisine", "--set", "design.period=0"], 2,
      "design.period"),
-    ("period-beyond-N", ["design", D, "--set", "design.family=multisine", "--set", "design.period=5000"],
-     2, "design.period"),
     ("objective-bad", ["design", D, "--set", "design.objective=cheap"], 2, "design.objective"),
     ("budget-negative", ["design", D, "--set", "design.power_budget=-1"], 2, "design.power_budget"),
     ("realization-bad", ["design", D, "--set", "design.realization=magic"], 2, "design.realization"),

@@ -34,7 +34,6 @@ The update runs compiled beside the plant's MPC kernel (its generated RK4 linear
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +42,7 @@ from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
 from idmpc.nmpc.discretize import Linearizer
-from idmpc.nmpc.kernel_cache import compiled_module, load_kernel
+from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
 from idmpc.plants import Plant
 
 __all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices"]
@@ -240,9 +239,7 @@ class ExtendedKalmanFilter:
         update's preallocated arrays; the first update compiles ``ekf_update`` once."""
         p, n, m, ny = self.plant, self.plant.n, self.plant.m, self.measured.size
         self._mod = mod = load_kernel(p, substeps, n)
-        if not compiled_module(mod, "ekf_update"):
-            print(f"idmpc: compiling the EKF for plant {p.name!r} once, about 10–30 s; later runs load it",
-                  file=sys.stderr)
+        self._compile_pending = not compiled_module(mod, "ekf_update")
         par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
         # one float buffer (ekf_update's layout): x, P, sv2, W, par, scratch, xo, Po, K
         sizes = [n, n * n, ny, n * n, par.size, n, m, n * n, n * m, n, n, n * n, n * ny]
@@ -323,7 +320,9 @@ class ExtendedKalmanFilter:
             fb = self._fb
             fb[self._in[0]] = est.x
             fb[self._in[1]] = est.P.ravel()
-            code = self._mod.ekf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar)
+            with compile_progress(f"the EKF for plant {self.plant.name!r}", self._compile_pending):
+                code = self._mod.ekf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar)
+            self._compile_pending = False
             if code == 1:
                 raise NotFiniteError(f"the measurement must be {ny} finite numbers, got {y}", field="y")
             xs, ps, ks = self._out

@@ -27,7 +27,6 @@ time is an argument).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -36,7 +35,7 @@ import numpy as np
 from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, InputError, NotFiniteError, UnsupportedError
-from idmpc.nmpc.kernel_cache import buffer_views, cache_dir, compiled_module, load_kernel
+from idmpc.nmpc.kernel_cache import buffer_views, compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.lti import LTIMonitor
 from idmpc.nmpc.problem import mpc_problem, stage_rows
 from idmpc.nmpc.records import MPCRun, SLMPCState, StepRecord
@@ -184,11 +183,9 @@ class KernelMPC:
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
         xo, uo, Wo = self._blank()
-        if not compiled_module(mod, entry):   # a compile is ~20 s of silence otherwise
-            print(f"idmpc: compiling the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, "
-                  f"{entry}) once, 20–60 s; later runs load it from {cache_dir()}", file=sys.stderr,
-                  flush=True)
-        self._step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
+        with compile_progress(f"the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, {entry})",
+                              not compiled_module(mod, entry)):
+            self._step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
         if hasattr(self._step, "disable_compile"):
             self._step.disable_compile()
         self.load_seconds = time.perf_counter() - t0

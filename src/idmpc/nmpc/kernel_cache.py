@@ -5,10 +5,12 @@ step variants), and the cache that compiles it once per plant, RK4 substeps and 
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,8 +21,8 @@ from idmpc.nmpc.render import kernel_source
 from idmpc.qp.ipm import IPM_WORKSPACE
 from idmpc.qp.riccati import WORKSPACE, shape_of
 
-__all__ = ["IPM_LAYOUT", "STEP_LAYOUT", "buffer_views", "cache_dir", "clear_kernel_cache", "compiled_module",
-           "kernel_cache_entries", "load_kernel"]
+__all__ = ["IPM_LAYOUT", "STEP_LAYOUT", "buffer_views", "cache_dir", "clear_kernel_cache", "compile_progress",
+           "compiled_module", "kernel_cache_entries", "load_kernel"]
 
 
 def cache_dir() -> Path:
@@ -177,6 +179,46 @@ def load_kernel(plant, substeps: int, nx: int):
     spec.loader.exec_module(mod)
     _MODULES[key] = mod
     return mod
+
+
+@contextlib.contextmanager
+def compile_progress(what: str, compiling: bool, every: float = 10.0):
+    """Progress of a first compile on stderr: a line as it starts, the elapsed time every
+    ``every`` seconds while it runs (numba's compiler is Python, so a timer thread gets
+    its turns), and the wall and CPU time it took at the end. Silent when ``compiling`` is
+    false (the cache holds the code).
+
+    Parameters
+    ----------
+    what : str
+        What is compiled, for the lines ("the MPC kernel for plant 'cstr' (…)").
+    compiling : bool
+        Whether a compile happens (see :func:`compiled_module`).
+    every : float
+        Seconds between the progress lines.
+    """
+    if not compiling:
+        yield
+        return
+    t0, c0 = time.perf_counter(), time.process_time()
+    print(f"idmpc: compiling {what} once (typically 20–60 s); later runs load it from {cache_dir()}",
+          file=sys.stderr, flush=True)
+    done = threading.Event()
+
+    def tick():
+        while not done.wait(every):
+            print(f"idmpc:   … still compiling ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,
+                  flush=True)
+
+    timer = threading.Thread(target=tick, daemon=True)
+    timer.start()
+    try:
+        yield
+    finally:
+        done.set()
+        timer.join()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        print(f"idmpc: compiled {what} in {wall:.1f} s (CPU {cpu:.1f} s)", file=sys.stderr, flush=True)
 
 
 def compiled_module(mod, entry: str) -> bool:

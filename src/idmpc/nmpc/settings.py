@@ -281,7 +281,7 @@ def _rate_bounds(raw) -> tuple:
 
 
 def _interval(pair, name: str, what: str) -> tuple:
-    """(lower, upper) as two float arrays of one length, lower < upper, no NaN."""
+    """(lower, upper) as two float arrays of one length, lower ≤ upper, no NaN."""
     try:
         lo, hi = (np.asarray(b, dtype=float).reshape(-1) for b in pair)
     except (TypeError, ValueError):
@@ -292,8 +292,8 @@ def _interval(pair, name: str, what: str) -> tuple:
     if lo.size != hi.size:
         raise DimensionError(f"{name}: {lo.size} lower and {hi.size} upper values; give one of each per "
                              f"{what}", field=name)
-    if np.any(lo >= hi):
-        raise InputError(f"{name}: lower {lo} must be < upper {hi}", field=name)
+    if np.any(lo > hi):     # (lower = upper is an equality: meaningful, e.g. a terminal state)
+        raise InputError(f"{name}: lower {lo} must be ≤ upper {hi}", field=name)
     return lo, hi
 
 

@@ -241,19 +241,21 @@ SELECTORS = ("model.structure", "application.controller", "design.family", "desi
 def build_with_overrides(cls, data: dict, overrides: dict, where: str = ""):
     """``cls`` from ``data`` with dotted ``overrides`` merged in.
 
-    An override of a selector (``model.structure = "arx"``…) makes some fields of the file
-    inapplicable; those, and only those (never a field the user gave in the overrides,
-    never without a selector override), are dropped instead of reported.
+    An override of a selector (``model.structure = "arx"``, ``application.controller =
+    "hessian"``…) makes some fields of the file inapplicable, in its own section or another
+    (a given Hessian has no boundary set to search); those, and only those (never a field
+    the user gave in the overrides, never without a selector override), are dropped instead
+    of reported.
     """
     merged = merge_overrides(data, overrides)
-    sections = {k.rsplit(".", 1)[0] for k in overrides if k in SELECTORS}
+    selected = any(k in SELECTORS for k in overrides)
     for _ in range(64):
         try:
             return build_section(cls, merged, where)
         except ScenarioError as exc:
             f = exc.field
-            if (not f or "does not apply" not in str(exc) or f in overrides
-                    or f.rsplit(".", 1)[0] not in sections or not drop_field(merged, f)):
+            if (not f or "does not apply" not in str(exc) or f in overrides or not selected
+                    or not drop_field(merged, f)):
                 raise
     raise ScenarioError("scenario: too many fields made inapplicable by the overrides")
 

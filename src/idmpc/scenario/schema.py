@@ -355,9 +355,6 @@ class Scenario:
         if d.family != "multisine" and d.order >= ex.N:
             fail("design.order", f"must be < experiment.N = {ex.N} (correlations up to lag order "
                   f"need more samples than lags), got {d.order}")
-        if d.period is not None and d.period > ex.N:
-            fail("design.period", f"must be ≤ experiment.N = {ex.N} (one period of the multisine "
-                  f"must fit in the experiment), got {d.period}")
         if app.controller == "mpc" and app.estimator == "state" and m.structure not in ("fir", "arx"):
             fail("application.estimator", f"'state' needs a FIR or ARX model, whose state is measured "
                   f"signals; a {m.structure} model's state has coordinates that depend on θ: use "
@@ -381,8 +378,8 @@ class Scenario:
                 fail("application.hessian", "is zero: no accuracy is required, so the least power "
                       "is zero; give a nonzero V''_app or an extra constraint (design.constraints)")
             if d.application_set != "ellipsoid":
-                fail("design.application_set", "'boundary' and 'both' need a controller to simulate "
-                      "(application.controller 'p' or 'mpc'), not a given hessian")
+                fail("design.application_set", "does not apply with a given Hessian (application.controller "
+                      "= 'hessian'): 'boundary' and 'both' need a controller to simulate; use 'ellipsoid'")
 
     def to_dict(self, used_only: bool = False) -> dict:
         """The scenario as a dictionary; ``used_only`` drops the fields the chosen structure,

@@ -21,6 +21,7 @@ import numpy as np
 from idmpc import _checks
 from idmpc.control.excitation import ExcitationMPC
 from idmpc.control.prediction import as_statespace
+from idmpc.errors import InputError
 from idmpc.identification.fit import identify
 
 __all__ = ["ExcitationRun", "run_excitation_loop"]
@@ -57,6 +58,19 @@ class ExcitationRun:
     excitation_infeasible: int = 0
 
 
+def _reference(reference, N: int, T: int) -> np.ndarray:
+    """The reference over the N samples and the last horizon (N + T values): a constant, or a
+    signal of at least N samples (held at its last value beyond its end, as the MPC's
+    prediction holds it; values beyond N + T are not needed)."""
+    if np.ndim(reference) == 0:
+        return np.full(N + T, float(_checks.vector([reference], "reference")[0]))
+    r = _checks.vector(reference, "reference", min_length=1)
+    if r.size < N:
+        raise InputError(f"reference has {r.size} samples, fewer than steps = {N}: give one per sample (it "
+                         "is held at its last value over the last horizon)", field="reference")
+    return np.concatenate([r[: N + T], np.full(max(N + T - r.size, 0), r[-1])])
+
+
 def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float, cost, gamma: float,
                         requirement, horizon: int = 10, window: int = 200, reidentify_every: int = 50,
                         excitation: bool = True, input_weight: float = 0.01,
@@ -70,8 +84,9 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
         The true OE system θ₀.
     initial : PolynomialModel
         The MPC's first model (the same structure, wrong θ).
-    reference : array_like, shape (steps + horizon,) or float
-        The operating reference.
+    reference : array_like, shape (≥ steps,) or float
+        The operating reference (held at its last value where the last horizon looks
+        beyond it).
     steps : int
         Samples N.
     lambda0 : float
@@ -111,8 +126,7 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
     T = _checks.integer(horizon, "horizon", minimum=1)
     W = _checks.integer(window, "window", minimum=T)
     every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
-    r = np.broadcast_to(np.asarray(reference, float), (N + T,)) if np.ndim(reference) == 0 else \
-        _checks.vector(reference, "reference", length=N + T)
+    r = _reference(reference, N, T)
     rng = _checks.rng(seed)
     e = np.sqrt(_checks.positive(lambda0, "lambda0")) * rng.standard_normal(N)
     A0, B0, C0, _ = (np.asarray(m, float) for m in as_statespace(truth))

@@ -179,6 +179,10 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     timing["design_seconds"] = time.perf_counter() - t
     signal = validated_signal(design.family, design.parameters, ex.N, frequencies=design.frequencies,
                               period=design.period, method=s.design.realization, root_seed=seed)
+    if design.period is not None and design.period > ex.N:
+        notes.append(f"the multisine's grid has period {design.period} > N = {ex.N}: the experiment plays "
+                     "part of one period, so its sample spectrum is the designed one only approximately "
+                     "(the validation measures the signal as realized)")
     if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
         notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
                      f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
