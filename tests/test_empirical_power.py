@@ -43,8 +43,38 @@ def test_a_design_reports_what_white_noise_needs(tmp_path):
     out = tmp_path / "d"
     assert main(["design", "fir-mpc-unconstrained", "--mc", "100", "--no-figures", "--out", str(out)]) == 0
     res = json.loads((out / "result.json").read_text())
-    for kind in ("white", "prbs"):
+    for kind in ("white", "prbs", "design"):
         e = res["validation"][f"{kind}_power_for_alpha"]
         assert e["lower"] <= e["value"] <= e["upper"] and e["runs"] == 100
     assert res["design"]["empirical_power_ratio"] == pytest.approx(
         res["validation"]["white_power_for_alpha"]["value"] / res["design"]["input_power"])
+    # the calibrated design: the design's shape at the least power meeting α, against white's
+    cal = res["validation"]["design_power_for_alpha"]["value"]
+    assert res["design"]["calibrated_power"] == cal
+    assert res["design"]["calibrated_power_ratio"] == pytest.approx(
+        res["validation"]["white_power_for_alpha"]["value"] / cal)
+    assert any("at equal evidence" in n for n in res["notes"])
+
+
+def test_the_calibrated_design_matches_its_chi_square_mixture():
+    """A fixed colored signal s scaled to power P, FIR model, quadratic set ½δᵀ(hI)δ ≤ 1/γ:
+    θ̂ − θ₀ ~ N(0, λ₀ (ΦᵀΦ)⁻¹ / P) with Φ the unit-power signal's regressors, so the fraction
+    is P(Σ wᵢ χ²₁ ≤ 2P/(γ h λ₀)), wᵢ the eigenvalues of (ΦᵀΦ)⁻¹. Its crossing of α, computed
+    here from 10⁶ draws of the mixture, must lie in the Monte Carlo interval (z = 3)."""
+    from scipy.signal import lfilter
+
+    model = idmpc.fir([1.0, 0.5])
+    lam, N, gamma, h, alpha = 0.5, 1000, 50.0, 2.0, 0.9
+    rng = np.random.default_rng(3)
+    s = lfilter([1.0], [1.0, -0.7], rng.standard_normal(N))
+    s /= np.sqrt(np.mean(s**2))
+    Phi = np.column_stack([np.r_[0.0, s[:-1]], np.r_[0.0, 0.0, s[:-2]]])     # u(t−1), u(t−2)
+    w = np.linalg.eigvalsh(np.linalg.inv(Phi.T @ Phi))
+    mix = np.sort((np.random.default_rng(11).chisquare(1, (10**6, 2)) * w).sum(axis=1))
+    p_star = float(np.quantile(mix, alpha)) * gamma * h * lam / 2.0
+    res = least_power_for_alpha(model, lam, N, alpha=alpha, gamma=gamma, hessian=h * np.eye(2),
+                                runs=300, start=1.0, seed=7, z=3.0, kind="design", signal=3.0 * s)
+    assert res.lower <= p_star <= res.upper, (res.lower, p_star, res.upper)
+    assert res.upper / res.lower < 2.0
+    with pytest.raises(idmpc.InputError, match="signal"):
+        least_power_for_alpha(model, lam, N, alpha=alpha, gamma=gamma, hessian=np.eye(2), kind="design")

@@ -87,10 +87,12 @@ def run(args) -> int:
             line += f"; white {signal} of the same {signal} power: {v.white_fraction_app_ok:.3f}"
         print(line)
         for kind, e in result.empirical_power.items():
+            label = (f"calibrated design (its shape at the least {signal} power)" if kind == "design"
+                     else f"least {kind} {signal} power")
             if e.value is None:
-                print(f"  least {kind} {signal} power meeting α: none up to the largest power tried")
+                print(f"  {label} meeting α: none up to the largest power tried")
                 continue
-            print(f"  least {kind} {signal} power meeting α in the Monte Carlo: {e.value:.4g} "
+            print(f"  {label} meeting α in the Monte Carlo: {e.value:.4g} "
                   f"[{e.lower:.4g}, {e.upper:.4g}] ({e.runs} runs per power; designed {signal} power "
                   f"{d.designed_power:.4g}, "
                   f"empirical ratio {e.value / d.designed_power:.3g})" if d.designed_power > 0 else "")

@@ -70,7 +70,7 @@ class ExperimentDesign:
     seed: int | None = None    # the root seed that ran (the scenario's unless overridden)
     runs: int | None = None    # the Monte Carlo size that ran
     constraint_checks: dict = field(default_factory=dict)   # design promises checked by Monte Carlo
-    empirical_power: dict = field(default_factory=dict)     # "white"/"prbs" → EmpiricalPower
+    empirical_power: dict = field(default_factory=dict)     # "white"/"prbs"/"design" → EmpiricalPower
     coverage_sweep: dict | None = None    # the N that restores a short E_SI coverage (when it fell short)
     boundary_points: np.ndarray | None = None   # θ − θ₀ on V_app = 1/γ that the design used (if any)
 
@@ -106,9 +106,14 @@ class ExperimentDesign:
                 out["validation"][f"{kind}_power_for_alpha"] = res.summary()
             if self.coverage_sweep is not None:
                 out["validation"]["coverage_sweep"] = self.coverage_sweep
-            white = self.empirical_power.get("white")
+            white, cal = self.empirical_power.get("white"), self.empirical_power.get("design")
             if white is not None and white.value is not None and d.designed_power > 0:
                 out["design"]["empirical_power_ratio"] = white.value / d.designed_power
+            if cal is not None and cal.value is not None:
+                out["design"]["calibrated_power"] = cal.value
+                if white is not None and white.value is not None:
+                    # shape against shape at equal evidence (> 1: the design's shape is cheaper)
+                    out["design"]["calibrated_power_ratio"] = white.value / cal.value
             if s.application.controller == "none":   # no application set to be inside
                 for key in ("fraction_in_app_ellipsoid", "white_fraction_in_app_ellipsoid"):
                     out["validation"][key] = None
@@ -179,21 +184,15 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     timing["design_seconds"] = time.perf_counter() - t
     signal = validated_signal(design.family, design.parameters, ex.N, frequencies=design.frequencies,
                               period=design.period, method=s.design.realization, root_seed=seed)
-    if design.period is not None and design.period > ex.N:
-        notes.append(f"the multisine's grid has period {design.period} > N = {ex.N}: the experiment plays "
-                     "part of one period, so its sample spectrum is the designed one only approximately "
-                     "(the validation measures the signal as realized)")
-    if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
-        notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
-                     f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
+    _signal_notes(design, signal, ex.N, notes)
     validation, sweep = _validate(s, model, design, signal, H, q, cost, controller, runs, seed, jobs,
                                   progress, checkpoint, timing, notes)
     checks = _check_variance_bounds(model, extra, validation, notes) if validation is not None else {}
     empirical = {}
     if validation is not None and app.controller != "none" and s.validation.power_runs:
         t = time.perf_counter()
-        empirical = _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, progress,
-                                      notes, validation)
+        empirical = _empirical_powers(s, model, lam, cost, H, design, signal, controller, seed, jobs,
+                                      progress, notes, validation)
         timing["empirical_power_seconds"] = time.perf_counter() - t
     timing["total_seconds"] = time.perf_counter() - t0
     return ExperimentDesign(s, model, cost, hess, H, design,
@@ -223,41 +222,65 @@ def _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs) -> dict
     return {"restoring_N": found, "points": points}
 
 
-def _empirical_powers(s, model, lam, cost, H, design, controller, seed, jobs, progress, notes,
+def _empirical_powers(s, model, lam, cost, H, design, signal, controller, seed, jobs, progress, notes,
                       validation) -> dict:
-    """The least white and PRBS powers meeting α by Monte Carlo, and what they say of the design."""
+    """The least white and PRBS powers meeting α by Monte Carlo, the calibrated design (the
+    realized design's own shape scaled to the least power meeting α), and what they say."""
     ex = s.experiment
     runs = max(min(s.validation.power_runs, validation.runs), 2)   # never more than the validation's
     start = design.designed_power if design.designed_power > 0 else 1.0
     out = {}
-    for i, kind in enumerate(("white", "prbs")):
-        phase(progress, f"least {kind} power meeting α: bisection, {runs} runs per power …")
+    for i, kind in enumerate(("white", "prbs", "design")):
+        what = "calibrated design (its shape scaled)" if kind == "design" else f"least {kind} power"
+        phase(progress, f"{what} meeting α: bisection, {runs} runs per power …")
         res = least_power_for_alpha(model, lam, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost,
                                     hessian=H if cost is None else None, kind=kind, runs=runs, start=start,
                                     controller=controller, seed=np.random.SeedSequence([seed, 2 + i]),
-                                    jobs=jobs,
+                                    jobs=jobs, signal=signal.values if kind == "design" else None,
                                     progress=(lambda t: phase(True, "  " + t)) if progress else None)
         out[kind] = res
-    white = out["white"]
-    P = design.designed_power
-    if white.value is not None and P > 0:
-        ratio = white.value / P
-        if white.upper is not None and white.upper < P:
-            notes.append(f"empirically the design is not cheaper than white noise: white noise of power "
-                         f"{white.value:.4g} [{white.lower:.4g}, {white.upper:.4g}] already meets α in the "
-                         f"Monte Carlo, below the designed {P:.4g} (ratio {ratio:.3g}); the guaranteed "
-                         f"ratio {design.power_ratio:.3g} compares sufficient conditions, not what white "
-                         "noise needs")
-        elif white.lower is not None and white.lower <= P:
-            notes.append(f"empirically the design and white noise need about the same power: white "
-                         f"{white.value:.4g} [{white.lower:.4g}, {white.upper:.4g}] against the designed "
-                         f"{P:.4g}")
+    _compare_shapes(out, design.designed_power, design.power_ratio, notes)
     fr = validation.fraction_app_ok
     if fr is not None and fr < ex.alpha - 3 * validation.stderr["fraction_app_ok"]:
         notes.append(f"the Monte Carlo fraction with V_app(θ̂) ≤ 1/γ is {fr:.3f} ± "
                      f"{validation.stderr['fraction_app_ok']:.3f}, more than 3 standard errors below "
                      f"α = {ex.alpha}: the asymptotic theory is optimistic at N = {ex.N} and this power")
     return out
+
+
+def _signal_notes(design, signal, N: int, notes) -> None:
+    """What the realized signal is not exactly: part of a period, or of another power."""
+    if design.period is not None and design.period > N:
+        notes.append(f"the multisine's grid has period {design.period} > N = {N}: the experiment plays "
+                     "part of one period, so its sample spectrum is the designed one only approximately "
+                     "(the validation measures the signal as realized)")
+    if design.family != "multisine" and abs(signal.sample_power / design.designed_power - 1) > 0.05:
+        notes.append(f"the realized signal's sample power {signal.sample_power:.4g} differs from the "
+                     f"design's {design.designed_power:.4g} by more than 5 % (a short N)")
+
+
+def _compare_shapes(out, P, guaranteed_ratio, notes) -> None:
+    """Notes on what the Monte Carlo says of the design against white noise: shape against
+    shape at equal evidence (the calibrated design's least power against white noise's),
+    and the guaranteed design's power against both."""
+    white, cal = out["white"], out.get("design")
+    if white.value is None or cal is None or cal.value is None:
+        return
+    ratio = white.value / cal.value
+    line = (f"at equal evidence (the least power meeting α in the Monte Carlo), the design's shape needs "
+            f"{cal.value:.4g} [{cal.lower:.4g}, {cal.upper:.4g}] and white noise {white.value:.4g} "
+            f"[{white.lower:.4g}, {white.upper:.4g}]: ")
+    if cal.upper < white.lower:
+        line += f"the design's shape is cheaper (ratio {ratio:.3g})"
+    elif white.upper < cal.lower:
+        line += f"white noise is cheaper here (ratio {ratio:.3g}): the design's shape does not pay off"
+    else:
+        line += f"no difference the runs can resolve (ratio {ratio:.3g}, intervals overlap)"
+    notes.append(line)
+    if P > 0:
+        notes.append(f"the guaranteed design's power {P:.4g} is {P / cal.value:.3g}× what its shape needs "
+                     f"in the Monte Carlo: the guarantee (ratio {guaranteed_ratio:.3g} against white noise "
+                     "under the same sufficient condition) is conservative by that factor")
 
 
 def _check_variance_bounds(model, constraints, validation, notes) -> dict:

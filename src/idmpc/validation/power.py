@@ -1,10 +1,14 @@
-"""The saving a Monte Carlo shows: the least white-noise (or PRBS) power that meets α.
+"""The saving a Monte Carlo shows: the least white-noise (or PRBS, or the design's own
+shape's) power that meets α.
 
 A design's headline ratio compares its power with the white noise that meets the *same
 sufficient condition* (the application ellipsoid), not with the white noise that actually
 meets the requirement. This module measures the latter: the least power P at which
 identification experiments with a white (or PRBS) input of power P give V_app(θ̂) ≤ 1/γ in
-a fraction ≥ α of runs.
+a fraction ≥ α of runs. With ``kind="design"`` the excitation is a given signal (the
+realized design) scaled to power P: the *calibrated* design, the least power at which the
+design's own shape meets α — compared with white noise and PRBS at equal evidence, shape
+against shape.
 
 Each of M runs draws its own unit-power input realization w_m (a white sequence, or a
 maximum-length PRBS with a random phase) and its noise e_m once; the experiment at power P
@@ -43,7 +47,7 @@ class EmpiricalPower:
     Attributes
     ----------
     kind : str
-        "white" or "prbs".
+        "white", "prbs" or "design" (the given signal's shape).
     value : float or None
         Least power with f(P) ≥ α, to the bisection's resolution (None when even the
         largest power tried falls short).
@@ -83,8 +87,11 @@ class _Runs:
     kind: str
     controller: object | None
     hold: int = 1
+    shape: np.ndarray | None = None    # kind "design": the signal, scaled to unit power
 
     def _unit_input(self, rng) -> np.ndarray:
+        if self.kind == "design":         # the same realized signal in every run (fresh noise)
+            return self.shape
         if is_plant_model(self.model):   # (N, m): each input channel its own sequence
             m = self.model.plant.m
             return np.column_stack([self._unit_sequence(rng) for _ in range(m)])
@@ -121,11 +128,36 @@ class _Runs:
         return out
 
 
+def _task(model, lambda0, N, gamma, cost, hessian, kind, controller, hold, signal) -> _Runs:
+    """The runs of a search, its settings checked."""
+    gamma = _checks.positive(gamma, "gamma")
+    if kind not in ("white", "prbs", "design"):
+        raise InputError(f"kind must be 'white', 'prbs' or 'design', got {kind!r}", field="kind")
+    shape = _unit_shape(signal, int(N)) if kind == "design" else None
+    if cost is None and hessian is None:
+        raise InputError("give the application cost or its Hessian", field="cost")
+    H = np.zeros((model.n_params,) * 2) if hessian is None else np.asarray(hessian, dtype=float)
+    hold = _checks.integer(hold, "hold", minimum=1)
+    return _Runs(model, float(lambda0), cost, H, gamma, int(N), kind, controller, hold, shape)
+
+
+def _unit_shape(signal, N: int) -> np.ndarray:
+    """``signal`` scaled to unit power (per sample, summed over channels)."""
+    if signal is None:
+        raise InputError("kind 'design' scales a given signal: pass signal=", field="signal")
+    shape = np.asarray(signal, dtype=float)
+    power = float(np.mean(np.sum(shape.reshape(shape.shape[0], -1) ** 2, axis=1))) if shape.size else 0.0
+    if shape.ndim == 0 or shape.shape[0] != N or not np.all(np.isfinite(shape)) or not power > 0:
+        raise InputError(f"signal must be {N} finite samples of nonzero power", field="signal")
+    return shape / np.sqrt(power)
+
+
 def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma: float, cost=None,
                           hessian=None, kind: str = "white", runs: int = 200, start: float = 1.0,
                           controller=None, seed=None, jobs: int = 1, z: float = 1.96,
-                          steps: int = 7, hold: int = 1, progress=None) -> EmpiricalPower:
-    """The least power of a white or PRBS excitation that meets the requirement in ≥ α of runs.
+                          steps: int = 7, hold: int = 1, signal=None, progress=None) -> EmpiricalPower:
+    """The least power of a white, PRBS or given excitation that meets the requirement in ≥ α
+    of runs.
 
     Parameters
     ----------
@@ -139,7 +171,8 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
         The requirement: V_app(θ̂) ≤ 1/γ in a fraction ≥ α.
     cost : ApplicationCost, optional
         V_app; without it ``hessian`` (V''_app) defines the quadratic application set.
-    kind : {"white", "prbs"}
+    kind : {"white", "prbs", "design"}
+        "design": ``signal`` scaled to each power tried (its shape kept).
     runs : int
         M experiments per power (the same M realizations at every power).
     start : float
@@ -156,6 +189,8 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
         bracket's ratio: the answer to a factor 4^(1/2^steps) of the bracket).
     hold : int
         Samples per PRBS bit (a clock period > 1 puts the PRBS's power at low frequencies).
+    signal : array_like, shape (N,) or (N, m), optional
+        The excitation whose shape ``kind="design"`` scales (e.g. the realized design).
     progress : callable, optional
         Called with a line of text after each power is evaluated (the search is long).
 
@@ -164,16 +199,9 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
     EmpiricalPower
     """
     alpha = _checks.probability(alpha, "alpha")
-    gamma = _checks.positive(gamma, "gamma")
     runs = _checks.integer(runs, "runs", minimum=2)
-    if kind not in ("white", "prbs"):
-        raise InputError(f"kind must be 'white' or 'prbs', got {kind!r}", field="kind")
-    if cost is None and hessian is None:
-        raise InputError("give the application cost or its Hessian", field="cost")
     start = _checks.positive(start, "start")
-    H = np.zeros((model.n_params,) * 2) if hessian is None else np.asarray(hessian, dtype=float)
-    hold = _checks.integer(hold, "hold", minimum=1)
-    task = _Runs(model, float(lambda0), cost, H, gamma, int(N), kind, controller, hold)
+    task = _task(model, lambda0, N, gamma, cost, hessian, kind, controller, hold, signal)
     children = _checks.seed_sequence(seed, "seed").spawn(runs)
     blocks = [children[i:i + 25] for i in range(0, runs, 25)]
     cache: dict[float, float] = {}
