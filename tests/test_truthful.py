@@ -114,3 +114,28 @@ def test_no_page_says_a_built_feature_is_missing():
     pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
     found = [(p.name, ph) for p in pages for ph in PHRASES if ph in p.read_text().lower()]
     assert not found, found
+
+
+@pytest.mark.parametrize("c", [[1.0, -0.5 - 1e-9], [1.0, -0.3, -0.2 - 3e-10, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1]])
+def test_a_spectrum_positive_only_to_tolerance_is_certified_and_said(c):
+    from idmpc.design.api import certify_positive
+    from idmpc.design.families import MovingAverage
+    from idmpc.signals.realize import spectral_factor
+
+    c = np.asarray(c)
+    w = np.linspace(0.0, np.pi, 2_000_001)            # an independent, dense look at Φ
+    k = np.arange(1, c.size)
+
+    def phi(cc):
+        return cc[0] + 2.0 * (np.cos(np.outer(w, k)) @ cc[1:])
+
+    low = phi(c).min()
+    notes = []
+    fixed = certify_positive(MovingAverage(c.size), c, notes)
+    if low < -1e-13:
+        assert len(notes) == 1 and "raised" in notes[0]
+        assert fixed[0] - c[0] == pytest.approx(-low, rel=1e-6)     # lifted by its minimum, no more
+    assert phi(fixed).min() >= -1e-15
+    assert np.array_equal(fixed[1:], c[1:])
+    h = spectral_factor(fixed)                                       # a spectrum: it realizes
+    assert np.allclose([h[: h.size - j] @ h[j:] for j in range(h.size)], fixed, atol=1e-8)
