@@ -120,10 +120,11 @@ def _std(value, size: int, name: str) -> np.ndarray:
         v = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be standard deviations (numbers), got {value!r}", field=name) from None
-    if v.size == 1:
+    if np.ndim(value) == 0:      # one number for all; a list must have one entry per quantity
         v = np.full(size, float(v[0]))
     if v.size != size:
-        raise DimensionError(f"{name} must have {size} entries (or one for all), got {v.size}", field=name)
+        raise DimensionError(f"{name} must have {size} entries (or one number for all), got {v.size}",
+                             field=name)
     if not np.all(np.isfinite(v)) or np.any(v < 0):
         raise InputError(f"{name} must be finite standard deviations ≥ 0, got {v}", field=name)
     return v
