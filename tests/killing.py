@@ -34,11 +34,11 @@ def run_and_kill(args, log, lines: int, sig) -> int:
     return the number of records (lines after the header) the log holds afterwards."""
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, *args], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
+    deadline = time.time() + 3600     # a hang guard only: the kill waits for the log, not a clock
     while time.time() < deadline:
         if log.exists() and len(log.read_text().splitlines()) >= lines:
             break
         time.sleep(0.02)
     os.kill(proc.pid, getattr(signal, sig) if isinstance(sig, str) else sig)
-    proc.wait(timeout=60)
+    proc.wait(timeout=3600)
     return len(log.read_text().splitlines()) - 1

@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -22,6 +23,7 @@ import idmpc
 from idmpc.errors import IdmpcError, InputError, NumericalError
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "IDMPC_DEBUG": ""}
+HANG = 3600      # a subprocess's timeout only guards against a hang: no test depends on speed
 D = "fir-mpc-unconstrained"          # a quick design scenario
 M = "pendulum-balance"               # an MPC scenario
 
@@ -349,7 +351,7 @@ def workdir(tmp_path_factory):
     return tmp
 
 
-def _idmpc(args, cwd, timeout=300, **kw):
+def _idmpc(args, cwd, timeout=HANG, **kw):
     return subprocess.run([sys.executable, "-m", "idmpc.cli", *args], capture_output=True, text=True,
                           env=ENV, cwd=cwd, timeout=timeout, **kw)
 
@@ -562,7 +564,7 @@ def test_second_run_into_a_locked_folder_is_refused_and_a_stale_lock_taken_over(
     assert (out / "result.json").exists() and not (out / ".idmpc.lock").exists()
 
 
-def _interrupt_after(args, cwd, marker, sig=signal.SIGINT, timeout=300):
+def _interrupt_after(args, cwd, marker, sig=signal.SIGINT, timeout=HANG):
     """Start idmpc, send ``sig`` once ``marker`` exists (or stderr shows it), return the result."""
     p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=ENV, cwd=cwd)
@@ -571,7 +573,7 @@ def _interrupt_after(args, cwd, marker, sig=signal.SIGINT, timeout=300):
         time.sleep(0.05)
     assert p.poll() is None, "finished before the interrupt"
     p.send_signal(sig)
-    out, err = p.communicate(timeout=120)
+    out, err = p.communicate(timeout=HANG)
     return p.returncode, out, err
 
 
@@ -599,15 +601,55 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
     args = ["mpc", M, "--engine", "osqp", "--steps", "100000", "--no-animation", "--out", str(out)]
     p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path)
-    time.sleep(8.0)   # imports, the CasADi functions, a few hundred samples
+    # the signal is sent once the loop runs (its progress bar has started), not after a
+    # guess at how long the imports take on this machine
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
+    reader.start()
+    t0 = time.time()
+    while not any("closed loop" in ln for ln in lines) and p.poll() is None and time.time() - t0 < HANG:
+        time.sleep(0.05)
+    assert p.poll() is None, "finished before the interrupt"
     p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=120)
+    p.wait(timeout=HANG)
+    reader.join(timeout=HANG)
+    err = "".join(lines)
     assert p.returncode == 130, err
     assert "Traceback" not in err and "samples" in err, err
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "interrupted"
     rows = (out / "trajectory.csv").read_text().splitlines()
     assert len(rows) == res["steps_done"] + 2 > 3   # header + x0 + one row per sample done
+
+
+@pytest.mark.parametrize("engine", [["--engine", "kernel"], ["--engine", "osqp"], ["--method", "nmpc"]],
+                         ids=["kernel", "osqp", "ipopt"])
+def test_ctrl_c_during_mpc_stops_promptly_on_every_engine(tmp_path, engine):
+    """SIGINT once the loop runs: exit 130, the partial trajectory written, on the compiled,
+    OSQP and IPOPT engines (the signal waits for the loop's bar, not for a clock)."""
+    import json
+
+    out = tmp_path / "m"
+    args = ["mpc", M, *engine, "--steps", "100000", "--no-animation", "--out", str(out)]
+    p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
+    reader.start()
+    t0 = time.time()
+    while not any("closed loop" in ln for ln in lines) and p.poll() is None and time.time() - t0 < HANG:
+        time.sleep(0.05)
+    assert p.poll() is None, "finished before the interrupt"
+    p.send_signal(signal.SIGINT)
+    p.wait(timeout=HANG)
+    reader.join(timeout=HANG)
+    err = "".join(lines)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "interrupted" and res["steps_done"] < 100000
+    rows = (out / "trajectory.csv").read_text().splitlines()
+    assert len(rows) == res["steps_done"] + 2
 
 
 # ------------------------------------------------------------------ fuzz

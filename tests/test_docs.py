@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
                     reason="mkdocs is not installed (pip install '.[docs]')")
 def test_mkdocs_site_builds_strict(tmp_path):
     run = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-f", str(ROOT / "mkdocs.yml"),
-                          "-d", str(tmp_path / "site")], capture_output=True, text=True, timeout=600,
+                          "-d", str(tmp_path / "site")], capture_output=True, text=True, timeout=3600,
                          env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"})
     assert run.returncode == 0, run.stderr[-3000:]
     api = (tmp_path / "site" / "api" / "index.html").read_text()

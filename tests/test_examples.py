@@ -12,7 +12,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 def _run(name: str) -> str:
     out = subprocess.run([sys.executable, str(EXAMPLES / name)], capture_output=True, text=True,
-                         timeout=300, check=True)
+                         timeout=3600, check=True)
     return out.stdout
 
 
@@ -33,7 +33,7 @@ def test_swingup_example_catches_the_pendulum():
 @pytest.mark.slow
 def test_design_to_experiment_example_walks_the_loop(tmp_path):
     out = subprocess.run([sys.executable, str(EXAMPLES / "design_to_experiment.py"), str(tmp_path)],
-                         capture_output=True, text=True, timeout=300, check=True).stdout
+                         capture_output=True, text=True, timeout=3600, check=True).stdout
     assert re.search(r"verdict (yes|no): P\(V_app ≤ 1/γ\) = [0-9.]+", out)
     for f in ("design/result.json", "input.csv", "rig.csv", "identify/model.json", "identify/residuals.png",
               "check/check.png"):

@@ -161,7 +161,7 @@ def test_plant_design_pipeline_keeps_its_promise_whatever_the_jobs(tmp_path):
         path = tmp_path / f"jobs{jobs}.npz"
         extra = [str(tmp_path)] if jobs == 2 else []
         out = subprocess.run([sys.executable, "-c", code, str(jobs), json.dumps(SMALL), str(path), *extra],
-                             capture_output=True, text=True, timeout=600)
+                             capture_output=True, text=True, timeout=3600)
         assert out.returncode == 0, out.stderr[-2000:]
         runs[jobs] = np.load(path)
     for key in ("H", "u", "est"):

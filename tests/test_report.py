@@ -23,7 +23,7 @@ def test_report_is_self_contained_and_escapes_its_text():
 
 def _browser(path, *args):
     return subprocess.run([BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
-                           *args, path.as_uri()], capture_output=True, text=True, timeout=120)
+                           *args, path.as_uri()], capture_output=True, text=True, timeout=3600)
 
 
 @pytest.mark.skipif(BROWSER is None, reason="no Chromium on this machine (.ci/run installs Debian's "
