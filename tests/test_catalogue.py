@@ -593,16 +593,12 @@ def test_sigint_during_validation_keeps_chunks_and_resumes(tmp_path):
     assert len(read_records(log)) == 1 + 600 // 25   # header + every chunk exactly once
 
 
-def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
-    import json
-
-    out = tmp_path / "m"
-    # the OSQP engine: no kernel compile inside the test; a long run so the signal lands mid-way
-    args = ["mpc", M, "--engine", "osqp", "--steps", "100000", "--no-animation", "--out", str(out)]
+def _interrupt_in_loop(args, cwd, sig):
+    """Start ``idmpc mpc``, send ``sig`` once its closed loop runs (the loop's progress bar has
+    started: not after a guess at how long the imports take on this machine); the finished
+    process and its stderr."""
     p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path)
-    # the signal is sent once the loop runs (its progress bar has started), not after a
-    # guess at how long the imports take on this machine
+                         stderr=subprocess.PIPE, text=True, env=ENV, cwd=cwd)
     lines = []
     reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
     reader.start()
@@ -610,10 +606,19 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
     while not any("closed loop" in ln for ln in lines) and p.poll() is None and time.time() - t0 < HANG:
         time.sleep(0.05)
     assert p.poll() is None, "finished before the interrupt"
-    p.send_signal(signal.SIGTERM)
+    p.send_signal(sig)
     p.wait(timeout=HANG)
     reader.join(timeout=HANG)
-    err = "".join(lines)
+    return p, "".join(lines)
+
+
+def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
+    import json
+
+    out = tmp_path / "m"
+    # the OSQP engine: no kernel compile inside the test; a long run so the signal lands mid-way
+    args = ["mpc", M, "--engine", "osqp", "--steps", "100000", "--no-animation", "--out", str(out)]
+    p, err = _interrupt_in_loop(args, tmp_path, signal.SIGTERM)
     assert p.returncode == 130, err
     assert "Traceback" not in err and "samples" in err, err
     res = json.loads((out / "result.json").read_text())
@@ -631,19 +636,7 @@ def test_ctrl_c_during_mpc_stops_promptly_on_every_engine(tmp_path, engine):
 
     out = tmp_path / "m"
     args = ["mpc", M, *engine, "--steps", "100000", "--no-animation", "--out", str(out)]
-    p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path)
-    lines = []
-    reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
-    reader.start()
-    t0 = time.time()
-    while not any("closed loop" in ln for ln in lines) and p.poll() is None and time.time() - t0 < HANG:
-        time.sleep(0.05)
-    assert p.poll() is None, "finished before the interrupt"
-    p.send_signal(signal.SIGINT)
-    p.wait(timeout=HANG)
-    reader.join(timeout=HANG)
-    err = "".join(lines)
+    p, err = _interrupt_in_loop(args, tmp_path, signal.SIGINT)
     assert p.returncode == 130, err
     assert "Traceback" not in err, err
     res = json.loads((out / "result.json").read_text())
