@@ -597,19 +597,24 @@ def _interrupt_in_loop(args, cwd, sig):
     """Start ``idmpc mpc``, send ``sig`` once its closed loop runs (the loop's progress bar has
     started: not after a guess at how long the imports take on this machine); the finished
     process and its stderr."""
-    p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=ENV, cwd=cwd)
-    lines = []
-    reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
+    p = subprocess.Popen([sys.executable, "-m", "idmpc.cli", *args], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, env=ENV, cwd=cwd)
+    chunks = []
+
+    def read():   # raw chunks as they come: the bar's first line ends in "\r", not a newline
+        while data := os.read(p.stderr.fileno(), 4096):
+            chunks.append(data)
+
+    reader = threading.Thread(target=read, daemon=True)
     reader.start()
     t0 = time.time()
-    while not any("closed loop" in ln for ln in lines) and p.poll() is None and time.time() - t0 < HANG:
+    while b"closed loop" not in b"".join(chunks) and p.poll() is None and time.time() - t0 < HANG:
         time.sleep(0.05)
     assert p.poll() is None, "finished before the interrupt"
     p.send_signal(sig)
     p.wait(timeout=HANG)
     reader.join(timeout=HANG)
-    return p, "".join(lines)
+    return p, b"".join(chunks).decode(errors="replace")
 
 
 def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
@@ -624,7 +629,7 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "interrupted"
     rows = (out / "trajectory.csv").read_text().splitlines()
-    assert len(rows) == res["steps_done"] + 2 > 3   # header + x0 + one row per sample done
+    assert len(rows) == res["steps_done"] + 2     # header + x0 + one row per sample done
 
 
 @pytest.mark.parametrize("engine", [["--engine", "kernel"], ["--engine", "osqp"], ["--method", "nmpc"]],

@@ -272,11 +272,11 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
     if status == "optimal_inaccurate" and not accept_inaccurate:
         raise SolverError("the design SDP was solved only inaccurately; rescale the problem or "
                           "pass accept_inaccurate=True to see the inaccurate answer")
-    c = np.asarray(built.c.value, dtype=float)
+    notes = list(pre_notes)
+    c = certify_positive(family, np.asarray(built.c.value, dtype=float), notes)
     slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
     active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
     info = np.asarray(built.exprs["I"].value, dtype=float)
-    notes = list(pre_notes)
     white = white_obj = None
     if white_reference and not (isinstance(family, MovingAverage) and family.order == 1) \
             and not isinstance(family, FlatMultisine):
@@ -300,7 +300,6 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         white = float(built.exprs["Pr" if experiment.closed_loop else "Pu"].value)
         white_obj = float(built.problem.value) * built.sigma
     Pr = float(built.exprs["Pr"].value) if experiment.closed_loop else None
-    c = certify_positive(family, c, notes)
     return DesignResult(
         family=_family_name(family), order=family.order, parameters=c,
         frequencies=family.frequencies if isinstance(family, Multisine) else None,
