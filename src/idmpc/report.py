@@ -151,7 +151,7 @@ def _cards(data: dict) -> list[tuple[str, str]]:
             if key in data:
                 out.append((label, _fmt(data[key])))
         sm = data.get("step_ms") or {}
-        if "median" in sm:
+        if sm.get("median") is not None:      # (None when no sample was done)
             out.append(("step time, median", f"{sm['median']:.3f} ms"))
     return out
 

@@ -58,7 +58,7 @@ def run(args) -> int:
         folder.finish([w for w in written if w is not None])
     if error is not None:
         error.hint = (f"the {res['steps_done']} samples done are in {out}/trajectory.csv "
-                      f"(status {res['status']!r})")
+                      f"(status {str(res['status'])!r})")
         raise error
     sm = res["step_ms"]
     goal = "reached" if res["goal_reached"] else "NOT reached"
