@@ -75,3 +75,18 @@ def test_a_compile_says_what_it_does_and_what_it_cost():
     with redirect_stderr(err), compile_progress("cached", False):
         pass
     assert err.getvalue() == ""
+
+
+def test_a_signal_a_library_caught_is_passed_on():
+    """OSQP holds SIGINT while it solves and returns 'interrupted': idmpc passes it on (the
+    run stops at its next safe point under the CLI's handlers; KeyboardInterrupt outside)."""
+    from idmpc import _interrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _interrupt.deliver("SIGINT")
+    with _interrupt.handlers():
+        assert _interrupt.requested() is None
+        with redirect_stderr(io.StringIO()):
+            _interrupt.deliver("SIGINT")
+        assert _interrupt.requested() == "SIGINT"
+    assert _interrupt.requested() is None

@@ -21,11 +21,11 @@ import signal
 
 from idmpc.errors import Interrupted
 
-__all__ = ["check", "handlers", "requested"]
+__all__ = ["check", "deliver", "handlers", "requested"]
 
 # The process's pending signal: signal handlers are process-wide by nature, so this one
 # piece of state is too. Only :func:`handlers` sets it, and resets it on exit.
-_PENDING: dict = {"signal": None}
+_PENDING: dict = {"signal": None, "active": False}
 
 
 def requested() -> str | None:
@@ -38,6 +38,17 @@ def check(done: str = "") -> None:
     name = _PENDING["signal"]
     if name is not None:
         raise Interrupted(f"interrupted by {name}" + (f" after {done}" if done else ""))
+
+
+def deliver(name: str = "SIGINT") -> None:
+    """A signal that a library caught for itself, passed on: OSQP's C solver holds SIGINT
+    while it solves and only returns "interrupted"; without this the Ctrl-C would be lost
+    (a run went on to its end in 3 of 20 tries). Outside :func:`handlers` (idmpc used as a
+    library) it is Python's own: KeyboardInterrupt."""
+    if not _PENDING["active"]:
+        raise KeyboardInterrupt
+    if _PENDING["signal"] is None:
+        _handler(getattr(signal, name), None)
 
 
 def _handler(signum, frame):
@@ -61,10 +72,10 @@ def handlers():
             old[sig] = signal.signal(sig, _handler)
         except (ValueError, OSError):   # not the main thread: keep the defaults
             pass
-    _PENDING["signal"] = None
+    _PENDING["signal"], _PENDING["active"] = None, bool(old)
     try:
         yield
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
-        _PENDING["signal"] = None
+        _PENDING["signal"], _PENDING["active"] = None, False

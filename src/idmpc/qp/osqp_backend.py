@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from idmpc import _interrupt
 from idmpc.errors import DimensionError, SolverError
 from idmpc.qp.status import QPStatus
 
@@ -172,4 +173,6 @@ class OSQPSolver:
             status = self._map.get(res.info.status_val, QPStatus.ERROR)
             iters += int(res.info.iter)
         dt = time.perf_counter() - t0
+        if status is QPStatus.INTERRUPTED:    # OSQP caught the Ctrl-C itself: pass it on
+            _interrupt.deliver("SIGINT")
         return QPResult(status, res.x, res.y, float(res.info.obj_val), iters, dt)
