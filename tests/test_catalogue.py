@@ -632,7 +632,11 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
     assert len(rows) == res["steps_done"] + 2     # header + x0 + one row per sample done
 
 
-@pytest.mark.parametrize("engine", [["--engine", "kernel"], ["--engine", "osqp"], ["--method", "nmpc"]],
+# the compiled engine in CI; OSQP (its own SIGINT catch: tests/test_valid_inputs.py) and IPOPT
+# as slow studies (each a process start of ~30 s)
+@pytest.mark.parametrize("engine", [["--engine", "kernel"],
+                                    pytest.param(["--engine", "osqp"], marks=pytest.mark.slow),
+                                    pytest.param(["--method", "nmpc"], marks=pytest.mark.slow)],
                          ids=["kernel", "osqp", "ipopt"])
 def test_ctrl_c_during_mpc_stops_promptly_on_every_engine(tmp_path, engine):
     """SIGINT once the loop runs: exit 130, the partial trajectory written, on the compiled,

@@ -32,6 +32,7 @@ print(hashlib.sha256(run.x.tobytes() + run.u.tobytes() + np.array(us).tobytes())
 """
 
 
+@pytest.mark.slow       # a compile into an empty cache in a fresh process: about a minute of CPU
 @pytest.mark.skipif(not numba_available(), reason="the kernel cache is numba's")
 def test_cold_and_warm_kernel_cache_give_the_same_closed_loops(tmp_path):
     env = {**os.environ, "IDMPC_CACHE_DIR": str(tmp_path / "cache"), "PYTHONWARNINGS": "ignore"}
