@@ -232,7 +232,10 @@ def _channel(wanted, what: str, where: str):
     else:
         raise InputError(f"{where}{what} must name a column (a string, a list of names or 'a,b'), "
                          f"got {type(wanted).__name__} {wanted!r}", field=what)
-    if len(parts) != 1 or not parts[0]:
+    if not all(parts):
+        raise InputError(f"{where}{what} = {wanted!r} has an empty column name; name the column",
+                         field=what)
+    if len(parts) != 1:
         role = {"u": "input", "y": "output"}.get(what, what)
         raise UnsupportedError(f"{where}{what} = {wanted!r} names {len(parts)} {role} channels; idmpc's "
                                f"linear models and identification take one {role}: pass one name",

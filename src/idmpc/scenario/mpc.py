@@ -129,8 +129,9 @@ class MPCSpec:
         return {old for new, old in pairs if getattr(self, new) is not None}
 
     def __post_init__(self):
-        check_fields(self, "mpc", inf_ok=("x_lower", "x_upper", "c_lower", "c_upper", "terminal_lower",
-                                           "terminal_upper", "output_lower", "output_upper", "lti_tolerance"))
+        check_fields(self, "mpc", inf_ok=("du_bounds", "x_lower", "x_upper", "c_lower", "c_upper",
+                                           "terminal_lower", "terminal_upper", "output_lower", "output_upper",
+                                           "lti_tolerance"))
         matrix = [f for f in ("C", "D") if getattr(self, f) is not None]
         sides = [f for f in ("c_lower", "c_upper") if getattr(self, f) is not None]
         if bool(matrix) != bool(sides):
@@ -448,7 +449,7 @@ def nmpc_settings(sc: MPCScenario, plant, method: str = "slmpc"):
             output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
             output_reference=Ref(ref) if ref else None,
             terminal=m.terminal if m.P is None else matrix_rows(m.P, "P"),
-            du_bounds=None if m.du_bounds is None else np.asarray(m.du_bounds, float),
+            du_bounds=m.du_bounds,     # (half-widths or a pair: NMPCSettings reads and checks both)
             x_bounds=None if m.x_lower is None and m.x_upper is None else (
                 np.asarray(m.x_lower if m.x_lower is not None else [-np.inf] * plant.n, float),
                 np.asarray(m.x_upper if m.x_upper is not None else [np.inf] * plant.n, float)),
