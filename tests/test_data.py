@@ -5,7 +5,7 @@ import pytest
 from scipy.io import savemat
 
 import idmpc
-from idmpc.errors import DimensionError, InputError
+from idmpc.errors import DimensionError, InputError, UnsupportedError
 from idmpc.identification.data import IOData, load_data
 
 
@@ -81,8 +81,12 @@ def test_unequal_lengths_and_unknown_formats(tmp_path):
         load_data(tmp_path / "d.txt")
     with pytest.raises(InputError, match="no such file"):
         load_data(tmp_path / "none.csv")
-    with pytest.raises(DimensionError, match="single-input single-output"):
-        IOData(np.ones((10, 2)), np.ones(10))
+    two = IOData(np.ones((10, 2)), np.ones(10))      # two inputs: a MIMO record …
+    assert (two.nu, two.ny, two.input_names) == (2, 1, ("u1", "u2"))
+    with pytest.raises(UnsupportedError, match="2 inputs"):   # … that SISO routines refuse by name
+        idmpc.least_squares(idmpc.fir([1.0, 0.5]), two)
+    with pytest.raises(DimensionError, match="must be a vector .* or a matrix"):
+        IOData(np.ones((10, 2, 2)), np.ones(10))
 
 
 def test_merged_experiments_restart_the_predictor():

@@ -99,10 +99,16 @@ def test_channels_as_list_or_string(tmp_path, u):
 
 
 @pytest.mark.parametrize("u", [["u1", "u2"], "u1,u2"])
-def test_several_channels_are_refused_by_name(tmp_path, u):
-    path = _csv(tmp_path / "d.csv", "t,u1,y", np.arange(N) * 0.1)
-    with pytest.raises(UnsupportedError, match="2 input channels"):
-        idmpc.load_data(path, u=u)
+def test_several_channels_load_and_siso_routines_refuse_them(tmp_path, u):
+    path = tmp_path / "d.csv"
+    path.write_text("t,u1,u2,y\n" + "".join(f"{0.1 * k:.1f},{U[k]},{-U[k]},{Y[k]}\n" for k in range(N)))
+    d = idmpc.load_data(path, u=u)
+    assert d.input_names == ("u1", "u2") and d.U.shape == (N, 2)
+    np.testing.assert_array_equal(d.U[:, 1], -U)
+    with pytest.raises(InputError, match="no variable 'u3'"):
+        idmpc.load_data(path, u=["u1", "u3"])
+    with pytest.raises(UnsupportedError, match="2 inputs"):
+        idmpc.pem(idmpc.fir([1.0]), d)
 
 
 def test_channel_of_a_wrong_type_is_named(tmp_path):

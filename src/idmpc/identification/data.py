@@ -44,35 +44,44 @@ _NAME_FIELDS = {"u": ("InputName", "InputUnit"), "y": ("OutputName", "OutputUnit
 
 @dataclass(frozen=True, eq=False)
 class IOData:
-    """Input/output samples of one or more experiments.
+    """Input/output samples of one or more experiments, with one or several channels.
 
     Parameters
     ----------
-    u, y : array_like, shape (N,)
-        Input and output samples (finite, equal lengths).
+    u : array_like, shape (N,) or (N, nu)
+        Input samples (finite): a vector for one input, one column per input otherwise.
+    y : array_like, shape (N,) or (N, ny)
+        Output samples (finite), as many rows as ``u``.
     Ts : float
         Sampling period [s] (1 for data given in samples).
-    input_name, output_name : str
-        Names for reports and figures.
-    input_unit, output_unit : str
-        Units for figure axes ("" when unknown).
+    input_name, output_name : str or tuple of str
+        Channel names for reports and figures: one per column (a single string for
+        several columns is numbered: ``"u"`` → ``u1, u2``).
+    input_unit, output_unit : str or tuple of str
+        Units for figure axes ("" when unknown), one per column or one for all.
     t0 : float
         Time of the first sample [s].
     starts : tuple of int
         Index of the first sample of each experiment, ``(0,)`` for one experiment.
-    offsets : tuple of float
-        (u, y) levels removed by :meth:`detrend` (zeros if none), to add back.
+    offsets : tuple
+        (u, y) levels removed by :meth:`detrend` (zeros if none), to add back: floats
+        for one channel, tuples of floats per channel otherwise.
     source : str
         Where the data came from (a file name), for messages.
+
+    Notes
+    -----
+    A one-channel record keeps ``u`` and ``y`` as vectors, as every SISO routine reads
+    them; :attr:`U` and :attr:`Y` are always (N, channels) for multivariable code.
     """
 
     u: np.ndarray
     y: np.ndarray
     Ts: float = 1.0
-    input_name: str = "u"
-    output_name: str = "y"
-    input_unit: str = ""
-    output_unit: str = ""
+    input_name: str | tuple = "u"
+    output_name: str | tuple = "y"
+    input_unit: str | tuple = ""
+    output_unit: str | tuple = ""
     t0: float = 0.0
     starts: tuple = (0,)
     offsets: tuple = (0.0, 0.0)
@@ -80,32 +89,105 @@ class IOData:
 
     def __post_init__(self):
         where = f"{self.source}: " if self.source else ""
-        u = _column(self.u, self.input_name, where)
-        y = _column(self.y, self.output_name, where)
-        if u.size != y.size:
-            raise DimensionError(f"{where}input {self.input_name!r} has {u.size} samples but output "
-                                 f"{self.output_name!r} has {y.size}; they must be equal")
-        if u.size < 2:
-            raise InputError(f"{where}need at least 2 samples, got {u.size}")
+        u, u_names = _signal(self.u, self.input_name, "input_name", where)
+        y, y_names = _signal(self.y, self.output_name, "output_name", where)
+        if u.shape[0] != y.shape[0]:
+            raise DimensionError(f"{where}input {_label(u_names)} has {u.shape[0]} samples but output "
+                                 f"{_label(y_names)} has {y.shape[0]}; they must be equal")
+        if u.shape[0] < 2:
+            raise InputError(f"{where}need at least 2 samples, got {u.shape[0]}")
         Ts = float(self.Ts)
         if not (np.isfinite(Ts) and Ts > 0):
             raise InputError(f"{where}Ts must be a finite sampling period > 0 [s], got {self.Ts!r}",
                              field="Ts")
         starts = tuple(int(s) for s in self.starts)
         if not starts or starts[0] != 0 or any(b <= a for a, b in pairwise(starts)) \
-                or starts[-1] >= u.size:
-            raise InputError(f"{where}starts must begin at 0 and increase within the {u.size} samples, "
-                             f"got {starts}", field="starts")
+                or starts[-1] >= u.shape[0]:
+            raise InputError(f"{where}starts must begin at 0 and increase within the {u.shape[0]} "
+                             f"samples, got {starts}", field="starts")
         for name, arr in (("u", u), ("y", y)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        for field, names in (("input_name", u_names), ("output_name", y_names)):
+            object.__setattr__(self, field, names[0] if len(names) == 1 else names)
+        for field, count in (("input_unit", len(u_names)), ("output_unit", len(y_names))):
+            units = _units(getattr(self, field), count, field, where)
+            object.__setattr__(self, field, units[0] if count == 1 else units)
         object.__setattr__(self, "Ts", Ts)
         object.__setattr__(self, "starts", starts)
-        object.__setattr__(self, "offsets", tuple(float(v) for v in self.offsets))
+        object.__setattr__(self, "offsets", _offsets(self.offsets, len(u_names), len(y_names), where))
 
     # ------------------------------------------------------------------ facts
     def __len__(self) -> int:
-        return int(self.u.size)
+        return int(self.u.shape[0])
+
+    @property
+    def nu(self) -> int:
+        """Number of input channels."""
+        return 1 if self.u.ndim == 1 else int(self.u.shape[1])
+
+    @property
+    def ny(self) -> int:
+        """Number of output channels."""
+        return 1 if self.y.ndim == 1 else int(self.y.shape[1])
+
+    @property
+    def U(self) -> np.ndarray:
+        """Inputs, shape (N, nu), whatever the channel count."""
+        return self.u.reshape(len(self), -1)
+
+    @property
+    def Y(self) -> np.ndarray:
+        """Outputs, shape (N, ny), whatever the channel count."""
+        return self.y.reshape(len(self), -1)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """One name per input channel."""
+        return _as_tuple(self.input_name)
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        """One name per output channel."""
+        return _as_tuple(self.output_name)
+
+    @property
+    def input_units(self) -> tuple[str, ...]:
+        """One unit per input channel ("" when unknown)."""
+        return _as_tuple(self.input_unit)
+
+    @property
+    def output_units(self) -> tuple[str, ...]:
+        """One unit per output channel ("" when unknown)."""
+        return _as_tuple(self.output_unit)
+
+    def siso(self, what: str) -> IOData:
+        """This record, checked to have one input and one output.
+
+        Parameters
+        ----------
+        what : str
+            What needs SISO data, for the message ("pem", "idmpc check" …).
+
+        Returns
+        -------
+        IOData
+            ``self``.
+
+        Raises
+        ------
+        UnsupportedError
+            Naming the channel counts and the multivariable routines to use instead.
+        """
+        if self.nu != 1 or self.ny != 1:
+            where = f"{self.source}: " if self.source else ""
+            raise UnsupportedError(
+                f"{where}{what} takes one input and one output; these data have {self.nu} inputs "
+                f"({', '.join(self.input_names)}) and {self.ny} outputs "
+                f"({', '.join(self.output_names)}). Identify several channels with idmpc.n4sid, "
+                "idmpc.pem_ss or idmpc.arx_mimo, or pick one channel of each: "
+                "load_data(..., u=NAME, y=NAME)", field="data")
+        return self
 
     @property
     def n_experiments(self) -> int:
@@ -161,10 +243,11 @@ class IOData:
 
         u, y = self.u.copy(), self.y.copy()
         for a, b in self._bounds():
-            u[a:b] = _detrend(self.u[a:b], type=kind)
-            y[a:b] = _detrend(self.y[a:b], type=kind)
+            u[a:b] = _detrend(self.u[a:b], type=kind, axis=0)
+            y[a:b] = _detrend(self.y[a:b], type=kind, axis=0)
         a, b = self._bounds()[0]
-        offsets = (float(np.mean(self.u[a:b])), float(np.mean(self.y[a:b])))
+        levels = [np.mean(v[a:b], axis=0) for v in (self.u, self.y)]
+        offsets = tuple(float(v) if v.ndim == 0 else tuple(float(x) for x in v) for v in levels)
         return dataclasses.replace(self, u=u, y=y, offsets=offsets)
 
     def merge(self, *others: IOData) -> IOData:
@@ -173,6 +256,10 @@ class IOData:
         for other in others:
             if not isinstance(other, IOData):
                 raise InputError(f"merge takes IOData records, got {type(other).__name__}")
+            if (other.nu, other.ny) != (self.nu, self.ny):
+                raise DimensionError(f"cannot merge data with {other.nu} inputs and {other.ny} outputs"
+                                     f"{' (' + other.source + ')' if other.source else ''} into data "
+                                     f"with {self.nu} and {self.ny}; the channels must match")
             if abs(other.Ts - self.Ts) > _UNIFORM_TOL * self.Ts:
                 raise InputError(f"cannot merge data sampled at Ts = {other.Ts:g} s"
                                  f"{' (' + other.source + ')' if other.source else ''} with Ts = "
@@ -188,26 +275,81 @@ class IOData:
     def __repr__(self) -> str:
         exp = f", {self.n_experiments} experiments" if self.n_experiments > 1 else ""
         src = f" from {self.source}" if self.source else ""
-        return (f"IOData({self.output_name} ← {self.input_name}, N = {len(self)}, Ts = {self.Ts:g} s"
+        return (f"IOData({_label(self.output_names)} ← {_label(self.input_names)}, N = {len(self)}, "
+                f"Ts = {self.Ts:g} s"
                 f"{exp}{src})")
 
 
 def _column(values, name: str, where: str) -> np.ndarray:
-    try:
-        arr = np.asarray(values, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{where}variable {name!r} is not numeric ({exc})", field=name) from None
-    arr = np.squeeze(arr) if arr.ndim > 1 else arr
+    """One finite signal, shape (N,)."""
+    arr, _ = _signal(values, name, name, where)
     if arr.ndim != 1:
         raise DimensionError(f"{where}variable {name!r} must be one signal (a vector), got shape "
-                             f"{np.shape(values)}; idmpc's models are single-input single-output",
-                             field=name)
-    bad = np.flatnonzero(~np.isfinite(arr))
+                             f"{np.shape(values)}", field=name)
+    return arr
+
+
+def _signal(values, names, field: str, where: str) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Samples as (N,) for one channel or (N, k) for k, finite, and one name per channel
+    (a single name for k columns is numbered)."""
+    label = names if isinstance(names, str) else field
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}variable {label!r} is not numeric ({exc})", field=label) from None
+    if arr.ndim == 2 and 1 in arr.shape:
+        arr = arr.reshape(-1)
+    if arr.ndim not in (1, 2):
+        raise DimensionError(f"{where}variable {label!r} must be a vector (one channel) or a matrix "
+                             f"with one column per channel, got shape {np.shape(values)}", field=label)
+    bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
-        raise InputError(f"{where}variable {name!r} has {bad.size} missing or non-finite values "
-                         f"(first at sample {bad[0]}); fill or cut them (data[a:b]) before identifying",
-                         field=name)
-    return arr.copy()
+        raise InputError(f"{where}variable {label!r} has {len(bad)} missing or non-finite values "
+                         f"(first at sample {bad[0][0]}); fill or cut them (data[a:b]) before identifying",
+                         field=label)
+    count = 1 if arr.ndim == 1 else arr.shape[1]
+    if isinstance(names, str):
+        out = (names,) if count == 1 else tuple(f"{names}{i + 1}" for i in range(count))
+    elif isinstance(names, list | tuple) and all(isinstance(n, str) and n for n in names):
+        out = tuple(names)
+    else:
+        raise InputError(f"{where}{field} must be a name or a tuple of names, got {names!r}", field=field)
+    if len(out) != count:
+        raise DimensionError(f"{where}{field} has {len(out)} names for {count} channels", field=field)
+    if len(set(out)) != len(out):
+        raise InputError(f"{where}{field} names a channel twice: {out}", field=field)
+    return arr, out
+
+
+def _units(units, count: int, field: str, where: str) -> tuple[str, ...]:
+    """One unit per channel (a single string is every channel's)."""
+    if isinstance(units, str):
+        return (units,) * count
+    if isinstance(units, list | tuple) and len(units) == count and all(isinstance(x, str) for x in units):
+        return tuple(units)
+    raise InputError(f"{where}{field} must be a unit or one unit per channel ({count}), got {units!r}",
+                     field=field)
+
+
+def _offsets(offsets, nu: int, ny: int, where: str) -> tuple:
+    """(u, y) levels: floats for one channel, tuples per channel otherwise."""
+    out = []
+    for value, count, what in zip(offsets, (nu, ny), ("u", "y"), strict=True):
+        level = np.broadcast_to(np.asarray(value, dtype=float), (count,)) if np.size(value) in (1, count) \
+            else None
+        if level is None:
+            raise DimensionError(f"{where}offsets: the {what} level needs {count} values, got {value!r}",
+                                 field="offsets")
+        out.append(float(level[0]) if count == 1 else tuple(float(v) for v in level))
+    return tuple(out)
+
+
+def _as_tuple(value) -> tuple[str, ...]:
+    return (value,) if isinstance(value, str) else tuple(value)
+
+
+def _label(names: tuple[str, ...]) -> str:
+    return repr(names[0]) if len(names) == 1 else "(" + ", ".join(names) + ")"
 
 
 _UNIT = re.compile(r"^\s*(?P<name>.*?)\s*(?:\[(?P<u1>[^\]]*)\]|\((?P<u2>[^)]*)\))\s*$")
@@ -221,51 +363,113 @@ def _split_unit(header: str) -> tuple[str, str]:
     return header.strip(), ""
 
 
-def _channel(wanted, what: str, where: str):
-    """One channel's name from ``wanted``: a name, a one-element list, or a comma string."""
+def _channels(wanted, what: str, where: str) -> list[str] | None:
+    """The channel names in ``wanted``: a name, a list of names, or a comma string."""
     if wanted is None:
         return None
     if isinstance(wanted, str):
         parts = [p.strip() for p in wanted.split(",")] if "," in wanted else [wanted]
-    elif isinstance(wanted, list | tuple) and all(isinstance(w, str) for w in wanted):
-        parts = list(wanted)
+    elif isinstance(wanted, list | tuple) and wanted and all(isinstance(w, str) for w in wanted):
+        parts = [w.strip() for w in wanted]
     else:
         raise InputError(f"{where}{what} must name a column (a string, a list of names or 'a,b'), "
                          f"got {type(wanted).__name__} {wanted!r}", field=what)
     if not all(parts):
         raise InputError(f"{where}{what} = {wanted!r} has an empty column name; name the column",
                          field=what)
-    if len(parts) != 1:
-        role = {"u": "input", "y": "output"}.get(what, what)
-        raise UnsupportedError(f"{where}{what} = {wanted!r} names {len(parts)} {role} channels; idmpc's "
-                               f"linear models and identification take one {role}: pass one name",
-                               field=what)
-    return parts[0]
+    if len(set(parts)) != len(parts):
+        raise InputError(f"{where}{what} = {wanted!r} names a column twice", field=what)
+    return parts
+
+
+def _key(columns: dict, name: str) -> str | None:
+    """The column answering to ``name``: itself, itself without its unit, or a struct's
+    field without the struct's name (when one struct only has it)."""
+    if name in columns:
+        return name
+    plain = {_split_unit(k)[0]: k for k in columns}
+    if name in plain:
+        return plain[name]
+    fields = [k for k in columns if "." in k and _split_unit(k.rsplit(".", 1)[1])[0] == name]
+    return fields[0] if len(fields) == 1 else None
+
+
+_NUMBERED = re.compile(r"^(?P<stem>[A-Za-z]+)_?(?P<k>[0-9]+)$")
+
+
+def _numbered(columns: dict, stems) -> list[str]:
+    """Columns ``u1, u2, …`` (or ``u_1 …``) of the first stem that has any, in numeric order."""
+    for stem in stems:
+        found = []
+        for k in columns:
+            m = _NUMBERED.match(_split_unit(k.rsplit(".", 1)[-1])[0])
+            if m and m.group("stem") == stem:
+                found.append((int(m.group("k")), k))
+        if found:
+            return [k for _, k in sorted(found)]
+    return []
 
 
 def _pick(columns: dict, wanted, what: str, where: str, default_names) -> tuple[str, np.ndarray, str]:
-    """Column ``wanted`` (a name, a name without its unit, a struct's field without the
-    struct's name, or None for a default name)."""
-    wanted = wanted if what == "time" else _channel(wanted, what, where)
-    plain = {_split_unit(k)[0]: k for k in columns}
-    fields: dict = {}
-    for k in columns:   # 'data.u' of a .mat struct answers to 'u' when no other struct has a u
-        if "." in k:
-            fields.setdefault(_split_unit(k.rsplit(".", 1)[1])[0], []).append(k)
-    names = [wanted] if wanted is not None else list(default_names)
-    for n in names:
-        key = n if n in columns else plain.get(n)
-        if key is None and len(fields.get(n, ())) == 1:
-            key = fields[n][0]
-        if key is not None:
-            name, unit = _split_unit(key)
-            name, unit = _struct_name(columns, key, what, name, unit)
-            return name, columns[key], unit
-    avail = ", ".join(repr(k) for k in columns) or "none"
-    role = {"u": "input", "y": "output"}.get(what, what)
-    asked = repr(wanted) if wanted is not None else " or ".join(repr(n) for n in default_names)
-    raise InputError(f"{where}no variable {asked} for the {role}; the file has {avail}. Pass "
-                     f"{what}=NAME with one of them", field=what)
+    """One column ``wanted`` (the time column)."""
+    key = _key(columns, wanted)
+    if key is None:
+        avail = ", ".join(repr(k) for k in columns) or "none"
+        raise InputError(f"{where}no variable {wanted!r} for the {what}; the file has {avail}. Pass "
+                         f"{what}=NAME with one of them", field=what)
+    name, unit = _split_unit(key)
+    return name, columns[key], unit
+
+
+def _pick_channels(columns: dict, wanted, what: str, where: str, default_names):
+    """(names, values (N,) or (N, k), units) of the channels ``wanted`` (names, or None:
+    the default names, else the numbered columns ``u1, u2 …``). A matrix variable (a .mat
+    or .npz ``u`` with one column per channel) gives all its columns."""
+    asked = _channels(wanted, what, where)
+    keys = [_key(columns, n) for n in (asked or default_names)]
+    if asked is None:
+        found = next((k for k in keys if k is not None), None)
+        keys = [found] if found is not None else _numbered(columns, default_names)
+    missing = [n for n, k in zip(asked or (), keys, strict=False) if k is None]
+    if missing or not keys:
+        avail = ", ".join(repr(k) for k in columns) or "none"
+        role = {"u": "input", "y": "output"}.get(what, what)
+        shown = (repr(missing[0]) if missing else
+                 " or ".join(repr(n) for n in default_names) + f" (or {default_names[0]}1, "
+                 f"{default_names[0]}2, …)")
+        raise InputError(f"{where}no variable {shown} for the {role}; the file has {avail}. Pass "
+                         f"{what}=NAME (or a list of names) with some of them", field=what)
+    names, values, units = [], [], []
+    for key in keys:
+        name, unit = _split_unit(key)
+        name, unit = _struct_name(columns, key, what, name, unit)
+        v = np.asarray(columns[key])
+        if v.ndim == 2 and min(v.shape) > 1:    # one variable holding several channels
+            cols = v if v.shape[0] >= v.shape[1] else v.T
+            label = _struct_names(columns, key, what, cols.shape[1])
+            names += list(label or (f"{name}{i + 1}" for i in range(cols.shape[1])))
+            values += list(cols.T)
+            units += [unit] * cols.shape[1]
+        else:
+            names.append(name)
+            values.append(v)
+            units.append(unit)
+    lengths = {np.size(v) for v in values}
+    if len(lengths) != 1:
+        raise DimensionError(f"{where}the {what} channels {names} have different lengths "
+                             f"{[np.size(v) for v in values]}", field=what)
+    stacked = values[0] if len(values) == 1 else np.column_stack([np.ravel(v) for v in values])
+    return (names[0] if len(names) == 1 else tuple(names), stacked,
+            units[0] if len(units) == 1 else tuple(units), keys)
+
+
+def _struct_names(columns: dict, key: str, what: str, count: int) -> tuple[str, ...] | None:
+    """A .mat iddata struct's InputName (OutputName) list for its matrix u (y)."""
+    if "." not in key or what not in _NAME_FIELDS:
+        return None
+    v = columns.get(f"{key.rsplit('.', 1)[0]}.{_NAME_FIELDS[what][0]}")
+    names = [str(x) for x in np.ravel(v)] if v is not None else []
+    return tuple(names) if len(names) == count and all(names) else None
 
 
 def _struct_name(columns: dict, key: str, what: str, name: str, unit: str) -> tuple[str, str]:
@@ -338,10 +542,11 @@ def _time_column(cols: dict, time, picked, t_index, index_label: str, where: str
     else the first column (not u or y) named or united as a time, else the frame's index.
     A sample counter gives t0 = 0 and no period."""
     if time is not None:
-        key = _pick(cols, time, "time", where, ())[0]
-        key = next(k for k in cols if _split_unit(k)[0] == key or k == time)
+        key = _key(cols, time)
+        if key is None:
+            _pick(cols, time, "time", where, ())     # the error naming the columns there are
     else:
-        key = next((k for k in cols if not any(cols[k] is p for p in picked) and np.size(cols[k]) > 1
+        key = next((k for k in cols if k not in picked and np.size(cols[k]) > 1
                     and _is_time(k)), None)
     if key is None:
         return (None, *_time_step(t_index, index_label, where)) if t_index is not None else (None, 0.0, None)
@@ -372,7 +577,8 @@ def _file_period(cols: dict, where: str) -> tuple[float | None, str]:
     return period, key
 
 
-def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float | None = None,
+def load_data(source, *, u: str | list | None = None, y: str | list | None = None,
+              Ts: float | None = None,
               time: str | None = None) -> IOData:
     """Read input/output data from a file or a pandas DataFrame.
 
@@ -384,9 +590,11 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
     u, y : str or list of str, optional
         Names of the input and output columns/variables (a unit in brackets may be left
         out: ``u="voltage"`` finds ``"voltage [V]"``; a .mat struct's field may be named
-        without the struct: ``u`` finds ``data.u``). A one-element list or a comma string
-        is accepted; several channels are refused by name (the linear models are SISO).
-        Default: ``u``/``y`` (also ``input``/``output``).
+        without the struct: ``u`` finds ``data.u``). Several channels: a list of names
+        or a comma string (``u="v1,v2"``), or a matrix variable with one column per
+        channel (a .mat iddata's ``u``; its InputName list names them). Default: ``u``
+        / ``y`` (also ``input`` / ``output``), else every numbered column ``u1, u2, …``
+        (``u_1 …``; ``y1, y2, …``) in numeric order.
     Ts : float, optional
         Sampling period [s]. Default: the file's ``Ts`` variable, else the step of its
         time column, else 1 (samples). Given together with a time column, both must agree.
@@ -423,10 +631,10 @@ def load_data(source, *, u: str | None = None, y: str | None = None, Ts: float |
         cols = read_columns(READERS[suffix], path)
         t_index, index_label = None, "index"
     prefix = f"{where}: "
-    u_name, u_val, u_unit = _pick(cols, u, "u", prefix, ("u", "input"))
-    y_name, y_val, y_unit = _pick(cols, y, "y", prefix, ("y", "output"))
+    u_name, u_val, u_unit, u_keys = _pick_channels(cols, u, "u", prefix, ("u", "input"))
+    y_name, y_val, y_unit, y_keys = _pick_channels(cols, y, "y", prefix, ("y", "output"))
     ts_file, ts_key = _file_period(cols, prefix)
-    time_key, t0, ts_time = _time_column(cols, time, (u_val, y_val), t_index, index_label, prefix)
+    time_key, t0, ts_time = _time_column(cols, time, {*u_keys, *y_keys}, t_index, index_label, prefix)
     candidates = [(v, what) for v, what in ((Ts, "Ts="), (ts_file, f"the file's {ts_key}"),
                                             (ts_time, f"the time column {time_key or index_label!r}"))
                   if v is not None]

@@ -42,6 +42,7 @@ def _data(model, y, u, skip: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], 
     if isinstance(y, IOData):
         if u is not None:
             raise InputTypeError("pass either an IOData record or y and u, not both")
+        y.siso("this model structure (single input, single output)")
         _check_sampling(model, y)
         segments = y.segments()
     else:

@@ -37,7 +37,7 @@ __all__ = ["Comparison", "ResidualAnalysis", "compare", "order_selection", "pred
 
 def _as_data(data, u=None):
     if isinstance(data, IOData):
-        return data
+        return data.siso("this validation of a SISO model")
     if u is None:
         raise InputTypeError("pass an IOData record (load_data(...)) or y and u")
     return IOData(u, data)
