@@ -112,7 +112,7 @@ class SSEstimate:
     def to_dict(self) -> dict:
         """The estimate as JSON-ready data."""
         m = self.model
-        out = {"method": "pem (log det Λ)", "names": list(self.structure.names),
+        out = {"method": "pem (log det Λ)", "names": list(_names(self.structure)),
                "theta": self.theta.tolist(), "std": self.std.tolist(),
                "covariance": self.covariance.tolist(), "noise_covariance": self.noise_covariance.tolist(),
                "x0": self.x0.tolist(), "n_samples": self.n_samples, "cost_logdet": self.cost,
@@ -121,6 +121,11 @@ class SSEstimate:
                "K": None if m.K is None else m.K.tolist(),
                "poles": [[float(p.real), float(p.imag)] for p in m.poles()]}
         return out
+
+
+def _names(structure) -> tuple[str, ...]:
+    """Every parameter's name (a grey box's physical names and its K entries)."""
+    return tuple(getattr(structure, "all_names", structure.names))
 
 
 def _segments(structure, data: IOData):
@@ -241,8 +246,8 @@ def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20
             break
         lam_old = lam
     theta, xs = split(p)
-    r, J = _residuals(structure, theta, xs, segments, Li, True)
-    cov = _theta_covariance(J, d, structure.names)
+    _, J = _residuals(structure, theta, xs, segments, Li, True)
+    cov = _theta_covariance(J, d, _names(structure))
     est = dataclasses.replace(structure.with_theta(theta))
     return SSEstimate(est, cov, lam, np.zeros((len(segments), n)) if xs is None else xs,
                       n_total, float(np.linalg.slogdet(lam)[1]), it, str(status))
@@ -256,7 +261,8 @@ def _theta_covariance(J: np.ndarray, d: int, names) -> np.ndarray:
     w, V = np.linalg.eigh(Fs)
     if w[0] <= 1e-12 * w[-1]:
         worst = int(np.argmax(np.abs(V[:d, 0]))) if d else 0
-        raise NumericalError(f"the information matrix is singular (condition {w[-1] / max(w[0], 1e-300):.2g}): "
+        cond = w[-1] / max(w[0], 1e-300)
+        raise NumericalError(f"the information matrix is singular (condition {cond:.2g}): "
                              f"the data do not determine {names[worst]!r} (and the parameters it trades "
                              "off with); excite more, fix it, or choose identifiable indices", field="theta")
     inv = (V / w) @ V.T / np.outer(scale, scale)

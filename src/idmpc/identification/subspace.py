@@ -132,8 +132,9 @@ def n4sid(data: IOData, order: int | None = None, *, max_order: int = 10, horizo
         max(int(np.ceil(2 * max_order / ny)), max_order + 1)
     j = N - 2 * i + 1
     if j < 2 * i * (nu + ny) + 10:
+        need = 2 * i * (nu + ny) + 10 + 2 * i - 1
         raise InputError(f"N = {N} samples are too few for horizon {i} with {nu} inputs and {ny} outputs "
-                         f"(need more than {2 * i * (nu + ny) + 10 + 2 * i - 1}); lower horizon= or max_order=",
+                         f"(need more than {need}); lower horizon= or max_order=",
                          field="horizon")
     Up, Uf = _hankel(U, 0, i, j), _hankel(U, i, i, j)
     Yp, Yf = _hankel(Y, 0, i, j), _hankel(Y, i, i, j)

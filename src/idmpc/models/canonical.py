@@ -176,7 +176,7 @@ class CanonicalStateSpace:
         parametrization is linear)."""
         out = []
         zero = np.zeros(self.n_params)
-        n, ny, nu = self.order, self.ny, self.nu
+        n, ny = self.order, self.ny
         for i in range(self.n_params):
             e = zero.copy()
             e[i] = 1.0
@@ -235,7 +235,8 @@ def canonical_form(model: InnovationsModel, indices=None, *, noise: bool | None 
     A, B = T @ model.A @ Ti, T @ model.B
     noise = model.K is not None if noise is None else bool(noise)
     if not feedthrough and np.abs(model.D).max(initial=0.0) > 1e-12 * max(1.0, np.abs(model.B).max()):
-        raise InputError("the model has a direct feedthrough D ≠ 0: pass feedthrough=True", field="feedthrough")
+        raise InputError("the model has a direct feedthrough D ≠ 0: pass feedthrough=True",
+                         field="feedthrough")
     free = list(np.cumsum(idx) - 1)
     parts = [A[free].ravel(), B.ravel()]
     if noise:

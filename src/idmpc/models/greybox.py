@@ -16,21 +16,18 @@ The noise model is output error (H = 1), as theory §3 states for the grey box.
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError, InputTypeError
 from idmpc.models.convert import to_control, to_scipy
 from idmpc.models.statespace import StateSpaceModel, resolvent, simulate_statespace, ss_arrays
+from idmpc.models.zoh_sensitivity import complex_step_jacobians, zoh_with_derivatives
 
 __all__ = ["GreyBoxModel"]
-
-_COMPLEX_STEP = 1e-30
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,49 +93,17 @@ class GreyBoxModel:
 
     def _continuous_derivatives(self) -> list[tuple[np.ndarray, ...]]:
         """∂(A_c, B_c, C_c, D_c)/∂θ_i by complex step, one tuple per parameter."""
-        out = []
-        for i in range(self.n_params):
-            theta = self.theta.astype(complex)
-            h = _COMPLEX_STEP * max(1.0, abs(self.theta[i]))
-            theta[i] += 1j * h
-            hint = ("continuous(theta) must accept a complex theta (write it with plain numpy "
-                    "arithmetic: no float(), abs() or np.real) so that idmpc can differentiate "
-                    "it exactly")
-            try:
-                with warnings.catch_warnings():
-                    # float(complex) only warns and drops the imaginary part: make it an error.
-                    warnings.simplefilter("error", np.exceptions.ComplexWarning)
-                    mats = self.continuous(theta)
-            except (TypeError, np.exceptions.ComplexWarning) as exc:
-                raise InputTypeError(f"{hint}: {exc}") from exc
-            if not any(np.iscomplexobj(m) for m in mats):
-                raise InputTypeError(f"{hint}: it returned real matrices for a complex theta")
-            n = np.shape(mats[0])[0]
-            shapes = ((n, n), (n, 1), (1, n), (1, 1))
-            out.append(tuple(
-                np.reshape(np.imag(np.asarray(m, dtype=complex)), s) / h
-                for m, s in zip(mats, shapes, strict=True)
-            ))
-        return out
+        n = self.continuous_matrices()[0].shape[0]
+        shapes = ((n, n), (n, 1), (1, n), (1, 1))
+        return complex_step_jacobians(self.continuous, self.theta, shapes)
 
     def discrete_sensitivities(self) -> tuple[StateSpaceModel, list[tuple[np.ndarray, ...]]]:
         """The ZOH model and, per parameter, (∂A_d, ∂B_d, ∂C, ∂D), exactly (Van Loan)."""
         A, B, C, D = self.continuous_matrices()
-        n = A.shape[0]
-        M = np.zeros((n + 1, n + 1))
-        M[:n, :n], M[:n, n:] = A, B
-        M *= self.Ts
-        E = expm(M)
-        model = StateSpaceModel(E[:n, :n], E[:n, n:], C, D, Ts=self.Ts)
-        derivs = []
-        for dA, dB, dC, dD in self._continuous_derivatives():
-            dM = np.zeros((n + 1, n + 1))
-            dM[:n, :n], dM[:n, n:] = dA, dB
-            dM *= self.Ts
-            big = np.block([[M, dM], [np.zeros_like(M), M]])
-            dE = expm(big)[: n + 1, n + 1 :]
-            derivs.append((dE[:n, :n], dE[:n, n:], dC, dD))
-        return model, derivs
+        derivs = self._continuous_derivatives()
+        Ad, Bd, dd = zoh_with_derivatives(A, B, [(dA, dB) for dA, dB, _, _ in derivs], self.Ts)
+        model = StateSpaceModel(Ad, Bd, C, D, Ts=self.Ts)
+        return model, [(dAd, dBd, dC, dD) for (dAd, dBd), (_, _, dC, dD) in zip(dd, derivs, strict=True)]
 
     def transfer_functions(self):
         """((num_G, den_G), (1, 1)) in powers of q⁻¹ of the ZOH model (output error)."""

@@ -6,6 +6,7 @@ import numpy as np
 
 from idmpc.errors import InputError
 from idmpc.plants.plant import Plant
+from idmpc.plants.quadtank import quadruple_tank
 
 __all__ = ["PLANTS", "cart_pole", "get_plant", "reaction_wheel_pendulum", "two_link_arm"]
 
@@ -99,7 +100,7 @@ def cart_pole(**overrides) -> Plant:
 
 
 PLANTS = {"reaction_wheel_pendulum": reaction_wheel_pendulum, "two_link_arm": two_link_arm,
-          "cart_pole": cart_pole}
+          "cart_pole": cart_pole, "quadruple_tank": quadruple_tank}
 
 
 def get_plant(name: str, **overrides) -> Plant:
@@ -108,7 +109,7 @@ def get_plant(name: str, **overrides) -> Plant:
     Parameters
     ----------
     name : str
-        "reaction_wheel_pendulum", "two_link_arm" or "cart_pole".
+        "reaction_wheel_pendulum", "two_link_arm", "cart_pole" or "quadruple_tank".
     **overrides
         Parameter values that replace the defaults (e.g. ``m=0.3``).
 
