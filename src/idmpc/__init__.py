@@ -17,6 +17,14 @@ Measured data and model validation
     :class:`IOData`, :func:`load_data` (CSV, .npz, .mat, DataFrame), :func:`compare`
     (simulation and k-step fit), :func:`residual_analysis` (whiteness and independence
     tests), :func:`order_selection`, :func:`parse_structures` (``"oe(nb=2, nf=1:3)"``).
+Several inputs and outputs (MIMO identification)
+    :class:`IOData` with channel lists; :class:`InnovationsModel` (A, B, C, D, K, Λ),
+    :class:`CanonicalStateSpace` and :func:`canonical_form` (the identifiable observable
+    canonical form), :class:`MIMOGreyBox`, :func:`quadtank_greybox` and
+    :func:`quadruple_tank` (the quadruple-tank process); :func:`n4sid` (subspace, order from
+    singular values, x₀), :func:`pem_ss` (prediction error, log det Λ, exact gradients,
+    cov θ̂) → :class:`SSEstimate`, :func:`arx_mimo` (least squares) → :class:`ARXEstimate`,
+    :func:`validate_mimo` (fits and residual tests per output).
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -117,6 +125,21 @@ _EXPORTS = {
     'application_check': 'idmpc.validation.check',
     'check_against_scenario': 'idmpc.studies.check',
     'IOData': 'idmpc.identification.data',
+    'InnovationsModel': 'idmpc.models.innovations',
+    'innovations_from_control': 'idmpc.models.innovations',
+    'CanonicalStateSpace': 'idmpc.models.canonical',
+    'canonical_form': 'idmpc.models.canonical',
+    'MIMOGreyBox': 'idmpc.models.mimo_greybox',
+    'quadtank_greybox': 'idmpc.models.quadtank',
+    'quadruple_tank': 'idmpc.plants.quadtank',
+    'n4sid': 'idmpc.identification.subspace',
+    'SubspaceResult': 'idmpc.identification.subspace',
+    'pem_ss': 'idmpc.identification.pem_ss',
+    'SSEstimate': 'idmpc.identification.pem_ss',
+    'arx_mimo': 'idmpc.identification.arx_mimo',
+    'ARXEstimate': 'idmpc.identification.arx_mimo',
+    'validate_mimo': 'idmpc.identification.validate_mimo',
+    'MIMOValidation': 'idmpc.identification.validate_mimo',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',
     'ad_hessian': 'idmpc.application.plant_ad',

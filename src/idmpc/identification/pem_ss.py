@@ -17,7 +17,6 @@ parameter ∂A, ∂B, ∂C, ∂D, ∂K): :class:`~idmpc.models.canonical.Canonic
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -213,17 +212,29 @@ def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20
     if n_total * ny <= d + (0 if x0s is None else x0s.size):
         raise DimensionError(f"{n_total} samples of {ny} outputs cannot determine {d} parameters"
                              + ("" if x0s is None else f" and {x0s.size} initial states"), field="data")
-    Li = np.eye(ny)
     p = np.concatenate([structure.theta, np.zeros(0) if x0s is None else x0s.ravel()])
-    lam_old, status, it = None, "", 0
 
     def split(p):
         return p[:d], (None if x0s is None else p[d:].reshape(x0s.shape))
 
-    r0, _ = _residuals(structure, *split(p), segments, Li, False)
+    r0, _ = _residuals(structure, *split(p), segments, np.eye(ny), False)
     if not np.all(np.isfinite(r0)):
         raise NumericalError("the starting model's predictor diverges on these data (A − K C unstable "
                              "or the model unstable for output error); start from n4sid", field="theta")
+    p, lam, Li, it, status = _alternate(structure, segments, split, p, n_total, max_outer, tol, max_nfev)
+    theta, xs = split(p)
+    _, J = _residuals(structure, theta, xs, segments, Li, True)
+    cov = _theta_covariance(J, d, _names(structure))
+    est = structure.with_theta(theta)
+    return SSEstimate(est, cov, lam, np.zeros((len(segments), n)) if xs is None else xs,
+                      n_total, float(np.linalg.slogdet(lam)[1]), it, str(status))
+
+
+def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol: float, max_nfev: int):
+    """Weighted least squares with Λ held, then Λ updated, until Λ settles: the stationary
+    point of log det Λ. Returns (p, Λ, chol(Λ)⁻¹, iterations, last message)."""
+    ny = segments[0][0].shape[1]
+    Li, lam_old, status, it = np.eye(ny), None, "", 0
     for it in range(1, max_outer + 1):  # noqa: B007 (the count is reported)
         def fun(p, Li=Li):
             r, _ = _residuals(structure, *split(p), segments, Li, False)
@@ -235,7 +246,7 @@ def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20
         sol = least_squares(fun, p, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev,
                             ftol=1e-12, xtol=1e-12, gtol=1e-12)
         p, status = sol.x, sol.message
-        E = (sol.fun.reshape(-1, ny) @ np.linalg.inv(Li).T)
+        E = sol.fun.reshape(-1, ny) @ np.linalg.inv(Li).T
         lam = E.T @ E / n_total
         lam = 0.5 * (lam + lam.T)
         if np.linalg.eigvalsh(lam)[0] <= 0:
@@ -245,12 +256,7 @@ def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20
         if lam_old is not None and np.linalg.norm(lam - lam_old) <= tol * np.linalg.norm(lam):
             break
         lam_old = lam
-    theta, xs = split(p)
-    _, J = _residuals(structure, theta, xs, segments, Li, True)
-    cov = _theta_covariance(J, d, _names(structure))
-    est = dataclasses.replace(structure.with_theta(theta))
-    return SSEstimate(est, cov, lam, np.zeros((len(segments), n)) if xs is None else xs,
-                      n_total, float(np.linalg.slogdet(lam)[1]), it, str(status))
+    return p, lam, Li, it, status
 
 
 def _theta_covariance(J: np.ndarray, d: int, names) -> np.ndarray:

@@ -85,7 +85,19 @@ def predict(model, data, horizon: int | None = None) -> np.ndarray:
     return out
 
 
-def _nrmse_fit(y: np.ndarray, yhat: np.ndarray) -> float:
+def nrmse_fit(y: np.ndarray, yhat: np.ndarray) -> float:
+    """The fit 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) [%] (MATLAB's ``compare``).
+
+    Parameters
+    ----------
+    y, yhat : ndarray, shape (N,)
+        Measured and predicted output.
+
+    Returns
+    -------
+    float
+        100 for a perfect fit, ≤ 0 for no better than the mean; NaN for a constant y.
+    """
     den = np.linalg.norm(y - np.mean(y))
     return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / den)) if den > 0 else float("nan")
 
@@ -134,11 +146,22 @@ def compare(model, data, horizon: int | None = None) -> Comparison:
     """
     data = _as_data(data)
     yhat = predict(model, data, horizon)
-    return Comparison(data.y, yhat, _nrmse_fit(data.y, yhat), horizon, data.time)
+    return Comparison(data.y, yhat, nrmse_fit(data.y, yhat), horizon, data.time)
 
 
-def _lagged(x: np.ndarray, lags) -> np.ndarray:
-    """Columns x(t − τ) for τ in ``lags`` (zero before the start), shape (N, len(lags))."""
+def lagged(x: np.ndarray, lags) -> np.ndarray:
+    """Columns x(t − τ) for τ in ``lags`` (zero before the start).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N,)
+    lags : sequence of int
+        τ values (negative: leads).
+
+    Returns
+    -------
+    ndarray, shape (N, len(lags))
+    """
     n = x.size
     out = np.zeros((n, len(lags)))
     for j, tau in enumerate(lags):
@@ -149,8 +172,29 @@ def _lagged(x: np.ndarray, lags) -> np.ndarray:
     return out
 
 
-def _portmanteau(eps, Z, psi, lam, weights=None):
-    """S = N rᵀ Σ⁺ r / λ with the estimated parameters' share of Σ taken out; (S, dof)."""
+def portmanteau(eps, Z, psi, lam, weights=None):
+    """The χ² statistic S = N rᵀ Σ⁺ r / λ of the correlations r = Zᵀε / N.
+
+    Parameters
+    ----------
+    eps : ndarray, shape (N,)
+        Residuals.
+    Z : ndarray, shape (N, M)
+        Lagged signals whose correlation with ε is tested.
+    psi : ndarray, shape (N, d) or None
+        ∂ŷ/∂θ of the estimated parameters: their share of Σ is taken out (the fitted
+        parameters make the residuals less correlated than white noise would be).
+    lam : float
+        Residual variance.
+    weights : ndarray, shape (M,), optional
+        Per-lag weights (Ljung–Box).
+
+    Returns
+    -------
+    S : float
+    dof : int
+        Degrees of freedom of the χ² reference (the rank of Σ).
+    """
     n = eps.size
     if weights is not None:  # Ljung–Box: lag τ's correlation counts (N + 2)/(N − τ) times
         Z = Z * np.sqrt(weights)[None, :]
@@ -271,18 +315,18 @@ def residual_analysis(model, data, *, lags: int = 25, level: float = 0.99) -> Re
     if not lam > 0:
         raise InputError("the residuals are all zero: noise-free data cannot be tested")
     # lagged matrices per experiment (no lag reaches into the previous experiment)
-    Ze = np.vstack([_lagged(e, range(1, lags + 1)) for e in eps_parts])
-    Zu = np.vstack([_lagged(u, range(0, lags + 1)) for u in u_parts])
-    Zc = np.vstack([_lagged(u, range(-lags, lags + 1)) for u in u_parts])
+    Ze = np.vstack([lagged(e, range(1, lags + 1)) for e in eps_parts])
+    Zu = np.vstack([lagged(u, range(0, lags + 1)) for u in u_parts])
+    Zc = np.vstack([lagged(u, range(-lags, lags + 1)) for u in u_parts])
     u_all = np.concatenate(u_parts)
     ru0 = float(u_all @ u_all / n)
     auto = np.concatenate(([1.0], (Ze.T @ eps / n) / lam))
     cross = (Zc.T @ eps / n) / np.sqrt(lam * ru0) if ru0 > 0 else np.zeros(2 * lags + 1)
     band = float(norm.ppf(0.5 + level / 2) / np.sqrt(n))
     taus = np.arange(1, lags + 1)
-    sw, dw = _portmanteau(eps, Ze, psi, lam, weights=(n + 2) / (n - taus))
+    sw, dw = portmanteau(eps, Ze, psi, lam, weights=(n + 2) / (n - taus))
     if ru0 > 0:
-        si, di = _portmanteau(eps, Zu, psi, lam)
+        si, di = portmanteau(eps, Zu, psi, lam)
     else:
         si, di = 0.0, 0
     return ResidualAnalysis(
