@@ -159,9 +159,9 @@ def _residuals(structure, theta, x0s, segments, Li, want_jac: bool):
         res.append(eps.reshape(-1))
         if want_jac:
             J = np.zeros((Y.shape[0], Y.shape[1], d + n_x0))
-            J[:, :, :d] = -np.einsum("ij,tjk->tik", Li, dy[:, :, :d])
+            J[:, :, :d] = -(Li @ dy[:, :, :d])
             if x0s is not None:
-                J[:, :, d + k * n:d + (k + 1) * n] = -np.einsum("ij,tjk->tik", Li, dy[:, :, d:])
+                J[:, :, d + k * n:d + (k + 1) * n] = -(Li @ dy[:, :, d:])
             jac.append(J.reshape(-1, d + n_x0))
     r = np.concatenate(res)
     return (r, np.vstack(jac)) if want_jac else (r, None)

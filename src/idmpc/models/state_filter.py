@@ -43,16 +43,19 @@ def state_filter(A, drive, x0=None) -> np.ndarray:
     if n == 0:
         return np.zeros_like(drive)
     T, Z = schur(A, output="complex")
+    # state-major layout (n, N, k): every basis change is one matrix product
+    X = np.ascontiguousarray(flat.transpose(1, 0, 2)).reshape(n, -1)
     Zh = Z.conj().T
-    w = np.einsum("ij,tjk->tik", Zh, flat)       # drives in the Schur basis
+    w = np.empty(X.shape, dtype=complex)     # complex @ real is not a BLAS product: split it
+    w.real, w.imag = Zh.real @ X, Zh.imag @ X
+    w = w.reshape(n, N, k)
     z0 = Zh @ start
-    z = np.zeros((N, n, k), dtype=complex)
+    z = np.zeros((n, N, k), dtype=complex)
     for i in range(n - 1, -1, -1):
-        inp = w[:, i, :] + np.einsum("j,tjk->tk", T[i, i + 1:], z[:, i + 1:, :])
+        inp = w[i] + np.tensordot(T[i, i + 1:], z[i + 1:], axes=1) if i < n - 1 else w[i]
         # out(t) = T_ii out(t−1) + inp(t−1), out(0) = z0: lfilter's state carries z0
-        out, _ = lfilter([0.0, 1.0], [1.0, -T[i, i]], inp, axis=0, zi=z0[i][None, :])
-        z[:, i, :] = out
-    x = np.real(np.einsum("ij,tjk->tik", Z, z))
+        z[i], _ = lfilter([0.0, 1.0], [1.0, -T[i, i]], inp, axis=0, zi=z0[i][None, :])
+    x = np.real(Z @ z.reshape(n, -1)).reshape(n, N, k).transpose(1, 0, 2)
     return x.reshape(drive.shape)
 
 
@@ -103,7 +106,7 @@ def predictor_sensitivities(model, derivatives, y, u, x0=None, dx0=None):
         if p:
             start[:, d:] = dx0
         S = state_filter(Abar, drive, start)     # ∂x̂/∂θ, (N, n, d + p)
-        dyhat = np.einsum("ij,tjk->tik", C, S)
+        dyhat = np.tensordot(S, C, axes=([1], [1])).transpose(0, 2, 1)
         for i, (_, _, dC, dD, _) in enumerate(derivatives):
             dyhat[:, :, i] += x @ dC.T + u @ dD.T
     return yhat, dyhat
