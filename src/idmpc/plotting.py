@@ -10,7 +10,8 @@ from idmpc.application.accuracy import contour_grid
 from idmpc.application.hessian import evaluate_batch
 from idmpc.io import atomic_write_bytes
 
-__all__ = ["ellipses_figure", "hessian_figure", "spectrum_figure"]
+__all__ = ["ellipses_figure", "hessian_figure", "mimo_compare_figure", "singular_value_figure",
+           "spectrum_figure"]
 
 
 def save_figure(fig, path):
@@ -290,5 +291,78 @@ def plant_experiment_figure(path, result):
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{result.scenario.name}: designed experiment, N = {u.shape[0]} samples, power "
                  f"{d.power:.3g} ({d.power_key.replace('_', ' ')})", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def mimo_compare_figure(path, validation, *, title: str = ""):
+    """Measured, simulated and k-step-predicted outputs of a multivariable model, one panel
+    per output, each with its fit.
+
+    Parameters
+    ----------
+    path : path
+        The PNG to write.
+    validation : MIMOValidation
+        :func:`~idmpc.identification.validate_mimo.validate_mimo`'s result.
+    title : str
+        Figure title (the data's source).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    plt = pyplot()
+    ny = len(validation.output_names)
+    fig, axes = plt.subplots(ny, 1, figsize=(8, 2.3 * ny + 0.6), sharex=True, squeeze=False)
+    t = validation.time
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(t, validation.y[:, i], color="0.3", lw=1.0, label="measured")
+        ax.plot(t, validation.y_sim[:, i], color="C0", lw=1.0,
+                label=f"simulated (fit {validation.simulation_fit[i]:.1f} %)")
+        ax.plot(t, validation.y_pred[:, i], color="C1", lw=0.8, ls="--",
+                label=f"{validation.horizon}-step ahead (fit {validation.prediction_fit[i]:.1f} %)")
+        white = "white" if validation.whiteness_p[i] >= 1 - validation.level else "NOT white"
+        ax.set_ylabel(validation.output_names[i])
+        ax.set_title(f"{validation.output_names[i]}: residuals {white} (p = {validation.whiteness_p[i]:.3g})",
+                     fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def singular_value_figure(path, subspace):
+    """The subspace method's singular values (canonical correlations) on a log scale with
+    the order used and the suggested one marked: where they fall off is the order.
+
+    Parameters
+    ----------
+    path : path
+        The PNG to write.
+    subspace : SubspaceResult
+        :func:`~idmpc.identification.subspace.n4sid`'s result.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    plt = pyplot()
+    sv = np.asarray(subspace.singular_values)
+    k = np.arange(1, sv.size + 1)
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    ax.semilogy(k, sv, "o-", color="C0", ms=4)
+    ax.axvline(subspace.order + 0.5, color="C3", ls="--", lw=1, label=f"order used: {subspace.order}")
+    if subspace.suggested_order != subspace.order:
+        ax.axvline(subspace.suggested_order + 0.5, color="0.5", ls=":", lw=1,
+                   label=f"suggested: {subspace.suggested_order}")
+    ax.set_xlabel("index k")
+    ax.set_ylabel("singular value σ_k")
+    ax.set_title("subspace order: the singular values fall off after the order", fontsize=9)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)

@@ -17,10 +17,12 @@ from idmpc._provenance import provenance
 from idmpc.errors import InputError
 from idmpc.identification.data import load_data
 from idmpc.identification.fit import identify
+from idmpc.identification.mimo_spec import MIMO_METHODS
 from idmpc.identification.validate import channel_label, compare, order_selection, residual_analysis
 from idmpc.io import atomic_write_bytes, write_json
 from idmpc.models.spec import parse_structures
 from idmpc.scenario.kinds import load_scenario
+from idmpc.studies.identify_mimo import identify_mimo
 
 
 def _structures(spec: str, Ts: float):
@@ -53,10 +55,43 @@ def run_data(args) -> int:
         raise InputError(f"--horizon must be ≥ 1, got {args.horizon}", field="--horizon")
     data = _load(args.data, args, "--data")
     validation = _load(args.validation, args, "--validation") if args.validation else None
+    if data.nu > 1 or data.ny > 1 or _mimo_method(args.model):
+        return _run_mimo(args, data, validation, t0)
     structures, from_scenario = _structures(args.model, data.Ts)
     out = Path(args.out or f"results/identify-{Path(args.data).stem}")
     with RunFolder(out) as folder:
         return _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance)
+
+
+def _mimo_method(spec: str) -> bool:
+    """Whether SPEC names a method only the multivariable path has (ss, n4sid, quadtank)."""
+    name = spec.split("(", 1)[0].strip().lower()
+    return name in MIMO_METHODS and name not in ("arx", "fir")
+
+
+def _run_mimo(args, data, validation, t0) -> int:
+    """Several inputs or outputs: identify_mimo, its files, a line per output."""
+    if args.criterion == "fpe":
+        raise InputError("--criterion fpe is for one output; use fit, aic or bic", field="--criterion")
+    result = identify_mimo(data, args.model, validation, criterion=args.criterion, horizon=args.horizon,
+                           lags=args.lags, level=args.level, x0=args.x0)
+    out = Path(args.out or f"results/identify-{Path(args.data).stem}")
+    with RunFolder(out) as folder:
+        written = result.write(out, {"timing": {"total_seconds": time.perf_counter() - t0},
+                                     "provenance": provenance(seed=None, runs=None)})
+        folder.finish(written)
+    m = result.model
+    print(f"{result.table[result.best]['structure']}: order {m.order}, {m.nu} inputs "
+          f"({', '.join(m.input_names)}), {m.ny} outputs ({', '.join(m.output_names)})")
+    v = result.validation
+    for i, name in enumerate(v.output_names):
+        p_ind = ", ".join(f"{u} p = {v.independence_p[i, j]:.3g}" for j, u in enumerate(v.input_names))
+        print(f"  {name}: simulation fit {v.simulation_fit[i]:.1f} %, {v.horizon}-step "
+              f"{v.prediction_fit[i]:.1f} %; whiteness p = {v.whiteness_p[i]:.3g}; {p_ind}")
+    for n in result.notes:
+        print(f"  note: {n}")
+    print(f"wrote {out}/" + ", ".join(p.name for p in written))
+    return 0
 
 
 def _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance) -> int:

@@ -244,9 +244,11 @@ def _identify_data_arguments(p) -> None:
     g.add_argument("--model", default=None,
                    help="structure SPEC: oe(nb=2,nf=2,nk=1), arx(na=1:4,nb=1:4,nk=1) (ranges select "
                    "orders), armax(na,nb,nc,nk), bj(nb,nc,nd,nf,nk), fir(nb,nk), dcmotor, or a "
-                   "scenario file whose [model] table gives the structure and starting θ")
-    g.add_argument("--u", default=None, help="input column/variable [u]")
-    g.add_argument("--y", default=None, help="output column/variable [y]")
+                   "scenario file whose [model] table gives the structure and starting θ; several "
+                   "inputs/outputs: ss, ss(n=4), ss(n=2:6) (subspace + prediction error), n4sid(n=4), "
+                   "arx(na=2,nb=2,nk=1), fir(nb,nk), quadtank(point=non-minimum-phase)")
+    g.add_argument("--u", default=None, help="input column(s): a name or u1,u2 [u, else u1, u2, …]")
+    g.add_argument("--y", default=None, help="output column(s): a name or y1,y2 [y, else y1, y2, …]")
     g.add_argument("--Ts", type=float, default=None, help="sampling period [s] (default: from the file)")
     g.add_argument("--validation", default=None, help="validation data file (same columns)")
     g.add_argument("--detrend", choices=("none", "constant", "linear"), default="constant",
@@ -256,3 +258,6 @@ def _identify_data_arguments(p) -> None:
     g.add_argument("--horizon", type=int, default=5, help="k of the k-step-ahead fit [5]")
     g.add_argument("--lags", type=int, default=25, help="largest lag of the residual tests [25]")
     g.add_argument("--level", type=float, default=0.99, help="confidence of bands and tests [0.99]")
+    g.add_argument("--x0", choices=("estimate", "zero"), default="estimate",
+                   help="several channels: estimate the initial state, or zero for data that start at "
+                   "rest [estimate]")

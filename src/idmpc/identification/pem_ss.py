@@ -31,6 +31,9 @@ from idmpc.models.state_filter import predictor_sensitivities
 __all__ = ["SSEstimate", "pem_ss"]
 
 _X0_MODES = ("estimate", "zero")
+# predictors with a pole this close to the unit circle are refused (their sensitivities
+# ring for the whole record and the information is meaningless)
+_MAX_PREDICTOR_POLE = 0.9995
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,9 +146,13 @@ def _segments(structure, data: IOData):
 
 
 def _residuals(structure, theta, x0s, segments, Li, want_jac: bool):
-    """Whitened prediction errors (stacked) and, optionally, their Jacobian in (θ, x0s)."""
+    """Whitened prediction errors (stacked) and, optionally, their Jacobian in (θ, x0s).
+    An unstable predictor gives None: the criterion is defined on stable predictors only
+    (an unstable one can fit a record's end with a mode that grows a millionfold)."""
     s = structure.with_theta(theta)
     model = s.matrices()
+    if not want_jac and np.abs(model.predictor_poles()).max() >= _MAX_PREDICTOR_POLE:
+        return None, None
     derivs = s.derivatives() if want_jac else []
     n, d = model.order, len(theta)
     n_x0 = 0 if x0s is None else n * len(segments)
@@ -167,8 +174,8 @@ def _residuals(structure, theta, x0s, segments, Li, want_jac: bool):
     return (r, np.vstack(jac)) if want_jac else (r, None)
 
 
-def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20, tol: float = 1e-8,
-           max_nfev: int = 200):
+def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20, tol: float = 1e-6,
+           max_nfev: int = 100):
     """The prediction-error (maximum-likelihood) estimate of a multivariable structure.
 
     Parameters
@@ -218,9 +225,10 @@ def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20
         return p[:d], (None if x0s is None else p[d:].reshape(x0s.shape))
 
     r0, _ = _residuals(structure, *split(p), segments, np.eye(ny), False)
-    if not np.all(np.isfinite(r0)):
-        raise NumericalError("the starting model's predictor diverges on these data (A − K C unstable "
-                             "or the model unstable for output error); start from n4sid", field="theta")
+    if r0 is None or not np.all(np.isfinite(r0)):
+        raise NumericalError("the starting model's predictor is unstable (A − K C, or A for output error, "
+                             "has a pole on or outside the unit circle); start from n4sid, whose gain is "
+                             "stabilized", field="theta")
     p, lam, Li, it, status = _alternate(structure, segments, split, p, n_total, max_outer, tol, max_nfev)
     theta, xs = split(p)
     _, J = _residuals(structure, theta, xs, segments, Li, True)
@@ -234,17 +242,20 @@ def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol:
     """Weighted least squares with Λ held, then Λ updated, until Λ settles: the stationary
     point of log det Λ. Returns (p, Λ, chol(Λ)⁻¹, iterations, last message)."""
     ny = segments[0][0].shape[1]
+    size = n_total * ny
     Li, lam_old, status, it = np.eye(ny), None, "", 0
     for it in range(1, max_outer + 1):  # noqa: B007 (the count is reported)
         def fun(p, Li=Li):
             r, _ = _residuals(structure, *split(p), segments, Li, False)
-            return np.where(np.isfinite(r), r, 1e150)
+            if r is None:      # outside the stable predictors: a cost no step accepts
+                return np.full(size, 1e100)
+            return np.where(np.isfinite(r), r, 1e100)
 
         def jac(p, Li=Li):
             return _residuals(structure, *split(p), segments, Li, True)[1]
 
         sol = least_squares(fun, p, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev,
-                            ftol=1e-12, xtol=1e-12, gtol=1e-12)
+                            ftol=1e-10, xtol=1e-10, gtol=1e-10)
         p, status = sol.x, sol.message
         E = sol.fun.reshape(-1, ny) @ np.linalg.inv(Li).T
         lam = E.T @ E / n_total
@@ -253,9 +264,13 @@ def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol:
             raise NumericalError("the prediction errors have a singular covariance (an output predicted "
                                  "exactly): Λ is not positive definite", field="data")
         Li = np.linalg.inv(np.linalg.cholesky(lam))
-        if lam_old is not None and np.linalg.norm(lam - lam_old) <= tol * np.linalg.norm(lam):
+        logdet = np.linalg.slogdet(lam)[1]
+        # settled: Λ itself, or the criterion log det Λ to 1e-3 of a standard error (its
+        # sampling spread is about √(2 ny / N)), whichever comes first
+        if lam_old is not None and (np.linalg.norm(lam - lam_old) <= tol * np.linalg.norm(lam)
+                                    or abs(logdet - logdet_old) <= 1e-3 * np.sqrt(2 * ny / n_total)):
             break
-        lam_old = lam
+        lam_old, logdet_old = lam, logdet
     return p, lam, Li, it, status
 
 

@@ -15,8 +15,9 @@ singular values, the initial state estimated. The steps:
 4. B, D, the innovations gain K and the initial state x₀ by one linear least-squares fit
    given (A, C): the innovations are first estimated by a long VARX predictor (order
    ``horizon``), after which y(t) − ê(t) = C Aᵗ x₀ + Σ C A^{t−k−1} (B u(k) + K ê(k)) + D u(t)
-   is linear in (x₀, B, D, K). Λ is the covariance of the final model's one-step prediction
-   errors.
+   is linear in (x₀, B, D, K). A K whose predictor A − K C is unstable is replaced by the
+   stable spectral factor (:func:`stable_gain`). Λ is the covariance of the final model's
+   one-step prediction errors.
 
 The model is the start of :func:`idmpc.identification.pem_ss.pem_ss`, which refines it to
 the prediction-error (maximum-likelihood) estimate with its covariance.
@@ -27,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lstsq, qr, sqrtm, svd
+from scipy.linalg import lstsq, qr, solve_discrete_are, sqrtm, svd
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError
@@ -35,7 +36,7 @@ from idmpc.identification.data import IOData
 from idmpc.models.innovations import InnovationsModel
 from idmpc.models.state_filter import state_filter
 
-__all__ = ["SubspaceResult", "n4sid"]
+__all__ = ["SubspaceResult", "n4sid", "stable_gain"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,12 +156,56 @@ def n4sid(data: IOData, order: int | None = None, *, max_order: int = 10, horizo
     A = lstsq(Gamma[:-ny], Gamma[ny:])[0]
     e_hat = _varx_innovations(U, Y, i)
     B, D, K, x0 = _input_matrices(A, C, U, Y, e_hat, feedthrough)
+    lam_varx = e_hat[i:].T @ e_hat[i:] / (N - i)
+    K = stable_gain(A, C, K, 0.5 * (lam_varx + lam_varx.T))
     model = InnovationsModel(A, B, C, D, K=K, Ts=data.Ts, input_names=data.input_names,
                              output_names=data.output_names)
-    eps = Y - model.predict(Y, U, x0)
-    lam = eps[i:].T @ eps[i:] / (N - i)
-    model = model.with_noise(K, 0.5 * (lam + lam.T))
-    return SubspaceResult(model, x0, sv, n, suggested, i)
+    # the VARX innovations are poor where a short VARX cannot follow slow output-error
+    # dynamics, and then so is the K fitted to them: keep K only if it predicts better
+    # than no noise model at all (K = 0, the simulation)
+    candidates = []
+    for gain in (K, np.zeros_like(K)):
+        m = model.with_noise(gain, None)
+        eps = Y - m.predict(Y, U, x0)
+        lam = eps[i:].T @ eps[i:] / (N - i)
+        lam = 0.5 * (lam + lam.T)
+        candidates.append((np.linalg.slogdet(lam)[1] if np.all(np.isfinite(lam)) else np.inf, gain, lam))
+    _, gain, lam = min(candidates, key=lambda c: c[0])
+    return SubspaceResult(model.with_noise(gain, lam), x0, sv, n, suggested, i)
+
+
+def stable_gain(A, C, K, lam) -> np.ndarray:
+    """The innovations gain with a stable predictor (A − K C inside the unit circle) and the
+    same output spectrum as (A, C, K, Λ).
+
+    A least-squares K can leave the predictor unstable, which no prediction-error method can
+    start from. The spectral factor with a stable predictor is the Kalman gain for the noise
+    covariances the model implies (Q = K Λ Kᵀ, S = K Λ, R = Λ), from the Riccati equation.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    C : ndarray, shape (ny, n)
+    K : ndarray, shape (n, ny)
+    lam : ndarray, shape (ny, ny)
+        Innovations covariance, positive definite.
+
+    Returns
+    -------
+    ndarray, shape (n, ny)
+        K itself when its predictor is already stable; zero when the Riccati equation has
+        no stabilizing solution and A is stable (output error); otherwise K.
+    """
+    if np.abs(np.linalg.eigvals(A - K @ C)).max() < 1:
+        return K
+    try:
+        P = solve_discrete_are(A.T, C.T, K @ lam @ K.T, lam, s=K @ lam)
+        gain = (A @ P @ C.T + K @ lam) @ np.linalg.inv(C @ P @ C.T + lam)
+    except (np.linalg.LinAlgError, ValueError):
+        gain = None
+    if gain is not None and np.all(np.isfinite(gain)) and np.abs(np.linalg.eigvals(A - gain @ C)).max() < 1:
+        return gain
+    return np.zeros_like(K) if np.abs(np.linalg.eigvals(A)).max() < 1 else K
 
 
 def _excitation_check(U: np.ndarray, names) -> None:

@@ -237,6 +237,36 @@ class InnovationsModel:
 
         return ss.StateSpace(self.A, self.B, self.C, self.D, dt=self.Ts)
 
+    def to_dict(self) -> dict:
+        """The model as JSON-ready data (:meth:`from_dict` reads it back)."""
+        return {"structure": "innovations", "Ts": self.Ts, "A": self.A.tolist(), "B": self.B.tolist(),
+                "C": self.C.tolist(), "D": self.D.tolist(),
+                "K": None if self.K is None else self.K.tolist(),
+                "noise_covariance": None if self.noise_covariance is None else self.noise_covariance.tolist(),
+                "input_names": list(self.input_names), "output_names": list(self.output_names)}
+
+    @classmethod
+    def from_dict(cls, d: dict, *, where: str = "model") -> InnovationsModel:
+        """The model :meth:`to_dict` wrote.
+
+        Parameters
+        ----------
+        d : dict
+        where : str
+            Where the data came from, for messages.
+
+        Returns
+        -------
+        InnovationsModel
+        """
+        try:
+            return cls(d["A"], d["B"], d["C"], d["D"], K=d.get("K"), Ts=d["Ts"],
+                       noise_covariance=d.get("noise_covariance"), input_names=d.get("input_names"),
+                       output_names=d.get("output_names"))
+        except (KeyError, TypeError) as exc:
+            raise InputError(f"{where}: not an innovations model written by idmpc ({type(exc).__name__}: "
+                             f"{exc})", field=where) from None
+
     def __repr__(self) -> str:
         noise = "output error" if self.K is None else "innovations"
         return (f"InnovationsModel(n = {self.order}, {self.ny} × {self.nu}, {noise}, Ts = {self.Ts:g} s)")

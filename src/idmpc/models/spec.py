@@ -21,7 +21,7 @@ from idmpc.models.dcmotor import DCMotorParameters, dc_motor
 from idmpc.models.greybox import GreyBoxModel
 from idmpc.models.polynomial import PolynomialModel
 
-__all__ = ["model_from_dict", "model_to_dict", "parse_structures"]
+__all__ = ["SPEC_PATTERN", "model_from_dict", "model_to_dict", "order_values", "parse_structures"]
 
 # name: (order keys in θ order, defaults); nb ≥ 1, the rest ≥ 0
 _POLY = {
@@ -32,10 +32,26 @@ _POLY = {
     "bj": ("nb", "nc", "nd", "nf", "nk"),
 }
 _DEFAULTS = {"nk": 1}
-_SPEC = re.compile(r"^\s*(?P<name>[A-Za-z_]\w*)\s*(?:\((?P<args>.*)\))?\s*$")
+#: NAME(key=value, …) of a --model SPEC.
+SPEC_PATTERN = re.compile(r"^\s*(?P<name>[A-Za-z_]\w*)\s*(?:\((?P<args>.*)\))?\s*$")
 
 
-def _values(text: str, key: str, spec: str) -> list[int]:
+def order_values(text: str, key: str, spec: str) -> list[int]:
+    """The orders ``text`` names: an integer or an inclusive range ``LO:HI``.
+
+    Parameters
+    ----------
+    text : str
+        The value after ``key=``.
+    key : str
+        The order's name (``nb`` must be ≥ 1, the others ≥ 0).
+    spec : str
+        The whole SPEC, for messages.
+
+    Returns
+    -------
+    list of int
+    """
     m = re.fullmatch(r"\s*(-?\d+)\s*(?::\s*(-?\d+)\s*)?", text)
     if not m:
         raise InputError(f"--model {spec!r}: {key}={text.strip()!r} must be an integer or a range "
@@ -78,7 +94,7 @@ def parse_structures(spec: str, *, Ts: float | None = None) -> list:
     >>> [m.names for m in idmpc.parse_structures("arx(na=1:2, nb=1)")]
     [('a1', 'b1'), ('a1', 'a2', 'b1')]
     """
-    m = _SPEC.match(spec or "")
+    m = SPEC_PATTERN.match(spec or "")
     if not m:
         raise InputError(f"--model {spec!r}: expected NAME(key=value, ...), e.g. oe(nb=2, nf=2, nk=1)",
                          field="--model")
@@ -123,7 +139,7 @@ def parse_structures(spec: str, *, Ts: float | None = None) -> list:
         if key not in keys:
             raise InputError(f"--model {spec!r}: {name} has orders {', '.join(keys)}, not {key!r}",
                              field="--model")
-        given[key] = _values(val, key, spec)
+        given[key] = order_values(val, key, spec)
     missing = [k for k in keys if k not in given and k not in _DEFAULTS]
     if missing:
         raise InputError(f"--model {spec!r}: give {', '.join(k + '=…' for k in missing)} "
