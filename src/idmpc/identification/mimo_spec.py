@@ -137,7 +137,7 @@ def parse_mimo_spec(spec: str) -> list[MIMOMethod]:
                                  field="--model")
             grid[key] = [val]
             continue
-        values = order_values(val, "nb" if key in ("n", "nb") else key, spec)
+        values = order_values(val, key, spec, minimum=1 if key in ("n", "nb") else 0)
         if key == "noise" and not set(values) <= {0, 1}:
             raise InputError(f"--model {spec!r}: noise must be 1 (estimate K) or 0 (output error)",
                              field="--model")

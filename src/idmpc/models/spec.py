@@ -36,7 +36,7 @@ _DEFAULTS = {"nk": 1}
 SPEC_PATTERN = re.compile(r"^\s*(?P<name>[A-Za-z_]\w*)\s*(?:\((?P<args>.*)\))?\s*$")
 
 
-def order_values(text: str, key: str, spec: str) -> list[int]:
+def order_values(text: str, key: str, spec: str, minimum: int | None = None) -> list[int]:
     """The orders ``text`` names: an integer or an inclusive range ``LO:HI``.
 
     Parameters
@@ -47,6 +47,8 @@ def order_values(text: str, key: str, spec: str) -> list[int]:
         The order's name (``nb`` must be ≥ 1, the others ≥ 0).
     spec : str
         The whole SPEC, for messages.
+    minimum : int, optional
+        The least value allowed (default 1 for ``nb``, 0 otherwise).
 
     Returns
     -------
@@ -60,7 +62,7 @@ def order_values(text: str, key: str, spec: str) -> list[int]:
     hi = int(m.group(2)) if m.group(2) is not None else lo
     if hi < lo:
         raise InputError(f"--model {spec!r}: the range {key}={lo}:{hi} is empty (LO > HI)", field="--model")
-    least = 1 if key == "nb" else 0
+    least = (1 if key == "nb" else 0) if minimum is None else minimum
     if lo < least:
         raise InputError(f"--model {spec!r}: {key} must be ≥ {least}, got {lo}", field="--model")
     return list(range(lo, hi + 1))
