@@ -81,3 +81,11 @@ def test_a_constant_channel_is_refused_by_name(tmp_path, capsys, monkeypatch):
     (tmp_path / "c.csv").write_text("\n".join(rows) + "\n")
     assert main(["identify", "--data", "c.csv", "--u", "v1,v2", "--y", "y1,y2", "--model", "ss(n=4)"]) == 2
     assert "input 'v2' is constant" in capsys.readouterr().err
+
+
+def test_bench_identification_reports_siso_and_mimo_side_by_side(capsys):
+    assert main(["bench", "identification", "--repeats", "1"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    for key in ("siso_oe_pem", "mimo_n4sid", "mimo_pem_ss", "mimo_arx_least_squares"):
+        assert res["seconds_median"][key] > 0
+    assert "mimo_pem_ss_over_mimo_n4sid" in res["ratios"]

@@ -24,6 +24,8 @@ def run(args) -> int:
         result = module.run(repeats=args.repeats)
     elif args.name == "design":
         result = module.run(repeats=min(args.repeats, 5))
+    elif args.name == "identification":
+        result = module.run(repeats=min(args.repeats, 5))
     elif args.name == "scaling":
         result = module.run(runs=args.runs)
     else:   # mpc: closed loops of a few ms each, alternating engines; 5 spread noise bursts
