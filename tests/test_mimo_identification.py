@@ -7,11 +7,11 @@ parameters and its non-minimum-phase zero, and the bad inputs of several channel
 import numpy as np
 import pytest
 from scipy.stats import binom, chi2
+from tests.test_mimo_models import random_system
 
 import idmpc
 from idmpc.errors import DimensionError, InputError
 from idmpc.identification.data import IOData
-from tests.test_mimo_models import random_system
 
 ALPHA = 0.95
 
@@ -137,7 +137,6 @@ def test_subspace_agrees_with_an_independent_n4sid():
     pd = pytest.importorskip("pandas")
     nfoursid = pytest.importorskip("nfoursid.nfoursid")
     true = random_system(seed=2)
-    s_true, _ = idmpc.canonical_form(true)
     rng = np.random.default_rng(3)
     N = 2000
     u, e = rng.standard_normal((N, 2)), 0.5 * rng.standard_normal((N, 2))

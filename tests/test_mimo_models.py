@@ -79,7 +79,7 @@ def test_transmission_zeros_equal_python_control():
 
 def test_canonical_form_keeps_g_and_h_and_round_trips():
     m = random_system(n=5, seed=3)
-    s, T = canonical_form(m)
+    s, _ = canonical_form(m)
     assert s.indices == generic_indices(5, 2) == (3, 2) and s.n_params == 5 * 2 + 5 * 2 + 5 * 2
     w = np.linspace(0.05, 3.0, 7)
     for a, b in zip(m.freqresp(w), s.matrices().freqresp(w), strict=True):

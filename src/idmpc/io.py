@@ -97,11 +97,13 @@ def write_signal(path, values, *, name: str = "u", Ts: float | None = None,
                  metadata: dict | None = None) -> Path:
     """Write a signal to ``path``; the format follows the suffix. Same input, same bytes.
 
-    ``.csv``: a header line ``t,<name>`` (t in seconds if ``Ts`` is given, else
-    samples) and one row per sample (17 significant digits: reading it back is exact).
-    ``.npy``: the raw array. ``.mat`` (MATLAB v5) and ``.npz``: variable ``<name>``
-    (a column vector in .mat), ``Ts`` [s] (1 when not given) and each number of
-    ``metadata`` (period, peak amplitude, power, … for lab equipment) as a variable.
+    ``values`` is (N,) for one channel or (N, m) for m. ``.csv``: a header line
+    ``t,<name>`` (``t,u1,u2,…`` for several channels; t in seconds if ``Ts`` is given,
+    else samples) and one row per sample (17 significant digits: reading it back is
+    exact). ``.npy``: the raw array. ``.mat`` (MATLAB v5) and ``.npz``: variable ``<name>``
+    (one column per channel), ``Ts`` [s] (1 when not given) and each number of
+    ``metadata`` (period, peak amplitude, power, … for lab equipment) as a variable:
+    :func:`~idmpc.identification.data.load_data` reads every format back, channels included.
     """
     path = Path(path)
     values = np.asarray(values, dtype=float)
@@ -109,9 +111,11 @@ def write_signal(path, values, *, name: str = "u", Ts: float | None = None,
     extra = {k: (np.nan if v is None else v) for k, v in (metadata or {}).items()
              if v is None or isinstance(v, int | float | np.number)}
     if suffix == ".csv":
-        t = np.arange(values.size) * (Ts if Ts else 1.0)
-        lines = [f"{'t' if Ts else 'sample'},{name}"]
-        lines += [f"{ti:.10g},{vi:.17g}" for ti, vi in zip(t, values, strict=True)]
+        cols = values.reshape(values.shape[0], -1)
+        t = np.arange(cols.shape[0]) * (Ts if Ts else 1.0)
+        names = [name] if cols.shape[1] == 1 else [f"{name}{j + 1}" for j in range(cols.shape[1])]
+        lines = [",".join(["t" if Ts else "sample", *names])]
+        lines += [f"{ti:.10g}," + ",".join(f"{v:.17g}" for v in row) for ti, row in zip(t, cols, strict=True)]
         return atomic_write_text(path, "\n".join(lines) + "\n")
     if suffix == ".npy":
         import io as _io
@@ -122,7 +126,8 @@ def write_signal(path, values, *, name: str = "u", Ts: float | None = None,
     if suffix == ".npz":
         return atomic_write_bytes(path, _npz_bytes({name: values, "Ts": float(Ts or 1.0), **extra}))
     if suffix == ".mat":
-        return atomic_write_bytes(path, _mat_bytes({name: values.reshape(-1, 1), "Ts": float(Ts or 1.0),
+        return atomic_write_bytes(path, _mat_bytes({name: values.reshape(values.shape[0], -1),
+                                                    "Ts": float(Ts or 1.0),
                                                     **extra}))
     raise InputError(f"--out must end in {', '.join(SIGNAL_SUFFIXES)}, got {path.name!r}", field="--out")
 

@@ -168,6 +168,11 @@ def _register_signal(sub) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed (reproducible output)")
     p.add_argument("--period", type=int, default=None, help="period of a multisine [default N]")
     p.add_argument("--Ts", type=float, default=None, help="sampling period [s] for the time column")
+    p.add_argument("--channels", type=int, default=1,
+                   help="inputs to excite at once: columns u1 … um that do not mask each other [1]")
+    p.add_argument("--combine", default=None, choices=("independent", "shifted", "hadamard", "zippered"),
+                   help="how the channels differ: white/rbs independent seeds; prbs shifted (default) or "
+                   "hadamard; multisine zippered lines")
     p.add_argument("--from", dest="design_file", default=None,
                    help="for KIND 'design': a design JSON (idmpc design's result.json)")
     p.add_argument("--out", "-o", required=True, help="output file: .csv, .npy, .npz or .mat")

@@ -17,6 +17,7 @@ from idmpc.errors import InputError
 from idmpc.io import SIGNAL_SUFFIXES, to_jsonable, write_signal
 from idmpc.scenario.resources import check_memory
 from idmpc.signals import Signal
+from idmpc.signals.multichannel import COMBINATIONS, multichannel_signal
 
 
 def make_signal(args):
@@ -129,10 +130,59 @@ def _generated(args):
                              period=P)
 
 
+def _multichannel(args) -> int:
+    """``--channels m``: m columns u1 … um from :func:`multichannel_signal`."""
+    if args.kind == "design":
+        raise InputError("--channels applies to white, rbs, prbs and multisine (a design has one input)",
+                         field="--channels")
+    if args.length is None:
+        raise InputError(f"KIND {args.kind!r} needs --length N (the number of samples)", field="--length")
+    _check_common(args)
+    if args.length < 1:
+        raise InputError(f"--length must be ≥ 1, got {args.length}", field="--length")
+    if not (math.isfinite(args.power) and args.power > 0):
+        raise InputError(f"--power must be > 0 and finite, got {args.power}", field="--power")
+    if args.combine is not None and args.combine not in COMBINATIONS[args.kind]:
+        raise InputError(f"--combine {args.combine} does not apply to {args.kind}; use "
+                         f"{' or '.join(COMBINATIONS[args.kind])}", field="--combine")
+    if args.kind == "white" and args.band is not None:
+        raise InputError("--band does not apply to white noise; use 'rbs' or 'multisine'", field="--band")
+    hold = 1
+    if args.kind == "prbs" and args.band is not None:
+        if args.band[0] != 0.0:
+            raise InputError("--band for prbs must start at 0 (use 'rbs' for a band-pass)", field="--band")
+        hold = max(1, round(1.0 / args.band[1]))
+    sig = multichannel_signal(args.kind, args.length, args.channels, power=args.power,
+                              combination=args.combine, hold=hold,
+                              band=tuple(args.band) if args.band is not None else (0.0, 1.0),
+                              period=args.period, seed=args.seed)
+    peak = float(np.max(np.abs(sig.values)))
+    write_signal(args.out, sig.values, Ts=args.Ts, metadata={"period": sig.period, "amplitude": peak})
+    # periodic patterns are orthogonal over whole periods: judge them there
+    whole = len(sig) // sig.period if sig.period else None
+    U = sig.values[: whole * sig.period] if whole else sig.values
+    R = U.T @ U / U.shape[0]
+    off = float(np.max(np.abs(R - np.diag(np.diag(R)))))
+    print(json.dumps(to_jsonable({
+        "file": str(args.out), "kind": sig.kind, "channels": sig.channels, "combination": sig.combination,
+        "length": len(sig), "power": sig.powers.tolist(),
+        "sample_power": np.mean(sig.values**2, axis=0).tolist(), "amplitude": peak,
+        "largest_cross_correlation": off, "period": sig.period, "whole_periods": whole,
+        "Ts": args.Ts, "seed": args.seed,
+        **sig.info})))
+    return 0
+
+
 def run(args) -> int:
     if not str(args.out).lower().endswith(SIGNAL_SUFFIXES):
         raise InputError(f"--out must end in {', '.join(SIGNAL_SUFFIXES)}, got {args.out!r}", field="--out")
     check_output_file(args.out)
+    if args.channels < 1:
+        raise InputError(f"--channels must be ≥ 1, got {args.channels}", field="--channels")
+    if args.channels > 1:
+        return _multichannel(args)
+    if args.combine is not None:
+        raise InputError("--combine applies with --channels 2 or more", field="--combine")
     sig = make_signal(args)
     peak = float(np.max(np.abs(sig.values)))
     meta = {"period": sig.period, "amplitude": peak, "power": sig.sample_power}

@@ -243,7 +243,7 @@ def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol:
     point of log det Λ. Returns (p, Λ, chol(Λ)⁻¹, iterations, last message)."""
     ny = segments[0][0].shape[1]
     size = n_total * ny
-    Li, lam_old, status, it = np.eye(ny), None, "", 0
+    Li, lam_old, logdet_old, status, it = np.eye(ny), None, np.inf, "", 0
     for it in range(1, max_outer + 1):  # noqa: B007 (the count is reported)
         def fun(p, Li=Li):
             r, _ = _residuals(structure, *split(p), segments, Li, False)
