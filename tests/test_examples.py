@@ -73,3 +73,18 @@ def test_documentation_links_stay_in_the_repository():
     outside = [str(p.relative_to(root)) for p in (root / "src").rglob("*.py")
                if re.search(r"THEORY\.md|PLANTS\.md|\.\./shared", p.read_text())]
     assert not outside, outside
+
+
+def test_quadtank_example_finds_the_order_and_the_right_half_plane_zero(tmp_path):
+    out = subprocess.run([sys.executable, str(EXAMPLES / "quadtank_identification.py"), str(tmp_path)],
+                         capture_output=True, text=True, timeout=3600, check=True).stdout
+    assert "subspace order 4" in out
+    true_zero = float(re.search(r"true non-minimum-phase zero \|z\| = ([0-9.]+)", out).group(1))
+    assert true_zero > 1
+    for label in ("black box", "grey box"):
+        line = next(ln for ln in out.splitlines() if ln.startswith(label))
+        fits = [float(f) for f in re.findall(r"([0-9.]+) %", line)]
+        zeros = [float(z) for z in line.split("|zeros|")[1].split(",")]
+        assert min(fits) > 90, line
+        assert abs(max(zeros) - true_zero) < 0.01, line       # outside the unit circle, where it is
+    assert (tmp_path / "estimation.csv").exists() and (tmp_path / "validation.csv").exists()

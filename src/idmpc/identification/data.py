@@ -233,6 +233,31 @@ class IOData:
         offsets = tuple(float(v) if v.ndim == 0 else tuple(float(x) for x in v) for v in levels)
         return dataclasses.replace(self, u=u, y=y, offsets=offsets)
 
+    def remove_levels(self, u, y) -> IOData:
+        """Subtract known operating levels (the rig at rest before the experiment) and keep
+        them in ``offsets``.
+
+        Prefer this to :meth:`detrend` when the operating point is known: a record's mean is
+        not the operating point when the plant is slow or the input's mean is not its rest
+        value, and the difference is a constant no linear model can fit.
+
+        Parameters
+        ----------
+        u : float or array_like, shape (nu,)
+            Input levels.
+        y : float or array_like, shape (ny,)
+            Output levels.
+
+        Returns
+        -------
+        IOData
+        """
+        where = f"{self.source}: " if self.source else ""
+        levels = _offsets((u, y), self.nu, self.ny, where)
+        du = np.asarray(levels[0], dtype=float)
+        dy = np.asarray(levels[1], dtype=float)
+        return dataclasses.replace(self, u=self.u - du, y=self.y - dy, offsets=levels)
+
     def merge(self, *others: IOData) -> IOData:
         """This record followed by ``others`` as separate experiments (same Ts and names)."""
         parts = [self, *others]
