@@ -27,6 +27,7 @@ nav:
           - mpcx-linear: scenarios/mpcx-linear.md
           - mpcx-nonlinear: scenarios/mpcx-nonlinear.md
       - From design to a real experiment: experiment.md
+  - Several inputs and outputs: mimo.md
   - Fast MPC:
       - Guide: mpc.md
       - The benchmark plants: plants.md
