@@ -120,6 +120,13 @@ def pick_channels(columns: dict, wanted, what: str, where: str, default_names):
                  f"{default_names[0]}2, …)")
         raise InputError(f"{where}no variable {shown} for the {role}; the file has {avail}. Pass "
                          f"{what}=NAME (or a list of names) with some of them", field=what)
+    role = {"u": "input", "y": "output"}.get(what, what)
+    for key in keys:
+        if _is_time(key) and np.size(columns[key]) > 1:
+            # a clock is not a signal: as a channel it is a ramp every model would "explain"
+            raise InputError(f"{where}column {key!r} is the record's time (by its name or unit) and "
+                             f"cannot be an {role}; name the {role} columns (if it really is a signal, "
+                             "rename it)", field=what)
     names, values, units = [], [], []
     for key in keys:
         name, unit = split_unit(key)
