@@ -241,3 +241,29 @@ def test_multivariable_bad_inputs_are_named():
 def test_binomial_bound_is_what_it_says():
     # the bound used above is the 3-SE normal approximation, at most 0.3 % one-sided
     assert binom.cdf(np.floor(coverage_bounds(200) * 200), 200, ALPHA) < 0.01
+
+
+def test_input_delays_are_read_from_a_long_fir_and_applied_by_shifting():
+    """A 2 × 2 plant whose inputs act after 3 and 7 samples: the delays are found per pair,
+    and once the inputs are shifted a delay-free order-4 model predicts as well as the truth."""
+    from idmpc.identification.delays import estimate_delays, shift_inputs
+
+    true = random_system(seed=2)
+    rng = np.random.default_rng(4)
+    N, delays = 3000, np.array([3, 7])
+    u = rng.standard_normal((N, 2))
+    late = np.zeros_like(u)
+    for j, dj in enumerate(delays):
+        late[dj:, j] = u[: N - dj, j]
+    y = true.simulate(late, 0.3 * rng.standard_normal((N, 2)))
+    d = IOData(u, y)
+    # the plant's own first Markov parameter C B is not zero: the first lag after the delay
+    # (one sample of the sampled dynamics) is where each pair responds
+    found = estimate_delays(d, max_delay=12)
+    np.testing.assert_array_equal(found, np.tile(delays + 1, (2, 1)))
+    shifted = shift_inputs(d, found.min(axis=0) - 1)
+    sub = idmpc.n4sid(shifted, order=4)
+    assert sub.suggested_order == 4
+    np.testing.assert_allclose(np.diag(sub.model.noise_covariance), 0.09, rtol=0.15)
+    with pytest.raises(DimensionError, match="delays must be 2 whole numbers"):
+        shift_inputs(d, [1.5, 2])

@@ -163,3 +163,25 @@ def test_bad_multivariable_models_are_named():
         m.simulate(np.ones((10, 3)))
     with pytest.raises(DimensionError, match="x0 must be 4"):
         m.simulate(np.ones((10, 2)), x0=[1.0, 2.0])
+
+
+def _richardson(fn, theta, h=2e-6):
+    """Central differences extrapolated (error O(h⁴)): the canonical form's low-frequency
+    response is steep, where plain central differences carry 1e-5 of truncation error."""
+    return (4 * _fd(fn, theta, h / 2) - _fd(fn, theta, h)) / 3
+
+
+def test_frequency_sensitivities_equal_finite_differences():
+    from idmpc.models.innovations import frequency_sensitivities
+
+    w = np.array([0.05, 0.4, 2.0])
+    s, _ = canonical_form(random_system(seed=6))
+    gb = idmpc.quadtank_greybox("minimum-phase", noise=True)
+    gb = gb.with_theta(np.concatenate([gb.theta[:4], 0.02 * RNG.standard_normal(8)]))
+    for structure in (s, gb):
+        dG, dH = frequency_sensitivities(structure, w)
+        theta = structure.theta.copy()
+        fdG = _richardson(lambda th, st=structure: st.with_theta(th).matrices().freqresp(w)[0], theta)
+        fdH = _richardson(lambda th, st=structure: st.with_theta(th).matrices().freqresp(w)[1], theta)
+        np.testing.assert_allclose(dG, fdG, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(dH, fdH, rtol=1e-5, atol=1e-7)

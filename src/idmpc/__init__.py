@@ -24,7 +24,9 @@ Several inputs and outputs (MIMO identification)
     :func:`quadruple_tank` (the quadruple-tank process); :func:`n4sid` (subspace, order from
     singular values, x₀), :func:`pem_ss` (prediction error, log det Λ, exact gradients,
     cov θ̂) → :class:`SSEstimate`, :func:`arx_mimo` (least squares) → :class:`ARXEstimate`,
-    :func:`validate_mimo` (fits and residual tests per output).
+    :func:`validate_mimo` (fits and residual tests per output), :func:`estimate_delays` and
+    :func:`shift_inputs` (input delays), :func:`frequency_sensitivities` (∂G/∂θ, ∂H/∂θ),
+    :func:`multichannel_signal` (excitation for several inputs).
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -139,6 +141,10 @@ _EXPORTS = {
     'arx_mimo': 'idmpc.identification.arx_mimo',
     'ARXEstimate': 'idmpc.identification.arx_mimo',
     'validate_mimo': 'idmpc.identification.validate_mimo',
+    'estimate_delays': 'idmpc.identification.delays',
+    'shift_inputs': 'idmpc.identification.delays',
+    'frequency_sensitivities': 'idmpc.models.innovations',
+    'multichannel_signal': 'idmpc.signals.multichannel',
     'MIMOValidation': 'idmpc.identification.validate_mimo',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',

@@ -21,7 +21,7 @@ from idmpc.errors import DimensionError, InputError, UnsupportedError
 from idmpc.models.state_filter import predictor_sensitivities, state_filter
 from idmpc.models.statespace import resolvent
 
-__all__ = ["InnovationsModel", "innovations_from_control"]
+__all__ = ["InnovationsModel", "frequency_sensitivities", "innovations_from_control"]
 
 
 def _mat(value, name: str, shape: tuple[int, int]) -> np.ndarray:
@@ -310,3 +310,35 @@ def innovations_from_control(system, Ts: float | None = None, K=None) -> Innovat
     if period is not None and Ts is not None and abs(period - Ts) > 1e-9 * Ts:
         raise InputError(f"the system says dt = {period:g} s but Ts = {Ts:g} s was given", field="Ts")
     return InnovationsModel(A, B, C, D, K=K, Ts=float(period if period is not None else Ts))
+
+
+def frequency_sensitivities(structure, omega) -> tuple[np.ndarray, np.ndarray]:
+    """∂G/∂θ and ∂H/∂θ at e^{iω} of a multivariable structure, exactly.
+
+    With R = (zI − A)⁻¹: ∂G = ∂C R B + C R ∂A R B + C R ∂B + ∂D and
+    ∂H = ∂C R K + C R ∂A R K + C R ∂K (H = I + C R K).
+
+    Parameters
+    ----------
+    structure : CanonicalStateSpace or MIMOGreyBox
+        Anything with ``matrices()`` and ``derivatives()``.
+    omega : array_like, shape (n_omega,)
+        Frequencies [rad/sample].
+
+    Returns
+    -------
+    dG : ndarray, shape (n_omega, ny, nu, d)
+    dH : ndarray, shape (n_omega, ny, ny, d)
+        Zero for output-error structures.
+    """
+    m = structure.matrices()
+    z = np.exp(1j * np.asarray(omega, dtype=float).reshape(-1))
+    R = resolvent(m.A, z)
+    K = m.K if m.K is not None else np.zeros((m.order, m.ny))
+    RB, RK, CR = R @ m.B, R @ K, m.C @ R
+    dG, dH = [], []
+    for dA, dB, dC, dD, dK in structure.derivatives():
+        dK = np.zeros_like(K) if dK is None else dK
+        dG.append(dC @ RB + CR @ dA @ RB + CR @ dB + dD)
+        dH.append(dC @ RK + CR @ dA @ RK + CR @ dK)
+    return np.stack(dG, axis=-1), np.stack(dH, axis=-1)
