@@ -26,7 +26,8 @@ Several inputs and outputs (MIMO identification)
     cov θ̂) → :class:`SSEstimate`, :func:`arx_mimo` (least squares) → :class:`ARXEstimate`,
     :func:`validate_mimo` (fits and residual tests per output), :func:`estimate_delays` and
     :func:`shift_inputs` (input delays), :func:`frequency_sensitivities` (∂G/∂θ, ∂H/∂θ),
-    :func:`multichannel_signal` (excitation for several inputs).
+    :func:`multichannel_signal` (excitation for several inputs); :func:`mimo_information_basis`
+    and :func:`line_information` (the information of a matrix input spectrum, affine in it).
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -145,6 +146,9 @@ _EXPORTS = {
     'shift_inputs': 'idmpc.identification.delays',
     'frequency_sensitivities': 'idmpc.models.innovations',
     'multichannel_signal': 'idmpc.signals.multichannel',
+    'mimo_information_basis': 'idmpc.identification.mimo_information',
+    'line_information': 'idmpc.identification.mimo_information',
+    'MIMOInformationBasis': 'idmpc.identification.mimo_information',
     'MIMOValidation': 'idmpc.identification.validate_mimo',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',
