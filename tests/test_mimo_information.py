@@ -5,11 +5,11 @@ errors) for a moving-average input and for the noise's share."""
 
 import numpy as np
 import pytest
+from tests.test_mimo_models import random_system
 
 import idmpc
 from idmpc.identification.mimo_information import line_information, mimo_information_basis
 from idmpc.models.state_filter import predictor_sensitivities
-from tests.test_mimo_models import random_system
 
 LAM = np.array([[0.09, 0.03], [0.03, 0.16]])
 

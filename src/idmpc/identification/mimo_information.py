@@ -141,7 +141,8 @@ def mimo_information_basis(structure, order: int, *, grid: int = 1024,
     return MIMOInformationBasis(0.5 * (noise + noise.T), coef)
 
 
-def line_information(structure, frequencies, powers, *, grid: int = 1024, noise_covariance=None) -> np.ndarray:
+def line_information(structure, frequencies, powers, *, grid: int = 1024,
+                     noise_covariance=None) -> np.ndarray:
     """Ī for a multisine with matrix line powers (and the noise's share).
 
     Parameters
