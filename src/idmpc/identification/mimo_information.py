@@ -27,11 +27,29 @@ from idmpc import _checks
 from idmpc.errors import DimensionError, InputError
 from idmpc.models.innovations import frequency_sensitivities
 
-__all__ = ["MIMOInformationBasis", "line_information", "mimo_information_basis"]
+__all__ = ["MIMOInformationBasis", "line_information", "mimo_information_basis", "whitened"]
 
 
-def _whitened(structure, omega):
-    """W (n_ω, ny, nu, d) = L⁻¹ H⁻¹ ∂G and V (n_ω, ny, ny, d) = L⁻¹ H⁻¹ ∂H L."""
+def whitened(structure, omega, noise_covariance=None):
+    """The whitened sensitivities the information is built from.
+
+    Parameters
+    ----------
+    structure : CanonicalStateSpace or MIMOGreyBox
+    omega : array_like, shape (n_ω,)
+        Frequencies [rad/sample].
+    noise_covariance : array_like, shape (ny, ny), optional
+        Λ, when the structure's model carries none.
+
+    Returns
+    -------
+    W : ndarray, shape (n_ω, ny, nu, d)
+        L⁻¹ H⁻¹ ∂G (Λ = L Lᵀ).
+    V : ndarray, shape (n_ω, ny, ny, d)
+        L⁻¹ H⁻¹ ∂H L.
+    """
+    if noise_covariance is not None:
+        structure = _WithNoise(structure, np.asarray(noise_covariance, dtype=float))
     m = structure.matrices()
     lam = m.noise_covariance if getattr(m, "noise_covariance", None) is not None else None
     if lam is None:
@@ -123,10 +141,8 @@ def mimo_information_basis(structure, order: int, *, grid: int = 1024,
     """
     M = _checks.integer(order, "order", minimum=0)
     n = _checks.integer(grid, "grid", minimum=4 * (M + 1))
-    if noise_covariance is not None:
-        structure = _WithNoise(structure, np.asarray(noise_covariance, dtype=float))
     omega = 2 * np.pi * np.arange(n) / n
-    W, V = _whitened(structure, omega)
+    W, V = whitened(structure, omega, noise_covariance)
     # G_ij(ω) = W_jᴴ W_i (nu × nu); the entry (R_k)_ab pairs with [G_ij]_ba e^{−ikω}
     G = np.einsum("wyaj,wybi->wbaij", W.conj(), W)            # [w, b, a, i, j] = (W_jᴴ W_i)_ab … transposed
     # Fourier coefficients c_k = (1/n) Σ_ω e^{−ikω} G(ω) for k = −M … M
@@ -168,10 +184,8 @@ def line_information(structure, frequencies, powers, *, grid: int = 1024,
         raise DimensionError(f"powers must have shape ({w.size}, nu, nu), got {P.shape}", field="powers")
     if np.any((w <= 0) | (w >= np.pi)):
         raise InputError("line frequencies must lie in (0, π) rad/sample", field="frequencies")
-    if noise_covariance is not None:
-        structure = _WithNoise(structure, np.asarray(noise_covariance, dtype=float))
-    W, _ = _whitened(structure, w)
+    W, _ = whitened(structure, w, noise_covariance)
     # a real line at ±ω_k: P_k at +ω_k and its conjugate at −ω_k, tr[W P Wᴴ] summed
     info = np.einsum("kyai,kab,kybj->ij", W, P, W.conj()).real
-    base = mimo_information_basis(structure, 0, grid=grid)
+    base = mimo_information_basis(structure, 0, grid=grid, noise_covariance=noise_covariance)
     return base.noise + 0.5 * (info + info.T)

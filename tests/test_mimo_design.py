@@ -1,0 +1,93 @@
+"""The least-power multisine for several inputs against independent truth: on two decoupled
+channels it is the sum of the SISO designs of idmpc's own single-input engine (a separate
+code path: polynomial of grey-box information, its Multisine family and its application
+ellipsoid), its information meets the requirement, and a coupled plant uses the inputs'
+cross-spectrum."""
+
+from functools import partial
+
+import numpy as np
+import pytest
+
+import idmpc
+from idmpc.design import ApplicationEllipsoid, Experiment, Multisine, design_input
+from idmpc.design.mimo_multisine import design_mimo_multisine
+from idmpc.identification.confidence import chi2_quantile
+from idmpc.models.mimo_greybox import MIMOGreyBox
+
+TS, N, GAMMA = 0.1, 500, 50.0
+LAM = (0.01, 0.04)
+
+
+def _two_tanks(theta):
+    a1, b1, a2, b2 = theta
+    zero = 0 * a1
+    A = np.array([[-a1, zero], [zero, -a2]])
+    B = np.array([[b1, zero], [zero, b2]])
+    return A, B, np.eye(2) + zero, np.zeros((2, 2)) + zero
+
+
+def _one_tank(theta):
+    a, b = theta
+    return np.array([[-a]]), np.array([[b]]), np.array([[1.0 + 0 * a]]), np.array([[0.0 * a]])
+
+
+def test_decoupled_channels_cost_the_sum_of_their_siso_designs():
+    theta = np.array([1.0, 2.0, 0.5, 1.5])
+    mimo = MIMOGreyBox(_two_tanks, theta, ("a1", "b1", "a2", "b2"), TS)
+    H1 = np.array([[2.0, 0.5], [0.5, 1.0]])
+    H2 = np.array([[1.0, -0.3], [-0.3, 3.0]])
+    family = Multisine.grid(40, include_dc=False)
+    lines = family.frequencies[family.frequencies < np.pi - 1e-9]
+    family = Multisine(lines, period=40)
+    siso_power = []
+    R_blocks = []
+    for c, (H, lam) in enumerate(((H1, LAM[0]), (H2, LAM[1]))):
+        model = idmpc.GreyBoxModel(_one_tank, theta[2 * c:2 * c + 2], ("a", "b"), TS)
+        need = ApplicationEllipsoid(H, GAMMA)
+        res = design_input(model, Experiment(N, lam), family, [need], white_reference=False)
+        siso_power.append(res.input_power)
+        # the SISO requirement Ī ⪰ γ λ q H / (2N) is N Ī_mimo ⪰ γ q H / 2 per channel
+        q, _ = chi2_quantile(need.alpha, need.dof, H)
+        R_blocks.append(GAMMA * q * H / 2)
+    R = np.block([[R_blocks[0], np.zeros((2, 2))], [np.zeros((2, 2)), R_blocks[1]]])
+    d = design_mimo_multisine(mimo, N, lines, R, noise_covariance=np.diag(LAM))
+    assert d.total_power == pytest.approx(sum(siso_power), rel=1e-5)
+    np.testing.assert_allclose(d.channel_powers, siso_power, rtol=1e-4)
+    assert d.margin >= -1e-6
+    # decoupled: no cross-spectrum is worth paying for
+    assert np.abs(d.powers[:, 0, 1]).max() <= 1e-6 * np.abs(d.powers).max()
+
+
+def test_a_coupled_plant_uses_the_cross_spectrum_and_meets_its_requirement():
+    gb = idmpc.quadtank_greybox("non-minimum-phase")
+    lam = 0.0004 * np.eye(2)
+    lines = 2 * np.pi * np.arange(1, 60) / 240
+    # information wanted along γ₁ + γ₂ (which decides the side of the zero): the two pumps'
+    # cross-spectrum reaches that direction, uncorrelated inputs only by brute power
+    v = np.array([1.0, 1.0, 0.0, 0.0]) / np.sqrt(2)
+    R = 2000.0 * np.outer(v, v) + np.eye(4)
+    d = design_mimo_multisine(gb, 2000, lines, R, noise_covariance=lam)
+    assert d.margin >= -1e-6
+    np.testing.assert_allclose(np.linalg.eigvalsh(d.information - R).min(), 0, atol=1e-6 * np.abs(R).max())
+    # every line matrix is PSD, and the information is what its lines give
+    assert min(np.linalg.eigvalsh(P).min() for P in d.powers) >= -1e-12
+    # restricting the inputs to be uncorrelated (diagonal line matrices) cannot be cheaper
+    from idmpc.identification.mimo_information import line_information
+
+    diag = design_mimo_multisine(gb, 2000, lines, R, cross_spectrum=False, noise_covariance=lam)
+    assert d.total_power <= diag.total_power * (1 + 1e-6)
+    assert np.abs(diag.powers[:, 0, 1]).max() <= 1e-9 * np.abs(diag.powers).max()
+    # and here the correlation is used and pays: 1.55 times less power (measured)
+    assert np.abs(d.powers[:, 0, 1]).max() > 0.1 * np.abs(d.powers).max()
+    assert diag.total_power > 1.3 * d.total_power
+    info = 2000 * line_information(gb, lines, d.powers, noise_covariance=lam)
+    np.testing.assert_allclose(info, d.information, rtol=1e-9)
+
+
+def test_impossible_per_channel_powers_are_reported():
+    gb = idmpc.quadtank_greybox("minimum-phase")
+    lines = 2 * np.pi * np.arange(1, 20) / 80
+    with pytest.raises(idmpc.SolverError, match="infeasible"):
+        design_mimo_multisine(gb, 2000, lines, 1e6 * np.eye(4), channel_power=[1e-6, 1e-6],
+                              noise_covariance=0.0004 * np.eye(2))
