@@ -4,7 +4,6 @@ code path: polynomial of grey-box information, its Multisine family and its appl
 ellipsoid), its information meets the requirement, and a coupled plant uses the inputs'
 cross-spectrum."""
 
-from functools import partial
 
 import numpy as np
 import pytest
