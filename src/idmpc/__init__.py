@@ -27,7 +27,8 @@ Several inputs and outputs (MIMO identification)
     :func:`validate_mimo` (fits and residual tests per output), :func:`estimate_delays` and
     :func:`shift_inputs` (input delays), :func:`frequency_sensitivities` (∂G/∂θ, ∂H/∂θ),
     :func:`multichannel_signal` (excitation for several inputs); :func:`mimo_information_basis`
-    and :func:`line_information` (the information of a matrix input spectrum, affine in it).
+    and :func:`line_information` (the information of a matrix input spectrum, affine in it);
+    :func:`design_mimo_multisine` (the least-power multisine with one PSD matrix per line).
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -149,6 +150,8 @@ _EXPORTS = {
     'mimo_information_basis': 'idmpc.identification.mimo_information',
     'line_information': 'idmpc.identification.mimo_information',
     'MIMOInformationBasis': 'idmpc.identification.mimo_information',
+    'design_mimo_multisine': 'idmpc.design.mimo_multisine',
+    'MIMOMultisineDesign': 'idmpc.design.mimo_multisine',
     'MIMOValidation': 'idmpc.identification.validate_mimo',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',

@@ -105,38 +105,18 @@ def design_mimo_multisine(structure, N: int, frequencies, requirement, *, channe
     if w.size == 0 or np.any((w <= 0) | (w >= np.pi)):
         raise InputError("frequencies must be lines in (0, π) rad/sample", field="frequencies")
     W, _ = whitened(structure, w, noise_covariance)
-    L, _, nu, d = W.shape
+    _, _, nu, d = W.shape
     R = _checks.matrix(requirement, "requirement", shape=(d, d))
     R = 0.5 * (R + R.T)
     noise = mimo_information_basis(structure, 0, noise_covariance=noise_covariance).noise
     # Ī_ij = noise_ij + Σ_k Σ_ab (P_k)_ab T_k[ab, ij],  T_k[ab, ij] = (W_jᴴ W_i)_ba at ω_k
-    T = np.einsum("kyaj,kybi->kbaij", W.conj(), W)            # [k, a, b, i, j]
-    # Scaling, so that the solver sees numbers near 1: D normalizes θ by the information a
-    # flat unit-power input gives, and s is the input power that roughly meets R with it.
-    flat = N * np.einsum("kaaij->ij", T).real / L
-    D = 1.0 / np.sqrt(np.maximum(np.diag(flat + N * noise), 1e-300))
-    Rs = R * np.outer(D, D)
-    gain = np.linalg.eigvalsh(flat * np.outer(D, D))[-1]
-    s = max(np.linalg.eigvalsh(Rs)[-1], 1e-300) / max(gain, 1e-300)
-    P = [cp.Variable((nu, nu), hermitian=True) for _ in range(L)]     # P_k = s P̃_k
-    terms = []
-    for k in range(L):
-        Tk = (T[k] * np.outer(D, D)).reshape(nu * nu, d * d, order="C")    # rows a·nu + b
-        vecP = cp.reshape(P[k], (nu * nu,), order="C")
-        terms.append(cp.real(vecP @ Tk))
-    info = N * ((noise * np.outer(D, D)).reshape(-1) + s * cp.sum(cp.vstack(terms), axis=0))
-    M = cp.reshape(info, (d, d), order="C")
-    cons = [0.5 * (M + M.T) >> Rs] + [Pk >> 0 for Pk in P]
-    if not cross_spectrum:
-        off = ~np.eye(nu, dtype=bool)
-        cons += [Pk[off] == 0 for Pk in P] if nu > 1 else []
-    channels = cp.sum(cp.vstack([cp.real(cp.diag(Pk)) for Pk in P]), axis=0)
+    P, channels, cons, scale = _problem(W, noise, N, R, cross_spectrum)
     if channel_power is not None:
         bound = np.asarray(channel_power, dtype=float).reshape(-1)
         if bound.shape != (nu,) or np.any(bound <= 0):
             raise DimensionError(f"channel_power must be {nu} positive bounds, got {channel_power!r}",
                                  field="channel_power")
-        cons.append(channels <= bound / s)
+        cons.append(channels <= bound / scale)
     prob = cp.Problem(cp.Minimize(cp.sum(channels)), cons)
     try:
         prob.solve(solver=solver)
@@ -148,12 +128,40 @@ def design_mimo_multisine(structure, N: int, frequencies, requirement, *, channe
                           + ("the per-channel powers cannot give the required information"
                              if prob.status.startswith("infeasible") else "see the solver's status"),
                           field="requirement")
-    powers = s * np.array([0.5 * (Pk.value + Pk.value.conj().T) for Pk in P])
+    powers = scale * np.array([0.5 * (Pk.value + Pk.value.conj().T) for Pk in P])
     powers = _psd(powers)
     achieved = N * line_information(structure, w, powers, noise_covariance=noise_covariance)
     return MIMOMultisineDesign(w, powers, float(np.trace(powers.sum(axis=0)).real),
                                powers.sum(axis=0).diagonal().real.copy(), achieved, R,
                                _margin(achieved, R), status)
+
+
+def _problem(W, noise, N: int, R, cross_spectrum: bool):
+    """The scaled SDP's variables P̃_k, channel powers, constraints and the power scale s
+    (P_k = s P̃_k).
+
+    Ī_ij = noise_ij + Σ_k Σ_ab (P_k)_ab T_k[ab, ij] with T_k[ab, ij] = (W_jᴴ W_i)_ba at ω_k.
+    So that the solver sees numbers near 1, D normalizes θ by the information a flat
+    unit-power input gives, and s is the input power that roughly meets R with it.
+    """
+    L, _, nu, d = W.shape
+    T = np.einsum("kyaj,kybi->kbaij", W.conj(), W)            # [k, a, b, i, j]
+    flat = N * np.einsum("kaaij->ij", T).real / L
+    D = 1.0 / np.sqrt(np.maximum(np.diag(flat + N * noise), 1e-300))
+    DD = np.outer(D, D)
+    Rs = R * DD
+    s = max(np.linalg.eigvalsh(Rs)[-1], 1e-300) / max(np.linalg.eigvalsh(flat * DD)[-1], 1e-300)
+    P = [cp.Variable((nu, nu), hermitian=True) for _ in range(L)]
+    terms = [cp.real(cp.reshape(P[k], (nu * nu,), order="C") @ (T[k] * DD).reshape(nu * nu, d * d))
+             for k in range(L)]                                   # rows a·nu + b
+    M = cp.reshape(N * ((noise * DD).reshape(-1) + s * cp.sum(cp.vstack(terms), axis=0)), (d, d),
+                   order="C")
+    cons = [0.5 * (M + M.T) >> Rs] + [Pk >> 0 for Pk in P]
+    if not cross_spectrum and nu > 1:
+        off = ~np.eye(nu, dtype=bool)
+        cons += [Pk[off] == 0 for Pk in P]
+    channels = cp.sum(cp.vstack([cp.real(cp.diag(Pk)) for Pk in P]), axis=0)
+    return P, channels, cons, s
 
 
 def _psd(powers: np.ndarray) -> np.ndarray:
