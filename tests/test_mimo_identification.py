@@ -267,3 +267,34 @@ def test_input_delays_are_read_from_a_long_fir_and_applied_by_shifting():
     np.testing.assert_allclose(np.diag(sub.model.noise_covariance), 0.09, rtol=0.15)
     with pytest.raises(DimensionError, match="delays must be 2 whole numbers"):
         shift_inputs(d, [1.5, 2])
+
+
+def _probe_data():
+    rng = np.random.default_rng(0)
+    return IOData(rng.standard_normal((300, 2)), rng.standard_normal((300, 2)))
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda d: idmpc.pem_ss("ss", d), "pem_ss takes a multivariable structure"),
+    (lambda d: idmpc.canonical_form(np.eye(2)), "canonical_form takes an InnovationsModel"),
+    (lambda d: idmpc.pem_ss(idmpc.quadtank_greybox(), d), "sampled at Ts = 2 s, the data at 1 s"),
+    (lambda d: idmpc.n4sid(d, order=40), "order 40 needs horizon"),
+    (lambda d: idmpc.n4sid([d.U, d.Y]), "n4sid takes an IOData"),
+    (lambda d: idmpc.arx_mimo(d, 1, 1.5, 1), "nb must hold whole numbers"),
+    (lambda d: idmpc.validate_mimo(idmpc.quadtank_greybox().matrices(), IOData(d.U, d.Y[:, 0])),
+     "channel counts must match"),
+    (lambda d: idmpc.line_information(idmpc.quadtank_greybox(), [0.1], np.eye(2)[None]), "noise covariance"),
+    (lambda d: idmpc.line_information(idmpc.quadtank_greybox(), [4.0], np.eye(2)[None],
+                                      noise_covariance=np.eye(2)), "in \\(0, π\\)"),
+    (lambda d: idmpc.design_mimo_multisine(idmpc.quadtank_greybox(), 100, [0.1, 0.2], -np.eye(4),
+                                           noise_covariance=np.eye(2)), "positive semidefinite"),
+    (lambda d: idmpc.design_mimo_multisine(idmpc.quadtank_greybox(), 100, [0.1, 0.2], np.eye(4),
+                                           noise_covariance=-np.eye(2)), "positive semidefinite"),
+    (lambda d: idmpc.MIMOGreyBox(lambda th: 1 / 0, [1.0], ("a",), 1.0), "ZeroDivisionError"),
+    (lambda d: d.remove_levels([1, 2, 3], 0), "u level needs 2 values"),
+    (lambda d: IOData(d.U, d.Y, input_name=("a", "a")), "names a channel twice"),
+    (lambda d: idmpc.InnovationsModel.from_dict({"A": 1}), "not an innovations model"),
+])
+def test_careless_calls_of_the_multivariable_api_are_named(call, message):
+    with pytest.raises(idmpc.IdmpcError, match=message):
+        call(_probe_data())

@@ -108,6 +108,11 @@ def design_mimo_multisine(structure, N: int, frequencies, requirement, *, channe
     _, _, nu, d = W.shape
     R = _checks.matrix(requirement, "requirement", shape=(d, d))
     R = 0.5 * (R + R.T)
+    low = np.linalg.eigvalsh(R)[0]
+    if low < -1e-12 * max(np.abs(R).max(), 1e-300) or not np.abs(R).max() > 0:
+        raise InputError(f"requirement R must be positive semidefinite and not zero (its smallest "
+                         f"eigenvalue is {low:.3g}): it is information the experiment must give",
+                         field="requirement")
     noise = mimo_information_basis(structure, 0, noise_covariance=noise_covariance).noise
     # Ī_ij = noise_ij + Σ_k Σ_ab (P_k)_ab T_k[ab, ij],  T_k[ab, ij] = (W_jᴴ W_i)_ba at ω_k
     P, channels, cons, scale = _problem(W, noise, N, R, cross_spectrum)

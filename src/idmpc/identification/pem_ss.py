@@ -24,7 +24,7 @@ from scipy.optimize import least_squares
 from scipy.stats import chi2
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, InputError, NumericalError
+from idmpc.errors import DimensionError, InputError, InputTypeError, NumericalError
 from idmpc.identification.data import IOData
 from idmpc.models.state_filter import predictor_sensitivities
 
@@ -131,6 +131,10 @@ def _names(structure) -> tuple[str, ...]:
 
 
 def _segments(structure, data: IOData):
+    if not all(hasattr(structure, a) for a in ("matrices", "derivatives", "with_theta", "theta")):
+        raise InputTypeError(f"pem_ss takes a multivariable structure (CanonicalStateSpace from "
+                             f"canonical_form, MIMOGreyBox), got {type(structure).__name__}",
+                             field="structure")
     if not isinstance(data, IOData):
         raise InputError(f"pem_ss takes an IOData record, got {type(data).__name__}", field="data")
     model = structure.matrices()

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, InputError
+from idmpc.errors import DimensionError, InputError, InputTypeError
 from idmpc.models.innovations import InnovationsModel
 
 __all__ = ["CanonicalStateSpace", "canonical_form", "generic_indices"]
@@ -216,6 +216,9 @@ def canonical_form(model: InnovationsModel, indices=None, *, noise: bool | None 
         When the rows {c_i A^k, k < ν_i} are not independent (the indices do not fit
         this system): the message gives the conditioning.
     """
+    if not isinstance(model, InnovationsModel):
+        raise InputTypeError(f"canonical_form takes an InnovationsModel (n4sid(...).model, "
+                             f"innovations_from_control(sys)), got {type(model).__name__}", field="model")
     n, ny = model.order, model.ny
     idx = generic_indices(n, ny) if indices is None else tuple(int(v) for v in indices)
     if sum(idx) != n or len(idx) != ny:
