@@ -56,3 +56,39 @@ def test_asymmetric_rate_bounds_from_toml():
     assert s.du_bounds[0][0] == -0.5 and s.du_bounds[1][0] == 2.0
     sc = load_mpc_scenario("pendulum-balance", overrides={"mpc.du_bounds": [[-0.5], [2.0]]})
     assert nmpc_settings(sc, plant).du_bounds[1][0] == 2.0
+
+
+def test_solver_settings_reach_the_engine_from_toml():
+    """mpc.max_iter, mpc.osqp, mpc.trust_region and mpc.jit are scenario fields. The pendulum
+    held upright with |Δu| ≤ 0.4 needs more OSQP iterations than the default 4000 at its
+    first QP: the TOML cap decides whether that step is solved."""
+    import idmpc
+
+    statuses = {}
+    for cap in (4000, 40000):
+        sc = load_mpc_scenario("pendulum-balance", overrides={
+            "mpc.du_bounds": [0.4], "mpc.engine": "osqp", "mpc.max_iter": cap,
+            "mpc.osqp": {"adaptive_rho": True}, "mpc.trust_region": 0.5, "mpc.jit": False})
+        plant = get_plant(sc.plant.name)
+        s = nmpc_settings(sc, plant)
+        assert (s.max_iter, s.trust_region, s.jit) == (cap, 0.5, False)
+        assert s.osqp == {"check_termination": 5, "adaptive_rho": True}
+        ctrl = idmpc.make_controller(plant, s, engine="osqp")
+        x0 = np.asarray(sc.task.x0, float)
+        statuses[cap] = str(ctrl.step(ctrl.initial_state(x0), x0)[2].status)
+    assert statuses == {4000: "max_iterations", 40000: "solved"}
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"mpc.osqp": {"rhoo": 0.1}}, "mpc.osqp.rhoo: is not an OSQP setting; did you mean 'rho'"),
+    ({"mpc.osqp": {"max_iter": 10}}, "set max_iter instead"),
+    ({"mpc.osqp": {"rho": "big"}}, "must be a finite number"),
+    ({"mpc.max_iter": 0}, "max_iter"),
+    ({"mpc.jit": "yes"}, "mpc.jit"),
+])
+def test_bad_solver_settings_in_toml_are_named(override, message):
+    from idmpc.scenario.base import ScenarioError
+
+    with pytest.raises((ScenarioError, InputError), match=message):
+        sc = load_mpc_scenario("pendulum-balance", overrides=override)
+        nmpc_settings(sc, get_plant(sc.plant.name))

@@ -6,6 +6,7 @@ wrapping). The problem they define is :func:`idmpc.nmpc.problem.mpc_problem`.
 
 from __future__ import annotations
 
+import difflib
 import numbers
 from dataclasses import dataclass, field
 
@@ -159,6 +160,7 @@ class NMPCSettings:
             object.__setattr__(self, name, _checks.integer(getattr(self, name), name, minimum=1))
         if self.du_bounds is not None:
             object.__setattr__(self, "du_bounds", _rate_bounds(self.du_bounds))
+        object.__setattr__(self, "osqp", _solver_options(self.osqp, self.jit))
         for name in ("state_weight", "input_weight", "target", "rate_weight", "output_weight"):
             raw = getattr(self, name)
             if raw is None:
@@ -253,6 +255,42 @@ class NMPCSettings:
         if self.discretization not in ("rk4", "zoh"):
             raise InputError(f"discretization must be 'rk4' or 'zoh', got {self.discretization!r}",
                              field="discretization")
+
+
+# set by idmpc from other fields (eps, max_iter) or fixed by the engine (polishing)
+_OSQP_OWN = {"eps_abs": "eps", "eps_rel": "eps", "max_iter": "max_iter", "polish": None, "polishing": None}
+
+
+def _osqp_names() -> set[str] | None:
+    """OSQP's setting names, from OSQP itself (None when it cannot say)."""
+    try:
+        from osqp import ext_builtin  # optional at import: OSQP is the fallback engine
+    except ImportError:  # pragma: no cover
+        return None
+    return {n for n in dir(ext_builtin.OSQPSettings()) if not n.startswith("_")}
+
+
+def _solver_options(osqp, jit) -> dict:
+    """The further OSQP settings, checked by name and type (and ``jit`` a boolean)."""
+    if not isinstance(jit, bool):
+        raise InputTypeError(f"jit must be true or false, got {jit!r}", field="jit")
+    if not isinstance(osqp, dict):
+        raise InputTypeError(f"osqp must be a table of OSQP settings, got {type(osqp).__name__}",
+                             field="osqp")
+    known = _osqp_names()
+    for key, value in osqp.items():
+        if key in _OSQP_OWN:
+            own = _OSQP_OWN[key]
+            raise InputError(f"osqp.{key} is set by idmpc" + (f": set {own} instead" if own else
+                             " (the engine never polishes: its plans are warm starts)"), field=f"osqp.{key}")
+        if known is not None and key not in known:
+            near = difflib.get_close_matches(key, known, n=1)
+            raise InputError(f"osqp.{key} is not an OSQP setting" + (f"; did you mean {near[0]!r}?" if near
+                             else f"; OSQP has {', '.join(sorted(known))}"), field=f"osqp.{key}")
+        if not isinstance(value, bool | int | float) or (isinstance(value, float) and not np.isfinite(value)):
+            raise InputError(f"osqp.{key} must be a finite number or true/false, got {value!r}",
+                             field=f"osqp.{key}")
+    return dict(osqp)
 
 
 def _rate_bounds(raw) -> tuple:

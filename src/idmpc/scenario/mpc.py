@@ -122,6 +122,10 @@ class MPCSpec:
     lti_tolerance: float = 0.05          # LTI variant: re-linearize a sample whose plan strays this far
     iterations: int = 1
     eps: float = 1e-5
+    trust_region: float = 1.0           # SQP (iterations > 1): the scaled step's ∞-norm bound
+    max_iter: int = 4000                # OSQP iterations per QP (tight rate bounds may need more)
+    jit: bool = True                    # compile the linearization to C (CasADi JIT)
+    osqp: dict | None = None            # further OSQP settings, e.g. {rho = 0.1, scaling = 20}
     engine: str = "auto"                # "auto" (compiled kernel when it can), "kernel" or "osqp"
 
     def unused_fields(self) -> set[str]:
@@ -462,7 +466,8 @@ def nmpc_settings(sc: MPCScenario, plant, method: str = "slmpc"):
             output_bounds=output_bounds(m, plant),
             discretization=m.discretization, substeps=m.substeps,
             linearization="lti" if method == "slmpc-lti" else m.linearization, lti_tolerance=m.lti_tolerance,
-            iterations=m.iterations, eps=m.eps)
+            iterations=m.iterations, eps=m.eps, trust_region=m.trust_region, max_iter=m.max_iter,
+            jit=m.jit, **({} if m.osqp is None else {"osqp": {"check_termination": 5, **m.osqp}}))
     except ScenarioError:
         raise
     except (TypeError, ValueError) as exc:
