@@ -577,6 +577,9 @@ def _interrupt_after(args, cwd, marker, sig=signal.SIGINT, timeout=HANG):
     return p.returncode, out, err
 
 
+# 31 s: a slow study; in CI the interrupted validation is held by test_pipeline's
+# test_killed_validation_resumes_to_the_uninterrupted_result (SIGINT and SIGKILL)
+@pytest.mark.slow
 def test_sigint_during_validation_keeps_chunks_and_resumes(tmp_path):
     from idmpc.io import read_records
 

@@ -72,6 +72,9 @@ def test_pipeline_static_gain_oracle_end_to_end():
     assert rank.validation.fraction_app_ok >= 0.95 - 3 * rank.validation.stderr["fraction_app_ok"]
 
 
+# 29 s: a slow study; in CI the same property is held by test_dask (the Hessian batch and the
+# validation identical serial, joblib and Dask)
+@pytest.mark.slow
 def test_results_do_not_depend_on_jobs():
     s = parse_scenario(FAST)
     one = design_experiment(s, jobs=1)
