@@ -90,3 +90,50 @@ def test_impossible_per_channel_powers_are_reported():
     with pytest.raises(idmpc.SolverError, match="infeasible"):
         design_mimo_multisine(gb, 2000, lines, 1e6 * np.eye(4), channel_power=[1e-6, 1e-6],
                               noise_covariance=0.0004 * np.eye(2))
+
+
+def test_ma_design_on_decoupled_channels_is_the_sum_of_siso_designs():
+    """The matrix trace parametrization against the SISO engine's MovingAverage family (its
+    own trace parametrization and information code), channel by channel."""
+    from idmpc.design import MovingAverage
+    from idmpc.design.mimo_ma import design_mimo_ma
+
+    theta = np.array([1.0, 2.0, 0.5, 1.5])
+    mimo = MIMOGreyBox(_two_tanks, theta, ("a1", "b1", "a2", "b2"), TS)
+    H1 = np.array([[2.0, 0.5], [0.5, 1.0]])
+    H2 = np.array([[1.0, -0.3], [-0.3, 3.0]])
+    M = 4
+    siso, blocks = [], []
+    for c, (H, lam) in enumerate(((H1, LAM[0]), (H2, LAM[1]))):
+        model = idmpc.GreyBoxModel(_one_tank, theta[2 * c:2 * c + 2], ("a", "b"), TS)
+        need = ApplicationEllipsoid(H, GAMMA)
+        res = design_input(model, Experiment(N, lam), MovingAverage(M + 1), [need], white_reference=False)
+        siso.append(res.input_power)
+        q, _ = chi2_quantile(need.alpha, need.dof, H)
+        blocks.append(GAMMA * q * H / 2)
+    R = np.block([[blocks[0], np.zeros((2, 2))], [np.zeros((2, 2)), blocks[1]]])
+    d = design_mimo_ma(mimo, N, M, R, noise_covariance=np.diag(LAM))
+    assert d.total_power == pytest.approx(sum(siso), rel=1e-4)
+    np.testing.assert_allclose(np.diag(d.correlations[0]), siso, rtol=1e-3)
+    assert d.margin >= -1e-6
+    # exact positivity: Φu(ω) ⪰ 0 on a dense grid, and the Gram certificate is PSD
+    phi = d.spectrum(np.linspace(0, np.pi, 2001))
+    assert min(np.linalg.eigvalsh(p).min() for p in phi) >= -1e-12 * d.total_power
+    assert np.linalg.eigvalsh(d.gram).min() >= -1e-12 * np.abs(d.gram).max()
+
+
+def test_realized_ma_signal_has_the_designed_correlations():
+    from idmpc.design.mimo_ma import design_mimo_ma, realize_mimo_ma
+
+    gb = idmpc.quadtank_greybox("non-minimum-phase")
+    v = np.array([1.0, 1.0, 0.0, 0.0]) / np.sqrt(2)
+    d = design_mimo_ma(gb, 2000, 6, 2000.0 * np.outer(v, v) + np.eye(4), noise_covariance=0.0004 * np.eye(2))
+    assert d.margin >= -1e-6
+    n = 200_000
+    u = realize_mimo_ma(d, n, seed=3)
+    np.testing.assert_array_equal(u, realize_mimo_ma(d, n, seed=3))
+    scale = np.trace(d.correlations[0])
+    for k in range(d.order + 1):
+        sample = u[k:].T @ u[: n - k] / n
+        # sample correlations of a Gaussian MA process: standard error ≲ √((2M + 1)/n) × power
+        assert np.abs(sample - d.correlations[k]).max() <= 4 * np.sqrt((2 * d.order + 1) / n) * scale, k

@@ -28,7 +28,9 @@ Several inputs and outputs (MIMO identification)
     :func:`shift_inputs` (input delays), :func:`frequency_sensitivities` (∂G/∂θ, ∂H/∂θ),
     :func:`multichannel_signal` (excitation for several inputs); :func:`mimo_information_basis`
     and :func:`line_information` (the information of a matrix input spectrum, affine in it);
-    :func:`design_mimo_multisine` (the least-power multisine with one PSD matrix per line).
+    :func:`design_mimo_multisine` (the least-power multisine with one PSD matrix per line),
+    :func:`design_mimo_ma` and :func:`realize_mimo_ma` (a moving-average matrix spectrum,
+    exactly nonnegative, and a signal with it).
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -152,6 +154,9 @@ _EXPORTS = {
     'MIMOInformationBasis': 'idmpc.identification.mimo_information',
     'design_mimo_multisine': 'idmpc.design.mimo_multisine',
     'MIMOMultisineDesign': 'idmpc.design.mimo_multisine',
+    'design_mimo_ma': 'idmpc.design.mimo_ma',
+    'realize_mimo_ma': 'idmpc.design.mimo_ma',
+    'MIMOMADesign': 'idmpc.design.mimo_ma',
     'MIMOValidation': 'idmpc.identification.validate_mimo',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',
