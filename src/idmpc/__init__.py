@@ -30,7 +30,8 @@ Several inputs and outputs (MIMO identification)
     and :func:`line_information` (the information of a matrix input spectrum, affine in it);
     :func:`design_mimo_multisine` (the least-power multisine with one PSD matrix per line),
     :func:`design_mimo_ma` and :func:`realize_mimo_ma` (a moving-average matrix spectrum,
-    exactly nonnegative, and a signal with it).
+    exactly nonnegative, and a signal with it); :class:`MIMOMPC` (offset-free MPC of an
+    innovations model), :func:`simulate_mimo_loop`, :class:`MIMOApplicationCost` (its V_app).
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -157,6 +158,9 @@ _EXPORTS = {
     'design_mimo_ma': 'idmpc.design.mimo_ma',
     'realize_mimo_ma': 'idmpc.design.mimo_ma',
     'MIMOMADesign': 'idmpc.design.mimo_ma',
+    'MIMOMPC': 'idmpc.control.mimo_mpc',
+    'simulate_mimo_loop': 'idmpc.sim.mimo_loop',
+    'MIMOApplicationCost': 'idmpc.application.mimo_cost',
     'MIMOValidation': 'idmpc.identification.validate_mimo',
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',
