@@ -20,7 +20,8 @@ import cvxpy as cp
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, InputError, SolverError
+from idmpc.design.mimo_multisine import check_requirement, requirement_margin
+from idmpc.errors import DimensionError, SolverError
 from idmpc.identification.mimo_information import mimo_information_basis
 from idmpc.status import Status, from_cvxpy
 
@@ -113,10 +114,7 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     basis = mimo_information_basis(structure, M, grid=grid, noise_covariance=noise_covariance)
     C, noise = basis.coefficients, basis.noise
     nu, d = C.shape[1], C.shape[3]
-    R = _checks.matrix(requirement, "requirement", shape=(d, d))
-    R = 0.5 * (R + R.T)
-    if np.linalg.eigvalsh(R)[0] < -1e-12 * max(np.abs(R).max(), 1e-300) or not np.abs(R).max() > 0:
-        raise InputError("requirement must be positive semidefinite and not zero", field="requirement")
+    R = check_requirement(requirement, d)
     # scaling as in the multisine design: θ by a flat unit-power input's information, power by s
     flat = N * np.einsum("aaij->ij", C[0])
     D = 1.0 / np.sqrt(np.maximum(np.diag(flat + N * noise), 1e-300))
@@ -147,14 +145,8 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     corr = np.array([sum(gram[i * nu:(i + 1) * nu, (i + k) * nu:(i + k + 1) * nu] for i in range(M + 1 - k))
                      for k in range(M + 1)])
     achieved = N * basis.information(corr)
-    return MIMOMADesign(corr, gram, float(np.trace(corr[0])), achieved, R, _margin(achieved, R), status)
-
-
-def _margin(info: np.ndarray, R: np.ndarray) -> float:
-    vals, vecs = np.linalg.eigh(R)
-    keep = vals > 1e-12 * max(vals.max(), 1e-300)
-    S = vecs[:, keep] / np.sqrt(vals[keep])
-    return float(np.linalg.eigvalsh(S.T @ info @ S)[0] - 1.0)
+    return MIMOMADesign(corr, gram, float(np.trace(corr[0])), achieved, R, requirement_margin(achieved, R),
+                        status)
 
 
 def realize_mimo_ma(design: MIMOMADesign, n: int, *, seed=None) -> np.ndarray:

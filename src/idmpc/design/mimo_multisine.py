@@ -24,7 +24,7 @@ from idmpc.errors import DimensionError, InputError, SolverError
 from idmpc.identification.mimo_information import line_information, mimo_information_basis, whitened
 from idmpc.status import Status, from_cvxpy
 
-__all__ = ["MIMOMultisineDesign", "design_mimo_multisine"]
+__all__ = ["MIMOMultisineDesign", "check_requirement", "design_mimo_multisine", "requirement_margin"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,13 +106,7 @@ def design_mimo_multisine(structure, N: int, frequencies, requirement, *, channe
         raise InputError("frequencies must be lines in (0, π) rad/sample", field="frequencies")
     W, _ = whitened(structure, w, noise_covariance)
     _, _, nu, d = W.shape
-    R = _checks.matrix(requirement, "requirement", shape=(d, d))
-    R = 0.5 * (R + R.T)
-    low = np.linalg.eigvalsh(R)[0]
-    if low < -1e-12 * max(np.abs(R).max(), 1e-300) or not np.abs(R).max() > 0:
-        raise InputError(f"requirement R must be positive semidefinite and not zero (its smallest "
-                         f"eigenvalue is {low:.3g}): it is information the experiment must give",
-                         field="requirement")
+    R = check_requirement(requirement, d)
     noise = mimo_information_basis(structure, 0, noise_covariance=noise_covariance).noise
     # Ī_ij = noise_ij + Σ_k Σ_ab (P_k)_ab T_k[ab, ij],  T_k[ab, ij] = (W_jᴴ W_i)_ba at ω_k
     P, channels, cons, scale = _problem(W, noise, N, R, cross_spectrum)
@@ -138,7 +132,7 @@ def design_mimo_multisine(structure, N: int, frequencies, requirement, *, channe
     achieved = N * line_information(structure, w, powers, noise_covariance=noise_covariance)
     return MIMOMultisineDesign(w, powers, float(np.trace(powers.sum(axis=0)).real),
                                powers.sum(axis=0).diagonal().real.copy(), achieved, R,
-                               _margin(achieved, R), status)
+                               requirement_margin(achieved, R), status)
 
 
 def _problem(W, noise, N: int, R, cross_spectrum: bool):
@@ -178,7 +172,41 @@ def _psd(powers: np.ndarray) -> np.ndarray:
     return out
 
 
-def _margin(info: np.ndarray, R: np.ndarray) -> float:
+def check_requirement(requirement, d: int) -> np.ndarray:
+    """The requirement R as a symmetric PSD d × d matrix, or an error naming it.
+
+    Parameters
+    ----------
+    requirement : array_like, shape (d, d)
+    d : int
+        Number of parameters.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+    """
+    R = _checks.matrix(requirement, "requirement", shape=(d, d))
+    R = 0.5 * (R + R.T)
+    low = np.linalg.eigvalsh(R)[0]
+    if low < -1e-12 * max(np.abs(R).max(), 1e-300) or not np.abs(R).max() > 0:
+        raise InputError(f"requirement R must be positive semidefinite and not zero (its smallest "
+                         f"eigenvalue is {low:.3g}): it is information the experiment must give",
+                         field="requirement")
+    return R
+
+
+def requirement_margin(info: np.ndarray, R: np.ndarray) -> float:
+    """How far the information exceeds the requirement: λ_min(R^{-1/2} I R^{-1/2}) − 1 on R's
+    range (≥ 0 when N Ī ⪰ R).
+
+    Parameters
+    ----------
+    info, R : ndarray, shape (d, d)
+
+    Returns
+    -------
+    float
+    """
     vals, vecs = np.linalg.eigh(R)
     keep = vals > 1e-12 * max(vals.max(), 1e-300)
     S = vecs[:, keep] / np.sqrt(vals[keep])
