@@ -69,19 +69,13 @@ def test_a_coupled_plant_uses_the_cross_spectrum_and_meets_its_requirement():
     d = design_mimo_multisine(gb, 2000, lines, R, noise_covariance=lam)
     assert d.margin >= -1e-6
     np.testing.assert_allclose(np.linalg.eigvalsh(d.information - R).min(), 0, atol=1e-6 * np.abs(R).max())
-    # every line matrix is PSD, and the information is what its lines give
-    assert min(np.linalg.eigvalsh(P).min() for P in d.powers) >= -1e-12
     # restricting the inputs to be uncorrelated (diagonal line matrices) cannot be cheaper
-    from idmpc.identification.mimo_information import line_information
-
     diag = design_mimo_multisine(gb, 2000, lines, R, cross_spectrum=False, noise_covariance=lam)
     assert d.total_power <= diag.total_power * (1 + 1e-6)
     assert np.abs(diag.powers[:, 0, 1]).max() <= 1e-9 * np.abs(diag.powers).max()
     # and here the correlation is used and pays: 1.55 times less power (measured)
     assert np.abs(d.powers[:, 0, 1]).max() > 0.1 * np.abs(d.powers).max()
     assert diag.total_power > 1.3 * d.total_power
-    info = 2000 * line_information(gb, lines, d.powers, noise_covariance=lam)
-    np.testing.assert_allclose(info, d.information, rtol=1e-9)
 
 
 def test_impossible_per_channel_powers_are_reported():

@@ -298,3 +298,10 @@ def _probe_data():
 def test_careless_calls_of_the_multivariable_api_are_named(call, message):
     with pytest.raises(idmpc.IdmpcError, match=message):
         call(_probe_data())
+
+
+def test_an_optimizer_stopped_by_its_cap_is_not_called_converged():
+    gb = idmpc.quadtank_greybox()
+    d = tank_record(gb, np.random.default_rng(5), N=500)
+    assert not idmpc.pem_ss(gb.with_theta(gb.theta * 0.7), d, max_nfev=2).converged
+    assert idmpc.pem_ss(gb, d).converged

@@ -91,7 +91,8 @@ def _run_mimo(args, data, validation, t0) -> int:
     for n in result.notes:
         print(f"  note: {n}")
     print(f"wrote {out}/" + ", ".join(p.name for p in written))
-    return 0
+    # an optimizer that stopped short is a numerical failure: the files are written, exit 3
+    return 0 if getattr(result.estimate, "converged", True) else 3
 
 
 def _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance) -> int:

@@ -24,12 +24,20 @@ def make_signal(args):
     """The signal ``args`` ask for (a :class:`~idmpc.signals.Signal`)."""
     if args.kind == "design":
         return _design_signal(args)
+    _check_request(args)
+    return _generated(args)
+
+
+def _check_request(args) -> None:
+    """The checks every generated signal (one channel or several) passes first."""
     if args.length is None:
         raise InputError(f"KIND {args.kind!r} needs --length N (the number of samples)", field="--length")
     _check_common(args)
     if args.length < 1:
         raise InputError(f"--length must be ≥ 1, got {args.length}", field="--length")
-    check_memory(args.length * 8 * 6, f"a signal of --length {args.length}", "--length",
+    channels = getattr(args, "channels", 1)       # identify's --power signals have one channel
+    check_memory(args.length * channels * 8 * 6, f"a signal of --length {args.length}"
+                 + (f" × {channels} channels" if channels > 1 else ""), "--length",
                  getattr(args, "max_memory", None))
     if not (math.isfinite(args.power) and args.power > 0):
         raise InputError(f"--power must be > 0 and finite, got {args.power}", field="--power")
@@ -45,7 +53,15 @@ def make_signal(args):
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= 1):
             raise InputError(f"--band must be LO HI with 0 ≤ LO < HI ≤ 1 (fractions of Nyquist), got "
                              f"{lo} {hi}", field="--band")
-    return _generated(args)
+        if args.kind == "white":
+            raise InputError("--band does not apply to white noise; use 'rbs' or 'multisine'", field="--band")
+        if args.kind == "prbs" and lo != 0.0:
+            raise InputError("--band for prbs must start at 0 (use 'rbs' for a band-pass)", field="--band")
+
+
+def _prbs_hold(args) -> int:
+    """Samples per PRBS bit: a band [0, HI] holds each bit about 1/HI samples."""
+    return 1 if args.band is None else max(1, round(1.0 / args.band[1]))
 
 
 def _check_common(args) -> None:
@@ -107,16 +123,9 @@ def _generated(args):
     band = tuple(args.band) if args.band is not None else (0.0, 1.0)
     amp = float(np.sqrt(args.power))
     if args.kind == "white":
-        if args.band is not None:
-            raise InputError("--band does not apply to white noise; use 'rbs' or 'multisine'")
         return signals.white_noise(args.length, args.power, seed=args.seed)
     if args.kind == "prbs":
-        if args.band is not None:
-            if band[0] != 0.0:
-                raise InputError("--band for prbs must start at 0 (use 'rbs' for a band-pass)")
-            hold = max(1, round(1.0 / band[1]))
-            return signals.prbs(args.length, amplitude=amp, hold=hold, seed=args.seed)
-        return signals.prbs(args.length, amplitude=amp, seed=args.seed)
+        return signals.prbs(args.length, amplitude=amp, hold=_prbs_hold(args), seed=args.seed)
     if args.kind == "rbs":
         return signals.random_binary(args.length, band=band, amplitude=amp, seed=args.seed)
     # multisine: flat spectrum over the band's DFT lines of one period
@@ -135,25 +144,12 @@ def _multichannel(args) -> int:
     if args.kind == "design":
         raise InputError("--channels applies to white, rbs, prbs and multisine (a design has one input)",
                          field="--channels")
-    if args.length is None:
-        raise InputError(f"KIND {args.kind!r} needs --length N (the number of samples)", field="--length")
-    _check_common(args)
-    if args.length < 1:
-        raise InputError(f"--length must be ≥ 1, got {args.length}", field="--length")
-    if not (math.isfinite(args.power) and args.power > 0):
-        raise InputError(f"--power must be > 0 and finite, got {args.power}", field="--power")
+    _check_request(args)
     if args.combine is not None and args.combine not in COMBINATIONS[args.kind]:
         raise InputError(f"--combine {args.combine} does not apply to {args.kind}; use "
                          f"{' or '.join(COMBINATIONS[args.kind])}", field="--combine")
-    if args.kind == "white" and args.band is not None:
-        raise InputError("--band does not apply to white noise; use 'rbs' or 'multisine'", field="--band")
-    hold = 1
-    if args.kind == "prbs" and args.band is not None:
-        if args.band[0] != 0.0:
-            raise InputError("--band for prbs must start at 0 (use 'rbs' for a band-pass)", field="--band")
-        hold = max(1, round(1.0 / args.band[1]))
     sig = multichannel_signal(args.kind, args.length, args.channels, power=args.power,
-                              combination=args.combine, hold=hold,
+                              combination=args.combine, hold=_prbs_hold(args),
                               band=tuple(args.band) if args.band is not None else (0.0, 1.0),
                               period=args.period, seed=args.seed)
     peak = float(np.max(np.abs(sig.values)))

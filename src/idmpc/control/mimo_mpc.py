@@ -111,6 +111,6 @@ class MIMOMPC:
         free = self._Fx @ state.x + self._Fu @ state.u + np.tile(d_hat, self.horizon)
         du = self._gain @ (r - free)
         u = state.u + du
-        eps = y - m.C @ state.x - m.D @ state.u
-        x_next = m.A @ state.x + m.B @ u + self._K @ eps     # the predictor, driven by the applied u
+        # the predictor, driven by the applied u; its innovation is the disturbance estimate
+        x_next = m.A @ state.x + m.B @ u + self._K @ d_hat
         return u, MIMOMPCState(x_next, u)

@@ -48,14 +48,17 @@ def whitened(structure, omega, noise_covariance=None):
     V : ndarray, shape (n_ω, ny, ny, d)
         L⁻¹ H⁻¹ ∂H L.
     """
-    if noise_covariance is not None:
-        structure = _WithNoise(structure, np.asarray(noise_covariance, dtype=float))
     m = structure.matrices()
-    lam = m.noise_covariance if getattr(m, "noise_covariance", None) is not None else None
-    if lam is None:
+    if noise_covariance is not None:
+        m = m.with_noise(m.K, noise_covariance)          # checked there: symmetric, PSD
+    if m.noise_covariance is None:
         raise InputError("the information needs the noise covariance Λ: give the model one "
                          "(model.with_noise(K, Λ)) or pass noise_covariance=", field="noise_covariance")
-    L = np.linalg.cholesky(lam)
+    try:
+        L = np.linalg.cholesky(m.noise_covariance)
+    except np.linalg.LinAlgError:
+        raise InputError("noise_covariance Λ must be positive definite: an output measured without noise "
+                         "would be known exactly", field="noise_covariance") from None
     Li = np.linalg.inv(L)
     _, H = m.freqresp(omega)
     dG, dH = frequency_sensitivities(structure, omega)
@@ -63,20 +66,6 @@ def whitened(structure, omega, noise_covariance=None):
     W = np.einsum("ab,wbc,wcud->wadu", Li, Hi, dG).transpose(0, 1, 3, 2)      # (n_ω, ny, nu, d)
     V = np.einsum("ab,wbc,wcud,ue->waed", Li, Hi, dH, L)                       # (n_ω, ny, ny, d)
     return W, V
-
-
-class _WithNoise:
-    """A structure whose matrices carry a given Λ."""
-
-    def __init__(self, structure, lam):
-        self._s, self._lam = structure, lam
-
-    def matrices(self):
-        m = self._s.matrices()
-        return m.with_noise(m.K, self._lam)
-
-    def derivatives(self):
-        return self._s.derivatives()
 
 
 @dataclass(frozen=True, eq=False)

@@ -58,6 +58,9 @@ class SSEstimate:
         Outer (Λ) iterations.
     status : str
         The optimizer's last message.
+    converged : bool
+        Λ settled within ``max_outer`` updates and the last least-squares solve met its
+        tolerances (not its evaluation cap): otherwise θ̂ and its covariance may be off.
     """
 
     structure: object
@@ -68,6 +71,7 @@ class SSEstimate:
     cost: float
     iterations: int
     status: str
+    converged: bool = True
 
     @property
     def theta(self) -> np.ndarray:
@@ -118,7 +122,7 @@ class SSEstimate:
                "theta": self.theta.tolist(), "std": self.std.tolist(),
                "covariance": self.covariance.tolist(), "noise_covariance": self.noise_covariance.tolist(),
                "x0": self.x0.tolist(), "n_samples": self.n_samples, "cost_logdet": self.cost,
-               "iterations": self.iterations, "status": self.status,
+               "iterations": self.iterations, "status": self.status, "converged": self.converged,
                "A": m.A.tolist(), "B": m.B.tolist(), "C": m.C.tolist(), "D": m.D.tolist(),
                "K": None if m.K is None else m.K.tolist(),
                "poles": [[float(p.real), float(p.imag)] for p in m.poles()]}
@@ -233,21 +237,22 @@ def pem_ss(structure, data: IOData, *, x0: str = "estimate", max_outer: int = 20
         raise NumericalError("the starting model's predictor is unstable (A − K C, or A for output error, "
                              "has a pole on or outside the unit circle); start from n4sid, whose gain is "
                              "stabilized", field="theta")
-    p, lam, Li, it, status = _alternate(structure, segments, split, p, n_total, max_outer, tol, max_nfev)
+    p, lam, Li, it, status, converged = _alternate(structure, segments, split, p, n_total, max_outer, tol,
+                                                   max_nfev)
     theta, xs = split(p)
     _, J = _residuals(structure, theta, xs, segments, Li, True)
     cov = _theta_covariance(J, d, _names(structure))
     est = structure.with_theta(theta)
     return SSEstimate(est, cov, lam, np.zeros((len(segments), n)) if xs is None else xs,
-                      n_total, float(np.linalg.slogdet(lam)[1]), it, str(status))
+                      n_total, float(np.linalg.slogdet(lam)[1]), it, str(status), converged)
 
 
 def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol: float, max_nfev: int):
     """Weighted least squares with Λ held, then Λ updated, until Λ settles: the stationary
-    point of log det Λ. Returns (p, Λ, chol(Λ)⁻¹, iterations, last message)."""
+    point of log det Λ. Returns (p, Λ, chol(Λ)⁻¹, iterations, last message, converged)."""
     ny = segments[0][0].shape[1]
     size = n_total * ny
-    Li, lam_old, logdet_old, status, it = np.eye(ny), None, np.inf, "", 0
+    Li, lam_old, logdet_old, status, it, settled, solved = np.eye(ny), None, np.inf, "", 0, False, False
     for it in range(1, max_outer + 1):  # noqa: B007 (the count is reported)
         def fun(p, Li=Li):
             r, _ = _residuals(structure, *split(p), segments, Li, False)
@@ -260,7 +265,7 @@ def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol:
 
         sol = least_squares(fun, p, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev,
                             ftol=1e-10, xtol=1e-10, gtol=1e-10)
-        p, status = sol.x, sol.message
+        p, status, solved = sol.x, sol.message, sol.status > 0     # 0: the evaluation cap
         E = sol.fun.reshape(-1, ny) @ np.linalg.inv(Li).T
         lam = E.T @ E / n_total
         lam = 0.5 * (lam + lam.T)
@@ -273,9 +278,10 @@ def _alternate(structure, segments, split, p, n_total: int, max_outer: int, tol:
         # sampling spread is about √(2 ny / N)), whichever comes first
         if lam_old is not None and (np.linalg.norm(lam - lam_old) <= tol * np.linalg.norm(lam)
                                     or abs(logdet - logdet_old) <= 1e-3 * np.sqrt(2 * ny / n_total)):
+            settled = True
             break
         lam_old, logdet_old = lam, logdet
-    return p, lam, Li, it, status
+    return p, lam, Li, it, status, settled and solved
 
 
 def _theta_covariance(J: np.ndarray, d: int, names) -> np.ndarray:

@@ -29,7 +29,7 @@ from idmpc.errors import DimensionError, InputError
 from idmpc.identification.data import IOData
 from idmpc.identification.validate import lagged, nrmse_fit, portmanteau
 from idmpc.models.innovations import InnovationsModel
-from idmpc.models.state_filter import predictor_sensitivities, state_filter
+from idmpc.models.state_filter import predictor_sensitivities, predictor_states
 
 __all__ = ["MIMOValidation", "fit_initial_state", "k_step_prediction", "validate_mimo"]
 
@@ -84,10 +84,8 @@ def k_step_prediction(model: InnovationsModel, Y, U, k: int, x0=None) -> np.ndar
         The first k − 1 samples are the predictions from x0 (no older data).
     """
     k = _checks.integer(k, "horizon", minimum=1)
-    K = model.K if model.K is not None else np.zeros((model.order, model.ny))
     A, B = model.A, model.B
-    x = state_filter(A - K @ model.C, U @ (B - K @ model.D).T + Y @ K.T, x0)   # x̂(t | t−1)
-    xs = x.copy()
+    xs = predictor_states(model, Y, U, x0)[0].copy()                           # x̂(t | t−1)
     for _ in range(k - 1):      # x̂(t | t−j−1) from x̂(t−1 | t−j−1)
         nxt = np.empty_like(xs)
         nxt[1:] = xs[:-1] @ A.T + U[:-1] @ B.T

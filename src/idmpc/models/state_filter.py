@@ -14,7 +14,7 @@ import numpy as np
 from scipy.linalg import schur
 from scipy.signal import lfilter
 
-__all__ = ["predictor_sensitivities", "state_filter"]
+__all__ = ["predictor_sensitivities", "predictor_states", "state_filter"]
 
 
 def state_filter(A, drive, x0=None) -> np.ndarray:
@@ -59,6 +59,30 @@ def state_filter(A, drive, x0=None) -> np.ndarray:
     return x.reshape(drive.shape)
 
 
+def predictor_states(model, y, u, x0=None):
+    """x̂(t | t−1) of the one-step predictor, and its matrices.
+
+    Parameters
+    ----------
+    model : InnovationsModel
+    y : ndarray, shape (N, ny)
+    u : ndarray, shape (N, nu)
+    x0 : ndarray, shape (n,), optional
+
+    Returns
+    -------
+    x : ndarray, shape (N, n)
+    K : ndarray, shape (n, ny)
+        The innovations gain (zeros for output error).
+    Abar : ndarray, shape (n, n)
+        A − K C, the predictor's dynamics.
+    """
+    K = model.K if model.K is not None else np.zeros((model.A.shape[0], model.C.shape[0]))
+    Abar = model.A - K @ model.C
+    x = state_filter(Abar, u @ (model.B - K @ model.D).T + y @ K.T, x0)
+    return x, K, Abar
+
+
 def predictor_sensitivities(model, derivatives, y, u, x0=None, dx0=None):
     """One-step predictions of an innovations model, and their derivatives.
 
@@ -83,11 +107,9 @@ def predictor_sensitivities(model, derivatives, y, u, x0=None, dx0=None):
     dyhat : ndarray, shape (N, ny, d + p)
         ∂ŷ/∂θ_i for the d model parameters, then the p initial-state columns.
     """
-    A, B, C, D = model.A, model.B, model.C, model.D
-    K = model.K if model.K is not None else np.zeros((A.shape[0], C.shape[0]))
-    Abar, Bbar = A - K @ C, B - K @ D
-    n = A.shape[0]
-    x = state_filter(Abar, u @ Bbar.T + y @ K.T, x0)
+    C, D = model.C, model.D
+    n = model.A.shape[0]
+    x, K, Abar = predictor_states(model, y, u, x0)
     yhat = x @ C.T + u @ D.T
     cols = []
     for dA, dB, dC, dD, dK in derivatives:

@@ -121,7 +121,7 @@ def _row(label: str, est, data: IOData, validation: IOData | None) -> dict:
     m = est.model
     lam = m.noise_covariance
     N = len(data)
-    d = int(np.size(getattr(est, "theta", None))) if hasattr(est, "theta") else _subspace_params(m)
+    d = int(est.theta.size) if hasattr(est, "theta") else _subspace_params(m)
     logdet = float(np.linalg.slogdet(lam)[1])
     row = {"structure": label, "order": m.order, "parameters": d, "logdet_lambda": logdet,
            "aic": N * logdet + 2 * d, "bic": N * logdet + d * np.log(N)}
@@ -131,7 +131,8 @@ def _row(label: str, est, data: IOData, validation: IOData | None) -> dict:
 
 
 def _subspace_params(m) -> int:
-    """The free parameters of an order-n innovations model (canonical-form count)."""
+    """The free parameters of an order-n innovations model: the canonical form's count
+    (:meth:`~idmpc.models.canonical.CanonicalStateSpace.n_params_for` for any indices)."""
     n, nu, ny = m.order, m.nu, m.ny
     return n * ny + n * nu + n * ny
 
@@ -210,6 +211,9 @@ def identify_mimo(data: IOData, spec: str, validation: IOData | None = None, *, 
 
 def _notes(est, sub, tests: MIMOValidation, level: float) -> list[str]:
     notes = []
+    if not getattr(est, "converged", True):
+        notes.append(f"the prediction-error optimizer did not converge ({est.status}; {est.iterations} "
+                     "Λ updates): the estimate and its covariance may be off")
     if sub is not None and sub.suggested_order != sub.order:
         notes.append(f"the singular values suggest order {sub.suggested_order}, order {sub.order} was used "
                      "(see singular_values.png)")
