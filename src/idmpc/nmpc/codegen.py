@@ -29,16 +29,19 @@ class UnsupportedOperation(UnsupportedError):
 
 
 def _ops():
+    # numba types neither float(bool) nor math.fmod: comparisons are written as conditional
+    # expressions, fmod as the exact % of magnitudes with the dividend's sign
     import casadi as ca
 
     bin_ = {ca.OP_ADD: "({a} + {b})", ca.OP_SUB: "({a} - {b})", ca.OP_MUL: "({a} * {b})",
             ca.OP_DIV: "({a} / {b})", ca.OP_POW: "({a} ** {b})", ca.OP_CONSTPOW: "({a} ** {b})",
             ca.OP_ATAN2: "math.atan2({a}, {b})", ca.OP_FMIN: "min({a}, {b})", ca.OP_FMAX: "max({a}, {b})",
             ca.OP_HYPOT: "math.hypot({a}, {b})", ca.OP_COPYSIGN: "math.copysign({a}, {b})",
-            ca.OP_FMOD: "math.fmod({a}, {b})", ca.OP_LT: "float({a} < {b})", ca.OP_LE: "float({a} <= {b})",
-            ca.OP_EQ: "float({a} == {b})", ca.OP_NE: "float({a} != {b})",
-            ca.OP_AND: "float(({a} != 0.0) and ({b} != 0.0))",
-            ca.OP_OR: "float(({a} != 0.0) or ({b} != 0.0))",
+            ca.OP_FMOD: "math.copysign(abs({a}) % abs({b}), {a})", ca.OP_LT: "(1.0 if {a} < {b} else 0.0)",
+            ca.OP_LE: "(1.0 if {a} <= {b} else 0.0)", ca.OP_EQ: "(1.0 if {a} == {b} else 0.0)",
+            ca.OP_NE: "(1.0 if {a} != {b} else 0.0)",
+            ca.OP_AND: "(1.0 if ({a} != 0.0 and {b} != 0.0) else 0.0)",
+            ca.OP_OR: "(1.0 if ({a} != 0.0 or {b} != 0.0) else 0.0)",
             ca.OP_IF_ELSE_ZERO: "({b} if {a} != 0.0 else 0.0)"}
     un = {ca.OP_ASSIGN: "{a}", ca.OP_NEG: "(-{a})", ca.OP_SQ: "({a} * {a})", ca.OP_TWICE: "(2.0 * {a})",
           ca.OP_INV: "(1.0 / {a})", ca.OP_SQRT: "math.sqrt({a})", ca.OP_SIN: "math.sin({a})",
@@ -48,7 +51,7 @@ def _ops():
           ca.OP_ACOSH: "math.acosh({a})", ca.OP_ATANH: "math.atanh({a})", ca.OP_EXP: "math.exp({a})",
           ca.OP_LOG: "math.log({a})", ca.OP_FABS: "abs({a})", ca.OP_FLOOR: "math.floor({a})",
           ca.OP_CEIL: "math.ceil({a})", ca.OP_ERF: "math.erf({a})", ca.OP_EXPM1: "math.expm1({a})",
-          ca.OP_LOG1P: "math.log1p({a})", ca.OP_NOT: "float({a} == 0.0)",
+          ca.OP_LOG1P: "math.log1p({a})", ca.OP_NOT: "(1.0 if {a} == 0.0 else 0.0)",
           ca.OP_SIGN: "(1.0 if {a} > 0.0 else (-1.0 if {a} < 0.0 else 0.0))"}
     names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
     return ca, bin_, un, names
