@@ -12,9 +12,11 @@ from idmpc.errors import InputError, Interrupted
 from idmpc.scenario import builtin_scenarios, load_scenario
 from idmpc.scenario.base import read_scenario
 from idmpc.scenario.overrides import parse_overrides
+from idmpc.scenario.mimo_design import MIMODesignScenario
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.resources import check_design_resources
 from idmpc.studies.design import design_experiment, write_outputs
+from idmpc.studies.mimo_design import design_mimo_experiment, write_mimo_outputs
 from idmpc.studies.plant_design import design_plant_experiment, write_plant_outputs
 
 _OBJECTIVES = {"input_power": "input power", "output_power": "output power",
@@ -59,6 +61,8 @@ def run(args) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     if isinstance(scenario, PlantDesignScenario):
         return _run_plant(args, scenario, overrides, runs, seed, t0)
+    if isinstance(scenario, MIMODesignScenario):
+        return _run_mimo(args, scenario, overrides, runs, seed, t0)
     check_design_resources(scenario, runs=runs, jobs=args.jobs, max_memory=args.max_memory)
     out = Path(args.out or f"results/{scenario.name}")
 
@@ -160,6 +164,56 @@ def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
                   f"{u[d.power_key]:.4g} "
                   f"(excitation {e.value:.4g} [{e.lower:.4g}, {e.upper:.4g}] per channel, {e.runs} runs per "
                   f"power; empirical ratio {u[d.power_key] / d.power:.3g})")
+    for note in result.notes:
+        print(f"  note: {note}")
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _run_mimo(args, scenario, overrides, runs, seed, t0) -> int:
+    """``idmpc design`` of a multivariable design scenario (several inputs, an MPC application)."""
+    out = Path(args.out or f"results/{scenario.name}")
+
+    def design(jobs):
+        return design_mimo_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
+                                      checkpoint_dir=out, resume=args.resume)
+
+    def write(result, jobs):
+        return write_mimo_outputs(result, out, figures=not args.no_figures,
+                                  provenance=provenance(overrides=overrides, seed=seed, runs=runs))
+
+    result = _run_in_folder(out, args, design, write)
+    data = result.to_dict()
+    d, white, sig = data["design"], data["white"], data["signal"]
+    print(f"{scenario.name}: MA({d['order']}) matrix spectrum, total input power {d['total_power']:.4g} "
+          f"(channels {d['channel_powers'][0]:.3g}, {d['channel_powers'][1]:.3g}; input correlation "
+          f"{d['input_correlation']:.2f}); independent white inputs of the same guarantee "
+          f"{white['total_power']:.4g} (ratio {white['ratio']:.3g})")
+    print(f"  realized signal: total power {sig['total_power']:.4g} (the least of {sig['candidates']} "
+          f"draws, scaled ×{sig['calibration_scale']:.3g} so that its own information meets the "
+          f"requirement; ratio to white {white['ratio_realized']:.3g})")
+    if data["diagonal_design"] is not None:
+        print(f"  uncorrelated inputs (diagonal spectrum) of the same guarantee: total power "
+              f"{data['diagonal_design']['total_power']:.4g}: the cross-spectrum saves a factor "
+              f"{data['cross_spectrum_saving']:.3g}")
+    v = data["validation"]
+    if v is not None:
+        se = v["stderr"]
+        line = (f"  validation, {v['runs']} runs: V_app(θ̂) ≤ 1/γ in {v['fraction_app_ok']:.3f} ± "
+                f"{se['fraction_app_ok']:.3f}; θ̂ ∈ E_app {v['fraction_in_app_ellipsoid']:.3f}, θ̂ ∈ E_SI "
+                f"{v['fraction_in_si_ellipsoid']:.3f} (α = {scenario.experiment.alpha})")
+        if v["white_fraction_app_ok"] is not None:
+            line += f"; white inputs of the same total power: {v['white_fraction_app_ok']:.3f}"
+        print(line)
+        if v["meets_alpha"] is False:
+            print("  warning: the design did not keep its α-promise in this Monte Carlo")
+    for kind, e in data["empirical_power"].items():
+        label = f"least independent {kind.upper() if kind == 'prbs' else kind} total power meeting α"
+        if e["value"] is None:
+            print(f"  {label}: none up to the largest power tried")
+        else:
+            print(f"  {label} in the Monte Carlo: {e['value']:.4g} [{e['lower']:.4g}, {e['upper']:.4g}] "
+                  f"({e['runs']} runs per power; empirical ratio {e['ratio']:.3g})")
     for note in result.notes:
         print(f"  note: {note}")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")

@@ -22,10 +22,10 @@ import numpy as np
 from idmpc import _checks
 from idmpc.design.mimo_multisine import check_requirement, requirement_margin
 from idmpc.errors import DimensionError, SolverError
-from idmpc.identification.mimo_information import mimo_information_basis
+from idmpc.identification.mimo_information import mimo_information_basis, sample_information
 from idmpc.status import Status, from_cvxpy
 
-__all__ = ["MIMOMADesign", "design_mimo_ma", "realize_mimo_ma"]
+__all__ = ["CalibratedSignal", "MIMOMADesign", "calibrated_realization", "design_mimo_ma", "realize_mimo_ma"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,7 +80,8 @@ def _gram_blocks(Q, M: int, nu: int):
 
 
 def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=None,
-                   noise_covariance=None, grid: int = 1024, solver: str = "CLARABEL") -> MIMOMADesign:
+                   cross_spectrum: bool = True, noise_covariance=None, grid: int = 1024,
+                   solver: str = "CLARABEL") -> MIMOMADesign:
     """The least total power moving-average spectrum whose information meets the requirement.
 
     Parameters
@@ -95,6 +96,9 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
         R_req, symmetric PSD: N Ī ⪰ R_req.
     channel_power : array_like, shape (nu,), optional
         Bounds on each input's power (R_0)_cc.
+    cross_spectrum : bool
+        Let the inputs correlate (True), or keep every R_k diagonal (uncorrelated inputs at
+        every lag: independent experiments run at once) — to see what the correlation buys.
     noise_covariance : array_like, shape (ny, ny), optional
     grid : int
         Quadrature frequencies of the information (see ``mimo_information_basis``).
@@ -126,6 +130,9 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     terms = [cp.reshape(Rk[k], (nu * nu,), order="C") @ flatC[k] for k in range(M + 1)]
     info = cp.reshape(N * ((noise * DD).reshape(-1) + s * sum(terms)), (d, d), order="C")
     cons = [0.5 * (info + info.T) >> R * DD]
+    if not cross_spectrum and nu > 1:
+        off = ~np.eye(nu, dtype=bool)
+        cons += [Rk[k][off] == 0 for k in range(M + 1)]
     if channel_power is not None:
         bound = np.asarray(channel_power, dtype=float).reshape(-1)
         if bound.shape != (nu,) or np.any(bound <= 0):
@@ -172,3 +179,85 @@ def realize_mimo_ma(design: MIMOMADesign, n: int, *, seed=None) -> np.ndarray:
     L = vecs[:, keep] * np.sqrt(vals[keep])                      # Q = L Lᵀ, ((M+1) nu, r)
     w = _checks.rng(_checks.seed(seed)).standard_normal((n + M, L.shape[1]))
     return sum(w[j:j + n] @ L[j * nu:(j + 1) * nu].T for j in range(M + 1))
+
+
+@dataclass(frozen=True, eq=False)
+class CalibratedSignal:
+    """A realized input scaled so that its own information meets the requirement exactly.
+
+    Attributes
+    ----------
+    values : ndarray, shape (N, nu)
+    information : ndarray, shape (d, d)
+        Its finite-sample information (:func:`~idmpc.identification.mimo_information.
+        sample_information`), ⪰ the requirement with margin 0.
+    scale : float
+        The amplitude factor applied to the drawn realization.
+    total_power : float
+        Mean of Σ_c u_c(t)² [input units²].
+    seed : int
+        The white-noise seed of the chosen realization.
+    candidates : int
+        Realizations drawn; the least power after calibration was kept.
+    """
+
+    values: np.ndarray
+    information: np.ndarray
+    scale: float
+    total_power: float
+    seed: int
+    candidates: int
+
+
+def calibrated_realization(design: MIMOMADesign, structure, N: int, *, seed=None, candidates: int = 16,
+                           noise_covariance=None) -> CalibratedSignal:
+    """The realization of ``design`` that meets its requirement with the least power.
+
+    One draw of u(t) = Σ_j L_j w(t + j) has the designed spectrum only in expectation: over
+    N samples of a slow plant its information scatters by tens of percent around N Ī (on
+    the quadruple tank at N = 1000, margins −0.44 … +0.15 in five draws), so a signal used
+    as drawn may promise what it does not give. Each candidate is scaled by
+    c = 1/√λ_min(R^{-1/2} I_u R^{-1/2}) (the information of an output-error record is
+    quadratic in u; a noise model's share is kept) and the least power kept.
+
+    Parameters
+    ----------
+    design : MIMOMADesign
+    structure : CanonicalStateSpace or MIMOGreyBox
+        At θ₀, with Λ (or pass ``noise_covariance``).
+    N : int
+        Samples.
+    seed : int, optional
+        Root of the candidates' seeds (reproducible).
+    candidates : int
+        Realizations drawn.
+    noise_covariance : array_like, shape (ny, ny), optional
+
+    Returns
+    -------
+    CalibratedSignal
+    """
+    N = _checks.integer(N, "N", minimum=1)
+    candidates = _checks.integer(candidates, "candidates", minimum=1)
+    seeds = [int(c.generate_state(1)[0]) for c in _checks.seed_sequence(seed, "seed").spawn(candidates)]
+    R = design.requirement
+    noise = N * mimo_information_basis(structure, 0, noise_covariance=noise_covariance).noise
+    best = None
+    for s in seeds:
+        u = realize_mimo_ma(design, N, seed=s)
+        part = sample_information(structure, u, noise_covariance=noise_covariance) - noise
+        # the least c² with c² part + noise ⪰ R: bisection on the margin (monotone in c²)
+        lo, hi = 0.0, 1.0
+        while requirement_margin(hi * part + noise, R) < 0:
+            lo, hi = hi, hi * 2.0
+            if hi > 1e8:
+                raise SolverError("a realization of the design gives almost no information along a "
+                                  "required direction", field="design")
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if requirement_margin(mid * part + noise, R) >= 0 else (mid, hi)
+        power = hi * float(np.mean(np.sum(u**2, axis=1)))
+        if best is None or power < best[0]:
+            best = (power, hi, u, s, hi * part + noise)
+    power, c2, u, s, info = best
+    return CalibratedSignal(np.sqrt(c2) * u, info, float(np.sqrt(c2)), power, s, candidates)

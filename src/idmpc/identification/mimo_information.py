@@ -26,8 +26,10 @@ import numpy as np
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError
 from idmpc.models.innovations import frequency_sensitivities
+from idmpc.models.state_filter import predictor_sensitivities
 
-__all__ = ["MIMOInformationBasis", "line_information", "mimo_information_basis", "whitened"]
+__all__ = ["MIMOInformationBasis", "line_information", "mimo_information_basis", "sample_information",
+           "whitened"]
 
 
 def whitened(structure, omega, noise_covariance=None):
@@ -144,6 +146,43 @@ def mimo_information_basis(structure, order: int, *, grid: int = 1024,
     coef = 0.5 * (coef + np.swapaxes(coef, 3, 4))              # Ī is symmetric
     noise = np.einsum("wyed,wyef->df", V.conj(), V).real / n
     return MIMOInformationBasis(0.5 * (noise + noise.T), coef)
+
+
+def sample_information(structure, u, *, noise_covariance=None, grid: int = 1024) -> np.ndarray:
+    """The information of one given input record: Σ_t ψ_u(t) Λ⁻¹ ψ_u(t)ᵀ + N Ī^noise.
+
+    ψ_u = ∂ŷ/∂θ at θ₀ driven by this u (the plant and the predictor started at rest, as the
+    record is), so the number holds for this very signal over its N samples — transient
+    included — not for its spectrum's expectation; the noise's share (zero for output error)
+    is its stationary value.
+
+    Parameters
+    ----------
+    structure : CanonicalStateSpace or MIMOGreyBox
+        At θ₀, with Λ (or pass ``noise_covariance``).
+    u : array_like, shape (N, nu)
+    noise_covariance : array_like, shape (ny, ny), optional
+    grid : int
+        Quadrature frequencies of the noise's share.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+    """
+    m = structure.matrices()
+    if noise_covariance is not None:
+        m = m.with_noise(m.K, noise_covariance)
+    if m.noise_covariance is None:
+        raise InputError("the structure carries no noise covariance Λ: pass noise_covariance=",
+                         field="noise_covariance")
+    u = np.asarray(u, dtype=float).reshape(-1, m.nu)
+    y = m.with_noise(None, m.noise_covariance).simulate(u)    # noise-free: ψ's share of u alone
+    _, dy = predictor_sensitivities(m, structure.derivatives(), y, u)
+    W = np.linalg.cholesky(np.linalg.inv(m.noise_covariance))
+    z = np.einsum("ji,tjd->tid", W, dy).reshape(-1, dy.shape[2])
+    info = z.T @ z
+    noise = mimo_information_basis(structure, 0, grid=grid, noise_covariance=noise_covariance).noise
+    return 0.5 * (info + info.T) + u.shape[0] * noise
 
 
 def line_information(structure, frequencies, powers, *, grid: int = 1024,

@@ -72,6 +72,8 @@ class CanonicalStateSpace:
     feedthrough : bool
         Estimate D (True) or fix D = 0 (a sampled plant with a zero-order hold).
     input_names, output_names : tuple of str, optional
+    noise_covariance : array_like, shape (ny, ny), optional
+        Λ, the innovations' covariance (the information and a simulated experiment read it).
     """
 
     indices: tuple
@@ -82,6 +84,7 @@ class CanonicalStateSpace:
     feedthrough: bool = False
     input_names: tuple | None = None
     output_names: tuple | None = None
+    noise_covariance: np.ndarray | None = None   # Λ of the innovations at θ₀ (checked by matrices())
 
     def __post_init__(self):
         idx = tuple(_checks.integer(v, "indices", minimum=1) for v in self.indices)
@@ -169,7 +172,7 @@ class CanonicalStateSpace:
         A, C = self._structure()
         A[list(self.free_rows)] = rows
         return InnovationsModel(A, B, C, D, K=K, Ts=self.Ts, input_names=self.input_names,
-                                output_names=self.output_names)
+                                output_names=self.output_names, noise_covariance=self.noise_covariance)
 
     def derivatives(self) -> list[tuple]:
         """Per parameter, (∂A, ∂B, ∂C, ∂D, ∂K): a single 1 where that entry sits (the

@@ -45,6 +45,8 @@ class MIMOGreyBox:
     noise : bool
         Estimate an innovations gain K (True) or assume output error.
     input_names, output_names : tuple of str, optional
+    noise_covariance : array_like, shape (ny, ny), optional
+        Λ, the innovations' covariance (the information and a simulated experiment read it).
     """
 
     continuous: Callable
@@ -54,6 +56,7 @@ class MIMOGreyBox:
     noise: bool = False
     input_names: tuple | None = None
     output_names: tuple | None = None
+    noise_covariance: np.ndarray | None = None   # Λ of the innovations at θ₀ (checked by matrices())
 
     def __post_init__(self):
         if not callable(self.continuous):
@@ -122,7 +125,8 @@ class MIMOGreyBox:
         A, B, C, D = (np.asarray(m, dtype=float) for m in self._continuous(self.physical))
         Ad, Bd, _ = zoh_with_derivatives(A, B, [], self.Ts)
         return InnovationsModel(Ad, Bd, C, D, K=self._noise_gain(A.shape[0], C.shape[0]), Ts=self.Ts,
-                                input_names=self.input_names, output_names=self.output_names)
+                                input_names=self.input_names, output_names=self.output_names,
+                                noise_covariance=self.noise_covariance)
 
     def derivatives(self) -> list[tuple]:
         """Per parameter, (∂A_d, ∂B_d, ∂C, ∂D, ∂K), exactly."""

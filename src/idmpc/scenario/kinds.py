@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from idmpc.scenario.base import ScenarioError, build_with_overrides, merge_overrides, read_scenario
+from idmpc.scenario.mimo_design import MIMODesignScenario
 from idmpc.scenario.mpc import MPCScenario
 from idmpc.scenario.mpcx import MPCXScenario
 from idmpc.scenario.mpcx_plant import MPCXPlantScenario
@@ -54,6 +55,7 @@ class ScenarioKind:
 KINDS: dict[str, ScenarioKind] = {k.name: k for k in (
     ScenarioKind("design", "design", Scenario),
     ScenarioKind("plant-design", "design", PlantDesignScenario),
+    ScenarioKind("mimo-design", "design", MIMODesignScenario),
     ScenarioKind("mpc", "mpc", MPCScenario),
     ScenarioKind("mpcx", "mpc", MPCXScenario, variant=MPCXPlantScenario),
 )}

@@ -17,8 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
+from idmpc.errors import InputError
+from idmpc.identification.data import IOData
 from idmpc.identification.fit import identify
+from idmpc.identification.pem_ss import pem_ss
 from idmpc.identification.plant import PlantModel, identify_plant
+from idmpc.models.canonical import CanonicalStateSpace
+from idmpc.models.mimo_greybox import MIMOGreyBox
 from idmpc.io import append_record, read_records
 from idmpc.parallel import parallel_map
 
@@ -32,9 +37,29 @@ def is_plant_model(model) -> bool:
     return isinstance(model, PlantModel)
 
 
+def is_multivariable(model) -> bool:
+    """A linear structure with several inputs and outputs (canonical state space or grey box)."""
+    return isinstance(model, CanonicalStateSpace | MIMOGreyBox)
+
+
+def channels(model) -> int:
+    """Input channels of an experiment on ``model`` (1 for a SISO model)."""
+    if is_plant_model(model):
+        return model.plant.m
+    return model.matrices().nu if is_multivariable(model) else 1
+
+
 def draw_noise(model, lambda0: float, N: int, rng) -> np.ndarray:
     """The measurement noise of one experiment: (N,) of variance λ₀ for a linear model; (N, ny)
-    of variances λ₀ · noise_std² for a plant's measured quantities."""
+    of variances λ₀ · noise_std² for a plant's measured quantities; (N, ny) of covariance λ₀ Λ
+    for a multivariable structure (its innovations)."""
+    if is_multivariable(model):
+        Lam = model.matrices().noise_covariance
+        if Lam is None:
+            raise InputError("a multivariable structure's validation needs its noise covariance Λ "
+                             "(InnovationsModel.noise_covariance)", field="noise_covariance")
+        L = np.linalg.cholesky(lambda0 * Lam + 1e-300 * np.eye(Lam.shape[0]))
+        return rng.standard_normal((N, Lam.shape[0])) @ L.T
     if is_plant_model(model):
         std = np.sqrt(lambda0 / model.weights)
         return rng.standard_normal((N, std.size)) * std
@@ -46,6 +71,11 @@ def run_experiment(model, controller, excitation, e):
     plant its simulation from the operating point (under its own feedback) plus the noise."""
     if is_plant_model(model):
         return model.simulate(excitation) + e, excitation
+    if is_multivariable(model):
+        if controller is not None:
+            raise InputError("closed-loop experiments on a multivariable structure are not offered: "
+                             "give an open-loop excitation", field="controller")
+        return model.matrices().simulate(excitation, e), excitation
     if controller is None:
         return model.simulate(excitation, e), excitation
     return closed_loop_experiment(model, controller, excitation, e)
@@ -66,12 +96,24 @@ def identify_run(model, y, u, skip: int):
     try:
         if is_plant_model(model):
             return identify_plant(model, u, y, n_starts=0)
+        if is_multivariable(model):   # PEM from θ₀, the predictor started at rest (as the data)
+            est = pem_ss(model, IOData(u, y, Ts=model.Ts), x0="zero")
+            return _Fit(est.theta, model.n_params) if est.converged else None
         if getattr(model, "is_linear_regression", False):
             return identify(model, y, u, skip=skip, allow_singular=True,
                             theta_ref=np.asarray(model.theta, dtype=float))
         return identify(model, y, u, allow_singular=True)
     except (ValueError, RuntimeError):
         return None
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """θ̂ of a multivariable run with the rank the validation records (full: PEM's
+    information is checked nonsingular by pem_ss itself)."""
+
+    theta: np.ndarray
+    rank: int
 
 
 def application_value(cost, theta) -> float:

@@ -30,9 +30,10 @@ from idmpc.parallel import parallel_map
 from idmpc.signals import prbs
 from idmpc.validation.design import (
     application_value,
+    channels,
     draw_noise,
-    identify_run,
     is_plant_model,
+    identify_run,
     regression_skip,
     run_experiment,
 )
@@ -92,8 +93,8 @@ class _Runs:
     def _unit_input(self, rng) -> np.ndarray:
         if self.kind == "design":         # the same realized signal in every run (fresh noise)
             return self.shape
-        if is_plant_model(self.model):   # (N, m): each input channel its own sequence
-            m = self.model.plant.m
+        m = channels(self.model)
+        if m > 1 or is_plant_model(self.model):   # (N, m): each input channel its own sequence
             return np.column_stack([self._unit_sequence(rng) for _ in range(m)])
         return self._unit_sequence(rng)
 

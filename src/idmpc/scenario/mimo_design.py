@@ -1,0 +1,176 @@
+"""Design scenarios for a plant with several inputs and outputs (``kind = "mimo-design"``).
+
+A linear multivariable structure at θ₀ (the grey-box linearized quadruple tank), the
+offset-free MPC that will be built on the identified model as the application, and the
+least-power matrix spectrum whose information makes that model good enough with
+probability α — run by ``idmpc design NAME`` like the single-input designs::
+
+    kind = "mimo-design"
+    [model]        structure = "quadtank", point, Ts, noise_std (per output)
+    [application]  controller = "mpc", horizon, output_weight, move_weight, steps, length
+    [experiment]   N, alpha, gamma, dof (shared with the design scenarios)
+    [hessian]      method, level (shared)
+    [design]       family = "moving_average", order, cross_spectrum, compare_diagonal,
+                   channel_power
+    [validation]   runs, white, power_runs (shared with the plant designs)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idmpc.scenario.base import check_fields, check_header, fail, reject_unused, used_dict
+from idmpc.scenario.plant_design import PlantValidationSpec
+from idmpc.scenario.schema import ExperimentSpec, HessianSpec
+
+__all__ = ["MIMOApplicationSpec", "MIMODesignScenario", "MIMODesignSpec", "MIMOModelSpec"]
+
+_POINTS = ("minimum-phase", "non-minimum-phase")
+
+
+@dataclass(frozen=True)
+class MIMOModelSpec:
+    """[model]: the true multivariable system θ₀ and its measurement noise."""
+
+    structure: str = "quadtank"
+    point: str = "minimum-phase"      # the published operating point of the quadruple tank
+    Ts: float = 2.0                   # [s]
+    noise_std: tuple[float, ...] = (0.02, 0.02)   # σ of each output's white noise [output units]
+
+    def __post_init__(self):
+        w = "model"
+        check_fields(self, w)
+        if self.structure != "quadtank":
+            fail(f"{w}.structure", f"must be 'quadtank' (the grey-box quadruple tank, θ = γ1, γ2, k1, "
+                 f"k2), got {self.structure!r}")
+        if self.point not in _POINTS:
+            fail(f"{w}.point", f"must be one of {', '.join(map(repr, _POINTS))}, got {self.point!r}")
+        if not self.Ts > 0:
+            fail(f"{w}.Ts", f"must be > 0 [s], got {self.Ts}")
+        if len(self.noise_std) != 2 or not all(s > 0 for s in self.noise_std):
+            fail(f"{w}.noise_std", f"must be 2 positive standard deviations (one per output), got "
+                 f"{list(self.noise_std)}")
+
+    def build(self):
+        """The structure at θ₀ with its noise covariance Λ = diag(σ²)."""
+        from idmpc.models.quadtank import quadtank_greybox
+
+        gb = quadtank_greybox(self.point, Ts=self.Ts)
+        return gb, np.diag(np.square(self.noise_std))
+
+
+@dataclass(frozen=True)
+class MIMOApplicationSpec:
+    """[application]: the MPC that will use the identified model, and the set-point run that
+    defines V_app."""
+
+    controller: str = "mpc"
+    horizon: int = 20
+    output_weight: tuple[float, ...] = (1.0, 1.0)
+    move_weight: tuple[float, ...] = (0.1, 0.1)
+    # set-point changes: rows (sample, r_1, …, r_ny), each holding from that sample on
+    steps: tuple[tuple[float, ...], ...] = ((20.0, 0.5, 0.0), (150.0, 0.5, -0.3))
+    length: int = 300                 # samples of the closed-loop run
+
+    def __post_init__(self):
+        w = "application"
+        check_fields(self, w)
+        if self.controller != "mpc":
+            fail(f"{w}.controller", f"must be 'mpc' (offset-free MPC on the identified model), got "
+                 f"{self.controller!r}")
+        if self.horizon < 1:
+            fail(f"{w}.horizon", f"must be ≥ 1, got {self.horizon}")
+        if self.length < 2:
+            fail(f"{w}.length", f"must be ≥ 2 samples, got {self.length}")
+        for name in ("output_weight", "move_weight"):
+            v = getattr(self, name)
+            if len(v) != 2 or not all(x >= 0 for x in v) or not any(x > 0 for x in v):
+                fail(f"{w}.{name}", f"must be 2 nonnegative weights, not all zero, got {list(v)}")
+        if not all(x > 0 for x in self.move_weight):
+            fail(f"{w}.move_weight", "must be > 0 for every input (the unconstrained MPC's move "
+                 f"penalty keeps its QP definite), got {list(self.move_weight)}")
+        if not self.steps:
+            fail(f"{w}.steps", "needs at least one set-point change (a zero reference makes V_app "
+                 "independent of tracking)")
+        last = -1.0
+        for i, row in enumerate(self.steps):
+            if len(row) != 3:
+                fail(f"{w}.steps[{i}]", f"must be (sample, r1, r2), got {list(row)}")
+            if row[0] != int(row[0]) or not last < row[0] < self.length:
+                fail(f"{w}.steps[{i}][0]", f"must be an integer sample in ({int(last)}, {self.length}) "
+                     f"(increasing, inside the run), got {row[0]}")
+            last = row[0]
+        if all(v == 0 for row in self.steps for v in row[1:]):
+            fail(f"{w}.steps", "are all zero: a zero reference makes V_app independent of tracking")
+
+    def reference(self) -> np.ndarray:
+        """r(t), shape (length + horizon, 2): the set points, held past the run's end."""
+        r = np.zeros((self.length + self.horizon, 2))
+        for row in self.steps:
+            r[int(row[0]):] = row[1:]
+        return r
+
+
+@dataclass(frozen=True)
+class MIMODesignSpec:
+    """[design]: the matrix spectrum family and what the design is compared with."""
+
+    family: str = "moving_average"
+    order: int = 10                       # M, the largest correlation lag
+    cross_spectrum: bool = True           # let the inputs correlate
+    compare_diagonal: bool = True         # also design with uncorrelated inputs (what correlation buys)
+    channel_power: tuple[float, ...] | None = None   # bounds on each input's power
+
+    def __post_init__(self):
+        w = "design"
+        check_fields(self, w)
+        if self.family != "moving_average":
+            fail(f"{w}.family", "must be 'moving_average' (a matrix MA spectrum, exactly positive and "
+                 "realized exactly; the multisine for several inputs is an API design, "
+                 f"idmpc.design_mimo_multisine), got {self.family!r}")
+        if self.order < 0:
+            fail(f"{w}.order", f"must be ≥ 0, got {self.order}")
+        if self.channel_power is not None and (len(self.channel_power) != 2
+                                               or not all(p > 0 for p in self.channel_power)):
+            fail(f"{w}.channel_power", f"must be 2 positive bounds (one per input), got "
+                 f"{list(self.channel_power)}")
+        if self.compare_diagonal and not self.cross_spectrum:
+            fail(f"{w}.compare_diagonal", "compares a correlated design with the uncorrelated one; "
+                 "with cross_spectrum = false the design is already uncorrelated: set it false")
+
+    def unused_fields(self) -> set[str]:
+        return set()
+
+
+@dataclass(frozen=True)
+class MIMODesignScenario:
+    """A multivariable design scenario (see the module docstring)."""
+
+    name: str = "mimo-design"
+    description: str = ""
+    kind: str = "mimo-design"
+    seed: int = 0
+    model: MIMOModelSpec = field(default_factory=MIMOModelSpec)
+    application: MIMOApplicationSpec = field(default_factory=MIMOApplicationSpec)
+    experiment: ExperimentSpec = field(default_factory=ExperimentSpec)
+    hessian: HessianSpec = field(default_factory=HessianSpec)
+    design: MIMODesignSpec = field(default_factory=MIMODesignSpec)
+    validation: PlantValidationSpec = field(default_factory=PlantValidationSpec)
+
+    def __post_init__(self):
+        check_header(self, "mimo-design", "a multivariable design scenario")
+        ex = self.experiment
+        if ex.loop != "open":
+            fail("experiment.loop", "must be 'open': the multivariable design excites the plant's "
+                 "inputs directly (closed-loop designs are single-input)")
+        reject_unused(ex, "experiment", "to an open-loop experiment")
+        if ex.N <= 4:
+            fail("experiment.N", f"must exceed the number of parameters (4), got {ex.N}")
+        if self.design.order >= ex.N:
+            fail("design.order", f"must be < experiment.N = {ex.N}, got {self.design.order}")
+
+    def to_dict(self, used_only: bool = False) -> dict:
+        return used_dict(self) if used_only else dataclasses.asdict(self)

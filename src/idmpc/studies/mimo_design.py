@@ -1,0 +1,296 @@
+"""A multivariable design scenario end to end: V''_app of the MPC on the identified model →
+the least-power matrix MA spectrum meeting the application ellipsoid (and the uncorrelated
+one beside it) → the realized signal → the Monte Carlo proof → the least white and PRBS
+powers that meet α (see :mod:`idmpc.scenario.mimo_design` for the scenario's tables)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from idmpc import mimo_plots
+from idmpc.application.mimo_cost import MIMOApplicationCost
+from idmpc.design.mimo_ma import CalibratedSignal, MIMOMADesign, calibrated_realization, design_mimo_ma
+from idmpc.design.mimo_multisine import requirement_margin
+from idmpc.design.realization import signal_digest
+from idmpc.identification.confidence import chi2_quantile
+from idmpc.identification.mimo_information import mimo_information_basis
+from idmpc.io import write_signal
+from idmpc.scenario.kinds import load_scenario
+from idmpc.scenario.mimo_design import MIMODesignScenario
+from idmpc.studies.common import (
+    as_ran,
+    checkpoint_log,
+    meets_alpha,
+    phase,
+    psd_part,
+    scenario_hessian,
+    seed_and_runs,
+    validation_bar,
+    write_result,
+)
+from idmpc.validation import validate_design
+from idmpc.validation.power import least_power_for_alpha
+
+__all__ = ["MIMODesignResult", "design_mimo_experiment", "least_white_power", "write_mimo_outputs"]
+
+
+@dataclass(frozen=True, eq=False)
+class MIMODesignResult:
+    """Every stage's output of :func:`design_mimo_experiment`.
+
+    Attributes
+    ----------
+    design : MIMOMADesign
+        The least-power design (correlated inputs unless the scenario says otherwise).
+    diagonal : MIMOMADesign or None
+        The least-power design with uncorrelated inputs (``design.compare_diagonal``).
+    white_power : float
+        The least total power of independent white inputs (equal power per channel) that meets
+        the same sufficient condition N Ī ⪰ R [input units²].
+    signal : CalibratedSignal
+        The realized input, scaled so that its own information meets the requirement.
+    validation : DesignValidation or None
+    empirical_power : dict
+        "white", "prbs": the least total power meeting α in the Monte Carlo (EmpiricalPower,
+        its values per channel; :meth:`to_dict` reports totals).
+    """
+
+    scenario: MIMODesignScenario
+    structure: object
+    noise_covariance: np.ndarray
+    hessian: object
+    hessian_matrix: np.ndarray
+    quantile: float
+    dof_used: int
+    requirement: np.ndarray
+    design: MIMOMADesign
+    diagonal: MIMOMADesign | None
+    white_power: float
+    signal: CalibratedSignal
+    validation: object | None
+    seed: int
+    runs: int
+    timing: dict
+    notes: list
+    empirical_power: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        s, d, ex = self.scenario, self.design, self.scenario.experiment
+        nu, u = d.correlations.shape[1], self.signal.values
+        out = {
+            "scenario": as_ran(s.to_dict(used_only=True), self.seed, self.runs),
+            "model": {"structure": s.model.structure, "point": s.model.point,
+                      "names": list(self.structure.names), "theta0": self.structure.theta,
+                      "Ts": s.model.Ts, "noise_covariance": self.noise_covariance,
+                      "zeros": _complex_list(self.structure.matrices().zeros())},
+            "spec": {"N": ex.N, "alpha": ex.alpha, "gamma": ex.gamma, "dof": ex.dof,
+                     "chi2_quantile": self.quantile, "chi2_dof": self.dof_used, "loop": "open"},
+            "hessian": {"method": s.hessian.method, "matrix": self.hessian_matrix,
+                        "eigenvalues": np.linalg.eigvalsh(self.hessian_matrix),
+                        "evaluations": getattr(self.hessian, "evaluations", 0),
+                        "seconds": getattr(self.hessian, "seconds", 0.0)},
+            "design": _design_dict(d),
+            "diagonal_design": None if self.diagonal is None else _design_dict(self.diagonal),
+            "cross_spectrum_saving": None if self.diagonal is None else
+            self.diagonal.total_power / d.total_power,
+            "white": {"total_power": self.white_power, "per_channel": self.white_power / nu,
+                      "ratio": self.white_power / d.total_power,
+                      "ratio_realized": self.white_power / self.signal.total_power},
+            "signal": {"kind": "moving_average", "N": int(u.shape[0]), "channels": nu, "Ts": s.model.Ts,
+                       "power": np.mean(u**2, axis=0), "total_power": self.signal.total_power,
+                       "designed_total_power": d.total_power,
+                       "calibration_scale": self.signal.scale, "candidates": self.signal.candidates,
+                       "realization_seed": self.signal.seed,
+                       "realized_margin": requirement_margin(self.signal.information, self.requirement),
+                       "peak": np.max(np.abs(u), axis=0),
+                       "cross_correlation": float(np.corrcoef(u.T)[0, 1]),
+                       "sha256": signal_digest(u)},
+            "validation": None,
+            "empirical_power": {k: {**e.summary(), "value": _total(e.value, nu),
+                                    "lower": _total(e.lower, nu), "upper": _total(e.upper, nu),
+                                    "per_channel": e.value,
+                                    "ratio": None if e.value is None else
+                                    nu * e.value / self.signal.total_power}
+                                for k, e in self.empirical_power.items()},
+            "timing": self.timing,
+            "notes": list(self.notes),
+        }
+        if self.validation is not None:
+            v = self.validation.summary()
+            v["meets_alpha"] = None if v["fraction_app_ok"] is None else \
+                meets_alpha(v["fraction_app_ok"], ex.alpha, v["runs"])
+            out["validation"] = v
+        return out
+
+
+def _complex_list(z) -> list:
+    """Transmission zeros as [real, imaginary] pairs (JSON has no complex numbers)."""
+    return [[float(v.real), float(v.imag)] for v in np.asarray(z, dtype=complex)]
+
+
+def _total(value, nu: int):
+    return None if value is None else nu * value
+
+
+def _design_dict(d: MIMOMADesign) -> dict:
+    R0 = d.correlations[0]
+    return {"family": "moving_average", "order": d.order, "total_power": d.total_power,
+            "channel_powers": np.diag(R0).copy(),
+            "input_correlation": float(R0[0, 1] / np.sqrt(R0[0, 0] * R0[1, 1]))
+            if R0[0, 0] > 0 and R0[1, 1] > 0 else 0.0,
+            "correlations": d.correlations, "margin": d.margin, "status": str(d.status),
+            "information": d.information}
+
+
+def least_white_power(structure, N: int, requirement, noise_covariance) -> float:
+    """The least total power of independent, equal-power white inputs whose information meets
+    the requirement: N Ī(p I) ⪰ R with Ī affine in the per-channel power p (bisection on log p).
+
+    Parameters
+    ----------
+    structure : CanonicalStateSpace or MIMOGreyBox
+    N : int
+    requirement : ndarray, shape (d, d)
+    noise_covariance : ndarray, shape (ny, ny)
+
+    Returns
+    -------
+    float
+        nu · p (inf when no power reaches the requirement).
+    """
+    basis = mimo_information_basis(structure, 0, noise_covariance=noise_covariance)
+    nu = basis.coefficients.shape[1]
+
+    def margin(p):
+        return requirement_margin(N * basis.information(p * np.eye(nu)[None]), requirement)
+
+    lo, hi = 1e-12, 1.0
+    while margin(hi) < 0:
+        lo, hi = hi, hi * 10
+        if hi > 1e12:
+            return float("inf")
+    while margin(lo) >= 0 and lo > 1e-300:
+        lo /= 10
+    for _ in range(60):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (lo, mid) if margin(mid) >= 0 else (mid, hi)
+    return float(nu * hi)
+
+
+def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | None = None, jobs: int = 1,
+                           progress: bool = False, checkpoint_dir=None,
+                           resume: bool = False) -> MIMODesignResult:
+    """Run a multivariable design scenario (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : MIMODesignScenario, str or path
+    runs : int, optional
+        Monte Carlo experiments (0: no validation; default: the scenario's).
+    seed : int, optional
+        Root seed of the realization and the Monte Carlo (default: the scenario's).
+    jobs : int
+        Parallel workers of the Hessian and the Monte Carlo (the numbers do not depend on it).
+    progress : bool
+        Phase lines and bars on stderr.
+    checkpoint_dir : path, optional
+        Where finished Monte Carlo chunks are logged (``validation.jsonl``).
+    resume : bool
+        Reuse the chunks logged there by the same scenario, runs and seed.
+
+    Returns
+    -------
+    MIMODesignResult
+    """
+    s = scenario if isinstance(scenario, MIMODesignScenario) else load_scenario(scenario)
+    seed, runs = seed_and_runs(s, seed, runs)
+    ex, app, ds = s.experiment, s.application, s.design
+    timing, notes = {}, []
+    structure, Lam = s.model.build()
+    structure = _with_noise(structure, Lam)
+    cost = MIMOApplicationCost(structure, app.reference(), app.horizon, app.output_weight, app.move_weight)
+    t = time.perf_counter()
+    phase(progress, f"V''_app by {s.hessian.method} differences of closed-loop simulations")
+    hess = scenario_hessian(s, cost, jobs)
+    H, low = psd_part(hess.matrix)
+    timing["hessian"] = time.perf_counter() - t
+    if low < -1e-6 * max(np.abs(hess.matrix).max(), 1e-300):
+        notes.append(f"V''_app estimate had a negative eigenvalue {low:.3g}; its PSD part is used")
+    q, k = chi2_quantile(ex.alpha, ex.dof, H)
+    R = ex.gamma * q / 2 * H
+    t = time.perf_counter()
+    phase(progress, f"the least-power MA({ds.order}) matrix spectrum")
+    design = design_mimo_ma(structure, ex.N, ds.order, R, channel_power=ds.channel_power,
+                            cross_spectrum=ds.cross_spectrum, noise_covariance=Lam)
+    diagonal = (design_mimo_ma(structure, ex.N, ds.order, R, channel_power=ds.channel_power,
+                               cross_spectrum=False, noise_covariance=Lam) if ds.compare_diagonal else None)
+    white = least_white_power(structure, ex.N, R, Lam)
+    timing["design"] = time.perf_counter() - t
+    root = np.random.SeedSequence(seed)
+    ss_signal, ss_mc, ss_white, ss_prbs = root.spawn(4)
+    phase(progress, "the realization whose own information meets the requirement")
+    signal = calibrated_realization(design, structure, ex.N, seed=ss_signal)
+    u = signal.values
+    validation, empirical = None, {}
+    if runs:
+        t = time.perf_counter()
+        phase(progress, f"Monte Carlo proof: {runs} identifications with the design and white noise")
+        bar = validation_bar(progress, runs)
+        try:
+            validation = validate_design(
+                structure, 1.0, u, hessian=H, information=signal.information / ex.N, gamma=ex.gamma,
+                r2=q, runs=runs, cost=cost, white=s.validation.white, seed=ss_mc, jobs=jobs,
+                progress=None if bar is None else (lambda n: bar.update(n)),
+                checkpoint=checkpoint_log(checkpoint_dir, s, runs, seed, resume))
+        finally:
+            if bar is not None:
+                bar.close()
+        timing["validation"] = time.perf_counter() - t
+    if s.validation.power_runs:
+        t = time.perf_counter()
+        nu = design.correlations.shape[1]
+        for kind, ss in (("white", ss_white), ("prbs", ss_prbs)):
+            phase(progress, f"the least {kind} power meeting α ({s.validation.power_runs} runs per power)")
+            empirical[kind] = least_power_for_alpha(
+                structure, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, hessian=H, kind=kind,
+                runs=s.validation.power_runs, start=signal.total_power / nu, seed=ss, jobs=jobs,
+                progress=(lambda line: phase(True, line)) if progress else None)
+        timing["empirical_power"] = time.perf_counter() - t
+    return MIMODesignResult(s, structure, Lam, hess, H, q, k, R, design, diagonal, white, signal, validation,
+                            seed, runs, timing, notes, empirical)
+
+
+def _with_noise(structure, Lam):
+    """The structure with its noise covariance (the information and the Monte Carlo read it)."""
+    return dataclasses.replace(structure, noise_covariance=Lam)
+
+
+def write_mimo_outputs(result: MIMODesignResult, out, *, figures: bool = True,
+                       provenance: dict | None = None) -> list:
+    """input.csv (the realized channels u1, u2), the figures, result.json and report.html.
+
+    Parameters
+    ----------
+    result : MIMODesignResult
+    out : path
+        The results folder.
+    figures : bool
+    provenance : dict, optional
+
+    Returns
+    -------
+    list of Path
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [write_signal(out / "input.csv", result.signal.values, Ts=result.scenario.model.Ts)]
+    if figures:
+        paths.append(mimo_plots.mimo_spectrum_figure(out / "spectrum.png", result))
+        if result.validation is not None:
+            paths.append(mimo_plots.mimo_estimates_figure(out / "estimates.png", result))
+    return write_result(result, out, paths, provenance)
