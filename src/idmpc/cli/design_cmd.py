@@ -11,8 +11,8 @@ from idmpc.cli.jobs import check_jobs, resolve_jobs
 from idmpc.errors import InputError, Interrupted
 from idmpc.scenario import builtin_scenarios, load_scenario
 from idmpc.scenario.base import read_scenario
-from idmpc.scenario.overrides import parse_overrides
 from idmpc.scenario.mimo_design import MIMODesignScenario
+from idmpc.scenario.overrides import parse_overrides
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.resources import check_design_resources
 from idmpc.studies.design import design_experiment, write_outputs

@@ -22,9 +22,9 @@ from idmpc.identification.data import IOData
 from idmpc.identification.fit import identify
 from idmpc.identification.pem_ss import pem_ss
 from idmpc.identification.plant import PlantModel, identify_plant
+from idmpc.io import append_record, read_records
 from idmpc.models.canonical import CanonicalStateSpace
 from idmpc.models.mimo_greybox import MIMOGreyBox
-from idmpc.io import append_record, read_records
 from idmpc.parallel import parallel_map
 
 __all__ = ["DesignValidation", "validate_design"]

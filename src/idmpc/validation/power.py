@@ -32,8 +32,8 @@ from idmpc.validation.design import (
     application_value,
     channels,
     draw_noise,
-    is_plant_model,
     identify_run,
+    is_plant_model,
     regression_skip,
     run_experiment,
 )
