@@ -109,3 +109,43 @@ def test_plant_model_errors():
     pm = PlantModel(MSD, ("k",), Ts=0.1, measured=("pos",))
     with pytest.raises(DimensionError, match="y must have shape"):
         identify_plant(pm, np.ones(50), np.ones((50, 2)))
+
+
+def test_operating_input_is_added_and_reported_as_a_deviation():
+    """A tank held at its levels by pumps at v⁰: the model's input is the deviation from u_op.
+    Independent truth: the plant's own RK4 integration of u_op + u from x_op."""
+    from idmpc.plants.quadtank import quadtank_equilibrium
+
+    plant = idmpc.quadruple_tank()
+    v0 = np.array([3.0, 3.0])
+    x_op = quadtank_equilibrium(plant.parameters, v0)
+    model = idmpc.PlantModel(plant, ("gamma1", "gamma2"), Ts=5.0, measured=("h1", "h2"),
+                             x0=tuple(x_op), u_op=tuple(v0), substeps=4)
+    np.testing.assert_allclose(model.simulate(np.zeros((30, 2))), np.tile(x_op[:2], (30, 1)), atol=1e-9)
+    du = 0.2 * np.random.default_rng(0).standard_normal((40, 2))
+    y, _, applied = model.simulate(du, jacobian=True)
+    np.testing.assert_allclose(applied, du, atol=1e-15)
+    x, h = x_op.copy(), 5.0 / 4
+    for t in range(40):
+        np.testing.assert_allclose(y[t], x[:2], rtol=1e-12)
+        u = v0 + du[t]
+        for _ in range(4):
+            k1 = np.asarray(plant(x, u), float)
+            k2 = np.asarray(plant(x + h / 2 * k1, u), float)
+            k3 = np.asarray(plant(x + h / 2 * k2, u), float)
+            k4 = np.asarray(plant(x + h * k3, u), float)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    lower, upper = model.excitation_bounds
+    np.testing.assert_allclose(lower, -v0)
+    np.testing.assert_allclose(upper, 10.0 - v0)
+
+
+def test_an_operating_point_off_equilibrium_is_named():
+    from idmpc.scenario import ScenarioError, load_scenario
+
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("quadtank-id", overrides={"experiment.u_op": [3.0, 3.5]})
+    assert err.value.field == "experiment.x_op"
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("quadtank-id", overrides={"experiment.u_op": [3.0]})
+    assert err.value.field == "experiment.u_op"

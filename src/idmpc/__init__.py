@@ -30,8 +30,12 @@ Several inputs and outputs (MIMO identification)
     and :func:`line_information` (the information of a matrix input spectrum, affine in it);
     :func:`design_mimo_multisine` (the least-power multisine with one PSD matrix per line),
     :func:`design_mimo_ma` and :func:`realize_mimo_ma` (a moving-average matrix spectrum,
-    exactly nonnegative, and a signal with it); :class:`MIMOMPC` (offset-free MPC of an
-    innovations model), :func:`simulate_mimo_loop`, :class:`MIMOApplicationCost` (its V_app).
+    exactly nonnegative, and a signal with it); :func:`sample_information` (the information
+    of one given record) and :func:`calibrated_realization` (the draw that meets the
+    requirement with the least power, scaled by its own information); :class:`MIMOMPC`
+    (offset-free MPC of an innovations model), :func:`simulate_mimo_loop`,
+    :class:`MIMOApplicationCost` (its V_app); :func:`design_mimo_experiment` (a
+    ``kind = "mimo-design"`` scenario end to end) → :class:`MIMODesignResult`.
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -157,6 +161,11 @@ _EXPORTS = {
     'MIMOMultisineDesign': 'idmpc.design.mimo_multisine',
     'design_mimo_ma': 'idmpc.design.mimo_ma',
     'realize_mimo_ma': 'idmpc.design.mimo_ma',
+    'calibrated_realization': 'idmpc.design.mimo_ma',
+    'CalibratedSignal': 'idmpc.design.mimo_ma',
+    'sample_information': 'idmpc.identification.mimo_information',
+    'design_mimo_experiment': 'idmpc.studies.mimo_design',
+    'MIMODesignResult': 'idmpc.studies.mimo_design',
     'MIMOMADesign': 'idmpc.design.mimo_ma',
     'MIMOMPC': 'idmpc.control.mimo_mpc',
     'simulate_mimo_loop': 'idmpc.sim.mimo_loop',

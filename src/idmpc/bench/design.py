@@ -1,4 +1,6 @@
-"""``idmpc bench design``: solve times of the design SDP for d = 2…8 and M = 10…80."""
+"""``idmpc bench design``: solve times of the design SDP for d = 2…8 and M = 10…80, and the
+two-input design of the quadruple tank end to end (MA(20) matrix spectrum, 1000 Monte Carlo
+runs on 2 workers)."""
 
 from __future__ import annotations
 
@@ -52,8 +54,36 @@ def run(*, repeats: int = 3, seed: int = 0) -> dict:
         rows.append({"d": d, "family": "partial_correlation (FIR)", "order": d,
                      "seconds_median": float(np.median(times)), "seconds_min": float(np.min(times)),
                      "solver": res.solver, "status": res.status, "input_power": res.input_power})
+    mimo = _mimo(repeats)
     return {"benchmark": "design",
             "machine": {"python": platform.python_version(), "platform": platform.platform(),
                         "cpus": os.cpu_count()},
             "note": "wall time of design_input (affine maps + SDP + result), median of repeats",
-            "rows": rows, "total_seconds": time.perf_counter() - t_start}
+            "rows": rows, "mimo": mimo, "total_seconds": time.perf_counter() - t_start}
+
+
+def _mimo(repeats: int, runs: int = 1000, jobs: int = 2) -> dict:
+    """quadtank-nmp-mpc: the nu = 2 MA(20) SDP alone (median of repeats), then the whole study
+    (V''_app, both designs, the calibrated realization and ``runs`` Monte Carlo
+    identifications of the design; white noise and the power searches left out) on ``jobs``
+    workers."""
+    from idmpc.design.mimo_ma import design_mimo_ma
+    from idmpc.scenario import load_scenario
+    from idmpc.studies.mimo_design import design_mimo_experiment
+
+    sc = load_scenario("quadtank-nmp-mpc", overrides={"validation.power_runs": 0,
+                                                      "validation.white": False})
+    t0 = time.perf_counter()
+    res = design_mimo_experiment(sc, runs=runs, jobs=jobs)
+    total = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        design_mimo_ma(res.structure, sc.experiment.N, sc.design.order, res.requirement,
+                       noise_covariance=res.noise_covariance)
+        times.append(time.perf_counter() - t0)
+    v = res.validation
+    return {"scenario": sc.name, "inputs": 2, "order": sc.design.order, "runs": runs, "jobs": jobs,
+            "sdp_seconds_median": float(np.median(times)), "study_seconds": total,
+            "stages": res.timing, "fraction_app_ok": v.fraction_app_ok,
+            "stderr": v.stderr["fraction_app_ok"], "total_power": res.signal.total_power}

@@ -14,6 +14,7 @@ u(t) = Σ_j L_j w(t + j) of white w (unit covariance) has correlations Σ_j L_j 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -141,7 +142,9 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
         cons.append(cp.diag(Rk[0]) <= bound / s)
     prob = cp.Problem(cp.Minimize(cp.trace(Rk[0])), cons)
     try:
-        prob.solve(solver=solver)
+        with warnings.catch_warnings():   # "may be inaccurate": the status says so, and callers note it
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver)
     except cp.error.SolverError as exc:
         raise SolverError(f"the moving-average design failed in {solver}: {exc}", field="solver") from None
     status = from_cvxpy(prob.status)

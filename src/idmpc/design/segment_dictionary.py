@@ -208,7 +208,7 @@ def segment_dictionary(model, *, length: int, levels=(0.02, 0.05, 0.1, 0.25, 0.5
                          f"{lv.tolist()}",
                          field="design.levels")
     _check_holds_and_bands(holds, bands)
-    lower, upper = (np.asarray(b, float) for b in plant.u_bounds)
+    lower, upper = model.excitation_bounds      # of the deviation from the operating input
     amp = _amplitude(plant, amplitude, lower, upper)
     tail = L if tail is None else _checks.integer(tail, "design.tail", minimum=0)
     rng = _checks.rng(seed)

@@ -415,7 +415,7 @@ def least_reference_power(model, N: int, lambda0: float, required, *, kind: str 
         ``amplitude``, ``hold``, ``kind``.
     """
     plant = model.plant
-    lower, upper = (np.asarray(b, float) for b in plant.u_bounds)
+    lower, upper = model.excitation_bounds      # of the deviation from the operating input
     bound = float(np.min(np.minimum(np.abs(lower), np.abs(upper))))
     best = {"kind": kind, "input_power": None, "excitation_power": None, "amplitude": None, "hold": None}
     for h in (holds if kind == "prbs" else (1,)):

@@ -65,6 +65,10 @@ class PlantModel:
     feedback : (K, x_op), optional
         Static state feedback u = r − K (x − x_op) (K of shape (m, n)); the experiment's
         excitation is then r.
+    u_op : array_like, shape (m,), optional
+        The operating input (default zeros): the plant receives u_op + the excitation (a
+        tank held at its levels by pumps running at v⁰). Inputs, applied inputs and their
+        powers are deviations from it.
 
     Examples
     --------
@@ -81,6 +85,7 @@ class PlantModel:
     x0: tuple | None = None
     substeps: int = 4
     feedback: tuple | None = None
+    u_op: tuple | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
@@ -106,6 +111,8 @@ class PlantModel:
             object.__setattr__(self, "measured", meas)
         x0 = np.zeros(p.n) if self.x0 is None else _checks.vector(self.x0, "x0", length=p.n)
         object.__setattr__(self, "x0", tuple(float(v) for v in x0))
+        u_op = np.zeros(p.m) if self.u_op is None else _checks.vector(self.u_op, "u_op", length=p.m)
+        object.__setattr__(self, "u_op", tuple(float(v) for v in u_op))
         if self.feedback is not None:
             K, xop = self.feedback
             K = _checks.matrix(np.reshape(K, (p.m, p.n)), "feedback K", shape=(p.m, p.n))
@@ -133,6 +140,13 @@ class PlantModel:
         th = _checks.vector(theta, "theta", length=self.n_params)
         plant = self.plant.with_parameters(**dict(zip(self.free, th.tolist(), strict=True)))
         return dataclasses.replace(self, plant=plant, _cache=self._cache)   # same structure, same code
+
+    @property
+    def excitation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) [input units] of the deviation from u_op that keeps the plant's input
+        within its bounds."""
+        lower, upper = (np.asarray(b, dtype=float) for b in self.plant.u_bounds)
+        return lower - np.asarray(self.u_op), upper - np.asarray(self.u_op)
 
     @property
     def n_outputs(self) -> int:
@@ -196,7 +210,7 @@ class PlantModel:
     def _rollout(self, N: int, jacobian: bool = True):
         """CasADi Function (U (m×N), θ, x0) → (Y (ny×N), ∂vec(Y)/∂θ, applied U), cached per N; without
         ``jacobian`` (Y, applied U) only (a third of the cost)."""
-        key = ("rollout", N, jacobian)
+        key = ("rollout", N, jacobian, self.u_op)   # u_op is compiled in
         if key in self._cache:
             return self._cache[key]
         import casadi as ca
@@ -209,7 +223,8 @@ class PlantModel:
             u_applied = u - ca.DM(K) @ (x - ca.DM(xop))
         else:
             u_applied = u
-        xs = self._discrete(x, u_applied, th)
+        # the plant runs at u_op + the deviation; the applied input is reported as a deviation
+        xs = self._discrete(x, u_applied + ca.DM(self.u_op), th)
         y = self._output_expr(x, pdict)
         step = ca.Function("step", [x, u, th], [xs, y, u_applied])
         U = ca.MX.sym("U", p.m, N)
@@ -257,7 +272,35 @@ class PlantModel:
         return f"PlantModel[{self.plant.name}]({pars}, Ts={self.Ts})"
 
 
-def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps: int = 4):
+def check_equilibrium(plant, x_op, u_op=None) -> tuple[np.ndarray, np.ndarray]:
+    """(x_op, u_op) checked: f(x_op, u_op) = 0 to 1e-9 of the state's size (u_op default zeros).
+
+    Parameters
+    ----------
+    plant : Plant
+    x_op : array_like, shape (n,)
+    u_op : array_like, shape (m,), optional
+
+    Returns
+    -------
+    (ndarray (n,), ndarray (m,))
+
+    Raises
+    ------
+    InputError
+        Not an equilibrium (field ``x_op``), naming ẋ there.
+    """
+    xop = _checks.vector(x_op, "x_op", length=plant.n)
+    uop = np.zeros(plant.m) if u_op is None else _checks.vector(u_op, "u_op", length=plant.m)
+    rate = np.asarray(plant(xop, uop), dtype=float)
+    if np.max(np.abs(rate)) > 1e-9 * max(1.0, np.max(np.abs(xop))):
+        raise InputError(f"x_op = {xop.tolist()} is not an equilibrium of {plant.name!r} at input "
+                         f"{uop.tolist()} (ẋ = {rate.tolist()}): choose an equilibrium as the experiment's "
+                         "operating point", field="x_op")
+    return xop, uop
+
+
+def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps: int = 4, u_op=None):
     """A stabilizing static feedback (K, x_op) for a closed-loop experiment: the discrete LQR of
     the plant linearized at the equilibrium ``x_op`` (RK4 with zero-order hold).
 
@@ -267,12 +310,13 @@ def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps
     Ts : float
         Sampling period [s].
     x_op : array_like, shape (n,)
-        The operating point; an equilibrium with zero input (the experiment's u = r − K(x − x_op)
-        has no input offset).
+        The operating point; an equilibrium at the input ``u_op``.
     state_weight, input_weight : array_like, shapes (n,), (m,)
         Diagonal LQR weights.
     substeps : int
         RK4 substeps of the linearization.
+    u_op : array_like, shape (m,), optional
+        The operating input (default zeros; the experiment's u = u_op + r − K(x − x_op)).
 
     Returns
     -------
@@ -282,7 +326,7 @@ def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps
     Raises
     ------
     InputError
-        x_op is not an equilibrium at zero input.
+        x_op is not an equilibrium at u_op.
     StabilityError
         No stabilizing LQR exists (the linearization is not stabilizable).
 
@@ -296,18 +340,13 @@ def lqr_feedback(plant, Ts: float, x_op, *, state_weight, input_weight, substeps
     """
     from scipy.linalg import solve_discrete_are
 
-    xop = _checks.vector(x_op, "x_op", length=plant.n)
     q = _checks.vector(state_weight, "feedback state_weight", length=plant.n)
     r = _checks.vector(input_weight, "feedback input_weight", length=plant.m)
     if np.any(q < 0) or np.any(r <= 0):
         raise InputError("feedback weights: state weights ≥ 0 and input weights > 0", field="feedback")
-    rate = np.asarray(plant(xop, np.zeros(plant.m)), dtype=float)
-    if np.max(np.abs(rate)) > 1e-9 * max(1.0, np.max(np.abs(xop))):
-        raise InputError(f"x_op = {xop.tolist()} is not an equilibrium of {plant.name!r} at zero input "
-                         f"(ẋ = {rate.tolist()}): choose an equilibrium as the experiment's operating point",
-                         field="x_op")
+    xop, uop = check_equilibrium(plant, x_op, u_op)
     lin = Linearizer(plant, Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
-    A, B, _ = lin(xop[None, :], np.zeros((1, plant.m)))
+    A, B, _ = lin(xop[None, :], uop[None, :])
     A, B = A[0], B[0]
     try:
         P = solve_discrete_are(A, B, np.diag(q) + 1e-12 * np.eye(plant.n), np.diag(r))

@@ -55,11 +55,11 @@ class MIMOModelSpec:
                  f"{list(self.noise_std)}")
 
     def build(self):
-        """The structure at θ₀ with its noise covariance Λ = diag(σ²)."""
+        """The structure at θ₀, carrying its noise covariance Λ = diag(σ²)."""
         from idmpc.models.quadtank import quadtank_greybox
 
-        gb = quadtank_greybox(self.point, Ts=self.Ts)
-        return gb, np.diag(np.square(self.noise_std))
+        return dataclasses.replace(quadtank_greybox(self.point, Ts=self.Ts),
+                                   noise_covariance=np.diag(np.square(self.noise_std)))
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.identification.plant import PlantModel, lqr_feedback
+from idmpc.identification.plant import PlantModel, check_equilibrium, lqr_feedback
 from idmpc.plants import PLANTS, get_plant
 from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail, used_dict
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
@@ -55,7 +55,8 @@ class PlantExperimentSpec:
     alpha: float = 0.95
     gamma: float = 100.0
     dof: str = "rank"
-    x_op: tuple[float, ...] = ()               # operating point (an equilibrium at zero input)
+    x_op: tuple[float, ...] = ()               # operating point (an equilibrium at u_op)
+    u_op: tuple[float, ...] = ()               # operating input (default zeros; the excitation adds to it)
     feedback: str = "none"                     # "none" or "lqr" (a stabilizing state feedback)
     feedback_state_weight: tuple[float, ...] = ()
     feedback_input_weight: tuple[float, ...] = ()
@@ -202,7 +203,7 @@ class PlantDesignScenario:
         ex = self.experiment
         return build_plant_model(self.build_plant(), self.model, ex.Ts, x_op=ex.x_op, feedback=ex.feedback,
                                  state_weight=ex.feedback_state_weight, input_weight=ex.feedback_input_weight,
-                                 where="experiment")
+                                 where="experiment", u_op=ex.u_op)
 
     def to_dict(self, used_only: bool = False) -> dict:
         return used_dict(self) if used_only else dataclasses.asdict(self)
@@ -227,6 +228,14 @@ def check_plant_model(plant, mo: PlantModelSpec, table, where: str) -> None:
     if table.x_op and len(table.x_op) != n:
         fail(f"{where}.x_op", f"must have {n} entries (states {', '.join(plant.states)}), got "
               f"{len(table.x_op)}")
+    u_op = getattr(table, "u_op", ())
+    if u_op and len(u_op) != m:
+        fail(f"{where}.u_op", f"must have {m} entries (inputs {', '.join(plant.inputs)}), got {len(u_op)}")
+    if u_op:   # the experiment holds the plant at (x_op, u_op): it must be an equilibrium there
+        try:
+            check_equilibrium(plant, table.x_op or np.zeros(n), u_op)
+        except ValueError as exc:
+            fail(f"{where}.x_op", str(exc))
     if table.feedback == "lqr":
         if len(table.feedback_state_weight) != n:
             fail(f"{where}.feedback_state_weight", f"must have {n} entries, got "
@@ -237,19 +246,22 @@ def check_plant_model(plant, mo: PlantModelSpec, table, where: str) -> None:
 
 
 def build_plant_model(plant, mo: PlantModelSpec, Ts: float, *, x_op, feedback: str, state_weight,
-                      input_weight, where: str):
+                      input_weight, where: str, u_op=()):
     """A PlantModel at the plant's θ₀ from a scenario's [model] and the operating point and
     stabilizing feedback of its table ``where`` ("experiment" or "excitation"); a ScenarioError
     names the field."""
     xop = np.asarray(x_op, float) if x_op else np.zeros(plant.n)
+    uop = np.asarray(u_op, float) if u_op else np.zeros(plant.m)
     fb = None
     try:
         if feedback == "lqr":
-            fb = lqr_feedback(plant, Ts, xop, state_weight=state_weight, input_weight=input_weight)
+            fb = lqr_feedback(plant, Ts, xop, state_weight=state_weight, input_weight=input_weight, u_op=uop)
+        elif u_op:
+            check_equilibrium(plant, xop, uop)
         measured = "output" if tuple(mo.measured) == ("output",) else tuple(mo.measured)
         model = PlantModel(plant, tuple(mo.free), Ts, measured=measured,
                            noise_std=tuple(mo.noise_std) or None, x0=tuple(xop), substeps=mo.substeps,
-                           feedback=fb)
+                           feedback=fb, u_op=tuple(uop))
         if mo.noise_std and len(mo.noise_std) != model.n_outputs:
             fail("model.noise_std", f"must have {model.n_outputs} entries (one per measured quantity), "
                   f"got {len(mo.noise_std)}")
@@ -261,5 +273,5 @@ def build_plant_model(plant, mo: PlantModelSpec, Ts: float, *, x_op, feedback: s
         if f and text.startswith(f"{f}:"):      # the field is named once, as the scenario's
             text = text[len(f) + 1:].lstrip()
         fail(f"model.{f}" if f in ("free", "measured", "noise_std") else
-              f"{where}.x_op" if f == "x_op" else f"{where}.feedback", text)
+              f"{where}.{f}" if f in ("x_op", "u_op") else f"{where}.feedback", text)
     return model

@@ -5,7 +5,6 @@ powers that meet α (see :mod:`idmpc.scenario.mimo_design` for the scenario's ta
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +21,7 @@ from idmpc.identification.mimo_information import mimo_information_basis
 from idmpc.io import write_signal
 from idmpc.scenario.kinds import load_scenario
 from idmpc.scenario.mimo_design import MIMODesignScenario
+from idmpc.status import Status
 from idmpc.studies.common import (
     as_ran,
     checkpoint_log,
@@ -211,8 +211,8 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     seed, runs = seed_and_runs(s, seed, runs)
     ex, app, ds = s.experiment, s.application, s.design
     timing, notes = {}, []
-    structure, Lam = s.model.build()
-    structure = _with_noise(structure, Lam)
+    structure = s.model.build()
+    Lam = structure.noise_covariance
     cost = MIMOApplicationCost(structure, app.reference(), app.horizon, app.output_weight, app.move_weight)
     t = time.perf_counter()
     phase(progress, f"V''_app by {s.hessian.method} differences of closed-loop simulations")
@@ -229,6 +229,10 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
                             cross_spectrum=ds.cross_spectrum, noise_covariance=Lam)
     diagonal = (design_mimo_ma(structure, ex.N, ds.order, R, channel_power=ds.channel_power,
                                cross_spectrum=False, noise_covariance=Lam) if ds.compare_diagonal else None)
+    for label, d in (("design", design), ("uncorrelated design", diagonal)):
+        if d is not None and d.status is not Status.OPTIMAL:
+            notes.append(f"the {label}'s SDP ended {d.status} (solver tolerance not reached; its margin "
+                         f"{d.margin:.3g} is what the realization is then calibrated against)")
     white = least_white_power(structure, ex.N, R, Lam)
     timing["design"] = time.perf_counter() - t
     root = np.random.SeedSequence(seed)
@@ -263,11 +267,6 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
         timing["empirical_power"] = time.perf_counter() - t
     return MIMODesignResult(s, structure, Lam, hess, H, q, k, R, design, diagonal, white, signal, validation,
                             seed, runs, timing, notes, empirical)
-
-
-def _with_noise(structure, Lam):
-    """The structure with its noise covariance (the information and the Monte Carlo read it)."""
-    return dataclasses.replace(structure, noise_covariance=Lam)
 
 
 def write_mimo_outputs(result: MIMODesignResult, out, *, figures: bool = True,
