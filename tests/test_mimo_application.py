@@ -59,3 +59,72 @@ def test_designed_experiment_keeps_its_alpha_promise_and_white_noise_does_not(po
     se = np.sqrt(alpha * (1 - alpha) / runs)
     assert good["design"] / runs >= alpha - 3 * se, good
     assert good["white"] / runs < good["design"] / runs - 3 * se, good
+
+
+def _cvxpy_first_move(model, Hp, q, r, x, u_prev, d_hat, ref, u_b, du_b, y_b):
+    """The same MPC written with the state equations as constraints (not condensed)."""
+    import cvxpy as cp
+
+    nu = model.nu
+    X = cp.Variable((Hp + 1, model.order))
+    U = cp.Variable((Hp, nu))
+    cons = [X[0] == x]
+    cost = 0
+    for j in range(Hp):
+        cons.append(X[j + 1] == model.A @ X[j] + model.B @ U[j])
+        du = U[j] - (u_prev if j == 0 else U[j - 1])
+        yj = model.C @ X[j + 1] + d_hat
+        cost += cp.sum(cp.multiply(q, cp.square(ref[j] - yj))) + cp.sum(cp.multiply(r, cp.square(du)))
+        cons += [U[j] >= u_b[:, 0], U[j] <= u_b[:, 1], cp.abs(du) <= du_b,
+                 yj >= y_b[:, 0], yj <= y_b[:, 1]]
+    cp.Problem(cp.Minimize(cost), cons).solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12,
+                                              tol_feas=1e-12)
+    return U.value[0]
+
+
+def test_bounded_mpc_move_equals_the_uncondensed_qp():
+    model = idmpc.quadtank_greybox("non-minimum-phase").matrices()
+    q, r = np.array([1.0, 1.0]), np.array([0.1, 0.1])
+    u_b = np.array([[-0.4, 0.5], [-0.3, 0.3]])
+    du_b = np.array([0.2, 0.15])
+    y_b = np.array([[-1.0, 0.45], [-1.0, 1.0]])
+    ctrl = MIMOMPC(model, HP, q, r, u_bounds=u_b, du_bounds=du_b, y_bounds=y_b)
+    free = MIMOMPC(model, HP, q, r)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        x = 0.3 * rng.standard_normal(model.order)
+        u_prev = rng.uniform(u_b[:, 0] * 0.5, u_b[:, 1] * 0.5)
+        y = model.C @ x + 0.02 * rng.standard_normal(2)
+        ref = np.tile(rng.uniform(-0.6, 0.6, 2), (HP, 1))
+        state = ctrl.initial_state(u_prev)
+        state = type(state)(x, u_prev)
+        u, _ = ctrl.step(state, y, ref)
+        want = _cvxpy_first_move(model, HP, q, r, x, u_prev, y - model.C @ x, ref, u_b, du_b, y_b)
+        np.testing.assert_allclose(u, want, atol=1e-6)
+        # loose bounds: the closed form's move
+        loose = MIMOMPC(model, HP, q, r, u_bounds=100 * u_b, du_bounds=100 * du_b)
+        np.testing.assert_allclose(loose.step(state, y, ref)[0], free.step(state, y, ref)[0], atol=1e-8)
+
+
+def test_bounded_mpc_keeps_its_bounds_in_closed_loop():
+    gb = idmpc.quadtank_greybox("minimum-phase")
+    # the set points need u = (0.355, −0.282) at steady state: reachable, but the moves are capped
+    u_b, du_b = np.array([[-0.4, 0.4], [-0.4, 0.4]]), np.array([0.05, 0.05])
+    ctrl = MIMOMPC(gb.matrices(), HP, [1.0, 1.0], [0.1, 0.1], u_bounds=u_b, du_bounds=du_b)
+    y, u = simulate_mimo_loop(gb.matrices(), ctrl, _reference())
+    assert np.all(u >= u_b[:, 0] - 1e-7) and np.all(u <= u_b[:, 1] + 1e-7)
+    assert np.all(np.abs(np.diff(np.vstack([np.zeros(2), u]), axis=0)) <= du_b + 1e-7)
+    assert np.isclose(np.abs(np.diff(u, axis=0)).max(), 0.05, atol=1e-7)   # the rate bound binds
+    np.testing.assert_allclose(y[-1], [0.5, -0.3], atol=1e-3)   # still offset-free (reachable)
+
+
+def test_infeasible_output_bounds_are_dropped_and_counted():
+    model = idmpc.quadtank_greybox("minimum-phase").matrices()
+    ctrl = MIMOMPC(model, HP, [1.0, 1.0], [0.1, 0.1], u_bounds=[[-0.1, 0.1], [-0.1, 0.1]],
+                   y_bounds=[[-0.01, 0.01], [-1.0, 1.0]])
+    state = ctrl.initial_state()
+    # an output disturbance of 0.5 far beyond what |u| ≤ 0.1 can bring back inside ±0.01
+    u, state = ctrl.step(state, np.array([0.5, 0.0]), np.zeros(2))
+    assert state.relaxed == 1 and np.all(np.abs(u) <= 0.1 + 1e-9)
+    with pytest.raises(idmpc.errors.InputError):
+        MIMOMPC(model, HP, [1.0, 1.0], [0.1, 0.1], u_bounds=[[0.1, 0.2], [-0.1, 0.1]])

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from idmpc.control.mimo_mpc import MIMOMPC
-from idmpc.errors import UnstableClosedLoopError
+from idmpc.errors import SolverError, UnstableClosedLoopError
 from idmpc.sim.mimo_loop import simulate_mimo_loop
 
 __all__ = ["MIMOApplicationCost"]
@@ -32,13 +32,20 @@ class MIMOApplicationCost:
         The MPC's Q and R diagonals.
     weight : array_like, shape (ny,), optional
         W of the degradation (default: the MPC's output weight).
+    **bounds
+        ``u_bounds``, ``du_bounds``, ``y_bounds`` of the MPC (:class:`~idmpc.control.mimo_mpc.MIMOMPC`).
     """
 
-    def __init__(self, structure, reference, horizon: int, output_weight, move_weight, weight=None):
+    def __init__(self, structure, reference, horizon: int, output_weight, move_weight, weight=None,
+                 **bounds):
         self.structure = structure
         self.theta0 = np.asarray(structure.theta, dtype=float).copy()
         self.reference = np.asarray(reference, dtype=float)
         self.horizon, self.output_weight, self.move_weight = horizon, output_weight, move_weight
+        self.bounds = {k: v for k, v in bounds.items() if v is not None}
+        unknown = set(self.bounds) - {"u_bounds", "du_bounds", "y_bounds"}
+        if unknown:
+            raise TypeError(f"unknown MPC bounds {sorted(unknown)}")
         self.weight = np.broadcast_to(np.asarray(output_weight if weight is None else weight, float),
                                       (self.reference.shape[1],))
         self._plant = structure.matrices()
@@ -46,13 +53,13 @@ class MIMOApplicationCost:
 
     def _outputs(self, theta):
         model = self.structure.with_theta(theta).matrices()
-        ctrl = MIMOMPC(model, self.horizon, self.output_weight, self.move_weight)
+        ctrl = MIMOMPC(model, self.horizon, self.output_weight, self.move_weight, **self.bounds)
         return simulate_mimo_loop(self._plant, ctrl, self.reference)[0]
 
     def __call__(self, theta) -> float:
         """V_app at θ (inf when the MPC on that model destabilizes the plant)."""
         try:
             y = self._outputs(np.asarray(theta, dtype=float))
-        except (UnstableClosedLoopError, np.linalg.LinAlgError):
+        except (UnstableClosedLoopError, SolverError, np.linalg.LinAlgError):
             return float("inf")
         return float(np.mean(np.sum(self.weight * (y - self._nominal) ** 2, axis=1)))

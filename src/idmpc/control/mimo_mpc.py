@@ -1,4 +1,5 @@
-"""Offset-free MPC for a multivariable state-space prediction model (unconstrained).
+"""Offset-free MPC for a multivariable state-space prediction model, with optional input,
+rate and output bounds.
 
 At each sample the controller estimates the model's state with its one-step predictor
 (the innovations gain K; output error: the open-loop state) and an output disturbance
@@ -10,6 +11,15 @@ of the input moves ΔU, and minimizes
 
 in closed form (Hu = Hp: every move is free). The first move is applied. This is the
 application whose performance an identified model must keep, as in the SISO designs.
+
+With bounds (in the model's deviation units) the same cost is minimized subject to
+
+    u_lo ≤ u(t + j) ≤ u_hi,   |Δu(t + j)| ≤ du,   y_lo ≤ ŷ(t + j) ≤ y_hi
+
+as a dense QP in ΔU solved by OSQP (polished: an exact active set), warm-started from the
+shifted previous plan. The output bounds are the ones a disturbance can make infeasible:
+a sample whose QP has no solution is solved again without them (input and rate bounds are
+always feasible from a feasible u_prev) and counted in the state's ``relaxed``.
 """
 
 from __future__ import annotations
@@ -17,10 +27,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from idmpc import _checks
-from idmpc.errors import DimensionError
+from idmpc.errors import DimensionError, InputError, SolverError
 from idmpc.models.innovations import InnovationsModel
+from idmpc.qp.osqp_backend import OSQPSolver
 
 __all__ = ["MIMOMPC", "MIMOMPCState"]
 
@@ -33,14 +45,17 @@ class MIMOMPCState:
     ----------
     x : ndarray, shape (n,)
     u : ndarray, shape (nu,)
+    relaxed : int
+        Samples so far whose output bounds had to be dropped (their QP was infeasible).
     """
 
     x: np.ndarray
     u: np.ndarray
+    relaxed: int = 0
 
 
 class MIMOMPC:
-    """Unconstrained offset-free MPC of an :class:`InnovationsModel`.
+    """Offset-free MPC of an :class:`InnovationsModel` (see the module docstring).
 
     Parameters
     ----------
@@ -52,9 +67,16 @@ class MIMOMPC:
         Q's diagonal.
     move_weight : array_like, shape (nu,)
         R's diagonal (weights of Δu).
+    u_bounds : array_like, shape (nu, 2), optional
+        (lower, upper) of each input [deviation units]; ±inf where absent.
+    du_bounds : array_like, shape (nu,), optional
+        |Δu| per sample of each input.
+    y_bounds : array_like, shape (ny, 2), optional
+        (lower, upper) of each predicted output.
     """
 
-    def __init__(self, model: InnovationsModel, horizon: int, output_weight, move_weight):
+    def __init__(self, model: InnovationsModel, horizon: int, output_weight, move_weight, *,
+                 u_bounds=None, du_bounds=None, y_bounds=None):
         if not isinstance(model, InnovationsModel):
             raise DimensionError(f"MIMOMPC takes an InnovationsModel, got {type(model).__name__}",
                                  field="model")
@@ -82,6 +104,42 @@ class MIMOMPC:
         H = self._Phi.T @ Qb @ self._Phi + np.kron(np.eye(Hp), np.diag(r))
         self._gain = np.linalg.solve(H, self._Phi.T @ Qb)[:nu]                     # first move only
         self._K = model.K if model.K is not None else np.zeros((n, ny))
+        self._S, self._Qb = S, Qb
+        self.bounds = _bounds(nu, ny, u_bounds, du_bounds, y_bounds)
+        self._qp = None if self.bounds is None else self._setup_qp(H)
+
+    def _setup_qp(self, H):
+        """The QP's rows [I (rates); S (inputs); Φ (outputs)] over ΔU and an OSQP solver."""
+        Hp, nu = self.horizon, self.model.nu
+        lo_u, hi_u, du, lo_y, hi_y = self.bounds
+        rows = [sp.eye(Hp * nu), sp.csc_matrix(self._S), sp.csc_matrix(self._Phi)]
+        A = sp.vstack(rows, format="csc")
+        l = np.concatenate([-np.tile(du, Hp), np.tile(lo_u, Hp), np.tile(lo_y, Hp)])
+        u = np.concatenate([np.tile(du, Hp), np.tile(hi_u, Hp), np.tile(hi_y, Hp)])
+        return OSQPSolver(sp.csc_matrix(H), np.zeros(Hp * nu), A, l, u, eps_abs=1e-10, eps_rel=1e-10,
+                          polish=True)
+
+    def _constrained_move(self, state, r, free):
+        """The first move of the bounded QP (its output rows dropped when infeasible)."""
+        Hp, nu = self.horizon, self.model.nu
+        lo_u, hi_u, du, lo_y, hi_y = self.bounds
+        q = -self._Phi.T @ self._Qb @ (r - free)
+        uu = np.tile(state.u, Hp)
+        l = np.concatenate([-np.tile(du, Hp), np.tile(lo_u, Hp) - uu, np.tile(lo_y, Hp) - free])
+        h = np.concatenate([np.tile(du, Hp), np.tile(hi_u, Hp) - uu, np.tile(hi_y, Hp) - free])
+        self._qp.update(q=q, l=l, u=h)
+        res = self._qp.solve()
+        relaxed = 0
+        if not res.status.ok:
+            ny_rows = Hp * self.model.ny
+            l[-ny_rows:], h[-ny_rows:] = -np.inf, np.inf
+            self._qp.update(l=l, u=h)
+            res = self._qp.solve()
+            relaxed = 1
+        if not res.status.ok or not np.all(np.isfinite(res.z)):
+            raise SolverError(f"the MPC's QP is {res.status.value} even without its output bounds "
+                              "(is u_prev within the input bounds?)", field="u_bounds")
+        return res.z[:nu], relaxed
 
     def initial_state(self, u0=None) -> MIMOMPCState:
         """Memory at rest (x̂ = 0) with the last input ``u0`` (zero by default)."""
@@ -109,8 +167,36 @@ class MIMOMPC:
         r = np.broadcast_to(np.asarray(reference, dtype=float), (self.horizon, m.ny)).reshape(-1)
         d_hat = y - m.C @ state.x - m.D @ state.u            # output disturbance (offset-free)
         free = self._Fx @ state.x + self._Fu @ state.u + np.tile(d_hat, self.horizon)
-        du = self._gain @ (r - free)
+        relaxed = 0
+        if self._qp is None:
+            du = self._gain @ (r - free)
+        else:
+            du, relaxed = self._constrained_move(state, r, free)
         u = state.u + du
         # the predictor, driven by the applied u; its innovation is the disturbance estimate
         x_next = m.A @ state.x + m.B @ u + self._K @ d_hat
-        return u, MIMOMPCState(x_next, u)
+        return u, MIMOMPCState(x_next, u, state.relaxed + relaxed)
+
+
+def _pairs(value, count: int, name: str) -> np.ndarray:
+    """(count, 2) of (lower, upper), lower ≤ upper, ±inf allowed."""
+    b = np.asarray(value, dtype=float)
+    if b.shape != (count, 2) or np.any(np.isnan(b)) or np.any(b[:, 0] > b[:, 1]):
+        raise InputError(f"{name} must be {count} pairs (lower, upper) with lower ≤ upper, got "
+                         f"{np.asarray(value).tolist()}", field=name)
+    return b
+
+
+def _bounds(nu: int, ny: int, u_bounds, du_bounds, y_bounds):
+    """(u_lo, u_hi, du, y_lo, y_hi), or None when no bound is given (the closed form)."""
+    if u_bounds is None and du_bounds is None and y_bounds is None:
+        return None
+    U = np.tile([-np.inf, np.inf], (nu, 1)) if u_bounds is None else _pairs(u_bounds, nu, "u_bounds")
+    Y = np.tile([-np.inf, np.inf], (ny, 1)) if y_bounds is None else _pairs(y_bounds, ny, "y_bounds")
+    du = np.full(nu, np.inf) if du_bounds is None else np.asarray(du_bounds, dtype=float).reshape(-1)
+    if du.shape != (nu,) or not np.all(du > 0):
+        raise InputError(f"du_bounds must be {nu} positive rate bounds, got {du_bounds!r}", field="du_bounds")
+    if np.any((U[:, 0] > 0) | (U[:, 1] < 0)):
+        raise InputError("u_bounds must contain 0 (the operating point the model is linearized at)",
+                         field="u_bounds")
+    return U[:, 0], U[:, 1], du, Y[:, 0], Y[:, 1]

@@ -7,7 +7,8 @@ probability α — run by ``idmpc design NAME`` like the single-input designs::
 
     kind = "mimo-design"
     [model]        structure = "quadtank", point, Ts, noise_std (per output)
-    [application]  controller = "mpc", horizon, output_weight, move_weight, steps, length
+    [application]  controller = "mpc", horizon, output_weight, move_weight, steps, length,
+                   u_bounds, du_bounds, y_bounds
     [experiment]   N, alpha, gamma, dof (shared with the design scenarios)
     [hessian]      method, level (shared)
     [design]       family = "moving_average", order, cross_spectrum, compare_diagonal,
@@ -74,10 +75,24 @@ class MIMOApplicationSpec:
     # set-point changes: rows (sample, r_1, …, r_ny), each holding from that sample on
     steps: tuple[tuple[float, ...], ...] = ((20.0, 0.5, 0.0), (150.0, 0.5, -0.3))
     length: int = 300                 # samples of the closed-loop run
+    # bounds of the MPC in the model's deviation units (from the operating point)
+    u_bounds: tuple[tuple[float, ...], ...] | None = None   # (lower, upper) per input
+    du_bounds: tuple[float, ...] | None = None              # |Δu| per input per sample
+    y_bounds: tuple[tuple[float, ...], ...] | None = None   # (lower, upper) per output
 
     def __post_init__(self):
         w = "application"
-        check_fields(self, w)
+        check_fields(self, w, inf_ok=("u_bounds", "y_bounds", "du_bounds"))
+        for name in ("u_bounds", "y_bounds"):
+            b = getattr(self, name)
+            if b is not None and (len(b) != 2 or any(len(p) != 2 or not p[0] <= p[1] for p in b)):
+                fail(f"{w}.{name}", f"must be 2 pairs [lower, upper] with lower ≤ upper, got {b}")
+        if self.u_bounds is not None and any(not lo <= 0 <= hi for lo, hi in self.u_bounds):
+            fail(f"{w}.u_bounds", "must contain 0 for every input (the model is linearized at the "
+                 f"operating point, where the deviation is 0), got {[list(p) for p in self.u_bounds]}")
+        du = self.du_bounds
+        if du is not None and (len(du) != 2 or not all(d > 0 for d in du)):
+            fail(f"{w}.du_bounds", f"must be 2 positive rate bounds, got {list(self.du_bounds)}")
         if self.controller != "mpc":
             fail(f"{w}.controller", f"must be 'mpc' (offset-free MPC on the identified model), got "
                  f"{self.controller!r}")
@@ -105,6 +120,10 @@ class MIMOApplicationSpec:
             last = row[0]
         if all(v == 0 for row in self.steps for v in row[1:]):
             fail(f"{w}.steps", "are all zero: a zero reference makes V_app independent of tracking")
+
+    def mpc_bounds(self) -> dict:
+        """The MPC's bounds as :class:`~idmpc.control.mimo_mpc.MIMOMPC` takes them."""
+        return {"u_bounds": self.u_bounds, "du_bounds": self.du_bounds, "y_bounds": self.y_bounds}
 
     def reference(self) -> np.ndarray:
         """r(t), shape (length + horizon, 2): the set points, held past the run's end."""

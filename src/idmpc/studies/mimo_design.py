@@ -213,7 +213,8 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     timing, notes = {}, []
     structure = s.model.build()
     Lam = structure.noise_covariance
-    cost = MIMOApplicationCost(structure, app.reference(), app.horizon, app.output_weight, app.move_weight)
+    cost = MIMOApplicationCost(structure, app.reference(), app.horizon, app.output_weight, app.move_weight,
+                               **app.mpc_bounds())
     t = time.perf_counter()
     phase(progress, f"V''_app by {s.hessian.method} differences of closed-loop simulations")
     hess = scenario_hessian(s, cost, jobs)
