@@ -99,6 +99,8 @@ def test_segment_design_meets_the_requirement_when_realized_and_beats_each_candi
     Lc = np.linalg.cholesky(R)
     w = np.linalg.eigvalsh(np.linalg.solve(Lc, np.linalg.solve(Lc, I).T))
     assert w.min() >= 1.0 - 1e-9
+    # and never far above it: an excess of the realized information is scaled away
+    assert w.min() <= 1.02 + 1e-9
     assert d.excitation.shape == (N, 1) and d.lengths.sum() <= N
     # optimality within the dictionary: no single candidate alone (its least fraction that meets
     # the additive requirement) is cheaper than the design's optimum

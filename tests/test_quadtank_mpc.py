@@ -34,3 +34,16 @@ def test_level_mpc_reaches_set_points_within_bounds_and_near_ipopt(name):
         assert max(r["max_state_bound_violation"]) <= 1e-9
     assert fast["engine"] == "kernel"
     assert abs(fast["closed_loop_cost"] - ref["closed_loop_cost"]) <= 0.02 * ref["closed_loop_cost"]
+
+
+@pytest.mark.slow
+def test_quadtank_id_keeps_its_promise_around_the_operating_input():
+    from idmpc.studies.plant_design import design_plant_experiment
+
+    runs, alpha = 100, 0.95
+    res = design_plant_experiment("quadtank-id", runs=runs, jobs=2)
+    d, v = res.design, res.validation
+    assert 0 <= d.margin <= 0.02 + 1e-9                 # calibrated to the requirement
+    lower, upper = res.model.excitation_bounds
+    assert np.all(d.excitation >= lower - 1e-12) and np.all(d.excitation <= upper + 1e-12)
+    assert v.fraction_app_ok >= alpha - 3 * np.sqrt(alpha * (1 - alpha) / runs)

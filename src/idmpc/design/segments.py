@@ -340,6 +340,12 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         notes.append(f"the additive information model fell short on the realized experiment; the "
                      f"requirement was raised ×{raise_by:.4g} ({it} solves) until the realized "
                      f"experiment met it (margin {margin:.3g})")
+    if R is not None and margin > _CALIBRATE_ABOVE and objective in ("input_power", "reference_power"):
+        before = margin
+        c, info, margin = _calibrate(model, u, R, margin)
+        notes.append(f"the realized experiment had margin {before:.3g} over the requirement; "
+                     f"its amplitude was scaled ×{c:.4g} to meet it (margin {margin:.3g})")
+        u, scale = c * u, c * scale
     _, _, ua = model.simulate(u, jacobian=True)
     res = SegmentDesign(
         family=family, weights=w, lengths=lengths, scales=scale, excitation=u, information=info,
@@ -360,6 +366,32 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
                                               seed=0, by=res.power_key)
         res = dataclasses.replace(res, reference=ref, seconds=time.perf_counter() - t0)
     return res
+
+
+#: A realized experiment this far above its requirement is scaled down to meet it (a power
+#: objective pays for every excess; the re-solves above overshoot by the additive model's error).
+_CALIBRATE_ABOVE = 0.02
+
+
+def _calibrate(model, u, R, margin: float):
+    """(c, information, margin) of c·u with c ≤ 1 the least amplitude factor whose information
+    still meets R: bisection on log c from the small-signal guess c² = 1/(1 + margin) (the
+    information is quadratic in the amplitude for a linear plant, nearly so for a plant near
+    its operating point); c = 1 keeps the original when no smaller factor is verified."""
+    best = (1.0, plant_information(model, u), margin)
+    lo, hi = 0.8 / np.sqrt(1.0 + margin), 1.0
+    info_lo = plant_information(model, lo * u)
+    if _margin(info_lo, R) >= 0:           # (a strongly nonlinear regime: keep the guess region)
+        return lo, info_lo, _margin(info_lo, R)
+    for _ in range(14):
+        mid = float(np.sqrt(lo * hi))
+        info = plant_information(model, mid * u)
+        m = _margin(info, R)
+        if m >= 0:
+            hi, best = mid, (mid, info, m)
+        else:
+            lo = mid
+    return best
 
 
 def _holds(family) -> tuple:
