@@ -149,3 +149,13 @@ def test_cli_writes_the_experiment_and_reads_back(tmp_path):
     np.testing.assert_allclose(np.mean(np.sum(u**2, axis=1)), data["signal"]["total_power"], rtol=1e-12)
     assert data["design"]["margin"] >= -1e-6
     assert data["white"]["ratio"] > 1
+
+
+def test_channel_bounds_too_small_for_the_requirement_say_what_it_needs(requirement):
+    gb, R = requirement
+    free = design_mimo_ma(gb, 800, 4, R)
+    small = 0.5 * np.diag(free.correlations[0])
+    with pytest.raises(idmpc.errors.InfeasibleDesignError) as err:
+        design_mimo_ma(gb, 800, 4, R, channel_power=small / 10)
+    assert err.value.field == "channel_power"
+    assert "channel powers" in str(err.value)

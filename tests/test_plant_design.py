@@ -8,7 +8,8 @@ import pytest
 from idmpc.design import ApplicationEllipsoid, Experiment
 from idmpc.design.segment_dictionary import segment_dictionary
 from idmpc.design.segments import design_segments, least_reference_power
-from idmpc.identification.plant import PlantModel, lqr_feedback, plant_information
+from idmpc.identification.operating_point import lqr_feedback
+from idmpc.identification.plant import PlantModel, plant_information
 from idmpc.models import dc_motor
 from idmpc.models.dcmotor import DCMotorParameters
 from idmpc.plants import Plant, reaction_wheel_pendulum

@@ -42,7 +42,8 @@ Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     (output-error least squares with exact Jacobians, several starts, bounds),
     :class:`PlantApplicationCost` (V_app of the plant's own MPC, by compiled closed loops),
     :func:`ad_hessian` (its V''_app by automatic differentiation through the MPC),
-    :func:`lqr_feedback` (the stabilizing feedback of a closed-loop experiment).
+    :func:`lqr_feedback` (the stabilizing feedback of a closed-loop experiment),
+    :func:`check_equilibrium` (an operating point (x_op, u_op) checked).
 Input design for a nonlinear plant (:mod:`idmpc.design.segments`)
     :func:`segment_dictionary` (candidate segments with their information),
     :func:`design_segments` (the least-power mix that meets the requirement when realized),
@@ -174,7 +175,8 @@ _EXPORTS = {
     'PlantModel': 'idmpc.identification.plant',
     'PlantApplicationCost': 'idmpc.application.plant_cost',
     'ad_hessian': 'idmpc.application.plant_ad',
-    'lqr_feedback': 'idmpc.identification.plant',
+    'lqr_feedback': 'idmpc.identification.operating_point',
+    'check_equilibrium': 'idmpc.identification.operating_point',
     'segment_dictionary': 'idmpc.design.segment_dictionary',
     'design_segments': 'idmpc.design.segments',
     'design_plant_experiment': 'idmpc.studies.plant_design',

@@ -22,6 +22,7 @@ __all__ = [
     "DivergenceError",
     "IdentifiabilityError",
     "IdmpcError",
+    "InfeasibleDesignError",
     "InputError",
     "InputTypeError",
     "Interrupted",
@@ -110,6 +111,10 @@ class IdentifiabilityError(NumericalError, ValueError):
 
 class SolverError(NumericalError, RuntimeError):
     """A numerical solver failed; the message carries its status."""
+
+
+class InfeasibleDesignError(NumericalError, ValueError):
+    """The constraints of a design cannot all hold; the message names the culprits."""
 
 
 class UnstableClosedLoopError(NumericalError, ValueError):

@@ -19,6 +19,9 @@ from idmpc.design import (
     PartialCorrelation,
     design_input,
 )
+from idmpc.design.mimo_ma import design_mimo_ma
+from idmpc.scenario import load_scenario
+from idmpc.studies.mimo_design import design_mimo_experiment
 
 __all__ = ["run"]
 
@@ -67,10 +70,6 @@ def _mimo(repeats: int, runs: int = 1000, jobs: int = 2) -> dict:
     (V''_app, both designs, the calibrated realization and ``runs`` Monte Carlo
     identifications of the design; white noise and the power searches left out) on ``jobs``
     workers."""
-    from idmpc.design.mimo_ma import design_mimo_ma
-    from idmpc.scenario import load_scenario
-    from idmpc.studies.mimo_design import design_mimo_experiment
-
     sc = load_scenario("quadtank-nmp-mpc", overrides={"validation.power_runs": 0,
                                                       "validation.white": False})
     t0 = time.perf_counter()

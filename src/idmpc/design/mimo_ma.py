@@ -21,8 +21,9 @@ import cvxpy as cp
 import numpy as np
 
 from idmpc import _checks
+from idmpc.design.calibration import least_amplitude
 from idmpc.design.mimo_multisine import check_requirement, requirement_margin
-from idmpc.errors import DimensionError, SolverError
+from idmpc.errors import DimensionError, InfeasibleDesignError, SolverError
 from idmpc.identification.mimo_information import mimo_information_basis, sample_information
 from idmpc.status import Status, from_cvxpy
 
@@ -141,15 +142,9 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
                                  field="channel_power")
         cons.append(cp.diag(Rk[0]) <= bound / s)
     prob = cp.Problem(cp.Minimize(cp.trace(Rk[0])), cons)
-    try:
-        with warnings.catch_warnings():   # "may be inaccurate": the status says so, and callers note it
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver)
-    except cp.error.SolverError as exc:
-        raise SolverError(f"the moving-average design failed in {solver}: {exc}", field="solver") from None
-    status = from_cvxpy(prob.status)
-    if status not in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE) or Q.value is None:
-        raise SolverError(f"the moving-average design is {prob.status}", field="requirement")
+    status = _solve(prob, Q, solver, lambda: None if channel_power is None else design_mimo_ma(
+        structure, N, M, R, cross_spectrum=cross_spectrum, noise_covariance=noise_covariance, grid=grid,
+        solver=solver), channel_power)
     vals, vecs = np.linalg.eigh(0.5 * (Q.value + Q.value.T))
     gram = s * (vecs * np.maximum(vals, 0.0)) @ vecs.T             # exactly PSD
     corr = np.array([sum(gram[i * nu:(i + 1) * nu, (i + k) * nu:(i + k + 1) * nu] for i in range(M + 1 - k))
@@ -157,6 +152,30 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     achieved = N * basis.information(corr)
     return MIMOMADesign(corr, gram, float(np.trace(corr[0])), achieved, R, requirement_margin(achieved, R),
                         status)
+
+
+def _solve(prob, Q, solver: str, unbounded, channel_power) -> Status:
+    """Solve the design SDP; a failure is an error that says why (with per-channel bounds,
+    the powers the design needs without them: ``unbounded()``)."""
+    failure = None
+    try:
+        with warnings.catch_warnings():   # "may be inaccurate": the status says so, and callers note it
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver)
+    except cp.error.SolverError as exc:
+        failure = f"failed in {solver} ({str(exc).split('.')[0]})"
+    status = from_cvxpy(prob.status) if failure is None else None
+    if failure is None and (status not in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE) or Q.value is None):
+        failure = f"is {prob.status}"
+    if failure is None:
+        return status
+    if channel_power is not None:        # the likely cause: name what the requirement needs
+        need = np.diag(unbounded().correlations[0])
+        raise InfeasibleDesignError(
+            f"the moving-average design {failure} with channel_power = {list(channel_power)}: without "
+            f"that bound the least-power design uses channel powers {need.tolist()}; raise the bounds, "
+            "lengthen the experiment or relax γ or α", field="channel_power")
+    raise SolverError(f"the moving-average design {failure}", field="requirement")
 
 
 def realize_mimo_ma(design: MIMOMADesign, n: int, *, seed=None) -> np.ndarray:
@@ -249,18 +268,9 @@ def calibrated_realization(design: MIMOMADesign, structure, N: int, *, seed=None
     for s in seeds:
         u = realize_mimo_ma(design, N, seed=s)
         part = sample_information(structure, u, noise_covariance=noise_covariance) - noise
-        # the least c² with c² part + noise ⪰ R: bisection on the margin (monotone in c²)
-        lo, hi = 0.0, 1.0
-        while requirement_margin(hi * part + noise, R) < 0:
-            lo, hi = hi, hi * 2.0
-            if hi > 1e8:
-                raise SolverError("a realization of the design gives almost no information along a "
-                                  "required direction", field="design")
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if requirement_margin(mid * part + noise, R) >= 0 else (mid, hi)
-        power = hi * float(np.mean(np.sum(u**2, axis=1)))
+        c, info, _ = least_amplitude(lambda a, part=part: a * a * part + noise, R, requirement_margin)
+        power = c * c * float(np.mean(np.sum(u**2, axis=1)))
         if best is None or power < best[0]:
-            best = (power, hi, u, s, hi * part + noise)
-    power, c2, u, s, info = best
-    return CalibratedSignal(np.sqrt(c2) * u, info, float(np.sqrt(c2)), power, s, candidates)
+            best = (power, c, u, s, info)
+    power, c, u, s, info = best
+    return CalibratedSignal(c * u, info, float(c), power, s, candidates)

@@ -29,17 +29,13 @@ from idmpc.design.families import (
     AffineMaps,
     affine_maps,
 )
-from idmpc.errors import InputError, InputTypeError, NumericalError, SolverError
+from idmpc.errors import InfeasibleDesignError, InputError, InputTypeError, SolverError
 from idmpc.status import Status, from_cvxpy
 
 __all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
 
 from idmpc._vocabulary import OBJECTIVES
 from idmpc.models.feedback import as_feedback
-
-
-class InfeasibleDesignError(NumericalError, ValueError):
-    """The constraints of a design cannot all hold; the message names the culprits."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -40,6 +40,7 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.design.api import ACTIVE_TOL, constraint_slack
+from idmpc.design.calibration import least_amplitude
 from idmpc.design.constraints import ApplicationEllipsoid, ApplicationScenarios, ExcitationFloor, PowerBound
 from idmpc.design.problem import InfeasibleDesignError, build, diagnose, generalized_eig_max, solve_problem
 from idmpc.design.segment_dictionary import SegmentFamily
@@ -336,16 +337,7 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
                      f"×{raise_by:.3g}")
     slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
     active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
-    if it > 1:
-        notes.append(f"the additive information model fell short on the realized experiment; the "
-                     f"requirement was raised ×{raise_by:.4g} ({it} solves) until the realized "
-                     f"experiment met it (margin {margin:.3g})")
-    if R is not None and margin > _CALIBRATE_ABOVE and objective in ("input_power", "reference_power"):
-        before = margin
-        c, info, margin = _calibrate(model, u, R, margin)
-        notes.append(f"the realized experiment had margin {before:.3g} over the requirement; "
-                     f"its amplitude was scaled ×{c:.4g} to meet it (margin {margin:.3g})")
-        u, scale = c * u, c * scale
+    u, scale, info, margin = _settle(model, u, scale, info, R, margin, objective, it, raise_by, notes)
     _, _, ua = model.simulate(u, jacobian=True)
     res = SegmentDesign(
         family=family, weights=w, lengths=lengths, scales=scale, excitation=u, information=info,
@@ -373,25 +365,22 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
 _CALIBRATE_ABOVE = 0.02
 
 
-def _calibrate(model, u, R, margin: float):
-    """(c, information, margin) of c·u with c ≤ 1 the least amplitude factor whose information
-    still meets R: bisection on log c from the small-signal guess c² = 1/(1 + margin) (the
-    information is quadratic in the amplitude for a linear plant, nearly so for a plant near
-    its operating point); c = 1 keeps the original when no smaller factor is verified."""
-    best = (1.0, plant_information(model, u), margin)
-    lo, hi = 0.8 / np.sqrt(1.0 + margin), 1.0
-    info_lo = plant_information(model, lo * u)
-    if _margin(info_lo, R) >= 0:           # (a strongly nonlinear regime: keep the guess region)
-        return lo, info_lo, _margin(info_lo, R)
-    for _ in range(14):
-        mid = float(np.sqrt(lo * hi))
-        info = plant_information(model, mid * u)
-        m = _margin(info, R)
-        if m >= 0:
-            hi, best = mid, (mid, info, m)
-        else:
-            lo = mid
-    return best
+def _settle(model, u, scale, info, R, margin, objective, it, raise_by, notes):
+    """The realized experiment's notes, and its amplitude scaled down (never up) to the least
+    that still meets R when it exceeds it by more than _CALIBRATE_ABOVE."""
+    if it > 1:
+        notes.append(f"the additive information model fell short on the realized experiment; the "
+                     f"requirement was raised ×{raise_by:.4g} ({it} solves) until the realized "
+                     f"experiment met it (margin {margin:.3g})")
+    if R is None or margin <= _CALIBRATE_ABOVE or objective not in ("input_power", "reference_power"):
+        return u, scale, info, margin
+    c, info_c, m = least_amplitude(lambda a: plant_information(model, a * u), R, _margin,
+                                   guess=1.0 / np.sqrt(1.0 + margin))
+    if c >= 1.0:
+        return u, scale, info, margin
+    notes.append(f"the realized experiment had margin {margin:.3g} over the requirement; its amplitude "
+                 f"was scaled ×{c:.4g} to meet it (margin {m:.3g})")
+    return c * u, c * scale, info_c, m
 
 
 def _holds(family) -> tuple:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.models.quadtank import quadtank_greybox
 from idmpc.scenario.base import check_fields, check_header, fail, reject_unused, used_dict
 from idmpc.scenario.plant_design import PlantValidationSpec
 from idmpc.scenario.schema import ExperimentSpec, HessianSpec
@@ -57,8 +58,6 @@ class MIMOModelSpec:
 
     def build(self):
         """The structure at θ₀, carrying its noise covariance Λ = diag(σ²)."""
-        from idmpc.models.quadtank import quadtank_greybox
-
         return dataclasses.replace(quadtank_greybox(self.point, Ts=self.Ts),
                                    noise_covariance=np.diag(np.square(self.noise_std)))
 

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.identification.plant import PlantModel, check_equilibrium, lqr_feedback
+from idmpc.identification.operating_point import check_equilibrium, lqr_feedback
+from idmpc.identification.plant import PlantModel
 from idmpc.plants import PLANTS, get_plant
 from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail, used_dict
 from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec

@@ -45,6 +45,21 @@ class MIMODesignResult:
 
     Attributes
     ----------
+    scenario : MIMODesignScenario
+    structure : MIMOGreyBox or CanonicalStateSpace
+        The true system θ₀, carrying Λ.
+    noise_covariance : ndarray, shape (ny, ny)
+        Λ.
+    hessian : HessianEstimate
+        How V''_app was estimated (evaluations, seconds).
+    hessian_matrix : ndarray, shape (d, d)
+        Its PSD part, used by the design.
+    quantile : float
+        χ²_α of the application ellipsoid.
+    dof_used : int
+        Its degrees of freedom.
+    requirement : ndarray, shape (d, d)
+        R = γ χ²_α / 2 · V''_app: the information the experiment must give.
     design : MIMOMADesign
         The least-power design (correlated inputs unless the scenario says otherwise).
     diagonal : MIMOMADesign or None
@@ -58,6 +73,11 @@ class MIMODesignResult:
     empirical_power : dict
         "white", "prbs": the least total power meeting α in the Monte Carlo (EmpiricalPower,
         its values per channel; :meth:`to_dict` reports totals).
+    seed, runs : int
+        The root seed and the Monte Carlo size that ran.
+    timing : dict
+        Seconds per stage.
+    notes : list of str
     """
 
     scenario: MIMODesignScenario
@@ -240,22 +260,13 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     ss_signal, ss_mc, ss_white, ss_prbs = root.spawn(4)
     phase(progress, "the realization whose own information meets the requirement")
     signal = calibrated_realization(design, structure, ex.N, seed=ss_signal)
-    u = signal.values
-    validation, empirical = None, {}
+    validation = None
     if runs:
         t = time.perf_counter()
-        phase(progress, f"Monte Carlo proof: {runs} identifications with the design and white noise")
-        bar = validation_bar(progress, runs)
-        try:
-            validation = validate_design(
-                structure, 1.0, u, hessian=H, information=signal.information / ex.N, gamma=ex.gamma,
-                r2=q, runs=runs, cost=cost, white=s.validation.white, seed=ss_mc, jobs=jobs,
-                progress=None if bar is None else (lambda n: bar.update(n)),
-                checkpoint=checkpoint_log(checkpoint_dir, s, runs, seed, resume))
-        finally:
-            if bar is not None:
-                bar.close()
+        validation = _monte_carlo(s, structure, signal, H, q, cost, runs, ss_mc, jobs, progress,
+                                  checkpoint_log(checkpoint_dir, s, runs, seed, resume))
         timing["validation"] = time.perf_counter() - t
+    empirical = {}
     if s.validation.power_runs:
         t = time.perf_counter()
         nu = design.correlations.shape[1]
@@ -268,6 +279,21 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
         timing["empirical_power"] = time.perf_counter() - t
     return MIMODesignResult(s, structure, Lam, hess, H, q, k, R, design, diagonal, white, signal, validation,
                             seed, runs, timing, notes, empirical)
+
+
+def _monte_carlo(s, structure, signal, H, q, cost, runs, seed, jobs, progress, checkpoint):
+    """The Monte Carlo proof of the realized signal (white inputs of its power beside it)."""
+    ex = s.experiment
+    phase(progress, f"Monte Carlo proof: {runs} identifications with the design and white noise")
+    bar = validation_bar(progress, runs)
+    try:
+        return validate_design(
+            structure, 1.0, signal.values, hessian=H, information=signal.information / ex.N,
+            gamma=ex.gamma, r2=q, runs=runs, cost=cost, white=s.validation.white, seed=seed, jobs=jobs,
+            progress=None if bar is None else (lambda n: bar.update(n)), checkpoint=checkpoint)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def write_mimo_outputs(result: MIMODesignResult, out, *, figures: bool = True,
