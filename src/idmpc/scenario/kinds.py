@@ -10,6 +10,7 @@ one entry here and one dataclass.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from idmpc.scenario.base import ScenarioError, build_with_overrides, merge_overrides, read_scenario
 from idmpc.scenario.mimo_design import MIMODesignScenario
@@ -124,8 +125,20 @@ def load_any(source, *, overrides: dict | None = None, command: str | None = Non
     object
         The validated scenario, by its ``kind``.
     """
-    data, _ = read_scenario(source)
-    return parse_any(data, overrides=overrides, command=command)
+    data, path = read_scenario(source)
+    return parse_any(_resolve_plant_file(data, path), overrides=overrides, command=command)
+
+
+def _resolve_plant_file(data: dict, path) -> dict:
+    """A [plant] file named relative to the scenario file, made absolute (an override given on
+    the command line stays relative to the working directory)."""
+    plant = data.get("plant")
+    if not isinstance(plant, dict) or not isinstance(plant.get("file"), str) or path is None:
+        return data
+    file = Path(plant["file"]).expanduser()
+    if file.is_absolute():
+        return data
+    return {**data, "plant": {**plant, "file": str(Path(path).parent / file)}}
 
 
 def parse_scenario(data: dict, *, overrides: dict | None = None):

@@ -23,11 +23,10 @@ import numpy as np
 
 from idmpc.identification.operating_point import check_equilibrium, lqr_feedback
 from idmpc.identification.plant import PlantModel
-from idmpc.plants import PLANTS, get_plant
 from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail, used_dict
-from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
+from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec, build_plant
 
-__all__ = ["PlantDesignScenario", "build_plant", "build_plant_model", "check_plant_model"]
+__all__ = ["PlantDesignScenario", "build_plant_model", "check_plant_model"]
 
 
 @dataclass(frozen=True)
@@ -208,14 +207,6 @@ class PlantDesignScenario:
 
     def to_dict(self, used_only: bool = False) -> dict:
         return used_dict(self) if used_only else dataclasses.asdict(self)
-
-
-def build_plant(spec: PlantSpec):
-    """The built-in plant of a scenario's [plant] table (a ScenarioError names the field)."""
-    try:
-        return get_plant(spec.name, **spec.parameters)
-    except ValueError as exc:
-        fail("plant.name" if spec.name not in PLANTS else "plant.parameters", str(exc))
 
 
 def check_plant_model(plant, mo: PlantModelSpec, table, where: str) -> None:

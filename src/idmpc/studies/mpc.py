@@ -11,10 +11,9 @@ import numpy as np
 
 from idmpc.nmpc import IpoptMPC, KernelUnsupported, make_controller
 from idmpc.nmpc.settings import wrap_angle
-from idmpc.plants import get_plant
 from idmpc.scenario.base import fail
 from idmpc.scenario.kinds import load_mpc_scenario
-from idmpc.scenario.mpc import MPCScenario, library_fail, nmpc_settings
+from idmpc.scenario.mpc import MPCScenario, build_plant, library_fail, nmpc_settings
 from idmpc.sim.nonlinear import bound_excess, simulate_mpc
 
 __all__ = ["MPCRunResult", "build_controller", "run_mpc"]
@@ -39,10 +38,7 @@ def build_controller(sc: MPCScenario, method: str, engine: str | None = None):
     controller : object
         The controller (its ``settings`` are the scenario's).
     """
-    try:
-        plant = get_plant(sc.plant.name, **sc.plant.parameters)
-    except (TypeError, ValueError) as exc:
-        fail("plant", str(exc))
+    plant = build_plant(sc.plant)
     m = sc.mpc
     settings = nmpc_settings(sc, plant, method)
     if method == "nmpc":
@@ -129,8 +125,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     x0 = np.asarray(sc.task.x0, float)
     if x0.size != plant.n:
         fail("task.x0", f"must have {plant.n} entries for plant {plant.name}, got {x0.size}")
-    true_plant = get_plant(sc.plant.name, **{**sc.plant.parameters, **sc.simulation.mismatch}) \
-        if sc.simulation.mismatch else plant
+    true_plant = build_plant(sc.plant, **sc.simulation.mismatch) if sc.simulation.mismatch else plant
     K = steps or round(sc.task.duration / sc.mpc.Ts)
     bar = _loop_bar(progress, K, sc.name)
     try:
