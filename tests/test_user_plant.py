@@ -106,3 +106,22 @@ def test_missing_file_and_unknown_parameter_are_named(tmp_path):
     with pytest.raises(ScenarioError) as err:
         load_mpc_scenario(path)
     assert err.value.field == "plant.parameters"
+
+
+def test_a_plant_from_a_file_reaches_parallel_workers(tmp_path):
+    from idmpc.parallel import parallel_map
+    from idmpc.plants.user import load_user_plant
+
+    _files(tmp_path)
+    plant = load_user_plant(tmp_path / "tank.py")
+    rate = _Rate(plant)
+    xs = [1.0, 4.0, 9.0]
+    assert parallel_map(rate, xs, jobs=2) == [rate(x) for x in xs]
+
+
+class _Rate:
+    def __init__(self, plant):
+        self.plant = plant
+
+    def __call__(self, h):
+        return float(self.plant(np.array([h]), np.array([10.0]))[0])

@@ -127,9 +127,8 @@ def get_plant(name: str, **overrides) -> Plant:
         import difflib
 
         near = difflib.get_close_matches(name, PLANTS, n=1)
-        how = ("; a scenario's [plant] names a built-in plant: a plant of your own (a Python file) runs "
-               "from Python for now — build it with idmpc.Plant and call idmpc.make_controller and "
-               "idmpc.simulate_mpc (docs/mpc.md, 'Your own plant in a few lines')"
+        how = ("; a plant of your own in a Python file goes in [plant] as file = \"my_plant.py\" (and "
+               "name = the Plant or the function returning it in that file)"
                if str(name).endswith(".py") or "/" in str(name) else "")
         raise InputError(f"unknown plant {name!r}" + (f"; did you mean {near[0]!r}?" if near else "")
                          + f" (built-in: {', '.join(PLANTS)})" + how)
