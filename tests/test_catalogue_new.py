@@ -204,7 +204,7 @@ CASES = [
     ("plant-levels-negative", ["design", P, "--mc", "0", "--set", "design.levels=[-0.1]"], 2, "design.levels"),
     ("plant-kinds-bad", ["design", P, "--mc", "0", "--set", "design.kinds=['sawtooth']"], 2, "design.kinds"),
     ("plant-unknown-plant", ["design", P, "--mc", "0", "--set", "plant.name=segway"], 2, "plant.name"),
-    ("plant-from-a-file", ["mpc", M, "--steps", "5", "--set", "plant.name=my_plant.py"], 2, "idmpc.Plant"),
+    ("plant-from-a-file", ["mpc", M, "--steps", "5", "--set", "plant.name=my_plant.py"], 2, 'file = "my_plant.py"'),
     # -- MPC-X fields
     ("mpcx-kappa-zero", ["mpc", X, "--set", "application.kappa=0"], 2, "application.kappa"),
     ("mpcx-kappa-negative", ["mpc", X, "--set", "application.kappa=-1"], 2, "application.kappa"),

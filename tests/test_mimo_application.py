@@ -11,7 +11,7 @@ import pytest
 import idmpc
 from idmpc.application import central_difference_hessian
 from idmpc.application.mimo_cost import MIMOApplicationCost
-from idmpc.control.mimo_mpc import MIMOMPC
+from idmpc.control.mimo_mpc import MIMOMPC, MIMOMPCRule
 from idmpc.design.mimo_ma import design_mimo_ma, realize_mimo_ma
 from idmpc.identification.confidence import chi2_quantile
 from idmpc.sim.mimo_loop import simulate_mimo_loop
@@ -35,7 +35,7 @@ def test_the_mpc_tracks_without_offset_under_model_error():
 @pytest.mark.parametrize("point", ["minimum-phase", "non-minimum-phase"])
 def test_designed_experiment_keeps_its_alpha_promise_and_white_noise_does_not(point):
     gb = idmpc.quadtank_greybox(point)
-    cost = MIMOApplicationCost(gb, _reference(), HP, [1.0, 1.0], [0.1, 0.1])
+    cost = MIMOApplicationCost(gb, _reference(), MIMOMPCRule(HP, (1.0, 1.0), (0.1, 0.1)))
     assert cost(gb.theta) == 0.0
     gamma, alpha, runs = 1e4, 0.95, 60
     H = central_difference_hessian(cost, gamma=gamma).matrix
@@ -128,3 +128,46 @@ def test_infeasible_output_bounds_are_dropped_and_counted():
     assert state.relaxed == 1 and np.all(np.abs(u) <= 0.1 + 1e-9)
     with pytest.raises(idmpc.errors.InputError):
         MIMOMPC(model, HP, [1.0, 1.0], [0.1, 0.1], u_bounds=[[0.1, 0.2], [-0.1, 0.1]])
+
+
+def test_simc_gains_of_first_order_channels_match_the_rule():
+    """Two decoupled first-order channels y(t+1) = a y(t) + b u(t): the mean residence time
+    is 1/(1 − a), so τ = a/(1 − a) samples and k = b/(1 − a) (analytic)."""
+    from idmpc.control.decentralized_pi import simc_gains
+
+    a, b = np.array([0.9, 0.7]), np.array([0.2, -0.5])
+    model = idmpc.InnovationsModel(np.diag(a), np.diag(b), np.eye(2), np.zeros((2, 2)), Ts=1.0)
+    kc, ti = simc_gains(model, (0, 1))
+    tau, k = a / (1 - a), b / (1 - a)
+    np.testing.assert_allclose(kc, tau / (k * (tau + 1)), rtol=1e-9)
+    np.testing.assert_allclose(ti, np.minimum(tau, 4 * (tau + 1)), rtol=1e-9)
+    kc2, _ = simc_gains(model, (0, 1), closed_loop_time=[2.0, 3.0])
+    np.testing.assert_allclose(kc2, tau / (k * (np.array([2.0, 3.0]) + 1)), rtol=1e-9)
+    with pytest.raises(idmpc.errors.InputError):
+        simc_gains(model, (1, 0))                    # the off-diagonal channels have no gain
+
+
+def test_decentralized_pi_tracks_the_tank_and_its_v_app_sees_the_model():
+    from idmpc.control.decentralized_pi import PIRule
+
+    gb = idmpc.quadtank_greybox("minimum-phase")
+    r = np.zeros((901, 2))
+    r[20:, 0], r[150:, 1] = 0.5, -0.3
+    y, _ = simulate_mimo_loop(gb.matrices(), PIRule().build(gb.matrices()), r)
+    np.testing.assert_allclose(y[-1], [0.5, -0.3], atol=1e-3)            # integral action
+    cost = MIMOApplicationCost(gb, _reference(), PIRule())
+    assert cost(gb.theta) == 0.0
+    assert cost(gb.theta * np.array([1.02, 1.0, 1.0, 1.0])) > 0         # tuned from the model
+
+
+def test_pi_design_scenario_runs_end_to_end():
+    from idmpc.scenario import load_scenario
+    from idmpc.studies.mimo_design import design_mimo_experiment
+
+    sc = load_scenario("quadtank-mpc", overrides={"application.controller": "pi", "validation.power_runs": 0,
+                                                  "design.order": 6})
+    res = design_mimo_experiment(sc, runs=0)
+    assert res.design.margin >= -1e-6 and res.signal.total_power > 0
+    with pytest.raises(idmpc.scenario.ScenarioError) as err:
+        load_scenario("quadtank-mpc", overrides={"application.controller": "pi", "application.horizon": 5})
+    assert err.value.field == "application.horizon"

@@ -159,3 +159,35 @@ def test_channel_bounds_too_small_for_the_requirement_say_what_it_needs(requirem
         design_mimo_ma(gb, 800, 4, R, channel_power=small / 10)
     assert err.value.field == "channel_power"
     assert "channel powers" in str(err.value)
+
+
+@pytest.mark.parametrize("objective", ["A", "D", "E"])
+def test_optimal_designs_spend_the_budget_and_win_their_own_criterion(objective):
+    """Each criterion's design beats the other two criteria's designs and white inputs of the
+    same power in that criterion (an independent comparison: the criterion evaluated here)."""
+    from idmpc.design.mimo_ma import criterion
+
+    gb = _tank("non-minimum-phase")
+    N, budget = 800, 1.0
+    designs = {o: design_mimo_ma(gb, N, 6, None, objective=o, power_budget=budget) for o in "ADE"}
+    mine = designs[objective]
+    assert abs(mine.total_power - budget) <= 1e-6 * budget
+    white = N * mimo_information_basis(gb, 0).information(budget / 2 * np.eye(2)[None])
+    value = criterion(objective, mine.information)
+    scale = abs(value) if objective != "D" else 1.0
+    assert value >= criterion(objective, white) - 1e-6 * scale
+    for other, d in designs.items():
+        assert value >= criterion(objective, d.information) - 1e-5 * scale, other
+
+
+def test_optimal_objective_settings_are_checked():
+    gb = _tank()
+    with pytest.raises(idmpc.errors.InputError) as err:
+        design_mimo_ma(gb, 800, 4, None, objective="D")
+    assert err.value.field == "power_budget"
+    with pytest.raises(idmpc.errors.InputError) as err:
+        design_mimo_ma(gb, 800, 4, None)
+    assert err.value.field == "requirement"
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("quadtank-mpc", overrides={"design.objective": "E"})
+    assert err.value.field == "design.power_budget"

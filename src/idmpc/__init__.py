@@ -33,9 +33,11 @@ Several inputs and outputs (MIMO identification)
     exactly nonnegative, and a signal with it); :func:`sample_information` (the information
     of one given record) and :func:`calibrated_realization` (the draw that meets the
     requirement with the least power, scaled by its own information); :class:`MIMOMPC`
-    (offset-free MPC of an innovations model), :func:`simulate_mimo_loop`,
-    :class:`MIMOApplicationCost` (its V_app); :func:`design_mimo_experiment` (a
-    ``kind = "mimo-design"`` scenario end to end) → :class:`MIMODesignResult`.
+    (offset-free MPC of an innovations model, bounded or not) and :class:`MIMOMPCRule`,
+    :class:`DecentralizedPI` (PI loops with SIMC gains from a model) and :class:`PIRule`,
+    :func:`simulate_mimo_loop`, :class:`MIMOApplicationCost` (the V_app of a rule's controller);
+    :func:`design_mimo_experiment` (a ``kind = "mimo-design"`` scenario end to end) →
+    :class:`MIMODesignResult`.
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
@@ -169,6 +171,9 @@ _EXPORTS = {
     'MIMODesignResult': 'idmpc.studies.mimo_design',
     'MIMOMADesign': 'idmpc.design.mimo_ma',
     'MIMOMPC': 'idmpc.control.mimo_mpc',
+    'MIMOMPCRule': 'idmpc.control.mimo_mpc',
+    'DecentralizedPI': 'idmpc.control.decentralized_pi',
+    'PIRule': 'idmpc.control.decentralized_pi',
     'simulate_mimo_loop': 'idmpc.sim.mimo_loop',
     'MIMOApplicationCost': 'idmpc.application.mimo_cost',
     'MIMOValidation': 'idmpc.identification.validate_mimo',

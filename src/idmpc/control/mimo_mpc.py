@@ -34,7 +34,7 @@ from idmpc.errors import DimensionError, InputError, SolverError
 from idmpc.models.innovations import InnovationsModel
 from idmpc.qp.osqp_backend import OSQPSolver
 
-__all__ = ["MIMOMPC", "MIMOMPCState"]
+__all__ = ["MIMOMPC", "MIMOMPCRule", "MIMOMPCState"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,37 @@ class MIMOMPCState:
     x: np.ndarray
     u: np.ndarray
     relaxed: int = 0
+
+
+@dataclass(frozen=True)
+class MIMOMPCRule:
+    """How the application builds its MPC from a model (picklable: parallel V_app evaluations).
+
+    Attributes
+    ----------
+    horizon : int
+    output_weight, move_weight : tuple of float
+        Q's and R's diagonals.
+    u_bounds, du_bounds, y_bounds : optional
+        As :class:`MIMOMPC` takes them.
+    """
+
+    horizon: int
+    output_weight: tuple
+    move_weight: tuple
+    u_bounds: tuple | None = None
+    du_bounds: tuple | None = None
+    y_bounds: tuple | None = None
+
+    @property
+    def weight(self):
+        """The degradation's output weight: the MPC's own Q."""
+        return self.output_weight
+
+    def build(self, model: InnovationsModel) -> MIMOMPC:
+        """The MPC on ``model``."""
+        return MIMOMPC(model, self.horizon, self.output_weight, self.move_weight, u_bounds=self.u_bounds,
+                       du_bounds=self.du_bounds, y_bounds=self.y_bounds)
 
 
 class MIMOMPC:

@@ -22,12 +22,13 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.design.calibration import least_amplitude
-from idmpc.design.mimo_multisine import check_requirement, requirement_margin
-from idmpc.errors import DimensionError, InfeasibleDesignError, SolverError
+from idmpc.design.mimo_multisine import channel_bounds, check_requirement, requirement_margin
+from idmpc.errors import InfeasibleDesignError, InputError, SolverError
 from idmpc.identification.mimo_information import mimo_information_basis, sample_information
 from idmpc.status import Status, from_cvxpy
 
-__all__ = ["CalibratedSignal", "MIMOMADesign", "calibrated_realization", "design_mimo_ma", "realize_mimo_ma"]
+__all__ = ["OBJECTIVES", "CalibratedSignal", "MIMOMADesign", "budget_realization", "calibrated_realization",
+           "criterion", "design_mimo_ma", "realize_mimo_ma"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,9 +45,9 @@ class MIMOMADesign:
         tr R_0.
     information : ndarray, shape (d, d)
         N Ī of the design.
-    requirement : ndarray, shape (d, d)
-    margin : float
-        Smallest eigenvalue of R_req^{-1/2} N Ī R_req^{-1/2} minus 1.
+    requirement : ndarray, shape (d, d), or None
+    margin : float or None
+        Smallest eigenvalue of R_req^{-1/2} N Ī R_req^{-1/2} minus 1 (None without a requirement).
     status : Status
     """
 
@@ -81,10 +82,17 @@ def _gram_blocks(Q, M: int, nu: int):
     return [sum(block(i, i + k) for i in range(M + 1 - k)) for k in range(M + 1)]
 
 
+#: The design objectives: the least total input power, or within a power budget the most
+#: information by the A (least Σ var θ̂_i), D (largest det) or E (largest λ_min) criterion.
+OBJECTIVES = ("input_power", "A", "D", "E")
+
+
 def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=None,
                    cross_spectrum: bool = True, noise_covariance=None, grid: int = 1024,
-                   solver: str = "CLARABEL") -> MIMOMADesign:
-    """The least total power moving-average spectrum whose information meets the requirement.
+                   solver: str = "CLARABEL", objective: str = "input_power",
+                   power_budget: float | None = None) -> MIMOMADesign:
+    """The least total power moving-average spectrum whose information meets the requirement
+    (or, with an A-, D- or E-optimal ``objective``, the most informative one within a budget).
 
     Parameters
     ----------
@@ -94,8 +102,8 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
         Experiment length [samples].
     order : int
         M, the largest correlation lag.
-    requirement : array_like, shape (d, d)
-        R_req, symmetric PSD: N Ī ⪰ R_req.
+    requirement : array_like, shape (d, d), or None
+        R_req, symmetric PSD: N Ī ⪰ R_req (None: no requirement, with an A/D/E objective).
     channel_power : array_like, shape (nu,), optional
         Bounds on each input's power (R_0)_cc.
     cross_spectrum : bool
@@ -105,6 +113,10 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     grid : int
         Quadrature frequencies of the information (see ``mimo_information_basis``).
     solver : str
+    objective : {"input_power", "A", "D", "E"}
+        What is optimized (:data:`OBJECTIVES`); A and E act on N Ī in θ's own units.
+    power_budget : float, optional
+        The total input power tr R_0 allowed (required by A, D and E).
 
     Returns
     -------
@@ -120,38 +132,76 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     basis = mimo_information_basis(structure, M, grid=grid, noise_covariance=noise_covariance)
     C, noise = basis.coefficients, basis.noise
     nu, d = C.shape[1], C.shape[3]
-    R = check_requirement(requirement, d)
+    budget = _check_objective(objective, power_budget, requirement)
+    R = None if requirement is None else check_requirement(requirement, d)
     # scaling as in the multisine design: θ by a flat unit-power input's information, power by s
     flat = N * np.einsum("aaij->ij", C[0])
     D = 1.0 / np.sqrt(np.maximum(np.diag(flat + N * noise), 1e-300))
     DD = np.outer(D, D)
-    s = max(np.linalg.eigvalsh(R * DD)[-1], 1e-300) / max(np.linalg.eigvalsh(flat * DD)[-1], 1e-300)
+    s = (budget if R is None else
+         max(np.linalg.eigvalsh(R * DD)[-1], 1e-300) / max(np.linalg.eigvalsh(flat * DD)[-1], 1e-300))
     Q = cp.Variable(((M + 1) * nu, (M + 1) * nu), PSD=True)
     Rk = _gram_blocks(Q, M, nu)
     flatC = (C * DD).reshape(M + 1, nu * nu, d * d)
     terms = [cp.reshape(Rk[k], (nu * nu,), order="C") @ flatC[k] for k in range(M + 1)]
     info = cp.reshape(N * ((noise * DD).reshape(-1) + s * sum(terms)), (d, d), order="C")
-    cons = [0.5 * (info + info.T) >> R * DD]
+    info = 0.5 * (info + info.T)
+    cons = [] if R is None else [info >> R * DD]
     if not cross_spectrum and nu > 1:
         off = ~np.eye(nu, dtype=bool)
         cons += [Rk[k][off] == 0 for k in range(M + 1)]
     if channel_power is not None:
-        bound = np.asarray(channel_power, dtype=float).reshape(-1)
-        if bound.shape != (nu,) or np.any(bound <= 0):
-            raise DimensionError(f"channel_power must be {nu} positive bounds, got {channel_power!r}",
-                                 field="channel_power")
-        cons.append(cp.diag(Rk[0]) <= bound / s)
-    prob = cp.Problem(cp.Minimize(cp.trace(Rk[0])), cons)
+        cons.append(cp.diag(Rk[0]) <= channel_bounds(channel_power, nu) / s)
+    white = None if budget is None else N * basis.information(budget / nu * np.eye(nu)[None] *
+                                                             np.eye(M + 1)[:, :1, None])
+    goal, extra = _goal(objective, info, D, cp.trace(Rk[0]), budget, s, white)
+    prob = cp.Problem(goal, cons + extra)
     status = _solve(prob, Q, solver, lambda: None if channel_power is None else design_mimo_ma(
         structure, N, M, R, cross_spectrum=cross_spectrum, noise_covariance=noise_covariance, grid=grid,
-        solver=solver), channel_power)
+        solver=solver, objective=objective, power_budget=power_budget), channel_power)
     vals, vecs = np.linalg.eigh(0.5 * (Q.value + Q.value.T))
     gram = s * (vecs * np.maximum(vals, 0.0)) @ vecs.T             # exactly PSD
     corr = np.array([sum(gram[i * nu:(i + 1) * nu, (i + k) * nu:(i + k + 1) * nu] for i in range(M + 1 - k))
                      for k in range(M + 1)])
     achieved = N * basis.information(corr)
-    return MIMOMADesign(corr, gram, float(np.trace(corr[0])), achieved, R, requirement_margin(achieved, R),
-                        status)
+    return MIMOMADesign(corr, gram, float(np.trace(corr[0])), achieved, R,
+                        None if R is None else requirement_margin(achieved, R), status)
+
+
+def _check_objective(objective: str, power_budget, requirement) -> float | None:
+    """The budget an objective needs (checked), or None for the least-power design."""
+    if objective not in OBJECTIVES:
+        raise InputError(f"objective must be one of {', '.join(map(repr, OBJECTIVES))}, got {objective!r}",
+                         field="objective")
+    if objective == "input_power":
+        if requirement is None:
+            raise InputError("the least-power design needs a requirement (nothing asks for information "
+                             "otherwise: the least power is zero)", field="requirement")
+        if power_budget is not None:
+            raise InputError("power_budget applies to the A, D and E objectives (the least-power design "
+                             "finds its own power)", field="power_budget")
+        return None
+    if power_budget is None or not power_budget > 0:
+        raise InputError(f"objective {objective!r} maximizes information: give power_budget > 0",
+                         field="power_budget")
+    return float(power_budget)
+
+
+def _goal(objective: str, info, D, power, budget, s: float, white):
+    """(cvxpy objective, extra constraints) in the SDP's scaled variables: ``info`` is N Ī in
+    D-scaled θ (diag(D) N Ī diag(D)), powers are in units of s; A and E are normalized by their
+    value for ``white`` (N Ī of white inputs at the budget, θ's units) so that the solver
+    sees numbers near 1."""
+    if objective == "input_power":
+        return cp.Minimize(power), []
+    cons = [power <= budget / s]
+    if objective == "D":                 # det is scale-invariant up to a constant
+        return cp.Maximize(cp.log_det(info)), cons
+    if objective == "E":                 # λ_min of N Ī in θ's units: of info scaled back
+        raw = cp.multiply(info, 1.0 / np.outer(D, D))
+        return cp.Maximize(cp.lambda_min(0.5 * (raw + raw.T)) / np.linalg.eigvalsh(white)[0]), cons
+    # A: tr (N Ī)⁻¹ = tr(diag(D) info⁻¹ diag(D))
+    return cp.Minimize(cp.matrix_frac(np.diag(D), info) / np.trace(np.linalg.inv(white))), cons
 
 
 def _solve(prob, Q, solver: str, unbounded, channel_power) -> Status:
@@ -274,3 +324,64 @@ def calibrated_realization(design: MIMOMADesign, structure, N: int, *, seed=None
             best = (power, c, u, s, info)
     power, c, u, s, info = best
     return CalibratedSignal(c * u, info, float(c), power, s, candidates)
+
+
+def criterion(objective: str, information: np.ndarray) -> float:
+    """The value of an A, D or E criterion at an information matrix, larger is better
+    (−tr I⁻¹, log det I, λ_min I).
+
+    Parameters
+    ----------
+    objective : {"A", "D", "E"}
+    information : ndarray, shape (d, d)
+
+    Returns
+    -------
+    float
+    """
+    if objective == "A":
+        return -float(np.trace(np.linalg.inv(information)))
+    if objective == "D":
+        return float(np.linalg.slogdet(information)[1])
+    if objective == "E":
+        return float(np.linalg.eigvalsh(information)[0])
+    raise InputError(f"objective must be 'A', 'D' or 'E', got {objective!r}", field="objective")
+
+
+def budget_realization(design: MIMOMADesign, structure, N: int, budget: float, objective: str, *,
+                       seed=None, candidates: int = 16, noise_covariance=None) -> CalibratedSignal:
+    """The realization of an A/D/E design that, scaled to the power budget exactly, is best
+    in the design's own criterion by its finite-sample information.
+
+    Parameters
+    ----------
+    design : MIMOMADesign
+    structure : CanonicalStateSpace or MIMOGreyBox
+    N : int
+    budget : float
+        Total input power of the signal [input units²].
+    objective : {"A", "D", "E"}
+    seed : int, optional
+    candidates : int
+    noise_covariance : array_like, shape (ny, ny), optional
+
+    Returns
+    -------
+    CalibratedSignal
+        Its ``information`` is the signal's own (it may miss a requirement the design met in
+        expectation: compare with ``design.requirement``).
+    """
+    N = _checks.integer(N, "N", minimum=1)
+    budget = _checks.positive(budget, "power_budget")
+    candidates = _checks.integer(candidates, "candidates", minimum=1)
+    seeds = [int(c.generate_state(1)[0]) for c in _checks.seed_sequence(seed, "seed").spawn(candidates)]
+    best = None
+    for s in seeds:
+        u = realize_mimo_ma(design, N, seed=s)
+        u = u * np.sqrt(budget / float(np.mean(np.sum(u**2, axis=1))))
+        info = sample_information(structure, u, noise_covariance=noise_covariance)
+        value = criterion(objective, info)
+        if best is None or value > best[0]:
+            best = (value, u, s, info)
+    _, u, s, info = best
+    return CalibratedSignal(u, info, float(np.sqrt(budget / design.total_power)), budget, s, candidates)

@@ -24,7 +24,8 @@ from idmpc.errors import DimensionError, InputError, SolverError
 from idmpc.identification.mimo_information import line_information, mimo_information_basis, whitened
 from idmpc.status import Status, from_cvxpy
 
-__all__ = ["MIMOMultisineDesign", "check_requirement", "design_mimo_multisine", "requirement_margin"]
+__all__ = ["MIMOMultisineDesign", "channel_bounds", "check_requirement", "design_mimo_multisine",
+           "requirement_margin"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,11 +112,7 @@ def design_mimo_multisine(structure, N: int, frequencies, requirement, *, channe
     # Ī_ij = noise_ij + Σ_k Σ_ab (P_k)_ab T_k[ab, ij],  T_k[ab, ij] = (W_jᴴ W_i)_ba at ω_k
     P, channels, cons, scale = _problem(W, noise, N, R, cross_spectrum)
     if channel_power is not None:
-        bound = np.asarray(channel_power, dtype=float).reshape(-1)
-        if bound.shape != (nu,) or np.any(bound <= 0):
-            raise DimensionError(f"channel_power must be {nu} positive bounds, got {channel_power!r}",
-                                 field="channel_power")
-        cons.append(channels <= bound / scale)
+        cons.append(channels <= channel_bounds(channel_power, nu) / scale)
     prob = cp.Problem(cp.Minimize(cp.sum(channels)), cons)
     try:
         prob.solve(solver=solver)
@@ -170,6 +167,25 @@ def _psd(powers: np.ndarray) -> np.ndarray:
         vals, vecs = np.linalg.eigh(Pk)
         out[k] = (vecs * np.maximum(vals, 0.0)) @ vecs.conj().T
     return out
+
+
+def channel_bounds(channel_power, nu: int) -> np.ndarray:
+    """Per-channel power bounds, checked: nu positive numbers.
+
+    Parameters
+    ----------
+    channel_power : array_like, shape (nu,)
+    nu : int
+
+    Returns
+    -------
+    ndarray, shape (nu,)
+    """
+    bound = np.asarray(channel_power, dtype=float).reshape(-1)
+    if bound.shape != (nu,) or not np.all(bound > 0):
+        raise DimensionError(f"channel_power must be {nu} positive bounds, got {channel_power!r}",
+                             field="channel_power")
+    return bound
 
 
 def check_requirement(requirement, d: int) -> np.ndarray:

@@ -7,12 +7,12 @@ probability α — run by ``idmpc design NAME`` like the single-input designs::
 
     kind = "mimo-design"
     [model]        structure = "quadtank", point, Ts, noise_std (per output)
-    [application]  controller = "mpc", horizon, output_weight, move_weight, steps, length,
-                   u_bounds, du_bounds, y_bounds
+    [application]  controller = "mpc" (horizon, output_weight, move_weight, u_bounds,
+                   du_bounds, y_bounds) or "pi" (pairing, closed_loop_time); steps, length
     [experiment]   N, alpha, gamma, dof (shared with the design scenarios)
     [hessian]      method, level (shared)
     [design]       family = "moving_average", order, cross_spectrum, compare_diagonal,
-                   channel_power
+                   channel_power, objective ("input_power", "A", "D", "E"), power_budget
     [validation]   runs, white, power_runs (shared with the plant designs)
 """
 
@@ -23,6 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.control.decentralized_pi import PIRule
+from idmpc.control.mimo_mpc import MIMOMPCRule
+from idmpc.design.mimo_ma import OBJECTIVES
 from idmpc.models.quadtank import quadtank_greybox
 from idmpc.scenario.base import check_fields, check_header, fail, reject_unused, used_dict
 from idmpc.scenario.plant_design import PlantValidationSpec
@@ -78,6 +81,9 @@ class MIMOApplicationSpec:
     u_bounds: tuple[tuple[float, ...], ...] | None = None   # (lower, upper) per input
     du_bounds: tuple[float, ...] | None = None              # |Δu| per input per sample
     y_bounds: tuple[tuple[float, ...], ...] | None = None   # (lower, upper) per output
+    # controller = "pi": decentralized PI loops with SIMC gains from the model
+    pairing: tuple[int, ...] | None = None          # pairing[j]: the output input j controls
+    closed_loop_time: tuple[float, ...] | None = None   # τ_c per loop [samples] (default: τ)
 
     def __post_init__(self):
         w = "application"
@@ -92,9 +98,17 @@ class MIMOApplicationSpec:
         du = self.du_bounds
         if du is not None and (len(du) != 2 or not all(d > 0 for d in du)):
             fail(f"{w}.du_bounds", f"must be 2 positive rate bounds, got {list(self.du_bounds)}")
-        if self.controller != "mpc":
-            fail(f"{w}.controller", f"must be 'mpc' (offset-free MPC on the identified model), got "
-                 f"{self.controller!r}")
+        if self.controller not in ("mpc", "pi"):
+            fail(f"{w}.controller", f"must be 'mpc' (offset-free MPC on the identified model) or 'pi' "
+                 f"(decentralized PI loops tuned from it), got {self.controller!r}")
+        reject_unused(self, w, f"to controller {self.controller!r}")
+        if self.pairing is not None and sorted(self.pairing) != [0, 1]:
+            fail(f"{w}.pairing", f"must give each input its own output: [0, 1] or [1, 0], got "
+                 f"{list(self.pairing)}")
+        if self.closed_loop_time is not None and (len(self.closed_loop_time) != 2
+                                                  or not all(t > 0 for t in self.closed_loop_time)):
+            fail(f"{w}.closed_loop_time", f"must be 2 positive times [samples], got "
+                 f"{list(self.closed_loop_time)}")
         if self.horizon < 1:
             fail(f"{w}.horizon", f"must be ≥ 1, got {self.horizon}")
         if self.length < 2:
@@ -120,9 +134,17 @@ class MIMOApplicationSpec:
         if all(v == 0 for row in self.steps for v in row[1:]):
             fail(f"{w}.steps", "are all zero: a zero reference makes V_app independent of tracking")
 
-    def mpc_bounds(self) -> dict:
-        """The MPC's bounds as :class:`~idmpc.control.mimo_mpc.MIMOMPC` takes them."""
-        return {"u_bounds": self.u_bounds, "du_bounds": self.du_bounds, "y_bounds": self.y_bounds}
+    def rule(self):
+        """How the controller is built from a model: :class:`~idmpc.control.mimo_mpc.MIMOMPCRule`
+        or :class:`~idmpc.control.decentralized_pi.PIRule`."""
+        if self.controller == "pi":
+            return PIRule(self.pairing, self.closed_loop_time)
+        return MIMOMPCRule(self.horizon, self.output_weight, self.move_weight, self.u_bounds, self.du_bounds,
+                           self.y_bounds)
+
+    def unused_fields(self) -> set[str]:
+        mpc = {"horizon", "output_weight", "move_weight", "u_bounds", "du_bounds", "y_bounds"}
+        return mpc if self.controller == "pi" else {"pairing", "closed_loop_time"}
 
     def reference(self) -> np.ndarray:
         """r(t), shape (length + horizon, 2): the set points, held past the run's end."""
@@ -141,10 +163,21 @@ class MIMODesignSpec:
     cross_spectrum: bool = True           # let the inputs correlate
     compare_diagonal: bool = True         # also design with uncorrelated inputs (what correlation buys)
     channel_power: tuple[float, ...] | None = None   # bounds on each input's power
+    objective: str = "input_power"        # or "A", "D", "E": the most information within power_budget
+    power_budget: float | None = None     # total input power allowed (A, D, E)
 
     def __post_init__(self):
         w = "design"
         check_fields(self, w)
+        if self.objective not in OBJECTIVES:
+            fail(f"{w}.objective", f"must be one of {', '.join(map(repr, OBJECTIVES))}, got "
+                 f"{self.objective!r}")
+        if self.objective == "input_power" and self.power_budget is not None:
+            fail(f"{w}.power_budget", "applies to the A, D and E objectives (the least-power design finds "
+                 "its own power)")
+        if self.objective != "input_power" and not (self.power_budget or 0) > 0:
+            fail(f"{w}.power_budget", f"objective {self.objective!r} maximizes information: give a total "
+                 "input power > 0")
         if self.family != "moving_average":
             fail(f"{w}.family", "must be 'moving_average' (a matrix MA spectrum, exactly positive and "
                  "realized exactly; the multisine for several inputs is an API design, "

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,96 +11,25 @@ import numpy as np
 from idmpc.nmpc import NMPCSettings
 from idmpc.nmpc.engines import engine_names
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
-from idmpc.plants import PLANTS, get_plant
-from idmpc.plants.user import UserPlantError, load_user_plant
 from idmpc.scenario.base import (
     ScenarioError,
     check_fields,
     check_header,
-    differs,
     fail,
     reject_unused,
     used_dict,
 )
+from idmpc.scenario.plant_spec import PlantSpec, build_plant, check_parameters
 
 __all__ = [
     "DisturbanceSpec",
     "EstimatorSpec",
     "MPCScenario",
     "MPCSpec",
-    "PlantSpec",
     "SimulationSpec",
     "TaskSpec",
-    "build_plant",
     "nmpc_settings",
 ]
-
-
-@dataclass(frozen=True)
-class PlantSpec:
-    """[plant]: a built-in plant, or one of the user's own from a Python file
-    (:mod:`idmpc.plants.user`), and parameter overrides."""
-
-    name: str = "reaction_wheel_pendulum"
-    parameters: dict = field(default_factory=dict)
-    file: str | None = None      # a Python file defining the plant (relative to the scenario file)
-
-    def __post_init__(self):
-        check_fields(self, "plant")
-        _check_parameters(self.parameters, "plant.parameters")
-
-    @property
-    def object_name(self) -> str:
-        """What the file defines under its name ("plant" unless [plant] name says otherwise)."""
-        return self.name if differs(self, "name") else "plant"
-
-    def build(self, **changes):
-        """The plant with the scenario's parameters and ``changes`` (e.g. a mismatch) applied.
-
-        Parameters
-        ----------
-        **changes
-            Further parameter values.
-
-        Returns
-        -------
-        Plant
-        """
-        params = {**self.parameters, **changes}
-        if self.file is not None:
-            return load_user_plant(self.file, self.object_name, params)
-        return get_plant(self.name, **params)
-
-
-def build_plant(spec: PlantSpec, **changes):
-    """The plant of a scenario's [plant] table (a ScenarioError names the field; an error in a
-    plant file of the user's names its file and line).
-
-    Parameters
-    ----------
-    spec : PlantSpec
-    **changes
-        Further parameter values (a mismatch).
-
-    Returns
-    -------
-    Plant
-    """
-    try:
-        return spec.build(**changes)
-    except UserPlantError as exc:
-        text = str(exc)
-        fail(exc.field, text[len(exc.field) + 1:].lstrip() if text.startswith(f"{exc.field}:") else text)
-    except ValueError as exc:
-        fail("plant.name" if spec.name not in PLANTS else "plant.parameters", str(exc))
-
-
-def _check_parameters(params: dict, where: str) -> None:
-    if not isinstance(params, dict):
-        fail(where, f"must be a table name = value, got {params!r}")
-    for k, v in params.items():
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            fail(f"{where}.{k}", f"must be a finite number, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -220,7 +148,7 @@ class SimulationSpec:
     def __post_init__(self):
         w = "simulation"
         check_fields(self, w)
-        _check_parameters(self.mismatch, f"{w}.mismatch")
+        check_parameters(self.mismatch, f"{w}.mismatch")
         if self.substeps < 1:
             fail(f"{w}.substeps", f"must be ≥ 1 (RK4 steps per sample), got {self.substeps}")
         if self.noise < 0:

@@ -31,9 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc.scenario.base import check_fields, check_header, fail, used_dict
-from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec
+from idmpc.scenario.mpc import MPCScenario, MPCSpec, TaskSpec
 from idmpc.scenario.mpcx import MPCXValidationSpec
-from idmpc.scenario.plant_design import PlantModelSpec, build_plant, build_plant_model, check_plant_model
+from idmpc.scenario.plant_design import PlantModelSpec, build_plant_model, check_plant_model
+from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
 __all__ = ["MPCXPlantScenario"]
 

@@ -24,7 +24,8 @@ import numpy as np
 from idmpc.identification.operating_point import check_equilibrium, lqr_feedback
 from idmpc.identification.plant import PlantModel
 from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail, used_dict
-from idmpc.scenario.mpc import MPCScenario, MPCSpec, PlantSpec, TaskSpec, build_plant
+from idmpc.scenario.mpc import MPCScenario, MPCSpec, TaskSpec
+from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
 __all__ = ["PlantDesignScenario", "build_plant_model", "check_plant_model"]
 

@@ -13,7 +13,14 @@ import numpy as np
 
 from idmpc import mimo_plots
 from idmpc.application.mimo_cost import MIMOApplicationCost
-from idmpc.design.mimo_ma import CalibratedSignal, MIMOMADesign, calibrated_realization, design_mimo_ma
+from idmpc.design.mimo_ma import (
+    CalibratedSignal,
+    MIMOMADesign,
+    budget_realization,
+    calibrated_realization,
+    criterion,
+    design_mimo_ma,
+)
 from idmpc.design.mimo_multisine import requirement_margin
 from idmpc.design.realization import signal_digest
 from idmpc.identification.confidence import chi2_quantile
@@ -114,7 +121,13 @@ class MIMODesignResult:
                         "eigenvalues": np.linalg.eigvalsh(self.hessian_matrix),
                         "evaluations": getattr(self.hessian, "evaluations", 0),
                         "seconds": getattr(self.hessian, "seconds", 0.0)},
-            "design": _design_dict(d),
+            "design": {**_design_dict(d), "objective": s.design.objective,
+                       "power_budget": s.design.power_budget,
+                       "criterion": None if s.design.objective == "input_power" else
+                       {"design": criterion(s.design.objective, d.information),
+                        "realized": criterion(s.design.objective, self.signal.information),
+                        "white_at_budget": criterion(s.design.objective, _white_information(
+                            self.structure, ex.N, s.design.power_budget))}},
             "diagonal_design": None if self.diagonal is None else _design_dict(self.diagonal),
             "cross_spectrum_saving": None if self.diagonal is None else
             self.diagonal.total_power / d.total_power,
@@ -146,6 +159,13 @@ class MIMODesignResult:
                 meets_alpha(v["fraction_app_ok"], ex.alpha, v["runs"])
             out["validation"] = v
         return out
+
+
+def _white_information(structure, N: int, total_power: float) -> np.ndarray:
+    """N Ī of independent white inputs of equal power and this total."""
+    basis = mimo_information_basis(structure, 0)
+    nu = basis.coefficients.shape[1]
+    return N * basis.information(total_power / nu * np.eye(nu)[None])
 
 
 def _complex_list(z) -> list:
@@ -233,8 +253,7 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     timing, notes = {}, []
     structure = s.model.build()
     Lam = structure.noise_covariance
-    cost = MIMOApplicationCost(structure, app.reference(), app.horizon, app.output_weight, app.move_weight,
-                               **app.mpc_bounds())
+    cost = MIMOApplicationCost(structure, app.reference(), app.rule())
     t = time.perf_counter()
     phase(progress, f"V''_app by {s.hessian.method} differences of closed-loop simulations")
     hess = scenario_hessian(s, cost, jobs)
@@ -245,21 +264,20 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     q, k = chi2_quantile(ex.alpha, ex.dof, H)
     R = ex.gamma * q / 2 * H
     t = time.perf_counter()
-    phase(progress, f"the least-power MA({ds.order}) matrix spectrum")
-    design = design_mimo_ma(structure, ex.N, ds.order, R, channel_power=ds.channel_power,
-                            cross_spectrum=ds.cross_spectrum, noise_covariance=Lam)
-    diagonal = (design_mimo_ma(structure, ex.N, ds.order, R, channel_power=ds.channel_power,
-                               cross_spectrum=False, noise_covariance=Lam) if ds.compare_diagonal else None)
-    for label, d in (("design", design), ("uncorrelated design", diagonal)):
-        if d is not None and d.status is not Status.OPTIMAL:
-            notes.append(f"the {label}'s SDP ended {d.status} (solver tolerance not reached; its margin "
-                         f"{d.margin:.3g} is what the realization is then calibrated against)")
+    phase(progress, f"the {'least-power' if ds.objective == 'input_power' else ds.objective + '-optimal'} "
+                    f"MA({ds.order}) matrix spectrum")
+    how = {"channel_power": ds.channel_power, "noise_covariance": Lam, "objective": ds.objective,
+           "power_budget": ds.power_budget}
+    design = design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=ds.cross_spectrum, **how)
+    diagonal = (design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=False, **how)
+                if ds.compare_diagonal else None)
+    notes += _status_notes(design, diagonal)
     white = least_white_power(structure, ex.N, R, Lam)
     timing["design"] = time.perf_counter() - t
     root = np.random.SeedSequence(seed)
     ss_signal, ss_mc, ss_white, ss_prbs = root.spawn(4)
     phase(progress, "the realization whose own information meets the requirement")
-    signal = calibrated_realization(design, structure, ex.N, seed=ss_signal)
+    signal = _realize(ds, design, structure, ex.N, R, ss_signal, notes)
     validation = None
     if runs:
         t = time.perf_counter()
@@ -279,6 +297,31 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
         timing["empirical_power"] = time.perf_counter() - t
     return MIMODesignResult(s, structure, Lam, hess, H, q, k, R, design, diagonal, white, signal, validation,
                             seed, runs, timing, notes, empirical)
+
+
+def _status_notes(design, diagonal) -> list:
+    """What an inaccurate SDP means for each design."""
+    notes = []
+    if design.status is not Status.OPTIMAL:
+        notes.append(f"the design's SDP ended {design.status} (solver tolerance not reached); the realized "
+                     "signal is calibrated by its own information, not by the design's")
+    if diagonal is not None and diagonal.status is not Status.OPTIMAL:
+        notes.append(f"the uncorrelated design's SDP ended {diagonal.status}: its power, a comparison "
+                     "only, holds to the solver's tolerance")
+    return notes
+
+
+def _realize(ds, design, structure, N: int, R, seed, notes) -> CalibratedSignal:
+    """The signal played: the least-power draw meeting R (the power objective), or the draw
+    best in the design's criterion at the power budget (A, D, E)."""
+    if ds.objective == "input_power":
+        return calibrated_realization(design, structure, N, seed=seed)
+    signal = budget_realization(design, structure, N, ds.power_budget, ds.objective, seed=seed)
+    margin = requirement_margin(signal.information, R)
+    if margin < 0:
+        notes.append(f"the realized signal at the power budget misses the requirement (margin {margin:.3g}): "
+                     "the budget buys less than the application asks; the Monte Carlo shows what it gives")
+    return signal
 
 
 def _monte_carlo(s, structure, signal, H, q, cost, runs, seed, jobs, progress, checkpoint):

@@ -13,7 +13,8 @@ from idmpc.nmpc import IpoptMPC, KernelUnsupported, make_controller
 from idmpc.nmpc.settings import wrap_angle
 from idmpc.scenario.base import fail
 from idmpc.scenario.kinds import load_mpc_scenario
-from idmpc.scenario.mpc import MPCScenario, build_plant, library_fail, nmpc_settings
+from idmpc.scenario.mpc import MPCScenario, library_fail, nmpc_settings
+from idmpc.scenario.plant_spec import build_plant
 from idmpc.sim.nonlinear import bound_excess, simulate_mpc
 
 __all__ = ["MPCRunResult", "build_controller", "run_mpc"]
