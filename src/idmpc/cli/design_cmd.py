@@ -126,18 +126,26 @@ def _run_in_folder(out: Path, args, run, write):
     return result
 
 
-def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
-    """``idmpc design`` of a plant-design scenario (a nonlinear plant under its own MPC)."""
+def _run_study(args, scenario, overrides, runs, seed, study, writer):
+    """(folder, result) of ``study(scenario, …)`` run into its results folder and written there
+    by ``writer(result, folder, figures=…, provenance=…)`` (plant and multivariable designs)."""
     out = Path(args.out or f"results/{scenario.name}")
+
     def design(jobs):
-        return design_plant_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
-                                       checkpoint_dir=out, resume=args.resume)
+        return study(scenario, runs=runs, seed=seed, jobs=jobs, progress=True, checkpoint_dir=out,
+                     resume=args.resume)
 
     def write(result, jobs):
-        return write_plant_outputs(result, out, figures=not args.no_figures,
-                                   provenance=provenance(overrides=overrides, seed=seed, runs=runs))
+        return writer(result, out, figures=not args.no_figures,
+                      provenance=provenance(overrides=overrides, seed=seed, runs=runs))
 
-    result = _run_in_folder(out, args, design, write)
+    return out, _run_in_folder(out, args, design, write)
+
+
+def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
+    """``idmpc design`` of a plant-design scenario (a nonlinear plant under its own MPC)."""
+    out, result = _run_study(args, scenario, overrides, runs, seed, design_plant_experiment,
+                             write_plant_outputs)
     d, v = result.design, result.validation
     what = d.power_key.replace("_", " ")
     ref = d.reference.get("prbs", {})
@@ -172,17 +180,8 @@ def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
 
 def _run_mimo(args, scenario, overrides, runs, seed, t0) -> int:
     """``idmpc design`` of a multivariable design scenario (several inputs, an MPC application)."""
-    out = Path(args.out or f"results/{scenario.name}")
-
-    def design(jobs):
-        return design_mimo_experiment(scenario, runs=runs, seed=seed, jobs=jobs, progress=True,
-                                      checkpoint_dir=out, resume=args.resume)
-
-    def write(result, jobs):
-        return write_mimo_outputs(result, out, figures=not args.no_figures,
-                                  provenance=provenance(overrides=overrides, seed=seed, runs=runs))
-
-    result = _run_in_folder(out, args, design, write)
+    out, result = _run_study(args, scenario, overrides, runs, seed, design_mimo_experiment,
+                             write_mimo_outputs)
     data = result.to_dict()
     d, white, sig = data["design"], data["white"], data["signal"]
     print(f"{scenario.name}: MA({d['order']}) matrix spectrum, total input power {d['total_power']:.4g} "
