@@ -191,3 +191,34 @@ def test_optimal_objective_settings_are_checked():
     with pytest.raises(ScenarioError) as err:
         load_scenario("quadtank-mpc", overrides={"design.objective": "E"})
     assert err.value.field == "design.power_budget"
+
+
+def test_output_power_of_a_spectrum_equals_a_long_simulation():
+    """E y_i² from the affine map against the sample power of 200 000 simulated samples of an
+    MA(1) input through the tank (Monte Carlo error of the sample mean: about 2 %)."""
+    from idmpc.design.mimo_output import output_power_coefficients
+
+    gb = _tank()
+    L0, L1 = np.array([[1.0, 0.0], [0.4, 0.6]]), np.array([[0.5, 0.2], [-0.3, 0.4]])
+    R = np.array([L0 @ L0.T + L1 @ L1.T, L0 @ L1.T])
+    c = output_power_coefficients(gb, 1)
+    predicted = np.einsum("kab,kabi->i", R, c)
+    N = 200_000
+    w = np.random.default_rng(7).standard_normal((N + 1, 2))
+    u = w[:N] @ L0.T + w[1:] @ L1.T
+    y = gb.matrices().simulate(u)[1000:]
+    np.testing.assert_allclose(np.mean(y**2, axis=0), predicted, rtol=0.06)
+
+
+def test_output_power_bounds_hold_and_cost_input_power(requirement):
+    from idmpc.design.mimo_output import output_power_coefficients
+
+    gb, R = requirement
+    free = design_mimo_ma(gb, 800, 6, R)
+    c = output_power_coefficients(gb, 6)
+    y_free = np.einsum("kab,kabi->i", free.correlations, c)
+    bound = np.array([0.8 * y_free[0], 10 * y_free[1]])
+    held = design_mimo_ma(gb, 800, 6, R, output_power=bound)
+    y_held = np.einsum("kab,kabi->i", held.correlations, c)
+    assert y_held[0] <= bound[0] * (1 + 1e-5)
+    assert held.total_power >= free.total_power * (1 - 1e-6) and held.margin >= -1e-6

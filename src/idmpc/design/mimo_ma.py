@@ -23,7 +23,8 @@ import numpy as np
 from idmpc import _checks
 from idmpc.design.calibration import least_amplitude
 from idmpc.design.mimo_multisine import channel_bounds, check_requirement, requirement_margin
-from idmpc.errors import InfeasibleDesignError, InputError, SolverError
+from idmpc.design.mimo_output import output_power_coefficients
+from idmpc.errors import DimensionError, InfeasibleDesignError, InputError, SolverError
 from idmpc.identification.mimo_information import mimo_information_basis, sample_information
 from idmpc.status import Status, from_cvxpy
 
@@ -90,7 +91,7 @@ OBJECTIVES = ("input_power", "A", "D", "E")
 def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=None,
                    cross_spectrum: bool = True, noise_covariance=None, grid: int = 1024,
                    solver: str = "CLARABEL", objective: str = "input_power",
-                   power_budget: float | None = None) -> MIMOMADesign:
+                   power_budget: float | None = None, output_power=None) -> MIMOMADesign:
     """The least total power moving-average spectrum whose information meets the requirement
     (or, with an A-, D- or E-optimal ``objective``, the most informative one within a budget).
 
@@ -117,6 +118,10 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
         What is optimized (:data:`OBJECTIVES`); A and E act on N Ī in θ's own units.
     power_budget : float, optional
         The total input power tr R_0 allowed (required by A, D and E).
+    output_power : array_like, shape (ny,), optional
+        Bounds on each output's power caused by the input, E y_i² [output units²]: how far
+        the experiment may move the outputs from their operating point
+        (:func:`~idmpc.design.mimo_output.output_power_coefficients`).
 
     Returns
     -------
@@ -152,20 +157,41 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
         cons += [Rk[k][off] == 0 for k in range(M + 1)]
     if channel_power is not None:
         cons.append(cp.diag(Rk[0]) <= channel_bounds(channel_power, nu) / s)
+    if output_power is not None:
+        cons += _output_bounds(structure, M, grid, Rk, output_power, s)
     white = None if budget is None else N * basis.information(budget / nu * np.eye(nu)[None] *
                                                              np.eye(M + 1)[:, :1, None])
     goal, extra = _goal(objective, info, D, cp.trace(Rk[0]), budget, s, white)
     prob = cp.Problem(goal, cons + extra)
-    status = _solve(prob, Q, solver, lambda: None if channel_power is None else design_mimo_ma(
-        structure, N, M, R, cross_spectrum=cross_spectrum, noise_covariance=noise_covariance, grid=grid,
-        solver=solver, objective=objective, power_budget=power_budget), channel_power)
-    vals, vecs = np.linalg.eigh(0.5 * (Q.value + Q.value.T))
-    gram = s * (vecs * np.maximum(vals, 0.0)) @ vecs.T             # exactly PSD
+    options = {"cross_spectrum": cross_spectrum, "noise_covariance": noise_covariance, "grid": grid,
+               "solver": solver, "objective": objective, "power_budget": power_budget}
+    status = _solve(prob, Q, solver, {"channel_power": channel_power, "output_power": output_power},
+                    lambda: _needs(structure, N, M, R, options, output_power is not None))
+    return _design(s * Q.value, M, nu, lambda corr: N * basis.information(corr), R, status)
+
+
+def _design(gram, M: int, nu: int, information, R, status) -> MIMOMADesign:
+    """The design from the solver's Gram matrix, made exactly PSD (its tiny negative
+    eigenvalues set to zero), its correlations and their information."""
+    vals, vecs = np.linalg.eigh(0.5 * (gram + gram.T))
+    gram = (vecs * np.maximum(vals, 0.0)) @ vecs.T
     corr = np.array([sum(gram[i * nu:(i + 1) * nu, (i + k) * nu:(i + k + 1) * nu] for i in range(M + 1 - k))
                      for k in range(M + 1)])
-    achieved = N * basis.information(corr)
+    achieved = information(corr)
     return MIMOMADesign(corr, gram, float(np.trace(corr[0])), achieved, R,
                         None if R is None else requirement_margin(achieved, R), status)
+
+
+def _output_bounds(structure, M: int, grid: int, Rk, output_power, s: float) -> list:
+    """E y_i² ≤ p_i for each output, linear in the correlations (in units of s)."""
+    c = output_power_coefficients(structure, M, grid=grid)
+    ny = c.shape[3]
+    bound = np.asarray(output_power, dtype=float).reshape(-1)
+    if bound.shape != (ny,) or not np.all(bound > 0):
+        raise DimensionError(f"output_power must be {ny} positive bounds, got {output_power!r}",
+                             field="output_power")
+    return [sum(cp.sum(cp.multiply(Rk[k], c[k, :, :, i])) for k in range(M + 1)) <= bound[i] / s
+            for i in range(ny)]
 
 
 def _check_objective(objective: str, power_budget, requirement) -> float | None:
@@ -204,9 +230,19 @@ def _goal(objective: str, info, D, power, budget, s: float, white):
     return cp.Minimize(cp.matrix_frac(np.diag(D), info) / np.trace(np.linalg.inv(white))), cons
 
 
-def _solve(prob, Q, solver: str, unbounded, channel_power) -> Status:
-    """Solve the design SDP; a failure is an error that says why (with per-channel bounds,
-    the powers the design needs without them: ``unbounded()``)."""
+def _needs(structure, N: int, M: int, R, options: dict, outputs: bool) -> str:
+    """The channel (and output) powers of the same design without power bounds."""
+    free = design_mimo_ma(structure, N, M, R, **options)
+    out = f"channel powers {np.diag(free.correlations[0]).tolist()}"
+    if outputs:
+        c = output_power_coefficients(structure, M, grid=options["grid"])
+        out += f" and output powers {np.einsum('kab,kabi->i', free.correlations, c).tolist()}"
+    return out
+
+
+def _solve(prob, Q, solver: str, bounds: dict, unbounded) -> Status:
+    """Solve the design SDP; a failure is an error that says why (with power bounds given,
+    what the design needs without them: ``unbounded()``)."""
     failure = None
     try:
         with warnings.catch_warnings():   # "may be inaccurate": the status says so, and callers note it
@@ -219,12 +255,13 @@ def _solve(prob, Q, solver: str, unbounded, channel_power) -> Status:
         failure = f"is {prob.status}"
     if failure is None:
         return status
-    if channel_power is not None:        # the likely cause: name what the requirement needs
-        need = np.diag(unbounded().correlations[0])
+    given = {k: v for k, v in bounds.items() if v is not None}
+    if given:                            # the likely cause: name what the requirement needs
         raise InfeasibleDesignError(
-            f"the moving-average design {failure} with channel_power = {list(channel_power)}: without "
-            f"that bound the least-power design uses channel powers {need.tolist()}; raise the bounds, "
-            "lengthen the experiment or relax γ or α", field="channel_power")
+            f"the moving-average design {failure} with "
+            + ", ".join(f"{k} = {np.ravel(v).tolist()}" for k, v in given.items())
+            + f": without those bounds the design uses {unbounded()}; raise the bounds, lengthen the "
+            "experiment or relax γ or α", field=next(iter(given)))
     raise SolverError(f"the moving-average design {failure}", field="requirement")
 
 

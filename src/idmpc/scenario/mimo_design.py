@@ -12,7 +12,8 @@ probability α — run by ``idmpc design NAME`` like the single-input designs::
     [experiment]   N, alpha, gamma, dof (shared with the design scenarios)
     [hessian]      method, level (shared)
     [design]       family = "moving_average", order, cross_spectrum, compare_diagonal,
-                   channel_power, objective ("input_power", "A", "D", "E"), power_budget
+                   channel_power, output_power, objective ("input_power", "A", "D", "E"),
+                   power_budget
     [validation]   runs, white, power_runs (shared with the plant designs)
 """
 
@@ -165,6 +166,7 @@ class MIMODesignSpec:
     channel_power: tuple[float, ...] | None = None   # bounds on each input's power
     objective: str = "input_power"        # or "A", "D", "E": the most information within power_budget
     power_budget: float | None = None     # total input power allowed (A, D, E)
+    output_power: tuple[float, ...] | None = None   # bounds on each output's power caused by the input
 
     def __post_init__(self):
         w = "design"
@@ -188,6 +190,10 @@ class MIMODesignSpec:
                                                or not all(p > 0 for p in self.channel_power)):
             fail(f"{w}.channel_power", f"must be 2 positive bounds (one per input), got "
                  f"{list(self.channel_power)}")
+        if self.output_power is not None and (len(self.output_power) != 2
+                                              or not all(p > 0 for p in self.output_power)):
+            fail(f"{w}.output_power", f"must be 2 positive bounds (one per output) [output units²], got "
+                 f"{list(self.output_power)}")
         if self.compare_diagonal and not self.cross_spectrum:
             fail(f"{w}.compare_diagonal", "compares a correlated design with the uncorrelated one; "
                  "with cross_spectrum = false the design is already uncorrelated: set it false")

@@ -141,6 +141,9 @@ class MIMODesignResult:
                        "realization_seed": self.signal.seed,
                        "realized_margin": requirement_margin(self.signal.information, self.requirement),
                        "peak": np.max(np.abs(u), axis=0),
+                       # what the experiment does to the outputs (noise-free): their power and peak
+                       "output_power": np.mean(self.structure.matrices().simulate(u) ** 2, axis=0),
+                       "output_peak": np.max(np.abs(self.structure.matrices().simulate(u)), axis=0),
                        "cross_correlation": float(np.corrcoef(u.T)[0, 1]),
                        "sha256": signal_digest(u)},
             "validation": None,
@@ -267,7 +270,7 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     phase(progress, f"the {'least-power' if ds.objective == 'input_power' else ds.objective + '-optimal'} "
                     f"MA({ds.order}) matrix spectrum")
     how = {"channel_power": ds.channel_power, "noise_covariance": Lam, "objective": ds.objective,
-           "power_budget": ds.power_budget}
+           "power_budget": ds.power_budget, "output_power": ds.output_power}
     design = design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=ds.cross_spectrum, **how)
     diagonal = (design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=False, **how)
                 if ds.compare_diagonal else None)
