@@ -32,6 +32,7 @@ def test_the_mpc_tracks_without_offset_under_model_error():
     np.testing.assert_allclose(y[-1], [0.5, -0.3], atol=1e-4)
 
 
+@pytest.mark.slow   # the scenario's study test keeps the promise in CI (calibrated signal)
 @pytest.mark.parametrize("point", ["minimum-phase", "non-minimum-phase"])
 def test_designed_experiment_keeps_its_alpha_promise_and_white_noise_does_not(point):
     gb = idmpc.quadtank_greybox(point)

@@ -172,6 +172,8 @@ class PIRule:
         pairing[j]: the output input j controls (default diagonal).
     closed_loop_time : tuple of float, optional
         τ_c per loop [samples].
+    horizon : int
+        Set points the loop passes to the controller each sample (the PI reads the next one).
     """
 
     pairing: tuple | None = None
