@@ -1,12 +1,15 @@
 """Physical parameters of nonlinear plants: information by forward sensitivities and
 output-error identification (the first half of designing experiments for a plant's MPC)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import idmpc
 from idmpc.errors import DimensionError, IdentifiabilityError, InputError
-from idmpc.identification.plant import PlantModel, identify_plant, plant_information
+from idmpc.identification.plant import PlantModel, plant_information
+from idmpc.identification.plant_fit import identify_plant
 from idmpc.models.greybox import GreyBoxModel
 from idmpc.plants import Plant, reaction_wheel_pendulum
 
@@ -149,3 +152,45 @@ def test_an_operating_point_off_equilibrium_is_named():
     with pytest.raises(ScenarioError) as err:
         load_scenario("quadtank-id", overrides={"experiment.u_op": [3.0]})
     assert err.value.field == "experiment.u_op"
+
+
+def _tank_record(x_true, N=300, seed=0):
+    from idmpc.plants.quadtank import quadtank_equilibrium
+
+    plant = idmpc.quadruple_tank()
+    v0 = np.array([3.0, 3.0])
+    x_op = quadtank_equilibrium(plant.parameters, v0)
+    rng = np.random.default_rng(seed)
+    du = 0.3 * np.sign(rng.standard_normal((N // 10, 2))).repeat(10, axis=0)
+    truth = idmpc.PlantModel(plant, ("gamma1", "gamma2"), Ts=5.0, measured=("h1", "h2"),
+                             x0=tuple(x_true), u_op=tuple(v0), noise_std=(0.05, 0.05))
+    y = truth.simulate(du) + 0.05 * rng.standard_normal((N, 2))
+    return plant, x_op, v0, du, y, truth.theta
+
+
+def test_initial_state_estimated_with_the_parameters():
+    """A record that starts away from the operating point (the rig was not at rest): with the
+    initial state estimated, θ̂ lies within 4σ of the truth and x̂(0) recovers the start; taking
+    the operating point as the start instead biases θ̂ by many σ."""
+    from idmpc.plants.quadtank import quadtank_equilibrium
+
+    plant = idmpc.quadruple_tank()
+    x_op = quadtank_equilibrium(plant.parameters, [3.0, 3.0])
+    x_true = x_op + np.array([0.6, -0.4, 1.2, -0.5])
+    plant, x_op, v0, du, y, theta = _tank_record(x_true)
+    start = plant.with_parameters(gamma1=0.66, gamma2=0.63)
+    model = idmpc.PlantModel(start, ("gamma1", "gamma2"), Ts=5.0, measured=("h1", "h2"), x0=tuple(x_op),
+                             u_op=tuple(v0), noise_std=(0.05, 0.05))
+    est = identify_plant(model, du, y, x0="estimate", n_starts=0)
+    sd = np.sqrt(np.diag(est.covariance))
+    assert np.all(np.abs(est.theta - theta) <= 4 * sd), (est.theta, theta, sd)
+    np.testing.assert_allclose(est.model.x0, x_true, atol=0.1)
+    wrong = identify_plant(model, du, y, x0="given", n_starts=0)
+    assert np.max(np.abs(wrong.theta - theta) / sd) > 8
+    # the measured levels known, the upper tanks' levels estimated
+    known = dataclasses.replace(model, x0=tuple(np.concatenate([x_true[:2], x_op[2:]])))
+    part = identify_plant(known, du, y, x0=["h3", "h4"], n_starts=0)
+    assert np.all(np.abs(part.theta - theta) <= 4 * np.sqrt(np.diag(part.covariance)))
+    with pytest.raises(InputError) as err:
+        identify_plant(model, du, y, x0=["h9"])
+    assert err.value.field == "x0"

@@ -192,7 +192,7 @@ _EXPORTS = {
     'window_information': 'idmpc.control.plant_excitation',
     'run_plant_excitation_loop': 'idmpc.sim.plant_excitation_loop',
     'PlantExcitationRun': 'idmpc.sim.plant_excitation_loop',
-    'identify_plant': 'idmpc.identification.plant',
+    'identify_plant': 'idmpc.identification.plant_fit',
     'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',
     'load_estimate': 'idmpc.identification.estimate',

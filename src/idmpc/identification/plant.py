@@ -29,16 +29,14 @@ exact when the controller measures the state without noise, and an approximation
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError
-from idmpc.identification.estimate import Estimate
+from idmpc.errors import DimensionError, IdentifiabilityError, InputError
 
-__all__ = ["PlantModel", "identify_plant", "plant_information"]
+__all__ = ["PlantModel", "check_identifiable", "plant_information"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,7 +206,8 @@ class PlantModel:
 
     def _rollout(self, N: int, jacobian: bool = True):
         """CasADi Function (U (m×N), θ, x0) → (Y (ny×N), ∂vec(Y)/∂θ, applied U), cached per N; without
-        ``jacobian`` (Y, applied U) only (a third of the cost)."""
+        ``jacobian`` (Y, applied U) only (a third of the cost); with ``jacobian="x0"``
+        (Y, ∂vec(Y)/∂θ, ∂vec(Y)/∂x0)."""
         key = ("rollout", N, jacobian, self.u_op)   # u_op is compiled in
         if key in self._cache:
             return self._cache[key]
@@ -233,7 +232,10 @@ class PlantModel:
         X0 = ca.MX.sym("X0", p.n)
         roll = step.mapaccum("roll", N, [0], [0])   # x accumulated; y(t) = h(x(t)) and u(t) per sample
         _, Y, Ua = roll(X0, U, ca.repmat(TH, 1, N))
-        if jacobian:
+        if jacobian == "x0":        # also ∂vec(Y)/∂x(0): an estimated initial state
+            F = ca.Function("rollout_x0", [U, TH, X0], [Y, ca.jacobian(ca.vec(Y), TH),
+                                                         ca.jacobian(ca.vec(Y), X0)])
+        elif jacobian:
             F = ca.Function("rollout", [U, TH, X0], [Y, ca.jacobian(ca.vec(Y), TH), Ua])
         else:
             F = ca.Function("simulate", [U, TH, X0], [Y, Ua])
@@ -293,7 +295,7 @@ def plant_information(model: PlantModel, u) -> np.ndarray:
     return np.einsum("tjd,j,tje->de", psi, W, psi) / N
 
 
-def _check_identifiable(model, info) -> None:
+def check_identifiable(model, info) -> None:
     """Refuse a singular information, judged scale-free (parameters of any units)."""
     dg = np.sqrt(np.maximum(np.diag(info), 0.0))
     if np.any(dg == 0) or not np.all(np.isfinite(info)):
@@ -316,121 +318,3 @@ def _check_identifiable(model, info) -> None:
             f"singular along the relative change ({combo}) (the data determine only combinations of "
             "these parameters, or the input does not excite them); fix one of them at its known value "
             "or excite more")
-
-
-def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, bounds=None, seed=0,
-                   max_iterations: int = 200, tol: float = 1e-10):
-    """Output-error least squares of θ from input/output data, with exact Jacobians.
-
-    Parameters
-    ----------
-    model : PlantModel
-        The structure; its θ is the first start.
-    u : array_like, shape (N, m)
-        The applied input (or, with ``feedback``, the excitation r).
-    y : array_like, shape (N, ny)
-        The measured quantities.
-    starts : array_like, shape (S, d), optional
-        Further starting points.
-    n_starts : int
-        Random starts drawn log-uniformly within ×/÷ 2 of the model's θ (inside ``bounds``),
-        in addition to θ and ``starts``. Output-error criteria of nonlinear plants have local
-        minima: for the reaction-wheel pendulum under a multisine the basin of the truth
-        spans about ±10 % in each parameter, and from a prior 30 % off one random start in
-        five reaches it (measured over 20 starts).
-    bounds : (array_like, array_like), optional
-        Lower and upper bounds of θ (default: positive parameters stay positive).
-    seed : seed
-        Of the random starts.
-    max_iterations : int
-        Cap on function evaluations per start.
-    tol : float
-        Relative tolerance on the cost, θ and the gradient.
-
-    Returns
-    -------
-    Estimate
-        The best start's θ̂ with λ̂, cov θ̂ = λ̂ (Σ ψWψᵀ)⁻¹, the residuals.
-    """
-    from scipy.optimize import least_squares
-
-    U = model._inputs(u)
-    Y = np.asarray(y, dtype=float)
-    if Y.ndim == 1:
-        Y = Y[:, None]
-    N, ny = U.shape[0], model.n_outputs
-    if Y.shape != (N, ny):
-        raise DimensionError(f"y must have shape ({N}, {ny}) (samples × measured quantities), got "
-                             f"{np.shape(y)}", field="y")
-    if not np.all(np.isfinite(Y)):
-        raise InputError("y has non-finite values", field="y")
-    d = model.n_params
-    if N * ny <= d:
-        raise DimensionError(f"{N * ny} measurements cannot determine {d} parameters")
-    th0 = model.theta
-    if bounds is None:
-        lo = np.where(th0 > 0, 0.0, -np.inf)
-        hi = np.where(th0 < 0, 0.0, np.inf)
-    else:
-        lo = _checks.vector(bounds[0], "bounds lower", length=d)
-        hi = _checks.vector(bounds[1], "bounds upper", length=d)
-    sw = np.sqrt(model.weights)
-    rng = _checks.rng(seed)
-    cands = [th0]
-    if starts is not None:
-        cands += list(np.atleast_2d(np.asarray(starts, dtype=float)))
-    for _ in range(_checks.integer(n_starts, "n_starts", minimum=0)):
-        cands.append(np.clip(th0 * np.exp(rng.uniform(-np.log(2), np.log(2), d)), lo, hi))
-    F = model._rollout(N)
-    x0 = np.asarray(model.x0)
-    Fsim = model._rollout(N, jacobian=False)
-    _, psi0, _ = model.simulate(U, jacobian=True)      # identifiable at all? (before any search)
-    Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
-    _check_identifiable(model, Jw0.T @ Jw0 / N)
-    scale = np.where(th0 != 0, np.abs(th0), 1.0)   # θ in units of θ₀: comparable columns
-
-    def fun(z):
-        Yh, _ = Fsim(U.T, z * scale, x0)
-        r = (Y - np.asarray(Yh).T) * sw
-        return r.ravel() if np.all(np.isfinite(r)) else np.full(N * ny, 1e6)
-
-    def jac(z):
-        _, J, _ = F(U.T, z * scale, x0)
-        J = -np.asarray(J).reshape(N, ny, d) * sw[None, :, None] * scale[None, None, :]
-        return J.reshape(N * ny, d)
-
-    best, failures = None, []
-    for c in cands:
-        c = np.clip(c, lo + 1e-12 * np.abs(lo), hi)
-        try:
-            # a start far off may overflow inside the optimizer: it is then dropped, silently
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                res = least_squares(fun, c / scale, jac=jac, bounds=(lo / scale, hi / scale), method="trf",
-                                    xtol=tol, ftol=tol, gtol=tol, max_nfev=max_iterations, x_scale="jac")
-        except (ValueError, RuntimeError) as exc:
-            # one start whose simulation blows up (a random start far from the truth) says
-            # nothing about the others: the estimate is the best start that worked
-            failures.append(f"start {np.array2string(c, precision=4)}: {exc}")
-            continue
-        if not np.isfinite(res.cost):
-            failures.append(f"start {np.array2string(c, precision=4)}: non-finite cost")
-            continue
-        if best is None or res.cost < best.cost:
-            best = res
-    if best is None:
-        raise SolverError("identify_plant: the optimizer failed from every start ("
-                          + "; ".join(failures) + ")")
-    theta = best.x * scale
-    Yh, psi, _ = model.with_theta(theta).simulate(U, jacobian=True)
-    eps = ((Y - Yh) * sw).ravel()
-    Jw = (psi * sw[None, :, None]).reshape(N * ny, d)
-    info = Jw.T @ Jw / N
-    _check_identifiable(model, info)
-    loss = float(eps @ eps / (N * ny))
-    lam = loss * N * ny / (N * ny - d)
-    cov = lam * np.linalg.inv(Jw.T @ Jw)
-    return Estimate(model=model.with_theta(theta), theta=theta, lambda_hat=lam, information=info,
-                    covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
-                    converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
-                    y_variance=float(np.var(Y * sw)))

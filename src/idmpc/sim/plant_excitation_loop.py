@@ -28,7 +28,7 @@ from idmpc import _checks
 from idmpc.control.excitation_plan import whitened
 from idmpc.control.plant_excitation import PlantExcitationMPC, predictor_input, window_information
 from idmpc.errors import DivergenceError, IdentifiabilityError, InputError, SolverError
-from idmpc.identification.plant import identify_plant
+from idmpc.identification.plant_fit import identify_plant
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.settings import wrap_angle
 

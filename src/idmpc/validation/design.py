@@ -21,7 +21,8 @@ from idmpc.errors import InputError
 from idmpc.identification.data import IOData
 from idmpc.identification.fit import identify
 from idmpc.identification.pem_ss import pem_ss
-from idmpc.identification.plant import PlantModel, identify_plant
+from idmpc.identification.plant import PlantModel
+from idmpc.identification.plant_fit import identify_plant
 from idmpc.io import append_record, read_records
 from idmpc.models.canonical import CanonicalStateSpace
 from idmpc.models.mimo_greybox import MIMOGreyBox

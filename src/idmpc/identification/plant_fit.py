@@ -1,0 +1,203 @@
+"""Physical parameters (and the initial state) of a nonlinear plant from its input/output
+data: output-error least squares with exact Jacobians from CasADi's forward differentiation
+through the rollout (:class:`~idmpc.identification.plant.PlantModel`), from several starts."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import DimensionError, InputError, SolverError
+from idmpc.identification.estimate import Estimate
+from idmpc.identification.plant import PlantModel, check_identifiable
+
+__all__ = ["identify_plant"]
+
+
+def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, bounds=None, seed=0,
+                   max_iterations: int = 200, tol: float = 1e-10, x0="given"):
+    """Output-error least squares of θ (and the initial state) from input/output data, with
+    exact Jacobians.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The structure; its θ is the first start, its x0 the initial state (or its start).
+    u : array_like, shape (N, m)
+        The applied input (or, with ``feedback``, the excitation r).
+    y : array_like, shape (N, ny)
+        The measured quantities.
+    starts : array_like, shape (S, d), optional
+        Further starting points.
+    n_starts : int
+        Random starts drawn log-uniformly within ×/÷ 2 of the model's θ (inside ``bounds``),
+        in addition to θ and ``starts``. Output-error criteria of nonlinear plants have local
+        minima: for the reaction-wheel pendulum under a multisine the basin of the truth
+        spans about ±10 % in each parameter, and from a prior 30 % off one random start in
+        five reaches it (measured over 20 starts).
+    bounds : (array_like, array_like), optional
+        Lower and upper bounds of θ (default: positive parameters stay positive).
+    seed : seed
+        Of the random starts.
+    max_iterations : int
+        Cap on function evaluations per start.
+    tol : float
+        Relative tolerance on the cost, θ and the gradient.
+    x0 : "given", "estimate" or sequence of str
+        The initial state: the model's (data that start at a known state), estimated with θ
+        (a record that starts wherever the rig was), or only the named states estimated (the
+        others known, e.g. measured ones). Each start begins at the model's x0.
+
+    Returns
+    -------
+    Estimate
+        The best start's θ̂ with λ̂, cov θ̂ = λ̂ (Σ ψWψᵀ)⁻¹ (the initial state's uncertainty
+        included when it is estimated), the residuals; ``model`` carries θ̂ and x̂(0).
+    """
+    U, Y = _data(model, u, y)
+    N, ny = Y.shape
+    free = _free_states(model, x0)
+    d, p = model.n_params, len(free)
+    if N * ny <= d + p:
+        raise DimensionError(f"{N * ny} measurements cannot determine {d} parameters"
+                             + (f" and {p} initial states" if p else ""))
+    lo, hi = _theta_bounds(model, bounds)
+    cands = _starts(model, starts, n_starts, seed, lo, hi)
+    _, psi0, _ = model.simulate(U, jacobian=True)      # identifiable at all? (before any search)
+    sw = np.sqrt(model.weights)
+    Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
+    check_identifiable(model, Jw0.T @ Jw0 / N)
+    th0 = model.theta
+    scale = np.concatenate([np.where(th0 != 0, np.abs(th0), 1.0),    # θ in units of θ₀, x(0) in
+                            np.asarray(model.plant.x_scale, float)[free]])   # its state scale
+    fun, jac = _criterion(model, U, Y, sw, scale, free)
+    xstart = np.asarray(model.x0)[free]
+    best = _search(fun, jac, [np.concatenate([c, xstart]) for c in cands],
+                   (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)])),
+                   scale, tol, max_iterations)
+    z = best.x * scale
+    theta, x_hat = z[:d], np.array(model.x0, dtype=float)
+    x_hat[free] = z[d:]
+    fitted = dataclasses.replace(model.with_theta(theta), x0=tuple(float(v) for v in x_hat))
+    eps = fun(best.x)
+    J = -jac(best.x) / scale[None, :]                   # ∂(weighted prediction)/∂(θ, x0)
+    full = J.T @ J
+    check_identifiable(model, full[:d, :d] / N)
+    loss = float(eps @ eps / (N * ny))
+    lam = loss * N * ny / (N * ny - d - p)
+    cov = lam * np.linalg.inv(full)[:d, :d]             # the initial state's uncertainty included
+    return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=lam * np.linalg.inv(cov) / N,
+                    covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
+                    converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
+                    y_variance=float(np.var(Y * sw)))
+
+
+def _data(model: PlantModel, u, y):
+    """(U (N, m), Y (N, ny)) checked against the model."""
+    U = model._inputs(u)
+    Y = np.asarray(y, dtype=float)
+    if Y.ndim == 1:
+        Y = Y[:, None]
+    N, ny = U.shape[0], model.n_outputs
+    if Y.shape != (N, ny):
+        raise DimensionError(f"y must have shape ({N}, {ny}) (samples × measured quantities), got "
+                             f"{np.shape(y)}", field="y")
+    if not np.all(np.isfinite(Y)):
+        raise InputError("y has non-finite values", field="y")
+    return U, Y
+
+
+def _free_states(model: PlantModel, x0) -> np.ndarray:
+    """Indices of the initial states to estimate."""
+    states = model.plant.states
+    if isinstance(x0, str) and x0 in ("given", "estimate"):
+        return np.arange(len(states)) if x0 == "estimate" else np.zeros(0, dtype=int)
+    names = [x0] if isinstance(x0, str) else list(x0)
+    bad = [n for n in names if n not in states]
+    if bad or len(set(names)) != len(names):
+        raise InputError(f"x0 must be 'given', 'estimate' or distinct state names of {model.plant.name!r} "
+                         f"({', '.join(states)}), got {x0!r}", field="x0")
+    return np.array([states.index(n) for n in names], dtype=int)
+
+
+def _theta_bounds(model: PlantModel, bounds):
+    d, th0 = model.n_params, model.theta
+    if bounds is None:
+        return np.where(th0 > 0, 0.0, -np.inf), np.where(th0 < 0, 0.0, np.inf)
+    return (_checks.vector(bounds[0], "bounds lower", length=d),
+            _checks.vector(bounds[1], "bounds upper", length=d))
+
+
+def _starts(model: PlantModel, starts, n_starts: int, seed, lo, hi) -> list:
+    th0, d = model.theta, model.n_params
+    rng = _checks.rng(seed)
+    cands = [th0]
+    if starts is not None:
+        cands += list(np.atleast_2d(np.asarray(starts, dtype=float)))
+    for _ in range(_checks.integer(n_starts, "n_starts", minimum=0)):
+        cands.append(np.clip(th0 * np.exp(rng.uniform(-np.log(2), np.log(2), d)), lo, hi))
+    return [np.clip(c, lo + 1e-12 * np.abs(lo), hi) for c in cands]
+
+
+def _criterion(model: PlantModel, U, Y, sw, scale, free):
+    """The weighted residuals and their Jacobian in the scaled unknowns z = (θ, x0_free) / scale."""
+    N, ny = Y.shape
+    d = model.n_params
+    base = np.asarray(model.x0, dtype=float)
+    Fsim = model._rollout(N, jacobian=False)
+    F = model._rollout(N, jacobian="x0" if free.size else True)
+
+    def split(z):
+        v = z * scale
+        x = base.copy()
+        x[free] = v[d:]
+        return v[:d], x
+
+    def fun(z):
+        th, x = split(z)
+        Yh, _ = Fsim(U.T, th, x)
+        r = (Y - np.asarray(Yh).T) * sw
+        return r.ravel() if np.all(np.isfinite(r)) else np.full(N * ny, 1e6)
+
+    def jac(z):
+        th, x = split(z)
+        out = F(U.T, th, x)
+        J = np.asarray(out[1]).reshape(N, ny, d)
+        if free.size:
+            Jx = np.asarray(out[2]).reshape(N, ny, -1)[:, :, free]
+            J = np.concatenate([J, Jx], axis=2)
+        return (-J * sw[None, :, None] * scale[None, None, :]).reshape(N * ny, -1)
+
+    return fun, jac
+
+
+def _search(fun, jac, cands, bounds, scale, tol: float, max_iterations: int):
+    """The best least-squares solution over the starts (a start that fails is dropped)."""
+    from scipy.optimize import least_squares
+
+    lo, hi = bounds
+    best, failures = None, []
+    for c in cands:
+        try:
+            # a start far off may overflow inside the optimizer: it is then dropped, silently
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                res = least_squares(fun, c / scale, jac=jac, bounds=(lo / scale, hi / scale), method="trf",
+                                    xtol=tol, ftol=tol, gtol=tol, max_nfev=max_iterations, x_scale="jac")
+        except (ValueError, RuntimeError) as exc:
+            # one start whose simulation blows up (a random start far from the truth) says
+            # nothing about the others: the estimate is the best start that worked
+            failures.append(f"start {np.array2string(c, precision=4)}: {exc}")
+            continue
+        if not np.isfinite(res.cost):
+            failures.append(f"start {np.array2string(c, precision=4)}: non-finite cost")
+            continue
+        if best is None or res.cost < best.cost:
+            best = res
+    if best is None:
+        raise SolverError("identify_plant: the optimizer failed from every start ("
+                          + "; ".join(failures) + ")")
+    return best
