@@ -194,3 +194,29 @@ def test_initial_state_estimated_with_the_parameters():
     with pytest.raises(InputError) as err:
         identify_plant(model, du, y, x0=["h9"])
     assert err.value.field == "x0"
+
+
+def test_validation_record_simulated_from_its_own_fitted_start():
+    """The benchmarks' protocol: x̂(0) from the first 20 samples of a record the model was not
+    fitted on, the error over the rest. With the true θ the RMS error is the sensor noise
+    (σ = 0.05 cm, within the sample's spread); a model 5 % off in γ1 is visibly worse."""
+    from idmpc.identification.plant_fit import validate_plant
+    from idmpc.plants.quadtank import quadtank_equilibrium
+
+    plant = idmpc.quadruple_tank()
+    x_op = quadtank_equilibrium(plant.parameters, [3.0, 3.0])
+    x_true = x_op + np.array([-0.5, 0.3, 0.8, 0.6])
+    plant, x_op, v0, du, y, theta = _tank_record(x_true, N=400, seed=3)
+    model = idmpc.PlantModel(plant, ("gamma1", "gamma2"), Ts=5.0, measured=("h1", "h2"), x0=tuple(x_op),
+                             u_op=tuple(v0), noise_std=(0.05, 0.05))
+    v = validate_plant(model, du, y, window=20)
+    np.testing.assert_allclose(v.x0, x_true, atol=0.15)
+    assert np.all((v.rms > 0.05 * 0.85) & (v.rms < 0.05 * 1.15)), v.rms
+    assert np.all(v.fit > 90)
+    off = validate_plant(model.with_theta(theta * np.array([1.05, 1.0])), du, y, window=20)
+    assert np.max(off.rms) > 2 * np.max(v.rms)
+    at_rest = validate_plant(model, du, y, window=20, x0="given")
+    assert np.max(at_rest.rms) > np.max(v.rms)
+    with pytest.raises(InputError) as err:
+        validate_plant(model, du, y, window=400)
+    assert err.value.field == "window"

@@ -41,7 +41,9 @@ Several inputs and outputs (MIMO identification)
 Physical parameters of nonlinear plants (:mod:`idmpc.identification.plant`)
     :class:`PlantModel` (a :class:`Plant` with free parameters θ and measured states or
     outputs), :func:`plant_information` (forward sensitivities), :func:`identify_plant`
-    (output-error least squares with exact Jacobians, several starts, bounds),
+    (output-error least squares with exact Jacobians, several starts, bounds, the initial
+    state estimated), :func:`validate_plant` (simulation of a validation record from its
+    fitted start: RMS error and fit per output) → :class:`PlantValidation`,
     :class:`PlantApplicationCost` (V_app of the plant's own MPC, by compiled closed loops),
     :func:`ad_hessian` (its V''_app by automatic differentiation through the MPC),
     :func:`lqr_feedback` (the stabilizing feedback of a closed-loop experiment),
@@ -193,6 +195,8 @@ _EXPORTS = {
     'run_plant_excitation_loop': 'idmpc.sim.plant_excitation_loop',
     'PlantExcitationRun': 'idmpc.sim.plant_excitation_loop',
     'identify_plant': 'idmpc.identification.plant_fit',
+    'validate_plant': 'idmpc.identification.plant_fit',
+    'PlantValidation': 'idmpc.identification.plant_fit',
     'plant_information': 'idmpc.identification.plant',
     'load_data': 'idmpc.identification.data',
     'load_estimate': 'idmpc.identification.estimate',

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,8 +14,9 @@ from idmpc import _checks
 from idmpc.errors import DimensionError, InputError, SolverError
 from idmpc.identification.estimate import Estimate
 from idmpc.identification.plant import PlantModel, check_identifiable
+from idmpc.identification.validate import nrmse_fit
 
-__all__ = ["identify_plant"]
+__all__ = ["PlantValidation", "identify_plant", "validate_plant"]
 
 
 def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, bounds=None, seed=0,
@@ -201,3 +203,78 @@ def _search(fun, jac, cands, bounds, scale, tol: float, max_iterations: int):
         raise SolverError("identify_plant: the optimizer failed from every start ("
                           + "; ".join(failures) + ")")
     return best
+
+
+@dataclass(frozen=True, eq=False)
+class PlantValidation:
+    """A plant model simulated over a record it was not fitted on (:func:`validate_plant`).
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (n,)
+        The initial state fitted to the first ``window`` samples (θ held).
+    window : int
+        Samples used for x̂(0); the errors below exclude them.
+    rms : ndarray, shape (ny,)
+        RMS simulation error per measured quantity [its unit].
+    fit : ndarray, shape (ny,)
+        NRMSE fit [%] per measured quantity.
+    y_sim : ndarray, shape (N, ny)
+        The simulation from x̂(0).
+    """
+
+    x0: np.ndarray
+    window: int
+    rms: np.ndarray
+    fit: np.ndarray
+    y_sim: np.ndarray
+
+    def summary(self) -> dict:
+        return {"x0": self.x0, "window": self.window, "rms": self.rms, "fit_percent": self.fit}
+
+
+def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
+                   max_iterations: int = 200) -> PlantValidation:
+    """Simulate ``model`` over a validation record from its start, the benchmarks' protocol:
+    the initial state fitted to a stated initial window (θ held at the model's), the errors
+    reported over the rest, in the outputs' units and as NRMSE fit.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The identified model (its θ; its x0 the start of the initial-state fit).
+    u : array_like, shape (N, m)
+    y : array_like, shape (N, ny)
+    window : int
+        Samples for the initial state (≥ 1; the error excludes them).
+    x0 : "estimate", "given" or sequence of str
+        Which initial states to fit (as :func:`identify_plant`).
+    max_iterations : int
+
+    Returns
+    -------
+    PlantValidation
+    """
+    U, Y = _data(model, u, y)
+    N, ny = Y.shape
+    window = _checks.integer(window, "window", minimum=1)
+    if window >= N:
+        raise InputError(f"window ({window}) must leave samples to validate on (N = {N})", field="window")
+    free = _free_states(model, x0)
+    x_hat = np.array(model.x0, dtype=float)
+    if free.size:
+        d, sw = model.n_params, np.sqrt(model.weights)
+        scale = np.concatenate([np.where(model.theta != 0, np.abs(model.theta), 1.0),
+                                np.asarray(model.plant.x_scale, float)[free]])
+        fun, jac = _criterion(model, U[:window], Y[:window], sw, scale, free)
+        z_theta = model.theta / scale[:d]
+        best = _search(lambda zx: fun(np.concatenate([z_theta, zx])),
+                       lambda zx: jac(np.concatenate([z_theta, zx]))[:, d:],
+                       [x_hat[free]], (np.full(free.size, -np.inf), np.full(free.size, np.inf)),
+                       scale[d:], 1e-12, max_iterations)
+        x_hat[free] = best.x * scale[d:]
+    y_sim = dataclasses.replace(model, x0=tuple(x_hat)).simulate(U)
+    err = Y[window:] - y_sim[window:]
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    fit = np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(ny)])
+    return PlantValidation(x_hat, window, rms, fit, y_sim)
