@@ -36,7 +36,7 @@ def run(args) -> int:
         return run_data(args)
     if args.system is None:
         raise InputError("give a built-in SYSTEM or --data FILE --model SPEC", field="system")
-    for option in ("model", "validation", "u", "y"):
+    for option in ("model", "validation", "u", "y", "plant", "free"):
         if getattr(args, option) is not None:
             raise InputError(f"--{option} applies to --data only", field=f"--{option}")
     system = get_system(args.system)

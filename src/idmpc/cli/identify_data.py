@@ -12,6 +12,8 @@ import io as _io
 import time
 from pathlib import Path
 
+import numpy as np
+
 from idmpc._output import RunFolder
 from idmpc._provenance import provenance
 from idmpc.errors import InputError
@@ -21,8 +23,10 @@ from idmpc.identification.mimo_spec import MIMO_METHODS
 from idmpc.identification.validate import channel_label, compare, order_selection, residual_analysis
 from idmpc.io import atomic_write_bytes, write_json
 from idmpc.models.spec import parse_structures
+from idmpc.plants.user import UserPlantError
 from idmpc.scenario.kinds import load_scenario
 from idmpc.studies.identify_mimo import identify_mimo
+from idmpc.studies.identify_plant_data import identify_plant_data
 
 
 def _structures(spec: str, Ts: float):
@@ -47,8 +51,11 @@ def _load(path, args, option):
 
 def run_data(args) -> int:
     t0 = time.perf_counter()
+    if args.plant is not None:
+        return _run_plant(args, t0)
     if args.model is None:
-        raise InputError("--data needs --model SPEC (e.g. oe(nb=2,nf=2,nk=1))", field="--model")
+        raise InputError("--data needs --model SPEC (e.g. oe(nb=2,nf=2,nk=1)) or --plant FILE",
+                         field="--model")
     if not 0 < args.level < 1:
         raise InputError(f"--level must lie in (0, 1), got {args.level}", field="--level")
     if args.horizon < 1:
@@ -61,6 +68,58 @@ def run_data(args) -> int:
     out = Path(args.out or f"results/identify-{Path(args.data).stem}")
     with RunFolder(out) as folder:
         return _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance)
+
+
+def _numbers(text, option: str):
+    """A comma list of numbers from the command line, or None."""
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise InputError(f"{option} must be numbers separated by commas, got {text!r}",
+                         field=option) from None
+
+
+def _run_plant(args, t0) -> int:
+    """A plant of the user's own from measured data: θ̂ and x̂(0), validated against a linear model."""
+    if args.model is not None:
+        raise InputError("give --plant or --model, not both", field="--plant")
+    if not args.free:
+        raise InputError("--plant needs --free name,… (the parameters to identify)", field="--free")
+    if args.detrend != "constant":
+        raise InputError("a plant is identified from the raw signals: drop --detrend", field="--detrend")
+    data = load_data(args.data, u=args.u, y=args.y, Ts=args.Ts)
+    validation = load_data(args.validation, u=args.u, y=args.y, Ts=args.Ts) if args.validation else None
+    try:
+        result = identify_plant_data(
+            data, args.plant, args.free.split(","), validation=validation,
+            measured=None if args.measured is None else args.measured.split(","),
+            u_op=_numbers(args.u_op, "--u-op"), x_op=_numbers(args.x_op, "--x-op"),
+            x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts)
+    except UserPlantError as exc:
+        exc.field = "--plant"
+        raise
+    out = Path(args.out or f"results/identify-{Path(args.data).stem}")
+    with RunFolder(out) as folder:
+        written = result.write(out, {"timing": {"total_seconds": time.perf_counter() - t0},
+                                     "provenance": provenance(seed=None, runs=None)})
+        folder.finish(written)
+    e, v = result.estimate, result.validation
+    std = np.sqrt(np.diag(e.covariance))
+    print(f"{e.model.plant.name}: " + ", ".join(f"{n} = {t:.6g} ± {s:.2g}" for n, t, s in
+                                                 zip(e.model.free, e.theta, std, strict=True)))
+    names = data.output_names
+    for i, name in enumerate(names):
+        line = f"  {name}: RMS error {v.rms[i]:.4g}, fit {v.fit[i]:.1f} %"
+        if result.linear is not None:
+            line += (f"; linear {result.linear['structure']}: RMS {result.linear['rms'][i]:.4g}, "
+                     f"fit {result.linear['fit_percent'][i]:.1f} %")
+        print(line)
+    for n in result.notes:
+        print(f"  note: {n}")
+    print(f"wrote {out}/" + ", ".join(p.name for p in written))
+    return 0 if e.converged else 3
 
 
 def _mimo_method(spec: str) -> bool:

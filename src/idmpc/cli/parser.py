@@ -265,4 +265,19 @@ def _identify_data_arguments(p) -> None:
     g.add_argument("--level", type=float, default=0.99, help="confidence of bands and tests [0.99]")
     g.add_argument("--x0", choices=("estimate", "zero"), default="estimate",
                    help="several channels: estimate the initial state, or zero for data that start at "
-                   "rest [estimate]")
+                   "rest (a plant: at --x-op) [estimate]")
+    h = p.add_argument_group("a nonlinear plant of your own (instead of --model)")
+    h.add_argument("--plant", default=None, metavar="FILE[:NAME]",
+                   help="a Python file defining the Plant (NAME: the Plant or a function returning it "
+                   "[plant])")
+    h.add_argument("--free", default=None, help="the parameters to identify: name,name,…")
+    h.add_argument("--measured", default=None,
+                   help="the states --y holds: name,… [--y's names when they are states, else the "
+                   "plant's output map]")
+    h.add_argument("--u-op", dest="u_op", default=None, help="operating input v1,… (u is applied as is; "
+                   "the excitation is u − u_op) [zeros]")
+    h.add_argument("--x-op", dest="x_op", default=None, help="operating state, where the initial-state "
+                   "fit starts [zeros]")
+    h.add_argument("--window", type=int, default=20,
+                   help="samples of the validation record's initial-state fit (errors exclude them) [20]")
+    h.add_argument("--starts", type=int, default=8, help="random starts besides the plant's θ [8]")

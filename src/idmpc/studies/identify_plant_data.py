@@ -1,0 +1,151 @@
+"""A nonlinear plant's physical parameters from measured files, against a linear model of the
+same data: ``idmpc identify --data est.csv --validation val.csv --plant tank.py --free …``.
+
+The plant comes from the user's file (:mod:`idmpc.plants.user`); the record starts wherever
+the rig was, so its initial state is estimated with θ (several starts). The validation
+follows the nonlinear benchmarks' protocol (:func:`~idmpc.identification.plant_fit.
+validate_plant`): x̂(0) from a stated initial window, then the RMS error in the outputs'
+units and the NRMSE fit over the rest. A linear state-space model (subspace, then
+prediction error, order by the validation fit) identified on the same data, with the
+operating point removed, is simulated on the same record and scored over the same samples:
+the physical model earns its place only if it beats it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from idmpc.errors import InputError
+from idmpc.identification.data import IOData
+from idmpc.identification.plant import PlantModel
+from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
+from idmpc.identification.validate import nrmse_fit
+from idmpc.io import write_json
+from idmpc.plants.user import load_user_plant
+from idmpc.studies.identify_mimo import identify_mimo
+
+__all__ = ["PlantIdentification", "identify_plant_data"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlantIdentification:
+    """The physical model, its validation, and the linear model's beside it.
+
+    Attributes
+    ----------
+    estimate : Estimate
+        θ̂ with its covariance; ``estimate.model.x0`` is x̂(0) of the estimation record.
+    validation : PlantValidation
+    linear : dict or None
+        The linear state-space model's structure and, on the same samples, its RMS error and
+        fit per output (None when it could not be identified, with the reason in ``notes``).
+    notes : list of str
+    """
+
+    estimate: object
+    validation: PlantValidation
+    linear: dict | None
+    notes: list
+
+    def to_dict(self) -> dict:
+        e, v = self.estimate, self.validation
+        m = e.model
+        return {"plant": m.plant.name, "free": list(m.free), "theta": e.theta,
+                "std": np.sqrt(np.diag(e.covariance)), "covariance": e.covariance,
+                "lambda_hat": e.lambda_hat, "converged": e.converged, "x0_estimate": list(m.x0),
+                "measured": list(m.measured) if m.measured != "output" else "output",
+                "validation": v.summary(), "linear": self.linear, "notes": list(self.notes)}
+
+    def write(self, out, extra: dict | None = None) -> list:
+        """result.json in ``out``."""
+        return [write_json(Path(out) / "result.json", {**self.to_dict(), **(extra or {})})]
+
+
+def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IOData | None = None,
+                        measured=None, u_op=None, x_op=None, x0="estimate", window: int = 20,
+                        n_starts: int = 8, seed=0, linear: str | None = "ss(n=2:6)") -> PlantIdentification:
+    """Identify a plant of the user's own from measured data and validate it.
+
+    Parameters
+    ----------
+    data : IOData
+        Estimation record in the plant's units: u the plant's inputs (all of them), y the
+        measured quantities.
+    plant_file : str
+        ``file.py`` or ``file.py:name`` (the Plant or the function returning it; "plant").
+    free : sequence of str
+        Parameters to identify.
+    validation : IOData, optional
+        A record the model is not fitted on (default: the estimation record itself).
+    measured : sequence of str, optional
+        The states y holds (default: y's channel names when they are states, else the
+        plant's output map).
+    u_op, x_op : array_like, optional
+        The operating input and state (the start of the initial-state fit); default zeros.
+    x0 : "estimate", "given" or sequence of str
+        The estimation record's initial state (as :func:`identify_plant`).
+    window : int
+        Samples of each record's initial-state fit; errors exclude them.
+    n_starts : int
+        Random starts besides the plant's own θ.
+    seed : seed
+    linear : str or None
+        The linear model's spec (None: no comparison).
+
+    Returns
+    -------
+    PlantIdentification
+    """
+    path, _, name = str(plant_file).partition(":")
+    plant = load_user_plant(path, name or "plant")
+    if data.nu != plant.m:
+        raise InputError(f"the data have {data.nu} input channels, plant {plant.name!r} has {plant.m} inputs "
+                         f"({', '.join(plant.inputs)})", field="--u")
+    if measured is None:
+        names = tuple(data.output_names)
+        measured = names if all(n in plant.states for n in names) else "output"
+    model = PlantModel(plant, tuple(free), Ts=data.Ts, measured=measured,
+                       x0=None if x_op is None else tuple(x_op), u_op=None if u_op is None else tuple(u_op))
+    if model.n_outputs != data.ny:
+        raise InputError(f"the data have {data.ny} output channels, the model measures {model.n_outputs}",
+                         field="--y")
+    u_dev = data.U - np.asarray(model.u_op)
+    est = identify_plant(model, u_dev, data.Y, x0=x0, n_starts=n_starts, seed=seed)
+    val = validation if validation is not None else data
+    # the validation record's initial-state fit starts from the operating point, not x̂(0)
+    check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
+                           window=window)
+    notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
+    if not est.converged:
+        notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
+    lin = None if linear is None else _linear(data, val, linear, window, model, notes)
+    return PlantIdentification(est, check, lin, notes)
+
+
+def _linear(data: IOData, val: IOData, spec: str, window: int, model: PlantModel, notes: list):
+    """The linear model of the same data (operating point removed), scored like the plant's."""
+    y_op = _operating_outputs(model)
+    u_op = np.asarray(model.u_op)
+    def shift(d):
+        return d.remove_levels(u_op, y_op)
+
+    try:
+        res = identify_mimo(shift(data), spec, shift(val) if val is not data else None)
+    except (ValueError, ArithmeticError) as exc:
+        notes.append(f"no linear model for the comparison: {exc}")
+        return None
+    y_sim = res.validation.y_sim + y_op
+    Y = val.Y
+    err = Y[window:] - y_sim[window:]
+    return {"structure": res.table[res.best]["structure"], "order": int(res.model.order),
+            "rms": np.sqrt(np.mean(err**2, axis=0)),
+            "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(Y.shape[1])])}
+
+
+def _operating_outputs(model: PlantModel) -> np.ndarray:
+    """The measured quantities at the operating point x_op."""
+    return model.simulate(np.zeros((1, model.plant.m)))[0]

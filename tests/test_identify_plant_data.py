@@ -1,0 +1,78 @@
+"""A nonlinear plant of one's own from measured files: `idmpc identify --data … --plant FILE`
+estimates θ and the unknown initial state of a two-tank cascade driven far enough to be
+nonlinear, validates it on a second record by the benchmarks' protocol (x̂(0) from a window,
+RMS error in cm over the rest) and beats a linear state-space model of the same data there."""
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+import idmpc
+from idmpc.cli import main
+from idmpc.plants.user import load_user_plant
+
+CASCADE = '''
+import casadi as ca
+import idmpc
+
+def _rhs(x, u, p):
+    q1 = p["a1"] * ca.sqrt(2 * p["g"] * ca.fmax(x[0], 0))
+    q2 = p["a2"] * ca.sqrt(2 * p["g"] * ca.fmax(x[1], 0))
+    return [(u[0] - q1) / p["A"], (q1 - q2) / p["A"]]
+
+plant = idmpc.Plant("cascade", ("h1", "h2"), ("q",), _rhs, {"a1": 0.25, "a2": 0.2, "g": 981.0, "A": 30.0},
+                    ((0.0,), (80.0,)), x_scale=(10.0, 10.0))
+'''
+Q0, NOISE = 30.0, 0.05
+
+
+def _record(truth, x_start, seed, N=500):
+    rng = np.random.default_rng(seed)
+    dq = 18.0 * np.sign(rng.standard_normal(N // 25)).repeat(25)[:, None]     # ±18 cm³/s around 30
+    model = idmpc.PlantModel(truth, ("a1", "a2"), Ts=2.0, measured=("h1", "h2"), x0=tuple(x_start),
+                             u_op=(Q0,))
+    y = model.simulate(dq) + NOISE * rng.standard_normal((N, 2))
+    return Q0 + dq, y
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rig")
+    (d / "cascade.py").write_text(textwrap.dedent(CASCADE))
+    truth = load_user_plant(d / "cascade.py")
+    g = truth.parameters["g"]
+    x_op = np.array([(Q0 / 0.25) ** 2 / (2 * g), (Q0 / 0.2) ** 2 / (2 * g)])
+    for name, start, seed in (("est", x_op + np.array([1.5, -2.0]), 1), ("val", x_op + np.array([-1.0, 1.2]), 2)):
+        u, y = _record(truth, start, seed)
+        t = 2.0 * np.arange(u.shape[0])
+        np.savetxt(d / f"{name}.csv", np.column_stack([t, u, y]), delimiter=",", header="time,q,h1,h2",
+                   comments="")
+    return d, x_op
+
+
+def test_plant_from_files_beats_the_linear_model_on_unseen_data(files):
+    d, x_op = files
+    out = d / "out"
+    code = main(["identify", "--data", str(d / "est.csv"), "--validation", str(d / "val.csv"), "--u", "q",
+                 "--y", "h1,h2", "--plant", str(d / "cascade.py"), "--free", "a1,a2", "--u-op", str(Q0),
+                 "--x-op", ",".join(map(str, x_op)), "--starts", "2", "--out", str(out)])
+    assert code == 0
+    r = json.loads((out / "result.json").read_text())
+    theta, std = np.array(r["theta"]), np.array(r["std"])
+    assert np.all(np.abs(theta - [0.25, 0.2]) <= 4 * std), (theta, std)
+    np.testing.assert_allclose(r["x0_estimate"], x_op + np.array([1.5, -2.0]), atol=0.2)
+    rms = np.array(r["validation"]["rms"])
+    assert np.all(rms < 1.3 * NOISE), rms                     # the sensor noise, nothing more
+    lin = np.array(r["linear"]["rms"])
+    assert np.all(lin > 2 * rms), (lin, rms)                   # the physics matters at ±18 cm³/s
+
+
+def test_plant_options_are_checked(files):
+    d, _ = files
+    base = ["identify", "--data", str(d / "est.csv"), "--u", "q", "--y", "h1,h2", "--out", str(d / "bad")]
+    assert main([*base, "--plant", str(d / "cascade.py")]) == 2                        # no --free
+    assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a9"]) == 2         # no such parameter
+    assert main([*base, "--plant", str(d / "nowhere.py"), "--free", "a1"]) == 2
+    assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a1", "--u-op", "x"]) == 2
