@@ -65,6 +65,10 @@ def test_plant_from_files_beats_the_linear_model_on_unseen_data(files):
     np.testing.assert_allclose(r["x0_estimate"], x_op + np.array([1.5, -2.0]), atol=0.2)
     rms = np.array(r["validation"]["rms"])
     assert np.all(rms < 1.3 * NOISE), rms                     # the sensor noise, nothing more
+    st = r["starts"]                                           # θ₀ and 2 random starts
+    assert 1 <= st["reached_best"] <= st["starts_converged"] <= 3
+    losses = [m["loss"] for m in st["minima"]]
+    assert losses == sorted(losses)
     lin = np.array(r["linear"]["rms"])
     assert np.all(lin > 2 * rms), (lin, rms)                   # the physics matters at ±18 cm³/s
 

@@ -109,6 +109,11 @@ def _run_plant(args, t0) -> int:
     std = np.sqrt(np.diag(e.covariance))
     print(f"{e.model.plant.name}: " + ", ".join(f"{n} = {t:.6g} ± {s:.2g}" for n, t, s in
                                                  zip(e.model.free, e.theta, std, strict=True)))
+    starts = result.to_dict()["starts"]
+    if starts is not None:
+        print(f"  {starts['reached_best']} of {starts['starts_converged']} converged starts reached the "
+              "least loss" + ("" if starts["reached_best"] == starts["starts_converged"] else
+                              f" (others stopped at losses up to {starts['minima'][-1]['loss']:.3g})"))
     names = data.output_names
     for i, name in enumerate(names):
         line = f"  {name}: RMS error {v.rms[i]:.4g}, fit {v.fit[i]:.1f} %"

@@ -132,6 +132,10 @@ class Estimate:
         ε(t, θ̂).
     y_variance : float or None
         Variance of the output in the criterion (for ``fit_percent``).
+    minima : tuple of (float, ndarray)
+        A multi-start search's local minima: (loss, θ) of every start that converged, best
+        first (empty for a single start): how many reached the best, and where the others
+        stopped.
     """
 
     model: object
@@ -147,6 +151,7 @@ class Estimate:
     iterations: int = 0
     residuals: np.ndarray | None = None
     y_variance: float | None = None
+    minima: tuple = ()
 
     @property
     def n_params(self) -> int:

@@ -77,9 +77,10 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
                             np.asarray(model.plant.x_scale, float)[free]])   # its state scale
     fun, jac = _criterion(model, U, Y, sw, scale, free)
     xstart = np.asarray(model.x0)[free]
-    best = _search(fun, jac, [np.concatenate([c, xstart]) for c in cands],
-                   (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)])),
-                   scale, tol, max_iterations)
+    found = _search(fun, jac, [np.concatenate([c, xstart]) for c in cands],
+                    (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)])),
+                    scale, tol, max_iterations)
+    best = found[0]
     z = best.x * scale
     theta, x_hat = z[:d], np.array(model.x0, dtype=float)
     x_hat[free] = z[d:]
@@ -94,7 +95,9 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=lam * np.linalg.inv(cov) / N,
                     covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
                     converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
-                    y_variance=float(np.var(Y * sw)))
+                    y_variance=float(np.var(Y * sw)),
+                    minima=tuple((2 * r.cost / (N * ny), r.x[:d] * scale[:d]) for r in found)
+                    if len(found) > 1 else ())
 
 
 def _data(model: PlantModel, u, y):
@@ -176,12 +179,12 @@ def _criterion(model: PlantModel, U, Y, sw, scale, free):
     return fun, jac
 
 
-def _search(fun, jac, cands, bounds, scale, tol: float, max_iterations: int):
-    """The best least-squares solution over the starts (a start that fails is dropped)."""
+def _search(fun, jac, cands, bounds, scale, tol: float, max_iterations: int) -> list:
+    """The least-squares solutions of the starts, best first (a start that fails is dropped)."""
     from scipy.optimize import least_squares
 
     lo, hi = bounds
-    best, failures = None, []
+    found, failures = [], []
     for c in cands:
         try:
             # a start far off may overflow inside the optimizer: it is then dropped, silently
@@ -197,12 +200,11 @@ def _search(fun, jac, cands, bounds, scale, tol: float, max_iterations: int):
         if not np.isfinite(res.cost):
             failures.append(f"start {np.array2string(c, precision=4)}: non-finite cost")
             continue
-        if best is None or res.cost < best.cost:
-            best = res
-    if best is None:
+        found.append(res)
+    if not found:
         raise SolverError("identify_plant: the optimizer failed from every start ("
                           + "; ".join(failures) + ")")
-    return best
+    return sorted(found, key=lambda r: r.cost)
 
 
 @dataclass(frozen=True, eq=False)
@@ -271,7 +273,7 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
         best = _search(lambda zx: fun(np.concatenate([z_theta, zx])),
                        lambda zx: jac(np.concatenate([z_theta, zx]))[:, d:],
                        [x_hat[free]], (np.full(free.size, -np.inf), np.full(free.size, np.inf)),
-                       scale[d:], 1e-12, max_iterations)
+                       scale[d:], 1e-12, max_iterations)[0]
         x_hat[free] = best.x * scale[d:]
     y_sim = dataclasses.replace(model, x0=tuple(x_hat)).simulate(U)
     err = Y[window:] - y_sim[window:]

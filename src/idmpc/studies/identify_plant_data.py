@@ -58,11 +58,22 @@ class PlantIdentification:
                 "std": np.sqrt(np.diag(e.covariance)), "covariance": e.covariance,
                 "lambda_hat": e.lambda_hat, "converged": e.converged, "x0_estimate": list(m.x0),
                 "measured": list(m.measured) if m.measured != "output" else "output",
-                "validation": v.summary(), "linear": self.linear, "notes": list(self.notes)}
+                "starts": _starts_summary(e), "validation": v.summary(), "linear": self.linear,
+                "notes": list(self.notes)}
 
     def write(self, out, extra: dict | None = None) -> list:
         """result.json in ``out``."""
         return [write_json(Path(out) / "result.json", {**self.to_dict(), **(extra or {})})]
+
+
+def _starts_summary(est) -> dict | None:
+    """How many starts reached the best loss (within 1e-6 of it) and where the others ended."""
+    if not est.minima:
+        return None
+    best = est.minima[0][0]
+    same = [abs(loss - best) <= 1e-6 * max(best, 1e-300) for loss, _ in est.minima]
+    return {"starts_converged": len(est.minima), "reached_best": int(sum(same)),
+            "minima": [{"loss": loss, "theta": th} for loss, th in est.minima]}
 
 
 def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IOData | None = None,
