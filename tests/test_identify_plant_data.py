@@ -80,3 +80,18 @@ def test_plant_options_are_checked(files):
     assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a9"]) == 2         # no such parameter
     assert main([*base, "--plant", str(d / "nowhere.py"), "--free", "a1"]) == 2
     assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a1", "--u-op", "x"]) == 2
+
+
+def test_several_experiments_share_theta_and_keep_their_own_starts(files):
+    from idmpc.studies.identify_plant_data import identify_plant_data
+
+    d, x_op = files
+    est = idmpc.load_data(d / "est.csv", u="q", y="h1,h2")
+    val = idmpc.load_data(d / "val.csv", u="q", y="h1,h2")
+    res = identify_plant_data(est.merge(val), str(d / "cascade.py"), ["a1", "a2"], u_op=[Q0], x_op=x_op,
+                              n_starts=0, linear=None)
+    assert res.estimate.n_samples == len(est) + len(val)
+    one = identify_plant_data(est, str(d / "cascade.py"), ["a1", "a2"], validation=val, u_op=[Q0],
+                              x_op=x_op, n_starts=0, linear=None)
+    assert np.all(np.sqrt(np.diag(res.estimate.covariance)) < np.sqrt(np.diag(one.estimate.covariance)))
+    assert any("first of the 2 experiments" in n for n in res.notes)

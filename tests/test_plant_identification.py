@@ -220,3 +220,25 @@ def test_validation_record_simulated_from_its_own_fitted_start():
     with pytest.raises(InputError) as err:
         validate_plant(model, du, y, window=400)
     assert err.value.field == "window"
+
+
+def test_several_experiments_each_with_its_own_start():
+    """Two records from different unknown starts: one θ̂, each record its own x̂(0); the pair
+    determines θ better than either record alone (smaller σ), and θ̂ is within 4σ."""
+    from idmpc.plants.quadtank import quadtank_equilibrium
+
+    plant = idmpc.quadruple_tank()
+    x_op = quadtank_equilibrium(plant.parameters, [3.0, 3.0])
+    rec = [_tank_record(x_op + off, N=250, seed=s)
+           for off, s in ((np.array([0.6, -0.4, 1.2, -0.5]), 4), (np.array([-0.8, 0.5, -0.6, 0.9]), 5))]
+    plant, x_op, v0, _, _, theta = rec[0]
+    model = idmpc.PlantModel(plant, ("gamma1", "gamma2"), Ts=5.0, measured=("h1", "h2"), x0=tuple(x_op),
+                             u_op=tuple(v0), noise_std=(0.05, 0.05))
+    both = identify_plant(model, [r[3] for r in rec], [r[4] for r in rec], x0="estimate", n_starts=0)
+    one = identify_plant(model, rec[0][3], rec[0][4], x0="estimate", n_starts=0)
+    sd = np.sqrt(np.diag(both.covariance))
+    assert np.all(np.abs(both.theta - theta) <= 4 * sd)
+    assert np.all(sd < np.sqrt(np.diag(one.covariance)))
+    assert both.n_samples == 500
+    with pytest.raises(DimensionError):
+        identify_plant(model, [rec[0][3]], [rec[0][4], rec[1][4]], x0="estimate")

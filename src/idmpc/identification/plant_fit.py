@@ -28,10 +28,11 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     ----------
     model : PlantModel
         The structure; its θ is the first start, its x0 the initial state (or its start).
-    u : array_like, shape (N, m)
-        The applied input (or, with ``feedback``, the excitation r).
-    y : array_like, shape (N, ny)
-        The measured quantities.
+    u : array_like, shape (N, m), or a list of them
+        The applied input (or, with ``feedback``, the excitation r); a list: several
+        experiments, each with its own initial state.
+    y : array_like, shape (N, ny), or a list of them
+        The measured quantities (a list with u's).
     starts : array_like, shape (S, d), optional
         Further starting points.
     n_starts : int
@@ -57,41 +58,39 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     -------
     Estimate
         The best start's θ̂ with λ̂, cov θ̂ = λ̂ (Σ ψWψᵀ)⁻¹ (the initial state's uncertainty
-        included when it is estimated), the residuals; ``model`` carries θ̂ and x̂(0).
+        included when it is estimated), the residuals; ``model`` carries θ̂ and x̂(0) (of the
+        first experiment).
     """
-    U, Y = _data(model, u, y)
+    segs = _experiments(model, u, y)
+    Y = np.vstack([Yk for _, Yk in segs])
     N, ny = Y.shape
     free = _free_states(model, x0)
-    d, p = model.n_params, len(free)
+    d, p = model.n_params, len(free) * len(segs)       # each experiment has its own initial state
     if N * ny <= d + p:
         raise DimensionError(f"{N * ny} measurements cannot determine {d} parameters"
                              + (f" and {p} initial states" if p else ""))
     lo, hi = _theta_bounds(model, bounds)
     cands = _starts(model, starts, n_starts, seed, lo, hi)
-    _, psi0, _ = model.simulate(U, jacobian=True)      # identifiable at all? (before any search)
     sw = np.sqrt(model.weights)
+    # identifiable at all? (before any search)
+    psi0 = np.vstack([model.simulate(Uk, jacobian=True)[1] for Uk, _ in segs])
     Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
     check_identifiable(model, Jw0.T @ Jw0 / N)
     th0 = model.theta
     scale = np.concatenate([np.where(th0 != 0, np.abs(th0), 1.0),    # θ in units of θ₀, x(0) in
-                            np.asarray(model.plant.x_scale, float)[free]])   # its state scale
-    fun, jac = _criterion(model, U, Y, sw, scale, free)
-    xstart = np.asarray(model.x0)[free]
+                            np.tile(np.asarray(model.plant.x_scale, float)[free], len(segs))])   # its scale
+    fun, jac = _criterion(model, segs, sw, scale, free)
+    xstart = np.tile(np.asarray(model.x0)[free], len(segs))
     found = _search(fun, jac, [np.concatenate([c, xstart]) for c in cands],
                     (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)])),
                     scale, tol, max_iterations)
     best = found[0]
     z = best.x * scale
     theta, x_hat = z[:d], np.array(model.x0, dtype=float)
-    x_hat[free] = z[d:]
+    x_hat[free] = z[d:d + len(free)]                    # the first experiment's
     fitted = dataclasses.replace(model.with_theta(theta), x0=tuple(float(v) for v in x_hat))
     eps = fun(best.x)
-    J = -jac(best.x) / scale[None, :]                   # ∂(weighted prediction)/∂(θ, x0)
-    full = J.T @ J
-    check_identifiable(model, full[:d, :d] / N)
-    loss = float(eps @ eps / (N * ny))
-    lam = loss * N * ny / (N * ny - d - p)
-    cov = lam * np.linalg.inv(full)[:d, :d]             # the initial state's uncertainty included
+    loss, lam, cov = _covariance(model, eps, -jac(best.x) / scale[None, :], N, ny, p)
     return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=lam * np.linalg.inv(cov) / N,
                     covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
                     converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
@@ -147,34 +146,62 @@ def _starts(model: PlantModel, starts, n_starts: int, seed, lo, hi) -> list:
     return [np.clip(c, lo + 1e-12 * np.abs(lo), hi) for c in cands]
 
 
-def _criterion(model: PlantModel, U, Y, sw, scale, free):
-    """The weighted residuals and their Jacobian in the scaled unknowns z = (θ, x0_free) / scale."""
-    N, ny = Y.shape
+def _covariance(model: PlantModel, eps, J, N: int, ny: int, p: int):
+    """(loss, λ̂, cov θ̂) from the weighted residuals and J = ∂(weighted prediction)/∂(θ, x0):
+    the initial states' uncertainty included (the θ block of the joint inverse)."""
     d = model.n_params
-    base = np.asarray(model.x0, dtype=float)
-    Fsim = model._rollout(N, jacobian=False)
-    F = model._rollout(N, jacobian="x0" if free.size else True)
+    full = J.T @ J
+    check_identifiable(model, full[:d, :d] / N)
+    loss = float(eps @ eps / (N * ny))
+    lam = loss * N * ny / (N * ny - d - p)
+    return loss, lam, lam * np.linalg.inv(full)[:d, :d]
 
-    def split(z):
+
+def _experiments(model: PlantModel, u, y) -> list:
+    """[(U, Y)] of one record, or of each experiment when u and y are lists of records."""
+    if isinstance(u, list | tuple) and isinstance(y, list | tuple):
+        if len(u) != len(y) or not u:
+            raise DimensionError(f"several experiments need as many inputs as outputs, got {len(u)} and "
+                                 f"{len(y)}", field="y")
+        return [_data(model, uk, yk) for uk, yk in zip(u, y, strict=True)]
+    return [_data(model, u, y)]
+
+
+def _criterion(model: PlantModel, segs, sw, scale, free):
+    """The weighted residuals of every experiment and their Jacobian in the scaled unknowns
+    z = (θ, x0_free of experiment 1, x0_free of experiment 2, …) / scale."""
+    d, p = model.n_params, free.size
+    base = np.asarray(model.x0, dtype=float)
+    ny = segs[0][1].shape[1]
+    funcs = [(model._rollout(Uk.shape[0], jacobian=False), model._rollout(Uk.shape[0], jacobian="x0" if p
+                                                                          else True)) for Uk, _ in segs]
+
+    def split(z, k):
         v = z * scale
         x = base.copy()
-        x[free] = v[d:]
+        x[free] = v[d + k * p:d + (k + 1) * p]
         return v[:d], x
 
     def fun(z):
-        th, x = split(z)
-        Yh, _ = Fsim(U.T, th, x)
-        r = (Y - np.asarray(Yh).T) * sw
-        return r.ravel() if np.all(np.isfinite(r)) else np.full(N * ny, 1e6)
+        parts = []
+        for k, ((Uk, Yk), (Fsim, _)) in enumerate(zip(segs, funcs, strict=True)):
+            th, x = split(z, k)
+            parts.append(((Yk - np.asarray(Fsim(Uk.T, th, x)[0]).T) * sw).ravel())
+        r = np.concatenate(parts)
+        return r if np.all(np.isfinite(r)) else np.full(r.size, 1e6)
 
     def jac(z):
-        th, x = split(z)
-        out = F(U.T, th, x)
-        J = np.asarray(out[1]).reshape(N, ny, d)
-        if free.size:
-            Jx = np.asarray(out[2]).reshape(N, ny, -1)[:, :, free]
-            J = np.concatenate([J, Jx], axis=2)
-        return (-J * sw[None, :, None] * scale[None, None, :]).reshape(N * ny, -1)
+        rows = []
+        for k, ((Uk, _), (_, F)) in enumerate(zip(segs, funcs, strict=True)):
+            th, x = split(z, k)
+            out = F(Uk.T, th, x)
+            Nk = Uk.shape[0]
+            J = np.zeros((Nk, ny, z.size))
+            J[:, :, :d] = np.asarray(out[1]).reshape(Nk, ny, d)
+            if p:
+                J[:, :, d + k * p:d + (k + 1) * p] = np.asarray(out[2]).reshape(Nk, ny, -1)[:, :, free]
+            rows.append((-J * sw[None, :, None] * scale[None, None, :]).reshape(Nk * ny, -1))
+        return np.vstack(rows)
 
     return fun, jac
 
@@ -268,7 +295,7 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
         d, sw = model.n_params, np.sqrt(model.weights)
         scale = np.concatenate([np.where(model.theta != 0, np.abs(model.theta), 1.0),
                                 np.asarray(model.plant.x_scale, float)[free]])
-        fun, jac = _criterion(model, U[:window], Y[:window], sw, scale, free)
+        fun, jac = _criterion(model, [(U[:window], Y[:window])], sw, scale, free)
         z_theta = model.theta / scale[:d]
         best = _search(lambda zx: fun(np.concatenate([z_theta, zx])),
                        lambda zx: jac(np.concatenate([z_theta, zx]))[:, d:],

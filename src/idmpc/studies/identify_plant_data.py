@@ -85,7 +85,8 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     ----------
     data : IOData
         Estimation record in the plant's units: u the plant's inputs (all of them), y the
-        measured quantities.
+        measured quantities; several experiments (``IOData.merge``) each get their own
+        initial state.
     plant_file : str
         ``file.py`` or ``file.py:name`` (the Plant or the function returning it; "plant").
     free : sequence of str
@@ -124,13 +125,19 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     if model.n_outputs != data.ny:
         raise InputError(f"the data have {data.ny} output channels, the model measures {model.n_outputs}",
                          field="--y")
-    u_dev = data.U - np.asarray(model.u_op)
-    est = identify_plant(model, u_dev, data.Y, x0=x0, n_starts=n_starts, seed=seed)
+    notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
+    # each experiment of the record (IOData.merge) with its own initial state
+    us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
+    ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
+    est = identify_plant(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0], x0=x0,
+                         n_starts=n_starts, seed=seed)
     val = validation if validation is not None else data
+    if val.n_experiments > 1:   # a simulation runs within one experiment
+        notes.append(f"validated on the first of the {val.n_experiments} experiments of the record")
+        val = val.experiments()[0]
     # the validation record's initial-state fit starts from the operating point, not x̂(0)
     check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
                            window=window)
-    notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
     if not est.converged:
         notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
     lin = None if linear is None else _linear(data, val, linear, window, model, notes)
@@ -145,7 +152,7 @@ def _linear(data: IOData, val: IOData, spec: str, window: int, model: PlantModel
         return d.remove_levels(u_op, y_op)
 
     try:
-        res = identify_mimo(shift(data), spec, shift(val) if val is not data else None)
+        res = identify_mimo(shift(data), spec, shift(val))
     except (ValueError, ArithmeticError) as exc:
         notes.append(f"no linear model for the comparison: {exc}")
         return None
