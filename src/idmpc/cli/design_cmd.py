@@ -188,13 +188,20 @@ def _run_mimo(args, scenario, overrides, runs, seed, t0) -> int:
           f"(channels {d['channel_powers'][0]:.3g}, {d['channel_powers'][1]:.3g}; input correlation "
           f"{d['input_correlation']:.2f}); independent white inputs of the same guarantee "
           f"{white['total_power']:.4g} (ratio {white['ratio']:.3g})")
-    print(f"  realized signal: total power {sig['total_power']:.4g} (the least of {sig['candidates']} "
-          f"draws, scaled ×{sig['calibration_scale']:.3g} so that its own information meets the "
-          f"requirement; ratio to white {white['ratio_realized']:.3g})")
-    if data["diagonal_design"] is not None:
+    how = (f"the least of {sig['candidates']} draws, scaled ×{sig['calibration_scale']:.3g} so that its own "
+           "information meets the requirement" if d["objective"] == "input_power" else
+           f"the best of {sig['candidates']} draws in the {d['objective']} criterion at the budget; realized "
+           f"margin {sig['realized_margin']:.3g}")
+    print(f"  realized signal: total power {sig['total_power']:.4g} ({how}; ratio to white "
+          f"{white['ratio_realized']:.3g})")
+    if data["cross_spectrum_saving"] is not None:
         print(f"  uncorrelated inputs (diagonal spectrum) of the same guarantee: total power "
               f"{data['diagonal_design']['total_power']:.4g}: the cross-spectrum saves a factor "
               f"{data['cross_spectrum_saving']:.3g}")
+    elif data["diagonal_design"] is not None:
+        print(f"  {d['objective']} criterion at the budget: correlated inputs "
+              f"{d['criterion']['design']:.5g}, uncorrelated {data['diagonal_design']['criterion']:.5g}, "
+              f"white {d['criterion']['white_at_budget']:.5g} (larger is better)")
     v = data["validation"]
     if v is not None:
         se = v["stderr"]

@@ -153,8 +153,7 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     info = 0.5 * (info + info.T)
     cons = [] if R is None else [info >> R * DD]
     if not cross_spectrum and nu > 1:
-        off = ~np.eye(nu, dtype=bool)
-        cons += [Rk[k][off] == 0 for k in range(M + 1)]
+        cons += [Rk[k][~np.eye(nu, dtype=bool)] == 0 for k in range(M + 1)]
     if channel_power is not None:
         cons.append(cp.diag(Rk[0]) <= channel_bounds(channel_power, nu) / s)
     if output_power is not None:
@@ -164,8 +163,9 @@ def design_mimo_ma(structure, N: int, order: int, requirement, *, channel_power=
     goal, extra = _goal(objective, info, D, cp.trace(Rk[0]), budget, s, white)
     prob = cp.Problem(goal, cons + extra)
     options = {"cross_spectrum": cross_spectrum, "noise_covariance": noise_covariance, "grid": grid,
-               "solver": solver, "objective": objective, "power_budget": power_budget}
-    status = _solve(prob, Q, solver, {"channel_power": channel_power, "output_power": output_power},
+               "solver": solver}
+    status = _solve(prob, Q, solver, {"channel_power": channel_power, "output_power": output_power,
+                                      "power_budget": power_budget if R is not None else None},
                     lambda: _needs(structure, N, M, R, options, output_power is not None))
     return _design(s * Q.value, M, nu, lambda corr: N * basis.information(corr), R, status)
 
@@ -231,9 +231,9 @@ def _goal(objective: str, info, D, power, budget, s: float, white):
 
 
 def _needs(structure, N: int, M: int, R, options: dict, outputs: bool) -> str:
-    """The channel (and output) powers of the same design without power bounds."""
+    """The total, channel (and output) powers of the least-power design without power bounds."""
     free = design_mimo_ma(structure, N, M, R, **options)
-    out = f"channel powers {np.diag(free.correlations[0]).tolist()}"
+    out = f"total power {free.total_power:.6g}, channel powers {np.diag(free.correlations[0]).tolist()}"
     if outputs:
         c = output_power_coefficients(structure, M, grid=options["grid"])
         out += f" and output powers {np.einsum('kab,kabi->i', free.correlations, c).tolist()}"
@@ -243,25 +243,30 @@ def _needs(structure, N: int, M: int, R, options: dict, outputs: bool) -> str:
 def _solve(prob, Q, solver: str, bounds: dict, unbounded) -> Status:
     """Solve the design SDP; a failure is an error that says why (with power bounds given,
     what the design needs without them: ``unbounded()``)."""
+    # Clarabel first; where its interior point stalls (a log-det objective beside a tight
+    # information constraint), SCS's first-order method is tried before giving up
     failure = None
-    try:
-        with warnings.catch_warnings():   # "may be inaccurate": the status says so, and callers note it
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver)
-    except cp.error.SolverError as exc:
-        failure = f"failed in {solver} ({str(exc).split('.')[0]})"
-    status = from_cvxpy(prob.status) if failure is None else None
-    if failure is None and (status not in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE) or Q.value is None):
-        failure = f"is {prob.status}"
-    if failure is None:
-        return status
+    for name in (solver, "SCS") if solver == "CLARABEL" else (solver,):
+        failure = None
+        try:
+            with warnings.catch_warnings():   # "may be inaccurate": the status says so, callers note it
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=name, **({"eps": 1e-8, "max_iters": 200_000} if name == "SCS" else {}))
+        except cp.error.SolverError as exc:
+            failure = f"failed in {name} ({str(exc).split('.')[0]})"
+            continue
+        status = from_cvxpy(prob.status)
+        if status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE) and Q.value is not None:
+            return status
+        failure = f"is {prob.status} in {name}"
     given = {k: v for k, v in bounds.items() if v is not None}
     if given:                            # the likely cause: name what the requirement needs
         raise InfeasibleDesignError(
             f"the moving-average design {failure} with "
             + ", ".join(f"{k} = {np.ravel(v).tolist()}" for k, v in given.items())
-            + f": without those bounds the design uses {unbounded()}; raise the bounds, lengthen the "
-            "experiment or relax γ or α", field=next(iter(given)))
+            + f": without those bounds the least-power design meeting the requirement uses "
+            f"{unbounded()} (a budget close above it leaves an optimal design almost no room); raise "
+            "the bounds, lengthen the experiment or relax γ or α", field=next(iter(given)))
     raise SolverError(f"the moving-average design {failure}", field="requirement")
 
 

@@ -23,6 +23,7 @@ from idmpc.design.mimo_ma import (
 )
 from idmpc.design.mimo_multisine import requirement_margin
 from idmpc.design.realization import signal_digest
+from idmpc.errors import InfeasibleDesignError
 from idmpc.identification.confidence import chi2_quantile
 from idmpc.identification.mimo_information import mimo_information_basis
 from idmpc.io import write_signal
@@ -128,9 +129,14 @@ class MIMODesignResult:
                         "realized": criterion(s.design.objective, self.signal.information),
                         "white_at_budget": criterion(s.design.objective, _white_information(
                             self.structure, ex.N, s.design.power_budget))}},
-            "diagonal_design": None if self.diagonal is None else _design_dict(self.diagonal),
-            "cross_spectrum_saving": None if self.diagonal is None else
-            self.diagonal.total_power / d.total_power,
+            "diagonal_design": None if self.diagonal is None else {
+                **_design_dict(self.diagonal),
+                "criterion": None if s.design.objective == "input_power" else
+                criterion(s.design.objective, self.diagonal.information)},
+            # what correlated inputs save: power at equal information (the power objective); at a
+            # power budget (A, D, E) the gain is in the criterion, compared in the two designs
+            "cross_spectrum_saving": None if self.diagonal is None or s.design.objective != "input_power"
+            else self.diagonal.total_power / d.total_power,
             "white": {"total_power": self.white_power, "per_channel": self.white_power / nu,
                       "ratio": self.white_power / d.total_power,
                       "ratio_realized": self.white_power / self.signal.total_power},
@@ -272,8 +278,12 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     how = {"channel_power": ds.channel_power, "noise_covariance": Lam, "objective": ds.objective,
            "power_budget": ds.power_budget, "output_power": ds.output_power}
     design = design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=ds.cross_spectrum, **how)
-    diagonal = (design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=False, **how)
-                if ds.compare_diagonal else None)
+    diagonal = None
+    if ds.compare_diagonal:
+        try:
+            diagonal = design_mimo_ma(structure, ex.N, ds.order, R, cross_spectrum=False, **how)
+        except InfeasibleDesignError as exc:   # a finding, not a failure: correlation is necessary
+            notes.append(f"uncorrelated inputs cannot meet the requirement under these bounds: {exc}")
     notes += _status_notes(design, diagonal)
     white = least_white_power(structure, ex.N, R, Lam)
     timing["design"] = time.perf_counter() - t
