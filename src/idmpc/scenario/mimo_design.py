@@ -37,6 +37,13 @@ __all__ = ["MIMOApplicationSpec", "MIMODesignScenario", "MIMODesignSpec", "MIMOM
 _POINTS = ("minimum-phase", "non-minimum-phase")
 
 
+def _positive_pair(spec, where: str, name: str, what: str) -> None:
+    """An optional field of two positive numbers (one per channel of the two-by-two plant)."""
+    v = getattr(spec, name)
+    if v is not None and (len(v) != 2 or not all(x > 0 for x in v)):
+        fail(f"{where}.{name}", f"must be 2 positive {what}, got {list(v)}")
+
+
 @dataclass(frozen=True)
 class MIMOModelSpec:
     """[model]: the true multivariable system θ₀ and its measurement noise."""
@@ -96,9 +103,7 @@ class MIMOApplicationSpec:
         if self.u_bounds is not None and any(not lo <= 0 <= hi for lo, hi in self.u_bounds):
             fail(f"{w}.u_bounds", "must contain 0 for every input (the model is linearized at the "
                  f"operating point, where the deviation is 0), got {[list(p) for p in self.u_bounds]}")
-        du = self.du_bounds
-        if du is not None and (len(du) != 2 or not all(d > 0 for d in du)):
-            fail(f"{w}.du_bounds", f"must be 2 positive rate bounds, got {list(self.du_bounds)}")
+        _positive_pair(self, w, "du_bounds", "rate bounds")
         if self.controller not in ("mpc", "pi"):
             fail(f"{w}.controller", f"must be 'mpc' (offset-free MPC on the identified model) or 'pi' "
                  f"(decentralized PI loops tuned from it), got {self.controller!r}")
@@ -106,10 +111,7 @@ class MIMOApplicationSpec:
         if self.pairing is not None and sorted(self.pairing) != [0, 1]:
             fail(f"{w}.pairing", f"must give each input its own output: [0, 1] or [1, 0], got "
                  f"{list(self.pairing)}")
-        if self.closed_loop_time is not None and (len(self.closed_loop_time) != 2
-                                                  or not all(t > 0 for t in self.closed_loop_time)):
-            fail(f"{w}.closed_loop_time", f"must be 2 positive times [samples], got "
-                 f"{list(self.closed_loop_time)}")
+        _positive_pair(self, w, "closed_loop_time", "times [samples]")
         if self.horizon < 1:
             fail(f"{w}.horizon", f"must be ≥ 1, got {self.horizon}")
         if self.length < 2:
@@ -186,14 +188,8 @@ class MIMODesignSpec:
                  f"idmpc.design_mimo_multisine), got {self.family!r}")
         if self.order < 0:
             fail(f"{w}.order", f"must be ≥ 0, got {self.order}")
-        if self.channel_power is not None and (len(self.channel_power) != 2
-                                               or not all(p > 0 for p in self.channel_power)):
-            fail(f"{w}.channel_power", f"must be 2 positive bounds (one per input), got "
-                 f"{list(self.channel_power)}")
-        if self.output_power is not None and (len(self.output_power) != 2
-                                              or not all(p > 0 for p in self.output_power)):
-            fail(f"{w}.output_power", f"must be 2 positive bounds (one per output) [output units²], got "
-                 f"{list(self.output_power)}")
+        _positive_pair(self, w, "channel_power", "bounds (one per input)")
+        _positive_pair(self, w, "output_power", "bounds (one per output) [output units²]")
         if self.compare_diagonal and not self.cross_spectrum:
             fail(f"{w}.compare_diagonal", "compares a correlated design with the uncorrelated one; "
                  "with cross_spectrum = false the design is already uncorrelated: set it false")
