@@ -39,7 +39,8 @@ def test_validation_identical_serial_joblib_dask(client):
             "application": {"controller": "mpc", "horizon": 8,
                             "reference": {"kind": "square", "period": 20, "length": 60}},
             "experiment": {"N": 300, "gamma": 50.0},
-            "design": {"family": "partial_correlation", "order": 2}, "validation": {"runs": 80}}
+            "design": {"family": "partial_correlation", "order": 2},
+            "validation": {"runs": 80, "power_runs": 0, "sweep_runs": 0}}   # the Monte Carlo alone
     s = parse_scenario(data)
     runs = [design_experiment(s, jobs=j).validation for j in (1, 2, client)]
     for v in runs[1:]:

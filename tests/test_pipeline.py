@@ -62,12 +62,14 @@ def test_every_builtin_scenario_parses_and_builds():
 def test_pipeline_static_gain_oracle_end_to_end():
     """fir-p-stationary: the DC design of theory §9, white needs nb = 3 times more power,
     and the validation holds (rank-1 design: minimum-norm estimates)."""
-    r = design_experiment("fir-p-stationary", runs=300)
+    mc_only = {"validation.power_runs": 0, "validation.sweep_runs": 0}   # the Monte Carlo alone
+    r = design_experiment(load_scenario("fir-p-stationary", overrides=mc_only), runs=300)
     assert r.design.power_ratio == pytest.approx(3.0, rel=1e-5)
     v = r.validation
     assert v.min_rank == 1 and any("singular design" in n for n in r.notes)
     assert v.fraction_app_ok >= 0.95 - 3 * v.stderr["fraction_app_ok"]
-    rank = design_experiment(load_scenario("fir-p-stationary", overrides={"experiment.dof": "rank"}), runs=300)
+    rank = design_experiment(load_scenario("fir-p-stationary", overrides={**mc_only, "experiment.dof": "rank"}),
+                             runs=300)
     assert rank.design.input_power < r.design.input_power
     assert rank.validation.fraction_app_ok >= 0.95 - 3 * rank.validation.stderr["fraction_app_ok"]
 
@@ -168,7 +170,7 @@ def test_closed_loop_experiment_design_is_validated():
     data["model"] = {"structure": "arx", "a": [-0.7], "b": [1.0, 0.5], "lambda0": 0.1}
     data["experiment"] = {"N": 500, "gamma": 50.0, "loop": "closed", "controller_num": [0.3]}
     data["design"] = {"family": "moving_average", "order": 10}
-    data["validation"] = {"runs": 300}
+    data["validation"] = {"runs": 300, "power_runs": 0, "sweep_runs": 0}   # the Monte Carlo alone
     r = design_experiment(parse_scenario(data))
     v = r.validation
     assert r.design.closed_loop and r.design.reference_power > 0
