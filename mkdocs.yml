@@ -24,6 +24,7 @@ nav:
           - dcmotor-mpc: scenarios/dcmotor-mpc.md
           - pendulum-balance-id: scenarios/pendulum-balance-id.md
           - arm-track-id: scenarios/arm-track-id.md
+          - quadtank-nmp-mpc: scenarios/quadtank-nmp-mpc.md
           - mpcx-linear: scenarios/mpcx-linear.md
           - mpcx-nonlinear: scenarios/mpcx-nonlinear.md
       - From design to a real experiment: experiment.md
