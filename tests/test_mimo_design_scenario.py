@@ -5,6 +5,7 @@ correlated one, and the whole study (API and CLI) keeping its α-promise in a Mo
 
 import dataclasses
 import json
+import textwrap
 
 import numpy as np
 import pytest
@@ -222,3 +223,54 @@ def test_output_power_bounds_hold_and_cost_input_power(requirement):
     y_held = np.einsum("kab,kabi->i", held.correlations, c)
     assert y_held[0] <= bound[0] * (1 + 1e-5)
     assert held.total_power >= free.total_power * (1 - 1e-6) and held.margin >= -1e-6
+
+
+def _own_model_scenario(tmp_path):
+    from idmpc.io import write_json
+
+    write_json(tmp_path / "model.json", idmpc.quadtank_greybox("non-minimum-phase").matrices().to_dict())
+    (tmp_path / "mine.toml").write_text(textwrap.dedent('''
+        name = "mine"
+        kind = "mimo-design"
+        seed = 3
+        [model]
+        structure = "model"
+        file = "model.json"
+        noise_std = [0.02, 0.02]
+        [experiment]
+        N = 1000
+        gamma = 100.0
+        [design]
+        order = 10
+        compare_diagonal = false
+        [validation]
+        runs = 40
+        white = false
+        power_runs = 0
+    '''))
+    return tmp_path / "mine.toml"
+
+
+def test_a_model_of_ones_own_is_read_in_its_canonical_form(tmp_path):
+    """structure = "model": the model.json idmpc identify writes (here the tank's linear
+    model), designed for in its identifiable canonical form (16 parameters, output error)."""
+    path = _own_model_scenario(tmp_path)
+    sc = load_scenario(path)
+    structure = sc.model.build()
+    assert structure.n_params == 16
+    G0, _ = idmpc.quadtank_greybox("non-minimum-phase").matrices().freqresp([0.0, 0.1, 1.0])
+    G1, _ = structure.matrices().freqresp([0.0, 0.1, 1.0])
+    np.testing.assert_allclose(G1, G0, rtol=1e-8, atol=1e-10)       # the same system
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path, overrides={"model.file": str(tmp_path / "none.json")})
+    assert err.value.field == "model.file"
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path, overrides={"model.point": "non-minimum-phase"})
+    assert err.value.field == "model.point"
+
+
+@pytest.mark.slow
+def test_design_for_a_model_of_ones_own_keeps_its_promise(tmp_path):
+    """The same scenario end to end: a Monte Carlo of black-box identifications (47 s)."""
+    res = design_mimo_experiment(load_scenario(_own_model_scenario(tmp_path)))
+    assert res.validation.fraction_app_ok >= 0.95 - 3 * np.sqrt(0.95 * 0.05 / 40)

@@ -130,15 +130,16 @@ def load_any(source, *, overrides: dict | None = None, command: str | None = Non
 
 
 def _resolve_plant_file(data: dict, path) -> dict:
-    """A [plant] file named relative to the scenario file, made absolute (an override given on
-    the command line stays relative to the working directory)."""
-    plant = data.get("plant")
-    if not isinstance(plant, dict) or not isinstance(plant.get("file"), str) or path is None:
-        return data
-    file = Path(plant["file"]).expanduser()
-    if file.is_absolute():
-        return data
-    return {**data, "plant": {**plant, "file": str(Path(path).parent / file)}}
+    """A [plant] (or [model]) file named relative to the scenario file, made absolute (an
+    override given on the command line stays relative to the working directory)."""
+    for table in ("plant", "model"):
+        section = data.get(table)
+        if not isinstance(section, dict) or not isinstance(section.get("file"), str) or path is None:
+            continue
+        file = Path(section["file"]).expanduser()
+        if not file.is_absolute():
+            data = {**data, table: {**section, "file": str(Path(path).parent / file)}}
+    return data
 
 
 def parse_scenario(data: dict, *, overrides: dict | None = None):

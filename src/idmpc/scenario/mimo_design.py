@@ -20,13 +20,17 @@ probability α — run by ``idmpc design NAME`` like the single-input designs::
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from idmpc.control.decentralized_pi import PIRule
 from idmpc.control.mimo_mpc import MIMOMPCRule
 from idmpc.design.mimo_ma import OBJECTIVES
+from idmpc.models.canonical import canonical_form
+from idmpc.models.innovations import InnovationsModel
 from idmpc.models.quadtank import quadtank_greybox
 from idmpc.scenario.base import check_fields, check_header, fail, reject_unused, used_dict
 from idmpc.scenario.plant_design import PlantValidationSpec
@@ -46,19 +50,28 @@ def _positive_pair(spec, where: str, name: str, what: str) -> None:
 
 @dataclass(frozen=True)
 class MIMOModelSpec:
-    """[model]: the true multivariable system θ₀ and its measurement noise."""
+    """[model]: the true multivariable system θ₀ and its measurement noise: the grey-box
+    quadruple tank, or a model of one's own (``structure = "model"``: the model.json that
+    ``idmpc identify`` writes, in its identifiable canonical form, output error)."""
 
     structure: str = "quadtank"
     point: str = "minimum-phase"      # the published operating point of the quadruple tank
     Ts: float = 2.0                   # [s]
     noise_std: tuple[float, ...] = (0.02, 0.02)   # σ of each output's white noise [output units]
+    file: str | None = None           # structure = "model": the model.json (relative to the scenario)
+
+    def unused_fields(self) -> set[str]:
+        return {"point", "Ts"} if self.structure == "model" else {"file"}
 
     def __post_init__(self):
         w = "model"
         check_fields(self, w)
-        if self.structure != "quadtank":
-            fail(f"{w}.structure", f"must be 'quadtank' (the grey-box quadruple tank, θ = γ1, γ2, k1, "
-                 f"k2), got {self.structure!r}")
+        if self.structure not in ("quadtank", "model"):
+            fail(f"{w}.structure", f"must be 'quadtank' (the grey-box quadruple tank, θ = γ1, γ2, k1, k2) "
+                 f"or 'model' (a model.json of your own), got {self.structure!r}")
+        reject_unused(self, w, f"to structure {self.structure!r}")
+        if self.structure == "model" and not self.file:
+            fail(f"{w}.file", "is required with structure = 'model' (the model.json idmpc identify wrote)")
         if self.point not in _POINTS:
             fail(f"{w}.point", f"must be one of {', '.join(map(repr, _POINTS))}, got {self.point!r}")
         if not self.Ts > 0:
@@ -66,11 +79,28 @@ class MIMOModelSpec:
         if len(self.noise_std) != 2 or not all(s > 0 for s in self.noise_std):
             fail(f"{w}.noise_std", f"must be 2 positive standard deviations (one per output), got "
                  f"{list(self.noise_std)}")
+        if self.structure == "model":
+            self.build()                  # the file read and checked now, its errors named here
 
     def build(self):
         """The structure at θ₀, carrying its noise covariance Λ = diag(σ²)."""
-        return dataclasses.replace(quadtank_greybox(self.point, Ts=self.Ts),
-                                   noise_covariance=np.diag(np.square(self.noise_std)))
+        Lam = np.diag(np.square(self.noise_std))
+        if self.structure == "quadtank":
+            return dataclasses.replace(quadtank_greybox(self.point, Ts=self.Ts), noise_covariance=Lam)
+        try:
+            model = InnovationsModel.from_dict(json.loads(Path(self.file).read_text()), where=self.file)
+        except OSError as exc:
+            fail("model.file", f"cannot read {self.file}: {exc.strerror}")
+        except (ValueError, KeyError, TypeError) as exc:
+            fail("model.file", f"{self.file} is not a model.json of idmpc identify: {exc}")
+        if (model.nu, model.ny) != (2, 2):
+            fail("model.file", f"the multivariable design takes 2 inputs and 2 outputs, {self.file} has "
+                 f"{model.nu} and {model.ny}")
+        try:
+            structure, _ = canonical_form(model.with_noise(None, None), noise=False)
+        except ValueError as exc:
+            fail("model.file", f"{self.file}: {exc}")
+        return dataclasses.replace(structure, noise_covariance=Lam)
 
 
 @dataclass(frozen=True)
