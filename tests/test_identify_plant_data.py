@@ -80,6 +80,33 @@ def test_plant_options_are_checked(files):
     assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a9"]) == 2         # no such parameter
     assert main([*base, "--plant", str(d / "nowhere.py"), "--free", "a1"]) == 2
     assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a1", "--u-op", "x"]) == 2
+    assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a1", "--u-op", "1,2"]) == 2
+    assert main([*base, "--plant", str(d / "cascade.py"), "--free", "a1", "--x-op", "1"]) == 2   # 2 states
+
+
+def test_a_noise_free_record_fits_exactly_without_failing(tmp_path):
+    """λ̂ = 0 (synthetic data the model reproduces exactly): θ's information still comes from
+    the Jacobian, and the covariance is zero, not a singular-matrix crash."""
+    from idmpc.identification.plant_fit import identify_plant
+
+    (tmp_path / "cascade.py").write_text(textwrap.dedent(CASCADE))
+    plant = load_user_plant(tmp_path / "cascade.py")
+    g = plant.parameters["g"]
+    x_op = np.array([(Q0 / 0.25) ** 2 / (2 * g), (Q0 / 0.2) ** 2 / (2 * g)])
+    model = idmpc.PlantModel(plant, ("a1", "a2"), Ts=2.0, measured=("h1", "h2"), x0=tuple(x_op), u_op=(Q0,))
+    du = 10.0 * np.sign(np.sin(np.arange(200) / 7.0))[:, None]
+    est = identify_plant(model, du, model.simulate(du), x0="estimate", n_starts=0)
+    np.testing.assert_allclose(est.theta, [0.25, 0.2], rtol=1e-8)
+    assert np.all(np.isfinite(est.information)) and np.linalg.eigvalsh(est.information)[0] > 0
+
+
+def test_an_information_that_is_not_finite_is_named():
+    from idmpc.errors import IdentifiabilityError
+    from idmpc.identification.plant import check_identifiable
+
+    model = idmpc.PlantModel(idmpc.quadruple_tank(), ("gamma1",), Ts=5.0, measured=("h1",))
+    with pytest.raises(IdentifiabilityError, match="not finite"):
+        check_identifiable(model, np.full((1, 1), np.nan))
 
 
 def test_several_experiments_share_theta_and_keep_their_own_starts(files):

@@ -81,6 +81,11 @@ def _numbers(text, option: str):
                          field=option) from None
 
 
+#: identify_plant_data's arguments → idmpc identify's options (for the errors' names)
+_OPTIONS = {"u_op": "--u-op", "x0": "--x-op", "n_starts": "--starts", "window": "--window", "free": "--free",
+            "measured": "--measured", "u": "--u", "y": "--y"}
+
+
 def _run_plant(args, t0) -> int:
     """A plant of the user's own from measured data: θ̂ and x̂(0), validated against a linear model."""
     if args.model is not None:
@@ -100,6 +105,11 @@ def _run_plant(args, t0) -> int:
     except UserPlantError as exc:
         exc.field = "--plant"
         raise
+    except InputError as exc:        # the library's argument, named as the command line's option
+        option = _OPTIONS.get(exc.field)
+        if option is None:
+            raise
+        raise InputError(f"{option}: {exc}", field=option) from None
     out = Path(args.out or f"results/identify-{Path(args.data).stem}")
     with RunFolder(out) as folder:
         written = result.write(out, {"timing": {"total_seconds": time.perf_counter() - t0},

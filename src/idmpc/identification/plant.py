@@ -295,11 +295,34 @@ def plant_information(model: PlantModel, u) -> np.ndarray:
     return np.einsum("tjd,j,tje->de", psi, W, psi) / N
 
 
-def check_identifiable(model, info) -> None:
-    """Refuse a singular information, judged scale-free (parameters of any units)."""
+def check_identifiable(model, info, names=None, scale=None) -> None:
+    """Refuse a singular information, judged scale-free (parameters of any units).
+
+    Parameters
+    ----------
+    model : PlantModel
+    info : ndarray, shape (k, k)
+        The information of θ (k = d), or of θ and estimated initial states together.
+    names : sequence of str, optional
+        The k unknowns' names (default: θ's).
+    scale : array_like, shape (k,), optional
+        Their typical sizes, in which a direction is reported as relative changes
+        (default: θ₀).
+
+    Raises
+    ------
+    IdentifiabilityError
+        Naming the unknowns the data do not inform, or the combination they do not separate.
+    """
+    names = list(model.free) if names is None else list(names)
+    scale = model.theta if scale is None else np.asarray(scale, dtype=float)
+    if not np.all(np.isfinite(info)):
+        raise IdentifiabilityError("the information is not finite along this record: the plant's "
+                                   "derivatives are infinite or NaN there (e.g. √h at h = 0); start the "
+                                   "record, or the initial state, away from such a point")
     dg = np.sqrt(np.maximum(np.diag(info), 0.0))
-    if np.any(dg == 0) or not np.all(np.isfinite(info)):
-        bad = [n for n, v in zip(model.free, dg, strict=True) if v == 0]
+    if np.any(dg == 0):
+        bad = [n for n, v in zip(names, dg, strict=True) if v == 0]
         raise IdentifiabilityError(f"the data carry no information on {bad}: the experiment does not "
                                    "excite them (or they do not enter the measured outputs)")
     corr = info / np.outer(dg, dg)
@@ -308,13 +331,13 @@ def check_identifiable(model, info) -> None:
     # a weakly excited but identifiable one far above it (1e-9: its J_r, k from wheel angles
     # hundreds of times larger than the pendulum's)
     if vals[0] < 1e-12 * vals[-1]:
-        v = vecs[:, 0] / dg                               # the direction in θ's own units
+        v = vecs[:, 0] / dg                               # the direction in the unknowns' own units
         # the unidentifiable direction, as relative changes δθ_i/θ_i
-        rel = v / np.where(model.theta != 0, model.theta, 1.0)
+        rel = v / np.where(scale != 0, scale, 1.0)
         rel = rel / rel[np.argmax(np.abs(rel))]          # the largest change reads +1
-        combo = ", ".join(f"{c:+.3g} {n}" for c, n in zip(rel, model.free, strict=True) if abs(c) > 1e-3)
+        combo = ", ".join(f"{c:+.3g} {n}" for c, n in zip(rel, names, strict=True) if abs(c) > 1e-3)
         raise IdentifiabilityError(
-            f"θ = {list(model.free)} is not identifiable from this experiment: the information is "
+            f"{names} are not identifiable from this experiment: the information is "
             f"singular along the relative change ({combo}) (the data determine only combinations of "
-            "these parameters, or the input does not excite them); fix one of them at its known value "
+            "these unknowns, or the input does not excite them); fix one of them at its known value "
             "or excite more")

@@ -90,8 +90,9 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     x_hat[free] = z[d:d + len(free)]                    # the first experiment's
     fitted = dataclasses.replace(model.with_theta(theta), x0=tuple(float(v) for v in x_hat))
     eps = fun(best.x)
-    loss, lam, cov = _covariance(model, eps, -jac(best.x) / scale[None, :], N, ny, p)
-    return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=lam * np.linalg.inv(cov) / N,
+    loss, lam, cov, info = _covariance(model, eps, -jac(best.x) / scale[None, :], N, ny, free, len(segs),
+                                       np.concatenate([theta, scale[d:]]))
+    return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=info,
                     covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
                     converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
                     y_variance=float(np.var(Y * sw)),
@@ -146,15 +147,20 @@ def _starts(model: PlantModel, starts, n_starts: int, seed, lo, hi) -> list:
     return [np.clip(c, lo + 1e-12 * np.abs(lo), hi) for c in cands]
 
 
-def _covariance(model: PlantModel, eps, J, N: int, ny: int, p: int):
-    """(loss, λ̂, cov θ̂) from the weighted residuals and J = ∂(weighted prediction)/∂(θ, x0):
-    the initial states' uncertainty included (the θ block of the joint inverse)."""
-    d = model.n_params
+def _covariance(model: PlantModel, eps, J, N: int, ny: int, free, experiments: int, sizes):
+    """(loss, λ̂, cov θ̂, Î of θ) from the weighted residuals and J = ∂(weighted prediction)/∂(θ, x0):
+    the initial states' uncertainty included (the θ block of the joint inverse), after the
+    joint information is checked nonsingular (``sizes``: the unknowns' typical values)."""
+    d, p = model.n_params, len(free) * experiments
+    which = [f" of experiment {k + 1}" if experiments > 1 else "" for k in range(experiments)]
+    names = list(model.free) + [f"x0[{model.plant.states[i]}]{w}" for w in which for i in free]
     full = J.T @ J
-    check_identifiable(model, full[:d, :d] / N)
+    check_identifiable(model, full / N, names, sizes)
     loss = float(eps @ eps / (N * ny))
     lam = loss * N * ny / (N * ny - d - p)
-    return loss, lam, lam * np.linalg.inv(full)[:d, :d]
+    block = np.linalg.inv(full)[:d, :d]
+    # θ's information with the initial states as nuisance (Schur complement); λ̂ may be 0
+    return loss, lam, lam * block, np.linalg.inv(block) / N
 
 
 def _experiments(model: PlantModel, u, y) -> list:
