@@ -145,19 +145,19 @@ class MIMOMPC:
         lo_u, hi_u, du, lo_y, hi_y = self.bounds
         rows = [sp.eye(Hp * nu), sp.csc_matrix(self._S), sp.csc_matrix(self._Phi)]
         A = sp.vstack(rows, format="csc")
+        # the rows' bounds over the horizon, tiled once: a step shifts them by u_prev and ŷ_free
         l = np.concatenate([-np.tile(du, Hp), np.tile(lo_u, Hp), np.tile(lo_y, Hp)])
         u = np.concatenate([np.tile(du, Hp), np.tile(hi_u, Hp), np.tile(hi_y, Hp)])
+        self._rows = (l, u)
         return OSQPSolver(sp.csc_matrix(H), np.zeros(Hp * nu), A, l, u, eps_abs=1e-10, eps_rel=1e-10,
                           polish=True)
 
     def _constrained_move(self, state, r, free):
         """The first move of the bounded QP (its output rows dropped when infeasible)."""
         Hp, nu = self.horizon, self.model.nu
-        lo_u, hi_u, du, lo_y, hi_y = self.bounds
         q = -self._Phi.T @ self._Qb @ (r - free)
-        uu = np.tile(state.u, Hp)
-        l = np.concatenate([-np.tile(du, Hp), np.tile(lo_u, Hp) - uu, np.tile(lo_y, Hp) - free])
-        h = np.concatenate([np.tile(du, Hp), np.tile(hi_u, Hp) - uu, np.tile(hi_y, Hp) - free])
+        shift = np.concatenate([np.zeros(Hp * nu), np.tile(state.u, Hp), free])
+        l, h = self._rows[0] - shift, self._rows[1] - shift
         self._qp.update(q=q, l=l, u=h)
         res = self._qp.solve()
         relaxed = 0

@@ -60,10 +60,10 @@ def least_amplitude(information, requirement, margin, *, guess: float = 1.0, ste
         info_hi = information(hi)
     lo = hi / 2.0
     for _ in range(60):                    # a lower end that falls short
-        if margin(information(lo), requirement) < 0:
+        info_lo = information(lo)
+        if margin(info_lo, requirement) < 0:
             break
-        hi, lo = lo, lo / 2.0
-    info_hi = information(hi)
+        hi, info_hi, lo = lo, info_lo, lo / 2.0
     for _ in range(steps):
         mid = float(np.sqrt(lo * hi))
         info = information(mid)

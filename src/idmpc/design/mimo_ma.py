@@ -420,10 +420,10 @@ def budget_realization(design: MIMOMADesign, structure, N: int, budget: float, o
     best = None
     for s in seeds:
         u = realize_mimo_ma(design, N, seed=s)
-        u = u * np.sqrt(budget / float(np.mean(np.sum(u**2, axis=1))))
-        info = sample_information(structure, u, noise_covariance=noise_covariance)
+        c = np.sqrt(budget / float(np.mean(np.sum(u**2, axis=1))))    # this draw to the budget
+        info = sample_information(structure, c * u, noise_covariance=noise_covariance)
         value = criterion(objective, info)
         if best is None or value > best[0]:
-            best = (value, u, s, info)
-    _, u, s, info = best
-    return CalibratedSignal(u, info, float(np.sqrt(budget / design.total_power)), budget, s, candidates)
+            best = (value, c * u, s, info, c)
+    _, u, s, info, c = best
+    return CalibratedSignal(u, info, float(c), budget, s, candidates)

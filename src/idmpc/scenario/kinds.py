@@ -126,10 +126,10 @@ def load_any(source, *, overrides: dict | None = None, command: str | None = Non
         The validated scenario, by its ``kind``.
     """
     data, path = read_scenario(source)
-    return parse_any(_resolve_plant_file(data, path), overrides=overrides, command=command)
+    return parse_any(_resolve_files(data, path), overrides=overrides, command=command)
 
 
-def _resolve_plant_file(data: dict, path) -> dict:
+def _resolve_files(data: dict, path) -> dict:
     """A [plant] (or [model]) file named relative to the scenario file, made absolute (an
     override given on the command line stays relative to the working directory)."""
     for table in ("plant", "model"):

@@ -110,6 +110,7 @@ class MIMODesignResult:
     def to_dict(self) -> dict:
         s, d, ex = self.scenario, self.design, self.scenario.experiment
         nu, u = d.correlations.shape[1], self.signal.values
+        y_exp = self.structure.matrices().simulate(u)    # what the experiment does to the outputs
         out = {
             "scenario": as_ran(s.to_dict(used_only=True), self.seed, self.runs),
             "model": {"structure": s.model.structure, "point": s.model.point,
@@ -147,9 +148,8 @@ class MIMODesignResult:
                        "realization_seed": self.signal.seed,
                        "realized_margin": requirement_margin(self.signal.information, self.requirement),
                        "peak": np.max(np.abs(u), axis=0),
-                       # what the experiment does to the outputs (noise-free): their power and peak
-                       "output_power": np.mean(self.structure.matrices().simulate(u) ** 2, axis=0),
-                       "output_peak": np.max(np.abs(self.structure.matrices().simulate(u)), axis=0),
+                       "output_power": np.mean(y_exp**2, axis=0),
+                       "output_peak": np.max(np.abs(y_exp), axis=0),
                        "cross_correlation": float(np.corrcoef(u.T)[0, 1]),
                        "sha256": signal_digest(u)},
             "validation": None,
