@@ -47,7 +47,7 @@ def test_confidence_ellipsoid_covers_at_alpha():
     rng = np.random.default_rng(1)
     runs, hits, lam = 200, 0, []
     for _ in range(runs):
-        est = identify_plant(pm, u, y0 + 0.05 * rng.standard_normal(u.size), n_starts=0)
+        est = identify_plant(pm, u, y0 + 0.05 * rng.standard_normal(u.size), n_starts=0, criterion="output-error")
         hits += bool(est.ellipsoid(0.95).contains(pm.theta))
         lam.append(est.lambda_hat)
     assert abs(hits / runs - 0.95) <= 3 * np.sqrt(0.95 * 0.05 / runs)

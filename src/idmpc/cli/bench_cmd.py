@@ -26,6 +26,8 @@ def run(args) -> int:
         result = module.run(repeats=min(args.repeats, 5))
     elif args.name == "identification":
         result = module.run(repeats=min(args.repeats, 5))
+    elif args.name == "basin":
+        result = module.run(starts=args.starts)
     elif args.name == "scaling":
         result = module.run(runs=args.runs)
     else:   # mpc: closed loops of a few ms each, alternating engines; 5 spread noise bursts

@@ -83,7 +83,7 @@ def _numbers(text, option: str):
 
 #: identify_plant_data's arguments → idmpc identify's options (for the errors' names)
 _OPTIONS = {"u_op": "--u-op", "x0": "--x-op", "n_starts": "--starts", "window": "--window", "free": "--free",
-            "measured": "--measured", "u": "--u", "y": "--y"}
+            "measured": "--measured", "u": "--u", "y": "--y", "segment_length": "--shooting"}
 
 
 def _run_plant(args, t0) -> int:
@@ -101,7 +101,9 @@ def _run_plant(args, t0) -> int:
             data, args.plant, args.free.split(","), validation=validation,
             measured=None if args.measured is None else args.measured.split(","),
             u_op=_numbers(args.u_op, "--u-op"), x_op=_numbers(args.x_op, "--x-op"),
-            x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts)
+            x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts,
+            criterion="output-error" if args.shooting == 0 else "multiple-shooting",
+            segment_length=args.shooting or None)
     except UserPlantError as exc:
         exc.field = "--plant"
         raise

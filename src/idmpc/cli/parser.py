@@ -17,7 +17,7 @@ __all__ = ["BENCHES", "SIGNAL_KINDS", "build_parser"]
 EXIT_USAGE = 2
 
 #: The benchmarks of ``idmpc bench``.
-BENCHES = ("applications", "design", "identification", "mpc", "scaling")
+BENCHES = ("applications", "basin", "design", "identification", "mpc", "scaling")
 #: The signal kinds of ``idmpc signal``.
 SIGNAL_KINDS = ("white", "prbs", "rbs", "multisine", "design")
 
@@ -94,7 +94,8 @@ def _register_bench(sub) -> None:
     p.add_argument("--repeats", type=int, default=20, help="repetitions of whole-run timings [20]")
     p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs for 'scaling' [10000]")
     p.add_argument("--starts", type=int, default=20,
-                   help="perturbed starts of the cart-on-track task of 'mpc' [20]")
+                   help="perturbed starts of the cart-on-track task of 'mpc', random priors per spread "
+                   "of 'basin' [20]")
     p.set_defaults(entry="idmpc.cli.bench_cmd:run")
 
 
@@ -281,3 +282,6 @@ def _identify_data_arguments(p) -> None:
     h.add_argument("--window", type=int, default=20,
                    help="samples of the validation record's initial-state fit (errors exclude them) [20]")
     h.add_argument("--starts", type=int, default=8, help="random starts besides the plant's θ [8]")
+    h.add_argument("--shooting", type=int, default=None, metavar="SAMPLES",
+                   help="samples per multiple-shooting segment, each start's way to its minimum (0: plain "
+                   "output error over the whole record) [N/20, at least 10]")

@@ -121,7 +121,8 @@ class Estimate:
     loss : float
         V_N(θ̂) = (1/N) Σ ε².
     method : str
-        "least-squares" or "pem".
+        "least-squares", "pem", or for a plant "oe-nls" (output error) and "ms+oe-nls" (multiple
+        shooting, then output error).
     rank : int
         Numerical rank of Î (d unless a minimum-norm estimate was allowed).
     converged : bool

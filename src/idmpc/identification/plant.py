@@ -207,31 +207,17 @@ class PlantModel:
     def _rollout(self, N: int, jacobian: bool = True):
         """CasADi Function (U (m×N), θ, x0) → (Y (ny×N), ∂vec(Y)/∂θ, applied U), cached per N; without
         ``jacobian`` (Y, applied U) only (a third of the cost); with ``jacobian="x0"``
-        (Y, ∂vec(Y)/∂θ, ∂vec(Y)/∂x0)."""
-        key = ("rollout", N, jacobian, self.u_op)   # u_op is compiled in
+        (Y, ∂vec(Y)/∂θ, ∂vec(Y)/∂x0); with ``jacobian="end"`` (Y, x(N)), a shooting segment."""
+        key = ("rollout", N, jacobian, self._compiled_in())
         if key in self._cache:
             return self._cache[key]
         import casadi as ca
 
-        p = self.plant
-        x, u, th = self._symbols()
-        pdict = self._pdict(th)
-        if self.feedback is not None:
-            K, xop = self.feedback
-            u_applied = u - ca.DM(K) @ (x - ca.DM(xop))
-        else:
-            u_applied = u
-        # the plant runs at u_op + the deviation; the applied input is reported as a deviation
-        xs = self._discrete(x, u_applied + ca.DM(self.u_op), th)
-        y = self._output_expr(x, pdict)
-        step = ca.Function("step", [x, u, th], [xs, y, u_applied])
-        U = ca.MX.sym("U", p.m, N)
-        TH = ca.MX.sym("TH", self.n_params)
-        # the initial state is an argument, not a constant: models that differ only in x0 (the
-        # windows of operating data) share the compiled rollout
-        X0 = ca.MX.sym("X0", p.n)
-        roll = step.mapaccum("roll", N, [0], [0])   # x accumulated; y(t) = h(x(t)) and u(t) per sample
-        _, Y, Ua = roll(X0, U, ca.repmat(TH, 1, N))
+        U, TH, X0, X, Y, Ua = self._rolled(N)
+        if jacobian == "end":       # a shooting segment: (Y, x(N)) from its own initial state
+            F = ca.Function("segment", [U, TH, X0], [Y, X[:, -1]])
+            self._cache[key] = F
+            return F
         if jacobian == "x0":        # also ∂vec(Y)/∂x(0): an estimated initial state
             F = ca.Function("rollout_x0", [U, TH, X0], [Y, ca.jacobian(ca.vec(Y), TH),
                                                          ca.jacobian(ca.vec(Y), X0)])
@@ -241,6 +227,45 @@ class PlantModel:
             F = ca.Function("simulate", [U, TH, X0], [Y, Ua])
         self._cache[key] = F
         return F
+
+    def _step(self):
+        """CasADi Function (x, u, θ) → (x(t+1), y(t) = h(x(t)), applied u), cached."""
+        key = ("step", self._compiled_in())
+        if key in self._cache:
+            return self._cache[key]
+        import casadi as ca
+
+        x, u, th = self._symbols()
+        if self.feedback is not None:
+            K, xop = self.feedback
+            u_applied = u - ca.DM(K) @ (x - ca.DM(xop))
+        else:
+            u_applied = u
+        # the plant runs at u_op + the deviation; the applied input is reported as a deviation
+        xs = self._discrete(x, u_applied + ca.DM(self.u_op), th)
+        step = ca.Function("step", [x, u, th], [xs, self._output_expr(x, self._pdict(th)), u_applied])
+        self._cache[key] = step
+        return step
+
+    def _compiled_in(self) -> tuple:
+        """What the compiled functions hold as constants (the cache is shared by the models that
+        ``dataclasses.replace`` derives, which may change them)."""
+        fb = None if self.feedback is None else tuple(np.asarray(a).tobytes() for a in self.feedback)
+        return self.u_op, fb
+
+    def _rolled(self, N: int):
+        """MX symbols (U m×N, θ, x0) and the rollout's (X n×N of x(1…N), Y ny×N, applied U)."""
+        import casadi as ca
+
+        p = self.plant
+        U = ca.MX.sym("U", p.m, N)
+        TH = ca.MX.sym("TH", self.n_params)
+        # the initial state is an argument, not a constant: models that differ only in x0 (the
+        # windows of operating data) share the compiled rollout
+        X0 = ca.MX.sym("X0", p.n)
+        roll = self._step().mapaccum("roll", N, [0], [0])   # x accumulated; y(t) = h(x(t)), u(t) per sample
+        X, Y, Ua = roll(X0, U, ca.repmat(TH, 1, N))
+        return U, TH, X0, X, Y, Ua
 
     def simulate(self, u, theta=None, *, jacobian: bool = False):
         """ŷ (N, ny) for the input (N, m) [or the excitation r in closed loop]; with

@@ -11,18 +11,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
-from idmpc.errors import DimensionError, InputError, SolverError
+from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError
 from idmpc.identification.estimate import Estimate
 from idmpc.identification.plant import PlantModel, check_identifiable
+from idmpc.identification.plant_shooting import shooting_start
 from idmpc.identification.validate import nrmse_fit
 
 __all__ = ["PlantValidation", "identify_plant", "validate_plant"]
 
 
 def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, bounds=None, seed=0,
-                   max_iterations: int = 200, tol: float = 1e-10, x0="given"):
-    """Output-error least squares of θ (and the initial state) from input/output data, with
-    exact Jacobians.
+                   max_iterations: int = 200, tol: float = 1e-10, x0="given",
+                   criterion: str = "multiple-shooting", segment_length: int | None = None):
+    """Output-error least squares of θ (and the initial state), exact Jacobians, several starts.
 
     Parameters
     ----------
@@ -37,10 +38,7 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
         Further starting points.
     n_starts : int
         Random starts drawn log-uniformly within ×/÷ 2 of the model's θ (inside ``bounds``),
-        in addition to θ and ``starts``. Output-error criteria of nonlinear plants have local
-        minima: for the reaction-wheel pendulum under a multisine the basin of the truth
-        spans about ±10 % in each parameter, and from a prior 30 % off one random start in
-        five reaches it (measured over 20 starts).
+        besides θ and ``starts``: the criteria of nonlinear plants have local minima.
     bounds : (array_like, array_like), optional
         Lower and upper bounds of θ (default: positive parameters stay positive).
     seed : seed
@@ -53,6 +51,13 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
         The initial state: the model's (data that start at a known state), estimated with θ
         (a record that starts wherever the rig was), or only the named states estimated (the
         others known, e.g. measured ones). Each start begins at the model's x0.
+    criterion : "output-error" or "multiple-shooting"
+        How each start reaches a minimum: the simulation over the whole record, or multiple
+        shooting (:mod:`~idmpc.identification.plant_shooting`; on the pendulum from its
+        encoders, 20 of 20 priors 50 % off reach the global minimum, output error 12 of 20),
+        polished by output error. θ̂ and its covariance are the output-error fit's in both.
+    segment_length : int, optional
+        Samples per shooting segment (default: N/20 of each experiment, at least 10).
 
     Returns
     -------
@@ -72,16 +77,12 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     lo, hi = _theta_bounds(model, bounds)
     cands = _starts(model, starts, n_starts, seed, lo, hi)
     sw = np.sqrt(model.weights)
-    # identifiable at all? (before any search)
-    psi0 = np.vstack([model.simulate(Uk, jacobian=True)[1] for Uk, _ in segs])
-    Jw0 = (psi0 * sw[None, :, None]).reshape(N * ny, d)
-    check_identifiable(model, Jw0.T @ Jw0 / N)
+    _check_structure(model, segs, sw, seed)
     th0 = model.theta
     scale = np.concatenate([np.where(th0 != 0, np.abs(th0), 1.0),    # θ in units of θ₀, x(0) in
                             np.tile(np.asarray(model.plant.x_scale, float)[free], len(segs))])   # its scale
     fun, jac = _criterion(model, segs, sw, scale, free)
-    xstart = np.tile(np.asarray(model.x0)[free], len(segs))
-    found = _search(fun, jac, [np.concatenate([c, xstart]) for c in cands],
+    found = _search(fun, jac, _shot(model, segs, free, cands, lo, hi, criterion, segment_length),
                     (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)])),
                     scale, tol, max_iterations)
     best = found[0]
@@ -93,11 +94,56 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     loss, lam, cov, info = _covariance(model, eps, -jac(best.x) / scale[None, :], N, ny, free, len(segs),
                                        np.concatenate([theta, scale[d:]]))
     return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=info,
-                    covariance=cov, n_samples=N, loss=loss, method="oe-nls", rank=d,
+                    covariance=cov, n_samples=N, loss=loss,
+                    method="oe-nls" if criterion == "output-error" else "ms+oe-nls", rank=d,
                     converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
                     y_variance=float(np.var(Y * sw)),
                     minima=tuple((2 * r.cost / (N * ny), r.x[:d] * scale[:d]) for r in found)
                     if len(found) > 1 else ())
+
+
+def _check_structure(model: PlantModel, segs, sw, seed) -> None:
+    """Refuse, before any search, parameters that no experiment of this kind can separate.
+
+    A structural unidentifiability (only m·l enters) is singular at every θ; a start far off
+    can also be singular by accident (a wheel drifting by hundreds of radians drowns the
+    pendulum's information), so a singular start is judged again at a θ 20 % away, and only a
+    direction singular at both is refused (the estimate's own information is checked after
+    the search)."""
+    def check(m):
+        psi = np.vstack([m.simulate(Uk, jacobian=True)[1] for Uk, _ in segs])
+        Jw = (psi * sw[None, :, None]).reshape(-1, m.n_params)
+        check_identifiable(m, Jw.T @ Jw / psi.shape[0])
+
+    try:
+        check(model)
+    except IdentifiabilityError:
+        rng = _checks.rng(seed)
+        try:
+            check(model.with_theta(model.theta * np.exp(rng.uniform(-0.2, 0.2, model.n_params))))
+        except IdentifiabilityError:
+            pass
+        else:
+            return
+        raise
+
+
+def _shot(model: PlantModel, segs, free, cands, lo, hi, criterion: str, length) -> list:
+    """The starts (θ, the experiments' free initial states) of the output-error search: as
+    given, or each first moved to its multiple-shooting minimum."""
+    x0 = np.asarray(model.x0, dtype=float)
+    if criterion == "output-error":
+        return [np.concatenate([c, np.tile(x0[free], len(segs))]) for c in cands]
+    if criterion != "multiple-shooting":
+        raise InputError(f"criterion must be 'output-error' or 'multiple-shooting', got {criterion!r}",
+                         field="criterion")
+    N_min = min(Uk.shape[0] for Uk, _ in segs)
+    length = max(10, N_min // 20) if length is None else _checks.integer(length, "segment_length", minimum=2)
+    out = []
+    for c in cands:
+        theta, starts, _ = shooting_start(model, segs, free, c, [x0] * len(segs), lo, hi, length=length)
+        out.append(np.concatenate([theta, *[s[free] for s in starts]]))
+    return out
 
 
 def _data(model: PlantModel, u, y):

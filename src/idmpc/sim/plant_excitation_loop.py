@@ -205,7 +205,7 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
             r = predictor_input(used, X[lo:k + 1], U[lo:k + 1])
             try:
                 est = identify_plant(dataclasses.replace(used, x0=tuple(X[lo])), r, Y[lo:k + 1],
-                                     n_starts=n_starts, seed=start_seq.spawn(1)[0])
+                                     n_starts=n_starts, seed=start_seq.spawn(1)[0], criterion="output-error")
             except (IdentifiabilityError, SolverError, InputError) as exc:
                 row["error"] = str(exc)
                 estimates.append(row)

@@ -56,7 +56,8 @@ class PlantIdentification:
         m = e.model
         return {"plant": m.plant.name, "free": list(m.free), "theta": e.theta,
                 "std": np.sqrt(np.diag(e.covariance)), "covariance": e.covariance,
-                "lambda_hat": e.lambda_hat, "converged": e.converged, "x0_estimate": list(m.x0),
+                "lambda_hat": e.lambda_hat, "converged": e.converged, "method": e.method,
+                "x0_estimate": list(m.x0),
                 "measured": list(m.measured) if m.measured != "output" else "output",
                 "starts": _starts_summary(e), "validation": v.summary(), "linear": self.linear,
                 "notes": list(self.notes)}
@@ -78,7 +79,9 @@ def _starts_summary(est) -> dict | None:
 
 def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IOData | None = None,
                         measured=None, u_op=None, x_op=None, x0="estimate", window: int = 20,
-                        n_starts: int = 8, seed=0, linear: str | None = "ss(n=2:6)") -> PlantIdentification:
+                        n_starts: int = 8, seed=0, linear: str | None = "ss(n=2:6)",
+                        criterion: str = "multiple-shooting",
+                        segment_length: int | None = None) -> PlantIdentification:
     """Identify a plant of the user's own from measured data and validate it.
 
     Parameters
@@ -107,6 +110,10 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     seed : seed
     linear : str or None
         The linear model's spec (None: no comparison).
+    criterion : "multiple-shooting" or "output-error"
+        How each start reaches its minimum (as :func:`identify_plant`).
+    segment_length : int, optional
+        Samples per shooting segment.
 
     Returns
     -------
@@ -130,7 +137,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
     ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
     est = identify_plant(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0], x0=x0,
-                         n_starts=n_starts, seed=seed)
+                         n_starts=n_starts, seed=seed, criterion=criterion, segment_length=segment_length)
     val = validation if validation is not None else data
     if val.n_experiments > 1:   # a simulation runs within one experiment
         notes.append(f"validated on the first of the {val.n_experiments} experiments of the record")

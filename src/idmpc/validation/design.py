@@ -96,7 +96,7 @@ def identify_run(model, y, u, skip: int):
     identification fails."""
     try:
         if is_plant_model(model):
-            return identify_plant(model, u, y, n_starts=0)
+            return identify_plant(model, u, y, n_starts=0, criterion="output-error")
         if is_multivariable(model):   # PEM from θ₀, the predictor started at rest (as the data)
             est = pem_ss(model, IOData(u, y, Ts=model.Ts), x0="zero")
             return _Fit(est.theta, model.n_params) if est.converged else None
