@@ -35,7 +35,7 @@ LAYERS = [
     ("application", {"idmpc.application"}),
     ("design", {"idmpc.design"}),
     ("validation", {"idmpc.validation"}),
-    ("figures", {"idmpc.plotting", "idmpc.mpc_plots", "idmpc.mimo_plots"}),
+    ("figures", {"idmpc.plotting", "idmpc.mpc_plots", "idmpc.mimo_plots", "idmpc.plant_plots"}),
     ("scenario", {"idmpc.scenario"}),
     ("studies", {"idmpc.studies"}),
     ("front ends", {"idmpc.cli", "idmpc.bench", "idmpc.__main__"}),

@@ -71,6 +71,10 @@ def test_plant_from_files_beats_the_linear_model_on_unseen_data(files):
     assert losses == sorted(losses)
     lin = np.array(r["linear"]["rms"])
     assert np.all(lin > 2 * rms), (lin, rms)                   # the physics matters at ±18 cm³/s
+    assert r["method"] == "ms+oe-nls" and r["validation"]["residual_tests"]["independent"]
+    assert (out / "validation.png").stat().st_size > 10_000
+    page = (out / "report.html").read_text()
+    assert "data:image/png;base64" in page and "validation.png" in page
 
 
 def test_plant_options_are_checked(files):

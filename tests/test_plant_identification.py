@@ -215,6 +215,12 @@ def test_validation_record_simulated_from_its_own_fitted_start():
     assert np.all(v.fit > 90)
     off = validate_plant(model.with_theta(theta * np.array([1.05, 1.0])), du, y, window=20)
     assert np.max(off.rms) > 2 * np.max(v.rms)
+    # the residual tests: the truth's simulation error is white sensor noise, independent of
+    # the pumps (each test accepts at 0.99); 5 % off in γ1 the error is a slow drift of the
+    # levels — far from white (p ≈ 1e-64), though uncorrelated with the zero-mean pump steps
+    assert np.all(v.independence_p >= 0.01) and np.all(v.whiteness_p >= 0.01), (v.independence_p, v.whiteness_p)
+    assert np.max(off.whiteness_p) < 1e-20
+    assert v.summary()["residual_tests"]["white"] and not off.summary()["residual_tests"]["white"]
     at_rest = validate_plant(model, du, y, window=20, x0="given")
     assert np.max(at_rest.rms) > np.max(v.rms)
     with pytest.raises(InputError) as err:

@@ -83,7 +83,8 @@ def _numbers(text, option: str):
 
 #: identify_plant_data's arguments → idmpc identify's options (for the errors' names)
 _OPTIONS = {"u_op": "--u-op", "x0": "--x-op", "n_starts": "--starts", "window": "--window", "free": "--free",
-            "measured": "--measured", "u": "--u", "y": "--y", "segment_length": "--shooting"}
+            "measured": "--measured", "u": "--u", "y": "--y", "segment_length": "--shooting",
+            "lags": "--lags", "level": "--level"}
 
 
 def _run_plant(args, t0) -> int:
@@ -103,7 +104,7 @@ def _run_plant(args, t0) -> int:
             u_op=_numbers(args.u_op, "--u-op"), x_op=_numbers(args.x_op, "--x-op"),
             x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts,
             criterion="output-error" if args.shooting == 0 else "multiple-shooting",
-            segment_length=args.shooting or None)
+            segment_length=args.shooting or None, lags=args.lags, level=args.level)
     except UserPlantError as exc:
         exc.field = "--plant"
         raise
@@ -133,6 +134,12 @@ def _run_plant(args, t0) -> int:
             line += (f"; linear {result.linear['structure']}: RMS {result.linear['rms'][i]:.4g}, "
                      f"fit {result.linear['fit_percent'][i]:.1f} %")
         print(line)
+        alpha = 1 - v.level
+        indep = ", ".join(f"{u} p = {p:.3g}"
+                          for u, p in zip(data.input_names, v.independence_p[i], strict=True))
+        print(f"    simulation error independent of the inputs: {indep}"
+              + ("" if np.all(v.independence_p[i] >= alpha) else " — NOT independent: the model misses "
+                 "part of the input's effect") + f"; white p = {v.whiteness_p[i]:.3g}")
     for n in result.notes:
         print(f"  note: {n}")
     print(f"wrote {out}/" + ", ".join(p.name for p in written))

@@ -15,7 +15,7 @@ from idmpc.errors import DimensionError, IdentifiabilityError, InputError, Solve
 from idmpc.identification.estimate import Estimate
 from idmpc.identification.plant import PlantModel, check_identifiable
 from idmpc.identification.plant_shooting import shooting_start
-from idmpc.identification.validate import nrmse_fit
+from idmpc.identification.validate import lagged, nrmse_fit, portmanteau
 
 __all__ = ["PlantValidation", "identify_plant", "validate_plant"]
 
@@ -302,6 +302,16 @@ class PlantValidation:
         NRMSE fit [%] per measured quantity.
     y_sim : ndarray, shape (N, ny)
         The simulation from x̂(0).
+    independence_p : ndarray, shape (ny, m)
+        p-values of the simulation error's independence of each input (χ² test of its
+        correlations with u(t), …, u(t − lags), over the samples after the window): the test
+        an output-error model must pass.
+    whiteness_p : ndarray, shape (ny,)
+        p-values of the simulation error's whiteness (Ljung–Box, lags 1 … ``lags``): passed
+        when the noise is white measurement noise, as the output-error criterion assumes.
+    lags : int
+    level : float
+        Confidence of the tests: each passes when p ≥ 1 − level.
     """
 
     x0: np.ndarray
@@ -309,13 +319,42 @@ class PlantValidation:
     rms: np.ndarray
     fit: np.ndarray
     y_sim: np.ndarray
+    independence_p: np.ndarray
+    whiteness_p: np.ndarray
+    lags: int
+    level: float
 
     def summary(self) -> dict:
-        return {"x0": self.x0, "window": self.window, "rms": self.rms, "fit_percent": self.fit}
+        alpha = 1 - self.level
+        return {"x0": self.x0, "window": self.window, "rms": self.rms, "fit_percent": self.fit,
+                "residual_tests": {"lags": self.lags, "level": self.level,
+                                   "independence_p": self.independence_p, "whiteness_p": self.whiteness_p,
+                                   "independent": bool(np.all(self.independence_p >= alpha)),
+                                   "white": bool(np.all(self.whiteness_p >= alpha))}}
+
+
+def _residual_tests(err, U, lags: int):
+    """(independence p (ny, m), whiteness p (ny,)) of simulation errors against the inputs."""
+    from scipy.stats import chi2
+
+    N, ny = err.shape
+    taus = np.arange(1, lags + 1)
+    indep, white = np.ones((ny, U.shape[1])), np.ones(ny)
+    for i in range(ny):
+        e = err[:, i]
+        lam = float(e @ e / N)
+        if not lam > 0:          # a perfect simulation: nothing left to test
+            continue
+        s, dof = portmanteau(e, lagged(e, taus), None, lam, weights=(N + 2) / (N - taus))
+        white[i] = chi2.sf(s, dof) if dof else 1.0
+        for j in range(U.shape[1]):
+            s, dof = portmanteau(e, lagged(U[:, j], range(lags + 1)), None, lam)
+            indep[i, j] = chi2.sf(s, dof) if dof else 1.0
+    return indep, white
 
 
 def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
-                   max_iterations: int = 200) -> PlantValidation:
+                   max_iterations: int = 200, lags: int = 25, level: float = 0.99) -> PlantValidation:
     """Simulate ``model`` over a validation record from its start, the benchmarks' protocol:
     the initial state fitted to a stated initial window (θ held at the model's), the errors
     reported over the rest, in the outputs' units and as NRMSE fit.
@@ -331,6 +370,10 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
     x0 : "estimate", "given" or sequence of str
         Which initial states to fit (as :func:`identify_plant`).
     max_iterations : int
+    lags : int
+        The residual tests' largest lag.
+    level : float
+        Their confidence.
 
     Returns
     -------
@@ -339,8 +382,11 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
     U, Y = _data(model, u, y)
     N, ny = Y.shape
     window = _checks.integer(window, "window", minimum=1)
-    if window >= N:
-        raise InputError(f"window ({window}) must leave samples to validate on (N = {N})", field="window")
+    lags = _checks.integer(lags, "lags", minimum=1)
+    level = _checks.probability(level, "level")
+    if window + 2 * lags >= N:
+        raise InputError(f"window ({window}) and the residual tests' {lags} lags need more than "
+                         f"{window + 2 * lags} samples to validate on, the record has {N}", field="window")
     free = _free_states(model, x0)
     x_hat = np.array(model.x0, dtype=float)
     if free.size:
@@ -358,4 +404,5 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
     err = Y[window:] - y_sim[window:]
     rms = np.sqrt(np.mean(err**2, axis=0))
     fit = np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(ny)])
-    return PlantValidation(x_hat, window, rms, fit, y_sim)
+    indep, white = _residual_tests(err, U[window:], lags)
+    return PlantValidation(x_hat, window, rms, fit, y_sim, indep, white, lags, level)

@@ -138,7 +138,10 @@ def _solver(model: PlantModel, layout, max_iterations: int):
     hess = ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [ca.triu(lam_f * (Jr.T @ Jr))],
                        ["x", "p", "lam_f", "lam_g"], ["H"])
     opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iterations,
-            "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-8, "hess_lag": hess, "expand": True}
+            "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-8, "hess_lag": hess, "expand": True,
+            # a start whose segments reach a singular point (√h at h = 0) fails and falls back to
+            # the plain fit from the start: reported by the result, not by CasADi on stderr
+            "show_eval_warnings": False, "calc_lam_p": False}
     solver = ca.nlpsol("shooting", "ipopt", {"x": x, "p": P, "f": 0.5 * ca.sumsqr(r), "g": g}, opts)
     model._cache[key] = solver
     return solver

@@ -24,8 +24,10 @@ from idmpc.identification.data import IOData
 from idmpc.identification.plant import PlantModel
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
 from idmpc.identification.validate import nrmse_fit
-from idmpc.io import write_json
+from idmpc.io import to_jsonable, write_json
+from idmpc.plant_plots import plant_validation_figure
 from idmpc.plants.user import load_user_plant
+from idmpc.report import write_report
 from idmpc.studies.identify_mimo import identify_mimo
 
 __all__ = ["PlantIdentification", "identify_plant_data"]
@@ -44,12 +46,18 @@ class PlantIdentification:
         The linear state-space model's structure and, on the same samples, its RMS error and
         fit per output (None when it could not be identified, with the reason in ``notes``).
     notes : list of str
+    record : IOData
+        The validation record (the first experiment of it).
+    linear_y_sim : ndarray, shape (N, ny), or None
+        The linear model's simulation of the validation record.
     """
 
     estimate: object
     validation: PlantValidation
     linear: dict | None
     notes: list
+    record: IOData
+    linear_y_sim: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         e, v = self.estimate, self.validation
@@ -62,9 +70,18 @@ class PlantIdentification:
                 "starts": _starts_summary(e), "validation": v.summary(), "linear": self.linear,
                 "notes": list(self.notes)}
 
-    def write(self, out, extra: dict | None = None) -> list:
-        """result.json in ``out``."""
-        return [write_json(Path(out) / "result.json", {**self.to_dict(), **(extra or {})})]
+    def write(self, out, extra: dict | None = None, *, figures: bool = True) -> list:
+        """result.json, validation.png (measured and simulated outputs, each model) and
+        report.html in ``out``."""
+        out = Path(out)
+        data = {**self.to_dict(), **(extra or {})}
+        written = [plant_validation_figure(out / "validation.png", self,
+                                           title=f"{self.estimate.model.plant.name} on the validation record")
+                   ] if figures else []
+        written.append(write_json(out / "result.json", data))
+        written.append(write_report(out / "report.html", to_jsonable(data), written[:-1],
+                                    title=f"{self.estimate.model.plant.name}: identified from data"))
+        return written
 
 
 def _starts_summary(est) -> dict | None:
@@ -80,8 +97,8 @@ def _starts_summary(est) -> dict | None:
 def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IOData | None = None,
                         measured=None, u_op=None, x_op=None, x0="estimate", window: int = 20,
                         n_starts: int = 8, seed=0, linear: str | None = "ss(n=2:6)",
-                        criterion: str = "multiple-shooting",
-                        segment_length: int | None = None) -> PlantIdentification:
+                        criterion: str = "multiple-shooting", segment_length: int | None = None,
+                        lags: int = 25, level: float = 0.99) -> PlantIdentification:
     """Identify a plant of the user's own from measured data and validate it.
 
     Parameters
@@ -114,6 +131,8 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         How each start reaches its minimum (as :func:`identify_plant`).
     segment_length : int, optional
         Samples per shooting segment.
+    lags, level : int, float
+        The validation's residual tests (:func:`validate_plant`).
 
     Returns
     -------
@@ -144,11 +163,11 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         val = val.experiments()[0]
     # the validation record's initial-state fit starts from the operating point, not x̂(0)
     check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
-                           window=window)
+                           window=window, lags=lags, level=level)
     if not est.converged:
         notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
-    lin = None if linear is None else _linear(data, val, linear, window, model, notes)
-    return PlantIdentification(est, check, lin, notes)
+    lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes)
+    return PlantIdentification(est, check, lin, notes, val, lin_sim)
 
 
 def _linear(data: IOData, val: IOData, spec: str, window: int, model: PlantModel, notes: list):
@@ -162,13 +181,14 @@ def _linear(data: IOData, val: IOData, spec: str, window: int, model: PlantModel
         res = identify_mimo(shift(data), spec, shift(val))
     except (ValueError, ArithmeticError) as exc:
         notes.append(f"no linear model for the comparison: {exc}")
-        return None
+        return None, None
     y_sim = res.validation.y_sim + y_op
     Y = val.Y
     err = Y[window:] - y_sim[window:]
     return {"structure": res.table[res.best]["structure"], "order": int(res.model.order),
             "rms": np.sqrt(np.mean(err**2, axis=0)),
-            "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(Y.shape[1])])}
+            "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(Y.shape[1])]),
+            }, y_sim
 
 
 def _operating_outputs(model: PlantModel) -> np.ndarray:
