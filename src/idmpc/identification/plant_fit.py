@@ -82,22 +82,29 @@ def identify_plant(model: PlantModel, u, y, *, starts=None, n_starts: int = 8, b
     scale = np.concatenate([np.where(th0 != 0, np.abs(th0), 1.0),    # θ in units of θ₀, x(0) in
                             np.tile(np.asarray(model.plant.x_scale, float)[free], len(segs))])   # its scale
     fun, jac = _criterion(model, segs, sw, scale, free)
-    found = _search(fun, jac, _shot(model, segs, free, cands, lo, hi, criterion, segment_length),
-                    (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)])),
-                    scale, tol, max_iterations)
-    best = found[0]
+    z_starts = _shot(model, segs, free, cands, lo, hi, criterion, segment_length,
+                     lambda z: float(np.sum(fun(z / scale) ** 2)))
+    box = (np.concatenate([lo, np.full(p, -np.inf)]), np.concatenate([hi, np.full(p, np.inf)]))
+    found = _search(fun, jac, z_starts, box, scale, tol, max_iterations)
+    est = _estimate(model, found, fun, jac, scale, free, segs, float(np.var(Y * sw)))
+    return dataclasses.replace(est, method="oe-nls" if criterion == "output-error" else "ms+oe-nls")
+
+
+def _estimate(model: PlantModel, found, fun, jac, scale, free, segs, y_variance: float) -> Estimate:
+    """The Estimate at the best of the searches ``found`` (its model carries θ̂ and the first
+    experiment's x̂(0)), with the other starts' minima."""
+    best, d = found[0], model.n_params
+    N, ny = sum(Yk.shape[0] for _, Yk in segs), segs[0][1].shape[1]
     z = best.x * scale
     theta, x_hat = z[:d], np.array(model.x0, dtype=float)
-    x_hat[free] = z[d:d + len(free)]                    # the first experiment's
+    x_hat[free] = z[d:d + len(free)]
     fitted = dataclasses.replace(model.with_theta(theta), x0=tuple(float(v) for v in x_hat))
     eps = fun(best.x)
     loss, lam, cov, info = _covariance(model, eps, -jac(best.x) / scale[None, :], N, ny, free, len(segs),
                                        np.concatenate([theta, scale[d:]]))
-    return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=info,
-                    covariance=cov, n_samples=N, loss=loss,
-                    method="oe-nls" if criterion == "output-error" else "ms+oe-nls", rank=d,
-                    converged=bool(best.status > 0), iterations=int(best.nfev), residuals=eps,
-                    y_variance=float(np.var(Y * sw)),
+    return Estimate(model=fitted, theta=theta, lambda_hat=lam, information=info, covariance=cov, n_samples=N,
+                    loss=loss, method="oe-nls", rank=d, converged=bool(best.status > 0),
+                    iterations=int(best.nfev), residuals=eps, y_variance=y_variance,
                     minima=tuple((2 * r.cost / (N * ny), r.x[:d] * scale[:d]) for r in found)
                     if len(found) > 1 else ())
 
@@ -128,21 +135,25 @@ def _check_structure(model: PlantModel, segs, sw, seed) -> None:
         raise
 
 
-def _shot(model: PlantModel, segs, free, cands, lo, hi, criterion: str, length) -> list:
+def _shot(model: PlantModel, segs, free, cands, lo, hi, criterion: str, length, cost) -> list:
     """The starts (θ, the experiments' free initial states) of the output-error search: as
-    given, or each first moved to its multiple-shooting minimum."""
+    given, or each first moved to its multiple-shooting minimum — kept only when IPOPT
+    converged there and the output-error ``cost`` is no worse than at the start (a shooting
+    run through a region where the plant's simulation is unstable may end anywhere)."""
     x0 = np.asarray(model.x0, dtype=float)
+    given = [np.concatenate([c, np.tile(x0[free], len(segs))]) for c in cands]
     if criterion == "output-error":
-        return [np.concatenate([c, np.tile(x0[free], len(segs))]) for c in cands]
+        return given
     if criterion != "multiple-shooting":
         raise InputError(f"criterion must be 'output-error' or 'multiple-shooting', got {criterion!r}",
                          field="criterion")
     N_min = min(Uk.shape[0] for Uk, _ in segs)
     length = max(10, N_min // 20) if length is None else _checks.integer(length, "segment_length", minimum=2)
     out = []
-    for c in cands:
-        theta, starts, _ = shooting_start(model, segs, free, c, [x0] * len(segs), lo, hi, length=length)
-        out.append(np.concatenate([theta, *[s[free] for s in starts]]))
+    for c, z0 in zip(cands, given, strict=True):
+        theta, starts, ok = shooting_start(model, segs, free, c, [x0] * len(segs), lo, hi, length=length)
+        z = np.concatenate([theta, *[s[free] for s in starts]])
+        out.append(z if ok and cost(z) <= cost(z0) else z0)
     return out
 
 

@@ -30,7 +30,11 @@ from idmpc.plants.user import load_user_plant
 from idmpc.report import write_report
 from idmpc.studies.identify_mimo import identify_mimo
 
-__all__ = ["PlantIdentification", "identify_plant_data"]
+__all__ = ["LINEAR_FAMILIES", "PlantIdentification", "identify_plant_data"]
+
+#: the linear baselines: prediction-error state space (subspace start) and least-squares ARX,
+#: which also fits an integrating plant (a motor's angle) that the state-space start refuses
+LINEAR_FAMILIES = ("ss(n=2:6)", "arx(na=1:4,nb=1:4,nk=1)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,7 +47,7 @@ class PlantIdentification:
         θ̂ with its covariance; ``estimate.model.x0`` is x̂(0) of the estimation record.
     validation : PlantValidation
     linear : dict or None
-        The linear state-space model's structure and, on the same samples, its RMS error and
+        The best linear model's family, structure and, on the same samples, its RMS error and
         fit per output (None when it could not be identified, with the reason in ``notes``).
     notes : list of str
     record : IOData
@@ -96,7 +100,7 @@ def _starts_summary(est) -> dict | None:
 
 def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IOData | None = None,
                         measured=None, u_op=None, x_op=None, x0="estimate", window: int = 20,
-                        n_starts: int = 8, seed=0, linear: str | None = "ss(n=2:6)",
+                        n_starts: int = 8, seed=0, linear=LINEAR_FAMILIES,
                         criterion: str = "multiple-shooting", segment_length: int | None = None,
                         lags: int = 25, level: float = 0.99) -> PlantIdentification:
     """Identify a plant of the user's own from measured data and validate it.
@@ -125,8 +129,10 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     n_starts : int
         Random starts besides the plant's own θ.
     seed : seed
-    linear : str or None
-        The linear model's spec (None: no comparison).
+    linear : str, sequence of str, or None
+        The linear model families compared (specs of :func:`~idmpc.studies.identify_mimo.
+        identify_mimo`), each at its order picked by the validation fit; the best of them is
+        reported (default: state-space orders 2–6 and ARX orders 1–4; None: no comparison).
     criterion : "multiple-shooting" or "output-error"
         How each start reaches its minimum (as :func:`identify_plant`).
     segment_length : int, optional
@@ -170,25 +176,37 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     return PlantIdentification(est, check, lin, notes, val, lin_sim)
 
 
-def _linear(data: IOData, val: IOData, spec: str, window: int, model: PlantModel, notes: list):
-    """The linear model of the same data (operating point removed), scored like the plant's."""
+def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, notes: list):
+    """The best linear model of the same data (operating point removed) among the families
+    ``specs``, each scored like the plant's; (its dict with every family's numbers, its
+    simulation)."""
     y_op = _operating_outputs(model)
     u_op = np.asarray(model.u_op)
+    Y = val.Y
+
     def shift(d):
         return d.remove_levels(u_op, y_op)
 
-    try:
-        res = identify_mimo(shift(data), spec, shift(val))
-    except (ValueError, ArithmeticError) as exc:
-        notes.append(f"no linear model for the comparison: {exc}")
+    families, best = [], None
+    for spec in [specs] if isinstance(specs, str) else list(specs):
+        try:
+            res = identify_mimo(shift(data), spec, shift(val))
+        except (ValueError, ArithmeticError) as exc:
+            notes.append(f"linear family {spec} gave no model for the comparison: {exc}")
+            continue
+        y_sim = res.validation.y_sim + y_op
+        err = Y[window:] - y_sim[window:]
+        row = {"family": spec, "structure": res.table[res.best]["structure"],
+               "order": int(res.model.order),
+               "rms": np.sqrt(np.mean(err**2, axis=0)),
+               "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i])
+                                        for i in range(Y.shape[1])])}
+        families.append(row)
+        if best is None or np.mean(row["fit_percent"]) > np.mean(best[0]["fit_percent"]):
+            best = (row, y_sim)
+    if best is None:
         return None, None
-    y_sim = res.validation.y_sim + y_op
-    Y = val.Y
-    err = Y[window:] - y_sim[window:]
-    return {"structure": res.table[res.best]["structure"], "order": int(res.model.order),
-            "rms": np.sqrt(np.mean(err**2, axis=0)),
-            "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(Y.shape[1])]),
-            }, y_sim
+    return {**best[0], "families": families}, best[1]
 
 
 def _operating_outputs(model: PlantModel) -> np.ndarray:

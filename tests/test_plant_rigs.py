@@ -1,0 +1,119 @@
+"""Simulated rigs with hard nonlinearities, identified from their files as a user would: a DC
+motor with a dead zone and Coulomb friction measured by its encoder, and a two-tank cascade
+whose upper tank overflows and whose level sensor saturates. Each: θ̂ within its reported
+uncertainty, the simulation error on a fresh record at the sensor noise, and below the best
+linear model's on the same data; the motor's uncertainty checked by Monte Carlo."""
+
+import textwrap
+
+import numpy as np
+import pytest
+
+import idmpc
+from idmpc.identification.data import IOData
+from idmpc.identification.plant_fit import identify_plant
+from idmpc.plants.user import load_user_plant
+from idmpc.studies.identify_plant_data import identify_plant_data
+
+MOTOR = '''
+import casadi as ca
+import idmpc
+
+def _rhs(x, u, p):
+    v, w = u[0], x[1]
+    # no torque inside the dead zone |v| ≤ δ; Coulomb friction, smoothed over ±0.5 rad/s
+    drive = ca.if_else(v > p["delta"], v - p["delta"], ca.if_else(v < -p["delta"], v + p["delta"], 0))
+    return [w, (p["K"] * drive - p["b"] * w - p["Fc"] * ca.tanh(w / 0.5)) / p["J"]]
+
+plant = idmpc.Plant("motor", ("angle", "speed"), ("voltage",), _rhs,
+                    {"K": 0.05, "b": 0.002, "Fc": 0.004, "delta": 0.8, "J": 1e-4}, ((-12.0,), (12.0,)),
+                    x_scale=(10.0, 100.0), state_units=("rad", "rad/s"), input_units=("V",))
+'''
+
+TANKS = '''
+import casadi as ca
+import idmpc
+
+H_MAX, SENSOR_MAX = 20.0, 16.0     # the upper tank spills over at 20 cm; its sensor reads ≤ 16 cm
+
+def _rhs(x, u, p):
+    q1 = p["a1"] * ca.sqrt(2 * p["g"] * ca.fmax(x[0], 0))
+    q2 = p["a2"] * ca.sqrt(2 * p["g"] * ca.fmax(x[1], 0))
+    net = (u[0] - q1) / p["A"]
+    return [ca.if_else(ca.logic_and(x[0] >= H_MAX, net > 0), 0, net), (q1 - q2) / p["A"]]
+
+def _sensors(x, p):
+    return [ca.fmin(x[0], SENSOR_MAX), x[1]]
+
+plant = idmpc.Plant("tanks", ("h1", "h2"), ("q",), _rhs, {"a1": 0.25, "a2": 0.2, "g": 981.0, "A": 30.0},
+                    ((0.0,), (80.0,)), x_scale=(10.0, 10.0), output=_sensors)
+'''
+
+
+def _motor_record(truth, seed, N=1000, noise=0.005):
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.uniform(-4, 4, N // 25), 25)[:, None]          # steps across the dead zone
+    model = idmpc.PlantModel(truth, ("K", "b", "Fc", "delta"), Ts=0.01, measured=("angle",),
+                             x0=(rng.uniform(-1, 1), 0.0))
+    return IOData(u, model.simulate(u) + noise * rng.standard_normal((N, 1)), Ts=0.01,
+                  input_name="voltage", output_name="angle")
+
+
+def _tank_record(truth, seed, N=500, noise=0.05):
+    rng = np.random.default_rng(seed)
+    q = 30.0 + 22.0 * np.sign(rng.standard_normal(N // 25)).repeat(25)[:, None]   # drives h1 to the rim
+    model = idmpc.PlantModel(truth, ("a1", "a2"), Ts=2.0, measured="output", x0=(12.0, 20.0))
+    return IOData(q, model.simulate(q) + noise * rng.standard_normal((N, 2)), Ts=2.0,
+                  input_name="q", output_name=("y1", "y2"))
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rigs")
+    (d / "motor.py").write_text(textwrap.dedent(MOTOR))
+    (d / "tanks.py").write_text(textwrap.dedent(TANKS))
+    return d
+
+
+def test_motor_with_dead_zone_and_friction(files):
+    truth = load_user_plant(files / "motor.py")
+    est, val = _motor_record(truth, 1), _motor_record(truth, 2)
+    prior = truth.with_parameters(K=0.07, b=0.0015, Fc=0.006, delta=0.5)     # 25–50 % off
+    (files / "prior.py").write_text(textwrap.dedent(MOTOR).replace(
+        '{"K": 0.05, "b": 0.002, "Fc": 0.004, "delta": 0.8', '{"K": 0.07, "b": 0.0015, "Fc": 0.006, "delta": 0.5'))
+    assert load_user_plant(files / "prior.py").parameters == prior.parameters
+    res = identify_plant_data(est, str(files / "prior.py"), ["K", "b", "Fc", "delta"], validation=val,
+                              measured=("angle",), n_starts=0)
+    e = res.estimate
+    true = np.array([truth.parameters[n] for n in e.model.free])
+    assert np.all(np.abs(e.theta - true) <= 4 * e.std), (e.theta, true, e.std)
+    assert res.validation.rms[0] < 1.3 * 0.005                          # the encoder noise
+    assert res.linear is not None and res.linear["rms"][0] > 10 * res.validation.rms[0]
+
+
+def test_overflowing_tank_with_a_saturating_sensor(files):
+    truth = load_user_plant(files / "tanks.py")
+    est, val = _tank_record(truth, 1), _tank_record(truth, 2)
+    assert np.mean(est.Y[:, 0] > 15.9) > 0.1                            # the sensor saturates often
+    res = identify_plant_data(est, str(files / "tanks.py"), ["a1", "a2"], validation=val, x_op=(12.0, 20.0),
+                              n_starts=2)
+    e = res.estimate
+    assert e.model.measured == "output"
+    assert np.all(np.abs(e.theta - [0.25, 0.2]) <= 4 * e.std), (e.theta, e.std)
+    assert np.all(res.validation.rms < 1.3 * 0.05), res.validation.rms
+    assert np.all(res.linear["rms"] > 3 * res.validation.rms), (res.linear["rms"], res.validation.rms)
+
+
+@pytest.mark.slow
+def test_motor_uncertainty_covers_the_truth(files):
+    """200 records: each parameter within ±1.96 reported standard errors of the truth in 0.95 of
+    them, within 3 binomial standard errors (measured 0.95, 0.95, 0.95, 0.925 over 40)."""
+    truth = load_user_plant(files / "motor.py")
+    runs, hits = 200, np.zeros(4)
+    for k in range(runs):
+        rec = _motor_record(truth, 100 + k)
+        model = idmpc.PlantModel(truth, ("K", "b", "Fc", "delta"), Ts=0.01, measured=("angle",),
+                                 x0=(0.0, 0.0))
+        e = identify_plant(model, rec.U, rec.Y, n_starts=0, x0=["angle"], criterion="output-error")
+        hits += np.abs(e.theta - model.theta) <= 1.96 * e.std
+    assert np.all(np.abs(hits / runs - 0.95) <= 3 * np.sqrt(0.95 * 0.05 / runs)), hits / runs
