@@ -152,7 +152,7 @@ CASES = [
     ("ekf-duplicate-state", ["mpc", M, "--steps", "5", "--set", "estimator.kind=ekf", "--set",
                              "estimator.measured=['theta_p','theta_p']", "--set",
                              "simulation.measurement_noise=[0.01,0.01]"], 2, "estimator.measured"),
-    ("ekf-kind-bad", ["mpc", M, "--steps", "5", "--set", "estimator.kind=ukf"], 2, "estimator.kind"),
+    ("ekf-kind-bad", ["mpc", M, "--steps", "5", "--set", "estimator.kind=particle"], 2, "estimator.kind"),
     # -- MPC constraint matrices, terminal weights
     ("mpc-C-ragged", ["mpc", M, "--steps", "5", "--set", "mpc.C=[[1,0,0,0],[1,0]]", "--set", "mpc.c_upper=[1,1]"],
      2, "mpc.C"),

@@ -86,7 +86,9 @@ Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
     (the compiled kernel whenever numba is available, else OSQP), :func:`mpc_problem`
     (→ :class:`MPCProblem`: the one problem every engine reads), :func:`simulate_mpc`
     (and ``KernelMPC.closed_loop``, the same loop compiled), :class:`ExtendedKalmanFilter`
-    (output feedback from measured states: ``simulate_mpc(..., estimator=ekf)``).
+    (output feedback from measured states: ``simulate_mpc(..., estimator=ekf)``) and
+    :class:`UnscentedKalmanFilter` (the square-root cubature filter, where linearization
+    fails; adaptive CVODES prediction for stiff plants).
 Errors (:mod:`idmpc.errors`)
     :class:`IdmpcError`: :class:`InputError` (exit 2 of the CLI), :class:`NumericalError`
     (exit 3), :class:`Interrupted` (130).
@@ -133,6 +135,7 @@ _EXPORTS = {
     'MPCProblem': 'idmpc.nmpc',
     'mpc_problem': 'idmpc.nmpc',
     'ExtendedKalmanFilter': 'idmpc.nmpc',
+    'UnscentedKalmanFilter': 'idmpc.nmpc.unscented',
     'Plant': 'idmpc.plants',
     'get_plant': 'idmpc.plants',
     'simulate_mpc': 'idmpc.sim.nonlinear',

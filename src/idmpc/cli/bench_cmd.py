@@ -13,7 +13,7 @@ from idmpc.io import to_jsonable, write_json
 def run(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats must be ≥ 1, got {args.repeats}", field="--repeats")
-    if args.runs < 2:
+    if args.runs is not None and args.runs < 2:
         raise InputError(f"--runs must be ≥ 2, got {args.runs}", field="--runs")
     if args.starts < 1:
         raise InputError(f"--starts must be ≥ 1, got {args.starts}", field="--starts")
@@ -28,8 +28,10 @@ def run(args) -> int:
         result = module.run(repeats=min(args.repeats, 5))
     elif args.name == "basin":
         result = module.run(starts=args.starts)
+    elif args.name == "estimators":
+        result = module.run(seeds=args.runs or 50)
     elif args.name == "scaling":
-        result = module.run(runs=args.runs)
+        result = module.run(runs=args.runs or 10_000)
     else:   # mpc: closed loops of a few ms each, alternating engines; 5 spread noise bursts
         result = module.run(repeats=min(args.repeats, 5), starts=args.starts)
     if args.json_file:

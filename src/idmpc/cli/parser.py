@@ -17,7 +17,7 @@ __all__ = ["BENCHES", "SIGNAL_KINDS", "build_parser"]
 EXIT_USAGE = 2
 
 #: The benchmarks of ``idmpc bench``.
-BENCHES = ("applications", "basin", "design", "identification", "mpc", "scaling")
+BENCHES = ("applications", "basin", "design", "estimators", "identification", "mpc", "scaling")
 #: The signal kinds of ``idmpc signal``.
 SIGNAL_KINDS = ("white", "prbs", "rbs", "multisine", "design")
 
@@ -92,7 +92,8 @@ def _register_bench(sub) -> None:
     p.add_argument("name", choices=BENCHES)
     p.add_argument("--json", dest="json_file", default=None, help="also write the JSON to FILE")
     p.add_argument("--repeats", type=int, default=20, help="repetitions of whole-run timings [20]")
-    p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs for 'scaling' [10000]")
+    p.add_argument("--runs", type=int, default=None,
+                   help="Monte Carlo runs for 'scaling' [10000], noise seeds per plant for 'estimators' [50]")
     p.add_argument("--starts", type=int, default=20,
                    help="perturbed starts of the cart-on-track task of 'mpc', random priors per spread "
                    "of 'basin' [20]")

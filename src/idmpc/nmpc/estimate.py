@@ -84,12 +84,16 @@ class EstimateState:
         Updates done.
     gain : (n, ny) or None
         The last Kalman gain (for inspection).
+    S : (n, n) or None
+        A square root of P (P = S Sᵀ, lower triangular) where the filter keeps one (the
+        unscented filter's square-root form); None otherwise.
     """
 
     x: np.ndarray
     P: np.ndarray
     k: int = 0
     gain: np.ndarray | None = None
+    S: np.ndarray | None = None
 
 
 def measured_indices(plant, measured) -> np.ndarray:

@@ -99,8 +99,34 @@ def cart_pole(**overrides) -> Plant:
                  state_units=("m", "m/s", "rad", "rad/s"), input_units=("N",))
 
 
+def _cstr(x, u, p):
+    import casadi as ca
+
+    conc, temp = x[0], x[1]
+    rate = p["k0"] * ca.exp(-p["ER"] / temp) * conc          # Arrhenius: stiff near runaway
+    return [p["q"] / p["V"] * (p["Caf"] - conc) - rate,
+            p["q"] / p["V"] * (p["Tf"] - temp) + p["dH"] * rate + p["UA"] * (u[0] - temp)]
+
+
+def exothermic_cstr(**overrides) -> Plant:
+    """An exothermic continuous stirred-tank reactor (Seborg's first-order A → B),
+    x = [C_A mol/L, T K], u = coolant temperature [K] in [250, 350]; time in minutes. Its
+    operating point (0.5 mol/L, 350 K) is open-loop unstable: above it the Arrhenius rate
+    k0 exp(−E/RT) runs away.
+
+    Returns
+    -------
+    Plant
+    """
+    p = {"q": 100.0, "V": 100.0, "Caf": 1.0, "Tf": 350.0, "k0": 7.2e10, "ER": 8750.0, "dH": 5e4 / 239.0,
+         "UA": 5e4 / 23900.0}
+    p.update(overrides)
+    return Plant("exothermic_cstr", ("Ca", "T"), ("Tc",), _cstr, p, ((250.0,), (350.0,)), x_scale=(0.5, 10.0),
+                 state_units=("mol/L", "K"), input_units=("K",))
+
+
 PLANTS = {"reaction_wheel_pendulum": reaction_wheel_pendulum, "two_link_arm": two_link_arm,
-          "cart_pole": cart_pole, "quadruple_tank": quadruple_tank}
+          "cart_pole": cart_pole, "quadruple_tank": quadruple_tank, "exothermic_cstr": exothermic_cstr}
 
 
 def get_plant(name: str, **overrides) -> Plant:
@@ -109,7 +135,8 @@ def get_plant(name: str, **overrides) -> Plant:
     Parameters
     ----------
     name : str
-        "reaction_wheel_pendulum", "two_link_arm", "cart_pole" or "quadruple_tank".
+        "reaction_wheel_pendulum", "two_link_arm", "cart_pole", "quadruple_tank" or
+        "exothermic_cstr".
     **overrides
         Parameter values that replace the defaults (e.g. ``m=0.3``).
 

@@ -11,6 +11,7 @@ import numpy as np
 from idmpc.nmpc import NMPCSettings
 from idmpc.nmpc.engines import engine_names
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
+from idmpc.nmpc.unscented import INTEGRATORS, UnscentedKalmanFilter
 from idmpc.scenario.base import (
     ScenarioError,
     check_fields,
@@ -159,14 +160,21 @@ class SimulationSpec:
             fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
 
 
+#: the estimators a scenario can run
+FILTERS = ("ekf", "ukf")
+
+
 @dataclass(frozen=True)
 class EstimatorSpec:
     """[estimator]: what the controller measures. "none": the whole state (with
-    simulation.noise); "ekf": the states named in ``measured``, with
-    simulation.measurement_noise, through an extended Kalman filter."""
+    simulation.noise); "ekf" or "ukf": the states named in ``measured``, with
+    simulation.measurement_noise, through an extended Kalman filter or the square-root
+    unscented (cubature) filter, whose prediction ``integrator`` is "rk4" or, for a stiff
+    plant, "cvodes"."""
 
     kind: str = "none"
     measured: tuple[str, ...] = ()
+    integrator: str = "rk4"          # the unscented filter's prediction: "rk4" or "cvodes" (stiff)
     process_noise: tuple[float, ...] | None = None   # σ per state per sample (default 1e-3 · x_scale)
     disturbance: str = "none"        # "input": estimate constant input disturbances (offset-free)
     disturbance_noise: tuple[float, ...] | None = None   # their random walk σ per sample
@@ -177,15 +185,19 @@ class EstimatorSpec:
         if self.disturbance not in ("none", "input"):
             fail(f"{w}.disturbance", f"must be 'none' or 'input' (a constant disturbance on each input, "
                   f"estimated: offset-free tracking), got {self.disturbance!r}")
-        if self.disturbance == "input" and self.kind != "ekf":
-            fail(f"{w}.disturbance", "'input' needs kind = 'ekf' (the disturbance is estimated by the "
-                  "filter)")
+        if self.disturbance == "input" and self.kind not in FILTERS:
+            fail(f"{w}.disturbance", "'input' needs kind = 'ekf' or 'ukf' (the disturbance is estimated "
+                  "by the filter)")
         if self.disturbance_noise is not None and self.disturbance != "input":
             fail(f"{w}.disturbance_noise", "applies to disturbance = 'input'")
-        if self.kind not in ("none", "ekf"):
-            fail(f"{w}.kind", f"must be 'none' (the state is measured) or 'ekf', got {self.kind!r}")
-        if self.kind == "ekf" and not self.measured:
-            fail(f"{w}.measured", "is required with kind = 'ekf' (the names of the measured states)")
+        if self.kind not in ("none", *FILTERS):
+            fail(f"{w}.kind", f"must be 'none' (the state is measured), 'ekf' or 'ukf', got {self.kind!r}")
+        if self.kind in FILTERS and not self.measured:
+            fail(f"{w}.measured", f"is required with kind = {self.kind!r} (the names of the measured states)")
+        if self.integrator not in INTEGRATORS:
+            fail(f"{w}.integrator", f"must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
+        if self.integrator != "rk4" and self.kind != "ukf":
+            fail(f"{w}.integrator", "applies to kind = 'ukf' (the EKF predicts with the MPC's RK4)")
         if self.kind == "none" and (self.measured or self.process_noise is not None):
             fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
                   "does not apply with kind = 'none' (the whole state is measured)")
@@ -243,13 +255,13 @@ class MPCScenario:
         if t.reference == "circle" and c.output_weight is None:
             fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
         e, sim = self.estimator, self.simulation
-        if e.kind == "ekf":
+        if e.kind in FILTERS:
             if sim.measurement_noise is None:
-                fail("simulation.measurement_noise", "is required with estimator.kind = 'ekf' (σ per "
+                fail("simulation.measurement_noise", f"is required with estimator.kind = {e.kind!r} (σ per "
                       "measured state)")
             if sim.noise:
                 fail("simulation.noise", "is the whole-state measurement noise; with estimator.kind = "
-                      "'ekf' give simulation.measurement_noise instead")
+                      f"{e.kind!r} give simulation.measurement_noise instead")
             try:
                 self.estimator_for(plant)
             except ValueError as exc:
@@ -257,8 +269,8 @@ class MPCScenario:
                 where = {"measurement_noise": "simulation.measurement_noise"}.get(f, f"estimator.{f}")
                 fail(where, str(exc)[len(f):].lstrip(" :") if f and str(exc).startswith(f) else str(exc))
         elif sim.measurement_noise is not None:
-            fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' (with the whole state "
-                  "measured, use simulation.noise)")
+            fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' or 'ukf' (with the whole "
+                  "state measured, use simulation.noise)")
 
     def estimator_for(self, plant):
         """The scenario's estimator for ``plant`` (None when the state is measured)."""
@@ -267,12 +279,14 @@ class MPCScenario:
             return None
         # measured = ["output"]: the plant's output map y = h(x) (the arm's tip), not states
         meas = "output" if tuple(e.measured) == ("output",) else list(e.measured)
-        return ExtendedKalmanFilter(plant, self.mpc.Ts, meas,
-                                    list(self.simulation.measurement_noise),
-                                    process_noise=None if e.process_noise is None else list(e.process_noise),
-                                    substeps=self.mpc.substeps, disturbance=e.disturbance,
-                                    disturbance_noise=None if e.disturbance_noise is None
-                                    else list(e.disturbance_noise))
+        common = {"process_noise": None if e.process_noise is None else list(e.process_noise),
+                  "substeps": self.mpc.substeps, "disturbance": e.disturbance,
+                  "disturbance_noise": None if e.disturbance_noise is None else list(e.disturbance_noise)}
+        if e.kind == "ukf":
+            return UnscentedKalmanFilter(plant, self.mpc.Ts, meas, list(self.simulation.measurement_noise),
+                                         integrator=e.integrator, **common)
+        return ExtendedKalmanFilter(plant, self.mpc.Ts, meas, list(self.simulation.measurement_noise),
+                                    **common)
 
     def to_dict(self, used_only: bool = False):
         """The scenario as a dictionary; ``used_only`` drops the task fields its reference

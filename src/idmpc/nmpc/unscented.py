@@ -1,0 +1,171 @@
+"""A second estimator where linearization fails: the square-root unscented (cubature) Kalman
+filter, behind the EKF's interface (``initial_state``, ``update``, ``measure``, ``split``).
+
+The EKF propagates the mean through f and the covariance through its Jacobian at the mean;
+on an exothermic reactor measured through one state, an Arrhenius rate exp(−E/RT) seen only
+through the concentration is far from linear over the covariance's spread. The unscented
+filter propagates 2n sigma points x̂ ± √n · S e_i (S Sᵀ = P; the cubature rule: equal
+weights 1/(2n), exact for the mean and covariance of any quadratic f, never a negative weight)
+through the model itself:
+
+    X_i⁻ = F(x̂ + √n S e_i, u),   x̂⁻ = mean X_i⁻,   S⁻ = tria([X⁻ − x̂⁻] / √(2n), √W)
+    Y_i = h(x̂⁻ + √n S⁻ e_i),   Syy = tria([Y − ŷ] / √(2n), √V),   Pxy = Σ w (X − x̂⁻)(Y − ŷ)ᵀ
+    K = Pxy (Syy Syyᵀ)⁻¹,   x̂ = x̂⁻ + K (y − ŷ),   S = tria([X − x̂⁻ − K (Y − ŷ)] / √(2n), K √V)
+
+where tria(A) is the lower-triangular factor of A Aᵀ from a QR decomposition: the covariance
+is carried as its square root, so it stays symmetric positive semidefinite in floating point
+whatever the conditioning (the square-root form). On a linear plant it is the Kalman filter.
+
+The prediction F integrates the plant over one sample with RK4 (``substeps``) or, for a
+stiff plant, with CVODES' adaptive BDF steps (``integrator="cvodes"``): as accurately as
+the plant needs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from idmpc import _checks
+from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
+from idmpc.nmpc.discretize import rk4_function
+from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter
+
+__all__ = ["UnscentedKalmanFilter"]
+
+INTEGRATORS = ("rk4", "cvodes")
+
+
+def tria(A: np.ndarray) -> np.ndarray:
+    """Lower-triangular L with L Lᵀ = A Aᵀ (QR of Aᵀ), diagonal made nonnegative."""
+    r = np.linalg.qr(A.T, mode="r")
+    L = r.T[: A.shape[0], : A.shape[0]]
+    return L * np.where(np.diag(L) < 0, -1.0, 1.0)[None, :]
+
+
+class UnscentedKalmanFilter:
+    """Square-root unscented (cubature) Kalman filter for a plant measuring some states or
+    its output map (see the module docstring).
+
+    Parameters
+    ----------
+    plant, Ts, measured, measurement_noise, process_noise, disturbance, disturbance_noise
+        As :class:`~idmpc.nmpc.estimate.ExtendedKalmanFilter` (the same model, noise and
+        offset-free settings).
+    substeps : int
+        RK4 substeps of the prediction (``integrator="rk4"``).
+    integrator : {"rk4", "cvodes"}
+        The prediction's integration: fixed RK4 steps, or CVODES' adaptive implicit steps
+        (stiff plants; relative tolerance 1e-8).
+    """
+
+    def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
+                 substeps: int = 2, integrator: str = "rk4", disturbance: str = "none",
+                 disturbance_noise=None):
+        if integrator not in INTEGRATORS:
+            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
+                             field="integrator")
+        # the measurement model, the noise and the disturbance augmentation are the EKF's
+        self._model = ExtendedKalmanFilter(plant, Ts, measured, measurement_noise,
+                                           process_noise=process_noise, substeps=substeps, compiled=False,
+                                           disturbance=disturbance,
+                                           disturbance_noise=disturbance_noise)
+        m = self._model
+        self.plant, self.model_plant, self.n_states = m.plant, m.model_plant, m.n_states
+        self.disturbance, self.Ts, self.ny, self.H = m.disturbance, m.Ts, m.ny, m.H
+        self.sigma_v, self.sigma_w, self.V, self.W = m.sigma_v, m.sigma_w, m.V, m.W
+        self.integrator = integrator
+        n = self.plant.n
+        self._F = self._prediction(_checks.integer(substeps, "substeps", minimum=1)).map(2 * n)
+        self._sqrtW, self._sqrtV = np.diag(self.sigma_w), np.diag(self.sigma_v)
+        # the cubature points' directions ±√n e_i
+        self._xi = np.sqrt(n) * np.hstack([np.eye(n), -np.eye(n)])
+
+    def _prediction(self, substeps: int):
+        """CasADi Function F(x, u): the state one sample later."""
+        import casadi as ca
+
+        if self.integrator == "rk4":
+            return rk4_function(self.plant, self.Ts, substeps)
+        x, u, f = self.plant.symbolic()
+        step = ca.integrator("F_cvodes", "cvodes", {"x": x, "p": u, "ode": f}, 0.0, self.Ts,
+                             {"reltol": 1e-8, "abstol": 1e-10, "show_eval_warnings": False})
+        return ca.Function("F", [x, u], [step(x0=x, p=u)["xf"]])
+
+    def initial_state(self, x0, P0=None) -> EstimateState:
+        """As the EKF's, with the prior's square root."""
+        est = self._model.initial_state(x0, P0)
+        return EstimateState(est.x, est.P, 0, None, _sqrt(est.P))
+
+    def _points(self, x, S) -> np.ndarray:
+        return x[:, None] + S @ self._xi
+
+    def predict(self, est: EstimateState, u) -> EstimateState:
+        """x̂_{k|k−1} and its square root from x̂_{k−1|k−1} and the input applied in between."""
+        n = self.plant.n
+        S = est.S if est.S is not None else _sqrt(est.P)
+        X = np.asarray(self._F(self._points(est.x, S), np.tile(np.reshape(u, (-1, 1)), (1, 2 * n))))
+        x = X.mean(axis=1)
+        Sp = tria(np.hstack([(X - x[:, None]) / np.sqrt(2 * n), self._sqrtW]))
+        return EstimateState(x, Sp @ Sp.T, est.k, est.gain, Sp)
+
+    def _measure_points(self, X) -> np.ndarray:
+        """h at the columns of X (ny × 2n)."""
+        if self._model._h is None:
+            return self.H @ X
+        return np.column_stack([np.asarray(self._model._h(X[:, i])[0]).ravel() for i in range(X.shape[1])])
+
+    def correct(self, est: EstimateState, y) -> EstimateState:
+        """x̂_{k|k} and its square root from the prediction and the measurement y (ny,)."""
+        y = np.asarray(y, dtype=float).reshape(-1)
+        n = self.plant.n
+        S = est.S if est.S is not None else _sqrt(est.P)
+        X = self._points(est.x, S)
+        Y = self._measure_points(X)
+        y_hat = Y.mean(axis=1)
+        Xc, Yc = (X - est.x[:, None]) / np.sqrt(2 * n), (Y - y_hat[:, None]) / np.sqrt(2 * n)
+        Syy = tria(np.hstack([Yc, self._sqrtV]))
+        # K = Pxy (Syy Syyᵀ)⁻¹ by two triangular solves
+        K = np.linalg.solve(Syy.T, np.linalg.solve(Syy, (Xc @ Yc.T).T)).T
+        x = est.x + K @ (y - y_hat)
+        Sn = tria(np.hstack([Xc - K @ Yc, K @ self._sqrtV]))
+        return EstimateState(x, Sn @ Sn.T, est.k + 1, K, Sn)
+
+    def update(self, est: EstimateState, u_prev, y) -> EstimateState:
+        """One sample, as :meth:`ExtendedKalmanFilter.update` (predict unless first, correct)."""
+        y = np.asarray(y, dtype=float).reshape(-1)
+        u = np.asarray(u_prev, dtype=float).reshape(-1)
+        if y.size != self.ny or u.size != self.plant.m:
+            raise DimensionError(f"update: y must have {self.ny} entries and u_prev {self.plant.m}, got "
+                                 f"{y.size} and {u.size}", field="y" if y.size != self.ny else "u_prev")
+        for name, v in (("y", y), ("u_prev", u)):
+            if not np.all(np.isfinite(v)):
+                raise NotFiniteError(f"{name} must be finite numbers, got {v}", field=name)
+        try:
+            with np.errstate(all="ignore"):
+                new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
+        except np.linalg.LinAlgError:
+            new = None
+        if new is None or not (np.all(np.isfinite(new.x)) and np.all(np.isfinite(new.S))):
+            raise DivergenceError(f"the unscented filter diverged at update {est.k + 1}: its estimate or "
+                                  "covariance is not finite; check the model, the noise levels and the "
+                                  "measured states")
+        return new
+
+    def measure(self, x, rng) -> np.ndarray:
+        """A noisy measurement of the true plant state x (for simulation)."""
+        return self._model.measure(x, rng)
+
+    def split(self, est: EstimateState):
+        """(x̂, d̂) of an estimate (d̂ None without the input disturbance)."""
+        return self._model.split(est)
+
+
+def _sqrt(P) -> np.ndarray:
+    """A lower-triangular square root of a symmetric positive semidefinite P (Cholesky, or
+    from its eigendecomposition when P is singular)."""
+    P = 0.5 * (P + P.T)
+    try:
+        return np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(P)
+        return tria(V * np.sqrt(np.maximum(w, 0.0))[None, :])
