@@ -11,6 +11,7 @@ from scipy.stats import chi2
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, InputError
+from idmpc.identification.plant import PlantModel, plant_model_from_dict, plant_model_to_dict
 from idmpc.io import write_json
 from idmpc.models.spec import model_from_dict, model_to_dict
 
@@ -199,7 +200,9 @@ class Estimate:
     def to_dict(self) -> dict:
         """Everything needed to use the estimate again: :meth:`summary`, the model with θ̂,
         the covariance and the information (JSON-ready; :func:`load_estimate` reads it)."""
-        return {**self.summary(), "model": model_to_dict(self.model), "theta": self.theta.tolist(),
+        plant = isinstance(self.model, PlantModel)
+        model = plant_model_to_dict(self.model) if plant else model_to_dict(self.model)
+        return {**self.summary(), "model": model, "theta": self.theta.tolist(),
                 "names": list(self._names()), "covariance": self.covariance.tolist(),
                 "information": self.information.tolist()}
 
@@ -252,7 +255,9 @@ def load_estimate(path) -> Estimate:
     if not isinstance(e, dict) or "covariance" not in e or "model" not in e:
         raise InputError(f"{path}: no estimate with a model and a covariance (write it with "
                          "Estimate.save or idmpc identify --data)", field="estimate")
-    model = model_from_dict(e["model"], where=f"{path}: estimate.model")
+    where = f"{path}: estimate.model"
+    is_plant = isinstance(e["model"], dict) and e["model"].get("structure") == "plant"
+    model = (plant_model_from_dict if is_plant else model_from_dict)(e["model"], where=where)
     theta = np.asarray(e["theta"], dtype=float)
     d = theta.size
     cov = np.asarray(e["covariance"], dtype=float)

@@ -35,8 +35,11 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, IdentifiabilityError, InputError
+from idmpc.plants.builtin import PLANTS, get_plant
+from idmpc.plants.user import load_user_plant
 
-__all__ = ["PlantModel", "check_identifiable", "plant_information"]
+__all__ = ["PlantModel", "check_identifiable", "plant_information", "plant_model_from_dict",
+           "plant_model_to_dict"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,3 +369,42 @@ def check_identifiable(model, info, names=None, scale=None) -> None:
             f"singular along the relative change ({combo}) (the data determine only combinations of "
             "these unknowns, or the input does not excite them); fix one of them at its known value "
             "or excite more")
+
+
+def plant_model_to_dict(model: PlantModel) -> dict:
+    """A JSON-ready description of a plant model with θ̂ (read back by
+    :func:`plant_model_from_dict`): the plant by its built-in name or its file, every
+    parameter's value, and the structure's settings."""
+    p = model.plant
+    if p.source is None and p.name not in PLANTS:
+        raise InputError(f"plant {p.name!r} was defined inline: a saved model can name a built-in plant or "
+                         "a plant loaded from its file (idmpc.plants.user.load_user_plant), not a function "
+                         "in a running program", field="model")
+    fb = None if model.feedback is None else {"K": np.asarray(model.feedback[0]).tolist(),
+                                              "x_op": np.asarray(model.feedback[1]).tolist()}
+    return {"structure": "plant", "plant": p.name, "source": p.source, "parameters": dict(p.parameters),
+            "free": list(model.free), "names": list(model.free), "theta": model.theta.tolist(),
+            "Ts": model.Ts,
+            "measured": model.measured if model.measured == "output" else list(model.measured),
+            "noise_std": None if model.noise_std is None else list(model.noise_std),
+            "x0": list(model.x0), "u_op": list(model.u_op), "substeps": model.substeps, "feedback": fb}
+
+
+def plant_model_from_dict(d: dict, *, where: str = "model") -> PlantModel:
+    """The plant model :func:`plant_model_to_dict` wrote (a user's plant loaded from its file)."""
+    try:
+        if d.get("source"):
+            file, _, name = str(d["source"]).rpartition(":")
+            plant = load_user_plant(file, name, d["parameters"])
+        else:
+            plant = get_plant(d["plant"], **d["parameters"])
+        fb = d.get("feedback")
+        return PlantModel(plant, tuple(d["free"]), Ts=float(d["Ts"]),
+                          measured=d["measured"] if d["measured"] == "output" else tuple(d["measured"]),
+                          noise_std=None if d.get("noise_std") is None else tuple(d["noise_std"]),
+                          x0=tuple(d["x0"]), substeps=int(d.get("substeps", 4)),
+                          feedback=None if fb is None else (np.asarray(fb["K"]), np.asarray(fb["x_op"])),
+                          u_op=tuple(d["u_op"]))
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise InputError(f"{where}: not a plant model written by idmpc ({type(exc).__name__}: {exc})",
+                         field=where) from None

@@ -46,6 +46,9 @@ class Plant:
     state_units, input_units : tuple of str, optional
         Units of the states and inputs for figures and reports ("rad", "rad/s", "A", …);
         default none.
+    source : str, optional
+        Where the plant was defined, ``/path/file.py:name`` for a plant loaded from a user's
+        file (so that a saved model can load it again); None for built-in and inline plants.
 
     Examples
     --------
@@ -65,6 +68,7 @@ class Plant:
     output: Callable | None = None
     state_units: tuple | None = None
     input_units: tuple | None = None
+    source: str | None = None
 
     def __post_init__(self):
         for name, size in (("state_units", self.n), ("input_units", self.m)):

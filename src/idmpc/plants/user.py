@@ -19,6 +19,7 @@ value (cloudpickle), so a plant of one's own runs under ``--jobs`` as a built-in
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import traceback
 from pathlib import Path
@@ -108,7 +109,7 @@ def load_user_plant(file, name: str = "plant", parameters: dict | None = None) -
         except ValueError as exc:
             raise UserPlantError(f"plant.parameters: {exc}", field="plant.parameters") from None
     _try(plant, path)
-    return plant
+    return dataclasses.replace(plant, source=f"{path}:{name}")
 
 
 def _try(plant: Plant, path: Path) -> None:

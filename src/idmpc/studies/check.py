@@ -5,9 +5,12 @@ from __future__ import annotations
 
 from idmpc.application.cost import ApplicationCost
 from idmpc.errors import InputError
+from idmpc.identification.plant import PlantModel
 from idmpc.scenario.kinds import load_scenario
+from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.schema import Scenario
 from idmpc.studies.common import scenario_hessian
+from idmpc.studies.plant_design import plant_application_cost, plant_hessian
 from idmpc.validation.check import ApplicationCheck, application_check
 
 __all__ = ["check_against_scenario"]
@@ -25,8 +28,10 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
     ----------
     estimate : Estimate
         θ̂ and its covariance (``identify``, ``load_estimate``).
-    scenario : Scenario, str or path
-        The design scenario (file or built-in name).
+    scenario : Scenario, PlantDesignScenario, str or path
+        The design scenario (file or built-in name); a plant design's for a plant model's
+        estimate (``idmpc identify --plant``'s model.json): V_app is then its MPC's closed loop
+        around θ̂, V''_app by its [hessian] method, the test the ellipsoid.
     samples : int
         Draws θ ~ N(θ̂, P) for the sampled probability.
     seed : seed
@@ -41,7 +46,12 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
     ApplicationCheck
         As :func:`application_check`.
     """
-    s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    s = scenario if isinstance(scenario, Scenario | PlantDesignScenario) else load_scenario(scenario)
+    if isinstance(s, PlantDesignScenario):
+        return _check_plant(estimate, s, samples, seed, jobs, hessian)
+    if not isinstance(s, Scenario):
+        raise InputError(f"scenario {s.name!r} is a {s.kind!r} scenario: the check reads a design's "
+                         "application (kind 'design' or 'plant-design')", field="scenario")
     nominal = s.model.build()
     names = tuple(getattr(estimate.model, "names", ()))
     if tuple(nominal.names) != names:
@@ -62,3 +72,25 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
                              application_set=s.design.application_set,
                              boundary_directions=s.design.boundary_directions, samples=samples, seed=seed,
                              jobs=jobs)
+
+
+def _check_plant(estimate, s: PlantDesignScenario, samples: int, seed, jobs, hessian) -> ApplicationCheck:
+    """The check of a plant model's estimate against a plant design's application."""
+    if not isinstance(estimate.model, PlantModel):
+        raise InputError(f"scenario {s.name!r} designs for a plant: the estimate must be a plant model's "
+                         "(idmpc identify --plant writes one), not a linear model's", field="estimate")
+    nominal = s.build_model()
+    if nominal.plant.name != estimate.model.plant.name or tuple(nominal.free) != tuple(estimate.model.free):
+        raise InputError(f"the estimate is of plant {estimate.model.plant.name!r} with parameters "
+                         f"{list(estimate.model.free)}; scenario {s.name!r} designs for "
+                         f"{nominal.plant.name!r} with {list(nominal.free)}", field="estimate")
+    model = nominal.with_theta(estimate.theta)
+    cost = plant_application_cost(s, model)
+    notes: list = []
+    if hessian is None:
+        hessian = plant_hessian(s, model, cost, jobs, False, notes)[1]
+    ex = s.experiment
+    res = application_check(estimate, cost, gamma=ex.gamma, alpha=ex.alpha, dof=ex.dof, hessian=hessian,
+                            application_set="ellipsoid", samples=samples, seed=seed, jobs=jobs)
+    res.notes.extend(notes)
+    return res

@@ -75,15 +75,18 @@ class PlantIdentification:
                 "notes": list(self.notes)}
 
     def write(self, out, extra: dict | None = None, *, figures: bool = True) -> list:
-        """result.json, validation.png (measured and simulated outputs, each model) and
-        report.html in ``out``."""
+        """result.json, model.json (θ̂ with its covariance, for ``idmpc check`` and ``idmpc mpc
+        --model``), validation.png (measured and simulated outputs, each model) and report.html
+        in ``out``."""
         out = Path(out)
         data = {**self.to_dict(), **(extra or {})}
         written = [plant_validation_figure(out / "validation.png", self,
                                            title=f"{self.estimate.model.plant.name} on the validation record")
                    ] if figures else []
         written.append(write_json(out / "result.json", data))
-        written.append(write_report(out / "report.html", to_jsonable(data), written[:-1],
+        written.append(self.estimate.save(out / "model.json"))
+        figures_written = [p for p in written if p.suffix == ".png"]
+        written.append(write_report(out / "report.html", to_jsonable(data), figures_written,
                                     title=f"{self.estimate.model.plant.name}: identified from data"))
         return written
 

@@ -132,17 +132,11 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     timing, notes = {}, []
     ex = s.experiment
     model = s.build_model()
-    _, ctrl = _controller(s.mpc_scenario(), "slmpc")
-    x0 = np.asarray(s.task.x0 if s.task.x0 else np.zeros(model.plant.n), float)
-    steps = max(1, round(s.task.duration / s.mpc.Ts))
-    # V_app compares closed loops of the plant's own MPC; its model measures nothing (the MPC
-    # measures the state): the same parameters, no feedback, no operating point
-    app_model = dataclasses.replace(model, feedback=None, x0=None, _cache={})
     t = time.perf_counter()
-    phase(progress, f"V_app: the MPC's closed loop over {steps} samples, compiled …")
-    cost = PlantApplicationCost(app_model, ctrl.settings, x0, steps, semantics=s.application.semantics,
-                                substeps=s.application.substeps, engine=s.mpc.engine)
-    hess, H, comparison = _plant_hessian(s, model, cost, jobs, progress, notes)
+    phase(progress, f"V_app: the MPC's closed loop over {round(s.task.duration / s.mpc.Ts)} samples, "
+          "compiled …")
+    cost = plant_application_cost(s, model)
+    hess, H, comparison = plant_hessian(s, model, cost, jobs, progress, notes)
     timing["hessian_seconds"] = time.perf_counter() - t
     q, k = chi2_quantile(ex.alpha, ex.dof, H)
     t = time.perf_counter()
@@ -255,9 +249,50 @@ def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,
     return write_result(result, out, paths, provenance)
 
 
-def _plant_hessian(s, model, cost, jobs, progress, notes):
+def plant_application_cost(s: PlantDesignScenario, model) -> PlantApplicationCost:
+    """V_app of a plant-design scenario's application around ``model``'s θ: closed loops of
+    the plant's own MPC (the scenario's [mpc] and [task]).
+
+    Parameters
+    ----------
+    s : PlantDesignScenario
+    model : PlantModel
+        The structure at the θ V_app is centred on (θ₀ for a design, θ̂ for a check).
+
+    Returns
+    -------
+    PlantApplicationCost
+    """
+    _, ctrl = _controller(s.mpc_scenario(), "slmpc")
+    x0 = np.asarray(s.task.x0 if s.task.x0 else np.zeros(model.plant.n), float)
+    steps = max(1, round(s.task.duration / s.mpc.Ts))
+    # V_app compares closed loops of the plant's own MPC; its model measures nothing (the MPC
+    # measures the state): the same parameters, no feedback, no operating point
+    app_model = dataclasses.replace(model, feedback=None, x0=None, _cache={})
+    return PlantApplicationCost(app_model, ctrl.settings, x0, steps, semantics=s.application.semantics,
+                                substeps=s.application.substeps, engine=s.mpc.engine)
+
+
+def plant_hessian(s, model, cost, jobs, progress, notes):
     """V''_app of the plant's MPC by the scenario's method (central differences, Richardson,
-    or AD checked against central differences), its PSD part, and the comparison (AD only)."""
+    or AD checked against central differences), its PSD part, and the comparison (AD only).
+
+    Parameters
+    ----------
+    s : PlantDesignScenario
+    model : PlantModel
+    cost : PlantApplicationCost
+    jobs : int or dask client
+    progress : bool
+        Phase lines on stderr.
+    notes : list of str
+        Appended to.
+
+    Returns
+    -------
+    (HessianEstimate, ndarray (d, d), dict or None)
+        The estimate, its PSD part, and the AD-against-central comparison.
+    """
     ex = s.experiment
     phase(progress, f"V''_app: {'central' if s.hessian.method == 'ad' else s.hessian.method} differences "
            f"in {model.n_params} parameters …")
