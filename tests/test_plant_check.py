@@ -4,6 +4,7 @@ enough for that design's MPC (V_app around θ̂ by the plant's compiled closed l
 1 no). A long, quiet experiment passes; the same experiment 100× noisier does not, and the
 information factor it reports is the one that makes the test pass (it scales as 1/σ²)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -66,3 +67,26 @@ def test_check_refuses_another_structure(experiment, tmp_path):
                  "--out", str(tmp_path / "o")]) == 2
     assert main(["check", "--scenario", "fir-p-stationary", "--estimate", str(tmp_path / "other.json"),
                  "--out", str(tmp_path / "o2")]) == 2
+
+
+def test_mpc_runs_on_the_identified_model(experiment, tmp_path):
+    """`idmpc mpc --model model.json`: the controller's plant is θ̂, the simulated plant the
+    scenario's; a good estimate balances the pendulum at the true model's cost within 1 %,
+    a bad one (k 40 % off, J 30 % off) costs more."""
+    _estimate(experiment, 0.002, tmp_path / "good.json")
+    assert main(["mpc", "pendulum-balance", "--model", str(tmp_path / "good.json"), "--no-animation",
+                 "--out", str(tmp_path / "good")]) == 0
+    assert main(["mpc", "pendulum-balance", "--no-animation", "--out", str(tmp_path / "true")]) == 0
+    good = json.loads((tmp_path / "good" / "result.json").read_text())
+    true = json.loads((tmp_path / "true" / "result.json").read_text())
+    ident = good["identified_model"]
+    assert set(ident["theta"]) == {"J", "Jr", "k"} and ident["truth"]["J"] == 4.572e-3
+    assert good["closed_loop_cost"] == pytest.approx(true["closed_loop_cost"], rel=0.01)
+    est = load_estimate(tmp_path / "good.json")
+    bad = dataclasses.replace(est, theta=est.theta * np.array([1.3, 1.0, 0.6]))
+    bad.save(tmp_path / "bad.json")
+    assert main(["mpc", "pendulum-balance", "--model", str(tmp_path / "bad.json"), "--no-animation",
+                 "--out", str(tmp_path / "bad")]) == 0
+    worse = json.loads((tmp_path / "bad" / "result.json").read_text())
+    assert worse["closed_loop_cost"] > 1.01 * true["closed_loop_cost"]
+    assert main(["mpc", "arm-reach", "--model", str(tmp_path / "good.json"), "--out", str(tmp_path / "x")]) == 2

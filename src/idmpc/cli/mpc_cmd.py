@@ -10,6 +10,7 @@ from idmpc._output import RunFolder
 from idmpc._provenance import provenance
 from idmpc.cli.jobs import check_jobs
 from idmpc.errors import InputError
+from idmpc.identification import load_estimate
 from idmpc.io import atomic_write_text, write_json
 from idmpc.nmpc.engines import check_engine_name
 from idmpc.report import write_report
@@ -17,7 +18,7 @@ from idmpc.scenario.kinds import load_any
 from idmpc.scenario.mpc import MPCScenario
 from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.scenario.overrides import parse_overrides
-from idmpc.studies.mpc import run_mpc
+from idmpc.studies.mpc import run_mpc, with_identified_model
 from idmpc.studies.mpcx import run_mpcx
 
 
@@ -33,7 +34,14 @@ def run(args) -> int:
     overrides = parse_overrides(args.overrides)
     sc = load_any(args.scenario, overrides=overrides, command="mpc")
     if not isinstance(sc, MPCScenario):          # an MPC with excitation (kind = "mpcx")
+        if args.model:
+            raise InputError("--model applies to an mpc scenario (an mpcx scenario identifies its own model "
+                             "as it runs)", field="--model")
         return _run_mpcx(args, sc, overrides, t0)
+    estimate = None
+    if args.model:
+        estimate = load_estimate(args.model)
+        sc = with_identified_model(sc, estimate)
     if args.jobs != 1:
         raise InputError("--jobs applies to the Monte Carlo of an mpcx scenario; an MPC run is one "
                          "closed loop: drop --jobs", field="--jobs")
@@ -43,6 +51,12 @@ def run(args) -> int:
         error, res = result.error, result.to_dict()
         run_, settings, plant = result.run, result.settings, result.plant
         res["provenance"] = provenance(overrides=overrides, seed=sc.simulation.seed, steps=res["steps"])
+        if estimate is not None:
+            free = estimate.model.free
+            res["identified_model"] = {"source": str(args.model),
+                                       "theta": dict(zip(free, estimate.theta.tolist(), strict=True)),
+                                       "std": dict(zip(free, estimate.std.tolist(), strict=True)),
+                                       "truth": {n: sc.simulation.mismatch[n] for n in free}}
         written = [_trajectory_csv(out / "trajectory.csv", plant, run_)]
         if run_.u.shape[0]:
             written.append(mpc_plots.trajectory_figure(out / "trajectory.png", plant, run_, settings,
@@ -60,6 +74,13 @@ def run(args) -> int:
         error.hint = (f"the {res['steps_done']} samples done are in {out}/trajectory.csv "
                       f"(status {str(res['status'])!r})")
         raise error
+    _print_summary(sc, args, res, estimate)
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0  # a completed run; whether the goal was reached is in the output and result.json
+
+
+def _print_summary(sc, args, res: dict, estimate) -> None:
+    """The run's lines on stdout: goal, cost, step time, engine, bounds, estimator."""
     sm = res["step_ms"]
     goal = "reached" if res["goal_reached"] else "NOT reached"
     print(f"{sc.name} [{args.method}, {res['engine']}]: goal {goal}, "
@@ -68,6 +89,11 @@ def run(args) -> int:
           f"violation {res['max_constraint_violation']:.2g}")
     if res.get("engine_note"):
         print(f"  engine: {res['engine']} ({res['engine_note']})")
+    if estimate is not None:
+        im = res["identified_model"]
+        print(f"  controller's model: {args.model}: " + ", ".join(
+            f"{n} = {v:.6g} ± {im['std'][n]:.2g} (truth {im['truth'][n]:.6g})"
+            for n, v in im["theta"].items()))
     kind = "hard" if res.get("state_bounds") == "hard" else "soft"
     for key, what, per in (("max_state_bound_violation", "state", "state"),
                            ("max_output_bound_violation", "output", "output")):
@@ -86,8 +112,6 @@ def run(args) -> int:
         em = res.get("estimator_ms") or {}
         print(f"  estimator: {res['estimator']} (output feedback, {em.get('median', float('nan')):.3f} ms "
               f"median per update); RMSE of the estimate per state [{v}]")
-    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
-    return 0  # a completed run; whether the goal was reached is in the output and result.json
 
 
 def _run_mpcx(args, sc, overrides, t0) -> int:

@@ -217,6 +217,9 @@ def _register_mpc(sub) -> None:
     p.add_argument("--jobs", type=int, default=1,
                    help="processes of an mpcx scenario's Monte Carlo (-1: all cores) [1]")
     add_set_option(p, "mpc.horizon=80")
+    p.add_argument("--model", default=None, metavar="MODEL_JSON",
+                   help="an identified plant (idmpc identify --plant's model.json) as the controller's "
+                   "model; the scenario's plant stays the simulated truth")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.set_defaults(entry="idmpc.cli.mpc_cmd:run")
 

@@ -3,12 +3,15 @@ the goal and the numbers of result.json."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from idmpc.errors import InputError
+from idmpc.identification.plant import PlantModel
 from idmpc.nmpc import IpoptMPC, KernelUnsupported, make_controller
 from idmpc.nmpc.settings import wrap_angle
 from idmpc.scenario.base import fail
@@ -17,7 +20,7 @@ from idmpc.scenario.mpc import MPCScenario, library_fail, nmpc_settings
 from idmpc.scenario.plant_spec import build_plant
 from idmpc.sim.nonlinear import bound_excess, simulate_mpc
 
-__all__ = ["MPCRunResult", "build_controller", "run_mpc"]
+__all__ = ["MPCRunResult", "build_controller", "run_mpc", "with_identified_model"]
 
 
 def build_controller(sc: MPCScenario, method: str, engine: str | None = None):
@@ -196,3 +199,35 @@ def _goal(sc, plant, settings, run) -> dict:
     tol = np.asarray(t.tolerance, float) if t.tolerance else np.full(plant.n, np.inf)
     worst = np.max(np.abs(err), axis=0)
     return {"reached": bool(np.all(worst <= tol)), "max_error_over_hold": worst}
+
+
+def with_identified_model(sc: MPCScenario, estimate) -> MPCScenario:
+    """The scenario with its controller's plant at an identified θ̂, the simulated plant kept
+    at the scenario's values (the truth the estimate stands in for).
+
+    Parameters
+    ----------
+    sc : MPCScenario
+    estimate : Estimate
+        Of a :class:`~idmpc.identification.plant.PlantModel` of the scenario's plant
+        (``idmpc identify --plant``'s model.json, read by ``load_estimate``).
+
+    Returns
+    -------
+    MPCScenario
+        ``plant.parameters`` hold θ̂; ``simulation.mismatch`` the true values of the
+        identified parameters (with any mismatch the scenario had).
+    """
+    model = estimate.model
+    if not isinstance(model, PlantModel):
+        raise InputError("--model: the estimate is a linear model's; the MPC's controller model is a "
+                         "plant (idmpc identify --plant writes one)", field="--model")
+    truth = build_plant(sc.plant, **sc.simulation.mismatch)
+    if model.plant.name != truth.name:
+        raise InputError(f"--model: the estimate is of plant {model.plant.name!r}, scenario {sc.name!r} "
+                         f"controls {truth.name!r}", field="--model")
+    theta = dict(zip(model.free, (float(v) for v in estimate.theta), strict=True))
+    plant = dataclasses.replace(sc.plant, parameters={**sc.plant.parameters, **theta})
+    mismatch = {**sc.simulation.mismatch, **{n: float(truth.parameters[n]) for n in model.free}}
+    simulation = dataclasses.replace(sc.simulation, mismatch=mismatch)
+    return dataclasses.replace(sc, plant=plant, simulation=simulation)
