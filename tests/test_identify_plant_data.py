@@ -126,3 +126,18 @@ def test_several_experiments_share_theta_and_keep_their_own_starts(files):
                               x_op=x_op, n_starts=0, linear=None)
     assert np.all(np.sqrt(np.diag(res.estimate.covariance)) < np.sqrt(np.diag(one.estimate.covariance)))
     assert any("first of the 2 experiments" in n for n in res.notes)
+
+
+def test_several_files_are_several_experiments(files, tmp_path):
+    d, x_op = files
+    base = ["identify", "--u", "q", "--y", "h1,h2", "--plant", str(d / "cascade.py"), "--free", "a1,a2",
+            "--u-op", str(Q0), "--x-op", ",".join(map(str, x_op)), "--starts", "0", "--shooting", "0"]
+    assert main([*base, "--data", str(d / "est.csv"), str(d / "val.csv"), "--out", str(tmp_path / "two")]) == 0
+    assert main([*base, "--data", str(d / "est.csv"), "--out", str(tmp_path / "one")]) == 0
+    two = json.loads((tmp_path / "two" / "result.json").read_text())
+    one = json.loads((tmp_path / "one" / "result.json").read_text())
+    # twice the data: the standard errors shrink by about √2
+    ratio = np.array(one["std"]) / np.array(two["std"])
+    assert np.all((ratio > 1.2) & (ratio < 1.7)), ratio
+    (tmp_path / "short.csv").write_text("time,q,h1\n0,30,7\n2,30,7\n4,30,7\n")
+    assert main([*base, "--data", str(d / "est.csv"), str(tmp_path / "short.csv"), "--out", str(tmp_path / "x")]) == 2

@@ -106,5 +106,33 @@ def test_scenario_estimator_table():
     assert isinstance(est, UnscentedKalmanFilter) and est.integrator == "cvodes"
     with pytest.raises(InputError, match="estimator.integrator"):
         load_mpc_scenario("pendulum-balance", overrides={**ov, "estimator.integrator": "bdf"})
+    ekf = load_mpc_scenario("pendulum-balance", overrides={**ov, "estimator.kind": "ekf"})
+    ekf = ekf.estimator_for(idmpc.get_plant("reaction_wheel_pendulum"))
+    assert isinstance(ekf, ExtendedKalmanFilter) and not ekf.compiled      # CVODES runs in Python
     with pytest.raises(InputError, match="estimator.integrator"):
-        load_mpc_scenario("pendulum-balance", overrides={**ov, "estimator.kind": "ekf"})
+        load_mpc_scenario("pendulum-balance", overrides={"estimator.integrator": "cvodes"})
+
+
+def test_stiff_prediction_keeps_the_filter_on_the_reactor():
+    """The reactor through its concentration alone (σ = 0.02 mol/L), noise seed 13: the RK4
+    prediction (2 substeps) lets the EKF's temperature run off to −1e100 K, now reported as a
+    divergence (it was passed to the MPC as an estimate); CVODES' adaptive implicit steps keep
+    both filters with the plant to the end (0 failures of 50 seeds: `idmpc bench estimators`),
+    the reactor back at 350 K."""
+    plant = exothermic_cstr()
+    ctrl = idmpc.make_controller(plant, idmpc.NMPCSettings(**REACTOR), "kernel")
+    x0 = np.array([0.6, 345.0])
+
+    def run(est):
+        return idmpc.simulate_mpc(plant, ctrl, x0, 100, seed=13, estimator=est, x0_estimate=[0.5, 345.0],
+                                  on_failure="return")
+
+    rk4 = run(ExtendedKalmanFilter(plant, 0.05, ["Ca"], 0.02))
+    assert isinstance(rk4.error, DivergenceError) and "EKF diverged" in str(rk4.error)
+    for est in (ExtendedKalmanFilter(plant, 0.05, ["Ca"], 0.02, integrator="cvodes"),
+                UnscentedKalmanFilter(plant, 0.05, ["Ca"], 0.02, integrator="cvodes")):
+        r = run(est)
+        assert r.error is None and abs(r.x[-1, 1] - 350.0) < 3.0
+        # the temperature seen through Ca alone: errors of up to ~120 K that decay over the run
+        # (the reactor itself reaches 390 K); the run ends with the estimate within 5 K
+        assert np.all(np.isfinite(r.x_hat)) and np.max(np.abs(r.x_hat[-10:, 1] - r.x[-11:-1, 1])) < 5.0

@@ -3,10 +3,12 @@ against the whole state measured, over many noise seeds.
 
 Plants and what is measured: the reaction-wheel pendulum's swing-up and the arm's reach from
 their encoder angles (σ = 1e-3 rad), and the exothermic reactor (Seborg's CSTR, open-loop
-unstable at 350 K, stiff near runaway) from its temperature alone (σ = 0.5 K), started 0.1
-mol/L away from its estimate. Per plant and estimator: the runs that failed (the filter
-diverged, or the MPC could not go on), the closed-loop cost's median and worst ratio to the
-run that measures the whole state exactly, and the median update time.
+unstable at 350 K, stiff near runaway) from its temperature alone (σ = 0.5 K) or from its
+concentration alone (σ = 0.02 mol/L), started 0.1 mol/L away from its estimate; on the
+reactor both filters also predict by CVODES' adaptive implicit steps. Per plant and
+estimator: the runs that failed (the filter diverged, or the MPC could not go on), the
+closed-loop cost's median and worst ratio to the run that measures the whole state exactly,
+and the median update time.
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ import time
 
 import numpy as np
 
-from idmpc.errors import IdmpcError
 from idmpc.nmpc.engines import make_controller
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
 from idmpc.nmpc.settings import NMPCSettings
@@ -43,8 +44,11 @@ def cases():
         steps = round(sc.task.duration / sc.mpc.Ts)
         out[name] = (plant, ctrl, x0, x0, steps, measured, 1e-3, sc.mpc.substeps)
     plant = exothermic_cstr()
-    out["exothermic-cstr"] = (plant, make_controller(plant, NMPCSettings(**REACTOR), "kernel"),
-                              np.array([0.6, 345.0]), np.array([0.5, 345.0]), 100, ("T",), 0.5, 2)
+    ctrl = make_controller(plant, NMPCSettings(**REACTOR), "kernel")
+    start, prior = np.array([0.6, 345.0]), np.array([0.5, 345.0])
+    out["exothermic-cstr"] = (plant, ctrl, start, prior, 100, ("T",), 0.5, 2)
+    # through the concentration only: the temperature seen through the Arrhenius rate
+    out["exothermic-cstr-from-Ca"] = (plant, ctrl, start, prior, 100, ("Ca",), 0.02, 2)
     return out
 
 
@@ -52,6 +56,7 @@ def _estimators(plant, Ts, measured, sigma, substeps, stiff: bool) -> dict:
     est = {"ekf": lambda: ExtendedKalmanFilter(plant, Ts, measured, sigma, substeps=substeps),
            "ukf": lambda: UnscentedKalmanFilter(plant, Ts, measured, sigma, substeps=substeps)}
     if stiff:
+        est["ekf-cvodes"] = lambda: ExtendedKalmanFilter(plant, Ts, measured, sigma, integrator="cvodes")
         est["ukf-cvodes"] = lambda: UnscentedKalmanFilter(plant, Ts, measured, sigma, integrator="cvodes")
     return est
 
@@ -73,14 +78,14 @@ def run(*, seeds: int = 50) -> dict:
         Ts = ctrl.settings.Ts
         full = simulate_mpc(plant, ctrl, x0, steps).closed_loop_cost       # the whole state, exactly
         rows[name] = {"measured": list(measured), "sigma": sigma, "steps": steps, "full_state_cost": full}
-        filters = _estimators(plant, Ts, measured, sigma, substeps, stiff=name == "exothermic-cstr")
+        filters = _estimators(plant, Ts, measured, sigma, substeps, stiff=name.startswith("exothermic"))
         for kind, make in filters.items():
             failed, ratios, update = [], [], []
             for s in range(seeds):
-                try:
-                    r = simulate_mpc(plant, ctrl, x0, steps, seed=s, estimator=make(), x0_estimate=x0_est)
-                except IdmpcError as exc:
-                    failed.append({"seed": s, "error": f"{type(exc).__name__}: {exc}"[:200]})
+                r = simulate_mpc(plant, ctrl, x0, steps, seed=s, estimator=make(), x0_estimate=x0_est,
+                                 on_failure="return")
+                if r.error is not None:
+                    failed.append({"seed": s, "status": str(r.status), "reason": str(r.reason)[:160]})
                     continue
                 ratios.append(r.closed_loop_cost / full)
                 update.append(np.median(r.estimate_seconds))

@@ -44,9 +44,16 @@ def _structures(spec: str, Ts: float):
     return parse_structures(spec, Ts=Ts), False
 
 
-def _load(path, args, option):
-    data = load_data(path, u=args.u, y=args.y, Ts=args.Ts)
-    return data if args.detrend == "none" else data.detrend(args.detrend)
+def _load(paths, args, option, *, detrend: bool = True):
+    """The record of one file, or the experiments of several merged (each detrended alone)."""
+    parts = []
+    for path in [paths] if isinstance(paths, str) else paths:
+        data = load_data(path, u=args.u, y=args.y, Ts=args.Ts)
+        parts.append(data if args.detrend == "none" or not detrend else data.detrend(args.detrend))
+    try:
+        return parts[0].merge(*parts[1:]) if len(parts) > 1 else parts[0]
+    except ValueError as exc:
+        raise InputError(f"{option}: {exc}", field=option) from None
 
 
 def run_data(args) -> int:
@@ -65,7 +72,7 @@ def run_data(args) -> int:
     if data.nu > 1 or data.ny > 1 or _mimo_method(args.model):
         return _run_mimo(args, data, validation, t0)
     structures, from_scenario = _structures(args.model, data.Ts)
-    out = Path(args.out or f"results/identify-{Path(args.data).stem}")
+    out = Path(args.out or f"results/identify-{Path(args.data[0]).stem}")
     with RunFolder(out) as folder:
         return _run(args, data, validation, structures, from_scenario, out, folder, t0, provenance)
 
@@ -95,8 +102,8 @@ def _run_plant(args, t0) -> int:
         raise InputError("--plant needs --free name,… (the parameters to identify)", field="--free")
     if args.detrend != "constant":
         raise InputError("a plant is identified from the raw signals: drop --detrend", field="--detrend")
-    data = load_data(args.data, u=args.u, y=args.y, Ts=args.Ts)
-    validation = load_data(args.validation, u=args.u, y=args.y, Ts=args.Ts) if args.validation else None
+    data = _load(args.data, args, "--data", detrend=False)
+    validation = _load(args.validation, args, "--validation", detrend=False) if args.validation else None
     try:
         result = identify_plant_data(
             data, args.plant, args.free.split(","), validation=validation,
@@ -113,7 +120,7 @@ def _run_plant(args, t0) -> int:
         if option is None:
             raise
         raise InputError(f"{option}: {exc}", field=option) from None
-    out = Path(args.out or f"results/identify-{Path(args.data).stem}")
+    out = Path(args.out or f"results/identify-{Path(args.data[0]).stem}")
     with RunFolder(out) as folder:
         written = result.write(out, {"timing": {"total_seconds": time.perf_counter() - t0},
                                      "provenance": provenance(seed=None, runs=None)})
@@ -158,7 +165,7 @@ def _run_mimo(args, data, validation, t0) -> int:
         raise InputError("--criterion fpe is for one output; use fit, aic or bic", field="--criterion")
     result = identify_mimo(data, args.model, validation, criterion=args.criterion, horizon=args.horizon,
                            lags=args.lags, level=args.level, x0=args.x0)
-    out = Path(args.out or f"results/identify-{Path(args.data).stem}")
+    out = Path(args.out or f"results/identify-{Path(args.data[0]).stem}")
     with RunFolder(out) as folder:
         written = result.write(out, {"timing": {"total_seconds": time.perf_counter() - t0},
                                      "provenance": provenance(seed=None, runs=None)})

@@ -250,7 +250,9 @@ def _register_design(sub) -> None:
 def _identify_data_arguments(p) -> None:
     """``idmpc identify``'s options for measured data (instead of a built-in SYSTEM)."""
     g = p.add_argument_group("measured data (instead of SYSTEM)")
-    g.add_argument("--data", default=None, help="estimation data: .csv with a header, .npz or .mat")
+    g.add_argument("--data", default=None, nargs="+", metavar="FILE",
+                   help="estimation data: .csv with a header, .npz or .mat; several files are several "
+                   "experiments (each with its own initial state), identified together")
     g.add_argument("--model", default=None,
                    help="structure SPEC: oe(nb=2,nf=2,nk=1), arx(na=1:4,nb=1:4,nk=1) (ranges select "
                    "orders), armax(na,nb,nc,nk), bj(nb,nc,nd,nf,nk), fir(nb,nk), dcmotor, or a "

@@ -68,6 +68,34 @@ def rk4_function(plant, Ts: float, substeps: int = 1):
     return ca.Function(f"F_{plant.name}", [x, u], [xk])
 
 
+#: the estimators' one-sample predictions: fixed RK4 steps, or CVODES' adaptive implicit steps
+INTEGRATORS = ("rk4", "cvodes")
+
+
+def cvodes_function(plant, Ts: float):
+    """CasADi Function F(x, u) = x after Ts by CVODES' adaptive implicit (BDF) steps, u held:
+    the one-sample map of a stiff plant, as accurate as its tolerances (relative 1e-8,
+    absolute 1e-10), differentiable by CasADi (forward sensitivities).
+
+    Parameters
+    ----------
+    plant : Plant
+    Ts : float
+        Sampling period [s].
+
+    Returns
+    -------
+    casadi.Function
+        F(x, u) → x⁺.
+    """
+    import casadi as ca
+
+    x, u, f = plant.symbolic()
+    step = ca.integrator(f"cvodes_{plant.name}", "cvodes", {"x": x, "p": u, "ode": f}, 0.0, Ts,
+                         {"reltol": 1e-8, "abstol": 1e-10, "show_eval_warnings": False})
+    return ca.Function(f"F_{plant.name}", [x, u], [step(x0=x, p=u)["xf"]])
+
+
 class Linearizer:
     """x_{k+1} ≈ A_k x_k + B_k u_k + c_k along a trajectory, exactly differentiated."""
 

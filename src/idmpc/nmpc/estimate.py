@@ -41,11 +41,13 @@ import numpy as np
 from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
-from idmpc.nmpc.discretize import Linearizer
+from idmpc.nmpc.discretize import INTEGRATORS, Linearizer, cvodes_function
 from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
+from idmpc.nmpc.records import PLAN_BOUND
 from idmpc.plants import Plant
 
-__all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices"]
+__all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices",
+           "plausible"]
 
 
 def input_disturbance_plant(plant):
@@ -94,6 +96,28 @@ class EstimateState:
     k: int = 0
     gain: np.ndarray | None = None
     S: np.ndarray | None = None
+
+
+def plausible(x, x_scale) -> bool:
+    """An estimate a filter still follows the plant with: finite, within PLAN_BOUND times each
+    state's scale (as a plan must be: records.plan_fault)."""
+    return bool(np.all(np.abs(x) <= PLAN_BOUND * np.asarray(x_scale, dtype=float)))
+
+
+def _sensitivities(F):
+    """(x, u) ↦ (A, B, c) of shapes (1, n, n), (1, n, m), (1, n) with F(x, u) = A x + B u + c at
+    the point, from a CasADi one-sample map F (its forward sensitivities)."""
+    import casadi as ca
+
+    x, u = ca.MX.sym("x", F.size1_in(0)), ca.MX.sym("u", F.size1_in(1))
+    xf = F(x, u)
+    J = ca.Function("F_jac", [x, u], [xf, ca.jacobian(xf, x), ca.jacobian(xf, u)])
+
+    def linearize(X, U):
+        f, A, B = (np.asarray(v) for v in J(X[0], U[0]))
+        return A[None], B[None], (f.ravel() - A @ X[0] - B @ U[0])[None]
+
+    return linearize
 
 
 def measured_indices(plant, measured) -> np.ndarray:
@@ -154,6 +178,10 @@ class ExtendedKalmanFilter:
         1e-3 · ``plant.x_scale`` (a model that is good but not perfect).
     substeps : int
         RK4 substeps of the prediction model (as the MPC's).
+    integrator : {"rk4", "cvodes"}
+        The prediction: RK4 with ``substeps`` (compiled when numba is available), or
+        CVODES' adaptive implicit steps with their forward sensitivities for ∂f/∂x (a stiff
+        plant; Python update).
     compiled : {"auto", True, False}
         Run the update in compiled code, beside the plant's MPC kernel (its generated
         linearization; microseconds), or in Python with CasADi's linearization. "auto":
@@ -167,7 +195,8 @@ class ExtendedKalmanFilter:
     """
 
     def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
-                 substeps: int = 2, compiled="auto", disturbance: str = "none", disturbance_noise=None):
+                 substeps: int = 2, compiled="auto", disturbance: str = "none", disturbance_noise=None,
+                 integrator: str = "rk4"):
         if disturbance not in ("none", "input"):
             raise InputError(f"disturbance must be 'none' or 'input', got {disturbance!r}",
                              field="disturbance")
@@ -229,7 +258,17 @@ class ExtendedKalmanFilter:
         if not self.output_map:
             self.H[np.arange(ny), self.measured] = 1.0
         self.ny = ny
-        self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
+        if integrator not in INTEGRATORS:
+            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
+                             field="integrator")
+        if integrator == "cvodes":
+            if compiled is True:
+                raise InputError("compiled: the compiled update predicts by RK4; integrator = 'cvodes' "
+                                 "runs in Python (compiled = 'auto' or False)", field="compiled")
+            compiled = False
+            self._lin = _sensitivities(cvodes_function(plant, self.Ts))
+        else:
+            self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
         if compiled not in ("auto", True, False):
             raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
         self.compiled = numba_available() if compiled == "auto" else bool(compiled)
@@ -334,10 +373,12 @@ class ExtendedKalmanFilter:
             # copies: the buffer is the next update's scratch (an estimate must not change later)
             new = None if code else EstimateState(fb[xs].copy(), fb[ps].reshape(n, n).copy(), est.k + 1,
                                                   fb[ks].reshape(n, ny).copy())
-        if new is None or not (np.all(np.isfinite(new.x)) and np.all(np.isfinite(new.P))):
+        if new is None or not (np.all(np.isfinite(new.P)) and plausible(new.x, self.plant.x_scale)):
             raise DivergenceError(f"the EKF diverged at update {est.k + 1}: its estimate or covariance is "
-                                  "not finite (or the innovation covariance not positive definite); "
-                                  "check the model, the noise levels and the measured states")
+                                  f"not finite, the estimate beyond {PLAN_BOUND:g} × the states' scale, or "
+                                  "the innovation covariance not positive definite; check the model, the "
+                                  "noise levels and the measured states (a stiff plant: integrator = "
+                                  "'cvodes')")
         return new
 
     def measure(self, x, rng) -> np.ndarray:

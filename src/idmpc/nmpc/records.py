@@ -10,7 +10,7 @@ import numpy as np
 
 from idmpc.status import Status
 
-__all__ = ["PLAN_BOUND", "MPCRun", "SLMPCState", "StepRecord", "plan_fault"]
+__all__ = ["PLAN_BOUND", "MPCRun", "SLMPCState", "StepRecord", "plan_fault", "rolled_out"]
 
 #: A plan is usable only where every predicted state satisfies |x_i| ≤ PLAN_BOUND · x_scale_i
 #: (and is finite): beyond it the prediction has left the region the model describes (a
@@ -162,3 +162,18 @@ class MPCRun:
         if s.size == 0:
             return {"median": None, "p95": None, "max": None}
         return {"median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "max": float(s.max())}
+
+
+def rolled_out(lin, xbar, ubar, x_scale) -> np.ndarray:
+    """The fallback plan's states rolled out again from its first (the measured state) under
+    its inputs, stage by stage through the discretized model ``lin`` (a Linearizer), as the
+    compiled step does: a plan which just failed is not linearized again. The shifted states
+    come back unchanged when the rollout leaves the plan bound (PLAN_BOUND)."""
+    X = np.array(xbar, dtype=float)
+    with np.errstate(all="ignore"):
+        for k in range(ubar.shape[0]):
+            A, B, c = lin(X[k:k + 1], ubar[k:k + 1])
+            X[k + 1] = A[0] @ X[k] + B[0] @ ubar[k] + c[0]
+            if not np.all(np.abs(X[k + 1]) <= PLAN_BOUND * np.asarray(x_scale, dtype=float)):
+                return xbar
+    return X

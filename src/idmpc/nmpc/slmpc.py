@@ -28,7 +28,7 @@ from idmpc.errors import NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.nmpc.lti import LTIMonitor
 from idmpc.nmpc.problem import mpc_problem
-from idmpc.nmpc.records import SLMPCState, StepRecord, plan_fault
+from idmpc.nmpc.records import SLMPCState, StepRecord, plan_fault, rolled_out
 from idmpc.nmpc.settings import NMPCSettings, check_sizes, terminal_weight, wrap_angle
 from idmpc.qp import OSQPSolver
 from idmpc.status import Status
@@ -517,6 +517,7 @@ class SLMPC:
             self.stats["qp_failures"] += 1
             self.stats["fallbacks"] += 1
             xbar, ubar, _ = self._shift(state, x)
+            xbar = rolled_out(self.lin, xbar, ubar, self.plant.x_scale)
             u = np.clip(ubar[0], self.ulo, self.uhi)
             new = SLMPCState(xbar, ubar, u, None, None, state.k + 1)
         else:

@@ -27,12 +27,12 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
-from idmpc.nmpc.discretize import rk4_function
-from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter
+from idmpc.nmpc.discretize import INTEGRATORS, cvodes_function, rk4_function
+from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter, plausible
+from idmpc.nmpc.records import PLAN_BOUND
 
 __all__ = ["UnscentedKalmanFilter"]
 
-INTEGRATORS = ("rk4", "cvodes")
 
 
 def tria(A: np.ndarray) -> np.ndarray:
@@ -65,7 +65,7 @@ class UnscentedKalmanFilter:
             raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
                              field="integrator")
         # the measurement model, the noise and the disturbance augmentation are the EKF's
-        self._model = ExtendedKalmanFilter(plant, Ts, measured, measurement_noise,
+        self._model = ExtendedKalmanFilter(plant, Ts, measured, measurement_noise, integrator=integrator,
                                            process_noise=process_noise, substeps=substeps, compiled=False,
                                            disturbance=disturbance,
                                            disturbance_noise=disturbance_noise)
@@ -82,14 +82,9 @@ class UnscentedKalmanFilter:
 
     def _prediction(self, substeps: int):
         """CasADi Function F(x, u): the state one sample later."""
-        import casadi as ca
-
         if self.integrator == "rk4":
             return rk4_function(self.plant, self.Ts, substeps)
-        x, u, f = self.plant.symbolic()
-        step = ca.integrator("F_cvodes", "cvodes", {"x": x, "p": u, "ode": f}, 0.0, self.Ts,
-                             {"reltol": 1e-8, "abstol": 1e-10, "show_eval_warnings": False})
-        return ca.Function("F", [x, u], [step(x0=x, p=u)["xf"]])
+        return cvodes_function(self.plant, self.Ts)
 
     def initial_state(self, x0, P0=None) -> EstimateState:
         """As the EKF's, with the prior's square root."""
@@ -145,10 +140,11 @@ class UnscentedKalmanFilter:
                 new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
         except np.linalg.LinAlgError:
             new = None
-        if new is None or not (np.all(np.isfinite(new.x)) and np.all(np.isfinite(new.S))):
+        if new is None or not (np.all(np.isfinite(new.S)) and plausible(new.x, self.plant.x_scale)):
             raise DivergenceError(f"the unscented filter diverged at update {est.k + 1}: its estimate or "
-                                  "covariance is not finite; check the model, the noise levels and the "
-                                  "measured states")
+                                  f"covariance is not finite, or the estimate beyond {PLAN_BOUND:g} × the "
+                                  "states' scale; check the model, the noise levels and the measured states "
+                                  "(a stiff plant: integrator = 'cvodes')")
         return new
 
     def measure(self, x, rng) -> np.ndarray:

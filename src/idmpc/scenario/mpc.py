@@ -9,9 +9,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc.nmpc import NMPCSettings
+from idmpc.nmpc.discretize import INTEGRATORS
 from idmpc.nmpc.engines import engine_names
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
-from idmpc.nmpc.unscented import INTEGRATORS, UnscentedKalmanFilter
+from idmpc.nmpc.unscented import UnscentedKalmanFilter
 from idmpc.scenario.base import (
     ScenarioError,
     check_fields,
@@ -169,12 +170,12 @@ class EstimatorSpec:
     """[estimator]: what the controller measures. "none": the whole state (with
     simulation.noise); "ekf" or "ukf": the states named in ``measured``, with
     simulation.measurement_noise, through an extended Kalman filter or the square-root
-    unscented (cubature) filter, whose prediction ``integrator`` is "rk4" or, for a stiff
+    unscented (cubature) filter; either predicts by ``integrator`` "rk4" or, for a stiff
     plant, "cvodes"."""
 
     kind: str = "none"
     measured: tuple[str, ...] = ()
-    integrator: str = "rk4"          # the unscented filter's prediction: "rk4" or "cvodes" (stiff)
+    integrator: str = "rk4"          # the filter's prediction: "rk4" or "cvodes" (stiff plants)
     process_noise: tuple[float, ...] | None = None   # σ per state per sample (default 1e-3 · x_scale)
     disturbance: str = "none"        # "input": estimate constant input disturbances (offset-free)
     disturbance_noise: tuple[float, ...] | None = None   # their random walk σ per sample
@@ -196,8 +197,8 @@ class EstimatorSpec:
             fail(f"{w}.measured", f"is required with kind = {self.kind!r} (the names of the measured states)")
         if self.integrator not in INTEGRATORS:
             fail(f"{w}.integrator", f"must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
-        if self.integrator != "rk4" and self.kind != "ukf":
-            fail(f"{w}.integrator", "applies to kind = 'ukf' (the EKF predicts with the MPC's RK4)")
+        if self.integrator != "rk4" and self.kind not in FILTERS:
+            fail(f"{w}.integrator", "applies to kind = 'ekf' or 'ukf' (the filter's prediction)")
         if self.kind == "none" and (self.measured or self.process_noise is not None):
             fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
                   "does not apply with kind = 'none' (the whole state is measured)")
@@ -280,11 +281,11 @@ class MPCScenario:
         # measured = ["output"]: the plant's output map y = h(x) (the arm's tip), not states
         meas = "output" if tuple(e.measured) == ("output",) else list(e.measured)
         common = {"process_noise": None if e.process_noise is None else list(e.process_noise),
-                  "substeps": self.mpc.substeps, "disturbance": e.disturbance,
+                  "substeps": self.mpc.substeps, "disturbance": e.disturbance, "integrator": e.integrator,
                   "disturbance_noise": None if e.disturbance_noise is None else list(e.disturbance_noise)}
         if e.kind == "ukf":
             return UnscentedKalmanFilter(plant, self.mpc.Ts, meas, list(self.simulation.measurement_noise),
-                                         integrator=e.integrator, **common)
+                                         **common)
         return ExtendedKalmanFilter(plant, self.mpc.Ts, meas, list(self.simulation.measurement_noise),
                                     **common)
 
