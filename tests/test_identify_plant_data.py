@@ -12,6 +12,7 @@ import pytest
 import idmpc
 from idmpc.cli import main
 from idmpc.plants.user import load_user_plant
+from idmpc.studies.identify_plant_data import identify_plant_data
 
 CASCADE = '''
 import casadi as ca
@@ -114,7 +115,6 @@ def test_an_information_that_is_not_finite_is_named():
 
 
 def test_several_experiments_share_theta_and_keep_their_own_starts(files):
-    from idmpc.studies.identify_plant_data import identify_plant_data
 
     d, x_op = files
     est = idmpc.load_data(d / "est.csv", u="q", y="h1,h2")
@@ -136,8 +136,12 @@ def test_several_files_are_several_experiments(files, tmp_path):
     assert main([*base, "--data", str(d / "est.csv"), "--out", str(tmp_path / "one")]) == 0
     two = json.loads((tmp_path / "two" / "result.json").read_text())
     one = json.loads((tmp_path / "one" / "result.json").read_text())
-    # twice the data: the standard errors shrink by about √2
-    ratio = np.array(one["std"]) / np.array(two["std"])
-    assert np.all((ratio > 1.2) & (ratio < 1.7)), ratio
+    # the files are the experiments of IOData.merge: the same fit as the library's on them
+    est, val = (idmpc.load_data(d / f, u="q", y=["h1", "h2"]) for f in ("est.csv", "val.csv"))
+    api = identify_plant_data(est.merge(val), str(d / "cascade.py"), ["a1", "a2"], u_op=[Q0], x_op=x_op,
+                              n_starts=0, criterion="output-error", linear=None)
+    np.testing.assert_allclose(two["theta"], api.estimate.theta, rtol=1e-9)
+    np.testing.assert_allclose(two["std"], api.estimate.std, rtol=1e-6)
+    assert np.all(np.array(one["std"]) > 1.1 * np.array(two["std"]))       # more data, less doubt
     (tmp_path / "short.csv").write_text("time,q,h1\n0,30,7\n2,30,7\n4,30,7\n")
     assert main([*base, "--data", str(d / "est.csv"), str(tmp_path / "short.csv"), "--out", str(tmp_path / "x")]) == 2

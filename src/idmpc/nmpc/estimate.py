@@ -104,6 +104,20 @@ def plausible(x, x_scale) -> bool:
     return bool(np.all(np.abs(x) <= PLAN_BOUND * np.asarray(x_scale, dtype=float)))
 
 
+def _prediction(plant, Ts: float, substeps: int, integrator: str, compiled):
+    """The EKF's linearized one-sample map (x, u) ↦ (A, B, c), and whether the update may
+    run compiled (the compiled update predicts by RK4 only)."""
+    if integrator not in INTEGRATORS:
+        raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
+                         field="integrator")
+    if integrator == "rk4":
+        return Linearizer(plant, Ts, method="rk4", substeps=substeps, horizon=1, jit=False), compiled
+    if compiled is True:
+        raise InputError("compiled: the compiled update predicts by RK4; integrator = 'cvodes' runs in "
+                         "Python (compiled = 'auto' or False)", field="compiled")
+    return _sensitivities(cvodes_function(plant, Ts)), False
+
+
 def _sensitivities(F):
     """(x, u) ↦ (A, B, c) of shapes (1, n, n), (1, n, m), (1, n) with F(x, u) = A x + B u + c at
     the point, from a CasADi one-sample map F (its forward sensitivities)."""
@@ -258,17 +272,7 @@ class ExtendedKalmanFilter:
         if not self.output_map:
             self.H[np.arange(ny), self.measured] = 1.0
         self.ny = ny
-        if integrator not in INTEGRATORS:
-            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
-                             field="integrator")
-        if integrator == "cvodes":
-            if compiled is True:
-                raise InputError("compiled: the compiled update predicts by RK4; integrator = 'cvodes' "
-                                 "runs in Python (compiled = 'auto' or False)", field="compiled")
-            compiled = False
-            self._lin = _sensitivities(cvodes_function(plant, self.Ts))
-        else:
-            self._lin = Linearizer(plant, self.Ts, method="rk4", substeps=substeps, horizon=1, jit=False)
+        self._lin, compiled = _prediction(plant, self.Ts, substeps, integrator, compiled)
         if compiled not in ("auto", True, False):
             raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
         self.compiled = numba_available() if compiled == "auto" else bool(compiled)

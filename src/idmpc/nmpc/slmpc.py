@@ -7,7 +7,8 @@ thesis's LTI variant), linearize non-convex cost terms (Gauss–Newton on residu
 and solve the QP in z = (x₀…x_T, u₀…u_{T−1}), scaled to order one, with OSQP. The
 QP's sparsity never changes: P and A values are updated in place (a numeric
 refactorization), q, l, u too, and the solver is warm-started from the shifted
-solution. Optionally iterate (SQP) with a trust region on the step.
+solution. Optionally iterate (SQP) with a trust region on the step. A failed step falls back
+on the shifted plan, its states rolled out again (records.rolled_out).
 
 Cost (states with angle wrapping where asked):
   Σ_{k<T} ‖W_x(x_k − x_ref)‖² + ‖W_u u_k‖² + ‖W_Δ(u_k − u_{k−1})‖² + ‖W_y(y(x_k) − y_ref,k)‖²
@@ -381,25 +382,20 @@ class SLMPC:
         lo_s, hi_s = lo * self._row_scale, hi * self._row_scale
         return Pv, q, Avals, lo_s, hi_s, t_lin
 
-    def qp_matrices(self, Pv, Av):
-        """The full symmetric P and the A of a step's QP (scaled), from their values."""
+    def qp_matrices(self, Pv, Av, *, upper: bool = False):
+        """The full symmetric P (its upper triangle with ``upper``) and the A of a step's QP
+        (scaled), from their values."""
         P = self._Pshape_csc.copy()
         P.data = np.asarray(Pv, dtype=float).copy()
-        P = (P + P.T - sp.diags(P.diagonal())).tocsc()
         A = sp.csc_matrix((np.ones(self._Arows.size), (self._Arows, self._Acols)),
                           shape=(self.n_con, self.nz))
         A.sort_indices()
         A.data = np.asarray(Av, dtype=float).copy()
-        return P, A
+        return (P if upper else (P + P.T - sp.diags(P.diagonal())).tocsc()), A
 
     def _solve(self, Pv, q, Av, lo, hi, warm):
         if self._solver is None:
-            P = self._Pshape_csc.copy()
-            P.data = Pv
-            A = sp.csc_matrix((np.ones(self._Arows.size), (self._Arows, self._Acols)),
-                              shape=(self.n_con, self.nz))
-            A.sort_indices()
-            A.data = Av
+            P, A = self.qp_matrices(Pv, Av, upper=True)
             self._solver = OSQPSolver(P, q, A, lo, hi, eps_abs=self.settings.eps,
                                       eps_rel=self.settings.eps, max_iter=self.settings.max_iter,
                                       polish=False, **self.settings.osqp)
