@@ -4,6 +4,7 @@ whose upper tank overflows and whose level sensor saturates. Each: θ̂ within i
 uncertainty, the simulation error on a fresh record at the sensor noise, and below the best
 linear model's on the same data; the motor's uncertainty checked by Monte Carlo."""
 
+import dataclasses
 import textwrap
 
 import numpy as np
@@ -117,3 +118,25 @@ def test_motor_uncertainty_covers_the_truth(files):
         e = identify_plant(model, rec.U, rec.Y, n_starts=0, x0=["angle"], criterion="output-error")
         hits += np.abs(e.theta - model.theta) <= 1.96 * e.std
     assert np.all(np.abs(hits / runs - 0.95) <= 3 * np.sqrt(0.95 * 0.05 / runs)), hits / runs
+
+
+def test_an_input_delay_is_identified_through(files):
+    """The motor's voltage reaching it 4 samples late: the model with delay = 4 fits to the
+    encoder noise with θ̂ within its uncertainty; without the delay, the fit is far worse and
+    its simulation error fails the whiteness test."""
+    from idmpc.identification.plant_fit import validate_plant
+
+    truth = load_user_plant(files / "motor.py")
+    late = idmpc.PlantModel(truth, ("K", "b", "Fc", "delta"), Ts=0.01, measured=("angle",), delay=4)
+    rng = np.random.default_rng(7)
+    u = np.repeat(rng.uniform(-4, 4, 40), 25)[:, None]
+    y = late.simulate(u) + 0.005 * rng.standard_normal((u.shape[0], 1))
+    est = identify_plant(late, u, y, n_starts=0, criterion="output-error")
+    assert np.all(np.abs(est.theta - late.theta) <= 4 * est.std)
+    assert np.sqrt(est.loss) < 1.3 * 0.005
+    prompt = identify_plant(dataclasses.replace(late, delay=None), u, y, n_starts=0, criterion="output-error")
+    assert prompt.loss > 10 * est.loss
+    check = validate_plant(dataclasses.replace(prompt.model, delay=None), u, y, x0="given")
+    assert check.whiteness_p[0] < 1e-6
+    with pytest.raises(idmpc.InputError, match="delay"):
+        idmpc.PlantModel(truth, ("K",), Ts=0.01, measured=("angle",), delay=1.5)

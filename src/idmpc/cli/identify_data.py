@@ -91,7 +91,7 @@ def _numbers(text, option: str):
 #: identify_plant_data's arguments → idmpc identify's options (for the errors' names)
 _OPTIONS = {"u_op": "--u-op", "x0": "--x-op", "n_starts": "--starts", "window": "--window", "free": "--free",
             "measured": "--measured", "u": "--u", "y": "--y", "segment_length": "--shooting",
-            "lags": "--lags", "level": "--level"}
+            "lags": "--lags", "level": "--level", "delay": "--delay"}
 
 
 def _run_plant(args, t0) -> int:
@@ -111,7 +111,8 @@ def _run_plant(args, t0) -> int:
             u_op=_numbers(args.u_op, "--u-op"), x_op=_numbers(args.x_op, "--x-op"),
             x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts,
             criterion="output-error" if args.shooting == 0 else "multiple-shooting",
-            segment_length=args.shooting or None, lags=args.lags, level=args.level)
+            segment_length=args.shooting or None, lags=args.lags, level=args.level,
+            delay=_numbers(args.delay, "--delay"))
     except UserPlantError as exc:
         exc.field = "--plant"
         raise

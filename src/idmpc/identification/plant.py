@@ -69,6 +69,9 @@ class PlantModel:
         The operating input (default zeros): the plant receives u_op + the excitation (a
         tank held at its levels by pumps running at v⁰). Inputs, applied inputs and their
         powers are deviations from it.
+    delay : int or sequence of int, optional
+        Input delays in samples (one for all inputs, or one per input; default none): the
+        plant receives u(t − delay), the input before the record's start held at u_op.
 
     Examples
     --------
@@ -86,6 +89,7 @@ class PlantModel:
     substeps: int = 4
     feedback: tuple | None = None
     u_op: tuple | None = None
+    delay: tuple | int | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
@@ -113,6 +117,16 @@ class PlantModel:
         object.__setattr__(self, "x0", tuple(float(v) for v in x0))
         u_op = np.zeros(p.m) if self.u_op is None else _checks.vector(self.u_op, "u_op", length=p.m)
         object.__setattr__(self, "u_op", tuple(float(v) for v in u_op))
+        delay = np.zeros(p.m) if self.delay is None else np.asarray(self.delay, dtype=float).reshape(-1)
+        if delay.size == 1:              # one number for every input
+            delay = np.full(p.m, delay[0])
+        if delay.shape != (p.m,) or not np.all(np.mod(delay, 1) == 0) or np.any(delay < 0):
+            raise InputError(f"delay must be whole samples ≥ 0, one number or one per input ({p.m}), got "
+                             f"{self.delay!r}", field="delay")
+        object.__setattr__(self, "delay", tuple(int(v) for v in delay))
+        if any(self.delay) and self.feedback is not None:
+            raise InputError("delay: an experiment under feedback delays the loop's input, not the "
+                             "excitation; give the delay to the plant's dynamics instead", field="delay")
         if self.feedback is not None:
             K, xop = self.feedback
             K = _checks.matrix(np.reshape(K, (p.m, p.n)), "feedback K", shape=(p.m, p.n))
@@ -294,6 +308,9 @@ class PlantModel:
                                  f"got {np.shape(u)}", field="u")
         if not np.all(np.isfinite(U)):
             raise InputError("u has non-finite values", field="u")
+        if any(self.delay):        # the plant sees u(t − d): deviations of 0 before the start
+            U = np.column_stack([np.concatenate([np.zeros(min(d, U.shape[0])), U[:U.shape[0] - d, j]])
+                                 for j, d in enumerate(self.delay)])
         return U
 
     def __repr__(self) -> str:
@@ -387,7 +404,8 @@ def plant_model_to_dict(model: PlantModel) -> dict:
             "Ts": model.Ts,
             "measured": model.measured if model.measured == "output" else list(model.measured),
             "noise_std": None if model.noise_std is None else list(model.noise_std),
-            "x0": list(model.x0), "u_op": list(model.u_op), "substeps": model.substeps, "feedback": fb}
+            "x0": list(model.x0), "u_op": list(model.u_op), "substeps": model.substeps, "feedback": fb,
+            "delay": list(model.delay)}
 
 
 def plant_model_from_dict(d: dict, *, where: str = "model") -> PlantModel:
@@ -404,7 +422,7 @@ def plant_model_from_dict(d: dict, *, where: str = "model") -> PlantModel:
                           noise_std=None if d.get("noise_std") is None else tuple(d["noise_std"]),
                           x0=tuple(d["x0"]), substeps=int(d.get("substeps", 4)),
                           feedback=None if fb is None else (np.asarray(fb["K"]), np.asarray(fb["x_op"])),
-                          u_op=tuple(d["u_op"]))
+                          u_op=tuple(d["u_op"]), delay=tuple(d.get("delay") or ()) or None)
     except (KeyError, TypeError, AttributeError) as exc:
         raise InputError(f"{where}: not a plant model written by idmpc ({type(exc).__name__}: {exc})",
                          field=where) from None

@@ -105,7 +105,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
                         measured=None, u_op=None, x_op=None, x0="estimate", window: int = 20,
                         n_starts: int = 8, seed=0, linear=LINEAR_FAMILIES,
                         criterion: str = "multiple-shooting", segment_length: int | None = None,
-                        lags: int = 25, level: float = 0.99) -> PlantIdentification:
+                        lags: int = 25, level: float = 0.99, delay=None) -> PlantIdentification:
     """Identify a plant of the user's own from measured data and validate it.
 
     Parameters
@@ -142,6 +142,8 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         Samples per shooting segment.
     lags, level : int, float
         The validation's residual tests (:func:`validate_plant`).
+    delay : int or sequence of int, optional
+        Input delays in samples (:class:`~idmpc.identification.plant.PlantModel`).
 
     Returns
     -------
@@ -156,7 +158,8 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         names = tuple(data.output_names)
         measured = names if all(n in plant.states for n in names) else "output"
     model = PlantModel(plant, tuple(free), Ts=data.Ts, measured=measured,
-                       x0=None if x_op is None else tuple(x_op), u_op=None if u_op is None else tuple(u_op))
+                       x0=None if x_op is None else tuple(x_op), u_op=None if u_op is None else tuple(u_op),
+                       delay=delay)
     if model.n_outputs != data.ny:
         raise InputError(f"the data have {data.ny} output channels, the model measures {model.n_outputs}",
                          field="--y")
