@@ -145,3 +145,57 @@ def test_several_files_are_several_experiments(files, tmp_path):
     assert np.all(np.array(one["std"]) > 1.1 * np.array(two["std"]))       # more data, less doubt
     (tmp_path / "short.csv").write_text("time,q,h1\n0,30,7\n2,30,7\n4,30,7\n")
     assert main([*base, "--data", str(d / "est.csv"), str(tmp_path / "short.csv"), "--out", str(tmp_path / "x")]) == 2
+
+
+SCENARIO = """
+name = "cascade-id"
+kind = "plant-identification"
+
+[plant]
+file = "cascade.py"
+
+[model]
+free = ["a1", "a2"]
+lower = [0.1, 0.1]
+upper = [0.5, 0.5]
+measured = ["h1", "h2"]
+
+[data]
+files = ["est.csv"]
+validation = "val.csv"
+u = ["q"]
+y = ["h1", "h2"]
+
+[experiment]
+u_op = [30.0]
+x_op = [%s, %s]
+
+[identification]
+starts = 0
+criterion = "output-error"
+"""
+
+
+def test_a_plant_identification_scenario_runs_from_its_folder(files, tmp_path, monkeypatch, capsys):
+    """`idmpc identify cascade-id.toml`: the files named relative to the scenario, the bounds
+    the command line cannot give; the same estimate as the options, and bad fields named."""
+    d, x_op = files
+    (d / "cascade-id.toml").write_text(SCENARIO % tuple(x_op))
+    monkeypatch.chdir(tmp_path)                          # not the scenario's folder
+    assert main(["identify", str(d / "cascade-id.toml"), "--out", str(tmp_path / "sc")]) == 0
+    r = json.loads((tmp_path / "sc" / "result.json").read_text())
+    api = identify_plant_data(idmpc.load_data(d / "est.csv", u="q", y="h1,h2"), str(d / "cascade.py"),
+                              ["a1", "a2"], validation=idmpc.load_data(d / "val.csv", u="q", y="h1,h2"),
+                              u_op=[Q0], x_op=x_op, n_starts=0, criterion="output-error", linear=None)
+    np.testing.assert_allclose(r["theta"], api.estimate.theta, rtol=1e-9)
+    assert r["scenario"]["model"]["lower"] == [0.1, 0.1] and (tmp_path / "sc" / "model.json").exists()
+    # bounds that exclude the truth hold the estimate on them
+    assert main(["identify", str(d / "cascade-id.toml"), "--set", "model.upper=[0.24,0.5]",
+                 "--out", str(tmp_path / "b")]) in (0, 3)
+    assert json.loads((tmp_path / "b" / "result.json").read_text())["theta"][0] <= 0.24 + 1e-12
+    for bad, field in (("model.free=['a1','a9']", "model.free"), ("model.lower=[0.1]", "model.lower"),
+                       ("data.files=['nowhere.csv']", "data"), ("identification.criterion='ms'",
+                                                                 "identification.criterion")):
+        capsys.readouterr()
+        assert main(["identify", str(d / "cascade-id.toml"), "--set", bad, "--out", str(tmp_path / "x")]) == 2, bad
+        assert field in capsys.readouterr().err, bad

@@ -13,7 +13,7 @@ import numpy as np
 
 from idmpc._output import RunFolder
 from idmpc._provenance import provenance
-from idmpc.cli.identify_data import run_data
+from idmpc.cli.identify_data import run_data, run_plant_scenario
 from idmpc.cli.jobs import check_jobs, resolve_jobs
 from idmpc.cli.signal_cmd import make_signal
 from idmpc.errors import InputError
@@ -35,7 +35,10 @@ def run(args) -> int:
             raise InputError(f"give either SYSTEM ({args.system}) or --data, not both", field="--data")
         return run_data(args)
     if args.system is None:
-        raise InputError("give a built-in SYSTEM or --data FILE --model SPEC", field="system")
+        raise InputError("give a built-in SYSTEM, a plant-identification scenario (.toml) or --data FILE "
+                         "--model SPEC", field="system")
+    if args.system.endswith(".toml"):
+        return run_plant_scenario(args, t0)
     for option in ("model", "validation", "u", "y", "plant", "free"):
         if getattr(args, option) is not None:
             raise InputError(f"--{option} applies to --data only", field=f"--{option}")

@@ -24,9 +24,10 @@ from idmpc.identification.validate import channel_label, compare, order_selectio
 from idmpc.io import atomic_write_bytes, write_json
 from idmpc.models.spec import parse_structures
 from idmpc.plants.user import UserPlantError
-from idmpc.scenario.kinds import load_scenario
+from idmpc.scenario.kinds import load_any, load_scenario
+from idmpc.scenario.overrides import parse_overrides
 from idmpc.studies.identify_mimo import identify_mimo
-from idmpc.studies.identify_plant_data import identify_plant_data
+from idmpc.studies.identify_plant_data import identify_from_scenario, identify_plant_data
 
 
 def _structures(spec: str, Ts: float):
@@ -121,11 +122,28 @@ def _run_plant(args, t0) -> int:
         if option is None:
             raise
         raise InputError(f"{option}: {exc}", field=option) from None
-    out = Path(args.out or f"results/identify-{Path(args.data[0]).stem}")
+    return finish_plant(result, Path(args.out or f"results/identify-{Path(args.data[0]).stem}"), t0)
+
+
+def run_plant_scenario(args, t0) -> int:
+    """``idmpc identify SCENARIO.toml``: a plant-identification scenario, its files and plant."""
+    for option in ("model", "plant", "free", "validation", "u", "y"):
+        if getattr(args, option) is not None:
+            raise InputError(f"--{option} is the scenario's to set ([data], [model], [plant]); drop it or "
+                             "use --set", field=f"--{option}")
+    sc = load_any(args.system, overrides=parse_overrides(args.overrides), command="identify")
+    return finish_plant(identify_from_scenario(sc), Path(args.out or f"results/{sc.name}"), t0,
+                        {"scenario": sc.to_dict()})
+
+
+def finish_plant(result, out: Path, t0, extra: dict | None = None) -> int:
+    """A plant identification's files written and its lines printed; the exit code (3 when the
+    optimizer stopped at its cap)."""
     with RunFolder(out) as folder:
-        written = result.write(out, {"timing": {"total_seconds": time.perf_counter() - t0},
+        written = result.write(out, {**(extra or {}), "timing": {"total_seconds": time.perf_counter() - t0},
                                      "provenance": provenance(seed=None, runs=None)})
         folder.finish(written)
+    data = result.record
     e, v = result.estimate, result.validation
     std = np.sqrt(np.diag(e.covariance))
     print(f"{e.model.plant.name}: " + ", ".join(f"{n} = {t:.6g} ± {s:.2g}" for n, t, s in

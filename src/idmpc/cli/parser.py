@@ -136,7 +136,9 @@ def _register_identify(sub) -> None:
         "λ0 (N I)⁻¹ and the ellipsoid coverage with α; writes result.json, input.csv and "
         "ellipse.png.",
     )
-    p.add_argument("system", nargs="?", default=None, help=f"built-in system: {', '.join(SYSTEMS)}")
+    p.add_argument("system", nargs="?", default=None,
+                   help=f"built-in system: {', '.join(SYSTEMS)}; or a plant-identification scenario (.toml)")
+    add_set_option(p, "model.lower=[0.1,0.1] (a plant-identification scenario)")
     p.add_argument("--input", choices=("prbs", "white", "rbs", "multisine"), default="prbs")
     p.add_argument("--length", "-n", type=int, default=1000, help="experiment length N [1000]")
     p.add_argument("--power", type=float, default=1.0, help="input power [1]")

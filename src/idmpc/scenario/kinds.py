@@ -18,6 +18,7 @@ from idmpc.scenario.mpc import MPCScenario
 from idmpc.scenario.mpcx import MPCXScenario
 from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.scenario.plant_design import PlantDesignScenario
+from idmpc.scenario.plant_identification import PlantIdentificationScenario
 from idmpc.scenario.schema import Scenario
 
 __all__ = ["KINDS", "ScenarioKind", "load_any", "load_mpc_scenario", "load_scenario", "parse_any",
@@ -59,6 +60,7 @@ KINDS: dict[str, ScenarioKind] = {k.name: k for k in (
     ScenarioKind("mimo-design", "design", MIMODesignScenario),
     ScenarioKind("mpc", "mpc", MPCScenario),
     ScenarioKind("mpcx", "mpc", MPCXScenario, variant=MPCXPlantScenario),
+    ScenarioKind("plant-identification", "identify", PlantIdentificationScenario),
 )}
 
 
@@ -130,8 +132,9 @@ def load_any(source, *, overrides: dict | None = None, command: str | None = Non
 
 
 def _resolve_files(data: dict, path) -> dict:
-    """A [plant] (or [model]) file named relative to the scenario file, made absolute (an
-    override given on the command line stays relative to the working directory)."""
+    """A [plant] (or [model]) file, and a plant identification's [data] files, named relative
+    to the scenario file, made absolute (an override given on the command line stays relative
+    to the working directory)."""
     for table in ("plant", "model"):
         section = data.get(table)
         if not isinstance(section, dict) or not isinstance(section.get("file"), str) or path is None:
@@ -139,7 +142,22 @@ def _resolve_files(data: dict, path) -> dict:
         file = Path(section["file"]).expanduser()
         if not file.is_absolute():
             data = {**data, table: {**section, "file": str(Path(path).parent / file)}}
+    section = data.get("data")     # a plant identification's measured files
+    if isinstance(section, dict) and path is not None:
+        section = dict(section)
+        if isinstance(section.get("files"), list):
+            section["files"] = [_near(f, path) for f in section["files"]]
+        if "validation" in section:
+            section["validation"] = _near(section["validation"], path)
+        data = {**data, "data": section}
     return data
+
+
+def _near(file, scenario_path):
+    """A file named in a scenario, relative to the scenario's folder (other values as given)."""
+    if not isinstance(file, str) or not file or Path(file).expanduser().is_absolute():
+        return file
+    return str(Path(scenario_path).parent / Path(file).expanduser())
 
 
 def parse_scenario(data: dict, *, overrides: dict | None = None):

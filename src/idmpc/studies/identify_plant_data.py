@@ -20,17 +20,19 @@ from pathlib import Path
 import numpy as np
 
 from idmpc.errors import InputError
-from idmpc.identification.data import IOData
+from idmpc.identification.data import IOData, load_data
 from idmpc.identification.plant import PlantModel
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
 from idmpc.identification.validate import nrmse_fit
 from idmpc.io import to_jsonable, write_json
 from idmpc.plant_plots import plant_validation_figure
+from idmpc.plants.plant import Plant
 from idmpc.plants.user import load_user_plant
 from idmpc.report import write_report
+from idmpc.scenario.plant_spec import build_plant
 from idmpc.studies.identify_mimo import identify_mimo
 
-__all__ = ["LINEAR_FAMILIES", "PlantIdentification", "identify_plant_data"]
+__all__ = ["LINEAR_FAMILIES", "PlantIdentification", "identify_from_scenario", "identify_plant_data"]
 
 #: the linear baselines: prediction-error state space (subspace start) and least-squares ARX,
 #: which also fits an integrating plant (a motor's angle) that the state-space start refuses
@@ -105,7 +107,8 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
                         measured=None, u_op=None, x_op=None, x0="estimate", window: int = 20,
                         n_starts: int = 8, seed=0, linear=LINEAR_FAMILIES,
                         criterion: str = "multiple-shooting", segment_length: int | None = None,
-                        lags: int = 25, level: float = 0.99, delay=None) -> PlantIdentification:
+                        lags: int = 25, level: float = 0.99, delay=None,
+                        bounds=None) -> PlantIdentification:
     """Identify a plant of the user's own from measured data and validate it.
 
     Parameters
@@ -114,8 +117,9 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         Estimation record in the plant's units: u the plant's inputs (all of them), y the
         measured quantities; several experiments (``IOData.merge``) each get their own
         initial state.
-    plant_file : str
-        ``file.py`` or ``file.py:name`` (the Plant or the function returning it; "plant").
+    plant_file : str or Plant
+        ``file.py`` or ``file.py:name`` (the Plant or the function returning it; "plant"), or
+        the plant itself.
     free : sequence of str
         Parameters to identify.
     validation : IOData, optional
@@ -144,13 +148,41 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         The validation's residual tests (:func:`validate_plant`).
     delay : int or sequence of int, optional
         Input delays in samples (:class:`~idmpc.identification.plant.PlantModel`).
+    bounds : (array_like, array_like), optional
+        Lower and upper bounds of θ (as :func:`identify_plant`).
 
     Returns
     -------
     PlantIdentification
     """
-    path, _, name = str(plant_file).partition(":")
-    plant = load_user_plant(path, name or "plant")
+    model = _structure(data, plant_file, free, measured, x_op, u_op, delay)
+    notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
+    # each experiment of the record (IOData.merge) with its own initial state
+    us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
+    ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
+    est = identify_plant(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0], x0=x0,
+                         n_starts=n_starts, seed=seed, criterion=criterion, segment_length=segment_length,
+                         bounds=bounds)
+    val = validation if validation is not None else data
+    if val.n_experiments > 1:   # a simulation runs within one experiment
+        notes.append(f"validated on the first of the {val.n_experiments} experiments of the record")
+        val = val.experiments()[0]
+    # the validation record's initial-state fit starts from the operating point, not x̂(0)
+    check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
+                           window=window, lags=lags, level=level)
+    if not est.converged:
+        notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
+    lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes)
+    return PlantIdentification(est, check, lin, notes, val, lin_sim)
+
+
+def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> PlantModel:
+    """The PlantModel of the plant (or its file) that the data's channels fit."""
+    if isinstance(plant_file, Plant):
+        plant = plant_file
+    else:
+        path, _, name = str(plant_file).partition(":")
+        plant = load_user_plant(path, name or "plant")
     if data.nu != plant.m:
         raise InputError(f"the data have {data.nu} input channels, plant {plant.name!r} has {plant.m} inputs "
                          f"({', '.join(plant.inputs)})", field="--u")
@@ -163,23 +195,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     if model.n_outputs != data.ny:
         raise InputError(f"the data have {data.ny} output channels, the model measures {model.n_outputs}",
                          field="--y")
-    notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
-    # each experiment of the record (IOData.merge) with its own initial state
-    us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
-    ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
-    est = identify_plant(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0], x0=x0,
-                         n_starts=n_starts, seed=seed, criterion=criterion, segment_length=segment_length)
-    val = validation if validation is not None else data
-    if val.n_experiments > 1:   # a simulation runs within one experiment
-        notes.append(f"validated on the first of the {val.n_experiments} experiments of the record")
-        val = val.experiments()[0]
-    # the validation record's initial-state fit starts from the operating point, not x̂(0)
-    check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
-                           window=window, lags=lags, level=level)
-    if not est.converged:
-        notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
-    lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes)
-    return PlantIdentification(est, check, lin, notes, val, lin_sim)
+    return model
 
 
 def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, notes: list):
@@ -218,3 +234,35 @@ def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, no
 def _operating_outputs(model: PlantModel) -> np.ndarray:
     """The measured quantities at the operating point x_op."""
     return model.simulate(np.zeros((1, model.plant.m)))[0]
+
+
+def identify_from_scenario(sc) -> PlantIdentification:
+    """A ``plant-identification`` scenario run: its files read, its plant identified and
+    validated (:func:`identify_plant_data` with the scenario's settings and bounds).
+
+    Parameters
+    ----------
+    sc : PlantIdentificationScenario
+
+    Returns
+    -------
+    PlantIdentification
+    """
+    d, mo, ex, ide, va = sc.data, sc.model, sc.experiment, sc.identification, sc.validation
+
+    def read(path, where):
+        try:
+            return load_data(path, u=list(d.u) or None, y=list(d.y) or None, Ts=d.Ts or None)
+        except InputError as exc:    # the file's own error, under the scenario's field
+            raise InputError(f"{where}: {exc}", field=where) from None
+
+    records = [read(f, "data.files") for f in d.files]
+    data = records[0].merge(*records[1:]) if len(records) > 1 else records[0]
+    return identify_plant_data(
+        data, build_plant(sc.plant), list(mo.free),
+        validation=read(d.validation, "data.validation") if d.validation else None,
+        measured=("output" if tuple(mo.measured) == ("output",) else mo.measured) if mo.measured else None,
+        u_op=ex.u_op or None, x_op=ex.x_op or None, x0=ex.x0, window=va.window, n_starts=ide.starts,
+        seed=sc.seed, linear=list(va.linear) or None, criterion=ide.criterion,
+        segment_length=ide.segment_length or None, lags=va.lags, level=va.level,
+        delay=list(mo.delay) or None, bounds=(mo.lower, mo.upper) if mo.lower else None)
