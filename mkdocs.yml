@@ -32,6 +32,7 @@ nav:
   - Fast MPC:
       - Guide: mpc.md
       - The benchmark plants: plants.md
+      - A plant from a rig's data: rig.md
   - Studies at scale: scaling.md
   - Architecture: architecture.md
   - API reference: api.md
