@@ -131,7 +131,8 @@ def test_several_experiments_share_theta_and_keep_their_own_starts(files):
 def test_several_files_are_several_experiments(files, tmp_path):
     d, x_op = files
     base = ["identify", "--u", "q", "--y", "h1,h2", "--plant", str(d / "cascade.py"), "--free", "a1,a2",
-            "--u-op", str(Q0), "--x-op", ",".join(map(str, x_op)), "--starts", "0", "--shooting", "0"]
+            "--u-op", str(Q0), "--x-op", ",".join(map(str, x_op)), "--starts", "0", "--shooting", "0",
+            "--linear", "none"]
     assert main([*base, "--data", str(d / "est.csv"), str(d / "val.csv"), "--out", str(tmp_path / "two")]) == 0
     assert main([*base, "--data", str(d / "est.csv"), "--out", str(tmp_path / "one")]) == 0
     two = json.loads((tmp_path / "two" / "result.json").read_text())
@@ -173,6 +174,9 @@ x_op = [%s, %s]
 [identification]
 starts = 0
 criterion = "output-error"
+
+[validation]
+linear = ["arx(na=1:2,nb=1:2,nk=1)"]
 """
 
 

@@ -14,17 +14,9 @@ from idmpc.status import Status
 
 
 def _reactor():
-    """An exothermic CSTR (Seborg et al.): concentration Ca [mol/L], temperature T [K],
-    coolant temperature Tc [K]; Arrhenius rate k0 exp(−E/RT) Ca."""
-    def f(x, u, p):
-        ca, temp = x[0], x[1]
-        r = p["k0"] * np.exp(-p["ER"] / temp) * ca
-        return [p["q"] / p["V"] * (p["Caf"] - ca) - r,
-                p["q"] / p["V"] * (p["Tf"] - temp) + p["dH"] * r + p["UA"] * (u[0] - temp)]
-
-    par = dict(q=100.0, V=100.0, Caf=1.0, Tf=350.0, k0=7.2e10, ER=8750.0, dH=5e4 / 239.0,
-               UA=5e4 / 23900.0)
-    return idmpc.Plant("cstr", ("Ca", "T"), ("Tc",), f, par, ((250.0,), (350.0,)), x_scale=(0.5, 10.0))
+    """The exothermic CSTR (Seborg et al.; the built-in exothermic_cstr): concentration Ca
+    [mol/L], temperature T [K], coolant temperature Tc [K]; Arrhenius rate k0 exp(−E/RT) Ca."""
+    return idmpc.get_plant("exothermic_cstr")
 
 
 def _run(controller, plant, steps=12, wrong_at=1):

@@ -27,7 +27,7 @@ from idmpc.plants.user import UserPlantError
 from idmpc.scenario.kinds import load_any, load_scenario
 from idmpc.scenario.overrides import parse_overrides
 from idmpc.studies.identify_mimo import identify_mimo
-from idmpc.studies.identify_plant_data import identify_from_scenario, identify_plant_data
+from idmpc.studies.identify_plant_data import LINEAR_FAMILIES, identify_from_scenario, identify_plant_data
 
 
 def _structures(spec: str, Ts: float):
@@ -113,7 +113,7 @@ def _run_plant(args, t0) -> int:
             x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts,
             criterion="output-error" if args.shooting == 0 else "multiple-shooting",
             segment_length=args.shooting or None, lags=args.lags, level=args.level,
-            delay=_numbers(args.delay, "--delay"))
+            delay=_numbers(args.delay, "--delay"), linear=_linear_families(args.linear))
     except UserPlantError as exc:
         exc.field = "--plant"
         raise
@@ -125,9 +125,22 @@ def _run_plant(args, t0) -> int:
     return finish_plant(result, Path(args.out or f"results/identify-{Path(args.data[0]).stem}"), t0)
 
 
+def _linear_families(text):
+    """--linear: specs separated by ';' (each may hold commas), 'none', or the default."""
+    if text is None:
+        return LINEAR_FAMILIES
+    if text.strip().lower() == "none":
+        return None
+    specs = [s.strip() for s in text.split(";") if s.strip()]
+    if not specs:
+        raise InputError("--linear: give model specs separated by ';' (e.g. ss(n=2:4);arx(na=2,nb=2,nk=1)) "
+                         "or none", field="--linear")
+    return specs
+
+
 def run_plant_scenario(args, t0) -> int:
     """``idmpc identify SCENARIO.toml``: a plant-identification scenario, its files and plant."""
-    for option in ("model", "plant", "free", "validation", "u", "y"):
+    for option in ("model", "plant", "free", "validation", "u", "y", "linear"):
         if getattr(args, option) is not None:
             raise InputError(f"--{option} is the scenario's to set ([data], [model], [plant]); drop it or "
                              "use --set", field=f"--{option}")

@@ -290,6 +290,9 @@ def _identify_data_arguments(p) -> None:
     h.add_argument("--window", type=int, default=20,
                    help="samples of the validation record's initial-state fit (errors exclude them) [20]")
     h.add_argument("--starts", type=int, default=8, help="random starts besides the plant's θ [8]")
+    h.add_argument("--linear", default=None, metavar="SPEC[;SPEC…]",
+                   help="the linear baselines compared on the validation record, or none [ss(n=2:6);"
+                   "arx(na=1:4,nb=1:4,nk=1)]")
     h.add_argument("--delay", default=None, metavar="D[,D…]",
                    help="input delays in samples, one for all inputs or one per input [none]")
     h.add_argument("--shooting", type=int, default=None, metavar="SAMPLES",
