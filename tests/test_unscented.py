@@ -63,6 +63,7 @@ def test_tria_is_a_factor():
     np.testing.assert_allclose(L @ L.T, A @ A.T, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_reactor_from_its_temperature_costs_little_more_than_the_whole_state():
     """5 noise seeds (σ = 0.5 K), the concentration 0.1 mol/L off its prior: both predictions
     (RK4 and CVODES' adaptive steps) finish every run, the median cost within 5 % of the
@@ -127,7 +128,7 @@ def test_stiff_prediction_keeps_the_filter_on_the_reactor():
         return idmpc.simulate_mpc(plant, ctrl, x0, 100, seed=13, estimator=est, x0_estimate=[0.5, 345.0],
                                   on_failure="return")
 
-    rk4 = run(ExtendedKalmanFilter(plant, 0.05, ["Ca"], 0.02))
+    rk4 = run(ExtendedKalmanFilter(plant, 0.05, ["Ca"], 0.02, compiled=False))   # (the compiled update's arithmetic)
     assert isinstance(rk4.error, DivergenceError) and "EKF diverged" in str(rk4.error)
     for est in (ExtendedKalmanFilter(plant, 0.05, ["Ca"], 0.02, integrator="cvodes"),
                 UnscentedKalmanFilter(plant, 0.05, ["Ca"], 0.02, integrator="cvodes")):
