@@ -10,6 +10,7 @@ import idmpc
 from idmpc.validation.power import least_power_for_alpha
 
 
+@pytest.mark.slow
 def test_least_white_power_matches_the_chi_square_answer():
     """FIR model, white input of power P, quadratic application set ½δᵀ(hI)δ ≤ 1/γ: with
     cov θ̂ = λ₀/(N P) I the fraction is P(χ²_d ≤ 2NP/(γ h λ₀)), so the least power meeting α
