@@ -92,7 +92,7 @@ def _numbers(text, option: str):
 #: identify_plant_data's arguments → idmpc identify's options (for the errors' names)
 _OPTIONS = {"u_op": "--u-op", "x0": "--x-op", "n_starts": "--starts", "window": "--window", "free": "--free",
             "measured": "--measured", "u": "--u", "y": "--y", "segment_length": "--shooting",
-            "lags": "--lags", "level": "--level", "delay": "--delay"}
+            "lags": "--lags", "level": "--level", "delay": "--delay", "--model": "--linear"}
 
 
 def _run_plant(args, t0) -> int:

@@ -21,6 +21,7 @@ import numpy as np
 
 from idmpc.errors import InputError
 from idmpc.identification.data import IOData, load_data
+from idmpc.identification.mimo_spec import parse_mimo_spec
 from idmpc.identification.plant import PlantModel
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
 from idmpc.identification.validate import nrmse_fit
@@ -156,6 +157,8 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     PlantIdentification
     """
     model = _structure(data, plant_file, free, measured, x_op, u_op, delay)
+    for spec in [] if linear is None else [linear] if isinstance(linear, str) else list(linear):
+        parse_mimo_spec(spec)       # a misspelt baseline is the user's error, before any fitting
     notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
     # each experiment of the record (IOData.merge) with its own initial state
     us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
