@@ -79,3 +79,70 @@ def test_the_calibrated_design_matches_its_chi_square_mixture():
     assert res.upper / res.lower < 2.0
     with pytest.raises(idmpc.InputError, match="signal"):
         least_power_for_alpha(model, lam, N, alpha=alpha, gamma=gamma, hessian=np.eye(2), kind="design")
+
+
+def _fir_search(**kw):
+    model = idmpc.fir([1.0, 0.5])
+    args = dict(alpha=0.9, gamma=50.0, hessian=2.0 * np.eye(2), runs=60, start=1.0, seed=5)
+    return model, least_power_for_alpha(model, 0.5, 400, **{**args, **kw})
+
+
+def test_runs_not_repeated_where_their_outcome_follows_give_the_full_fractions():
+    """FIR model in open loop, quadratic set: a run's estimation error at power P is its unit-
+    power error / √P, so its outcome is monotone in P and the fraction the search infers at
+    every power it tried equals the fraction of every run evaluated there (brute force)."""
+    from idmpc.validation.power import _task
+
+    model, res = _fir_search()
+    task = _task(model, 0.5, 400, 50.0, None, 2.0 * np.eye(2), "white", None, 1, None)
+    children = np.random.SeedSequence(5).spawn(60)
+    powers = [p for p, _ in res.evaluations]
+    full = task((children, powers)).mean(axis=0)
+    assert [f for _, f in res.evaluations] == pytest.approx(full.tolist(), abs=0)
+    # and the saving is real: most (run, power) pairs were inferred, not run
+    assert res.experiments < 0.4 * 60 * len(powers), (res.experiments, len(powers))
+
+
+def test_an_interrupted_search_resumes_with_the_same_answer(tmp_path):
+    log = tmp_path / "search.jsonl"
+    _, whole = _fir_search()
+    seen = []
+
+    def stop_after_three(line):
+        seen.append(line)
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _fir_search(checkpoint=log, progress=stop_after_three)
+    _, resumed = _fir_search(checkpoint=log)
+    assert (resumed.value, resumed.lower, resumed.upper) == (whole.value, whole.lower, whole.upper)
+    assert resumed.evaluations == whole.evaluations
+    assert 0 < resumed.experiments < whole.experiments      # the logged powers were not run again
+    _, again = _fir_search(checkpoint=log)
+    assert again.experiments == 0 and again.value == whole.value
+
+
+def test_too_few_runs_to_show_alpha_is_refused_by_name():
+    # every run passing gives 1 − 1.96/M at best: M = 19 cannot show α = 0.9 (needs 20)
+    with pytest.raises(idmpc.InputError, match="at least 20 runs") as err:
+        _fir_search(runs=19)
+    assert err.value.field == "runs"
+    _, res = _fir_search(runs=20)
+    assert res.value is not None
+
+
+def test_a_scenario_asking_too_few_search_runs_is_refused_before_any_work(tmp_path):
+    from idmpc.cli import main
+
+    # α = 0.95 needs ≥ 40 runs per power; the refusal names the field (exit 2)
+    code = main(["design", "fir-p-stationary", "--set", "validation.power_runs=30", "--no-figures",
+                 "--out", str(tmp_path / "a")])
+    assert code == 2 and not (tmp_path / "a" / "result.json").exists()
+    # a small --mc caps the searches' runs: they are skipped, and the notes say why
+    import json
+
+    assert main(["design", "fir-p-stationary", "--mc", "30", "--no-figures", "--out", str(tmp_path / "b")]) == 0
+    res = json.loads((tmp_path / "b" / "result.json").read_text())
+    assert "white_power_for_alpha" not in res["validation"]
+    assert any("searches for the least powers meeting α were skipped" in n for n in res["notes"])

@@ -162,16 +162,17 @@ def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
         if v.white_fraction_app_ok is not None:
             line += f"; white input of the same power: {v.white_fraction_app_ok:.3f}"
         print(line)
-    e = result.empirical_power.get("prbs")
-    if e is not None:
-        u = result.empirical_units
-        if e.value is None:
-            print("  least PRBS power meeting α: none up to the largest power tried")
-        else:
-            print(f"  least PRBS (hold {u['hold']}) meeting α in the Monte Carlo: {what} "
-                  f"{u[d.power_key]:.4g} "
-                  f"(excitation {e.value:.4g} [{e.lower:.4g}, {e.upper:.4g}] per channel, {e.runs} runs per "
-                  f"power; empirical ratio {u[d.power_key] / d.power:.3g})")
+    for kind, e in result.empirical_power.items():
+        name = {"white": "white", "prbs": "PRBS", "design": "calibrated design (its shape)"}[kind]
+        u = result.empirical_units.get(kind)
+        if e.value is None or u is None:
+            print(f"  least {name} power meeting α: none up to the largest power tried")
+            continue
+        hold = f" (hold {u['hold']})" if "hold" in u else ""
+        per = "in all channels" if kind == "design" else "per channel"
+        print(f"  least {name}{hold} meeting α in the Monte Carlo: {what} {u[d.power_key]:.4g} "
+              f"(excitation {e.value:.4g} [{e.lower:.4g}, {e.upper:.4g}] {per}, {e.runs} runs per power; "
+              f"empirical ratio {u[d.power_key] / d.power:.3g})")
     for note in result.notes:
         print(f"  note: {note}")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
@@ -214,7 +215,9 @@ def _run_mimo(args, scenario, overrides, runs, seed, t0) -> int:
         if v["meets_alpha"] is False:
             print("  warning: the design did not keep its α-promise in this Monte Carlo")
     for kind, e in data["empirical_power"].items():
-        label = f"least independent {kind.upper() if kind == 'prbs' else kind} total power meeting α"
+        label = ("calibrated design (the realized signal's shape) at its least total power meeting α"
+                 if kind == "design" else
+                 f"least independent {kind.upper() if kind == 'prbs' else kind} total power meeting α")
         if e["value"] is None:
             print(f"  {label}: none up to the largest power tried")
         else:

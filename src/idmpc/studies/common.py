@@ -18,7 +18,8 @@ from idmpc.application import central_difference_hessian, ellipsoid_hessian, qua
 from idmpc.errors import InputError
 from idmpc.io import append_record, write_json
 from idmpc.report import write_report
-from idmpc.scenario.base import ScenarioError
+from idmpc.scenario.base import ScenarioError, fail
+from idmpc.validation.power import least_runs
 
 __all__ = [
     "MPCXResult",
@@ -28,6 +29,9 @@ __all__ = [
     "phase",
     "psd_part",
     "scenario_hessian",
+    "search_log",
+    "search_note",
+    "search_runs",
     "seed_and_runs",
     "validation_bar",
     "verdict_runs",
@@ -99,6 +103,46 @@ def checkpoint_log(folder, scenario, runs, seed, resume, name: str = "validation
             return path
     append_record(path, {"hash": key, "scenario": scenario.name, "runs": runs, "seed": seed})
     return path
+
+
+def search_log(folder, scenario, runs, seed, resume):
+    """The checkpoint log of the least-power searches (``power_search.jsonl`` in ``folder``;
+    None without one): keyed like the validation's, so a resumed design does not search again."""
+    return checkpoint_log(folder, scenario, runs, seed, resume, name="power_search.jsonl")
+
+
+def search_runs(scenario, cap: int | None, notes: list) -> int:
+    """Runs per power of the least-power searches (0: none): ``validation.power_runs``, never
+    more than ``cap`` (the validation's runs, e.g. ``--mc``).
+
+    Too few runs cannot show α at all (with every run passing, the interval's lower end
+    1 − 1.96/M stays below α): asked for in the scenario that is its error, checked before any
+    work; caused by a small ``cap`` the searches are skipped with a note saying so.
+    """
+    want = scenario.validation.power_runs
+    if not want:
+        return 0
+    alpha = scenario.experiment.alpha
+    fewest = least_runs(alpha)
+    if want < fewest:
+        fail("validation.power_runs", f"{want} runs per power cannot show a fraction ≥ α = {alpha} even "
+             f"when every run meets the requirement (1 − 1.96/M ≥ α needs M ≥ {fewest}); use ≥ {fewest}, "
+             "or 0 to skip the searches")
+    runs = want if cap is None else min(want, cap)
+    if runs < fewest:
+        notes.append(f"the searches for the least powers meeting α were skipped: {runs} runs per power "
+                     f"(the validation's) cannot show α = {alpha}; they need ≥ {fewest}")
+        return 0
+    return runs
+
+
+def search_note(empirical: dict, seconds: float, total: float, notes: list) -> None:
+    """A note with the least-power searches' share of the run (their cost is most of a design's)."""
+    if empirical and total > 0:
+        runs = sum(e.experiments for e in empirical.values())
+        notes.append(f"the Monte Carlo searches for the least powers ({', '.join(empirical)}) took "
+                     f"{seconds:.1f} s of {total:.1f} s ({100 * seconds / total:.0f} %; {runs} "
+                     "identification experiments)")
 
 
 

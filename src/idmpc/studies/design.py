@@ -40,6 +40,9 @@ from idmpc.studies.common import (
     phase,
     psd_part,
     scenario_hessian,
+    search_log,
+    search_note,
+    search_runs,
     seed_and_runs,
     validation_bar,
     write_result,
@@ -160,6 +163,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                                        checkpoint_dir=checkpoint_dir, resume=resume)
     seed, runs = seed_and_runs(scenario, seed, runs)
     s, timing, notes = scenario, {}, []
+    per_power = search_runs(s, runs, notes) if runs and s.application.controller != "none" else 0
     # the validation log is checked before any work: a refused --resume must not cost a design
     checkpoint = checkpoint_log(checkpoint_dir, s, runs, seed, resume) if runs else None
     model = s.model.build()
@@ -189,12 +193,14 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
                                   progress, checkpoint, timing, notes)
     checks = _check_variance_bounds(model, extra, validation, notes) if validation is not None else {}
     empirical = {}
-    if validation is not None and app.controller != "none" and s.validation.power_runs:
+    if validation is not None and per_power:
         t = time.perf_counter()
         empirical = _empirical_powers(s, model, lam, cost, H, design, signal, controller, seed, jobs,
-                                      progress, notes, validation)
+                                      progress, notes, validation, per_power,
+                                      search_log(checkpoint_dir, s, runs, seed, resume))
         timing["empirical_power_seconds"] = time.perf_counter() - t
     timing["total_seconds"] = time.perf_counter() - t0
+    search_note(empirical, timing.get("empirical_power_seconds", 0.0), timing["total_seconds"], notes)
     return ExperimentDesign(s, model, cost, hess, H, design,
                             signal, validation, q, k, timing, notes, seed=seed, runs=runs,
                             constraint_checks=checks, empirical_power=empirical, coverage_sweep=sweep,
@@ -223,11 +229,11 @@ def _coverage_sweep(s, model, lam, design, H, q, controller, seed, jobs) -> dict
 
 
 def _empirical_powers(s, model, lam, cost, H, design, signal, controller, seed, jobs, progress, notes,
-                      validation) -> dict:
-    """The least white and PRBS powers meeting α by Monte Carlo, the calibrated design (the
-    realized design's own shape scaled to the least power meeting α), and what they say."""
+                      validation, runs, log) -> dict:
+    """The least white and PRBS powers meeting α by Monte Carlo (``runs`` per power), the
+    calibrated design (the realized design's own shape scaled to the least power meeting α),
+    and what they say."""
     ex = s.experiment
-    runs = max(min(s.validation.power_runs, validation.runs), 2)   # never more than the validation's
     start = design.designed_power if design.designed_power > 0 else 1.0
     out = {}
     for i, kind in enumerate(("white", "prbs", "design")):
@@ -237,7 +243,8 @@ def _empirical_powers(s, model, lam, cost, H, design, signal, controller, seed, 
                                     hessian=H if cost is None else None, kind=kind, runs=runs, start=start,
                                     controller=controller, seed=np.random.SeedSequence([seed, 2 + i]),
                                     jobs=jobs, signal=signal.values if kind == "design" else None,
-                                    progress=(lambda t: phase(True, "  " + t)) if progress else None)
+                                    progress=(lambda t: phase(True, "  " + t)) if progress else None,
+                                    checkpoint=log)
         out[kind] = res
     _compare_shapes(out, design.designed_power, design.power_ratio, notes)
     fr = validation.fraction_app_ok

@@ -37,6 +37,9 @@ from idmpc.studies.common import (
     phase,
     psd_part,
     scenario_hessian,
+    search_log,
+    search_note,
+    search_runs,
     seed_and_runs,
     validation_bar,
     write_result,
@@ -79,8 +82,9 @@ class MIMODesignResult:
         The realized input, scaled so that its own information meets the requirement.
     validation : DesignValidation or None
     empirical_power : dict
-        "white", "prbs": the least total power meeting α in the Monte Carlo (EmpiricalPower,
-        its values per channel; :meth:`to_dict` reports totals).
+        "white", "prbs", "design": the least power meeting α in the Monte Carlo (EmpiricalPower:
+        white and PRBS per channel, the calibrated design — the realized signal's own shape — in
+        total; :meth:`to_dict` reports totals).
     seed, runs : int
         The root seed and the Monte Carlo size that ran.
     timing : dict
@@ -153,15 +157,16 @@ class MIMODesignResult:
                        "cross_correlation": float(np.corrcoef(u.T)[0, 1]),
                        "sha256": signal_digest(u)},
             "validation": None,
-            "empirical_power": {k: {**e.summary(), "value": _total(e.value, nu),
-                                    "lower": _total(e.lower, nu), "upper": _total(e.upper, nu),
-                                    "per_channel": e.value,
-                                    "ratio": None if e.value is None else
-                                    nu * e.value / self.signal.total_power}
+            "empirical_power": {k: _empirical_dict(e, 1 if k == "design" else nu, self.signal.total_power)
                                 for k, e in self.empirical_power.items()},
             "timing": self.timing,
             "notes": list(self.notes),
         }
+        cal, white = (out["empirical_power"].get(k, {}).get("value") for k in ("design", "white"))
+        if cal is not None:
+            # shape against shape at equal evidence (> 1: the design's shape is cheaper)
+            out["design"]["calibrated_power"] = cal
+            out["design"]["calibrated_power_ratio"] = None if white is None or not cal > 0 else white / cal
         if self.validation is not None:
             v = self.validation.summary()
             v["meets_alpha"] = None if v["fraction_app_ok"] is None else \
@@ -184,6 +189,14 @@ def _complex_list(z) -> list:
 
 def _total(value, nu: int):
     return None if value is None else nu * value
+
+
+def _empirical_dict(e, nu: int, realized_power: float) -> dict:
+    """A search's summary in total power: a white or PRBS run has ``nu`` channels of unit power
+    (nu = 1 for the design's shape, whose unit power is already the total)."""
+    return {**e.summary(), "value": _total(e.value, nu), "lower": _total(e.lower, nu),
+            "upper": _total(e.upper, nu), "per_channel": e.value if nu > 1 else None,
+            "ratio": None if e.value is None else nu * e.value / realized_power}
 
 
 def _design_dict(d: MIMOMADesign) -> dict:
@@ -248,9 +261,10 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     progress : bool
         Phase lines and bars on stderr.
     checkpoint_dir : path, optional
-        Where finished Monte Carlo chunks are logged (``validation.jsonl``).
+        Where finished Monte Carlo chunks are logged (``validation.jsonl``), and the least-power
+        searches' outcomes (``power_search.jsonl``).
     resume : bool
-        Reuse the chunks logged there by the same scenario, runs and seed.
+        Reuse what is logged there by the same scenario, runs and seed.
 
     Returns
     -------
@@ -260,6 +274,7 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     seed, runs = seed_and_runs(s, seed, runs)
     ex, app, ds = s.experiment, s.application, s.design
     timing, notes = {}, []
+    per_power = search_runs(s, runs, notes) if runs else 0
     structure = s.model.build()
     Lam = structure.noise_covariance
     cost = MIMOApplicationCost(structure, app.reference(), app.rule())
@@ -288,7 +303,7 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     white = least_white_power(structure, ex.N, R, Lam)
     timing["design"] = time.perf_counter() - t
     root = np.random.SeedSequence(seed)
-    ss_signal, ss_mc, ss_white, ss_prbs = root.spawn(4)
+    ss_signal, ss_mc, ss_white, ss_prbs, ss_cal = root.spawn(5)
     phase(progress, "the realization whose own information meets the requirement")
     signal = _realize(ds, design, structure, ex.N, R, ss_signal, notes)
     validation = None
@@ -298,18 +313,30 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
                                   checkpoint_log(checkpoint_dir, s, runs, seed, resume))
         timing["validation"] = time.perf_counter() - t
     empirical = {}
-    if s.validation.power_runs:
+    if per_power:
         t = time.perf_counter()
-        nu = design.correlations.shape[1]
-        for kind, ss in (("white", ss_white), ("prbs", ss_prbs)):
-            phase(progress, f"the least {kind} power meeting α ({s.validation.power_runs} runs per power)")
-            empirical[kind] = least_power_for_alpha(
-                structure, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, hessian=H, kind=kind,
-                runs=s.validation.power_runs, start=signal.total_power / nu, seed=ss, jobs=jobs,
-                progress=(lambda line: phase(True, line)) if progress else None)
+        empirical = _empirical_powers(s, structure, cost, H, signal, per_power, (ss_white, ss_prbs, ss_cal),
+                                      jobs, progress, search_log(checkpoint_dir, s, runs, seed, resume))
         timing["empirical_power"] = time.perf_counter() - t
+        search_note(empirical, timing["empirical_power"], sum(timing.values()), notes)
     return MIMODesignResult(s, structure, Lam, hess, H, q, k, R, design, diagonal, white, signal, validation,
                             seed, runs, timing, notes, empirical)
+
+
+def _empirical_powers(s, structure, cost, H, signal, runs, seeds, jobs, progress, log) -> dict:
+    """The least total powers meeting α by Monte Carlo (``runs`` per power): independent white
+    and PRBS inputs, and the realized signal's own shape (the calibrated design)."""
+    ex, nu = s.experiment, signal.values.shape[1]
+    out = {}
+    for kind, ss in zip(("white", "prbs", "design"), seeds, strict=True):
+        what = "calibrated design's (its shape scaled)" if kind == "design" else f"least {kind}"
+        phase(progress, f"the {what} power meeting α ({runs} runs per power)")
+        out[kind] = least_power_for_alpha(
+            structure, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, hessian=H, kind=kind,
+            runs=runs, start=signal.total_power / (1 if kind == "design" else nu), seed=ss, jobs=jobs,
+            signal=signal.values if kind == "design" else None,
+            progress=(lambda line: phase(True, line)) if progress else None, checkpoint=log)
+    return out
 
 
 def _status_notes(design, diagonal) -> list:

@@ -23,7 +23,17 @@ from idmpc.errors import IdmpcError, InputError
 from idmpc.io import atomic_write_text
 from idmpc.scenario.kinds import load_scenario
 from idmpc.scenario.plant_design import PlantDesignScenario
-from idmpc.studies.common import checkpoint_log, phase, psd_part, seed_and_runs, validation_bar, write_result
+from idmpc.studies.common import (
+    checkpoint_log,
+    phase,
+    psd_part,
+    search_log,
+    search_note,
+    search_runs,
+    seed_and_runs,
+    validation_bar,
+    write_result,
+)
 from idmpc.studies.mpc import build_controller as _controller
 from idmpc.validation import validate_design
 from idmpc.validation.power import least_power_for_alpha
@@ -47,7 +57,7 @@ class PlantDesignResult:
     seed: int
     runs: int
     empirical_power: dict = field(default_factory=dict)
-    empirical_units: dict = field(default_factory=dict)   # the empirical PRBS's powers in the design's units
+    empirical_units: dict = field(default_factory=dict)   # kind → its least power in the design's units
     hessian_comparison: dict | None = None                # "ad": against central differences
 
     def to_dict(self) -> dict:
@@ -86,10 +96,20 @@ class PlantDesignResult:
         if self.validation is not None:
             out["validation"] = self.validation.summary()
             for kind, res in self.empirical_power.items():
-                out["validation"][f"{kind}_power_for_alpha"] = {**res.summary(), **self.empirical_units}
-            emp = self.empirical_units.get(d.power_key)
+                out["validation"][f"{kind}_power_for_alpha"] = {**res.summary(),
+                                                                 **self.empirical_units.get(kind, {})}
+            emp = self.empirical_units.get("prbs", {}).get(d.power_key)
             if emp is not None and d.power > 0:
                 out["design"]["empirical_power_ratio"] = emp / d.power
+            cal = self.empirical_units.get("design", {}).get(d.power_key)
+            if cal is not None:
+                # in the design's units; shape against shape at equal evidence, as the linear
+                # designs: white / calibrated (> 1: the design's shape is cheaper), and PRBS's
+                out["design"]["calibrated_power"] = cal
+                for k, key in (("white", "calibrated_power_ratio"), ("prbs", "calibrated_prbs_ratio")):
+                    ref = self.empirical_units.get(k, {}).get(d.power_key)
+                    if ref is not None and cal > 0:
+                        out["design"][key] = ref / cal
         return out
 
 
@@ -130,6 +150,7 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     seed, runs = seed_and_runs(s, seed, runs)
     checkpoint = checkpoint_log(checkpoint_dir, s, runs, seed, resume) if runs else None
     timing, notes = {}, []
+    per_power = search_runs(s, runs, notes) if runs else 0
     ex = s.experiment
     model = s.build_model()
     t = time.perf_counter()
@@ -155,11 +176,13 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     validation = _validate(s, model, design, cost, H, q, runs, seed, jobs, progress, checkpoint, timing,
                            notes) if runs else None
     empirical, units = {}, {}
-    if validation is not None and s.validation.power_runs:
+    if validation is not None and per_power:
         t = time.perf_counter()
-        empirical, units = _empirical_prbs(s, model, cost, design, seed, jobs, progress, notes)
+        empirical, units = _empirical_powers(s, model, cost, design, seed, jobs, progress, notes, per_power,
+                                             search_log(checkpoint_dir, s, runs, seed, resume))
         timing["empirical_power_seconds"] = time.perf_counter() - t
     timing["total_seconds"] = time.perf_counter() - t0
+    search_note(empirical, timing.get("empirical_power_seconds", 0.0), timing["total_seconds"], notes)
     return PlantDesignResult(s, model, cost, hess, H, design, validation, q, k, timing, notes, seed, runs,
                              empirical, units, comparison)
 
@@ -187,31 +210,64 @@ def _coverage_notes(v, ex, notes) -> None:
                          "and this power")
 
 
-def _empirical_prbs(s, model, cost, design, seed, jobs, progress, notes) -> dict:
-    """The least PRBS power (the design's best clock period) that meets α by Monte Carlo."""
+_SEARCHES = (("white", "least white power"), ("prbs", "least PRBS power"),
+             ("design", "calibrated design (its shape scaled)"))
+
+
+def _empirical_powers(s, model, cost, design, seed, jobs, progress, notes, runs, log) -> tuple[dict, dict]:
+    """The least white, PRBS (the design's best clock period) and design-shaped excitation
+    powers that meet α by Monte Carlo (``runs`` per power), and each in the design's units.
+
+    Returns (kind → EmpiricalPower, kind → units): the units are the excitation power summed
+    over channels, and the applied input power it causes (the feedback's reaction included),
+    measured on the first run's signal.
+    """
     ex = s.experiment
     hold = design.reference.get("prbs", {}).get("hold") or 1
     m = model.plant.m
     start = max(design.excitation_power / m, 1e-12)
-    phase(progress, f"least PRBS power meeting α: bisection, {s.validation.power_runs} runs per power …")
-    res = least_power_for_alpha(model, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, kind="prbs",
-                                runs=s.validation.power_runs, start=start,
-                                seed=np.random.SeedSequence([seed, 4]), jobs=jobs, hold=hold,
-                                progress=(lambda t: phase(True, "  " + t)) if progress else None)
-    info = {}
-    if res.value is not None:
-        # in the design's units: Σ over channels of the excitation power, and the applied input
-        # power that excitation causes (the feedback's reaction included), on the first run's PRBS
-        w = reference_signal("prbs", ex.N, m, hold=hold, seed=0)
-        _, _, ua = model.simulate(np.sqrt(res.value) * w, jacobian=True)
-        info = {"excitation_power": res.value * m, "input_power": float(np.mean(np.sum(ua**2, axis=1))),
-                "hold": int(hold)}
-        P = design.power
-        emp = info[design.power_key]
-        if emp <= P:
-            notes.append(f"empirically the design is not cheaper than a PRBS: a PRBS (hold {hold}) of power "
-                         f"{emp:.4g} already meets α in the Monte Carlo, against the designed {P:.4g}")
-    return {"prbs": res}, info
+    power = float(np.mean(np.sum(design.excitation**2, axis=1)))
+    unit = {"white": reference_signal("white", ex.N, m, seed=0), "prbs": reference_signal("prbs", ex.N, m,
+                                                                                          hold=hold, seed=0),
+            "design": design.excitation / np.sqrt(power) if power > 0 else None}
+    empirical, units = {}, {}
+    for i, (kind, what) in enumerate(_SEARCHES):
+        if unit[kind] is None:
+            continue
+        phase(progress, f"{what} meeting α: bisection, {runs} runs per power …")
+        res = least_power_for_alpha(
+            model, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, kind=kind,
+            runs=runs, start=start * (m if kind == "design" else 1.0),
+            seed=np.random.SeedSequence([seed, 4 + i]), jobs=jobs, hold=hold if kind == "prbs" else 1,
+            signal=design.excitation if kind == "design" else None,
+            progress=(lambda t: phase(True, "  " + t)) if progress else None, checkpoint=log)
+        empirical[kind] = res
+        if res.value is not None:
+            # a white or PRBS run has unit power per channel, the design's shape unit power in all
+            w = np.sqrt(res.value) * unit[kind]
+            _, _, ua = model.simulate(w, jacobian=True)
+            units[kind] = {"excitation_power": float(np.mean(np.sum(w**2, axis=1))),
+                           "input_power": float(np.mean(np.sum(ua**2, axis=1)))}
+            if kind == "prbs":
+                units[kind]["hold"] = int(hold)
+    _plant_shape_notes(design, units, notes)
+    return empirical, units
+
+
+def _plant_shape_notes(design, units, notes) -> None:
+    """What the searches say: the design against a PRBS, and shape against shape."""
+    key, P = design.power_key, design.power
+    prbs, cal, white = (units.get(k, {}).get(key) for k in ("prbs", "design", "white"))
+    if prbs is not None and prbs <= P:
+        notes.append(f"empirically the design is not cheaper than a PRBS: a PRBS (hold "
+                     f"{units['prbs']['hold']}) of {key.replace('_', ' ')} {prbs:.4g} already meets α in the "
+                     f"Monte Carlo, against the designed {P:.4g}")
+    if cal is not None:
+        refs = ", ".join(f"{name} {v:.4g} (ratio {v / cal:.3g})"
+                         for name, v in (("white", white), ("PRBS", prbs)) if v is not None)
+        notes.append(f"at equal evidence (the least power meeting α in the Monte Carlo), the design's shape "
+                     f"needs {key.replace('_', ' ')} {cal:.4g}" + (f"; {refs}" if refs else "") +
+                     f"; the guaranteed design's {P:.4g} is {P / cal:.3g}× what its shape needs")
 
 
 def write_plant_outputs(result: PlantDesignResult, out, *, figures: bool = True,

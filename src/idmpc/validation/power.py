@@ -16,16 +16,24 @@ uses √P·w_m with the same e_m (common random numbers), so the fraction f(P) i
 nearly monotone function of P and a bisection on log P is meaningful. The answer comes
 with an interval: ``lower`` is where f(P) + z·se(P) first reaches α, ``upper`` where
 f(P) − z·se(P) does (se the binomial standard error; z = 1.96 by default).
+
+Common random numbers make each run's outcome nearly monotone in P too (exactly so for an
+FIR model in open loop, whose estimation error is that of unit power divided by √P), so a
+run is not run again at a power where its outcome follows from the powers it was run at:
+the bisection takes the same path as evaluating every run at every power, for about a sixth
+of the experiments (fir-mpc-constrained: 548 of 3600 per search, the same three answers).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from idmpc import _checks
 from idmpc.errors import InputError
+from idmpc.io import append_record, read_records
 from idmpc.parallel import parallel_map
 from idmpc.signals import prbs
 from idmpc.validation.design import (
@@ -38,7 +46,7 @@ from idmpc.validation.design import (
     run_experiment,
 )
 
-__all__ = ["EmpiricalPower", "least_power_for_alpha"]
+__all__ = ["EmpiricalPower", "least_power_for_alpha", "least_runs"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +66,10 @@ class EmpiricalPower:
         M.
     alpha : float
     evaluations : list of (float, float)
-        (P, f(P)) at every power tried, in order.
+        (P, f(P)) at every power tried, in order of P.
+    experiments : int
+        Identification experiments run (at most runs × powers: a run's outcome at a power
+        that follows from its outcomes at others is not run again).
     """
 
     kind: str
@@ -68,10 +79,12 @@ class EmpiricalPower:
     runs: int
     alpha: float
     evaluations: list = field(default_factory=list)
+    experiments: int = 0
 
     def summary(self) -> dict:
+        """The result as plain JSON types (result.json)."""
         return {"value": self.value, "lower": self.lower, "upper": self.upper, "runs": self.runs,
-                "alpha": self.alpha, "kind": self.kind,
+                "alpha": self.alpha, "kind": self.kind, "experiments": self.experiments,
                 "evaluations": [[p, f] for p, f in self.evaluations]}
 
 
@@ -153,10 +166,77 @@ def _unit_shape(signal, N: int) -> np.ndarray:
     return shape / np.sqrt(power)
 
 
+class _Outcomes:
+    """Each run's outcome as a function of the power, learned as the search asks.
+
+    With common random numbers a run that meets the requirement at a power meets it at every
+    larger one (its estimation error shrinks as 1/√P, exactly so for an FIR model in open
+    loop), so a run is summed by two numbers: ``fail[i]``, the largest power where it was seen
+    to fail, and ``ok[i]``, the smallest where it was seen to pass. f(P) counts every run
+    whose outcome at P follows from those and evaluates only the rest: the bisection takes the
+    path it would take evaluating every run, at a fraction of the experiments.
+
+    With a ``log`` (a JSONL file) each power's outcomes are appended as they arrive and
+    those found there are not run again: an interrupted search resumes where it stopped,
+    with the same numbers.
+    """
+
+    def __init__(self, task, children, jobs, kind, progress, log=None):
+        self.task, self.children, self.jobs, self.kind, self.progress = task, children, jobs, kind, progress
+        self.fail = np.zeros(len(children))
+        self.ok = np.full(len(children), np.inf)
+        self.cache: dict[float, float] = {}
+        self.experiments = 0
+        self.log = None if log is None else Path(log)
+        self.logged = {} if self.log is None else {
+            float(r["power"]): (r["runs"], r["passed"]) for r in read_records(self.log)
+            if r.get("search") == kind and "power" in r}
+
+    def _run(self, p: float, todo: np.ndarray) -> np.ndarray:
+        """Whether each run in ``todo`` meets the requirement at power p (logged, or run)."""
+        runs, passed = self.logged.get(p, (None, None))
+        if runs == todo.tolist():
+            return np.asarray(passed, dtype=bool)
+        chunks = [todo[i:i + 25] for i in range(0, todo.size, 25)]
+        parts = parallel_map(self.task, [([self.children[i] for i in c], [p]) for c in chunks],
+                             jobs=self.jobs)
+        passed = np.concatenate([part[:, 0] for part in parts])
+        self.experiments += int(todo.size)
+        if self.log is not None:
+            append_record(self.log, {"search": self.kind, "power": p, "runs": todo.tolist(),
+                                     "passed": passed.tolist()})
+        return passed
+
+    def fraction(self, p: float) -> float:
+        if p in self.cache:
+            return self.cache[p]
+        todo = np.flatnonzero((self.fail < p) & (self.ok > p))
+        if todo.size:
+            passed = self._run(p, todo)
+            self.ok[todo[passed]] = p
+            self.fail[todo[~passed]] = p
+        f = float(np.mean(self.ok <= p))
+        self.cache[p] = f
+        if self.progress is not None:
+            self.progress(f"{self.kind} power {p:.4g}: V_app(θ̂) ≤ 1/γ in {f:.3f} of {self.fail.size} runs "
+                          f"({todo.size} evaluated)")
+        return f
+
+    def score(self, p: float, shift: float) -> float:
+        f, m = self.fraction(p), self.fail.size
+        return f + shift * np.sqrt(max(f * (1 - f), 1.0 / m) / m)
+
+
+def least_runs(alpha: float, z: float = 1.96) -> int:
+    """The fewest runs M whose interval can show α when every run passes: 1 − z/M ≥ α."""
+    return int(np.ceil(z / (1.0 - alpha) - 1e-9)) if alpha < 1 else 2**31
+
+
 def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma: float, cost=None,
                           hessian=None, kind: str = "white", runs: int = 200, start: float = 1.0,
                           controller=None, seed=None, jobs: int = 1, z: float = 1.96,
-                          steps: int = 7, hold: int = 1, signal=None, progress=None) -> EmpiricalPower:
+                          steps: int = 7, hold: int = 1, signal=None, progress=None,
+                          checkpoint=None) -> EmpiricalPower:
     """The least power of a white, PRBS or given excitation that meets the requirement in ≥ α
     of runs.
 
@@ -194,57 +274,40 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
         The excitation whose shape ``kind="design"`` scales (e.g. the realized design).
     progress : callable, optional
         Called with a line of text after each power is evaluated (the search is long).
+    checkpoint : path, optional
+        A JSONL file: each power's outcomes are appended there, and those found there (of
+        the same ``kind``) are not run again, so an interrupted search resumes with the same
+        numbers. The caller keys the file to the settings (it is not checked here).
 
     Returns
     -------
     EmpiricalPower
+        With ``experiments``, the identification experiments the search ran: a run is not
+        repeated at a power where its outcome follows from its outcomes at other powers
+        (:class:`_Outcomes`).
     """
     alpha = _checks.probability(alpha, "alpha")
     runs = _checks.integer(runs, "runs", minimum=2)
     start = _checks.positive(start, "start")
+    fewest = least_runs(alpha, z)
+    if runs < fewest:
+        # f − z·se ≥ α needs 1 − z/M ≥ α even when every run passes
+        raise InputError(f"runs = {runs} cannot show a fraction ≥ α = {alpha} at z = {z:g} (even if every "
+                         f"run meets the requirement); use at least {fewest} runs", field="runs")
     task = _task(model, lambda0, N, gamma, cost, hessian, kind, controller, hold, signal)
-    children = _checks.seed_sequence(seed, "seed").spawn(runs)
-    blocks = [children[i:i + 25] for i in range(0, runs, 25)]
-    cache: dict[float, float] = {}
-
-    def fractions(powers):
-        new = [p for p in powers if p not in cache]
-        if new:
-            parts = parallel_map(task, [(b, new) for b in blocks], jobs=jobs)
-            f = np.vstack(parts).mean(axis=0)
-            cache.update(zip(new, f.tolist(), strict=True))
-            if progress is not None:
-                for p, fp in zip(new, f.tolist(), strict=True):
-                    progress(f"{kind} power {p:.4g}: V_app(θ̂) ≤ 1/γ in {fp:.3f} of {runs} runs")
-        return [cache[p] for p in powers]
-
-    def score(p, shift):
-        f = fractions([p])[0]
-        return f + shift * np.sqrt(max(f * (1 - f), 1.0 / runs) / runs)
-
-    # a bracket [lo, hi] with f(lo) < α ≤ f(hi) for the most demanding threshold (upper)
-    lo, hi = start / 4.0, start
-    for _ in range(12):
-        if score(hi, -z) >= alpha:
-            break
-        lo, hi = hi, hi * 4.0
-    else:
-        return EmpiricalPower(kind, None, None, None, runs, alpha, sorted(cache.items()))
-    for _ in range(12):
-        if score(lo, +z) < alpha:
-            break
-        if score(lo, -z) >= alpha:   # lo meets even the demanding threshold: a tighter bracket
-            hi = lo
-        lo /= 4.0
-    else:   # even a tiny power meets α: the requirement is met by the noise alone
-        return EmpiricalPower(kind, lo, 0.0, lo, runs, alpha, sorted(cache.items()))
+    out = _Outcomes(task, _checks.seed_sequence(seed, "seed").spawn(runs), jobs, kind, progress,
+                    checkpoint)
+    bracket, answer = _bracket(out, start, alpha, z)
+    if bracket is None:
+        return _result(out, kind, answer, runs, alpha)
+    lo, hi = bracket
 
     def crossing(shift):
         """(a, b): the last power below and the first above the threshold's crossing."""
         a, b = lo, hi
         for _ in range(steps):
             mid = float(np.sqrt(a * b))
-            if score(mid, shift) >= alpha:
+            if out.score(mid, shift) >= alpha:
                 b = mid
             else:
                 a = mid
@@ -254,5 +317,31 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
     # resolution), the value at the middle of its final bracket
     value = float(np.sqrt(np.prod(crossing(0.0))))
     lower, upper = crossing(+z)[0], crossing(-z)[1]
-    return EmpiricalPower(kind, value, min(lower, value), max(upper, value), runs, alpha,
-                          sorted(cache.items()))
+    return _result(out, kind, (value, min(lower, value), max(upper, value)), runs, alpha)
+
+
+def _bracket(out: _Outcomes, start: float, alpha: float, z: float):
+    """((lo, hi), None) with f(lo) < α ≤ f(hi) for the most demanding threshold (upper); or
+    (None, answer) with the answer (value, lower, upper) when no bracket exists: None × 3 when
+    even a large power falls short, (lo, 0, lo) when even a tiny one meets α (the noise
+    alone does)."""
+    lo, hi = start / 4.0, start
+    for _ in range(12):
+        if out.score(hi, -z) >= alpha:
+            break
+        lo, hi = hi, hi * 4.0
+    else:
+        return None, (None, None, None)
+    for _ in range(12):
+        if out.score(lo, +z) < alpha:
+            return (lo, hi), None
+        if out.score(lo, -z) >= alpha:   # lo meets even the demanding threshold: a tighter bracket
+            hi = lo
+        lo /= 4.0
+    return None, (lo, 0.0, lo)
+
+
+def _result(out: _Outcomes, kind, answer, runs, alpha) -> EmpiricalPower:
+    value, lower, upper = answer
+    return EmpiricalPower(kind, value, lower, upper, runs, alpha, sorted(out.cache.items()),
+                          out.experiments)
