@@ -152,11 +152,11 @@ def test_imports_inside_functions_say_why():
 
 
 def test_modules_stay_small():
-    """No module over 500 lines, but for the four listed, which must not grow: the Riccati and
-    interior-point solvers (each read whole into the generated kernel's source), the linear
-    MPC's three solution paths and the OSQP engine's fixed sparsity pattern."""
+    """No module over 500 lines, but for the three listed, which must not grow: the Riccati and
+    interior-point solvers (each read whole into the generated kernel's source) and the OSQP
+    engine's fixed sparsity pattern."""
     ceiling = {"idmpc.qp.riccati": 880, "idmpc.qp.ipm": 560,    # glued whole into the generated kernel
-               "idmpc.control.mpc": 555, "idmpc.nmpc.slmpc": 530}
+               "idmpc.nmpc.slmpc": 530}
     big = {m: p.read_text().count("\n") + 1 for m, p in MODULES.items()}
     over = {m: n for m, n in big.items() if n > ceiling.get(m, 500)}
     assert not over, over
@@ -176,7 +176,6 @@ LONG_FUNCTIONS = {
     "idmpc.bench.mpc:run": 111,
     "idmpc.nmpc.kernel:__init__": 108,
     "idmpc.sim.excitation_loop:run_excitation_loop": 106,
-    "idmpc.validation.power:least_power_for_alpha": 106,
     "idmpc.nmpc.settings:__post_init__": 102,
     "idmpc.application.plant_ad:closed_loop_sensitivity": 84,
     "idmpc.control.excitation_plan:plan_with_requirement": 84,

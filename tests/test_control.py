@@ -37,7 +37,7 @@ def test_unconstrained_mpc_equals_kkt_solution_of_sparse_qp(name):
     assert ctrl.path == "feedback"
     rng = np.random.default_rng(1)
     n, T = ctrl.pm.n_states, 8
-    qp = ctrl._qp_for(False)
+    qp = ctrl._osqp.qp_for(False)
     P = _full(qp.solver.P).toarray()
     A = qp.solver.A.toarray()
     nz = ctrl.sparse_qp().u.stop  # states and inputs (no output bounds: no slacks)
@@ -210,7 +210,7 @@ def test_constrained_mpc_qp_matches_cvxpy_and_satisfies_kkt(b, umax, dumax, ymax
     d, R = 0.3 * rng.standard_normal(), 2.0 * rng.standard_normal(8)
     u_prev = float(rng.uniform(-umax, umax))
     q, l, u = ctrl.qp_data(s0, d, R, u_prev)
-    qp = ctrl._qp_for(False)
+    qp = ctrl._osqp.qp_for(False)
     qp.solver.update(q=q, l=l, u=u)
     res = qp.solver.solve()
     assert res.status.ok

@@ -34,7 +34,7 @@ again with the rate bounds softened (the same penalty ρ(δ + δ²)), and counte
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -42,11 +42,11 @@ from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.control._loop import lq_mpc_closed_loop, lq_mpc_sample
 from idmpc.control.linear_problem import bound_pair, linear_problem
+from idmpc.control.mpc_osqp import OSQPPath
 from idmpc.control.prediction import prediction_model
-from idmpc.errors import InputError, SolverError
+from idmpc.errors import InputError
 from idmpc.models.feedback import LinearFeedback, feedback_from_linear_form
 from idmpc.nmpc.problem import linear_stage
-from idmpc.qp import OSQPSolver, QPStatus
 from idmpc.qp.ipm import ipm_workspace, solve_lq_ipm
 from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED, lq_workspace
 from idmpc.qp.stage import SparseQP, condense, riccati_conditioning
@@ -153,16 +153,6 @@ class MPCSettings:
         return LinearMPC(model, self)
 
 
-@dataclass
-class _QPState:
-    """An OSQP setup of the step's sparse QP and the last solution (the warm start)."""
-
-    qp: SparseQP
-    solver: OSQPSolver
-    z: np.ndarray | None = None
-    dual: np.ndarray | None = None
-
-
 class LinearMPC:
     """A linear MPC designed for one model. Use ``MPCSettings.design(model)``.
 
@@ -236,8 +226,10 @@ class LinearMPC:
         self._x0 = np.zeros(nx)
         if self.stage.rows is not None:
             self._lg, self._ug = self.stage.rows.lg.copy(), self.stage.rows.ug.copy()
-        self._qp = self._setup(fallback=False) if self.path == "qp" else None
-        self._qp_soft = None
+        self._osqp = OSQPPath(self.stage, settings, self._sample, self.stats, pm.n_states,
+                              rate=self.problem.du_lower is not None)
+        if self.path == "qp":
+            self._osqp.qp_for(False)      # set up once: each step changes q, l and u only
         self._lq = self._kernel_buffers() if self.path == "kernel" else None
 
     def _choose_path(self) -> tuple[str, str]:
@@ -340,46 +332,15 @@ class LinearMPC:
         return self._x0, self._q, self._r, lg, ug
 
     # ------------------------------------------------------------------- QP
-    def _fallback_stage(self):
-        """The stage form with the rate rows marked to be softened (ρ(δ + δ²)) when the
-        hard input and rate bounds contradict."""
-        st = self.stage
-        rows = st.rows if st.rows is not None else st.box_rows()
-        soft_fb = rows.soft_fb.copy()
-        rho1, rho2 = rows.rho1.copy(), rows.rho2.copy()
-        if st.iu >= 0 and self.problem.du_lower is not None:
-            rate = 1                       # the rate row follows the input row (stage_rows)
-            soft_fb[:, rate] = 1
-            rho1[:, rate] = rho2[:, rate] = self.settings.soft_penalty
-        return replace(st, rows=replace(rows, soft_fb=soft_fb, rho1=rho1, rho2=rho2))
-
-    def _setup(self, *, fallback: bool) -> _QPState:
-        s = self.settings
-        qp = SparseQP(self._fallback_stage() if fallback else self.stage, fallback=fallback)
-        x0, q, r, lg, ug = self._sample(np.zeros(self.pm.n_states), 0.0, np.zeros(s.horizon), 0.0)
-        qv, lv, uv = qp.vectors(x0, q, r, lg, ug)
-        solver = OSQPSolver(qp.P, qv, qp.A, lv, uv, eps_abs=s.eps, eps_rel=s.eps, polish=s.polish,
-                            max_iter=s.max_iter)
-        return _QPState(qp, solver)
-
-    def _qp_for(self, fallback: bool) -> _QPState:
-        if not fallback:
-            if self._qp is None:
-                self._qp = self._setup(fallback=False)
-            return self._qp
-        if self._qp_soft is None:
-            self._qp_soft = self._setup(fallback=True)
-        return self._qp_soft
-
     def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
         """(q, l, u) of the step's sparse QP (for tests and external solvers); its matrices
         are ``sparse_qp(soft_rate).P`` and ``.A``."""
-        return self._qp_for(soft_rate).qp.vectors(*self._sample(s0, d, R, u_prev))
+        return self._osqp.qp_for(soft_rate).qp.vectors(*self._sample(s0, d, R, u_prev))
 
     def sparse_qp(self, soft_rate: bool = False) -> SparseQP:
         """The step's sparse QP (z = (x₁…x_T, u₀…u_{T−1}, slacks)); ``soft_rate``: the
         fallback with the rate bounds softened."""
-        return self._qp_for(soft_rate).qp
+        return self._osqp.qp_for(soft_rate).qp
 
     # ------------------------------------------------------------- kernel
     def _kernel_buffers(self) -> dict:
@@ -426,7 +387,7 @@ class LinearMPC:
         elif self.path == "kernel":
             u = self._solve_lq(s0, d, R, u_prev)
         else:
-            u = self._solve(s0, d, R, u_prev)
+            u = self._osqp.solve(s0, d, R, u_prev)
         memory[:] = pm.Am @ memory + pm.Bmy * y + pm.Bmu * u
         return u
 
@@ -445,7 +406,7 @@ class LinearMPC:
         # contradicting hard bounds (or a singular problem): OSQP with softened rate bounds
         Wb[:] = 0
         Wr[:] = 0
-        return self._softened_or_fail(s0, d, R, u_prev, f"kernel status {status}")
+        return self._osqp.softened_or_fail(s0, d, R, u_prev, f"kernel status {status}")
 
     def _solve_ipm(self, s0, d, R, u_prev) -> float:
         """The sample on the compiled interior point (output bounds), warm-started from the
@@ -463,7 +424,7 @@ class LinearMPC:
         self.stats["solves"] += 1
         self.stats["iterations"] += it
         if status == LQ_INFEASIBLE:   # contradicting hard input and rate rows: soften the rate
-            fb = self._fallback_stage().rows
+            fb = self._osqp.fallback_stage().rows
             self.stats["fallbacks"] += 1
             status, it2 = solve_lq_ipm(*args, fb.soft_fb | fb.soft, fb.rho1, fb.rho2, p["x"], u, p["ws"],
                                        p["iw"], self.settings.max_iter, 1e-9, 0.0, 0)
@@ -476,23 +437,8 @@ class LinearMPC:
             return float(u[0, 0])
         p["started"] = False
         u[:] = 0.0
-        return self._softened_or_fail(s0, d, R, u_prev, f"interior point status {status}", counted=False)
-
-    def _softened_or_fail(self, s0, d, R, u_prev, why: str, *, counted: bool = True) -> float:
-        res = self._solve_softened(s0, d, R, u_prev, counted=counted)
-        if not res.status.ok:
-            self.stats["failures"] += 1
-            raise SolverError(f"MPC QP failed: {why}, softened QP {res.status.value}")
-        return float(self._qp_soft.qp.inputs(res.z)[0, 0])
-
-    def _solve_softened(self, s0, d, R, u_prev, *, counted: bool = True):
-        """The step's QP with the rate bounds softened (OSQP), counted as a fallback."""
-        if counted:
-            self.stats["fallbacks"] += 1
-        soft = self._qp_for(True)
-        soft.solver.update(**dict(zip(("q", "l", "u"), soft.qp.vectors(*self._sample(s0, d, R, u_prev)),
-                                      strict=True)))
-        return soft.solver.solve()
+        return self._osqp.softened_or_fail(s0, d, R, u_prev, f"interior point status {status}",
+                                           counted=False)
 
     def run_compiled(self, A0, B0, C0, r, v, scale):
         """The whole closed loop in one compiled call (kernel path, active set; a fresh plan).
@@ -520,32 +466,3 @@ class LinearMPC:
         self.stats["solves"] += k
         self.stats["iterations"] += it
         return y, u, code == 0
-
-    def _solve(self, s0, d, R, u_prev) -> float:
-        st = self._qp
-        q, l, u = st.qp.vectors(*self._sample(s0, d, R, u_prev))
-        T = self.settings.horizon
-        try:
-            st.solver.update(q=q, l=l, u=u)
-        except SolverError:
-            self.stats["failures"] += 1
-            if st.z is None:
-                raise
-            return float(st.qp.inputs(st.z)[min(1, T - 1), 0])
-        if st.z is not None:
-            st.solver.warm_start(*st.qp.shifted(st.z, st.dual))
-        res = st.solver.solve()
-        self.stats["solves"] += 1
-        self.stats["iterations"] += res.iterations
-        if res.status is QPStatus.PRIMAL_INFEASIBLE:
-            res = self._solve_softened(s0, d, R, u_prev)
-            if res.status.ok:
-                return float(self._qp_soft.qp.inputs(res.z)[0, 0])
-        if not res.status.ok:
-            self.stats["failures"] += 1
-            if st.z is None:
-                raise SolverError(f"MPC QP failed at the first step: {res.status.value}")
-            # the previous plan's next input
-            return float(st.qp.inputs(st.z)[min(1, T - 1), 0])
-        st.z, st.dual = res.z.copy(), res.dual.copy()
-        return float(st.qp.inputs(res.z)[0, 0])

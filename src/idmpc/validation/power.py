@@ -300,24 +300,23 @@ def least_power_for_alpha(model, lambda0: float, N: int, *, alpha: float, gamma:
     bracket, answer = _bracket(out, start, alpha, z)
     if bracket is None:
         return _result(out, kind, answer, runs, alpha)
-    lo, hi = bracket
-
-    def crossing(shift):
-        """(a, b): the last power below and the first above the threshold's crossing."""
-        a, b = lo, hi
-        for _ in range(steps):
-            mid = float(np.sqrt(a * b))
-            if out.score(mid, shift) >= alpha:
-                b = mid
-            else:
-                a = mid
-        return a, b
-
     # the interval's ends are taken on their outer sides (it covers the bisection's own
     # resolution), the value at the middle of its final bracket
-    value = float(np.sqrt(np.prod(crossing(0.0))))
-    lower, upper = crossing(+z)[0], crossing(-z)[1]
+    value = float(np.sqrt(np.prod(_crossing(out, bracket, 0.0, alpha, steps))))
+    lower, upper = _crossing(out, bracket, +z, alpha, steps)[0], _crossing(out, bracket, -z, alpha, steps)[1]
     return _result(out, kind, (value, min(lower, value), max(upper, value)), runs, alpha)
+
+
+def _crossing(out: _Outcomes, bracket, shift: float, alpha: float, steps: int) -> tuple[float, float]:
+    """(a, b): the last power below and the first above the crossing of f + shift·se = α."""
+    a, b = bracket
+    for _ in range(steps):
+        mid = float(np.sqrt(a * b))
+        if out.score(mid, shift) >= alpha:
+            b = mid
+        else:
+            a = mid
+    return a, b
 
 
 def _bracket(out: _Outcomes, start: float, alpha: float, z: float):
