@@ -176,7 +176,6 @@ LONG_FUNCTIONS = {
     "idmpc.bench.mpc:run": 111,
     "idmpc.nmpc.kernel:__init__": 108,
     "idmpc.sim.excitation_loop:run_excitation_loop": 106,
-    "idmpc.nmpc.settings:__post_init__": 102,
     "idmpc.application.plant_ad:closed_loop_sensitivity": 84,
     "idmpc.control.excitation_plan:plan_with_requirement": 84,
 }

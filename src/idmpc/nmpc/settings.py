@@ -154,67 +154,29 @@ class NMPCSettings:
     jit: bool = True
 
     def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731  (frozen)
         for name in ("Ts", "eps", "trust_region", "state_bound_weight"):
-            object.__setattr__(self, name, _checks.positive(getattr(self, name), name))
+            set_(name, _checks.positive(getattr(self, name), name))
         for name in ("horizon", "substeps", "iterations", "max_iter"):
-            object.__setattr__(self, name, _checks.integer(getattr(self, name), name, minimum=1))
+            set_(name, _checks.integer(getattr(self, name), name, minimum=1))
         if self.du_bounds is not None:
-            object.__setattr__(self, "du_bounds", _rate_bounds(self.du_bounds))
-        object.__setattr__(self, "osqp", _solver_options(self.osqp, self.jit))
+            set_("du_bounds", _rate_bounds(self.du_bounds))
+        set_("osqp", _solver_options(self.osqp, self.jit))
         for name in ("state_weight", "input_weight", "target", "rate_weight", "output_weight"):
-            raw = getattr(self, name)
-            if raw is None:
-                continue
-            try:
-                v = np.asarray(raw, dtype=float)
-            except (TypeError, ValueError):
-                raise InputError(f"{name} must be an array of numbers, got {raw!r}", field=name) from None
-            if v.ndim > 1:
-                raise DimensionError(f"{name} must be 1-D (one value per entry), got shape {v.shape}",
-                                     field=name)
-            v = v.reshape(-1)
-            if not np.all(np.isfinite(v)):
-                raise NotFiniteError(f"{name} must be finite, got {v}", field=name)
-            if name.endswith("_weight") and np.any(v < 0):
-                # weights multiply residuals and are squared: a negative one would act as positive
-                raise InputError(f"{name} must be ≥ 0 (weights on residuals, cost w²e²), got {v}",
-                                 field=name)
-            object.__setattr__(self, name, v)
+            if getattr(self, name) is not None:
+                set_(name, _vector(getattr(self, name), name))
         for name in ("x_bounds", "terminal_bounds"):
             if getattr(self, name) is not None:
-                object.__setattr__(self, name, _interval(getattr(self, name), name, "state"))
+                set_(name, _interval(getattr(self, name), name, "state"))
         if self.output_bounds is not None:
-            bounds = _interval(self.output_bounds, "output_bounds", "output")
-            object.__setattr__(self, "output_bounds", bounds)
+            set_("output_bounds", _interval(self.output_bounds, "output_bounds", "output"))
         if self.constraints is not None:
-            try:
-                C, D, lo, hi = self.constraints
-                if C is None or D is None:
-                    raise TypeError
-                C, D = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (C, D))
-            except (TypeError, ValueError):
-                raise InputError("constraints must be (C, D, lower, upper): lower ≤ C x + D u ≤ upper, "
-                                 "C (r, n), D (r, m) (zeros where a term is absent), lower and upper (r,)",
-                                 field="constraints") from None
-            if not (np.all(np.isfinite(C)) and np.all(np.isfinite(D))):
-                raise NotFiniteError("constraints: C and D must be finite", field="constraints")
-            lo, hi = _interval((lo, hi), "constraints", "row")
-            if not (C.shape[0] == D.shape[0] == lo.size):
-                raise DimensionError(f"constraints: C has {C.shape[0]} rows, D {D.shape[0]}, the bounds "
-                                     f"{lo.size}; give one of each per constraint", field="constraints")
-            object.__setattr__(self, "constraints", (C, D, lo, hi))
-        wrap = self.wrap
-        if (not isinstance(wrap, list | tuple)
-                or any(isinstance(i, bool) or not isinstance(i, numbers.Integral) or i < 0 for i in wrap)
-                or len(set(wrap)) != len(wrap)):
-            raise InputError(f"wrap must be distinct state indices ≥ 0, got {wrap!r}", field="wrap")
-        object.__setattr__(self, "wrap", tuple(int(i) for i in wrap))
+            set_("constraints", _constraint_rows(self.constraints))
+        set_("wrap", _wrap_indices(self.wrap))
         if self.output_reference is not None and not callable(self.output_reference):
             raise InputTypeError("output_reference must be a function t [s] ↦ y_ref(t)",
                                  field="output_reference")
-        if self.state_bound_penalty not in ("hard", "exact", "quadratic"):
-            raise InputError("state_bound_penalty must be 'hard', 'exact' or 'quadratic', "
-                             f"got {self.state_bound_penalty!r}", field="state_bound_penalty")
+        _choice(self.state_bound_penalty, "state_bound_penalty", ("hard", "exact", "quadratic"))
         if self.target is None:
             raise InputError("target is required (x_ref, one value per state)", field="target")
         for mat, res in (("Q", "state_weight"), ("R", "input_weight")):
@@ -224,37 +186,92 @@ class NMPCSettings:
                                  f"cost's matrix), not {which}", field=mat)
         for name in ("Q", "R"):
             if getattr(self, name) is not None:
-                object.__setattr__(self, name, _weight_matrix(getattr(self, name), name))
+                set_(name, _weight_matrix(getattr(self, name), name))
         if self.S is not None:
-            try:
-                S = np.asarray(self.S, dtype=float)
-            except (TypeError, ValueError):
-                raise InputError(f"S must be a matrix (n, m) of numbers, got {self.S!r}", field="S") from None
-            if S.ndim != 2:
-                raise DimensionError(f"S must be a matrix (n, m) (states × inputs), got shape {S.shape}",
-                                     field="S")
-            if not np.all(np.isfinite(S)):
-                raise NotFiniteError("S must be finite", field="S")
-            object.__setattr__(self, "S", S)
-        if isinstance(self.terminal, str):
-            if self.terminal not in ("dare", "stage", "none"):
-                raise InputError(f"terminal must be 'dare', 'stage', 'none' or a matrix (n, n), got "
-                                 f"{self.terminal!r}", field="terminal")
-        else:
-            P = _weight_matrix(self.terminal, "terminal")
-            if P.ndim != 2:
-                raise DimensionError("terminal: a terminal weight must be a matrix (n, n), got a "
-                                     "vector (write np.diag(...))", field="terminal")
-            object.__setattr__(self, "terminal", P)
+            set_("S", _cross_weight(self.S))
+        set_("terminal", _terminal(self.terminal))
         if not (isinstance(self.lti_tolerance, int | float) and self.lti_tolerance > 0):
             raise InputError("lti_tolerance must be > 0 (inf: never re-linearize), got "
                              f"{self.lti_tolerance!r}", field="lti_tolerance")
-        if self.linearization not in ("trajectory", "lti"):
-            raise InputError(f"linearization must be 'trajectory' or 'lti', got {self.linearization!r}",
-                             field="linearization")
-        if self.discretization not in ("rk4", "zoh"):
-            raise InputError(f"discretization must be 'rk4' or 'zoh', got {self.discretization!r}",
-                             field="discretization")
+        _choice(self.linearization, "linearization", ("trajectory", "lti"))
+        _choice(self.discretization, "discretization", ("rk4", "zoh"))
+
+
+def _choice(value, name: str, allowed: tuple) -> None:
+    if value not in allowed:
+        words = ", ".join(repr(a) for a in allowed[:-1]) + f" or {allowed[-1]!r}"
+        raise InputError(f"{name} must be {words}, got {value!r}", field=name)
+
+
+def _vector(raw, name: str) -> np.ndarray:
+    """A weight or target vector: 1-D, finite, and (weights) ≥ 0."""
+    try:
+        v = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be an array of numbers, got {raw!r}", field=name) from None
+    if v.ndim > 1:
+        raise DimensionError(f"{name} must be 1-D (one value per entry), got shape {v.shape}", field=name)
+    v = v.reshape(-1)
+    if not np.all(np.isfinite(v)):
+        raise NotFiniteError(f"{name} must be finite, got {v}", field=name)
+    if name.endswith("_weight") and np.any(v < 0):
+        # weights multiply residuals and are squared: a negative one would act as positive
+        raise InputError(f"{name} must be ≥ 0 (weights on residuals, cost w²e²), got {v}", field=name)
+    return v
+
+
+def _constraint_rows(rows) -> tuple:
+    """(C, D, lower, upper) of general rows lower ≤ C x + D u ≤ upper, checked."""
+    try:
+        C, D, lo, hi = rows
+        if C is None or D is None:
+            raise TypeError
+        C, D = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (C, D))
+    except (TypeError, ValueError):
+        raise InputError("constraints must be (C, D, lower, upper): lower ≤ C x + D u ≤ upper, "
+                         "C (r, n), D (r, m) (zeros where a term is absent), lower and upper (r,)",
+                         field="constraints") from None
+    if not (np.all(np.isfinite(C)) and np.all(np.isfinite(D))):
+        raise NotFiniteError("constraints: C and D must be finite", field="constraints")
+    lo, hi = _interval((lo, hi), "constraints", "row")
+    if not (C.shape[0] == D.shape[0] == lo.size):
+        raise DimensionError(f"constraints: C has {C.shape[0]} rows, D {D.shape[0]}, the bounds "
+                             f"{lo.size}; give one of each per constraint", field="constraints")
+    return C, D, lo, hi
+
+
+def _wrap_indices(wrap) -> tuple:
+    if (not isinstance(wrap, list | tuple)
+            or any(isinstance(i, bool) or not isinstance(i, numbers.Integral) or i < 0 for i in wrap)
+            or len(set(wrap)) != len(wrap)):
+        raise InputError(f"wrap must be distinct state indices ≥ 0, got {wrap!r}", field="wrap")
+    return tuple(int(i) for i in wrap)
+
+
+def _cross_weight(raw) -> np.ndarray:
+    try:
+        S = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"S must be a matrix (n, m) of numbers, got {raw!r}", field="S") from None
+    if S.ndim != 2:
+        raise DimensionError(f"S must be a matrix (n, m) (states × inputs), got shape {S.shape}", field="S")
+    if not np.all(np.isfinite(S)):
+        raise NotFiniteError("S must be finite", field="S")
+    return S
+
+
+def _terminal(terminal):
+    """"dare", "stage", "none" or a terminal weight matrix (n, n), checked."""
+    if isinstance(terminal, str):
+        if terminal not in ("dare", "stage", "none"):
+            raise InputError(f"terminal must be 'dare', 'stage', 'none' or a matrix (n, n), got "
+                             f"{terminal!r}", field="terminal")
+        return terminal
+    P = _weight_matrix(terminal, "terminal")
+    if P.ndim != 2:
+        raise DimensionError("terminal: a terminal weight must be a matrix (n, n), got a "
+                             "vector (write np.diag(...))", field="terminal")
+    return P
 
 
 # set by idmpc from other fields (eps, max_iter) or fixed by the engine (polishing)
