@@ -206,11 +206,17 @@ class LinearMPC:
         self._gain_values = None
         if self.path == "feedback":
             self._condensed = condense(self.stage)
-            eig = np.linalg.eigvalsh(self._condensed[0])
+            H = self._condensed[0]
+            eig = np.linalg.eigvalsh(H) if np.all(np.isfinite(H)) else np.array([np.nan])
             cond = eig[-1] / eig[0] if eig[0] > 0 else np.inf
         else:
             ratio = riccati_conditioning(self.stage)
             cond = 1.0 / ratio if ratio > 0 else np.inf
+        if not np.all(np.isfinite(self.stage.B)) or (self.path == "feedback" and not np.isfinite(eig[0])):
+            big = float(np.max(np.abs(np.asarray(getattr(model, "theta", [np.nan]), float))))
+            raise InputError("the MPC problem's data are not finite: the model's coefficients (up to "
+                             f"{big:.3g} in magnitude) overflow its predicted outputs' squares; scale the "
+                             "model or its units", field="model")
         if not np.isfinite(cond) or cond > 1e12:
             raise InputError(
                 f"the MPC problem is ill-posed (Hessian condition {cond:.2g}): inputs at the end of "
