@@ -166,7 +166,6 @@ def test_modules_stay_small():
 # to be split; none may grow and no other may join them
 LONG_FUNCTIONS = {
     "idmpc.nmpc.slmpc:_build_pattern": 199,
-    "idmpc.sim.nonlinear:simulate_mpc": 171,
     "idmpc.sim.plant_excitation_loop:run_plant_excitation_loop": 149,
     "idmpc.design.api:design_input": 147,
     "idmpc.nmpc.ipopt:__init__": 122,

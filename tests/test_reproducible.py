@@ -50,7 +50,7 @@ def _comparable(value):
     """A result.json without what measures the machine (times, provenance; the notes' times)."""
     if isinstance(value, dict):
         return {k: _comparable(v) for k, v in value.items()
-                if not any(w in k for w in ("seconds", "timing", "provenance", "elapsed", "compile"))}
+                if not any(w in k for w in ("seconds", "timing", "provenance", "elapsed", "compile", "_ms"))}
     if isinstance(value, list):
         return [_comparable(v) for v in value]
     if isinstance(value, str) and " took " in value:     # "the … searches … took 14.0 s of 41.9 s"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -134,23 +135,19 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     substeps : int
         RK4 steps per sample of the accurate integration (≥ 1).
     noise : float
-        Standard deviation of the state measurement noise (≥ 0), the controller measuring
-        the whole state.
+        Standard deviation of the measurement noise on the whole state (≥ 0).
     seed : int, optional
-        Seed of the noise.
-    estimator : ExtendedKalmanFilter, optional
-        Output feedback: each sample the estimator's measurement of the true state (its
-        measured states plus its measurement noise, drawn from ``seed``) updates the
-        estimate, and the controller acts on the estimate.
+        Seed of every draw (noises).
+    estimator : ExtendedKalmanFilter or UnscentedKalmanFilter, optional
+        Output feedback: the controller acts on the estimate, updated each sample by the
+        estimator's measurement of the true state (its own noise, drawn from ``seed``).
     x0_estimate : array_like (n,), optional
         The estimator's prior (default: x0).
     input_disturbance : array_like (m,), optional
-        A constant disturbance added to the true plant's input (a load, a motor offset).
-        With an estimator of ``disturbance="input"`` the controller plans in v = u + d̂ and
-        applies u = v − d̂ (clipped to the input bounds): offset-free.
+        A constant disturbance on the true plant's input (a load). With an estimator of
+        ``disturbance="input"`` the plan is in v = u + d̂ and u = v − d̂ is applied (clipped).
     progress : callable, optional
-        Called as ``progress(samples_done)`` every 50 samples and at the end (a progress
-        bar's update); outside the timed controller step.
+        ``progress(samples_done)`` every 50 samples and at the end (untimed).
     process_noise : float or array_like (n,), optional
         Standard deviation of a random disturbance added to the true state after each
         sample (w_k ~ N(0, diag σ²), drawn from ``seed``): unmodelled forces.
@@ -159,9 +156,8 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     keep_records : bool
         Keep every step's record (plans, statuses, timings) in ``records``.
     on_failure : {"raise", "return"}
-        What a run that cannot go on does: raise its error (below), or return the samples
-        done as an :class:`MPCRun` whose ``status`` and ``reason`` say why it stopped and
-        whose ``error`` is the exception (so that what was simulated can be written).
+        A run that cannot go on raises its error (below), or returns the samples done, its
+        ``status``, ``reason`` and ``error`` saying why it stopped.
 
     Returns
     -------
@@ -182,105 +178,150 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     With ``on_failure="return"`` none of these is raised: the partial run carries it.
     """
     steps = _checks.integer(steps, "steps", minimum=1)
-    substeps = _checks.integer(substeps, "substeps", minimum=1)
     noise = _checks.positive(noise, "noise", allow_zero=True)
     _check_options(on_failure, estimator, noise)
     bound = _checks.positive(divergence_bound, "divergence_bound")
-    s = controller.settings
     # the cost every engine minimizes, read from the controller (one definition)
-    problem = getattr(controller, "problem", None)
-    if problem is None:
-        problem = mpc_problem(plant, s)
-    true_plant = true_plant or plant
+    problem = getattr(controller, "problem", None) or mpc_problem(plant, controller.settings)
     x = _checks.vector(x0, "x0", length=plant.n).copy()
-    F = rk4_function(true_plant, s.Ts, substeps)
-    rng = _checks.rng(seed)
-    est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
-    d_true = np.zeros(plant.m) if input_disturbance is None else _checks.vector(
-        input_disturbance, "input_disturbance", length=plant.m)
-    offset_free = estimator is not None and getattr(estimator, "disturbance", "none") == "input"
-    sigma_w = _process_noise(process_noise, plant.n)
-    d_hat_log = []
-    x_hat, t_est = [], []
-    xs, us, ts, recs = [x.copy()], [], [], []
-    state = controller.initial_state(x)
-    cost, u_prev, viol = 0.0, np.zeros(plant.m), 0.0
-    lo, hi = plant.u_bounds
-    du = s.du_bounds     # (lower, upper) or None
-    limit = bound * np.asarray(plant.x_scale, float)
-    T = int(s.horizon)
-    run_of_fallbacks = fallbacks = softened = 0
-
-    def partial(status, reason, error=None):
-        return MPCRun(np.arange(len(xs)) * s.Ts, np.array(xs), np.array(us).reshape(-1, plant.m),
-                      np.array(ts), cost, controller.stats.get("qp_failures", 0), max(viol, 0.0), recs,
-                      status, reason, fallbacks,
-                      None if est is None else np.array(x_hat).reshape(-1, plant.n),
-                      None if est is None else np.array(t_est),
-                      np.array(d_hat_log).reshape(-1, plant.m) if offset_free else None, error,
-                      softened=softened)
-
-    def fail(exc, status):
-        raise _Stopped(exc, status)
-
+    truth = _Truth.of(plant, true_plant, controller.settings.Ts, substeps, input_disturbance, process_noise,
+                      seed, noise)
+    trace = _Trace(plant, controller, estimator, x)
     try:
-        for k in range(steps):
-            if _interrupt.requested():
-                fail(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} samples"),
-                     Status.INTERRUPTED)
-            if est is not None:       # output feedback: the controller acts on the estimate
-                y = estimator.measure(x, rng)
-                t_e = time.perf_counter()
-                try:
-                    est = estimator.update(est, u_prev, y)
-                except DivergenceError as exc:     # the filter lost the plant: keep what ran
-                    fail(exc, Status.DIVERGED)
-                t_est.append(time.perf_counter() - t_e)
-                meas, d_hat = estimator.split(est) if hasattr(estimator, "split") else (est.x, None)
-                x_hat.append(meas.copy())
-                if d_hat is not None:
-                    d_hat_log.append(d_hat.copy())
-            else:
-                meas = x + noise * rng.standard_normal(x.size) if noise else x
-            u, state, rec = controller.step(state, meas)
-            if offset_free:           # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
-                u = np.clip(u - d_hat, lo, hi)
-            ts.append(rec.total_seconds)
-            softened += bool(rec.softened)
-            if keep_records:
-                recs.append(rec)
-            if rec.fallback:
-                run_of_fallbacks += 1
-                if why := _unusable_fallback(k, run_of_fallbacks, T, du, u - u_prev):
-                    fail(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
-                                     f"(t = {k * s.Ts:.4g} s)"), Status.SOLVER_FAILURE)
-                fallbacks += 1
-            else:
-                run_of_fallbacks = 0
-            viol = max(viol, float(np.max(np.maximum(u - hi, lo - u))))
-            if du is not None and k:
-                viol = max(viol, float(np.max(np.maximum(u - u_prev - du[1], du[0] - (u - u_prev)))))
-            cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
-            x = np.asarray(F(x, u + d_true)).ravel()
-            if sigma_w is not None:
-                x = x + sigma_w * rng.standard_normal(plant.n)
-            xs.append(x.copy())
-            us.append(u.copy())
-            u_prev = u
-            if progress is not None and ((k + 1) % 50 == 0 or k + 1 == steps):
-                progress(50 if (k + 1) % 50 == 0 else (k + 1) % 50)
-            if not np.all(np.isfinite(x)) or np.any(np.abs(x) > limit) or not np.isfinite(cost):
-                what = ("became non-finite" if not np.all(np.isfinite(x)) else
-                        f"left the divergence bound {bound:g} × x_scale" if np.any(np.abs(x) > limit)
-                        else "was finite but the cost overflowed")
-                fail(DivergenceError(f"the closed loop diverged: the plant state {what} at sample {k + 1} "
-                                     f"(t = {(k + 1) * s.Ts:.4g} s)"), Status.DIVERGED)
+        _loop(trace, problem, truth, x, x0_estimate, steps, keep_records, progress, bound)
     except _Stopped as stop:
         exc, status = stop.args
-        run = partial(status, str(exc), exc)
-        if on_failure == "return":
-            return run
-        raise exc from None
-    run = partial(Status.COMPLETED, "")
-    _warn_softened(plant, s, run)
+        if on_failure == "raise":
+            raise exc from None
+        return trace.run(status, str(exc), exc)
+    run = trace.run(Status.COMPLETED, "")
+    _warn_softened(plant, controller.settings, run)
     return run
+
+
+@dataclass(frozen=True)
+class _Truth:
+    """The simulated plant: its accurate map F, the input disturbance, the process noise σ
+    (or None), the run's random draws and the state measurement noise σ."""
+
+    F: object
+    d: np.ndarray
+    sigma_w: np.ndarray | None
+    rng: np.random.Generator
+    noise: float
+
+    @classmethod
+    def of(cls, plant, true_plant, Ts, substeps, input_disturbance, process_noise, seed, noise) -> _Truth:
+        """The simulated plant of :func:`simulate_mpc`'s arguments, checked."""
+        substeps = _checks.integer(substeps, "substeps", minimum=1)
+        d = np.zeros(plant.m) if input_disturbance is None else _checks.vector(
+            input_disturbance, "input_disturbance", length=plant.m)
+        return cls(rk4_function(true_plant or plant, Ts, substeps), d, _process_noise(process_noise, plant.n),
+                   _checks.rng(seed), noise)
+
+    def advance(self, x, u) -> np.ndarray:
+        """The true state one sample on under input u (disturbed, and the process noise drawn)."""
+        x = np.asarray(self.F(x, u + self.d)).ravel()
+        return x if self.sigma_w is None else x + self.sigma_w * self.rng.standard_normal(x.size)
+
+
+def _loop(trace, problem, truth: _Truth, x, x0_estimate, steps: int, keep_records: bool, progress,
+          bound) -> None:
+    """The closed loop's samples, accumulated in ``trace``; _Stopped when it cannot go on."""
+    plant, controller, estimator = trace.plant, trace.controller, trace.estimator
+    s = controller.settings
+    est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
+    state = controller.initial_state(x)
+    u_prev = np.zeros(plant.m)
+    limit = bound * np.asarray(plant.x_scale, float)
+    for k in range(steps):
+        if _interrupt.requested():
+            raise _Stopped(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} "
+                                       "samples"), Status.INTERRUPTED)
+        if est is not None:       # output feedback: the controller acts on the estimate
+            est, meas, d_hat = trace.estimate(est, x, u_prev, truth.rng)
+        else:
+            meas = x + truth.noise * truth.rng.standard_normal(x.size) if truth.noise else x
+        u, state, rec = controller.step(state, meas)
+        if trace.offset_free:     # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
+            u = np.clip(u - d_hat, *plant.u_bounds)
+        trace.record(k, rec, u, u_prev, keep_records)
+        trace.cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
+        x = truth.advance(x, u)
+        trace.xs.append(x.copy())
+        trace.us.append(u.copy())
+        u_prev = u
+        if progress is not None and ((k + 1) % 50 == 0 or k + 1 == steps):
+            progress(50 if (k + 1) % 50 == 0 else (k + 1) % 50)
+        if what := _diverged(x, trace.cost, limit, bound):
+            raise _Stopped(DivergenceError(f"the closed loop diverged: the plant state {what} at sample "
+                                           f"{k + 1} (t = {(k + 1) * s.Ts:.4g} s)"), Status.DIVERGED)
+
+
+def _diverged(x, cost, limit, bound) -> str:
+    """How the closed loop diverged ("" while it has not)."""
+    if not np.all(np.isfinite(x)):
+        return "became non-finite"
+    if np.any(np.abs(x) > limit):
+        return f"left the divergence bound {bound:g} × x_scale"
+    return "" if np.isfinite(cost) else "was finite but the cost overflowed"
+
+
+class _Trace:
+    """What a closed loop accumulates sample by sample, and the run it makes."""
+
+    def __init__(self, plant, controller, estimator, x):
+        self.plant, self.controller, self.estimator = plant, controller, estimator
+        self.offset_free = estimator is not None and getattr(estimator, "disturbance", "none") == "input"
+        self.xs, self.us, self.ts, self.recs = [x.copy()], [], [], []
+        self.x_hat, self.t_est, self.d_hat = [], [], []
+        self.cost = self.viol = 0.0
+        self.fallbacks = self.softened = self.run_of_fallbacks = 0
+
+    def estimate(self, est, x, u_prev, rng):
+        """(estimate, the controller's measurement, d̂ or None) after the estimator's update."""
+        y = self.estimator.measure(x, rng)
+        t_e = time.perf_counter()
+        try:
+            est = self.estimator.update(est, u_prev, y)
+        except DivergenceError as exc:     # the filter lost the plant: keep what ran
+            raise _Stopped(exc, Status.DIVERGED) from None
+        self.t_est.append(time.perf_counter() - t_e)
+        meas, d_hat = self.estimator.split(est) if hasattr(self.estimator, "split") else (est.x, None)
+        self.x_hat.append(meas.copy())
+        if d_hat is not None:
+            self.d_hat.append(d_hat.copy())
+        return est, meas, d_hat
+
+    def record(self, k: int, rec, u, u_prev, keep: bool) -> None:
+        """Count the step (time, softening, fallbacks) and the input's bound violations; stop
+        when a fallback input cannot be applied (:func:`_unusable_fallback`)."""
+        s, (lo, hi) = self.controller.settings, self.plant.u_bounds
+        du = s.du_bounds     # (lower, upper) or None
+        self.ts.append(rec.total_seconds)
+        self.softened += bool(rec.softened)
+        if keep:
+            self.recs.append(rec)
+        if rec.fallback:
+            self.run_of_fallbacks += 1
+            if why := _unusable_fallback(k, self.run_of_fallbacks, int(s.horizon), du, u - u_prev):
+                raise _Stopped(SolverError(f"the MPC's QP failed (status {rec.status}) {why}, at sample {k} "
+                                           f"(t = {k * s.Ts:.4g} s)"), Status.SOLVER_FAILURE)
+            self.fallbacks += 1
+        else:
+            self.run_of_fallbacks = 0
+        self.viol = max(self.viol, float(np.max(np.maximum(u - hi, lo - u))))
+        if du is not None and k:
+            self.viol = max(self.viol, float(np.max(np.maximum(u - u_prev - du[1], du[0] - (u - u_prev)))))
+
+    def run(self, status, reason, error=None) -> MPCRun:
+        """The samples done as an :class:`MPCRun`."""
+        n, m, Ts = self.plant.n, self.plant.m, self.controller.settings.Ts
+        filtered = self.estimator is not None
+        return MPCRun(np.arange(len(self.xs)) * Ts, np.array(self.xs), np.array(self.us).reshape(-1, m),
+                      np.array(self.ts), self.cost, self.controller.stats.get("qp_failures", 0),
+                      max(self.viol, 0.0), self.recs, status, reason, self.fallbacks,
+                      np.array(self.x_hat).reshape(-1, n) if filtered else None,
+                      np.array(self.t_est) if filtered else None,
+                      np.array(self.d_hat).reshape(-1, m) if self.offset_free else None, error,
+                      softened=self.softened)
