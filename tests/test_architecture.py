@@ -166,17 +166,7 @@ def test_modules_stay_small():
 # to be split; none may grow and no other may join them
 LONG_FUNCTIONS = {
     "idmpc.nmpc.slmpc:_build_pattern": 199,
-    "idmpc.sim.plant_excitation_loop:run_plant_excitation_loop": 149,
-    "idmpc.design.api:design_input": 147,
-    "idmpc.nmpc.ipopt:__init__": 122,
-    "idmpc.design.segments:design_segments": 118,
-    "idmpc.identification.plant:identify_plant": 116,
-    "idmpc.validation.design:validate_design": 112,
-    "idmpc.bench.mpc:run": 111,
-    "idmpc.nmpc.kernel:__init__": 108,
-    "idmpc.sim.excitation_loop:run_excitation_loop": 106,
-    "idmpc.application.plant_ad:closed_loop_sensitivity": 84,
-    "idmpc.control.excitation_plan:plan_with_requirement": 84,
+    "idmpc.sim.plant_excitation_loop:run_plant_excitation_loop": 98,
 }
 
 

@@ -7,7 +7,8 @@ import pytest
 
 from idmpc.design import ApplicationEllipsoid, Experiment
 from idmpc.design.segment_dictionary import segment_dictionary
-from idmpc.design.segments import design_segments, least_reference_power
+from idmpc.design.segment_reference import least_reference_power
+from idmpc.design.segments import design_segments
 from idmpc.identification.operating_point import lqr_feedback
 from idmpc.identification.plant import PlantModel, plant_information
 from idmpc.models import dc_motor
@@ -114,7 +115,7 @@ def test_segment_design_meets_the_requirement_when_realized_and_beats_each_candi
     assert d.additive_power <= best_single * (1 + 1e-6)
     # the reference: the least full-length PRBS meets the requirement exactly at its amplitude
     ref = least_reference_power(model, N, 1.0, R, kind="prbs", holds=(10,), seed=0)
-    from idmpc.design.segments import reference_signal
+    from idmpc.design.segment_reference import reference_signal
 
     u = ref["amplitude"] * reference_signal("prbs", N, 1, hold=10, seed=0)
     Iref = plant_information(model, u)

@@ -118,7 +118,7 @@ def test_no_page_says_a_built_feature_is_missing():
 
 @pytest.mark.parametrize("c", [[1.0, -0.5 - 1e-9], [1.0, -0.3, -0.2 - 3e-10, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1]])
 def test_a_spectrum_positive_only_to_tolerance_is_certified_and_said(c):
-    from idmpc.design.api import certify_positive
+    from idmpc.design.certify import certify_positive
     from idmpc.design.families import MovingAverage
     from idmpc.signals.realize import spectral_factor
 

@@ -195,12 +195,33 @@ def ad_hessian(cost) -> object:
                                               n_active, "steps": K})
 
 
+def _true_step(plant, Ts: float, substeps: int, free: tuple):
+    """The true plant's sample (RK4 with ``substeps``) and its Jacobians in x, u and the free θ."""
+    import casadi as ca
+
+    th = ca.SX.sym("th", len(free))
+    pars = dict(plant.parameters)
+    for i, name in enumerate(free):
+        pars[name] = th[i]
+    x, u, xn = rk4_expression(plant, Ts, substeps, pars)
+    return ca.Function("truth", [x, u, th], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u), ca.jacobian(xn, th)])
+
+
+def _box_qp(H, g, lo, hi):
+    """The exact box QP min ½UᵀHU + gᵀU, lo ≤ U ≤ hi (bounded-variable least squares): which
+    inputs are free (mask 1) and the bound of those that are not."""
+    from scipy.optimize import lsq_linear
+
+    L = np.linalg.cholesky(H)
+    U = lsq_linear(L.T, -np.linalg.solve(L, g), bounds=(lo, hi), method="bvls", tol=1e-15).x
+    at_lo = U <= lo + 1e-10 * np.maximum(1.0, np.abs(lo))
+    at_hi = U >= hi - 1e-10 * np.maximum(1.0, np.abs(hi))
+    return (~(at_lo | at_hi)).astype(float), np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
+
+
 def closed_loop_sensitivity(cost):
     """(J (K, n, d) = ∂x_k/∂θ in state scales for k = 1…K, the replica's deviation from the
     engine's θ₀ loop, the number of samples with an active input bound)."""
-    import casadi as ca
-    from scipy.optimize import lsq_linear
-
     s = cost.settings
     _supported(s)
     model = cost.model
@@ -212,14 +233,7 @@ def closed_loop_sensitivity(cost):
     lo_u, hi_u = problem.u_lower, problem.u_upper
     Pflat, dP = _terminal(plant, s, problem, free, theta0)
     step = _step_function(plant, s, problem, free)
-    # the true plant: RK4 with the cost's substeps, its Jacobians in x, u and θ
-    th = ca.SX.sym("th", d)
-    pars = dict(plant.parameters)
-    for i, name in enumerate(free):
-        pars[name] = th[i]
-    x, u, xn = rk4_expression(plant, s.Ts, cost.substeps, pars)
-    true_step = ca.Function("truth", [x, u, th], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u),
-                                                  ca.jacobian(xn, th)])
+    true_step = _true_step(plant, s.Ts, cost.substeps, free)
     controller = cost.semantics == "controller"
     K = int(cost.steps)
     xk = np.asarray(cost.x0, float).copy()
@@ -250,14 +264,7 @@ def closed_loop_sensitivity(cost):
         free_all = np.ones(T * m)
         _, _, Hn, gn = step(zv, free_all, np.zeros(T * m), ref.ravel(), Vz)
         Hn, gn = np.asarray(Hn), np.asarray(gn).ravel()
-        # the exact box QP at θ₀: bounded-variable least squares on ½UᵀHU + gᵀU
-        L = np.linalg.cholesky(Hn)
-        sol = lsq_linear(L.T, -np.linalg.solve(L, gn), bounds=(lo_T, hi_T), method="bvls", tol=1e-15)
-        Uq = sol.x
-        at_lo = Uq <= lo_T + 1e-10 * np.maximum(1.0, np.abs(lo_T))
-        at_hi = Uq >= hi_T - 1e-10 * np.maximum(1.0, np.abs(hi_T))
-        mask = (~(at_lo | at_hi)).astype(float)
-        bnd = np.where(at_lo, lo_T, np.where(at_hi, hi_T, 0.0))
+        mask, bnd = _box_qp(Hn, gn, lo_T, hi_T)
         n_active += int(np.any(mask == 0))
         out, dout, _, _ = step(zv, mask, bnd, ref.ravel(), Vz)
         out, dout = np.asarray(out).ravel(), np.asarray(dout)

@@ -111,60 +111,92 @@ def _stats(s):
 
 
 def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
+    """The MPC benchmark: kernel, OSQP engine, IPOPT and cvxpy on three tasks, the cart on
+    its track, and step time against the horizon (see the module docstring).
+
+    Parameters
+    ----------
+    repeats : int
+        Closed loops per engine per task (the engines alternate).
+    cvxpy_steps : int
+        Steps of the cvxpy rebuild timed.
+    starts : int
+        Perturbed starts of the cart.
+
+    Returns
+    -------
+    dict
+        JSON-ready: per task, per engine, the targets met.
+    """
     t_start = time.perf_counter()
     loads = _load_times()
-    tasks = {}
-    for name in ("pendulum-swingup", "pendulum-balance", "arm-reach"):
-        sc = load_mpc_scenario(name)
-        x0 = np.asarray(sc.task.x0, float)
-        K = round(sc.task.duration / sc.mpc.Ts)
-        plant, _ = _controller(sc, "slmpc", "osqp")
-        # the engines alternate run by run, so machine noise hits both alike
-        t_ker, t_osq, r_ker, r_osq = [], [], None, None
-        for _ in range(repeats):
-            r_ker = simulate_mpc(plant, _controller(sc, "slmpc", "kernel")[1], x0, K)
-            r_osq = simulate_mpc(plant, _controller(sc, "slmpc", "osqp")[1], x0, K)
-            t_ker.append(r_ker.step_seconds)
-            t_osq.append(r_osq.step_seconds)
-        t_ker, t_osq = np.concatenate(t_ker), np.concatenate(t_osq)
-        _, ip = _controller(sc, "nmpc")
-        r_ip = simulate_mpc(plant, ip, x0, K)
-        t_cvx = _cvxpy_step_times(_controller(sc, "slmpc", "osqp")[1], x0, cvxpy_steps)
-        med_k, med_o = np.median(t_ker), np.median(t_osq)
-        # output feedback: only the angles measured, through the compiled EKF, against the
-        # whole state measured with the same noise
-        ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, MEASURED[name], 1e-3, substeps=sc.mpc.substeps)
-        ctrl_k = _controller(sc, "slmpc", "kernel")[1]
-        r_of = simulate_mpc(plant, ctrl_k, x0, K, estimator=ekf, seed=1)
-        r_fs = simulate_mpc(plant, ctrl_k, x0, K, noise=1e-3, seed=1)
-        tasks[name] = {
-            "horizon": sc.mpc.horizon, "steps": K,
-            "output_feedback": {"measured": list(MEASURED[name]), "sigma": 1e-3,
-                                "ekf_compiled": ekf.compiled,
-                                "ekf_update_us": float(np.median(r_of.estimate_seconds) * 1e6),
-                                "kernel_step_us": float(np.median(r_of.step_seconds) * 1e6),
-                                "closed_loop_cost": r_of.closed_loop_cost,
-                                "full_state_cost": r_fs.closed_loop_cost,
-                                "cost_ratio": r_of.closed_loop_cost / r_fs.closed_loop_cost,
-                                "estimation_rmse": r_of.estimation_rmse().tolist()},
-            "kernel": {**_stats(t_ker), "median_us": float(med_k * 1e6),
-                       "p95_us": float(np.percentile(t_ker, 95) * 1e6)},
-            "slmpc": _stats(t_osq), "ipopt": _stats(r_ip.step_seconds),
-            "cvxpy_rebuild": {**_stats(t_cvx), "note": f"first {cvxpy_steps} steps of the run"},
-            "kernel_speedup_vs_osqp": float(med_o / med_k),
-            "kernel_speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / med_k),
-            "speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / med_o),
-            "speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / med_o),
-            "kernel_speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / med_k),
-            "closed_loop_cost": {"kernel": r_ker.closed_loop_cost, "slmpc": r_osq.closed_loop_cost,
-                                 "ipopt": r_ip.closed_loop_cost,
-                                 "kernel_over_osqp": r_ker.closed_loop_cost / r_osq.closed_loop_cost,
-                                 "ratio": r_osq.closed_loop_cost / r_ip.closed_loop_cost},
-        }
+    tasks = {name: _task(name, repeats, cvxpy_steps)
+             for name in ("pendulum-swingup", "pendulum-balance", "arm-reach")}
     # a user's plant with a hard state bound the best swing-up rides: kernel and IPOPT
     # from the same perturbed starts
     cart = run_cart(("kernel", "ipopt"), starts=starts)
-    # step time against the horizon, both engines
+    scaling = _horizon_scaling()
+    result = {"benchmark": "mpc",
+              "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                          "cpus": os.cpu_count()},
+              "kernel_load": loads, "tasks": tasks, "cart-track": cart, "horizon_scaling": scaling,
+              "targets": TARGETS, "total_seconds": time.perf_counter() - t_start}
+    result["meets_targets"] = _meets_targets(tasks, cart, loads, scaling["linear_fit"])
+    return result
+
+
+def _task(name: str, repeats: int, cvxpy_steps: int) -> dict:
+    """One task's engines side by side: step times, costs and output feedback."""
+    sc = load_mpc_scenario(name)
+    x0 = np.asarray(sc.task.x0, float)
+    K = round(sc.task.duration / sc.mpc.Ts)
+    plant, _ = _controller(sc, "slmpc", "osqp")
+    # the engines alternate run by run, so machine noise hits both alike
+    t_ker, t_osq, r_ker, r_osq = [], [], None, None
+    for _ in range(repeats):
+        r_ker = simulate_mpc(plant, _controller(sc, "slmpc", "kernel")[1], x0, K)
+        r_osq = simulate_mpc(plant, _controller(sc, "slmpc", "osqp")[1], x0, K)
+        t_ker.append(r_ker.step_seconds)
+        t_osq.append(r_osq.step_seconds)
+    t_ker, t_osq = np.concatenate(t_ker), np.concatenate(t_osq)
+    _, ip = _controller(sc, "nmpc")
+    r_ip = simulate_mpc(plant, ip, x0, K)
+    t_cvx = _cvxpy_step_times(_controller(sc, "slmpc", "osqp")[1], x0, cvxpy_steps)
+    med_k, med_o = np.median(t_ker), np.median(t_osq)
+    # output feedback: only the angles measured, through the compiled EKF, against the
+    # whole state measured with the same noise
+    ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, MEASURED[name], 1e-3, substeps=sc.mpc.substeps)
+    ctrl_k = _controller(sc, "slmpc", "kernel")[1]
+    r_of = simulate_mpc(plant, ctrl_k, x0, K, estimator=ekf, seed=1)
+    r_fs = simulate_mpc(plant, ctrl_k, x0, K, noise=1e-3, seed=1)
+    return {
+        "horizon": sc.mpc.horizon, "steps": K,
+        "output_feedback": {"measured": list(MEASURED[name]), "sigma": 1e-3,
+                            "ekf_compiled": ekf.compiled,
+                            "ekf_update_us": float(np.median(r_of.estimate_seconds) * 1e6),
+                            "kernel_step_us": float(np.median(r_of.step_seconds) * 1e6),
+                            "closed_loop_cost": r_of.closed_loop_cost,
+                            "full_state_cost": r_fs.closed_loop_cost,
+                            "cost_ratio": r_of.closed_loop_cost / r_fs.closed_loop_cost,
+                            "estimation_rmse": r_of.estimation_rmse().tolist()},
+        "kernel": {**_stats(t_ker), "median_us": float(med_k * 1e6),
+                   "p95_us": float(np.percentile(t_ker, 95) * 1e6)},
+        "slmpc": _stats(t_osq), "ipopt": _stats(r_ip.step_seconds),
+        "cvxpy_rebuild": {**_stats(t_cvx), "note": f"first {cvxpy_steps} steps of the run"},
+        "kernel_speedup_vs_osqp": float(med_o / med_k),
+        "kernel_speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / med_k),
+        "speedup_vs_ipopt": float(np.median(r_ip.step_seconds) / med_o),
+        "speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / med_o),
+        "kernel_speedup_vs_cvxpy_rebuild": float(np.median(t_cvx) / med_k),
+        "closed_loop_cost": {"kernel": r_ker.closed_loop_cost, "slmpc": r_osq.closed_loop_cost,
+                             "ipopt": r_ip.closed_loop_cost,
+                             "kernel_over_osqp": r_ker.closed_loop_cost / r_osq.closed_loop_cost,
+                             "ratio": r_osq.closed_loop_cost / r_ip.closed_loop_cost},
+    }
+
+
+def _horizon_scaling() -> dict:
+    """Step time against the horizon, both engines, with the log-log slope and a linear fit."""
     x0 = np.asarray(load_mpc_scenario("pendulum-balance").task.x0, float)
     scaling = {"kernel": [], "osqp": []}
     for T in (20, 40, 80, 160, 320):
@@ -187,16 +219,15 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
         b, a = np.polyfit(Tv, tv, 1)
         linear[eng] = {"fixed_ms": float(a), "per_stage_ms": float(b),
                        "max_relative_residual": float(np.max(np.abs(a + b * Tv - tv) / tv))}
-    result = {"benchmark": "mpc",
-              "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                          "cpus": os.cpu_count()},
-              "kernel_load": loads, "tasks": tasks, "cart-track": cart,
-              "horizon_scaling": {"points": scaling, "loglog_slope": slopes, "linear_fit": linear},
-              "targets": TARGETS, "total_seconds": time.perf_counter() - t_start}
+    return {"points": scaling, "loglog_slope": slopes, "linear_fit": linear}
+
+
+def _meets_targets(tasks: dict, cart: dict, loads: dict, linear: dict) -> dict:
+    """Each target of :data:`TARGETS` and the engine's own goals, met or not."""
     sw, ba, ar = tasks["pendulum-swingup"], tasks["pendulum-balance"], tasks["arm-reach"]
     # the issue-6 targets are for the SLMPC as shipped (the compiled engine by default);
     # the OSQP engine's figures are reported beside them
-    result["meets_targets"] = {
+    return {
         "pendulum-swingup_median_ms": sw["kernel"]["median_ms"] <= TARGETS["pendulum-swingup_median_ms"],
         "arm-reach_median_ms": ar["kernel"]["median_ms"] <= TARGETS["arm-reach_median_ms"],
         "p95_over_median": all(t["kernel"]["p95_ms"] <= 3 * t["kernel"]["median_ms"] for t in tasks.values()),
@@ -220,4 +251,3 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
         "output_feedback_cost_ratio": all(t["output_feedback"]["cost_ratio"]
                                           <= TARGETS["output_feedback_cost_ratio"] for t in tasks.values()),
     }
-    return result

@@ -154,6 +154,10 @@ class ExcitationMPC:
         self.set_model(self.model, u_history=np.zeros(0))
 
     # ------------------------------------------------------------------ model
+    def input_history(self) -> np.ndarray:
+        """The inputs applied so far (a copy): what :meth:`set_model` re-runs a model over."""
+        return getattr(self, "_u_hist", np.zeros(0)).copy()
+
     def set_model(self, model, *, u_history=None) -> None:
         """Predict with ``model`` from now on (no recompilation); its states are recomputed from
         the inputs applied so far (``u_history``, default the controller's own)."""

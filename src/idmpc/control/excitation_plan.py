@@ -136,6 +136,41 @@ def solve_with_cuts(H, g, lo_u, hi_u, cuts):
     return x[:T], (float(max(x[T], 0.0)) if k else 0.0), status
 
 
+def _cutting_rounds(H, g, lo, hi, L, information, residual, cuts, U_track, short, last, rounds, tol,
+                    overshoot):
+    """The cutting-plane rounds of :func:`plan_with_requirement`: (the cheapest candidate that
+    meets the requirement or None, the last candidate, rounds done); candidates are (U, λ_min,
+    slack)."""
+    best, done = None, 0
+
+    def cost(U):
+        return 0.5 * float(U @ H @ U) + float(g @ U)
+
+    for k in range(rounds):
+        if cuts is None:
+            break
+        U, slack, _ = solve_with_cuts(H, g, lo, hi, cuts)
+        done = k + 1
+        if U is None:
+            break
+        w, V = whitened(L, information(U))
+        lam = float(w[0])
+        last = (U, lam, slack)
+        if lam >= 1 - tol:
+            if best is None or cost(U) < cost(best[0]):
+                best = (U, lam, slack)
+            if lam <= 1 + overshoot:
+                break
+            cuts = _cuts(L, residual, U, U_track, short, lo, hi)
+            continue
+        if slack is not None and slack > 1e-7:    # as much as the bounds allow
+            break
+        new = _cuts(L, residual, U, U_track, V[:, w < 1 - tol], lo, hi)
+        if new is not None:
+            cuts = (np.vstack([cuts[0], new[0]]), np.concatenate([cuts[1], new[1]]))
+    return best, last, done
+
+
 def plan_with_requirement(H, g, lo, hi, shifted, L, information, residual, *, rounds: int = 4,
                           tol: float = 1e-6, overshoot: float = 0.05):
     """The plan U minimizing ½UᵀHU + gᵀU in the bounds whose window information meets the
@@ -188,33 +223,8 @@ def plan_with_requirement(H, g, lo, hi, shifted, L, information, residual, *, ro
     short = Vt[:, wt < 1 - tol]                # the tracking plan's deficient directions
     U0 = U_track if shifted is None else np.clip(shifted, lo, hi)
     cuts = _cuts(L, residual, U0, U_track, short, lo, hi)
-    best, last = None, (U_track, float(wt[0]), None)
-
-    def cost(U):
-        return 0.5 * float(U @ H @ U) + float(g @ U)
-
-    for k in range(rounds):
-        if cuts is None:
-            break
-        U, slack, _ = solve_with_cuts(H, g, lo, hi, cuts)
-        rec["rounds"] = k + 1
-        if U is None:
-            break
-        w, V = whitened(L, information(U))
-        lam = float(w[0])
-        last = (U, lam, slack)
-        if lam >= 1 - tol:
-            if best is None or cost(U) < cost(best[0]):
-                best = (U, lam, slack)
-            if lam <= 1 + overshoot:
-                break
-            cuts = _cuts(L, residual, U, U_track, short, lo, hi)
-            continue
-        if slack is not None and slack > 1e-7:    # as much as the bounds allow
-            break
-        new = _cuts(L, residual, U, U_track, V[:, w < 1 - tol], lo, hi)
-        if new is not None:
-            cuts = (np.vstack([cuts[0], new[0]]), np.concatenate([cuts[1], new[1]]))
+    best, last, rec["rounds"] = _cutting_rounds(H, g, lo, hi, L, information, residual, cuts, U_track, short,
+                                                (U_track, float(wt[0]), None), rounds, tol, overshoot)
     U, lam, slack = best if best is not None else last
     rec["lambda_min"] = lam
     rec["feasible"] = best is not None

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from idmpc.design.certify import certify_positive
 from idmpc.design.constraints import AmplitudeBound, ApplicationEllipsoid, SpectrumBound
 from idmpc.design.families import (
     FlatMultisine,
@@ -46,65 +47,6 @@ def _spectrum(family, c):
     if c.size == 1 or vals[0] > 1e-8 * vals[-1]:
         return max_entropy_spectrum(c)
     return caratheodory_fejer(c, tol=1e-7)
-
-
-def certify_positive(family, c: np.ndarray, notes: list) -> np.ndarray:
-    """The designed parameters made exactly a spectrum where the solver's tolerance left
-    them slightly outside, each projection noted with its size.
-
-    The SDP's positivity (KYP for the MA family, line powers ≥ 0 for the multisine) holds to
-    the solver's tolerance: an MA spectrum may dip to −1e-9 and a line power to −1e-12. The
-    MA spectrum's exact minimum (the grid's local minima polished by a bounded scalar
-    search) is lifted to zero by raising R(0) by it (white noise of that power added); a
-    negative line power is set to zero.
-
-    Parameters
-    ----------
-    family : spectrum family
-        The design's family.
-    c : ndarray
-        Its parameters at the solver's optimum.
-    notes : list
-        Where the projection is reported.
-
-    Returns
-    -------
-    ndarray
-        The certified parameters (a copy).
-    """
-    c = np.array(c, dtype=float)
-    if isinstance(family, Multisine) and not isinstance(family, FlatMultisine) and np.any(c < 0):
-        notes.append(f"line powers down to {c.min():.3g} (the solver's tolerance) set to 0")
-        return np.maximum(c, 0.0)
-    if not isinstance(family, MovingAverage) or c.size == 0:
-        return c
-    low = _ma_minimum(c)
-    if low < 0:
-        c[0] -= low * (1 + 1e-9)
-        notes.append(f"the designed spectrum was nonnegative only to the solver's tolerance (minimum "
-                     f"{low:.3g}, {abs(low) / max(abs(c[0]), 1e-300):.2g} of R(0)); R(0) raised by that much "
-                     "(white noise of that power added) to make it exactly a spectrum")
-    return c
-
-
-def _ma_minimum(c: np.ndarray) -> float:
-    """min over ω of Φ(ω) = c₀ + 2 Σ c_k cos kω: a grid, then each local minimum polished."""
-    from scipy.optimize import minimize_scalar  # lazy: only MA designs need it
-
-    k = np.arange(1, c.size)
-
-    def phi(w):
-        return float(c[0] + 2.0 * np.sum(c[1:] * np.cos(k * w)))
-
-    grid = np.linspace(0.0, np.pi, 16 * c.size + 65)
-    vals = c[0] + 2.0 * np.cos(np.outer(grid, k)) @ c[1:]
-    best = float(vals.min())
-    h = grid[1] - grid[0]
-    for i in np.flatnonzero((vals <= np.roll(vals, 1)) & (vals <= np.roll(vals, -1))):
-        r = minimize_scalar(phi, bounds=(max(grid[i] - h, 0.0), min(grid[i] + h, np.pi)), method="bounded",
-                            options={"xatol": 1e-12})
-        best = min(best, float(r.fun))
-    return best
 
 
 def constraint_slack(kind_tuple) -> float | None:
@@ -229,37 +171,50 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
                   maps=maps, power_budget=power_budget)
     large = isinstance(family, MovingAverage) and family.order > LARGE_PSD_ORDER
     status, solver_used, _ = solve_problem(built, solver, large_cone=large)
-    confirmed_by, pre_notes = solver_used, []
-    if status == "infeasible" and solver is None:
-        # an interior-point solver's infeasibility certificate can be an artefact of scaling
-        # (seen: a zero application Hessian with an output-power floor on a 500-line grid);
-        # a second, independent solver must agree before the user is told "infeasible"
-        other = "SCS" if solver_used == "CLARABEL" else "CLARABEL"
-        try:
-            status2, _, _ = solve_problem(built, other)
-        except SolverError:
-            status2 = Status.FAILED
-        if status2 == "optimal":
-            worst = min((v for v in (constraint_slack(fn()) for _, _, fn in built.groups) if v is not None),
-                        default=0.0)
-            if worst >= -1e-7:
-                status, solver_used = Status.OPTIMAL, other
-                pre_notes.append(f"{confirmed_by} reported the design infeasible; {other} solved it "
-                                 "with every constraint met to 1e-7 (its solution is used)")
-            else:
-                raise SolverError(f"the design SDP is ambiguous: {confirmed_by} reports it infeasible, "
-                                  f"{other} finds a point violating a constraint by {-worst:.2g}; "
-                                  "rescale the problem (the constraints' units) and retry")
-        elif status2 == "infeasible":
-            confirmed_by = f"{confirmed_by} and {other}"
-    if status == "optimal" and solver_used == "SCS" and solver is None:
-        # a first-order solution: accept it only if every constraint holds to 1e-7
-        worst = min((v for v in (constraint_slack(fn()) for _, _, fn in built.groups) if v is not None),
-                    default=0.0)
-        if worst < -1e-7:
-            status, solver_used, _ = solve_problem(built, "CLARABEL")
+    status, solver_used, confirmed_by, pre_notes = _second_opinion(built, status, solver_used, solver)
+    _refuse(status, accept_inaccurate, confirmed_by, lambda: diagnose(model, experiment, family, constraints,
+                                                                   maps))
+    notes = list(pre_notes)
+    c = certify_positive(family, np.asarray(built.c.value, dtype=float), notes)
+    white = (None, None) if not white_reference else _white_reference(
+        model, experiment, family, constraints, built, objective, weights, solver, notes)
+    return _result(built, family, c, objective, white, solver_used, status, experiment, notes, t0)
+
+
+def _result(built, family, c, objective, white, solver_used, status, experiment, notes, t0) -> DesignResult:
+    """The DesignResult of a solved design SDP (``white``: the white reference's power and
+    objective value)."""
+    slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
+    active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
+    info = np.asarray(built.exprs["I"].value, dtype=float)
+    per_power = objective.endswith("power") or objective == "weighted"   # objectives in power units
+    return DesignResult(
+        family=_family_name(family), order=family.order, parameters=c,
+        frequencies=family.frequencies if isinstance(family, Multisine) else None,
+        spectrum=_spectrum(family, c), objective=objective,
+        objective_value=float(built.problem.value) * (built.sigma if per_power else 1.0),
+        input_power=float(built.exprs["Pu"].value), output_power=float(built.exprs["Py"].value),
+        reference_power=float(built.exprs["Pr"].value) if experiment.closed_loop else None,
+        information=0.5 * (info + info.T), white_noise_power=white[0],
+        white_objective_value=white[1] if per_power else None,
+        active=active, slacks=slacks, solver=solver_used, status=status,
+        seconds=time.perf_counter() - t0, N=experiment.N, lambda0=experiment.lambda0,
+        closed_loop=experiment.closed_loop, notes=notes,
+        period=family.period if isinstance(family, Multisine) else None,
+    )
+
+
+def _worst_slack(built) -> float:
+    """The most violated constraint group's slack (≥ 0: every constraint holds)."""
+    slacks = (constraint_slack(fn()) for _, _, fn in built.groups)
+    return min((v for v in slacks if v is not None), default=0.0)
+
+
+def _refuse(status, accept_inaccurate: bool, confirmed_by: str, culprits) -> None:
+    """Raise for a design status that has no answer to give (``culprits()``: the constraint
+    groups at fault in an infeasible one)."""
     if status == "infeasible":
-        culprits = diagnose(model, experiment, family, constraints, maps)
+        culprits = culprits()
         which = (" and ".join(culprits) + " conflict") if len(culprits) > 1 else (
             f"{culprits[0]} cannot hold with the others" if culprits else
             "no single constraint is at fault (several conflict, or the family is too restrictive)")
@@ -272,14 +227,47 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
     if status == "optimal_inaccurate" and not accept_inaccurate:
         raise SolverError("the design SDP was solved only inaccurately; rescale the problem or "
                           "pass accept_inaccurate=True to see the inaccurate answer")
-    notes = list(pre_notes)
-    c = certify_positive(family, np.asarray(built.c.value, dtype=float), notes)
-    slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
-    active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
-    info = np.asarray(built.exprs["I"].value, dtype=float)
-    white = white_obj = None
-    if white_reference and not (isinstance(family, MovingAverage) and family.order == 1) \
-            and not isinstance(family, FlatMultisine):
+
+
+def _second_opinion(built, status, solver_used: str, solver: str | None):
+    """(status, solver used, who certified it, notes) after a second solver is asked where
+    the first one's answer cannot be trusted alone: an infeasibility certificate (an artefact
+    of scaling, at times) and a first-order (SCS) solution that misses a constraint."""
+    confirmed_by, pre_notes = solver_used, []
+    if status == "infeasible" and solver is None:
+        # an interior-point solver's infeasibility certificate can be an artefact of scaling
+        # (seen: a zero application Hessian with an output-power floor on a 500-line grid);
+        # a second, independent solver must agree before the user is told "infeasible"
+        other = "SCS" if solver_used == "CLARABEL" else "CLARABEL"
+        try:
+            status2, _, _ = solve_problem(built, other)
+        except SolverError:
+            status2 = Status.FAILED
+        if status2 == "optimal":
+            worst = _worst_slack(built)
+            if worst >= -1e-7:
+                status, solver_used = Status.OPTIMAL, other
+                pre_notes.append(f"{confirmed_by} reported the design infeasible; {other} solved it "
+                                 "with every constraint met to 1e-7 (its solution is used)")
+            else:
+                raise SolverError(f"the design SDP is ambiguous: {confirmed_by} reports it infeasible, "
+                                  f"{other} finds a point violating a constraint by {-worst:.2g}; "
+                                  "rescale the problem (the constraints' units) and retry")
+        elif status2 == "infeasible":
+            confirmed_by = f"{confirmed_by} and {other}"
+    if status == "optimal" and solver_used == "SCS" and solver is None:
+        # a first-order solution: accept it only if every constraint holds to 1e-7
+        worst = _worst_slack(built)
+        if worst < -1e-7:
+            status, solver_used, _ = solve_problem(built, "CLARABEL")
+    return status, solver_used, confirmed_by, pre_notes
+
+
+def _white_reference(model, experiment, family, constraints, built, objective, weights, solver, notes):
+    """(power, objective value) of the white input (for a line family: equal power on its
+    lines) that meets the same constraints; notes say what it leaves out."""
+    flat_already = isinstance(family, FlatMultisine)
+    if not (flat_already or (isinstance(family, MovingAverage) and family.order == 1)):
         kept = [x for x in constraints if not isinstance(x, AmplitudeBound | SpectrumBound)]
         if len(kept) < len(constraints):
             notes.append("the white-noise reference ignores amplitude and per-line spectrum bounds")
@@ -296,25 +284,10 @@ def design_input(model, experiment: Experiment, family, constraints=(), *,
         except InfeasibleDesignError:
             white = white_obj = float("inf")
             notes.append("no white input meets the constraints")
-    elif white_reference:
+    else:
         white = float(built.exprs["Pr" if experiment.closed_loop else "Pu"].value)
         white_obj = float(built.problem.value) * built.sigma
-    Pr = float(built.exprs["Pr"].value) if experiment.closed_loop else None
-    return DesignResult(
-        family=_family_name(family), order=family.order, parameters=c,
-        frequencies=family.frequencies if isinstance(family, Multisine) else None,
-        spectrum=_spectrum(family, c), objective=objective,
-        objective_value=float(built.problem.value) * (built.sigma if objective.endswith("power")
-                                                       or objective == "weighted" else 1.0),
-        input_power=float(built.exprs["Pu"].value), output_power=float(built.exprs["Py"].value),
-        reference_power=Pr, information=0.5 * (info + info.T), white_noise_power=white,
-        white_objective_value=white_obj if objective.endswith("power") or objective == "weighted"
-        else None,
-        active=active, slacks=slacks, solver=solver_used, status=status,
-        seconds=time.perf_counter() - t0, N=experiment.N, lambda0=experiment.lambda0,
-        closed_loop=experiment.closed_loop, notes=notes,
-        period=family.period if isinstance(family, Multisine) else None,
-    )
+    return white, white_obj
 
 
 def _design_with_amplitude(model, experiment, family, constraints, amp, t0, **kw):

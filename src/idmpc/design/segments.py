@@ -33,24 +33,23 @@ the power ratio of the design says what the design saves against the best such s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc import _checks
 from idmpc.design.api import ACTIVE_TOL, constraint_slack
 from idmpc.design.calibration import least_amplitude
 from idmpc.design.constraints import ApplicationEllipsoid, ApplicationScenarios, ExcitationFloor, PowerBound
-from idmpc.design.problem import InfeasibleDesignError, build, diagnose, generalized_eig_max, solve_problem
+from idmpc.design.problem import InfeasibleDesignError, build, diagnose, solve_problem
 from idmpc.design.segment_dictionary import SegmentFamily
+from idmpc.design.segment_reference import information_margin, least_reference_power
 from idmpc.errors import InputError, NumericalError, SolverError
 from idmpc.identification.plant import plant_information
-from idmpc.signals import prbs
 from idmpc.status import Status
 
-__all__ = ["SegmentDesign", "design_segments", "least_reference_power", "realize_segments",
-           "reference_signal", "stretch"]
+__all__ = ["SegmentDesign", "design_segments", "realize_segments", "stretch"]
 
 @dataclass(frozen=True, eq=False)
 class SegmentDesign:
@@ -234,15 +233,6 @@ def _requirement(constraints, N, lam):
     return sum(a.required(N, lam) for a in apps)
 
 
-def _margin(info, R) -> float:
-    """Smallest generalized eigenvalue − 1 of the per-sample information I against the
-    requirement R = ``ApplicationEllipsoid.required(N, λ₀)`` (≥ 0: the LMI I ⪰ R holds)."""
-    if R is None or not np.any(R):
-        return float("inf")
-    s = generalized_eig_max(R, info)   # least s with s I ⪰ R
-    return float(1.0 / s - 1.0) if s > 0 else float("inf")
-
-
 def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
                     objective: str = "input_power", power_budget: float | None = None,
                     reference: bool = True, max_iterations: int = 8, solver: str | None = None,
@@ -286,15 +276,7 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         No mix of the candidates meets the requirement within N samples.
     """
     t0 = time.perf_counter()
-    allowed = (ApplicationEllipsoid, ApplicationScenarios, PowerBound, ExcitationFloor)
-    for c in constraints:
-        if not isinstance(c, allowed):
-            raise InputError(f"a segment design takes application, power and excitation constraints, "
-                             f"not {type(c).__name__} (its amplitude is bounded by the candidates)",
-                             field="design.constraints")
-    if objective == "output_power":
-        raise InputError("objective 'output_power' is not available for a segment design; use "
-                         "'input_power' or 'reference_power'", field="design.objective")
+    _check_request(constraints, objective)
     N, lam = experiment.N, experiment.lambda0
     maps = family.maps()
     R = _requirement(constraints, N, lam)
@@ -305,59 +287,87 @@ def design_segments(model, experiment, family: SegmentFamily, constraints=(), *,
         built = build(model, experiment, family, cons, objective=objective, maps=maps,
                       power_budget=power_budget)
         status, used, _ = solve_problem(built, solver)
-        if status == "infeasible":
-            culprits = diagnose(model, experiment, family, cons, maps)
-            which = " and ".join(culprits) if culprits else "the time budget"
-            raised = "" if it == 1 else f", after raising it ×{raise_by:.3g} for the realization"
-            raise InfeasibleDesignError(
-                f"no mix of the {family.size} candidate segments meets the requirement in N = {N} "
-                f"samples ({which} at fault{raised}): "
-                "lengthen the experiment (experiment.N), allow larger levels, or relax γ or α")
         if status != "optimal":
-            raise SolverError(f"the segment design SDP ended with status {status}")
+            why = functools.partial(diagnose, model, experiment, family, cons, maps)
+            _refuse(status, why, family.size, N, it, raise_by)
         w = np.clip(np.asarray(built.c.value, float), 0.0, None)
         lengths, scale = stretch(family, w, N)
         u = realize_segments(family, lengths, N, scale)
         info = plant_information(model, u)
-        margin = _margin(info, R)
+        margin = information_margin(info, R)
         if margin >= -1e-9:
             break
-        if it == max_iterations:
-            raise NumericalError(
-                f"the realized experiment misses the application requirement by {-margin:.3g} (relative) "
-                f"after {it} re-solves: the segments' information is far from additive here (transients "
-                "as long as the segments); lengthen design.length")
-        # the realized experiment falls short by the factor 1/(1 + margin): ask that much more
-        factor = 1.02 / (1.0 + margin)
-        raise_by *= factor
-        cons = [dataclasses.replace(c, gamma=c.gamma * factor) if isinstance(c, ApplicationEllipsoid)
-                else c for c in cons]
-        if progress:
-            progress(f"realized experiment short by {-margin:.3g}: re-solving with the requirement "
-                     f"×{raise_by:.3g}")
-    slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
-    active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
+        cons, raise_by = _raised(cons, margin, raise_by, it, max_iterations, progress)
     u, scale, info, margin = _settle(model, u, scale, info, R, margin, objective, it, raise_by, notes)
-    _, _, ua = model.simulate(u, jacobian=True)
-    res = SegmentDesign(
-        family=family, weights=w, lengths=lengths, scales=scale, excitation=u, information=info,
-        requirement_factor=raise_by,
-        approximate_information=np.asarray(built.exprs["I"].value, float),
-        input_power=float(np.mean(np.sum(ua**2, axis=1))),
-        excitation_power=float(np.mean(np.sum(u**2, axis=1))),
-        additive_power=float(built.exprs["Pu"].value) if objective != "reference_power"
-        else float(built.exprs["Pr"].value),
-        objective=objective, margin=margin, iterations=it, active=active, slacks=slacks, solver=used,
-        status=status, seconds=time.perf_counter() - t0, N=N, lambda0=lam, notes=notes)
+    res = _design(model, family, built, w, lengths, scale, u, info, raise_by, objective, margin, it, used,
+                  status, experiment, notes, t0)
     if reference and R is not None:
         if progress:
             progress("the least full-length PRBS and white-noise powers meeting the same requirement …")
-        ref = {}
-        for kind in ("prbs", "white"):
-            ref[kind] = least_reference_power(model, N, lam, R, kind=kind, holds=_holds(family),
-                                              seed=0, by=res.power_key)
+        ref = {kind: least_reference_power(model, N, lam, R, kind=kind, holds=_holds(family), seed=0,
+                                           by=res.power_key) for kind in ("prbs", "white")}
         res = dataclasses.replace(res, reference=ref, seconds=time.perf_counter() - t0)
     return res
+
+
+def _raised(cons, margin: float, raise_by: float, it: int, max_iterations: int, progress):
+    """The constraints with the requirement raised by a realized experiment's shortfall
+    1/(1 + margin) (and the total factor); NumericalError after the last re-solve."""
+    if it == max_iterations:
+        raise NumericalError(
+            f"the realized experiment misses the application requirement by {-margin:.3g} (relative) "
+            f"after {it} re-solves: the segments' information is far from additive here (transients "
+            "as long as the segments); lengthen design.length")
+    factor = 1.02 / (1.0 + margin)
+    raise_by *= factor
+    cons = [dataclasses.replace(c, gamma=c.gamma * factor) if isinstance(c, ApplicationEllipsoid) else c
+            for c in cons]
+    if progress:
+        progress(f"realized experiment short by {-margin:.3g}: re-solving with the requirement "
+                 f"×{raise_by:.3g}")
+    return cons, raise_by
+
+
+def _design(model, family, built, w, lengths, scale, u, info, raise_by, objective, margin, it, used, status,
+            experiment, notes, t0) -> SegmentDesign:
+    """The SegmentDesign of the realized experiment ``u`` (its applied input simulated)."""
+    slacks = {name: constraint_slack(fn()) for name, _, fn in built.groups}
+    active = [n for n, s in slacks.items() if s is not None and s <= ACTIVE_TOL]
+    _, _, ua = model.simulate(u, jacobian=True)
+    return SegmentDesign(
+        family=family, weights=w, lengths=lengths, scales=scale, excitation=u, information=info,
+        requirement_factor=raise_by, approximate_information=np.asarray(built.exprs["I"].value, float),
+        input_power=float(np.mean(np.sum(ua**2, axis=1))),
+        excitation_power=float(np.mean(np.sum(u**2, axis=1))),
+        additive_power=float(built.exprs["Pu" if objective != "reference_power" else "Pr"].value),
+        objective=objective, margin=margin, iterations=it, active=active, slacks=slacks, solver=used,
+        status=status, seconds=time.perf_counter() - t0, N=experiment.N, lambda0=experiment.lambda0,
+        notes=notes)
+
+
+def _check_request(constraints, objective: str) -> None:
+    """Refuse constraints and objectives a segment design has no meaning for."""
+    allowed = (ApplicationEllipsoid, ApplicationScenarios, PowerBound, ExcitationFloor)
+    for c in constraints:
+        if not isinstance(c, allowed):
+            raise InputError(f"a segment design takes application, power and excitation constraints, "
+                             f"not {type(c).__name__} (its amplitude is bounded by the candidates)",
+                             field="design.constraints")
+    if objective == "output_power":
+        raise InputError("objective 'output_power' is not available for a segment design; use "
+                         "'input_power' or 'reference_power'", field="design.objective")
+
+
+def _refuse(status, culprits, size: int, N: int, it: int, raise_by: float) -> None:
+    """Raise for a segment SDP that did not solve (``culprits()``: the groups at fault)."""
+    if status == "infeasible":
+        found = culprits()
+        which = " and ".join(found) if found else "the time budget"
+        raised = "" if it == 1 else f", after raising it ×{raise_by:.3g} for the realization"
+        raise InfeasibleDesignError(
+            f"no mix of the {size} candidate segments meets the requirement in N = {N} samples ({which} at "
+            f"fault{raised}): lengthen the experiment (experiment.N), allow larger levels, or relax γ or α")
+    raise SolverError(f"the segment design SDP ended with status {status}")
 
 
 #: A realized experiment this far above its requirement is scaled down to meet it (a power
@@ -374,7 +384,7 @@ def _settle(model, u, scale, info, R, margin, objective, it, raise_by, notes):
                      f"experiment met it (margin {margin:.3g})")
     if R is None or margin <= _CALIBRATE_ABOVE or objective not in ("input_power", "reference_power"):
         return u, scale, info, margin
-    c, info_c, m = least_amplitude(lambda a: plant_information(model, a * u), R, _margin,
+    c, info_c, m = least_amplitude(lambda a: plant_information(model, a * u), R, information_margin,
                                    guess=1.0 / np.sqrt(1.0 + margin))
     if c >= 1.0:
         return u, scale, info, margin
@@ -386,112 +396,3 @@ def _settle(model, u, scale, info, R, margin, objective, it, raise_by, notes):
 def _holds(family) -> tuple:
     hs = sorted({s.hold for s in family.segments if s.kind == "prbs"})
     return tuple(hs) or (1,)
-
-
-def reference_signal(kind: str, N: int, m: int, *, hold: int = 1, seed=0) -> np.ndarray:
-    """A unit-peak PRBS (``hold`` samples per bit) or a unit-variance Gaussian white sequence (N, m),
-    independent per channel."""
-    rng = _checks.rng(seed)
-    if kind == "white":
-        return rng.standard_normal((N, m))
-    order = max(2, int(np.ceil(np.log2(np.ceil(N / hold) + 1))))
-    return np.column_stack([prbs(N, order=min(order, 24), hold=hold,
-                                 seed=int(rng.integers(1, 2**31))).values for _ in range(m)])
-
-
-def least_reference_power(model, N: int, lambda0: float, required, *, kind: str = "prbs",
-                          holds=(1,), seed=0, steps: int = 40, by: str = "excitation_power") -> dict:
-    """The least applied input power of a full-length PRBS (or white noise) whose exact
-    per-sample information meets I ⪰ ``required`` (= ``ApplicationEllipsoid.required(N, λ₀)``).
-
-    For each clock period in ``holds``, a bisection on the amplitude a (the excitation a·w
-    with w a unit PRBS or a unit-variance white sequence): the information is evaluated
-    exactly on the N-sample experiment (the plant is nonlinear: it is not a² times one
-    matrix). PRBS amplitudes stop at the input bound; white noise is not bounded.
-
-    Parameters
-    ----------
-    model : PlantModel
-        At θ₀.
-    N : int
-        Samples.
-    lambda0 : float
-        Noise variance.
-    required : ndarray, shape (d, d)
-        R of the application LMI (per-sample information units).
-    kind : {"prbs", "white"}
-    holds : sequence of int
-        PRBS clock periods tried (the best is kept).
-    seed : seed
-        Of the sequences.
-    steps : int
-        Bisection steps (on log a).
-    by : {"excitation_power", "input_power"}
-        Which power picks the best clock period.
-
-    Returns
-    -------
-    dict
-        ``input_power`` (None when no amplitude within the bound suffices), ``excitation_power``,
-        ``amplitude``, ``hold``, ``kind``.
-    """
-    plant = model.plant
-    lower, upper = model.excitation_bounds      # of the deviation from the operating input
-    bound = float(np.min(np.minimum(np.abs(lower), np.abs(upper))))
-    best = {"kind": kind, "input_power": None, "excitation_power": None, "amplitude": None, "hold": None}
-    for h in (holds if kind == "prbs" else (1,)):
-        w = reference_signal(kind, N, plant.m, hold=h, seed=seed)
-
-        def ok(a, w=w):
-            u = a * w
-            try:
-                _, _, ua = model.simulate(u, jacobian=True)
-                info = plant_information(model, u)
-            except (ValueError, RuntimeError):
-                return None, None          # the loop broke down: too large, not too small
-            if not (np.all(np.isfinite(ua)) and np.all(np.isfinite(info))):
-                return None, None          # (a stabilized loop driven out of its region)
-            if kind == "prbs" and (np.any(ua < lower - 1e-12) or np.any(ua > upper + 1e-12)):
-                return None, None          # leaves the bounds: too large
-            return _margin(info, required) >= 0, float(np.mean(np.sum(ua**2, axis=1)))
-
-        hi = bound if kind == "prbs" and np.isfinite(bound) else 10.0 * bound if np.isfinite(bound) else 10.0
-        hi = _least_amplitude(ok, hi, steps)
-        if hi is None:
-            continue
-        _, p = ok(hi)
-        cand = {"kind": kind, "input_power": p,
-                "excitation_power": float(np.mean(np.sum((hi * w) ** 2, axis=1))),
-                "amplitude": float(hi), "hold": int(h)}
-        if best[by] is None or cand[by] < best[by]:
-            best = cand
-    return best
-
-
-def _least_amplitude(ok, hi: float, steps: int) -> float | None:
-    """The least amplitude a ≤ ``hi`` with ``ok(a)[0]`` true, by bisection on log a (None when
-    even the largest admissible amplitude fails). ``ok(a)[0]`` is None where a is too large
-    to judge (the input leaves its bounds, the loop is no longer finite): the largest a
-    that can be judged is found first."""
-    good, _ = ok(hi)
-    if good is None:   # the feedback's reaction takes the input past its bound: the largest a inside
-        lo_b, hi_b = 0.0, hi
-        for _ in range(30):
-            mid = 0.5 * (lo_b + hi_b)
-            lo_b, hi_b = (mid, hi_b) if ok(mid)[0] is not None else (lo_b, mid)
-        hi = lo_b
-        good = ok(hi)[0] if hi > 0 else False
-    if not good:
-        return None
-    lo = hi * 1e-4
-    if ok(lo)[0]:
-        hi = lo
-    for _ in range(steps):
-        mid = np.sqrt(lo * hi)
-        if ok(mid)[0]:
-            hi = mid
-        else:
-            lo = mid
-        if hi / lo < 1 + 1e-4:
-            break
-    return hi

@@ -45,23 +45,7 @@ class IpoptMPC:
         up = ca.MX.sym("up", m)
         ref = ca.MX.sym("ref", n, T + 1)
         yref = ca.MX.sym("yref", len(s.output_weight) if s.output_weight is not None else 0, T + 1)
-        J = 0
-        g = [X[:, 0] - x0]
-        for k in range(T):
-            e = X[:, k] - ref[:, k]
-            J += ca.mtimes([e.T, pb.Q, e]) + ca.mtimes([U[:, k].T, pb.R, U[:, k]])
-            if pb.has_cross:
-                J += 2 * ca.mtimes([e.T, pb.S, U[:, k]])
-            du = U[:, k] - (up if k == 0 else U[:, k - 1])
-            J += ca.mtimes([du.T, pb.R_rate, du])
-            g.append(X[:, k + 1] - F(X[:, k], U[:, k]))
-        eT = X[:, T] - ref[:, T]
-        J += ca.mtimes([eT.T, self.P_T, eT])
-        if s.output_weight is not None:
-            wy = np.asarray(s.output_weight, float)
-            for k in range(T + 1):
-                yk = ca.vertcat(*plant.output(X[:, k], plant.parameters))
-                J += ca.sumsqr(wy * (yk - yref[:, k]))
+        J, g = _tracking(plant, pb, s, F, X, U, x0, up, ref, yref)
         if s.du_bounds is not None:
             du_all = ca.horzcat(U[:, 0] - up, U[:, 1:] - U[:, :-1])
             g.append(ca.vec(du_all))
@@ -120,34 +104,8 @@ class IpoptMPC:
                 "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes"}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._ng_dyn = n * (T + 1)
-        lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(pb.u_lower / su, T),
-                              np.zeros(nb * T + ngr)])
-        ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(pb.u_upper / su, T),
-                              np.full(nb * T + ngr, np.inf)])
-        if hard and ib.size:
-            lo_x = np.full((T + 1, n), -np.inf)
-            hi_x = np.full((T + 1, n), np.inf)
-            lo_x[1:, ib], hi_x[1:, ib] = pb.x_lower[ib], pb.x_upper[ib]
-            lbx[: n * (T + 1)] = (lo_x / sx).ravel()
-            ubx[: n * (T + 1)] = (hi_x / sx).ravel()
-        self._lbx, self._ubx = lbx, ubx
-        n_du = T * m if s.du_bounds is not None else 0
-        ng = self._ng_dyn + n_du + 2 * nb * T + len(gen_lo)
-        lbg, ubg = np.zeros(ng), np.zeros(ng)
-        if gen_lo:
-            lbg[ng - len(gen_lo):], ubg[ng - len(gen_lo):] = gen_lo, gen_hi
-        if s.du_bounds is not None:
-            lbg[self._ng_dyn : self._ng_dyn + n_du] = np.tile(s.du_bounds[0], T)
-            ubg[self._ng_dyn : self._ng_dyn + n_du] = np.tile(s.du_bounds[1], T)
-        if nb:
-            lo_b, hi_b = pb.x_lower[ib], pb.x_upper[ib]
-            blk_l = np.concatenate([np.full(nb, -np.inf), lo_b])
-            blk_u = np.concatenate([hi_b, np.full(nb, np.inf)])
-            a, b = self._ng_dyn + n_du, self._ng_dyn + n_du + 2 * nb * T
-            lbg[a:b] = np.tile(blk_l, T)
-            ubg[a:b] = np.tile(blk_u, T)
+        self._lbx, self._ubx, self._lbg, self._ubg = _bounds(pb, s, n, m, T, nb, ngr, gen_lo, gen_hi)
         self._nb, self._ngr = nb, ngr
-        self._lbg, self._ubg = lbg, ubg
         self._sx, self._su = sx, su
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
 
@@ -193,3 +151,60 @@ class IpoptMPC:
         dt = time.perf_counter() - t0
         rec = StepRecord(status, int(st.get("iter_count", 0)), 0, 0.0, dt, dt, not ok, X, U, detail=raw)
         return u, SLMPCState(X, U, u, None, None, state.k + 1), rec
+
+
+def _tracking(plant, pb, s, F, X, U, x0, up, ref, yref):
+    """The tracking cost of the NLP over the horizon and its dynamics equalities (the
+    initial state first), in CasADi symbols."""
+    import casadi as ca
+
+    T = U.shape[1]
+    J = 0
+    g = [X[:, 0] - x0]
+    for k in range(T):
+        e = X[:, k] - ref[:, k]
+        J += ca.mtimes([e.T, pb.Q, e]) + ca.mtimes([U[:, k].T, pb.R, U[:, k]])
+        if pb.has_cross:
+            J += 2 * ca.mtimes([e.T, pb.S, U[:, k]])
+        du = U[:, k] - (up if k == 0 else U[:, k - 1])
+        J += ca.mtimes([du.T, pb.R_rate, du])
+        g.append(X[:, k + 1] - F(X[:, k], U[:, k]))
+    eT = X[:, T] - ref[:, T]
+    J += ca.mtimes([eT.T, pb.P, eT])
+    if s.output_weight is not None:
+        wy = np.asarray(s.output_weight, float)
+        for k in range(T + 1):
+            yk = ca.vertcat(*plant.output(X[:, k], plant.parameters))
+            J += ca.sumsqr(wy * (yk - yref[:, k]))
+    return J, g
+
+
+def _bounds(pb, s, n: int, m: int, T: int, nb: int, ngr: int, gen_lo, gen_hi):
+    """(lbx, ubx, lbg, ubg) of the scaled NLP: inputs (and hard state bounds) on the
+    variables; rates, soft state bounds and the general rows on the constraints, in the
+    order the constraints are built."""
+    sx, su, ib = pb.x_scale, pb.u_scale, pb.bounded_states
+    lbx = np.concatenate([np.full(n * (T + 1), -np.inf), np.tile(pb.u_lower / su, T), np.zeros(nb * T + ngr)])
+    ubx = np.concatenate([np.full(n * (T + 1), np.inf), np.tile(pb.u_upper / su, T),
+                          np.full(nb * T + ngr, np.inf)])
+    if s.state_bound_penalty == "hard" and ib.size:
+        lo_x = np.full((T + 1, n), -np.inf)
+        hi_x = np.full((T + 1, n), np.inf)
+        lo_x[1:, ib], hi_x[1:, ib] = pb.x_lower[ib], pb.x_upper[ib]
+        lbx[: n * (T + 1)] = (lo_x / sx).ravel()
+        ubx[: n * (T + 1)] = (hi_x / sx).ravel()
+    n_dyn = n * (T + 1)
+    n_du = T * m if s.du_bounds is not None else 0
+    ng = n_dyn + n_du + 2 * nb * T + len(gen_lo)
+    lbg, ubg = np.zeros(ng), np.zeros(ng)
+    if gen_lo:
+        lbg[ng - len(gen_lo):], ubg[ng - len(gen_lo):] = gen_lo, gen_hi
+    if s.du_bounds is not None:
+        lbg[n_dyn : n_dyn + n_du] = np.tile(s.du_bounds[0], T)
+        ubg[n_dyn : n_dyn + n_du] = np.tile(s.du_bounds[1], T)
+    if nb:
+        lo_b, hi_b = pb.x_lower[ib], pb.x_upper[ib]
+        a, b = n_dyn + n_du, n_dyn + n_du + 2 * nb * T
+        lbg[a:b] = np.tile(np.concatenate([np.full(nb, -np.inf), lo_b]), T)
+        ubg[a:b] = np.tile(np.concatenate([hi_b, np.full(nb, np.inf)]), T)
+    return lbx, ubx, lbg, ubg

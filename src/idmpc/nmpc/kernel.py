@@ -63,6 +63,53 @@ def kernel_support(settings) -> str:
     return ""
 
 
+def _engine_note(s, rows) -> str:
+    """What the compiled engine runs for these settings (the solver and the rows it holds)."""
+    if rows is None:
+        return ("compiled, active set: input and rate bounds"
+                + (", quadratic state penalty" if s.x_bounds is not None else ""))
+    what = [w for w, on in (("state bounds", s.x_bounds is not None),
+                            ("linear constraints", s.constraints is not None),
+                            ("output bounds", s.output_bounds is not None),
+                            ("terminal bounds", s.terminal_bounds is not None)) if on]
+    return (f"compiled, interior point: {s.state_bound_penalty} {', '.join(what)} with the input and rate "
+            "bounds")
+
+
+def _fill_rows(v, rows, pb, m: int, ipm: tuple) -> None:
+    """The interior point's constraint rows and settings into the step's buffer views ``v``."""
+    for name in ("Gx", "Gu", "lg", "ug", "soft", "soft_fb", "rho1", "rho2"):
+        v[name][...] = getattr(rows, name)
+    v["has_hard"][0] = int(np.any(rows.soft != rows.soft_fb))
+    # bounded outputs: the row of each (stage_rows' order), refilled every sample from the
+    # outputs linearized along the plan
+    v["yrows"][:] = -1
+    if pb.bounded_outputs.size:
+        first = (m * (2 if pb.du_lower is not None else 1) + pb.bounded_states.size
+                 + (0 if pb.constraints is None else pb.constraints[0].shape[0]))
+        v["ylo"][:], v["yhi"][:] = pb.output_lower, pb.output_upper
+        v["yrows"][pb.bounded_outputs] = first + np.arange(pb.bounded_outputs.size)
+    v["ipm_iter"][0], v["ipm_tol"][0], v["ipm_warm"][0] = ipm
+
+
+def _fill_problem(v, pb, s) -> None:
+    """The problem's weights, bounds, target, scales and SQP settings into the buffer views."""
+    v["Qx"][:], v["Ru"][:], v["wd2"][:] = pb.Q, pb.R, np.diag(pb.R_rate)
+    v["Sx"][:] = pb.S
+    v["qdiag"][1] = int(pb.has_cross)
+    v["qdiag"][0] = int(np.count_nonzero(pb.Q - np.diag(np.diag(pb.Q))) == 0)
+    v["PT"][:] = pb.P
+    v["wrap"][list(pb.wrap)] = 1
+    v["ulo"][:], v["uhi"][:] = pb.u_lower, pb.u_upper
+    v["lo"][:], v["hi"][:] = pb.u_lower, pb.u_upper
+    v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if pb.du_lower is None else (pb.du_lower, pb.du_upper)
+    v["target"][:] = pb.target
+    # SQP: the OSQP engine's variable scaling for the trust region
+    v["sx"][:], v["su"][:] = pb.x_scale, pb.u_scale
+    v["trust"][0] = float(s.trust_region)
+    v["sqp"][0] = int(s.iterations)
+
+
 class KernelMPC:
     """Successive-linearization MPC on the compiled engine (same interface as SLMPC).
 
@@ -105,14 +152,7 @@ class KernelMPC:
         # the interior point when there are state rows it cannot hold (hard, exact penalty)
         self.solver = "active_set" if rows is None else "ipm"
         self._ipm = rows is not None
-        what = [w for w, on in (("state bounds", s.x_bounds is not None),
-                                ("linear constraints", s.constraints is not None),
-                                ("output bounds", s.output_bounds is not None),
-                                ("terminal bounds", s.terminal_bounds is not None)) if on]
-        self.engine_note = (f"compiled, interior point: {s.state_bound_penalty} {', '.join(what)} with the "
-                            "input and rate bounds" if rows is not None
-                            else "compiled, active set: input and rate bounds"
-                            + (", quadratic state penalty" if s.x_bounds is not None else ""))
+        self.engine_note = _engine_note(s, rows)
         nc = 0 if rows is None else rows.lg.shape[1]
         # every array of the step lives in two flat buffers (STEP_LAYOUT); the named
         # views below are how Python fills them
@@ -127,20 +167,7 @@ class KernelMPC:
                         lo=v["lo"], hi=v["hi"], dlo=v["dlo"], dhi=v["dhi"], iu=n if aug else -1,
                         x=v["xs"], u=v["us"])
         if rows is not None:
-            for name in ("Gx", "Gu", "lg", "ug", "soft", "soft_fb", "rho1", "rho2"):
-                v[name][...] = getattr(rows, name)
-            v["has_hard"][0] = int(np.any(rows.soft != rows.soft_fb))
-            # bounded outputs: the row of each (stage_rows' order), refilled every sample
-            # from the outputs linearized along the plan
-            v["yrows"][:] = -1
-            if pb.bounded_outputs.size:
-                first = (m * (2 if pb.du_lower is not None else 1) + pb.bounded_states.size
-                         + (0 if pb.constraints is None else pb.constraints[0].shape[0]))
-                v["ylo"][:], v["yhi"][:] = pb.output_lower, pb.output_upper
-                v["yrows"][pb.bounded_outputs] = first + np.arange(pb.bounded_outputs.size)
-            v["ipm_iter"][0] = self.ipm_iter
-            v["ipm_tol"][0] = self.ipm_tol
-            v["ipm_warm"][0] = self.ipm_warm
+            _fill_rows(v, rows, pb, m, (self.ipm_iter, self.ipm_tol, self.ipm_warm))
             self._lq.update((k, v[k]) for k in ("Gx", "Gu", "lg", "ug", "soft", "rho1", "rho2"))
         elif pb.x_lower is not None:   # quadratic state penalty: weight ρ / scale² per bounded state
             xlo, xhi, wpen = v["xlo"], v["xhi"], v["wpen"]
@@ -150,21 +177,8 @@ class KernelMPC:
         if ny:
             v["wy2"][:] = pb.output_weight2
         self._ny = ny
-        Qx[:], Ru[:], wd2[:] = pb.Q, pb.R, np.diag(pb.R_rate)
-        v["Sx"][:] = pb.S
-        v["qdiag"][1] = int(pb.has_cross)
-        v["qdiag"][0] = int(np.count_nonzero(pb.Q - np.diag(np.diag(pb.Q))) == 0)
         self.P_T = pb.P
-        PT[:] = self.P_T
-        v["wrap"][list(pb.wrap)] = 1
-        v["ulo"][:], v["uhi"][:] = self.ulo, self.uhi
-        v["lo"][:], v["hi"][:] = self.ulo, self.uhi
-        v["dlo"][:], v["dhi"][:] = (-np.inf, np.inf) if pb.du_lower is None else (pb.du_lower, pb.du_upper)
-        v["target"][:] = pb.target
-        # SQP: the OSQP engine's variable scaling for the trust region
-        v["sx"][:], v["su"][:] = pb.x_scale, pb.u_scale
-        v["trust"][0] = float(s.trust_region)
-        v["sqp"][0] = int(s.iterations)
+        _fill_problem(v, pb, s)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
             B[:, n:, :] = np.eye(m)
         mod.stage_weights(Q, M, R, Qx, Ru, wd2, v["Sx"], PT, n)

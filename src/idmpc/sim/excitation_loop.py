@@ -14,6 +14,7 @@ the excitation's price.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,6 +72,41 @@ def _reference(reference, N: int, T: int) -> np.ndarray:
     return np.concatenate([r[: N + T], np.full(max(N + T - r.size, 0), r[-1])])
 
 
+class _TrueOE:
+    """The true OE system in state space, its output noise drawn once (N samples)."""
+
+    def __init__(self, truth, lambda0: float, N: int, seed):
+        self.A, self.B, self.C, _ = (np.asarray(m, float) for m in as_statespace(truth))
+        self.x = np.zeros(self.A.shape[0])
+        self.e = np.sqrt(_checks.positive(lambda0, "lambda0")) * _checks.rng(seed).standard_normal(N)
+
+    def measure(self, k: int) -> float:
+        return float((self.C @ self.x)[0]) + self.e[k]
+
+    def apply(self, u: float) -> None:
+        self.x = self.A @ self.x + self.B[:, 0] * u
+
+
+def _next_controller(ctrl, model, est, make, requirement_at, u_past, entry):
+    """The MPC after a re-identification: the same one with the new model, or (with
+    ``requirement_at``) a new one holding the requirement re-evaluated at that model — its
+    records and input history carried on, the requirement noted in ``entry``."""
+    if requirement_at is not None:
+        try:
+            new_R = requirement_at(model, float(est.lambda_hat))
+        except (ValueError, RuntimeError):
+            new_R = None      # keep the requirement the MPC has
+        if new_R is not None:
+            past, records = ctrl.input_history(), ctrl.records
+            ctrl = make(model, requirement=new_R)
+            ctrl.records = records
+            ctrl.set_model(model, u_history=past)
+            entry["requirement"] = new_R
+            return ctrl
+    ctrl.set_model(model, u_history=u_past)
+    return ctrl
+
+
 def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float, cost, gamma: float,
                         requirement, horizon: int = 10, window: int = 200, reidentify_every: int = 50,
                         excitation: bool = True, input_weight: float = 0.01,
@@ -85,8 +121,7 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
     initial : PolynomialModel
         The MPC's first model (the same structure, wrong θ).
     reference : array_like, shape (≥ steps,) or float
-        The operating reference (held at its last value where the last horizon looks
-        beyond it).
+        The operating reference (held at its last value beyond its end).
     steps : int
         Samples N.
     lambda0 : float
@@ -112,9 +147,8 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
         ``requirement_at(model, lambda_hat) -> R``: the requirement re-evaluated at each
         re-identified model (V''_app there, the estimated noise variance); default: R fixed.
     warmup : int
-        Samples of plain tracking first (no excitation, no identification): the plant settles
-        at its operating point, so the start's transient informs no estimate. Counts in
-        ``steps``; ``samples_to_requirement`` counts from its end.
+        Samples of plain tracking first (no excitation, no identification: the start's
+        transient informs no estimate); in ``steps``, ``samples_to_requirement`` from its end.
     seed : seed
         Of the output noise.
 
@@ -122,58 +156,34 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
     -------
     ExcitationRun
     """
-    N = _checks.integer(steps, "steps", minimum=1)
-    T = _checks.integer(horizon, "horizon", minimum=1)
+    N, T = _checks.integer(steps, "steps", minimum=1), _checks.integer(horizon, "horizon", minimum=1)
     W = _checks.integer(window, "window", minimum=T)
     every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
     r = _reference(reference, N, T)
-    rng = _checks.rng(seed)
-    e = np.sqrt(_checks.positive(lambda0, "lambda0")) * rng.standard_normal(N)
-    A0, B0, C0, _ = (np.asarray(m, float) for m in as_statespace(truth))
-    x = np.zeros(A0.shape[0])
+    plant = _TrueOE(truth, lambda0, N, seed)
     warm = _checks.integer(warmup, "warmup", minimum=0)
-    ctrl = ExcitationMPC(initial, T, W, requirement=None, input_weight=input_weight, u_bounds=u_bounds)
-    model = initial
-    y, u = np.zeros(N), np.zeros(N)
-    estimates, first = [], None
+    make = functools.partial(ExcitationMPC, horizon=T, window=W, input_weight=input_weight, u_bounds=u_bounds)
+    ctrl, model = make(initial, requirement=None), initial
+    y, u, estimates, first = np.zeros(N), np.zeros(N), [], None
     for k in range(N):
         if k == warm and excitation:      # the operation proper: the requirement from now on
-            ctrl = ExcitationMPC(model, T, W, requirement=requirement, input_weight=input_weight,
-                                 u_bounds=u_bounds)
+            ctrl = make(model, requirement=requirement)
             ctrl.set_model(model, u_history=u[:k])
-        y[k] = float((C0 @ x)[0]) + e[k]
+        y[k] = plant.measure(k)
         u[k] = ctrl.step(y[k], r[k + 1:k + 1 + T])
-        x = A0 @ x + B0[:, 0] * u[k]
+        plant.apply(u[k])
         if k + 1 - warm >= W and (k + 1 - warm - W) % every == 0:
-            lo = k + 1 - W
             try:
-                est = identify(model, y[lo:k + 1], u[lo:k + 1], allow_singular=True)
-                theta = est.theta
+                est = identify(model, y[k + 1 - W:k + 1], u[k + 1 - W:k + 1], allow_singular=True)
             except (ValueError, RuntimeError):
                 continue
-            model = model.with_theta(theta)
-            v = float(cost(theta))
-            ok = v <= 1.0 / gamma
-            met = None if not excitation else bool(ctrl.records[-1].get("feasible"))
-            estimates.append({"k": k + 1 - warm, "theta": theta, "v_app": v, "window_met": met})
-            if ok and first is None:
-                first = k + 1 - warm
-            if requirement_at is not None and excitation:
-                try:
-                    new_R = requirement_at(model, float(est.lambda_hat))
-                except (ValueError, RuntimeError):
-                    new_R = None      # keep the requirement the MPC has
-                if new_R is not None:
-                    past = ctrl._u_hist.copy()
-                    records = ctrl.records
-                    ctrl = ExcitationMPC(model, T, W, requirement=new_R, input_weight=input_weight,
-                                         u_bounds=u_bounds)
-                    ctrl.records = records
-                    ctrl.set_model(model, u_history=past)
-                    estimates[-1]["requirement"] = new_R
-                    continue
-            ctrl.set_model(model, u_history=u[:k + 1])
-    track = float(np.mean((y[warm:] - r[warm:N]) ** 2))
+            model = model.with_theta(est.theta)
+            v, met = float(cost(est.theta)), (bool(ctrl.records[-1].get("feasible")) if excitation else None)
+            estimates.append({"k": k + 1 - warm, "theta": est.theta, "v_app": v, "window_met": met})
+            first = k + 1 - warm if first is None and v <= 1.0 / gamma else first
+            ctrl = _next_controller(ctrl, model, est, make, requirement_at if excitation else None, u[:k + 1],
+                                    estimates[-1])
     infeasible = sum(1 for rec in ctrl.records if rec.get("excitation") and not rec.get("feasible"))
-    last_ok = bool(estimates and estimates[-1]["v_app"] <= 1.0 / gamma)
-    return ExcitationRun(y, u, np.asarray(r[:N]), estimates, first, last_ok, track, infeasible)
+    return ExcitationRun(y, u, np.asarray(r[:N]), estimates, first,
+                         bool(estimates and estimates[-1]["v_app"] <= 1.0 / gamma),
+                         float(np.mean((y[warm:] - r[warm:N]) ** 2)), infeasible)

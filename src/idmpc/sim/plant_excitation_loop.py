@@ -164,20 +164,14 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     g = _checks.positive(gamma, "gamma")
     n, m, ny = truth.n, truth.m, model.n_outputs
     x = _checks.vector(x0, "x0", length=n)
-    sd = model.noise_std if noise_std is None else noise_std
-    sd = np.ones(ny) if sd is None else _checks.vector(sd, "noise_std", length=ny)
-    ss = seed if isinstance(seed, np.random.SeedSequence) else \
-        np.random.SeedSequence(_checks.seed(seed, "seed") if seed is not None else None)
-    noise_seq, start_seq = ss.spawn(2)
-    e = np.random.default_rng(noise_seq).standard_normal((N, ny)) * sd
+    e, start_seq = _draws(model, noise_std, seed, N)
     F = rk4_function(truth, settings.Ts, truth_substeps)
     measure = measurement_function(dataclasses.replace(model, plant=truth, _cache={}))
     R = None if requirement is None else np.asarray(requirement, float)
     ctl = PlantExcitationMPC(model, settings, W, None)
     X, U, Y = np.zeros((N + 1, n)), np.zeros((N, m)), np.zeros((N, ny))
     X[0] = x
-    estimates, first, seconds, records = [], None, [], []
-    problem = ctl.problem
+    estimates, first, seconds, records, problem = [], None, [], [], ctl.problem
     for k in range(N):
         if k == warm and excitation and R is not None:
             records.extend(ctl.records)
@@ -192,45 +186,69 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
                                  "non-finite")
         done = k + 1 - warm
         if done >= W and (done - W) % every == 0:
-            lo = k + 1 - W
-            used = ctl.model
-            row = {"k": done}
-            if excitation and R is not None:
-                I = window_information(used, X[lo:k + 1], U[lo:k + 1])
-                lam = float(whitened(np.linalg.cholesky(ctl.requirement), I)[0][0])
-                row["window_lambda_min"] = lam
-                row["window_met"] = bool(lam >= 1 - 1e-3)
-            else:
-                row["window_met"] = None
-            r = predictor_input(used, X[lo:k + 1], U[lo:k + 1])
-            try:
-                est = identify_plant(dataclasses.replace(used, x0=tuple(X[lo])), r, Y[lo:k + 1],
-                                     n_starts=n_starts, seed=start_seq.spawn(1)[0], criterion="output-error")
-            except (IdentifiabilityError, SolverError, InputError) as exc:
-                row["error"] = str(exc)
-                estimates.append(row)
-                continue
-            theta = np.asarray(est.theta, float)
-            v = float(cost(theta))
-            row.update(theta=theta, v_app=v)
+            row = _reidentify(ctl, done, X[k + 1 - W:k + 1], U[k + 1 - W:k + 1], Y[k + 1 - W:k + 1], cost,
+                              excitation and R is not None, n_starts, start_seq, accept,
+                              requirement_at if excitation else None)
             estimates.append(row)
-            if v <= 1.0 / g and first is None:
+            if first is None and row.get("v_app", np.inf) <= 1.0 / g:
                 first = done
-            # the MPC takes a model only when its data vouch for it: a window at rest identifies
-            # next to nothing, and a model from it can destabilize the loop
-            rse = float(np.max(np.sqrt(np.maximum(np.diag(est.covariance), 0.0)) / np.abs(theta)))
-            row["relative_std_error"] = rse
-            row["accepted"] = bool(accept is None or rse <= accept)
-            if not row["accepted"]:
-                continue
-            new = used.with_theta(theta)
-            ctl.set_model(new)        # the window's past is re-evaluated in θ̂ from the MPC's own record
-            if requirement_at is not None and excitation and ctl.requirement is not None:
-                R_new = requirement_at(new)
-                if R_new is not None:
-                    ctl.set_requirement(R_new)
-                    row["requirement"] = np.asarray(R_new)
     records.extend(ctl.records)
+    return _run(truth, X, U, Y, estimates, first, g, warm, W, records, seconds, cost, ctl, problem, settings)
+
+
+def _draws(model, noise_std, seed, N: int):
+    """(the measurement noise (N, ny), the seed sequence of the identification's starts)."""
+    ny = model.n_outputs
+    sd = model.noise_std if noise_std is None else noise_std
+    sd = np.ones(ny) if sd is None else _checks.vector(sd, "noise_std", length=ny)
+    ss = seed if isinstance(seed, np.random.SeedSequence) else \
+        np.random.SeedSequence(_checks.seed(seed, "seed") if seed is not None else None)
+    noise_seq, start_seq = ss.spawn(2)
+    return np.random.default_rng(noise_seq).standard_normal((N, ny)) * sd, start_seq
+
+
+def _reidentify(ctl, done: int, X, U, Y, cost, judge_window: bool, n_starts: int, start_seq, accept,
+                requirement_at) -> dict:
+    """The row of one re-identification after ``done`` samples, over a window (its states X
+    (W, n), inputs U and measurements Y): the window's information against the requirement,
+    θ̂ from the MPC's model, V_app(θ̂), and whether the MPC takes it (then its model, and with
+    ``requirement_at`` its requirement, are updated)."""
+    used = ctl.model
+    row = {"k": done}
+    if judge_window:
+        lam = float(whitened(np.linalg.cholesky(ctl.requirement), window_information(used, X, U))[0][0])
+        row["window_lambda_min"] = lam
+        row["window_met"] = bool(lam >= 1 - 1e-3)
+    else:
+        row["window_met"] = None
+    try:
+        est = identify_plant(dataclasses.replace(used, x0=tuple(X[0])), predictor_input(used, X, U), Y,
+                             n_starts=n_starts, seed=start_seq.spawn(1)[0], criterion="output-error")
+    except (IdentifiabilityError, SolverError, InputError) as exc:
+        row["error"] = str(exc)
+        return row
+    theta = np.asarray(est.theta, float)
+    row.update(theta=theta, v_app=float(cost(theta)))
+    # the MPC takes a model only when its data vouch for it: a window at rest identifies next to
+    # nothing, and a model from it can destabilize the loop
+    rse = float(np.max(np.sqrt(np.maximum(np.diag(est.covariance), 0.0)) / np.abs(theta)))
+    row["relative_std_error"] = rse
+    row["accepted"] = bool(accept is None or rse <= accept)
+    if row["accepted"]:
+        new = used.with_theta(theta)
+        ctl.set_model(new)        # the window's past is re-evaluated in θ̂ from the MPC's own record
+        if requirement_at is not None and ctl.requirement is not None:
+            R_new = requirement_at(new)
+            if R_new is not None:
+                ctl.set_requirement(R_new)
+                row["requirement"] = np.asarray(R_new)
+    return row
+
+
+def _run(truth, X, U, Y, estimates, first, g, warm, W, records, seconds, cost, ctl, problem,
+         settings) -> PlantExcitationRun:
+    """The run's summary: tracking costs, the last model's verdict, the excitation's record."""
+    N = U.shape[0]
     stage = np.array([problem.stage_cost(truth, X[k], U[k], U[k - 1] if k else U[k], k * settings.Ts)
                       for k in range(N)])
     err = X[warm:] - problem.target

@@ -18,7 +18,8 @@ from idmpc.application.plant_cost import PlantApplicationCost
 from idmpc.design import ApplicationEllipsoid, Experiment, chi2_quantile
 from idmpc.design.realization import signal_digest
 from idmpc.design.segment_dictionary import segment_dictionary
-from idmpc.design.segments import design_segments, reference_signal
+from idmpc.design.segment_reference import reference_signal
+from idmpc.design.segments import design_segments
 from idmpc.errors import IdmpcError, InputError
 from idmpc.io import atomic_write_text
 from idmpc.scenario.kinds import load_scenario

@@ -255,6 +255,62 @@ def _se(p: float, m: int) -> float:
     return float(np.sqrt(max(p * (1 - p), 0.0) / max(m, 1)))
 
 
+def _run_chunks(task, children, checkpoint, jobs, progress) -> list:
+    """Every run's row, chunk by chunk: the chunks logged in ``checkpoint`` read back, the
+    others run (in parallel) and appended to it as each finishes."""
+    chunks = [children[i : i + _CHUNK] for i in range(0, len(children), _CHUNK)]
+    stored = _read_chunks(checkpoint) if checkpoint is not None else {}
+    todo = [i for i in range(len(chunks)) if i not in stored]
+    if progress is not None and stored:
+        progress(len(chunks) - len(todo))
+
+    def save(j, res):
+        if checkpoint is not None:
+            append_record(checkpoint, {"chunk": todo[j], "rows": _encode(res)})
+
+    fresh = parallel_map(task, [chunks[i] for i in todo], jobs=jobs, progress=progress, on_result=save)
+    by_index = {**stored, **dict(zip(todo, fresh, strict=True))}
+    return [row for i in range(len(chunks)) for row in by_index[i]]
+
+
+def _collect(results, k: int):
+    """The rows of signal k (0 the design, 1 white) as arrays: (θ̂, in E_app, in E_SI,
+    V_app ok, V_app, least rank, non-finite estimates), or None."""
+    rows = [r[k] for r in results if r[k] is not None]
+    if not rows:
+        return None
+    th = np.array([r[0] for r in rows])
+    ok = np.all(np.isfinite(th), axis=1)
+    return th, np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), \
+        np.array([r[3] for r in rows]), np.array([r[4] for r in rows]), \
+        min(r[5] for r in rows), int((~ok).sum())
+
+
+def _summarize(design, white, M: int, has_cost: bool) -> DesignValidation:
+    """The DesignValidation of the collected rows (:func:`_collect`) of M runs."""
+    th, app, si, ok, v, rank, fail = design
+    white_res = white
+    stderr = {"fraction_in_app_ellipsoid": _se(app.mean(), M),
+              "fraction_in_si_ellipsoid": _se(si.mean(), M)}
+    if has_cost:
+        stderr["fraction_app_ok"] = _se(ok.mean(), M)
+    w_app = w_ok = None
+    if white_res is not None:
+        w_app = float(white_res[1].mean())
+        stderr["white_fraction_in_app_ellipsoid"] = _se(w_app, M)
+        if has_cost:
+            w_ok = float(white_res[3].mean())
+            stderr["white_fraction_app_ok"] = _se(w_ok, M)
+    return DesignValidation(
+        runs=M, estimates=th, white_estimates=None if white_res is None else white_res[0],
+        fraction_in_app_ellipsoid=float(app.mean()), fraction_in_si_ellipsoid=float(si.mean()),
+        fraction_app_ok=float(ok.mean()) if has_cost else None,
+        white_fraction_in_app_ellipsoid=w_app, white_fraction_app_ok=w_ok, stderr=stderr,
+        v_app=v, white_v_app=None if white_res is None else white_res[4], min_rank=int(rank),
+        failures=fail + (white_res[6] if white_res is not None else 0),
+    )
+
+
 def validate_design(model, lambda0: float, u, *, hessian, information, gamma: float, r2: float,
                     runs: int, cost=None, white: bool = True, seed=None, jobs: int = 1,
                     progress=None, controller=None, checkpoint=None,
@@ -318,52 +374,5 @@ def validate_design(model, lambda0: float, u, *, hessian, information, gamma: fl
     skip = regression_skip(model)
     task = _Chunk(model, (u, u_white), lambda0, cost, np.asarray(hessian, float),
                   np.asarray(information, float), gamma, r2, skip, controller)
-    children = ss_runs.spawn(runs)
-    chunks = [children[i : i + _CHUNK] for i in range(0, runs, _CHUNK)]
-    stored = _read_chunks(checkpoint) if checkpoint is not None else {}
-    todo = [i for i in range(len(chunks)) if i not in stored]
-    if progress is not None and stored:
-        progress(len(chunks) - len(todo))
-
-    def save(j, res):
-        if checkpoint is not None:
-            append_record(checkpoint, {"chunk": todo[j], "rows": _encode(res)})
-
-    fresh = parallel_map(task, [chunks[i] for i in todo], jobs=jobs, progress=progress,
-                         on_result=save)
-    by_index = {**stored, **dict(zip(todo, fresh, strict=True))}
-    results = [row for i in range(len(chunks)) for row in by_index[i]]
-
-    def collect(k):
-        rows = [r[k] for r in results if r[k] is not None]
-        if not rows:
-            return None
-        th = np.array([r[0] for r in rows])
-        ok = np.all(np.isfinite(th), axis=1)
-        return th, np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), \
-            np.array([r[3] for r in rows]), np.array([r[4] for r in rows]), \
-            min(r[5] for r in rows), int((~ok).sum())
-
-    th, app, si, ok, v, rank, fail = collect(0)
-    white_res = collect(1)
-    M = len(results)
-    has_cost = cost is not None
-    stderr = {"fraction_in_app_ellipsoid": _se(app.mean(), M),
-              "fraction_in_si_ellipsoid": _se(si.mean(), M)}
-    if has_cost:
-        stderr["fraction_app_ok"] = _se(ok.mean(), M)
-    w_app = w_ok = None
-    if white_res is not None:
-        w_app = float(white_res[1].mean())
-        stderr["white_fraction_in_app_ellipsoid"] = _se(w_app, M)
-        if has_cost:
-            w_ok = float(white_res[3].mean())
-            stderr["white_fraction_app_ok"] = _se(w_ok, M)
-    return DesignValidation(
-        runs=M, estimates=th, white_estimates=None if white_res is None else white_res[0],
-        fraction_in_app_ellipsoid=float(app.mean()), fraction_in_si_ellipsoid=float(si.mean()),
-        fraction_app_ok=float(ok.mean()) if has_cost else None,
-        white_fraction_in_app_ellipsoid=w_app, white_fraction_app_ok=w_ok, stderr=stderr,
-        v_app=v, white_v_app=None if white_res is None else white_res[4], min_rank=int(rank),
-        failures=fail + (white_res[6] if white_res is not None else 0),
-    )
+    results = _run_chunks(task, ss_runs.spawn(runs), checkpoint, jobs, progress)
+    return _summarize(_collect(results, 0), _collect(results, 1), len(results), cost is not None)
