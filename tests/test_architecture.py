@@ -152,11 +152,9 @@ def test_imports_inside_functions_say_why():
 
 
 def test_modules_stay_small():
-    """No module over 500 lines, but for the three listed, which must not grow: the Riccati and
-    interior-point solvers (each read whole into the generated kernel's source) and the OSQP
-    engine's fixed sparsity pattern."""
-    ceiling = {"idmpc.qp.riccati": 880, "idmpc.qp.ipm": 560,    # glued whole into the generated kernel
-               "idmpc.nmpc.slmpc": 530}
+    """No module over 500 lines, but for the two listed, which must not grow: the Riccati and
+    interior-point solvers, each read whole into the generated kernel's source."""
+    ceiling = {"idmpc.qp.riccati": 880, "idmpc.qp.ipm": 560}    # glued whole into the generated kernel
     big = {m: p.read_text().count("\n") + 1 for m, p in MODULES.items()}
     over = {m: n for m, n in big.items() if n > ceiling.get(m, 500)}
     assert not over, over
@@ -165,7 +163,6 @@ def test_modules_stay_small():
 # functions over 80 lines that are not one algorithm kept whole (their docstring says so):
 # to be split; none may grow and no other may join them
 LONG_FUNCTIONS = {
-    "idmpc.nmpc.slmpc:_build_pattern": 199,
     "idmpc.sim.plant_excitation_loop:run_plant_excitation_loop": 98,
 }
 

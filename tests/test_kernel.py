@@ -737,7 +737,7 @@ def test_cross_weight_gives_the_lqr_input_on_every_engine_and_enters_the_cost():
                [Am[fin_lo] @ z >= lo[fin_lo], Am[fin_hi] @ z <= hi[fin_hi]]).solve(
         solver=cp.CLARABEL, tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14)
     nx = (s.horizon + 1) * plant.n
-    assert float(z.value[nx] * osqp._scale[nx]) == pytest.approx(want, rel=1e-5)
+    assert float(z.value[nx] * osqp.pat.scale[nx]) == pytest.approx(want, rel=1e-5)
     no_cross = NMPCSettings(**base)
     u_n, _, _ = KernelMPC(plant, no_cross).step(kernel.initial_state(tgt + dx), tgt + dx)
     assert abs(float(u_n[0]) - want) > 0.3 * abs(want)           # S changes the law

@@ -199,7 +199,7 @@ def test_soft_state_bounds_match_ipopt_and_price_the_violation():
     s = _pendulum_settings(eps=1e-7, x_bounds=bounds, state_bound_weight=1e3)
     mpc = SLMPC(plant, s)
     _, _, rec = mpc.step(mpc.initial_state(x0), x0)
-    z = mpc.last_qp[5].z * mpc._scale
+    z = mpc.last_qp[5].z * mpc.pat.scale
     slacks = z[(mpc.T + 1) * mpc.n + mpc.T * mpc.m :]
     violation = np.maximum(0, np.maximum(rec.x_plan[1:, 3] - 100.0, -100.0 - rec.x_plan[1:, 3]))
     assert np.max(violation) > 100  # the bound binds

@@ -28,6 +28,7 @@ import scipy.sparse as sp
 from idmpc.errors import NotFiniteError, SolverError
 from idmpc.nmpc.discretize import Linearizer
 from idmpc.nmpc.lti import LTIMonitor
+from idmpc.nmpc.osqp_pattern import qp_pattern
 from idmpc.nmpc.problem import mpc_problem
 from idmpc.nmpc.records import SLMPCState, StepRecord, plan_fault, rolled_out
 from idmpc.nmpc.settings import NMPCSettings, check_sizes, terminal_weight, wrap_angle
@@ -74,7 +75,8 @@ class SLMPC:
         self.P_T = pb.P
         # scaling: z = S z̃
         self.sx, self.su = pb.x_scale, pb.u_scale
-        self._build_pattern()
+        self.pat = qp_pattern(pb, s, n, m, T)      # the QP's fixed sparsity, scaling and index maps
+        self.nz, self.n_con = self.pat.nz, self.pat.n_con
         self._solver = None
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "softened": 0, "relinearized": 0}
         self._lti_now = s.linearization == "lti"
@@ -87,212 +89,6 @@ class SLMPC:
         x, _, _ = self.plant.symbolic()
         y = ca.vertcat(*self.plant.output(x, self.plant.parameters))
         return ca.Function("y", [x], [y, ca.jacobian(y, x)]).map(self.T + 1, "serial")
-
-    def _build_pattern(self):
-        """Fixed sparsity of P (upper) and A, with index maps from block values to CSC data."""
-        n, m, T = self.n, self.m, self.T
-        nx = (T + 1) * n
-        nb = self.bounded_states.size
-        self._gen = self.problem.general_rows()     # linear constraints, terminal bounds
-        # output bounds: general rows whose coefficients and sides are the outputs
-        # linearized along each sample's plan (written in _qp_data)
-        self._yrows = []
-        for k, a, lo, hi in self.problem.output_rows():
-            self._yrows.append((len(self._gen), k, a))
-            self._gen.append((k, np.zeros(n), np.zeros(m), lo, hi, 1.0))
-        ng = len(self._gen)
-        # states, inputs, state-bound slacks (stages 1…T), slacks of the general rows
-        self.nz = nx + T * m + T * nb + ng
-        self._gen_s0 = nx + T * m + T * nb
-        ix = lambda k: np.arange(k * n, (k + 1) * n)  # noqa: E731
-        isl = lambda k: nx + T * m + np.arange((k - 1) * nb, k * nb)  # noqa: E731
-        iu = lambda k: nx + np.arange(k * m, (k + 1) * m)  # noqa: E731
-        # P entries (upper triangle): dense n×n per stage x-block; u blocks with Δu coupling
-        rows, cols = [], []
-        for k in range(T + 1):
-            r, c = np.triu_indices(n)
-            rows.append(ix(k)[r])
-            cols.append(ix(k)[c])
-        for k in range(T):
-            r, c = np.triu_indices(m)
-            rows.append(iu(k)[r])
-            cols.append(iu(k)[c])
-            if k + 1 < T:
-                rr, cc = np.meshgrid(iu(k), iu(k + 1), indexing="ij")
-                rows.append(rr.ravel())
-                cols.append(cc.ravel())
-        self._cross = self.problem.has_cross
-        if self._cross:      # the cross weight: x_k × u_k blocks (x before u: upper triangle)
-            for k in range(T):
-                rr, cc = np.meshgrid(ix(k), iu(k), indexing="ij")
-                rows.append(rr.ravel())
-                cols.append(cc.ravel())
-        for k in range(1, T + 1):
-            rows.append(isl(k))
-            cols.append(isl(k))
-        rows.append(self._gen_s0 + np.arange(ng))
-        cols.append(self._gen_s0 + np.arange(ng))
-        self._Prows, self._Pcols = np.concatenate(rows), np.concatenate(cols)
-        self._Pperm, self._Pshape_csc = self._csc_perm(self._Prows, self._Pcols, (self.nz, self.nz))
-        # A rows: x0 = x_meas (n); dynamics (T n); u bounds (T m); Δu bounds (T m)
-        rows, cols = [np.arange(n)], [ix(0)]
-        for k in range(T):
-            base = n + k * n
-            rr, cc = np.meshgrid(base + np.arange(n), ix(k), indexing="ij")   # −A_k
-            rows += [base + np.arange(n), rr.ravel()]
-            cols += [ix(k + 1), cc.ravel()]
-            rr, cc = np.meshgrid(base + np.arange(n), iu(k), indexing="ij")   # −B_k
-            rows.append(rr.ravel())
-            cols.append(cc.ravel())
-        self._row_u = n + T * n
-        rows.append(self._row_u + np.arange(T * m))
-        cols.append(nx + np.arange(T * m))
-        self._row_du = self._row_u + T * m
-        if self.du is not None:
-            rows.append(self._row_du + np.arange(T * m))
-            cols.append(nx + np.arange(T * m))
-            rows.append(self._row_du + m + np.arange((T - 1) * m))
-            cols.append(nx + np.arange((T - 1) * m))
-        self._row_xb = self._row_du + (T * m if self.du is not None else 0)
-        # soft state bounds: x_k,i − s ≤ hi, x_k,i + s ≥ lo, s ≥ 0   (k = 1 … T)
-        for k in range(1, T + 1):
-            base = self._row_xb + (k - 1) * 3 * nb
-            rows += [base + np.arange(nb), base + np.arange(nb),
-                     base + nb + np.arange(nb), base + nb + np.arange(nb),
-                     base + 2 * nb + np.arange(nb)]
-            xb = ix(k)[self.bounded_states]
-            cols += [xb, isl(k), xb, isl(k), isl(k)]
-        # general rows g = c x_k + d u_k: g − s ≤ hi, g + s ≥ lo, s ≥ 0 (s fixed at 0 when hard)
-        self._row_gen = self._row_xb + 3 * T * nb
-        gen_vals = []
-        for j, (k, cx, du, _, _, _) in enumerate(self._gen):
-            base = self._row_gen + 3 * j
-            sj = np.array([self._gen_s0 + j])
-            xu_cols = np.concatenate([ix(k), iu(k) if k < T else np.zeros(0, int)])
-            xu_vals = np.concatenate([cx, du if k < T else np.zeros(0)])
-            rows += [np.full(xu_cols.size, base), [base], np.full(xu_cols.size, base + 1), [base + 1],
-                     [base + 2]]
-            cols += [xu_cols, sj, xu_cols, sj, sj]
-            gen_vals += [xu_vals, [-1.0], xu_vals, [1.0], [1.0]]
-        self.n_con = self._row_gen + 3 * ng
-        self._Arows, self._Acols = np.concatenate(rows), np.concatenate(cols)
-        self._Aperm, _ = self._csc_perm(self._Arows, self._Acols, (self.n_con, self.nz))
-        # scale factors per entry: P̃ = S P S, Ã = D A S (rows scaled like their variable)
-        sb = self.sx[self.bounded_states]
-        sg = np.array([g[5] for g in self._gen], float)      # a general row's unit
-        scale = np.concatenate([np.tile(self.sx, T + 1), np.tile(self.su, T), np.tile(sb, T), sg])
-        self._scale = scale
-        row_scale = np.concatenate([1.0 / self.sx, np.tile(1.0 / self.sx, T), 1.0 / np.tile(self.su, T),
-                                    1.0 / np.tile(self.su, T) if self.du is not None else np.zeros(0),
-                                    np.tile(np.concatenate([1 / sb, 1 / sb, 1 / sb]), T),
-                                    np.repeat(1.0 / sg, 3)])
-        self._row_scale = row_scale
-        self._Pfac = scale[self._Prows] * scale[self._Pcols]
-        self._Afac = row_scale[self._Arows] * scale[self._Acols]
-        # value templates in entry order: constant parts filled once, A_k, B_k and the
-        # state-cost blocks written through index arrays every step
-        Av, ia, ib = [np.ones(n)], [], []
-        pos = n
-        for _ in range(T):
-            Av.append(np.ones(n))
-            pos += n
-            ia.append(np.arange(pos, pos + n * n))
-            Av.append(np.zeros(n * n))
-            pos += n * n
-            ib.append(np.arange(pos, pos + n * m))
-            Av.append(np.zeros(n * m))
-            pos += n * m
-        Av.append(np.ones(T * m))
-        if self.du is not None:
-            Av += [np.ones(T * m), -np.ones((T - 1) * m)]
-        for _ in range(T):
-            Av += [np.ones(nb), -np.ones(nb), np.ones(nb), np.ones(nb), np.ones(nb)]
-        Av += [np.asarray(v, float) for v in gen_vals]
-        self._Av0 = np.concatenate(Av)
-        # where each output row's x-coefficients sit in the entry order (two copies: the
-        # rows g − s ≤ hi and g + s ≥ lo)
-        pos = self._Av0.size - sum(np.asarray(v).size for v in gen_vals)
-        y_pos = {}
-        for j, (k, _, _, _, _, _) in enumerate(self._gen):
-            L = n + (m if k < T else 0)
-            y_pos[j] = np.concatenate([pos + np.arange(n), pos + L + 1 + np.arange(n)])
-            pos += 2 * L + 3
-        self._y_entries = (np.array([y_pos[j] for j, _, _ in self._yrows], int).reshape(-1, 2 * n)
-                           if self._yrows else np.zeros((0, 2 * n), int))
-        # slack cost ρ(s̃² + s̃) ("exact") or ρ s̃² ("quadratic") in the scaled slack s̃ = s / scale
-        rho = self.settings.state_bound_weight
-        ssl = np.concatenate([np.tile(sb, T), sg])            # every slack's unit
-        self._Ps = np.full(ssl.size, 2 * rho) / ssl**2
-        self._qs = np.full(ssl.size, rho) / ssl
-        if self.settings.state_bound_penalty == "quadratic":
-            self._qs[:] = 0.0
-        inf = np.full(nb, np.inf)
-        # hard bounds: the slacks fixed at 0 (s ≤ 0 beside s ≥ 0); a step whose QP is then
-        # infeasible opens them again (the exact penalty) and says so
-        self._hard = self.settings.state_bound_penalty == "hard" and nb + ng > 0
-        s_hi = np.zeros(nb) if self._hard else inf
-        self._xb_lo = np.tile(np.concatenate([-inf, self.xlo[self.bounded_states], np.zeros(nb)]), T)
-        self._xb_hi = np.tile(np.concatenate([self.xhi[self.bounded_states], inf, s_hi]), T)
-        g_lo = np.array([[-np.inf, g[3], 0.0] for g in self._gen]).ravel()
-        g_hi = np.array([[g[4], np.inf, 0.0 if self._hard else np.inf] for g in self._gen]).ravel()
-        self._slack_rows = np.concatenate([
-            (self._row_xb + np.arange(T)[:, None] * 3 * nb + 2 * nb + np.arange(nb)[None, :]).ravel(),
-            self._row_gen + 3 * np.arange(ng) + 2])
-        # per-step buffers: constant parts filled once, the changing slices written in place
-        self._q_buf = np.zeros(self.nz)
-        self._q_buf[nx + T * m :] = self._qs  # slack penalty: constant
-        lo0 = [np.zeros(n), np.zeros(T * n), np.tile(self.ulo, T)]
-        hi0 = [np.zeros(n), np.zeros(T * n), np.tile(self.uhi, T)]
-        if self.du is not None:
-            lo0.append(np.tile(self.du[0], T))
-            hi0.append(np.tile(self.du[1], T))
-        lo0 += [self._xb_lo, g_lo]
-        hi0 += [self._xb_hi, g_hi]
-        self._lo_buf, self._hi_buf = np.concatenate(lo0), np.concatenate(hi0)
-        self._ia, self._ib = np.concatenate(ia), np.concatenate(ib)
-        r, c = np.triu_indices(n)
-        self._triu_n = (r, c)
-        ju = np.triu_indices(m)
-        R = self.problem.R
-        Hu = 2 * (R + np.diag(2 * self.wd2))
-        Hu_last = 2 * (R + np.diag(self.wd2))
-        off = -2 * np.diag(self.wd2).ravel()
-        u_vals = []
-        for kk in range(T):
-            u_vals.append((Hu_last if kk == T - 1 else Hu)[ju])
-            if kk + 1 < T:
-                u_vals.append(off)
-        if self._cross:
-            u_vals.append(np.tile(2 * self.problem.S.ravel(), T))
-        self._Pu = np.concatenate(u_vals)
-        self._ulo_T, self._uhi_T = np.tile(self.ulo, T), np.tile(self.uhi, T)
-        if self.du is not None:
-            self._dlo_T, self._dhi_T = np.tile(self.du[0], T), np.tile(self.du[1], T)
-
-        Hx = np.zeros((T + 1, n, n))
-        Hx[:T] = 2 * self.problem.Q
-        Hx[T] = 2 * self.P_T
-        Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
-        self._Pv_const = (np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac)[self._Pperm]
-        # A in CSC order: the constant entries scaled once; where each A_k, B_k entry goes
-        inv = np.empty_like(self._Aperm)
-        inv[self._Aperm] = np.arange(self._Aperm.size)  # entry order → CSC position
-        self._Av_csc = (self._Av0 * self._Afac)[self._Aperm]
-        self._ia_csc, self._ib_csc = inv[self._ia], inv[self._ib]
-        self._y_csc, self._y_fac = inv[self._y_entries], self._Afac[self._y_entries]
-        self._y_k = np.array([k for _, k, _ in self._yrows], int)
-        self._y_a = np.array([a for _, _, a in self._yrows], int)
-        self._y_hi_rows = self._row_gen + 3 * np.array([j for j, _, _ in self._yrows], int)
-        if self._yrows:
-            pb = self.problem
-            self._y_lo, self._y_hi = pb.output_lower[self._y_a], pb.output_upper[self._y_a]
-        self._Afac_a, self._Afac_b = -self._Afac[self._ia], -self._Afac[self._ib]
-
-    @staticmethod
-    def _csc_perm(rows, cols, shape):
-        M = sp.coo_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape).tocsc()
-        M.sort_indices()
-        return (M.data.astype(int) - 1), M
 
     # ------------------------------------------------------------ per step
     def with_parameters(self, **changes) -> SLMPC:
@@ -337,7 +133,7 @@ class SLMPC:
             J = J.reshape(ny, T + 1, n).transpose(1, 0, 2)
             Y = Y.T
         if self.settings.output_weight is None:
-            Pv = self._Pv_const  # the tracking Hessian does not change: values (and order) fixed
+            Pv = self.pat.Pv_const  # the tracking Hessian does not change: values (and order) fixed
         else:
             Hx = np.zeros((T + 1, n, n))
             Hx[:T] = 2 * self.problem.Q
@@ -347,47 +143,47 @@ class SLMPC:
             r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄)
             Hx += 2 * np.einsum("tji,j,tjk->tik", J, self.wy2, J)
             gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
-            Hx_upper = Hx[:, self._triu_n[0], self._triu_n[1]].ravel()
-            Pv = (np.concatenate([Hx_upper, self._Pu, self._Ps]) * self._Pfac)[self._Pperm]
-        q = self._q_buf
+            Hx_upper = Hx[:, self.pat.triu_n[0], self.pat.triu_n[1]].ravel()
+            Pv = (np.concatenate([Hx_upper, self.pat.Pu, self.pat.Ps]) * self.pat.Pfac)[self.pat.Pperm]
+        q = self.pat.q_buf
         nx = (T + 1) * n
         q[:nx] = gx.ravel()
-        if self._cross:        # 2 (x − x_ref)ᵀ S u: −2 Sᵀ x_ref on u_k
+        if self.pat.cross:        # 2 (x − x_ref)ᵀ S u: −2 Sᵀ x_ref on u_k
             q[nx : nx + T * m] = (-2 * ref[:T] @ self.problem.S).ravel()
             q[nx : nx + m] -= 2 * self.wd2 * u_prev
         else:
             q[nx : nx + m] = -2 * self.wd2 * u_prev
-        q = q * self._scale
+        q = q * self.pat.scale
         # A values straight into CSC order, scaled: only the A_k, B_k entries change
-        Avals = self._Av_csc.copy()
-        Avals[self._ia_csc] = A.ravel() * self._Afac_a
-        Avals[self._ib_csc] = B.ravel() * self._Afac_b
-        if self._yrows:      # output bounds: y ≈ Y + J (x − x̄) along the plan
-            Jr = J[self._y_k, self._y_a]                       # (rows, n)
-            Avals[self._y_csc] = np.concatenate([Jr, Jr], axis=1) * self._y_fac
-            lin = Y[self._y_k, self._y_a] - np.einsum("ri,ri->r", Jr, xbar[self._y_k])
-        lo, hi = self._lo_buf, self._hi_buf
+        Avals = self.pat.Av_csc.copy()
+        Avals[self.pat.ia_csc] = A.ravel() * self.pat.Afac_a
+        Avals[self.pat.ib_csc] = B.ravel() * self.pat.Afac_b
+        if self.pat.yrows:      # output bounds: y ≈ Y + J (x − x̄) along the plan
+            Jr = J[self.pat.y_k, self.pat.y_a]                       # (rows, n)
+            Avals[self.pat.y_csc] = np.concatenate([Jr, Jr], axis=1) * self.pat.y_fac
+            lin = Y[self.pat.y_k, self.pat.y_a] - np.einsum("ri,ri->r", Jr, xbar[self.pat.y_k])
+        lo, hi = self.pat.lo_buf, self.pat.hi_buf
         lo[:n] = x_meas
         hi[:n] = x_meas
         cr = c.ravel()
         lo[n : n + T * n] = cr
         hi[n : n + T * n] = cr
         if self.du is not None:
-            r0 = self._row_du
-            lo[r0 : r0 + m] = self._dlo_T[:m] + u_prev
-            hi[r0 : r0 + m] = self._dhi_T[:m] + u_prev
-        if self._yrows:
-            hi[self._y_hi_rows] = self._y_hi - lin
-            lo[self._y_hi_rows + 1] = self._y_lo - lin
-        lo_s, hi_s = lo * self._row_scale, hi * self._row_scale
+            r0 = self.pat.row_du
+            lo[r0 : r0 + m] = self.pat.dlo_T[:m] + u_prev
+            hi[r0 : r0 + m] = self.pat.dhi_T[:m] + u_prev
+        if self.pat.yrows:
+            hi[self.pat.y_hi_rows] = self.pat.y_hi - lin
+            lo[self.pat.y_hi_rows + 1] = self.pat.y_lo - lin
+        lo_s, hi_s = lo * self.pat.row_scale, hi * self.pat.row_scale
         return Pv, q, Avals, lo_s, hi_s, t_lin
 
     def qp_matrices(self, Pv, Av, *, upper: bool = False):
         """The full symmetric P (its upper triangle with ``upper``) and the A of a step's QP
         (scaled), from their values."""
-        P = self._Pshape_csc.copy()
+        P = self.pat.Pshape_csc.copy()
         P.data = np.asarray(Pv, dtype=float).copy()
-        A = sp.csc_matrix((np.ones(self._Arows.size), (self._Arows, self._Acols)),
+        A = sp.csc_matrix((np.ones(self.pat.Arows.size), (self.pat.Arows, self.pat.Acols)),
                           shape=(self.n_con, self.nz))
         A.sort_indices()
         A.data = np.asarray(Av, dtype=float).copy()
@@ -423,11 +219,11 @@ class SLMPC:
             dual = None
             if y is not None:  # multipliers shifted by one stage, block by block
                 n, m, T = self.n, self.m, self.T
-                blocks = [(n, n + T * n, n), (self._row_u, self._row_u + T * m, m)]
+                blocks = [(n, n + T * n, n), (self.pat.row_u, self.pat.row_u + T * m, m)]
                 if self.du is not None:
-                    blocks.append((self._row_du, self._row_du + T * m, m))
+                    blocks.append((self.pat.row_du, self.pat.row_du + T * m, m))
                 if nb:
-                    blocks.append((self._row_xb, self._row_xb + 3 * T * nb, 3 * nb))
+                    blocks.append((self.pat.row_xb, self.pat.row_xb + 3 * T * nb, 3 * nb))
                 dual = y.copy()
                 for a, b, w in blocks:
                     dual[a : b - w] = y[a + w : b]
@@ -478,9 +274,9 @@ class SLMPC:
             except SolverError as exc:  # non-finite linearization: use the shifted plan
                 status, detail = Status.NOT_FINITE, str(exc)
                 break
-            if self._hard and not res.status.ok:
+            if self.pat.hard and not res.status.ok:
                 hi = hi.copy()
-                hi[self._slack_rows] = np.inf     # the hard bounds admit no point: soften them
+                hi[self.pat.slack_rows] = np.inf     # the hard bounds admit no point: soften them
                 res = self._solve(Pv, q, Av, lo, hi, warm)
                 softened = True
             self.last_qp = (Pv, q, Av, lo, hi, res)  # for inspection (KKT checks, debugging)
@@ -494,12 +290,12 @@ class SLMPC:
             if it > 0:
                 # trust region on the SQP step, in the scaled variables (∞-norm): a long
                 # step leaves the region where the linearization is trustworthy
-                zprev = z / self._scale
+                zprev = z / self.pat.scale
                 step = zs - zprev
                 big = float(np.max(np.abs(step)))
                 if big > self.settings.trust_region:
                     zs = zprev + (self.settings.trust_region / big) * step
-            z = zs * self._scale
+            z = zs * self.pat.scale
             nx = (self.T + 1) * self.n
             xbar = z[:nx].reshape(self.T + 1, self.n)
             ubar = z[nx : nx + self.T * self.m].reshape(self.T, self.m)
