@@ -161,10 +161,9 @@ def test_modules_stay_small():
 
 
 # functions over 80 lines that are not one algorithm kept whole (their docstring says so):
-# to be split; none may grow and no other may join them
-LONG_FUNCTIONS = {
-    "idmpc.sim.plant_excitation_loop:run_plant_excitation_loop": 98,
-}
+# none left (the five over 80 are compiled kernels kept whole); a long one must be split, or
+# listed here with its length and why
+LONG_FUNCTIONS: dict[str, int] = {}
 
 
 def _functions():
@@ -177,10 +176,13 @@ def _functions():
 
 def test_functions_stay_short():
     """No function over 80 lines unless it is one algorithm that reads better whole (its
-    docstring says "kept whole") or one of the listed, which must not grow."""
+    docstring says "kept whole") or one of the listed, which must not grow; at most five are
+    kept whole."""
     over = [f"{key} ({n} lines)" for key, n, node in _functions() if n > 80
             and "kept whole" not in (ast.get_docstring(node) or "") and n > LONG_FUNCTIONS.get(key, 80)]
     assert not over, over
+    whole = [key for key, n, node in _functions() if n > 80 and "kept whole" in (ast.get_docstring(node) or "")]
+    assert len(whole) <= 5, whole
 
 
 # ------------------------------------------------------------------ the recipes, from outside

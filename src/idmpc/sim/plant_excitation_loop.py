@@ -106,30 +106,24 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     Parameters
     ----------
     truth : Plant
-        The true plant (its parameters θ₀).
+        The true plant (θ₀).
     model : PlantModel
-        The MPC's first model θ̂ (``free`` parameters of ``truth``'s structure), what is
-        measured and the predictor's stabilizing ``feedback``.
+        The MPC's first model θ̂ (``free`` parameters of ``truth``'s structure, what is
+        measured, the predictor's stabilizing ``feedback``).
     settings : NMPCSettings
         The plant's MPC (see :class:`~idmpc.control.plant_excitation.PlantExcitationMPC`).
-    x0 : array_like, shape (n,)
-        The plant's initial state.
-    steps : int
-        Samples N (including the warm-up).
+    x0, steps : array_like (n,), int
+        The plant's initial state; samples N (the warm-up included).
     requirement : ndarray, shape (d, d)
-        R in units of Σ ψᵀWψ with W the inverse noise variances (see
-        :func:`~idmpc.control.excitation.requirement_for` with λ₀ = 1).
+        R in units of Σ ψᵀWψ, W the inverse noise variances (``requirement_for``, λ₀ = 1).
     cost : callable
-        The true V_app(θ) (a :class:`~idmpc.application.plant_cost.PlantApplicationCost`
-        at θ₀).
+        The true V_app(θ) (a ``PlantApplicationCost`` at θ₀).
     gamma : float
         A model is good enough when V_app(θ̂) ≤ 1/γ.
     window, reidentify_every : int
         The information window and the samples between re-identifications.
-    excitation : bool
-        False: the same MPC without the requirement.
-    warmup : int
-        Samples of plain MPC first; counts in ``steps``.
+    excitation, warmup : bool, int
+        False: the same MPC without the requirement; samples of plain MPC first (in ``steps``).
     noise_std : array_like, shape (ny,), optional
         Standard deviations of the measurement noise (default: the model's ``noise_std``).
     n_starts : int
@@ -139,12 +133,10 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     catch_up, margin : float
         Of :class:`~idmpc.control.plant_excitation.PlantExcitationMPC`.
     accept : float, optional
-        The MPC takes a re-identified θ̂ only when every parameter's standard error (from the
-        estimate's own covariance) is at most ``accept`` times its value; the row records
-        ``relative_std_error`` and ``accepted``. None: every estimate is taken.
+        The MPC takes a re-identified θ̂ only when every parameter's standard error is at most
+        ``accept`` times its value (rows record ``relative_std_error``, ``accepted``); None: all.
     requirement_at : callable, optional
-        ``requirement_at(model) -> R or None``: the requirement re-evaluated at each
-        re-identified model (None keeps R).
+        ``requirement_at(model) -> R or None``: R re-evaluated at each re-identified model.
     seed : seed
         Of the measurement noise and the identification's random starts.
 
@@ -157,33 +149,23 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     DivergenceError
         The plant's state became non-finite (the closed loop diverged).
     """
-    N = _checks.integer(steps, "steps", minimum=1)
-    W = _checks.integer(window, "window", minimum=1)
+    N, W = _checks.integer(steps, "steps", minimum=1), _checks.integer(window, "window", minimum=1)
     every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
     warm = _checks.integer(warmup, "warmup", minimum=0)
     g = _checks.positive(gamma, "gamma")
-    n, m, ny = truth.n, truth.m, model.n_outputs
-    x = _checks.vector(x0, "x0", length=n)
     e, start_seq = _draws(model, noise_std, seed, N)
-    F = rk4_function(truth, settings.Ts, truth_substeps)
-    measure = measurement_function(dataclasses.replace(model, plant=truth, _cache={}))
+    rig = _Rig(rk4_function(truth, settings.Ts, truth_substeps),
+               measurement_function(dataclasses.replace(model, plant=truth, _cache={})), e)
     R = None if requirement is None else np.asarray(requirement, float)
     ctl = PlantExcitationMPC(model, settings, W, None)
-    X, U, Y = np.zeros((N + 1, n)), np.zeros((N, m)), np.zeros((N, ny))
-    X[0] = x
+    X, U, Y = np.zeros((N + 1, truth.n)), np.zeros((N, truth.m)), np.zeros((N, model.n_outputs))
+    X[0] = _checks.vector(x0, "x0", length=truth.n)
     estimates, first, seconds, records, problem = [], None, [], [], ctl.problem
     for k in range(N):
         if k == warm and excitation and R is not None:
             records.extend(ctl.records)
             ctl = PlantExcitationMPC(ctl.model, settings, W, R, catch_up=catch_up, margin=margin)
-        Y[k] = np.asarray(measure(X[k])).ravel() + e[k]
-        t = time.perf_counter()
-        U[k] = ctl.step(X[k])
-        seconds.append(time.perf_counter() - t)
-        X[k + 1] = np.asarray(F(X[k], U[k])).ravel()
-        if not np.all(np.isfinite(X[k + 1])):
-            raise DivergenceError(f"the closed loop diverged at sample {k + 1}: the plant's state is "
-                                 "non-finite")
+        seconds.append(rig.sample(ctl, X, U, Y, k))
         done = k + 1 - warm
         if done >= W and (done - W) % every == 0:
             row = _reidentify(ctl, done, X[k + 1 - W:k + 1], U[k + 1 - W:k + 1], Y[k + 1 - W:k + 1], cost,
@@ -194,6 +176,27 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
                 first = done
     records.extend(ctl.records)
     return _run(truth, X, U, Y, estimates, first, g, warm, W, records, seconds, cost, ctl, problem, settings)
+
+
+@dataclass(frozen=True)
+class _Rig:
+    """The true plant: its sample map F, its measurement and the noise drawn for the run."""
+
+    F: object
+    measure: object
+    e: np.ndarray
+
+    def sample(self, ctl, X, U, Y, k: int) -> float:
+        """Sample k: measure X[k] (into Y), the MPC's input (into U), X[k + 1]; the step's seconds."""
+        Y[k] = np.asarray(self.measure(X[k])).ravel() + self.e[k]
+        t = time.perf_counter()
+        U[k] = ctl.step(X[k])
+        seconds = time.perf_counter() - t
+        X[k + 1] = np.asarray(self.F(X[k], U[k])).ravel()
+        if not np.all(np.isfinite(X[k + 1])):
+            raise DivergenceError(f"the closed loop diverged at sample {k + 1}: the plant's state is not "
+                                  "finite")
+        return seconds
 
 
 def _draws(model, noise_std, seed, N: int):
