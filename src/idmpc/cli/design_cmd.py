@@ -170,7 +170,8 @@ def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
             continue
         hold = f" (hold {u['hold']})" if "hold" in u else ""
         per = "in all channels" if kind == "design" else "per channel"
-        print(f"  least {name}{hold} meeting α in the Monte Carlo: {what} {u[d.power_key]:.4g} "
+        head = f"{name} at its least power" if kind == "design" else f"least {name}{hold}"
+        print(f"  {head} meeting α in the Monte Carlo: {what} {u[d.power_key]:.4g} "
               f"(excitation {e.value:.4g} [{e.lower:.4g}, {e.upper:.4g}] {per}, {e.runs} runs per power; "
               f"empirical ratio {u[d.power_key] / d.power:.3g})")
     for note in result.notes:

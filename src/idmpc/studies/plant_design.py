@@ -211,8 +211,10 @@ def _coverage_notes(v, ex, notes) -> None:
                          "and this power")
 
 
-_SEARCHES = (("white", "least white power"), ("prbs", "least PRBS power"),
-             ("design", "calibrated design (its shape scaled)"))
+# (kind, what, the seed's second word): the PRBS keeps the seed it had before the other two
+# searches existed, so its answer is the one documented since
+_SEARCHES = (("white", "least white power", 5), ("prbs", "least PRBS power", 4),
+             ("design", "calibrated design (its shape scaled)", 6))
 
 
 def _empirical_powers(s, model, cost, design, seed, jobs, progress, notes, runs, log) -> tuple[dict, dict]:
@@ -232,14 +234,14 @@ def _empirical_powers(s, model, cost, design, seed, jobs, progress, notes, runs,
                                                                                           hold=hold, seed=0),
             "design": design.excitation / np.sqrt(power) if power > 0 else None}
     empirical, units = {}, {}
-    for i, (kind, what) in enumerate(_SEARCHES):
+    for kind, what, word in _SEARCHES:
         if unit[kind] is None:
             continue
         phase(progress, f"{what} meeting α: bisection, {runs} runs per power …")
         res = least_power_for_alpha(
             model, 1.0, ex.N, alpha=ex.alpha, gamma=ex.gamma, cost=cost, kind=kind,
             runs=runs, start=start * (m if kind == "design" else 1.0),
-            seed=np.random.SeedSequence([seed, 4 + i]), jobs=jobs, hold=hold if kind == "prbs" else 1,
+            seed=np.random.SeedSequence([seed, word]), jobs=jobs, hold=hold if kind == "prbs" else 1,
             signal=design.excitation if kind == "design" else None,
             progress=(lambda t: phase(True, "  " + t)) if progress else None, checkpoint=log)
         empirical[kind] = res
