@@ -171,7 +171,8 @@ def _run_plant(args, scenario, overrides, runs, seed, t0) -> int:
         hold = f" (hold {u['hold']})" if "hold" in u else ""
         per = "in all channels" if kind == "design" else "per channel"
         head = f"{name} at its least power" if kind == "design" else f"least {name}{hold}"
-        print(f"  {head} meeting α in the Monte Carlo: {what} {u[d.power_key]:.4g} "
+        lo, hi = (end[d.power_key] for end in u["interval"])
+        print(f"  {head} meeting α in the Monte Carlo: {what} {u[d.power_key]:.4g} [{lo:.4g}, {hi:.4g}] "
               f"(excitation {e.value:.4g} [{e.lower:.4g}, {e.upper:.4g}] {per}, {e.runs} runs per power; "
               f"empirical ratio {u[d.power_key] / d.power:.3g})")
     for note in result.notes:

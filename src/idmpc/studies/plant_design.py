@@ -246,15 +246,23 @@ def _empirical_powers(s, model, cost, design, seed, jobs, progress, notes, runs,
             progress=(lambda t: phase(True, "  " + t)) if progress else None, checkpoint=log)
         empirical[kind] = res
         if res.value is not None:
-            # a white or PRBS run has unit power per channel, the design's shape unit power in all
-            w = np.sqrt(res.value) * unit[kind]
-            _, _, ua = model.simulate(w, jacobian=True)
-            units[kind] = {"excitation_power": float(np.mean(np.sum(w**2, axis=1))),
-                           "input_power": float(np.mean(np.sum(ua**2, axis=1)))}
+            units[kind] = {**_in_units(model, unit[kind], res.value),
+                           # the interval in the same units, each end simulated
+                           "interval": [_in_units(model, unit[kind], P) for P in (res.lower, res.upper)]}
             if kind == "prbs":
                 units[kind]["hold"] = int(hold)
     _plant_shape_notes(design, units, notes)
     return empirical, units
+
+
+def _in_units(model, unit_signal, P: float) -> dict:
+    """A search's power P in the design's units: the excitation's power summed over channels
+    (a white or PRBS run has unit power per channel, the design's shape unit power in all) and
+    the applied input's power it causes, the feedback's reaction included."""
+    w = np.sqrt(max(P, 0.0)) * unit_signal
+    _, _, ua = model.simulate(w, jacobian=True)
+    return {"excitation_power": float(np.mean(np.sum(w**2, axis=1))),
+            "input_power": float(np.mean(np.sum(ua**2, axis=1)))}
 
 
 def _plant_shape_notes(design, units, notes) -> None:
