@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import InputError
+from idmpc.nmpc.ctarget.c_engine import CMPC, c_support
 from idmpc.nmpc.kernel import KernelMPC, KernelUnsupported, kernel_support
 from idmpc.nmpc.slmpc import SLMPC
 
@@ -199,3 +200,5 @@ register_engine(Engine("kernel", KernelMPC, kernel_support, priority=10,
                                    "interior point"))
 register_engine(Engine("osqp", SLMPC, lambda settings: "", priority=50,
                        description="OSQP on the sparse QP (any settings)"))
+register_engine(Engine("c", CMPC, c_support, priority=60,
+                       description="the compiled engine's step translated to C (system compiler, ctypes)"))

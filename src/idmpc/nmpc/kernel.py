@@ -181,28 +181,39 @@ class KernelMPC:
         _fill_problem(v, pb, s)
         if aug:   # the previous-input block of the augmented dynamics: u_{k} carried on
             B[:, n:, :] = np.eye(m)
-        mod.stage_weights(Q, M, R, Qx, Ru, wd2, v["Sx"], PT, n)
+        self._stage_weights(mod)(Q, M, R, Qx, Ru, wd2, v["Sx"], PT, n)
         self._ref_vectorized = None
         self._lti = s.linearization == "lti"
         self._Ts = float(s.Ts)
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "capped": 0, "softened": 0,
                       "relinearized": 0}
-        # compile (or load from the cache) now, not on the first sample; then no more
-        # specializations: other argument types raise TypeError (step converts them)
         entry = ("mpc_step" + ("_ipm" if rows is not None else "")
                  + ("_zoh" if s.discretization == "zoh" else ""))
-        self._step = getattr(mod, entry)
         self._loop_entry = closed_loop_name(entry)
         self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
-        xo, uo, Wo = self._blank()
-        with compile_progress(f"the MPC kernel for plant {plant.name!r} ({n} states, {m} inputs, {entry})",
-                              not compiled_module(mod, entry)):
-            self._step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
-        if hasattr(self._step, "disable_compile"):
-            self._step.disable_compile()
+        self._step = self._bind_step(mod, entry)
         self.load_seconds = time.perf_counter() - t0
+
+    def _bind_step(self, mod, entry: str):
+        """The step function of ``entry``, compiled (or loaded from the cache) now, not on
+        the first sample; then no more specializations: other argument types raise
+        TypeError (step converts them). An engine on another target overrides this."""
+        step = getattr(mod, entry)
+        n, m = self.n, self.m
+        xo, uo, Wo = self._blank()
+        with compile_progress(f"the MPC kernel for plant {self.plant.name!r} ({n} states, {m} inputs, {entry})",
+                              not compiled_module(mod, entry)):
+            step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
+        if hasattr(step, "disable_compile"):
+            step.disable_compile()
+        return step
+
+    @staticmethod
+    def _stage_weights(mod):
+        """The module's stage_weights (compiled: numba's cache holds it with the step)."""
+        return mod.stage_weights
 
     @property
     def source_path(self) -> Path:
@@ -217,7 +228,7 @@ class KernelMPC:
         nothing: it builds new buffers (and the terminal weight of the new model) around
         the same compiled module — milliseconds, not the ~20 s of a compile.
         """
-        return KernelMPC(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
+        return type(self)(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
                          pdas_passes=self.pdas_passes, ipm_iter=self.ipm_iter, ipm_tol=self.ipm_tol,
                          ipm_warm=self.ipm_warm)
 

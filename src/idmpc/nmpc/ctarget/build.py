@@ -1,0 +1,122 @@
+"""Compile generated C with the system's compiler, into idmpc's cache, once per source.
+
+The compiler is ``$CC`` or, if unset, the first of ``gcc``, ``cc``, ``clang`` on the path.
+A shared library is named by a hash of its source, the compiler and the flags, written
+under a temporary name and renamed (atomic: concurrent workers never load half a file).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+from idmpc.errors import UnsupportedError
+from idmpc.nmpc.kernel_cache import cache_dir
+
+__all__ = ["STRICT_FLAGS", "c_compiler", "compile_c", "compile_shared", "load_shared"]
+
+#: The flags the generated C is held to (a warning is an error).
+STRICT_FLAGS = ("-std=c99", "-O2", "-fno-fast-math", "-Wall", "-Wextra", "-Werror")
+
+
+def c_compiler() -> str | None:
+    """The C compiler to use (a path), or None when there is none."""
+    cc = os.environ.get("CC", "").strip()
+    if cc:
+        return shutil.which(cc) or cc
+    for name in ("gcc", "cc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def _need_compiler() -> str:
+    cc = c_compiler()
+    if cc is None:
+        raise UnsupportedError("no C compiler found (set CC, or install gcc): the C engine compiles the "
+                               "exported step; `idmpc export c` itself needs none", field="engine")
+    return cc
+
+
+def compile_c(sources, output: Path, flags=(), *, shared: bool = False) -> Path:
+    """Compile C files into ``output`` (an executable, or a shared library).
+
+    Parameters
+    ----------
+    sources : sequence of Path
+        The C files.
+    output : Path
+        The file to write (replaced atomically).
+    flags : sequence of str
+        Flags after :data:`STRICT_FLAGS`.
+    shared : bool
+        A shared library (``-shared -fPIC``) instead of an executable.
+
+    Returns
+    -------
+    Path
+        ``output``.
+
+    Raises
+    ------
+    UnsupportedError
+        No compiler, or the compiler refused the code (its message included).
+    """
+    cc = _need_compiler()
+    output = Path(output)
+    tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
+    cmd = [cc, *STRICT_FLAGS, *(("-shared", "-fPIC") if shared else ()), *flags,
+           *(str(s) for s in sources), "-o", str(tmp), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise UnsupportedError(f"the C compiler failed on the generated code ({' '.join(cmd)}):\n"
+                               f"{proc.stderr.strip()[-4000:]}", field="engine")
+    os.replace(tmp, output)
+    return output
+
+
+def _compiler_id(cc: str) -> str:
+    proc = subprocess.run([cc, "--version"], capture_output=True, text=True)
+    return proc.stdout.splitlines()[0] if proc.returncode == 0 and proc.stdout else cc
+
+
+def compile_shared(source: str, stem: str, flags=()) -> Path:
+    """The shared library of one C source in the cache (compiled on first use).
+
+    Parameters
+    ----------
+    source : str
+        The C translation unit.
+    stem : str
+        The file's name before its hash (the plant's name).
+    flags : sequence of str
+        Extra compiler flags (part of the key).
+
+    Returns
+    -------
+    Path
+        The shared library.
+    """
+    cc = _need_compiler()
+    key = hashlib.sha256("\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *flags]).encode()).hexdigest()[:16]
+    d = cache_dir() / "c"
+    d.mkdir(parents=True, exist_ok=True)
+    lib = d / f"{stem}_{key}.so"
+    if lib.exists():
+        return lib
+    src = d / f"{stem}_{key}.c"
+    tmp = src.with_name(f".{src.name}.tmp{os.getpid()}")
+    tmp.write_text(source)
+    os.replace(tmp, src)
+    return compile_c([src], lib, flags, shared=True)
+
+
+def load_shared(path: Path) -> ctypes.CDLL:
+    """The library at ``path``, loaded."""
+    return ctypes.CDLL(str(path))

@@ -1,0 +1,140 @@
+"""The compiled engine's module for one plant, as C: its step entries and their wrappers.
+
+:func:`kernel_c_source` translates the plant's generated kernel module (the one numba
+compiles, :func:`idmpc.nmpc.kernel_cache.load_kernel`) with :mod:`idmpc.nmpc.ctarget.translate`:
+the RK4 step of the active set (``mpc_step``) and of the interior point
+(``mpc_step_ipm``), with every function they call. Each entry also gets a wrapper of plain
+pointers and sizes (``<entry>_raw``), the one a foreign-function call (ctypes) reaches.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from pathlib import Path
+
+from idmpc.nmpc.ctarget.translate import HELPERS, TYPES, ArrayType, Translator, TupleType, c_type
+
+__all__ = ["C_ENTRIES", "STEP_ARGS", "KernelC", "kernel_c_source"]
+
+# the step entries the C target has: the exact-ZOH ones need a matrix exponential with
+# pivoted solves (numpy's), which the translation does not write
+C_ENTRIES = ("mpc_step", "mpc_step_ipm")
+
+_FA1, _FA2, _IA1, _IA3 = ArrayType("f", 1), ArrayType("f", 2), ArrayType("i", 1), ArrayType("i", 3)
+
+#: The step's arguments and their types (templates/mpc_step.py.tmpl's signature).
+STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _FA2), ("up_old", _FA2),
+             ("W_old", _IA3), ("xp", _FA2), ("up", _FA2), ("W", _IA3), ("fb", _FA1), ("ib", _IA1),
+             ("nc", "i64"), ("Ts", "f64"), ("lti", "bool"), ("max_iter", "i64"), ("pdas_passes", "i64"))
+
+
+@dataclass(frozen=True)
+class KernelC:
+    """A plant's kernel in C: the source and what it defines.
+
+    Parameters
+    ----------
+    header : str
+        The declarations a caller needs: the array views, the tuple structs and the
+        prototypes of the public functions (the step entries, their raw wrappers, ``rhs``).
+    body : str
+        The definitions (after ``#include`` of the header, or the header pasted before).
+    entries : dict
+        Step entry → (its C function, its raw wrapper).
+    ret_type : str
+        The C struct the step entries return (status, QP iterations, SQP iterations).
+    n_params : int
+        The plant's parameters (the ``par`` view's length).
+    parameters : tuple of str
+        Their names, in the ``par`` order.
+    module : Path
+        The generated Python module it was translated from.
+    """
+
+    header: str
+    body: str
+    entries: dict
+    ret_type: str
+    n_params: int
+    parameters: tuple
+    module: Path
+
+    @property
+    def source(self) -> str:
+        """One translation unit: the header and the body."""
+        return self.header + "\n" + self.body
+
+    def renamed(self, name: str) -> KernelC:
+        """The same code with ``idmpc_`` names under prefix ``name`` (an exported library's
+        namespace: two libraries link into one program)."""
+        def sub(text: str) -> str:
+            return text.replace("idmpc_", f"{name}_")
+        return KernelC(sub(self.header), sub(self.body), {e: tuple(sub(f) for f in fs) for e, fs in
+                                                          self.entries.items()}, sub(self.ret_type),
+                       self.n_params, self.parameters, self.module)
+
+
+def _module(path: Path):
+    spec = importlib.util.spec_from_file_location(f"idmpc_c_source_{path.stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _raw_wrapper(tr: Translator, spec, raw: str) -> tuple[str, str]:
+    """(prototype, definition) of ``raw(pointers and sizes…, int64_t *ret)``: the entry, its
+    arrays built from plain pointers and their dimensions (three per array, 1 for unused)."""
+    params, build, call = [], [], []
+    for (name, t) in STEP_ARGS:
+        if isinstance(t, ArrayType):
+            ct = "double" if t.kind == "f" else "int64_t"
+            params.append(f"{ct} *{name}")
+            params += [f"int64_t {name}_n{d}" for d in range(3)]
+            build.append(f"    {c_type(t)} v_{name} = {{{name}, {{{name}_n0, {name}_n1, {name}_n2}}}};")
+            call.append(f"v_{name}")
+        else:
+            params.append(f"{c_type(t)} {name}")
+            call.append(name)
+    if not isinstance(spec.ret, TupleType):
+        raise AssertionError("a step returns (status, QP iterations, SQP iterations)")
+    params.append("int64_t *ret")
+    proto = f"void {raw}({', '.join(params)})"
+    body = "\n".join(build)
+    outs = "\n".join(f"    ret[{i}] = (int64_t)r.e{i};" for i in range(len(spec.ret.items)))
+    return proto + ";", (f"{proto}\n{{\n{body}\n"
+                         f"    {tr.ctype(spec.ret)} r = {spec.cname}({', '.join(call)});\n{outs}\n}}\n")
+
+
+def kernel_c_source(module_path, prefix: str = "idmpc_k_") -> KernelC:
+    """The C translation of a generated kernel module's step entries and of ``rhs``.
+
+    Parameters
+    ----------
+    module_path : str or Path
+        The module :func:`idmpc.nmpc.kernel_cache.load_kernel` wrote for the plant.
+    prefix : str
+        Prefix of the C functions (a C identifier).
+
+    Returns
+    -------
+    KernelC
+    """
+    module_path = Path(module_path)
+    mod = _module(module_path)
+    tr = Translator(module_path.read_text(), vars(mod), prefix=prefix)
+    types = tuple(t for _, t in STEP_ARGS)
+    specs = {entry: tr.specialize(entry, types) for entry in C_ENTRIES}
+    tr.specialize("rhs", (_FA1,) * 4)     # the plant, for a caller's simulation
+    public = frozenset((*C_ENTRIES, "rhs"))
+    raws = {entry: f"{prefix}{entry}_raw" for entry in C_ENTRIES}
+    wrappers = [_raw_wrapper(tr, spec, raws[entry]) for entry, spec in specs.items()]
+    rets = {tr.ctype(spec.ret) for spec in specs.values()}
+    if len(rets) != 1:
+        raise AssertionError("the step entries return one type")
+    header = "\n".join([f"/* Translated by idmpc from {module_path.name}; do not edit. */", TYPES,
+                        tr.header(public), *(w[0] for w in wrappers), ""])
+    body = "\n".join([HELPERS, tr.source(public), *(w[1] for w in wrappers)])
+    return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in C_ENTRIES},
+                   ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),
+                   module=module_path)

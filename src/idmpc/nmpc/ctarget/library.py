@@ -1,0 +1,336 @@
+"""``idmpc export c``: an MPC as a folder of dependency-free C for a target.
+
+The folder (:func:`export_files`, a pure function of the plant, the settings and the
+options: the same request gives byte-identical files) holds the translated kernel
+(:mod:`idmpc.nmpc.ctarget.kernel_c`), an interface around it with the problem's data
+(weights, bounds, target, parameters: the buffers the compiled engine's controller
+fills, stored as runs of nonzero entries), an example loop, a timing harness, a Makefile
+and a README, rendered from ``templates/`` with :class:`string.Template`. The step
+allocates nothing: the workspace is one struct of compile-time size.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from string import Template
+
+import numpy as np
+
+from idmpc._version import __version__
+from idmpc.errors import InputError, OutputPathError, UnsupportedError
+from idmpc.nmpc.ctarget.build import compile_c
+from idmpc.nmpc.ctarget.c_engine import c_target_support
+from idmpc.nmpc.ctarget.kernel_c import kernel_c_source
+from idmpc.nmpc.ctarget.translate import c_literal
+from idmpc.nmpc.kernel import KernelMPC
+
+__all__ = ["CExport", "bench_export", "build_export", "export_c", "export_files"]
+
+_HERE = Path(__file__).parent / "templates"
+_C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for
+goto if inline int long register restrict return short signed sizeof static struct switch typedef union
+unsigned void volatile while bool true false main""".split())
+
+
+class _Buffers(KernelMPC):
+    """The compiled engine's controller with its buffers filled and no step bound: what an
+    export reads (no numba compile, no C compiler)."""
+
+    @staticmethod
+    def _stage_weights(mod):
+        return getattr(mod.stage_weights, "py_func", mod.stage_weights)
+
+    def _bind_step(self, mod, entry: str):
+        return None
+
+
+def check_c_name(name: str, field: str = "name") -> str:
+    """``name`` if it is a C identifier idmpc can prefix its functions with, else an
+    InputError naming ``field``.
+
+    Parameters
+    ----------
+    name : str
+        The library's name.
+    field : str
+        The option's name in the message.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,40}", name) \
+            or name in _C_KEYWORDS or name.startswith("idmpc_k"):
+        raise InputError(f"{field} must be a C identifier (letters, digits, _; not a keyword; ≤ 41 "
+                         f"characters), got {name!r}", field=field)
+    return name
+
+
+def _runs(buf: np.ndarray, gap: int = 4) -> list[tuple[int, int]]:
+    """(offset, length) runs covering every nonzero entry (zeros shorter than ``gap`` kept
+    inside a run)."""
+    nz = np.flatnonzero(buf != 0)
+    runs = []
+    for i in nz.tolist():
+        if runs and i - (runs[-1][0] + runs[-1][1]) < gap:
+            runs[-1][1] = i - runs[-1][0] + 1
+        else:
+            runs.append([i, 1])
+    return [tuple(r) for r in runs]
+
+
+def _data(buf: np.ndarray, runs, literal) -> tuple[str, str]:
+    table = ", ".join(f"{{{o}, {n}}}" for o, n in runs) or "{0, 0}"
+    vals = [literal(v) for o, n in runs for v in buf[o:o + n].tolist()] or [literal(buf.dtype.type(0))]
+    lines = [", ".join(vals[i:i + 6]) for i in range(0, len(vals), 6)]
+    return table, ("\n    " + ",\n    ".join(lines) + "\n")
+
+
+def _offset(view: np.ndarray, buf: np.ndarray) -> int:
+    return int((view.__array_interface__["data"][0] - buf.__array_interface__["data"][0]) // buf.itemsize)
+
+
+def _identifier(s: str) -> str:
+    return re.sub(r"\W", "_", s)
+
+
+def _render(template: str, **values) -> str:
+    return Template((_HERE / template).read_text()).substitute(**values)
+
+
+def export_files(plant, settings, **options) -> dict[str, str]:
+    """The exported folder's files (file name → text) for an MPC (:func:`_exported`'s
+    options and their documentation)."""
+    return _exported(plant, settings, **options)[0]
+
+
+def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
+              substeps: int = 20, source: str = "", **engine_options) -> tuple[dict, int]:
+    """The exported folder's files (file name → text) for an MPC.
+
+    Parameters
+    ----------
+    plant : Plant
+        The controller's model (and the example's simulated plant).
+    settings : NMPCSettings
+        The MPC's settings (those the compiled engine covers, RK4; see
+        :func:`~idmpc.nmpc.ctarget.c_engine.c_target_support`).
+    name : str
+        The library's name: its files and every external symbol start with it.
+    x0, u_prev : array_like, optional
+        The example's and the harness's initial state and previous input (default zero).
+    steps : int
+        The example's and the harness's closed-loop samples.
+    substeps : int
+        RK4 steps per sample of the example's plant simulation.
+    source : str
+        Where the MPC came from (for the README), e.g. the scenario's name.
+    **engine_options
+        ``max_iter``, ``pdas_passes``, ``ipm_iter``, ``ipm_tol``, ``ipm_warm`` of the
+        compiled engine (:class:`~idmpc.nmpc.kernel.KernelMPC`).
+
+    Returns
+    -------
+    files : dict
+        File name → its text.
+    workspace_bytes : int
+        sizeof the workspace struct.
+    """
+    name = check_c_name(name)
+    why = c_target_support(settings)
+    if why:
+        raise UnsupportedError(f"export c: {why}", field="mpc")
+    n, m = plant.n, plant.m
+    x0 = np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(-1)
+    u0 = np.zeros(m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
+    if x0.size != n or not np.all(np.isfinite(x0)):
+        raise InputError(f"x0 must be {n} finite numbers, got {x0.tolist()}", field="x0")
+    if u0.size != m or not np.all(np.isfinite(u0)):
+        raise InputError(f"u_prev must be {m} finite numbers, got {u0.tolist()}", field="u_prev")
+    for fname, v in (("steps", steps), ("substeps", substeps)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"{fname} must be a positive integer, got {v!r}", field=fname)
+    ctrl = _Buffers(plant, settings, **engine_options)
+    kc = kernel_c_source(ctrl.source_path).renamed(name)
+    entry = "mpc_step_ipm" if ctrl.solver == "ipm" else "mpc_step"
+    fb, ib, v = ctrl._fb, ctrl._ib, ctrl._views
+    fb_runs, ib_runs = _runs(fb), _runs(ib)
+    fb_table, fb_data = _data(fb, fb_runs, c_literal)
+    ib_table, ib_data = _data(ib, ib_runs, lambda x: c_literal(int(x)))
+    T, nc = ctrl.T, int(ctrl._args[2])
+    NAME = name.upper()
+    # the workspace's size, as C lays it out (8-byte members, then an int padded to 8)
+    words = fb.size + ib.size + 2 * (T + 1) * n + 2 * T * m + 4 * T * m + m + 1
+    ws_bytes = 8 * words + 8
+    solver = ("a Riccati interior point (hard and soft state, output, general and terminal rows)"
+              if ctrl.solver == "ipm" else "a Riccati active set on the input and rate bounds"
+              + (" with a quadratic state-bound penalty" if settings.x_bounds is not None else ""))
+    par_lines = "\n".join(f"#define {NAME}_PAR_{_identifier(p)} {i}   /* {plant.parameters[p]!r} exported */"
+                          for i, p in enumerate(kc.parameters))
+    common = dict(name=name, NAME=NAME, n=n, m=m, T=T, npar=kc.n_params, nf=fb.size, ni=ib.size,
+                  Ts=c_literal(float(settings.Ts)), plant=plant.name, version=__version__,
+                  workspace_bytes=ws_bytes, solver=solver, steps=int(steps), substeps=int(substeps),
+                  x0=", ".join(c_literal(float(a)) for a in x0), u0=", ".join(c_literal(float(a)) for a in u0))
+    files = {
+        f"{name}.h": _render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines, **common),
+        f"{name}_kernel.h": f"#ifndef {NAME}_KERNEL_H\n#define {NAME}_KERNEL_H\n\n{kc.header}\n#endif\n",
+        f"{name}_kernel.c": f'#include "{name}_kernel.h"\n\n{kc.body}',
+        f"{name}.c": _render("api.c.tmpl", entry=entry, ret_type=kc.ret_type, fb_runs=fb_table,
+                             fb_data=fb_data, ib_runs=ib_table, ib_data=ib_data,
+                             par_offset=_offset(v["par"], fb), target_offset=_offset(v["target"], fb),
+                             flags_offset=_offset(v["flags"], ib) if ctrl.solver == "ipm" else -1, nc=nc,
+                             lti="true" if ctrl._lti else "false", max_iter=ctrl.max_iter,
+                             pdas_passes=ctrl.pdas_passes, **common),
+        "main.c": _render("main.c.tmpl", x_names="".join(f",{_identifier(s)}" for s in plant.states),
+                          u_names="".join(f",{_identifier(s)}" for s in plant.inputs), **common),
+        "bench.c": _render("bench.c.tmpl", **common),
+        "Makefile": _render("Makefile.tmpl", **common),
+        "README.md": _render("README.md.tmpl", source=source or f"plant {plant.name!r}",
+                             state_names=", ".join(plant.states), input_names=", ".join(plant.inputs),
+                             linearization=settings.linearization, model_substeps=settings.substeps,
+                             parameter_names=", ".join(f"{p} = {plant.parameters[p]!r}" for p in kc.parameters)
+                             or "none", **common),
+    }
+    return files, ws_bytes
+
+
+@dataclass(frozen=True)
+class CExport:
+    """An exported C folder.
+
+    Parameters
+    ----------
+    folder : Path
+        Where it is.
+    name : str
+        The library's name.
+    files : dict
+        File name → bytes.
+    workspace_bytes : int
+        sizeof the workspace struct.
+    bench : dict
+        The harness's JSON when it was built and run (else empty).
+    """
+
+    folder: Path
+    name: str
+    files: dict
+    workspace_bytes: int
+    bench: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """Plain data for result.json."""
+        return {"folder": str(self.folder), "name": self.name, "files": dict(self.files),
+                "bytes": int(sum(self.files.values())), "workspace_bytes": self.workspace_bytes,
+                "bench": dict(self.bench)}
+
+
+def _write_folder(folder: Path, files: dict, force: bool) -> None:
+    """All files at once: written into a sibling temporary folder, then renamed."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OutputPathError(f"--out {folder} is a file; give a folder", field="out")
+    if folder.exists() and any(folder.iterdir()) and not force:
+        raise OutputPathError(f"--out {folder} exists and is not empty; give another folder or --force",
+                              field="out")
+    parent = folder.parent if str(folder.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=parent))
+    except OSError as exc:
+        raise OutputPathError(f"--out {folder}: cannot write there ({exc.strerror or exc})", field="out") from exc
+    try:
+        for fname, text in files.items():
+            (tmp / fname).write_text(text)
+        os.chmod(tmp, 0o755)
+        old = None
+        if folder.exists():
+            old = parent / f".{folder.name}.old{os.getpid()}"
+            os.replace(folder, old)
+        os.replace(tmp, folder)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OutputPathError(f"--out {folder}: cannot write there ({exc.strerror or exc})", field="out") from exc
+
+
+def export_c(plant, settings, folder, *, force: bool = False, **options) -> CExport:
+    """Write an MPC as a folder of C (:func:`export_files`), atomically.
+
+    Parameters
+    ----------
+    plant : Plant
+        The controller's model.
+    settings : NMPCSettings
+        The MPC's settings.
+    folder : str or Path
+        The folder to write (refused when it exists and is not empty, unless ``force``).
+    force : bool
+        Replace an existing folder.
+    **options
+        As for :func:`export_files`.
+
+    Returns
+    -------
+    CExport
+    """
+    files, ws = _exported(plant, settings, **options)
+    folder = Path(folder)
+    _write_folder(folder, files, force)
+    return CExport(folder=folder, name=options.get("name", "idmpc_mpc"),
+                   files={f: len(t.encode()) for f, t in files.items()}, workspace_bytes=ws)
+
+
+def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
+    """Compile an exported folder's example and harness with the system compiler (the
+    Makefile's flags, without make).
+
+    Parameters
+    ----------
+    folder : Path
+        The exported folder.
+    name : str
+        The library's name.
+    flags : sequence of str
+        Extra flags (e.g. ``-fsanitize=address,undefined``).
+
+    Returns
+    -------
+    dict
+        ``{"main": path, "bench": path}``.
+    """
+    folder = Path(folder)
+    lib = [folder / f"{name}.c", folder / f"{name}_kernel.c"]
+    return {exe: compile_c([folder / f"{exe}.c", *lib], folder / exe, flags) for exe in ("main", "bench")}
+
+
+def bench_export(folder, repeats: int = 5) -> dict:
+    """Run an exported folder's built harness; its JSON.
+
+    Parameters
+    ----------
+    folder : Path
+        The exported folder (after :func:`build_export`).
+    repeats : int
+        Closed loops timed.
+
+    Returns
+    -------
+    dict
+    """
+    proc = subprocess.run([str(Path(folder) / "bench"), str(int(repeats))], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise UnsupportedError(f"the exported harness failed: {proc.stderr.strip()}", field="bench")
+    out = json.loads(proc.stdout)
+    if not all(math.isfinite(out[k]) for k in ("median_us", "p95_us", "max_us")):
+        raise UnsupportedError("the exported harness gave non-finite times", field="bench")
+    return out
