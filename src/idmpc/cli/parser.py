@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="show the Python traceback of an error (also: IDMPC_DEBUG=1)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for register in (_register_design, _register_mpc, _register_sweep, _register_signal,
-                     _register_identify, _register_check, _register_bench, _register_cache):
+                     _register_identify, _register_check, _register_bench, _register_cache, _register_export):
         register(sub)
     return p
 
@@ -201,6 +201,26 @@ def _register_sweep(sub) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
     p.add_argument("--out", "-o", default=None, help="output folder [results/sweep-<scenario>]")
     p.set_defaults(entry="idmpc.cli.sweep_cmd:run")
+
+
+def _register_export(sub) -> None:
+    p = sub.add_parser("export", help="export an MPC scenario's controller as dependency-free C",
+                       description="Write the MPC of a built-in or TOML mpc scenario as C99 for a target: "
+                       "the step translated from the compiled engine (no allocation, libm only), its "
+                       "interface with the problem's data, an example loop (main.c), a timing harness "
+                       "(bench.c), a Makefile and a README. The example and the harness are compiled when a "
+                       "C compiler exists. The same scenario gives byte-identical files.")
+    p.add_argument("target", choices=("c",), help="the target language")
+    p.add_argument("scenario", help="a TOML file or a built-in name (idmpc scenarios)")
+    p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-c]")
+    p.add_argument("--name", default="idmpc_mpc",
+                   help="the library's name: its files and C symbols start with it [idmpc_mpc]")
+    p.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--no-build", action="store_true", help="only write the files (no compiler needed)")
+    p.add_argument("--bench", type=int, default=0, metavar="LOOPS",
+                   help="time the step over this many closed loops with the built harness [0]")
+    add_set_option(p, "mpc.horizon=30")
+    p.set_defaults(entry="idmpc.cli.export_cmd:run")
 
 
 def _register_mpc(sub) -> None:

@@ -203,8 +203,8 @@ class KernelMPC:
         step = getattr(mod, entry)
         n, m = self.n, self.m
         xo, uo, Wo = self._blank()
-        with compile_progress(f"the MPC kernel for plant {self.plant.name!r} ({n} states, {m} inputs, {entry})",
-                              not compiled_module(mod, entry)):
+        what = f"the MPC kernel for plant {self.plant.name!r} ({n} states, {m} inputs, {entry})"
+        with compile_progress(what, not compiled_module(mod, entry)):
             step(np.zeros(n), np.zeros(m), True, xo, uo, Wo, *self._blank(), *self._args)
         if hasattr(step, "disable_compile"):
             step.disable_compile()
@@ -214,6 +214,28 @@ class KernelMPC:
     def _stage_weights(mod):
         """The module's stage_weights (compiled: numba's cache holds it with the step)."""
         return mod.stage_weights
+
+    def step_arguments(self) -> dict:
+        """The compiled step's data, as another target stores it (copies).
+
+        Returns
+        -------
+        dict
+            ``fb``, ``ib``: the flat buffers (weights, bounds, target, parameters, scratch);
+            ``offsets``: buffer view name → its first entry in its buffer; ``entry``: the
+            step variant; ``nc``, ``Ts``, ``lti``, ``max_iter``, ``pdas_passes``: the
+            step's scalar arguments.
+        """
+        fb, ib, nc, Ts, lti, max_iter, pdas = self._args
+        base = {"f": fb.__array_interface__["data"][0], "i": ib.__array_interface__["data"][0]}
+        offsets = {}
+        for name, view in self._views.items():
+            kind = "f" if view.dtype == fb.dtype else "i"
+            offsets[name] = (view.__array_interface__["data"][0] - base[kind]) // view.itemsize
+        entry = "mpc_step" + ("_ipm" if self._ipm else "") + ("_zoh" if self.settings.discretization == "zoh"
+                                                              else "")
+        return {"fb": fb.copy(), "ib": ib.copy(), "offsets": offsets, "entry": entry, "nc": int(nc),
+                "Ts": float(Ts), "lti": bool(lti), "max_iter": int(max_iter), "pdas_passes": int(pdas)}
 
     @property
     def source_path(self) -> Path:

@@ -104,7 +104,8 @@ def compile_shared(source: str, stem: str, flags=()) -> Path:
         The shared library.
     """
     cc = _need_compiler()
-    key = hashlib.sha256("\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *flags]).encode()).hexdigest()[:16]
+    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *flags])
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
     d = cache_dir() / "c"
     d.mkdir(parents=True, exist_ok=True)
     lib = d / f"{stem}_{key}.so"

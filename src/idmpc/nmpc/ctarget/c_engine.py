@@ -20,8 +20,8 @@ import numpy as np
 
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
+from idmpc.nmpc.ctarget.c_types import ArrayType
 from idmpc.nmpc.ctarget.kernel_c import C_ENTRIES, STEP_ARGS, kernel_c_source
-from idmpc.nmpc.ctarget.translate import ArrayType
 from idmpc.nmpc.kernel import KernelMPC
 
 __all__ = ["CMPC", "c_support"]
@@ -57,8 +57,8 @@ def c_target_support(settings) -> str:
     str
     """
     if settings.discretization != "rk4":
-        return (f"the C target has the RK4 step only (discretization = {settings.discretization!r}: the exact "
-                "ZOH's matrix exponential is not translated)")
+        return (f"the C target has the RK4 step only (discretization = {settings.discretization!r}: "
+                "the exact ZOH's matrix exponential is not translated)")
     if settings.linearization == "lti" and settings.lti_tolerance < np.inf:
         return "the C target does not check the LTI plan's validity (lti_tolerance must be inf)"
     if settings.output_weight is not None and settings.output_reference is not None:
@@ -80,7 +80,7 @@ def _library(module_path: str):
                 argtypes += [ctypes.c_void_p] + [ctypes.c_int64] * 3
             else:
                 argtypes.append({"bool": ctypes.c_bool, "i64": ctypes.c_int64, "f64": ctypes.c_double}[t])
-        fn.argtypes = argtypes + [ctypes.c_void_p]
+        fn.argtypes = [*argtypes, ctypes.c_void_p]
         fn.restype = None
         fns[entry] = fn
     return lib, fns

@@ -13,7 +13,8 @@ import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 
-from idmpc.nmpc.ctarget.translate import HELPERS, TYPES, ArrayType, Translator, TupleType, c_type
+from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
+from idmpc.nmpc.ctarget.translate import Translator
 
 __all__ = ["C_ENTRIES", "STEP_ARGS", "KernelC", "kernel_c_source"]
 

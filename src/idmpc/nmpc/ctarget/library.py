@@ -28,8 +28,8 @@ from idmpc._version import __version__
 from idmpc.errors import InputError, OutputPathError, UnsupportedError
 from idmpc.nmpc.ctarget.build import compile_c
 from idmpc.nmpc.ctarget.c_engine import c_target_support
+from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import kernel_c_source
-from idmpc.nmpc.ctarget.translate import c_literal
 from idmpc.nmpc.kernel import KernelMPC
 
 __all__ = ["CExport", "bench_export", "build_export", "export_c", "export_files"]
@@ -94,8 +94,22 @@ def _data(buf: np.ndarray, runs, literal) -> tuple[str, str]:
     return table, ("\n    " + ",\n    ".join(lines) + "\n")
 
 
-def _offset(view: np.ndarray, buf: np.ndarray) -> int:
-    return int((view.__array_interface__["data"][0] - buf.__array_interface__["data"][0]) // buf.itemsize)
+def _check_request(plant, settings, x0, u_prev, steps, substeps):
+    """(x0, u_prev) as arrays, after every option of an export is checked."""
+    why = c_target_support(settings)
+    if why:
+        raise UnsupportedError(f"export c: {why}", field="mpc")
+    n, m = plant.n, plant.m
+    x0 = np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(-1)
+    u0 = np.zeros(m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
+    if x0.size != n or not np.all(np.isfinite(x0)):
+        raise InputError(f"x0 must be {n} finite numbers, got {x0.tolist()}", field="x0")
+    if u0.size != m or not np.all(np.isfinite(u0)):
+        raise InputError(f"u_prev must be {m} finite numbers, got {u0.tolist()}", field="u_prev")
+    for fname, v in (("steps", steps), ("substeps", substeps)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"{fname} must be a positive integer, got {v!r}", field=fname)
+    return x0, u0
 
 
 def _identifier(s: str) -> str:
@@ -145,50 +159,36 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
         sizeof the workspace struct.
     """
     name = check_c_name(name)
-    why = c_target_support(settings)
-    if why:
-        raise UnsupportedError(f"export c: {why}", field="mpc")
-    n, m = plant.n, plant.m
-    x0 = np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(-1)
-    u0 = np.zeros(m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
-    if x0.size != n or not np.all(np.isfinite(x0)):
-        raise InputError(f"x0 must be {n} finite numbers, got {x0.tolist()}", field="x0")
-    if u0.size != m or not np.all(np.isfinite(u0)):
-        raise InputError(f"u_prev must be {m} finite numbers, got {u0.tolist()}", field="u_prev")
-    for fname, v in (("steps", steps), ("substeps", substeps)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InputError(f"{fname} must be a positive integer, got {v!r}", field=fname)
+    x0, u0 = _check_request(plant, settings, x0, u_prev, steps, substeps)
     ctrl = _Buffers(plant, settings, **engine_options)
     kc = kernel_c_source(ctrl.source_path).renamed(name)
-    entry = "mpc_step_ipm" if ctrl.solver == "ipm" else "mpc_step"
-    fb, ib, v = ctrl._fb, ctrl._ib, ctrl._views
-    fb_runs, ib_runs = _runs(fb), _runs(ib)
-    fb_table, fb_data = _data(fb, fb_runs, c_literal)
-    ib_table, ib_data = _data(ib, ib_runs, lambda x: c_literal(int(x)))
-    T, nc = ctrl.T, int(ctrl._args[2])
-    NAME = name.upper()
+    a = ctrl.step_arguments()
+    fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
+    n, m, NAME = plant.n, plant.m, name.upper()
+    fb_table, fb_data = _data(fb, _runs(fb), c_literal)
+    ib_table, ib_data = _data(ib, _runs(ib), lambda x: c_literal(int(x)))
     # the workspace's size, as C lays it out (8-byte members, then an int padded to 8)
-    words = fb.size + ib.size + 2 * (T + 1) * n + 2 * T * m + 4 * T * m + m + 1
-    ws_bytes = 8 * words + 8
-    solver = ("a Riccati interior point (hard and soft state, output, general and terminal rows)"
-              if ctrl.solver == "ipm" else "a Riccati active set on the input and rate bounds"
+    ws_bytes = 8 * (fb.size + ib.size + 2 * (T + 1) * n + 2 * T * m + 4 * T * m + m + 1) + 8
+    ipm = ctrl.solver == "ipm"
+    solver = ("a Riccati interior point (hard and soft state, output, general and terminal rows)" if ipm
+              else "a Riccati active set on the input and rate bounds"
               + (" with a quadratic state-bound penalty" if settings.x_bounds is not None else ""))
     par_lines = "\n".join(f"#define {NAME}_PAR_{_identifier(p)} {i}   /* {plant.parameters[p]!r} exported */"
                           for i, p in enumerate(kc.parameters))
     common = dict(name=name, NAME=NAME, n=n, m=m, T=T, npar=kc.n_params, nf=fb.size, ni=ib.size,
                   Ts=c_literal(float(settings.Ts)), plant=plant.name, version=__version__,
                   workspace_bytes=ws_bytes, solver=solver, steps=int(steps), substeps=int(substeps),
-                  x0=", ".join(c_literal(float(a)) for a in x0), u0=", ".join(c_literal(float(a)) for a in u0))
+                  x0=", ".join(c_literal(float(v)) for v in x0),
+                  u0=", ".join(c_literal(float(v)) for v in u0))
     files = {
         f"{name}.h": _render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines, **common),
         f"{name}_kernel.h": f"#ifndef {NAME}_KERNEL_H\n#define {NAME}_KERNEL_H\n\n{kc.header}\n#endif\n",
         f"{name}_kernel.c": f'#include "{name}_kernel.h"\n\n{kc.body}',
-        f"{name}.c": _render("api.c.tmpl", entry=entry, ret_type=kc.ret_type, fb_runs=fb_table,
-                             fb_data=fb_data, ib_runs=ib_table, ib_data=ib_data,
-                             par_offset=_offset(v["par"], fb), target_offset=_offset(v["target"], fb),
-                             flags_offset=_offset(v["flags"], ib) if ctrl.solver == "ipm" else -1, nc=nc,
-                             lti="true" if ctrl._lti else "false", max_iter=ctrl.max_iter,
-                             pdas_passes=ctrl.pdas_passes, **common),
+        f"{name}.c": _render("api.c.tmpl", entry=a["entry"], ret_type=kc.ret_type, fb_runs=fb_table,
+                             fb_data=fb_data, ib_runs=ib_table, ib_data=ib_data, par_offset=off["par"],
+                             target_offset=off["target"], flags_offset=off["flags"] if ipm else -1,
+                             nc=a["nc"], lti="true" if a["lti"] else "false", max_iter=a["max_iter"],
+                             pdas_passes=a["pdas_passes"], **common),
         "main.c": _render("main.c.tmpl", x_names="".join(f",{_identifier(s)}" for s in plant.states),
                           u_names="".join(f",{_identifier(s)}" for s in plant.inputs), **common),
         "bench.c": _render("bench.c.tmpl", **common),
@@ -196,8 +196,8 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
         "README.md": _render("README.md.tmpl", source=source or f"plant {plant.name!r}",
                              state_names=", ".join(plant.states), input_names=", ".join(plant.inputs),
                              linearization=settings.linearization, model_substeps=settings.substeps,
-                             parameter_names=", ".join(f"{p} = {plant.parameters[p]!r}" for p in kc.parameters)
-                             or "none", **common),
+                             parameter_names=", ".join(f"{p} = {plant.parameters[p]!r}"
+                                                       for p in kc.parameters) or "none", **common),
     }
     return files, ws_bytes
 
@@ -246,7 +246,8 @@ def _write_folder(folder: Path, files: dict, force: bool) -> None:
         parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=parent))
     except OSError as exc:
-        raise OutputPathError(f"--out {folder}: cannot write there ({exc.strerror or exc})", field="out") from exc
+        raise OutputPathError(f"--out {folder}: cannot write there ({exc.strerror or exc})",
+                              field="out") from exc
     try:
         for fname, text in files.items():
             (tmp / fname).write_text(text)
@@ -260,7 +261,8 @@ def _write_folder(folder: Path, files: dict, force: bool) -> None:
             shutil.rmtree(old, ignore_errors=True)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise OutputPathError(f"--out {folder}: cannot write there ({exc.strerror or exc})", field="out") from exc
+        raise OutputPathError(f"--out {folder}: cannot write there ({exc.strerror or exc})",
+                              field="out") from exc
 
 
 def export_c(plant, settings, folder, *, force: bool = False, **options) -> CExport:
