@@ -1,0 +1,373 @@
+"""The C target: the compiled engine's Python translated to C, the 'c' engine and `idmpc export c`.
+
+Independent truth: Python itself for the translated semantics (%, //, min/max on ties, a
+loop variable after its loop, tuple swaps), and the numba engine for the whole step —
+the same algorithm compiled by another compiler from the same source: inputs to 1e-10
+over whole closed loops, the same statuses and working sets. The exported folder is
+compiled with -std=c99 -O2 -fno-fast-math -Wall -Wextra -Werror (and run under
+AddressSanitizer and UBSan where the compiler has them).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from idmpc.errors import InputError, OutputPathError, UnsupportedError
+from idmpc.nmpc.ctarget.build import c_compiler, compile_c, compile_shared, load_shared
+from idmpc.nmpc.ctarget.c_types import F64, HELPERS, I64, TYPES, ArrayType, TranslationError
+from idmpc.nmpc.ctarget.translate import Translator
+
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
+
+
+# ----------------------------------------------------------------- the translation
+SEMANTICS = '''
+import math
+
+LIMIT = 3
+
+
+def pymod(a, b):
+    return a % b
+
+
+def pyfloordiv(a, b):
+    return a // b
+
+
+def fmod_(a, b):
+    return a % b
+
+
+def ties(a, b):
+    return min(a, b) - max(a, b) + min(a, b, 0.5)
+
+
+def last_counter(n):
+    for i in range(n):
+        if i == LIMIT:
+            break
+    return i
+
+
+def swap_sum(x):
+    a, b = x[0], x[1]
+    a, b = b, a
+    x[0], x[1] = a, b
+    return x[-1] + 10.0 * x[0]
+
+
+def countdown(x):
+    s = 0.0
+    for k in range(x.shape[0] - 1, -1, -2):
+        s = s * 2.0 + x[k]
+    return s, k
+'''
+
+
+def _compile_semantics(tmp_path, entries):
+    mod = {}
+    exec(SEMANTICS, mod)
+    tr = Translator(SEMANTICS, mod, prefix="t_")
+    specs = {name: tr.specialize(name, args) for name, args in entries.items()}
+    src = "\n".join([TYPES, tr.header(frozenset(entries)), HELPERS, tr.source(frozenset(entries))])
+    lib = load_shared(compile_shared(src, "semantics"))
+    return lib, specs, tr
+
+
+@pytest.fixture(scope="module")
+def semantics(tmp_path_factory):
+    fa1 = ArrayType("f", 1)
+    entries = {"pymod": (I64, I64), "pyfloordiv": (I64, I64), "fmod_": (F64, F64), "ties": (F64, F64),
+               "last_counter": (I64,), "swap_sum": (fa1,), "countdown": (fa1,)}
+    lib, specs, tr = _compile_semantics(tmp_path_factory.mktemp("sem"), entries)
+    for name in ("pymod", "pyfloordiv", "last_counter"):
+        getattr(lib, f"t_{name}").restype = ctypes.c_int64
+        getattr(lib, f"t_{name}").argtypes = [ctypes.c_int64] * len(entries[name])
+    for name in ("fmod_", "ties"):
+        getattr(lib, f"t_{name}").restype = ctypes.c_double
+        getattr(lib, f"t_{name}").argtypes = [ctypes.c_double] * 2
+    return lib, specs, tr
+
+
+class _FA(ctypes.Structure):
+    _fields_ = [("d", ctypes.POINTER(ctypes.c_double)), ("n", ctypes.c_int64 * 3)]
+
+
+def _fa(a):
+    return _FA(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), (ctypes.c_int64 * 3)(a.size, 1, 1))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(-10**6, 10**6), st.integers(-1000, 1000).filter(lambda b: b != 0))
+def test_integer_division_and_remainder_round_as_python(semantics, a, b):
+    lib = semantics[0]
+    assert lib.t_pymod(a, b) == a % b
+    assert lib.t_pyfloordiv(a, b) == a // b
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-1e6, 1e6), st.floats(-1e3, 1e3).filter(lambda b: abs(b) > 1e-6))
+def test_float_remainder_and_ties_as_python(semantics, a, b):
+    lib = semantics[0]
+    assert lib.t_fmod_(a, b) == a % b
+    assert lib.t_ties(a, a) == min(a, a) - max(a, a) + min(a, a, 0.5)
+    assert lib.t_ties(a, b) == min(a, b) - max(a, b) + min(a, b, 0.5)
+
+
+def test_loop_variables_tuples_and_negative_indices_as_python(semantics):
+    lib, specs, tr = semantics
+    mod = {}
+    exec(SEMANTICS, mod)
+    for n in (1, 3, 7):
+        assert lib.t_last_counter(n) == mod["last_counter"](n)   # break at 3, or the last value
+    f = lib.t_swap_sum
+    f.restype, f.argtypes = ctypes.c_double, [_FA]
+    x = np.array([1.0, 2.0, 5.0])
+    y = x.copy()
+    assert f(_fa(x)) == mod["swap_sum"](y) and np.array_equal(x, y)
+    # a tuple of (float, int) returned as a struct; a range with a negative step
+    ret = tr.tuple_name(specs["countdown"].ret)
+    assert specs["countdown"].ret.items == (F64, I64) and ret.startswith("t_tup")
+
+
+@pytest.mark.parametrize("body, what", [
+    ("def f(x):\n    return x[1:]\n", "slicing"),
+    ("import numpy as np\ndef f(x):\n    y = np.empty(3)\n    return 0\n", "np.empty"),
+    ("def f(x):\n    y = [1, 2]\n    return 0\n", "List"),
+    ("def f(x):\n    return sorted(x)\n", "'sorted'"),
+    ("def f(x):\n    for i in x:\n        pass\n    return 0\n", "range"),
+])
+def test_constructs_outside_the_subset_are_refused_with_function_and_line(body, what):
+    with pytest.raises(TranslationError, match=r"f, line \d+: .* is not translated to C") as exc:
+        Translator(textwrap.dedent(body), {}).specialize("f", (ArrayType("f", 1),))
+    assert what in str(exc.value)
+
+
+# ------------------------------------------------------------- the 'c' engine = numba
+def _closed_loops(plant, settings_, x0, steps):
+    """The numba and C engines' closed loops on the same plant and settings, sample by
+    sample: (inputs, statuses, working sets) of each."""
+    from idmpc.nmpc.discretize import rk4_function
+    from idmpc.nmpc.engines import make_controller
+
+    out = []
+    for engine in ("kernel", "c"):
+        ctrl = make_controller(plant, settings_, engine)
+        assert ctrl.engine == engine
+        state = ctrl.initial_state(x0)
+        F = rk4_function(plant, settings_.Ts, 10)
+        x = np.asarray(x0, float)
+        us, sts, ws = [], [], []
+        for _ in range(steps):
+            u, state, rec = ctrl.step(state, x)
+            us.append(u.copy())
+            sts.append((rec.status, rec.qp_iterations, rec.fallback, rec.softened))
+            ws.append(state.working_set.copy())
+            x = np.asarray(F(x, u)).reshape(-1)
+        out.append((np.array(us), sts, np.array(ws)))
+    return out
+
+
+def _scenario(name):
+    from idmpc.scenario.kinds import load_mpc_scenario
+    from idmpc.scenario.mpc import nmpc_settings
+    from idmpc.scenario.plant_spec import build_plant
+
+    sc = load_mpc_scenario(name)
+    plant = build_plant(sc.plant)
+    return plant, nmpc_settings(sc, plant, "slmpc"), np.asarray(sc.task.x0, float), round(
+        sc.task.duration / sc.mpc.Ts)
+
+
+@pytest.mark.parametrize("name, steps", [("pendulum-swingup", 300), ("pendulum-balance", 100),
+                                         ("arm-reach", 150), ("pendulum-swingup-wheel-limit", 120)])
+def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
+    plant, s, x0, K = _scenario(name)
+    (u_k, st_k, w_k), (u_c, st_c, w_c) = _closed_loops(plant, s, x0, min(steps, K))
+    assert np.max(np.abs(u_c - u_k)) <= 1e-10 * (1 + np.max(np.abs(u_k)))
+    assert st_c == st_k                         # statuses, QP iterations, fallbacks, softening
+    assert np.array_equal(w_c, w_k)             # the same active sets
+
+
+def test_c_engine_on_the_cart_riding_its_hard_track_bound():
+    from idmpc.bench.cart import _starts, cart_on_track, cart_settings
+
+    plant, s = cart_on_track(), cart_settings()
+    (u_k, st_k, w_k), (u_c, st_c, w_c) = _closed_loops(plant, s, _starts(1, 0)[0], 100)
+    assert np.max(np.abs(u_c - u_k)) <= 1e-10 * (1 + np.max(np.abs(u_k)))
+    assert st_c == st_k and np.array_equal(w_c, w_k)
+
+
+def test_c_engine_on_a_user_plant_with_a_bounded_position():
+    """A cart-pole written here with the Plant API, |p| ≤ 2 m hard, input and rate bounds."""
+    from idmpc.nmpc import NMPCSettings
+    from idmpc.plants import Plant
+
+    def f(x, u, p):
+        import casadi as ca
+
+        s, c = ca.sin(x[2]), ca.cos(x[2])
+        den = p["M"] + p["m"] * s**2
+        acc = (u[0] + p["m"] * s * (p["l"] * x[3] ** 2 + p["g"] * c)) / den
+        alpha = -(u[0] * c + p["m"] * p["l"] * x[3] ** 2 * c * s + (p["M"] + p["m"]) * p["g"] * s) / (
+            p["l"] * den)
+        return [x[1], acc, x[3], alpha]
+
+    plant = Plant("test_cartpole", ("p", "v", "th", "w"), ("F",), f,
+                  {"M": 1.0, "m": 0.2, "l": 0.6, "g": 9.81}, ((-15.0,), (15.0,)), x_scale=(1, 2, 3, 5))
+    inf = np.inf
+    s = NMPCSettings(Ts=0.05, horizon=30, state_weight=[1.0, 0.1, 2.0, 0.1], input_weight=[0.01],
+                     target=[0.0, 0.0, np.pi, 0.0], wrap=(2,), du_bounds=[4.0],
+                     x_bounds=([-2.0, -inf, -inf, -inf], [2.0, inf, inf, inf]), state_bound_penalty="hard")
+    (u_k, st_k, w_k), (u_c, st_c, w_c) = _closed_loops(plant, s, np.array([0.5, 0, 0.2, 0]), 80)
+    assert np.max(np.abs(u_c - u_k)) <= 1e-10 * (1 + np.max(np.abs(u_k)))
+    assert st_c == st_k and np.array_equal(w_c, w_k)
+
+
+# ------------------------------------------------------------------ `idmpc export c`
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    from idmpc.nmpc.ctarget.library import build_export, export_c
+
+    plant, s, x0, _ = _scenario("pendulum-swingup")
+    d = tmp_path_factory.mktemp("export") / "swingup"
+    ex = export_c(plant, s, d, x0=x0, steps=60, name="pend")
+    build_export(d, "pend")
+    return plant, s, x0, ex
+
+
+def test_export_is_deterministic_and_complete(exported, tmp_path):
+    from idmpc.nmpc.ctarget.library import export_files
+
+    plant, s, x0, ex = exported
+    again = export_files(plant, s, x0=x0, steps=60, name="pend")
+    assert sorted(again) == sorted(ex.files)
+    for name, text in again.items():
+        assert (ex.folder / name).read_text() == text        # byte-identical
+    assert {"pend.h", "pend.c", "pend_kernel.h", "pend_kernel.c", "main.c", "bench.c", "Makefile",
+            "README.md"} == set(ex.files)
+    kernel = (ex.folder / "pend_kernel.c").read_text()
+    for word in ("malloc", "calloc", "free(", "#include <stdlib.h>", "idmpc_k_"):
+        assert word not in kernel            # no allocation; every symbol under the library's name
+
+
+def test_exported_example_follows_the_python_closed_loop(exported):
+    """main.c's loop (its own RK4 of the plant) against simulate_mpc on the numba engine:
+    the same inputs to the integrators' rounding (1e-8: two RK4 codes summing in other orders)."""
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, s, x0, ex = exported
+    out = subprocess.run([str(ex.folder / "main")], capture_output=True, text=True, check=True).stdout
+    rows = np.array([[float(v) for v in line.split(",")] for line in out.splitlines()[1:]])
+    run = simulate_mpc(plant, make_controller(plant, s, "kernel"), x0, 60, substeps=20)
+    n, m = plant.n, plant.m
+    assert rows.shape == (60, 1 + n + m + 1)
+    assert np.max(np.abs(rows[:, 1 + n:1 + n + m] - run.u)) <= 1e-8
+    assert np.max(np.abs(rows[:, 1:1 + n] - run.x[:60])) <= 1e-8
+    assert np.all(rows[:, -1] == 0)
+
+
+def test_exported_interface_resets_steps_and_refuses_a_bad_measurement(exported):
+    """Through the library's own interface (ctypes): the workspace's size is the header's,
+    the steps equal the numba engine's, and a NaN measurement changes nothing."""
+    from idmpc.nmpc.discretize import rk4_function
+    from idmpc.nmpc.engines import make_controller
+
+    plant, s, x0, ex = exported
+    d = ex.folder
+    lib = load_shared(compile_c([d / "pend.c", d / "pend_kernel.c"], d / "libpend.so", shared=True))
+    bench = subprocess.run([str(d / "bench"), "1"], capture_output=True, text=True, check=True).stdout
+    assert json.loads(bench)["workspace_bytes"] == ex.workspace_bytes     # sizeof, as C counts it
+    w = ctypes.create_string_buffer(ex.workspace_bytes)
+    u = np.zeros(plant.m)
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    lib.pend_init(w)
+    assert lib.pend_reset(w, ptr(np.array([np.nan, 0, 0, 0])), None) == 4
+    assert lib.pend_reset(w, ptr(x0), None) == 0
+    ctrl = make_controller(plant, s, "kernel")
+    state = ctrl.initial_state(x0)
+    F = rk4_function(plant, s.Ts, 10)
+    x = x0.copy()
+    for _ in range(30):
+        st = lib.pend_step(w, ptr(x), ptr(u), None)
+        uk, state, _ = ctrl.step(state, x)
+        assert st == 0 and abs(u[0] - uk[0]) <= 1e-10 * (1 + abs(uk[0]))
+        x = np.asarray(F(x, u)).reshape(-1)
+    before = bytes(w.raw)
+    u_before = u.copy()
+    assert lib.pend_step(w, ptr(np.full(plant.n, np.nan)), ptr(u), None) == 4
+    assert np.array_equal(u, u_before)
+    assert bytes(w.raw) == before        # (the check runs first: nothing of the workspace changed)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
+def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported, tmp_path):
+    from idmpc.nmpc.ctarget.build import compile_c
+
+    _, _, _, ex = exported
+    d = ex.folder
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
+    try:
+        compile_c([probe], tmp_path / "probe", flags)
+        subprocess.run([str(tmp_path / "probe")], check=True, capture_output=True)
+    except (UnsupportedError, subprocess.CalledProcessError):
+        pytest.skip("the compiler has no working ASan/UBSan here")
+    exe = compile_c([d / "main.c", d / "pend.c", d / "pend_kernel.c"], tmp_path / "main_san", flags)
+    r = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
+
+
+def test_bad_export_requests_are_named_and_write_nothing(exported, tmp_path):
+    from idmpc.nmpc.ctarget.library import export_c
+
+    plant, s, x0, ex = exported
+    for name in ("9lives", "int", "my-lib", ""):
+        with pytest.raises(InputError, match="C identifier"):
+            export_c(plant, s, tmp_path / "a", name=name)
+    zoh = s.__class__(**{**s.__dict__, "discretization": "zoh"})
+    with pytest.raises(UnsupportedError, match="RK4 step only"):
+        export_c(plant, zoh, tmp_path / "b")
+    with pytest.raises(OutputPathError, match="not empty"):
+        export_c(plant, s, ex.folder, x0=x0)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OutputPathError):
+        export_c(plant, s, blocker / "sub")
+    with pytest.raises(InputError, match="x0"):
+        export_c(plant, s, tmp_path / "c", x0=[1.0])
+    assert not any(p.name in ("a", "b", "c") for p in tmp_path.iterdir())
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]    # no temporary left
+
+
+def test_cli_export_and_its_errors(tmp_path):
+    from idmpc.cli import main
+
+    out = tmp_path / "bal"
+    assert main(["export", "c", "pendulum-balance", "--out", str(out), "--no-build"]) == 0
+    assert (out / "idmpc_mpc.h").is_file() and not (out / "main").exists()
+    assert main(["export", "c", "pendulum-balance", "--out", str(out)]) == 2          # exists
+    assert main(["export", "c", "pendulum-balance", "--out", str(tmp_path / "x"), "--name", "a b"]) == 2
+    assert main(["export", "c", "fir-p-stationary", "--out", str(tmp_path / "y")]) == 2   # not an mpc
+    assert main(["export", "c", "pendulum-balance", "--out", str(tmp_path / "z"), "--no-build",
+                 "--bench", "3"]) == 2
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_generated_code_compiles_at_o2_and_o3_without_warnings(exported, tmp_path):
+    _, _, _, ex = exported
+    d = ex.folder
+    for opt in ("-O2", "-O3"):
+        compile_c([d / "bench.c", d / "pend.c", d / "pend_kernel.c"], tmp_path / f"b{opt}", (opt,))
