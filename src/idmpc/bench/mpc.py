@@ -9,7 +9,9 @@ the log–log slope; and the cart on a finite track (:mod:`idmpc.bench.cart`: a 
 plant whose swing-up rides a hard state bound), compiled engine against IPOPT from the
 same perturbed starts: successes, the bound's largest violation, step times; and each
 task with only its angles measured through the compiled EKF (the update's time beside the
-step's, the cost against the whole state measured with the same noise).
+step's, the cost against the whole state measured with the same noise); and the step
+exported as C, timed by its own harness beside the numba engine
+(:mod:`idmpc.bench.c_target`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import warnings
 
 import numpy as np
 
+from idmpc.bench.c_target import run_c_target
 from idmpc.bench.cart import run_cart
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
@@ -136,7 +139,9 @@ def run(*, repeats: int = 1, cvxpy_steps: int = 15, starts: int = 20) -> dict:
     # from the same perturbed starts
     cart = run_cart(("kernel", "ipopt"), starts=starts)
     scaling = _horizon_scaling()
-    result = {"benchmark": "mpc",
+    # the same step exported as C, timed by its own harness beside the numba engine
+    c_target = run_c_target(repeats=max(3, repeats))
+    result = {"benchmark": "mpc", "c_target": c_target,
               "machine": {"python": platform.python_version(), "platform": platform.platform(),
                           "cpus": os.cpu_count()},
               "kernel_load": loads, "tasks": tasks, "cart-track": cart, "horizon_scaling": scaling,

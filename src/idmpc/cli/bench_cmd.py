@@ -30,6 +30,8 @@ def run(args) -> int:
         result = module.run(starts=args.starts)
     elif args.name == "estimators":
         result = module.run(seeds=args.runs or 50)
+    elif args.name == "c_target":
+        result = module.run_c_target(repeats=min(args.repeats, 9))
     elif args.name == "scaling":
         result = module.run(runs=args.runs or 10_000)
     else:   # mpc: closed loops of a few ms each, alternating engines; 5 spread noise bursts

@@ -17,7 +17,7 @@ __all__ = ["BENCHES", "SIGNAL_KINDS", "build_parser"]
 EXIT_USAGE = 2
 
 #: The benchmarks of ``idmpc bench``.
-BENCHES = ("applications", "basin", "design", "estimators", "identification", "mpc", "scaling")
+BENCHES = ("applications", "basin", "c_target", "design", "estimators", "identification", "mpc", "scaling")
 #: The signal kinds of ``idmpc signal``.
 SIGNAL_KINDS = ("white", "prbs", "rbs", "multisine", "design")
 

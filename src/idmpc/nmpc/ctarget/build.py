@@ -17,10 +17,15 @@ from pathlib import Path
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.kernel_cache import cache_dir
 
-__all__ = ["STRICT_FLAGS", "c_compiler", "compile_c", "compile_shared", "load_shared"]
+__all__ = ["OPT_FLAGS", "STRICT_FLAGS", "c_compiler", "compile_c", "compile_objects",
+           "compile_shared", "load_shared"]
 
-#: The flags the generated C is held to (a warning is an error).
-STRICT_FLAGS = ("-std=c99", "-O2", "-fno-fast-math", "-Wall", "-Wextra", "-Werror")
+#: The flags the generated C is held to (a warning is an error; IEEE arithmetic: the
+#: solvers test for infinities and NaN).
+STRICT_FLAGS = ("-std=c99", "-fno-fast-math", "-Wall", "-Wextra", "-Werror")
+#: The optimization: -O3 unrolls the loops over the plant's fixed sizes (measured on the
+#: pendulum swing-up: median 13 µs per step against 15 µs at -O2, the same inputs).
+OPT_FLAGS = ("-O3",)
 
 
 def c_compiler() -> str | None:
@@ -53,7 +58,7 @@ def compile_c(sources, output: Path, flags=(), *, shared: bool = False) -> Path:
     output : Path
         The file to write (replaced atomically).
     flags : sequence of str
-        Flags after :data:`STRICT_FLAGS`.
+        Flags after :data:`STRICT_FLAGS` and :data:`OPT_FLAGS` (a later -O wins).
     shared : bool
         A shared library (``-shared -fPIC``) instead of an executable.
 
@@ -70,7 +75,7 @@ def compile_c(sources, output: Path, flags=(), *, shared: bool = False) -> Path:
     cc = _need_compiler()
     output = Path(output)
     tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
-    cmd = [cc, *STRICT_FLAGS, *(("-shared", "-fPIC") if shared else ()), *flags,
+    cmd = [cc, *STRICT_FLAGS, *OPT_FLAGS, *(("-shared", "-fPIC") if shared else ()), *flags,
            *(str(s) for s in sources), "-o", str(tmp), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -79,6 +84,49 @@ def compile_c(sources, output: Path, flags=(), *, shared: bool = False) -> Path:
                                f"{proc.stderr.strip()[-4000:]}", field="engine")
     os.replace(tmp, output)
     return output
+
+
+def compile_objects(sources, flags=(), *, pic: bool = False) -> list[Path]:
+    """Compile C files to object files beside them, all at once (one compiler process
+    each, in parallel: a kernel and its interface build on two cores in the time of the
+    larger).
+
+    Parameters
+    ----------
+    sources : sequence of Path
+        The C files.
+    flags : sequence of str
+        Flags after :data:`STRICT_FLAGS` and :data:`OPT_FLAGS`.
+    pic : bool
+        Position-independent code (for a shared library).
+
+    Returns
+    -------
+    list of Path
+        The objects (``name.o``), in the order of ``sources``.
+    """
+    cc = _need_compiler()
+    jobs = []
+    for src in map(Path, sources):
+        obj = src.with_suffix(".o")
+        tmp = obj.with_name(f".{obj.name}.tmp{os.getpid()}")
+        cmd = [cc, *STRICT_FLAGS, *OPT_FLAGS, *(("-fPIC",) if pic else ()), *flags, "-c", str(src),
+               "-o", str(tmp)]
+        jobs.append((obj, tmp, cmd, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                                     text=True)))
+    failed = None
+    for obj, tmp, cmd, proc in jobs:
+        _, err = proc.communicate()
+        if proc.returncode != 0 and failed is None:
+            failed = (cmd, err)
+        if proc.returncode == 0:
+            os.replace(tmp, obj)
+        else:
+            tmp.unlink(missing_ok=True)
+    if failed is not None:
+        raise UnsupportedError(f"the C compiler failed on the generated code ({' '.join(failed[0])}):\n"
+                               f"{failed[1].strip()[-4000:]}", field="engine")
+    return [obj for obj, *_ in jobs]
 
 
 def _compiler_id(cc: str) -> str:
@@ -104,7 +152,7 @@ def compile_shared(source: str, stem: str, flags=()) -> Path:
         The shared library.
     """
     cc = _need_compiler()
-    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *flags])
+    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *OPT_FLAGS, *flags])
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     d = cache_dir() / "c"
     d.mkdir(parents=True, exist_ok=True)

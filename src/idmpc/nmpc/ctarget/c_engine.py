@@ -21,7 +21,7 @@ import numpy as np
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
 from idmpc.nmpc.ctarget.c_types import ArrayType
-from idmpc.nmpc.ctarget.kernel_c import C_ENTRIES, STEP_ARGS, kernel_c_source
+from idmpc.nmpc.ctarget.kernel_c import STEP_ARGS, kernel_c_source
 from idmpc.nmpc.kernel import KernelMPC
 
 __all__ = ["CMPC", "c_support"]
@@ -67,23 +67,20 @@ def c_target_support(settings) -> str:
 
 
 @functools.lru_cache(maxsize=32)
-def _library(module_path: str):
-    kc = kernel_c_source(module_path)
-    stem = kc.module.stem
-    lib = load_shared(compile_shared(kc.source, stem))
-    fns = {}
-    for entry in C_ENTRIES:
-        fn = getattr(lib, kc.entries[entry][1])
-        argtypes = []
-        for _, t in STEP_ARGS:
-            if isinstance(t, ArrayType):
-                argtypes += [ctypes.c_void_p] + [ctypes.c_int64] * 3
-            else:
-                argtypes.append({"bool": ctypes.c_bool, "i64": ctypes.c_int64, "f64": ctypes.c_double}[t])
-        fn.argtypes = [*argtypes, ctypes.c_void_p]
-        fn.restype = None
-        fns[entry] = fn
-    return lib, fns
+def _library(module_path: str, entry: str):
+    """The compiled library of one step entry of a kernel module, and its raw wrapper."""
+    kc = kernel_c_source(module_path, entries=(entry,))
+    lib = load_shared(compile_shared(kc.source, f"{kc.module.stem}_{entry}"))
+    fn = getattr(lib, kc.entries[entry][1])
+    argtypes = []
+    for _, t in STEP_ARGS:
+        if isinstance(t, ArrayType):
+            argtypes += [ctypes.c_void_p] + [ctypes.c_int64] * 3
+        else:
+            argtypes.append({"bool": ctypes.c_bool, "i64": ctypes.c_int64, "f64": ctypes.c_double}[t])
+    fn.argtypes = [*argtypes, ctypes.c_void_p]
+    fn.restype = None
+    return lib, fn
 
 
 def _c_step(fn):
@@ -139,8 +136,8 @@ class CMPC(KernelMPC):
         return getattr(mod.stage_weights, "py_func", mod.stage_weights)
 
     def _bind_step(self, mod, entry: str):
-        _, fns = _library(str(mod.__file__))
-        return _c_step(fns[entry])
+        _, fn = _library(str(mod.__file__), entry)
+        return _c_step(fn)
 
     def closed_loop(self, *args, **kwargs):
         """Not on the C engine from Python (its loop is the exported harness's): raises

@@ -13,6 +13,7 @@ import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 
+from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
 from idmpc.nmpc.ctarget.translate import Translator
 
@@ -107,7 +108,7 @@ def _raw_wrapper(tr: Translator, spec, raw: str) -> tuple[str, str]:
                          f"    {tr.ctype(spec.ret)} r = {spec.cname}({', '.join(call)});\n{outs}\n}}\n")
 
 
-def kernel_c_source(module_path, prefix: str = "idmpc_k_") -> KernelC:
+def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES) -> KernelC:
     """The C translation of a generated kernel module's step entries and of ``rhs``.
 
     Parameters
@@ -116,19 +117,26 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_") -> KernelC:
         The module :func:`idmpc.nmpc.kernel_cache.load_kernel` wrote for the plant.
     prefix : str
         Prefix of the C functions (a C identifier).
+    entries : sequence of str
+        The step entries to translate (of :data:`C_ENTRIES`; each is compiled code of its
+        own: an export takes the one its settings run).
 
     Returns
     -------
     KernelC
     """
+    entries = tuple(entries)
+    if not entries or any(e not in C_ENTRIES for e in entries):
+        raise UnsupportedError(f"the C target's step entries are {', '.join(C_ENTRIES)}; got {entries}",
+                               field="entries")
     module_path = Path(module_path)
     mod = _module(module_path)
     tr = Translator(module_path.read_text(), vars(mod), prefix=prefix)
     types = tuple(t for _, t in STEP_ARGS)
-    specs = {entry: tr.specialize(entry, types) for entry in C_ENTRIES}
+    specs = {entry: tr.specialize(entry, types) for entry in entries}
     tr.specialize("rhs", (_FA1,) * 4)     # the plant, for a caller's simulation
-    public = frozenset((*C_ENTRIES, "rhs"))
-    raws = {entry: f"{prefix}{entry}_raw" for entry in C_ENTRIES}
+    public = frozenset((*entries, "rhs"))
+    raws = {entry: f"{prefix}{entry}_raw" for entry in entries}
     wrappers = [_raw_wrapper(tr, spec, raws[entry]) for entry, spec in specs.items()]
     rets = {tr.ctype(spec.ret) for spec in specs.values()}
     if len(rets) != 1:
@@ -136,6 +144,6 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_") -> KernelC:
     header = "\n".join([f"/* Translated by idmpc from {module_path.name}; do not edit. */", TYPES,
                         tr.header(public), *(w[0] for w in wrappers), ""])
     body = "\n".join([HELPERS, tr.source(public), *(w[1] for w in wrappers)])
-    return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in C_ENTRIES},
+    return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in entries},
                    ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),
                    module=module_path)

@@ -26,7 +26,7 @@ import numpy as np
 
 from idmpc._version import __version__
 from idmpc.errors import InputError, OutputPathError, UnsupportedError
-from idmpc.nmpc.ctarget.build import compile_c
+from idmpc.nmpc.ctarget.build import compile_c, compile_objects
 from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import kernel_c_source
@@ -161,8 +161,8 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     name = check_c_name(name)
     x0, u0 = _check_request(plant, settings, x0, u_prev, steps, substeps)
     ctrl = _Buffers(plant, settings, **engine_options)
-    kc = kernel_c_source(ctrl.source_path).renamed(name)
     a = ctrl.step_arguments()
+    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],)).renamed(name)
     fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
     n, m, NAME = plant.n, plant.m, name.upper()
     fb_table, fb_data = _data(fb, _runs(fb), c_literal)
@@ -311,8 +311,8 @@ def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
         ``{"main": path, "bench": path}``.
     """
     folder = Path(folder)
-    lib = [folder / f"{name}.c", folder / f"{name}_kernel.c"]
-    return {exe: compile_c([folder / f"{exe}.c", *lib], folder / exe, flags) for exe in ("main", "bench")}
+    objects = compile_objects([folder / f"{name}.c", folder / f"{name}_kernel.c"], flags)
+    return {exe: compile_c([folder / f"{exe}.c", *objects], folder / exe, flags) for exe in ("main", "bench")}
 
 
 def bench_export(folder, repeats: int = 5) -> dict:
