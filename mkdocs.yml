@@ -33,6 +33,7 @@ nav:
       - Guide: mpc.md
       - The benchmark plants: plants.md
       - A plant from a rig's data: rig.md
+      - The MPC on a target (C): deploy.md
   - Studies at scale: scaling.md
   - Architecture: architecture.md
   - API reference: api.md

@@ -85,7 +85,8 @@ Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
     :class:`Plant`, :func:`get_plant`, :class:`NMPCSettings`, :func:`make_controller`
     (the compiled kernel whenever numba is available, else OSQP), :func:`mpc_problem`
     (→ :class:`MPCProblem`: the one problem every engine reads), :func:`simulate_mpc`
-    (and ``KernelMPC.closed_loop``, the same loop compiled), :class:`ExtendedKalmanFilter`
+    (and ``KernelMPC.closed_loop``, the same loop compiled), :func:`export_c` (the MPC as
+    dependency-free C for a target; the ``"c"`` engine runs the same C), :class:`ExtendedKalmanFilter`
     (output feedback from measured states: ``simulate_mpc(..., estimator=ekf)``) and
     :class:`UnscentedKalmanFilter` (the square-root cubature filter, where linearization
     fails; adaptive CVODES prediction for stiff plants).
@@ -132,6 +133,7 @@ _EXPORTS = {
     'least_power_for_alpha': 'idmpc.validation.power',
     'NMPCSettings': 'idmpc.nmpc',
     'make_controller': 'idmpc.nmpc',
+    'export_c': 'idmpc.nmpc.ctarget.library',
     'MPCProblem': 'idmpc.nmpc',
     'mpc_problem': 'idmpc.nmpc',
     'ExtendedKalmanFilter': 'idmpc.nmpc',

@@ -120,14 +120,8 @@ def _render(template: str, **values) -> str:
     return Template((_HERE / template).read_text()).substitute(**values)
 
 
-def export_files(plant, settings, **options) -> dict[str, str]:
-    """The exported folder's files (file name → text) for an MPC (:func:`_exported`'s
-    options and their documentation)."""
-    return _exported(plant, settings, **options)[0]
-
-
-def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
-              substeps: int = 20, source: str = "", **engine_options) -> tuple[dict, int]:
+def export_files(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
+                 substeps: int = 20, source: str = "", **engine_options) -> dict[str, str]:
     """The exported folder's files (file name → text) for an MPC.
 
     Parameters
@@ -153,11 +147,16 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
 
     Returns
     -------
-    files : dict
+    dict
         File name → its text.
-    workspace_bytes : int
-        sizeof the workspace struct.
     """
+    return _exported(plant, settings, name=name, x0=x0, u_prev=u_prev, steps=steps, substeps=substeps,
+                     source=source, **engine_options)[0]
+
+
+def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
+              substeps: int = 20, source: str = "", **engine_options) -> tuple[dict, int]:
+    """(files, sizeof the workspace struct) of :func:`export_files`."""
     name = check_c_name(name)
     x0, u0 = _check_request(plant, settings, x0, u_prev, steps, substeps)
     ctrl = _Buffers(plant, settings, **engine_options)
