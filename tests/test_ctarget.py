@@ -371,3 +371,62 @@ def test_generated_code_compiles_at_o2_and_o3_without_warnings(exported, tmp_pat
     d = ex.folder
     for opt in ("-O2", "-O3"):
         compile_c([d / "bench.c", d / "pend.c", d / "pend_kernel.c"], tmp_path / f"b{opt}", (opt,))
+
+
+# ------------------------------------------------------------------ the exported EKF
+def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
+    """quadtank-levels: two measured levels, the input disturbance estimated (6 states).
+    The same noisy measurements through the exported filter (its own interface, ctypes) and
+    the Python EKF (numba): estimates to 1e-10 at every sample; then a NaN measurement is
+    refused and changes nothing."""
+    from idmpc.nmpc.ctarget.library import export_c
+    from idmpc.scenario.kinds import load_mpc_scenario
+    from idmpc.scenario.mpc import nmpc_settings
+    from idmpc.scenario.plant_spec import build_plant
+
+    sc = load_mpc_scenario("quadtank-levels")
+    plant = build_plant(sc.plant)
+    s = nmpc_settings(sc, plant, "slmpc")
+    ekf = sc.estimator_for(plant)
+    x0 = np.asarray(sc.task.x0, float)
+    d = tmp_path / "qt"
+    export_c(plant, s, d, x0=x0, steps=10, name="qt", estimator=ekf)
+    lib = load_shared(compile_c([d / "qt.c", d / "qt_kernel.c", d / "qt_ekf_kernel.c"], d / "libqt.so",
+                                shared=True))
+    header = (d / "qt.h").read_text()
+    ne = int(header.split("#define QT_EKF_N ")[1].split()[0])
+    nf = int(header.split("#define QT_EKF_NF ")[1].split()[0])
+    ny = int(header.split("#define QT_NY ")[1].split()[0])
+    assert ne == plant.n + plant.m and ny == 2
+    e = ctypes.create_string_buffer(8 * (nf + ny + 1))
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    lib.qt_ekf_init(e)
+    est = ekf.initial_state(x0)
+    rng = np.random.default_rng(3)
+    xhat, u = np.zeros(ne), np.array([3.0, 3.0])
+    for k in range(40):
+        y = x0[list(ekf.measured)] + 0.05 * rng.standard_normal(ny) + 0.01 * k
+        assert lib.qt_ekf_update(e, ptr(u), ptr(y), ptr(xhat)) == 0
+        est = ekf.update(est, u, y)
+        assert np.max(np.abs(xhat - est.x)) <= 1e-10 * (1 + np.max(np.abs(est.x)))
+        u = np.array([3.0 + 0.3 * np.sin(k), 3.0 - 0.2 * np.cos(k)])
+    before = bytes(e.raw)
+    assert lib.qt_ekf_update(e, ptr(u), ptr(np.array([np.nan, 1.0])), ptr(xhat)) == 4
+    assert bytes(e.raw) == before
+    # the example runs from the measured levels through the filter and reaches the target
+    from idmpc.nmpc.ctarget.library import build_export
+
+    build_export(d, "qt")
+    rows = subprocess.run([str(d / "main")], capture_output=True, text=True, check=True).stdout.splitlines()
+    assert len(rows) == 11 and all(r.endswith(",0") for r in rows[1:])
+
+
+def test_an_estimator_the_c_target_does_not_cover_is_named(tmp_path):
+    from idmpc.nmpc.ctarget.library import export_c
+    from idmpc.nmpc.unscented import UnscentedKalmanFilter
+
+    plant, s, x0, _ = _scenario("pendulum-balance")
+    ukf = UnscentedKalmanFilter(plant, s.Ts, ["theta_p", "theta_r"], [1e-3, 1e-3])
+    with pytest.raises(UnsupportedError, match="compiled EKF"):
+        export_c(plant, s, tmp_path / "p", x0=x0, estimator=ukf)
+    assert not (tmp_path / "p").exists()

@@ -23,7 +23,7 @@ def run(args) -> int:
                          field="scenario")
     out = args.out or f"results/{sc.name}-c"
     ex = export_scenario(sc, out, name=args.name, force=args.force, build=False if args.no_build else None,
-                         bench=args.bench)
+                         bench=args.bench, estimator=not args.no_estimator)
     d = ex.to_dict()
     print(f"{sc.name}: the MPC as C in {out}/ ({len(d['files'])} files, {d['bytes'] / 1e3:.0f} kB; "
           f"workspace {d['workspace_bytes'] / 1e3:.1f} kB)")

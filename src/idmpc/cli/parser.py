@@ -217,6 +217,8 @@ def _register_export(sub) -> None:
                    help="the library's name: its files and C symbols start with it [idmpc_mpc]")
     p.add_argument("--force", action="store_true", help="replace an existing --out folder")
     p.add_argument("--no-build", action="store_true", help="only write the files (no compiler needed)")
+    p.add_argument("--no-estimator", action="store_true",
+                   help="leave out the scenario's [estimator] (the exported step then takes the full state)")
     p.add_argument("--bench", type=int, default=0, metavar="LOOPS",
                    help="time the step over this many closed loops with the built harness [0]")
     add_set_option(p, "mpc.horizon=30")

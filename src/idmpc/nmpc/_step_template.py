@@ -9,8 +9,6 @@ marker only make the file importable and lintable on its own.
 
 import math
 
-import numpy as np
-
 from idmpc._jit import njit
 
 
@@ -125,32 +123,23 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
     """
     ny, m = idx.shape[0], u.shape[0]
     n = N_STATES
-    o = 0
-    x = fb[o:o + n]
-    o += n
-    P = fb[o:o + n * n].reshape((n, n))
-    o += n * n
-    sv2 = fb[o:o + ny]
-    o += ny
-    W = fb[o:o + n * n].reshape((n, n))
-    o += n * n
-    par = fb[o:o + npar]
-    o += npar
-    X = fb[o:o + n].reshape((1, n))
-    o += n
-    U = fb[o:o + m].reshape((1, m))
-    o += m
-    A = fb[o:o + n * n].reshape((1, n, n))
-    o += n * n
-    B = fb[o:o + n * m].reshape((1, n, m))
-    o += n * m
-    c = fb[o:o + n].reshape((1, n))
-    o += n
-    xo = fb[o:o + n]
-    o += n
-    Po = fb[o:o + n * n].reshape((n, n))
-    o += n * n
-    K = fb[o:o + n * ny].reshape((n, ny))
+    # (views cut with take1/2/3, as the step's: the same code translates to C)
+    x, o = take1(fb, 0, n)
+    P, o = take2(fb, o, n, n)
+    sv2, o = take1(fb, o, ny)
+    W, o = take2(fb, o, n, n)
+    par, o = take1(fb, o, npar)
+    X, o = take2(fb, o, 1, n)
+    U, o = take2(fb, o, 1, m)
+    A, o = take3(fb, o, 1, n, n)
+    B, o = take3(fb, o, 1, n, m)
+    c, o = take2(fb, o, 1, n)
+    xo, o = take1(fb, o, n)
+    Po, o = take2(fb, o, n, n)
+    K, o = take2(fb, o, n, ny)
+    L, o = take2(fb, o, ny, ny)      # scratch: the Cholesky factor of S
+    e, o = take1(fb, o, ny)          #          the innovation
+    T1, o = take2(fb, o, n, n)       #          (I − K H) P⁻
     for a in range(ny):
         if not math.isfinite(y[a]):
             return 1
@@ -184,7 +173,6 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
             for j in range(n):
                 Po[i, j] = P[i, j]
     # S = H P⁻ Hᵀ + V (H selects the measured states), its Cholesky factor L (ny is small)
-    L = np.empty((ny, ny))
     for a in range(ny):
         for b in range(a + 1):
             s = Po[idx[a], idx[b]] + (sv2[a] if a == b else 0.0)
@@ -208,14 +196,12 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
             for q in range(a + 1, ny):
                 s -= L[q, a] * K[i, q]
             K[i, a] = s / L[a, a]
-    e = np.empty(ny)
     for a in range(ny):
         e[a] = y[a] - xo[idx[a]]
     for i in range(n):
         for a in range(ny):
             xo[i] += K[i, a] * e[a]
     # Joseph form: P = (I − K H) P⁻ (I − K H)ᵀ + K V Kᵀ, with (I − K H) P⁻ = P⁻ − K (H P⁻)
-    T1 = np.empty((n, n))
     for i in range(n):
         for j in range(n):
             s = Po[i, j]

@@ -35,12 +35,13 @@ The update runs compiled beside the plant's MPC kernel (its generated RK4 linear
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
-from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
+from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError, UnsupportedError
 from idmpc.nmpc.discretize import INTEGRATORS, Linearizer, cvodes_function
 from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.records import PLAN_BOUND
@@ -289,8 +290,8 @@ class ExtendedKalmanFilter:
         self._mod = mod = load_kernel(p, substeps, n)
         self._compile_pending = not compiled_module(mod, "ekf_update")
         par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
-        # one float buffer (ekf_update's layout): x, P, sv2, W, par, scratch, xo, Po, K
-        sizes = [n, n * n, ny, n * n, par.size, n, m, n * n, n * m, n, n, n * n, n * ny]
+        # one float buffer (ekf_update's layout): x, P, sv2, W, par, scratch, xo, Po, K, scratch
+        sizes = [n, n * n, ny, n * n, par.size, n, m, n * n, n * m, n, n, n * n, n * ny, ny * ny, ny, n * n]
         self._fb = np.zeros(sum(sizes))
         off = np.concatenate([[0], np.cumsum(sizes)])
         self._in = (slice(off[0], off[1]), slice(off[1], off[2]))         # x, P
@@ -300,6 +301,34 @@ class ExtendedKalmanFilter:
         self._out = (slice(off[10], off[11]), slice(off[11], off[12]), slice(off[12], off[13]))
         self._npar = par.size
         self._idx = self.measured.astype(np.int64)
+
+    def compiled_arguments(self) -> dict:
+        """The compiled update's data, as another target stores it (copies).
+
+        Returns
+        -------
+        dict
+            ``fb``: the update's float buffer (noise variances, process noise, parameters;
+            x and P zero); ``offsets``: the first entry of x, P, par, xo, Po in it; ``idx``:
+            the measured states; ``Ts``, ``npar``; ``module``: the generated module's path.
+
+        Raises
+        ------
+        UnsupportedError
+            The filter does not run compiled (numba missing, CVODES, an output map).
+        """
+        if self._mod is None:
+            raise UnsupportedError("this EKF runs in Python (numba missing, integrator = 'cvodes' or an "
+                                   "output map): it has no compiled update to export", field="estimator")
+        fb = self._fb.copy()
+        fb[self._in[0]] = 0.0
+        fb[self._in[1]] = 0.0
+        n = self.plant.n
+        par = self._in[1].stop + self.ny + n * n
+        return {"fb": fb, "offsets": {"x": self._in[0].start, "P": self._in[1].start, "par": par,
+                                      "xo": self._out[0].start, "Po": self._out[1].start},
+                "idx": self._idx.copy(), "Ts": float(self.Ts), "npar": int(self._npar),
+                "module": Path(self._mod.__file__)}
 
     def initial_state(self, x0, P0=None) -> EstimateState:
         """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an

@@ -15,7 +15,7 @@ __all__ = ["export_scenario"]
 
 
 def export_scenario(sc: MPCScenario, folder, *, name: str = "idmpc_mpc", force: bool = False,
-                    build: bool | None = None, bench: int = 0) -> CExport:
+                    build: bool | None = None, bench: int = 0, estimator: bool = True) -> CExport:
     """Export a scenario's MPC as C (:func:`idmpc.nmpc.ctarget.library.export_c`), with the
     task's start and duration as the example's and the harness's closed loop.
 
@@ -33,6 +33,8 @@ def export_scenario(sc: MPCScenario, folder, *, name: str = "idmpc_mpc", force: 
         Compile the example and the harness (default: when a C compiler exists).
     bench : int
         Closed loops the harness times (0: none; needs the build).
+    estimator : bool
+        Export the scenario's [estimator] (the compiled EKF) too, when it has one.
 
     Returns
     -------
@@ -43,8 +45,9 @@ def export_scenario(sc: MPCScenario, folder, *, name: str = "idmpc_mpc", force: 
     plant = build_plant(sc.plant)
     settings = nmpc_settings(sc, plant, "slmpc")
     steps = max(1, round(sc.task.duration / sc.mpc.Ts))
+    ekf = sc.estimator_for(plant) if estimator else None
     ex = export_c(plant, settings, Path(folder), name=name, force=force, x0=np.asarray(sc.task.x0, float),
-                  steps=steps, source=f"scenario {sc.name!r}")
+                  steps=steps, source=f"scenario {sc.name!r}", estimator=ekf)
     if build is None:
         build = c_compiler() is not None
     if build:

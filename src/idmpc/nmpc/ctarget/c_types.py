@@ -122,11 +122,14 @@ def local_name(name: str) -> str:
 
 #: The array views (TYPES) and the helpers (HELPERS) every translation uses: Python's
 #: rounding of % and //, its min/max on ties, integer powers by squaring (as numba's).
-TYPES = r"""#include <stdbool.h>
+TYPES = r"""#ifndef idmpc_VIEWS_H   /* (renamed with the library: each has its own views) */
+#define idmpc_VIEWS_H
+#include <stdbool.h>
 #include <stdint.h>
 
 typedef struct { double *d; int64_t n[3]; } idmpc_fa;    /* a float64 view, C order */
 typedef struct { int64_t *d; int64_t n[3]; } idmpc_ia;   /* an int64 view, C order */
+#endif
 """
 
 HELPERS = r"""#include <math.h>

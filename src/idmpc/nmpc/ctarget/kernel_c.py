@@ -17,7 +17,7 @@ from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
 from idmpc.nmpc.ctarget.translate import Translator
 
-__all__ = ["C_ENTRIES", "STEP_ARGS", "KernelC", "kernel_c_source"]
+__all__ = ["C_ENTRIES", "EKF_ARGS", "STEP_ARGS", "KernelC", "ekf_c_source", "kernel_c_source"]
 
 # the step entries the C target has: the exact-ZOH ones need a matrix exponential with
 # pivoted solves (numpy's), which the translation does not write
@@ -29,6 +29,11 @@ _FA1, _FA2, _IA1, _IA3 = ArrayType("f", 1), ArrayType("f", 2), ArrayType("i", 1)
 STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _FA2), ("up_old", _FA2),
              ("W_old", _IA3), ("xp", _FA2), ("up", _FA2), ("W", _IA3), ("fb", _FA1), ("ib", _IA1),
              ("nc", "i64"), ("Ts", "f64"), ("lti", "bool"), ("max_iter", "i64"), ("pdas_passes", "i64"))
+
+
+#: The compiled EKF update's arguments (idmpc.nmpc._step_template.ekf_update).
+EKF_ARGS = (("fb", _FA1), ("idx", _IA1), ("u", _FA1), ("y", _FA1), ("predict", "bool"), ("Ts", "f64"),
+            ("npar", "i64"))
 
 
 @dataclass(frozen=True)
@@ -147,3 +152,29 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES) ->
     return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in entries},
                    ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),
                    module=module_path)
+
+
+def ekf_c_source(module_path, prefix: str = "idmpc_e_") -> tuple[str, str]:
+    """(header, body) of the C translation of a generated module's compiled EKF update
+    (``ekf_update``: predict by the plant's RK4 map and its exact Jacobian, correct with the
+    measured states, Joseph form).
+
+    Parameters
+    ----------
+    module_path : str or Path
+        The module the filter runs (:func:`idmpc.nmpc.kernel_cache.load_kernel` of its plant).
+    prefix : str
+        Prefix of the C functions.
+
+    Returns
+    -------
+    tuple of str
+    """
+    module_path = Path(module_path)
+    mod = _module(module_path)
+    tr = Translator(module_path.read_text(), vars(mod), prefix=prefix)
+    tr.specialize("ekf_update", tuple(t for _, t in EKF_ARGS))
+    public = frozenset({"ekf_update"})
+    header = "\n".join([f"/* Translated by idmpc from {module_path.name}; do not edit. */", TYPES,
+                        tr.header(public), ""])
+    return header, "\n".join([HELPERS, tr.source(public)])

@@ -29,8 +29,9 @@ from idmpc.errors import InputError, OutputPathError, UnsupportedError
 from idmpc.nmpc.ctarget.build import compile_c, compile_objects
 from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
-from idmpc.nmpc.ctarget.kernel_c import kernel_c_source
+from idmpc.nmpc.ctarget.kernel_c import ekf_c_source, kernel_c_source
 from idmpc.nmpc.kernel import KernelMPC
+from idmpc.nmpc.records import PLAN_BOUND
 
 __all__ = ["CExport", "bench_export", "build_export", "export_c", "export_files"]
 
@@ -94,6 +95,59 @@ def _data(buf: np.ndarray, runs, literal) -> tuple[str, str]:
     return table, ("\n    " + ",\n    ".join(lines) + "\n")
 
 
+# the example's sample without an estimator: the MPC acts on the simulated state itself
+_DIRECT_LOOP = "int status = {name}_step(&w, x, u, &info);"
+
+
+def _estimator_files(ekf, plant, x0, common) -> tuple[dict, dict]:
+    """The EKF's files and the pieces it adds to the header, the interface and the example
+    (empty without one)."""
+    if ekf is None:
+        return {}, {}
+    if not hasattr(ekf, "compiled_arguments") or getattr(ekf, "output_map", False):
+        raise UnsupportedError("export c: the estimator must be the compiled EKF on measured states "
+                               "(kind = \"ekf\", integrator = \"rk4\"; not an output map or the UKF)",
+                               field="estimator")
+    name, NAME = common["name"], common["NAME"]
+    e = ekf.compiled_arguments()
+    header, body = ekf_c_source(e["module"])
+    header, body = header.replace("idmpc_", f"{name}_"), body.replace("idmpc_", f"{name}_")
+    ne, ny, n = ekf.plant.n, e["idx"].size, plant.n
+    prior = ekf.initial_state(x0)
+    lit = lambda vals: ", ".join(c_literal(float(v)) for v in vals)  # noqa: E731
+    dist = ("The last NAME_EKF_N − NAME_N estimated states are the input disturbance: apply u − d̂ "
+            "(clipped to the input bounds), as the example does." if ne > n else "No disturbance states.")
+    off = e["offsets"]
+    values = dict(common, ne=ne, ny=ny, ekf_nf=e["fb"].size, npar=e["npar"],
+                  measured_names=", ".join(ekf.plant.states[i] for i in e["idx"]),
+                  disturbance_note=dist.replace("NAME", NAME), ekf_data="\n    " + lit(e["fb"]) + "\n",
+                  ekf_idx=", ".join(str(int(i)) for i in e["idx"]), ekf_x0=lit(prior.x),
+                  ekf_P0=lit(prior.P.ravel()),
+                  ekf_scale=lit(np.asarray(ekf.plant.x_scale, float)), off_x=off["x"], off_P=off["P"],
+                  off_xo=off["xo"], off_Po=off["Po"], plan_bound=c_literal(PLAN_BOUND))
+    lo, hi = (np.asarray(b, float) for b in plant.u_bounds)
+    loop = (f"double y[{NAME}_NY], xhat[{NAME}_EKF_N], ua[{NAME}_M];\n"
+            f"        for (i = 0; i < {NAME}_NY; i++) y[i] = x[ekf_measured[i]];\n"
+            f"        if ({name}_ekf_update(&e, u_applied, y, xhat) != 0) {{\n"
+            f"            fprintf(stderr, \"sample %d: the estimator lost the plant\\n\", k);\n"
+            "            return 1;\n        }\n"
+            f"        int status = {name}_step(&w, xhat, u, &info);\n"
+            f"        for (i = 0; i < {NAME}_M; i++) {{\n"
+            f"            ua[i] = {NAME}_EKF_N > {NAME}_N ? u[i] - xhat[{NAME}_N + i] : u[i];\n"
+            "            ua[i] = ua[i] < u_lo[i] ? u_lo[i] : (ua[i] > u_hi[i] ? u_hi[i] : ua[i]);\n"
+            "            u_applied[i] = ua[i];\n        }")
+    setup = (f"    static {name}_ekf_workspace e;\n"
+             f"    static const int64_t ekf_measured[{NAME}_NY] = {{{values['ekf_idx']}}};\n"
+             f"    static const double u_lo[{NAME}_M] = {{{lit(lo)}}}, u_hi[{NAME}_M] = {{{lit(hi)}}};\n"
+             f"    double u_applied[{NAME}_M] = {{{common['u0']}}};\n"
+             f"    {name}_ekf_init(&e);\n")
+    guard = f"{NAME}_EKF_KERNEL_H"
+    files = {f"{name}_ekf_kernel.h": f"#ifndef {guard}\n#define {guard}\n\n{header}\n#endif\n",
+             f"{name}_ekf_kernel.c": f'#include "{name}_ekf_kernel.h"\n\n{body}'}
+    return files, {"declarations": _render("ekf_header.h.tmpl", **values),
+                   "api": _render("ekf_api.c.tmpl", **values), "loop": loop, "setup": setup}
+
+
 def _check_request(plant, settings, x0, u_prev, steps, substeps):
     """(x0, u_prev) as arrays, after every option of an export is checked."""
     why = c_target_support(settings)
@@ -121,7 +175,7 @@ def _render(template: str, **values) -> str:
 
 
 def export_files(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
-                 substeps: int = 20, source: str = "", **engine_options) -> dict[str, str]:
+                 substeps: int = 20, source: str = "", estimator=None, **engine_options) -> dict[str, str]:
     """The exported folder's files (file name → text) for an MPC.
 
     Parameters
@@ -141,6 +195,9 @@ def export_files(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=No
         RK4 steps per sample of the example's plant simulation.
     source : str
         Where the MPC came from (for the README), e.g. the scenario's name.
+    estimator : ExtendedKalmanFilter, optional
+        An EKF to export beside the MPC (its compiled update, translated; the example
+        loop then runs from the measured states through it).
     **engine_options
         ``max_iter``, ``pdas_passes``, ``ipm_iter``, ``ipm_tol``, ``ipm_warm`` of the
         compiled engine (:class:`~idmpc.nmpc.kernel.KernelMPC`).
@@ -151,11 +208,11 @@ def export_files(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=No
         File name → its text.
     """
     return _exported(plant, settings, name=name, x0=x0, u_prev=u_prev, steps=steps, substeps=substeps,
-                     source=source, **engine_options)[0]
+                     source=source, estimator=estimator, **engine_options)[0]
 
 
 def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
-              substeps: int = 20, source: str = "", **engine_options) -> tuple[dict, int]:
+              substeps: int = 20, source: str = "", estimator=None, **engine_options) -> tuple[dict, int]:
     """(files, sizeof the workspace struct) of :func:`export_files`."""
     name = check_c_name(name)
     x0, u0 = _check_request(plant, settings, x0, u_prev, steps, substeps)
@@ -179,19 +236,24 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
                   workspace_bytes=ws_bytes, solver=solver, steps=int(steps), substeps=int(substeps),
                   x0=", ".join(c_literal(float(v)) for v in x0),
                   u0=", ".join(c_literal(float(v)) for v in u0))
+    ekf_files, ekf = _estimator_files(estimator, plant, x0, common)
     files = {
-        f"{name}.h": _render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines, **common),
+        f"{name}.h": _render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
+                             ekf_declarations=ekf.get("declarations", ""), **common),
         f"{name}_kernel.h": f"#ifndef {NAME}_KERNEL_H\n#define {NAME}_KERNEL_H\n\n{kc.header}\n#endif\n",
         f"{name}_kernel.c": f'#include "{name}_kernel.h"\n\n{kc.body}',
         f"{name}.c": _render("api.c.tmpl", entry=a["entry"], ret_type=kc.ret_type, fb_runs=fb_table,
                              fb_data=fb_data, ib_runs=ib_table, ib_data=ib_data, par_offset=off["par"],
                              target_offset=off["target"], flags_offset=off["flags"] if ipm else -1,
                              nc=a["nc"], lti="true" if a["lti"] else "false", max_iter=a["max_iter"],
-                             pdas_passes=a["pdas_passes"], **common),
-        "main.c": _render("main.c.tmpl", x_names="".join(f",{_identifier(s)}" for s in plant.states),
+                             pdas_passes=a["pdas_passes"], **common) + ekf.get("api", ""),
+        **ekf_files,
+        "main.c": _render("main.c.tmpl", ekf_loop=ekf.get("loop", _DIRECT_LOOP.format(name=name)),
+                          ekf_setup=ekf.get("setup", ""), applied="u_applied" if ekf else "u",
+                          x_names="".join(f",{_identifier(s)}" for s in plant.states),
                           u_names="".join(f",{_identifier(s)}" for s in plant.inputs), **common),
         "bench.c": _render("bench.c.tmpl", **common),
-        "Makefile": _render("Makefile.tmpl", **common),
+        "Makefile": _render("Makefile.tmpl", ekf_object=f" {name}_ekf_kernel.o" if ekf else "", **common),
         "README.md": _render("README.md.tmpl", source=source or f"plant {plant.name!r}",
                              state_names=", ".join(plant.states), input_names=", ".join(plant.inputs),
                              linearization=settings.linearization, model_substeps=settings.substeps,
@@ -310,7 +372,10 @@ def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
         ``{"main": path, "bench": path}``.
     """
     folder = Path(folder)
-    objects = compile_objects([folder / f"{name}.c", folder / f"{name}_kernel.c"], flags)
+    sources = [folder / f"{name}.c", folder / f"{name}_kernel.c"]
+    if (folder / f"{name}_ekf_kernel.c").exists():
+        sources.append(folder / f"{name}_ekf_kernel.c")
+    objects = compile_objects(sources, flags)
     return {exe: compile_c([folder / f"{exe}.c", *objects], folder / exe, flags) for exe in ("main", "bench")}
 
 
