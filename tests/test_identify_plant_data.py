@@ -72,6 +72,11 @@ def test_plant_from_files_beats_the_linear_model_on_unseen_data(files):
     assert losses == sorted(losses)
     lin = np.array(r["linear"]["rms"])
     assert np.all(lin > 2 * rms), (lin, rms)                   # the physics matters at ±18 cm³/s
+    # 5-step-ahead predictions through the filter: also to the sensor noise, and beside them
+    # the linear model's own predictor, scored on the same samples
+    pred = r["validation"]["prediction"]
+    assert pred["horizon"] == 5 and np.all(np.array(pred["rms"]) < 1.3 * NOISE), pred
+    assert r["linear"]["prediction"]["horizon"] == 5 and len(r["linear"]["prediction"]["rms"]) == 2
     assert r["method"] == "ms+oe-nls" and r["validation"]["residual_tests"]["independent"]
     assert (out / "validation.png").stat().st_size > 10_000
     page = (out / "report.html").read_text()

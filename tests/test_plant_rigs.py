@@ -138,5 +138,33 @@ def test_an_input_delay_is_identified_through(files):
     assert prompt.loss > 10 * est.loss
     check = validate_plant(dataclasses.replace(prompt.model, delay=None), u, y, x0="given")
     assert check.whiteness_p[0] < 1e-6
+    # validated with its delay, the late model simulates the record to the encoder noise
+    # (the validation applies the delay once: twice, its error was that of an 8-sample lag)
+    right = validate_plant(est.model, u, y, x0="given")
+    assert right.rms[0] < 1.3 * 0.005 and right.rms[0] < check.rms[0] / 5
     with pytest.raises(idmpc.InputError, match="delay"):
         idmpc.PlantModel(truth, ("K",), Ts=0.01, measured=("angle",), delay=1.5)
+
+
+def test_k_step_prediction_of_a_plant_model(files):
+    """The EKF predictor: with no process noise (and so no gain) ŷ(t | t − k) is the
+    simulation; for a model 30 % off in its gain the filter's corrections bring the 1-step
+    error well under the simulation's, and it grows with k towards it."""
+    from idmpc.identification.plant_fit import validate_plant
+    from idmpc.identification.plant_predict import plant_prediction
+
+    truth = load_user_plant(files / "motor.py")
+    model = idmpc.PlantModel(truth, ("K", "b", "Fc", "delta"), Ts=0.01, measured=("angle",))
+    rng = np.random.default_rng(11)
+    u = np.repeat(rng.uniform(-4, 4, 24), 25)[:, None]
+    y = model.simulate(u) + 0.005 * rng.standard_normal((u.shape[0], 1))
+    quiet = plant_prediction(model, u, y, 5, process_noise=0.0, measurement_std=[0.005])
+    assert np.max(np.abs(quiet[5:] - model.simulate(u)[5:])) <= 1e-9
+    off = model.with_theta(model.theta * np.array([1.3, 1.0, 1.0, 1.0]))
+    v1 = validate_plant(off, u, y, x0="given", horizon=1, measurement_std=[0.005])
+    v10 = validate_plant(off, u, y, x0="given", horizon=10, measurement_std=[0.005])
+    assert v1.prediction_rms[0] < 0.2 * v1.rms[0]
+    assert v1.prediction_rms[0] < v10.prediction_rms[0] < v10.rms[0]
+    assert v1.summary()["prediction"]["horizon"] == 1
+    with pytest.raises(idmpc.InputError, match="horizon"):
+        plant_prediction(model, u, y, u.shape[0])

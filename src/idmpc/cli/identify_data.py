@@ -113,7 +113,8 @@ def _run_plant(args, t0) -> int:
             x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts,
             criterion="output-error" if args.shooting == 0 else "multiple-shooting",
             segment_length=args.shooting or None, lags=args.lags, level=args.level,
-            delay=_numbers(args.delay, "--delay"), linear=_linear_families(args.linear))
+            delay=_numbers(args.delay, "--delay"), linear=_linear_families(args.linear),
+            horizon=args.horizon)
     except UserPlantError as exc:
         exc.field = "--plant"
         raise
@@ -173,6 +174,13 @@ def finish_plant(result, out: Path, t0, extra: dict | None = None) -> int:
             line += (f"; linear {result.linear['structure']}: RMS {result.linear['rms'][i]:.4g}, "
                      f"fit {result.linear['fit_percent'][i]:.1f} %")
         print(line)
+        if v.horizon:
+            line = (f"    {v.horizon}-step prediction: RMS {v.prediction_rms[i]:.4g}, "
+                    f"fit {v.prediction_fit[i]:.1f} %")
+            if result.linear is not None and "prediction" in result.linear:
+                lp = result.linear["prediction"]
+                line += f"; linear: RMS {lp['rms'][i]:.4g}, fit {lp['fit_percent'][i]:.1f} %"
+            print(line)
         alpha = 1 - v.level
         indep = ", ".join(f"{u} p = {p:.3g}"
                           for u, p in zip(data.input_names, v.independence_p[i], strict=True))

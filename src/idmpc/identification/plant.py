@@ -264,6 +264,40 @@ class PlantModel:
         self._cache[key] = step
         return step
 
+    def linearized_step(self):
+        """The one-sample map and its Jacobians in x, for a filter: a CasADi Function
+        (x (n,), u (m,), θ) → (x(t+1), ∂x(t+1)/∂x, y(t) = h(x(t)), ∂y/∂x), the input u the
+        excitation as :meth:`delayed_inputs` gives it (the feedback and u_op applied inside).
+
+        Returns
+        -------
+        casadi.Function
+        """
+        key = ("linearized_step", self._compiled_in())
+        if key in self._cache:
+            return self._cache[key]
+        import casadi as ca
+
+        x, u, th = self._symbols()
+        xs, y, _ = self._step()(x, u, th)
+        fun = ca.Function("linearized_step", [x, u, th], [xs, ca.jacobian(xs, x), y, ca.jacobian(y, x)])
+        self._cache[key] = fun
+        return fun
+
+    def delayed_inputs(self, u) -> np.ndarray:
+        """The excitation (N, m) as the plant's step sees it: checked, the input delays applied
+        (deviations of 0 before the record's start).
+
+        Parameters
+        ----------
+        u : array_like, shape (N, m) or (N,)
+
+        Returns
+        -------
+        ndarray, shape (N, m)
+        """
+        return self._inputs(u)
+
     def _compiled_in(self) -> tuple:
         """What the compiled functions hold as constants (the cache is shared by the models that
         ``dataclasses.replace`` derives, which may change them)."""

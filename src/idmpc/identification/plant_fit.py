@@ -14,6 +14,7 @@ from idmpc import _checks
 from idmpc.errors import DimensionError, IdentifiabilityError, InputError, SolverError
 from idmpc.identification.estimate import Estimate
 from idmpc.identification.plant import PlantModel, check_identifiable
+from idmpc.identification.plant_predict import plant_prediction
 from idmpc.identification.plant_shooting import shooting_start
 from idmpc.identification.validate import lagged, nrmse_fit, portmanteau
 
@@ -118,7 +119,8 @@ def _check_structure(model: PlantModel, segs, sw, seed) -> None:
     direction singular at both is refused (the estimate's own information is checked after
     the search)."""
     def check(m):
-        psi = np.vstack([m.simulate(Uk, jacobian=True)[1] for Uk, _ in segs])
+        m0 = dataclasses.replace(m, delay=None)    # (the segments' inputs are delayed already)
+        psi = np.vstack([m0.simulate(Uk, jacobian=True)[1] for Uk, _ in segs])
         Jw = (psi * sw[None, :, None]).reshape(-1, m.n_params)
         check_identifiable(m, Jw.T @ Jw / psi.shape[0])
 
@@ -323,6 +325,13 @@ class PlantValidation:
     lags : int
     level : float
         Confidence of the tests: each passes when p ≥ 1 − level.
+    horizon : int
+        k of the k-step-ahead prediction (0: none).
+    prediction_rms, prediction_fit : ndarray, shape (ny,), or None
+        RMS error [the output's unit] and NRMSE fit [%] of ŷ(t | t − k) after the window
+        (:func:`~idmpc.identification.plant_predict.plant_prediction`).
+    y_pred : ndarray, shape (N, ny), or None
+        ŷ(t | t − k) (NaN for t < k).
     """
 
     x0: np.ndarray
@@ -334,10 +343,23 @@ class PlantValidation:
     whiteness_p: np.ndarray
     lags: int
     level: float
+    horizon: int = 0
+    prediction_rms: np.ndarray | None = None
+    prediction_fit: np.ndarray | None = None
+    y_pred: np.ndarray | None = None
 
     def summary(self) -> dict:
+        """The validation's numbers, for result.json.
+
+        Returns
+        -------
+        dict
+        """
         alpha = 1 - self.level
-        return {"x0": self.x0, "window": self.window, "rms": self.rms, "fit_percent": self.fit,
+        pred = ({} if not self.horizon else
+                {"prediction": {"horizon": self.horizon, "rms": self.prediction_rms,
+                                "fit_percent": self.prediction_fit}})
+        return {"x0": self.x0, "window": self.window, "rms": self.rms, "fit_percent": self.fit, **pred,
                 "residual_tests": {"lags": self.lags, "level": self.level,
                                    "independence_p": self.independence_p, "whiteness_p": self.whiteness_p,
                                    "independent": bool(np.all(self.independence_p >= alpha)),
@@ -365,7 +387,8 @@ def _residual_tests(err, U, lags: int):
 
 
 def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
-                   max_iterations: int = 200, lags: int = 25, level: float = 0.99) -> PlantValidation:
+                   max_iterations: int = 200, lags: int = 25, level: float = 0.99,
+                   horizon: int = 0, measurement_std=None) -> PlantValidation:
     """Simulate ``model`` over a validation record from its start, the benchmarks' protocol:
     the initial state fitted to a stated initial window (θ held at the model's), the errors
     reported over the rest, in the outputs' units and as NRMSE fit.
@@ -385,6 +408,12 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
         The residual tests' largest lag.
     level : float
         Their confidence.
+    horizon : int
+        k of the k-step-ahead prediction (0: none): an EKF from x̂(0)
+        (:func:`~idmpc.identification.plant_predict.plant_prediction`).
+    measurement_std : array_like, shape (ny,), optional
+        The predictor's measurement noise [the outputs' units], e.g. the estimation's
+        residual level (default: as :func:`~idmpc.identification.plant_predict.plant_prediction`).
 
     Returns
     -------
@@ -411,9 +440,19 @@ def validate_plant(model: PlantModel, u, y, *, window: int = 20, x0="estimate",
                        [x_hat[free]], (np.full(free.size, -np.inf), np.full(free.size, np.inf)),
                        scale[d:], 1e-12, max_iterations)[0]
         x_hat[free] = best.x * scale[d:]
-    y_sim = dataclasses.replace(model, x0=tuple(x_hat)).simulate(U)
+    # (simulate takes the excitation itself: it applies the input delays, which U already has)
+    y_sim = dataclasses.replace(model, x0=tuple(x_hat)).simulate(u)
     err = Y[window:] - y_sim[window:]
     rms = np.sqrt(np.mean(err**2, axis=0))
     fit = np.array([nrmse_fit(Y[window:, i], y_sim[window:, i]) for i in range(ny)])
     indep, white = _residual_tests(err, U[window:], lags)
-    return PlantValidation(x_hat, window, rms, fit, y_sim, indep, white, lags, level)
+    horizon = _checks.integer(horizon, "horizon", minimum=0)
+    if not horizon:
+        return PlantValidation(x_hat, window, rms, fit, y_sim, indep, white, lags, level)
+    y_pred = plant_prediction(model, u, Y, horizon, x0=x_hat, measurement_std=measurement_std)
+    start = max(window, horizon)
+    perr = Y[start:] - y_pred[start:]
+    p_rms = np.sqrt(np.mean(perr**2, axis=0))
+    p_fit = np.array([nrmse_fit(Y[start:, i], y_pred[start:, i]) for i in range(ny)])
+    return PlantValidation(x_hat, window, rms, fit, y_sim, indep, white, lags, level, horizon, p_rms, p_fit,
+                           y_pred)

@@ -11,7 +11,7 @@ the parameters' bounds the command line does not take.
     [data]                   files = ["est.csv"], validation = "val.csv", u = ["q"], y = ["h1", "h2"]
     [experiment]             u_op = [30], x_op = [7.34, 11.47], x0 = "estimate"
     [identification]         criterion = "multiple-shooting", starts = 8
-    [validation]             window = 20, lags = 25, level = 0.99
+    [validation]             window = 20, lags = 25, level = 0.99, horizon = 5
 """
 
 from __future__ import annotations
@@ -109,6 +109,7 @@ class ValidationSpec:
     lags: int = 25                             # the residual tests' largest lag
     level: float = 0.99                        # their confidence
     linear: tuple[str, ...] = ("ss(n=2:6)", "arx(na=1:4,nb=1:4,nk=1)")   # [] for none
+    horizon: int = 5                           # k of the k-step-ahead prediction (0: none)
 
     def __post_init__(self):
         check_fields(self, "validation")
@@ -116,6 +117,8 @@ class ValidationSpec:
             fail("validation.window" if self.window < 1 else "validation.lags", "must be ≥ 1")
         if not 0 < self.level < 1:
             fail("validation.level", f"must lie in (0, 1), got {self.level}")
+        if self.horizon < 0:
+            fail("validation.horizon", f"must be ≥ 0 samples (0: no k-step prediction), got {self.horizon}")
 
 
 @dataclass(frozen=True)

@@ -109,7 +109,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
                         n_starts: int = 8, seed=0, linear=LINEAR_FAMILIES,
                         criterion: str = "multiple-shooting", segment_length: int | None = None,
                         lags: int = 25, level: float = 0.99, delay=None,
-                        bounds=None) -> PlantIdentification:
+                        bounds=None, horizon: int = 5) -> PlantIdentification:
     """Identify a plant of the user's own from measured data and validate it.
 
     Parameters
@@ -151,6 +151,10 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         Input delays in samples (:class:`~idmpc.identification.plant.PlantModel`).
     bounds : (array_like, array_like), optional
         Lower and upper bounds of θ (as :func:`identify_plant`).
+    horizon : int
+        k of the k-step-ahead prediction of every model (0: none): the plant's through an
+        EKF (:func:`~idmpc.identification.plant_predict.plant_prediction`), the linear
+        models' through their own predictors.
 
     Returns
     -------
@@ -172,10 +176,12 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         val = val.experiments()[0]
     # the validation record's initial-state fit starts from the operating point, not x̂(0)
     check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
-                           window=window, lags=lags, level=level)
+                           window=window, lags=lags, level=level, horizon=horizon,
+                           measurement_std=np.sqrt(est.lambda_hat / est.model.weights))
     if not est.converged:
         notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
-    lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes)
+    lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes,
+                                                                 horizon)
     return PlantIdentification(est, check, lin, notes, val, lin_sim)
 
 
@@ -201,7 +207,7 @@ def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> P
     return model
 
 
-def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, notes: list):
+def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, notes: list, horizon: int = 5):
     """The best linear model of the same data (operating point removed) among the families
     ``specs``, each scored like the plant's; (its dict with every family's numbers, its
     simulation)."""
@@ -215,7 +221,7 @@ def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, no
     families, best = [], None
     for spec in [specs] if isinstance(specs, str) else list(specs):
         try:
-            res = identify_mimo(shift(data), spec, shift(val))
+            res = identify_mimo(shift(data), spec, shift(val), horizon=max(horizon, 1))
         except (ValueError, ArithmeticError) as exc:
             notes.append(f"linear family {spec} gave no model for the comparison: {exc}")
             continue
@@ -226,6 +232,13 @@ def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, no
                "rms": np.sqrt(np.mean(err**2, axis=0)),
                "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i])
                                         for i in range(Y.shape[1])])}
+        if horizon:       # the linear model's own k-step predictor, scored like the plant's
+            y_pred = res.validation.y_pred + y_op
+            start = max(window, horizon)
+            perr = Y[start:] - y_pred[start:]
+            row["prediction"] = {"horizon": horizon, "rms": np.sqrt(np.mean(perr**2, axis=0)),
+                                 "fit_percent": np.array([nrmse_fit(Y[start:, i], y_pred[start:, i])
+                                                          for i in range(Y.shape[1])])}
         families.append(row)
         if best is None or np.mean(row["fit_percent"]) > np.mean(best[0]["fit_percent"]):
             best = (row, y_sim)
@@ -268,4 +281,5 @@ def identify_from_scenario(sc) -> PlantIdentification:
         u_op=ex.u_op or None, x_op=ex.x_op or None, x0=ex.x0, window=va.window, n_starts=ide.starts,
         seed=sc.seed, linear=list(va.linear) or None, criterion=ide.criterion,
         segment_length=ide.segment_length or None, lags=va.lags, level=va.level,
-        delay=list(mo.delay) or None, bounds=(mo.lower, mo.upper) if mo.lower else None)
+        delay=list(mo.delay) or None, bounds=(mo.lower, mo.upper) if mo.lower else None,
+        horizon=va.horizon)
