@@ -137,3 +137,34 @@ def test_stiff_prediction_keeps_the_filter_on_the_reactor():
         # the temperature seen through Ca alone: errors of up to ~120 K that decay over the run
         # (the reactor itself reaches 390 K); the run ends with the estimate within 5 K
         assert np.all(np.isfinite(r.x_hat)) and np.max(np.abs(r.x_hat[-10:, 1] - r.x[-11:-1, 1])) < 5.0
+
+
+@pytest.mark.parametrize("plant_name, measured, disturbance", [
+    ("exothermic_cstr", ["T"], "none"), ("quadruple_tank", ["h1", "h2"], "input"),
+    ("reaction_wheel_pendulum", ["theta_p", "theta_r"], "none")])
+def test_the_compiled_update_is_the_python_filter(plant_name, measured, disturbance):
+    """ukf_update (compiled: its own Householder QR, RK4 of the plant's rhs) against the
+    Python filter (numpy's QR, CasADi's RK4) on the same record: estimates, square roots and
+    gains to 1e-10, through a nonlinear reactor, an offset-free tank and the pendulum."""
+    plant = idmpc.get_plant(plant_name)
+    x0 = {"exothermic_cstr": [0.55, 350.0], "quadruple_tank": [12.3, 12.8, 1.6, 1.4],
+          "reaction_wheel_pendulum": [0.3, 0.0, 0.0, 0.0]}[plant_name]
+    u = {"exothermic_cstr": [300.0], "quadruple_tank": [3.0, 3.0], "reaction_wheel_pendulum": [0.0]}[plant_name]
+    Ts = {"exothermic_cstr": 0.05, "quadruple_tank": 2.0, "reaction_wheel_pendulum": 0.02}[plant_name]
+    kw = dict(disturbance=disturbance, substeps=3)
+    py = UnscentedKalmanFilter(plant, Ts, measured, [0.01] * len(measured), compiled=False, **kw)
+    nb = UnscentedKalmanFilter(plant, Ts, measured, [0.01] * len(measured), compiled=True, **kw)
+    assert nb.compiled and not py.compiled
+    a, b = py.initial_state(x0), nb.initial_state(x0)
+    idx = [plant.states.index(s) for s in measured]
+    rng = np.random.default_rng(4)
+    for k in range(50):
+        y = np.asarray(x0)[idx] + 0.02 * rng.standard_normal(len(idx))
+        uk = np.asarray(u) * (1 + 0.05 * np.sin(0.3 * k))
+        a, b = py.update(a, uk, y), nb.update(b, uk, y)
+        scale = 1 + np.abs(a.x)
+        assert np.max(np.abs(b.x - a.x) / scale) <= 1e-10
+        assert np.max(np.abs(b.S - a.S)) <= 1e-10 * (1 + np.max(np.abs(a.S)))
+        assert np.max(np.abs(b.gain - a.gain)) <= 1e-10 * (1 + np.max(np.abs(a.gain)))
+    with pytest.raises(idmpc.InputError, match="compiled"):
+        UnscentedKalmanFilter(plant, Ts, measured, [0.01] * len(measured), compiled=True, integrator="cvodes")

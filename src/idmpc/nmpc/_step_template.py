@@ -20,6 +20,10 @@ def out(X, k, Y, J, P):  # stand-in: the plant's output map and Jacobian at stag
     raise NotImplementedError
 
 
+def rhs(X, U, F, P):  # stand-in: the plant's right-hand side f(x, u) into F
+    raise NotImplementedError
+
+
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
 PLAN_BOUND = 1e6   # stand-in: idmpc.nmpc.records.PLAN_BOUND, a constant in the module
 
@@ -217,6 +221,200 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
     for i in range(n):
         for j in range(i + 1, n):
             Po[i, j] = Po[j, i]
+    return 0
+
+
+@njit
+def _tria(A, r, c, M, L):
+    """L (r, r) lower triangular with L Lᵀ = A Aᵀ for A's first r rows and c columns, its
+    diagonal nonnegative:
+    Householder QR of M = Aᵀ (c, r, overwritten), L = Rᵀ with its columns' signs flipped
+    where the diagonal is negative (unscented.tria's result, written out)."""
+    for i in range(c):
+        for j in range(r):
+            M[i, j] = A[j, i]
+    for j in range(r):
+        s = 0.0
+        for i in range(j, c):
+            s += M[i, j] * M[i, j]
+        norm = math.sqrt(s)
+        if norm > 0.0:
+            alpha = -norm if M[j, j] >= 0.0 else norm
+            v0 = M[j, j] - alpha                       # the reflector v = (v0, M[j+1:, j])
+            vv = v0 * v0 + (s - M[j, j] * M[j, j])
+            M[j, j] = alpha
+            for q in range(j + 1, r):                  # H = I − 2 v vᵀ / (vᵀ v) on columns q > j
+                d = v0 * M[j, q]
+                for i in range(j + 1, c):
+                    d += M[i, j] * M[i, q]
+                f = 2.0 * d / vv
+                M[j, q] -= f * v0
+                for i in range(j + 1, c):
+                    M[i, q] -= f * M[i, j]
+    for i in range(r):
+        for j in range(r):
+            L[i, j] = M[j, i] if i >= j else 0.0
+    for j in range(r):
+        if L[j, j] < 0.0:
+            for i in range(j, r):
+                L[i, j] = -L[i, j]
+
+
+@njit
+def _rk4_sample(x, u, par, Ts, substeps, out, k1, k2, k3, k4, xt):
+    """out = the state one sample Ts later from x under u held (RK4, ``substeps`` steps of
+    the plant's ``rhs``)."""
+    n = x.shape[0]
+    h = Ts / substeps
+    for i in range(n):
+        out[i] = x[i]
+    for _ in range(substeps):
+        rhs(out, u, k1, par)
+        for i in range(n):
+            xt[i] = out[i] + h / 2 * k1[i]
+        rhs(xt, u, k2, par)
+        for i in range(n):
+            xt[i] = out[i] + h / 2 * k2[i]
+        rhs(xt, u, k3, par)
+        for i in range(n):
+            xt[i] = out[i] + h * k3[i]
+        rhs(xt, u, k4, par)
+        for i in range(n):
+            out[i] = out[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+
+
+@njit
+def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
+    """One square-root unscented (cubature) Kalman filter sample, compiled
+    (:mod:`idmpc.nmpc.unscented`: its formulas, the same order).
+
+    One straight-line compiled algorithm, kept whole: its stages read in the order of the
+    mathematics.
+
+    fb: one float buffer holding, in order, x (n), S (n, n) (P = S Sᵀ, lower), the square
+    roots of the process and measurement noise variances sw (n) and sv (ny), par (npar),
+    the results xo (n), So (n, n), K (n, ny), and scratch: the points X, Xp (n, 2n), Y
+    (ny, 2n), the stacked A (n, 3n) and its Householder copy M (3n, n), Syy (ny, ny), Pxy
+    (n, ny), and RK4's five (n) vectors. From x̂_{k−1|k−1} = x, S and the input u applied
+    since (``predict`` = 0 on the first sample: x, S are the prior), the measurement y of
+    the states ``idx`` gives x̂_{k|k} in xo, its square root in So and the gain in K.
+    Returns 0; 1 when y is not finite (nothing written).
+    """
+    ny = idx.shape[0]
+    n = N_STATES
+    n2 = 2 * n
+    x, o = take1(fb, 0, n)
+    S, o = take2(fb, o, n, n)
+    sw, o = take1(fb, o, n)
+    sv, o = take1(fb, o, ny)
+    par, o = take1(fb, o, npar)
+    xo, o = take1(fb, o, n)
+    So, o = take2(fb, o, n, n)
+    K, o = take2(fb, o, n, ny)
+    X, o = take2(fb, o, n, n2)
+    Xp, o = take2(fb, o, n, n2)
+    Y, o = take2(fb, o, ny, n2)
+    A, o = take2(fb, o, n, 3 * n)
+    M, o = take2(fb, o, 3 * n, n)
+    Syy, o = take2(fb, o, ny, ny)
+    Pxy, o = take2(fb, o, n, ny)
+    k1, o = take1(fb, o, n)
+    k2, o = take1(fb, o, n)
+    k3, o = take1(fb, o, n)
+    k4, o = take1(fb, o, n)
+    xt, o = take1(fb, o, n)
+    pt, o = take1(fb, o, n)
+    for a in range(ny):
+        if not math.isfinite(y[a]):
+            return 1
+    root_n = math.sqrt(n)
+    w = 1.0 / math.sqrt(n2)
+    # ---- predict: the points x ± √n S e_i through F, their mean, and the square root of
+    # their spread with the process noise: Sp = tria([(X⁻ − x⁻)/√(2n), √W])
+    if predict:
+        for jj in range(n2):
+            col = jj if jj < n else jj - n
+            sgn = 1.0 if jj < n else -1.0
+            for i in range(n):
+                pt[i] = x[i] + sgn * root_n * S[i, col]
+            _rk4_sample(pt, u, par, Ts, substeps, xt, k1, k2, k3, k4, xo)
+            for i in range(n):
+                Xp[i, jj] = xt[i]
+        for i in range(n):
+            s = 0.0
+            for jj in range(n2):
+                s += Xp[i, jj]
+            xo[i] = s / n2
+        for i in range(n):
+            for jj in range(n2):
+                A[i, jj] = (Xp[i, jj] - xo[i]) * w
+            for jj in range(n):
+                A[i, n2 + jj] = sw[i] if i == jj else 0.0
+        _tria(A, n, 3 * n, M, So)
+    else:
+        for i in range(n):
+            xo[i] = x[i]
+            for j in range(n):
+                So[i, j] = S[i, j]
+    # ---- correct: the points of the prediction, the measured states of them, and
+    # Syy = tria([Yc, √V]), K = Pxy (Syy Syyᵀ)⁻¹, x̂ = x⁻ + K (y − ŷ)
+    for jj in range(n2):
+        col = jj if jj < n else jj - n
+        sgn = 1.0 if jj < n else -1.0
+        for i in range(n):
+            X[i, jj] = xo[i] + sgn * root_n * So[i, col]
+        for a in range(ny):
+            Y[a, jj] = X[idx[a], jj]
+    for a in range(ny):
+        s = 0.0
+        for jj in range(n2):
+            s += Y[a, jj]
+        pt[a] = s / n2                                    # ŷ (pt is scratch here)
+    for i in range(n):
+        for jj in range(n2):
+            X[i, jj] = (X[i, jj] - xo[i]) * w             # Xc
+    for a in range(ny):
+        for jj in range(n2):
+            Y[a, jj] = (Y[a, jj] - pt[a]) * w             # Yc
+    for a in range(ny):                                   # [Yc, √V] into A's first ny rows
+        for jj in range(n2):
+            A[a, jj] = Y[a, jj]
+        for b in range(ny):
+            A[a, n2 + b] = sv[a] if a == b else 0.0
+    _tria(A, ny, n2 + ny, M, Syy)                         # (A's first ny rows and n2 + ny columns)
+    for i in range(n):                                    # Pxy = Xc Ycᵀ
+        for a in range(ny):
+            s = 0.0
+            for jj in range(n2):
+                s += X[i, jj] * Y[a, jj]
+            Pxy[i, a] = s
+    # K = ((Syy Syyᵀ)⁻¹ Pxyᵀ)ᵀ by the two triangular solves, row by row of K
+    for i in range(n):
+        for a in range(ny):
+            s = Pxy[i, a]
+            for q in range(a):
+                s -= Syy[a, q] * K[i, q]
+            K[i, a] = s / Syy[a, a]
+        for a in range(ny - 1, -1, -1):
+            s = K[i, a]
+            for q in range(a + 1, ny):
+                s -= Syy[q, a] * K[i, q]
+            K[i, a] = s / Syy[a, a]
+    for i in range(n):
+        s = 0.0
+        for a in range(ny):
+            s += K[i, a] * (y[a] - pt[a])
+        xo[i] += s
+    # S = tria([Xc − K Yc, K √V])
+    for i in range(n):
+        for jj in range(n2):
+            s = X[i, jj]
+            for a in range(ny):
+                s -= K[i, a] * Y[a, jj]
+            A[i, jj] = s
+        for a in range(ny):
+            A[i, n2 + a] = K[i, a] * sv[a]
+    _tria(A, n, n2 + ny, M, So)
     return 0
 
 

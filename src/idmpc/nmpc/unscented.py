@@ -26,9 +26,11 @@ from __future__ import annotations
 import numpy as np
 
 from idmpc import _checks
+from idmpc._jit import numba_available
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
 from idmpc.nmpc.discretize import INTEGRATORS, cvodes_function, rk4_function
 from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter, plausible
+from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.records import PLAN_BOUND
 
 __all__ = ["UnscentedKalmanFilter"]
@@ -56,11 +58,15 @@ class UnscentedKalmanFilter:
     integrator : {"rk4", "cvodes"}
         The prediction's integration: fixed RK4 steps, or CVODES' adaptive implicit steps
         (stiff plants; relative tolerance 1e-8).
+    compiled : "auto", True or False
+        Run the update compiled (``ukf_update`` in the plant's generated module: the same
+        formulas, a Householder QR of its own; RK4 and measured states only). "auto": when
+        numba is available and the settings allow it.
     """
 
     def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
                  substeps: int = 2, integrator: str = "rk4", disturbance: str = "none",
-                 disturbance_noise=None):
+                 disturbance_noise=None, compiled="auto"):
         if integrator not in INTEGRATORS:
             raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
                              field="integrator")
@@ -79,6 +85,54 @@ class UnscentedKalmanFilter:
         self._sqrtW, self._sqrtV = np.diag(self.sigma_w), np.diag(self.sigma_v)
         # the cubature points' directions ±√n e_i
         self._xi = np.sqrt(n) * np.hstack([np.eye(n), -np.eye(n)])
+        self._substeps = int(substeps)
+        self.compiled = self._compiled_mode(compiled)
+        self._mod = None
+        if self.compiled:
+            self._setup_compiled()
+
+    def _compiled_mode(self, compiled) -> bool:
+        """Whether the update runs compiled ("auto": when it can)."""
+        if compiled not in ("auto", True, False):
+            raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
+        why = ("numba is not available" if not numba_available() else
+               "integrator = 'cvodes' runs in Python" if self.integrator != "rk4" else
+               "measured = 'output' runs in Python" if self._model.output_map else "")
+        if compiled is True and why:
+            raise InputError(f"compiled: {why} (compiled = 'auto' or False)", field="compiled")
+        return compiled is not False and not why
+
+    def _setup_compiled(self) -> None:
+        """The plant's generated module (its ``rhs`` and ``ukf_update``) and the update's buffer."""
+        p, n, ny = self.plant, self.plant.n, self.ny
+        self._mod = mod = load_kernel(p, self._substeps, n)
+        self._compile_pending = not compiled_module(mod, "ukf_update")
+        par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
+        # ukf_update's layout: x, S, sw, sv, par, xo, So, K, then its scratch
+        sizes = [n, n * n, n, ny, par.size, n, n * n, n * ny,
+                 2 * n * n, 2 * n * n, 2 * n * ny, 3 * n * n, 3 * n * n, ny * ny, n * ny, n, n, n, n, n, n]
+        self._fb = np.zeros(sum(sizes))
+        off = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self._fb[off[2]:off[3]] = self.sigma_w
+        self._fb[off[3]:off[4]] = self.sigma_v
+        self._fb[off[4]:off[5]] = par
+        self._slots = {"x": slice(off[0], off[1]), "S": slice(off[1], off[2]), "xo": slice(off[5], off[6]),
+                       "So": slice(off[6], off[7]), "K": slice(off[7], off[8])}
+        self._npar = par.size
+        self._idx = np.asarray(self._model.measured, dtype=np.int64)
+
+    def _compiled_update(self, est: EstimateState, u, y) -> EstimateState | None:
+        n, ny = self.plant.n, self.ny
+        fb, sl = self._fb, self._slots
+        fb[sl["x"]] = est.x
+        fb[sl["S"]] = (est.S if est.S is not None else _sqrt(est.P)).ravel()
+        with compile_progress(f"the unscented filter for plant {self.plant.name!r}", self._compile_pending):
+            code = self._mod.ukf_update(fb, self._idx, u, y, est.k > 0, self.Ts, self._npar, self._substeps)
+        self._compile_pending = False
+        if code == 1:
+            raise NotFiniteError(f"y must be finite numbers, got {y}", field="y")
+        S = fb[sl["So"]].reshape(n, n).copy()
+        return EstimateState(fb[sl["xo"]].copy(), S @ S.T, est.k + 1, fb[sl["K"]].reshape(n, ny).copy(), S)
 
     def _prediction(self, substeps: int):
         """CasADi Function F(x, u): the state one sample later."""
@@ -137,7 +191,10 @@ class UnscentedKalmanFilter:
                 raise NotFiniteError(f"{name} must be finite numbers, got {v}", field=name)
         try:
             with np.errstate(all="ignore"):
-                new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
+                if self._mod is not None:
+                    new = self._compiled_update(est, u, y)
+                else:
+                    new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
         except np.linalg.LinAlgError:
             new = None
         if new is None or not (np.all(np.isfinite(new.S)) and plausible(new.x, self.plant.x_scale)):
