@@ -288,21 +288,17 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
     """One square-root unscented (cubature) Kalman filter sample, compiled
     (:mod:`idmpc.nmpc.unscented`: its formulas, the same order).
 
-    One straight-line compiled algorithm, kept whole: its stages read in the order of the
-    mathematics.
-
     fb: one float buffer holding, in order, x (n), S (n, n) (P = S Sᵀ, lower), the square
     roots of the process and measurement noise variances sw (n) and sv (ny), par (npar),
     the results xo (n), So (n, n), K (n, ny), and scratch: the points X, Xp (n, 2n), Y
     (ny, 2n), the stacked A (n, 3n) and its Householder copy M (3n, n), Syy (ny, ny), Pxy
-    (n, ny), and RK4's five (n) vectors. From x̂_{k−1|k−1} = x, S and the input u applied
-    since (``predict`` = 0 on the first sample: x, S are the prior), the measurement y of
-    the states ``idx`` gives x̂_{k|k} in xo, its square root in So and the gain in K.
-    Returns 0; 1 when y is not finite (nothing written).
+    (n, ny), and six (n) vectors. From x̂_{k−1|k−1} = x, S and the input u applied since
+    (``predict`` = 0 on the first sample: x, S are the prior), the measurement y of the
+    states ``idx`` gives x̂_{k|k} in xo, its square root in So and the gain in K. Returns 0;
+    1 when y is not finite (nothing written).
     """
     ny = idx.shape[0]
     n = N_STATES
-    n2 = 2 * n
     x, o = take1(fb, 0, n)
     S, o = take2(fb, o, n, n)
     sw, o = take1(fb, o, n)
@@ -311,9 +307,9 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
     xo, o = take1(fb, o, n)
     So, o = take2(fb, o, n, n)
     K, o = take2(fb, o, n, ny)
-    X, o = take2(fb, o, n, n2)
-    Xp, o = take2(fb, o, n, n2)
-    Y, o = take2(fb, o, ny, n2)
+    X, o = take2(fb, o, n, 2 * n)
+    Xp, o = take2(fb, o, n, 2 * n)
+    Y, o = take2(fb, o, ny, 2 * n)
     A, o = take2(fb, o, n, 3 * n)
     M, o = take2(fb, o, 3 * n, n)
     Syy, o = take2(fb, o, ny, ny)
@@ -327,37 +323,55 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
     for a in range(ny):
         if not math.isfinite(y[a]):
             return 1
-    root_n = math.sqrt(n)
-    w = 1.0 / math.sqrt(n2)
-    # ---- predict: the points x ± √n S e_i through F, their mean, and the square root of
-    # their spread with the process noise: Sp = tria([(X⁻ − x⁻)/√(2n), √W])
     if predict:
-        for jj in range(n2):
-            col = jj if jj < n else jj - n
-            sgn = 1.0 if jj < n else -1.0
-            for i in range(n):
-                pt[i] = x[i] + sgn * root_n * S[i, col]
-            _rk4_sample(pt, u, par, Ts, substeps, xt, k1, k2, k3, k4, xo)
-            for i in range(n):
-                Xp[i, jj] = xt[i]
-        for i in range(n):
-            s = 0.0
-            for jj in range(n2):
-                s += Xp[i, jj]
-            xo[i] = s / n2
-        for i in range(n):
-            for jj in range(n2):
-                A[i, jj] = (Xp[i, jj] - xo[i]) * w
-            for jj in range(n):
-                A[i, n2 + jj] = sw[i] if i == jj else 0.0
-        _tria(A, n, 3 * n, M, So)
+        _ukf_predict(x, S, sw, u, par, Ts, substeps, Xp, A, M, xo, So, k1, k2, k3, k4, xt, pt)
     else:
         for i in range(n):
             xo[i] = x[i]
             for j in range(n):
                 So[i, j] = S[i, j]
-    # ---- correct: the points of the prediction, the measured states of them, and
-    # Syy = tria([Yc, √V]), K = Pxy (Syy Syyᵀ)⁻¹, x̂ = x⁻ + K (y − ŷ)
+    _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, Pxy, pt)
+    return 0
+
+
+@njit
+def _ukf_predict(x, S, sw, u, par, Ts, substeps, Xp, A, M, xo, So, k1, k2, k3, k4, xt, pt):
+    """The points x ± √n S e_i through F, their mean xo, and the square root of their spread
+    with the process noise: So = tria([(X⁻ − x⁻)/√(2n), √W])."""
+    n = x.shape[0]
+    n2 = 2 * n
+    root_n = math.sqrt(n)
+    w = 1.0 / math.sqrt(n2)
+    for jj in range(n2):
+        col = jj if jj < n else jj - n
+        sgn = 1.0 if jj < n else -1.0
+        for i in range(n):
+            pt[i] = x[i] + sgn * root_n * S[i, col]
+        _rk4_sample(pt, u, par, Ts, substeps, xt, k1, k2, k3, k4, xo)
+        for i in range(n):
+            Xp[i, jj] = xt[i]
+    for i in range(n):
+        s = 0.0
+        for jj in range(n2):
+            s += Xp[i, jj]
+        xo[i] = s / n2
+    for i in range(n):
+        for jj in range(n2):
+            A[i, jj] = (Xp[i, jj] - xo[i]) * w
+        for jj in range(n):
+            A[i, n2 + jj] = sw[i] if i == jj else 0.0
+    _tria(A, n, 3 * n, M, So)
+
+
+@njit
+def _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, Pxy, pt):
+    """The points of the prediction (xo, So), the measured states of them, and
+    Syy = tria([Yc, √V]), K = Pxy (Syy Syyᵀ)⁻¹, x̂ = x⁻ + K (y − ŷ) into xo and
+    So = tria([Xc − K Yc, K √V])."""
+    n, ny = xo.shape[0], idx.shape[0]
+    n2 = 2 * n
+    root_n = math.sqrt(n)
+    w = 1.0 / math.sqrt(n2)
     for jj in range(n2):
         col = jj if jj < n else jj - n
         sgn = 1.0 if jj < n else -1.0
@@ -376,9 +390,7 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
     for a in range(ny):
         for jj in range(n2):
             Y[a, jj] = (Y[a, jj] - pt[a]) * w             # Yc
-    for a in range(ny):                                   # [Yc, √V] into A's first ny rows
-        for jj in range(n2):
-            A[a, jj] = Y[a, jj]
+            A[a, jj] = Y[a, jj]                           # [Yc, √V] into A's first ny rows
         for b in range(ny):
             A[a, n2 + b] = sv[a] if a == b else 0.0
     _tria(A, ny, n2 + ny, M, Syy)                         # (A's first ny rows and n2 + ny columns)
@@ -388,8 +400,7 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
             for jj in range(n2):
                 s += X[i, jj] * Y[a, jj]
             Pxy[i, a] = s
-    # K = ((Syy Syyᵀ)⁻¹ Pxyᵀ)ᵀ by the two triangular solves, row by row of K
-    for i in range(n):
+    for i in range(n):     # K = ((Syy Syyᵀ)⁻¹ Pxyᵀ)ᵀ by the two triangular solves, row by row
         for a in range(ny):
             s = Pxy[i, a]
             for q in range(a):
@@ -400,13 +411,11 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
             for q in range(a + 1, ny):
                 s -= Syy[q, a] * K[i, q]
             K[i, a] = s / Syy[a, a]
-    for i in range(n):
         s = 0.0
         for a in range(ny):
             s += K[i, a] * (y[a] - pt[a])
         xo[i] += s
-    # S = tria([Xc − K Yc, K √V])
-    for i in range(n):
+    for i in range(n):                                    # S = tria([Xc − K Yc, K √V])
         for jj in range(n2):
             s = X[i, jj]
             for a in range(ny):
@@ -415,7 +424,6 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
         for a in range(ny):
             A[i, n2 + a] = K[i, a] * sv[a]
     _tria(A, n, n2 + ny, M, So)
-    return 0
 
 
 @njit
