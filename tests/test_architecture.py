@@ -363,3 +363,21 @@ def test_registered_pieces_that_are_wrong_are_refused_by_name(tmp_path):
 
     with pytest.raises(ScenarioError, match="kind: must be one of"):
         parse_any({"kind": ["mpc"]})
+
+
+def test_every_data_file_of_the_package_is_installed():
+    """A file the package reads at run time (a template, a built-in scenario) must match a
+    package-data pattern of pyproject.toml, or an installed idmpc lacks it (the C target's
+    templates once did: `idmpc export c` failed from a wheel, not from the source tree)."""
+    import fnmatch
+    import tomllib
+
+    pyproject = REPO / "pyproject.toml"
+    if not pyproject.is_file() or not (REPO / "src" / "idmpc").is_dir():
+        pytest.skip("needs the source tree")
+    patterns = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["idmpc"]
+    src = REPO / "src" / "idmpc"
+    data = [p.relative_to(src).as_posix() for p in src.rglob("*")
+            if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts]
+    missing = [f for f in data if not any(fnmatch.fnmatch(f, pat) for pat in patterns)]
+    assert data and not missing, missing
