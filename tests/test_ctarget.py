@@ -421,12 +421,54 @@ def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
     assert len(rows) == 11 and all(r.endswith(",0") for r in rows[1:])
 
 
+def test_exported_ukf_equals_the_compiled_python_filter(tmp_path):
+    """The square-root unscented filter exported: quadtank-levels' plant with the input
+    disturbance (6 states) from the two levels, the same record through the exported filter
+    (ctypes) and the Python one (numba): estimates to 1e-10 at every sample."""
+    from idmpc.nmpc.ctarget.library import build_export, export_c
+    from idmpc.nmpc.unscented import UnscentedKalmanFilter
+    from idmpc.scenario.kinds import load_mpc_scenario
+    from idmpc.scenario.mpc import nmpc_settings
+    from idmpc.scenario.plant_spec import build_plant
+
+    sc = load_mpc_scenario("quadtank-levels")
+    plant = build_plant(sc.plant)
+    s = nmpc_settings(sc, plant, "slmpc")
+    ukf = UnscentedKalmanFilter(plant, s.Ts, ["h1", "h2"], [0.05, 0.05], disturbance="input",
+                                substeps=s.substeps)
+    assert ukf.compiled
+    x0 = np.asarray(sc.task.x0, float)
+    d = tmp_path / "qu"
+    export_c(plant, s, d, x0=x0, steps=10, name="qu", estimator=ukf)
+    assert (d / "qu_ukf_kernel.c").is_file() and "qu_ukf_update" in (d / "qu.h").read_text()
+    lib = load_shared(compile_c([d / "qu.c", d / "qu_kernel.c", d / "qu_ukf_kernel.c"], d / "libqu.so",
+                                shared=True))
+    header = (d / "qu.h").read_text()
+    ne = int(header.split("#define QU_UKF_N ")[1].split()[0])
+    nf = int(header.split("#define QU_UKF_NF ")[1].split()[0])
+    e = ctypes.create_string_buffer(8 * (nf + 2 + 1))
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    lib.qu_ukf_init(e)
+    est = ukf.initial_state(x0)
+    rng = np.random.default_rng(5)
+    xhat, u = np.zeros(ne), np.array([3.0, 3.0])
+    for k in range(40):
+        y = x0[:2] + 0.05 * rng.standard_normal(2) + 0.01 * k
+        assert lib.qu_ukf_update(e, ptr(u), ptr(y), ptr(xhat)) == 0
+        est = ukf.update(est, u, y)
+        assert np.max(np.abs(xhat - est.x)) <= 1e-10 * (1 + np.max(np.abs(est.x)))
+        u = np.array([3.0 + 0.3 * np.sin(k), 3.0 - 0.2 * np.cos(k)])
+    build_export(d, "qu")
+    rows = subprocess.run([str(d / "main")], capture_output=True, text=True, check=True).stdout.splitlines()
+    assert len(rows) == 11 and all(r.endswith(",0") for r in rows[1:])
+
+
 def test_an_estimator_the_c_target_does_not_cover_is_named(tmp_path):
     from idmpc.nmpc.ctarget.library import export_c
     from idmpc.nmpc.unscented import UnscentedKalmanFilter
 
     plant, s, x0, _ = _scenario("pendulum-balance")
-    ukf = UnscentedKalmanFilter(plant, s.Ts, ["theta_p", "theta_r"], [1e-3, 1e-3])
-    with pytest.raises(UnsupportedError, match="compiled EKF"):
+    ukf = UnscentedKalmanFilter(plant, s.Ts, ["theta_p", "theta_r"], [1e-3, 1e-3], integrator="cvodes")
+    with pytest.raises(UnsupportedError, match="runs in Python.*compiled filters"):
         export_c(plant, s, tmp_path / "p", x0=x0, estimator=ukf)
     assert not (tmp_path / "p").exists()

@@ -168,3 +168,24 @@ def test_k_step_prediction_of_a_plant_model(files):
     assert v1.summary()["prediction"]["horizon"] == 1
     with pytest.raises(idmpc.InputError, match="horizon"):
         plant_prediction(model, u, y, u.shape[0])
+
+
+def test_polynomial_baselines_of_a_single_channel_record(files):
+    """oe/bj baselines beside ARX on the motor (one input, one output): each family at its
+    best order by the validation fit, scored on the same samples, the physical model ahead of
+    all; on a record of two outputs an oe baseline is refused by name before any fitting."""
+    truth = load_user_plant(files / "motor.py")
+    est, val = _motor_record(truth, 1), _motor_record(truth, 2)
+    res = identify_plant_data(est, truth, ["K", "b", "Fc", "delta"], validation=val, measured=("angle",),
+                              n_starts=0, linear=("oe(nb=1:2,nf=1:2,nk=1)", "bj(nb=1,nc=1,nd=1,nf=1:2,nk=1)",
+                                                  "arx(na=1:2,nb=1:2,nk=1)"), horizon=5)
+    fams = {row["family"].split("(")[0]: row for row in res.linear["families"]}
+    assert set(fams) == {"oe", "bj", "arx"}, res.notes
+    for row in fams.values():
+        assert np.all(np.isfinite(row["rms"])) and row["rms"][0] > 10 * res.validation.rms[0]
+        assert row["prediction"]["horizon"] == 5 and np.isfinite(row["prediction"]["rms"][0])
+    assert fams["oe"]["structure"].lower().startswith("oe")
+    tanks = load_user_plant(files / "tanks.py")
+    two = _tank_record(tanks, 1)
+    with pytest.raises(idmpc.InputError, match="single-input single-output"):
+        identify_plant_data(two, tanks, ["a1", "a2"], linear=("oe(nb=1,nf=1,nk=1)",))

@@ -34,7 +34,8 @@ def run(args) -> int:
         print(f"  step in C over {b['repeats']} closed loops of {b['steps']} samples: "
               f"median {b['median_us']:.1f} µs, p95 {b['p95_us']:.1f} µs, max {b['max_us']:.1f} µs "
               f"({b['fallbacks']} fallbacks)")
-        if "ekf_median_us" in b:
-            print(f"  EKF update in C: median {b['ekf_median_us']:.1f} µs, p95 {b['ekf_p95_us']:.1f} µs")
+        if "estimator_median_us" in b:
+            print(f"  estimator update in C: median {b['estimator_median_us']:.1f} µs, "
+                  f"p95 {b['estimator_p95_us']:.1f} µs")
     print(f"  build: make -C {out}   (done in {time.perf_counter() - t0:.1f} s)")
     return 0

@@ -328,7 +328,7 @@ class ExtendedKalmanFilter:
         return {"fb": fb, "offsets": {"x": self._in[0].start, "P": self._in[1].start, "par": par,
                                       "xo": self._out[0].start, "Po": self._out[1].start},
                 "idx": self._idx.copy(), "Ts": float(self.Ts), "npar": int(self._npar),
-                "module": Path(self._mod.__file__)}
+                "module": Path(self._mod.__file__), "entry": "ekf_update"}
 
     def initial_state(self, x0, P0=None) -> EstimateState:
         """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an

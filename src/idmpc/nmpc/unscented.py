@@ -23,11 +23,13 @@ the plant needs.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from idmpc import _checks
 from idmpc._jit import numba_available
-from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError
+from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError, UnsupportedError
 from idmpc.nmpc.discretize import INTEGRATORS, cvodes_function, rk4_function
 from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter, plausible
 from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
@@ -120,6 +122,32 @@ class UnscentedKalmanFilter:
                        "So": slice(off[6], off[7]), "K": slice(off[7], off[8])}
         self._npar = par.size
         self._idx = np.asarray(self._model.measured, dtype=np.int64)
+
+    def compiled_arguments(self) -> dict:
+        """The compiled update's data, as another target stores it (copies): as
+        :meth:`ExtendedKalmanFilter.compiled_arguments`, with ``offsets`` of x, S, xo, So
+        (the covariance carried as its lower-triangular square root), ``substeps`` and
+        ``entry`` = "ukf_update".
+
+        Returns
+        -------
+        dict
+
+        Raises
+        ------
+        UnsupportedError
+            The filter does not run compiled.
+        """
+        if self._mod is None:
+            raise UnsupportedError("this unscented filter runs in Python (numba missing, integrator = "
+                                   "'cvodes' or an output map): it has no compiled update to export",
+                                   field="estimator")
+        fb, sl = self._fb.copy(), self._slots
+        fb[sl["x"]], fb[sl["S"]] = 0.0, 0.0
+        return {"fb": fb, "offsets": {"x": sl["x"].start, "P": sl["S"].start, "xo": sl["xo"].start,
+                                      "Po": sl["So"].start},
+                "idx": self._idx.copy(), "Ts": float(self.Ts), "npar": int(self._npar),
+                "substeps": self._substeps, "module": Path(self._mod.__file__), "entry": "ukf_update"}
 
     def _compiled_update(self, est: EstimateState, u, y) -> EstimateState | None:
         n, ny = self.plant.n, self.ny

@@ -24,8 +24,9 @@ from idmpc.identification.data import IOData, load_data
 from idmpc.identification.mimo_spec import parse_mimo_spec
 from idmpc.identification.plant import PlantModel
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
-from idmpc.identification.validate import nrmse_fit
+from idmpc.identification.validate import nrmse_fit, order_selection, predict
 from idmpc.io import to_jsonable, write_json
+from idmpc.models.spec import parse_structures
 from idmpc.plant_plots import plant_validation_figure
 from idmpc.plants.plant import Plant
 from idmpc.plants.user import load_user_plant
@@ -162,7 +163,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     """
     model = _structure(data, plant_file, free, measured, x_op, u_op, delay)
     for spec in [] if linear is None else [linear] if isinstance(linear, str) else list(linear):
-        parse_mimo_spec(spec)       # a misspelt baseline is the user's error, before any fitting
+        _check_linear_spec(spec, data)   # a misspelt baseline is the user's error, before any fitting
     notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
     # each experiment of the record (IOData.merge) with its own initial state
     us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
@@ -207,6 +208,35 @@ def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> P
     return model
 
 
+# the polynomial families a single-input single-output record also takes as baselines
+POLYNOMIAL_FAMILIES = ("oe", "bj", "armax")
+
+
+def _check_linear_spec(spec: str, data: IOData) -> None:
+    """A baseline spec: a method for several channels, or (one input, one output) a
+    polynomial family of :func:`~idmpc.models.spec.parse_structures`."""
+    name = spec.split("(", 1)[0].strip().lower()
+    if name not in POLYNOMIAL_FAMILIES:
+        parse_mimo_spec(spec)
+        return
+    if data.nu != 1 or data.ny != 1:
+        raise InputError(f"--linear {spec!r}: {name} is a single-input single-output structure, the data "
+                         f"have {data.nu} inputs and {data.ny} outputs; use ss(n=…) or arx(…)",
+                         field="--linear")
+    parse_structures(spec, Ts=data.Ts)
+
+
+def _polynomial(spec: str, est_data: IOData, val: IOData, horizon: int):
+    """(structure, order, y_sim, y_pred or None) of the best polynomial model of a family by its
+    validation fit (both records with the operating point removed; the simulation from rest)."""
+    rows, best = order_selection(parse_structures(spec, Ts=est_data.Ts), est_data, val, criterion="fit")
+    est = rows[best]["estimate"]
+    y_sim = predict(est, val)[:, None]
+    y_pred = predict(est, val, horizon)[:, None] if horizon else None
+    (_, den), _ = est.model.transfer_functions()
+    return rows[best]["structure"], int(np.size(den) - 1), y_sim, y_pred     # order: G's poles
+
+
 def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, notes: list, horizon: int = 5):
     """The best linear model of the same data (operating point removed) among the families
     ``specs``, each scored like the plant's; (its dict with every family's numbers, its
@@ -221,19 +251,23 @@ def _linear(data: IOData, val: IOData, specs, window: int, model: PlantModel, no
     families, best = [], None
     for spec in [specs] if isinstance(specs, str) else list(specs):
         try:
-            res = identify_mimo(shift(data), spec, shift(val), horizon=max(horizon, 1))
+            if spec.split("(", 1)[0].strip().lower() in POLYNOMIAL_FAMILIES:
+                structure, order, y_sim, y_pred = _polynomial(spec, shift(data), shift(val), horizon)
+            else:
+                res = identify_mimo(shift(data), spec, shift(val), horizon=max(horizon, 1))
+                structure, order = res.table[res.best]["structure"], int(res.model.order)
+                y_sim, y_pred = res.validation.y_sim, res.validation.y_pred
         except (ValueError, ArithmeticError) as exc:
             notes.append(f"linear family {spec} gave no model for the comparison: {exc}")
             continue
-        y_sim = res.validation.y_sim + y_op
+        y_sim = y_sim + y_op
         err = Y[window:] - y_sim[window:]
-        row = {"family": spec, "structure": res.table[res.best]["structure"],
-               "order": int(res.model.order),
+        row = {"family": spec, "structure": structure, "order": order,
                "rms": np.sqrt(np.mean(err**2, axis=0)),
                "fit_percent": np.array([nrmse_fit(Y[window:, i], y_sim[window:, i])
                                         for i in range(Y.shape[1])])}
         if horizon:       # the linear model's own k-step predictor, scored like the plant's
-            y_pred = res.validation.y_pred + y_op
+            y_pred = y_pred + y_op
             start = max(window, horizon)
             perr = Y[start:] - y_pred[start:]
             row["prediction"] = {"horizon": horizon, "rms": np.sqrt(np.mean(perr**2, axis=0)),

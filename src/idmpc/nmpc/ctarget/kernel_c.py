@@ -17,7 +17,8 @@ from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
 from idmpc.nmpc.ctarget.translate import Translator
 
-__all__ = ["C_ENTRIES", "EKF_ARGS", "STEP_ARGS", "KernelC", "ekf_c_source", "kernel_c_source"]
+__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "STEP_ARGS", "KernelC", "estimator_c_source",
+           "kernel_c_source"]
 
 # the step entries the C target has: the exact-ZOH ones need a matrix exponential with
 # pivoted solves (numpy's), which the translation does not write
@@ -31,9 +32,10 @@ STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _
              ("nc", "i64"), ("Ts", "f64"), ("lti", "bool"), ("max_iter", "i64"), ("pdas_passes", "i64"))
 
 
-#: The compiled EKF update's arguments (idmpc.nmpc._step_template.ekf_update).
+#: The compiled filters' updates and their arguments (idmpc.nmpc._step_template).
 EKF_ARGS = (("fb", _FA1), ("idx", _IA1), ("u", _FA1), ("y", _FA1), ("predict", "bool"), ("Ts", "f64"),
             ("npar", "i64"))
+ESTIMATOR_ARGS = {"ekf_update": EKF_ARGS, "ukf_update": (*EKF_ARGS, ("substeps", "i64"))}
 
 
 @dataclass(frozen=True)
@@ -154,15 +156,17 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES) ->
                    module=module_path)
 
 
-def ekf_c_source(module_path, prefix: str = "idmpc_e_") -> tuple[str, str]:
-    """(header, body) of the C translation of a generated module's compiled EKF update
-    (``ekf_update``: predict by the plant's RK4 map and its exact Jacobian, correct with the
-    measured states, Joseph form).
+def estimator_c_source(module_path, entry: str = "ekf_update", prefix: str = "idmpc_e_") -> tuple[str, str]:
+    """(header, body) of the C translation of a generated module's compiled filter update:
+    ``ekf_update`` (predict by the plant's RK4 map and its exact Jacobian, correct with the
+    measured states, Joseph form) or ``ukf_update`` (the square-root cubature filter).
 
     Parameters
     ----------
     module_path : str or Path
         The module the filter runs (:func:`idmpc.nmpc.kernel_cache.load_kernel` of its plant).
+    entry : str
+        ``"ekf_update"`` or ``"ukf_update"``.
     prefix : str
         Prefix of the C functions.
 
@@ -173,8 +177,8 @@ def ekf_c_source(module_path, prefix: str = "idmpc_e_") -> tuple[str, str]:
     module_path = Path(module_path)
     mod = _module(module_path)
     tr = Translator(module_path.read_text(), vars(mod), prefix=prefix)
-    tr.specialize("ekf_update", tuple(t for _, t in EKF_ARGS))
-    public = frozenset({"ekf_update"})
+    tr.specialize(entry, tuple(t for _, t in ESTIMATOR_ARGS[entry]))
+    public = frozenset({entry})
     header = "\n".join([f"/* Translated by idmpc from {module_path.name}; do not edit. */", TYPES,
                         tr.header(public), ""])
     return header, "\n".join([HELPERS, tr.source(public)])

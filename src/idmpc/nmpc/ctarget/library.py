@@ -29,7 +29,7 @@ from idmpc.errors import InputError, OutputPathError, UnsupportedError
 from idmpc.nmpc.ctarget.build import compile_c, compile_objects
 from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
-from idmpc.nmpc.ctarget.kernel_c import ekf_c_source, kernel_c_source
+from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
 from idmpc.nmpc.kernel import KernelMPC
 from idmpc.nmpc.records import PLAN_BOUND
 
@@ -99,53 +99,79 @@ def _data(buf: np.ndarray, runs, literal) -> tuple[str, str]:
 _DIRECT_LOOP = "int status = {name}_step(&w, x, u, &info);"
 
 
-def _estimator_files(ekf, plant, x0, common) -> tuple[dict, dict]:
-    """The EKF's files and the pieces it adds to the header, the interface and the example
+# what differs between the two filters in the exported code
+_ESTIMATORS = {
+    "ekf_update": dict(est="ekf", what="an extended Kalman filter", jacobians=" with exact Jacobians",
+                       cov_word="P", cov0="P0", cov0_name="P0", extra=False,
+                       # (symmetrized, as the Python filter's prior)
+                       copy="0.5 * (P[i * {N} + j] + P[j * {N} + i])"),
+    "ukf_update": dict(est="ukf", what="a square-root unscented (cubature) Kalman filter", jacobians="",
+                       cov_word="S, lower triangular, P = S Sᵀ",
+                       cov0="S0, the prior's lower-triangular square root", cov0_name="S0", extra=True,
+                       copy="j <= i ? P[i * {N} + j] : 0.0"),
+}
+
+
+def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
+    """The filter's files and the pieces it adds to the header, the interface and the example
     (empty without one)."""
-    if ekf is None:
+    if est is None:
         return {}, {}
-    if not hasattr(ekf, "compiled_arguments") or getattr(ekf, "output_map", False):
-        raise UnsupportedError("export c: the estimator must be the compiled EKF on measured states "
-                               "(kind = \"ekf\", integrator = \"rk4\"; not an output map or the UKF)",
-                               field="estimator")
+    if not hasattr(est, "compiled_arguments"):
+        raise UnsupportedError("export c: the estimator must be idmpc's EKF or UKF, got "
+                               f"{type(est).__name__}", field="estimator")
     name, NAME = common["name"], common["NAME"]
-    e = ekf.compiled_arguments()
-    header, body = ekf_c_source(e["module"])
+    try:        # (a filter that runs in Python says why: CVODES, an output map, no numba)
+        e = est.compiled_arguments()
+    except UnsupportedError as exc:
+        raise UnsupportedError(f"export c: {exc}; the C target exports the compiled filters (kind = "
+                               "\"ekf\" or \"ukf\", integrator = \"rk4\", measured states)",
+                               field="estimator") from None
+    kind = _ESTIMATORS[e["entry"]]
+    EST = kind["est"].upper()
+    header, body = estimator_c_source(e["module"], e["entry"])
     header, body = header.replace("idmpc_", f"{name}_"), body.replace("idmpc_", f"{name}_")
-    ne, ny, n = ekf.plant.n, e["idx"].size, plant.n
-    prior = ekf.initial_state(x0)
+    ne, ny, n = est.plant.n, e["idx"].size, plant.n
+    prior = est.initial_state(x0)
+    cov0 = prior.S if kind["extra"] else prior.P
     lit = lambda vals: ", ".join(c_literal(float(v)) for v in vals)  # noqa: E731
-    dist = ("The last NAME_EKF_N − NAME_N estimated states are the input disturbance: apply u − d̂ "
+    dist = (f"The last {NAME}_{EST}_N − {NAME}_N estimated states are the input disturbance: apply u − d̂ "
             "(clipped to the input bounds), as the example does." if ne > n else "No disturbance states.")
     off = e["offsets"]
-    values = dict(common, ne=ne, ny=ny, ekf_nf=e["fb"].size, npar=e["npar"],
-                  measured_names=", ".join(ekf.plant.states[i] for i in e["idx"]),
-                  disturbance_note=dist.replace("NAME", NAME), ekf_data="\n    " + lit(e["fb"]) + "\n",
+    values = dict(common, ne=ne, ny=ny, ekf_nf=e["fb"].size, npar=e["npar"], est=kind["est"], EST=EST,
+                  what=kind["what"], jacobians=kind["jacobians"], cov_word=kind["cov_word"],
+                  cov0=kind["cov0"], cov0_name=kind["cov0_name"], entry=e["entry"],
+                  extra_args=f", {e['substeps']}" if kind["extra"] else "",
+                  cov_copy=kind["copy"].format(N=f"{NAME}_{EST}_N"),
+                  measured_names=", ".join(est.plant.states[i] for i in e["idx"]),
+                  disturbance_note=dist, ekf_data="\n    " + lit(e["fb"]) + "\n",
                   ekf_idx=", ".join(str(int(i)) for i in e["idx"]), ekf_x0=lit(prior.x),
-                  ekf_P0=lit(prior.P.ravel()),
-                  ekf_scale=lit(np.asarray(ekf.plant.x_scale, float)), off_x=off["x"], off_P=off["P"],
+                  ekf_P0=lit(np.asarray(cov0).ravel()),
+                  ekf_scale=lit(np.asarray(est.plant.x_scale, float)), off_x=off["x"], off_P=off["P"],
                   off_xo=off["xo"], off_Po=off["Po"], plan_bound=c_literal(PLAN_BOUND))
     lo, hi = (np.asarray(b, float) for b in plant.u_bounds)
-    loop = (f"double y[{NAME}_NY], xhat[{NAME}_EKF_N], ua[{NAME}_M];\n"
-            f"        for (i = 0; i < {NAME}_NY; i++) y[i] = x[ekf_measured[i]];\n"
-            f"        if ({name}_ekf_update(&e, u_applied, y, xhat) != 0) {{\n"
+    est_name = kind["est"]
+    loop = (f"double y[{NAME}_NY], xhat[{NAME}_{EST}_N], ua[{NAME}_M];\n"
+            f"        for (i = 0; i < {NAME}_NY; i++) y[i] = x[est_measured[i]];\n"
+            f"        if ({name}_{est_name}_update(&e, u_applied, y, xhat) != 0) {{\n"
             f"            fprintf(stderr, \"sample %d: the estimator lost the plant\\n\", k);\n"
             "            return 1;\n        }\n"
             f"        int status = {name}_step(&w, xhat, u, &info);\n"
             f"        for (i = 0; i < {NAME}_M; i++) {{\n"
-            f"            ua[i] = {NAME}_EKF_N > {NAME}_N ? u[i] - xhat[{NAME}_N + i] : u[i];\n"
+            f"            ua[i] = {NAME}_{EST}_N > {NAME}_N ? u[i] - xhat[{NAME}_N + i] : u[i];\n"
             "            ua[i] = ua[i] < u_lo[i] ? u_lo[i] : (ua[i] > u_hi[i] ? u_hi[i] : ua[i]);\n"
             "            u_applied[i] = ua[i];\n        }")
-    setup = (f"    static {name}_ekf_workspace e;\n"
-             f"    static const int64_t ekf_measured[{NAME}_NY] = {{{values['ekf_idx']}}};\n"
+    setup = (f"    static {name}_{est_name}_workspace e;\n"
+             f"    static const int64_t est_measured[{NAME}_NY] = {{{values['ekf_idx']}}};\n"
              f"    static const double u_lo[{NAME}_M] = {{{lit(lo)}}}, u_hi[{NAME}_M] = {{{lit(hi)}}};\n"
              f"    double u_applied[{NAME}_M] = {{{common['u0']}}};\n"
-             f"    {name}_ekf_init(&e);\n")
-    guard = f"{NAME}_EKF_KERNEL_H"
-    files = {f"{name}_ekf_kernel.h": f"#ifndef {guard}\n#define {guard}\n\n{header}\n#endif\n",
-             f"{name}_ekf_kernel.c": f'#include "{name}_ekf_kernel.h"\n\n{body}'}
-    return files, {"declarations": _render("ekf_header.h.tmpl", **values),
-                   "api": _render("ekf_api.c.tmpl", **values), "loop": loop, "setup": setup}
+             f"    {name}_{est_name}_init(&e);\n")
+    guard = f"{NAME}_{EST}_KERNEL_H"
+    files = {f"{name}_{est_name}_kernel.h": f"#ifndef {guard}\n#define {guard}\n\n{header}\n#endif\n",
+             f"{name}_{est_name}_kernel.c": f'#include "{name}_{est_name}_kernel.h"\n\n{body}'}
+    return files, {"declarations": _render("estimator_header.h.tmpl", **values),
+                   "api": _render("estimator_api.c.tmpl", **values), "loop": loop, "setup": setup,
+                   "est": est_name}
 
 
 def _check_request(plant, settings, x0, u_prev, steps, substeps):
@@ -252,8 +278,10 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
                           ekf_setup=ekf.get("setup", ""), applied="u_applied" if ekf else "u",
                           x_names="".join(f",{_identifier(s)}" for s in plant.states),
                           u_names="".join(f",{_identifier(s)}" for s in plant.inputs), **common),
-        "bench.c": _render("bench.c.tmpl", **common),
-        "Makefile": _render("Makefile.tmpl", ekf_object=f" {name}_ekf_kernel.o" if ekf else "", **common),
+        "bench.c": _render("bench.c.tmpl", est=ekf.get("est", "ekf"), EST=ekf.get("est", "ekf").upper(),
+                           **common),
+        "Makefile": _render("Makefile.tmpl", ekf_object=f" {name}_{ekf['est']}_kernel.o" if ekf else "",
+                            **common),
         "README.md": _render("README.md.tmpl", source=source or f"plant {plant.name!r}",
                              state_names=", ".join(plant.states), input_names=", ".join(plant.inputs),
                              linearization=settings.linearization, model_substeps=settings.substeps,
@@ -373,8 +401,8 @@ def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
     """
     folder = Path(folder)
     sources = [folder / f"{name}.c", folder / f"{name}_kernel.c"]
-    if (folder / f"{name}_ekf_kernel.c").exists():
-        sources.append(folder / f"{name}_ekf_kernel.c")
+    sources += [folder / f"{name}_{est}_kernel.c" for est in ("ekf", "ukf")
+                if (folder / f"{name}_{est}_kernel.c").exists()]
     objects = compile_objects(sources, flags)
     return {exe: compile_c([folder / f"{exe}.c", *objects], folder / exe, flags) for exe in ("main", "bench")}
 
