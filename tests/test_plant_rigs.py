@@ -189,3 +189,30 @@ def test_polynomial_baselines_of_a_single_channel_record(files):
     two = _tank_record(tanks, 1)
     with pytest.raises(idmpc.InputError, match="single-input single-output"):
         identify_plant_data(two, tanks, ["a1", "a2"], linear=("oe(nb=1,nf=1,nk=1)",))
+
+
+def test_an_input_delay_is_estimated_by_the_fit_of_least_loss(files):
+    """The motor 4 samples late: among 0 … 8 samples the fits' least loss is at 4, far below
+    the others (the encoder noise against a misfit); identify_plant_data(delay="auto") then
+    identifies θ with that delay; bad --delay values are named."""
+    from idmpc.cli import main
+    from idmpc.identification.plant_delay import estimate_plant_delay
+
+    truth = load_user_plant(files / "motor.py")
+    late = idmpc.PlantModel(truth, ("K", "b", "Fc", "delta"), Ts=0.01, measured=("angle",), delay=4)
+    rng = np.random.default_rng(8)
+    u = np.repeat(rng.uniform(-4, 4, 40), 25)[:, None]
+    y = late.simulate(u) + 0.005 * rng.standard_normal((u.shape[0], 1))
+    found = estimate_plant_delay(dataclasses.replace(late, delay=None), u, y, max_delay=8)
+    assert found.delay == 4 and found.ratio > 5 and set(found.losses) == set(range(9))
+    data = IOData(u, y, Ts=0.01, input_name="voltage", output_name="angle")
+    res = identify_plant_data(data, truth, ["K", "b", "Fc", "delta"], measured=("angle",), n_starts=0,
+                              x0="given", delay=("auto", 8), linear=None)
+    assert res.estimate.model.delay == (4,) and res.to_dict()["delay_search"]["delay"] == 4
+    assert np.all(np.abs(res.estimate.theta - late.theta) <= 4 * res.estimate.std)
+    (files / "late.csv").write_text("t,voltage,angle\n" + "\n".join(
+        f"{0.01 * k},{u[k, 0]},{y[k, 0]}" for k in range(u.shape[0])))
+    for bad in ("auto:x", "auto:-1", "soon"):
+        assert main(["identify", "--data", str(files / "late.csv"), "--u", "voltage", "--y", "angle",
+                     "--plant", str(files / "motor.py"), "--free", "K", "--delay", bad, "--linear", "none",
+                     "--out", str(files / "out_bad")]) == 2

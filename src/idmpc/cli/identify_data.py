@@ -89,6 +89,23 @@ def _numbers(text, option: str):
                          field=option) from None
 
 
+def _delay(text):
+    """--delay: numbers, 'auto' or 'auto:MAX'."""
+    if text is not None and str(text).strip().lower().startswith("auto"):
+        _, _, top = str(text).partition(":")
+        if not top:
+            return "auto"
+        try:
+            top = int(top)
+        except ValueError:
+            top = -1
+        if top < 0:
+            raise InputError(f"--delay auto:MAX takes a whole number of samples ≥ 0, got {text!r}",
+                             field="--delay")
+        return ("auto", top)
+    return _numbers(text, "--delay")
+
+
 #: identify_plant_data's arguments → idmpc identify's options (for the errors' names)
 _OPTIONS = {"u_op": "--u-op", "x0": "--x-op", "n_starts": "--starts", "window": "--window", "free": "--free",
             "measured": "--measured", "u": "--u", "y": "--y", "segment_length": "--shooting",
@@ -113,7 +130,7 @@ def _run_plant(args, t0) -> int:
             x0="given" if args.x0 == "zero" else "estimate", window=args.window, n_starts=args.starts,
             criterion="output-error" if args.shooting == 0 else "multiple-shooting",
             segment_length=args.shooting or None, lags=args.lags, level=args.level,
-            delay=_numbers(args.delay, "--delay"), linear=_linear_families(args.linear),
+            delay=_delay(args.delay), linear=_linear_families(args.linear),
             horizon=args.horizon)
     except UserPlantError as exc:
         exc.field = "--plant"

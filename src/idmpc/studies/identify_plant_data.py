@@ -23,6 +23,7 @@ from idmpc.errors import InputError
 from idmpc.identification.data import IOData, load_data
 from idmpc.identification.mimo_spec import parse_mimo_spec
 from idmpc.identification.plant import PlantModel
+from idmpc.identification.plant_delay import estimate_plant_delay
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
 from idmpc.identification.validate import nrmse_fit, order_selection, predict
 from idmpc.io import to_jsonable, write_json
@@ -58,6 +59,8 @@ class PlantIdentification:
         The validation record (the first experiment of it).
     linear_y_sim : ndarray, shape (N, ny), or None
         The linear model's simulation of the validation record.
+    delay_search : DelayEstimate or None
+        The input delay's search, when it was estimated.
     """
 
     estimate: object
@@ -66,6 +69,7 @@ class PlantIdentification:
     notes: list
     record: IOData
     linear_y_sim: np.ndarray | None = None
+    delay_search: object = None
 
     def to_dict(self) -> dict:
         e, v = self.estimate, self.validation
@@ -76,6 +80,8 @@ class PlantIdentification:
                 "x0_estimate": list(m.x0),
                 "measured": list(m.measured) if m.measured != "output" else "output",
                 "starts": _starts_summary(e), "validation": v.summary(), "linear": self.linear,
+                "delay": list(m.delay),
+                "delay_search": None if self.delay_search is None else self.delay_search.to_dict(),
                 "notes": list(self.notes)}
 
     def write(self, out, extra: dict | None = None, *, figures: bool = True) -> list:
@@ -148,8 +154,10 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         Samples per shooting segment.
     lags, level : int, float
         The validation's residual tests (:func:`validate_plant`).
-    delay : int or sequence of int, optional
-        Input delays in samples (:class:`~idmpc.identification.plant.PlantModel`).
+    delay : int, sequence of int, "auto" or ("auto", max), optional
+        Input delays in samples (:class:`~idmpc.identification.plant.PlantModel`); "auto":
+        one delay for every input estimated among 0 … 10 samples (or 0 … max) by the fit of
+        least loss (:func:`~idmpc.identification.plant_delay.estimate_plant_delay`).
     bounds : (array_like, array_like), optional
         Lower and upper bounds of θ (as :func:`identify_plant`).
     horizon : int
@@ -161,13 +169,24 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     -------
     PlantIdentification
     """
-    model = _structure(data, plant_file, free, measured, x_op, u_op, delay)
+    auto = isinstance(delay, str) or (isinstance(delay, tuple | list) and delay and delay[0] == "auto")
+    model = _structure(data, plant_file, free, measured, x_op, u_op, None if auto else delay)
     for spec in [] if linear is None else [linear] if isinstance(linear, str) else list(linear):
         _check_linear_spec(spec, data)   # a misspelt baseline is the user's error, before any fitting
     notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
     # each experiment of the record (IOData.merge) with its own initial state
     us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
     ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
+    delay_search = None
+    if auto:
+        if isinstance(delay, str) and delay != "auto":
+            raise InputError(f"delay must be numbers or 'auto', got {delay!r}", field="delay")
+        top = 10 if isinstance(delay, str) else int(delay[1])
+        delay_search = estimate_plant_delay(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0],
+                                            max_delay=top, x0=x0)
+        model = dataclasses.replace(model, delay=delay_search.delay)
+        notes.append(f"input delay estimated: {delay_search.delay} samples (of 0 … {top}; the next best "
+                     f"fit's loss is {delay_search.ratio:.3g}× the least)")
     est = identify_plant(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0], x0=x0,
                          n_starts=n_starts, seed=seed, criterion=criterion, segment_length=segment_length,
                          bounds=bounds)
@@ -183,7 +202,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         notes.append("the optimizer stopped at its evaluation cap: θ̂ may be off")
     lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes,
                                                                  horizon)
-    return PlantIdentification(est, check, lin, notes, val, lin_sim)
+    return PlantIdentification(est, check, lin, notes, val, lin_sim, delay_search)
 
 
 def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> PlantModel:
