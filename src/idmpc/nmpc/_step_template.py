@@ -191,15 +191,8 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
     # K = P⁻ Hᵀ S⁻¹: each row solves S kᵀ = (P⁻ Hᵀ)ᵀ by the two triangular sweeps
     for i in range(n):
         for a in range(ny):
-            s = Po[i, idx[a]]
-            for q in range(a):
-                s -= L[a, q] * K[i, q]
-            K[i, a] = s / L[a, a]
-        for a in range(ny - 1, -1, -1):
-            s = K[i, a]
-            for q in range(a + 1, ny):
-                s -= L[q, a] * K[i, q]
-            K[i, a] = s / L[a, a]
+            K[i, a] = Po[i, idx[a]]
+    _gain(K, L)
     for a in range(ny):
         e[a] = y[a] - xo[idx[a]]
     for i in range(n):
@@ -222,6 +215,24 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
         for j in range(i + 1, n):
             Po[i, j] = Po[j, i]
     return 0
+
+
+@njit
+def _gain(K, L):
+    """K ← K (L Lᵀ)⁻¹ in place, row by row (the Kalman gain from the cross covariance in K and
+    the innovation covariance's Cholesky factor L (ny, ny), by the two triangular sweeps)."""
+    n, ny = K.shape[0], K.shape[1]
+    for i in range(n):
+        for a in range(ny):
+            s = K[i, a]
+            for q in range(a):
+                s -= L[a, q] * K[i, q]
+            K[i, a] = s / L[a, a]
+        for a in range(ny - 1, -1, -1):
+            s = K[i, a]
+            for q in range(a + 1, ny):
+                s -= L[q, a] * K[i, q]
+            K[i, a] = s / L[a, a]
 
 
 @njit
@@ -291,8 +302,8 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
     fb: one float buffer holding, in order, x (n), S (n, n) (P = S Sᵀ, lower), the square
     roots of the process and measurement noise variances sw (n) and sv (ny), par (npar),
     the results xo (n), So (n, n), K (n, ny), and scratch: the points X, Xp (n, 2n), Y
-    (ny, 2n), the stacked A (n, 3n) and its Householder copy M (3n, n), Syy (ny, ny), Pxy
-    (n, ny), and six (n) vectors. From x̂_{k−1|k−1} = x, S and the input u applied since
+    (ny, 2n), the stacked A (n, 3n) and its Householder copy M (3n, n), Syy (ny, ny), and
+    six (n) vectors. From x̂_{k−1|k−1} = x, S and the input u applied since
     (``predict`` = 0 on the first sample: x, S are the prior), the measurement y of the
     states ``idx`` gives x̂_{k|k} in xo, its square root in So and the gain in K. Returns 0;
     1 when y is not finite (nothing written).
@@ -313,7 +324,6 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
     A, o = take2(fb, o, n, 3 * n)
     M, o = take2(fb, o, 3 * n, n)
     Syy, o = take2(fb, o, ny, ny)
-    Pxy, o = take2(fb, o, n, ny)
     k1, o = take1(fb, o, n)
     k2, o = take1(fb, o, n)
     k3, o = take1(fb, o, n)
@@ -330,7 +340,7 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
             xo[i] = x[i]
             for j in range(n):
                 So[i, j] = S[i, j]
-    _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, Pxy, pt)
+    _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, pt)
     return 0
 
 
@@ -364,7 +374,7 @@ def _ukf_predict(x, S, sw, u, par, Ts, substeps, Xp, A, M, xo, So, k1, k2, k3, k
 
 
 @njit
-def _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, Pxy, pt):
+def _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, pt):
     """The points of the prediction (xo, So), the measured states of them, and
     Syy = tria([Yc, √V]), K = Pxy (Syy Syyᵀ)⁻¹, x̂ = x⁻ + K (y − ŷ) into xo and
     So = tria([Xc − K Yc, K √V])."""
@@ -394,23 +404,14 @@ def _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, Pxy, pt):
         for b in range(ny):
             A[a, n2 + b] = sv[a] if a == b else 0.0
     _tria(A, ny, n2 + ny, M, Syy)                         # (A's first ny rows and n2 + ny columns)
-    for i in range(n):                                    # Pxy = Xc Ycᵀ
+    for i in range(n):                                    # Pxy = Xc Ycᵀ, into K
         for a in range(ny):
             s = 0.0
             for jj in range(n2):
                 s += X[i, jj] * Y[a, jj]
-            Pxy[i, a] = s
-    for i in range(n):     # K = ((Syy Syyᵀ)⁻¹ Pxyᵀ)ᵀ by the two triangular solves, row by row
-        for a in range(ny):
-            s = Pxy[i, a]
-            for q in range(a):
-                s -= Syy[a, q] * K[i, q]
-            K[i, a] = s / Syy[a, a]
-        for a in range(ny - 1, -1, -1):
-            s = K[i, a]
-            for q in range(a + 1, ny):
-                s -= Syy[q, a] * K[i, q]
-            K[i, a] = s / Syy[a, a]
+            K[i, a] = s
+    _gain(K, Syy)                                         # K = ((Syy Syyᵀ)⁻¹ Pxyᵀ)ᵀ
+    for i in range(n):
         s = 0.0
         for a in range(ny):
             s += K[i, a] * (y[a] - pt[a])

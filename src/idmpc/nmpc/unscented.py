@@ -112,7 +112,7 @@ class UnscentedKalmanFilter:
         par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
         # ukf_update's layout: x, S, sw, sv, par, xo, So, K, then its scratch
         sizes = [n, n * n, n, ny, par.size, n, n * n, n * ny,
-                 2 * n * n, 2 * n * n, 2 * n * ny, 3 * n * n, 3 * n * n, ny * ny, n * ny, n, n, n, n, n, n]
+                 2 * n * n, 2 * n * n, 2 * n * ny, 3 * n * n, 3 * n * n, ny * ny, n, n, n, n, n, n]
         self._fb = np.zeros(sum(sizes))
         off = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         self._fb[off[2]:off[3]] = self.sigma_w

@@ -174,26 +174,13 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     for spec in [] if linear is None else [linear] if isinstance(linear, str) else list(linear):
         _check_linear_spec(spec, data)   # a misspelt baseline is the user's error, before any fitting
     notes = [] if validation is not None else ["validated on the estimation record (no --validation)"]
-    # each experiment of the record (IOData.merge) with its own initial state
-    us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
-    ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
-    delay_search = None
-    if auto:
-        if isinstance(delay, str) and delay != "auto":
-            raise InputError(f"delay must be numbers or 'auto', got {delay!r}", field="delay")
-        top = 10 if isinstance(delay, str) else int(delay[1])
-        delay_search = estimate_plant_delay(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0],
-                                            max_delay=top, x0=x0)
+    us, ys = _records(data, model)
+    delay_search = _delay_search(model, us, ys, delay, x0, notes) if auto else None
+    if delay_search is not None:
         model = dataclasses.replace(model, delay=delay_search.delay)
-        notes.append(f"input delay estimated: {delay_search.delay} samples (of 0 … {top}; the next best "
-                     f"fit's loss is {delay_search.ratio:.3g}× the least)")
-    est = identify_plant(model, us if len(us) > 1 else us[0], ys if len(ys) > 1 else ys[0], x0=x0,
-                         n_starts=n_starts, seed=seed, criterion=criterion, segment_length=segment_length,
-                         bounds=bounds)
-    val = validation if validation is not None else data
-    if val.n_experiments > 1:   # a simulation runs within one experiment
-        notes.append(f"validated on the first of the {val.n_experiments} experiments of the record")
-        val = val.experiments()[0]
+    est = identify_plant(model, us, ys, x0=x0, n_starts=n_starts, seed=seed, criterion=criterion,
+                         segment_length=segment_length, bounds=bounds)
+    val = _validation_record(validation if validation is not None else data, notes)
     # the validation record's initial-state fit starts from the operating point, not x̂(0)
     check = validate_plant(dataclasses.replace(est.model, x0=model.x0), val.U - np.asarray(model.u_op), val.Y,
                            window=window, lags=lags, level=level, horizon=horizon,
@@ -203,6 +190,33 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     lin, lin_sim = (None, None) if linear is None else _linear(data, val, linear, window, model, notes,
                                                                  horizon)
     return PlantIdentification(est, check, lin, notes, val, lin_sim, delay_search)
+
+
+def _records(data: IOData, model: PlantModel):
+    """(u, y) of the estimation record, the operating input removed: arrays, or lists of them
+    (each experiment of the record, IOData.merge, with its own initial state)."""
+    us = [uk.reshape(uk.shape[0], -1) - np.asarray(model.u_op) for _, uk in data.segments()]
+    ys = [yk.reshape(yk.shape[0], -1) for yk, _ in data.segments()]
+    return (us, ys) if len(us) > 1 else (us[0], ys[0])
+
+
+def _validation_record(val: IOData, notes: list) -> IOData:
+    """The record a simulation validates on: one experiment (the first, said in a note)."""
+    if val.n_experiments > 1:
+        notes.append(f"validated on the first of the {val.n_experiments} experiments of the record")
+        val = val.experiments()[0]
+    return val
+
+
+def _delay_search(model: PlantModel, us, ys, delay, x0, notes: list):
+    """The input delay estimated for ``delay`` = "auto" or ("auto", max), with its note."""
+    if isinstance(delay, str) and delay != "auto":
+        raise InputError(f"delay must be numbers or 'auto', got {delay!r}", field="delay")
+    top = 10 if isinstance(delay, str) else int(delay[1])
+    found = estimate_plant_delay(model, us, ys, max_delay=top, x0=x0)
+    notes.append(f"input delay estimated: {found.delay} samples (of 0 … {top}; the next best fit's loss is "
+                 f"{found.ratio:.3g}× the least)")
+    return found
 
 
 def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> PlantModel:
