@@ -189,8 +189,11 @@ def _scenario(name):
         sc.task.duration / sc.mpc.Ts)
 
 
+# (the arm and the two carts below compile a numba kernel each, ~50 s of CPU in a fresh cache:
+# slow, outside the CI suite; the swing-up, the balance and the wheel limit's interior point run in it)
 @pytest.mark.parametrize("name, steps", [("pendulum-swingup", 300), ("pendulum-balance", 100),
-                                         ("arm-reach", 150), ("pendulum-swingup-wheel-limit", 120)])
+                                         pytest.param("arm-reach", 150, marks=pytest.mark.slow),
+                                         ("pendulum-swingup-wheel-limit", 120)])
 def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
     plant, s, x0, K = _scenario(name)
     (u_k, st_k, w_k), (u_c, st_c, w_c) = _closed_loops(plant, s, x0, min(steps, K))
@@ -199,6 +202,7 @@ def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
     assert np.array_equal(w_c, w_k)             # the same active sets
 
 
+@pytest.mark.slow
 def test_c_engine_on_the_cart_riding_its_hard_track_bound():
     from idmpc.bench.cart import _starts, cart_on_track, cart_settings
 
@@ -208,6 +212,7 @@ def test_c_engine_on_the_cart_riding_its_hard_track_bound():
     assert st_c == st_k and np.array_equal(w_c, w_k)
 
 
+@pytest.mark.slow
 def test_c_engine_on_a_user_plant_with_a_bounded_position():
     """A cart-pole written here with the Plant API, |p| ≤ 2 m hard, input and rate bounds."""
     from idmpc.nmpc import NMPCSettings

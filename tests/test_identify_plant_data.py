@@ -202,9 +202,16 @@ def test_a_plant_identification_scenario_runs_from_its_folder(files, tmp_path, m
     assert main(["identify", str(d / "cascade-id.toml"), "--set", "model.upper=[0.24,0.5]",
                  "--out", str(tmp_path / "b")]) in (0, 3)
     assert json.loads((tmp_path / "b" / "result.json").read_text())["theta"][0] <= 0.24 + 1e-12
+    # the delay estimated from TOML (the cascade has none) and the k-step horizon set there
+    assert main(["identify", str(d / "cascade-id.toml"), "--set", "model.max_delay=2", "--set",
+                 "validation.horizon=3", "--out", str(tmp_path / "dl")]) == 0
+    dl = json.loads((tmp_path / "dl" / "result.json").read_text())
+    assert dl["delay_search"]["delay"] == 0 and dl["delay"] == [0]
+    assert dl["validation"]["prediction"]["horizon"] == 3
     for bad, field in (("model.free=['a1','a9']", "model.free"), ("model.lower=[0.1]", "model.lower"),
                        ("data.files=['nowhere.csv']", "data"), ("identification.criterion='ms'",
-                                                                 "identification.criterion")):
+                                                                 "identification.criterion"),
+                       ("model.max_delay=-3", "model.max_delay"), ("validation.horizon=-1", "validation.horizon")):
         capsys.readouterr()
         assert main(["identify", str(d / "cascade-id.toml"), "--set", bad, "--out", str(tmp_path / "x")]) == 2, bad
         assert field in capsys.readouterr().err, bad

@@ -7,7 +7,7 @@ the parameters' bounds the command line does not take.
     kind = "plant-identification"
     [plant]                  file = "cascade.py"          (a built-in name, or a file)
     [model]                  free = ["a1", "a2"], lower = [0.05, 0.05], upper = [1, 1],
-                             measured = ["h1", "h2"], delay = [0]
+                             measured = ["h1", "h2"], delay = [0] (or max_delay = 10: estimated)
     [data]                   files = ["est.csv"], validation = "val.csv", u = ["q"], y = ["h1", "h2"]
     [experiment]             u_op = [30], x_op = [7.34, 11.47], x0 = "estimate"
     [identification]         criterion = "multiple-shooting", starts = 8
@@ -36,6 +36,7 @@ class IdentifiedModelSpec:
     upper: tuple[float, ...] = ()
     measured: tuple[str, ...] = ()            # the states y holds, or ["output"] (h(x)); default: y's names
     delay: tuple[int, ...] = ()               # input delays in samples (one for all, or one per input)
+    max_delay: int = -1                       # ≥ 0: estimate one delay for every input among 0 … max_delay
 
     def __post_init__(self):
         check_fields(self, "model", inf_ok=("lower", "upper"))
@@ -50,6 +51,10 @@ class IdentifiedModelSpec:
             fail("model.lower" if not self.lower else "model.upper", "give both bounds (or neither)")
         if self.lower and any(a >= b for a, b in zip(self.lower, self.upper, strict=True)):
             fail("model.lower", f"must lie below model.upper, got {list(self.lower)} and {list(self.upper)}")
+        if self.max_delay >= 0 and self.delay:
+            fail("model.max_delay", "estimates the delay: drop model.delay (or this, to give the delay)")
+        if self.max_delay < -1:
+            fail("model.max_delay", f"must be ≥ 0 samples (or -1: no search), got {self.max_delay}")
 
 
 @dataclass(frozen=True)

@@ -348,5 +348,6 @@ def identify_from_scenario(sc) -> PlantIdentification:
         u_op=ex.u_op or None, x_op=ex.x_op or None, x0=ex.x0, window=va.window, n_starts=ide.starts,
         seed=sc.seed, linear=list(va.linear) or None, criterion=ide.criterion,
         segment_length=ide.segment_length or None, lags=va.lags, level=va.level,
-        delay=list(mo.delay) or None, bounds=(mo.lower, mo.upper) if mo.lower else None,
+        delay=("auto", mo.max_delay) if mo.max_delay >= 0 else (list(mo.delay) or None),
+        bounds=(mo.lower, mo.upper) if mo.lower else None,
         horizon=va.horizon)
