@@ -189,11 +189,12 @@ def _scenario(name):
         sc.task.duration / sc.mpc.Ts)
 
 
-# (the arm and the two carts below compile a numba kernel each, ~50 s of CPU in a fresh cache:
-# slow, outside the CI suite; the swing-up, the balance and the wheel limit's interior point run in it)
+# (the arm, the wheel limit's interior point and the two carts below compile a numba kernel each,
+# 30–60 s of CPU in a fresh cache: slow, outside the CI suite; the swing-up and the balance run in it)
 @pytest.mark.parametrize("name, steps", [("pendulum-swingup", 300), ("pendulum-balance", 100),
                                          pytest.param("arm-reach", 150, marks=pytest.mark.slow),
-                                         ("pendulum-swingup-wheel-limit", 120)])
+                                         pytest.param("pendulum-swingup-wheel-limit", 120,
+                                                      marks=pytest.mark.slow)])
 def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
     plant, s, x0, K = _scenario(name)
     (u_k, st_k, w_k), (u_c, st_c, w_c) = _closed_loops(plant, s, x0, min(steps, K))
@@ -247,7 +248,7 @@ def exported(tmp_path_factory):
     plant, s, x0, _ = _scenario("pendulum-swingup")
     d = tmp_path_factory.mktemp("export") / "swingup"
     ex = export_c(plant, s, d, x0=x0, steps=60, name="pend")
-    build_export(d, "pend")
+    build_export(d, "pend", ("-fPIC",))     # (PIC objects: the tests link a shared library from them)
     return plant, s, x0, ex
 
 
@@ -291,7 +292,7 @@ def test_exported_interface_resets_steps_and_refuses_a_bad_measurement(exported)
 
     plant, s, x0, ex = exported
     d = ex.folder
-    lib = load_shared(compile_c([d / "pend.c", d / "pend_kernel.c"], d / "libpend.so", shared=True))
+    lib = load_shared(compile_c([d / "pend.o", d / "pend_kernel.o"], d / "libpend.so", shared=True))
     bench = subprocess.run([str(d / "bench"), "1"], capture_output=True, text=True, check=True).stdout
     assert json.loads(bench)["workspace_bytes"] == ex.workspace_bytes     # sizeof, as C counts it
     w = ctypes.create_string_buffer(ex.workspace_bytes)
@@ -324,7 +325,7 @@ def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported,
     d = ex.folder
     probe = tmp_path / "probe.c"
     probe.write_text("int main(void) { return 0; }\n")
-    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
+    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
     try:
         compile_c([probe], tmp_path / "probe", flags)
         subprocess.run([str(tmp_path / "probe")], check=True, capture_output=True)
@@ -396,7 +397,10 @@ def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
     x0 = np.asarray(sc.task.x0, float)
     d = tmp_path / "qt"
     export_c(plant, s, d, x0=x0, steps=10, name="qt", estimator=ekf)
-    lib = load_shared(compile_c([d / "qt.c", d / "qt_kernel.c", d / "qt_ekf_kernel.c"], d / "libqt.so",
+    from idmpc.nmpc.ctarget.library import build_export
+
+    build_export(d, "qt", ("-fPIC",))
+    lib = load_shared(compile_c([d / "qt.o", d / "qt_kernel.o", d / "qt_ekf_kernel.o"], d / "libqt.so",
                                 shared=True))
     header = (d / "qt.h").read_text()
     ne = int(header.split("#define QT_EKF_N ")[1].split()[0])
@@ -418,10 +422,7 @@ def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
     before = bytes(e.raw)
     assert lib.qt_ekf_update(e, ptr(u), ptr(np.array([np.nan, 1.0])), ptr(xhat)) == 4
     assert bytes(e.raw) == before
-    # the example runs from the measured levels through the filter and reaches the target
-    from idmpc.nmpc.ctarget.library import build_export
-
-    build_export(d, "qt")
+    # the example runs from the measured levels through the filter
     rows = subprocess.run([str(d / "main")], capture_output=True, text=True, check=True).stdout.splitlines()
     assert len(rows) == 11 and all(r.endswith(",0") for r in rows[1:])
 
@@ -446,7 +447,8 @@ def test_exported_ukf_equals_the_compiled_python_filter(tmp_path):
     d = tmp_path / "qu"
     export_c(plant, s, d, x0=x0, steps=10, name="qu", estimator=ukf)
     assert (d / "qu_ukf_kernel.c").is_file() and "qu_ukf_update" in (d / "qu.h").read_text()
-    lib = load_shared(compile_c([d / "qu.c", d / "qu_kernel.c", d / "qu_ukf_kernel.c"], d / "libqu.so",
+    build_export(d, "qu", ("-fPIC",))
+    lib = load_shared(compile_c([d / "qu.o", d / "qu_kernel.o", d / "qu_ukf_kernel.o"], d / "libqu.so",
                                 shared=True))
     header = (d / "qu.h").read_text()
     ne = int(header.split("#define QU_UKF_N ")[1].split()[0])
@@ -463,7 +465,6 @@ def test_exported_ukf_equals_the_compiled_python_filter(tmp_path):
         est = ukf.update(est, u, y)
         assert np.max(np.abs(xhat - est.x)) <= 1e-10 * (1 + np.max(np.abs(est.x)))
         u = np.array([3.0 + 0.3 * np.sin(k), 3.0 - 0.2 * np.cos(k)])
-    build_export(d, "qu")
     rows = subprocess.run([str(d / "main")], capture_output=True, text=True, check=True).stdout.splitlines()
     assert len(rows) == 11 and all(r.endswith(",0") for r in rows[1:])
 

@@ -141,7 +141,7 @@ def test_stiff_prediction_keeps_the_filter_on_the_reactor():
 
 @pytest.mark.parametrize("plant_name, measured, disturbance", [
     ("exothermic_cstr", ["T"], "none"), ("quadruple_tank", ["h1", "h2"], "input"),
-    ("reaction_wheel_pendulum", ["theta_p", "theta_r"], "none")])
+    pytest.param("reaction_wheel_pendulum", ["theta_p", "theta_r"], "none", marks=pytest.mark.slow)])
 def test_the_compiled_update_is_the_python_filter(plant_name, measured, disturbance):
     """ukf_update (compiled: its own Householder QR, RK4 of the plant's rhs) against the
     Python filter (numpy's QR, CasADi's RK4) on the same record: estimates, square roots and
