@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from idmpc.errors import InputError
+from idmpc.nmpc.ctarget.library import BENCH_MAX_REPEATS
 from idmpc.scenario.kinds import load_any
 from idmpc.scenario.mpc import MPCScenario
 from idmpc.scenario.overrides import parse_overrides
@@ -13,8 +14,9 @@ from idmpc.studies.export import export_scenario
 
 def run(args) -> int:
     t0 = time.perf_counter()
-    if args.bench < 0:
-        raise InputError(f"--bench must be ≥ 0 closed loops, got {args.bench}", field="--bench")
+    if not 0 <= args.bench <= BENCH_MAX_REPEATS:
+        raise InputError(f"--bench must be 0 … {BENCH_MAX_REPEATS} closed loops, got {args.bench}",
+                         field="--bench")
     if args.bench and args.no_build:
         raise InputError("--bench runs the built harness: drop --no-build", field="--bench")
     sc = load_any(args.scenario, overrides=parse_overrides(args.overrides), command="mpc")

@@ -334,7 +334,7 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
         if not math.isfinite(y[a]):
             return 1
     if predict:
-        _ukf_predict(x, S, sw, u, par, Ts, substeps, Xp, A, M, xo, So, k1, k2, k3, k4, xt, pt)
+        _ukf_predict(x, S, sw, u, par, Ts, substeps, X, Xp, A, M, xo, So, k1, k2, k3, k4, xt, pt)
     else:
         for i in range(n):
             xo[i] = x[i]
@@ -345,18 +345,28 @@ def ukf_update(fb, idx, u, y, predict, Ts, npar, substeps):
 
 
 @njit
-def _ukf_predict(x, S, sw, u, par, Ts, substeps, Xp, A, M, xo, So, k1, k2, k3, k4, xt, pt):
+def _cubature_points(x, S, X):
+    """X[:, j] = x + √n S e_j and X[:, n + j] = x − √n S e_j (the 2n cubature points)."""
+    n = x.shape[0]
+    root_n = math.sqrt(n)
+    for jj in range(2 * n):
+        col = jj if jj < n else jj - n
+        sgn = 1.0 if jj < n else -1.0
+        for i in range(n):
+            X[i, jj] = x[i] + sgn * root_n * S[i, col]
+
+
+@njit
+def _ukf_predict(x, S, sw, u, par, Ts, substeps, X, Xp, A, M, xo, So, k1, k2, k3, k4, xt, pt):
     """The points x ± √n S e_i through F, their mean xo, and the square root of their spread
     with the process noise: So = tria([(X⁻ − x⁻)/√(2n), √W])."""
     n = x.shape[0]
     n2 = 2 * n
-    root_n = math.sqrt(n)
     w = 1.0 / math.sqrt(n2)
+    _cubature_points(x, S, X)
     for jj in range(n2):
-        col = jj if jj < n else jj - n
-        sgn = 1.0 if jj < n else -1.0
         for i in range(n):
-            pt[i] = x[i] + sgn * root_n * S[i, col]
+            pt[i] = X[i, jj]
         _rk4_sample(pt, u, par, Ts, substeps, xt, k1, k2, k3, k4, xo)
         for i in range(n):
             Xp[i, jj] = xt[i]
@@ -380,13 +390,9 @@ def _ukf_correct(idx, y, sv, xo, So, K, X, Y, A, M, Syy, pt):
     So = tria([Xc − K Yc, K √V])."""
     n, ny = xo.shape[0], idx.shape[0]
     n2 = 2 * n
-    root_n = math.sqrt(n)
     w = 1.0 / math.sqrt(n2)
+    _cubature_points(xo, So, X)
     for jj in range(n2):
-        col = jj if jj < n else jj - n
-        sgn = 1.0 if jj < n else -1.0
-        for i in range(n):
-            X[i, jj] = xo[i] + sgn * root_n * So[i, col]
         for a in range(ny):
             Y[a, jj] = X[idx[a], jj]
     for a in range(ny):

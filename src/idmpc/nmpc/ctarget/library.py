@@ -33,9 +33,11 @@ from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
 from idmpc.nmpc.kernel import KernelMPC
 from idmpc.nmpc.records import PLAN_BOUND
 
-__all__ = ["CExport", "bench_export", "build_export", "export_c", "export_files"]
+__all__ = ["BENCH_MAX_REPEATS", "CExport", "bench_export", "build_export", "export_c", "export_files"]
 
 _HERE = Path(__file__).parent / "templates"
+#: The most closed loops the exported timing harness runs in one call (its static buffer).
+BENCH_MAX_REPEATS = 1000
 _C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for
 goto if inline int long register restrict return short signed sizeof static struct switch typedef union
 unsigned void volatile while bool true false main""".split())
@@ -279,7 +281,7 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
                           x_names="".join(f",{_identifier(s)}" for s in plant.states),
                           u_names="".join(f",{_identifier(s)}" for s in plant.inputs), **common),
         "bench.c": _render("bench.c.tmpl", est=ekf.get("est", "ekf"), EST=ekf.get("est", "ekf").upper(),
-                           **common),
+                           max_repeats=BENCH_MAX_REPEATS, **common),
         "Makefile": _render("Makefile.tmpl", ekf_object=f" {name}_{ekf['est']}_kernel.o" if ekf else "",
                             **common),
         "README.md": _render("README.md.tmpl", source=source or f"plant {plant.name!r}",
@@ -415,12 +417,16 @@ def bench_export(folder, repeats: int = 5) -> dict:
     folder : Path
         The exported folder (after :func:`build_export`).
     repeats : int
-        Closed loops timed.
+        Closed loops timed (1 … :data:`BENCH_MAX_REPEATS`).
 
     Returns
     -------
     dict
     """
+    if isinstance(repeats, bool) or not isinstance(repeats, (int, np.integer)) or not (
+            1 <= repeats <= BENCH_MAX_REPEATS):
+        raise InputError(f"bench: repeats must be 1 … {BENCH_MAX_REPEATS} closed loops, got {repeats!r}",
+                         field="bench")
     proc = subprocess.run([str(Path(folder) / "bench"), str(int(repeats))], capture_output=True, text=True)
     if proc.returncode != 0:
         raise UnsupportedError(f"the exported harness failed: {proc.stderr.strip()}", field="bench")
