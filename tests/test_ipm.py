@@ -8,6 +8,8 @@ and multipliers recovered by Clarabel's own solution; and the exact-penalty prop
 
 from __future__ import annotations
 
+import ast
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -262,3 +264,66 @@ def test_render_fills_every_placeholder_and_compiles():
         assert ("lin_zoh(" in src) == (disc == "zoh")
     with pytest.raises(KeyError):
         render_step("x", "euler", "ipm", "")
+
+
+def _free_globals(tree) -> set[str]:
+    """Names the module's functions read that no statement of the function binds."""
+    import builtins
+
+    free = set()
+    for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef)):
+        bound = {a.arg for a in fn.args.args + fn.args.kwonlyargs}
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+                bound.add(node.id)
+        free |= {node.id for node in ast.walk(fn) if isinstance(node, ast.Name)
+                 and isinstance(node.ctx, ast.Load) and node.id not in bound}
+    return {n for n in free if not hasattr(builtins, n)}
+
+
+def test_generated_module_defines_every_name_its_functions_read():
+    """The kernel assembled from the modules' KERNEL tuples (no file cut by position) is
+    complete: with a plant's generated header, every global a function reads is defined
+    at module level, once."""
+    from idmpc.nmpc.codegen import plant_module_source
+    from idmpc.nmpc.kernel_cache import _kernel_source
+    from idmpc.plants import reaction_wheel_pendulum
+
+    plant = reaction_wheel_pendulum()
+    extra = _kernel_source(plant.n, plant.m)
+    src, _ = plant_module_source(plant, 4, extra)
+    tree = ast.parse(src + extra)
+    defined = []
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            defined.append(node.name)
+        elif isinstance(node, ast.Assign):
+            defined += [t.id for t in node.targets if isinstance(t, ast.Name)]
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            defined += [(a.asname or a.name).split(".")[0] for a in node.names]
+    assert _free_globals(tree) <= set(defined), _free_globals(tree) - set(defined)
+    functions = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
+    assert len(functions) == len(set(functions))
+    # nothing of the stand-ins that make the helper modules importable on their own
+    assert "NotImplementedError" not in src + extra
+
+
+def test_kernel_parts_refuse_what_they_cannot_write():
+    """A KERNEL name that is neither a function nor a literal constant, and a name two
+    parts define, are refused by name."""
+    import types
+
+    from idmpc.nmpc import render
+
+    odd = types.ModuleType("odd")
+    odd.KERNEL = ("table",)
+    odd.table = {1: object()}
+    with pytest.raises(TypeError, match="'table'"):
+        render.kernel_part(odd)
+    twice = types.ModuleType("twice")
+    twice.KERNEL = ("solve_lq",)
+    twice.solve_lq = len
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(render, "KERNEL_MODULES", (*render.KERNEL_MODULES, twice))
+        with pytest.raises(ValueError, match="'solve_lq' is defined by idmpc.qp.active_set"):
+            render.kernel_source(4, 1, {})

@@ -19,7 +19,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import reference_solve
-from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, lq_cost, lq_workspace, solve_lq
+from idmpc.qp.active_set import solve_lq
+from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, lq_cost, lq_workspace
 
 
 def random_lq(rng, T, n, m, rate):
@@ -188,7 +189,7 @@ def clarabel_penalized(p, xlo, xhi, w):
 def test_soft_state_bounds_match_clarabel(seed, T, n, m, rate, weight):
     """The damped Newton method on the pieces of the quadratic state penalty (convex, C¹)
     reaches the penalized problem's optimum: cost = Clarabel's on the slack form."""
-    from idmpc.qp.riccati import solve_lq_penalized
+    from idmpc.qp.penalized import solve_lq_penalized
 
     rng = np.random.default_rng(seed)
     p = random_lq(rng, T, n, m, rate)
@@ -526,7 +527,7 @@ def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
     code = (
         "import warnings, numpy as np\n"
         "from idmpc.scenario.kinds import load_mpc_scenario\nfrom idmpc.studies.mpc import build_controller as _controller\n"
-        "from idmpc.qp.riccati import solve_lq\n"
+        "from idmpc.qp.active_set import solve_lq\n"
         "assert not hasattr(solve_lq, 'py_func')   # plain Python\n"
         "with warnings.catch_warnings(record=True) as w:\n"
         "    warnings.simplefilter('always')\n"

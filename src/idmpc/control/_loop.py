@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from idmpc._jit import njit
-from idmpc.qp.riccati import LQ_CAPPED, solve_lq
+from idmpc.qp.active_set import solve_lq
+from idmpc.qp.riccati import LQ_CAPPED
 
 __all__ = ["lq_mpc_closed_loop", "lq_mpc_sample"]
 

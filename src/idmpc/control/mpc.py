@@ -20,7 +20,7 @@ Three solution paths read that stage form, chosen automatically and reported in
   gains come once per model from the condensed stage form and each step is a few dot
   products.
 * ``"kernel"`` (numba available): the compiled Riccati solvers of the nonlinear MPC —
-  the active set of :mod:`idmpc.qp.riccati` for input and rate bounds (exact,
+  the active set of :mod:`idmpc.qp.active_set` for input and rate bounds (exact,
   warm-started from the shifted working set; the whole closed loop runs in one
   compiled call), the interior point of :mod:`idmpc.qp.ipm` when there are output
   bounds (warm-started from the shifted plan and multipliers). :attr:`LinearMPC.solver`

@@ -1,15 +1,16 @@
 """The helpers of the compiled engine's fused MPC step, written once for every plant.
 
-This file is not imported for use: :mod:`idmpc.nmpc.render` copies everything below
-the marker into the generated module of a plant, beside that plant's ``lin`` and
-``out`` (:mod:`idmpc.nmpc.codegen`) and the step itself (rendered from
-``templates/mpc_step.py.tmpl``), and numba compiles the whole. The stand-ins above the
-marker only make the file importable and lintable on its own.
+Not imported for use: :mod:`idmpc.nmpc.render` takes the functions and constants that
+``KERNEL`` names into the generated module of a plant, beside that plant's ``lin``,
+``out`` and ``rhs`` (:mod:`idmpc.nmpc.codegen`) and the step itself (rendered from
+``templates/mpc_step.py.tmpl``), and numba compiles the whole. The stand-ins for the
+plant's functions and sizes only make the file importable and lintable on its own.
 """
 
 import math
 
 from idmpc._jit import njit
+from idmpc.qp.riccati import lq_dims
 
 
 def lin(X, U, k, dt, A, B, c, P):  # stand-in: the plant's RK4 map linearized at stage k
@@ -26,16 +27,6 @@ def rhs(X, U, F, P):  # stand-in: the plant's right-hand side f(x, u) into F
 
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
 PLAN_BOUND = 1e6   # stand-in: idmpc.nmpc.records.PLAN_BOUND, a constant in the module
-
-
-def _views(fb, ib, T):  # stand-in: replaced by the generated unpacking (kernel_cache.STEP_LAYOUT)
-    raise NotImplementedError
-
-
-# --- kernel ---
-from idmpc.qp.riccati import LQ_FAILED, LQ_INFEASIBLE, LQ_SOLVED, lq_dims  # noqa: E402, I001, F401  (replaced)
-from idmpc.qp.riccati import solve_lq_penalized  # noqa: E402, F401  (replaced)
-from idmpc.qp.ipm import solve_lq_ipm  # noqa: E402, F401  (replaced)
 
 
 STEP_NOT_FINITE = 4    # statuses of mpc_step beyond solve_lq's
@@ -459,3 +450,10 @@ def lti_deviation(x0, up, xp, Ts, par, scale, X, U, A, B, c):
             if not d <= worst:              # (NaN counts as the worst)
                 worst = d if d == d else math.inf
     return worst
+
+
+# What the generated module takes from this file, in order (idmpc.nmpc.render); the
+# stand-ins above are the plant's own (idmpc.nmpc.codegen) and the sizes the renderer's.
+KERNEL = ("STEP_NOT_FINITE", "STEP_BAD_STATE", "STEP_PLAN_DIVERGED", "plan_ok", "_wrap_angle",
+          "take1", "take2", "take3", "stage_weights", "ekf_update", "_gain", "_tria", "_rk4_sample",
+          "ukf_update", "_cubature_points", "_ukf_predict", "_ukf_correct", "lti_deviation")

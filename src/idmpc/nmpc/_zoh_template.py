@@ -1,7 +1,7 @@
 """The exact ZOH linearization of the compiled engine: a matrix exponential for numba.
 
-Copied into the generated module of a plant after ``_step_template`` (like it, not
-imported for use). scipy's ``expm`` cannot be called from compiled code, so the same
+Taken into the generated module of a plant (what ``KERNEL`` names; like
+``_step_template``, not imported for use). scipy's ``expm`` cannot be called from compiled code, so the same
 method is written here: scaling and squaring with the [13/13] Padé approximant (Higham
 2005, "The scaling and squaring method for the matrix exponential revisited"), the
 linear system solved by LAPACK (``np.linalg.solve``). Tested against scipy.linalg.expm.
@@ -21,7 +21,6 @@ def linc(X, U, k, F, Jx, Ju, P):  # stand-in: the plant's f and continuous Jacob
 N_STATES = NU = 1   # stand-ins: the plant's sizes, constants in the module
 
 
-# --- zoh ---
 _PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
            129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
            40840800.0, 960960.0, 16380.0, 182.0, 1.0)
@@ -134,3 +133,7 @@ def lin_zoh(X, U, k, Ts, A, B, c, zw, P):
         for j in range(m):
             B[k, i, j] = E[i, n + j]
         c[k, i] = E[i, N - 1]
+
+
+# What the generated module takes from this file, in order (idmpc.nmpc.render).
+KERNEL = ("_PADE13", "_THETA13", "_mm", "expm_pade13", "zoh_work", "lin_zoh")

@@ -3,7 +3,7 @@
 Per sample, :func:`mpc_step` (in :mod:`idmpc.nmpc._step_template`, compiled per plant)
 shifts the previous plan, linearizes the RK4 map along it with exact derivatives
 generated from the plant's one definition (:mod:`idmpc.nmpc.codegen`), builds the LQ
-problem and solves it with the Riccati active-set solver of :mod:`idmpc.qp.riccati`.
+problem and solves it with the Riccati active-set solver of :mod:`idmpc.qp.active_set`.
 :class:`KernelMPC` has the interface of :class:`~idmpc.nmpc.SLMPC`
 (``initial_state``, ``step``, ``stats``, ``settings``) and the same cost, so the two
 engines are interchangeable; :func:`make_controller` picks one.
@@ -11,7 +11,7 @@ engines are interchangeable; :func:`make_controller` picks one.
 What the fast path covers: input bounds, input-rate bounds (the state is augmented by
 the previous input), rate weights, soft state bounds with the quadratic penalty
 (``state_bound_penalty = "quadratic"``: a damped Newton method on the penalty's pieces
-around the box-QP solver, :func:`idmpc.qp.riccati.solve_lq_penalized`), Gauss–Newton
+around the box-QP solver, :func:`idmpc.qp.penalized.solve_lq_penalized`), Gauss–Newton
 output costs with time-varying references, wrapped angles, the DARE/stage/no terminal
 cost, trajectory and LTI linearization, RK4 or exact ZOH discretization (the latter
 through :mod:`idmpc.nmpc._zoh_template`'s matrix exponential, a separate entry point),
@@ -327,7 +327,7 @@ class KernelMPC:
 
     def last_problem(self) -> dict:
         """The LQ problem of the last step and its solution (copies), in the notation of
-        :func:`idmpc.qp.riccati.solve_lq`: x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
+        :func:`idmpc.qp.active_set.solve_lq`: x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
         iu, and the solution x (T+1, nx), u (T, m) — for checking the solver or
         re-solving the QP elsewhere."""
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._lq.items()}

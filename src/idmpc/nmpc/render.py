@@ -1,19 +1,27 @@
-"""The compiled engine's source, rendered from explicit templates by pure functions.
+"""The compiled engine's source, assembled from named functions and rendered templates.
 
 A plant's generated module is: the plant's derivatives (:mod:`idmpc.nmpc.codegen`),
-the LQ solvers specialized to the problem's sizes (:mod:`idmpc.qp.riccati`, the active
-set for input boxes and rates; :mod:`idmpc.qp.ipm`, the interior point for state and
-mixed constraints), the step's helpers (:mod:`idmpc.nmpc._step_template`), the exact
-ZOH (:mod:`idmpc.nmpc._zoh_template`) and one MPC step per variant, rendered from
-``templates/mpc_step.py.tmpl`` with :class:`string.Template`. Its placeholders:
+``templates/kernel_head.py.tmpl`` (the plant's sizes as constants and the ``lq_dims``
+that returns them, so numba unrolls the small loops), the LQ solvers (:mod:`idmpc.qp.riccati`,
+:mod:`idmpc.qp.active_set` and :mod:`idmpc.qp.penalized` for input boxes and rates;
+:mod:`idmpc.qp.ipm_newton` and :mod:`idmpc.qp.ipm`, the interior point for state and
+mixed constraints), the step's helpers (:mod:`idmpc.nmpc._step_template`), the exact ZOH
+(:mod:`idmpc.nmpc._zoh_template`) and one MPC step per variant, rendered from
+``templates/mpc_step.py.tmpl`` with :class:`string.Template`.
+
+Each of those modules names what it contributes in its ``KERNEL`` tuple: constants are
+written by value, functions by their source (:func:`kernel_part`). The modules stay
+ordinary modules (the solvers are called from Python too), and nothing is cut from a
+file by position. The step template's placeholders:
 
 ``entry``             the function's name
 ``views``             the lines that cut every array from the two flat buffers
 ``prologue``          per-step setup of the variant (the ZOH's scratch)
 ``linearize_first``   the linearization at stage 0 (the LTI variant's only one)
 ``linearize_stage``   the linearization at stage k
-``solve``             the LQ solve: the active set, or the interior point with its
-                      fallback from hard to soft rows
+``solve``             the LQ solve: ``templates/solve_active_set.py.tmpl``, or
+                      ``templates/solve_ipm.py.tmpl`` (the interior point with its
+                      fallback from hard to soft rows)
 
 Numba compiles an entry the first time it is called, so a controller compiles only the
 variant it runs.
@@ -21,14 +29,20 @@ variant it runs.
 
 from __future__ import annotations
 
+import ast
 import functools
+import inspect
 from pathlib import Path
 from string import Template
 
+import idmpc._jit as jit_options
+import idmpc.nmpc._step_template as step_helpers
+import idmpc.nmpc._zoh_template as zoh_helpers
 from idmpc.nmpc.records import PLAN_BOUND
+from idmpc.qp import active_set, ipm, ipm_newton, penalized, riccati
 
-__all__ = ["ENTRIES", "closed_loop_name", "kernel_source", "render_closed_loop", "render_step",
-           "unpack_source"]
+__all__ = ["ENTRIES", "KERNEL_MODULES", "closed_loop_name", "kernel_part", "kernel_source",
+           "render_closed_loop", "render_step", "unpack_source"]
 
 _HERE = Path(__file__).parent
 
@@ -36,65 +50,52 @@ _HERE = Path(__file__).parent
 ENTRIES = (("mpc_step", "rk4", "active_set"), ("mpc_step_zoh", "zoh", "active_set"),
            ("mpc_step_ipm", "rk4", "ipm"), ("mpc_step_ipm_zoh", "zoh", "ipm"))
 
+#: The modules whose ``KERNEL`` names make up the generated module, in its order.
+KERNEL_MODULES = (riccati, active_set, penalized, ipm_newton, ipm, step_helpers, zoh_helpers)
+
 _LINEARIZE = {
     "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)", ""),
     "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)",
             "    zw = zoh_work()   # (the expm's scratch, once per step)\n"),
 }
 
-_SOLVE = {
-    # one call site of each solver: each site is another inlined copy for LLVM to compile
-    "active_set": """\
-        # the box-and-rate active set (a Newton method on the pieces of a quadratic state
-        # penalty around it; without one it is called once and returned)
-        st, itq = solve_lq_penalized(x0a, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi, iu, us, xs, wb, wr,
-                                     ws, max_iter, pdas_passes, xlo, xhi, wpen, region, Qd0, q0, ut, xt, 30)
-""",
-    "ipm": """\
-        # bounded outputs: their rows are the outputs linearized along this iteration's
-        # plan, y ≈ Y + J (x − x̄), on stages 1…T
-        n_yrows = 0
-        for a in range(ny):
-            if yrows[a] >= 0:
-                n_yrows += 1
-        if n_yrows > 0:
-            for k in range(1, T + 1):
-                out(xp, k, Y, J, par)
-                for a in range(ny):
-                    ra = yrows[a]
-                    if ra >= 0:
-                        y0 = Y[a]         # (not "lin": the linearization's name)
-                        for i in range(n):
-                            Gx[k, ra, i] = J[a, i]
-                            y0 -= J[a, i] * xp[k, i]
-                        lg[k, ra] = ylo[a] - y0
-                        ug[k, ra] = yhi[a] - y0
-        # the interior point on every constraint row (inputs, rates, states, mixed,
-        # outputs); hard rows that admit no point from this state are solved again
-        # softened (their exact penalty), and flags[0] says so
-        flags[0] = 0
-        itq = 0
-        for attempt in range(2):
-            # warm: the multipliers of the previous sample (shifted a stage) or of the
-            # previous SQP iteration; cold on the first sample and after a failed attempt
-            tau = ipm_warm[0] if (attempt == 0 and (not first or it_sqp > 0)) else 0.0
-            st, itr = solve_lq_ipm(x0a, A, B, c, Q, M, R, q, r, Gx, Gu, lg, ug,
-                                   soft if attempt == 0 else soft_fb, rho1, rho2, xs, us, ws, iw,
-                                   ipm_iter[0], ipm_tol[0], tau, 1 if it_sqp == 0 else 0)
-            itq += itr
-            if st != LQ_INFEASIBLE or has_hard[0] == 0 or attempt == 1:
-                break
-            flags[0] = 1
-            for k in range(T):
-                for a in range(m):
-                    us[k, a] = up[k, a]
-""",
-}
+# one call site of each solver: each site is another inlined copy for LLVM to compile
+_SOLVERS = ("active_set", "ipm")
 
 
 @functools.cache
+def _text(name: str) -> str:
+    return (_HERE / "templates" / name).read_text()
+
+
 def _template() -> Template:
-    return Template((_HERE / "templates" / "mpc_step.py.tmpl").read_text())
+    return Template(_text("mpc_step.py.tmpl"))
+
+
+def kernel_part(module) -> str:
+    """The source that ``module`` contributes to the generated module: each name of its
+    ``KERNEL`` tuple, a constant as ``NAME = value`` (its repr, which must read back as
+    the same value) and a function (numba's or plain) as its source with its decorator.
+
+    Raises TypeError for a name that is neither.
+    """
+    parts = [f"\n\n# ---- {module.__name__}\n"]
+    for name in module.KERNEL:
+        obj = getattr(module, name)
+        func = getattr(obj, "py_func", obj)
+        if inspect.isfunction(func):
+            parts.append("\n\n" + inspect.getsource(func))
+            continue
+        text = repr(obj)
+        try:
+            same = ast.literal_eval(text) == obj
+        except (ValueError, SyntaxError):
+            same = False
+        if not same:
+            raise TypeError(f"{module.__name__}.KERNEL: {name!r} is neither a function nor a constant "
+                            "whose repr reads back")
+        parts.append(f"{name} = {text}\n")
+    return "".join(parts)
 
 
 def unpack_source(layout, workspaces) -> str:
@@ -123,50 +124,31 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
     template has a placeholder this function does not fill (``Template.substitute``).
     """
     first, stage, prologue = _LINEARIZE[discretization]
+    if solver not in _SOLVERS:
+        raise KeyError(solver)
     return _template().substitute(entry=entry, views=views, prologue=prologue, linearize_first=first,
-                                  linearize_stage=stage, solve=_SOLVE[solver])
-
-
-def _drop_imports(src: str, prefix: str = "from idmpc.qp.") -> str:
-    """``src`` without its ``from idmpc.qp… import …`` statements (one line, or several in
-    parentheses): in the generated module those names are defined above."""
-    out, skipping = [], False
-    for line in src.splitlines():
-        if skipping:
-            skipping = ")" not in line
-            continue
-        if line.startswith(prefix):
-            skipping = "(" in line and ")" not in line
-            continue
-        out.append(line)
-    return "\n".join(out)
-
-
-def _body(path: Path, marker: str) -> str:
-    text = path.read_text()
-    return text[text.index(marker) + len(marker):]
+                                  linearize_stage=stage, solve=_text(f"solve_{solver}.py.tmpl"))
 
 
 def kernel_source(nx: int, m: int, layouts: dict) -> str:
     """The solvers, helpers and every step variant, specialized to (nx, m): the sizes
     become constants, so numba unrolls the small loops. ``layouts``: per solver, the
-    (layout, workspaces) its steps cut from the buffers (:func:`unpack_source`)."""
-    qp = _HERE.parent / "qp"
-    jit = (_HERE.parent / "_jit.py").read_text()
+    (layout, workspaces) its steps cut from the buffers (:func:`unpack_source`).
+
+    Raises ValueError when two parts define the same name (one would hide the other).
+    """
     # the compile options live in idmpc._jit: part of the source, so part of the cache key
     parts = ["\n\n# ---- idmpc._jit (the compile options)\n",
-             "\n".join("# " + line for line in jit.splitlines()) + "\n"]
-    for name in ("riccati", "ipm"):
-        src = (qp / f"{name}.py").read_text().replace("from __future__ import annotations\n", "")
-        src = _drop_imports(src)
-        parts.append(f"\n\n# ---- idmpc.qp.{name} (specialized)\n{src}\n")
-    parts.append(f"\n\nNX = {nx}\nNU = {m}\nPLAN_BOUND = {PLAN_BOUND!r}\n\n\n@njit\n"
-                 "def lq_dims(B):  # noqa: F811\n"
-                 "    return B.shape[0], NX, NU\n")
-    helpers = _body(_HERE / "_step_template.py", "# --- kernel ---\n")
-    helpers = _drop_imports(helpers)
-    parts.append(f"\n\n# ---- the step's helpers\n{helpers}\n")
-    parts.append("\n\n# ---- exact ZOH\n" + _body(_HERE / "_zoh_template.py", "# --- zoh ---\n"))
+             "\n".join("# " + line for line in inspect.getsource(jit_options).splitlines()) + "\n",
+             Template(_text("kernel_head.py.tmpl")).substitute(nx=nx, m=m, plan_bound=repr(PLAN_BOUND))]
+    seen = {"lq_dims": "kernel_head.py.tmpl", "NX": "kernel_head.py.tmpl", "NU": "kernel_head.py.tmpl",
+            "PLAN_BOUND": "kernel_head.py.tmpl"}
+    for module in KERNEL_MODULES:
+        for name in module.KERNEL:
+            if name in seen:
+                raise ValueError(f"{module.__name__}.KERNEL: {name!r} is defined by {seen[name]} too")
+            seen[name] = module.__name__
+        parts.append(kernel_part(module))
     views = {solver: unpack_source(*lw) for solver, lw in layouts.items()}
     for entry, disc, solver in ENTRIES:
         parts.append(f"\n\n# ---- step: {disc}, {solver.replace('_', ' ')}\n")
@@ -184,5 +166,4 @@ def closed_loop_name(step_entry: str) -> str:
 
 def render_closed_loop(entry: str, step: str) -> str:
     """The source of a closed loop around step entry ``step`` (a pure function)."""
-    text = (_HERE / "templates" / "closed_loop.py.tmpl").read_text()
-    return Template(text).substitute(entry=entry, step=step)
+    return Template(_text("closed_loop.py.tmpl")).substitute(entry=entry, step=step)

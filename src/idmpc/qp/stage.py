@@ -1,6 +1,6 @@
 """An LQ problem in stage form, and the two other forms engines without a Riccati solver need.
 
-The stage form is what :func:`idmpc.qp.riccati.solve_lq` (input boxes and rates, active
+The stage form is what :func:`idmpc.qp.active_set.solve_lq` (input boxes and rates, active
 set) and :func:`idmpc.qp.ipm.solve_lq_ipm` (general rows, interior point) solve:
 
     min  Σ_{k<T} ½ x_kᵀ Q_k x_k + x_kᵀ M_k u_k + ½ u_kᵀ R_k u_k + q_kᵀ x_k + r_kᵀ u_k

@@ -1,7 +1,7 @@
 """The compiled engine's Python, translated to C99: one algorithm, two targets.
 
 The compiled MPC engine is written once, in the restricted Python that numba compiles
-(:mod:`idmpc.qp.riccati`, :mod:`idmpc.qp.ipm`, the step's templates and the plant's
+(the solvers of :mod:`idmpc.qp`, the step's templates and the plant's
 generated derivatives, rendered into one module per plant by
 :func:`idmpc.nmpc.kernel_cache.load_kernel`). This module reads that module's syntax tree
 and writes the same functions in C, so the C step runs the same arithmetic in the same
