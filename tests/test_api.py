@@ -25,65 +25,59 @@ def test_no_heavy_optional_imports_at_import_time():
     assert out.stdout.strip() == "[]"
 
 
-def test_public_functions_document_their_parameters():
-    """numpydoc: every public callable of idmpc with two or more arguments has a Parameters
-    (or, for a data class, Attributes) section that names each of them."""
-    import inspect
-
-    missing = []
-    for name in idmpc.__all__:
-        obj = getattr(idmpc, name)
-        if (inspect.isclass(obj) and issubclass(obj, BaseException)) or not callable(obj):
-            continue
-        try:
-            sig = inspect.signature(obj)
-        except (TypeError, ValueError):
-            continue
-        params = [p for p in sig.parameters if not p.startswith("_") and p != "self"]
-        doc = inspect.getdoc(obj) or ""
-        if len(params) < 2:
-            continue
-        if "Parameters\n" not in doc and "Attributes\n" not in doc:
-            missing.append(f"{name}: no Parameters section")
-            continue
-        undocumented = [p for p in params if p not in doc and p not in ("kwargs", "options", "overrides")]
-        if undocumented:
-            missing.append(f"{name}: {undocumented}")
-    assert not missing, missing
-
-
-def test_public_functions_say_what_they_return():
-    """numpydoc: every public function of idmpc has a Returns section."""
-    import inspect
-
-    missing = [name for name in idmpc.__all__ if inspect.isfunction(getattr(idmpc, name))
-               and "Returns\n" not in (inspect.getdoc(getattr(idmpc, name)) or "")]
-    assert not missing, missing
-
-
 SUBPACKAGES = ("idmpc.models", "idmpc.identification", "idmpc.signals", "idmpc.control", "idmpc.application",
                "idmpc.design", "idmpc.validation", "idmpc.sim", "idmpc.nmpc", "idmpc.plants", "idmpc.qp",
                "idmpc.scenario", "idmpc.studies")
 
 
-def test_subpackage_functions_are_documented():
-    """numpydoc: every function each sub-package exports (its ``__all__``) has a Parameters
-    section naming its arguments (two or more) and a Returns section (unless it returns None)."""
+def _api_callables():
+    """Every callable of the public API (idmpc and each sub-package's ``__all__``), once,
+    with the public methods of its classes (those defined in idmpc)."""
+    import enum
     import importlib
     import inspect
 
-    missing = []
-    for package in SUBPACKAGES:
+    seen, out = set(), []
+    for package in ("idmpc", *SUBPACKAGES):
         mod = importlib.import_module(package)
         for name in mod.__all__:
             obj = getattr(mod, name)
-            if not inspect.isfunction(obj):
+            if (not callable(obj) or id(obj) in seen or not getattr(obj, "__module__", "").startswith("idmpc")
+                    or (inspect.isclass(obj) and issubclass(obj, BaseException | enum.Enum))):
                 continue
+            seen.add(id(obj))
+            out.append((f"{package}.{name}", obj))
+            if not inspect.isclass(obj):
+                continue
+            for attr, member in vars(obj).items():
+                func = member.__func__ if isinstance(member, classmethod | staticmethod) else member
+                if not attr.startswith("_") and inspect.isfunction(func):
+                    out.append((f"{package}.{name}.{attr}", func))
+    return out
+
+
+def test_every_public_callable_has_numpydoc_sections():
+    """numpydoc on the whole public API: a function or method names each of its
+    arguments under Parameters and has a Returns section unless it returns None (or never
+    returns); a class names its constructor's arguments under Parameters or Attributes."""
+    import inspect
+
+    missing = []
+    for name, obj in _api_callables():
+        try:
             sig = inspect.signature(obj)
-            params = [p for p in sig.parameters if not p.startswith("_") and p not in ("kwargs", "kw")]
-            doc = inspect.getdoc(obj) or ""
-            if len(params) >= 2 and ("Parameters\n" not in doc or any(p not in doc for p in params)):
-                missing.append(f"{package}.{name}: Parameters")
-            if "Returns\n" not in doc and sig.return_annotation not in (None, "None"):
-                missing.append(f"{package}.{name}: Returns")
+        except (TypeError, ValueError):
+            continue
+        params = [p for p in sig.parameters if not p.startswith("_") and p not in ("self", "cls")]
+        doc = inspect.getdoc(obj) or ""
+        sections = ("Parameters\n", "Attributes\n") if inspect.isclass(obj) else ("Parameters\n",)
+        if params and not any(s in doc for s in sections):
+            missing.append(f"{name}: no Parameters section")
+        elif params:
+            absent = [p for p in params if p not in doc]
+            if absent:
+                missing.append(f"{name}: {absent} not described")
+        if (not inspect.isclass(obj) and sig.return_annotation not in (None, "None", "NoReturn")
+                and "Returns\n" not in doc and "Yields\n" not in doc):
+            missing.append(f"{name}: no Returns section")
     assert not missing, missing

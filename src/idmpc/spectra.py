@@ -67,13 +67,35 @@ class MovingAverageSpectrum:
         return float(self.correlations[0])
 
     def density(self, omega) -> np.ndarray:
-        """Φ(ω) at the frequencies ``omega`` [rad/sample]."""
+        """Φ(ω) at the frequencies ``omega`` [rad/sample].
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        ndarray
+            Φ(ω), the shape of ``omega``.
+        """
         omega = np.asarray(omega, dtype=float)
         k = np.arange(1, self.order)
         return self.correlations[0] + 2.0 * np.cos(np.multiply.outer(omega, k)) @ self.correlations[1:]
 
     def correlation(self, lags) -> np.ndarray:
-        """R(k) for integer ``lags`` (zero beyond the order)."""
+        """R(k) for integer ``lags`` (zero beyond the order).
+
+        Parameters
+        ----------
+        lags : array_like of int
+            The lags.
+
+        Returns
+        -------
+        ndarray
+            R(k), the shape of ``lags``.
+        """
         lags = np.abs(np.asarray(lags, dtype=int))
         out = np.zeros(lags.shape)
         inside = lags < self.order
@@ -81,12 +103,27 @@ class MovingAverageSpectrum:
         return out
 
     def min_density(self, n_grid: int = 4096) -> float:
-        """Minimum of Φ on a dense grid (negative means not a valid spectrum)."""
+        """Minimum of Φ on a dense grid (negative means not a valid spectrum).
+
+        Parameters
+        ----------
+        n_grid : int
+            Grid points on [0, π].
+
+        Returns
+        -------
+        float
+        """
         return float(np.min(self.density(np.linspace(0.0, np.pi, n_grid))))
 
 
 def white_spectrum(power: float) -> MovingAverageSpectrum:
     """The spectrum of white noise with variance ``power``.
+
+    Parameters
+    ----------
+    power : float
+        The variance, ≥ 0.
 
     Returns
     -------
@@ -129,7 +166,18 @@ class AutoregressiveSpectrum:
         return np.concatenate(([1.0], self.a))
 
     def density(self, omega) -> np.ndarray:
-        """Φ(ω) at the frequencies ``omega`` [rad/sample]."""
+        """Φ(ω) at the frequencies ``omega`` [rad/sample].
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        ndarray
+            Φ(ω), the shape of ``omega``.
+        """
         z = np.exp(-1j * np.asarray(omega, dtype=float))
         return self.sigma2 / np.abs(np.polynomial.polynomial.polyval(z, self.polynomial)) ** 2
 
@@ -140,6 +188,16 @@ class AutoregressiveSpectrum:
         Exact and O(n² + lags) even with poles next to the unit circle (a maximum-entropy
         extension of a correlation sequence on the positivity boundary), where an impulse
         response would need millions of samples to decay.
+
+        Parameters
+        ----------
+        lags : array_like of int
+            The lags.
+
+        Returns
+        -------
+        ndarray
+            R(k), the shape of ``lags``.
         """
         lags = np.abs(np.asarray(lags, dtype=int))
         a = self.polynomial
@@ -208,10 +266,32 @@ class LineSpectrum:
         return float(np.sum(self.powers))
 
     def correlation(self, lags) -> np.ndarray:
-        """R(k) = Σ_j a_j cos(ω_j k) for integer ``lags``."""
+        """R(k) = Σ_j a_j cos(ω_j k) for integer ``lags``.
+
+        Parameters
+        ----------
+        lags : array_like of int
+            The lags.
+
+        Returns
+        -------
+        ndarray
+            R(k), the shape of ``lags``.
+        """
         lags = np.asarray(lags, dtype=float)
         return np.cos(np.multiply.outer(lags, self.frequencies)) @ self.powers
 
     def density(self, omega):
-        """A line spectrum has no density; raises :class:`TypeError`."""
+        """A line spectrum has no density; raises :class:`TypeError`.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        NoReturn
+            Always raises :class:`TypeError`.
+        """
         raise InputTypeError("a LineSpectrum has no density (it is a sum of Dirac lines); use .powers")

@@ -58,6 +58,11 @@ SYSTEMS = ("fir3", "fir2", "arx", "oe", "dcmotor", "dcmotor-oe")
 def get_system(name: str) -> TrueSystem:
     """The built-in system ``name`` (see :data:`SYSTEMS`).
 
+    Parameters
+    ----------
+    name : str
+        The system's name.
+
     Returns
     -------
     TrueSystem

@@ -157,7 +157,20 @@ class ApplicationCost:
         return val if np.isfinite(val) else float("inf")
 
     def evaluate_many(self, thetas, *, jobs: int = 1) -> np.ndarray:
-        """V_app at each row of ``thetas`` (shape (K, d)), through :func:`parallel_map`."""
+        """V_app at each row of ``thetas`` (shape (K, d)), through :func:`parallel_map`.
+
+        Parameters
+        ----------
+        thetas : array_like, shape (K, d)
+            One parameter vector per row.
+        jobs : int
+            Worker processes (1: serial, -1: every core).
+
+        Returns
+        -------
+        ndarray, shape (K,)
+            V_app(θ) per row (inf where the closed loop diverged).
+        """
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         if thetas.shape[1] != self.n_params:
             raise InputError(f"thetas must have {self.n_params} columns, got shape {thetas.shape}")
@@ -169,6 +182,19 @@ class ApplicationCost:
         ``steps`` are per-coordinate probes (default 1e-3 |θ₀_i|). The gradient is
         "≈ 0" when the first-order change |g_i h_i| is below a tenth of the
         second-order one V(θ₀ ± h e_i).
+
+        Parameters
+        ----------
+        steps : array_like, shape (d,), optional
+            The probe per coordinate.
+        rtol : float
+            V_app(θ₀) counts as zero below ``rtol`` times the largest probe value.
+
+        Returns
+        -------
+        dict
+            ``value`` V_app(θ₀), ``gradient`` (d,) by central differences, ``steps`` (d,)
+            and ``first_to_second_order`` (d,): |g_i h_i| over the second-order change.
         """
         th0 = self.theta0
         h = np.maximum(1e-3 * np.abs(th0), 1e-6) if steps is None else np.asarray(steps, float)

@@ -69,6 +69,14 @@ class HessianEstimate:
         return np.linalg.eigh(self.matrix)[1]
 
     def summary(self) -> dict:
+        """The estimate as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            ``method``, ``matrix`` (d, d), ``eigenvalues``, ``evaluations`` (closed-loop runs)
+            and ``seconds``.
+        """
         return {"method": self.method, "matrix": self.matrix, "eigenvalues": self.eigenvalues,
                 "evaluations": self.evaluations, "seconds": self.seconds}
 

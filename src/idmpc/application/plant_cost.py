@@ -138,7 +138,20 @@ class PlantApplicationCost:
         return float(np.mean(np.sum(d**2, axis=1)))
 
     def evaluate_many(self, thetas, *, jobs: int = 1) -> np.ndarray:
-        """V_app at each row of ``thetas`` (K, d), through the parallel map."""
+        """V_app at each row of ``thetas`` (K, d), through the parallel map.
+
+        Parameters
+        ----------
+        thetas : array_like, shape (K, d)
+            One parameter vector per row.
+        jobs : int
+            Worker processes (1: serial, -1: every core).
+
+        Returns
+        -------
+        ndarray, shape (K,)
+            V_app(θ) per row (inf where the closed loop diverged).
+        """
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         if thetas.shape[1] != self.n_params:
             raise InputError(f"thetas must have {self.n_params} columns, got shape {thetas.shape}")

@@ -137,7 +137,18 @@ class DecentralizedPI:
         self.kc, self.ti = simc_gains(model, self.pairing, closed_loop_time)
 
     def initial_state(self, u0=None) -> PIState:
-        """At rest with the last input ``u0`` (zero by default) and no error."""
+        """At rest with the last input ``u0`` (zero by default) and no error.
+
+        Parameters
+        ----------
+        u0 : array_like, shape (nu,), optional
+            The input applied before the first sample.
+
+        Returns
+        -------
+        PIState
+            The last input ``u0`` and zero errors.
+        """
         u = np.zeros(self.model.nu) if u0 is None else np.asarray(u0, dtype=float).reshape(-1)
         return PIState(u, np.zeros(self.model.nu))
 
@@ -186,5 +197,16 @@ class PIRule:
         return 1.0
 
     def build(self, model: InnovationsModel) -> DecentralizedPI:
-        """The PI loops tuned from ``model``."""
+        """The PI loops tuned from ``model``.
+
+        Parameters
+        ----------
+        model : InnovationsModel
+            The model the loops are tuned on (its steady-state gains).
+
+        Returns
+        -------
+        DecentralizedPI
+            One PI loop per paired input and output.
+        """
         return DecentralizedPI(model, self.pairing, self.closed_loop_time)

@@ -155,12 +155,26 @@ class ExcitationMPC:
 
     # ------------------------------------------------------------------ model
     def input_history(self) -> np.ndarray:
-        """The inputs applied so far (a copy): what :meth:`set_model` re-runs a model over."""
+        """The inputs applied so far (a copy): what :meth:`set_model` re-runs a model over.
+
+        Returns
+        -------
+        ndarray, shape (t,)
+            The inputs applied so far, oldest first.
+        """
         return getattr(self, "_u_hist", np.zeros(0)).copy()
 
     def set_model(self, model, *, u_history=None) -> None:
         """Predict with ``model`` from now on (no recompilation); its states are recomputed from
-        the inputs applied so far (``u_history``, default the controller's own)."""
+        the inputs applied so far (``u_history``, default the controller's own).
+
+        Parameters
+        ----------
+        model : PolynomialModel or StateSpaceModel
+            The new prediction model (θ̂ from the data so far).
+        u_history : array_like, shape (t,), optional
+            The inputs to re-run the model's states over.
+        """
         self.model = model
         A, B, C, D = as_statespace(model)
         if np.any(np.asarray(D) != 0):
@@ -222,7 +236,18 @@ class ExcitationMPC:
 
     def information(self, U) -> np.ndarray:
         """I_W for the planned inputs U (T,): ψ of the last W − T samples up to now, and of the
-        T samples after it that the plan determines."""
+        T samples after it that the plan determines.
+
+        Parameters
+        ----------
+        U : array_like, shape (T,)
+            The planned inputs.
+
+        Returns
+        -------
+        ndarray, shape (d, d)
+            The information matrix I_W of the window.
+        """
         past = self._past()
         I = sum((np.outer(p, p) for p in past), np.zeros((self._S[2].shape[0],) * 2))
         psi = self._Psi0 @ self._xs + self._PsiU @ np.asarray(U, float)       # (T, d)
@@ -241,7 +266,20 @@ class ExcitationMPC:
         return c0, a_j @ U0 + b_j, a_j
 
     def step(self, y: float, reference) -> float:
-        """The input u_t for the measured output y_t and the reference r_{t+1…t+T} (T,)."""
+        """The input u_t for the measured output y_t and the reference r_{t+1…t+T} (T,).
+
+        Parameters
+        ----------
+        y : float
+            The measured output y_t.
+        reference : array_like, shape (T,)
+            The reference r_{t+1…t+T}.
+
+        Returns
+        -------
+        float
+            The input u_t.
+        """
         T = self.horizon
         r = np.broadcast_to(np.asarray(reference, float), (T,))
         A, B, C = self._G

@@ -80,7 +80,18 @@ class MIMOMPCRule:
         return self.output_weight
 
     def build(self, model: InnovationsModel) -> MIMOMPC:
-        """The MPC on ``model``."""
+        """The MPC on ``model``.
+
+        Parameters
+        ----------
+        model : InnovationsModel
+            The prediction model (and its Kalman gain, the observer).
+
+        Returns
+        -------
+        MIMOMPC
+            The controller, with its QP built once.
+        """
         return MIMOMPC(model, self.horizon, self.output_weight, self.move_weight, u_bounds=self.u_bounds,
                        du_bounds=self.du_bounds, y_bounds=self.y_bounds)
 
@@ -173,7 +184,18 @@ class MIMOMPC:
         return res.z[:nu], relaxed
 
     def initial_state(self, u0=None) -> MIMOMPCState:
-        """Memory at rest (x̂ = 0) with the last input ``u0`` (zero by default)."""
+        """Memory at rest (x̂ = 0) with the last input ``u0`` (zero by default).
+
+        Parameters
+        ----------
+        u0 : array_like, shape (nu,), optional
+            The input applied before the first sample.
+
+        Returns
+        -------
+        MIMOMPCState
+            The predictor's state x̂ = 0 and the last input.
+        """
         u = np.zeros(self.model.nu) if u0 is None else np.asarray(u0, dtype=float).reshape(-1)
         return MIMOMPCState(np.zeros(self.model.order), u)
 

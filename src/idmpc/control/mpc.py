@@ -138,6 +138,11 @@ class MPCSettings:
         ----------
         what : str
             The argument's name in the error message.
+
+        Returns
+        -------
+        NoReturn
+            Always raises :class:`~idmpc.errors.InputError`.
         """
         raise InputError(f"{what}: MPCSettings is a specification; build the controller for the model "
                          "first (settings.design(model)) to fix it for the experiment", field=what)
@@ -149,7 +154,18 @@ class MPCSettings:
                    for n in ("u_bounds", "du_bounds", "y_bounds"))
 
     def design(self, model) -> LinearMPC:
-        """The MPC for ``model`` (at its θ)."""
+        """The MPC for ``model`` (at its θ).
+
+        Parameters
+        ----------
+        model : PolynomialModel, StateSpaceModel or GreyBoxModel
+            The prediction model (at its θ).
+
+        Returns
+        -------
+        LinearMPC
+            The controller with its prediction form and QP built.
+        """
         return LinearMPC(model, self)
 
 
@@ -275,7 +291,13 @@ class LinearMPC:
     k_u = property(lambda self: self._gains()[3], doc="Gain on the last input u_{k−1}.")
 
     def dc_gain(self) -> float:
-        """G(1) of the prediction model, C (I − A)⁻¹ B (inf for an integrator)."""
+        """G(1) of the prediction model, C (I − A)⁻¹ B (inf for an integrator).
+
+        Returns
+        -------
+        float
+            C (I − A)⁻¹ B of the prediction model (inf for an integrator).
+        """
         pm = self.pm
         try:
             return float(pm.C @ np.linalg.solve(np.eye(pm.n_states) - pm.A, pm.B))
@@ -306,6 +328,11 @@ class LinearMPC:
         """The unconstrained MPC as an LTI controller with inputs (y_k, ρ_k), ρ_k = k_r·R_k.
 
         Returns (Ac, Bc, Cc, Dc) with m_{k+1} = Ac m_k + Bc [y_k, ρ_k], u_k = Cc m_k + Dc [y_k, ρ_k].
+
+        Returns
+        -------
+        tuple of ndarray
+            (Ac, Bc, Cc, Dc).
         """
         pm = self.pm
         e_u = np.zeros(pm.n_memory)
@@ -340,12 +367,42 @@ class LinearMPC:
     # ------------------------------------------------------------------- QP
     def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
         """(q, l, u) of the step's sparse QP (for tests and external solvers); its matrices
-        are ``sparse_qp(soft_rate).P`` and ``.A``."""
+        are ``sparse_qp(soft_rate).P`` and ``.A``.
+
+        Parameters
+        ----------
+        s0 : ndarray
+            The prediction model's state at the sample.
+        d : float
+            The output disturbance estimate.
+        R : ndarray, shape (T,)
+            The reference preview.
+        u_prev : float
+            The input of the previous sample.
+        soft_rate : bool
+            The QP of the fallback with softened rate bounds.
+
+        Returns
+        -------
+        tuple of ndarray
+            (q, l, u): the linear cost and the constraint bounds.
+        """
         return self._osqp.qp_for(soft_rate).qp.vectors(*self._sample(s0, d, R, u_prev))
 
     def sparse_qp(self, soft_rate: bool = False) -> SparseQP:
         """The step's sparse QP (z = (x₁…x_T, u₀…u_{T−1}, slacks)); ``soft_rate``: the
-        fallback with the rate bounds softened."""
+        fallback with the rate bounds softened.
+
+        Parameters
+        ----------
+        soft_rate : bool
+            The fallback with softened rate bounds.
+
+        Returns
+        -------
+        SparseQP
+            Its fixed matrices P and A, and its layout.
+        """
         return self._osqp.qp_for(soft_rate).qp
 
     # ------------------------------------------------------------- kernel
@@ -362,26 +419,76 @@ class LinearMPC:
 
     # ------------------------------------------------------------- stepping
     def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
-        """A fresh controller memory (plant and controller at rest)."""
+        """A fresh controller memory (plant and controller at rest).
+
+        Parameters
+        ----------
+        u_prev : float
+            The input applied before the first sample.
+
+        Returns
+        -------
+        ndarray, shape (n_memory,)
+            The memory :meth:`step` updates.
+        """
         m = np.zeros(self.pm.n_memory)
         m[self.pm.uprev] = u_prev
         return m
 
     def preview(self, r, k: int) -> np.ndarray:
-        """R_k = (r_{k+1} … r_{k+T}), holding the last value past the end."""
+        """R_k = (r_{k+1} … r_{k+T}), holding the last value past the end.
+
+        Parameters
+        ----------
+        r : array_like, shape (N,)
+            The reference signal.
+        k : int
+            The sample.
+
+        Returns
+        -------
+        ndarray, shape (T,)
+            R_k.
+        """
         T = self.settings.horizon
         idx = np.minimum(np.arange(k + 1, k + T + 1), len(r) - 1)
         return np.asarray(r)[idx]
 
     def reference_signal(self, r) -> np.ndarray:
-        """ρ_k = k_r · R_k for every k: the reference's input to :meth:`linear_form`."""
+        """ρ_k = k_r · R_k for every k: the reference's input to :meth:`linear_form`.
+
+        Parameters
+        ----------
+        r : array_like, shape (N,)
+            The reference signal.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ρ_k for k = 0 … N − 1.
+        """
         r = np.asarray(r, dtype=float)
         T = self.settings.horizon
         idx = np.minimum(np.arange(1, T + 1)[None, :] + np.arange(r.size)[:, None], r.size - 1)
         return r[idx] @ self.k_r
 
     def step(self, memory: np.ndarray, y: float, R: np.ndarray) -> float:
-        """u_k from the measurement y_k and the preview R (length T); updates ``memory``."""
+        """u_k from the measurement y_k and the preview R (length T); updates ``memory``.
+
+        Parameters
+        ----------
+        memory : ndarray, shape (n_memory,)
+            The controller's memory (:meth:`initial_memory`), updated in place.
+        y : float
+            The measured output y_k.
+        R : ndarray, shape (T,)
+            The reference preview (:meth:`preview`).
+
+        Returns
+        -------
+        float
+            The input u_k.
+        """
         pm = self.pm
         s0 = pm.Sm @ memory + pm.Sy * y
         d = float(pm.Dm @ memory + pm.Dy * y)
@@ -452,6 +559,23 @@ class LinearMPC:
         Returns (y, u, stable), or None when a QP of the loop was infeasible or failed, or
         the problem has output bounds (the interior point runs sample by sample) — then
         the caller runs it step by step (the softened-QP fallback lives there).
+
+        Parameters
+        ----------
+        A0, B0, C0 : ndarray
+            The true system's state-space matrices (discrete).
+        r : ndarray, shape (N,)
+            The reference.
+        v : ndarray, shape (N,)
+            The output disturbance (noise filtered by H₀).
+        scale : float
+            The output scale of the divergence test (a loop whose output leaves it is
+            unstable and stops).
+
+        Returns
+        -------
+        tuple or None
+            (y (N,), u (N,), stable), or None (see above).
         """
         if self.solver != "active_set":
             return None

@@ -276,7 +276,13 @@ class PlantExcitationMPC:
 
     # ------------------------------------------------------------------ model
     def set_requirement(self, requirement) -> None:
-        """Require ``requirement`` (d, d), positive definite, from the next sample on."""
+        """Require ``requirement`` (d, d), positive definite, from the next sample on.
+
+        Parameters
+        ----------
+        requirement : array_like, shape (d, d)
+            The information the window must hold (positive definite).
+        """
         R = _checks.matrix(requirement, "requirement", shape=(self.model.n_params,) * 2)
         R = 0.5 * (R + R.T)
         try:
@@ -290,7 +296,17 @@ class PlantExcitationMPC:
         θ̂) is rebuilt, the compiled functions are not, and the window's past information is
         re-evaluated in θ̂ from the data. ``x_history``, ``u_history`` (states the MPC acted on
         and applied inputs, oldest first) replace the controller's own record of the data
-        (default: keep it)."""
+        (default: keep it).
+
+        Parameters
+        ----------
+        model : PlantModel
+            The new prediction model at θ̂.
+        x_history : array_like, shape (t, n), optional
+            The states the MPC acted on, oldest first.
+        u_history : array_like, shape (t, m), optional
+            The inputs applied, oldest first.
+        """
         if model.structure != self.model.structure or tuple(model.names) != tuple(self.model.names):
             raise InputError("set_model needs a model of the same structure", field="model")
         self.model = model
@@ -397,7 +413,20 @@ class PlantExcitationMPC:
 
     def information(self, x, U) -> np.ndarray:
         """I_W for the state x and the planned inputs U (T m,): the past W − T samples' ψ
-        and the T planned ones, through the nonlinear predictor."""
+        and the T planned ones, through the nonlinear predictor.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The state the plan starts from.
+        U : array_like, shape (T m,)
+            The planned inputs, stage by stage.
+
+        Returns
+        -------
+        ndarray, shape (d, d)
+            The information matrix I_W of the window.
+        """
         Psi, _ = self._plan_psi(np.asarray(x, float), np.asarray(U, float), jacobian=False)
         return self._past_information() + np.einsum("tjd,tje->de", Psi, Psi)
 
@@ -426,7 +455,18 @@ class PlantExcitationMPC:
         return H, Gx0 @ x + Gq @ q.ravel() + r.ravel() + g0, lq
 
     def step(self, x) -> np.ndarray:
-        """The input u_t (m,) for the measured state x_t."""
+        """The input u_t (m,) for the measured state x_t.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The measured state x_t.
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The input u_t.
+        """
         x = _checks.vector(x, "x", length=self._f.n)
         self._x = x
         T, m = self.T, self._f.m

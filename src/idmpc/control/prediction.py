@@ -41,7 +41,23 @@ __all__ = ["PredictionModel", "as_statespace", "prediction_model"]
 
 @dataclass(frozen=True, eq=False)
 class PredictionModel:
-    """The MPC prediction form and its observer (all matrices dense, small)."""
+    """The MPC prediction form and its observer (all matrices dense, small).
+
+    Attributes
+    ----------
+    A, B, C : ndarray
+        The prediction model x_{k+1} = A x_k + B u_k, y_k = C x_k: (n, n), (n,), (n,).
+    Sm, Sy : ndarray
+        The state estimate from the memory and the measurement, s = Sm m + Sy y: (n, nm), (n,).
+    Dm, Dy : ndarray, float
+        The output disturbance estimate d = Dm m + Dy y: (nm,), scalar.
+    Am, Bmy, Bmu : ndarray
+        The memory's update m_{k+1} = Am m_k + Bmy y_k + Bmu u_k: (nm, nm), (nm,), (nm,).
+    uprev : int
+        The index in the memory of the last applied input u_{k−1}.
+    kind : str
+        The model structure it came from.
+    """
 
     A: np.ndarray   # (n, n)
     B: np.ndarray   # (n,)
@@ -67,6 +83,11 @@ class PredictionModel:
 
 def as_statespace(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C, D) of the model's input–output map G (discrete, SISO).
+
+    Parameters
+    ----------
+    model : PolynomialModel, StateSpaceModel or GreyBoxModel
+        A SISO model.
 
     Returns
     -------

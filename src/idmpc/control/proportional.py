@@ -35,20 +35,83 @@ class PController:
         object.__setattr__(self, "gain", val)
 
     def design(self, model) -> PController:
-        """A P controller does not depend on the model."""
+        """A P controller does not depend on the model.
+
+        Parameters
+        ----------
+        model : object
+            Ignored.
+
+        Returns
+        -------
+        PController
+            This controller.
+        """
         return self
 
     def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
+        """A fresh memory: a P controller has none.
+
+        Parameters
+        ----------
+        u_prev : float
+            Ignored (no memory).
+
+        Returns
+        -------
+        ndarray, shape (0,)
+        """
         return np.zeros(0)
 
     def preview(self, r, k: int) -> float:
+        """The reference the controller reads at sample ``k``: r_k alone (no preview).
+
+        Parameters
+        ----------
+        r : array_like, shape (N,)
+            The reference signal.
+        k : int
+            The sample.
+
+        Returns
+        -------
+        float
+            r_k.
+        """
         return float(r[k])
 
     def reference_signal(self, r) -> np.ndarray:
-        """ρ_k = K r_k."""
+        """ρ_k = K r_k.
+
+        Parameters
+        ----------
+        r : array_like, shape (N,)
+            The reference signal.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ρ_k = K r_k.
+        """
         return self.gain * _checks.vector(r, "reference")
 
     def step(self, memory, y: float, r: float) -> float:
+        """u_k = −K (y_k − r_k).
+
+        Parameters
+        ----------
+        memory : ndarray
+            Unused (a P controller has no memory).
+        y : float
+            The measured output y_k.
+        r : float
+            The reference r_k.
+
+        Returns
+        -------
+        float
+            The input u_k.
+        """
         return -self.gain * (y - r)
 
     def linear_feedback(self, *, what: str = "controller") -> LinearFeedback:
@@ -66,5 +129,11 @@ class PController:
         return LinearFeedback([self.gain], [1.0])
 
     def linear_form(self):
-        """(Ac, Bc, Cc, Dc) with no state: u = −K y + ρ."""
+        """(Ac, Bc, Cc, Dc) with no state: u = −K y + ρ.
+
+        Returns
+        -------
+        tuple of ndarray
+            (Ac (0, 0), Bc (0, 2), Cc (1, 0), Dc (1, 2)).
+        """
         return np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)), np.array([[-self.gain, 1.0]])

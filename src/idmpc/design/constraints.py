@@ -84,7 +84,20 @@ class ApplicationEllipsoid:
         chi2_quantile(self.alpha, self.dof, self.hessian)
 
     def required(self, N: int, lambda0: float) -> np.ndarray:
-        """The right-hand side (γ λ₀ χ² / (2N)) V''_app."""
+        """The right-hand side (γ λ₀ χ² / (2N)) V''_app.
+
+        Parameters
+        ----------
+        N : int
+            The experiment's length [samples].
+        lambda0 : float
+            The noise variance λ₀.
+
+        Returns
+        -------
+        ndarray, shape (d, d)
+            The matrix the information N I(Φu)/λ₀ must dominate.
+        """
         q, _ = chi2_quantile(self.alpha, self.dof, self.hessian)
         return self.gamma * lambda0 * q / (2.0 * N) * self.hessian
 
@@ -151,6 +164,13 @@ class ApplicationScenarios:
             raise InputError(f"dof must be 'full' or 'rank', got {self.dof!r}")
 
     def quantile(self) -> float:
+        """χ²_α of the scenarios' degrees of freedom (all their directions, or the rank).
+
+        Returns
+        -------
+        float
+            The quantile.
+        """
         k = self.deltas.shape[1] if self.dof == "full" else (self.rank or self.deltas.shape[1])
         return float(chi2.ppf(self.alpha, k))
 

@@ -153,7 +153,22 @@ class Multisine:
 
     @classmethod
     def grid(cls, period: int, *, band=(0.0, 1.0), include_dc: bool = True) -> Multisine:
-        """All DFT frequencies 2πk/P, k = 0 … ⌊P/2⌋, inside ``band`` (fractions of Nyquist)."""
+        """All DFT frequencies 2πk/P, k = 0 … ⌊P/2⌋, inside ``band`` (fractions of Nyquist).
+
+        Parameters
+        ----------
+        period : int
+            P [samples], ≥ 2.
+        band : (float, float)
+            The band as fractions of Nyquist.
+        include_dc : bool
+            Keep ω = 0.
+
+        Returns
+        -------
+        Multisine
+            The lines of the grid (no powers yet).
+        """
         P = _checks.integer(period, "period", minimum=2)
         k = np.arange(0 if include_dc else 1, P // 2 + 1)
         frac = k / (P / 2.0)

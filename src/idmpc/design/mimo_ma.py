@@ -66,7 +66,18 @@ class MIMOMADesign:
         return self.correlations.shape[0] - 1
 
     def spectrum(self, omega) -> np.ndarray:
-        """Φu(e^{iω}), shape (n_ω, nu, nu), Hermitian PSD."""
+        """Φu(e^{iω}), shape (n_ω, nu, nu), Hermitian PSD.
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_ω,)
+            Frequencies [rad/sample] in [0, π].
+
+        Returns
+        -------
+        ndarray, shape (n_ω, nu, nu)
+            Φu(e^{iω}).
+        """
         w = np.asarray(omega, dtype=float).reshape(-1)
         R = self.correlations
         out = np.broadcast_to(R[0].astype(complex), (w.size, *R[0].shape)).copy()

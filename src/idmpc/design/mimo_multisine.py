@@ -60,7 +60,13 @@ class MIMOMultisineDesign:
     status: Status
 
     def to_dict(self) -> dict:
-        """JSON-ready data (line matrices as real and imaginary parts)."""
+        """JSON-ready data (line matrices as real and imaginary parts).
+
+        Returns
+        -------
+        dict
+            The design's fields, JSON-ready.
+        """
         return {"frequencies": self.frequencies.tolist(), "powers_real": self.powers.real.tolist(),
                 "powers_imag": self.powers.imag.tolist(), "total_power": self.total_power,
                 "channel_powers": self.channel_powers.tolist(), "margin": self.margin,

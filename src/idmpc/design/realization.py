@@ -225,6 +225,11 @@ def load_design_spectrum(path) -> dict:
     Accepts a file whose top level is a design summary or one with a ``design`` entry
     (``idmpc design``'s result.json).
 
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+
     Returns
     -------
     dict

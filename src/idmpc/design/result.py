@@ -106,10 +106,35 @@ class DesignResult:
         return np.asarray(self.spectrum.correlation(np.arange(n)))
 
     def realize(self, n: int, *, seed=None, period: int | None = None, method: str = "filter"):
-        """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_parameters`)."""
+        """A signal of length n with the designed spectrum (see :func:`idmpc.design.realize_parameters`).
+
+        Parameters
+        ----------
+        n : int
+            Length [samples].
+        seed : int or numpy.random.Generator, optional
+            The random draw of the realization.
+        period : int, optional
+            The period of a periodic realization (default: the design's own).
+        method : {"filter", "periodic"}
+            See :func:`idmpc.design.realize_parameters`.
+
+        Returns
+        -------
+        Signal
+            The input signal.
+        """
         return realize_design(self, n, seed=seed, period=period or self.period, method=method)
 
     def summary(self) -> dict:
+        """The design as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            The family and its parameters, the powers, the objective, the active constraints
+            and their slacks, the solver's status and time.
+        """
         return {
             "family": self.family, "order": self.order, "objective": self.objective,
             "objective_value": self.objective_value, "designed_power": self.designed_power,
@@ -131,6 +156,18 @@ class DesignResult:
         lines a singular correlation design realizes as) is drawn as stems of each line's
         power on a logarithmic frequency axis (a line at ω = 0 sits at the axis' left end,
         marked), so lines decades apart stay visible.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            Where to draw (default: the current axis).
+        n_grid : int
+            Frequencies of a density's curve.
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+            The axis.
         """
         import matplotlib.pyplot as plt
 

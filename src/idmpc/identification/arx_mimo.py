@@ -98,7 +98,13 @@ class ARXEstimate:
                                 input_names=self.input_names, output_names=self.output_names)
 
     def to_dict(self) -> dict:
-        """The estimate as JSON-ready data."""
+        """The estimate as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            Orders, θ̂, covariance and fit, JSON-ready.
+        """
         return {"method": "least squares (ARX)", "na": int(self.A.shape[0]),
                 "nb": [[int(self.b[i, j].size) for j in range(self.nk.shape[1])]
                        for i in range(self.A.shape[1])],

@@ -190,12 +190,24 @@ class IOData:
         return list(zip(self.starts, ends, strict=True))
 
     def experiments(self) -> list[IOData]:
-        """The experiments as separate records."""
+        """The experiments as separate records.
+
+        Returns
+        -------
+        list of IOData
+            One record per experiment.
+        """
         return [dataclasses.replace(self, u=self.u[a:b], y=self.y[a:b], starts=(0,))
                 for a, b in self._bounds()]
 
     def segments(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(y, u) of each experiment, in order: what the identification criterion sums over."""
+        """(y, u) of each experiment, in order: what the identification criterion sums over.
+
+        Returns
+        -------
+        list of (ndarray, ndarray)
+            (y (N_e, ny), u (N_e, nu)) per experiment.
+        """
         return [(self.y[a:b], self.u[a:b]) for a, b in self._bounds()]
 
     # ---------------------------------------------------------------- editing
@@ -219,6 +231,16 @@ class IOData:
         The removed means of the first experiment are kept in ``offsets`` (a linear
         trend has no single level to add back). Identification assumes signals that
         vary around zero: the models have no constant term.
+
+        Parameters
+        ----------
+        kind : {"constant", "linear"}
+            What to remove from each channel of each experiment.
+
+        Returns
+        -------
+        IOData
+            The detrended record.
         """
         if kind not in ("constant", "linear"):
             raise InputError(f"detrend kind must be 'constant' or 'linear', got {kind!r}", field="kind")
@@ -259,7 +281,18 @@ class IOData:
         return dataclasses.replace(self, u=self.u - du, y=self.y - dy, offsets=levels)
 
     def merge(self, *others: IOData) -> IOData:
-        """This record followed by ``others`` as separate experiments (same Ts and names)."""
+        """This record followed by ``others`` as separate experiments (same Ts and names).
+
+        Parameters
+        ----------
+        others : IOData
+            Records with the same Ts and channel names.
+
+        Returns
+        -------
+        IOData
+            One record of all experiments.
+        """
         parts = [self, *others]
         for other in others:
             if not isinstance(other, IOData):

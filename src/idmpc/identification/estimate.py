@@ -58,7 +58,18 @@ class ConfidenceEllipsoid:
         return float(chi2.ppf(self.alpha, self.dof))
 
     def mahalanobis2(self, theta) -> np.ndarray:
-        """(θ − c)ᵀ S⁻¹ (θ − c) for θ of shape (d,) or (n, d)."""
+        """(θ − c)ᵀ S⁻¹ (θ − c) for θ of shape (d,) or (n, d).
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,) or (n, d)
+            Parameter vectors.
+
+        Returns
+        -------
+        float or ndarray, shape (n,)
+            The squared Mahalanobis distances.
+        """
         th = np.asarray(theta, dtype=float)
         if th.shape[-1] != self.center.size:
             raise DimensionError(f"theta must have {self.center.size} columns, got shape {th.shape}")
@@ -67,23 +78,64 @@ class ConfidenceEllipsoid:
         return np.einsum("ni,in->n", delta, sol) if delta.ndim > 1 else float(delta @ sol)
 
     def contains(self, theta) -> np.ndarray | bool:
-        """Whether θ (shape (d,) or (n, d)) lies in the ellipsoid."""
+        """Whether θ (shape (d,) or (n, d)) lies in the ellipsoid.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,) or (n, d)
+            Parameter vectors.
+
+        Returns
+        -------
+        bool or ndarray of bool, shape (n,)
+            Inside (or on) the ellipsoid.
+        """
         m = self.mahalanobis2(theta)
         return m <= self.radius2
 
     def axes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Semi-axis lengths (ascending) and directions (columns)."""
+        """Semi-axis lengths (ascending) and directions (columns).
+
+        Returns
+        -------
+        lengths : ndarray, shape (d,)
+            The semi-axes' lengths.
+        directions : ndarray, shape (d, d)
+            Their unit directions.
+        """
         vals, vecs = np.linalg.eigh(self.covariance)
         return np.sqrt(vals * self.radius2), vecs
 
     def projection(self, i: int, j: int) -> ConfidenceEllipsoid:
-        """The shadow of the ellipsoid on coordinates (i, j) (same χ²(dof) radius)."""
+        """The shadow of the ellipsoid on coordinates (i, j) (same χ²(dof) radius).
+
+        Parameters
+        ----------
+        i, j : int
+            The coordinates.
+
+        Returns
+        -------
+        ConfidenceEllipsoid
+            The 2-D ellipsoid.
+        """
         idx = [i, j]
         return ConfidenceEllipsoid(self.center[idx], self.covariance[np.ix_(idx, idx)],
                                    self.alpha, self.dof)
 
     def boundary(self, n_points: int = 200) -> np.ndarray:
-        """Points on the boundary of a 2-D ellipsoid, shape (n_points, 2)."""
+        """Points on the boundary of a 2-D ellipsoid, shape (n_points, 2).
+
+        Parameters
+        ----------
+        n_points : int
+            Points along the ellipse.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The boundary, closed (its first and last points coincide).
+        """
         if self.center.size != 2:
             raise DimensionError("boundary() needs a 2-D ellipsoid; use projection(i, j) first")
         t = np.linspace(0.0, 2.0 * np.pi, n_points)
@@ -91,7 +143,22 @@ class ConfidenceEllipsoid:
         return self.center + np.column_stack((np.cos(t), np.sin(t))) @ L.T
 
     def plot(self, ax=None, dims: tuple[int, int] = (0, 1), **kwargs):
-        """Draw the (projected) ellipse on a matplotlib axis and return the axis."""
+        """Draw the (projected) ellipse on a matplotlib axis and return the axis.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            Where to draw (default: the current axis).
+        dims : (int, int)
+            The coordinates to project on (an ellipsoid of more than two dimensions).
+        kwargs
+            Passed to ``ax.plot``.
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+            The axis.
+        """
         import matplotlib.pyplot as plt
 
         ax = plt.gca() if ax is None else ax
@@ -166,7 +233,20 @@ class Estimate:
         return np.sqrt(np.diag(self.covariance))
 
     def ellipsoid(self, alpha: float = 0.95, *, dof: int | None = None) -> ConfidenceEllipsoid:
-        """The α confidence ellipsoid centred at θ̂."""
+        """The α confidence ellipsoid centred at θ̂.
+
+        Parameters
+        ----------
+        alpha : float
+            The confidence level.
+        dof : int, optional
+            χ² degrees of freedom (default: d).
+
+        Returns
+        -------
+        ConfidenceEllipsoid
+            Centre θ̂, covariance cov θ̂.
+        """
         if self.rank < self.n_params:
             raise InputError(
                 f"the information matrix has rank {self.rank} < d = {self.n_params}: the "
@@ -199,7 +279,13 @@ class Estimate:
 
     def to_dict(self) -> dict:
         """Everything needed to use the estimate again: :meth:`summary`, the model with θ̂,
-        the covariance and the information (JSON-ready; :func:`load_estimate` reads it)."""
+        the covariance and the information (JSON-ready; :func:`load_estimate` reads it).
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         plant = isinstance(self.model, PlantModel)
         model = plant_model_to_dict(self.model) if plant else model_to_dict(self.model)
         return {**self.summary(), "model": model, "theta": self.theta.tolist(),
@@ -207,14 +293,31 @@ class Estimate:
                 "information": self.information.tolist()}
 
     def save(self, path):
-        """Write :meth:`to_dict` as JSON to ``path``, atomically; returns the path."""
+        """Write :meth:`to_dict` as JSON to ``path``, atomically; returns the path.
+
+        Parameters
+        ----------
+        path : str or Path
+            The JSON file to write.
+
+        Returns
+        -------
+        Path
+            ``path``.
+        """
         return write_json(path, {"estimate": self.to_dict()})
 
     def _names(self) -> tuple[str, ...]:
         return tuple(getattr(self.model, "names", tuple(f"theta{i}" for i in range(self.n_params))))
 
     def summary(self) -> dict:
-        """A JSON-ready summary."""
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            The structure, θ̂ with standard errors, λ̂, loss, fit, FPE, AIC and BIC.
+        """
         names = getattr(self.model, "names", tuple(f"theta{i}" for i in range(self.n_params)))
         return {
             "method": self.method,
@@ -238,6 +341,11 @@ def load_estimate(path) -> Estimate:
 
     The model comes back with θ̂ and its sampling period, with the covariance, λ̂, N and
     the information; residuals are not stored.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
 
     Returns
     -------

@@ -146,7 +146,18 @@ class InformationBasis:
     frequencies: np.ndarray | None = None
 
     def evaluate(self, c) -> np.ndarray:
-        """I(c), shape (d, d)."""
+        """I(c), shape (d, d).
+
+        Parameters
+        ----------
+        c : array_like
+            The spectrum family's parameters.
+
+        Returns
+        -------
+        ndarray, shape (d, d)
+            I(c) = I_noise + Σ_k c_k I_k.
+        """
         c = _checks.vector(c, "c", length=self.terms.shape[0])
         return self.noise + np.tensordot(c, self.terms, axes=(0, 0))
 

@@ -90,7 +90,20 @@ class SSEstimate:
         return np.sqrt(np.diag(self.covariance))
 
     def contains(self, theta, alpha: float = 0.95) -> bool:
-        """Whether ``theta`` lies in the α confidence ellipsoid {(θ − θ̂)ᵀ cov⁻¹ (θ − θ̂) ≤ χ²_α(d)}."""
+        """Whether ``theta`` lies in the α confidence ellipsoid {(θ − θ̂)ᵀ cov⁻¹ (θ − θ̂) ≤ χ²_α(d)}.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,)
+            A parameter vector.
+        alpha : float
+            The confidence level.
+
+        Returns
+        -------
+        bool
+            Inside (or on) the ellipsoid.
+        """
         delta = np.asarray(theta, dtype=float) - self.theta
         m2 = float(delta @ np.linalg.solve(self.covariance, delta))
         return m2 <= chi2.ppf(_checks.probability(alpha, "alpha"), self.theta.size)
@@ -116,7 +129,13 @@ class SSEstimate:
         return lam, cov
 
     def to_dict(self) -> dict:
-        """The estimate as JSON-ready data."""
+        """The estimate as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            The model, θ̂, covariance and loss, JSON-ready.
+        """
         m = self.model
         out = {"method": "pem (log det Λ)", "names": list(_names(self.structure)),
                "theta": self.theta.tolist(), "std": self.std.tolist(),

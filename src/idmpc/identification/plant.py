@@ -151,6 +151,17 @@ class PlantModel:
         return f"plant:{self.plant.name}"
 
     def with_theta(self, theta) -> PlantModel:
+        """The same structure (and compiled functions) with the free parameters at ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,)
+            The free parameters, in the order of ``free``.
+
+        Returns
+        -------
+        PlantModel
+        """
         th = _checks.vector(theta, "theta", length=self.n_params)
         plant = self.plant.with_parameters(**dict(zip(self.free, th.tolist(), strict=True)))
         return dataclasses.replace(self, plant=plant, _cache=self._cache)   # same structure, same code
@@ -320,7 +331,22 @@ class PlantModel:
 
     def simulate(self, u, theta=None, *, jacobian: bool = False):
         """ŷ (N, ny) for the input (N, m) [or the excitation r in closed loop]; with
-        ``jacobian`` also ψ (N, ny, d) and the applied input (N, m)."""
+        ``jacobian`` also ψ (N, ny, d) and the applied input (N, m).
+
+        Parameters
+        ----------
+        u : array_like, shape (N, m)
+            The input (the excitation r in closed loop).
+        theta : array_like, shape (d,), optional
+            The free parameters (default: the model's).
+        jacobian : bool
+            Also return ψ = ∂ŷ/∂θ and the applied input.
+
+        Returns
+        -------
+        ndarray or tuple
+            ŷ (N, ny), or (ŷ, ψ (N, ny, d), applied input (N, m)).
+        """
         U = self._inputs(u)
         th = self.theta if theta is None else _checks.vector(theta, "theta", length=self.n_params)
         if not jacobian:

@@ -67,7 +67,13 @@ class SubspaceResult:
     horizon: int
 
     def to_dict(self) -> dict:
-        """The estimate as JSON-ready data."""
+        """The estimate as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            The model and the singular values, JSON-ready.
+        """
         m = self.model
         return {"method": "n4sid (CVA weighting)", "order": self.order,
                 "suggested_order": self.suggested_order, "horizon": self.horizon,

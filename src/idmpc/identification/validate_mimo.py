@@ -138,7 +138,13 @@ class MIMOValidation:
                     and np.all(self.independence_p >= 1 - self.level))
 
     def to_dict(self) -> dict:
-        """Per-output results as JSON-ready data."""
+        """Per-output results as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            Fit, RMS and residual tests per output.
+        """
         alarm = 1 - self.level
         n_tests = self.whiteness_p.size + self.independence_p.size
         outputs = {}

@@ -104,7 +104,24 @@ class CanonicalStateSpace:
 
     @staticmethod
     def n_params_for(indices, nu: int, noise: bool, feedthrough: bool) -> int:
-        """d for the given structure (see the class docstring)."""
+        """d for the given structure (see the class docstring).
+
+        Parameters
+        ----------
+        indices : sequence of int
+            The observability indices (one per output).
+        nu : int
+            Inputs.
+        noise : bool
+            With a Kalman gain K.
+        feedthrough : bool
+            With a D matrix.
+
+        Returns
+        -------
+        int
+            The number of parameters d.
+        """
         n, ny = sum(indices), len(indices)
         return n * ny + n * nu + (n * ny if noise else 0) + (ny * nu if feedthrough else 0)
 
@@ -142,7 +159,17 @@ class CanonicalStateSpace:
         return tuple(out)
 
     def with_theta(self, theta) -> CanonicalStateSpace:
-        """The same structure with parameters ``theta``."""
+        """The same structure with parameters ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,)
+            The parameters.
+
+        Returns
+        -------
+        CanonicalStateSpace
+        """
         return dataclasses.replace(self, theta=theta)
 
     # --------------------------------------------------------------- matrices
@@ -167,7 +194,12 @@ class CanonicalStateSpace:
         return A0, C
 
     def matrices(self) -> InnovationsModel:
-        """(A, B, C, D, K) at θ as an :class:`InnovationsModel`."""
+        """(A, B, C, D, K) at θ as an :class:`InnovationsModel`.
+
+        Returns
+        -------
+        InnovationsModel
+        """
         rows, B, K, D = self._split(self.theta)
         A, C = self._structure()
         A[list(self.free_rows)] = rows
@@ -176,7 +208,13 @@ class CanonicalStateSpace:
 
     def derivatives(self) -> list[tuple]:
         """Per parameter, (∂A, ∂B, ∂C, ∂D, ∂K): a single 1 where that entry sits (the
-        parametrization is linear)."""
+        parametrization is linear).
+
+        Returns
+        -------
+        list of tuple of ndarray
+            d tuples (∂A, ∂B, ∂C, ∂D, ∂K).
+        """
         out = []
         zero = np.zeros(self.n_params)
         n, ny = self.order, self.ny

@@ -65,6 +65,11 @@ def dc_motor_matrices(p) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     Written with plain arithmetic so that complex-valued parameters pass through
     (complex-step sensitivities).
 
+    Parameters
+    ----------
+    p : DCMotorParameters or object
+        The physical parameters (attributes of :class:`DCMotorParameters`).
+
     Returns
     -------
     tuple of ndarray
@@ -142,6 +147,11 @@ def dc_motor_speed_gain(p: DCMotorParameters | None = None) -> float:
 
     At rest acceleration, k_S(φ₁ − φ₂) = f₂ ω and the wheel-1 balance gives
     ω = (f_T k_a / R_a) u / (f₁ + f₂ + f_R f_T² + f_T² k_a k_v / R_a).
+
+    Parameters
+    ----------
+    p : DCMotorParameters, optional
+        The physical parameters (default: the nominal ones).
 
     Returns
     -------

@@ -38,7 +38,18 @@ class LinearFeedback:
         object.__setattr__(self, "den", den)
 
     def freqresp(self, omega) -> np.ndarray:
-        """C(e^{iω}), shape (n_omega,)."""
+        """C(e^{iω}), shape (n_omega,).
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_omega,)
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        ndarray, shape (n_omega,), complex
+            C(e^{iω}).
+        """
         z1 = np.exp(-1j * np.asarray(omega, dtype=float))
         return P.polyval(z1, self.num) / P.polyval(z1, self.den)
 

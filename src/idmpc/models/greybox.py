@@ -74,11 +74,27 @@ class GreyBoxModel:
         return int(self.theta.shape[0])
 
     def with_theta(self, theta) -> GreyBoxModel:
-        """The same structure with parameters ``theta``."""
+        """The same structure with parameters ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,)
+            The physical parameters.
+
+        Returns
+        -------
+        GreyBoxModel
+        """
         return dataclasses.replace(self, theta=theta)
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(A_c, B_c, C_c, D_c) at θ, validated."""
+        """(A_c, B_c, C_c, D_c) at θ, validated.
+
+        Returns
+        -------
+        tuple of ndarray
+            A_c (n, n), B_c (n, 1), C_c (1, n), D_c (1, 1).
+        """
         try:
             mats = self.continuous(self.theta)
         except Exception as exc:
@@ -88,7 +104,13 @@ class GreyBoxModel:
         return ss_arrays(*mats)
 
     def discretize(self) -> StateSpaceModel:
-        """The ZOH-sampled model at θ."""
+        """The ZOH-sampled model at θ.
+
+        Returns
+        -------
+        StateSpaceModel
+            With sampling period Ts.
+        """
         return StateSpaceModel.from_continuous(*self.continuous_matrices(), Ts=self.Ts)
 
     def _continuous_derivatives(self) -> list[tuple[np.ndarray, ...]]:
@@ -98,7 +120,15 @@ class GreyBoxModel:
         return complex_step_jacobians(self.continuous, self.theta, shapes)
 
     def discrete_sensitivities(self) -> tuple[StateSpaceModel, list[tuple[np.ndarray, ...]]]:
-        """The ZOH model and, per parameter, (∂A_d, ∂B_d, ∂C, ∂D), exactly (Van Loan)."""
+        """The ZOH model and, per parameter, (∂A_d, ∂B_d, ∂C, ∂D), exactly (Van Loan).
+
+        Returns
+        -------
+        model : StateSpaceModel
+            The ZOH model at θ.
+        derivatives : list of tuple of ndarray
+            d tuples (∂A_d, ∂B_d, ∂C, ∂D).
+        """
         A, B, C, D = self.continuous_matrices()
         derivs = self._continuous_derivatives()
         Ad, Bd, dd = zoh_with_derivatives(A, B, [(dA, dB) for dA, dB, _, _ in derivs], self.Ts)
@@ -106,23 +136,71 @@ class GreyBoxModel:
         return model, [(dAd, dBd, dC, dD) for (dAd, dBd), (_, _, dC, dD) in zip(dd, derivs, strict=True)]
 
     def transfer_functions(self):
-        """((num_G, den_G), (1, 1)) in powers of q⁻¹ of the ZOH model (output error)."""
+        """((num_G, den_G), (1, 1)) in powers of q⁻¹ of the ZOH model (output error).
+
+        Returns
+        -------
+        tuple
+            ((num_G, den_G), (num_H, den_H)) of q⁻¹ coefficients.
+        """
         return self.discretize().transfer_functions()
 
     def to_scipy(self, which: str = "G"):
-        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`)."""
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`).
+
+        Parameters
+        ----------
+        which : {"G", "H"}
+            The transfer function.
+
+        Returns
+        -------
+        scipy.signal.dlti
+        """
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
-        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`)."""
+        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`).
+
+        Parameters
+        ----------
+        which : {"G", "H"}
+            The transfer function.
+        form : {"tf", "ss"}
+            Transfer function or state space.
+
+        Returns
+        -------
+        control.TransferFunction or control.StateSpace
+        """
         return to_control(self, which, form=form)
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
-        """G(e^{iω}) and H(e^{iω}) = 1, each shape (n_omega,)."""
+        """G(e^{iω}) and H(e^{iω}) = 1, each shape (n_omega,).
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_omega,)
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        G, H : ndarray, shape (n_omega,), complex
+        """
         return self.discretize().freqresp(omega)
 
     def sensitivity(self, omega) -> tuple[np.ndarray, np.ndarray]:
-        """∂G/∂θ and ∂H/∂θ (zero) at e^{iω}, each shape (n_omega, d)."""
+        """∂G/∂θ and ∂H/∂θ (zero) at e^{iω}, each shape (n_omega, d).
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_omega,)
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        dG, dH : ndarray, shape (n_omega, d), complex
+        """
         model, derivs = self.discrete_sensitivities()
         z = np.exp(1j * np.asarray(omega, dtype=float))
         R = resolvent(model.A, z)
@@ -136,11 +214,35 @@ class GreyBoxModel:
         return dG, np.zeros_like(dG)
 
     def simulate(self, u, e=None) -> np.ndarray:
-        """y = G(q)u + e from rest, shape (N,)."""
+        """y = G(q)u + e from rest, shape (N,).
+
+        Parameters
+        ----------
+        u : array_like, shape (N,)
+            The input.
+        e : array_like, shape (N,), optional
+            The noise added to the output.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            y.
+        """
         return self.discretize().simulate(u, e)
 
     def residuals(self, y, u) -> np.ndarray:
-        """ε = y − G(q, θ) u, shape (N,)."""
+        """ε = y − G(q, θ) u, shape (N,).
+
+        Parameters
+        ----------
+        y, u : array_like, shape (N,)
+            The measured output and input.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ε.
+        """
         y = _checks.vector(y, "y")
         u = _checks.vector(u, "u", length=y.shape[0])
         return y - self.discretize().simulate(u)
@@ -151,6 +253,17 @@ class GreyBoxModel:
         ∂ŷ/∂θ_i is the output of the sensitivity system
         ``[x; ∂x](t+1) = [[A, 0], [∂A, A]] [x; ∂x] + [B; ∂B] u``, ``∂ŷ = [∂C, C][x; ∂x] + ∂D u``,
         simulated exactly (Schur back substitution, see :func:`simulate_statespace`).
+
+        Parameters
+        ----------
+        y, u : array_like, shape (N,)
+            The measured output and input.
+
+        Returns
+        -------
+        eps : ndarray, shape (N,)
+        jac : ndarray, shape (N, d)
+            ∂ε/∂θ.
         """
         y = _checks.vector(y, "y")
         u = _checks.vector(u, "u", length=y.shape[0])

@@ -114,12 +114,22 @@ class InnovationsModel:
         return int(self.C.shape[0])
 
     def poles(self) -> np.ndarray:
-        """Eigenvalues of A."""
+        """Eigenvalues of A.
+
+        Returns
+        -------
+        ndarray, complex
+        """
         return np.linalg.eigvals(self.A)
 
     def zeros(self) -> np.ndarray:
         """Finite transmission zeros of G (square systems): the z where the Rosenbrock
-        pencil [[A − zI, B], [C, D]] loses rank."""
+        pencil [[A − zI, B], [C, D]] loses rank.
+
+        Returns
+        -------
+        ndarray, complex
+        """
         if self.nu != self.ny:
             raise UnsupportedError(f"transmission zeros are computed for square systems; G is "
                                    f"{self.ny} × {self.nu}")
@@ -131,12 +141,29 @@ class InnovationsModel:
         return z[np.isfinite(z) & (np.abs(z) < 1e12)]
 
     def with_noise(self, K=None, noise_covariance=None) -> InnovationsModel:
-        """The same G with another noise model (K) and Λ."""
+        """The same G with another noise model (K) and Λ.
+
+        Parameters
+        ----------
+        K : array_like, shape (n, ny), optional
+            The Kalman gain (None: output error).
+        noise_covariance : array_like, shape (ny, ny), optional
+            Λ.
+
+        Returns
+        -------
+        InnovationsModel
+        """
         return dataclasses.replace(self, K=K, noise_covariance=noise_covariance)
 
     def predictor_poles(self) -> np.ndarray:
         """Eigenvalues of A − K C (those of A for output error): the predictor is stable
-        when all lie inside the unit circle."""
+        when all lie inside the unit circle.
+
+        Returns
+        -------
+        ndarray, complex
+        """
         if self.K is None:
             return self.poles()
         return np.linalg.eigvals(self.A - self.K @ self.C)
@@ -192,7 +219,22 @@ class InnovationsModel:
 
     def predict(self, y, u, x0=None) -> np.ndarray:
         """One-step-ahead predictions ŷ(t | t−1), shape (N, ny) (the simulation for output
-        error), from x̂(0) = x0."""
+        error), from x̂(0) = x0.
+
+        Parameters
+        ----------
+        y : array_like, shape (N, ny)
+            The measured outputs.
+        u : array_like, shape (N, nu)
+            The inputs.
+        x0 : array_like, shape (n,), optional
+            The initial state (default zero).
+
+        Returns
+        -------
+        ndarray, shape (N, ny)
+            ŷ(t | t−1).
+        """
         U = self._inputs(u)
         Y = np.asarray(y, dtype=float).reshape(U.shape[0], -1)
         if Y.shape[1] != self.ny:
@@ -218,7 +260,17 @@ class InnovationsModel:
 
     # ---------------------------------------------------------------- interop
     def to_control(self, which: str = "G"):
-        """G (or H, or [G H] with ``which="GH"``) as a python-control StateSpace with dt = Ts."""
+        """G (or H, or [G H] with ``which="GH"``) as a python-control StateSpace with dt = Ts.
+
+        Parameters
+        ----------
+        which : {"G", "H", "GH"}
+            The system.
+
+        Returns
+        -------
+        control.StateSpace
+        """
         try:
             import control  # optional dependency
         except ImportError:  # pragma: no cover
@@ -232,13 +284,24 @@ class InnovationsModel:
         return control.ss(self.A, B, self.C, D, self.Ts)
 
     def to_scipy(self):
-        """G as a ``scipy.signal.StateSpace`` with dt = Ts."""
+        """G as a ``scipy.signal.StateSpace`` with dt = Ts.
+
+        Returns
+        -------
+        scipy.signal.StateSpace
+        """
         import scipy.signal as ss
 
         return ss.StateSpace(self.A, self.B, self.C, self.D, dt=self.Ts)
 
     def to_dict(self) -> dict:
-        """The model as JSON-ready data (:meth:`from_dict` reads it back)."""
+        """The model as JSON-ready data (:meth:`from_dict` reads it back).
+
+        Returns
+        -------
+        dict
+            The structure's name, Ts and the matrices, JSON-ready.
+        """
         return {"structure": "innovations", "Ts": self.Ts, "A": self.A.tolist(), "B": self.B.tolist(),
                 "C": self.C.tolist(), "D": self.D.tolist(),
                 "K": None if self.K is None else self.K.tolist(),

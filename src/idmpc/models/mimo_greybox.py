@@ -113,7 +113,17 @@ class MIMOGreyBox:
         return self.names + tuple(f"k[{r + 1},{c + 1}]" for r in range(n) for c in range(ny))
 
     def with_theta(self, theta) -> MIMOGreyBox:
-        """The same structure with parameters ``theta``."""
+        """The same structure with parameters ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,)
+            The physical parameters.
+
+        Returns
+        -------
+        MIMOGreyBox
+        """
         return dataclasses.replace(self, theta=theta)
 
     # --------------------------------------------------------------- matrices
@@ -121,7 +131,12 @@ class MIMOGreyBox:
         return self.theta[len(self.names):].reshape(n, ny) if self.noise else None
 
     def matrices(self) -> InnovationsModel:
-        """The ZOH-sampled model at θ."""
+        """The ZOH-sampled model at θ.
+
+        Returns
+        -------
+        InnovationsModel
+        """
         A, B, C, D = (np.asarray(m, dtype=float) for m in self._continuous(self.physical))
         Ad, Bd, _ = zoh_with_derivatives(A, B, [], self.Ts)
         return InnovationsModel(Ad, Bd, C, D, K=self._noise_gain(A.shape[0], C.shape[0]), Ts=self.Ts,
@@ -129,7 +144,13 @@ class MIMOGreyBox:
                                 noise_covariance=self.noise_covariance)
 
     def derivatives(self) -> list[tuple]:
-        """Per parameter, (∂A_d, ∂B_d, ∂C, ∂D, ∂K), exactly."""
+        """Per parameter, (∂A_d, ∂B_d, ∂C, ∂D, ∂K), exactly.
+
+        Returns
+        -------
+        list of tuple of ndarray
+            d tuples (∂A_d, ∂B_d, ∂C, ∂D, ∂K).
+        """
         A, B, C, D = (np.asarray(m, dtype=float) for m in self._continuous(self.physical))
         n, ny = A.shape[0], C.shape[0]
         shapes = (A.shape, B.shape, C.shape, D.shape)

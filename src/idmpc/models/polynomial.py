@@ -160,15 +160,47 @@ class PolynomialModel:
         return out
 
     def with_theta(self, theta) -> PolynomialModel:
-        """The same structure with parameters ``theta``."""
+        """The same structure with parameters ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (d,)
+            The coefficients, in the order of ``names``.
+
+        Returns
+        -------
+        PolynomialModel
+        """
         return dataclasses.replace(self, theta=theta)
 
     def to_scipy(self, which: str = "G"):
-        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`)."""
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`).
+
+        Parameters
+        ----------
+        which : {"G", "H"}
+            The transfer function.
+
+        Returns
+        -------
+        scipy.signal.dlti
+        """
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
-        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`)."""
+        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`).
+
+        Parameters
+        ----------
+        which : {"G", "H"}
+            The transfer function.
+        form : {"tf", "ss"}
+            Transfer function or state space.
+
+        Returns
+        -------
+        control.TransferFunction or control.StateSpace
+        """
         return to_control(self, which, form=form)
 
     # ----------------------------------------------------------- transfer fns
@@ -178,11 +210,26 @@ class PolynomialModel:
         Numerator and denominator may differ in length: these are q⁻¹ coefficients, not
         the descending z powers of scipy.signal and python-control; use :meth:`to_scipy`
         or :meth:`to_control` to hand the model to those.
+
+        Returns
+        -------
+        tuple
+            ((num_G, den_G), (num_H, den_H)).
         """
         return (self.B, P.polymul(self.A, self.F_total)), (self.C, P.polymul(self.A, self.D))
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
-        """G(e^{iω}) and H(e^{iω}), each shape (n_omega,), ω in rad/sample."""
+        """G(e^{iω}) and H(e^{iω}), each shape (n_omega,), ω in rad/sample.
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_omega,)
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        G, H : ndarray, shape (n_omega,), complex
+        """
         z1 = np.exp(-1j * np.asarray(omega, dtype=float))
         ev = lambda c: P.polyval(z1, c)  # noqa: E731 - polynomial in q⁻¹
         g = ev(self.B) / (ev(self.A) * ev(self.F_total))
@@ -195,6 +242,15 @@ class PolynomialModel:
         ∂G/∂a_k = −q⁻ᵏ G/A, ∂G/∂b_k = q⁻⁽ⁿᵏ⁺ᵏ⁻¹⁾/(AF̄), ∂G/∂f_k = −q⁻ᵏ G/F
         (F̄ = F (1 − q⁻¹)^integrators),
         ∂H/∂a_k = −q⁻ᵏ H/A, ∂H/∂c_k = q⁻ᵏ/(AD), ∂H/∂d_k = −q⁻ᵏ H/D.
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_omega,)
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        dG, dH : ndarray, shape (n_omega, d), complex
         """
         omega = np.asarray(omega, dtype=float)
         z1 = np.exp(-1j * omega)
@@ -261,14 +317,37 @@ class PolynomialModel:
                 )
 
     def residuals(self, y, u) -> np.ndarray:
-        """Prediction errors ε = H⁻¹(y − G u) = (D/C)(A y − (B/F) u), shape (N,)."""
+        """Prediction errors ε = H⁻¹(y − G u) = (D/C)(A y − (B/F) u), shape (N,).
+
+        Parameters
+        ----------
+        y, u : array_like, shape (N,)
+            The measured output and input.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ε.
+        """
         y, u = self._data(y, u)
         self.check_predictor()
         v = lfilter(self.A, [1.0], y) - lfilter(self.B, self.F_total, u)
         return lfilter(self.D, self.C, v)
 
     def residual_jacobian(self, y, u) -> tuple[np.ndarray, np.ndarray]:
-        """ε and ∂ε/∂θ (shape (N,), (N, d)), analytic. ψ = −∂ε/∂θ is the gradient of ŷ."""
+        """ε and ∂ε/∂θ (shape (N,), (N, d)), analytic. ψ = −∂ε/∂θ is the gradient of ŷ.
+
+        Parameters
+        ----------
+        y, u : array_like, shape (N,)
+            The measured output and input.
+
+        Returns
+        -------
+        eps : ndarray, shape (N,)
+        jac : ndarray, shape (N, d)
+            ∂ε/∂θ.
+        """
         y, u = self._data(y, u)
         self.check_predictor()
         A, B, C, D, F, Ft = self.A, self.B, self.C, self.D, self.F, self.F_total

@@ -108,7 +108,19 @@ class StateSpaceModel:
 
     @classmethod
     def from_continuous(cls, A, B, C, D, Ts: float) -> StateSpaceModel:
-        """ZOH discretization of ẋ = A x + B u, y = C x + D u with period ``Ts`` [s]."""
+        """ZOH discretization of ẋ = A x + B u, y = C x + D u with period ``Ts`` [s].
+
+        Parameters
+        ----------
+        A, B, C, D : array_like
+            The continuous-time matrices (SISO: B (n, 1), C (1, n), D (1, 1)).
+        Ts : float
+            The sampling period [s].
+
+        Returns
+        -------
+        StateSpaceModel
+        """
         return cls(*zoh(A, B, C, D, Ts), Ts=Ts)
 
     @property
@@ -117,7 +129,13 @@ class StateSpaceModel:
         return int(self.A.shape[0])
 
     def transfer_functions(self):
-        """((num_G, den_G), (num_H, den_H)) in powers of q⁻¹."""
+        """((num_G, den_G), (num_H, den_H)) in powers of q⁻¹.
+
+        Returns
+        -------
+        tuple
+            ((num_G, den_G), (num_H, den_H)).
+        """
         num, den = ss2tf(self.A, self.B, self.C, self.D)
         if self.K is None:
             return (num[0], den), (np.array([1.0]), np.array([1.0]))
@@ -125,15 +143,47 @@ class StateSpaceModel:
         return (num[0], den), (numh[0], denh)
 
     def to_scipy(self, which: str = "G"):
-        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`)."""
+        """G (or H) as a ``scipy.signal.dlti`` (see :func:`idmpc.models.convert.to_scipy`).
+
+        Parameters
+        ----------
+        which : {"G", "H"}
+            The transfer function.
+
+        Returns
+        -------
+        scipy.signal.dlti
+        """
         return to_scipy(self, which)
 
     def to_control(self, which: str = "G", *, form: str = "tf"):
-        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`)."""
+        """G (or H) as a python-control system (see :func:`idmpc.models.convert.to_control`).
+
+        Parameters
+        ----------
+        which : {"G", "H"}
+            The transfer function.
+        form : {"tf", "ss"}
+            Transfer function or state space.
+
+        Returns
+        -------
+        control.TransferFunction or control.StateSpace
+        """
         return to_control(self, which, form=form)
 
     def freqresp(self, omega) -> tuple[np.ndarray, np.ndarray]:
-        """G(e^{iω}) and H(e^{iω}), each shape (n_omega,)."""
+        """G(e^{iω}) and H(e^{iω}), each shape (n_omega,).
+
+        Parameters
+        ----------
+        omega : array_like, shape (n_omega,)
+            Frequencies [rad/sample].
+
+        Returns
+        -------
+        G, H : ndarray, shape (n_omega,), complex
+        """
         z = np.exp(1j * np.asarray(omega, dtype=float))
         R = resolvent(self.A, z)  # (n_omega, n, n)
         g = (self.C @ R @ self.B)[:, 0, 0] + self.D[0, 0]
@@ -143,7 +193,20 @@ class StateSpaceModel:
         return g, h
 
     def simulate(self, u, e=None) -> np.ndarray:
-        """y = G(q)u + H(q)e from x(0) = 0, shape (N,)."""
+        """y = G(q)u + H(q)e from x(0) = 0, shape (N,).
+
+        Parameters
+        ----------
+        u : array_like, shape (N,)
+            The input.
+        e : array_like, shape (N,), optional
+            The innovations (default zero).
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            y.
+        """
         u = _checks.vector(u, "u", min_length=1)
         if e is None or self.K is None:
             y = simulate_statespace(self.A, self.B, self.C, self.D, u)
@@ -156,7 +219,12 @@ class StateSpaceModel:
         return simulate_statespace(self.A, Bw, self.C, Dw, np.column_stack([u, e]))
 
     def poles(self) -> np.ndarray:
-        """Eigenvalues of A."""
+        """Eigenvalues of A.
+
+        Returns
+        -------
+        ndarray, complex
+        """
         return np.linalg.eigvals(self.A)
 
 

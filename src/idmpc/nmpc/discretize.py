@@ -97,7 +97,23 @@ def cvodes_function(plant, Ts: float):
 
 
 class Linearizer:
-    """x_{k+1} ≈ A_k x_k + B_k u_k + c_k along a trajectory, exactly differentiated."""
+    """x_{k+1} ≈ A_k x_k + B_k u_k + c_k along a trajectory, exactly differentiated.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant.
+    Ts : float
+        The sampling period [s].
+    method : {"rk4", "zoh"}
+        RK4 of the nonlinear plant, or the exact ZOH of its linearization.
+    substeps : int
+        RK4 steps per sample.
+    horizon : int
+        Stages evaluated at once (the mapped function's width).
+    jit : bool
+        Compile the derivatives to C with the system compiler (interpreted without one).
+    """
 
     def __init__(self, plant, Ts: float, *, method: str = "rk4", substeps: int = 2, horizon: int = 1,
                  jit: bool = True):

@@ -332,7 +332,19 @@ class ExtendedKalmanFilter:
 
     def initial_state(self, x0, P0=None) -> EstimateState:
         """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an
-        uninformed start)."""
+        uninformed start).
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            The prior mean (the plant's states; the disturbance starts at zero).
+        P0 : array_like, shape (n, n), optional
+            The prior covariance.
+
+        Returns
+        -------
+        EstimateState
+        """
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if self.disturbance == "input" and x0.size == self.n_states:
             x0 = np.concatenate([x0, np.zeros(self.plant.n - self.n_states)])   # d̂₀ = 0
@@ -344,7 +356,19 @@ class ExtendedKalmanFilter:
         return EstimateState(x0.copy(), 0.5 * (P + P.T), 0)
 
     def predict(self, est: EstimateState, u) -> EstimateState:
-        """x̂_{k|k−1}, P⁻ from x̂_{k−1|k−1} and the input u_{k−1} applied in between."""
+        """x̂_{k|k−1}, P⁻ from x̂_{k−1|k−1} and the input u_{k−1} applied in between.
+
+        Parameters
+        ----------
+        est : EstimateState
+            x̂_{k−1|k−1} and its covariance.
+        u : array_like, shape (m,)
+            The input applied between the samples.
+
+        Returns
+        -------
+        EstimateState
+        """
         u = np.asarray(u, dtype=float).reshape(1, -1)
         A, B, c = self._lin(est.x[None, :], u)
         A = A[0]
@@ -353,7 +377,19 @@ class ExtendedKalmanFilter:
         return EstimateState(x, 0.5 * (P + P.T), est.k, est.gain)
 
     def correct(self, est: EstimateState, y) -> EstimateState:
-        """x̂_{k|k}, P from the prediction and the measurement y_k (ny,)."""
+        """x̂_{k|k}, P from the prediction and the measurement y_k (ny,).
+
+        Parameters
+        ----------
+        est : EstimateState
+            The prediction.
+        y : array_like, shape (ny,)
+            The measurement.
+
+        Returns
+        -------
+        EstimateState
+        """
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.size != self.H.shape[0] or not np.all(np.isfinite(y)):
             raise NotFiniteError(f"the measurement must be {self.H.shape[0]} finite numbers, got {y}",
@@ -379,7 +415,21 @@ class ExtendedKalmanFilter:
 
         Raises DimensionError / NotFiniteError for a wrong-size or non-finite y or u_prev,
         and DivergenceError when the estimate or its covariance stops being finite (or the
-        innovation covariance positive definite): a filter that has lost the plant."""
+        innovation covariance positive definite): a filter that has lost the plant.
+
+        Parameters
+        ----------
+        est : EstimateState
+            The last estimate.
+        u_prev : array_like, shape (m,)
+            The input applied since the last update.
+        y : array_like, shape (ny,)
+            The measurement.
+
+        Returns
+        -------
+        EstimateState
+        """
         y = np.asarray(y, dtype=float).reshape(-1)
         u = np.asarray(u_prev, dtype=float).reshape(-1)
         n, ny = self.plant.n, self.ny
@@ -415,13 +465,36 @@ class ExtendedKalmanFilter:
         return new
 
     def measure(self, x, rng) -> np.ndarray:
-        """A noisy measurement of the true plant state x (n,) (for simulation): H x + v."""
+        """A noisy measurement of the true plant state x (n,) (for simulation): H x + v.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The true state.
+        rng : numpy.random.Generator
+            The noise's draw.
+
+        Returns
+        -------
+        ndarray, shape (ny,)
+        """
         x = np.asarray(x, float)
         clean = np.asarray(self._h_plant(x)).ravel() if self._h is not None else self.H[:, : x.size] @ x
         return clean + self.sigma_v * rng.standard_normal(self.sigma_v.size)
 
     def split(self, est: EstimateState) -> tuple[np.ndarray, np.ndarray | None]:
-        """(x̂, d̂) of an estimate: the plant's states and the input disturbance (None without)."""
+        """(x̂, d̂) of an estimate: the plant's states and the input disturbance (None without).
+
+        Parameters
+        ----------
+        est : EstimateState
+            An estimate.
+
+        Returns
+        -------
+        x : ndarray, shape (n,)
+        d : ndarray, shape (m,), or None
+        """
         if self.disturbance == "input":
             return est.x[: self.n_states], est.x[self.n_states:]
         return est.x, None

@@ -22,7 +22,19 @@ __all__ = ["IpoptMPC"]
 
 
 class IpoptMPC:
-    """Nonlinear MPC with IPOPT; the same ``initial_state`` / ``step`` interface as SLMPC."""
+    """Nonlinear MPC with IPOPT; the same ``initial_state`` / ``step`` interface as SLMPC.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant (its model is the controller's).
+    settings : NMPCSettings
+        The MPC's settings.
+    tol : float
+        IPOPT's tolerance.
+    max_iter : int
+        IPOPT's iteration cap per sample.
+    """
 
     engine = "ipopt"
     engine_note = ""
@@ -110,7 +122,19 @@ class IpoptMPC:
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0}
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
-        """Start: hold x₀ and u_{−1} over the horizon."""
+        """Start: hold x₀ and u_{−1} over the horizon.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            The initial state.
+        u_prev : array_like, shape (m,), optional
+            The input applied before (default zero).
+
+        Returns
+        -------
+        SLMPCState
+        """
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != self.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
@@ -118,6 +142,21 @@ class IpoptMPC:
         return SLMPCState(np.tile(x0, (self.T + 1, 1)), np.tile(up, (self.T, 1)), up)
 
     def step(self, state: SLMPCState, x):
+        """u_t for the measured state x: the NLP solved from the shifted previous solution.
+
+        Parameters
+        ----------
+        state : SLMPCState
+            The controller's state.
+        x : array_like, shape (n,)
+            The measured state.
+
+        Returns
+        -------
+        u : ndarray, shape (m,)
+        state : SLMPCState
+        record : StepRecord
+        """
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=float).reshape(-1)
         n, m, T = self.n, self.m, self.T

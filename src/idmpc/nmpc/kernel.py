@@ -53,6 +53,11 @@ class KernelUnsupported(UnsupportedError):
 def kernel_support(settings) -> str:
     """'' when the compiled engine can run these settings, else the reason it cannot.
 
+    Parameters
+    ----------
+    settings : NMPCSettings
+        The MPC's settings.
+
     Returns
     -------
     str
@@ -124,6 +129,13 @@ class KernelMPC:
         point found is used and the record says ``"capped"``.
     pdas_passes : int
         Primal-dual active-set passes before the (finite) primal active-set phase.
+    ipm_iter : int
+        The interior point's iteration cap per QP (state, mixed or output rows).
+    ipm_tol : float
+        Its relative tolerance on stationarity, primal residual and complementarity.
+    ipm_warm : float
+        The floor τ of its warm-started slacks and multipliers (those of the previous
+        sample, shifted a stage; see :func:`idmpc.qp.ipm.solve_lq_ipm`).
     """
 
     engine = "kernel"
@@ -249,6 +261,15 @@ class KernelMPC:
         The parameters are run-time values of the compiled step, so this compiles
         nothing: it builds new buffers (and the terminal weight of the new model) around
         the same compiled module — milliseconds, not the ~20 s of a compile.
+
+        Parameters
+        ----------
+        changes : float
+            New values of the plant's parameters, by name.
+
+        Returns
+        -------
+        KernelMPC
         """
         return type(self)(self.plant.with_parameters(**changes), self.settings, max_iter=self.max_iter,
                          pdas_passes=self.pdas_passes, ipm_iter=self.ipm_iter, ipm_tol=self.ipm_tol,
@@ -263,6 +284,21 @@ class KernelMPC:
         controller's plant) by RK4 with ``substeps`` steps per sample — no Python between
         the samples, for studies that evaluate many closed loops (input design for a
         nonlinear plant). The same trajectory as ``simulate_mpc`` up to rounding.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            The initial state.
+        steps : int
+            Samples.
+        true_plant : Plant, optional
+            The simulated plant (the controller's structure, other parameters).
+        substeps : int
+            RK4 steps per sample of the simulation.
+        u_prev : array_like, shape (m,), optional
+            The input applied before the first sample.
+        divergence_bound : float
+            The loop stops when a state is not finite or beyond this many times its scale.
 
         Returns
         -------
@@ -329,7 +365,13 @@ class KernelMPC:
         """The LQ problem of the last step and its solution (copies), in the notation of
         :func:`idmpc.qp.active_set.solve_lq`: x0, A, B, c, Q, M, R, q, r, lo, hi, dlo, dhi,
         iu, and the solution x (T+1, nx), u (T, m) — for checking the solver or
-        re-solving the QP elsewhere."""
+        re-solving the QP elsewhere.
+
+        Returns
+        -------
+        dict
+            The arrays, by the names above.
+        """
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._lq.items()}
 
     def _fill_reference(self, k: int) -> None:
@@ -351,7 +393,19 @@ class KernelMPC:
             self._yref[j] = s.output_reference(t[j])
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
-        """Start: hold x₀ and u_{−1} over the horizon."""
+        """Start: hold x₀ and u_{−1} over the horizon.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            The initial state.
+        u_prev : array_like, shape (m,), optional
+            The input applied before (default zero).
+
+        Returns
+        -------
+        SLMPCState
+        """
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != self.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
@@ -367,6 +421,19 @@ class KernelMPC:
 
         x : (n,) array_like, the measured state (finite). The compiled call checks its
         size and finiteness itself; other array types are converted on a slower path.
+
+        Parameters
+        ----------
+        state : SLMPCState
+            The controller's state.
+        x : array_like, shape (n,)
+            The measured state.
+
+        Returns
+        -------
+        u : ndarray, shape (m,)
+        state : SLMPCState
+        record : StepRecord
         """
         if self._monitor is None:
             return self._step_once(state, x, self._args)

@@ -125,7 +125,13 @@ class MPCProblem:
         x_k (n,), on u_k (m,), lower, upper, unit of a violation), stage by stage: each
         row of ``constraints`` on stages 0…T−1 (1…T without an input term) and each
         bounded state of x_T. The engines without a stage-wise row format (OSQP, IPOPT)
-        read them from here."""
+        read them from here.
+
+        Returns
+        -------
+        list of tuple
+            (k, cx, cu, lower, upper, unit) per row.
+        """
         out = []
         if self.constraints is not None:
             C, D, lo, hi = self.constraints
@@ -150,7 +156,13 @@ class MPCProblem:
 
     def output_rows(self) -> list:
         """The output bounds as rows (stage k, output index, lower, upper), stages 1…T
-        (x_0 is measured); each engine evaluates or linearizes y_k = h(x_k) for them."""
+        (x_0 is measured); each engine evaluates or linearizes y_k = h(x_k) for them.
+
+        Returns
+        -------
+        list of tuple
+            (k, output index, lower, upper) per row.
+        """
         return [(k, int(a), float(self.output_lower[a]), float(self.output_upper[a]))
                 for k in range(1, self.horizon + 1) for a in self.bounded_outputs]
 
@@ -169,14 +181,42 @@ class MPCProblem:
 
     def references(self, xbar: np.ndarray) -> np.ndarray:
         """x_ref per stage of a trajectory xbar (T+1, n), angles wrapped to the copy of
-        the target nearest to xbar."""
+        the target nearest to xbar.
+
+        Parameters
+        ----------
+        xbar : ndarray, shape (T+1, n)
+            The trajectory.
+
+        Returns
+        -------
+        ndarray, shape (T+1, n)
+        """
         ref = np.tile(self.target, (xbar.shape[0], 1))
         for i in self.wrap:
             ref[:, i] = xbar[:, i] - wrap_angle(xbar[:, i] - self.target[i])
         return ref
 
     def stage_cost(self, plant, x, u, u_prev, t) -> float:
-        """The stage cost at (x, u) with the previous input u_prev at time t [s]."""
+        """The stage cost at (x, u) with the previous input u_prev at time t [s].
+
+        Parameters
+        ----------
+        plant : Plant
+            The plant (its outputs, for an output weight).
+        x : array_like, shape (n,)
+            The state.
+        u : array_like, shape (m,)
+            The input.
+        u_prev : array_like, shape (m,)
+            The previous input.
+        t : float
+            Time [s] (the output reference's).
+
+        Returns
+        -------
+        float
+        """
         e = np.asarray(x, float) - self.target
         for i in self.wrap:
             e[i] = wrap_angle(e[i])

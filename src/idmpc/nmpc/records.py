@@ -53,7 +53,23 @@ def plan_fault(x_plan, u_plan, x_scale) -> str:
 
 @dataclass(frozen=True, eq=False)
 class SLMPCState:
-    """What the controller carries from one sample to the next (explicit, not hidden)."""
+    """What the controller carries from one sample to the next (explicit, not hidden).
+
+    Attributes
+    ----------
+    x_plan : ndarray, shape (T+1, n)
+        The predicted states.
+    u_plan : ndarray, shape (T, m)
+        The planned inputs.
+    u_prev : ndarray, shape (m,)
+        The last applied input.
+    z, dual : ndarray, optional
+        The OSQP engine's last primal and dual solution (its warm start).
+    k : int
+        Samples so far.
+    working_set : tuple, optional
+        The compiled engine's active bounds (Wb, Wr) (its warm start).
+    """
 
     x_plan: np.ndarray   # (T+1, n) predicted states
     u_plan: np.ndarray   # (T, m) planned inputs
@@ -70,6 +86,28 @@ class StepRecord:
 
     ``status`` is a :class:`~idmpc.status.Status` (the engine's own words, an exception's
     text or IPOPT's return status, are in ``detail``).
+
+    Attributes
+    ----------
+    status : Status
+        The step's outcome.
+    iterations : int
+        SQP iterations.
+    qp_iterations : int
+        The QP solver's iterations, summed.
+    linearize_seconds, solve_seconds, total_seconds : float
+        Wall time [s] (linearize_seconds is NaN on the compiled engine, where it is fused).
+    fallback : bool
+        The QP failed and the shifted previous plan was applied.
+    x_plan : ndarray, shape (T+1, n)
+    u_plan : ndarray, shape (T, m)
+        The plan.
+    softened : bool
+        Hard state bounds admitted no input and their soft version was solved.
+    relinearized : bool
+        The LTI plan strayed beyond lti_tolerance and was solved again along the trajectory.
+    detail : str
+        The engine's own words.
     """
 
     status: Status

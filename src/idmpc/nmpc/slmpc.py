@@ -45,6 +45,13 @@ class SLMPC:
     Use ``state = mpc.initial_state(x0)`` and then, each sample,
     ``u, state, record = mpc.step(state, x)``. This is the OSQP engine; the compiled
     one is :class:`~idmpc.nmpc.kernel.KernelMPC` (:func:`~idmpc.nmpc.make_controller`).
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant (its model is the controller's).
+    settings : NMPCSettings
+        The MPC's settings.
     """
 
     engine = "osqp"
@@ -93,11 +100,33 @@ class SLMPC:
     # ------------------------------------------------------------ per step
     def with_parameters(self, **changes) -> SLMPC:
         """The same controller for the plant with some parameters changed (as
-        :meth:`KernelMPC.with_parameters <idmpc.nmpc.kernel.KernelMPC.with_parameters>`)."""
+        :meth:`KernelMPC.with_parameters <idmpc.nmpc.kernel.KernelMPC.with_parameters>`).
+
+        Parameters
+        ----------
+        changes : float
+            New values of the plant's parameters, by name.
+
+        Returns
+        -------
+        SLMPC
+        """
         return SLMPC(self.plant.with_parameters(**changes), self.settings)
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
-        """Start: hold x₀ and u_{−1} over the horizon."""
+        """Start: hold x₀ and u_{−1} over the horizon.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            The initial state.
+        u_prev : array_like, shape (m,), optional
+            The input applied before (default zero).
+
+        Returns
+        -------
+        SLMPCState
+        """
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != self.n or not np.all(np.isfinite(x0)):
             raise NotFiniteError(f"x0 must be {self.n} finite numbers, got {x0}")
@@ -180,7 +209,21 @@ class SLMPC:
 
     def qp_matrices(self, Pv, Av, *, upper: bool = False):
         """The full symmetric P (its upper triangle with ``upper``) and the A of a step's QP
-        (scaled), from their values."""
+        (scaled), from their values.
+
+        Parameters
+        ----------
+        Pv : array_like
+            The nonzero values of P's upper triangle, in the pattern's order.
+        Av : array_like
+            The nonzero values of A.
+        upper : bool
+            Return P's upper triangle only.
+
+        Returns
+        -------
+        P, A : scipy.sparse.csc_matrix
+        """
         P = self.pat.Pshape_csc.copy()
         P.data = np.asarray(Pv, dtype=float).copy()
         A = sp.csc_matrix((np.ones(self.pat.Arows.size), (self.pat.Arows, self.pat.Acols)),
@@ -231,7 +274,21 @@ class SLMPC:
         return xp, up, warm
 
     def step(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
-        """u_t for the measured state x; returns (u, next state, record)."""
+        """u_t for the measured state x; returns (u, next state, record).
+
+        Parameters
+        ----------
+        state : SLMPCState
+            The controller's state.
+        x : array_like, shape (n,)
+            The measured state.
+
+        Returns
+        -------
+        u : ndarray, shape (m,)
+        state : SLMPCState
+        record : StepRecord
+        """
         if self._monitor is None:
             return self._step_once(state, x)
         t0 = time.perf_counter()

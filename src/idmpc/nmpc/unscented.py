@@ -169,7 +169,19 @@ class UnscentedKalmanFilter:
         return cvodes_function(self.plant, self.Ts)
 
     def initial_state(self, x0, P0=None) -> EstimateState:
-        """As the EKF's, with the prior's square root."""
+        """As the EKF's, with the prior's square root.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            The prior mean.
+        P0 : array_like, shape (n, n), optional
+            The prior covariance.
+
+        Returns
+        -------
+        EstimateState
+        """
         est = self._model.initial_state(x0, P0)
         return EstimateState(est.x, est.P, 0, None, _sqrt(est.P))
 
@@ -177,7 +189,19 @@ class UnscentedKalmanFilter:
         return x[:, None] + S @ self._xi
 
     def predict(self, est: EstimateState, u) -> EstimateState:
-        """x̂_{k|k−1} and its square root from x̂_{k−1|k−1} and the input applied in between."""
+        """x̂_{k|k−1} and its square root from x̂_{k−1|k−1} and the input applied in between.
+
+        Parameters
+        ----------
+        est : EstimateState
+            x̂_{k−1|k−1} and its square root.
+        u : array_like, shape (m,)
+            The input applied between the samples.
+
+        Returns
+        -------
+        EstimateState
+        """
         n = self.plant.n
         S = est.S if est.S is not None else _sqrt(est.P)
         X = np.asarray(self._F(self._points(est.x, S), np.tile(np.reshape(u, (-1, 1)), (1, 2 * n))))
@@ -192,7 +216,19 @@ class UnscentedKalmanFilter:
         return np.column_stack([np.asarray(self._model._h(X[:, i])[0]).ravel() for i in range(X.shape[1])])
 
     def correct(self, est: EstimateState, y) -> EstimateState:
-        """x̂_{k|k} and its square root from the prediction and the measurement y (ny,)."""
+        """x̂_{k|k} and its square root from the prediction and the measurement y (ny,).
+
+        Parameters
+        ----------
+        est : EstimateState
+            The prediction.
+        y : array_like, shape (ny,)
+            The measurement.
+
+        Returns
+        -------
+        EstimateState
+        """
         y = np.asarray(y, dtype=float).reshape(-1)
         n = self.plant.n
         S = est.S if est.S is not None else _sqrt(est.P)
@@ -208,7 +244,21 @@ class UnscentedKalmanFilter:
         return EstimateState(x, Sn @ Sn.T, est.k + 1, K, Sn)
 
     def update(self, est: EstimateState, u_prev, y) -> EstimateState:
-        """One sample, as :meth:`ExtendedKalmanFilter.update` (predict unless first, correct)."""
+        """One sample, as :meth:`ExtendedKalmanFilter.update` (predict unless first, correct).
+
+        Parameters
+        ----------
+        est : EstimateState
+            The last estimate.
+        u_prev : array_like, shape (m,)
+            The input applied since the last update.
+        y : array_like, shape (ny,)
+            The measurement.
+
+        Returns
+        -------
+        EstimateState
+        """
         y = np.asarray(y, dtype=float).reshape(-1)
         u = np.asarray(u_prev, dtype=float).reshape(-1)
         if y.size != self.ny or u.size != self.plant.m:
@@ -233,11 +283,34 @@ class UnscentedKalmanFilter:
         return new
 
     def measure(self, x, rng) -> np.ndarray:
-        """A noisy measurement of the true plant state x (for simulation)."""
+        """A noisy measurement of the true plant state x (for simulation).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The true state.
+        rng : numpy.random.Generator
+            The noise's draw.
+
+        Returns
+        -------
+        ndarray, shape (ny,)
+        """
         return self._model.measure(x, rng)
 
     def split(self, est: EstimateState):
-        """(x̂, d̂) of an estimate (d̂ None without the input disturbance)."""
+        """(x̂, d̂) of an estimate (d̂ None without the input disturbance).
+
+        Parameters
+        ----------
+        est : EstimateState
+            An estimate.
+
+        Returns
+        -------
+        x : ndarray, shape (n,)
+        d : ndarray, shape (m,), or None
+        """
         return self._model.split(est)
 
 

@@ -22,6 +22,11 @@ def _rwp(x, u, p):
 def reaction_wheel_pendulum(**overrides) -> Plant:
     """Reaction wheel pendulum, x = [θp, θ̇p, θr, θ̇r], u = motor current [A], |u| ≤ 8 A.
 
+    Parameters
+    ----------
+    overrides : float
+        Parameter values by name, replacing the defaults.
+
     Returns
     -------
     Plant
@@ -63,6 +68,11 @@ def _arm_tip(x, p):
 def two_link_arm(**overrides) -> Plant:
     """Two-link arm, x = [θ1, θ̇1, θ2, θ̇2] (θ2 relative), u = torques [N m], |τ| ≤ 1.1.
 
+    Parameters
+    ----------
+    overrides : float
+        Parameter values by name, replacing the defaults.
+
     Returns
     -------
     Plant
@@ -87,6 +97,11 @@ def _cart_pole(x, u, p):
 
 def cart_pole(**overrides) -> Plant:
     """Cart-pole (the user-plant example of the guide), x = [p, ṗ, θ, θ̇], θ = 0 hanging.
+
+    Parameters
+    ----------
+    overrides : float
+        Parameter values by name, replacing the defaults.
 
     Returns
     -------
@@ -113,6 +128,11 @@ def exothermic_cstr(**overrides) -> Plant:
     x = [C_A mol/L, T K], u = coolant temperature [K] in [250, 350]; time in minutes. Its
     operating point (0.5 mol/L, 350 K) is open-loop unstable: above it the Arrhenius rate
     k0 exp(−E/RT) runs away.
+
+    Parameters
+    ----------
+    overrides : float
+        Parameter values by name, replacing the defaults.
 
     Returns
     -------

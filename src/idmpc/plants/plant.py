@@ -97,12 +97,32 @@ class Plant:
         self._check()
 
     def state_label(self, i: int) -> str:
-        """'name [unit]' of state i (the name alone without units)."""
+        """'name [unit]' of state i (the name alone without units).
+
+        Parameters
+        ----------
+        i : int
+            The state's index.
+
+        Returns
+        -------
+        str
+        """
         u = self.state_units[i] if self.state_units else ""
         return f"{self.states[i]} [{u}]" if u else self.states[i]
 
     def input_label(self, j: int) -> str:
-        """'name [unit]' of input j."""
+        """'name [unit]' of input j.
+
+        Parameters
+        ----------
+        j : int
+            The input's index.
+
+        Returns
+        -------
+        str
+        """
         u = self.input_units[j] if self.input_units else ""
         return f"{self.inputs[j]} [{u}]" if u else self.inputs[j]
 
@@ -115,7 +135,17 @@ class Plant:
         return len(self.inputs)
 
     def with_parameters(self, **changes) -> Plant:
-        """The same plant with some parameters changed (model mismatch studies)."""
+        """The same plant with some parameters changed (model mismatch studies).
+
+        Parameters
+        ----------
+        changes : float
+            New parameter values, by name (each must be a parameter of the plant).
+
+        Returns
+        -------
+        Plant
+        """
         unknown = set(changes) - set(self.parameters)
         if unknown:
             raise InputError(f"unknown parameters {sorted(unknown)} of plant {self.name!r}; "
@@ -124,7 +154,18 @@ class Plant:
 
     def symbolic(self, parameters: dict | None = None):
         """(x, u, ẋ) as CasADi SX; ``parameters`` (default: the plant's values) may hold
-        SX symbols, for code that takes the parameters at run time."""
+        SX symbols, for code that takes the parameters at run time.
+
+        Parameters
+        ----------
+        parameters : dict, optional
+            Parameter values (numbers or SX) by name.
+
+        Returns
+        -------
+        x, u, xdot : casadi.SX
+            Column vectors (n,), (m,), (n,).
+        """
         import casadi as ca
 
         x = ca.SX.sym("x", self.n)
@@ -143,7 +184,12 @@ class Plant:
         return x, u, f
 
     def function(self):
-        """CasADi Function f(x, u) -> ẋ."""
+        """CasADi Function f(x, u) -> ẋ.
+
+        Returns
+        -------
+        casadi.Function
+        """
         import casadi as ca
 
         x, u, f = self.symbolic()
@@ -179,7 +225,19 @@ class Plant:
         return np.asarray(self.function()(x, u)).ravel()
 
     def equilibrium_input(self, x, u_guess=None) -> np.ndarray:
-        """An input that makes ẋ = 0 at x in the least-squares sense (Gauss–Newton)."""
+        """An input that makes ẋ = 0 at x in the least-squares sense (Gauss–Newton).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The state.
+        u_guess : array_like, shape (m,), optional
+            The start of the iteration (default zero).
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
         import casadi as ca
 
         x = np.asarray(x, float)

@@ -81,6 +81,8 @@ class OSQPSolver:
     max_iter : int
     polish : bool
         Polish the solution (active-set refinement).
+    warm_start : bool
+        Start each solve from the last solution (or from :meth:`warm_start`'s point).
     **settings
         Further OSQP settings (e.g. ``adaptive_rho``, ``rho``, ``scaling``).
     """
@@ -115,7 +117,19 @@ class OSQPSolver:
         self._u = np.minimum(u, self._inf)
 
     def update(self, *, q=None, l=None, u=None, Px=None, Ax=None) -> None:
-        """Change vectors (no refactorization) or nonzero values (same pattern)."""
+        """Change vectors (no refactorization) or nonzero values (same pattern).
+
+        Parameters
+        ----------
+        q : array_like, optional
+            The linear cost.
+        l, u : array_like, optional
+            The constraints' lower and upper bounds (±inf allowed).
+        Px : array_like, optional
+            The nonzeros of P's upper triangle.
+        Ax : array_like, optional
+            The nonzeros of A.
+        """
         kwargs = {}
         if q is not None:
             kwargs["q"] = np.asarray(q, dtype=float)
@@ -144,7 +158,15 @@ class OSQPSolver:
             self._solver.update(**kwargs)
 
     def warm_start(self, z=None, dual=None) -> None:
-        """Start the next solve from (z, dual)."""
+        """Start the next solve from (z, dual).
+
+        Parameters
+        ----------
+        z : array_like, optional
+            The primal start.
+        dual : array_like, optional
+            The dual start.
+        """
         kw = {}
         if z is not None:
             kw["x"] = np.asarray(z, dtype=float)
@@ -160,6 +182,11 @@ class OSQPSolver:
         over-relaxation (alpha = 1): on degenerate MPC QPs (several bounds active at once)
         OSQP's default alpha = 1.6 was seen to stall for 200 000 iterations where alpha = 1
         converges in under 1000.
+
+        Returns
+        -------
+        QPResult
+            idmpc's status, the primal and dual solution, the objective, the iterations and the time.
         """
         t0 = time.perf_counter()
         res = self._solver.solve(raise_error=False)  # statuses are translated, not raised

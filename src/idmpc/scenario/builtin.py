@@ -25,6 +25,11 @@ def builtin_scenarios() -> list[str]:
 def builtin_path(name: str) -> Path:
     """The TOML file of a built-in scenario.
 
+    Parameters
+    ----------
+    name : str
+        The scenario's name (``idmpc scenarios`` lists them).
+
     Returns
     -------
     Path

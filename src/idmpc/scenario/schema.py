@@ -328,7 +328,18 @@ class HessianSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A whole scenario: one per section, plus a name, a description and the seed."""
+    """A whole scenario: one per section, plus a name, a description and the seed.
+
+    Attributes
+    ----------
+    name, description : str
+    kind : str
+        "design".
+    seed : int
+        The root of every random draw.
+    model, application, experiment, hessian, design, validation
+        The sections' settings.
+    """
 
     name: str = "scenario"
     description: str = ""
@@ -383,7 +394,17 @@ class Scenario:
 
     def to_dict(self, used_only: bool = False) -> dict:
         """The scenario as a dictionary; ``used_only`` drops the fields the chosen structure,
-        controller and family do not read (a result reports what it used)."""
+        controller and family do not read (a result reports what it used).
+
+        Parameters
+        ----------
+        used_only : bool
+            Only the fields the scenario reads.
+
+        Returns
+        -------
+        dict
+        """
         return used_dict(self) if used_only else dataclasses.asdict(self)
 
 

@@ -84,6 +84,11 @@ def line_spectrum_of_period(one_period: np.ndarray) -> LineSpectrum:
     Lines at ω_k = 2πk/P, k = 0 … ⌊P/2⌋, with power |X_k|²/P² (doubled for
     0 < ω_k < π, where the ±ω_k pair is folded into one line).
 
+    Parameters
+    ----------
+    one_period : array_like, shape (P,)
+        One period of the signal.
+
     Returns
     -------
     LineSpectrum
@@ -238,6 +243,11 @@ def random_binary(n: int, *, band=(0.0, 1.0), amplitude: float = 1.0, seed=None)
 
 def schroeder_phases(powers) -> np.ndarray:
     """Schroeder's low-crest phases φ_k = −2π Σ_{i<k} (k − i) p_i, p = powers/Σ powers.
+
+    Parameters
+    ----------
+    powers : array_like, shape (L,)
+        The lines' powers (≥ 0, not all zero).
 
     Returns
     -------

@@ -98,6 +98,11 @@ def max_entropy_spectrum(correlations) -> AutoregressiveSpectrum:
     Requires Toeplitz(c) positive definite; see :func:`caratheodory_fejer` for
     the singular case.
 
+    Parameters
+    ----------
+    correlations : array_like, shape (M,)
+        R(0) … R(M−1).
+
     Returns
     -------
     AutoregressiveSpectrum

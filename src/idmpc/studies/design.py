@@ -56,7 +56,47 @@ __all__ = ["ExperimentDesign", "design_experiment", "write_outputs"]
 
 @dataclass(frozen=True, eq=False)
 class ExperimentDesign:
-    """Every stage's output of :func:`design_experiment`."""
+    """Every stage's output of :func:`design_experiment`.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The scenario that ran.
+    model : object
+        The true model (θ₀).
+    cost : ApplicationCost or None
+        The application cost (None when the Hessian was given).
+    hessian : HessianEstimate or None
+        How V''_app was estimated (None when given).
+    hessian_matrix : ndarray, shape (d, d)
+        V''_app.
+    design : DesignResult
+        The solved SDP.
+    signal : Signal
+        The realized input, N samples.
+    validation : DesignValidation or None
+        The Monte Carlo proof (None without one).
+    quantile : float
+        χ²_α of the degrees of freedom used.
+    dof_used : int
+        Those degrees of freedom.
+    timing : dict
+        Seconds per stage.
+    notes : list of str
+        What the user should know about this run.
+    seed : int, optional
+        The root seed that ran.
+    runs : int, optional
+        The Monte Carlo size that ran.
+    constraint_checks : dict
+        The design's promises checked by Monte Carlo.
+    empirical_power : dict
+        "white", "prbs", "design" → the least power meeting α by Monte Carlo.
+    coverage_sweep : dict, optional
+        The N that restores a short identification coverage, when it fell short.
+    boundary_points : ndarray, optional
+        θ − θ₀ on V_app = 1/γ that the design used.
+    """
 
     scenario: object
     model: object
@@ -78,6 +118,14 @@ class ExperimentDesign:
     boundary_points: np.ndarray | None = None   # θ − θ₀ on V_app = 1/γ that the design used (if any)
 
     def to_dict(self) -> dict:
+        """result.json's content.
+
+        Returns
+        -------
+        dict
+            The scenario as ran, the model, the Hessian, the design, the signal's statistics, the
+            validation, timing and notes, JSON-ready.
+        """
         s = self.scenario
         h = self.hessian
         d = self.design

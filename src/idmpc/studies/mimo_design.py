@@ -112,6 +112,13 @@ class MIMODesignResult:
     empirical_power: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
+        """result.json's content.
+
+        Returns
+        -------
+        dict
+            The scenario as ran, the model, the design, the signal and the validation, JSON-ready.
+        """
         s, d, ex = self.scenario, self.design, self.scenario.experiment
         nu, u = d.correlations.shape[1], self.signal.values
         y_exp = self.structure.matrices().simulate(u)    # what the experiment does to the outputs

@@ -95,7 +95,12 @@ class MPCRunResult:
             raise self.error
 
     def to_dict(self) -> dict:
-        """result.json's content (a copy of :attr:`summary`)."""
+        """result.json's content (a copy of :attr:`summary`).
+
+        Returns
+        -------
+        dict
+        """
         return dict(self.summary)
 
 

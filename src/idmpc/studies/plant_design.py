@@ -42,7 +42,43 @@ from idmpc.validation.power import least_power_for_alpha
 
 @dataclass(frozen=True, eq=False)
 class PlantDesignResult:
-    """Every stage's output of :func:`design_plant_experiment`."""
+    """Every stage's output of :func:`design_plant_experiment`.
+
+    Attributes
+    ----------
+    scenario : PlantDesignScenario
+        The scenario that ran.
+    model : PlantModel
+        The true plant as a model of its free parameters.
+    cost : PlantApplicationCost
+        The application cost.
+    hessian : HessianEstimate
+        How V''_app was estimated.
+    hessian_matrix : ndarray, shape (d, d)
+        V''_app.
+    design : SegmentDesign
+        The solved design.
+    validation : DesignValidation or None
+        The Monte Carlo proof.
+    quantile : float
+        χ²_α of the degrees of freedom used.
+    dof_used : int
+        Those degrees of freedom.
+    timing : dict
+        Seconds per stage.
+    notes : list of str
+        What the user should know about this run.
+    seed : int
+        The root seed that ran.
+    runs : int
+        The Monte Carlo size that ran.
+    empirical_power : dict
+        Kind → the least power meeting α by Monte Carlo.
+    empirical_units : dict
+        Kind → that power in the design's units.
+    hessian_comparison : dict, optional
+        The AD Hessian against central differences.
+    """
 
     scenario: PlantDesignScenario
     model: object
@@ -62,6 +98,13 @@ class PlantDesignResult:
     hessian_comparison: dict | None = None                # "ad": against central differences
 
     def to_dict(self) -> dict:
+        """result.json's content.
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         s, d = self.scenario, self.design
         scen = s.to_dict(used_only=True)
         scen["seed"], scen["validation"]["runs"] = self.seed, self.runs

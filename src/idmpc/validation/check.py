@@ -101,7 +101,21 @@ class ApplicationCheck:
 
     def plot(self, ax=None, dims: tuple[int, int] = (0, 1), names=None):
         """The estimate's confidence ellipse, the application set and the sampled models
-        (good: V_app ≤ 1/γ, bad: above), projected on parameters ``dims``; returns the axis."""
+        (good: V_app ≤ 1/γ, bad: above), projected on parameters ``dims``; returns the axis.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            Where to draw (default: the current axis).
+        dims : (int, int)
+            The parameters to project on.
+        names : sequence of str, optional
+            The axes' labels (default: the model's parameter names).
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+        """
         import matplotlib.pyplot as plt
 
         ax = plt.gca() if ax is None else ax
@@ -132,6 +146,14 @@ class ApplicationCheck:
         return ax
 
     def summary(self) -> dict:
+        """The check as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            The verdict, γ, α, the test and its ratios, the Monte Carlo probability with its
+            standard error.
+        """
         return {
             "ok": self.ok, "verdict": "yes" if self.ok else "no",
             "gamma": self.gamma, "alpha": self.alpha, "chi2_quantile": self.chi2_quantile,

@@ -186,6 +186,8 @@ class DesignValidation:
         True V_app(θ̂) (NaN when V''_app was given as a matrix).
     min_rank : int
         Smallest identification rank seen (< d: singular design, minimum-norm estimates).
+    failures : int
+        Runs whose identification failed (left out of the fractions).
     """
 
     runs: int
@@ -203,6 +205,14 @@ class DesignValidation:
     failures: int
 
     def summary(self) -> dict:
+        """The Monte Carlo proof as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            The runs, the fractions in the application and identification ellipsoids and with
+            V_app ≤ 1/γ (design and white input), with their standard errors.
+        """
         return {
             "runs": self.runs,
             "fraction_in_app_ellipsoid": self.fraction_in_app_ellipsoid,

@@ -57,7 +57,14 @@ class IdentificationStudy:
     failures: int
 
     def summary(self) -> dict:
-        """A JSON-ready summary."""
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            The runs, α, the coverage of the estimates' own and of the identification
+            ellipsoid with its standard error, and the failed runs.
+        """
         return {
             "runs": int(self.estimates.shape[0]),
             "alpha": self.alpha,
