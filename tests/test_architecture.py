@@ -152,11 +152,9 @@ def test_imports_inside_functions_say_why():
 
 
 def test_modules_stay_small():
-    """No module over 500 lines, but for the two listed, which must not grow: the Riccati and
-    interior-point solvers, each read whole into the generated kernel's source."""
-    ceiling = {"idmpc.qp.riccati": 880, "idmpc.qp.ipm": 560}    # glued whole into the generated kernel
+    """No module over 500 lines."""
     big = {m: p.read_text().count("\n") + 1 for m, p in MODULES.items()}
-    over = {m: n for m, n in big.items() if n > ceiling.get(m, 500)}
+    over = {m: n for m, n in big.items() if n > 500}
     assert not over, over
 
 

@@ -19,12 +19,9 @@ Three solution paths read that stage form, chosen automatically and reported in
 * ``"feedback"`` (no finite bound): the minimizer is linear in (s₀, d̂, r, u_{−1}); the
   gains come once per model from the condensed stage form and each step is a few dot
   products.
-* ``"kernel"`` (numba available): the compiled Riccati solvers of the nonlinear MPC —
-  the active set of :mod:`idmpc.qp.active_set` for input and rate bounds (exact,
-  warm-started from the shifted working set; the whole closed loop runs in one
-  compiled call), the interior point of :mod:`idmpc.qp.ipm` when there are output
-  bounds (warm-started from the shifted plan and multipliers). :attr:`LinearMPC.solver`
-  says which.
+* ``"kernel"`` (numba available): the compiled Riccati solvers of the nonlinear MPC
+  (:class:`~idmpc.control.mpc_kernel.KernelPath`: the active set, the interior point with
+  output bounds; :attr:`LinearMPC.solver` says which).
 * ``"qp"``: the sparse QP of :class:`~idmpc.qp.stage.SparseQP` set up once in OSQP; each
   step changes only q, l and u (no refactorization) and warm-starts.
 
@@ -40,15 +37,13 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
-from idmpc.control._loop import lq_mpc_closed_loop, lq_mpc_sample
 from idmpc.control.linear_problem import bound_pair, linear_problem
+from idmpc.control.mpc_kernel import KernelPath
 from idmpc.control.mpc_osqp import OSQPPath
 from idmpc.control.prediction import prediction_model
 from idmpc.errors import InputError
 from idmpc.models.feedback import LinearFeedback, feedback_from_linear_form
 from idmpc.nmpc.problem import linear_stage
-from idmpc.qp.ipm import ipm_workspace, solve_lq_ipm
-from idmpc.qp.riccati import LQ_CAPPED, LQ_INFEASIBLE, LQ_SOLVED, lq_workspace
 from idmpc.qp.stage import SparseQP, condense, riccati_conditioning
 
 __all__ = ["LinearMPC", "MPCSettings"]
@@ -154,7 +149,7 @@ class MPCSettings:
                    for n in ("u_bounds", "du_bounds", "y_bounds"))
 
     def design(self, model) -> LinearMPC:
-        """The MPC for ``model`` (at its θ).
+        """The MPC for ``model``.
 
         Parameters
         ----------
@@ -252,7 +247,8 @@ class LinearMPC:
                               rate=self.problem.du_lower is not None)
         if self.path == "qp":
             self._osqp.qp_for(False)      # set up once: each step changes q, l and u only
-        self._lq = self._kernel_buffers() if self.path == "kernel" else None
+        self._kernel = (KernelPath(self.stage, settings, pm, self._sample, (self._x0, self._q, self._r),
+                                   self._ur_gain, self.stats, self._osqp) if self.path == "kernel" else None)
 
     def _choose_path(self) -> tuple[str, str]:
         s = self.settings
@@ -267,7 +263,6 @@ class LinearMPC:
                              "use engine 'osqp' or 'auto'", field="engine")
         return "qp", ""
 
-    # ------------------------------------------------------------- feedback
     def _gains(self) -> tuple:
         """(k_s, k_d, k_r, k_u) of u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁: the first row of
         the unconstrained minimizer of the condensed stage form, U* = −H⁻¹(G_x0 x₀ + G_q q),
@@ -291,12 +286,12 @@ class LinearMPC:
     k_u = property(lambda self: self._gains()[3], doc="Gain on the last input u_{k−1}.")
 
     def dc_gain(self) -> float:
-        """G(1) of the prediction model, C (I − A)⁻¹ B (inf for an integrator).
+        """G(1) of the prediction model.
 
         Returns
         -------
         float
-            C (I − A)⁻¹ B of the prediction model (inf for an integrator).
+            C (I − A)⁻¹ B (inf for an integrator).
         """
         pm = self.pm
         try:
@@ -344,7 +339,6 @@ class LinearMPC:
         Bc = np.column_stack([pm.Bmy + pm.Bmu * Dy, pm.Bmu])
         return Ac, Bc, Cc[None, :], Dc[None, :]
 
-    # ------------------------------------------------------------ the sample
     def _sample(self, s0, d, R, u_prev):
         """x₀, q and the rows' sides of this sample (the stage form's per-sample data)."""
         n = self.pm.n_states
@@ -364,10 +358,8 @@ class LinearMPC:
         ug[:, self._y_rows] = rows.ug[:, self._y_rows] - d
         return self._x0, self._q, self._r, lg, ug
 
-    # ------------------------------------------------------------------- QP
     def qp_data(self, s0, d, R, u_prev, *, soft_rate: bool = False):
-        """(q, l, u) of the step's sparse QP (for tests and external solvers); its matrices
-        are ``sparse_qp(soft_rate).P`` and ``.A``.
+        """(q, l, u) of the step's sparse QP (its matrices: ``sparse_qp(soft_rate)``).
 
         Parameters
         ----------
@@ -390,8 +382,7 @@ class LinearMPC:
         return self._osqp.qp_for(soft_rate).qp.vectors(*self._sample(s0, d, R, u_prev))
 
     def sparse_qp(self, soft_rate: bool = False) -> SparseQP:
-        """The step's sparse QP (z = (x₁…x_T, u₀…u_{T−1}, slacks)); ``soft_rate``: the
-        fallback with the rate bounds softened.
+        """The step's sparse QP (z = (x₁…x_T, u₀…u_{T−1}, slacks)).
 
         Parameters
         ----------
@@ -405,19 +396,6 @@ class LinearMPC:
         """
         return self._osqp.qp_for(soft_rate).qp
 
-    # ------------------------------------------------------------- kernel
-    def _kernel_buffers(self) -> dict:
-        """Working arrays of the compiled solvers (the plan, the working set or the
-        interior point's multipliers, the workspaces)."""
-        st = self.stage
-        T, nx, m = st.T, st.nx, st.m
-        p = {"x": np.zeros((T + 1, nx)), "u": np.zeros((T, m)), "Wb": np.zeros((T, m), np.int64),
-             "Wr": np.zeros((T, m), np.int64), "ws": lq_workspace(T, nx, m), "started": False}
-        if st.rows is not None:
-            p["iw"] = ipm_workspace(T, nx, m, st.rows.lg.shape[1])
-        return p
-
-    # ------------------------------------------------------------- stepping
     def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
         """A fresh controller memory (plant and controller at rest).
 
@@ -495,104 +473,27 @@ class LinearMPC:
         u_prev = float(memory[pm.uprev])
         if self.path == "feedback":
             u = float(self.k_s @ s0 + self.k_d * d + self.k_r @ R + self.k_u * u_prev)
-        elif self.solver == "ipm":
-            u = self._solve_ipm(s0, d, R, u_prev)
         elif self.path == "kernel":
-            u = self._solve_lq(s0, d, R, u_prev)
+            u = self._kernel.solve(s0, d, R, u_prev)
         else:
             u = self._osqp.solve(s0, d, R, u_prev)
         memory[:] = pm.Am @ memory + pm.Bmy * y + pm.Bmu * u
         return u
 
-    def _solve_lq(self, s0, d, R, u_prev) -> float:
-        p, st = self._lq, self.stage
-        u, Wb, Wr = p["u"], p["Wb"], p["Wr"]
-        status, it = lq_mpc_sample(
-            np.asarray(s0, float), float(u_prev), float(d), np.asarray(R, float), self.pm.C, self._ur_gain,
-            p["started"], self._x0, st.A, st.B, st.c, st.Q, st.M, st.R, self._q, self._r, st.lo, st.hi,
-            st.dlo, st.dhi, st.iu, u, p["x"], Wb, Wr, p["ws"], self.settings.max_iter)
-        self.stats["solves"] += 1
-        self.stats["iterations"] += it
-        if status == LQ_SOLVED or status == LQ_CAPPED:
-            p["started"] = True
-            return float(u[0, 0])
-        # contradicting hard bounds (or a singular problem): OSQP with softened rate bounds
-        Wb[:] = 0
-        Wr[:] = 0
-        return self._osqp.softened_or_fail(s0, d, R, u_prev, f"kernel status {status}")
-
-    def _solve_ipm(self, s0, d, R, u_prev) -> float:
-        """The sample on the compiled interior point (output bounds), warm-started from the
-        previous sample's plan and multipliers shifted a stage."""
-        p, st = self._lq, self.stage
-        rows = st.rows
-        x0, q, r, lg, ug = self._sample(s0, d, R, u_prev)
-        u = p["u"]
-        started = p["started"]
-        if started:   # the previous plan, one stage on
-            u[:-1] = u[1:].copy()
-        args = (x0, st.A, st.B, st.c, st.Q, st.M, st.R, q, r, rows.Gx, rows.Gu, lg, ug)
-        status, it = solve_lq_ipm(*args, rows.soft, rows.rho1, rows.rho2, p["x"], u, p["ws"], p["iw"],
-                                  self.settings.max_iter, 1e-9, 1e-2 if started else 0.0, 1 if started else 0)
-        self.stats["solves"] += 1
-        self.stats["iterations"] += it
-        if status == LQ_INFEASIBLE:   # contradicting hard input and rate rows: soften the rate
-            fb = self._osqp.fallback_stage().rows
-            self.stats["fallbacks"] += 1
-            status, it2 = solve_lq_ipm(*args, fb.soft_fb | fb.soft, fb.rho1, fb.rho2, p["x"], u, p["ws"],
-                                       p["iw"], self.settings.max_iter, 1e-9, 0.0, 0)
-            self.stats["iterations"] += it2
-            p["started"] = False      # the multipliers belong to the softened rows
-            if status in (LQ_SOLVED, LQ_CAPPED):
-                return float(u[0, 0])
-        elif status in (LQ_SOLVED, LQ_CAPPED):
-            p["started"] = True
-            return float(u[0, 0])
-        p["started"] = False
-        u[:] = 0.0
-        return self._osqp.softened_or_fail(s0, d, R, u_prev, f"interior point status {status}",
-                                           counted=False)
-
     def run_compiled(self, A0, B0, C0, r, v, scale):
-        """The whole closed loop in one compiled call (kernel path, active set; a fresh plan).
-
-        Returns (y, u, stable), or None when a QP of the loop was infeasible or failed, or
-        the problem has output bounds (the interior point runs sample by sample) — then
-        the caller runs it step by step (the softened-QP fallback lives there).
+        """The whole closed loop in one compiled call, or None where it does not apply:
+        :meth:`KernelPath.closed_loop <idmpc.control.mpc_kernel.KernelPath.closed_loop>`.
 
         Parameters
         ----------
-        A0, B0, C0 : ndarray
-            The true system's state-space matrices (discrete).
-        r : ndarray, shape (N,)
-            The reference.
-        v : ndarray, shape (N,)
-            The output disturbance (noise filtered by H₀).
-        scale : float
-            The output scale of the divergence test (a loop whose output leaves it is
-            unstable and stops).
+        A0, B0, C0, r, v, scale
+            As :meth:`~idmpc.control.mpc_kernel.KernelPath.closed_loop`.
 
         Returns
         -------
         tuple or None
-            (y (N,), u (N,), stable), or None (see above).
+            (y, u, stable), or None (no kernel path, output bounds or a failed QP).
         """
-        if self.solver != "active_set":
+        if self._kernel is None:
             return None
-        p, pm, st = self._lq, self.pm, self.stage
-        N = v.shape[0]
-        y, u = np.full(N, np.inf), np.full(N, np.inf)
-        p["u"][:] = 0.0
-        p["Wb"][:] = 0
-        p["Wr"][:] = 0
-        code, k, it = lq_mpc_closed_loop(
-            A0, B0, C0, v, r, pm.Sm, pm.Sy, pm.Dm, float(pm.Dy), pm.Am, pm.Bmy, pm.Bmu, int(pm.uprev),
-            pm.C, self._ur_gain, float(scale), self._x0, st.A, st.B, st.c, st.Q, st.M, st.R, self._q,
-            self._r, st.lo, st.hi, st.dlo, st.dhi, st.iu, p["u"], p["x"], p["Wb"], p["Wr"], p["ws"],
-            self.settings.max_iter, y, u)
-        p["started"] = False
-        if code == 2:
-            return None
-        self.stats["solves"] += k
-        self.stats["iterations"] += it
-        return y, u, code == 0
+        return self._kernel.closed_loop(A0, B0, C0, r, v, scale)

@@ -9,27 +9,22 @@ planned inputs U, with the information requirement of
     I_W(U) = Σ_{t in window} ψ_tᵀ W ψ_t ⪰ R,
 
 where ψ_t = ∂ŷ_t/∂θ is the sensitivity of the predictor that re-identifies the plant from
-its operating data. The predictor is the simulation (output error) of the model from the
-window's first state, *stabilized* by a fixed state feedback K around the operating point
-x_op when one is given (plants unstable at their operating point, the upright pendulum):
-the data are the applied input u_t and the state x_t the MPC acted on, and the predictor's
-input is r_t = u_t + K (x_t − x_op) with u = r − K (x̂ − x_op) on its own state x̂. At the true
-θ and a noise-free state it reproduces the data exactly; its error dynamics are those of the
-model under K, so a wrong θ gives a bounded prediction error instead of a diverging one.
-This is :class:`~idmpc.identification.PlantModel` with ``feedback = (K, x_op)``, so the
-window's data identify θ with :func:`~idmpc.identification.identify_plant`.
+its operating data: the simulation (output error) of the model from the window's first
+state, *stabilized* by a fixed state feedback K around x_op when one is given (the upright
+pendulum). The data are the applied u_t and the state x_t the MPC acted on; the predictor's
+input is r_t = u_t + K (x_t − x_op) with u = r − K (x̂ − x_op) on its own state x̂ (a wrong θ
+gives a bounded prediction error instead of a diverging one): it is
+:class:`~idmpc.identification.PlantModel` with ``feedback = (K, x_op)``.
 
-ψ of the planned samples depends on U through the nonlinear prediction; the tangent cuts of
-the linear controller are taken on its linearization (CasADi's exact Jacobian of the planned
-ψ in U), and every cutting-plane round re-evaluates the information of the candidate plan
-through the nonlinear predictor, so ``lambda_min`` in each record is the planned window's
-true smallest whitened eigenvalue in the model θ̂.
+The tangent cuts of the linear controller are taken on the planned ψ's linearization in U
+(CasADi's exact Jacobian), and every cutting-plane round re-evaluates the candidate plan's
+information through the nonlinear predictor: ``lambda_min`` in each record is the planned
+window's true smallest whitened eigenvalue in the model θ̂.
 
 The window's past is that of the re-identification: the predictor started at the window's
 first sample (x̂ = x there, zero sensitivity) and run over the data since, re-run every sample
-(by one compiled rollout once the window is full) and re-evaluated at a new θ̂ after
-:meth:`PlantExcitationMPC.set_model`. :func:`window_information` gives the exact information
-of a window of data.
+and re-evaluated at a new θ̂ after :meth:`PlantExcitationMPC.set_model`
+(:func:`window_information`: the exact information of a window of data).
 """
 
 from __future__ import annotations
@@ -276,7 +271,7 @@ class PlantExcitationMPC:
 
     # ------------------------------------------------------------------ model
     def set_requirement(self, requirement) -> None:
-        """Require ``requirement`` (d, d), positive definite, from the next sample on.
+        """Require another information from the next sample on.
 
         Parameters
         ----------
@@ -294,18 +289,15 @@ class PlantExcitationMPC:
     def set_model(self, model, *, x_history=None, u_history=None) -> None:
         """Predict with ``model`` (θ̂) from now on: its MPC problem (the DARE terminal weight at
         θ̂) is rebuilt, the compiled functions are not, and the window's past information is
-        re-evaluated in θ̂ from the data. ``x_history``, ``u_history`` (states the MPC acted on
-        and applied inputs, oldest first) replace the controller's own record of the data
-        (default: keep it).
+        re-evaluated in θ̂ from the data.
 
         Parameters
         ----------
         model : PlantModel
             The new prediction model at θ̂.
-        x_history : array_like, shape (t, n), optional
-            The states the MPC acted on, oldest first.
-        u_history : array_like, shape (t, m), optional
-            The inputs applied, oldest first.
+        x_history, u_history : array_like, shapes (t, n) and (t, m), optional
+            The states the MPC acted on and the inputs applied, oldest first: they replace
+            the controller's own record of the data (default: keep it).
         """
         if model.structure != self.model.structure or tuple(model.names) != tuple(self.model.names):
             raise InputError("set_model needs a model of the same structure", field="model")
@@ -412,8 +404,7 @@ class PlantExcitationMPC:
         return self._predictor(self._x)[2]
 
     def information(self, x, U) -> np.ndarray:
-        """I_W for the state x and the planned inputs U (T m,): the past W − T samples' ψ
-        and the T planned ones, through the nonlinear predictor.
+        """I_W: the past W − T samples' ψ and the T planned ones (the nonlinear predictor).
 
         Parameters
         ----------
@@ -455,7 +446,7 @@ class PlantExcitationMPC:
         return H, Gx0 @ x + Gq @ q.ravel() + r.ravel() + g0, lq
 
     def step(self, x) -> np.ndarray:
-        """The input u_t (m,) for the measured state x_t.
+        """One sample of the excitation MPC.
 
         Parameters
         ----------

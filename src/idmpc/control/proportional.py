@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -21,12 +22,15 @@ class PController:
     ----------
     gain : float
         K.
+
+    Attributes
+    ----------
     path : str
         Always "feedback" (a fixed linear law: no QP).
     """
 
     gain: float = 1.0
-    path: str = "feedback"
+    path: ClassVar[str] = "feedback"
 
     def __post_init__(self):
         val = float(self.gain)

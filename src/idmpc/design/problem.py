@@ -29,7 +29,7 @@ from idmpc.design.families import (
     AffineMaps,
     affine_maps,
 )
-from idmpc.errors import InfeasibleDesignError, InputError, InputTypeError, SolverError
+from idmpc.errors import InfeasibleDesignError, InputError, InputTypeError, NotFiniteError, SolverError
 from idmpc.status import Status, from_cvxpy
 
 __all__ = ["Experiment", "InfeasibleDesignError", "build", "solve_problem"]
@@ -167,8 +167,24 @@ def build(model, experiment: Experiment, family, constraints=(), *, objective="i
 
     obj = _objective(objective, weights, power, sigma, T, TIT, I_expr, dg, t_var, power_budget, constraints)
     prob = cp.Problem(obj, cons)
+    _check_finite_data(prob)
     return _Built(prob, c, sigma, T, groups, t_var, maps,
                   {"I": I_expr, "Pu": Pu, "Py": Py, "Pr": Pr})
+
+
+def _check_finite_data(prob) -> None:
+    """Refuse a problem whose data overflowed or is NaN before a solver sees it (cvxpy's own
+    error names no setting): the settings that scale the data are the likely cause."""
+    import scipy.sparse as sp
+
+    for const in prob.constants():
+        v = const.value
+        data = v.data if sp.issparse(v) else np.asarray(v)
+        if not np.all(np.isfinite(data)):
+            raise NotFiniteError(
+                "the design problem's data is not finite (a requirement or a power overflowed "
+                "float64, or is NaN): a setting is out of range — check experiment.gamma, "
+                "experiment.N, the noise variance and the constraints' bounds", field="experiment")
 
 
 # Above this MA order an interior-point method on the M × M PSD cone of the trace

@@ -24,7 +24,7 @@ from idmpc.errors import (
 from idmpc.identification.data import IOData
 from idmpc.identification.estimate import Estimate
 from idmpc.models.interop import as_model
-from idmpc.models.polynomial import arx
+from idmpc.models.structures import arx
 
 __all__ = ["identify", "initial_guess", "least_squares", "pem"]
 

@@ -8,15 +8,9 @@ Every model offers the same small interface, used by identification and design:
 
 from idmpc.models.dcmotor import DCMotorParameters, dc_motor, dc_motor_matrices, dc_motor_speed_gain
 from idmpc.models.greybox import GreyBoxModel
-from idmpc.models.polynomial import (
-    PolynomialModel,
-    armax,
-    arx,
-    box_jenkins,
-    fir,
-    output_error,
-)
+from idmpc.models.polynomial import PolynomialModel
 from idmpc.models.statespace import StateSpaceModel, zoh
+from idmpc.models.structures import armax, arx, box_jenkins, fir, output_error
 
 __all__ = [
     "DCMotorParameters",

@@ -22,7 +22,7 @@ import numpy as np
 
 from idmpc.errors import InputError, InputTypeError, UnsupportedError
 from idmpc.models.convert import TINY, is_control, is_scipy, q_to_z, to_control, to_scipy, z_to_q
-from idmpc.models.polynomial import box_jenkins, fir, output_error
+from idmpc.models.structures import box_jenkins, fir, output_error
 
 __all__ = ["as_model", "from_control", "from_scipy", "q_to_z", "system_tf", "to_control", "to_scipy",
            "z_to_q"]

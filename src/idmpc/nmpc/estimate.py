@@ -331,15 +331,14 @@ class ExtendedKalmanFilter:
                 "module": Path(self._mod.__file__), "entry": "ekf_update"}
 
     def initial_state(self, x0, P0=None) -> EstimateState:
-        """The prior x̂_{0|−1} = x0 with covariance P0 (default: diag(x_scale²), an
-        uninformed start).
+        """The prior x̂_{0|−1} = x0 with covariance P0.
 
         Parameters
         ----------
         x0 : array_like, shape (n,)
             The prior mean (the plant's states; the disturbance starts at zero).
         P0 : array_like, shape (n, n), optional
-            The prior covariance.
+            The prior covariance (default: diag(x_scale²), an uninformed start).
 
         Returns
         -------
@@ -465,7 +464,7 @@ class ExtendedKalmanFilter:
         return new
 
     def measure(self, x, rng) -> np.ndarray:
-        """A noisy measurement of the true plant state x (n,) (for simulation): H x + v.
+        """A noisy measurement of the true plant state (for simulation): H x + v.
 
         Parameters
         ----------

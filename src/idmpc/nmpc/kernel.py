@@ -8,16 +8,14 @@ problem and solves it with the Riccati active-set solver of :mod:`idmpc.qp.activ
 (``initial_state``, ``step``, ``stats``, ``settings``) and the same cost, so the two
 engines are interchangeable; :func:`make_controller` picks one.
 
-What the fast path covers: input bounds, input-rate bounds (the state is augmented by
-the previous input), rate weights, soft state bounds with the quadratic penalty
-(``state_bound_penalty = "quadratic"``: a damped Newton method on the penalty's pieces
-around the box-QP solver, :func:`idmpc.qp.penalized.solve_lq_penalized`), Gauss–Newton
-output costs with time-varying references, wrapped angles, the DARE/stage/no terminal
-cost, trajectory and LTI linearization, RK4 or exact ZOH discretization (the latter
-through :mod:`idmpc.nmpc._zoh_template`'s matrix exponential, a separate entry point),
-SQP iterations with the trust region of the OSQP engine. Soft state bounds with the
-exact penalty ρ(s² + s) (its kink needs state constraints the Riccati active set does
-not hold) run on the OSQP engine (``engine="auto"`` chooses it and says why).
+What the fast path covers: input and rate bounds (the state augmented by the previous
+input) on the active set; state, mixed, terminal and output rows, hard or soft (the exact
+penalty ρ(s² + s)), on the Riccati interior point (:mod:`idmpc.qp.ipm`); soft state bounds
+with the quadratic penalty (:func:`idmpc.qp.penalized.solve_lq_penalized`); rate weights,
+Gauss–Newton output costs with time-varying references, wrapped angles, the DARE, stage
+or no terminal cost, trajectory and LTI linearization, RK4 or exact ZOH (the matrix
+exponential of :mod:`idmpc.nmpc._zoh_template`) and SQP iterations with the trust region
+of the OSQP engine. :func:`kernel_support` says what it does not cover.
 
 Compiled code is cached on disk (``$IDMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/idmpc``,
 else ``~/.cache/idmpc``), one module per plant, RK4 substeps and problem size (the sample
@@ -61,7 +59,6 @@ def kernel_support(settings) -> str:
     Returns
     -------
     str
-        "" or the reason.
     """
     if not numba_available():
         return f"numba is not available ({numba_reason()})"
@@ -129,13 +126,9 @@ class KernelMPC:
         point found is used and the record says ``"capped"``.
     pdas_passes : int
         Primal-dual active-set passes before the (finite) primal active-set phase.
-    ipm_iter : int
-        The interior point's iteration cap per QP (state, mixed or output rows).
-    ipm_tol : float
-        Its relative tolerance on stationarity, primal residual and complementarity.
-    ipm_warm : float
-        The floor τ of its warm-started slacks and multipliers (those of the previous
-        sample, shifted a stage; see :func:`idmpc.qp.ipm.solve_lq_ipm`).
+    ipm_iter, ipm_tol, ipm_warm : int, float, float
+        The interior point's iteration cap per QP, relative tolerance and warm-start floor τ
+        (state, mixed or output rows; :func:`idmpc.qp.ipm.solve_lq_ipm`).
     """
 
     engine = "kernel"
@@ -279,11 +272,9 @@ class KernelMPC:
                     divergence_bound: float = 1e6):
         """The closed loop of :func:`idmpc.sim.nonlinear.simulate_mpc` in one compiled call.
 
-        Each sample runs this controller's compiled step, then integrates the true plant
-        (``true_plant``: the same structure with other parameters, default this
-        controller's plant) by RK4 with ``substeps`` steps per sample — no Python between
-        the samples, for studies that evaluate many closed loops (input design for a
-        nonlinear plant). The same trajectory as ``simulate_mpc`` up to rounding.
+        Each sample runs this controller's compiled step, then integrates the true plant by
+        RK4 — no Python between the samples, for studies that evaluate many closed loops
+        (input design for a nonlinear plant). The trajectory of ``simulate_mpc`` up to rounding.
 
         Parameters
         ----------
@@ -292,7 +283,8 @@ class KernelMPC:
         steps : int
             Samples.
         true_plant : Plant, optional
-            The simulated plant (the controller's structure, other parameters).
+            The simulated plant (the controller's structure, other parameters; default the
+            controller's plant).
         substeps : int
             RK4 steps per sample of the simulation.
         u_prev : array_like, shape (m,), optional
@@ -419,15 +411,13 @@ class KernelMPC:
     def step(self, state: SLMPCState, x) -> tuple[np.ndarray, SLMPCState, StepRecord]:
         """u_t for the measured state x; returns (u, next state, record).
 
-        x : (n,) array_like, the measured state (finite). The compiled call checks its
-        size and finiteness itself; other array types are converted on a slower path.
-
         Parameters
         ----------
         state : SLMPCState
             The controller's state.
         x : array_like, shape (n,)
-            The measured state.
+            The measured state (finite; the compiled call checks its size and finiteness,
+            and other array types than float64 take a slower path).
 
         Returns
         -------

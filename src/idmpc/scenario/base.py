@@ -24,6 +24,8 @@ from idmpc.scenario.builtin import builtin_path, builtin_scenarios
 
 __all__ = [
     "ScenarioError",
+    "as_table",
+    "build_fields",
     "build_section",
     "build_with_overrides",
     "check_fields",
@@ -34,6 +36,7 @@ __all__ = [
     "merge_overrides",
     "read_scenario",
     "reject_unused",
+    "unknown_key",
     "used_dict",
 ]
 
@@ -70,10 +73,43 @@ def differs(obj, name: str) -> bool:
     return getattr(obj, name) != default
 
 
+def as_table(obj, used_only: bool = False) -> dict:
+    """A scenario (or a section) as the table it parses from: dataclass fields by name,
+    sections as tables, recursively; a section with a ``to_table(used_only)`` method (one
+    whose table builds a library class, e.g. [application]) writes its own.
+
+    Parameters
+    ----------
+    obj : dataclass
+        A scenario or one of its sections.
+    used_only : bool
+        Leave out every section's fields that its chosen variant does not read
+        (``unused_fields``), at any depth, so a result's provenance lists only what ran.
+
+    Returns
+    -------
+    dict
+    """
+    if hasattr(obj, "to_table"):
+        return obj.to_table(used_only)
+    unused = obj.unused_fields() if used_only and hasattr(obj, "unused_fields") else set()
+    out = {}
+    for f in dataclasses.fields(obj):
+        if f.name in unused:
+            continue
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out[f.name] = as_table(value, used_only)
+        elif isinstance(value, list | tuple) and value and all(
+                dataclasses.is_dataclass(v) and not isinstance(v, type) for v in value):
+            out[f.name] = [as_table(v, used_only) for v in value]
+        else:
+            out[f.name] = copy.deepcopy(value)
+    return out
+
+
 def used_dict(obj) -> dict:
-    """A scenario (or a section) as a dictionary of the settings that run: every section's
-    fields that its chosen variant does not read (``unused_fields``) are left out, at any
-    depth, so a result's provenance lists only what ran.
+    """:func:`as_table` of the settings that run (``used_only``).
 
     Parameters
     ----------
@@ -84,20 +120,7 @@ def used_dict(obj) -> dict:
     -------
     dict
     """
-    unused = obj.unused_fields() if hasattr(obj, "unused_fields") else set()
-    out = {}
-    for f in dataclasses.fields(obj):
-        if f.name in unused:
-            continue
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            out[f.name] = used_dict(value)
-        elif isinstance(value, list | tuple) and value and all(
-                dataclasses.is_dataclass(v) and not isinstance(v, type) for v in value):
-            out[f.name] = [used_dict(v) for v in value]
-        else:
-            out[f.name] = copy.deepcopy(value)
-    return out
+    return as_table(obj, used_only=True)
 
 
 def reject_unused(obj, where: str, why: str) -> None:
@@ -214,22 +237,86 @@ def coerce(value, tp, where: str, *, allow_inf: bool = False):
 
 
 def build_section(cls, data: dict, where: str):
+    """``cls`` from its table ``data``: each key checked against the field's annotation
+    (:func:`coerce`), an unknown key named with the nearest valid one. A class with a
+    ``from_table(data, where)`` classmethod builds itself (a table that picks a library
+    class by a kind, e.g. [application]).
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass.
+    data : dict
+        Its table.
+    where : str
+        The table's dotted name, for error messages.
+
+    Returns
+    -------
+    object
+        The instance.
+    """
+    if hasattr(cls, "from_table"):
+        return cls.from_table(data, where)
+    return build_fields(cls, data, where)
+
+
+def unknown_key(path: str, key: str, valid) -> None:
+    """Raise the error of an unknown key: the nearest valid key, or all of them.
+
+    Parameters
+    ----------
+    path : str
+        The key's dotted name.
+    key : str
+        The key.
+    valid : sequence of str
+        The keys the table accepts.
+    """
+    near = difflib.get_close_matches(key, valid, n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(valid)}"
+    fail(path, f"unknown key{hint}")
+
+
+def build_fields(cls, data: dict, where: str, extra=()):
+    """``cls(**data)`` with each value coerced to its field's annotation (±inf allowed:
+    the class decides). A key that is no field of ``cls`` is an error naming the nearest of
+    the fields and of ``extra`` (other keys the same table accepts).
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass.
+    data : dict
+        The keys of the table for ``cls``.
+    where : str
+        The table's dotted name.
+    extra : sequence of str
+        Keys of the same table that other classes read (suggested for a misspelt key).
+
+    Returns
+    -------
+    object
+        The instance; a ValueError or TypeError of its constructor is a ScenarioError
+        naming ``where.field`` when the error names its field.
+    """
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, value in data.items():
         path = f"{where}.{key}" if where else key
         if key not in names:
-            near = difflib.get_close_matches(key, names, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(names)}"
-            fail(path, f"unknown key{hint}")
+            unknown_key(path, key, [*names, *extra])
         kwargs[key] = coerce(value, hints[key], path, allow_inf=True)  # inf: the class decides
     try:
         return cls(**kwargs)
     except ScenarioError:
         raise
     except (TypeError, ValueError) as exc:
-        fail(where or "scenario", str(exc))
+        f, msg = getattr(exc, "field", None), str(exc)
+        if f and f in names and not isinstance(exc, ScenarioError):
+            fail(f"{where}.{f}" if where else f, msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
+        fail(where or "scenario", msg)
 
 
 #: Fields that choose a variant of their section (the fields the others read depend on them).

@@ -10,17 +10,23 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import numbers
 import typing
 from dataclasses import dataclass, field
 
 import idmpc
-from idmpc.control import MPCSettings, PController
 from idmpc.models.dcmotor import DCMotorParameters
-from idmpc.scenario.base import check_fields, check_header, differs, fail, reject_unused, used_dict
+from idmpc.scenario.application_table import CONTROLLERS, ApplicationSpec
+from idmpc.scenario.base import (
+    as_table,
+    check_fields,
+    check_header,
+    fail,
+    reject_unused,
+)
 from idmpc.scenario.design_tables import ConstraintSpec, DesignSpec, ValidationSpec
 
 __all__ = [
+    "CONTROLLERS",
     "ApplicationSpec",
     "ConstraintSpec",
     "DesignSpec",
@@ -136,135 +142,6 @@ class ModelSpec:
 
 
 @dataclass(frozen=True)
-class ReferenceSpec:
-    """[application.reference]: the reference signal shared by every evaluation — a square
-    wave, a step, or the samples themselves (``reference = [1, 1, -1, …]``, or
-    ``kind = "values"`` with ``values``)."""
-
-    kind: str = "square"     # square | step | values
-    amplitude: float = 1.0
-    period: int = 20         # samples (square: the full period)
-    length: int = 100
-    values: tuple[float, ...] | None = None   # kind = "values": r_0, r_1, …
-
-    @classmethod
-    def from_value(cls, value):
-        """A reference written as its samples (an array) is kind "values"."""
-        if isinstance(value, list | tuple):
-            return {"kind": "values", "values": list(value)}
-        return value
-
-    def __post_init__(self):
-        w = "application.reference"
-        if self.kind not in ("square", "step", "values"):
-            fail(f"{w}.kind", f"must be 'square', 'step' or 'values', got {self.kind!r}")
-        check_fields(self, w)
-        if self.kind == "values":
-            if self.values is None:
-                fail(f"{w}.values", "is required with kind = 'values' (the reference's samples)")
-            for name in ("amplitude", "period", "length"):
-                if differs(self, name):
-                    fail(f"{w}.{name}", "does not apply to a reference given by its values; remove it")
-            if len(self.values) < 2:
-                fail(f"{w}.values", f"must have ≥ 2 samples, got {len(self.values)}")
-            if not any(v != 0 for v in self.values):
-                fail(f"{w}.values", "must not be all zero (a zero reference makes V_app independent of "
-                      "tracking)")
-            object.__setattr__(self, "length", len(self.values))
-            return
-        if self.values is not None:
-            fail(f"{w}.values", f"applies only to kind = 'values', not {self.kind!r}")
-        if self.kind == "step" and differs(self, "period"):
-            fail("application.reference.period", "does not apply to kind 'step'; remove it")
-        if self.amplitude == 0:
-            fail("application.reference.amplitude", "must be ≠ 0 (a zero reference makes V_app "
-                  "independent of tracking)")
-        if self.length < 2:
-            fail("application.reference.length", f"must be ≥ 2, got {self.length}")
-        if self.period < 2:
-            fail("application.reference.period", f"must be ≥ 2, got {self.period}")
-        if self.kind == "square" and self.period > self.length:
-            fail("application.reference.period", f"must be ≤ length = {self.length} (one square "
-                  f"period must fit in the reference), got {self.period}")
-
-    def signal(self):
-        import numpy as np
-
-        if self.kind == "values":
-            return np.asarray(self.values, dtype=float)
-        n = np.arange(self.length)
-        if self.kind == "step":
-            return np.full(self.length, self.amplitude)
-        return np.where((n // (self.period // 2)) % 2 == 0, self.amplitude, -self.amplitude)
-
-
-@dataclass(frozen=True)
-class ApplicationSpec:
-    """[application]: the controller that will use the model, and how V_app measures it."""
-
-    controller: str = "mpc"            # "p" | "mpc" | "hessian" | "none" (no application)
-    gain: float = 1.0                  # P
-    horizon: int = 10                  # MPC
-    input_weight: float = 0.01
-    rate_weight: float = 0.0
-    u_bounds: tuple[float, float] | None = None
-    du_bounds: tuple[float, float] | None = None
-    y_bounds: tuple[float, float] | None = None
-    semantics: str | None = None       # default: "model" for P, "controller" for MPC
-    metric: str = "mse"                # "mse" | "stationary"
-    hessian: tuple[tuple[float, ...], ...] | None = None  # controller = "hessian": V''_app given
-    engine: str = "auto"               # MPC QP: "auto" (compiled kernel when it applies) | "kernel" | "osqp"
-    input_target: str = "zero"         # MPC: "zero" (λ_u u², the thesis) | "steady_state" (offset-free)
-    estimator: str = "observer"        # MPC: "observer" (output-disturbance estimate) | "state" (measured)
-    reference: ReferenceSpec = field(default_factory=ReferenceSpec)
-
-    _USES: typing.ClassVar[dict] = {"p": {"gain", "semantics", "metric", "reference"},
-             "mpc": {"horizon", "input_weight", "rate_weight", "u_bounds", "du_bounds", "y_bounds",
-                     "semantics", "metric", "engine", "input_target", "estimator", "reference"},
-             "hessian": {"hessian"}, "none": set()}
-
-    def unused_fields(self) -> set[str]:
-        """Fields the chosen controller does not read."""
-        return ({f.name for f in dataclasses.fields(self)} - {"controller"}
-                - self._USES.get(self.controller, set()))
-
-    def __post_init__(self):
-        w = "application"
-        if self.controller not in ("p", "mpc", "hessian", "none"):
-            fail(f"{w}.controller", f"must be 'p', 'mpc', 'hessian' or 'none', got {self.controller!r}")
-        if self.hessian is not None:   # a ragged or non-numeric matrix is named as such
-            _check_hessian(self.hessian, f"{w}.hessian")
-        check_fields(self, w, inf_ok=("u_bounds", "du_bounds", "y_bounds"))
-        reject_unused(self, w, f"to controller {self.controller!r}")
-        if self.semantics not in (None, "controller", "model"):
-            fail(f"{w}.semantics", f"must be 'controller' or 'model', got {self.semantics!r}")
-        if self.metric not in ("mse", "stationary"):
-            fail(f"{w}.metric", f"must be 'mse' or 'stationary', got {self.metric!r}")
-        if self.controller == "hessian" and self.hessian is None:
-            fail(f"{w}.hessian", "is required when controller = 'hessian' (the V''_app matrix)")
-        if self.controller in ("p", "mpc"):   # the controller's own checks, once, in the library
-            self.controller_spec()
-
-    def controller_spec(self):
-        try:
-            if self.controller == "p":
-                return PController(self.gain)
-            return MPCSettings(horizon=self.horizon, input_weight=self.input_weight,
-                               rate_weight=self.rate_weight, u_bounds=self.u_bounds,
-                               du_bounds=self.du_bounds, y_bounds=self.y_bounds, engine=self.engine,
-                               input_target=self.input_target, estimator=self.estimator)
-        except ValueError as exc:
-            f, msg = getattr(exc, "field", None), str(exc)
-            if not f:
-                fail("application", msg)
-            fail(f"application.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
-
-    @property
-    def resolved_semantics(self) -> str:
-        return self.semantics or ("model" if self.controller == "p" else "controller")
-
-
-@dataclass(frozen=True)
 class ExperimentSpec:
     """[experiment]: length, confidence, accuracy and loop of the identification experiment."""
 
@@ -366,7 +243,8 @@ class Scenario:
         if d.family != "multisine" and d.order >= ex.N:
             fail("design.order", f"must be < experiment.N = {ex.N} (correlations up to lag order "
                   f"need more samples than lags), got {d.order}")
-        if app.controller == "mpc" and app.estimator == "state" and m.structure not in ("fir", "arx"):
+        if (app.controller == "mpc" and app.settings.estimator == "state"
+                and m.structure not in ("fir", "arx")):
             fail("application.estimator", f"'state' needs a FIR or ARX model, whose state is measured "
                   f"signals; a {m.structure} model's state has coordinates that depend on θ: use "
                   "'observer'")
@@ -405,29 +283,4 @@ class Scenario:
         -------
         dict
         """
-        return used_dict(self) if used_only else dataclasses.asdict(self)
-
-
-def _check_hessian(H, where: str) -> None:
-    """A given V''_app: a square, symmetric, finite, positive semidefinite matrix."""
-    import numpy as np
-
-    if not isinstance(H, list | tuple) or not H or not all(isinstance(r, list | tuple) for r in H):
-        fail(where, "must be a matrix: an array of rows, e.g. [[2.0, 0.1], [0.1, 1.0]]")
-    widths = {len(r) for r in H}
-    if len(widths) != 1:
-        fail(where, f"is ragged: its rows have {sorted(widths)} entries; every row needs {len(H)}")
-    for i, r in enumerate(H):
-        for j, v in enumerate(r):
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v):
-                fail(f"{where}[{i}][{j}]", f"must be a finite number, got {v!r}")
-    A = np.array(H, dtype=float)
-    if A.shape[0] != A.shape[1]:
-        fail(where, f"must be square, got {A.shape[0]}×{A.shape[1]}")
-    scale = max(float(np.max(np.abs(A))), 1e-300)
-    if np.max(np.abs(A - A.T)) > 1e-9 * scale:
-        fail(where, "must be symmetric (a Hessian); give (H + Hᵀ)/2")
-    w = np.linalg.eigvalsh(A)
-    if w[0] < -1e-9 * scale:
-        fail(where, f"must be positive semidefinite (V_app has a minimum at θ₀), its smallest "
-              f"eigenvalue is {w[0]:.3g}")
+        return as_table(self, used_only)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "ExperimentDesign": "idmpc.studies.design",
+    "ExperimentDesign": "idmpc.studies.design_result",
     "design_experiment": "idmpc.studies.design",
     "write_outputs": "idmpc.studies.design",
     "PlantDesignResult": "idmpc.studies.plant_design",
