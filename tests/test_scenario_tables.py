@@ -72,3 +72,22 @@ def test_bad_controller_values_name_the_key():
         parse_scenario(BASE, overrides={"application.horizn": 3})
     with pytest.raises(InputError, match=r"application\.controller: must be 'p', 'mpc'"):
         parse_scenario(BASE, overrides={"application.controller": "pid"})
+
+
+def test_the_linear_mpcs_engines_are_one_table():
+    """MPCSettings.engine is checked against LINEAR_ENGINES, each engine runs the path the
+    table says, and "auto" is the first that runs here."""
+    import idmpc
+    from idmpc.control import LINEAR_ENGINES
+
+    model = idmpc.fir([0.5, 0.3])
+    for name, engine in LINEAR_ENGINES.items():
+        if engine.why_not():
+            continue
+        mpc = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), engine=name).design(model)
+        assert mpc.path == engine.path
+    auto = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0)).design(model)
+    assert auto.path == next(e.path for e in LINEAR_ENGINES.values() if not e.why_not())
+    with pytest.raises(InputError, match="engine must be 'auto', " + ", ".join(repr(n) for n in LINEAR_ENGINES)
+                       .replace(", 'osqp'", " or 'osqp'")):
+        MPCSettings(engine="cvxpy")

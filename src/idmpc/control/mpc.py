@@ -16,17 +16,16 @@ built once as the MPC problem object every engine reads (:func:`linear_problem`,
 Three solution paths read that stage form, chosen automatically and reported in
 :attr:`LinearMPC.path`:
 
-* ``"feedback"`` (no finite bound): the minimizer is linear in (s₀, d̂, r, u_{−1}); the
-  gains come once per model from the condensed stage form and each step is a few dot
-  products.
+* ``"feedback"`` (no finite bound): the minimizer is linear in (s₀, d̂, r, u_{−1}); the gains
+  come once per model from the condensed stage form, each step is a few dot products.
 * ``"kernel"`` (numba available): the compiled Riccati solvers of the nonlinear MPC
   (:class:`~idmpc.control.mpc_kernel.KernelPath`: the active set, the interior point with
   output bounds; :attr:`LinearMPC.solver` says which).
-* ``"qp"``: the sparse QP of :class:`~idmpc.qp.stage.SparseQP` set up once in OSQP; each
-  step changes only q, l and u (no refactorization) and warm-starts.
+* ``"qp"``: the sparse QP (:class:`~idmpc.qp.stage.SparseQP`) set up once in OSQP; each step
+  changes only q, l and u and warm-starts. :data:`~idmpc.control.LINEAR_ENGINES` names both.
 
-On either constrained path a QP whose hard input and rate bounds contradict is solved
-again with the rate bounds softened (the same penalty ρ(δ + δ²)), and counted.
+On either constrained path a QP whose hard input and rate bounds contradict is solved again
+with the rate bounds softened (the penalty ρ(δ + δ²)), and counted.
 """
 
 from __future__ import annotations
@@ -36,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmpc import _checks
-from idmpc._jit import numba_available, numba_reason
+from idmpc.control.linear_engines import LINEAR_ENGINES
 from idmpc.control.linear_problem import bound_pair, linear_problem
 from idmpc.control.mpc_kernel import KernelPath
 from idmpc.control.mpc_osqp import OSQPPath
@@ -85,9 +84,9 @@ class MPCSettings:
         (FIR and ARX models, whose state is past inputs and outputs) with no disturbance
         estimate — the MPC of a rig whose state is measured.
     engine : {"auto", "kernel", "osqp"}
-        Solver of the constrained QP: the compiled Riccati kernel (the active set for
-        input and rate bounds, the interior point with output bounds; "auto" uses it
-        whenever numba works) or OSQP.
+        Solver of the constrained QP, a name of :data:`LINEAR_ENGINES`: the compiled
+        Riccati kernel (the active set for input and rate bounds, the interior point with
+        output bounds) or OSQP; "auto" takes the first that runs on this machine.
     """
 
     horizon: int = 10
@@ -108,9 +107,10 @@ class MPCSettings:
         if self.estimator not in ("observer", "state"):
             raise InputError(f"estimator must be 'observer' or 'state', got {self.estimator!r}",
                              field="estimator")
-        if self.engine not in ("auto", "kernel", "osqp"):
-            raise InputError(f"engine must be 'auto', 'kernel' or 'osqp', got {self.engine!r}",
-                             field="engine")
+        names = ("auto", *LINEAR_ENGINES)
+        if self.engine not in names:
+            raise InputError(f"engine must be {', '.join(repr(n) for n in names[:-1])} or {names[-1]!r}, "
+                             f"got {self.engine!r}", field="engine")
         if self.input_target not in ("zero", "steady_state"):
             raise InputError(f"input_target must be 'zero' or 'steady_state', got {self.input_target!r}",
                              field="input_target")
@@ -254,14 +254,14 @@ class LinearMPC:
         s = self.settings
         if not s.constrained:
             return "feedback", ""
-        if s.engine == "osqp":
-            return "qp", ""
-        if numba_available():
+        engine = (next(e for e in LINEAR_ENGINES.values() if not e.why_not()) if s.engine == "auto"
+                  else LINEAR_ENGINES[s.engine])
+        if engine.why_not():
+            raise InputError(f"engine {s.engine!r}: {engine.why_not()}; use another engine or 'auto'",
+                             field="engine")
+        if engine.path == "kernel":
             return "kernel", ("ipm" if self.stage.rows is not None else "active_set")
-        if s.engine == "kernel":
-            raise InputError(f"engine 'kernel': numba is not available ({numba_reason()}); "
-                             "use engine 'osqp' or 'auto'", field="engine")
-        return "qp", ""
+        return engine.path, ""
 
     def _gains(self) -> tuple:
         """(k_s, k_d, k_r, k_u) of u₀ = k_s·s₀ + k_d d̂ + k_r·R + k_u u₋₁: the first row of
@@ -397,7 +397,7 @@ class LinearMPC:
         return self._osqp.qp_for(soft_rate).qp
 
     def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
-        """A fresh controller memory (plant and controller at rest).
+        """A fresh memory (plant and controller at rest).
 
         Parameters
         ----------
