@@ -5,10 +5,11 @@ compiler and called through ctypes.
 library instead of numba's machine code: the same problem, buffers, records and
 statistics, the same arithmetic (:mod:`idmpc.nmpc.ctarget.translate`). Building it needs a C
 compiler and no numba compile (a plant's library builds in seconds, where numba's first
-compile of the kernel takes about a minute); each call pays ctypes' conversion of its
-arguments (a few microseconds), so from Python it is no faster than the numba step — its
-speed is for C callers (:func:`idmpc.nmpc.ctarget.export_c`, whose harness times it without
-Python).
+compile of the kernel takes about a minute). A call from Python copies the step's arrays
+into the library's own and passes three pointers (:class:`_CStep`): ~8 µs of Python per
+step where numba's dispatcher checks its arguments in compiled code, so from Python it is
+no faster than the numba step. Its speed is for C callers
+(:func:`idmpc.nmpc.ctarget.export_c`, whose harness times it without Python).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
 from idmpc.nmpc.ctarget.c_types import ArrayType
-from idmpc.nmpc.ctarget.kernel_c import STEP_ARGS, kernel_c_source
+from idmpc.nmpc.ctarget.kernel_c import STEP_ARGS, kernel_c_source, packed_layout
 from idmpc.nmpc.kernel import KernelMPC
 
 __all__ = ["CMPC", "c_support"]
@@ -68,46 +69,93 @@ def c_target_support(settings) -> str:
 
 @functools.lru_cache(maxsize=32)
 def _library(module_path: str, entry: str):
-    """The compiled library of one step entry of a kernel module, and its raw wrapper."""
-    kc = kernel_c_source(module_path, entries=(entry,))
+    """The compiled library of one step entry of a kernel module, and its packed entry."""
+    kc = kernel_c_source(module_path, entries=(entry,), packed=True)
     lib = load_shared(compile_shared(kc.source, f"{kc.module.stem}_{entry}"))
-    fn = getattr(lib, kc.entries[entry][1])
-    argtypes = []
-    for _, t in STEP_ARGS:
-        if isinstance(t, ArrayType):
-            argtypes += [ctypes.c_void_p] + [ctypes.c_int64] * 3
-        else:
-            argtypes.append({"bool": ctypes.c_bool, "i64": ctypes.c_int64, "f64": ctypes.c_double}[t])
-    fn.argtypes = [*argtypes, ctypes.c_void_p]
+    fn = getattr(lib, kc.entries[entry][1] + "_packed")
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     fn.restype = None
     return lib, fn
 
 
-def _c_step(fn):
-    """A Python callable of the numba step's signature around the C entry ``fn``."""
-    kinds = [t for _, t in STEP_ARGS]
-    ret = np.zeros(3, np.int64)
-    rp = ret.ctypes.data
+class _CStep:
+    """A Python callable of the numba step's signature around the C entry ``fn``.
 
-    def step(*args):
-        if len(args) != len(kinds):
-            raise TypeError(f"the C step takes {len(kinds)} arguments, got {len(args)}")
-        c = []
-        for a, t in zip(args, kinds, strict=True):
-            if isinstance(t, ArrayType):
-                want = np.float64 if t.kind == "f" else np.int64
-                # (the numba step's contract: its own types, else TypeError and step converts)
-                if (not isinstance(a, np.ndarray) or a.dtype != want or a.ndim != t.ndim
-                        or not a.flags.c_contiguous or (t.kind == "f" and not a.flags.writeable)):
-                    raise TypeError("the C step takes C-contiguous float64/int64 arrays")
-                sh = a.shape + (1,) * (3 - a.ndim)
-                c += [a.ctypes.data, sh[0], sh[1], sh[2]]
-            else:
-                c.append(a)
-        fn(*c, rp)
-        return int(ret[0]), int(ret[1]), int(ret[2])
+    Why it keeps arrays of its own: ctypes converts every argument of every call, and
+    reading an array's address from Python costs about a microsecond. The step's arrays live
+    here at addresses fixed by the first call, written once with the per-controller
+    arguments into the two arrays the packed entry reads (:func:`packed_layout`); a call
+    copies the five input arrays in and the three plan arrays out and passes three
+    pointers.
 
-    return step
+    The numba step's contract holds: arrays of another shape or dtype than the first
+    call's raise TypeError (the caller converts them and calls again).
+    """
+
+    _INPUTS = ("x_meas", "u_prev", "xp_old", "up_old", "W_old")
+    _OUTPUTS = ("xp", "up", "W")
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.where, na, nf = packed_layout()
+        self.kinds = dict(STEP_ARGS)
+        self.names = [name for name, _ in STEP_ARGS]
+        self.a, self.f = np.zeros(na, np.int64), np.zeros(max(nf, 1))
+        self.ret = np.zeros(3, np.int64)
+        self.addresses = (self.a.ctypes.data, self.f.ctypes.data, self.ret.ctypes.data)
+        self.first = self.where["first"][1]
+        self.buf = None          # the nine arrays' own copies, once sized
+        self.tail = None         # the per-controller arguments last written into a and f
+
+    def _put(self, name: str, value) -> None:
+        kind, i = self.where[name]
+        t = self.kinds[name]
+        if isinstance(t, ArrayType):
+            want = np.float64 if t.kind == "f" else np.int64
+            if (not isinstance(value, np.ndarray) or value.dtype != want or value.ndim != t.ndim
+                    or not value.flags.c_contiguous or not value.flags.writeable):
+                raise TypeError("the C step takes C-contiguous, writeable float64/int64 arrays")
+            sh = value.shape + (1,) * (3 - value.ndim)
+            self.a[i:i + 4] = (value.ctypes.data, *sh)
+        elif kind == "f":
+            self.f[i] = value
+        else:
+            self.a[i] = int(value)
+
+    def _size(self, given: dict) -> None:
+        for name in self._INPUTS + self._OUTPUTS:
+            a = given[name]
+            if not isinstance(a, np.ndarray) or a.dtype not in (np.float64, np.int64):
+                raise TypeError("the C step takes float64/int64 arrays")
+        self.buf = {name: np.zeros(given[name].shape, given[name].dtype)
+                    for name in self._INPUTS + self._OUTPUTS}
+        for name, b in self.buf.items():
+            self._put(name, b)
+
+    def __call__(self, *args):
+        if len(args) != len(self.names):
+            raise TypeError(f"the C step takes {len(self.names)} arguments, got {len(args)}")
+        given = dict(zip(self.names[:9], args[:9], strict=True))
+        if self.buf is None:
+            self._size(given)
+        buf = self.buf
+        for name in self._INPUTS + self._OUTPUTS:
+            a, b = given[name], buf[name]
+            if not isinstance(a, np.ndarray) or a.shape != b.shape or a.dtype != b.dtype:
+                raise TypeError("the C step takes the arrays of its first call's shapes and dtypes")
+        tail = args[9:]
+        if self.tail is None or any(x is not y for x, y in zip(self.tail, tail, strict=True)):
+            for name, value in zip(self.names[9:], tail, strict=True):   # (fb, ib and the scalars)
+                self._put(name, value)
+            self.tail = tail
+        for name in self._INPUTS:
+            np.copyto(buf[name], given[name])
+        self.a[self.first] = 1 if given["first"] else 0
+        self.fn(*self.addresses)
+        for name in self._OUTPUTS:
+            np.copyto(given[name], buf[name])
+        r = self.ret
+        return int(r[0]), int(r[1]), int(r[2])
 
 
 class CMPC(KernelMPC):
@@ -137,7 +185,7 @@ class CMPC(KernelMPC):
 
     def _bind_step(self, mod, entry: str):
         _, fn = _library(str(mod.__file__), entry)
-        return _c_step(fn)
+        return _CStep(fn)
 
     def closed_loop(self, *args, **kwargs):
         """Not on the C engine from Python (its loop is the exported harness's): raises

@@ -18,7 +18,7 @@ from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_t
 from idmpc.nmpc.ctarget.translate import Translator
 
 __all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "STEP_ARGS", "KernelC", "estimator_c_source",
-           "kernel_c_source"]
+           "kernel_c_source", "packed_layout"]
 
 # the step entries the C target has: the exact-ZOH ones need a matrix exponential with
 # pivoted solves (numpy's), which the translation does not write
@@ -115,7 +115,44 @@ def _raw_wrapper(tr: Translator, spec, raw: str) -> tuple[str, str]:
                          f"    {tr.ctype(spec.ret)} r = {spec.cname}({', '.join(call)});\n{outs}\n}}\n")
 
 
-def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES) -> KernelC:
+def _packed_wrapper(raw: str) -> tuple[str, str]:
+    """(prototype, definition) of ``raw_packed(a, f, ret)``: the raw wrapper's arguments read
+    from two arrays — ``a`` the arrays' addresses and dimensions and the integer and boolean
+    scalars, ``f`` the floating-point scalars, in :data:`STEP_ARGS` order — so that a
+    foreign-function call converts three arguments, not forty-four."""
+    args, ia, fa = [], 0, 0
+    for _, t in STEP_ARGS:
+        if isinstance(t, ArrayType):
+            ct = "double" if t.kind == "f" else "int64_t"
+            args.append(f"({ct} *)(intptr_t)a[{ia}]")
+            args += [f"a[{ia + d}]" for d in (1, 2, 3)]
+            ia += 4
+        elif t == "f64":
+            args.append(f"f[{fa}]")
+            fa += 1
+        else:
+            args.append(f"(bool)a[{ia}]" if t == "bool" else f"a[{ia}]")
+            ia += 1
+    proto = f"void {raw}_packed(const int64_t *a, const double *f, int64_t *ret)"
+    return proto + ";", f"{proto}\n{{\n    {raw}({', '.join(args)}, ret);\n}}\n"
+
+
+def packed_layout() -> tuple[dict, int, int]:
+    """Where :func:`_packed_wrapper` reads each step argument: name → ("a" or "f", index),
+    and the lengths of ``a`` and ``f``."""
+    where, ia, fa = {}, 0, 0
+    for name, t in STEP_ARGS:
+        if t == "f64":
+            where[name] = ("f", fa)
+            fa += 1
+        else:
+            where[name] = ("a", ia)
+            ia += 4 if isinstance(t, ArrayType) else 1
+    return where, ia, fa
+
+
+def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
+                    packed: bool = False) -> KernelC:
     """The C translation of a generated kernel module's step entries and of ``rhs``.
 
     Parameters
@@ -127,6 +164,9 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES) ->
     entries : sequence of str
         The step entries to translate (of :data:`C_ENTRIES`; each is compiled code of its
         own: an export takes the one its settings run).
+    packed : bool
+        Also ``<entry>_raw_packed``, the raw wrapper with its arguments in two arrays (the
+        ``c`` engine's ctypes call).
 
     Returns
     -------
@@ -145,6 +185,8 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES) ->
     public = frozenset((*entries, "rhs"))
     raws = {entry: f"{prefix}{entry}_raw" for entry in entries}
     wrappers = [_raw_wrapper(tr, spec, raws[entry]) for entry, spec in specs.items()]
+    if packed:
+        wrappers += [_packed_wrapper(raws[entry]) for entry in entries]
     rets = {tr.ctype(spec.ret) for spec in specs.values()}
     if len(rets) != 1:
         raise AssertionError("the step entries return one type")
