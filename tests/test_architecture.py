@@ -246,6 +246,7 @@ def test_an_mpc_engine_registered_from_outside_the_package():
     on the cart-pole leaves the cart where it is (the pole's swing moves it only through the
     coupling, which is zero at rest upright)."""
     from idmpc.nmpc import ENGINES, Engine, NMPCSettings, make_controller, register_engine
+    from idmpc.nmpc.engines import choose_engine
     from idmpc.scenario.kinds import load_mpc_scenario
 
     plant = idmpc.get_plant("cart_pole")
@@ -255,7 +256,7 @@ def test_an_mpc_engine_registered_from_outside_the_package():
     try:
         ctrl = make_controller(plant, settings, "hold")
         assert isinstance(ctrl, _HoldEngine)
-        assert make_controller(plant, settings, "auto").engine != "hold"   # priority 1000: last
+        assert choose_engine(settings, "auto")[0].name != "hold"   # priority 1000: last
         run = idmpc.simulate_mpc(plant, ctrl, np.zeros(plant.n), 5)
         assert run.status == "completed" and np.all(run.u == 0) and np.allclose(run.x, 0.0)
         assert load_mpc_scenario("pendulum-balance", overrides={"mpc.engine": "hold"}).mpc.engine == "hold"

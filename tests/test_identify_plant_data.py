@@ -211,7 +211,8 @@ def test_a_plant_identification_scenario_runs_from_its_folder(files, tmp_path, m
     for bad, field in (("model.free=['a1','a9']", "model.free"), ("model.lower=[0.1]", "model.lower"),
                        ("data.files=['nowhere.csv']", "data"), ("identification.criterion='ms'",
                                                                  "identification.criterion"),
-                       ("model.max_delay=-3", "model.max_delay"), ("validation.horizon=-1", "validation.horizon")):
+                       ("model.max_delay=-3", "model.max_delay"), ("validation.horizon=-1", "validation.horizon"),
+                       ("model.delay_search='auto-each'", "model.delay_search")):   # (no max_delay)
         capsys.readouterr()
         assert main(["identify", str(d / "cascade-id.toml"), "--set", bad, "--out", str(tmp_path / "x")]) == 2, bad
         assert field in capsys.readouterr().err, bad

@@ -5,6 +5,7 @@ uncertainty, the simulation error on a fresh record at the sensor noise, and bel
 linear model's on the same data; the motor's uncertainty checked by Monte Carlo."""
 
 import dataclasses
+import json
 import textwrap
 
 import numpy as np
@@ -216,3 +217,44 @@ def test_an_input_delay_is_estimated_by_the_fit_of_least_loss(files):
         assert main(["identify", "--data", str(files / "late.csv"), "--u", "voltage", "--y", "angle",
                      "--plant", str(files / "motor.py"), "--free", "K", "--delay", bad, "--linear", "none",
                      "--out", str(files / "out_bad")]) == 2
+
+
+def test_each_input_gets_its_own_delay(files):
+    """Two inputs reaching a two-state plant 1 and 4 samples late: the common search can only
+    pick one delay for both; the per-input search (coordinate descent from it) finds (1, 4),
+    each delay vector fitted once; the CLI's auto-each reaches it, and a misspelt search is
+    named rather than taken for "auto"."""
+    from idmpc.cli import main
+    from idmpc.identification.plant_delay import estimate_plant_delay
+
+    truth = idmpc.Plant("mix", ("x1", "x2"), ("u1", "u2"),
+                        lambda x, u, p: [-p["a"] * x[0] + u[0], -p["b"] * x[1] + 0.5 * x[0] + u[1]],
+                        {"a": 1.0, "b": 2.0}, ((-10.0, -10.0), (10.0, 10.0)))
+    late = idmpc.PlantModel(truth, ("a", "b"), Ts=0.1, measured=("x1", "x2"), delay=(1, 4))
+    rng = np.random.default_rng(3)
+    u = np.column_stack([np.repeat(rng.uniform(-2, 2, 30), 10), np.repeat(rng.uniform(-2, 2, 30), 10)])
+    y = late.simulate(u) + 0.01 * rng.standard_normal((u.shape[0], 2))
+    blind = dataclasses.replace(late, delay=None)
+    common = estimate_plant_delay(blind, u, y, max_delay=5)
+    assert isinstance(common.delay, int)        # (a compromise between the two)
+    found = estimate_plant_delay(blind, u, y, max_delay=5, per_input=True)
+    assert found.delay == (1, 4) and found.ratio > 2
+    # the noise's variance (1e-4) against the common delay's misfit
+    assert found.losses[(1, 4)] < 2e-4 < 10 * 2e-4 < common.losses[common.delay]
+    # no delay vector fitted twice, and far fewer than the 36 of an exhaustive search
+    assert all(isinstance(k, tuple) for k in found.losses) and len(found.losses) < 36
+    best = found.losses[(1, 4)]
+    assert all(v is None or v >= best for v in found.losses.values())
+    (files / "mix.csv").write_text("t,u1,u2,x1,x2\n" + "\n".join(
+        f"{0.1 * k},{u[k, 0]},{u[k, 1]},{y[k, 0]},{y[k, 1]}" for k in range(u.shape[0])))
+    (files / "mix.py").write_text(
+        "import idmpc\n"
+        "plant = idmpc.Plant('mix', ('x1', 'x2'), ('u1', 'u2'), lambda x, u, p: [-p['a'] * x[0] + u[0], "
+        "-p['b'] * x[1] + 0.5 * x[0] + u[1]], {'a': 1.0, 'b': 2.0}, ((-10.0, -10.0), (10.0, 10.0)))\n")
+    base = ["identify", "--data", str(files / "mix.csv"), "--u", "u1,u2", "--y", "x1,x2", "--plant",
+            str(files / "mix.py"), "--free", "a,b", "--linear", "none", "--starts", "0"]
+    assert main([*base, "--delay", "auto-each:5", "--out", str(files / "mix_out")]) == 0
+    res = json.loads((files / "mix_out" / "result.json").read_text())
+    assert res["delay_search"]["delay"] == [1, 4]
+    for bad in ("auto-eech", "autox", "auto-each:y"):
+        assert main([*base, "--delay", bad, "--out", str(files / "mix_bad")]) == 2

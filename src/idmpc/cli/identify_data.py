@@ -20,6 +20,7 @@ from idmpc.errors import InputError
 from idmpc.identification.data import load_data
 from idmpc.identification.fit import identify
 from idmpc.identification.mimo_spec import MIMO_METHODS
+from idmpc.identification.plant_delay import DELAY_SEARCHES
 from idmpc.identification.validate import channel_label, compare, order_selection, residual_analysis
 from idmpc.io import atomic_write_bytes, write_json
 from idmpc.models.spec import parse_structures
@@ -90,19 +91,23 @@ def _numbers(text, option: str):
 
 
 def _delay(text):
-    """--delay: numbers, 'auto' or 'auto:MAX'."""
-    if text is not None and str(text).strip().lower().startswith("auto"):
-        _, _, top = str(text).partition(":")
-        if not top:
-            return "auto"
+    """--delay: numbers, or a search: 'auto' (one delay for every input) or 'auto-each' (one
+    per input), each with an optional ':MAX'."""
+    word, colon, top = str(text).strip().lower().partition(":") if text is not None else ("", "", "")
+    if word in DELAY_SEARCHES:
+        if not colon:
+            return word
         try:
             top = int(top)
         except ValueError:
             top = -1
         if top < 0:
-            raise InputError(f"--delay auto:MAX takes a whole number of samples ≥ 0, got {text!r}",
+            raise InputError(f"--delay {word}:MAX takes a whole number of samples ≥ 0, got {text!r}",
                              field="--delay")
-        return ("auto", top)
+        return (word, top)
+    if word.startswith("auto"):
+        raise InputError(f"--delay must be numbers, {' or '.join(DELAY_SEARCHES)} (with an optional :MAX), "
+                         f"got {text!r}", field="--delay")
     return _numbers(text, "--delay")
 
 

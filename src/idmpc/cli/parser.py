@@ -315,9 +315,9 @@ def _identify_data_arguments(p) -> None:
     h.add_argument("--linear", default=None, metavar="SPEC[;SPEC…]",
                    help="the linear baselines compared on the validation record, or none [ss(n=2:6);"
                    "arx(na=1:4,nb=1:4,nk=1)]")
-    h.add_argument("--delay", default=None, metavar="D[,D…]|auto[:MAX]",
+    h.add_argument("--delay", default=None, metavar="D[,D…]|auto[:MAX]|auto-each[:MAX]",
                    help="input delays in samples, one for all inputs or one per input; auto: one for all "
-                   "estimated by the best fit among 0 … MAX [10] [none]")
+                   "estimated by the best fit among 0 … MAX [10]; auto-each: one per input [none]")
     h.add_argument("--shooting", type=int, default=None, metavar="SAMPLES",
                    help="samples per multiple-shooting segment, each start's way to its minimum (0: plain "
                    "output error over the whole record) [N/20, at least 10]")

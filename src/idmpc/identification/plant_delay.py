@@ -2,7 +2,11 @@
 
 A delay is a whole number of samples, so it is not one of the parameters a gradient search
 moves. For each candidate d (the same for every input) the plant is fitted by output error
-from the model's θ; the delay with the least loss wins. A FIR fit's first significant lag
+from the model's θ; the delay with the least loss wins. With ``per_input`` each input then
+gets its own delay by coordinate descent from that common one: one input's delay at a time
+over 0 … max with the others held, sweeping the inputs until no delay changes (each delay
+vector is fitted once). Exhaustive search would cost (max + 1)^m fits; a sweep costs
+m (max + 1). A FIR fit's first significant lag
 (:func:`~idmpc.identification.delays.estimate_delays`) would count the plant's own slow
 start (two integrators respond at lag 2 in noise) as delay; a fit of the physical model
 does not, because its dynamics are in the model.
@@ -20,7 +24,12 @@ from idmpc.errors import IdmpcError, InputError
 from idmpc.identification.plant import PlantModel
 from idmpc.identification.plant_fit import identify_plant
 
-__all__ = ["DelayEstimate", "estimate_plant_delay"]
+__all__ = ["DELAY_SEARCHES", "DelayEstimate", "estimate_plant_delay"]
+
+#: The delay searches by name: "auto", one delay for every input; "auto-each", one per input
+#: (the value: :func:`estimate_plant_delay`'s ``per_input``). The CLI's ``--delay``, the API's
+#: ``delay`` and a scenario's ``model.delay_search`` take these names.
+DELAY_SEARCHES = {"auto": False, "auto-each": True}
 
 
 @dataclass(frozen=True)
@@ -29,10 +38,12 @@ class DelayEstimate:
 
     Attributes
     ----------
-    delay : int
-        The delay [samples] of least loss (the same for every input).
+    delay : int or tuple of int
+        The delay [samples] of least loss: one for every input, or one per input (the
+        search ``per_input``).
     losses : dict
-        Candidate delay → the output-error fit's loss (None where the fit failed).
+        Candidate delay (an int, or a tuple per input) → the output-error fit's loss (None
+        where the fit failed).
     ratio : float
         The second-least loss over the least (≫ 1: the data tell the delays apart).
     """
@@ -48,12 +59,17 @@ class DelayEstimate:
         -------
         dict
         """
-        return {"delay": self.delay, "losses": {str(k): v for k, v in self.losses.items()},
+        delay = list(self.delay) if isinstance(self.delay, tuple) else self.delay
+        return {"delay": delay, "losses": {_key(k): v for k, v in self.losses.items()},
                 "second_over_least": self.ratio}
 
 
+def _key(delay) -> str:
+    return ",".join(str(d) for d in delay) if isinstance(delay, tuple) else str(delay)
+
+
 def estimate_plant_delay(model: PlantModel, u, y, *, max_delay: int = 10, x0="given",
-                         max_iterations: int = 100) -> DelayEstimate:
+                         max_iterations: int = 100, per_input: bool = False) -> DelayEstimate:
     """The input delay of ``model`` that fits (u, y) best, among 0 … ``max_delay`` samples.
 
     Parameters
@@ -68,6 +84,9 @@ def estimate_plant_delay(model: PlantModel, u, y, *, max_delay: int = 10, x0="gi
         The initial state in each fit (as ``identify_plant``).
     max_iterations : int
         Cap on the evaluations of each fit.
+    per_input : bool
+        One delay per input (coordinate descent from the best common delay) instead of one
+        for every input.
 
     Returns
     -------
@@ -82,16 +101,42 @@ def estimate_plant_delay(model: PlantModel, u, y, *, max_delay: int = 10, x0="gi
     if model.feedback is not None:
         raise InputError("delay: an experiment under feedback delays the loop's input; the delay search "
                          "runs on open-loop data", field="delay")
-    losses = {}
-    for d in range(max_delay + 1):
+
+    def loss(delay):
         try:
-            est = identify_plant(dataclasses.replace(model, delay=d), u, y, n_starts=0, x0=x0,
+            est = identify_plant(dataclasses.replace(model, delay=delay), u, y, n_starts=0, x0=x0,
                                  criterion="output-error", max_iterations=max_iterations)
-            losses[d] = float(est.loss)
+            v = float(est.loss)
+            return v if np.isfinite(v) else None
         except (IdmpcError, ValueError, ArithmeticError):
-            losses[d] = None
-    ok = sorted((v, d) for d, v in losses.items() if v is not None and np.isfinite(v))
-    if not ok:
+            return None
+
+    losses = {d: loss(d) for d in range(max_delay + 1)}
+    best = _least(losses)
+    if best is None:
         raise InputError(f"delay: no candidate of 0 … {max_delay} samples could be fitted", field="delay")
-    ratio = ok[1][0] / ok[0][0] if len(ok) > 1 and ok[0][0] > 0 else float("inf")
-    return DelayEstimate(int(ok[0][1]), losses, float(ratio))
+    m = model.plant.m
+    if per_input and m > 1:
+        current = (best,) * m
+        losses = {current: losses[best], **{(d,) * m: v for d, v in losses.items() if d != best}}
+        for _ in range(max_delay + 1):          # (each sweep lowers the loss or stops)
+            before = current
+            for j in range(m):
+                for d in range(max_delay + 1):
+                    cand = (*current[:j], d, *current[j + 1:])
+                    if cand not in losses:
+                        losses[cand] = loss(cand)
+                current = _least({c: v for c, v in losses.items() if c[:j] + c[j + 1:] == current[:j]
+                                  + current[j + 1:]})
+            if current == before:
+                break
+        best = current
+    ok = sorted(v for v in losses.values() if v is not None)
+    ratio = ok[1] / ok[0] if len(ok) > 1 and ok[0] > 0 else float("inf")
+    return DelayEstimate(best, losses, float(ratio))
+
+
+def _least(losses: dict):
+    """The candidate of least loss (the first of equal ones), or None when none was fitted."""
+    ok = [(v, i, c) for i, (c, v) in enumerate(losses.items()) if v is not None]
+    return min(ok)[2] if ok else None

@@ -1,7 +1,7 @@
 """Nonlinear MPC by successive linearization (OSQP and compiled engines), and the IPOPT reference."""
 
 from idmpc.nmpc.discretize import Linearizer, rk4_function
-from idmpc.nmpc.engines import ENGINES, Engine, make_controller, register_engine
+from idmpc.nmpc.engines import ENGINES, Engine, choose_engine, make_controller, register_engine
 from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter
 from idmpc.nmpc.ipopt import IpoptMPC
 from idmpc.nmpc.kernel import KernelMPC, KernelUnsupported, kernel_support
@@ -12,4 +12,5 @@ from idmpc.nmpc.slmpc import SLMPC
 
 __all__ = ["ENGINES", "SLMPC", "Engine", "EstimateState", "ExtendedKalmanFilter", "IpoptMPC", "KernelMPC",
            "KernelUnsupported", "Linearizer", "MPCProblem", "NMPCSettings", "SLMPCState", "StepRecord",
-           "kernel_support", "make_controller", "mpc_problem", "register_engine", "rk4_function"]
+           "choose_engine", "kernel_support", "make_controller", "mpc_problem", "register_engine",
+           "rk4_function"]

@@ -31,7 +31,7 @@ from idmpc.nmpc.ctarget.c_engine import CMPC, c_support
 from idmpc.nmpc.kernel import KernelMPC, KernelUnsupported, kernel_support
 from idmpc.nmpc.slmpc import SLMPC
 
-__all__ = ["ENGINES", "Engine", "engine_names", "make_controller", "register_engine"]
+__all__ = ["ENGINES", "Engine", "choose_engine", "engine_names", "make_controller", "register_engine"]
 
 
 @dataclass(frozen=True)
@@ -150,13 +150,51 @@ def check_engine_name(name: str, field: str = "engine") -> str:
     return name
 
 
+def choose_engine(settings, engine: str = "auto") -> tuple[Engine, str]:
+    """The engine that runs ``settings``: ``engine`` itself, or for "auto" the first of
+    :data:`ENGINES` by priority that covers them (a lookup: nothing is built).
+
+    Parameters
+    ----------
+    settings : NMPCSettings
+        The MPC's settings.
+    engine : str
+        An engine's name, or "auto".
+
+    Returns
+    -------
+    engine : Engine
+    note : str
+        Why "auto" passed a preferred engine over ("" if it did not).
+
+    Raises
+    ------
+    KernelUnsupported
+        The engine named does not cover the settings, or (for "auto") none does.
+    """
+    check_engine_name(engine)
+    if engine != "auto":
+        eng = ENGINES[engine]
+        why = eng.why_not(settings)
+        if why:
+            raise KernelUnsupported(f"engine {engine!r}: {why}; use another engine or 'auto'")
+        return eng, ""
+    passed = []
+    for eng in sorted(ENGINES.values(), key=lambda e: e.priority):
+        why = eng.why_not(settings)
+        if not why:
+            return eng, (passed[0] if passed else "")
+        passed.append(why)
+    raise KernelUnsupported("no MPC engine covers these settings: " + "; ".join(passed))
+
+
 def make_controller(plant, settings, engine: str = "auto"):
     """The MPC of ``plant`` under ``settings`` on ``engine`` (a name of :data:`ENGINES` or "auto").
 
-    "auto" takes the first engine by priority that covers the settings (the compiled kernel
-    whenever numba is available, else OSQP, with a one-line warning when numba is missing);
-    the controller's ``engine`` attribute says which one runs and ``engine_note`` why a
-    preferred one was passed over.
+    "auto" takes the first engine by priority that covers the settings (:func:`choose_engine`:
+    the compiled kernel whenever numba is available, else OSQP, with a one-line warning when
+    numba is missing); the controller's ``engine`` attribute says which one runs and
+    ``engine_note`` why a preferred one was passed over.
 
     Parameters
     ----------
@@ -172,27 +210,14 @@ def make_controller(plant, settings, engine: str = "auto"):
     controller
         KernelMPC, SLMPC or a registered engine's controller.
     """
-    check_engine_name(engine)
-    if engine != "auto":
-        eng = ENGINES[engine]
-        why = eng.why_not(settings)
-        if why:
-            raise KernelUnsupported(f"engine {engine!r}: {why}; use another engine or 'auto'")
-        return eng.build(plant, settings)
-    passed = []
-    for eng in sorted(ENGINES.values(), key=lambda e: e.priority):
-        why = eng.why_not(settings)
-        if why:
-            passed.append(why)
-            continue
-        if eng.name == "osqp" and not numba_available():
-            warnings.warn(f"idmpc: compiled MPC engine unavailable ({numba_reason()}); using OSQP",
-                          RuntimeWarning, stacklevel=2)
-        ctrl = eng.build(plant, settings)
-        if passed:
-            ctrl.engine_note = passed[0]
-        return ctrl
-    raise KernelUnsupported("no MPC engine covers these settings: " + "; ".join(passed))
+    eng, note = choose_engine(settings, engine)
+    if engine == "auto" and eng.name == "osqp" and not numba_available():
+        warnings.warn(f"idmpc: compiled MPC engine unavailable ({numba_reason()}); using OSQP",
+                      RuntimeWarning, stacklevel=2)
+    ctrl = eng.build(plant, settings)
+    if note:
+        ctrl.engine_note = note
+    return ctrl
 
 
 register_engine(Engine("kernel", KernelMPC, kernel_support, priority=10,

@@ -7,7 +7,8 @@ the parameters' bounds the command line does not take.
     kind = "plant-identification"
     [plant]                  file = "cascade.py"          (a built-in name, or a file)
     [model]                  free = ["a1", "a2"], lower = [0.05, 0.05], upper = [1, 1],
-                             measured = ["h1", "h2"], delay = [0] (or max_delay = 10: estimated)
+                             measured = ["h1", "h2"], delay = [0] (or max_delay = 10: estimated,
+                             delay_search = "auto-each": one per input)
     [data]                   files = ["est.csv"], validation = "val.csv", u = ["q"], y = ["h1", "h2"]
     [experiment]             u_op = [30], x_op = [7.34, 11.47], x0 = "estimate"
     [identification]         criterion = "multiple-shooting", starts = 8
@@ -19,7 +20,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from idmpc.scenario.base import check_fields, check_header, fail
+from idmpc.identification.plant_delay import DELAY_SEARCHES
+from idmpc.scenario.base import check_fields, check_header, fail, reject_unused
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
 __all__ = ["PlantIdentificationScenario"]
@@ -36,7 +38,11 @@ class IdentifiedModelSpec:
     upper: tuple[float, ...] = ()
     measured: tuple[str, ...] = ()            # the states y holds, or ["output"] (h(x)); default: y's names
     delay: tuple[int, ...] = ()               # input delays in samples (one for all, or one per input)
-    max_delay: int = -1                       # ≥ 0: estimate one delay for every input among 0 … max_delay
+    max_delay: int = -1                       # ≥ 0: estimate the delay among 0 … max_delay
+    delay_search: str = "auto"                # with max_delay: "auto" (one for all), "auto-each" (each)
+
+    def unused_fields(self) -> set[str]:
+        return {"delay_search"} if self.max_delay < 0 else set()
 
     def __post_init__(self):
         check_fields(self, "model", inf_ok=("lower", "upper"))
@@ -55,6 +61,10 @@ class IdentifiedModelSpec:
             fail("model.max_delay", "estimates the delay: drop model.delay (or this, to give the delay)")
         if self.max_delay < -1:
             fail("model.max_delay", f"must be ≥ 0 samples (or -1: no search), got {self.max_delay}")
+        if self.delay_search not in DELAY_SEARCHES:
+            fail("model.delay_search", f"must be {' or '.join(map(repr, DELAY_SEARCHES))}, got "
+                 f"{self.delay_search!r}")
+        reject_unused(self, "model", "without a delay search (model.max_delay)")
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from idmpc.errors import InputError
 from idmpc.identification.data import IOData, load_data
 from idmpc.identification.mimo_spec import parse_mimo_spec
 from idmpc.identification.plant import PlantModel
-from idmpc.identification.plant_delay import estimate_plant_delay
+from idmpc.identification.plant_delay import DELAY_SEARCHES, estimate_plant_delay
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
 from idmpc.identification.validate import nrmse_fit, order_selection, predict
 from idmpc.io import to_jsonable, write_json
@@ -154,10 +154,11 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
         Samples per shooting segment.
     lags, level : int, float
         The validation's residual tests (:func:`validate_plant`).
-    delay : int, sequence of int, "auto" or ("auto", max), optional
+    delay : int, sequence of int, "auto", "auto-each" or (search, max), optional
         Input delays in samples (:class:`~idmpc.identification.plant.PlantModel`); "auto":
         one delay for every input estimated among 0 … 10 samples (or 0 … max) by the fit of
-        least loss (:func:`~idmpc.identification.plant_delay.estimate_plant_delay`).
+        least loss, "auto-each": one per input
+        (:func:`~idmpc.identification.plant_delay.estimate_plant_delay`).
     bounds : (array_like, array_like), optional
         Lower and upper bounds of θ (as :func:`identify_plant`).
     horizon : int
@@ -169,7 +170,7 @@ def identify_plant_data(data: IOData, plant_file: str, free, *, validation: IODa
     -------
     PlantIdentification
     """
-    auto = isinstance(delay, str) or (isinstance(delay, tuple | list) and delay and delay[0] == "auto")
+    auto = isinstance(delay, str) or (isinstance(delay, tuple | list) and delay and isinstance(delay[0], str))
     model = _structure(data, plant_file, free, measured, x_op, u_op, None if auto else delay)
     for spec in [] if linear is None else [linear] if isinstance(linear, str) else list(linear):
         _check_linear_spec(spec, data)   # a misspelt baseline is the user's error, before any fitting
@@ -209,12 +210,16 @@ def _validation_record(val: IOData, notes: list) -> IOData:
 
 
 def _delay_search(model: PlantModel, us, ys, delay, x0, notes: list):
-    """The input delay estimated for ``delay`` = "auto" or ("auto", max), with its note."""
-    if isinstance(delay, str) and delay != "auto":
-        raise InputError(f"delay must be numbers or 'auto', got {delay!r}", field="delay")
+    """The input delay estimated for ``delay`` = a search's name or (name, max), with its note."""
+    word = delay if isinstance(delay, str) else delay[0]
+    if word not in DELAY_SEARCHES:
+        raise InputError(f"delay must be numbers or one of {', '.join(map(repr, DELAY_SEARCHES))} (alone or "
+                         f"with a largest delay), got {delay!r}", field="delay")
     top = 10 if isinstance(delay, str) else int(delay[1])
-    found = estimate_plant_delay(model, us, ys, max_delay=top, x0=x0)
-    notes.append(f"input delay estimated: {found.delay} samples (of 0 … {top}; the next best fit's loss is "
+    found = estimate_plant_delay(model, us, ys, max_delay=top, x0=x0, per_input=DELAY_SEARCHES[word])
+    what = (f"{found.delay} samples" if isinstance(found.delay, int)
+            else f"{', '.join(map(str, found.delay))} samples (one per input)")
+    notes.append(f"input delay estimated: {what} (of 0 … {top}; the next best fit's loss is "
                  f"{found.ratio:.3g}× the least)")
     return found
 
@@ -348,6 +353,6 @@ def identify_from_scenario(sc) -> PlantIdentification:
         u_op=ex.u_op or None, x_op=ex.x_op or None, x0=ex.x0, window=va.window, n_starts=ide.starts,
         seed=sc.seed, linear=list(va.linear) or None, criterion=ide.criterion,
         segment_length=ide.segment_length or None, lags=va.lags, level=va.level,
-        delay=("auto", mo.max_delay) if mo.max_delay >= 0 else (list(mo.delay) or None),
+        delay=(mo.delay_search, mo.max_delay) if mo.max_delay >= 0 else (list(mo.delay) or None),
         bounds=(mo.lower, mo.upper) if mo.lower else None,
         horizon=va.horizon)
