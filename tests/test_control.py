@@ -260,14 +260,14 @@ def _closed_loop_against_cvxpy(sets, model, path, seed, umax, tol):
     ctrl = sets.design(model)
     assert (ctrl.path, ctrl.solver) == path
     rng = np.random.default_rng(seed)
-    m = ctrl.initial_memory(u_prev=float(rng.uniform(-umax, umax)))
+    m = ctrl.initial_state(u_prev=float(rng.uniform(-umax, umax)))
     T = sets.horizon
     for _ in range(6):
         y, R = rng.standard_normal(), 2.0 * rng.standard_normal(T)
         pm = ctrl.pm
         s0, d, u_prev = pm.Sm @ m + pm.Sy * y, float(pm.Dm @ m + pm.Dy * y), float(m[pm.uprev])
         ref = _cvxpy_mpc(pm, T, sets, s0, d, R, u_prev)
-        u = ctrl.step(m, y, R)
+        u, m, _ = ctrl.step(m, y, R)
         assert u == pytest.approx(ref[0], abs=tol * max(1.0, np.max(np.abs(ref))))
     assert ctrl.stats["fallbacks"] == 0
 
@@ -277,8 +277,8 @@ def test_infeasible_hard_bounds_fall_back_to_soft_and_are_counted(engine):
     ctrl = MPCSettings(horizon=5, u_bounds=(-1.0, 1.0), du_bounds=(-0.5, 0.5),
                        engine=engine).design(MODELS["fir"])
     assert ctrl.path == ("kernel" if engine == "kernel" else "qp")
-    m = ctrl.initial_memory(u_prev=3.0)  # u_{−1} = 3 cannot reach [−1, 1] with |Δu| ≤ 0.5
-    u = ctrl.step(m, 0.0, np.ones(5))
+    m = ctrl.initial_state(u_prev=3.0)  # u_{−1} = 3 cannot reach [−1, 1] with |Δu| ≤ 0.5
+    u, _, _ = ctrl.step(m, 0.0, np.ones(5))
     assert ctrl.stats["fallbacks"] == 1 and ctrl.stats["failures"] == 0
     assert -1.0 - 1e-6 <= u <= 1.0 + 1e-6
 
@@ -291,10 +291,10 @@ def test_infeasible_hard_bounds_with_output_bounds_fall_back_to_the_softened_rat
                        soft_penalty=100.0, engine=engine)
     ctrl = sets.design(MODELS["fir"])
     assert (ctrl.path, ctrl.solver) == (("kernel", "ipm") if engine == "kernel" else ("qp", ""))
-    m = ctrl.initial_memory(u_prev=3.0)
+    m = ctrl.initial_state(u_prev=3.0)
     pm, T = ctrl.pm, 5
     s0, d = pm.Sm @ m, float(pm.Dm @ m)
-    u = ctrl.step(m, 0.0, np.ones(5))
+    u, _, _ = ctrl.step(m, 0.0, np.ones(5))
     assert ctrl.stats["fallbacks"] == 1 and ctrl.stats["failures"] == 0
     # the softened problem, written independently: rate slack δ_j ≥ 0 at ρ(δ + δ²)
     s = cp.Variable((T + 1, pm.n_states))

@@ -147,9 +147,10 @@ def test_controllers_of_closed_loop_experiments():
     fb = as_feedback(mpc)
     rng = np.random.default_rng(1)
     y = rng.standard_normal(80)
-    mem, u = mpc.initial_memory(), []
+    mem, u = mpc.initial_state(), []
     for yk in y:
-        u.append(mpc.step(mem, yk, np.zeros(8)))
+        uk, mem, _ = mpc.step(mem, yk, np.zeros(8))
+        u.append(uk)
     np.testing.assert_allclose(u, -ss.lfilter(fb.num, fb.den, y), atol=1e-12)
     # a closed-loop experiment takes them all
     from idmpc.design import Experiment

@@ -99,7 +99,7 @@ def test_bounded_mpc_move_equals_the_uncondensed_qp():
         ref = np.tile(rng.uniform(-0.6, 0.6, 2), (HP, 1))
         state = ctrl.initial_state(u_prev)
         state = type(state)(x, u_prev)
-        u, _ = ctrl.step(state, y, ref)
+        u, _, _ = ctrl.step(state, y, ref)
         want = _cvxpy_first_move(model, HP, q, r, x, u_prev, y - model.C @ x, ref, u_b, du_b, y_b)
         np.testing.assert_allclose(u, want, atol=1e-6)
         # loose bounds: the closed form's move
@@ -125,7 +125,7 @@ def test_infeasible_output_bounds_are_dropped_and_counted():
                    y_bounds=[[-0.01, 0.01], [-1.0, 1.0]])
     state = ctrl.initial_state()
     # an output disturbance of 0.5 far beyond what |u| ≤ 0.1 can bring back inside ±0.01
-    u, state = ctrl.step(state, np.array([0.5, 0.0]), np.zeros(2))
+    u, state, _ = ctrl.step(state, np.array([0.5, 0.0]), np.zeros(2))
     assert state.relaxed == 1 and np.all(np.abs(u) <= 0.1 + 1e-9)
     with pytest.raises(idmpc.errors.InputError):
         MIMOMPC(model, HP, [1.0, 1.0], [0.1, 0.1], u_bounds=[[0.1, 0.2], [-0.1, 0.1]])

@@ -35,14 +35,14 @@ def _step_times(ctrl, plant, r, v) -> np.ndarray:
     A0, B0, C0, _ = (np.asarray(m, float) for m in as_statespace(plant))
     B0, C0 = B0[:, 0], C0[0]
     x = np.zeros(A0.shape[0])
-    m = ctrl.initial_memory()
+    m = ctrl.initial_state()
     times = np.empty(r.size)
     clock = time.perf_counter
     for k in range(r.size):
         y = float(C0 @ x) + v[k]
         R = ctrl.preview(r, k)
         t0 = clock()
-        u = ctrl.step(m, y, R)
+        u, m, _ = ctrl.step(m, y, R)
         times[k] = clock() - t0
         x = A0 @ x + B0 * u
     return times

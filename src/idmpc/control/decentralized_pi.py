@@ -166,11 +166,12 @@ class DecentralizedPI:
         -------
         u : ndarray, shape (nu,)
         state : PIState
+        record : None
         """
         r = np.asarray(reference, dtype=float).reshape(-1, self.model.ny)[0]
         e = (r - np.asarray(y, dtype=float).reshape(-1))[list(self.pairing)]
         u = state.u + self.kc * ((e - state.e) + e / self.ti)
-        return u, PIState(u, e)
+        return u, PIState(u, e), None
 
 
 @dataclass(frozen=True)

@@ -214,6 +214,8 @@ class MIMOMPC:
         -------
         u : ndarray, shape (nu,)
         state : MIMOMPCState
+        record : None
+            (the samples whose output bounds were dropped are counted in ``state.relaxed``)
         """
         m = self.model
         y = np.asarray(y, dtype=float).reshape(-1)
@@ -228,7 +230,7 @@ class MIMOMPC:
         u = state.u + du
         # the predictor, driven by the applied u; its innovation is the disturbance estimate
         x_next = m.A @ state.x + m.B @ u + self._K @ d_hat
-        return u, MIMOMPCState(x_next, u, state.relaxed + relaxed)
+        return u, MIMOMPCState(x_next, u, state.relaxed + relaxed), None
 
 
 def _pairs(value, count: int, name: str) -> np.ndarray:

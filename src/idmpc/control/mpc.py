@@ -167,9 +167,10 @@ class MPCSettings:
 class LinearMPC:
     """A linear MPC designed for one model. Use ``MPCSettings.design(model)``.
 
-    The controller has no hidden clock: the simulation owns the memory vector
-    (``initial_memory()``) and passes it to :meth:`step`, which writes the updated
-    memory into it and returns u_k.
+    The controller has no hidden clock: the caller owns the memory vector
+    (``initial_state()``), passes it to :meth:`step` and gets the next one back,
+    ``u, state, record = mpc.step(state, y, mpc.preview(r, k))`` (the shape of every idmpc
+    controller's step).
 
     Attributes
     ----------
@@ -396,7 +397,7 @@ class LinearMPC:
         """
         return self._osqp.qp_for(soft_rate).qp
 
-    def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
+    def initial_state(self, u_prev: float = 0.0) -> np.ndarray:
         """A fresh memory (plant and controller at rest).
 
         Parameters
@@ -450,24 +451,28 @@ class LinearMPC:
         idx = np.minimum(np.arange(1, T + 1)[None, :] + np.arange(r.size)[:, None], r.size - 1)
         return r[idx] @ self.k_r
 
-    def step(self, memory: np.ndarray, y: float, R: np.ndarray) -> float:
-        """u_k from the measurement y_k and the preview R (length T); updates ``memory``.
+    def step(self, state: np.ndarray, y: float, reference: np.ndarray) -> tuple[float, np.ndarray, None]:
+        """u_k from the measurement y_k and the preview of the reference.
 
         Parameters
         ----------
-        memory : ndarray, shape (n_memory,)
-            The controller's memory (:meth:`initial_memory`), updated in place.
+        state : ndarray, shape (n_memory,)
+            The controller's memory (:meth:`initial_state`, or the last step's).
         y : float
             The measured output y_k.
-        R : ndarray, shape (T,)
-            The reference preview (:meth:`preview`).
+        reference : ndarray, shape (T,)
+            The reference preview R_k = (r_{k+1} … r_{k+T}) (:meth:`preview`).
 
         Returns
         -------
-        float
+        u : float
             The input u_k.
+        state : ndarray, shape (n_memory,)
+            The next memory (a new array).
+        record : None
+            The linear MPC keeps no per-step record (its solves are counted in ``stats``).
         """
-        pm = self.pm
+        pm, memory, R = self.pm, state, reference
         s0 = pm.Sm @ memory + pm.Sy * y
         d = float(pm.Dm @ memory + pm.Dy * y)
         u_prev = float(memory[pm.uprev])
@@ -477,8 +482,7 @@ class LinearMPC:
             u = self._kernel.solve(s0, d, R, u_prev)
         else:
             u = self._osqp.solve(s0, d, R, u_prev)
-        memory[:] = pm.Am @ memory + pm.Bmy * y + pm.Bmu * u
-        return u
+        return u, pm.Am @ memory + pm.Bmy * y + pm.Bmu * u, None
 
     def run_compiled(self, A0, B0, C0, r, v, scale):
         """The whole closed loop in one compiled call, or None where it does not apply:

@@ -53,8 +53,8 @@ class PController:
         """
         return self
 
-    def initial_memory(self, u_prev: float = 0.0) -> np.ndarray:
-        """A fresh memory: a P controller has none.
+    def initial_state(self, u_prev: float = 0.0) -> np.ndarray:
+        """A fresh state: a P controller has none.
 
         Parameters
         ----------
@@ -99,24 +99,27 @@ class PController:
         """
         return self.gain * _checks.vector(r, "reference")
 
-    def step(self, memory, y: float, r: float) -> float:
+    def step(self, state, y: float, reference: float) -> tuple[float, np.ndarray, None]:
         """u_k = −K (y_k − r_k).
 
         Parameters
         ----------
-        memory : ndarray
-            Unused (a P controller has no memory).
+        state : ndarray, shape (0,)
+            The controller's state (:meth:`initial_state`; a P controller has none).
         y : float
             The measured output y_k.
-        r : float
-            The reference r_k.
+        reference : float
+            The reference r_k (:meth:`preview`).
 
         Returns
         -------
-        float
+        u : float
             The input u_k.
+        state : ndarray, shape (0,)
+            ``state``, unchanged.
+        record : None
         """
-        return -self.gain * (y - r)
+        return -self.gain * (y - reference), state, None
 
     def linear_feedback(self, *, what: str = "controller") -> LinearFeedback:
         """C(q) = K of this controller in the loop u = r − C(q) y of a closed-loop experiment.

@@ -138,7 +138,7 @@ def simulate_closed_loop(plant, controller, reference, disturbance=None) -> Clos
             stats = {key: controller.stats[key] - before.get(key, 0) for key in controller.stats}
             return ClosedLoopResult(y, u, r, stable, "kernel", None, stats)
     x = np.zeros(A0.shape[0])
-    m = controller.initial_memory()
+    m = controller.initial_state()
     y = np.full(N, np.inf)
     u = np.full(N, np.inf)
     stable = True
@@ -147,7 +147,7 @@ def simulate_closed_loop(plant, controller, reference, disturbance=None) -> Clos
         if not abs(yk) < scale:
             stable = False
             break
-        uk = controller.step(m, yk, controller.preview(r, k))
+        uk, m, _ = controller.step(m, yk, controller.preview(r, k))
         y[k], u[k] = yk, uk
         x = A0 @ x + B0 * uk
     stats = {key: controller.stats[key] - before.get(key, 0) for key in controller.stats}

@@ -22,7 +22,7 @@ def simulate_mimo_loop(plant: InnovationsModel, controller, reference, *, noise=
     plant : InnovationsModel
         The true plant (its K shapes the noise; output error when K is None).
     controller : object
-        ``initial_state()``, ``step(state, y, r) -> (u, state)`` and ``horizon``.
+        ``initial_state()``, ``step(state, y, r) -> (u, state, record)`` and ``horizon``.
     reference : array_like, shape (T + horizon, ny)
         Set points r(t); the controller sees r(t + 1) … r(t + horizon).
     noise : array_like, shape (T, ny), optional
@@ -52,7 +52,7 @@ def simulate_mimo_loop(plant: InnovationsModel, controller, reference, *, noise=
     u = state.u
     for t in range(T):
         y = plant.C @ x + plant.D @ u + e[t]
-        u, state = controller.step(state, y, r[t + 1:t + 1 + Hp])
+        u, state, _ = controller.step(state, y, r[t + 1:t + 1 + Hp])
         Y[t], U[t] = y, u
         x = plant.A @ x + plant.B @ u + K @ e[t]
         if not np.all(np.abs(y) < scale):
