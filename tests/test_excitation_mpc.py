@@ -63,17 +63,18 @@ def test_every_feasible_plan_meets_the_requirement(setup):
     rng = np.random.default_rng(2)
     L = np.linalg.cholesky(R)
     checked = 0
+    state = ctrl.initial_state()
     for _ in range(300):
         y = float((Cp @ x)[0]) + 0.1 * rng.standard_normal()
-        before = ctrl._u_hist.copy()
-        u = ctrl.step(y, np.ones(T))
-        if ctrl.records[-1]["feasible"]:
-            M = np.linalg.solve(L, np.linalg.solve(L, window_information(np.r_[before, ctrl._plan])).T)
+        before = state.u
+        u, state, rec = ctrl.step(state, y, np.ones(T))
+        if rec["feasible"]:
+            M = np.linalg.solve(L, np.linalg.solve(L, window_information(np.r_[before, state.plan])).T)
             assert np.linalg.eigvalsh(0.5 * (M + M.T))[0] >= 1 - 1e-6
             checked += 1
         x = Ap @ x + Bp[:, 0] * u
     assert checked >= 250
-    M = np.linalg.solve(L, np.linalg.solve(L, window_information(ctrl._u_hist)).T)
+    M = np.linalg.solve(L, np.linalg.solve(L, window_information(state.u)).T)
     assert np.linalg.eigvalsh(0.5 * (M + M.T))[0] >= 0.8     # delivered, not only planned
 
 

@@ -24,17 +24,17 @@ sample tracks without excitation and the record says so.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from idmpc import _checks
-from idmpc.control.excitation_plan import plan_with_requirement, solve_with_cuts, whitened
+from idmpc.control.excitation_plan import plan_with_requirement, solve_with_cuts
 from idmpc.control.prediction import as_statespace
 from idmpc.errors import InputError
 from idmpc.identification.confidence import chi2_quantile
 
-__all__ = ["ExcitationMPC", "requirement_for", "sensitivity_system"]
+__all__ = ["ExcitationMPC", "ExcitationState", "requirement_for", "sensitivity_system"]
 
 
 def _tf2ss(num, den):
@@ -103,14 +103,45 @@ def sensitivity_system(model):
     return A, B, C
 
 
+@dataclass(frozen=True, eq=False)
+class ExcitationState:
+    """What the excitation MPC carries from one sample to the next (explicit, not hidden).
+
+    Attributes
+    ----------
+    xg : ndarray, shape (n,)
+        The model's state.
+    xs : ndarray, shape (s,)
+        The sensitivity system's state (ψ_t = C_s xs).
+    psi : tuple of ndarray
+        ψ of the last W − T samples (the window's past).
+    u : ndarray, shape (t,)
+        The inputs applied so far, oldest first.
+    plan : ndarray, shape (T,), optional
+        The last sample's planned inputs (None before the first).
+    """
+
+    xg: np.ndarray
+    xs: np.ndarray
+    psi: tuple
+    u: np.ndarray
+    plan: np.ndarray | None = None
+
+
 @dataclass(eq=False)
 class ExcitationMPC:
     """Tracking MPC of an OE model with an information requirement over a sliding window.
 
+    ``state = mpc.initial_state()``, then each sample
+    ``u, state, record = mpc.step(state, y, reference)`` (the shape of every idmpc
+    controller's step). The record is a dict: ``excitation``, ``feasible`` (the plan met the
+    requirement), ``lambda_min`` (the smallest whitened eigenvalue of the planned window
+    information: ≥ 1 met), ``slack`` and ``rounds`` (cutting-plane rounds).
+
     Parameters
     ----------
     model : PolynomialModel
-        The OE model θ̂ it predicts with (update it with :meth:`set_model`).
+        The OE model θ̂ it predicts with (another one: :meth:`set_model`).
     horizon : int
         T, the samples planned.
     window : int
@@ -127,10 +158,6 @@ class ExcitationMPC:
         Cutting-plane rounds per sample.
     tol : float
         The requirement counts as met when the smallest whitened eigenvalue is ≥ 1 − tol.
-    records : list
-        One dict per sample (filled by :meth:`step`): ``excitation``, ``feasible`` (the plan met
-        the requirement), ``lambda_min`` (the smallest whitened eigenvalue of the planned
-        window information: ≥ 1 met), ``slack`` and ``rounds`` (cutting-plane rounds).
     """
 
     model: object
@@ -141,7 +168,6 @@ class ExcitationMPC:
     u_bounds: tuple = (-np.inf, np.inf)
     rounds: int = 4
     tol: float = 1e-6
-    records: list = field(default_factory=list, repr=False)
 
     def __post_init__(self):
         T = _checks.integer(self.horizon, "horizon", minimum=1)
@@ -151,29 +177,17 @@ class ExcitationMPC:
             R = _checks.matrix(self.requirement, "requirement")
             self.requirement = 0.5 * (R + R.T)
             self._L = np.linalg.cholesky(self.requirement + 1e-300 * np.eye(R.shape[0]))
-        self.set_model(self.model, u_history=np.zeros(0))
+        self.set_model(self.model)
 
     # ------------------------------------------------------------------ model
-    def input_history(self) -> np.ndarray:
-        """The inputs applied so far (a copy): what :meth:`set_model` re-runs a model over.
-
-        Returns
-        -------
-        ndarray, shape (t,)
-            The inputs applied so far, oldest first.
-        """
-        return getattr(self, "_u_hist", np.zeros(0)).copy()
-
-    def set_model(self, model, *, u_history=None) -> None:
-        """Predict with ``model`` from now on (no recompilation); its states are recomputed from
-        the inputs applied so far (``u_history``, default the controller's own).
+    def set_model(self, model) -> None:
+        """Predict with ``model`` from now on (no recompilation). A state of the old model is
+        re-run in the new one by :meth:`initial_state` over its inputs (``state.u``).
 
         Parameters
         ----------
         model : PolynomialModel or StateSpaceModel
             The new prediction model (θ̂ from the data so far).
-        u_history : array_like, shape (t,), optional
-            The inputs to re-run the model's states over.
         """
         self.model = model
         A, B, C, D = as_statespace(model)
@@ -182,9 +196,22 @@ class ExcitationMPC:
         self._G = (np.asarray(A, float), np.asarray(B, float).reshape(-1, 1),
                    np.asarray(C, float).reshape(1, -1))
         self._S = sensitivity_system(model)
-        u_hist = getattr(self, "_u_hist", np.zeros(0)) if u_history is None else np.asarray(u_history, float)
-        self._u_hist = u_hist.copy()
-        # re-run the model and its sensitivities over the inputs applied so far
+        self._prediction_matrices()
+
+    def initial_state(self, u_history=None) -> ExcitationState:
+        """The state after the inputs ``u_history`` (none: at rest): the model and its
+        sensitivities run over them.
+
+        Parameters
+        ----------
+        u_history : array_like, shape (t,), optional
+            The inputs applied so far, oldest first.
+
+        Returns
+        -------
+        ExcitationState
+        """
+        u_hist = np.zeros(0) if u_history is None else np.asarray(u_history, float).reshape(-1).copy()
         xg = np.zeros(self._G[0].shape[0])
         xs = np.zeros(self._S[0].shape[0])
         psi = []
@@ -192,10 +219,8 @@ class ExcitationMPC:
             psi.append(self._S[2] @ xs)
             xg = self._G[0] @ xg + self._G[1][:, 0] * u
             xs = self._S[0] @ xs + self._S[1][:, 0] * u
-        self._xg, self._xs = xg, xs
-        self._psi_hist = list(psi)
-        self._plan = None
-        self._prediction_matrices()
+        keep = self.window - self.horizon
+        return ExcitationState(xg, xs, tuple(psi[-keep:]) if keep > 0 else (), u_hist, None)
 
     def _prediction_matrices(self):
         T = self.horizon
@@ -226,20 +251,22 @@ class ExcitationMPC:
         self._Phi, self._Gam, self._Psi0, self._PsiU = Phi, Gam, Psi0, PsiU
 
     # ------------------------------------------------------------------ step
-    def _past(self) -> list:
+    def _past(self, state: ExcitationState) -> list:
         """ψ of the window's known samples: the last W − T up to now (ψ_t depends on inputs
         before t only, so the current sample's is known)."""
         n = self.window - self.horizon
         if n <= 0:
             return []
-        return ([*self._psi_hist, self._S[2] @ self._xs])[-n:]
+        return ([*state.psi, self._S[2] @ state.xs])[-n:]
 
-    def information(self, U) -> np.ndarray:
+    def information(self, state: ExcitationState, U) -> np.ndarray:
         """I_W for the planned inputs U (T,): ψ of the last W − T samples up to now, and of the
         T samples after it that the plan determines.
 
         Parameters
         ----------
+        state : ExcitationState
+            The controller's state (the window's past).
         U : array_like, shape (T,)
             The planned inputs.
 
@@ -248,28 +275,26 @@ class ExcitationMPC:
         ndarray, shape (d, d)
             The information matrix I_W of the window.
         """
-        past = self._past()
+        past = self._past(state)
         I = sum((np.outer(p, p) for p in past), np.zeros((self._S[2].shape[0],) * 2))
-        psi = self._Psi0 @ self._xs + self._PsiU @ np.asarray(U, float)       # (T, d)
+        psi = self._Psi0 @ state.xs + self._PsiU @ np.asarray(U, float)       # (T, d)
         return I + psi.T @ psi
 
-    def _whitened(self, U) -> tuple[np.ndarray, np.ndarray]:
-        """Eigenvalues (ascending) and vectors of L⁻¹ I_W(U) L⁻ᵀ, R = LLᵀ (≥ 1: met)."""
-        return whitened(self._L, self.information(U))
-
-    def _residual(self, U0, v):
+    def _residual(self, state: ExcitationState, U0, v):
         """The window's information along v as c₀ + ‖r(U)‖², r affine in U: (c₀, r(U0), ∂r/∂U)."""
-        past = self._past()
+        past = self._past(state)
         c0 = sum(float(v @ p) ** 2 for p in past)
         a_j = np.einsum("d,tdk->tk", v, self._PsiU)        # v'ψ_{t+j} = a_j U + b_j
-        b_j = np.einsum("d,tds,s->t", v, self._Psi0, self._xs)
+        b_j = np.einsum("d,tds,s->t", v, self._Psi0, state.xs)
         return c0, a_j @ U0 + b_j, a_j
 
-    def step(self, y: float, reference) -> float:
-        """The input u_t for the measured output y_t and the reference r_{t+1…t+T} (T,).
+    def step(self, state: ExcitationState, y: float, reference) -> tuple[float, ExcitationState, dict]:
+        """The input u_t for the measured output y_t and the reference r_{t+1…t+T}.
 
         Parameters
         ----------
+        state : ExcitationState
+            The controller's state (:meth:`initial_state`, or the last step's).
         y : float
             The measured output y_t.
         reference : array_like, shape (T,)
@@ -277,20 +302,26 @@ class ExcitationMPC:
 
         Returns
         -------
-        float
+        u : float
             The input u_t.
+        state : ExcitationState
+            The next state.
+        record : dict
+            The sample's excitation (see the class docstring).
         """
         T = self.horizon
         r = np.broadcast_to(np.asarray(reference, float), (T,))
         A, B, C = self._G
-        d_hat = float(y) - float((C @ self._xg)[0])        # output disturbance (offset-free tracking)
-        free = self._Phi @ self._xg + d_hat
+        d_hat = float(y) - float((C @ state.xg)[0])        # output disturbance (offset-free tracking)
+        free = self._Phi @ state.xg + d_hat
         H = 2 * (self._Gam.T @ self._Gam + self.input_weight * np.eye(T))
         g = 2 * self._Gam.T @ (free - r)
         lo, hi = np.full(T, self.u_bounds[0]), np.full(T, self.u_bounds[1])
-        shifted = None if self._plan is None else np.r_[self._plan[1:], self._plan[-1]]
+        shifted = None if state.plan is None else np.r_[state.plan[1:], state.plan[-1]]
         if self.requirement is not None:
-            U, rec = plan_with_requirement(H, g, lo, hi, shifted, self._L, self.information, self._residual,
+            U, rec = plan_with_requirement(H, g, lo, hi, shifted, self._L,
+                                           lambda U: self.information(state, U),
+                                           lambda U0, v: self._residual(state, U0, v),
                                            rounds=self.rounds, tol=self.tol)
         else:
             U, rec = None, {"excitation": False, "feasible": True, "lambda_min": None, "rounds": 0}
@@ -300,14 +331,12 @@ class ExcitationMPC:
                 U = np.zeros(T) if shifted is None else shifted
                 rec["solver"] = status
         u = float(np.clip(U[0], *self.u_bounds))
-        self._plan = U
-        self.records.append(rec)
         # advance the model and its sensitivities with the applied input
-        self._psi_hist.append(self._S[2] @ self._xs)
-        self._xg = A @ self._xg + B[:, 0] * u
-        self._xs = self._S[0] @ self._xs + self._S[1][:, 0] * u
-        self._u_hist = np.append(self._u_hist, u)
-        return u
+        keep = self.window - self.horizon     # (the window's past: the last W − T ψ)
+        psi = (*state.psi, self._S[2] @ state.xs)[-keep:] if keep > 0 else ()
+        new = ExcitationState(A @ state.xg + B[:, 0] * u, self._S[0] @ state.xs + self._S[1][:, 0] * u,
+                              psi, np.append(state.u, u), U)
+        return u, new, rec
 
 
 # ---------------------------------------------------------------- shared by both controllers

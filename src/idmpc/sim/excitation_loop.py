@@ -88,23 +88,20 @@ class _TrueOE:
 
 
 def _next_controller(ctrl, model, est, make, requirement_at, u_past, entry):
-    """The MPC after a re-identification: the same one with the new model, or (with
-    ``requirement_at``) a new one holding the requirement re-evaluated at that model — its
-    records and input history carried on, the requirement noted in ``entry``."""
+    """The MPC after a re-identification and its state re-run in the new model over the
+    inputs applied so far: the same MPC with the new model, or (with ``requirement_at``) a
+    new one holding the requirement re-evaluated at that model, noted in ``entry``."""
     if requirement_at is not None:
         try:
             new_R = requirement_at(model, float(est.lambda_hat))
         except (ValueError, RuntimeError):
             new_R = None      # keep the requirement the MPC has
         if new_R is not None:
-            past, records = ctrl.input_history(), ctrl.records
             ctrl = make(model, requirement=new_R)
-            ctrl.records = records
-            ctrl.set_model(model, u_history=past)
             entry["requirement"] = new_R
-            return ctrl
-    ctrl.set_model(model, u_history=u_past)
-    return ctrl
+            return ctrl, ctrl.initial_state(u_past)
+    ctrl.set_model(model)
+    return ctrl, ctrl.initial_state(u_past)
 
 
 def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float, cost, gamma: float,
@@ -164,13 +161,15 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
     warm = _checks.integer(warmup, "warmup", minimum=0)
     make = functools.partial(ExcitationMPC, horizon=T, window=W, input_weight=input_weight, u_bounds=u_bounds)
     ctrl, model = make(initial, requirement=None), initial
+    state, records = ctrl.initial_state(), []
     y, u, estimates, first = np.zeros(N), np.zeros(N), [], None
     for k in range(N):
         if k == warm and excitation:      # the operation proper: the requirement from now on
             ctrl = make(model, requirement=requirement)
-            ctrl.set_model(model, u_history=u[:k])
+            state = ctrl.initial_state(u[:k])
         y[k] = plant.measure(k)
-        u[k] = ctrl.step(y[k], r[k + 1:k + 1 + T])
+        u[k], state, rec = ctrl.step(state, y[k], r[k + 1:k + 1 + T])
+        records.append(rec)
         plant.apply(u[k])
         if k + 1 - warm >= W and (k + 1 - warm - W) % every == 0:
             try:
@@ -178,12 +177,12 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
             except (ValueError, RuntimeError):
                 continue
             model = model.with_theta(est.theta)
-            v, met = float(cost(est.theta)), (bool(ctrl.records[-1].get("feasible")) if excitation else None)
+            v, met = float(cost(est.theta)), (bool(records[-1].get("feasible")) if excitation else None)
             estimates.append({"k": k + 1 - warm, "theta": est.theta, "v_app": v, "window_met": met})
             first = k + 1 - warm if first is None and v <= 1.0 / gamma else first
-            ctrl = _next_controller(ctrl, model, est, make, requirement_at if excitation else None, u[:k + 1],
-                                    estimates[-1])
-    infeasible = sum(1 for rec in ctrl.records if rec.get("excitation") and not rec.get("feasible"))
+            ctrl, state = _next_controller(ctrl, model, est, make, requirement_at if excitation else None,
+                                           u[:k + 1], estimates[-1])
+    infeasible = sum(1 for rec in records if rec.get("excitation") and not rec.get("feasible"))
     return ExcitationRun(y, u, np.asarray(r[:N]), estimates, first,
                          bool(estimates and estimates[-1]["v_app"] <= 1.0 / gamma),
                          float(np.mean((y[warm:] - r[warm:N]) ** 2)), infeasible)
