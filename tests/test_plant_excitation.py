@@ -25,13 +25,16 @@ def pendulum():
     return sc, model, settings
 
 
-def _run(ctl, plant, x0, steps, seed=0):
+def _run(ctl, plant, x0, steps, seed=0, records=None):
     from idmpc.nmpc.discretize import rk4_function
 
     F = rk4_function(plant, ctl.settings.Ts, 20)
     x, X, U = np.asarray(x0, float), [], []
+    state = ctl.initial_state()
     for _ in range(steps):
-        u = ctl.step(x)
+        u, state, rec = ctl.step(state, x)
+        if records is not None:
+            records.append(rec)
         X.append(x)
         U.append(u)
         x = np.asarray(F(x, u)).ravel()
@@ -43,19 +46,17 @@ def test_plan_jacobian_matches_finite_differences(pendulum):
     central differences of the planned ψ (the nonlinear predictor run forward)."""
     _, model, settings = pendulum
     ctl = PlantExcitationMPC(model.with_theta(model.theta * TH_OFF), settings, 200, None)
-    X, _ = _run(ctl, model.plant, [np.pi - 0.05, 0, 0, 0], 30)
+    X, U = _run(ctl, model.plant, [np.pi - 0.05, 0, 0, 0], 30)
     x = X[-1]
-    ctl._x = x
+    state = ctl.initial_state(X[:-1], U[:-1])
     Uplan = np.random.default_rng(1).normal(0, 0.1, ctl.T)
-    _, J = ctl._plan_psi(x, Uplan)
+    _, J = ctl._plan_psi(state, x, Uplan)
     h = 1e-6
     for k in (0, 7, ctl.T - 1):
         e = np.zeros(ctl.T)
         e[k] = h
-        ctl._memo = None
-        up = ctl._plan_psi(x, Uplan + e, jacobian=False)[0]
-        ctl._memo = None
-        dn = ctl._plan_psi(x, Uplan - e, jacobian=False)[0]
+        up = ctl._plan_psi(state, x, Uplan + e, jacobian=False)[0]
+        dn = ctl._plan_psi(state, x, Uplan - e, jacobian=False)[0]
         fd = (up - dn) / (2 * h)                               # (T, ny, d)
         an = J[..., k].transpose(0, 2, 1)                      # (T, d, ny) → (T, ny, d)
         assert np.max(np.abs(fd - an)) <= 1e-5 * max(np.max(np.abs(an)), 1e-12)
@@ -72,8 +73,7 @@ def test_window_information_is_the_reidentification_predictor(pendulum):
     for steps in (50, 200):
         X, U = _run(PlantExcitationMPC(model, settings, W, None), model.plant, [np.pi - 0.05, 0, 0, 0], steps)
         ctl = PlantExcitationMPC(model, settings, W, None)
-        ctl.set_model(model, x_history=X[:-1], u_history=U[:-1])
-        info = ctl._predictor(X[-1])[2]
+        info = ctl._predictor(ctl.initial_state(X[:-1], U[:-1]), X[-1])[2]
         lo = max(0, steps - P)
         ref = window_information(model, X[lo:], U[lo:])
         assert np.max(np.abs(info - ref)) <= 1e-8 * np.max(np.abs(ref))
@@ -94,9 +94,9 @@ def test_the_requirement_is_met_with_small_excitation(pendulum):
     I_plain = window_information(model, X0[W:], U0[W:])
     assert whitened(np.linalg.cholesky(R), I_plain)[0][0] < 0.5          # not met without excitation
     ctl = PlantExcitationMPC(model, settings, W, R)
-    X, U = _run(ctl, model.plant, [np.pi - 0.05, 0, 0, 0], 3 * W)
+    recs = []
+    X, U = _run(ctl, model.plant, [np.pi - 0.05, 0, 0, 0], 3 * W, records=recs)
     assert np.max(np.abs(X[:, 0] - np.pi)) < 0.05 + 1e-9 and np.max(np.abs(X[W:, 0] - np.pi)) < 0.02
-    recs = ctl.records
     assert all(r["lambda_min"] >= 1 - 1e-6 for r in recs if r["feasible"] and r["lambda_min"] is not None)
     assert sum(r["feasible"] for r in recs) >= 0.95 * len(recs)
     for end in (2 * W, 3 * W):
@@ -190,7 +190,7 @@ def test_compiled_functions_leave_the_working_directory_clean(tmp_path, monkeypa
     interpreted one does."""
     import casadi as ca
 
-    from idmpc.control.plant_excitation import _compiled
+    from idmpc.control.plant_excitation_functions import _compiled
     from idmpc.nmpc.discretize import Linearizer
     from idmpc.plants import get_plant
 

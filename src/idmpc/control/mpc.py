@@ -167,10 +167,8 @@ class MPCSettings:
 class LinearMPC:
     """A linear MPC designed for one model. Use ``MPCSettings.design(model)``.
 
-    The controller has no hidden clock: the caller owns the memory vector
-    (``initial_state()``), passes it to :meth:`step` and gets the next one back,
-    ``u, state, record = mpc.step(state, y, mpc.preview(r, k))`` (the shape of every idmpc
-    controller's step).
+    The caller owns the memory: ``u, state, record = mpc.step(state, y, mpc.preview(r, k))``
+    from ``state = mpc.initial_state()`` (the shape of every idmpc controller's step).
 
     Attributes
     ----------
@@ -427,10 +425,8 @@ class LinearMPC:
         Returns
         -------
         ndarray, shape (T,)
-            R_k.
         """
-        T = self.settings.horizon
-        idx = np.minimum(np.arange(k + 1, k + T + 1), len(r) - 1)
+        idx = np.minimum(np.arange(k + 1, k + self.settings.horizon + 1), len(r) - 1)
         return np.asarray(r)[idx]
 
     def reference_signal(self, r) -> np.ndarray:
@@ -470,7 +466,7 @@ class LinearMPC:
         state : ndarray, shape (n_memory,)
             The next memory (a new array).
         record : None
-            The linear MPC keeps no per-step record (its solves are counted in ``stats``).
+            (the solves are counted in ``stats``)
         """
         pm, memory, R = self.pm, state, reference
         s0 = pm.Sm @ memory + pm.Sy * y

@@ -160,16 +160,14 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
     plant = _TrueOE(truth, lambda0, N, seed)
     warm = _checks.integer(warmup, "warmup", minimum=0)
     make = functools.partial(ExcitationMPC, horizon=T, window=W, input_weight=input_weight, u_bounds=u_bounds)
-    ctrl, model = make(initial, requirement=None), initial
-    state, records = ctrl.initial_state(), []
-    y, u, estimates, first = np.zeros(N), np.zeros(N), [], None
+    ctrl, model, records = make(initial, requirement=None), initial, [None] * N
+    state, y, u, estimates, first = ctrl.initial_state(), np.zeros(N), np.zeros(N), [], None
     for k in range(N):
         if k == warm and excitation:      # the operation proper: the requirement from now on
             ctrl = make(model, requirement=requirement)
             state = ctrl.initial_state(u[:k])
         y[k] = plant.measure(k)
-        u[k], state, rec = ctrl.step(state, y[k], r[k + 1:k + 1 + T])
-        records.append(rec)
+        u[k], state, records[k] = ctrl.step(state, y[k], r[k + 1:k + 1 + T])
         plant.apply(u[k])
         if k + 1 - warm >= W and (k + 1 - warm - W) % every == 0:
             try:
@@ -177,12 +175,12 @@ def run_excitation_loop(truth, initial, *, reference, steps: int, lambda0: float
             except (ValueError, RuntimeError):
                 continue
             model = model.with_theta(est.theta)
-            v, met = float(cost(est.theta)), (bool(records[-1].get("feasible")) if excitation else None)
+            v, met = float(cost(est.theta)), (bool(records[k].get("feasible")) if excitation else None)
             estimates.append({"k": k + 1 - warm, "theta": est.theta, "v_app": v, "window_met": met})
             first = k + 1 - warm if first is None and v <= 1.0 / gamma else first
             ctrl, state = _next_controller(ctrl, model, est, make, requirement_at if excitation else None,
                                            u[:k + 1], estimates[-1])
-    infeasible = sum(1 for rec in records if rec.get("excitation") and not rec.get("feasible"))
+    infeasible = sum(1 for rec in records if rec and rec.get("excitation") and not rec.get("feasible"))
     return ExcitationRun(y, u, np.asarray(r[:N]), estimates, first,
                          bool(estimates and estimates[-1]["v_app"] <= 1.0 / gamma),
                          float(np.mean((y[warm:] - r[warm:N]) ** 2)), infeasible)

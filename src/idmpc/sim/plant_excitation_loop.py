@@ -151,30 +151,30 @@ def run_plant_excitation_loop(truth, model, settings, *, x0, steps: int, require
     """
     N, W = _checks.integer(steps, "steps", minimum=1), _checks.integer(window, "window", minimum=1)
     every = _checks.integer(reidentify_every, "reidentify_every", minimum=1)
-    warm = _checks.integer(warmup, "warmup", minimum=0)
-    g = _checks.positive(gamma, "gamma")
+    warm, g = _checks.integer(warmup, "warmup", minimum=0), _checks.positive(gamma, "gamma")
     e, start_seq = _draws(model, noise_std, seed, N)
     rig = _Rig(rk4_function(truth, settings.Ts, truth_substeps),
                measurement_function(dataclasses.replace(model, plant=truth, _cache={})), e)
     R = None if requirement is None else np.asarray(requirement, float)
     ctl = PlantExcitationMPC(model, settings, W, None)
+    state = ctl.initial_state()      # (a new θ̂ below: the plan starts afresh, the data kept)
     X, U, Y = np.zeros((N + 1, truth.n)), np.zeros((N, truth.m)), np.zeros((N, model.n_outputs))
-    X[0] = _checks.vector(x0, "x0", length=truth.n)
-    estimates, first, seconds, records, problem = [], None, [], [], ctl.problem
+    X[0], problem = _checks.vector(x0, "x0", length=truth.n), ctl.problem    # (the first model's)
+    estimates, first, seconds, records = [], None, [], []
     for k in range(N):
         if k == warm and excitation and R is not None:
-            records.extend(ctl.records)
             ctl = PlantExcitationMPC(ctl.model, settings, W, R, catch_up=catch_up, margin=margin)
-        seconds.append(rig.sample(ctl, X, U, Y, k))
+            state = ctl.initial_state()           # (the operation proper: its window starts here)
+        state = rig.sample(ctl, state, X, U, Y, k, records, seconds)
         done = k + 1 - warm
         if done >= W and (done - W) % every == 0:
             row = _reidentify(ctl, done, X[k + 1 - W:k + 1], U[k + 1 - W:k + 1], Y[k + 1 - W:k + 1], cost,
                               excitation and R is not None, n_starts, start_seq, accept,
                               requirement_at if excitation else None)
             estimates.append(row)
+            state = ctl.initial_state(state.x_data, state.u_data) if row.get("accepted") else state
             if first is None and row.get("v_app", np.inf) <= 1.0 / g:
                 first = done
-    records.extend(ctl.records)
     return _run(truth, X, U, Y, estimates, first, g, warm, W, records, seconds, cost, ctl, problem, settings)
 
 
@@ -186,17 +186,19 @@ class _Rig:
     measure: object
     e: np.ndarray
 
-    def sample(self, ctl, X, U, Y, k: int) -> float:
-        """Sample k: measure X[k] (into Y), the MPC's input (into U), X[k + 1]; the step's seconds."""
+    def sample(self, ctl, state, X, U, Y, k: int, records: list, seconds: list):
+        """Sample k: measure X[k] (into Y), the MPC's input (into U, its record and seconds
+        appended), X[k + 1]; returns the controller's next state."""
         Y[k] = np.asarray(self.measure(X[k])).ravel() + self.e[k]
         t = time.perf_counter()
-        U[k] = ctl.step(X[k])
-        seconds = time.perf_counter() - t
+        U[k], state, rec = ctl.step(state, X[k])
+        seconds.append(time.perf_counter() - t)
+        records.append(rec)
         X[k + 1] = np.asarray(self.F(X[k], U[k])).ravel()
         if not np.all(np.isfinite(X[k + 1])):
             raise DivergenceError(f"the closed loop diverged at sample {k + 1}: the plant's state is not "
                                   "finite")
-        return seconds
+        return state
 
 
 def _draws(model, noise_std, seed, N: int):
@@ -239,7 +241,7 @@ def _reidentify(ctl, done: int, X, U, Y, cost, judge_window: bool, n_starts: int
     row["accepted"] = bool(accept is None or rse <= accept)
     if row["accepted"]:
         new = used.with_theta(theta)
-        ctl.set_model(new)        # the window's past is re-evaluated in θ̂ from the MPC's own record
+        ctl.set_model(new)        # (the caller's state: its data re-evaluated in θ̂)
         if requirement_at is not None and ctl.requirement is not None:
             R_new = requirement_at(new)
             if R_new is not None:
