@@ -286,3 +286,22 @@ def test_bad_design_inputs():
         ApplicationEllipsoid(np.eye(3), GAMMA, alpha=1.0)
     with pytest.raises(ValueError, match="exact only for FIR"):
         design_input(idmpc.arx([-0.5], [1.0]), EXP, PartialCorrelation(3), [ApplicationEllipsoid(np.eye(2), GAMMA)])
+
+
+@pytest.mark.parametrize("build", [
+    lambda w: idmpc.design.FrequencyVariance(w, 1.0),
+    lambda w: idmpc.design.SpectrumBound(w, 1.0),
+    lambda w: idmpc.design.Multisine(w),
+    lambda w: idmpc.LineSpectrum(w, np.ones(len(w))),
+])
+def test_every_frequency_grid_is_checked_in_one_place(build):
+    """A frequency above π or below 0, or given twice, is refused by every class that takes a
+    grid (built from Python, not only from a scenario), naming the first bad entry; π plus
+    rounding is π."""
+    with pytest.raises(idmpc.InputError, match=r"frequencies\[1\] = 4 must lie in \[0, π\]"):
+        build(np.array([0.1, 4.0]))
+    with pytest.raises(idmpc.InputError, match=r"frequencies\[0\]"):
+        build(np.array([-0.1, 1.0]))
+    with pytest.raises(idmpc.InputError, match="distinct"):
+        build(np.array([0.5, 0.5]))
+    assert np.max(build(np.array([0.5, np.pi + 1e-13])).frequencies) == np.pi

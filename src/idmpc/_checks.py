@@ -61,6 +61,22 @@ def finite(arr: np.ndarray, name: str) -> None:
         raise NotFiniteError(f"{name} contains {int(bad.sum())} non-finite values{where}", field=name)
 
 
+def frequencies(x, name: str = "frequencies", *, distinct: bool = True) -> np.ndarray:
+    """A grid or set of frequencies [rad/sample]: 1-D, finite, in [0, π] (rounding above π
+    clipped), and distinct unless ``distinct`` is false; else an error naming ``name`` and the
+    first bad entry."""
+    w = vector(x, name, min_length=1)
+    bad = np.flatnonzero((w < 0) | (w > np.pi + 1e-12))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"{name}[{i}] = {w[i]:.6g} must lie in [0, π] rad/sample (divide Hz by the "
+                         "sampling rate and multiply by 2π)", field=f"{name}[{i}]")
+    if distinct and np.unique(w).size != w.size:
+        dup = sorted({float(v) for v in w if np.count_nonzero(w == v) > 1})
+        raise InputError(f"{name} must be distinct, got {dup} more than once", field=name)
+    return np.minimum(w, np.pi)
+
+
 def positive(x, name: str, *, allow_zero: bool = False) -> float:
     """Return ``x`` as a float > 0 (or ≥ 0), or raise naming ``name``."""
     if isinstance(x, bool) or not isinstance(x, numbers.Real):

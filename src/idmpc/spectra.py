@@ -246,18 +246,11 @@ class LineSpectrum:
     powers: np.ndarray
 
     def __post_init__(self):
-        w = _checks.vector(self.frequencies, "frequencies", min_length=1)
+        w = _checks.frequencies(self.frequencies)
         a = _checks.vector(self.powers, "powers", length=w.shape[0])
-        if np.any(w < 0) or np.any(w > np.pi + 1e-12):
-            raise InputError(
-                "frequencies must lie in [0, π] rad/sample; got values in "
-                f"[{w.min():.6g}, {w.max():.6g}] (divide Hz by the sampling rate and multiply by 2π)"
-            )
         if np.any(a < 0):
-            raise InputError(f"powers must be ≥ 0, got min {a.min():.6g}")
-        if np.unique(w).shape[0] != w.shape[0]:
-            raise InputError("frequencies must be distinct")
-        object.__setattr__(self, "frequencies", _readonly(np.minimum(w, np.pi)))
+            raise InputError(f"powers must be ≥ 0, got min {a.min():.6g}", field="powers")
+        object.__setattr__(self, "frequencies", _readonly(w))
         object.__setattr__(self, "powers", _readonly(a))
 
     @property

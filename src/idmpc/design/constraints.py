@@ -232,7 +232,7 @@ class FrequencyVariance:
     name: str = "frequency_variance"
 
     def __post_init__(self):
-        w = _checks.vector(self.frequencies, "frequencies", min_length=1)
+        w = _checks.frequencies(self.frequencies)
         object.__setattr__(self, "frequencies", w)
         b = np.broadcast_to(np.asarray(self.bound, dtype=float), w.shape).copy()
         if np.any(b <= 0) or not np.all(np.isfinite(b)):
@@ -347,6 +347,10 @@ class SpectrumBound:
     frequencies: np.ndarray | None
     upper: np.ndarray | float
     name: str = "spectrum_bound"
+
+    def __post_init__(self):
+        if self.frequencies is not None:
+            object.__setattr__(self, "frequencies", _checks.frequencies(self.frequencies))
 
     def sdp_constraints(self, ctx: DesignContext):
         """Φ(ω) ≤ upper: on the lines of a multisine, at given frequencies of an MA spectrum.

@@ -146,10 +146,7 @@ class Multisine:
     name: str = "multisine"
 
     def __post_init__(self):
-        w = _checks.vector(self.frequencies, "frequencies", min_length=1)
-        if np.any(w < 0) or np.any(w > np.pi + 1e-12) or np.unique(w).size != w.size:
-            raise InputError("frequencies must be distinct values in [0, π] rad/sample")
-        object.__setattr__(self, "frequencies", np.minimum(w, np.pi))
+        object.__setattr__(self, "frequencies", _checks.frequencies(self.frequencies))
 
     @classmethod
     def grid(cls, period: int, *, band=(0.0, 1.0), include_dc: bool = True) -> Multisine:
