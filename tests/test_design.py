@@ -305,3 +305,20 @@ def test_every_frequency_grid_is_checked_in_one_place(build):
     with pytest.raises(idmpc.InputError, match="distinct"):
         build(np.array([0.5, 0.5]))
     assert np.max(build(np.array([0.5, np.pi + 1e-13])).frequencies) == np.pi
+
+
+@pytest.mark.parametrize("build, field", [
+    (lambda: idmpc.design.PowerBound("input", None, -1.0), "upper"),
+    (lambda: idmpc.design.PowerBound("input", -0.5, 1.0), "lower"),
+    (lambda: idmpc.design.PowerBound("input", 2.0, 1.0), "lower"),
+    (lambda: idmpc.design.PowerBound("noise", None, 1.0), "signal"),
+    (lambda: idmpc.design.SpectrumBound(None, float("nan")), "upper"),
+    (lambda: idmpc.design.SpectrumBound(np.array([0.5, 1.0]), np.array([1.0, -1.0])), "upper"),
+    (lambda: idmpc.design.FrequencyVariance(np.array([0.5]), 0.0), "bound"),
+])
+def test_constraint_bounds_built_from_python_are_checked_by_name(build, field):
+    """A negative, NaN or crossed bound is an input error naming its field where the class is
+    built (before, it reached the SDP, where a negative upper power cannot be met)."""
+    with pytest.raises(idmpc.InputError) as info:
+        build()
+    assert info.value.field == field

@@ -236,7 +236,7 @@ class FrequencyVariance:
         object.__setattr__(self, "frequencies", w)
         b = np.broadcast_to(np.asarray(self.bound, dtype=float), w.shape).copy()
         if np.any(b <= 0) or not np.all(np.isfinite(b)):
-            raise InputError("bound must be positive and finite")
+            raise InputError(f"bound must be positive and finite, got {self.bound}", field="bound")
         object.__setattr__(self, "bound", b)
         W = np.ones_like(w) if self.weight is None else _checks.vector(self.weight, "weight", length=w.size)
         if np.any(W < 0):
@@ -296,11 +296,16 @@ class PowerBound:
 
     def __post_init__(self):
         if self.signal not in ("input", "output", "reference"):
-            raise InputError(f"signal must be 'input', 'output' or 'reference', got {self.signal!r}")
+            raise InputError(f"signal must be 'input', 'output' or 'reference', got {self.signal!r}",
+                             field="signal")
         if self.lower is None and self.upper is None:
-            raise InputError("PowerBound needs lower, upper or both")
+            raise InputError("PowerBound needs lower, upper or both", field="upper")
+        if self.lower is not None:
+            object.__setattr__(self, "lower", _checks.positive(self.lower, "lower", allow_zero=True))
+        if self.upper is not None:
+            object.__setattr__(self, "upper", _checks.positive(self.upper, "upper"))
         if self.lower is not None and self.upper is not None and self.lower > self.upper:
-            raise InputError(f"PowerBound: lower {self.lower} > upper {self.upper}")
+            raise InputError(f"PowerBound: lower {self.lower} > upper {self.upper}", field="lower")
 
     @property
     def name(self) -> str:
@@ -351,6 +356,10 @@ class SpectrumBound:
     def __post_init__(self):
         if self.frequencies is not None:
             object.__setattr__(self, "frequencies", _checks.frequencies(self.frequencies))
+        up = np.asarray(self.upper, dtype=float)
+        if up.ndim > 1 or np.any(up <= 0) or not np.all(np.isfinite(up)):
+            raise InputError(f"upper must be positive and finite (a number, or one per frequency), got "
+                             f"{self.upper}", field="upper")
 
     def sdp_constraints(self, ctx: DesignContext):
         """Φ(ω) ≤ upper: on the lines of a multisine, at given frequencies of an MA spectrum.
