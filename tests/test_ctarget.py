@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -261,7 +262,7 @@ def test_export_is_deterministic_and_complete(exported, tmp_path):
     for name, text in again.items():
         assert (ex.folder / name).read_text() == text        # byte-identical
     assert {"pend.h", "pend.c", "pend_kernel.h", "pend_kernel.c", "main.c", "bench.c", "Makefile",
-            "README.md"} == set(ex.files)
+            "CMakeLists.txt", "README.md"} == set(ex.files)
     kernel = (ex.folder / "pend_kernel.c").read_text()
     for word in ("malloc", "calloc", "free(", "#include <stdlib.h>", "idmpc_k_"):
         assert word not in kernel            # no allocation; every symbol under the library's name
@@ -282,6 +283,22 @@ def test_exported_example_follows_the_python_closed_loop(exported):
     assert np.max(np.abs(rows[:, 1 + n:1 + n + m] - run.u)) <= 1e-8
     assert np.max(np.abs(rows[:, 1:1 + n] - run.x[:60])) <= 1e-8
     assert np.all(rows[:, -1] == 0)
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="no cmake")
+def test_exported_folder_builds_with_cmake_too(exported, tmp_path):
+    """The folder's CMakeLists.txt builds the same library and example as its Makefile: the
+    example's trajectory is the make-built one's (to 1e-12: other optimization flags)."""
+    ex = exported[3]
+    build = tmp_path / "build"
+    for cmd in (["cmake", "-S", str(ex.folder), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"],
+                ["cmake", "--build", str(build)]):
+        subprocess.run(cmd, capture_output=True, text=True, check=True)
+    rows = [np.array([[float(v) for v in line.split(",")] for line in out.splitlines()[1:]])
+            for out in (subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+                        for exe in (build / "main", ex.folder / "main"))]
+    assert rows[0].shape == rows[1].shape and np.max(np.abs(rows[0] - rows[1])) <= 1e-12
+    assert (build / "libpend.a").exists() and (build / "bench").exists()
 
 
 def test_exported_interface_resets_steps_and_refuses_a_bad_measurement(exported):
