@@ -208,8 +208,8 @@ def _register_export(sub) -> None:
                        description="Write the MPC of a built-in or TOML mpc scenario as C99 for a target: "
                        "the step translated from the compiled engine (no allocation, libm only), its "
                        "interface with the problem's data, an example loop (main.c), a timing harness "
-                       "(bench.c), a Makefile and a README. The example and the harness are compiled when a "
-                       "C compiler exists. The same scenario gives byte-identical files.")
+                       "(bench.c), a Makefile, a CMakeLists.txt and a README. The example and the harness "
+                       "are compiled when a C compiler exists. The same scenario gives byte-identical files.")
     p.add_argument("target", choices=("c",), help="the target language")
     p.add_argument("scenario", help="a TOML file or a built-in name (idmpc scenarios)")
     p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-c]")

@@ -4,8 +4,8 @@ The folder (:func:`export_files`, a pure function of the plant, the settings and
 options: the same request gives byte-identical files) holds the translated kernel
 (:mod:`idmpc.nmpc.ctarget.kernel_c`), an interface around it with the problem's data
 (weights, bounds, target, parameters: the buffers the compiled engine's controller
-fills, stored as runs of nonzero entries), an example loop, a timing harness, a Makefile
-and a README, rendered from ``templates/`` with :class:`string.Template`. The step
+fills, stored as runs of nonzero entries), an example loop, a timing harness, a Makefile,
+a CMakeLists.txt and a README, rendered from ``templates/`` with :class:`string.Template`. The step
 allocates nothing: the workspace is one struct of compile-time size.
 """
 
