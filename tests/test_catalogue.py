@@ -675,6 +675,8 @@ def test_fuzzed_scenario_tables_give_only_0_2_3(tmp_path):
               "model.structure", "model.b", "model.a", "model.lambda0", "model.nk", "design.family",
               "design.order", "design.period", "design.band", "application.controller",
               "application.horizon", "application.input_weight", "application.u_bounds",
+              "application.max_iter", "application.soft_penalty", "application.eps", "application.polish",
+              "application.engine", "application.gain",
               "application.reference.period", "hessian.method", "hessian.level", "validation.runs",
               "name", "seed", "design.constraints"]
     scalars = st.one_of(st.integers(-10, 2000), st.floats(allow_nan=True, allow_infinity=True),
