@@ -5,19 +5,39 @@ Monte Carlo proof). Each builds the library's own objects (:mod:`idmpc.design`).
 from __future__ import annotations
 
 import dataclasses
-import typing
 from dataclasses import dataclass
 
 from idmpc import design as D
 from idmpc._vocabulary import OBJECTIVES
 from idmpc.scenario.base import check_fields, fail, in_range_unique, reject_unused
 
-__all__ = ["ConstraintSpec", "DesignSpec", "ValidationSpec"]
+__all__ = ["CONSTRAINT_KINDS", "ConstraintSpec", "DesignSpec", "ValidationSpec"]
+
+
+#: The kinds of [[design.constraints]]: kind → (the library class it builds, the keys it reads,
+#: the key it requires). One table for the key checks and the build.
+CONSTRAINT_KINDS = {
+    "power": (D.PowerBound, ("signal", "lower", "upper"), None),
+    "amplitude": (D.AmplitudeBound, ("amplitude",), "amplitude"),
+    "floor": (D.ExcitationFloor, ("epsilon",), "epsilon"),
+    "variance": (D.FrequencyVariance, ("frequencies", "bound"), "bound"),
+    "spectrum": (D.SpectrumBound, ("frequencies", "upper"), "upper"),
+}
+#: The variance bound's grid when the table gives none [rad/sample].
+DEFAULT_VARIANCE_GRID = (0.01, 3.141592653589793, 64)
 
 
 @dataclass(frozen=True)
 class ConstraintSpec:
-    """[[design.constraints]]: an extra constraint."""
+    """[[design.constraints]]: an extra constraint, a class of :data:`CONSTRAINT_KINDS`.
+
+    Attributes
+    ----------
+    kind : str
+        A key of :data:`CONSTRAINT_KINDS`.
+    signal, lower, upper, amplitude, epsilon, bound, frequencies
+        The keys the kind reads (the others must keep their defaults).
+    """
 
     kind: str
     signal: str = "input"
@@ -28,18 +48,15 @@ class ConstraintSpec:
     bound: float | None = None
     frequencies: tuple[float, ...] | None = None
 
-    _USES: typing.ClassVar[dict] = {
-        "power": {"signal", "lower", "upper"}, "amplitude": {"amplitude"}, "floor": {"epsilon"},
-        "variance": {"frequencies", "bound"}, "spectrum": {"frequencies", "upper"}}
-
     def unused_fields(self) -> set[str]:
-        return {f.name for f in dataclasses.fields(self)} - {"kind"} - self._USES.get(self.kind, set())
+        uses = CONSTRAINT_KINDS[self.kind][1] if self.kind in CONSTRAINT_KINDS else ()
+        return {f.name for f in dataclasses.fields(self)} - {"kind", *uses}
 
     def __post_init__(self):
         w = "design.constraints"
-        if self.kind not in ("power", "amplitude", "floor", "variance", "spectrum"):
-            fail(f"{w}.kind", "must be 'power', 'amplitude', 'floor', 'variance' or "
-                  f"'spectrum', got {self.kind!r}")
+        if self.kind not in CONSTRAINT_KINDS:
+            kinds = [repr(k) for k in CONSTRAINT_KINDS]
+            fail(f"{w}.kind", f"must be {', '.join(kinds[:-1])} or {kinds[-1]}, got {self.kind!r}")
         check_fields(self, w, inf_ok=("upper",))
         reject_unused(self, w, f"to a {self.kind!r} constraint")
         if self.signal not in ("input", "output", "reference"):
@@ -52,10 +69,9 @@ class ConstraintSpec:
             fail(w, "a 'power' constraint needs lower, upper or both")
         if self.lower is not None and self.upper is not None and self.lower > self.upper:
             fail(f"{w}.lower", f"{self.lower} exceeds upper = {self.upper}")
-        for name, needed in (("amplitude", "amplitude"), ("floor", "epsilon"), ("variance", "bound"),
-                             ("spectrum", "upper")):
-            if self.kind == name and getattr(self, needed) is None:
-                fail(f"{w}.{needed}", f"is required for a {name!r} constraint")
+        needed = CONSTRAINT_KINDS[self.kind][2]
+        if needed is not None and getattr(self, needed) is None:
+            fail(f"{w}.{needed}", f"is required for a {self.kind!r} constraint")
         if self.frequencies is not None:
             import math
 
@@ -64,20 +80,23 @@ class ConstraintSpec:
             in_range_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
 
     def build(self):
+        """The library's constraint: the kind's class from the keys it reads.
+
+        Returns
+        -------
+        object
+            A design constraint (its ``sdp_constraints`` adds it to the SDP).
+        """
         import numpy as np
 
+        cls, uses, _ = CONSTRAINT_KINDS[self.kind]
+        kwargs = {name: getattr(self, name) for name in uses}
+        if "frequencies" in uses and kwargs["frequencies"] is not None:
+            kwargs["frequencies"] = np.array(kwargs["frequencies"])
+        elif self.kind == "variance":
+            kwargs["frequencies"] = np.linspace(*DEFAULT_VARIANCE_GRID)
         try:
-            if self.kind == "power":
-                return D.PowerBound(self.signal, self.lower, self.upper)
-            if self.kind == "amplitude":
-                return D.AmplitudeBound(self.amplitude)
-            if self.kind == "floor":
-                return D.ExcitationFloor(self.epsilon)
-            if self.kind == "variance":
-                w = np.array(self.frequencies) if self.frequencies else np.linspace(0.01, np.pi, 64)
-                return D.FrequencyVariance(w, self.bound)
-            return D.SpectrumBound(None if self.frequencies is None else np.array(self.frequencies),
-                                   self.upper)
+            return cls(**kwargs)
         except (TypeError, ValueError) as exc:
             fail(f"design.constraints ({self.kind})", str(exc))
 
