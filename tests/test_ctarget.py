@@ -11,6 +11,7 @@ AddressSanitizer and UBSan where the compiler has them).
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -202,6 +203,27 @@ def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
     assert np.max(np.abs(u_c - u_k)) <= 1e-10 * (1 + np.max(np.abs(u_k)))
     assert st_c == st_k                         # statuses, QP iterations, fallbacks, softening
     assert np.array_equal(w_c, w_k)             # the same active sets
+
+
+def test_c_engine_refuses_what_the_numba_engine_refuses():
+    """A measurement of the wrong size or with a NaN, and a state of another horizon: the same
+    errors on both engines (the C binding keeps arrays of its own, and answers a misfit with
+    the step's statuses rather than a TypeError)."""
+    from idmpc.errors import DimensionError, NotFiniteError
+    from idmpc.nmpc.engines import make_controller
+
+    plant, s, x0, _ = _scenario("pendulum-swingup")
+    other = make_controller(plant, dataclasses.replace(s, horizon=s.horizon + 5), "kernel")
+    for engine in ("kernel", "c"):
+        ctrl = make_controller(plant, s, engine)
+        _, state, _ = ctrl.step(ctrl.initial_state(x0), x0)
+        for bad in (np.zeros(plant.n - 1), np.r_[x0[:-1], np.nan], np.zeros(plant.n + 1, np.int64)):
+            with pytest.raises(NotFiniteError):
+                ctrl.step(state, bad)
+        with pytest.raises(DimensionError):
+            ctrl.step(other.initial_state(x0), x0)
+        _, _, rec = ctrl.step(state, list(x0))        # (a list: converted, then solved)
+        assert rec.status == "solved"
 
 
 @pytest.mark.slow

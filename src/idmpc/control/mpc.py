@@ -115,6 +115,7 @@ class MPCSettings:
             raise InputError(f"input_target must be 'zero' or 'steady_state', got {self.input_target!r}",
                              field="input_target")
         _checks.integer(self.horizon, "horizon", minimum=1)
+        _checks.integer(self.max_iter, "max_iter", minimum=1)
         _checks.positive(self.input_weight, "input_weight", allow_zero=True)
         _checks.positive(self.rate_weight, "rate_weight", allow_zero=True)
         _checks.positive(self.soft_penalty, "soft_penalty")
@@ -481,13 +482,12 @@ class LinearMPC:
         return u, pm.Am @ memory + pm.Bmy * y + pm.Bmu * u, None
 
     def run_compiled(self, A0, B0, C0, r, v, scale):
-        """The whole closed loop in one compiled call, or None where it does not apply:
-        :meth:`KernelPath.closed_loop <idmpc.control.mpc_kernel.KernelPath.closed_loop>`.
+        """The whole closed loop in one compiled call, or None where it does not apply.
 
         Parameters
         ----------
         A0, B0, C0, r, v, scale
-            As :meth:`~idmpc.control.mpc_kernel.KernelPath.closed_loop`.
+            As :meth:`KernelPath.closed_loop <idmpc.control.mpc_kernel.KernelPath.closed_loop>`.
 
         Returns
         -------

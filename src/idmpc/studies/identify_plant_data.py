@@ -212,10 +212,12 @@ def _validation_record(val: IOData, notes: list) -> IOData:
 def _delay_search(model: PlantModel, us, ys, delay, x0, notes: list):
     """The input delay estimated for ``delay`` = a search's name or (name, max), with its note."""
     word = delay if isinstance(delay, str) else delay[0]
-    if word not in DELAY_SEARCHES:
-        raise InputError(f"delay must be numbers or one of {', '.join(map(repr, DELAY_SEARCHES))} (alone or "
-                         f"with a largest delay), got {delay!r}", field="delay")
-    top = 10 if isinstance(delay, str) else int(delay[1])
+    top = 10 if isinstance(delay, str) else (delay[1] if len(delay) == 2 else None)
+    if word not in DELAY_SEARCHES or isinstance(top, bool) or not isinstance(top, int | np.integer):
+        raise InputError(f"delay must be numbers, one of {', '.join(map(repr, DELAY_SEARCHES))}, or such a "
+                         f"name and a largest delay in samples, e.g. ('auto', 8); got {delay!r}",
+                         field="delay")
+    top = int(top)
     found = estimate_plant_delay(model, us, ys, max_delay=top, x0=x0, per_input=DELAY_SEARCHES[word])
     what = (f"{found.delay} samples" if isinstance(found.delay, int)
             else f"{', '.join(map(str, found.delay))} samples (one per input)")

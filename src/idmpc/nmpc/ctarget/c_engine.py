@@ -20,6 +20,7 @@ import functools
 import numpy as np
 
 from idmpc.errors import UnsupportedError
+from idmpc.nmpc._step_template import STEP_BAD_STATE, STEP_NOT_FINITE
 from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
 from idmpc.nmpc.ctarget.c_types import ArrayType
 from idmpc.nmpc.ctarget.kernel_c import STEP_ARGS, kernel_c_source, packed_layout
@@ -88,8 +89,9 @@ class _CStep:
     copies the five input arrays in and the three plan arrays out and passes three
     pointers.
 
-    The numba step's contract holds: arrays of another shape or dtype than the first
-    call's raise TypeError (the caller converts them and calls again).
+    The numba step's contract holds: arrays of another dtype raise TypeError (the caller
+    converts them and calls again); arrays of another shape get the step's own statuses
+    (a measurement of the wrong size: STEP_NOT_FINITE; plan arrays: STEP_BAD_STATE).
     """
 
     _INPUTS = ("x_meas", "u_prev", "xp_old", "up_old", "W_old")
@@ -139,10 +141,15 @@ class _CStep:
         if self.buf is None:
             self._size(given)
         buf = self.buf
+        misfit = []
         for name in self._INPUTS + self._OUTPUTS:
             a, b = given[name], buf[name]
-            if not isinstance(a, np.ndarray) or a.shape != b.shape or a.dtype != b.dtype:
-                raise TypeError("the C step takes the arrays of its first call's shapes and dtypes")
+            if not isinstance(a, np.ndarray) or a.dtype != b.dtype or not a.flags.c_contiguous:
+                raise TypeError("the C step takes C-contiguous float64/int64 arrays")
+            if a.shape != b.shape:
+                misfit.append(name)
+        if misfit:      # the step's own answers (mpc_step.py.tmpl): a state that does not fit
+            return (STEP_NOT_FINITE if misfit == ["x_meas"] else STEP_BAD_STATE), 0, 0
         tail = args[9:]
         if self.tail is None or any(x is not y for x, y in zip(self.tail, tail, strict=True)):
             for name, value in zip(self.names[9:], tail, strict=True):   # (fb, ib and the scalars)
