@@ -43,6 +43,7 @@ from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError, UnsupportedError
 from idmpc.nmpc.discretize import INTEGRATORS, Linearizer, cvodes_function
+from idmpc.nmpc.filter_checks import measured_indices, plausible, update_inputs
 from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.records import PLAN_BOUND
 from idmpc.plants import Plant
@@ -99,12 +100,6 @@ class EstimateState:
     S: np.ndarray | None = None
 
 
-def plausible(x, x_scale) -> bool:
-    """An estimate a filter still follows the plant with: finite, within PLAN_BOUND times each
-    state's scale (as a plan must be: records.plan_fault)."""
-    return bool(np.all(np.abs(x) <= PLAN_BOUND * np.asarray(x_scale, dtype=float)))
-
-
 def _prediction(plant, Ts: float, substeps: int, integrator: str, compiled):
     """The EKF's linearized one-sample map (x, u) ↦ (A, B, c), and whether the update may
     run compiled (the compiled update predicts by RK4 only)."""
@@ -134,28 +129,6 @@ def _sensitivities(F):
 
     return linearize
 
-
-def measured_indices(plant, measured) -> np.ndarray:
-    """Indices of the measured states from their names (``plant.states``) or indices."""
-    names = list(plant.states)
-    out = []
-    for m in measured:
-        if isinstance(m, str):
-            if m not in names:
-                raise InputError(f"measured: {m!r} is not a state of plant {plant.name!r} (its states: "
-                                 f"{', '.join(names)})", field="measured")
-            out.append(names.index(m))
-        else:
-            i = int(m)
-            if not 0 <= i < plant.n:
-                raise InputError(f"measured: state index {i} does not exist (plant {plant.name!r} has "
-                                 f"states 0…{plant.n - 1})", field="measured")
-            out.append(i)
-    if not out:
-        raise InputError("measured: give at least one measured state", field="measured")
-    if len(set(out)) != len(out):
-        raise InputError(f"measured: a state is listed twice: {list(measured)}", field="measured")
-    return np.array(out, dtype=int)
 
 
 def _std(value, size: int, name: str) -> np.ndarray:
@@ -429,14 +402,8 @@ class ExtendedKalmanFilter:
         -------
         EstimateState
         """
-        y = np.asarray(y, dtype=float).reshape(-1)
-        u = np.asarray(u_prev, dtype=float).reshape(-1)
+        u, y = update_inputs(self, u_prev, y)
         n, ny = self.plant.n, self.ny
-        if y.size != ny or u.size != self.plant.m:
-            raise DimensionError(f"update: y must have {ny} entries and u_prev {self.plant.m}, got "
-                                 f"{y.size} and {u.size}", field="y" if y.size != ny else "u_prev")
-        if not np.all(np.isfinite(u)):
-            raise NotFiniteError(f"u_prev must be {self.plant.m} finite numbers, got {u}", field="u_prev")
         if self._mod is None:
             try:
                 new = self.correct(self.predict(est, u) if est.k > 0 else est, y)

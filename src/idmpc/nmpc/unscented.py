@@ -29,9 +29,10 @@ import numpy as np
 
 from idmpc import _checks
 from idmpc._jit import numba_available
-from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError, UnsupportedError
+from idmpc.errors import DivergenceError, InputError, NotFiniteError, UnsupportedError
 from idmpc.nmpc.discretize import INTEGRATORS, cvodes_function, rk4_function
-from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter, plausible
+from idmpc.nmpc.estimate import EstimateState, ExtendedKalmanFilter
+from idmpc.nmpc.filter_checks import plausible, update_inputs
 from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.records import PLAN_BOUND
 
@@ -259,14 +260,7 @@ class UnscentedKalmanFilter:
         -------
         EstimateState
         """
-        y = np.asarray(y, dtype=float).reshape(-1)
-        u = np.asarray(u_prev, dtype=float).reshape(-1)
-        if y.size != self.ny or u.size != self.plant.m:
-            raise DimensionError(f"update: y must have {self.ny} entries and u_prev {self.plant.m}, got "
-                                 f"{y.size} and {u.size}", field="y" if y.size != self.ny else "u_prev")
-        for name, v in (("y", y), ("u_prev", u)):
-            if not np.all(np.isfinite(v)):
-                raise NotFiniteError(f"{name} must be finite numbers, got {v}", field=name)
+        u, y = update_inputs(self, u_prev, y)
         try:
             with np.errstate(all="ignore"):
                 if self._mod is not None:
