@@ -32,11 +32,35 @@ from idmpc.models.interop import as_model
 from idmpc.parallel import parallel_map
 from idmpc.sim.closed_loop import closed_loop_matrices, simulate_closed_loop
 
-__all__ = ["ApplicationCost"]
+__all__ = ["ApplicationCost", "evaluate_rows"]
 
 _SEMANTICS = ("controller", "model")
 _METRICS = ("mse", "stationary")
 
+
+
+def evaluate_rows(cost, thetas, jobs=1) -> np.ndarray:
+    """``cost`` (θ ↦ V_app(θ), with ``n_params``) at each row of ``thetas``, through
+    :func:`~idmpc.parallel.parallel_map` (the linear and the plant application costs read it).
+
+    Parameters
+    ----------
+    cost : callable
+        The application cost.
+    thetas : array_like, shape (K, d)
+        One parameter vector per row.
+    jobs : int or dask client
+        As :func:`~idmpc.parallel.parallel_map`.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+    """
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    if thetas.shape[1] != cost.n_params:
+        raise InputError(f"thetas must have {cost.n_params} columns, got shape {thetas.shape}",
+                         field="thetas")
+    return np.array(parallel_map(cost, list(thetas), jobs=jobs), dtype=float)
 
 @dataclass(frozen=True, eq=False)
 class ApplicationCost:
@@ -171,10 +195,7 @@ class ApplicationCost:
         ndarray, shape (K,)
             V_app(θ) per row (inf where the closed loop diverged).
         """
-        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
-        if thetas.shape[1] != self.n_params:
-            raise InputError(f"thetas must have {self.n_params} columns, got shape {thetas.shape}")
-        return np.array(parallel_map(self, list(thetas), jobs=jobs), dtype=float)
+        return evaluate_rows(self, thetas, jobs)
 
     def check(self, steps=None, *, rtol: float = 1e-6) -> dict:
         """Check V_app(θ₀) = 0 and V'_app(θ₀) ≈ 0; warn with numbers when not.

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc import _checks
+from idmpc.application.cost import evaluate_rows
 from idmpc.errors import IdmpcError, InputError, UnsupportedError
 from idmpc.nmpc import make_controller
-from idmpc.parallel import parallel_map
 from idmpc.sim.nonlinear import simulate_mpc
 
 __all__ = ["PlantApplicationCost"]
@@ -152,7 +152,4 @@ class PlantApplicationCost:
         ndarray, shape (K,)
             V_app(θ) per row (inf where the closed loop diverged).
         """
-        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
-        if thetas.shape[1] != self.n_params:
-            raise InputError(f"thetas must have {self.n_params} columns, got shape {thetas.shape}")
-        return np.array(parallel_map(self, list(thetas), jobs=jobs), dtype=float)
+        return evaluate_rows(self, thetas, jobs)
