@@ -216,6 +216,8 @@ def test_c_engine_refuses_what_the_numba_engine_refuses():
     other = make_controller(plant, dataclasses.replace(s, horizon=s.horizon + 5), "kernel")
     for engine in ("kernel", "c"):
         ctrl = make_controller(plant, s, engine)
+        with pytest.raises(NotFiniteError):          # a bad first call leaves the controller usable
+            ctrl.step(ctrl.initial_state(x0), np.zeros(plant.n - 1))
         _, state, _ = ctrl.step(ctrl.initial_state(x0), x0)
         for bad in (np.zeros(plant.n - 1), np.r_[x0[:-1], np.nan], np.zeros(plant.n + 1, np.int64)):
             with pytest.raises(NotFiniteError):

@@ -84,7 +84,7 @@ class _CStep:
 
     Why it keeps arrays of its own: ctypes converts every argument of every call, and
     reading an array's address from Python costs about a microsecond. The step's arrays live
-    here at addresses fixed by the first call, written once with the per-controller
+    here, of the controller's sizes (T, n, m) at fixed addresses, written once with the per-controller
     arguments into the two arrays the packed entry reads (:func:`packed_layout`); a call
     copies the five input arrays in and the three plan arrays out and passes three
     pointers.
@@ -97,7 +97,7 @@ class _CStep:
     _INPUTS = ("x_meas", "u_prev", "xp_old", "up_old", "W_old")
     _OUTPUTS = ("xp", "up", "W")
 
-    def __init__(self, fn):
+    def __init__(self, fn, T: int, n: int, m: int):
         self.fn = fn
         self.where, na, nf = packed_layout()
         self.kinds = dict(STEP_ARGS)
@@ -106,7 +106,13 @@ class _CStep:
         self.ret = np.zeros(3, np.int64)
         self.addresses = (self.a.ctypes.data, self.f.ctypes.data, self.ret.ctypes.data)
         self.first = self.where["first"][1]
-        self.buf = None          # the nine arrays' own copies, once sized
+        # the nine arrays' own copies, of the controller's sizes (what the step checks against)
+        plan = {"xp": ((T + 1, n), np.float64), "up": ((T, m), np.float64), "W": ((2, T, m), np.int64)}
+        shapes = {"x_meas": ((n,), np.float64), "u_prev": ((m,), np.float64),
+                  **{f"{k}_old": v for k, v in plan.items()}, **plan}
+        self.buf = {name: np.zeros(*shapes[name]) for name in self._INPUTS + self._OUTPUTS}
+        for name, b in self.buf.items():
+            self._put(name, b)
         self.tail = None         # the per-controller arguments last written into a and f
 
     def _put(self, name: str, value) -> None:
@@ -124,22 +130,10 @@ class _CStep:
         else:
             self.a[i] = int(value)
 
-    def _size(self, given: dict) -> None:
-        for name in self._INPUTS + self._OUTPUTS:
-            a = given[name]
-            if not isinstance(a, np.ndarray) or a.dtype not in (np.float64, np.int64):
-                raise TypeError("the C step takes float64/int64 arrays")
-        self.buf = {name: np.zeros(given[name].shape, given[name].dtype)
-                    for name in self._INPUTS + self._OUTPUTS}
-        for name, b in self.buf.items():
-            self._put(name, b)
-
     def __call__(self, *args):
         if len(args) != len(self.names):
             raise TypeError(f"the C step takes {len(self.names)} arguments, got {len(args)}")
         given = dict(zip(self.names[:9], args[:9], strict=True))
-        if self.buf is None:
-            self._size(given)
         buf = self.buf
         misfit = []
         for name in self._INPUTS + self._OUTPUTS:
@@ -192,7 +186,7 @@ class CMPC(KernelMPC):
 
     def _bind_step(self, mod, entry: str):
         _, fn = _library(str(mod.__file__), entry)
-        return _CStep(fn)
+        return _CStep(fn, self.T, self.n, self.m)
 
     def closed_loop(self, *args, **kwargs):
         """Not on the C engine from Python (its loop is the exported harness's): raises
