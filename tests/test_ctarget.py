@@ -182,13 +182,12 @@ def _closed_loops(plant, settings_, x0, steps):
 
 def _scenario(name):
     from idmpc.scenario.kinds import load_mpc_scenario
-    from idmpc.scenario.mpc import nmpc_settings
     from idmpc.scenario.plant_spec import build_plant
 
     sc = load_mpc_scenario(name)
     plant = build_plant(sc.plant)
-    return plant, nmpc_settings(sc, plant, "slmpc"), np.asarray(sc.task.x0, float), round(
-        sc.task.duration / sc.mpc.Ts)
+    return plant, sc.mpc.settings, np.asarray(sc.task.x0, float), round(
+        sc.task.duration / sc.mpc.settings.Ts)
 
 
 # (the arm, the wheel limit's interior point and the two carts below compile a numba kernel each,
@@ -428,12 +427,11 @@ def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
     refused and changes nothing."""
     from idmpc.nmpc.ctarget.library import export_c
     from idmpc.scenario.kinds import load_mpc_scenario
-    from idmpc.scenario.mpc import nmpc_settings
     from idmpc.scenario.plant_spec import build_plant
 
     sc = load_mpc_scenario("quadtank-levels")
     plant = build_plant(sc.plant)
-    s = nmpc_settings(sc, plant, "slmpc")
+    s = sc.mpc.settings
     ekf = sc.estimator_for(plant)
     x0 = np.asarray(sc.task.x0, float)
     d = tmp_path / "qt"
@@ -475,12 +473,11 @@ def test_exported_ukf_equals_the_compiled_python_filter(tmp_path):
     from idmpc.nmpc.ctarget.library import build_export, export_c
     from idmpc.nmpc.unscented import UnscentedKalmanFilter
     from idmpc.scenario.kinds import load_mpc_scenario
-    from idmpc.scenario.mpc import nmpc_settings
     from idmpc.scenario.plant_spec import build_plant
 
     sc = load_mpc_scenario("quadtank-levels")
     plant = build_plant(sc.plant)
-    s = nmpc_settings(sc, plant, "slmpc")
+    s = sc.mpc.settings
     ukf = UnscentedKalmanFilter(plant, s.Ts, ["h1", "h2"], [0.05, 0.05], disturbance="input",
                                 substeps=s.substeps)
     assert ukf.compiled

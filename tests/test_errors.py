@@ -67,7 +67,7 @@ def test_negative_variances_and_powers():
 
 
 def test_bad_frequencies_and_bands():
-    with pytest.raises(ValueError, match=r"frequencies\[0\] = 4 must lie in \[0, π\] rad/sample \(divide Hz"):
+    with pytest.raises(ValueError, match=r"frequencies\[0\] must lie in \[0, π\] rad/sample, got 4 \(divide Hz"):
         idmpc.LineSpectrum([4.0], [1.0])
     with pytest.raises(ValueError, match="band must be"):
         idmpc.random_binary(100, band=(0.5, 0.2))

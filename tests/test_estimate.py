@@ -45,8 +45,8 @@ def test_pendulum_balances_from_its_two_angles():
     sc = load_mpc_scenario("pendulum-balance")
     plant, ctrl = _controller(sc, "slmpc", "auto")
     x0 = np.asarray(sc.task.x0, float)
-    K = round(sc.task.duration / sc.mpc.Ts)
-    ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, ["theta_p", "theta_r"], 1e-3, substeps=sc.mpc.substeps)
+    K = round(sc.task.duration / sc.mpc.settings.Ts)
+    ekf = ExtendedKalmanFilter(plant, sc.mpc.settings.Ts, ["theta_p", "theta_r"], 1e-3, substeps=sc.mpc.settings.substeps)
     out = simulate_mpc(plant, ctrl, x0, K, estimator=ekf, seed=1)
     full = simulate_mpc(plant, ctrl, x0, K, noise=1e-3, seed=1)
     assert abs(out.x[-1, 0] - np.pi) < 0.01 and abs(out.x[-1, 1]) < 0.05
@@ -122,8 +122,8 @@ def test_arm_reaches_from_its_tip_position_alone():
 
     sc = load_mpc_scenario("arm-reach")
     plant, ctrl = _controller(sc, "slmpc", "auto")
-    x0, K = np.asarray(sc.task.x0, float), round(sc.task.duration / sc.mpc.Ts)
-    ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, "output", 1e-3, substeps=sc.mpc.substeps)
+    x0, K = np.asarray(sc.task.x0, float), round(sc.task.duration / sc.mpc.settings.Ts)
+    ekf = ExtendedKalmanFilter(plant, sc.mpc.settings.Ts, "output", 1e-3, substeps=sc.mpc.settings.substeps)
     assert not ekf.compiled and ekf.ny == 2
     w = [0.0, 1e-4, 0.0, 1e-4]
     out = simulate_mpc(plant, ctrl, x0, K, estimator=ekf, seed=2, process_noise=w)
@@ -132,7 +132,7 @@ def test_arm_reaches_from_its_tip_position_alone():
     assert out.closed_loop_cost == pytest.approx(full.closed_loop_cost, rel=0.05)
     assert out.estimation_rmse()[[0, 2]].max() < 5e-3
     with pytest.raises(InputError, match="compiled update measures states"):
-        ExtendedKalmanFilter(plant, sc.mpc.Ts, "output", 1e-3, compiled=True)
+        ExtendedKalmanFilter(plant, sc.mpc.settings.Ts, "output", 1e-3, compiled=True)
 
 
 def test_process_noise_is_seeded_and_checked():

@@ -338,7 +338,7 @@ def test_kernel_closed_loop_equals_osqp_engine(pendulum):
     for name in ("pendulum-balance", "arm-reach"):
         sc = load(name)
         x0 = np.asarray(sc.task.x0, float)
-        K = round(sc.task.duration / sc.mpc.Ts)
+        K = round(sc.task.duration / sc.mpc.settings.Ts)
         plant, ker = ctrl(sc, "slmpc", "kernel")
         r_k = simulate_mpc(plant, ker, x0, K)
         r_o = simulate_mpc(plant, ctrl(sc, "slmpc", "osqp")[1], x0, K)
@@ -497,7 +497,7 @@ def test_zoh_runs_on_the_kernel_as_on_osqp(pendulum):
     T, n = ker.T, plant.n
     xbar = np.vstack([x1, state.x_plan[2:], state.x_plan[-1:]])[:T]
     ubar = np.vstack([state.u_plan[1:], state.u_plan[-1:]])
-    A, B, c = Linearizer(plant, sc.mpc.Ts, method="zoh", horizon=T, jit=False)(xbar, ubar)
+    A, B, c = Linearizer(plant, sc.mpc.settings.Ts, method="zoh", horizon=T, jit=False)(xbar, ubar)
     assert np.allclose(p["A"][:, :n, :n], A, rtol=1e-11, atol=1e-12)
     assert np.allclose(p["B"][:, :n], B, rtol=1e-11, atol=1e-12)
     assert np.allclose(p["c"][:, :n], c, rtol=1e-11, atol=1e-11)

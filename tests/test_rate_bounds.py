@@ -9,7 +9,6 @@ from idmpc.errors import InputError
 from idmpc.nmpc.ipopt import IpoptMPC
 from idmpc.plants import get_plant
 from idmpc.scenario.kinds import load_mpc_scenario
-from idmpc.scenario.mpc import nmpc_settings
 
 LO, HI = -0.4, 1.5
 
@@ -51,11 +50,10 @@ def test_symmetric_half_widths_and_pairs():
 
 def test_asymmetric_rate_bounds_from_toml():
     sc = load_mpc_scenario("pendulum-balance", overrides={"mpc.du_bounds": [-0.5, 2.0]})
-    plant = get_plant(sc.plant.name)
-    s = nmpc_settings(sc, plant)
+    s = sc.mpc.settings
     assert s.du_bounds[0][0] == -0.5 and s.du_bounds[1][0] == 2.0
     sc = load_mpc_scenario("pendulum-balance", overrides={"mpc.du_bounds": [[-0.5], [2.0]]})
-    assert nmpc_settings(sc, plant).du_bounds[1][0] == 2.0
+    assert sc.mpc.settings.du_bounds[1][0] == 2.0
 
 
 def test_solver_settings_reach_the_engine_from_toml():
@@ -70,7 +68,7 @@ def test_solver_settings_reach_the_engine_from_toml():
             "mpc.du_bounds": [0.4], "mpc.engine": "osqp", "mpc.max_iter": cap,
             "mpc.osqp": {"adaptive_rho": True}, "mpc.trust_region": 0.5, "mpc.jit": False})
         plant = get_plant(sc.plant.name)
-        s = nmpc_settings(sc, plant)
+        s = sc.mpc.settings
         assert (s.max_iter, s.trust_region, s.jit) == (cap, 0.5, False)
         assert s.osqp == {"check_termination": 5, "adaptive_rho": True}
         ctrl = idmpc.make_controller(plant, s, engine="osqp")
@@ -90,5 +88,4 @@ def test_bad_solver_settings_in_toml_are_named(override, message):
     from idmpc.scenario.base import ScenarioError
 
     with pytest.raises((ScenarioError, InputError), match=message):
-        sc = load_mpc_scenario("pendulum-balance", overrides=override)
-        nmpc_settings(sc, get_plant(sc.plant.name))
+        load_mpc_scenario("pendulum-balance", overrides=override)

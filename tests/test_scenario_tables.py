@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 
+import numpy as np
 import pytest
 
 from idmpc.control import MPCSettings, PController
@@ -91,3 +92,156 @@ def test_the_linear_mpcs_engines_are_one_table():
     with pytest.raises(InputError, match="engine must be 'auto', " + ", ".join(repr(n) for n in LINEAR_ENGINES)
                        .replace(", 'osqp'", " or 'osqp'")):
         MPCSettings(engine="cvxpy")
+
+
+# ---- [mpc]: the nonlinear MPC's settings (idmpc.nmpc.settings_table) ----
+
+def _arm_settings():
+    """NMPCSettings of the arm with every field away from its default (the arm has outputs:
+    its tip), built in Python: the independent side of the round trip."""
+    from idmpc.nmpc import NMPCSettings
+
+    def ref(t):
+        return np.array([0.5, 0.5]) + 0 * np.asarray(t)[..., None]
+
+    Q = np.array([[2.0, 0.1, 0, 0], [0.1, 1.0, 0, 0], [0, 0, 3.0, 0], [0, 0, 0, 0.5]])
+    return NMPCSettings(
+        Ts=0.05, horizon=12, Q=Q, R=[0.5, 0.4], S=np.full((4, 2), 0.01), target=[3.0, 0, 2.9, 0],
+        rate_weight=[0.1, 0.2], wrap=(0, 2), output_weight=[1.0, 2.0], output_reference=ref,
+        terminal=2 * Q, du_bounds=([-1.0, -2.0], [1.5, 2.0]),
+        x_bounds=([-np.inf, -5.0, -np.inf, -5.0], [np.inf, 5.0, np.inf, 5.0]),
+        constraints=(np.array([[0, 1.0, 0, 1.0]]), np.array([[0.5, 0.0]]), [-9.0], [9.0]),
+        terminal_bounds=([-np.inf] * 4, [10.0] * 4), output_bounds=([-3.0, -3.0], [3.0, np.inf]),
+        state_bound_weight=77.0, state_bound_penalty="quadratic", discretization="zoh", substeps=3,
+        linearization="lti", lti_tolerance=0.2, iterations=2, trust_region=0.5, eps=1e-6, max_iter=123,
+        osqp={"rho": 0.2, "check_termination": 5}, jit=False)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return isinstance(a, str) and isinstance(b, str) and a == b
+    if a is None or b is None:
+        return a is b
+    if isinstance(a, tuple | list) and isinstance(b, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, tuple | list | np.ndarray) or isinstance(b, tuple | list | np.ndarray):
+        return np.array_equal(np.asarray(a, float), np.asarray(b, float))
+    return a == b
+
+
+def test_every_nmpc_setting_is_a_key_of_the_mpc_table():
+    """Every field of NMPCSettings but the task's (target, reference) reaches the controller
+    from the [mpc] table, by the table the settings write: a setting built in Python, written
+    as a table and parsed as a scenario, comes back equal, field by field."""
+    from idmpc.nmpc import NMPCSettings
+    from idmpc.nmpc.settings_table import FROM_TASK, settings_table
+    from idmpc.scenario.kinds import parse_any
+
+    s = _arm_settings()
+    defaults = NMPCSettings(Ts=1.0, horizon=1, state_weight=[1.0] * 4, input_weight=[1.0] * 2,
+                            target=[0.0] * 4)
+    checked = [f.name for f in dataclasses.fields(NMPCSettings) if f.name not in FROM_TASK]
+    for name in checked:    # (the test covers a field only where it differs from the default)
+        assert not _same(getattr(s, name), getattr(defaults, name)), name
+    data = tomllib.loads(builtin_path("arm-track").read_text())    # (a circle: the outputs' reference)
+    data["task"]["target"] = [3.0, 0.0, 2.9, 0.0]
+    data["mpc"] = {**settings_table(s), "engine": "osqp"}
+    sc = parse_any(data)
+    assert sc.mpc.engine == "osqp"
+    for name in checked:
+        assert _same(getattr(sc.mpc.settings, name), getattr(s, name)), name
+    # and the scenario's echo is that table again
+    assert parse_any(sc.to_dict()).mpc.to_table() == sc.mpc.to_table()
+
+
+@pytest.mark.parametrize("name", ["pendulum-swingup", "pendulum-swingup-wheel-limit", "arm-track",
+                                  "quadtank-levels", "pendulum-balance-id", "mpcx-nonlinear"])
+def test_a_scenarios_mpc_echo_parses_back_to_the_same_settings(name):
+    from idmpc.scenario.kinds import load_any, parse_any
+
+    sc = load_any(name)
+    again = parse_any(sc.to_dict(used_only=True))
+    assert again.mpc.to_table() == sc.mpc.to_table()
+
+
+@pytest.mark.parametrize("change, field, words", [
+    ({"x_upper": [1.0, 2.0]}, "mpc.x_upper", "4 entries .one per state"),
+    ({"x_lower": 0.0}, "mpc.x_lower", "array"),
+    ({"x_lower": [0.0, float("nan"), 0, 0]}, "mpc.x_lower", "NaN"),
+    ({"C": [[1.0, 0, 0, 0]]}, "mpc.C", "c_lower or c_upper"),
+    ({"c_upper": [1.0]}, "mpc.c_upper", "need C or D"),
+    ({"C": [[1.0, 0], [0, 0, 0, 1]], "c_upper": [1.0, 1.0]}, "mpc.C", "rows of one length"),
+    ({"Q": [[1.0, 0, 0, 0]] * 4, "state_weight": [1.0, 1, 0, 0]}, "mpc.state_weight", "does not apply"),
+    ({"P": [[1.0, 2.0], [3.0, 4.0]]}, "mpc.P", "symmetric"),
+    ({"horizn": 30}, "mpc.horizn", "did you mean 'horizon'"),
+    ({"horizon": 1.5}, "mpc.horizon", "integer"),
+    ({"Ts": -0.1}, "mpc.Ts", "> 0"),
+    ({"osqp": {"rho": "x"}}, "mpc.osqp.rho", "finite number"),
+    ({"engine": "gpu"}, "mpc.engine", "must be one of"),
+    ({"target": [0.0] * 4}, "mpc.target", "unknown key"),
+    ({"output_weight": [1.0, 1.0]}, "mpc.output_weight", "task.reference"),
+    ({"output_upper": [1.0]}, "mpc.output_upper", "2 lower and upper values .one per output"),
+    ({"terminal_upper": [1.0, 2.0, 3.0]}, "mpc.terminal_upper", "4 entries"),
+])
+def test_bad_mpc_values_name_the_key(change, field, words):
+    """Errors name the table's key (x_upper, not the library's x_bounds)."""
+    from idmpc.scenario.kinds import parse_any
+
+    data = tomllib.loads(builtin_path("quadtank-levels").read_text())
+    data["mpc"] = {**data["mpc"], **change}
+    with pytest.raises(InputError, match=words) as err:
+        parse_any(data)
+    assert err.value.field == field, str(err.value)
+
+
+def test_a_one_row_terminal_weight_is_its_diagonal():
+    """P = [[5]] for a one-state plant and P = [[1, 2, …]] are diagonals (as Q and R)."""
+    from idmpc.scenario.kinds import parse_any
+
+    data = tomllib.loads(builtin_path("pendulum-balance").read_text())
+    data["mpc"] = {**data["mpc"], "P": [[1.0, 2.0, 3.0, 4.0]]}
+    data["mpc"].pop("terminal", None)
+    assert np.array_equal(parse_any(data).mpc.settings.terminal, np.diag([1.0, 2.0, 3.0, 4.0]))
+
+
+# ---- [[design.constraints]]: the library's constraint classes ----
+
+#: a constraint of each kind with every field away from its default, built in Python
+_CONSTRAINTS = {
+    "power": lambda D: D.PowerBound(signal="output", lower=0.1, upper=2.0),
+    "amplitude": lambda D: D.AmplitudeBound(amplitude=1.5, crest_factor=1.2, name="peak"),
+    "floor": lambda D: D.ExcitationFloor(epsilon=1e-3, name="floor1"),
+    "variance": lambda D: D.FrequencyVariance(np.array([0.1, 0.5, 1.0]), bound=[0.2, 0.3, 0.4],
+                                              weight=[1.0, 0.5, 0.0], name="var1"),
+    "spectrum": lambda D: D.SpectrumBound(np.array([0.2, 0.4]), upper=[3.0, 4.0], name="spec1"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_CONSTRAINTS))
+def test_every_field_of_a_constraint_class_is_a_key_of_its_table(kind):
+    """Each kind's table builds the library class with every one of its fields, and the
+    scenario's echo parses back to the same constraint."""
+    from idmpc import design as D
+    from idmpc.scenario.design_tables import CONSTRAINT_KINDS, constraint_table
+
+    con = _CONSTRAINTS[kind](D)
+    assert type(con) is CONSTRAINT_KINDS[kind]
+    design = tomllib.loads(builtin_path("fir-p-stationary").read_text())
+    design.setdefault("design", {})["constraints"] = [constraint_table(con)]
+    sc = parse_scenario(design)
+    (built,) = sc.design.constraints
+    assert type(built) is type(con)
+    for f in dataclasses.fields(con):
+        assert _same(getattr(built, f.name), getattr(con, f.name)), f.name
+    (again,) = parse_scenario(sc.to_dict()).design.constraints
+    assert constraint_table(again) == constraint_table(con)
+
+
+def test_a_variance_bound_without_a_grid_takes_the_default_grid():
+    from idmpc.scenario.design_tables import OMITTED
+
+    data = tomllib.loads(builtin_path("fir-p-stationary").read_text())
+    data.setdefault("design", {})["constraints"] = [{"kind": "variance", "bound": 0.5}]
+    (con,) = parse_scenario(data).design.constraints
+    assert np.array_equal(con.frequencies, OMITTED["variance"]["frequencies"]())
+    assert np.all(con.bound == 0.5)

@@ -30,9 +30,8 @@ def vector(x, name: str, *, length: int | None = None, min_length: int = 0) -> n
     if length is not None and arr.shape[0] != length:
         raise DimensionError(f"{name} must have length {length}, got length {arr.shape[0]}", field=name)
     if arr.shape[0] < min_length:
-        raise DimensionError(
-            f"{name} must have at least {min_length} entries, got {arr.shape[0]}"
-        )
+        what = "entry" if min_length == 1 else "entries"
+        raise DimensionError(f"{name} must have at least {min_length} {what}, got {arr.shape[0]}", field=name)
     finite(arr, name)
     return arr
 
@@ -69,7 +68,7 @@ def frequencies(x, name: str = "frequencies", *, distinct: bool = True) -> np.nd
     bad = np.flatnonzero((w < 0) | (w > np.pi + 1e-12))
     if bad.size:
         i = int(bad[0])
-        raise InputError(f"{name}[{i}] = {w[i]:.6g} must lie in [0, π] rad/sample (divide Hz by the "
+        raise InputError(f"{name}[{i}] must lie in [0, π] rad/sample, got {w[i]:.6g} (divide Hz by the "
                          "sampling rate and multiply by 2π)", field=f"{name}[{i}]")
     if distinct and np.unique(w).size != w.size:
         dup = sorted({float(v) for v in w if np.count_nonzero(w == v) > 1})

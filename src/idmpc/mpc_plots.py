@@ -204,7 +204,7 @@ def plant_excitation_figure(path, scenario, result, on, off):
         ax = axes[i]
         for run, color, label in ((off, "C7", "no excitation"), (on, "C0", "with excitation")):
             e = run.x[:-1, i] - target[i]
-            if i in tuple(scenario.mpc.wrap):
+            if i in tuple(scenario.mpc.settings.wrap):
                 e = wrap_angle(e)
             ax.plot(t, e, lw=0.7, color=color, label=label)
         ax.set_ylabel(f"{plant.states[i]} − target", fontsize=7)

@@ -37,7 +37,7 @@ C_TARGETS = {"pendulum-swingup_median_us": 10.0, "pendulum-swingup_p95_us": 20.0
 def _task(name: str, repeats: int, folder: Path) -> dict:
     sc = load_mpc_scenario(name)
     x0 = np.asarray(sc.task.x0, float)
-    K = round(sc.task.duration / sc.mpc.Ts)
+    K = round(sc.task.duration / sc.mpc.settings.Ts)
     plant, ker = build_controller(sc, "slmpc", "kernel")
     ex = export_c(plant, ker.settings, folder / name, x0=x0, steps=K, source=f"scenario {name!r}")
     build_export(ex.folder)

@@ -154,7 +154,7 @@ def _task(name: str, repeats: int, cvxpy_steps: int) -> dict:
     """One task's engines side by side: step times, costs and output feedback."""
     sc = load_mpc_scenario(name)
     x0 = np.asarray(sc.task.x0, float)
-    K = round(sc.task.duration / sc.mpc.Ts)
+    K = round(sc.task.duration / sc.mpc.settings.Ts)
     plant, _ = _controller(sc, "slmpc", "osqp")
     # the engines alternate run by run, so machine noise hits both alike
     t_ker, t_osq, r_ker, r_osq = [], [], None, None
@@ -170,12 +170,13 @@ def _task(name: str, repeats: int, cvxpy_steps: int) -> dict:
     med_k, med_o = np.median(t_ker), np.median(t_osq)
     # output feedback: only the angles measured, through the compiled EKF, against the
     # whole state measured with the same noise
-    ekf = ExtendedKalmanFilter(plant, sc.mpc.Ts, MEASURED[name], 1e-3, substeps=sc.mpc.substeps)
+    s = sc.mpc.settings
+    ekf = ExtendedKalmanFilter(plant, s.Ts, MEASURED[name], 1e-3, substeps=s.substeps)
     ctrl_k = _controller(sc, "slmpc", "kernel")[1]
     r_of = simulate_mpc(plant, ctrl_k, x0, K, estimator=ekf, seed=1)
     r_fs = simulate_mpc(plant, ctrl_k, x0, K, noise=1e-3, seed=1)
     return {
-        "horizon": sc.mpc.horizon, "steps": K,
+        "horizon": sc.mpc.settings.horizon, "steps": K,
         "output_feedback": {"measured": list(MEASURED[name]), "sigma": 1e-3,
                             "ekf_compiled": ekf.compiled,
                             "ekf_update_us": float(np.median(r_of.estimate_seconds) * 1e6),

@@ -133,7 +133,8 @@ def _run_mpcx(args, sc, overrides, t0) -> int:
             plant = sc.build_plant()
             names = [*plant.states, *plant.inputs]
             head = ["t", *names, *(f"{c}_without_excitation" for c in names)]
-            body = np.column_stack([np.arange(on.u.shape[0]) * sc.mpc.Ts, on.x[:-1], on.u, off.x[:-1], off.u])
+            t = np.arange(on.u.shape[0]) * sc.mpc.settings.Ts
+            body = np.column_stack([t, on.x[:-1], on.u, off.x[:-1], off.u])
             rows = [",".join(head)] + [",".join(f"{v:.10g}" for v in row) for row in body]
         else:
             rows = ["t,r,y,u,y_without_excitation,u_without_excitation"] + [

@@ -240,7 +240,7 @@ class FrequencyVariance:
         object.__setattr__(self, "bound", b)
         W = np.ones_like(w) if self.weight is None else _checks.vector(self.weight, "weight", length=w.size)
         if np.any(W < 0):
-            raise InputError("weight is |W|² and must be ≥ 0")
+            raise InputError("weight is |W|² and must be ≥ 0", field="weight")
         object.__setattr__(self, "weight", W)
 
     def sdp_constraints(self, ctx: DesignContext):
@@ -305,7 +305,7 @@ class PowerBound:
         if self.upper is not None:
             object.__setattr__(self, "upper", _checks.positive(self.upper, "upper"))
         if self.lower is not None and self.upper is not None and self.lower > self.upper:
-            raise InputError(f"PowerBound: lower {self.lower} > upper {self.upper}", field="lower")
+            raise InputError(f"lower {self.lower} must be ≤ upper {self.upper}", field="lower")
 
     @property
     def name(self) -> str:
@@ -418,7 +418,7 @@ class AmplitudeBound:
     def __post_init__(self):
         _checks.positive(self.amplitude, "amplitude")
         if self.crest_factor is not None and self.crest_factor < 1.0:
-            raise InputError(f"crest_factor must be ≥ 1, got {self.crest_factor}")
+            raise InputError(f"crest_factor must be ≥ 1, got {self.crest_factor}", field="crest_factor")
 
     @property
     def crest_factor_given(self) -> bool:

@@ -31,6 +31,7 @@ __all__ = [
     "check_fields",
     "check_header",
     "check_name",
+    "coerce",
     "fail",
     "in_range_unique",
     "merge_overrides",
@@ -314,7 +315,7 @@ def build_fields(cls, data: dict, where: str, extra=()):
         raise
     except (TypeError, ValueError) as exc:
         f, msg = getattr(exc, "field", None), str(exc)
-        if f and f in names and not isinstance(exc, ScenarioError):
+        if f and re.split(r"[\[.]", f)[0] in names and not isinstance(exc, ScenarioError):
             fail(f"{where}.{f}" if where else f, msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
         fail(where or "scenario", msg)
 

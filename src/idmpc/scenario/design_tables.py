@@ -7,98 +7,100 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
+
 from idmpc import design as D
 from idmpc._vocabulary import OBJECTIVES
-from idmpc.scenario.base import check_fields, fail, in_range_unique, reject_unused
+from idmpc.scenario.base import build_fields, check_fields, fail, reject_unused
 
-__all__ = ["CONSTRAINT_KINDS", "ConstraintSpec", "DesignSpec", "ValidationSpec"]
+__all__ = ["CONSTRAINT_KINDS", "DesignSpec", "ValidationSpec", "constraint_from_table", "constraint_table"]
 
 
-#: The kinds of [[design.constraints]]: kind → (the library class it builds, the keys it reads,
-#: the key it requires). One table for the key checks and the build.
+#: The kinds of [[design.constraints]]: kind → the library class its table builds. The table's
+#: other keys are the class's own fields (every one of them reachable, checked by the class).
 CONSTRAINT_KINDS = {
-    "power": (D.PowerBound, ("signal", "lower", "upper"), None),
-    "amplitude": (D.AmplitudeBound, ("amplitude",), "amplitude"),
-    "floor": (D.ExcitationFloor, ("epsilon",), "epsilon"),
-    "variance": (D.FrequencyVariance, ("frequencies", "bound"), "bound"),
-    "spectrum": (D.SpectrumBound, ("frequencies", "upper"), "upper"),
+    "power": D.PowerBound,
+    "amplitude": D.AmplitudeBound,
+    "floor": D.ExcitationFloor,
+    "variance": D.FrequencyVariance,
+    "spectrum": D.SpectrumBound,
 }
-#: The variance bound's grid when the table gives none [rad/sample].
-DEFAULT_VARIANCE_GRID = (0.01, 3.141592653589793, 64)
+#: What a table may leave out that its class requires: the variance bound's grid
+#: [rad/sample], and a spectrum bound's frequencies (None: a multisine's own lines).
+OMITTED = {
+    "variance": {"frequencies": lambda: np.linspace(0.01, np.pi, 64)},
+    "spectrum": {"frequencies": lambda: None},
+}
 
 
-@dataclass(frozen=True)
-class ConstraintSpec:
-    """[[design.constraints]]: an extra constraint, a class of :data:`CONSTRAINT_KINDS`.
+def _a(kind: str) -> str:
+    return f"{'an' if kind[0] in 'aeiou' else 'a'} {kind!r}"
 
-    Attributes
+
+def _kind_of(con) -> str | None:
+    return next((k for k, cls in CONSTRAINT_KINDS.items() if type(con) is cls), None)
+
+
+def constraint_from_table(table, where: str):
+    """The library's design constraint of one [[design.constraints]] table.
+
+    Parameters
     ----------
-    kind : str
-        A key of :data:`CONSTRAINT_KINDS`.
-    signal, lower, upper, amplitude, epsilon, bound, frequencies
-        The keys the kind reads (the others must keep their defaults).
+    table : dict
+        ``kind`` (a key of :data:`CONSTRAINT_KINDS`) and the class's fields.
+    where : str
+        The table's dotted name (``design.constraints[0]``).
+
+    Returns
+    -------
+    object
+        A design constraint (its ``sdp_constraints`` adds it to the SDP).
     """
+    if not isinstance(table, dict):
+        fail(where, f"must be a table with a kind, got {type(table).__name__} {table!r}")
+    kind = table.get("kind")
+    if kind not in CONSTRAINT_KINDS:
+        kinds = [repr(k) for k in CONSTRAINT_KINDS]
+        fail(f"{where}.kind", f"must be {', '.join(kinds[:-1])} or {kinds[-1]}, got {kind!r}")
+    cls = CONSTRAINT_KINDS[kind]
+    keys = [f.name for f in dataclasses.fields(cls)]
+    data = {k: v for k, v in table.items() if k != "kind"}
+    for key in data:
+        others = [k for k, c in CONSTRAINT_KINDS.items() if key in {f.name for f in dataclasses.fields(c)}]
+        if key not in keys and others:
+            fail(f"{where}.{key}", f"does not apply to {_a(kind)} constraint (it reads {', '.join(keys)}); "
+                 "remove it")
+    if kind == "power" and data.get("lower") is None and data.get("upper") is None:
+        fail(where, "a 'power' constraint needs lower, upper or both")
+    for key, default in OMITTED.get(kind, {}).items():
+        if data.get(key) is None:
+            data[key] = default()
+    required = [f.name for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    for key in required:
+        if key not in data:
+            fail(f"{where}.{key}", f"is required for {_a(kind)} constraint")
+    return build_fields(cls, data, where, extra=("kind",))
 
-    kind: str
-    signal: str = "input"
-    lower: float | None = None
-    upper: float | None = None
-    amplitude: float | None = None
-    epsilon: float | None = None
-    bound: float | None = None
-    frequencies: tuple[float, ...] | None = None
 
-    def unused_fields(self) -> set[str]:
-        uses = CONSTRAINT_KINDS[self.kind][1] if self.kind in CONSTRAINT_KINDS else ()
-        return {f.name for f in dataclasses.fields(self)} - {"kind", *uses}
+def constraint_table(con) -> dict:
+    """The table :func:`constraint_from_table` reads back into ``con``.
 
-    def __post_init__(self):
-        w = "design.constraints"
-        if self.kind not in CONSTRAINT_KINDS:
-            kinds = [repr(k) for k in CONSTRAINT_KINDS]
-            fail(f"{w}.kind", f"must be {', '.join(kinds[:-1])} or {kinds[-1]}, got {self.kind!r}")
-        check_fields(self, w, inf_ok=("upper",))
-        reject_unused(self, w, f"to a {self.kind!r} constraint")
-        if self.signal not in ("input", "output", "reference"):
-            fail(f"{w}.signal", f"must be 'input', 'output' or 'reference', got {self.signal!r}")
-        for name in ("lower", "upper", "amplitude", "epsilon", "bound"):
-            v = getattr(self, name)
-            if v is not None and not v > 0 and not (name == "lower" and v == 0):
-                fail(f"{w}.{name}", f"must be > 0, got {v}")
-        if self.kind == "power" and self.lower is None and self.upper is None:
-            fail(w, "a 'power' constraint needs lower, upper or both")
-        if self.lower is not None and self.upper is not None and self.lower > self.upper:
-            fail(f"{w}.lower", f"{self.lower} exceeds upper = {self.upper}")
-        needed = CONSTRAINT_KINDS[self.kind][2]
-        if needed is not None and getattr(self, needed) is None:
-            fail(f"{w}.{needed}", f"is required for a {self.kind!r} constraint")
-        if self.frequencies is not None:
-            import math
+    Parameters
+    ----------
+    con : object
+        A design constraint of one of the classes of :data:`CONSTRAINT_KINDS`.
 
-            if not self.frequencies:
-                fail(f"{w}.frequencies", "must not be empty (omit it for the default grid)")
-            in_range_unique(self.frequencies, f"{w}.frequencies", 0.0, math.pi, "rad/sample")
-
-    def build(self):
-        """The library's constraint: the kind's class from the keys it reads.
-
-        Returns
-        -------
-        object
-            A design constraint (its ``sdp_constraints`` adds it to the SDP).
-        """
-        import numpy as np
-
-        cls, uses, _ = CONSTRAINT_KINDS[self.kind]
-        kwargs = {name: getattr(self, name) for name in uses}
-        if "frequencies" in uses and kwargs["frequencies"] is not None:
-            kwargs["frequencies"] = np.array(kwargs["frequencies"])
-        elif self.kind == "variance":
-            kwargs["frequencies"] = np.linspace(*DEFAULT_VARIANCE_GRID)
-        try:
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            fail(f"design.constraints ({self.kind})", str(exc))
+    Returns
+    -------
+    dict
+    """
+    out = {"kind": _kind_of(con)}
+    for f in dataclasses.fields(con):
+        value = getattr(con, f.name)
+        if value is not None:
+            out[f.name] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out
 
 
 @dataclass(frozen=True)
@@ -112,7 +114,7 @@ class DesignSpec:
     include_dc: bool = True
     objective: str = "input_power"
     power_budget: float | None = None
-    constraints: tuple[ConstraintSpec, ...] = ()
+    constraints: tuple[object, ...] = ()   # library constraints (from tables: constraint_from_table)
     realization: str = "periodic"     # "periodic" (exact correlations) or "filter" (random)
     application_set: str = "ellipsoid"  # "ellipsoid" (E_app), "boundary" or "both"
     boundary_directions: int = 48
@@ -126,6 +128,15 @@ class DesignSpec:
     def __post_init__(self):
         w = "design"
         check_fields(self, w)
+        built = []
+        for i, con in enumerate(self.constraints):
+            if isinstance(con, dict):
+                con = constraint_from_table(con, f"{w}.constraints[{i}]")
+            elif _kind_of(con) is None:
+                fail(f"{w}.constraints[{i}]", "must be a table with a kind (or a design constraint: "
+                     f"{', '.join(c.__name__ for c in CONSTRAINT_KINDS.values())}), got {type(con).__name__}")
+            built.append(con)
+        object.__setattr__(self, "constraints", tuple(built))
         if self.realization not in ("periodic", "filter"):
             fail("design.realization", f"must be 'periodic' or 'filter', got {self.realization!r}")
         if self.application_set not in ("ellipsoid", "boundary", "both"):
@@ -151,6 +162,23 @@ class DesignSpec:
             fail(f"{w}.power_budget", f"must be > 0, got {self.power_budget}")
         if self.boundary_directions < 1:
             fail(f"{w}.boundary_directions", f"must be ≥ 1, got {self.boundary_directions}")
+
+    def to_table(self, used_only: bool = False) -> dict:
+        """The [design] table this section parses from (each constraint as its table).
+
+        Parameters
+        ----------
+        used_only : bool
+            Leave out what the family does not read.
+
+        Returns
+        -------
+        dict
+        """
+        unused = self.unused_fields() if used_only else set()
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in unused}
+        out["constraints"] = [constraint_table(c) for c in self.constraints]
+        return out
 
     def build_family(self, N: int):
         if self.family == "partial_correlation":

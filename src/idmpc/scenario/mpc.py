@@ -8,18 +8,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from idmpc.errors import InputError
 from idmpc.nmpc import NMPCSettings
 from idmpc.nmpc.discretize import INTEGRATORS
 from idmpc.nmpc.engines import engine_names
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
+from idmpc.nmpc.settings_table import settings_from_table, settings_table, table_key
 from idmpc.nmpc.unscented import UnscentedKalmanFilter
 from idmpc.scenario.base import (
-    ScenarioError,
+    as_table,
+    build_fields,
     check_fields,
     check_header,
+    coerce,
     fail,
     reject_unused,
-    used_dict,
 )
 from idmpc.scenario.plant_spec import PlantSpec, build_plant, check_parameters
 
@@ -27,10 +30,12 @@ __all__ = [
     "DisturbanceSpec",
     "EstimatorSpec",
     "MPCScenario",
-    "MPCSpec",
+    "MPCTable",
     "SimulationSpec",
     "TaskSpec",
-    "nmpc_settings",
+    "build_with_controller",
+    "controller_settings",
+    "controller_table",
 ]
 
 
@@ -73,66 +78,130 @@ class TaskSpec:
 
 
 @dataclass(frozen=True)
-class MPCSpec:
-    """[mpc]: the controller (see :class:`idmpc.nmpc.NMPCSettings`)."""
+class MPCTable:
+    """[mpc]: the controller's settings and the engine that runs them.
 
-    Ts: float = 0.02
-    horizon: int = 40
-    state_weight: tuple[float, ...] = ()
-    input_weight: tuple[float, ...] = ()
-    # the cost's matrices as other MPC tools take them (eᵀQe + uᵀRu; rows of a matrix, or
-    # its diagonal), in place of the residual weights; P: a terminal weight of one's own
-    Q: tuple[tuple[float, ...], ...] | None = None
-    R: tuple[tuple[float, ...], ...] | None = None
-    P: tuple[tuple[float, ...], ...] | None = None
-    S: tuple[tuple[float, ...], ...] | None = None   # cross weight 2 eᵀ S u: n rows of m
-    rate_weight: tuple[float, ...] | None = None
-    wrap: tuple[int, ...] = ()
-    output_weight: tuple[float, ...] | None = None
-    terminal: str = "dare"
-    du_bounds: tuple[float, ...] | tuple[tuple[float, ...], ...] | None = None   # |Δu| ≤ d, or (lower, upper)
-    x_lower: tuple[float, ...] | None = None     # state bounds (inf where absent), stages 1…T
-    x_upper: tuple[float, ...] | None = None
-    # general linear constraints c_lower ≤ C x + D u ≤ c_upper (rows), stages 0…T−1
-    C: tuple[tuple[float, ...], ...] | None = None
-    D: tuple[tuple[float, ...], ...] | None = None
-    c_lower: tuple[float, ...] | None = None
-    c_upper: tuple[float, ...] | None = None
-    terminal_lower: tuple[float, ...] | None = None   # bounds on x_T (inf where absent)
-    terminal_upper: tuple[float, ...] | None = None
-    output_lower: tuple[float, ...] | None = None     # bounds on the plant's outputs, stages 1…T
-    output_upper: tuple[float, ...] | None = None
-    state_bound_weight: float = 1e3
-    state_bound_penalty: str = "exact"           # "hard", "exact" ρ(s²+s) or "quadratic" ρs²
-    discretization: str = "rk4"
-    substeps: int = 2
-    linearization: str = "trajectory"
-    lti_tolerance: float = 0.05          # LTI variant: re-linearize a sample whose plan strays this far
-    iterations: int = 1
-    eps: float = 1e-5
-    trust_region: float = 1.0           # SQP (iterations > 1): the scaled step's ∞-norm bound
-    max_iter: int = 4000                # OSQP iterations per QP (tight rate bounds may need more)
-    jit: bool = True                    # compile the linearization to C (CasADi JIT)
-    osqp: dict | None = None            # further OSQP settings, e.g. {rho = 0.1, scaling = 20}
-    engine: str = "auto"                # "auto" (compiled kernel when it can), "kernel" or "osqp"
+    The table's keys are :class:`~idmpc.nmpc.NMPCSettings`' own (with the bounds and the
+    general rows split into keys, :mod:`idmpc.nmpc.settings_table`) and ``engine``; the
+    target and an output reference are the task's.
 
-    def unused_fields(self) -> set[str]:
-        pairs = (("Q", "state_weight"), ("R", "input_weight"), ("P", "terminal"))
-        return {old for new, old in pairs if getattr(self, new) is not None}
+    Attributes
+    ----------
+    settings : NMPCSettings
+        The controller's settings.
+    engine : str
+        "auto" or a name of :data:`idmpc.nmpc.ENGINES`.
+    """
+
+    settings: NMPCSettings
+    engine: str = "auto"
 
     def __post_init__(self):
-        check_fields(self, "mpc", inf_ok=("du_bounds", "x_lower", "x_upper", "c_lower", "c_upper",
-                                           "terminal_lower", "terminal_upper", "output_lower", "output_upper",
-                                           "lti_tolerance"))
-        matrix = [f for f in ("C", "D") if getattr(self, f) is not None]
-        sides = [f for f in ("c_lower", "c_upper") if getattr(self, f) is not None]
-        if bool(matrix) != bool(sides):
-            fail(f"mpc.{(matrix or sides)[0]}", "general constraints c_lower ≤ C x + D u ≤ c_upper need C "
-                  "or D (the rows) and c_lower or c_upper (the sides)")
-        reject_unused(self, "mpc", "with the matrices Q, R or P given")
+        if not isinstance(self.settings, NMPCSettings):
+            fail("mpc", f"must be the controller's NMPCSettings, got {type(self.settings).__name__}")
         if self.engine not in engine_names():
             fail("mpc.engine", f"must be one of {', '.join(repr(n) for n in engine_names())}, got "
                  f"{self.engine!r}")
+
+    def to_table(self, used_only: bool = False) -> dict:
+        """The [mpc] table that parses back into this section.
+
+        Parameters
+        ----------
+        used_only : bool
+            Unused here: a table holds only the settings that are set.
+
+        Returns
+        -------
+        dict
+        """
+        return {**settings_table(self.settings), "engine": self.engine}
+
+
+def circle_reference(task: TaskSpec):
+    """The end effector's reference of ``task.reference = "circle"`` (None otherwise).
+
+    Parameters
+    ----------
+    task : TaskSpec
+
+    Returns
+    -------
+    Ref or None
+        t [s] ↦ y_ref(t), for a time or an array of times (rows: the compiled engine asks for
+        a horizon at once).
+    """
+    if task.reference != "circle":
+        return None
+    c, r, w, ph = np.asarray(task.center), task.radius, 2 * math.pi / task.period, task.phase
+
+    def ref(time_s, c=c, r=r, w=w, ph=ph):
+        a = w * np.asarray(time_s, float) + ph
+        return c + r * np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+    return Ref(ref)
+
+
+def controller_table(table, plant, task: TaskSpec) -> MPCTable:
+    """The [mpc] section of a scenario, for its plant and task.
+
+    Parameters
+    ----------
+    table : dict
+        The [mpc] table.
+    plant : Plant
+        The controller's plant (the settings' sizes are checked against it).
+    task : TaskSpec
+        The task (the target, or x0 where none is given, and the output reference).
+
+    Returns
+    -------
+    MPCTable
+        A library error about a setting is a ScenarioError under mpc.<key>.
+    """
+    if not isinstance(table, dict):
+        fail("mpc", f"must be a table, got {type(table).__name__}")
+    engine = table.get("engine", "auto")
+    if not isinstance(engine, str):
+        fail("mpc.engine", f"must be a string, got {type(engine).__name__} {engine!r}")
+    target = np.asarray(task.target if task.target else task.x0, float)
+    try:
+        settings = settings_from_table(table, plant, target=target, output_reference=circle_reference(task),
+                                       extra=("engine",))
+    except InputError as exc:
+        if exc.field == "output_reference":
+            fail("mpc.output_weight", "needs task.reference = 'circle' (the outputs' reference)")
+        if exc.field == "target":      # (the task's, or x0 where it gives none)
+            fail("task.target" if task.target else "task.x0", str(exc)[len("target"):].lstrip(" :"))
+        fail(f"mpc.{exc.field}" if exc.field else "mpc", str(exc)[len(exc.field):].lstrip(" :")
+             if exc.field and str(exc).startswith(exc.field) else str(exc))
+    return MPCTable(settings, engine)
+
+
+def build_with_controller(cls, data: dict, where: str = ""):
+    """A scenario with [plant], [task] and [mpc] from its table: [mpc] is built after the
+    other two (its sizes are the plant's, its target and reference the task's).
+
+    Parameters
+    ----------
+    cls : type
+        The scenario's dataclass (its fields ``plant``, ``task`` and ``mpc``).
+    data : dict
+        The scenario's table.
+    where : str
+        Its dotted name ("" at the top).
+
+    Returns
+    -------
+    object
+        The scenario.
+    """
+    if not isinstance(data, dict):
+        fail(where or "scenario", f"must be a table, got {type(data).__name__}")
+    plant = coerce(data.get("plant", {}), PlantSpec, "plant")
+    task = coerce(data.get("task", {}), TaskSpec, "task")
+    mpc = controller_table(data.get("mpc", {}), build_plant(plant), task)
+    return build_fields(cls, {**data, "plant": plant, "task": task, "mpc": mpc}, where)
 
 
 @dataclass(frozen=True)
@@ -221,13 +290,32 @@ class MPCScenario:
     kind: str = "mpc"
     plant: PlantSpec = field(default_factory=PlantSpec)
     task: TaskSpec = field(default_factory=TaskSpec)
-    mpc: MPCSpec = field(default_factory=MPCSpec)
+    mpc: MPCTable | None = None
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
 
+    @classmethod
+    def from_table(cls, data: dict, where: str = "") -> MPCScenario:
+        """The scenario from its TOML table (see :func:`build_with_controller`).
+
+        Parameters
+        ----------
+        data : dict
+            The file's tables.
+        where : str
+            Its dotted name.
+
+        Returns
+        -------
+        MPCScenario
+        """
+        return build_with_controller(cls, data, where)
+
     def __post_init__(self):
         check_header(self, "mpc")
+        if not isinstance(self.mpc, MPCTable):
+            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
         plant = build_plant(self.plant)
         try:
             plant.with_parameters(**self.simulation.mismatch)
@@ -241,11 +329,10 @@ class MPCScenario:
         if self.disturbance.input is not None and len(self.disturbance.input) != plant.m:
             fail("disturbance.input", f"must have {plant.m} entries (one per input of plant {plant.name}: "
                   f"{', '.join(plant.inputs)}), got {len(self.disturbance.input)}")
-        t, c = self.task, self.mpc
+        t, c = self.task, self.mpc.settings
         # the task's sizes here; the controller's are checked by the library (NMPCSettings,
-        # check_sizes) and reported under mpc.<field>
-        for name, value in (("task.x0", t.x0), ("task.target", t.target), ("task.tolerance", t.tolerance),
-                            ("mpc.x_lower", c.x_lower), ("mpc.x_upper", c.x_upper)):
+        # check_sizes) when [mpc] is built, and reported under mpc.<key>
+        for name, value in (("task.x0", t.x0), ("task.target", t.target), ("task.tolerance", t.tolerance)):
             if value is not None and value != () and len(value) != n:
                 fail(name, f"must have {n} entries (one per state of plant {plant.name}: "
                       f"{', '.join(plant.states)}), got {len(value)}")
@@ -280,31 +367,49 @@ class MPCScenario:
             return None
         # measured = ["output"]: the plant's output map y = h(x) (the arm's tip), not states
         meas = "output" if tuple(e.measured) == ("output",) else list(e.measured)
+        s = self.mpc.settings
         common = {"process_noise": None if e.process_noise is None else list(e.process_noise),
-                  "substeps": self.mpc.substeps, "disturbance": e.disturbance, "integrator": e.integrator,
+                  "substeps": s.substeps, "disturbance": e.disturbance, "integrator": e.integrator,
                   "disturbance_noise": None if e.disturbance_noise is None else list(e.disturbance_noise)}
-        if e.kind == "ukf":
-            return UnscentedKalmanFilter(plant, self.mpc.Ts, meas, list(self.simulation.measurement_noise),
-                                         **common)
-        return ExtendedKalmanFilter(plant, self.mpc.Ts, meas, list(self.simulation.measurement_noise),
-                                    **common)
+        cls = UnscentedKalmanFilter if e.kind == "ukf" else ExtendedKalmanFilter
+        return cls(plant, s.Ts, meas, list(self.simulation.measurement_noise), **common)
 
     def to_dict(self, used_only: bool = False):
-        """The scenario as a dictionary; ``used_only`` drops the task fields its reference
-        does not read."""
-        return used_dict(self) if used_only else dataclasses.asdict(self)
+        """The scenario as the table it parses from; ``used_only`` drops the task fields its
+        reference does not read."""
+        return as_table(self, used_only)
 
 
-def library_fail(exc, m=None):
-    """A library error about an MPC setting, reported under its scenario field mpc.<field>
-    (the terminal weight under mpc.P where the file gave that matrix).
+def controller_settings(sc, method: str = "slmpc") -> NMPCSettings:
+    """The controller's settings of a scenario's [mpc] table for a run's method.
+
+    Parameters
+    ----------
+    sc : MPCScenario
+        The scenario.
+    method : str
+        ``"slmpc"``, ``"slmpc-lti"`` (the thesis's LTI linearization, whatever the table
+        says) or ``"nmpc"``.
+
+    Returns
+    -------
+    NMPCSettings
+    """
+    settings = sc.mpc.settings
+    if method == "slmpc-lti" and settings.linearization != "lti":
+        return dataclasses.replace(settings, linearization="lti")
+    return settings
+
+
+def library_fail(exc, settings=None):
+    """A library error about an MPC setting, reported under its scenario key mpc.<key>.
 
     Parameters
     ----------
     exc : Exception
         The library's error (its ``field`` names the setting).
-    m : MPCSpec, optional
-        The scenario's [mpc] table.
+    settings : NMPCSettings, optional
+        The settings (a given terminal matrix is the table's ``P``).
 
     Raises
     ------
@@ -312,17 +417,10 @@ def library_fail(exc, m=None):
         Always.
     """
     f, msg = getattr(exc, "field", None), str(exc)
-    if f == "terminal" and m is not None and m.P is not None:
-        f, msg = "P", msg.replace("terminal", "P", 1)
-    if m is not None and f in ("constraints", "terminal_bounds", "output_bounds"):   # (the file's own)
-        if msg.startswith(f):
-            msg = msg[len(f):].lstrip(" :")
-        f = {"constraints": "C" if m.C is not None else "D",
-             "terminal_bounds": "terminal_lower" if m.terminal_lower is not None else "terminal_upper",
-             "output_bounds": "output_lower" if m.output_lower is not None else "output_upper"}[f]
     if not f:
         fail("mpc", msg)
-    fail(f"mpc.{f}", msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
+    body = msg[len(f):].lstrip(" :") if msg.startswith(f) else msg
+    fail(f"mpc.{table_key(f, settings)}", body)
 
 
 @dataclass(frozen=True)
@@ -333,141 +431,3 @@ class Ref:
 
     def __call__(self, t):
         return self.fn(t)
-
-
-def general_constraints(m, plant):
-    """(C, D, lower, upper) of the [mpc] table's general constraints, or None.
-
-    Parameters
-    ----------
-    m : MPCSpec
-        The [mpc] table.
-    plant : Plant
-        The plant (the sizes of a missing C or D).
-
-    Returns
-    -------
-    tuple or None
-    """
-    if m.C is None and m.D is None:
-        return None
-    rows = len(m.C if m.C is not None else m.D)
-    for name in ("C", "D"):
-        mat = getattr(m, name)
-        if mat is not None and len({len(r) for r in mat}) > 1:
-            fail(f"mpc.{name}", "rows of one length make a matrix")
-    C = np.asarray(m.C, float) if m.C is not None else np.zeros((rows, plant.n))
-    D = np.asarray(m.D, float) if m.D is not None else np.zeros((rows, plant.m))
-    lo = np.asarray(m.c_lower, float) if m.c_lower is not None else np.full(rows, -np.inf)
-    hi = np.asarray(m.c_upper, float) if m.c_upper is not None else np.full(rows, np.inf)
-    return C, D, lo, hi
-
-
-def output_bounds(m, plant):
-    """(lower, upper) of the plant's outputs from mpc.output_lower/upper (±inf where one
-    side is not given), or None.
-
-    Parameters
-    ----------
-    m : MPCSpec
-        The [mpc] table.
-    plant : Plant
-        The plant.
-
-    Returns
-    -------
-    tuple of ndarray or None
-    """
-    if m.output_lower is None and m.output_upper is None:
-        return None
-    ny = len(m.output_lower if m.output_lower is not None else m.output_upper)
-    return (np.asarray(m.output_lower if m.output_lower is not None else [-np.inf] * ny, float),
-            np.asarray(m.output_upper if m.output_upper is not None else [np.inf] * ny, float))
-
-
-def matrix_rows(rows, name: str, *, diagonal: bool = True) -> np.ndarray:
-    """A matrix written as rows in a scenario (``diagonal``: a single row is the diagonal).
-
-    Parameters
-    ----------
-    rows : list of list of float
-        The rows.
-    name : str
-        The field (mpc.<name>) in error messages.
-    diagonal : bool
-        Whether a single row is the diagonal.
-
-    Returns
-    -------
-    ndarray
-    """
-    if diagonal and len(rows) == 1:
-        return np.asarray(rows[0], float)
-    lengths = {len(r) for r in rows}
-    if len(lengths) > 1:
-        fail(f"mpc.{name}", f"rows of one length make a matrix, got lengths {sorted(lengths)}"
-                             + (" (or one row: the diagonal)" if diagonal else ""))
-    return np.asarray(rows, float)
-
-
-def nmpc_settings(sc: MPCScenario, plant, method: str = "slmpc"):
-    """The :class:`~idmpc.nmpc.NMPCSettings` of an MPC scenario's [task] and [mpc] tables.
-
-    Parameters
-    ----------
-    sc : MPCScenario
-        The scenario.
-    plant : Plant
-        Its plant (the sizes of the bounds).
-    method : str
-        ``"slmpc"``, ``"slmpc-lti"`` (the LTI linearization) or ``"nmpc"``.
-
-    Returns
-    -------
-    NMPCSettings
-        A library error about a setting is reported as a ScenarioError under mpc.<field>.
-    """
-    m, t = sc.mpc, sc.task
-    ref = None
-    if t.reference == "circle":
-        c, r, w, ph = np.asarray(t.center), t.radius, 2 * math.pi / t.period, t.phase
-
-        def ref(time_s, c=c, r=r, w=w, ph=ph):
-            # a time or an array of times (rows): the compiled engine asks for a horizon at once
-            a = w * np.asarray(time_s, float) + ph
-            return c + r * np.stack([np.cos(a), np.sin(a)], axis=-1)
-
-    target = np.asarray(t.target if t.target else t.x0, float)
-    try:
-        settings = NMPCSettings(
-            Ts=m.Ts, horizon=m.horizon,
-            state_weight=None if m.Q is not None else np.asarray(m.state_weight, float),
-            input_weight=None if m.R is not None else np.asarray(m.input_weight, float), target=target,
-            Q=None if m.Q is None else matrix_rows(m.Q, "Q"),
-            R=None if m.R is None else matrix_rows(m.R, "R"),
-            S=None if m.S is None else matrix_rows(m.S, "S", diagonal=False),
-            rate_weight=None if m.rate_weight is None else np.asarray(m.rate_weight, float),
-            wrap=tuple(m.wrap),
-            output_weight=None if m.output_weight is None else np.asarray(m.output_weight),
-            output_reference=Ref(ref) if ref else None,
-            terminal=m.terminal if m.P is None else matrix_rows(m.P, "P"),
-            du_bounds=m.du_bounds,     # (half-widths or a pair: NMPCSettings reads and checks both)
-            x_bounds=None if m.x_lower is None and m.x_upper is None else (
-                np.asarray(m.x_lower if m.x_lower is not None else [-np.inf] * plant.n, float),
-                np.asarray(m.x_upper if m.x_upper is not None else [np.inf] * plant.n, float)),
-            state_bound_weight=m.state_bound_weight,
-            state_bound_penalty=m.state_bound_penalty,
-            constraints=general_constraints(m, plant),
-            terminal_bounds=None if m.terminal_lower is None and m.terminal_upper is None else (
-                np.asarray(m.terminal_lower if m.terminal_lower is not None else [-np.inf] * plant.n, float),
-                np.asarray(m.terminal_upper if m.terminal_upper is not None else [np.inf] * plant.n, float)),
-            output_bounds=output_bounds(m, plant),
-            discretization=m.discretization, substeps=m.substeps,
-            linearization="lti" if method == "slmpc-lti" else m.linearization, lti_tolerance=m.lti_tolerance,
-            iterations=m.iterations, eps=m.eps, trust_region=m.trust_region, max_iter=m.max_iter,
-            jit=m.jit, **({} if m.osqp is None else {"osqp": {"check_termination": 5, **m.osqp}}))
-    except ScenarioError:
-        raise
-    except (TypeError, ValueError) as exc:
-        library_fail(exc, m)
-    return settings

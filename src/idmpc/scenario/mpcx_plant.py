@@ -25,13 +25,12 @@ and returns result.json's content (the keys of the linear mpcx scenarios).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.scenario.base import check_fields, check_header, fail, used_dict
-from idmpc.scenario.mpc import MPCScenario, MPCSpec, TaskSpec
+from idmpc.scenario.base import as_table, check_fields, check_header, fail
+from idmpc.scenario.mpc import MPCScenario, MPCTable, TaskSpec, build_with_controller
 from idmpc.scenario.mpcx import MPCXValidationSpec
 from idmpc.scenario.plant_design import PlantModelSpec, build_plant_model, check_plant_model
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
@@ -136,7 +135,7 @@ class MPCXPlantScenario:
     seed: int = 0
     plant: PlantSpec = field(default_factory=PlantSpec)
     task: TaskSpec = field(default_factory=TaskSpec)
-    mpc: MPCSpec = field(default_factory=MPCSpec)
+    mpc: MPCTable | None = None
     model: PlantModelSpec = field(default_factory=PlantModelSpec)
     initial: InitialThetaSpec = field(default_factory=InitialThetaSpec)
     application: PlantMPCXApplicationSpec = field(default_factory=PlantMPCXApplicationSpec)
@@ -144,8 +143,27 @@ class MPCXPlantScenario:
     operation: PlantOperationSpec = field(default_factory=PlantOperationSpec)
     validation: MPCXValidationSpec = field(default_factory=lambda: MPCXValidationSpec(runs=20))
 
+    @classmethod
+    def from_table(cls, data: dict, where: str = "") -> MPCXPlantScenario:
+        """The scenario from its TOML table ([mpc] after [plant] and [task]).
+
+        Parameters
+        ----------
+        data : dict
+            The file's tables.
+        where : str
+            Its dotted name.
+
+        Returns
+        -------
+        MPCXPlantScenario
+        """
+        return build_with_controller(cls, data, where)
+
     def __post_init__(self):
         check_header(self, "mpcx")
+        if not isinstance(self.mpc, MPCTable):
+            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
         plant = self.build_plant()
         mo, ex, op = self.model, self.excitation, self.operation
         check_plant_model(plant, mo, ex, "excitation")
@@ -162,8 +180,9 @@ class MPCXPlantScenario:
         if op.x0 and len(op.x0) != plant.n:
             fail("operation.x0", f"must have {plant.n} entries (states {', '.join(plant.states)}), got "
                   f"{len(op.x0)}")
-        if ex.window <= self.mpc.horizon:
-            fail("excitation.window", f"must exceed mpc.horizon = {self.mpc.horizon} (the window holds the "
+        if ex.window <= self.mpc.settings.horizon:
+            fail("excitation.window", f"must exceed mpc.horizon = {self.mpc.settings.horizon} (the window "
+                 "holds the "
                   f"plan and a past), got {ex.window}")
         if op.steps < op.warmup + ex.window:
             fail("operation.steps", f"must be ≥ warmup + excitation.window = {op.warmup + ex.window} (one "
@@ -179,7 +198,8 @@ class MPCXPlantScenario:
     def build_model(self):
         """The PlantModel at the truth θ₀, with the predictor's feedback."""
         ex = self.excitation
-        return build_plant_model(self.build_plant(), self.model, self.mpc.Ts, x_op=ex.x_op or self._target(),
+        Ts = self.mpc.settings.Ts
+        return build_plant_model(self.build_plant(), self.model, Ts, x_op=ex.x_op or self._target(),
                                  feedback=ex.feedback, state_weight=ex.feedback_state_weight,
                                  input_weight=ex.feedback_input_weight, where="excitation")
 
@@ -190,4 +210,4 @@ class MPCXPlantScenario:
         return np.asarray(self.operation.x0 or self.excitation.x_op or self._target(), float)
 
     def to_dict(self, used_only: bool = False) -> dict:
-        return used_dict(self) if used_only else dataclasses.asdict(self)
+        return as_table(self, used_only)

@@ -16,15 +16,14 @@ and writes result.json with the keys of the linear designs.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from idmpc.identification.operating_point import check_equilibrium, lqr_feedback
 from idmpc.identification.plant import PlantModel
-from idmpc.scenario.base import ScenarioError, check_fields, check_header, fail, used_dict
-from idmpc.scenario.mpc import MPCScenario, MPCSpec, TaskSpec
+from idmpc.scenario.base import ScenarioError, as_table, check_fields, check_header, fail
+from idmpc.scenario.mpc import MPCScenario, MPCTable, TaskSpec, build_with_controller
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
 __all__ = ["PlantDesignScenario", "build_plant_model", "check_plant_model"]
@@ -172,7 +171,7 @@ class PlantDesignScenario:
     seed: int = 0
     plant: PlantSpec = field(default_factory=PlantSpec)
     task: TaskSpec = field(default_factory=TaskSpec)
-    mpc: MPCSpec = field(default_factory=MPCSpec)
+    mpc: MPCTable | None = None
     model: PlantModelSpec = field(default_factory=PlantModelSpec)
     experiment: PlantExperimentSpec = field(default_factory=PlantExperimentSpec)
     application: PlantApplicationSpec = field(default_factory=PlantApplicationSpec)
@@ -180,12 +179,31 @@ class PlantDesignScenario:
     design: SegmentDesignSpec = field(default_factory=SegmentDesignSpec)
     validation: PlantValidationSpec = field(default_factory=PlantValidationSpec)
 
+    @classmethod
+    def from_table(cls, data: dict, where: str = "") -> PlantDesignScenario:
+        """The scenario from its TOML table ([mpc] after [plant] and [task]).
+
+        Parameters
+        ----------
+        data : dict
+            The file's tables.
+        where : str
+            Its dotted name.
+
+        Returns
+        -------
+        PlantDesignScenario
+        """
+        return build_with_controller(cls, data, where)
+
     def __post_init__(self):
         check_header(self, "plant-design")
+        if not isinstance(self.mpc, MPCTable):
+            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
         ex = self.experiment
         check_plant_model(self.build_plant(), self.model, ex, "experiment")
-        if abs(self.mpc.Ts - ex.Ts) > 1e-12:
-            fail("experiment.Ts", f"must equal mpc.Ts = {self.mpc.Ts} (the MPC's sample time is the "
+        if abs(self.mpc.settings.Ts - ex.Ts) > 1e-12:
+            fail("experiment.Ts", f"must equal mpc.Ts = {self.mpc.settings.Ts} (the MPC's sample time is the "
                   "identified model's), got {ex.Ts}")
         if ex.N <= len(self.model.free):
             fail("experiment.N", f"must exceed the number of parameters ({len(self.model.free)})")
@@ -207,7 +225,7 @@ class PlantDesignScenario:
                                  where="experiment", u_op=ex.u_op)
 
     def to_dict(self, used_only: bool = False) -> dict:
-        return used_dict(self) if used_only else dataclasses.asdict(self)
+        return as_table(self, used_only)
 
 
 def check_plant_model(plant, mo: PlantModelSpec, table, where: str) -> None:

@@ -23,12 +23,11 @@ from idmpc.scenario.base import (
     fail,
     reject_unused,
 )
-from idmpc.scenario.design_tables import ConstraintSpec, DesignSpec, ValidationSpec
+from idmpc.scenario.design_tables import DesignSpec, ValidationSpec
 
 __all__ = [
     "CONTROLLERS",
     "ApplicationSpec",
-    "ConstraintSpec",
     "DesignSpec",
     "ExperimentSpec",
     "HessianSpec",

@@ -108,7 +108,7 @@ def design_experiment(scenario, *, runs: int | None = None, seed: int | None = N
     # without an application the quantile is that of E_SI itself (all d directions)
     q, k = chi2_quantile(ex.alpha, ex.dof if app.controller != "none" else "full", H)
     app_cons, boundary = _application_set(s, cost, H, k, seed, jobs, progress, timing, notes)
-    extra = [c.build() for c in s.design.constraints]
+    extra = list(s.design.constraints)
     t = time.perf_counter()
     phase(progress, f"design SDP: {s.design.family} family …")
     design = design_input(model, experiment, family, [*app_cons, *extra], objective=s.design.objective,

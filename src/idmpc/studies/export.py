@@ -8,7 +8,7 @@ import numpy as np
 
 from idmpc.nmpc.ctarget.build import c_compiler
 from idmpc.nmpc.ctarget.library import CExport, bench_export, build_export, check_c_name, export_c
-from idmpc.scenario.mpc import MPCScenario, nmpc_settings
+from idmpc.scenario.mpc import MPCScenario
 from idmpc.scenario.plant_spec import build_plant
 
 __all__ = ["export_scenario"]
@@ -43,8 +43,8 @@ def export_scenario(sc: MPCScenario, folder, *, name: str = "idmpc_mpc", force: 
     """
     check_c_name(name, "--name")
     plant = build_plant(sc.plant)
-    settings = nmpc_settings(sc, plant, "slmpc")
-    steps = max(1, round(sc.task.duration / sc.mpc.Ts))
+    settings = sc.mpc.settings
+    steps = max(1, round(sc.task.duration / sc.mpc.settings.Ts))
     ekf = sc.estimator_for(plant) if estimator else None
     ex = export_c(plant, settings, Path(folder), name=name, force=force, x0=np.asarray(sc.task.x0, float),
                   steps=steps, source=f"scenario {sc.name!r}", estimator=ekf)

@@ -16,7 +16,7 @@ from idmpc.nmpc import IpoptMPC, KernelUnsupported, make_controller
 from idmpc.nmpc.settings import wrap_angle
 from idmpc.scenario.base import fail
 from idmpc.scenario.kinds import load_mpc_scenario
-from idmpc.scenario.mpc import MPCScenario, library_fail, nmpc_settings
+from idmpc.scenario.mpc import MPCScenario, controller_settings, library_fail
 from idmpc.scenario.plant_spec import build_plant
 from idmpc.sim.nonlinear import bound_excess, simulate_mpc
 
@@ -43,21 +43,20 @@ def build_controller(sc: MPCScenario, method: str, engine: str | None = None):
         The controller (its ``settings`` are the scenario's).
     """
     plant = build_plant(sc.plant)
-    m = sc.mpc
-    settings = nmpc_settings(sc, plant, method)
+    if method not in ("slmpc", "slmpc-lti", "nmpc"):
+        fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
+    settings = controller_settings(sc, method)
     if method == "nmpc":
         try:
             return plant, IpoptMPC(plant, settings)
         except (TypeError, ValueError) as exc:
-            library_fail(exc, m)
-    if method not in ("slmpc", "slmpc-lti"):
-        fail("method", f"must be 'slmpc', 'slmpc-lti' or 'nmpc', got {method!r}")
+            library_fail(exc, settings)
     try:
-        return plant, make_controller(plant, settings, engine or m.engine)
+        return plant, make_controller(plant, settings, engine or sc.mpc.engine)
     except KernelUnsupported as exc:
         fail("mpc.engine", str(exc))
-    except (TypeError, ValueError) as exc:   # sizes against the plant (check_sizes)
-        library_fail(exc, m)
+    except (TypeError, ValueError) as exc:
+        library_fail(exc, settings)
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,7 +134,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
     if x0.size != plant.n:
         fail("task.x0", f"must have {plant.n} entries for plant {plant.name}, got {x0.size}")
     true_plant = build_plant(sc.plant, **sc.simulation.mismatch) if sc.simulation.mismatch else plant
-    K = steps or round(sc.task.duration / sc.mpc.Ts)
+    K = steps or round(sc.task.duration / sc.mpc.settings.Ts)
     bar = _loop_bar(progress, K, sc.name)
     try:
         run = simulate_mpc(plant, ctrl, x0, K, true_plant=true_plant, substeps=sc.simulation.substeps,
@@ -157,8 +156,8 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
            "engine_load_seconds": ctrl.load_seconds,
            "capped_steps": ctrl.stats.get("capped", 0), "softened_steps": run.softened,
            "relinearized_steps": ctrl.stats.get("relinearized", 0),
-           "dt": sc.mpc.Ts,
-           "horizon": sc.mpc.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
+           "dt": sc.mpc.settings.Ts,
+           "horizon": sc.mpc.settings.horizon, "steps": K, "steps_done": int(run.u.shape[0]),
            "step_ms": run.step_ms(),
            "closed_loop_cost": run.closed_loop_cost, "goal_reached": goal["reached"],
            "goal": goal, "max_constraint_violation": run.max_constraint_violation,
@@ -190,9 +189,9 @@ def _loop_bar(progress: bool, steps: int, name: str):
 
 def _goal(sc, plant, settings, run) -> dict:
     t = sc.task
-    n_hold = max(1, round(t.hold / sc.mpc.Ts))
+    n_hold = max(1, round(t.hold / sc.mpc.settings.Ts))
     if t.reference == "circle":
-        n_per = max(1, round(t.period / sc.mpc.Ts))
+        n_per = max(1, round(t.period / sc.mpc.settings.Ts))
         tail = slice(max(0, run.x.shape[0] - n_per), run.x.shape[0])
         y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in run.x[tail]])
         yr = np.array([settings.output_reference(tt) for tt in run.t[tail]])

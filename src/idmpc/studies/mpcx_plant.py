@@ -47,7 +47,7 @@ class _Setup:
 
 def _app_cost(s, model, settings):
     app_model = dataclasses.replace(model, feedback=None, x0=None, _cache={})
-    steps = max(1, round(s.task.duration / s.mpc.Ts))
+    steps = max(1, round(s.task.duration / s.mpc.settings.Ts))
     return PlantApplicationCost(app_model, settings, np.asarray(s.task.x0, float), steps,
                                 semantics=s.application.semantics, substeps=s.application.substeps,
                                 engine=s.mpc.engine)
@@ -93,7 +93,7 @@ def _separate_experiment(s, truth, initial, settings, R) -> dict:
     w = np.column_stack([prbs(W, seed=1 + j).values for j in range(m)])
     K, xop = initial.feedback if initial.feedback is not None else (np.zeros((m, truth.n)), initial.x0)
     xop = np.asarray(xop, float)
-    F = rk4_function(truth, s.mpc.Ts, s.application.substeps)
+    F = rk4_function(truth, s.mpc.settings.Ts, s.application.substeps)
     L = np.linalg.cholesky(R)
 
     def run(amp, plant_fun):
@@ -107,7 +107,7 @@ def _separate_experiment(s, truth, initial, settings, R) -> dict:
                 return None, None
         return np.array(X), np.array(U)
 
-    Fm = rk4_function(initial.plant, s.mpc.Ts, initial.substeps)
+    Fm = rk4_function(initial.plant, s.mpc.settings.Ts, initial.substeps)
     amp, lam = 1e-3, None
     for _ in range(6):           # information ∝ amplitude² for small signals; a few corrections
         X, U = run(amp, Fm)
@@ -124,7 +124,8 @@ def _separate_experiment(s, truth, initial, settings, R) -> dict:
     if X is None or lam is None:
         return {"amplitude": amp, "samples": W, "tracking_cost": float("nan"),
                 "note": "no PRBS amplitude found: the stabilized plant diverged"}
-    cost = [problem.stage_cost(truth, X[k], U[k], U[k - 1] if k else U[k], k * s.mpc.Ts) for k in range(W)]
+    Ts = s.mpc.settings.Ts
+    cost = [problem.stage_cost(truth, X[k], U[k], U[k - 1] if k else U[k], k * Ts) for k in range(W)]
     lo, hi = problem.u_lower, problem.u_upper
     return {"amplitude": amp, "lambda_min": lam, "samples": W,
             "clipped": bool(np.any((U < lo) | (U > hi))), "tracking_cost": float(np.mean(cost))}

@@ -198,7 +198,8 @@ def design_plant_experiment(scenario, *, runs: int | None = None, seed: int | No
     ex = s.experiment
     model = s.build_model()
     t = time.perf_counter()
-    phase(progress, f"V_app: the MPC's closed loop over {round(s.task.duration / s.mpc.Ts)} samples, "
+    steps = round(s.task.duration / s.mpc.settings.Ts)
+    phase(progress, f"V_app: the MPC's closed loop over {steps} samples, "
           "compiled …")
     cost = plant_application_cost(s, model)
     hess, H, comparison = plant_hessian(s, model, cost, jobs, progress, notes)
@@ -375,7 +376,7 @@ def plant_application_cost(s: PlantDesignScenario, model) -> PlantApplicationCos
     """
     _, ctrl = _controller(s.mpc_scenario(), "slmpc")
     x0 = np.asarray(s.task.x0 if s.task.x0 else np.zeros(model.plant.n), float)
-    steps = max(1, round(s.task.duration / s.mpc.Ts))
+    steps = max(1, round(s.task.duration / s.mpc.settings.Ts))
     # V_app compares closed loops of the plant's own MPC; its model measures nothing (the MPC
     # measures the state): the same parameters, no feedback, no operating point
     app_model = dataclasses.replace(model, feedback=None, x0=None, _cache={})
