@@ -59,7 +59,7 @@ def test_scenario_keys_and_their_errors():
     assert ekf.disturbance == "input" and ekf.plant.n == 5 and sc.disturbance.input == (0.3,)
     with pytest.raises(ScenarioError, match="disturbance.input: must have 1 entries"):
         load_mpc_scenario("pendulum-balance", overrides={"disturbance.input": [0.1, 0.2]})
-    with pytest.raises(ScenarioError, match="estimator.disturbance: 'input' needs kind = 'ekf'"):
+    with pytest.raises(ScenarioError, match="estimator.disturbance: needs kind = 'ekf' or 'ukf'"):
         load_mpc_scenario("pendulum-balance", overrides={"estimator.disturbance": "input"})
     with pytest.raises(ScenarioError, match="estimator.disturbance: must be 'none' or 'input'"):
         load_mpc_scenario("pendulum-balance", overrides={**base, "estimator.disturbance": "output"})

@@ -245,3 +245,36 @@ def test_a_variance_bound_without_a_grid_takes_the_default_grid():
     (con,) = parse_scenario(data).design.constraints
     assert np.array_equal(con.frequencies, OMITTED["variance"]["frequencies"]())
     assert np.all(con.bound == 0.5)
+
+
+# ---- [estimator]: the estimator classes' own arguments ----
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_the_estimator_table_passes_every_argument_of_its_class(kind):
+    """Every argument of the filter's constructor but those other tables give (the plant,
+    Ts and substeps of [mpc], the sensors' σ of [simulation]) is a key; ``compiled`` was not
+    reachable from TOML before."""
+    from idmpc.scenario.kinds import load_mpc_scenario
+    from idmpc.scenario.mpc import ESTIMATORS, estimator_keys
+    from idmpc.scenario.plant_spec import build_plant
+
+    keys = set(estimator_keys(ESTIMATORS[kind]))
+    assert keys == {"measured", "process_noise", "disturbance", "disturbance_noise", "integrator", "compiled"}
+    sc = load_mpc_scenario("pendulum-balance", overrides={
+        "estimator.kind": kind, "estimator.measured": "theta_p", "estimator.compiled": False,
+        "estimator.disturbance": "input", "estimator.disturbance_noise": [0.02],
+        "estimator.process_noise": [1e-3, 1e-2, 1e-3, 1e-2], "simulation.measurement_noise": [1e-3]})
+    filt = sc.estimator_for(build_plant(sc.plant))
+    assert type(filt) is ESTIMATORS[kind]
+    assert filt.compiled is False and filt.disturbance == "input"
+    assert sc.to_dict()["estimator"] == {"kind": kind, **sc.estimator.options}
+
+
+def test_an_estimator_argument_needs_a_filter():
+    from idmpc.scenario.kinds import load_mpc_scenario
+
+    with pytest.raises(InputError, match="needs kind = 'ekf' or 'ukf'") as err:
+        load_mpc_scenario("pendulum-balance", overrides={"estimator.compiled": True})
+    assert err.value.field == "estimator.compiled"
+    with pytest.raises(InputError, match="did you mean 'integrator'"):
+        load_mpc_scenario("pendulum-balance", overrides={"estimator.integrater": "rk4"})

@@ -3,6 +3,8 @@ update, and whether an estimate still follows the plant."""
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from idmpc.errors import DimensionError, InputError, NotFiniteError
@@ -21,7 +23,14 @@ def measured_indices(plant, measured) -> np.ndarray:
     """Indices of the measured states from their names (``plant.states``) or indices."""
     names = list(plant.states)
     out = []
+    if isinstance(measured, str):          # one state by its name
+        measured = [measured]
+    if not isinstance(measured, list | tuple | np.ndarray):
+        raise InputError(f"measured: must be a list of state names or indices, got {measured!r}",
+                         field="measured")
     for m in measured:
+        if isinstance(m, bool) or not isinstance(m, str | numbers.Integral):
+            raise InputError(f"measured: {m!r} is neither a state's name nor its index", field="measured")
         if isinstance(m, str):
             if m not in names:
                 raise InputError(f"measured: {m!r} is not a state of plant {plant.name!r} (its states: "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from dataclasses import dataclass, field
 
@@ -10,7 +11,6 @@ import numpy as np
 
 from idmpc.errors import InputError
 from idmpc.nmpc import NMPCSettings
-from idmpc.nmpc.discretize import INTEGRATORS
 from idmpc.nmpc.engines import engine_names
 from idmpc.nmpc.estimate import ExtendedKalmanFilter
 from idmpc.nmpc.settings_table import settings_from_table, settings_table, table_key
@@ -23,12 +23,14 @@ from idmpc.scenario.base import (
     coerce,
     fail,
     reject_unused,
+    unknown_key,
 )
 from idmpc.scenario.plant_spec import PlantSpec, build_plant, check_parameters
 
 __all__ = [
+    "ESTIMATORS",
     "DisturbanceSpec",
-    "EstimatorSpec",
+    "EstimatorTable",
     "MPCScenario",
     "MPCTable",
     "SimulationSpec",
@@ -171,7 +173,7 @@ def controller_table(table, plant, task: TaskSpec) -> MPCTable:
     except InputError as exc:
         if exc.field == "output_reference":
             fail("mpc.output_weight", "needs task.reference = 'circle' (the outputs' reference)")
-        if exc.field == "target":      # (the task's, or x0 where it gives none)
+        if exc.field == "target" and "target" not in table:     # (the task's, or x0 where it gives none)
             fail("task.target" if task.target else "task.x0", str(exc)[len("target"):].lstrip(" :"))
         fail(f"mpc.{exc.field}" if exc.field else "mpc", str(exc)[len(exc.field):].lstrip(" :")
              if exc.field and str(exc).startswith(exc.field) else str(exc))
@@ -230,47 +232,101 @@ class SimulationSpec:
             fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
 
 
-#: the estimators a scenario can run
-FILTERS = ("ekf", "ukf")
+#: The estimators an [estimator] table's kind builds ("none": the whole state is measured).
+ESTIMATORS = {"ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}
+#: The estimator's arguments that other tables give: the plant, the sample time and the
+#: substeps ([mpc]: the filter predicts by the controller's model), the measurement noise
+#: ([simulation]: the sensors' σ, which the filter assumes).
+_FROM_OTHER_TABLES = ("plant", "Ts", "substeps", "measurement_noise")
+
+
+def estimator_keys(cls) -> tuple[str, ...]:
+    """The keys of an [estimator] table for the estimator class ``cls``: its constructor's
+    arguments but those other tables give.
+
+    Parameters
+    ----------
+    cls : type
+        A class of :data:`ESTIMATORS`.
+
+    Returns
+    -------
+    tuple of str
+    """
+    params = inspect.signature(cls.__init__).parameters
+    return tuple(p for p in params if p != "self" and p not in _FROM_OTHER_TABLES)
 
 
 @dataclass(frozen=True)
-class EstimatorSpec:
-    """[estimator]: what the controller measures. "none": the whole state (with
-    simulation.noise); "ekf" or "ukf": the states named in ``measured``, with
-    simulation.measurement_noise, through an extended Kalman filter or the square-root
-    unscented (cubature) filter; either predicts by ``integrator`` "rk4" or, for a stiff
-    plant, "cvodes"."""
+class EstimatorTable:
+    """[estimator]: what the controller measures. ``kind`` "none": the whole state (with
+    simulation.noise); a key of :data:`ESTIMATORS` ("ekf": the extended Kalman filter,
+    "ukf": the square-root unscented filter): the table's other keys are that class's
+    arguments (``measured``, ``process_noise``, ``integrator``, ``disturbance``,
+    ``disturbance_noise``, ``compiled``), checked by the class when the scenario is built.
+
+    Attributes
+    ----------
+    kind : str
+        "none" or a key of :data:`ESTIMATORS`.
+    options : dict
+        The estimator's arguments, as the table gives them.
+    """
 
     kind: str = "none"
-    measured: tuple[str, ...] = ()
-    integrator: str = "rk4"          # the filter's prediction: "rk4" or "cvodes" (stiff plants)
-    process_noise: tuple[float, ...] | None = None   # σ per state per sample (default 1e-3 · x_scale)
-    disturbance: str = "none"        # "input": estimate constant input disturbances (offset-free)
-    disturbance_noise: tuple[float, ...] | None = None   # their random walk σ per sample
+    options: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_table(cls, data: dict, where: str) -> EstimatorTable:
+        """The section from its table.
+
+        Parameters
+        ----------
+        data : dict
+            The [estimator] table.
+        where : str
+            Its name ("estimator").
+
+        Returns
+        -------
+        EstimatorTable
+        """
+        kind = data.get("kind", "none")
+        return cls(kind, {k: v for k, v in data.items() if k != "kind"})
+
+    def to_table(self, used_only: bool = False) -> dict:
+        """The table this section parses from.
+
+        Parameters
+        ----------
+        used_only : bool
+            Unused (the table holds only what was given).
+
+        Returns
+        -------
+        dict
+        """
+        return {"kind": self.kind, **self.options}
 
     def __post_init__(self):
         w = "estimator"
-        check_fields(self, w)
-        if self.disturbance not in ("none", "input"):
-            fail(f"{w}.disturbance", f"must be 'none' or 'input' (a constant disturbance on each input, "
-                  f"estimated: offset-free tracking), got {self.disturbance!r}")
-        if self.disturbance == "input" and self.kind not in FILTERS:
-            fail(f"{w}.disturbance", "'input' needs kind = 'ekf' or 'ukf' (the disturbance is estimated "
-                  "by the filter)")
-        if self.disturbance_noise is not None and self.disturbance != "input":
-            fail(f"{w}.disturbance_noise", "applies to disturbance = 'input'")
-        if self.kind not in ("none", *FILTERS):
-            fail(f"{w}.kind", f"must be 'none' (the state is measured), 'ekf' or 'ukf', got {self.kind!r}")
-        if self.kind in FILTERS and not self.measured:
-            fail(f"{w}.measured", f"is required with kind = {self.kind!r} (the names of the measured states)")
-        if self.integrator not in INTEGRATORS:
-            fail(f"{w}.integrator", f"must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
-        if self.integrator != "rk4" and self.kind not in FILTERS:
-            fail(f"{w}.integrator", "applies to kind = 'ekf' or 'ukf' (the filter's prediction)")
-        if self.kind == "none" and (self.measured or self.process_noise is not None):
-            fail(f"{w}.measured" if self.measured else f"{w}.process_noise",
-                  "does not apply with kind = 'none' (the whole state is measured)")
+        if self.kind != "none" and self.kind not in ESTIMATORS:
+            fail(f"{w}.kind", "must be 'none' (the state is measured), "
+                 + " or ".join(repr(k) for k in ESTIMATORS) + f", got {self.kind!r}")
+        if not isinstance(self.options, dict):
+            fail(w, f"must be a table, got {type(self.options).__name__}")
+        valid = sorted({k for c in ESTIMATORS.values() for k in estimator_keys(c)})
+        for key in self.options:
+            if key not in valid:
+                unknown_key(f"{w}.{key}", key, ["kind", *valid])
+            if self.kind == "none":
+                fail(f"{w}.{key}", "needs kind = " + " or ".join(repr(k) for k in ESTIMATORS)
+                     + " (with kind = 'none' the whole state is measured)")
+            if key not in estimator_keys(ESTIMATORS[self.kind]):
+                fail(f"{w}.{key}", f"does not apply to kind = {self.kind!r}; remove it")
+        if self.kind != "none" and not self.options.get("measured"):
+            fail(f"{w}.measured", f"is required with kind = {self.kind!r} (the names of the measured "
+                 "states, or \"output\": the plant's output map)")
 
 
 @dataclass(frozen=True)
@@ -292,7 +348,7 @@ class MPCScenario:
     task: TaskSpec = field(default_factory=TaskSpec)
     mpc: MPCTable | None = None
     simulation: SimulationSpec = field(default_factory=SimulationSpec)
-    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    estimator: EstimatorTable = field(default_factory=EstimatorTable)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
 
     @classmethod
@@ -343,7 +399,7 @@ class MPCScenario:
         if t.reference == "circle" and c.output_weight is None:
             fail("mpc.output_weight", "is required with task.reference = 'circle' (what tracks the circle)")
         e, sim = self.estimator, self.simulation
-        if e.kind in FILTERS:
+        if e.kind in ESTIMATORS:
             if sim.measurement_noise is None:
                 fail("simulation.measurement_noise", f"is required with estimator.kind = {e.kind!r} (σ per "
                       "measured state)")
@@ -352,27 +408,37 @@ class MPCScenario:
                       f"{e.kind!r} give simulation.measurement_noise instead")
             try:
                 self.estimator_for(plant)
-            except ValueError as exc:
+            except (TypeError, ValueError) as exc:
                 f = getattr(exc, "field", None)
-                where = {"measurement_noise": "simulation.measurement_noise"}.get(f, f"estimator.{f}")
+                where = {"measurement_noise": "simulation.measurement_noise", None: "estimator"}.get(
+                    f, f"estimator.{f}")
                 fail(where, str(exc)[len(f):].lstrip(" :") if f and str(exc).startswith(f) else str(exc))
         elif sim.measurement_noise is not None:
             fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' or 'ukf' (with the whole "
                   "state measured, use simulation.noise)")
 
     def estimator_for(self, plant):
-        """The scenario's estimator for ``plant`` (None when the state is measured)."""
+        """The scenario's estimator for ``plant`` (None when the state is measured).
+
+        Parameters
+        ----------
+        plant : Plant
+            The controller's plant.
+
+        Returns
+        -------
+        ExtendedKalmanFilter, UnscentedKalmanFilter or None
+        """
         e = self.estimator
         if e.kind == "none":
             return None
+        options = dict(e.options)
         # measured = ["output"]: the plant's output map y = h(x) (the arm's tip), not states
-        meas = "output" if tuple(e.measured) == ("output",) else list(e.measured)
+        if isinstance(options["measured"], list | tuple) and tuple(options["measured"]) == ("output",):
+            options["measured"] = "output"
         s = self.mpc.settings
-        common = {"process_noise": None if e.process_noise is None else list(e.process_noise),
-                  "substeps": s.substeps, "disturbance": e.disturbance, "integrator": e.integrator,
-                  "disturbance_noise": None if e.disturbance_noise is None else list(e.disturbance_noise)}
-        cls = UnscentedKalmanFilter if e.kind == "ukf" else ExtendedKalmanFilter
-        return cls(plant, s.Ts, meas, list(self.simulation.measurement_noise), **common)
+        return ESTIMATORS[e.kind](plant, s.Ts, measurement_noise=list(self.simulation.measurement_noise),
+                                  substeps=s.substeps, **options)
 
     def to_dict(self, used_only: bool = False):
         """The scenario as the table it parses from; ``used_only`` drops the task fields its
