@@ -170,3 +170,29 @@ def test_checkpointed_hessian_resumes_without_reevaluating(tmp_path):
     assert counting.calls == 0  # everything came from the log
     np.testing.assert_array_equal(first.matrix, ref.matrix)
     np.testing.assert_array_equal(again.matrix, ref.matrix)
+
+
+@pytest.mark.parametrize("method", ["central", "richardson", "fit", "ellipsoid"])
+def test_hessian_settings_estimate_a_quadratics_hessian_by_each_method(method):
+    """HessianSettings names each estimator: on ½ΔᵀQΔ every one of them returns Q (the
+    analytic Hessian), each with the settings it reads."""
+    from idmpc.application import HESSIAN_METHODS, HessianSettings
+
+    rng = np.random.default_rng(5)
+    M = rng.standard_normal((3, 3))
+    Q = M @ M.T + 0.5 * np.eye(3)
+    f = Quadratic(Q, np.array([0.5, -1.0, 2.0]))
+    own = {"level": 0.02} if "level" in HESSIAN_METHODS[method] else {"points": 80, "seed": 4}
+    est = HessianSettings(method=method, **own).estimate(f, gamma=50)
+    assert _rel(est.matrix, Q) < 1e-6, method
+
+
+def test_hessian_settings_refuse_a_setting_the_method_ignores():
+    from idmpc.application import HessianSettings
+    from idmpc.errors import InputError
+
+    with pytest.raises(InputError, match="does not apply to method 'fit'") as err:
+        HessianSettings(method="fit", level=0.2)
+    assert err.value.field == "level"
+    with pytest.raises(InputError, match="seed does not apply"):
+        HessianSettings(method="central", seed=3)

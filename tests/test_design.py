@@ -298,7 +298,7 @@ def test_every_frequency_grid_is_checked_in_one_place(build):
     """A frequency above π or below 0, or given twice, is refused by every class that takes a
     grid (built from Python, not only from a scenario), naming the first bad entry; π plus
     rounding is π."""
-    with pytest.raises(idmpc.InputError, match=r"frequencies\[1\] = 4 must lie in \[0, π\]"):
+    with pytest.raises(idmpc.InputError, match=r"frequencies\[1\] must lie in \[0, π\] rad/sample, got 4"):
         build(np.array([0.1, 4.0]))
     with pytest.raises(idmpc.InputError, match=r"frequencies\[0\]"):
         build(np.array([-0.1, 1.0]))

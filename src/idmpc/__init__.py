@@ -78,7 +78,8 @@ Design (:mod:`idmpc.design`, :mod:`idmpc.scenario`)
 Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
     :class:`PController`, :class:`MPCSettings` (→ :class:`LinearMPC`),
     :func:`simulate_closed_loop`, :class:`ApplicationCost` (V_app),
-    :func:`central_difference_hessian`, :func:`quadratic_fit_hessian`,
+    :class:`HessianSettings` (how V''_app is estimated, by name), :func:`central_difference_hessian`,
+    :func:`quadratic_fit_hessian`,
     :func:`ellipsoid_hessian`, :func:`classification_agreement`, :func:`application_check`
     and :func:`check_against_scenario` (is an identified model good enough?).
 Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
@@ -213,6 +214,7 @@ _EXPORTS = {
     'from_scipy': 'idmpc.models.interop',
     'as_feedback': 'idmpc.models.feedback',
     'HessianEstimate': 'idmpc.application',
+    'HessianSettings': 'idmpc.application',
     'central_difference_hessian': 'idmpc.application',
     'classification_agreement': 'idmpc.application',
     'ellipsoid_hessian': 'idmpc.application',

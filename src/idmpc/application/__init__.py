@@ -9,10 +9,13 @@ from idmpc.application.hessian import (
     ellipsoid_hessian,
     quadratic_fit_hessian,
 )
+from idmpc.application.hessian_settings import HESSIAN_METHODS, HessianSettings
 
 __all__ = [
+    "HESSIAN_METHODS",
     "ApplicationCost",
     "HessianEstimate",
+    "HessianSettings",
     "central_difference_hessian",
     "choose_steps",
     "classification_agreement",

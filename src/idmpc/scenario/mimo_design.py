@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from idmpc.application.hessian_settings import HessianSettings
 from idmpc.control.decentralized_pi import PIRule
 from idmpc.control.mimo_mpc import MIMOMPCRule
 from idmpc.design.mimo_ma import OBJECTIVES
@@ -34,7 +35,7 @@ from idmpc.models.innovations import InnovationsModel
 from idmpc.models.quadtank import quadtank_greybox
 from idmpc.scenario.base import check_fields, check_header, fail, reject_unused, used_dict
 from idmpc.scenario.plant_design import PlantValidationSpec
-from idmpc.scenario.schema import ExperimentSpec, HessianSpec
+from idmpc.scenario.schema import ExperimentSpec
 
 __all__ = ["MIMOApplicationSpec", "MIMODesignScenario", "MIMODesignSpec", "MIMOModelSpec"]
 
@@ -239,7 +240,7 @@ class MIMODesignScenario:
     model: MIMOModelSpec = field(default_factory=MIMOModelSpec)
     application: MIMOApplicationSpec = field(default_factory=MIMOApplicationSpec)
     experiment: ExperimentSpec = field(default_factory=ExperimentSpec)
-    hessian: HessianSpec = field(default_factory=HessianSpec)
+    hessian: HessianSettings = field(default_factory=HessianSettings)
     design: MIMODesignSpec = field(default_factory=MIMODesignSpec)
     validation: PlantValidationSpec = field(default_factory=PlantValidationSpec)
 

@@ -14,6 +14,7 @@ import typing
 from dataclasses import dataclass, field
 
 import idmpc
+from idmpc.application.hessian_settings import HessianSettings
 from idmpc.models.dcmotor import DCMotorParameters
 from idmpc.scenario.application_table import CONTROLLERS, ApplicationSpec
 from idmpc.scenario.base import (
@@ -30,7 +31,6 @@ __all__ = [
     "ApplicationSpec",
     "DesignSpec",
     "ExperimentSpec",
-    "HessianSpec",
     "ModelSpec",
     "Scenario",
     "ValidationSpec",
@@ -177,32 +177,6 @@ class ExperimentSpec:
 
 
 @dataclass(frozen=True)
-class HessianSpec:
-    """[hessian]: how V''_app(θ₀) is estimated."""
-
-    method: str = "central"    # central | richardson | fit | ellipsoid
-    level: float = 0.01        # probes reach level/γ
-    points: int | None = None  # fit / ellipsoid sample size
-    seed: int = 0
-
-    def __post_init__(self):
-        if self.method not in ("central", "richardson", "fit", "ellipsoid"):
-            fail("hessian.method", "must be 'central', 'richardson', 'fit' or 'ellipsoid', got "
-                  f"{self.method!r}")
-        check_fields(self, "hessian")
-        reject_unused(self, "hessian", f"to method {self.method!r}")
-        if not 0 < self.level < 1:
-            fail("hessian.level", f"must lie in (0, 1), got {self.level}")
-        if self.points is not None and self.points < 1:
-            fail("hessian.points", f"must be ≥ 1, got {self.points}")
-        if self.seed < 0:
-            fail("hessian.seed", f"must be ≥ 0, got {self.seed}")
-
-    def unused_fields(self) -> set[str]:
-        return set() if self.method in ("fit", "ellipsoid") else {"points", "seed"}
-
-
-@dataclass(frozen=True)
 class Scenario:
     """A whole scenario: one per section, plus a name, a description and the seed.
 
@@ -224,7 +198,7 @@ class Scenario:
     model: ModelSpec = field(default_factory=ModelSpec)
     application: ApplicationSpec = field(default_factory=ApplicationSpec)
     experiment: ExperimentSpec = field(default_factory=ExperimentSpec)
-    hessian: HessianSpec = field(default_factory=HessianSpec)
+    hessian: HessianSettings = field(default_factory=HessianSettings)
     design: DesignSpec = field(default_factory=DesignSpec)
     validation: ValidationSpec = field(default_factory=ValidationSpec)
 

@@ -9,7 +9,6 @@ from idmpc.identification.plant import PlantModel
 from idmpc.scenario.kinds import load_scenario
 from idmpc.scenario.plant_design import PlantDesignScenario
 from idmpc.scenario.schema import Scenario
-from idmpc.studies.common import scenario_hessian
 from idmpc.studies.plant_design import plant_application_cost, plant_hessian
 from idmpc.validation.check import ApplicationCheck, application_check
 
@@ -66,7 +65,7 @@ def check_against_scenario(estimate, scenario, *, samples: int = 1000, seed=0, j
     cost = ApplicationCost(model, s.application.controller_spec(), s.application.reference.signal(),
                            semantics=s.application.resolved_semantics, metric=s.application.metric)
     if hessian is None:
-        hessian = scenario_hessian(s, cost, jobs).matrix
+        hessian = s.hessian.estimate(cost, gamma=s.experiment.gamma, jobs=jobs).matrix
     ex = s.experiment
     return application_check(estimate, cost, gamma=ex.gamma, alpha=ex.alpha, dof=ex.dof, hessian=hessian,
                              application_set=s.design.application_set,

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from idmpc import _checks
-from idmpc.application import central_difference_hessian, ellipsoid_hessian, quadratic_fit_hessian
 from idmpc.errors import InputError
 from idmpc.io import append_record, write_json
 from idmpc.report import write_report
@@ -28,7 +27,6 @@ __all__ = [
     "meets_alpha",
     "phase",
     "psd_part",
-    "scenario_hessian",
     "search_log",
     "search_note",
     "search_runs",
@@ -46,18 +44,6 @@ def as_ran(scenario: dict, seed, runs) -> dict:
     if runs is not None:
         scenario["validation"]["runs"] = runs
     return scenario
-
-
-
-def scenario_hessian(scenario, cost, jobs):
-    hs, gamma = scenario.hessian, scenario.experiment.gamma
-    if hs.method == "central":
-        return central_difference_hessian(cost, gamma=gamma, level=hs.level, jobs=jobs)
-    if hs.method == "richardson":
-        return central_difference_hessian(cost, gamma=gamma, level=hs.level, richardson=True, jobs=jobs)
-    if hs.method == "fit":
-        return quadratic_fit_hessian(cost, gamma=gamma, n_points=hs.points, seed=hs.seed, jobs=jobs)
-    return ellipsoid_hessian(cost, gamma=gamma, n_directions=hs.points, seed=hs.seed, jobs=jobs)
 
 
 

@@ -37,7 +37,6 @@ from idmpc.studies.common import (
     checkpoint_log,
     phase,
     psd_part,
-    scenario_hessian,
     search_log,
     search_note,
     search_runs,
@@ -319,7 +318,7 @@ def _application_hessian(s, model, runs, seed, jobs, progress, checkpoint_dir, r
             hcost = CheckpointedCost(cost, hpath)
         phase(progress, f"V''_app: {s.hessian.method} Hessian of {model.n_params} parameters by "
                "closed-loop simulation …")
-        hess = scenario_hessian(s, hcost, jobs)
+        hess = s.hessian.estimate(hcost, gamma=s.experiment.gamma, jobs=jobs)
         H = hess.matrix
     H, min_eig = psd_part(H)
     if cost is not None and not np.any(H) and not s.design.constraints:

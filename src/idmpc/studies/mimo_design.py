@@ -36,7 +36,6 @@ from idmpc.studies.common import (
     meets_alpha,
     phase,
     psd_part,
-    scenario_hessian,
     search_log,
     search_note,
     search_runs,
@@ -287,7 +286,7 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     cost = MIMOApplicationCost(structure, app.reference(), app.rule())
     t = time.perf_counter()
     phase(progress, f"V''_app by {s.hessian.method} differences of closed-loop simulations")
-    hess = scenario_hessian(s, cost, jobs)
+    hess = s.hessian.estimate(cost, gamma=s.experiment.gamma, jobs=jobs)
     H, low = psd_part(hess.matrix)
     timing["hessian"] = time.perf_counter() - t
     if low < -1e-6 * max(np.abs(hess.matrix).max(), 1e-300):
