@@ -278,3 +278,35 @@ def test_an_estimator_argument_needs_a_filter():
     assert err.value.field == "estimator.compiled"
     with pytest.raises(InputError, match="did you mean 'integrator'"):
         load_mpc_scenario("pendulum-balance", overrides={"estimator.integrater": "rk4"})
+
+
+# ---- the multivariable [application]: the library's controller rules ----
+
+_RULES = {
+    "mpc": lambda: __import__("idmpc.control.mimo_mpc", fromlist=["x"]).MIMOMPCRule(
+        horizon=12, output_weight=(2.0, 0.5), move_weight=(0.2, 0.3), u_bounds=((-1.0, 2.0), (-3.0, 1.0)),
+        du_bounds=(0.5, 0.7), y_bounds=((-9.0, 9.0), (-np.inf, 8.0))),
+    "pi": lambda: __import__("idmpc.control.decentralized_pi", fromlist=["x"]).PIRule(
+        pairing=(1, 0), closed_loop_time=(30.0, 40.0)),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_RULES))
+def test_every_field_of_a_mimo_rule_is_a_key_of_the_application_table(kind):
+    """Each field of the rule the controller names, set away from its default in Python,
+    reaches the scenario's rule through the table, and the echo parses back to it."""
+    from idmpc.scenario.kinds import parse_any
+    from idmpc.scenario.mimo_design import MIMO_CONTROLLERS
+
+    rule = _RULES[kind]()
+    cls = MIMO_CONTROLLERS[kind]
+    assert type(rule) is cls
+    for f in dataclasses.fields(cls):
+        assert getattr(rule, f.name) != f.default, f.name
+    data = tomllib.loads(builtin_path("quadtank-mpc").read_text())
+    app = {k: v for k, v in data["application"].items() if k in ("steps", "length")}
+    data["application"] = {**app, "controller": kind, **{f.name: getattr(rule, f.name)
+                                                         for f in dataclasses.fields(cls)}}
+    sc = parse_any(data)
+    assert sc.application.rule == rule
+    assert parse_any(sc.to_dict()).application.rule == rule

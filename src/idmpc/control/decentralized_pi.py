@@ -190,7 +190,23 @@ class PIRule:
 
     pairing: tuple | None = None
     closed_loop_time: tuple | None = None
-    horizon: int = 1
+    horizon = 1      # (not a setting: the loop passes the PI the next set point only)
+
+    def __post_init__(self):
+        if self.pairing is not None:
+            p = self.pairing
+            ints = isinstance(p, list | tuple) and all(type(j) is int for j in p)
+            if not ints or sorted(p) != list(range(len(p))):
+                raise InputError(f"pairing must give each input its own output (a permutation of 0…n−1), got "
+                                 f"{p!r}", field="pairing")
+            object.__setattr__(self, "pairing", tuple(int(j) for j in p))
+        if self.closed_loop_time is not None:
+            t = np.asarray(self.closed_loop_time, dtype=float) if isinstance(
+                self.closed_loop_time, list | tuple) else None
+            if t is None or t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(t <= 0):
+                raise InputError("closed_loop_time must be one time τ_c > 0 per loop [samples], got "
+                                 f"{self.closed_loop_time!r}", field="closed_loop_time")
+            object.__setattr__(self, "closed_loop_time", tuple(t.tolist()))
 
     @property
     def weight(self):

@@ -61,18 +61,46 @@ class MIMOMPCRule:
     Attributes
     ----------
     horizon : int
-    output_weight, move_weight : tuple of float
-        Q's and R's diagonals.
-    u_bounds, du_bounds, y_bounds : optional
-        As :class:`MIMOMPC` takes them.
+        Hp ≥ 1 [samples].
+    output_weight : float or tuple of float
+        Q's diagonal (one number: every output), ≥ 0 and not all zero.
+    move_weight : float or tuple of float
+        R's diagonal (weights of Δu), > 0: the QP stays definite.
+    u_bounds, y_bounds : tuple of (lower, upper), optional
+        Per input, per output [deviation units from the operating point]; ±inf where
+        absent. The input bounds must contain 0 (the operating point).
+    du_bounds : tuple of float, optional
+        |Δu| per sample of each input, > 0.
     """
 
-    horizon: int
-    output_weight: tuple
-    move_weight: tuple
+    horizon: int = 20
+    output_weight: float | tuple = 1.0
+    move_weight: float | tuple = 0.1
     u_bounds: tuple | None = None
     du_bounds: tuple | None = None
     y_bounds: tuple | None = None
+
+    def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731  (frozen)
+        set_("horizon", _checks.integer(self.horizon, "horizon", minimum=1))
+        for name, strict in (("output_weight", False), ("move_weight", True)):
+            w = _weights(getattr(self, name), name)
+            if strict and np.any(w <= 0):
+                raise InputError(f"{name} must be > 0 for every input (the move penalty keeps the QP "
+                                 f"definite), got {w.tolist()}", field=name)
+            if not strict and (np.any(w < 0) or not np.any(w > 0)):
+                raise InputError(f"{name} must be ≥ 0 and not all zero, got {w.tolist()}", field=name)
+            set_(name, float(w) if w.ndim == 0 else tuple(w.tolist()))
+        # the controller's own bound checks, now: one channel per entry given
+        count = lambda v: None if v is None else (len(v) if isinstance(v, list | tuple) else 1)  # noqa: E731
+        nu, ny = count(self.u_bounds) or count(self.du_bounds) or 1, count(self.y_bounds) or 1
+        b = _bounds(nu, ny, self.u_bounds, self.du_bounds, self.y_bounds)
+        if b is not None:
+            u_lo, u_hi, du, y_lo, y_hi = b
+            pairs = lambda lo, hi: tuple(zip(lo.tolist(), hi.tolist(), strict=True))  # noqa: E731
+            set_("u_bounds", None if self.u_bounds is None else pairs(u_lo, u_hi))
+            set_("y_bounds", None if self.y_bounds is None else pairs(y_lo, y_hi))
+            set_("du_bounds", None if self.du_bounds is None else tuple(du.tolist()))
 
     @property
     def weight(self):
@@ -94,6 +122,21 @@ class MIMOMPCRule:
         """
         return MIMOMPC(model, self.horizon, self.output_weight, self.move_weight, u_bounds=self.u_bounds,
                        du_bounds=self.du_bounds, y_bounds=self.y_bounds)
+
+
+def _weights(value, name: str, *, inf_ok: bool = False) -> np.ndarray:
+    """A number or a 1-D array of numbers (finite unless ``inf_ok``), named in errors."""
+    try:
+        w = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number or an array of numbers, got {value!r}",
+                         field=name) from None
+    if w.ndim > 1 or w.size == 0:
+        raise DimensionError(f"{name} must be a number or one value per channel, got shape {w.shape}",
+                             field=name)
+    if np.any(np.isnan(w)) or (not inf_ok and not np.all(np.isfinite(w))):
+        raise InputError(f"{name} must be finite, got {w.tolist()}", field=name)
+    return w
 
 
 class MIMOMPC:
@@ -235,7 +278,10 @@ class MIMOMPC:
 
 def _pairs(value, count: int, name: str) -> np.ndarray:
     """(count, 2) of (lower, upper), lower ≤ upper, ±inf allowed."""
-    b = np.asarray(value, dtype=float)
+    try:
+        b = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        b = np.zeros(0)
     if b.shape != (count, 2) or np.any(np.isnan(b)) or np.any(b[:, 0] > b[:, 1]):
         raise InputError(f"{name} must be {count} pairs (lower, upper) with lower ≤ upper, got "
                          f"{np.asarray(value).tolist()}", field=name)
@@ -248,7 +294,10 @@ def _bounds(nu: int, ny: int, u_bounds, du_bounds, y_bounds):
         return None
     U = np.tile([-np.inf, np.inf], (nu, 1)) if u_bounds is None else _pairs(u_bounds, nu, "u_bounds")
     Y = np.tile([-np.inf, np.inf], (ny, 1)) if y_bounds is None else _pairs(y_bounds, ny, "y_bounds")
-    du = np.full(nu, np.inf) if du_bounds is None else np.asarray(du_bounds, dtype=float).reshape(-1)
+    try:
+        du = np.full(nu, np.inf) if du_bounds is None else np.asarray(du_bounds, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        du = np.zeros(0)
     if du.shape != (nu,) or not np.all(du > 0):
         raise InputError(f"du_bounds must be {nu} positive rate bounds, got {du_bounds!r}", field="du_bounds")
     if np.any((U[:, 0] > 0) | (U[:, 1] < 0)):

@@ -7,7 +7,6 @@ once, in the class, and every one of them is a key of the table.
 
 from __future__ import annotations
 
-import dataclasses
 import numbers
 from dataclasses import dataclass, field
 
@@ -15,14 +14,12 @@ import numpy as np
 
 from idmpc.control import MPCSettings, PController
 from idmpc.scenario.base import (
-    as_table,
-    build_fields,
     check_fields,
     differs,
     fail,
     reject_unused,
-    unknown_key,
 )
+from idmpc.scenario.chosen import build_chosen, check_choice, chosen_table
 
 __all__ = ["CONTROLLERS", "ApplicationSpec", "ReferenceSpec"]
 
@@ -96,14 +93,8 @@ CONTROLLERS = {"p": PController, "mpc": MPCSettings}
 _CONTROLLER_KINDS = (*CONTROLLERS, "hessian", "none")
 
 
-def _setting_names(cls) -> tuple[str, ...]:
-    return tuple(f.name for f in dataclasses.fields(cls))
-
-
 def _check_kind(kind, where: str) -> None:
-    if kind not in _CONTROLLER_KINDS:
-        fail(f"{where}.controller", "must be " + ", ".join(repr(k) for k in _CONTROLLER_KINDS[:-1])
-             + f" or {_CONTROLLER_KINDS[-1]!r}, got {kind!r}")
+    check_choice(kind, f"{where}.controller", _CONTROLLER_KINDS)
 
 
 @dataclass(frozen=True)
@@ -160,32 +151,8 @@ class ApplicationSpec:
         -------
         ApplicationSpec
         """
-        own = [f.name for f in dataclasses.fields(cls) if f.name != "settings"]
-        kind = data.get("controller", "mpc")
-        if isinstance(kind, str):
-            _check_kind(kind, where)
-        chosen = CONTROLLERS.get(kind) if isinstance(kind, str) else None
-        names = _setting_names(chosen) if chosen is not None else ()
-        mine = {k: v for k, v in data.items() if k in own}
-        rest = {k: v for k, v in data.items() if k not in own}
-        foreign = {}
-        for key, value in rest.items():
-            owners = [c for c in CONTROLLERS.values() if key in _setting_names(c)]
-            if key in names:
-                continue
-            if not owners:
-                unknown_key(f"{where}.{key}", key, [*own, *names])
-            foreign[key] = (value, owners[0])
-        settings = (build_fields(chosen, {k: v for k, v in rest.items() if k in names}, where, extra=own)
-                    if chosen is not None else None)
-        spec = build_fields(cls, {**mine, "settings": settings}, where)
-        # another controller's setting: an error unless it is that setting's default (as for
-        # every section, a field that does not apply is refused only when it was changed)
-        for key, (value, owner) in foreign.items():
-            default = {f.name: f.default for f in dataclasses.fields(owner)}[key]
-            if value != default:
-                fail(f"{where}.{key}", f"does not apply to controller {kind!r}; remove it")
-        return spec
+        return build_chosen(cls, data, where, registry=CONTROLLERS, selector="controller", slot="settings",
+                            kinds=_CONTROLLER_KINDS)
 
     def to_table(self, used_only: bool = False) -> dict:
         """The [application] table this section parses from (flat: the controller's settings
@@ -200,16 +167,7 @@ class ApplicationSpec:
         -------
         dict
         """
-        unused = self.unused_fields() if used_only else set()
-        out = {"controller": self.controller}
-        if self.settings is not None:
-            out.update(as_table(self.settings))
-        for name in ("semantics", "metric", "hessian"):
-            if name not in unused:
-                out[name] = getattr(self, name)
-        if "reference" not in unused:
-            out["reference"] = as_table(self.reference, used_only)
-        return out
+        return chosen_table(self, "settings", used_only)
 
     def __post_init__(self):
         w = "application"

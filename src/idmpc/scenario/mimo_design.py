@@ -33,11 +33,12 @@ from idmpc.design.mimo_ma import OBJECTIVES
 from idmpc.models.canonical import canonical_form
 from idmpc.models.innovations import InnovationsModel
 from idmpc.models.quadtank import quadtank_greybox
-from idmpc.scenario.base import check_fields, check_header, fail, reject_unused, used_dict
+from idmpc.scenario.base import as_table, check_fields, check_header, fail, reject_unused
+from idmpc.scenario.chosen import build_chosen, check_choice, chosen_table
 from idmpc.scenario.plant_design import PlantValidationSpec
 from idmpc.scenario.schema import ExperimentSpec
 
-__all__ = ["MIMOApplicationSpec", "MIMODesignScenario", "MIMODesignSpec", "MIMOModelSpec"]
+__all__ = ["MIMO_CONTROLLERS", "MIMOApplicationSpec", "MIMODesignScenario", "MIMODesignSpec", "MIMOModelSpec"]
 
 _POINTS = ("minimum-phase", "non-minimum-phase")
 
@@ -104,56 +105,83 @@ class MIMOModelSpec:
         return dataclasses.replace(structure, noise_covariance=Lam)
 
 
+#: The controllers a multivariable [application] table can choose: the library rule its other
+#: keys build, field for field.
+MIMO_CONTROLLERS = {"mpc": MIMOMPCRule, "pi": PIRule}
+
+
 @dataclass(frozen=True)
 class MIMOApplicationSpec:
-    """[application]: the MPC that will use the identified model, and the set-point run that
-    defines V_app."""
+    """[application]: the controller that will use the identified model, and the set-point
+    run that defines V_app.
+
+    ``controller`` picks a rule of :data:`MIMO_CONTROLLERS`; the table's other keys but
+    ``steps`` and ``length`` are that rule's fields (``horizon``, ``output_weight``,
+    ``move_weight``, ``u_bounds``, ``du_bounds``, ``y_bounds`` of
+    :class:`~idmpc.control.mimo_mpc.MIMOMPCRule`; ``pairing``, ``closed_loop_time`` of
+    :class:`~idmpc.control.decentralized_pi.PIRule`), checked by the rule.
+
+    Attributes
+    ----------
+    controller : str
+        "mpc" (offset-free MPC on the identified model) or "pi" (decentralized PI loops
+        tuned from it).
+    rule : MIMOMPCRule or PIRule
+        How the controller is built from a model.
+    steps : tuple of tuple of float
+        Set-point changes: rows (sample, r_1, …, r_ny), each holding from that sample on.
+    length : int
+        Samples of the closed-loop run.
+    """
 
     controller: str = "mpc"
-    horizon: int = 20
-    output_weight: tuple[float, ...] = (1.0, 1.0)
-    move_weight: tuple[float, ...] = (0.1, 0.1)
-    # set-point changes: rows (sample, r_1, …, r_ny), each holding from that sample on
+    rule: MIMOMPCRule | PIRule | None = None
     steps: tuple[tuple[float, ...], ...] = ((20.0, 0.5, 0.0), (150.0, 0.5, -0.3))
-    length: int = 300                 # samples of the closed-loop run
-    # bounds of the MPC in the model's deviation units (from the operating point)
-    u_bounds: tuple[tuple[float, ...], ...] | None = None   # (lower, upper) per input
-    du_bounds: tuple[float, ...] | None = None              # |Δu| per input per sample
-    y_bounds: tuple[tuple[float, ...], ...] | None = None   # (lower, upper) per output
-    # controller = "pi": decentralized PI loops with SIMC gains from the model
-    pairing: tuple[int, ...] | None = None          # pairing[j]: the output input j controls
-    closed_loop_time: tuple[float, ...] | None = None   # τ_c per loop [samples] (default: τ)
+    length: int = 300
+
+    @classmethod
+    def from_table(cls, data: dict, where: str) -> MIMOApplicationSpec:
+        """The section from its table: its own keys, and the chosen rule's.
+
+        Parameters
+        ----------
+        data : dict
+            The [application] table.
+        where : str
+            Its name ("application").
+
+        Returns
+        -------
+        MIMOApplicationSpec
+        """
+        return build_chosen(cls, data, where, registry=MIMO_CONTROLLERS, selector="controller", slot="rule")
+
+    def to_table(self, used_only: bool = False) -> dict:
+        """The flat [application] table this section parses from.
+
+        Parameters
+        ----------
+        used_only : bool
+            Unused (every key applies).
+
+        Returns
+        -------
+        dict
+        """
+        return chosen_table(self, "rule", used_only)
 
     def __post_init__(self):
         w = "application"
-        check_fields(self, w, inf_ok=("u_bounds", "y_bounds", "du_bounds"))
-        for name in ("u_bounds", "y_bounds"):
-            b = getattr(self, name)
-            if b is not None and (len(b) != 2 or any(len(p) != 2 or not p[0] <= p[1] for p in b)):
-                fail(f"{w}.{name}", f"must be 2 pairs [lower, upper] with lower ≤ upper, got {b}")
-        if self.u_bounds is not None and any(not lo <= 0 <= hi for lo, hi in self.u_bounds):
-            fail(f"{w}.u_bounds", "must contain 0 for every input (the model is linearized at the "
-                 f"operating point, where the deviation is 0), got {[list(p) for p in self.u_bounds]}")
-        _positive_pair(self, w, "du_bounds", "rate bounds")
-        if self.controller not in ("mpc", "pi"):
-            fail(f"{w}.controller", f"must be 'mpc' (offset-free MPC on the identified model) or 'pi' "
-                 f"(decentralized PI loops tuned from it), got {self.controller!r}")
-        reject_unused(self, w, f"to controller {self.controller!r}")
-        if self.pairing is not None and sorted(self.pairing) != [0, 1]:
-            fail(f"{w}.pairing", f"must give each input its own output: [0, 1] or [1, 0], got "
-                 f"{list(self.pairing)}")
-        _positive_pair(self, w, "closed_loop_time", "times [samples]")
-        if self.horizon < 1:
-            fail(f"{w}.horizon", f"must be ≥ 1, got {self.horizon}")
+        check_choice(self.controller, f"{w}.controller", tuple(MIMO_CONTROLLERS))
+        chosen = MIMO_CONTROLLERS[self.controller]
+        if self.rule is None:
+            object.__setattr__(self, "rule", chosen())
+        if not isinstance(self.rule, chosen):
+            fail(f"{w}.rule", f"must be a {chosen.__name__} for controller {self.controller!r}, got "
+                 f"{type(self.rule).__name__}")
+        check_fields(self, w)
         if self.length < 2:
             fail(f"{w}.length", f"must be ≥ 2 samples, got {self.length}")
-        for name in ("output_weight", "move_weight"):
-            v = getattr(self, name)
-            if len(v) != 2 or not all(x >= 0 for x in v) or not any(x > 0 for x in v):
-                fail(f"{w}.{name}", f"must be 2 nonnegative weights, not all zero, got {list(v)}")
-        if not all(x > 0 for x in self.move_weight):
-            fail(f"{w}.move_weight", "must be > 0 for every input (the unconstrained MPC's move "
-                 f"penalty keeps its QP definite), got {list(self.move_weight)}")
         if not self.steps:
             fail(f"{w}.steps", "needs at least one set-point change (a zero reference makes V_app "
                  "independent of tracking)")
@@ -167,22 +195,18 @@ class MIMOApplicationSpec:
             last = row[0]
         if all(v == 0 for row in self.steps for v in row[1:]):
             fail(f"{w}.steps", "are all zero: a zero reference makes V_app independent of tracking")
-
-    def rule(self):
-        """How the controller is built from a model: :class:`~idmpc.control.mimo_mpc.MIMOMPCRule`
-        or :class:`~idmpc.control.decentralized_pi.PIRule`."""
-        if self.controller == "pi":
-            return PIRule(self.pairing, self.closed_loop_time)
-        return MIMOMPCRule(self.horizon, self.output_weight, self.move_weight, self.u_bounds, self.du_bounds,
-                           self.y_bounds)
-
-    def unused_fields(self) -> set[str]:
-        mpc = {"horizon", "output_weight", "move_weight", "u_bounds", "du_bounds", "y_bounds"}
-        return mpc if self.controller == "pi" else {"pairing", "closed_loop_time"}
+        # the two-by-two plant: one value per channel where the rule gives several
+        r = self.rule
+        for name in ("output_weight", "move_weight", "du_bounds", "u_bounds", "y_bounds", "pairing",
+                     "closed_loop_time"):
+            v = getattr(r, name, None)
+            if isinstance(v, tuple) and len(v) != 2:
+                fail(f"{w}.{name}", f"must have 2 entries (one per channel of the two-by-two plant), got "
+                     f"{len(v)}")
 
     def reference(self) -> np.ndarray:
         """r(t), shape (length + horizon, 2): the set points, held past the run's end."""
-        r = np.zeros((self.length + self.horizon, 2))
+        r = np.zeros((self.length + self.rule.horizon, 2))
         for row in self.steps:
             r[int(row[0]):] = row[1:]
         return r
@@ -257,4 +281,4 @@ class MIMODesignScenario:
             fail("design.order", f"must be < experiment.N = {ex.N}, got {self.design.order}")
 
     def to_dict(self, used_only: bool = False) -> dict:
-        return used_dict(self) if used_only else dataclasses.asdict(self)
+        return as_table(self, used_only)

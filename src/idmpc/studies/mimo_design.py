@@ -283,7 +283,7 @@ def design_mimo_experiment(scenario, *, runs: int | None = None, seed: int | Non
     per_power = search_runs(s, runs, notes) if runs else 0
     structure = s.model.build()
     Lam = structure.noise_covariance
-    cost = MIMOApplicationCost(structure, app.reference(), app.rule())
+    cost = MIMOApplicationCost(structure, app.reference(), app.rule)
     t = time.perf_counter()
     phase(progress, f"V''_app by {s.hessian.method} differences of closed-loop simulations")
     hess = s.hessian.estimate(cost, gamma=s.experiment.gamma, jobs=jobs)
