@@ -310,3 +310,19 @@ def test_every_field_of_a_mimo_rule_is_a_key_of_the_application_table(kind):
     sc = parse_any(data)
     assert sc.application.rule == rule
     assert parse_any(sc.to_dict()).application.rule == rule
+
+
+def test_each_kinds_validation_defaults_hold_for_a_partial_table():
+    """The nonlinear MPC-with-excitation's 20 runs held only where [validation] was absent: a
+    table giving any other key fell back to the linear kind's 40 (a default factory, not the
+    class's default). One class per kind's defaults, one set of checks."""
+    from idmpc.scenario.kinds import parse_any
+    from idmpc.scenario.monte_carlo import MonteCarloSpec, MPCXPlantValidationSpec
+
+    data = tomllib.loads(builtin_path("mpcx-nonlinear").read_text())
+    data["validation"] = {}
+    assert parse_any(data).validation.runs == MPCXPlantValidationSpec().runs == 20
+    with pytest.raises(InputError, match="validation.white: does not apply"):
+        parse_any({**data, "validation": {"white": False}})
+    with pytest.raises(InputError, match="0 .no sweep. or ≥ 2"):
+        MonteCarloSpec(sweep_runs=1)

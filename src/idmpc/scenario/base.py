@@ -33,7 +33,6 @@ __all__ = [
     "check_name",
     "coerce",
     "fail",
-    "in_range_unique",
     "merge_overrides",
     "read_scenario",
     "reject_unused",
@@ -129,17 +128,6 @@ def reject_unused(obj, where: str, why: str) -> None:
     for name in sorted(obj.unused_fields()):
         if differs(obj, name):
             fail(f"{where}.{name}", f"does not apply {why}; remove it")
-
-
-def in_range_unique(values, where: str, lo: float, hi: float, unit: str) -> None:
-    """Frequencies (or similar): inside [lo, hi], without duplicates."""
-    for i, v in enumerate(values):
-        if not lo <= v <= hi:
-            fail(f"{where}[{i}]", f"must lie in [{lo:g}, {hi:.6g}] {unit}, got {v}")
-    if len(set(values)) != len(values):
-        dup = sorted({v for v in values if list(values).count(v) > 1})
-        fail(where, f"has duplicated values {dup}; give each once")
-
 
 
 def check_header(scenario, kind: str, what: str = "") -> None:

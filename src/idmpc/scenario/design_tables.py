@@ -13,7 +13,7 @@ from idmpc import design as D
 from idmpc._vocabulary import OBJECTIVES
 from idmpc.scenario.base import build_fields, check_fields, fail, reject_unused
 
-__all__ = ["CONSTRAINT_KINDS", "DesignSpec", "ValidationSpec", "constraint_from_table", "constraint_table"]
+__all__ = ["CONSTRAINT_KINDS", "DesignSpec", "constraint_from_table", "constraint_table"]
 
 
 #: The kinds of [[design.constraints]]: kind → the library class its table builds. The table's
@@ -189,29 +189,3 @@ class DesignSpec:
             return D.Multisine.grid(self.period or N, band=self.band, include_dc=self.include_dc)
         except ValueError as exc:
             fail("design", str(exc))
-
-
-@dataclass(frozen=True)
-class ValidationSpec:
-    """[validation]: the Monte Carlo proof."""
-
-    runs: int = 1000
-    white: bool = True
-    power_runs: int = 200    # runs per power of the least white/PRBS power search (0: skip it)
-    # runs per experiment length of the sweep that looks for the N restoring the E_SI coverage
-    # when the validation finds it more than 3 standard errors below α (0: no sweep)
-    sweep_runs: int = 200
-
-    def __post_init__(self):
-        check_fields(self, "validation")
-        if self.sweep_runs < 0 or self.sweep_runs == 1:
-            fail("validation.sweep_runs", f"must be 0 (no sweep) or ≥ 2, got {self.sweep_runs}")
-        if self.runs < 0 or self.runs == 1:
-            fail("validation.runs", f"must be 0 (no validation) or ≥ 2 (a fraction needs a spread), "
-                  f"got {self.runs}")
-        if self.power_runs < 0 or self.power_runs == 1:
-            fail("validation.power_runs", "must be 0 (no search for the least white/PRBS power) or ≥ 2, "
-                  f"got {self.power_runs}")
-
-    def unused_fields(self) -> set[str]:
-        return set()

@@ -35,7 +35,7 @@ from idmpc.models.innovations import InnovationsModel
 from idmpc.models.quadtank import quadtank_greybox
 from idmpc.scenario.base import as_table, check_fields, check_header, fail, reject_unused
 from idmpc.scenario.chosen import build_chosen, check_choice, chosen_table
-from idmpc.scenario.plant_design import PlantValidationSpec
+from idmpc.scenario.monte_carlo import PlantValidationSpec
 from idmpc.scenario.schema import ExperimentSpec
 
 __all__ = ["MIMO_CONTROLLERS", "MIMOApplicationSpec", "MIMODesignScenario", "MIMODesignSpec", "MIMOModelSpec"]

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 from idmpc.models import output_error
 from idmpc.scenario.base import check_fields, check_header, fail, used_dict
+from idmpc.scenario.monte_carlo import MPCXValidationSpec
 
 __all__ = ["MPCXScenario"]
 
@@ -114,18 +115,6 @@ class OperationSpec:
         check_fields(self, "operation")
         if self.warmup < 0:
             fail("operation.warmup", f"must be ≥ 0, got {self.warmup}")
-
-
-@dataclass(frozen=True)
-class MPCXValidationSpec:
-    """[validation]: the Monte Carlo."""
-
-    runs: int = 40
-
-    def __post_init__(self):
-        check_fields(self, "validation")
-        if self.runs < 0 or self.runs == 1:
-            fail("validation.runs", f"must be 0 or ≥ 2, got {self.runs}")
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmpc.scenario.base import as_table, check_fields, check_header, fail
+from idmpc.scenario.monte_carlo import MPCXPlantValidationSpec
 from idmpc.scenario.mpc import MPCScenario, MPCTable, TaskSpec, build_with_controller
-from idmpc.scenario.mpcx import MPCXValidationSpec
 from idmpc.scenario.plant_design import PlantModelSpec, build_plant_model, check_plant_model
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
@@ -141,7 +141,7 @@ class MPCXPlantScenario:
     application: PlantMPCXApplicationSpec = field(default_factory=PlantMPCXApplicationSpec)
     excitation: PlantExcitationSpec = field(default_factory=PlantExcitationSpec)
     operation: PlantOperationSpec = field(default_factory=PlantOperationSpec)
-    validation: MPCXValidationSpec = field(default_factory=lambda: MPCXValidationSpec(runs=20))
+    validation: MPCXPlantValidationSpec = field(default_factory=MPCXPlantValidationSpec)
 
     @classmethod
     def from_table(cls, data: dict, where: str = "") -> MPCXPlantScenario:

@@ -23,6 +23,7 @@ import numpy as np
 from idmpc.identification.operating_point import check_equilibrium, lqr_feedback
 from idmpc.identification.plant import PlantModel
 from idmpc.scenario.base import ScenarioError, as_table, check_fields, check_header, fail
+from idmpc.scenario.monte_carlo import PlantValidationSpec
 from idmpc.scenario.mpc import MPCScenario, MPCTable, TaskSpec, build_with_controller
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
@@ -143,22 +144,6 @@ class SegmentDesignSpec:
         if self.objective in ("A", "E", "D") and self.power_budget is None:
             fail("design.power_budget", f"objective {self.objective!r} maximizes information: give a power "
                   "budget")
-
-
-@dataclass(frozen=True)
-class PlantValidationSpec:
-    """[validation]: the Monte Carlo."""
-
-    runs: int = 200
-    white: bool = True
-    power_runs: int = 0          # runs per power of the least-PRBS-power search (0: skip it)
-
-    def __post_init__(self):
-        check_fields(self, "validation")
-        if self.runs < 0 or self.runs == 1:
-            fail("validation.runs", f"must be 0 (no validation) or ≥ 2, got {self.runs}")
-        if self.power_runs < 0 or self.power_runs == 1:
-            fail("validation.power_runs", f"must be 0 (skip) or ≥ 2, got {self.power_runs}")
 
 
 @dataclass(frozen=True)

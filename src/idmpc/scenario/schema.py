@@ -24,7 +24,8 @@ from idmpc.scenario.base import (
     fail,
     reject_unused,
 )
-from idmpc.scenario.design_tables import DesignSpec, ValidationSpec
+from idmpc.scenario.design_tables import DesignSpec
+from idmpc.scenario.monte_carlo import MonteCarloSpec
 
 __all__ = [
     "CONTROLLERS",
@@ -32,8 +33,8 @@ __all__ = [
     "DesignSpec",
     "ExperimentSpec",
     "ModelSpec",
+    "MonteCarloSpec",
     "Scenario",
-    "ValidationSpec",
 ]
 
 
@@ -200,7 +201,7 @@ class Scenario:
     experiment: ExperimentSpec = field(default_factory=ExperimentSpec)
     hessian: HessianSettings = field(default_factory=HessianSettings)
     design: DesignSpec = field(default_factory=DesignSpec)
-    validation: ValidationSpec = field(default_factory=ValidationSpec)
+    validation: MonteCarloSpec = field(default_factory=MonteCarloSpec)
 
     def __post_init__(self):
         check_header(self, "design", "a design scenario")
