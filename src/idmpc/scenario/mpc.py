@@ -29,6 +29,7 @@ from idmpc.scenario.plant_spec import PlantSpec, build_plant, check_parameters
 
 __all__ = [
     "ESTIMATORS",
+    "ControllerScenario",
     "DisturbanceSpec",
     "EstimatorTable",
     "MPCScenario",
@@ -339,20 +340,12 @@ class DisturbanceSpec:
         check_fields(self, "disturbance")
 
 
-@dataclass(frozen=True)
-class MPCScenario:
-    name: str = "mpc"
-    description: str = ""
-    kind: str = "mpc"
-    plant: PlantSpec = field(default_factory=PlantSpec)
-    task: TaskSpec = field(default_factory=TaskSpec)
-    mpc: MPCTable | None = None
-    simulation: SimulationSpec = field(default_factory=SimulationSpec)
-    estimator: EstimatorTable = field(default_factory=EstimatorTable)
-    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+class ControllerScenario:
+    """What every scenario with [plant], [task] and [mpc] shares (MPC runs, plant designs,
+    MPC with excitation of a plant): its [mpc] is built after the other two."""
 
     @classmethod
-    def from_table(cls, data: dict, where: str = "") -> MPCScenario:
+    def from_table(cls, data: dict, where: str = ""):
         """The scenario from its TOML table (see :func:`build_with_controller`).
 
         Parameters
@@ -364,14 +357,32 @@ class MPCScenario:
 
         Returns
         -------
-        MPCScenario
+        object
+            The scenario.
         """
         return build_with_controller(cls, data, where)
 
+    def require_mpc(self) -> None:
+        """Refuse a scenario built without its [mpc] section."""
+        if not isinstance(getattr(self, "mpc", None), MPCTable):
+            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
+
+
+@dataclass(frozen=True)
+class MPCScenario(ControllerScenario):
+    name: str = "mpc"
+    description: str = ""
+    kind: str = "mpc"
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    task: TaskSpec = field(default_factory=TaskSpec)
+    mpc: MPCTable | None = None
+    simulation: SimulationSpec = field(default_factory=SimulationSpec)
+    estimator: EstimatorTable = field(default_factory=EstimatorTable)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+
     def __post_init__(self):
         check_header(self, "mpc")
-        if not isinstance(self.mpc, MPCTable):
-            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
+        self.require_mpc()
         plant = build_plant(self.plant)
         try:
             plant.with_parameters(**self.simulation.mismatch)

@@ -31,7 +31,7 @@ import numpy as np
 
 from idmpc.scenario.base import as_table, check_fields, check_header, fail
 from idmpc.scenario.monte_carlo import MPCXPlantValidationSpec
-from idmpc.scenario.mpc import MPCScenario, MPCTable, TaskSpec, build_with_controller
+from idmpc.scenario.mpc import ControllerScenario, MPCScenario, MPCTable, TaskSpec
 from idmpc.scenario.plant_design import PlantModelSpec, build_plant_model, check_plant_model
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
@@ -126,7 +126,7 @@ class PlantOperationSpec:
 
 
 @dataclass(frozen=True)
-class MPCXPlantScenario:
+class MPCXPlantScenario(ControllerScenario):
     """An MPC-with-excitation scenario of a nonlinear plant (see the module docstring)."""
 
     name: str = "mpcx-plant"
@@ -143,27 +143,9 @@ class MPCXPlantScenario:
     operation: PlantOperationSpec = field(default_factory=PlantOperationSpec)
     validation: MPCXPlantValidationSpec = field(default_factory=MPCXPlantValidationSpec)
 
-    @classmethod
-    def from_table(cls, data: dict, where: str = "") -> MPCXPlantScenario:
-        """The scenario from its TOML table ([mpc] after [plant] and [task]).
-
-        Parameters
-        ----------
-        data : dict
-            The file's tables.
-        where : str
-            Its dotted name.
-
-        Returns
-        -------
-        MPCXPlantScenario
-        """
-        return build_with_controller(cls, data, where)
-
     def __post_init__(self):
         check_header(self, "mpcx")
-        if not isinstance(self.mpc, MPCTable):
-            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
+        self.require_mpc()
         plant = self.build_plant()
         mo, ex, op = self.model, self.excitation, self.operation
         check_plant_model(plant, mo, ex, "excitation")

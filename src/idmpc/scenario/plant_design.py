@@ -24,7 +24,7 @@ from idmpc.identification.operating_point import check_equilibrium, lqr_feedback
 from idmpc.identification.plant import PlantModel
 from idmpc.scenario.base import ScenarioError, as_table, check_fields, check_header, fail
 from idmpc.scenario.monte_carlo import PlantValidationSpec
-from idmpc.scenario.mpc import MPCScenario, MPCTable, TaskSpec, build_with_controller
+from idmpc.scenario.mpc import ControllerScenario, MPCScenario, MPCTable, TaskSpec
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
 
 __all__ = ["PlantDesignScenario", "build_plant_model", "check_plant_model"]
@@ -147,7 +147,7 @@ class SegmentDesignSpec:
 
 
 @dataclass(frozen=True)
-class PlantDesignScenario:
+class PlantDesignScenario(ControllerScenario):
     """A plant-design scenario (see the module docstring)."""
 
     name: str = "plant-design"
@@ -164,27 +164,9 @@ class PlantDesignScenario:
     design: SegmentDesignSpec = field(default_factory=SegmentDesignSpec)
     validation: PlantValidationSpec = field(default_factory=PlantValidationSpec)
 
-    @classmethod
-    def from_table(cls, data: dict, where: str = "") -> PlantDesignScenario:
-        """The scenario from its TOML table ([mpc] after [plant] and [task]).
-
-        Parameters
-        ----------
-        data : dict
-            The file's tables.
-        where : str
-            Its dotted name.
-
-        Returns
-        -------
-        PlantDesignScenario
-        """
-        return build_with_controller(cls, data, where)
-
     def __post_init__(self):
         check_header(self, "plant-design")
-        if not isinstance(self.mpc, MPCTable):
-            fail("mpc", "is required (the controller's settings: Ts, horizon, weights …)")
+        self.require_mpc()
         ex = self.experiment
         check_plant_model(self.build_plant(), self.model, ex, "experiment")
         if abs(self.mpc.settings.Ts - ex.Ts) > 1e-12:
