@@ -114,7 +114,7 @@ def _arm_settings():
         terminal_bounds=([-np.inf] * 4, [10.0] * 4), output_bounds=([-3.0, -3.0], [3.0, np.inf]),
         state_bound_weight=77.0, state_bound_penalty="quadratic", discretization="zoh", substeps=3,
         linearization="lti", lti_tolerance=0.2, iterations=2, trust_region=0.5, eps=1e-6, max_iter=123,
-        osqp={"rho": 0.2, "check_termination": 5}, jit=False)
+        osqp={"rho": 0.2, "check_termination": 5}, jit=False, delay=(1, 2))
 
 
 def _same(a, b) -> bool:
@@ -255,7 +255,7 @@ def test_the_estimator_table_passes_every_argument_of_its_class(kind):
     Ts and substeps of [mpc], the sensors' σ of [simulation]) is a key; ``compiled`` was not
     reachable from TOML before."""
     from idmpc.scenario.kinds import load_mpc_scenario
-    from idmpc.scenario.mpc import ESTIMATORS, estimator_keys
+    from idmpc.scenario.estimator_table import ESTIMATORS, estimator_keys
     from idmpc.scenario.plant_spec import build_plant
 
     keys = set(estimator_keys(ESTIMATORS[kind]))

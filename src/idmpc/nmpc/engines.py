@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import InputError
 from idmpc.nmpc.ctarget.c_engine import CMPC, c_support
+from idmpc.nmpc.delay import DelayCompensatedMPC
 from idmpc.nmpc.kernel import KernelMPC, KernelUnsupported, kernel_support
 from idmpc.nmpc.slmpc import SLMPC
 
@@ -214,9 +215,12 @@ def make_controller(plant, settings, engine: str = "auto"):
     if engine == "auto" and eng.name == "osqp" and not numba_available():
         warnings.warn(f"idmpc: compiled MPC engine unavailable ({numba_reason()}); using OSQP",
                       RuntimeWarning, stacklevel=2)
-    ctrl = eng.build(plant, settings)
+    if any(settings.delay):      # the engines have no delay: compensated by prediction around one
+        ctrl = DelayCompensatedMPC(lambda s: eng.build(plant, s), plant, settings)
+    else:
+        ctrl = eng.build(plant, settings)
     if note:
-        ctrl.engine_note = note
+        ctrl.engine_note = "; ".join(t for t in (note, ctrl.engine_note if any(settings.delay) else "") if t)
     return ctrl
 
 

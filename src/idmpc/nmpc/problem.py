@@ -278,6 +278,10 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
     """
     s = settings
     check_sizes(plant, s)
+    if any(s.delay):
+        raise InputError(f"delay: this engine's problem has no input delay (delay = {list(s.delay)}); build "
+                         "the controller with make_controller, which compensates the delay around the engine "
+                         "(idmpc.nmpc.delay.DelayCompensatedMPC)", field="delay")
     n, m = plant.n, plant.m
     Q = weight_matrix(s.Q, s.state_weight, n)
     R = weight_matrix(s.R, s.input_weight, m)

@@ -12,8 +12,8 @@ import numpy as np
 
 from idmpc.errors import DimensionError, InputError, InputTypeError, NotFiniteError
 
-__all__ = ["checked_matrix", "choice", "constraint_rows", "cross_weight", "interval", "rate_bounds",
-           "solver_options", "terminal_setting", "vector", "wrap_indices"]
+__all__ = ["checked_matrix", "choice", "constraint_rows", "cross_weight", "delay_samples", "interval",
+           "rate_bounds", "solver_options", "terminal_setting", "vector", "wrap_indices"]
 
 
 def choice(value, name: str, allowed: tuple) -> None:
@@ -67,6 +67,20 @@ def wrap_indices(wrap) -> tuple:
             or len(set(wrap)) != len(wrap)):
         raise InputError(f"wrap must be distinct state indices ≥ 0, got {wrap!r}", field="wrap")
     return tuple(int(i) for i in wrap)
+
+
+def delay_samples(delay) -> tuple:
+    """Input delays: whole samples ≥ 0, one for every input or one per input, as a tuple."""
+    values = list(delay) if isinstance(delay, list | tuple | np.ndarray) else [delay]
+
+    def whole(d) -> bool:
+        return (not isinstance(d, bool) and isinstance(d, numbers.Real) and np.isfinite(d) and d >= 0
+                and float(d).is_integer())
+
+    if not values or not all(whole(d) for d in values):
+        raise InputError(f"delay must be whole samples ≥ 0 (one number, or one per input), got {delay!r}",
+                         field="delay")
+    return tuple(int(d) for d in values)
 
 
 def cross_weight(raw) -> np.ndarray:

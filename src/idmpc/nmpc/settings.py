@@ -18,6 +18,7 @@ from idmpc.nmpc.setting_fields import (
     choice,
     constraint_rows,
     cross_weight,
+    delay_samples,
     interval,
     rate_bounds,
     solver_options,
@@ -120,6 +121,10 @@ class NMPCSettings:
         falls back to interpretation, with a warning, when no compiler works.
     max_iter : int
         OSQP iteration cap per QP (a capped solve is a failure: the shifted plan is used).
+    delay : int or tuple of int
+        Input delays of the plant [samples]: its input j acts ``delay[j]`` samples after it
+        is sent (one number: every input). :func:`~idmpc.nmpc.engines.make_controller`
+        compensates them by prediction (:class:`~idmpc.nmpc.delay.DelayCompensatedMPC`).
 
     Examples
     --------
@@ -162,6 +167,7 @@ class NMPCSettings:
     # (50 000 iterations at eps 1e-7) on some first QPs of the pendulum.
     osqp: dict = field(default_factory=lambda: {"check_termination": 5})
     jit: bool = True
+    delay: int | tuple = 0
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731  (frozen)
@@ -183,6 +189,7 @@ class NMPCSettings:
         if self.constraints is not None:
             set_("constraints", constraint_rows(self.constraints))
         set_("wrap", wrap_indices(self.wrap))
+        set_("delay", delay_samples(self.delay))
         if self.output_reference is not None and not callable(self.output_reference):
             raise InputTypeError("output_reference must be a function t [s] ↦ y_ref(t)",
                                  field="output_reference")
@@ -263,6 +270,9 @@ def check_sizes(plant, settings) -> None:
         raise DimensionError(f"constraints: C must have {n} columns (states) and D {m} (inputs) for plant "
                              f"{plant.name!r}, got {s.constraints[0].shape[1]} and "
                              f"{s.constraints[1].shape[1]}", field="constraints")
+    if len(s.delay) not in (1, m):
+        raise DimensionError(f"delay must be one number or {m} (one per input of plant {plant.name!r}), got "
+                             f"{len(s.delay)}", field="delay")
     bad = [i for i in s.wrap if i >= n]
     if bad:
         raise InputError(f"wrap: state indices {bad} do not exist (plant {plant.name!r} has states "

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 from dataclasses import dataclass, field
 
@@ -12,9 +11,7 @@ import numpy as np
 from idmpc.errors import InputError
 from idmpc.nmpc import NMPCSettings
 from idmpc.nmpc.engines import engine_names
-from idmpc.nmpc.estimate import ExtendedKalmanFilter
 from idmpc.nmpc.settings_table import settings_from_table, settings_table, table_key
-from idmpc.nmpc.unscented import UnscentedKalmanFilter
 from idmpc.scenario.base import (
     as_table,
     build_fields,
@@ -23,15 +20,13 @@ from idmpc.scenario.base import (
     coerce,
     fail,
     reject_unused,
-    unknown_key,
 )
+from idmpc.scenario.estimator_table import ESTIMATORS, EstimatorTable
 from idmpc.scenario.plant_spec import PlantSpec, build_plant, check_parameters
 
 __all__ = [
-    "ESTIMATORS",
     "ControllerScenario",
     "DisturbanceSpec",
-    "EstimatorTable",
     "MPCScenario",
     "MPCTable",
     "SimulationSpec",
@@ -218,6 +213,9 @@ class SimulationSpec:
     process_noise: tuple[float, ...] | None = None   # σ per state per sample added to the true plant
     seed: int = 0
     divergence_bound: float = 1e6   # |x_i| > bound · x_scale_i ends the run (exit 3)
+    # the true plant's input delays [samples] (one, or one per input); default the controller's
+    # mpc.delay (the rig has the delay its model says)
+    input_delay: tuple[int, ...] | None = None
 
     def __post_init__(self):
         w = "simulation"
@@ -231,103 +229,9 @@ class SimulationSpec:
             fail(f"{w}.seed", f"must be ≥ 0, got {self.seed}")
         if not self.divergence_bound > 0:
             fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
-
-
-#: The estimators an [estimator] table's kind builds ("none": the whole state is measured).
-ESTIMATORS = {"ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}
-#: The estimator's arguments that other tables give: the plant, the sample time and the
-#: substeps ([mpc]: the filter predicts by the controller's model), the measurement noise
-#: ([simulation]: the sensors' σ, which the filter assumes).
-_FROM_OTHER_TABLES = ("plant", "Ts", "substeps", "measurement_noise")
-
-
-def estimator_keys(cls) -> tuple[str, ...]:
-    """The keys of an [estimator] table for the estimator class ``cls``: its constructor's
-    arguments but those other tables give.
-
-    Parameters
-    ----------
-    cls : type
-        A class of :data:`ESTIMATORS`.
-
-    Returns
-    -------
-    tuple of str
-    """
-    params = inspect.signature(cls.__init__).parameters
-    return tuple(p for p in params if p != "self" and p not in _FROM_OTHER_TABLES)
-
-
-@dataclass(frozen=True)
-class EstimatorTable:
-    """[estimator]: what the controller measures. ``kind`` "none": the whole state (with
-    simulation.noise); a key of :data:`ESTIMATORS` ("ekf": the extended Kalman filter,
-    "ukf": the square-root unscented filter): the table's other keys are that class's
-    arguments (``measured``, ``process_noise``, ``integrator``, ``disturbance``,
-    ``disturbance_noise``, ``compiled``), checked by the class when the scenario is built.
-
-    Attributes
-    ----------
-    kind : str
-        "none" or a key of :data:`ESTIMATORS`.
-    options : dict
-        The estimator's arguments, as the table gives them.
-    """
-
-    kind: str = "none"
-    options: dict = field(default_factory=dict)
-
-    @classmethod
-    def from_table(cls, data: dict, where: str) -> EstimatorTable:
-        """The section from its table.
-
-        Parameters
-        ----------
-        data : dict
-            The [estimator] table.
-        where : str
-            Its name ("estimator").
-
-        Returns
-        -------
-        EstimatorTable
-        """
-        kind = data.get("kind", "none")
-        return cls(kind, {k: v for k, v in data.items() if k != "kind"})
-
-    def to_table(self, used_only: bool = False) -> dict:
-        """The table this section parses from.
-
-        Parameters
-        ----------
-        used_only : bool
-            Unused (the table holds only what was given).
-
-        Returns
-        -------
-        dict
-        """
-        return {"kind": self.kind, **self.options}
-
-    def __post_init__(self):
-        w = "estimator"
-        if self.kind != "none" and self.kind not in ESTIMATORS:
-            fail(f"{w}.kind", "must be 'none' (the state is measured), "
-                 + " or ".join(repr(k) for k in ESTIMATORS) + f", got {self.kind!r}")
-        if not isinstance(self.options, dict):
-            fail(w, f"must be a table, got {type(self.options).__name__}")
-        valid = sorted({k for c in ESTIMATORS.values() for k in estimator_keys(c)})
-        for key in self.options:
-            if key not in valid:
-                unknown_key(f"{w}.{key}", key, ["kind", *valid])
-            if self.kind == "none":
-                fail(f"{w}.{key}", "needs kind = " + " or ".join(repr(k) for k in ESTIMATORS)
-                     + " (with kind = 'none' the whole state is measured)")
-            if key not in estimator_keys(ESTIMATORS[self.kind]):
-                fail(f"{w}.{key}", f"does not apply to kind = {self.kind!r}; remove it")
-        if self.kind != "none" and not self.options.get("measured"):
-            fail(f"{w}.measured", f"is required with kind = {self.kind!r} (the names of the measured "
-                 "states, or \"output\": the plant's output map)")
+        if self.input_delay is not None and (not self.input_delay or any(d < 0 for d in self.input_delay)):
+            fail(f"{w}.input_delay", f"must be whole samples ≥ 0 (one, or one per input), got "
+                 f"{list(self.input_delay)}")
 
 
 @dataclass(frozen=True)
@@ -393,6 +297,9 @@ class MPCScenario(ControllerScenario):
         if pn is not None and (len(pn) != n or any(v < 0 for v in pn)):
             fail("simulation.process_noise", f"must be {n} standard deviations ≥ 0 (one per state: "
                   f"{', '.join(plant.states)}), got {list(pn)}")
+        if self.simulation.input_delay is not None and len(self.simulation.input_delay) not in (1, plant.m):
+            fail("simulation.input_delay", f"must be one number or {plant.m} (one per input of plant "
+                 f"{plant.name}), got {len(self.simulation.input_delay)}")
         if self.disturbance.input is not None and len(self.disturbance.input) != plant.m:
             fail("disturbance.input", f"must have {plant.m} entries (one per input of plant {plant.name}: "
                   f"{', '.join(plant.inputs)}), got {len(self.disturbance.input)}")
@@ -427,6 +334,16 @@ class MPCScenario(ControllerScenario):
         elif sim.measurement_noise is not None:
             fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' or 'ukf' (with the whole "
                   "state measured, use simulation.noise)")
+
+    def true_delay(self) -> tuple[int, ...]:
+        """The simulated plant's input delays: simulation.input_delay, else the controller's.
+
+        Returns
+        -------
+        tuple of int
+        """
+        given = self.simulation.input_delay
+        return tuple(given) if given is not None else tuple(self.mpc.settings.delay)
 
     def estimator_for(self, plant):
         """The scenario's estimator for ``plant`` (None when the state is measured).

@@ -18,6 +18,7 @@ from idmpc.errors import DivergenceError, InputError, Interrupted, SofteningWarn
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.problem import mpc_problem
 from idmpc.nmpc.records import MPCRun
+from idmpc.nmpc.setting_fields import delay_samples
 from idmpc.status import Status
 
 __all__ = ["MPCRun", "bound_excess", "simulate_mpc", "stage_cost"]
@@ -120,8 +121,8 @@ def _warn_softened(plant, settings, run) -> None:
 def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps: int = 20,
                  noise: float = 0.0, seed=None, keep_records: bool = False,
                  divergence_bound: float = 1e6, estimator=None, x0_estimate=None,
-                 input_disturbance=None, process_noise=None, progress=None, on_failure: str = "raise"
-                 ) -> MPCRun:
+                 input_disturbance=None, process_noise=None, progress=None, on_failure: str = "raise",
+                 input_delay=None) -> MPCRun:
     """Run ``controller`` on the plant for ``steps`` samples from ``x0``.
 
     Parameters
@@ -155,6 +156,9 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
         The run has diverged when some |x_i| exceeds ``divergence_bound · x_scale_i``.
     keep_records : bool
         Keep every step's record (plans, statuses, timings) in ``records``.
+    input_delay : int or sequence of int, optional
+        The true plant's input delays [samples] (zero input before the start; the cost is of
+        the inputs that act). The controller knows of them through its settings' ``delay``.
     on_failure : {"raise", "return"}
         A run that cannot go on raises its error (below), or returns the samples done, its
         ``status``, ``reason`` and ``error`` saying why it stopped.
@@ -169,23 +173,20 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     DivergenceError
         The state became non-finite or left the divergence bound, or the cost overflowed.
     SolverError
-        A QP failed where its fallback is not a valid input: at the first sample (no plan
-        yet), after the whole shifted plan was used up, or when the fallback breaks the
-        rate bounds. Recovered failures are counted in ``fallbacks``.
+        A QP failed where its fallback is not a valid input (the first sample, the shifted
+        plan used up, or rate bounds broken); recovered failures count in ``fallbacks``.
     Interrupted
-        SIGINT/SIGTERM under the ``idmpc`` command's handlers.
-
-    With ``on_failure="return"`` none of these is raised: the partial run carries it.
+        SIGINT/SIGTERM under the ``idmpc`` command's handlers (with ``on_failure="return"``
+        none of these is raised: the partial run carries it).
     """
     steps = _checks.integer(steps, "steps", minimum=1)
     noise = _checks.positive(noise, "noise", allow_zero=True)
     _check_options(on_failure, estimator, noise)
     bound = _checks.positive(divergence_bound, "divergence_bound")
-    # the cost every engine minimizes, read from the controller (one definition)
-    problem = getattr(controller, "problem", None) or mpc_problem(plant, controller.settings)
+    problem = getattr(controller, "problem", None) or mpc_problem(plant, controller.settings)  # its cost
     x = _checks.vector(x0, "x0", length=plant.n).copy()
     truth = _Truth.of(plant, true_plant, controller.settings.Ts, substeps, input_disturbance, process_noise,
-                      seed, noise)
+                      seed, noise, input_delay)
     trace = _Trace(plant, controller, estimator, x)
     try:
         _loop(trace, problem, truth, x, x0_estimate, steps, keep_records, progress, bound)
@@ -199,25 +200,37 @@ def simulate_mpc(plant, controller, x0, steps: int, *, true_plant=None, substeps
     return run
 
 
+def _input_delays(input_delay, m: int) -> tuple[int, ...]:
+    """The true plant's delay of each input (checked; none: zeros)."""
+    delay = (0,) if input_delay is None else delay_samples(input_delay)
+    if len(delay) not in (1, m):
+        raise InputError(f"input_delay must be one number or {m} (one per input), got {len(delay)}",
+                         field="input_delay")
+    return delay * m if len(delay) == 1 else delay
+
+
 @dataclass(frozen=True)
 class _Truth:
     """The simulated plant: its accurate map F, the input disturbance, the process noise σ
-    (or None), the run's random draws and the state measurement noise σ."""
+    (or None), the run's random draws, the state measurement noise σ and each input's delay
+    [samples]."""
 
     F: object
     d: np.ndarray
     sigma_w: np.ndarray | None
     rng: np.random.Generator
     noise: float
+    delay: tuple = ()
 
     @classmethod
-    def of(cls, plant, true_plant, Ts, substeps, input_disturbance, process_noise, seed, noise) -> _Truth:
+    def of(cls, plant, true_plant, Ts, substeps, input_disturbance, process_noise, seed, noise,
+           input_delay=None) -> _Truth:
         """The simulated plant of :func:`simulate_mpc`'s arguments, checked."""
         substeps = _checks.integer(substeps, "substeps", minimum=1)
         d = np.zeros(plant.m) if input_disturbance is None else _checks.vector(
             input_disturbance, "input_disturbance", length=plant.m)
         return cls(rk4_function(true_plant or plant, Ts, substeps), d, _process_noise(process_noise, plant.n),
-                   _checks.rng(seed), noise)
+                   _checks.rng(seed), noise, _input_delays(input_delay, plant.m))
 
     def advance(self, x, u) -> np.ndarray:
         """The true state one sample on under input u (disturbed, and the process noise drawn)."""
@@ -233,21 +246,27 @@ def _loop(trace, problem, truth: _Truth, x, x0_estimate, steps: int, keep_record
     est = None if estimator is None else estimator.initial_state(x if x0_estimate is None else x0_estimate)
     state = controller.initial_state(x)
     u_prev = np.zeros(plant.m)
+    acted = np.zeros(plant.m)             # the input that acted over the last sample
+    sent = []                             # what the controller sent, by sample (for the delays)
     limit = bound * np.asarray(plant.x_scale, float)
     for k in range(steps):
         if _interrupt.requested():
             raise _Stopped(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} "
                                        "samples"), Status.INTERRUPTED)
         if est is not None:       # output feedback: the controller acts on the estimate
-            est, meas, d_hat = trace.estimate(est, x, u_prev, truth.rng)
+            est, meas, d_hat = trace.estimate(est, x, acted, truth.rng)
         else:
             meas = x + truth.noise * truth.rng.standard_normal(x.size) if truth.noise else x
         u, state, rec = controller.step(state, meas)
         if trace.offset_free:     # the plan is in v = u + d̂: apply u = v − d̂ within the bounds
             u = np.clip(u - d_hat, *plant.u_bounds)
         trace.record(k, rec, u, u_prev, keep_records)
-        trace.cost += problem.stage_cost(plant, x, u, u_prev, k * s.Ts)
-        x = truth.advance(x, u)
+        sent.append(u)
+        act = (np.array([sent[k - d][j] if k >= d else 0.0 for j, d in enumerate(truth.delay)])
+               if any(truth.delay) else u)
+        trace.cost += problem.stage_cost(plant, x, act, acted, k * s.Ts)
+        x = truth.advance(x, act)
+        acted = act
         trace.xs.append(x.copy())
         trace.us.append(u.copy())
         u_prev = u

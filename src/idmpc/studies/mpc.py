@@ -13,6 +13,7 @@ import numpy as np
 from idmpc.errors import InputError
 from idmpc.identification.plant import PlantModel
 from idmpc.nmpc import IpoptMPC, KernelUnsupported, make_controller
+from idmpc.nmpc.delay import DelayCompensatedMPC
 from idmpc.nmpc.settings import wrap_angle
 from idmpc.scenario.base import fail
 from idmpc.scenario.kinds import load_mpc_scenario
@@ -48,6 +49,8 @@ def build_controller(sc: MPCScenario, method: str, engine: str | None = None):
     settings = controller_settings(sc, method)
     if method == "nmpc":
         try:
+            if any(settings.delay):     # (the reference, like every engine, behind the predictor)
+                return plant, DelayCompensatedMPC(lambda s: IpoptMPC(plant, s), plant, settings)
             return plant, IpoptMPC(plant, settings)
         except (TypeError, ValueError) as exc:
             library_fail(exc, settings)
@@ -141,7 +144,7 @@ def run_mpc(scenario, *, method: str = "slmpc", steps: int | None = None, engine
                            noise=sc.simulation.noise, seed=sc.simulation.seed,
                            divergence_bound=sc.simulation.divergence_bound,
                            estimator=sc.estimator_for(plant), input_disturbance=sc.disturbance.input,
-                           process_noise=sc.simulation.process_noise,
+                           process_noise=sc.simulation.process_noise, input_delay=sc.true_delay(),
                            progress=None if bar is None else bar.update, on_failure="return")
     finally:
         if bar is not None:
@@ -233,5 +236,7 @@ def with_identified_model(sc: MPCScenario, estimate) -> MPCScenario:
     theta = dict(zip(model.free, (float(v) for v in estimate.theta), strict=True))
     plant = dataclasses.replace(sc.plant, parameters={**sc.plant.parameters, **theta})
     mismatch = {**sc.simulation.mismatch, **{n: float(truth.parameters[n]) for n in model.free}}
-    simulation = dataclasses.replace(sc.simulation, mismatch=mismatch)
-    return dataclasses.replace(sc, plant=plant, simulation=simulation)
+    # the controller takes the model's input delays; the simulated plant keeps the scenario's
+    simulation = dataclasses.replace(sc.simulation, mismatch=mismatch, input_delay=sc.true_delay())
+    mpc = dataclasses.replace(sc.mpc, settings=dataclasses.replace(sc.mpc.settings, delay=tuple(model.delay)))
+    return dataclasses.replace(sc, plant=plant, simulation=simulation, mpc=mpc)

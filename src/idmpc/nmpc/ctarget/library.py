@@ -179,8 +179,11 @@ def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
 def _check_request(plant, settings, x0, u_prev, steps, substeps):
     """(x0, u_prev) as arrays, after every option of an export is checked."""
     why = c_target_support(settings)
+    if any(settings.delay):
+        why = (f"the exported step has no input-delay compensation (mpc.delay = {list(settings.delay)}); "
+               "predict x(t + D) on the target before the step, or export with delay 0")
     if why:
-        raise UnsupportedError(f"export c: {why}", field="mpc")
+        raise UnsupportedError(f"export c: {why}", field="mpc.delay" if any(settings.delay) else "mpc")
     n, m = plant.n, plant.m
     x0 = np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(-1)
     u0 = np.zeros(m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
