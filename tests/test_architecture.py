@@ -210,6 +210,21 @@ def test_a_design_constraint_added_from_outside_the_package():
     assert res.active == ["first_parameter_floor"]
 
 
+def test_a_design_constraint_reaches_toml_by_one_entry(monkeypatch):
+    """One entry in CONSTRAINT_KINDS (kind → class) and the class's fields are the table's keys."""
+    import tomllib
+
+    from idmpc.scenario import parse_scenario
+    from idmpc.scenario.builtin import builtin_path
+    from idmpc.scenario.design_tables import CONSTRAINT_KINDS
+
+    monkeypatch.setitem(CONSTRAINT_KINDS, "first", _ParameterBound)
+    data = tomllib.loads(builtin_path("fir-p-stationary").read_text())
+    data.setdefault("design", {})["constraints"] = [{"kind": "first", "floor": 2.0}]
+    (con,) = parse_scenario(data).design.constraints
+    assert con == _ParameterBound(2.0)
+
+
 class _HoldEngine:
     """A toy MPC engine: holds the previous input (a controller of the engine interface)."""
 

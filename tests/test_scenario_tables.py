@@ -254,8 +254,8 @@ def test_the_estimator_table_passes_every_argument_of_its_class(kind):
     """Every argument of the filter's constructor but those other tables give (the plant,
     Ts and substeps of [mpc], the sensors' σ of [simulation]) is a key; ``compiled`` was not
     reachable from TOML before."""
-    from idmpc.scenario.kinds import load_mpc_scenario
     from idmpc.scenario.estimator_table import ESTIMATORS, estimator_keys
+    from idmpc.scenario.kinds import load_mpc_scenario
     from idmpc.scenario.plant_spec import build_plant
 
     keys = set(estimator_keys(ESTIMATORS[kind]))
@@ -326,3 +326,58 @@ def test_each_kinds_validation_defaults_hold_for_a_partial_table():
         parse_any({**data, "validation": {"white": False}})
     with pytest.raises(InputError, match="0 .no sweep. or ≥ 2"):
         MonteCarloSpec(sweep_runs=1)
+
+
+def _fuzz_keys(name):
+    from idmpc.nmpc.settings_table import table_keys
+
+    if name == "quadtank-levels":
+        return [f"mpc.{k}" for k in (*table_keys(), "engine")] + [
+            "estimator.kind", "estimator.measured", "estimator.compiled", "simulation.input_delay"]
+    if name == "quadtank-mpc":
+        return [f"application.{k}" for k in ("controller", "horizon", "output_weight", "move_weight", "u_bounds",
+                                              "du_bounds", "y_bounds", "pairing", "closed_loop_time", "steps",
+                                              "length")] + ["validation.runs", "validation.sweep_runs"]
+    return ["hessian.method", "hessian.level", "hessian.points", "hessian.seed", "design.constraints",
+            "validation.runs", "validation.white", "validation.power_runs"]
+
+
+@pytest.mark.parametrize("name", ["quadtank-levels", "quadtank-mpc", "fir-p-stationary"])
+def test_any_value_of_a_new_tables_keys_parses_or_is_refused_by_name(name):
+    """Fuzz: the keys of the tables that build library classes ([mpc], [estimator], the
+    multivariable [application], [hessian], [[design.constraints]], [validation]) given random
+    TOML values: the scenario parses, or an InputError names a field — never another
+    exception."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from idmpc.scenario.kinds import parse_any
+
+    base = tomllib.loads(builtin_path(name).read_text())
+    keys = _fuzz_keys(name)
+    scalars = st.one_of(st.integers(-3, 50), st.floats(allow_nan=True, allow_infinity=True),
+                        st.text(max_size=4), st.booleans())
+    kinds = st.sampled_from(["power", "amplitude", "floor", "variance", "spectrum", "x"])
+    constraint = st.fixed_dictionaries({"kind": kinds}, optional={
+        k: st.one_of(scalars, st.lists(scalars, max_size=3)) for k in
+        ("signal", "lower", "upper", "amplitude", "epsilon", "bound", "frequencies", "weight", "name",
+         "crest_factor")})
+    values = st.one_of(scalars, st.lists(scalars, max_size=5), st.lists(st.lists(scalars, max_size=4), max_size=4),
+                       st.dictionaries(st.text(max_size=6), scalars, max_size=2), st.lists(constraint, max_size=2))
+    seen = {"ok": 0, "refused": 0}
+
+    @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(st.dictionaries(st.sampled_from(keys), values, min_size=1, max_size=3))
+    def check(overrides):
+        from idmpc.scenario.base import merge_overrides
+
+        try:
+            parse_any(merge_overrides(base, overrides))
+        except InputError as exc:
+            assert exc.field, str(exc)
+            seen["refused"] += 1
+            return
+        seen["ok"] += 1
+
+    check()
+    assert seen["refused"] > 0

@@ -18,13 +18,12 @@ def vector(x, name: str, *, length: int | None = None, min_length: int = 0) -> n
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise InputTypeError(f"{name} must be a sequence of numbers, got {type(x).__name__}",
+        shown = repr(x) if len(repr(x)) <= 60 else repr(x)[:57] + "…"
+        raise InputTypeError(f"{name} must be a sequence of numbers, got {type(x).__name__} {shown}",
                              field=name) from exc
     if arr.ndim == 2 and 1 in arr.shape and arr.size > 1:
-        raise DimensionError(
-            f"{name} must be 1-D with shape (n,), got shape {arr.shape}; "
-            f"pass x.ravel() if a single signal was meant"
-        )
+        raise DimensionError(f"{name} must be 1-D with shape (n,), got shape {arr.shape}; pass x.ravel() if "
+                             "a single signal was meant", field=name)
     if arr.ndim != 1:
         raise DimensionError(f"{name} must be 1-D with shape (n,), got shape {arr.shape}", field=name)
     if length is not None and arr.shape[0] != length:

@@ -356,10 +356,16 @@ class SpectrumBound:
     def __post_init__(self):
         if self.frequencies is not None:
             object.__setattr__(self, "frequencies", _checks.frequencies(self.frequencies))
-        up = np.asarray(self.upper, dtype=float)
+        try:
+            up = np.asarray(self.upper, dtype=float)
+        except (TypeError, ValueError):
+            up = np.array([np.nan])
         if up.ndim > 1 or np.any(up <= 0) or not np.all(np.isfinite(up)):
             raise InputError(f"upper must be positive and finite (a number, or one per frequency), got "
                              f"{self.upper}", field="upper")
+        if self.frequencies is not None and up.ndim == 1 and up.size != self.frequencies.size:
+            raise InputError(f"upper must be a number or one per frequency ({self.frequencies.size}), got "
+                             f"{up.size}", field="upper")
 
     def sdp_constraints(self, ctx: DesignContext):
         """Φ(ω) ≤ upper: on the lines of a multisine, at given frequencies of an MA spectrum.

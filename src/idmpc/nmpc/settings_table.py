@@ -97,15 +97,21 @@ def _joined(setting: str, table: dict, n: int, m: int):
     if all(table.get(k) is None for k in keys):
         return None
     for key in keys:
-        if table.get(key) is not None and key not in ("C", "D"):
-            _numbers(table[key], key, inf_ok=True)
+        value = table.get(key)
+        if value is None:
+            continue
+        if key in ("C", "D"):
+            if (not isinstance(value, list | tuple) or not value
+                    or not all(isinstance(r, list | tuple) and r for r in value)):
+                _fail(key, f"must be the rows of a matrix (a list of lists of numbers), got {value!r}")
+        elif not isinstance(value, list | tuple) or not value:
+            _fail(key, f"must be a non-empty array of numbers (±inf where a side is absent), got {value!r}")
+        else:
+            _numbers(value, key, inf_ok=True)
     if setting != "constraints":
         lo, hi = keys
         for key in keys:
             value = table.get(key)
-            if value is not None and _length(value) is None:
-                what = "output" if setting == "output_bounds" else "state"
-                _fail(key, f"must be an array (one bound per {what}, ±inf where absent), got {value!r}")
             if value is not None and setting != "output_bounds" and len(value) != n:
                 _fail(key, f"must have {n} entries (one per state), got {len(value)}")
         size = _length(table.get(lo)) or _length(table.get(hi))

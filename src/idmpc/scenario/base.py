@@ -180,7 +180,7 @@ def coerce(value, tp, where: str, *, allow_inf: bool = False):
                 return coerce(value, a, where, allow_inf=allow_inf)
             except ScenarioError as exc:
                 errors.append(str(exc))
-        raise ScenarioError(errors[0] if errors else f"{where}: invalid value {value!r}")
+        raise ScenarioError(errors[0] if errors else f"{where}: invalid value {value!r}", field=where)
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value

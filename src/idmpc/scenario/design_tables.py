@@ -137,6 +137,15 @@ class DesignSpec:
                      f"{', '.join(c.__name__ for c in CONSTRAINT_KINDS.values())}), got {type(con).__name__}")
             built.append(con)
         object.__setattr__(self, "constraints", tuple(built))
+        for i, con in enumerate(self.constraints):   # (what the SDP would refuse, named here)
+            if not isinstance(con, D.SpectrumBound):
+                continue
+            if self.family == "partial_correlation":
+                fail(f"{w}.constraints[{i}]", "a 'spectrum' bound needs family 'moving_average' or "
+                     "'multisine' (a partial correlation sequence does not fix Φ(ω))")
+            if self.family == "moving_average" and con.frequencies is None:
+                fail(f"{w}.constraints[{i}].frequencies", "is required for a 'spectrum' bound on a "
+                     "'moving_average' family (the grid Φ(ω) ≤ upper holds on)")
         if self.realization not in ("periodic", "filter"):
             fail("design.realization", f"must be 'periodic' or 'filter', got {self.realization!r}")
         if self.application_set not in ("ellipsoid", "boundary", "both"):

@@ -91,7 +91,7 @@ class EstimatorTable:
 
     def __post_init__(self):
         w = "estimator"
-        if self.kind != "none" and self.kind not in ESTIMATORS:
+        if not isinstance(self.kind, str) or (self.kind != "none" and self.kind not in ESTIMATORS):
             fail(f"{w}.kind", "must be 'none' (the state is measured), "
                  + " or ".join(repr(k) for k in ESTIMATORS) + f", got {self.kind!r}")
         if not isinstance(self.options, dict):

@@ -215,7 +215,7 @@ class SimulationSpec:
     divergence_bound: float = 1e6   # |x_i| > bound · x_scale_i ends the run (exit 3)
     # the true plant's input delays [samples] (one, or one per input); default the controller's
     # mpc.delay (the rig has the delay its model says)
-    input_delay: tuple[int, ...] | None = None
+    input_delay: int | tuple[int, ...] | None = None
 
     def __post_init__(self):
         w = "simulation"
@@ -229,6 +229,8 @@ class SimulationSpec:
             fail(f"{w}.seed", f"must be ≥ 0, got {self.seed}")
         if not self.divergence_bound > 0:
             fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
+        if isinstance(self.input_delay, int):
+            object.__setattr__(self, "input_delay", (self.input_delay,))
         if self.input_delay is not None and (not self.input_delay or any(d < 0 for d in self.input_delay)):
             fail(f"{w}.input_delay", f"must be whole samples ≥ 0 (one, or one per input), got "
                  f"{list(self.input_delay)}")
