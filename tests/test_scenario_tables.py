@@ -228,6 +228,8 @@ def test_every_field_of_a_constraint_class_is_a_key_of_its_table(kind):
     assert type(con) is CONSTRAINT_KINDS[kind]
     design = tomllib.loads(builtin_path("fir-p-stationary").read_text())
     design.setdefault("design", {})["constraints"] = [constraint_table(con)]
+    if kind == "spectrum":     # (a spectrum bound needs a family that fixes Φ(ω))
+        design["design"].update(family="moving_average", order=3)
     sc = parse_scenario(design)
     (built,) = sc.design.constraints
     assert type(built) is type(con)
@@ -381,3 +383,20 @@ def test_any_value_of_a_new_tables_keys_parses_or_is_refused_by_name(name):
 
     check()
     assert seen["refused"] > 0
+
+
+def test_a_multisine_on_lines_of_ones_own():
+    """design.frequencies: Multisine's own field (its lines), reachable from TOML beside the
+    grid form; off the realization's DFT grid it is refused by index."""
+    data = tomllib.loads(builtin_path("dcmotor-mpc").read_text())
+    lines = [2 * np.pi * k / 1000 for k in (10, 20, 100)]
+    data["design"] = {**data["design"], "frequencies": lines}
+    for key in ("band", "include_dc"):
+        data["design"].pop(key, None)
+    sc = parse_scenario(data)
+    fam = sc.design.build_family(sc.experiment.N)
+    assert np.allclose(fam.frequencies, lines) and fam.period == 1000
+    data["design"]["frequencies"] = [lines[0], 0.1]
+    with pytest.raises(InputError, match=r"multiple of 2π/1000") as err:
+        parse_scenario(data)
+    assert err.value.field == "design.frequencies[1]"

@@ -57,7 +57,8 @@ class PlantModel:
         Measured states by name, or "output" for the plant's output map h(x).
     noise_std : array_like, optional
         Relative standard deviations of the measured quantities (their ratio weighs the
-        outputs; the common scale is λ, estimated). Default 1.
+        outputs; the common scale is λ, estimated). Default: the plant's ``output_noise``
+        when it measures the outputs and declares them, else 1.
     x0 : array_like, optional
         Initial state (default: zeros).
     substeps : int
@@ -185,7 +186,10 @@ class PlantModel:
     @property
     def weights(self) -> np.ndarray:
         ny = self.n_outputs
-        s = np.ones(ny) if self.noise_std is None else _checks.vector(self.noise_std, "noise_std", length=ny)
+        given = self.noise_std
+        if given is None and self.measured == "output" and self.plant.output_noise is not None:
+            given = self.plant.output_noise      # the sensors' σ the plant declares
+        s = np.ones(ny) if given is None else _checks.vector(given, "noise_std", length=ny)
         if np.any(s <= 0):
             raise InputError("noise_std must be positive", field="noise_std")
         return 1.0 / s**2

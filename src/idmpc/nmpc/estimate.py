@@ -159,8 +159,9 @@ class ExtendedKalmanFilter:
         The measured states (names from ``plant.states`` or indices), or "output": the
         plant's output map y = h(x) (``Plant.output``, e.g. the arm's tip position), whose
         Jacobian ∂h/∂x linearizes the correction at each prediction (Python update).
-    measurement_noise : float or array_like (ny,)
-        Standard deviations of the measurement noise v (the filter's V = diag(σ²)).
+    measurement_noise : float or array_like (ny,), or None
+        Standard deviations of the measurement noise v (the filter's V = diag(σ²)); None
+        with ``measured = "output"``: the plant's ``output_noise``.
     process_noise : float or array_like (n,), optional
         Standard deviations of the process noise per sample (W = diag(σ²)); default
         1e-3 · ``plant.x_scale`` (a model that is good but not perfect).
@@ -233,6 +234,11 @@ class ExtendedKalmanFilter:
         else:
             ny = self.measured.size
         n = plant.n
+        if measurement_noise is None and self.output_map and plant.output_noise is not None:
+            measurement_noise = plant.output_noise        # the sensors' σ the plant declares
+        if measurement_noise is None:
+            raise InputError("measurement_noise is required (σ per measured quantity; a plant's outputs "
+                             "take Plant.output_noise when it declares it)", field="measurement_noise")
         self.sigma_v = _std(measurement_noise, ny, "measurement_noise")
         if np.any(self.sigma_v == 0):
             raise InputError("measurement_noise must be > 0 (a noise-free measurement is a state the "

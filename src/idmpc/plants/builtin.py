@@ -81,7 +81,8 @@ def two_link_arm(**overrides) -> Plant:
     p.update(overrides)
     return Plant("two_link_arm", ("theta1", "omega1", "theta2", "omega2"), ("tau1", "tau2"), _arm, p,
                  ((-1.1, -1.1), (1.1, 1.1)), x_scale=(np.pi, 1.0, np.pi, 1.0), output=_arm_tip,
-                 state_units=("rad", "rad/s", "rad", "rad/s"), input_units=("N m", "N m"))
+                 state_units=("rad", "rad/s", "rad", "rad/s"), input_units=("N m", "N m"),
+                 outputs=("tip_x", "tip_y"), output_units=("m", "m"))
 
 
 def _cart_pole(x, u, p):

@@ -46,6 +46,14 @@ class Plant:
     state_units, input_units : tuple of str, optional
         Units of the states and inputs for figures and reports ("rad", "rad/s", "A", …);
         default none.
+    outputs : tuple of str, optional
+        Names of the quantities ``output`` gives (a sensor's channels): measured records
+        are matched to them by name (``idmpc identify --data``); default y0, y1, ….
+    output_units : tuple of str, optional
+        Their units ("cm", "V", …), for figures, reports and the validation's RMS errors.
+    output_noise : tuple of float, optional
+        The sensors' noise standard deviations [output units]: the identification weighs
+        each output by 1/σ² and the Kalman filters measure with them, unless told otherwise.
     source : str, optional
         Where the plant was defined, ``/path/file.py:name`` for a plant loaded from a user's
         file (so that a saved model can load it again); None for built-in and inline plants.
@@ -68,6 +76,9 @@ class Plant:
     output: Callable | None = None
     state_units: tuple | None = None
     input_units: tuple | None = None
+    outputs: tuple | None = None
+    output_units: tuple | None = None
+    output_noise: tuple | None = None
     source: str | None = None
 
     def __post_init__(self):
@@ -95,6 +106,61 @@ class Plant:
                 raise InputError(f"plant {self.name!r}: parameter {k} must be a finite number, got {v!r}",
                                  field=f"parameters.{k}")
         self._check()
+        self._check_outputs()
+
+    @property
+    def ny(self) -> int:
+        """The number of outputs (0 without an output map)."""
+        if self.output is None:
+            return 0
+        import casadi as ca
+
+        y = self.output(ca.SX.sym("x", self.n), self.parameters)
+        return len(y) if isinstance(y, list | tuple) else int(ca.SX(y).numel())
+
+    def _check_outputs(self) -> None:
+        declared = {k: getattr(self, k) for k in ("outputs", "output_units", "output_noise")}
+        if all(v is None for v in declared.values()):
+            return
+        if self.output is None:
+            name = next(k for k, v in declared.items() if v is not None)
+            raise InputError(f"{name}: plant {self.name!r} has no output map (output = …) to name",
+                             field=name)
+        ny = self.ny
+        for name, value in declared.items():
+            if value is not None and (not isinstance(value, list | tuple) or len(value) != ny):
+                raise DimensionError(f"{name} must have {ny} entries (one per output of plant "
+                                     f"{self.name!r}), got {value!r}", field=name)
+        if self.outputs is not None:
+            if not all(isinstance(v, str) and v for v in self.outputs) or len(set(self.outputs)) != ny:
+                raise InputError(f"outputs must be {ny} distinct names, got {self.outputs!r}",
+                                 field="outputs")
+            object.__setattr__(self, "outputs", tuple(self.outputs))
+        if self.output_units is not None:
+            object.__setattr__(self, "output_units", tuple(str(u) for u in self.output_units))
+        if self.output_noise is not None:
+            sigma = [v for v in self.output_noise if not isinstance(v, bool) and isinstance(v, numbers.Real)
+                     and math.isfinite(v) and v > 0]
+            if len(sigma) != ny:
+                raise InputError(f"output_noise must be {ny} standard deviations > 0 [output units], got "
+                                 f"{self.output_noise!r}", field="output_noise")
+            object.__setattr__(self, "output_noise", tuple(float(v) for v in sigma))
+
+    def output_label(self, i: int) -> str:
+        """'name [unit]' of output i (y<i> where the plant names none).
+
+        Parameters
+        ----------
+        i : int
+            The output's index.
+
+        Returns
+        -------
+        str
+        """
+        name = self.outputs[i] if self.outputs else f"y{i}"
+        u = self.output_units[i] if self.output_units else ""
+        return f"{name} [{u}]" if u else name
 
     def state_label(self, i: int) -> str:
         """'name [unit]' of state i (the name alone without units).

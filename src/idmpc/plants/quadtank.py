@@ -81,7 +81,8 @@ def quadruple_tank(point: str = "minimum-phase", **overrides) -> Plant:
     p.update(overrides)
     return Plant("quadruple_tank", ("h1", "h2", "h3", "h4"), ("v1", "v2"), _tanks, p,
                  ((0.0, 0.0), (10.0, 10.0)), x_scale=(10.0, 10.0, 5.0, 5.0), output=_levels,
-                 state_units=("cm", "cm", "cm", "cm"), input_units=("V", "V"))
+                 state_units=("cm", "cm", "cm", "cm"), input_units=("V", "V"),
+                 outputs=("y1", "y2"), output_units=("V", "V"))
 
 
 def quadtank_equilibrium(parameters: dict, v0) -> np.ndarray:

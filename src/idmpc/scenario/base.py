@@ -309,7 +309,8 @@ def build_fields(cls, data: dict, where: str, extra=()):
 
 
 #: Fields that choose a variant of their section (the fields the others read depend on them).
-SELECTORS = ("model.structure", "application.controller", "design.family", "design.application_set",
+SELECTORS = ("model.structure", "application.controller", "design.family", "design.frequencies",
+             "design.application_set",
              "experiment.loop", "hessian.method", "task.reference", "mpc.terminal", "mpc.Q", "mpc.R",
              "mpc.P")
 

@@ -112,6 +112,7 @@ class DesignSpec:
     period: int | None = None         # multisine grid period (default N)
     band: tuple[float, float] = (0.0, 1.0)
     include_dc: bool = True
+    frequencies: tuple[float, ...] | None = None   # multisine: its lines [rad/sample], not a grid
     objective: str = "input_power"
     power_budget: float | None = None
     constraints: tuple[object, ...] = ()   # library constraints (from tables: constraint_from_table)
@@ -120,7 +121,9 @@ class DesignSpec:
     boundary_directions: int = 48
 
     def unused_fields(self) -> set[str]:
-        out = {"period", "band", "include_dc"} if self.family != "multisine" else {"order"}
+        out = {"period", "band", "include_dc", "frequencies"} if self.family != "multisine" else {"order"}
+        if self.family == "multisine" and self.frequencies is not None:
+            out |= {"band", "include_dc"}
         if self.application_set == "ellipsoid":
             out.add("boundary_directions")
         return out
@@ -157,8 +160,9 @@ class DesignSpec:
         if self.order < 1:
             fail("design.order", f"must be ≥ 1, got {self.order}")
         reject_unused(self, w, f"to family {self.family!r}" if self.family != "multisine" else
-                       "to family 'multisine' (its order is the number of lines of the grid: set "
-                       "period and band)")
+                      "to a multisine on the lines given (frequencies)" if self.frequencies is not None else
+                      "to family 'multisine' (its order is the number of lines of the grid: set "
+                      "period and band)")
         if self.objective not in OBJECTIVES:
             fail(f"{w}.objective", f"must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if self.period is not None and self.period < 2:
@@ -169,6 +173,8 @@ class DesignSpec:
                   f"{[lo, hi]}")
         if self.power_budget is not None and not self.power_budget > 0:
             fail(f"{w}.power_budget", f"must be > 0, got {self.power_budget}")
+        if self.frequencies is not None:
+            self.build_family(2)               # the lines checked now, by the library, named here
         if self.boundary_directions < 1:
             fail(f"{w}.boundary_directions", f"must be ≥ 1, got {self.boundary_directions}")
 
@@ -194,6 +200,12 @@ class DesignSpec:
             return D.PartialCorrelation(self.order)
         if self.family == "moving_average":
             return D.MovingAverage(self.order)
+        if self.frequencies is not None:       # lines of one's own (period: their DFT grid, if any)
+            try:
+                return D.Multisine(np.asarray(self.frequencies, float), period=self.period)
+            except ValueError as exc:
+                f = getattr(exc, "field", "") or "frequencies"
+                fail(f"design.{f}", str(exc)[len(f):].lstrip(" :") if str(exc).startswith(f) else str(exc))
         try:
             return D.Multisine.grid(self.period or N, band=self.band, include_dc=self.include_dc)
         except ValueError as exc:

@@ -13,6 +13,8 @@ import difflib
 import typing
 from dataclasses import dataclass, field
 
+import numpy as np
+
 import idmpc
 from idmpc.application.hessian_settings import HessianSettings
 from idmpc.models.dcmotor import DCMotorParameters
@@ -205,6 +207,16 @@ class Scenario:
 
     def __post_init__(self):
         check_header(self, "design", "a design scenario")
+        d = self.design
+        if d.family == "multisine" and d.frequencies is not None:
+            P = d.period or self.experiment.N     # the realized multisine repeats every P samples
+            k = np.asarray(d.frequencies, float) * P / (2 * np.pi)
+            off = np.flatnonzero(np.abs(k - np.rint(k)) > 1e-7)
+            if off.size:
+                grid = "design.period" if d.period else "experiment.N"
+                fail(f"design.frequencies[{off[0]}]", f"must be a multiple of 2π/{P} = {2 * np.pi / P:.6g} "
+                     f"rad/sample (the DFT grid of {grid} = {P}: the realized multisine is exactly "
+                     f"periodic), got {d.frequencies[off[0]]}")
         m, ex, d, app = self.model, self.experiment, self.design, self.application
         k = m.n_params
         if d.family == "partial_correlation" and m.structure != "fir":

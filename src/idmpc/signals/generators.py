@@ -337,7 +337,7 @@ def multisine(
         raise InputError(
             f"frequencies must be multiples of 2π/period = {2 * np.pi / P:.6g} rad/sample so "
             "the multisine is periodic and its power exact; round them to that grid or change "
-            "period"
+            "period", field="frequencies"
         )
     keep = a > 0
     bins, a, w = bins[keep], a[keep], w[keep]

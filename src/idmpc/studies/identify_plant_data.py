@@ -79,10 +79,34 @@ class PlantIdentification:
                 "lambda_hat": e.lambda_hat, "converged": e.converged, "method": e.method,
                 "x0_estimate": list(m.x0),
                 "measured": list(m.measured) if m.measured != "output" else "output",
+                "outputs": self.output_channels(),
                 "starts": _starts_summary(e), "validation": v.summary(), "linear": self.linear,
                 "delay": list(m.delay),
                 "delay_search": None if self.delay_search is None else self.delay_search.to_dict(),
                 "notes": list(self.notes)}
+
+    def output_channels(self) -> list[dict]:
+        """Each output's name and unit (the validation's RMS errors are in it): the record's
+        own, else what the plant declares (``Plant.outputs``, ``output_units``, state units).
+
+        Returns
+        -------
+        list of dict
+        """
+        m, rec = self.estimate.model, self.record
+        plant = m.plant
+        out = []
+        units = rec.output_units if len(rec.output_units) == len(rec.output_names) else ("",) * len(
+            rec.output_names)
+        for i, (name, unit) in enumerate(zip(rec.output_names, units, strict=True)):
+            if not unit and m.measured == "output" and plant.output_units:
+                unit = plant.output_units[i]
+            elif not unit and m.measured != "output" and plant.state_units:
+                unit = plant.state_units[plant.states.index(m.measured[i])]
+            out.append({"name": name, "unit": unit,
+                        "noise_std": float(1 / np.sqrt(m.weights[i])) if m.noise_std is not None or (
+                            m.measured == "output" and plant.output_noise is not None) else None})
+        return out
 
     def write(self, out, extra: dict | None = None, *, figures: bool = True) -> list:
         """result.json, model.json (θ̂ with its covariance, for ``idmpc check`` and ``idmpc mpc
@@ -226,6 +250,27 @@ def _delay_search(model: PlantModel, us, ys, delay, x0, notes: list):
     return found
 
 
+def _measured_by_name(names: tuple, plant: Plant):
+    """What the data's output channels measure, by their names: states of the plant, or the
+    outputs it declares (``Plant.outputs``, in its order); unnamed channels (y, y0, y1 …) are
+    the plant's outputs in order."""
+    if all(n in plant.states for n in names):
+        return names
+    if plant.output is None:
+        raise InputError(f"the data's outputs ({', '.join(names)}) are not states of plant {plant.name!r} "
+                         f"({', '.join(plant.states)}) and it has no output map", field="--y")
+    if plant.outputs is None or all(n == "y" or (n[:1] == "y" and n[1:].isdigit()) for n in names):
+        return "output"
+    if tuple(names) == plant.outputs:
+        return "output"
+    if set(names) == set(plant.outputs):
+        raise InputError(f"the data's outputs ({', '.join(names)}) are plant {plant.name!r}'s in another "
+                         f"order; give them in its order: --y {','.join(plant.outputs)}", field="--y")
+    unknown = [n for n in names if n not in plant.outputs]
+    raise InputError(f"the data's outputs {unknown} are neither states of plant {plant.name!r} "
+                     f"({', '.join(plant.states)}) nor its outputs ({', '.join(plant.outputs)})", field="--y")
+
+
 def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> PlantModel:
     """The PlantModel of the plant (or its file) that the data's channels fit."""
     if isinstance(plant_file, Plant):
@@ -237,8 +282,7 @@ def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> P
         raise InputError(f"the data have {data.nu} input channels, plant {plant.name!r} has {plant.m} inputs "
                          f"({', '.join(plant.inputs)})", field="--u")
     if measured is None:
-        names = tuple(data.output_names)
-        measured = names if all(n in plant.states for n in names) else "output"
+        measured = _measured_by_name(tuple(data.output_names), plant)
     model = PlantModel(plant, tuple(free), Ts=data.Ts, measured=measured,
                        x0=None if x_op is None else tuple(x_op), u_op=None if u_op is None else tuple(u_op),
                        delay=delay)
