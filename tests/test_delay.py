@@ -99,3 +99,19 @@ def test_a_scenarios_delay_reaches_the_controller_and_the_simulated_plant():
         load_mpc_scenario("pendulum-balance", overrides={"simulation.input_delay": [1, 2]})
     with pytest.raises(InputError, match="mpc.delay"):
         load_mpc_scenario("pendulum-balance", overrides={"mpc.delay": -1})
+
+
+def test_an_identified_models_delay_reaches_the_controller_not_the_simulated_plant():
+    """idmpc mpc --model: the controller takes the model's input delays (it ignored them
+    before), the simulated plant keeps the scenario's."""
+    import idmpc
+    from idmpc.identification.estimate import Estimate
+    from idmpc.scenario.kinds import load_mpc_scenario
+    from idmpc.studies.mpc import with_identified_model
+
+    pendulum = idmpc.get_plant("reaction_wheel_pendulum")
+    model = idmpc.PlantModel(pendulum, ("J",), Ts=0.02, measured=("theta_p", "theta_r"), delay=2)
+    est = Estimate(model, np.array([pendulum.parameters["J"]]), 1e-6, np.eye(1), np.eye(1) * 1e-12, 100, 0.0,
+                   "oe", 1)
+    sc = with_identified_model(load_mpc_scenario("pendulum-balance"), est)
+    assert sc.mpc.settings.delay == (2,) and sc.true_delay() == (0,)
