@@ -115,3 +115,17 @@ def test_an_identified_models_delay_reaches_the_controller_not_the_simulated_pla
                    "oe", 1)
     sc = with_identified_model(load_mpc_scenario("pendulum-balance"), est)
     assert sc.mpc.settings.delay == (2,) and sc.true_delay() == (0,)
+
+
+def test_the_wrapper_says_which_input_acts_now():
+    """acting(state): the input decided D samples ago, what the delayed plant applies now
+    (an estimator in a loop of one's own is updated with it)."""
+    plant, delay = _two_pendulums(), (1, 3)
+    ctrl = make_controller(plant, _settings(delay=delay), "osqp")
+    state, x, sent = ctrl.initial_state(np.zeros(4)), np.zeros(4), []
+    for k in range(6):
+        acting = ctrl.acting(state)
+        expect = [sent[k - d][j] if k >= d else 0.0 for j, d in enumerate(delay)]
+        np.testing.assert_allclose(acting, expect, atol=0)
+        u, state, _ = ctrl.step(state, x)
+        sent.append(u)

@@ -119,6 +119,23 @@ class DelayCompensatedMPC:
         x_ahead = self._predict(_checks.vector(x0, "x0", length=self.plant.n), [u0] * self.horizon_delay)
         return DelayedState(self.inner.initial_state(x_ahead, u0), (u0.copy(),) * self.horizon_delay)
 
+    def acting(self, state: DelayedState) -> np.ndarray:
+        """The input acting on the plant now (decided D samples ago): what an estimator's
+        update must be given in a loop of one's own (``simulate_mpc`` does it).
+
+        Parameters
+        ----------
+        state : DelayedState
+            The state after the last step.
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
+        if state.decided:
+            return state.decided[0].copy()
+        return np.asarray(state.inner.u_prev, float).copy()     # (no delay: the last decided)
+
     def _predict(self, x, inputs) -> np.ndarray:
         for u in inputs:
             x = np.asarray(self._F(x, u)).ravel()
