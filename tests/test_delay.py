@@ -129,3 +129,17 @@ def test_the_wrapper_says_which_input_acts_now():
         np.testing.assert_allclose(acting, expect, atol=0)
         u, state, _ = ctrl.step(state, x)
         sent.append(u)
+
+
+def test_the_wrapper_refuses_what_its_engine_refuses():
+    """A measurement of the wrong size or with a NaN reaches the engine as it is: the same
+    error as without a delay, never a CasADi traceback from the prediction."""
+    plant = _two_pendulums()
+    plain, delayed = (make_controller(plant, _settings(**kw), "osqp") for kw in ({}, {"delay": 2}))
+    for bad in (np.zeros(3), np.array([np.nan, 0.0, 0.0, 0.0])):
+        errors = []
+        for ctrl in (plain, delayed):
+            with pytest.raises(InputError) as err:
+                ctrl.step(ctrl.initial_state(np.zeros(4)), bad)
+            errors.append(type(err.value))
+        assert errors[0] is errors[1]

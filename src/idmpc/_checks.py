@@ -6,6 +6,7 @@ names the argument. No silent broadcasting: shapes are checked, not coerced.
 
 from __future__ import annotations
 
+import difflib
 import numbers
 
 import numpy as np
@@ -135,3 +136,21 @@ def rng(seed_value) -> np.random.Generator:
     if isinstance(seed_value, np.random.Generator):
         return seed_value
     return np.random.default_rng(seed(seed_value))
+
+
+def unknown_key_message(key: str, valid) -> str:
+    """"unknown key" with the nearest valid key, or every valid key when none is near.
+
+    Parameters
+    ----------
+    key : str
+        The key given.
+    valid : sequence of str
+        The keys accepted.
+
+    Returns
+    -------
+    str
+    """
+    near = difflib.get_close_matches(key, list(valid), n=1)
+    return "unknown key" + (f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(valid)}")

@@ -36,6 +36,7 @@ __all__ = [
     "StabilityError",
     "UnstableClosedLoopError",
     "UnsupportedError",
+    "message_body",
 ]
 
 
@@ -140,3 +141,22 @@ EXIT_CODES = {"ok": 0, "input": InputError.exit_code, "numerical": NumericalErro
 class SofteningWarning(UserWarning):
     """Hard bounds that admitted no input were softened during a run (the count and the
     worst excess are in the message and in the run's ``softened``)."""
+
+
+def message_body(exc, field: str | None = None) -> str:
+    """An error's message without the field name it starts with, for a caller that names the
+    field itself (a scenario's ``mpc.x_upper: …`` from the library's ``x_upper: …``).
+
+    Parameters
+    ----------
+    exc : Exception
+        The error.
+    field : str, optional
+        The name to strip (default the error's ``field``).
+
+    Returns
+    -------
+    str
+    """
+    f, msg = field if field is not None else (getattr(exc, "field", None) or ""), str(exc)
+    return msg[len(f):].lstrip(" :") if f and msg.startswith(f) else msg

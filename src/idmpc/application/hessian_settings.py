@@ -57,7 +57,7 @@ class HessianSettings:
     seed: int = 0
 
     def __post_init__(self):
-        if self.method not in HESSIAN_METHODS:
+        if not isinstance(self.method, str) or self.method not in HESSIAN_METHODS:
             names = list(HESSIAN_METHODS)
             raise InputError(f"method must be {', '.join(repr(n) for n in names[:-1])} or {names[-1]!r}, got "
                              f"{self.method!r}", field="method")

@@ -184,15 +184,23 @@ class PlantModel:
         return self._cache["ny"]
 
     @property
-    def weights(self) -> np.ndarray:
-        ny = self.n_outputs
+    def output_std(self) -> np.ndarray | None:
+        """The measured quantities' σ: ``noise_std``, else the plant's ``output_noise`` when it
+        measures the outputs and declares them, else None (all alike)."""
         given = self.noise_std
         if given is None and self.measured == "output" and self.plant.output_noise is not None:
             given = self.plant.output_noise      # the sensors' σ the plant declares
-        s = np.ones(ny) if given is None else _checks.vector(given, "noise_std", length=ny)
+        if given is None:
+            return None
+        s = _checks.vector(given, "noise_std", length=self.n_outputs)
         if np.any(s <= 0):
             raise InputError("noise_std must be positive", field="noise_std")
-        return 1.0 / s**2
+        return s
+
+    @property
+    def weights(self) -> np.ndarray:
+        s = self.output_std
+        return np.ones(self.n_outputs) if s is None else 1.0 / s**2
 
     # ------------------------------------------------------------- CasADi
     def _symbols(self):

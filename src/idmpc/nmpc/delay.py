@@ -158,8 +158,13 @@ class DelayCompensatedMPC:
         record : StepRecord
             The engine's record of the plan from x̂(t + D).
         """
-        x = np.asarray(x, dtype=float).reshape(-1)
-        x_ahead = self._predict(x, state.decided) if np.all(np.isfinite(x)) else x
+        try:
+            xv = np.asarray(x, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            xv = None
+        # a measurement the engine would refuse goes to it as it is: its own error, its own status
+        ok = xv is not None and xv.size == self.plant.n and np.all(np.isfinite(xv))
+        x_ahead = self._predict(xv, state.decided) if ok else x
         v, inner, record = self.inner.step(state.inner, x_ahead)
         history = (*state.decided, np.asarray(v, dtype=float).copy())     # t − D … t
         # channel j sends v_j(t − (D − d_j)) = history[d_j]: it acts at t + d_j, D after its decision

@@ -15,11 +15,11 @@ under ``mpc.<key>``.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 
 import numpy as np
 
-from idmpc.errors import InputError
+from idmpc._checks import unknown_key_message
+from idmpc.errors import InputError, message_body
 from idmpc.nmpc.settings import NMPCSettings, check_sizes
 
 __all__ = ["FROM_TASK", "SPLIT_KEYS", "settings_from_table", "settings_table", "table_key", "table_keys"]
@@ -75,10 +75,6 @@ def _side(table: dict, key: str, size: int, fill: float):
     return np.full(size, fill) if value is None else value
 
 
-def _length(value) -> int | None:
-    return len(value) if isinstance(value, list | tuple | np.ndarray) else None
-
-
 def _numbers(value, key: str, *, inf_ok: bool) -> None:
     """Each key of a split setting checked alone, so its errors name it (not its partner)."""
     try:
@@ -114,7 +110,7 @@ def _joined(setting: str, table: dict, n: int, m: int):
             value = table.get(key)
             if value is not None and setting != "output_bounds" and len(value) != n:
                 _fail(key, f"must have {n} entries (one per state), got {len(value)}")
-        size = _length(table.get(lo)) or _length(table.get(hi))
+        size = len(table.get(lo) or table.get(hi))      # (each a non-empty list by now)
         return _side(table, lo, size, -np.inf), _side(table, hi, size, np.inf)
     C, D, lo, hi = (table.get(k) for k in keys)
     if C is None and D is None:
@@ -201,9 +197,7 @@ def settings_from_table(table: dict, plant, *, target, output_reference=None, ex
     table = {k: v for k, v in table.items() if k not in extra}
     for key in table:
         if key not in valid:
-            near = difflib.get_close_matches(key, [*valid, *extra], n=1)
-            _fail(key, "unknown key" + (f"; did you mean {near[0]!r}?" if near
-                                        else f"; valid keys: {', '.join([*valid, *extra])}"))
+            _fail(key, unknown_key_message(key, [*valid, *extra]))
     for matrix, residual in _MATRIX_FOR.items():
         if table.get(matrix) is not None and table.get(residual) is not None:
             _fail(residual, f"does not apply with {matrix} given (the cost's matrix replaces it); remove it")
@@ -230,10 +224,10 @@ def settings_from_table(table: dict, plant, *, target, output_reference=None, ex
         settings = NMPCSettings(target=target, output_reference=output_reference, **kwargs)
         check_sizes(plant, settings)
     except (TypeError, ValueError) as exc:
-        f, msg = getattr(exc, "field", None) or "", str(exc)
+        f = getattr(exc, "field", None) or ""
         head, dot, rest = f.partition(".")
         key = _key_of(head, given) + dot + rest if f else ""
-        body = msg[len(f):].lstrip(" :") if f and msg.startswith(f) else msg
+        body = message_body(exc)
         raise InputError(f"{key}: {body}" if key else body, field=key) from None
     return settings
 

@@ -19,7 +19,8 @@ import types
 import typing
 from pathlib import Path
 
-from idmpc.errors import InputError
+from idmpc._checks import unknown_key_message
+from idmpc.errors import InputError, message_body
 from idmpc.scenario.builtin import builtin_path, builtin_scenarios
 
 __all__ = [
@@ -262,9 +263,7 @@ def unknown_key(path: str, key: str, valid) -> None:
     valid : sequence of str
         The keys the table accepts.
     """
-    near = difflib.get_close_matches(key, valid, n=1)
-    hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(valid)}"
-    fail(path, f"unknown key{hint}")
+    fail(path, unknown_key_message(key, valid))
 
 
 def build_fields(cls, data: dict, where: str, extra=()):
@@ -304,7 +303,7 @@ def build_fields(cls, data: dict, where: str, extra=()):
     except (TypeError, ValueError) as exc:
         f, msg = getattr(exc, "field", None), str(exc)
         if f and re.split(r"[\[.]", f)[0] in names and not isinstance(exc, ScenarioError):
-            fail(f"{where}.{f}" if where else f, msg[len(f):].lstrip(" :") if msg.startswith(f) else msg)
+            fail(f"{where}.{f}" if where else f, message_body(exc))
         fail(where or "scenario", msg)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from idmpc import design as D
 from idmpc._vocabulary import OBJECTIVES
+from idmpc.errors import message_body
 from idmpc.scenario.base import build_fields, check_fields, fail, reject_unused
 
 __all__ = ["CONSTRAINT_KINDS", "DesignSpec", "constraint_from_table", "constraint_table"]
@@ -204,8 +205,7 @@ class DesignSpec:
             try:
                 return D.Multisine(np.asarray(self.frequencies, float), period=self.period)
             except ValueError as exc:
-                f = getattr(exc, "field", "") or "frequencies"
-                fail(f"design.{f}", str(exc)[len(f):].lstrip(" :") if str(exc).startswith(f) else str(exc))
+                fail(f"design.{getattr(exc, 'field', '') or 'frequencies'}", message_body(exc))
         try:
             return D.Multisine.grid(self.period or N, band=self.band, include_dc=self.include_dc)
         except ValueError as exc:

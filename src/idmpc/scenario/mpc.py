@@ -8,9 +8,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idmpc.errors import InputError
+from idmpc.errors import InputError, message_body
 from idmpc.nmpc import NMPCSettings
 from idmpc.nmpc.engines import engine_names
+from idmpc.nmpc.setting_fields import delay_samples
 from idmpc.nmpc.settings_table import settings_from_table, settings_table, table_key
 from idmpc.scenario.base import (
     as_table,
@@ -170,9 +171,8 @@ def controller_table(table, plant, task: TaskSpec) -> MPCTable:
         if exc.field == "output_reference":
             fail("mpc.output_weight", "needs task.reference = 'circle' (the outputs' reference)")
         if exc.field == "target" and "target" not in table:     # (the task's, or x0 where it gives none)
-            fail("task.target" if task.target else "task.x0", str(exc)[len("target"):].lstrip(" :"))
-        fail(f"mpc.{exc.field}" if exc.field else "mpc", str(exc)[len(exc.field):].lstrip(" :")
-             if exc.field and str(exc).startswith(exc.field) else str(exc))
+            fail("task.target" if task.target else "task.x0", message_body(exc))
+        fail(f"mpc.{exc.field}" if exc.field else "mpc", message_body(exc))
     return MPCTable(settings, engine)
 
 
@@ -229,11 +229,11 @@ class SimulationSpec:
             fail(f"{w}.seed", f"must be ≥ 0, got {self.seed}")
         if not self.divergence_bound > 0:
             fail(f"{w}.divergence_bound", f"must be > 0, got {self.divergence_bound}")
-        if isinstance(self.input_delay, int):
-            object.__setattr__(self, "input_delay", (self.input_delay,))
-        if self.input_delay is not None and (not self.input_delay or any(d < 0 for d in self.input_delay)):
-            fail(f"{w}.input_delay", f"must be whole samples ≥ 0 (one, or one per input), got "
-                 f"{list(self.input_delay)}")
+        if self.input_delay is not None:       # (the library's check of a delay)
+            try:
+                object.__setattr__(self, "input_delay", delay_samples(self.input_delay))
+            except InputError as exc:
+                fail(f"{w}.input_delay", message_body(exc, "delay"))
 
 
 @dataclass(frozen=True)
@@ -332,7 +332,7 @@ class MPCScenario(ControllerScenario):
                 f = getattr(exc, "field", None)
                 where = {"measurement_noise": "simulation.measurement_noise", None: "estimator"}.get(
                     f, f"estimator.{f}")
-                fail(where, str(exc)[len(f):].lstrip(" :") if f and str(exc).startswith(f) else str(exc))
+                fail(where, message_body(exc))
         elif sim.measurement_noise is not None:
             fail("simulation.measurement_noise", "needs estimator.kind = 'ekf' or 'ukf' (with the whole "
                   "state measured, use simulation.noise)")
@@ -412,11 +412,8 @@ def library_fail(exc, settings=None):
     ScenarioError
         Always.
     """
-    f, msg = getattr(exc, "field", None), str(exc)
-    if not f:
-        fail("mpc", msg)
-    body = msg[len(f):].lstrip(" :") if msg.startswith(f) else msg
-    fail(f"mpc.{table_key(f, settings)}", body)
+    f = getattr(exc, "field", None)
+    fail(f"mpc.{table_key(f, settings)}" if f else "mpc", message_body(exc))
 
 
 @dataclass(frozen=True)

@@ -103,9 +103,8 @@ class PlantIdentification:
                 unit = plant.output_units[i]
             elif not unit and m.measured != "output" and plant.state_units:
                 unit = plant.state_units[plant.states.index(m.measured[i])]
-            out.append({"name": name, "unit": unit,
-                        "noise_std": float(1 / np.sqrt(m.weights[i])) if m.noise_std is not None or (
-                            m.measured == "output" and plant.output_noise is not None) else None})
+            sigma = m.output_std
+            out.append({"name": name, "unit": unit, "noise_std": None if sigma is None else float(sigma[i])})
         return out
 
     def write(self, out, extra: dict | None = None, *, figures: bool = True) -> list:
