@@ -185,11 +185,10 @@ class PlantModel:
 
     @property
     def output_std(self) -> np.ndarray | None:
-        """The measured quantities' σ: ``noise_std``, else the plant's ``output_noise`` when it
-        measures the outputs and declares them, else None (all alike)."""
-        given = self.noise_std
-        if given is None and self.measured == "output" and self.plant.output_noise is not None:
-            given = self.plant.output_noise      # the sensors' σ the plant declares
+        """The measured quantities' σ: ``noise_std``, else the plant's declared ``output_noise``
+        (when it measures the outputs), else None (all alike)."""
+        declared = self.plant.output_noise if self.measured == "output" else None
+        given = declared if self.noise_std is None else self.noise_std
         if given is None:
             return None
         s = _checks.vector(given, "noise_std", length=self.n_outputs)
