@@ -9,6 +9,7 @@ import numba
 import numpy as np
 
 from idmpc.nmpc.codegen import function_source
+from idmpc.nmpc.trig import sincos
 
 
 def _expressions(a, b):
@@ -32,7 +33,7 @@ def test_every_operation_compiles_and_equals_casadi():
     out = ca.vertcat(*_expressions(a, b))
     fun = ca.Function("ops", [ca.vertcat(a, b)], [out])
     src = function_source(fun, "ops", ("x", "y"), ("x[{i}]",), ("y[{r}]",))
-    scope = {"math": math}
+    scope = {"math": math, "sincos": sincos}     # (the generated module's own, idmpc.nmpc.trig)
     exec(src, scope)
     compiled = numba.njit(scope["ops"])
     rng = np.random.default_rng(0)

@@ -18,8 +18,10 @@ from __future__ import annotations
 import hashlib
 import math
 
+import idmpc.nmpc.trig as trig
 from idmpc.errors import UnsupportedError
-from idmpc.nmpc.discretize import rk4_expression
+from idmpc.nmpc.discretize import rk4_sensitivities
+from idmpc.nmpc.render import kernel_part
 
 __all__ = ["UnsupportedOperation", "plant_module_source"]
 
@@ -44,8 +46,8 @@ def _ops():
             ca.OP_OR: "(1.0 if ({a} != 0.0 or {b} != 0.0) else 0.0)",
             ca.OP_IF_ELSE_ZERO: "({b} if {a} != 0.0 else 0.0)"}
     un = {ca.OP_ASSIGN: "{a}", ca.OP_NEG: "(-{a})", ca.OP_SQ: "({a} * {a})", ca.OP_TWICE: "(2.0 * {a})",
-          ca.OP_INV: "(1.0 / {a})", ca.OP_SQRT: "math.sqrt({a})", ca.OP_SIN: "math.sin({a})",
-          ca.OP_COS: "math.cos({a})", ca.OP_TAN: "math.tan({a})", ca.OP_ASIN: "math.asin({a})",
+          ca.OP_INV: "(1.0 / {a})", ca.OP_SQRT: "math.sqrt({a})", ca.OP_SIN: "sincos({a})[0]",
+          ca.OP_COS: "sincos({a})[1]", ca.OP_TAN: "math.tan({a})", ca.OP_ASIN: "math.asin({a})",
           ca.OP_ACOS: "math.acos({a})", ca.OP_ATAN: "math.atan({a})", ca.OP_SINH: "math.sinh({a})",
           ca.OP_COSH: "math.cosh({a})", ca.OP_TANH: "math.tanh({a})", ca.OP_ASINH: "math.asinh({a})",
           ca.OP_ACOSH: "math.acosh({a})", ca.OP_ATANH: "math.atanh({a})", ca.OP_EXP: "math.exp({a})",
@@ -55,6 +57,26 @@ def _ops():
           ca.OP_SIGN: "(1.0 if {a} > 0.0 else (-1.0 if {a} < 0.0 else 0.0))"}
     names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
     return ca, bin_, un, names
+
+
+def _sincos_groups(code, op_sin, op_cos, op_output) -> dict:
+    """{instruction: leader} for the sines and cosines of one work entry's value (no write
+    to that entry between them; CasADi reuses its work entries): the leader computes both
+    (``sincos``), the others read its results. An instruction alone is not listed."""
+    groups = {}
+    for k, (op, i, o) in enumerate(code):
+        if op not in (op_sin, op_cos) or k in groups or o[0] == i[0]:
+            continue
+        members = []
+        for j in range(k + 1, len(code)):
+            opj, ij, oj = code[j]
+            if opj in (op_sin, op_cos) and ij[0] == i[0]:
+                members.append(j)
+            if opj != op_output and oj and oj[0] == i[0]:    # (an output's o[0] is its index)
+                break
+        if members:
+            groups.update({j: k for j in [k, *members]})
+    return groups
 
 
 def function_source(fun, name: str, args, in_specs, out_specs, tail=()) -> str:
@@ -76,10 +98,16 @@ def function_source(fun, name: str, args, in_specs, out_specs, tail=()) -> str:
                 f"scalar (SX) form ({str(exc).splitlines()[-1].strip()}); write the plant with "
                 "elementwise operations (see idmpc.nmpc.codegen)") from exc
     lines = [f"def {name}({', '.join(args)}):"]
-    for k in range(fun.n_instructions()):
-        op = fun.instruction_id(k)
-        i = fun.instruction_input(k)
-        o = fun.instruction_output(k)
+    code = [(fun.instruction_id(k), fun.instruction_input(k), fun.instruction_output(k))
+            for k in range(fun.n_instructions())]
+    groups = _sincos_groups(code, ca.OP_SIN, ca.OP_COS, ca.OP_OUTPUT)
+    for k, (op, i, o) in enumerate(code):
+        if k in groups:      # sines and cosines of one angle: one reduction (idmpc.nmpc.trig)
+            lead = groups[k]
+            if lead == k:
+                lines.append(f"    sin{k}, cos{k} = sincos(w{i[0]})")
+            lines.append(f"    w{o[0]} = {'sin' if op == ca.OP_SIN else 'cos'}{lead}")
+            continue
         if op == ca.OP_INPUT:
             lines.append(f"    w{o[0]} = " + in_specs[i[0]].format(i=i[1]))
         elif op == ca.OP_OUTPUT:
@@ -127,11 +155,12 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     psym = ca.SX.sym("p", len(names))
     params = {name: psym[i] for i, name in enumerate(names)}
     dt = ca.SX.sym("dt")
-    x, u, xn = rk4_expression(plant, dt, substeps, params)
-    lin = ca.Function("lin", [x, u, dt, psym], [ca.densify(xn), ca.densify(ca.jacobian(xn, x)),
-                                                ca.densify(ca.jacobian(xn, u))])
+    x, u, xn, Ax, Bu = rk4_sensitivities(plant, dt, substeps, params)
+    lin = ca.Function("lin", [x, u, dt, psym], [ca.densify(xn), ca.densify(Ax), ca.densify(Bu)],
+                      {"cse": True})
     parts = ["import math\n", "from idmpc._jit import njit\n\n",
-             f"N_STATES = {n}\nN_INPUTS = {m}\nN_PARAMS = {len(names)}\nPARAMETERS = {names!r}\n"]
+             f"N_STATES = {n}\nN_INPUTS = {m}\nN_PARAMS = {len(names)}\nPARAMETERS = {names!r}\n",
+             kernel_part(trig), "\n"]
     tail = []
     for i in range(n):
         terms = [f"A[k, {i}, {j}] * X[k, {j}]" for j in range(n)]

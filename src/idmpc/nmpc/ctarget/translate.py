@@ -142,10 +142,19 @@ class Translator:
         named in ``public`` have external linkage and their prototypes in :meth:`header`)."""
         protos, bodies = [], []
         for spec in self.order:
-            storage = "" if spec.name in public else "static "
+            storage = "" if spec.name in public else ("static inline " if _inline(spec.node) else "static ")
             if storage:
                 protos.append(f"{storage}{self.prototype(spec)};")
             bodies.append(f"{storage}{self.prototype(spec)}\n{{\n{spec.body}}}\n")
         return "\n".join([*protos, "", *bodies])
 
 
+def _inline(node: ast.FunctionDef) -> bool:
+    """Whether the function asks to be inlined (``@njit(inline="always")``: numba inlines
+    it, and the C gets ``static inline``)."""
+    for d in node.decorator_list:
+        if isinstance(d, ast.Call):
+            for kw in d.keywords:
+                if kw.arg == "inline" and isinstance(kw.value, ast.Constant) and kw.value.value == "always":
+                    return True
+    return False
