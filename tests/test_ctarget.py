@@ -194,6 +194,7 @@ def _scenario(name):
 # 30–60 s of CPU in a fresh cache: slow, outside the CI suite; the swing-up and the balance run in it)
 @pytest.mark.parametrize("name, steps", [("pendulum-swingup", 300), ("pendulum-balance", 100),
                                          pytest.param("arm-reach", 150, marks=pytest.mark.slow),
+                                         pytest.param("arm-track", 200, marks=pytest.mark.slow),
                                          pytest.param("pendulum-swingup-wheel-limit", 120,
                                                       marks=pytest.mark.slow)])
 def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
@@ -306,6 +307,36 @@ def test_exported_example_follows_the_python_closed_loop(exported):
     assert np.max(np.abs(rows[:, 1 + n:1 + n + m] - run.u)) <= 1e-8
     assert np.max(np.abs(rows[:, 1:1 + n] - run.x[:60])) <= 1e-8
     assert np.all(rows[:, -1] == 0)
+
+
+def test_exported_output_reference_over_time_follows_the_python_loop(tmp_path):
+    """arm-track: the tip follows a circle (a reference over time). main.c sets the reference
+    window before each step from its table; the Python loop fills the same window from the
+    scenario's function. Their inputs agree to the integrators' rounding, on the c engine
+    (equal to the numba engine's, test above), and the C setter is what moves them: the
+    loop with the first window held gives inputs apart by more than 0.1."""
+    from idmpc.nmpc.ctarget.library import build_export, export_c
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, s, x0, _ = _scenario("arm-track")
+    K = 80
+    ex = export_c(plant, s, tmp_path / "track", x0=x0, steps=K, name="track")
+    header = (ex.folder / "track.h").read_text()
+    assert "void track_set_output_reference(track_workspace *w, const double yref[(TRACK_T + 1) * TRACK_NOUT]);" \
+        in header
+    build_export(ex.folder, "track")
+    out = subprocess.run([str(ex.folder / "main")], capture_output=True, text=True, check=True).stdout
+    rows = np.array([[float(v) for v in line.split(",")] for line in out.splitlines()[1:]])
+    run = simulate_mpc(plant, make_controller(plant, s, "c"), x0, K, substeps=20)
+    n, m = plant.n, plant.m
+    assert rows.shape == (K, 1 + n + m + 1) and np.all(rows[:, -1] == 0)
+    assert np.max(np.abs(rows[:, 1 + n:1 + n + m] - run.u)) <= 1e-8
+    assert np.max(np.abs(rows[:, 1:1 + n] - run.x[:K])) <= 1e-8
+    y0 = np.asarray(s.output_reference(0.0 * np.arange(s.horizon + 1)), float)
+    held = dataclasses.replace(s, output_reference=lambda t: y0[0] + 0.0 * np.asarray(t)[..., None])
+    frozen = simulate_mpc(plant, make_controller(plant, held, "c"), x0, K, substeps=20)
+    assert np.max(np.abs(frozen.u - run.u)) > 0.1
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="no cmake")

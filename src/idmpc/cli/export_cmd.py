@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 from idmpc.errors import InputError
 from idmpc.nmpc.ctarget.library import BENCH_MAX_REPEATS
@@ -39,5 +40,9 @@ def run(args) -> int:
         if "estimator_median_us" in b:
             print(f"  estimator update in C: median {b['estimator_median_us']:.1f} µs, "
                   f"p95 {b['estimator_p95_us']:.1f} µs")
-    print(f"  build: make -C {out}   (done in {time.perf_counter() - t0:.1f} s)")
+    took = f"{time.perf_counter() - t0:.1f} s"
+    if (Path(out) / "main").exists():
+        print(f"  exported and built in {took} (rebuild: make -C {out})")
+    else:
+        print(f"  exported in {took}, not built (build: make -C {out})")
     return 0

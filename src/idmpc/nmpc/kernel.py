@@ -40,7 +40,7 @@ from idmpc.nmpc.records import MPCRun, SLMPCState, StepRecord
 from idmpc.nmpc.render import closed_loop_name
 from idmpc.status import LQ_STATUS, Status
 
-__all__ = ["KernelMPC", "KernelUnsupported", "kernel_support"]
+__all__ = ["KernelMPC", "KernelUnsupported", "kernel_support", "output_reference_rows"]
 
 
 
@@ -367,22 +367,10 @@ class KernelMPC:
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._lq.items()}
 
     def _fill_reference(self, k: int) -> None:
-        """y_ref over the horizon: one vectorized call when the reference accepts times as
-        an array (T+1 Python calls otherwise, ~1 µs each)."""
-        s = self.settings
-        t = (k + np.arange(self.T + 1)) * s.Ts
-        if self._ref_vectorized is not False:
-            try:
-                Y = np.asarray(s.output_reference(t), dtype=float)
-                if Y.shape == self._yref.shape:
-                    self._yref[:] = Y
-                    self._ref_vectorized = True
-                    return
-            except Exception:  # a scalar-only reference function
-                pass
-            self._ref_vectorized = False
-        for j in range(self.T + 1):
-            self._yref[j] = s.output_reference(t[j])
+        """y_ref over the horizon from sample k (into the step's buffer)."""
+        t = (k + np.arange(self.T + 1)) * self.settings.Ts
+        self._yref[:], self._ref_vectorized = output_reference_rows(
+            self.settings.output_reference, t, self._yref.shape[1], self._ref_vectorized)
 
     def initial_state(self, x0, u_prev=None) -> SLMPCState:
         """Start: hold x₀ and u_{−1} over the horizon.
@@ -481,6 +469,39 @@ class KernelMPC:
                           up,
                           softened)
         return u, new, rec
+
+
+def output_reference_rows(reference, t, ny: int, vectorized: bool | None = None):
+    """(y_ref at the times t, whether the reference took them at once).
+
+    Parameters
+    ----------
+    reference : callable
+        t ↦ y_ref(t) [output units]; it may accept an array of times.
+    t : ndarray, shape (K,)
+        Times [s].
+    ny : int
+        Outputs.
+    vectorized : bool or None
+        What an earlier call found (None: try one vectorized call; False: one call per
+        time, ~1 µs each).
+
+    Returns
+    -------
+    rows : ndarray, shape (K, ny)
+    vectorized : bool
+    """
+    if vectorized is not False:
+        try:
+            Y = np.asarray(reference(t), dtype=float)
+            if Y.shape == (t.size, ny):
+                return Y, True
+        except Exception:  # a scalar-only reference function
+            pass
+    rows = np.empty((t.size, ny))
+    for j in range(t.size):
+        rows[j] = reference(t[j])
+    return rows, False
 
 
 def _new_state(xp, up, u, k, W) -> SLMPCState:

@@ -63,8 +63,6 @@ def c_target_support(settings) -> str:
                 "the exact ZOH's matrix exponential is not translated)")
     if settings.linearization == "lti" and settings.lti_tolerance < np.inf:
         return "the C target does not check the LTI plan's validity (lti_tolerance must be inf)"
-    if settings.output_weight is not None and settings.output_reference is not None:
-        return "the C target has no output reference over time (output_reference)"
     return ""
 
 

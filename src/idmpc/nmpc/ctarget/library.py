@@ -30,7 +30,7 @@ from idmpc.nmpc.ctarget.build import compile_c, compile_objects
 from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
-from idmpc.nmpc.kernel import KernelMPC
+from idmpc.nmpc.kernel import KernelMPC, output_reference_rows
 from idmpc.nmpc.records import PLAN_BOUND
 
 __all__ = ["BENCH_MAX_REPEATS", "CExport", "bench_export", "build_export", "export_c", "export_files"]
@@ -176,6 +176,45 @@ def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
                    "est": est_name}
 
 
+def _reference_rows(settings, T: int, steps: int):
+    """The output reference at t = 0, Ts, …, (steps + T − 1)·Ts (None without one): the
+    exported problem's first window and the example loops' table."""
+    if settings.output_weight is None or settings.output_reference is None:
+        return None
+    t = np.arange(steps + T) * settings.Ts
+    return output_reference_rows(settings.output_reference, t, len(settings.output_weight))[0]
+
+
+def _reference_parts(rows, off, T: int, common: dict) -> dict:
+    """The C of an output reference over time: its declarations, its setter, and the
+    example loops' table and per-sample update (all empty without one)."""
+    if rows is None:
+        return {"declarations": "", "api": "", "table": "", "update": "", "note": ""}
+    name, NAME = common["name"], common["NAME"]
+    ny = rows.shape[1]
+    values = ",\n    ".join(", ".join(c_literal(float(v)) for v in r) for r in rows)
+    setter = (f"void {name}_set_output_reference({name}_workspace *w, "
+              f"const double yref[({NAME}_T + 1) * {NAME}_NOUT])")
+    return {
+        "declarations": (f"#define {NAME}_NOUT {ny}           /* outputs of the output reference */\n"
+                         f"#define {NAME}_HAS_OUTPUT_REFERENCE 1\n"
+                         "/* The output reference over the horizon from this sample: T + 1 rows of NOUT,\n"
+                         " * at t, t + Ts, …, t + T·Ts (the exported problem holds the scenario's from\n"
+                         " * t = 0). */\n"
+                         f"{setter};\n"),
+        "api": (f"\n{setter}\n{{\n    int64_t i;\n    for (i = 0; i < ({NAME}_T + 1) * {NAME}_NOUT; i++) "
+                f"w->fb[{off['yref']} + i] = yref[i];\n}}\n"),
+        "table": (f"\n/* the scenario's output reference at t = 0, Ts, …: {rows.shape[0]} rows of {ny} */\n"
+                  f"static const double example_yref[{rows.size}] = {{\n    {values}}};\n"),
+        "update": f"        {name}_set_output_reference(&w, example_yref + (size_t)k * {NAME}_NOUT);\n",
+        "note": (f"\n- `{name}_set_output_reference` sets the output reference over the horizon before a "
+                 "step:"
+                 f"\n  T + 1 rows of {NAME}_NOUT values, at t, t + Ts, …, t + T·Ts. The exported problem"
+                 "\n  holds the scenario's from t = 0; `main.c` and `bench.c` set it every sample from a"
+                 "\n  table of the scenario's reference."),
+    }
+
+
 def _check_request(plant, settings, x0, u_prev, steps, substeps):
     """(x0, u_prev) as arrays, after every option of an export is checked."""
     why = c_target_support(settings)
@@ -252,6 +291,9 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],)).renamed(name)
     fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
     n, m, NAME = plant.n, plant.m, name.upper()
+    ref_rows = _reference_rows(settings, T, steps)
+    if ref_rows is not None:    # the exported problem starts with the reference from t = 0
+        fb[off["yref"]:off["yref"] + ref_rows[:T + 1].size] = ref_rows[:T + 1].ravel()
     fb_table, fb_data = _data(fb, _runs(fb), c_literal)
     ib_table, ib_data = _data(ib, _runs(ib), lambda x: c_literal(int(x)))
     # the workspace's size, as C lays it out (8-byte members, then an int padded to 8)
@@ -268,23 +310,27 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
                   x0=", ".join(c_literal(float(v)) for v in x0),
                   u0=", ".join(c_literal(float(v)) for v in u0))
     ekf_files, ekf = _estimator_files(estimator, plant, x0, common)
+    ref = _reference_parts(ref_rows, off, T, common)
     files = {
         f"{name}.h": _render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
-                             ekf_declarations=ekf.get("declarations", ""), **common),
+                             ekf_declarations=ekf.get("declarations", ""),
+                             reference_declarations=ref["declarations"], **common),
         f"{name}_kernel.h": f"#ifndef {NAME}_KERNEL_H\n#define {NAME}_KERNEL_H\n\n{kc.header}\n#endif\n",
         f"{name}_kernel.c": f'#include "{name}_kernel.h"\n\n{kc.body}',
         f"{name}.c": _render("api.c.tmpl", entry=a["entry"], ret_type=kc.ret_type, fb_runs=fb_table,
                              fb_data=fb_data, ib_runs=ib_table, ib_data=ib_data, par_offset=off["par"],
                              target_offset=off["target"], flags_offset=off["flags"] if ipm else -1,
                              nc=a["nc"], lti="true" if a["lti"] else "false", max_iter=a["max_iter"],
-                             pdas_passes=a["pdas_passes"], **common) + ekf.get("api", ""),
+                             pdas_passes=a["pdas_passes"], **common) + ref["api"] + ekf.get("api", ""),
         **ekf_files,
         "main.c": _render("main.c.tmpl", ekf_loop=ekf.get("loop", _DIRECT_LOOP.format(name=name)),
                           ekf_setup=ekf.get("setup", ""), applied="u_applied" if ekf else "u",
                           x_names="".join(f",{_identifier(s)}" for s in plant.states),
-                          u_names="".join(f",{_identifier(s)}" for s in plant.inputs), **common),
+                          u_names="".join(f",{_identifier(s)}" for s in plant.inputs),
+                          reference_table=ref["table"], reference_update=ref["update"], **common),
         "bench.c": _render("bench.c.tmpl", est=ekf.get("est", "ekf"), EST=ekf.get("est", "ekf").upper(),
-                           max_repeats=BENCH_MAX_REPEATS, **common),
+                           max_repeats=BENCH_MAX_REPEATS, reference_table=ref["table"],
+                           reference_update=ref["update"], **common),
         "Makefile": _render("Makefile.tmpl", ekf_object=f" {name}_{ekf['est']}_kernel.o" if ekf else "",
                             **common),
         "CMakeLists.txt": _render("CMakeLists.txt.tmpl",
@@ -293,7 +339,8 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
                              state_names=", ".join(plant.states), input_names=", ".join(plant.inputs),
                              linearization=settings.linearization, model_substeps=settings.substeps,
                              parameter_names=", ".join(f"{p} = {plant.parameters[p]!r}"
-                                                       for p in kc.parameters) or "none", **common),
+                                                       for p in kc.parameters) or "none",
+                             reference_note=ref["note"], **common),
     }
     return files, ws_bytes
 
