@@ -339,6 +339,44 @@ def test_exported_output_reference_over_time_follows_the_python_loop(tmp_path):
     assert np.max(np.abs(frozen.u - run.u)) > 0.1
 
 
+@pytest.mark.parametrize("name, delay, steps", [("pendulum-balance", (3,), 120), ("arm-reach", (1, 3), 80)])
+def test_exported_input_delays_follow_the_python_compensation(tmp_path, name, delay, steps):
+    """Input delays on the target: the exported step predicts through the inputs in flight
+    and holds each channel to the largest delay, as DelayCompensatedMPC does around the c
+    engine; main.c simulates the delayed plant. The sent inputs and the states agree with
+    simulate_mpc's delayed loop to the integrators' rounding, per channel at its own delay
+    (the arm's (1, 3)), and the workspace's sizeof counts the inputs in flight. Exporting
+    a filter with the delay is refused by name."""
+    from idmpc.nmpc.ctarget.library import build_export, export_c
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, s, x0, _ = _scenario(name)
+    s = dataclasses.replace(s, delay=delay)
+    ex = export_c(plant, s, tmp_path / "d", x0=x0, steps=steps, name="dl")
+    build_export(ex.folder, "dl")
+    out = subprocess.run([str(ex.folder / "main")], capture_output=True, text=True, check=True).stdout
+    rows = np.array([[float(v) for v in line.split(",")] for line in out.splitlines()[1:]])
+    ctrl = make_controller(plant, s, "c")
+    assert ctrl.horizon_delay == max(delay)
+    run = simulate_mpc(plant, ctrl, x0, steps, substeps=20, input_delay=delay)
+    n, m = plant.n, plant.m
+    assert rows.shape == (steps, 1 + n + m + 1) and np.all(rows[:, -1] == 0)
+    assert np.max(np.abs(rows[:, 1 + n:1 + n + m] - run.u)) <= 1e-8
+    assert np.max(np.abs(rows[:, 1:1 + n] - run.x[:steps])) <= 1e-8
+    undelayed = simulate_mpc(plant, make_controller(plant, dataclasses.replace(s, delay=0), "c"), x0, steps,
+                             substeps=20, input_delay=delay)
+    assert np.max(np.abs(undelayed.u - run.u)) > 1e-3          # the compensation is what agrees
+    bench = subprocess.run([str(ex.folder / "bench"), "1"], capture_output=True, text=True, check=True).stdout
+    assert json.loads(bench)["workspace_bytes"] == ex.workspace_bytes
+    from idmpc.nmpc.estimate import ExtendedKalmanFilter
+
+    ekf = ExtendedKalmanFilter(plant, s.Ts, tuple(range(n)), [1e-3] * n)
+    with pytest.raises(UnsupportedError, match="input delays") as err:
+        export_c(plant, s, tmp_path / "e", estimator=ekf)
+    assert err.value.field == "estimator" and not (tmp_path / "e").exists()
+
+
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="no cmake")
 def test_exported_folder_builds_with_cmake_too(exported, tmp_path):
     """The folder's CMakeLists.txt builds the same library and example as its Makefile: the

@@ -35,12 +35,12 @@ from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, InputError, NotFiniteError, UnsupportedError
 from idmpc.nmpc.kernel_cache import buffer_views, compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.lti import LTIMonitor
-from idmpc.nmpc.problem import mpc_problem, stage_rows
+from idmpc.nmpc.problem import mpc_problem, output_reference_rows, stage_rows
 from idmpc.nmpc.records import MPCRun, SLMPCState, StepRecord
 from idmpc.nmpc.render import closed_loop_name
 from idmpc.status import LQ_STATUS, Status
 
-__all__ = ["KernelMPC", "KernelUnsupported", "kernel_support", "output_reference_rows"]
+__all__ = ["KernelMPC", "KernelUnsupported", "kernel_support"]
 
 
 
@@ -469,39 +469,6 @@ class KernelMPC:
                           up,
                           softened)
         return u, new, rec
-
-
-def output_reference_rows(reference, t, ny: int, vectorized: bool | None = None):
-    """(y_ref at the times t, whether the reference took them at once).
-
-    Parameters
-    ----------
-    reference : callable
-        t ↦ y_ref(t) [output units]; it may accept an array of times.
-    t : ndarray, shape (K,)
-        Times [s].
-    ny : int
-        Outputs.
-    vectorized : bool or None
-        What an earlier call found (None: try one vectorized call; False: one call per
-        time, ~1 µs each).
-
-    Returns
-    -------
-    rows : ndarray, shape (K, ny)
-    vectorized : bool
-    """
-    if vectorized is not False:
-        try:
-            Y = np.asarray(reference(t), dtype=float)
-            if Y.shape == (t.size, ny):
-                return Y, True
-        except Exception:  # a scalar-only reference function
-            pass
-    rows = np.empty((t.size, ny))
-    for j in range(t.size):
-        rows[j] = reference(t[j])
-    return rows, False
 
 
 def _new_state(xp, up, u, k, W) -> SLMPCState:

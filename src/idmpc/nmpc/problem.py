@@ -28,7 +28,7 @@ from idmpc.errors import InputError
 from idmpc.nmpc.settings import check_sizes, terminal_weight, weight_matrix, wrap_angle
 from idmpc.qp.stage import StageLQ, StageRows
 
-__all__ = ["MPCProblem", "linear_stage", "mpc_problem", "stage_rows"]
+__all__ = ["MPCProblem", "linear_stage", "mpc_problem", "output_reference_rows", "stage_rows"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -428,3 +428,36 @@ def linear_stage(problem: MPCProblem, A, B):
     dhi = np.full(m, np.inf) if pb.du_upper is None else np.asarray(pb.du_upper, float)
     return StageLQ(A=Ca, B=Ba, c=np.zeros((T, nx)), Q=Q, M=M, R=R, lo=lo, hi=hi, dlo=dlo, dhi=dhi,
                    iu=n if aug else -1, rows=stage_rows(pb, nx))
+
+
+def output_reference_rows(reference, t, ny: int, vectorized: bool | None = None):
+    """(y_ref at the times t, whether the reference took them at once).
+
+    Parameters
+    ----------
+    reference : callable
+        t ↦ y_ref(t) [output units]; it may accept an array of times.
+    t : ndarray, shape (K,)
+        Times [s].
+    ny : int
+        Outputs.
+    vectorized : bool or None
+        What an earlier call found (None: try one vectorized call; False: one call per
+        time, ~1 µs each).
+
+    Returns
+    -------
+    rows : ndarray, shape (K, ny)
+    vectorized : bool
+    """
+    if vectorized is not False:
+        try:
+            Y = np.asarray(reference(t), dtype=float)
+            if Y.shape == (t.size, ny):
+                return Y, True
+        except Exception:  # a scalar-only reference function
+            pass
+    rows = np.empty((t.size, ny))
+    for j in range(t.size):
+        rows[j] = reference(t[j])
+    return rows, False

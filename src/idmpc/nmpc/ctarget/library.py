@@ -11,6 +11,7 @@ allocates nothing: the workspace is one struct of compile-time size.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -20,7 +21,6 @@ import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from string import Template
 
 import numpy as np
 
@@ -30,12 +30,13 @@ from idmpc.nmpc.ctarget.build import compile_c, compile_objects
 from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
-from idmpc.nmpc.kernel import KernelMPC, output_reference_rows
+from idmpc.nmpc.ctarget.optional_parts import delay_parts, reference_parts, reference_rows, render
+from idmpc.nmpc.delay import input_delays
+from idmpc.nmpc.kernel import KernelMPC
 from idmpc.nmpc.records import PLAN_BOUND
 
 __all__ = ["BENCH_MAX_REPEATS", "CExport", "bench_export", "build_export", "export_c", "export_files"]
 
-_HERE = Path(__file__).parent / "templates"
 #: The most closed loops the exported timing harness runs in one call (its static buffer).
 BENCH_MAX_REPEATS = 1000
 _C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for
@@ -171,58 +172,21 @@ def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
     guard = f"{NAME}_{EST}_KERNEL_H"
     files = {f"{name}_{est_name}_kernel.h": f"#ifndef {guard}\n#define {guard}\n\n{header}\n#endif\n",
              f"{name}_{est_name}_kernel.c": f'#include "{name}_{est_name}_kernel.h"\n\n{body}'}
-    return files, {"declarations": _render("estimator_header.h.tmpl", **values),
-                   "api": _render("estimator_api.c.tmpl", **values), "loop": loop, "setup": setup,
+    return files, {"declarations": render("estimator_header.h.tmpl", **values),
+                   "api": render("estimator_api.c.tmpl", **values), "loop": loop, "setup": setup,
                    "est": est_name}
 
 
-def _reference_rows(settings, T: int, steps: int):
-    """The output reference at t = 0, Ts, …, (steps + T − 1)·Ts (None without one): the
-    exported problem's first window and the example loops' table."""
-    if settings.output_weight is None or settings.output_reference is None:
-        return None
-    t = np.arange(steps + T) * settings.Ts
-    return output_reference_rows(settings.output_reference, t, len(settings.output_weight))[0]
-
-
-def _reference_parts(rows, off, T: int, common: dict) -> dict:
-    """The C of an output reference over time: its declarations, its setter, and the
-    example loops' table and per-sample update (all empty without one)."""
-    if rows is None:
-        return {"declarations": "", "api": "", "table": "", "update": "", "note": ""}
-    name, NAME = common["name"], common["NAME"]
-    ny = rows.shape[1]
-    values = ",\n    ".join(", ".join(c_literal(float(v)) for v in r) for r in rows)
-    setter = (f"void {name}_set_output_reference({name}_workspace *w, "
-              f"const double yref[({NAME}_T + 1) * {NAME}_NOUT])")
-    return {
-        "declarations": (f"#define {NAME}_NOUT {ny}           /* outputs of the output reference */\n"
-                         f"#define {NAME}_HAS_OUTPUT_REFERENCE 1\n"
-                         "/* The output reference over the horizon from this sample: T + 1 rows of NOUT,\n"
-                         " * at t, t + Ts, …, t + T·Ts (the exported problem holds the scenario's from\n"
-                         " * t = 0). */\n"
-                         f"{setter};\n"),
-        "api": (f"\n{setter}\n{{\n    int64_t i;\n    for (i = 0; i < ({NAME}_T + 1) * {NAME}_NOUT; i++) "
-                f"w->fb[{off['yref']} + i] = yref[i];\n}}\n"),
-        "table": (f"\n/* the scenario's output reference at t = 0, Ts, …: {rows.shape[0]} rows of {ny} */\n"
-                  f"static const double example_yref[{rows.size}] = {{\n    {values}}};\n"),
-        "update": f"        {name}_set_output_reference(&w, example_yref + (size_t)k * {NAME}_NOUT);\n",
-        "note": (f"\n- `{name}_set_output_reference` sets the output reference over the horizon before a "
-                 "step:"
-                 f"\n  T + 1 rows of {NAME}_NOUT values, at t, t + Ts, …, t + T·Ts. The exported problem"
-                 "\n  holds the scenario's from t = 0; `main.c` and `bench.c` set it every sample from a"
-                 "\n  table of the scenario's reference."),
-    }
-
-
-def _check_request(plant, settings, x0, u_prev, steps, substeps):
+def _check_request(plant, settings, x0, u_prev, steps, substeps, estimator):
     """(x0, u_prev) as arrays, after every option of an export is checked."""
     why = c_target_support(settings)
-    if any(settings.delay):
-        why = (f"the exported step has no input-delay compensation (mpc.delay = {list(settings.delay)}); "
-               "predict x(t + D) on the target before the step, or export with delay 0")
     if why:
-        raise UnsupportedError(f"export c: {why}", field="mpc.delay" if any(settings.delay) else "mpc")
+        raise UnsupportedError(f"export c: {why}", field="mpc")
+    if any(settings.delay) and estimator is not None:
+        raise UnsupportedError(f"export c: an estimator with input delays (mpc.delay = "
+                               f"{list(settings.delay)}) is not exported: its update must be given the input "
+                               "acting now, not the one sent; export without the estimator (--no-estimator)",
+                               field="estimator")
     n, m = plant.n, plant.m
     x0 = np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(-1)
     u0 = np.zeros(m) if u_prev is None else np.asarray(u_prev, float).reshape(-1)
@@ -238,10 +202,6 @@ def _check_request(plant, settings, x0, u_prev, steps, substeps):
 
 def _identifier(s: str) -> str:
     return re.sub(r"\W", "_", s)
-
-
-def _render(template: str, **values) -> str:
-    return Template((_HERE / template).read_text()).substitute(**values)
 
 
 def export_files(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None, steps: int = 100,
@@ -285,19 +245,22 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
               substeps: int = 20, source: str = "", estimator=None, **engine_options) -> tuple[dict, int]:
     """(files, sizeof the workspace struct) of :func:`export_files`."""
     name = check_c_name(name)
-    x0, u0 = _check_request(plant, settings, x0, u_prev, steps, substeps)
-    ctrl = _Buffers(plant, settings, **engine_options)
+    x0, u0 = _check_request(plant, settings, x0, u_prev, steps, substeps, estimator)
+    # (the plan's engine has no delay: the prediction around it is the delay's C, delay_parts)
+    ctrl = _Buffers(plant, dataclasses.replace(settings, delay=0), **engine_options)
     a = ctrl.step_arguments()
     kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],)).renamed(name)
     fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
     n, m, NAME = plant.n, plant.m, name.upper()
-    ref_rows = _reference_rows(settings, T, steps)
+    ref_rows = reference_rows(settings, T, steps)
     if ref_rows is not None:    # the exported problem starts with the reference from t = 0
         fb[off["yref"]:off["yref"] + ref_rows[:T + 1].size] = ref_rows[:T + 1].ravel()
     fb_table, fb_data = _data(fb, _runs(fb), c_literal)
     ib_table, ib_data = _data(ib, _runs(ib), lambda x: c_literal(int(x)))
     # the workspace's size, as C lays it out (8-byte members, then an int padded to 8)
+    # (and the inputs in flight of input delays)
     ws_bytes = 8 * (fb.size + ib.size + 2 * (T + 1) * n + 2 * T * m + 4 * T * m + m + 1) + 8
+    ws_bytes += 8 * max(input_delays(settings, m)) * m
     ipm = ctrl.solver == "ipm"
     solver = ("a Riccati interior point (hard and soft state, output, general and terminal rows)" if ipm
               else "a Riccati active set on the input and rate bounds"
@@ -310,37 +273,39 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
                   x0=", ".join(c_literal(float(v)) for v in x0),
                   u0=", ".join(c_literal(float(v)) for v in u0))
     ekf_files, ekf = _estimator_files(estimator, plant, x0, common)
-    ref = _reference_parts(ref_rows, off, T, common)
+    ref = reference_parts(ref_rows, off, T, common)
+    dl = delay_parts(settings, m, "u_applied" if ekf else "u", common)
     files = {
-        f"{name}.h": _render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
+        f"{name}.h": render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
                              ekf_declarations=ekf.get("declarations", ""),
-                             reference_declarations=ref["declarations"], **common),
+                             reference_declarations=ref["declarations"], **dl, **common),
         f"{name}_kernel.h": f"#ifndef {NAME}_KERNEL_H\n#define {NAME}_KERNEL_H\n\n{kc.header}\n#endif\n",
         f"{name}_kernel.c": f'#include "{name}_kernel.h"\n\n{kc.body}',
-        f"{name}.c": _render("api.c.tmpl", entry=a["entry"], ret_type=kc.ret_type, fb_runs=fb_table,
+        f"{name}.c": render("api.c.tmpl", entry=a["entry"], ret_type=kc.ret_type, fb_runs=fb_table,
                              fb_data=fb_data, ib_runs=ib_table, ib_data=ib_data, par_offset=off["par"],
                              target_offset=off["target"], flags_offset=off["flags"] if ipm else -1,
                              nc=a["nc"], lti="true" if a["lti"] else "false", max_iter=a["max_iter"],
-                             pdas_passes=a["pdas_passes"], **common) + ref["api"] + ekf.get("api", ""),
+                             pdas_passes=a["pdas_passes"], **dl, **common)
+        + dl["delay_api"] + ref["api"] + ekf.get("api", ""),
         **ekf_files,
-        "main.c": _render("main.c.tmpl", ekf_loop=ekf.get("loop", _DIRECT_LOOP.format(name=name)),
+        "main.c": render("main.c.tmpl", ekf_loop=ekf.get("loop", _DIRECT_LOOP.format(name=name)),
                           ekf_setup=ekf.get("setup", ""), applied="u_applied" if ekf else "u",
                           x_names="".join(f",{_identifier(s)}" for s in plant.states),
                           u_names="".join(f",{_identifier(s)}" for s in plant.inputs),
-                          reference_table=ref["table"], reference_update=ref["update"], **common),
-        "bench.c": _render("bench.c.tmpl", est=ekf.get("est", "ekf"), EST=ekf.get("est", "ekf").upper(),
+                          reference_table=ref["table"], reference_update=ref["update"], **dl, **common),
+        "bench.c": render("bench.c.tmpl", est=ekf.get("est", "ekf"), EST=ekf.get("est", "ekf").upper(),
                            max_repeats=BENCH_MAX_REPEATS, reference_table=ref["table"],
-                           reference_update=ref["update"], **common),
-        "Makefile": _render("Makefile.tmpl", ekf_object=f" {name}_{ekf['est']}_kernel.o" if ekf else "",
+                           reference_update=ref["update"], **dl, **common),
+        "Makefile": render("Makefile.tmpl", ekf_object=f" {name}_{ekf['est']}_kernel.o" if ekf else "",
                             **common),
-        "CMakeLists.txt": _render("CMakeLists.txt.tmpl",
+        "CMakeLists.txt": render("CMakeLists.txt.tmpl",
                                   ekf_source=f" {name}_{ekf['est']}_kernel.c" if ekf else "", **common),
-        "README.md": _render("README.md.tmpl", source=source or f"plant {plant.name!r}",
+        "README.md": render("README.md.tmpl", source=source or f"plant {plant.name!r}",
                              state_names=", ".join(plant.states), input_names=", ".join(plant.inputs),
                              linearization=settings.linearization, model_substeps=settings.substeps,
                              parameter_names=", ".join(f"{p} = {plant.parameters[p]!r}"
                                                        for p in kc.parameters) or "none",
-                             reference_note=ref["note"], **common),
+                             reference_note=ref["note"], **dl, **common),
     }
     return files, ws_bytes
 
