@@ -8,6 +8,7 @@ under a temporary name and renamed (atomic: concurrent workers never load half a
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -17,8 +18,8 @@ from pathlib import Path
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.kernel_cache import cache_dir
 
-__all__ = ["OPT_FLAGS", "STRICT_FLAGS", "c_compiler", "compile_c", "compile_objects",
-           "compile_shared", "load_shared"]
+__all__ = ["GCC_UNROLL", "OPT_FLAGS", "STRICT_FLAGS", "c_compiler", "compile_c", "compile_objects",
+           "compile_shared", "load_shared", "opt_flags"]
 
 #: The flags the generated C is held to (a warning is an error; IEEE arithmetic: the
 #: solvers test for infinities and NaN).
@@ -26,6 +27,9 @@ STRICT_FLAGS = ("-std=c99", "-fno-fast-math", "-Wall", "-Wextra", "-Werror")
 #: The optimization: -O3 unrolls the loops over the plant's fixed sizes (measured on the
 #: pendulum swing-up: median 13 µs per step against 15 µs at -O2, the same inputs).
 OPT_FLAGS = ("-O3",)
+#: GCC only: unroll those loops completely, nested ones too (its default limits stop at
+#: the inner ones): 7 % fewer instructions per swing-up step (callgrind), the same results.
+GCC_UNROLL = ("--param", "max-completely-peeled-insns=1000", "--param", "max-completely-peel-times=16")
 
 
 def c_compiler() -> str | None:
@@ -75,7 +79,7 @@ def compile_c(sources, output: Path, flags=(), *, shared: bool = False) -> Path:
     cc = _need_compiler()
     output = Path(output)
     tmp = output.with_name(f".{output.name}.tmp{os.getpid()}")
-    cmd = [cc, *STRICT_FLAGS, *OPT_FLAGS, *(("-shared", "-fPIC") if shared else ()), *flags,
+    cmd = [cc, *STRICT_FLAGS, *opt_flags(cc), *(("-shared", "-fPIC") if shared else ()), *flags,
            *(str(s) for s in sources), "-o", str(tmp), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -110,7 +114,7 @@ def compile_objects(sources, flags=(), *, pic: bool = False) -> list[Path]:
     for src in map(Path, sources):
         obj = src.with_suffix(".o")
         tmp = obj.with_name(f".{obj.name}.tmp{os.getpid()}")
-        cmd = [cc, *STRICT_FLAGS, *OPT_FLAGS, *(("-fPIC",) if pic else ()), *flags, "-c", str(src),
+        cmd = [cc, *STRICT_FLAGS, *opt_flags(cc), *(("-fPIC",) if pic else ()), *flags, "-c", str(src),
                "-o", str(tmp)]
         jobs.append((obj, tmp, cmd, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                                      text=True)))
@@ -129,9 +133,30 @@ def compile_objects(sources, flags=(), *, pic: bool = False) -> list[Path]:
     return [obj for obj, *_ in jobs]
 
 
-def _compiler_id(cc: str) -> str:
+@functools.cache
+def _version_text(cc: str) -> str:
     proc = subprocess.run([cc, "--version"], capture_output=True, text=True)
-    return proc.stdout.splitlines()[0] if proc.returncode == 0 and proc.stdout else cc
+    return proc.stdout if proc.returncode == 0 else ""
+
+
+def _compiler_id(cc: str) -> str:
+    text = _version_text(cc)
+    return text.splitlines()[0] if text else cc
+
+
+def opt_flags(cc: str) -> tuple[str, ...]:
+    """:data:`OPT_FLAGS`, and :data:`GCC_UNROLL` when ``cc`` is GCC.
+
+    Parameters
+    ----------
+    cc : str
+        The compiler.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return OPT_FLAGS + (GCC_UNROLL if "Free Software Foundation" in _version_text(cc) else ())
 
 
 def compile_shared(source: str, stem: str, flags=()) -> Path:
@@ -152,7 +177,7 @@ def compile_shared(source: str, stem: str, flags=()) -> Path:
         The shared library.
     """
     cc = _need_compiler()
-    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *OPT_FLAGS, *flags])
+    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *opt_flags(cc), *flags])
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     d = cache_dir() / "c"
     d.mkdir(parents=True, exist_ok=True)
