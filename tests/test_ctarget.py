@@ -377,6 +377,34 @@ def test_exported_input_delays_follow_the_python_compensation(tmp_path, name, de
     assert err.value.field == "estimator" and not (tmp_path / "e").exists()
 
 
+def test_exported_lti_check_relinearizes_where_the_numba_engine_does(tmp_path):
+    """The swing-up on the LTI variant with lti_tolerance = 0.05: a large motion, where the
+    held model strays and the sample is solved again along the trajectory. The example loop
+    equals simulate_mpc on the numba engine (whose check is the same compiled rollout) to
+    the integrators' rounding, and the harness counts as many relinearized samples as the
+    engine (48 of 300 when measured; at least one, or the test tests nothing)."""
+    from idmpc.nmpc.ctarget.library import build_export, export_c
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant, s, x0, K = _scenario("pendulum-swingup")
+    s = dataclasses.replace(s, linearization="lti", lti_tolerance=0.05)
+    ex = export_c(plant, s, tmp_path / "lti", x0=x0, steps=K, name="lti")
+    build_export(ex.folder, "lti")
+    out = subprocess.run([str(ex.folder / "main")], capture_output=True, text=True, check=True).stdout
+    rows = np.array([[float(v) for v in line.split(",")] for line in out.splitlines()[1:]])
+    ctrl = make_controller(plant, s, "kernel")
+    run = simulate_mpc(plant, ctrl, x0, K, substeps=20)
+    n, m = plant.n, plant.m
+    assert np.max(np.abs(rows[:, 1 + n:1 + n + m] - run.u)) <= 1e-8
+    bench = json.loads(subprocess.run([str(ex.folder / "bench"), "1"], capture_output=True, text=True,
+                                      check=True).stdout)
+    assert bench["relinearized"] == ctrl.stats["relinearized"] >= 1
+    from idmpc.nmpc.ctarget.c_engine import c_support
+
+    assert "LTI" in c_support(s)        # (the c engine from Python does not check it)
+
+
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="no cmake")
 def test_exported_folder_builds_with_cmake_too(exported, tmp_path):
     """The folder's CMakeLists.txt builds the same library and example as its Makefile: the

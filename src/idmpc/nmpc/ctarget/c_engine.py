@@ -43,6 +43,9 @@ def c_support(settings) -> str:
     """
     if c_compiler() is None:
         return "no C compiler (set CC or install gcc)"
+    if settings.linearization == "lti" and settings.lti_tolerance < np.inf:
+        return ("the c engine does not check the LTI plan's validity from Python (lti_tolerance must be "
+                "inf; the exported library checks it)")
     return c_target_support(settings)
 
 
@@ -61,8 +64,6 @@ def c_target_support(settings) -> str:
     if settings.discretization != "rk4":
         return (f"the C target has the RK4 step only (discretization = {settings.discretization!r}: "
                 "the exact ZOH's matrix exponential is not translated)")
-    if settings.linearization == "lti" and settings.lti_tolerance < np.inf:
-        return "the C target does not check the LTI plan's validity (lti_tolerance must be inf)"
     return ""
 
 

@@ -17,14 +17,18 @@ from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
 from idmpc.nmpc.ctarget.translate import Translator
 
-__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "STEP_ARGS", "KernelC", "estimator_c_source",
-           "kernel_c_source", "packed_layout"]
+__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "LTI_ARGS", "STEP_ARGS", "KernelC",
+           "estimator_c_source", "kernel_c_source", "packed_layout"]
 
 # the step entries the C target has: the exact-ZOH ones need a matrix exponential with
 # pivoted solves (numpy's), which the translation does not write
 C_ENTRIES = ("mpc_step", "mpc_step_ipm")
 
 _FA1, _FA2, _IA1, _IA3 = ArrayType("f", 1), ArrayType("f", 2), ArrayType("i", 1), ArrayType("i", 3)
+_FA3 = ArrayType("f", 3)
+#: The LTI plan's check (idmpc.nmpc._step_template.lti_deviation): x0, up, xp, Ts, par, scale and
+#: its scratch X, U, A, B, c.
+LTI_ARGS = (_FA1, _FA2, _FA2, "f64", _FA1, _FA1, _FA2, _FA2, _FA3, _FA3, _FA2)
 
 #: The step's arguments and their types (templates/mpc_step.py.tmpl's signature).
 STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _FA2), ("up_old", _FA2),
@@ -152,7 +156,7 @@ def packed_layout() -> tuple[dict, int, int]:
 
 
 def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
-                    packed: bool = False) -> KernelC:
+                    packed: bool = False, lti_check: bool = False) -> KernelC:
     """The C translation of a generated kernel module's step entries and of ``rhs``.
 
     Parameters
@@ -167,6 +171,9 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     packed : bool
         Also ``<entry>_raw_packed``, the raw wrapper with its arguments in two arrays (the
         ``c`` engine's ctypes call).
+    lti_check : bool
+        Also ``lti_deviation``, the LTI plan's distance from the model's rollout of its
+        inputs (:mod:`idmpc.nmpc.lti`).
 
     Returns
     -------
@@ -182,7 +189,9 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     types = tuple(t for _, t in STEP_ARGS)
     specs = {entry: tr.specialize(entry, types) for entry in entries}
     tr.specialize("rhs", (_FA1,) * 4)     # the plant, for a caller's simulation
-    public = frozenset((*entries, "rhs"))
+    if lti_check:
+        tr.specialize("lti_deviation", LTI_ARGS)
+    public = frozenset((*entries, "rhs", *(("lti_deviation",) if lti_check else ())))
     raws = {entry: f"{prefix}{entry}_raw" for entry in entries}
     wrappers = [_raw_wrapper(tr, spec, raws[entry]) for entry, spec in specs.items()]
     if packed:

@@ -30,7 +30,7 @@ from idmpc.nmpc.ctarget.build import compile_c, compile_objects
 from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
-from idmpc.nmpc.ctarget.optional_parts import delay_parts, reference_parts, reference_rows, render
+from idmpc.nmpc.ctarget.optional_parts import delay_parts, lti_parts, reference_parts, reference_rows, render
 from idmpc.nmpc.delay import input_delays
 from idmpc.nmpc.kernel import KernelMPC
 from idmpc.nmpc.records import PLAN_BOUND
@@ -249,7 +249,8 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     # (the plan's engine has no delay: the prediction around it is the delay's C, delay_parts)
     ctrl = _Buffers(plant, dataclasses.replace(settings, delay=0), **engine_options)
     a = ctrl.step_arguments()
-    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],)).renamed(name)
+    lti_check = settings.linearization == "lti" and settings.lti_tolerance < np.inf
+    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],), lti_check=lti_check).renamed(name)
     fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
     n, m, NAME = plant.n, plant.m, name.upper()
     ref_rows = reference_rows(settings, T, steps)
@@ -275,6 +276,7 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     ekf_files, ekf = _estimator_files(estimator, plant, x0, common)
     ref = reference_parts(ref_rows, off, T, common)
     dl = delay_parts(settings, m, "u_applied" if ekf else "u", common)
+    dl.update(lti_parts(settings, plant, common))
     files = {
         f"{name}.h": render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
                              ekf_declarations=ekf.get("declarations", ""),

@@ -3,6 +3,8 @@
 * An output reference over time (:func:`reference_rows`, :func:`reference_parts`): the
   setter of the window the next step plans over, and the example loops' table of the
   scenario's reference.
+* The LTI plan's check (:func:`lti_parts`): the plan rolled out through the model, and
+  solved again along the trajectory where it strays.
 * Input delays (:func:`delay_parts`): the inputs in flight in the workspace, the public
   reset and step around the plan's (the prediction of :mod:`idmpc.nmpc.delay`, in C), and
   the example loops' delayed plant.
@@ -21,7 +23,7 @@ from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.delay import input_delays
 from idmpc.nmpc.problem import output_reference_rows
 
-__all__ = ["delay_parts", "reference_parts", "reference_rows", "render"]
+__all__ = ["delay_parts", "lti_parts", "reference_parts", "reference_rows", "render"]
 
 _HERE = Path(__file__).parent / "templates"
 
@@ -111,3 +113,32 @@ def delay_parts(settings, m: int, applied: str, common: dict) -> dict:
                               ("delay_sim_bench", sim, 12, "")):
         parts[key] = " " * ind + code.replace("{ind}", " " * ind).replace("{u}", u)
     return parts
+
+
+def lti_parts(settings, plant, common: dict) -> dict:
+    """The C of the LTI plan's check (``lti_tolerance`` < ∞; :mod:`idmpc.nmpc.lti`): after an
+    LTI solve, the plan is rolled out through the model and solved again along the
+    trajectory where it strays beyond the tolerance (``info.relinearized``)."""
+    if not (settings.linearization == "lti" and settings.lti_tolerance < np.inf):
+        return {"lti_check_fn": "", "lti_check": ""}
+    name, N = common["name"], common["NAME"]
+    scale = ", ".join(c_literal(float(v)) for v in np.asarray(plant.x_scale, float))
+    fn = f"""
+/* the LTI plan's check: its states against the model's RK4 rollout of its inputs, in units of
+ * the states' scales (idmpc.nmpc.lti); beyond the tolerance the sample is solved again */
+#define LTI_TOLERANCE {c_literal(float(settings.lti_tolerance))}
+static const double lti_scale[{N}_N] = {{{scale}}};
+
+static double lti_deviation({name}_workspace *w, const double *x, int nxt)
+{{
+    double X[{N}_N], U[{N}_M], A[{N}_N * {N}_N], B[{N}_N * {N}_M], c[{N}_N];
+    return {name}_k_lti_deviation(
+        fview((double *)x, {N}_N, 1, 1), fview(w->up[nxt], {N}_T, {N}_M, 1),
+        fview(w->xp[nxt], {N}_T + 1, {N}_N, 1), {N}_TS, fview(w->fb + PAR_OFFSET, {N}_NPAR, 1, 1),
+        fview((double *)lti_scale, {N}_N, 1, 1), fview(X, 1, {N}_N, 1), fview(U, 1, {N}_M, 1),
+        fview(A, 1, {N}_N, {N}_N), fview(B, 1, {N}_N, {N}_M), fview(c, 1, {N}_N, 1));
+}}
+"""
+    check = (f"    if (r.e0 < {N}_INFEASIBLE && !(lti_deviation(w, x, nxt) <= LTI_TOLERANCE)) {{\n"
+             "        r = plan(w, x, cur, nxt, false);\n        relinearized = true;\n    }\n")
+    return {"lti_check_fn": fn, "lti_check": check}
