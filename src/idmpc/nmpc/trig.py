@@ -27,6 +27,7 @@ PIO2_3 = 2.0222662487959506e-21
 TWO_OVER_PI = 0.6366197723675814
 REDUCTION_LIMIT = 1.0e6     # |x| beyond which the exact reduction above no longer holds
 TINY = 1.0e-9       # |x| below which x²/2 is under half an ulp of 1
+ROUNDER = 6755399441055744.0     # 1.5·2⁵²: t + ROUNDER − ROUNDER is t rounded to an integer
 
 # (-1)^k / (2k+1)! and (-1)^k / (2k)!, k = 1 … 7 and 2 … 8 (the Taylor coefficients, as the
 # nearest doubles)
@@ -35,8 +36,8 @@ S5, S6, S7 = -2.505210838544172e-08, 1.6059043836821613e-10, -7.647163731819816e
 C1, C2, C3, C4 = 0.041666666666666664, -0.001388888888888889, 2.48015873015873e-05, -2.755731922398589e-07
 C5, C6, C7 = 2.08767569878681e-09, -1.1470745597729725e-11, 4.779477332387385e-14
 
-KERNEL = ("PIO2_1", "PIO2_2", "PIO2_3", "TWO_OVER_PI", "REDUCTION_LIMIT", "TINY", "S1", "S2", "S3", "S4",
-          "S5", "S6", "S7", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "sincos")
+KERNEL = ("PIO2_1", "PIO2_2", "PIO2_3", "TWO_OVER_PI", "REDUCTION_LIMIT", "TINY", "ROUNDER", "S1", "S2",
+          "S3", "S4", "S5", "S6", "S7", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "sincos")
 
 
 @njit(inline="always")
@@ -47,13 +48,20 @@ def sincos(x):
         return math.sin(x), math.cos(x)
     if ax < TINY:       # sin x = x and cos x = 1 to rounding (and sin(-0) = -0)
         return x, 1.0
-    t = x * TWO_OVER_PI
-    n = int(t + 0.5) if t >= 0.0 else int(t - 0.5)     # the nearest multiple of π/2
-    fn = float(n)
+    # n = x·2/π rounded to the nearest integer by adding and subtracting 1.5·2⁵², which
+    # keeps the conversion to an integer (for the quadrant) off the path to r
+    fn = (x * TWO_OVER_PI + ROUNDER) - ROUNDER
+    n = int(fn)
     r = ((x - fn * PIO2_1) - fn * PIO2_2) - fn * PIO2_3
     z = r * r
-    s = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * (S6 + z * S7))))))
-    c = 1.0 - 0.5 * z + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * (C6 + z * C7))))))
+    # the polynomials in z by Estrin's scheme: half the dependent operations of Horner's
+    # (the RK4 stages wait on these sines), the same accuracy at |r| ≤ π/4
+    z2 = z * z
+    z4 = z2 * z2
+    ps = (S1 + S2 * z + (S3 + S4 * z) * z2) + z4 * (S5 + S6 * z + S7 * z2)
+    pc = (C1 + C2 * z + (C3 + C4 * z) * z2) + z4 * (C5 + C6 * z + C7 * z2)
+    s = r + (r * z) * ps
+    c = (1.0 - 0.5 * z) + z2 * pc
     q = n % 4
     if q == 0:
         return s, c
