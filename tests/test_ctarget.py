@@ -205,6 +205,20 @@ def test_c_engine_equals_the_numba_engine_over_closed_loops(name, steps):
     assert np.array_equal(w_c, w_k)             # the same active sets
 
 
+@pytest.mark.parametrize("name, steps", [("pendulum-balance", 100),
+                                         pytest.param("pendulum-swingup-wheel-limit", 120,
+                                                      marks=pytest.mark.slow)])
+def test_c_engine_equals_the_numba_engine_with_the_exact_zoh(name, steps):
+    """discretization = "zoh": the matrix exponential (Padé, scaling and squaring, a pivoted
+    solve of our own) is translated like the rest; the same inputs, statuses and working
+    sets over the closed loop (the wheel limit: the interior point's ZOH step)."""
+    plant, s, x0, _ = _scenario(name)
+    s = dataclasses.replace(s, discretization="zoh")
+    (u_k, st_k, w_k), (u_c, st_c, w_c) = _closed_loops(plant, s, x0, steps)
+    assert np.max(np.abs(u_c - u_k)) <= 1e-10 * (1 + np.max(np.abs(u_k)))
+    assert st_c == st_k and np.array_equal(w_c, w_k)
+
+
 def test_c_engine_refuses_what_the_numba_engine_refuses():
     """A measurement of the wrong size or with a NaN, and a state of another horizon: the same
     errors on both engines (the C binding keeps arrays of its own, and answers a misfit with
@@ -480,9 +494,8 @@ def test_bad_export_requests_are_named_and_write_nothing(exported, tmp_path):
     for name in ("9lives", "int", "my-lib", ""):
         with pytest.raises(InputError, match="C identifier"):
             export_c(plant, s, tmp_path / "a", name=name)
-    zoh = s.__class__(**{**s.__dict__, "discretization": "zoh"})
-    with pytest.raises(UnsupportedError, match="RK4 step only"):
-        export_c(plant, zoh, tmp_path / "b")
+    with pytest.raises(InputError, match="steps"):
+        export_c(plant, s, tmp_path / "b", steps=0)
     with pytest.raises(OutputPathError, match="not empty"):
         export_c(plant, s, ex.folder, x0=x0)
     blocker = tmp_path / "file"

@@ -74,21 +74,29 @@ IPM_LAYOUT = (
 )
 
 
+# The exact ZOH's scratch (idmpc.nmpc._zoh_template.lin_zoh's zw), last in the buffers: only
+# the ZOH steps cut it.
+ZOH_LAYOUT = (("zoh_F", "f", ("n",)), ("zoh_Jx", "f", ("n", "n")), ("zoh_Ju", "f", ("n", "m")),
+              ("zoh_Z", "f", ("n + m + 1", "n + m + 1")), ("zoh_E", "f", ("n + m + 1", "n + m + 1")),
+              ("zoh_W", "f", ("6", "n + m + 1", "n + m + 1")))
+
+
 def _layouts():
-    """(the active set's layout, the interior point's): the second extends the first, so
-    the arrays both use sit at the same offsets."""
+    """(the active set's layout, the interior point's, the ZOH steps'): each extends the one
+    before, so the arrays they share sit at the same offsets."""
     active = STEP_LAYOUT + tuple((f"ws_{name}", kind, shape) for name, kind, shape in WORKSPACE)
     ipm = IPM_LAYOUT + tuple((f"iw_{name}", kind, shape) for name, kind, shape in IPM_WORKSPACE)
-    return active, active + ipm
+    return active, active + ipm, active + ipm + ZOH_LAYOUT
 
 
 def _full_layout():
-    return _layouts()[1]
+    return _layouts()[2]
 
 
 def _workspaces():
     return (("ws", tuple(f"ws_{name}" for name, _, _ in WORKSPACE)),
-            ("iw", tuple(f"iw_{name}" for name, _, _ in IPM_WORKSPACE)))
+            ("iw", tuple(f"iw_{name}" for name, _, _ in IPM_WORKSPACE)),
+            ("zw", tuple(name for name, _, _ in ZOH_LAYOUT)))
 
 
 def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0, nc: int = 0):
@@ -108,9 +116,10 @@ def buffer_views(T: int, n: int, nx: int, m: int, ny: int, npar: int = 0, nc: in
 
 def _kernel_source(nx: int, m: int) -> str:
     """The solvers, helpers and step variants of a module specialized to (nx, m)."""
-    active, full = _layouts()
-    ws, iw = _workspaces()
-    return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (full, (ws, iw))})
+    active, ipm, zoh = _layouts()
+    ws, iw, zw = _workspaces()
+    return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (ipm, (ws, iw)),
+                                 ("active_set", "zoh"): (zoh, (ws, zw)), ("ipm", "zoh"): (zoh, (ws, iw, zw))})
 
 
 _MODULES: dict = {}

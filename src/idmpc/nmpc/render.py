@@ -55,8 +55,7 @@ KERNEL_MODULES = (riccati, active_set, penalized, ipm_newton, ipm, step_helpers,
 
 _LINEARIZE = {
     "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)", ""),
-    "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)",
-            "    zw = zoh_work()   # (the expm's scratch, once per step)\n"),
+    "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)", ""),
 }
 
 # one call site of each solver: each site is another inlined copy for LLVM to compile
@@ -132,8 +131,9 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
 
 def kernel_source(nx: int, m: int, layouts: dict) -> str:
     """The solvers, helpers and every step variant, specialized to (nx, m): the sizes
-    become constants, so numba unrolls the small loops. ``layouts``: per solver, the
-    (layout, workspaces) its steps cut from the buffers (:func:`unpack_source`).
+    become constants, so numba unrolls the small loops. ``layouts``: per solver (or per
+    (solver, discretization) where that differs), the (layout, workspaces) its steps cut
+    from the buffers (:func:`unpack_source`).
 
     Raises ValueError when two parts define the same name (one would hide the other).
     """
@@ -149,10 +149,10 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
                 raise ValueError(f"{module.__name__}.KERNEL: {name!r} is defined by {seen[name]} too")
             seen[name] = module.__name__
         parts.append(kernel_part(module))
-    views = {solver: unpack_source(*lw) for solver, lw in layouts.items()}
+    views = {key: unpack_source(*lw) for key, lw in layouts.items()}
     for entry, disc, solver in ENTRIES:
         parts.append(f"\n\n# ---- step: {disc}, {solver.replace('_', ' ')}\n")
-        parts.append(render_step(entry, disc, solver, views[solver]))
+        parts.append(render_step(entry, disc, solver, views.get((solver, disc), views[solver])))
     # the closed loop of each step (compiled only when called)
     for entry, _, _ in ENTRIES:
         parts.append("\n\n" + render_closed_loop(closed_loop_name(entry), entry))

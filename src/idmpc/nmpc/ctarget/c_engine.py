@@ -46,24 +46,6 @@ def c_support(settings) -> str:
     if settings.linearization == "lti" and settings.lti_tolerance < np.inf:
         return ("the c engine does not check the LTI plan's validity from Python (lti_tolerance must be "
                 "inf; the exported library checks it)")
-    return c_target_support(settings)
-
-
-def c_target_support(settings) -> str:
-    """'' when the C target covers these settings (compiler or not), else why not.
-
-    Parameters
-    ----------
-    settings : NMPCSettings
-        The MPC's settings.
-
-    Returns
-    -------
-    str
-    """
-    if settings.discretization != "rk4":
-        return (f"the C target has the RK4 step only (discretization = {settings.discretization!r}: "
-                "the exact ZOH's matrix exponential is not translated)")
     return ""
 
 

@@ -2,8 +2,8 @@
 
 :func:`kernel_c_source` translates the plant's generated kernel module (the one numba
 compiles, :func:`idmpc.nmpc.kernel_cache.load_kernel`) with :mod:`idmpc.nmpc.ctarget.translate`:
-the RK4 step of the active set (``mpc_step``) and of the interior point
-(``mpc_step_ipm``), with every function they call. Each entry also gets a wrapper of plain
+the steps of the active set (``mpc_step``) and of the interior point (``mpc_step_ipm``),
+with RK4 or the exact ZOH (``…_zoh``), with every function they call. Each entry also gets a wrapper of plain
 pointers and sizes (``<entry>_raw``), the one a foreign-function call (ctypes) reaches.
 """
 
@@ -20,9 +20,9 @@ from idmpc.nmpc.ctarget.translate import Translator
 __all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "LTI_ARGS", "STEP_ARGS", "KernelC",
            "estimator_c_source", "kernel_c_source", "packed_layout"]
 
-# the step entries the C target has: the exact-ZOH ones need a matrix exponential with
-# pivoted solves (numpy's), which the translation does not write
-C_ENTRIES = ("mpc_step", "mpc_step_ipm")
+# the step entries the C target has: every one of the compiled engine (RK4 or exact ZOH,
+# active set or interior point)
+C_ENTRIES = ("mpc_step", "mpc_step_ipm", "mpc_step_zoh", "mpc_step_ipm_zoh")
 
 _FA1, _FA2, _IA1, _IA3 = ArrayType("f", 1), ArrayType("f", 2), ArrayType("i", 1), ArrayType("i", 3)
 _FA3 = ArrayType("f", 3)

@@ -27,7 +27,6 @@ import numpy as np
 from idmpc._version import __version__
 from idmpc.errors import InputError, OutputPathError, UnsupportedError
 from idmpc.nmpc.ctarget.build import compile_c, compile_objects
-from idmpc.nmpc.ctarget.c_engine import c_target_support
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
 from idmpc.nmpc.ctarget.optional_parts import delay_parts, lti_parts, reference_parts, reference_rows, render
@@ -179,9 +178,6 @@ def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
 
 def _check_request(plant, settings, x0, u_prev, steps, substeps, estimator):
     """(x0, u_prev) as arrays, after every option of an export is checked."""
-    why = c_target_support(settings)
-    if why:
-        raise UnsupportedError(f"export c: {why}", field="mpc")
     if any(settings.delay) and estimator is not None:
         raise UnsupportedError(f"export c: an estimator with input delays (mpc.delay = "
                                f"{list(settings.delay)}) is not exported: its update must be given the input "
@@ -213,8 +209,8 @@ def export_files(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=No
     plant : Plant
         The controller's model (and the example's simulated plant).
     settings : NMPCSettings
-        The MPC's settings (those the compiled engine covers, RK4; see
-        :func:`~idmpc.nmpc.ctarget.c_engine.c_target_support`).
+        The MPC's settings (every setting of the compiled engine: RK4 or exact ZOH,
+        either solver, output references over time, input delays, the LTI check).
     name : str
         The library's name: its files and every external symbol start with it.
     x0, u_prev : array_like, optional
