@@ -29,7 +29,7 @@ STRICT_FLAGS = ("-std=c99", "-fno-fast-math", "-Wall", "-Wextra", "-Werror")
 OPT_FLAGS = ("-O3",)
 #: GCC only: unroll those loops completely, nested ones too (its default limits stop at
 #: the inner ones): 7 % fewer instructions per swing-up step (callgrind), the same results.
-GCC_UNROLL = ("--param", "max-completely-peeled-insns=1000", "--param", "max-completely-peel-times=16")
+GCC_UNROLL = ("--param=max-completely-peeled-insns=1000", "--param=max-completely-peel-times=16")
 
 
 def c_compiler() -> str | None:
