@@ -487,6 +487,40 @@ def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported,
     assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
 
 
+@pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
+def test_every_optional_part_together_is_warning_free_and_clean_under_sanitizers(tmp_path):
+    """The optional parts at once, where they meet: arm-track's output reference over time
+    with input delays (1, 2), the exact ZOH and the LTI check; and the interior point (the
+    wheel limit's hard state bound) with the ZOH and a delay. Each folder compiles at -O2
+    with -Wall -Wextra -Werror, and its example and harness run clean under ASan/UBSan."""
+    from idmpc.nmpc.ctarget.build import compile_c, compile_objects
+    from idmpc.nmpc.ctarget.library import export_c
+
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
+    try:
+        compile_c([probe], tmp_path / "probe", flags)
+        subprocess.run([str(tmp_path / "probe")], check=True, capture_output=True)
+    except (UnsupportedError, subprocess.CalledProcessError):
+        pytest.skip("the compiler has no working ASan/UBSan here")
+    cases = {"track": ("arm-track", dict(delay=(1, 2), discretization="zoh", linearization="lti",
+                                         lti_tolerance=0.02)),
+             "wheel": ("pendulum-swingup-wheel-limit", dict(delay=2, discretization="zoh"))}
+    for name, (scenario, changes) in cases.items():
+        plant, s, x0, _ = _scenario(scenario)
+        ex = export_c(plant, dataclasses.replace(s, **changes), tmp_path / name, x0=x0, steps=40, name=name)
+        d = ex.folder
+        compile_c([d / "bench.c", d / f"{name}.c", d / f"{name}_kernel.c"], tmp_path / f"{name}_o2", ("-O2",))
+        objects = compile_objects([d / f"{name}.c", d / f"{name}_kernel.c"], flags)
+        for exe, args in (("main", []), ("bench", ["1"])):
+            out = compile_c([d / f"{exe}.c", *objects], tmp_path / f"{name}_{exe}", flags)
+            r = subprocess.run([str(out), *args], capture_output=True, text=True)
+            assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, \
+                (name, exe, r.stderr[-2000:])
+        assert json.loads(r.stdout)["steps"] == 40
+
+
 def test_bad_export_requests_are_named_and_write_nothing(exported, tmp_path):
     from idmpc.nmpc.ctarget.library import export_c
 
