@@ -468,12 +468,11 @@ def test_exported_interface_resets_steps_and_refuses_a_bad_measurement(exported)
     assert bytes(w.raw) == before        # (the check runs first: nothing of the workspace changed)
 
 
-@pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
-def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported, tmp_path):
+@pytest.fixture
+def sanitizer_flags(tmp_path):
+    """The flags of an ASan/UBSan build, where the compiler has a working one (else skip)."""
     from idmpc.nmpc.ctarget.build import compile_c
 
-    _, _, _, ex = exported
-    d = ex.folder
     probe = tmp_path / "probe.c"
     probe.write_text("int main(void) { return 0; }\n")
     flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
@@ -482,13 +481,23 @@ def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported,
         subprocess.run([str(tmp_path / "probe")], check=True, capture_output=True)
     except (UnsupportedError, subprocess.CalledProcessError):
         pytest.skip("the compiler has no working ASan/UBSan here")
+    return flags
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
+def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported, tmp_path, sanitizer_flags):
+    from idmpc.nmpc.ctarget.build import compile_c
+
+    _, _, _, ex = exported
+    d = ex.folder
+    flags = sanitizer_flags
     exe = compile_c([d / "main.c", d / "pend.c", d / "pend_kernel.c"], tmp_path / "main_san", flags)
     r = subprocess.run([str(exe)], capture_output=True, text=True)
     assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
-def test_every_optional_part_together_is_warning_free_and_clean_under_sanitizers(tmp_path):
+def test_every_optional_part_together_is_warning_free_and_clean_under_sanitizers(tmp_path, sanitizer_flags):
     """The optional parts at once, where they meet: arm-track's output reference over time
     with input delays (1, 2), the exact ZOH and the LTI check; and the interior point (the
     wheel limit's hard state bound) with the ZOH and a delay. Each folder compiles at -O2
@@ -496,14 +505,7 @@ def test_every_optional_part_together_is_warning_free_and_clean_under_sanitizers
     from idmpc.nmpc.ctarget.build import compile_c, compile_objects
     from idmpc.nmpc.ctarget.library import export_c
 
-    probe = tmp_path / "probe.c"
-    probe.write_text("int main(void) { return 0; }\n")
-    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
-    try:
-        compile_c([probe], tmp_path / "probe", flags)
-        subprocess.run([str(tmp_path / "probe")], check=True, capture_output=True)
-    except (UnsupportedError, subprocess.CalledProcessError):
-        pytest.skip("the compiler has no working ASan/UBSan here")
+    flags = sanitizer_flags
     cases = {"track": ("arm-track", dict(delay=(1, 2), discretization="zoh", linearization="lti",
                                          lti_tolerance=0.02)),
              "wheel": ("pendulum-swingup-wheel-limit", dict(delay=2, discretization="zoh"))}
