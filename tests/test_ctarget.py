@@ -219,6 +219,26 @@ def test_c_engine_equals_the_numba_engine_with_the_exact_zoh(name, steps):
     assert st_c == st_k and np.array_equal(w_c, w_k)
 
 
+@pytest.mark.parametrize("name", ["pendulum-swingup",
+                                  pytest.param("pendulum-swingup-wheel-limit", marks=pytest.mark.slow)])
+def test_c_engine_runs_the_whole_closed_loop_in_c_as_numba_does(name):
+    """closed_loop on the c engine (the closed-loop template translated too, one ctypes call
+    per loop): the numba engine's loop to rounding (measured 3e-12 in u, 6e-11 in x), the
+    same statuses, and a true plant of other parameters reaches the C plant simulation."""
+    from idmpc.nmpc.engines import make_controller
+
+    plant, s, x0, K = _scenario(name)
+    ker, cc = make_controller(plant, s, "kernel"), make_controller(plant, s, "c")
+    truth = plant.with_parameters(m=plant.parameters["m"] * 1.1)
+    for true_plant in (None, truth):
+        a = ker.closed_loop(x0, K, true_plant=true_plant)
+        b = cc.closed_loop(x0, K, true_plant=true_plant)
+        assert a.status == b.status
+        assert np.max(np.abs(b.u - a.u)) <= 1e-9 * (1 + np.max(np.abs(a.u)))
+        assert np.max(np.abs(b.x - a.x)) <= 1e-8 * (1 + np.max(np.abs(a.x)))
+    assert np.max(np.abs(b.x - cc.closed_loop(x0, K).x)) > 1e-3      # the true plant's parameters count
+
+
 def test_c_engine_refuses_what_the_numba_engine_refuses():
     """A measurement of the wrong size or with a NaN, and a state of another horizon: the same
     errors on both engines (the C binding keeps arrays of its own, and answers a misfit with

@@ -194,7 +194,7 @@ class KernelMPC:
                       "relinearized": 0}
         entry = ("mpc_step" + ("_ipm" if rows is not None else "")
                  + ("_zoh" if s.discretization == "zoh" else ""))
-        self._loop_entry = closed_loop_name(entry)
+        self._step_entry, self._loop_entry = entry, closed_loop_name(entry)
         self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
         self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
@@ -219,6 +219,11 @@ class KernelMPC:
     def _stage_weights(mod):
         """The module's stage_weights (compiled: numba's cache holds it with the step)."""
         return mod.stage_weights
+
+    @staticmethod
+    def _bind_loop(mod, entry: str):
+        """The closed-loop function of ``entry`` (numba's; another target overrides this)."""
+        return getattr(mod, entry)
 
     def step_arguments(self) -> dict:
         """The compiled step's data, as another target stores it (copies).
@@ -317,17 +322,18 @@ class KernelMPC:
         parT = np.array([float(truth.parameters[name]) for name in self._mod.PARAMETERS])
         bound = float(divergence_bound) * np.asarray(truth.x_scale, float)
         T, n, m = self.T, self.n, self.m
-        XP, UP, WW = np.zeros((2, T + 1, n)), np.zeros((2, T, m)), np.zeros((2, 2, T, m), np.int64)
+        plans = (np.zeros((T + 1, n)), np.zeros((T, m)), np.zeros((2, T, m), np.int64),
+                 np.zeros((T + 1, n)), np.zeros((T, m)), np.zeros((2, T, m), np.int64))
         X, U = np.full((K + 1, n), np.nan), np.full((K, m), np.nan)
         status, iters, soft = np.zeros(K, np.int64), np.zeros(K, np.int64), np.zeros(K, np.int64)
         cost = np.zeros(1)
         v = self._views
-        loop = getattr(self._mod, self._loop_entry)
+        loop = self._bind_loop(self._mod, self._loop_entry)
         t0 = time.perf_counter()
         fb, ib, nc = self._args[:3]
         done, why = loop(x0, up0, K, sub, parT, self._Ts, bound, fb, ib, nc, self._lti, self.max_iter,
                          self.pdas_passes, v["Qx"], v["Ru"], v["wd2"], v["Sx"], v["target"], v["wrap"],
-                         v["flags"], XP, UP, WW, X, U, status, iters, soft, cost)
+                         v["flags"], *plans, X, U, status, iters, soft, cost, np.zeros(6 * n + m))
         elapsed = time.perf_counter() - t0
         st = status[:done]
         failures = int(np.sum(st >= 2)) + (1 if why in (1, 2) else 0)

@@ -23,7 +23,7 @@ from idmpc.errors import UnsupportedError
 from idmpc.nmpc._step_template import STEP_BAD_STATE, STEP_NOT_FINITE
 from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
 from idmpc.nmpc.ctarget.c_types import ArrayType
-from idmpc.nmpc.ctarget.kernel_c import STEP_ARGS, kernel_c_source, packed_layout
+from idmpc.nmpc.ctarget.kernel_c import LOOP_ARGS, STEP_ARGS, kernel_c_source, packed_layout
 from idmpc.nmpc.kernel import KernelMPC
 
 __all__ = ["CMPC", "c_support"]
@@ -51,13 +51,49 @@ def c_support(settings) -> str:
 
 @functools.lru_cache(maxsize=32)
 def _library(module_path: str, entry: str):
-    """The compiled library of one step entry of a kernel module, and its packed entry."""
-    kc = kernel_c_source(module_path, entries=(entry,), packed=True)
+    """The compiled library of one step entry of a kernel module: (library, its packed step,
+    the packed closed loop of that step)."""
+    kc = kernel_c_source(module_path, entries=(entry,), packed=True, loops=True)
     lib = load_shared(compile_shared(kc.source, f"{kc.module.stem}_{entry}"))
-    fn = getattr(lib, kc.entries[entry][1] + "_packed")
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    fn.restype = None
-    return lib, fn
+    fns = [getattr(lib, kc.entries[entry][1] + "_packed"), getattr(lib, kc.loops[entry])]
+    for fn in fns:
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        fn.restype = None
+    return lib, *fns
+
+
+class _CLoop:
+    """A Python callable of the numba closed loop's signature around its packed C function
+    (one call per closed loop: its arguments are packed at each call)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.where, na, nf = packed_layout(LOOP_ARGS)
+        self.args = LOOP_ARGS
+        self.na, self.nf = na, nf
+
+    def __call__(self, *values):
+        if len(values) != len(self.args):
+            raise TypeError(f"the C closed loop takes {len(self.args)} arguments, got {len(values)}")
+        a, f = np.zeros(self.na, np.int64), np.zeros(max(self.nf, 1))
+        keep = []
+        for (name, t), v in zip(self.args, values, strict=True):
+            kind, i = self.where[name]
+            if isinstance(t, ArrayType):
+                want = np.float64 if t.kind == "f" else np.int64
+                arr = np.asarray(v)
+                if arr.dtype != want or arr.ndim != t.ndim or not arr.flags.c_contiguous:
+                    raise TypeError(f"the C closed loop's {name} must be a C-contiguous {want.__name__} "
+                                    f"array of {t.ndim} dimensions")
+                keep.append(arr)
+                a[i:i + 4] = (arr.ctypes.data, *(arr.shape + (1,) * (3 - arr.ndim)))
+            elif kind == "f":
+                f[i] = float(v)
+            else:
+                a[i] = int(v)
+        ret = np.zeros(2, np.int64)
+        self.fn(a.ctypes.data, f.ctypes.data, ret.ctypes.data)
+        return int(ret[0]), int(ret[1])
 
 
 class _CStep:
@@ -166,12 +202,11 @@ class CMPC(KernelMPC):
         return getattr(mod.stage_weights, "py_func", mod.stage_weights)
 
     def _bind_step(self, mod, entry: str):
-        _, fn = _library(str(mod.__file__), entry)
+        _, fn, _ = _library(str(mod.__file__), entry)
         return _CStep(fn, self.T, self.n, self.m)
 
-    def closed_loop(self, *args, **kwargs):
-        """Not on the C engine from Python (its loop is the exported harness's): raises
-        UnsupportedError, so callers take the sample-by-sample loop."""
-        raise UnsupportedError("closed_loop: the C engine runs sample by sample from Python "
-                               "(simulate_mpc); the exported library's harness runs the whole loop in C")
+    def _bind_loop(self, mod, entry: str):
+        # (the closed loop's C is in the step's library: the entry of the step it runs)
+        _, _, loop = _library(str(mod.__file__), self._step_entry)
+        return _CLoop(loop)
 

@@ -10,14 +10,15 @@ pointers and sizes (``<entry>_raw``), the one a foreign-function call (ctypes) r
 from __future__ import annotations
 
 import importlib.util
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
 from idmpc.nmpc.ctarget.translate import Translator
+from idmpc.nmpc.render import closed_loop_name
 
-__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "LTI_ARGS", "STEP_ARGS", "KernelC",
+__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "LOOP_ARGS", "LTI_ARGS", "STEP_ARGS", "KernelC",
            "estimator_c_source", "kernel_c_source", "packed_layout"]
 
 # the step entries the C target has: every one of the compiled engine (RK4 or exact ZOH,
@@ -29,6 +30,14 @@ _FA3 = ArrayType("f", 3)
 #: The LTI plan's check (idmpc.nmpc._step_template.lti_deviation): x0, up, xp, Ts, par, scale and
 #: its scratch X, U, A, B, c.
 LTI_ARGS = (_FA1, _FA2, _FA2, "f64", _FA1, _FA1, _FA2, _FA2, _FA3, _FA3, _FA2)
+#: A step's closed loop (templates/closed_loop.py.tmpl's signature).
+LOOP_ARGS = tuple(zip(
+    ("x0", "u_prev0", "K", "sub", "parT", "Ts", "bound", "fb", "ib", "nc", "lti", "max_iter", "pdas_passes",
+     "Qx", "Ru", "wd2", "Sx", "target", "wrap", "flags", "XP0", "UP0", "WW0", "XP1", "UP1", "WW1", "X", "U",
+     "status", "iters", "softened", "cost", "S"),
+    (_FA1, _FA1, "i64", "i64", _FA1, "f64", _FA1, _FA1, _IA1, "i64", "bool", "i64", "i64",
+     _FA2, _FA2, _FA1, _FA2, _FA1, _IA1, _IA1, _FA2, _FA2, _IA3, _FA2, _FA2, _IA3, _FA2, _FA2,
+     _IA1, _IA1, _IA1, _FA1, _FA1), strict=True))
 
 #: The step's arguments and their types (templates/mpc_step.py.tmpl's signature).
 STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _FA2), ("up_old", _FA2),
@@ -63,6 +72,8 @@ class KernelC:
         Their names, in the ``par`` order.
     module : Path
         The generated Python module it was translated from.
+    loops : dict
+        Step entry → the packed function of its closed loop (``loops=True``).
     """
 
     header: str
@@ -72,6 +83,7 @@ class KernelC:
     n_params: int
     parameters: tuple
     module: Path
+    loops: dict = field(default_factory=dict)
 
     @property
     def source(self) -> str:
@@ -141,11 +153,34 @@ def _packed_wrapper(raw: str) -> tuple[str, str]:
     return proto + ";", f"{proto}\n{{\n    {raw}({', '.join(args)}, ret);\n}}\n"
 
 
-def packed_layout() -> tuple[dict, int, int]:
-    """Where :func:`_packed_wrapper` reads each step argument: name → ("a" or "f", index),
-    and the lengths of ``a`` and ``f``."""
+def _packed_call(tr: Translator, spec, args, name: str) -> tuple[str, str]:
+    """(prototype, definition) of ``name(a, f, ret)``: ``spec``'s function with its arguments
+    read from ``a`` (each array's address and three dimensions, the integers and booleans)
+    and ``f`` (the floats) in the order of ``args``, its returned tuple's items into ``ret``."""
+    call, ia, fa = [], 0, 0
+    for _, t in args:
+        if isinstance(t, ArrayType):
+            ct = "double" if t.kind == "f" else "int64_t"
+            dims = f"{{a[{ia + 1}], a[{ia + 2}], a[{ia + 3}]}}"
+            call.append(f"(({c_type(t)}){{({ct} *)(intptr_t)a[{ia}], {dims}}})")
+            ia += 4
+        elif t == "f64":
+            call.append(f"f[{fa}]")
+            fa += 1
+        else:
+            call.append(f"(bool)a[{ia}]" if t == "bool" else f"a[{ia}]")
+            ia += 1
+    proto = f"void {name}(const int64_t *a, const double *f, int64_t *ret)"
+    outs = "\n".join(f"    ret[{i}] = (int64_t)r.e{i};" for i in range(len(spec.ret.items)))
+    return proto + ";", (f"{proto}\n{{\n    {tr.ctype(spec.ret)} r = {spec.cname}(\n        "
+                         + ",\n        ".join(call) + f");\n{outs}\n}}\n")
+
+
+def packed_layout(args=STEP_ARGS) -> tuple[dict, int, int]:
+    """Where a packed wrapper reads each argument of ``args`` (default the step's): name →
+    ("a" or "f", index), and the lengths of ``a`` and ``f``."""
     where, ia, fa = {}, 0, 0
-    for name, t in STEP_ARGS:
+    for name, t in args:
         if t == "f64":
             where[name] = ("f", fa)
             fa += 1
@@ -156,7 +191,7 @@ def packed_layout() -> tuple[dict, int, int]:
 
 
 def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
-                    packed: bool = False, lti_check: bool = False) -> KernelC:
+                    packed: bool = False, lti_check: bool = False, loops: bool = False) -> KernelC:
     """The C translation of a generated kernel module's step entries and of ``rhs``.
 
     Parameters
@@ -174,6 +209,9 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     lti_check : bool
         Also ``lti_deviation``, the LTI plan's distance from the model's rollout of its
         inputs (:mod:`idmpc.nmpc.lti`).
+    loops : bool
+        Also each entry's closed loop (step and RK4 plant, templates/closed_loop.py.tmpl),
+        as a packed function (``KernelC.loops``).
 
     Returns
     -------
@@ -196,6 +234,13 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     wrappers = [_raw_wrapper(tr, spec, raws[entry]) for entry, spec in specs.items()]
     if packed:
         wrappers += [_packed_wrapper(raws[entry]) for entry in entries]
+    loop_fns = {}
+    if loops:
+        for entry in entries:
+            name = closed_loop_name(entry)
+            loop_fns[entry] = f"{prefix}{name}_packed"
+            wrappers.append(_packed_call(tr, tr.specialize(name, tuple(t for _, t in LOOP_ARGS)), LOOP_ARGS,
+                                         loop_fns[entry]))
     rets = {tr.ctype(spec.ret) for spec in specs.values()}
     if len(rets) != 1:
         raise AssertionError("the step entries return one type")
@@ -204,7 +249,7 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     body = "\n".join([HELPERS, tr.source(public), *(w[1] for w in wrappers)])
     return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in entries},
                    ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),
-                   module=module_path)
+                   module=module_path, loops=loop_fns)
 
 
 def estimator_c_source(module_path, entry: str = "ekf_update", prefix: str = "idmpc_e_") -> tuple[str, str]:
