@@ -4,7 +4,8 @@ Per task: the exported step timed by its own C harness (each step by the monoton
 clock; median, p95, max; and the whole closed loop per sample, plant simulation
 included) against the numba engine's compiled closed loop per sample (the same loop:
 step and a 20-substep RK4 of the plant, no Python between samples) and its step from
-Python (``simulate_mpc``), alternating run by run. And the first use: exporting and
+Python (``simulate_mpc``), and the ``c`` engine's closed loop and step called from Python
+(the same C through ctypes), alternating run by run. And the first use: exporting and
 compiling a plant's C library in a fresh process with an empty cache, beside numba's
 cold compile of the same kernel.
 """
@@ -41,16 +42,21 @@ def _task(name: str, repeats: int, folder: Path) -> dict:
     plant, ker = build_controller(sc, "slmpc", "kernel")
     ex = export_c(plant, ker.settings, folder / name, x0=x0, steps=K, source=f"scenario {name!r}")
     build_export(ex.folder)
-    c_runs, numba_loop, numba_py = [], [], []
+    cc = build_controller(sc, "slmpc", "c")[1]        # the same C, called from Python
+    c_runs, numba_loop, numba_py, c_loop, c_py = [], [], [], [], []
     for _ in range(repeats):    # alternating, so machine noise hits both alike
         c_runs.append(bench_export(ex.folder, 1))
         numba_loop.append(ker.closed_loop(x0, K).step_seconds[0] * 1e6)
+        c_loop.append(cc.closed_loop(x0, K).step_seconds[0] * 1e6)
         numba_py.append(np.median(simulate_mpc(plant, ker, x0, K).step_seconds) * 1e6)
+        c_py.append(np.median(simulate_mpc(plant, cc, x0, K).step_seconds) * 1e6)
     c = {key: float(np.median([r[key] for r in c_runs])) for key in ("median_us", "p95_us", "max_us",
                                                                        "loop_us_per_sample")}
     loop, py = float(np.median(numba_loop)), float(np.median(numba_py))
     return {"steps": K, "repeats": repeats, "c": c, "numba_closed_loop_us_per_sample": loop,
             "numba_step_from_python_us": py, "closed_loop_c_over_numba": c["loop_us_per_sample"] / loop,
+            "c_engine_closed_loop_us_per_sample": float(np.median(c_loop)),
+            "c_engine_step_from_python_us": float(np.median(c_py)),
             "bytes": int(sum(ex.files.values())), "workspace_bytes": ex.workspace_bytes}
 
 
