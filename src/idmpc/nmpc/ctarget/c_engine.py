@@ -106,9 +106,10 @@ class _CStep:
     copies the five input arrays in and the three plan arrays out and passes three
     pointers.
 
-    The numba step's contract holds: arrays of another dtype raise TypeError (the caller
-    converts them and calls again); arrays of another shape get the step's own statuses
-    (a measurement of the wrong size: STEP_NOT_FINITE; plan arrays: STEP_BAD_STATE).
+    The numba step's contract holds: what is not an array raises TypeError (the caller
+    converts it and calls again; a measurement of another dtype is converted by the copy);
+    arrays of another shape get the step's own statuses (a measurement of the wrong size:
+    STEP_NOT_FINITE; plan arrays: STEP_BAD_STATE).
     """
 
     _INPUTS = ("x_meas", "u_prev", "xp_old", "up_old", "W_old")
@@ -131,6 +132,9 @@ class _CStep:
         for name, b in self.buf.items():
             self._put(name, b)
         self.tail = None         # the per-controller arguments last written into a and f
+        self.order = ("x_meas", "u_prev", "xp_old", "up_old", "W_old", "xp", "up", "W")
+        self.arrays = tuple(self.buf[name] for name in self.order)
+        self.shapes = tuple(a.shape for a in self.arrays)
 
     def _put(self, name: str, value) -> None:
         kind, i = self.where[name]
@@ -148,30 +152,39 @@ class _CStep:
             self.a[i] = int(value)
 
     def __call__(self, *args):
+        # (the hot path: a tuple compare of the shapes, slice copies, one ctypes call: about
+        # 4 µs of Python, where checking each array and np.copyto took 12 µs)
         if len(args) != len(self.names):
             raise TypeError(f"the C step takes {len(self.names)} arguments, got {len(args)}")
-        given = dict(zip(self.names[:9], args[:9], strict=True))
-        buf = self.buf
-        misfit = []
-        for name in self._INPUTS + self._OUTPUTS:
-            a, b = given[name], buf[name]
-            if not isinstance(a, np.ndarray) or a.dtype != b.dtype or not a.flags.c_contiguous:
-                raise TypeError("the C step takes C-contiguous float64/int64 arrays")
-            if a.shape != b.shape:
-                misfit.append(name)
-        if misfit:      # the step's own answers (mpc_step.py.tmpl): a state that does not fit
+        x, u_prev, first, xo, uo, Wo, xp, up, W = args[:9]
+        arrays = (x, u_prev, xo, uo, Wo, xp, up, W)
+        for a in arrays:
+            if type(a) is not np.ndarray:
+                raise TypeError("the C step takes arrays (the caller converts and calls again)")
+        shapes = tuple(a.shape for a in arrays)
+        if shapes != self.shapes:   # the step's own answers (mpc_step.py.tmpl): a state that does not fit
+            misfit = [name for name, got, want in zip(self.order, shapes, self.shapes, strict=True)
+                      if got != want]
             return (STEP_NOT_FINITE if misfit == ["x_meas"] else STEP_BAD_STATE), 0, 0
+        if W.dtype != np.int64 or Wo.dtype != np.int64 or xp.dtype != np.float64 or up.dtype != np.float64:
+            raise TypeError("the C step takes float64 plans and int64 working sets")
         tail = args[9:]
-        if self.tail is None or any(x is not y for x, y in zip(self.tail, tail, strict=True)):
+        t = self.tail
+        if t is None or tail[0] is not t[0] or tail[1] is not t[1] or tail[2:] != t[2:]:
             for name, value in zip(self.names[9:], tail, strict=True):   # (fb, ib and the scalars)
                 self._put(name, value)
             self.tail = tail
-        for name in self._INPUTS:
-            np.copyto(buf[name], given[name])
-        self.a[self.first] = 1 if given["first"] else 0
+        bx, bu, bxo, buo, bWo, bxp, bup, bW = self.arrays
+        bx[...] = x      # (a slice copy converts another dtype, as numba's caller would)
+        bu[...] = u_prev
+        bxo[...] = xo
+        buo[...] = uo
+        bWo[...] = Wo
+        self.a[self.first] = 1 if first else 0
         self.fn(*self.addresses)
-        for name in self._OUTPUTS:
-            np.copyto(given[name], buf[name])
+        xp[...] = bxp
+        up[...] = bup
+        W[...] = bW
         r = self.ret
         return int(r[0]), int(r[1]), int(r[2])
 
