@@ -154,7 +154,8 @@ def test_mpc_command_writes_results(tmp_path, capsys):
     assert lines[0] == "t,theta_p,omega_p,theta_r,omega_r,current" and len(lines) == 52
     assert (out / "trajectory.png").stat().st_size > 5000
     assert (out / "animation.gif").read_bytes()[:3] == b"GIF"
-    assert "pendulum-balance [slmpc, kernel]" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"pendulum-balance [slmpc, {res['engine']}]" in printed and res["engine"] in ("c", "kernel")
 
 
 def test_mpc_command_errors(tmp_path, capsys):

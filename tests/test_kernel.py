@@ -19,8 +19,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import reference_solve
+from idmpc.nmpc.ctarget.build import c_compiler
 from idmpc.qp.active_set import solve_lq
 from idmpc.qp.riccati import LQ_CAPPED, LQ_SOLVED, lq_cost, lq_workspace
+
+# the compiled engines "auto" takes: the C one where a C compiler exists, numba's otherwise
+COMPILED = ("c", "kernel")
 
 
 def random_lq(rng, T, n, m, rate):
@@ -370,7 +374,7 @@ def test_rate_bounds_and_weights_run_on_the_kernel(pendulum):
 
     load, ctrl = pendulum
     sc = load("pendulum-balance", overrides={"mpc.du_bounds": [1.5], "mpc.rate_weight": [0.05]})
-    plant, ker = ctrl(sc, "slmpc", "auto")
+    plant, ker = ctrl(sc, "slmpc", "kernel")
     assert ker.engine == "kernel"
     x0 = np.asarray(sc.task.x0, float)
     r_k = simulate_mpc(plant, ker, x0, 100)
@@ -420,7 +424,7 @@ def test_quadratic_soft_state_bounds_run_on_the_kernel_as_on_osqp(pendulum):
                                              "mpc.x_lower": [-np.inf, -1.0, -np.inf, -np.inf],
                                              "mpc.state_bound_penalty": "quadratic",
                                              "mpc.state_bound_weight": 1e3})
-    plant, ker = ctrl(sc, "slmpc", "auto")
+    plant, ker = ctrl(sc, "slmpc", "kernel")
     assert ker.engine == "kernel"
     x0 = np.asarray(sc.task.x0, float)
     r_k = simulate_mpc(plant, ker, x0, 200)
@@ -446,7 +450,7 @@ def test_sqp_iterations_run_on_the_kernel_as_on_osqp(pendulum, name, steps):
 
     load, ctrl = pendulum
     sc = load(name, overrides={"mpc.iterations": 3})
-    plant, ker = ctrl(sc, "slmpc", "auto")
+    plant, ker = ctrl(sc, "slmpc", "kernel")
     assert ker.engine == "kernel"
     x0 = np.asarray(sc.task.x0, float)
     r_k = simulate_mpc(plant, ker, x0, steps, keep_records=True)
@@ -486,7 +490,7 @@ def test_zoh_runs_on_the_kernel_as_on_osqp(pendulum):
 
     load, ctrl = pendulum
     sc = load("pendulum-balance", overrides={"mpc.discretization": "zoh"})
-    plant, ker = ctrl(sc, "slmpc", "auto")
+    plant, ker = ctrl(sc, "slmpc", "kernel")
     assert ker.engine == "kernel"
     x0 = np.asarray(sc.task.x0, float)
     _, state, _ = ker.step(ker.initial_state(x0), x0)
@@ -515,12 +519,12 @@ def test_auto_runs_every_state_bound_on_the_kernel_and_says_how(pendulum, cart):
 
     for pen in ("exact", "hard"):
         c = make_controller(cart_on_track(), cart_settings(pen))
-        assert c.engine == "kernel" and c.solver == "ipm" and pen in c.engine_note
+        assert c.engine in COMPILED and c.solver == "ipm" and pen in c.engine_note
     load, ctrl = pendulum
     sc = load("pendulum-balance", overrides={"mpc.x_lower": [-10, -100, -1e9, -1e9],
                                              "mpc.state_bound_penalty": "quadratic"})
     _, c = ctrl(sc, "slmpc")
-    assert c.engine == "kernel" and c.solver == "active_set" and "quadratic" in c.engine_note
+    assert c.engine in COMPILED and c.solver == "active_set" and "quadratic" in c.engine_note
 
 
 def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
@@ -535,9 +539,19 @@ def test_without_numba_the_osqp_engine_runs_with_one_warning(tmp_path):
         "msgs = [str(x.message) for x in w if 'compiled MPC engine' in str(x.message)]\n"
         "assert c.engine == 'osqp' and len(msgs) == 1 and '\\n' not in msgs[0], msgs\n"
         "print('ok')\n")
-    env = {**os.environ, "IDMPC_DISABLE_NUMBA": "1", "IDMPC_CACHE_DIR": str(tmp_path)}
+    # neither compiled engine: no numba and no C compiler
+    env = {**os.environ, "IDMPC_DISABLE_NUMBA": "1", "IDMPC_CACHE_DIR": str(tmp_path), "CC": "no-such-cc"}
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    # no numba but a C compiler: the compiled engine in C runs, without a warning
+    if c_compiler() is not None:
+        code_c = code.replace("assert c.engine == 'osqp' and len(msgs) == 1 and '\\n' not in msgs[0], msgs",
+                              "assert c.engine == 'c' and not msgs, msgs")
+        assert code_c != code
+        env = {**os.environ, "IDMPC_DISABLE_NUMBA": "1", "IDMPC_CACHE_DIR": str(tmp_path)}
+        env.pop("CC", None)
+        r = subprocess.run([sys.executable, "-c", code_c], env=env, capture_output=True, text=True)
+        assert r.returncode == 0 and "ok" in r.stdout, r.stderr
 
 
 def test_parameter_sets_of_one_plant_share_one_compiled_kernel():
@@ -580,7 +594,7 @@ def cart():
 
     plant, s = cart_on_track(), cart_settings()
     ctrl = make_controller(plant, s)
-    assert ctrl.engine == "kernel" and ctrl.solver == "ipm" and "hard" in ctrl.engine_note
+    assert ctrl.engine in COMPILED and ctrl.solver == "ipm" and "hard" in ctrl.engine_note
     return plant, s, ctrl
 
 

@@ -219,7 +219,7 @@ def test_the_wheel_limited_swingup_holds_its_hard_wheel_speed_bound():
     |ω_r| ≤ 1000 rad/s, hard, on the compiled interior point: the goal is reached and the
     true wheel speed stays inside the bound to 1e-6 at every sample."""
     res = run_mpc("pendulum-swingup-wheel-limit")
-    assert res.summary["engine"] == "kernel" and "interior point" in res.summary["engine_note"]
+    assert res.summary["engine"] in ("c", "kernel") and "interior point" in res.summary["engine_note"]
     assert res.summary["goal_reached"] and res.summary["softened_steps"] == 0
     w = res.run.x[:, 3]
     assert np.max(np.abs(w)) <= 1000.0 + 1e-6 and np.max(np.abs(w)) >= 1000.0 - 1.0   # held, and active

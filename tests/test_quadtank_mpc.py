@@ -32,7 +32,7 @@ def test_level_mpc_reaches_set_points_within_bounds_and_near_ipopt(name):
     for r in (fast, ref):
         assert r["goal_reached"], r["goal"]
         assert max(r["max_state_bound_violation"]) <= 1e-9
-    assert fast["engine"] == "kernel"
+    assert fast["engine"] in ("c", "kernel")     # (the compiled engine "auto" takes)
     assert abs(fast["closed_loop_cost"] - ref["closed_loop_cost"]) <= 0.02 * ref["closed_loop_cost"]
 
 

@@ -193,9 +193,10 @@ def make_controller(plant, settings, engine: str = "auto"):
     """The MPC of ``plant`` under ``settings`` on ``engine`` (a name of :data:`ENGINES` or "auto").
 
     "auto" takes the first engine by priority that covers the settings (:func:`choose_engine`:
-    the compiled kernel whenever numba is available, else OSQP, with a one-line warning when
-    numba is missing); the controller's ``engine`` attribute says which one runs and
-    ``engine_note`` why a preferred one was passed over.
+    the compiled engine in C where a C compiler exists, else numba's, else OSQP, with a
+    one-line warning when neither compiled engine can run); the controller's ``engine``
+    attribute says which one runs and ``engine_note`` what it runs and why a preferred one
+    was passed over.
 
     Parameters
     ----------
@@ -209,7 +210,7 @@ def make_controller(plant, settings, engine: str = "auto"):
     Returns
     -------
     controller
-        KernelMPC, SLMPC or a registered engine's controller.
+        CMPC, KernelMPC, SLMPC or a registered engine's controller.
     """
     eng, note = choose_engine(settings, engine)
     if engine == "auto" and eng.name == "osqp" and not numba_available():
@@ -220,14 +221,18 @@ def make_controller(plant, settings, engine: str = "auto"):
     else:
         ctrl = eng.build(plant, settings)
     if note:
-        ctrl.engine_note = "; ".join(t for t in (note, ctrl.engine_note if any(settings.delay) else "") if t)
+        ctrl.engine_note = "; ".join(t for t in (ctrl.engine_note, note) if t)
     return ctrl
 
 
+# "c" first where a C compiler exists: the same arithmetic as "kernel" (equal to 1e-10 over
+# closed loops), built in seconds where numba's first compile takes a minute, and as fast or
+# faster to run (docs/deploy.md); numba is the compiled engine without a compiler
+register_engine(Engine("c", CMPC, c_support, priority=5,
+                       description="the compiled engine translated to C (system compiler, ctypes): "
+                                   "generated derivatives, Riccati active set or interior point"))
 register_engine(Engine("kernel", KernelMPC, kernel_support, priority=10,
                        description="compiled (numba): generated derivatives, Riccati active set or "
                                    "interior point"))
 register_engine(Engine("osqp", SLMPC, lambda settings: "", priority=50,
                        description="OSQP on the sparse QP (any settings)"))
-register_engine(Engine("c", CMPC, c_support, priority=60,
-                       description="the compiled engine's step translated to C (system compiler, ctypes)"))

@@ -134,10 +134,12 @@ class KernelMPC:
     engine = "kernel"
     engine_note = ""        # the solver it runs, when not the active set (set per instance)
     load_seconds = None     # the compiled module's load time (set per instance)
+    #: '' when this engine runs the settings here, else why not (another target's own check)
+    support = staticmethod(kernel_support)
 
     def __init__(self, plant, settings, *, max_iter: int = 200, pdas_passes: int = 6, ipm_iter: int = 60,
                  ipm_tol: float = 1e-9, ipm_warm: float = 1e-2):
-        why = kernel_support(settings)
+        why = self.support(settings)
         if why:
             raise KernelUnsupported(why)
         s = settings

@@ -35,8 +35,8 @@ GCC_UNROLL = ("--param=max-completely-peeled-insns=1000", "--param=max-completel
 def c_compiler() -> str | None:
     """The C compiler to use (a path), or None when there is none."""
     cc = os.environ.get("CC", "").strip()
-    if cc:
-        return shutil.which(cc) or cc
+    if cc:      # (a CC that is not there: no compiler, so "auto" takes another engine)
+        return shutil.which(cc) or (cc if os.path.isfile(cc) else None)
     for name in ("gcc", "cc", "clang"):
         path = shutil.which(name)
         if path:

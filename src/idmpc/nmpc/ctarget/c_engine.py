@@ -202,6 +202,7 @@ class CMPC(KernelMPC):
     """
 
     engine = "c"
+    support = staticmethod(c_support)     # (a C compiler, not numba: the module is translated)
 
     def __init__(self, plant, settings, **options):
         why = c_support(settings)

@@ -48,6 +48,10 @@ class _Buffers(KernelMPC):
     export reads (no numba compile, no C compiler)."""
 
     @staticmethod
+    def support(settings) -> str:     # (the export needs neither numba nor a compiler)
+        return ""
+
+    @staticmethod
     def _stage_weights(mod):
         return getattr(mod.stage_weights, "py_func", mod.stage_weights)
 
