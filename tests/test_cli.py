@@ -176,19 +176,27 @@ def test_cache_lists_and_clears_kernels_by_last_use(tmp_path, capsys, monkeypatc
     for f in (old, new, k / "__pycache__" / "arm_0123.lin-8.py311.nbi",
               k / "__pycache__" / "pendulum_4567.lin-8.py311.nbi"):
         f.write_text("x" * 100)
+    c = tmp_path / "c"          # the C engine's libraries and their sources
+    c.mkdir()
+    old_lib, new_lib = c / "arm_0123_mpc_step_89ab.so", c / "pendulum_4567_mpc_step_cdef.so"
+    for f in (old_lib, old_lib.with_suffix(".c"), new_lib, new_lib.with_suffix(".c")):
+        f.write_text("y" * 50)
     week = time.time() - 7 * 86400
     os.utime(old, (week, week))
+    os.utime(old_lib, (week, week))
     assert main(["cache"]) == 0
     listing = json.loads(capsys.readouterr().out)
     assert {e["plant"] for e in listing["kernels"]} == {"arm", "pendulum"}
-    assert listing["total_bytes"] == 400
+    assert {e["library"] for e in listing["c_libraries"]} == {"arm_0123_mpc_step", "pendulum_4567_mpc_step"}
+    assert listing["total_bytes"] == 400 + 200
     assert main(["cache", "--clear", "--older-than", "3"]) == 0
-    assert json.loads(capsys.readouterr().out)["removed"] == [str(old)]
+    assert json.loads(capsys.readouterr().out)["removed"] == [str(old), str(old_lib)]
     assert not old.exists() and not (k / "__pycache__" / "arm_0123.lin-8.py311.nbi").exists()
-    assert new.exists()
+    assert not old_lib.exists() and not old_lib.with_suffix(".c").exists()
+    assert new.exists() and new_lib.exists()
     assert main(["cache", "--older-than", "3"]) == 2          # needs --clear
     assert "--clear" in capsys.readouterr().err
-    assert main(["cache", "--clear"]) == 0 and not new.exists()
+    assert main(["cache", "--clear"]) == 0 and not new.exists() and not new_lib.exists()
 
 
 def _write_csv(path, t, u, y):

@@ -1,10 +1,12 @@
-"""``idmpc cache [--clear] [--older-than DAYS]``: the compiled MPC kernels on disk."""
+"""``idmpc cache [--clear] [--older-than DAYS]``: the compiled MPC kernels on disk (numba's
+modules and the C engine's libraries)."""
 
 from __future__ import annotations
 
 import json
 
 from idmpc.errors import InputError
+from idmpc.nmpc.ctarget.build import c_cache_entries, clear_c_cache
 from idmpc.nmpc.kernel_cache import cache_dir, clear_kernel_cache, kernel_cache_entries
 
 
@@ -28,10 +30,10 @@ def run(args) -> int:
     if args.older_than is not None and not args.older_than >= 0:
         raise InputError(f"--older-than must be ≥ 0 days, got {args.older_than}")
     if args.clear:
-        removed = clear_kernel_cache(args.older_than)
+        removed = clear_kernel_cache(args.older_than) + clear_c_cache(args.older_than)
         print(json.dumps({"cache_dir": str(cache_dir()), "removed": removed}, indent=2))
         return 0
-    entries = kernel_cache_entries()
-    print(json.dumps({"cache_dir": str(cache_dir()), "kernels": entries,
-                      "total_bytes": sum(e["bytes"] for e in entries)}, indent=2))
+    entries, libraries = kernel_cache_entries(), c_cache_entries()
+    print(json.dumps({"cache_dir": str(cache_dir()), "kernels": entries, "c_libraries": libraries,
+                      "total_bytes": sum(e["bytes"] for e in entries + libraries)}, indent=2))
     return 0

@@ -73,9 +73,10 @@ def add_scheduler_option(p) -> None:
 def _register_cache(sub) -> None:
     p = sub.add_parser(
         "cache", help="list or clear the compiled MPC kernels",
-        description="List the compiled MPC kernels (one per plant, RK4 substeps and problem "
-        "size; in $IDMPC_CACHE_DIR, else ~/.cache/idmpc) as JSON, or remove them. Each new "
-        "idmpc version or plant definition compiles new ones; old ones are never used again.",
+        description="List the compiled MPC kernels (numba's: one per plant, RK4 substeps and problem "
+        "size; the C engine's libraries: one per kernel and step variant; in $IDMPC_CACHE_DIR, else "
+        "~/.cache/idmpc) as JSON, or remove them. Each new idmpc version or plant definition "
+        "compiles new ones; old ones are never used again.",
     )
     p.add_argument("--clear", action="store_true", help="remove the kernels (all, or see --older-than)")
     p.add_argument("--older-than", type=float, default=None, metavar="DAYS",

@@ -13,13 +13,14 @@ import hashlib
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.kernel_cache import cache_dir
 
-__all__ = ["GCC_UNROLL", "OPT_FLAGS", "STRICT_FLAGS", "c_compiler", "compile_c", "compile_objects",
-           "compile_shared", "load_shared", "opt_flags"]
+__all__ = ["GCC_UNROLL", "OPT_FLAGS", "STRICT_FLAGS", "c_cache_entries", "c_compiler", "clear_c_cache",
+           "compile_c", "compile_objects", "compile_shared", "load_shared", "opt_flags"]
 
 #: The flags the generated C is held to (a warning is an error; IEEE arithmetic: the
 #: solvers test for infinities and NaN).
@@ -183,12 +184,59 @@ def compile_shared(source: str, stem: str, flags=()) -> Path:
     d.mkdir(parents=True, exist_ok=True)
     lib = d / f"{stem}_{key}.so"
     if lib.exists():
+        try:                    # last use, for `idmpc cache --clear --older-than`
+            os.utime(lib)
+        except OSError:
+            pass
         return lib
     src = d / f"{stem}_{key}.c"
     tmp = src.with_name(f".{src.name}.tmp{os.getpid()}")
     tmp.write_text(source)
     os.replace(tmp, src)
     return compile_c([src], lib, flags, shared=True)
+
+
+def c_cache_entries() -> list[dict]:
+    """The C libraries in the cache (``cache_dir()/c``): one per plant module and step
+    entry (file, library, bytes with its source, last use as a POSIX time).
+
+    Returns
+    -------
+    list of dict
+    """
+    d = cache_dir() / "c"
+    out = []
+    for lib in sorted(d.glob("*.so")) if d.is_dir() else []:
+        files = [lib, lib.with_suffix(".c")]
+        out.append({"file": str(lib), "library": lib.stem.rsplit("_", 1)[0],
+                    "bytes": int(sum(f.stat().st_size for f in files if f.exists())),
+                    "last_used": lib.stat().st_mtime})
+    return out
+
+
+def clear_c_cache(older_than_days: float | None = None) -> list[str]:
+    """Remove the cached C libraries and their sources (all, or those unused for
+    ``older_than_days``); returns the removed libraries. A process that loaded one keeps it.
+
+    Parameters
+    ----------
+    older_than_days : float, optional
+        Only libraries not used for that many days.
+
+    Returns
+    -------
+    list of str
+    """
+    now = time.time()
+    removed = []
+    for e in c_cache_entries():
+        if older_than_days is not None and now - e["last_used"] < older_than_days * 86400.0:
+            continue
+        lib = Path(e["file"])
+        for f in (lib, lib.with_suffix(".c")):
+            f.unlink(missing_ok=True)
+        removed.append(e["file"])
+    return removed
 
 
 def load_shared(path: Path) -> ctypes.CDLL:
