@@ -131,49 +131,43 @@ def _raw_wrapper(tr: Translator, spec, raw: str) -> tuple[str, str]:
                          f"    {tr.ctype(spec.ret)} r = {spec.cname}({', '.join(call)});\n{outs}\n}}\n")
 
 
+def _packed_args(args, as_views: bool) -> list[str]:
+    """The C expressions that read each argument of ``args`` from the packed arrays ``a``
+    (each array's address and three dimensions, the integers and booleans) and ``f`` (the
+    floats): an array as a view, or as its address and dimensions."""
+    out, ia, fa = [], 0, 0
+    for _, t in args:
+        if isinstance(t, ArrayType):
+            ptr = f"({'double' if t.kind == 'f' else 'int64_t'} *)(intptr_t)a[{ia}]"
+            dims = [f"a[{ia + d}]" for d in (1, 2, 3)]
+            out += [f"(({c_type(t)}){{{ptr}, {{{', '.join(dims)}}}}})"] if as_views else [ptr, *dims]
+            ia += 4
+        elif t == "f64":
+            out.append(f"f[{fa}]")
+            fa += 1
+        else:
+            out.append(f"(bool)a[{ia}]" if t == "bool" else f"a[{ia}]")
+            ia += 1
+    return out
+
+
 def _packed_wrapper(raw: str) -> tuple[str, str]:
     """(prototype, definition) of ``raw_packed(a, f, ret)``: the raw wrapper's arguments read
     from two arrays — ``a`` the arrays' addresses and dimensions and the integer and boolean
     scalars, ``f`` the floating-point scalars, in :data:`STEP_ARGS` order — so that a
     foreign-function call converts three arguments, not forty-four."""
-    args, ia, fa = [], 0, 0
-    for _, t in STEP_ARGS:
-        if isinstance(t, ArrayType):
-            ct = "double" if t.kind == "f" else "int64_t"
-            args.append(f"({ct} *)(intptr_t)a[{ia}]")
-            args += [f"a[{ia + d}]" for d in (1, 2, 3)]
-            ia += 4
-        elif t == "f64":
-            args.append(f"f[{fa}]")
-            fa += 1
-        else:
-            args.append(f"(bool)a[{ia}]" if t == "bool" else f"a[{ia}]")
-            ia += 1
     proto = f"void {raw}_packed(const int64_t *a, const double *f, int64_t *ret)"
-    return proto + ";", f"{proto}\n{{\n    {raw}({', '.join(args)}, ret);\n}}\n"
+    return proto + ";", f"{proto}\n{{\n    {raw}({', '.join(_packed_args(STEP_ARGS, False))}, ret);\n}}\n"
 
 
 def _packed_call(tr: Translator, spec, args, name: str) -> tuple[str, str]:
     """(prototype, definition) of ``name(a, f, ret)``: ``spec``'s function with its arguments
-    read from ``a`` (each array's address and three dimensions, the integers and booleans)
-    and ``f`` (the floats) in the order of ``args``, its returned tuple's items into ``ret``."""
-    call, ia, fa = [], 0, 0
-    for _, t in args:
-        if isinstance(t, ArrayType):
-            ct = "double" if t.kind == "f" else "int64_t"
-            dims = f"{{a[{ia + 1}], a[{ia + 2}], a[{ia + 3}]}}"
-            call.append(f"(({c_type(t)}){{({ct} *)(intptr_t)a[{ia}], {dims}}})")
-            ia += 4
-        elif t == "f64":
-            call.append(f"f[{fa}]")
-            fa += 1
-        else:
-            call.append(f"(bool)a[{ia}]" if t == "bool" else f"a[{ia}]")
-            ia += 1
+    read from ``a`` and ``f`` (:func:`_packed_args`) in the order of ``args``, its returned
+    tuple's items into ``ret``."""
     proto = f"void {name}(const int64_t *a, const double *f, int64_t *ret)"
     outs = "\n".join(f"    ret[{i}] = (int64_t)r.e{i};" for i in range(len(spec.ret.items)))
     return proto + ";", (f"{proto}\n{{\n    {tr.ctype(spec.ret)} r = {spec.cname}(\n        "
-                         + ",\n        ".join(call) + f");\n{outs}\n}}\n")
+                         + ",\n        ".join(_packed_args(args, True)) + f");\n{outs}\n}}\n")
 
 
 def packed_layout(args=STEP_ARGS) -> tuple[dict, int, int]:
