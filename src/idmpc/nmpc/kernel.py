@@ -199,7 +199,7 @@ class KernelMPC:
         self._step_entry, self._loop_entry = entry, closed_loop_name(entry)
         self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
-        self._monitor = LTIMonitor(plant, s, mod) if self._lti and s.lti_tolerance < np.inf else None
+        self._monitor = LTIMonitor(plant, s, mod) if s.lti_checked else None
         self._step = self._bind_step(mod, entry)
         self.load_seconds = time.perf_counter() - t0
 

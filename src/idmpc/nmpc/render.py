@@ -15,8 +15,8 @@ ordinary modules (the solvers are called from Python too), and nothing is cut fr
 file by position. The step template's placeholders:
 
 ``entry``             the function's name
-``views``             the lines that cut every array from the two flat buffers
-``prologue``          per-step setup of the variant (the ZOH's scratch)
+``views``             the lines that cut every array from the two flat buffers (the ZOH
+                      variants' scratch too: kernel_cache.ZOH_LAYOUT)
 ``linearize_first``   the linearization at stage 0 (the LTI variant's only one)
 ``linearize_stage``   the linearization at stage k
 ``solve``             the LQ solve: ``templates/solve_active_set.py.tmpl``, or
@@ -54,8 +54,8 @@ ENTRIES = (("mpc_step", "rk4", "active_set"), ("mpc_step_zoh", "zoh", "active_se
 KERNEL_MODULES = (riccati, active_set, penalized, ipm_newton, ipm, step_helpers, zoh_helpers)
 
 _LINEARIZE = {
-    "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)", ""),
-    "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)", ""),
+    "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)"),
+    "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)"),
 }
 
 # one call site of each solver: each site is another inlined copy for LLVM to compile
@@ -122,10 +122,10 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
     Raises KeyError for an unknown discretization or solver and ValueError when the
     template has a placeholder this function does not fill (``Template.substitute``).
     """
-    first, stage, prologue = _LINEARIZE[discretization]
+    first, stage = _LINEARIZE[discretization]
     if solver not in _SOLVERS:
         raise KeyError(solver)
-    return _template().substitute(entry=entry, views=views, prologue=prologue, linearize_first=first,
+    return _template().substitute(entry=entry, views=views, linearize_first=first,
                                   linearize_stage=stage, solve=_text(f"solve_{solver}.py.tmpl"))
 
 

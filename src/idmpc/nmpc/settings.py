@@ -6,6 +6,7 @@ wrapping). The problem they define is :func:`idmpc.nmpc.problem.mpc_problem`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -212,6 +213,12 @@ class NMPCSettings:
                              f"{self.lti_tolerance!r}", field="lti_tolerance")
         choice(self.linearization, "linearization", ("trajectory", "lti"))
         choice(self.discretization, "discretization", ("rk4", "zoh"))
+
+    @property
+    def lti_checked(self) -> bool:
+        """Whether the LTI variant's plan is checked against the nonlinear model each sample
+        (``linearization = "lti"`` with a finite ``lti_tolerance``; :mod:`idmpc.nmpc.lti`)."""
+        return self.linearization == "lti" and self.lti_tolerance < math.inf
 
 
 def wrap_angle(a):

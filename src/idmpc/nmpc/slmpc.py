@@ -87,7 +87,7 @@ class SLMPC:
         self._solver = None
         self.stats = {"steps": 0, "qp_failures": 0, "fallbacks": 0, "softened": 0, "relinearized": 0}
         self._lti_now = s.linearization == "lti"
-        self._monitor = LTIMonitor(plant, s) if self._lti_now and s.lti_tolerance < np.inf else None
+        self._monitor = LTIMonitor(plant, s) if s.lti_checked else None
 
     # ---------------------------------------------------------------- setup
     def _output_function(self):

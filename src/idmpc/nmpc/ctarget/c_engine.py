@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
 
 import numpy as np
 
-from idmpc.errors import UnsupportedError
 from idmpc.nmpc._step_template import STEP_BAD_STATE, STEP_NOT_FINITE
 from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
 from idmpc.nmpc.ctarget.c_types import ArrayType
@@ -42,8 +42,10 @@ def c_support(settings) -> str:
     str
     """
     if c_compiler() is None:
-        return "no C compiler (set CC or install gcc)"
-    if settings.linearization == "lti" and settings.lti_tolerance < np.inf:
+        cc = os.environ.get("CC", "").strip()
+        return (f"no C compiler (CC={cc!r} is not on this machine)" if cc else
+                "no C compiler (set CC or install gcc)")
+    if settings.lti_checked:
         return ("the c engine does not check the LTI plan's validity from Python (lti_tolerance must be "
                 "inf; the exported library checks it)")
     return ""
@@ -76,17 +78,15 @@ class _CLoop:
         if len(values) != len(self.args):
             raise TypeError(f"the C closed loop takes {len(self.args)} arguments, got {len(values)}")
         a, f = np.zeros(self.na, np.int64), np.zeros(max(self.nf, 1))
-        keep = []
         for (name, t), v in zip(self.args, values, strict=True):
             kind, i = self.where[name]
-            if isinstance(t, ArrayType):
+            if isinstance(t, ArrayType):      # (the caller's own arrays: their addresses are passed)
                 want = np.float64 if t.kind == "f" else np.int64
-                arr = np.asarray(v)
-                if arr.dtype != want or arr.ndim != t.ndim or not arr.flags.c_contiguous:
+                if (not isinstance(v, np.ndarray) or v.dtype != want or v.ndim != t.ndim
+                        or not v.flags.c_contiguous):
                     raise TypeError(f"the C closed loop's {name} must be a C-contiguous {want.__name__} "
                                     f"array of {t.ndim} dimensions")
-                keep.append(arr)
-                a[i:i + 4] = (arr.ctypes.data, *(arr.shape + (1,) * (3 - arr.ndim)))
+                a[i:i + 4] = (v.ctypes.data, *(v.shape + (1,) * (3 - v.ndim)))
             elif kind == "f":
                 f[i] = float(v)
             else:
@@ -132,7 +132,7 @@ class _CStep:
         for name, b in self.buf.items():
             self._put(name, b)
         self.tail = None         # the per-controller arguments last written into a and f
-        self.order = ("x_meas", "u_prev", "xp_old", "up_old", "W_old", "xp", "up", "W")
+        self.order = self._INPUTS + self._OUTPUTS
         self.arrays = tuple(self.buf[name] for name in self.order)
         self.shapes = tuple(a.shape for a in self.arrays)
 
@@ -202,13 +202,8 @@ class CMPC(KernelMPC):
     """
 
     engine = "c"
-    support = staticmethod(c_support)     # (a C compiler, not numba: the module is translated)
-
-    def __init__(self, plant, settings, **options):
-        why = c_support(settings)
-        if why:
-            raise UnsupportedError(f"engine 'c': {why}", field="engine")
-        super().__init__(plant, settings, **options)
+    # (checked by KernelMPC's constructor: a C compiler, not numba, for the module is translated)
+    support = staticmethod(c_support)
 
     @staticmethod
     def _stage_weights(mod):

@@ -249,8 +249,8 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     # (the plan's engine has no delay: the prediction around it is the delay's C, delay_parts)
     ctrl = _Buffers(plant, dataclasses.replace(settings, delay=0), **engine_options)
     a = ctrl.step_arguments()
-    lti_check = settings.linearization == "lti" and settings.lti_tolerance < np.inf
-    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],), lti_check=lti_check).renamed(name)
+    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],),
+                         lti_check=settings.lti_checked).renamed(name)
     fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
     n, m, NAME = plant.n, plant.m, name.upper()
     ref_rows = reference_rows(settings, T, steps)

@@ -119,7 +119,7 @@ def lti_parts(settings, plant, common: dict) -> dict:
     """The C of the LTI plan's check (``lti_tolerance`` < ∞; :mod:`idmpc.nmpc.lti`): after an
     LTI solve, the plan is rolled out through the model and solved again along the
     trajectory where it strays beyond the tolerance (``info.relinearized``)."""
-    if not (settings.linearization == "lti" and settings.lti_tolerance < np.inf):
+    if not settings.lti_checked:
         return {"lti_check_fn": "", "lti_check": ""}
     name, N = common["name"], common["NAME"]
     scale = ", ".join(c_literal(float(v)) for v in np.asarray(plant.x_scale, float))
