@@ -10,6 +10,7 @@ import dataclasses
 import numpy as np
 
 from idmpc._jit import casadi_jit_options
+from idmpc.errors import UnsupportedError
 
 __all__ = ["ExcitationFunctions"]
 
@@ -21,6 +22,13 @@ class ExcitationFunctions:
         import casadi as ca
 
         p = model.plant
+        if model.measured == "output" and p.output_reads_input:
+            # the loop measures before it acts (y(t) reads u(t − 1)) while a record pairs y(t)
+            # with u(t), and the plan's information would need ∂y/∂u: not written
+            raise UnsupportedError(f"plant {p.name!r}'s outputs read the input (output(x, u, p)): the "
+                                   "excitation MPC measures outputs of the state alone; measure states "
+                                   "(model.measured = state names) or an output map of x",
+                                   field="model.measured")
         n, m, d = p.n, p.m, model.n_params
         x, u, th = model._symbols()
         pdict = model._pdict(th)
@@ -46,7 +54,7 @@ class ExcitationFunctions:
         xhn = model._discrete(xh, ua, th)
         Sn = ca.jacobian(xhn, xh) @ S + ca.jacobian(xhn, th)
         xn_pred = model._discrete(x, u, th)
-        y = model._output_expr(xh, pdict)
+        y = model._output_expr(xh, u, pdict)   # (h of x alone: refused above otherwise)
         sw = ca.DM(np.sqrt(model.weights))
         psi = ca.diag(sw) @ (ca.jacobian(y, xh) @ S + ca.jacobian(y, th))     # (ny, d), weighted
         self.psi = ca.Function("psi", [xh, S, th], [psi])

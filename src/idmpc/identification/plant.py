@@ -2,13 +2,14 @@
 
 A :class:`PlantModel` turns a :class:`~idmpc.plants.Plant` into a model structure: the
 named free parameters θ (the rest stay at their values), the measured quantities (states by
-name, or the plant's output map h(x)), the sampling period with zero-order-hold inputs, an
-initial state, and optionally a fixed static state feedback u = r − K (x − x_op) for plants
-that are unstable at the operating point (the reaction-wheel pendulum upright).
+name, or the plant's output map h(x) or h(x, u)), the sampling period with zero-order-hold
+inputs, an initial state, and optionally a fixed static state feedback u = r − K (x − x_op)
+for plants that are unstable at the operating point (the reaction-wheel pendulum upright).
 
 The predictor is the simulation (output error): x(t+1) = F(x(t), u(t); θ) by RK4 with
-substeps, ŷ(t) = h(x(t)). Its sensitivities ψ(t) = ∂ŷ(t)/∂θ come from CasADi's forward
-automatic differentiation through the whole rollout, so
+substeps, ŷ(t) = h(x(t), u(t)) (u of the record's same row). Its sensitivities
+ψ(t) = ∂ŷ(t)/∂θ come from CasADi's forward automatic differentiation through the whole
+rollout, so
 
 * :func:`plant_information` gives the experiment's information (1/N) Σ ψ Wψᵀ (W the inverse
   relative noise variances of the outputs), cov θ̂ ≈ λ₀ (N I)⁻¹ as for the linear models;
@@ -80,7 +81,6 @@ class PlantModel:
     >>> idmpc.PlantModel(pendulum, ("J", "Jr", "k"), Ts=0.02, measured=("theta_p", "theta_r")).names
     ('J', 'Jr', 'k')
     """
-
     plant: object
     free: tuple
     Ts: float
@@ -179,8 +179,7 @@ class PlantModel:
         if self.measured != "output":
             return len(self.measured)
         if "ny" not in self._cache:   # one symbolic evaluation of h per structure
-            x, _, th = self._symbols()
-            self._cache["ny"] = int(self._output_expr(x, self._pdict(th)).shape[0])
+            self._cache["ny"] = self.plant.ny
         return self._cache["ny"]
 
     @property
@@ -214,12 +213,13 @@ class PlantModel:
             d[name] = th[i]
         return d
 
-    def _output_expr(self, x, pdict):
+    def _output_expr(self, x, u, pdict):
+        """The measured quantities at x under the plant's input u (read by outputs that read
+        the input: a record's row pairs y(t) with u(t))."""
         import casadi as ca
 
         if self.measured == "output":
-            out = self.plant.output(x, pdict)
-            return ca.vertcat(*out) if isinstance(out, list | tuple) else out
+            return self.plant.h(x, u, pdict)
         return ca.vertcat(*[x[self.plant.states.index(s)] for s in self.measured])
 
     def _discrete(self, x, u, th):
@@ -268,27 +268,26 @@ class PlantModel:
         return F
 
     def _step(self):
-        """CasADi Function (x, u, θ) → (x(t+1), y(t) = h(x(t)), applied u), cached."""
+        """CasADi Function (x, u, θ) → (x(t+1), y(t) = h(x(t), u(t)), applied u), cached."""
         key = ("step", self._compiled_in())
         if key in self._cache:
             return self._cache[key]
         import casadi as ca
 
         x, u, th = self._symbols()
-        if self.feedback is not None:
-            K, xop = self.feedback
-            u_applied = u - ca.DM(K) @ (x - ca.DM(xop))
-        else:
-            u_applied = u
+        fb = self.feedback
+        u_applied = u if fb is None else u - ca.DM(fb[0]) @ (x - ca.DM(fb[1]))
         # the plant runs at u_op + the deviation; the applied input is reported as a deviation
-        xs = self._discrete(x, u_applied + ca.DM(self.u_op), th)
-        step = ca.Function("step", [x, u, th], [xs, self._output_expr(x, self._pdict(th)), u_applied])
+        u_plant = u_applied + ca.DM(self.u_op)
+        xs = self._discrete(x, u_plant, th)
+        y = self._output_expr(x, u_plant, self._pdict(th))
+        step = ca.Function("step", [x, u, th], [xs, y, u_applied])
         self._cache[key] = step
         return step
 
     def linearized_step(self):
         """The one-sample map and its Jacobians in x, for a filter: a CasADi Function
-        (x (n,), u (m,), θ) → (x(t+1), ∂x(t+1)/∂x, y(t) = h(x(t)), ∂y/∂x), the input u the
+        (x (n,), u (m,), θ) → (x(t+1), ∂x(t+1)/∂x, y(t) = h(x(t), u(t)), ∂y/∂x), the input u the
         excitation as :meth:`delayed_inputs` gives it (the feedback and u_op applied inside).
 
         Returns

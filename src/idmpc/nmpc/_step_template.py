@@ -17,7 +17,7 @@ def lin(X, U, k, dt, A, B, c, P):  # stand-in: the plant's RK4 map linearized at
     raise NotImplementedError
 
 
-def out(X, k, Y, J, P):  # stand-in: the plant's output map and Jacobian at stage k
+def out(X, k, U, ku, Y, J, D, P):  # stand-in: the plant's output map and Jacobians at stage k
     raise NotImplementedError
 
 
@@ -26,6 +26,7 @@ def rhs(X, U, F, P):  # stand-in: the plant's right-hand side f(x, u) into F
 
 
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
+OUTPUT_READS_INPUT = 0               # stand-in: 1 where the plant's outputs read the input
 PLAN_BOUND = 1e6   # stand-in: idmpc.nmpc.records.PLAN_BOUND, a constant in the module
 
 

@@ -68,10 +68,17 @@ def input_disturbance_plant(plant):
         fx = list(fx) if isinstance(fx, list | tuple) else [fx[i] for i in range(n)]
         return [*fx, *([0.0 * x[0]] * m)]
 
+    output = plant.output      # h reads the plant's own states, the first n
+    if plant.output_reads_input:
+
+        def output(x, u, p, h=plant.output, m=m, n=n):      # the input the plant sees: u + d
+            import casadi as ca
+
+            return h(x, ca.vertcat(*[u[a] + x[n + a] for a in range(m)]), p)
+
     return Plant(f"{plant.name}_input_disturbance", (*plant.states, *(f"d_{a}" for a in plant.inputs)),
                  plant.inputs, dynamics, dict(plant.parameters), plant.u_bounds,
-                 x_scale=(*np.asarray(plant.x_scale, float), *half),
-                 output=plant.output)   # h reads the plant's own states, the first n
+                 x_scale=(*np.asarray(plant.x_scale, float), *half), output=output)
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,8 +164,10 @@ class ExtendedKalmanFilter:
         Sample time [s].
     measured : sequence of str or int, or "output"
         The measured states (names from ``plant.states`` or indices), or "output": the
-        plant's output map y = h(x) (``Plant.output``, e.g. the arm's tip position), whose
-        Jacobian ∂h/∂x linearizes the correction at each prediction (Python update).
+        plant's output map y = h(x) or h(x, u) (``Plant.output``, e.g. the arm's tip position,
+        a motor's current), whose Jacobian ∂h/∂x linearizes the correction at each
+        prediction (Python update); h reads the input acting when y was taken, the
+        update's ``u_prev``.
     measurement_noise : float or array_like (ny,), or None
         Standard deviations of the measurement noise v (the filter's V = diag(σ²)); None
         with ``measured = "output"``: the plant's ``output_noise``.
@@ -222,14 +231,11 @@ class ExtendedKalmanFilter:
         if self.output_map:
             import casadi as ca
 
-            xs, _, _ = plant.symbolic()
-            hx = plant.output(xs, plant.parameters)
-            hx = ca.vertcat(*hx) if isinstance(hx, list | tuple) else hx
-            self._h = ca.Function("h", [xs], [hx, ca.jacobian(hx, xs)])
-            hm = self.model_plant.symbolic()[0]
-            hy = self.model_plant.output(hm, self.model_plant.parameters)
-            hy = ca.vertcat(*hy) if isinstance(hy, list | tuple) else hy
-            self._h_plant = ca.Function("h_plant", [hm], [hy])    # the sensor, applied to the true state
+            xs, us, _ = plant.symbolic()
+            hx = plant.h(xs, us)
+            self._h = ca.Function("h", [xs, us], [hx, ca.jacobian(hx, xs)])
+            hm, hu, _ = self.model_plant.symbolic()
+            self._h_plant = ca.Function("h_plant", [hm, hu], [self.model_plant.h(hm, hu)])  # the sensor
             ny = int(hx.shape[0])
         else:
             ny = self.measured.size
@@ -354,7 +360,7 @@ class ExtendedKalmanFilter:
         P = A @ est.P @ A.T + self.W
         return EstimateState(x, 0.5 * (P + P.T), est.k, est.gain)
 
-    def correct(self, est: EstimateState, y) -> EstimateState:
+    def correct(self, est: EstimateState, y, u=None) -> EstimateState:
         """x̂_{k|k}, P from the prediction and the measurement y_k (ny,).
 
         Parameters
@@ -363,6 +369,8 @@ class ExtendedKalmanFilter:
             The prediction.
         y : array_like, shape (ny,)
             The measurement.
+        u : array_like, shape (m,), optional
+            The input acting when y was taken (read by outputs y = h(x, u); default zero).
 
         Returns
         -------
@@ -376,8 +384,8 @@ class ExtendedKalmanFilter:
         if self._h is None:
             H = self.H
             innovation = y - H @ est.x
-        else:                                         # y = h(x): linearized at the prediction
-            hv, Hv = self._h(est.x)
+        else:                                         # y = h(x, u): linearized at the prediction
+            hv, Hv = self._h(est.x, np.zeros(self.plant.m) if u is None else u)
             H = np.asarray(Hv)
             innovation = y - np.asarray(hv).ravel()
         S = H @ P @ H.T + self.V
@@ -412,7 +420,7 @@ class ExtendedKalmanFilter:
         n, ny = self.plant.n, self.ny
         if self._mod is None:
             try:
-                new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
+                new = self.correct(self.predict(est, u) if est.k > 0 else est, y, u)
             except np.linalg.LinAlgError:
                 new = None
         else:
@@ -436,8 +444,9 @@ class ExtendedKalmanFilter:
                                   "'cvodes')")
         return new
 
-    def measure(self, x, rng) -> np.ndarray:
-        """A noisy measurement of the true plant state (for simulation): H x + v.
+    def measure(self, x, rng, u=None) -> np.ndarray:
+        """A noisy measurement of the true plant state (for simulation): H x + v, or
+        h(x, u) + v.
 
         Parameters
         ----------
@@ -445,13 +454,18 @@ class ExtendedKalmanFilter:
             The true state.
         rng : numpy.random.Generator
             The noise's draw.
+        u : array_like, shape (m,), optional
+            The input acting at the measurement (outputs that read it; default zero).
 
         Returns
         -------
         ndarray, shape (ny,)
         """
         x = np.asarray(x, float)
-        clean = np.asarray(self._h_plant(x)).ravel() if self._h is not None else self.H[:, : x.size] @ x
+        if self._h is not None:
+            clean = np.asarray(self._h_plant(x, np.zeros(self.model_plant.m) if u is None else u)).ravel()
+        else:
+            clean = self.H[:, : x.size] @ x
         return clean + self.sigma_v * rng.standard_normal(self.sigma_v.size)
 
     def split(self, est: EstimateState) -> tuple[np.ndarray, np.ndarray | None]:

@@ -76,13 +76,13 @@ class IpoptMPC:
                 g.append(X[ib.tolist(), k + 1] - S[:, k])
                 g.append(X[ib.tolist(), k + 1] + S[:, k])
         # the general rows (linear constraints, terminal bounds), hard or with one slack each
-        # and the output bounds on h(x_k) itself (the QP engines linearize it)
+        # and the output bounds on h(x_k, u_k) itself (the QP engines linearize it)
         gen = [(ca.mtimes(ca.DM(cx).T, X[:, k]) + (ca.mtimes(ca.DM(du_).T, U[:, k]) if k < T else 0),
                 lo, hi, unit) for k, cx, du_, lo, hi, unit in pb.general_rows()]
         ys = {}
         for k, a, lo, hi in pb.output_rows():
             if k not in ys:
-                ys[k] = ca.vertcat(*plant.output(X[:, k], plant.parameters))
+                ys[k] = plant.h(X[:, k], U[:, k] if k < T else None)
             gen.append((ys[k][a], lo, hi, 1.0))
         ngr = 0 if hard else len(gen)
         SG = ca.MX.sym("SG", ngr)
@@ -212,8 +212,8 @@ def _tracking(plant, pb, s, F, X, U, x0, up, ref, yref):
     J += ca.mtimes([eT.T, pb.P, eT])
     if s.output_weight is not None:
         wy = np.asarray(s.output_weight, float)
-        for k in range(T + 1):
-            yk = ca.vertcat(*plant.output(X[:, k], plant.parameters))
+        for k in pb.output_cost_stages:
+            yk = plant.h(X[:, k], U[:, k] if k < T else None)
             J += ca.sumsqr(wy * (yk - yref[:, k]))
     return J, g
 

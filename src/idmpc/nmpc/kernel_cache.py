@@ -49,7 +49,7 @@ STEP_LAYOUT = (
     ("q", "f", ("T + 1", "nx")), ("r", "f", ("T", "m")),
     ("lo", "f", ("T", "m")), ("hi", "f", ("T", "m")), ("dlo", "f", ("m",)), ("dhi", "f", ("m",)),
     ("x0a", "f", ("nx",)), ("xs", "f", ("T + 1", "nx")), ("us", "f", ("T", "m")),
-    ("Y", "f", ("ny",)), ("J", "f", ("ny", "n")),                        # output map scratch
+    ("Y", "f", ("ny",)), ("J", "f", ("ny", "n")), ("D", "f", ("ny", "m")),  # output map scratch
     ("wrap", "i", ("n",)),                                             # 1: an angle (mod 2π)
     ("xlo", "f", ("n",)), ("xhi", "f", ("n",)), ("wpen", "f", ("n",)),   # soft state bounds
     ("region", "i", ("T + 1", "n")), ("Qd0", "f", ("T + 1", "n")), ("q0", "f", ("T + 1", "n")),

@@ -33,7 +33,8 @@ class QPPattern:
     yrows : list of (int, int, int)
         (general row, stage, output) of each output bound.
     cross, hard : bool
-        A cross weight S; hard state rows (their slacks fixed at 0).
+        x_k × u_k blocks in P (a cross weight S, or an output cost on outputs that read the
+        input); hard state rows (their slacks fixed at 0).
     Prows, Pcols, Arows, Acols : ndarray of int
         The entries of P (upper) and A in the pattern's order.
     Pperm : ndarray of int
@@ -58,6 +59,10 @@ class QPPattern:
         The rows s ≤ 0 of hard bounds (opened when the hard QP is infeasible).
     q_buf, lo_buf, hi_buf : ndarray
         The per-sample q and sides, their constant parts filled.
+    Pu_uu, Pu_xu : ndarray of int or None
+        Where in ``Pu`` each stage's input block (its upper triangle, (T, m(m+1)/2)) and
+        x_k × u_k block ((T, n m), row-major; None without them) sit: an output cost on
+        outputs that read the input adds to both each sample.
     """
 
     nz: int
@@ -100,6 +105,8 @@ class QPPattern:
     q_buf: np.ndarray
     lo_buf: np.ndarray
     hi_buf: np.ndarray
+    Pu_uu: np.ndarray | None = None
+    Pu_xu: np.ndarray | None = None
 
 
 def csc_permutation(rows, cols, shape):
@@ -159,7 +166,7 @@ def qp_pattern(problem, settings, n: int, m: int, T: int) -> QPPattern:
         yrows.append((len(gen), k, a))
         gen.append((k, np.zeros(n), np.zeros(m), lo, hi, 1.0))
     nz = idx.nx + T * m + T * idx.nb + len(gen)
-    Prows, Pcols = _hessian_entries(idx, problem.has_cross, len(gen))
+    Prows, Pcols = _hessian_entries(idx, problem.couples_stage, len(gen))
     Pperm, Pshape_csc = csc_permutation(Prows, Pcols, (nz, nz))
     Arows, Acols, gen_vals, rows = _constraint_entries(idx, gen, du is not None, bounded)
     n_con = rows["gen"] + 3 * len(gen)
@@ -173,7 +180,8 @@ def qp_pattern(problem, settings, n: int, m: int, T: int) -> QPPattern:
                                 np.tile(np.concatenate([1 / sb, 1 / sb, 1 / sb]), T), np.repeat(1.0 / sg, 3)])
     Pfac = scale[Prows] * scale[Pcols]
     Afac = row_scale[Arows] * scale[Acols]
-    Av0, ia, ib, y_entries = _value_template(idx, du is not None, gen, gen_vals, yrows)
+    Av0, ia, ib, y_entries = _value_template(idx, du is not None, gen, gen_vals, yrows,
+                                             problem.output_reads_input)
     costs = _slack_costs(settings, sb, sg, T)
     sides = _sides(problem, settings, idx, du, gen, rows, costs[1])
     triu_n = np.triu_indices(n)
@@ -188,7 +196,7 @@ def qp_pattern(problem, settings, n: int, m: int, T: int) -> QPPattern:
     y_a = np.array([a for _, _, a in yrows], int)
     return QPPattern(
         nz=nz, n_con=n_con, row_u=rows["u"], row_du=rows["du"], row_xb=rows["xb"], row_gen=rows["gen"],
-        yrows=yrows, cross=problem.has_cross, hard=sides["hard"], Prows=Prows, Pcols=Pcols, Arows=Arows,
+        yrows=yrows, cross=problem.couples_stage, hard=sides["hard"], Prows=Prows, Pcols=Pcols, Arows=Arows,
         Acols=Acols, Pperm=Pperm, Pshape_csc=Pshape_csc, Pfac=Pfac, scale=scale, row_scale=row_scale, Pu=Pu,
         Ps=costs[0], Pv_const=Pv_const, Av_csc=(Av0 * Afac)[Aperm], ia_csc=inv[ia], ib_csc=inv[ib],
         Afac_a=-Afac[ia], Afac_b=-Afac[ib], triu_n=triu_n, y_csc=inv[y_entries], y_fac=Afac[y_entries],
@@ -196,7 +204,8 @@ def qp_pattern(problem, settings, n: int, m: int, T: int) -> QPPattern:
         y_hi_rows=rows["gen"] + 3 * np.array([j for j, _, _ in yrows], int),
         y_lo=problem.output_lower[y_a] if yrows else None, y_hi=problem.output_upper[y_a] if yrows else None,
         dlo_T=None if du is None else np.tile(du[0], T), dhi_T=None if du is None else np.tile(du[1], T),
-        slack_rows=sides["slack_rows"], q_buf=sides["q"], lo_buf=sides["lo"], hi_buf=sides["hi"])
+        slack_rows=sides["slack_rows"], q_buf=sides["q"], lo_buf=sides["lo"], hi_buf=sides["hi"],
+        **_input_block_positions(problem, n, m, T))
 
 
 def _hessian_entries(idx: _Index, cross: bool, ng: int):
@@ -276,9 +285,9 @@ def _constraint_entries(idx: _Index, gen, rate: bool, bounded):
     return np.concatenate(rows), np.concatenate(cols), gen_vals, first
 
 
-def _value_template(idx: _Index, rate: bool, gen, gen_vals, yrows):
+def _value_template(idx: _Index, rate: bool, gen, gen_vals, yrows, reads_input: bool):
     """A's values in entry order (constant parts filled once), where A_k and B_k go (ia, ib),
-    and where each output row's x-coefficients sit (two copies: g − s ≤ hi and g + s ≥ lo)."""
+    and where each output row's coefficients sit (two copies: g − s ≤ hi and g + s ≥ lo)."""
     n, m, T, nb = idx.n, idx.m, idx.T, idx.nb
     Av, ia, ib = [np.ones(n)], [], []
     pos = n
@@ -299,13 +308,16 @@ def _value_template(idx: _Index, rate: bool, gen, gen_vals, yrows):
     Av += [np.asarray(v, float) for v in gen_vals]
     Av0 = np.concatenate(Av)
     pos = Av0.size - sum(np.asarray(v).size for v in gen_vals)
+    # an output row's coefficients: on x_k, and on u_k too where the outputs read the input
+    # (their rows are then on stages 0…T−1, which all have a u_k)
+    w = n + (m if reads_input else 0)
     y_pos = {}
     for j, (k, _, _, _, _, _) in enumerate(gen):
         L = n + (m if k < T else 0)
-        y_pos[j] = np.concatenate([pos + np.arange(n), pos + L + 1 + np.arange(n)])
+        y_pos[j] = np.concatenate([pos + np.arange(w), pos + L + 1 + np.arange(w)])
         pos += 2 * L + 3
-    y_entries = (np.array([y_pos[j] for j, _, _ in yrows], int).reshape(-1, 2 * n)
-                 if yrows else np.zeros((0, 2 * n), int))
+    y_entries = (np.array([y_pos[j] for j, _, _ in yrows], int).reshape(-1, 2 * w)
+                 if yrows else np.zeros((0, 2 * w), int))
     return Av0, np.concatenate(ia), np.concatenate(ib), y_entries
 
 
@@ -351,6 +363,17 @@ def _sides(problem, settings, idx: _Index, du, gen, first, qs) -> dict:
             "hi": np.concatenate([*hi0, xb_hi, g_hi])}
 
 
+def _input_block_positions(problem, n: int, m: int, T: int) -> dict:
+    """Where :func:`_input_blocks` puts each stage's input block and x_k × u_k block."""
+    mt = m * (m + 1) // 2
+    starts = np.arange(T) * (mt + m * m)          # each block but the last has its Δu coupling
+    uu = starts[:, None] + np.arange(mt)
+    xu = None
+    if problem.couples_stage:
+        xu = T * mt + (T - 1) * m * m + np.arange(T)[:, None] * (n * m) + np.arange(n * m)
+    return {"Pu_uu": uu, "Pu_xu": xu}
+
+
 def _input_blocks(problem, T: int) -> np.ndarray:
     """P's constant input values (pattern order): 2(R + 2 W_Δ) per stage (the last 2(R + W_Δ)),
     the Δu coupling −2 W_Δ, and with a cross weight its blocks."""
@@ -364,6 +387,6 @@ def _input_blocks(problem, T: int) -> np.ndarray:
         u_vals.append((Hu_last if kk == T - 1 else Hu)[ju])
         if kk + 1 < T:
             u_vals.append(off)
-    if problem.has_cross:
+    if problem.couples_stage:
         u_vals.append(np.tile(2 * problem.S.ravel(), T))
     return np.concatenate(u_vals)

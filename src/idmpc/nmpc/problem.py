@@ -74,6 +74,10 @@ class MPCProblem:
         Bounds on the plant's outputs on stages 1…T (±inf where absent), of the state
         bounds' kind; the QP engines hold them through the outputs linearized along the
         plan (:meth:`output_rows`).
+    output_reads_input : bool
+        The plant's outputs read the input, y_k = h(x_k, u_k): their cost and bounds are
+        on the stages with an input, 0…T−1 (as a general row with an input term), and the
+        engines linearize h in u too.
     """
 
     n: int
@@ -105,6 +109,7 @@ class MPCProblem:
     S: np.ndarray | None = None
     output_lower: np.ndarray | None = None
     output_upper: np.ndarray | None = None
+    output_reads_input: bool = False
 
     def __post_init__(self):
         if self.S is None:
@@ -114,6 +119,12 @@ class MPCProblem:
     def has_cross(self) -> bool:
         """Whether the stage cost has a cross term 2 eᵀ S u."""
         return bool(np.any(self.S != 0))
+
+    @property
+    def couples_stage(self) -> bool:
+        """Whether a stage's cost couples x_k and u_k: a cross weight S, or an output cost
+        on outputs that read the input (its Gauss–Newton term 2 Jᵀ W D)."""
+        return self.has_cross or (self.output_reads_input and self.output_weight2 is not None)
 
     @property
     def bounded_states(self) -> np.ndarray:
@@ -154,9 +165,22 @@ class MPCProblem:
         """Indices of the outputs with a finite bound."""
         return _finite_sides(self.output_lower, self.output_upper)
 
+    @property
+    def output_bound_stages(self) -> range:
+        """The stages of the output bounds: 1…T (x_0 is measured), or 0…T−1 for outputs
+        that read the input (u_T does not exist)."""
+        T = self.horizon
+        return range(0, T) if self.output_reads_input else range(1, T + 1)
+
+    @property
+    def output_cost_stages(self) -> range:
+        """The stages of the output cost: 0…T, or 0…T−1 for outputs that read the input."""
+        return range(0, self.horizon + (0 if self.output_reads_input else 1))
+
     def output_rows(self) -> list:
-        """The output bounds as rows (stage k, output index, lower, upper), stages 1…T
-        (x_0 is measured); each engine evaluates or linearizes y_k = h(x_k) for them.
+        """The output bounds as rows (stage k, output index, lower, upper) on
+        :attr:`output_bound_stages`; each engine evaluates or linearizes y_k = h(x_k, u_k)
+        for them.
 
         Returns
         -------
@@ -164,7 +188,7 @@ class MPCProblem:
             (k, output index, lower, upper) per row.
         """
         return [(k, int(a), float(self.output_lower[a]), float(self.output_upper[a]))
-                for k in range(1, self.horizon + 1) for a in self.bounded_outputs]
+                for k in self.output_bound_stages for a in self.bounded_outputs]
 
     @property
     def needs_rows(self) -> bool:
@@ -224,7 +248,7 @@ class MPCProblem:
         du = u - np.asarray(u_prev, float)
         c = float(e @ self.Q @ e + 2.0 * e @ self.S @ u + u @ self.R @ u + du @ self.R_rate @ du)
         if self.output_weight2 is not None:
-            y = np.array([float(v) for v in plant.output(x, plant.parameters)])
+            y = np.asarray(plant.h(np.asarray(x, float), u), float).ravel()
             c += float(np.sum(self.output_weight2 * (y - self.output_reference(t)) ** 2))
         return c
 
@@ -312,7 +336,8 @@ def mpc_problem(plant, settings, lin=None) -> MPCProblem:
                       x_scale=np.asarray(plant.x_scale, float), u_scale=u_scale,
                       output_weight2=ow2, output_reference=s.output_reference, S=S,
                       output_lower=None if s.output_bounds is None else s.output_bounds[0],
-                      output_upper=None if s.output_bounds is None else s.output_bounds[1])
+                      output_upper=None if s.output_bounds is None else s.output_bounds[1],
+                      output_reads_input=plant.output_reads_input)
 
 
 def stage_rows(problem: MPCProblem, nx: int):
@@ -323,8 +348,9 @@ def stage_rows(problem: MPCProblem, nx: int):
     Rows, in this order: the input bounds and the rate bounds (u_k − u_{k−1}, with u_{k−1}
     the augmented state from index n) at stages 0…T−1; the bounded states at 1…T (x_0 is
     measured); the rows of ``constraints`` (0…T−1, rows without D on 1…T); one row per
-    bounded output at 1…T (its coefficients and sides are the output linearized along
-    each sample's plan: written by the engine; here the sides hold the bounds); the
+    bounded output on its stages (1…T, or 0…T−1 where it reads the input; its
+    coefficients and sides are the output linearized along each sample's plan: written
+    by the engine; here the sides hold the bounds); the
     terminal bounds at T. A soft row's violation s, in units of its scale σ, costs
     ρ(s/σ + (s/σ)²) (``"exact"``; ρ s²/σ² for ``"quadratic"``), and a hard row's
     fallback (``soft_fb``) is the exact penalty.
@@ -376,9 +402,11 @@ def stage_rows(problem: MPCProblem, nx: int):
         lg[stages, r], ug[stages, r] = c_lo[l], c_hi[l]
         kind(r, stages, 1.0)
         r += 1
+    ys = pb.output_bound_stages
     for a in ybound:
-        lg[1:, r], ug[1:, r] = pb.output_lower[a], pb.output_upper[a]
-        kind(r, slice(1, T + 1), 1.0)
+        stages = slice(ys.start, ys.stop)
+        lg[stages, r], ug[stages, r] = pb.output_lower[a], pb.output_upper[a]
+        kind(r, stages, 1.0)
         r += 1
     for i in tb:
         Gx[T, r, i] = 1.0

@@ -58,7 +58,9 @@ class NMPCSettings:
     wrap : tuple of int
         State indices that are angles: their error is wrapped to (−π, π].
     output_weight : array_like, optional
-        Diagonal of W_y on the plant's output map y(x) (e.g. the arm's tip).
+        Diagonal of W_y on the plant's output map y = h(x) (e.g. the arm's tip) on stages
+        0…T, or y_k = h(x_k, u_k) on stages 0…T−1 for outputs that read the input (a motor's
+        current; the Gauss–Newton term then couples x_k and u_k).
     output_reference : callable, optional
         t [s] ↦ y_ref(t) (time-varying reference along the horizon).
     terminal : {"dare", "stage", "none"} or array_like (n, n)
@@ -84,10 +86,11 @@ class NMPCSettings:
         bounds.
     output_bounds : (array_like, array_like), optional
         Bounds on the plant's outputs y = h(x) (``Plant.output``, e.g. the arm's tip) on the
-        predicted states 1…T, ±inf where absent; of the same kind as the state bounds (a
-        soft row's violation costs ρ(s² + s) in the output's units). The QP engines hold
-        them through the outputs linearized along the plan (y ≈ h(x̄) + ∂h/∂x (x − x̄),
-        exact where the plan has converged); IPOPT holds h itself.
+        predicted states 1…T, or on y_k = h(x_k, u_k) on stages 0…T−1 for outputs that read
+        the input (a current limit), ±inf where absent; of the same kind as the state bounds
+        (a soft row's violation costs ρ(s² + s) in the output's units). The QP engines hold
+        them through the outputs linearized along the plan (y ≈ h(x̄, ū) + ∂h/∂x (x − x̄)
+        + ∂h/∂u (u − ū), exact where the plan has converged); IPOPT holds h itself.
     state_bound_weight : float
         Weight ρ of the state-bound slacks (and of the fallback of hard bounds).
     state_bound_penalty : {"exact", "hard", "quadratic"}
@@ -236,10 +239,7 @@ def check_sizes(plant, settings) -> None:
         raise InputError(f"output_bounds: plant {plant.name!r} has no outputs (Plant.output)",
                          field="output_bounds")
     if (s.output_weight is not None or s.output_bounds is not None) and plant.output is not None:
-        import casadi as ca
-
-        out = plant.output(ca.SX.sym("x", n), plant.parameters)
-        ny = len(out) if isinstance(out, list | tuple) else int(ca.SX(out).numel())
+        ny = plant.ny
     sizes = [("state_weight", n, "state"), ("input_weight", m, "input"), ("target", n, "state"),
              ("rate_weight", m, "input")]
     if s.du_bounds is not None and s.du_bounds[0].size != m:

@@ -93,9 +93,9 @@ class SLMPC:
     def _output_function(self):
         import casadi as ca
 
-        x, _, _ = self.plant.symbolic()
-        y = ca.vertcat(*self.plant.output(x, self.plant.parameters))
-        return ca.Function("y", [x], [y, ca.jacobian(y, x)]).map(self.T + 1, "serial")
+        x, u, _ = self.plant.symbolic()
+        y = self.plant.h(x, u)
+        return ca.Function("y", [x, u], [y, ca.jacobian(y, x), ca.jacobian(y, u)]).map(self.T + 1, "serial")
 
     # ------------------------------------------------------------ per step
     def with_parameters(self, **changes) -> SLMPC:
@@ -156,41 +156,62 @@ class SLMPC:
         gx = np.empty((T + 1, n))
         gx[:T] = -2 * ref[:T] @ self.problem.Q
         gx[T] = -2 * self.P_T @ ref[T]
+        reads_u = self.problem.output_reads_input
         if self._output is not None:     # the outputs and their Jacobians along the plan
-            Y, J = (np.asarray(v) for v in self._output(xbar.T))
+            # (the stage-T outputs read the last input, held: only without u are they used)
+            ub1 = np.vstack([ubar, ubar[-1:]])
+            Y, J, D = (np.asarray(v) for v in self._output(xbar.T, ub1.T))
             ny = Y.shape[0]
             J = J.reshape(ny, T + 1, n).transpose(1, 0, 2)
+            D = D.reshape(ny, T + 1, m).transpose(1, 0, 2)
             Y = Y.T
+        gu = np.zeros((T, m))
+        if self.pat.cross:        # 2 (x − x_ref)ᵀ S u: −2 Sᵀ x_ref on u_k
+            gu[:] = -2 * ref[:T] @ self.problem.S
         if self.settings.output_weight is None:
             Pv = self.pat.Pv_const  # the tracking Hessian does not change: values (and order) fixed
         else:
             Hx = np.zeros((T + 1, n, n))
             Hx[:T] = 2 * self.problem.Q
             Hx[T] = 2 * self.P_T
+            ks = self.problem.output_cost_stages
+            ks = slice(ks.start, ks.stop)
             yref = np.array([self.settings.output_reference((k + j) * self.settings.Ts)
                              for j in range(T + 1)])
-            r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄)
-            Hx += 2 * np.einsum("tji,j,tjk->tik", J, self.wy2, J)
-            gx += 2 * np.einsum("tji,j,tj->ti", J, self.wy2, r)
+            r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄) + D (u − ū)
+            if reads_u:
+                r[:T] -= np.einsum("tij,tj->ti", D[:T], ubar)
+            Hx[ks] += 2 * np.einsum("tji,j,tjk->tik", J[ks], self.wy2, J[ks])
+            gx[ks] += 2 * np.einsum("tji,j,tj->ti", J[ks], self.wy2, r[ks])
             Hx_upper = Hx[:, self.pat.triu_n[0], self.pat.triu_n[1]].ravel()
-            Pv = (np.concatenate([Hx_upper, self.pat.Pu, self.pat.Ps]) * self.pat.Pfac)[self.pat.Pperm]
+            Pu = self.pat.Pu
+            if reads_u:           # the terms in u_k: 2 Dᵀ W D on u_k, 2 Jᵀ W D on x_k × u_k
+                Dk, Jk = D[:T], J[:T]
+                Pu = Pu.copy()
+                iu = np.triu_indices(m)
+                Pu[self.pat.Pu_uu] += (2 * np.einsum("tji,j,tjk->tik", Dk, self.wy2, Dk))[:, iu[0], iu[1]]
+                Pu[self.pat.Pu_xu] += (2 * np.einsum("tji,j,tjk->tik", Jk, self.wy2, Dk)).reshape(T, n * m)
+                gu += 2 * np.einsum("tji,j,tj->ti", Dk, self.wy2, r[:T])
+            Pv = (np.concatenate([Hx_upper, Pu, self.pat.Ps]) * self.pat.Pfac)[self.pat.Pperm]
         q = self.pat.q_buf
         nx = (T + 1) * n
         q[:nx] = gx.ravel()
-        if self.pat.cross:        # 2 (x − x_ref)ᵀ S u: −2 Sᵀ x_ref on u_k
-            q[nx : nx + T * m] = (-2 * ref[:T] @ self.problem.S).ravel()
-            q[nx : nx + m] -= 2 * self.wd2 * u_prev
-        else:
-            q[nx : nx + m] = -2 * self.wd2 * u_prev
+        q[nx : nx + T * m] = gu.ravel()
+        q[nx : nx + m] -= 2 * self.wd2 * u_prev
         q = q * self.pat.scale
         # A values straight into CSC order, scaled: only the A_k, B_k entries change
         Avals = self.pat.Av_csc.copy()
         Avals[self.pat.ia_csc] = A.ravel() * self.pat.Afac_a
         Avals[self.pat.ib_csc] = B.ravel() * self.pat.Afac_b
-        if self.pat.yrows:      # output bounds: y ≈ Y + J (x − x̄) along the plan
-            Jr = J[self.pat.y_k, self.pat.y_a]                       # (rows, n)
+        if self.pat.yrows:      # output bounds: y ≈ Y + J (x − x̄) + D (u − ū) along the plan
+            yk = self.pat.y_k
+            Jr = J[yk, self.pat.y_a]                                 # (rows, n)
+            lin = Y[yk, self.pat.y_a] - np.einsum("ri,ri->r", Jr, xbar[yk])
+            if reads_u:         # (their stages are 0…T−1)
+                Dr = D[yk, self.pat.y_a]
+                Jr = np.concatenate([Jr, Dr], axis=1)
+                lin -= np.einsum("ri,ri->r", Dr, ubar[yk])
             Avals[self.pat.y_csc] = np.concatenate([Jr, Jr], axis=1) * self.pat.y_fac
-            lin = Y[self.pat.y_k, self.pat.y_a] - np.einsum("ri,ri->r", Jr, xbar[self.pat.y_k])
         lo, hi = self.pat.lo_buf, self.pat.hi_buf
         lo[:n] = x_meas
         hi[:n] = x_meas

@@ -210,13 +210,14 @@ class UnscentedKalmanFilter:
         Sp = tria(np.hstack([(X - x[:, None]) / np.sqrt(2 * n), self._sqrtW]))
         return EstimateState(x, Sp @ Sp.T, est.k, est.gain, Sp)
 
-    def _measure_points(self, X) -> np.ndarray:
-        """h at the columns of X (ny × 2n)."""
+    def _measure_points(self, X, u) -> np.ndarray:
+        """h at the columns of X (ny × 2n), under the acting input u."""
         if self._model._h is None:
             return self.H @ X
-        return np.column_stack([np.asarray(self._model._h(X[:, i])[0]).ravel() for i in range(X.shape[1])])
+        u = np.zeros(self.plant.m) if u is None else np.asarray(u, float)
+        return np.asarray(self._model._h.map(X.shape[1])(X, np.tile(u[:, None], (1, X.shape[1])))[0])
 
-    def correct(self, est: EstimateState, y) -> EstimateState:
+    def correct(self, est: EstimateState, y, u=None) -> EstimateState:
         """x̂_{k|k} and its square root from the prediction and the measurement y (ny,).
 
         Parameters
@@ -225,6 +226,8 @@ class UnscentedKalmanFilter:
             The prediction.
         y : array_like, shape (ny,)
             The measurement.
+        u : array_like, shape (m,), optional
+            The input acting when y was taken (read by outputs y = h(x, u); default zero).
 
         Returns
         -------
@@ -234,7 +237,7 @@ class UnscentedKalmanFilter:
         n = self.plant.n
         S = est.S if est.S is not None else _sqrt(est.P)
         X = self._points(est.x, S)
-        Y = self._measure_points(X)
+        Y = self._measure_points(X, u)
         y_hat = Y.mean(axis=1)
         Xc, Yc = (X - est.x[:, None]) / np.sqrt(2 * n), (Y - y_hat[:, None]) / np.sqrt(2 * n)
         Syy = tria(np.hstack([Yc, self._sqrtV]))
@@ -266,7 +269,7 @@ class UnscentedKalmanFilter:
                 if self._mod is not None:
                     new = self._compiled_update(est, u, y)
                 else:
-                    new = self.correct(self.predict(est, u) if est.k > 0 else est, y)
+                    new = self.correct(self.predict(est, u) if est.k > 0 else est, y, u)
         except np.linalg.LinAlgError:
             new = None
         if new is None or not (np.all(np.isfinite(new.S)) and plausible(new.x, self.plant.x_scale)):
@@ -276,7 +279,7 @@ class UnscentedKalmanFilter:
                                   "(a stiff plant: integrator = 'cvodes')")
         return new
 
-    def measure(self, x, rng) -> np.ndarray:
+    def measure(self, x, rng, u=None) -> np.ndarray:
         """A noisy measurement of the true plant state x (for simulation).
 
         Parameters
@@ -285,12 +288,14 @@ class UnscentedKalmanFilter:
             The true state.
         rng : numpy.random.Generator
             The noise's draw.
+        u : array_like, shape (m,), optional
+            The input acting at the measurement (outputs that read it; default zero).
 
         Returns
         -------
         ndarray, shape (ny,)
         """
-        return self._model.measure(x, rng)
+        return self._model.measure(x, rng, u)
 
     def split(self, est: EstimateState):
         """(x̂, d̂) of an estimate (d̂ None without the input disturbance).

@@ -11,6 +11,7 @@ controller and the accurate integrator of the simulation.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import numbers
 from collections.abc import Callable
@@ -41,8 +42,14 @@ class Plant:
     x_scale : array_like, optional
         Typical magnitude of each state (for scaling the QP); default 1.
     output : callable, optional
-        ``output(x, p) -> list`` of quantities of interest (e.g. an end-effector
-        position) usable in costs; default none.
+        The output map y = h(x, u): ``output(x, p) -> list`` of quantities of interest
+        (e.g. an end-effector position, a sensor's reading), or ``output(x, u, p)`` for
+        outputs that also read the input (a direct feedthrough: a motor's current measured
+        at the voltage applied); usable in costs, bounds, filters and the identification.
+        Default none. Timing: a record's row pairs y(t) with the input of the same row; in
+        a closed loop a measurement is taken before the new input is sent, so it reads the
+        input still acting, u(t − 1); a plan's output at stage k reads u_k (at the horizon's
+        end the last input, held).
     state_units, input_units : tuple of str, optional
         Units of the states and inputs for figures and reports ("rad", "rad/s", "A", …);
         default none.
@@ -106,7 +113,96 @@ class Plant:
                 raise InputError(f"plant {self.name!r}: parameter {k} must be a finite number, got {v!r}",
                                  field=f"parameters.{k}")
         self._check()
+        object.__setattr__(self, "_reads_input", self._output_arity() == 3)
         self._check_outputs()
+
+    def _output_arity(self) -> int:
+        """2 for ``output(x, p)``, 3 for ``output(x, u, p)`` (0 without an output map)."""
+        if self.output is None:
+            return 0
+        try:
+            params = inspect.signature(self.output).parameters.values()
+        except (TypeError, ValueError):        # a callable without a signature: the classic form
+            return 2
+        kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+        required = [q for q in params if q.kind in kinds and q.default is inspect.Parameter.empty]
+        if any(q.kind is inspect.Parameter.VAR_POSITIONAL for q in params) and len(required) < 2:
+            return 2
+        if len(required) not in (2, 3):
+            raise InputTypeError(f"plant {self.name!r}: output must be output(x, p) or output(x, u, p), "
+                                 f"got a function of {len(required)} arguments", field="output")
+        return len(required)
+
+    @property
+    def output_reads_input(self) -> bool:
+        """Whether the output map reads the input (y = h(x, u): a direct feedthrough)."""
+        return self._reads_input
+
+    def h(self, x, u=None, parameters: dict | None = None):
+        """The outputs y = h(x, u) as one CasADi column (SX/MX for symbols, DM for numbers).
+
+        Parameters
+        ----------
+        x : array_like or casadi symbol, shape (n,)
+            The state.
+        u : array_like or casadi symbol, shape (m,), optional
+            The input acting (required when :attr:`output_reads_input`; see the class
+            docstring for which input that is).
+        parameters : dict, optional
+            Parameter values (numbers or symbols); default the plant's.
+
+        Returns
+        -------
+        casadi.SX, casadi.MX or casadi.DM, shape (ny, 1)
+        """
+        import casadi as ca
+
+        if self.output is None:
+            raise InputError(f"plant {self.name!r} has no output map (output = …)", field="output")
+        p = self.parameters if parameters is None else parameters
+        if self._reads_input:
+            if u is None:
+                raise InputError(f"plant {self.name!r}'s outputs read the input: h(x, u) needs u",
+                                 field="u")
+            y = self.output(x, u, p)
+        else:
+            y = self.output(x, p)
+        if isinstance(y, np.ndarray):
+            y = list(y.ravel())
+        return ca.vertcat(*y) if isinstance(y, list | tuple) else y
+
+    def output_trajectory(self, x, u) -> np.ndarray:
+        """The outputs along a trajectory, y(t) = h(x(t), u(t)), the last input held where x
+        has one sample more than u (a closed loop's x(0…N) under u(0…N−1)).
+
+        Parameters
+        ----------
+        x : array_like, shape (N, n) or (N + 1, n)
+            The states.
+        u : array_like, shape (N, m)
+            The inputs (read only when :attr:`output_reads_input`).
+
+        Returns
+        -------
+        ndarray, shape (len(x), ny)
+        """
+        import casadi as ca
+
+        x = np.asarray(x, float).reshape(-1, self.n)
+        N = x.shape[0]
+        if not self._reads_input or N == 0:
+            u = np.zeros((N, self.m))
+        else:
+            u = np.zeros((0, self.m)) if u is None else np.asarray(u, float).reshape(-1, self.m)
+            if u.shape[0] == 0:
+                raise DimensionError(f"plant {self.name!r}'s outputs read the input: give the inputs "
+                                     "along the trajectory", field="u")
+            u = np.vstack([u[:N], np.repeat(u[-1:], max(N - u.shape[0], 0), axis=0)])
+        if N == 0:
+            return np.zeros((0, self.ny))
+        xs, us = ca.SX.sym("x", self.n), ca.SX.sym("u", self.m)
+        fun = ca.Function("h", [xs, us], [self.h(xs, us)])
+        return np.asarray(fun.map(x.shape[0])(x.T, u.T)).T
 
     @property
     def ny(self) -> int:
@@ -115,8 +211,7 @@ class Plant:
             return 0
         import casadi as ca
 
-        y = self.output(ca.SX.sym("x", self.n), self.parameters)
-        return len(y) if isinstance(y, list | tuple) else int(ca.SX(y).numel())
+        return int(self.h(ca.SX.sym("x", self.n), ca.SX.sym("u", self.m)).numel())
 
     def _check_outputs(self) -> None:
         declared = {k: getattr(self, k) for k in ("outputs", "output_units", "output_noise")}

@@ -120,7 +120,7 @@ def _try(plant: Plant, path: Path) -> None:
     try:
         rate = plant(np.asarray(plant.x_scale, dtype=float), u)
         if plant.output is not None:
-            plant.output(np.asarray(plant.x_scale, dtype=float), plant.parameters)
+            plant.h(np.asarray(plant.x_scale, dtype=float), u)
     except Exception as exc:   # the user's dynamics
         raise UserPlantError(f"{_where(exc, path)}: plant {plant.name!r} fails to evaluate: "
                              f"{type(exc).__name__}: {exc}", field="plant.file") from exc

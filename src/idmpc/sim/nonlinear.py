@@ -76,13 +76,14 @@ def bound_excess(plant, run, x_bounds, output_bounds):
     (ndarray or None, ndarray or None)
         Excess per state (n,) and per output, in their units.
     """
-    finite = run.x[np.all(np.isfinite(run.x), axis=1)]
+    ok = np.all(np.isfinite(run.x), axis=1)
+    finite = run.x[ok]
     xviol = yviol = None
     if x_bounds is not None and finite.size:
         lo_x, hi_x = (np.asarray(b, float).reshape(-1) for b in x_bounds)
         xviol = np.max(np.maximum(np.maximum(finite - hi_x, lo_x - finite), 0.0), axis=0)
     if output_bounds is not None and finite.size:
-        Y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in finite])
+        Y = plant.output_trajectory(np.where(ok[:, None], run.x, 0.0), run.u)[ok]
         yviol = np.max(np.maximum(np.maximum(Y - output_bounds[1], output_bounds[0] - Y), 0.0), axis=0)
     return xviol, yviol
 
@@ -254,7 +255,7 @@ def _loop(trace, problem, truth: _Truth, x, x0_estimate, steps: int, keep_record
             raise _Stopped(Interrupted(f"interrupted by {_interrupt.requested()} after {k} of {steps} "
                                        "samples"), Status.INTERRUPTED)
         if est is not None:       # output feedback: the controller acts on the estimate
-            est, meas, d_hat = trace.estimate(est, x, acted, truth.rng)
+            est, meas, d_hat = trace.estimate(est, x, acted, truth.rng, truth.d)
         else:
             meas = x + truth.noise * truth.rng.standard_normal(x.size) if truth.noise else x
         u, state, rec = controller.step(state, meas)
@@ -297,9 +298,10 @@ class _Trace:
         self.cost = self.viol = 0.0
         self.fallbacks = self.softened = self.run_of_fallbacks = 0
 
-    def estimate(self, est, x, u_prev, rng):
-        """(estimate, the controller's measurement, d̂ or None) after the estimator's update."""
-        y = self.estimator.measure(x, rng)
+    def estimate(self, est, x, u_prev, rng, d):
+        """(estimate, the controller's measurement, d̂ or None) after the estimator's update;
+        the sensor reads the input acting at the plant, u_prev + d (outputs y = h(x, u))."""
+        y = self.estimator.measure(x, rng, u_prev + d)
         t_e = time.perf_counter()
         try:
             est = self.estimator.update(est, u_prev, y)

@@ -196,7 +196,7 @@ def _goal(sc, plant, settings, run) -> dict:
     if t.reference == "circle":
         n_per = max(1, round(t.period / sc.mpc.settings.Ts))
         tail = slice(max(0, run.x.shape[0] - n_per), run.x.shape[0])
-        y = np.array([[float(v) for v in plant.output(x, plant.parameters)] for x in run.x[tail]])
+        y = plant.output_trajectory(run.x, run.u)[tail]
         yr = np.array([settings.output_reference(tt) for tt in run.t[tail]])
         rms = float(np.sqrt(np.mean(np.sum((y - yr) ** 2, axis=1))))
         return {"reached": rms <= t.track_tolerance, "tracking_rms_m": rms}
