@@ -174,3 +174,14 @@ def test_the_excitation_mpc_refuses_outputs_that_read_the_input():
     with pytest.raises(UnsupportedError, match="read the input") as err:
         ExcitationFunctions(model, 10, 2)
     assert err.value.field == "model.measured"
+
+
+@pytest.mark.slow           # (compiles a numba kernel: about 40 s)
+@pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
+def test_numbas_engine_runs_the_feedthrough_as_the_c_engine():
+    plant = _motor(output=_power)
+    s = idmpc.NMPCSettings(**BASE, output_bounds=([-np.inf, -np.inf], [np.inf, 4.0]), state_bound_penalty="hard",
+                           output_weight=[0.0, 0.3], output_reference=lambda t: [0.0, 0.0], iterations=2)
+    r_c, r_k = _loop(plant, s, "c", 60, (0.0, -30.0)), _loop(plant, s, "kernel", 60, (0.0, -30.0))
+    np.testing.assert_allclose(r_k.u, r_c.u, atol=1e-10)
+    np.testing.assert_allclose(r_k.x, r_c.x, atol=1e-10)

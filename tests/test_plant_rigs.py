@@ -104,6 +104,11 @@ def test_overflowing_tank_with_a_saturating_sensor(files):
     assert np.all(np.abs(e.theta - [0.25, 0.2]) <= 4 * e.std), (e.theta, e.std)
     assert np.all(res.validation.rms < 1.3 * 0.05), res.validation.rms
     assert np.all(res.linear["rms"] > 3 * res.validation.rms), (res.linear["rms"], res.validation.rms)
+    # the default baselines, OE on the two levels (one multi-input model per output) among them
+    fams = {row["family"].split("(")[0]: row for row in res.linear["families"]}
+    assert set(fams) == {"ss", "arx", "oe"}, res.notes
+    assert fams["oe"]["structure"].count("oe(") == 2
+    assert all(np.all(row["rms"] > 3 * res.validation.rms) for row in fams.values())
 
 
 @pytest.mark.slow
@@ -174,7 +179,8 @@ def test_k_step_prediction_of_a_plant_model(files):
 def test_polynomial_baselines_of_a_single_channel_record(files):
     """oe/bj baselines beside ARX on the motor (one input, one output): each family at its
     best order by the validation fit, scored on the same samples, the physical model ahead of
-    all; on a record of two outputs an oe baseline is refused by name before any fitting."""
+    all; on a record of two outputs ARMAX (one A for every channel) is refused by name before
+    any fitting."""
     truth = load_user_plant(files / "motor.py")
     est, val = _motor_record(truth, 1), _motor_record(truth, 2)
     res = identify_plant_data(est, truth, ["K", "b", "Fc", "delta"], validation=val, measured=("angle",),
@@ -188,8 +194,8 @@ def test_polynomial_baselines_of_a_single_channel_record(files):
     assert fams["oe"]["structure"].lower().startswith("oe")
     tanks = load_user_plant(files / "tanks.py")
     two = _tank_record(tanks, 1)
-    with pytest.raises(idmpc.InputError, match="single-input single-output"):
-        identify_plant_data(two, tanks, ["a1", "a2"], linear=("oe(nb=1,nf=1,nk=1)",))
+    with pytest.raises(idmpc.InputError, match="armax is single-channel only"):
+        identify_plant_data(two, tanks, ["a1", "a2"], linear=("armax(na=1,nb=1,nc=1,nk=1)",))
 
 
 def test_an_input_delay_is_estimated_by_the_fit_of_least_loss(files):

@@ -24,6 +24,8 @@ Several inputs and outputs (MIMO identification)
     :func:`quadruple_tank` (the quadruple-tank process); :func:`n4sid` (subspace, order from
     singular values, x₀), :func:`pem_ss` (prediction error, log det Λ, exact gradients,
     cov θ̂) → :class:`SSEstimate`, :func:`arx_mimo` (least squares) → :class:`ARXEstimate`,
+    :class:`MISOPolynomial` (output error and Box–Jenkins, one multi-input model per
+    output), :func:`identify_miso` and :func:`miso_order_selection` → :class:`MISOSelection`,
     :func:`validate_mimo` (fits and residual tests per output), :func:`estimate_delays` and
     :func:`shift_inputs` (input delays), :func:`frequency_sensitivities` (∂G/∂θ, ∂H/∂θ),
     :func:`multichannel_signal` (excitation for several inputs); :func:`mimo_information_basis`
@@ -157,6 +159,10 @@ _EXPORTS = {
     'n4sid': 'idmpc.identification.subspace',
     'SubspaceResult': 'idmpc.identification.subspace',
     'pem_ss': 'idmpc.identification.pem_ss',
+    'MISOPolynomial': 'idmpc.models.miso',
+    'identify_miso': 'idmpc.identification.miso_fit',
+    'miso_order_selection': 'idmpc.identification.miso_fit',
+    'MISOSelection': 'idmpc.identification.miso_fit',
     'SSEstimate': 'idmpc.identification.pem_ss',
     'arx_mimo': 'idmpc.identification.arx_mimo',
     'ARXEstimate': 'idmpc.identification.arx_mimo',

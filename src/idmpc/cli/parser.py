@@ -315,7 +315,7 @@ def _identify_data_arguments(p) -> None:
     h.add_argument("--starts", type=int, default=8, help="random starts besides the plant's θ [8]")
     h.add_argument("--linear", default=None, metavar="SPEC[;SPEC…]",
                    help="the linear baselines compared on the validation record, or none [ss(n=2:6);"
-                   "arx(na=1:4,nb=1:4,nk=1)]")
+                   "arx(na=1:4,nb=1:4,nk=1);oe(nb=1:3,nf=1:3,nk=1)]")
     h.add_argument("--delay", default=None, metavar="D[,D…]|auto[:MAX]|auto-each[:MAX]",
                    help="input delays in samples, one for all inputs or one per input; auto: one for all "
                    "estimated by the best fit among 0 … MAX [10]; auto-each: one per input [none]")

@@ -26,7 +26,7 @@ from idmpc.identification.estimate import Estimate
 from idmpc.models.interop import as_model
 from idmpc.models.structures import arx
 
-__all__ = ["identify", "initial_guess", "least_squares", "pem"]
+__all__ = ["check_miso_data", "identify", "initial_guess", "least_squares", "pem"]
 
 _RCOND = 1e-10
 
@@ -39,10 +39,14 @@ def _data(model, y, u, skip: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], 
     drops its own first ``skip`` samples.
     """
     skip = _checks.integer(skip, "skip", minimum=0)
+    n_in = getattr(model, "n_inputs", None)      # a multi-input model of one output
     if isinstance(y, IOData):
         if u is not None:
             raise InputTypeError("pass either an IOData record or y and u, not both")
-        y.siso("this model structure (single input, single output)")
+        if n_in is None:
+            y.siso("this model structure (single input, single output)")
+        else:
+            check_miso_data(n_in, y)
         _check_sampling(model, y)
         segments = y.segments()
     else:
@@ -50,7 +54,9 @@ def _data(model, y, u, skip: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], 
             raise InputTypeError("identification needs data: an IOData record (load_data(...)) or "
                                  "the output y and the input u")
         y = _checks.vector(y, "y")
-        segments = [(y, _checks.vector(u, "u", length=y.shape[0]))]
+        u = (_checks.vector(u, "u", length=y.shape[0]) if n_in is None
+             else _checks.matrix(np.atleast_2d(np.asarray(u, float).T).T, "u", shape=(y.shape[0], n_in)))
+        segments = [(y, u)]
     d = model.n_params
     n = sum(max(seg[0].shape[0] - skip, 0) for seg in segments)
     if n <= d:
@@ -59,6 +65,13 @@ def _data(model, y, u, skip: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], 
             f"cannot determine d = {d} parameters: need more than {d} samples in the criterion"
         )
     return segments, skip
+
+
+def check_miso_data(n_inputs: int, data: IOData) -> None:
+    """A record for a multi-input model of one output: ``n_inputs`` inputs, one output."""
+    if data.ny != 1 or data.nu != n_inputs:
+        raise DimensionError(f"this model takes {n_inputs} inputs and one output; the data have {data.nu} "
+                             f"inputs and {data.ny} outputs", field="data")
 
 
 def _check_sampling(model, data) -> None:

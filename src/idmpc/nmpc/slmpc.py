@@ -171,28 +171,7 @@ class SLMPC:
         if self.settings.output_weight is None:
             Pv = self.pat.Pv_const  # the tracking Hessian does not change: values (and order) fixed
         else:
-            Hx = np.zeros((T + 1, n, n))
-            Hx[:T] = 2 * self.problem.Q
-            Hx[T] = 2 * self.P_T
-            ks = self.problem.output_cost_stages
-            ks = slice(ks.start, ks.stop)
-            yref = np.array([self.settings.output_reference((k + j) * self.settings.Ts)
-                             for j in range(T + 1)])
-            r = Y - yref - np.einsum("tij,tj->ti", J, xbar)  # y ≈ Y + J (x − x̄) + D (u − ū)
-            if reads_u:
-                r[:T] -= np.einsum("tij,tj->ti", D[:T], ubar)
-            Hx[ks] += 2 * np.einsum("tji,j,tjk->tik", J[ks], self.wy2, J[ks])
-            gx[ks] += 2 * np.einsum("tji,j,tj->ti", J[ks], self.wy2, r[ks])
-            Hx_upper = Hx[:, self.pat.triu_n[0], self.pat.triu_n[1]].ravel()
-            Pu = self.pat.Pu
-            if reads_u:           # the terms in u_k: 2 Dᵀ W D on u_k, 2 Jᵀ W D on x_k × u_k
-                Dk, Jk = D[:T], J[:T]
-                Pu = Pu.copy()
-                iu = np.triu_indices(m)
-                Pu[self.pat.Pu_uu] += (2 * np.einsum("tji,j,tjk->tik", Dk, self.wy2, Dk))[:, iu[0], iu[1]]
-                Pu[self.pat.Pu_xu] += (2 * np.einsum("tji,j,tjk->tik", Jk, self.wy2, Dk)).reshape(T, n * m)
-                gu += 2 * np.einsum("tji,j,tj->ti", Dk, self.wy2, r[:T])
-            Pv = (np.concatenate([Hx_upper, Pu, self.pat.Ps]) * self.pat.Pfac)[self.pat.Pperm]
+            Pv = self._output_cost(k, xbar, ubar, Y, J, D, gx, gu)
         q = self.pat.q_buf
         nx = (T + 1) * n
         q[:nx] = gx.ravel()
@@ -227,6 +206,33 @@ class SLMPC:
             lo[self.pat.y_hi_rows + 1] = self.pat.y_lo - lin
         lo_s, hi_s = lo * self.pat.row_scale, hi * self.pat.row_scale
         return Pv, q, Avals, lo_s, hi_s, t_lin
+
+    def _output_cost(self, k, xbar, ubar, Y, J, D, gx, gu):
+        """P's values (CSC order, scaled) with the Gauss–Newton output cost along the plan,
+        its gradient added to gx, gu in place: y ≈ Y + J (x − x̄) + D (u − ū)."""
+        n, m, T = self.n, self.m, self.T
+        reads_u = self.problem.output_reads_input
+        Hx = np.zeros((T + 1, n, n))
+        Hx[:T] = 2 * self.problem.Q
+        Hx[T] = 2 * self.P_T
+        ks = self.problem.output_cost_stages
+        ks = slice(ks.start, ks.stop)
+        yref = np.array([self.settings.output_reference((k + j) * self.settings.Ts) for j in range(T + 1)])
+        r = Y - yref - np.einsum("tij,tj->ti", J, xbar)
+        if reads_u:
+            r[:T] -= np.einsum("tij,tj->ti", D[:T], ubar)
+        Hx[ks] += 2 * np.einsum("tji,j,tjk->tik", J[ks], self.wy2, J[ks])
+        gx[ks] += 2 * np.einsum("tji,j,tj->ti", J[ks], self.wy2, r[ks])
+        Hx_upper = Hx[:, self.pat.triu_n[0], self.pat.triu_n[1]].ravel()
+        Pu = self.pat.Pu
+        if reads_u:           # the terms in u_k: 2 Dᵀ W D on u_k, 2 Jᵀ W D on x_k × u_k
+            Dk, Jk = D[:T], J[:T]
+            Pu = Pu.copy()
+            iu = np.triu_indices(m)
+            Pu[self.pat.Pu_uu] += (2 * np.einsum("tji,j,tjk->tik", Dk, self.wy2, Dk))[:, iu[0], iu[1]]
+            Pu[self.pat.Pu_xu] += (2 * np.einsum("tji,j,tjk->tik", Jk, self.wy2, Dk)).reshape(T, n * m)
+            gu += 2 * np.einsum("tji,j,tj->ti", Dk, self.wy2, r[:T])
+        return (np.concatenate([Hx_upper, Pu, self.pat.Ps]) * self.pat.Pfac)[self.pat.Pperm]
 
     def qp_matrices(self, Pv, Av, *, upper: bool = False):
         """The full symmetric P (its upper triangle with ``upper``) and the A of a step's QP

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from idmpc.identification.miso_fit import LINEAR_FAMILIES
 from idmpc.identification.plant_delay import DELAY_SEARCHES
 from idmpc.scenario.base import check_fields, check_header, fail, reject_unused
 from idmpc.scenario.plant_spec import PlantSpec, build_plant
@@ -123,7 +124,7 @@ class ValidationSpec:
     window: int = 20                           # samples of the initial-state fit (excluded from the errors)
     lags: int = 25                             # the residual tests' largest lag
     level: float = 0.99                        # their confidence
-    linear: tuple[str, ...] = ("ss(n=2:6)", "arx(na=1:4,nb=1:4,nk=1)")   # [] for none
+    linear: tuple[str, ...] = LINEAR_FAMILIES   # [] for none
     horizon: int = 5                           # k of the k-step-ahead prediction (0: none)
 
     def __post_init__(self):

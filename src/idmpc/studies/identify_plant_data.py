@@ -22,6 +22,7 @@ import numpy as np
 from idmpc.errors import InputError
 from idmpc.identification.data import IOData, load_data
 from idmpc.identification.mimo_spec import parse_mimo_spec
+from idmpc.identification.miso_fit import LINEAR_FAMILIES, miso_order_selection, miso_structures
 from idmpc.identification.plant import PlantModel
 from idmpc.identification.plant_delay import DELAY_SEARCHES, estimate_plant_delay
 from idmpc.identification.plant_fit import PlantValidation, identify_plant, validate_plant
@@ -39,7 +40,6 @@ __all__ = ["LINEAR_FAMILIES", "PlantIdentification", "identify_from_scenario", "
 
 #: the linear baselines: prediction-error state space (subspace start) and least-squares ARX,
 #: which also fits an integrating plant (a motor's angle) that the state-space start refuses
-LINEAR_FAMILIES = ("ss(n=2:6)", "arx(na=1:4,nb=1:4,nk=1)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -291,27 +291,31 @@ def _structure(data: IOData, plant_file, free, measured, x_op, u_op, delay) -> P
     return model
 
 
-# the polynomial families a single-input single-output record also takes as baselines
+# the polynomial families a record also takes as baselines (OE and BJ on several channels)
 POLYNOMIAL_FAMILIES = ("oe", "bj", "armax")
 
 
 def _check_linear_spec(spec: str, data: IOData) -> None:
-    """A baseline spec: a method for several channels, or (one input, one output) a
-    polynomial family of :func:`~idmpc.models.spec.parse_structures`."""
+    """A baseline spec: a method for several channels, a polynomial family of
+    :func:`~idmpc.models.spec.parse_structures` for one input and one output, or OE/BJ (one
+    multi-input model per output) for several."""
     name = spec.split("(", 1)[0].strip().lower()
     if name not in POLYNOMIAL_FAMILIES:
         parse_mimo_spec(spec)
-        return
-    if data.nu != 1 or data.ny != 1:
-        raise InputError(f"--linear {spec!r}: {name} is a single-input single-output structure, the data "
-                         f"have {data.nu} inputs and {data.ny} outputs; use ss(n=…) or arx(…)",
-                         field="--linear")
-    parse_structures(spec, Ts=data.Ts)
+    elif data.nu == 1 and data.ny == 1:
+        parse_structures(spec, Ts=data.Ts)
+    else:
+        miso_structures(spec, data.nu, data.Ts)
 
 
 def _polynomial(spec: str, est_data: IOData, val: IOData, horizon: int):
     """(structure, order, y_sim, y_pred or None) of the best polynomial model of a family by its
-    validation fit (both records with the operating point removed; the simulation from rest)."""
+    validation fit (both records with the operating point removed; the simulation from rest);
+    for several channels, the best multi-input model of each output."""
+    if est_data.nu > 1 or est_data.ny > 1:
+        sel = miso_order_selection(spec, est_data, val)
+        return (sel.structure, sel.n_poles, sel.predict(val),
+                sel.predict(val, horizon) if horizon else None)
     rows, best = order_selection(parse_structures(spec, Ts=est_data.Ts), est_data, val, criterion="fit")
     est = rows[best]["estimate"]
     y_sim = predict(est, val)[:, None]
