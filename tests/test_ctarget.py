@@ -586,8 +586,10 @@ def test_generated_code_compiles_at_o2_and_o3_without_warnings(exported, tmp_pat
 
 
 # ------------------------------------------------------------------ the exported EKF
-def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
-    """quadtank-levels: two measured levels, the input disturbance estimated (6 states).
+@pytest.mark.parametrize("integrator", ["rk4", "zoh"])
+def test_exported_ekf_equals_the_compiled_python_filter(tmp_path, integrator):
+    """quadtank-levels: two measured levels, the input disturbance estimated (6 states),
+    predicted by RK4 or by the exact ZOH of the linearization (the matrix exponential in C).
     The same noisy measurements through the exported filter (its own interface, ctypes) and
     the Python EKF (numba): estimates to 1e-10 at every sample; then a NaN measurement is
     refused and changes nothing."""
@@ -595,7 +597,7 @@ def test_exported_ekf_equals_the_compiled_python_filter(tmp_path):
     from idmpc.scenario.kinds import load_mpc_scenario
     from idmpc.scenario.plant_spec import build_plant
 
-    sc = load_mpc_scenario("quadtank-levels")
+    sc = load_mpc_scenario("quadtank-levels", overrides={"estimator.integrator": integrator})
     plant = build_plant(sc.plant)
     s = sc.mpc.settings
     ekf = sc.estimator_for(plant)

@@ -107,6 +107,11 @@ def test_estimator_input_errors_name_the_field():
             with pytest.raises(InputError) as info:
                 ekf.update(est, u, y)
             assert info.value.field == field
+    from idmpc.nmpc.unscented import UnscentedKalmanFilter
+
+    with pytest.raises(InputError, match="the exact ZOH is the EKF's") as info:
+        UnscentedKalmanFilter(plant, 0.02, ["theta_p"], 1e-3, integrator="zoh")
+    assert info.value.field == "integrator"
 
 
 # 49 s: out of the CI suite; the EKF's output feedback is tested on the pendulum in this file
@@ -152,3 +157,73 @@ def test_process_noise_is_seeded_and_checked():
     for bad in ([-1.0, 0, 0, 0], [0.1, 0.1], "x"):
         with pytest.raises(InputError, match="process_noise must be 4 standard deviations"):
             simulate_mpc(p, ctrl, x0, 5, process_noise=bad)
+
+
+def test_the_zoh_prediction_is_the_exact_discretization_of_a_linear_plant():
+    """integrator = "zoh": on a linear plant x̂⁺ = e^{A Ts} x̂ + Γ u and P⁻ = e^{A Ts} P e^{A Tsᵀ} + W
+    with (e^{A Ts}, Γ) scipy's zero-order-hold discretization (independent of the filter), to
+    1e-12; and the compiled update (the generated module's lin_zoh) is the Python one to
+    1e-12 over 100 noisy samples of the pendulum."""
+    from scipy.signal import cont2discrete
+
+    from idmpc._jit import numba_available
+    from idmpc.plants import get_plant
+
+    plant = Plant("mass_spring", ("q", "v"), ("f",), _mass_spring, {"k": 40.0, "c": 9.0},
+                  ((-5.0,), (5.0,)), x_scale=(1.0, 1.0))
+    Ac = np.array([[0.0, 1.0], [-40.0, -9.0]])
+    Ad, Bd, *_ = cont2discrete((Ac, np.array([[0.0], [1.0]]), np.eye(2), np.zeros((2, 1))), 0.05)
+    py = ExtendedKalmanFilter(plant, 0.05, ["q"], 0.02, integrator="zoh", compiled=False)
+    x, P = np.array([0.3, -1.2]), np.array([[0.2, 0.05], [0.05, 0.4]])
+    pred = py.predict(py.initial_state(x, P), [1.5])
+    np.testing.assert_allclose(pred.x, Ad @ x + Bd[:, 0] * 1.5, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(pred.P, Ad @ P @ Ad.T + py.W, rtol=1e-12, atol=1e-14)
+    if not numba_available():
+        pytest.skip("numba is not available")
+    pend = get_plant("reaction_wheel_pendulum")      # (its module compiled by the test above)
+    a_f, b_f = (ExtendedKalmanFilter(pend, 0.02, ["theta_p", "theta_r"], 1e-3, integrator="zoh", compiled=c)
+                for c in (False, True))
+    rng = np.random.default_rng(2)
+    x0 = np.array([0.3, 0.0, 0.0, 0.0])
+    a, b = a_f.initial_state(x0), b_f.initial_state(x0)
+    for k in range(100):
+        u, y = [0.5 * np.sin(0.3 * k)], [0.3 + 0.01 * rng.standard_normal(), 0.01 * k]
+        a, b = a_f.update(a, u, y), b_f.update(b, u, y)
+        np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(b.P, a.P, rtol=1e-10, atol=1e-16)
+
+
+# 25 s (50 closed loops per filter): a study, out of the CI suite; `idmpc bench estimators`
+# reports the same case
+@pytest.mark.slow
+def test_the_zoh_prediction_holds_the_stiff_reactor_rk4_loses():
+    """The exothermic reactor measured through its concentration (the stiff case of
+    ``idmpc bench estimators``): over 50 noise seeds the EKF predicting by RK4 (2 substeps)
+    diverges on some, by the exact ZOH of its linearization on none, at the costs of CVODES'
+    (median 1.59 × the whole state measured; here within 10 %)."""
+    from idmpc.bench.estimators import REACTOR
+    from idmpc.nmpc.ctarget.build import c_compiler
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.nmpc.settings import NMPCSettings
+    from idmpc.plants.builtin import exothermic_cstr
+    from idmpc.sim.nonlinear import simulate_mpc
+
+    plant = exothermic_cstr()
+    ctrl = make_controller(plant, NMPCSettings(**REACTOR), "c" if c_compiler() else "osqp")
+    x0, prior = np.array([0.6, 345.0]), np.array([0.5, 345.0])
+    full = simulate_mpc(plant, ctrl, x0, 100).closed_loop_cost
+    out = {}
+    for integ in ("rk4", "zoh"):
+        fails, ratios = 0, []
+        for seed in range(50):
+            ekf = ExtendedKalmanFilter(plant, REACTOR["Ts"], ("Ca",), 0.02, integrator=integ)
+            r = simulate_mpc(plant, ctrl, x0, 100, estimator=ekf, x0_estimate=prior, seed=seed,
+                             on_failure="return")
+            if r.error is not None:
+                fails += 1
+            else:
+                ratios.append(r.closed_loop_cost / full)
+        out[integ] = (fails, float(np.median(ratios)))
+    assert out["rk4"][0] >= 1, out
+    assert out["zoh"][0] == 0, out
+    assert out["zoh"][1] == pytest.approx(1.59, rel=0.1), out

@@ -5,7 +5,8 @@ Plants and what is measured: the reaction-wheel pendulum's swing-up and the arm'
 their encoder angles (σ = 1e-3 rad), and the exothermic reactor (Seborg's CSTR, open-loop
 unstable at 350 K, stiff near runaway) from its temperature alone (σ = 0.5 K) or from its
 concentration alone (σ = 0.02 mol/L), started 0.1 mol/L away from its estimate; on the
-reactor both filters also predict by CVODES' adaptive implicit steps. Per plant and
+reactor the EKF also predicts by the exact ZOH of its linearization (compiled), and both
+filters by CVODES' adaptive implicit steps. Per plant and
 estimator: the runs that failed (the filter diverged, or the MPC could not go on), the
 closed-loop cost's median and worst ratio to the run that measures the whole state exactly,
 and the median update time.
@@ -56,6 +57,7 @@ def _estimators(plant, Ts, measured, sigma, substeps, stiff: bool) -> dict:
     est = {"ekf": lambda: ExtendedKalmanFilter(plant, Ts, measured, sigma, substeps=substeps),
            "ukf": lambda: UnscentedKalmanFilter(plant, Ts, measured, sigma, substeps=substeps)}
     if stiff:
+        est["ekf-zoh"] = lambda: ExtendedKalmanFilter(plant, Ts, measured, sigma, integrator="zoh")
         est["ekf-cvodes"] = lambda: ExtendedKalmanFilter(plant, Ts, measured, sigma, integrator="cvodes")
         est["ukf-cvodes"] = lambda: UnscentedKalmanFilter(plant, Ts, measured, sigma, integrator="cvodes")
     return est

@@ -25,6 +25,10 @@ def rhs(X, U, F, P):  # stand-in: the plant's right-hand side f(x, u) into F
     raise NotImplementedError
 
 
+def lin_zoh(X, U, k, Ts, A, B, c, zw, P):  # stand-in: idmpc.nmpc._zoh_template's exact ZOH
+    raise NotImplementedError
+
+
 N_STATES = N_OUTPUTS = NX = NU = 1   # stand-ins: the plant's sizes, constants in the module
 OUTPUT_READS_INPUT = 0               # stand-in: 1 where the plant's outputs read the input
 PLAN_BOUND = 1e6   # stand-in: idmpc.nmpc.records.PLAN_BOUND, a constant in the module
@@ -110,9 +114,11 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
 
     fb: one float buffer (a numba call pays per array argument) holding, in order, x (n),
     P (n, n), sv2 (ny), W (n, n), par (npar), the linearization's scratch X (1, n),
-    U (1, m), A (1, n, n), B (1, n, m), c (1, n), and the results xo (n), Po (n, n),
-    K (n, ny). From x̂_{k−1|k−1} = x, P and the input u applied since (``predict`` = 0 on
-    the first sample: x, P are the prior), the measurement y of the states ``idx`` (noise
+    U (1, m), A (1, n, n), B (1, n, m), c (1, n), the results xo (n), Po (n, n),
+    K (n, ny), scratch, and the prediction's kind (1.0: by the exact ZOH of the
+    linearization, :func:`lin_zoh`, with its scratch after it; else by RK4). From
+    x̂_{k−1|k−1} = x, P and the input u applied since (``predict`` = 0 on the first sample:
+    x, P are the prior), the measurement y of the states ``idx`` (noise
     variances sv2, process-noise covariance W) gives x̂_{k|k} in xo, its covariance in Po
     and the gain in K. Returns 0; 1 when y is not finite (nothing written); 2 when the
     innovation covariance is not positive definite.
@@ -136,6 +142,15 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
     L, o = take2(fb, o, ny, ny)      # scratch: the Cholesky factor of S
     e, o = take1(fb, o, ny)          #          the innovation
     T1, o = take2(fb, o, n, n)       #          (I − K H) P⁻
+    # then the prediction's kind (1.0: the exact ZOH of the linearization at x̂, for stiff
+    # plants; else RK4) and the ZOH's scratch (lin_zoh's zw)
+    zoh, o = take1(fb, o, 1)
+    zF, o = take1(fb, o, n)
+    zJx, o = take2(fb, o, n, n)
+    zJu, o = take2(fb, o, n, m)
+    zZ, o = take2(fb, o, n + m + 1, n + m + 1)
+    zE, o = take2(fb, o, n + m + 1, n + m + 1)
+    zW, o = take3(fb, o, 6, n + m + 1, n + m + 1)
     for a in range(ny):
         if not math.isfinite(y[a]):
             return 1
@@ -144,7 +159,11 @@ def ekf_update(fb, idx, u, y, predict, Ts, npar):
             X[0, i] = x[i]
         for a in range(m):
             U[0, a] = u[a]
-        lin(X, U, 0, Ts, A, B, c, par)             # f(x̂, u) = A x̂ + B u + c, and A = ∂f/∂x
+        if zoh[0] > 0.5:                            # F(x̂, u) = A x̂ + B u + c, and A = ∂F/∂x
+            zw = (zF, zJx, zJu, zZ, zE, zW)
+            lin_zoh(X, U, 0, Ts, A, B, c, zw, par)
+        else:
+            lin(X, U, 0, Ts, A, B, c, par)
         for i in range(n):
             s = c[0, i]
             for j in range(n):

@@ -103,8 +103,10 @@ def rk4_function(plant, Ts: float, substeps: int = 1):
     return ca.Function(f"F_{plant.name}", [x, u], [xk])
 
 
-#: the estimators' one-sample predictions: fixed RK4 steps, or CVODES' adaptive implicit steps
-INTEGRATORS = ("rk4", "cvodes")
+#: the estimators' one-sample predictions: fixed RK4 steps, the exact ZOH of the linearization
+#: at the estimate (the exponential Euler step: A-stable, compiled; the EKF), or CVODES'
+#: adaptive implicit steps
+INTEGRATORS = ("rk4", "zoh", "cvodes")
 
 
 def cvodes_function(plant, Ts: float):

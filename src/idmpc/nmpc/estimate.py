@@ -109,15 +109,15 @@ class EstimateState:
 
 def _prediction(plant, Ts: float, substeps: int, integrator: str, compiled):
     """The EKF's linearized one-sample map (x, u) ↦ (A, B, c), and whether the update may
-    run compiled (the compiled update predicts by RK4 only)."""
+    run compiled (the compiled update predicts by RK4 or the exact ZOH)."""
     if integrator not in INTEGRATORS:
         raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
                          field="integrator")
-    if integrator == "rk4":
-        return Linearizer(plant, Ts, method="rk4", substeps=substeps, horizon=1, jit=False), compiled
+    if integrator in ("rk4", "zoh"):      # (both compiled where the update is)
+        return Linearizer(plant, Ts, method=integrator, substeps=substeps, horizon=1, jit=False), compiled
     if compiled is True:
-        raise InputError("compiled: the compiled update predicts by RK4; integrator = 'cvodes' runs in "
-                         "Python (compiled = 'auto' or False)", field="compiled")
+        raise InputError("compiled: the compiled update predicts by RK4 or the exact ZOH; integrator = "
+                         "'cvodes' runs in Python (compiled = 'auto' or False)", field="compiled")
     return _sensitivities(cvodes_function(plant, Ts)), False
 
 
@@ -176,10 +176,12 @@ class ExtendedKalmanFilter:
         1e-3 · ``plant.x_scale`` (a model that is good but not perfect).
     substeps : int
         RK4 substeps of the prediction model (as the MPC's).
-    integrator : {"rk4", "cvodes"}
-        The prediction: RK4 with ``substeps`` (compiled when numba is available), or
-        CVODES' adaptive implicit steps with their forward sensitivities for ∂f/∂x (a stiff
-        plant; Python update).
+    integrator : {"rk4", "zoh", "cvodes"}
+        The prediction: RK4 with ``substeps``; the exact ZOH of the plant linearized at the
+        estimate, x̂⁺ = x̂ + Ts φ₁(Ts ∂f/∂x) f(x̂, u) with A = exp(Ts ∂f/∂x) (the exponential
+        Euler step: exact for a linear plant, stable however stiff; a stiff plant) — both
+        compiled when numba is available; or CVODES' adaptive implicit steps with their
+        forward sensitivities for ∂f/∂x (Python update).
     compiled : {"auto", True, False}
         Run the update in compiled code, beside the plant's MPC kernel (its generated
         linearization; microseconds), or in Python with CasADi's linearization. "auto":
@@ -258,6 +260,7 @@ class ExtendedKalmanFilter:
         if not self.output_map:
             self.H[np.arange(ny), self.measured] = 1.0
         self.ny = ny
+        self.integrator = integrator
         self._lin, compiled = _prediction(plant, self.Ts, substeps, integrator, compiled)
         if compiled not in ("auto", True, False):
             raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
@@ -275,10 +278,14 @@ class ExtendedKalmanFilter:
         self._mod = mod = load_kernel(p, substeps, n)
         self._compile_pending = not compiled_module(mod, "ekf_update")
         par = np.array([float(p.parameters[name]) for name in mod.PARAMETERS])
-        # one float buffer (ekf_update's layout): x, P, sv2, W, par, scratch, xo, Po, K, scratch
-        sizes = [n, n * n, ny, n * n, par.size, n, m, n * n, n * m, n, n, n * n, n * ny, ny * ny, ny, n * n]
+        # one float buffer (ekf_update's layout): x, P, sv2, W, par, scratch, xo, Po, K, scratch,
+        # the prediction's kind and the exact ZOH's scratch
+        N = n + m + 1
+        sizes = [n, n * n, ny, n * n, par.size, n, m, n * n, n * m, n, n, n * n, n * ny, ny * ny, ny, n * n,
+                 1, n, n * n, n * m, N * N, N * N, 6 * N * N]
         self._fb = np.zeros(sum(sizes))
         off = np.concatenate([[0], np.cumsum(sizes)])
+        self._fb[off[16]] = 1.0 if self.integrator == "zoh" else 0.0
         self._in = (slice(off[0], off[1]), slice(off[1], off[2]))         # x, P
         self._fb[off[2]:off[3]] = self.sigma_v**2
         self._fb[off[3]:off[4]] = self.W.ravel()

@@ -38,6 +38,10 @@ from idmpc.nmpc.records import PLAN_BOUND
 
 __all__ = ["UnscentedKalmanFilter"]
 
+# the cubature points' predictions (the EKF's exact ZOH of the linearization at the estimate is
+# not written for each point)
+PREDICTIONS = tuple(i for i in INTEGRATORS if i != "zoh")
+
 
 
 def tria(A: np.ndarray) -> np.ndarray:
@@ -70,8 +74,10 @@ class UnscentedKalmanFilter:
     def __init__(self, plant, Ts: float, measured, measurement_noise, *, process_noise=None,
                  substeps: int = 2, integrator: str = "rk4", disturbance: str = "none",
                  disturbance_noise=None, compiled="auto"):
-        if integrator not in INTEGRATORS:
-            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
+        if integrator not in PREDICTIONS:
+            raise InputError(f"integrator must be one of {', '.join(PREDICTIONS)} for the unscented "
+                             f"filter, got {integrator!r}"
+                             + (" (the exact ZOH is the EKF's)" if integrator == "zoh" else ""),
                              field="integrator")
         # the measurement model, the noise and the disturbance augmentation are the EKF's
         self._model = ExtendedKalmanFilter(plant, Ts, measured, measurement_noise, integrator=integrator,

@@ -131,7 +131,8 @@ def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
         e = est.compiled_arguments()
     except UnsupportedError as exc:
         raise UnsupportedError(f"export c: {exc}; the C target exports the compiled filters (kind = "
-                               "\"ekf\" or \"ukf\", integrator = \"rk4\", measured states)",
+                               "\"ekf\" or \"ukf\", integrator = \"rk4\" or the EKF's \"zoh\", measured "
+                               "states)",
                                field="estimator") from None
     kind = _ESTIMATORS[e["entry"]]
     EST = kind["est"].upper()
@@ -146,6 +147,8 @@ def _estimator_files(est, plant, x0, common) -> tuple[dict, dict]:
     off = e["offsets"]
     values = dict(common, ne=ne, ny=ny, ekf_nf=e["fb"].size, npar=e["npar"], est=kind["est"], EST=EST,
                   what=kind["what"], jacobians=kind["jacobians"], cov_word=kind["cov_word"],
+                  prediction=("the exact ZOH of the plant linearized at the estimate"
+                              if getattr(est, "integrator", "rk4") == "zoh" else "the plant's RK4 map"),
                   cov0=kind["cov0"], cov0_name=kind["cov0_name"], entry=e["entry"],
                   extra_args=f", {e['substeps']}" if kind["extra"] else "",
                   cov_copy=kind["copy"].format(N=f"{NAME}_{EST}_N"),
