@@ -86,13 +86,14 @@ Applications (:mod:`idmpc.control`, :mod:`idmpc.sim`, :mod:`idmpc.application`)
     and :func:`check_against_scenario` (is an identified model good enough?).
 Nonlinear MPC (:mod:`idmpc.plants`, :mod:`idmpc.nmpc`)
     :class:`Plant`, :func:`get_plant`, :class:`NMPCSettings`, :func:`make_controller`
-    (the compiled kernel whenever numba is available, else OSQP), :func:`mpc_problem`
+    (the compiled engine in C where a compiler exists, else numba's, else OSQP), :func:`mpc_problem`
     (→ :class:`MPCProblem`: the one problem every engine reads), :func:`simulate_mpc`
-    (and ``KernelMPC.closed_loop``, the same loop compiled), :func:`export_c` (the MPC as
+    (and ``KernelMPC.closed_loop``, the same loop compiled), :func:`replay_mpc` (the MPC
+    along a record of the rig: the inputs it would have sent), :func:`export_c` (the MPC as
     dependency-free C for a target; the ``"c"`` engine runs the same C), :class:`ExtendedKalmanFilter`
     (output feedback from measured states: ``simulate_mpc(..., estimator=ekf)``) and
     :class:`UnscentedKalmanFilter` (the square-root cubature filter, where linearization
-    fails; adaptive CVODES prediction for stiff plants).
+    fails; for stiff plants the EKF's compiled exact-ZOH prediction, or CVODES').
 Errors (:mod:`idmpc.errors`)
     :class:`IdmpcError`: :class:`InputError` (exit 2 of the CLI), :class:`NumericalError`
     (exit 3), :class:`Interrupted` (130).
@@ -144,6 +145,8 @@ _EXPORTS = {
     'Plant': 'idmpc.plants',
     'get_plant': 'idmpc.plants',
     'simulate_mpc': 'idmpc.sim.nonlinear',
+    'replay_mpc': 'idmpc.sim.replay',
+    'MPCReplay': 'idmpc.sim.replay',
     'ApplicationCost': 'idmpc.application',
     'ApplicationCheck': 'idmpc.validation.check',
     'application_check': 'idmpc.validation.check',

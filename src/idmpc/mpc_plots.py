@@ -11,7 +11,7 @@ from idmpc.io import atomic_write_bytes
 from idmpc.nmpc.settings import wrap_angle
 from idmpc.plotting import pyplot, save_figure
 
-__all__ = ["animation", "trajectory_figure"]
+__all__ = ["animation", "replay_figure", "trajectory_figure"]
 
 
 def trajectory_figure(path, plant, run, settings, *, title: str = ""):
@@ -45,6 +45,27 @@ def trajectory_figure(path, plant, run, settings, *, title: str = ""):
         handles, labels = ax.get_legend_handles_labels()
         if handles:
             ax.legend(handles, labels, fontsize=6, loc="upper right", ncol=len(handles))
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(title, fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def replay_figure(path, plant, replay, *, title: str = ""):
+    """A replay: each input as recorded and as the MPC would have sent it, then the states
+    the MPC planned from (estimates, or the record's states)."""
+    plt = pyplot()
+    n, m = plant.n, plant.m
+    fig, axes = plt.subplots(m + n, 1, figsize=(6.5, 1.6 * (m + n)), sharex=True)
+    k = replay.steps_done
+    for j in range(m):
+        axes[j].step(replay.t, replay.u_recorded[:, j], "C0", where="post", label="recorded")
+        axes[j].step(replay.t[:k], replay.u[:k, j], "C1", where="post", lw=0.9, label="MPC")
+        axes[j].set_ylabel(plant.input_label(j), fontsize=8)
+        axes[j].legend(fontsize=6, loc="upper right", ncol=2)
+    for i in range(n):
+        axes[m + i].plot(replay.t[:k], replay.x_hat[:k, i], "C2", lw=0.9)
+        axes[m + i].set_ylabel(plant.state_label(i), fontsize=8)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title, fontsize=9)
     fig.tight_layout()

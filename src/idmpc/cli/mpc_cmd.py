@@ -20,6 +20,7 @@ from idmpc.scenario.mpcx_plant import MPCXPlantScenario
 from idmpc.scenario.overrides import parse_overrides
 from idmpc.studies.mpc import run_mpc, with_identified_model
 from idmpc.studies.mpcx import run_mpcx
+from idmpc.studies.replay import replay_scenario
 
 
 def run(args) -> int:
@@ -45,6 +46,8 @@ def run(args) -> int:
     if args.jobs != 1:
         raise InputError("--jobs applies to the Monte Carlo of an mpcx scenario; an MPC run is one "
                          "closed loop: drop --jobs", field="--jobs")
+    if getattr(args, "replay", None):
+        return _run_replay(args, sc, overrides, t0)
     out = Path(args.out or f"results/{sc.name}-{args.method}")
     with RunFolder(out) as folder:
         result = run_mpc(sc, method=args.method, steps=args.steps, engine=args.engine, progress=True)
@@ -172,6 +175,42 @@ def _run_mpcx(args, sc, overrides, t0) -> int:
             print(f"  the final model good enough in {v['fraction_ok_at_end']:.3f} ± "
                   f"{v['stderr_at_end']:.3f} of runs; windows meeting the requirement: "
                   f"{v['windows_met_fraction']:.3f}")
+    print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _run_replay(args, sc, overrides, t0) -> int:
+    """--replay: the scenario's controller along a record (idmpc.studies.replay)."""
+    import numpy as np
+
+    out = Path(args.out or f"results/{sc.name}-replay")
+    with RunFolder(out) as folder:
+        rep, plant, ctrl = replay_scenario(sc, args.replay, method=args.method, engine=args.engine,
+                                           steps=args.steps)
+        res = {"scenario": sc.name, "method": args.method, "engine": getattr(ctrl, "engine", args.method),
+               "record": str(args.replay), **rep.to_dict()}
+        res["provenance"] = provenance(overrides=overrides, seed=sc.simulation.seed, steps=rep.steps_done)
+        header = ["t", *(f"{u}_recorded" for u in plant.inputs), *(f"{u}_mpc" for u in plant.inputs),
+                  *(f"{x}_hat" for x in plant.states)]
+        rows = np.column_stack([rep.t, rep.u_recorded, rep.u, rep.x_hat])
+        csv = "\n".join([",".join(header)] + [",".join(f"{v:.10g}" for v in r) for r in rows]) + "\n"
+        written = [atomic_write_text(out / "replay.csv", csv),
+                   mpc_plots.replay_figure(out / "replay.png", plant, rep, title=f"{sc.name}: replay of "
+                                           f"{Path(args.replay).name}"),
+                   write_json(out / "result.json", res)]
+        written.append(write_report(out / "report.html", res, [written[1]], title=f"{sc.name} (replay)"))
+        folder.finish(written)
+    if rep.error is not None:
+        rep.error.hint = f"the {rep.steps_done} samples replayed are in {out}/replay.csv"
+        raise rep.error
+    st = res["step_seconds"]
+    print(f"{sc.name} replayed along {args.replay} ({rep.steps_done} samples, {res['engine']}): step "
+          f"{1e3 * st['median']:.3f} ms median ({1e3 * st['p95']:.3f} p95), {rep.fallbacks} fallbacks, "
+          f"{rep.softened} softened")
+    for row in res["inputs"]:
+        print(f"  {row['name']}: the MPC's input differs from the recorded one by "
+              f"{row['rms_difference']:.4g} RMS ({row['max_difference']:.4g} at most; the recorded "
+              f"input's RMS {row['recorded_rms']:.4g})")
     print(f"  wrote {out}/result.json in {time.perf_counter() - t0:.1f} s")
     return 0
 

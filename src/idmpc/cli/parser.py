@@ -245,6 +245,10 @@ def _register_mpc(sub) -> None:
     p.add_argument("--model", default=None, metavar="MODEL_JSON",
                    help="an identified plant (idmpc identify --plant's model.json) as the controller's "
                    "model; the scenario's plant stays the simulated truth")
+    p.add_argument("--replay", default=None, metavar="DATA",
+                   help="replay the controller (and the scenario's estimator) along a record of the rig "
+                   "(.csv/.npz/.mat, columns named by the plant's inputs and measured quantities): the "
+                   "inputs it would have sent beside the recorded ones, nothing simulated")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.set_defaults(entry="idmpc.cli.mpc_cmd:run")
 

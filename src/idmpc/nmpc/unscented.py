@@ -87,6 +87,7 @@ class UnscentedKalmanFilter:
         m = self._model
         self.plant, self.model_plant, self.n_states = m.plant, m.model_plant, m.n_states
         self.disturbance, self.Ts, self.ny, self.H = m.disturbance, m.Ts, m.ny, m.H
+        self.measured = m.measured            # the measured states' indices (none: the outputs)
         self.sigma_v, self.sigma_w, self.V, self.W = m.sigma_v, m.sigma_w, m.V, m.W
         self.integrator = integrator
         n = self.plant.n
