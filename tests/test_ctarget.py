@@ -416,7 +416,8 @@ def test_exported_lti_check_relinearizes_where_the_numba_engine_does(tmp_path):
     held model strays and the sample is solved again along the trajectory. The example loop
     equals simulate_mpc on the numba engine (whose check is the same compiled rollout) to
     the integrators' rounding, and the harness counts as many relinearized samples as the
-    engine (48 of 300 when measured; at least one, or the test tests nothing)."""
+    engine (48 of 300 when measured; at least one, or the test tests nothing); so does the c
+    engine's loop from Python."""
     from idmpc.nmpc.ctarget.library import build_export, export_c
     from idmpc.nmpc.engines import make_controller
     from idmpc.sim.nonlinear import simulate_mpc
@@ -434,9 +435,12 @@ def test_exported_lti_check_relinearizes_where_the_numba_engine_does(tmp_path):
     bench = json.loads(subprocess.run([str(ex.folder / "bench"), "1"], capture_output=True, text=True,
                                       check=True).stdout)
     assert bench["relinearized"] == ctrl.stats["relinearized"] >= 1
-    from idmpc.nmpc.ctarget.c_engine import c_support
-
-    assert "LTI" in c_support(s)        # (the c engine from Python does not check it)
+    # the c engine from Python checks it too (by CasADi's rollout of the same RK4): the same
+    # samples solved again, the same inputs
+    cctrl = make_controller(plant, s, "c")
+    crun = simulate_mpc(plant, cctrl, x0, K, substeps=20)
+    assert cctrl.stats["relinearized"] == ctrl.stats["relinearized"]
+    assert np.max(np.abs(crun.u - run.u)) <= 1e-8
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="no cmake")

@@ -38,6 +38,9 @@ def run(args) -> int:
         if args.model:
             raise InputError("--model applies to an mpc scenario (an mpcx scenario identifies its own model "
                              "as it runs)", field="--model")
+        if getattr(args, "replay", None):
+            raise InputError("--replay applies to an mpc scenario (an mpcx scenario excites its plant as it "
+                             "runs: it has no controller to replay alone)", field="--replay")
         return _run_mpcx(args, sc, overrides, t0)
     estimate = None
     if args.model:

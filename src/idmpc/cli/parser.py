@@ -236,8 +236,8 @@ def _register_mpc(sub) -> None:
     p.add_argument("--out", "-o", default=None, help="output folder [results/<scenario>-<method>]")
     p.add_argument("--method", choices=("slmpc", "slmpc-lti", "nmpc"), default="slmpc")
     p.add_argument("--engine", default=None, metavar="ENGINE",
-                   help="QP engine of slmpc: kernel (compiled), osqp, another registered engine of "
-                   "idmpc.nmpc.engines, or auto [scenario's mpc.engine]")
+                   help="QP engine of slmpc: c (compiled, in C), kernel (compiled by numba), osqp, "
+                   "another registered engine of idmpc.nmpc.engines, or auto [scenario's mpc.engine]")
     p.add_argument("--steps", type=int, default=None, help="samples to simulate [task duration]")
     p.add_argument("--jobs", type=int, default=1,
                    help="processes of an mpcx scenario's Monte Carlo (-1: all cores) [1]")

@@ -24,20 +24,13 @@ from scipy.signal import lfilter
 
 from idmpc import _checks
 from idmpc.errors import DimensionError, StabilityError
+from idmpc.models.polynomial import delayed, max_root
 
 __all__ = ["MISOPolynomial"]
 
 
-def _delayed(x: np.ndarray, k: int) -> np.ndarray:
-    """q⁻ᵏ x from rest (along the first axis)."""
-    out = np.zeros_like(x)
-    if k < x.shape[0]:
-        out[k:] = x[: x.shape[0] - k]
-    return out
-
-
 def _stable(poly: np.ndarray) -> bool:
-    return poly.size <= 1 or float(np.max(np.abs(np.roots(poly)))) < 1.0
+    return max_root(poly) < 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,15 +204,15 @@ class MISOPolynomial:
         cols = []
         for i in range(self.n_inputs):       # ∂ε/∂b_{i,k}: −(D/C) q^{−(nkᵢ+k−1)} uᵢ/Fᵢ
             z = lfilter(d, np.convolve(c, f[i]), u[:, i])
-            cols += [-_delayed(z, self.nk[i] + k) for k in range(self.nb[i])]
+            cols += [-delayed(z, self.nk[i] + k) for k in range(self.nb[i])]
         tf = self.transfer_functions()
         for i in range(self.n_inputs):       # ∂ε/∂f_{i,k}: (D/C) q^{−k} Bᵢ uᵢ/Fᵢ²
             z = lfilter(np.convolve(d, tf[i][0]), np.convolve(c, np.convolve(f[i], f[i])), u[:, i])
-            cols += [_delayed(z, k + 1) for k in range(self.nf[i])]
+            cols += [delayed(z, k + 1) for k in range(self.nf[i])]
         ze = lfilter([1.0], c, eps)
-        cols += [-_delayed(ze, k + 1) for k in range(self.nc)]
+        cols += [-delayed(ze, k + 1) for k in range(self.nc)]
         zv = lfilter([1.0], c, v)
-        cols += [_delayed(zv, k + 1) for k in range(self.nd)]
+        cols += [delayed(zv, k + 1) for k in range(self.nd)]
         return eps, np.column_stack(cols) if cols else np.zeros((eps.size, 0))
 
     def predict(self, y, u, horizon: int | None = None) -> np.ndarray:

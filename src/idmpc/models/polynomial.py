@@ -32,15 +32,17 @@ __all__ = ["PolynomialModel"]
 _BLOCKS = ("a", "b", "c", "d", "f")
 
 
-def _shift(x: np.ndarray, k: int) -> np.ndarray:
-    """q⁻ᵏ x with zero initial conditions."""
+def delayed(x: np.ndarray, k: int) -> np.ndarray:
+    """q⁻ᵏ x with zero initial conditions (along the first axis; the polynomial models'
+    sensitivities)."""
     out = np.zeros_like(x)
     if k < x.shape[0]:
         out[k:] = x[: x.shape[0] - k]
     return out
 
 
-def _max_root(poly: np.ndarray) -> float:
+def max_root(poly: np.ndarray) -> float:
+    """The largest |root| of a polynomial in q⁻¹ with leading 1 (0 for a constant)."""
     return float(np.max(np.abs(np.roots(poly)))) if poly.shape[0] > 1 else 0.0
 
 
@@ -309,7 +311,7 @@ class PolynomialModel:
         # OE model of an integrating plant) since finite data keep the prediction finite.
         for block, what, limit in (("c", "C (noise numerator; H⁻¹ = AD/C)", 1.0),
                                    ("f", "F (input denominator)", 1.0 + 1e-8)):
-            r = _max_root(self._monic(block))
+            r = max_root(self._monic(block))
             if r >= limit:
                 raise StabilityError(
                     f"{what} has a root with |z| = {r:.6g} ≥ 1: the predictor is unstable. "
@@ -356,19 +358,19 @@ class PolynomialModel:
         cols = []
         if self.na:  # ∂ε/∂a_k = (D/C) q⁻ᵏ y
             base = lfilter(D, C, y)
-            cols += [_shift(base, k) for k in range(1, self.na + 1)]
+            cols += [delayed(base, k) for k in range(1, self.na + 1)]
         # ∂ε/∂b_k = −(D/(CF̄)) q⁻⁽ⁿᵏ⁺ᵏ⁻¹⁾ u
         base = -lfilter(D, P.polymul(C, Ft), u)
-        cols += [_shift(base, self.nk + k) for k in range(self.nb)]
+        cols += [delayed(base, self.nk + k) for k in range(self.nb)]
         if self.nc:  # ∂ε/∂c_k = −q⁻ᵏ ε / C
             base = -lfilter([1.0], C, eps)
-            cols += [_shift(base, k) for k in range(1, self.nc + 1)]
+            cols += [delayed(base, k) for k in range(1, self.nc + 1)]
         if self.nd:  # ∂ε/∂d_k = q⁻ᵏ v / C
             base = lfilter([1.0], C, v)
-            cols += [_shift(base, k) for k in range(1, self.nd + 1)]
+            cols += [delayed(base, k) for k in range(1, self.nd + 1)]
         if self.nf:  # ∂ε/∂f_k = (D B)/(C F F̄) q⁻ᵏ u
             base = lfilter(P.polymul(D, B), P.polymul(C, P.polymul(F, Ft)), u)
-            cols += [_shift(base, k) for k in range(1, self.nf + 1)]
+            cols += [delayed(base, k) for k in range(1, self.nf + 1)]
         return eps, np.column_stack(cols)
 
     def _data(self, y, u) -> tuple[np.ndarray, np.ndarray]:

@@ -136,6 +136,7 @@ class KernelMPC:
     load_seconds = None     # the compiled module's load time (set per instance)
     #: '' when this engine runs the settings here, else why not (another target's own check)
     support = staticmethod(kernel_support)
+    numba_rollout = True      # the LTI check's rollout: the generated module's compiled one
 
     def __init__(self, plant, settings, *, max_iter: int = 200, pdas_passes: int = 6, ipm_iter: int = 60,
                  ipm_tol: float = 1e-9, ipm_warm: float = 1e-2):
@@ -199,7 +200,7 @@ class KernelMPC:
         self._step_entry, self._loop_entry = entry, closed_loop_name(entry)
         self._views = v
         self._args = (self._fb, self._ib, nc, self._Ts, self._lti, self.max_iter, self.pdas_passes)
-        self._monitor = LTIMonitor(plant, s, mod) if s.lti_checked else None
+        self._monitor = LTIMonitor(plant, s, mod if self.numba_rollout else None) if s.lti_checked else None
         self._step = self._bind_step(mod, entry)
         self.load_seconds = time.perf_counter() - t0
 

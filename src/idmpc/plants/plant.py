@@ -188,12 +188,18 @@ class Plant:
         """
         import casadi as ca
 
-        x = np.asarray(x, float).reshape(-1, self.n)
+        x = np.asarray(x, float)
+        if x.ndim not in (1, 2) or x.shape[-1] != self.n:
+            raise DimensionError(f"x must be (N, {self.n}), got shape {x.shape}", field="x")
+        x = x.reshape(-1, self.n)
         N = x.shape[0]
         if not self._reads_input or N == 0:
             u = np.zeros((N, self.m))
         else:
-            u = np.zeros((0, self.m)) if u is None else np.asarray(u, float).reshape(-1, self.m)
+            u = np.zeros((0, self.m)) if u is None else np.asarray(u, float)
+            if u.ndim not in (1, 2) or (u.size and u.shape[-1] != self.m and self.m != 1):
+                raise DimensionError(f"u must be (N, {self.m}), got shape {u.shape}", field="u")
+            u = u.reshape(-1, self.m)
             if u.shape[0] == 0:
                 raise DimensionError(f"plant {self.name!r}'s outputs read the input: give the inputs "
                                      "along the trajectory", field="u")

@@ -45,9 +45,6 @@ def c_support(settings) -> str:
         cc = os.environ.get("CC", "").strip()
         return (f"no C compiler (CC={cc!r} is not on this machine)" if cc else
                 "no C compiler (set CC or install gcc)")
-    if settings.lti_checked:
-        return ("the c engine does not check the LTI plan's validity from Python (lti_tolerance must be "
-                "inf; the exported library checks it)")
     return ""
 
 
@@ -204,6 +201,7 @@ class CMPC(KernelMPC):
     engine = "c"
     # (checked by KernelMPC's constructor: a C compiler, not numba, for the module is translated)
     support = staticmethod(c_support)
+    numba_rollout = False     # the LTI check's rollout: CasADi's of the same RK4 (no numba here)
 
     @staticmethod
     def _stage_weights(mod):
