@@ -21,6 +21,7 @@ import pytest
 
 import idmpc
 from idmpc.errors import IdmpcError, InputError, NumericalError
+from idmpc.nmpc.ctarget.build import c_compiler
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "IDMPC_DEBUG": ""}
 HANG = 3600      # a subprocess's timeout only guards against a hang: no test depends on speed
@@ -638,10 +639,10 @@ def test_sigterm_during_mpc_writes_the_partial_trajectory(tmp_path):
 
 # the compiled engine in CI; OSQP (its own SIGINT catch: tests/test_valid_inputs.py) and IPOPT
 # as slow studies (each a process start of ~30 s)
-@pytest.mark.parametrize("engine", [["--engine", "kernel"],
+@pytest.mark.parametrize("engine", [["--engine", "c" if c_compiler() else "kernel"],
                                     pytest.param(["--engine", "osqp"], marks=pytest.mark.slow),
                                     pytest.param(["--method", "nmpc"], marks=pytest.mark.slow)],
-                         ids=["kernel", "osqp", "ipopt"])
+                         ids=["compiled", "osqp", "ipopt"])
 def test_ctrl_c_during_mpc_stops_promptly_on_every_engine(tmp_path, engine):
     """SIGINT once the loop runs: exit 130, the partial trajectory written, on the compiled,
     OSQP and IPOPT engines (the signal waits for the loop's bar, not for a clock)."""

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import idmpc
+from idmpc.nmpc.ctarget.build import c_compiler
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.ipopt import IpoptMPC
 from idmpc.nmpc.records import PLAN_BOUND, plan_fault
@@ -38,7 +39,9 @@ def _run(controller, plant, steps=12, wrong_at=1):
 SETTINGS = dict(Ts=0.05, horizon=20, state_weight=[10.0, 1.0], input_weight=[0.01], target=[0.5, 350.0])
 
 
-@pytest.mark.parametrize("engine", ["kernel", "osqp"])
+# the default compiled engine (C where a compiler exists; numba's is tested against it in
+# tests/test_ctarget.py, same templates) and OSQP
+@pytest.mark.parametrize("engine", ["c" if c_compiler() else "kernel", "osqp"])
 def test_a_wild_measurement_is_not_solved_and_the_loop_recovers(engine):
     plant = _reactor()
     ctrl = idmpc.make_controller(plant, idmpc.NMPCSettings(**SETTINGS), engine)

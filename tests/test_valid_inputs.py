@@ -10,6 +10,7 @@ import pytest
 
 import idmpc
 from idmpc.errors import InputError
+from idmpc.nmpc.ctarget.build import c_compiler
 from idmpc.nmpc.ipopt import IpoptMPC
 from idmpc.nmpc.kernel_cache import compile_progress
 from idmpc.plants import get_plant
@@ -18,7 +19,8 @@ from idmpc.sim.excitation_loop import _reference
 
 
 @pytest.mark.parametrize("penalty", ["hard", "exact"])
-@pytest.mark.parametrize("engine", ["kernel", "osqp", "ipopt"])
+# (the compiled engine: the default one, C where a compiler exists)
+@pytest.mark.parametrize("engine", ["c" if c_compiler() else "kernel", "osqp", "ipopt"])
 def test_a_terminal_equality_holds_on_every_engine(engine, penalty):
     plant = get_plant("reaction_wheel_pendulum")
     s = idmpc.NMPCSettings(Ts=0.02, horizon=30, state_weight=[10.0, 1.0, 0.0, 0.01], input_weight=[0.1],
