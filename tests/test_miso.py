@@ -105,7 +105,7 @@ def test_the_order_is_chosen_per_output_by_the_validation_fit():
 
 
 def test_bad_requests_name_their_field():
-    with pytest.raises(InputError, match="single-channel only") as err:
+    with pytest.raises(InputError, match="armax is single-channel only") as err:
         miso_structures("armax(na=1,nb=1,nc=1,nk=1)", 2, 1.0)
     assert err.value.field == "--linear"
     with pytest.raises(DimensionError, match="takes 2 inputs and one output"):

@@ -12,7 +12,25 @@ import numpy as np
 from idmpc._jit import casadi_jit_options
 from idmpc.errors import UnsupportedError
 
-__all__ = ["ExcitationFunctions"]
+__all__ = ["ExcitationFunctions", "refuse_outputs_of_the_input"]
+
+
+def refuse_outputs_of_the_input(model) -> None:
+    """The excitation MPC and its loop measure outputs of the state alone: an output map that
+    reads the input (output(x, u, p)) is refused, naming ``model.measured``. (The loop
+    measures before it acts, so y(t) reads u(t − 1), while a record pairs y(t) with u(t); and
+    the plan's information would need ∂y/∂u.)
+
+    Parameters
+    ----------
+    model : PlantModel
+    """
+    p = model.plant
+    if model.measured == "output" and p.output_reads_input:
+        raise UnsupportedError(f"plant {p.name!r}'s outputs read the input (output(x, u, p)): the "
+                               "excitation MPC measures outputs of the state alone; measure states "
+                               "(model.measured = state names) or an output map of x",
+                               field="model.measured")
 
 
 class ExcitationFunctions:
@@ -22,13 +40,7 @@ class ExcitationFunctions:
         import casadi as ca
 
         p = model.plant
-        if model.measured == "output" and p.output_reads_input:
-            # the loop measures before it acts (y(t) reads u(t − 1)) while a record pairs y(t)
-            # with u(t), and the plan's information would need ∂y/∂u: not written
-            raise UnsupportedError(f"plant {p.name!r}'s outputs read the input (output(x, u, p)): the "
-                                   "excitation MPC measures outputs of the state alone; measure states "
-                                   "(model.measured = state names) or an output map of x",
-                                   field="model.measured")
+        refuse_outputs_of_the_input(model)
         n, m, d = p.n, p.m, model.n_params
         x, u, th = model._symbols()
         pdict = model._pdict(th)

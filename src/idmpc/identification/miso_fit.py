@@ -52,9 +52,10 @@ def miso_structures(spec: str, nu: int, Ts: float) -> list[MISOPolynomial]:
     """
     name = spec.split("(", 1)[0].strip().lower()
     if name not in MISO_FAMILIES:
-        raise InputError(f"--linear {spec!r}: a record of several channels takes "
-                         f"{' or '.join(MISO_FAMILIES)} per output (or ss(…), arx(…)); {name} is "
-                         "single-channel only", field="--linear")
+        raise InputError(f"--linear {spec!r}: the multi-input polynomial families are "
+                         f"{' and '.join(MISO_FAMILIES)} (one model per output), not {name}; armax is "
+                         "single-channel only, and ss(…), arx(…) are the multivariable families",
+                         field="--linear")
     out = []
     for s in parse_structures(spec, Ts=Ts):
         o = s.orders

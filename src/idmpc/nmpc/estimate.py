@@ -42,43 +42,13 @@ import numpy as np
 from idmpc import _checks
 from idmpc._jit import numba_available, numba_reason
 from idmpc.errors import DimensionError, DivergenceError, InputError, NotFiniteError, UnsupportedError
-from idmpc.nmpc.discretize import INTEGRATORS, Linearizer, cvodes_function
 from idmpc.nmpc.filter_checks import measured_indices, plausible, update_inputs
+from idmpc.nmpc.filter_model import input_disturbance_plant, linearized_prediction
 from idmpc.nmpc.kernel_cache import compile_progress, compiled_module, load_kernel
 from idmpc.nmpc.records import PLAN_BOUND
-from idmpc.plants import Plant
 
 __all__ = ["EstimateState", "ExtendedKalmanFilter", "input_disturbance_plant", "measured_indices",
            "plausible"]
-
-
-def input_disturbance_plant(plant):
-    """``plant`` augmented with constant input disturbances: states (x, d), ẋ = f(x, u + d),
-    ḋ = 0 (d named ``d_<input>``, its scale the input's half range, or 1 when unbounded)."""
-    n, m = plant.n, plant.m
-    lo, hi = plant.u_bounds
-    half = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (np.asarray(hi) - np.asarray(lo)), 1.0)
-
-    def dynamics(x, u, p, f=plant.dynamics, n=n, m=m):
-        import casadi as ca
-
-        xs = ca.vertcat(*[x[i] for i in range(n)])
-        us = ca.vertcat(*[u[a] + x[n + a] for a in range(m)])
-        fx = f(xs, us, p)
-        fx = list(fx) if isinstance(fx, list | tuple) else [fx[i] for i in range(n)]
-        return [*fx, *([0.0 * x[0]] * m)]
-
-    output = plant.output      # h reads the plant's own states, the first n
-    if plant.output_reads_input:
-
-        def output(x, u, p, h=plant.output, m=m, n=n):      # the input the plant sees: u + d
-            import casadi as ca
-
-            return h(x, ca.vertcat(*[u[a] + x[n + a] for a in range(m)]), p)
-
-    return Plant(f"{plant.name}_input_disturbance", (*plant.states, *(f"d_{a}" for a in plant.inputs)),
-                 plant.inputs, dynamics, dict(plant.parameters), plant.u_bounds,
-                 x_scale=(*np.asarray(plant.x_scale, float), *half), output=output)
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,37 +75,6 @@ class EstimateState:
     k: int = 0
     gain: np.ndarray | None = None
     S: np.ndarray | None = None
-
-
-def _prediction(plant, Ts: float, substeps: int, integrator: str, compiled):
-    """The EKF's linearized one-sample map (x, u) ↦ (A, B, c), and whether the update may
-    run compiled (the compiled update predicts by RK4 or the exact ZOH)."""
-    if integrator not in INTEGRATORS:
-        raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}",
-                         field="integrator")
-    if integrator in ("rk4", "zoh"):      # (both compiled where the update is)
-        return Linearizer(plant, Ts, method=integrator, substeps=substeps, horizon=1, jit=False), compiled
-    if compiled is True:
-        raise InputError("compiled: the compiled update predicts by RK4 or the exact ZOH; integrator = "
-                         "'cvodes' runs in Python (compiled = 'auto' or False)", field="compiled")
-    return _sensitivities(cvodes_function(plant, Ts)), False
-
-
-def _sensitivities(F):
-    """(x, u) ↦ (A, B, c) of shapes (1, n, n), (1, n, m), (1, n) with F(x, u) = A x + B u + c at
-    the point, from a CasADi one-sample map F (its forward sensitivities)."""
-    import casadi as ca
-
-    x, u = ca.MX.sym("x", F.size1_in(0)), ca.MX.sym("u", F.size1_in(1))
-    xf = F(x, u)
-    J = ca.Function("F_jac", [x, u], [xf, ca.jacobian(xf, x), ca.jacobian(xf, u)])
-
-    def linearize(X, U):
-        f, A, B = (np.asarray(v) for v in J(X[0], U[0]))
-        return A[None], B[None], (f.ravel() - A @ X[0] - B @ U[0])[None]
-
-    return linearize
-
 
 
 def _std(value, size: int, name: str) -> np.ndarray:
@@ -261,7 +200,7 @@ class ExtendedKalmanFilter:
             self.H[np.arange(ny), self.measured] = 1.0
         self.ny = ny
         self.integrator = integrator
-        self._lin, compiled = _prediction(plant, self.Ts, substeps, integrator, compiled)
+        self._lin, compiled = linearized_prediction(plant, self.Ts, substeps, integrator, compiled)
         if compiled not in ("auto", True, False):
             raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}", field="compiled")
         self.compiled = numba_available() if compiled == "auto" else bool(compiled)
@@ -377,7 +316,7 @@ class ExtendedKalmanFilter:
         y : array_like, shape (ny,)
             The measurement.
         u : array_like, shape (m,), optional
-            The input acting when y was taken (read by outputs y = h(x, u); default zero).
+            The input acting when y was taken (required by outputs y = h(x, u)).
 
         Returns
         -------
@@ -392,7 +331,7 @@ class ExtendedKalmanFilter:
             H = self.H
             innovation = y - H @ est.x
         else:                                         # y = h(x, u): linearized at the prediction
-            hv, Hv = self._h(est.x, np.zeros(self.plant.m) if u is None else u)
+            hv, Hv = self._h(est.x, self.acting_input(u))
             H = np.asarray(Hv)
             innovation = y - np.asarray(hv).ravel()
         S = H @ P @ H.T + self.V
@@ -451,6 +390,29 @@ class ExtendedKalmanFilter:
                                   "'cvodes')")
         return new
 
+    def acting_input(self, u) -> np.ndarray:
+        """The input an output map reads: ``u``, required (m,) where the plant's outputs read
+        the input (y = h(x, u)); elsewhere unused, so None stands for zeros.
+
+        Parameters
+        ----------
+        u : array_like, shape (m,), or None
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
+        m = self.model_plant.m
+        if u is None:
+            if self.model_plant.output_reads_input:
+                raise InputError(f"plant {self.model_plant.name!r}'s outputs read the input: give the input "
+                                 "acting when y was taken", field="u")
+            return np.zeros(m)
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.size != m or not np.all(np.isfinite(u)):
+            raise NotFiniteError(f"u must be {m} finite numbers, got {u}", field="u")
+        return u
+
     def measure(self, x, rng, u=None) -> np.ndarray:
         """A noisy measurement of the true plant state (for simulation): H x + v, or
         h(x, u) + v.
@@ -462,7 +424,7 @@ class ExtendedKalmanFilter:
         rng : numpy.random.Generator
             The noise's draw.
         u : array_like, shape (m,), optional
-            The input acting at the measurement (outputs that read it; default zero).
+            The input acting at the measurement (required by outputs that read it).
 
         Returns
         -------
@@ -470,7 +432,7 @@ class ExtendedKalmanFilter:
         """
         x = np.asarray(x, float)
         if self._h is not None:
-            clean = np.asarray(self._h_plant(x, np.zeros(self.model_plant.m) if u is None else u)).ravel()
+            clean = np.asarray(self._h_plant(x, self.acting_input(u))).ravel()
         else:
             clean = self.H[:, : x.size] @ x
         return clean + self.sigma_v * rng.standard_normal(self.sigma_v.size)

@@ -221,7 +221,7 @@ class UnscentedKalmanFilter:
         """h at the columns of X (ny × 2n), under the acting input u."""
         if self._model._h is None:
             return self.H @ X
-        u = np.zeros(self.plant.m) if u is None else np.asarray(u, float)
+        u = self._model.acting_input(u)
         return np.asarray(self._model._h.map(X.shape[1])(X, np.tile(u[:, None], (1, X.shape[1])))[0])
 
     def correct(self, est: EstimateState, y, u=None) -> EstimateState:
@@ -234,7 +234,7 @@ class UnscentedKalmanFilter:
         y : array_like, shape (ny,)
             The measurement.
         u : array_like, shape (m,), optional
-            The input acting when y was taken (read by outputs y = h(x, u); default zero).
+            The input acting when y was taken (required by outputs y = h(x, u)).
 
         Returns
         -------
@@ -296,7 +296,7 @@ class UnscentedKalmanFilter:
         rng : numpy.random.Generator
             The noise's draw.
         u : array_like, shape (m,), optional
-            The input acting at the measurement (outputs that read it; default zero).
+            The input acting at the measurement (required by outputs that read it).
 
         Returns
         -------

@@ -48,8 +48,8 @@ class Plant:
         at the voltage applied); usable in costs, bounds, filters and the identification.
         Default none. Timing: a record's row pairs y(t) with the input of the same row; in
         a closed loop a measurement is taken before the new input is sent, so it reads the
-        input still acting, u(t − 1); a plan's output at stage k reads u_k (at the horizon's
-        end the last input, held).
+        input still acting, u(t − 1); a plan's output at stage k reads u_k, so an output
+        that reads the input is costed and bounded on the stages 0…T−1 that have one.
     state_units, input_units : tuple of str, optional
         Units of the states and inputs for figures and reports ("rad", "rad/s", "A", …);
         default none.

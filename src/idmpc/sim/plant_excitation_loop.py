@@ -27,7 +27,8 @@ import numpy as np
 from idmpc import _checks
 from idmpc.control.excitation_plan import whitened
 from idmpc.control.plant_excitation import PlantExcitationMPC, predictor_input, window_information
-from idmpc.errors import DivergenceError, IdentifiabilityError, InputError, SolverError, UnsupportedError
+from idmpc.control.plant_excitation_functions import refuse_outputs_of_the_input
+from idmpc.errors import DivergenceError, IdentifiabilityError, InputError, SolverError
 from idmpc.identification.plant_fit import identify_plant
 from idmpc.nmpc.discretize import rk4_function
 from idmpc.nmpc.settings import wrap_angle
@@ -92,9 +93,7 @@ def measurement_function(model):
     import casadi as ca
 
     x, u, _ = model._symbols()
-    if model.measured == "output" and model.plant.output_reads_input:
-        raise UnsupportedError(f"plant {model.plant.name!r}'s outputs read the input: the excitation loop "
-                               "measures outputs of the state alone", field="model.measured")
+    refuse_outputs_of_the_input(model)
     y = model._output_expr(x, u, model._pdict(model.theta))
     return ca.Function("measure", [x], [y])
 

@@ -300,12 +300,16 @@ def _check_linear_spec(spec: str, data: IOData) -> None:
     :func:`~idmpc.models.spec.parse_structures` for one input and one output, or OE/BJ (one
     multi-input model per output) for several."""
     name = spec.split("(", 1)[0].strip().lower()
-    if name not in POLYNOMIAL_FAMILIES:
-        parse_mimo_spec(spec)
-    elif data.nu == 1 and data.ny == 1:
-        parse_structures(spec, Ts=data.Ts)
-    else:
-        miso_structures(spec, data.nu, data.Ts)
+    try:
+        if name not in POLYNOMIAL_FAMILIES:
+            parse_mimo_spec(spec)
+        elif data.nu == 1 and data.ny == 1:
+            parse_structures(spec, Ts=data.Ts)
+        else:
+            miso_structures(spec, data.nu, data.Ts)
+    except InputError as exc:     # (the structure grammar names --model: here it is a baseline)
+        msg = str(exc).removeprefix("--model: ").replace("--model ", "--linear ", 1)
+        raise InputError(msg, field="--linear") from None
 
 
 def _polynomial(spec: str, est_data: IOData, val: IOData, horizon: int):
