@@ -17,6 +17,10 @@ def lin(X, U, k, dt, A, B, c, P):  # stand-in: the plant's RK4 map linearized at
     raise NotImplementedError
 
 
+def lin_stages(X, U, T, dt, A, B, c, P):  # stand-in: lin at stages 0 … T−1
+    raise NotImplementedError
+
+
 def out(X, k, U, ku, Y, J, D, P):  # stand-in: the plant's output map and Jacobians at stage k
     raise NotImplementedError
 

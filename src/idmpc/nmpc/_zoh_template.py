@@ -162,6 +162,14 @@ def lin_zoh(X, U, k, Ts, A, B, c, zw, P):
         c[k, i] = E[i, N - 1]
 
 
+@njit
+def lin_zoh_stages(X, U, T, Ts, A, B, c, zw, P):
+    """:func:`lin_zoh` at stages 0 … T−1 (the step's linearization along its plan)."""
+    for k in range(T):
+        lin_zoh(X, U, k, Ts, A, B, c, zw, P)
+    return 0
+
+
 # What the generated module takes from this file, in order (idmpc.nmpc.render).
 KERNEL = ("B0", "B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9", "B10", "B11", "B12", "B13", "_THETA13",
-          "_mm", "_solve_in_place", "expm_pade13", "lin_zoh")
+          "_mm", "_solve_in_place", "expm_pade13", "lin_zoh", "lin_zoh_stages")

@@ -137,7 +137,8 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
 
     ``lin(X, U, k, dt, A, B, c, P)`` linearizes the RK4 map F (over dt, ``substeps`` steps)
     at (X[k], U[k]): A[k, :n, :n] = ∂F/∂x, B[k, :n, :] = ∂F/∂u and c[k, :n] = F − A x − B u
-    (the other entries of an augmented A, B, c are left alone); ``linc(X, U, k, F, Jx, Ju, P)``
+    (the other entries of an augmented A, B, c are left alone), and ``lin_stages(X, U, T, dt, A,
+    B, c, P)`` at stages 0 … T−1; ``linc(X, U, k, F, Jx, Ju, P)``
     writes f(X[k], U[k]) and its continuous Jacobians (for the exact ZOH); ``rhs(X, U, F, P)``
     writes f(X, U) for 1-D X, U (the compiled closed loop's plant). ``out(X, k, U, ku, Y, J, D,
     P)`` writes the plant's output y = h(X[k], U[ku]) (ny,), ∂y/∂x (ny, n) and, where h reads
@@ -170,6 +171,9 @@ def plant_module_source(plant, substeps: int, salt: str) -> tuple[str, str]:
     parts.append("\n@njit\n" + function_source(
         lin, "lin", ["X", "U", "k", "dt", "A", "B", "c", "P"], ["X[k, {i}]", "U[k, {i}]", "dt", "P[{i}]"],
         ["f{r}", "A[k, {r}, {c}]", "B[k, {r}, {c}]"], tail))
+    # the plan's stages: one call, which the C target renders several stages at a time
+    parts.append("\n\n@njit\ndef lin_stages(X, U, T, dt, A, B, c, P):\n    for k in range(T):\n"
+                 "        lin(X, U, k, dt, A, B, c, P)\n    return 0\n")
     # the continuous f and its Jacobians, for the exact ZOH (idmpc.nmpc._zoh_template)
     xc, uc, fc = plant.symbolic(params)
     linc = ca.Function("linc", [xc, uc, psym], [ca.densify(fc), ca.densify(ca.jacobian(fc, xc)),

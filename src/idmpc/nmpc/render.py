@@ -19,6 +19,9 @@ file by position. The step template's placeholders:
                       variants' scratch too: kernel_cache.ZOH_LAYOUT)
 ``linearize_first``   the linearization at stage 0 (the LTI variant's only one)
 ``linearize_stage``   the linearization at stage k
+``linearize_plan``    the linearization at every stage 0 … T−1 of the plan (one call: the C
+                      target renders the RK4 one over several stages at once,
+                      :mod:`idmpc.nmpc.ctarget.lanes`)
 ``solve``             the LQ solve: ``templates/solve_active_set.py.tmpl``, or
                       ``templates/solve_ipm.py.tmpl`` (the interior point with its
                       fallback from hard to soft rows)
@@ -54,8 +57,10 @@ ENTRIES = (("mpc_step", "rk4", "active_set"), ("mpc_step_zoh", "zoh", "active_se
 KERNEL_MODULES = (riccati, active_set, penalized, ipm_newton, ipm, step_helpers, zoh_helpers)
 
 _LINEARIZE = {
-    "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)"),
-    "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)"),
+    "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)",
+            "lin_stages(xp, up, T, Ts, A, B, c, par)"),
+    "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)",
+            "lin_zoh_stages(xp, up, T, Ts, A, B, c, zw, par)"),
 }
 
 # one call site of each solver: each site is another inlined copy for LLVM to compile
@@ -122,11 +127,11 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
     Raises KeyError for an unknown discretization or solver and ValueError when the
     template has a placeholder this function does not fill (``Template.substitute``).
     """
-    first, stage = _LINEARIZE[discretization]
+    first, stage, plan = _LINEARIZE[discretization]
     if solver not in _SOLVERS:
         raise KeyError(solver)
-    return _template().substitute(entry=entry, views=views, linearize_first=first,
-                                  linearize_stage=stage, solve=_text(f"solve_{solver}.py.tmpl"))
+    return _template().substitute(entry=entry, views=views, linearize_first=first, linearize_stage=stage,
+                                  linearize_plan=plan, solve=_text(f"solve_{solver}.py.tmpl"))
 
 
 def kernel_source(nx: int, m: int, layouts: dict) -> str:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
+from idmpc.nmpc.ctarget.lanes import plan_linearization
 from idmpc.nmpc.ctarget.translate import Translator
 from idmpc.nmpc.render import closed_loop_name
 
@@ -240,7 +241,8 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
         raise AssertionError("the step entries return one type")
     header = "\n".join([f"/* Translated by idmpc from {module_path.name}; do not edit. */", TYPES,
                         tr.header(public), *(w[0] for w in wrappers), ""])
-    body = "\n".join([HELPERS, tr.source(public), *(w[1] for w in wrappers)])
+    lanes_decl, lanes_defs = plan_linearization(tr)     # the plan's stages two at a time
+    body = "\n".join([HELPERS, lanes_decl, tr.source(public), lanes_defs, *(w[1] for w in wrappers)])
     return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in entries},
                    ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),
                    module=module_path, loops=loop_fns)

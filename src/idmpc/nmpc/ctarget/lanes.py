@@ -1,0 +1,225 @@
+"""The plan's linearization two stages at a time: the plant's RK4 map in C vector lanes.
+
+Why: linearizing the plan is most of an MPC step (the arm: 60 % of the C step's time, about
+1 900 floating-point operations per stage in one dependent chain through the RK4 stages),
+and its stages are independent. The compiler sees one stage at a time and writes scalar
+code; this module writes the plant's ``lin`` once more, with every local a vector of two
+doubles (GCC's and Clang's vector extension: SSE2 on x86-64, NEON on ARM, no flags), so
+one instruction does the same operation for stages k and k + 1.
+
+The bits are the scalar ones: each lane does the same IEEE operations in the same order
+(additions, products, quotients and negations elementwise; C99 mode contracts nothing
+into fused multiply-adds), and whatever has no vector form — a library function, a
+comparison, a power — is computed lane by lane with the scalar translation's own
+expression. The sines and cosines take :func:`idmpc.nmpc.trig.sincos`'s reduction and
+polynomials in vector form (:data:`VSINCOS`), and hand an angle outside its fast range
+(tiny, huge, not finite) to the scalar ``sincos`` lane by lane. Tests hold both to the
+scalar function bit for bit.
+
+A compiler without the extension (or ``-D<prefix>NO_LANES``) compiles the scalar loop.
+A ``lin`` this writer cannot render (it is straight-line code from
+:mod:`idmpc.nmpc.codegen`; anything else) keeps the scalar loop too.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+
+from idmpc.nmpc.ctarget.c_types import F64, I64, TranslationError, c_literal, local_name
+from idmpc.nmpc.ctarget.emit import FunctionC
+
+__all__ = ["LANES", "plan_linearization"]
+
+#: Stages per call: two doubles fill a 128-bit register (SSE2, NEON).
+LANES = 2
+
+_VECTOR_OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
+
+#: The vector sincos (``{P}``: the translation's prefix; ``{C[name]}``: idmpc.nmpc.trig's
+#: constants as C literals). Expression for expression trig.sincos's fast path.
+VSINCOS = r"""static inline void {P}vsincos({P}vf x, {P}vf *so, {P}vf *co)
+{{
+    const {P}vi absmask = {{{absmask}}};
+    const {P}vi one = {{{one}}}, two = {{{two}}}, three = {{{three}}}, signbit = {{{signbit}}};
+    {P}vf ax = ({P}vf)(({P}vi)x & absmask);
+    int fast = 1;
+    for (int j = 0; j < {L}; j++)
+        fast &= (ax[j] < {C[REDUCTION_LIMIT]}) && !(ax[j] < {C[TINY]});
+    if (!fast) {{       /* tiny, huge or not finite: the scalar function, lane by lane */
+        for (int j = 0; j < {L}; j++) {{
+            {tup} t = {scalar}(x[j]);
+            (*so)[j] = t.e0;
+            (*co)[j] = t.e1;
+        }}
+        return;
+    }}
+    {P}vf t = x * {C[TWO_OVER_PI]} + {C[ROUNDER]};
+    {P}vf fn = t - {C[ROUNDER]};
+    {P}vi q = ({P}vi)t & three;     /* the low bits of 1.5·2⁵² + n: n mod 4 */
+    {P}vf r = ((x - fn * {C[PIO2_1]}) - fn * {C[PIO2_2]}) - fn * {C[PIO2_3]};
+    {P}vf z = r * r;
+    {P}vf z2 = z * z;
+    {P}vf z4 = z2 * z2;
+    {P}vf ps = ({C[S1]} + {C[S2]} * z + ({C[S3]} + {C[S4]} * z) * z2)
+               + z4 * ({C[S5]} + {C[S6]} * z + {C[S7]} * z2);
+    {P}vf pc = ({C[C1]} + {C[C2]} * z + ({C[C3]} + {C[C4]} * z) * z2)
+               + z4 * ({C[C5]} + {C[C6]} * z + {C[C7]} * z2);
+    {P}vf s = r + (r * z) * ps;
+    {P}vf c = (1.0 - 0.5 * z) + z2 * pc;
+    /* quadrant q: (s, c), (c, −s), (−s, −c), (−c, s) */
+    {P}vi odd = ({P}vi)((q & one) == one);
+    {P}vi s0 = (({P}vi)c & odd) | (({P}vi)s & ~odd);
+    {P}vi c0 = (({P}vi)s & odd) | (({P}vi)c & ~odd);
+    *so = ({P}vf)(s0 ^ (({P}vi)((q & two) == two) & signbit));
+    *co = ({P}vf)(c0 ^ (({P}vi)(((q + one) & two) == two) & signbit));
+}}
+"""
+
+
+def plan_linearization(tr) -> tuple[str, str]:
+    """Render the lanes of the translation's ``lin_stages`` (if it has one).
+
+    Rewrites the body of the ``lin_stages`` specialization to call ``<prefix>lin_lanes``
+    on pairs of stages where the vector extension exists and the scalar ``lin`` on the
+    rest. Returns (declarations, definitions): C to put before and after the translated
+    functions (empty strings when there is nothing to render).
+    """
+    stages = [s for s in tr.order if s.name == "lin_stages"]
+    lin = tr.specs.get(("lin", stages[0].args)) if stages else None
+    sincos = tr.specs.get(("sincos", (F64,)))
+    if lin is None:
+        return "", ""
+    try:
+        body = _LanesC(tr, lin).body()
+    except TranslationError:
+        return "", ""      # (the scalar loop: the same results)
+    P, L = tr.prefix, LANES
+    proto = tr.prototype(lin).replace(lin.cname, f"{P}lin_lanes", 1).replace("int64_t", "void", 1)
+    decl = "\n".join([
+        f"#if (defined(__GNUC__) || defined(__clang__)) && !defined({P}NO_LANES)",
+        f"#define {P}LANES {L}",
+        f"typedef double {P}vf __attribute__((vector_size({8 * L})));",
+        f"typedef int64_t {P}vi __attribute__((vector_size({8 * L})));",
+        f"static {proto};",
+        "#endif", ""])
+    parts = [f"#ifdef {P}LANES"]
+    if sincos is not None:
+        parts.append(_vsincos(tr, sincos))
+    parts += [f"static {proto}\n{{\n{body}}}", "#endif", ""]
+    a = [local_name(x.arg) for x in stages[0].node.args.args]     # X, U, T, dt, A, B, c, P
+    call = ", ".join([*a[:2], "k", *a[3:]])
+    for spec in stages:
+        spec.body = "".join(line + "\n" for line in [
+            *(f"    (void){x};" for x in a),
+            "    int64_t k = 0;",
+            f"#ifdef {P}LANES",
+            f"    for (; k + {L - 1} < {a[2]}; k += {L})",
+            f"        {P}lin_lanes({call});",
+            "#endif",
+            f"    for (; k < {a[2]}; k++)",
+            f"        {lin.cname}({call});",
+            "    return INT64_C(0);"])
+    return decl, "\n".join(parts)
+
+
+def _vsincos(tr, sincos) -> str:
+    consts = {k: c_literal(float(v)) for k, v in tr.constants.items() if isinstance(v, float)}
+    rep = ", ".join
+    return VSINCOS.format(P=tr.prefix, L=LANES, C=consts, tup=tr.ctype(sincos.ret), scalar=sincos.cname,
+                          absmask=rep(["INT64_MAX"] * LANES), one=rep(["1"] * LANES),
+                          two=rep(["2"] * LANES), three=rep(["3"] * LANES),
+                          signbit=rep(["INT64_MIN"] * LANES))
+
+
+class _LanesC(FunctionC):
+    """The body of ``lin`` with its float locals as vectors of LANES stages (k, k + 1, …)."""
+
+    def __init__(self, tr, lin):
+        super().__init__(tr, lin)
+        self.env = dict(lin.env)
+        self.k = lin.node.args.args[2].arg
+        self.indent = 1
+        self.vectors = {n for n, t in lin.env.items() if t == F64 and n not in self.params}
+        # lane j of a vector local v is the C expression v[j]; of the stage index, (k + j)
+        for j in range(LANES):
+            self.env.update({f"{local_name(v)}[{j}]": F64 for v in self.vectors})
+            self.env[self._k(j)] = I64
+
+    def _k(self, j: int) -> str:
+        return self.k if j == 0 else f"({self.k} + {j})"
+
+    def body(self) -> str:
+        vf = f"{self.tr.prefix}vf"
+        lines = [f"    (void){local_name(p)};" for p in self.params]
+        zero = ", ".join(["0.0"] * LANES)
+        lines += [f"    {vf} {local_name(v)} = {{{zero}}}; (void){local_name(v)};"
+                  for v in sorted(self.vectors)]
+        for s in self.spec.node.body:
+            lines += self._stmt(s)
+        return "".join(line + "\n" for line in lines)
+
+    def _stmt(self, s) -> list:
+        if isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant):
+            return []
+        if isinstance(s, ast.Return):
+            return []
+        if not isinstance(s, ast.Assign) or len(s.targets) != 1:
+            raise TranslationError(f"{self.where(s)}: not straight-line code")
+        target, value = s.targets[0], s.value
+        if isinstance(target, ast.Name) and target.id in self.vectors:
+            return [f"    {local_name(target.id)} = {self._vector(value)};"]
+        if (isinstance(target, ast.Tuple) and len(target.elts) == 2
+                and all(isinstance(e, ast.Name) and e.id in self.vectors for e in target.elts)
+                and isinstance(value, ast.Call) and isinstance(value.func, ast.Name)
+                and value.func.id == "sincos" and len(value.args) == 1):
+            a = self._vector(value.args[0])
+            so, co = (local_name(e.id) for e in target.elts)
+            return [f"    {self.tr.prefix}vsincos({a}, &{so}, &{co});"]
+        if isinstance(target, ast.Subscript):       # a store: lane by lane
+            out = []
+            for j in range(LANES):
+                out += self.stmt(self._lane(s, j))
+            return out
+        raise TranslationError(f"{self.where(s)}: an assignment the lanes do not render")
+
+    def _vector(self, node) -> str:
+        """``node`` as a vector expression: elementwise where it can be, else lane by lane."""
+        code = self._elementwise(node)
+        if code is not None and code[1]:
+            return code[0]
+        lanes = ", ".join(self.expr(self._lane(node, j)) for j in range(LANES))
+        return f"(({self.tr.prefix}vf){{{lanes}}})"
+
+    def _elementwise(self, node):
+        """(C, is a vector) for arithmetic on vector locals and uniform scalars; None else."""
+        if not self._reads_lanes(node):
+            if self.type_of(node) != F64:
+                return None
+            return self.expr(node), False       # (the same in every lane: dt, P[i], literals)
+        if isinstance(node, ast.Name):
+            return local_name(node.id), True
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+            a = self._elementwise(node.operand)
+            return None if a is None else (f"(-({a[0]}))", a[1])
+        if isinstance(node, ast.BinOp) and type(node.op) in _VECTOR_OPS:
+            a, b = self._elementwise(node.left), self._elementwise(node.right)
+            if a is None or b is None:
+                return None
+            return f"({a[0]} {_VECTOR_OPS[type(node.op)]} {b[0]})", True
+        return None
+
+    def _reads_lanes(self, node) -> bool:
+        return any(isinstance(n, ast.Name) and (n.id in self.vectors or n.id == self.k)
+                   for n in ast.walk(node))
+
+    def _lane(self, node, j: int):
+        """A copy of ``node`` reading lane j: v → v[j], k → k + j."""
+        node = copy.deepcopy(node)
+        for n in ast.walk(node):
+            if isinstance(n, ast.Name):
+                if n.id in self.vectors:
+                    n.id = f"{local_name(n.id)}[{j}]"
+                elif n.id == self.k:
+                    n.id = self._k(j)
+        return node
