@@ -40,9 +40,8 @@ _VECTOR_OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
 #: constants as C literals). Expression for expression trig.sincos's fast path.
 VSINCOS = r"""static inline void {P}vsincos({P}vf x, {P}vf *so, {P}vf *co)
 {{
-    const {P}vi absmask = {{{absmask}}};
-    const {P}vi one = {{{one}}}, two = {{{two}}}, three = {{{three}}}, signbit = {{{signbit}}};
-    {P}vf ax = ({P}vf)(({P}vi)x & absmask);
+    const {P}vu absmask = {{{absmask}}}, one = {{{one}}}, two = {{{two}}};
+    {P}vf ax = ({P}vf)(({P}vu)x & absmask);
     int fast = 1;
     for (int j = 0; j < {L}; j++)
         fast &= (ax[j] < {C[REDUCTION_LIMIT]}) && !(ax[j] < {C[TINY]});
@@ -54,25 +53,26 @@ VSINCOS = r"""static inline void {P}vsincos({P}vf x, {P}vf *so, {P}vf *co)
         }}
         return;
     }}
-    {P}vf t = x * {C[TWO_OVER_PI]} + {C[ROUNDER]};
-    {P}vf fn = t - {C[ROUNDER]};
-    {P}vi q = ({P}vi)t & three;     /* the low bits of 1.5·2⁵² + n: n mod 4 */
-    {P}vf r = ((x - fn * {C[PIO2_1]}) - fn * {C[PIO2_2]}) - fn * {C[PIO2_3]};
+    {P}vf t = x * {V[TWO_OVER_PI]} + {V[ROUNDER]};
+    {P}vf fn = t - {V[ROUNDER]};
+    {P}vu n = ({P}vu)t;     /* the low bits of 1.5·2⁵² + n: n mod 4 in the last two */
+    {P}vf r = ((x - fn * {V[PIO2_1]}) - fn * {V[PIO2_2]}) - fn * {V[PIO2_3]};
     {P}vf z = r * r;
     {P}vf z2 = z * z;
     {P}vf z4 = z2 * z2;
-    {P}vf ps = ({C[S1]} + {C[S2]} * z + ({C[S3]} + {C[S4]} * z) * z2)
-               + z4 * ({C[S5]} + {C[S6]} * z + {C[S7]} * z2);
-    {P}vf pc = ({C[C1]} + {C[C2]} * z + ({C[C3]} + {C[C4]} * z) * z2)
-               + z4 * ({C[C5]} + {C[C6]} * z + {C[C7]} * z2);
+    {P}vf ps = ({V[S1]} + {V[S2]} * z + ({V[S3]} + {V[S4]} * z) * z2)
+               + z4 * ({V[S5]} + {V[S6]} * z + {V[S7]} * z2);
+    {P}vf pc = ({V[C1]} + {V[C2]} * z + ({V[C3]} + {V[C4]} * z) * z2)
+               + z4 * ({V[C5]} + {V[C6]} * z + {V[C7]} * z2);
     {P}vf s = r + (r * z) * ps;
-    {P}vf c = (1.0 - 0.5 * z) + z2 * pc;
-    /* quadrant q: (s, c), (c, −s), (−s, −c), (−c, s) */
-    {P}vi odd = ({P}vi)((q & one) == one);
-    {P}vi s0 = (({P}vi)c & odd) | (({P}vi)s & ~odd);
-    {P}vi c0 = (({P}vi)s & odd) | (({P}vi)c & ~odd);
-    *so = ({P}vf)(s0 ^ (({P}vi)((q & two) == two) & signbit));
-    *co = ({P}vf)(c0 ^ (({P}vi)(((q + one) & two) == two) & signbit));
+    {P}vf c = ({V[ONE]} - {V[HALF]} * z) + z2 * pc;
+    /* quadrant n mod 4: (s, c), (c, −s), (−s, −c), (−c, s): swap where n is odd, then flip
+       the sign bit of sin where bit 1 of n is set and of cos where bit 1 of n + 1 is */
+    {P}vu odd = -(n & one);
+    {P}vu s0 = (({P}vu)c & odd) | (({P}vu)s & ~odd);
+    {P}vu c0 = (({P}vu)s & odd) | (({P}vu)c & ~odd);
+    *so = ({P}vf)(s0 ^ ((n & two) << 62));
+    *co = ({P}vf)(c0 ^ (((n + one) & two) << 62));
 }}
 """
 
@@ -100,7 +100,7 @@ def plan_linearization(tr) -> tuple[str, str]:
         f"#if (defined(__GNUC__) || defined(__clang__)) && !defined({P}NO_LANES)",
         f"#define {P}LANES {L}",
         f"typedef double {P}vf __attribute__((vector_size({8 * L})));",
-        f"typedef int64_t {P}vi __attribute__((vector_size({8 * L})));",
+        f"typedef uint64_t {P}vu __attribute__((vector_size({8 * L})));",
         f"static {proto};",
         "#endif", ""])
     parts = [f"#ifdef {P}LANES"]
@@ -124,12 +124,18 @@ def plan_linearization(tr) -> tuple[str, str]:
 
 
 def _vsincos(tr, sincos) -> str:
-    consts = {k: c_literal(float(v)) for k, v in tr.constants.items() if isinstance(v, float)}
-    rep = ", ".join
-    return VSINCOS.format(P=tr.prefix, L=LANES, C=consts, tup=tr.ctype(sincos.ret), scalar=sincos.cname,
-                          absmask=rep(["INT64_MAX"] * LANES), one=rep(["1"] * LANES),
-                          two=rep(["2"] * LANES), three=rep(["3"] * LANES),
-                          signbit=rep(["INT64_MIN"] * LANES))
+    consts = {k: v for k, v in tr.constants.items() if isinstance(v, float)} | {"ONE": 1.0, "HALF": 0.5}
+    splat = {k: _splat(tr, c_literal(float(v))) for k, v in consts.items()}
+    return VSINCOS.format(P=tr.prefix, L=LANES, C={k: c_literal(float(v)) for k, v in consts.items()},
+                          V=splat, tup=tr.ctype(sincos.ret), scalar=sincos.cname,
+                          **{k: ", ".join([v] * LANES) for k, v in (("absmask", "UINT64_MAX >> 1"),
+                                                                    ("one", "1"), ("two", "2"))})
+
+
+def _splat(tr, code: str) -> str:
+    """A scalar in every lane: a vector literal (one load of a packed constant, where a
+    scalar operand would be broadcast at each use)."""
+    return f"(({tr.prefix}vf){{{', '.join([code] * LANES)}}})"
 
 
 class _LanesC(FunctionC):
@@ -188,6 +194,8 @@ class _LanesC(FunctionC):
         code = self._elementwise(node)
         if code is not None and code[1]:
             return code[0]
+        if code is not None:
+            return _splat(self.tr, code[0])
         lanes = ", ".join(self.expr(self._lane(node, j)) for j in range(LANES))
         return f"(({self.tr.prefix}vf){{{lanes}}})"
 
@@ -206,7 +214,8 @@ class _LanesC(FunctionC):
             a, b = self._elementwise(node.left), self._elementwise(node.right)
             if a is None or b is None:
                 return None
-            return f"({a[0]} {_VECTOR_OPS[type(node.op)]} {b[0]})", True
+            a, b = (x[0] if x[1] else _splat(self.tr, x[0]) for x in (a, b))
+            return f"({a} {_VECTOR_OPS[type(node.op)]} {b})", True
         return None
 
     def _reads_lanes(self, node) -> bool:
