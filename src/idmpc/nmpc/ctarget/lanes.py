@@ -95,7 +95,8 @@ def plan_linearization(tr) -> tuple[str, str]:
     except TranslationError:
         return "", ""      # (the scalar loop: the same results)
     P, L = tr.prefix, LANES
-    proto = tr.prototype(lin).replace(lin.cname, f"{P}lin_lanes", 1).replace("int64_t", "void", 1)
+    # (the prototype is "<return type> <name>(<parameters>)": the lanes return nothing)
+    proto = "void " + tr.prototype(lin).split(" ", 1)[1].replace(lin.cname, f"{P}lin_lanes", 1)
     decl = "\n".join([
         f"#if (defined(__GNUC__) || defined(__clang__)) && !defined({P}NO_LANES)",
         f"#define {P}LANES {L}",
@@ -109,7 +110,7 @@ def plan_linearization(tr) -> tuple[str, str]:
     parts += [f"static {proto}\n{{\n{body}}}", "#endif", ""]
     a = [local_name(x.arg) for x in stages[0].node.args.args]     # X, U, T, dt, A, B, c, P
     call = ", ".join([*a[:2], "k", *a[3:]])
-    for spec in stages:
+    for spec in (s for s in stages if s.args == stages[0].args):
         spec.body = "".join(line + "\n" for line in [
             *(f"    (void){x};" for x in a),
             "    int64_t k = 0;",
