@@ -459,6 +459,27 @@ def test_exported_folder_builds_with_cmake_too(exported, tmp_path):
     assert (build / "libpend.a").exists() and (build / "bench").exists()
 
 
+def test_a_build_for_this_machine_gives_the_same_bits(exported, tmp_path):
+    """Built for this machine's own vector instructions (``native=True``: ``make
+    ARCH=-march=native``, the c engine's build) and with the portable defaults, the example
+    loop prints the same trajectory to the last digit: no fused multiply-adds, each lane
+    and each instruction set rounding the same operations."""
+    from idmpc.nmpc.ctarget.build import native_flags
+    from idmpc.nmpc.ctarget.library import build_export
+
+    if not native_flags(c_compiler()):
+        pytest.skip("the compiler takes no -march=native here")
+    ex = exported[3]
+    folder = tmp_path / "native"
+    shutil.copytree(ex.folder, folder)
+    for f in folder.glob("*.o"):
+        f.unlink()
+    build_export(folder, ex.name, native=True)
+    outs = [subprocess.run([str(d / "main")], capture_output=True, text=True, check=True).stdout
+            for d in (ex.folder, folder)]
+    assert len(outs[0].splitlines()) > 10 and outs[0] == outs[1]
+
+
 def test_exported_interface_resets_steps_and_refuses_a_bad_measurement(exported):
     """Through the library's own interface (ctypes): the workspace's size is the header's,
     the steps equal the numba engine's, and a NaN measurement changes nothing."""

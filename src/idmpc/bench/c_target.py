@@ -2,12 +2,14 @@
 
 Per task: the exported step timed by its own C harness (each step by the monotonic
 clock; median, p95, max; and the whole closed loop per sample, plant simulation
-included) against the numba engine's compiled closed loop per sample (the same loop:
-step and a 20-substep RK4 of the plant, no Python between samples) and its step from
-Python (``simulate_mpc``), and the ``c`` engine's closed loop and step called from Python
-(the same C through ctypes), alternating run by run. And the first use: exporting and
-compiling a plant's C library in a fresh process with an empty cache, beside numba's
-cold compile of the same kernel.
+included), built for this machine (``-march=native``, as the ``c`` engine's library is and
+as numba compiles for its host: the targets are judged on it) and with the exported
+Makefile's portable defaults (``c_portable``), against the numba engine's compiled
+closed loop per sample (the same loop: step and a 20-substep RK4 of the plant, no Python
+between samples) and its step from Python (``simulate_mpc``), and the ``c`` engine's closed
+loop and step called from Python (the same C through ctypes), alternating run by run. And
+the first use: exporting and compiling a plant's C library in a fresh process with an empty
+cache, beside numba's cold compile of the same kernel.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idmpc.nmpc.ctarget.build import c_compiler
+from idmpc.nmpc.ctarget.build import c_compiler, native_flags
 from idmpc.nmpc.ctarget.library import bench_export, build_export, export_c
 from idmpc.scenario.kinds import load_mpc_scenario
 from idmpc.sim.nonlinear import simulate_mpc
@@ -40,20 +42,30 @@ def _task(name: str, repeats: int, folder: Path) -> dict:
     x0 = np.asarray(sc.task.x0, float)
     K = round(sc.task.duration / sc.mpc.settings.Ts)
     plant, ker = build_controller(sc, "slmpc", "kernel")
-    ex = export_c(plant, ker.settings, folder / name, x0=x0, steps=K, source=f"scenario {name!r}")
-    build_export(ex.folder)
+    # the same export built twice: for this machine (-march=native, as the c engine is, and
+    # as numba compiles for its host) and with the Makefile's portable defaults
+    builds = {}
+    for kind in ("native", "portable"):
+        ex = export_c(plant, ker.settings, folder / kind / name, x0=x0, steps=K, source=f"scenario {name!r}")
+        build_export(ex.folder, native=kind == "native")
+        builds[kind] = ex.folder
     cc = build_controller(sc, "slmpc", "c")[1]        # the same C, called from Python
-    c_runs, numba_loop, numba_py, c_loop, c_py = [], [], [], [], []
-    for _ in range(repeats):    # alternating, so machine noise hits both alike
-        c_runs.append(bench_export(ex.folder, 1))
+    runs = {kind: [] for kind in builds}
+    numba_loop, numba_py, c_loop, c_py = [], [], [], []
+    for _ in range(repeats):    # alternating, so machine noise hits all alike
+        for kind, path in builds.items():
+            runs[kind].append(bench_export(path, 1))
         numba_loop.append(ker.closed_loop(x0, K).step_seconds[0] * 1e6)
         c_loop.append(cc.closed_loop(x0, K).step_seconds[0] * 1e6)
         numba_py.append(np.median(simulate_mpc(plant, ker, x0, K).step_seconds) * 1e6)
         c_py.append(np.median(simulate_mpc(plant, cc, x0, K).step_seconds) * 1e6)
-    c = {key: float(np.median([r[key] for r in c_runs])) for key in ("median_us", "p95_us", "max_us",
-                                                                       "loop_us_per_sample")}
+    keys = ("median_us", "p95_us", "max_us", "loop_us_per_sample")
+    c, portable = ({key: float(np.median([r[key] for r in runs[kind]])) for key in keys}
+                   for kind in ("native", "portable"))
     loop, py = float(np.median(numba_loop)), float(np.median(numba_py))
-    return {"steps": K, "repeats": repeats, "c": c, "numba_closed_loop_us_per_sample": loop,
+    return {"steps": K, "repeats": repeats, "c": c, "c_portable": portable,
+            "c_build": " ".join(native_flags(c_compiler())) or "portable",
+            "numba_closed_loop_us_per_sample": loop,
             "numba_step_from_python_us": py, "closed_loop_c_over_numba": c["loop_us_per_sample"] / loop,
             "c_engine_closed_loop_us_per_sample": float(np.median(c_loop)),
             "c_engine_step_from_python_us": float(np.median(c_py)),

@@ -19,18 +19,26 @@ from pathlib import Path
 from idmpc.errors import UnsupportedError
 from idmpc.nmpc.kernel_cache import cache_dir
 
-__all__ = ["GCC_UNROLL", "OPT_FLAGS", "STRICT_FLAGS", "c_cache_entries", "c_compiler", "clear_c_cache",
-           "compile_c", "compile_objects", "compile_shared", "load_shared", "opt_flags"]
+__all__ = ["GCC_UNROLL", "NATIVE_FLAGS", "OPT_FLAGS", "STRICT_FLAGS", "c_cache_entries", "c_compiler",
+           "clear_c_cache", "compile_c", "compile_objects", "compile_shared", "load_shared", "native_flags",
+           "opt_flags"]
 
 #: The flags the generated C is held to (a warning is an error; IEEE arithmetic: the
-#: solvers test for infinities and NaN).
-STRICT_FLAGS = ("-std=c99", "-fno-fast-math", "-Wall", "-Wextra", "-Werror")
+#: solvers test for infinities and NaN; no fused multiply-adds, so that every target
+#: rounds each product as numba's step does: C99 mode's default, said for any mode).
+STRICT_FLAGS = ("-std=c99", "-fno-fast-math", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror")
 #: The optimization: -O3 unrolls the loops over the plant's fixed sizes (measured on the
 #: pendulum swing-up: median 13 µs per step against 15 µs at -O2, the same inputs).
 OPT_FLAGS = ("-O3",)
 #: GCC only: unroll those loops completely, nested ones too (its default limits stop at
 #: the inner ones): 7 % fewer instructions per swing-up step (callgrind), the same results.
 GCC_UNROLL = ("--param=max-completely-peeled-insns=1000", "--param=max-completely-peel-times=16")
+
+
+#: For code that runs where it is compiled (the ``c`` engine's library, a harness timed on
+#: this machine): the machine's own vector instructions (AVX2 on the development VM: the
+#: swing-up's step 4–7 % faster, the arm's 4–14 %, the same bits with -ffp-contract=off).
+NATIVE_FLAGS = ("-march=native",)
 
 
 def c_compiler() -> str | None:
@@ -135,6 +143,33 @@ def compile_objects(sources, flags=(), *, pic: bool = False) -> list[Path]:
 
 
 @functools.cache
+def native_flags(cc: str) -> tuple[str, ...]:
+    """:data:`NATIVE_FLAGS` where ``cc`` takes them (GCC and Clang on most hosts), else ().
+
+    Parameters
+    ----------
+    cc : str
+        The compiler.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return NATIVE_FLAGS if _native_macros(cc) else ()
+
+
+@functools.cache
+def _native_macros(cc: str) -> str:
+    """What "native" means here: the compiler's predefined macros under -march=native
+    (``__AVX2__``, ``__FMA__``, …), part of a library's cache key, so that a cache shared by
+    machines of different CPUs never hands one a library built for another; "" if the
+    compiler refuses the flag."""
+    proc = subprocess.run([cc, *NATIVE_FLAGS, "-dM", "-E", "-x", "c", os.devnull], capture_output=True,
+                          text=True)
+    return proc.stdout if proc.returncode == 0 else ""
+
+
+@functools.cache
 def _version_text(cc: str) -> str:
     proc = subprocess.run([cc, "--version"], capture_output=True, text=True)
     return proc.stdout if proc.returncode == 0 else ""
@@ -178,7 +213,8 @@ def compile_shared(source: str, stem: str, flags=()) -> Path:
         The shared library.
     """
     cc = _need_compiler()
-    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *opt_flags(cc), *flags])
+    target = _native_macros(cc) if any(f in NATIVE_FLAGS for f in flags) else ""
+    text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *opt_flags(cc), *flags, target])
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     d = cache_dir() / "c"
     d.mkdir(parents=True, exist_ok=True)

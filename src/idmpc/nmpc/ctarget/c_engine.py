@@ -21,7 +21,7 @@ import os
 import numpy as np
 
 from idmpc.nmpc._step_template import STEP_BAD_STATE, STEP_NOT_FINITE
-from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
+from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared, native_flags
 from idmpc.nmpc.ctarget.c_types import ArrayType
 from idmpc.nmpc.ctarget.kernel_c import LOOP_ARGS, STEP_ARGS, kernel_c_source, packed_layout
 from idmpc.nmpc.kernel import KernelMPC
@@ -53,7 +53,8 @@ def _library(module_path: str, entry: str):
     """The compiled library of one step entry of a kernel module: (library, its packed step,
     the packed closed loop of that step)."""
     kc = kernel_c_source(module_path, entries=(entry,), packed=True, loops=True)
-    lib = load_shared(compile_shared(kc.source, f"{kc.module.stem}_{entry}"))
+    # (built and run here: the machine's own vector instructions, the same results)
+    lib = load_shared(compile_shared(kc.source, f"{kc.module.stem}_{entry}", native_flags(c_compiler())))
     fns = [getattr(lib, kc.entries[entry][1] + "_packed"), getattr(lib, kc.loops[entry])]
     for fn in fns:
         fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]

@@ -26,7 +26,7 @@ import numpy as np
 
 from idmpc._version import __version__
 from idmpc.errors import InputError, OutputPathError, UnsupportedError
-from idmpc.nmpc.ctarget.build import compile_c, compile_objects
+from idmpc.nmpc.ctarget.build import c_compiler, compile_c, compile_objects, native_flags
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
 from idmpc.nmpc.ctarget.optional_parts import delay_parts, lti_parts, reference_parts, reference_rows, render
@@ -405,7 +405,7 @@ def export_c(plant, settings, folder, *, force: bool = False, **options) -> CExp
                    files={f: len(t.encode()) for f, t in files.items()}, workspace_bytes=ws)
 
 
-def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
+def build_export(folder, name: str = "idmpc_mpc", flags=(), *, native: bool = False) -> dict:
     """Compile an exported folder's example and harness with the system compiler (the
     Makefile's flags, without make).
 
@@ -417,6 +417,9 @@ def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
         The library's name.
     flags : sequence of str
         Extra flags (e.g. ``-fsanitize=address,undefined``).
+    native : bool
+        For this machine's own vector instructions (``make ARCH=-march=native``): a build
+        that runs where it is compiled, with the same results.
 
     Returns
     -------
@@ -427,6 +430,8 @@ def build_export(folder, name: str = "idmpc_mpc", flags=()) -> dict:
     sources = [folder / f"{name}.c", folder / f"{name}_kernel.c"]
     sources += [folder / f"{name}_{est}_kernel.c" for est in ("ekf", "ukf")
                 if (folder / f"{name}_{est}_kernel.c").exists()]
+    if native:
+        flags = (*flags, *native_flags(c_compiler()))
     objects = compile_objects(sources, flags)
     return {exe: compile_c([folder / f"{exe}.c", *objects], folder / exe, flags) for exe in ("main", "bench")}
 
