@@ -167,32 +167,61 @@ def lq_backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
             for l in range(nx):
                 s += P[k + 1, i, l] * c[k, l]
             w[i] = s
-            for jj in range(nx):
+            # two columns at a time, each its own sum in the order of l (the same bits): with
+            # no store between their loads, the pair is one vector operation to a compiler
+            for jj in range(0, nx - 1, 2):
+                s0 = 0.0
+                s1 = 0.0
+                for l in range(nx):
+                    pil = P[k + 1, i, l]
+                    s0 += pil * A[k, l, jj]
+                    s1 += pil * A[k, l, jj + 1]
+                PA[i, jj] = s0
+                PA[i, jj + 1] = s1
+            if nx % 2:
                 s = 0.0
                 for l in range(nx):
-                    s += P[k + 1, i, l] * A[k, l, jj]
-                PA[i, jj] = s
+                    s += P[k + 1, i, l] * A[k, l, nx - 1]
+                PA[i, nx - 1] = s
             for jj in range(m):
                 s = 0.0
                 for l in range(nx):
                     s += P[k + 1, i, l] * B[k, l, jj]
                 PB[i, jj] = s
         for i in range(nx):                       # H_xx (into P_k) and h_x (into p_k)
-            for jj in range(i, nx):
-                s = Q[k, i, jj]
+            for jj in range(i, nx - 1, 2):        # (pairs, as above)
+                s0 = Q[k, i, jj]
+                s1 = Q[k, i, jj + 1]
                 for l in range(nx):
-                    s += A[k, l, i] * PA[l, jj]
-                P[k, i, jj] = s
+                    ali = A[k, l, i]
+                    s0 += ali * PA[l, jj]
+                    s1 += ali * PA[l, jj + 1]
+                P[k, i, jj] = s0
+                P[k, i, jj + 1] = s1
+            if (nx - i) % 2:
+                s = Q[k, i, nx - 1]
+                for l in range(nx):
+                    s += A[k, l, i] * PA[l, nx - 1]
+                P[k, i, nx - 1] = s
             s = q[k, i]
             for l in range(nx):
                 s += A[k, l, i] * w[l]
             p[k, i] = s
         for a in range(m):                        # H_ux, H_uu, h_u
-            for jj in range(nx):
-                s = M[k, jj, a]
+            for jj in range(0, nx - 1, 2):        # (pairs, as above)
+                s0 = M[k, jj, a]
+                s1 = M[k, jj + 1, a]
                 for l in range(nx):
-                    s += B[k, l, a] * PA[l, jj]
-                Hux[k, a, jj] = s
+                    bla = B[k, l, a]
+                    s0 += bla * PA[l, jj]
+                    s1 += bla * PA[l, jj + 1]
+                Hux[k, a, jj] = s0
+                Hux[k, a, jj + 1] = s1
+            if nx % 2:
+                s = M[k, nx - 1, a]
+                for l in range(nx):
+                    s += B[k, l, a] * PA[l, nx - 1]
+                Hux[k, a, nx - 1] = s
             for b in range(m):
                 s = R[k, a, b]
                 for l in range(nx):
