@@ -183,11 +183,20 @@ def lq_backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
                 for l in range(nx):
                     s += P[k + 1, i, l] * A[k, l, nx - 1]
                 PA[i, nx - 1] = s
-            for jj in range(m):
+            for jj in range(0, m - 1, 2):
+                s0 = 0.0
+                s1 = 0.0
+                for l in range(nx):
+                    pil = P[k + 1, i, l]
+                    s0 += pil * B[k, l, jj]
+                    s1 += pil * B[k, l, jj + 1]
+                PB[i, jj] = s0
+                PB[i, jj + 1] = s1
+            if m % 2:
                 s = 0.0
                 for l in range(nx):
-                    s += P[k + 1, i, l] * B[k, l, jj]
-                PB[i, jj] = s
+                    s += P[k + 1, i, l] * B[k, l, m - 1]
+                PB[i, m - 1] = s
         for i in range(nx):                       # H_xx (into P_k) and h_x (into p_k)
             for jj in range(i, nx - 1, 2):        # (pairs, as above)
                 s0 = Q[k, i, jj]
