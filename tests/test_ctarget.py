@@ -513,6 +513,70 @@ def test_exported_interface_resets_steps_and_refuses_a_bad_measurement(exported)
     assert bytes(w.raw) == before        # (the check runs first: nothing of the workspace changed)
 
 
+
+def test_exported_parameters_and_target_make_the_new_models_controller(exported):
+    """NAME_set_parameters and NAME_set_target recompute the "dare" terminal weight of the
+    changed model (its equilibrium input at the target, its discretization, the DARE by
+    doubling, in C): the weight of a new Python controller (scipy's DARE) to 1e-10, and
+    the steps after it a new numba controller's to 1e-9 (the two DARE methods agree to
+    about 1e-14). A target off every equilibrium (the pendulum tilted 0.3 rad: a
+    least-squares input), a model the input no longer moves (k = 0: no stabilizing
+    solution, the weight is Q as in Python, NO_DARE), and values that are not finite
+    (NOT_FINITE, the workspace unchanged)."""
+    from idmpc.nmpc.discretize import rk4_function
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.nmpc.settings import terminal_weight, weight_matrix
+
+    plant, s, x0, ex = exported
+    d = ex.folder
+    lib = load_shared(compile_c([d / "pend.o", d / "pend_kernel.o"], d / "libpend_tw.so", shared=True))
+    w = ctypes.create_string_buffer(ex.workspace_bytes)
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    a = make_controller(plant, s, "kernel").step_arguments()     # (where the views are)
+    fb = np.frombuffer(w, dtype=float, count=a["fb"].size)
+    n, nx, T = plant.n, a["nx"], s.horizon
+    PT = lambda: fb[a["offsets"]["PT"]:a["offsets"]["PT"] + n * n].reshape(n, n).copy()  # noqa: E731
+    QT = lambda: fb[a["offsets"]["Q"] + T * nx * nx:][:nx * nx].reshape(nx, nx)[:n, :n].copy()  # noqa: E731
+
+    def vector(p):
+        return np.array([p.parameters[k] for k in plant.parameters])
+
+    lib.pend_init(w)
+    changed = plant.with_parameters(J=plant.parameters["J"] * 1.25, k=plant.parameters["k"] * 0.8)
+    tilted = np.array([np.pi - 0.3, 0.0, 0.0, 0.0])
+    cases = [(lib.pend_set_parameters, vector(changed), changed, s),
+             (lib.pend_set_target, tilted, changed, dataclasses.replace(s, target=tilted))]
+    for setter, value, model, settings_ in cases:
+        before = PT()
+        assert setter(w, ptr(value)) == 0
+        ref = terminal_weight(model, settings_)
+        assert np.max(np.abs(PT() - ref)) <= 1e-10 * np.max(np.abs(ref))
+        assert np.max(np.abs(before - ref)) > 1e-3 * np.max(np.abs(ref))     # (it did change)
+        assert np.array_equal(QT(), 2.0 * PT())
+    # the steps of the changed model and target: a new numba controller's
+    ctrl = make_controller(changed, dataclasses.replace(s, target=tilted), "kernel")
+    state = ctrl.initial_state(x0)
+    assert lib.pend_reset(w, ptr(x0), None) == 0
+    F = rk4_function(changed, s.Ts, 10)
+    x, u = x0.copy(), np.zeros(plant.m)
+    for _ in range(25):
+        assert lib.pend_step(w, ptr(x), ptr(u), None) == 0
+        uk, state, _ = ctrl.step(state, x)
+        assert abs(u[0] - uk[0]) <= 1e-9 * (1 + abs(uk[0]))
+        x = np.asarray(F(x, u)).reshape(-1)
+    # a model the input does not move: no stabilizing solution, Q
+    dead = changed.with_parameters(k=0.0)
+    Q = weight_matrix(s.Q, s.state_weight, n)
+    assert np.array_equal(terminal_weight(dead, dataclasses.replace(s, target=tilted)), Q)   # (Python's)
+    assert lib.pend_set_parameters(w, ptr(vector(dead))) == 7           # PEND_NO_DARE
+    assert np.array_equal(PT(), Q)
+    # not finite: refused, nothing changed
+    before = bytes(w.raw)
+    assert lib.pend_set_parameters(w, ptr(np.full(len(plant.parameters), np.nan))) == 4
+    assert lib.pend_set_target(w, ptr(np.array([np.inf, 0, 0, 0]))) == 4
+    assert bytes(w.raw) == before
+
+
 @pytest.fixture
 def sanitizer_flags(tmp_path):
     """The flags of an ASan/UBSan build, where the compiler has a working one (else skip)."""
@@ -531,14 +595,40 @@ def sanitizer_flags(tmp_path):
 
 @pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
 def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported, tmp_path, sanitizer_flags):
+    """The example loop, and a driver of the setters (the terminal weight's recomputation)."""
     from idmpc.nmpc.ctarget.build import compile_c
 
-    _, _, _, ex = exported
+    plant, s, x0, ex = exported
     d = ex.folder
     flags = sanitizer_flags
-    exe = compile_c([d / "main.c", d / "pend.c", d / "pend_kernel.c"], tmp_path / "main_san", flags)
-    r = subprocess.run([str(exe)], capture_output=True, text=True)
-    assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
+    _setters_driver(tmp_path / "setters.c", "pend", plant, s, x0)
+    for src in ("main.c", tmp_path / "setters.c"):
+        exe = compile_c([d / src, d / "pend.c", d / "pend_kernel.c"], tmp_path / "san", (*flags, f"-I{d}"))
+        r = subprocess.run([str(exe)], capture_output=True, text=True)
+        assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, \
+            r.stderr
+
+
+def _setters_driver(path, name: str, plant, s, x0) -> None:
+    """A C program that changes the exported model's parameters (×1.2) and target (the first
+    state moved by 0.1) and steps it: exit status 0 when every call returns 0."""
+    lit = lambda v: ", ".join(repr(float(x)) for x in v)  # noqa: E731
+    par = [1.2 * plant.parameters[p] for p in plant.parameters]
+    target = np.asarray(s.target, float) + np.eye(plant.n)[0] * 0.1
+    N = name.upper()
+    path.write_text(textwrap.dedent(f"""\
+        #include "{name}.h"
+        static {name}_workspace w;
+        int main(void)
+        {{
+            double par[] = {{{lit(par)}}}, target[] = {{{lit(target)}}}, x[] = {{{lit(x0)}}}, u[{N}_M];
+            int bad = 0, k;
+            {name}_init(&w);
+            bad |= {name}_set_parameters(&w, par) | {name}_set_target(&w, target) | {name}_reset(&w, x, 0);
+            for (k = 0; k < 5; k++) bad |= {name}_step(&w, x, u, 0) > {N}_CAPPED;
+            return bad;
+        }}
+        """))
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="sanitizers: Linux gcc/clang")
@@ -560,7 +650,8 @@ def test_every_optional_part_together_is_warning_free_and_clean_under_sanitizers
         d = ex.folder
         compile_c([d / "bench.c", d / f"{name}.c", d / f"{name}_kernel.c"], tmp_path / f"{name}_o2", ("-O2",))
         objects = compile_objects([d / f"{name}.c", d / f"{name}_kernel.c"], flags)
-        for exe, args in (("main", []), ("bench", ["1"])):
+        _setters_driver(d / "setters.c", name, plant, s, x0)
+        for exe, args in (("setters", []), ("main", []), ("bench", ["1"])):
             out = compile_c([d / f"{exe}.c", *objects], tmp_path / f"{name}_{exe}", flags)
             r = subprocess.run([str(out), *args], capture_output=True, text=True)
             assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, \

@@ -41,9 +41,10 @@ def _mm(A, B, C):
 
 
 @njit
-def _solve_in_place(A, B):
-    """B ← A⁻¹ B (N × N) by Gaussian elimination with partial pivoting; A is overwritten."""
-    N = A.shape[0]
+def solve_in_place(A, B):
+    """B ← A⁻¹ B (A: N × N, B: N × any) by Gaussian elimination with partial pivoting; A
+    is overwritten."""
+    N, K = A.shape[0], B.shape[1]
     for p in range(N):
         piv = p
         big = abs(A[p, p])
@@ -56,6 +57,7 @@ def _solve_in_place(A, B):
                 t = A[p, j]
                 A[p, j] = A[piv, j]
                 A[piv, j] = t
+            for j in range(K):
                 t = B[p, j]
                 B[p, j] = B[piv, j]
                 B[piv, j] = t
@@ -64,10 +66,10 @@ def _solve_in_place(A, B):
             f = A[i, p] / d
             for j in range(p, N):
                 A[i, j] -= f * A[p, j]
-            for j in range(N):
+            for j in range(K):
                 B[i, j] -= f * B[p, j]
     for p in range(N - 1, -1, -1):
-        for j in range(N):
+        for j in range(K):
             s = B[p, j]
             for k in range(p + 1, N):
                 s -= A[p, k] * B[k, j]
@@ -120,7 +122,7 @@ def expm_pade13(Z, E, W):
             u, v = Z2[i, j], Q[i, j]
             Z4[i, j] = v - u          # (V − U) E = V + U
             Z6[i, j] = v + u
-    _solve_in_place(Z4, Z6)
+    solve_in_place(Z4, Z6)
     for i in range(N):
         for j in range(N):
             E[i, j] = Z6[i, j]
@@ -172,4 +174,4 @@ def lin_zoh_stages(X, U, T, Ts, A, B, c, zw, P):
 
 # What the generated module takes from this file, in order (idmpc.nmpc.render).
 KERNEL = ("B0", "B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9", "B10", "B11", "B12", "B13", "_THETA13",
-          "_mm", "_solve_in_place", "expm_pade13", "lin_zoh", "lin_zoh_stages")
+          "_mm", "solve_in_place", "expm_pade13", "lin_zoh", "lin_zoh_stages")

@@ -235,9 +235,10 @@ class KernelMPC:
         -------
         dict
             ``fb``, ``ib``: the flat buffers (weights, bounds, target, parameters, scratch);
-            ``offsets``: buffer view name → its first entry in its buffer; ``entry``: the
-            step variant; ``nc``, ``Ts``, ``lti``, ``max_iter``, ``pdas_passes``: the
-            step's scalar arguments.
+            ``offsets``: buffer view name → its first entry in its buffer; ``nx``: the LQ
+            problem's states (the plant's, and the previous input where a rate is weighted
+            or bounded); ``entry``: the step variant; ``nc``, ``Ts``, ``lti``, ``max_iter``,
+            ``pdas_passes``: the step's scalar arguments.
         """
         fb, ib, nc, Ts, lti, max_iter, pdas = self._args
         base = {"f": fb.__array_interface__["data"][0], "i": ib.__array_interface__["data"][0]}
@@ -247,7 +248,8 @@ class KernelMPC:
             offsets[name] = (view.__array_interface__["data"][0] - base[kind]) // view.itemsize
         entry = "mpc_step" + ("_ipm" if self._ipm else "") + ("_zoh" if self.settings.discretization == "zoh"
                                                               else "")
-        return {"fb": fb.copy(), "ib": ib.copy(), "offsets": offsets, "entry": entry, "nc": int(nc),
+        return {"fb": fb.copy(), "ib": ib.copy(), "offsets": offsets, "nx": int(self._views["Q"].shape[1]),
+                "entry": entry, "nc": int(nc),
                 "Ts": float(Ts), "lti": bool(lti), "max_iter": int(max_iter), "pdas_passes": int(pdas)}
 
     @property

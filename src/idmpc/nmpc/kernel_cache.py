@@ -21,8 +21,8 @@ from idmpc.nmpc.render import kernel_source
 from idmpc.qp.ipm import IPM_WORKSPACE
 from idmpc.qp.riccati import WORKSPACE, shape_of
 
-__all__ = ["IPM_LAYOUT", "STEP_LAYOUT", "buffer_views", "cache_dir", "clear_kernel_cache", "compile_progress",
-           "compiled_module", "kernel_cache_entries", "load_kernel"]
+__all__ = ["IPM_LAYOUT", "STEP_LAYOUT", "TERMINAL_LAYOUT", "buffer_views", "cache_dir", "clear_kernel_cache",
+           "compile_progress", "compiled_module", "kernel_cache_entries", "load_kernel", "terminal_work_size"]
 
 
 def cache_dir() -> Path:
@@ -81,6 +81,25 @@ ZOH_LAYOUT = (("zoh_F", "f", ("n",)), ("zoh_Jx", "f", ("n", "n")), ("zoh_Ju", "f
               ("zoh_W", "f", ("6", "n + m + 1", "n + m + 1")))
 
 
+# The scratch of the "dare" terminal weight's entry (templates/terminal.py.tmpl), cut from an
+# array of its own (the exported library's workspace holds it): the equilibrium input's
+# iterate and normal equations, the model's discretization there, the doubling's matrices,
+# and the exact ZOH's scratch (whose f and Jacobians the equilibrium input reads).
+TERMINAL_LAYOUT = (
+    ("tw_X", "f", ("1", "n")), ("tw_U", "f", ("1", "m")), ("tw_G", "f", ("m", "m")),
+    ("tw_g", "f", ("m", "1")), ("tw_A", "f", ("1", "n", "n")), ("tw_B", "f", ("1", "n", "m")),
+    ("tw_c", "f", ("1", "n")), ("tw_Rr", "f", ("m", "m")), ("tw_RX", "f", ("m", "2 * n")),
+    ("tw_Ak", "f", ("n", "n")), ("tw_Gk", "f", ("n", "n")), ("tw_Hk", "f", ("n", "n")),
+    ("tw_Wm", "f", ("n", "n")), ("tw_Xs", "f", ("n", "2 * n")), ("tw_T1", "f", ("n", "n")),
+    *ZOH_LAYOUT,
+)
+
+
+def terminal_work_size(n: int, m: int) -> int:
+    """Doubles of the terminal weight's scratch (:data:`TERMINAL_LAYOUT`) for n states and m inputs."""
+    return sum(math.prod(shape_of(shape, n=n, m=m)) for _, _, shape in TERMINAL_LAYOUT)
+
+
 def _layouts():
     """(the active set's layout, the interior point's, the ZOH steps'): each extends the one
     before, so the arrays they share sit at the same offsets."""
@@ -119,7 +138,8 @@ def _kernel_source(nx: int, m: int) -> str:
     active, ipm, zoh = _layouts()
     ws, iw, zw = _workspaces()
     return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (ipm, (ws, iw)),
-                                 ("active_set", "zoh"): (zoh, (ws, zw)), ("ipm", "zoh"): (zoh, (ws, iw, zw))})
+                                 ("active_set", "zoh"): (zoh, (ws, zw)), ("ipm", "zoh"): (zoh, (ws, iw, zw)),
+                                 "terminal": (TERMINAL_LAYOUT, (zw,))})
 
 
 _MODULES: dict = {}

@@ -40,12 +40,13 @@ from string import Template
 
 import idmpc._jit as jit_options
 import idmpc.nmpc._step_template as step_helpers
+import idmpc.nmpc._terminal_template as terminal_helpers
 import idmpc.nmpc._zoh_template as zoh_helpers
 from idmpc.nmpc.records import PLAN_BOUND
 from idmpc.qp import active_set, ipm, ipm_newton, penalized, riccati
 
-__all__ = ["ENTRIES", "KERNEL_MODULES", "closed_loop_name", "kernel_part", "kernel_source",
-           "render_closed_loop", "render_step", "unpack_source"]
+__all__ = ["ENTRIES", "KERNEL_MODULES", "TERMINAL_ENTRIES", "closed_loop_name", "kernel_part",
+           "kernel_source", "render_closed_loop", "render_step", "render_terminal", "unpack_source"]
 
 _HERE = Path(__file__).parent
 
@@ -54,13 +55,19 @@ ENTRIES = (("mpc_step", "rk4", "active_set"), ("mpc_step_zoh", "zoh", "active_se
            ("mpc_step_ipm", "rk4", "ipm"), ("mpc_step_ipm_zoh", "zoh", "ipm"))
 
 #: The modules whose ``KERNEL`` names make up the generated module, in its order.
-KERNEL_MODULES = (riccati, active_set, penalized, ipm_newton, ipm, step_helpers, zoh_helpers)
+KERNEL_MODULES = (riccati, active_set, penalized, ipm_newton, ipm, step_helpers, zoh_helpers,
+                  terminal_helpers)
+
+#: (entry, discretization) of the "dare" terminal weight's recomputation for a changed model
+#: (templates/terminal.py.tmpl; the C target's NAME_set_parameters and NAME_set_target)
+TERMINAL_ENTRIES = (("terminal_weight", "rk4"), ("terminal_weight_zoh", "zoh"))
 
 _LINEARIZE = {
     "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)",
-            "lin_stages(xp, up, T, Ts, A, B, c, par)"),
+            "lin_stages(xp, up, T, Ts, A, B, c, par)", "lin(tw_X, tw_U, 0, Ts, tw_A, tw_B, tw_c, par)"),
     "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)",
-            "lin_zoh_stages(xp, up, T, Ts, A, B, c, zw, par)"),
+            "lin_zoh_stages(xp, up, T, Ts, A, B, c, zw, par)",
+            "lin_zoh(tw_X, tw_U, 0, Ts, tw_A, tw_B, tw_c, zw, par)"),
 }
 
 # one call site of each solver: each site is another inlined copy for LLVM to compile
@@ -127,11 +134,23 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
     Raises KeyError for an unknown discretization or solver and ValueError when the
     template has a placeholder this function does not fill (``Template.substitute``).
     """
-    first, stage, plan = _LINEARIZE[discretization]
+    first, stage, plan, _ = _LINEARIZE[discretization]
     if solver not in _SOLVERS:
         raise KeyError(solver)
     return _template().substitute(entry=entry, views=views, linearize_first=first, linearize_stage=stage,
                                   linearize_plan=plan, solve=_text(f"solve_{solver}.py.tmpl"))
+
+
+def render_terminal(entry: str, discretization: str, layout, workspaces) -> str:
+    """The source of the terminal weight's entry for one discretization (a pure function):
+    ``layout`` (its scratch, cut from the entry's ``work``) and ``workspaces`` as for
+    :func:`unpack_source`."""
+    consts = {"n": "N_STATES", "nx": "NX", "m": "NU"}
+    size = " + ".join("*".join(f"({' '.join(consts.get(t, t) for t in e.split())})" for e in shape)
+                      for _, _, shape in layout)
+    return Template(_text("terminal.py.tmpl")).substitute(
+        entry=entry, discretization=discretization, views=unpack_source(layout, workspaces),
+        linearize=_LINEARIZE[discretization][3], work_size=size)
 
 
 def kernel_source(nx: int, m: int, layouts: dict) -> str:
@@ -158,6 +177,9 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
     for entry, disc, solver in ENTRIES:
         parts.append(f"\n\n# ---- step: {disc}, {solver.replace('_', ' ')}\n")
         parts.append(render_step(entry, disc, solver, views.get((solver, disc), views[solver])))
+    for entry, disc in TERMINAL_ENTRIES:
+        parts.append(f"\n\n# ---- terminal weight: {disc}\n")
+        parts.append(render_terminal(entry, disc, *layouts["terminal"]))
     # the closed loop of each step (compiled only when called)
     for entry, _, _ in ENTRIES:
         parts.append("\n\n" + render_closed_loop(closed_loop_name(entry), entry))

@@ -139,12 +139,38 @@ def lq_fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
     return True
 
 
+@njit(inline="always")
+def _row_times(P, kp, i, M, k, out, nx, n):
+    """Row i of P[kp] · M[k] into out[i, :n]: out[i, j] = Σ_l P[kp, i, l] M[k, l, j].
+
+    Two columns at a time, each its own sum in the order of l (the same bits as one column
+    at a time): with no store between their loads, the pair is one vector operation to a
+    compiler. Inlined (numba's ``inline="always"``, the C target's ``static inline``): no
+    call in the sweep's loop.
+    """
+    for jj in range(0, n - 1, 2):
+        s0 = 0.0
+        s1 = 0.0
+        for l in range(nx):
+            pil = P[kp, i, l]
+            s0 += pil * M[k, l, jj]
+            s1 += pil * M[k, l, jj + 1]
+        out[i, jj] = s0
+        out[i, jj + 1] = s1
+    if n % 2:
+        s = 0.0
+        for l in range(nx):
+            s += P[kp, i, l] * M[k, l, n - 1]
+        out[i, n - 1] = s
+
+
 @njit
 def lq_backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
     """Riccati sweep for the fixings (mode, val) from stage k_from down to 0; False on failure.
 
-    One straight-line compiled algorithm, kept whole: numba inlines nothing across calls
-    in its loops, and its stages read in the order of the mathematics.
+    One straight-line compiled algorithm, kept whole: numba inlines no call in its loops
+    but those marked ``inline="always"`` (:func:`_row_times`), and its stages read in the
+    order of the mathematics.
 
     Per stage, with H the stage-plus-cost-to-go Hessian in (x, u): the fixed inputs
     u_F = K_F x + k_F are substituted (K_F is zero but for AFFINE rows, e_{iu+a}), then the
@@ -167,36 +193,8 @@ def lq_backward(k_from, A, B, c, Q, M, R, q, r, mode, val, iu, ws):
             for l in range(nx):
                 s += P[k + 1, i, l] * c[k, l]
             w[i] = s
-            # two columns at a time, each its own sum in the order of l (the same bits): with
-            # no store between their loads, the pair is one vector operation to a compiler
-            for jj in range(0, nx - 1, 2):
-                s0 = 0.0
-                s1 = 0.0
-                for l in range(nx):
-                    pil = P[k + 1, i, l]
-                    s0 += pil * A[k, l, jj]
-                    s1 += pil * A[k, l, jj + 1]
-                PA[i, jj] = s0
-                PA[i, jj + 1] = s1
-            if nx % 2:
-                s = 0.0
-                for l in range(nx):
-                    s += P[k + 1, i, l] * A[k, l, nx - 1]
-                PA[i, nx - 1] = s
-            for jj in range(0, m - 1, 2):
-                s0 = 0.0
-                s1 = 0.0
-                for l in range(nx):
-                    pil = P[k + 1, i, l]
-                    s0 += pil * B[k, l, jj]
-                    s1 += pil * B[k, l, jj + 1]
-                PB[i, jj] = s0
-                PB[i, jj + 1] = s1
-            if m % 2:
-                s = 0.0
-                for l in range(nx):
-                    s += P[k + 1, i, l] * B[k, l, m - 1]
-                PB[i, m - 1] = s
+            _row_times(P, k + 1, i, A, k, PA, nx, nx)
+            _row_times(P, k + 1, i, B, k, PB, nx, m)
         for i in range(nx):                       # H_xx (into P_k) and h_x (into p_k)
             for jj in range(i, nx - 1, 2):        # (pairs, as above)
                 s0 = Q[k, i, jj]
@@ -405,4 +403,5 @@ def lq_cost(x, u, Q, M, R, q, r):
 # What the compiled MPC engine's generated module takes from this module, in order
 # (idmpc.nmpc.render): constants by value, functions by their source.
 KERNEL = ("LQ_SOLVED", "LQ_CAPPED", "LQ_INFEASIBLE", "LQ_FAILED", "FREE", "CONST", "AFFINE",
-          "lq_fixings", "lq_backward", "copy_into", "lq_forward", "_dyn", "lq_simulate", "lq_cost")
+          "lq_fixings", "_row_times", "lq_backward", "copy_into", "lq_forward", "_dyn", "lq_simulate",
+          "lq_cost")

@@ -17,10 +17,10 @@ from idmpc.errors import UnsupportedError
 from idmpc.nmpc.ctarget.c_types import HELPERS, TYPES, ArrayType, TupleType, c_type
 from idmpc.nmpc.ctarget.lanes import plan_linearization
 from idmpc.nmpc.ctarget.translate import Translator
-from idmpc.nmpc.render import closed_loop_name
+from idmpc.nmpc.render import TERMINAL_ENTRIES, closed_loop_name
 
-__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "LOOP_ARGS", "LTI_ARGS", "STEP_ARGS", "KernelC",
-           "estimator_c_source", "kernel_c_source", "packed_layout"]
+__all__ = ["C_ENTRIES", "EKF_ARGS", "ESTIMATOR_ARGS", "LOOP_ARGS", "LTI_ARGS", "STEP_ARGS", "TERMINAL_ARGS",
+           "KernelC", "estimator_c_source", "kernel_c_source", "packed_layout"]
 
 # the step entries the C target has: every one of the compiled engine (RK4 or exact ZOH,
 # active set or interior point)
@@ -46,6 +46,9 @@ STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _
              ("nc", "i64"), ("Ts", "f64"), ("lti", "bool"), ("max_iter", "i64"), ("pdas_passes", "i64"))
 
 
+#: The "dare" terminal weight's recomputation (templates/terminal.py.tmpl): xt, par, Ts, Qx, Ru,
+#: wd2, Sx, PT, QT and its scratch.
+TERMINAL_ARGS = (_FA1, _FA1, "f64", _FA2, _FA2, _FA1, _FA2, _FA2, _FA2, _FA1)
 #: The compiled filters' updates and their arguments (idmpc.nmpc._step_template).
 EKF_ARGS = (("fb", _FA1), ("idx", _IA1), ("u", _FA1), ("y", _FA1), ("predict", "bool"), ("Ts", "f64"),
             ("npar", "i64"))
@@ -75,6 +78,8 @@ class KernelC:
         The generated Python module it was translated from.
     loops : dict
         Step entry → the packed function of its closed loop (``loops=True``).
+    terminal : str
+        The C function of the terminal weight's entry (``terminal=``), else "".
     """
 
     header: str
@@ -85,6 +90,7 @@ class KernelC:
     parameters: tuple
     module: Path
     loops: dict = field(default_factory=dict)
+    terminal: str = ""
 
     @property
     def source(self) -> str:
@@ -98,7 +104,7 @@ class KernelC:
             return text.replace("idmpc_", f"{name}_")
         return KernelC(sub(self.header), sub(self.body), {e: tuple(sub(f) for f in fs) for e, fs in
                                                           self.entries.items()}, sub(self.ret_type),
-                       self.n_params, self.parameters, self.module)
+                       self.n_params, self.parameters, self.module, terminal=sub(self.terminal))
 
 
 def _module(path: Path):
@@ -186,7 +192,8 @@ def packed_layout(args=STEP_ARGS) -> tuple[dict, int, int]:
 
 
 def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
-                    packed: bool = False, lti_check: bool = False, loops: bool = False) -> KernelC:
+                    packed: bool = False, lti_check: bool = False, loops: bool = False,
+                    terminal: str = "") -> KernelC:
     """The C translation of a generated kernel module's step entries and of ``rhs``.
 
     Parameters
@@ -207,6 +214,9 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     loops : bool
         Also each entry's closed loop (step and RK4 plant, templates/closed_loop.py.tmpl),
         as a packed function (``KernelC.loops``).
+    terminal : str
+        Also this terminal weight entry (of :data:`idmpc.nmpc.render.TERMINAL_ENTRIES`: the
+        "dare" weight of a changed model, ``KernelC.terminal``).
 
     Returns
     -------
@@ -224,7 +234,12 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     tr.specialize("rhs", (_FA1,) * 4)     # the plant, for a caller's simulation
     if lti_check:
         tr.specialize("lti_deviation", LTI_ARGS)
-    public = frozenset((*entries, "rhs", *(("lti_deviation",) if lti_check else ())))
+    if terminal and terminal not in dict(TERMINAL_ENTRIES):
+        raise UnsupportedError(f"the terminal weight entries are {', '.join(dict(TERMINAL_ENTRIES))}; got "
+                               f"{terminal!r}", field="terminal")
+    tw = tr.specialize(terminal, TERMINAL_ARGS).cname if terminal else ""
+    public = frozenset((*entries, "rhs", *(("lti_deviation",) if lti_check else ()),
+                        *((terminal,) if terminal else ())))
     raws = {entry: f"{prefix}{entry}_raw" for entry in entries}
     wrappers = [_raw_wrapper(tr, spec, raws[entry]) for entry, spec in specs.items()]
     if packed:
@@ -245,7 +260,7 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
     body = "\n".join([HELPERS, lanes_decl, tr.source(public), lanes_defs, *(w[1] for w in wrappers)])
     return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in entries},
                    ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),
-                   module=module_path, loops=loop_fns)
+                   module=module_path, loops=loop_fns, terminal=tw)
 
 
 def estimator_c_source(module_path, entry: str = "ekf_update", prefix: str = "idmpc_e_") -> tuple[str, str]:

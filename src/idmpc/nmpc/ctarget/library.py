@@ -29,10 +29,19 @@ from idmpc.errors import InputError, OutputPathError, UnsupportedError
 from idmpc.nmpc.ctarget.build import c_compiler, compile_c, compile_objects, native_flags
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.ctarget.kernel_c import estimator_c_source, kernel_c_source
-from idmpc.nmpc.ctarget.optional_parts import delay_parts, lti_parts, reference_parts, reference_rows, render
+from idmpc.nmpc.ctarget.optional_parts import (
+    delay_parts,
+    lti_parts,
+    reference_parts,
+    reference_rows,
+    render,
+    terminal_parts,
+)
 from idmpc.nmpc.delay import input_delays
 from idmpc.nmpc.kernel import KernelMPC
+from idmpc.nmpc.kernel_cache import terminal_work_size
 from idmpc.nmpc.records import PLAN_BOUND
+from idmpc.nmpc.render import TERMINAL_ENTRIES
 
 __all__ = ["BENCH_MAX_REPEATS", "CExport", "bench_export", "build_export", "export_c", "export_files"]
 
@@ -252,8 +261,11 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     # (the plan's engine has no delay: the prediction around it is the delay's C, delay_parts)
     ctrl = _Buffers(plant, dataclasses.replace(settings, delay=0), **engine_options)
     a = ctrl.step_arguments()
-    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],),
-                         lti_check=settings.lti_checked).renamed(name)
+    # a "dare" terminal weight depends on the model: the library recomputes it where the model changes
+    dare = isinstance(settings.terminal, str) and settings.terminal == "dare"
+    terminal = dict((d, e) for e, d in TERMINAL_ENTRIES)[settings.discretization] if dare else ""
+    kc = kernel_c_source(ctrl.source_path, entries=(a["entry"],), lti_check=settings.lti_checked,
+                         terminal=terminal).renamed(name)
     fb, ib, off, T = a["fb"], a["ib"], a["offsets"], ctrl.T
     n, m, NAME = plant.n, plant.m, name.upper()
     ref_rows = reference_rows(settings, T, steps)
@@ -265,6 +277,7 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     # (and the inputs in flight of input delays)
     ws_bytes = 8 * (fb.size + ib.size + 2 * (T + 1) * n + 2 * T * m + 4 * T * m + m + 1) + 8
     ws_bytes += 8 * max(input_delays(settings, m)) * m
+    ws_bytes += 8 * terminal_work_size(n, m) if dare else 0
     ipm = ctrl.solver == "ipm"
     solver = ("a Riccati interior point (hard and soft state, output, general and terminal rows)" if ipm
               else "a Riccati active set on the input and rate bounds"
@@ -280,6 +293,7 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     ref = reference_parts(ref_rows, off, T, common)
     dl = delay_parts(settings, m, "u_applied" if ekf else "u", common)
     dl.update(lti_parts(settings, plant, common))
+    dl.update(terminal_parts(kc.terminal, off, a["nx"], common))
     files = {
         f"{name}.h": render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
                              ekf_declarations=ekf.get("declarations", ""),

@@ -8,6 +8,8 @@
 * Input delays (:func:`delay_parts`): the inputs in flight in the workspace, the public
   reset and step around the plan's (the prediction of :mod:`idmpc.nmpc.delay`, in C), and
   the example loops' delayed plant.
+* A "dare" terminal weight (:func:`terminal_parts`): its scratch in the workspace and its
+  recomputation for the changed model where the parameters or the target change.
 
 Each returns the template values of its part (empty strings when the option is off).
 """
@@ -21,9 +23,10 @@ import numpy as np
 
 from idmpc.nmpc.ctarget.c_types import c_literal
 from idmpc.nmpc.delay import input_delays
+from idmpc.nmpc.kernel_cache import terminal_work_size
 from idmpc.nmpc.problem import output_reference_rows
 
-__all__ = ["delay_parts", "lti_parts", "reference_parts", "reference_rows", "render"]
+__all__ = ["delay_parts", "lti_parts", "reference_parts", "reference_rows", "render", "terminal_parts"]
 
 _HERE = Path(__file__).parent / "templates"
 
@@ -142,3 +145,42 @@ static double lti_deviation({name}_workspace *w, const double *x, int nxt)
     check = (f"    if (r.e0 < {N}_INFEASIBLE && !(lti_deviation(w, x, nxt) <= LTI_TOLERANCE)) {{\n"
              "        r = plan(w, x, cur, nxt, false);\n        relinearized = true;\n    }\n")
     return {"lti_check_fn": fn, "lti_check": check}
+
+
+def terminal_parts(function: str, off: dict, nx: int, common: dict) -> dict:
+    """The C of a "dare" terminal weight (``function``: the kernel's translated terminal
+    entry; "" for a weight that does not depend on the model): its scratch in the
+    workspace and the update that ``NAME_set_parameters`` and ``NAME_set_target`` end
+    with — the weight of the changed model, as a new controller in Python has."""
+    name, N = common["name"], common["NAME"]
+    if not function:
+        return {"terminal_member": "", "terminal_declarations": "", "terminal_fn": "", "terminal_call": "0",
+                "terminal_doc": "the terminal weight is fixed", "terminal_note": ""}
+    size = terminal_work_size(common["n"], common["m"])
+
+    def view(key, a, b, extra=0):
+        return f"fview(w->fb + {off[key] + extra}, {a}, {b}, 1)"
+
+    fn = f"""
+/* the "dare" terminal weight of the model now in the workspace (its parameters, its target):
+ * the DARE at the target's equilibrium input, as idmpc builds it for a new controller */
+static int terminal_update({name}_workspace *w)
+{{
+    int64_t r = {function}(
+        {view("target", f"{N}_N", 1)}, {view("par", f"{N}_NPAR", 1)}, {N}_TS,
+        {view("Qx", f"{N}_N", f"{N}_N")}, {view("Ru", f"{N}_M", f"{N}_M")}, {view("wd2", f"{N}_M", 1)},
+        {view("Sx", f"{N}_N", f"{N}_M")}, {view("PT", f"{N}_N", f"{N}_N")},
+        {view("Q", nx, nx, common["T"] * nx * nx)}, fview(w->tw, {N}_TW, 1, 1));
+    return r == 0 ? 0 : {N}_NO_DARE;
+}}
+"""
+    return {
+        "terminal_member": f"    double tw[{N}_TW];{' ' * 26}/* the terminal weight's scratch */\n",
+        "terminal_declarations": f"#define {N}_TW {size}   /* the terminal weight's scratch (doubles) */\n",
+        "terminal_fn": fn, "terminal_call": "terminal_update(w)",
+        "terminal_doc": f"the DARE terminal weight is the new model's; {N}_NO_DARE: it has none, Q is used",
+        "terminal_note": ("\n  Both end by solving the DARE of the changed model at the target (its"
+                          "\n  equilibrium input; the terminal weight):"
+                          f" `{N}_NO_DARE` where it has no stabilizing"
+                          "\n  solution and the terminal weight is the state weight Q, as idmpc does."),
+    }
