@@ -6,7 +6,9 @@ that returns them, so numba unrolls the small loops), the LQ solvers (:mod:`idmp
 :mod:`idmpc.qp.active_set` and :mod:`idmpc.qp.penalized` for input boxes and rates;
 :mod:`idmpc.qp.ipm_newton` and :mod:`idmpc.qp.ipm`, the interior point for state and
 mixed constraints), the step's helpers (:mod:`idmpc.nmpc._step_template`), the exact ZOH
-(:mod:`idmpc.nmpc._zoh_template`) and one MPC step per variant, rendered from
+(:mod:`idmpc.nmpc._zoh_template`), the "dare" terminal weight of a changed model
+(:mod:`idmpc.nmpc._terminal_template`, one entry per discretization rendered from
+``templates/terminal.py.tmpl``) and one MPC step per variant, rendered from
 ``templates/mpc_step.py.tmpl`` with :class:`string.Template`.
 
 Each of those modules names what it contributes in its ``KERNEL`` tuple: constants are
