@@ -4,8 +4,9 @@ scalar code it replaces: the same bits.
 The sines and cosines in lanes equal idmpc.nmpc.trig.sincos (run by Python, the reference
 both compiled targets follow) bit for bit over a dense grid, the quadrant edges and the
 angles that leave the fast path (tiny, huge, infinite, NaN), also when only one lane does.
-The plan's linearization two stages at a time equals the scalar loop's bit for bit, with
-an odd horizon (a stage left for the scalar code) and stages whose angle is zero, for
+The plan's linearization two stages at a time (and four, in a build for this machine where
+it has AVX) equals the scalar loop's bit for bit, with a horizon that leaves stages to the
+scalar code and stages whose angle is zero, for
 plants with trigonometry, a mass-matrix solve, an Arrhenius exponential and the
 operations that have no vector form (min, max, atan2, powers, if_else: lane by lane); and
 both equal CasADi's evaluation of the RK4 map's Jacobians to rounding (independent of the
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import ctypes
 import importlib.util
+import os
+import subprocess
 
 import casadi as ca
 import numpy as np
@@ -23,9 +26,9 @@ import pytest
 
 from idmpc.nmpc import trig
 from idmpc.nmpc.codegen import plant_module_source
-from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared
+from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared, native_flags
 from idmpc.nmpc.ctarget.c_types import F64, HELPERS, I64, TYPES, ArrayType
-from idmpc.nmpc.ctarget.lanes import LANES, plan_linearization
+from idmpc.nmpc.ctarget.lanes import LANES, WIDE_LANES, plan_linearization
 from idmpc.nmpc.ctarget.translate import Translator
 from idmpc.nmpc.discretize import rk4_sensitivities
 from idmpc.plants import Plant, cart_pole, exothermic_cstr, reaction_wheel_pendulum, two_link_arm
@@ -50,16 +53,31 @@ _SINCOS_WRAPPER = r"""
 void test_sincos(const double *x, double *s, double *co, int64_t count)
 {
 #ifdef t_LANES
-    for (int64_t i = 0; i + 1 < count; i += 2) {
-        t_vf v = {x[i], x[i + 1]}, vs, vc;
+    for (int64_t i = 0; i + t_LANES <= count; i += t_LANES) {
+        t_vf v, vs, vc;
+        for (int j = 0; j < t_LANES; j++) v[j] = x[i + j];
         t_vsincos(v, &vs, &vc);
-        s[i] = vs[0]; s[i + 1] = vs[1]; co[i] = vc[0]; co[i + 1] = vc[1];
+        for (int j = 0; j < t_LANES; j++) { s[i + j] = vs[j]; co[i + j] = vc[j]; }
     }
 #else
     (void)x; (void)s; (void)co; (void)count;
 #endif
 }
 """
+
+#: The builds: portable (two lanes), and for this machine (four where it has AVX).
+WIDTHS = [LANES, pytest.param(WIDE_LANES, id="wide")]
+
+
+def _flags(width: int) -> tuple:
+    """The flags of a build with ``width`` lanes (skips where this machine has no such build)."""
+    if width == LANES:
+        return ()
+    flags = native_flags(c_compiler())
+    if not flags or "__AVX__" not in subprocess.run([c_compiler(), *flags, "-dM", "-E", "-x", "c", os.devnull],
+                                                    capture_output=True, text=True).stdout:
+        pytest.skip("this machine has no AVX build")
+    return flags
 
 
 def _module(plant, tmp, substeps=2):
@@ -72,7 +90,7 @@ def _module(plant, tmp, substeps=2):
     return src, vars(module)
 
 
-def _library(plant, tmp, *, lanes: bool):
+def _library(plant, tmp, *, lanes: bool, width: int = LANES):
     src, mod = _module(plant, tmp)
     tr = Translator(src, mod, prefix="t_")
     tr.specialize("lin_stages", _LIN_STAGES)
@@ -81,7 +99,7 @@ def _library(plant, tmp, *, lanes: bool):
     public = frozenset({"lin_stages"})
     text = "\n".join([*([] if lanes else ["#define t_NO_LANES"]), TYPES, tr.header(public), HELPERS, decl,
                       tr.source(public), defs, _WRAPPER, _SINCOS_WRAPPER if "t_vsincos" in defs else ""])
-    lib = load_shared(compile_shared(text, f"lanes_{plant.name}_{'v' if lanes else 's'}"))
+    lib = load_shared(compile_shared(text, f"lanes_{plant.name}_{'v' if lanes else 's'}", _flags(width)))
     lib.test_lin.argtypes = [_DP, _DP, ctypes.c_int64, ctypes.c_double, _DP, _DP, _DP, _DP,
                              ctypes.c_int64, ctypes.c_int64, ctypes.c_int64]
     if "t_vsincos" in defs:
@@ -117,16 +135,11 @@ def _angles():
     return np.concatenate([x, pairs.ravel(), pairs[:, ::-1].ravel()])
 
 
-@pytest.fixture(scope="module")
-def arm_libs(tmp_path_factory):
-    plant, tmp = two_link_arm(), tmp_path_factory.mktemp("arm")
-    return plant, _library(plant, tmp, lanes=True), _library(plant, tmp, lanes=False)
-
-
-def test_vector_sincos_equals_the_scalar_reference_bit_for_bit(arm_libs):
-    _, lib, _ = arm_libs
+@pytest.mark.parametrize("width", WIDTHS)
+def test_vector_sincos_equals_the_scalar_reference_bit_for_bit(width, tmp_path):
+    lib = _library(two_link_arm(), tmp_path, lanes=True, width=width)
     x = _angles()
-    x = x[: x.size - x.size % LANES]
+    x = x[: x.size - x.size % WIDE_LANES]
     s, c = np.empty_like(x), np.empty_like(x)
     lib.test_sincos(_p(x), _p(s), _p(c), x.size)
     scalar = getattr(trig.sincos, "py_func", trig.sincos)
@@ -162,13 +175,15 @@ def _points(plant, T, rng):
     return X, U
 
 
+@pytest.mark.parametrize("width", WIDTHS)
 @pytest.mark.parametrize("name", sorted(PLANTS))
-def test_lin_in_lanes_equals_the_scalar_loop_and_casadi(name, tmp_path):
+def test_lin_in_lanes_equals_the_scalar_loop_and_casadi(name, width, tmp_path):
     plant = PLANTS[name]()
-    vec, sca = _library(plant, tmp_path, lanes=True), _library(plant, tmp_path, lanes=False)
+    vec = _library(plant, tmp_path, lanes=True, width=width)
+    sca = _library(plant, tmp_path, lanes=False)
     rng = np.random.default_rng(3)
     dt = 0.05
-    X, U = _points(plant, 7, rng)           # (7 stages: three pairs and one left over)
+    X, U = _points(plant, 11, rng)          # (11 stages: groups of two or four, and some left over)
     got = _linearize(vec, plant, X, U, dt)
     want = _linearize(sca, plant, X, U, dt)
     for g, w, what in zip(got, want, "ABc", strict=True):

@@ -256,7 +256,7 @@ def kernel_c_source(module_path, prefix: str = "idmpc_k_", entries=C_ENTRIES, *,
         raise AssertionError("the step entries return one type")
     header = "\n".join([f"/* Translated by idmpc from {module_path.name}; do not edit. */", TYPES,
                         tr.header(public), *(w[0] for w in wrappers), ""])
-    lanes_decl, lanes_defs = plan_linearization(tr)     # the plan's stages two at a time
+    lanes_decl, lanes_defs = plan_linearization(tr)     # the plan's stages two or four at a time
     body = "\n".join([HELPERS, lanes_decl, tr.source(public), lanes_defs, *(w[1] for w in wrappers)])
     return KernelC(header=header, body=body, entries={e: (specs[e].cname, raws[e]) for e in entries},
                    ret_type=rets.pop(), n_params=int(mod.N_PARAMS), parameters=tuple(mod.PARAMETERS),

@@ -1,11 +1,14 @@
-"""The plan's linearization two stages at a time: the plant's RK4 map in C vector lanes.
+"""The plan's linearization several stages at a time: the plant's RK4 map in C vector lanes.
 
 Why: linearizing the plan is most of an MPC step (the arm: 60 % of the C step's time, about
 1 900 floating-point operations per stage in one dependent chain through the RK4 stages),
 and its stages are independent. The compiler sees one stage at a time and writes scalar
-code; this module writes the plant's ``lin`` once more, with every local a vector of two
-doubles (GCC's and Clang's vector extension: SSE2 on x86-64, NEON on ARM, no flags), so
-one instruction does the same operation for stages k and k + 1.
+code; this module writes the plant's ``lin`` once more, with every local a vector of
+doubles (GCC's and Clang's vector extension), so one instruction does the same operation
+for stages k, k + 1, …: two stages in 128-bit registers (SSE2 on x86-64, NEON on ARM, no
+flags), four in 256-bit ones where the build targets AVX (``__AVX__``: ``-march=native``
+on most x86-64 machines, ``make ARCH=-mavx2``). Both widths are in the file; the
+preprocessor keeps the one the build's target has.
 
 The bits are the scalar ones: each lane does the same IEEE operations in the same order
 (additions, products, quotients and negations elementwise; C99 mode contracts nothing
@@ -16,7 +19,8 @@ polynomials in vector form (:data:`VSINCOS`), and hand an angle outside its fast
 (tiny, huge, not finite) to the scalar ``sincos`` lane by lane. Tests hold both to the
 scalar function bit for bit.
 
-A compiler without the extension (or ``-D<prefix>NO_LANES``) compiles the scalar loop.
+A compiler without the extension (or ``-D<prefix>NO_LANES``) compiles the scalar loop; a
+horizon that is not a multiple of the width leaves its last stages to it.
 A ``lin`` this writer cannot render (it is straight-line code from
 :mod:`idmpc.nmpc.codegen`; anything else) keeps the scalar loop too.
 """
@@ -29,10 +33,12 @@ import copy
 from idmpc.nmpc.ctarget.c_types import F64, I64, TranslationError, c_literal, local_name
 from idmpc.nmpc.ctarget.emit import FunctionC
 
-__all__ = ["LANES", "plan_linearization"]
+__all__ = ["LANES", "WIDE_LANES", "plan_linearization"]
 
-#: Stages per call: two doubles fill a 128-bit register (SSE2, NEON).
+#: Stages per call: two doubles fill a 128-bit register (SSE2, NEON) …
 LANES = 2
+#: … and four a 256-bit one, where the build targets AVX.
+WIDE_LANES = 4
 
 _VECTOR_OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
 
@@ -81,9 +87,10 @@ def plan_linearization(tr) -> tuple[str, str]:
     """Render the lanes of the translation's ``lin_stages`` (if it has one).
 
     Rewrites the body of the ``lin_stages`` specialization to call ``<prefix>lin_lanes``
-    on pairs of stages where the vector extension exists and the scalar ``lin`` on the
-    rest. Returns (declarations, definitions): C to put before and after the translated
-    functions (empty strings when there is nothing to render).
+    on groups of stages (two, or four where the build targets AVX) where the vector
+    extension exists and the scalar ``lin`` on the rest. Returns (declarations,
+    definitions): C to put before and after the translated functions (empty strings when
+    there is nothing to render).
     """
     stages = [s for s in tr.order if s.name == "lin_stages"]
     lin = tr.specs.get(("lin", stages[0].args)) if stages else None
@@ -91,23 +98,30 @@ def plan_linearization(tr) -> tuple[str, str]:
     if lin is None:
         return "", ""
     try:
-        body = _LanesC(tr, lin).body()
+        bodies = {L: _LanesC(tr, lin, L).body() for L in (LANES, WIDE_LANES)}
     except TranslationError:
         return "", ""      # (the scalar loop: the same results)
-    P, L = tr.prefix, LANES
+    P = tr.prefix
     # (the prototype is "<return type> <name>(<parameters>)": the lanes return nothing)
     proto = "void " + tr.prototype(lin).split(" ", 1)[1].replace(lin.cname, f"{P}lin_lanes", 1)
     decl = "\n".join([
         f"#if (defined(__GNUC__) || defined(__clang__)) && !defined({P}NO_LANES)",
-        f"#define {P}LANES {L}",
-        f"typedef double {P}vf __attribute__((vector_size({8 * L})));",
-        f"typedef uint64_t {P}vu __attribute__((vector_size({8 * L})));",
+        "#if defined(__AVX__)",
+        f"#define {P}LANES {WIDE_LANES}",
+        "#else",
+        f"#define {P}LANES {LANES}",
+        "#endif",
+        f"typedef double {P}vf __attribute__((vector_size(8 * {P}LANES)));",
+        f"typedef uint64_t {P}vu __attribute__((vector_size(8 * {P}LANES)));",
         f"static {proto};",
         "#endif", ""])
     parts = [f"#ifdef {P}LANES"]
-    if sincos is not None:
-        parts.append(_vsincos(tr, sincos))
-    parts += [f"static {proto}\n{{\n{body}}}", "#endif", ""]
+    for L, body in bodies.items():
+        parts.append(f"#{'if' if L == LANES else 'elif'} {P}LANES == {L}")
+        if sincos is not None:
+            parts.append(_vsincos(tr, sincos, L))
+        parts.append(f"static {proto}\n{{\n{body}}}")
+    parts += ["#endif", "#endif", ""]
     a = [local_name(x.arg) for x in stages[0].node.args.args]     # X, U, T, dt, A, B, c, P
     call = ", ".join([*a[:2], "k", *a[3:]])
     for spec in (s for s in stages if s.args == stages[0].args):
@@ -115,7 +129,7 @@ def plan_linearization(tr) -> tuple[str, str]:
             *(f"    (void){x};" for x in a),
             "    int64_t k = 0;",
             f"#ifdef {P}LANES",
-            f"    for (; k + {L - 1} < {a[2]}; k += {L})",
+            f"    for (; k + {P}LANES - 1 < {a[2]}; k += {P}LANES)",
             f"        {P}lin_lanes({call});",
             "#endif",
             f"    for (; k < {a[2]}; k++)",
@@ -124,32 +138,33 @@ def plan_linearization(tr) -> tuple[str, str]:
     return decl, "\n".join(parts)
 
 
-def _vsincos(tr, sincos) -> str:
+def _vsincos(tr, sincos, L: int) -> str:
     consts = {k: v for k, v in tr.constants.items() if isinstance(v, float)} | {"ONE": 1.0, "HALF": 0.5}
-    splat = {k: _splat(tr, c_literal(float(v))) for k, v in consts.items()}
-    return VSINCOS.format(P=tr.prefix, L=LANES, C={k: c_literal(float(v)) for k, v in consts.items()},
+    splat = {k: _splat(tr, c_literal(float(v)), L) for k, v in consts.items()}
+    return VSINCOS.format(P=tr.prefix, L=L, C={k: c_literal(float(v)) for k, v in consts.items()},
                           V=splat, tup=tr.ctype(sincos.ret), scalar=sincos.cname,
-                          **{k: ", ".join([v] * LANES) for k, v in (("absmask", "UINT64_MAX >> 1"),
-                                                                    ("one", "1"), ("two", "2"))})
+                          **{k: ", ".join([v] * L) for k, v in (("absmask", "UINT64_MAX >> 1"),
+                                                                ("one", "1"), ("two", "2"))})
 
 
-def _splat(tr, code: str) -> str:
-    """A scalar in every lane: a vector literal (one load of a packed constant, where a
-    scalar operand would be broadcast at each use)."""
-    return f"(({tr.prefix}vf){{{', '.join([code] * LANES)}}})"
+def _splat(tr, code: str, L: int) -> str:
+    """A scalar in every one of L lanes: a vector literal (one load of a packed constant,
+    where a scalar operand would be broadcast at each use)."""
+    return f"(({tr.prefix}vf){{{', '.join([code] * L)}}})"
 
 
 class _LanesC(FunctionC):
-    """The body of ``lin`` with its float locals as vectors of LANES stages (k, k + 1, …)."""
+    """The body of ``lin`` with its float locals as vectors of L stages (k, k + 1, …)."""
 
-    def __init__(self, tr, lin):
+    def __init__(self, tr, lin, L: int):
         super().__init__(tr, lin)
         self.env = dict(lin.env)
         self.k = lin.node.args.args[2].arg
+        self.L = L
         self.indent = 1
         self.vectors = {n for n, t in lin.env.items() if t == F64 and n not in self.params}
         # lane j of a vector local v is the C expression v[j]; of the stage index, (k + j)
-        for j in range(LANES):
+        for j in range(L):
             self.env.update({f"{local_name(v)}[{j}]": F64 for v in self.vectors})
             self.env[self._k(j)] = I64
 
@@ -159,7 +174,7 @@ class _LanesC(FunctionC):
     def body(self) -> str:
         vf = f"{self.tr.prefix}vf"
         lines = [f"    (void){local_name(p)};" for p in self.params]
-        zero = ", ".join(["0.0"] * LANES)
+        zero = ", ".join(["0.0"] * self.L)
         lines += [f"    {vf} {local_name(v)} = {{{zero}}}; (void){local_name(v)};"
                   for v in sorted(self.vectors)]
         for s in self.spec.node.body:
@@ -185,7 +200,7 @@ class _LanesC(FunctionC):
             return [f"    {self.tr.prefix}vsincos({a}, &{so}, &{co});"]
         if isinstance(target, ast.Subscript):       # a store: lane by lane
             out = []
-            for j in range(LANES):
+            for j in range(self.L):
                 out += self.stmt(self._lane(s, j))
             return out
         raise TranslationError(f"{self.where(s)}: an assignment the lanes do not render")
@@ -196,8 +211,8 @@ class _LanesC(FunctionC):
         if code is not None and code[1]:
             return code[0]
         if code is not None:
-            return _splat(self.tr, code[0])
-        lanes = ", ".join(self.expr(self._lane(node, j)) for j in range(LANES))
+            return _splat(self.tr, code[0], self.L)
+        lanes = ", ".join(self.expr(self._lane(node, j)) for j in range(self.L))
         return f"(({self.tr.prefix}vf){{{lanes}}})"
 
     def _elementwise(self, node):
@@ -215,7 +230,7 @@ class _LanesC(FunctionC):
             a, b = self._elementwise(node.left), self._elementwise(node.right)
             if a is None or b is None:
                 return None
-            a, b = (x[0] if x[1] else _splat(self.tr, x[0]) for x in (a, b))
+            a, b = (x[0] if x[1] else _splat(self.tr, x[0], self.L) for x in (a, b))
             return f"({a} {_VECTOR_OPS[type(node.op)]} {b})", True
         return None
 
