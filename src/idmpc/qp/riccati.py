@@ -143,12 +143,30 @@ def lq_fixings(Wb, Wr, lo, hi, dlo, dhi, mode, val):
 def _row_times(P, kp, i, M, k, out, nx, n):
     """Row i of P[kp] · M[k] into out[i, :n]: out[i, j] = Σ_l P[kp, i, l] M[k, l, j].
 
-    Two columns at a time, each its own sum in the order of l (the same bits as one column
-    at a time): with no store between their loads, the pair is one vector operation to a
-    compiler. Inlined (numba's ``inline="always"``, the C target's ``static inline``): no
-    call in the sweep's loop.
+    Four columns at a time, then two, then one, each its own sum in the order of l (the
+    same bits as one column at a time): with no store between their loads, the group is one
+    vector operation to a compiler (AVX: four, SSE2 and NEON: two and two). Inlined
+    (numba's ``inline="always"``, the C target's ``static inline``): no call in the
+    sweep's loop.
     """
-    for jj in range(0, n - 1, 2):
+    jj = 0
+    while jj + 3 < n:
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for l in range(nx):
+            pil = P[kp, i, l]
+            s0 += pil * M[k, l, jj]
+            s1 += pil * M[k, l, jj + 1]
+            s2 += pil * M[k, l, jj + 2]
+            s3 += pil * M[k, l, jj + 3]
+        out[i, jj] = s0
+        out[i, jj + 1] = s1
+        out[i, jj + 2] = s2
+        out[i, jj + 3] = s3
+        jj += 4
+    if jj + 1 < n:
         s0 = 0.0
         s1 = 0.0
         for l in range(nx):
@@ -157,11 +175,12 @@ def _row_times(P, kp, i, M, k, out, nx, n):
             s1 += pil * M[k, l, jj + 1]
         out[i, jj] = s0
         out[i, jj + 1] = s1
-    if n % 2:
+        jj += 2
+    if jj < n:
         s = 0.0
         for l in range(nx):
-            s += P[kp, i, l] * M[k, l, n - 1]
-        out[i, n - 1] = s
+            s += P[kp, i, l] * M[k, l, jj]
+        out[i, jj] = s
 
 
 @njit
