@@ -609,6 +609,35 @@ def test_exported_code_is_clean_under_address_and_undefined_sanitizers(exported,
             r.stderr
 
 
+
+def test_exported_terminal_weight_follows_the_exact_zoh_and_the_interior_point(tmp_path):
+    """The wheel limit's hard bound (the interior point) with the exact ZOH: after
+    NAME_set_parameters the terminal weight is that of a new Python controller of the
+    changed model (scipy's DARE of its ZOH discretization) to 1e-10."""
+    from idmpc.nmpc.ctarget.library import build_export, export_c
+    from idmpc.nmpc.engines import make_controller
+    from idmpc.nmpc.settings import terminal_weight
+
+    plant, s, x0, _ = _scenario("pendulum-swingup-wheel-limit")
+    s = dataclasses.replace(s, discretization="zoh")
+    ex = export_c(plant, s, tmp_path / "pz", x0=x0, steps=10, name="pz")
+    build_export(ex.folder, "pz", ("-fPIC",))
+    d = ex.folder
+    lib = load_shared(compile_c([d / "pz.o", d / "pz_kernel.o"], d / "libpz.so", shared=True))
+    w = ctypes.create_string_buffer(ex.workspace_bytes)
+    a = make_controller(plant, s, "c").step_arguments()
+    fb = np.frombuffer(w, dtype=float, count=a["fb"].size)
+    lib.pz_init(w)
+    changed = plant.with_parameters(Jr=plant.parameters["Jr"] * 1.5, m=plant.parameters["m"] * 0.9)
+    par = np.array([changed.parameters[k] for k in plant.parameters])
+    assert lib.pz_set_parameters(w, par.ctypes.data_as(ctypes.c_void_p)) == 0
+    n = plant.n
+    got = fb[a["offsets"]["PT"]:a["offsets"]["PT"] + n * n].reshape(n, n)
+    ref = terminal_weight(changed, s)
+    assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))
+    assert np.max(np.abs(terminal_weight(plant, s) - ref)) > 1e-3 * np.max(np.abs(ref))   # (it changed)
+
+
 def _setters_driver(path, name: str, plant, s, x0) -> None:
     """A C program that changes the exported model's parameters (×1.2) and target (the first
     state moved by 0.1) and steps it: exit status 0 when every call returns 0."""

@@ -83,12 +83,11 @@ ZOH_LAYOUT = (("zoh_F", "f", ("n",)), ("zoh_Jx", "f", ("n", "n")), ("zoh_Ju", "f
 
 # The scratch of the "dare" terminal weight's entry (templates/terminal.py.tmpl), cut from an
 # array of its own (the exported library's workspace holds it): the equilibrium input's
-# iterate and normal equations, the model's discretization there, the doubling's matrices,
-# and the exact ZOH's scratch (whose f and Jacobians the equilibrium input reads).
+# normal equations, the model's discretization at the target, the doubling's matrices, and
+# the exact ZOH's scratch (whose f and Jacobians the equilibrium input reads).
 TERMINAL_LAYOUT = (
-    ("tw_X", "f", ("1", "n")), ("tw_U", "f", ("1", "m")), ("tw_G", "f", ("m", "m")),
-    ("tw_g", "f", ("m", "1")), ("tw_A", "f", ("1", "n", "n")), ("tw_B", "f", ("1", "n", "m")),
-    ("tw_c", "f", ("1", "n")), ("tw_Rr", "f", ("m", "m")), ("tw_RX", "f", ("m", "2 * n")),
+    ("tw_G", "f", ("m", "m")), ("tw_g", "f", ("m", "1")), ("tw_A", "f", ("n", "n")),
+    ("tw_B", "f", ("n", "m")), ("tw_Rr", "f", ("m", "m")), ("tw_RX", "f", ("m", "2 * n")),
     ("tw_Ak", "f", ("n", "n")), ("tw_Gk", "f", ("n", "n")), ("tw_Hk", "f", ("n", "n")),
     ("tw_Wm", "f", ("n", "n")), ("tw_Xs", "f", ("n", "2 * n")), ("tw_T1", "f", ("n", "n")),
     *ZOH_LAYOUT,
@@ -139,7 +138,7 @@ def _kernel_source(nx: int, m: int) -> str:
     ws, iw, zw = _workspaces()
     return kernel_source(nx, m, {"active_set": (active, (ws,)), "ipm": (ipm, (ws, iw)),
                                  ("active_set", "zoh"): (zoh, (ws, zw)), ("ipm", "zoh"): (zoh, (ws, iw, zw)),
-                                 "terminal": (TERMINAL_LAYOUT, (zw,))})
+                                 "terminal": (active, (ws,), TERMINAL_LAYOUT, (zw,))})
 
 
 _MODULES: dict = {}

@@ -66,10 +66,10 @@ TERMINAL_ENTRIES = (("terminal_weight", "rk4"), ("terminal_weight_zoh", "zoh"))
 
 _LINEARIZE = {
     "rk4": ("lin(xp, us, 0, Ts, A, B, c, par)", "lin(xp, up, k, Ts, A, B, c, par)",
-            "lin_stages(xp, up, T, Ts, A, B, c, par)", "lin(tw_X, tw_U, 0, Ts, tw_A, tw_B, tw_c, par)"),
+            "lin_stages(xp, up, T, Ts, A, B, c, par)", "lin_stages(X, U, 1, Ts, A, B, c, par)"),
     "zoh": ("lin_zoh(xp, us, 0, Ts, A, B, c, zw, par)", "lin_zoh(xp, up, k, Ts, A, B, c, zw, par)",
             "lin_zoh_stages(xp, up, T, Ts, A, B, c, zw, par)",
-            "lin_zoh(tw_X, tw_U, 0, Ts, tw_A, tw_B, tw_c, zw, par)"),
+            "lin_zoh_stages(X, U, 1, Ts, A, B, c, zw, par)"),
 }
 
 # one call site of each solver: each site is another inlined copy for LLVM to compile
@@ -111,19 +111,20 @@ def kernel_part(module) -> str:
     return "".join(parts)
 
 
-def unpack_source(layout, workspaces) -> str:
+def unpack_source(layout, workspaces, buffers=("fb", "ib")) -> str:
     """The step's lines that cut every array of ``layout`` from the buffers fb and ib.
 
     ``layout``: (name, "f" or "i", shape in size names) entries, the order of the
     buffers; ``workspaces``: (tuple name, entry names) of the solver workspaces gathered
-    into tuples after the cut. Sizes fixed per module become its constants (n, nx, m,
-    ny, npar); T and nc stay run-time values.
+    into tuples after the cut; ``buffers``: the names of the float and the integer buffer.
+    Sizes fixed per module become its constants (n, nx, m, ny, npar); T and nc stay
+    run-time values.
     """
     consts = {"n": "N_STATES", "nx": "NX", "m": "NU", "ny": "N_OUTPUTS", "npar": "N_PARAMS"}
     lines = ["o = 0", "oi = 0"]
     for name, kind, shape in layout:
         dims = ", ".join(" ".join(consts.get(t, t) for t in e.split()) for e in shape)
-        buf, off = ("fb", "o") if kind == "f" else ("ib", "oi")
+        buf, off = (buffers[0], "o") if kind == "f" else (buffers[1], "oi")
         lines.append(f"{name}, {off} = take{len(shape)}({buf}, {off}, {dims})")
     for tup, names in workspaces:
         lines.append(f"{tup} = (" + ", ".join(names) + ")")
@@ -143,15 +144,19 @@ def render_step(entry: str, discretization: str, solver: str, views: str) -> str
                                   linearize_plan=plan, solve=_text(f"solve_{solver}.py.tmpl"))
 
 
-def render_terminal(entry: str, discretization: str, layout, workspaces) -> str:
+def render_terminal(entry: str, discretization: str, layout, workspaces, scratch,
+                    scratch_workspaces) -> str:
     """The source of the terminal weight's entry for one discretization (a pure function):
-    ``layout`` (its scratch, cut from the entry's ``work``) and ``workspaces`` as for
+    the step's ``layout`` and ``workspaces`` (cut from fb and ib, as the active set's step
+    cuts them: the same array types, so the step's linearization serves it too) and its own
+    ``scratch`` and ``scratch_workspaces`` (cut from the entry's ``work``), as for
     :func:`unpack_source`."""
     consts = {"n": "N_STATES", "nx": "NX", "m": "NU"}
     size = " + ".join("*".join(f"({' '.join(consts.get(t, t) for t in e.split())})" for e in shape)
-                      for _, _, shape in layout)
+                      for _, _, shape in scratch)
     return Template(_text("terminal.py.tmpl")).substitute(
-        entry=entry, discretization=discretization, views=unpack_source(layout, workspaces),
+        entry=entry, discretization=discretization,
+        views=unpack_source(layout, workspaces) + unpack_source(scratch, scratch_workspaces, ("work", "ib")),
         linearize=_LINEARIZE[discretization][3], work_size=size)
 
 
@@ -159,7 +164,8 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
     """The solvers, helpers and every step variant, specialized to (nx, m): the sizes
     become constants, so numba unrolls the small loops. ``layouts``: per solver (or per
     (solver, discretization) where that differs), the (layout, workspaces) its steps cut
-    from the buffers (:func:`unpack_source`).
+    from the buffers (:func:`unpack_source`); under "terminal", the (layout, workspaces,
+    scratch, scratch workspaces) of :func:`render_terminal`.
 
     Raises ValueError when two parts define the same name (one would hide the other).
     """
@@ -175,7 +181,7 @@ def kernel_source(nx: int, m: int, layouts: dict) -> str:
                 raise ValueError(f"{module.__name__}.KERNEL: {name!r} is defined by {seen[name]} too")
             seen[name] = module.__name__
         parts.append(kernel_part(module))
-    views = {key: unpack_source(*lw) for key, lw in layouts.items()}
+    views = {key: unpack_source(*lw) for key, lw in layouts.items() if key != "terminal"}
     for entry, disc, solver in ENTRIES:
         parts.append(f"\n\n# ---- step: {disc}, {solver.replace('_', ' ')}\n")
         parts.append(render_step(entry, disc, solver, views.get((solver, disc), views[solver])))

@@ -46,9 +46,9 @@ STEP_ARGS = (("x_meas", _FA1), ("u_prev", _FA1), ("first", "bool"), ("xp_old", _
              ("nc", "i64"), ("Ts", "f64"), ("lti", "bool"), ("max_iter", "i64"), ("pdas_passes", "i64"))
 
 
-#: The "dare" terminal weight's recomputation (templates/terminal.py.tmpl): xt, par, Ts, Qx, Ru,
-#: wd2, Sx, PT, QT and its scratch.
-TERMINAL_ARGS = (_FA1, _FA1, "f64", _FA2, _FA2, _FA1, _FA2, _FA2, _FA2, _FA1)
+#: The "dare" terminal weight's recomputation (templates/terminal.py.tmpl): X, U, fb, ib, T,
+#: Ts and its scratch.
+TERMINAL_ARGS = (_FA2, _FA2, _FA1, _IA1, "i64", "f64", _FA1)
 #: The compiled filters' updates and their arguments (idmpc.nmpc._step_template).
 EKF_ARGS = (("fb", _FA1), ("idx", _IA1), ("u", _FA1), ("y", _FA1), ("predict", "bool"), ("Ts", "f64"),
             ("npar", "i64"))

@@ -277,7 +277,7 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     # (and the inputs in flight of input delays)
     ws_bytes = 8 * (fb.size + ib.size + 2 * (T + 1) * n + 2 * T * m + 4 * T * m + m + 1) + 8
     ws_bytes += 8 * max(input_delays(settings, m)) * m
-    ws_bytes += 8 * terminal_work_size(n, m) if dare else 0
+    ws_bytes += 8 * (n + m + terminal_work_size(n, m)) if dare else 0
     ipm = ctrl.solver == "ipm"
     solver = ("a Riccati interior point (hard and soft state, output, general and terminal rows)" if ipm
               else "a Riccati active set on the input and rate bounds"
@@ -293,7 +293,7 @@ def _exported(plant, settings, *, name: str = "idmpc_mpc", x0=None, u_prev=None,
     ref = reference_parts(ref_rows, off, T, common)
     dl = delay_parts(settings, m, "u_applied" if ekf else "u", common)
     dl.update(lti_parts(settings, plant, common))
-    dl.update(terminal_parts(kc.terminal, off, a["nx"], common))
+    dl.update(terminal_parts(kc.terminal, common))
     files = {
         f"{name}.h": render("header.h.tmpl", guard=f"{NAME}_H", parameter_lines=par_lines,
                              ekf_declarations=ekf.get("declarations", ""),

@@ -147,7 +147,7 @@ static double lti_deviation({name}_workspace *w, const double *x, int nxt)
     return {"lti_check_fn": fn, "lti_check": check}
 
 
-def terminal_parts(function: str, off: dict, nx: int, common: dict) -> dict:
+def terminal_parts(function: str, common: dict) -> dict:
     """The C of a "dare" terminal weight (``function``: the kernel's translated terminal
     entry; "" for a weight that does not depend on the model): its scratch in the
     workspace and the update that ``NAME_set_parameters`` and ``NAME_set_target`` end
@@ -156,21 +156,17 @@ def terminal_parts(function: str, off: dict, nx: int, common: dict) -> dict:
     if not function:
         return {"terminal_member": "", "terminal_declarations": "", "terminal_fn": "", "terminal_call": "0",
                 "terminal_doc": "the terminal weight is fixed", "terminal_note": ""}
-    size = terminal_work_size(common["n"], common["m"])
-
-    def view(key, a, b, extra=0):
-        return f"fview(w->fb + {off[key] + extra}, {a}, {b}, 1)"
-
+    size = common["n"] + common["m"] + terminal_work_size(common["n"], common["m"])
     fn = f"""
 /* the "dare" terminal weight of the model now in the workspace (its parameters, its target):
- * the DARE at the target's equilibrium input, as idmpc builds it for a new controller */
+ * the DARE at the target's equilibrium input, as idmpc builds it for a new controller (the
+ * step's A, B, c serve as scratch: every step writes them anew) */
 static int terminal_update({name}_workspace *w)
 {{
     int64_t r = {function}(
-        {view("target", f"{N}_N", 1)}, {view("par", f"{N}_NPAR", 1)}, {N}_TS,
-        {view("Qx", f"{N}_N", f"{N}_N")}, {view("Ru", f"{N}_M", f"{N}_M")}, {view("wd2", f"{N}_M", 1)},
-        {view("Sx", f"{N}_N", f"{N}_M")}, {view("PT", f"{N}_N", f"{N}_N")},
-        {view("Q", nx, nx, common["T"] * nx * nx)}, fview(w->tw, {N}_TW, 1, 1));
+        fview(w->tw, 1, {N}_N, 1), fview(w->tw + {N}_N, 1, {N}_M, 1),
+        fview(w->fb, {N}_NF, 1, 1), iview(w->ib, {N}_NI, 1, 1), {N}_T, {N}_TS,
+        fview(w->tw + {N}_N + {N}_M, {N}_TW - {N}_N - {N}_M, 1, 1));
     return r == 0 ? 0 : {N}_NO_DARE;
 }}
 """
