@@ -446,8 +446,10 @@ def build_export(folder, name: str = "idmpc_mpc", flags=(), *, native: bool = Fa
                 if (folder / f"{name}_{est}_kernel.c").exists()]
     if native:
         flags = (*flags, *native_flags(c_compiler()))
-    objects = compile_objects(sources, flags)
-    return {exe: compile_c([folder / f"{exe}.c", *objects], folder / exe, flags) for exe in ("main", "bench")}
+    # every translation unit at once (the compiler's processes in parallel), then two links
+    objects = compile_objects([*sources, folder / "main.c", folder / "bench.c"], flags)
+    library, programs = objects[:-2], dict(zip(("main", "bench"), objects[-2:], strict=True))
+    return {exe: compile_c([obj, *library], folder / exe, flags) for exe, obj in programs.items()}
 
 
 def bench_export(folder, repeats: int = 5) -> dict:
