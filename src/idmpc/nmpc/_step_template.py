@@ -10,7 +10,6 @@ plant's functions and sizes only make the file importable and lintable on its ow
 import math
 
 from idmpc._jit import njit
-from idmpc.qp.riccati import lq_dims
 
 
 def lin(X, U, k, dt, A, B, c, P):  # stand-in: the plant's RK4 map linearized at stage k
@@ -86,7 +85,9 @@ def stage_weights(Q, M, R, Qx, Ru, wd2, Sx, PT, n):
     """The constant quadratic weights (the problem's Q, R, cross weight S, rate weight on
     the augmented state, and P); the linear terms are zero here (mpc_step writes them each
     sample)."""
-    T, nx, m = lq_dims(M)
+    # (the array's shape, not lq_dims: once per controller, and run as plain Python by the
+    # exports and the c engine, where a call of the module's compiled lq_dims would start numba)
+    T, nx, m = M.shape[0], M.shape[1], M.shape[2]
     aug = nx > n
     Q[:, :, :] = 0.0
     M[:, :, :] = 0.0
