@@ -72,6 +72,22 @@ def test_csv_mistakes_name_the_file_and_the_variable(tmp_path, case, message):
     assert message in str(info.value) and str(path) in str(info.value)
 
 
+def test_a_missing_value_in_one_of_several_channels_is_named_by_its_column(tmp_path):
+    """A record of several outputs (a rig's encoders): the message names the column with the
+    bad value, not the record's field, for named and for numbered channels."""
+    rows = [[0.1 * k, 1.0, 2.0, 3.0, 4.0] for k in range(20)]
+    rows[11][3] = float("inf")
+    path = _csv(tmp_path / "rig.csv", ["time", "u", "angle", "rate", "wheel"], rows)
+    with pytest.raises(InputError, match=r"variable 'rate' has 1 missing or non-finite values "
+                                         r"\(first at sample 11\)") as info:
+        load_data(path, u="u", y=["angle", "rate", "wheel"])
+    assert info.value.field == "output_name"
+    y = np.ones((20, 3))
+    y[4, 2] = np.nan
+    with pytest.raises(InputError, match=r"variable 'y3' has 1 missing .* \(first at sample 4\)"):
+        IOData(np.ones(20), y, Ts=0.1)
+
+
 def test_unequal_lengths_and_unknown_formats(tmp_path):
     np.savez(tmp_path / "d.npz", u=np.ones(10), y=np.ones(9))
     with pytest.raises(DimensionError, match="input 'u' has 10 samples but output 'y' has 9"):

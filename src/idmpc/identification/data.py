@@ -336,9 +336,17 @@ def _signal(values, names, field: str, where: str) -> tuple[np.ndarray, tuple[st
                              f"with one column per channel, got shape {np.shape(values)}", field=label)
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
-        raise InputError(f"{where}variable {label!r} has {len(bad)} missing or non-finite values "
-                         f"(first at sample {bad[0][0]}); fill or cut them (data[a:b]) before identifying",
-                         field=label)
+        # the channel of the first bad value by its own name (a record's column), not the field's
+        column = label
+        if arr.ndim == 2:
+            j = int(bad[0][1])
+            if isinstance(names, list | tuple) and len(names) == arr.shape[1]:
+                column = names[j]
+            elif isinstance(names, str):
+                column = f"{names}{j + 1}"
+        raise InputError(f"{where}variable {column!r} has {len(bad)} missing or non-finite values "
+                         f"(first at sample {bad[0][0]}); fill them or cut the record around them "
+                         "(data[a:b])", field=label)
     count = 1 if arr.ndim == 1 else arr.shape[1]
     if isinstance(names, str):
         out = (names,) if count == 1 else tuple(f"{names}{i + 1}" for i in range(count))
