@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import ctypes
 import importlib.util
-import os
-import subprocess
 
 import casadi as ca
 import numpy as np
@@ -26,7 +24,7 @@ import pytest
 
 from idmpc.nmpc import trig
 from idmpc.nmpc.codegen import plant_module_source
-from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared, native_flags
+from idmpc.nmpc.ctarget.build import c_compiler, compile_shared, load_shared, native_flags, native_macros
 from idmpc.nmpc.ctarget.c_types import F64, HELPERS, I64, TYPES, ArrayType
 from idmpc.nmpc.ctarget.lanes import LANES, WIDE_LANES, plan_linearization
 from idmpc.nmpc.ctarget.translate import Translator
@@ -74,8 +72,7 @@ def _flags(width: int) -> tuple:
     if width == LANES:
         return ()
     flags = native_flags(c_compiler())
-    if not flags or "__AVX__" not in subprocess.run([c_compiler(), *flags, "-dM", "-E", "-x", "c", os.devnull],
-                                                    capture_output=True, text=True).stdout:
+    if not flags or "__AVX__" not in native_macros(c_compiler()):
         pytest.skip("this machine has no AVX build")
     return flags
 

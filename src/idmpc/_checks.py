@@ -154,3 +154,12 @@ def unknown_key_message(key: str, valid) -> str:
     """
     near = difflib.get_close_matches(key, list(valid), n=1)
     return "unknown key" + (f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(valid)}")
+
+
+def largest_index(values) -> int:
+    """The index of the entry largest in magnitude, the first of those equal to it within
+    rounding (1e-6 relative): what a message names (the parameter of a singular direction),
+    the same in every run whatever the rounding of the vector (m and l of a pendulum, ±1
+    each, must not swap places between runs)."""
+    big = np.abs(np.asarray(values, dtype=float))
+    return int(np.flatnonzero(big >= (1.0 - 1e-6) * big.max())[0])

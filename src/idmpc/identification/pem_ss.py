@@ -310,10 +310,7 @@ def _theta_covariance(J: np.ndarray, d: int, names) -> np.ndarray:
     Fs = F / np.outer(scale, scale)
     w, V = np.linalg.eigh(Fs)
     if w[0] <= 1e-12 * w[-1]:
-        # the largest component of the null direction; of components equal to rounding the
-        # first, so that the name does not change with the rounding of the eigenvector
-        big = np.abs(V[:d, 0])
-        worst = int(np.flatnonzero(big >= (1.0 - 1e-6) * big.max())[0]) if d else 0
+        worst = _checks.largest_index(V[:d, 0]) if d else 0   # (the null direction's largest part)
         cond = w[-1] / max(w[0], 1e-300)
         raise NumericalError(f"the information matrix is singular (condition {cond:.2g}): "
                              f"the data do not determine {names[worst]!r} (and the parameters it trades "

@@ -449,8 +449,7 @@ def check_identifiable(model, info, names=None, scale=None) -> None:
         v = vecs[:, 0] / dg                               # the direction in the unknowns' own units
         # the unidentifiable direction, as relative changes δθ_i/θ_i
         rel = v / np.where(scale != 0, scale, 1.0)
-        big = np.abs(rel)         # the largest reads +1; of ties to rounding (m, l: ±1) the first
-        rel = rel / rel[np.flatnonzero(big >= (1.0 - 1e-6) * big.max())[0]]
+        rel = rel / rel[_checks.largest_index(rel)]          # the largest change reads +1
         combo = ", ".join(f"{c:+.3g} {n}" for c, n in zip(rel, names, strict=True) if abs(c) > 1e-3)
         raise IdentifiabilityError(
             f"{names} are not identifiable from this experiment: the information is "

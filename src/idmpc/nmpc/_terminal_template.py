@@ -35,6 +35,7 @@ import math
 
 from idmpc._jit import njit
 from idmpc.nmpc._zoh_template import solve_in_place
+from idmpc.qp.riccati import copy_into
 
 
 def linc(X, U, k, F, Jx, Ju, P):  # stand-in: the plant's f and continuous Jacobians at stage k
@@ -152,14 +153,14 @@ def _doubling(Ak, Gk, Hk, Wm, X, T1):
             Wm[i, j] = s
             change += abs(s - Hk[i, j])
             size += abs(s)
-    _copy(Wm, Hk)
+    copy_into(Hk, Wm)
     _product(Ak, X, n, T1, False)       # G ← G + (A W⁻¹G) Aᵀ
     _product(T1, Ak, 0, Wm, True)
     for i in range(n):
         for j in range(n):
             Gk[i, j] += Wm[i, j]
     _product(Ak, X, 0, T1, False)       # A ← A W⁻¹A
-    _copy(T1, Ak)
+    copy_into(Ak, T1)
     return change, size
 
 
@@ -175,13 +176,6 @@ def _product(L, R, c0, out, transposed):
             out[i, j] = s
 
 
-@njit
-def _copy(src, dst):
-    for i in range(dst.shape[0]):
-        for j in range(dst.shape[1]):
-            dst[i, j] = src[i, j]
-
-
 # What the generated module takes from this file, in order (idmpc.nmpc.render).
-KERNEL = ("DARE_DOUBLINGS", "DARE_TOL", "EQ_ITERATIONS", "equilibrium_input", "_product", "_copy",
-          "_doubling", "solve_dare")
+KERNEL = ("DARE_DOUBLINGS", "DARE_TOL", "EQ_ITERATIONS", "equilibrium_input", "_product", "_doubling",
+          "solve_dare")

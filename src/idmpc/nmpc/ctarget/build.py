@@ -21,7 +21,7 @@ from idmpc.nmpc.kernel_cache import cache_dir
 
 __all__ = ["GCC_UNROLL", "NATIVE_FLAGS", "OPT_FLAGS", "STRICT_FLAGS", "c_cache_entries", "c_compiler",
            "clear_c_cache", "compile_c", "compile_objects", "compile_shared", "load_shared", "native_flags",
-           "opt_flags"]
+           "native_macros", "opt_flags"]
 
 #: The flags the generated C is held to (a warning is an error; IEEE arithmetic: the
 #: solvers test for infinities and NaN; no fused multiply-adds, so that every target
@@ -155,11 +155,11 @@ def native_flags(cc: str) -> tuple[str, ...]:
     -------
     tuple of str
     """
-    return NATIVE_FLAGS if _native_macros(cc) else ()
+    return NATIVE_FLAGS if native_macros(cc) else ()
 
 
 @functools.cache
-def _native_macros(cc: str) -> str:
+def native_macros(cc: str) -> str:
     """What "native" means here: the compiler's predefined macros under -march=native
     (``__AVX2__``, ``__FMA__``, …), part of a library's cache key, so that a cache shared by
     machines of different CPUs never hands one a library built for another; "" if the
@@ -213,7 +213,7 @@ def compile_shared(source: str, stem: str, flags=()) -> Path:
         The shared library.
     """
     cc = _need_compiler()
-    target = _native_macros(cc) if any(f in NATIVE_FLAGS for f in flags) else ""
+    target = native_macros(cc) if any(f in NATIVE_FLAGS for f in flags) else ""
     text = "\0".join([source, _compiler_id(cc), *STRICT_FLAGS, *opt_flags(cc), *flags, target])
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     d = cache_dir() / "c"

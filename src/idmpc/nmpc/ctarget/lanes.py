@@ -28,10 +28,10 @@ A ``lin`` this writer cannot render (it is straight-line code from
 from __future__ import annotations
 
 import ast
+import copy
 
 from idmpc.nmpc.ctarget.c_types import F64, I64, TranslationError, c_literal, local_name
 from idmpc.nmpc.ctarget.emit import FunctionC
-from idmpc.nmpc.ctarget.translate import copy_tree
 
 __all__ = ["LANES", "WIDE_LANES", "plan_linearization"]
 
@@ -240,7 +240,7 @@ class _LanesC(FunctionC):
 
     def _lane(self, node, j: int):
         """A copy of ``node`` reading lane j: v → v[j], k → k + j."""
-        node = copy_tree(node)
+        node = copy.deepcopy(node)
         for n in ast.walk(node):
             if isinstance(n, ast.Name):
                 if n.id in self.vectors:

@@ -37,26 +37,8 @@ from idmpc.nmpc.ctarget.c_types import (
 )
 from idmpc.nmpc.ctarget.emit import FunctionC
 
-__all__ = ["Specialization", "Translator", "copy_tree"]
+__all__ = ["Specialization", "Translator"]
 
-
-def copy_tree(node):
-    """A copy of a syntax tree: its nodes new, their fields and positions the same.
-
-    What ``copy.deepcopy`` does for a tree fresh from ``ast.parse``, in two thirds of its
-    time; the leaves (names, numbers, strings) are immutable and shared.
-    """
-    if isinstance(node, list):
-        return [copy_tree(x) for x in node]
-    if not isinstance(node, ast.AST):
-        return node
-    new = node.__class__()
-    for name, value in ast.iter_fields(node):
-        setattr(new, name, copy_tree(value))
-    for name in node._attributes:
-        if hasattr(node, name):
-            setattr(new, name, getattr(node, name))
-    return new
 
 
 @dataclass
